@@ -1,0 +1,1 @@
+"""firmware_model: the motor-drive MCU side — fixed-point and float controllers, tables, safety, C port."""

@@ -1,0 +1,158 @@
+"""The controller's configuration: everything the MCU knows, fixed before it runs.
+
+The firmware never imports the plant model. Numbers it needs from the model (the gain
+from strain to tip angle, the ADC offset) arrive here, filled in by the caller (``hil``).
+Every field is validated on construction; an invalid value raises ``ValueError`` naming
+the field, the value and the allowed range, before anything runs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+NETWORK_INPUTS = 9
+"""Inputs of the 9-8-1 network (see ``docs/controller.md`` for the list and scaling)."""
+
+VelocityWeight = Literal["s", "2s/T"]
+VelocityEstimator = Literal["tustin", "filtered"]
+TipSource = Literal["gauge", "truth"]
+
+
+def check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
+    """Raise ``ValueError`` unless ``low <= value <= high`` (and finite)."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a finite number; allowed {low} <= {name} <= {high}")
+    if not low <= value <= high:
+        raise ValueError(f"{owner}.{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
+
+
+def check_choice(owner: str, name: str, value: str, choices: tuple[str, ...]) -> None:
+    """Raise ``ValueError`` unless ``value`` is one of ``choices``."""
+    if value not in choices:
+        raise ValueError(f"{owner}.{name} = {value!r} is not allowed; choose one of {', '.join(choices)}")
+
+
+@dataclass(frozen=True)
+class FixedFormats:
+    """Fixed-point formats of the firmware (fractional bits; see ``docs/fixed-point.md``).
+
+    activation_frac_bits: inputs, hidden and output activations (int16, Q15 when 15).
+    weight_frac_bits: weights used by the forward pass (int32, Q(31-n).n).
+    master_frac_bits: wide master weights that accumulate the learning updates (int32 or
+        int64 in C), at least ``weight_frac_bits`` so sub-LSB updates are not lost.
+    """
+
+    activation_frac_bits: int = 15
+    weight_frac_bits: int = 20
+    master_frac_bits: int = 28
+
+    def __post_init__(self) -> None:
+        check_range("FixedFormats", "activation_frac_bits", self.activation_frac_bits, 8, 15)
+        check_range("FixedFormats", "weight_frac_bits", self.weight_frac_bits, 6, 28)
+        check_range("FixedFormats", "master_frac_bits", self.master_frac_bits, self.weight_frac_bits, 40)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Configuration of the ANN tip controller (SI units; see ``docs/controller.md``).
+
+    Plant interface
+      period_s: control period T (the paper: 8 ms).
+      torque_limit_nm: |torque| limit; the network output tanh(.) in [-1, 1] is scaled by it.
+      encoder_counts_per_rev: hub encoder resolution (after quadrature decoding).
+      tip_gain_rad_per_count: per gauge, tip angle = hub angle + sum(gain_i * (adc_i - offset_i)).
+      strain_offset_counts: per gauge, ADC reading at zero strain.
+    Cost (Eq. 4, 9)
+      q, r, s: weights on tip error^2, previous torque^2, hub velocity^2 (torque in N*m,
+        angles in rad, velocity in rad/s).
+      c1b, c2b: plant gains torque->hub and torque->tip in the cost derivative (1: unknown plant).
+      velocity_weight: "s" weights the hub-velocity term of dJ/dtau by S; "2s/T" by (2/T)*S
+        as printed in Eq. 9.
+    Estimators
+      velocity_estimator: "tustin" (Eq. 5, pole at z = -1) or "filtered" (backward difference
+        and a first-order low-pass at velocity_filter_hz).
+      tip_source: "gauge" (strain estimate, as a drive must) or "truth" (simulation only).
+    Network and learning
+      hidden_units, learning_rate, learning_enabled, weight_seed, init_weight_scale.
+      Input normalisation (input = value / scale, so each is about +-1):
+      velocity_scale_rad_s, strain_scale_counts, strain_rate_scale_counts_s, error_scale_rad,
+      torque input = previous torque / torque_limit_nm.
+    Safety
+      sensor_timeout_s: no sensor sample for this long -> FAULT (enforced by the caller's
+        receive path through ``Controller.on_sensor_timeout``).
+    """
+
+    period_s: float = 0.008
+    torque_limit_nm: float = 0.5
+    encoder_counts_per_rev: int = 16384
+    tip_gain_rad_per_count: tuple[float, ...] = (0.0,)
+    strain_offset_counts: tuple[int, ...] = (0,)
+    q: float = 1.0
+    r: float = 1.0
+    s: float = 0.2
+    c1b: float = 1.0
+    c2b: float = 1.0
+    velocity_weight: VelocityWeight = "s"
+    velocity_estimator: VelocityEstimator = "tustin"
+    velocity_filter_hz: float = 20.0
+    tip_source: TipSource = "gauge"
+    hidden_units: int = 8
+    learning_rate: float = 0.05
+    learning_enabled: bool = True
+    weight_seed: int = 0
+    init_weight_scale: float = 0.1
+    velocity_scale_rad_s: float = 2.0
+    strain_scale_counts: float = 2048.0
+    strain_rate_scale_counts_s: float = 2.0e5
+    error_scale_rad: float = 1.0
+    sensor_timeout_s: float = 0.05
+    formats: FixedFormats = field(default_factory=FixedFormats)
+
+    def __post_init__(self) -> None:
+        owner = "ControllerConfig"
+        check_range(owner, "period_s", self.period_s, 1e-4, 1.0)
+        check_range(owner, "torque_limit_nm", self.torque_limit_nm, 1e-4, 1e3)
+        check_range(owner, "encoder_counts_per_rev", self.encoder_counts_per_rev, 4, 2**24)
+        if not 1 <= len(self.tip_gain_rad_per_count) <= 4:
+            raise ValueError(f"{owner}.tip_gain_rad_per_count has {len(self.tip_gain_rad_per_count)} gauges; allowed 1..4")
+        if len(self.strain_offset_counts) != len(self.tip_gain_rad_per_count):
+            raise ValueError(
+                f"{owner}.strain_offset_counts has {len(self.strain_offset_counts)} entries; "
+                f"must equal the number of gauges ({len(self.tip_gain_rad_per_count)})"
+            )
+        for gain in self.tip_gain_rad_per_count:
+            check_range(owner, "tip_gain_rad_per_count[i]", gain, -1.0, 1.0)
+        for offset in self.strain_offset_counts:
+            check_range(owner, "strain_offset_counts[i]", offset, -32768, 32767)
+        for name in ("q", "r", "s"):
+            check_range(owner, name, getattr(self, name), 0.0, 1e6)
+        for name in ("c1b", "c2b"):
+            check_range(owner, name, getattr(self, name), -1e6, 1e6)
+        check_choice(owner, "velocity_weight", self.velocity_weight, ("s", "2s/T"))
+        check_choice(owner, "velocity_estimator", self.velocity_estimator, ("tustin", "filtered"))
+        check_range(owner, "velocity_filter_hz", self.velocity_filter_hz, 0.01, 0.5 / self.period_s)
+        check_choice(owner, "tip_source", self.tip_source, ("gauge", "truth"))
+        check_range(owner, "hidden_units", self.hidden_units, 1, 32)
+        check_range(owner, "learning_rate", self.learning_rate, 1e-9, 100.0)
+        check_range(owner, "weight_seed", self.weight_seed, 0, 2**32 - 1)
+        check_range(owner, "init_weight_scale", self.init_weight_scale, 0.0, 4.0)
+        for name in ("velocity_scale_rad_s", "strain_scale_counts", "strain_rate_scale_counts_s", "error_scale_rad"):
+            check_range(owner, name, getattr(self, name), 1e-9, 1e9)
+        check_range(owner, "sensor_timeout_s", self.sensor_timeout_s, self.period_s, 10.0)
+
+    @property
+    def gauge_count(self) -> int:
+        """Number of strain gauges the controller reads."""
+        return len(self.tip_gain_rad_per_count)
+
+    @property
+    def rad_per_count(self) -> float:
+        """Hub encoder resolution in rad per count."""
+        return 2.0 * math.pi / self.encoder_counts_per_rev
+
+    @property
+    def velocity_gain(self) -> float:
+        """Factor on S in the hub-velocity term of dJ/dtau: 1 ("s") or 2/T ("2s/T")."""
+        return 1.0 if self.velocity_weight == "s" else 2.0 / self.period_s

@@ -1,0 +1,1 @@
+"""hil: joins plant and controller — closed loop, CAN protocol, nodes, runs, MCAP logging, reports, CLI."""
