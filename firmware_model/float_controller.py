@@ -1,0 +1,200 @@
+"""The float64 reference of the ANN tip controller, exactly as in ``docs/controller.md``.
+
+``FloatController`` implements the ``Controller`` protocol: integer ``Measurement`` in,
+integer ``Command`` out, online backprop learning on the Eq. 9 output error, the
+``SafetyMonitor`` state machine and a CRC-32 guard on the weights.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from firmware_model.config import NETWORK_INPUTS, ControllerConfig
+from firmware_model.estimators import SensorFrontEnd
+from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
+from firmware_model.network import (
+    TanhNetwork,
+    augmented_hidden,
+    augmented_inputs,
+    cost_derivative,
+    cost_terms,
+    weight_checksum,
+    weight_norm,
+)
+from firmware_model.safety import SafetyMonitor
+from firmware_model.weights import Weights, initial_weights
+
+Q15_ONE = 32768
+"""Scale of a Q15 fraction: ``torque_q15 = round(fraction * Q15_ONE)``."""
+
+
+def quantise_torque(fraction: float) -> tuple[int, bool]:
+    """``clip(floor(fraction * 32768 + 0.5), -32768, 32767)`` and whether it was clipped.
+
+    fraction: torque as a fraction of ``torque_limit_nm`` (dimensionless).
+    """
+    q15 = math.floor(fraction * Q15_ONE + 0.5)
+    if q15 > Q15_ONE - 1:
+        return Q15_ONE - 1, True
+    if q15 < -Q15_ONE:
+        return -Q15_ONE, True
+    return q15, False
+
+
+def clip_unit(value: float) -> tuple[float, bool]:
+    """``value`` clipped to [-1, 1] and whether it was clipped."""
+    if value > 1.0:
+        return 1.0, True
+    if value < -1.0:
+        return -1.0, True
+    return value, False
+
+
+class FloatController:
+    """Online-learning 9-H-1 tanh controller in float64 (the reference for the fixed-point one).
+
+    Inspectable state after each ``step``:
+      weights (``Weights``, updated in place), front_end (sensor values and the velocity
+      estimator in ``front_end.velocity``), torque_nm (unquantised torque of the last step,
+      0 outside RUN), tau_prev_nm (the torque actually commanded), cost_tip / cost_torque /
+      cost_velocity (the Eq. 4 terms), safety (state and counters), learning_enabled.
+    """
+
+    def __init__(self, config: ControllerConfig, weights: Weights | None = None) -> None:
+        self.config = config
+        self.safety = SafetyMonitor()
+        self.front_end = SensorFrontEnd(config)
+        self.learning_enabled = config.learning_enabled
+        self._x = augmented_inputs()
+        self._x_prev = augmented_inputs()
+        self._h = augmented_hidden(config.hidden_units)
+        self._h_prev = augmented_hidden(config.hidden_units)
+        self._install(initial_weights(config) if weights is None else weights)
+        self._clear_history()
+        self.cost_tip = self.cost_torque = self.cost_velocity = 0.0
+
+    # -- weights -----------------------------------------------------------------------
+    def _install(self, weights: Weights) -> None:
+        if weights.hidden_units != self.config.hidden_units:
+            raise ValueError(
+                f"weights have {weights.hidden_units} hidden units; config.hidden_units = {self.config.hidden_units}"
+            )
+        self.weights = weights
+        self._network = TanhNetwork(weights)
+        self._checksum = weight_checksum(weights)
+
+    def set_weights(self, weights: Weights) -> None:
+        """Use ``weights`` from now on (kept by reference) and store their checksum."""
+        self._install(weights)
+
+    def save_weights(self, path: str | Path) -> None:
+        """Write the current weights to ``path`` (``.npz``; read back with ``Weights.load``)."""
+        self.weights.save(path)
+
+    # -- Controller protocol -----------------------------------------------------------
+    def step(self, measurement: Measurement) -> Command:
+        """One control period (docs/controller.md steps 1-8) on a ``Measurement``."""
+        config = self.config
+        safety = self.safety
+        if safety.state != ControllerState.FAULT and weight_checksum(self.weights) != self._checksum:
+            safety.fault(FaultCode.WEIGHT_CHECKSUM)
+        fe = self.front_end
+        fe.update(measurement)
+        e_tip, v_hub, tau_prev = fe.e_tip_rad, fe.v_hub_rad_s, self.tau_prev_nm
+        self.cost_tip, self.cost_torque, self.cost_velocity = cost_terms(config, e_tip, tau_prev, v_hub)
+        run = safety.torque_allowed
+        if run and self._prev_ran and self.learning_enabled:
+            self._learn(cost_derivative(config, e_tip, tau_prev, v_hub))
+        self._fill_inputs()
+        o = self._network.forward(self._x, self._h)
+        if run:
+            q15, clamped = quantise_torque(o)
+            if clamped:
+                safety.count_clamp()
+            self.torque_nm = config.torque_limit_nm * o
+            self.tau_prev_nm = q15 / Q15_ONE * config.torque_limit_nm
+        else:
+            q15 = 0
+            self.torque_nm = self.tau_prev_nm = 0.0
+        self._prev_ran = run
+        self._x, self._x_prev = self._x_prev, self._x
+        self._h, self._h_prev = self._h_prev, self._h
+        self._o_prev = o
+        return Command(q15, safety.state)
+
+    def enable(self) -> None:
+        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
+        self.safety.enable()
+
+    def arm(self) -> None:
+        """INIT -> READY."""
+        self.safety.arm()
+
+    def disable(self) -> None:
+        """RUN -> READY; the next step commands zero torque."""
+        self.safety.disable()
+
+    def reset(self) -> None:
+        """Clear a FAULT, the estimators and the previous-step memory; back to READY. Weights kept."""
+        self.safety.reset()
+        self.front_end.reset()
+        self._clear_history()
+
+    def on_sensor_timeout(self) -> None:
+        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
+        self.safety.sensor_timeout()
+
+    def set_learning(self, enabled: bool) -> None:
+        """Freeze (False) or resume (True) online learning."""
+        self.learning_enabled = bool(enabled)
+
+    def telemetry(self) -> dict[str, float | int]:
+        """Cost J and its terms, e_tip, v_hub, torque, weight norm and CRC-32, state and counters."""
+        fe = self.front_end
+        return {
+            "cost_j": self.cost_tip + self.cost_torque + self.cost_velocity,
+            "cost_tip": self.cost_tip,
+            "cost_torque": self.cost_torque,
+            "cost_velocity": self.cost_velocity,
+            "e_tip_rad": fe.e_tip_rad,
+            "v_hub_rad_s": fe.v_hub_rad_s,
+            "torque_nm": self.torque_nm,
+            "weight_norm": weight_norm(self.weights),
+            "weight_crc32": self._checksum,
+            "learning_enabled": int(self.learning_enabled),
+            **self.safety.counters(),
+        }
+
+    # -- internals -----------------------------------------------------------------------
+    def _clear_history(self) -> None:
+        self._prev_ran = False
+        self._o_prev = 0.0
+        self.torque_nm = self.tau_prev_nm = 0.0
+
+    def _learn(self, dj_dtau: float) -> None:
+        network = self._network
+        network.gradient(self._x_prev, self._h_prev, self._o_prev, dj_dtau, self.config.torque_limit_nm)
+        network.descend(self.config.learning_rate)
+        self._checksum = weight_checksum(self.weights)
+
+    def _fill_inputs(self) -> None:
+        """Step 5: the nine inputs, each clipped to [-1, 1]; clips count as saturations."""
+        config = self.config
+        fe = self.front_end
+        raw = (
+            math.sin(fe.desired_rad),
+            math.cos(fe.desired_rad),
+            math.sin(fe.hub_rad),
+            math.cos(fe.hub_rad),
+            fe.v_hub_rad_s / config.velocity_scale_rad_s,
+            fe.strain_counts[0] / config.strain_scale_counts,
+            fe.strain_rate_counts_s / config.strain_rate_scale_counts_s,
+            fe.e_tip_rad / config.error_scale_rad,
+            self.tau_prev_nm / config.torque_limit_nm,
+        )
+        clipped = [clip_unit(value) for value in raw]
+        self._x[:NETWORK_INPUTS] = [value for value, _ in clipped]
+        clips = sum(flag for _, flag in clipped)
+        if clips:
+            self.safety.count_saturations(clips)
