@@ -1,0 +1,138 @@
+"""Physical parameters of the single flexible link (SI units), validated on construction.
+
+Defaults are the paper's "generic manipulator" (section 2.3). The beam bends in the plane of
+rotation about its thin side: ``width_m`` is the thickness in the bending direction, so the
+second moment of area is ``I = height_m * width_m**3 / 12``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+MAX_MODES = 8
+
+
+def _check_range(name: str, value: object, low: float, high: float) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite real number with ``low <= value <= high``."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ValueError(f"BeamParams.{name} = {value!r} is not a finite number; allowed {low} <= {name} <= {high}")
+    if not low <= value <= high:
+        raise ValueError(f"BeamParams.{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
+
+
+@dataclass(frozen=True)
+class BeamParams:
+    """Hub, beam and tip-mass parameters.
+
+    hub_inertia_kgm2: hub (rotor) inertia J0 [kg m^2].
+    density_kgm3: beam density rho [kg/m^3].
+    width_m: beam thickness in the bending direction w [m].
+    height_m: beam height (stiff direction) h [m].
+    tip_mass_kg: point mass at the free end m_l [kg].
+    youngs_modulus_pa: Young's modulus E [Pa].
+    length_m: beam length L [m].
+    n_modes: number of assumed flexible modes (1..8).
+    modal_damping: damping ratio per flexible mode [-]; a scalar applies to every mode,
+        a tuple must have ``n_modes`` entries.
+    hub_friction_nms: viscous hub friction b [N m s/rad] (torque -b * hub rate).
+    """
+
+    hub_inertia_kgm2: float = 0.01
+    density_kgm3: float = 2700.0
+    width_m: float = 0.001
+    height_m: float = 0.02
+    tip_mass_kg: float = 0.05
+    youngs_modulus_pa: float = 71.0e9
+    length_m: float = 0.4
+    n_modes: int = 2
+    modal_damping: float | tuple[float, ...] = 0.0
+    hub_friction_nms: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_range("hub_inertia_kgm2", self.hub_inertia_kgm2, 1e-6, 1e3)
+        _check_range("density_kgm3", self.density_kgm3, 1.0, 1e5)
+        _check_range("width_m", self.width_m, 1e-5, 0.1)
+        _check_range("height_m", self.height_m, 1e-4, 1.0)
+        _check_range("tip_mass_kg", self.tip_mass_kg, 0.0, 10.0)
+        _check_range("youngs_modulus_pa", self.youngs_modulus_pa, 1e6, 1e12)
+        _check_range("length_m", self.length_m, 0.05, 10.0)
+        if isinstance(self.n_modes, bool) or not isinstance(self.n_modes, int):
+            raise ValueError(f"BeamParams.n_modes = {self.n_modes!r} is not an integer; allowed 1 <= n_modes <= {MAX_MODES}")
+        _check_range("n_modes", self.n_modes, 1, MAX_MODES)
+        if isinstance(self.modal_damping, tuple):
+            if len(self.modal_damping) != self.n_modes:
+                raise ValueError(
+                    f"BeamParams.modal_damping has {len(self.modal_damping)} entries; "
+                    f"must be a scalar or have n_modes = {self.n_modes} entries"
+                )
+            for ratio in self.modal_damping:
+                _check_range("modal_damping[i]", ratio, 0.0, 1.0)
+        else:
+            _check_range("modal_damping", self.modal_damping, 0.0, 1.0)
+        _check_range("hub_friction_nms", self.hub_friction_nms, 0.0, 1e3)
+
+    def with_length(self, length_m: float) -> BeamParams:
+        """A copy with another beam length [m]."""
+        return replace(self, length_m=length_m)
+
+    def with_modes(self, n_modes: int) -> BeamParams:
+        """A copy with another number of flexible modes (a per-mode damping tuple is not carried over)."""
+        damping = self.modal_damping if not isinstance(self.modal_damping, tuple) else 0.0
+        return replace(self, n_modes=n_modes, modal_damping=damping)
+
+    def undamped(self) -> BeamParams:
+        """A copy without modal damping and hub friction (the paper's conservative model)."""
+        return replace(self, modal_damping=0.0, hub_friction_nms=0.0)
+
+    @property
+    def damping_ratios(self) -> tuple[float, ...]:
+        """Damping ratio of each flexible mode [-], ``n_modes`` entries."""
+        if isinstance(self.modal_damping, tuple):
+            return tuple(float(r) for r in self.modal_damping)
+        return (float(self.modal_damping),) * self.n_modes
+
+    @property
+    def area_m2(self) -> float:
+        """Cross-section area w*h [m^2]."""
+        return self.width_m * self.height_m
+
+    @property
+    def second_moment_m4(self) -> float:
+        """Second moment of area for bending in the plane of rotation, h*w^3/12 [m^4]."""
+        return self.height_m * self.width_m**3 / 12.0
+
+    @property
+    def flexural_rigidity_nm2(self) -> float:
+        """Bending stiffness EI [N m^2]."""
+        return self.youngs_modulus_pa * self.second_moment_m4
+
+    @property
+    def mass_per_length_kgm(self) -> float:
+        """Mass per unit length rho*A [kg/m]."""
+        return self.density_kgm3 * self.area_m2
+
+    @property
+    def beam_mass_kg(self) -> float:
+        """Beam mass rho*A*L [kg]."""
+        return self.mass_per_length_kgm * self.length_m
+
+    @property
+    def rigid_inertia_kgm2(self) -> float:
+        """Inertia of the undeformed arm about the hub, J0 + rho*A*L^3/3 + m_l*L^2 [kg m^2]."""
+        return self.hub_inertia_kgm2 + self.mass_per_length_kgm * self.length_m**3 / 3.0 + self.tip_mass_kg * self.length_m**2
+
+    @property
+    def hub_inertia_ratio(self) -> float:
+        """Dimensionless hub inertia J0 / (rho*A*L^3) [-]."""
+        return self.hub_inertia_kgm2 / (self.mass_per_length_kgm * self.length_m**3)
+
+    @property
+    def tip_mass_ratio(self) -> float:
+        """Dimensionless tip mass m_l / (rho*A*L) [-]."""
+        return self.tip_mass_kg / self.beam_mass_kg
+
+    @property
+    def frequency_scale_rad_s(self) -> float:
+        """sqrt(EI / (rho*A*L^4)) [rad/s]: omega_n = beta_n^2 times this."""
+        return math.sqrt(self.flexural_rigidity_nm2 / (self.mass_per_length_kgm * self.length_m**4))
