@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from flexsim.integrate import Rk4Integrator, ZohIntegrator, make_integrator
+from flexsim.model import build_model
+from flexsim.params import BeamParams
 from flexsim.statespace import StateSpace
 
 J1_KGM2 = 0.02
@@ -152,3 +154,14 @@ def test_rejects_bad_arguments() -> None:
     two_inputs = StateSpace(ss.a, np.hstack([ss.b, ss.b]), ss.c, np.zeros((2, 2)), ss.state_names, ("u1", "u2"), ss.output_names)
     with pytest.raises(ValueError, match="2 inputs"):
         ZohIntegrator(two_inputs, PERIOD_S)
+
+
+@pytest.mark.parametrize(("length_m", "n_modes"), [(0.4, 2), (1.2, 2), (1.2, 4)])
+def test_rk4_and_zoh_agree_on_the_beam_model(length_m: float, n_modes: int) -> None:
+    # (0.4 m with 4 modes needs a 62.5 us sub-step for 1e-6: its 154 Hz mode has h*omega = 0.24 at 0.25 ms)
+    ss = build_model(BeamParams(length_m=length_m, n_modes=n_modes)).ss
+    torques = torque_sequence(625, seed=3)
+    x0 = np.zeros(ss.n_states)
+    rk4 = make_integrator("rk4", ss, PERIOD_S).simulate(x0, torques)
+    zoh = make_integrator("zoh", ss, PERIOD_S).simulate(x0, torques)
+    assert np.max(np.abs(rk4 - zoh)) <= 1e-6 * np.max(np.abs(zoh))
