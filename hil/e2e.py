@@ -1,0 +1,143 @@
+"""End-to-end protection of CAN frames: CRC-8 SAE J1850, a 4-bit rolling counter, a checker.
+
+The scheme follows AUTOSAR E2E profile 1 (data id mode "both bytes"): the sender puts a
+CRC-8 in byte 0 and a 4-bit rolling counter in the low nibble of byte 1 of every 8-byte
+frame. The CRC covers the 16-bit data id (low byte, then high byte) followed by the payload
+bytes 1..7 — everything but the CRC byte itself. flexlink uses the frame's arbitration id as
+the data id, so a frame that reaches the wrong node id fails its CRC.
+
+CRC-8 SAE J1850: width 8, polynomial 0x1D, init 0xFF, no reflection, xorout 0xFF; its check
+value (the CRC of ASCII "123456789") is 0x4B.
+
+The receiver-side ``E2EChecker`` classifies every frame of one stream (see ``E2EStatus``,
+checked in this order):
+
+wrong_length  the frame is not ``length`` bytes long. Dropped; sequence state unchanged.
+bad_crc       the CRC byte does not match. Dropped; sequence state unchanged.
+repeated      the counter equals that of the last frame in sequence (delta 0). Dropped.
+out_of_order  delta = (counter - last) mod 16 is larger than ``max_delta``: the frame is older
+              than the last one, or too many frames were lost to trust the stream. Dropped;
+              the checker resynchronises on it, so the next consecutive frame is ``ok``.
+stale         in sequence, but the frame waited longer than ``max_age_s`` between its
+              reception timestamp and the check. Dropped (too old to act on); the sequence
+              state advances.
+ok            the first frame seen, or delta in 1..max_delta; delta - 1 frames were lost
+              (added to ``lost``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from enum import Enum
+
+CRC8_POLY = 0x1D
+CRC8_INIT = 0xFF
+CRC8_XOROUT = 0xFF
+COUNTER_MODULUS = 16
+CRC_BYTE = 0
+COUNTER_BYTE = 1
+FRAME_LENGTH = 8
+
+
+def _build_crc8_table(poly: int) -> tuple[int, ...]:
+    """The 256-entry lookup table of a non-reflected CRC-8 with polynomial ``poly``."""
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC8_TABLE = _build_crc8_table(CRC8_POLY)
+
+
+def crc8_j1850(data: bytes | bytearray | memoryview, crc: int = CRC8_INIT) -> int:
+    """CRC-8 SAE J1850 of ``data`` (init 0xFF, xorout 0xFF); ``crc8_j1850(b"123456789") == 0x4B``.
+
+    ``crc`` is the register value to start from (the init value by default), so that a CRC
+    can be run over several pieces: ``crc8_j1850(b, crc8_j1850(a) ^ 0xFF) == crc8_j1850(a + b)``.
+    """
+    table = _CRC8_TABLE
+    for byte in data:
+        crc = table[crc ^ byte]
+    return crc ^ CRC8_XOROUT
+
+
+def frame_crc(data_id: int, data: bytes | bytearray) -> int:
+    """The E2E CRC of an 8-byte frame: CRC-8 over data id (LE, 2 bytes) + ``data[1:]``."""
+    if not 0 <= data_id <= 0xFFFF:
+        raise ValueError(f"data_id = {data_id!r} must be in 0..0xFFFF")
+    header = bytes((data_id & 0xFF, data_id >> 8))
+    return crc8_j1850(bytes(header) + bytes(data[CRC_BYTE + 1 :]))
+
+
+def protect(data_id: int, data: bytes | bytearray, counter: int) -> bytes:
+    """Return ``data`` with the rolling ``counter`` (0..15) and the CRC filled in."""
+    if len(data) != FRAME_LENGTH:
+        raise ValueError(f"E2E frames are {FRAME_LENGTH} bytes, got {len(data)}")
+    if not 0 <= counter < COUNTER_MODULUS:
+        raise ValueError(f"counter = {counter!r} must be in 0..{COUNTER_MODULUS - 1}")
+    frame = bytearray(data)
+    frame[COUNTER_BYTE] = (frame[COUNTER_BYTE] & 0xF0) | counter
+    frame[CRC_BYTE] = frame_crc(data_id, frame)
+    return bytes(frame)
+
+
+class E2EStatus(str, Enum):
+    """Classification of one received frame (definitions in the module docstring)."""
+
+    OK = "ok"
+    WRONG_LENGTH = "wrong_length"
+    BAD_CRC = "bad_crc"
+    REPEATED = "repeated"
+    OUT_OF_ORDER = "out_of_order"
+    STALE = "stale"
+
+
+class E2EChecker:
+    """Receiver-side check of one E2E-protected stream (one arbitration id).
+
+    data_id: the data id the sender used (flexlink: the arbitration id).
+    max_delta: largest counter step still ``ok`` (1 = no frame may be lost).
+    max_age_s: frames older than this at check time are ``stale``; ``None`` disables it.
+    ``counts`` holds one count per ``E2EStatus``; ``lost`` the frames skipped by ok steps.
+    """
+
+    def __init__(self, data_id: int, *, length: int = FRAME_LENGTH, max_delta: int = 3,
+                 max_age_s: float | None = None) -> None:
+        if not 1 <= max_delta < COUNTER_MODULUS // 2:
+            raise ValueError(f"max_delta = {max_delta!r} must be in 1..{COUNTER_MODULUS // 2 - 1}")
+        if max_age_s is not None and not max_age_s > 0:
+            raise ValueError(f"max_age_s = {max_age_s!r} must be positive or None")
+        self.data_id = data_id
+        self.length = length
+        self.max_delta = max_delta
+        self.max_age_s = max_age_s
+        self.last_counter: int | None = None
+        self.counts: Counter[E2EStatus] = Counter()
+        self.lost = 0
+
+    def check(self, data: bytes | bytearray, timestamp_s: float = 0.0, now_s: float | None = None) -> E2EStatus:
+        """Classify one frame's ``data`` received at ``timestamp_s``, checked at ``now_s``."""
+        status = self._classify(data, timestamp_s, now_s)
+        self.counts[status] += 1
+        return status
+
+    def _classify(self, data: bytes | bytearray, timestamp_s: float, now_s: float | None) -> E2EStatus:
+        if len(data) != self.length:
+            return E2EStatus.WRONG_LENGTH
+        if data[CRC_BYTE] != frame_crc(self.data_id, data):
+            return E2EStatus.BAD_CRC
+        counter = data[COUNTER_BYTE] & 0x0F
+        last, self.last_counter = self.last_counter, counter
+        delta = 1 if last is None else (counter - last) % COUNTER_MODULUS
+        if delta == 0:
+            return E2EStatus.REPEATED
+        if delta > self.max_delta:
+            return E2EStatus.OUT_OF_ORDER
+        if self.max_age_s is not None and now_s is not None and now_s - timestamp_s > self.max_age_s:
+            return E2EStatus.STALE
+        self.lost += delta - 1
+        return E2EStatus.OK

@@ -1,0 +1,260 @@
+"""The flexlink CAN protocol: encode and decode frames from ``flexlink.dbc``.
+
+The DBC is the single source of truth (see ``docs/protocol.md``). It lists the ids of node
+id 0; a controller/plant pair with node id ``n`` (0..15) uses ``id = base id + n``. Every
+base id is a multiple of 0x10, so ``id & 0x7F0`` is the base and ``id & 0x00F`` the node id.
+
+Messages that have ``crc`` and ``counter`` signals are E2E protected (``hil.e2e``): the
+``Encoder`` fills in the rolling counter and CRC, the ``Decoder`` checks them. Signals are
+carried as raw integers (the wire values: counts, Q15, ...); ``DecodedFrame.physical()``
+applies the DBC scaling for logs and plots.
+
+Nothing in the receive path raises on bad input: a frame whose id is not a flexlink id of
+this node is ``foreign``, a known frame the receiver does not consume is ``ignored``, a
+malformed one (wrong length, bad CRC, bad counter) is dropped; all are counted in
+``FrameCounters``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+from functools import cache
+from pathlib import Path
+
+import can
+import cantools
+from cantools.database.can import Database, Message
+
+from hil.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
+
+DBC_PATH = Path(__file__).with_name("flexlink.dbc")
+PROTOCOL_VERSION = 1
+NODE_ID_MAX = 15
+NODE_ID_MASK = 0x00F
+BASE_ID_MASK = 0x7F0
+SAMPLE_COUNTER_MODULUS = 1 << 16
+
+Signals = dict[str, int | float]
+
+
+@cache
+def database() -> Database:
+    """The flexlink DBC, loaded once."""
+    return cantools.database.load_file(str(DBC_PATH))
+
+
+def check_node_id(node_id: int) -> None:
+    """Raise ``ValueError`` unless ``node_id`` is an integer in 0..15."""
+    if not isinstance(node_id, int) or isinstance(node_id, bool) or not 0 <= node_id <= NODE_ID_MAX:
+        raise ValueError(f"node_id = {node_id!r} is not allowed; allowed 0 <= node_id <= {NODE_ID_MAX}")
+
+
+def message(name: str) -> Message:
+    """The DBC definition of message ``name`` (``ValueError`` naming the known ones if absent)."""
+    try:
+        return database().get_message_by_name(name)
+    except KeyError:
+        known = ", ".join(m.name for m in database().messages)
+        raise ValueError(f"unknown flexlink message {name!r}; known: {known}") from None
+
+
+def frame_id(name: str, node_id: int = 0) -> int:
+    """Arbitration id of message ``name`` for node id ``node_id``."""
+    check_node_id(node_id)
+    return message(name).frame_id + node_id
+
+
+def is_protected(msg: Message) -> bool:
+    """True when ``msg`` carries the E2E ``crc`` and ``counter`` signals."""
+    names = {s.name for s in msg.signals}
+    return {"crc", "counter"} <= names
+
+
+@dataclass
+class FrameCounters:
+    """Frame statistics of one node or one run (all counts since creation).
+
+    sent: frames encoded for sending. received: frames given to the decoder.
+    accepted: frames decoded and handed on. foreign: id not a flexlink id of this node
+    (or extended/remote/error/FD frame). ignored: flexlink frames this receiver does not
+    consume. wrong_length, bad_crc, repeated, out_of_order, stale: E2E rejections (see
+    ``hil.e2e``). undecodable: unprotected frames cantools could not decode. lost: frames
+    missing between accepted ones (counter gaps).
+    """
+
+    sent: int = 0
+    received: int = 0
+    accepted: int = 0
+    foreign: int = 0
+    ignored: int = 0
+    wrong_length: int = 0
+    bad_crc: int = 0
+    repeated: int = 0
+    out_of_order: int = 0
+    stale: int = 0
+    undecodable: int = 0
+    lost: int = 0
+
+    @property
+    def dropped(self) -> int:
+        """Received frames that were not accepted, whatever the reason."""
+        return self.received - self.accepted
+
+    def as_dict(self) -> dict[str, int]:
+        """All counts, ``dropped`` included, for summaries and logs."""
+        return {**asdict(self), "dropped": self.dropped}
+
+
+@dataclass(frozen=True, slots=True)
+class DecodedFrame:
+    """One accepted frame: message name, id, reception time and raw signal values."""
+
+    name: str
+    arbitration_id: int
+    timestamp_s: float
+    data: bytes
+    signals: Signals
+
+    def physical(self) -> Signals:
+        """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction)."""
+        base = self.arbitration_id & BASE_ID_MASK
+        return dict(database().decode_message(base, self.data, decode_choices=False, scaling=True))
+
+
+@dataclass
+class Encoder:
+    """Builds the frames one node sends; keeps one rolling counter per message."""
+
+    node_id: int = 0
+    counters: FrameCounters = field(default_factory=FrameCounters)
+    _rolling: dict[str, int] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        check_node_id(self.node_id)
+
+    def encode(self, name: str, signals: Mapping[str, int | float], *, counter: int | None = None,
+               scaling: bool = False, timestamp_s: float = 0.0) -> can.Message:
+        """A ``can.Message`` of message ``name`` with ``signals``; unnamed signals are 0.
+
+        Values are raw wire integers unless ``scaling`` (then physical values). For E2E
+        messages ``counter`` and ``crc`` must not be given in ``signals``: the rolling
+        counter (or the explicit ``counter``) and the CRC are filled in.
+        """
+        msg = message(name)
+        values = self._complete(msg, signals)
+        arbitration_id = msg.frame_id + self.node_id
+        if is_protected(msg):
+            rolling = self._next_counter(name) if counter is None else counter
+            values["counter"] = values["crc"] = 0
+            data = protect(arbitration_id, msg.encode(values, scaling=scaling), rolling)
+        else:
+            data = msg.encode(values, scaling=scaling)
+        self.counters.sent += 1
+        return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
+                           timestamp=timestamp_s)
+
+    def _complete(self, msg: Message, signals: Mapping[str, int | float]) -> dict[str, int | float]:
+        names = {s.name for s in msg.signals}
+        unknown = set(signals) - names
+        if unknown:
+            raise ValueError(f"{msg.name} has no signal(s) {sorted(unknown)}; it has {sorted(names)}")
+        if is_protected(msg) and {"crc", "counter"} & set(signals):
+            raise ValueError(f"{msg.name}: crc and counter are filled in by the encoder")
+        return {name: signals.get(name, 0) for name in names}
+
+    def _next_counter(self, name: str) -> int:
+        value = self._rolling.get(name, 0)
+        self._rolling[name] = (value + 1) % COUNTER_MODULUS
+        return value
+
+
+class Decoder:
+    """Checks and decodes the frames one node receives.
+
+    node_id: the pair's node id; frames of other node ids are foreign.
+    accept: names of the messages this node consumes (default: all); others are ignored —
+        the controller passes its own list, which never contains PlantTruth*.
+    max_delta, max_age_s: E2E checker settings (see ``hil.e2e.E2EChecker``).
+    """
+
+    def __init__(self, node_id: int = 0, accept: Iterable[str] | None = None, *, max_delta: int = 3,
+                 max_age_s: float | None = None) -> None:
+        check_node_id(node_id)
+        self.node_id = node_id
+        names = [m.name for m in database().messages] if accept is None else list(accept)
+        self.accept = {name: message(name) for name in names}
+        self.counters = FrameCounters()
+        self._checkers = {
+            name: E2EChecker(msg.frame_id + node_id, max_delta=max_delta, max_age_s=max_age_s)
+            for name, msg in self.accept.items() if is_protected(msg)
+        }
+
+    def decode(self, frame: can.Message, now_s: float | None = None) -> DecodedFrame | None:
+        """The decoded frame, or ``None`` (counted) when it is foreign, ignored or malformed."""
+        self.counters.received += 1
+        msg = self._lookup(frame)
+        if msg is None:
+            self.counters.foreign += 1
+            return None
+        if msg.name not in self.accept:
+            self.counters.ignored += 1
+            return None
+        data = bytes(frame.data)
+        if not self._passes_checks(msg, data, frame.timestamp, now_s):
+            return None
+        try:
+            signals = dict(msg.decode(data, decode_choices=False, scaling=False))
+        except Exception:  # cantools raises several types; none may escape the receive path
+            self.counters.undecodable += 1
+            return None
+        self.counters.accepted += 1
+        return DecodedFrame(msg.name, frame.arbitration_id, frame.timestamp, data, signals)
+
+    def _lookup(self, frame: can.Message) -> Message | None:
+        if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame or frame.is_fd:
+            return None
+        if frame.arbitration_id & NODE_ID_MASK != self.node_id:
+            return None
+        try:
+            return database().get_message_by_frame_id(frame.arbitration_id & BASE_ID_MASK)
+        except KeyError:
+            return None
+
+    def _passes_checks(self, msg: Message, data: bytes, timestamp_s: float, now_s: float | None) -> bool:
+        checker = self._checkers.get(msg.name)
+        if checker is None:
+            if len(data) == FRAME_LENGTH:
+                return True
+            self.counters.wrong_length += 1
+            return False
+        lost_before = checker.lost
+        status = checker.check(data, timestamp_s, now_s)
+        self.counters.lost += checker.lost - lost_before
+        if status is E2EStatus.OK:
+            return True
+        setattr(self.counters, status.value, getattr(self.counters, status.value) + 1)
+        return False
+
+
+class SampleCounterTracker:
+    """Rebuilds the plant's 16-bit sample counter from SensorFrame's 4-bit rolling counter.
+
+    The plant starts its sample counter at 0 and sends one SensorFrame per sample with
+    ``counter = sample_counter mod 16``. Feed ``update`` the counter of every *accepted*
+    SensorFrame; the result is exact while fewer than 16 samples pass between accepted
+    frames (the controller's sensor timeout faults long before that).
+    """
+
+    def __init__(self) -> None:
+        self.value: int | None = None
+
+    def update(self, counter: int) -> int:
+        """The full sample counter (mod 65536) of the frame whose rolling counter is ``counter``."""
+        if not 0 <= counter < COUNTER_MODULUS:
+            raise ValueError(f"counter = {counter!r} must be in 0..{COUNTER_MODULUS - 1}")
+        if self.value is None:
+            self.value = counter
+        else:
+            self.value = (self.value + (counter - self.value) % COUNTER_MODULUS) % SAMPLE_COUNTER_MODULUS
+        return self.value
