@@ -1,0 +1,158 @@
+"""Sensor emulation: the hub encoder and the strain-gauge bridge with its amplifier and ADC.
+
+Both return the raw integers a drive's peripherals deliver (``firmware_model.interface.Measurement``)
+or ``None`` while a "dropout" fault is active (see ``flexsim.faults``: the caller then sends no
+sample). Faults act on the output code after quantisation.
+
+Strain-gauge defaults (``StrainGauge()``; ideal, noise-free):
+quarter bridge, gauge factor 2.0, 5 V excitation -> 2.5 V per unit strain (2.5 mV at 1000
+microstrain); amplifier gain 1000 -> 2500 V per unit strain; 16-bit bipolar ADC over +-2.5 V
+(LSB 76.3 uV) -> 32.768 counts per microstrain, full scale +-1000 microstrain (+-32768 counts).
+A few hundred microstrain (the generic 0.4-1.2 m beam moving 0.5 rad) thus uses 20-60 % of the
+range; beyond +-1000 microstrain the reading saturates at -32768 / +32767.
+``StrainGauge.realistic()`` adds 1 uV rms input-referred noise (13 counts, 0.4 microstrain) and a
+50 mV amplifier offset (655 counts).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from flexsim.faults import Fault, SensorFaults
+
+
+def _check(owner: str, name: str, value: float, low: float, high: float) -> None:
+    """Raise ``ValueError`` unless ``low <= value <= high`` (and finite)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a finite number; allowed {low} <= {name} <= {high}")
+    if not low <= value <= high:
+        raise ValueError(f"{owner}.{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
+
+
+def _check_integer(owner: str, name: str, value: int, low: int, high: int) -> None:
+    """Raise ``ValueError`` unless ``value`` is an int with ``low <= value <= high``."""
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{owner}.{name} = {value!r} is not allowed; allowed an integer {low} <= {name} <= {high}")
+
+
+def _seeds(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
+    """Independent seed streams for the sensor's own noise and for its faults."""
+    noise, faults = np.random.SeedSequence(seed).spawn(2)
+    return noise, faults
+
+
+class HubEncoder:
+    """Incremental hub encoder after quadrature decoding: signed accumulated counts.
+
+    Quantisation is ``floor(angle_rad * counts_per_rev / (2 pi))``: the count changes when the
+    angle crosses a line, so -1e-9 rad reads -1 and +1e-9 rad reads 0 (a bias of -1/2 count,
+    ``pi / counts_per_rev`` rad, on average). Zero angle reads 0 (the index at power-up).
+    """
+
+    def __init__(self, counts_per_rev: int = 16384, faults: Sequence[Fault] = (), seed: int = 0) -> None:
+        _check_integer("HubEncoder", "counts_per_rev", counts_per_rev, 4, 2**24)
+        _check_integer("HubEncoder", "seed", seed, 0, 2**63 - 1)
+        self.counts_per_rev = counts_per_rev
+        self._faults = SensorFaults(faults, _seeds(seed)[1])
+
+    @property
+    def rad_per_count(self) -> float:
+        """Resolution [rad per count]."""
+        return 2.0 * math.pi / self.counts_per_rev
+
+    def read(self, angle_rad: float, time_s: float) -> int | None:
+        """Counts for the hub angle ``angle_rad`` [rad] at ``time_s`` [s] (``None``: dropout)."""
+        _check("HubEncoder", "angle_rad", angle_rad, -1e6, 1e6)
+        return self._faults.apply(math.floor(angle_rad / self.rad_per_count), time_s)
+
+
+class StrainGauge:
+    """Quarter-bridge strain gauge, instrumentation amplifier and bipolar ADC.
+
+    Signal chain for a surface strain ``strain`` [-]:
+    bridge output ``excitation_v * gauge_factor * strain / 4`` [V] (linearised quarter bridge; the
+    exact bridge's ``1 / (1 + gauge_factor * strain / 2)`` factor is 0.1 % at 1000 microstrain and
+    is left out so that ``counts_per_strain`` is exact), plus Gaussian noise ``noise_std_v`` [V rms]
+    referred to the amplifier input; amplified by ``amplifier_gain`` and shifted by
+    ``amplifier_offset_v`` [V, at the output]; converted by an ``adc_bits`` bipolar ADC with input
+    range +-``adc_full_scale_v`` [V], rounding to the nearest code (mid-tread: zero volts reads 0)
+    and saturating at ``-2**(bits-1)`` and ``2**(bits-1) - 1``.
+    """
+
+    def __init__(
+        self,
+        gauge_factor: float = 2.0,
+        excitation_v: float = 5.0,
+        amplifier_gain: float = 1000.0,
+        amplifier_offset_v: float = 0.0,
+        noise_std_v: float = 0.0,
+        adc_bits: int = 16,
+        adc_full_scale_v: float = 2.5,
+        faults: Sequence[Fault] = (),
+        seed: int = 0,
+    ) -> None:
+        owner = "StrainGauge"
+        _check(owner, "gauge_factor", gauge_factor, 0.1, 200.0)
+        _check(owner, "excitation_v", excitation_v, 0.1, 30.0)
+        _check(owner, "amplifier_gain", amplifier_gain, 1.0, 1e5)
+        _check(owner, "adc_full_scale_v", adc_full_scale_v, 0.01, 100.0)
+        _check(owner, "amplifier_offset_v", amplifier_offset_v, -adc_full_scale_v, adc_full_scale_v)
+        _check(owner, "noise_std_v", noise_std_v, 0.0, 1.0)
+        _check_integer(owner, "adc_bits", adc_bits, 8, 24)
+        _check_integer(owner, "seed", seed, 0, 2**63 - 1)
+        self.gauge_factor = float(gauge_factor)
+        self.excitation_v = float(excitation_v)
+        self.amplifier_gain = float(amplifier_gain)
+        self.amplifier_offset_v = float(amplifier_offset_v)
+        self.noise_std_v = float(noise_std_v)
+        self.adc_bits = adc_bits
+        self.adc_full_scale_v = float(adc_full_scale_v)
+        noise_seed, fault_seed = _seeds(seed)
+        self._rng = np.random.default_rng(noise_seed)
+        self._faults = SensorFaults(faults, fault_seed)
+
+    @classmethod
+    def realistic(cls, faults: Sequence[Fault] = (), seed: int = 0) -> StrainGauge:
+        """The default chain with 1 uV rms input noise and a 50 mV amplifier offset."""
+        return cls(noise_std_v=1e-6, amplifier_offset_v=0.05, faults=faults, seed=seed)
+
+    @property
+    def lsb_v(self) -> float:
+        """ADC step [V]: ``2 * adc_full_scale_v / 2**adc_bits``."""
+        return 2.0 * self.adc_full_scale_v / 2**self.adc_bits
+
+    @property
+    def code_min(self) -> int:
+        """Lowest ADC code (negative saturation)."""
+        return -(2 ** (self.adc_bits - 1))
+
+    @property
+    def code_max(self) -> int:
+        """Highest ADC code (positive saturation)."""
+        return 2 ** (self.adc_bits - 1) - 1
+
+    @property
+    def counts_per_strain(self) -> float:
+        """ADC counts per unit strain (noise- and offset-free slope)."""
+        return self.excitation_v * self.gauge_factor / 4.0 * self.amplifier_gain / self.lsb_v
+
+    @property
+    def offset_counts(self) -> int:
+        """The noise-free reading at zero strain (the controller's ``strain_offset_counts``)."""
+        return self._quantise(self.amplifier_offset_v)
+
+    def _quantise(self, output_v: float) -> int:
+        """Nearest ADC code for the amplifier output ``output_v`` [V], saturated to the code range."""
+        return min(max(math.floor(output_v / self.lsb_v + 0.5), self.code_min), self.code_max)
+
+    def read(self, strain: float, time_s: float) -> int | None:
+        """Signed ADC counts for surface strain ``strain`` [-] at ``time_s`` [s] (``None``: dropout)."""
+        _check("StrainGauge", "strain", strain, -1.0, 1.0)
+        bridge_v = self.excitation_v * self.gauge_factor * strain / 4.0
+        if self.noise_std_v > 0.0:
+            bridge_v += float(self._rng.normal(0.0, self.noise_std_v))
+        code = self._faults.apply(self._quantise(self.amplifier_gain * bridge_v + self.amplifier_offset_v), time_s)
+        return None if code is None else min(max(code, self.code_min), self.code_max)
