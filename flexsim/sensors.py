@@ -8,8 +8,9 @@ Strain-gauge defaults (``StrainGauge()``; ideal, noise-free):
 quarter bridge, gauge factor 2.0, 5 V excitation -> 2.5 V per unit strain (2.5 mV at 1000
 microstrain); amplifier gain 1000 -> 2500 V per unit strain; 16-bit bipolar ADC over +-2.5 V
 (LSB 76.3 uV) -> 32.768 counts per microstrain, full scale +-1000 microstrain (+-32768 counts).
-A few hundred microstrain (the generic 0.4-1.2 m beam moving 0.5 rad) thus uses 20-60 % of the
-range; beyond +-1000 microstrain the reading saturates at -32768 / +32767.
+The Fig. 9 open-loop run (``flexsim.gauge``: 0.1 N*m for 0.1 s, the 0.4 m arm then turning at
+0.5 rad/s) peaks at 245 / 251 / 464 / 238 microstrain at xi = 0.05 for 0.4 / 0.8 / 1.2 / 1.4 m,
+i.e. 25-46 % of the range; beyond +-1000 microstrain the reading saturates at -32768 / +32767.
 ``StrainGauge.realistic()`` adds 1 uV rms input-referred noise (13 counts, 0.4 microstrain) and a
 50 mV amplifier offset (655 counts).
 """
