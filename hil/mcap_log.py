@@ -1,0 +1,277 @@
+"""MCAP run logs: one file per run, JSON messages with JSON schemas (Foxglove plots them).
+
+``RunLog`` writes zstd-compressed chunks of at most ``CHUNK_SIZE_BYTES`` and closes a chunk
+at least every ``FLUSH_INTERVAL_S`` while messages arrive, straight to the kernel (the file
+is unbuffered), so a killed process loses only the chunk in progress. Topics:
+
+``/can/frames``      every CAN frame, both directions: id, dlc, data (hex), direction, timestamp.
+``/can/<Message>``   one topic per decoded flexlink message (physical signal values).
+anything else        registered on the fly by ``log`` (plant truth, telemetry, step timing);
+                     the JSON schema is inferred from the first payload unless given.
+
+Every file carries the metadata record ``flexlink`` (package and protocol version, Python,
+creation time) and the DBC as an attachment. ``RunLog`` is a context manager; together with
+``sigterm_as_exit`` a Ctrl-C or SIGTERM unwinds the ``with`` block and finalises the file.
+``read_run`` reads a finalised or truncated (SIGKILLed) file back.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import signal
+import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import can
+from mcap.exceptions import McapError
+from mcap.records import Attachment, Channel, Footer, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from hil.protocol import DBC_PATH, PROTOCOL_VERSION, DecodedFrame
+
+CAN_FRAMES_TOPIC = "/can/frames"
+DECODED_TOPIC_PREFIX = "/can/"
+CHUNK_SIZE_BYTES = 32 * 1024
+FLUSH_INTERVAL_S = 0.5
+Direction = str  # "rx" or "tx"
+DIRECTIONS = ("rx", "tx")
+
+CAN_FRAME_SCHEMA: dict[str, Any] = {
+    "title": "flexlink.CanFrame",
+    "type": "object",
+    "properties": {
+        "id": {"type": "integer", "description": "arbitration id"},
+        "extended": {"type": "boolean"},
+        "dlc": {"type": "integer"},
+        "data": {"type": "string", "description": "payload bytes, hex"},
+        "direction": {"type": "string", "enum": list(DIRECTIONS)},
+        "timestamp_s": {"type": "number", "description": "frame timestamp, s since the epoch"},
+    },
+    "required": ["id", "dlc", "data", "direction", "timestamp_s"],
+}
+
+_JSON_TYPES: tuple[tuple[type, str], ...] = (
+    (bool, "boolean"), (int, "integer"), (float, "number"), (str, "string"),
+    (list, "array"), (tuple, "array"), (dict, "object"),
+)
+
+
+def package_version() -> str:
+    """The installed flexlink version, or ``"unknown"`` when it is not installed."""
+    try:
+        return version("flexlink")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def infer_schema(title: str, payload: Mapping[str, Any]) -> dict[str, Any]:
+    """A flat JSON schema describing ``payload``'s keys and value types."""
+    properties = {}
+    for key, value in payload.items():
+        kind = next((name for typ, name in _JSON_TYPES if isinstance(value, typ)), None)
+        properties[key] = {"type": kind} if kind else {}
+    return {"title": title, "type": "object", "properties": properties}
+
+
+class RunLog:
+    """The MCAP writer of one run (see the module docstring)."""
+
+    def __init__(self, path: str | Path, *, chunk_size_bytes: int = CHUNK_SIZE_BYTES,
+                 flush_interval_s: float = FLUSH_INTERVAL_S) -> None:
+        if chunk_size_bytes <= 0 or flush_interval_s <= 0:
+            raise ValueError(f"chunk_size_bytes = {chunk_size_bytes!r} and flush_interval_s = "
+                             f"{flush_interval_s!r} must be positive")
+        self.path = Path(path)
+        self.flush_interval_s = flush_interval_s
+        self._file = _WriteThroughFile(self.path)
+        self._writer = Writer(self._file, chunk_size=chunk_size_bytes, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=f"flexlink {package_version()}")
+        self._channels: dict[str, int] = {}
+        self._last_flush_s = time.monotonic()
+        self._closed = False
+        self.add_metadata("flexlink", {
+            "package_version": package_version(), "protocol_version": PROTOCOL_VERSION,
+            "python": platform.python_version(),
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        })
+        self.add_attachment(DBC_PATH.name, DBC_PATH.read_bytes(), media_type="text/plain")
+        self.register_topic(CAN_FRAMES_TOPIC, CAN_FRAME_SCHEMA)
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        """The topics registered so far."""
+        return tuple(self._channels)
+
+    def register_topic(self, topic: str, schema: Mapping[str, Any]) -> None:
+        """Register ``topic`` with a JSON ``schema`` (``ValueError`` if already registered)."""
+        if topic in self._channels:
+            raise ValueError(f"topic {topic!r} is already registered")
+        title = str(schema.get("title", topic))
+        schema_id = self._writer.register_schema(title, "jsonschema", json.dumps(schema).encode())
+        self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
+
+    def log(self, topic: str, payload: Mapping[str, Any], log_time_ns: int | None = None) -> None:
+        """Write one JSON message; an unknown ``topic`` is registered with an inferred schema."""
+        if self._closed:
+            raise ValueError(f"RunLog {self.path} is closed")
+        if topic not in self._channels:
+            self.register_topic(topic, infer_schema(topic, payload))
+        now_ns = time.time_ns() if log_time_ns is None else log_time_ns
+        self._writer.add_message(self._channels[topic], log_time=now_ns, publish_time=now_ns,
+                                 data=json.dumps(payload, separators=(",", ":")).encode())
+        self._maybe_flush()
+
+    def log_can(self, frame: can.Message, direction: Direction) -> None:
+        """Log a CAN frame on ``/can/frames``; log time is the frame timestamp (or now if 0)."""
+        if direction not in DIRECTIONS:
+            raise ValueError(f"direction = {direction!r}; allowed {DIRECTIONS}")
+        self.log(CAN_FRAMES_TOPIC, {
+            "id": frame.arbitration_id, "extended": frame.is_extended_id, "dlc": frame.dlc,
+            "data": bytes(frame.data).hex(), "direction": direction, "timestamp_s": frame.timestamp,
+        }, _frame_time_ns(frame.timestamp))
+
+    def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
+        """Log a decoded flexlink message on ``/can/<name>`` with physical signal values."""
+        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **frame.physical()}
+        self.log(DECODED_TOPIC_PREFIX + frame.name, payload, _frame_time_ns(frame.timestamp_s))
+
+    def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """A metadata record; non-string values are stored as JSON text."""
+        self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()})
+
+    def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
+        """An attachment (a file's bytes) stamped with the current time."""
+        now_ns = time.time_ns()
+        self._writer.add_attachment(create_time=now_ns, log_time=now_ns, name=name, media_type=media_type, data=data)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand everything written so far to the kernel."""
+        self._writer.flush()
+        self._last_flush_s = time.monotonic()
+
+    def close(self) -> None:
+        """Write the summary and footer and close the file (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    def __enter__(self) -> RunLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _maybe_flush(self) -> None:
+        if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
+            self.flush()
+
+
+class _WriteThroughFile:
+    """A file that hands every write to the kernel at once, so a SIGKILL loses no written record.
+
+    (The mcap ``Writer`` would wrap a raw file in its own ``BufferedWriter``, which it never
+    flushes on ``finish``; this object offers only what the writer uses.)
+    """
+
+    def __init__(self, path: Path) -> None:
+        self._raw = open(path, "wb", buffering=0)  # noqa: SIM115 - closed by close()
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        view = memoryview(data)
+        while view:
+            view = view[self._raw.write(view):]
+        return len(data)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def flush(self) -> None:
+        """Nothing is buffered here."""
+
+    def close(self) -> None:
+        self._raw.close()
+
+
+def _frame_time_ns(timestamp_s: float) -> int:
+    return round(timestamp_s * 1e9) if timestamp_s > 0 else time.time_ns()
+
+
+class _Terminated(SystemExit):
+    """Raised by the SIGTERM handler of ``sigterm_as_exit``."""
+
+
+@contextmanager
+def sigterm_as_exit() -> Iterator[None]:
+    """Within the block, SIGTERM raises ``SystemExit(143)`` so ``with RunLog(...)`` closes the file.
+
+    Ctrl-C (SIGINT) already raises ``KeyboardInterrupt``. Use from the main thread:
+    ``with RunLog(path) as log, sigterm_as_exit(): ...``. The previous handler is restored.
+    """
+
+    def handler(signum: int, _frame: object) -> None:
+        raise _Terminated(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class LoggedMessage(NamedTuple):
+    """One message read back: its log time and its decoded JSON payload."""
+
+    log_time_ns: int
+    data: dict[str, Any]
+
+
+@dataclass
+class RunData:
+    """A run log read back: messages per topic, metadata, attachments, and whether it is complete."""
+
+    messages: dict[str, list[LoggedMessage]] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    complete: bool = False
+
+
+def read_run(path: str | Path) -> RunData:
+    """Read a run log in one sequential pass; a truncated file yields what its complete chunks hold."""
+    run = RunData()
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                _collect(run, channels, record)
+        except McapError:
+            run.complete = False
+    for topic_messages in run.messages.values():
+        topic_messages.sort(key=lambda m: m.log_time_ns)
+    return run
+
+
+def _collect(run: RunData, channels: dict[int, Channel], record: object) -> None:
+    if isinstance(record, Channel):
+        channels[record.id] = record
+        run.messages.setdefault(record.topic, [])
+    elif isinstance(record, Message):
+        run.messages[channels[record.channel_id].topic].append(
+            LoggedMessage(record.log_time, json.loads(record.data)))
+    elif isinstance(record, Metadata):
+        run.metadata[record.name] = dict(record.metadata)
+    elif isinstance(record, Attachment):
+        run.attachments[record.name] = bytes(record.data)
+    elif isinstance(record, Footer):
+        run.complete = True

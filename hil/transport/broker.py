@@ -1,0 +1,221 @@
+"""A tiny CAN "bus" over a Unix-domain socket: fans every frame out to all other clients.
+
+The broker listens on a ``SOCK_SEQPACKET`` socket (reliable, ordered, message boundaries
+kept). Each frame record (``hil.transport.wire``) a client sends is stamped with the time
+it reached the broker (``time.time()``, the role of a SocketCAN receive timestamp) and
+queued to every *other* connected client, like a vcan. A client that does not read keeps a
+backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
+counted. Malformed records are counted and dropped.
+
+Run it as ``python -m hil.transport PATH``; ``start_broker(PATH)`` does that for the
+orchestrator and returns a handle that stops it.
+"""
+
+from __future__ import annotations
+
+import collections
+import selectors
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from hil.transport.wire import RECORD_SIZE, unpack, with_timestamp
+
+BACKLOG_MAX_FRAMES = 100_000
+SOCKET_BUFFER_BYTES = 1 << 20
+START_TIMEOUT_S = 10.0
+
+
+@dataclass
+class _Client:
+    sock: socket.socket
+    backlog: collections.deque[bytes] = field(default_factory=collections.deque)
+
+
+@dataclass
+class BrokerStats:
+    """Counts of one broker's life: frames forwarded, malformed, dropped for full backlogs."""
+
+    frames: int = 0
+    malformed: int = 0
+    overflow_dropped: int = 0
+
+
+class Broker:
+    """The fan-out loop (single thread, ``selectors``); ``serve_forever`` until ``stop``."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.stats = BrokerStats()
+        self._selector = selectors.DefaultSelector()
+        self._clients: dict[int, _Client] = {}
+        self._running = False
+        self.path.unlink(missing_ok=True)
+        self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self._listener.bind(str(self.path))
+        self._listener.listen(64)
+        self._listener.setblocking(False)
+        self._selector.register(self._listener, selectors.EVENT_READ)
+
+    def serve_forever(self) -> None:
+        """Forward frames until ``stop`` is called (from a signal handler); then clean up."""
+        self._running = True
+        try:
+            while self._running:
+                for key, events in self._selector.select(timeout=0.2):
+                    self._handle(key.fileobj, events)
+        finally:
+            self.close()
+
+    def stop(self) -> None:
+        """Make ``serve_forever`` return after the current iteration."""
+        self._running = False
+
+    def close(self) -> None:
+        """Close every socket and remove the socket file."""
+        for client in list(self._clients.values()):
+            self._drop(client)
+        self._selector.close()
+        self._listener.close()
+        self.path.unlink(missing_ok=True)
+
+    def _handle(self, sock: socket.socket, events: int) -> None:
+        if sock is self._listener:
+            self._accept()
+            return
+        client = self._clients.get(sock.fileno())
+        if client is None:
+            return
+        if events & selectors.EVENT_WRITE:
+            self._flush(client)
+        if events & selectors.EVENT_READ:
+            self._read(client)
+
+    def _accept(self) -> None:
+        try:
+            sock, _ = self._listener.accept()
+        except BlockingIOError:
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER_BYTES)
+        self._clients[sock.fileno()] = _Client(sock)
+        self._selector.register(sock, selectors.EVENT_READ)
+
+    def _read(self, client: _Client) -> None:
+        while True:
+            try:
+                record = client.sock.recv(RECORD_SIZE + 1)
+            except BlockingIOError:
+                return
+            except OSError:
+                record = b""
+            if not record:
+                self._drop(client)
+                return
+            if unpack(record) is None:
+                self.stats.malformed += 1
+                continue
+            self._fan_out(client, with_timestamp(record, time.time()))
+
+    def _fan_out(self, sender: _Client, record: bytes) -> None:
+        self.stats.frames += 1
+        for client in list(self._clients.values()):
+            if client is sender:
+                continue
+            if len(client.backlog) >= BACKLOG_MAX_FRAMES:
+                self.stats.overflow_dropped += 1
+                continue
+            client.backlog.append(record)
+            self._flush(client)
+
+    def _flush(self, client: _Client) -> None:
+        try:
+            while client.backlog:
+                client.sock.send(client.backlog[0])
+                client.backlog.popleft()
+        except BlockingIOError:
+            pass
+        except OSError:
+            self._drop(client)
+            return
+        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if client.backlog else 0)
+        self._selector.modify(client.sock, events)
+
+    def _drop(self, client: _Client) -> None:
+        if self._clients.pop(client.sock.fileno(), None) is None:
+            return
+        self._selector.unregister(client.sock)
+        client.sock.close()
+
+
+@dataclass
+class BrokerHandle:
+    """A broker running in a child process; ``stop`` ends it (also as a context manager)."""
+
+    path: Path
+    process: subprocess.Popen[bytes]
+
+    @property
+    def channel(self) -> str:
+        """The python-can channel name of this bus, ``uds:<path>``."""
+        return f"uds:{self.path}"
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Terminate the broker (SIGTERM, then SIGKILL after ``timeout_s``) and remove the socket."""
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self.path.unlink(missing_ok=True)
+
+    def __enter__(self) -> BrokerHandle:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def start_broker(path: str | Path, timeout_s: float = START_TIMEOUT_S) -> BrokerHandle:
+    """Start a broker process on socket ``path`` and wait until it accepts connections."""
+    path = Path(path)
+    process = subprocess.Popen([sys.executable, "-m", "hil.transport", str(path)])
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"UDS broker for {path} exited with status {process.returncode}")
+        if _accepts(path):
+            return BrokerHandle(path, process)
+        time.sleep(0.01)
+    process.kill()
+    process.wait()
+    raise RuntimeError(f"UDS broker for {path} did not start within {timeout_s} s")
+
+
+def _accepts(path: Path) -> bool:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as probe:
+        try:
+            probe.connect(str(path))
+        except OSError:
+            return False
+    return True
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: ``python -m hil.transport PATH``; SIGTERM/SIGINT stop it cleanly."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m hil.transport SOCKET_PATH", file=sys.stderr)
+        return 2
+    broker = Broker(args[0])
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: broker.stop())
+    broker.serve_forever()
+    return 0
+
