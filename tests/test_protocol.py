@@ -1,0 +1,139 @@
+"""The DBC codec: layouts checked by hand and against cantools, node ids, and the receive path."""
+
+from __future__ import annotations
+
+import struct
+
+import can
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hil.e2e import crc8_j1850
+from hil.protocol import (
+    NODE_ID_MAX,
+    Decoder,
+    Encoder,
+    FrameCounters,
+    SampleCounterTracker,
+    database,
+    frame_id,
+    is_protected,
+)
+
+CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
+
+
+def test_dbc_ids_leave_room_for_every_node_id() -> None:
+    ids = [m.frame_id for m in database().messages]
+    assert all(i % 0x10 == 0 and i + NODE_ID_MAX <= 0x7FF for i in ids)
+    assert len(set(ids)) == len(ids)
+    assert all(m.length == 8 and not m.is_extended_frame for m in database().messages)
+    debug = [m.name for m in database().messages if m.frame_id >= 0x700]
+    assert debug == ["PlantTruthAngles", "PlantTruthModal"]
+    assert all(is_protected(m) for m in database().messages if m.frame_id < 0x700)
+
+
+def test_sensor_frame_layout_matches_hand_packing() -> None:
+    msg = Encoder(node_id=3).encode("SensorFrame", {"encoder_counts": -123456, "strain_adc_0": -300,
+                                                    "strain_fault": 1}, counter=9)
+    assert msg.arbitration_id == 0x113 and msg.dlc == 8 and not msg.is_extended_id
+    payload = bytes([0x09 | 0x20]) + struct.pack("<ih", -123456, -300)
+    assert msg.data[1:] == payload
+    assert msg.data[0] == crc8_j1850(bytes([0x13, 0x01]) + payload)
+
+
+def test_torque_command_layout_matches_hand_packing() -> None:
+    msg = Encoder().encode("TorqueCommand", {"torque_q15": -32768, "sample_counter": 65535,
+                                             "controller_state": 2, "fault_code": 3}, counter=15)
+    assert msg.data[1:] == bytes([0x2F]) + struct.pack("<hH", -32768, 65535) + bytes([0x03, 0x00])
+
+
+@pytest.mark.parametrize("name", [m.name for m in database().messages])
+def test_every_message_round_trips_and_agrees_with_cantools(name: str) -> None:
+    msg = database().get_message_by_name(name)
+    values = {s.name: (s.maximum if s.is_float else int(s.maximum / s.scale)) // 2 for s in msg.signals
+              if s.name not in ("crc", "counter")}
+    frame = Encoder(node_id=5).encode(name, values)
+    decoded = Decoder(node_id=5).decode(frame)
+    assert decoded is not None and decoded.name == name
+    reference = msg.decode(bytes(frame.data), decode_choices=False, scaling=False)
+    assert decoded.signals == reference
+    assert {k: decoded.signals[k] for k in values} == pytest.approx(values, rel=1e-6)
+
+
+def test_physical_applies_dbc_scaling() -> None:
+    frame = Encoder().encode("PlantTruthAngles", {"tip_angle_rad": 0.5, "hub_angle_rad": -0.25}, scaling=True)
+    decoded = Decoder().decode(frame)
+    assert decoded.signals["tip_angle_rad"] == 500000
+    assert decoded.physical()["hub_angle_rad"] == pytest.approx(-0.25)
+    torque = Decoder().decode(Encoder().encode("TorqueCommand", {"torque_q15": 16384}))
+    assert torque.physical()["torque_q15"] == pytest.approx(0.5)
+
+
+def test_rolling_counter_advances_per_message() -> None:
+    enc = Encoder()
+    counters = [enc.encode("SensorFrame", {}).data[1] & 0xF for _ in range(18)]
+    assert counters == [i % 16 for i in range(18)]
+    assert enc.encode("Setpoint", {}).data[1] & 0xF == 0
+    assert enc.counters.sent == 19
+
+
+def test_encoder_rejects_unknown_names_and_e2e_fields() -> None:
+    with pytest.raises(ValueError, match="unknown flexlink message"):
+        Encoder().encode("NoSuchFrame", {})
+    with pytest.raises(ValueError, match="no signal"):
+        Encoder().encode("SensorFrame", {"encoder": 1})
+    with pytest.raises(ValueError, match="filled in"):
+        Encoder().encode("SensorFrame", {"crc": 1})
+    with pytest.raises(ValueError, match="node_id"):
+        Encoder(node_id=16)
+    assert frame_id("Setpoint", 2) == 0x202
+
+
+def test_receive_path_classifies_and_counts() -> None:
+    enc, dec = Encoder(node_id=1), Decoder(node_id=1, accept=CONTROLLER_ACCEPTS)
+    good = enc.encode("SensorFrame", {"encoder_counts": 7})
+    assert dec.decode(good).signals["encoder_counts"] == 7
+    assert dec.decode(good) is None  # repeated
+    corrupted = enc.encode("SensorFrame", {})
+    corrupted.data[4] ^= 0xFF
+    assert dec.decode(corrupted) is None
+    short = enc.encode("SensorFrame", {})
+    short.data, short.dlc = short.data[:6], 6
+    assert dec.decode(short) is None
+    assert dec.decode(enc.encode("PlantTruthAngles", {})) is None  # never consumed by the controller
+    assert dec.decode(Encoder(node_id=2).encode("SensorFrame", {})) is None  # other node id
+    assert dec.decode(can.Message(arbitration_id=0x5A1, data=bytes(8), is_extended_id=False)) is None
+    assert dec.decode(can.Message(arbitration_id=0x111, data=bytes(8), is_extended_id=True)) is None
+    assert dec.decode(enc.encode("SensorFrame", {})) is not None  # counter 3 after 0: two lost
+    c = dec.counters
+    assert (c.accepted, c.repeated, c.bad_crc, c.wrong_length, c.ignored, c.foreign) == (2, 1, 1, 1, 1, 3)
+    assert c.lost == 2 and c.received == 9 and c.dropped == 7
+    assert c.as_dict()["dropped"] == 7
+
+
+def test_unprotected_frame_of_wrong_length_is_dropped() -> None:
+    dec = Decoder()
+    assert dec.decode(can.Message(arbitration_id=0x700, data=bytes(4), is_extended_id=False)) is None
+    assert dec.counters.wrong_length == 1
+
+
+@given(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans())
+def test_arbitrary_frames_never_raise(arbitration_id: int, data: bytes, extended: bool) -> None:
+    dec = Decoder()
+    dec.decode(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended))
+    c = dec.counters
+    assert c.received == 1 and c.accepted + c.dropped == 1
+
+
+def test_sample_counter_tracker_extends_and_wraps() -> None:
+    tracker = SampleCounterTracker()
+    full = [tracker.update(k % 16) for k in range(0, 70000, 3)]
+    assert full == [k % 65536 for k in range(0, 70000, 3)]
+    with pytest.raises(ValueError):
+        tracker.update(16)
+
+
+def test_frame_counters_start_at_zero() -> None:
+    assert set(FrameCounters().as_dict().values()) == {0}
