@@ -38,20 +38,32 @@ def check_choice(owner: str, name: str, value: str, choices: tuple[str, ...]) ->
 class FixedFormats:
     """Fixed-point formats of the firmware (fractional bits; see ``docs/fixed-point.md``).
 
-    activation_frac_bits: inputs, hidden and output activations (int16, Q15 when 15).
-    weight_frac_bits: weights used by the forward pass (int32, Q(31-n).n).
-    master_frac_bits: wide master weights that accumulate the learning updates (int32 or
-        int64 in C), at least ``weight_frac_bits`` so sub-LSB updates are not lost.
+    activation_frac_bits: inputs, hidden and output activations (int16 Q15; must be 15,
+        the torque command and the tables are Q15).
+    weight_frac_bits: weights used by the forward pass (int32, Q(31-n).n; 24: +-128).
+    master_frac_bits: wide master weights that accumulate the learning updates (int64,
+        Q(63-n).n, clamped to the forward range), at least ``weight_frac_bits`` and at most
+        ``weight_frac_bits + 31`` so sub-LSB updates are not lost.
+    signal_frac_bits: physical signals and learning deltas — tip error [rad], hub velocity
+        [rad/s], torque [N*m], cost terms, dJ/dtau, d_o, d_h (int32, Q(31-n).n; 20: +-2048).
+    preact_frac_bits: pre-activations, the tanh table input (int32, Q(31-n).n; 16: the
+        table's 2**20 inputs on [-8, 8] are measured exhaustively).
     """
 
     activation_frac_bits: int = 15
-    weight_frac_bits: int = 20
-    master_frac_bits: int = 28
+    weight_frac_bits: int = 24
+    master_frac_bits: int = 40
+    signal_frac_bits: int = 20
+    preact_frac_bits: int = 16
 
     def __post_init__(self) -> None:
-        check_range("FixedFormats", "activation_frac_bits", self.activation_frac_bits, 8, 15)
+        check_range("FixedFormats", "activation_frac_bits", self.activation_frac_bits, 15, 15)
         check_range("FixedFormats", "weight_frac_bits", self.weight_frac_bits, 6, 28)
-        check_range("FixedFormats", "master_frac_bits", self.master_frac_bits, self.weight_frac_bits, 40)
+        check_range(
+            "FixedFormats", "master_frac_bits", self.master_frac_bits, self.weight_frac_bits, self.weight_frac_bits + 31
+        )
+        check_range("FixedFormats", "signal_frac_bits", self.signal_frac_bits, 8, 28)
+        check_range("FixedFormats", "preact_frac_bits", self.preact_frac_bits, 8, min(24, self.weight_frac_bits + 14))
 
 
 @dataclass(frozen=True)

@@ -145,7 +145,7 @@ class Crc32:
     """CRC-32 (reflected, poly 0xEDB88320, init and final xor 0xFFFFFFFF — as zlib) with a 256-entry table."""
 
     POLY = 0xEDB88320
-    __slots__ = ("table",)
+    __slots__ = ("table", "byte_shifts")
 
     def __init__(self) -> None:
         table = []
@@ -155,13 +155,15 @@ class Crc32:
                 c = (c >> 1) ^ self.POLY if c & 1 else c >> 1
             table.append(c)
         self.table = table
+        self.byte_shifts = tuple(tuple(range(0, 8 * n, 8)) for n in range(9))
 
     def update_words(self, crc: int, words: list[int], nbytes: int) -> int:
-        """Feed each signed word of ``words`` as ``nbytes`` little-endian two's-complement bytes."""
+        """Feed each signed word of ``words`` as ``nbytes`` (1..8) little-endian two's-complement bytes."""
         t = self.table
+        shifts = self.byte_shifts[nbytes]
         for w in words:
-            for b in range(nbytes):
-                crc = t[(crc ^ (w >> (8 * b))) & 0xFF] ^ (crc >> 8)
+            for b in shifts:
+                crc = t[(crc ^ (w >> b)) & 0xFF] ^ (crc >> 8)
         return crc
 
 

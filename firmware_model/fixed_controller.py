@@ -1,0 +1,488 @@
+"""The fixed-point firmware controller: ``docs/controller.md`` in integers, as the C port runs it.
+
+``FixedController`` implements the ``Controller`` protocol like ``FloatController`` but with
+no float anywhere inside ``step()``: every quantity is an int with a declared format
+(``docs/fixed-point.md``), every constant comes from ``FixedParams`` (built once from the
+config; it becomes the C parameters header), all state is preallocated in the constructor
+and every rounding/saturation goes through ``firmware_model.fixed``.
+
+Format suffixes of the state: ``_q15`` Q15 (int16), ``_qw`` forward weights
+Q(31-W).W (int32), ``_qm`` master weights Q(63-M).M (int64), ``_qs`` signals Q(31-S).S
+(int32), ``_qv`` Tustin state in counts/s Q(63-8).8 (int64); W, M, S from ``FixedFormats``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_model.config import NETWORK_INPUTS, ControllerConfig
+from firmware_model.fixed import (
+    INT16_MAX,
+    INT16_MIN,
+    INT32_MAX,
+    INT32_MIN,
+    FixedGain,
+    SatCounter,
+    add64_sat,
+    mac64,
+    make_gain,
+    mul_gain,
+    rshift_round,
+    sat16,
+    sat32,
+    sat_abs,
+    to_fixed,
+    to_float,
+)
+from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
+from firmware_model.safety import SafetyMonitor
+from firmware_model.tables import CRC32_INIT, TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, dtanh_q15
+from firmware_model.weights import Weights, initial_weights
+
+VELOCITY_COUNTS_FRAC_BITS = 8
+"""Fractional bits of the Tustin state and raw velocity in counts/s (int64)."""
+
+UPDATE_LOG2 = 47
+"""|lr * delta| is clamped to 2**47 (master LSB) so that ``lr * delta * x_q15`` fits int64 (2**62)."""
+
+Q15_SHIFT = 15
+INPUT_COUNT = NETWORK_INPUTS
+COLUMNS = NETWORK_INPUTS + 1
+"""Hidden-weight row length: 9 inputs and the bias."""
+
+
+@dataclass(frozen=True)
+class FixedParams:
+    """Every integer constant ``step()`` needs, derived once from a ``ControllerConfig``.
+
+    Gains are ``FixedGain(mant, shift)`` with ``y = rshift_round(x * mant, shift)``; their
+    input and output formats are given per field. Counts are Q0; ``S`` is
+    ``signal_frac_bits``, ``W`` ``weight_frac_bits``, ``M`` ``master_frac_bits``,
+    ``P`` ``preact_frac_bits``.
+    """
+
+    hidden_units: int
+    gauge_count: int
+    tip_from_truth: int
+    tustin: int
+    counts_per_rev: int
+    signal_frac_bits: int
+    weight_frac_bits: int
+    master_frac_bits: int
+    preact_frac_bits: int
+    preact_shift: int              # Q(W+15) accumulator -> Q.P pre-activation
+    master_shift: int              # Q.M master -> Q.W forward weight (M - W)
+    master_limit_qm: int           # |master| <= INT32_MAX << (M - W): the forward range
+    update_limit_qm: int           # |lr * delta| <= 2**47
+    rad_per_count: FixedGain       # counts (|x| <= 2**32) -> rad Q.S
+    tip_gain: tuple[FixedGain, ...]  # strain counts (|x| <= 2**16) -> rad Q.S, per gauge
+    inv_period_qv: int             # round(2**8 / T): Tustin 2/T = 2 * inv_period_qv, Q.8
+    velocity_counts_limit_qv: int  # |v| in counts/s Q.8 before the rad/s conversion
+    rad_per_count_v: FixedGain     # counts/s Q.8 -> rad/s Q.S
+    rad_per_count_dt: FixedGain    # count difference (|x| <= 2**32) -> rad/s Q.S (filtered)
+    velocity_alpha: FixedGain      # a = 1 - exp(-2 pi f_c T), Q.S -> Q.S (|x| <= 2**32)
+    in_velocity: FixedGain         # rad/s Q.S -> Q15, 1 / velocity_scale_rad_s
+    in_strain: FixedGain           # counts -> Q15, 1 / strain_scale_counts
+    in_strain_rate: FixedGain      # count difference -> Q15, 1 / (T strain_rate_scale_counts_s)
+    in_error: FixedGain            # rad Q.S -> Q15, 1 / error_scale_rad
+    torque_nm: FixedGain           # Q15 fraction -> N*m Q.S, torque_limit_nm
+    half_q: FixedGain              # Q.S -> Q.S, 0.5 Q (cost term of e^2)
+    half_r: FixedGain              # 0.5 R
+    half_s: FixedGain              # 0.5 S
+    grad_e: FixedGain              # Q.S -> Q.S, -Q C2B
+    grad_tau: FixedGain            # Q.S -> Q.S, R
+    grad_v: FixedGain              # Q.S -> Q.S, kappa S C1B
+    delta_limit: FixedGain         # Q.S -> Q.S, torque_limit_nm (d_o = dJ/dtau * limit * (1 - o^2))
+    learning_rate: FixedGain       # Q.S -> Q.M
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> FixedParams:
+        """Quantise the config; ``ValueError`` naming the constant if one does not fit its format."""
+        f = config.formats
+        s, w, m, p = f.signal_frac_bits, f.weight_frac_bits, f.master_frac_bits, f.preact_frac_bits
+        v = VELOCITY_COUNTS_FRAC_BITS
+        rpc = config.rad_per_count
+        t = config.period_s
+        inv_period_qv = to_fixed(1.0 / t, v, 1, INT32_MAX, "1 / period_s")
+        counts_limit = math.ceil(2.0 ** (31 - s) / rpc * 2.0**v)
+
+        def gain(value: float, fin: int, fout: int, in_max: int, name: str) -> FixedGain:
+            return make_gain(value, fin, fout, in_max, name)
+
+        return cls(
+            hidden_units=config.hidden_units,
+            gauge_count=config.gauge_count,
+            tip_from_truth=int(config.tip_source == "truth"),
+            tustin=int(config.velocity_estimator == "tustin"),
+            counts_per_rev=config.encoder_counts_per_rev,
+            signal_frac_bits=s,
+            weight_frac_bits=w,
+            master_frac_bits=m,
+            preact_frac_bits=p,
+            preact_shift=w + Q15_SHIFT - p,
+            master_shift=m - w,
+            master_limit_qm=INT32_MAX << (m - w),
+            update_limit_qm=2**UPDATE_LOG2,
+            rad_per_count=gain(rpc, 0, s, 2**32, "rad_per_count"),
+            tip_gain=tuple(gain(g, 0, s, 2**16, "tip_gain_rad_per_count[i]") for g in config.tip_gain_rad_per_count),
+            inv_period_qv=inv_period_qv,
+            velocity_counts_limit_qv=counts_limit,
+            rad_per_count_v=gain(rpc, v, s, counts_limit, "rad_per_count"),
+            rad_per_count_dt=gain(rpc / t, 0, s, 2**32, "rad_per_count / period_s"),
+            velocity_alpha=gain(
+                1.0 - math.exp(-2.0 * math.pi * config.velocity_filter_hz * t), s, s, 2**32, "velocity filter alpha"
+            ),
+            in_velocity=gain(1.0 / config.velocity_scale_rad_s, s, Q15_SHIFT, 2**31, "1 / velocity_scale_rad_s"),
+            in_strain=gain(1.0 / config.strain_scale_counts, 0, Q15_SHIFT, 2**16, "1 / strain_scale_counts"),
+            in_strain_rate=gain(
+                1.0 / (t * config.strain_rate_scale_counts_s), 0, Q15_SHIFT, 2**17, "1 / (period_s * strain_rate_scale_counts_s)"
+            ),
+            in_error=gain(1.0 / config.error_scale_rad, s, Q15_SHIFT, 2**31, "1 / error_scale_rad"),
+            torque_nm=gain(config.torque_limit_nm, Q15_SHIFT, s, 2**15, "torque_limit_nm"),
+            half_q=gain(0.5 * config.q, s, s, 2**31, "0.5 q"),
+            half_r=gain(0.5 * config.r, s, s, 2**31, "0.5 r"),
+            half_s=gain(0.5 * config.s, s, s, 2**31, "0.5 s"),
+            grad_e=gain(-config.q * config.c2b, s, s, 2**31, "q * c2b"),
+            grad_tau=gain(config.r, s, s, 2**31, "r"),
+            grad_v=gain(config.velocity_gain * config.s * config.c1b, s, s, 2**31, "velocity_gain * s * c1b"),
+            delta_limit=gain(config.torque_limit_nm, s, s, 2**31, "torque_limit_nm"),
+            learning_rate=gain(config.learning_rate, s, m, 2**31, "learning_rate"),
+        )
+
+
+class FixedController:
+    """Online-learning 9-H-1 tanh controller in fixed point (the firmware; C mirrors it).
+
+    Inspectable integer state after each ``step`` (formats in the module docstring):
+      w_hidden_qw / m_hidden_qm: hidden weights, row-major ``[j * 10 + i]``, column 9 the bias;
+      w_output_qw / m_output_qm: output weights, element H the bias;
+      x_q15, h_q15, o_q15 (this step) and x_prev_q15, h_prev_q15, o_prev_q15 (learned from);
+      tustin_x_qv, v_hub_qs, encoder_prev, strain0_prev, first_sample (estimators);
+      e_tip_qs, tau_prev_qs, torque_prev_q15, dj_dtau_qs, cost_tip_qs, cost_torque_qs,
+      cost_velocity_qs; weight_crc32, learn_steps, learning_enabled, prev_ran; safety.
+    """
+
+    def __init__(self, config: ControllerConfig, weights: Weights | None = None) -> None:
+        self.config = config
+        self.params = FixedParams.from_config(config)
+        h = config.hidden_units
+        self.tanh = TanhTable(config.formats.preact_frac_bits)
+        self.trig = TrigTable(config.encoder_counts_per_rev)
+        self.crc = Crc32()
+        self.safety = SafetyMonitor()
+        self.sat = SatCounter()
+        self.clamp = SatCounter()
+        self.w_hidden_qw = [0] * (h * COLUMNS)
+        self.w_output_qw = [0] * (h + 1)
+        self.m_hidden_qm = [0] * (h * COLUMNS)
+        self.m_output_qm = [0] * (h + 1)
+        self.x_q15 = [0] * INPUT_COUNT
+        self.x_prev_q15 = [0] * INPUT_COUNT
+        self.h_q15 = [0] * h
+        self.h_prev_q15 = [0] * h
+        self.d_hidden_qs = [0] * h
+        self.o_q15 = self.o_prev_q15 = 0
+        self.learning_enabled = int(config.learning_enabled)
+        self.learn_steps = 0
+        self.weight_crc32 = 0
+        self.e_tip_qs = self.dj_dtau_qs = 0
+        self.cost_tip_qs = self.cost_torque_qs = self.cost_velocity_qs = 0
+        self._clear_estimators()
+        self._clear_history()
+        self.set_weights(initial_weights(config) if weights is None else weights)
+
+    # -- weights (outside step) ----------------------------------------------------------
+    def set_weights(self, weights: Weights) -> None:
+        """Quantise float ``weights`` into the master (round half up) and forward weights."""
+        p = self.params
+        if weights.hidden_units != p.hidden_units:
+            raise ValueError(f"weights have {weights.hidden_units} hidden units; config.hidden_units = {p.hidden_units}")
+        lim = p.master_limit_qm
+        for j in range(p.hidden_units):
+            for i in range(COLUMNS):
+                self.m_hidden_qm[j * COLUMNS + i] = to_fixed(
+                    float(weights.hidden[j, i]), p.master_frac_bits, -lim, lim, f"Weights.hidden[{j},{i}]"
+                )
+        for j in range(p.hidden_units + 1):
+            self.m_output_qm[j] = to_fixed(float(weights.output[j]), p.master_frac_bits, -lim, lim, f"Weights.output[{j}]")
+        for k in range(len(self.m_hidden_qm)):
+            self.w_hidden_qw[k] = rshift_round(self.m_hidden_qm[k], p.master_shift)
+        for k in range(len(self.m_output_qm)):
+            self.w_output_qw[k] = rshift_round(self.m_output_qm[k], p.master_shift)
+        self.weight_crc32 = self._checksum()
+
+    @property
+    def weights(self) -> Weights:
+        """The master weights as float ``Weights`` (a new object; for saving and comparison)."""
+        p = self.params
+        hidden = [[to_float(self.m_hidden_qm[j * COLUMNS + i], p.master_frac_bits) for i in range(COLUMNS)] for j in range(p.hidden_units)]
+        output = [to_float(m, p.master_frac_bits) for m in self.m_output_qm]
+        return Weights(hidden, output)
+
+    # -- Controller protocol -------------------------------------------------------------
+    def step(self, measurement: Measurement) -> Command:
+        """One control period (docs/controller.md steps 1-8), integers only."""
+        safety = self.safety
+        if safety.state != ControllerState.FAULT and self._checksum() != self.weight_crc32:
+            safety.fault(FaultCode.WEIGHT_CHECKSUM)
+        self._front_end(measurement)
+        self._cost_terms()
+        run = safety.state == ControllerState.RUN
+        if run and self.prev_ran and self.learning_enabled:
+            self._learn()
+        self._fill_inputs(measurement)
+        self._forward()
+        if run:
+            q15 = self.o_q15
+            if self.clamp.count:
+                safety.count_clamp()
+        else:
+            q15 = 0
+        self.clamp.count = 0
+        self.torque_prev_q15 = q15
+        self.tau_prev_qs = sat32(mul_gain(q15, self.params.torque_nm), self.sat)
+        self.prev_ran = int(run)
+        self.x_q15, self.x_prev_q15 = self.x_prev_q15, self.x_q15
+        self.h_q15, self.h_prev_q15 = self.h_prev_q15, self.h_q15
+        self.o_prev_q15 = self.o_q15
+        if self.sat.count:
+            safety.count_saturations(self.sat.count)
+            self.sat.count = 0
+        return Command(q15, safety.state)
+
+    def enable(self) -> None:
+        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
+        self.safety.enable()
+
+    def arm(self) -> None:
+        """INIT -> READY."""
+        self.safety.arm()
+
+    def disable(self) -> None:
+        """RUN -> READY; the next step commands zero torque."""
+        self.safety.disable()
+
+    def reset(self) -> None:
+        """Clear a FAULT, the estimators and the previous-step memory; back to READY. Weights kept."""
+        self.safety.reset()
+        self._clear_estimators()
+        self._clear_history()
+
+    def on_sensor_timeout(self) -> None:
+        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
+        self.safety.sensor_timeout()
+
+    def set_learning(self, enabled: bool) -> None:
+        """Freeze (False) or resume (True) online learning."""
+        self.learning_enabled = int(bool(enabled))
+
+    def telemetry(self) -> dict[str, float | int]:
+        """Float twin's keys (cost J and terms, e_tip, v_hub, torque, weight norm, CRC-32, counters)
+        plus the raw integers with their formats (``*_qs``: Q.S) and ``learn_steps``."""
+        s = self.params.signal_frac_bits
+        w = self.params.weight_frac_bits
+        terms = (self.cost_tip_qs, self.cost_torque_qs, self.cost_velocity_qs)
+        return {
+            "cost_j": sum(to_float(t, s) for t in terms),
+            "cost_tip": to_float(self.cost_tip_qs, s),
+            "cost_torque": to_float(self.cost_torque_qs, s),
+            "cost_velocity": to_float(self.cost_velocity_qs, s),
+            "e_tip_rad": to_float(self.e_tip_qs, s),
+            "v_hub_rad_s": to_float(self.v_hub_qs, s),
+            "torque_nm": to_float(self.tau_prev_qs, s),
+            "weight_norm": math.sqrt(sum(to_float(x, w) ** 2 for x in self.w_hidden_qw + self.w_output_qw)),
+            "weight_crc32": self.weight_crc32,
+            "learning_enabled": self.learning_enabled,
+            "cost_tip_qs": self.cost_tip_qs,
+            "cost_torque_qs": self.cost_torque_qs,
+            "cost_velocity_qs": self.cost_velocity_qs,
+            "e_tip_qs": self.e_tip_qs,
+            "v_hub_qs": self.v_hub_qs,
+            "dj_dtau_qs": self.dj_dtau_qs,
+            "torque_q15": self.torque_prev_q15,
+            "signal_frac_bits": s,
+            "learn_steps": self.learn_steps,
+            **self.safety.counters(),
+        }
+
+    # -- step internals -------------------------------------------------------------------
+    def _checksum(self) -> int:
+        """CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE)."""
+        crc = self.crc
+        c = crc.update_words(CRC32_INIT, self.w_hidden_qw, 4)
+        c = crc.update_words(c, self.w_output_qw, 4)
+        c = crc.update_words(c, self.m_hidden_qm, 8)
+        c = crc.update_words(c, self.m_output_qm, 8)
+        return c ^ CRC32_INIT
+
+    def _front_end(self, m: Measurement) -> None:
+        """Steps 1-3: tip error (Q.S), hub velocity (Q.S), strain of gauge 0 and its difference."""
+        p = self.params
+        sat = self.sat
+        adc = m.strain_adc
+        if len(adc) != p.gauge_count:
+            raise ValueError(f"Measurement.strain_adc has {len(adc)} readings; the configuration has {p.gauge_count} gauges")
+        check_int("Measurement.encoder_counts", m.encoder_counts, INT32_MIN, INT32_MAX)
+        check_int("Measurement.setpoint_counts", m.setpoint_counts, INT32_MIN, INT32_MAX)
+        offsets = self.config.strain_offset_counts
+        correction = 0
+        for i in range(p.gauge_count):
+            check_int("Measurement.strain_adc[i]", adc[i], INT16_MIN, INT16_MAX)
+            correction += mul_gain(adc[i] - offsets[i], p.tip_gain[i])
+        strain0 = adc[0] - offsets[0]
+        if p.tip_from_truth:
+            if m.tip_truth_counts is None:
+                raise ValueError("Measurement.tip_truth_counts is None; tip_source='truth' needs it")
+            check_int("Measurement.tip_truth_counts", m.tip_truth_counts, INT32_MIN, INT32_MAX)
+            e = mul_gain(m.setpoint_counts - m.tip_truth_counts, p.rad_per_count)
+        else:
+            e = mul_gain(m.setpoint_counts - m.encoder_counts, p.rad_per_count) - correction
+        self.e_tip_qs = sat32(e, sat)
+        if self.first_sample:
+            self._start_estimators(m.encoder_counts, strain0)
+        self.strain_diff = strain0 - self.strain0_prev
+        self.strain0 = self.strain0_prev = strain0
+        self.v_hub_qs = self._tustin(m.encoder_counts) if p.tustin else self._filtered(m.encoder_counts)
+        self.encoder_prev = m.encoder_counts
+
+    def _start_estimators(self, encoder_counts: int, strain0: int) -> None:
+        """First sample: Tustin state y/T (constant angle -> v = 0), previous samples = this one."""
+        self.tustin_x_qv = self.params.inv_period_qv * encoder_counts
+        self.encoder_prev = encoder_counts
+        self.strain0_prev = strain0
+        self.first_sample = 0
+
+    def _tustin(self, y_counts: int) -> int:
+        """Eq. 5 in counts/s Q.8 (exact when 1/T * 2**8 is an integer); returns v in rad/s Q.S."""
+        p = self.params
+        two_over_t_y = 2 * p.inv_period_qv * y_counts
+        x = self.tustin_x_qv
+        v_qv = -2 * x + two_over_t_y
+        self.tustin_x_qv = -x + two_over_t_y
+        v_qv = sat_abs(v_qv, p.velocity_counts_limit_qv, self.sat)
+        return sat32(mul_gain(v_qv, p.rad_per_count_v), self.sat)
+
+    def _filtered(self, y_counts: int) -> int:
+        """Backward difference [rad/s Q.S] and first-order low-pass ``v += a (v_raw - v)``."""
+        p = self.params
+        raw = sat32(mul_gain(y_counts - self.encoder_prev, p.rad_per_count_dt), self.sat)
+        v = self.v_hub_qs
+        return sat32(v + mul_gain(raw - v, p.velocity_alpha), self.sat)
+
+    def _cost_terms(self) -> None:
+        """Eq. 4 terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 in Q.S (telemetry)."""
+        p = self.params
+        sat = self.sat
+        s = p.signal_frac_bits
+        self.cost_tip_qs = weighted_square_qs(self.e_tip_qs, p.half_q, s, sat)
+        self.cost_torque_qs = weighted_square_qs(self.tau_prev_qs, p.half_r, s, sat)
+        self.cost_velocity_qs = weighted_square_qs(self.v_hub_qs, p.half_s, s, sat)
+
+    def _learn(self) -> None:
+        """Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived."""
+        p = self.params
+        sat = self.sat
+        h = p.hidden_units
+        dj = add64_sat(mul_gain(self.e_tip_qs, p.grad_e), mul_gain(self.tau_prev_qs, p.grad_tau), sat)
+        dj = sat32(add64_sat(dj, mul_gain(self.v_hub_qs, p.grad_v), sat), sat)
+        self.dj_dtau_qs = dj
+        scaled = sat32(mul_gain(dj, p.delta_limit), sat)
+        d_o = sat32(rshift_round(scaled * dtanh_q15(self.o_prev_q15), Q15_SHIFT), sat)
+        h_prev = self.h_prev_q15
+        d_hidden = self.d_hidden_qs
+        for j in range(h):
+            back = sat32(rshift_round(d_o * self.w_output_qw[j], p.weight_frac_bits), sat)
+            d_hidden[j] = sat32(rshift_round(back * dtanh_q15(h_prev[j]), Q15_SHIFT), sat)
+        step_o = sat_abs(mul_gain(d_o, p.learning_rate), p.update_limit_qm, sat)
+        for j in range(h):
+            self._descend(self.m_output_qm, self.w_output_qw, j, step_o, h_prev[j])
+        self._descend_bias(self.m_output_qm, self.w_output_qw, h, step_o)
+        x_prev = self.x_prev_q15
+        for j in range(h):
+            step_h = sat_abs(mul_gain(d_hidden[j], p.learning_rate), p.update_limit_qm, sat)
+            row = j * COLUMNS
+            for i in range(INPUT_COUNT):
+                self._descend(self.m_hidden_qm, self.w_hidden_qw, row + i, step_h, x_prev[i])
+            self._descend_bias(self.m_hidden_qm, self.w_hidden_qw, row + INPUT_COUNT, step_h)
+        self.weight_crc32 = self._checksum()
+        self.learn_steps += 1
+
+    def _descend(self, master: list[int], forward: list[int], k: int, step_qm: int, x_q15: int) -> None:
+        """``master[k] -= step * x`` (Q.M, clamped to the forward range); forward[k] re-rounded.
+
+        The clamp keeps ``rshift_round(master, M - W)`` inside int32, so no second saturation.
+        """
+        p = self.params
+        m = sat_abs(master[k] - rshift_round(step_qm * x_q15, Q15_SHIFT), p.master_limit_qm, self.sat)
+        master[k] = m
+        forward[k] = rshift_round(m, p.master_shift)
+
+    def _descend_bias(self, master: list[int], forward: list[int], k: int, step_qm: int) -> None:
+        """Bias update: the bias input is exactly 1.0, so ``master[k] -= step``."""
+        p = self.params
+        m = sat_abs(master[k] - step_qm, p.master_limit_qm, self.sat)
+        master[k] = m
+        forward[k] = rshift_round(m, p.master_shift)
+
+    def _fill_inputs(self, m: Measurement) -> None:
+        """Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations."""
+        p = self.params
+        sat = self.sat
+        trig = self.trig
+        x = self.x_q15
+        x[0] = trig.sin_q15(m.setpoint_counts)
+        x[1] = trig.cos_q15(m.setpoint_counts)
+        x[2] = trig.sin_q15(m.encoder_counts)
+        x[3] = trig.cos_q15(m.encoder_counts)
+        x[4] = sat16(mul_gain(self.v_hub_qs, p.in_velocity), sat)
+        x[5] = sat16(mul_gain(self.strain0, p.in_strain), sat)
+        x[6] = sat16(mul_gain(self.strain_diff, p.in_strain_rate), sat)
+        x[7] = sat16(mul_gain(self.e_tip_qs, p.in_error), sat)
+        x[8] = self.torque_prev_q15
+
+    def _forward(self) -> None:
+        """Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table."""
+        p = self.params
+        sat = self.sat
+        tanh = self.tanh
+        w = self.w_hidden_qw
+        x = self.x_q15
+        hid = self.h_q15
+        for j in range(p.hidden_units):
+            row = j * COLUMNS
+            acc = w[row + INPUT_COUNT] << Q15_SHIFT
+            for i in range(INPUT_COUNT):
+                acc = mac64(acc, w[row + i], x[i], sat)
+            hid[j] = tanh.q15(sat32(rshift_round(acc, p.preact_shift), sat))
+        wo = self.w_output_qw
+        acc = wo[p.hidden_units] << Q15_SHIFT
+        for j in range(p.hidden_units):
+            acc = mac64(acc, wo[j], hid[j], sat)
+        pre = sat32(rshift_round(acc, p.preact_shift), sat)
+        self.o_q15 = sat16(rshift_round(tanh.q30(pre), TABLE_FRAC_BITS - Q15_SHIFT), self.clamp)
+
+    def _clear_estimators(self) -> None:
+        self.first_sample = 1
+        self.tustin_x_qv = 0
+        self.v_hub_qs = 0
+        self.encoder_prev = 0
+        self.strain0 = self.strain0_prev = self.strain_diff = 0
+
+    def _clear_history(self) -> None:
+        self.prev_ran = 0
+        self.o_prev_q15 = 0
+        self.torque_prev_q15 = 0
+        self.tau_prev_qs = 0
+
+
+def weighted_square_qs(x_qs: int, c: FixedGain, frac_bits: int, sat: SatCounter) -> int:
+    """``c * x**2`` of a Q.S int32 in Q.S: ``(c x)`` saturated to int32, times ``x`` in int64, rounded."""
+    cx = sat32(mul_gain(x_qs, c), sat)
+    return sat32(rshift_round(cx * x_qs, frac_bits), sat)
+
+
+def check_int(name: str, value: int, low: int, high: int) -> None:
+    """``ValueError`` unless ``value`` is an int in [low, high] (the field's C type)."""
+    if not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
