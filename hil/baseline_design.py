@@ -155,7 +155,7 @@ def itae_cost(loop: SampledLoop, gains: BaselineGains, step_rad: float, horizon_
     return itae * (1.0 + SATURATION_PENALTY * overload)
 
 
-def reference_gains(model: FlexibleLinkModel, config: ControllerConfig, counts_per_strain: float) -> BaselineGains:
+def reference_gains(model: FlexibleLinkModel, counts_per_strain: float) -> BaselineGains:
     """Scales for the search: rigid-body PD at 1 Hz, damping ratio 0.7, on the model's rigid inertia;
     strain-rate gain = kd times the first mode's tip deflection per gauge count."""
     omega = 2.0 * math.pi
@@ -190,7 +190,7 @@ def design_baseline_gains(
             f"settling_time_s = {settling_time_s!r} is out of range; allowed {10 * config.period_s} <= settling_time_s <= 60"
         )
     loop = SampledLoop(model, config, counts_per_strain)
-    ref = reference_gains(model, config, counts_per_strain)
+    ref = reference_gains(model, counts_per_strain)
 
     def gains_of(p: np.ndarray) -> BaselineGains:
         return BaselineGains(ref.kp_nm_per_rad * math.exp(p[0]), ref.kd_nm_s_per_rad * math.exp(p[1]),
