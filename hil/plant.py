@@ -1,0 +1,137 @@
+"""The plant side of a loop: beam model, integrator, emulated sensors and actuator.
+
+One ``Plant`` serves both the in-process closed loop and the HIL plant node, so the two run the
+same arithmetic and can be compared bit for bit. Per control period the caller does
+``sample(time_s)`` (sensor readings at the start of the period) then ``advance(torque_nm)``
+(the actuator turns the command into the torque held over the period, the integrator moves the
+state one period).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexsim.actuator import Actuator
+from flexsim.faults import Fault
+from flexsim.integrate import IntegratorName, make_integrator
+from flexsim.model import FlexibleLinkModel, build_model
+from flexsim.params import BeamParams
+from flexsim.sensors import HubEncoder, StrainGauge
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything the plant process needs (SI units).
+
+    beam: the link. fidelity/basis: model choice (``flexsim.model.build_model``).
+    gauge_xi: strain-gauge positions (fractions of the length). integrator: "rk4" (paper,
+    0.25 ms sub-steps) or "zoh" (exact). realistic_sensors: strain noise and amplifier offset,
+    actuator lag/quantisation (else ideal). encoder_faults/strain_faults/actuator_faults:
+    timed fault hooks (``flexsim.faults.Fault``). seed: sensor noise seed.
+    """
+
+    beam: BeamParams = field(default_factory=BeamParams)
+    fidelity: str = "exact"
+    basis: str = "pinned"
+    gauge_xi: tuple[float, ...] = (0.05,)
+    integrator: IntegratorName = "rk4"
+    period_s: float = 0.008
+    substep_s: float = 0.00025
+    encoder_counts_per_rev: int = 16384
+    torque_limit_nm: float = 0.5
+    realistic_sensors: bool = False
+    actuator_lag_s: float = 0.0
+    actuator_resolution_nm: float = 0.0
+    actuator_delay_periods: int = 0
+    encoder_faults: tuple[Fault, ...] = ()
+    strain_faults: tuple[Fault, ...] = ()
+    actuator_faults: tuple[Fault, ...] = ()
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.integrator not in ("rk4", "zoh"):
+            raise ValueError(f"PlantConfig.integrator = {self.integrator!r} is not allowed; choose one of rk4, zoh")
+
+
+@dataclass(slots=True)
+class SensorSample:
+    """One period's sensor readings (raw codes; ``None`` where a sensor dropped out) and truth.
+
+    encoder_counts, strain_adc: what the drive's peripherals deliver.
+    hub_angle_rad, tip_angle_rad, strain: plant truth at the sample instant (never sent to a
+    controller; logged). state: the full model state vector.
+    """
+
+    time_s: float
+    encoder_counts: int | None
+    strain_adc: tuple[int | None, ...]
+    hub_angle_rad: float
+    tip_angle_rad: float
+    strain: tuple[float, ...]
+    state: np.ndarray
+
+    @property
+    def complete(self) -> bool:
+        """True when no sensor dropped out."""
+        return self.encoder_counts is not None and all(code is not None for code in self.strain_adc)
+
+
+class Plant:
+    """Beam + integrator + encoder + strain gauges + actuator, advanced one period at a time."""
+
+    def __init__(self, config: PlantConfig) -> None:
+        self.config = config
+        self.model: FlexibleLinkModel = build_model(config.beam, config.fidelity, config.basis, config.gauge_xi)
+        self.integrator = make_integrator(config.integrator, self.model.ss, config.period_s, config.substep_s)
+        self.encoder = HubEncoder(config.encoder_counts_per_rev, config.encoder_faults, seed=config.seed)
+        self.gauges = tuple(self._gauge(i) for i in range(len(config.gauge_xi)))
+        self.actuator = Actuator(
+            config.torque_limit_nm,
+            lag_s=config.actuator_lag_s,
+            resolution_nm=config.actuator_resolution_nm,
+            delay_periods=config.actuator_delay_periods,
+            period_s=config.period_s,
+            faults=config.actuator_faults,
+        )
+        ss = self.model.ss
+        self._hub_row = ss.c[ss.output_index("hub_angle_rad")]
+        self._tip_row = ss.c[ss.output_index("tip_angle_rad")]
+        self._strain_rows = ss.c[[ss.output_index(f"strain_{i}") for i in range(len(config.gauge_xi))]]
+        self.state = np.zeros(ss.n_states)
+        self.periods = 0
+        self.applied_torque_nm = 0.0
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time [s]: whole periods advanced times the period (no accumulated drift)."""
+        return self.periods * self.config.period_s
+
+    def _gauge(self, index: int) -> StrainGauge:
+        seed = self.config.seed + 1 + index
+        if self.config.realistic_sensors:
+            return StrainGauge.realistic(self.config.strain_faults, seed=seed)
+        return StrainGauge(faults=self.config.strain_faults, seed=seed)
+
+    def sample(self) -> SensorSample:
+        """Sensor readings and truth at the current time (the start of the period)."""
+        hub = float(self._hub_row @ self.state)
+        tip = float(self._tip_row @ self.state)
+        strain = tuple(float(v) for v in self._strain_rows @ self.state)
+        return SensorSample(
+            time_s=self.time_s,
+            encoder_counts=self.encoder.read(hub, self.time_s),
+            strain_adc=tuple(g.read(s, self.time_s) for g, s in zip(self.gauges, strain)),
+            hub_angle_rad=hub,
+            tip_angle_rad=tip,
+            strain=strain,
+            state=self.state.copy(),
+        )
+
+    def advance(self, command_nm: float) -> float:
+        """Apply ``command_nm`` [N*m] through the actuator for one period; returns the held torque."""
+        self.applied_torque_nm = self.actuator.apply(command_nm, self.time_s)
+        self.state = self.integrator.step(self.state, self.applied_torque_nm)
+        self.periods += 1
+        return self.applied_torque_nm
