@@ -1,0 +1,33 @@
+"""Build a controller by name: the ANN in float or fixed point, or the fixed-gain baseline."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from firmware_model.baseline import BaselineController
+from firmware_model.config import ControllerConfig
+from firmware_model.fixed_controller import FixedController
+from firmware_model.float_controller import FloatController
+from firmware_model.interface import Controller
+from firmware_model.weights import Weights
+from hil.baseline_design import design_baseline_gains
+from hil.plant import Plant
+
+CONTROLLER_KINDS = ("fixed", "float", "baseline")
+
+
+def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights: Weights | None = None) -> Controller:
+    """A fresh controller of ``kind`` for ``plant``.
+
+    The baseline's gains are designed on the plant model, with the filtered velocity estimator.
+    """
+    if kind == "float":
+        return FloatController(config, weights)
+    if kind == "fixed":
+        return FixedController(config, weights)
+    if kind == "baseline":
+        # A fixed law cannot move the Tustin estimator's pole at z = -1: the baseline filters.
+        config = dataclasses.replace(config, velocity_estimator="filtered")
+        gains = design_baseline_gains(plant.model, config, plant.gauges[0].counts_per_strain)
+        return BaselineController(config, gains)
+    raise ValueError(f"controller = {kind!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}")
