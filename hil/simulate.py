@@ -1,0 +1,170 @@
+"""One simulation entry point: settings in, closed-loop run and its metrics out.
+
+``simulate(SimSettings(...))`` builds the plant, fills the controller configuration from it
+(``hil.configure.controller_config_for``), builds the controller by name, runs the in-process
+closed loop against the reference and scores the tip angle with ``hil.metrics.run_metrics``.
+Every setting is checked before the loop starts; a bad one raises ``ValueError`` naming it.
+The paper reproduction, the accuracy reports and ``flexlink sim`` all go through here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_model.config import ControllerConfig
+from firmware_model.interface import Controller
+from firmware_model.weights import Weights
+from hil.closed_loop import ClosedLoop, Trajectory
+from hil.configure import controller_config_for
+from hil.controllers import CONTROLLER_KINDS, build_controller
+from hil.metrics import RunMetrics, run_metrics
+from hil.plant import Plant, PlantConfig
+from hil.reference import Reference, parse_reference
+
+MAX_DURATION_S = 1e5
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """What to simulate.
+
+    plant: the plant (beam, fidelity, integrator, sensors, seed).
+    controller: "fixed" (firmware twin), "float" (reference ANN) or "baseline" (fixed gains).
+    controller_settings: ``ControllerConfig`` fields other than the plant-derived ones
+        (e.g. ``q``, ``r``, ``s``, ``learning_rate``, ``velocity_weight``); unset fields keep
+        the ``ControllerConfig`` defaults.
+    reference: reference spec (``hil.reference.parse_reference``), e.g. ``"square:0.5:10"``.
+    duration_s: simulated time [s], at least two control periods, at most 1e5 s.
+    weights_path: initial weights (``.npz``, ``Weights.save``) for the ANN controllers;
+        ``None`` draws them from ``ControllerConfig.weight_seed``.
+    """
+
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    controller: str = "fixed"
+    controller_settings: dict[str, Any] = field(default_factory=dict)
+    reference: str = "square:0.5:10"
+    duration_s: float = 100.0
+    weights_path: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLER_KINDS:
+            raise ValueError(
+                f"SimSettings.controller = {self.controller!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}"
+            )
+        low = 2 * self.plant.period_s
+        d = self.duration_s
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or not low <= d <= MAX_DURATION_S:
+            raise ValueError(
+                f"SimSettings.duration_s = {d!r} is out of range; allowed {low:g} <= duration_s <= {MAX_DURATION_S:g}"
+            )
+        known = {f.name for f in dataclasses.fields(ControllerConfig)}
+        unknown = sorted(set(self.controller_settings) - known)
+        if unknown:
+            raise ValueError(f"SimSettings.controller_settings: unknown ControllerConfig field(s) {', '.join(unknown)}")
+        if self.weights_path is not None:
+            if self.controller == "baseline":
+                raise ValueError("SimSettings.weights_path is set but controller = 'baseline' has no network weights")
+            if not Path(self.weights_path).is_file():
+                raise ValueError(f"SimSettings.weights_path = {self.weights_path!r} does not exist")
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict of the settings (nested plant and beam included)."""
+        return _jsonable(dataclasses.asdict(self))
+
+
+@dataclass
+class SimResult:
+    """A finished run.
+
+    plant: the plant after the run. controller_config, controller: what drove it (the
+    controller holds its learned weights). reference: the parsed reference. trajectory: one
+    row per period. plant_states: (periods, n_states) model state at the start of each period
+    (names in ``plant.model.ss.state_names``). metrics: ``run_metrics`` of tip vs reference
+    and applied torque.
+    """
+
+    settings: SimSettings
+    plant: Plant
+    controller_config: ControllerConfig
+    controller: Controller
+    reference: Reference
+    trajectory: Trajectory
+    plant_states: np.ndarray
+    metrics: RunMetrics
+
+
+@dataclass
+class SimParts:
+    """A run's pieces before it starts: fresh plant, controller configuration, controller, reference."""
+
+    plant: Plant
+    config: ControllerConfig
+    controller: Controller
+    reference: Reference
+
+
+def prepare(settings: SimSettings) -> SimParts:
+    """Build plant, controller configuration, controller and reference; ``ValueError`` if any is bad."""
+    reference = parse_reference(settings.reference)
+    if reference.step_amplitude_rad == 0.0:
+        raise ValueError(f"SimSettings.reference = {settings.reference!r} has no step; metrics need one")
+    plant = Plant(settings.plant)
+    config = controller_config_for(plant, **settings.controller_settings)
+    weights = None if settings.weights_path is None else Weights.load(settings.weights_path)
+    if weights is not None and weights.hidden_units != config.hidden_units:
+        raise ValueError(
+            f"SimSettings.weights_path = {settings.weights_path!r} has {weights.hidden_units} hidden units; "
+            f"ControllerConfig.hidden_units = {config.hidden_units}"
+        )
+    controller = build_controller(settings.controller, config, plant, weights)
+    return SimParts(plant, config, controller, reference)
+
+
+def simulate(settings: SimSettings, on_step: Callable[[int, int], None] | None = None) -> SimResult:
+    """Run ``settings`` to the end; ``on_step(k, total)`` is called after each period."""
+    parts = prepare(settings)
+    loop = ClosedLoop(parts.plant, parts.controller, parts.reference)
+    states = [parts.plant.state.copy()]
+
+    def record(k: int, total: int) -> None:
+        states.append(parts.plant.state.copy())
+        if on_step is not None:
+            on_step(k, total)
+
+    trajectory = loop.run(settings.duration_s, record)
+    metrics = run_metrics(
+        trajectory.array("time_s"),
+        trajectory.array("tip_rad"),
+        trajectory.array("reference_rad"),
+        trajectory.array("applied_torque_nm"),
+    )
+    return SimResult(
+        settings=settings,
+        plant=parts.plant,
+        controller_config=parts.config,
+        controller=parts.controller,
+        reference=parts.reference,
+        trajectory=trajectory,
+        plant_states=np.array(states[:-1]),
+        metrics=metrics,
+    )
+
+
+def _jsonable(value: Any) -> Any:
+    """``value`` with tuples as lists and non-JSON leaves (numpy scalars, enums) as numbers/strings."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
