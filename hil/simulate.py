@@ -76,7 +76,7 @@ class SimSettings:
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict of the settings (nested plant and beam included)."""
-        return _jsonable(dataclasses.asdict(self))
+        return to_json_value(dataclasses.asdict(self))
 
 
 @dataclass
@@ -157,12 +157,12 @@ def simulate(settings: SimSettings, on_step: Callable[[int, int], None] | None =
     )
 
 
-def _jsonable(value: Any) -> Any:
-    """``value`` with tuples as lists and non-JSON leaves (numpy scalars, enums) as numbers/strings."""
+def to_json_value(value: Any) -> Any:
+    """``value`` made JSON-ready: tuples as lists, numpy scalars as Python numbers, other leaves as str."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): to_json_value(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [to_json_value(v) for v in value]
     if isinstance(value, (bool, int, float, str)) or value is None:
         return value
     if isinstance(value, np.generic):
