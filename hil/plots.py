@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from hil.closed_loop import Trajectory  # noqa: E402
 
@@ -25,6 +26,15 @@ def plot_run(trajectory: Trajectory, path: str | Path, title: str) -> Path:
 
 def plot_runs(trajectories: Mapping[str, Trajectory], path: str | Path, title: str) -> Path:
     """Overlay runs keyed by label (the reference is drawn from the first); writes ``path``."""
+    fig = run_figure(trajectories, title)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def run_figure(trajectories: Mapping[str, Trajectory], title: str) -> Figure:
+    """The figure of ``plot_runs``: axes[0] angles [rad], axes[1] torque [N*m], vs time [s]."""
     if not trajectories:
         raise ValueError("plot_runs: trajectories is empty; give at least one labelled trajectory")
     fig, (angles, torque) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), height_ratios=(2, 1))
@@ -33,11 +43,8 @@ def plot_runs(trajectories: Mapping[str, Trajectory], path: str | Path, title: s
     for index, (label, trajectory) in enumerate(trajectories.items()):
         _plot_one(angles, torque, trajectory, label, f"C{index}")
     _finish(angles, torque, title)
-    path = Path(path)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def _plot_one(angles: Axes, torque: Axes, trajectory: Trajectory, label: str, color: str) -> None:

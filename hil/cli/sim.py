@@ -1,0 +1,130 @@
+"""``flexlink sim``: one closed-loop simulation; summary or JSON metrics, optional run directory."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from firmware_model.config import ControllerConfig
+from flexsim.integrate import IntegratorName
+from flexsim.model import FIDELITIES
+from flexsim.params import BeamParams
+from hil.cli.errors import CliError
+from hil.controllers import CONTROLLER_KINDS
+from hil.plant import PlantConfig
+from hil.progress import DEFAULT_DELAY_S, ProgressBar
+from hil.simulate import SimResult, SimSettings, simulate
+
+HELP = "closed-loop simulation of the link under the ANN (fixed or float) or the baseline controller"
+
+INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "zoh")
+GAIN_ARGUMENTS = ("q", "r", "s", "learning_rate", "velocity_weight")
+"""Arguments passed on as ``ControllerConfig`` fields when given (else the config's defaults)."""
+METRIC_KEYS = ("rise_time_s", "overshoot_pct", "undershoot_pct", "settling_time_s", "steady_state_error_rad",
+               "rms_error_rad", "peak_torque_nm", "converged")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink sim``."""
+    beam, cfg = BeamParams(), ControllerConfig
+    plant = parser.add_argument_group("plant")
+    plant.add_argument("--length-m", type=float, default=beam.length_m, help=f"beam length [m] (default {beam.length_m})")
+    plant.add_argument("--hub-friction", type=float, default=beam.hub_friction_nms, metavar="NMS",
+                       help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms})")
+    plant.add_argument("--modal-damping", type=float, default=beam.modal_damping, metavar="Z",
+                       help=f"damping ratio of every flexible mode (default {beam.modal_damping})")
+    plant.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="model fidelity (default exact)")
+    plant.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="rk4 (paper) or zoh (exact); default rk4")
+    plant.add_argument("--torque-limit-nm", type=float, default=PlantConfig.torque_limit_nm,
+                       help=f"actuator torque limit [N*m] (default {PlantConfig.torque_limit_nm})")
+    plant.add_argument("--realistic-sensors", action="store_true", help="strain noise and offset, actuator lag")
+    plant.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    control = parser.add_argument_group("controller")
+    control.add_argument("--controller", choices=CONTROLLER_KINDS, default="fixed", help="default fixed")
+    control.add_argument("--q", type=float, help=f"tip-error cost weight (default {cfg.q})")
+    control.add_argument("--r", type=float, help=f"torque cost weight (default {cfg.r})")
+    control.add_argument("--s", type=float, help=f"hub-velocity cost weight (default {cfg.s})")
+    control.add_argument("--learning-rate", type=float, metavar="LR", help=f"default {cfg.learning_rate}")
+    control.add_argument("--velocity-weight", choices=("s", "2s/T"), help=f"velocity term of dJ/dtau (default {cfg.velocity_weight})")
+    control.add_argument("--weights", metavar="NPZ", help="initial network weights (Weights.save file)")
+    run = parser.add_argument_group("run")
+    run.add_argument("--reference", default="square:0.5:10", help="step:A, square:A:P or file:CSV (default square:0.5:10)")
+    run.add_argument("--duration-s", type=float, default=100.0, help="simulated time [s] (default 100)")
+    run.add_argument("--json", action="store_true", help="print one JSON object (metrics and settings)")
+    run.add_argument("--out", type=Path, metavar="DIR", help="write metrics.json, run.png and run.mcap into DIR")
+    run.add_argument("--progress", action="store_true", help="always show the progress bar (default: on a TTY, after 2 s)")
+
+
+def settings_from(args: argparse.Namespace) -> SimSettings:
+    """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one)."""
+    beam = BeamParams(length_m=args.length_m, hub_friction_nms=args.hub_friction, modal_damping=args.modal_damping)
+    plant = PlantConfig(beam=beam, fidelity=args.fidelity, integrator=args.integrator,
+                        torque_limit_nm=args.torque_limit_nm, realistic_sensors=args.realistic_sensors, seed=args.seed)
+    gains = {name: getattr(args, name) for name in GAIN_ARGUMENTS if getattr(args, name) is not None}
+    return SimSettings(plant=plant, controller=args.controller, controller_settings=gains,
+                       reference=args.reference, duration_s=args.duration_s, weights_path=args.weights)
+
+
+def report(result: SimResult) -> dict[str, Any]:
+    """The JSON object of a run: the metric keys, every step's metrics, and the settings."""
+    metrics = result.metrics.as_dict()
+    return {key: metrics[key] for key in METRIC_KEYS} | {"steps": metrics["steps"], "settings": result.settings.as_dict()}
+
+
+def title(result: SimResult) -> str:
+    """One-line description of the run (summary header and plot title)."""
+    s, c = result.settings, result.controller_config
+    gains = "" if s.controller == "baseline" else f", q={c.q:g} r={c.r:g} s={c.s:g} lr={c.learning_rate:g}"
+    return (f"{s.controller} controller, L = {s.plant.beam.length_m:g} m ({s.plant.fidelity}, {s.plant.integrator}), "
+            f"{s.reference}, {s.duration_s:g} s{gains}")
+
+
+def summary(result: SimResult) -> str:
+    """Readable metrics of the last step and the run."""
+    m = result.metrics
+
+    def seconds(value: float | None) -> str:
+        return "not reached" if value is None else f"{value:.3f} s"
+
+    return "\n".join((
+        title(result),
+        f"  last step ({len(m.steps)} steps, from t = {m.steps[-1].start_s:g} s):",
+        f"    rise time        {seconds(m.rise_time_s)}",
+        f"    overshoot        {m.overshoot_pct:.2f} %",
+        f"    undershoot       {m.undershoot_pct:.2f} %",
+        f"    settling time    {seconds(m.settling_time_s)}",
+        f"    steady-state err {m.steady_state_error_rad:.2e} rad",
+        f"  rms error          {m.rms_error_rad:.4f} rad",
+        f"  peak torque        {m.peak_torque_nm:.3f} N*m",
+        f"  converged          {'yes' if m.converged else 'no'}",
+    ))
+
+
+def write_outputs(result: SimResult, data: dict[str, Any], out: Path) -> list[Path]:
+    """``metrics.json``, ``run.png`` and ``run.mcap`` in ``out`` (created); returns the paths."""
+    from hil.plots import plot_run  # matplotlib only when writing files
+    from hil.sim_log import write_sim_log
+
+    out.mkdir(parents=True, exist_ok=True)
+    metrics_path = out / "metrics.json"
+    metrics_path.write_text(json.dumps(data, indent=2) + "\n")
+    return [metrics_path, plot_run(result.trajectory, out / "run.png", title(result)), write_sim_log(result, out / "run.mcap")]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate, simulate, print; write the run directory when ``--out`` is given."""
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise CliError(f"--out {str(args.out)!r} exists and is not a directory")
+    settings = settings_from(args)
+    progress = ProgressBar("sim", force=args.progress, delay_s=0.0 if args.progress else DEFAULT_DELAY_S)
+    result = simulate(settings, progress)
+    data = report(result)
+    print(json.dumps(data) if args.json else summary(result))
+    if args.out is not None:
+        written = write_outputs(result, data, args.out)
+        if not args.json:
+            for path in written:
+                print(f"wrote {path}")
+    return 0
