@@ -1,0 +1,238 @@
+"""The controller node: the firmware model behind a thin CAN layer, as on the drive's MCU.
+
+``ControllerNode`` is the pure core (frames in, frames out, time passed in, no I/O), the role
+of the MCU's CAN receive interrupt feeding its control task:
+
+- ``on_frame(frame, now_s)`` checks every frame with the protocol ``Decoder`` (id, length,
+  E2E CRC and rolling counter; foreign, malformed and stale frames are counted and dropped).
+  A complete sensor sample (SensorFrame, plus SensorStrain when the controller reads more than
+  one gauge, both with the same counter) is turned into a ``Measurement`` with the last
+  setpoint, ``controller.step()`` runs and the answer is one TorqueCommand carrying the
+  sample counter it answers. Setpoint frames update the setpoint, ModeCommand frames call
+  enable/disable/learning/reset. ParamCommand and "reset_weights" are refused (counted in
+  ``refused``): the configuration is fixed in flash while the firmware runs.
+- ``poll(now_s)`` does the periodic work: the sensor timeout (no sample for
+  ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``), the telemetry of
+  the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first) and
+  the heartbeat every ``HEARTBEAT_PERIOD_S`` (at once after a state change).
+
+The decoder accepts only the controller's own messages, so PlantTruth* frames are ignored:
+the controller never reads plant truth. ``now_s`` is on the clock of the frame timestamps
+(``time.time()`` for SocketCAN and the UDS broker). ``run_controller`` is the I/O loop.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from firmware_model.interface import Command, Controller, ControllerState, FaultCode, Measurement
+from hil.protocol import (PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, DecodedFrame, Encoder,
+                          SampleCounterTracker)
+
+CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
+HEARTBEAT_PERIOD_S = 0.1
+COST_FULL_SCALE = 6.5535
+COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
+Q15_MAX, Q15_MIN = 32767, -32768
+MODE_ENABLE, MODE_DISABLE, MODE_LEARNING_ON, MODE_LEARNING_OFF, MODE_RESET, MODE_RESET_WEIGHTS = 1, 2, 3, 4, 5, 6
+
+
+@dataclass
+class ControllerNodeStats:
+    """What the node saw besides the frame counters: steps, timeouts, refused commands."""
+
+    steps: int = 0
+    sensor_timeouts: int = 0
+    refused: int = 0
+    incomplete_samples: int = 0
+    step_time_s: list[float] = field(default_factory=list)
+
+
+class ControllerNode:
+    """The pure core of the controller node (see the module docstring)."""
+
+    def __init__(self, controller: Controller, node_id: int = 0, *, sensor_timeout_s: float | None = None,
+                 max_age_s: float | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
+        config = controller.config
+        self.controller = controller
+        self.gauge_count = config.gauge_count
+        self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
+        self.encoder = Encoder(node_id)
+        self.decoder = Decoder(node_id, CONTROLLER_ACCEPTS, max_age_s=max_age_s)
+        self.stats = ControllerNodeStats()
+        self.state = ControllerState.INIT
+        self.learning_enabled = bool(config.learning_enabled)
+        self.setpoint_counts = 0
+        self._clock = clock
+        self._samples = SampleCounterTracker()
+        self._sensor: DecodedFrame | None = None
+        self._last_sensor_s: float | None = None
+        self._pending_telemetry: tuple[int, float] | None = None
+        self._next_heartbeat_s: float | None = None
+        self._start_s: float | None = None
+
+    # -- receive path ---------------------------------------------------------------------
+    def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
+        """Handle one received frame; returns the frames to send at once (a torque command or nothing)."""
+        self._start(now_s)
+        decoded = self.decoder.decode(frame, now_s)
+        if decoded is None:
+            return []
+        handler = getattr(self, f"_on_{decoded.name}")
+        return handler(decoded, now_s)
+
+    def _on_SensorFrame(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        if self._sensor is not None:
+            self.stats.incomplete_samples += 1
+        self._sensor = frame
+        return self._step(now_s) if self.gauge_count == 1 else []
+
+    def _on_SensorStrain(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        if self._sensor is None or self._sensor.signals["counter"] != frame.signals["counter"]:
+            self.stats.incomplete_samples += 1
+            return []
+        strain = tuple(int(frame.signals[f"strain_adc_{i}"]) for i in range(1, self.gauge_count))
+        return self._step(now_s, strain)
+
+    def _on_Setpoint(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        self.setpoint_counts = int(frame.signals["tip_setpoint_counts"])
+        return []
+
+    def _on_ModeCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        command = int(frame.signals["command"])
+        controller = self.controller
+        if command == MODE_ENABLE:
+            controller.enable()
+            self._last_sensor_s = now_s
+        elif command == MODE_DISABLE:
+            controller.disable()
+        elif command in (MODE_LEARNING_ON, MODE_LEARNING_OFF):
+            self.learning_enabled = command == MODE_LEARNING_ON
+            controller.set_learning(self.learning_enabled)
+        elif command == MODE_RESET:
+            controller.reset()
+        else:
+            self.stats.refused += 1
+            return []
+        self._set_state(ControllerState(int(controller.telemetry()["state"])))
+        return []
+
+    def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        self.stats.refused += 1
+        return []
+
+    def _step(self, now_s: float, extra_strain: tuple[int, ...] = ()) -> list[can.Message]:
+        sensor, self._sensor = self._sensor, None
+        signals = sensor.signals
+        measurement = Measurement(
+            encoder_counts=int(signals["encoder_counts"]),
+            strain_adc=(int(signals["strain_adc_0"]), *extra_strain),
+            setpoint_counts=self.setpoint_counts,
+        )
+        sample_counter = self._samples.update(int(signals["counter"]))
+        started = self._clock()
+        command = self.controller.step(measurement)
+        step_time_s = self._clock() - started
+        self._last_sensor_s = now_s
+        self.stats.steps += 1
+        self.stats.step_time_s.append(step_time_s)
+        self._pending_telemetry = (sample_counter, step_time_s)
+        self._set_state(command.state)
+        return [self._torque_frame(command, sample_counter, now_s)]
+
+    def _torque_frame(self, command: Command, sample_counter: int, now_s: float) -> can.Message:
+        fault = FaultCode.NONE
+        if command.state == ControllerState.FAULT:
+            fault = FaultCode(int(self.controller.telemetry()["fault_code"]))
+        return self.encoder.encode("TorqueCommand", {
+            "controller_state": int(command.state),
+            "torque_q15": command.torque_q15,
+            "sample_counter": sample_counter % SAMPLE_COUNTER_MODULUS,
+            "fault_code": int(fault),
+            "learning_enabled": int(self.learning_enabled),
+            "torque_saturated": int(command.torque_q15 in (Q15_MAX, Q15_MIN)),
+        }, timestamp_s=now_s)
+
+    # -- periodic path --------------------------------------------------------------------
+    def poll(self, now_s: float) -> list[can.Message]:
+        """Sensor timeout, deferred telemetry and heartbeat due at ``now_s``."""
+        self._start(now_s)
+        self._check_sensor_timeout(now_s)
+        frames = self._telemetry_frames(now_s)
+        if now_s >= self._next_heartbeat_s:
+            frames.append(self._heartbeat(now_s))
+        return frames
+
+    def _check_sensor_timeout(self, now_s: float) -> None:
+        if self.state != ControllerState.RUN or self._last_sensor_s is None:
+            return
+        if now_s - self._last_sensor_s >= self.sensor_timeout_s:
+            self.controller.on_sensor_timeout()
+            self.stats.sensor_timeouts += 1
+            self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+
+    def _telemetry_frames(self, now_s: float) -> list[can.Message]:
+        if self._pending_telemetry is None:
+            return []
+        sample_counter, step_time_s = self._pending_telemetry
+        self._pending_telemetry = None
+        t = self.controller.telemetry()
+        encode = self.encoder.encode
+        cost = {signal: min(COST_FULL_SCALE, max(0.0, float(t[key])))
+                for signal, key in COST_SIGNALS.items()}
+        return [
+            encode("TelemetryCost", {k: round(v * 1e4) for k, v in cost.items()}, timestamp_s=now_s),
+            encode("TelemetryStatus", {
+                "controller_state": int(t["state"]), "fault_code": int(t["fault_code"]),
+                "learning_enabled": int(self.learning_enabled),
+                "weight_checksum": int(t.get("weight_crc32", 0)) & 0xFFFFFFFF,
+                "torque_saturation_count": int(t["torque_clamps"]) % 256,
+            }, timestamp_s=now_s),
+            encode("TelemetryTiming", {
+                "step_time_us": min(65535, round(step_time_s * 1e6)),
+                "sample_counter": sample_counter % SAMPLE_COUNTER_MODULUS,
+                "arithmetic_saturation_count": int(t["saturations"]) % 65536,
+            }, timestamp_s=now_s),
+        ]
+
+    def _heartbeat(self, now_s: float) -> can.Message:
+        self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+        uptime_ms = round((now_s - self._start_s) * 1e3) & 0xFFFFFFFF
+        return self.encoder.encode("HeartbeatController", {
+            "node_state": int(self.state), "protocol_version": PROTOCOL_VERSION, "uptime_ms": uptime_ms,
+        }, timestamp_s=now_s)
+
+    def _set_state(self, state: ControllerState) -> None:
+        if state != self.state:
+            self.state = state
+            self._next_heartbeat_s = self._start_s  # announce the change at the next poll
+
+    def _start(self, now_s: float) -> None:
+        if self._start_s is None:
+            self._start_s = now_s
+            self._next_heartbeat_s = now_s
+
+    def counters(self) -> dict[str, int]:
+        """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder."""
+        return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
+
+
+def run_controller(node: ControllerNode, bus: can.BusABC, send: Callable[[can.Message, float], None],
+                   should_stop: Callable[[], bool], idle_timeout_s: float = 0.002) -> None:
+    """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
+
+    ``send(frame, now_s)`` is the node's send path (possibly wrapped by fault injection);
+    the loop returns when ``should_stop()`` is true.
+    """
+    while not should_stop():
+        frame = bus.recv(timeout=idle_timeout_s)
+        now_s = time.time()
+        if frame is not None:
+            for answer in node.on_frame(frame, now_s):
+                send(answer, now_s)
+        for out in node.poll(now_s):
+            send(out, now_s)

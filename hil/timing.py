@@ -1,0 +1,73 @@
+"""Deadline pacing and timing statistics for the real-time HIL nodes.
+
+A real-time node runs on absolute deadlines ``start + k * period`` of ``time.monotonic()`` (no
+drift from accumulated sleeps). ``wait_until`` hands the time before a deadline to an ``idle``
+callback (the node's receive loop, which blocks in ``select``) until ``spin_margin_s`` before it,
+then spins, because a sleep or ``select`` may wake a millisecond late. Every step's lateness
+(actual start - deadline) is recorded; a step later than ``DEADLINE_TOLERANCE_FRACTION`` of the
+period counts as a deadline miss.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SPIN_MARGIN_S = 0.0012
+"""Stop blocking this long before a deadline and spin (a 1 ms sleep wakes up to ~0.5 ms late)."""
+
+DEADLINE_TOLERANCE_FRACTION = 0.125
+"""A step starting more than this fraction of the period late is a deadline miss (1 ms at 8 ms)."""
+
+
+def wait_until(deadline_s: float, idle: Callable[[float], None], spin_margin_s: float = SPIN_MARGIN_S,
+               clock: Callable[[], float] = time.monotonic) -> float:
+    """Return ``clock()`` at or after ``deadline_s``: ``idle(timeout_s)`` first, then spin.
+
+    ``idle`` must return within about ``timeout_s`` (it may return early, e.g. after a frame).
+    """
+    while True:
+        remaining = deadline_s - clock()
+        if remaining <= spin_margin_s:
+            break
+        idle(remaining - spin_margin_s)
+    while (now := clock()) < deadline_s:
+        pass
+    return now
+
+
+def percentiles(values: Sequence[float]) -> dict[str, float | None]:
+    """``{p50, p99, max}`` of ``values`` (all ``None`` when empty)."""
+    if len(values) == 0:
+        return {"p50": None, "p99": None, "max": None}
+    array = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(array, 50)), "p99": float(np.percentile(array, 99)),
+            "max": float(np.max(array))}
+
+
+@dataclass
+class LatenessStats:
+    """Lateness of every real-time step [s] and the deadline misses among them."""
+
+    period_s: float
+    lateness_s: list[float] = field(default_factory=list)
+    misses: int = 0
+
+    @property
+    def tolerance_s(self) -> float:
+        """Lateness beyond which a step is a deadline miss."""
+        return DEADLINE_TOLERANCE_FRACTION * self.period_s
+
+    def record(self, lateness_s: float) -> None:
+        """Record one step's lateness (negative values are clamped to 0)."""
+        lateness_s = max(0.0, lateness_s)
+        self.lateness_s.append(lateness_s)
+        if lateness_s > self.tolerance_s:
+            self.misses += 1
+
+    def summary(self) -> dict[str, object]:
+        """``{p50, p99, max}`` of the lateness plus the miss count."""
+        return {**percentiles(self.lateness_s), "deadline_misses": self.misses}
