@@ -83,7 +83,7 @@ class SimSettings:
 class SimResult:
     """A finished run.
 
-    plant: the plant after the run. controller_config, controller: what drove it (the
+    settings: what was asked for. plant: the plant after the run. controller_config, controller: what drove it (the
     controller holds its learned weights). reference: the parsed reference. trajectory: one
     row per period. plant_states: (periods, n_states) model state at the start of each period
     (names in ``plant.model.ss.state_names``). metrics: ``run_metrics`` of tip vs reference

@@ -5,12 +5,12 @@ import json
 import matplotlib.image
 import pytest
 
+from flexsim.params import BeamParams
 from hil.cli import main
 from hil.mcap_log import read_run
 from hil.plant import PlantConfig
 from hil.sim_log import TORQUE_TOPIC
 from hil.simulate import SimSettings, simulate
-from flexsim.params import BeamParams
 
 SHORT = ["--duration-s", "2", "--reference", "square:0.5:2"]
 
