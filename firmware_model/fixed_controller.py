@@ -107,9 +107,6 @@ class FixedParams:
         inv_period_qv = to_fixed(1.0 / t, v, 1, INT32_MAX, "1 / period_s")
         counts_limit = math.ceil(2.0 ** (31 - s) / rpc * 2.0**v)
 
-        def gain(value: float, fin: int, fout: int, in_max: int, name: str) -> FixedGain:
-            return make_gain(value, fin, fout, in_max, name)
-
         return cls(
             hidden_units=config.hidden_units,
             gauge_count=config.gauge_count,
@@ -124,30 +121,30 @@ class FixedParams:
             master_shift=m - w,
             master_limit_qm=INT32_MAX << (m - w),
             update_limit_qm=2**UPDATE_LOG2,
-            rad_per_count=gain(rpc, 0, s, 2**32, "rad_per_count"),
-            tip_gain=tuple(gain(g, 0, s, 2**16, "tip_gain_rad_per_count[i]") for g in config.tip_gain_rad_per_count),
+            rad_per_count=make_gain(rpc, 0, s, 2**32, "rad_per_count"),
+            tip_gain=tuple(make_gain(g, 0, s, 2**16, "tip_gain_rad_per_count[i]") for g in config.tip_gain_rad_per_count),
             inv_period_qv=inv_period_qv,
             velocity_counts_limit_qv=counts_limit,
-            rad_per_count_v=gain(rpc, v, s, counts_limit, "rad_per_count"),
-            rad_per_count_dt=gain(rpc / t, 0, s, 2**32, "rad_per_count / period_s"),
-            velocity_alpha=gain(
+            rad_per_count_v=make_gain(rpc, v, s, counts_limit, "rad_per_count"),
+            rad_per_count_dt=make_gain(rpc / t, 0, s, 2**32, "rad_per_count / period_s"),
+            velocity_alpha=make_gain(
                 1.0 - math.exp(-2.0 * math.pi * config.velocity_filter_hz * t), s, s, 2**32, "velocity filter alpha"
             ),
-            in_velocity=gain(1.0 / config.velocity_scale_rad_s, s, Q15_SHIFT, 2**31, "1 / velocity_scale_rad_s"),
-            in_strain=gain(1.0 / config.strain_scale_counts, 0, Q15_SHIFT, 2**16, "1 / strain_scale_counts"),
-            in_strain_rate=gain(
+            in_velocity=make_gain(1.0 / config.velocity_scale_rad_s, s, Q15_SHIFT, 2**31, "1 / velocity_scale_rad_s"),
+            in_strain=make_gain(1.0 / config.strain_scale_counts, 0, Q15_SHIFT, 2**16, "1 / strain_scale_counts"),
+            in_strain_rate=make_gain(
                 1.0 / (t * config.strain_rate_scale_counts_s), 0, Q15_SHIFT, 2**17, "1 / (period_s * strain_rate_scale_counts_s)"
             ),
-            in_error=gain(1.0 / config.error_scale_rad, s, Q15_SHIFT, 2**31, "1 / error_scale_rad"),
-            torque_nm=gain(config.torque_limit_nm, Q15_SHIFT, s, 2**15, "torque_limit_nm"),
-            half_q=gain(0.5 * config.q, s, s, 2**31, "0.5 q"),
-            half_r=gain(0.5 * config.r, s, s, 2**31, "0.5 r"),
-            half_s=gain(0.5 * config.s, s, s, 2**31, "0.5 s"),
-            grad_e=gain(-config.q * config.c2b, s, s, 2**31, "q * c2b"),
-            grad_tau=gain(config.r, s, s, 2**31, "r"),
-            grad_v=gain(config.velocity_gain * config.s * config.c1b, s, s, 2**31, "velocity_gain * s * c1b"),
-            delta_limit=gain(config.torque_limit_nm, s, s, 2**31, "torque_limit_nm"),
-            learning_rate=gain(config.learning_rate, s, m, 2**31, "learning_rate"),
+            in_error=make_gain(1.0 / config.error_scale_rad, s, Q15_SHIFT, 2**31, "1 / error_scale_rad"),
+            torque_nm=make_gain(config.torque_limit_nm, Q15_SHIFT, s, 2**15, "torque_limit_nm"),
+            half_q=make_gain(0.5 * config.q, s, s, 2**31, "0.5 q"),
+            half_r=make_gain(0.5 * config.r, s, s, 2**31, "0.5 r"),
+            half_s=make_gain(0.5 * config.s, s, s, 2**31, "0.5 s"),
+            grad_e=make_gain(-config.q * config.c2b, s, s, 2**31, "q * c2b"),
+            grad_tau=make_gain(config.r, s, s, 2**31, "r"),
+            grad_v=make_gain(config.velocity_gain * config.s * config.c1b, s, s, 2**31, "velocity_gain * s * c1b"),
+            delta_limit=make_gain(config.torque_limit_nm, s, s, 2**31, "torque_limit_nm"),
+            learning_rate=make_gain(config.learning_rate, s, m, 2**31, "learning_rate"),
         )
 
 
@@ -158,7 +155,7 @@ class FixedController:
       w_hidden_qw / m_hidden_qm: hidden weights, row-major ``[j * 10 + i]``, column 9 the bias;
       w_output_qw / m_output_qm: output weights, element H the bias;
       x_q15, h_q15, o_q15 (this step) and x_prev_q15, h_prev_q15, o_prev_q15 (learned from);
-      tustin_x_qv, v_hub_qs, encoder_prev, strain0_prev, first_sample (estimators);
+      tustin_x_qv, v_hub_qs, encoder_prev, strain0_counts, strain_diff, first_sample (estimators);
       e_tip_qs, tau_prev_qs, torque_prev_q15, dj_dtau_qs, cost_tip_qs, cost_torque_qs,
       cost_velocity_qs; weight_crc32, learn_steps, learning_enabled, prev_ran; safety.
     """
@@ -310,10 +307,10 @@ class FixedController:
     def _checksum(self) -> int:
         """CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE)."""
         crc = self.crc
-        c = crc.update_words(CRC32_INIT, self.w_hidden_qw, 4)
-        c = crc.update_words(c, self.w_output_qw, 4)
-        c = crc.update_words(c, self.m_hidden_qm, 8)
-        c = crc.update_words(c, self.m_output_qm, 8)
+        c = crc.update_words32(CRC32_INIT, self.w_hidden_qw)
+        c = crc.update_words32(c, self.w_output_qw)
+        c = crc.update_words64(c, self.m_hidden_qm)
+        c = crc.update_words64(c, self.m_output_qm)
         return c ^ CRC32_INIT
 
     def _front_end(self, m: Measurement) -> None:
@@ -341,8 +338,8 @@ class FixedController:
         self.e_tip_qs = sat32(e, sat)
         if self.first_sample:
             self._start_estimators(m.encoder_counts, strain0)
-        self.strain_diff = strain0 - self.strain0_prev
-        self.strain0 = self.strain0_prev = strain0
+        self.strain_diff = strain0 - self.strain0_counts
+        self.strain0_counts = strain0
         self.v_hub_qs = self._tustin(m.encoder_counts) if p.tustin else self._filtered(m.encoder_counts)
         self.encoder_prev = m.encoder_counts
 
@@ -350,7 +347,7 @@ class FixedController:
         """First sample: Tustin state y/T (constant angle -> v = 0), previous samples = this one."""
         self.tustin_x_qv = self.params.inv_period_qv * encoder_counts
         self.encoder_prev = encoder_counts
-        self.strain0_prev = strain0
+        self.strain0_counts = strain0
         self.first_sample = 0
 
     def _tustin(self, y_counts: int) -> int:
@@ -436,7 +433,7 @@ class FixedController:
         x[2] = trig.sin_q15(m.encoder_counts)
         x[3] = trig.cos_q15(m.encoder_counts)
         x[4] = sat16(mul_gain(self.v_hub_qs, p.in_velocity), sat)
-        x[5] = sat16(mul_gain(self.strain0, p.in_strain), sat)
+        x[5] = sat16(mul_gain(self.strain0_counts, p.in_strain), sat)
         x[6] = sat16(mul_gain(self.strain_diff, p.in_strain_rate), sat)
         x[7] = sat16(mul_gain(self.e_tip_qs, p.in_error), sat)
         x[8] = self.torque_prev_q15
@@ -467,7 +464,7 @@ class FixedController:
         self.tustin_x_qv = 0
         self.v_hub_qs = 0
         self.encoder_prev = 0
-        self.strain0 = self.strain0_prev = self.strain_diff = 0
+        self.strain0_counts = self.strain_diff = 0
 
     def _clear_history(self) -> None:
         self.prev_ran = 0
