@@ -145,7 +145,7 @@ class Crc32:
     """CRC-32 (reflected, poly 0xEDB88320, init and final xor 0xFFFFFFFF — as zlib) with a 256-entry table."""
 
     POLY = 0xEDB88320
-    __slots__ = ("table", "byte_shifts")
+    __slots__ = ("table",)
 
     def __init__(self) -> None:
         table = []
@@ -155,15 +155,26 @@ class Crc32:
                 c = (c >> 1) ^ self.POLY if c & 1 else c >> 1
             table.append(c)
         self.table = table
-        self.byte_shifts = tuple(tuple(range(0, 8 * n, 8)) for n in range(9))
 
-    def update_words(self, crc: int, words: list[int], nbytes: int) -> int:
-        """Feed each signed word of ``words`` as ``nbytes`` (1..8) little-endian two's-complement bytes."""
+    def update_u32(self, crc: int, word: int) -> int:
+        """Feed the low 32 bits of ``word`` as 4 little-endian bytes (xor in, then 4 table steps)."""
         t = self.table
-        shifts = self.byte_shifts[nbytes]
+        crc ^= word & UINT32_MASK
+        crc = t[crc & 0xFF] ^ (crc >> 8)
+        crc = t[crc & 0xFF] ^ (crc >> 8)
+        crc = t[crc & 0xFF] ^ (crc >> 8)
+        return t[crc & 0xFF] ^ (crc >> 8)
+
+    def update_words32(self, crc: int, words: list[int]) -> int:
+        """Feed each int32 of ``words`` as 4 little-endian two's-complement bytes."""
         for w in words:
-            for b in shifts:
-                crc = t[(crc ^ (w >> b)) & 0xFF] ^ (crc >> 8)
+            crc = self.update_u32(crc, w)
+        return crc
+
+    def update_words64(self, crc: int, words: list[int]) -> int:
+        """Feed each int64 of ``words`` as 8 little-endian two's-complement bytes (low word first)."""
+        for w in words:
+            crc = self.update_u32(self.update_u32(crc, w), w >> 32)
         return crc
 
 
