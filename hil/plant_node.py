@@ -1,0 +1,355 @@
+"""The plant node: the beam with its emulated strain gauge, hub encoder and actuator on CAN.
+
+``PlantNode`` is the pure core (frames in, frames out, no I/O; wall time passed in for the
+round-trip statistics only). Its clock is the plant's simulated time ``k * period``: in a
+real-time run that is the deadline schedule, in a lock-step run it is the only clock there is.
+Per sample k:
+
+1. ``begin_sample(now_s)`` samples the sensors and returns the frames of sample k, in order:
+   Setpoint (when the reference's encoder-count value changes and every ``SETPOINT_PERIOD_S``),
+   SensorFrame (+ SensorStrain with more than one gauge; rolling counter = k mod 16), the
+   PlantTruthAngles debug frame and, when due, HeartbeatPlant. A sensor dropout sends no
+   sensor frame (as a drive would see a missing sample).
+
+   *Why the plant sends the setpoint:* the reference is a function of simulated time and only
+   the plant knows it (in lock-step it is the only clock). Sending Setpoint k ahead of
+   SensorFrame k on the same ordered bus gives the controller exactly the measurement
+   ``ClosedLoop`` builds, so a lock-step run reproduces the in-process loop bit for bit.
+   The frames use the Host's message (id 0x200 + node id), the plant acting as the host's
+   setpoint generator.
+2. ``on_frame(frame, now_s)`` takes the TorqueCommand answering sample k (its
+   ``sample_counter`` must equal k mod 65536; older answers are ``stale_torque`` and dropped)
+   and the controller's heartbeat; everything else is counted by the ``Decoder``.
+3. ``end_sample()`` applies the torque through the actuator and advances one period. Without
+   an answer the last valid command is held; the drive-style watchdog trips when no valid
+   torque command came for ``watchdog_timeout_s`` of plant time: zero torque from then on,
+   node state FAULT in HeartbeatPlant (sent at once), latched for the run.
+
+``run_realtime`` and ``run_lockstep`` are the two I/O loops.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import can
+
+from firmware_model.interface import Command, ControllerState
+from hil.closed_loop import setpoint_counts, torque_nm_of
+from hil.fault_injection import SendPath
+from hil.plant import Plant, SensorSample
+from hil.protocol import BASE_ID_MASK, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, Encoder, frame_id
+from hil.reference import Reference
+from hil.timing import LatenessStats, percentiles, wait_until
+
+PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")
+WATCHDOG_TIMEOUT_S = 0.05
+SETPOINT_PERIOD_S = 0.1
+HEARTBEAT_PERIOD_S = 0.1
+TRUTH_LIMIT_RAD = 8.388607
+LOCKSTEP_TORQUE_TIMEOUT_S = 0.5
+REALTIME_START_DELAY_S = 0.005
+SENSOR_BASE_IDS = (frame_id("SensorFrame"), frame_id("SensorStrain"))
+COUNTER_MODULUS = 16
+EPS_S = 1e-9
+
+
+class NodeState:
+    """HeartbeatPlant node_state values (the DBC's INIT/READY/RUN/FAULT)."""
+
+    INIT, RUN, FAULT = 0, 2, 3
+
+
+@dataclass
+class PlantLog:
+    """One entry per sample: plant truth, the torque applied, whether it was answered, timing."""
+
+    sample: list[int] = field(default_factory=list)
+    time_s: list[float] = field(default_factory=list)
+    reference_rad: list[float] = field(default_factory=list)
+    tip_rad: list[float] = field(default_factory=list)
+    hub_rad: list[float] = field(default_factory=list)
+    torque_q15: list[int] = field(default_factory=list)
+    applied_torque_nm: list[float] = field(default_factory=list)
+    answered: list[bool] = field(default_factory=list)
+    roundtrip_s: list[float | None] = field(default_factory=list)
+    lateness_s: list[float | None] = field(default_factory=list)
+    watchdog: list[bool] = field(default_factory=list)
+
+
+class PlantNode:
+    """The pure core of the plant node (see the module docstring)."""
+
+    def __init__(self, plant: Plant, reference: Reference, node_id: int = 0,
+                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S) -> None:
+        if not plant.config.period_s <= watchdog_timeout_s <= 10.0:
+            raise ValueError(f"watchdog_timeout_s = {watchdog_timeout_s!r} is out of range; "
+                             f"allowed {plant.config.period_s} <= watchdog_timeout_s <= 10")
+        self.plant = plant
+        self.reference = reference
+        self.watchdog_timeout_s = watchdog_timeout_s
+        self.encoder = Encoder(node_id)
+        self.decoder = Decoder(node_id, PLANT_ACCEPTS)
+        self.log = PlantLog()
+        self.command_q15 = 0
+        self.tripped = False
+        self.watchdog_trips = 0
+        self.stale_torque = 0
+        self.controller_state: int | None = None
+        self._sample: SensorSample | None = None
+        self._sample_reference_rad = 0.0
+        self._awaiting = False
+        self._answer_q15: int | None = None
+        self._sent_s = 0.0
+        self._roundtrip_s: float | None = None
+        self._lateness_s: float | None = None
+        self._last_valid_s = 0.0
+        self._setpoint: int | None = None
+        self._setpoint_sent_s = 0.0
+        self._next_heartbeat_s = 0.0
+
+    @property
+    def time_s(self) -> float:
+        """Plant (simulated) time [s]."""
+        return self.plant.time_s
+
+    @property
+    def in_sample(self) -> bool:
+        """True between ``begin_sample`` and ``end_sample``."""
+        return self._sample is not None
+
+    @property
+    def awaiting_torque(self) -> bool:
+        """True while the torque answer to the current sample has not arrived (and will be used)."""
+        return self._awaiting and not self.tripped
+
+    @property
+    def node_state(self) -> int:
+        """HeartbeatPlant node_state: INIT before the first sample, RUN, FAULT once the watchdog tripped."""
+        if self.tripped:
+            return NodeState.FAULT
+        return NodeState.RUN if self.plant.periods or self.in_sample else NodeState.INIT
+
+    @property
+    def answered(self) -> bool:
+        """True when the torque answer to the current sample has arrived."""
+        return self._answer_q15 is not None
+
+    def begin_sample(self, now_s: float, lateness_s: float | None = None) -> list[can.Message]:
+        """Sample the sensors at the current plant time; the frames to send for this sample.
+
+        ``lateness_s``: how late the real-time loop started this sample (recorded with it).
+        """
+        if self.in_sample:
+            raise RuntimeError("begin_sample called twice without end_sample")
+        sample = self._sample = self.plant.sample()
+        t, k = sample.time_s, self.plant.periods
+        self._sample_reference_rad = self.reference.angle_rad(t)
+        self._answer_q15 = self._roundtrip_s = None
+        self._sent_s = now_s
+        self._lateness_s = lateness_s
+        frames = self._setpoint_frames(t, now_s)
+        self._awaiting = sample.complete
+        if sample.complete:
+            frames.extend(self._sensor_frames(sample, k, now_s))
+        frames.append(self._truth_frame(sample, k, now_s))
+        if t >= self._next_heartbeat_s - EPS_S:
+            frames.append(self._heartbeat(now_s))
+        return frames
+
+    def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
+        """Handle one received frame (the plant never answers a frame directly)."""
+        decoded = self.decoder.decode(frame, now_s)
+        if decoded is None:
+            return []
+        if decoded.name == "HeartbeatController":
+            self.controller_state = int(decoded.signals["node_state"])
+            return []
+        counter = int(decoded.signals["sample_counter"])
+        if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
+            self.stale_torque += 1
+            return []
+        self._awaiting = False
+        self._answer_q15 = int(decoded.signals["torque_q15"])
+        self._roundtrip_s = now_s - self._sent_s
+        return []
+
+    def end_sample(self) -> list[can.Message]:
+        """Apply the torque and advance one period; returns a heartbeat if the watchdog just tripped."""
+        if not self.in_sample:
+            raise RuntimeError("end_sample called without begin_sample")
+        sample, self._sample = self._sample, None
+        answered = self._answer_q15 is not None and not self.tripped
+        frames = []
+        if answered:
+            self.command_q15 = self._answer_q15
+            self._last_valid_s = sample.time_s
+        elif not self.tripped and sample.time_s - self._last_valid_s >= self.watchdog_timeout_s - EPS_S:
+            self.tripped = True
+            self.watchdog_trips += 1
+            self.command_q15 = 0
+            frames.append(self._heartbeat(self._sent_s))
+        limit = self.plant.config.torque_limit_nm
+        applied = self.plant.advance(torque_nm_of(Command(self.command_q15, ControllerState.RUN), limit))
+        self._record(sample, applied, answered, self._lateness_s)
+        self._awaiting = False
+        return frames
+
+    def _record(self, sample: SensorSample, applied_nm: float, answered: bool, lateness_s: float | None) -> None:
+        log = self.log
+        log.sample.append(self.plant.periods - 1)
+        log.time_s.append(sample.time_s)
+        log.reference_rad.append(self._sample_reference_rad)
+        log.tip_rad.append(sample.tip_angle_rad)
+        log.hub_rad.append(sample.hub_angle_rad)
+        log.torque_q15.append(self.command_q15)
+        log.applied_torque_nm.append(applied_nm)
+        log.answered.append(answered)
+        log.roundtrip_s.append(self._roundtrip_s if answered else None)
+        log.lateness_s.append(lateness_s)
+        log.watchdog.append(self.tripped)
+
+    def _setpoint_frames(self, t: float, now_s: float) -> list[can.Message]:
+        value = setpoint_counts(self._sample_reference_rad, self.plant.encoder.counts_per_rev)
+        if value == self._setpoint and t - self._setpoint_sent_s < SETPOINT_PERIOD_S - EPS_S:
+            return []
+        self._setpoint, self._setpoint_sent_s = value, t
+        return [self.encoder.encode("Setpoint", {"tip_setpoint_counts": value}, timestamp_s=now_s)]
+
+    def _sensor_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
+        counter = k % COUNTER_MODULUS
+        limit = self.plant.config.torque_limit_nm
+        saturated = abs(self.plant.applied_torque_nm) < abs(torque_nm_of(Command(self.command_q15, 0), limit)) - 1e-12
+        frames = [self.encoder.encode("SensorFrame", {
+            "encoder_counts": sample.encoder_counts, "strain_adc_0": sample.strain_adc[0],
+            "actuator_saturated": int(saturated),
+        }, counter=counter, timestamp_s=now_s)]
+        if len(sample.strain_adc) > 1:
+            extra = {f"strain_adc_{i}": code for i, code in enumerate(sample.strain_adc) if i > 0}
+            frames.append(self.encoder.encode("SensorStrain", extra, counter=counter, timestamp_s=now_s))
+        return frames
+
+    def _truth_frame(self, sample: SensorSample, k: int, now_s: float) -> can.Message:
+        def clamp(angle: float) -> float:
+            return max(-TRUTH_LIMIT_RAD, min(TRUTH_LIMIT_RAD, angle))
+
+        return self.encoder.encode("PlantTruthAngles", {
+            "sample_counter": k % SAMPLE_COUNTER_MODULUS, "tip_angle_rad": clamp(sample.tip_angle_rad),
+            "hub_angle_rad": clamp(sample.hub_angle_rad),
+        }, scaling=True, timestamp_s=now_s)
+
+    def _heartbeat(self, now_s: float) -> can.Message:
+        t = self.time_s
+        self._next_heartbeat_s = t + HEARTBEAT_PERIOD_S
+        return self.encoder.encode("HeartbeatPlant", {
+            "node_state": self.node_state, "protocol_version": PROTOCOL_VERSION,
+            "uptime_ms": round(t * 1e3) & 0xFFFFFFFF,
+        }, timestamp_s=now_s)
+
+    def counters(self) -> dict[str, int]:
+        """Frame counters: received/dropped/... from the decoder, sent from the encoder."""
+        return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
+
+    def summary(self) -> dict[str, object]:
+        """Watchdog, stale answers and the round-trip statistics of the run so far."""
+        trips = [r for r in self.log.roundtrip_s if r is not None]
+        return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
+                "roundtrip_s": percentiles(trips), "steps": len(self.log.sample)}
+
+
+def is_sensor_frame(frame: can.Message) -> bool:
+    """True for SensorFrame/SensorStrain of any node id."""
+    return frame.arbitration_id & BASE_ID_MASK in SENSOR_BASE_IDS
+
+
+def send_sample(node: PlantNode, path: SendPath, frames: list[can.Message]) -> bool:
+    """Send ``frames`` through the fault-injecting ``path``; True when every sensor frame left intact."""
+    intact = True
+    for frame in frames:
+        delivered = path.send(frame, node.time_s)
+        intact &= delivered or not is_sensor_frame(frame)
+    path.release(node.time_s)
+    return intact
+
+
+def receive(node: PlantNode, bus: can.BusABC, timeout_s: float) -> None:
+    """Feed at most one received frame (waiting up to ``timeout_s``) to the core."""
+    frame = bus.recv(timeout=max(0.0, timeout_s))
+    if frame is not None:
+        node.on_frame(frame, time.time())
+
+
+def wait_for_controller(node: PlantNode, bus: can.BusABC, timeout_s: float) -> bool:
+    """Receive until the controller's heartbeat reports RUN; False after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while node.controller_state != int(ControllerState.RUN):
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return False
+        receive(node, bus, min(remaining, 0.05))
+    return True
+
+
+def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
+                 should_stop: Callable[[], bool]) -> LatenessStats:
+    """Real-time loop: sample k goes out at deadline ``start + k T`` of ``time.monotonic()``.
+
+    Between deadlines the loop receives; the answer to sample k advances the plant at once,
+    so at the next deadline only sampling and sending remain. A sample still unanswered at the
+    next deadline is ended there (hold or watchdog).
+    """
+    period_s = node.plant.config.period_s
+    stats = LatenessStats(period_s)
+
+    def idle(timeout_s: float) -> None:
+        receive(node, bus, timeout_s)
+        if node.in_sample and node.answered:
+            _end(node, path)
+
+    start_s = time.monotonic() + REALTIME_START_DELAY_S
+    for k in range(steps + 1):
+        deadline_s = start_s + k * period_s
+        now = wait_until(deadline_s, idle)
+        if node.in_sample:
+            _end(node, path)
+        if k == steps or should_stop():
+            break
+        stats.record(now - deadline_s)
+        send_sample(node, path, node.begin_sample(time.time(), now - deadline_s))
+    return stats
+
+
+def _end(node: PlantNode, path: SendPath) -> None:
+    for frame in node.end_sample():
+        path.send(frame, node.time_s)
+
+
+def run_lockstep(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int, should_stop: Callable[[], bool],
+                 torque_timeout_s: float = LOCKSTEP_TORQUE_TIMEOUT_S) -> None:
+    """Lock-step loop: advance one period as soon as the answer to the sample arrived.
+
+    Waits at most ``torque_timeout_s`` of wall time per sample, and not at all when no answer
+    can come (sensor dropout, a sensor frame the fault injector dropped or corrupted, or a
+    tripped watchdog). Plant time, not wall time, drives the watchdog, so the run is reproducible.
+    """
+    for _ in range(steps):
+        if should_stop():
+            return
+        answerable = send_sample(node, path, node.begin_sample(time.time()))
+        deadline_s = time.monotonic() + torque_timeout_s
+        while answerable and node.awaiting_torque and (remaining := deadline_s - time.monotonic()) > 0:
+            receive(node, bus, remaining)
+        _end(node, path)
+
+
+def plant_report(node: PlantNode, path: SendPath, lateness: LatenessStats | None) -> dict[str, object]:
+    """Everything the orchestrator needs from the plant process: per-step log, counters, timing."""
+    return {
+        "log": asdict(node.log),
+        "counters": node.counters(),
+        "send_path": path.stats(),
+        "lateness": None if lateness is None else lateness.summary(),
+        **node.summary(),
+    }

@@ -1,0 +1,199 @@
+"""HIL scenarios: what to run, the faults to inject and the pass criteria, from a TOML file.
+
+A scenario file (``hil/scenarios/*.toml``; JSON with the same structure is accepted too)::
+
+    name = "nominal"
+    description = "..."
+    controller = "fixed"              # fixed | float | baseline | ...   (hil.controllers)
+    reference = "square:0.5:10"        # hil.reference spec
+    duration_s = 20.0
+    timing = "realtime"               # realtime | lockstep
+    node_id = 0
+    [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
+    [plant]                           # scalar hil.plant.PlantConfig fields (integrator, seed, ...)
+    [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
+    [pass]                            # PassCriteria fields
+    [[fault]]                         # any number, each one of:
+    kind = "drop"    node = "plant"   start_s = 2  end_s = 4  fraction = 0.1        # link faults
+    kind = "delay"   node = "controller" ... fraction = 0.1  delay_s = 0.004        #   (hil.fault_injection)
+    kind = "corrupt" / "silent"
+    kind = "stuck" | "dropout" | "noise_burst" | "bias"  sensor = "encoder"|"strain"  magnitude = ...
+    kind = "saturation"  magnitude = 0.1                                              # actuator limit [N*m]
+
+Every value is checked when the scenario is built (``ValueError`` naming the key), before
+anything runs. ``Scenario.data`` is the plain dict, so the orchestrator hands the resolved
+scenario (file + command-line overrides) to the node processes as one JSON file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
+from flexsim.params import BeamParams
+from hil.fault_injection import LINK_FAULT_KINDS, LinkFault
+from hil.plant import PlantConfig
+from hil.protocol import check_node_id
+from hil.simulate import SimSettings
+
+SCENARIO_DIR = Path(__file__).with_name("scenarios")
+TIMING_MODES = ("realtime", "lockstep")
+EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
+SENSORS = ("encoder", "strain")
+TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
+                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault"}
+PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults"}
+
+
+@dataclass(frozen=True)
+class PassCriteria:
+    """When a HIL run passes.
+
+    expect_fault: "none" (no FAULT on either side), "controller_sensor_timeout" (the controller
+    must latch SENSOR_TIMEOUT), "plant_watchdog" (the plant's watchdog must trip), "any".
+    max_settling_time_s, max_overshoot_pct: limits on the last step (``hil.metrics``); None: unchecked.
+    require_converged: ``RunMetrics.converged`` must hold. max_deadline_misses: None: unchecked.
+    """
+
+    expect_fault: str = "none"
+    max_settling_time_s: float | None = None
+    max_overshoot_pct: float | None = None
+    require_converged: bool = False
+    max_deadline_misses: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.expect_fault not in EXPECTED_FAULTS:
+            raise ValueError(f"pass.expect_fault = {self.expect_fault!r} is not allowed; "
+                             f"choose one of {', '.join(EXPECTED_FAULTS)}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A resolved scenario: simulation settings, timing, link faults, pass criteria, the raw dict."""
+
+    name: str
+    settings: SimSettings
+    timing: str
+    node_id: int
+    link_faults: tuple[LinkFault, ...]
+    passes: PassCriteria
+    data: dict[str, Any]
+
+    def faults_of(self, node: str) -> tuple[LinkFault, ...]:
+        """The link faults on ``node``'s send path."""
+        return tuple(f for f in self.link_faults if f.node == node)
+
+
+def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
+    """Read a TOML (or JSON) scenario file and apply ``overrides`` (see ``with_overrides``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"scenario file {str(path)!r} does not exist")
+    text = path.read_text()
+    try:
+        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"scenario file {str(path)!r}: {err}") from None
+    data.setdefault("name", path.stem)
+    return scenario_from_dict(with_overrides(data, **overrides))
+
+
+def with_overrides(data: dict[str, Any], *, length_m: float | None = None, controller: str | None = None,
+                   reference: str | None = None, duration_s: float | None = None,
+                   timing: str | None = None) -> dict[str, Any]:
+    """A copy of scenario ``data`` with the command-line settings that are not None applied."""
+    data = json.loads(json.dumps(data))
+    top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing}
+    data.update({k: v for k, v in top.items() if v is not None})
+    if length_m is not None:
+        data.setdefault("beam", {})["length_m"] = length_m
+    return data
+
+
+def scenario_from_dict(data: dict[str, Any]) -> Scenario:
+    """Build and check a scenario from its plain-dict form."""
+    unknown = set(data) - TOP_LEVEL_KEYS
+    if unknown:
+        raise ValueError(f"scenario: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(TOP_LEVEL_KEYS))}")
+    timing = data.get("timing", "realtime")
+    if timing not in TIMING_MODES:
+        raise ValueError(f"scenario timing = {timing!r} is not allowed; choose one of {', '.join(TIMING_MODES)}")
+    node_id = data.get("node_id", 0)
+    check_node_id(node_id)
+    faults = [_fault(i, entry) for i, entry in enumerate(data.get("fault", []))]
+    plant = _plant_config(data.get("beam", {}), data.get("plant", {}), [f for f in faults if isinstance(f[1], Fault)])
+    settings_fields = {k: data[k] for k in ("controller", "reference", "duration_s", "weights_path") if k in data}
+    settings = SimSettings(plant=plant, controller_settings=dict(data.get("controller_settings", {})), **settings_fields)
+    if settings.controller_settings.get("tip_source") == "truth":
+        raise ValueError("scenario controller_settings.tip_source = 'truth' is not allowed: over CAN the controller "
+                         "never reads plant truth")
+    return Scenario(
+        name=str(data.get("name", "unnamed")),
+        settings=settings,
+        timing=timing,
+        node_id=node_id,
+        link_faults=tuple(f for _, f in faults if isinstance(f, LinkFault)),
+        passes=_pass_criteria(data.get("pass", {})),
+        data=data,
+    )
+
+
+def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]]) -> PlantConfig:
+    beam_fields = {f.name for f in dataclasses.fields(BeamParams)}
+    plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
+    _check_keys("beam", beam, beam_fields)
+    _check_keys("plant", plant, plant_fields)
+    beam_values = {k: tuple(v) if isinstance(v, list) else v for k, v in beam.items()}
+    plant_values = {k: tuple(v) if isinstance(v, list) else v for k, v in plant.items()}
+    return PlantConfig(
+        beam=BeamParams(**beam_values),
+        encoder_faults=tuple(f for target, f in faults if target == "encoder"),
+        strain_faults=tuple(f for target, f in faults if target == "strain"),
+        actuator_faults=tuple(f for target, f in faults if target == "actuator"),
+        **plant_values,
+    )
+
+
+def _fault(index: int, entry: dict[str, Any]) -> tuple[str, Fault | LinkFault]:
+    where = f"scenario fault[{index}]"
+    kind = entry.get("kind")
+    entry = {k: v for k, v in entry.items() if k != "kind"}
+    if kind in LINK_FAULT_KINDS:
+        _check_keys(where, entry, {"node", "start_s", "end_s", "fraction", "delay_s"})
+        return "link", LinkFault(kind=kind, **entry)
+    if kind in SENSOR_FAULT_KINDS:
+        _check_keys(where, entry, {"sensor", "start_s", "end_s", "magnitude"})
+        sensor = entry.pop("sensor", None)
+        if sensor not in SENSORS:
+            raise ValueError(f"{where}.sensor = {sensor!r} is not allowed; choose one of {', '.join(SENSORS)}")
+        return sensor, Fault(kind=kind, **entry)
+    if kind in ACTUATOR_FAULT_KINDS:
+        _check_keys(where, entry, {"start_s", "end_s", "magnitude"})
+        return "actuator", Fault(kind=kind, **entry)
+    kinds = LINK_FAULT_KINDS + SENSOR_FAULT_KINDS + ACTUATOR_FAULT_KINDS
+    raise ValueError(f"{where}.kind = {kind!r} is not allowed; choose one of {', '.join(kinds)}")
+
+
+def _pass_criteria(values: dict[str, Any]) -> PassCriteria:
+    _check_keys("pass", values, {f.name for f in dataclasses.fields(PassCriteria)})
+    return PassCriteria(**values)
+
+
+def _check_keys(where: str, values: dict[str, Any], allowed: set[str]) -> None:
+    unknown = set(values) - allowed
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(sorted(allowed))}")
+
+
+def builtin_scenario(name: str) -> Path:
+    """The path of the shipped scenario ``name`` (``ValueError`` listing them if absent)."""
+    path = SCENARIO_DIR / f"{name}.toml"
+    if not path.is_file():
+        known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
+        raise ValueError(f"no built-in scenario {name!r}; known: {known}")
+    return path
