@@ -8,6 +8,7 @@ without SocketCAN, with ``start_broker`` to run the broker.
 from __future__ import annotations
 
 import re
+import socket
 from typing import Any
 
 import can
@@ -15,22 +16,37 @@ import can
 from hil.transport.broker import BrokerHandle, start_broker
 from hil.transport.uds import CHANNEL_PREFIX, UdsBus
 
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux value; Python < 3.12 lacks the name
 SOCKETCAN_CHANNEL = re.compile(r"^(v|vx|s|sl)?can\d+$")
 
 __all__ = ["BrokerHandle", "UdsBus", "open_bus", "start_broker"]
 
 
-def open_bus(channel: str, **kwargs: Any) -> can.BusABC:
+def open_bus(channel: str, *, receive_buffer_bytes: int | None = None, **kwargs: Any) -> can.BusABC:
     """A python-can bus for ``channel`` (see the module docstring); ``kwargs`` go to ``can.Bus``.
 
+    receive_buffer_bytes: SocketCAN only — the socket's receive buffer. The kernel default
+        (about 210 kB) holds roughly 240 frames; a reader that may fall behind a burst asks
+        for more (``SO_RCVBUFFORCE`` when privileged, else ``SO_RCVBUF`` capped by
+        ``net.core.rmem_max``). The UDS broker keeps a per-client backlog instead.
     Raises ``ValueError`` for a channel name of neither kind and ``can.CanInitializationError``
     when the interface or broker cannot be opened.
     """
     if channel.startswith(CHANNEL_PREFIX):
         return can.Bus(interface="flexlink_uds", channel=channel, **kwargs)
     if SOCKETCAN_CHANNEL.match(channel):
-        return can.Bus(interface="socketcan", channel=channel, **kwargs)
+        bus = can.Bus(interface="socketcan", channel=channel, **kwargs)
+        if receive_buffer_bytes is not None:
+            _grow_receive_buffer(bus.socket, receive_buffer_bytes)
+        return bus
     raise ValueError(
         f"CAN channel {channel!r} is not supported; use a SocketCAN interface (vcan0, can0, ...) "
         f"or {CHANNEL_PREFIX}/path/to/broker.sock"
     )
+
+
+def _grow_receive_buffer(sock: socket.socket, size_bytes: int) -> None:
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, size_bytes)
+    except PermissionError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size_bytes)

@@ -1,0 +1,141 @@
+"""Transports: the UDS broker and its python-can plugin on the host, SocketCAN in the vcan VM."""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.transport import BrokerHandle, UdsBus, open_bus, start_broker
+from hil.transport.wire import RECORD_SIZE, pack, unpack
+
+BURST_FRAMES = 1000
+
+
+@pytest.fixture(scope="module")
+def broker(tmp_path_factory: pytest.TempPathFactory) -> Iterator[BrokerHandle]:
+    with start_broker(tmp_path_factory.mktemp("uds") / "bus.sock") as handle:
+        yield handle
+
+
+def frame(arbitration_id: int, data: bytes, **kwargs: object) -> can.Message:
+    return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, **kwargs)
+
+
+def assert_exchange(a: can.BusABC, b: can.BusABC) -> None:
+    """Frames go both ways with id, DLC, data and flags intact and a plausible timestamp."""
+    before = time.time()
+    a.send(frame(0x112, bytes(range(8))))
+    got = b.recv(2.0)
+    assert got is not None and before <= got.timestamp <= time.time()
+    assert (got.arbitration_id, got.dlc, bytes(got.data), got.is_extended_id) == (0x112, 8, bytes(range(8)), False)
+    b.send(can.Message(arbitration_id=0x1ABCDEF0, data=b"\x01\x02\x03", is_extended_id=True))
+    back = a.recv(2.0)
+    assert (back.arbitration_id, back.dlc, bytes(back.data), back.is_extended_id) == (0x1ABCDEF0, 3, b"\x01\x02\x03", True)
+
+
+def assert_burst_in_order(a: can.BusABC, b: can.BusABC) -> None:
+    for i in range(BURST_FRAMES):
+        a.send(frame(0x100 + i % 16, i.to_bytes(2, "little") * 4))
+    got = []
+    while (g := b.recv(1.0)) is not None:
+        got.append(g)
+    assert [int.from_bytes(g.data[:2], "little") for g in got] == list(range(BURST_FRAMES))
+    assert [g.arbitration_id for g in got] == [0x100 + i % 16 for i in range(BURST_FRAMES)]
+
+
+def assert_timeout(bus: can.BusABC) -> None:
+    start = time.monotonic()
+    assert bus.recv(0.1) is None
+    assert 0.09 <= time.monotonic() - start < 1.0
+
+
+def test_wire_record_round_trip_and_refusals() -> None:
+    msg = can.Message(timestamp=12.5, arbitration_id=0x7FF, data=b"\xAA", is_extended_id=False)
+    back = unpack(pack(msg))
+    assert (back.timestamp, back.arbitration_id, back.dlc, bytes(back.data)) == (12.5, 0x7FF, 1, b"\xAA")
+    assert unpack(b"\x00" * (RECORD_SIZE - 1)) is None
+    with pytest.raises(ValueError):
+        pack(frame(0x800, b""))
+    with pytest.raises(ValueError):
+        pack(can.Message(arbitration_id=1, data=bytes(12), is_fd=True))
+
+
+def test_uds_exchange_burst_and_timeout(broker: BrokerHandle) -> None:
+    with open_bus(broker.channel) as a, open_bus(broker.channel) as b:
+        assert isinstance(a, UdsBus)
+        assert_exchange(a, b)
+        assert_burst_in_order(a, b)
+        assert_timeout(b)
+
+
+def test_python_can_finds_the_plugin(broker: BrokerHandle) -> None:
+    with can.Bus(interface="flexlink_uds", channel=broker.channel) as a, \
+            can.Bus(interface="flexlink_uds", channel=str(broker.path)) as b:
+        assert isinstance(a, UdsBus)
+        a.send(frame(0x7, b"x"))
+        assert bytes(b.recv(2.0).data) == b"x"
+
+
+def test_fan_out_reaches_all_others_but_not_the_sender(broker: BrokerHandle) -> None:
+    with open_bus(broker.channel) as a, open_bus(broker.channel) as b, open_bus(broker.channel) as c:
+        a.send(frame(0x55, b"\x01"))
+        assert b.recv(2.0).arbitration_id == 0x55
+        assert c.recv(2.0).arbitration_id == 0x55
+        assert a.recv(0.05) is None
+
+
+def test_receive_own_messages_and_filters(broker: BrokerHandle) -> None:
+    with open_bus(broker.channel, receive_own_messages=True) as a, \
+            open_bus(broker.channel, can_filters=[{"can_id": 0x20, "can_mask": 0x7FF}]) as b:
+        a.send(frame(0x10, b"\x01"))
+        a.send(frame(0x20, b"\x02"))
+        assert [a.recv(1.0).arbitration_id for _ in range(2)] == [0x10, 0x20]
+        assert b.recv(1.0).arbitration_id == 0x20
+        assert b.recv(0.05) is None
+
+
+def test_broker_drops_malformed_records_and_keeps_going(broker: BrokerHandle) -> None:
+    with open_bus(broker.channel) as b, socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as raw:
+        raw.connect(str(broker.path))
+        raw.send(b"garbage")
+        raw.send(pack(frame(0x33, b"ok")))
+        got = b.recv(2.0)
+        assert (got.arbitration_id, bytes(got.data)) == (0x33, b"ok")
+
+
+def test_fileno_becomes_readable_when_a_frame_waits(broker: BrokerHandle) -> None:
+    with open_bus(broker.channel) as a, open_bus(broker.channel) as b:
+        assert select.select([b.fileno()], [], [], 0.05)[0] == []
+        a.send(frame(0x1, b""))
+        assert select.select([b.fileno()], [], [], 2.0)[0] == [b.fileno()]
+
+
+def test_open_bus_errors(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="not supported"):
+        open_bus("COM3")
+    with pytest.raises(can.CanInitializationError, match="no flexlink UDS broker"):
+        open_bus(f"uds:{tmp_path / 'absent.sock'}")
+    with pytest.raises(ValueError, match="names no socket path"):
+        open_bus("uds:")
+
+
+def test_broker_stop_removes_the_socket(tmp_path: Path) -> None:
+    handle = start_broker(tmp_path / "b.sock")
+    assert handle.path.exists()
+    handle.stop()
+    assert handle.process.returncode == 0 and not handle.path.exists()
+
+
+@pytest.mark.vcan
+def test_socketcan_exchange_burst_and_timeout() -> None:
+    with open_bus("vcan0") as a, open_bus("vcan0", receive_buffer_bytes=1 << 21) as b:
+        assert a.__class__.__name__ == "SocketcanBus"
+        assert_exchange(a, b)
+        assert_burst_in_order(a, b)
+        assert_timeout(b)
