@@ -19,6 +19,8 @@ of the MCU's CAN receive interrupt feeding its control task:
 The decoder accepts only the controller's own messages, so PlantTruth* frames are ignored:
 the controller never reads plant truth. ``now_s`` is on the clock of the frame timestamps
 (``time.time()`` for SocketCAN and the UDS broker). ``run_controller`` is the I/O loop.
+In a lock-step run the wall time between samples means nothing, so the node is built with
+``LOCKSTEP_SENSOR_TIMEOUT_S`` (only a stalled plant trips it there).
 """
 
 from __future__ import annotations
@@ -30,11 +32,15 @@ from dataclasses import dataclass, field
 import can
 
 from firmware_model.interface import Command, Controller, ControllerState, FaultCode, Measurement
+from hil.fault_injection import SendPath
 from hil.protocol import (PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, DecodedFrame, Encoder,
                           SampleCounterTracker)
+from hil.timing import percentiles
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
 HEARTBEAT_PERIOD_S = 0.1
+LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
+"""Sensor timeout on the wall clock in lock-step runs, where wall time between samples is arbitrary."""
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
@@ -221,18 +227,36 @@ class ControllerNode:
         return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
 
 
-def run_controller(node: ControllerNode, bus: can.BusABC, send: Callable[[can.Message, float], None],
-                   should_stop: Callable[[], bool], idle_timeout_s: float = 0.002) -> None:
+def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
+                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
 
-    ``send(frame, now_s)`` is the node's send path (possibly wrapped by fault injection);
-    the loop returns when ``should_stop()`` is true.
+    Frames go out through ``path`` (fault injection on the node clock ``clock_s()``); the loop
+    returns when ``should_stop()`` is true.
     """
     while not should_stop():
         frame = bus.recv(timeout=idle_timeout_s)
         now_s = time.time()
         if frame is not None:
             for answer in node.on_frame(frame, now_s):
-                send(answer, now_s)
+                path.send(answer, clock_s())
         for out in node.poll(now_s):
-            send(out, now_s)
+            path.send(out, clock_s())
+        path.release(clock_s())
+
+
+def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]:
+    """What the orchestrator needs from the controller process: counters, timeouts, final state."""
+    stats = node.stats
+    telemetry = node.controller.telemetry()
+    return {
+        "counters": node.counters(),
+        "send_path": path.stats(),
+        "steps": stats.steps,
+        "sensor_timeouts": stats.sensor_timeouts,
+        "refused": stats.refused,
+        "incomplete_samples": stats.incomplete_samples,
+        "step_time_s": percentiles(stats.step_time_s),
+        "state": ControllerState(int(telemetry["state"])).name,
+        "fault_code": FaultCode(int(telemetry["fault_code"])).name,
+    }

@@ -27,6 +27,7 @@ scenario (file + command-line overrides) to the node processes as one JSON file.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import tomllib
@@ -42,6 +43,7 @@ from hil.protocol import check_node_id
 from hil.simulate import SimSettings
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
+DEFAULT_DURATION_S = 20.0
 TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
@@ -100,6 +102,7 @@ def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"scenario file {str(path)!r}: {err}") from None
     data.setdefault("name", path.stem)
+    data.setdefault("duration_s", DEFAULT_DURATION_S)
     return scenario_from_dict(with_overrides(data, **overrides))
 
 
@@ -197,3 +200,24 @@ def builtin_scenario(name: str) -> Path:
         known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.toml")))
         raise ValueError(f"no built-in scenario {name!r}; known: {known}")
     return path
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """The scenario arguments shared by ``flexlink hil run``, ``plant`` and ``controller``."""
+    parser.add_argument("--scenario", metavar="FILE", help="scenario TOML/JSON file, or the name of a shipped one "
+                        f"({', '.join(sorted(p.stem for p in SCENARIO_DIR.glob('*.toml')))})")
+    parser.add_argument("--length-m", type=float, help="beam length [m] (default 0.4)")
+    parser.add_argument("--controller", help="controller kind: fixed, float, baseline, ... (default fixed)")
+    parser.add_argument("--reference", help="reference spec (default square:0.5:10)")
+    parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
+    parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides."""
+    overrides = {"length_m": args.length_m, "controller": args.controller, "reference": args.reference,
+                 "duration_s": args.duration_s, "timing": args.timing}
+    if args.scenario is None:
+        return scenario_from_dict(with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides))
+    path = Path(args.scenario)
+    return load_scenario(path if path.suffix else builtin_scenario(args.scenario), **overrides)

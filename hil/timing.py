@@ -10,6 +10,7 @@ period counts as a deadline miss.
 
 from __future__ import annotations
 
+import signal
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -71,3 +72,19 @@ class LatenessStats:
     def summary(self) -> dict[str, object]:
         """``{p50, p99, max}`` of the lateness plus the miss count."""
         return {**percentiles(self.lateness_s), "deadline_misses": self.misses}
+
+
+class StopFlag:
+    """Set by SIGTERM or SIGINT: a node's loop polls it and ends cleanly (its report still written)."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        self.signum = signum
+
+    def __call__(self) -> bool:
+        """True once a stop signal arrived."""
+        return self.signum is not None

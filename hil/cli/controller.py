@@ -1,0 +1,51 @@
+"""``flexlink controller``: the controller node process (firmware model behind CAN) on a CAN channel."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import can
+
+from hil.cli.errors import CliError
+from hil.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
+from hil.fault_injection import SendPath
+from hil.scenario import add_scenario_arguments, scenario_from_args
+from hil.simulate import prepare
+from hil.timing import StopFlag
+from hil.transport import open_bus
+
+HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.controller_node)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink controller``."""
+    parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
+    add_scenario_arguments(parser)
+    parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve sensor frames until SIGTERM/SIGINT, then write the report."""
+    scenario = scenario_from_args(args)
+    parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
+    lockstep = scenario.timing == "lockstep"
+    node = ControllerNode(parts.controller, scenario.node_id,
+                          sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
+                          max_age_s=None if lockstep else parts.config.period_s)
+    stop = StopFlag()
+    try:
+        bus = open_bus(args.channel)
+    except can.CanError as err:
+        raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
+    path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
+    start_s = time.monotonic()
+    try:
+        run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
+    finally:
+        if args.report is not None:
+            args.report.write_text(json.dumps(controller_report(node, path)))
+        bus.shutdown()
+    return 0

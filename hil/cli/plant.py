@@ -1,0 +1,60 @@
+"""``flexlink plant``: the plant node process (beam, emulated sensors and actuator) on a CAN channel."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import can
+
+from hil.cli.errors import CliError
+from hil.fault_injection import SendPath
+from hil.plant import Plant
+from hil.plant_node import WATCHDOG_TIMEOUT_S, PlantNode, plant_report, run_lockstep, run_realtime, wait_for_controller
+from hil.reference import parse_reference
+from hil.scenario import add_scenario_arguments, scenario_from_args
+from hil.timing import StopFlag
+from hil.transport import open_bus
+
+HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.plant_node)"
+EXIT_NO_CONTROLLER = 3
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink plant``."""
+    parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
+    add_scenario_arguments(parser)
+    parser.add_argument("--watchdog-timeout-s", type=float, default=WATCHDOG_TIMEOUT_S,
+                        help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S})")
+    parser.add_argument("--start-timeout-s", type=float, default=30.0,
+                        help="wait this long for the controller to report RUN (default 30)")
+    parser.add_argument("--report", type=Path, metavar="FILE", help="write the per-step log and counters (JSON) here")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
+    scenario = scenario_from_args(args)
+    plant = Plant(scenario.settings.plant)
+    node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, args.watchdog_timeout_s)
+    steps = round(scenario.settings.duration_s / plant.config.period_s)
+    stop = StopFlag()
+    try:
+        bus = open_bus(args.channel)
+    except can.CanError as err:
+        raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
+    path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
+    lateness = None
+    try:
+        if not wait_for_controller(node, bus, args.start_timeout_s):
+            print(f"flexlink plant: no controller in RUN on {args.channel} within {args.start_timeout_s} s")
+            return EXIT_NO_CONTROLLER
+        if scenario.timing == "lockstep":
+            run_lockstep(node, bus, path, steps, stop)
+        else:
+            lateness = run_realtime(node, bus, path, steps, stop)
+    finally:
+        if args.report is not None:
+            args.report.write_text(json.dumps(plant_report(node, path, lateness)))
+        bus.shutdown()
+    return 0
