@@ -1,0 +1,123 @@
+"""MCAP run logs: content, schemas, metadata, and survival of Ctrl-C, SIGTERM and SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+
+from hil.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run
+from hil.protocol import DBC_PATH, Decoder, Encoder
+
+WRITER = """
+import sys, time
+from hil.mcap_log import RunLog, sigterm_as_exit
+with RunLog(sys.argv[1], chunk_size_bytes=2048, flush_interval_s=0.05) as log, sigterm_as_exit():
+    k = 0
+    while True:
+        log.log("/counter", {"k": k})
+        k += 1
+        if k == 500:
+            print("ready", flush=True)
+        time.sleep(0.0005 if k > 500 else 0)
+"""
+
+
+def test_log_round_trip_with_schemas_metadata_and_attachment(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    enc = Encoder()
+    frame = enc.encode("SensorFrame", {"encoder_counts": -42}, timestamp_s=1000.25)
+    with RunLog(path) as log:
+        log.log_can(frame, "tx")
+        log.log_decoded(Decoder().decode(frame), "rx")
+        log.log("/plant/truth", {"tip_angle_rad": 0.125, "sample": 3}, log_time_ns=5)
+        log.add_metadata("config", {"period_s": 0.008, "name": "step"})
+    run = read_run(path)
+    assert run.complete
+    can_msg = run.messages[CAN_FRAMES_TOPIC][0]
+    assert can_msg.log_time_ns == 1000_250_000_000
+    assert can_msg.data == {"id": 0x110, "extended": False, "dlc": 8, "data": bytes(frame.data).hex(),
+                            "direction": "tx", "timestamp_s": 1000.25}
+    assert run.messages["/can/SensorFrame"][0].data["encoder_counts"] == -42
+    assert run.messages["/plant/truth"] == [(5, {"tip_angle_rad": 0.125, "sample": 3})]
+    assert run.metadata["config"] == {"period_s": "0.008", "name": "step"}
+    assert json.loads(run.metadata["flexlink"]["protocol_version"]) == 1
+    assert run.attachments["flexlink.dbc"] == DBC_PATH.read_bytes()
+    with open(path, "rb") as f:  # the official seeking reader sees the same file, summary included
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 3
+        schemas = {s.name: (s.encoding, json.loads(s.data)) for s in summary.schemas.values()}
+        assert schemas["/plant/truth"] == ("jsonschema", infer_schema("/plant/truth", {"tip_angle_rad": 0.1, "sample": 1}))
+        assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+
+
+def test_infer_schema_types() -> None:
+    props = infer_schema("t", {"b": True, "i": 1, "f": 1.5, "s": "x", "l": [1], "n": None})["properties"]
+    assert props == {"b": {"type": "boolean"}, "i": {"type": "integer"}, "f": {"type": "number"},
+                     "s": {"type": "string"}, "l": {"type": "array"}, "n": {}}
+
+
+def test_bad_use_is_refused(tmp_path: Path) -> None:
+    log = RunLog(tmp_path / "r.mcap")
+    with pytest.raises(ValueError, match="direction"):
+        log.log_can(can.Message(arbitration_id=1), "sideways")
+    with pytest.raises(ValueError, match="already registered"):
+        log.register_topic(CAN_FRAMES_TOPIC, {})
+    log.close()
+    log.close()
+    with pytest.raises(ValueError, match="closed"):
+        log.log("/x", {})
+    with pytest.raises(ValueError, match="positive"):
+        RunLog(tmp_path / "s.mcap", chunk_size_bytes=0)
+
+
+def run_writer_until_ready(path: Path) -> subprocess.Popen[str]:
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(0.3)
+    return proc
+
+
+def assert_counter_prefix(values: list[int]) -> None:
+    assert len(values) >= 500 and values == list(range(len(values)))
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_and_ctrl_c_finalise_the_file(tmp_path: Path, signum: int) -> None:
+    path = tmp_path / "run.mcap"
+    proc = run_writer_until_ready(path)
+    proc.send_signal(signum)
+    proc.wait(10)
+    run = read_run(path)
+    assert run.complete
+    assert_counter_prefix([m.data["k"] for m in run.messages["/counter"]])
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == len(run.messages["/counter"])
+
+
+def test_sigkill_leaves_a_readable_prefix(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    proc = run_writer_until_ready(path)
+    proc.kill()
+    proc.wait(10)
+    run = read_run(path)
+    assert not run.complete
+    values = [m.data["k"] for m in run.messages["/counter"]]
+    assert_counter_prefix(values)
+    streamed = []
+    with open(path, "rb") as f:  # mcap's own non-seeking reader, stopping at the torn tail
+        try:
+            for _, _, message in NonSeekingReader(f).iter_messages(log_time_order=False):
+                streamed.append(json.loads(message.data)["k"])
+        except McapError:
+            pass
+    assert streamed == values
