@@ -115,7 +115,7 @@ class ControllerConfig:
     learning_enabled: bool = True
     weight_seed: int = 0
     init_weight_scale: float = 0.1
-    velocity_scale_rad_s: float = 2.0
+    velocity_scale_rad_s: float = 5.0
     strain_scale_counts: float = 2048.0
     strain_rate_scale_counts_s: float = 2.0e5
     error_scale_rad: float = 1.0

@@ -1,0 +1,63 @@
+"""``flexlink paper``: the paper's simulation experiments (Figs. 5-8, longer beams) as a suite."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from flexsim.model import FIDELITIES
+from hil.paper import PAPER_CASES, build_report, render_markdown, run_paper_suite, tune_learning_rate, write_figures
+from hil.simulate import to_json_value
+
+HELP = "reproduce the paper's Figs. 5-8 and longer beams: table, figures, docs/paper-reproduction.md"
+
+REPORT_NAME = "paper-reproduction.md"
+FIGURE_DIR = "figures"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink paper``."""
+    parser.add_argument("--json", action="store_true", help="print one JSON list, one object per case")
+    parser.add_argument(
+        "--out", type=Path, metavar="DIR", help=f"write DIR/{REPORT_NAME} and DIR/{FIGURE_DIR}/paper_*.png"
+    )
+    parser.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="plant model fidelity (default exact)")
+    parser.add_argument("--controller", choices=("float", "fixed"), default="float", help="ANN twin (default float)")
+    parser.add_argument("--tune", action="store_true", help="sweep the learning rate per case and print the best")
+
+
+def _tune(fidelity: str) -> int:
+    for case in PAPER_CASES:
+        best, rows = tune_learning_rate(case, fidelity)
+        cells = ", ".join(f"{rate:g}: {'conv' if ok else 'no'} {rms:.4f}" for rate, ok, rms in rows)
+        print(f"{case.name:14s} best lr {best:g} (table {case.learning_rate:g})  [{cells}]")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the suite; print a table or JSON; with ``--out`` write the report and figures."""
+    if args.tune:
+        return _tune(args.fidelity)
+    if args.out is not None:
+        report = build_report(args.fidelity, args.controller)
+        results = report.results
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_figures(results, args.out / FIGURE_DIR)
+        (args.out / REPORT_NAME).write_text(render_markdown(report, FIGURE_DIR))
+    else:
+        results = run_paper_suite(args.fidelity, args.controller)
+    if args.json:
+        print(json.dumps([to_json_value(r.as_dict()) for r in results]))
+    else:
+        for r in results:
+            m = r.sim.metrics
+            print(
+                f"{r.case.name:14s} L={r.case.length_m:g} m  Q={r.case.q:g} R={r.case.r:g} S={r.case.s:g}  "
+                f"lr={r.case.learning_rate:g}  converged={'yes' if m.converged else 'no'} "
+                f"(paper: {'yes' if r.case.paper_converges else 'no'})  overshoot={m.overshoot_pct:.0f}%  "
+                f"tail RMS={r.tail_rms_rad:.4f} rad"
+            )
+        if args.out is not None:
+            print(f"wrote {args.out / REPORT_NAME} and {args.out / FIGURE_DIR}/paper_*.png")
+    return 0

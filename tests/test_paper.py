@@ -1,0 +1,60 @@
+"""The paper's case table against its captions, and short learning runs against its claims."""
+
+import numpy as np
+import pytest
+
+from hil.paper import PAPER_CASES, case_by_name, fixed_point_gains, half_period_rms_rad, run_case
+
+# Paper section 3 and the captions of Figs. 5-8: (length [m], Q, R, S, damped plant).
+CAPTIONS = {
+    "fig5": (0.4, 1.0, 1.0, 0.0, True),
+    "fig6": (0.4, 1.0, 1.0, 0.2, False),
+    "fig7": (0.8, 0.25, 1.0, 0.175, False),
+    "fig8": (1.2, 0.15, 1.6, 0.25, False),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CAPTIONS))
+def test_case_table_matches_the_captions(name):
+    case = case_by_name(name)
+    length_m, q, r, s, damped = CAPTIONS[name]
+    assert (case.length_m, case.q, case.r, case.s) == (length_m, q, r, s)
+    assert (case.modal_damping > 0 or case.hub_friction_nms > 0) == damped
+    assert case.figure == f"Fig. {name[-1]}"
+    assert case.paper_converges
+
+
+def test_suite_covers_the_undamped_s0_case_and_beams_beyond_1_2_m():
+    undamped = case_by_name("fig5_undamped")
+    assert (undamped.length_m, undamped.s, undamped.modal_damping, undamped.hub_friction_nms) == (0.4, 0.0, 0.0, 0.0)
+    assert not undamped.paper_converges
+    long = [c for c in PAPER_CASES if c.length_m > 1.2]
+    assert sorted(c.length_m for c in long) == [1.4, 1.6, 2.0]
+    assert not any(c.paper_converges for c in long)
+    assert all(c.reference == "square:0.5:10" and c.duration_s == 100.0 for c in PAPER_CASES)
+
+
+def test_fixed_point_gains_are_q_over_r_and_kappa_s_over_r():
+    case = case_by_name("fig8")
+    assert fixed_point_gains(case, "s") == pytest.approx((0.15 / 1.6, 0.25 / 1.6))
+    assert fixed_point_gains(case, "2s/T", 0.008)[1] == pytest.approx(250.0 * 0.25 / 1.6)
+
+
+def test_fig6_case_improves_while_learning():
+    # on the consistent model the network needs about 40 s to learn (docs/paper-reproduction.md)
+    result = run_case(case_by_name("fig6"), duration_s=60.0)
+    per_half_period = half_period_rms_rad(result.sim)
+    assert len(per_half_period) == 12
+    assert np.all(np.isfinite(per_half_period))
+    assert np.mean(per_half_period[-2:]) < 0.6 * per_half_period[0]
+
+
+def test_fig6_case_converges_on_the_papers_own_model():
+    assert run_case(case_by_name("fig6"), "paper", duration_s=30.0).sim.metrics.converged
+
+
+def test_undamped_s0_case_does_not_converge_in_the_same_budget():
+    result = run_case(case_by_name("fig5_undamped"), duration_s=30.0)
+    assert not result.sim.metrics.converged
+    damped = run_case(case_by_name("fig5"), duration_s=30.0)
+    assert damped.sim.metrics.converged
