@@ -48,7 +48,8 @@ from hil.timing import percentiles
 from hil.transport import open_bus, start_broker
 from hil.transport.uds import CHANNEL_PREFIX, socket_path
 
-MODE_ENABLE = 1
+MODE_ENABLE, MODE_DISABLE = 1, 2
+STATE_INIT, STATE_READY = 0, 1
 ENABLE_RETRY_S = 1.0
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
@@ -169,16 +170,21 @@ class _Nodes:
 
 
 def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dict[str, Any]:
-    """Log every frame until the plant process ends; enable the controller when it appears."""
+    """Log every frame until the plant process ends.
+
+    Enables the controller when its heartbeat shows it is not running yet, and disables it
+    when the plant's last sample goes by, so the end of the run is not a sensor timeout.
+    """
     decoder = Decoder(scenario.node_id)
-    host = Encoder(scenario.node_id)
+    host = _Host(log, decoder, bus, Encoder(scenario.node_id))
     heartbeat_id = frame_id("HeartbeatController", scenario.node_id)
+    truth_id = frame_id("PlantTruthAngles", scenario.node_id)
     duration_s = scenario.settings.duration_s
+    last_sample = round(duration_s / scenario.settings.plant.period_s) - 1
     budget_s = START_TIMEOUT_S + (duration_s * LOCKSTEP_WALL_PER_SIM if scenario.timing == "lockstep"
                                   else duration_s + REALTIME_SLACK_S)
     deadline = time.monotonic() + budget_s
-    enabled_at: float | None = None
-    last_state: int | None = None
+    samples = SampleUnwrapper()
     while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
         if nodes.processes["controller"].poll() is not None:
             break
@@ -187,15 +193,50 @@ def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dic
             continue
         _log_frame(log, decoder, frame, "rx")
         if frame.arbitration_id == heartbeat_id and len(frame.data) == 8:
-            last_state = frame.data[2]
-            if last_state != 2 and (enabled_at is None or time.monotonic() - enabled_at > ENABLE_RETRY_S) \
-                    and last_state != 3:
-                enable = host.encode("ModeCommand", {"command": MODE_ENABLE}, timestamp_s=time.time())
-                bus.send(enable)
-                _log_frame(log, decoder, enable, "tx")
-                enabled_at = time.monotonic()
+            host.on_controller_state(frame.data[2])
+        elif frame.arbitration_id == truth_id and len(frame.data) == 8 and not host.disabled:
+            if samples.update(int.from_bytes(frame.data[:2], "little")) >= last_sample:
+                host.send_mode(MODE_DISABLE)
     _drain(log, decoder, bus)
     return {"counters": decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline}
+
+
+class SampleUnwrapper:
+    """The plant's sample number from the 16-bit sample counters of its truth frames."""
+
+    def __init__(self) -> None:
+        self.value = -1
+
+    def update(self, counter: int) -> int:
+        """The unwrapped sample number of a frame with 16-bit ``counter``."""
+        self.value += (counter - self.value) % 65536 if self.value >= 0 else counter + 1
+        return self.value
+
+
+@dataclasses.dataclass
+class _Host:
+    """The orchestrator's side of the bus: ModeCommand frames, logged as ``tx``."""
+
+    log: RunLog
+    decoder: Decoder
+    bus: can.BusABC
+    encoder: Encoder
+    enabled_at: float | None = None
+    disabled: bool = False
+
+    def on_controller_state(self, state: int) -> None:
+        """(Re-)send enable while the controller is alive but neither running nor faulted."""
+        waiting = self.enabled_at is None or time.monotonic() - self.enabled_at > ENABLE_RETRY_S
+        if state in (STATE_INIT, STATE_READY) and waiting and not self.disabled:
+            self.send_mode(MODE_ENABLE)
+            self.enabled_at = time.monotonic()
+
+    def send_mode(self, command: int) -> None:
+        """Send one ModeCommand."""
+        frame = self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time())
+        self.bus.send(frame)
+        _log_frame(self.log, self.decoder, frame, "tx")
+        self.disabled |= command == MODE_DISABLE
 
 
 def _drain(log: RunLog, decoder: Decoder, bus: can.BusABC, quiet_s: float = 0.1) -> None:
@@ -245,6 +286,8 @@ def _summarise(scenario: Scenario, transport: str, nodes: _Nodes, tap: dict[str,
                                                                     scenario.settings.plant.period_s * 1e9))
         metrics = _metrics(plant["log"])
     lateness = (plant or {}).get("lateness") or {}
+    detected = _faults_detected(plant, controller)
+    detected["bad_crc_frames"] = tap["counters"]["bad_crc"]
     summary: dict[str, Any] = {
         "scenario": scenario.name,
         "transport": transport,
@@ -257,7 +300,7 @@ def _summarise(scenario: Scenario, transport: str, nodes: _Nodes, tap: dict[str,
         "deadline_misses": lateness.get("deadline_misses"),
         "frames": _frames(plant, controller),
         "faults_injected": _faults_injected(scenario, plant, controller),
-        "faults_detected": _faults_detected(plant, controller),
+        "faults_detected": detected,
         "controller_state": (controller or {}).get("state"),
         "controller_fault": (controller or {}).get("fault_code"),
         "exit_codes": exit_codes,
@@ -303,9 +346,9 @@ def _faults_injected(scenario: Scenario, plant: dict | None, controller: dict | 
 
 
 def _faults_detected(plant: dict | None, controller: dict | None) -> dict[str, int]:
+    """Detections by the nodes (the bus-wide bad-CRC count comes from the tap, which checks every frame)."""
     plant, controller = plant or {"counters": {}}, controller or {"counters": {}}
     return {
-        "bad_crc_frames": plant["counters"].get("bad_crc", 0) + controller["counters"].get("bad_crc", 0),
         "lost_frames": plant["counters"].get("lost", 0) + controller["counters"].get("lost", 0),
         "stale_torque_frames": plant.get("stale_torque", 0),
         "plant_watchdog_trips": plant.get("watchdog_trips", 0),
