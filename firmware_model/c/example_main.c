@@ -1,0 +1,110 @@
+/*
+ * example_main.c - a Cortex-M main loop around the controller (documentation and a build
+ * check; adapt the HAL to the drive).
+ *
+ * The timer interrupt at the sample period T runs one complete control step: read the
+ * sensors, apply host mode commands received over CAN (flexlink.dbc ModeCommand, decoded
+ * with the generated flexlink_can.h), flexctl_step, write the torque, send the torque frame.
+ * Everything is static; the step never allocates and uses no floating point.
+ */
+#include <stdint.h>
+
+#include "flexctl.h"
+#include "flexctl_params.h"
+#include "flexlink_can.h"
+#include "hal.h"
+
+static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;      /* flash */
+static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
+static flexctl_t ctl;                                             /* RAM */
+static uint16_t sample_counter;
+static uint8_t tx_counter;
+
+/* Host mode commands (ModeCommand.command values of flexlink.dbc). */
+static void apply_mode_command(uint8_t command)
+{
+    switch (command) {
+    case FLEXLINK_CAN_MODE_COMMAND_COMMAND_ENABLE_CHOICE: flexctl_enable(&ctl); break;
+    case FLEXLINK_CAN_MODE_COMMAND_COMMAND_DISABLE_CHOICE: flexctl_disable(&ctl); break;
+    case FLEXLINK_CAN_MODE_COMMAND_COMMAND_LEARNING_ON_CHOICE: flexctl_set_learning(&ctl, 1); break;
+    case FLEXLINK_CAN_MODE_COMMAND_COMMAND_LEARNING_OFF_CHOICE: flexctl_set_learning(&ctl, 0); break;
+    case FLEXLINK_CAN_MODE_COMMAND_COMMAND_RESET_CHOICE: flexctl_reset(&ctl); break;
+    case FLEXLINK_CAN_MODE_COMMAND_COMMAND_RESET_WEIGHTS_CHOICE:
+        (void)flexctl_restore_weights(&ctl, &initial_weights);
+        break;
+    default: break;
+    }
+}
+
+static void receive_host_frames(void)
+{
+    uint32_t id;
+    uint8_t data[8];
+    while (hal_can_receive(&id, data)) {
+        if (id == FLEXLINK_CAN_MODE_COMMAND_FRAME_ID) {
+            struct flexlink_can_mode_command_t mode;
+            /* E2E CRC-8 / counter check of docs/protocol.md goes here before acting. */
+            if (flexlink_can_mode_command_unpack(&mode, data, sizeof data) == 0) {
+                apply_mode_command(mode.command);
+            }
+        }
+    }
+}
+
+static void send_torque_frame(const flexctl_command_t *cmd)
+{
+    struct flexlink_can_torque_command_t frame;
+    flexctl_status_t status;
+    uint8_t data[8];
+    flexctl_get_status(&ctl, &status);
+    frame.crc = 0u; /* E2E CRC-8 SAE J1850 over id and bytes 1..7, computed after packing */
+    frame.counter = tx_counter;
+    frame.controller_state = cmd->state;
+    frame.torque_q15 = cmd->torque_q15;
+    frame.sample_counter = sample_counter;
+    frame.fault_code = status.fault_code;
+    frame.learning_enabled = status.learning_enabled;
+    frame.torque_saturated = 0u;
+    if (flexlink_can_torque_command_pack(data, &frame, sizeof data) == 8) {
+        (void)hal_can_send(FLEXLINK_CAN_TORQUE_COMMAND_FRAME_ID, data);
+    }
+    tx_counter = (uint8_t)((tx_counter + 1u) & 0x0Fu);
+}
+
+/* The periodic timer interrupt: one control period. */
+void control_isr(void)
+{
+    flexctl_measurement_t m;
+    flexctl_command_t cmd;
+    uint32_t i;
+
+    receive_host_frames();
+    if (!hal_sensor_fresh()) {
+        flexctl_sensor_timeout(&ctl); /* latches FAULT; this step commands zero torque */
+    }
+    m.encoder_counts = hal_encoder_counts();
+    m.setpoint_counts = 0; /* from the Setpoint frame (flexlink.dbc id 512) in a real drive */
+    m.tip_truth_counts = 0;
+    for (i = 0; i < FLEXCTL_MAX_GAUGES; ++i) {
+        m.strain_adc[i] = 0;
+    }
+    hal_strain_adc(m.strain_adc, params.gauge_count);
+    flexctl_step(&ctl, &m, &cmd);
+    hal_set_torque_q15(cmd.torque_q15);
+    send_torque_frame(&cmd);
+    sample_counter = (uint16_t)(sample_counter + 1u);
+}
+
+int main(void)
+{
+    if (flexctl_init(&ctl, &params, &initial_weights) != FLEXCTL_OK) {
+        for (;;) {
+            hal_wait_for_interrupt(); /* configuration does not fit this build: never run */
+        }
+    }
+    flexctl_arm(&ctl);
+    hal_init(FLEXCTL_PARAMS_PERIOD_US);
+    for (;;) {
+        hal_wait_for_interrupt();
+    }
+}

@@ -1,0 +1,17 @@
+/*
+ * fixed.c - the external definitions of the C99 inline primitives in fixed.h.
+ *
+ * C99 6.7.4: an inline definition in a header provides no external symbol; these extern
+ * declarations in exactly one translation unit make this one emit it.
+ */
+#include "fixed.h"
+
+extern void sat_hit(uint32_t *sat);
+extern int16_t sat16(int64_t x, uint32_t *sat);
+extern int32_t sat32(int64_t x, uint32_t *sat);
+extern int64_t sat_abs(int64_t x, int64_t limit, uint32_t *sat);
+extern int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat);
+extern int64_t mac64(int64_t acc, int32_t a, int32_t b, uint32_t *sat);
+extern int64_t rshift_round(int64_t x, unsigned shift);
+extern int64_t mul_gain(int64_t x, fixed_gain_t gain);
+extern int32_t mod_floor(int32_t a, int32_t n);

@@ -1,0 +1,132 @@
+/*
+ * fixed.h - fixed-point primitives of the flexlink firmware (C twin of firmware_model/fixed.py).
+ *
+ * Function for function the same names and semantics as fixed.py; see docs/fixed-point.md.
+ * - Every narrowing store goes through sat16 / sat32 / sat_abs; a clamp is counted in
+ *   *sat (a uint32_t saturating counter; NULL: not counted).
+ * - int32 x int32 products are formed in int64 (never overflow); accumulation saturates at
+ *   the int64 limits (add64_sat, mac64).
+ * - rshift_round is round-half-up: floor((x + 2^(s-1)) / 2^s), computed without the sum.
+ * - Signed >> must be an arithmetic shift (floor division by 2^s). C99 leaves it
+ *   implementation-defined (6.5.7p5); GCC and Clang define it as arithmetic and ARM's ASR is.
+ *   FIXED_ASR_CHECK below refuses to compile on any other compiler.
+ *
+ * Build-time helpers of fixed.py (to_fixed, make_gain, to_float) have no C counterpart: the
+ * constants arrive already quantised in the generated flexctl_params.h.
+ *
+ * The functions are C99 inline definitions; fixed.c provides the one external definition of
+ * each, so a call the compiler does not inline still links.
+ */
+#ifndef FIXED_H
+#define FIXED_H
+
+#include <stdint.h>
+
+/* Compile-time checks (C99 has no _Static_assert: a negative array size is the error). */
+typedef char FIXED_ASR_CHECK_INT32[((int32_t)-5 >> 1) == (int32_t)-3 ? 1 : -1];
+typedef char FIXED_ASR_CHECK_INT64[((int64_t)-5 >> 1) == (int64_t)-3 ? 1 : -1];
+
+/* A build-time constant multiplier: y = rshift_round(x * mant, shift) (fixed.py FixedGain). */
+typedef struct {
+    int32_t mant;  /* signed mantissa, |mant| <= 2^31 - 1 */
+    uint8_t shift; /* 0..62 */
+} fixed_gain_t;
+
+/* Count one saturation in *sat (saturating at 2^32 - 1); NULL: not counted (SatCounter.hit). */
+inline void sat_hit(uint32_t *sat)
+{
+    if (sat != 0 && *sat != UINT32_MAX) {
+        *sat += 1u;
+    }
+}
+
+/* x clamped to [-32768, 32767]; a clamp is counted in *sat. */
+inline int16_t sat16(int64_t x, uint32_t *sat)
+{
+    if (x > INT16_MAX) {
+        sat_hit(sat);
+        return INT16_MAX;
+    }
+    if (x < INT16_MIN) {
+        sat_hit(sat);
+        return INT16_MIN;
+    }
+    return (int16_t)x;
+}
+
+/* x clamped to [-2^31, 2^31 - 1]; a clamp is counted in *sat. */
+inline int32_t sat32(int64_t x, uint32_t *sat)
+{
+    if (x > INT32_MAX) {
+        sat_hit(sat);
+        return INT32_MAX;
+    }
+    if (x < INT32_MIN) {
+        sat_hit(sat);
+        return INT32_MIN;
+    }
+    return (int32_t)x;
+}
+
+/* x clamped to [-limit, limit] (0 < limit < 2^63); a clamp is counted in *sat. */
+inline int64_t sat_abs(int64_t x, int64_t limit, uint32_t *sat)
+{
+    if (x > limit) {
+        sat_hit(sat);
+        return limit;
+    }
+    if (x < -limit) {
+        sat_hit(sat);
+        return -limit;
+    }
+    return x;
+}
+
+/* a + b saturated to the int64 range (the overflow test never forms the overflowing sum). */
+inline int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat)
+{
+    if (b > 0 && a > INT64_MAX - b) {
+        sat_hit(sat);
+        return INT64_MAX;
+    }
+    if (b < 0 && a < INT64_MIN - b) {
+        sat_hit(sat);
+        return INT64_MIN;
+    }
+    return a + b;
+}
+
+/* acc + a*b: int32 x int32 product in int64 (exact), saturating int64 accumulate. */
+inline int64_t mac64(int64_t acc, int32_t a, int32_t b, uint32_t *sat)
+{
+    return add64_sat(acc, (int64_t)a * b, sat);
+}
+
+/* Round-half-up arithmetic right shift of an int64, shift 0..62 (0: x unchanged):
+ * (x >> shift) + ((x >> (shift - 1)) & 1), the rounding constant is never added. */
+inline int64_t rshift_round(int64_t x, unsigned shift)
+{
+    if (shift == 0u) {
+        return x;
+    }
+    return (x >> shift) + ((x >> (shift - 1u)) & 1);
+}
+
+/* x times a build-time constant, rounded half up; int64 result (saturate before storing).
+ * The caller keeps |x| within the bound the gain was built for, so x * mant fits int64. */
+inline int64_t mul_gain(int64_t x, fixed_gain_t gain)
+{
+    return rshift_round(x * gain.mant, gain.shift);
+}
+
+/* a mod n in [0, n) for n > 0 (C's % truncates towards zero). */
+inline int32_t mod_floor(int32_t a, int32_t n)
+{
+    int32_t r = a % n;
+    if (r < 0) {
+        r += n;
+    }
+    return r;
+}
+
+#endif /* FIXED_H */

@@ -1,0 +1,405 @@
+/*
+ * flexctl.c - the ANN tip controller in fixed point: docs/controller.md in integers, the C
+ * twin of firmware_model/fixed_controller.py (same steps, same order, same roundings and
+ * saturations, so every output, weight and counter is bit-identical).
+ *
+ * The stored inputs x_q15, hidden activations h_q15 and output o_q15 of step k-1 are the
+ * ones learned from in step k: learning (step 4) runs before step 5 overwrites them, so the
+ * C keeps one copy where the Python model keeps a current and a previous list.
+ */
+#include "flexctl.h"
+
+#define Q15_SHIFT 15u
+#define COUNTER_MAX UINT32_MAX
+
+static uint32_t bump(uint32_t counter)
+{
+    return counter == COUNTER_MAX ? counter : counter + 1u;
+}
+
+/* SafetyMonitor.fault: latch FAULT with code (the first fault's code is kept). */
+static void fault(flexctl_t *ctl, uint8_t code)
+{
+    if (ctl->state != FLEXCTL_STATE_FAULT) {
+        ctl->state = FLEXCTL_STATE_FAULT;
+        ctl->fault_code = code;
+        ctl->faults = bump(ctl->faults);
+    }
+}
+
+/* CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE). */
+static uint32_t checksum(const flexctl_t *ctl)
+{
+    const uint32_t h = ctl->params->hidden_units;
+    uint32_t c = crc32_update_words32(CRC32_INIT, ctl->w_hidden_qw, h * FLEXCTL_COLUMNS);
+    c = crc32_update_words32(c, ctl->w_output_qw, h + 1u);
+    c = crc32_update_words64(c, ctl->master.hidden_qm, h * FLEXCTL_COLUMNS);
+    c = crc32_update_words64(c, ctl->master.output_qm, h + 1u);
+    return c ^ CRC32_INIT;
+}
+
+static void clear_estimators(flexctl_t *ctl)
+{
+    ctl->first_sample = 1u;
+    ctl->tustin_x_qv = 0;
+    ctl->v_hub_qs = 0;
+    ctl->encoder_prev = 0;
+    ctl->strain0_prev = 0;
+}
+
+static void clear_history(flexctl_t *ctl)
+{
+    ctl->prev_ran = 0u;
+    ctl->o_q15 = 0;
+    ctl->torque_prev_q15 = 0;
+    ctl->tau_prev_qs = 0;
+}
+
+/* Eq. 5 in counts/s Q.8 (exact when 2^8 / T is an integer); returns v in rad/s Q.S. */
+static int32_t tustin(flexctl_t *ctl, int32_t y_counts)
+{
+    const flexctl_params_t *p = ctl->params;
+    const int64_t two_over_t_y = 2 * (int64_t)p->inv_period_qv * y_counts;
+    const int64_t x = ctl->tustin_x_qv;
+    int64_t v_qv = -2 * x + two_over_t_y;
+    ctl->tustin_x_qv = -x + two_over_t_y;
+    v_qv = sat_abs(v_qv, p->velocity_counts_limit_qv, &ctl->sat);
+    return sat32(mul_gain(v_qv, p->rad_per_count_v), &ctl->sat);
+}
+
+/* Backward difference [rad/s Q.S] and first-order low-pass v += a (v_raw - v). */
+static int32_t filtered(flexctl_t *ctl, int32_t y_counts)
+{
+    const flexctl_params_t *p = ctl->params;
+    const int32_t raw = sat32(mul_gain((int64_t)y_counts - ctl->encoder_prev, p->rad_per_count_dt), &ctl->sat);
+    const int32_t v = ctl->v_hub_qs;
+    return sat32(v + mul_gain((int64_t)raw - v, p->velocity_alpha), &ctl->sat);
+}
+
+/* Steps 1-3: tip error and hub velocity (Q.S); strain of gauge 0 and its difference [counts]. */
+static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *strain0, int32_t *strain_diff)
+{
+    const flexctl_params_t *p = ctl->params;
+    int64_t e;
+    const int32_t s0 = (int32_t)m->strain_adc[0] - p->strain_offset_counts[0];
+
+    if (p->tip_from_truth) {
+        e = mul_gain((int64_t)m->setpoint_counts - m->tip_truth_counts, p->rad_per_count);
+    } else {
+        int64_t correction = 0;
+        uint32_t i;
+        for (i = 0; i < p->gauge_count; ++i) {
+            correction += mul_gain((int64_t)m->strain_adc[i] - p->strain_offset_counts[i], p->tip_gain[i]);
+        }
+        e = mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count) - correction;
+    }
+    ctl->e_tip_qs = sat32(e, &ctl->sat);
+    if (ctl->first_sample) {
+        /* First sample: Tustin state y/T (a constant angle gives v = 0), previous = this one. */
+        ctl->tustin_x_qv = (int64_t)p->inv_period_qv * m->encoder_counts;
+        ctl->encoder_prev = m->encoder_counts;
+        ctl->strain0_prev = s0;
+        ctl->first_sample = 0u;
+    }
+    *strain_diff = s0 - ctl->strain0_prev;
+    *strain0 = s0;
+    ctl->strain0_prev = s0;
+    ctl->v_hub_qs = p->tustin ? tustin(ctl, m->encoder_counts) : filtered(ctl, m->encoder_counts);
+    ctl->encoder_prev = m->encoder_counts;
+}
+
+/* c * x^2 of a Q.S int32 in Q.S: (c x) saturated to int32, times x in int64, rounded. */
+static int32_t weighted_square_qs(int32_t x_qs, fixed_gain_t c, unsigned frac_bits, uint32_t *sat)
+{
+    const int32_t cx = sat32(mul_gain(x_qs, c), sat);
+    return sat32(rshift_round((int64_t)cx * x_qs, frac_bits), sat);
+}
+
+/* Eq. 4 terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 in Q.S (telemetry). */
+static void cost_terms(flexctl_t *ctl)
+{
+    const flexctl_params_t *p = ctl->params;
+    ctl->cost_tip_qs = weighted_square_qs(ctl->e_tip_qs, p->half_q, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, p->half_r, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, p->half_s, p->signal_frac_bits, &ctl->sat);
+}
+
+/* master[k] -= step * x (Q.M, clamped to the forward range); forward[k] re-rounded. The clamp
+ * keeps rshift_round(master, M - W) inside int32, so no second saturation. */
+static void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, uint32_t k, int64_t step_qm, int16_t x_q15)
+{
+    const flexctl_params_t *p = ctl->params;
+    const int64_t m = sat_abs(master[k] - rshift_round(step_qm * x_q15, Q15_SHIFT), p->master_limit_qm, &ctl->sat);
+    master[k] = m;
+    forward[k] = (int32_t)rshift_round(m, p->master_shift);
+}
+
+/* Bias update: the bias input is exactly 1.0, so master[k] -= step. */
+static void descend_bias(flexctl_t *ctl, int64_t *master, int32_t *forward, uint32_t k, int64_t step_qm)
+{
+    const flexctl_params_t *p = ctl->params;
+    const int64_t m = sat_abs(master[k] - step_qm, p->master_limit_qm, &ctl->sat);
+    master[k] = m;
+    forward[k] = (int32_t)rshift_round(m, p->master_shift);
+}
+
+/* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
+static void learn(flexctl_t *ctl)
+{
+    const flexctl_params_t *p = ctl->params;
+    uint32_t *sat = &ctl->sat;
+    const uint32_t h = p->hidden_units;
+    int32_t d_hidden_qs[FLEXCTL_MAX_HIDDEN];
+    int64_t dj;
+    int32_t scaled;
+    int32_t d_o;
+    int64_t step_o;
+    uint32_t i;
+    uint32_t j;
+
+    dj = add64_sat(mul_gain(ctl->e_tip_qs, p->grad_e), mul_gain(ctl->tau_prev_qs, p->grad_tau), sat);
+    ctl->dj_dtau_qs = sat32(add64_sat(dj, mul_gain(ctl->v_hub_qs, p->grad_v), sat), sat);
+    scaled = sat32(mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
+    d_o = sat32(rshift_round((int64_t)scaled * dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
+    for (j = 0; j < h; ++j) {
+        const int32_t back = sat32(rshift_round((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
+        d_hidden_qs[j] = sat32(rshift_round((int64_t)back * dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
+    }
+    step_o = sat_abs(mul_gain(d_o, p->learning_rate), p->update_limit_qm, sat);
+    for (j = 0; j < h; ++j) {
+        descend(ctl, ctl->master.output_qm, ctl->w_output_qw, j, step_o, ctl->h_q15[j]);
+    }
+    descend_bias(ctl, ctl->master.output_qm, ctl->w_output_qw, h, step_o);
+    for (j = 0; j < h; ++j) {
+        const int64_t step_h = sat_abs(mul_gain(d_hidden_qs[j], p->learning_rate), p->update_limit_qm, sat);
+        const uint32_t row = j * FLEXCTL_COLUMNS;
+        for (i = 0; i < FLEXCTL_INPUTS; ++i) {
+            descend(ctl, ctl->master.hidden_qm, ctl->w_hidden_qw, row + i, step_h, ctl->x_q15[i]);
+        }
+        descend_bias(ctl, ctl->master.hidden_qm, ctl->w_hidden_qw, row + FLEXCTL_INPUTS, step_h);
+    }
+    ctl->weight_crc32 = checksum(ctl);
+    ctl->learn_steps += 1u;
+}
+
+/* Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations. */
+static void fill_inputs(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t strain0, int32_t strain_diff)
+{
+    const flexctl_params_t *p = ctl->params;
+    uint32_t *sat = &ctl->sat;
+    int16_t *x = ctl->x_q15;
+    x[0] = sin_q15(&p->trig, m->setpoint_counts);
+    x[1] = cos_q15(&p->trig, m->setpoint_counts);
+    x[2] = sin_q15(&p->trig, m->encoder_counts);
+    x[3] = cos_q15(&p->trig, m->encoder_counts);
+    x[4] = sat16(mul_gain(ctl->v_hub_qs, p->in_velocity), sat);
+    x[5] = sat16(mul_gain(strain0, p->in_strain), sat);
+    x[6] = sat16(mul_gain(strain_diff, p->in_strain_rate), sat);
+    x[7] = sat16(mul_gain(ctl->e_tip_qs, p->in_error), sat);
+    x[8] = ctl->torque_prev_q15;
+}
+
+/* Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table. */
+static void forward(flexctl_t *ctl)
+{
+    const flexctl_params_t *p = ctl->params;
+    uint32_t *sat = &ctl->sat;
+    const uint32_t h = p->hidden_units;
+    const int32_t *w = ctl->w_hidden_qw;
+    const int32_t *wo = ctl->w_output_qw;
+    int64_t acc;
+    uint32_t i;
+    uint32_t j;
+
+    for (j = 0; j < h; ++j) {
+        const uint32_t row = j * FLEXCTL_COLUMNS;
+        acc = (int64_t)w[row + FLEXCTL_INPUTS] * ((int64_t)1 << Q15_SHIFT);
+        for (i = 0; i < FLEXCTL_INPUTS; ++i) {
+            acc = mac64(acc, w[row + i], ctl->x_q15[i], sat);
+        }
+        ctl->h_q15[j] = tanh_q15(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat));
+    }
+    acc = (int64_t)wo[h] * ((int64_t)1 << Q15_SHIFT);
+    for (j = 0; j < h; ++j) {
+        acc = mac64(acc, wo[j], ctl->h_q15[j], sat);
+    }
+    ctl->o_q15 = sat16(rshift_round(tanh_q30(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat)),
+                                    TABLE_FRAC_BITS - Q15_SHIFT),
+                       &ctl->clamp);
+}
+
+int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_weights_t *weights)
+{
+    uint32_t k;
+    if (params->hidden_units < 1u || params->hidden_units > FLEXCTL_MAX_HIDDEN || params->gauge_count < 1u ||
+        params->gauge_count > FLEXCTL_MAX_GAUGES) {
+        return FLEXCTL_ERR_PARAMS;
+    }
+    ctl->params = params;
+    for (k = 0; k < FLEXCTL_INPUTS; ++k) {
+        ctl->x_q15[k] = 0;
+    }
+    for (k = 0; k < FLEXCTL_MAX_HIDDEN; ++k) {
+        ctl->h_q15[k] = 0;
+    }
+    ctl->e_tip_qs = 0;
+    ctl->dj_dtau_qs = 0;
+    ctl->cost_tip_qs = 0;
+    ctl->cost_torque_qs = 0;
+    ctl->cost_velocity_qs = 0;
+    ctl->learning_enabled = params->learning_enabled ? 1u : 0u;
+    ctl->state = FLEXCTL_STATE_INIT;
+    ctl->fault_code = FLEXCTL_FAULT_NONE;
+    ctl->learn_steps = 0u;
+    ctl->torque_clamps = 0u;
+    ctl->saturations = 0u;
+    ctl->sensor_timeouts = 0u;
+    ctl->faults = 0u;
+    ctl->sat = 0u;
+    ctl->clamp = 0u;
+    ctl->weight_crc32 = 0u;
+    for (k = 0; k < FLEXCTL_MAX_HIDDEN * FLEXCTL_COLUMNS; ++k) {
+        ctl->w_hidden_qw[k] = 0;
+        ctl->master.hidden_qm[k] = 0;
+    }
+    for (k = 0; k < FLEXCTL_MAX_HIDDEN + 1; ++k) {
+        ctl->w_output_qw[k] = 0;
+        ctl->master.output_qm[k] = 0;
+    }
+    clear_estimators(ctl);
+    clear_history(ctl);
+    return flexctl_restore_weights(ctl, weights);
+}
+
+void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_command_t *cmd)
+{
+    int32_t strain0;
+    int32_t strain_diff;
+    int16_t q15 = 0;
+    uint8_t run;
+
+    if (ctl->state != FLEXCTL_STATE_FAULT && checksum(ctl) != ctl->weight_crc32) {
+        fault(ctl, FLEXCTL_FAULT_WEIGHT_CHECKSUM);
+    }
+    front_end(ctl, m, &strain0, &strain_diff);
+    cost_terms(ctl);
+    run = ctl->state == FLEXCTL_STATE_RUN;
+    if (run && ctl->prev_ran && ctl->learning_enabled) {
+        learn(ctl);
+    }
+    fill_inputs(ctl, m, strain0, strain_diff);
+    forward(ctl);
+    if (run) {
+        q15 = ctl->o_q15;
+        if (ctl->clamp) {
+            ctl->torque_clamps = bump(ctl->torque_clamps);
+        }
+    }
+    ctl->clamp = 0u;
+    ctl->torque_prev_q15 = q15;
+    ctl->tau_prev_qs = sat32(mul_gain(q15, ctl->params->torque_nm), &ctl->sat);
+    ctl->prev_ran = run;
+    if (ctl->sat) {
+        ctl->saturations = ctl->saturations > COUNTER_MAX - ctl->sat ? COUNTER_MAX : ctl->saturations + ctl->sat;
+        ctl->sat = 0u;
+    }
+    cmd->torque_q15 = q15;
+    cmd->state = ctl->state;
+}
+
+void flexctl_arm(flexctl_t *ctl)
+{
+    if (ctl->state == FLEXCTL_STATE_INIT) {
+        ctl->state = FLEXCTL_STATE_READY;
+    }
+}
+
+void flexctl_enable(flexctl_t *ctl)
+{
+    if (ctl->state == FLEXCTL_STATE_INIT || ctl->state == FLEXCTL_STATE_READY) {
+        ctl->state = FLEXCTL_STATE_RUN;
+    }
+}
+
+void flexctl_disable(flexctl_t *ctl)
+{
+    if (ctl->state == FLEXCTL_STATE_RUN) {
+        ctl->state = FLEXCTL_STATE_READY;
+    }
+}
+
+void flexctl_reset(flexctl_t *ctl)
+{
+    ctl->state = FLEXCTL_STATE_READY;
+    ctl->fault_code = FLEXCTL_FAULT_NONE;
+    clear_estimators(ctl);
+    clear_history(ctl);
+}
+
+void flexctl_sensor_timeout(flexctl_t *ctl)
+{
+    ctl->sensor_timeouts = bump(ctl->sensor_timeouts);
+    fault(ctl, FLEXCTL_FAULT_SENSOR_TIMEOUT);
+}
+
+void flexctl_set_learning(flexctl_t *ctl, int enabled)
+{
+    ctl->learning_enabled = enabled ? 1u : 0u;
+}
+
+void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out)
+{
+    *out = ctl->master;
+}
+
+int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
+{
+    const flexctl_params_t *p = ctl->params;
+    const uint32_t n_hidden = p->hidden_units * FLEXCTL_COLUMNS;
+    const uint32_t n_output = p->hidden_units + 1u;
+    const int64_t lim = p->master_limit_qm;
+    uint32_t k;
+
+    for (k = 0; k < n_hidden; ++k) {
+        if (weights->hidden_qm[k] > lim || weights->hidden_qm[k] < -lim) {
+            return FLEXCTL_ERR_WEIGHTS;
+        }
+    }
+    for (k = 0; k < n_output; ++k) {
+        if (weights->output_qm[k] > lim || weights->output_qm[k] < -lim) {
+            return FLEXCTL_ERR_WEIGHTS;
+        }
+    }
+    for (k = 0; k < n_hidden; ++k) {
+        ctl->master.hidden_qm[k] = weights->hidden_qm[k];
+        ctl->w_hidden_qw[k] = (int32_t)rshift_round(weights->hidden_qm[k], p->master_shift);
+    }
+    for (k = 0; k < n_output; ++k) {
+        ctl->master.output_qm[k] = weights->output_qm[k];
+        ctl->w_output_qw[k] = (int32_t)rshift_round(weights->output_qm[k], p->master_shift);
+    }
+    ctl->weight_crc32 = checksum(ctl);
+    return FLEXCTL_OK;
+}
+
+void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
+{
+    out->state = ctl->state;
+    out->fault_code = ctl->fault_code;
+    out->learning_enabled = ctl->learning_enabled;
+    out->signal_frac_bits = ctl->params->signal_frac_bits;
+    out->weight_crc32 = ctl->weight_crc32;
+    out->torque_clamps = ctl->torque_clamps;
+    out->saturations = ctl->saturations;
+    out->sensor_timeouts = ctl->sensor_timeouts;
+    out->faults = ctl->faults;
+    out->learn_steps = ctl->learn_steps;
+    out->cost_tip_qs = ctl->cost_tip_qs;
+    out->cost_torque_qs = ctl->cost_torque_qs;
+    out->cost_velocity_qs = ctl->cost_velocity_qs;
+    out->e_tip_qs = ctl->e_tip_qs;
+    out->v_hub_qs = ctl->v_hub_qs;
+    out->dj_dtau_qs = ctl->dj_dtau_qs;
+    out->tau_prev_qs = ctl->tau_prev_qs;
+    out->torque_q15 = ctl->torque_prev_q15;
+}

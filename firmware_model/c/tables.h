@@ -1,0 +1,56 @@
+/*
+ * tables.h - lookup tables of the flexlink firmware (C twin of firmware_model/tables.py).
+ *
+ * The table entries are generated from the Python tables by firmware_model/c_export.py into
+ * flexctl_tables.c (one source of truth); the lookups below use only fixed.h arithmetic.
+ * - tanh on [0, 8) in 1024 segments of 2^-7, entries Q1.30, linear interpolation, odd
+ *   symmetry, constant beyond |x| >= 8; input Q(31-P).P, output Q30 or Q15.
+ * - sine over one revolution in 1024 segments, entries Q1.30 plus a guard entry, indexed by a
+ *   32-bit phase (Q32 revolutions) computed from encoder counts.
+ * - CRC-32 (reflected, poly 0xEDB88320, as zlib), 256-entry table.
+ */
+#ifndef TABLES_H
+#define TABLES_H
+
+#include <stdint.h>
+
+#include "fixed.h"
+
+#define TABLE_FRAC_BITS 30      /* table entries are Q1.30 in int32 */
+#define TANH_SEGMENT_LOG2 7     /* tanh segments are 2^-7 wide */
+#define TANH_SEGMENTS 1024      /* segments covering [0, 8) */
+#define SINE_SEGMENTS_LOG2 10   /* 2^10 sine segments per revolution */
+#define PHASE_BITS 32           /* phase: unsigned Q32 fraction of a revolution */
+#define CRC32_INIT 0xFFFFFFFFu  /* start value; the finished CRC is crc ^ CRC32_INIT */
+
+extern const int32_t tanh_values_q30[TANH_SEGMENTS + 1];            /* round(tanh(i/128) 2^30) */
+extern const int32_t sine_values_q30[(1 << SINE_SEGMENTS_LOG2) + 1]; /* round(sin(2 pi i/1024) 2^30) */
+extern const uint32_t crc32_table[256];
+
+/* TanhTable for pre-activations with P fractional bits (tables.py TanhTable slots). */
+typedef struct {
+    uint8_t frac_shift; /* P - 7: pre-activation LSBs per segment, as a shift */
+    int32_t frac_mask;  /* 2^frac_shift - 1 */
+    int32_t limit;      /* 1024 << frac_shift: |x| >= limit returns tanh(8) */
+} tanh_table_t;
+
+/* TrigTable for an encoder of counts_per_rev counts (tables.py TrigTable slots). */
+typedef struct {
+    int32_t counts_per_rev;   /* N, 4..2^24 */
+    fixed_gain_t phase_gain;  /* counts mod N -> Q32 phase, round(2^32 / N) */
+} trig_table_t;
+
+int32_t tanh_q30(const tanh_table_t *table, int32_t x);
+int16_t tanh_q15(const tanh_table_t *table, int32_t x);
+int32_t dtanh_q15(int16_t y_q15);
+
+uint32_t trig_phase(const trig_table_t *table, int32_t counts);
+int32_t sin_phase_q30(uint32_t phase);
+int16_t sin_q15(const trig_table_t *table, int32_t counts);
+int16_t cos_q15(const trig_table_t *table, int32_t counts);
+
+uint32_t crc32_update_u32(uint32_t crc, uint32_t word);
+uint32_t crc32_update_words32(uint32_t crc, const int32_t *words, uint32_t count);
+uint32_t crc32_update_words64(uint32_t crc, const int64_t *words, uint32_t count);
+
+#endif /* TABLES_H */

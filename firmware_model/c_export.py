@@ -1,0 +1,608 @@
+"""Generate the C firmware bundle: parameters header, tables, CAN code, golden vectors.
+
+Python is the one source of truth for every constant the C uses: the parameters header
+(``flexctl_params.h``) is written from ``FixedParams`` and the quantised weights of a
+``FixedController``, the table entries (``flexctl_tables.c``) from ``firmware_model.tables``,
+and the CAN pack/unpack code (``flexlink_can.[ch]``) from the DBC with cantools. The
+hand-written sources live in ``firmware_model/c/`` and are copied next to the generated
+ones, with ``config.mk`` telling the Makefile the storage size.
+
+Golden vectors (``*.golden``, little-endian, read by ``golden_runner.c``):
+  header   ``GOLDEN_HEADER``: magic ``FLXG``, version, steps, gauges, hidden units,
+           checkpoint interval, CRC-32 of the initial weights.
+  record   per step: op (``GoldenOp``, applied before the step), encoder, setpoint, tip
+           truth (int32), strain ADC (int16 x gauges); expected torque_q15 (int16), state
+           (uint8), weight CRC-32 (uint32).
+  checkpoint after every ``interval``-th step and after the last: fault code, learning
+           flag, the five counters, the six Q.S telemetry integers (uint32/int32) and
+           every master weight (int64).
+
+This module never imports ``hil`` or ``flexsim``: callers pass the DBC path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import re
+import shutil
+import struct
+import subprocess
+from collections.abc import Iterator
+from enum import IntEnum
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from firmware_model.config import ControllerConfig, FixedFormats
+from firmware_model.fixed import FixedGain
+from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams
+from firmware_model.interface import Measurement
+from firmware_model.tables import Crc32, TanhTable, TrigTable
+from firmware_model.weights import Weights
+
+C_DIR = Path(__file__).resolve().parent / "c"
+"""The hand-written C sources (copied into every bundle)."""
+
+MAX_GAUGES = 4
+GOLDEN_MAGIC = b"FLXG"
+GOLDEN_VERSION = 1
+GOLDEN_HEADER = struct.Struct("<4sIIIIII")
+GOLDEN_CHECKPOINT_WORDS = "<BBIIIIIiiiiii"
+GOLDEN_EXPECTED = struct.Struct("<hBI")
+CAN_NODE = "Controller"
+CAN_BASENAME = "flexlink_can"
+
+
+class GoldenOp(IntEnum):
+    """Mode command applied before a golden step (``golden_runner.c`` has the same numbers)."""
+
+    NONE = 0
+    ARM = 1
+    ENABLE = 2
+    DISABLE = 3
+    RESET = 4
+    SENSOR_TIMEOUT = 5
+    LEARNING_ON = 6
+    LEARNING_OFF = 7
+    CORRUPT = 8  # flip bit 0 of master hidden weight 0 (a second flip repairs it)
+    RESTORE_WEIGHTS = 9  # load the weights the controller was built with
+
+
+# -- configuration files --------------------------------------------------------------------
+def config_to_dict(config: ControllerConfig) -> dict[str, object]:
+    """A JSON-ready dict of every ``ControllerConfig`` field (formats nested)."""
+    d = dataclasses.asdict(config)
+    d["tip_gain_rad_per_count"] = list(config.tip_gain_rad_per_count)
+    d["strain_offset_counts"] = list(config.strain_offset_counts)
+    return d
+
+
+def config_from_dict(d: dict[str, object]) -> ControllerConfig:
+    """The inverse of ``config_to_dict``; missing fields take their defaults, unknown ones are an error."""
+    known = {f.name for f in dataclasses.fields(ControllerConfig)}
+    unknown = set(d) - known
+    if unknown:
+        raise ValueError(f"unknown ControllerConfig field(s): {', '.join(sorted(unknown))}")
+    d = dict(d)
+    if "formats" in d:
+        d["formats"] = FixedFormats(**d["formats"])
+    for name in ("tip_gain_rad_per_count", "strain_offset_counts"):
+        if name in d:
+            d[name] = tuple(d[name])
+    return ControllerConfig(**d)
+
+
+def load_config_json(path: str | Path) -> ControllerConfig:
+    """A ``ControllerConfig`` from a JSON object of its fields (``config_to_dict`` format)."""
+    return config_from_dict(json.loads(Path(path).read_text()))
+
+
+# -- generated C ----------------------------------------------------------------------------
+def _gain(g: FixedGain) -> str:
+    return f"{{{g.mant}, {g.shift}}}"
+
+
+def _i64(v: int) -> str:
+    return f"INT64_C({v})"
+
+
+def _wrap(items: list[str], indent: str, per_line: int) -> str:
+    lines = [", ".join(items[k : k + per_line]) for k in range(0, len(items), per_line)]
+    return (",\n" + indent).join(lines)
+
+
+def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
+    """``(field, C initializer, comment)`` of ``flexctl_params_t`` for ``config``, in struct order."""
+    p = FixedParams.from_config(config)
+    tanh = TanhTable(p.preact_frac_bits)
+    trig = TrigTable(p.counts_per_rev)
+    pad = MAX_GAUGES - p.gauge_count
+    offsets = list(config.strain_offset_counts) + [0] * pad
+    tip = [_gain(g) for g in p.tip_gain] + ["{0, 0}"] * pad
+    g = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
+    rows = [
+        ("hidden_units", str(p.hidden_units), "H"),
+        ("gauge_count", str(p.gauge_count), ""),
+        ("tip_from_truth", str(p.tip_from_truth), f"tip_source = {config.tip_source}"),
+        ("tustin", str(p.tustin), f"velocity_estimator = {config.velocity_estimator}"),
+        ("learning_enabled", str(int(config.learning_enabled)), ""),
+        ("signal_frac_bits", str(p.signal_frac_bits), "S"),
+        ("weight_frac_bits", str(p.weight_frac_bits), "W"),
+        ("master_frac_bits", str(p.master_frac_bits), "M"),
+        ("preact_frac_bits", str(p.preact_frac_bits), "P"),
+        ("preact_shift", str(p.preact_shift), "W + 15 - P"),
+        ("master_shift", str(p.master_shift), "M - W"),
+        ("master_limit_qm", _i64(p.master_limit_qm), "INT32_MAX << (M - W)"),
+        ("update_limit_qm", _i64(p.update_limit_qm), "2^47"),
+        ("strain_offset_counts", "{" + ", ".join(map(str, offsets)) + "}", "counts"),
+        ("rad_per_count", _gain(p.rad_per_count), f"{config.rad_per_count!r} rad/count"),
+        ("tip_gain", "{" + ", ".join(tip) + "}", f"{list(config.tip_gain_rad_per_count)!r} rad/count"),
+        ("inv_period_qv", str(p.inv_period_qv), f"2^8 / {config.period_s!r} s"),
+        ("velocity_counts_limit_qv", _i64(p.velocity_counts_limit_qv), "counts/s Q.8"),
+    ]
+    comments = {
+        "rad_per_count_v": "counts/s Q.8 -> rad/s Q.S",
+        "rad_per_count_dt": f"1 / {config.period_s!r} s, counts -> rad/s Q.S",
+        "velocity_alpha": f"f_c = {config.velocity_filter_hz!r} Hz",
+        "in_velocity": f"1 / {config.velocity_scale_rad_s!r} rad/s",
+        "in_strain": f"1 / {config.strain_scale_counts!r} counts",
+        "in_strain_rate": f"1 / (T * {config.strain_rate_scale_counts_s!r} counts/s)",
+        "in_error": f"1 / {config.error_scale_rad!r} rad",
+        "torque_nm": f"{config.torque_limit_nm!r} N*m",
+        "half_q": f"0.5 * q, q = {config.q!r}",
+        "half_r": f"0.5 * r, r = {config.r!r}",
+        "half_s": f"0.5 * s, s = {config.s!r}",
+        "grad_e": f"-q * c2b, c2b = {config.c2b!r}",
+        "grad_tau": "r",
+        "grad_v": f"velocity_weight = {config.velocity_weight}, c1b = {config.c1b!r}",
+        "delta_limit": "torque_limit_nm",
+        "learning_rate": f"{config.learning_rate!r}",
+    }
+    rows += [(name, _gain(g[name]), text) for name, text in comments.items()]
+    rows += [
+        ("tanh", f"{{{tanh.frac_shift}, {tanh.frac_mask}, {tanh.limit}}}", "frac_shift, frac_mask, limit"),
+        ("trig", f"{{{trig.counts_per_rev}, {_gain(trig.phase_gain)}}}", "counts_per_rev, phase_gain"),
+    ]
+    return rows
+
+
+def master_weights_qm(config: ControllerConfig, weights: Weights | None) -> tuple[list[int], list[int]]:
+    """The master weights (Q.M) the Python model quantises ``weights`` to (None: initial weights)."""
+    model = FixedController(config, weights)
+    return list(model.m_hidden_qm), list(model.m_output_qm)
+
+
+def params_header(config: ControllerConfig, weights: Weights | None = None) -> str:
+    """``flexctl_params.h``: ``FLEXCTL_PARAMS_INIT`` and ``FLEXCTL_WEIGHTS_INIT`` for ``config``."""
+    h = config.hidden_units
+    hidden, output = master_weights_qm(config, weights)
+    crc = FixedController(config, weights).weight_crc32
+    fields = params_fields(config)
+    width = max(len(f) for f, _, _ in fields)
+    body = " \\\n".join(f"    .{f:<{width}} = {v}, /* {c} */" for f, v, c in fields)
+    rows = [
+        "{" + ", ".join(_i64(v) for v in hidden[j * COLUMNS : (j + 1) * COLUMNS]) + "}" for j in range(h)
+    ]
+    hidden_init = " \\\n        ".join(r.strip("{}") + "," for r in rows)
+    output_init = _wrap([_i64(v) for v in output], "        ", 4).replace("\n", " \\\n")
+    source = "initial weights (weight_seed = %d)" % config.weight_seed if weights is None else "the given weights"
+    return f"""/*
+ * flexctl_params.h - GENERATED by firmware_model/c_export.py; do not edit.
+ *
+ * Every constant of the controller for one ControllerConfig, quantised by the Python model
+ * (FixedParams.from_config) so that C and Python share one source of truth, and the master
+ * weights: {source}, CRC-32 0x{crc:08X}.
+ * Config: period {config.period_s!r} s, torque limit {config.torque_limit_nm!r} N*m,
+ * {config.encoder_counts_per_rev} counts/rev, {config.gauge_count} gauge(s), {h} hidden units,
+ * formats W={config.formats.weight_frac_bits} M={config.formats.master_frac_bits} S={config.formats.signal_frac_bits} P={config.formats.preact_frac_bits}.
+ */
+#ifndef FLEXCTL_PARAMS_H
+#define FLEXCTL_PARAMS_H
+
+#include <stdint.h>
+
+#include "flexctl.h"
+
+#define FLEXCTL_PARAMS_HIDDEN_UNITS {h}
+#define FLEXCTL_PARAMS_GAUGE_COUNT {config.gauge_count}
+#define FLEXCTL_PARAMS_WEIGHT_CRC32 0x{crc:08X}u
+#define FLEXCTL_PARAMS_PERIOD_US {round(config.period_s * 1e6)}u
+
+#if FLEXCTL_MAX_HIDDEN < FLEXCTL_PARAMS_HIDDEN_UNITS
+#error "FLEXCTL_MAX_HIDDEN is smaller than the configured hidden units"
+#endif
+
+/* const flexctl_params_t params = FLEXCTL_PARAMS_INIT; */
+#define FLEXCTL_PARAMS_INIT {{ \\
+{body} \\
+}}
+
+/* const flexctl_weights_t weights = FLEXCTL_WEIGHTS_INIT; (Q.M masters, M = {config.formats.master_frac_bits}) */
+#define FLEXCTL_WEIGHTS_INIT {{ \\
+    .hidden_qm = {{ \\
+        {hidden_init} \\
+    }}, \\
+    .output_qm = {{ \\
+        {output_init} \\
+    }}, \\
+}}
+
+#endif /* FLEXCTL_PARAMS_H */
+"""
+
+
+def tables_source() -> str:
+    """``flexctl_tables.c``: the tanh, sine and CRC-32 table entries from ``firmware_model.tables``."""
+    tanh = TanhTable(16).values_q30  # the entries do not depend on P (only the indexing does)
+    sine = TrigTable(4).values_q30  # nor on the encoder resolution
+    crc = Crc32().table
+
+    def body(values: list[str]) -> str:
+        return "    " + _wrap(values, "    ", 8)
+
+    return f"""/*
+ * flexctl_tables.c - GENERATED by firmware_model/c_export.py from firmware_model/tables.py;
+ * do not edit. Q1.30 tanh(i / 128) and sin(2 pi i / 1024), i = 0..1024; CRC-32 (0xEDB88320).
+ */
+#include "tables.h"
+
+const int32_t tanh_values_q30[TANH_SEGMENTS + 1] = {{
+{body([str(v) for v in tanh])}
+}};
+
+const int32_t sine_values_q30[(1 << SINE_SEGMENTS_LOG2) + 1] = {{
+{body([str(v) for v in sine])}
+}};
+
+const uint32_t crc32_table[256] = {{
+{body([f"0x{v:08X}u" for v in crc])}
+}};
+"""
+
+
+def can_sources(dbc_path: str | Path) -> tuple[str, str]:
+    """``flexlink_can.h`` / ``.c``: integer pack/unpack of the controller's frames (cantools, no float)."""
+    import cantools  # only the export needs it
+    from cantools.database.can.c_source import generate
+
+    db = cantools.database.load_file(str(dbc_path))
+    header, source, _, _ = generate(
+        db,
+        CAN_BASENAME,
+        f"{CAN_BASENAME}.h",
+        f"{CAN_BASENAME}.c",
+        f"{CAN_BASENAME}_fuzzer.c",
+        floating_point_numbers=False,
+        node_name=CAN_NODE,
+    )
+    # cantools also emits is_in_phys_range(double) helpers for every signal; the firmware has no
+    # floating point, so they are dropped (the integer is_in_range checks stay).
+    header = _PHYS_RANGE_DECL.sub("", header)
+    source = _PHYS_RANGE_DEF.sub("", source)
+    if re.search(r"\b(double|float)\b", header + source):
+        raise RuntimeError("cantools generated floating-point code the firmware cannot use")
+    return header, source
+
+
+_PHYS_RANGE_DECL = re.compile(r"/\*\*(?:(?!\*/).)*?\*/\nbool \w+_is_in_phys_range\(double value\);\n\n?", re.S)
+_PHYS_RANGE_DEF = re.compile(r"bool \w+_is_in_phys_range\(double value\)\n\{\n[^}]*\}\n\n?")
+
+
+def config_mk(config: ControllerConfig) -> str:
+    """``config.mk``: the storage size the Makefile compiles for."""
+    return f"# GENERATED by firmware_model/c_export.py\nMAX_HIDDEN = {config.hidden_units}\n"
+
+
+def write_generated(out: Path, config: ControllerConfig, weights: Weights | None, dbc_path: Path | None) -> list[Path]:
+    """Copy the C sources and write the generated files into ``out``; returns the paths written."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for src in sorted(C_DIR.iterdir()):
+        if src.suffix in (".c", ".h", ".md") or src.name == "Makefile":
+            shutil.copy2(src, out / src.name)
+            written.append(out / src.name)
+    files = {
+        "flexctl_params.h": params_header(config, weights),
+        "flexctl_tables.c": tables_source(),
+        "config.mk": config_mk(config),
+        "config.json": json.dumps(config_to_dict(config), indent=2) + "\n",
+    }
+    if dbc_path is not None:
+        files[f"{CAN_BASENAME}.h"], files[f"{CAN_BASENAME}.c"] = can_sources(dbc_path)
+    for name, text in files.items():
+        (out / name).write_text(text)
+        written.append(out / name)
+    return written
+
+
+def export_bundle(
+    out: str | Path,
+    config: ControllerConfig,
+    weights: Weights | None,
+    dbc_path: str | Path,
+    golden_steps: int = 2000,
+    golden_seed: int = 1,
+) -> list[Path]:
+    """The self-contained firmware bundle in ``out`` (sources, generated files, golden vectors)."""
+    out = Path(out)
+    written = write_generated(out, config, weights, Path(dbc_path))
+    if golden_steps:
+        path = out / "golden.bin"
+        write_golden(path, config, weights, golden_steps, golden_seed)
+        written.append(path)
+    return written
+
+
+# -- host build -----------------------------------------------------------------------------
+HOST_LIBRARY = "libflexctl.so"
+GOLDEN_RUNNER = "golden_runner"
+
+
+def build_host(
+    config: ControllerConfig,
+    build_root: str | Path,
+    extra_cflags: str = "",
+    cc: str = "gcc",
+) -> Path:
+    """Generate and ``make host`` into a directory keyed by the inputs; returns that directory.
+
+    The directory holds ``libflexctl.so`` and ``golden_runner``; an existing build with the
+    same sources, configuration and flags is reused.
+    """
+    key = hashlib.sha256()
+    for src in sorted(C_DIR.iterdir()):
+        if src.is_file():
+            key.update(src.name.encode() + src.read_bytes())
+    key.update(json.dumps(config_to_dict(config), sort_keys=True).encode())
+    key.update(extra_cflags.encode() + cc.encode())
+    out = Path(build_root) / key.hexdigest()[:16]
+    if (out / HOST_LIBRARY).exists() and (out / GOLDEN_RUNNER).exists():
+        return out
+    tmp = out.with_name(out.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    write_generated(tmp, config, None, None)
+    result = subprocess.run(
+        ["make", "-C", str(tmp), "host", f"CC={cc}", f"EXTRA_CFLAGS={extra_cflags}"],
+        capture_output=True,
+        text=True,
+    )
+    if result.returncode != 0:
+        raise RuntimeError(f"make host failed in {tmp}:\n{result.stdout}\n{result.stderr}")
+    shutil.rmtree(out, ignore_errors=True)
+    tmp.rename(out)
+    return out
+
+
+# -- golden vectors -------------------------------------------------------------------------
+class GoldenStep(NamedTuple):
+    """One golden record: the op and measurement given, the outputs expected."""
+
+    op: int
+    encoder_counts: int
+    setpoint_counts: int
+    tip_truth_counts: int
+    strain_adc: tuple[int, ...]
+    torque_q15: int
+    state: int
+    weight_crc32: int
+
+
+def record_struct(gauges: int) -> struct.Struct:
+    """The packed layout of one golden record for ``gauges`` strain gauges."""
+    return struct.Struct(f"<Biii{gauges}hhBI")
+
+
+def checkpoint_struct(hidden_units: int) -> struct.Struct:
+    """The packed layout of one checkpoint for ``hidden_units``."""
+    return struct.Struct(GOLDEN_CHECKPOINT_WORDS + f"{hidden_units * COLUMNS + hidden_units + 1}q")
+
+
+def checkpoint_values(model) -> tuple[int, ...]:
+    """The checkpoint fields of a controller with ``telemetry()`` and ``master_weights()``."""
+    t = model.telemetry()
+    hidden, output = model.master_weights()
+    return (
+        t["fault_code"],
+        t["learning_enabled"],
+        t["torque_clamps"],
+        t["saturations"],
+        t["sensor_timeouts"],
+        t["faults"],
+        t["learn_steps"],
+        t["cost_tip_qs"],
+        t["cost_torque_qs"],
+        t["cost_velocity_qs"],
+        t["e_tip_qs"],
+        t["v_hub_qs"],
+        t["dj_dtau_qs"],
+        *hidden,
+        *output,
+    )
+
+
+def apply_op(model, op: int) -> None:
+    """Apply a ``GoldenOp`` to a controller (``corrupt_weight`` for CORRUPT)."""
+    if op == GoldenOp.ARM:
+        model.arm()
+    elif op == GoldenOp.ENABLE:
+        model.enable()
+    elif op == GoldenOp.DISABLE:
+        model.disable()
+    elif op == GoldenOp.RESET:
+        model.reset()
+    elif op == GoldenOp.SENSOR_TIMEOUT:
+        model.on_sensor_timeout()
+    elif op == GoldenOp.LEARNING_ON:
+        model.set_learning(True)
+    elif op == GoldenOp.LEARNING_OFF:
+        model.set_learning(False)
+    elif op == GoldenOp.CORRUPT:
+        model.corrupt_weight()
+    elif op == GoldenOp.RESTORE_WEIGHTS:
+        model.restore_initial_weights()
+
+
+class _PythonModel:
+    """``FixedController`` with the two extras the golden format needs (masters, corruption)."""
+
+    def __init__(self, config: ControllerConfig, weights: Weights | None) -> None:
+        self.model = FixedController(config, weights)
+        self.initial = self.model.weights
+
+    def __getattr__(self, name: str):
+        return getattr(self.model, name)
+
+    def master_weights(self) -> tuple[list[int], list[int]]:
+        return list(self.model.m_hidden_qm), list(self.model.m_output_qm)
+
+    def corrupt_weight(self) -> None:
+        self.model.m_hidden_qm[0] ^= 1
+
+    def restore_initial_weights(self) -> None:
+        self.model.set_weights(self.initial)
+
+
+def scenario(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[int, Measurement]]:
+    """A seeded test drive: ``(op, measurement)`` per step; ``send(torque_q15)`` closes the loop.
+
+    Segments of 100..1500 steps, each one of: tracking setpoint steps on a toy plant
+    (a damped spring-mass hub with a lightly damped strain mode, torque from the controller),
+    uniformly random integers over the full measurement ranges, or extreme values that
+    saturate inputs and the torque. A segment starts by restoring the initial weights
+    (70 %; saturated learning freezes tanh units for good) and sets learning on (80 % when
+    tracking, else 30 %). Mode commands are sprinkled in: disable/enable, learning off/on,
+    sensor timeout + reset, weight corruption + repair + reset.
+    """
+    rng = np.random.default_rng(seed)
+    g = config.gauge_count
+    n = config.encoder_counts_per_rev
+    offsets = config.strain_offset_counts
+    op_queue: list[int] = [int(GoldenOp.ARM), int(GoldenOp.ENABLE)]
+    hub = vel = 0.0
+    strain = strain_vel = 0.0
+    k = 0
+    torque = 0
+    while k < steps:
+        kind = rng.choice(["track", "track", "random", "extreme"])
+        length = int(rng.integers(100, 1500))
+        setpoint = int(rng.integers(-n // 40, n // 40))
+        accel = float(rng.uniform(2.0, 20.0))  # rad/s^2 at full torque
+        if rng.random() < 0.7:
+            op_queue.append(int(GoldenOp.RESTORE_WEIGHTS))
+        if kind != "track":
+            op_queue += [int(GoldenOp.RESET), int(GoldenOp.ENABLE)]
+        learn = rng.random() < (0.8 if kind == "track" else 0.3)
+        op_queue.append(int(GoldenOp.LEARNING_ON if learn else GoldenOp.LEARNING_OFF))
+        for _ in range(min(length, steps - k)):
+            if kind == "track":
+                if rng.random() < 0.004:
+                    setpoint = int(rng.integers(-n // 40, n // 40))
+                u = torque / 32768.0
+                spring = 40.0 * (hub - setpoint * 0.5)
+                vel += config.period_s * (accel * u * n / 6.283 - 4.0 * vel - spring) + rng.normal(0.0, 2.0)
+                hub += config.period_s * vel
+                strain_vel += config.period_s * (-400.0 * strain - 4.0 * strain_vel + 3e4 * u)
+                strain += config.period_s * strain_vel
+                enc = int(np.clip(round(hub), -(2**31), 2**31 - 1))
+                adc = tuple(
+                    int(np.clip(round(offsets[i] + strain * (i + 1) + rng.normal(0.0, 3.0)), -32768, 32767))
+                    for i in range(g)
+                )
+                truth = int(np.clip(enc + round(strain * 0.5), -(2**31), 2**31 - 1))
+            elif kind == "random":
+                wide = rng.random() < 0.2
+                span = 2**31 if wide else n // 16
+                enc = int(rng.integers(-span, span))
+                setpoint = int(rng.integers(-span, span))
+                truth = int(rng.integers(-span, span))
+                adc = tuple(int(v) for v in rng.integers(-32768, 32768, size=g))
+            else:
+                lim = [-(2**31), 2**31 - 1]
+                enc = lim[int(rng.integers(0, 2))] if rng.random() < 0.5 else int(rng.integers(-(2**20), 2**20))
+                setpoint = lim[int(rng.integers(0, 2))]
+                truth = lim[int(rng.integers(0, 2))]
+                adc = tuple(int(rng.choice([-32768, 32767, 0])) for _ in range(g))
+            r = rng.random()
+            if r < 0.002:
+                op_queue += [int(GoldenOp.DISABLE)] + [int(GoldenOp.NONE)] * 5 + [int(GoldenOp.ENABLE)]
+            elif r < 0.004:
+                op_queue += [int(GoldenOp.LEARNING_OFF)] + [int(GoldenOp.NONE)] * 20 + [int(GoldenOp.LEARNING_ON)]
+            elif r < 0.005:
+                op_queue += [int(GoldenOp.SENSOR_TIMEOUT)] + [int(GoldenOp.NONE)] * 3
+                op_queue += [int(GoldenOp.RESET), int(GoldenOp.NONE), int(GoldenOp.ENABLE)]
+            elif r < 0.0055:
+                op_queue += [int(GoldenOp.CORRUPT)] + [int(GoldenOp.NONE)] * 3 + [int(GoldenOp.CORRUPT)]
+                op_queue += [int(GoldenOp.RESET), int(GoldenOp.ENABLE)]
+            op = op_queue.pop(0) if op_queue else int(GoldenOp.NONE)
+            m = Measurement(enc, adc, setpoint, truth if config.tip_source == "truth" else None)
+            torque = yield op, m
+            k += 1
+
+
+def run_golden(model, config: ControllerConfig, steps: int, seed: int, interval: int = 500):
+    """Drive ``model`` through ``scenario``; yields each ``GoldenStep`` and checkpoint tuples."""
+    gen = scenario(config, steps, seed)
+    item = next(gen)
+    for k in range(steps):
+        op, m = item
+        apply_op(model, op)
+        cmd = model.step(m)
+        truth = m.tip_truth_counts if m.tip_truth_counts is not None else 0
+        yield GoldenStep(
+            op, m.encoder_counts, m.setpoint_counts, truth, tuple(m.strain_adc),
+            cmd.torque_q15, int(cmd.state), model.telemetry()["weight_crc32"],
+        )
+        if (k + 1) % interval == 0 or k + 1 == steps:
+            yield checkpoint_values(model)
+        if k + 1 < steps:
+            item = gen.send(cmd.torque_q15)
+
+
+def golden_bytes(config: ControllerConfig, weights: Weights | None, steps: int, seed: int, interval: int = 500) -> bytes:
+    """The golden vector file for ``steps`` steps of ``scenario(seed)`` run by the Python model."""
+    model = _PythonModel(config, weights)
+    rec = record_struct(config.gauge_count)
+    chk = checkpoint_struct(config.hidden_units)
+    parts = [
+        GOLDEN_HEADER.pack(
+            GOLDEN_MAGIC, GOLDEN_VERSION, steps, config.gauge_count, config.hidden_units, interval, model.weight_crc32
+        )
+    ]
+    for item in run_golden(model, config, steps, seed, interval):
+        if isinstance(item, GoldenStep):
+            parts.append(rec.pack(item.op, item.encoder_counts, item.setpoint_counts, item.tip_truth_counts,
+                                  *item.strain_adc, item.torque_q15, item.state, item.weight_crc32))
+        else:
+            parts.append(chk.pack(*item))
+    return b"".join(parts)
+
+
+def write_golden(path: str | Path, config: ControllerConfig, weights: Weights | None, steps: int, seed: int, interval: int = 500) -> None:
+    """Write ``golden_bytes`` to ``path``."""
+    Path(path).write_bytes(golden_bytes(config, weights, steps, seed, interval))
+
+
+def read_golden(data: bytes) -> tuple[tuple, list]:
+    """``(header, items)`` of a golden file: items are ``GoldenStep`` and checkpoint tuples in order."""
+    header = GOLDEN_HEADER.unpack_from(data, 0)
+    magic, version, steps, gauges, hidden, interval, _ = header
+    if magic != GOLDEN_MAGIC or version != GOLDEN_VERSION:
+        raise ValueError(f"not a golden vector file (magic {magic!r}, version {version})")
+    rec = record_struct(gauges)
+    chk = checkpoint_struct(hidden)
+    items: list = []
+    off = GOLDEN_HEADER.size
+    for k in range(steps):
+        v = rec.unpack_from(data, off)
+        off += rec.size
+        items.append(GoldenStep(v[0], v[1], v[2], v[3], tuple(v[4 : 4 + gauges]), *v[4 + gauges :]))
+        if (k + 1) % interval == 0 or k + 1 == steps:
+            items.append(chk.unpack_from(data, off))
+            off += chk.size
+    if off != len(data):
+        raise ValueError(f"golden file has {len(data) - off} trailing bytes")
+    return header, items
+
