@@ -1,0 +1,61 @@
+"""The plant node core: sample frames, torque answers, the watchdog."""
+
+from hil.plant import Plant, PlantConfig
+from hil.plant_node import WATCHDOG_TIMEOUT_S, NodeState, PlantNode
+from hil.protocol import Decoder, Encoder
+from hil.reference import parse_reference
+from flexsim.faults import Fault
+
+
+def _node(**config):
+    return PlantNode(Plant(PlantConfig(**config)), parse_reference("step:0.5"))
+
+
+def _names(frames):
+    decoder = Decoder(0)
+    return [decoder.decode(f).name for f in frames]
+
+
+def _torque(k, q15, encoder):
+    return encoder.encode("TorqueCommand", {"torque_q15": q15, "sample_counter": k, "controller_state": 2})
+
+
+def test_setpoint_goes_ahead_of_the_sensor_frame():
+    node = _node()
+    names = _names(node.begin_sample(0.0))
+    assert names[:2] == ["Setpoint", "SensorFrame"] and "PlantTruthAngles" in names
+
+
+def test_answer_is_applied_and_stale_answers_dropped():
+    node, controller = _node(), Encoder(0)
+    node.begin_sample(0.0)
+    node.on_frame(_torque(7, 1000, controller), 0.001)  # answers another sample
+    assert node.stale_torque == 1 and node.awaiting_torque
+    node.on_frame(_torque(0, 1000, controller), 0.002)
+    assert node.answered and node.log.roundtrip_s == []
+    node.end_sample()
+    assert node.log.torque_q15 == [1000] and node.log.roundtrip_s[0] == 0.002
+
+
+def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
+    node, controller = _node(), Encoder(0)
+    node.begin_sample(0.0)
+    node.on_frame(_torque(0, 2000, controller), 0.0)
+    node.end_sample()
+    trip = []
+    for _ in range(20):
+        node.begin_sample(0.0)
+        trip.extend(node.end_sample())
+        if node.tripped:
+            break
+    silent_s = node.time_s - node.plant.config.period_s
+    assert node.tripped and node.watchdog_trips == 1
+    assert abs(silent_s - WATCHDOG_TIMEOUT_S) < node.plant.config.period_s + 1e-9
+    assert node.log.torque_q15[-2] == 2000 and node.log.torque_q15[-1] == 0
+    heartbeat = Decoder(0).decode(trip[0])
+    assert heartbeat.name == "HeartbeatPlant" and heartbeat.signals["node_state"] == NodeState.FAULT
+
+
+def test_dropout_sends_no_sensor_frame():
+    node = _node(encoder_faults=(Fault("dropout", 0.0, 1.0),))
+    assert "SensorFrame" not in _names(node.begin_sample(0.0)) and not node.awaiting_torque
