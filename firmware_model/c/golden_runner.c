@@ -12,7 +12,8 @@
 
 #include "flexctl_host.h"
 
-enum { OP_NONE, OP_ARM, OP_ENABLE, OP_DISABLE, OP_RESET, OP_SENSOR_TIMEOUT, OP_LEARNING_ON, OP_LEARNING_OFF, OP_CORRUPT };
+enum { OP_NONE, OP_ARM, OP_ENABLE, OP_DISABLE, OP_RESET, OP_SENSOR_TIMEOUT, OP_LEARNING_ON, OP_LEARNING_OFF, OP_CORRUPT,
+       OP_RESTORE_WEIGHTS };
 
 typedef struct {
     const unsigned char *p;
@@ -66,6 +67,7 @@ static void apply(flexctl_t *ctl, unsigned op)
     case OP_LEARNING_ON: flexctl_set_learning(ctl, 1); break;
     case OP_LEARNING_OFF: flexctl_set_learning(ctl, 0); break;
     case OP_CORRUPT: flexctl_host_corrupt_weight(ctl); break;
+    case OP_RESTORE_WEIGHTS: (void)flexctl_restore_weights(ctl, &flexctl_host_weights); break;
     default: break;
     }
 }

@@ -1,0 +1,251 @@
+"""The C firmware as a ``Controller``: ``firmware_model/c/`` built for the host, driven by ctypes.
+
+``CController`` behaves exactly like ``FixedController`` (same methods, same ``telemetry()``
+keys, bit-identical outputs): every call goes to the C in ``libflexctl.so``, built by
+``c_export.build_host`` for the configuration (cached per sources, config and flags in
+``$FLEXLINK_C_BUILD`` or ``<tmp>/flexlink-c``). Float weights are quantised by the Python
+model (one rounding rule) and handed to C as integer masters.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from firmware_model.config import ControllerConfig
+from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm
+from firmware_model.fixed import rshift_round, to_float
+from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
+from firmware_model.interface import Command, ControllerState, Measurement
+from firmware_model.weights import Weights
+
+MAX_GAUGES = 4
+_SIZEOF = {"state": 0, "weights": 1, "measurement": 2, "command": 3, "status": 4}
+
+
+def default_build_root() -> Path:
+    """Where host builds are cached: ``$FLEXLINK_C_BUILD`` or ``<tmp>/flexlink-c``."""
+    return Path(os.environ.get("FLEXLINK_C_BUILD", Path(tempfile.gettempdir()) / "flexlink-c"))
+
+
+def host_library(config: ControllerConfig, extra_cflags: str = "") -> Path:
+    """The path of ``libflexctl.so`` built for ``config`` (built now unless cached)."""
+    return build_host(config, default_build_root(), extra_cflags) / "build" / HOST_LIBRARY
+
+
+class _Measurement(ctypes.Structure):
+    _fields_ = [
+        ("encoder_counts", ctypes.c_int32),
+        ("setpoint_counts", ctypes.c_int32),
+        ("tip_truth_counts", ctypes.c_int32),
+        ("strain_adc", ctypes.c_int16 * MAX_GAUGES),
+    ]
+
+
+class _Command(ctypes.Structure):
+    _fields_ = [("torque_q15", ctypes.c_int16), ("state", ctypes.c_uint8)]
+
+
+class _Status(ctypes.Structure):
+    _fields_ = [
+        ("state", ctypes.c_uint8),
+        ("fault_code", ctypes.c_uint8),
+        ("learning_enabled", ctypes.c_uint8),
+        ("signal_frac_bits", ctypes.c_uint8),
+        ("weight_crc32", ctypes.c_uint32),
+        ("torque_clamps", ctypes.c_uint32),
+        ("saturations", ctypes.c_uint32),
+        ("sensor_timeouts", ctypes.c_uint32),
+        ("faults", ctypes.c_uint32),
+        ("learn_steps", ctypes.c_uint32),
+        ("cost_tip_qs", ctypes.c_int32),
+        ("cost_torque_qs", ctypes.c_int32),
+        ("cost_velocity_qs", ctypes.c_int32),
+        ("e_tip_qs", ctypes.c_int32),
+        ("v_hub_qs", ctypes.c_int32),
+        ("dj_dtau_qs", ctypes.c_int32),
+        ("tau_prev_qs", ctypes.c_int32),
+        ("torque_q15", ctypes.c_int16),
+    ]
+
+
+def _weights_type(max_hidden: int) -> type[ctypes.Structure]:
+    class _Weights(ctypes.Structure):
+        _fields_ = [
+            ("hidden_qm", ctypes.c_int64 * (max_hidden * COLUMNS)),
+            ("output_qm", ctypes.c_int64 * (max_hidden + 1)),
+        ]
+
+    return _Weights
+
+
+class CController:
+    """The C controller behind the ``Controller`` protocol (see module docstring).
+
+    library_path: a ``libflexctl.so`` built by ``c_export.build_host`` for this ``config``
+    (None: build or reuse one).
+    """
+
+    def __init__(self, config: ControllerConfig, weights: Weights | None = None, library_path: str | Path | None = None) -> None:
+        self.config = config
+        self.params = FixedParams.from_config(config)
+        self.library_path = Path(library_path) if library_path is not None else host_library(config)
+        lib = ctypes.CDLL(str(self.library_path))
+        self._lib = lib
+        max_hidden = lib.flexctl_host_max_hidden()
+        if max_hidden < config.hidden_units:
+            raise ValueError(f"{self.library_path} has storage for {max_hidden} hidden units; config.hidden_units = {config.hidden_units}")
+        self._weights_t = _weights_type(max_hidden)
+        sizes = {"weights": self._weights_t, "measurement": _Measurement, "command": _Command, "status": _Status}
+        for name, ctype in sizes.items():
+            if lib.flexctl_host_sizeof(_SIZEOF[name]) != ctypes.sizeof(ctype):
+                raise RuntimeError(f"{self.library_path}: struct {name} layout differs from c_controller.py")
+        words = (lib.flexctl_host_sizeof(_SIZEOF["state"]) + 7) // 8
+        self._state = (ctypes.c_uint64 * words)()  # 8-byte aligned storage for flexctl_t
+        self._m = _Measurement()
+        self._c = _Command()
+        self._s = _Status()
+        if lib.flexctl_host_init(self._state) != 0:
+            raise RuntimeError(f"flexctl_init failed in {self.library_path}")
+        reference = FixedController(config).weight_crc32
+        if self.telemetry()["weight_crc32"] != reference:
+            raise ValueError(f"{self.library_path} was built for another configuration (initial weight CRC differs)")
+        self._initial = self._weights_struct(*master_weights_qm(config, weights))
+        if weights is not None:
+            self._restore(self._initial)
+
+    # -- weights ----------------------------------------------------------------------------
+    def _weights_struct(self, hidden: list[int], output: list[int]) -> ctypes.Structure:
+        w = self._weights_t()
+        for k, v in enumerate(hidden):
+            w.hidden_qm[k] = v
+        for k, v in enumerate(output):
+            w.output_qm[k] = v
+        return w
+
+    def _restore(self, w: ctypes.Structure) -> None:
+        if self._lib.flexctl_restore_weights(self._state, ctypes.byref(w)) != 0:
+            raise ValueError("master weights outside the forward range")
+
+    def set_weights(self, weights: Weights) -> None:
+        """Quantise float ``weights`` (as the Python model does) and load them into the C."""
+        if weights.hidden_units != self.params.hidden_units:
+            raise ValueError(f"weights have {weights.hidden_units} hidden units; config.hidden_units = {self.params.hidden_units}")
+        self._restore(self._weights_struct(*master_weights_qm(self.config, weights)))
+
+    def restore_initial_weights(self) -> None:
+        """Load the weights this controller was built with (``flexctl_restore_weights``)."""
+        self._restore(self._initial)
+
+    def master_weights(self) -> tuple[list[int], list[int]]:
+        """The C master weights (Q.M): hidden row-major ``[j * 10 + i]`` and output, biases last."""
+        w = self._weights_t()
+        self._lib.flexctl_save_weights(self._state, ctypes.byref(w))
+        h = self.params.hidden_units
+        return list(w.hidden_qm[: h * COLUMNS]), list(w.output_qm[: h + 1])
+
+    def corrupt_weight(self) -> None:
+        """Test hook: flip bit 0 of master hidden weight 0 (the next step faults; again repairs)."""
+        self._lib.flexctl_host_corrupt_weight(self._state)
+
+    @property
+    def weights(self) -> Weights:
+        """The master weights as float ``Weights``."""
+        m = self.params.master_frac_bits
+        hidden, output = self.master_weights()
+        rows = [[to_float(v, m) for v in hidden[j * COLUMNS : (j + 1) * COLUMNS]] for j in range(self.params.hidden_units)]
+        return Weights(rows, [to_float(v, m) for v in output])
+
+    @property
+    def weight_crc32(self) -> int:
+        """The stored CRC-32 of the weights."""
+        self._lib.flexctl_get_status(self._state, ctypes.byref(self._s))
+        return self._s.weight_crc32
+
+    # -- Controller protocol ----------------------------------------------------------------
+    def step(self, measurement: Measurement) -> Command:
+        """One control period in C (``flexctl_step``); the same input checks as ``FixedController``."""
+        p = self.params
+        adc = measurement.strain_adc
+        if len(adc) != p.gauge_count:
+            raise ValueError(f"Measurement.strain_adc has {len(adc)} readings; the configuration has {p.gauge_count} gauges")
+        m = self._m
+        check_int("Measurement.encoder_counts", measurement.encoder_counts, -(2**31), 2**31 - 1)
+        check_int("Measurement.setpoint_counts", measurement.setpoint_counts, -(2**31), 2**31 - 1)
+        for i, v in enumerate(adc):
+            check_int("Measurement.strain_adc[i]", v, -(2**15), 2**15 - 1)
+            m.strain_adc[i] = v
+        truth = measurement.tip_truth_counts
+        if p.tip_from_truth:
+            if truth is None:
+                raise ValueError("Measurement.tip_truth_counts is None; tip_source='truth' needs it")
+            check_int("Measurement.tip_truth_counts", truth, -(2**31), 2**31 - 1)
+        m.encoder_counts = measurement.encoder_counts
+        m.setpoint_counts = measurement.setpoint_counts
+        m.tip_truth_counts = truth if p.tip_from_truth else 0
+        self._lib.flexctl_step(self._state, ctypes.byref(m), ctypes.byref(self._c))
+        return Command(self._c.torque_q15, ControllerState(self._c.state))
+
+    def enable(self) -> None:
+        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
+        self._lib.flexctl_enable(self._state)
+
+    def arm(self) -> None:
+        """INIT -> READY."""
+        self._lib.flexctl_arm(self._state)
+
+    def disable(self) -> None:
+        """RUN -> READY; the next step commands zero torque."""
+        self._lib.flexctl_disable(self._state)
+
+    def reset(self) -> None:
+        """Clear a FAULT, the estimators and the previous-step memory; back to READY. Weights kept."""
+        self._lib.flexctl_reset(self._state)
+
+    def on_sensor_timeout(self) -> None:
+        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
+        self._lib.flexctl_sensor_timeout(self._state)
+
+    def set_learning(self, enabled: bool) -> None:
+        """Freeze (False) or resume (True) online learning."""
+        self._lib.flexctl_set_learning(self._state, int(bool(enabled)))
+
+    def telemetry(self) -> dict[str, float | int]:
+        """``FixedController.telemetry()``'s keys and values, read from the C status."""
+        s = self._s
+        self._lib.flexctl_get_status(self._state, ctypes.byref(s))
+        q = s.signal_frac_bits
+        w = self.params.weight_frac_bits
+        shift = self.params.master_shift
+        hidden, output = self.master_weights()
+        norm = math.sqrt(sum(to_float(rshift_round(v, shift), w) ** 2 for v in hidden + output))
+        return {
+            "cost_j": sum(to_float(t, q) for t in (s.cost_tip_qs, s.cost_torque_qs, s.cost_velocity_qs)),
+            "cost_tip": to_float(s.cost_tip_qs, q),
+            "cost_torque": to_float(s.cost_torque_qs, q),
+            "cost_velocity": to_float(s.cost_velocity_qs, q),
+            "e_tip_rad": to_float(s.e_tip_qs, q),
+            "v_hub_rad_s": to_float(s.v_hub_qs, q),
+            "torque_nm": to_float(s.tau_prev_qs, q),
+            "weight_norm": norm,
+            "weight_crc32": s.weight_crc32,
+            "learning_enabled": s.learning_enabled,
+            "cost_tip_qs": s.cost_tip_qs,
+            "cost_torque_qs": s.cost_torque_qs,
+            "cost_velocity_qs": s.cost_velocity_qs,
+            "e_tip_qs": s.e_tip_qs,
+            "v_hub_qs": s.v_hub_qs,
+            "dj_dtau_qs": s.dj_dtau_qs,
+            "torque_q15": s.torque_q15,
+            "signal_frac_bits": q,
+            "learn_steps": s.learn_steps,
+            "state": s.state,
+            "fault_code": s.fault_code,
+            "torque_clamps": s.torque_clamps,
+            "saturations": s.saturations,
+            "sensor_timeouts": s.sensor_timeouts,
+            "faults": s.faults,
+        }
