@@ -392,6 +392,11 @@ def _summary(result: CaseResult) -> str:
     )
 
 
+def _failed(results: list[CaseResult]) -> str:
+    names = [r.case.figure or r.case.name for r in results if _claim(r) == "does not hold"]
+    return ", ".join(names) or "none"
+
+
 def render_markdown(report: PaperReport, figure_dir: str = "figures") -> str:
     """``docs/paper-reproduction.md``: tables, figures, the paper's claims checked, the findings."""
     by_name = {r.case.name: r for r in report.results}
@@ -477,12 +482,15 @@ unknown") does not undo the 2/T. `ControllerConfig.velocity_weight` keeps both.
 
 ## What does not reproduce, and why
 
-- Fig. 6 on the consistent model (see "The two model fidelities"): the paper's result depends on
-  its model's 7.3 Hz first mode at 0.4 m.
-- The failure beyond 1.2 m appears as a large steady tip error with the Fig. 8 gains: one gauge
-  cannot estimate the tip (the paper's Fig. 9 argument), not as divergence of the learning.
-  In the consistent model there is no critical length (`docs/model.md`), so this is a gauge
-  effect only.
+- Claims that do not hold on the {f} model: {_failed(report.results)}; on the {of} model:
+  {_failed(report.other_fidelity)}. Fig. 6 on the consistent model fails for the reason in "The
+  two model fidelities"; Fig. 7 there misses the verdict narrowly (2 % band, see the table).
+- The failure beyond 1.2 m holds, as a steady tip error that grows with length (Fig. 8 gains),
+  not as divergence of the learning. A manual check with `tip_source="truth"` (simulation only,
+  not part of this suite) still does not converge at 1.4 or 2.0 m, but at 2.0 m it removes most
+  of the steady error: the single gauge (the paper's Fig. 9 argument) is a large part of the
+  failure at 2 m, not all of it — as the paper says of its own exact-tip runs. The consistent
+  model has no critical length (`docs/model.md`), so nothing changes abruptly at 1.2 m.
 - The learned torque chatters (the Tustin estimator's pole at z = −1 and per-sample learning);
   the paper shows tip angles only.
 
