@@ -15,7 +15,7 @@ from firmware_model.estimators import SensorFrontEnd
 from firmware_model.float_controller import Q15_ONE, quantise_torque
 from firmware_model.interface import Command, Measurement
 from firmware_model.network import cost_terms
-from firmware_model.safety import SafetyMonitor
+from firmware_model.safety import SafetyCommands, SafetyMonitor
 
 GAIN_LIMIT = 1e6
 
@@ -40,7 +40,7 @@ class BaselineGains:
         check_range("BaselineGains", "ks_nm_s_per_count", self.ks_nm_s_per_count, -GAIN_LIMIT, GAIN_LIMIT)
 
 
-class BaselineController:
+class BaselineController(SafetyCommands):
     """The fixed-gain controller behind the ``Controller`` protocol (nothing to learn).
 
     Inspectable: gains, front_end (sensor values, estimator state), torque_nm (clamped,
@@ -76,22 +76,10 @@ class BaselineController:
         self._tau_prev_nm = q15 / Q15_ONE * limit
         return Command(q15, self.safety.state)
 
-    def enable(self) -> None:
-        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
-        self.safety.enable()
-
-    def disable(self) -> None:
-        """RUN -> READY; the next step commands zero torque."""
-        self.safety.disable()
-
     def reset(self) -> None:
         """Clear a FAULT and the estimators; back to READY."""
         self.safety.reset()
         self.front_end.reset()
-
-    def on_sensor_timeout(self) -> None:
-        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
-        self.safety.sensor_timeout()
 
     def set_learning(self, enabled: bool) -> None:
         """Part of the ``Controller`` protocol; a fixed-gain law has nothing to learn."""

@@ -36,7 +36,7 @@ from firmware_model.fixed import (
     to_float,
 )
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
-from firmware_model.safety import SafetyMonitor
+from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.tables import CRC32_INIT, TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, dtanh_q15
 from firmware_model.weights import Weights, initial_weights
 
@@ -148,7 +148,7 @@ class FixedParams:
         )
 
 
-class FixedController:
+class FixedController(SafetyCommands):
     """Online-learning 9-H-1 tanh controller in fixed point (the firmware; C mirrors it).
 
     Inspectable integer state after each ``step`` (formats in the module docstring):
@@ -248,27 +248,11 @@ class FixedController:
             self.sat.count = 0
         return Command(q15, safety.state)
 
-    def enable(self) -> None:
-        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
-        self.safety.enable()
-
-    def arm(self) -> None:
-        """INIT -> READY."""
-        self.safety.arm()
-
-    def disable(self) -> None:
-        """RUN -> READY; the next step commands zero torque."""
-        self.safety.disable()
-
     def reset(self) -> None:
         """Clear a FAULT, the estimators and the previous-step memory; back to READY. Weights kept."""
         self.safety.reset()
         self._clear_estimators()
         self._clear_history()
-
-    def on_sensor_timeout(self) -> None:
-        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
-        self.safety.sensor_timeout()
 
     def set_learning(self, enabled: bool) -> None:
         """Freeze (False) or resume (True) online learning."""

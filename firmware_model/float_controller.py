@@ -22,7 +22,7 @@ from firmware_model.network import (
     weight_checksum,
     weight_norm,
 )
-from firmware_model.safety import SafetyMonitor
+from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.weights import Weights, initial_weights
 
 Q15_ONE = 32768
@@ -51,7 +51,7 @@ def clip_unit(value: float) -> tuple[float, bool]:
     return value, False
 
 
-class FloatController:
+class FloatController(SafetyCommands):
     """Online-learning 9-H-1 tanh controller in float64 (the reference for the fixed-point one).
 
     Inspectable state after each ``step``:
@@ -123,27 +123,11 @@ class FloatController:
         self._o_prev = o
         return Command(q15, safety.state)
 
-    def enable(self) -> None:
-        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
-        self.safety.enable()
-
-    def arm(self) -> None:
-        """INIT -> READY."""
-        self.safety.arm()
-
-    def disable(self) -> None:
-        """RUN -> READY; the next step commands zero torque."""
-        self.safety.disable()
-
     def reset(self) -> None:
         """Clear a FAULT, the estimators and the previous-step memory; back to READY. Weights kept."""
         self.safety.reset()
         self.front_end.reset()
         self._clear_history()
-
-    def on_sensor_timeout(self) -> None:
-        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
-        self.safety.sensor_timeout()
 
     def set_learning(self, enabled: bool) -> None:
         """Freeze (False) or resume (True) online learning."""

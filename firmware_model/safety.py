@@ -89,3 +89,28 @@ class SafetyMonitor:
 
     def _bump(self, counter: int) -> int:
         return min(counter + 1, self.COUNTER_MAX)
+
+
+class SafetyCommands:
+    """The ``Controller`` protocol's mode commands, delegated to ``self.safety`` (a SafetyMonitor).
+
+    Mixed into every controller so that enable/arm/disable/timeout behave identically.
+    """
+
+    safety: SafetyMonitor
+
+    def enable(self) -> None:
+        """READY -> RUN (arms READY first when still in INIT); a FAULT stays latched."""
+        self.safety.enable()
+
+    def arm(self) -> None:
+        """INIT -> READY."""
+        self.safety.arm()
+
+    def disable(self) -> None:
+        """RUN -> READY; the next step commands zero torque."""
+        self.safety.disable()
+
+    def on_sensor_timeout(self) -> None:
+        """Latch FAULT(SENSOR_TIMEOUT); the next step commands zero torque."""
+        self.safety.sensor_timeout()
