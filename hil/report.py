@@ -1,0 +1,422 @@
+"""The report of one run, built from its MCAP file alone (``flexlink report``).
+
+``build_report(path)`` reads a HIL run (``hil.run``: ``/can/*``, ``/plant/truth``, ``/timing``,
+metadata ``run_config`` and ``summary``) or a simulation run (``hil.sim_log``: ``/sim/*``) and
+gathers:
+
+- the closed-loop trajectory and its ``hil.metrics.run_metrics`` (tip vs reference, torque);
+- timing samples: plant lateness and sensor -> torque round trip;
+- frame counts per message, the bus tap's counters recomputed from ``/can/frames`` with a fresh
+  ``hil.protocol.Decoder`` (what the orchestrator's tap counted), and the nodes' counters
+  from the summary;
+- the controller's state transitions, fault codes and last telemetry;
+- the run configuration and summary records.
+
+A truncated (killed) file has no ``/plant/truth``, ``/timing`` or ``summary`` (the
+orchestrator writes them at the end). The trajectory is then rebuilt from the CAN frames —
+PlantTruthAngles (tip and hub, 1e-6 rad), Setpoint (reference, quantised to encoder counts)
+and TorqueCommand (the commanded torque, held over samples without a recorded answer) — and
+the round trip is measured on the tap's timestamps (SensorFrame -> TorqueCommand of the same
+sample); lateness is not available. The report says which source it used.
+
+``write_report(report, out_dir)`` writes ``<stem>.report.md``, ``<stem>.loop.png`` (tip, hub,
+torque) and, for HIL runs with timing samples, ``<stem>.timing.png``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+from firmware_model.c_export import config_from_dict  # noqa: E402
+from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
+from hil.closed_loop import Trajectory  # noqa: E402
+from hil.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
+from hil.metrics import run_metrics  # noqa: E402
+from hil.plots import plot_run  # noqa: E402
+from hil.protocol import Decoder, SampleCounterTracker  # noqa: E402
+from hil.run import SampleUnwrapper  # noqa: E402
+from hil.simulate import to_json_value  # noqa: E402
+from hil.timing import percentiles  # noqa: E402
+
+TRUTH_TOPIC = "/plant/truth"
+TIMING_TOPIC = "/timing"
+SIM_PLANT_TOPIC = "/sim/plant"
+SIM_TORQUE_TOPIC = "/sim/torque"
+SOURCE_TRUTH = "plant truth (/plant/truth)"
+SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has no /plant/truth)"
+SOURCE_SIM = "simulation (/sim/plant, /sim/torque)"
+TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"
+TIMING_KEYS = ("lateness_s", "roundtrip_s")
+
+
+@dataclass
+class RunReport:
+    """What ``build_report`` found in one MCAP file (see the module docstring)."""
+
+    mcap: Path
+    kind: str
+    complete: bool
+    trajectory: Trajectory
+    trajectory_source: str
+    metrics: dict[str, Any] | None
+    metrics_note: str | None
+    timing: dict[str, list[float]] = field(default_factory=dict)
+    timing_source: str | None = None
+    frames: dict[str, Any] = field(default_factory=dict)
+    controller: dict[str, Any] = field(default_factory=dict)
+    run_config: dict[str, Any] = field(default_factory=dict)
+    summary: dict[str, Any] | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: everything but the raw samples (timing as percentiles and counts)."""
+        return to_json_value({
+            "mcap": str(self.mcap), "kind": self.kind, "complete": self.complete,
+            "samples": len(self.trajectory.time_s), "trajectory_source": self.trajectory_source,
+            "metrics": self.metrics, "metrics_note": self.metrics_note,
+            "timing": {key: {"count": len(values), **percentiles(values)} for key, values in self.timing.items()},
+            "timing_source": self.timing_source, "frames": self.frames, "controller": self.controller,
+            "run_config": self.run_config, "summary": self.summary,
+        })
+
+
+def build_report(path: str | Path) -> RunReport:
+    """Read ``path`` (HIL or sim MCAP, finalised or truncated) into a ``RunReport``."""
+    path = Path(path)
+    run = read_run(path)
+    if SIM_PLANT_TOPIC in run.messages:
+        return _sim_report(path, run)
+    return _hil_report(path, run)
+
+
+def metadata_values(run: RunData, name: str) -> dict[str, Any] | None:
+    """Metadata record ``name`` with its JSON-text values parsed (plain strings kept), or None."""
+    record = run.metadata.get(name)
+    if record is None:
+        return None
+    return {key: _json_or_text(value) for key, value in record.items()}
+
+
+def _json_or_text(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+# -- HIL runs ---------------------------------------------------------------------------------
+def _hil_report(path: Path, run: RunData) -> RunReport:
+    run_config = metadata_values(run, "run_config") or {}
+    summary = metadata_values(run, "summary")
+    if run.messages.get(TRUTH_TOPIC):
+        trajectory, source = _truth_trajectory(run.messages[TRUTH_TOPIC]), SOURCE_TRUTH
+    else:
+        trajectory, source = _frame_trajectory(run, run_config), SOURCE_FRAMES
+    metrics, note = score(trajectory)
+    timing, timing_source = _hil_timing(run)
+    return RunReport(
+        mcap=path, kind="hil", complete=run.complete, trajectory=trajectory, trajectory_source=source,
+        metrics=metrics, metrics_note=note, timing=timing, timing_source=timing_source,
+        frames=_frame_counts(run, int(run_config.get("node_id", 0)), summary),
+        controller=_hil_controller(run, summary), run_config=run_config, summary=summary,
+    )
+
+
+def _truth_trajectory(rows: Sequence[LoggedMessage]) -> Trajectory:
+    data = [row.data for row in rows]
+    return Trajectory(
+        time_s=[d["time_s"] for d in data], reference_rad=[d["reference_rad"] for d in data],
+        hub_rad=[d["hub_rad"] for d in data], tip_rad=[d["tip_rad"] for d in data],
+        torque_q15=[d["torque_q15"] for d in data], applied_torque_nm=[d["applied_torque_nm"] for d in data],
+    )
+
+
+def _frame_trajectory(run: RunData, run_config: Mapping[str, Any]) -> Trajectory:
+    """Tip/hub from PlantTruthAngles, reference from the last Setpoint, the commanded torque held."""
+    trajectory = Trajectory()
+    config = run_config.get("controller_config")
+    if config is None:
+        return trajectory
+    config = config_from_dict(config)
+    torque_fraction = _torque_by_sample(run.messages.get("/can/TorqueCommand", []))
+    setpoints = run.messages.get("/can/Setpoint", [])
+    samples, next_setpoint = SampleUnwrapper(), 0
+    reference_rad = torque = 0.0
+    for truth in run.messages.get("/can/PlantTruthAngles", []):
+        while next_setpoint < len(setpoints) and setpoints[next_setpoint].log_time_ns <= truth.log_time_ns:
+            reference_rad = setpoints[next_setpoint].data["tip_setpoint_counts"] * config.rad_per_count
+            next_setpoint += 1
+        sample = samples.update(int(truth.data["sample_counter"]))
+        torque = torque_fraction.get(sample, torque / config.torque_limit_nm) * config.torque_limit_nm
+        for name, value in (("time_s", sample * config.period_s), ("reference_rad", reference_rad),
+                            ("hub_rad", truth.data["hub_angle_rad"]), ("tip_rad", truth.data["tip_angle_rad"]),
+                            ("applied_torque_nm", torque), ("torque_q15", round(torque / config.torque_limit_nm * 32768))):
+            getattr(trajectory, name).append(value)
+    return trajectory
+
+
+def _torque_by_sample(commands: Sequence[LoggedMessage]) -> dict[int, float]:
+    """TorqueCommand torque (fraction of the limit) keyed by the unwrapped sample it answers."""
+    samples = SampleUnwrapper()
+    return {samples.update(int(c.data["sample_counter"])): float(c.data["torque_q15"]) for c in commands}
+
+
+def _hil_timing(run: RunData) -> tuple[dict[str, list[float]], str]:
+    rows = run.messages.get(TIMING_TOPIC)
+    if rows:
+        timing = {key: [r.data[key] for r in rows if r.data.get(key) is not None] for key in TIMING_KEYS}
+        return timing, "plant node (/timing)"
+    return {"roundtrip_s": _tap_roundtrips(run)}, TIMING_FROM_FRAMES
+
+
+def _tap_roundtrips(run: RunData) -> list[float]:
+    """SensorFrame -> TorqueCommand of the same sample, on the tap's (broker's) timestamps [s]."""
+    sensor_s: dict[int, float] = {}
+    tracker = SampleCounterTracker()
+    events = [(m.log_time_ns, 0, m.data) for m in run.messages.get("/can/SensorFrame", [])]
+    events += [(m.log_time_ns, 1, m.data) for m in run.messages.get("/can/TorqueCommand", [])]
+    roundtrips = []
+    for _, is_torque, data in sorted(events, key=lambda e: (e[0], e[1])):
+        if not is_torque:
+            sensor_s[tracker.update(int(data["counter"]))] = data["timestamp_s"]
+        elif (sent_s := sensor_s.pop(int(data["sample_counter"]), None)) is not None:
+            roundtrips.append(data["timestamp_s"] - sent_s)
+    return roundtrips
+
+
+def _frame_counts(run: RunData, node_id: int, summary: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Per-message counts, the tap's counters recomputed from /can/frames, the nodes' from the summary."""
+    decoder = Decoder(node_id)
+    for frame, _direction in logged_frames(run):
+        decoder.decode(frame)
+    per_message = {topic.removeprefix("/can/"): len(rows) for topic, rows in sorted(run.messages.items())
+                   if topic.startswith("/can/") and topic != "/can/frames"}
+    summary = summary or {}
+    return {"per_message": per_message, "tap": decoder.counters.as_dict(), "nodes": summary.get("frames"),
+            "summary_tap_frames": summary.get("tap_frames"),
+            "summary_bad_crc_frames": (summary.get("faults_detected") or {}).get("bad_crc_frames")}
+
+
+def _hil_controller(run: RunData, summary: Mapping[str, Any] | None) -> dict[str, Any]:
+    messages = run.messages
+    frames = messages.get("/can/frames", [])
+    start_ns = frames[0].log_time_ns if frames else 0
+    events = [(m.log_time_ns, m.data["node_state"]) for m in messages.get("/can/HeartbeatController", [])]
+    events += [(m.log_time_ns, m.data["controller_state"]) for topic in ("/can/TorqueCommand", "/can/TelemetryStatus")
+               for m in messages.get(topic, [])]
+    faults = [int(m.data["fault_code"]) for topic in ("/can/TorqueCommand", "/can/TelemetryStatus")
+              for m in messages.get(topic, [])]
+    status = messages.get("/can/TelemetryStatus") or []
+    timing = messages.get("/can/TelemetryTiming") or []
+    last_status = status[-1].data if status else {}
+    return {
+        "transitions": _transitions([((t - start_ns) * 1e-9, s) for t, s in sorted(events)]),
+        "fault_frames": {FaultCode(code).name: faults.count(code) for code in sorted(set(faults)) if code},
+        "weight_checksum": last_status.get("weight_checksum"),
+        "torque_saturation_count": last_status.get("torque_saturation_count"),
+        "arithmetic_saturation_count": timing[-1].data.get("arithmetic_saturation_count") if timing else None,
+        "step_time_s": percentiles([m.data["step_time_us"] * 1e-6 for m in timing]),
+        "final_state": (summary or {}).get("controller_state"),
+        "final_fault": (summary or {}).get("controller_fault"),
+        "faults_detected": (summary or {}).get("faults_detected"),
+    }
+
+
+def _transitions(events: Sequence[tuple[float, int]]) -> list[dict[str, Any]]:
+    """The state changes in time-ordered ``(t_s, state)`` events."""
+    changes: list[dict[str, Any]] = []
+    for t_s, state in events:
+        name = ControllerState(int(state)).name
+        if not changes or changes[-1]["state"] != name:
+            changes.append({"t_s": t_s, "state": name})
+    return changes
+
+
+# -- simulation runs --------------------------------------------------------------------------
+def _sim_report(path: Path, run: RunData) -> RunReport:
+    plant, torque = run.messages[SIM_PLANT_TOPIC], run.messages.get(SIM_TORQUE_TOPIC, [])
+    rows = min(len(plant), len(torque))
+    p, q = [m.data for m in plant[:rows]], [m.data for m in torque[:rows]]
+    trajectory = Trajectory(
+        time_s=[d["time_s"] for d in p], reference_rad=[d["reference_rad"] for d in p],
+        hub_rad=[d["hub_angle_rad"] for d in p], tip_rad=[d["tip_angle_rad"] for d in p],
+        torque_q15=[d["torque_q15"] for d in q], applied_torque_nm=[d["applied_torque_nm"] for d in q],
+    )
+    metrics, note = score(trajectory)
+    states = _transitions([(d["time_s"], d["controller_state"]) for d in q])
+    run_config = {name: metadata_values(run, name) for name in ("sim_settings", "controller_config")}
+    return RunReport(mcap=path, kind="sim", complete=run.complete, trajectory=trajectory,
+                     trajectory_source=SOURCE_SIM, metrics=metrics, metrics_note=note,
+                     controller={"transitions": states}, run_config={k: v for k, v in run_config.items() if v},
+                     summary=metadata_values(run, "metrics"))
+
+
+# -- shared -----------------------------------------------------------------------------------
+def score(trajectory: Trajectory) -> tuple[dict[str, Any] | None, str | None]:
+    """``run_metrics`` of the trajectory as a dict, or None and the reason it cannot be scored."""
+    try:
+        result = run_metrics(trajectory.array("time_s"), trajectory.array("tip_rad"),
+                             trajectory.array("reference_rad"), trajectory.array("applied_torque_nm"))
+    except ValueError as error:
+        return None, str(error)
+    return to_json_value(result.as_dict()), None
+
+
+def write_report(report: RunReport, out_dir: str | Path) -> dict[str, Path]:
+    """Write the Markdown report and its PNGs into ``out_dir``; returns the paths by role."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stem = report.mcap.stem
+    files: dict[str, Path] = {}
+    if len(report.trajectory.time_s) >= 1:
+        files["loop"] = plot_run(report.trajectory, out_dir / f"{stem}.loop.png", _title(report))
+    if any(report.timing.values()):
+        files["timing"] = plot_timing(report.timing, out_dir / f"{stem}.timing.png", _title(report))
+    markdown = out_dir / f"{stem}.report.md"
+    markdown.write_text(report_markdown(report, {role: p.name for role, p in files.items()}))
+    return {"report": markdown, **files}
+
+
+def plot_timing(timing: Mapping[str, Sequence[float]], path: str | Path, title: str) -> Path:
+    """Histograms [ms] of each non-empty timing series (lateness, round trip); writes ``path``."""
+    series = {key: values for key, values in timing.items() if len(values)}
+    fig, axes = plt.subplots(1, len(series), figsize=(4.5 * len(series), 3.5), squeeze=False)
+    for ax, (key, values) in zip(axes[0], series.items()):
+        ax.hist(np.asarray(values) * 1e3, bins=50)
+        ax.set_xlabel(f"{key.removesuffix('_s').replace('roundtrip', 'sensor -> torque round trip')} [ms]")
+        ax.set_ylabel("samples")
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def _title(report: RunReport) -> str:
+    config = report.run_config
+    if report.kind == "sim":
+        return f"sim: {(config.get('sim_settings') or {}).get('controller', '?')} controller ({report.mcap.name})"
+    return (f"HIL {config.get('scenario', '?')}: {config.get('controller', '?')} controller, "
+            f"{config.get('timing', '?')} ({report.mcap.name})")
+
+
+# -- Markdown ---------------------------------------------------------------------------------
+METRIC_ROWS = (("rise_time_s", "rise time [s]"), ("overshoot_pct", "overshoot [%]"),
+               ("undershoot_pct", "undershoot [%]"), ("settling_time_s", "settling time [s]"),
+               ("steady_state_error_rad", "steady-state error [rad]"), ("rms_error_rad", "RMS error [rad]"),
+               ("peak_torque_nm", "peak torque [N*m]"), ("converged", "converged"))
+
+
+def report_markdown(report: RunReport, images: Mapping[str, str]) -> str:
+    """The Markdown text of the report; ``images`` maps "loop"/"timing" to PNG file names."""
+    sections = [_header(report), _metrics_section(report, images.get("loop"))]
+    if report.kind == "hil":
+        sections += [_timing_section(report, images.get("timing")), _frames_section(report.frames)]
+    sections += [_controller_section(report.controller), _config_section(report)]
+    return "\n\n".join(sections) + "\n"
+
+
+def _header(report: RunReport) -> str:
+    state = "complete" if report.complete else "**truncated**: no footer, only what its complete chunks hold"
+    lines = [f"# Run report: {report.mcap.name}", "", f"- file: `{report.mcap}`, {state}",
+             f"- kind: {report.kind}; {len(report.trajectory.time_s)} samples from {report.trajectory_source}"]
+    if report.summary is not None and report.kind == "hil":
+        verdict = "PASSED" if report.summary.get("passed") else "FAILED"
+        failures = report.summary.get("failures") or []
+        lines.append(f"- verdict: {verdict}" + "".join(f"\n  - {f}" for f in failures))
+    return "\n".join(lines)
+
+
+def _metrics_section(report: RunReport, image: str | None) -> str:
+    lines = ["## Closed-loop metrics", ""]
+    metrics = report.metrics
+    if metrics is None:
+        lines.append(f"Not scored: {report.metrics_note}")
+    else:
+        lines += ["| metric | value |", "|---|---|"] + [f"| {label} | {_fmt(metrics[key])} |" for key, label in METRIC_ROWS]
+        lines += ["", "| step start [s] | step [rad] | rise [s] | overshoot [%] | undershoot [%] | settling [s] |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {_fmt(s['start_s'])} | {_fmt(s['step_rad'])} | {_fmt(s['rise_time_s'])} | "
+                  f"{_fmt(s['overshoot_pct'])} | {_fmt(s['undershoot_pct'])} | {_fmt(s['settling_time_s'])} |"
+                  for s in metrics["steps"]]
+    if image:
+        lines += ["", f"![tip, hub and torque]({image})"]
+    return "\n".join(lines)
+
+
+def _timing_section(report: RunReport, image: str | None) -> str:
+    lines = ["## Timing", "", f"Source: {report.timing_source}.", "",
+             "| series | samples | p50 [ms] | p99 [ms] | max [ms] |", "|---|---|---|---|---|"]
+    for key in TIMING_KEYS:
+        values = report.timing.get(key)
+        if values is None:
+            lines.append(f"| {key} | not recorded | | | |")
+            continue
+        stats = percentiles(values)
+        lines.append(f"| {key} | {len(values)} | " + " | ".join(_ms(stats[p]) for p in ("p50", "p99", "max")) + " |")
+    if report.summary is not None:
+        lines += ["", f"Deadline misses (summary): {_fmt(report.summary.get('deadline_misses'))}"]
+    if image:
+        lines += ["", f"![timing histograms]({image})"]
+    return "\n".join(lines)
+
+
+def _frames_section(frames: Mapping[str, Any]) -> str:
+    tap = frames["tap"]
+    lines = ["## Frames", "", "Decoded frames per message (accepted by the tap):", "",
+             "| message | frames |", "|---|---|"]
+    lines += [f"| {name} | {count} |" for name, count in frames["per_message"].items()]
+    lines += ["", "Bus tap counters, recomputed from `/can/frames` "
+              f"(summary: tap frames {_fmt(frames['summary_tap_frames'])}, bad CRC {_fmt(frames['summary_bad_crc_frames'])}):",
+              "", _counter_table(tap)]
+    if frames["nodes"] is not None:
+        lines += ["", "Plant + controller node counters (summary):", "", _counter_table(frames["nodes"])]
+    return "\n".join(lines)
+
+
+def _counter_table(counters: Mapping[str, Any]) -> str:
+    return "\n".join(["| " + " | ".join(counters) + " |", "|" + "---|" * len(counters),
+                      "| " + " | ".join(str(v) for v in counters.values()) + " |"])
+
+
+def _controller_section(controller: Mapping[str, Any]) -> str:
+    lines = ["## Controller", "", "State transitions (t from the first frame [s]): "
+             + (", ".join(f"{t['state']} @ {t['t_s']:.3f}" for t in controller["transitions"]) or "none recorded")]
+    extra = {k: v for k, v in controller.items() if k != "transitions"}
+    if extra:
+        lines += ["", "| item | value |", "|---|---|"] + [f"| {k} | {_fmt(v)} |" for k, v in extra.items()]
+    return "\n".join(lines)
+
+
+def _config_section(report: RunReport) -> str:
+    lines = ["## Run configuration", ""]
+    if not report.run_config:
+        return "\n".join(lines + ["Not in the file."])
+    lines += ["| item | value |", "|---|---|"]
+    lines += [f"| {key} | `{json.dumps(value)}` |" for key, value in report.run_config.items()]
+    return "\n".join(lines)
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, dict):
+        return ", ".join(f"{k} {_fmt(v)}" for k, v in value.items()) or "none"
+    return str(value)
+
+
+def _ms(value: float | None) -> str:
+    return "n/a" if value is None else f"{value * 1e3:.3f}"
