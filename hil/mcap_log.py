@@ -275,3 +275,10 @@ def _collect(run: RunData, channels: dict[int, Channel], record: object) -> None
         run.attachments[record.name] = bytes(record.data)
     elif isinstance(record, Footer):
         run.complete = True
+
+
+def logged_frames(run: RunData) -> list[tuple[can.Message, Direction]]:
+    """The frames of ``/can/frames`` as ``can.Message`` with their direction, in log-time order."""
+    return [(can.Message(arbitration_id=m.data["id"], is_extended_id=bool(m.data.get("extended", False)),
+                         dlc=m.data["dlc"], data=bytes.fromhex(m.data["data"]), timestamp=m.data["timestamp_s"]),
+             m.data["direction"]) for m in run.messages.get(CAN_FRAMES_TOPIC, [])]
