@@ -1,0 +1,184 @@
+"""Replay a HIL run's recorded frames into a fresh controller node and compare its torque commands.
+
+``replay_run(path, controller=None, settings={})``:
+
+1. builds the controller from the MCAP's ``run_config`` record — the recorded controller kind
+   (or ``controller``) and the full recorded ``ControllerConfig`` with ``settings`` replacing
+   fields (e.g. ``{"learning_rate": 0.1}``); initial weights come from ``weight_seed`` as in
+   the run — inside a ``ControllerNode`` built as ``flexlink controller`` builds it;
+2. feeds it every frame of ``/can/frames`` in recorded order (log time = the bus timestamp),
+   ``now_s`` = the frame's timestamp, polling the node at each frame's time so a sensor
+   timeout fires as on the MCU; the node's decoder takes what the controller consumes
+   (SensorFrame, SensorStrain, Setpoint, ModeCommand, ...) and ignores the rest;
+3. pairs its TorqueCommand frames with the recorded ones by the sample they answer (the
+   unwrapped ``sample_counter``) and compares the 8 bytes bit for bit (state, torque, sample
+   counter, fault, flags, E2E counter and CRC).
+
+Recorded torque frames that fail the E2E check (corrupted on the link) are not compared; a
+replayed answer with no recorded one (dropped on the link, or past the end of a truncated
+file) is counted, not a mismatch; a recorded answer the replay did not give is a mismatch.
+Limits: the replay cannot know frames the real node dropped as stale (real-time runs judge
+age on the node's own clock), nor initial weights loaded from a file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from firmware_model.c_export import config_from_dict
+from firmware_model.config import ControllerConfig
+from flexsim.faults import Fault
+from flexsim.params import BeamParams
+from hil.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
+from hil.controllers import build_controller
+from hil.mcap_log import RunData, logged_frames, read_run
+from hil.plant import Plant, PlantConfig
+from hil.protocol import Decoder, frame_id, message
+from hil.report import metadata_values
+from hil.run import SampleUnwrapper
+
+FAULT_FIELDS = ("encoder_faults", "strain_faults", "actuator_faults")
+
+
+@dataclass(frozen=True)
+class TorqueMismatch:
+    """The first sample whose replayed TorqueCommand differs from the recorded one."""
+
+    sample: int
+    recorded_hex: str | None
+    replayed_hex: str | None
+    recorded_signals: dict[str, int] | None
+    replayed_signals: dict[str, int] | None
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Outcome of a replay: counts of the comparison and the first mismatch."""
+
+    mcap: str
+    complete_file: bool
+    controller: str
+    settings: dict[str, Any]
+    recorded: int
+    replayed: int
+    compared: int
+    mismatches: int
+    corrupted_recorded: int
+    not_recorded: int
+    first_mismatch: TorqueMismatch | None
+
+    @property
+    def matched(self) -> bool:
+        """Every recorded, intact torque command was reproduced bit for bit (and there was one)."""
+        return self.compared > 0 and self.mismatches == 0
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dict, ``matched`` included."""
+        return dataclasses.asdict(self) | {"matched": self.matched}
+
+
+def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None) -> ReplayResult:
+    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run."""
+    run = read_run(path)
+    run_config = metadata_values(run, "run_config")
+    if not run_config or "controller_config" not in run_config:
+        raise ValueError(f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP")
+    kind = controller or run_config["controller"]
+    settings = dict(settings or {})
+    node = replay_node(run_config, kind, settings)
+    replayed = feed(node, run)
+    recorded = _recorded_torque(run, int(run_config.get("node_id", 0)))
+    return _compare(str(path), run.complete, kind, settings, recorded, replayed)
+
+
+def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any]) -> ControllerNode:
+    """A fresh controller node as the run's ``flexlink controller`` built it (``settings`` override fields)."""
+    config = dataclasses.replace(config_from_dict(run_config["controller_config"]), **settings)
+    plant = Plant(plant_config_from_dict(run_config["plant_config"])) if kind == "baseline" else None
+    lockstep = run_config.get("timing") == "lockstep"
+    return ControllerNode(build_controller(kind, config, plant), int(run_config.get("node_id", 0)),
+                          sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None)
+
+
+def feed(node: ControllerNode, run: RunData) -> list[bytes]:
+    """Every recorded frame through ``node`` in order; the payloads of the TorqueCommands it answers."""
+    torque_id = frame_id("TorqueCommand", node.encoder.node_id)
+    answers = []
+    for frame, _direction in logged_frames(run):
+        node.poll(frame.timestamp)
+        answers += [bytes(out.data) for out in node.on_frame(frame, frame.timestamp)
+                    if out.arbitration_id == torque_id]
+    return answers
+
+
+def plant_config_from_dict(values: Mapping[str, Any]) -> PlantConfig:
+    """A ``PlantConfig`` from its recorded JSON form (``dataclasses.asdict``, lists for tuples)."""
+    values = dict(values)
+    values["beam"] = BeamParams(**values["beam"])
+    values["gauge_xi"] = tuple(values["gauge_xi"])
+    for name in FAULT_FIELDS:
+        values[name] = tuple(Fault(**f) for f in values.get(name, ()))
+    return PlantConfig(**values)
+
+
+def parse_settings(assignments: Sequence[str]) -> dict[str, Any]:
+    """``["learning_rate=0.1", "velocity_weight=2s/T"]`` -> ControllerConfig overrides, typed like the defaults."""
+    defaults = ControllerConfig()
+    settings: dict[str, Any] = {}
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        if not sep or not hasattr(defaults, name) or name == "formats":
+            raise ValueError(f"setting {text!r}: expected FIELD=VALUE with a ControllerConfig field")
+        settings[name] = _typed_like(getattr(defaults, name), value, name)
+    return settings
+
+
+def _typed_like(default: Any, text: str, name: str) -> Any:
+    if isinstance(default, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"setting {name}={text!r}: expected true or false")
+        return text.lower() in ("true", "1")
+    if isinstance(default, tuple):
+        return tuple(type(default[0])(v) for v in text.split(","))
+    return type(default)(text)
+
+
+def _recorded_torque(run: RunData, node_id: int) -> tuple[list[bytes], int]:
+    """The recorded TorqueCommand payloads that pass the E2E check, and how many did not."""
+    torque_id = frame_id("TorqueCommand", node_id)
+    checker = Decoder(node_id, ("TorqueCommand",))
+    intact = [bytes(frame.data) for frame, _ in logged_frames(run)
+              if frame.arbitration_id == torque_id and checker.decode(frame) is not None]
+    return intact, checker.counters.received - checker.counters.accepted
+
+
+def _by_sample(payloads: Sequence[bytes]) -> dict[int, bytes]:
+    samples = SampleUnwrapper()
+    return {samples.update(_signals(data)["sample_counter"]): data for data in payloads}
+
+
+def _signals(data: bytes | None) -> dict[str, int] | None:
+    if data is None:
+        return None
+    return {k: int(v) for k, v in message("TorqueCommand").decode(data, decode_choices=False, scaling=False).items()}
+
+
+def _compare(path: str, complete: bool, kind: str, settings: dict[str, Any], recorded: tuple[list[bytes], int],
+             replayed: list[bytes]) -> ReplayResult:
+    intact, corrupted = recorded
+    want, got = _by_sample(intact), _by_sample(replayed)
+    differing = sorted(sample for sample, data in want.items() if got.get(sample) != data)
+    first = None
+    if differing:
+        sample = differing[0]
+        first = TorqueMismatch(sample, want[sample].hex(), got[sample].hex() if sample in got else None,
+                               _signals(want[sample]), _signals(got.get(sample)))
+    return ReplayResult(
+        mcap=path, complete_file=complete, controller=kind, settings=settings,
+        recorded=len(intact) + corrupted, replayed=len(replayed), compared=len(want), mismatches=len(differing),
+        corrupted_recorded=corrupted, not_recorded=len(set(got) - set(want)), first_mismatch=first,
+    )
