@@ -65,15 +65,19 @@ int16_t cos_q15(const trig_table_t *table, int32_t counts)
     return sat16(rshift_round(sin_phase_q30(phase), TABLE_FRAC_BITS - 15), 0);
 }
 
-/* Feed word as 4 little-endian bytes (xor in, then 4 table steps). */
+/* Feed word as 4 little-endian bytes: the four byte steps of tables.py Crc32.update_u32,
+ * done as 4 independent slicing-by-4 lookups (the byte at offset b still has 3 - b bytes to
+ * pass through, table crc32_table[3 - b]). */
+static inline uint32_t crc32_word(uint32_t crc, uint32_t word)
+{
+    crc ^= word;
+    return crc32_table[3][crc & 0xFFu] ^ crc32_table[2][(crc >> 8) & 0xFFu] ^ crc32_table[1][(crc >> 16) & 0xFFu] ^
+           crc32_table[0][crc >> 24];
+}
+
 uint32_t crc32_update_u32(uint32_t crc, uint32_t word)
 {
-    const uint32_t *t = crc32_table;
-    crc ^= word;
-    crc = t[crc & 0xFFu] ^ (crc >> 8);
-    crc = t[crc & 0xFFu] ^ (crc >> 8);
-    crc = t[crc & 0xFFu] ^ (crc >> 8);
-    return t[crc & 0xFFu] ^ (crc >> 8);
+    return crc32_word(crc, word);
 }
 
 /* Feed each int32 as 4 little-endian two's-complement bytes. */
@@ -81,7 +85,7 @@ uint32_t crc32_update_words32(uint32_t crc, const int32_t *words, uint32_t count
 {
     uint32_t k;
     for (k = 0; k < count; ++k) {
-        crc = crc32_update_u32(crc, (uint32_t)words[k]);
+        crc = crc32_word(crc, (uint32_t)words[k]);
     }
     return crc;
 }
@@ -92,7 +96,7 @@ uint32_t crc32_update_words64(uint32_t crc, const int64_t *words, uint32_t count
     uint32_t k;
     for (k = 0; k < count; ++k) {
         const uint64_t w = (uint64_t)words[k];
-        crc = crc32_update_u32(crc32_update_u32(crc, (uint32_t)w), (uint32_t)(w >> 32));
+        crc = crc32_word(crc32_word(crc, (uint32_t)w), (uint32_t)(w >> 32));
     }
     return crc;
 }

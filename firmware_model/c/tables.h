@@ -7,7 +7,10 @@
  *   symmetry, constant beyond |x| >= 8; input Q(31-P).P, output Q30 or Q15.
  * - sine over one revolution in 1024 segments, entries Q1.30 plus a guard entry, indexed by a
  *   32-bit phase (Q32 revolutions) computed from encoder counts.
- * - CRC-32 (reflected, poly 0xEDB88320, as zlib), 256-entry table.
+ * - CRC-32 (reflected, poly 0xEDB88320, as zlib) with slicing-by-4 tables: crc32_table[0] is
+ *   the byte table of tables.py Crc32, crc32_table[k][n] = (t[k-1][n] >> 8) ^ t[0][t[k-1][n] & 0xFF]
+ *   advances a byte through k more zero bytes, so one 32-bit word takes 4 independent lookups
+ *   instead of 4 dependent byte steps (the same CRC).
  */
 #ifndef TABLES_H
 #define TABLES_H
@@ -25,7 +28,7 @@
 
 extern const int32_t tanh_values_q30[TANH_SEGMENTS + 1];            /* round(tanh(i/128) 2^30) */
 extern const int32_t sine_values_q30[(1 << SINE_SEGMENTS_LOG2) + 1]; /* round(sin(2 pi i/1024) 2^30) */
-extern const uint32_t crc32_table[256];
+extern const uint32_t crc32_table[4][256];
 
 /* TanhTable for pre-activations with P fractional bits (tables.py TanhTable slots). */
 typedef struct {
