@@ -1,10 +1,11 @@
-"""Build a controller by name: the ANN in float or fixed point, or the fixed-gain baseline."""
+"""Build a controller by name: the ANN in float or fixed point, its compiled C, or the baseline."""
 
 from __future__ import annotations
 
 import dataclasses
 
 from firmware_model.baseline import BaselineController
+from firmware_model.c_controller import CController
 from firmware_model.config import ControllerConfig
 from firmware_model.fixed_controller import FixedController
 from firmware_model.float_controller import FloatController
@@ -13,7 +14,7 @@ from firmware_model.weights import Weights
 from hil.baseline_design import design_baseline_gains
 from hil.plant import Plant
 
-CONTROLLER_KINDS = ("fixed", "float", "baseline")
+CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
 
 
 def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights: Weights | None = None) -> Controller:
@@ -25,6 +26,8 @@ def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights:
         return FloatController(config, weights)
     if kind == "fixed":
         return FixedController(config, weights)
+    if kind == "c":
+        return CController(config, weights)
     if kind == "baseline":
         # A fixed law cannot move the Tustin estimator's pole at z = -1: the baseline filters.
         config = dataclasses.replace(config, velocity_estimator="filtered")
