@@ -1,0 +1,154 @@
+"""``flexlink accuracy``: fixed point vs float — tables, open loop, closed loop, word-length sweep.
+
+The plant, gain and run options are those of ``flexlink sim`` (its ``add_arguments``, without
+``--controller``, ``--out`` and ``--progress``, which mean something else here or nothing).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from firmware_model.config import FixedFormats
+from hil.accuracy import SWEEP_FIELDS, accuracy_report, formats_with
+from hil.cli import sim
+from hil.cli.errors import CliError
+
+HELP = "fixed-point vs float accuracy report: table errors, per-step torque, closed-loop tip, word-length sweep"
+
+NOT_FROM_SIM = ("--controller", "--out", "--progress")
+"""``flexlink sim`` options this verb does not take (both twins always run; its own ``--out``)."""
+
+DEFAULT_SWEEP_DURATION_S = 20.0
+"""Length of each sweep run unless ``--sweep-duration-s`` (capped at ``--duration-s``)."""
+
+
+class _Without:
+    """A parser or argument group whose ``add_argument`` skips the options in ``skip``."""
+
+    def __init__(self, target: Any, skip: tuple[str, ...]) -> None:
+        self._target = target
+        self._skip = skip
+
+    def add_argument_group(self, *args: Any, **kwargs: Any) -> _Without:
+        return _Without(self._target.add_argument_group(*args, **kwargs), self._skip)
+
+    def add_argument(self, *names: str, **kwargs: Any) -> Any:
+        if any(name in self._skip for name in names):
+            return None
+        return self._target.add_argument(*names, **kwargs)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink accuracy``: ``flexlink sim``'s plant/gain/run options and the report's own."""
+    sim.add_arguments(_Without(parser, NOT_FROM_SIM))
+    report = parser.add_argument_group("report")
+    report.add_argument("--out", type=Path, metavar="DIR",
+                        help="write accuracy.md, accuracy.json and figures/accuracy_*.png into DIR")
+    report.add_argument("--sweep-bits", default="8:28:2", metavar="FIRST:LAST[:STEP]",
+                        help="fractional bits to sweep, inclusive (default 8:28:2)")
+    report.add_argument("--sweep-fields", default=",".join(SWEEP_FIELDS), metavar="F[,F]",
+                        help=f"FixedFormats fields to sweep (default {','.join(SWEEP_FIELDS)})")
+    report.add_argument("--sweep-duration-s", type=float, metavar="S",
+                        help=f"length of each sweep run [s] (default {DEFAULT_SWEEP_DURATION_S:g}, at most --duration-s)")
+    report.add_argument("--check-cases", default="", metavar="NAME[,NAME]",
+                        help="also compare float and fixed on these `flexlink paper` cases (e.g. fig5,fig7,fig8)")
+
+
+def parse_bits(text: str) -> list[int]:
+    """``FIRST:LAST[:STEP]`` as the inclusive list of bit counts (``CliError`` when malformed)."""
+    parts = text.split(":")
+    try:
+        numbers = [int(p) for p in parts]
+    except ValueError:
+        numbers = []
+    if len(numbers) not in (2, 3) or (len(numbers) == 3 and numbers[2] < 1) or numbers[0] > numbers[1]:
+        raise CliError(f"--sweep-bits {text!r}: expected FIRST:LAST[:STEP] with integers FIRST <= LAST and STEP >= 1")
+    first, last = numbers[0], numbers[1]
+    return list(range(first, last + 1, numbers[2] if len(numbers) == 3 else 1))
+
+
+def parse_fields(text: str, bits: list[int]) -> list[str]:
+    """The sweep fields of ``text``, each checked with every one of ``bits`` (``CliError`` otherwise)."""
+    fields = [f for f in text.split(",") if f]
+    for name in fields:
+        if name not in SWEEP_FIELDS:
+            raise CliError(f"--sweep-fields: {name!r} is not a sweepable field; choose from {', '.join(SWEEP_FIELDS)}")
+        for b in bits:
+            try:
+                formats_with(name, b, FixedFormats())
+            except ValueError as error:
+                raise CliError(f"--sweep-bits: {name} = {b} is not a valid format: {error}") from None
+    return fields
+
+
+def parse_checks(text: str) -> list[tuple[str, Any]]:
+    """(name, float ``SimSettings``) of each paper case in ``text`` (``ValueError`` names an unknown one)."""
+    from hil.paper import case_by_name
+
+    return [(name, case_by_name(name).sim_settings()) for name in text.split(",") if name]
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """``flexlink accuracy`` with every option that differs from its default (for the report header)."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    words = ["flexlink", "accuracy"]
+    for action in parser._actions:
+        if not action.option_strings or action.dest == "help":
+            continue
+        value = getattr(args, action.dest)
+        if value == action.default:
+            continue
+        words.append(action.option_strings[0])
+        if action.nargs != 0:
+            words.append(str(value))
+    return shlex.join(words)
+
+
+def summary(data: dict[str, Any]) -> str:
+    """A few readable lines of the report's headline numbers."""
+    return "\n".join((
+        f"tanh table: max {data['tanh_max_error_lsb']:.3f} LSB, RMS {data['tanh_rms_error_lsb']:.3f} LSB; "
+        f"sin/cos max {data['sin_max_error_lsb']:.3f}/{data['cos_max_error_lsb']:.3f} LSB",
+        f"open loop torque: frozen max {data['open_loop_torque_max_error_lsb']:g} LSB "
+        f"(RMS {data['open_loop_torque_rms_error_lsb']:.3f}), learning max "
+        f"{data['open_loop_learning_torque_max_error_lsb']:g} LSB (RMS {data['open_loop_learning_torque_rms_error_lsb']:.3f})",
+        f"closed loop tip: RMS {100 * data['closed_loop_rms_tip_diff_rel']:.3g} % of the step, max "
+        f"{100 * data['closed_loop_max_tip_diff_rel']:.3g} % (float kicked by 1 LSB vs float: RMS "
+        f"{100 * data['closed_loop_sensitivity_rms_tip_diff_rel']:.3g} %)",
+        f"converged: float {'yes' if data['float_converged'] else 'no'}, fixed {'yes' if data['fixed_converged'] else 'no'}; "
+        f"goal (RMS <= 1 %, fixed converges where float does) {'met' if data['goal_met'] else 'NOT met'}",
+        f"sweep ({data['sweep_duration_s']:g} s runs): smallest converging bits {data['smallest_converging_bits']}, "
+        f"within 1 % {data['smallest_bits_within_goal']}",
+    ))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Validate, run the four comparisons, print (summary or JSON), write the report with ``--out``."""
+    from hil.accuracy_report import report_json, write_report  # matplotlib only here
+
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise CliError(f"--out {str(args.out)!r} exists and is not a directory")
+    bits = parse_bits(args.sweep_bits)
+    fields = parse_fields(args.sweep_fields, bits)
+    checks = parse_checks(args.check_cases)
+    args.controller = "float"  # settings_from needs one; accuracy_report runs both twins
+    settings = sim.settings_from(args)
+    sweep_s = min(DEFAULT_SWEEP_DURATION_S, settings.duration_s) if args.sweep_duration_s is None else args.sweep_duration_s
+
+    def progress(message: str) -> None:
+        print(f"flexlink accuracy: {message}", file=sys.stderr, flush=True)
+
+    report = accuracy_report(settings, bits, sweep_s, fields, checks, progress)
+    data = report_json(report)
+    print(json.dumps(data) if args.json else summary(data))
+    if args.out is not None:
+        for path in write_report(report, args.out, command_line(args)):
+            if not args.json:
+                print(f"wrote {path}")
+    return 0

@@ -1,0 +1,162 @@
+"""hil.accuracy / hil.accuracy_report: open-loop agreement computed independently, the sweep's trend,
+the JSON keys and types, the one-LSB kick and the sweep's bookkeeping."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from firmware_model.config import FixedFormats
+from firmware_model.fixed_controller import FixedController
+from firmware_model.float_controller import FloatController
+from firmware_model.interface import Measurement
+from firmware_model.weights import initial_weights
+from flexsim.params import BeamParams
+from hil.accuracy import (
+    ErrorStats,
+    FirstCommandKick,
+    SweepPoint,
+    accuracy_report,
+    formats_with,
+    open_loop_comparison,
+    recorded_measurements,
+    run_loop,
+    smallest_bits,
+    sweep_point,
+)
+from hil.accuracy_report import report_json
+from hil.plant import PlantConfig
+from hil.simulate import SimSettings, prepare, simulate
+
+FROZEN_TOLERANCE_LSB = 2
+LEARNING_TOLERANCE_LSB = 4
+"""docs/fixed-point.md: same weights and inputs, torque within 1 LSB frozen / 3 LSB learning (tests allow 2 / 4)."""
+
+DAMPED = SimSettings(  # converges in float: small fixed-vs-float differences are not amplified by the loop
+    plant=PlantConfig(beam=BeamParams(length_m=0.4, modal_damping=0.2, hub_friction_nms=0.3), torque_limit_nm=2.0),
+    controller="float", controller_settings={"learning_rate": 0.02}, reference="square:0.5:2", duration_s=3.0,
+)
+
+
+class Recorder:
+    """Wraps a controller and keeps every measurement it is given."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.measurements: list[Measurement] = []
+
+    def step(self, measurement):
+        self.measurements.append(measurement)
+        return self.inner.step(measurement)
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def _recorded_run(settings):
+    """The measurements a float controller saw in ``settings`` (captured at ``step``) and the trajectory."""
+    from hil.closed_loop import ClosedLoop
+
+    parts = prepare(settings)
+    recorder = Recorder(parts.controller)
+    trajectory = ClosedLoop(parts.plant, recorder, parts.reference).run(settings.duration_s)
+    return parts.config, recorder.measurements, trajectory
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    return _recorded_run(dataclasses.replace(DAMPED, duration_s=2.0))
+
+
+def _torques(controller, measurements):
+    controller.enable()
+    return np.array([controller.step(m).torque_q15 for m in measurements])
+
+
+def test_recorded_measurements_are_what_the_controller_saw(recorded):
+    config, seen, trajectory = recorded
+    assert recorded_measurements(trajectory, config.encoder_counts_per_rev) == seen
+
+
+@pytest.mark.parametrize("learning, tolerance", [(False, FROZEN_TOLERANCE_LSB), (True, LEARNING_TOLERANCE_LSB)])
+def test_open_loop_difference_within_the_stated_tolerance(recorded, learning, tolerance):
+    config, seen, _ = recorded
+    config = dataclasses.replace(config, learning_enabled=learning)
+    weights = initial_weights(config)
+    diff = _torques(FixedController(config, weights.copy()), seen) - _torques(FloatController(config, weights.copy()), seen)
+    assert np.max(np.abs(diff)) <= tolerance
+    assert np.count_nonzero(diff) > 0  # the comparison can fail: the twins are not bit-identical
+
+    result = open_loop_comparison(config, weights, seen, learning)
+    assert result.torque_lsb.max == np.max(np.abs(diff))
+    assert result.torque_lsb.rms == pytest.approx(math.sqrt(np.mean(diff.astype(float) ** 2)))
+    assert result.torque_nm.max == pytest.approx(result.torque_lsb.max * config.torque_limit_nm / 32768)
+    if not learning:
+        assert result.weight_diff_max <= 2.0**-40  # frozen: only the quantisation of the start (Q40 master)
+
+
+@pytest.mark.parametrize("field", ["weight_frac_bits", "signal_frac_bits"])
+def test_sweep_tip_difference_shrinks_as_bits_grow(field):
+    float_tip = simulate(DAMPED).trajectory.array("tip_rad")
+    coarse, fine = (sweep_point(DAMPED, field, bits, float_tip, 0.5) for bits in (8, 24))
+    assert coarse.error is None and fine.error is None
+    assert coarse.tip_rel.rms > 5.0 * fine.tip_rel.rms
+    assert fine.tip_rel.rms < 0.01
+
+
+def test_sweep_point_reports_an_invalid_format_instead_of_raising():
+    point = sweep_point(DAMPED, "signal_frac_bits", 6, np.zeros(375), 0.5)
+    assert point.error is not None and "signal_frac_bits" in point.error
+    assert math.isnan(point.tip_rel.rms) and not point.converged
+
+
+def test_formats_with_moves_the_master_with_the_weights():
+    assert formats_with("weight_frac_bits", 10, FixedFormats()) == FixedFormats(weight_frac_bits=10, master_frac_bits=26)
+    assert formats_with("signal_frac_bits", 12, FixedFormats()).signal_frac_bits == 12
+    with pytest.raises(ValueError, match="activation_frac_bits"):
+        formats_with("activation_frac_bits", 12, FixedFormats())
+
+
+def test_smallest_bits_needs_every_larger_point_good():
+    def point(bits, converged):
+        return SweepPoint("weight_frac_bits", bits, ErrorStats(0.0, 0.0), converged, 0)
+
+    points = [point(8, True), point(10, False), point(12, True), point(14, True)]
+    assert smallest_bits(points, lambda p: p.converged) == 12
+    assert smallest_bits([point(8, False)], lambda p: p.converged) is None
+
+
+def test_first_command_kick_moves_exactly_one_command_by_one_lsb():
+    short = dataclasses.replace(DAMPED, duration_s=0.5)
+    plain, kicked = run_loop(short), run_loop(short, kick=True)
+    a, b = plain.trajectory.array("torque_q15"), kicked.trajectory.array("torque_q15")
+    assert b[0] - a[0] == 1
+    # afterwards the plant (not the controller's own state) carries the perturbation: small, not zero
+    assert 0.0 < np.max(np.abs(kicked.trajectory.array("tip_rad") - plain.trajectory.array("tip_rad"))) < 1e-3
+
+
+def test_report_json_keys_and_types():
+    settings = dataclasses.replace(DAMPED, duration_s=1.0)
+    data = report_json(accuracy_report(settings, [8, 24], 0.5, ["weight_frac_bits"]))
+    floats = ("tanh_max_error_lsb", "tanh_rms_error_lsb", "sin_max_error_lsb", "cos_max_error_lsb",
+              "open_loop_torque_max_error_lsb", "open_loop_torque_rms_error_lsb", "open_loop_torque_max_error_nm",
+              "open_loop_learning_torque_max_error_lsb", "closed_loop_rms_tip_diff_rel", "closed_loop_max_tip_diff_rel",
+              "closed_loop_sensitivity_rms_tip_diff_rel", "closed_loop_weight_diff_norm_max", "sweep_duration_s")
+    for key in floats:
+        assert isinstance(data[key], float), key
+    for key in ("float_converged", "fixed_converged", "goal_met", "float_converged_sweep"):
+        assert isinstance(data[key], bool), key
+    assert isinstance(data["fixed_saturations"], int) and isinstance(data["float_torque_clamps"], int)
+    assert [(p["field"], p["bits"]) for p in data["sweep"]] == [("weight_frac_bits", 8), ("weight_frac_bits", 24)]
+    for point in data["sweep"]:
+        assert isinstance(point["rms_tip_diff_rel"], float) and isinstance(point["converged"], bool)
+    assert set(data["smallest_converging_bits"]) == {"weight_frac_bits"}
+    assert data["formats"]["weight_frac_bits"] == FixedFormats().weight_frac_bits
+    assert data["open_loop_steps"] == round(1.0 / 0.008)
+    assert 0.0 < data["tanh_max_error_lsb"] <= 1.0
+
+
+def test_sweep_duration_longer_than_the_run_is_rejected():
+    with pytest.raises(ValueError, match="sweep_duration_s"):
+        accuracy_report(dataclasses.replace(DAMPED, duration_s=1.0), [8], 2.0)
