@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import platform
 import signal
+import struct
 import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -255,7 +256,7 @@ def read_run(path: str | Path) -> RunData:
         try:
             for record in StreamReader(stream).records:
                 _collect(run, channels, record)
-        except McapError:
+        except (McapError, struct.error):  # a record cut short: EndOfFile, or struct.error in mcap's readers
             run.complete = False
     for topic_messages in run.messages.values():
         topic_messages.sort(key=lambda m: m.log_time_ns)
