@@ -43,7 +43,7 @@ from hil.closed_loop import Trajectory  # noqa: E402
 from hil.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
 from hil.metrics import run_metrics  # noqa: E402
 from hil.plots import plot_run  # noqa: E402
-from hil.protocol import Decoder, SampleCounterTracker  # noqa: E402
+from hil.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTracker  # noqa: E402
 from hil.run import SampleUnwrapper  # noqa: E402
 from hil.simulate import to_json_value  # noqa: E402
 from hil.timing import percentiles  # noqa: E402
@@ -57,6 +57,8 @@ SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has
 SOURCE_SIM = "simulation (/sim/plant, /sim/torque)"
 TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"
 TIMING_KEYS = ("lateness_s", "roundtrip_s")
+MAX_TRUTH_GAP = 16
+"""Largest plausible jump of PlantTruthAngles' sample counter between frames kept (lost frames)."""
 
 
 @dataclass
@@ -141,7 +143,10 @@ def _truth_trajectory(rows: Sequence[LoggedMessage]) -> Trajectory:
 
 
 def _frame_trajectory(run: RunData, run_config: Mapping[str, Any]) -> Trajectory:
-    """Tip/hub from PlantTruthAngles, reference from the last Setpoint, the commanded torque held."""
+    """Tip/hub from PlantTruthAngles, reference from the last Setpoint, the commanded torque held.
+
+    Truth frames whose sample counter does not advance by 1..``MAX_TRUTH_GAP`` are skipped.
+    """
     trajectory = Trajectory()
     config = run_config.get("controller_config")
     if config is None:
@@ -149,13 +154,16 @@ def _frame_trajectory(run: RunData, run_config: Mapping[str, Any]) -> Trajectory
     config = config_from_dict(config)
     torque_fraction = _torque_by_sample(run.messages.get("/can/TorqueCommand", []))
     setpoints = run.messages.get("/can/Setpoint", [])
-    samples, next_setpoint = SampleUnwrapper(), 0
+    next_setpoint, sample = 0, -1
     reference_rad = torque = 0.0
     for truth in run.messages.get("/can/PlantTruthAngles", []):
         while next_setpoint < len(setpoints) and setpoints[next_setpoint].log_time_ns <= truth.log_time_ns:
             reference_rad = setpoints[next_setpoint].data["tip_setpoint_counts"] * config.rad_per_count
             next_setpoint += 1
-        sample = samples.update(int(truth.data["sample_counter"]))
+        step = (int(truth.data["sample_counter"]) - sample) % SAMPLE_COUNTER_MODULUS
+        if not 1 <= step <= MAX_TRUTH_GAP:
+            continue  # PlantTruthAngles has no E2E: a counter that jumps is a frame corrupted on the link
+        sample += step
         torque = torque_fraction.get(sample, torque / config.torque_limit_nm) * config.torque_limit_nm
         for name, value in (("time_s", sample * config.period_s), ("reference_rad", reference_rad),
                             ("hub_rad", truth.data["hub_angle_rad"]), ("tip_rad", truth.data["tip_angle_rad"]),

@@ -1,0 +1,53 @@
+"""``flexlink replay``: a HIL run's recorded frames into a fresh controller; torque commands bit for bit (hil.replay)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hil.cli.errors import CliError
+from hil.controllers import CONTROLLER_KINDS
+
+HELP = "replay a HIL run's frames into a fresh controller; exit 0 if its torque commands match bit for bit, else 1"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink replay``."""
+    parser.add_argument("mcap", type=Path, metavar="RUN.mcap", help="HIL run log (finalised or truncated)")
+    parser.add_argument("--controller", choices=CONTROLLER_KINDS,
+                        help="controller kind to replay with (default: the recorded one)")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="settings",
+                        help="replace a recorded ControllerConfig field, e.g. learning_rate=0.1 (repeatable)")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay, print the comparison; 0 on a full match, 1 on any mismatch."""
+    from hil.replay import parse_settings, replay_run
+
+    if not args.mcap.is_file():
+        raise CliError(f"{str(args.mcap)!r} is not a file")
+    result = replay_run(args.mcap, args.controller, parse_settings(args.settings))
+    data = result.as_dict()
+    print(json.dumps(data) if args.json else _text(data))
+    return 0 if result.matched else 1
+
+
+def _text(data: dict) -> str:
+    verdict = "MATCH" if data["matched"] else "MISMATCH"
+    lines = [f"{verdict}: {data['controller']} controller{_settings(data['settings'])} on {data['mcap']}"
+             f"{'' if data['complete_file'] else ' (truncated file)'}",
+             f"  torque commands recorded {data['recorded']}, replayed {data['replayed']}, compared {data['compared']}, "
+             f"mismatches {data['mismatches']}",
+             f"  corrupted on the link (not compared) {data['corrupted_recorded']}, "
+             f"replayed without a recorded answer {data['not_recorded']}"]
+    first = data["first_mismatch"]
+    if first is not None:
+        lines.append(f"  first mismatch at sample {first['sample']}: recorded {first['recorded_hex']} "
+                     f"{first['recorded_signals']}, replayed {first['replayed_hex']} {first['replayed_signals']}")
+    return "\n".join(lines)
+
+
+def _settings(settings: dict) -> str:
+    return "".join(f" {name}={value}" for name, value in settings.items())

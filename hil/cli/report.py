@@ -1,0 +1,52 @@
+"""``flexlink report``: a Markdown + PNG report of one run, built from its MCAP file alone (see hil.report)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hil.cli.errors import CliError
+
+HELP = "report of a HIL (or sim) run from its MCAP alone: metrics, plots, timing, frames, controller, config"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink report``."""
+    parser.add_argument("mcap", type=Path, metavar="RUN.mcap", help="run log (finalised or truncated)")
+    parser.add_argument("--out", type=Path, metavar="DIR", help="where to write the report (default: next to the MCAP)")
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the report, write ``<stem>.report.md`` and PNGs, print a summary or the JSON."""
+    from mcap.exceptions import McapError
+
+    from hil.report import build_report, write_report  # matplotlib only when reporting
+
+    if not args.mcap.is_file():
+        raise CliError(f"{str(args.mcap)!r} is not a file")
+    try:
+        report = build_report(args.mcap)
+    except McapError as error:
+        raise CliError(f"{str(args.mcap)!r} is not a readable MCAP file: {error}") from error
+    files = write_report(report, args.out if args.out is not None else args.mcap.parent)
+    if args.json:
+        print(json.dumps(report.as_dict() | {"files": {role: str(path) for role, path in files.items()}}))
+        return 0
+    print(_text(report.as_dict()))
+    for path in files.values():
+        print(f"wrote {path}")
+    return 0
+
+
+def _text(data: dict) -> str:
+    metrics = data["metrics"]
+    state = "complete" if data["complete"] else "TRUNCATED"
+    lines = [f"{data['mcap']}: {data['kind']} run, {state}, {data['samples']} samples ({data['trajectory_source']})"]
+    if metrics is None:
+        lines.append(f"  not scored: {data['metrics_note']}")
+    else:
+        lines.append(f"  settling {metrics['settling_time_s']} s, overshoot {metrics['overshoot_pct']:.3g} %, "
+                     f"rms error {metrics['rms_error_rad']:.4g} rad, converged {metrics['converged']}")
+    return "\n".join(lines)

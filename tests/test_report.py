@@ -1,0 +1,95 @@
+"""``hil.report``: metrics, counters and timing against independent computations from the MCAP; truncated and sim files."""
+
+import numpy as np
+import pytest
+
+from hil.mcap_log import read_run
+from hil.metrics import run_metrics
+from hil.protocol import frame_id
+from hil.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
+from hil.run import run_hil
+from hil.scenario import scenario_from_dict, with_overrides
+from hil.sim_log import write_sim_log
+from hil.simulate import SimSettings, simulate, to_json_value
+
+
+@pytest.fixture(scope="module")
+def hil_mcap(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hil")
+    scenario = scenario_from_dict(with_overrides({"name": "report", "controller": "fixed", "duration_s": 2.0,
+                                                  "timing": "lockstep", "reference": "square:0.5:1"}))
+    return run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run").mcap
+
+
+@pytest.fixture(scope="module")
+def truncated_mcap(hil_mcap, tmp_path_factory):
+    data = hil_mcap.read_bytes()
+    path = tmp_path_factory.mktemp("cut") / "half.mcap"
+    path.write_bytes(data[: len(data) // 2])
+    return path
+
+
+def _truth_columns(path):
+    rows = [m.data for m in read_run(path).messages["/plant/truth"]]
+    return {key: np.array([r[key] for r in rows], dtype=float)
+            for key in ("time_s", "tip_rad", "reference_rad", "applied_torque_nm")}
+
+
+def test_metrics_equal_run_metrics_recomputed_from_the_truth_messages(hil_mcap):
+    report = build_report(hil_mcap)
+    t = _truth_columns(hil_mcap)
+    expected = run_metrics(t["time_s"], t["tip_rad"], t["reference_rad"], t["applied_torque_nm"]).as_dict()
+    assert report.trajectory_source == SOURCE_TRUTH and report.complete
+    assert report.metrics == to_json_value(expected)
+    assert len(report.metrics["steps"]) == 4  # square:0.5:1 over 2 s: a step every 0.5 s
+    assert report.metrics == metadata_values(read_run(hil_mcap), "summary")["metrics"]
+
+
+def test_counters_equal_the_summary_and_the_raw_frames(hil_mcap):
+    report = build_report(hil_mcap)
+    run = read_run(hil_mcap)
+    summary = metadata_values(run, "summary")
+    frames = [m.data for m in run.messages["/can/frames"]]
+    assert report.frames["tap"]["received"] == summary["tap_frames"] == len(frames)
+    assert report.frames["tap"]["bad_crc"] == summary["faults_detected"]["bad_crc_frames"]
+    assert report.frames["nodes"] == summary["frames"]
+    torque_frames = sum(f["id"] == frame_id("TorqueCommand") for f in frames)
+    assert report.frames["per_message"]["TorqueCommand"] == torque_frames == len(_truth_columns(hil_mcap)["time_s"])
+    assert report.controller["final_state"] == summary["controller_state"]
+    assert [t["state"] for t in report.controller["transitions"]][:2] == ["INIT", "RUN"]
+
+
+def test_timing_samples_are_the_recorded_ones(hil_mcap):
+    report = build_report(hil_mcap)
+    rows = [m.data for m in read_run(hil_mcap).messages["/timing"]]
+    assert report.timing["roundtrip_s"] == [r["roundtrip_s"] for r in rows if r["roundtrip_s"] is not None]
+    assert len(report.timing["roundtrip_s"]) > 100
+
+
+def test_a_file_cut_at_half_still_yields_a_report_from_its_frames(hil_mcap, truncated_mcap, tmp_path):
+    report = build_report(truncated_mcap)
+    full = _truth_columns(hil_mcap)
+    n = len(report.trajectory.time_s)
+    assert not report.complete and report.summary is None and report.trajectory_source == SOURCE_FRAMES
+    assert 50 < n < len(full["time_s"])
+    tip = np.array(report.trajectory.tip_rad)
+    assert np.max(np.abs(tip - full["tip_rad"][:n])) <= 0.5e-6 + 1e-12  # 1e-6 rad wire resolution
+    answered = n - 1  # the last sample's answer may lie beyond the cut: it is held, not compared
+    assert np.array_equal(report.trajectory.applied_torque_nm[:answered], full["applied_torque_nm"][:answered])
+    assert np.allclose(report.trajectory.reference_rad, full["reference_rad"][:n], atol=2e-4)  # encoder counts
+    assert report.metrics is not None and report.metrics["peak_torque_nm"] > 0.0
+    assert report.timing["roundtrip_s"] and "lateness_s" not in report.timing
+    files = write_report(report, tmp_path)
+    text = files["report"].read_text()
+    assert "truncated" in text and SOURCE_FRAMES in text
+    assert files["loop"].stat().st_size > 1000 and files["timing"].stat().st_size > 1000
+
+
+def test_a_sim_mcap_is_reported_with_the_simulation_metrics(tmp_path):
+    result = simulate(SimSettings(controller="float", reference="square:0.5:1", duration_s=1.5))
+    report = build_report(write_sim_log(result, tmp_path / "sim.mcap"))
+    assert report.kind == "sim" and report.trajectory_source == SOURCE_SIM
+    assert report.metrics == to_json_value(result.metrics.as_dict())
+    files = write_report(report, tmp_path / "out")
+    assert set(files) == {"report", "loop"}
+    assert f"{report.metrics['rms_error_rad']:.4g}" in files["report"].read_text()
