@@ -35,8 +35,12 @@ LEARNING_TOLERANCE_LSB = 4
 
 DAMPED = SimSettings(  # converges in float: small fixed-vs-float differences are not amplified by the loop
     plant=PlantConfig(beam=BeamParams(length_m=0.4, modal_damping=0.2, hub_friction_nms=0.3), torque_limit_nm=2.0),
-    controller="float", controller_settings={"learning_rate": 0.02}, reference="square:0.5:2", duration_s=3.0,
+    controller="float",
+    controller_settings={"q": 1.0, "r": 1.0, "s": 0.2, "learning_rate": 0.02, "init_weight_scale": 0.5},
+    reference="square:0.5:2",
+    duration_s=3.0,
 )
+"""Every setting the tests' numbers depend on is given here, none taken from today's defaults."""
 
 
 class Recorder:
