@@ -92,9 +92,14 @@ class RunReport:
 
 
 def build_report(path: str | Path) -> RunReport:
-    """Read ``path`` (HIL or sim MCAP, finalised or truncated) into a ``RunReport``."""
+    """Read ``path`` (HIL or sim MCAP, finalised or truncated) into a ``RunReport``.
+
+    ``ValueError`` when the file holds no record at all (not an MCAP file, or cut inside its header).
+    """
     path = Path(path)
     run = read_run(path)
+    if not run.messages and not run.metadata:
+        raise ValueError(f"{path} holds no MCAP record (not an MCAP file, or cut before its first record)")
     if SIM_PLANT_TOPIC in run.messages:
         return _sim_report(path, run)
     return _hil_report(path, run)

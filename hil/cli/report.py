@@ -20,16 +20,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the report, write ``<stem>.report.md`` and PNGs, print a summary or the JSON."""
-    from mcap.exceptions import McapError
-
     from hil.report import build_report, write_report  # matplotlib only when reporting
 
     if not args.mcap.is_file():
         raise CliError(f"{str(args.mcap)!r} is not a file")
     try:
         report = build_report(args.mcap)
-    except McapError as error:
-        raise CliError(f"{str(args.mcap)!r} is not a readable MCAP file: {error}") from error
+    except ValueError as error:
+        raise CliError(str(error)) from error
     files = write_report(report, args.out if args.out is not None else args.mcap.parent)
     if args.json:
         print(json.dumps(report.as_dict() | {"files": {role: str(path) for role, path in files.items()}}))
