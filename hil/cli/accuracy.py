@@ -23,6 +23,9 @@ HELP = "fixed-point vs float accuracy report: table errors, per-step torque, clo
 NOT_FROM_SIM = ("--controller", "--out", "--progress")
 """``flexlink sim`` options this verb does not take (both twins always run; its own ``--out``)."""
 
+ALWAYS_SHOWN = ("--length-m",)
+"""Options the report's command line names even at their default."""
+
 DEFAULT_SWEEP_DURATION_S = 20.0
 """Length of each sweep run unless ``--sweep-duration-s`` (capped at ``--duration-s``)."""
 
@@ -94,7 +97,7 @@ def parse_checks(text: str) -> list[tuple[str, Any]]:
 
 
 def command_line(args: argparse.Namespace) -> str:
-    """``flexlink accuracy`` with every option that differs from its default (for the report header)."""
+    """``flexlink accuracy`` with the beam length and every option that differs from its default (report header)."""
     parser = argparse.ArgumentParser()
     add_arguments(parser)
     words = ["flexlink", "accuracy"]
@@ -102,7 +105,7 @@ def command_line(args: argparse.Namespace) -> str:
         if not action.option_strings or action.dest == "help":
             continue
         value = getattr(args, action.dest)
-        if value == action.default:
+        if value == action.default and action.option_strings[0] not in ALWAYS_SHOWN:
             continue
         words.append(action.option_strings[0])
         if action.nargs != 0:
