@@ -156,7 +156,7 @@ class PlantNode:
             frames.extend(self._sensor_frames(sample, k, now_s))
         frames.append(self._truth_frame(sample, k, now_s))
         if t >= self._next_heartbeat_s - EPS_S:
-            frames.append(self._heartbeat(now_s))
+            frames.append(self.heartbeat(now_s))
         return frames
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
@@ -190,7 +190,7 @@ class PlantNode:
             self.tripped = True
             self.watchdog_trips += 1
             self.command_q15 = 0
-            frames.append(self._heartbeat(self._sent_s))
+            frames.append(self.heartbeat(self._sent_s))
         limit = self.plant.config.torque_limit_nm
         applied = self.plant.advance(torque_nm_of(Command(self.command_q15, ControllerState.RUN), limit))
         self._record(sample, applied, answered, self._lateness_s)
@@ -240,7 +240,8 @@ class PlantNode:
             "hub_angle_rad": clamp(sample.hub_angle_rad),
         }, scaling=True, timestamp_s=now_s)
 
-    def _heartbeat(self, now_s: float) -> can.Message:
+    def heartbeat(self, now_s: float) -> can.Message:
+        """A HeartbeatPlant frame with the current node state."""
         t = self.time_s
         self._next_heartbeat_s = t + HEARTBEAT_PERIOD_S
         return self.encoder.encode("HeartbeatPlant", {
@@ -281,14 +282,18 @@ def receive(node: PlantNode, bus: can.BusABC, timeout_s: float) -> None:
         node.on_frame(frame, time.time())
 
 
-def wait_for_controller(node: PlantNode, bus: can.BusABC, timeout_s: float) -> bool:
-    """Receive until the controller's heartbeat reports RUN; False after ``timeout_s``."""
+def wait_for_controller(node: PlantNode, bus: can.BusABC, path: SendPath, timeout_s: float) -> bool:
+    """Send the INIT heartbeat and receive until the controller's heartbeat reports RUN; False after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
+    next_heartbeat = time.monotonic()
     while node.controller_state != int(ControllerState.RUN):
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
+        now = time.monotonic()
+        if now >= deadline:
             return False
-        receive(node, bus, min(remaining, 0.05))
+        if now >= next_heartbeat:
+            path.send(node.heartbeat(time.time()), node.time_s)
+            next_heartbeat = now + HEARTBEAT_PERIOD_S
+        receive(node, bus, min(deadline, next_heartbeat) - now)
     return True
 
 

@@ -6,8 +6,8 @@
    ``uds:PATH`` starts a broker there unless one answers) and writes the resolved scenario to
    ``out_dir/scenario.json`` for the nodes;
 2. opens its own bus (the tap), starts ``python -m hil controller`` and ``python -m hil plant``
-   (stdout/stderr in ``out_dir/*.log``), sends ModeCommand enable once the controller's
-   heartbeat shows up; the plant starts sampling when the controller reports RUN;
+   (stdout/stderr in ``out_dir/*.log``), sends ModeCommand enable once both nodes'
+   heartbeats show up; the plant starts sampling when the controller reports RUN;
 3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``,
    decoded ``/can/<Message>``; frames the orchestrator sends are ``tx``); when the plant
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
@@ -178,6 +178,7 @@ def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dic
     decoder = Decoder(scenario.node_id)
     host = _Host(log, decoder, bus, Encoder(scenario.node_id))
     heartbeat_id = frame_id("HeartbeatController", scenario.node_id)
+    plant_heartbeat_id = frame_id("HeartbeatPlant", scenario.node_id)
     truth_id = frame_id("PlantTruthAngles", scenario.node_id)
     duration_s = scenario.settings.duration_s
     last_sample = round(duration_s / scenario.settings.plant.period_s) - 1
@@ -192,7 +193,9 @@ def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dic
         if frame is None:
             continue
         _log_frame(log, decoder, frame, "rx")
-        if frame.arbitration_id == heartbeat_id and len(frame.data) == 8:
+        if frame.arbitration_id == plant_heartbeat_id:
+            host.plant_alive = True
+        elif frame.arbitration_id == heartbeat_id and len(frame.data) == 8:
             host.on_controller_state(frame.data[2])
         elif frame.arbitration_id == truth_id and len(frame.data) == 8 and not host.disabled:
             if samples.update(int.from_bytes(frame.data[:2], "little")) >= last_sample:
@@ -223,11 +226,12 @@ class _Host:
     encoder: Encoder
     enabled_at: float | None = None
     disabled: bool = False
+    plant_alive: bool = False
 
     def on_controller_state(self, state: int) -> None:
-        """(Re-)send enable while the controller is alive but neither running nor faulted."""
+        """(Re-)send enable once the plant is up, while the controller is neither running nor faulted."""
         waiting = self.enabled_at is None or time.monotonic() - self.enabled_at > ENABLE_RETRY_S
-        if state in (STATE_INIT, STATE_READY) and waiting and not self.disabled:
+        if state in (STATE_INIT, STATE_READY) and waiting and self.plant_alive and not self.disabled:
             self.send_mode(MODE_ENABLE)
             self.enabled_at = time.monotonic()
 
@@ -239,8 +243,10 @@ class _Host:
         self.disabled |= command == MODE_DISABLE
 
 
-def _drain(log: RunLog, decoder: Decoder, bus: can.BusABC, quiet_s: float = 0.1) -> None:
-    while (frame := bus.recv(timeout=quiet_s)) is not None:
+def _drain(log: RunLog, decoder: Decoder, bus: can.BusABC, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
+    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed."""
+    end = time.monotonic() + max_s
+    while time.monotonic() < end and (frame := bus.recv(timeout=quiet_s)) is not None:
         _log_frame(log, decoder, frame, "rx")
 
 

@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
     lateness = None
     try:
-        if not wait_for_controller(node, bus, args.start_timeout_s):
+        if not wait_for_controller(node, bus, path, args.start_timeout_s):
             print(f"flexlink plant: no controller in RUN on {args.channel} within {args.start_timeout_s} s")
             return EXIT_NO_CONTROLLER
         if scenario.timing == "lockstep":

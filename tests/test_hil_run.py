@@ -1,0 +1,96 @@
+"""End-to-end HIL runs as separate processes, on the UDS fallback (host) and on vcan0 (VM)."""
+
+import threading
+import time
+
+import can
+import pytest
+
+from hil.closed_loop import ClosedLoop
+from hil.mcap_log import read_run
+from hil.run import run_hil
+from hil.scenario import load_scenario, scenario_from_dict, with_overrides, builtin_scenario
+from hil.simulate import prepare
+from hil.transport import open_bus
+
+CHANNELS = [pytest.param("uds", id="uds"), pytest.param("vcan0", id="vcan0", marks=pytest.mark.vcan)]
+
+
+def _channel(name, tmp_path):
+    return f"uds:{tmp_path / 'bus.sock'}" if name == "uds" else name
+
+
+def _plant_torques(result):
+    run = read_run(result.mcap)
+    return [m.data["torque_q15"] for m in run.messages["/plant/truth"]], run
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_lockstep_run_reproduces_closed_loop_bit_for_bit(channel, tmp_path):
+    scenario = scenario_from_dict(with_overrides({"name": "exact", "controller": "fixed", "duration_s": 2.0,
+                                                  "timing": "lockstep", "plant": {"seed": 3}}))
+    result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
+    parts = prepare(scenario.settings)
+    expected = ClosedLoop(parts.plant, parts.controller, parts.reference).run(2.0).torque_q15
+    torques, run = _plant_torques(result)
+    assert result.passed, result.summary["failures"]
+    assert torques == expected
+    sent = [m.data["torque_q15"] for m in run.messages["/can/TorqueCommand"]]
+    assert len(sent) == len(expected)
+    assert run.complete and "run_config" in run.metadata and "flexlink.dbc" in run.attachments
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_short_realtime_run(channel, tmp_path):
+    scenario = scenario_from_dict(with_overrides({"name": "rt", "controller": "float", "duration_s": 2.0}))
+    result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
+    s = result.summary
+    assert s["exit_codes"]["plant"] == 0 and s["duration_s"] == pytest.approx(2.0)
+    assert s["lateness_s"]["p50"] is not None and s["roundtrip_s"]["p50"] < 0.008
+    assert s["frames"]["sent"] > 1500 and s["frames"]["bad_crc"] == 0
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+@pytest.mark.parametrize("name, detector", [("silent_controller", "plant_watchdog_trips"),
+                                            ("silent_plant", "controller_sensor_timeouts")])
+def test_watchdogs_act(channel, name, detector, tmp_path):
+    scenario = load_scenario(builtin_scenario(name), duration_s=1.5, controller="float")
+    result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
+    assert result.passed, result.summary["failures"]
+    assert result.summary["faults_detected"][detector] >= 1
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_malformed_and_foreign_frames_on_the_bus_are_counted(channel, tmp_path):
+    scenario = scenario_from_dict(with_overrides({"name": "junk", "controller": "float", "duration_s": 1.5}))
+    channel = _channel(channel, tmp_path)
+    junk = [can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False),   # bad CRC
+            can.Message(arbitration_id=0x115, data=bytes(8), is_extended_id=False),   # other node id
+            can.Message(arbitration_id=0x7E0, data=bytes(8), is_extended_id=False),   # unknown id
+            can.Message(arbitration_id=0x100, data=bytes(2), is_extended_id=False)]   # wrong length
+
+    done = threading.Event()
+
+    def inject():
+        bus = open_bus(channel)
+        while not done.is_set():  # all through the run, which starts after about a second
+            for frame in junk:
+                bus.send(frame)
+            time.sleep(0.05)
+        bus.shutdown()
+
+    if channel.startswith("uds:"):
+        from hil.transport import start_broker
+        broker = start_broker(channel[4:])
+    thread = threading.Thread(target=inject)
+    thread.start()
+    try:
+        result = run_hil(scenario, channel, tmp_path / "run")
+    finally:
+        done.set()
+        thread.join()
+        if channel.startswith("uds:"):
+            broker.stop()
+    frames = result.summary["frames"]
+    assert result.summary["exit_codes"]["plant"] == 0
+    assert frames["bad_crc"] >= 5 and frames["foreign"] >= 10 and frames["dropped"] >= 25
