@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 import can
@@ -45,16 +46,20 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
     path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
     lateness = None
+    loop_start_s = loop_end_s = None
     try:
         if not wait_for_controller(node, bus, path, args.start_timeout_s):
             print(f"flexlink plant: no controller in RUN on {args.channel} within {args.start_timeout_s} s")
             return EXIT_NO_CONTROLLER
+        loop_start_s = time.monotonic()
         if scenario.timing == "lockstep":
             run_lockstep(node, bus, path, steps, stop)
         else:
             lateness = run_realtime(node, bus, path, steps, stop)
+        loop_end_s = time.monotonic()
     finally:
         if args.report is not None:
-            args.report.write_text(json.dumps(plant_report(node, path, lateness)))
+            wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
+            args.report.write_text(json.dumps(plant_report(node, path, lateness) | {"loop_wall_s": wall_s}))
         bus.shutdown()
     return 0
