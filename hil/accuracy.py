@@ -43,6 +43,9 @@ from hil.simulate import SimSettings, prepare
 GOAL_RMS_TIP_DIFF_REL = 0.01
 """Goal for the default formats: closed-loop RMS tip difference <= 1 % of the step amplitude."""
 
+OPEN_LOOP_TOLERANCE_LSB = 4
+"""Open-loop torque tolerance with learning on (``docs/fixed-point.md``: <= 3 LSB measured, tests allow 4)."""
+
 SWEEP_FIELDS = ("weight_frac_bits", "signal_frac_bits")
 """``FixedFormats`` fields the sweep can vary (activations are fixed at Q15 by the firmware)."""
 
@@ -236,33 +239,64 @@ def formats_with(name: str, bits: int, base: FixedFormats) -> FixedFormats:
 
 
 @dataclass(frozen=True)
-class SweepPoint:
-    """One fixed-point run of the sweep against the float run over the same duration.
+class SweepReference:
+    """The float side of the sweep over its duration: what each fixed point is scored against.
 
-    field, bits: what was varied. tip_rel: tip difference / step amplitude (max, RMS).
-    converged: the fixed run's verdict. error: why the point could not run (else ``None``).
+    tip_rad: float closed-loop tip angle per period. config, weights: its controller
+    configuration and initial weights. measurements: what it saw (replayed open loop into
+    each fixed point). torque_q15: the float's own replay of them, learning on.
+    """
+
+    step_amplitude_rad: float
+    tip_rad: np.ndarray
+    config: ControllerConfig
+    weights: Weights
+    measurements: list[Measurement]
+    torque_q15: np.ndarray
+
+
+def sweep_reference(float_run: LoopRun, periods: int, step_amplitude_rad: float) -> SweepReference:
+    """The first ``periods`` of ``float_run`` as a ``SweepReference``."""
+    config = prepare(float_run.settings).config
+    measurements = recorded_measurements(float_run.trajectory, config.encoder_counts_per_rev)[:periods]
+    torque = replay_torques_q15(FloatController(config, float_run.initial_weights.copy()), measurements)
+    return SweepReference(step_amplitude_rad, float_run.trajectory.array("tip_rad")[:periods], config,
+                          float_run.initial_weights, measurements, torque)
+
+
+@dataclass(frozen=True)
+class SweepPoint:
+    """One fixed-point format of the sweep against the float run over the same duration.
+
+    field, bits: what was varied. tip_rel: closed-loop tip difference / step amplitude (max,
+    RMS). torque_lsb: open-loop torque difference on the float's measurements, learning on
+    [LSB Q15]. converged, saturations: the fixed closed-loop run's. error: why the point could
+    not run (else ``None``).
     """
 
     field: str
     bits: int
     tip_rel: ErrorStats
+    torque_lsb: ErrorStats
     converged: bool
     saturations: int
     error: str | None = None
 
 
-def sweep_point(settings: SimSettings, name: str, bits: int, float_tip_rad: np.ndarray, step_amplitude_rad: float) -> SweepPoint:
-    """Run the fixed controller of ``settings`` with ``name = bits`` and score it against ``float_tip_rad``."""
+def sweep_point(settings: SimSettings, name: str, bits: int, reference: SweepReference) -> SweepPoint:
+    """The fixed controller of ``settings`` with ``name = bits``: closed loop and open-loop replay vs ``reference``."""
     base = settings.controller_settings.get("formats", FixedFormats())
     try:
         formats = formats_with(name, bits, base)
         run = run_loop(dataclasses.replace(
             settings, controller="fixed", controller_settings=settings.controller_settings | {"formats": formats}))
+        fixed = FixedController(dataclasses.replace(reference.config, formats=formats), reference.weights.copy())
     except ValueError as error:
-        return SweepPoint(name, bits, ErrorStats(math.nan, math.nan), False, 0, str(error))
-    diff = run.trajectory.array("tip_rad") - float_tip_rad
-    return SweepPoint(name, bits, ErrorStats.of(diff / step_amplitude_rad), run.metrics.converged,
-                      run.counters["saturations"])
+        nan = ErrorStats(math.nan, math.nan)
+        return SweepPoint(name, bits, nan, nan, False, 0, str(error))
+    tip = ErrorStats.of((run.trajectory.array("tip_rad") - reference.tip_rad) / reference.step_amplitude_rad)
+    torque = ErrorStats.of(replay_torques_q15(fixed, reference.measurements) - reference.torque_q15)
+    return SweepPoint(name, bits, tip, torque, run.metrics.converged, run.counters["saturations"])
 
 
 def smallest_bits(points: Sequence[SweepPoint], good: Callable[[SweepPoint], bool]) -> int | None:
@@ -352,7 +386,8 @@ class AccuracyReport:
 
     formats: the fixed-point formats of the main runs.
     sweep_duration_s: length of each sweep run (the float reference is cut to it);
-    float_converged_sweep: the float loop's verdict over that shorter duration.
+    float_converged_sweep: the float loop's verdict over that shorter duration;
+    sensitivity_sweep_rel: the one-LSB-kicked float against float over it (the sweep's noise floor).
     """
 
     settings: SimSettings
@@ -363,12 +398,18 @@ class AccuracyReport:
     closed_loop: ClosedLoopComparison
     sweep_duration_s: float
     float_converged_sweep: bool
+    sensitivity_sweep_rel: ErrorStats
     sweep: tuple[SweepPoint, ...]
     checks: tuple[TwinCheck, ...]
 
     def smallest_converging_bits(self, name: str) -> int | None:
         """Smallest fractional bits of ``name`` from which every swept fixed run converges."""
         return smallest_bits([p for p in self.sweep if p.field == name], lambda p: p.converged)
+
+    def smallest_bits_open_loop(self, name: str) -> int | None:
+        """Smallest fractional bits of ``name`` from which every open-loop replay is within ``OPEN_LOOP_TOLERANCE_LSB``."""
+        return smallest_bits([p for p in self.sweep if p.field == name],
+                             lambda p: p.error is None and p.torque_lsb.max <= OPEN_LOOP_TOLERANCE_LSB)
 
     def smallest_bits_within_goal(self, name: str) -> int | None:
         """Smallest fractional bits of ``name`` from which every swept run meets the 1 % RMS goal."""
@@ -409,12 +450,12 @@ def accuracy_report(
     frozen, learning = (open_loop_comparison(parts.config, float_run.initial_weights, measurements, on) for on in (False, True))
     periods = round(sweep_duration_s / settings.plant.period_s)
     sweep_settings = dataclasses.replace(settings, duration_s=sweep_duration_s)
-    float_tip = float_run.trajectory.array("tip_rad")[:periods]
+    reference = sweep_reference(float_run, periods, step)
     points = []
     for name in sweep_fields:
         for bits in sweep_bits:
             say(f"sweep {name} = {bits}")
-            points.append(sweep_point(sweep_settings, name, bits, float_tip, step))
+            points.append(sweep_point(sweep_settings, name, bits, reference))
     done_checks = []
     for name, check_settings in checks:
         say(f"closed loops of {name}")
@@ -428,6 +469,8 @@ def accuracy_report(
         closed_loop=closed_loop_comparison(float_run, fixed_run, sensitivity, step),
         sweep_duration_s=sweep_duration_s,
         float_converged_sweep=trajectory_metrics(float_run.trajectory, periods).converged,
+        sensitivity_sweep_rel=ErrorStats.of(
+            (sensitivity.trajectory.array("tip_rad") - float_run.trajectory.array("tip_rad"))[:periods] / step),
         sweep=tuple(points),
         checks=tuple(done_checks),
     )

@@ -23,6 +23,7 @@ from firmware_model.tables import TableError  # noqa: E402
 from hil.accuracy import (  # noqa: E402
     GOAL_RMS_TIP_DIFF_REL,
     MASTER_GUARD_BITS,
+    OPEN_LOOP_TOLERANCE_LSB,
     SWEEP_FIELDS,
     AccuracyReport,
     ErrorStats,
@@ -75,7 +76,9 @@ def _open_loop(prefix: str, comparison: OpenLoopComparison) -> dict[str, float |
 
 def _sweep_point(point: SweepPoint) -> dict[str, Any]:
     return {"field": point.field, "bits": point.bits, "rms_tip_diff_rel": number(point.tip_rel.rms),
-            "max_tip_diff_rel": number(point.tip_rel.max), "converged": point.converged,
+            "max_tip_diff_rel": number(point.tip_rel.max),
+            "open_loop_torque_max_error_lsb": number(point.torque_lsb.max),
+            "open_loop_torque_rms_error_lsb": number(point.torque_lsb.rms), "converged": point.converged,
             "saturations": point.saturations, "error": point.error}
 
 
@@ -118,9 +121,11 @@ def report_json(report: AccuracyReport) -> dict[str, Any]:
             "goal_met": goal_met(report),
             "sweep_duration_s": report.sweep_duration_s,
             "float_converged_sweep": report.float_converged_sweep,
+            "sweep_sensitivity_rms_tip_diff_rel": number(report.sensitivity_sweep_rel.rms),
             "sweep": [_sweep_point(point) for point in report.sweep],
             "smallest_converging_bits": {f: report.smallest_converging_bits(f) for f in _swept_fields(report)},
             "smallest_bits_within_goal": {f: report.smallest_bits_within_goal(f) for f in _swept_fields(report)},
+            "smallest_bits_open_loop_tolerance": {f: report.smallest_bits_open_loop(f) for f in _swept_fields(report)},
             "checks": [_check(check) for check in report.checks],
             "formats": dataclasses.asdict(report.formats),
             "settings": report.settings.as_dict(),
@@ -192,21 +197,24 @@ def _open_loop_figure(report: AccuracyReport) -> plt.Figure:
 
 
 def _sweep_figure(report: AccuracyReport) -> plt.Figure:
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, (tip, torque) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
     for index, name in enumerate(_swept_fields(report)):
         points = [p for p in report.sweep if p.field == name and p.error is None]
         bits = [p.bits for p in points]
-        rms = [100.0 * max(p.tip_rel.rms, 1e-9) for p in points]
-        ax.semilogy(bits, rms, marker="o", color=f"C{index}", label=name)
+        tip.semilogy(bits, [100.0 * max(p.tip_rel.rms, 1e-9) for p in points], marker="o", color=f"C{index}", label=name)
         failed = [(p.bits, 100.0 * max(p.tip_rel.rms, 1e-9)) for p in points if not p.converged]
         if failed:
-            ax.scatter(*zip(*failed), marker="x", s=80, color=f"C{index}", zorder=3)
-    ax.axhline(100 * GOAL_RMS_TIP_DIFF_REL, color="k", ls=":", lw=0.8, label="goal 1 %")
-    ax.set_xlabel("fractional bits")
-    ax.set_ylabel("RMS tip fixed − float [% of step]")
-    ax.set_title(f"word-length sweep ({report.sweep_duration_s:g} s runs; × = fixed run not converged)")
-    ax.legend(loc="best", fontsize="small")
-    ax.grid(True, which="both", alpha=0.3)
+            tip.scatter(*zip(*failed), marker="x", s=80, color=f"C{index}", zorder=3)
+        torque.semilogy(bits, [max(p.torque_lsb.rms, 1e-3) for p in points], marker="o", color=f"C{index}", label=name)
+    tip.axhline(100 * GOAL_RMS_TIP_DIFF_REL, color="k", ls=":", lw=0.8, label="goal 1 %")
+    tip.axhline(100 * report.sensitivity_sweep_rel.rms, color="0.5", ls="--", lw=0.8, label="float kicked by 1 LSB")
+    tip.set_ylabel("closed loop: RMS tip diff [% of step]")
+    tip.set_title(f"word-length sweep ({report.sweep_duration_s:g} s runs; × = fixed run not converged)")
+    torque.set_ylabel("open loop: RMS torque diff [LSB]")
+    torque.set_xlabel("fractional bits")
+    for axes in (tip, torque):
+        axes.legend(loc="best", fontsize="small")
+        axes.grid(True, which="both", alpha=0.3)
     return fig
 
 
@@ -348,10 +356,12 @@ def _sweep_section(report: AccuracyReport) -> str:
     fields = _swept_fields(report)
     if not fields:
         return ""
-    rows = [f"| {p.field} | {p.bits} | {_pct(p.tip_rel.rms)} | {_pct(p.tip_rel.max)} | {_yes(p.converged)} "
-            f"| {p.saturations} | {p.error or ''} |" for p in report.sweep]
-    smallest = [f"- `{f}`: converges from {_cell(report.smallest_converging_bits(f))} bits on, meets the 1 % goal "
-                f"from {_cell(report.smallest_bits_within_goal(f))} bits on" for f in fields]
+    rows = [f"| {p.field} | {p.bits} | {_cell(p.torque_lsb.max)} | {p.torque_lsb.rms:.3g} | {_pct(p.tip_rel.rms)} "
+            f"| {_pct(p.tip_rel.max)} | {_yes(p.converged)} | {p.saturations} | {p.error or ''} |" for p in report.sweep]
+    smallest = [f"- `{f}`: open-loop torque within {OPEN_LOOP_TOLERANCE_LSB} LSB from "
+                f"{_cell(report.smallest_bits_open_loop(f))} bits on; closed loop converges from "
+                f"{_cell(report.smallest_converging_bits(f))} bits on and meets the 1 % goal from "
+                f"{_cell(report.smallest_bits_within_goal(f))} bits on" for f in fields]
     return "\n".join([
         "## 4. Word-length sweep",
         "",
@@ -360,10 +370,15 @@ def _sweep_section(report: AccuracyReport) -> str:
         f"{report.sweep_duration_s:g} s of the float run (float converged over that span: "
         f"{_yes(report.float_converged_sweep)}). `weight_frac_bits` W moves the master with it "
         f"(M = W + {MASTER_GUARD_BITS}); `signal_frac_bits` is the format of the physical signals and learning deltas. "
-        "Activations stay Q15 (the firmware's torque command and tables).",
+        "Activations stay Q15 (the firmware's torque command and tables). Open loop: the float run's "
+        "measurements replayed into the fixed controller of each format, learning on — the arithmetic alone. "
+        "Closed loop: the behaviour, which also carries the loop's own sensitivity: the float loop kicked by "
+        f"one LSB once differs from itself by RMS {_pct(report.sensitivity_sweep_rel.rms)} over the same span, "
+        "so closed-loop points below that line are noise, not resolution.",
         "",
-        "| field | bits | RMS tip diff | max tip diff | fixed converged | saturations | error |",
-        "|---|---|---|---|---|---|---|",
+        "| field | bits | open-loop torque max [LSB] | RMS [LSB] | closed-loop RMS tip diff | max tip diff "
+        "| fixed converged | saturations | error |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         *smallest,

@@ -24,6 +24,7 @@ from hil.accuracy import (
     run_loop,
     smallest_bits,
     sweep_point,
+    sweep_reference,
 )
 from hil.accuracy_report import report_json
 from hil.plant import PlantConfig
@@ -102,17 +103,22 @@ def test_open_loop_difference_within_the_stated_tolerance(recorded, learning, to
 
 @pytest.mark.parametrize("field", ["weight_frac_bits", "signal_frac_bits"])
 def test_sweep_tip_difference_shrinks_as_bits_grow(field):
-    float_tip = simulate(DAMPED).trajectory.array("tip_rad")
-    coarse, fine = (sweep_point(DAMPED, field, bits, float_tip, 0.5) for bits in (8, 24))
+    float_tip = simulate(DAMPED).trajectory.array("tip_rad")  # independent of run_loop
+    reference = sweep_reference(run_loop(DAMPED), len(float_tip), 0.5)
+    assert np.array_equal(reference.tip_rad, float_tip)
+    coarse, fine = (sweep_point(DAMPED, field, bits, reference) for bits in (8, 24))
     assert coarse.error is None and fine.error is None
     assert coarse.tip_rel.rms > 5.0 * fine.tip_rel.rms
     assert fine.tip_rel.rms < 0.01
+    assert coarse.torque_lsb.rms > 5.0 * fine.torque_lsb.rms
+    assert fine.torque_lsb.max <= LEARNING_TOLERANCE_LSB
 
 
 def test_sweep_point_reports_an_invalid_format_instead_of_raising():
-    point = sweep_point(DAMPED, "signal_frac_bits", 6, np.zeros(375), 0.5)
+    reference = sweep_reference(run_loop(dataclasses.replace(DAMPED, duration_s=0.1)), 12, 0.5)
+    point = sweep_point(DAMPED, "signal_frac_bits", 6, reference)
     assert point.error is not None and "signal_frac_bits" in point.error
-    assert math.isnan(point.tip_rel.rms) and not point.converged
+    assert math.isnan(point.tip_rel.rms) and math.isnan(point.torque_lsb.rms) and not point.converged
 
 
 def test_formats_with_moves_the_master_with_the_weights():
@@ -124,7 +130,7 @@ def test_formats_with_moves_the_master_with_the_weights():
 
 def test_smallest_bits_needs_every_larger_point_good():
     def point(bits, converged):
-        return SweepPoint("weight_frac_bits", bits, ErrorStats(0.0, 0.0), converged, 0)
+        return SweepPoint("weight_frac_bits", bits, ErrorStats(0.0, 0.0), ErrorStats(0.0, 0.0), converged, 0)
 
     points = [point(8, True), point(10, False), point(12, True), point(14, True)]
     assert smallest_bits(points, lambda p: p.converged) == 12
@@ -155,6 +161,7 @@ def test_report_json_keys_and_types():
     assert [(p["field"], p["bits"]) for p in data["sweep"]] == [("weight_frac_bits", 8), ("weight_frac_bits", 24)]
     for point in data["sweep"]:
         assert isinstance(point["rms_tip_diff_rel"], float) and isinstance(point["converged"], bool)
+        assert isinstance(point["open_loop_torque_max_error_lsb"], float)
     assert set(data["smallest_converging_bits"]) == {"weight_frac_bits"}
     assert data["formats"]["weight_frac_bits"] == FixedFormats().weight_frac_bits
     assert data["open_loop_steps"] == round(1.0 / 0.008)

@@ -127,7 +127,8 @@ def summary(data: dict[str, Any]) -> str:
         f"converged: float {'yes' if data['float_converged'] else 'no'}, fixed {'yes' if data['fixed_converged'] else 'no'}; "
         f"goal (RMS <= 1 %, fixed converges where float does) {'met' if data['goal_met'] else 'NOT met'}",
         f"sweep ({data['sweep_duration_s']:g} s runs): smallest converging bits {data['smallest_converging_bits']}, "
-        f"within 1 % {data['smallest_bits_within_goal']}",
+        f"within 1 % {data['smallest_bits_within_goal']}, open loop within tolerance "
+        f"{data['smallest_bits_open_loop_tolerance']}",
     ))
 
 
