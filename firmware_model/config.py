@@ -97,7 +97,7 @@ class ControllerConfig:
     """
 
     period_s: float = 0.008
-    torque_limit_nm: float = 0.5
+    torque_limit_nm: float = 2.0
     encoder_counts_per_rev: int = 16384
     tip_gain_rad_per_count: tuple[float, ...] = (0.0,)
     strain_offset_counts: tuple[int, ...] = (0,)
@@ -111,10 +111,10 @@ class ControllerConfig:
     velocity_filter_hz: float = 20.0
     tip_source: TipSource = "gauge"
     hidden_units: int = 8
-    learning_rate: float = 0.05
+    learning_rate: float = 0.1
     learning_enabled: bool = True
     weight_seed: int = 0
-    init_weight_scale: float = 0.1
+    init_weight_scale: float = 0.5
     velocity_scale_rad_s: float = 5.0
     strain_scale_counts: float = 2048.0
     strain_rate_scale_counts_s: float = 2.0e5

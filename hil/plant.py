@@ -40,7 +40,7 @@ class PlantConfig:
     period_s: float = 0.008
     substep_s: float = 0.00025
     encoder_counts_per_rev: int = 16384
-    torque_limit_nm: float = 0.5
+    torque_limit_nm: float = 2.0
     realistic_sensors: bool = False
     actuator_lag_s: float = 0.0
     actuator_resolution_nm: float = 0.0

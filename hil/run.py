@@ -205,14 +205,23 @@ def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dic
 
 
 class SampleUnwrapper:
-    """The plant's sample number from the 16-bit sample counters of its truth frames."""
+    """The plant's sample number from the 16-bit sample counters of its truth frames.
+
+    Truth frames carry no CRC, so a corrupted counter must not move the count: a step forward
+    of more than ``MAX_JUMP`` samples (or backwards) after the first frame is ignored.
+    """
+
+    MAX_JUMP = 16
 
     def __init__(self) -> None:
         self.value = -1
 
     def update(self, counter: int) -> int:
-        """The unwrapped sample number of a frame with 16-bit ``counter``."""
-        self.value += (counter - self.value) % 65536 if self.value >= 0 else counter + 1
+        """The unwrapped sample number after a frame with 16-bit ``counter``."""
+        if self.value < 0:
+            self.value = counter
+        elif (step := (counter - self.value) % 65536) <= self.MAX_JUMP:
+            self.value += step
         return self.value
 
 

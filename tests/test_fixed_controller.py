@@ -19,7 +19,9 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
 from firmware_model.weights import Weights, initial_weights
 
-CONFIG = ControllerConfig(tip_gain_rad_per_count=(1e-4,), strain_offset_counts=(10,), init_weight_scale=0.5)
+CONFIG = ControllerConfig(
+    tip_gain_rad_per_count=(1e-4,), strain_offset_counts=(10,), init_weight_scale=0.5, learning_rate=0.05, torque_limit_nm=0.5
+)
 
 
 def random_measurements(n: int, seed: int) -> list[Measurement]:

@@ -109,7 +109,7 @@ def test_learning_reduces_the_cost_on_a_static_plant() -> None:
     """Plant y_hub = y_tip = g * tau (a spring). J_k = 0.5 (Q (y_d - g tau_{k-1})^2 + R tau_{k-1}^2)
     is minimised at tau* = Q g y_d / (R + Q g^2); with C2B = g the rule descends it."""
     gain, yd = 1.5, 0.4
-    config = ControllerConfig(encoder_counts_per_rev=2**24, q=1.0, r=1.0, s=0.0, c2b=gain, learning_rate=0.5,
+    config = ControllerConfig(encoder_counts_per_rev=2**24, q=1.0, r=1.0, s=0.0, c2b=gain, learning_rate=0.5, torque_limit_nm=0.5,
                               init_weight_scale=0.1, weight_seed=5)
     ctl = FloatController(config)
     ctl.enable()

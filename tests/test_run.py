@@ -49,3 +49,15 @@ def test_sigterm_of_the_orchestrator_leaves_a_readable_mcap(tmp_path):
     run = read_run(out / "run.mcap")
     assert run.complete and len(run.messages["/can/frames"]) > 100
     assert "run_config" in run.metadata
+
+
+def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
+    from hil.run import SampleUnwrapper
+
+    samples = SampleUnwrapper()
+    assert [samples.update(c) for c in (0, 1, 2)] == [0, 1, 2]
+    assert samples.update(1189) == 2  # a bit-flipped, unprotected truth counter does not jump ahead
+    assert samples.update(3) == 3
+    unwrap = SampleUnwrapper()
+    unwrap.update(65534)
+    assert [unwrap.update(c) for c in (65535, 0, 1)] == [65535, 65536, 65537]

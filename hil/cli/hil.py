@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from hil.report import build_report, write_report
 from hil.run import run_hil
 from hil.scenario import add_scenario_arguments, scenario_from_args
 
@@ -25,10 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the scenario; exit 1 when a pass criterion failed or a node died."""
+    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died."""
     scenario = scenario_from_args(args)
     result = run_hil(scenario, args.channel, args.out)
     summary = result.summary
+    report = write_report(build_report(result.mcap), result.mcap.parent)["report"]
+    summary["report"] = str(report)
     print(json.dumps(summary) if args.json else _text(summary))
     return 0 if result.passed else EXIT_FAILED
 
@@ -55,5 +58,6 @@ def _text(s: dict) -> str:
         f"  controller {s['controller_state']} ({s['controller_fault']})",
         f"  {'PASSED' if s['passed'] else 'FAILED: ' + '; '.join(s['failures'])}",
         f"  log {s['mcap']}",
+        f"  report {s['report']}",
     ]
     return "\n".join(lines)

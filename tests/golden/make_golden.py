@@ -18,9 +18,16 @@ from firmware_model.config import ControllerConfig, FixedFormats
 
 GOLDEN_DIR = Path(__file__).resolve().parent
 
+# Every field that differs from a default is pinned, so changing a default does not change a case.
 CASES: dict[str, tuple[ControllerConfig, int, int]] = {
     "default": (
-        ControllerConfig(tip_gain_rad_per_count=(-2e-5,), strain_offset_counts=(100,), learning_rate=0.002),
+        ControllerConfig(
+            torque_limit_nm=0.5,
+            tip_gain_rad_per_count=(-2e-5,),
+            strain_offset_counts=(100,),
+            learning_rate=0.002,
+            init_weight_scale=0.1,
+        ),
         50_000,
         11,
     ),
@@ -31,6 +38,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int]] = {
             strain_offset_counts=(-250, 31),
             velocity_estimator="filtered",
             velocity_weight="2s/T",
+            torque_limit_nm=0.5,
             c1b=0.5,
             c2b=-0.7,
             hidden_units=5,
@@ -46,6 +54,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int]] = {
         ControllerConfig(
             period_s=0.001,
             torque_limit_nm=2.0,
+            init_weight_scale=0.1,
             encoder_counts_per_rev=4096,
             tip_gain_rad_per_count=(1e-5, -2e-5, 3e-6, 0.0),
             strain_offset_counts=(0, 12, -12, 32767),

@@ -1,0 +1,29 @@
+"""``flexlink hil run`` end to end on the loopback transport: summary JSON, MCAP and report on disk."""
+
+import json
+from pathlib import Path
+
+from hil.cli import main
+from hil.mcap_log import read_run
+
+
+def test_lockstep_run_prints_summary_and_writes_mcap_and_report(tmp_path, capsys):
+    code = main(["hil", "run", "--timing", "lockstep", "--duration-s", "2", "--controller", "float",
+                 "--out", str(tmp_path / "run"), "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == (0 if summary["passed"] else 1)
+    assert summary["transport"] in ("socketcan", "uds")
+    assert summary["timing"] == "lockstep"
+    report = Path(summary["report"])
+    assert report.is_file() and "## Closed-loop metrics" in report.read_text()
+    run = read_run(summary["mcap"])
+    assert run.complete
+    torque_frames = [m for m in run.messages["/can/TorqueCommand"]]
+    assert len(torque_frames) >= 240  # 2 s at 8 ms = 250 samples, all answered in lock-step
+
+
+def test_bad_duration_stops_before_anything_runs(tmp_path, capsys):
+    code = main(["hil", "run", "--duration-s", "-1", "--out", str(tmp_path / "run")])
+    assert code == 2
+    assert "duration" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "run.mcap").exists()
