@@ -40,6 +40,20 @@ def test_lockstep_run_reproduces_closed_loop_bit_for_bit(channel, tmp_path):
     assert run.complete and "run_config" in run.metadata and "flexlink.dbc" in run.attachments
 
 
+def test_lockstep_run_of_the_c_firmware_equals_the_fixed_point_model(tmp_path):
+    """Software in the loop: the compiled C in the controller node, lock-step, against the Python model."""
+    overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}}
+    c_run = run_hil(scenario_from_dict(with_overrides(overrides | {"controller": "c"})),
+                    _channel("uds", tmp_path / "c"), tmp_path / "c")
+    fixed_run = run_hil(scenario_from_dict(with_overrides(overrides | {"controller": "fixed"})),
+                        _channel("uds", tmp_path / "fixed"), tmp_path / "fixed")
+    c_torques, _ = _plant_torques(c_run)
+    fixed_torques, _ = _plant_torques(fixed_run)
+    assert c_run.passed, c_run.summary["failures"]
+    assert len(c_torques) == 250 and any(c_torques)
+    assert c_torques == fixed_torques
+
+
 @pytest.mark.parametrize("channel", CHANNELS)
 def test_short_realtime_run(channel, tmp_path):
     scenario = scenario_from_dict(with_overrides({"name": "rt", "controller": "float", "duration_s": 2.0}))
