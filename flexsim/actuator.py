@@ -20,14 +20,9 @@ from collections import deque
 from typing import Sequence
 
 from flexsim.faults import ActuatorFaults, Fault
+from flexsim.validate import check_range
 
 
-def _check(name: str, value: float, low: float, high: float) -> None:
-    """Raise ``ValueError`` unless ``low <= value <= high`` (and finite)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"Actuator.{name} = {value!r} is not a finite number; allowed {low} <= {name} <= {high}")
-    if not low <= value <= high:
-        raise ValueError(f"Actuator.{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
 
 
 class Actuator:
@@ -47,10 +42,10 @@ class Actuator:
         period_s: float = 0.008,
         faults: Sequence[Fault] = (),
     ) -> None:
-        _check("torque_limit_nm", torque_limit_nm, 1e-6, 1e4)
-        _check("period_s", period_s, 1e-5, 1.0)
-        _check("lag_s", lag_s, 0.0, 10.0)
-        _check("resolution_nm", resolution_nm, 0.0, torque_limit_nm)
+        check_range("Actuator", "torque_limit_nm", torque_limit_nm, 1e-6, 1e4)
+        check_range("Actuator", "period_s", period_s, 1e-5, 1.0)
+        check_range("Actuator", "lag_s", lag_s, 0.0, 10.0)
+        check_range("Actuator", "resolution_nm", resolution_nm, 0.0, torque_limit_nm)
         if isinstance(delay_periods, bool) or not isinstance(delay_periods, int) or not 0 <= delay_periods <= 1000:
             raise ValueError(f"Actuator.delay_periods = {delay_periods!r} is not allowed; allowed an integer 0 <= delay_periods <= 1000")
         self.torque_limit_nm = float(torque_limit_nm)

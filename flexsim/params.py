@@ -10,15 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from flexsim.validate import check_range
+
 MAX_MODES = 8
 
 
-def _check_range(name: str, value: object, low: float, high: float) -> None:
-    """Raise ``ValueError`` unless ``value`` is a finite real number with ``low <= value <= high``."""
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ValueError(f"BeamParams.{name} = {value!r} is not a finite number; allowed {low} <= {name} <= {high}")
-    if not low <= value <= high:
-        raise ValueError(f"BeamParams.{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
 
 
 @dataclass(frozen=True)
@@ -50,16 +46,16 @@ class BeamParams:
     hub_friction_nms: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_range("hub_inertia_kgm2", self.hub_inertia_kgm2, 1e-6, 1e3)
-        _check_range("density_kgm3", self.density_kgm3, 1.0, 1e5)
-        _check_range("width_m", self.width_m, 1e-5, 0.1)
-        _check_range("height_m", self.height_m, 1e-4, 1.0)
-        _check_range("tip_mass_kg", self.tip_mass_kg, 0.0, 10.0)
-        _check_range("youngs_modulus_pa", self.youngs_modulus_pa, 1e6, 1e12)
-        _check_range("length_m", self.length_m, 0.05, 10.0)
+        check_range("BeamParams", "hub_inertia_kgm2", self.hub_inertia_kgm2, 1e-6, 1e3)
+        check_range("BeamParams", "density_kgm3", self.density_kgm3, 1.0, 1e5)
+        check_range("BeamParams", "width_m", self.width_m, 1e-5, 0.1)
+        check_range("BeamParams", "height_m", self.height_m, 1e-4, 1.0)
+        check_range("BeamParams", "tip_mass_kg", self.tip_mass_kg, 0.0, 10.0)
+        check_range("BeamParams", "youngs_modulus_pa", self.youngs_modulus_pa, 1e6, 1e12)
+        check_range("BeamParams", "length_m", self.length_m, 0.05, 10.0)
         if isinstance(self.n_modes, bool) or not isinstance(self.n_modes, int):
             raise ValueError(f"BeamParams.n_modes = {self.n_modes!r} is not an integer; allowed 1 <= n_modes <= {MAX_MODES}")
-        _check_range("n_modes", self.n_modes, 1, MAX_MODES)
+        check_range("BeamParams", "n_modes", self.n_modes, 1, MAX_MODES)
         if isinstance(self.modal_damping, tuple):
             if len(self.modal_damping) != self.n_modes:
                 raise ValueError(
@@ -67,10 +63,10 @@ class BeamParams:
                     f"must be a scalar or have n_modes = {self.n_modes} entries"
                 )
             for ratio in self.modal_damping:
-                _check_range("modal_damping[i]", ratio, 0.0, 1.0)
+                check_range("BeamParams", "modal_damping[i]", ratio, 0.0, 1.0)
         else:
-            _check_range("modal_damping", self.modal_damping, 0.0, 1.0)
-        _check_range("hub_friction_nms", self.hub_friction_nms, 0.0, 1e3)
+            check_range("BeamParams", "modal_damping", self.modal_damping, 0.0, 1.0)
+        check_range("BeamParams", "hub_friction_nms", self.hub_friction_nms, 0.0, 1e3)
 
     def with_length(self, length_m: float) -> BeamParams:
         """A copy with another beam length [m]."""

@@ -23,20 +23,11 @@ from typing import Sequence
 import numpy as np
 
 from flexsim.faults import Fault, SensorFaults
+from flexsim.validate import check_integer, check_range
 
 
-def _check(owner: str, name: str, value: float, low: float, high: float) -> None:
-    """Raise ``ValueError`` unless ``low <= value <= high`` (and finite)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a finite number; allowed {low} <= {name} <= {high}")
-    if not low <= value <= high:
-        raise ValueError(f"{owner}.{name} = {value!r} is out of range; allowed {low} <= {name} <= {high}")
 
 
-def _check_integer(owner: str, name: str, value: int, low: int, high: int) -> None:
-    """Raise ``ValueError`` unless ``value`` is an int with ``low <= value <= high``."""
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"{owner}.{name} = {value!r} is not allowed; allowed an integer {low} <= {name} <= {high}")
 
 
 def _seeds(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
@@ -54,8 +45,8 @@ class HubEncoder:
     """
 
     def __init__(self, counts_per_rev: int = 16384, faults: Sequence[Fault] = (), seed: int = 0) -> None:
-        _check_integer("HubEncoder", "counts_per_rev", counts_per_rev, 4, 2**24)
-        _check_integer("HubEncoder", "seed", seed, 0, 2**63 - 1)
+        check_integer("HubEncoder", "counts_per_rev", counts_per_rev, 4, 2**24)
+        check_integer("HubEncoder", "seed", seed, 0, 2**63 - 1)
         self.counts_per_rev = counts_per_rev
         self._faults = SensorFaults(faults, _seeds(seed)[1])
 
@@ -66,7 +57,7 @@ class HubEncoder:
 
     def read(self, angle_rad: float, time_s: float) -> int | None:
         """Counts for the hub angle ``angle_rad`` [rad] at ``time_s`` [s] (``None``: dropout)."""
-        _check("HubEncoder", "angle_rad", angle_rad, -1e6, 1e6)
+        check_range("HubEncoder", "angle_rad", angle_rad, -1e6, 1e6)
         return self._faults.apply(math.floor(angle_rad / self.rad_per_count), time_s)
 
 
@@ -96,14 +87,14 @@ class StrainGauge:
         seed: int = 0,
     ) -> None:
         owner = "StrainGauge"
-        _check(owner, "gauge_factor", gauge_factor, 0.1, 200.0)
-        _check(owner, "excitation_v", excitation_v, 0.1, 30.0)
-        _check(owner, "amplifier_gain", amplifier_gain, 1.0, 1e5)
-        _check(owner, "adc_full_scale_v", adc_full_scale_v, 0.01, 100.0)
-        _check(owner, "amplifier_offset_v", amplifier_offset_v, -adc_full_scale_v, adc_full_scale_v)
-        _check(owner, "noise_std_v", noise_std_v, 0.0, 1.0)
-        _check_integer(owner, "adc_bits", adc_bits, 8, 24)
-        _check_integer(owner, "seed", seed, 0, 2**63 - 1)
+        check_range(owner, "gauge_factor", gauge_factor, 0.1, 200.0)
+        check_range(owner, "excitation_v", excitation_v, 0.1, 30.0)
+        check_range(owner, "amplifier_gain", amplifier_gain, 1.0, 1e5)
+        check_range(owner, "adc_full_scale_v", adc_full_scale_v, 0.01, 100.0)
+        check_range(owner, "amplifier_offset_v", amplifier_offset_v, -adc_full_scale_v, adc_full_scale_v)
+        check_range(owner, "noise_std_v", noise_std_v, 0.0, 1.0)
+        check_integer(owner, "adc_bits", adc_bits, 8, 24)
+        check_integer(owner, "seed", seed, 0, 2**63 - 1)
         self.gauge_factor = float(gauge_factor)
         self.excitation_v = float(excitation_v)
         self.amplifier_gain = float(amplifier_gain)
@@ -151,7 +142,7 @@ class StrainGauge:
 
     def read(self, strain: float, time_s: float) -> int | None:
         """Signed ADC counts for surface strain ``strain`` [-] at ``time_s`` [s] (``None``: dropout)."""
-        _check("StrainGauge", "strain", strain, -1.0, 1.0)
+        check_range("StrainGauge", "strain", strain, -1.0, 1.0)
         bridge_v = self.excitation_v * self.gauge_factor * strain / 4.0
         if self.noise_std_v > 0.0:
             bridge_v += float(self._rng.normal(0.0, self.noise_std_v))
