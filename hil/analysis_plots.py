@@ -21,6 +21,16 @@ PAPER_POLE_ZERO_LENGTHS_M = (0.8, 1.4)
 FIG9_LENGTH_M = 1.4
 
 
+def _finish(fig: plt.Figure, ax: plt.Axes, path: Path, which: str = "major") -> Path:
+    """Grid, legend, tight layout; save ``fig`` as a PNG at ``path`` and close it."""
+    ax.grid(True, which=which, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def plot_frequencies(params: BeamParams, path: Path) -> Path:
     """Fig. 1: the first four natural frequencies [Hz] against beam length 0.2-2 m."""
     freqs = frequencies_vs_length(FIG1_LENGTHS_M, params, 4)
@@ -30,12 +40,7 @@ def plot_frequencies(params: BeamParams, path: Path) -> Path:
     ax.set_xlabel("beam length [m]")
     ax.set_ylabel("natural frequency [Hz]")
     ax.set_title("Natural frequency vs beam length (Fig. 1)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path, which="both")
 
 
 def plot_pole_zero(params: BeamParams, fidelity: Fidelity, basis: Basis, path: Path) -> Path:
@@ -50,12 +55,7 @@ def plot_pole_zero(params: BeamParams, fidelity: Fidelity, basis: Basis, path: P
     ax.set_xlabel("real [1/s]")
     ax.set_ylabel("imaginary [rad/s]")
     ax.set_title(f"Tip pole-zero map, L = {params.length_m:g} m ({fidelity}, {params.n_modes} modes)")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path)
 
 
 def plot_gauge_prediction(params: BeamParams, fidelity: Fidelity, path: Path) -> Path:
@@ -67,12 +67,7 @@ def plot_gauge_prediction(params: BeamParams, fidelity: Fidelity, path: Path) ->
     ax.set_xlabel("time [s]")
     ax.set_ylabel("tip angle [rad]")
     ax.set_title(f"Gauge tip prediction, L = {params.length_m:g} m, RMS error {prediction.rms_error_rad:.3g} rad (Fig. 9)")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _finish(fig, ax, path)
 
 
 def write_analysis_plots(params: BeamParams, fidelity: Fidelity, basis: Basis, directory: Path) -> list[Path]:
