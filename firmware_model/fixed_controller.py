@@ -14,6 +14,9 @@ Q(31-W).W (int32), ``_qm`` master weights Q(63-M).M (int64), ``_qs`` signals Q(3
 from __future__ import annotations
 
 import math
+import operator
+import struct
+import zlib
 from dataclasses import dataclass
 
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
@@ -25,7 +28,6 @@ from firmware_model.fixed import (
     FixedGain,
     SatCounter,
     add64_sat,
-    mac64,
     make_gain,
     mul_gain,
     rshift_round,
@@ -37,7 +39,7 @@ from firmware_model.fixed import (
 )
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
-from firmware_model.tables import CRC32_INIT, TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, dtanh_q15
+from firmware_model.tables import TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, dtanh_q15
 from firmware_model.weights import Weights, initial_weights
 
 VELOCITY_COUNTS_FRAC_BITS = 8
@@ -47,6 +49,8 @@ UPDATE_LOG2 = 47
 """|lr * delta| is clamped to 2**47 (master LSB) so that ``lr * delta * x_q15`` fits int64 (2**62)."""
 
 Q15_SHIFT = 15
+Q15_HALF = 1 << (Q15_SHIFT - 1)
+"""Rounding constant of ``rshift_round(x, 15)``: ``(x + Q15_HALF) >> 15``."""
 INPUT_COUNT = NETWORK_INPUTS
 COLUMNS = NETWORK_INPUTS + 1
 """Hidden-weight row length: 9 inputs and the bias."""
@@ -167,6 +171,9 @@ class FixedController(SafetyCommands):
         self.tanh = TanhTable(config.formats.preact_frac_bits)
         self.trig = TrigTable(config.encoder_counts_per_rev)
         self.crc = Crc32()
+        weight_count = h * COLUMNS + h + 1
+        self._crc_layout = struct.Struct(f"<{weight_count}i{weight_count}q")
+        self._crc_bytes = bytearray(self._crc_layout.size)
         self.safety = SafetyMonitor()
         self.sat = SatCounter()
         self.clamp = SatCounter()
@@ -289,13 +296,15 @@ class FixedController(SafetyCommands):
 
     # -- step internals -------------------------------------------------------------------
     def _checksum(self) -> int:
-        """CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE)."""
-        crc = self.crc
-        c = crc.update_words32(CRC32_INIT, self.w_hidden_qw)
-        c = crc.update_words32(c, self.w_output_qw)
-        c = crc.update_words64(c, self.m_hidden_qm)
-        c = crc.update_words64(c, self.m_output_qm)
-        return c ^ CRC32_INIT
+        """CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE).
+
+        The words are packed into the preallocated ``_crc_bytes`` and run through
+        ``zlib.crc32``: the same CRC-32 as the table-driven ``self.crc`` (``Crc32``, the
+        algorithm the C runs), at a fraction of the CPython cost.
+        """
+        self._crc_layout.pack_into(self._crc_bytes, 0, *self.w_hidden_qw, *self.w_output_qw,
+                                   *self.m_hidden_qm, *self.m_output_qm)
+        return zlib.crc32(self._crc_bytes)
 
     def _front_end(self, m: Measurement) -> None:
         """Steps 1-3: tip error (Q.S), hub velocity (Q.S), strain of gauge 0 and its difference."""
@@ -364,7 +373,6 @@ class FixedController(SafetyCommands):
         """Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived."""
         p = self.params
         sat = self.sat
-        h = p.hidden_units
         dj = add64_sat(mul_gain(self.e_tip_qs, p.grad_e), mul_gain(self.tau_prev_qs, p.grad_tau), sat)
         dj = sat32(add64_sat(dj, mul_gain(self.v_hub_qs, p.grad_v), sat), sat)
         self.dj_dtau_qs = dj
@@ -372,39 +380,44 @@ class FixedController(SafetyCommands):
         d_o = sat32(rshift_round(scaled * dtanh_q15(self.o_prev_q15), Q15_SHIFT), sat)
         h_prev = self.h_prev_q15
         d_hidden = self.d_hidden_qs
-        for j in range(h):
-            back = sat32(rshift_round(d_o * self.w_output_qw[j], p.weight_frac_bits), sat)
+        w_output = self.w_output_qw
+        for j in range(p.hidden_units):
+            back = sat32(rshift_round(d_o * w_output[j], p.weight_frac_bits), sat)
             d_hidden[j] = sat32(rshift_round(back * dtanh_q15(h_prev[j]), Q15_SHIFT), sat)
         step_o = sat_abs(mul_gain(d_o, p.learning_rate), p.update_limit_qm, sat)
-        for j in range(h):
-            self._descend(self.m_output_qm, self.w_output_qw, j, step_o, h_prev[j])
-        self._descend_bias(self.m_output_qm, self.w_output_qw, h, step_o)
+        self._descend(self.m_output_qm, w_output, 0, step_o, h_prev)
         x_prev = self.x_prev_q15
-        for j in range(h):
-            step_h = sat_abs(mul_gain(d_hidden[j], p.learning_rate), p.update_limit_qm, sat)
-            row = j * COLUMNS
-            for i in range(INPUT_COUNT):
-                self._descend(self.m_hidden_qm, self.w_hidden_qw, row + i, step_h, x_prev[i])
-            self._descend_bias(self.m_hidden_qm, self.w_hidden_qw, row + INPUT_COUNT, step_h)
+        for j, d in enumerate(d_hidden):
+            step_h = sat_abs(mul_gain(d, p.learning_rate), p.update_limit_qm, sat)
+            self._descend(self.m_hidden_qm, self.w_hidden_qw, j * COLUMNS, step_h, x_prev)
         self.weight_crc32 = self._checksum()
         self.learn_steps += 1
 
-    def _descend(self, master: list[int], forward: list[int], k: int, step_qm: int, x_q15: int) -> None:
-        """``master[k] -= step * x`` (Q.M, clamped to the forward range); forward[k] re-rounded.
+    def _descend(self, master: list[int], forward: list[int], start: int, step_qm: int, inputs: list[int]) -> None:
+        """One neuron: weights ``k = start + i`` for each Q15 input ``inputs[i]``, then its bias.
 
-        The clamp keeps ``rshift_round(master, M - W)`` inside int32, so no second saturation.
+        ``master[k] -= rshift_round(step * x_i, 15)`` (Q.M; the bias input is exactly 1.0, so
+        ``master[bias] -= step``), clamped to the forward range (counted in ``sat``); then
+        ``forward[k] = rshift_round(master[k], M - W)``. The clamp keeps that inside int32, so
+        no second saturation. Rounding shifts are written ``(x + half) >> s``, equal to
+        ``rshift_round`` for every int (Python ints do not overflow).
         """
         p = self.params
-        m = sat_abs(master[k] - rshift_round(step_qm * x_q15, Q15_SHIFT), p.master_limit_qm, self.sat)
+        limit = p.master_limit_qm
+        shift = p.master_shift
+        half = (1 << shift) >> 1
+        sat = self.sat
+        k = start
+        for x in inputs:
+            m = master[k] - ((step_qm * x + Q15_HALF) >> Q15_SHIFT)
+            if m > limit or m < -limit:
+                m = sat_abs(m, limit, sat)
+            master[k] = m
+            forward[k] = (m + half) >> shift
+            k += 1
+        m = sat_abs(master[k] - step_qm, limit, sat)
         master[k] = m
-        forward[k] = rshift_round(m, p.master_shift)
-
-    def _descend_bias(self, master: list[int], forward: list[int], k: int, step_qm: int) -> None:
-        """Bias update: the bias input is exactly 1.0, so ``master[k] -= step``."""
-        p = self.params
-        m = sat_abs(master[k] - step_qm, p.master_limit_qm, self.sat)
-        master[k] = m
-        forward[k] = rshift_round(m, p.master_shift)
+        forward[k] = (m + half) >> shift
 
     def _fill_inputs(self, m: Measurement) -> None:
         """Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations."""
@@ -423,25 +436,29 @@ class FixedController(SafetyCommands):
         x[8] = self.torque_prev_q15
 
     def _forward(self) -> None:
-        """Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table."""
+        """Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table.
+
+        The dot products are plain sums: with int32 weights and int16 activations they stay
+        below 2**52 (docs/fixed-point.md, accumulator widths), so ``mac64`` — which the C
+        uses — can never saturate on them and the result is the same.
+        """
         p = self.params
         sat = self.sat
-        tanh = self.tanh
+        tanh_q15 = self.tanh.q15
         w = self.w_hidden_qw
         x = self.x_q15
         hid = self.h_q15
+        shift = p.preact_shift
         for j in range(p.hidden_units):
             row = j * COLUMNS
-            acc = w[row + INPUT_COUNT] << Q15_SHIFT
-            for i in range(INPUT_COUNT):
-                acc = mac64(acc, w[row + i], x[i], sat)
-            hid[j] = tanh.q15(sat32(rshift_round(acc, p.preact_shift), sat))
+            bias = row + INPUT_COUNT
+            acc = (w[bias] << Q15_SHIFT) + sum(map(operator.mul, w[row:bias], x))
+            hid[j] = tanh_q15(sat32(rshift_round(acc, shift), sat))
         wo = self.w_output_qw
-        acc = wo[p.hidden_units] << Q15_SHIFT
-        for j in range(p.hidden_units):
-            acc = mac64(acc, wo[j], hid[j], sat)
-        pre = sat32(rshift_round(acc, p.preact_shift), sat)
-        self.o_q15 = sat16(rshift_round(tanh.q30(pre), TABLE_FRAC_BITS - Q15_SHIFT), self.clamp)
+        h = p.hidden_units
+        acc = (wo[h] << Q15_SHIFT) + sum(map(operator.mul, wo[:h], hid))
+        pre = sat32(rshift_round(acc, shift), sat)
+        self.o_q15 = sat16(rshift_round(self.tanh.q30(pre), TABLE_FRAC_BITS - Q15_SHIFT), self.clamp)
 
     def _clear_estimators(self) -> None:
         self.first_sample = 1

@@ -17,6 +17,7 @@ from firmware_model.fixed import rshift_round
 from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.float_controller import FloatController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
+from firmware_model.tables import CRC32_INIT, Crc32
 from firmware_model.weights import Weights, initial_weights
 
 CONFIG = ControllerConfig(
@@ -179,9 +180,22 @@ def test_checksum_is_crc32_of_little_endian_weights() -> None:
         f"<{len(c.w_hidden_qw) + len(c.w_output_qw)}i{len(c.m_hidden_qm) + len(c.m_output_qm)}q",
         *c.w_hidden_qw, *c.w_output_qw, *c.m_hidden_qm, *c.m_output_qm,
     )
-    assert c.weight_crc32 == zlib.crc32(blob) == c.telemetry()["weight_crc32"]
+    table = c.crc  # the table-driven CRC-32 the C port runs
+    reference = table.update_words64(table.update_words32(CRC32_INIT, c.w_hidden_qw + c.w_output_qw),
+                                     c.m_hidden_qm + c.m_output_qm) ^ CRC32_INIT
+    assert c.weight_crc32 == reference == zlib.crc32(blob) == c.telemetry()["weight_crc32"]
     d = c.params.master_shift
     assert all(w == rshift_round(mm, d) for w, mm in zip(c.w_hidden_qw + c.w_output_qw, c.m_hidden_qm + c.m_output_qm))
+
+
+def test_table_crc32_equals_zlib_on_extreme_and_random_words() -> None:
+    """``Crc32`` (the C's table algorithm) and ``zlib.crc32`` (``step()``'s) agree on the weight layout."""
+    rng = random.Random(4)
+    words32 = [-(2**31), 2**31 - 1, -1, 0, 1] + [rng.randint(-(2**31), 2**31 - 1) for _ in range(100)]
+    words64 = [-(2**63), 2**63 - 1, -1, 0, 1] + [rng.randint(-(2**63), 2**63 - 1) for _ in range(100)]
+    table = Crc32()
+    crc = table.update_words64(table.update_words32(CRC32_INIT, words32), words64) ^ CRC32_INIT
+    assert crc == zlib.crc32(struct.pack(f"<{len(words32)}i{len(words64)}q", *words32, *words64))
 
 
 def test_learning_freeze_keeps_weights() -> None:
@@ -220,7 +234,7 @@ def test_bad_measurement_raises_naming_field() -> None:
 
 def state_values(c: FixedController) -> list[object]:
     """Every value of the controller's mutable state (lists flattened)."""
-    skip = {"config", "params", "tanh", "trig", "crc", "safety", "sat", "clamp"}
+    skip = {"config", "params", "tanh", "trig", "crc", "_crc_layout", "_crc_bytes", "safety", "sat", "clamp"}
     values: list[object] = []
     for name, value in vars(c).items():
         if name in skip:
