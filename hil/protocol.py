@@ -13,10 +13,17 @@ Nothing in the receive path raises on bad input: a frame whose id is not a flexl
 this node is ``foreign``, a known frame the receiver does not consume is ``ignored``, a
 malformed one (wrong length, bad CRC, bad counter) is dropped; all are counted in
 ``FrameCounters``.
+
+Per-sample frames are the HIL's hot path, so integer messages with raw values go through
+``FastCodec``: a little-endian bit-field codec built once from the same DBC signals
+(start bit, length, signedness, raw range). It handles exactly the inputs it can prove equal
+to cantools (ints inside each signal's DBC range, 8-byte payloads) and hands everything else
+to cantools, errors included; ``tests/test_protocol.py`` compares the two on random frames.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import cache
@@ -69,6 +76,92 @@ def is_protected(msg: Message) -> bool:
     """True when ``msg`` carries the E2E ``crc`` and ``counter`` signals."""
     names = {s.name for s in msg.signals}
     return {"crc", "counter"} <= names
+
+
+@dataclass(frozen=True, slots=True)
+class FieldSpec:
+    """One raw integer signal in the 64-bit little-endian payload word.
+
+    start: DBC start bit (little-endian numbering, bit 0 = LSB of byte 0); length: bits;
+    sign_bit: ``1 << (length - 1)`` for signed signals, 0 for unsigned; low, high: the raw
+    values cantools accepts (DBC [min, max] with its scale tolerance, within the bit width).
+    """
+
+    name: str
+    start: int
+    length: int
+    sign_bit: int
+    low: int
+    high: int
+
+    @property
+    def mask(self) -> int:
+        """``length`` one bits."""
+        return (1 << self.length) - 1
+
+
+class FastCodec:
+    """Raw-value encode/decode of one DBC message without cantools (see the module docstring).
+
+    ``msg``: the cantools message it stands in for. ``fast`` is False when the message has a
+    signal the bit-field codec does not cover (float, big-endian, non-positive scale) or is
+    multiplexed or not 8 bytes long; every call then goes to cantools. Values outside a
+    field's ``low..high``, non-int values and ``scaling=True`` always go to cantools.
+    """
+
+    def __init__(self, msg: Message) -> None:
+        self.msg = msg
+        self.names = frozenset(s.name for s in msg.signals)
+        self.protected = is_protected(msg)
+        plain = msg.length == FRAME_LENGTH and not msg.is_multiplexed()
+        specs = [_field_spec(s) for s in msg.signals] if plain else [None]
+        self.fast = None not in specs
+        self.fields: tuple[FieldSpec, ...] = tuple(specs) if self.fast else ()
+
+    def encode(self, values: Mapping[str, int | float], scaling: bool) -> bytes:
+        """The payload of ``values`` (every signal present); as ``msg.encode(values, scaling=scaling)``."""
+        if self.fast and not scaling:
+            word = 0
+            for f in self.fields:
+                v = values[f.name]
+                if type(v) is not int or not f.low <= v <= f.high:
+                    break
+                word |= (v & f.mask) << f.start
+            else:
+                return word.to_bytes(FRAME_LENGTH, "little")
+        return self.msg.encode(values, scaling=scaling)
+
+    def decode(self, data: bytes) -> Signals:
+        """Raw signal values of ``data``; as ``msg.decode(data, decode_choices=False, scaling=False)``."""
+        if not self.fast or len(data) != FRAME_LENGTH:
+            return dict(self.msg.decode(data, decode_choices=False, scaling=False))
+        word = int.from_bytes(data, "little")
+        signals: Signals = {}
+        for f in self.fields:
+            v = (word >> f.start) & f.mask
+            signals[f.name] = v - (f.sign_bit << 1) if v & f.sign_bit else v
+        return signals
+
+
+def _field_spec(signal) -> FieldSpec | None:
+    """The ``FieldSpec`` of a cantools signal, or None when the bit-field codec cannot encode it."""
+    scale, offset = signal.scale, signal.offset
+    if signal.is_float or signal.byte_order != "little_endian" or not scale > 0:
+        return None
+    sign_bit = (1 << (signal.length - 1)) if signal.is_signed else 0
+    low, high = -sign_bit, (1 << signal.length) - 1 - sign_bit
+    tolerance = abs(scale) * 1e-6  # cantools' range check: min - |scale| 1e-6 <= raw scale + offset <= max + ...
+    if signal.minimum is not None:
+        low = max(low, math.ceil((signal.minimum - tolerance - offset) / scale))
+    if signal.maximum is not None:
+        high = min(high, math.floor((signal.maximum + tolerance - offset) / scale))
+    return FieldSpec(signal.name, signal.start, signal.length, sign_bit, low, high)
+
+
+@cache
+def codec(name: str) -> FastCodec:
+    """The ``FastCodec`` of message ``name`` (``ValueError`` naming the known ones if absent)."""
+    return FastCodec(message(name))
 
 
 @dataclass
@@ -141,26 +234,26 @@ class Encoder:
         messages ``counter`` and ``crc`` must not be given in ``signals``: the rolling
         counter (or the explicit ``counter``) and the CRC are filled in.
         """
-        msg = message(name)
-        values = self._complete(msg, signals)
-        arbitration_id = msg.frame_id + self.node_id
-        if is_protected(msg):
+        fields = codec(name)
+        values = self._complete(fields, signals)
+        arbitration_id = fields.msg.frame_id + self.node_id
+        if fields.protected:
             rolling = self._next_counter(name) if counter is None else counter
             values["counter"] = values["crc"] = 0
-            data = protect(arbitration_id, msg.encode(values, scaling=scaling), rolling)
+            data = protect(arbitration_id, fields.encode(values, scaling), rolling)
         else:
-            data = msg.encode(values, scaling=scaling)
+            data = fields.encode(values, scaling)
         self.counters.sent += 1
         return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
                            timestamp=timestamp_s)
 
-    def _complete(self, msg: Message, signals: Mapping[str, int | float]) -> dict[str, int | float]:
-        names = {s.name for s in msg.signals}
-        unknown = set(signals) - names
-        if unknown:
-            raise ValueError(f"{msg.name} has no signal(s) {sorted(unknown)}; it has {sorted(names)}")
-        if is_protected(msg) and {"crc", "counter"} & set(signals):
-            raise ValueError(f"{msg.name}: crc and counter are filled in by the encoder")
+    def _complete(self, fields: FastCodec, signals: Mapping[str, int | float]) -> dict[str, int | float]:
+        names = fields.names
+        if not names.issuperset(signals):
+            unknown = set(signals) - names
+            raise ValueError(f"{fields.msg.name} has no signal(s) {sorted(unknown)}; it has {sorted(names)}")
+        if fields.protected and ("crc" in signals or "counter" in signals):
+            raise ValueError(f"{fields.msg.name}: crc and counter are filled in by the encoder")
         return {name: signals.get(name, 0) for name in names}
 
     def _next_counter(self, name: str) -> int:
@@ -204,7 +297,7 @@ class Decoder:
         if not self._passes_checks(msg, data, frame.timestamp, now_s):
             return None
         try:
-            signals = dict(msg.decode(data, decode_choices=False, scaling=False))
+            signals = codec(msg.name).decode(data)
         except Exception:  # cantools raises several types; none may escape the receive path
             self.counters.undecodable += 1
             return None

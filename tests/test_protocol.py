@@ -9,13 +9,16 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.e2e import crc8_j1850
+from cantools.database.errors import EncodeError
+
+from hil.e2e import crc8_j1850, protect
 from hil.protocol import (
     NODE_ID_MAX,
     Decoder,
     Encoder,
     FrameCounters,
     SampleCounterTracker,
+    codec,
     database,
     frame_id,
     is_protected,
@@ -60,6 +63,61 @@ def test_every_message_round_trips_and_agrees_with_cantools(name: str) -> None:
     reference = msg.decode(bytes(frame.data), decode_choices=False, scaling=False)
     assert decoded.signals == reference
     assert {k: decoded.signals[k] for k in values} == pytest.approx(values, rel=1e-6)
+
+
+FAST_MESSAGES = [m.name for m in database().messages if codec(m.name).fast]
+
+
+def test_fast_codec_covers_every_integer_message() -> None:
+    assert "SensorFrame" in FAST_MESSAGES and "TorqueCommand" in FAST_MESSAGES
+    assert [m.name for m in database().messages if m.name not in FAST_MESSAGES] == ["PlantTruthModal"]  # float32
+
+
+@pytest.mark.parametrize("name", FAST_MESSAGES)
+@given(data=st.data())
+def test_fast_codec_agrees_with_cantools_on_random_values(name: str, data: st.DataObject) -> None:
+    """Random raw values in each signal's range encode to cantools' bytes; random bytes decode to its values."""
+    fast = codec(name)
+    values = {f.name: data.draw(st.integers(f.low, f.high), label=f.name) for f in fast.fields}
+    assert fast.encode(values, scaling=False) == fast.msg.encode(values, scaling=False)
+    payload = data.draw(st.binary(min_size=8, max_size=8), label="payload")
+    assert fast.decode(payload) == fast.msg.decode(payload, decode_choices=False, scaling=False)
+
+
+@pytest.mark.parametrize("name", FAST_MESSAGES)
+def test_fast_codec_bounds_are_cantools_bounds_and_outside_values_fail_alike(name: str) -> None:
+    """Each field's low/high are accepted by cantools, one beyond is refused, and the fast codec
+    hands such values (and floats) to cantools: same error, same bytes."""
+    fast = codec(name)
+    zero = {f.name: 0 for f in fast.fields}
+    for f in fast.fields:
+        for inside in (f.low, f.high):
+            assert fast.encode(zero | {f.name: inside}, False) == fast.msg.encode(zero | {f.name: inside}, scaling=False)
+        for outside in (f.low - 1, f.high + 1):
+            with pytest.raises(EncodeError):
+                fast.msg.encode(zero | {f.name: outside}, scaling=False)
+            with pytest.raises(EncodeError):
+                fast.encode(zero | {f.name: outside}, False)
+        assert fast.encode(zero | {f.name: 1.0}, False) == fast.msg.encode(zero | {f.name: 1.0}, scaling=False)
+
+
+@given(st.integers(-(2**31), 2**31 - 1), st.integers(-(2**15), 2**15 - 1), st.integers(0, 7),
+       st.integers(-(2**15), 2**15 - 1), st.integers(0, 65535), st.integers(0, 15), st.integers(0, 3))
+def test_sensor_and_torque_frames_equal_cantools_frames_both_directions(
+        encoder_counts: int, strain: int, flags: int, torque: int, sample: int, counter: int, state: int) -> None:
+    """The per-sample frames from ``Encoder`` equal cantools + E2E, and ``Decoder`` returns cantools' values."""
+    sensor = {"encoder_counts": encoder_counts, "strain_adc_0": strain, "encoder_fault": flags & 1,
+              "strain_fault": flags >> 1 & 1, "actuator_saturated": flags >> 2}
+    torque_values = {"torque_q15": torque, "sample_counter": sample, "controller_state": state,
+                     "fault_code": counter, "learning_enabled": counter & 1, "torque_saturated": flags & 1}
+    for name, values in (("SensorFrame", sensor), ("TorqueCommand", torque_values)):
+        msg = database().get_message_by_name(name)
+        frame = Encoder(node_id=4).encode(name, values, counter=counter)
+        reference = protect(msg.frame_id + 4, msg.encode(values | {"crc": 0, "counter": 0}, scaling=False), counter)
+        assert bytes(frame.data) == reference
+        decoded = Decoder(node_id=4).decode(frame)
+        assert decoded is not None
+        assert decoded.signals == msg.decode(reference, decode_choices=False, scaling=False)
 
 
 def test_physical_applies_dbc_scaling() -> None:
