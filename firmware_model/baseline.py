@@ -18,6 +18,8 @@ from firmware_model.network import cost_terms
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 
 GAIN_LIMIT = 1e6
+COST_PARAMETERS = ("q", "r", "s")
+"""The run-time parameters the baseline uses (its Eq. 4 cost telemetry); it learns nothing."""
 
 
 @dataclass(frozen=True)
@@ -99,3 +101,21 @@ class BaselineController(SafetyCommands):
             "torque_nm": self.torque_nm,
             **self.safety.counters(),
         }
+
+    def set_parameter(self, name: str, value: float) -> bool:
+        """Set a cost weight (q, r, s: they weight the cost telemetry); False outside INIT/READY.
+
+        ``ValueError`` for learning_rate, c1b, c2b (nothing to learn), any other name, or a value
+        outside ``ControllerConfig``'s range; nothing is changed then.
+        """
+        if name not in COST_PARAMETERS:
+            raise ValueError(f"BaselineController has no run-time parameter {name!r}; it uses {', '.join(COST_PARAMETERS)}")
+        config = self.config.with_parameter(name, value)
+        if not self.safety.parameters_writable:
+            return False
+        self.config = config
+        return True
+
+    def reset_weights(self) -> bool:
+        """A fixed-gain law has no weights: always refused (False)."""
+        return False

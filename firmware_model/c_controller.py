@@ -17,13 +17,17 @@ from pathlib import Path
 
 from firmware_model.config import ControllerConfig
 from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm
-from firmware_model.fixed import rshift_round, to_float
+from firmware_model.fixed import FixedGain, rshift_round, to_float
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
 from firmware_model.interface import Command, ControllerState, Measurement
 from firmware_model.weights import Weights
 
 MAX_GAUGES = 4
-_SIZEOF = {"state": 0, "weights": 1, "measurement": 2, "command": 3, "status": 4}
+_SIZEOF = {"state": 0, "weights": 1, "measurement": 2, "command": 3, "status": 4, "gains": 5}
+ERR_STATE = -3
+"""``FLEXCTL_ERR_STATE``: the command is not allowed in the controller's state."""
+RUNTIME_GAINS = ("half_q", "half_r", "half_s", "grad_e", "grad_tau", "grad_v", "learning_rate")
+"""The ``FixedParams`` gains derived from the run-time parameters, in ``flexctl_gains_t`` order."""
 
 
 def default_build_root() -> Path:
@@ -72,6 +76,14 @@ class _Status(ctypes.Structure):
     ]
 
 
+class _Gain(ctypes.Structure):
+    _fields_ = [("mant", ctypes.c_int32), ("shift", ctypes.c_uint8)]
+
+
+class _Gains(ctypes.Structure):
+    _fields_ = [(name, _Gain) for name in RUNTIME_GAINS]
+
+
 def _weights_type(max_hidden: int) -> type[ctypes.Structure]:
     class _Weights(ctypes.Structure):
         _fields_ = [
@@ -99,7 +111,8 @@ class CController:
         if max_hidden < config.hidden_units:
             raise ValueError(f"{self.library_path} has storage for {max_hidden} hidden units; config.hidden_units = {config.hidden_units}")
         self._weights_t = _weights_type(max_hidden)
-        sizes = {"weights": self._weights_t, "measurement": _Measurement, "command": _Command, "status": _Status}
+        sizes = {"weights": self._weights_t, "measurement": _Measurement, "command": _Command, "status": _Status,
+                 "gains": _Gains}
         for name, ctype in sizes.items():
             if lib.flexctl_host_sizeof(_SIZEOF[name]) != ctypes.sizeof(ctype):
                 raise RuntimeError(f"{self.library_path}: struct {name} layout differs from c_controller.py")
@@ -114,8 +127,8 @@ class CController:
         if self.telemetry()["weight_crc32"] != reference:
             raise ValueError(f"{self.library_path} was built for another configuration (initial weight CRC differs)")
         self._initial = self._weights_struct(*master_weights_qm(config, weights))
-        if weights is not None:
-            self._restore(self._initial)
+        if weights is not None and lib.flexctl_host_init_weights(self._state, ctypes.byref(self._initial)) != 0:
+            raise ValueError("master weights outside the forward range")
 
     # -- weights ----------------------------------------------------------------------------
     def _weights_struct(self, hidden: list[int], output: list[int]) -> ctypes.Structure:
@@ -249,3 +262,34 @@ class CController:
             "sensor_timeouts": s.sensor_timeouts,
             "faults": s.faults,
         }
+
+    # -- run-time parameters and weight reset ------------------------------------------------
+    def set_parameter(self, name: str, value: float) -> bool:
+        """``FixedController.set_parameter`` in C: the Python model derives the gains, C takes the integers.
+
+        ``ValueError`` (first, in every state) for a bad name or value; False when
+        ``flexctl_set_gains`` refuses the state (outside INIT/READY). Nothing changes then.
+        """
+        config = self.config.with_parameter(name, value)
+        params = FixedParams.from_config(config)
+        gains = _Gains(*(_Gain(*getattr(params, field)) for field in RUNTIME_GAINS))
+        rc = self._lib.flexctl_set_gains(self._state, ctypes.byref(gains))
+        if rc == ERR_STATE:
+            return False
+        if rc != 0:
+            raise RuntimeError(f"flexctl_set_gains returned {rc} for {name} = {value!r}")
+        self.config, self.params = config, params
+        return True
+
+    def gains(self) -> dict[str, FixedGain]:
+        """The run-time gains the C uses now (``flexctl_get_gains``), by ``FixedParams`` field name."""
+        gains = _Gains()
+        self._lib.flexctl_get_gains(self._state, ctypes.byref(gains))
+        return {field: FixedGain(getattr(gains, field).mant, getattr(gains, field).shift) for field in RUNTIME_GAINS}
+
+    def reset_weights(self) -> bool:
+        """Restore the weights of construction (``flexctl_reset_weights``); False in RUN."""
+        rc = self._lib.flexctl_reset_weights(self._state)
+        if rc not in (0, ERR_STATE):
+            raise RuntimeError(f"flexctl_reset_weights returned {rc}")
+        return rc == 0

@@ -9,7 +9,7 @@ the field, the value and the allowed range, before anything runs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 NETWORK_INPUTS = 9
@@ -18,6 +18,9 @@ NETWORK_INPUTS = 9
 VelocityWeight = Literal["s", "2s/T"]
 VelocityEstimator = Literal["tustin", "filtered"]
 TipSource = Literal["gauge", "truth"]
+
+RUNTIME_PARAMETERS = ("q", "r", "s", "learning_rate", "c1b", "c2b")
+"""The ``ControllerConfig`` fields a host may change while the controller runs (``with_parameter``)."""
 
 
 def check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
@@ -168,3 +171,13 @@ class ControllerConfig:
     def velocity_gain(self) -> float:
         """Factor on S in the hub-velocity term of dJ/dtau: 1 ("s") or 2/T ("2s/T")."""
         return 1.0 if self.velocity_weight == "s" else 2.0 / self.period_s
+
+    def with_parameter(self, name: str, value: float) -> ControllerConfig:
+        """A copy with run-time parameter ``name`` (one of ``RUNTIME_PARAMETERS``) set to ``value``.
+
+        ``ValueError`` for another name, or naming the field and its range when ``value`` is
+        outside what ``__post_init__`` allows (nothing is changed then: the config is frozen).
+        """
+        if name not in RUNTIME_PARAMETERS:
+            raise ValueError(f"ControllerConfig.{name} is not a run-time parameter; choose one of {', '.join(RUNTIME_PARAMETERS)}")
+        return replace(self, **{name: value})

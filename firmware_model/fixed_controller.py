@@ -195,6 +195,8 @@ class FixedController(SafetyCommands):
         self._clear_estimators()
         self._clear_history()
         self.set_weights(initial_weights(config) if weights is None else weights)
+        self._initial_hidden_qm = list(self.m_hidden_qm)  # the reset_weights target
+        self._initial_output_qm = list(self.m_output_qm)
 
     # -- weights (outside step) ----------------------------------------------------------
     def set_weights(self, weights: Weights) -> None:
@@ -472,6 +474,36 @@ class FixedController(SafetyCommands):
         self.o_prev_q15 = 0
         self.torque_prev_q15 = 0
         self.tau_prev_qs = 0
+
+    # -- run-time parameters and weight reset (outside step) ----------------------------------
+    def set_parameter(self, name: str, value: float) -> bool:
+        """Set run-time parameter ``name`` (``RUNTIME_PARAMETERS``: q, r, s, learning_rate, c1b, c2b).
+
+        ``ValueError`` (checked first, in every state) naming the field and its range when
+        ``value`` is outside ``ControllerConfig``'s range or a derived constant does not fit its
+        format; False outside INIT/READY. Nothing changes in either case. The integer constants
+        are re-derived by ``FixedParams.from_config`` — the host tool's job for an MCU; the C
+        port receives the same integers (``CController.set_parameter``).
+        """
+        config = self.config.with_parameter(name, value)
+        params = FixedParams.from_config(config)
+        if not self.safety.parameters_writable:
+            return False
+        self.config, self.params = config, params
+        return True
+
+    def reset_weights(self) -> bool:
+        """Back to the weights of construction (masters, forward re-derived, CRC re-stored); False in RUN."""
+        if not self.safety.weights_resettable:
+            return False
+        hidden, output = self._initial_hidden_qm, self._initial_output_qm
+        shift = self.params.master_shift
+        self.m_hidden_qm[:] = hidden
+        self.m_output_qm[:] = output
+        self.w_hidden_qw[:] = [rshift_round(m, shift) for m in hidden]
+        self.w_output_qw[:] = [rshift_round(m, shift) for m in output]
+        self.weight_crc32 = self._checksum()
+        return True
 
 
 def weighted_square_qs(x_qs: int, c: FixedGain, frac_bits: int, sat: SatCounter) -> int:

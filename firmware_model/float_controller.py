@@ -70,7 +70,9 @@ class FloatController(SafetyCommands):
         self._x_prev = augmented_inputs()
         self._h = augmented_hidden(config.hidden_units)
         self._h_prev = augmented_hidden(config.hidden_units)
-        self._install(initial_weights(config) if weights is None else weights)
+        weights = initial_weights(config) if weights is None else weights
+        self._initial_weights = weights.copy()
+        self._install(weights)
         self._clear_history()
         self.cost_tip = self.cost_torque = self.cost_velocity = 0.0
 
@@ -182,3 +184,24 @@ class FloatController(SafetyCommands):
         clips = sum(flag for _, flag in clipped)
         if clips:
             self.safety.count_saturations(clips)
+
+    # -- run-time parameters and weight reset ------------------------------------------------
+    def set_parameter(self, name: str, value: float) -> bool:
+        """Set run-time parameter ``name`` (``RUNTIME_PARAMETERS``: q, r, s, learning_rate, c1b, c2b).
+
+        ``ValueError`` (checked first, in every state) naming the field and its range when
+        ``value`` is outside ``ControllerConfig``'s range; False outside INIT/READY. Nothing
+        changes in either case.
+        """
+        config = self.config.with_parameter(name, value)
+        if not self.safety.parameters_writable:
+            return False
+        self.config = config
+        return True
+
+    def reset_weights(self) -> bool:
+        """Back to (a copy of) the weights of construction, checksum re-stored; False in RUN."""
+        if not self.safety.weights_resettable:
+            return False
+        self._install(self._initial_weights.copy())
+        return True

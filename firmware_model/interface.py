@@ -85,3 +85,10 @@ class Controller(Protocol):
 
     def telemetry(self) -> dict[str, float | int]:
         """Controller internals for logging: cost terms, weight norm/checksum, counters, state."""
+
+    def set_parameter(self, name: str, value: float) -> bool:
+        """Set a run-time parameter (``config.RUNTIME_PARAMETERS``) in INIT/READY; False (unchanged)
+        in RUN/FAULT; ``ValueError`` naming the field and range for a bad name or value."""
+
+    def reset_weights(self) -> bool:
+        """Restore the weights of construction (checksum re-stored) in every state but RUN; else False."""

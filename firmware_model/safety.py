@@ -36,6 +36,16 @@ class SafetyMonitor:
         """True only in RUN."""
         return self.state == ControllerState.RUN
 
+    @property
+    def parameters_writable(self) -> bool:
+        """Run-time parameters may change only in INIT and READY (never under torque, never in FAULT)."""
+        return self.state in (ControllerState.INIT, ControllerState.READY)
+
+    @property
+    def weights_resettable(self) -> bool:
+        """The initial weights may be restored in every state but RUN (FAULT included: the repair path)."""
+        return self.state != ControllerState.RUN
+
     def arm(self) -> None:
         """INIT -> READY; no effect in other states."""
         if self.state == ControllerState.INIT:

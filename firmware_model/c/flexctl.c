@@ -119,9 +119,9 @@ static int32_t weighted_square_qs(int32_t x_qs, fixed_gain_t c, unsigned frac_bi
 static void cost_terms(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
-    ctl->cost_tip_qs = weighted_square_qs(ctl->e_tip_qs, p->half_q, p->signal_frac_bits, &ctl->sat);
-    ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, p->half_r, p->signal_frac_bits, &ctl->sat);
-    ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, p->half_s, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_tip_qs = weighted_square_qs(ctl->e_tip_qs, ctl->gains.half_q, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, ctl->gains.half_r, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, ctl->gains.half_s, p->signal_frac_bits, &ctl->sat);
 }
 
 /* master[k] -= step * x (Q.M, clamped to the forward range); forward[k] re-rounded. The clamp
@@ -157,21 +157,21 @@ static void learn(flexctl_t *ctl)
     uint32_t i;
     uint32_t j;
 
-    dj = add64_sat(mul_gain(ctl->e_tip_qs, p->grad_e), mul_gain(ctl->tau_prev_qs, p->grad_tau), sat);
-    ctl->dj_dtau_qs = sat32(add64_sat(dj, mul_gain(ctl->v_hub_qs, p->grad_v), sat), sat);
+    dj = add64_sat(mul_gain(ctl->e_tip_qs, ctl->gains.grad_e), mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
+    ctl->dj_dtau_qs = sat32(add64_sat(dj, mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat), sat);
     scaled = sat32(mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
     d_o = sat32(rshift_round((int64_t)scaled * dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
     for (j = 0; j < h; ++j) {
         const int32_t back = sat32(rshift_round((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
         d_hidden_qs[j] = sat32(rshift_round((int64_t)back * dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
-    step_o = sat_abs(mul_gain(d_o, p->learning_rate), p->update_limit_qm, sat);
+    step_o = sat_abs(mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
     for (j = 0; j < h; ++j) {
         descend(ctl, ctl->master.output_qm, ctl->w_output_qw, j, step_o, ctl->h_q15[j]);
     }
     descend_bias(ctl, ctl->master.output_qm, ctl->w_output_qw, h, step_o);
     for (j = 0; j < h; ++j) {
-        const int64_t step_h = sat_abs(mul_gain(d_hidden_qs[j], p->learning_rate), p->update_limit_qm, sat);
+        const int64_t step_h = sat_abs(mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
         const uint32_t row = j * FLEXCTL_COLUMNS;
         for (i = 0; i < FLEXCTL_INPUTS; ++i) {
             descend(ctl, ctl->master.hidden_qm, ctl->w_hidden_qw, row + i, step_h, ctl->x_q15[i]);
@@ -236,6 +236,14 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
         return FLEXCTL_ERR_PARAMS;
     }
     ctl->params = params;
+    ctl->initial_weights = weights;
+    ctl->gains.half_q = params->half_q;
+    ctl->gains.half_r = params->half_r;
+    ctl->gains.half_s = params->half_s;
+    ctl->gains.grad_e = params->grad_e;
+    ctl->gains.grad_tau = params->grad_tau;
+    ctl->gains.grad_v = params->grad_v;
+    ctl->gains.learning_rate = params->learning_rate;
     for (k = 0; k < FLEXCTL_INPUTS; ++k) {
         ctl->x_q15[k] = 0;
     }
@@ -402,4 +410,36 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
     out->dj_dtau_qs = ctl->dj_dtau_qs;
     out->tau_prev_qs = ctl->tau_prev_qs;
     out->torque_q15 = ctl->torque_prev_q15;
+}
+
+static int gain_valid(fixed_gain_t g)
+{
+    return g.shift <= 62u && g.mant != INT32_MIN;
+}
+
+int flexctl_set_gains(flexctl_t *ctl, const flexctl_gains_t *gains)
+{
+    if (ctl->state != FLEXCTL_STATE_INIT && ctl->state != FLEXCTL_STATE_READY) {
+        return FLEXCTL_ERR_STATE;
+    }
+    if (!gain_valid(gains->half_q) || !gain_valid(gains->half_r) || !gain_valid(gains->half_s) ||
+        !gain_valid(gains->grad_e) || !gain_valid(gains->grad_tau) || !gain_valid(gains->grad_v) ||
+        !gain_valid(gains->learning_rate)) {
+        return FLEXCTL_ERR_GAIN;
+    }
+    ctl->gains = *gains;
+    return FLEXCTL_OK;
+}
+
+void flexctl_get_gains(const flexctl_t *ctl, flexctl_gains_t *out)
+{
+    *out = ctl->gains;
+}
+
+int flexctl_reset_weights(flexctl_t *ctl)
+{
+    if (ctl->state == FLEXCTL_STATE_RUN) {
+        return FLEXCTL_ERR_STATE;
+    }
+    return flexctl_restore_weights(ctl, ctl->initial_weights);
 }

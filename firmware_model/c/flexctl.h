@@ -58,7 +58,9 @@ enum {
 enum {
     FLEXCTL_OK = 0,
     FLEXCTL_ERR_PARAMS = -1,  /* hidden_units or gauge_count outside this build's storage */
-    FLEXCTL_ERR_WEIGHTS = -2  /* a master weight outside +-master_limit_qm */
+    FLEXCTL_ERR_WEIGHTS = -2, /* a master weight outside +-master_limit_qm */
+    FLEXCTL_ERR_STATE = -3,   /* refused in this state (gains: INIT/READY only; weight reset: not in RUN) */
+    FLEXCTL_ERR_GAIN = -4     /* a gain with shift > 62 or mantissa INT32_MIN */
 };
 
 /*
@@ -104,6 +106,22 @@ typedef struct {
     tanh_table_t tanh;            /* tanh table geometry for P */
     trig_table_t trig;            /* encoder phase */
 } flexctl_params_t;
+
+/*
+ * The gains a host may change at run time: every constant derived from q, r, s, c1b, c2b and
+ * learning_rate (FixedParams fields of the same names). The host tool quantises them
+ * (FixedParams.from_config); the controller only takes the integers. flexctl_init copies them
+ * from the parameters; the step reads them from here (RAM).
+ */
+typedef struct {
+    fixed_gain_t half_q;        /* Q.S -> Q.S, 0.5 Q */
+    fixed_gain_t half_r;        /* 0.5 R */
+    fixed_gain_t half_s;        /* 0.5 S */
+    fixed_gain_t grad_e;        /* -Q C2B */
+    fixed_gain_t grad_tau;      /* R */
+    fixed_gain_t grad_v;        /* kappa S C1B */
+    fixed_gain_t learning_rate; /* Q.S -> Q.M */
+} flexctl_gains_t;
 
 /* Master weights (the saved/restored state): hidden row-major [j * 10 + i], column 9 the
  * bias; output element H the bias. Q(63-M).M. */
@@ -151,6 +169,8 @@ typedef struct {
 /* The controller instance: caller-provided storage, fields private to flexctl.c. */
 typedef struct {
     const flexctl_params_t *params;
+    const flexctl_weights_t *initial_weights; /* given to flexctl_init: the flexctl_reset_weights target */
+    flexctl_gains_t gains;                    /* run-time gains (flexctl_set_gains) */
     int32_t w_hidden_qw[FLEXCTL_MAX_HIDDEN * FLEXCTL_COLUMNS];
     int32_t w_output_qw[FLEXCTL_MAX_HIDDEN + 1];
     flexctl_weights_t master;
@@ -183,8 +203,9 @@ typedef struct {
     uint32_t clamp;           /* output clamp within the current step */
 } flexctl_t;
 
-/* Initialise ctl: state INIT, estimators cleared, weights loaded (forward derived, CRC stored).
- * params must stay valid (const, usually flash). Returns FLEXCTL_OK or FLEXCTL_ERR_*. */
+/* Initialise ctl: state INIT, estimators cleared, gains copied, weights loaded (forward derived,
+ * CRC stored). params and weights must stay valid (const, usually flash): weights is also the
+ * image flexctl_reset_weights restores. Returns FLEXCTL_OK or FLEXCTL_ERR_*. */
 int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_weights_t *weights);
 
 /* One control period (docs/controller.md steps 1-8). */
@@ -203,5 +224,15 @@ void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out);
 int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights);
 
 void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out);
+
+/* Replace the run-time gains (all seven at once, so a cost is never half updated). Only in INIT
+ * and READY (FLEXCTL_ERR_STATE otherwise); FLEXCTL_ERR_GAIN for a gain outside fixed_gain_t's
+ * range. On error nothing changes. */
+int flexctl_set_gains(flexctl_t *ctl, const flexctl_gains_t *gains);
+void flexctl_get_gains(const flexctl_t *ctl, flexctl_gains_t *out);
+/* Restore the weights given to flexctl_init (forward re-derived, CRC re-stored). In every state
+ * but RUN (FLEXCTL_ERR_STATE): in FAULT it repairs corrupted weights; flexctl_reset then clears
+ * the fault. */
+int flexctl_reset_weights(flexctl_t *ctl);
 
 #endif /* FLEXCTL_H */

@@ -21,6 +21,8 @@ uint32_t flexctl_host_sizeof(int which)
         return (uint32_t)sizeof(flexctl_command_t);
     case FLEXCTL_HOST_STATUS:
         return (uint32_t)sizeof(flexctl_status_t);
+    case FLEXCTL_HOST_GAINS:
+        return (uint32_t)sizeof(flexctl_gains_t);
     default:
         return 0u;
     }
@@ -34,6 +36,11 @@ uint32_t flexctl_host_max_hidden(void)
 int flexctl_host_init(flexctl_t *ctl)
 {
     return flexctl_init(ctl, &flexctl_host_params, &flexctl_host_weights);
+}
+
+int flexctl_host_init_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
+{
+    return flexctl_init(ctl, &flexctl_host_params, weights);
 }
 
 void flexctl_host_corrupt_weight(flexctl_t *ctl)

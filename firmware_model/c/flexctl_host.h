@@ -19,12 +19,15 @@ enum {
     FLEXCTL_HOST_WEIGHTS = 1,
     FLEXCTL_HOST_MEASUREMENT = 2,
     FLEXCTL_HOST_COMMAND = 3,
-    FLEXCTL_HOST_STATUS = 4
+    FLEXCTL_HOST_STATUS = 4,
+    FLEXCTL_HOST_GAINS = 5
 };
 
 uint32_t flexctl_host_sizeof(int which);
 uint32_t flexctl_host_max_hidden(void);
 int flexctl_host_init(flexctl_t *ctl);
+/* flexctl_init with the generated parameters and the caller's weights (kept: the reset target). */
+int flexctl_host_init_weights(flexctl_t *ctl, const flexctl_weights_t *weights);
 /* Test hook: flip bit 0 of master hidden weight 0 (a weight corruption; a second call repairs). */
 void flexctl_host_corrupt_weight(flexctl_t *ctl);
 
