@@ -8,8 +8,9 @@
 2. opens its own bus (the tap), starts ``python -m hil controller`` and ``python -m hil plant``
    (stdout/stderr in ``out_dir/*.log``), sends ModeCommand enable once both nodes'
    heartbeats show up; the plant starts sampling when the controller reports RUN;
-3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``,
-   decoded ``/can/<Message>``; frames the orchestrator sends are ``tx``); when the plant
+3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``;
+   frames the orchestrator sends are ``tx``), decodes them onto ``/can/<Message>`` once the run
+   is over (``TapLog``: the decoding stays out of the nodes' CPU time); when the plant
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
    on ``/plant/truth`` and timing on ``/timing``, metadata ``run_config`` (plant config,
    controller kind and full ``ControllerConfig``, timing mode, scenario) and ``summary``;
@@ -175,8 +176,8 @@ def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dic
     Enables the controller when its heartbeat shows it is not running yet, and disables it
     when the plant's last sample goes by, so the end of the run is not a sensor timeout.
     """
-    decoder = Decoder(scenario.node_id)
-    host = _Host(log, decoder, bus, Encoder(scenario.node_id))
+    frames = TapLog(log, Decoder(scenario.node_id))
+    host = _Host(frames, bus, Encoder(scenario.node_id))
     heartbeat_id = frame_id("HeartbeatController", scenario.node_id)
     plant_heartbeat_id = frame_id("HeartbeatPlant", scenario.node_id)
     truth_id = frame_id("PlantTruthAngles", scenario.node_id)
@@ -186,22 +187,53 @@ def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dic
                                   else duration_s + REALTIME_SLACK_S)
     deadline = time.monotonic() + budget_s
     samples = SampleUnwrapper()
-    while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
-        if nodes.processes["controller"].poll() is not None:
-            break
-        frame = bus.recv(timeout=0.05)
-        if frame is None:
-            continue
-        _log_frame(log, decoder, frame, "rx")
-        if frame.arbitration_id == plant_heartbeat_id:
-            host.plant_alive = True
-        elif frame.arbitration_id == heartbeat_id and len(frame.data) == 8:
-            host.on_controller_state(frame.data[2])
-        elif frame.arbitration_id == truth_id and len(frame.data) == 8 and not host.disabled:
-            if samples.update(int.from_bytes(frame.data[:2], "little")) >= last_sample:
-                host.send_mode(MODE_DISABLE)
-    _drain(log, decoder, bus)
-    return {"counters": decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline}
+    try:
+        while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
+            if nodes.processes["controller"].poll() is not None:
+                break
+            frame = bus.recv(timeout=0.05)
+            if frame is None:
+                continue
+            frames.add(frame, "rx")
+            if frame.arbitration_id == plant_heartbeat_id:
+                host.plant_alive = True
+            elif frame.arbitration_id == heartbeat_id and len(frame.data) == 8:
+                host.on_controller_state(frame.data[2])
+            elif frame.arbitration_id == truth_id and len(frame.data) == 8 and not host.disabled:
+                if samples.update(int.from_bytes(frame.data[:2], "little")) >= last_sample:
+                    host.send_mode(MODE_DISABLE)
+        _drain(frames, bus)
+    finally:
+        frames.decode_all()
+    return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline}
+
+
+class TapLog:
+    """The tap's frames: raw on ``/can/frames`` as they arrive, decoded by ``decode_all`` later.
+
+    Checking and decoding a frame (E2E, cantools scaling, JSON of the signals) costs several
+    times what logging the raw frame costs; deferring it to the end of the run keeps the tap
+    from taking CPU the nodes need (the vcan VM has one CPU for all three processes). The
+    ``decoder`` sees every frame in bus order, so its counters are those of a live decode.
+    """
+
+    def __init__(self, log: RunLog, decoder: Decoder) -> None:
+        self.log = log
+        self.decoder = decoder
+        self._pending: list[tuple[can.Message, str]] = []
+
+    def add(self, frame: can.Message, direction: str) -> None:
+        """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_all``."""
+        self.log.log_can(frame, direction)
+        self._pending.append((frame, direction))
+
+    def decode_all(self) -> None:
+        """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time)."""
+        pending, self._pending = self._pending, []
+        for frame, direction in pending:
+            decoded = self.decoder.decode(frame)
+            if decoded is not None:
+                self.log.log_decoded(decoded, direction)
 
 
 class SampleUnwrapper:
@@ -229,8 +261,7 @@ class SampleUnwrapper:
 class _Host:
     """The orchestrator's side of the bus: ModeCommand frames, logged as ``tx``."""
 
-    log: RunLog
-    decoder: Decoder
+    frames: TapLog
     bus: can.BusABC
     encoder: Encoder
     enabled_at: float | None = None
@@ -248,22 +279,15 @@ class _Host:
         """Send one ModeCommand."""
         frame = self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time())
         self.bus.send(frame)
-        _log_frame(self.log, self.decoder, frame, "tx")
+        self.frames.add(frame, "tx")
         self.disabled |= command == MODE_DISABLE
 
 
-def _drain(log: RunLog, decoder: Decoder, bus: can.BusABC, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
+def _drain(frames: TapLog, bus: can.BusABC, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
     """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed."""
     end = time.monotonic() + max_s
     while time.monotonic() < end and (frame := bus.recv(timeout=quiet_s)) is not None:
-        _log_frame(log, decoder, frame, "rx")
-
-
-def _log_frame(log: RunLog, decoder: Decoder, frame: can.Message, direction: str) -> None:
-    log.log_can(frame, direction)
-    decoded = decoder.decode(frame)
-    if decoded is not None:
-        log.log_decoded(decoded, direction)
+        frames.add(frame, "rx")
 
 
 def _run_config(scenario: Scenario) -> dict[str, Any]:
