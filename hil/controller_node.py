@@ -9,8 +9,12 @@ of the MCU's CAN receive interrupt feeding its control task:
   one gauge, both with the same counter) is turned into a ``Measurement`` with the last
   setpoint, ``controller.step()`` runs and the answer is one TorqueCommand carrying the
   sample counter it answers. Setpoint frames update the setpoint, ModeCommand frames call
-  enable/disable/learning/reset. ParamCommand and "reset_weights" are refused (counted in
-  ``refused``): the configuration is fixed in flash while the firmware runs.
+  enable/disable/learning/reset. ParamCommand (``controller.set_parameter``) and ModeCommand
+  reset_weights (``controller.reset_weights``) are answered at once with a ParamAck: accepted
+  (applied before the next sample), refused (a parameter write outside INIT/READY, a weight
+  reset in RUN, nothing to reset) or invalid (unknown id, value outside ``ControllerConfig``'s
+  range, not a parameter of this controller); refused and invalid ones change nothing and
+  are counted in ``param_refused`` (and ``refused``), accepted ones in ``param_accepted``.
 - ``poll(now_s)`` does the periodic work: the sensor timeout (no sample for
   ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``), the telemetry of
   the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first) and
@@ -34,7 +38,7 @@ import can
 from firmware_model.interface import Command, Controller, ControllerState, FaultCode, Measurement
 from hil.fault_injection import SendPath
 from hil.protocol import (PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, DecodedFrame, Encoder,
-                          SampleCounterTracker)
+                          SampleCounterTracker, message)
 from hil.timing import percentiles
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
@@ -45,15 +49,27 @@ COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
 MODE_ENABLE, MODE_DISABLE, MODE_LEARNING_ON, MODE_LEARNING_OFF, MODE_RESET, MODE_RESET_WEIGHTS = 1, 2, 3, 4, 5, 6
+PARAM_NAMES = {int(k): str(v) for k, v in message("ParamCommand").get_signal_by_name("param_id").choices.items()}
+"""ParamCommand param_id -> ``ControllerConfig`` field (the DBC's value table)."""
+PARAM_SCALE = message("ParamCommand").get_signal_by_name("param_value").scale
+"""Physical parameter value = raw param_value * PARAM_SCALE (the DBC's factor, 1e-6)."""
+REQUEST_PARAM, REQUEST_RESET_WEIGHTS = 1, 2
+ACK_ACCEPTED, ACK_REFUSED, ACK_INVALID = 0, 1, 2
 
 
 @dataclass
 class ControllerNodeStats:
-    """What the node saw besides the frame counters: steps, timeouts, refused commands."""
+    """What the node saw besides the frame counters: steps, timeouts, host commands.
+
+    refused: host commands not carried out (unknown ModeCommand codes and ``param_refused``).
+    param_accepted / param_refused: ParamCommand and reset_weights commands applied / not.
+    """
 
     steps: int = 0
     sensor_timeouts: int = 0
     refused: int = 0
+    param_accepted: int = 0
+    param_refused: int = 0
     incomplete_samples: int = 0
     step_time_s: list[float] = field(default_factory=list)
 
@@ -121,6 +137,9 @@ class ControllerNode:
             controller.set_learning(self.learning_enabled)
         elif command == MODE_RESET:
             controller.reset()
+        elif command == MODE_RESET_WEIGHTS:
+            result = ACK_ACCEPTED if controller.reset_weights() else ACK_REFUSED
+            return [self._param_ack(REQUEST_RESET_WEIGHTS, 0, 0, result, now_s)]
         else:
             self.stats.refused += 1
             return []
@@ -128,8 +147,25 @@ class ControllerNode:
         return []
 
     def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        self.stats.refused += 1
-        return []
+        param_id, raw = int(frame.signals["param_id"]), int(frame.signals["param_value"])
+        name = PARAM_NAMES.get(param_id)
+        result = ACK_INVALID
+        if name is not None:
+            try:
+                result = ACK_ACCEPTED if self.controller.set_parameter(name, raw * PARAM_SCALE) else ACK_REFUSED
+            except ValueError:
+                result = ACK_INVALID
+        return [self._param_ack(REQUEST_PARAM, param_id, raw, result, now_s)]
+
+    def _param_ack(self, request: int, param_id: int, raw_value: int, result: int, now_s: float) -> can.Message:
+        """Count the outcome of a parameter or weight command and build its ParamAck."""
+        if result == ACK_ACCEPTED:
+            self.stats.param_accepted += 1
+        else:
+            self.stats.param_refused += 1
+            self.stats.refused += 1
+        return self.encoder.encode("ParamAck", {"request": request, "param_id": param_id, "result": result,
+                                                "param_value": raw_value}, timestamp_s=now_s)
 
     def _step(self, now_s: float, extra_strain: tuple[int, ...] = ()) -> list[can.Message]:
         sensor, self._sensor = self._sensor, None
@@ -255,6 +291,8 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "steps": stats.steps,
         "sensor_timeouts": stats.sensor_timeouts,
         "refused": stats.refused,
+        "param_accepted": stats.param_accepted,
+        "param_refused": stats.param_refused,
         "incomplete_samples": stats.incomplete_samples,
         "step_time_s": percentiles(stats.step_time_s),
         "state": ControllerState(int(telemetry["state"])).name,

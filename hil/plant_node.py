@@ -8,7 +8,8 @@ Per sample k:
 1. ``begin_sample(now_s)`` samples the sensors and returns the frames of sample k, in order:
    Setpoint (when the reference's encoder-count value changes and every ``SETPOINT_PERIOD_S``),
    SensorFrame (+ SensorStrain with more than one gauge; rolling counter = k mod 16), the
-   PlantTruthAngles debug frame and, when due, HeartbeatPlant. A sensor dropout sends no
+   debug frames PlantTruthAngles and one PlantTruthModal per mode (``modal_coordinates``; log
+   only, the controller never reads them) and, when due, HeartbeatPlant. A sensor dropout sends no
    sensor frame (as a drive would see a missing sample).
 
    *Why the plant sends the setpoint:* the reference is a function of simulated time and only
@@ -35,6 +36,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import can
+import numpy as np
 
 from firmware_model.interface import Command, ControllerState
 from hil.closed_loop import setpoint_counts, torque_nm_of
@@ -155,6 +157,7 @@ class PlantNode:
         if sample.complete:
             frames.extend(self._sensor_frames(sample, k, now_s))
         frames.append(self._truth_frame(sample, k, now_s))
+        frames.extend(self._modal_frames(sample, k, now_s))
         if t >= self._next_heartbeat_s - EPS_S:
             frames.append(self.heartbeat(now_s))
         return frames
@@ -240,6 +243,13 @@ class PlantNode:
             "hub_angle_rad": clamp(sample.hub_angle_rad),
         }, scaling=True, timestamp_s=now_s)
 
+    def _modal_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
+        """One PlantTruthModal per mode: mode_index i = 1..n carries phi_i [m] as float32."""
+        counter = k % SAMPLE_COUNTER_MODULUS
+        return [self.encoder.encode("PlantTruthModal", {
+            "sample_counter": counter, "mode_index": i, "modal_coordinate": q_m,
+        }, timestamp_s=now_s) for i, q_m in enumerate(modal_coordinates(sample.state), start=1)]
+
     def heartbeat(self, now_s: float) -> can.Message:
         """A HeartbeatPlant frame with the current node state."""
         t = self.time_s
@@ -258,6 +268,11 @@ class PlantNode:
         trips = [r for r in self.log.roundtrip_s if r is not None]
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
                 "roundtrip_s": percentiles(trips), "steps": len(self.log.sample)}
+
+
+def modal_coordinates(state: np.ndarray) -> list[float]:
+    """The modal coordinates phi_1..phi_n [m] of a plant state ``(theta, phi_1..phi_n, rates...)``."""
+    return [float(q) for q in state[1:len(state) // 2]]
 
 
 def is_sensor_frame(frame: can.Message) -> bool:

@@ -49,9 +49,12 @@ def test_malformed_and_foreign_frames_are_counted_and_dropped(frame):
     assert c["received"] == 2 and c["accepted"] == 1 and c["dropped"] == 1
 
 
-def test_plant_truth_is_never_read():
+@pytest.mark.parametrize("name, signals", [("PlantTruthAngles", {"sample_counter": 1, "tip_angle_rad": 1.0}),
+                                           ("PlantTruthModal", {"sample_counter": 1, "mode_index": 1,
+                                                                "modal_coordinate": 1e-3})])
+def test_plant_truth_is_never_read(name, signals):
     node, _ = _node()
-    truth = Encoder(0).encode("PlantTruthAngles", {"sample_counter": 1, "tip_angle_rad": 1.0}, scaling=True)
+    truth = Encoder(0).encode(name, signals, scaling=True)
     assert node.on_frame(truth, 0.0) == [] and node.counters()["ignored"] == 1
 
 
@@ -67,10 +70,80 @@ def test_sensor_timeout_latches_fault_in_run_only():
     assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
 
 
-def test_param_commands_are_refused():
-    node, _ = _node()
-    node.on_frame(Encoder(0).encode("ParamCommand", {"param_id": 1, "param_value": 5}), 0.0)
-    assert node.stats.refused == 1
+def _ack(frames):
+    (frame,) = frames
+    decoded = Decoder(0, ["ParamAck"]).decode(frame)
+    return decoded.signals
+
+
+@pytest.mark.parametrize("kind", ["float", "fixed", "c"])
+def test_param_command_applied_in_init_refused_in_run_invalid_out_of_range(kind):
+    node, _ = _node(kind)
+    host = Encoder(0)
+    ack = _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 4, "param_value": 250_000}), 0.0))
+    assert ack == {"crc": ack["crc"], "counter": 0, "request": 1, "param_id": 4, "result": 0, "param_value": 250_000}
+    assert node.controller.config.learning_rate == 250_000 * 1e-6
+    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 1, "param_value": -1}), 0.0))["result"] == 2
+    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 9, "param_value": 1}), 0.0))["result"] == 2
+    _enable(node, host)
+    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 2, "param_value": 3_000_000}), 0.0))["result"] == 1
+    assert node.controller.config.q == 1.0 and node.controller.config.r == 1.0
+    s = node.stats
+    assert (s.param_accepted, s.param_refused, s.refused) == (1, 3, 3)
+
+
+def test_reset_weights_refused_in_run_then_restores_the_initial_checksum():
+    node, parts = _node("fixed")
+    initial = node.controller.telemetry()["weight_crc32"]
+    host, plant = Encoder(0), Encoder(0)
+    _enable(node, host)
+    for k in range(20):
+        node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 40 * k, "strain_adc_0": 5 * k}, counter=k % 16), 0.0)
+    assert node.controller.telemetry()["weight_crc32"] != initial
+    assert _ack(node.on_frame(host.encode("ModeCommand", {"command": 6}), 0.0))["result"] == 1
+    node.on_frame(host.encode("ModeCommand", {"command": 2}), 0.0)
+    ack = _ack(node.on_frame(host.encode("ModeCommand", {"command": 6}), 0.0))
+    assert (ack["request"], ack["result"]) == (2, 0)
+    assert node.controller.telemetry()["weight_crc32"] == initial
+    assert (node.stats.param_accepted, node.stats.param_refused) == (1, 1)
+
+
+def test_baseline_answers_learning_parameters_as_invalid_and_has_no_weights_to_reset():
+    node, _ = _node("baseline")
+    host = Encoder(0)
+    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 4, "param_value": 1000}), 0.0))["result"] == 2
+    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 3, "param_value": 1000}), 0.0))["result"] == 0
+    assert _ack(node.on_frame(host.encode("ModeCommand", {"command": 6}), 0.0))["result"] == 1
+
+
+def test_learning_rate_sent_before_enable_gives_the_torques_of_a_controller_built_with_it():
+    """Cores wired directly: ParamCommand learning_rate before enable == an in-process loop with that rate."""
+    raw = 400_000
+    settings = SimSettings(controller="fixed", duration_s=1.0)
+    changed = SimSettings(controller="fixed", duration_s=1.0, controller_settings={"learning_rate": raw * 1e-6})
+    expected = _closed_loop_torques(changed)
+    assert expected != _closed_loop_torques(settings)
+    b = prepare(settings)
+    plant, controller = PlantNode(b.plant, b.reference), ControllerNode(b.controller)
+    host = Encoder(0)
+    assert _ack(controller.on_frame(host.encode("ParamCommand", {"param_id": 4, "param_value": raw}), 0.0))["result"] == 0
+    _enable(controller, host)
+    assert _wired(plant, controller, len(expected)) == expected
+
+
+def _closed_loop_torques(settings):
+    a = prepare(settings)
+    return ClosedLoop(a.plant, a.controller, a.reference).run(settings.duration_s).torque_q15
+
+
+def _wired(plant, controller, steps):
+    for _ in range(steps):
+        for frame in plant.begin_sample(0.0):
+            for answer in controller.on_frame(frame, 0.0):
+                plant.on_frame(answer, 0.0)
+        controller.poll(0.0)
+        plant.end_sample()
+    return plant.log.torque_q15
 
 
 @pytest.mark.parametrize("kind", ["fixed", "baseline"])
@@ -81,10 +154,4 @@ def test_cores_wired_directly_reproduce_closed_loop(kind):
     b = prepare(settings)
     plant, controller = PlantNode(b.plant, b.reference), ControllerNode(b.controller)
     _enable(controller, Encoder(0))
-    for _ in range(len(expected)):
-        for frame in plant.begin_sample(0.0):
-            for answer in controller.on_frame(frame, 0.0):
-                plant.on_frame(answer, 0.0)
-        controller.poll(0.0)
-        plant.end_sample()
-    assert plant.log.torque_q15 == expected
+    assert _wired(plant, controller, len(expected)) == expected

@@ -1,6 +1,8 @@
 """The plant node core: sample frames, torque answers, the watchdog."""
 
 from hil.plant import Plant, PlantConfig
+import numpy as np
+
 from hil.plant_node import WATCHDOG_TIMEOUT_S, NodeState, PlantNode
 from hil.protocol import Decoder, Encoder
 from hil.reference import parse_reference
@@ -59,3 +61,21 @@ def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
 def test_dropout_sends_no_sensor_frame():
     node = _node(encoder_faults=(Fault("dropout", 0.0, 1.0),))
     assert "SensorFrame" not in _names(node.begin_sample(0.0)) and not node.awaiting_torque
+
+
+def test_one_modal_truth_frame_per_mode_with_the_plant_state():
+    node, controller = _node(), Encoder(0)
+    for k in range(30):
+        node.begin_sample(0.0)
+        node.on_frame(_torque(k, 20000, controller), 0.0)
+        node.end_sample()
+    state = node.plant.state.copy()
+    names = node.plant.model.ss.state_names
+    frames = [Decoder(0).decode(f) for f in node.begin_sample(0.0)]
+    modal = [f.signals for f in frames if f.name == "PlantTruthModal"]
+    phi = [state[names.index(f"phi_{i}_m")] for i in range(1, len(modal) + 1)]
+    assert len(modal) == node.plant.model.params.n_modes >= 2
+    assert [m["mode_index"] for m in modal] == list(range(1, len(modal) + 1))
+    assert all(m["sample_counter"] == 30 for m in modal)
+    assert [m["modal_coordinate"] for m in modal] == [float(np.float32(q)) for q in phi]
+    assert any(abs(q) > 1e-6 for q in phi)  # the torque excited the modes
