@@ -1,12 +1,19 @@
 """End-to-end HIL runs as separate processes, on the UDS fallback (host) and on vcan0 (VM)."""
 
+import dataclasses
+import json
 import threading
 import time
 
 import can
+import numpy as np
 import pytest
 
-from hil.closed_loop import ClosedLoop
+from firmware_model.interface import Command, ControllerState
+from hil.closed_loop import ClosedLoop, torque_nm_of
+from hil.controller_node import ACK_ACCEPTED, PARAM_SCALE
+from hil.plant_node import modal_coordinates
+from hil.protocol import Decoder, Encoder
 from hil.mcap_log import read_run
 from hil.run import run_hil
 from hil.scenario import load_scenario, scenario_from_dict, with_overrides, builtin_scenario
@@ -108,3 +115,63 @@ def test_malformed_and_foreign_frames_on_the_bus_are_counted(channel, tmp_path):
     frames = result.summary["frames"]
     assert result.summary["exit_codes"]["plant"] == 0
     assert frames["bad_crc"] >= 5 and frames["foreign"] >= 10 and frames["dropped"] >= 25
+
+
+def _send_until_accepted(channel, frame_of, done, acks):
+    """Host side: send ``frame_of()`` every millisecond until a ParamAck reports it accepted."""
+    bus = open_bus(channel)
+    decoder = Decoder(0, ["ParamAck"])
+    while not done.is_set():
+        bus.send(frame_of())
+        received = bus.recv(timeout=0.001)
+        ack = decoder.decode(received) if received is not None else None
+        if ack is not None:
+            acks.append(ack.signals)
+            if ack.signals["result"] == ACK_ACCEPTED:
+                break
+    bus.shutdown()
+
+
+def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_process(tmp_path):
+    """A ParamCommand (learning_rate) reaches the controller before enable; the torques are those of a
+    controller built with that rate, and the plant's PlantTruthModal frames carry its modal coordinates."""
+    raw = 300_000
+    scenario = scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
+                                                  "timing": "lockstep", "plant": {"seed": 4}}))
+    channel = _channel("uds", tmp_path)
+    host = Encoder(0)
+    done, acks = threading.Event(), []
+    from hil.transport import start_broker
+    broker = start_broker(channel[4:])
+    thread = threading.Thread(target=_send_until_accepted, args=(
+        channel, lambda: host.encode("ParamCommand", {"param_id": 4, "param_value": raw}), done, acks))
+    thread.start()
+    try:
+        result = run_hil(scenario, channel, tmp_path / "run")
+    finally:
+        done.set()
+        thread.join()
+        broker.stop()
+    changed = dataclasses.replace(scenario.settings, controller_settings={"learning_rate": raw * PARAM_SCALE})
+    parts = prepare(changed)
+    expected = ClosedLoop(parts.plant, parts.controller, parts.reference).run(2.0).torque_q15
+    default = prepare(scenario.settings)
+    torques, run = _plant_torques(result)
+    report = json.loads((tmp_path / "run" / "controller.json").read_text())
+    assert result.passed, result.summary["failures"]
+    assert acks and acks[-1]["result"] == ACK_ACCEPTED and acks[-1]["param_value"] == raw
+    assert report["param_accepted"] >= 1
+    assert torques == expected
+    assert torques != ClosedLoop(default.plant, default.controller, default.reference).run(2.0).torque_q15
+
+    plant = prepare(changed).plant
+    expected_modal = {}
+    for k, q15 in enumerate(torques):
+        expected_modal[k] = [float(np.float32(q)) for q in modal_coordinates(plant.sample().state)]
+        plant.advance(torque_nm_of(Command(q15, ControllerState.RUN), plant.config.torque_limit_nm))
+    logged = {}
+    for m in run.messages["/can/PlantTruthModal"]:
+        logged.setdefault(m.data["sample_counter"], {})[m.data["mode_index"]] = m.data["modal_coordinate"]
+    assert sorted(logged) == list(range(len(torques)))
+    assert all([logged[k][i] for i in sorted(logged[k])] == expected_modal[k] for k in logged)
+    assert sorted(logged[0]) == list(range(1, plant.model.params.n_modes + 1))
