@@ -17,8 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SPIN_MARGIN_S = 0.0012
-"""Stop blocking this long before a deadline and spin (a 1 ms sleep wakes up to ~0.5 ms late)."""
+SPIN_MARGIN_S = 0.003
+"""Stop blocking this long before a deadline and spin. A blocking ``select`` wakes up to ~1.5 ms
+late (p99) on the loaded 2-core host and 2.4-4 ms late in the uniprocessor vcan VM, where an
+idle VM is also slow to wake for the next frame; 3 ms of an 8 ms period is the spin's cost."""
 
 DEADLINE_TOLERANCE_FRACTION = 0.125
 """A step starting more than this fraction of the period late is a deadline miss (1 ms at 8 ms)."""
