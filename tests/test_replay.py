@@ -53,7 +53,10 @@ def _frame(payload):
 def test_a_truncated_file_replays_what_it_holds(hil_mcap, tmp_path):
     data = hil_mcap.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) // 2])
+    for fraction in (0.5, 0.4, 0.3, 0.2, 0.1):  # decoded topics follow the raw frames: cut inside the frames
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        if 0 < len(_recorded_torque_payloads(cut)) < 250:
+            break
     result = replay_run(cut)
     assert result.matched and not result.complete_file
     assert 0 < result.compared == result.recorded == len(_recorded_torque_payloads(cut)) < 250
