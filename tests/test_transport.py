@@ -139,3 +139,13 @@ def test_socketcan_exchange_burst_and_timeout() -> None:
         assert_exchange(a, b)
         assert_burst_in_order(a, b)
         assert_timeout(b)
+
+
+def test_a_client_hears_every_frame_sent_after_it_connected(broker: BrokerHandle) -> None:
+    """Like a bound CAN socket: no frame sent after ``open_bus`` returned is lost to a late registration."""
+    with open_bus(broker.channel) as a:
+        for i in range(50):
+            with open_bus(broker.channel) as late:
+                a.send(frame(0x40 + i % 8, bytes([i])))
+                got = late.recv(2.0)
+                assert got is not None and bytes(got.data) == bytes([i])

@@ -96,14 +96,16 @@ class Broker:
             self._read(client)
 
     def _accept(self) -> None:
-        try:
-            sock, _ = self._listener.accept()
-        except BlockingIOError:
-            return
-        sock.setblocking(False)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER_BYTES)
-        self._clients[sock.fileno()] = _Client(sock)
-        self._selector.register(sock, selectors.EVENT_READ)
+        """Register every pending connection (like binding a CAN socket: it hears frames from then on)."""
+        while True:
+            try:
+                sock, _ = self._listener.accept()
+            except BlockingIOError:
+                return
+            sock.setblocking(False)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER_BYTES)
+            self._clients[sock.fileno()] = _Client(sock)
+            self._selector.register(sock, selectors.EVENT_READ)
 
     def _read(self, client: _Client) -> None:
         while True:
@@ -119,6 +121,7 @@ class Broker:
             if unpack(record) is None:
                 self.stats.malformed += 1
                 continue
+            self._accept()  # a client that connected before this frame was sent must receive it
             self._fan_out(client, with_timestamp(record, time.time()))
 
     def _fan_out(self, sender: _Client, record: bytes) -> None:
