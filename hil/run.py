@@ -7,15 +7,20 @@
    ``out_dir/scenario.json`` for the nodes;
 2. opens its own bus (the tap), starts ``python -m hil controller`` and ``python -m hil plant``
    (stdout/stderr in ``out_dir/*.log``), sends ModeCommand enable once both nodes'
-   heartbeats show up; the plant starts sampling when the controller reports RUN;
+   heartbeats show up (after the scenario's ``before_enable`` parameter commands, each
+   answered by a ParamAck); the plant starts sampling when the controller reports RUN;
+   at a timed command's sample the host disables, sends the due commands one ParamAck at a
+   time and enables again (``_Host``; writes are accepted only in INIT/READY);
 3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``;
-   frames the orchestrator sends are ``tx``), decodes them onto ``/can/<Message>`` once the run
+   frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own and
+   the tap logs them when they come back, at their place in the bus order, which is the order
+   the controller received them in), decodes them onto ``/can/<Message>`` once the run
    is over (``TapLog``: the decoding stays out of the nodes' CPU time); when the plant
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
    on ``/plant/truth`` and timing on ``/timing``, metadata ``run_config`` (plant config,
    controller kind and full ``ControllerConfig``, timing mode, scenario) and ``summary``;
 4. scores the run (``hil.metrics.run_metrics`` on plant truth) against the scenario's pass
-   criteria.
+   criteria; every parameter command must be answered *accepted* (summary ``parameters``).
 
 A Ctrl-C or SIGTERM of the orchestrator stops the nodes and still finalises the MCAP.
 """
@@ -30,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
 from contextlib import ExitStack
 from datetime import datetime
 from pathlib import Path
@@ -39,11 +45,13 @@ import can
 import numpy as np
 
 from hil.configure import controller_config_for
+from hil.controller_node import (ACK_ACCEPTED, ACK_INVALID, ACK_REFUSED, MODE_RESET_WEIGHTS, REQUEST_PARAM,
+                                 REQUEST_RESET_WEIGHTS)
 from hil.mcap_log import RunLog, sigterm_as_exit
 from hil.metrics import run_metrics
 from hil.plant import Plant
 from hil.protocol import Decoder, Encoder, frame_id
-from hil.scenario import Scenario
+from hil.scenario import RESET_WEIGHTS, HostCommand, Scenario
 from hil.simulate import to_json_value
 from hil.timing import percentiles
 from hil.transport import open_bus, start_broker
@@ -52,6 +60,10 @@ from hil.transport.uds import CHANNEL_PREFIX, socket_path
 MODE_ENABLE, MODE_DISABLE = 1, 2
 STATE_INIT, STATE_READY = 0, 1
 ENABLE_RETRY_S = 1.0
+ACK_TIMEOUT_S = 1.0
+HOST_DISCARD_S = 0.1
+ACK_RESULTS = {ACK_ACCEPTED: "accepted", ACK_REFUSED: "refused", ACK_INVALID: "invalid"}
+UNANSWERED = "unanswered"
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
 REALTIME_SLACK_S = 30.0
@@ -81,12 +93,14 @@ def run_hil(scenario: Scenario, channel: str = "auto", out_dir: Path | None = No
         tap = open_bus(channel)
         stack.callback(tap.shutdown)
         _enlarge_receive_buffer(tap)
+        host_bus = open_bus(channel)
+        stack.callback(host_bus.shutdown)
         log = stack.enter_context(RunLog(out_dir / "run.mcap"))
         stack.enter_context(sigterm_as_exit())
         log.add_metadata("run_config", run_config | {"transport": transport, "channel": channel})
         nodes = _Nodes(channel, scenario_path, out_dir)
         stack.callback(nodes.stop)
-        tap_stats = _tap(log, tap, scenario, nodes)
+        tap_stats = _tap(log, tap, _Host.for_scenario(scenario, host_bus), nodes)
         nodes.stop()
         summary = _summarise(scenario, transport, nodes, tap_stats, log)
         summary["mcap"] = str(log.path)
@@ -170,42 +184,28 @@ class _Nodes:
             return None
 
 
-def _tap(log: RunLog, bus: can.BusABC, scenario: Scenario, nodes: _Nodes) -> dict[str, Any]:
-    """Log every frame until the plant process ends.
-
-    Enables the controller when its heartbeat shows it is not running yet, and disables it
-    when the plant's last sample goes by, so the end of the run is not a sensor timeout.
-    """
+def _tap(log: RunLog, bus: can.BusABC, host: _Host, nodes: _Nodes) -> dict[str, Any]:
+    """Log every frame until the plant process ends, handing each to the ``host`` (``_Host.on_frame``)."""
+    scenario = host.scenario
     frames = TapLog(log, Decoder(scenario.node_id))
-    host = _Host(frames, bus, Encoder(scenario.node_id))
-    heartbeat_id = frame_id("HeartbeatController", scenario.node_id)
-    plant_heartbeat_id = frame_id("HeartbeatPlant", scenario.node_id)
-    truth_id = frame_id("PlantTruthAngles", scenario.node_id)
     duration_s = scenario.settings.duration_s
-    last_sample = round(duration_s / scenario.settings.plant.period_s) - 1
     budget_s = START_TIMEOUT_S + (duration_s * LOCKSTEP_WALL_PER_SIM if scenario.timing == "lockstep"
                                   else duration_s + REALTIME_SLACK_S)
     deadline = time.monotonic() + budget_s
-    samples = SampleUnwrapper()
     try:
         while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
             if nodes.processes["controller"].poll() is not None:
                 break
+            host.poll()
             frame = bus.recv(timeout=0.05)
-            if frame is None:
-                continue
-            frames.add(frame, "rx")
-            if frame.arbitration_id == plant_heartbeat_id:
-                host.plant_alive = True
-            elif frame.arbitration_id == heartbeat_id and len(frame.data) == 8:
-                host.on_controller_state(frame.data[2])
-            elif frame.arbitration_id == truth_id and len(frame.data) == 8 and not host.disabled:
-                if samples.update(int.from_bytes(frame.data[:2], "little")) >= last_sample:
-                    host.send_mode(MODE_DISABLE)
-        _drain(frames, bus)
+            if frame is not None:
+                frames.add(frame, host.direction(frame))
+                host.on_frame(frame)
+        _drain(frames, bus, host)
     finally:
         frames.decode_all()
-    return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline}
+    return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
+            "parameters": host.parameters()}
 
 
 class TapLog:
@@ -259,35 +259,159 @@ class SampleUnwrapper:
 
 @dataclasses.dataclass
 class _Host:
-    """The orchestrator's side of the bus: ModeCommand frames, logged as ``tx``."""
+    """The orchestrator's side of the bus: ModeCommand enable/disable and the scenario's host commands.
 
-    frames: TapLog
+    Enables the controller when its heartbeat shows it is not running yet (after the
+    ``before_enable`` commands), and disables it when the plant's last sample goes by, so the
+    end of the run is not a sensor timeout. The firmware takes parameter writes only in
+    INIT/READY, so at the first plant sample at or after a timed command's ``at_s`` the host
+    sends disable, the commands due (one at a time: each waits for its ParamAck, or
+    ``ACK_TIMEOUT_S``), then enable; the controller answers the samples in between with zero
+    torque. Frames go out on ``bus``, the host's own connection (``direction`` recognises
+    them when the tap receives them); what arrives on it is discarded.
+    """
+
+    scenario: Scenario
     bus: can.BusABC
     encoder: Encoder
+    ids: dict[str, int]
+    commands: deque[HostCommand]
+    last_sample: int
+    acks: Decoder
+    samples: SampleUnwrapper = dataclasses.field(default_factory=SampleUnwrapper)
+    state: int | None = None
     enabled_at: float | None = None
-    disabled: bool = False
+    stopped: bool = False
+    paused: bool = False
     plant_alive: bool = False
+    outstanding: tuple[HostCommand, float, int | None] | None = None
+    results: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    in_flight: deque[tuple[int, bytes]] = dataclasses.field(default_factory=deque)
+    discarded_at: float = 0.0
 
-    def on_controller_state(self, state: int) -> None:
-        """(Re-)send enable once the plant is up, while the controller is neither running nor faulted."""
-        waiting = self.enabled_at is None or time.monotonic() - self.enabled_at > ENABLE_RETRY_S
-        if state in (STATE_INIT, STATE_READY) and waiting and self.plant_alive and not self.disabled:
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, bus: can.BusABC) -> _Host:
+        """The host of ``scenario``'s node id, sending on ``bus``."""
+        node_id = scenario.node_id
+        names = ("HeartbeatController", "HeartbeatPlant", "PlantTruthAngles", "ParamAck")
+        settings = scenario.settings
+        return cls(scenario, bus, Encoder(node_id), {name: frame_id(name, node_id) for name in names},
+                   deque(scenario.parameters), round(settings.duration_s / settings.plant.period_s) - 1,
+                   Decoder(node_id, ("ParamAck",)))
+
+    # -- what the tap hands over ----------------------------------------------------------------
+    def direction(self, frame: can.Message) -> str:
+        """``tx`` for the next frame this host sent (coming back over the bus), else ``rx``."""
+        if self.in_flight and self.in_flight[0] == (frame.arbitration_id, bytes(frame.data)):
+            self.in_flight.popleft()
+            return "tx"
+        return "rx"
+
+    def on_frame(self, frame: can.Message) -> None:
+        """Follow the heartbeats, the plant's samples and the ParamAck answers; act on them."""
+        frame_id_, ids = frame.arbitration_id, self.ids
+        if frame_id_ == ids["HeartbeatPlant"]:
+            self.plant_alive = True
+        elif frame_id_ == ids["HeartbeatController"] and len(frame.data) == 8:
+            self.state = frame.data[2]
+        elif frame_id_ == ids["PlantTruthAngles"] and len(frame.data) == 8 and not self.stopped:
+            if self.samples.update(int.from_bytes(frame.data[:2], "little")) >= self.last_sample:
+                self.stopped = True
+                self.send_mode(MODE_DISABLE)
+        elif frame_id_ == ids["ParamAck"] and (ack := self.acks.decode(frame)) is not None:
+            self._on_ack(ack.signals)
+        else:
+            return
+        self._advance()
+
+    def poll(self) -> None:
+        """Give up on an answer after ``ACK_TIMEOUT_S``; discard what arrived on the host's bus."""
+        now = time.monotonic()
+        if self.outstanding is not None and now - self.outstanding[1] > ACK_TIMEOUT_S:
+            self._record(UNANSWERED)
+            self._advance()
+        if now - self.discarded_at > HOST_DISCARD_S:
+            self.discarded_at = now
+            while self.bus.recv(timeout=0.0) is not None:
+                pass
+
+    # -- decisions -----------------------------------------------------------------------------
+    def _advance(self) -> None:
+        """Send what is due: the next host command (disabling first when running), else enable."""
+        if self.stopped or self.outstanding is not None or not self.plant_alive:
+            return
+        due = self._due()
+        if due is not None:
+            if self.enabled_at is not None and not self.paused:
+                self.send_mode(MODE_DISABLE)
+                self.paused = True
+            self._send_command(due)
+        elif self.paused or (self.state in (STATE_INIT, STATE_READY) and self._enable_waiting()):
+            self.paused = False
             self.send_mode(MODE_ENABLE)
             self.enabled_at = time.monotonic()
 
+    def _due(self) -> HostCommand | None:
+        """The next command if it is due: before enable once the controller is up, else at its sample."""
+        if not self.commands:
+            return None
+        command = self.commands[0]
+        if command.at_s is None:
+            return command if self.state in (STATE_INIT, STATE_READY) else None
+        due_sample = round(command.at_s / self.scenario.settings.plant.period_s)
+        return command if self.enabled_at is not None and self.samples.value >= due_sample else None
+
+    def _enable_waiting(self) -> bool:
+        return self.enabled_at is None or time.monotonic() - self.enabled_at > ENABLE_RETRY_S
+
+    # -- frames out ----------------------------------------------------------------------------
     def send_mode(self, command: int) -> None:
         """Send one ModeCommand."""
-        frame = self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time())
+        self._send(self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time()))
+
+    def _send_command(self, command: HostCommand) -> None:
+        if command.name == RESET_WEIGHTS:
+            frame = self.encoder.encode("ModeCommand", {"command": MODE_RESET_WEIGHTS}, timestamp_s=time.time())
+        else:
+            frame = self.encoder.encode("ParamCommand", {"param_id": command.param_id,
+                                                         "param_value": command.raw_value}, timestamp_s=time.time())
+        self.commands.popleft()
+        self.outstanding = (command, time.monotonic(), None if command.at_s is None else self.samples.value)
+        self._send(frame)
+
+    def _send(self, frame: can.Message) -> None:
+        self.in_flight.append((frame.arbitration_id, bytes(frame.data)))
         self.bus.send(frame)
-        self.frames.add(frame, "tx")
-        self.disabled |= command == MODE_DISABLE
+
+    # -- answers -------------------------------------------------------------------------------
+    def _on_ack(self, signals: dict[str, int]) -> None:
+        """Record the answer to the outstanding command (answers to other senders' commands are ignored)."""
+        if self.outstanding is None:
+            return
+        command = self.outstanding[0]
+        request = REQUEST_RESET_WEIGHTS if command.name == RESET_WEIGHTS else REQUEST_PARAM
+        if (signals["request"], signals["param_id"], signals["param_value"]) == \
+                (request, command.param_id, command.raw_value):
+            self._record(ACK_RESULTS.get(int(signals["result"]), f"result {signals['result']}"))
+
+    def _record(self, result: str) -> None:
+        command, _, sample = self.outstanding
+        self.outstanding = None
+        self.results.append({"command": command.describe(), "name": command.name, "value": command.value,
+                             "at_s": command.at_s, "sample": sample, "result": result})
+
+    def parameters(self) -> dict[str, Any]:
+        """The summary's ``parameters``: counts by answer, commands never sent, and each command."""
+        counts = {key: sum(r["result"] == key for r in self.results)
+                  for key in (*ACK_RESULTS.values(), UNANSWERED)}
+        return {"sent": len(self.results), **counts, "not_sent": len(self.commands), "commands": self.results}
 
 
-def _drain(frames: TapLog, bus: can.BusABC, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
+def _drain(frames: TapLog, bus: can.BusABC, host: _Host, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
     """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed."""
     end = time.monotonic() + max_s
     while time.monotonic() < end and (frame := bus.recv(timeout=quiet_s)) is not None:
-        frames.add(frame, "rx")
+        frames.add(frame, host.direction(frame))
 
 
 def _run_config(scenario: Scenario) -> dict[str, Any]:
@@ -345,6 +469,7 @@ def _summarise(scenario: Scenario, transport: str, nodes: _Nodes, tap: dict[str,
         "controller_fault": (controller or {}).get("fault_code"),
         "exit_codes": exit_codes,
         "tap_frames": tap["counters"]["received"],
+        "parameters": tap["parameters"],
     }
     failures = _failures(scenario, summary, plant, controller, tap)
     summary["failures"] = failures
@@ -406,6 +531,7 @@ def _failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, c
         failures.append(f"controller node failed (exit {codes['controller']})")
     if tap["timed_out"]:
         failures.append("the run did not finish in time")
+    failures.extend(_parameter_failures(summary["parameters"]))
     if plant is None or controller is None:
         return failures
     passes = scenario.passes
@@ -422,6 +548,15 @@ def _failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, c
     elif passes.expect_fault == "any" and not faulted:
         failures.append("expected a FAULT; there was none")
     failures.extend(_metric_failures(passes, summary))
+    return failures
+
+
+def _parameter_failures(parameters: dict[str, Any]) -> list[str]:
+    """One failure per host command not answered *accepted*, and one for commands never sent."""
+    failures = [f"parameter command {c['command']} was {c['result']}" for c in parameters["commands"]
+                if c["result"] != ACK_RESULTS[ACK_ACCEPTED]]
+    if parameters["not_sent"]:
+        failures.append(f"{parameters['not_sent']} parameter command(s) were never sent (the run ended first)")
     return failures
 
 

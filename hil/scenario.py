@@ -19,6 +19,16 @@ A scenario file (``hil/scenarios/*.toml``; JSON with the same structure is accep
     kind = "corrupt" / "silent"
     kind = "stuck" | "dropout" | "noise_burst" | "bias"  sensor = "encoder"|"strain"  magnitude = ...
     kind = "saturation"  magnitude = 0.1                                              # actuator limit [N*m]
+    [[parameters]]                    # host commands answered by a ParamAck, in file order
+    name = "learning_rate"  value = 0.05  at = "before_enable"    # a RUNTIME_PARAMETERS field
+    name = "q"  value = 2.0  at_s = 10.0                          # timed: disable, write, ParamAck, enable
+    name = "reset_weights"  at_s = 15.0                           # ModeCommand reset_weights (no value)
+
+A ``[[parameters]]`` entry without ``at``/``at_s`` is sent before the first enable. The firmware
+takes writes only in INIT/READY, so at a time ``at_s`` the orchestrator's host sends
+ModeCommand disable, the due commands one at a time (each waits for its ParamAck), then enable;
+the controller answers the samples in between with zero torque (``hil.run``). Values travel
+as ``round(value / 1e-6)`` (the DBC factor) and are checked on that wire value.
 
 Every value is checked when the scenario is built (``ValueError`` naming the key), before
 anything runs. ``Scenario.data`` is the plain dict, so the orchestrator hands the resolved
@@ -30,16 +40,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_model.baseline import COST_PARAMETERS
+from firmware_model.config import RUNTIME_PARAMETERS, ControllerConfig
 from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
 from flexsim.params import BeamParams
+from hil.controller_node import PARAM_NAMES, PARAM_SCALE
 from hil.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.plant import PlantConfig
-from hil.protocol import check_node_id
+from hil.protocol import check_node_id, message
 from hil.simulate import SimSettings
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
@@ -48,7 +62,12 @@ TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
-                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault"}
+                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
+RESET_WEIGHTS = "reset_weights"
+BEFORE_ENABLE = "before_enable"
+PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
+PARAM_RAW_RANGE = (round(message("ParamCommand").get_signal_by_name("param_value").minimum / PARAM_SCALE),
+                   round(message("ParamCommand").get_signal_by_name("param_value").maximum / PARAM_SCALE))
 PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults"}
 
 
@@ -75,6 +94,36 @@ class PassCriteria:
 
 
 @dataclass(frozen=True)
+class HostCommand:
+    """One host command of ``[[parameters]]``, answered by a ParamAck.
+
+    name: a ``RUNTIME_PARAMETERS`` field (a ParamCommand) or ``"reset_weights"`` (ModeCommand 6).
+    raw_value: the ParamCommand's wire value (physical value / ``PARAM_SCALE``); 0 for reset_weights.
+    at_s: plant time [s] of a timed command; None: before the first enable.
+    """
+
+    name: str
+    raw_value: int = 0
+    at_s: float | None = None
+
+    @property
+    def value(self) -> float | None:
+        """The physical value the controller receives (None for reset_weights)."""
+        return None if self.name == RESET_WEIGHTS else self.raw_value * PARAM_SCALE
+
+    @property
+    def param_id(self) -> int:
+        """The ParamCommand ``param_id`` (0 for reset_weights, as its ParamAck echoes)."""
+        return PARAM_IDS.get(self.name, 0)
+
+    def describe(self) -> str:
+        """``learning_rate = 0.05 (before enable)`` / ``reset_weights (at 15 s)``."""
+        what = self.name if self.value is None else f"{self.name} = {self.value:.6g}"
+        when = "before enable" if self.at_s is None else f"at {self.at_s:g} s"
+        return f"{what} ({when})"
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A resolved scenario: simulation settings, timing, link faults, pass criteria, the raw dict."""
 
@@ -85,6 +134,7 @@ class Scenario:
     link_faults: tuple[LinkFault, ...]
     passes: PassCriteria
     data: dict[str, Any]
+    parameters: tuple[HostCommand, ...] = ()
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -143,6 +193,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         link_faults=tuple(f for _, f in faults if isinstance(f, LinkFault)),
         passes=_pass_criteria(data.get("pass", {})),
         data=data,
+        parameters=_host_commands(data.get("parameters", []), settings),
     )
 
 
@@ -180,6 +231,64 @@ def _fault(index: int, entry: dict[str, Any]) -> tuple[str, Fault | LinkFault]:
         return "actuator", Fault(kind=kind, **entry)
     kinds = LINK_FAULT_KINDS + SENSOR_FAULT_KINDS + ACTUATOR_FAULT_KINDS
     raise ValueError(f"{where}.kind = {kind!r} is not allowed; choose one of {', '.join(kinds)}")
+
+
+def _host_commands(entries: list[dict[str, Any]], settings: SimSettings) -> tuple[HostCommand, ...]:
+    """The checked ``[[parameters]]`` entries in the order they are sent (before enable first, then by time)."""
+    if not isinstance(entries, list) or not all(isinstance(entry, dict) for entry in entries):
+        raise ValueError("scenario parameters must be a list of tables ([[parameters]] in TOML)")
+    commands = [_host_command(f"scenario parameters[{i}]", entry, settings) for i, entry in enumerate(entries)]
+    return tuple(sorted(commands, key=lambda c: -1.0 if c.at_s is None else c.at_s))
+
+
+def _host_command(where: str, entry: dict[str, Any], settings: SimSettings) -> HostCommand:
+    """One ``[[parameters]]`` entry: name, value (not for reset_weights) and when."""
+    _check_keys(where, entry, {"name", "value", "at", "at_s"})
+    name = entry.get("name")
+    if name not in (*RUNTIME_PARAMETERS, RESET_WEIGHTS):
+        raise ValueError(f"{where}.name = {name!r} is not allowed; choose one of "
+                         f"{', '.join((*RUNTIME_PARAMETERS, RESET_WEIGHTS))}")
+    if settings.controller == "baseline" and name not in COST_PARAMETERS:
+        raise ValueError(f"{where}.name = {name!r}: the baseline controller takes only {', '.join(COST_PARAMETERS)}")
+    command = HostCommand(name, _raw_value(where, name, entry), _at_s(where, entry, settings.duration_s))
+    if command.value is not None:
+        try:
+            ControllerConfig().with_parameter(name, command.value)
+        except ValueError as err:
+            raise ValueError(f"{where}.value = {entry['value']!r}: {err}") from None
+    return command
+
+
+def _raw_value(where: str, name: str, entry: dict[str, Any]) -> int:
+    """The ParamCommand wire value of ``entry['value']`` (``reset_weights`` takes none)."""
+    value = entry.get("value")
+    if name == RESET_WEIGHTS:
+        if value is not None:
+            raise ValueError(f"{where}.value = {value!r}: reset_weights takes no value")
+        return 0
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ValueError(f"{where}.value = {value!r}: {name} needs a finite number")
+    low, high = PARAM_RAW_RANGE
+    raw = round(value / PARAM_SCALE)
+    if not low <= raw <= high:
+        raise ValueError(f"{where}.value = {value!r} does not fit the ParamCommand; allowed "
+                         f"{low * PARAM_SCALE:.6f} <= value <= {high * PARAM_SCALE:.6f}")
+    return raw
+
+
+def _at_s(where: str, entry: dict[str, Any], duration_s: float) -> float | None:
+    """None for ``at = "before_enable"`` (the default), else ``at_s`` inside the run."""
+    if "at" in entry and "at_s" in entry:
+        raise ValueError(f"{where}: give either at = {BEFORE_ENABLE!r} or at_s, not both")
+    if entry.get("at", BEFORE_ENABLE) != BEFORE_ENABLE:
+        raise ValueError(f"{where}.at = {entry['at']!r} is not allowed; the only named time is {BEFORE_ENABLE!r} "
+                         "(use at_s for a time)")
+    at_s = entry.get("at_s")
+    if at_s is None:
+        return None
+    if not isinstance(at_s, (int, float)) or isinstance(at_s, bool) or not 0.0 < at_s < duration_s:
+        raise ValueError(f"{where}.at_s = {at_s!r} is out of range; allowed 0 < at_s < duration_s ({duration_s:g})")
+    return float(at_s)
 
 
 def _pass_criteria(values: dict[str, Any]) -> PassCriteria:
