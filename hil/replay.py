@@ -9,16 +9,22 @@
 2. feeds it every frame of ``/can/frames`` in recorded order (log time = the bus timestamp),
    ``now_s`` = the frame's timestamp, polling the node at each frame's time so a sensor
    timeout fires as on the MCU; the node's decoder takes what the controller consumes
-   (SensorFrame, SensorStrain, Setpoint, ModeCommand, ...) and ignores the rest;
+   (SensorFrame, SensorStrain, Setpoint, and the host's ModeCommand — enable, disable,
+   reset_weights — and ParamCommand, which the orchestrator's tap records at their place in
+   the bus order) and ignores the rest;
 3. pairs its TorqueCommand frames with the recorded ones by the sample they answer (the
    unwrapped ``sample_counter``) and compares the 8 bytes bit for bit (state, torque, sample
-   counter, fault, flags, E2E counter and CRC).
+   counter, fault, flags, E2E counter and CRC);
+4. pairs its ParamAck frames (answers to ParamCommand and reset_weights) with the recorded
+   ones by their place in the controller's ParamAck sequence (unwrapped from the E2E rolling
+   counter, so an answer lost on the link does not shift the rest) and compares them the same way.
 
-Recorded torque frames that fail the E2E check (corrupted on the link) are not compared; a
-replayed answer with no recorded one (dropped on the link, or past the end of a truncated
-file) is counted, not a mismatch; a recorded answer the replay did not give is a mismatch.
-Limits: the replay cannot know frames the real node dropped as stale (real-time runs judge
-age on the node's own clock), nor initial weights loaded from a file.
+Recorded torque and ack frames that fail the E2E check (corrupted on the link) are not
+compared; a replayed answer with no recorded one (dropped on the link, or past the end of a
+truncated file) is counted, not a mismatch; a recorded answer the replay did not give is a
+mismatch. Limits: the replay cannot know frames the real node dropped as stale (real-time
+runs judge age on the node's own clock), nor initial weights loaded from a file, nor which
+frames of an outside sender went by before the controller joined the bus (all are fed).
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from flexsim.faults import Fault
 from flexsim.params import BeamParams
 from hil.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
 from hil.controllers import build_controller
+from hil.e2e import COUNTER_MODULUS
 from hil.mcap_log import RunData, logged_frames, read_run
 from hil.plant import Plant, PlantConfig
 from hil.protocol import Decoder, frame_id, message
@@ -42,6 +49,7 @@ from hil.report import metadata_values
 from hil.run import SampleUnwrapper
 
 FAULT_FIELDS = ("encoder_faults", "strain_faults", "actuator_faults")
+TORQUE, ACK = "TorqueCommand", "ParamAck"
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,17 @@ class TorqueMismatch:
     """The first sample whose replayed TorqueCommand differs from the recorded one."""
 
     sample: int
+    recorded_hex: str | None
+    replayed_hex: str | None
+    recorded_signals: dict[str, int] | None
+    replayed_signals: dict[str, int] | None
+
+
+@dataclass(frozen=True)
+class AckMismatch:
+    """The first ParamAck whose replayed frame differs from the recorded one (``index``: 0 = the first ack)."""
+
+    index: int
     recorded_hex: str | None
     replayed_hex: str | None
     recorded_signals: dict[str, int] | None
@@ -70,11 +89,17 @@ class ReplayResult:
     corrupted_recorded: int
     not_recorded: int
     first_mismatch: TorqueMismatch | None
+    acks_recorded: int
+    acks_replayed: int
+    acks_compared: int
+    ack_mismatches: int
+    acks_not_recorded: int
+    first_ack_mismatch: AckMismatch | None
 
     @property
     def matched(self) -> bool:
-        """Every recorded, intact torque command was reproduced bit for bit (and there was one)."""
-        return self.compared > 0 and self.mismatches == 0
+        """Every recorded, intact torque command (there was one) and ParamAck was reproduced bit for bit."""
+        return self.compared > 0 and self.mismatches == 0 and self.ack_mismatches == 0
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready dict, ``matched`` included."""
@@ -91,8 +116,11 @@ def replay_run(path: str | Path, controller: str | None = None, settings: Mappin
     settings = dict(settings or {})
     node = replay_node(run_config, kind, settings)
     replayed = feed(node, run)
-    recorded = _recorded_torque(run, int(run_config.get("node_id", 0)))
-    return _compare(str(path), run.complete, kind, settings, recorded, replayed)
+    node_id = int(run_config.get("node_id", 0))
+    torque = _compare_torque(_recorded(run, node_id, TORQUE), replayed[TORQUE])
+    acks = _compare_acks(_recorded(run, node_id, ACK), replayed[ACK])
+    return ReplayResult(mcap=str(path), complete_file=run.complete, controller=kind, settings=settings,
+                        **torque, **acks)
 
 
 def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any]) -> ControllerNode:
@@ -104,14 +132,15 @@ def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None)
 
 
-def feed(node: ControllerNode, run: RunData) -> list[bytes]:
-    """Every recorded frame through ``node`` in order; the payloads of the TorqueCommands it answers."""
-    torque_id = frame_id("TorqueCommand", node.encoder.node_id)
-    answers = []
+def feed(node: ControllerNode, run: RunData) -> dict[str, list[bytes]]:
+    """Every recorded frame through ``node`` in order; the payloads of its TorqueCommand and ParamAck answers."""
+    ids = {frame_id(name, node.encoder.node_id): name for name in (TORQUE, ACK)}
+    answers: dict[str, list[bytes]] = {name: [] for name in ids.values()}
     for frame, _direction in logged_frames(run):
         node.poll(frame.timestamp)
-        answers += [bytes(out.data) for out in node.on_frame(frame, frame.timestamp)
-                    if out.arbitration_id == torque_id]
+        for out in node.on_frame(frame, frame.timestamp):
+            if out.arbitration_id in ids:
+                answers[ids[out.arbitration_id]].append(bytes(out.data))
     return answers
 
 
@@ -147,38 +176,66 @@ def _typed_like(default: Any, text: str, name: str) -> Any:
     return type(default)(text)
 
 
-def _recorded_torque(run: RunData, node_id: int) -> tuple[list[bytes], int]:
-    """The recorded TorqueCommand payloads that pass the E2E check, and how many did not."""
-    torque_id = frame_id("TorqueCommand", node_id)
-    checker = Decoder(node_id, ("TorqueCommand",))
+def _recorded(run: RunData, node_id: int, name: str) -> tuple[list[bytes], int]:
+    """The recorded ``name`` payloads that pass the E2E check, and how many did not."""
+    wanted = frame_id(name, node_id)
+    checker = Decoder(node_id, (name,))
     intact = [bytes(frame.data) for frame, _ in logged_frames(run)
-              if frame.arbitration_id == torque_id and checker.decode(frame) is not None]
+              if frame.arbitration_id == wanted and checker.decode(frame) is not None]
     return intact, checker.counters.received - checker.counters.accepted
 
 
 def _by_sample(payloads: Sequence[bytes]) -> dict[int, bytes]:
     samples = SampleUnwrapper()
-    return {samples.update(_signals(data)["sample_counter"]): data for data in payloads}
+    return {samples.update(_signals(TORQUE, data)["sample_counter"]): data for data in payloads}
 
 
-def _signals(data: bytes | None) -> dict[str, int] | None:
+def _by_place(payloads: Sequence[bytes]) -> dict[int, bytes]:
+    """Acks by their place in the sender's sequence: the E2E rolling counter (byte 1, low nibble; the
+    encoder's first is 0) unwrapped, so up to 15 acks lost in a row keep the rest in place."""
+    places, place, counter = {}, -1, COUNTER_MODULUS - 1
+    for data in payloads:
+        rolling = data[1] & (COUNTER_MODULUS - 1)
+        place += (rolling - counter) % COUNTER_MODULUS or COUNTER_MODULUS
+        counter = rolling
+        places[place] = data
+    return places
+
+
+def _signals(name: str, data: bytes | None) -> dict[str, int] | None:
     if data is None:
         return None
-    return {k: int(v) for k, v in message("TorqueCommand").decode(data, decode_choices=False, scaling=False).items()}
+    return {k: int(v) for k, v in message(name).decode(data, decode_choices=False, scaling=False).items()}
 
 
-def _compare(path: str, complete: bool, kind: str, settings: dict[str, Any], recorded: tuple[list[bytes], int],
-             replayed: list[bytes]) -> ReplayResult:
+def _differing(want: Mapping[int, bytes], got: Mapping[int, bytes]) -> list[int]:
+    """The keys whose recorded payload the replay did not reproduce, in order."""
+    return sorted(key for key, data in want.items() if got.get(key) != data)
+
+
+def _compare_torque(recorded: tuple[list[bytes], int], replayed: list[bytes]) -> dict[str, Any]:
     intact, corrupted = recorded
     want, got = _by_sample(intact), _by_sample(replayed)
-    differing = sorted(sample for sample, data in want.items() if got.get(sample) != data)
+    differing = _differing(want, got)
     first = None
     if differing:
         sample = differing[0]
         first = TorqueMismatch(sample, want[sample].hex(), got[sample].hex() if sample in got else None,
-                               _signals(want[sample]), _signals(got.get(sample)))
-    return ReplayResult(
-        mcap=path, complete_file=complete, controller=kind, settings=settings,
-        recorded=len(intact) + corrupted, replayed=len(replayed), compared=len(want), mismatches=len(differing),
-        corrupted_recorded=corrupted, not_recorded=len(set(got) - set(want)), first_mismatch=first,
-    )
+                               _signals(TORQUE, want[sample]), _signals(TORQUE, got.get(sample)))
+    return {"recorded": len(intact) + corrupted, "replayed": len(replayed), "compared": len(want),
+            "mismatches": len(differing), "corrupted_recorded": corrupted, "not_recorded": len(set(got) - set(want)),
+            "first_mismatch": first}
+
+
+def _compare_acks(recorded: tuple[list[bytes], int], replayed: list[bytes]) -> dict[str, Any]:
+    intact, corrupted = recorded
+    want, got = _by_place(intact), dict(enumerate(replayed))
+    differing = _differing(want, got)
+    first = None
+    if differing:
+        index = differing[0]
+        first = AckMismatch(index, want[index].hex(), got[index].hex() if index in got else None,
+                            _signals(ACK, want[index]), _signals(ACK, got.get(index)))
+    return {"acks_recorded": len(intact) + corrupted, "acks_replayed": len(replayed), "acks_compared": len(want),
+            "ack_mismatches": len(differing), "acks_not_recorded": len(set(got) - set(want)),
+            "first_ack_mismatch": first}

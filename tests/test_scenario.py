@@ -2,7 +2,8 @@
 
 import pytest
 
-from hil.scenario import SCENARIO_DIR, load_scenario, scenario_from_dict, with_overrides
+from hil.controller_node import PARAM_SCALE
+from hil.scenario import SCENARIO_DIR, builtin_scenario, load_scenario, scenario_from_dict, with_overrides
 
 
 @pytest.mark.parametrize("path", sorted(SCENARIO_DIR.glob("*.toml")), ids=lambda p: p.stem)
@@ -57,3 +58,67 @@ fraction = 0.1
 def test_bad_scenarios_raise(data):
     with pytest.raises(ValueError):
         scenario_from_dict(with_overrides(data))
+
+
+def test_parameter_commands_are_ordered_and_carry_wire_values(tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text("""
+duration_s = 5.0
+[[parameters]]
+name = "reset_weights"
+at_s = 3.0
+[[parameters]]
+name = "q"
+value = 2.5
+at_s = 1.0
+[[parameters]]
+name = "learning_rate"
+value = 0.05
+""")
+    commands = load_scenario(path).parameters
+    assert [(c.name, c.raw_value, c.at_s) for c in commands] == [
+        ("learning_rate", 50_000, None), ("q", 2_500_000, 1.0), ("reset_weights", 0, 3.0)]
+    assert [c.param_id for c in commands] == [4, 1, 0]
+    assert commands[0].value == 50_000 * PARAM_SCALE and commands[2].value is None
+    assert [c.describe() for c in commands] == ["learning_rate = 0.05 (before enable)", "q = 2.5 (at 1 s)",
+                                                "reset_weights (at 3 s)"]
+    explicit = scenario_from_dict(with_overrides({"parameters": [{"name": "s", "value": 1, "at": "before_enable"}]}))
+    assert explicit.parameters[0].at_s is None
+
+
+def test_the_shipped_retune_scenario_writes_before_enable_and_mid_run():
+    commands = load_scenario(builtin_scenario("retune")).parameters
+    assert [(c.name, c.at_s) for c in commands] == [("learning_rate", None), ("learning_rate", 10.0),
+                                                    ("reset_weights", 15.0)]
+
+
+@pytest.mark.parametrize(("entry", "message"), [
+    ({"name": "gain", "value": 1.0}, r"parameters\[0\]\.name = 'gain' is not allowed"),
+    ({"name": "weight_seed", "value": 1}, r"parameters\[0\]\.name = 'weight_seed'"),
+    ({"name": "q"}, r"parameters\[0\]\.value = None: q needs a finite number"),
+    ({"name": "q", "value": "2"}, r"parameters\[0\]\.value = '2'"),
+    ({"name": "q", "value": float("inf")}, r"parameters\[0\]\.value = inf"),
+    ({"name": "q", "value": -1.0}, r"parameters\[0\]\.value = -1.0: ControllerConfig\.q = -1\.0 is out of range"),
+    ({"name": "learning_rate", "value": 1e-10}, r"parameters\[0\]\.value = 1e-10: ControllerConfig\.learning_rate"),
+    ({"name": "q", "value": 5000.0}, r"parameters\[0\]\.value = 5000.0 does not fit the ParamCommand"),
+    ({"name": "reset_weights", "value": 1.0}, r"reset_weights takes no value"),
+    ({"name": "q", "value": 1.0, "at": "after_enable"}, r"parameters\[0\]\.at = 'after_enable' is not allowed"),
+    ({"name": "q", "value": 1.0, "at": "before_enable", "at_s": 1.0}, r"parameters\[0\]: give either"),
+    ({"name": "q", "value": 1.0, "at_s": 0.0}, r"parameters\[0\]\.at_s = 0.0 is out of range"),
+    ({"name": "q", "value": 1.0, "at_s": 4.0}, r"parameters\[0\]\.at_s = 4.0 is out of range; allowed 0 < at_s < "
+                                               r"duration_s \(4\)"),
+    ({"name": "q", "value": 1.0, "when": 1.0}, r"parameters\[0\]: unknown key\(s\) when"),
+])
+def test_bad_parameter_commands_raise_naming_the_field(entry, message):
+    with pytest.raises(ValueError, match=message):
+        scenario_from_dict(with_overrides({"duration_s": 4.0, "parameters": [entry]}))
+
+
+def test_parameter_commands_must_be_a_list_and_suit_the_controller():
+    with pytest.raises(ValueError, match=r"parameters must be a list of tables"):
+        scenario_from_dict(with_overrides({"parameters": {"name": "q", "value": 1.0}}))
+    with pytest.raises(ValueError, match=r"baseline controller takes only q, r, s"):
+        scenario_from_dict(with_overrides({"controller": "baseline",
+                                           "parameters": [{"name": "reset_weights", "at_s": 1.0}]}))
+    baseline = scenario_from_dict(with_overrides({"controller": "baseline", "parameters": [{"name": "r", "value": 2}]}))
+    assert baseline.parameters[0].raw_value == 2_000_000
