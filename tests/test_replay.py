@@ -1,11 +1,15 @@
-"""``hil.replay``: a lock-step run replays bit for bit; a changed controller does not; truncated and non-HIL files."""
+"""``hil.replay``: a lock-step run (also one with parameter commands) replays bit for bit; a changed controller
+does not; truncated and non-HIL files."""
+
+import dataclasses
 
 import can
 import pytest
 
 from hil.mcap_log import read_run
 from hil.protocol import Decoder, frame_id
-from hil.replay import parse_settings, replay_run
+from hil.replay import feed, parse_settings, replay_node, replay_run
+from hil.report import metadata_values
 from hil.run import run_hil
 from hil.scenario import scenario_from_dict, with_overrides
 from hil.sim_log import write_sim_log
@@ -18,6 +22,20 @@ def hil_mcap(tmp_path_factory):
     scenario = scenario_from_dict(with_overrides({"name": "replay", "controller": "fixed", "duration_s": 2.0,
                                                   "timing": "lockstep", "plant": {"seed": 5}}))
     return run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run").mcap
+
+
+@pytest.fixture(scope="module")
+def retuned_mcap(tmp_path_factory):
+    """A lock-step run with a learning-rate write before enable, another at 0.8 s and a weight reset at 1.4 s."""
+    out = tmp_path_factory.mktemp("retuned")
+    scenario = scenario_from_dict(with_overrides({
+        "name": "retuned", "controller": "fixed", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 6},
+        "parameters": [{"name": "learning_rate", "value": 0.05}, {"name": "learning_rate", "value": 0.2, "at_s": 0.8},
+                       {"name": "reset_weights", "at_s": 1.4}]}))
+    result = run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run")
+    assert result.passed, result.summary["failures"]
+    assert result.summary["parameters"]["accepted"] == 3
+    return result.mcap
 
 
 def _recorded_torque_payloads(path):
@@ -44,6 +62,48 @@ def test_a_different_controller_reports_mismatches(hil_mcap, controller, setting
     assert first.recorded_hex == recorded[first.sample].hex() != first.replayed_hex
     assert first.recorded_signals["sample_counter"] == first.replayed_signals["sample_counter"] == first.sample
     assert first.sample < 10  # the first learning step already differs
+
+
+def test_replay_of_a_run_with_parameter_commands_matches_torques_and_param_acks(retuned_mcap):
+    result = replay_run(retuned_mcap)
+    assert result.matched, result.first_mismatch or result.first_ack_mismatch
+    assert result.recorded == result.replayed == result.compared == 250 and result.mismatches == 0
+    assert result.acks_recorded == result.acks_replayed == result.acks_compared == 3
+    assert (result.ack_mismatches, result.acks_not_recorded, result.first_ack_mismatch) == (0, 0, None)
+
+
+def test_the_recorded_commands_are_what_makes_the_replay_match(retuned_mcap):
+    """Without the ParamCommand frames (the pauses stay) the torques part from the recording after the first pause."""
+    run = read_run(retuned_mcap)
+    config = metadata_values(run, "run_config")
+    param_id = frame_id("ParamCommand")
+    frames = [m for m in run.messages["/can/frames"] if m.data["id"] != param_id]
+    without = feed(replay_node(config, "fixed", {}), dataclasses.replace(run, messages={"/can/frames": frames}))
+    recorded = _recorded_torque_payloads(retuned_mcap)
+    assert len(without["TorqueCommand"]) == len(recorded) == 250 and len(without["ParamAck"]) == 1  # the reset's
+    differing = [k for k, (a, b) in enumerate(zip(without["TorqueCommand"], recorded)) if a != b]
+    assert differing and differing[0] < 10  # no 0.05 before enable: the first learning step differs
+    with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.05}),
+                      dataclasses.replace(run, messages={"/can/frames": frames}))
+    first = next(k for k, (a, b) in enumerate(zip(with_rates["TorqueCommand"], recorded)) if a != b)
+    assert round(0.8 / 0.008) < first < 250  # the 0.2 written at 0.8 s is missing from there on
+
+
+def test_a_differing_param_ack_is_a_mismatch(retuned_mcap, tmp_path, monkeypatch):
+    import hil.replay as replay
+
+    real = replay.feed
+
+    def tampered(node, run):
+        answers = real(node, run)
+        answers["ParamAck"][1] = bytes(8)
+        return answers
+
+    monkeypatch.setattr(replay, "feed", tampered)
+    result = replay_run(retuned_mcap)
+    assert not result.matched and result.mismatches == 0 and result.ack_mismatches == 1
+    assert result.first_ack_mismatch.index == 1 and result.first_ack_mismatch.replayed_hex == "00" * 8
+    assert result.first_ack_mismatch.recorded_signals["param_value"] == 200_000
 
 
 def _frame(payload):

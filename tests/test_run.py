@@ -1,16 +1,28 @@
-"""The orchestrator: CLI, summary, pass criteria, and a readable MCAP after SIGTERM."""
+"""The orchestrator: CLI, summary, pass criteria, scenario parameter commands, a readable MCAP after SIGTERM."""
 
+import dataclasses
 import json
 import signal
 import subprocess
 import sys
 import time
 
+import can
+import pytest
+
+from firmware_model.interface import ControllerState
+from hil import run as hil_run
 from hil.cli import main
+from hil.closed_loop import ClosedLoop
+from hil.controller_node import ACK_ACCEPTED, ACK_REFUSED, REQUEST_PARAM
 from hil.mcap_log import read_run
+from hil.protocol import Decoder, Encoder, frame_id
+from hil.run import run_hil
+from hil.scenario import scenario_from_dict, with_overrides
+from hil.simulate import prepare
 
 SUMMARY_KEYS = {"transport", "timing", "duration_s", "metrics", "lateness_s", "roundtrip_s", "deadline_misses",
-                "frames", "faults_injected", "faults_detected", "controller_state", "passed", "mcap"}
+                "frames", "faults_injected", "faults_detected", "controller_state", "passed", "mcap", "parameters"}
 
 
 def test_cli_json_summary_and_failed_criterion_exit_code(tmp_path, capsys):
@@ -61,3 +73,108 @@ def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
     unwrap = SampleUnwrapper()
     unwrap.update(65534)
     assert [unwrap.update(c) for c in (65535, 0, 1)] == [65535, 65536, 65537]
+
+
+def _lockstep(parameters, seed=4):
+    return scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
+                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters}))
+
+
+def _in_process(settings, **controller_settings):
+    parts = prepare(dataclasses.replace(settings, controller_settings=controller_settings))
+    return ClosedLoop(parts.plant, parts.controller, parts.reference).run(settings.duration_s).torque_q15
+
+
+def _run(scenario, tmp_path):
+    result = run_hil(scenario, f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run")
+    run = read_run(result.mcap)
+    return result, run, [m.data["torque_q15"] for m in run.messages["/plant/truth"]]
+
+
+def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_that_rate(tmp_path):
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.05, "at": "before_enable"}])
+    result, run, torques = _run(scenario, tmp_path)
+    rate = scenario.parameters[0].value
+    assert result.passed, result.summary["failures"]
+    assert result.summary["parameters"] | {"commands": None} == {
+        "sent": 1, "accepted": 1, "refused": 0, "invalid": 0, "unanswered": 0, "not_sent": 0, "commands": None}
+    assert torques == _in_process(scenario.settings, learning_rate=rate)
+    assert torques != _in_process(scenario.settings)
+    acks = [m.data for m in run.messages["/can/ParamAck"]]
+    assert [(a["request"], a["param_id"], a["result"]) for a in acks] == [(REQUEST_PARAM, 4, ACK_ACCEPTED)]
+    host = [(m.data["id"], m.data["direction"]) for m in run.messages["/can/frames"] if m.data["direction"] == "tx"]
+    assert host[0] == (frame_id("ParamCommand"), "tx") and host[1] == (frame_id("ModeCommand"), "tx")
+
+
+def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques_from_there(tmp_path):
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.02, "at_s": 1.0}])
+    result, run, torques = _run(scenario, tmp_path)
+    due = round(1.0 / scenario.settings.plant.period_s)
+    assert result.passed, result.summary["failures"]
+    [command] = result.summary["parameters"]["commands"]
+    assert command["result"] == "accepted" and command["sample"] >= due
+    [ack] = [m.data for m in run.messages["/can/ParamAck"]]
+    assert (ack["result"], ack["param_value"]) == (ACK_ACCEPTED, pytest.approx(0.02))
+
+    states = {m.data["sample_counter"]: m.data["controller_state"] for m in run.messages["/can/TorqueCommand"]}
+    paused = [k for k in sorted(states) if states[k] == ControllerState.READY and k < len(torques) - 1]
+    assert paused and paused[0] > due and paused == list(range(paused[0], paused[-1] + 1))
+    assert all(states[k] == ControllerState.RUN for k in states if k < paused[0] or paused[-1] < k < len(torques) - 1)
+    assert all(torques[k] == 0 for k in paused)
+
+    unchanged = _in_process(scenario.settings)
+    assert torques[:paused[0]] == unchanged[:paused[0]]
+    assert torques[paused[-1] + 1:] != unchanged[paused[-1] + 1:]
+
+
+class _FakeBus:
+    """The host's bus without a broker: records what is sent, receives nothing."""
+
+    def __init__(self):
+        self.sent = []
+
+    def send(self, frame):
+        self.sent.append(frame)
+
+    def recv(self, timeout=None):
+        return None
+
+
+def _frame(name, signals, **kw):
+    return Encoder(0).encode(name, signals, **kw)
+
+
+def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accepted(monkeypatch):
+    scenario = _lockstep([{"name": "q", "value": 2.0}, {"name": "reset_weights", "at_s": 0.5}])
+    bus = _FakeBus()
+    host = hil_run._Host.for_scenario(scenario, bus)
+    decoder = Decoder(0)
+
+    def sent():
+        names = [(d.name, d.signals.get("command")) for d in map(decoder.decode, bus.sent)]
+        bus.sent.clear()
+        return names
+
+    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 1, "uptime_ms": 0}))
+    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 1,
+                                                 "uptime_ms": 0}))
+    assert sent() == [("ParamCommand", None)]
+    host.on_frame(_frame("ParamAck", {"request": REQUEST_PARAM, "param_id": 1, "result": ACK_ACCEPTED,
+                                      "param_value": 1}))  # an answer to another command: ignored
+    host.on_frame(_frame("ParamAck", {"request": REQUEST_PARAM, "param_id": 1, "result": ACK_REFUSED,
+                                      "param_value": 2_000_000}, counter=1))
+    assert sent() == [("ModeCommand", hil_run.MODE_ENABLE)]
+    for k in range(round(0.5 / 0.008) + 1):
+        host.on_frame(can.Message(arbitration_id=frame_id("PlantTruthAngles"), data=k.to_bytes(2, "little") + bytes(6),
+                                  is_extended_id=False))
+    assert sent() == [("ModeCommand", hil_run.MODE_DISABLE), ("ModeCommand", 6)]
+    monkeypatch.setattr(hil_run, "ACK_TIMEOUT_S", 0.0)
+    time.sleep(0.001)
+    host.poll()
+    assert sent() == [("ModeCommand", hil_run.MODE_ENABLE)]
+
+    parameters = host.parameters()
+    assert (parameters["sent"], parameters["accepted"], parameters["refused"], parameters["unanswered"]) == (2, 0, 1, 1)
+    assert parameters["commands"][1]["sample"] == round(0.5 / 0.008)
+    assert hil_run._parameter_failures(parameters) == ["parameter command q = 2 (before enable) was refused",
+                                                      "parameter command reset_weights (at 0.5 s) was unanswered"]
