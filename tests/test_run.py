@@ -52,15 +52,19 @@ def test_sigterm_of_the_orchestrator_leaves_a_readable_mcap(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--controller", "float", "--duration-s", "30",
                                 "--channel", f"uds:{tmp_path / 'bus.sock'}", "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (out / "plant.log").exists():
-        time.sleep(0.1)
-    time.sleep(2.5)
+    deadline = time.monotonic() + 60  # the nodes start slowly on a loaded machine: wait for logged frames
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 100:
+        time.sleep(0.2)
     process.send_signal(signal.SIGTERM)
     assert process.wait(30) == 143
     run = read_run(out / "run.mcap")
     assert run.complete and len(run.messages["/can/frames"]) > 100
     assert "run_config" in run.metadata
+
+
+def _live_frames(path):
+    """Frames in the complete chunks of a run log still being written (0 before it exists)."""
+    return len(read_run(path).messages.get("/can/frames", [])) if path.exists() else 0
 
 
 def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
