@@ -3,7 +3,8 @@
 A real-time node runs on absolute deadlines ``start + k * period`` of ``time.monotonic()`` (no
 drift from accumulated sleeps). ``wait_until`` hands the time before a deadline to an ``idle``
 callback (the node's receive loop, which blocks in ``select``) until ``spin_margin_s`` before it,
-then spins, because a sleep or ``select`` may wake a millisecond late. Every step's lateness
+then spins polling ``idle`` without blocking, because a sleep or ``select`` may wake a
+millisecond late. Every step's lateness
 (actual start - deadline) is recorded; a step later than ``DEADLINE_TOLERANCE_FRACTION`` of the
 period counts as a deadline miss.
 """
@@ -28,17 +29,15 @@ DEADLINE_TOLERANCE_FRACTION = 0.125
 
 def wait_until(deadline_s: float, idle: Callable[[float], None], spin_margin_s: float = SPIN_MARGIN_S,
                clock: Callable[[], float] = time.monotonic) -> float:
-    """Return ``clock()`` at or after ``deadline_s``: ``idle(timeout_s)`` first, then spin.
+    """Return ``clock()`` at or after ``deadline_s``, calling ``idle(timeout_s)`` all the while.
 
+    Until ``spin_margin_s`` before the deadline ``idle`` may block for the time left up to
+    there; after that it is called with ``timeout_s = 0`` in a spin (a poll), so a frame that
+    arrives in the last ``spin_margin_s`` is handled at once, not after the deadline.
     ``idle`` must return within about ``timeout_s`` (it may return early, e.g. after a frame).
     """
-    while True:
-        remaining = deadline_s - clock()
-        if remaining <= spin_margin_s:
-            break
-        idle(remaining - spin_margin_s)
     while (now := clock()) < deadline_s:
-        pass
+        idle(max(0.0, deadline_s - now - spin_margin_s))
     return now
 
 

@@ -5,12 +5,34 @@ import time
 from hil.timing import LatenessStats, percentiles, wait_until
 
 
-def test_wait_until_returns_at_or_after_the_deadline_and_idles_before():
-    idled = []
+class FakeClock:
+    """A clock that moves only when idle blocks (by its timeout) or polls (by ``poll_s``)."""
+
+    def __init__(self, poll_s=0.0001):
+        self.now, self.poll_s, self.calls = 0.0, poll_s, []
+
+    def __call__(self):
+        return self.now
+
+    def idle(self, timeout_s):
+        self.calls.append((self.now, timeout_s))
+        self.now += timeout_s if timeout_s > 0 else self.poll_s
+
+
+def test_wait_until_blocks_up_to_the_spin_margin_then_polls_until_the_deadline():
+    clock = FakeClock()
+    now = wait_until(0.01, clock.idle, spin_margin_s=0.003, clock=clock)
+    assert 0.01 <= now < 0.01 + clock.poll_s
+    (first_at, first_timeout), *polls = clock.calls
+    assert (first_at, first_timeout) == (0.0, 0.007)
+    assert polls and all(timeout == 0.0 for _, timeout in polls)
+    assert all(0.007 - 1e-12 <= at < 0.01 for at, _ in polls)  # frames are received while spinning
+
+
+def test_wait_until_on_the_real_clock_returns_at_or_after_the_deadline():
     deadline = time.monotonic() + 0.01
-    now = wait_until(deadline, lambda timeout: (idled.append(timeout), time.sleep(timeout)))
-    assert deadline <= now < deadline + 0.002
-    assert idled and all(t > 0 for t in idled)
+    now = wait_until(deadline, lambda timeout: time.sleep(timeout))
+    assert now >= deadline
 
 
 def test_lateness_misses_beyond_tolerance():

@@ -12,6 +12,7 @@ import can
 from hil.cli.errors import CliError
 from hil.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.fault_injection import SendPath
+from hil.realtime import add_realtime_arguments, realtime_from_args
 from hil.scenario import add_scenario_arguments, scenario_from_args
 from hil.simulate import prepare
 from hil.timing import StopFlag
@@ -25,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
     add_scenario_arguments(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
+    add_realtime_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
                           max_age_s=None if lockstep else parts.config.period_s)
     stop = StopFlag()
+    realtime = realtime_from_args(args, "controller", scenario.timing)
     try:
         bus = open_bus(args.channel)
     except can.CanError as err:
@@ -46,6 +49,6 @@ def run(args: argparse.Namespace) -> int:
         run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
     finally:
         if args.report is not None:
-            args.report.write_text(json.dumps(controller_report(node, path)))
+            args.report.write_text(json.dumps(controller_report(node, path) | {"realtime": realtime.as_dict()}))
         bus.shutdown()
     return 0

@@ -13,6 +13,7 @@ from hil.cli.errors import CliError
 from hil.fault_injection import SendPath
 from hil.plant import Plant
 from hil.plant_node import WATCHDOG_TIMEOUT_S, PlantNode, plant_report, run_lockstep, run_realtime, wait_for_controller
+from hil.realtime import add_realtime_arguments, realtime_from_args
 from hil.reference import parse_reference
 from hil.scenario import add_scenario_arguments, scenario_from_args
 from hil.timing import StopFlag
@@ -31,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--start-timeout-s", type=float, default=30.0,
                         help="wait this long for the controller to report RUN (default 30)")
     parser.add_argument("--report", type=Path, metavar="FILE", help="write the per-step log and counters (JSON) here")
+    add_realtime_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, args.watchdog_timeout_s)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
+    realtime = realtime_from_args(args, "plant", scenario.timing)
     try:
         bus = open_bus(args.channel)
     except can.CanError as err:
@@ -60,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if args.report is not None:
             wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
-            args.report.write_text(json.dumps(plant_report(node, path, lateness) | {"loop_wall_s": wall_s}))
+            args.report.write_text(json.dumps(plant_report(node, path, lateness) | {"loop_wall_s": wall_s,
+                                                                                  "realtime": realtime.as_dict()}))
         bus.shutdown()
     return 0

@@ -1,0 +1,150 @@
+"""Real-time process setup of the HIL nodes, as a drive's HIL rig would do it.
+
+``enter_realtime(priority)`` puts the calling thread under ``SCHED_FIFO`` at ``priority``
+(1..99) and freezes the garbage collector: every object alive at that point (modules, the
+cantools database, the controller's tables; ~105k objects) moves to the permanent generation
+and gen-2 collections are switched off, so a full collection over that heap cannot land inside
+a sample. Gen-0/1 collections of the short-lived frames stay on.
+
+A ``SCHED_FIFO`` node preempts every ordinary process the moment its frame or timer arrives;
+under ``SCHED_OTHER`` a wake-up waits behind whatever else runs on that CPU. Only the main
+thread is raised (numpy's BLAS threads stay ordinary: spinning FIFO worker threads can starve
+it). When the process may not raise its policy (no ``CAP_SYS_NICE`` / ``RLIMIT_RTPRIO``, or no
+``sched_setscheduler`` on this OS) the node warns once on stderr and keeps running as before,
+so unprivileged runs need nothing. The kernel's RT throttling (``kernel.sched_rt_runtime_us``,
+95 % by default) leaves the rest of the machine some CPU should a node spin.
+
+The node CLIs take ``--rt-priority auto|off|N`` (``add_realtime_arguments``; its default comes
+from ``$FLEXLINK_RT_PRIORITY``, which the orchestrator passes on, else ``auto``). ``auto`` asks
+for ``DEFAULT_PRIORITY[node]`` in real-time runs only: lock-step has no deadline, and FIFO
+nodes there measured no faster (the UDS broker and the tap stay ordinary processes and end up
+waiting behind them). The controller sits one level above the plant, so on one CPU (the vcan
+VM) a sensor frame preempts the plant at once and the torque answer does not wait for the
+plant's truth frames or its spin before the next deadline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+AUTO, OFF = "auto", "off"
+RT_PRIORITY_ENV = "FLEXLINK_RT_PRIORITY"
+"""Environment variable with the default of ``--rt-priority`` (the orchestrator passes its environment on)."""
+DEFAULT_PRIORITY = {"plant": 40, "controller": 41}
+"""SCHED_FIFO priorities ``auto`` asks for: below the kernel's threaded IRQ handlers (50), so
+interrupts are still served while a node spins, and far below the migration/watchdog threads (99)."""
+PRIORITY_RANGE = (1, 99)
+GEN2_OFF_THRESHOLD = 2**31 - 1
+"""A gen-2 threshold no run reaches: full collections never start on their own."""
+
+
+@dataclass(frozen=True)
+class RealtimeState:
+    """What ``enter_realtime`` achieved: policy name, FIFO priority (0 under SCHED_OTHER), objects frozen.
+
+    ``reason`` says why real-time scheduling is off (``None`` when it is on or was not asked for).
+    """
+
+    policy: str
+    priority: int
+    gc_frozen: int
+    reason: str | None = None
+
+    def as_dict(self) -> dict[str, object]:
+        """The state as a JSON-ready dict (for the node reports)."""
+        return asdict(self)
+
+
+def add_realtime_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--rt-priority`` of the node CLIs (default from ``$FLEXLINK_RT_PRIORITY``, else ``auto``)."""
+    parser.add_argument("--rt-priority", type=parse_rt_priority, default=os.environ.get(RT_PRIORITY_ENV, AUTO),
+                        metavar="auto|off|N",
+                        help="SCHED_FIFO priority 1..99; auto (default): the node's default priority in "
+                             "real-time runs when permitted (else a warning and the normal scheduler), "
+                             f"none in lock-step; off: never. Default from ${RT_PRIORITY_ENV}")
+
+
+def realtime_from_args(args: argparse.Namespace, node: str, timing: str) -> RealtimeState:
+    """``enter_realtime`` as ``--rt-priority`` asks for ``node`` (plant/controller) in a ``timing`` run."""
+    return enter_realtime(resolve_priority(args.rt_priority, node, timing))
+
+
+def parse_rt_priority(text: str) -> int | str:
+    """``--rt-priority`` value: ``auto``, ``off`` or a SCHED_FIFO priority 1..99 (``ValueError`` otherwise)."""
+    if text in (AUTO, OFF):
+        return text
+    priority = int(text)
+    low, high = PRIORITY_RANGE
+    if not low <= priority <= high:
+        raise ValueError(f"rt priority {priority} is out of range; allowed {low}..{high}, auto or off")
+    return priority
+
+
+def resolve_priority(option: int | str, node: str, timing: str) -> int | None:
+    """The SCHED_FIFO priority to ask for (None: none).
+
+    ``auto`` gives ``DEFAULT_PRIORITY[node]`` in a ``realtime`` run and None in ``lockstep``,
+    which has no deadlines to meet.
+    """
+    if option == OFF or (option == AUTO and timing != "realtime"):
+        return None
+    return DEFAULT_PRIORITY[node] if option == AUTO else int(option)
+
+
+def enter_realtime(priority: int | None, warn: Callable[[str], None] | None = None) -> RealtimeState:
+    """SCHED_FIFO at ``priority`` for the calling thread (None: leave the policy), then freeze the GC.
+
+    Never raises for missing privileges: ``warn`` (default: one line on stderr) is called once
+    with the reason and the process keeps its policy.
+    """
+    reason = None
+    if priority is not None:
+        reason = _set_fifo(priority)
+        if reason is not None:
+            (warn or _warn_stderr)(f"real-time scheduling off ({reason}); running under the normal scheduler")
+    frozen = freeze_gc()
+    policy, current = _current_policy()
+    return RealtimeState(policy, current, frozen, reason)
+
+
+def freeze_gc() -> int:
+    """Collect once, move every live object to the permanent generation, stop gen-2 collections.
+
+    Returns the number of frozen objects.
+    """
+    gc.collect()
+    gc.freeze()
+    threshold0, threshold1, _ = gc.get_threshold()
+    gc.set_threshold(threshold0, threshold1, GEN2_OFF_THRESHOLD)
+    return gc.get_freeze_count()
+
+
+def _set_fifo(priority: int) -> str | None:
+    """Switch to SCHED_FIFO; the reason it failed, or None."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "os.sched_setscheduler is not available here"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError as err:
+        return f"SCHED_FIFO {priority} not permitted: {err.strerror}"
+    except OSError as err:
+        return f"SCHED_FIFO {priority} refused: {err.strerror}"
+    return None
+
+
+def _current_policy() -> tuple[str, int]:
+    """(policy name, FIFO priority) of this process."""
+    if not hasattr(os, "sched_getscheduler"):
+        return "unknown", 0
+    if os.sched_getscheduler(0) == os.SCHED_FIFO:
+        return "SCHED_FIFO", os.sched_getparam(0).sched_priority
+    return "SCHED_OTHER", 0
+
+
+def _warn_stderr(text: str) -> None:
+    print(f"flexlink: warning: {text}", file=sys.stderr, flush=True)
