@@ -5,7 +5,6 @@ from __future__ import annotations
 import gc
 import random
 import struct
-import sys
 import tracemalloc
 import zlib
 
@@ -257,8 +256,8 @@ def test_no_float_reaches_integer_state() -> None:
 
 
 def test_step_is_allocation_free() -> None:
-    """No net growth over 300 steps under tracemalloc (traced from before the warm-up, so freed
-    warm-up objects count) and over 10,000 steps by the interpreter's block count. The slack is
+    """No net growth over 10,000 steps under tracemalloc after a 200-step warm-up (traced from
+    before the warm-up, so freed warm-up objects count), and no new numpy memory. The slack is
     for int objects whose digit count changes (a weight crossing 2**30 grows by 4 bytes; about
     200 int slots) and for the returned Command kept alive by the caller's last reference."""
     c = FixedController(CONFIG)
@@ -270,8 +269,8 @@ def test_step_is_allocation_free() -> None:
             c.step(m)
         gc.collect()
         before = tracemalloc.take_snapshot()
-        for m in ms[200:500]:
-            c.step(m)
+        for k in range(10_000):
+            c.step(ms[k % 1000])
         gc.collect()
         after = tracemalloc.take_snapshot()
     finally:
@@ -280,12 +279,6 @@ def test_step_is_allocation_free() -> None:
     assert growth <= 2048
     numpy_domain = tracemalloc.DomainFilter(True, np.lib.tracemalloc_domain)
     assert len(after.filter_traces([numpy_domain]).traces) <= len(before.filter_traces([numpy_domain]).traces)
-    gc.collect()
-    blocks = sys.getallocatedblocks()
-    for k in range(10_000):
-        c.step(ms[k % 1000])
-    gc.collect()
-    assert sys.getallocatedblocks() - blocks <= 64
 
 
 def test_deterministic_bit_for_bit() -> None:
