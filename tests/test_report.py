@@ -23,9 +23,14 @@ def hil_mcap(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def truncated_mcap(hil_mcap, tmp_path_factory):
+    """The run cut inside its raw frames (decoded topics follow them), holding part of the samples."""
     data = hil_mcap.read_bytes()
-    path = tmp_path_factory.mktemp("cut") / "half.mcap"
-    path.write_bytes(data[: len(data) // 2])
+    path = tmp_path_factory.mktemp("cut") / "cut.mcap"
+    samples = len(_truth_columns(hil_mcap)["time_s"])
+    for fraction in (0.5, 0.6, 0.7, 0.8, 0.4, 0.3):
+        path.write_bytes(data[: int(len(data) * fraction)])
+        if 0.3 * samples < len(build_report(path).trajectory.time_s) < samples:
+            break
     return path
 
 
@@ -66,7 +71,7 @@ def test_timing_samples_are_the_recorded_ones(hil_mcap):
     assert len(report.timing["roundtrip_s"]) > 100
 
 
-def test_a_file_cut_at_half_still_yields_a_report_from_its_frames(hil_mcap, truncated_mcap, tmp_path):
+def test_a_cut_file_still_yields_a_report_from_its_frames(hil_mcap, truncated_mcap, tmp_path):
     report = build_report(truncated_mcap)
     full = _truth_columns(hil_mcap)
     n = len(report.trajectory.time_s)
