@@ -41,11 +41,17 @@ def _text(data: dict) -> str:
              f"  torque commands recorded {data['recorded']}, replayed {data['replayed']}, compared {data['compared']}, "
              f"mismatches {data['mismatches']}",
              f"  corrupted on the link (not compared) {data['corrupted_recorded']}, "
-             f"replayed without a recorded answer {data['not_recorded']}"]
+             f"replayed without a recorded answer {data['not_recorded']}",
+             f"  parameter answers (ParamAck) recorded {data['acks_recorded']}, replayed {data['acks_replayed']}, "
+             f"compared {data['acks_compared']}, mismatches {data['ack_mismatches']}"]
     first = data["first_mismatch"]
     if first is not None:
         lines.append(f"  first mismatch at sample {first['sample']}: recorded {first['recorded_hex']} "
                      f"{first['recorded_signals']}, replayed {first['replayed_hex']} {first['replayed_signals']}")
+    ack = data["first_ack_mismatch"]
+    if ack is not None:
+        lines.append(f"  first ParamAck mismatch (#{ack['index']}): recorded {ack['recorded_hex']} "
+                     f"{ack['recorded_signals']}, replayed {ack['replayed_hex']} {ack['replayed_signals']}")
     return "\n".join(lines)
 
 
