@@ -31,7 +31,7 @@ import numpy as np
 from firmware_model.c_export import build_host, golden_bytes, write_generated, _stack_depth
 from firmware_model.config import ControllerConfig
 from firmware_model.interface import Measurement
-from hil.protocol import DBC_PATH
+from hil.can.protocol import DBC_PATH
 
 M4_HZ = 170e6
 BUDGET_FRACTION = 0.01

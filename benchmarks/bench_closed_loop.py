@@ -18,10 +18,11 @@ import time
 
 from firmware_model.interface import Measurement
 from flexsim.params import BeamParams
-from hil.closed_loop import ClosedLoop, Trajectory, setpoint_counts
-from hil.controllers import CONTROLLER_KINDS
-from hil.plant import PlantConfig
-from hil.simulate import SimSettings, prepare
+from hil.core.trajectory import Trajectory, setpoint_counts
+from hil.studies.closed_loop import ClosedLoop
+from hil.core.controllers import CONTROLLER_KINDS
+from hil.core.plant import PlantConfig
+from hil.core.settings import SimSettings, prepare
 
 
 def loop_wall_s(settings: SimSettings) -> tuple[float, Trajectory]:

@@ -1,7 +1,7 @@
 """Fixed-point vs float controller ``step()`` time (learning on and frozen) and the fixed closed loop's real-time factor.
 
 Step time: median wall time of one ``step()`` over the measurements of a float closed-loop run,
-replayed into fresh float and fixed controllers from the same weights (``hil.accuracy``);
+replayed into fresh float and fixed controllers from the same weights (``hil.studies.accuracy``);
 ratio = fixed / float. Real-time factor: simulated seconds per wall-clock second of the
 in-process closed loop with the fixed controller (RK4 plant, telemetry off, as the accuracy
 sweep runs it), best of ``--repeats``.
@@ -23,9 +23,9 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Measurement
 from firmware_model.weights import Weights
 from flexsim.params import BeamParams
-from hil.accuracy import recorded_measurements, run_loop
-from hil.plant import PlantConfig
-from hil.simulate import SimSettings, prepare
+from hil.studies.accuracy import recorded_measurements, run_loop
+from hil.core.plant import PlantConfig
+from hil.core.settings import SimSettings, prepare
 
 
 def median_step_s(controller: FloatController | FixedController, measurements: Sequence[Measurement]) -> float:

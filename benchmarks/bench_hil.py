@@ -19,9 +19,9 @@ import json
 import tempfile
 from pathlib import Path
 
-from hil.mcap_log import read_run
-from hil.run import run_hil
-from hil.scenario import scenario_from_dict, with_overrides
+from hil.logs.mcap_log import read_run
+from hil.rig.run import run_hil
+from hil.rig.scenario import scenario_from_dict, with_overrides
 
 BITRATE_BPS = 500_000
 CAN_CRC15_POLY = 0x4599

@@ -1,4 +1,4 @@
-"""hil.accuracy / hil.accuracy_report: open-loop agreement computed independently, the sweep's trend,
+"""hil.studies.accuracy / hil.studies.accuracy_report: open-loop agreement computed independently, the sweep's trend,
 the JSON keys and types, the one-LSB kick and the sweep's bookkeeping."""
 
 import dataclasses
@@ -13,22 +13,11 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Measurement
 from firmware_model.weights import initial_weights
 from flexsim.params import BeamParams
-from hil.accuracy import (
-    ErrorStats,
-    FirstCommandKick,
-    SweepPoint,
-    accuracy_report,
-    formats_with,
-    open_loop_comparison,
-    recorded_measurements,
-    run_loop,
-    smallest_bits,
-    sweep_point,
-    sweep_reference,
-)
-from hil.accuracy_report import report_json
-from hil.plant import PlantConfig
-from hil.simulate import SimSettings, prepare, simulate
+from hil.studies.accuracy import (ErrorStats, FirstCommandKick, SweepPoint, accuracy_report, formats_with, open_loop_comparison, recorded_measurements, run_loop, smallest_bits, sweep_point, sweep_reference)
+from hil.studies.accuracy_report import report_json
+from hil.core.plant import PlantConfig
+from hil.core.settings import SimSettings, prepare
+from hil.studies.simulate import simulate
 
 FROZEN_TOLERANCE_LSB = 2
 LEARNING_TOLERANCE_LSB = 4
@@ -61,7 +50,7 @@ class Recorder:
 
 def _recorded_run(settings):
     """The measurements a float controller saw in ``settings`` (captured at ``step``) and the trajectory."""
-    from hil.closed_loop import ClosedLoop
+    from hil.studies.closed_loop import ClosedLoop
 
     parts = prepare(settings)
     recorder = Recorder(parts.controller)

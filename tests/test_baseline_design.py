@@ -15,7 +15,7 @@ from firmware_model.interface import Measurement
 from flexsim.gauge import tip_gains
 from flexsim.model import build_model
 from flexsim.params import BeamParams
-from hil.baseline_design import SampledLoop, design_baseline_gains, max_spectral_radius
+from hil.core.baseline_design import SampledLoop, design_baseline_gains, max_spectral_radius
 
 CPS = 3.2768e7  # counts per unit strain of the default StrainGauge chain
 SETTLING_S = 12.0

@@ -25,7 +25,7 @@ from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.tables import Crc32, TanhTable, TrigTable
 from firmware_model.weights import Weights, initial_weights
 from hil.cli import main
-from hil.protocol import DBC_PATH
+from hil.can.protocol import DBC_PATH
 
 CONFIG = ControllerConfig(
     tip_gain_rad_per_count=(-2e-5, 3e-6), strain_offset_counts=(7, -9), hidden_units=6,

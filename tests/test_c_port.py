@@ -40,7 +40,7 @@ from firmware_model.config import ControllerConfig
 from firmware_model.fixed_controller import FixedController
 from firmware_model.interface import Measurement
 from firmware_model.weights import Weights, initial_weights
-from hil.protocol import DBC_PATH
+from hil.can.protocol import DBC_PATH
 
 GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
 _spec = importlib.util.spec_from_file_location("make_golden", GOLDEN_DIR / "make_golden.py")

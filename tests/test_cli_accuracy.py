@@ -6,7 +6,7 @@ import matplotlib.image
 import pytest
 
 from hil.cli import main
-from hil.plant import PlantConfig
+from hil.core.plant import PlantConfig
 
 SHORT = ["--duration-s", "1", "--reference", "square:0.5:1", "--sweep-bits", "8:24:16", "--sweep-fields",
          "weight_frac_bits", "--sweep-duration-s", "0.5"]

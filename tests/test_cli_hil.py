@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 from hil.cli import main
-from hil.mcap_log import read_run
+from hil.logs.mcap_log import read_run
 
 
 def test_lockstep_run_prints_summary_and_writes_mcap_and_report(tmp_path, capsys):

@@ -6,8 +6,8 @@ import matplotlib.image
 import pytest
 
 from hil.cli import main
-from hil.mcap_log import read_run
-from hil.report import metadata_values
+from hil.logs.mcap_log import read_run
+from hil.logs.report import metadata_values
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil.e2e import E2EChecker, E2EStatus, crc8_j1850, frame_crc, protect
+from hil.can.e2e import E2EChecker, E2EStatus, crc8_j1850, frame_crc, protect
 
 # AUTOSAR SWS CRC Library, Crc_CalculateCRC8 (SAE J1850) examples, plus the catalogue check value.
 PUBLISHED = [

@@ -3,8 +3,8 @@
 import can
 import pytest
 
-from hil.fault_injection import LinkFault, SendPath
-from hil.protocol import Decoder, Encoder
+from hil.can.fault_injection import LinkFault, SendPath
+from hil.can.protocol import Decoder, Encoder
 
 
 @pytest.fixture

@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 
 from firmware_model.interface import Command, ControllerState
-from hil.closed_loop import ClosedLoop, torque_nm_of
-from hil.controller_node import ACK_ACCEPTED, PARAM_SCALE
-from hil.plant_node import modal_coordinates
-from hil.protocol import Decoder, Encoder
-from hil.mcap_log import read_run
-from hil.run import run_hil
-from hil.scenario import load_scenario, scenario_from_dict, with_overrides, builtin_scenario
-from hil.simulate import prepare
-from hil.transport import open_bus
+from hil.core.trajectory import torque_nm_of
+from hil.studies.closed_loop import ClosedLoop
+from hil.can.contract import PARAM_SCALE, AckResult
+from hil.nodes.plant_node import modal_coordinates
+from hil.can.protocol import Decoder, Encoder
+from hil.logs.mcap_log import read_run
+from hil.rig.run import run_hil
+from hil.rig.scenario import builtin_scenario, load_scenario, scenario_from_dict, with_overrides
+from hil.core.settings import prepare
+from hil.can.transport import open_bus
 
 CHANNELS = [pytest.param("uds", id="uds"), pytest.param("vcan0", id="vcan0", marks=pytest.mark.vcan)]
 
@@ -101,7 +102,7 @@ def test_malformed_and_foreign_frames_on_the_bus_are_counted(channel, tmp_path):
         bus.shutdown()
 
     if channel.startswith("uds:"):
-        from hil.transport import start_broker
+        from hil.can.transport import start_broker
         broker = start_broker(channel[4:])
     thread = threading.Thread(target=inject)
     thread.start()
@@ -127,7 +128,7 @@ def _send_until_accepted(channel, frame_of, done, acks):
         ack = decoder.decode(received) if received is not None else None
         if ack is not None:
             acks.append(ack.signals)
-            if ack.signals["result"] == ACK_ACCEPTED:
+            if ack.signals["result"] == AckResult.ACCEPTED:
                 break
     bus.shutdown()
 
@@ -141,7 +142,7 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     channel = _channel("uds", tmp_path)
     host = Encoder(0)
     done, acks = threading.Event(), []
-    from hil.transport import start_broker
+    from hil.can.transport import start_broker
     broker = start_broker(channel[4:])
     thread = threading.Thread(target=_send_until_accepted, args=(
         channel, lambda: host.encode("ParamCommand", {"param_id": 4, "param_value": raw}), done, acks))
@@ -159,7 +160,7 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     torques, run = _plant_torques(result)
     report = json.loads((tmp_path / "run" / "controller.json").read_text())
     assert result.passed, result.summary["failures"]
-    assert acks and acks[-1]["result"] == ACK_ACCEPTED and acks[-1]["param_value"] == raw
+    assert acks and acks[-1]["result"] == AckResult.ACCEPTED and acks[-1]["param_value"] == raw
     assert report["param_accepted"] >= 1
     assert torques == expected
     assert torques != ClosedLoop(default.plant, default.controller, default.reference).run(2.0).torque_q15

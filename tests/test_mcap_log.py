@@ -14,12 +14,12 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
-from hil.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run
-from hil.protocol import DBC_PATH, Decoder, Encoder
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run
+from hil.can.protocol import DBC_PATH, Decoder, Encoder
 
 WRITER = """
 import sys, time
-from hil.mcap_log import RunLog, sigterm_as_exit
+from hil.logs.mcap_log import RunLog, sigterm_as_exit
 with RunLog(sys.argv[1], chunk_size_bytes=2048, flush_interval_s=0.05) as log, sigterm_as_exit():
     k = 0
     while True:

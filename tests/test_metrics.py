@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.metrics import run_metrics, step_metrics
+from hil.core.metrics import run_metrics, step_metrics
 
 DT = 1e-4
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from hil.paper import PAPER_CASES, case_by_name, fixed_point_gains, half_period_rms_rad, run_case
+from hil.studies.paper import PAPER_CASES, case_by_name, fixed_point_gains, half_period_rms_rad, run_case
 
 # Paper section 3 and the captions of Figs. 5-8: (length [m], Q, R, S, damped plant).
 CAPTIONS = {

@@ -1,11 +1,11 @@
 """The plant node core: sample frames, torque answers, the watchdog."""
 
-from hil.plant import Plant, PlantConfig
+from hil.core.plant import Plant, PlantConfig
 import numpy as np
 
-from hil.plant_node import WATCHDOG_TIMEOUT_S, NodeState, PlantNode
-from hil.protocol import Decoder, Encoder
-from hil.reference import parse_reference
+from hil.nodes.plant_node import NodeState, PlantNode, WATCHDOG_TIMEOUT_S
+from hil.can.protocol import Decoder, Encoder
+from hil.core.reference import parse_reference
 from flexsim.faults import Fault
 
 

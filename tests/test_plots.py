@@ -4,8 +4,9 @@ import matplotlib.image
 import matplotlib.pyplot as plt
 import pytest
 
-from hil.plots import plot_run, plot_runs, run_figure
-from hil.simulate import SimSettings, simulate
+from hil.core.plots import plot_run, plot_runs, run_figure
+from hil.core.settings import SimSettings
+from hil.studies.simulate import simulate
 
 
 @pytest.fixture(scope="module")

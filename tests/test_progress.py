@@ -2,7 +2,7 @@
 
 import io
 
-from hil.progress import BAR_WIDTH, ProgressBar, render
+from hil.core.progress import BAR_WIDTH, ProgressBar, render
 
 
 def test_render_fills_in_proportion():

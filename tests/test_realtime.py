@@ -10,8 +10,8 @@ import sys
 
 import pytest
 
-from hil import realtime
-from hil.realtime import DEFAULT_PRIORITY, enter_realtime, parse_rt_priority, resolve_priority
+from hil.nodes import realtime
+from hil.nodes.realtime import DEFAULT_PRIORITY, enter_realtime, parse_rt_priority, resolve_priority
 
 
 def test_parse_rt_priority_accepts_auto_off_and_1_to_99_only():
@@ -50,7 +50,7 @@ def _in_child(code):
 
 
 def test_freeze_moves_live_objects_to_the_permanent_generation_and_stops_gen2():
-    state = _in_child("import gc, json; from hil.realtime import enter_realtime\n"
+    state = _in_child("import gc, json; from hil.nodes.realtime import enter_realtime\n"
                       "s = enter_realtime(None); print(json.dumps([s.as_dict(), gc.get_threshold()[2], "
                       "gc.get_freeze_count()]))")
     reported, gen2_threshold, frozen = state
@@ -70,7 +70,7 @@ def _fifo_permitted():
 @pytest.mark.skipif(not hasattr(os, "sched_setscheduler") or not _fifo_permitted(),
                     reason="SCHED_FIFO not permitted here")
 def test_fifo_is_set_when_permitted():
-    state = _in_child("import json, os; from hil.realtime import enter_realtime\n"
+    state = _in_child("import json, os; from hil.nodes.realtime import enter_realtime\n"
                       "s = enter_realtime(12); print(json.dumps([s.as_dict(), os.sched_getscheduler(0) == os.SCHED_FIFO,"
                       " os.sched_getparam(0).sched_priority]))")
     reported, is_fifo, priority = state

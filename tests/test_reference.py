@@ -2,7 +2,7 @@
 
 import pytest
 
-from hil.reference import parse_reference
+from hil.core.reference import parse_reference
 
 
 def test_square_wave_alternates_between_amplitude_and_zero():

@@ -1,4 +1,4 @@
-"""``hil.replay``: a lock-step run (also one with parameter commands) replays bit for bit; a changed controller
+"""``hil.logs.replay``: a lock-step run (also one with parameter commands) replays bit for bit; a changed controller
 does not; truncated and non-HIL files."""
 
 import dataclasses
@@ -6,14 +6,15 @@ import dataclasses
 import can
 import pytest
 
-from hil.mcap_log import read_run
-from hil.protocol import Decoder, frame_id
-from hil.replay import feed, parse_settings, replay_node, replay_run
-from hil.report import metadata_values
-from hil.run import run_hil
-from hil.scenario import scenario_from_dict, with_overrides
-from hil.sim_log import write_sim_log
-from hil.simulate import SimSettings, simulate
+from hil.logs.mcap_log import read_run
+from hil.can.protocol import Decoder, frame_id
+from hil.logs.replay import feed, parse_settings, replay_node, replay_run
+from hil.logs.report import metadata_values
+from hil.rig.run import run_hil
+from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.logs.sim_log import write_sim_log
+from hil.core.settings import SimSettings
+from hil.studies.simulate import simulate
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +91,7 @@ def test_the_recorded_commands_are_what_makes_the_replay_match(retuned_mcap):
 
 
 def test_a_differing_param_ack_is_a_mismatch(retuned_mcap, tmp_path, monkeypatch):
-    import hil.replay as replay
+    import hil.logs.replay as replay
 
     real = replay.feed
 

@@ -1,16 +1,18 @@
-"""``hil.report``: metrics, counters and timing against independent computations from the MCAP; truncated and sim files."""
+"""``hil.logs.report``: metrics, counters and timing against independent computations from the MCAP; truncated and sim files."""
 
 import numpy as np
 import pytest
 
-from hil.mcap_log import read_run
-from hil.metrics import run_metrics
-from hil.protocol import frame_id
-from hil.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
-from hil.run import run_hil
-from hil.scenario import scenario_from_dict, with_overrides
-from hil.sim_log import write_sim_log
-from hil.simulate import SimSettings, simulate, to_json_value
+from hil.logs.mcap_log import read_run
+from hil.core.metrics import run_metrics
+from hil.can.protocol import frame_id
+from hil.logs.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
+from hil.rig.run import run_hil
+from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.logs.sim_log import write_sim_log
+from hil.core.jsonvalue import to_json_value
+from hil.core.settings import SimSettings
+from hil.studies.simulate import simulate
 
 
 @pytest.fixture(scope="module")

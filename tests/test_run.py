@@ -11,15 +11,15 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil import run as hil_run
+from hil.rig import run as hil_run
 from hil.cli import main
-from hil.closed_loop import ClosedLoop
-from hil.controller_node import ACK_ACCEPTED, ACK_REFUSED, REQUEST_PARAM
-from hil.mcap_log import read_run
-from hil.protocol import Decoder, Encoder, frame_id
-from hil.run import run_hil
-from hil.scenario import scenario_from_dict, with_overrides
-from hil.simulate import prepare
+from hil.studies.closed_loop import ClosedLoop
+from hil.can.contract import AckRequest, AckResult, ModeCode
+from hil.logs.mcap_log import read_run
+from hil.can.protocol import Decoder, Encoder, frame_id
+from hil.rig.run import run_hil
+from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.core.settings import prepare
 
 SUMMARY_KEYS = {"transport", "timing", "duration_s", "metrics", "lateness_s", "roundtrip_s", "deadline_misses",
                 "frames", "faults_injected", "faults_detected", "controller_state", "passed", "mcap", "parameters"}
@@ -68,7 +68,7 @@ def _live_frames(path):
 
 
 def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
-    from hil.run import SampleUnwrapper
+    from hil.can.protocol import SampleUnwrapper
 
     samples = SampleUnwrapper()
     assert [samples.update(c) for c in (0, 1, 2)] == [0, 1, 2]
@@ -105,7 +105,7 @@ def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_tha
     assert torques == _in_process(scenario.settings, learning_rate=rate)
     assert torques != _in_process(scenario.settings)
     acks = [m.data for m in run.messages["/can/ParamAck"]]
-    assert [(a["request"], a["param_id"], a["result"]) for a in acks] == [(REQUEST_PARAM, 4, ACK_ACCEPTED)]
+    assert [(a["request"], a["param_id"], a["result"]) for a in acks] == [(AckRequest.PARAM_COMMAND, 4, AckResult.ACCEPTED)]
     host = [(m.data["id"], m.data["direction"]) for m in run.messages["/can/frames"] if m.data["direction"] == "tx"]
     assert host[0] == (frame_id("ParamCommand"), "tx") and host[1] == (frame_id("ModeCommand"), "tx")
 
@@ -118,7 +118,7 @@ def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques
     [command] = result.summary["parameters"]["commands"]
     assert command["result"] == "accepted" and command["sample"] >= due
     [ack] = [m.data for m in run.messages["/can/ParamAck"]]
-    assert (ack["result"], ack["param_value"]) == (ACK_ACCEPTED, pytest.approx(0.02))
+    assert (ack["result"], ack["param_value"]) == (AckResult.ACCEPTED, pytest.approx(0.02))
 
     states = {m.data["sample_counter"]: m.data["controller_state"] for m in run.messages["/can/TorqueCommand"]}
     paused = [k for k in sorted(states) if states[k] == ControllerState.READY and k < len(torques) - 1]
@@ -163,19 +163,19 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
     host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 1,
                                                  "uptime_ms": 0}))
     assert sent() == [("ParamCommand", None)]
-    host.on_frame(_frame("ParamAck", {"request": REQUEST_PARAM, "param_id": 1, "result": ACK_ACCEPTED,
+    host.on_frame(_frame("ParamAck", {"request": AckRequest.PARAM_COMMAND, "param_id": 1, "result": AckResult.ACCEPTED,
                                       "param_value": 1}))  # an answer to another command: ignored
-    host.on_frame(_frame("ParamAck", {"request": REQUEST_PARAM, "param_id": 1, "result": ACK_REFUSED,
+    host.on_frame(_frame("ParamAck", {"request": AckRequest.PARAM_COMMAND, "param_id": 1, "result": AckResult.REFUSED,
                                       "param_value": 2_000_000}, counter=1))
-    assert sent() == [("ModeCommand", hil_run.MODE_ENABLE)]
+    assert sent() == [("ModeCommand", ModeCode.ENABLE)]
     for k in range(round(0.5 / 0.008) + 1):
         host.on_frame(can.Message(arbitration_id=frame_id("PlantTruthAngles"), data=k.to_bytes(2, "little") + bytes(6),
                                   is_extended_id=False))
-    assert sent() == [("ModeCommand", hil_run.MODE_DISABLE), ("ModeCommand", 6)]
+    assert sent() == [("ModeCommand", ModeCode.DISABLE), ("ModeCommand", 6)]
     monkeypatch.setattr(hil_run, "ACK_TIMEOUT_S", 0.0)
     time.sleep(0.001)
     host.poll()
-    assert sent() == [("ModeCommand", hil_run.MODE_ENABLE)]
+    assert sent() == [("ModeCommand", ModeCode.ENABLE)]
 
     parameters = host.parameters()
     assert (parameters["sent"], parameters["accepted"], parameters["refused"], parameters["unanswered"]) == (2, 0, 1, 1)

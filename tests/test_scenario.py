@@ -2,8 +2,8 @@
 
 import pytest
 
-from hil.controller_node import PARAM_SCALE
-from hil.scenario import SCENARIO_DIR, builtin_scenario, load_scenario, scenario_from_dict, with_overrides
+from hil.can.contract import PARAM_SCALE
+from hil.rig.scenario import SCENARIO_DIR, builtin_scenario, load_scenario, scenario_from_dict, with_overrides
 
 
 @pytest.mark.parametrize("path", sorted(SCENARIO_DIR.glob("*.toml")), ids=lambda p: p.stem)

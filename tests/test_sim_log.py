@@ -7,9 +7,10 @@ import pytest
 from mcap.reader import make_reader
 
 from flexsim.faults import Fault
-from hil.plant import PlantConfig
-from hil.sim_log import CONTROLLER_TOPIC, PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, write_sim_log
-from hil.simulate import SimSettings, simulate
+from hil.core.plant import PlantConfig
+from hil.logs.sim_log import CONTROLLER_TOPIC, PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, write_sim_log
+from hil.core.settings import SimSettings
+from hil.studies.simulate import simulate
 
 SETTINGS = SimSettings(
     plant=PlantConfig(realistic_sensors=True, seed=2, encoder_faults=(Fault("dropout", 0.2, 0.24),)),

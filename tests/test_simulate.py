@@ -5,9 +5,10 @@ import pytest
 
 from firmware_model.weights import initial_weights
 from flexsim.params import BeamParams
-from hil.metrics import run_metrics
-from hil.plant import PlantConfig
-from hil.simulate import SimSettings, simulate
+from hil.core.metrics import run_metrics
+from hil.core.plant import PlantConfig
+from hil.core.settings import SimSettings
+from hil.studies.simulate import simulate
 
 REALISTIC = PlantConfig(beam=BeamParams(length_m=0.4), realistic_sensors=True, seed=5)
 

@@ -2,7 +2,7 @@
 
 import time
 
-from hil.timing import LatenessStats, percentiles, wait_until
+from hil.nodes.timing import LatenessStats, percentiles, wait_until
 
 
 class FakeClock:

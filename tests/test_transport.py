@@ -11,8 +11,8 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.transport import BrokerHandle, UdsBus, open_bus, start_broker
-from hil.transport.wire import RECORD_SIZE, pack, unpack
+from hil.can.transport import BrokerHandle, UdsBus, open_bus, start_broker
+from hil.can.transport.wire import RECORD_SIZE, pack, unpack
 
 BURST_FRAMES = 1000
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.config import FixedFormats
-from hil.accuracy import SWEEP_FIELDS, accuracy_report, formats_with
+from hil.studies.accuracy import SWEEP_FIELDS, accuracy_report, formats_with
 from hil.cli import sim
 from hil.cli.errors import CliError
 
@@ -91,7 +91,7 @@ def parse_fields(text: str, bits: list[int]) -> list[str]:
 
 def parse_checks(text: str) -> list[tuple[str, Any]]:
     """(name, float ``SimSettings``) of each paper case in ``text`` (``ValueError`` names an unknown one)."""
-    from hil.paper import case_by_name
+    from hil.studies.paper import case_by_name
 
     return [(name, case_by_name(name).sim_settings()) for name in text.split(",") if name]
 
@@ -134,7 +134,7 @@ def summary(data: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Validate, run the four comparisons, print (summary or JSON), write the report with ``--out``."""
-    from hil.accuracy_report import report_json, write_report  # matplotlib only here
+    from hil.studies.accuracy_report import report_json, write_report  # matplotlib only here
 
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise CliError(f"--out {str(args.out)!r} exists and is not a directory")

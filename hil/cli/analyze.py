@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         result = analyze(params, args.fidelity, args.basis)
         print(json.dumps(_as_json(result)) if args.json else _summary(result))
     if args.plot is not None:
-        from hil.analysis_plots import write_analysis_plots  # matplotlib only when plotting
+        from hil.studies.analysis_plots import write_analysis_plots  # matplotlib only when plotting
 
         written = write_analysis_plots(params, args.fidelity, args.basis, args.plot)
         if not args.json:

@@ -10,15 +10,15 @@ from pathlib import Path
 import can
 
 from hil.cli.errors import CliError
-from hil.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
-from hil.fault_injection import SendPath
-from hil.realtime import add_realtime_arguments, realtime_from_args
-from hil.scenario import add_scenario_arguments, scenario_from_args
-from hil.simulate import prepare
-from hil.timing import StopFlag
-from hil.transport import open_bus
+from hil.nodes.controller_node import ControllerNode, LOCKSTEP_SENSOR_TIMEOUT_S, controller_report, run_controller
+from hil.can.fault_injection import SendPath
+from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.core.settings import prepare
+from hil.nodes.timing import StopFlag
+from hil.can.transport import open_bus
 
-HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.controller_node)"
+HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -9,7 +9,7 @@ from firmware_model.c_export import export_bundle, load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from hil.cli.errors import CliError
-from hil.protocol import DBC_PATH
+from hil.can.protocol import DBC_PATH
 
 HELP = "write the C firmware bundle (sources, parameters header, CAN code, Makefile, golden vectors)"
 

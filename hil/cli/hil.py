@@ -6,9 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.report import build_report, write_report
-from hil.run import run_hil
-from hil.scenario import add_scenario_arguments, scenario_from_args
+from hil.logs.report import build_report, write_report
+from hil.rig.run import run_hil
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario"
 EXIT_FAILED = 1

@@ -1,4 +1,4 @@
-"""``flexlink replay``: a HIL run's recorded frames into a fresh controller; torque commands bit for bit (hil.replay)."""
+"""``flexlink replay``: a HIL run's recorded frames into a fresh controller; torque commands bit for bit (hil.logs.replay)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from hil.cli.errors import CliError
-from hil.controllers import CONTROLLER_KINDS
+from hil.core.controllers import CONTROLLER_KINDS
 
 HELP = "replay a HIL run's frames into a fresh controller; exit 0 if its torque commands match bit for bit, else 1"
 
@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay, print the comparison; 0 on a full match, 1 on any mismatch."""
-    from hil.replay import parse_settings, replay_run
+    from hil.logs.replay import parse_settings, replay_run
 
     if not args.mcap.is_file():
         raise CliError(f"{str(args.mcap)!r} is not a file")

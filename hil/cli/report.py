@@ -1,4 +1,4 @@
-"""``flexlink report``: a Markdown + PNG report of one run, built from its MCAP file alone (see hil.report)."""
+"""``flexlink report``: a Markdown + PNG report of one run, built from its MCAP file alone (see hil.logs.report)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the report, write ``<stem>.report.md`` and PNGs, print a summary or the JSON."""
-    from hil.report import build_report, write_report  # matplotlib only when reporting
+    from hil.logs.report import build_report, write_report  # matplotlib only when reporting
 
     if not args.mcap.is_file():
         raise CliError(f"{str(args.mcap)!r} is not a file")

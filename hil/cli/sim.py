@@ -12,10 +12,11 @@ from flexsim.integrate import IntegratorName
 from flexsim.model import FIDELITIES
 from flexsim.params import BeamParams
 from hil.cli.errors import CliError
-from hil.controllers import CONTROLLER_KINDS
-from hil.plant import PlantConfig
-from hil.progress import DEFAULT_DELAY_S, ProgressBar
-from hil.simulate import SimResult, SimSettings, simulate
+from hil.core.controllers import CONTROLLER_KINDS
+from hil.core.plant import PlantConfig
+from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
+from hil.core.settings import SimResult, SimSettings
+from hil.studies.simulate import simulate
 
 HELP = "closed-loop simulation of the link under the ANN (fixed or float) or the baseline controller"
 
@@ -104,8 +105,8 @@ def summary(result: SimResult) -> str:
 
 def write_outputs(result: SimResult, data: dict[str, Any], out: Path) -> list[Path]:
     """``metrics.json``, ``run.png`` and ``run.mcap`` in ``out`` (created); returns the paths."""
-    from hil.plots import plot_run  # matplotlib only when writing files
-    from hil.sim_log import write_sim_log
+    from hil.core.plots import plot_run  # matplotlib only when writing files
+    from hil.logs.sim_log import write_sim_log
 
     out.mkdir(parents=True, exist_ok=True)
     metrics_path = out / "metrics.json"

@@ -19,7 +19,7 @@
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
    on ``/plant/truth`` and timing on ``/timing``, metadata ``run_config`` (plant config,
    controller kind and full ``ControllerConfig``, timing mode, scenario) and ``summary``;
-4. scores the run (``hil.metrics.run_metrics`` on plant truth) against the scenario's pass
+4. scores the run (``hil.core.metrics.run_metrics`` on plant truth) against the scenario's pass
    criteria; every parameter command must be answered *accepted* (summary ``parameters``).
 
 A Ctrl-C or SIGTERM of the orchestrator stops the nodes and still finalises the MCAP.
@@ -44,25 +44,23 @@ from typing import Any
 import can
 import numpy as np
 
-from hil.configure import controller_config_for
-from hil.controller_node import (ACK_ACCEPTED, ACK_INVALID, ACK_REFUSED, MODE_RESET_WEIGHTS, REQUEST_PARAM,
-                                 REQUEST_RESET_WEIGHTS)
-from hil.mcap_log import RunLog, sigterm_as_exit
-from hil.metrics import run_metrics
-from hil.plant import Plant
-from hil.protocol import Decoder, Encoder, frame_id
-from hil.scenario import RESET_WEIGHTS, HostCommand, Scenario
-from hil.simulate import to_json_value
-from hil.timing import percentiles
-from hil.transport import open_bus, start_broker
-from hil.transport.uds import CHANNEL_PREFIX, socket_path
+from hil.core.configure import controller_config_for
+from hil.can.contract import AckRequest, AckResult, ModeCode
+from hil.logs.mcap_log import RunLog, sigterm_as_exit
+from hil.core.metrics import run_metrics
+from hil.core.plant import Plant
+from hil.can.protocol import Decoder, Encoder, SampleUnwrapper, frame_id
+from hil.rig.scenario import HostCommand, RESET_WEIGHTS, Scenario
+from hil.core.jsonvalue import to_json_value
+from hil.nodes.timing import percentiles
+from hil.can.transport import open_bus, start_broker
+from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 
-MODE_ENABLE, MODE_DISABLE = 1, 2
 STATE_INIT, STATE_READY = 0, 1
 ENABLE_RETRY_S = 1.0
 ACK_TIMEOUT_S = 1.0
 HOST_DISCARD_S = 0.1
-ACK_RESULTS = {ACK_ACCEPTED: "accepted", ACK_REFUSED: "refused", ACK_INVALID: "invalid"}
+ACK_RESULTS = {result: result.name.lower() for result in AckResult}
 UNANSWERED = "unanswered"
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
@@ -236,27 +234,6 @@ class TapLog:
                 self.log.log_decoded(decoded, direction)
 
 
-class SampleUnwrapper:
-    """The plant's sample number from the 16-bit sample counters of its truth frames.
-
-    Truth frames carry no CRC, so a corrupted counter must not move the count: a step forward
-    of more than ``MAX_JUMP`` samples (or backwards) after the first frame is ignored.
-    """
-
-    MAX_JUMP = 16
-
-    def __init__(self) -> None:
-        self.value = -1
-
-    def update(self, counter: int) -> int:
-        """The unwrapped sample number after a frame with 16-bit ``counter``."""
-        if self.value < 0:
-            self.value = counter
-        elif (step := (counter - self.value) % 65536) <= self.MAX_JUMP:
-            self.value += step
-        return self.value
-
-
 @dataclasses.dataclass
 class _Host:
     """The orchestrator's side of the bus: ModeCommand enable/disable and the scenario's host commands.
@@ -317,7 +294,7 @@ class _Host:
         elif frame_id_ == ids["PlantTruthAngles"] and len(frame.data) == 8 and not self.stopped:
             if self.samples.update(int.from_bytes(frame.data[:2], "little")) >= self.last_sample:
                 self.stopped = True
-                self.send_mode(MODE_DISABLE)
+                self.send_mode(ModeCode.DISABLE)
         elif frame_id_ == ids["ParamAck"] and (ack := self.acks.decode(frame)) is not None:
             self._on_ack(ack.signals)
         else:
@@ -343,12 +320,12 @@ class _Host:
         due = self._due()
         if due is not None:
             if self.enabled_at is not None and not self.paused:
-                self.send_mode(MODE_DISABLE)
+                self.send_mode(ModeCode.DISABLE)
                 self.paused = True
             self._send_command(due)
         elif self.paused or (self.state in (STATE_INIT, STATE_READY) and self._enable_waiting()):
             self.paused = False
-            self.send_mode(MODE_ENABLE)
+            self.send_mode(ModeCode.ENABLE)
             self.enabled_at = time.monotonic()
 
     def _due(self) -> HostCommand | None:
@@ -371,7 +348,7 @@ class _Host:
 
     def _send_command(self, command: HostCommand) -> None:
         if command.name == RESET_WEIGHTS:
-            frame = self.encoder.encode("ModeCommand", {"command": MODE_RESET_WEIGHTS}, timestamp_s=time.time())
+            frame = self.encoder.encode("ModeCommand", {"command": ModeCode.RESET_WEIGHTS}, timestamp_s=time.time())
         else:
             frame = self.encoder.encode("ParamCommand", {"param_id": command.param_id,
                                                          "param_value": command.raw_value}, timestamp_s=time.time())
@@ -389,7 +366,7 @@ class _Host:
         if self.outstanding is None:
             return
         command = self.outstanding[0]
-        request = REQUEST_RESET_WEIGHTS if command.name == RESET_WEIGHTS else REQUEST_PARAM
+        request = AckRequest.RESET_WEIGHTS if command.name == RESET_WEIGHTS else AckRequest.PARAM_COMMAND
         if (signals["request"], signals["param_id"], signals["param_value"]) == \
                 (request, command.param_id, command.raw_value):
             self._record(ACK_RESULTS.get(int(signals["result"]), f"result {signals['result']}"))
@@ -554,7 +531,7 @@ def _failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, c
 def _parameter_failures(parameters: dict[str, Any]) -> list[str]:
     """One failure per host command not answered *accepted*, and one for commands never sent."""
     failures = [f"parameter command {c['command']} was {c['result']}" for c in parameters["commands"]
-                if c["result"] != ACK_RESULTS[ACK_ACCEPTED]]
+                if c["result"] != ACK_RESULTS[AckResult.ACCEPTED]]
     if parameters["not_sent"]:
         failures.append(f"{parameters['not_sent']} parameter command(s) were never sent (the run ended first)")
     return failures

@@ -1,4 +1,4 @@
-"""Write a simulation run (``hil.simulate.SimResult``) to an MCAP file through ``hil.mcap_log.RunLog``.
+"""Write a simulation run (``hil.core.settings.SimResult``) to an MCAP file through ``hil.logs.mcap_log.RunLog``.
 
 One message per control period on each topic, stamped with the simulated time (log time =
 ``time_s`` in ns), JSON with JSON schemas so Foxglove plots every field:
@@ -20,8 +20,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hil.mcap_log import RunLog
-from hil.simulate import SimResult, to_json_value
+from hil.logs.mcap_log import RunLog
+from hil.core.jsonvalue import to_json_value
+from hil.core.settings import SimResult
 
 PLANT_TOPIC = "/sim/plant"
 SENSORS_TOPIC = "/sim/sensors"

@@ -1,13 +1,13 @@
 """The report of one run, built from its MCAP file alone (``flexlink report``).
 
-``build_report(path)`` reads a HIL run (``hil.run``: ``/can/*``, ``/plant/truth``, ``/timing``,
-metadata ``run_config`` and ``summary``) or a simulation run (``hil.sim_log``: ``/sim/*``) and
+``build_report(path)`` reads a HIL run (``hil.rig.run``: ``/can/*``, ``/plant/truth``, ``/timing``,
+metadata ``run_config`` and ``summary``) or a simulation run (``hil.logs.sim_log``: ``/sim/*``) and
 gathers:
 
-- the closed-loop trajectory and its ``hil.metrics.run_metrics`` (tip vs reference, torque);
+- the closed-loop trajectory and its ``hil.core.metrics.run_metrics`` (tip vs reference, torque);
 - timing samples: plant lateness and sensor -> torque round trip;
 - frame counts per message, the bus tap's counters recomputed from ``/can/frames`` with a fresh
-  ``hil.protocol.Decoder`` (what the orchestrator's tap counted), and the nodes' counters
+  ``hil.can.protocol.Decoder`` (what the orchestrator's tap counted), and the nodes' counters
   from the summary;
 - the controller's state transitions, fault codes and last telemetry;
 - the run configuration and summary records.
@@ -39,14 +39,14 @@ import numpy as np  # noqa: E402
 
 from firmware_model.c_export import config_from_dict  # noqa: E402
 from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
-from hil.closed_loop import Trajectory  # noqa: E402
-from hil.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
-from hil.metrics import run_metrics  # noqa: E402
-from hil.plots import plot_run  # noqa: E402
-from hil.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTracker  # noqa: E402
-from hil.run import SampleUnwrapper  # noqa: E402
-from hil.simulate import to_json_value  # noqa: E402
-from hil.timing import percentiles  # noqa: E402
+from hil.core.trajectory import Trajectory  # noqa: E402
+from hil.logs.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
+from hil.core.metrics import run_metrics  # noqa: E402
+from hil.core.plots import plot_run  # noqa: E402
+from hil.can.protocol import Decoder, SAMPLE_COUNTER_MODULUS, SampleCounterTracker  # noqa: E402
+from hil.can.protocol import SampleUnwrapper  # noqa: E402
+from hil.core.jsonvalue import to_json_value  # noqa: E402
+from hil.nodes.timing import percentiles  # noqa: E402
 
 TRUTH_TOPIC = "/plant/truth"
 TIMING_TOPIC = "/timing"

@@ -36,10 +36,10 @@ from dataclasses import dataclass, field
 import can
 
 from firmware_model.interface import Command, Controller, ControllerState, FaultCode, Measurement
-from hil.fault_injection import SendPath
-from hil.protocol import (PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, DecodedFrame, Encoder,
-                          SampleCounterTracker, message)
-from hil.timing import percentiles
+from hil.can.fault_injection import SendPath
+from hil.can.protocol import (DecodedFrame, Decoder, Encoder, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, SampleCounterTracker, message)
+from hil.can.contract import PARAM_NAMES, PARAM_SCALE, AckRequest, AckResult, ModeCode
+from hil.nodes.timing import percentiles
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
 HEARTBEAT_PERIOD_S = 0.1
@@ -48,13 +48,6 @@ LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
-MODE_ENABLE, MODE_DISABLE, MODE_LEARNING_ON, MODE_LEARNING_OFF, MODE_RESET, MODE_RESET_WEIGHTS = 1, 2, 3, 4, 5, 6
-PARAM_NAMES = {int(k): str(v) for k, v in message("ParamCommand").get_signal_by_name("param_id").choices.items()}
-"""ParamCommand param_id -> ``ControllerConfig`` field (the DBC's value table)."""
-PARAM_SCALE = message("ParamCommand").get_signal_by_name("param_value").scale
-"""Physical parameter value = raw param_value * PARAM_SCALE (the DBC's factor, 1e-6)."""
-REQUEST_PARAM, REQUEST_RESET_WEIGHTS = 1, 2
-ACK_ACCEPTED, ACK_REFUSED, ACK_INVALID = 0, 1, 2
 
 
 @dataclass
@@ -127,19 +120,19 @@ class ControllerNode:
     def _on_ModeCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         command = int(frame.signals["command"])
         controller = self.controller
-        if command == MODE_ENABLE:
+        if command == ModeCode.ENABLE:
             controller.enable()
             self._last_sensor_s = now_s
-        elif command == MODE_DISABLE:
+        elif command == ModeCode.DISABLE:
             controller.disable()
-        elif command in (MODE_LEARNING_ON, MODE_LEARNING_OFF):
-            self.learning_enabled = command == MODE_LEARNING_ON
+        elif command in (ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF):
+            self.learning_enabled = command == ModeCode.LEARNING_ON
             controller.set_learning(self.learning_enabled)
-        elif command == MODE_RESET:
+        elif command == ModeCode.RESET:
             controller.reset()
-        elif command == MODE_RESET_WEIGHTS:
-            result = ACK_ACCEPTED if controller.reset_weights() else ACK_REFUSED
-            return [self._param_ack(REQUEST_RESET_WEIGHTS, 0, 0, result, now_s)]
+        elif command == ModeCode.RESET_WEIGHTS:
+            result = AckResult.ACCEPTED if controller.reset_weights() else AckResult.REFUSED
+            return [self._param_ack(AckRequest.RESET_WEIGHTS, 0, 0, result, now_s)]
         else:
             self.stats.refused += 1
             return []
@@ -149,17 +142,17 @@ class ControllerNode:
     def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         param_id, raw = int(frame.signals["param_id"]), int(frame.signals["param_value"])
         name = PARAM_NAMES.get(param_id)
-        result = ACK_INVALID
+        result = AckResult.INVALID
         if name is not None:
             try:
-                result = ACK_ACCEPTED if self.controller.set_parameter(name, raw * PARAM_SCALE) else ACK_REFUSED
+                result = AckResult.ACCEPTED if self.controller.set_parameter(name, raw * PARAM_SCALE) else AckResult.REFUSED
             except ValueError:
-                result = ACK_INVALID
-        return [self._param_ack(REQUEST_PARAM, param_id, raw, result, now_s)]
+                result = AckResult.INVALID
+        return [self._param_ack(AckRequest.PARAM_COMMAND, param_id, raw, result, now_s)]
 
     def _param_ack(self, request: int, param_id: int, raw_value: int, result: int, now_s: float) -> can.Message:
         """Count the outcome of a parameter or weight command and build its ParamAck."""
-        if result == ACK_ACCEPTED:
+        if result == AckResult.ACCEPTED:
             self.stats.param_accepted += 1
         else:
             self.stats.param_refused += 1

@@ -4,7 +4,7 @@ The DBC is the single source of truth (see ``docs/protocol.md``). It lists the i
 id 0; a controller/plant pair with node id ``n`` (0..15) uses ``id = base id + n``. Every
 base id is a multiple of 0x10, so ``id & 0x7F0`` is the base and ``id & 0x00F`` the node id.
 
-Messages that have ``crc`` and ``counter`` signals are E2E protected (``hil.e2e``): the
+Messages that have ``crc`` and ``counter`` signals are E2E protected (``hil.can.e2e``): the
 ``Encoder`` fills in the rolling counter and CRC, the ``Decoder`` checks them. Signals are
 carried as raw integers (the wire values: counts, Q15, ...); ``DecodedFrame.physical()``
 applies the DBC scaling for logs and plots.
@@ -33,7 +33,7 @@ import can
 import cantools
 from cantools.database.can import Database, Message
 
-from hil.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
+from hil.can.e2e import COUNTER_MODULUS, E2EChecker, E2EStatus, FRAME_LENGTH, protect
 
 DBC_PATH = Path(__file__).with_name("flexlink.dbc")
 PROTOCOL_VERSION = 1
@@ -172,7 +172,7 @@ class FrameCounters:
     accepted: frames decoded and handed on. foreign: id not a flexlink id of this node
     (or extended/remote/error/FD frame). ignored: flexlink frames this receiver does not
     consume. wrong_length, bad_crc, repeated, out_of_order, stale: E2E rejections (see
-    ``hil.e2e``). undecodable: unprotected frames cantools could not decode. lost: frames
+    ``hil.can.e2e``). undecodable: unprotected frames cantools could not decode. lost: frames
     missing between accepted ones (counter gaps).
     """
 
@@ -268,7 +268,7 @@ class Decoder:
     node_id: the pair's node id; frames of other node ids are foreign.
     accept: names of the messages this node consumes (default: all); others are ignored —
         the controller passes its own list, which never contains PlantTruth*.
-    max_delta, max_age_s: E2E checker settings (see ``hil.e2e.E2EChecker``).
+    max_delta, max_age_s: E2E checker settings (see ``hil.can.e2e.E2EChecker``).
     """
 
     def __init__(self, node_id: int = 0, accept: Iterable[str] | None = None, *, max_delta: int = 3,
@@ -350,4 +350,25 @@ class SampleCounterTracker:
             self.value = counter
         else:
             self.value = (self.value + (counter - self.value) % COUNTER_MODULUS) % SAMPLE_COUNTER_MODULUS
+        return self.value
+
+
+class SampleUnwrapper:
+    """The plant's sample number from the 16-bit sample counters of its truth frames.
+
+    Truth frames carry no CRC, so a corrupted counter must not move the count: a step forward
+    of more than ``MAX_JUMP`` samples (or backwards) after the first frame is ignored.
+    """
+
+    MAX_JUMP = 16
+
+    def __init__(self) -> None:
+        self.value = -1
+
+    def update(self, counter: int) -> int:
+        """The unwrapped sample number after a frame with 16-bit ``counter``."""
+        if self.value < 0:
+            self.value = counter
+        elif (step := (counter - self.value) % 65536) <= self.MAX_JUMP:
+            self.value += step
         return self.value

@@ -1,17 +1,16 @@
-"""One simulation entry point: settings in, closed-loop run and its metrics out.
+"""What to simulate and what came out: ``SimSettings`` -> ``prepare`` -> parts, ``SimResult``.
 
-``simulate(SimSettings(...))`` builds the plant, fills the controller configuration from it
-(``hil.configure.controller_config_for``), builds the controller by name, runs the in-process
-closed loop against the reference and scores the tip angle with ``hil.metrics.run_metrics``.
-Every setting is checked before the loop starts; a bad one raises ``ValueError`` naming it.
-The paper reproduction, the accuracy reports and ``flexlink sim`` all go through here.
+``prepare(SimSettings(...))`` builds the plant, fills the controller configuration from it
+(``hil.core.configure.controller_config_for``), builds the controller by name and parses the
+reference. Every setting is checked before anything runs; a bad one raises ``ValueError``
+naming it. The in-process studies (``hil.studies.simulate``), the HIL nodes (scenario
+settings) and the accuracy reports all build their loops through here.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,12 +20,13 @@ import numpy as np
 from firmware_model.config import ControllerConfig
 from firmware_model.interface import Controller
 from firmware_model.weights import Weights
-from hil.closed_loop import ClosedLoop, Trajectory
-from hil.configure import controller_config_for
-from hil.controllers import CONTROLLER_KINDS, build_controller
-from hil.metrics import RunMetrics, run_metrics
-from hil.plant import Plant, PlantConfig
-from hil.reference import Reference, parse_reference
+from hil.core.configure import controller_config_for
+from hil.core.controllers import CONTROLLER_KINDS, build_controller
+from hil.core.jsonvalue import to_json_value
+from hil.core.metrics import RunMetrics
+from hil.core.plant import Plant, PlantConfig
+from hil.core.reference import Reference, parse_reference
+from hil.core.trajectory import Trajectory
 
 MAX_DURATION_S = 1e5
 
@@ -40,7 +40,7 @@ class SimSettings:
     controller_settings: ``ControllerConfig`` fields other than the plant-derived ones
         (e.g. ``q``, ``r``, ``s``, ``learning_rate``, ``velocity_weight``); unset fields keep
         the ``ControllerConfig`` defaults.
-    reference: reference spec (``hil.reference.parse_reference``), e.g. ``"square:0.5:10"``.
+    reference: reference spec (``hil.core.reference.parse_reference``), e.g. ``"square:0.5:10"``.
     duration_s: simulated time [s], at least two control periods, at most 1e5 s.
     weights_path: initial weights (``.npz``, ``Weights.save``) for the ANN controllers;
         ``None`` draws them from ``ControllerConfig.weight_seed``.
@@ -125,46 +125,3 @@ def prepare(settings: SimSettings) -> SimParts:
         )
     controller = build_controller(settings.controller, config, plant, weights)
     return SimParts(plant, config, controller, reference)
-
-
-def simulate(settings: SimSettings, on_step: Callable[[int, int], None] | None = None) -> SimResult:
-    """Run ``settings`` to the end; ``on_step(k, total)`` is called after each period."""
-    parts = prepare(settings)
-    loop = ClosedLoop(parts.plant, parts.controller, parts.reference)
-    states = [parts.plant.state.copy()]
-
-    def record(k: int, total: int) -> None:
-        states.append(parts.plant.state.copy())
-        if on_step is not None:
-            on_step(k, total)
-
-    trajectory = loop.run(settings.duration_s, record)
-    metrics = run_metrics(
-        trajectory.array("time_s"),
-        trajectory.array("tip_rad"),
-        trajectory.array("reference_rad"),
-        trajectory.array("applied_torque_nm"),
-    )
-    return SimResult(
-        settings=settings,
-        plant=parts.plant,
-        controller_config=parts.config,
-        controller=parts.controller,
-        reference=parts.reference,
-        trajectory=trajectory,
-        plant_states=np.array(states[:-1]),
-        metrics=metrics,
-    )
-
-
-def to_json_value(value: Any) -> Any:
-    """``value`` made JSON-ready: tuples as lists, numpy scalars as Python numbers, other leaves as str."""
-    if isinstance(value, dict):
-        return {str(k): to_json_value(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_json_value(v) for v in value]
-    if isinstance(value, (bool, int, float, str)) or value is None:
-        return value
-    if isinstance(value, np.generic):
-        return value.item()
-    return str(value)

@@ -16,7 +16,7 @@ from typing import Any
 
 import can
 
-from hil.transport.wire import RECORD_SIZE, pack, unpack
+from hil.can.transport.wire import RECORD_SIZE, pack, unpack
 
 CHANNEL_PREFIX = "uds:"
 
@@ -30,7 +30,7 @@ def socket_path(channel: str) -> str:
 
 
 class UdsBus(can.BusABC):
-    """A CAN bus whose frames travel through a ``hil.transport.broker`` Unix socket.
+    """A CAN bus whose frames travel through a ``hil.can.transport.broker`` Unix socket.
 
     ``malformed`` counts records from the broker that could not be decoded (dropped).
     """

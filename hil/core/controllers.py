@@ -11,8 +11,8 @@ from firmware_model.fixed_controller import FixedController
 from firmware_model.float_controller import FloatController
 from firmware_model.interface import Controller
 from firmware_model.weights import Weights
-from hil.baseline_design import design_baseline_gains
-from hil.plant import Plant
+from hil.core.baseline_design import design_baseline_gains
+from hil.core.plant import Plant
 
 CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
 

@@ -12,7 +12,7 @@ import math
 
 from firmware_model.config import ControllerConfig
 from flexsim.gauge import tip_gains
-from hil.plant import Plant
+from hil.core.plant import Plant
 
 DEFLECTION_SCALE_RAD = 0.05
 """Tip deflection (tip - hub angle) [rad] that maps to the strain input's full scale."""

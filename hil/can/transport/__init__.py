@@ -13,8 +13,8 @@ from typing import Any
 
 import can
 
-from hil.transport.broker import BrokerHandle, start_broker
-from hil.transport.uds import CHANNEL_PREFIX, UdsBus
+from hil.can.transport.broker import BrokerHandle, start_broker
+from hil.can.transport.uds import CHANNEL_PREFIX, UdsBus
 
 SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux value; Python < 3.12 lacks the name
 SOCKETCAN_CHANNEL = re.compile(r"^(v|vx|s|sl)?can\d+$")

@@ -39,12 +39,12 @@ import can
 import numpy as np
 
 from firmware_model.interface import Command, ControllerState
-from hil.closed_loop import setpoint_counts, torque_nm_of
-from hil.fault_injection import SendPath
-from hil.plant import Plant, SensorSample
-from hil.protocol import BASE_ID_MASK, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, Encoder, frame_id
-from hil.reference import Reference
-from hil.timing import LatenessStats, percentiles, wait_until
+from hil.core.trajectory import setpoint_counts, torque_nm_of
+from hil.can.fault_injection import SendPath
+from hil.core.plant import Plant, SensorSample
+from hil.can.protocol import BASE_ID_MASK, Decoder, Encoder, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, frame_id
+from hil.core.reference import Reference
+from hil.nodes.timing import LatenessStats, percentiles, wait_until
 
 PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")
 WATCHDOG_TIMEOUT_S = 0.05

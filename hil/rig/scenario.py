@@ -1,21 +1,21 @@
 """HIL scenarios: what to run, the faults to inject and the pass criteria, from a TOML file.
 
-A scenario file (``hil/scenarios/*.toml``; JSON with the same structure is accepted too)::
+A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is accepted too)::
 
     name = "nominal"
     description = "..."
-    controller = "fixed"              # fixed | float | baseline | ...   (hil.controllers)
-    reference = "square:0.5:10"        # hil.reference spec
+    controller = "fixed"              # fixed | float | baseline | ...   (hil.core.controllers)
+    reference = "square:0.5:10"        # hil.core.reference spec
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
-    [plant]                           # scalar hil.plant.PlantConfig fields (integrator, seed, ...)
+    [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
     [pass]                            # PassCriteria fields
     [[fault]]                         # any number, each one of:
     kind = "drop"    node = "plant"   start_s = 2  end_s = 4  fraction = 0.1        # link faults
-    kind = "delay"   node = "controller" ... fraction = 0.1  delay_s = 0.004        #   (hil.fault_injection)
+    kind = "delay"   node = "controller" ... fraction = 0.1  delay_s = 0.004        #   (hil.can.fault_injection)
     kind = "corrupt" / "silent"
     kind = "stuck" | "dropout" | "noise_burst" | "bias"  sensor = "encoder"|"strain"  magnitude = ...
     kind = "saturation"  magnitude = 0.1                                              # actuator limit [N*m]
@@ -27,7 +27,7 @@ A scenario file (``hil/scenarios/*.toml``; JSON with the same structure is accep
 A ``[[parameters]]`` entry without ``at``/``at_s`` is sent before the first enable. The firmware
 takes writes only in INIT/READY, so at a time ``at_s`` the orchestrator's host sends
 ModeCommand disable, the due commands one at a time (each waits for its ParamAck), then enable;
-the controller answers the samples in between with zero torque (``hil.run``). Values travel
+the controller answers the samples in between with zero torque (``hil.rig.run``). Values travel
 as ``round(value / 1e-6)`` (the DBC factor) and are checked on that wire value.
 
 Every value is checked when the scenario is built (``ValueError`` naming the key), before
@@ -50,11 +50,11 @@ from firmware_model.baseline import COST_PARAMETERS
 from firmware_model.config import RUNTIME_PARAMETERS, ControllerConfig
 from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
 from flexsim.params import BeamParams
-from hil.controller_node import PARAM_NAMES, PARAM_SCALE
-from hil.fault_injection import LINK_FAULT_KINDS, LinkFault
-from hil.plant import PlantConfig
-from hil.protocol import check_node_id, message
-from hil.simulate import SimSettings
+from hil.can.contract import PARAM_NAMES, PARAM_SCALE
+from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
+from hil.core.plant import PlantConfig
+from hil.can.protocol import check_node_id, message
+from hil.core.settings import SimSettings
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
@@ -77,7 +77,7 @@ class PassCriteria:
 
     expect_fault: "none" (no FAULT on either side), "controller_sensor_timeout" (the controller
     must latch SENSOR_TIMEOUT), "plant_watchdog" (the plant's watchdog must trip), "any".
-    max_settling_time_s, max_overshoot_pct: limits on the last step (``hil.metrics``); None: unchecked.
+    max_settling_time_s, max_overshoot_pct: limits on the last step (``hil.core.metrics``); None: unchecked.
     require_converged: ``RunMetrics.converged`` must hold. max_deadline_misses: None: unchecked.
     """
 

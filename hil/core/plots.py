@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from hil.closed_loop import Trajectory  # noqa: E402
+from hil.core.trajectory import Trajectory  # noqa: E402
 
 
 def plot_run(trajectory: Trajectory, path: str | Path, title: str) -> Path:

@@ -39,14 +39,14 @@ from firmware_model.c_export import config_from_dict
 from firmware_model.config import ControllerConfig
 from flexsim.faults import Fault
 from flexsim.params import BeamParams
-from hil.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
-from hil.controllers import build_controller
-from hil.e2e import COUNTER_MODULUS
-from hil.mcap_log import RunData, logged_frames, read_run
-from hil.plant import Plant, PlantConfig
-from hil.protocol import Decoder, frame_id, message
-from hil.report import metadata_values
-from hil.run import SampleUnwrapper
+from hil.nodes.controller_node import ControllerNode, LOCKSTEP_SENSOR_TIMEOUT_S
+from hil.core.controllers import build_controller
+from hil.can.e2e import COUNTER_MODULUS
+from hil.logs.mcap_log import RunData, logged_frames, read_run
+from hil.core.plant import Plant, PlantConfig
+from hil.can.protocol import Decoder, frame_id, message
+from hil.logs.report import metadata_values
+from hil.can.protocol import SampleUnwrapper
 
 FAULT_FIELDS = ("encoder_faults", "strain_faults", "actuator_faults")
 TORQUE, ACK = "TorqueCommand", "ParamAck"

@@ -2,7 +2,7 @@
 
 Each ``PaperCase`` is one caption: beam length, plant damping, cost weights Q, R, S (with
 C1B = C2B = 1), the learning rate tuned here, reference and duration, and what the paper says
-happens. ``run_paper_suite`` runs them through ``hil.simulate`` (RK4, 0.25 ms sub-steps, 8 ms
+happens. ``run_paper_suite`` runs them through ``hil.studies.simulate`` (RK4, 0.25 ms sub-steps, 8 ms
 control). ``fixed_point_radius`` is the linear check behind the results: the learning rule's
 fixed point dJ/dtau = 0 is the PD law tau = Kp e - Kd v with Kp = Q C2B / R and
 Kd = kappa S C1B / R, and its sampled closed loop with the plant is stable or not.
@@ -18,8 +18,9 @@ import numpy as np
 
 from flexsim.gauge import tip_gains
 from flexsim.params import BeamParams
-from hil.plant import Plant, PlantConfig
-from hil.simulate import SimResult, SimSettings, simulate
+from hil.core.plant import Plant, PlantConfig
+from hil.core.settings import SimResult, SimSettings
+from hil.studies.simulate import simulate
 
 TORQUE_LIMIT_NM = 2.0
 """|torque| limit [N*m]: above Q e_max / R (1 N*m for the 0.5 rad step, Q = R = 1)."""
@@ -321,7 +322,7 @@ def figure_name(case: PaperCase) -> str:
 
 def write_figures(results: list[CaseResult], directory: Path) -> list[Path]:
     """Tip/hub angle and torque vs time per case, as ``directory/paper_<case>.png``."""
-    from hil.plots import plot_run  # matplotlib only when plotting
+    from hil.core.plots import plot_run  # matplotlib only when plotting
 
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -424,7 +425,7 @@ online learning from random weights, RK4 plant with 0.25 ms sub-steps, 8 ms cont
 one strain gauge at ξ = 0.05, Tustin hub velocity (Eq. 5), `velocity_weight = "s"`. Shared
 settings: {settings}. The learning rate per case is the best of the sweep {LEARNING_RATE_GRID}
 (`flexlink paper --tune`: converged first, then the smallest RMS tip error over the last 10 s).
-"converged" is `hil.metrics`' verdict: the last two steps settle in the 2 % band with a
+"converged" is `hil.core.metrics`' verdict: the last two steps settle in the 2 % band with a
 steady-state error within 2 % of the step.
 
 ## Results
@@ -433,7 +434,7 @@ steady-state error within 2 % of the step.
 ζ: modal damping ratio of every flexible mode; b: viscous hub friction. "PD fixed point max|z|":
 the learning rule is driven to dJ/dτ = 0, i.e. τ = (Q·C2B/R)·e − (κ·S·C1B/R)·v — a PD law on the
 gauge tip estimate and the Tustin hub velocity. The column is the largest closed-loop eigenvalue
-magnitude of that law on the sampled {f} plant (`hil.paper.fixed_point_radius`, the estimator's
+magnitude of that law on the sampled {f} plant (`hil.studies.paper.fixed_point_radius`, the estimator's
 own pole at z = −1 left out): above 1 the law the network is taught is itself unstable.
 
 {figures}

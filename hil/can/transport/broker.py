@@ -1,13 +1,13 @@
 """A tiny CAN "bus" over a Unix-domain socket: fans every frame out to all other clients.
 
 The broker listens on a ``SOCK_SEQPACKET`` socket (reliable, ordered, message boundaries
-kept). Each frame record (``hil.transport.wire``) a client sends is stamped with the time
+kept). Each frame record (``hil.can.transport.wire``) a client sends is stamped with the time
 it reached the broker (``time.time()``, the role of a SocketCAN receive timestamp) and
 queued to every *other* connected client, like a vcan. A client that does not read keeps a
 backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
 counted. Malformed records are counted and dropped.
 
-Run it as ``python -m hil.transport PATH``; ``start_broker(PATH)`` does that for the
+Run it as ``python -m hil.can.transport PATH``; ``start_broker(PATH)`` does that for the
 orchestrator and returns a handle that stops it.
 """
 
@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil.transport.wire import RECORD_SIZE, unpack, with_timestamp
+from hil.can.transport.wire import RECORD_SIZE, unpack, with_timestamp
 
 BACKLOG_MAX_FRAMES = 100_000
 SOCKET_BUFFER_BYTES = 1 << 20
@@ -188,7 +188,7 @@ class BrokerHandle:
 def start_broker(path: str | Path, timeout_s: float = START_TIMEOUT_S) -> BrokerHandle:
     """Start a broker process on socket ``path`` and wait until it accepts connections."""
     path = Path(path)
-    process = subprocess.Popen([sys.executable, "-m", "hil.transport", str(path)])
+    process = subprocess.Popen([sys.executable, "-m", "hil.can.transport", str(path)])
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if process.poll() is not None:
@@ -211,10 +211,10 @@ def _accepts(path: Path) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: ``python -m hil.transport PATH``; SIGTERM/SIGINT stop it cleanly."""
+    """Entry point: ``python -m hil.can.transport PATH``; SIGTERM/SIGINT stop it cleanly."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
-        print("usage: python -m hil.transport SOCKET_PATH", file=sys.stderr)
+        print("usage: python -m hil.can.transport SOCKET_PATH", file=sys.stderr)
         return 2
     broker = Broker(args[0])
     for signum in (signal.SIGTERM, signal.SIGINT):

@@ -1,0 +1,37 @@
+"""Named values of the bus contract, made from the DBC's value tables (``flexlink.dbc``).
+
+Every module that sends or reads a ModeCommand, ParamCommand or ParamAck uses these enums
+instead of bare integers, so a change of the DBC's value tables changes them everywhere.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+from hil.can.protocol import message
+
+
+def _choices(message_name: str, signal_name: str) -> dict[str, int]:
+    """The value table of one signal as ``{NAME: value}`` (names upper-cased)."""
+    choices = message(message_name).get_signal_by_name(signal_name).choices or {}
+    return {str(name).upper(): int(value) for value, name in choices.items()}
+
+
+ModeCode = IntEnum("ModeCode", _choices("ModeCommand", "command"))
+"""ModeCommand ``command``: ENABLE, DISABLE, LEARNING_ON, LEARNING_OFF, RESET, RESET_WEIGHTS."""
+
+AckRequest = IntEnum("AckRequest", _choices("ParamAck", "request"))
+"""ParamAck ``request``: PARAM_COMMAND (a ParamCommand) or RESET_WEIGHTS (a ModeCommand)."""
+
+AckResult = IntEnum("AckResult", _choices("ParamAck", "result"))
+"""ParamAck ``result``: ACCEPTED (applied), REFUSED (not in this state), INVALID (bad id or value)."""
+
+PARAM_NAMES: dict[int, str] = {
+    int(k): str(v) for k, v in message("ParamCommand").get_signal_by_name("param_id").choices.items()
+}
+"""ParamCommand ``param_id`` -> ``ControllerConfig`` field (the DBC's value table)."""
+
+PARAM_SCALE: float = message("ParamCommand").get_signal_by_name("param_value").scale
+"""Physical parameter value = raw ``param_value`` * PARAM_SCALE (the DBC's factor, 1e-6)."""
+
+__all__ = ["AckRequest", "AckResult", "ModeCode", "PARAM_NAMES", "PARAM_SCALE"]
