@@ -18,11 +18,11 @@ import time
 
 from firmware_model.interface import Measurement
 from flexsim.params import BeamParams
-from hil.core.trajectory import Trajectory, setpoint_counts
-from hil.studies.closed_loop import ClosedLoop
 from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings, prepare
+from hil.core.trajectory import Trajectory, setpoint_counts
+from hil.studies.closed_loop import ClosedLoop
 
 
 def loop_wall_s(settings: SimSettings) -> tuple[float, Trajectory]:

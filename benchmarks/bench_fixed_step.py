@@ -23,9 +23,9 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Measurement
 from firmware_model.weights import Weights
 from flexsim.params import BeamParams
-from hil.studies.accuracy import recorded_measurements, run_loop
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings, prepare
+from hil.studies.accuracy import recorded_measurements, run_loop
 
 
 def median_step_s(controller: FloatController | FixedController, measurements: Sequence[Measurement]) -> float:

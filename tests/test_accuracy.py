@@ -13,10 +13,22 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Measurement
 from firmware_model.weights import initial_weights
 from flexsim.params import BeamParams
-from hil.studies.accuracy import (ErrorStats, FirstCommandKick, SweepPoint, accuracy_report, formats_with, open_loop_comparison, recorded_measurements, run_loop, smallest_bits, sweep_point, sweep_reference)
-from hil.studies.accuracy_report import report_json
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings, prepare
+from hil.studies.accuracy import (
+    ErrorStats,
+    FirstCommandKick,
+    SweepPoint,
+    accuracy_report,
+    formats_with,
+    open_loop_comparison,
+    recorded_measurements,
+    run_loop,
+    smallest_bits,
+    sweep_point,
+    sweep_reference,
+)
+from hil.studies.accuracy_report import report_json
 from hil.studies.simulate import simulate
 
 FROZEN_TOLERANCE_LSB = 2

@@ -7,10 +7,10 @@ import pytest
 
 from flexsim.params import BeamParams
 from hil.cli import main
-from hil.logs.mcap_log import read_run
 from hil.core.plant import PlantConfig
-from hil.logs.sim_log import TORQUE_TOPIC
 from hil.core.settings import SimSettings
+from hil.logs.mcap_log import read_run
+from hil.logs.sim_log import TORQUE_TOPIC
 from hil.studies.simulate import simulate
 
 SHORT = ["--duration-s", "2", "--reference", "square:0.5:2"]

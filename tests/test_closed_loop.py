@@ -7,11 +7,11 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import ControllerState
 from flexsim.faults import Fault
 from flexsim.params import BeamParams
-from hil.core.trajectory import setpoint_counts
-from hil.studies.closed_loop import ClosedLoop
 from hil.core.configure import controller_config_for
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import parse_reference
+from hil.core.trajectory import setpoint_counts
+from hil.studies.closed_loop import ClosedLoop
 
 
 def _loop(plant_config: PlantConfig, **settings) -> ClosedLoop:

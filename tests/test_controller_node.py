@@ -4,11 +4,11 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil.studies.closed_loop import ClosedLoop
-from hil.nodes.controller_node import ControllerNode
-from hil.nodes.plant_node import PlantNode
 from hil.can.protocol import Decoder, Encoder
 from hil.core.settings import SimSettings, prepare
+from hil.nodes.controller_node import ControllerNode
+from hil.nodes.plant_node import PlantNode
+from hil.studies.closed_loop import ClosedLoop
 
 
 def _node(kind="float"):

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 
 from firmware_model.interface import Command, ControllerState
-from hil.core.trajectory import torque_nm_of
-from hil.studies.closed_loop import ClosedLoop
 from hil.can.contract import PARAM_SCALE, AckResult
-from hil.nodes.plant_node import modal_coordinates
 from hil.can.protocol import Decoder, Encoder
+from hil.can.transport import open_bus
+from hil.core.settings import prepare
+from hil.core.trajectory import torque_nm_of
 from hil.logs.mcap_log import read_run
+from hil.nodes.plant_node import modal_coordinates
 from hil.rig.run import run_hil
 from hil.rig.scenario import builtin_scenario, load_scenario, scenario_from_dict, with_overrides
-from hil.core.settings import prepare
-from hil.can.transport import open_bus
+from hil.studies.closed_loop import ClosedLoop
 
 CHANNELS = [pytest.param("uds", id="uds"), pytest.param("vcan0", id="vcan0", marks=pytest.mark.vcan)]
 

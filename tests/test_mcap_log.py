@@ -14,8 +14,8 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
-from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run
 from hil.can.protocol import DBC_PATH, Decoder, Encoder
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run
 
 WRITER = """
 import sys, time

@@ -1,12 +1,12 @@
 """The plant node core: sample frames, torque answers, the watchdog."""
 
-from hil.core.plant import Plant, PlantConfig
 import numpy as np
 
-from hil.nodes.plant_node import NodeState, PlantNode, WATCHDOG_TIMEOUT_S
-from hil.can.protocol import Decoder, Encoder
-from hil.core.reference import parse_reference
 from flexsim.faults import Fault
+from hil.can.protocol import Decoder, Encoder
+from hil.core.plant import Plant, PlantConfig
+from hil.core.reference import parse_reference
+from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, NodeState, PlantNode
 
 
 def _node(**config):

@@ -6,13 +6,22 @@ import struct
 
 import can
 import pytest
+from cantools.database.errors import EncodeError
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cantools.database.errors import EncodeError
-
 from hil.can.e2e import crc8_j1850, protect
-from hil.can.protocol import (Decoder, Encoder, FrameCounters, NODE_ID_MAX, SampleCounterTracker, codec, database, frame_id, is_protected)
+from hil.can.protocol import (
+    NODE_ID_MAX,
+    Decoder,
+    Encoder,
+    FrameCounters,
+    SampleCounterTracker,
+    codec,
+    database,
+    frame_id,
+    is_protected,
+)
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
 

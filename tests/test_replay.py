@@ -6,14 +6,14 @@ import dataclasses
 import can
 import pytest
 
-from hil.logs.mcap_log import read_run
 from hil.can.protocol import Decoder, frame_id
+from hil.core.settings import SimSettings
+from hil.logs.mcap_log import read_run
 from hil.logs.replay import feed, parse_settings, replay_node, replay_run
 from hil.logs.report import metadata_values
+from hil.logs.sim_log import write_sim_log
 from hil.rig.run import run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
-from hil.logs.sim_log import write_sim_log
-from hil.core.settings import SimSettings
 from hil.studies.simulate import simulate
 
 

@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-from hil.logs.mcap_log import read_run
-from hil.core.metrics import run_metrics
 from hil.can.protocol import frame_id
+from hil.core.jsonvalue import to_json_value
+from hil.core.metrics import run_metrics
+from hil.core.settings import SimSettings
+from hil.logs.mcap_log import read_run
 from hil.logs.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
+from hil.logs.sim_log import write_sim_log
 from hil.rig.run import run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
-from hil.logs.sim_log import write_sim_log
-from hil.core.jsonvalue import to_json_value
-from hil.core.settings import SimSettings
 from hil.studies.simulate import simulate
 
 

@@ -11,15 +11,17 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil.rig import run as hil_run
-from hil.cli import main
-from hil.studies.closed_loop import ClosedLoop
 from hil.can.contract import AckRequest, AckResult, ModeCode
-from hil.logs.mcap_log import read_run
 from hil.can.protocol import Decoder, Encoder, frame_id
+from hil.cli import main
+from hil.core.settings import prepare
+from hil.logs.mcap_log import read_run
+from hil.rig import host as hil_host
+from hil.rig.criteria import parameter_failures
+from hil.rig.host import Host
 from hil.rig.run import run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
-from hil.core.settings import prepare
+from hil.studies.closed_loop import ClosedLoop
 
 SUMMARY_KEYS = {"transport", "timing", "duration_s", "metrics", "lateness_s", "roundtrip_s", "deadline_misses",
                 "frames", "faults_injected", "faults_detected", "controller_state", "passed", "mcap", "parameters"}
@@ -151,7 +153,7 @@ def _frame(name, signals, **kw):
 def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accepted(monkeypatch):
     scenario = _lockstep([{"name": "q", "value": 2.0}, {"name": "reset_weights", "at_s": 0.5}])
     bus = _FakeBus()
-    host = hil_run._Host.for_scenario(scenario, bus)
+    host = Host.for_scenario(scenario, bus)
     decoder = Decoder(0)
 
     def sent():
@@ -172,7 +174,7 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
         host.on_frame(can.Message(arbitration_id=frame_id("PlantTruthAngles"), data=k.to_bytes(2, "little") + bytes(6),
                                   is_extended_id=False))
     assert sent() == [("ModeCommand", ModeCode.DISABLE), ("ModeCommand", 6)]
-    monkeypatch.setattr(hil_run, "ACK_TIMEOUT_S", 0.0)
+    monkeypatch.setattr(hil_host, "ACK_TIMEOUT_S", 0.0)
     time.sleep(0.001)
     host.poll()
     assert sent() == [("ModeCommand", ModeCode.ENABLE)]
@@ -180,5 +182,5 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
     parameters = host.parameters()
     assert (parameters["sent"], parameters["accepted"], parameters["refused"], parameters["unanswered"]) == (2, 0, 1, 1)
     assert parameters["commands"][1]["sample"] == round(0.5 / 0.008)
-    assert hil_run._parameter_failures(parameters) == ["parameter command q = 2 (before enable) was refused",
+    assert parameter_failures(parameters) == ["parameter command q = 2 (before enable) was refused",
                                                       "parameter command reset_weights (at 0.5 s) was unanswered"]

@@ -8,8 +8,8 @@ from mcap.reader import make_reader
 
 from flexsim.faults import Fault
 from hil.core.plant import PlantConfig
-from hil.logs.sim_log import CONTROLLER_TOPIC, PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, write_sim_log
 from hil.core.settings import SimSettings
+from hil.logs.sim_log import CONTROLLER_TOPIC, PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, write_sim_log
 from hil.studies.simulate import simulate
 
 SETTINGS = SimSettings(

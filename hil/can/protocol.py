@@ -33,7 +33,7 @@ import can
 import cantools
 from cantools.database.can import Database, Message
 
-from hil.can.e2e import COUNTER_MODULUS, E2EChecker, E2EStatus, FRAME_LENGTH, protect
+from hil.can.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
 
 DBC_PATH = Path(__file__).with_name("flexlink.dbc")
 PROTOCOL_VERSION = 1

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.config import FixedFormats
-from hil.studies.accuracy import SWEEP_FIELDS, accuracy_report, formats_with
 from hil.cli import sim
 from hil.cli.errors import CliError
+from hil.studies.accuracy import SWEEP_FIELDS, accuracy_report, formats_with
 
 HELP = "fixed-point vs float accuracy report: table errors, per-step torque, closed-loop tip, word-length sweep"
 

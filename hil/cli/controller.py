@@ -9,14 +9,14 @@ from pathlib import Path
 
 import can
 
-from hil.cli.errors import CliError
-from hil.nodes.controller_node import ControllerNode, LOCKSTEP_SENSOR_TIMEOUT_S, controller_report, run_controller
 from hil.can.fault_injection import SendPath
-from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
-from hil.core.settings import prepare
-from hil.nodes.timing import StopFlag
 from hil.can.transport import open_bus
+from hil.cli.errors import CliError
+from hil.core.settings import prepare
+from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
+from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
+from hil.nodes.timing import StopFlag
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 

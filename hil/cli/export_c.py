@@ -8,8 +8,8 @@ from pathlib import Path
 from firmware_model.c_export import export_bundle, load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
-from hil.cli.errors import CliError
 from hil.can.protocol import DBC_PATH
+from hil.cli.errors import CliError
 
 HELP = "write the C firmware bundle (sources, parameters header, CAN code, Makefile, golden vectors)"
 

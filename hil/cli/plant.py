@@ -9,15 +9,22 @@ from pathlib import Path
 
 import can
 
-from hil.cli.errors import CliError
 from hil.can.fault_injection import SendPath
-from hil.core.plant import Plant
-from hil.nodes.plant_node import (PlantNode, WATCHDOG_TIMEOUT_S, plant_report, run_lockstep, run_realtime, wait_for_controller)
-from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
-from hil.core.reference import parse_reference
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
-from hil.nodes.timing import StopFlag
 from hil.can.transport import open_bus
+from hil.cli.errors import CliError
+from hil.core.plant import Plant
+from hil.core.reference import parse_reference
+from hil.nodes.plant_node import (
+    WATCHDOG_TIMEOUT_S,
+    PlantNode,
+    plant_report,
+    run_lockstep,
+    run_realtime,
+    wait_for_controller,
+)
+from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
+from hil.nodes.timing import StopFlag
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.nodes.plant_node)"
 EXIT_NO_CONTROLLER = 3

@@ -36,7 +36,7 @@ from mcap.records import Attachment, Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from hil.can.protocol import DBC_PATH, DecodedFrame, PROTOCOL_VERSION
+from hil.can.protocol import DBC_PATH, PROTOCOL_VERSION, DecodedFrame
 
 CAN_FRAMES_TOPIC = "/can/frames"
 DECODED_TOPIC_PREFIX = "/can/"

@@ -39,14 +39,13 @@ from firmware_model.c_export import config_from_dict
 from firmware_model.config import ControllerConfig
 from flexsim.faults import Fault
 from flexsim.params import BeamParams
-from hil.nodes.controller_node import ControllerNode, LOCKSTEP_SENSOR_TIMEOUT_S
-from hil.core.controllers import build_controller
 from hil.can.e2e import COUNTER_MODULUS
-from hil.logs.mcap_log import RunData, logged_frames, read_run
+from hil.can.protocol import Decoder, SampleUnwrapper, frame_id, message
+from hil.core.controllers import build_controller
 from hil.core.plant import Plant, PlantConfig
-from hil.can.protocol import Decoder, frame_id, message
+from hil.logs.mcap_log import RunData, logged_frames, read_run
 from hil.logs.report import metadata_values
-from hil.can.protocol import SampleUnwrapper
+from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
 
 FAULT_FIELDS = ("encoder_faults", "strain_faults", "actuator_faults")
 TORQUE, ACK = "TorqueCommand", "ParamAck"

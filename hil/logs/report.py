@@ -39,13 +39,17 @@ import numpy as np  # noqa: E402
 
 from firmware_model.c_export import config_from_dict  # noqa: E402
 from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
-from hil.core.trajectory import Trajectory  # noqa: E402
-from hil.logs.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
+from hil.can.protocol import (  # noqa: E402
+    SAMPLE_COUNTER_MODULUS,
+    Decoder,
+    SampleCounterTracker,
+    SampleUnwrapper,  # noqa: E402
+)
+from hil.core.jsonvalue import to_json_value  # noqa: E402
 from hil.core.metrics import run_metrics  # noqa: E402
 from hil.core.plots import plot_run  # noqa: E402
-from hil.can.protocol import Decoder, SAMPLE_COUNTER_MODULUS, SampleCounterTracker  # noqa: E402
-from hil.can.protocol import SampleUnwrapper  # noqa: E402
-from hil.core.jsonvalue import to_json_value  # noqa: E402
+from hil.core.trajectory import Trajectory  # noqa: E402
+from hil.logs.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
 from hil.nodes.timing import percentiles  # noqa: E402
 
 TRUTH_TOPIC = "/plant/truth"

@@ -20,9 +20,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hil.logs.mcap_log import RunLog
 from hil.core.jsonvalue import to_json_value
 from hil.core.settings import SimResult
+from hil.logs.mcap_log import RunLog
 
 PLANT_TOPIC = "/sim/plant"
 SENSORS_TOPIC = "/sim/sensors"

@@ -36,9 +36,16 @@ from dataclasses import dataclass, field
 import can
 
 from firmware_model.interface import Command, Controller, ControllerState, FaultCode, Measurement
-from hil.can.fault_injection import SendPath
-from hil.can.protocol import (DecodedFrame, Decoder, Encoder, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, SampleCounterTracker, message)
 from hil.can.contract import PARAM_NAMES, PARAM_SCALE, AckRequest, AckResult, ModeCode
+from hil.can.fault_injection import SendPath
+from hil.can.protocol import (
+    PROTOCOL_VERSION,
+    SAMPLE_COUNTER_MODULUS,
+    DecodedFrame,
+    Decoder,
+    Encoder,
+    SampleCounterTracker,
+)
 from hil.nodes.timing import percentiles
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")

@@ -39,11 +39,11 @@ import can
 import numpy as np
 
 from firmware_model.interface import Command, ControllerState
-from hil.core.trajectory import setpoint_counts, torque_nm_of
 from hil.can.fault_injection import SendPath
+from hil.can.protocol import BASE_ID_MASK, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, Encoder, frame_id
 from hil.core.plant import Plant, SensorSample
-from hil.can.protocol import BASE_ID_MASK, Decoder, Encoder, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, frame_id
 from hil.core.reference import Reference
+from hil.core.trajectory import setpoint_counts, torque_nm_of
 from hil.nodes.timing import LatenessStats, percentiles, wait_until
 
 PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")

@@ -52,8 +52,8 @@ from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
 from flexsim.params import BeamParams
 from hil.can.contract import PARAM_NAMES, PARAM_SCALE
 from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
-from hil.core.plant import PlantConfig
 from hil.can.protocol import check_node_id, message
+from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")

@@ -35,11 +35,11 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Command, Controller, ControllerState, Measurement
 from firmware_model.tables import TableError, TanhTable, TrigTable, tanh_error_lsb, trig_error_lsb
 from firmware_model.weights import Weights
-from hil.core.trajectory import Q15_ONE, Trajectory, setpoint_counts
-from hil.studies.closed_loop import ClosedLoop
 from hil.core.metrics import RunMetrics, run_metrics
 from hil.core.reference import parse_reference
 from hil.core.settings import SimSettings, prepare
+from hil.core.trajectory import Q15_ONE, Trajectory, setpoint_counts
+from hil.studies.closed_loop import ClosedLoop
 
 GOAL_RMS_TIP_DIFF_REL = 0.01
 """Goal for the default formats: closed-loop RMS tip difference <= 1 % of the step amplitude."""

@@ -20,9 +20,19 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 import numpy as np  # noqa: E402
 
 from firmware_model.tables import TableError  # noqa: E402
-from hil.studies.accuracy import (AccuracyReport, ErrorStats, GOAL_RMS_TIP_DIFF_REL, MASTER_GUARD_BITS, OPEN_LOOP_TOLERANCE_LSB, OpenLoopComparison, SWEEP_FIELDS, SweepPoint, TwinCheck)
 from hil.core.metrics import RunMetrics  # noqa: E402
 from hil.core.plots import plot_runs  # noqa: E402
+from hil.studies.accuracy import (
+    GOAL_RMS_TIP_DIFF_REL,
+    MASTER_GUARD_BITS,
+    OPEN_LOOP_TOLERANCE_LSB,
+    SWEEP_FIELDS,
+    AccuracyReport,
+    ErrorStats,
+    OpenLoopComparison,
+    SweepPoint,
+    TwinCheck,
+)
 
 FIGURES = ("closed_loop", "difference", "open_loop", "sweep")
 """Figure names: ``figures/accuracy_<name>.png``."""

@@ -1,0 +1,177 @@
+"""The orchestrator's host on the bus: enable/disable and the scenario's parameter commands.
+
+``Host`` follows the controller's heartbeat, the plant's samples (its truth frames) and the
+ParamAck answers, and decides what to send: enable once both nodes are up (after the
+``before_enable`` commands), disable at a timed command's sample, the commands one ParamAck at
+a time, enable again, disable after the plant's last sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import deque
+from typing import Any
+
+import can
+
+from hil.can.contract import AckRequest, AckResult, ModeCode
+from hil.can.protocol import Decoder, Encoder, SampleUnwrapper, frame_id
+from hil.rig.scenario import RESET_WEIGHTS, HostCommand, Scenario
+
+STATE_INIT, STATE_READY = 0, 1
+ENABLE_RETRY_S = 1.0
+ACK_TIMEOUT_S = 1.0
+HOST_DISCARD_S = 0.1
+ACK_RESULTS = {result: result.name.lower() for result in AckResult}
+UNANSWERED = "unanswered"
+
+
+@dataclasses.dataclass
+class Host:
+    """The orchestrator's side of the bus: ModeCommand enable/disable and the scenario's host commands.
+
+    Enables the controller when its heartbeat shows it is not running yet (after the
+    ``before_enable`` commands), and disables it when the plant's last sample goes by, so the
+    end of the run is not a sensor timeout. The firmware takes parameter writes only in
+    INIT/READY, so at the first plant sample at or after a timed command's ``at_s`` the host
+    sends disable, the commands due (one at a time: each waits for its ParamAck, or
+    ``ACK_TIMEOUT_S``), then enable; the controller answers the samples in between with zero
+    torque. Frames go out on ``bus``, the host's own connection (``direction`` recognises
+    them when the tap receives them); what arrives on it is discarded.
+    """
+
+    scenario: Scenario
+    bus: can.BusABC
+    encoder: Encoder
+    ids: dict[str, int]
+    commands: deque[HostCommand]
+    last_sample: int
+    acks: Decoder
+    samples: SampleUnwrapper = dataclasses.field(default_factory=SampleUnwrapper)
+    state: int | None = None
+    enabled_at: float | None = None
+    stopped: bool = False
+    paused: bool = False
+    plant_alive: bool = False
+    outstanding: tuple[HostCommand, float, int | None] | None = None
+    results: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    in_flight: deque[tuple[int, bytes]] = dataclasses.field(default_factory=deque)
+    discarded_at: float = 0.0
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, bus: can.BusABC) -> Host:
+        """The host of ``scenario``'s node id, sending on ``bus``."""
+        node_id = scenario.node_id
+        names = ("HeartbeatController", "HeartbeatPlant", "PlantTruthAngles", "ParamAck")
+        settings = scenario.settings
+        return cls(scenario, bus, Encoder(node_id), {name: frame_id(name, node_id) for name in names},
+                   deque(scenario.parameters), round(settings.duration_s / settings.plant.period_s) - 1,
+                   Decoder(node_id, ("ParamAck",)))
+
+    # -- what the tap hands over ----------------------------------------------------------------
+    def direction(self, frame: can.Message) -> str:
+        """``tx`` for the next frame this host sent (coming back over the bus), else ``rx``."""
+        if self.in_flight and self.in_flight[0] == (frame.arbitration_id, bytes(frame.data)):
+            self.in_flight.popleft()
+            return "tx"
+        return "rx"
+
+    def on_frame(self, frame: can.Message) -> None:
+        """Follow the heartbeats, the plant's samples and the ParamAck answers; act on them."""
+        frame_id_, ids = frame.arbitration_id, self.ids
+        if frame_id_ == ids["HeartbeatPlant"]:
+            self.plant_alive = True
+        elif frame_id_ == ids["HeartbeatController"] and len(frame.data) == 8:
+            self.state = frame.data[2]
+        elif frame_id_ == ids["PlantTruthAngles"] and len(frame.data) == 8 and not self.stopped:
+            if self.samples.update(int.from_bytes(frame.data[:2], "little")) >= self.last_sample:
+                self.stopped = True
+                self.send_mode(ModeCode.DISABLE)
+        elif frame_id_ == ids["ParamAck"] and (ack := self.acks.decode(frame)) is not None:
+            self._on_ack(ack.signals)
+        else:
+            return
+        self._advance()
+
+    def poll(self) -> None:
+        """Give up on an answer after ``ACK_TIMEOUT_S``; discard what arrived on the host's bus."""
+        now = time.monotonic()
+        if self.outstanding is not None and now - self.outstanding[1] > ACK_TIMEOUT_S:
+            self._record(UNANSWERED)
+            self._advance()
+        if now - self.discarded_at > HOST_DISCARD_S:
+            self.discarded_at = now
+            while self.bus.recv(timeout=0.0) is not None:
+                pass
+
+    # -- decisions -----------------------------------------------------------------------------
+    def _advance(self) -> None:
+        """Send what is due: the next host command (disabling first when running), else enable."""
+        if self.stopped or self.outstanding is not None or not self.plant_alive:
+            return
+        due = self._due()
+        if due is not None:
+            if self.enabled_at is not None and not self.paused:
+                self.send_mode(ModeCode.DISABLE)
+                self.paused = True
+            self._send_command(due)
+        elif self.paused or (self.state in (STATE_INIT, STATE_READY) and self._enable_waiting()):
+            self.paused = False
+            self.send_mode(ModeCode.ENABLE)
+            self.enabled_at = time.monotonic()
+
+    def _due(self) -> HostCommand | None:
+        """The next command if it is due: before enable once the controller is up, else at its sample."""
+        if not self.commands:
+            return None
+        command = self.commands[0]
+        if command.at_s is None:
+            return command if self.state in (STATE_INIT, STATE_READY) else None
+        due_sample = round(command.at_s / self.scenario.settings.plant.period_s)
+        return command if self.enabled_at is not None and self.samples.value >= due_sample else None
+
+    def _enable_waiting(self) -> bool:
+        return self.enabled_at is None or time.monotonic() - self.enabled_at > ENABLE_RETRY_S
+
+    # -- frames out ----------------------------------------------------------------------------
+    def send_mode(self, command: int) -> None:
+        """Send one ModeCommand."""
+        self._send(self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time()))
+
+    def _send_command(self, command: HostCommand) -> None:
+        if command.name == RESET_WEIGHTS:
+            frame = self.encoder.encode("ModeCommand", {"command": ModeCode.RESET_WEIGHTS}, timestamp_s=time.time())
+        else:
+            frame = self.encoder.encode("ParamCommand", {"param_id": command.param_id,
+                                                         "param_value": command.raw_value}, timestamp_s=time.time())
+        self.commands.popleft()
+        self.outstanding = (command, time.monotonic(), None if command.at_s is None else self.samples.value)
+        self._send(frame)
+
+    def _send(self, frame: can.Message) -> None:
+        self.in_flight.append((frame.arbitration_id, bytes(frame.data)))
+        self.bus.send(frame)
+
+    # -- answers -------------------------------------------------------------------------------
+    def _on_ack(self, signals: dict[str, int]) -> None:
+        """Record the answer to the outstanding command (answers to other senders' commands are ignored)."""
+        if self.outstanding is None:
+            return
+        command = self.outstanding[0]
+        request = AckRequest.RESET_WEIGHTS if command.name == RESET_WEIGHTS else AckRequest.PARAM_COMMAND
+        if (signals["request"], signals["param_id"], signals["param_value"]) == \
+                (request, command.param_id, command.raw_value):
+            self._record(ACK_RESULTS.get(int(signals["result"]), f"result {signals['result']}"))
+
+    def _record(self, result: str) -> None:
+        command, _, sample = self.outstanding
+        self.outstanding = None
+        self.results.append({"command": command.describe(), "name": command.name, "value": command.value,
+                             "at_s": command.at_s, "sample": sample, "result": result})
+
+    def parameters(self) -> dict[str, Any]:
+        """The summary's ``parameters``: counts by answer, commands never sent, and each command."""
+        counts = {key: sum(r["result"] == key for r in self.results)
+                  for key in (*ACK_RESULTS.values(), UNANSWERED)}
+        return {"sent": len(self.results), **counts, "not_sent": len(self.commands), "commands": self.results}

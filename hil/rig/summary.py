@@ -1,0 +1,119 @@
+"""A HIL run's summary: the nodes' reports, the tap's counters and the metrics in one dict.
+
+``summarise`` also writes the plant's per-step truth and timing to the MCAP (``/plant/truth``,
+``/timing``) and asks ``hil.rig.criteria.failures`` whether the run passed.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Protocol
+
+import numpy as np
+
+from hil.core.jsonvalue import to_json_value
+from hil.core.metrics import run_metrics
+from hil.logs.mcap_log import RunLog
+from hil.nodes.timing import percentiles
+from hil.rig.criteria import failures
+from hil.rig.scenario import Scenario
+
+REJECTION_KEYS = ("wrong_length", "bad_crc", "repeated", "out_of_order", "stale", "undecodable", "foreign")
+
+
+class NodeReports(Protocol):
+    """What the summary needs of the node processes: their exit codes and JSON reports."""
+
+    def exit_codes(self) -> dict[str, int | None]: ...
+
+    def report(self, name: str) -> dict[str, Any] | None: ...
+
+
+def _log_plant_steps(log: RunLog, plant_log: dict[str, list], start_ns: int) -> None:
+    keys = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
+    for i, sample in enumerate(plant_log["sample"]):
+        t_ns = start_ns + round(plant_log["time_s"][i] * 1e9)
+        log.log("/plant/truth", {"sample": sample, **{k: plant_log[k][i] for k in keys}}, t_ns)
+        log.log("/timing", {"sample": sample, "lateness_s": plant_log["lateness_s"][i],
+                            "roundtrip_s": plant_log["roundtrip_s"][i], "answered": plant_log["answered"][i]}, t_ns)
+
+
+def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[str, Any], log: RunLog) -> dict[str, Any]:
+    plant, controller = nodes.report("plant"), nodes.report("controller")
+    exit_codes = nodes.exit_codes()
+    metrics = None
+    if plant is not None:
+        _log_plant_steps(log, plant["log"], time.time_ns() - round(len(plant["log"]["sample"]) *
+                                                                    scenario.settings.plant.period_s * 1e9))
+        metrics = _metrics(plant["log"])
+    lateness = (plant or {}).get("lateness") or {}
+    detected = _faults_detected(plant, controller)
+    detected["bad_crc_frames"] = tap["counters"]["bad_crc"]
+    summary: dict[str, Any] = {
+        "scenario": scenario.name,
+        "transport": transport,
+        "timing": scenario.timing,
+        "controller": scenario.settings.controller,
+        "duration_s": len(plant["log"]["sample"]) * scenario.settings.plant.period_s if plant else 0.0,
+        "wall_s": (plant or {}).get("loop_wall_s"),
+        "metrics": metrics,
+        "lateness_s": {k: lateness.get(k) for k in ("p50", "p99", "max")},
+        "roundtrip_s": (plant or {}).get("roundtrip_s", percentiles([])),
+        "deadline_misses": lateness.get("deadline_misses"),
+        "frames": _frames(plant, controller),
+        "faults_injected": _faults_injected(scenario, plant, controller),
+        "faults_detected": detected,
+        "controller_state": (controller or {}).get("state"),
+        "controller_fault": (controller or {}).get("fault_code"),
+        "exit_codes": exit_codes,
+        "tap_frames": tap["counters"]["received"],
+        "parameters": tap["parameters"],
+    }
+    found = failures(scenario, summary, plant, controller, tap)
+    summary["failures"] = found
+    summary["passed"] = not found
+    return summary
+
+
+def _metrics(plant_log: dict[str, list]) -> dict[str, Any] | None:
+    if len(plant_log["sample"]) < 2:
+        return None
+    try:
+        result = run_metrics(np.array(plant_log["time_s"]), np.array(plant_log["tip_rad"]),
+                             np.array(plant_log["reference_rad"]), np.array(plant_log["applied_torque_nm"]))
+    except ValueError:
+        return None
+    return to_json_value(result.as_dict())
+
+
+def _frames(plant: dict | None, controller: dict | None) -> dict[str, int]:
+    """Both nodes' frame counters summed; dropped = rejected (E2E, length) plus foreign."""
+    reports = [r["counters"] for r in (plant, controller) if r is not None]
+    total = {k: sum(c[k] for c in reports) for k in ("sent", "received", "bad_crc", "stale", "foreign", "lost")}
+    total["dropped"] = sum(c[k] for c in reports for k in REJECTION_KEYS)
+    return total
+
+
+def _faults_injected(scenario: Scenario, plant: dict | None, controller: dict | None) -> dict[str, Any]:
+    injected: dict[str, Any] = {}
+    for name, report in (("plant", plant), ("controller", controller)):
+        for kind, count in ((report or {}).get("send_path", {}).get("injected", {})).items():
+            injected[f"{name}_{kind}_frames"] = count
+    config = scenario.settings.plant
+    for target, faults in (("encoder", config.encoder_faults), ("strain", config.strain_faults),
+                           ("actuator", config.actuator_faults)):
+        for fault in faults:
+            key = f"{target}_{fault.kind}"
+            injected[key] = injected.get(key, 0) + 1
+    return injected
+
+
+def _faults_detected(plant: dict | None, controller: dict | None) -> dict[str, int]:
+    """Detections by the nodes (the bus-wide bad-CRC count comes from the tap, which checks every frame)."""
+    plant, controller = plant or {"counters": {}}, controller or {"counters": {}}
+    return {
+        "lost_frames": plant["counters"].get("lost", 0) + controller["counters"].get("lost", 0),
+        "stale_torque_frames": plant.get("stale_torque", 0),
+        "plant_watchdog_trips": plant.get("watchdog_trips", 0),
+        "controller_sensor_timeouts": controller.get("sensor_timeouts", 0),
+    }

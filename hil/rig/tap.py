@@ -1,0 +1,65 @@
+"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded after the run."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import can
+
+from hil.can.protocol import Decoder
+from hil.logs.mcap_log import RunLog
+from hil.rig.host import Host
+
+TAP_RECEIVE_BUFFER_BYTES = 16 << 20
+
+
+def enlarge_receive_buffer(bus: can.BusABC) -> None:
+    """Give the tap's SocketCAN socket room for lock-step bursts (no-op for the UDS bus)."""
+    sock = getattr(bus, "socket", None)
+    if sock is None:
+        return
+    for option in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, TAP_RECEIVE_BUFFER_BYTES)
+            return
+        except OSError:
+            continue
+
+
+
+class TapLog:
+    """The tap's frames: raw on ``/can/frames`` as they arrive, decoded by ``decode_all`` later.
+
+    Checking and decoding a frame (E2E, cantools scaling, JSON of the signals) costs several
+    times what logging the raw frame costs; deferring it to the end of the run keeps the tap
+    from taking CPU the nodes need (the vcan VM has one CPU for all three processes). The
+    ``decoder`` sees every frame in bus order, so its counters are those of a live decode.
+    """
+
+    def __init__(self, log: RunLog, decoder: Decoder) -> None:
+        self.log = log
+        self.decoder = decoder
+        self._pending: list[tuple[can.Message, str]] = []
+
+    def add(self, frame: can.Message, direction: str) -> None:
+        """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_all``."""
+        self.log.log_can(frame, direction)
+        self._pending.append((frame, direction))
+
+    def decode_all(self) -> None:
+        """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time)."""
+        pending, self._pending = self._pending, []
+        for frame, direction in pending:
+            decoded = self.decoder.decode(frame)
+            if decoded is not None:
+                self.log.log_decoded(decoded, direction)
+
+
+def drain(frames: TapLog, bus: can.BusABC, host: Host, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
+    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed."""
+    end = time.monotonic() + max_s
+    while time.monotonic() < end and (frame := bus.recv(timeout=quiet_s)) is not None:
+        frames.add(frame, host.direction(frame))
