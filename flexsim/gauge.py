@@ -8,7 +8,7 @@ strain, the quasi-static gain). It is chosen over a least-squares fit to one sim
 it is a property of the model alone — no excitation, duration or sampling to pick — and it is
 exact whenever only the lowest ``k`` modes move, so its error measures exactly what the paper's
 Fig. 9 shows: the higher modes a single gauge cannot see. (On the Fig. 9 run its RMS error is
-within 20 % of the run's own least-squares optimum; see ``tests/test_gauge.py``.)
+within 20 % of the run's own least-squares optimum; see ``tests/flexsim/test_gauge.py``.)
 """
 
 from __future__ import annotations

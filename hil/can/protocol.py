@@ -18,7 +18,7 @@ Per-sample frames are the HIL's hot path, so integer messages with raw values go
 ``FastCodec``: a little-endian bit-field codec built once from the same DBC signals
 (start bit, length, signedness, raw range). It handles exactly the inputs it can prove equal
 to cantools (ints inside each signal's DBC range, 8-byte payloads) and hands everything else
-to cantools, errors included; ``tests/test_protocol.py`` compares the two on random frames.
+to cantools, errors included; ``tests/can/test_protocol.py`` compares the two on random frames.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Each case is a configuration, a step count and a scenario seed; the Python model
 (``FixedController``) runs ``firmware_model.c_export.scenario`` and its every output is
 stored in ``<name>.golden`` next to ``<name>.json`` (the configuration). ``golden_runner``
-and ``tests/test_c_port.py`` replay them through the C. 100,000 steps in all, about a
+and ``tests/firmware_model/test_c_port.py`` replay them through the C. 100,000 steps in all, about a
 minute of Python.
 """
 

@@ -42,7 +42,7 @@ from firmware_model.interface import Measurement
 from firmware_model.weights import Weights, initial_weights
 from hil.can.protocol import DBC_PATH
 
-GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
+GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
 _spec = importlib.util.spec_from_file_location("make_golden", GOLDEN_DIR / "make_golden.py")
 make_golden = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(make_golden)
