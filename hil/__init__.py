@@ -1,1 +1,1 @@
-"""hil: joins plant and controller — closed loop, CAN protocol, nodes, runs, MCAP logging, reports, CLI."""
+"""hil: joins plant and controller, in rooms: can (bus contract), core (shared loop parts), nodes, logs, rig, studies, cli."""

@@ -91,7 +91,7 @@ def parse_fields(text: str, bits: list[int]) -> list[str]:
 
 def parse_checks(text: str) -> list[tuple[str, Any]]:
     """(name, float ``SimSettings``) of each paper case in ``text`` (``ValueError`` names an unknown one)."""
-    from hil.studies.paper import case_by_name
+    from hil.studies.paper_cases import case_by_name
 
     return [(name, case_by_name(name).sim_settings()) for name in text.split(",") if name]
 

@@ -8,14 +8,9 @@ from pathlib import Path
 
 from flexsim.model import FIDELITIES
 from hil.core.jsonvalue import to_json_value
-from hil.studies.paper import (
-    PAPER_CASES,
-    build_report,
-    render_markdown,
-    run_paper_suite,
-    tune_learning_rate,
-    write_figures,
-)
+from hil.studies.paper import build_report, run_paper_suite, tune_learning_rate
+from hil.studies.paper_cases import PAPER_CASES
+from hil.studies.paper_report import render_markdown, write_figures
 
 HELP = "reproduce the paper's Figs. 5-8 and longer beams: table, figures, docs/paper-reproduction.md"
 

@@ -1,1 +1,11 @@
-"""."""
+"""What the bus side and the in-process side of a loop share.
+
+The plant side of a loop (``plant``: beam, integrator, emulated sensors and actuator), building
+and configuring a controller (``controllers``, ``configure``, ``baseline_design``), the settings
+of a run (``settings``), reference profiles, the recorded ``trajectory`` and its unit
+conversions, step metrics and the verdict (``metrics``), plots, progress and JSON values.
+Imports no other room of ``hil``.
+"""
+
+__all__ = ["baseline_design", "configure", "controllers", "jsonvalue", "metrics", "plant", "plots", "progress",
+           "reference", "settings", "trajectory"]

@@ -1,1 +1,7 @@
-"""."""
+"""Run logs: MCAP writing and reading (``mcap_log``, ``sim_log``), the report, replay.
+
+Uses ``hil.can``, ``hil.core`` and ``hil.nodes`` (replay re-runs recorded frames through the
+controller node's core).
+"""
+
+__all__ = ["mcap_log", "replay", "report", "sim_log"]

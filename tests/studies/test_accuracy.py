@@ -17,7 +17,6 @@ from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings, prepare
 from hil.studies.accuracy import (
     ErrorStats,
-    FirstCommandKick,
     SweepPoint,
     accuracy_report,
     formats_with,

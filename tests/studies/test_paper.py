@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from hil.studies.paper import PAPER_CASES, case_by_name, fixed_point_gains, half_period_rms_rad, run_case
+from hil.studies.fixed_point import fixed_point_gains
+from hil.studies.paper import half_period_rms_rad, run_case
+from hil.studies.paper_cases import PAPER_CASES, case_by_name
 
 # Paper section 3 and the captions of Figs. 5-8: (length [m], Q, R, S, damped plant).
 CAPTIONS = {

@@ -1,0 +1,131 @@
+"""The paper's simulation experiments (Register, Book & Alford, section 3, Figs. 5-8) as cases.
+
+Each ``PaperCase`` is one caption: beam length, plant damping, cost weights Q, R, S (with
+C1B = C2B = 1), the learning rate tuned here, reference and duration, and what the paper says
+happens.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from flexsim.params import BeamParams
+from hil.core.plant import PlantConfig
+from hil.core.settings import SimSettings
+
+TORQUE_LIMIT_NM = 2.0
+"""|torque| limit [N*m]: above Q e_max / R (1 N*m for the 0.5 rad step, Q = R = 1)."""
+
+COMMON_CONTROLLER_SETTINGS = {
+    "c1b": 1.0,
+    "c2b": 1.0,
+    "torque_limit_nm": TORQUE_LIMIT_NM,
+    "velocity_scale_rad_s": 5.0,
+    "init_weight_scale": 0.5,
+}
+"""Controller settings shared by every case (the paper: C1B = C2B = 1, plant unknown)."""
+
+LEARNING_RATE_GRID = (0.02, 0.05, 0.1, 0.2)
+"""The bounded learning-rate sweep of ``tune_learning_rate``."""
+
+TUNING_TAIL_S = 10.0
+"""Tuning score: RMS tip error [rad] over the last this many seconds (one square-wave period)."""
+
+
+@dataclass(frozen=True)
+class PaperCase:
+    """One experiment of the paper (SI units).
+
+    name: short id (``fig6``). figure: the paper's figure ("Fig. 6", or "" when none).
+    length_m: beam length. modal_damping: damping ratio of every flexible mode [-].
+    hub_friction_nms: viscous hub friction [N*m*s/rad]. q, r, s: cost weights of Eq. 4.
+    learning_rate: tuned here (``tune_learning_rate``, recorded by hand in ``PAPER_CASES``).
+    paper_converges: what the paper reports. paper_claim: its words, briefly.
+    reference: reference spec. duration_s: learning run length [s].
+    """
+
+    name: str
+    figure: str
+    length_m: float
+    modal_damping: float
+    hub_friction_nms: float
+    q: float
+    r: float
+    s: float
+    learning_rate: float
+    paper_converges: bool
+    paper_claim: str
+    reference: str = "square:0.5:10"
+    duration_s: float = 100.0
+
+    def sim_settings(
+        self,
+        fidelity: str = "exact",
+        controller: str = "float",
+        velocity_weight: str = "s",
+        learning_rate: float | None = None,
+        duration_s: float | None = None,
+    ) -> SimSettings:
+        """The ``SimSettings`` of this case (optionally another learning rate / duration)."""
+        beam = BeamParams(
+            length_m=self.length_m, modal_damping=self.modal_damping, hub_friction_nms=self.hub_friction_nms
+        )
+        plant = PlantConfig(beam=beam, fidelity=fidelity, torque_limit_nm=TORQUE_LIMIT_NM)
+        settings = COMMON_CONTROLLER_SETTINGS | {
+            "q": self.q,
+            "r": self.r,
+            "s": self.s,
+            "velocity_weight": velocity_weight,
+            "learning_rate": self.learning_rate if learning_rate is None else learning_rate,
+        }
+        return SimSettings(
+            plant=plant,
+            controller=controller,
+            controller_settings=settings,
+            reference=self.reference,
+            duration_s=self.duration_s if duration_s is None else duration_s,
+        )
+
+
+FIG8_GAINS = {"q": 0.15, "r": 1.6, "s": 0.25}
+
+FIG5_MODAL_DAMPING = 0.2
+FIG5_HUB_FRICTION_NMS = 0.3
+"""Plant damping of the Fig. 5 case (the paper gives none; see ``damping_study``)."""
+
+PAPER_CASES: tuple[PaperCase, ...] = (
+    PaperCase("fig5", "Fig. 5", 0.4, FIG5_MODAL_DAMPING, FIG5_HUB_FRICTION_NMS, 1.0, 1.0, 0.0, 0.02, True,
+              "with plant damping, S = 0 (the method of [7]) converges"),
+    PaperCase("fig5_undamped", "", 0.4, 0.0, 0.0, 1.0, 1.0, 0.0, 0.1, False,
+              "no damping and S = 0: no Q, R, learning rate found that converges"),
+    PaperCase("fig6", "Fig. 6", 0.4, 0.0, 0.0, 1.0, 1.0, 0.2, 0.1, True,
+              "no damping, S = 0.2: the modified cost converges"),
+    PaperCase("fig7", "Fig. 7", 0.8, 0.0, 0.0, 0.25, 1.0, 0.175, 0.05, True,
+              "0.8 m, no damping: works relatively well"),
+    PaperCase("fig8", "Fig. 8", 1.2, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.1, paper_converges=True,
+              paper_claim="1.2 m, no damping: works relatively well (up to about 1.2 m)"),
+    PaperCase("long_1.4", "", 1.4, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.02, paper_converges=False,
+              paper_claim="beyond about 1.2 m ANN control fails"),
+    PaperCase("long_1.6", "", 1.6, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.1, paper_converges=False,
+              paper_claim="beyond about 1.2 m ANN control fails"),
+    PaperCase("long_2.0", "", 2.0, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.1, paper_converges=False,
+              paper_claim="beyond about 1.2 m ANN control fails"),
+)
+
+
+def case_by_name(name: str) -> PaperCase:
+    """The case called ``name`` (``ValueError`` listing the names)."""
+    for case in PAPER_CASES:
+        if case.name == name:
+            return case
+    raise ValueError(f"paper case {name!r} is unknown; choose one of {', '.join(c.name for c in PAPER_CASES)}")
+
+
+def with_damping(case: PaperCase, modal_damping: float, hub_friction_nms: float) -> PaperCase:
+    """A copy of ``case`` on a plant with other damping."""
+    return dataclasses.replace(case, modal_damping=modal_damping, hub_friction_nms=hub_friction_nms)
+
+
+DAMPING_GRID = ((0.0, 0.0), (0.2, 0.0), (0.5, 0.0), (0.0, 0.1), (0.05, 0.3), (0.2, 0.3), (0.05, 1.0))
+"""(modal damping ratio, hub friction [N*m*s/rad]) pairs of ``damping_study``."""
