@@ -25,7 +25,7 @@ from firmware_model.weights import Weights
 from flexsim.params import BeamParams
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings, prepare
-from hil.studies.accuracy import recorded_measurements, run_loop
+from hil.studies.accuracy_compare import recorded_measurements, run_loop
 
 
 def median_step_s(controller: FloatController | FixedController, measurements: Sequence[Measurement]) -> float:

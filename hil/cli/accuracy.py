@@ -16,7 +16,8 @@ from typing import Any
 from firmware_model.config import FixedFormats
 from hil.cli import sim
 from hil.cli.errors import CliError
-from hil.studies.accuracy import SWEEP_FIELDS, accuracy_report, formats_with
+from hil.studies.accuracy import accuracy_report
+from hil.studies.accuracy_sweep import SWEEP_FIELDS, formats_with
 
 HELP = "fixed-point vs float accuracy report: table errors, per-step torque, closed-loop tip, word-length sweep"
 

@@ -3,5 +3,5 @@ the accuracy study and report, analysis plots. Uses only ``hil.core``; nothing e
 but the CLI.
 """
 
-__all__ = ["accuracy", "accuracy_report", "analysis_plots", "closed_loop", "fixed_point", "paper", "paper_cases",
+__all__ = ["accuracy", "accuracy_compare", "accuracy_report", "accuracy_sweep", "analysis_plots", "closed_loop", "fixed_point", "paper", "paper_cases",
            "paper_report", "simulate"]

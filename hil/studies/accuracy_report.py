@@ -22,17 +22,9 @@ import numpy as np  # noqa: E402
 from firmware_model.tables import TableError  # noqa: E402
 from hil.core.metrics import RunMetrics  # noqa: E402
 from hil.core.plots import plot_runs  # noqa: E402
-from hil.studies.accuracy import (
-    GOAL_RMS_TIP_DIFF_REL,
-    MASTER_GUARD_BITS,
-    OPEN_LOOP_TOLERANCE_LSB,
-    SWEEP_FIELDS,
-    AccuracyReport,
-    ErrorStats,
-    OpenLoopComparison,
-    SweepPoint,
-    TwinCheck,
-)
+from hil.studies.accuracy import GOAL_RMS_TIP_DIFF_REL, AccuracyReport, TwinCheck
+from hil.studies.accuracy_compare import OPEN_LOOP_TOLERANCE_LSB, ErrorStats, OpenLoopComparison
+from hil.studies.accuracy_sweep import MASTER_GUARD_BITS, SWEEP_FIELDS, SweepPoint
 
 FIGURES = ("closed_loop", "difference", "open_loop", "sweep")
 """Figure names: ``figures/accuracy_<name>.png``."""

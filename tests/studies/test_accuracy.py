@@ -15,19 +15,10 @@ from firmware_model.weights import initial_weights
 from flexsim.params import BeamParams
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings, prepare
-from hil.studies.accuracy import (
-    ErrorStats,
-    SweepPoint,
-    accuracy_report,
-    formats_with,
-    open_loop_comparison,
-    recorded_measurements,
-    run_loop,
-    smallest_bits,
-    sweep_point,
-    sweep_reference,
-)
+from hil.studies.accuracy import accuracy_report
+from hil.studies.accuracy_compare import ErrorStats, open_loop_comparison, recorded_measurements, run_loop
 from hil.studies.accuracy_report import report_json
+from hil.studies.accuracy_sweep import SweepPoint, formats_with, smallest_bits, sweep_point, sweep_reference
 from hil.studies.simulate import simulate
 
 FROZEN_TOLERANCE_LSB = 2
