@@ -138,6 +138,17 @@ def mul_gain(x: int, gain: FixedGain) -> int:
     return rshift_round(x * gain.mant, gain.shift)
 
 
+def wrap_signed(x: int, bits: int) -> int:
+    """``x`` wrapped into the two's-complement range of ``bits`` bits, [-2**(bits-1), 2**(bits-1)).
+
+    ``((x + 2**(bits-1)) mod 2**bits) - 2**(bits-1)`` for an int64 ``x``, ``bits`` 2..62 (C: in
+    uint64 arithmetic, where wrapping is defined). Used where a quantity lives on a circle of
+    2**bits LSB (the observer's position in int32 encoder counts), never as a silent saturation.
+    """
+    half = 1 << (bits - 1)
+    return ((x + half) & ((1 << bits) - 1)) - half
+
+
 def mod_floor(a: int, n: int) -> int:
     """``a mod n`` in [0, n) for ``n > 0`` (C: ``r = a % n; if (r < 0) r += n;``)."""
     return a % n

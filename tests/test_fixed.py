@@ -30,6 +30,7 @@ from firmware_model.fixed import (
     sat_abs,
     to_fixed,
     to_float,
+    wrap_signed,
 )
 
 int64s = st.integers(INT64_MIN, INT64_MAX)
@@ -167,3 +168,11 @@ def test_mul_gain_rounds_like_the_exact_product(x: int, value: float) -> None:
 def test_mod_floor_is_c_mod_with_fixup() -> None:
     assert [mod_floor(a, 16384) for a in (0, 1, -1, 16384, -16385, 2**31 - 1)] == [0, 1, 16383, 0, 16383, (2**31 - 1) % 16384]
     assert isinstance(FixedGain(1, 2), tuple)
+
+
+def test_wrap_signed_is_twos_complement_wrapping() -> None:
+    assert [wrap_signed(x, 8) for x in (0, 127, 128, -128, -129, 255, 256, -1)] == [0, 127, -128, -128, 127, -1, 0, -1]
+    top = 2**47
+    assert wrap_signed(top, 48) == -top and wrap_signed(-top - 1, 48) == top - 1
+    # an int32 encoder count in Q16 that runs over INT32_MAX: the difference stays the true +5 counts
+    assert wrap_signed((-(2**31) + 2) * 2**16 - (2**31 - 3) * 2**16, 48) == 5 * 2**16

@@ -119,6 +119,15 @@ inline int64_t mul_gain(int64_t x, fixed_gain_t gain)
     return rshift_round(x * gain.mant, gain.shift);
 }
 
+/* x wrapped into [-2^(bits-1), 2^(bits-1)), bits 2..62: ((x + 2^(bits-1)) mod 2^bits) - 2^(bits-1),
+ * computed in uint64 (where wrapping is defined); the result converts back to int64 exactly. */
+inline int64_t wrap_signed(int64_t x, unsigned bits)
+{
+    const uint64_t half = (uint64_t)1 << (bits - 1u);
+    const uint64_t mask = ((uint64_t)1 << bits) - 1u;
+    return (int64_t)(((uint64_t)x + half) & mask) - (int64_t)half;
+}
+
 /* a mod n in [0, n) for n > 0 (C's % truncates towards zero). */
 inline int32_t mod_floor(int32_t a, int32_t n)
 {
