@@ -26,7 +26,9 @@ MAX_GAUGES = 4
 _SIZEOF = {"state": 0, "weights": 1, "measurement": 2, "command": 3, "status": 4, "gains": 5}
 ERR_STATE = -3
 """``FLEXCTL_ERR_STATE``: the command is not allowed in the controller's state."""
-RUNTIME_GAINS = ("half_q", "half_r", "half_s", "grad_e", "grad_tau", "grad_v", "learning_rate")
+RUNTIME_GAINS = (
+    "half_q", "half_r", "half_s", "grad_e", "grad_tau", "grad_v", "learning_rate", "blend_tip", "blend_hub", "half_w", "grad_w",
+)
 """The ``FixedParams`` gains derived from the run-time parameters, in ``flexctl_gains_t`` order."""
 
 
@@ -68,6 +70,7 @@ class _Status(ctypes.Structure):
         ("cost_tip_qs", ctypes.c_int32),
         ("cost_torque_qs", ctypes.c_int32),
         ("cost_velocity_qs", ctypes.c_int32),
+        ("cost_strain_rate_qs", ctypes.c_int32),
         ("e_tip_qs", ctypes.c_int32),
         ("v_hub_qs", ctypes.c_int32),
         ("dj_dtau_qs", ctypes.c_int32),
@@ -236,10 +239,11 @@ class CController:
         hidden, output = self.master_weights()
         norm = math.sqrt(sum(to_float(rshift_round(v, shift), w) ** 2 for v in hidden + output))
         return {
-            "cost_j": sum(to_float(t, q) for t in (s.cost_tip_qs, s.cost_torque_qs, s.cost_velocity_qs)),
+            "cost_j": sum(to_float(t, q) for t in (s.cost_tip_qs, s.cost_torque_qs, s.cost_velocity_qs, s.cost_strain_rate_qs)),
             "cost_tip": to_float(s.cost_tip_qs, q),
             "cost_torque": to_float(s.cost_torque_qs, q),
             "cost_velocity": to_float(s.cost_velocity_qs, q),
+            "cost_strain_rate": to_float(s.cost_strain_rate_qs, q),
             "e_tip_rad": to_float(s.e_tip_qs, q),
             "v_hub_rad_s": to_float(s.v_hub_qs, q),
             "torque_nm": to_float(s.tau_prev_qs, q),
@@ -249,6 +253,7 @@ class CController:
             "cost_tip_qs": s.cost_tip_qs,
             "cost_torque_qs": s.cost_torque_qs,
             "cost_velocity_qs": s.cost_velocity_qs,
+            "cost_strain_rate_qs": s.cost_strain_rate_qs,
             "e_tip_qs": s.e_tip_qs,
             "v_hub_qs": s.v_hub_qs,
             "dj_dtau_qs": s.dj_dtau_qs,

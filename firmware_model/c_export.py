@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import re
 import shutil
 import struct
@@ -127,7 +128,8 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
         ("hidden_units", str(p.hidden_units), "H"),
         ("gauge_count", str(p.gauge_count), ""),
         ("tip_from_truth", str(p.tip_from_truth), f"tip_source = {config.tip_source}"),
-        ("tustin", str(p.tustin), f"velocity_estimator = {config.velocity_estimator}"),
+        ("velocity_estimator", str(p.velocity_estimator), f"velocity_estimator = {config.velocity_estimator}"),
+        ("extended_cost", str(p.extended_cost), f"cost = {config.cost}"),
         ("learning_enabled", str(int(config.learning_enabled)), ""),
         ("signal_frac_bits", str(p.signal_frac_bits), "S"),
         ("weight_frac_bits", str(p.weight_frac_bits), "W"),
@@ -141,12 +143,29 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
         ("rad_per_count", _gain(p.rad_per_count), f"{config.rad_per_count!r} rad/count"),
         ("tip_gain", "{" + ", ".join(tip) + "}", f"{list(config.tip_gain_rad_per_count)!r} rad/count"),
         ("inv_period_qv", str(p.inv_period_qv), f"2^8 / {config.period_s!r} s"),
+        ("tustin_state_limit_qv", _i64(p.tustin_state_limit_qv), "2^60, counts/s Q.8"),
         ("velocity_counts_limit_qv", _i64(p.velocity_counts_limit_qv), "counts/s Q.8"),
     ]
     comments = {
         "rad_per_count_v": "counts/s Q.8 -> rad/s Q.S",
         "rad_per_count_dt": f"1 / {config.period_s!r} s, counts -> rad/s Q.S",
         "velocity_alpha": f"f_c = {config.velocity_filter_hz!r} Hz",
+    }
+    rows += [(name, _gain(g[name]), text) for name, text in comments.items()]
+    rows.append(("observer_error_limit_qp", _i64(p.observer_error_limit_qp), "2^39, counts Q.16"))
+    comments = {
+        "observer_period": "T, counts/s Q.8 -> counts Q.16",
+        "observer_g1": f"2 (1 - r), f_o = {config.velocity_observer_hz!r} Hz",
+        "observer_g2": "(1 - r)^2 / T, counts Q.16 -> counts/s Q.8",
+        "strain_rate_norm": f"1 / (T * {config.strain_rate_scale_counts_s!r} counts/s), counts -> Q.S",
+    }
+    rows += [(name, _gain(g[name]), text) for name, text in comments.items()]
+    rows += [
+        ("envelope_counts", _i64(p.envelope_counts), f"{config.envelope_hub_angle_rad!r} rad"),
+        ("envelope_velocity_qs", _i64(p.envelope_velocity_qs), f"{config.envelope_hub_velocity_rad_s!r} rad/s"),
+        ("envelope_strain_counts", str(p.envelope_strain_counts), "counts"),
+    ]
+    comments = {
         "in_velocity": f"1 / {config.velocity_scale_rad_s!r} rad/s",
         "in_strain": f"1 / {config.strain_scale_counts!r} counts",
         "in_strain_rate": f"1 / (T * {config.strain_rate_scale_counts_s!r} counts/s)",
@@ -158,6 +177,10 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
         "grad_e": f"-q * c2b, c2b = {config.c2b!r}",
         "grad_tau": "r",
         "grad_v": f"velocity_weight = {config.velocity_weight}, c1b = {config.c1b!r}",
+        "blend_tip": f"tip_blend = {config.tip_blend!r}",
+        "blend_hub": "1 - tip_blend",
+        "half_w": f"0.5 * strain_rate_weight, W = {config.strain_rate_weight!r}",
+        "grad_w": f"strain_rate_weight * c3b, c3b = {config.c3b!r}",
         "delta_limit": "torque_limit_nm",
         "learning_rate": f"{config.learning_rate!r}",
     }
@@ -554,6 +577,90 @@ def scenario(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[
             k += 1
 
 
+EXCURSION_KINDS = ("angle", "velocity", "strain")
+
+
+def _overlay(config: ControllerConfig, steps: int, seed: int, excursion, gap: tuple[int, int]):
+    """``scenario`` with measurement excursions laid over it (the inner scenario keeps running).
+
+    Every ``gap`` (min, max) steps ``excursion(rng, m, j)`` replaces the measurement for a
+    stretch whose length it returns on ``j = -1``. The inner scenario's ops within the stretch are
+    deferred (no reset interrupts it); after it, they and then RESET and ENABLE are given on the
+    next steps whose own op is NONE (so no op of the inner scenario is lost).
+    """
+    inner = scenario(config, steps, seed)
+    rng = np.random.default_rng(seed + 1_000_003)
+    item = next(inner)
+    pending: list[int] = []
+    start = int(rng.integers(*gap))
+    length = 0
+    k = 0
+    while True:
+        op, m = item
+        if k == start:
+            length = excursion(rng, m, -1)
+        if start <= k < start + length:
+            m = excursion(rng, m, k - start)
+            if op != GoldenOp.NONE:
+                pending.append(op)
+                op = int(GoldenOp.NONE)
+            if k + 1 == start + length:
+                pending += [int(GoldenOp.RESET), int(GoldenOp.ENABLE)]
+                start = k + 1 + int(rng.integers(*gap))
+        elif op == GoldenOp.NONE and pending:
+            op = pending.pop(0)
+        torque = yield op, m
+        k += 1
+        if k == steps:
+            return
+        item = inner.send(torque)
+
+
+def excursion_scenario(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[int, Measurement]]:
+    """``scenario`` with a diverging measurement every 300..900 steps (30..400 steps long), then reset.
+
+    Kinds: "angle" (the encoder runs away exponentially from where it was), "velocity" (it
+    accelerates at a constant rate), "strain" (every gauge oscillates with an exponentially
+    growing amplitude): what a run that blows up feeds the controller (the envelope trips).
+    """
+    state: dict[str, object] = {}
+
+    def excursion(rng, m: Measurement, j: int):
+        if j < 0:
+            state.update(kind=str(rng.choice(EXCURSION_KINDS)), base=m.encoder_counts, adc=m.strain_adc,
+                         rate=float(rng.uniform(1.02, 1.08)), sign=int(rng.choice([-1, 1])))
+            return int(rng.integers(30, 400))
+        kind, base, rate, sign = state["kind"], state["base"], state["rate"], state["sign"]
+        enc = base
+        adc = state["adc"]
+        if kind == "angle":
+            enc = base + sign * int(min(rate**j, 2.0**30))
+        elif kind == "velocity":
+            enc = base + sign * min(j * j * 32, 2**30)
+        else:
+            amp = min(10.0 * rate**j, 40000.0)
+            adc = tuple(int(np.clip(a + amp * math.sin(0.9 * j + i), -32768, 32767)) for i, a in enumerate(adc))
+        enc = int(np.clip(enc, -(2**31), 2**31 - 1))
+        return Measurement(enc, adc, m.setpoint_counts, m.tip_truth_counts)
+
+    return _overlay(config, steps, seed, excursion, (300, 900))
+
+
+def nyquist_scenario(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[int, Measurement]]:
+    """``scenario`` with stretches of 9,000..12,000 steps of an encoder alternating between the int32
+    extremes (and strain between the int16 extremes) at Nyquist: drives the Tustin state into its
+    +-2**60 saturation (at T = 8 ms after about 8,200 steps)."""
+
+    def excursion(rng, m: Measurement, j: int):
+        if j < 0:
+            return int(rng.integers(9000, 12000))
+        hi = j % 2 == 0
+        adc = tuple(32767 if hi else -32768 for _ in m.strain_adc)
+        return Measurement(2**31 - 1 if hi else -(2**31), adc, m.setpoint_counts, m.tip_truth_counts)
+
+    return _overlay(config, steps, seed, excursion, (200, 1000))
+
+
 def run_golden(model, config: ControllerConfig, steps: int, seed: int, interval: int = 500, source=scenario):
     """Drive ``model`` through ``source`` (a ``scenario``-like generator); yields each
     ``GoldenStep`` and the checkpoint tuples."""
@@ -596,9 +703,12 @@ def golden_bytes(
     return b"".join(parts)
 
 
-def write_golden(path: str | Path, config: ControllerConfig, weights: Weights | None, steps: int, seed: int, interval: int = 500) -> None:
+def write_golden(
+    path: str | Path, config: ControllerConfig, weights: Weights | None, steps: int, seed: int, interval: int = 500,
+    source=scenario,
+) -> None:
     """Write ``golden_bytes`` to ``path``."""
-    Path(path).write_bytes(golden_bytes(config, weights, steps, seed, interval))
+    Path(path).write_bytes(golden_bytes(config, weights, steps, seed, interval, source))
 
 
 def read_golden(data: bytes) -> tuple[tuple, list]:

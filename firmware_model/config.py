@@ -16,11 +16,34 @@ NETWORK_INPUTS = 9
 """Inputs of the 9-8-1 network (see ``docs/controller.md`` for the list and scaling)."""
 
 VelocityWeight = Literal["s", "2s/T"]
-VelocityEstimator = Literal["tustin", "filtered"]
+VelocityEstimator = Literal["tustin", "filtered", "observer"]
+VELOCITY_ESTIMATORS = ("tustin", "filtered", "observer")
 TipSource = Literal["gauge", "truth"]
+Cost = Literal["paper", "extended"]
+COSTS = ("paper", "extended")
 
-RUNTIME_PARAMETERS = ("q", "r", "s", "learning_rate", "c1b", "c2b")
+RUNTIME_PARAMETERS = ("q", "r", "s", "learning_rate", "c1b", "c2b", "tip_blend", "strain_rate_weight", "c3b")
 """The ``ControllerConfig`` fields a host may change while the controller runs (``with_parameter``)."""
+
+
+ENVELOPE_ANGLE_MAX_RAD = 1e10
+"""Largest ``envelope_hub_angle_rad`` [rad]: beyond any int32 encoder count at 4 counts/rev
+(3.4e9 rad), so the largest value switches the angle check off."""
+ENVELOPE_VELOCITY_MAX_RAD_S = 1e7
+"""Largest ``envelope_hub_velocity_rad_s`` [rad/s]: beyond the fixed-point velocity range
+(2**(31 - signal_frac_bits) rad/s <= 2**23 rad/s), so the largest value switches the check off
+in fixed point."""
+ENVELOPE_STRAIN_MAX_COUNTS = 65536
+"""Largest ``envelope_strain_counts``: beyond any offset-removed int16 ADC reading (|s| <= 65535),
+so it switches the strain check off (the default: the simulated gauges reach the ADC rails in
+runs that converge, docs/controller.md "Motion envelope")."""
+ENVELOPE_OFF = {
+    "envelope_hub_angle_rad": ENVELOPE_ANGLE_MAX_RAD,
+    "envelope_hub_velocity_rad_s": ENVELOPE_VELOCITY_MAX_RAD_S,
+    "envelope_strain_counts": ENVELOPE_STRAIN_MAX_COUNTS,
+}
+"""``ControllerConfig`` settings that switch the motion envelope off (test drives with unphysical
+random inputs, recordings that must not stop themselves)."""
 
 
 def check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
@@ -85,9 +108,16 @@ class ControllerConfig:
       c1b, c2b: plant gains torque->hub and torque->tip in the cost derivative (1: unknown plant).
       velocity_weight: "s" weights the hub-velocity term of dJ/dtau by S; "2s/T" by (2/T)*S
         as printed in Eq. 9.
+      cost: "paper" (Eq. 4: J = 0.5 (Q e_tip^2 + R tau_prev^2 + S v^2)) or "extended"
+        (J = 0.5 (Q e_blend^2 + R tau_prev^2 + S v^2 + W sdot_n^2), docs/controller.md).
+      tip_blend: alpha in [0, 1], e_blend = alpha e_tip + (1 - alpha) e_hub [rad] ("extended").
+      strain_rate_weight: W >= 0 on the normalised strain rate sdot_n^2 ("extended").
+      c3b: plant gain torque -> normalised strain rate in dJ/dtau ("extended"; 1: unknown plant).
     Estimators
-      velocity_estimator: "tustin" (Eq. 5, pole at z = -1) or "filtered" (backward difference
-        and a first-order low-pass at velocity_filter_hz).
+      velocity_estimator: "observer" (2nd-order tracking observer, critically damped at
+        velocity_observer_hz; the default), "tustin" (Eq. 5, pole at z = -1, the paper's) or
+        "filtered" (backward difference and a first-order low-pass at velocity_filter_hz).
+      velocity_observer_hz: bandwidth f_o [Hz] of the observer: double pole at z = exp(-2 pi f_o T).
       tip_source: "gauge" (strain estimate, as a drive must) or "truth" (simulation only).
     Network and learning
       hidden_units, learning_rate, learning_enabled, weight_seed, init_weight_scale.
@@ -97,6 +127,11 @@ class ControllerConfig:
     Safety
       sensor_timeout_s: no sensor sample for this long -> FAULT (enforced by the caller's
         receive path through ``Controller.on_sensor_timeout``).
+      envelope_hub_angle_rad: |hub angle| [rad] (encoder counts from zero) beyond this ->
+        latched FAULT(ENVELOPE), torque zero.
+      envelope_hub_velocity_rad_s: |estimated hub velocity| [rad/s] beyond this -> FAULT(ENVELOPE).
+      envelope_strain_counts: |strain| [ADC counts, offset removed] of any gauge beyond this
+        -> FAULT(ENVELOPE).
     """
 
     period_s: float = 0.008
@@ -110,8 +145,13 @@ class ControllerConfig:
     c1b: float = 1.0
     c2b: float = 1.0
     velocity_weight: VelocityWeight = "s"
-    velocity_estimator: VelocityEstimator = "tustin"
+    cost: Cost = "extended"
+    tip_blend: float = 1.0
+    strain_rate_weight: float = 0.0
+    c3b: float = 1.0
+    velocity_estimator: VelocityEstimator = "observer"
     velocity_filter_hz: float = 20.0
+    velocity_observer_hz: float = 20.0
     tip_source: TipSource = "gauge"
     hidden_units: int = 8
     learning_rate: float = 0.1
@@ -123,6 +163,9 @@ class ControllerConfig:
     strain_rate_scale_counts_s: float = 2.0e5
     error_scale_rad: float = 1.0
     sensor_timeout_s: float = 0.05
+    envelope_hub_angle_rad: float = 4.0 * math.pi
+    envelope_hub_velocity_rad_s: float = 50.0
+    envelope_strain_counts: int = ENVELOPE_STRAIN_MAX_COUNTS
     formats: FixedFormats = field(default_factory=FixedFormats)
 
     def __post_init__(self) -> None:
@@ -143,11 +186,15 @@ class ControllerConfig:
             check_range(owner, "strain_offset_counts[i]", offset, -32768, 32767)
         for name in ("q", "r", "s"):
             check_range(owner, name, getattr(self, name), 0.0, 1e6)
-        for name in ("c1b", "c2b"):
+        for name in ("c1b", "c2b", "c3b"):
             check_range(owner, name, getattr(self, name), -1e6, 1e6)
         check_choice(owner, "velocity_weight", self.velocity_weight, ("s", "2s/T"))
-        check_choice(owner, "velocity_estimator", self.velocity_estimator, ("tustin", "filtered"))
+        check_choice(owner, "cost", self.cost, COSTS)
+        check_range(owner, "tip_blend", self.tip_blend, 0.0, 1.0)
+        check_range(owner, "strain_rate_weight", self.strain_rate_weight, 0.0, 1e6)
+        check_choice(owner, "velocity_estimator", self.velocity_estimator, VELOCITY_ESTIMATORS)
         check_range(owner, "velocity_filter_hz", self.velocity_filter_hz, 0.01, 0.5 / self.period_s)
+        check_range(owner, "velocity_observer_hz", self.velocity_observer_hz, 0.01, 0.5 / self.period_s)
         check_choice(owner, "tip_source", self.tip_source, ("gauge", "truth"))
         check_range(owner, "hidden_units", self.hidden_units, 1, 32)
         check_range(owner, "learning_rate", self.learning_rate, 1e-9, 100.0)
@@ -156,6 +203,11 @@ class ControllerConfig:
         for name in ("velocity_scale_rad_s", "strain_scale_counts", "strain_rate_scale_counts_s", "error_scale_rad"):
             check_range(owner, name, getattr(self, name), 1e-9, 1e9)
         check_range(owner, "sensor_timeout_s", self.sensor_timeout_s, self.period_s, 10.0)
+        check_range(owner, "envelope_hub_angle_rad", self.envelope_hub_angle_rad, 1e-3, ENVELOPE_ANGLE_MAX_RAD)
+        check_range(owner, "envelope_hub_velocity_rad_s", self.envelope_hub_velocity_rad_s, 1e-3, ENVELOPE_VELOCITY_MAX_RAD_S)
+        check_range(owner, "envelope_strain_counts", self.envelope_strain_counts, 1, ENVELOPE_STRAIN_MAX_COUNTS)
+        if isinstance(self.envelope_strain_counts, float):
+            raise ValueError(f"{owner}.envelope_strain_counts = {self.envelope_strain_counts!r} must be an int (ADC counts)")
 
     @property
     def gauge_count(self) -> int:
@@ -166,6 +218,11 @@ class ControllerConfig:
     def rad_per_count(self) -> float:
         """Hub encoder resolution in rad per count."""
         return 2.0 * math.pi / self.encoder_counts_per_rev
+
+    @property
+    def extended_cost(self) -> bool:
+        """True for ``cost="extended"`` (tip blend and strain-rate term), False for the paper's Eq. 4."""
+        return self.cost == "extended"
 
     @property
     def velocity_gain(self) -> float:

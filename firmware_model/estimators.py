@@ -99,10 +99,58 @@ class FilteredVelocity:
         self.velocity_rad_s = 0.0
 
 
-def make_velocity_estimator(config: ControllerConfig) -> TustinVelocity | FilteredVelocity:
+def observer_gains(period_s: float, bandwidth_hz: float) -> tuple[float, float]:
+    """Dimensionless gains ``(g1, g2)`` of ``TrackingObserver``: a double pole at ``z = exp(-2 pi f T)``.
+
+    With ``r = exp(-2 pi f T)``: ``g1 = 2 (1 - r)``, ``g2 = (1 - r)**2`` (continuous-time
+    ``k1 = g1 / T ~ 2 w``, ``k2 = g2 / T**2 ~ w**2`` for small ``wT``: critically damped).
+    """
+    r = math.exp(-2.0 * math.pi * bandwidth_hz * period_s)
+    return 2.0 * (1.0 - r), (1.0 - r) ** 2
+
+
+class TrackingObserver:
+    """Second-order tracking observer (a PLL-style position/velocity loop), critically damped.
+
+    Per sample: ``e = y - p``, ``p <- p + T v + g1 e``, ``v <- v + (g2 / T) e``, output the
+    updated ``v`` [units/s]. Characteristic polynomial ``z**2 + (g1 - 2) z + (1 - g1 + g2)``
+    = ``(z - r)**2`` with ``observer_gains``; the transfer function from ``y`` to ``v`` is
+    ``(g2/T) z (z - 1) / (z - r)**2``: a derivative, low-passed at ``bandwidth_hz`` (no pole at
+    z = -1, so quantisation steps do not ring at Nyquist). First sample: ``p = y``, ``v = 0``.
+    position, velocity: the state (position None before the first sample).
+    """
+
+    __slots__ = ("period_s", "g1", "g2_over_t", "position", "velocity")
+
+    def __init__(self, period_s: float, bandwidth_hz: float) -> None:
+        self.period_s = period_s
+        g1, g2 = observer_gains(period_s, bandwidth_hz)
+        self.g1 = g1
+        self.g2_over_t = g2 / period_s
+        self.position: float | None = None
+        self.velocity = 0.0
+
+    def update(self, value: float) -> float:
+        """One observer sample; returns the velocity estimate [units/s]."""
+        if self.position is None:
+            self.position = value
+        e = value - self.position
+        self.position += self.period_s * self.velocity + self.g1 * e
+        self.velocity += self.g2_over_t * e
+        return self.velocity
+
+    def reset(self) -> None:
+        """Back to the uninitialised state (velocity 0)."""
+        self.position = None
+        self.velocity = 0.0
+
+
+def make_velocity_estimator(config: ControllerConfig) -> TustinVelocity | FilteredVelocity | TrackingObserver:
     """The hub-velocity estimator chosen by ``config.velocity_estimator``."""
     if config.velocity_estimator == "tustin":
         return TustinVelocity(config.period_s)
+    if config.velocity_estimator == "observer":
+        return TrackingObserver(config.period_s, config.velocity_observer_hz)
     return FilteredVelocity(config.period_s, config.velocity_filter_hz)
 
 
@@ -110,12 +158,12 @@ class SensorFrontEnd:
     """Converts each ``Measurement`` and runs the estimators (steps 1-3 of docs/controller.md).
 
     After ``update`` the attributes hold step k's values:
-      hub_rad, tip_rad, desired_rad, e_tip_rad [rad]; v_hub_rad_s [rad/s];
+      hub_rad, tip_rad, desired_rad, e_tip_rad, e_hub_rad (desired - hub) [rad]; v_hub_rad_s [rad/s];
       strain_counts (offset-removed, one per gauge) [counts]; strain_rate_counts_s (gauge 0).
     """
 
     __slots__ = (
-        "config", "velocity", "strain_rate", "hub_rad", "tip_rad", "desired_rad", "e_tip_rad",
+        "config", "velocity", "strain_rate", "hub_rad", "tip_rad", "desired_rad", "e_tip_rad", "e_hub_rad",
         "v_hub_rad_s", "strain_counts", "strain_rate_counts_s",
     )
 
@@ -123,7 +171,7 @@ class SensorFrontEnd:
         self.config = config
         self.velocity = make_velocity_estimator(config)
         self.strain_rate = BackwardDifference(config.period_s)
-        self.hub_rad = self.tip_rad = self.desired_rad = self.e_tip_rad = 0.0
+        self.hub_rad = self.tip_rad = self.desired_rad = self.e_tip_rad = self.e_hub_rad = 0.0
         self.v_hub_rad_s = self.strain_rate_counts_s = 0.0
         self.strain_counts: list[float] = [0.0] * config.gauge_count
 
@@ -150,6 +198,7 @@ class SensorFrontEnd:
         self.tip_rad = tip
         self.desired_rad = measurement.setpoint_counts * rad_per_count
         self.e_tip_rad = self.desired_rad - tip
+        self.e_hub_rad = self.desired_rad - hub
         self.v_hub_rad_s = self.velocity.update(hub)
         self.strain_rate_counts_s = self.strain_rate.update(strains[0])
 

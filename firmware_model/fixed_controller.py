@@ -8,7 +8,9 @@ and every rounding/saturation goes through ``firmware_model.fixed``.
 
 Format suffixes of the state: ``_q15`` Q15 (int16), ``_qw`` forward weights
 Q(31-W).W (int32), ``_qm`` master weights Q(63-M).M (int64), ``_qs`` signals Q(31-S).S
-(int32), ``_qv`` Tustin state in counts/s Q(63-8).8 (int64); W, M, S from ``FixedFormats``.
+(int32), ``_qv`` velocities in counts/s Q(63-8).8 (int64: Tustin state, observer velocity),
+``_qp`` observer position in counts Q(47-16).16 wrapped to 48 bits (int64); W, M, S from
+``FixedFormats``.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ import struct
 import zlib
 from dataclasses import dataclass
 
-from firmware_model.config import NETWORK_INPUTS, ControllerConfig
+from firmware_model.config import NETWORK_INPUTS, VELOCITY_ESTIMATORS, ControllerConfig
+from firmware_model.estimators import observer_gains
 from firmware_model.fixed import (
     INT16_MAX,
     INT16_MIN,
@@ -36,6 +39,7 @@ from firmware_model.fixed import (
     sat_abs,
     to_fixed,
     to_float,
+    wrap_signed,
 )
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
@@ -43,7 +47,17 @@ from firmware_model.tables import TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, 
 from firmware_model.weights import Weights, initial_weights
 
 VELOCITY_COUNTS_FRAC_BITS = 8
-"""Fractional bits of the Tustin state and raw velocity in counts/s (int64)."""
+"""Fractional bits of the Tustin state, observer velocity and raw velocity in counts/s (int64)."""
+
+TUSTIN_STATE_LOG2 = 60
+"""|Tustin state x| <= 2**60 counts/s Q.8 (saturated, counted): ``-2 x + 2k y`` stays below 2**62."""
+
+OBSERVER_POSITION_FRAC_BITS = 16
+"""Fractional bits of the observer's position estimate in encoder counts."""
+OBSERVER_POSITION_BITS = 32 + OBSERVER_POSITION_FRAC_BITS
+"""The observer position wraps like an int32 encoder count: 48 bits in Q.16."""
+OBSERVER_ERROR_LOG2 = 39
+"""|observer error| <= 2**39 Q.16 = 2**23 counts (saturated, counted); bounds the gain products."""
 
 UPDATE_LOG2 = 47
 """|lr * delta| is clamped to 2**47 (master LSB) so that ``lr * delta * x_q15`` fits int64 (2**62)."""
@@ -51,6 +65,8 @@ UPDATE_LOG2 = 47
 Q15_SHIFT = 15
 Q15_HALF = 1 << (Q15_SHIFT - 1)
 """Rounding constant of ``rshift_round(x, 15)``: ``(x + Q15_HALF) >> 15``."""
+VELOCITY_TUSTIN, VELOCITY_FILTERED, VELOCITY_OBSERVER = (VELOCITY_ESTIMATORS.index(n) for n in ("tustin", "filtered", "observer"))
+"""``FixedParams.velocity_estimator`` codes (C: ``FLEXCTL_VELOCITY_*``)."""
 INPUT_COUNT = NETWORK_INPUTS
 COLUMNS = NETWORK_INPUTS + 1
 """Hidden-weight row length: 9 inputs and the bias."""
@@ -69,7 +85,8 @@ class FixedParams:
     hidden_units: int
     gauge_count: int
     tip_from_truth: int
-    tustin: int
+    velocity_estimator: int        # index in VELOCITY_ESTIMATORS: 0 tustin, 1 filtered, 2 observer
+    extended_cost: int             # 1: cost = "extended" (e_blend, strain-rate term); 0: "paper"
     counts_per_rev: int
     signal_frac_bits: int
     weight_frac_bits: int
@@ -82,10 +99,19 @@ class FixedParams:
     rad_per_count: FixedGain       # counts (|x| <= 2**32) -> rad Q.S
     tip_gain: tuple[FixedGain, ...]  # strain counts (|x| <= 2**16) -> rad Q.S, per gauge
     inv_period_qv: int             # round(2**8 / T): Tustin 2/T = 2 * inv_period_qv, Q.8
+    tustin_state_limit_qv: int     # |Tustin state| <= 2**60, counts/s Q.8
     velocity_counts_limit_qv: int  # |v| in counts/s Q.8 before the rad/s conversion
     rad_per_count_v: FixedGain     # counts/s Q.8 -> rad/s Q.S
     rad_per_count_dt: FixedGain    # count difference (|x| <= 2**32) -> rad/s Q.S (filtered)
     velocity_alpha: FixedGain      # a = 1 - exp(-2 pi f_c T), Q.S -> Q.S (|x| <= 2**32)
+    observer_error_limit_qp: int   # |e| <= 2**39 counts Q.16
+    observer_period: FixedGain     # T: counts/s Q.8 -> counts Q.16 (|x| <= velocity_counts_limit_qv)
+    observer_g1: FixedGain         # g1 = 2 (1 - r): counts Q.16 -> Q.16 (|x| <= 2**39)
+    observer_g2: FixedGain         # g2 / T = (1 - r)**2 / T: counts Q.16 -> counts/s Q.8
+    strain_rate_norm: FixedGain    # count difference -> Q.S, 1 / (T strain_rate_scale_counts_s)
+    envelope_counts: int           # |encoder| > this -> FAULT(ENVELOPE), floor(envelope_hub_angle_rad / rad_per_count)
+    envelope_velocity_qs: int      # |v_hub| > this (rad/s Q.S) -> FAULT(ENVELOPE)
+    envelope_strain_counts: int    # |strain_i| > this -> FAULT(ENVELOPE)
     in_velocity: FixedGain         # rad/s Q.S -> Q15, 1 / velocity_scale_rad_s
     in_strain: FixedGain           # counts -> Q15, 1 / strain_scale_counts
     in_strain_rate: FixedGain      # count difference -> Q15, 1 / (T strain_rate_scale_counts_s)
@@ -97,6 +123,10 @@ class FixedParams:
     grad_e: FixedGain              # Q.S -> Q.S, -Q C2B
     grad_tau: FixedGain            # Q.S -> Q.S, R
     grad_v: FixedGain              # Q.S -> Q.S, kappa S C1B
+    blend_tip: FixedGain           # Q.S -> Q.S, alpha (tip_blend)
+    blend_hub: FixedGain           # Q.S -> Q.S, 1 - alpha
+    half_w: FixedGain              # Q.S -> Q.S, 0.5 W (strain_rate_weight)
+    grad_w: FixedGain              # Q.S -> Q.S, W C3B
     delta_limit: FixedGain         # Q.S -> Q.S, torque_limit_nm (d_o = dJ/dtau * limit * (1 - o^2))
     learning_rate: FixedGain       # Q.S -> Q.M
 
@@ -110,12 +140,16 @@ class FixedParams:
         t = config.period_s
         inv_period_qv = to_fixed(1.0 / t, v, 1, INT32_MAX, "1 / period_s")
         counts_limit = math.ceil(2.0 ** (31 - s) / rpc * 2.0**v)
+        pf = OBSERVER_POSITION_FRAC_BITS
+        g1, g2 = observer_gains(t, config.velocity_observer_hz)
+        strain_rate_per_count = 1.0 / (t * config.strain_rate_scale_counts_s)
 
         return cls(
             hidden_units=config.hidden_units,
             gauge_count=config.gauge_count,
             tip_from_truth=int(config.tip_source == "truth"),
-            tustin=int(config.velocity_estimator == "tustin"),
+            velocity_estimator=VELOCITY_ESTIMATORS.index(config.velocity_estimator),
+            extended_cost=int(config.extended_cost),
             counts_per_rev=config.encoder_counts_per_rev,
             signal_frac_bits=s,
             weight_frac_bits=w,
@@ -128,16 +162,25 @@ class FixedParams:
             rad_per_count=make_gain(rpc, 0, s, 2**32, "rad_per_count"),
             tip_gain=tuple(make_gain(g, 0, s, 2**16, "tip_gain_rad_per_count[i]") for g in config.tip_gain_rad_per_count),
             inv_period_qv=inv_period_qv,
+            tustin_state_limit_qv=2**TUSTIN_STATE_LOG2,
             velocity_counts_limit_qv=counts_limit,
             rad_per_count_v=make_gain(rpc, v, s, counts_limit, "rad_per_count"),
             rad_per_count_dt=make_gain(rpc / t, 0, s, 2**32, "rad_per_count / period_s"),
             velocity_alpha=make_gain(
                 1.0 - math.exp(-2.0 * math.pi * config.velocity_filter_hz * t), s, s, 2**32, "velocity filter alpha"
             ),
+            observer_error_limit_qp=2**OBSERVER_ERROR_LOG2,
+            observer_period=make_gain(t, v, pf, counts_limit, "period_s (observer)"),
+            observer_g1=make_gain(g1, pf, pf, 2**OBSERVER_ERROR_LOG2, "observer g1"),
+            observer_g2=make_gain(g2 / t, pf, v, 2**OBSERVER_ERROR_LOG2, "observer g2 / period_s"),
+            strain_rate_norm=make_gain(strain_rate_per_count, 0, s, 2**17, "1 / (period_s * strain_rate_scale_counts_s)"),
+            envelope_counts=math.floor(config.envelope_hub_angle_rad / rpc),
+            envelope_velocity_qs=to_fixed(config.envelope_hub_velocity_rad_s, s, 1, 2**62, "envelope_hub_velocity_rad_s"),
+            envelope_strain_counts=config.envelope_strain_counts,
             in_velocity=make_gain(1.0 / config.velocity_scale_rad_s, s, Q15_SHIFT, 2**31, "1 / velocity_scale_rad_s"),
             in_strain=make_gain(1.0 / config.strain_scale_counts, 0, Q15_SHIFT, 2**16, "1 / strain_scale_counts"),
             in_strain_rate=make_gain(
-                1.0 / (t * config.strain_rate_scale_counts_s), 0, Q15_SHIFT, 2**17, "1 / (period_s * strain_rate_scale_counts_s)"
+                strain_rate_per_count, 0, Q15_SHIFT, 2**17, "1 / (period_s * strain_rate_scale_counts_s)"
             ),
             in_error=make_gain(1.0 / config.error_scale_rad, s, Q15_SHIFT, 2**31, "1 / error_scale_rad"),
             torque_nm=make_gain(config.torque_limit_nm, Q15_SHIFT, s, 2**15, "torque_limit_nm"),
@@ -147,6 +190,10 @@ class FixedParams:
             grad_e=make_gain(-config.q * config.c2b, s, s, 2**31, "q * c2b"),
             grad_tau=make_gain(config.r, s, s, 2**31, "r"),
             grad_v=make_gain(config.velocity_gain * config.s * config.c1b, s, s, 2**31, "velocity_gain * s * c1b"),
+            blend_tip=make_gain(config.tip_blend, s, s, 2**31, "tip_blend"),
+            blend_hub=make_gain(1.0 - config.tip_blend, s, s, 2**31, "1 - tip_blend"),
+            half_w=make_gain(0.5 * config.strain_rate_weight, s, s, 2**31, "0.5 strain_rate_weight"),
+            grad_w=make_gain(config.strain_rate_weight * config.c3b, s, s, 2**31, "strain_rate_weight * c3b"),
             delta_limit=make_gain(config.torque_limit_nm, s, s, 2**31, "torque_limit_nm"),
             learning_rate=make_gain(config.learning_rate, s, m, 2**31, "learning_rate"),
         )
@@ -159,9 +206,11 @@ class FixedController(SafetyCommands):
       w_hidden_qw / m_hidden_qm: hidden weights, row-major ``[j * 10 + i]``, column 9 the bias;
       w_output_qw / m_output_qm: output weights, element H the bias;
       x_q15, h_q15, o_q15 (this step) and x_prev_q15, h_prev_q15, o_prev_q15 (learned from);
-      tustin_x_qv, v_hub_qs, encoder_prev, strain0_counts, strain_diff, first_sample (estimators);
-      e_tip_qs, tau_prev_qs, torque_prev_q15, dj_dtau_qs, cost_tip_qs, cost_torque_qs,
-      cost_velocity_qs; weight_crc32, learn_steps, learning_enabled, prev_ran; safety.
+      tustin_x_qv, observer_p_qp, observer_v_qv, v_hub_qs, encoder_prev, strain0_counts,
+      strain_diff, first_sample (estimators);
+      e_tip_qs, e_cost_qs (the error the cost weights: e_tip or e_blend), strain_rate_n_qs,
+      tau_prev_qs, torque_prev_q15, dj_dtau_qs, cost_tip_qs, cost_torque_qs, cost_velocity_qs,
+      cost_strain_rate_qs; weight_crc32, learn_steps, learning_enabled, prev_ran; safety.
     """
 
     def __init__(self, config: ControllerConfig, weights: Weights | None = None) -> None:
@@ -190,8 +239,8 @@ class FixedController(SafetyCommands):
         self.learning_enabled = int(config.learning_enabled)
         self.learn_steps = 0
         self.weight_crc32 = 0
-        self.e_tip_qs = self.dj_dtau_qs = 0
-        self.cost_tip_qs = self.cost_torque_qs = self.cost_velocity_qs = 0
+        self.e_tip_qs = self.e_cost_qs = self.strain_rate_n_qs = self.dj_dtau_qs = 0
+        self.cost_tip_qs = self.cost_torque_qs = self.cost_velocity_qs = self.cost_strain_rate_qs = 0
         self._clear_estimators()
         self._clear_history()
         self.set_weights(initial_weights(config) if weights is None else weights)
@@ -233,6 +282,8 @@ class FixedController(SafetyCommands):
         if safety.state != ControllerState.FAULT and self._checksum() != self.weight_crc32:
             safety.fault(FaultCode.WEIGHT_CHECKSUM)
         self._front_end(measurement)
+        if self._outside_envelope(measurement):
+            safety.fault(FaultCode.ENVELOPE)
         self._cost_terms()
         run = safety.state == ControllerState.RUN
         if run and self.prev_ran and self.learning_enabled:
@@ -272,12 +323,13 @@ class FixedController(SafetyCommands):
         plus the raw integers with their formats (``*_qs``: Q.S) and ``learn_steps``."""
         s = self.params.signal_frac_bits
         w = self.params.weight_frac_bits
-        terms = (self.cost_tip_qs, self.cost_torque_qs, self.cost_velocity_qs)
+        terms = (self.cost_tip_qs, self.cost_torque_qs, self.cost_velocity_qs, self.cost_strain_rate_qs)
         return {
             "cost_j": sum(to_float(t, s) for t in terms),
             "cost_tip": to_float(self.cost_tip_qs, s),
             "cost_torque": to_float(self.cost_torque_qs, s),
             "cost_velocity": to_float(self.cost_velocity_qs, s),
+            "cost_strain_rate": to_float(self.cost_strain_rate_qs, s),
             "e_tip_rad": to_float(self.e_tip_qs, s),
             "v_hub_rad_s": to_float(self.v_hub_qs, s),
             "torque_nm": to_float(self.tau_prev_qs, s),
@@ -287,6 +339,7 @@ class FixedController(SafetyCommands):
             "cost_tip_qs": self.cost_tip_qs,
             "cost_torque_qs": self.cost_torque_qs,
             "cost_velocity_qs": self.cost_velocity_qs,
+            "cost_strain_rate_qs": self.cost_strain_rate_qs,
             "e_tip_qs": self.e_tip_qs,
             "v_hub_qs": self.v_hub_qs,
             "dj_dtau_qs": self.dj_dtau_qs,
@@ -309,7 +362,8 @@ class FixedController(SafetyCommands):
         return zlib.crc32(self._crc_bytes)
 
     def _front_end(self, m: Measurement) -> None:
-        """Steps 1-3: tip error (Q.S), hub velocity (Q.S), strain of gauge 0 and its difference."""
+        """Steps 1-3: tip error and cost error (Q.S), hub velocity (Q.S), strain of gauge 0, its
+        difference and (extended cost) its normalised rate (Q.S)."""
         p = self.params
         sat = self.sat
         adc = m.strain_adc
@@ -335,25 +389,69 @@ class FixedController(SafetyCommands):
             self._start_estimators(m.encoder_counts, strain0)
         self.strain_diff = strain0 - self.strain0_counts
         self.strain0_counts = strain0
-        self.v_hub_qs = self._tustin(m.encoder_counts) if p.tustin else self._filtered(m.encoder_counts)
+        if p.velocity_estimator == VELOCITY_TUSTIN:
+            self.v_hub_qs = self._tustin(m.encoder_counts)
+        elif p.velocity_estimator == VELOCITY_FILTERED:
+            self.v_hub_qs = self._filtered(m.encoder_counts)
+        else:
+            self.v_hub_qs = self._observer(m.encoder_counts)
         self.encoder_prev = m.encoder_counts
+        if p.extended_cost:
+            e_hub = sat32(mul_gain(m.setpoint_counts - m.encoder_counts, p.rad_per_count), sat)
+            self.e_cost_qs = sat32(mul_gain(self.e_tip_qs, p.blend_tip) + mul_gain(e_hub, p.blend_hub), sat)
+            self.strain_rate_n_qs = sat32(mul_gain(self.strain_diff, p.strain_rate_norm), sat)
+        else:
+            self.e_cost_qs = self.e_tip_qs
+            self.strain_rate_n_qs = 0
+
+    def _outside_envelope(self, m: Measurement) -> bool:
+        """|encoder| [counts], |v_hub| [Q.S] or any |strain| [counts] beyond the envelope."""
+        p = self.params
+        if abs(m.encoder_counts) > p.envelope_counts or abs(self.v_hub_qs) > p.envelope_velocity_qs:
+            return True
+        offsets = self.config.strain_offset_counts
+        return any(abs(m.strain_adc[i] - offsets[i]) > p.envelope_strain_counts for i in range(p.gauge_count))
 
     def _start_estimators(self, encoder_counts: int, strain0: int) -> None:
-        """First sample: Tustin state y/T (constant angle -> v = 0), previous samples = this one."""
+        """First sample: Tustin state y/T (constant angle -> v = 0), observer at y with v = 0,
+        previous samples = this one."""
         self.tustin_x_qv = self.params.inv_period_qv * encoder_counts
+        self.observer_p_qp = encoder_counts * (1 << OBSERVER_POSITION_FRAC_BITS)
+        self.observer_v_qv = 0
         self.encoder_prev = encoder_counts
         self.strain0_counts = strain0
         self.first_sample = 0
 
     def _tustin(self, y_counts: int) -> int:
-        """Eq. 5 in counts/s Q.8 (exact when 1/T * 2**8 is an integer); returns v in rad/s Q.S."""
+        """Eq. 5 in counts/s Q.8 (exact when 1/T * 2**8 is an integer); returns v in rad/s Q.S.
+
+        The state is saturated at +-2**60 (counted): only an encoder alternating between far
+        extremes at Nyquist gets there, and ``-2 x + 2k y`` then still fits int64.
+        """
         p = self.params
         two_over_t_y = 2 * p.inv_period_qv * y_counts
         x = self.tustin_x_qv
         v_qv = -2 * x + two_over_t_y
-        self.tustin_x_qv = -x + two_over_t_y
+        self.tustin_x_qv = sat_abs(-x + two_over_t_y, p.tustin_state_limit_qv, self.sat)
         v_qv = sat_abs(v_qv, p.velocity_counts_limit_qv, self.sat)
         return sat32(mul_gain(v_qv, p.rad_per_count_v), self.sat)
+
+    def _observer(self, y_counts: int) -> int:
+        """Tracking observer in counts: ``e = wrap(y - p)``, ``p += T v + g1 e``, ``v += (g2/T) e``.
+
+        Position Q.16 counts wrapped to 48 bits (the encoder's int32 circle), error saturated
+        at 2**23 counts, velocity counts/s Q.8 saturated like Tustin's; returns v in rad/s Q.S.
+        """
+        p = self.params
+        sat = self.sat
+        e = wrap_signed(y_counts * (1 << OBSERVER_POSITION_FRAC_BITS) - self.observer_p_qp, OBSERVER_POSITION_BITS)
+        e = sat_abs(e, p.observer_error_limit_qp, sat)
+        v_qv = self.observer_v_qv
+        position = self.observer_p_qp + mul_gain(v_qv, p.observer_period) + mul_gain(e, p.observer_g1)
+        self.observer_p_qp = wrap_signed(position, OBSERVER_POSITION_BITS)
+        v_qv = sat_abs(v_qv + mul_gain(e, p.observer_g2), p.velocity_counts_limit_qv, sat)
+        self.observer_v_qv = v_qv
+        return sat32(mul_gain(v_qv, p.rad_per_count_v), sat)
 
     def _filtered(self, y_counts: int) -> int:
         """Backward difference [rad/s Q.S] and first-order low-pass ``v += a (v_raw - v)``."""
@@ -363,20 +461,24 @@ class FixedController(SafetyCommands):
         return sat32(v + mul_gain(raw - v, p.velocity_alpha), self.sat)
 
     def _cost_terms(self) -> None:
-        """Eq. 4 terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 in Q.S (telemetry)."""
+        """Cost terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 (and extended: 0.5 W sdot_n^2) in Q.S."""
         p = self.params
         sat = self.sat
         s = p.signal_frac_bits
-        self.cost_tip_qs = weighted_square_qs(self.e_tip_qs, p.half_q, s, sat)
+        self.cost_tip_qs = weighted_square_qs(self.e_cost_qs, p.half_q, s, sat)
         self.cost_torque_qs = weighted_square_qs(self.tau_prev_qs, p.half_r, s, sat)
         self.cost_velocity_qs = weighted_square_qs(self.v_hub_qs, p.half_s, s, sat)
+        self.cost_strain_rate_qs = weighted_square_qs(self.strain_rate_n_qs, p.half_w, s, sat) if p.extended_cost else 0
 
     def _learn(self) -> None:
         """Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived."""
         p = self.params
         sat = self.sat
-        dj = add64_sat(mul_gain(self.e_tip_qs, p.grad_e), mul_gain(self.tau_prev_qs, p.grad_tau), sat)
-        dj = sat32(add64_sat(dj, mul_gain(self.v_hub_qs, p.grad_v), sat), sat)
+        dj = add64_sat(mul_gain(self.e_cost_qs, p.grad_e), mul_gain(self.tau_prev_qs, p.grad_tau), sat)
+        dj = add64_sat(dj, mul_gain(self.v_hub_qs, p.grad_v), sat)
+        if p.extended_cost:
+            dj = add64_sat(dj, mul_gain(self.strain_rate_n_qs, p.grad_w), sat)
+        dj = sat32(dj, sat)
         self.dj_dtau_qs = dj
         scaled = sat32(mul_gain(dj, p.delta_limit), sat)
         d_o = sat32(rshift_round(scaled * dtanh_q15(self.o_prev_q15), Q15_SHIFT), sat)
@@ -465,6 +567,7 @@ class FixedController(SafetyCommands):
     def _clear_estimators(self) -> None:
         self.first_sample = 1
         self.tustin_x_qv = 0
+        self.observer_p_qp = self.observer_v_qv = 0
         self.v_hub_qs = 0
         self.encoder_prev = 0
         self.strain0_counts = self.strain_diff = 0
@@ -477,7 +580,8 @@ class FixedController(SafetyCommands):
 
     # -- run-time parameters and weight reset (outside step) ----------------------------------
     def set_parameter(self, name: str, value: float) -> bool:
-        """Set run-time parameter ``name`` (``RUNTIME_PARAMETERS``: q, r, s, learning_rate, c1b, c2b).
+        """Set run-time parameter ``name`` (``RUNTIME_PARAMETERS``: q, r, s, learning_rate, c1b, c2b,
+        tip_blend, strain_rate_weight, c3b).
 
         ``ValueError`` (checked first, in every state) naming the field and its range when
         ``value`` is outside ``ControllerConfig``'s range or a derived constant does not fit its

@@ -18,7 +18,9 @@ from firmware_model.network import (
     augmented_hidden,
     augmented_inputs,
     cost_derivative,
+    cost_error_rad,
     cost_terms,
+    strain_rate_cost,
     weight_checksum,
     weight_norm,
 )
@@ -51,6 +53,16 @@ def clip_unit(value: float) -> tuple[float, bool]:
     return value, False
 
 
+def outside_envelope(config: ControllerConfig, fe: SensorFrontEnd) -> bool:
+    """True when |hub angle| [rad], |hub velocity estimate| [rad/s] or any |strain| [counts]
+    exceeds the configured motion envelope (``envelope_*`` fields): FAULT(ENVELOPE)."""
+    return (
+        abs(fe.hub_rad) > config.envelope_hub_angle_rad
+        or abs(fe.v_hub_rad_s) > config.envelope_hub_velocity_rad_s
+        or any(abs(s) > config.envelope_strain_counts for s in fe.strain_counts)
+    )
+
+
 class FloatController(SafetyCommands):
     """Online-learning 9-H-1 tanh controller in float64 (the reference for the fixed-point one).
 
@@ -58,7 +70,8 @@ class FloatController(SafetyCommands):
       weights (``Weights``, updated in place), front_end (sensor values and the velocity
       estimator in ``front_end.velocity``), torque_nm (unquantised torque of the last step,
       0 outside RUN), tau_prev_nm (the torque actually commanded), cost_tip / cost_torque /
-      cost_velocity (the Eq. 4 terms), safety (state and counters), learning_enabled.
+      cost_velocity / cost_strain_rate (the cost terms; cost_tip weights e_blend when
+      ``cost="extended"``), safety (state and counters), learning_enabled.
     """
 
     def __init__(self, config: ControllerConfig, weights: Weights | None = None) -> None:
@@ -74,7 +87,7 @@ class FloatController(SafetyCommands):
         self._initial_weights = weights.copy()
         self._install(weights)
         self._clear_history()
-        self.cost_tip = self.cost_torque = self.cost_velocity = 0.0
+        self.cost_tip = self.cost_torque = self.cost_velocity = self.cost_strain_rate = 0.0
 
     # -- weights -----------------------------------------------------------------------
     def _install(self, weights: Weights) -> None:
@@ -103,11 +116,15 @@ class FloatController(SafetyCommands):
             safety.fault(FaultCode.WEIGHT_CHECKSUM)
         fe = self.front_end
         fe.update(measurement)
-        e_tip, v_hub, tau_prev = fe.e_tip_rad, fe.v_hub_rad_s, self.tau_prev_nm
-        self.cost_tip, self.cost_torque, self.cost_velocity = cost_terms(config, e_tip, tau_prev, v_hub)
+        if outside_envelope(config, fe):
+            safety.fault(FaultCode.ENVELOPE)
+        e, v_hub, tau_prev = cost_error_rad(config, fe.e_tip_rad, fe.e_hub_rad), fe.v_hub_rad_s, self.tau_prev_nm
+        strain_rate_n = fe.strain_rate_counts_s / config.strain_rate_scale_counts_s
+        self.cost_tip, self.cost_torque, self.cost_velocity = cost_terms(config, e, tau_prev, v_hub)
+        self.cost_strain_rate = strain_rate_cost(config, strain_rate_n)
         run = safety.torque_allowed
         if run and self._prev_ran and self.learning_enabled:
-            self._learn(cost_derivative(config, e_tip, tau_prev, v_hub))
+            self._learn(cost_derivative(config, e, tau_prev, v_hub, strain_rate_n))
         self._fill_inputs()
         o = self._network.forward(self._x, self._h)
         if run:
@@ -139,10 +156,11 @@ class FloatController(SafetyCommands):
         """Cost J and its terms, e_tip, v_hub, torque, weight norm and CRC-32, state and counters."""
         fe = self.front_end
         return {
-            "cost_j": self.cost_tip + self.cost_torque + self.cost_velocity,
+            "cost_j": self.cost_tip + self.cost_torque + self.cost_velocity + self.cost_strain_rate,
             "cost_tip": self.cost_tip,
             "cost_torque": self.cost_torque,
             "cost_velocity": self.cost_velocity,
+            "cost_strain_rate": self.cost_strain_rate,
             "e_tip_rad": fe.e_tip_rad,
             "v_hub_rad_s": fe.v_hub_rad_s,
             "torque_nm": self.torque_nm,
@@ -187,7 +205,8 @@ class FloatController(SafetyCommands):
 
     # -- run-time parameters and weight reset ------------------------------------------------
     def set_parameter(self, name: str, value: float) -> bool:
-        """Set run-time parameter ``name`` (``RUNTIME_PARAMETERS``: q, r, s, learning_rate, c1b, c2b).
+        """Set run-time parameter ``name`` (``RUNTIME_PARAMETERS``: q, r, s, learning_rate, c1b, c2b,
+        tip_blend, strain_rate_weight, c3b).
 
         ``ValueError`` (checked first, in every state) naming the field and its range when
         ``value`` is outside ``ControllerConfig``'s range; False outside INIT/READY. Nothing

@@ -29,6 +29,7 @@ class FaultCode(IntEnum):
     SENSOR_TIMEOUT = 1
     WEIGHT_CHECKSUM = 2
     NUMERIC = 3  # non-finite value (float twin) or persistent saturation
+    ENVELOPE = 4  # hub angle, estimated hub velocity or a strain outside the configured motion envelope
 
 
 @dataclass(slots=True)

@@ -32,26 +32,50 @@ def augmented_hidden(hidden_units: int) -> np.ndarray:
     return h_aug
 
 
-def cost_terms(config: ControllerConfig, e_tip_rad: float, tau_prev_nm: float, v_hub_rad_s: float) -> tuple[float, float, float]:
-    """The three terms of Eq. 4: 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 (their sum is J)."""
+def cost_error_rad(config: ControllerConfig, e_tip_rad: float, e_hub_rad: float) -> float:
+    """The error the cost weights [rad]: ``e_tip`` (``cost="paper"``) or
+    ``e_blend = alpha e_tip + (1 - alpha) e_hub`` (``"extended"``, alpha = ``tip_blend``)."""
+    if not config.extended_cost:
+        return e_tip_rad
+    return config.tip_blend * e_tip_rad + (1.0 - config.tip_blend) * e_hub_rad
+
+
+def cost_terms(config: ControllerConfig, e_rad: float, tau_prev_nm: float, v_hub_rad_s: float) -> tuple[float, float, float]:
+    """The first three terms of Eq. 4: 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 (e from ``cost_error_rad``)."""
     return (
-        0.5 * config.q * e_tip_rad * e_tip_rad,
+        0.5 * config.q * e_rad * e_rad,
         0.5 * config.r * tau_prev_nm * tau_prev_nm,
         0.5 * config.s * v_hub_rad_s * v_hub_rad_s,
     )
 
 
-def cost_derivative(config: ControllerConfig, e_tip_rad: float, tau_prev_nm: float, v_hub_rad_s: float) -> float:
+def strain_rate_cost(config: ControllerConfig, strain_rate_n: float) -> float:
+    """The extended cost's fourth term ``0.5 W sdot_n^2`` (0 for ``cost="paper"``).
+
+    strain_rate_n: strain rate of gauge 0 / ``strain_rate_scale_counts_s`` (dimensionless, unclipped).
+    """
+    if not config.extended_cost:
+        return 0.0
+    return 0.5 * config.strain_rate_weight * strain_rate_n * strain_rate_n
+
+
+def cost_derivative(
+    config: ControllerConfig, e_rad: float, tau_prev_nm: float, v_hub_rad_s: float, strain_rate_n: float = 0.0
+) -> float:
     """dJ/dtau_{k-1} of Eq. 9 [1/(N*m) times the cost's units]: the output layer's error.
 
     ``-Q C2B e + R tau_prev + kappa S C1B v`` with ``kappa = config.velocity_gain``
-    (1 for ``velocity_weight="s"``, 2/T for ``"2s/T"``).
+    (1 for ``velocity_weight="s"``, 2/T for ``"2s/T"``) and ``e`` from ``cost_error_rad``;
+    ``cost="extended"`` adds ``W C3B sdot_n`` (``strain_rate_n`` as in ``strain_rate_cost``).
     """
-    return (
-        -config.q * config.c2b * e_tip_rad
+    dj = (
+        -config.q * config.c2b * e_rad
         + config.r * tau_prev_nm
         + config.velocity_gain * config.s * config.c1b * v_hub_rad_s
     )
+    if config.extended_cost:
+        dj += config.strain_rate_weight * config.c3b * strain_rate_n
+    return dj
 
 
 def weight_checksum(weights: Weights) -> int:

@@ -30,8 +30,11 @@ COMMON_CONTROLLER_SETTINGS = {
     "torque_limit_nm": TORQUE_LIMIT_NM,
     "velocity_scale_rad_s": 5.0,
     "init_weight_scale": 0.5,
+    "velocity_estimator": "tustin",
+    "cost": "paper",
 }
-"""Controller settings shared by every case (the paper: C1B = C2B = 1, plant unknown)."""
+"""Controller settings shared by every case (the paper: C1B = C2B = 1, plant unknown, Eq. 5
+velocity, Eq. 4 cost)."""
 
 LEARNING_RATE_GRID = (0.02, 0.05, 0.1, 0.2)
 """The bounded learning-rate sweep of ``tune_learning_rate``."""

@@ -1,6 +1,6 @@
 """The C firmware against the Python model: golden vectors, ctypes, sanitizers, Cortex-M builds.
 
-Golden vectors (``tests/golden/``, 100,000 steps over three configurations, with online
+Golden vectors (``tests/golden/``, 150,000 steps over five configurations, with online
 learning, saturation, sensor timeouts, weight corruption, mode changes and random inputs)
 were written by ``FixedController``; the C must reproduce every torque, state, weight CRC,
 counter, telemetry integer and master weight. A prefix is regenerated here to prove the
@@ -10,6 +10,7 @@ fresh random inputs.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import os
 import shutil
@@ -60,9 +61,9 @@ def build_root(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("c-build")
 
 
-def test_golden_cases_total_at_least_100k_steps() -> None:
+def test_golden_cases_total_at_least_150k_steps() -> None:
     steps = [GOLDEN_HEADER.unpack_from((GOLDEN_DIR / f"{n}.golden").read_bytes())[2] for n in CASES]
-    assert sum(steps) >= 100_000
+    assert sum(steps) >= 150_000
     for name in CASES:
         assert golden_config(name) == make_golden.CASES[name][0]
 
@@ -70,9 +71,9 @@ def test_golden_cases_total_at_least_100k_steps() -> None:
 @pytest.mark.parametrize("name", CASES)
 def test_golden_prefix_regenerates(name: str) -> None:
     """The stored file starts with what the Python model produces now (first 1000 steps)."""
-    config, _, seed = make_golden.CASES[name]
+    config, _, seed, source = make_golden.CASES[name]
     stored = (GOLDEN_DIR / f"{name}.golden").read_bytes()
-    fresh = golden_bytes(config, None, 1000, seed)
+    fresh = golden_bytes(config, None, 1000, seed, source=source)
     h = GOLDEN_HEADER.size
     assert fresh[:8] == stored[:8] and fresh[12:h] == stored[12:h]  # all but the step count
     assert fresh[h:] == stored[h : len(fresh)]
@@ -148,7 +149,8 @@ def test_ctypes_sanitized_library(build_root: Path) -> None:
 
 
 # -- side by side on fresh inputs ------------------------------------------------------------
-_CONFIG = ControllerConfig(tip_gain_rad_per_count=(-2e-5, 1e-5), strain_offset_counts=(10, -5), learning_rate=0.02)
+_CONFIG = ControllerConfig(tip_gain_rad_per_count=(-2e-5, 1e-5), strain_offset_counts=(10, -5), learning_rate=0.02,
+                           tip_blend=0.7, strain_rate_weight=0.4, c3b=-0.5, envelope_strain_counts=30000)
 _I32 = st.integers(-(2**31), 2**31 - 1)
 _I16 = st.integers(-(2**15), 2**15 - 1)
 _SMALL = st.integers(-5000, 5000)
@@ -218,8 +220,21 @@ def test_invalid_inputs_raise_like_the_model(side_by_side_library: Path) -> None
 
 def test_library_for_another_config_is_refused(side_by_side_library: Path) -> None:
     with pytest.raises(ValueError, match="another configuration"):
-        CController(ControllerConfig(tip_gain_rad_per_count=(-2e-5, 1e-5), strain_offset_counts=(10, -5), weight_seed=9),
-                    library_path=side_by_side_library)
+        CController(dataclasses.replace(_CONFIG, weight_seed=9), library_path=side_by_side_library)
+
+
+def test_ten_to_the_six_nyquist_steps_in_a_sanitizer_build(build_root: Path) -> None:
+    """Issue 11: an encoder alternating between the int32 extremes (strain between the int16 ones) in
+    RUN with learning, 10**6 steps under ASan/UBSan (it overflowed after ~33,555 steps before the
+    Tustin state was saturated). The run ends in RUN with the state at its +-2**60 limit."""
+    config = golden_config("tustin_nyquist")
+    out = build_host(config, build_root, SANITIZE)
+    result = subprocess.run([str(out / "build" / "golden_runner"), "--nyquist", "1000000"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "runtime error" not in result.stderr
+    assert "1000000 steps, state 2, fault 0" in result.stdout
+    assert "tustin_x_qv -1152921504606846976" in result.stdout  # -2**60 after an even number of steps
 
 
 # -- Cortex-M ---------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ from firmware_model.config import ControllerConfig, FixedFormats
         (dict(s=-2.0), r"ControllerConfig\.s = -2\.0"),
         (dict(period_s=0.0), r"ControllerConfig\.period_s = 0\.0 is out of range; allowed 0\.0001 <= period_s <= 1\.0"),
         (dict(period_s=math.nan), r"period_s = nan is not a finite number"),
-        (dict(velocity_estimator="kalman"), r"velocity_estimator = 'kalman' is not allowed; choose one of tustin, filtered"),
+        (dict(velocity_estimator="kalman"), r"velocity_estimator = 'kalman' is not allowed; choose one of tustin, filtered, observer"),
         (dict(velocity_weight="s/T"), r"velocity_weight = 's/T' is not allowed; choose one of s, 2s/T"),
         (dict(tip_source="laser"), r"tip_source = 'laser' is not allowed; choose one of gauge, truth"),
         (dict(tip_gain_rad_per_count=(), strain_offset_counts=()), r"has 0 gauges; allowed 1\.\.4"),

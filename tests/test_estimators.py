@@ -19,8 +19,10 @@ from firmware_model.estimators import (
     BackwardDifference,
     FilteredVelocity,
     SensorFrontEnd,
+    TrackingObserver,
     TustinVelocity,
     make_velocity_estimator,
+    observer_gains,
 )
 from firmware_model.interface import Measurement
 
@@ -109,7 +111,7 @@ def two_gauge_config(**kwargs: object) -> ControllerConfig:
 
 
 def test_front_end_converts_per_docs() -> None:
-    config = two_gauge_config()
+    config = two_gauge_config(velocity_estimator="tustin")
     fe = SensorFrontEnd(config)
     fe.update(Measurement(encoder_counts=4096, strain_adc=(300, 150), setpoint_counts=8192))
     hub = 4096 * 2 * math.pi / 16384
@@ -133,3 +135,67 @@ def test_front_end_truth_source_and_bad_measurements() -> None:
         fe.update(Measurement(0, (100, -50), 0))
     with pytest.raises(ValueError, match="strain_adc has 1 readings"):
         fe.update(Measurement(0, (100,), 0, tip_truth_counts=0))
+
+
+# -- tracking observer --------------------------------------------------------------------------
+@pytest.mark.parametrize("bandwidth_hz", [2.0, 20.0, 50.0])
+def test_observer_gains_put_a_double_pole_at_exp_minus_w_t(bandwidth_hz: float) -> None:
+    """The update matrix of (p, v) has trace 2r and determinant r**2: (z - r)**2, critically damped."""
+    g1, g2 = observer_gains(T, bandwidth_hz)
+    a = np.array([[1.0 - g1, T], [-g2 / T, 1.0]])
+    r = math.exp(-2 * math.pi * bandwidth_hz * T)
+    assert np.trace(a) == pytest.approx(2 * r, abs=1e-12)
+    assert np.linalg.det(a) == pytest.approx(r * r, abs=1e-12)
+
+
+@pytest.mark.parametrize("freq_hz", [0.5, 3.0, 15.0])
+def test_observer_on_a_sinusoid_is_its_closed_form_transfer_function(freq_hz: float) -> None:
+    """Steady state on y = sin(w k T): v = Im(H(e^{jwT}) e^{jwkT}), H(z) = (g2/T) z (z - 1) / (z - r)**2."""
+    bandwidth_hz = 20.0
+    w = 2 * math.pi * freq_hz
+    k = np.arange(3000)
+    v = run(TrackingObserver(T, bandwidth_hz), np.sin(w * k * T))
+    _, g2 = observer_gains(T, bandwidth_hz)
+    r = math.exp(-2 * math.pi * bandwidth_hz * T)
+    z = np.exp(1j * w * T)
+    h = g2 / T * z * (z - 1) / (z - r) ** 2
+    expected = np.imag(h * np.exp(1j * w * k * T))
+    assert np.allclose(v[2000:], expected[2000:], rtol=0, atol=1e-9 * abs(h))
+    if freq_hz < 1.0:  # well inside the bandwidth: close to the true derivative
+        assert abs(h) == pytest.approx(w, rel=0.01)
+
+
+def test_observer_tracks_a_ramp_without_error_or_overshoot() -> None:
+    """Type-2 loop: on y = u t the velocity converges to u exactly; critically damped, it never overshoots."""
+    u = 1.7
+    v = run(TrackingObserver(T, 20.0), 0.3 + u * np.arange(400) * T)
+    assert abs(v[-1] - u) < 1e-9
+    assert np.all(np.diff(v) >= -1e-12) and np.all(v <= u + 1e-9)
+
+
+def test_observer_constant_angle_gives_zero_and_reset_restarts() -> None:
+    obs = TrackingObserver(T, 20.0)
+    assert all(obs.update(1.25) == 0.0 for _ in range(50))
+    obs.update(2.0)
+    obs.reset()
+    assert obs.update(-3.0) == 0.0 and obs.position == -3.0
+
+
+def test_observer_quantisation_noise_is_far_below_tustins() -> None:
+    """A slow sinusoid through a 14-bit encoder: Tustin's pole at z = -1 turns every count step into a
+    Nyquist ripple; the observer low-passes it. RMS error vs the true derivative after the start."""
+    q = 2 * math.pi / 2**14
+    k = np.arange(2500)
+    y = 0.4 * np.sin(2 * math.pi * 0.5 * k * T)
+    true = 0.4 * 2 * math.pi * 0.5 * np.cos(2 * math.pi * 0.5 * k * T)
+    quantised = np.round(y / q) * q
+    err_tustin = run(TustinVelocity(T), quantised)[250:] - true[250:]
+    err_observer = run(TrackingObserver(T, 20.0), quantised)[250:] - true[250:]
+    rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
+    assert rms(err_observer) < 0.2 * rms(err_tustin)
+
+
+def test_make_velocity_estimator_builds_the_observer_by_default() -> None:
+    obs = make_velocity_estimator(ControllerConfig(velocity_observer_hz=12.0))
+    assert isinstance(obs, TrackingObserver)
+    assert obs.g1 == pytest.approx(observer_gains(ControllerConfig().period_s, 12.0)[0])

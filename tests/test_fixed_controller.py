@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
+import math
 import random
 import struct
 import tracemalloc
@@ -11,8 +13,9 @@ import zlib
 import numpy as np
 import pytest
 
-from firmware_model.config import ControllerConfig, FixedFormats
+from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats
 from firmware_model.fixed import rshift_round
+from firmware_model.estimators import TrackingObserver
 from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.float_controller import FloatController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
@@ -113,7 +116,7 @@ def test_params_reject_constant_that_does_not_fit() -> None:
 
 
 def test_tustin_constant_angle_zero_and_ramp_alternates_exactly() -> None:
-    c = FixedController(CONFIG)
+    c = FixedController(dataclasses.replace(CONFIG, velocity_estimator="tustin"))
     for _ in range(20):
         c.step(Measurement(12345, (10,), 0))
         assert c.v_hub_qs == 0
@@ -288,3 +291,50 @@ def test_deterministic_bit_for_bit() -> None:
     ms = random_measurements(100, seed=8)
     assert [a.step(m).torque_q15 for m in ms] == [b.step(m).torque_q15 for m in ms]
     assert a.m_hidden_qm == b.m_hidden_qm and a.weight_crc32 == b.weight_crc32
+
+
+# -- tracking observer and the Tustin state saturation -------------------------------------------
+def test_observer_fixed_tracks_its_float_twin() -> None:
+    """Same encoder sequence (a chirp through a 14-bit encoder, |v| up to ~7 rad/s): v differs by less
+    than 5e-5 rad/s (50 LSB of Q20; the gains are quantised to 2**-23 relative)."""
+    config = dataclasses.replace(CONFIG, velocity_estimator="observer", velocity_observer_hz=20.0)
+    fixed = FixedController(config)
+    twin = TrackingObserver(config.period_s, config.velocity_observer_hz)
+    worst = 0.0
+    for k in range(3000):
+        t = k * config.period_s
+        counts = round(3000 * math.sin(2 * math.pi * (0.2 + 0.5 * t) * t))
+        fixed.step(Measurement(counts, (10,), 0))
+        worst = max(worst, abs(fixed.v_hub_qs / 2**20 - twin.update(counts * config.rad_per_count)))
+    assert worst < 5e-5
+
+
+def test_observer_follows_the_encoder_across_the_int32_wrap() -> None:
+    """An int32 counter running over INT32_MAX wraps to INT32_MIN; the observer error is taken
+    modulo 2**32 counts, so the velocity stays at the true 100 counts per period."""
+    fixed = FixedController(dataclasses.replace(CONFIG, velocity_estimator="observer", **ENVELOPE_OFF))
+    u = 100
+    start = 2**31 - 1 - 300 * u
+    expected = u / 0.008 * 2 * math.pi / 16384
+    for k in range(600):
+        counts = (start + u * k + 2**31) % 2**32 - 2**31
+        fixed.step(Measurement(counts, (10,), counts))  # setpoint = hub: no error to saturate
+        if k > 250:
+            assert abs(fixed.v_hub_qs / 2**20 - expected) < 1e-4, k
+    assert fixed.safety.saturations == 0
+
+
+def test_tustin_state_saturates_on_an_encoder_alternating_between_the_extremes() -> None:
+    """Issue 11: before, x grew by 2**47 per sample without bound (C: signed overflow after ~33,555
+    samples). Now it stops at +-2**60 (counted), so -2x + 2k y and every other state fit int64."""
+    fixed = FixedController(dataclasses.replace(CONFIG, velocity_estimator="tustin", **ENVELOPE_OFF))
+    fixed.enable()
+    seen = set()
+    for k in range(20_000):
+        hi = k % 2 == 0
+        fixed.step(Measurement(2**31 - 1 if hi else -(2**31), (32767 if hi else -32768,), 0))
+        seen.add(abs(fixed.tustin_x_qv))
+        assert abs(fixed.tustin_x_qv) <= 2**60
+    assert 2**60 in seen
+    assert fixed.safety.saturations > 10_000
+    assert fixed.safety.state == ControllerState.RUN

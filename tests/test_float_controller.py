@@ -9,14 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.config import NETWORK_INPUTS, ControllerConfig
+from firmware_model.config import ENVELOPE_OFF, NETWORK_INPUTS, ControllerConfig
 from firmware_model.float_controller import FloatController, quantise_torque
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.weights import Weights, initial_weights
 
 CONFIG = ControllerConfig(
     tip_gain_rad_per_count=(2e-4,), strain_offset_counts=(30,), init_weight_scale=0.5, learning_rate=0.3,
-    q=0.8, r=1.1, s=0.3, c1b=0.9, c2b=1.2,
+    q=0.8, r=1.1, s=0.3, c1b=0.9, c2b=1.2, velocity_estimator="tustin",  # the hand computation is Eq. 5
+    **ENVELOPE_OFF,  # random drives far beyond a physical motion
 )
 
 

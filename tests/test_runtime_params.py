@@ -9,14 +9,16 @@ import pytest
 
 from firmware_model.baseline import BaselineController, BaselineGains
 from firmware_model.c_controller import RUNTIME_GAINS, CController
-from firmware_model.config import RUNTIME_PARAMETERS, ControllerConfig
+from firmware_model.config import ENVELOPE_OFF, RUNTIME_PARAMETERS, ControllerConfig
 from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.float_controller import FloatController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
 from firmware_model.weights import Weights, initial_weights
 
-CONFIG = ControllerConfig()
-CHANGES = {"q": 2.5, "r": 0.25, "s": 0.6, "learning_rate": 0.4, "c1b": -0.5, "c2b": 1.5}
+CONFIG = ControllerConfig(tip_gain_rad_per_count=(2e-4,), tip_blend=0.8, strain_rate_weight=0.3, **ENVELOPE_OFF)
+# tip != hub: tip_blend matters; W > 0: c3b matters; envelope off: random drives
+CHANGES = {"q": 2.5, "r": 0.25, "s": 0.6, "learning_rate": 0.4, "c1b": -0.5, "c2b": 1.5,
+           "tip_blend": 0.4, "strain_rate_weight": 1.5, "c3b": -0.7}
 
 
 def _drive(seed: int, steps: int) -> list[Measurement]:

@@ -42,6 +42,8 @@ static void clear_estimators(flexctl_t *ctl)
 {
     ctl->first_sample = 1u;
     ctl->tustin_x_qv = 0;
+    ctl->observer_p_qp = 0;
+    ctl->observer_v_qv = 0;
     ctl->v_hub_qs = 0;
     ctl->encoder_prev = 0;
     ctl->strain0_prev = 0;
@@ -55,14 +57,15 @@ static void clear_history(flexctl_t *ctl)
     ctl->tau_prev_qs = 0;
 }
 
-/* Eq. 5 in counts/s Q.8 (exact when 2^8 / T is an integer); returns v in rad/s Q.S. */
+/* Eq. 5 in counts/s Q.8 (exact when 2^8 / T is an integer); returns v in rad/s Q.S. The state
+ * is saturated at +-2^60 (counted), so -2 x + 2k y always fits int64. */
 static int32_t tustin(flexctl_t *ctl, int32_t y_counts)
 {
     const flexctl_params_t *p = ctl->params;
     const int64_t two_over_t_y = 2 * (int64_t)p->inv_period_qv * y_counts;
     const int64_t x = ctl->tustin_x_qv;
     int64_t v_qv = -2 * x + two_over_t_y;
-    ctl->tustin_x_qv = -x + two_over_t_y;
+    ctl->tustin_x_qv = sat_abs(-x + two_over_t_y, p->tustin_state_limit_qv, &ctl->sat);
     v_qv = sat_abs(v_qv, p->velocity_counts_limit_qv, &ctl->sat);
     return sat32(mul_gain(v_qv, p->rad_per_count_v), &ctl->sat);
 }
@@ -76,7 +79,27 @@ static int32_t filtered(flexctl_t *ctl, int32_t y_counts)
     return sat32(v + mul_gain((int64_t)raw - v, p->velocity_alpha), &ctl->sat);
 }
 
-/* Steps 1-3: tip error and hub velocity (Q.S); strain of gauge 0 and its difference [counts]. */
+/* Tracking observer in counts: e = wrap(y - p), p += T v + g1 e, v += (g2 / T) e. Position Q.16
+ * wrapped to 48 bits, error saturated at 2^23 counts, velocity counts/s Q.8 saturated like
+ * Tustin's; returns v in rad/s Q.S. */
+static int32_t observer(flexctl_t *ctl, int32_t y_counts)
+{
+    const flexctl_params_t *p = ctl->params;
+    uint32_t *sat = &ctl->sat;
+    int64_t e = wrap_signed((int64_t)y_counts * ((int64_t)1 << FLEXCTL_OBSERVER_POSITION_FRAC_BITS) - ctl->observer_p_qp,
+                            FLEXCTL_OBSERVER_POSITION_BITS);
+    int64_t position;
+    int64_t v_qv = ctl->observer_v_qv;
+    e = sat_abs(e, p->observer_error_limit_qp, sat);
+    position = ctl->observer_p_qp + mul_gain(v_qv, p->observer_period) + mul_gain(e, p->observer_g1);
+    ctl->observer_p_qp = wrap_signed(position, FLEXCTL_OBSERVER_POSITION_BITS);
+    v_qv = sat_abs(v_qv + mul_gain(e, p->observer_g2), p->velocity_counts_limit_qv, sat);
+    ctl->observer_v_qv = v_qv;
+    return sat32(mul_gain(v_qv, p->rad_per_count_v), sat);
+}
+
+/* Steps 1-3: tip error, cost error and hub velocity (Q.S); strain of gauge 0 and its difference
+ * [counts]; with the extended cost the normalised strain rate (Q.S). */
 static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *strain0, int32_t *strain_diff)
 {
     const flexctl_params_t *p = ctl->params;
@@ -95,8 +118,11 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
     }
     ctl->e_tip_qs = sat32(e, &ctl->sat);
     if (ctl->first_sample) {
-        /* First sample: Tustin state y/T (a constant angle gives v = 0), previous = this one. */
+        /* First sample: Tustin state y/T (a constant angle gives v = 0), observer at y with v = 0,
+         * previous = this one. */
         ctl->tustin_x_qv = (int64_t)p->inv_period_qv * m->encoder_counts;
+        ctl->observer_p_qp = (int64_t)m->encoder_counts * ((int64_t)1 << FLEXCTL_OBSERVER_POSITION_FRAC_BITS);
+        ctl->observer_v_qv = 0;
         ctl->encoder_prev = m->encoder_counts;
         ctl->strain0_prev = s0;
         ctl->first_sample = 0u;
@@ -104,8 +130,41 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
     *strain_diff = s0 - ctl->strain0_prev;
     *strain0 = s0;
     ctl->strain0_prev = s0;
-    ctl->v_hub_qs = p->tustin ? tustin(ctl, m->encoder_counts) : filtered(ctl, m->encoder_counts);
+    if (p->velocity_estimator == FLEXCTL_VELOCITY_TUSTIN) {
+        ctl->v_hub_qs = tustin(ctl, m->encoder_counts);
+    } else if (p->velocity_estimator == FLEXCTL_VELOCITY_FILTERED) {
+        ctl->v_hub_qs = filtered(ctl, m->encoder_counts);
+    } else {
+        ctl->v_hub_qs = observer(ctl, m->encoder_counts);
+    }
     ctl->encoder_prev = m->encoder_counts;
+    if (p->extended_cost) {
+        const int32_t e_hub = sat32(mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), &ctl->sat);
+        ctl->e_cost_qs = sat32(mul_gain(ctl->e_tip_qs, ctl->gains.blend_tip) + mul_gain(e_hub, ctl->gains.blend_hub), &ctl->sat);
+        ctl->strain_rate_n_qs = sat32(mul_gain(*strain_diff, p->strain_rate_norm), &ctl->sat);
+    } else {
+        ctl->e_cost_qs = ctl->e_tip_qs;
+        ctl->strain_rate_n_qs = 0;
+    }
+}
+
+/* |encoder| [counts], |v_hub| [Q.S] or any |strain| [counts] beyond the motion envelope. */
+static int outside_envelope(const flexctl_t *ctl, const flexctl_measurement_t *m)
+{
+    const flexctl_params_t *p = ctl->params;
+    const int64_t enc = m->encoder_counts;
+    const int64_t v = ctl->v_hub_qs;
+    uint32_t i;
+    if ((enc < 0 ? -enc : enc) > p->envelope_counts || (v < 0 ? -v : v) > p->envelope_velocity_qs) {
+        return 1;
+    }
+    for (i = 0; i < p->gauge_count; ++i) {
+        const int32_t strain = (int32_t)m->strain_adc[i] - p->strain_offset_counts[i];
+        if ((strain < 0 ? -strain : strain) > p->envelope_strain_counts) {
+            return 1;
+        }
+    }
+    return 0;
 }
 
 /* c * x^2 of a Q.S int32 in Q.S: (c x) saturated to int32, times x in int64, rounded. */
@@ -115,13 +174,15 @@ static int32_t weighted_square_qs(int32_t x_qs, fixed_gain_t c, unsigned frac_bi
     return sat32(rshift_round((int64_t)cx * x_qs, frac_bits), sat);
 }
 
-/* Eq. 4 terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 in Q.S (telemetry). */
+/* Cost terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 (extended: 0.5 W sdot_n^2) in Q.S (telemetry). */
 static void cost_terms(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
-    ctl->cost_tip_qs = weighted_square_qs(ctl->e_tip_qs, ctl->gains.half_q, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_tip_qs = weighted_square_qs(ctl->e_cost_qs, ctl->gains.half_q, p->signal_frac_bits, &ctl->sat);
     ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, ctl->gains.half_r, p->signal_frac_bits, &ctl->sat);
     ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, ctl->gains.half_s, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_strain_rate_qs =
+        p->extended_cost ? weighted_square_qs(ctl->strain_rate_n_qs, ctl->gains.half_w, p->signal_frac_bits, &ctl->sat) : 0;
 }
 
 /* master[k] -= step * x (Q.M, clamped to the forward range); forward[k] re-rounded. The clamp
@@ -157,8 +218,12 @@ static void learn(flexctl_t *ctl)
     uint32_t i;
     uint32_t j;
 
-    dj = add64_sat(mul_gain(ctl->e_tip_qs, ctl->gains.grad_e), mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
-    ctl->dj_dtau_qs = sat32(add64_sat(dj, mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat), sat);
+    dj = add64_sat(mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
+    dj = add64_sat(dj, mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
+    if (p->extended_cost) {
+        dj = add64_sat(dj, mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
+    }
+    ctl->dj_dtau_qs = sat32(dj, sat);
     scaled = sat32(mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
     d_o = sat32(rshift_round((int64_t)scaled * dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
     for (j = 0; j < h; ++j) {
@@ -244,6 +309,10 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     ctl->gains.grad_tau = params->grad_tau;
     ctl->gains.grad_v = params->grad_v;
     ctl->gains.learning_rate = params->learning_rate;
+    ctl->gains.blend_tip = params->blend_tip;
+    ctl->gains.blend_hub = params->blend_hub;
+    ctl->gains.half_w = params->half_w;
+    ctl->gains.grad_w = params->grad_w;
     for (k = 0; k < FLEXCTL_INPUTS; ++k) {
         ctl->x_q15[k] = 0;
     }
@@ -251,10 +320,13 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
         ctl->h_q15[k] = 0;
     }
     ctl->e_tip_qs = 0;
+    ctl->e_cost_qs = 0;
+    ctl->strain_rate_n_qs = 0;
     ctl->dj_dtau_qs = 0;
     ctl->cost_tip_qs = 0;
     ctl->cost_torque_qs = 0;
     ctl->cost_velocity_qs = 0;
+    ctl->cost_strain_rate_qs = 0;
     ctl->learning_enabled = params->learning_enabled ? 1u : 0u;
     ctl->state = FLEXCTL_STATE_INIT;
     ctl->fault_code = FLEXCTL_FAULT_NONE;
@@ -290,6 +362,9 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
         fault(ctl, FLEXCTL_FAULT_WEIGHT_CHECKSUM);
     }
     front_end(ctl, m, &strain0, &strain_diff);
+    if (outside_envelope(ctl, m)) {
+        fault(ctl, FLEXCTL_FAULT_ENVELOPE);
+    }
     cost_terms(ctl);
     run = ctl->state == FLEXCTL_STATE_RUN;
     if (run && ctl->prev_ran && ctl->learning_enabled) {
@@ -405,6 +480,7 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
     out->cost_tip_qs = ctl->cost_tip_qs;
     out->cost_torque_qs = ctl->cost_torque_qs;
     out->cost_velocity_qs = ctl->cost_velocity_qs;
+    out->cost_strain_rate_qs = ctl->cost_strain_rate_qs;
     out->e_tip_qs = ctl->e_tip_qs;
     out->v_hub_qs = ctl->v_hub_qs;
     out->dj_dtau_qs = ctl->dj_dtau_qs;
@@ -424,7 +500,8 @@ int flexctl_set_gains(flexctl_t *ctl, const flexctl_gains_t *gains)
     }
     if (!gain_valid(gains->half_q) || !gain_valid(gains->half_r) || !gain_valid(gains->half_s) ||
         !gain_valid(gains->grad_e) || !gain_valid(gains->grad_tau) || !gain_valid(gains->grad_v) ||
-        !gain_valid(gains->learning_rate)) {
+        !gain_valid(gains->learning_rate) || !gain_valid(gains->blend_tip) || !gain_valid(gains->blend_hub) ||
+        !gain_valid(gains->half_w) || !gain_valid(gains->grad_w)) {
         return FLEXCTL_ERR_GAIN;
     }
     ctl->gains = *gains;

@@ -15,8 +15,9 @@
  * commands from the same context as flexctl_step (or mask the control interrupt around them).
  *
  * Formats (docs/fixed-point.md): _q15 Q15 int16; _qw forward weights Q(31-W).W int32;
- * _qm master weights Q(63-M).M int64; _qs signals Q(31-S).S int32; _qv Tustin state in
- * counts/s Q(63-8).8 int64. W, M, S, P are fields of flexctl_params_t.
+ * _qm master weights Q(63-M).M int64; _qs signals Q(31-S).S int32; _qv velocities in
+ * counts/s Q(63-8).8 int64 (Tustin state, observer velocity); _qp observer position in counts
+ * Q(47-16).16, wrapped to 48 bits. W, M, S, P are fields of flexctl_params_t.
  */
 #ifndef FLEXCTL_H
 #define FLEXCTL_H
@@ -36,7 +37,16 @@
 #define FLEXCTL_INPUTS 9                      /* network inputs (docs/controller.md step 5) */
 #define FLEXCTL_COLUMNS (FLEXCTL_INPUTS + 1)  /* hidden-weight row: 9 inputs and the bias */
 #define FLEXCTL_MAX_GAUGES 4
-#define FLEXCTL_VELOCITY_COUNTS_FRAC_BITS 8   /* Tustin state / raw velocity in counts/s */
+#define FLEXCTL_VELOCITY_COUNTS_FRAC_BITS 8   /* Tustin state / observer velocity in counts/s */
+#define FLEXCTL_OBSERVER_POSITION_FRAC_BITS 16 /* observer position in counts */
+#define FLEXCTL_OBSERVER_POSITION_BITS 48      /* ... wrapped like an int32 count: 32 + 16 bits */
+
+/* Hub-velocity estimators (flexctl_params_t.velocity_estimator; config.VELOCITY_ESTIMATORS order). */
+enum {
+    FLEXCTL_VELOCITY_TUSTIN = 0,   /* paper Eq. 5 */
+    FLEXCTL_VELOCITY_FILTERED = 1, /* backward difference + first-order low-pass */
+    FLEXCTL_VELOCITY_OBSERVER = 2  /* 2nd-order tracking observer, critically damped */
+};
 
 /* Controller states (interface.py ControllerState). Torque is zero in every state but RUN. */
 enum {
@@ -51,7 +61,8 @@ enum {
     FLEXCTL_FAULT_NONE = 0,
     FLEXCTL_FAULT_SENSOR_TIMEOUT = 1,
     FLEXCTL_FAULT_WEIGHT_CHECKSUM = 2,
-    FLEXCTL_FAULT_NUMERIC = 3
+    FLEXCTL_FAULT_NUMERIC = 3,
+    FLEXCTL_FAULT_ENVELOPE = 4 /* |hub angle|, |velocity estimate| or a |strain| beyond the envelope */
 };
 
 /* Return codes of flexctl_init / flexctl_restore_weights. */
@@ -72,7 +83,8 @@ typedef struct {
     uint8_t hidden_units;         /* H, 1..FLEXCTL_MAX_HIDDEN */
     uint8_t gauge_count;          /* 1..4 */
     uint8_t tip_from_truth;       /* 1: tip from tip_truth_counts (simulation only) */
-    uint8_t tustin;               /* 1: Tustin velocity (Eq. 5); 0: filtered difference */
+    uint8_t velocity_estimator;   /* FLEXCTL_VELOCITY_* */
+    uint8_t extended_cost;        /* 1: cost "extended" (e_blend, strain-rate term); 0: "paper" (Eq. 4) */
     uint8_t learning_enabled;     /* learning on after init */
     uint8_t signal_frac_bits;     /* S */
     uint8_t weight_frac_bits;     /* W */
@@ -86,10 +98,19 @@ typedef struct {
     fixed_gain_t rad_per_count;   /* counts -> rad Q.S */
     fixed_gain_t tip_gain[FLEXCTL_MAX_GAUGES]; /* strain counts -> rad Q.S, per gauge */
     int32_t inv_period_qv;        /* round(2^8 / T) */
+    int64_t tustin_state_limit_qv; /* |Tustin state| <= 2^60, counts/s Q.8 */
     int64_t velocity_counts_limit_qv; /* |v| in counts/s Q.8 before the rad/s conversion */
     fixed_gain_t rad_per_count_v; /* counts/s Q.8 -> rad/s Q.S */
     fixed_gain_t rad_per_count_dt;/* count difference -> rad/s Q.S (filtered) */
     fixed_gain_t velocity_alpha;  /* 1 - exp(-2 pi f_c T), Q.S -> Q.S */
+    int64_t observer_error_limit_qp; /* |observer error| <= 2^39 counts Q.16 */
+    fixed_gain_t observer_period; /* T: counts/s Q.8 -> counts Q.16 */
+    fixed_gain_t observer_g1;     /* 2 (1 - r), r = exp(-2 pi f_o T): Q.16 -> Q.16 */
+    fixed_gain_t observer_g2;     /* (1 - r)^2 / T: counts Q.16 -> counts/s Q.8 */
+    fixed_gain_t strain_rate_norm;/* count difference -> Q.S, 1 / (T strain_rate_scale_counts_s) */
+    int64_t envelope_counts;      /* |encoder| > this -> FAULT(ENVELOPE) */
+    int64_t envelope_velocity_qs; /* |v_hub| > this (rad/s Q.S) -> FAULT(ENVELOPE) */
+    int32_t envelope_strain_counts; /* |strain_i| > this -> FAULT(ENVELOPE) */
     fixed_gain_t in_velocity;     /* rad/s Q.S -> Q15 */
     fixed_gain_t in_strain;       /* counts -> Q15 */
     fixed_gain_t in_strain_rate;  /* count difference -> Q15 */
@@ -101,6 +122,10 @@ typedef struct {
     fixed_gain_t grad_e;          /* -Q C2B */
     fixed_gain_t grad_tau;        /* R */
     fixed_gain_t grad_v;          /* kappa S C1B */
+    fixed_gain_t blend_tip;       /* alpha (tip_blend) */
+    fixed_gain_t blend_hub;       /* 1 - alpha */
+    fixed_gain_t half_w;          /* 0.5 W (strain_rate_weight) */
+    fixed_gain_t grad_w;          /* W C3B */
     fixed_gain_t delta_limit;     /* torque_limit_nm */
     fixed_gain_t learning_rate;   /* Q.S -> Q.M */
     tanh_table_t tanh;            /* tanh table geometry for P */
@@ -108,8 +133,8 @@ typedef struct {
 } flexctl_params_t;
 
 /*
- * The gains a host may change at run time: every constant derived from q, r, s, c1b, c2b and
- * learning_rate (FixedParams fields of the same names). The host tool quantises them
+ * The gains a host may change at run time: every constant derived from q, r, s, c1b, c2b,
+ * learning_rate, tip_blend, strain_rate_weight and c3b (FixedParams fields of the same names). The host tool quantises them
  * (FixedParams.from_config); the controller only takes the integers. flexctl_init copies them
  * from the parameters; the step reads them from here (RAM).
  */
@@ -121,6 +146,10 @@ typedef struct {
     fixed_gain_t grad_tau;      /* R */
     fixed_gain_t grad_v;        /* kappa S C1B */
     fixed_gain_t learning_rate; /* Q.S -> Q.M */
+    fixed_gain_t blend_tip;     /* alpha (tip_blend) */
+    fixed_gain_t blend_hub;     /* 1 - alpha */
+    fixed_gain_t half_w;        /* 0.5 W (strain_rate_weight) */
+    fixed_gain_t grad_w;        /* W C3B */
 } flexctl_gains_t;
 
 /* Master weights (the saved/restored state): hidden row-major [j * 10 + i], column 9 the
@@ -159,6 +188,7 @@ typedef struct {
     int32_t cost_tip_qs;
     int32_t cost_torque_qs;
     int32_t cost_velocity_qs;
+    int32_t cost_strain_rate_qs;
     int32_t e_tip_qs;
     int32_t v_hub_qs;
     int32_t dj_dtau_qs;
@@ -180,12 +210,17 @@ typedef struct {
     int16_t torque_prev_q15;
     int32_t tau_prev_qs;
     int32_t e_tip_qs;
+    int32_t e_cost_qs;        /* the error the cost weights: e_tip ("paper") or e_blend */
+    int32_t strain_rate_n_qs; /* normalised strain rate of gauge 0 ("extended"; else 0) */
     int32_t v_hub_qs;
     int32_t dj_dtau_qs;
     int32_t cost_tip_qs;
     int32_t cost_torque_qs;
     int32_t cost_velocity_qs;
+    int32_t cost_strain_rate_qs;
     int64_t tustin_x_qv;
+    int64_t observer_p_qp;
+    int64_t observer_v_qv;
     int32_t encoder_prev;
     int32_t strain0_prev;
     uint8_t first_sample;
@@ -225,7 +260,7 @@ int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights);
 
 void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out);
 
-/* Replace the run-time gains (all seven at once, so a cost is never half updated). Only in INIT
+/* Replace the run-time gains (all eleven at once, so a cost is never half updated). Only in INIT
  * and READY (FLEXCTL_ERR_STATE otherwise); FLEXCTL_ERR_GAIN for a gain outside fixed_gain_t's
  * range. On error nothing changes. */
 int flexctl_set_gains(flexctl_t *ctl, const flexctl_gains_t *gains);

@@ -3,6 +3,9 @@
  * Python model) through the C controller and compare every output (CMSIS-DSP style test).
  *
  * Usage: golden_runner FILE...   exit status 0 when every step and checkpoint matches.
+ *        golden_runner --nyquist N  N steps in RUN, learning on, of an encoder alternating between the
+ *                                   int32 extremes and strains between the int16 extremes (a
+ *                                   sanitizer build shows that no state overflows); prints the status.
  * The file layout is documented in firmware_model/c_export.py; the controller is built with
  * this bundle's flexctl_params.h, which must be the configuration the file was made for.
  */
@@ -184,10 +187,46 @@ static int run_file(const char *path)
     return mismatches == before;
 }
 
+/* --nyquist N: the worst input for the Tustin state (docs/fixed-point.md); 0 on completion. */
+static int run_nyquist(unsigned long steps)
+{
+    static flexctl_t ctl;
+    flexctl_measurement_t m;
+    flexctl_command_t c;
+    flexctl_status_t s;
+    unsigned long k;
+    uint32_t i;
+    if (flexctl_host_init(&ctl) != FLEXCTL_OK) {
+        fprintf(stderr, "flexctl_init failed\n");
+        return 0;
+    }
+    memset(&m, 0, sizeof m);
+    flexctl_enable(&ctl);
+    flexctl_set_learning(&ctl, 1);
+    for (k = 0; k < steps; ++k) {
+        const int hi = (k & 1u) == 0u;
+        m.encoder_counts = hi ? INT32_MAX : INT32_MIN;
+        m.setpoint_counts = hi ? INT32_MIN : INT32_MAX;
+        m.tip_truth_counts = m.setpoint_counts;
+        for (i = 0; i < FLEXCTL_MAX_GAUGES; ++i) {
+            m.strain_adc[i] = (int16_t)(hi ? INT16_MAX : INT16_MIN);
+        }
+        flexctl_step(&ctl, &m, &c);
+    }
+    flexctl_get_status(&ctl, &s);
+    printf("nyquist: %lu steps, state %u, fault %u, saturations %lu, learn_steps %lu, tustin_x_qv %lld, v_hub_qs %ld\n",
+           steps, (unsigned)s.state, (unsigned)s.fault_code, (unsigned long)s.saturations,
+           (unsigned long)s.learn_steps, (long long)ctl.tustin_x_qv, (long)s.v_hub_qs);
+    return 1;
+}
+
 int main(int argc, char **argv)
 {
     int ok = argc > 1;
     int a;
+    if (argc == 3 && strcmp(argv[1], "--nyquist") == 0) {
+        return run_nyquist(strtoul(argv[2], NULL, 10)) ? EXIT_SUCCESS : EXIT_FAILURE;
+    }
     for (a = 1; a < argc; ++a) {
         ok = run_file(argv[a]) && ok;
     }

@@ -1,10 +1,10 @@
 """Golden vectors of the C port: regenerate with ``python tests/golden/make_golden.py``.
 
-Each case is a configuration, a step count and a scenario seed; the Python model
-(``FixedController``) runs ``firmware_model.c_export.scenario`` and its every output is
-stored in ``<name>.golden`` next to ``<name>.json`` (the configuration). ``golden_runner``
-and ``tests/test_c_port.py`` replay them through the C. 100,000 steps in all, about a
-minute of Python.
+Each case is a configuration, a step count, a scenario seed and a scenario (``scenario``,
+``excursion_scenario`` or ``nyquist_scenario`` of ``firmware_model.c_export``); the Python model
+(``FixedController``) runs it and its every output is stored in ``<name>.golden`` next to
+``<name>.json`` (the configuration). ``golden_runner`` and ``tests/test_c_port.py`` replay them
+through the C. 150,000 steps in all, about two minutes of Python.
 """
 
 from __future__ import annotations
@@ -13,13 +13,15 @@ import json
 import sys
 from pathlib import Path
 
-from firmware_model.c_export import config_to_dict, write_golden
-from firmware_model.config import ControllerConfig, FixedFormats
+from firmware_model.c_export import config_to_dict, excursion_scenario, nyquist_scenario, scenario, write_golden
+from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats
 
 GOLDEN_DIR = Path(__file__).resolve().parent
 
 # Every field that differs from a default is pinned, so changing a default does not change a case.
-CASES: dict[str, tuple[ControllerConfig, int, int]] = {
+# The first two cases predate the observer, the extended cost and the envelope: they pin the
+# paper's Tustin estimator / cost and an envelope that cannot trip, and their files are unchanged.
+CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
     "default": (
         ControllerConfig(
             torque_limit_nm=0.5,
@@ -27,9 +29,13 @@ CASES: dict[str, tuple[ControllerConfig, int, int]] = {
             strain_offset_counts=(100,),
             learning_rate=0.002,
             init_weight_scale=0.1,
+            velocity_estimator="tustin",
+            cost="paper",
+            **ENVELOPE_OFF,
         ),
         50_000,
         11,
+        scenario,
     ),
     "filtered_2gauge": (
         ControllerConfig(
@@ -38,6 +44,8 @@ CASES: dict[str, tuple[ControllerConfig, int, int]] = {
             strain_offset_counts=(-250, 31),
             velocity_estimator="filtered",
             velocity_weight="2s/T",
+            cost="paper",
+            **ENVELOPE_OFF,
             torque_limit_nm=0.5,
             c1b=0.5,
             c2b=-0.7,
@@ -49,6 +57,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int]] = {
         ),
         30_000,
         12,
+        scenario,
     ),
     "truth_4gauge": (
         ControllerConfig(
@@ -65,19 +74,57 @@ CASES: dict[str, tuple[ControllerConfig, int, int]] = {
             q=3.0,
             r=0.1,
             s=0.05,
+            velocity_observer_hz=40.0,
+            tip_blend=0.6,
+            strain_rate_weight=0.5,
+            c3b=-0.8,
+            **ENVELOPE_OFF,
             formats=FixedFormats(weight_frac_bits=26, master_frac_bits=50, signal_frac_bits=24, preact_frac_bits=20),
         ),
         20_000,
         13,
+        scenario,
+    ),
+    "envelope_2gauge": (
+        ControllerConfig(
+            torque_limit_nm=0.5,
+            tip_gain_rad_per_count=(-2e-5, 5e-6),
+            strain_offset_counts=(100, -40),
+            learning_rate=0.01,
+            init_weight_scale=0.2,
+            tip_blend=0.3,
+            strain_rate_weight=2.0,
+            c3b=0.6,
+            weight_seed=5,
+            envelope_strain_counts=30000,
+        ),
+        30_000,
+        14,
+        excursion_scenario,
+    ),
+    "tustin_nyquist": (
+        ControllerConfig(
+            velocity_estimator="tustin",
+            tip_gain_rad_per_count=(-2e-5,),
+            strain_offset_counts=(0,),
+            learning_rate=0.005,
+            init_weight_scale=0.2,
+            weight_seed=2,
+            strain_rate_weight=0.1,
+            **ENVELOPE_OFF,
+        ),
+        20_000,
+        15,
+        nyquist_scenario,
     ),
 }
 
 
 def write_case(name: str) -> None:
     """Write ``<name>.json`` and ``<name>.golden`` for one case."""
-    config, steps, seed = CASES[name]
+    config, steps, seed, source = CASES[name]
     (GOLDEN_DIR / f"{name}.json").write_text(json.dumps(config_to_dict(config), indent=2) + "\n")
-    write_golden(GOLDEN_DIR / f"{name}.golden", config, None, steps, seed)
+    write_golden(GOLDEN_DIR / f"{name}.golden", config, None, steps, seed, source=source)
 
 
 if __name__ == "__main__":
