@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
-from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm
+from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm, params_crc32
 from firmware_model.fixed import FixedGain, rshift_round, to_float
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
 from firmware_model.interface import Command, ControllerState, Measurement
@@ -110,6 +110,13 @@ class CController:
         self.library_path = Path(library_path) if library_path is not None else host_library(config)
         lib = ctypes.CDLL(str(self.library_path))
         self._lib = lib
+        lib.flexctl_host_params_crc32.restype = ctypes.c_uint32
+        built, expected = lib.flexctl_host_params_crc32(), params_crc32(config)
+        if built != expected:
+            raise ValueError(
+                f"{self.library_path} was built for another configuration: its parameters CRC-32 is 0x{built:08X}, "
+                f"this config's is 0x{expected:08X} (build it with c_export.build_host for this config)"
+            )
         max_hidden = lib.flexctl_host_max_hidden()
         if max_hidden < config.hidden_units:
             raise ValueError(f"{self.library_path} has storage for {max_hidden} hidden units; config.hidden_units = {config.hidden_units}")

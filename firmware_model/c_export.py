@@ -30,6 +30,7 @@ import re
 import shutil
 import struct
 import subprocess
+import zlib
 from collections.abc import Iterator
 from enum import IntEnum
 from pathlib import Path
@@ -192,6 +193,14 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
     return rows
 
 
+def params_crc32(config: ControllerConfig) -> int:
+    """CRC-32 (zlib) of the generated ``FLEXCTL_PARAMS_INIT`` fields (``field = value`` lines, comments
+    left out): compiled into the library as ``FLEXCTL_PARAMS_CRC32`` so that a wrapper can tell
+    whether a library was built from exactly its configuration's constants."""
+    text = "\n".join(f"{name} = {value}" for name, value, _ in params_fields(config))
+    return zlib.crc32(text.encode())
+
+
 def master_weights_qm(config: ControllerConfig, weights: Weights | None) -> tuple[list[int], list[int]]:
     """The master weights (Q.M) the Python model quantises ``weights`` to (None: initial weights)."""
     model = FixedController(config, weights)
@@ -232,6 +241,7 @@ def params_header(config: ControllerConfig, weights: Weights | None = None) -> s
 #define FLEXCTL_PARAMS_HIDDEN_UNITS {h}
 #define FLEXCTL_PARAMS_GAUGE_COUNT {config.gauge_count}
 #define FLEXCTL_PARAMS_WEIGHT_CRC32 0x{crc:08X}u
+#define FLEXCTL_PARAMS_CRC32 0x{params_crc32(config):08X}u /* CRC-32 of the FLEXCTL_PARAMS_INIT fields (c_export.params_crc32) */
 #define FLEXCTL_PARAMS_PERIOD_US {round(config.period_s * 1e6)}u
 
 #if FLEXCTL_MAX_HIDDEN < FLEXCTL_PARAMS_HIDDEN_UNITS

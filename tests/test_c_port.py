@@ -35,6 +35,7 @@ from firmware_model.c_export import (
     export_bundle,
     golden_bytes,
     load_config_json,
+    params_crc32,
     read_golden,
 )
 from firmware_model.config import ControllerConfig
@@ -221,6 +222,19 @@ def test_invalid_inputs_raise_like_the_model(side_by_side_library: Path) -> None
 def test_library_for_another_config_is_refused(side_by_side_library: Path) -> None:
     with pytest.raises(ValueError, match="another configuration"):
         CController(dataclasses.replace(_CONFIG, weight_seed=9), library_path=side_by_side_library)
+
+
+@pytest.mark.parametrize("change", [{"q": 5.0}, {"velocity_observer_hz": 12.0}, {"envelope_hub_velocity_rad_s": 40.0}])
+def test_library_with_the_same_weights_but_other_constants_is_refused(side_by_side_library: Path, change) -> None:
+    """Issue 11: the initial weights (and their CRC) do not depend on q, so the weight check alone
+    let a library built for q = 1 drive a q = 5 controller (torques differed in 199 of 200 steps).
+    The library's compiled-in CRC-32 of its parameters is compared with the config's."""
+    other = dataclasses.replace(_CONFIG, **change)
+    assert FixedController(other).weight_crc32 == FixedController(_CONFIG).weight_crc32
+    assert params_crc32(other) != params_crc32(_CONFIG)
+    with pytest.raises(ValueError, match=r"parameters CRC-32 is 0x[0-9A-F]{8}, this config's is 0x[0-9A-F]{8}"):
+        CController(other, library_path=side_by_side_library)
+    assert CController(_CONFIG, library_path=side_by_side_library).step(Measurement(0, (0, 0), 0)).state == 0
 
 
 def test_ten_to_the_six_nyquist_steps_in_a_sanitizer_build(build_root: Path) -> None:

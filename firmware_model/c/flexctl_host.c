@@ -28,6 +28,11 @@ uint32_t flexctl_host_sizeof(int which)
     }
 }
 
+uint32_t flexctl_host_params_crc32(void)
+{
+    return FLEXCTL_PARAMS_CRC32;
+}
+
 uint32_t flexctl_host_max_hidden(void)
 {
     return FLEXCTL_MAX_HIDDEN;

@@ -25,6 +25,8 @@ enum {
 
 uint32_t flexctl_host_sizeof(int which);
 uint32_t flexctl_host_max_hidden(void);
+/* FLEXCTL_PARAMS_CRC32 of the flexctl_params.h this library was compiled with (c_export.params_crc32). */
+uint32_t flexctl_host_params_crc32(void);
 int flexctl_host_init(flexctl_t *ctl);
 /* flexctl_init with the generated parameters and the caller's weights (kept: the reset target). */
 int flexctl_host_init_weights(flexctl_t *ctl, const flexctl_weights_t *weights);
