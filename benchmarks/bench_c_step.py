@@ -72,9 +72,9 @@ def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Pat
     from firmware_model.cortex_m_emulator import profile_golden
 
     out: dict[str, object] = {}
-    for cpu, key in (("cortex-m4", "m4"), ("cortex-m0plus", "m0plus")):
+    for cpu, key, hw in (("cortex-m4", "m4", False), ("cortex-m0plus", "m0plus", False), ("cortex-m4", "m4_hwcrc", True)):
         for label, data in golden.items():
-            profile, _ = profile_golden(config, cpu, data, build_root)
+            profile, _ = profile_golden(config, cpu, data, build_root, hw_crc=hw)
             ins, cyc = profile.per_call()
             out[f"{key}_instructions_{label}"] = round(ins, 1)
             out[f"{key}_cycles_{label}"] = round(cyc, 1)
@@ -117,12 +117,12 @@ def main() -> int:
             emu = emulated(config, golden, tmp / "emu")
             text.append(f"Cortex-M, arm-none-eabi-gcc -O2 -mthumb, emulated (unicorn), executed instructions and "
                         f"TRM cycles per flexctl_step ({args.emu_steps - 3} steps after arming, zero wait states):")
-            for key, cpu in (("m4", "Cortex-M4"), ("m0plus", "Cortex-M0+")):
+            for key, cpu in (("m4", "Cortex-M4"), ("m0plus", "Cortex-M0+"), ("m4_hwcrc", "M4+CRC unit")):
                 for label in golden:
                     ins, cyc = emu[f"{key}_instructions_{label}"], emu[f"{key}_cycles_{label}"]
                     line = (f"  {cpu:10s} {label:9s} {ins:9.1f} instructions, {cyc:9.1f} cycles "
                             f"(max {emu[f'{key}_max_cycles_{label}']})")
-                    if key == "m4":
+                    if key.startswith("m4"):
                         line += (f" = {cyc / M4_HZ * 1e6:6.1f} us at 170 MHz = {cyc / budget * 100:5.1f} % of the "
                                  f"1 % budget ({budget:.0f} cycles)")
                     text.append(line)
@@ -131,7 +131,7 @@ def main() -> int:
 
                 for cpu in ("cortex-m4", "cortex-m0plus"):
                     text += ["", timing_table(cpu)]
-                for key in ("m4", "m0plus"):
+                for key in ("m4", "m0plus", "m4_hwcrc"):
                     for label in golden:
                         text += ["", f"{label}:", emu[f"{key}_profile_{label}"].report(16)]
             for k, v in emu.items():

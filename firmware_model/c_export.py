@@ -625,7 +625,7 @@ def read_golden(data: bytes) -> tuple[tuple, list]:
 
 
 # -- Cortex-M build report ------------------------------------------------------------------
-CORE_OBJECTS = ("flexctl", "fixed", "tables", "flexctl_tables")
+CORE_OBJECTS = ("flexctl", "flexctl_crc", "fixed", "tables", "flexctl_tables")
 FORBIDDEN_SYMBOLS = re.compile(r"^(__aeabi_[fd]\w*|malloc|free|calloc|realloc|__aeabi_[fd]2\w*)$")
 
 

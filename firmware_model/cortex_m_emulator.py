@@ -46,7 +46,7 @@ FLASH_BASE = 0x0800_0000
 FLASH_SIZE = 0x0008_0000
 RAM_BASE = 0x2000_0000
 RAM_SIZE = 0x0002_0000
-CORE_SOURCES = ("flexctl.c", "fixed.c", "tables.c", "flexctl_tables.c")
+CORE_SOURCES = ("flexctl.c", "flexctl_crc.c", "fixed.c", "tables.c", "flexctl_tables.c")
 CFLAGS = (
     "-std=c99", "-O2", "-mthumb", "-mfloat-abi=soft", "-ffreestanding", "-ffunction-sections", "-fdata-sections",
     "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion", "-Wno-sign-conversion",
@@ -75,6 +75,7 @@ HARNESS_C = """\
 #include <stddef.h>
 
 #include "flexctl.h"
+#include "flexctl_crc.h"
 #include "flexctl_params.h"
 
 static const flexctl_params_t emu_params = FLEXCTL_PARAMS_INIT;
@@ -137,6 +138,25 @@ void emu_read(void)
     flexctl_save_weights(&emu_ctl, &emu_weights);
 }
 
+#ifdef EMU_HW_CRC
+/* flexctl_hal_crc32 on a CRC peripheral the emulator models at 0x40023000 (STM32 register
+ * layout: DR, CR bit 0 RESET loads INIT), configured zlib-compatible (REV_IN = word, REV_OUT),
+ * so DR reads the reflected CRC register; on a real STM32, INIT takes __RBIT(crc). */
+#define EMU_CRC_DR (*(volatile uint32_t *)0x40023000u)
+#define EMU_CRC_CR (*(volatile uint32_t *)0x40023008u)
+#define EMU_CRC_INIT (*(volatile uint32_t *)0x40023010u)
+uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
+{
+    const uint32_t *end = data + words;
+    EMU_CRC_INIT = crc;
+    EMU_CRC_CR = 1u;
+    while (data != end) {
+        EMU_CRC_DR = *data++;
+    }
+    return EMU_CRC_DR;
+}
+#endif
+
 /* No libc: the struct copies GCC may turn into calls. */
 void *memcpy(void *dst, const void *src, size_t n)
 {
@@ -163,6 +183,7 @@ _ENTRY_POINTS = ("emu_init", "emu_step", "emu_op", "emu_flip", "emu_read", "emu_
 
 
 _STATUS = struct.Struct("<4B6I7ih2x")  # flexctl_status_t under the AAPCS
+_CRC_TABLE: list[int] = []
 
 
 def arm_gcc_available() -> bool:
@@ -170,11 +191,20 @@ def arm_gcc_available() -> bool:
     return shutil.which(ARM_GCC) is not None
 
 
-def build_elf(config: ControllerConfig, cpu: str, build_root: str | Path, extra_cflags: Iterable[str] = ()) -> Path:
-    """Cross-compile the controller + harness for ``cpu`` and link the ELF (cached by inputs)."""
+HW_CRC_FLAGS = ("-DFLEXCTL_HAL_CRC32_EXTERNAL", "-DEMU_HW_CRC")
+"""Build the harness's peripheral flexctl_hal_crc32 instead of the software default."""
+CRC_UNIT_BASE = 0x4002_3000
+CRC_UNIT_CYCLES_PER_WORD = 4
+"""STM32 CRC unit: one 32-bit word per 4 AHB cycles; a DR write waits for the previous word."""
+
+
+def build_elf(config: ControllerConfig, cpu: str, build_root: str | Path, extra_cflags: Iterable[str] = (),
+              hw_crc: bool = False) -> Path:
+    """Cross-compile the controller + harness for ``cpu`` and link the ELF (cached by inputs);
+    ``hw_crc``: the weight CRC on the emulated CRC unit (``HW_CRC_FLAGS``)."""
     if cpu not in CPUS:
         raise ValueError(f"cpu must be one of {CPUS}")
-    extra = tuple(extra_cflags)
+    extra = tuple(extra_cflags) + (HW_CRC_FLAGS if hw_crc else ())
     key = hashlib.sha256()
     for src in sorted(C_DIR.iterdir()):
         if src.is_file():
@@ -404,7 +434,7 @@ class CortexMController:
     """The cross-compiled controller in unicorn (see module docstring); ``FixedController``-like."""
 
     def __init__(self, config: ControllerConfig, cpu: str = "cortex-m4", elf: str | Path | None = None,
-                 build_root: str | Path | None = None) -> None:
+                 build_root: str | Path | None = None, hw_crc: bool = False) -> None:
         import capstone
         import capstone.arm as cs_arm
         import unicorn
@@ -419,7 +449,8 @@ class CortexMController:
                 import tempfile
 
                 build_root = Path(tempfile.gettempdir()) / "flexlink-emu"
-            elf = build_elf(config, cpu, build_root)
+            elf = build_elf(config, cpu, build_root, hw_crc=hw_crc)
+        self.hw_crc = hw_crc
         self.elf_path = Path(elf)
         self._uc_mod = unicorn
         self._cs_arm = cs_arm
@@ -448,12 +479,15 @@ class CortexMController:
         uc.mem_map(RAM_BASE, RAM_SIZE)
         for addr, data in segments:
             uc.mem_write(addr, data)
+        self._crc_unit = [0xFFFFFFFF, 0xFFFFFFFF]  # INIT, the (reflected) CRC register
+        uc.mmio_map(CRC_UNIT_BASE, 0x1000, self._crc_read, None, self._crc_write, None)
         self._uc = uc
         self._cs = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
         self._cs.detail = True
         self._blocks: dict[tuple[int, int], list[_Insn]] = {}
         self._profile: Profile | None = None
         self._trace: list[tuple[int, int]] = []
+        self._crc_words = 0
         self._hook = None
         layout = self._read(self.symbols["emu_layout"][0], 24)
         (self._crc_offset, self._ctl_size, self._master_offset, status_size, self._w_hidden_offset,
@@ -552,6 +586,26 @@ class CortexMController:
                     return insn
         raise KeyError(hex(address))
 
+    def _crc_read(self, uc, offset, size, user_data) -> int:
+        return self._crc_unit[1] if offset == 0 else self._crc_unit[0] if offset == 0x10 else 0
+
+    def _crc_write(self, uc, offset, size, value, user_data) -> None:
+        from firmware_model.tables import Crc32
+
+        if offset == 0x10:
+            self._crc_unit[0] = value
+        elif offset == 0x8 and value & 1:
+            self._crc_unit[1] = self._crc_unit[0]
+        elif offset == 0:
+            crc = self._crc_unit[1]
+            table = _CRC_TABLE or _CRC_TABLE.extend(Crc32().table) or _CRC_TABLE
+            crc ^= value
+            for _ in range(4):
+                crc = table[crc & 0xFF] ^ (crc >> 8)
+            self._crc_unit[1] = crc
+            if self._profile is not None:
+                self._crc_words += 1
+
     def _on_block(self, uc, address, size, user_data) -> None:
         self._trace.append((address, size))
 
@@ -609,9 +663,18 @@ class CortexMController:
         self._uc.mem_write(m_addr, struct.pack("<iii4h", measurement.encoder_counts, measurement.setpoint_counts,
                                                truth, *adc))
         self._trace = []
+        self._crc_words = 0
         self._call("flexctl_step", self._ctl, m_addr, c_addr)
         if self._profile is not None:
             self._account(self._profile, self._trace, self.symbols["emu_halt"][0])
+            if self._crc_words:
+                # the store to DR is costed as 1 cycle; the unit holds the bus for the rest
+                stall = self._crc_words * (CRC_UNIT_CYCLES_PER_WORD - 1)
+                self._profile.classes["CRC unit wait"] += 0
+                self._profile.class_cycles["CRC unit wait"] += stall
+                self._profile.function_cycles["flexctl_hal_crc32"] += stall
+                self._profile.cycles += stall
+                self._profile.per_call_cycles[-1] += stall
         torque, state = struct.unpack("<hB", self._read(c_addr, 3))
         return Command(torque, ControllerState(state))
 
@@ -677,12 +740,12 @@ class CortexMController:
 
 
 def profile_golden(config: ControllerConfig, cpu: str, data: bytes, build_root: str | Path | None = None,
-                   skip: int = 3) -> tuple[Profile, "CortexMController"]:
+                   skip: int = 3, hw_crc: bool = False) -> tuple[Profile, "CortexMController"]:
     """Replay golden ``data`` (``c_export.golden_bytes``) in the emulator, profiling every step
     after the first ``skip`` (arming and the first, not yet learning, step)."""
     from firmware_model.c_export import GoldenStep, apply_op, read_golden
 
-    ctl = CortexMController(config, cpu, build_root=build_root)
+    ctl = CortexMController(config, cpu, build_root=build_root, hw_crc=hw_crc)
     _, items = read_golden(data)
     k = 0
     for item in items:

@@ -17,7 +17,7 @@ WARN = -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wno-sign-
 CFLAGS_COMMON = $(WARN) -O2 -DFLEXCTL_MAX_HIDDEN=$(MAX_HIDDEN)
 EXTRA_CFLAGS ?=
 
-CORE_SRC = flexctl.c fixed.c tables.c flexctl_tables.c
+CORE_SRC = flexctl.c flexctl_crc.c fixed.c tables.c flexctl_tables.c
 CAN_SRC = $(wildcard flexlink_can.c)
 HOST_SRC = $(CORE_SRC) $(CAN_SRC) flexctl_host.c
 

@@ -8,6 +8,7 @@
  * C keeps one copy where the Python model keeps a current and a previous list.
  */
 #include "flexctl.h"
+#include "flexctl_crc.h"
 
 #define Q15_SHIFT 15u
 #define COUNTER_MAX UINT32_MAX
@@ -27,14 +28,15 @@ static void fault(flexctl_t *ctl, uint8_t code)
     }
 }
 
-/* CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE). */
+/* CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE, low
+ * word first): the image as it lies in memory, through the HAL hook (flexctl_crc.h). */
 static uint32_t checksum(const flexctl_t *ctl)
 {
     const uint32_t h = ctl->params->hidden_units;
-    uint32_t c = crc32_update_words32(CRC32_INIT, ctl->w_hidden_qw, h * FLEXCTL_COLUMNS);
-    c = crc32_update_words32(c, ctl->w_output_qw, h + 1u);
-    c = crc32_update_words64(c, ctl->master.hidden_qm, h * FLEXCTL_COLUMNS);
-    c = crc32_update_words64(c, ctl->master.output_qm, h + 1u);
+    uint32_t c = flexctl_hal_crc32(CRC32_INIT, (const uint32_t *)ctl->w_hidden_qw, h * FLEXCTL_COLUMNS);
+    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->w_output_qw, h + 1u);
+    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.hidden_qm, 2u * h * FLEXCTL_COLUMNS);
+    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.output_qm, 2u * (h + 1u));
     return c ^ CRC32_INIT;
 }
 
