@@ -1,0 +1,218 @@
+"""Weight integrity: the CRC-32 of the weight image detects corruption before a weight is used.
+
+Scheme (docs/firmware-cost.md "Weight integrity"): every step verifies the CRC-32 of the whole
+image (forward int32 + master int64 weights, 1,068 bytes for H = 8) before the front end, and
+a learning step stores the CRC of the updated image, through ``flexctl_hal_crc32`` (software
+default or a CRC peripheral); the Python model computes the same CRC with zlib. Guarantee:
+every 1-, 2- and 3-bit error and every burst of up to 32 bits in the image latches
+FAULT(WEIGHT_CHECKSUM) in the first step after it (torque 0 from that step on, no learning
+from it); any other pattern escapes with probability 2^-32.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_model.c_export import GoldenStep, apply_op, build_host, load_config_json, read_golden
+from firmware_model.config import ControllerConfig
+from firmware_model.fixed_controller import COLUMNS, FixedController
+from firmware_model.interface import ControllerState, FaultCode, Measurement
+
+CONFIG = ControllerConfig()
+H = CONFIG.hidden_units
+IMAGE_WORDS = 3 * (H * COLUMNS + H + 1)  # int32 forward words + 2 x int64 master words
+GOLDEN_DIR = Path(__file__).resolve().parent / "golden"
+
+
+def image_bytes(model: FixedController) -> bytes:
+    model._checksum()
+    return bytes(model._crc_bytes)
+
+
+@pytest.fixture(scope="module")
+def lib(tmp_path_factory):
+    path = build_host(CONFIG, tmp_path_factory.mktemp("crc-host")) / "build" / "libflexctl.so"
+    lib = ctypes.CDLL(str(path))
+    lib.flexctl_hal_crc32.restype = ctypes.c_uint32
+    lib.flexctl_hal_crc32.argtypes = [ctypes.c_uint32, ctypes.c_void_p, ctypes.c_uint32]
+    return lib
+
+
+def c_crc(lib, data: bytes) -> int:
+    buf = (ctypes.c_uint32 * (len(data) // 4)).from_buffer_copy(data)
+    return lib.flexctl_hal_crc32(0xFFFFFFFF, buf, len(data) // 4) ^ 0xFFFFFFFF
+
+
+def flipped(data: bytes, bits: list[int]) -> bytes:
+    b = bytearray(data)
+    for bit in bits:
+        b[bit // 8] ^= 1 << (bit % 8)
+    return bytes(b)
+
+
+def test_image_size_and_hook_equals_zlib(lib) -> None:
+    image = image_bytes(FixedController(CONFIG))
+    assert len(image) == 4 * IMAGE_WORDS == 1068
+    assert c_crc(lib, image) == zlib.crc32(image) == FixedController(CONFIG).weight_crc32
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 2, 7, 64, 267):
+        data = rng.integers(0, 256, 4 * n, dtype=np.uint8).tobytes()
+        assert c_crc(lib, data) == zlib.crc32(data)
+
+
+def test_every_single_bit_error_detected(lib) -> None:
+    image = image_bytes(FixedController(CONFIG))
+    good = zlib.crc32(image)
+    for bit in range(8 * len(image)):
+        bad = flipped(image, [bit])
+        assert zlib.crc32(bad) != good, bit
+        if bit % 3 == 0:
+            assert c_crc(lib, bad) != good, bit
+
+
+def test_double_and_triple_bit_errors_detected(lib) -> None:
+    image = image_bytes(FixedController(CONFIG))
+    good = zlib.crc32(image)
+    rng = np.random.default_rng(11)
+    n = 8 * len(image)
+    for k in range(6000):
+        bits = [int(b) for b in rng.choice(n, 2 if k % 2 else 3, replace=False)]
+        bad = flipped(image, bits)
+        assert zlib.crc32(bad) != good, bits
+        if k % 4 == 0:
+            assert c_crc(lib, bad) != good, bits
+
+
+def test_bursts_up_to_32_bits_detected(lib) -> None:
+    """A burst of length L: first and last bit flipped, the L - 2 between at random."""
+    image = image_bytes(FixedController(CONFIG))
+    good = zlib.crc32(image)
+    rng = np.random.default_rng(5)
+    n = 8 * len(image)
+    for length in range(2, 33):
+        for start in range(0, n - length + 1, 3):
+            inner = [start + 1 + i for i in range(length - 2) if rng.random() < 0.5]
+            bad = flipped(image, [start, start + length - 1, *inner])
+            assert zlib.crc32(bad) != good, (start, length)
+            if start % 97 == 0:
+                assert c_crc(lib, bad) != good, (start, length)
+
+
+# -- through the controllers: detection latency ---------------------------------------------
+def _drive(model, steps: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        model.step(Measurement(int(rng.integers(-2000, 2000)), (int(rng.integers(-500, 500)),), int(rng.integers(-500, 500))))
+
+
+def _flip_python(model: FixedController, bit: int) -> None:
+    """Flip image bit ``bit`` (zlib byte order) in the model's weight lists."""
+    word, b = divmod(bit, 32)
+    n32 = H * COLUMNS + H + 1
+    if word < n32:
+        arr, k, width = (model.w_hidden_qw, word, 32) if word < H * COLUMNS else (model.w_output_qw, word - H * COLUMNS, 32)
+    else:
+        m = word - n32
+        k64, half = divmod(m, 2)
+        arr, k, width = (model.m_hidden_qm, k64, 64) if k64 < H * COLUMNS else (model.m_output_qm, k64 - H * COLUMNS, 64)
+        b += 32 * half
+    v = (arr[k] & ((1 << width) - 1)) ^ (1 << b)
+    arr[k] = v - (1 << width) if v >= 1 << (width - 1) else v
+
+
+def test_python_model_faults_on_the_first_step_for_every_word() -> None:
+    model = FixedController(CONFIG)
+    model.enable()
+    _drive(model, 3, 1)
+    for word in range(IMAGE_WORDS):
+        bits = [32 * word + (7 * word) % 32]
+        if word % 5 == 0:
+            bits.append(32 * word + (7 * word + 9) % 32)  # a double flip in the same word
+        for bit in bits:
+            _flip_python(model, bit)
+        learn_steps = model.learn_steps
+        cmd = model.step(Measurement(100, (10,), 50))
+        assert cmd.state == ControllerState.FAULT and cmd.torque_q15 == 0, word
+        assert model.safety.fault_code == FaultCode.WEIGHT_CHECKSUM
+        assert model.learn_steps == learn_steps  # nothing learnt from a corrupt image
+        for bit in bits:
+            _flip_python(model, bit)
+        model.reset()
+        model.enable()
+        _drive(model, 2, word)
+        assert model.safety.state == ControllerState.RUN
+
+
+from firmware_model import cortex_m_emulator as emu  # noqa: E402
+
+
+def _emulator(tmp_path_factory, hw_crc: bool, config: ControllerConfig = CONFIG):
+    pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[test]')")
+    if not emu.arm_gcc_available():
+        pytest.skip("arm-none-eabi-gcc not installed (apt-get update && apt-get install -y gcc-arm-none-eabi)")
+    return emu.CortexMController(config, "cortex-m4", build_root=tmp_path_factory.mktemp("crc-emu"), hw_crc=hw_crc)
+
+
+@pytest.mark.parametrize("hw_crc", [False, True], ids=["software", "crc-unit"])
+def test_firmware_faults_like_the_model_for_every_word(tmp_path_factory, hw_crc: bool) -> None:
+    """The Cortex-M4 build (emulated): a flip in any word, a double flip, a 32-bit burst."""
+    c = _emulator(tmp_path_factory, hw_crc)
+    py = FixedController(CONFIG)
+    regions = c.weight_image_offsets()
+    starts = [off for off, _ in regions]
+    sizes = [size for _, size in regions]
+    assert sum(sizes) == 4 * IMAGE_WORDS
+
+    def c_offset(byte: int) -> int:
+        for start, size in zip(starts, sizes):
+            if byte < size:
+                return start + byte
+            byte -= size
+        raise IndexError(byte)
+
+    for model in (c, py):
+        model.enable()
+        _drive(model, 3, 1)
+    for word in range(IMAGE_WORDS):
+        if word % 7 == 3:
+            bits = [32 * word + i for i in range(32) if i in (0, 31) or (word >> (i % 8)) & 1]  # 32-bit burst
+        elif word % 5 == 0:
+            bits = [32 * word + (7 * word) % 32, 32 * word + (7 * word + 9) % 32]
+        else:
+            bits = [32 * word + (7 * word) % 32]
+        for bit in bits:
+            c.flip_bit(c_offset(bit // 8), bit % 8)
+            _flip_python(py, bit)
+        m = Measurement(100 + word, (10,), 50)
+        assert c.step(m) == py.step(m), word
+        assert py.safety.fault_code == FaultCode.WEIGHT_CHECKSUM and py.safety.state == ControllerState.FAULT
+        assert c.telemetry()["fault_code"] == FaultCode.WEIGHT_CHECKSUM
+        for bit in bits:
+            c.flip_bit(c_offset(bit // 8), bit % 8)
+            _flip_python(py, bit)
+        for model in (c, py):
+            model.reset()
+            model.enable()
+        for k in range(2):
+            m = Measurement(word * 3 + k, (k,), word)
+            assert c.step(m) == py.step(m)
+        assert c.weight_crc32 == py.weight_crc32
+    assert c.master_weights() == (py.m_hidden_qm, py.m_output_qm)
+
+
+def test_crc_unit_build_matches_golden(tmp_path_factory) -> None:
+    """The CRC-peripheral flexctl_hal_crc32 gives every golden CRC (default case, 10,000 steps)."""
+    c = _emulator(tmp_path_factory, True, load_config_json(GOLDEN_DIR / "default.json"))
+    _, items = read_golden((GOLDEN_DIR / "default.golden").read_bytes())
+    steps = [i for i in items if isinstance(i, GoldenStep)][:10_000]
+    for k, item in enumerate(steps):
+        apply_op(c, item.op)
+        cmd = c.step(Measurement(item.encoder_counts, item.strain_adc, item.setpoint_counts))
+        assert (cmd.torque_q15, int(cmd.state), c.weight_crc32) == (item.torque_q15, item.state, item.weight_crc32), k
+    assert any(item.op == 8 for item in steps)  # a corruption was among them
