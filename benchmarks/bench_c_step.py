@@ -67,18 +67,22 @@ def callgrind_per_step(runner: Path, golden: Path, steps: int) -> float:
     return int(totals.group(1)) / steps
 
 
-def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Path) -> dict[str, object]:
+def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Path, cflags: str = "") -> dict[str, object]:
     """Per-step executed instructions and cycles on Cortex-M4 and M0+ (learning and frozen)."""
     from firmware_model.cortex_m_emulator import profile_golden
 
     out: dict[str, object] = {}
     for cpu, key, hw in (("cortex-m4", "m4", False), ("cortex-m0plus", "m0plus", False), ("cortex-m4", "m4_hwcrc", True)):
         for label, data in golden.items():
-            profile, _ = profile_golden(config, cpu, data, build_root, hw_crc=hw)
+            profile, _ = profile_golden(config, cpu, data, build_root, hw_crc=hw, extra_cflags=cflags.split())
             ins, cyc = profile.per_call()
             out[f"{key}_instructions_{label}"] = round(ins, 1)
             out[f"{key}_cycles_{label}"] = round(cyc, 1)
             out[f"{key}_max_cycles_{label}"] = max(profile.per_call_cycles)
+            if key.startswith("m4"):  # the pipeline refill P = 1..3 (2 modelled)
+                refills = profile.refills / profile.calls
+                out[f"{key}_cycles_{label}_p1"] = round(cyc - refills, 1)
+                out[f"{key}_cycles_{label}_p3"] = round(cyc + refills, 1)
             out[f"{key}_profile_{label}"] = profile
     return out
 
@@ -89,6 +93,7 @@ def main() -> int:
     parser.add_argument("--emu-steps", type=int, default=200, help="steps per emulated run (default 200)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--profile", action="store_true", help="print the timing tables and per-function profiles")
+    parser.add_argument("--cflags", default="", help="extra Cortex-M compiler flags for a what-if (e.g. -O3)")
     args = parser.parse_args()
     config = ControllerConfig()
     budget = config.period_s * M4_HZ * BUDGET_FRACTION
@@ -114,7 +119,8 @@ def main() -> int:
         else:
             golden = {label: golden_bytes(config, None, args.emu_steps, 5, source=steady(learning))
                       for label, learning in (("learning", True), ("frozen", False))}
-            emu = emulated(config, golden, tmp / "emu")
+            emu = emulated(config, golden, tmp / "emu", args.cflags)
+            result["cflags_extra"] = args.cflags
             text.append(f"Cortex-M, arm-none-eabi-gcc -O2 -mthumb, emulated (unicorn), executed instructions and "
                         f"TRM cycles per flexctl_step ({args.emu_steps - 3} steps after arming, zero wait states):")
             for key, cpu in (("m4", "Cortex-M4"), ("m0plus", "Cortex-M0+"), ("m4_hwcrc", "M4+CRC unit")):
@@ -123,6 +129,7 @@ def main() -> int:
                     line = (f"  {cpu:10s} {label:9s} {ins:9.1f} instructions, {cyc:9.1f} cycles "
                             f"(max {emu[f'{key}_max_cycles_{label}']})")
                     if key.startswith("m4"):
+                        line += f" [P=1..3: {emu[f'{key}_cycles_{label}_p1']:.0f}..{emu[f'{key}_cycles_{label}_p3']:.0f}]"
                         line += (f" = {cyc / M4_HZ * 1e6:6.1f} us at 170 MHz = {cyc / budget * 100:5.1f} % of the "
                                  f"1 % budget ({budget:.0f} cycles)")
                     text.append(line)

@@ -148,8 +148,16 @@ void emu_read(void)
 uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
 {
     const uint32_t *end = data + words;
+    const uint32_t *quads_end = data + (words & ~3u);
     EMU_CRC_INIT = crc;
     EMU_CRC_CR = 1u;
+    while (data != quads_end) { /* unrolled: the unit's 4 cycles per word, not the loop, set the pace */
+        EMU_CRC_DR = data[0];
+        EMU_CRC_DR = data[1];
+        EMU_CRC_DR = data[2];
+        EMU_CRC_DR = data[3];
+        data += 4;
+    }
     while (data != end) {
         EMU_CRC_DR = *data++;
     }
@@ -282,6 +290,7 @@ M4_TIMING = Timing(
         ("load", "LDR LDRB LDRH LDRSB LDRSH", "2"),
         ("load pipelined", "a load right after a load, address not using that load's result", "1"),
         ("store", "STR STRB STRH (write buffer)", "1"),
+        ("address stall", "a load/store addressed by the result of the instruction right before it", "+1"),
         ("double", "LDRD STRD", "3 (1+N, N=2)"),
         ("multiple", "LDM STM PUSH POP", "1+N"),
         ("return", "POP/LDM with PC", "1+N+P"),
@@ -350,6 +359,7 @@ class Profile:
     function_cycles: Counter = field(default_factory=Counter)
     classes: Counter = field(default_factory=Counter)         # instructions per timing class
     class_cycles: Counter = field(default_factory=Counter)
+    refills: int = 0  # taken branches, calls and returns: each costs P (M4: P = 2 modelled)
 
     def per_call(self) -> tuple[float, float]:
         """Mean (instructions, cycles) per profiled call."""
@@ -375,6 +385,7 @@ class Profile:
             "instructions_per_call": ins,
             "cycles_per_call": cyc,
             "max_cycles": max(self.per_call_cycles, default=0),
+            "refills_per_call": self.refills / max(self.calls, 1),
             "functions": {k: {"instructions": self.functions[k] / self.calls, "cycles": v / self.calls}
                           for k, v in self.function_cycles.most_common()},
             "classes": {k: {"instructions": v / self.calls, "cycles": self.class_cycles[k] / self.calls}
@@ -546,6 +557,8 @@ class CortexMController:
                 cls, cycles, taken = _classify(ci, self.timing, self._cs_arm)
                 if cls == "load" and prev is not None and self._pipelines(prev, ci):
                     cls, cycles = "load pipelined", self.timing.load_pipelined
+                elif cls in ("load", "store", "double") and prev is not None and self._address_stall(prev, ci):
+                    cls, cycles = cls + " (address stall)", cycles + 1
                 cond = ci.cc not in (self._cs_arm.ARM_CC_AL, self._cs_arm.ARM_CC_INVALID)
                 insns.append(_Insn(ci.address, ci.size, f"{ci.mnemonic} {ci.op_str}", cls, cycles, taken,
                                    self._function_of(ci.address), cond))
@@ -606,11 +619,25 @@ class CortexMController:
             if self._profile is not None:
                 self._crc_words += 1
 
+    def _address_stall(self, prev, cur) -> bool:
+        """Cortex-M4: a load/store whose address uses the result of the data-processing
+        instruction right before it waits one cycle (no forwarding path to the AGU)."""
+        a = self._cs_arm
+        if self.cpu != "cortex-m4" or _classify(prev, self.timing, a)[0] not in ("ALU", "mul", "mla", "long multiply"):
+            return False
+        if prev.id == a.ARM_INS_IT:
+            return False
+        written = set(prev.regs_access()[1])
+        for op in cur.operands:
+            if op.type == a.ARM_OP_MEM and written & {op.mem.base, op.mem.index}:
+                return True
+        return False
+
     def _on_block(self, uc, address, size, user_data) -> None:
         self._trace.append((address, size))
 
     def _account(self, profile: Profile, trace: list[tuple[int, int]], end: int) -> None:
-        ins = cyc = 0
+        ins = cyc = refills = 0
         for k, (addr, size) in enumerate(trace):
             block = self._block(addr, size)
             nxt = trace[k + 1][0] if k + 1 < len(trace) else end
@@ -620,6 +647,7 @@ class CortexMController:
                 cls = insn.cls
                 if n == last and insn.taken_cycles and nxt != addr + size:
                     c = insn.taken_cycles
+                    refills += 1
                     if cls == "branch":
                         cls = "branch taken"
                 elif cls == "branch":
@@ -631,6 +659,7 @@ class CortexMController:
                 cyc += c
             ins += len(block)
         profile.calls += 1
+        profile.refills += refills
         profile.instructions += ins
         profile.cycles += cyc
         profile.per_call_instructions.append(ins)
@@ -740,12 +769,17 @@ class CortexMController:
 
 
 def profile_golden(config: ControllerConfig, cpu: str, data: bytes, build_root: str | Path | None = None,
-                   skip: int = 3, hw_crc: bool = False) -> tuple[Profile, "CortexMController"]:
+                   skip: int = 3, hw_crc: bool = False, extra_cflags: Iterable[str] = ()) -> tuple[Profile, "CortexMController"]:
     """Replay golden ``data`` (``c_export.golden_bytes``) in the emulator, profiling every step
     after the first ``skip`` (arming and the first, not yet learning, step)."""
     from firmware_model.c_export import GoldenStep, apply_op, read_golden
 
-    ctl = CortexMController(config, cpu, build_root=build_root, hw_crc=hw_crc)
+    if build_root is None:
+        import tempfile
+
+        build_root = Path(tempfile.gettempdir()) / "flexlink-emu"
+    elf = build_elf(config, cpu, build_root, extra_cflags, hw_crc)
+    ctl = CortexMController(config, cpu, elf=elf, hw_crc=hw_crc)
     _, items = read_golden(data)
     k = 0
     for item in items:

@@ -22,12 +22,23 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
               *(const uint32_t *)(t + 1024u + ((c >> 14) & mask)) ^ *(const uint32_t *)(t + ((c >> 22) & mask));
     }
 #else
+    /* ARMv7-M: two words per iteration (half the loop overhead, the table loads pipeline). */
     const uint32_t *t0 = crc32_table[0];
     const uint32_t *t1 = crc32_table[1];
     const uint32_t *t2 = crc32_table[2];
     const uint32_t *t3 = crc32_table[3];
-    while (data != end) {
-        const uint32_t c = crc ^ *data++;
+    const uint32_t *pairs_end = data + (words & ~1u);
+    while (data != pairs_end) {
+        const uint32_t a = data[0];
+        const uint32_t b = data[1];
+        uint32_t c = crc ^ a;
+        data += 2;
+        crc = t3[c & 0xFFu] ^ t2[(c >> 8) & 0xFFu] ^ t1[(c >> 16) & 0xFFu] ^ t0[c >> 24];
+        c = crc ^ b;
+        crc = t3[c & 0xFFu] ^ t2[(c >> 8) & 0xFFu] ^ t1[(c >> 16) & 0xFFu] ^ t0[c >> 24];
+    }
+    if (data != end) {
+        const uint32_t c = crc ^ *data;
         crc = t3[c & 0xFFu] ^ t2[(c >> 8) & 0xFFu] ^ t1[(c >> 16) & 0xFFu] ^ t0[c >> 24];
     }
 #endif
