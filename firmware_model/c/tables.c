@@ -65,38 +65,4 @@ int16_t cos_q15(const trig_table_t *table, int32_t counts)
     return sat16(rshift_round(sin_phase_q30(phase), TABLE_FRAC_BITS - 15), 0);
 }
 
-/* Feed word as 4 little-endian bytes: the four byte steps of tables.py Crc32.update_u32,
- * done as 4 independent slicing-by-4 lookups (the byte at offset b still has 3 - b bytes to
- * pass through, table crc32_table[3 - b]). */
-static inline uint32_t crc32_word(uint32_t crc, uint32_t word)
-{
-    crc ^= word;
-    return crc32_table[3][crc & 0xFFu] ^ crc32_table[2][(crc >> 8) & 0xFFu] ^ crc32_table[1][(crc >> 16) & 0xFFu] ^
-           crc32_table[0][crc >> 24];
-}
-
-uint32_t crc32_update_u32(uint32_t crc, uint32_t word)
-{
-    return crc32_word(crc, word);
-}
-
-/* Feed each int32 as 4 little-endian two's-complement bytes. */
-uint32_t crc32_update_words32(uint32_t crc, const int32_t *words, uint32_t count)
-{
-    uint32_t k;
-    for (k = 0; k < count; ++k) {
-        crc = crc32_word(crc, (uint32_t)words[k]);
-    }
-    return crc;
-}
-
-/* Feed each int64 as 8 little-endian two's-complement bytes (low word first). */
-uint32_t crc32_update_words64(uint32_t crc, const int64_t *words, uint32_t count)
-{
-    uint32_t k;
-    for (k = 0; k < count; ++k) {
-        const uint64_t w = (uint64_t)words[k];
-        crc = crc32_word(crc32_word(crc, (uint32_t)w), (uint32_t)(w >> 32));
-    }
-    return crc;
-}
+/* The CRC-32 over the weight image is flexctl_hal_crc32 (flexctl_crc.c), on crc32_table. */

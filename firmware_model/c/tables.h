@@ -10,7 +10,7 @@
  * - CRC-32 (reflected, poly 0xEDB88320, as zlib) with slicing-by-4 tables: crc32_table[0] is
  *   the byte table of tables.py Crc32, crc32_table[k][n] = (t[k-1][n] >> 8) ^ t[0][t[k-1][n] & 0xFF]
  *   advances a byte through k more zero bytes, so one 32-bit word takes 4 independent lookups
- *   instead of 4 dependent byte steps (the same CRC).
+ *   instead of 4 dependent byte steps (the same CRC); the loop is flexctl_hal_crc32 (flexctl_crc.c).
  */
 #ifndef TABLES_H
 #define TABLES_H
@@ -51,9 +51,5 @@ uint32_t trig_phase(const trig_table_t *table, int32_t counts);
 int32_t sin_phase_q30(uint32_t phase);
 int16_t sin_q15(const trig_table_t *table, int32_t counts);
 int16_t cos_q15(const trig_table_t *table, int32_t counts);
-
-uint32_t crc32_update_u32(uint32_t crc, uint32_t word);
-uint32_t crc32_update_words32(uint32_t crc, const int32_t *words, uint32_t count);
-uint32_t crc32_update_words64(uint32_t crc, const int64_t *words, uint32_t count);
 
 #endif /* TABLES_H */
