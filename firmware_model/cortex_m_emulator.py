@@ -21,6 +21,10 @@ instructions are disassembled once with capstone and costed with the timing mode
 from the next executed block. The model assumes zero-wait-state memory (code and tables in
 SRAM / CCM-SRAM, or flash behind an accelerator that never misses): a cycle *model* of the
 executed instruction stream, not a cycle-accurate simulation of a particular MCU.
+
+``hw_crc=True`` builds the harness's ``flexctl_hal_crc32`` instead of the software default: it
+feeds an STM32-style CRC unit that the emulator models at ``CRC_UNIT_BASE`` (same CRC-32), each
+word costing the unit's ``CRC_UNIT_CYCLES_PER_WORD`` bus cycles ("CRC unit wait" in the profile).
 """
 
 from __future__ import annotations

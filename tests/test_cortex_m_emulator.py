@@ -144,3 +144,23 @@ def test_timing_tables() -> None:
     m0 = emu.timing_table("cortex-m0plus")
     assert "SMULL" in m4 and "1+N" in m4 and "P=2" in m4
     assert "__aeabi_lmul" in m0 and "3+N" in m0
+
+
+def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
+    """benchmarks/bench_c_step.py --json: the emulated figures it prints (tiny runs here)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_c_step.py"
+    spec = importlib.util.spec_from_file_location("bench_c_step", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    config = ControllerConfig()
+    golden = {label: golden_bytes(config, None, 8, 5, source=bench.steady(learning))
+              for label, learning in (("learning", True), ("frozen", False))}
+    out = bench.emulated(config, golden, emu_root)
+    for key in ("m4_instructions_learning", "m4_cycles_learning", "m4_cycles_frozen", "m0plus_cycles_learning",
+                "m0plus_cycles_frozen", "m4_hwcrc_cycles_learning", "m4_cycles_learning_p1", "m4_cycles_learning_p3"):
+        assert out[key] > 0, key
+    assert out["m4_cycles_learning_p1"] < out["m4_cycles_learning"] < out["m4_cycles_learning_p3"]
+    assert out["m4_hwcrc_cycles_learning"] < out["m4_cycles_learning"] < out["m0plus_cycles_learning"]
+    assert out["m4_cycles_frozen"] < out["m4_cycles_learning"]
