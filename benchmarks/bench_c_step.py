@@ -28,7 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.c_export import build_host, golden_bytes, write_generated, _stack_depth
+from firmware_model.c_arm import stack_depth
+from firmware_model.c_bundle import build_host, write_generated
+from firmware_model.c_golden import golden_bytes
 from firmware_model.config import ControllerConfig
 from firmware_model.interface import Measurement
 from hil.protocol import DBC_PATH
@@ -141,7 +143,7 @@ def static_counts(config: ControllerConfig, work: Path) -> dict[str, object]:
         counts[name] = sum(len(funcs[f]) for f in used)
         if name == "m4":
             mixes = [m for f in used for m in funcs[f]]
-    depth, _ = _stack_depth(sorted(arm.glob("*.ci")), "flexctl_step")
+    depth, _ = stack_depth(sorted(arm.glob("*.ci")), "flexctl_step")
     return {"x86_static": counts["x86"], "m4_static": counts["m4"], "m4_cpi": m4_cycles_per_instruction(mixes), "m4_stack": depth}
 
 

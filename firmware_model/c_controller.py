@@ -2,7 +2,7 @@
 
 ``CController`` behaves exactly like ``FixedController`` (same methods, same ``telemetry()``
 keys, bit-identical outputs): every call goes to the C in ``libflexctl.so``, built by
-``c_export.build_host`` for the configuration (cached per sources, config and flags in
+``c_bundle.build_host`` for the configuration (cached per sources, config and flags in
 ``$FLEXLINK_C_BUILD`` or ``<tmp>/flexlink-c``). Float weights are quantised by the Python
 model (one rounding rule) and handed to C as integer masters.
 """
@@ -16,7 +16,8 @@ import tempfile
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
-from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm, params_crc32
+from firmware_model.c_bundle import HOST_LIBRARY, build_host
+from firmware_model.c_params import master_weights_qm, params_crc32
 from firmware_model.fixed import FixedGain, rshift_round, to_float
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
 from firmware_model.interface import Command, ControllerState, Measurement
@@ -100,7 +101,7 @@ def _weights_type(max_hidden: int) -> type[ctypes.Structure]:
 class CController:
     """The C controller behind the ``Controller`` protocol (see module docstring).
 
-    library_path: a ``libflexctl.so`` built by ``c_export.build_host`` for this ``config``
+    library_path: a ``libflexctl.so`` built by ``c_bundle.build_host`` for this ``config``
     (None: build or reuse one).
     """
 
@@ -115,7 +116,7 @@ class CController:
         if built != expected:
             raise ValueError(
                 f"{self.library_path} was built for another configuration: its parameters CRC-32 is 0x{built:08X}, "
-                f"this config's is 0x{expected:08X} (build it with c_export.build_host for this config)"
+                f"this config's is 0x{expected:08X} (build it with c_bundle.build_host for this config)"
             )
         max_hidden = lib.flexctl_host_max_hidden()
         if max_hidden < config.hidden_units:

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware_model.c_export import config_from_dict
+from firmware_model.c_params import config_from_dict
 from firmware_model.config import ControllerConfig
 from flexsim.faults import Fault
 from flexsim.params import BeamParams

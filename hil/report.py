@@ -37,7 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from firmware_model.c_export import config_from_dict  # noqa: E402
+from firmware_model.c_params import config_from_dict  # noqa: E402
 from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
 from hil.closed_loop import Trajectory  # noqa: E402
 from hil.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402

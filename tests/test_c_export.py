@@ -9,17 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.c_export import (
-    can_sources,
-    config_from_dict,
-    config_to_dict,
-    crc32_slicing_tables,
-    master_weights_qm,
-    params_fields,
-    params_header,
-    read_golden,
-    tables_source,
-)
+from firmware_model.c_bundle import can_sources, crc32_slicing_tables, tables_source
+from firmware_model.c_golden import read_golden
+from firmware_model.c_params import config_from_dict, config_to_dict, master_weights_qm, params_fields, params_header
 from firmware_model.config import ControllerConfig, FixedFormats
 from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.tables import Crc32, TanhTable, TrigTable

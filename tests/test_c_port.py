@@ -24,20 +24,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from firmware_model.c_controller import CController
-from firmware_model.c_export import (
-    GOLDEN_HEADER,
-    GoldenOp,
-    GoldenStep,
-    apply_op,
-    arm_report,
-    build_host,
-    checkpoint_values,
-    export_bundle,
-    golden_bytes,
-    load_config_json,
-    params_crc32,
-    read_golden,
-)
+from firmware_model.c_arm import arm_report
+from firmware_model.c_bundle import build_host, export_bundle
+from firmware_model.c_golden import GOLDEN_HEADER, GoldenOp, GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden
+from firmware_model.c_params import load_config_json, params_crc32
 from firmware_model.config import ControllerConfig
 from firmware_model.fixed_controller import FixedController
 from firmware_model.interface import Measurement

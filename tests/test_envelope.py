@@ -14,7 +14,7 @@ import math
 import pytest
 
 from firmware_model.c_controller import CController
-from firmware_model.c_export import build_host
+from firmware_model.c_bundle import build_host
 from firmware_model.config import ENVELOPE_OFF, ControllerConfig
 from firmware_model.estimators import TrackingObserver
 from firmware_model.fixed_controller import FixedController

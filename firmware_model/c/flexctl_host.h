@@ -25,7 +25,7 @@ enum {
 
 uint32_t flexctl_host_sizeof(int which);
 uint32_t flexctl_host_max_hidden(void);
-/* FLEXCTL_PARAMS_CRC32 of the flexctl_params.h this library was compiled with (c_export.params_crc32). */
+/* FLEXCTL_PARAMS_CRC32 of the flexctl_params.h this library was compiled with (c_params.params_crc32). */
 uint32_t flexctl_host_params_crc32(void);
 int flexctl_host_init(flexctl_t *ctl);
 /* flexctl_init with the generated parameters and the caller's weights (kept: the reset target). */

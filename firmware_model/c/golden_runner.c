@@ -1,12 +1,12 @@
 /*
- * golden_runner.c - replay golden vectors (written by firmware_model/c_export.py from the
+ * golden_runner.c - replay golden vectors (written by firmware_model/c_golden.py from the
  * Python model) through the C controller and compare every output (CMSIS-DSP style test).
  *
  * Usage: golden_runner FILE...   exit status 0 when every step and checkpoint matches.
  *        golden_runner --nyquist N  N steps in RUN, learning on, of an encoder alternating between the
  *                                   int32 extremes and strains between the int16 extremes (a
  *                                   sanitizer build shows that no state overflows); prints the status.
- * The file layout is documented in firmware_model/c_export.py; the controller is built with
+ * The file layout is documented in firmware_model/c_golden.py; the controller is built with
  * this bundle's flexctl_params.h, which must be the configuration the file was made for.
  */
 #include <stdio.h>

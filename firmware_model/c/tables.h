@@ -1,7 +1,7 @@
 /*
  * tables.h - lookup tables of the flexlink firmware (C twin of firmware_model/tables.py).
  *
- * The table entries are generated from the Python tables by firmware_model/c_export.py into
+ * The table entries are generated from the Python tables by firmware_model/c_bundle.py into
  * flexctl_tables.c (one source of truth); the lookups below use only fixed.h arithmetic.
  * - tanh on [0, 8) in 1024 segments of 2^-7, entries Q1.30, linear interpolation, odd
  *   symmetry, constant beyond |x| >= 8; input Q(31-P).P, output Q30 or Q15.

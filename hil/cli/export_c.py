@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from firmware_model.c_export import export_bundle, load_config_json
+from firmware_model.c_bundle import export_bundle
+from firmware_model.c_params import load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from hil.cli.errors import CliError

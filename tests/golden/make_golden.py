@@ -1,7 +1,7 @@
 """Golden vectors of the C port: regenerate with ``python tests/golden/make_golden.py``.
 
 Each case is a configuration, a step count, a scenario seed and a scenario (``scenario``,
-``excursion_scenario`` or ``nyquist_scenario`` of ``firmware_model.c_export``); the Python model
+``excursion_scenario`` or ``nyquist_scenario`` of ``firmware_model.c_golden``); the Python model
 (``FixedController``) runs it and its every output is stored in ``<name>.golden`` next to
 ``<name>.json`` (the configuration). ``golden_runner`` and ``tests/test_c_port.py`` replay them
 through the C. 150,000 steps in all, about two minutes of Python.
@@ -13,7 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-from firmware_model.c_export import config_to_dict, excursion_scenario, nyquist_scenario, scenario, write_golden
+from firmware_model.c_golden import excursion_scenario, nyquist_scenario, scenario, write_golden
+from firmware_model.c_params import config_to_dict
 from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats
 
 GOLDEN_DIR = Path(__file__).resolve().parent
