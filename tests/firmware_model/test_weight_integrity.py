@@ -19,7 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_model.c_export import GoldenStep, apply_op, build_host, load_config_json, read_golden
+from firmware_model.c_bundle import build_host
+from firmware_model.c_golden import GoldenStep, apply_op, read_golden
+from firmware_model.c_params import load_config_json
 from firmware_model.config import ENVELOPE_OFF, ControllerConfig
 from firmware_model.fixed_controller import COLUMNS, FixedController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
