@@ -49,14 +49,18 @@ def _text(s: dict) -> str:
         f"HIL {s['scenario']}: {s['controller']} controller, {s['timing']} over {s['transport']}, "
         f"{s['duration_s']:g} s simulated",
         f"  tip: settling {m.get('settling_time_s')} s, overshoot {m.get('overshoot_pct', float('nan')):.3g} %, "
-        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad, converged {m.get('converged')}",
+        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad",
+        f"  {m.get('horizon', 'verdict: not scored')}",
         f"  lateness {_ms(s['lateness_s'])}, deadline misses {s['deadline_misses']}",
         f"  round trip {_ms(s['roundtrip_s'])}",
         f"  frames sent {frames['sent']}, received {frames['received']}, dropped {frames['dropped']} "
         f"(bad CRC {frames['bad_crc']}, stale {frames['stale']}, foreign {frames['foreign']})",
         f"  faults injected {s['faults_injected'] or 'none'}; detected {s['faults_detected']}",
         f"  controller {s['controller_state']} ({s['controller_fault']})",
-        f"  {'PASSED' if s['passed'] else 'FAILED: ' + '; '.join(s['failures'])}",
+        "  criteria:",
+        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {c['measured']} (limit {c['limit']})"
+          for c in s["criteria"]),
+        f"  {'PASSED (every criterion held)' if s['passed'] else 'FAILED: ' + '; '.join(s['failures'])}",
         f"  log {s['mcap']}",
         f"  report {s['report']}",
     ]

@@ -24,7 +24,7 @@ INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "zoh")
 GAIN_ARGUMENTS = ("q", "r", "s", "learning_rate", "velocity_weight")
 """Arguments passed on as ``ControllerConfig`` fields when given (else the config's defaults)."""
 METRIC_KEYS = ("rise_time_s", "overshoot_pct", "undershoot_pct", "settling_time_s", "steady_state_error_rad",
-               "rms_error_rad", "peak_torque_nm", "converged")
+               "rms_error_rad", "peak_torque_nm", "converged", "verdict", "verdict_steps", "verdict_window_s", "horizon")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     control.add_argument("--velocity-weight", choices=("s", "2s/T"), help=f"velocity term of dJ/dtau (default {cfg.velocity_weight})")
     control.add_argument("--weights", metavar="NPZ", help="initial network weights (Weights.save file)")
     run = parser.add_argument_group("run")
-    run.add_argument("--reference", default="square:0.5:10", help="step:A, square:A:P or file:CSV (default square:0.5:10)")
+    run.add_argument("--reference", help="step:A, square:A:P or file:CSV (default square:0.5:20 up to 1.4 m, "
+                     "square:0.5:40 beyond)")
     run.add_argument("--duration-s", type=float, default=100.0, help="simulated time [s] (default 100)")
     run.add_argument("--json", action="store_true", help="print one JSON object (metrics and settings)")
     run.add_argument("--out", type=Path, metavar="DIR", help="write metrics.json, run.png and run.mcap into DIR")
@@ -91,7 +92,7 @@ def summary(result: SimResult) -> str:
 
     return "\n".join((
         title(result),
-        f"  last step ({len(m.steps)} steps, from t = {m.steps[-1].start_s:g} s):",
+        f"  last complete step ({len(m.steps)} steps):",
         f"    rise time        {seconds(m.rise_time_s)}",
         f"    overshoot        {m.overshoot_pct:.2f} %",
         f"    undershoot       {m.undershoot_pct:.2f} %",
@@ -99,7 +100,7 @@ def summary(result: SimResult) -> str:
         f"    steady-state err {m.steady_state_error_rad:.2e} rad",
         f"  rms error          {m.rms_error_rad:.4f} rad",
         f"  peak torque        {m.peak_torque_nm:.3f} N*m",
-        f"  converged          {'yes' if m.converged else 'no'}",
+        f"  {m.horizon}",
     ))
 
 

@@ -1,4 +1,4 @@
-"""Closed-loop step-response metrics from a sampled trajectory (shared by sim, HIL and reports).
+"""Closed-loop step-response metrics and the settling verdict (shared by sim, paper, accuracy, HIL, reports).
 
 The trajectory is split at the reference's steps (jumps larger than 1 % of the largest jump);
 each segment is scored as a step response from its old to its new reference value, normalised
@@ -11,12 +11,28 @@ so the response goes 0 -> 1:
   None if it is still outside at the end of the segment
 - steady-state error: mean(reference - output) over the last 10 % of the segment (rad)
 
-Whole-run figures: RMS tracking error (rad), peak |torque| (N*m). The reported step metrics are
-those of the last segment (the learned behaviour), and ``converged`` is the verdict:
+**Settled** (a control engineer's "settled and staying settled", judged over the *dwell* at the
+end of the step, ``dwell_s = max(3 s, 1.5 / f1)`` with f1 the plant's first flexible mode [Hz],
+passed in by the caller in ``VerdictBasis``):
 
-  converged = every sample finite, |output| never beyond 5 step amplitudes, and each of the last
-  two segments (the last one when there is only one) settled within the 2 % band with
-  |steady-state error| <= 2 % of its step.
+1. the tip stays inside the 2 % band for the whole dwell;
+2. its peak-to-peak over the dwell is at most 1 % of the step (no slow drift, no limit cycle
+   hiding inside the band);
+3. the torque has no sustained chatter: the RMS of the torque minus its centred moving average
+   over ``CHATTER_WINDOW_S`` (content above about 6 Hz) over the dwell is at most
+   ``CHATTER_FRACTION`` of the torque limit.
+
+A step shorter than the dwell cannot be settled. The last segment is *incomplete* when it is
+shorter than the shortest earlier segment (the run ended during it): it is listed but not judged.
+
+**Converged** = no sample non-finite or beyond 5 step amplitudes, and the last
+``CONVERGED_STEPS`` complete steps settled. A run with fewer complete steps is *too short*:
+``converged is None`` (verdict "too short"), never a pass; a divergent run is "diverged"
+(``converged is False``) whatever its length. ``RunMetrics.horizon`` states which steps and
+times the verdict covers.
+
+Whole-run figures: RMS tracking error (rad), peak |torque| (N*m). The reported step metrics are
+those of the last complete segment (the learned behaviour).
 """
 
 from __future__ import annotations
@@ -26,34 +42,80 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 SETTLING_BAND = 0.02
-STEADY_STATE_TOLERANCE = 0.02
+"""Settling band: |tip - reference| <= 2 % of the step."""
+DWELL_MIN_S = 3.0
+"""Shortest dwell [s] over which a step must stay settled."""
+DWELL_MODE_PERIODS = 1.5
+"""The dwell also covers at least this many periods of the plant's first flexible mode."""
+DWELL_PEAK_TO_PEAK = 0.01
+"""Largest tip peak-to-peak over the dwell, as a fraction of the step."""
+CHATTER_WINDOW_S = 0.1
+"""Moving-average window [s] of the torque trend; the residual (content above ~6 Hz) is chatter."""
+CHATTER_FRACTION = 0.05
+"""Largest high-frequency torque RMS over the dwell, as a fraction of the torque limit (see docs/verdict.md)."""
+CONVERGED_STEPS = 3
+"""Converged = this many last complete steps settled."""
 DIVERGENCE_FACTOR = 5.0
+"""|output| beyond this many step amplitudes: diverged."""
+
+
+@dataclass(frozen=True)
+class VerdictBasis:
+    """What the verdict needs of the plant: first flexible mode [Hz] and actuator torque limit [N*m]."""
+
+    first_mode_hz: float
+    torque_limit_nm: float
+
+    def __post_init__(self) -> None:
+        for name in ("first_mode_hz", "torque_limit_nm"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+                raise ValueError(f"VerdictBasis.{name} = {value!r} is out of range; allowed {name} > 0 (finite)")
+
+    @property
+    def dwell_s(self) -> float:
+        """Dwell at the end of each step [s]: max(3 s, 1.5 first-mode periods)."""
+        return max(DWELL_MIN_S, DWELL_MODE_PERIODS / self.first_mode_hz)
+
+    @property
+    def chatter_limit_nm(self) -> float:
+        """Largest allowed high-frequency torque RMS over the dwell [N*m]."""
+        return CHATTER_FRACTION * self.torque_limit_nm
 
 
 @dataclass(frozen=True)
 class StepMetrics:
-    """Metrics of one reference step (see module docstring for definitions)."""
+    """Metrics of one reference step (see module docstring for definitions).
+
+    end_s: time of the segment's last sample [s]. complete: False for a last segment cut short
+    by the end of the run (not judged). dwell_peak_to_peak_rad: tip max - min over the dwell.
+    dwell_torque_hf_rms_nm: high-frequency torque RMS over the dwell. settled: the verdict of
+    this step; reason: why not ("settled" when it is).
+    """
 
     start_s: float
+    end_s: float
     step_rad: float
     rise_time_s: float | None
     overshoot_pct: float
     undershoot_pct: float
     settling_time_s: float | None
     steady_state_error_rad: float
-
-    @property
-    def settled(self) -> bool:
-        """Inside the 2 % band at the end with a steady-state error within 2 % of the step."""
-        return (
-            self.settling_time_s is not None
-            and abs(self.steady_state_error_rad) <= STEADY_STATE_TOLERANCE * abs(self.step_rad)
-        )
+    dwell_peak_to_peak_rad: float | None
+    dwell_torque_hf_rms_nm: float | None
+    complete: bool
+    settled: bool
+    reason: str
 
 
 @dataclass(frozen=True)
 class RunMetrics:
-    """Whole-run metrics: the last step's figures, run-wide errors, the verdict, all steps."""
+    """Whole-run metrics: the last complete step's figures, run-wide errors, the verdict, all steps.
+
+    converged: True / False / None (too short to judge). verdict: "converged", "not converged",
+    "too short" or "diverged". verdict_steps: 1-based first and last step the verdict covers
+    (None when too short); verdict_window_s: their start and end time [s].
+    """
 
     rise_time_s: float | None
     overshoot_pct: float
@@ -62,16 +124,45 @@ class RunMetrics:
     steady_state_error_rad: float
     rms_error_rad: float
     peak_torque_nm: float
-    converged: bool
+    converged: bool | None
+    verdict: str
+    verdict_steps: tuple[int, int] | None
+    verdict_window_s: tuple[float, float] | None
+    dwell_s: float
+    first_mode_hz: float
+    torque_limit_nm: float
+    chatter_limit_nm: float
     steps: tuple[StepMetrics, ...]
 
+    @property
+    def horizon(self) -> str:
+        """One line: what the verdict is and which steps and times it covers."""
+        return horizon_line(self.as_dict())
+
     def as_dict(self) -> dict:
-        """Plain dict for JSON (steps as a list of dicts)."""
-        return asdict(self) | {"steps": [asdict(s) for s in self.steps]}
+        """Plain dict for JSON (steps as a list of dicts, horizon line included)."""
+        data = asdict(self) | {"steps": [asdict(s) for s in self.steps]}
+        return data | {"horizon": horizon_line(data)}
 
 
-def step_metrics(time_s: np.ndarray, output: np.ndarray, before: float, after: float) -> StepMetrics:
-    """Metrics of one step segment: ``output`` sampled at ``time_s``, reference ``before`` -> ``after``."""
+def horizon_line(metrics: dict) -> str:
+    """``verdict over steps 8..10 of 10, t = 70..100 s (dwell 3 s): converged`` from a metrics dict."""
+    n = len(metrics["steps"])
+    if metrics["verdict_steps"] is None:
+        complete = sum(1 for s in metrics["steps"] if s["complete"])
+        return (f"verdict: {metrics['verdict']} — {complete} complete step(s) of {n}, "
+                f"{CONVERGED_STEPS} needed (dwell {metrics['dwell_s']:g} s)")
+    (k, last), (a, b) = metrics["verdict_steps"], metrics["verdict_window_s"]
+    return f"verdict over steps {k}..{last} of {n}, t = {a:g}..{b:g} s (dwell {metrics['dwell_s']:g} s): {metrics['verdict']}"
+
+
+def step_metrics(time_s: np.ndarray, output: np.ndarray, torque_nm: np.ndarray, before: float, after: float,
+                 basis: VerdictBasis, complete: bool = True) -> StepMetrics:
+    """Metrics and verdict of one step segment: ``output`` and ``torque_nm`` sampled at ``time_s``.
+
+    The reference goes ``before`` -> ``after`` at ``time_s[0]``; ``complete=False`` marks a segment
+    the run cut short (listed, not judged).
+    """
     step = after - before
     if step == 0.0:
         raise ValueError("step_metrics: the step size (after - before) must be non-zero")
@@ -89,29 +180,86 @@ def step_metrics(time_s: np.ndarray, output: np.ndarray, before: float, after: f
     else:
         settling = float(time_s[outside[-1] + 1] - t0)
     tail = output[int(0.9 * len(output)):]
+    p2p, hf_rms, settled, reason = _dwell_verdict(time_s, z, torque_high_pass(time_s, torque_nm), step, basis,
+                                                  complete)
     return StepMetrics(
         start_s=t0,
+        end_s=float(time_s[-1]),
         step_rad=float(step),
         rise_time_s=rise,
         overshoot_pct=float(max(0.0, np.max(z) - 1.0) * 100.0),
         undershoot_pct=float(max(0.0, -np.min(dip_window)) * 100.0),
         settling_time_s=settling,
         steady_state_error_rad=float(after - np.mean(tail)),
+        dwell_peak_to_peak_rad=p2p,
+        dwell_torque_hf_rms_nm=hf_rms,
+        complete=complete,
+        settled=settled,
+        reason=reason,
     )
 
 
-def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray) -> RunMetrics:
-    """Score a whole run (arrays of equal length, one sample per control period)."""
+def _dwell_verdict(time_s: np.ndarray, z: np.ndarray, torque_hf_nm: np.ndarray, step: float, basis: VerdictBasis,
+                   complete: bool) -> tuple[float | None, float | None, bool, str]:
+    """(tip peak-to-peak [rad], HF torque RMS [N*m], settled, reason) over the dwell at the segment's end."""
+    if not complete:
+        return None, None, False, "incomplete: the run ended during this step"
+    period = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.0
+    if time_s[-1] - time_s[0] + period < basis.dwell_s - 1e-9:
+        return None, None, False, f"step shorter than the {basis.dwell_s:g} s dwell"
+    dwell = time_s >= time_s[-1] + period - basis.dwell_s - 1e-9
+    tip = z[dwell]
+    p2p = float((np.max(tip) - np.min(tip)) * abs(step))
+    hf_rms = float(np.sqrt(np.mean(torque_hf_nm[dwell] ** 2)))
+    if not np.all(np.isfinite(tip)) or not np.isfinite(hf_rms):
+        return p2p, hf_rms, False, "non-finite samples in the dwell"
+    worst = float(np.max(np.abs(tip - 1.0)))
+    if worst > SETTLING_BAND:
+        return p2p, hf_rms, False, f"left the 2 % band in the dwell (by up to {worst * 100:.1f} % of the step)"
+    if p2p > DWELL_PEAK_TO_PEAK * abs(step):
+        return p2p, hf_rms, False, (f"peak-to-peak {p2p:.4g} rad > {DWELL_PEAK_TO_PEAK * 100:g} % of the step "
+                                    "in the dwell")
+    if hf_rms > basis.chatter_limit_nm:
+        return p2p, hf_rms, False, f"torque chatter {hf_rms:.3g} N*m RMS > {basis.chatter_limit_nm:.3g} N*m"
+    return p2p, hf_rms, True, "settled"
+
+
+def torque_high_pass(time_s: np.ndarray, torque_nm: np.ndarray) -> np.ndarray:
+    """Torque minus its centred moving average over ``CHATTER_WINDOW_S`` [N*m].
+
+    O(n) by cumulative sums; the window shrinks at the ends, so a segment's high-pass never sees
+    the torque jump of the neighbouring step.
+    """
+    period = float(np.median(np.diff(time_s))) if len(time_s) > 1 else CHATTER_WINDOW_S
+    half = max(1, int(round(CHATTER_WINDOW_S / period / 2)))
+    cumulative = np.concatenate(([0.0], np.cumsum(torque_nm)))
+    index = np.arange(len(torque_nm))
+    low, high = np.maximum(index - half, 0), np.minimum(index + half + 1, len(torque_nm))
+    return torque_nm - (cumulative[high] - cumulative[low]) / (high - low)
+
+
+def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray,
+                basis: VerdictBasis) -> RunMetrics:
+    """Score a whole run (arrays of equal length, one sample per control period) and give the verdict."""
     time_s, output, reference, torque_nm = (np.asarray(a, dtype=float) for a in (time_s, output, reference, torque_nm))
     if not len(time_s) == len(output) == len(reference) == len(torque_nm) >= 2:
         raise ValueError("run_metrics: time_s, output, reference and torque_nm need equal lengths >= 2")
-    steps = tuple(_segments(time_s, output, reference))
+    steps = tuple(_segments(time_s, output, reference, torque_nm, basis))
     if not steps:
         raise ValueError("run_metrics: the reference has no step")
     amplitude = max(abs(s.step_rad) for s in steps)
     finite = bool(np.all(np.isfinite(output)) and np.all(np.isfinite(torque_nm)))
     bounded = finite and float(np.max(np.abs(output))) <= DIVERGENCE_FACTOR * amplitude
-    last = steps[-1]
+    complete = [i for i, s in enumerate(steps) if s.complete]
+    judged = complete[-CONVERGED_STEPS:] if len(complete) >= CONVERGED_STEPS else []
+    if not bounded:
+        converged, verdict = False, "diverged"
+    elif not judged:
+        converged, verdict = None, "too short"
+    else:
+        converged = all(steps[i].settled for i in judged)
+        verdict = "converged" if converged else "not converged"
+    last = steps[complete[-1]] if complete else steps[-1]
     return RunMetrics(
         rise_time_s=last.rise_time_s,
         overshoot_pct=last.overshoot_pct,
@@ -120,12 +268,20 @@ def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, t
         steady_state_error_rad=last.steady_state_error_rad,
         rms_error_rad=float(np.sqrt(np.mean((reference - output) ** 2))),
         peak_torque_nm=float(np.max(np.abs(torque_nm))),
-        converged=bounded and all(s.settled for s in steps[-2:]),
+        converged=converged,
+        verdict=verdict,
+        verdict_steps=(judged[0] + 1, judged[-1] + 1) if judged else None,
+        verdict_window_s=(steps[judged[0]].start_s, steps[judged[-1]].end_s) if judged else None,
+        dwell_s=basis.dwell_s,
+        first_mode_hz=float(basis.first_mode_hz),
+        torque_limit_nm=float(basis.torque_limit_nm),
+        chatter_limit_nm=basis.chatter_limit_nm,
         steps=steps,
     )
 
 
-def _segments(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray):
+def _segments(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray,
+              basis: VerdictBasis):
     """Yield the StepMetrics of each reference step (a step at sample 0 is from 0 rad)."""
     jumps = np.abs(np.diff(reference, prepend=0.0))
     largest = float(np.max(jumps))
@@ -133,9 +289,12 @@ def _segments(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray):
         return
     starts = np.flatnonzero(jumps > 0.01 * largest)
     ends = np.append(starts[1:], len(reference))
-    for start, end in zip(starts, ends):
+    lengths = ends - starts
+    for i, (start, end) in enumerate(zip(starts, ends)):
         before = 0.0 if start == 0 else float(reference[start - 1])
-        yield step_metrics(time_s[start:end], output[start:end], before, float(reference[start]))
+        complete = bool(i == 0 or i < len(starts) - 1 or lengths[i] >= np.min(lengths[:i]) - 1)
+        yield step_metrics(time_s[start:end], output[start:end], torque_nm[start:end], before, float(reference[start]),
+                           basis, complete)
 
 
 def _first_index(mask: np.ndarray) -> int | None:

@@ -6,6 +6,10 @@ Specs:
                       (steps 0 -> A at t = 0, A -> 0 at P/2, ...). Step amplitude A.
   ``file:PATH``       a CSV of ``time_s,angle_rad`` rows (header optional), linearly interpolated,
                       held constant outside its time span; a step is two rows with the same time.
+
+``default_reference(length_m)`` is the profile used when none is given: 0.5 rad steps long
+enough to settle — 10-s steps (``square:0.5:20``) up to ``LONG_BEAM_M``, 20-s steps
+(``square:0.5:40``) beyond, where the first mode is slower and the learned law settles later.
 """
 
 from __future__ import annotations
@@ -15,6 +19,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+
+LONG_BEAM_M = 1.4
+"""Beams longer than this [m] get 20-s steps by default; up to it, 10-s steps."""
+DEFAULT_STEP_RAD = 0.5
+"""Step amplitude of the default reference [rad]."""
+
+
+def default_reference(length_m: float) -> str:
+    """The default reference spec for a beam of ``length_m`` [m]: ``square:0.5:20`` up to 1.4 m, else ``square:0.5:40``."""
+    period_s = 20 if length_m <= LONG_BEAM_M else 40
+    return f"square:{DEFAULT_STEP_RAD:g}:{period_s}"
 
 
 @dataclass(frozen=True)

@@ -23,9 +23,9 @@ from firmware_model.weights import Weights
 from hil.core.configure import controller_config_for
 from hil.core.controllers import CONTROLLER_KINDS, build_controller
 from hil.core.jsonvalue import to_json_value
-from hil.core.metrics import RunMetrics
+from hil.core.metrics import RunMetrics, VerdictBasis
 from hil.core.plant import Plant, PlantConfig
-from hil.core.reference import Reference, parse_reference
+from hil.core.reference import Reference, default_reference, parse_reference
 from hil.core.trajectory import Trajectory
 
 MAX_DURATION_S = 1e5
@@ -40,7 +40,9 @@ class SimSettings:
     controller_settings: ``ControllerConfig`` fields other than the plant-derived ones
         (e.g. ``q``, ``r``, ``s``, ``learning_rate``, ``velocity_weight``); unset fields keep
         the ``ControllerConfig`` defaults.
-    reference: reference spec (``hil.core.reference.parse_reference``), e.g. ``"square:0.5:10"``.
+    reference: reference spec (``hil.core.reference.parse_reference``), e.g. ``"square:0.5:20"``;
+        None (the default) takes ``default_reference(plant.beam.length_m)`` (10-s steps up to
+        1.4 m, 20-s beyond) and stores it.
     duration_s: simulated time [s], at least two control periods, at most 1e5 s.
     weights_path: initial weights (``.npz``, ``Weights.save``) for the ANN controllers;
         ``None`` draws them from ``ControllerConfig.weight_seed``.
@@ -49,11 +51,13 @@ class SimSettings:
     plant: PlantConfig = field(default_factory=PlantConfig)
     controller: str = "fixed"
     controller_settings: dict[str, Any] = field(default_factory=dict)
-    reference: str = "square:0.5:10"
+    reference: str | None = None
     duration_s: float = 100.0
     weights_path: str | None = None
 
     def __post_init__(self) -> None:
+        if self.reference is None:
+            object.__setattr__(self, "reference", default_reference(self.plant.beam.length_m))
         if self.controller not in CONTROLLER_KINDS:
             raise ValueError(
                 f"SimSettings.controller = {self.controller!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}"
@@ -108,6 +112,11 @@ class SimParts:
     config: ControllerConfig
     controller: Controller
     reference: Reference
+
+
+def verdict_basis(plant: Plant) -> VerdictBasis:
+    """The verdict's plant figures: first flexible mode of the plant's model [Hz] and its torque limit [N*m]."""
+    return VerdictBasis(float(plant.model.natural_frequencies_hz[0]), float(plant.config.torque_limit_nm))
 
 
 def prepare(settings: SimSettings) -> SimParts:

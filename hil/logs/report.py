@@ -46,7 +46,7 @@ from hil.can.protocol import (  # noqa: E402
     SampleUnwrapper,  # noqa: E402
 )
 from hil.core.jsonvalue import to_json_value  # noqa: E402
-from hil.core.metrics import run_metrics  # noqa: E402
+from hil.core.metrics import VerdictBasis, run_metrics  # noqa: E402
 from hil.core.plots import plot_run  # noqa: E402
 from hil.core.trajectory import Trajectory  # noqa: E402
 from hil.logs.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
@@ -132,7 +132,7 @@ def _hil_report(path: Path, run: RunData) -> RunReport:
         trajectory, source = _truth_trajectory(run.messages[TRUTH_TOPIC]), SOURCE_TRUTH
     else:
         trajectory, source = _frame_trajectory(run, run_config), SOURCE_FRAMES
-    metrics, note = score(trajectory)
+    metrics, note = score(trajectory, run_config.get("verdict_basis"))
     timing, timing_source = _hil_timing(run)
     return RunReport(
         mcap=path, kind="hil", complete=run.complete, trajectory=trajectory, trajectory_source=source,
@@ -268,7 +268,7 @@ def _sim_report(path: Path, run: RunData) -> RunReport:
         hub_rad=[d["hub_angle_rad"] for d in p], tip_rad=[d["tip_angle_rad"] for d in p],
         torque_q15=[d["torque_q15"] for d in q], applied_torque_nm=[d["applied_torque_nm"] for d in q],
     )
-    metrics, note = score(trajectory)
+    metrics, note = score(trajectory, metadata_values(run, "verdict_basis"))
     states = _transitions([(d["time_s"], d["controller_state"]) for d in q])
     run_config = {name: metadata_values(run, name) for name in ("sim_settings", "controller_config")}
     return RunReport(mcap=path, kind="sim", complete=run.complete, trajectory=trajectory,
@@ -278,12 +278,19 @@ def _sim_report(path: Path, run: RunData) -> RunReport:
 
 
 # -- shared -----------------------------------------------------------------------------------
-def score(trajectory: Trajectory) -> tuple[dict[str, Any] | None, str | None]:
-    """``run_metrics`` of the trajectory as a dict, or None and the reason it cannot be scored."""
+def score(trajectory: Trajectory, basis: Mapping[str, Any] | None) -> tuple[dict[str, Any] | None, str | None]:
+    """``run_metrics`` of the trajectory as a dict, or None and the reason it cannot be scored.
+
+    basis: the logged ``VerdictBasis`` fields (first_mode_hz, torque_limit_nm); without them the
+    verdict's dwell and chatter limit are unknown and the run is not scored.
+    """
+    if basis is None:
+        return None, "the log records no verdict basis (first-mode frequency, torque limit)"
     try:
         result = run_metrics(trajectory.array("time_s"), trajectory.array("tip_rad"),
-                             trajectory.array("reference_rad"), trajectory.array("applied_torque_nm"))
-    except ValueError as error:
+                             trajectory.array("reference_rad"), trajectory.array("applied_torque_nm"),
+                             VerdictBasis(float(basis["first_mode_hz"]), float(basis["torque_limit_nm"])))
+    except (ValueError, KeyError, TypeError) as error:
         return None, str(error)
     return to_json_value(result.as_dict()), None
 

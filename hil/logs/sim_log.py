@@ -88,6 +88,8 @@ def write_sim_log(result: SimResult, path: str | Path) -> Path:
         log.add_metadata("sim_settings", result.settings.as_dict())
         log.add_metadata("controller_config", to_json_value(dataclasses.asdict(result.controller_config)))
         log.add_metadata("metrics", to_json_value(result.metrics.as_dict()))
+        log.add_metadata("verdict_basis", {"first_mode_hz": result.metrics.first_mode_hz,
+                                           "torque_limit_nm": result.metrics.torque_limit_nm})
     return Path(path)
 
 

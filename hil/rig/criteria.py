@@ -1,42 +1,56 @@
-"""Pass criteria of a HIL run: node exits, time budget, parameter answers, faults, metrics."""
+"""Pass criteria of a HIL run: node exits, time budget, parameter answers, faults, metrics, deadlines.
+
+``evaluate`` returns every criterion the run is judged by, each as ``{name, limit, measured,
+passed}`` (the summary's ``criteria``), and the failure messages of those that did not hold. A
+run PASSES only if every criterion held. Two criteria apply by default:
+
+- ``converged``: the ``hil.core.metrics`` verdict (the last 3 complete steps settled). A run too
+  short for 3 steps is not a pass. A scenario opts out with ``require_converged = false``; the
+  criterion is then listed with limit "not required".
+- ``deadline misses``: real time, at most ``DEADLINE_MISSES_PER_MINUTE`` per started minute of
+  simulated running; lock-step, 0 samples left unanswered (the lock-step plant waits for every
+  answer, so an unanswered sample is a lost or late torque frame). ``max_deadline_misses`` sets
+  another allowance.
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from hil.can.contract import AckResult
 from hil.rig.host import ACK_RESULTS
 from hil.rig.scenario import PassCriteria, Scenario
 
+DEADLINE_MISSES_PER_MINUTE = 1
+"""Default real-time allowance: deadline misses per started minute of running."""
 
-def failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, controller: dict | None,
-              tap: dict[str, Any]) -> list[str]:
-    failures = []
+
+def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, controller: dict | None,
+             tap: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    """(criteria, failure messages) of a finished run; see the module docstring."""
+    rows: list[tuple[dict[str, Any], str]] = []
+
+    def check(name: str, limit: Any, measured: Any, passed: bool, failure: str) -> None:
+        rows.append(({"name": name, "limit": limit, "measured": measured, "passed": bool(passed)}, failure))
+
     codes = summary["exit_codes"]
-    if plant is None or codes["plant"] != 0:
-        failures.append(f"plant node failed (exit {codes['plant']})")
-    if controller is None or codes["controller"] not in (0, None):
-        failures.append(f"controller node failed (exit {codes['controller']})")
-    if tap["timed_out"]:
-        failures.append("the run did not finish in time")
-    failures.extend(parameter_failures(summary["parameters"]))
-    if plant is None or controller is None:
-        return failures
-    passes = scenario.passes
-    detected = summary["faults_detected"]
-    watchdog, timeout = detected["plant_watchdog_trips"] > 0, detected["controller_sensor_timeouts"] > 0
-    faulted = watchdog or timeout or summary["controller_state"] == "FAULT"
-    if passes.expect_fault == "none" and faulted:
-        failures.append(f"unexpected FAULT (watchdog trips {detected['plant_watchdog_trips']}, sensor timeouts "
-                        f"{detected['controller_sensor_timeouts']}, controller {summary['controller_state']})")
-    elif passes.expect_fault == "plant_watchdog" and not watchdog:
-        failures.append("expected the plant watchdog to trip; it did not")
-    elif passes.expect_fault == "controller_sensor_timeout" and not timeout:
-        failures.append("expected a controller sensor timeout; there was none")
-    elif passes.expect_fault == "any" and not faulted:
-        failures.append("expected a FAULT; there was none")
-    failures.extend(_metric_failures(passes, summary))
-    return failures
+    check("plant node exit code", 0, codes["plant"], plant is not None and codes["plant"] == 0,
+          f"plant node failed (exit {codes['plant']})")
+    check("controller node exit code", 0, codes["controller"],
+          controller is not None and codes["controller"] in (0, None),
+          f"controller node failed (exit {codes['controller']})")
+    check("finished in time", True, not tap["timed_out"], not tap["timed_out"], "the run did not finish in time")
+    commands = summary["parameters"]
+    failed_commands = parameter_failures(commands)
+    check("parameter commands accepted", "all", f"{commands['accepted']} of {len(commands['commands'])} sent, "
+          f"{commands['not_sent']} not sent", not failed_commands, "; ".join(failed_commands))
+    if plant is not None and controller is not None:
+        _fault_criterion(scenario.passes, summary, check)
+        _metric_criteria(scenario.passes, summary, check)
+        _deadline_criterion(scenario, summary, plant, check)
+    criteria = [row for row, _ in rows]
+    return criteria, [failure for row, failure in rows if not row["passed"]]
 
 
 def parameter_failures(parameters: dict[str, Any]) -> list[str]:
@@ -48,22 +62,58 @@ def parameter_failures(parameters: dict[str, Any]) -> list[str]:
     return failures
 
 
-def _metric_failures(passes: PassCriteria, summary: dict[str, Any]) -> list[str]:
+def _fault_criterion(passes: PassCriteria, summary: dict[str, Any], check) -> None:
+    detected = summary["faults_detected"]
+    watchdog, timeout = detected["plant_watchdog_trips"] > 0, detected["controller_sensor_timeouts"] > 0
+    faulted = watchdog or timeout or summary["controller_state"] == "FAULT"
+    measured = (f"watchdog trips {detected['plant_watchdog_trips']}, sensor timeouts "
+                f"{detected['controller_sensor_timeouts']}, controller {summary['controller_state']}")
+    expected = {"none": (not faulted, f"unexpected FAULT ({measured})"),
+                "plant_watchdog": (watchdog, "expected the plant watchdog to trip; it did not"),
+                "controller_sensor_timeout": (timeout, "expected a controller sensor timeout; there was none"),
+                "any": (faulted, "expected a FAULT; there was none")}
+    passed, failure = expected[passes.expect_fault]
+    check("fault", f"expect {passes.expect_fault}", measured, passed, failure)
+
+
+def _metric_criteria(passes: PassCriteria, summary: dict[str, Any], check) -> None:
     metrics = summary["metrics"]
-    failures = []
-    needs_metrics = passes.max_settling_time_s is not None or passes.max_overshoot_pct is not None \
-        or passes.require_converged
-    if needs_metrics and metrics is None:
-        return ["no metrics (the run has no reference step)"]
+    if metrics is None:
+        needed = passes.require_converged or passes.max_settling_time_s is not None or passes.max_overshoot_pct is not None
+        check("metrics", "a reference step", None, not needed, "no metrics (the run has no reference step)")
+        return
     if passes.max_settling_time_s is not None:
         settling = metrics["settling_time_s"]
-        if settling is None or settling > passes.max_settling_time_s:
-            failures.append(f"settling time {settling} s > {passes.max_settling_time_s} s")
-    if passes.max_overshoot_pct is not None and metrics["overshoot_pct"] > passes.max_overshoot_pct:
-        failures.append(f"overshoot {metrics['overshoot_pct']:.3g} % > {passes.max_overshoot_pct} %")
-    if passes.require_converged and not metrics["converged"]:
-        failures.append("the run did not converge")
-    misses = summary["deadline_misses"]
-    if passes.max_deadline_misses is not None and misses is not None and misses > passes.max_deadline_misses:
-        failures.append(f"{misses} deadline misses > {passes.max_deadline_misses}")
-    return failures
+        check("settling time [s]", passes.max_settling_time_s, settling,
+              settling is not None and settling <= passes.max_settling_time_s,
+              f"settling time {settling} s > {passes.max_settling_time_s} s")
+    if passes.max_overshoot_pct is not None:
+        check("overshoot [%]", passes.max_overshoot_pct, metrics["overshoot_pct"],
+              metrics["overshoot_pct"] <= passes.max_overshoot_pct,
+              f"overshoot {metrics['overshoot_pct']:.3g} % > {passes.max_overshoot_pct} %")
+    horizon = metrics["horizon"]
+    if passes.require_converged:
+        check("converged", "last 3 steps settled", horizon, metrics["converged"] is True,
+              f"the run did not converge ({horizon})")
+    else:
+        check("converged", "not required", horizon, True, "")
+
+
+def deadline_allowance(scenario: Scenario) -> int:
+    """Largest number of deadline misses (real time) or unanswered samples (lock-step) the run may have."""
+    if scenario.passes.max_deadline_misses is not None:
+        return scenario.passes.max_deadline_misses
+    if scenario.timing == "lockstep":
+        return 0
+    return DEADLINE_MISSES_PER_MINUTE * max(1, math.ceil(scenario.settings.duration_s / 60.0 - 1e-9))
+
+
+def _deadline_criterion(scenario: Scenario, summary: dict[str, Any], plant: dict, check) -> None:
+    allowance = deadline_allowance(scenario)
+    if scenario.timing == "lockstep":
+        name, measured = "unanswered samples (lock-step)", sum(1 for answered in plant["log"]["answered"] if not answered)
+    else:
+        name, measured = "deadline misses", summary["deadline_misses"]
+    source = "scenario" if scenario.passes.max_deadline_misses is not None else "default"
+    check(name, f"<= {allowance} ({source})", measured, measured is not None and measured <= allowance,
+          f"{measured} {name} > {allowance}")

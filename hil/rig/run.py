@@ -47,6 +47,7 @@ from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.core.configure import controller_config_for
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
+from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
 from hil.rig.host import Host
 from hil.rig.scenario import Scenario
@@ -170,6 +171,7 @@ def _run_config(scenario: Scenario) -> dict[str, Any]:
         "timing": scenario.timing,
         "node_id": scenario.node_id,
         "link_faults": [dataclasses.asdict(f) for f in scenario.link_faults],
+        "verdict_basis": dataclasses.asdict(verdict_basis(plant)),
     }
 
 

@@ -5,7 +5,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     name = "nominal"
     description = "..."
     controller = "fixed"              # fixed | float | baseline | ...   (hil.core.controllers)
-    reference = "square:0.5:10"        # hil.core.reference spec
+    reference = "square:0.5:20"        # hil.core.reference spec; default: by length (default_reference)
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
@@ -78,19 +78,29 @@ class PassCriteria:
     expect_fault: "none" (no FAULT on either side), "controller_sensor_timeout" (the controller
     must latch SENSOR_TIMEOUT), "plant_watchdog" (the plant's watchdog must trip), "any".
     max_settling_time_s, max_overshoot_pct: limits on the last step (``hil.core.metrics``); None: unchecked.
-    require_converged: ``RunMetrics.converged`` must hold. max_deadline_misses: None: unchecked.
+    require_converged: the ``hil.core.metrics`` verdict must be "converged" (the last 3 complete
+        steps settled; a run too short for that fails). Default True; ``false`` opts out, and the
+        summary lists the criterion as "not required".
+    max_deadline_misses: allowance of deadline misses (real time) or unanswered samples
+        (lock-step); None: the default, 1 per started minute in real time, 0 in lock-step
+        (``hil.rig.criteria.deadline_allowance``).
     """
 
     expect_fault: str = "none"
     max_settling_time_s: float | None = None
     max_overshoot_pct: float | None = None
-    require_converged: bool = False
+    require_converged: bool = True
     max_deadline_misses: int | None = None
 
     def __post_init__(self) -> None:
         if self.expect_fault not in EXPECTED_FAULTS:
             raise ValueError(f"pass.expect_fault = {self.expect_fault!r} is not allowed; "
                              f"choose one of {', '.join(EXPECTED_FAULTS)}")
+        if not isinstance(self.require_converged, bool):
+            raise ValueError(f"pass.require_converged = {self.require_converged!r} is not allowed; use true or false")
+        misses = self.max_deadline_misses
+        if misses is not None and (isinstance(misses, bool) or not isinstance(misses, int) or misses < 0):
+            raise ValueError(f"pass.max_deadline_misses = {misses!r} is out of range; allowed an integer >= 0")
 
 
 @dataclass(frozen=True)
@@ -317,7 +327,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         f"({', '.join(sorted(p.stem for p in SCENARIO_DIR.glob('*.toml')))})")
     parser.add_argument("--length-m", type=float, help="beam length [m] (default 0.4)")
     parser.add_argument("--controller", help="controller kind: fixed, float, baseline, ... (default fixed)")
-    parser.add_argument("--reference", help="reference spec (default square:0.5:10)")
+    parser.add_argument("--reference", help="reference spec (default square:0.5:20 up to 1.4 m, square:0.5:40 beyond)")
     parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
     parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
 

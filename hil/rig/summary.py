@@ -1,7 +1,8 @@
 """A HIL run's summary: the nodes' reports, the tap's counters and the metrics in one dict.
 
 ``summarise`` also writes the plant's per-step truth and timing to the MCAP (``/plant/truth``,
-``/timing``) and asks ``hil.rig.criteria.failures`` whether the run passed.
+``/timing``) and asks ``hil.rig.criteria.evaluate`` for every criterion (``summary["criteria"]``:
+name, limit, measured, passed) and the failures; ``passed`` means every criterion held.
 """
 
 from __future__ import annotations
@@ -12,10 +13,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from hil.core.jsonvalue import to_json_value
-from hil.core.metrics import run_metrics
+from hil.core.metrics import VerdictBasis, run_metrics
+from hil.core.plant import Plant
+from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog
 from hil.nodes.timing import percentiles
-from hil.rig.criteria import failures
+from hil.rig.criteria import evaluate
 from hil.rig.scenario import Scenario
 
 REJECTION_KEYS = ("wrong_length", "bad_crc", "repeated", "out_of_order", "stale", "undecodable", "foreign")
@@ -45,7 +48,7 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
     if plant is not None:
         _log_plant_steps(log, plant["log"], time.time_ns() - round(len(plant["log"]["sample"]) *
                                                                     scenario.settings.plant.period_s * 1e9))
-        metrics = _metrics(plant["log"])
+        metrics = _metrics(plant["log"], verdict_basis(Plant(scenario.settings.plant)))
     lateness = (plant or {}).get("lateness") or {}
     detected = _faults_detected(plant, controller)
     detected["bad_crc_frames"] = tap["counters"]["bad_crc"]
@@ -69,18 +72,18 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "tap_frames": tap["counters"]["received"],
         "parameters": tap["parameters"],
     }
-    found = failures(scenario, summary, plant, controller, tap)
+    summary["criteria"], found = evaluate(scenario, summary, plant, controller, tap)
     summary["failures"] = found
     summary["passed"] = not found
     return summary
 
 
-def _metrics(plant_log: dict[str, list]) -> dict[str, Any] | None:
+def _metrics(plant_log: dict[str, list], basis: VerdictBasis) -> dict[str, Any] | None:
     if len(plant_log["sample"]) < 2:
         return None
     try:
         result = run_metrics(np.array(plant_log["time_s"]), np.array(plant_log["tip_rad"]),
-                             np.array(plant_log["reference_rad"]), np.array(plant_log["applied_torque_nm"]))
+                             np.array(plant_log["reference_rad"]), np.array(plant_log["applied_torque_nm"]), basis)
     except ValueError:
         return None
     return to_json_value(result.as_dict())

@@ -35,9 +35,9 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Command, Controller, ControllerState, Measurement
 from firmware_model.tables import TableError, TanhTable, TrigTable, tanh_error_lsb, trig_error_lsb
 from firmware_model.weights import Weights
-from hil.core.metrics import RunMetrics, run_metrics
+from hil.core.metrics import RunMetrics, VerdictBasis, run_metrics
 from hil.core.reference import parse_reference
-from hil.core.settings import SimSettings, prepare
+from hil.core.settings import SimSettings, prepare, verdict_basis
 from hil.core.trajectory import Q15_ONE, Trajectory, setpoint_counts
 from hil.studies.closed_loop import ClosedLoop
 
@@ -179,14 +179,16 @@ def run_loop(settings: SimSettings, record_weights: bool = False, kick: bool = F
         history.append(weight_vector(controller.weights))
 
     trajectory = loop.run(settings.duration_s, record if record_weights else None)
-    return LoopRun(settings, trajectory, trajectory_metrics(trajectory), controller.safety.counters(), initial,
+    return LoopRun(settings, trajectory, trajectory_metrics(trajectory, verdict_basis(parts.plant)),
+                   controller.safety.counters(), initial,
                    np.array(history))
 
 
-def trajectory_metrics(trajectory: Trajectory, periods: int | None = None) -> RunMetrics:
+def trajectory_metrics(trajectory: Trajectory, basis: VerdictBasis, periods: int | None = None) -> RunMetrics:
     """``run_metrics`` of the first ``periods`` rows of ``trajectory`` (all when ``None``)."""
     cut = slice(0, periods)
-    return run_metrics(*(trajectory.array(name)[cut] for name in ("time_s", "tip_rad", "reference_rad", "applied_torque_nm")))
+    return run_metrics(*(trajectory.array(name)[cut] for name in ("time_s", "tip_rad", "reference_rad", "applied_torque_nm")),
+                       basis)
 
 
 @dataclass(frozen=True)
@@ -279,7 +281,7 @@ class SweepPoint:
     bits: int
     tip_rel: ErrorStats
     torque_lsb: ErrorStats
-    converged: bool
+    converged: bool | None
     saturations: int
     error: str | None = None
 
@@ -362,13 +364,14 @@ class TwinCheck:
     length_m: float
     tip_rel: ErrorStats
     sensitivity_rel: ErrorStats
-    float_converged: bool
-    fixed_converged: bool
+    float_converged: bool | None
+    fixed_converged: bool | None
 
     @property
     def goal_met(self) -> bool:
         """RMS tip difference within the goal, and the fixed loop converged if the float one did."""
-        return self.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (self.fixed_converged or not self.float_converged)
+        return self.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (self.fixed_converged is True
+                                                              or self.float_converged is not True)
 
 
 def twin_check(name: str, settings: SimSettings) -> TwinCheck:
@@ -398,7 +401,7 @@ class AccuracyReport:
     open_loop_learning: OpenLoopComparison
     closed_loop: ClosedLoopComparison
     sweep_duration_s: float
-    float_converged_sweep: bool
+    float_converged_sweep: bool | None
     sensitivity_sweep_rel: ErrorStats
     sweep: tuple[SweepPoint, ...]
     checks: tuple[TwinCheck, ...]
@@ -469,7 +472,7 @@ def accuracy_report(
         open_loop_learning=learning,
         closed_loop=closed_loop_comparison(float_run, fixed_run, sensitivity, step),
         sweep_duration_s=sweep_duration_s,
-        float_converged_sweep=trajectory_metrics(float_run.trajectory, periods).converged,
+        float_converged_sweep=trajectory_metrics(float_run.trajectory, verdict_basis(parts.plant), periods).converged,
         sensitivity_sweep_rel=ErrorStats.of(
             (sensitivity.trajectory.array("tip_rad") - float_run.trajectory.array("tip_rad"))[:periods] / step),
         sweep=tuple(points),

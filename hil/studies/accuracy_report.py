@@ -91,7 +91,8 @@ def _check(check: TwinCheck) -> dict[str, Any]:
 def goal_met(report: AccuracyReport) -> bool:
     """The main configuration meets the goal: RMS tip difference <= 1 % and fixed converges where float does."""
     c = report.closed_loop
-    return c.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (c.fixed_run.metrics.converged or not c.float_run.metrics.converged)
+    return c.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (c.fixed_run.metrics.converged is True
+                                                      or c.float_run.metrics.converged is not True)
 
 
 def report_json(report: AccuracyReport) -> dict[str, Any]:
@@ -219,8 +220,9 @@ def _sweep_figure(report: AccuracyReport) -> plt.Figure:
 
 
 # -- markdown -------------------------------------------------------------------------------
-def _yes(flag: bool) -> str:
-    return "yes" if flag else "no"
+def _yes(flag: bool | None) -> str:
+    """yes / no; None (a verdict on a run too short for 3 steps): "too short"."""
+    return "too short" if flag is None else "yes" if flag else "no"
 
 
 def _pct(value: float) -> str:

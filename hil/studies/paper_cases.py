@@ -42,7 +42,9 @@ class PaperCase:
     hub_friction_nms: viscous hub friction [N*m*s/rad]. q, r, s: cost weights of Eq. 4.
     learning_rate: tuned here (``tune_learning_rate``, recorded by hand in ``PAPER_CASES``).
     paper_converges: what the paper reports. paper_claim: its words, briefly.
-    reference: reference spec. duration_s: learning run length [s].
+    reference: reference spec; None: ``hil.core.reference.default_reference`` for the length
+    (10-s steps up to 1.4 m, 20-s beyond: the paper gives no period, a step must be long
+    enough to settle). duration_s: learning run length [s].
     """
 
     name: str
@@ -56,7 +58,7 @@ class PaperCase:
     learning_rate: float
     paper_converges: bool
     paper_claim: str
-    reference: str = "square:0.5:10"
+    reference: str | None = None
     duration_s: float = 100.0
 
     def sim_settings(

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from hil.core.metrics import run_metrics
-from hil.core.settings import SimResult, SimSettings, prepare
+from hil.core.settings import SimResult, SimSettings, prepare, verdict_basis
 from hil.studies.closed_loop import ClosedLoop
 
 
@@ -34,6 +34,7 @@ def simulate(settings: SimSettings, on_step: Callable[[int, int], None] | None =
         trajectory.array("tip_rad"),
         trajectory.array("reference_rad"),
         trajectory.array("applied_torque_nm"),
+        verdict_basis(parts.plant),
     )
     return SimResult(
         settings=settings,

@@ -13,7 +13,10 @@ from hil.logs.report import metadata_values
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "run"
-    assert main(["hil", "run", "--timing", "lockstep", "--duration-s", "1.5", "--out", str(out), "--json"]) == 0
+    # 1.5 s is too short for the verdict (3 settled steps): the run FAILS on that criterion alone
+    assert main(["hil", "run", "--timing", "lockstep", "--duration-s", "1.5", "--out", str(out), "--json"]) == 1
+    summary = metadata_values(read_run(out / "run.mcap"), "summary")
+    assert [c["name"] for c in summary["criteria"] if not c["passed"]] == ["converged"]
     return out
 
 

@@ -51,7 +51,7 @@ def test_readable_summary_and_out_directory(capsys, tmp_path):
     out_dir = tmp_path / "run"
     code, out = _run(capsys, "--controller", "fixed", "--out", str(out_dir))
     assert code == 0
-    assert "fixed controller, L = 0.4 m" in out.out and "rms error" in out.out and "converged" in out.out
+    assert "fixed controller, L = 0.4 m" in out.out and "rms error" in out.out and "verdict: too short" in out.out
     metrics = json.loads((out_dir / "metrics.json").read_text())
     assert metrics["settings"]["controller"] == "fixed" and metrics["rms_error_rad"] > 0
     image = matplotlib.image.imread(out_dir / "run.png")

@@ -35,3 +35,19 @@ def test_step_and_file(tmp_path):
 def test_bad_specs_name_the_problem(spec, message):
     with pytest.raises(ValueError, match=message):
         parse_reference(spec)
+
+
+@pytest.mark.parametrize("length_m, spec, step_s", [(0.2, "square:0.5:20", 10.0), (1.4, "square:0.5:20", 10.0),
+                                                    (1.41, "square:0.5:40", 20.0), (2.0, "square:0.5:40", 20.0)])
+def test_default_reference_has_steps_long_enough_to_settle(length_m, spec, step_s):
+    from flexsim.params import BeamParams
+    from hil.core.plant import PlantConfig
+    from hil.core.reference import default_reference
+    from hil.core.settings import SimSettings
+
+    assert default_reference(length_m) == spec
+    ref = parse_reference(spec)
+    assert ref.angle_rad(step_s - 1e-6) == 0.5 and ref.angle_rad(step_s) == 0.0  # each step lasts step_s
+    settings = SimSettings(plant=PlantConfig(beam=BeamParams(length_m=length_m)))
+    assert settings.reference == spec
+    assert SimSettings(plant=settings.plant, reference="step:0.1").reference == "step:0.1"

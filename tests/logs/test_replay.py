@@ -32,7 +32,7 @@ def retuned_mcap(tmp_path_factory):
     scenario = scenario_from_dict(with_overrides({
         "name": "retuned", "controller": "fixed", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 6},
         "parameters": [{"name": "learning_rate", "value": 0.05}, {"name": "learning_rate", "value": 0.2, "at_s": 0.8},
-                       {"name": "reset_weights", "at_s": 1.4}]}))
+                       {"name": "reset_weights", "at_s": 1.4}], "pass": {"require_converged": False}}))
     result = run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run")
     assert result.passed, result.summary["failures"]
     assert result.summary["parameters"]["accepted"] == 3

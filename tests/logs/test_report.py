@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
+from flexsim.analysis import system_frequencies_hz
+from flexsim.params import BeamParams
 from hil.can.protocol import frame_id
 from hil.core.jsonvalue import to_json_value
-from hil.core.metrics import run_metrics
+from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.settings import SimSettings
 from hil.logs.mcap_log import read_run
 from hil.logs.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
@@ -45,9 +47,11 @@ def _truth_columns(path):
 def test_metrics_equal_run_metrics_recomputed_from_the_truth_messages(hil_mcap):
     report = build_report(hil_mcap)
     t = _truth_columns(hil_mcap)
-    expected = run_metrics(t["time_s"], t["tip_rad"], t["reference_rad"], t["applied_torque_nm"]).as_dict()
+    basis = VerdictBasis(float(system_frequencies_hz(BeamParams(length_m=0.4), 1)[0]), 2.0)  # the default plant
+    expected = run_metrics(t["time_s"], t["tip_rad"], t["reference_rad"], t["applied_torque_nm"], basis).as_dict()
     assert report.trajectory_source == SOURCE_TRUTH and report.complete
-    assert report.metrics == to_json_value(expected)
+    assert report.metrics["first_mode_hz"] == pytest.approx(basis.first_mode_hz, rel=1e-12)  # model vs characteristic eq.
+    assert report.metrics | {"first_mode_hz": basis.first_mode_hz} == to_json_value(expected)
     assert len(report.metrics["steps"]) == 4  # square:0.5:1 over 2 s: a step every 0.5 s
     assert report.metrics == metadata_values(read_run(hil_mcap), "summary")["metrics"]
 

@@ -22,6 +22,8 @@ from hil.rig.scenario import builtin_scenario, load_scenario, scenario_from_dict
 from hil.studies.closed_loop import ClosedLoop
 
 CHANNELS = [pytest.param("uds", id="uds"), pytest.param("vcan0", id="vcan0", marks=pytest.mark.vcan)]
+MECHANICS = {"pass": {"require_converged": False}}
+"""Runs of 2 s test the transport, not the control: too short for the verdict, so they opt out (visibly)."""
 
 
 def _channel(name, tmp_path):
@@ -36,7 +38,7 @@ def _plant_torques(result):
 @pytest.mark.parametrize("channel", CHANNELS)
 def test_lockstep_run_reproduces_closed_loop_bit_for_bit(channel, tmp_path):
     scenario = scenario_from_dict(with_overrides({"name": "exact", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "plant": {"seed": 3}}))
+                                                  "timing": "lockstep", "plant": {"seed": 3}} | MECHANICS))
     result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
     parts = prepare(scenario.settings)
     expected = ClosedLoop(parts.plant, parts.controller, parts.reference).run(2.0).torque_q15
@@ -50,7 +52,7 @@ def test_lockstep_run_reproduces_closed_loop_bit_for_bit(channel, tmp_path):
 
 def test_lockstep_run_of_the_c_firmware_equals_the_fixed_point_model(tmp_path):
     """Software in the loop: the compiled C in the controller node, lock-step, against the Python model."""
-    overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}}
+    overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}} | MECHANICS
     c_run = run_hil(scenario_from_dict(with_overrides(overrides | {"controller": "c"})),
                     _channel("uds", tmp_path / "c"), tmp_path / "c")
     fixed_run = run_hil(scenario_from_dict(with_overrides(overrides | {"controller": "fixed"})),
@@ -138,7 +140,7 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     controller built with that rate, and the plant's PlantTruthModal frames carry its modal coordinates."""
     raw = 300_000
     scenario = scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "plant": {"seed": 4}}))
+                                                  "timing": "lockstep", "plant": {"seed": 4}} | MECHANICS))
     channel = _channel("uds", tmp_path)
     host = Encoder(0)
     done, acks = threading.Event(), []

@@ -29,7 +29,8 @@ SUMMARY_KEYS = {"transport", "timing", "duration_s", "metrics", "lateness_s", "r
 
 def test_cli_json_summary_and_failed_criterion_exit_code(tmp_path, capsys):
     scenario = tmp_path / "expect.toml"
-    scenario.write_text('controller = "float"\nduration_s = 1.0\ntiming = "lockstep"\n[pass]\nexpect_fault = "plant_watchdog"\n')
+    scenario.write_text('controller = "float"\nduration_s = 1.0\ntiming = "lockstep"\n[pass]\nexpect_fault = "plant_watchdog"\n'
+                        'require_converged = false\n')
     code = main(["hil", "run", "--scenario", str(scenario), "--channel", f"uds:{tmp_path / 'bus.sock'}",
                  "--out", str(tmp_path / "run"), "--json"])
     summary = json.loads(capsys.readouterr().out)
@@ -83,7 +84,8 @@ def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
 
 def _lockstep(parameters, seed=4):
     return scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
-                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters}))
+                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters,
+                                              "pass": {"require_converged": False}}))
 
 
 def _in_process(settings, **controller_settings):

@@ -155,12 +155,13 @@ def test_report_json_keys_and_types():
               "closed_loop_sensitivity_rms_tip_diff_rel", "closed_loop_weight_diff_norm_max", "sweep_duration_s")
     for key in floats:
         assert isinstance(data[key], float), key
-    for key in ("float_converged", "fixed_converged", "goal_met", "float_converged_sweep"):
-        assert isinstance(data[key], bool), key
+    assert isinstance(data["goal_met"], bool)
+    for key in ("float_converged", "fixed_converged", "float_converged_sweep"):
+        assert data[key] is None, key  # 1 s is too short for the verdict's 3 steps: not a pass, not a fail
     assert isinstance(data["fixed_saturations"], int) and isinstance(data["float_torque_clamps"], int)
     assert [(p["field"], p["bits"]) for p in data["sweep"]] == [("weight_frac_bits", 8), ("weight_frac_bits", 24)]
     for point in data["sweep"]:
-        assert isinstance(point["rms_tip_diff_rel"], float) and isinstance(point["converged"], bool)
+        assert isinstance(point["rms_tip_diff_rel"], float) and point["converged"] is None
         assert isinstance(point["open_loop_torque_max_error_lsb"], float)
     assert set(data["smallest_converging_bits"]) == {"weight_frac_bits"}
     assert data["formats"]["weight_frac_bits"] == FixedFormats().weight_frac_bits

@@ -33,7 +33,11 @@ def test_suite_covers_the_undamped_s0_case_and_beams_beyond_1_2_m():
     long = [c for c in PAPER_CASES if c.length_m > 1.2]
     assert sorted(c.length_m for c in long) == [1.4, 1.6, 2.0]
     assert not any(c.paper_converges for c in long)
-    assert all(c.reference == "square:0.5:10" and c.duration_s == 100.0 for c in PAPER_CASES)
+    assert all(c.reference is None and c.duration_s == 100.0 for c in PAPER_CASES)
+    # 10-s steps up to 1.4 m, 20-s steps beyond (the paper gives no period; a step must be long enough to settle)
+    assert {c.length_m: c.sim_settings().reference for c in PAPER_CASES} == {
+        0.4: "square:0.5:20", 0.8: "square:0.5:20", 1.2: "square:0.5:20", 1.4: "square:0.5:20",
+        1.6: "square:0.5:40", 2.0: "square:0.5:40"}
 
 
 def test_fixed_point_gains_are_q_over_r_and_kappa_s_over_r():
@@ -44,19 +48,25 @@ def test_fixed_point_gains_are_q_over_r_and_kappa_s_over_r():
 
 def test_fig6_case_improves_while_learning():
     # on the consistent model the network needs about 40 s to learn (docs/paper-reproduction.md)
-    result = run_case(case_by_name("fig6"), duration_s=60.0)
+    result = run_case(case_by_name("fig6"), duration_s=80.0)
     per_half_period = half_period_rms_rad(result.sim)
-    assert len(per_half_period) == 12
+    assert len(per_half_period) == 8
     assert np.all(np.isfinite(per_half_period))
-    assert np.mean(per_half_period[-2:]) < 0.6 * per_half_period[0]
+    assert np.mean(per_half_period[-2:]) < 0.6 * np.mean(per_half_period[:2])
 
 
-def test_fig6_case_converges_on_the_papers_own_model():
-    assert run_case(case_by_name("fig6"), "paper", duration_s=30.0).sim.metrics.converged
+def test_fig6_on_the_papers_own_model_settles_the_tip_but_its_torque_chatters():
+    """The old last-sample verdict called this converged; the tip is settled, the Tustin-driven torque is not."""
+    metrics = run_case(case_by_name("fig6"), "paper", duration_s=60.0).sim.metrics
+    tail = metrics.steps[-3:]
+    assert metrics.converged is False
+    assert all(s.dwell_peak_to_peak_rad <= 0.01 * 0.5 * 1.5 for s in tail)  # tip within 1.5x the p-p limit
+    assert any(s.reason.startswith("torque chatter") for s in tail)
+    assert max(s.dwell_torque_hf_rms_nm for s in tail) > 2 * metrics.chatter_limit_nm
 
 
 def test_undamped_s0_case_does_not_converge_in_the_same_budget():
-    result = run_case(case_by_name("fig5_undamped"), duration_s=30.0)
-    assert not result.sim.metrics.converged
-    damped = run_case(case_by_name("fig5"), duration_s=30.0)
-    assert damped.sim.metrics.converged
+    result = run_case(case_by_name("fig5_undamped"), duration_s=40.0)
+    assert result.sim.metrics.converged is False
+    damped = run_case(case_by_name("fig5"), duration_s=40.0)
+    assert damped.sim.metrics.converged is True

@@ -1,11 +1,14 @@
 """simulate(): determinism, metrics vs run_metrics, recorded plant states, validation before running."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from firmware_model.weights import initial_weights
+from flexsim.analysis import system_frequencies_hz
 from flexsim.params import BeamParams
-from hil.core.metrics import run_metrics
+from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 from hil.studies.simulate import simulate
@@ -30,8 +33,11 @@ def test_same_seed_same_run_and_other_seed_differs():
 def test_metrics_equal_run_metrics_of_the_trajectory():
     result = simulate(_settings(controller="fixed"))
     t = result.trajectory
-    expected = run_metrics(np.array(t.time_s), np.array(t.tip_rad), np.array(t.reference_rad), np.array(t.applied_torque_nm))
-    assert result.metrics == expected
+    basis = VerdictBasis(float(system_frequencies_hz(result.settings.plant.beam, 1)[0]), result.settings.plant.torque_limit_nm)
+    expected = run_metrics(np.array(t.time_s), np.array(t.tip_rad), np.array(t.reference_rad), np.array(t.applied_torque_nm),
+                           basis)
+    assert result.metrics.first_mode_hz == pytest.approx(basis.first_mode_hz, rel=1e-12)  # model vs characteristic eq.
+    assert dataclasses.replace(result.metrics, first_mode_hz=basis.first_mode_hz) == expected
     assert len(t.time_s) == round(4.0 / 0.008)
 
 

@@ -1,0 +1,108 @@
+"""HIL pass criteria: every criterion listed with limit and measurement; converged by default; deadline allowance."""
+
+import numpy as np
+import pytest
+
+from hil.core.metrics import VerdictBasis, run_metrics
+from hil.rig.criteria import DEADLINE_MISSES_PER_MINUTE, deadline_allowance, evaluate
+from hil.rig.run import run_hil
+from hil.rig.scenario import scenario_from_dict, with_overrides
+
+PERIOD_S = 0.008
+BASIS = VerdictBasis(2.2, 2.0)
+
+
+def _metrics(oscillation_rad: float) -> dict:
+    """Metrics of a 40-s square-wave run (4 steps): a clean first-order response plus a 1.7 Hz oscillation."""
+    t = np.arange(0.0, 40.0, PERIOD_S)
+    ref = np.where((t // 10.0) % 2 == 0, 0.5, 0.0)
+    since = t % 10.0
+    before = np.where(ref > 0, 0.0, 0.5)
+    y = before + (ref - before) * (1 - np.exp(-since / 0.3)) + oscillation_rad * np.sin(2 * np.pi * 1.7 * t)
+    return run_metrics(t, y, ref, np.zeros_like(t), BASIS).as_dict()
+
+
+def _evaluate(passes: dict, metrics: dict, timing: str = "realtime", misses: int = 0, unanswered: int = 0,
+              duration_s: float = 40.0):
+    scenario = scenario_from_dict(with_overrides({"duration_s": duration_s, "timing": timing, "pass": passes}))
+    summary = {"exit_codes": {"plant": 0, "controller": 0}, "controller_state": "RUN", "metrics": metrics,
+               "parameters": {"commands": [], "accepted": 0, "not_sent": 0}, "deadline_misses": misses,
+               "faults_detected": {"plant_watchdog_trips": 0, "controller_sensor_timeouts": 0}}
+    n = round(duration_s / PERIOD_S)
+    plant = {"log": {"answered": [True] * (n - unanswered) + [False] * unanswered}}
+    return evaluate(scenario, summary, plant, {}, {"timed_out": False})
+
+
+def _by_name(criteria):
+    return {c["name"]: c for c in criteria}
+
+
+def test_every_criterion_is_listed_with_limit_measurement_and_verdict():
+    criteria, failures = _evaluate({}, _metrics(0.0))
+    assert failures == []
+    names = [c["name"] for c in criteria]
+    assert names == ["plant node exit code", "controller node exit code", "finished in time",
+                     "parameter commands accepted", "fault", "converged", "deadline misses"]
+    assert all(set(c) == {"name", "limit", "measured", "passed"} and c["passed"] for c in criteria)
+    converged = _by_name(criteria)["converged"]
+    assert converged["limit"] == "last 3 steps settled"
+    assert converged["measured"].startswith("verdict over steps 2..4 of 4, t = 10..39.992 s")
+
+
+def test_an_oscillating_tip_fails_by_default_and_opting_out_is_visible():
+    oscillating = _metrics(0.1)
+    criteria, failures = _evaluate({}, oscillating)
+    assert not _by_name(criteria)["converged"]["passed"]
+    assert failures == [f"the run did not converge ({oscillating['horizon']})"]
+    criteria, failures = _evaluate({"require_converged": False}, oscillating)
+    assert failures == []
+    assert _by_name(criteria)["converged"] == {"name": "converged", "limit": "not required",
+                                               "measured": oscillating["horizon"], "passed": True}
+
+
+def test_a_run_too_short_for_the_verdict_is_not_a_pass():
+    t = np.arange(0.0, 10.0, PERIOD_S)
+    short = run_metrics(t, 0.5 * (1 - np.exp(-t / 0.3)), np.full_like(t, 0.5), np.zeros_like(t), BASIS).as_dict()
+    _, failures = _evaluate({}, short, duration_s=10.0)
+    assert len(failures) == 1 and "too short" in failures[0]
+
+
+@pytest.mark.parametrize("duration_s, allowed", [(10.0, 1), (60.0, 1), (61.0, 2), (600.0, 10)])
+def test_realtime_deadline_allowance_is_one_per_started_minute(duration_s, allowed):
+    assert allowed == DEADLINE_MISSES_PER_MINUTE * int(np.ceil(duration_s / 60.0))
+    metrics = _metrics(0.0)
+    scenario = scenario_from_dict(with_overrides({"duration_s": duration_s}))
+    assert deadline_allowance(scenario) == allowed
+    assert _evaluate({}, metrics, misses=allowed, duration_s=duration_s)[1] == []
+    criteria, failures = _evaluate({}, metrics, misses=allowed + 1, duration_s=duration_s)
+    assert failures == [f"{allowed + 1} deadline misses > {allowed}"]
+    assert _by_name(criteria)["deadline misses"]["limit"] == f"<= {allowed} (default)"
+
+
+def test_lockstep_allows_no_unanswered_sample_unless_the_scenario_says_so():
+    metrics = _metrics(0.0)
+    criteria, failures = _evaluate({}, metrics, timing="lockstep", misses=None, unanswered=1)
+    assert failures == ["1 unanswered samples (lock-step) > 0"]
+    assert _by_name(criteria)["unanswered samples (lock-step)"]["measured"] == 1
+    assert _evaluate({"max_deadline_misses": 3}, metrics, timing="lockstep", misses=None, unanswered=3)[1] == []
+
+
+@pytest.mark.parametrize("values, message", [({"require_converged": "yes"}, "require_converged"),
+                                             ({"max_deadline_misses": -1}, "max_deadline_misses = -1")])
+def test_bad_pass_values_are_rejected(values, message):
+    with pytest.raises(ValueError, match=message):
+        scenario_from_dict(with_overrides({"pass": values}))
+
+
+def test_a_lockstep_run_that_does_not_converge_fails_and_says_why(tmp_path):
+    """The default 0.4 m settings (Q = R = 1, S = 0.2, undamped) over 3 steps of 10 s: the tip swings, FAILED."""
+    scenario = scenario_from_dict(with_overrides({"name": "swing", "controller": "fixed", "duration_s": 30.0,
+                                                  "timing": "lockstep"}))
+    result = run_hil(scenario, f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run")
+    summary = result.summary
+    assert not result.passed
+    failing = [c["name"] for c in summary["criteria"] if not c["passed"]]
+    # on a heavily loaded machine a sample may also go unanswered for the 0.5 s lock-step timeout
+    assert "converged" in failing and set(failing) <= {"converged", "unanswered samples (lock-step)"}
+    assert summary["metrics"]["verdict"] == "not converged" and summary["metrics"]["verdict_steps"] == [1, 3]
+    assert max(s["dwell_peak_to_peak_rad"] for s in summary["metrics"]["steps"]) > 0.005  # 1 % of the 0.5 rad step
