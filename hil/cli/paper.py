@@ -7,9 +7,11 @@ import json
 from pathlib import Path
 
 from flexsim.model import FIDELITIES
+from hil.cli.errors import CliError
 from hil.core.jsonvalue import to_json_value
-from hil.studies.paper import build_report, run_paper_suite, tune_learning_rate
-from hil.studies.paper_cases import PAPER_CASES
+from hil.core.progress import ProgressBar
+from hil.studies.paper import CaseResult, build_report, run_case, run_paper_suite, tune_learning_rate
+from hil.studies.paper_cases import PAPER_CASES, case_by_name
 from hil.studies.paper_report import render_markdown, write_figures
 
 HELP = "reproduce the paper's Figs. 5-8 and longer beams: table, figures, docs/paper-reproduction.md"
@@ -26,6 +28,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="plant model fidelity (default exact)")
     parser.add_argument("--controller", choices=("float", "fixed"), default="float", help="ANN twin (default float)")
+    parser.add_argument("--case", metavar="NAME", help=f"run one case only ({', '.join(c.name for c in PAPER_CASES)})")
+    parser.add_argument("--duration-s", type=float, metavar="S",
+                        help="learning run length [s] of each case (default: the case's, 100 s)")
+    parser.add_argument("--long-horizon-s", type=float, metavar="S",
+                        help="with --out: also rerun every case for S seconds (e.g. 1000) and report that verdict")
+    parser.add_argument("--progress", action="store_true", help="always show the progress bars (default: on a TTY)")
     parser.add_argument("--tune", action="store_true", help="sweep the learning rate per case and print the best")
 
 
@@ -37,29 +45,55 @@ def _tune(fidelity: str) -> int:
     return 0
 
 
+def _check(args: argparse.Namespace) -> None:
+    """Reject option combinations that cannot work, before anything runs."""
+    if args.case is not None:
+        try:
+            case_by_name(args.case)
+        except ValueError as error:
+            raise CliError(str(error)) from None
+        if args.out is not None:
+            raise CliError("--out regenerates the whole report; it cannot be combined with --case")
+    if args.long_horizon_s is not None and args.out is None:
+        raise CliError("--long-horizon-s adds a column to the report: give --out DIR (or use --case/--duration-s)")
+    if args.out is not None and args.duration_s is not None:
+        raise CliError("--out runs every case for its own 100 s; use --long-horizon-s for a longer rerun")
+
+
+def _row(r: CaseResult) -> str:
+    m = r.sim.metrics
+    return (f"{r.case.name:14s} L={r.case.length_m:g} m  Q={r.case.q:g} R={r.case.r:g} S={r.case.s:g}  "
+            f"lr={r.case.learning_rate:g}  {r.sim.settings.reference}, {r.sim.settings.duration_s:g} s  "
+            f"{m.verdict} (paper: {'converges' if r.case.paper_converges else 'fails'})  "
+            f"overshoot={m.overshoot_pct:.0f}%  tail RMS={r.tail_rms_rad:.4f} rad\n"
+            f"{'':14s} {m.horizon}; last step: {m.steps[-1].reason}")
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the suite; print a table or JSON; with ``--out`` write the report and figures."""
+    """Run the suite (or one case); print a table or JSON; with ``--out`` write the report and figures."""
+    _check(args)
     if args.tune:
         return _tune(args.fidelity)
-    if args.out is not None:
-        report = build_report(args.fidelity, args.controller)
+
+    def progress(label: str) -> ProgressBar:
+        return ProgressBar(label, force=args.progress, delay_s=0.0)
+
+    if args.case is not None:
+        results = [run_case(case_by_name(args.case), args.fidelity, args.controller, duration_s=args.duration_s,
+                            on_step=progress(args.case))]
+    elif args.out is not None:
+        report = build_report(args.fidelity, args.controller, args.long_horizon_s, progress)
         results = report.results
         args.out.mkdir(parents=True, exist_ok=True)
-        write_figures(results, args.out / FIGURE_DIR)
+        write_figures(results + report.long_horizon, args.out / FIGURE_DIR)
         (args.out / REPORT_NAME).write_text(render_markdown(report, FIGURE_DIR))
     else:
-        results = run_paper_suite(args.fidelity, args.controller)
+        results = run_paper_suite(args.fidelity, args.controller, duration_s=args.duration_s, progress=progress)
     if args.json:
         print(json.dumps([to_json_value(r.as_dict()) for r in results]))
     else:
         for r in results:
-            m = r.sim.metrics
-            print(
-                f"{r.case.name:14s} L={r.case.length_m:g} m  Q={r.case.q:g} R={r.case.r:g} S={r.case.s:g}  "
-                f"lr={r.case.learning_rate:g}  converged={'yes' if m.converged else 'no'} "
-                f"(paper: {'yes' if r.case.paper_converges else 'no'})  overshoot={m.overshoot_pct:.0f}%  "
-                f"tail RMS={r.tail_rms_rad:.4f} rad"
-            )
+            print(_row(r))
         if args.out is not None:
             print(f"wrote {args.out / REPORT_NAME} and {args.out / FIGURE_DIR}/paper_*.png")
     return 0

@@ -46,5 +46,6 @@ def _text(data: dict) -> str:
         lines.append(f"  not scored: {data['metrics_note']}")
     else:
         lines.append(f"  settling {metrics['settling_time_s']} s, overshoot {metrics['overshoot_pct']:.3g} %, "
-                     f"rms error {metrics['rms_error_rad']:.4g} rad, converged {metrics['converged']}")
+                     f"rms error {metrics['rms_error_rad']:.4g} rad")
+        lines.append(f"  {metrics['horizon']}")
     return "\n".join(lines)

@@ -339,7 +339,7 @@ def _title(report: RunReport) -> str:
 METRIC_ROWS = (("rise_time_s", "rise time [s]"), ("overshoot_pct", "overshoot [%]"),
                ("undershoot_pct", "undershoot [%]"), ("settling_time_s", "settling time [s]"),
                ("steady_state_error_rad", "steady-state error [rad]"), ("rms_error_rad", "RMS error [rad]"),
-               ("peak_torque_nm", "peak torque [N*m]"), ("converged", "converged"))
+               ("peak_torque_nm", "peak torque [N*m]"), ("verdict", "verdict"))
 
 
 def report_markdown(report: RunReport, images: Mapping[str, str]) -> str:
@@ -356,9 +356,11 @@ def _header(report: RunReport) -> str:
     lines = [f"# Run report: {report.mcap.name}", "", f"- file: `{report.mcap}`, {state}",
              f"- kind: {report.kind}; {len(report.trajectory.time_s)} samples from {report.trajectory_source}"]
     if report.summary is not None and report.kind == "hil":
-        verdict = "PASSED" if report.summary.get("passed") else "FAILED"
-        failures = report.summary.get("failures") or []
-        lines.append(f"- verdict: {verdict}" + "".join(f"\n  - {f}" for f in failures))
+        verdict = "PASSED (every criterion held)" if report.summary.get("passed") else "FAILED"
+        criteria = report.summary.get("criteria") or []
+        lines.append(f"- run: {verdict}" + "".join(
+            f"\n  - {'pass' if c['passed'] else '**FAIL**'} {c['name']}: {_fmt(c['measured'])} (limit {_fmt(c['limit'])})"
+            for c in criteria))
     return "\n".join(lines)
 
 
@@ -368,11 +370,14 @@ def _metrics_section(report: RunReport, image: str | None) -> str:
     if metrics is None:
         lines.append(f"Not scored: {report.metrics_note}")
     else:
+        lines += [f"**{metrics['horizon']}** (hil.core.metrics; docs/verdict.md)", ""]
         lines += ["| metric | value |", "|---|---|"] + [f"| {label} | {_fmt(metrics[key])} |" for key, label in METRIC_ROWS]
-        lines += ["", "| step start [s] | step [rad] | rise [s] | overshoot [%] | undershoot [%] | settling [s] |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "| step start [s] | step [rad] | rise [s] | overshoot [%] | undershoot [%] | settling [s] "
+                  "| dwell p-p [rad] | dwell HF torque RMS [N*m] | settled |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {_fmt(s['start_s'])} | {_fmt(s['step_rad'])} | {_fmt(s['rise_time_s'])} | "
-                  f"{_fmt(s['overshoot_pct'])} | {_fmt(s['undershoot_pct'])} | {_fmt(s['settling_time_s'])} |"
+                  f"{_fmt(s['overshoot_pct'])} | {_fmt(s['undershoot_pct'])} | {_fmt(s['settling_time_s'])} | "
+                  f"{_fmt(s['dwell_peak_to_peak_rad'])} | {_fmt(s['dwell_torque_hf_rms_nm'])} | {s['reason']} |"
                   for s in metrics["steps"]]
     if image:
         lines += ["", f"![tip, hub and torque]({image})"]

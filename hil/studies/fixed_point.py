@@ -27,7 +27,12 @@ def fixed_point_gains(case: PaperCase, velocity_weight: str = "s", period_s: flo
 
 
 def fixed_point_radius(case: PaperCase, fidelity: str = "exact", velocity_weight: str = "s") -> float:
-    """Largest |eigenvalue| of the sampled loop: plant + Tustin estimator + the fixed-point PD law.
+    """Largest |eigenvalue| of the sampled fixed-point loop (``fixed_point_eigenvalues``); above 1: unstable."""
+    return float(np.abs(fixed_point_eigenvalues(case, fidelity, velocity_weight)[0]))
+
+
+def fixed_point_eigenvalues(case: PaperCase, fidelity: str = "exact", velocity_weight: str = "s") -> np.ndarray:
+    """Eigenvalues of the sampled loop: plant + Tustin estimator + the fixed-point PD law, largest |z| first.
 
     The controller's view: tip = hub + g * strain (one gauge, ``flexsim.gauge.tip_gains``),
     v from Eq. 5, tau_k = Kp (r - tip_k) - Kd v_k held over the period; no torque limit. The
@@ -50,4 +55,4 @@ def fixed_point_radius(case: PaperCase, fidelity: str = "exact", velocity_weight
     gain = np.concatenate([-kp * tip - kd * 2.0 / period_s * hub, [2.0 * kd]])
     eigenvalues = np.linalg.eigvals(a + np.outer(np.append(gamma, 0.0), gain))
     eigenvalues = eigenvalues[np.abs(eigenvalues + 1.0) > 1e-6]
-    return float(np.max(np.abs(eigenvalues)))
+    return eigenvalues[np.argsort(-np.abs(eigenvalues), kind="stable")]

@@ -3,11 +3,16 @@
 ``run_paper_suite`` runs them through ``hil.studies.simulate`` (RK4, 0.25 ms sub-steps, 8 ms
 control); ``tune_learning_rate`` sweeps a case's learning rate; ``damping_study`` runs Fig. 5 on
 plants with other damping; ``build_report`` gathers what ``docs/paper-reproduction.md`` shows
-(rendered by ``hil.studies.paper_report``).
+(rendered by ``hil.studies.paper_report``), optionally with every case rerun over a long horizon
+(e.g. 1,000 s: does a case that converged at 100 s stay converged?).
+
+``progress`` arguments are factories ``progress(label) -> on_step(k, total)`` (e.g.
+``hil.core.progress.ProgressBar``), called once per run with the case's name.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +28,9 @@ from hil.studies.paper_cases import (
     with_damping,
 )
 from hil.studies.simulate import simulate
+
+Progress = Callable[[str], Callable[[int, int], None] | None]
+"""A factory of per-run ``on_step(k, total)`` callbacks, given the run's label."""
 
 
 @dataclass
@@ -70,10 +78,11 @@ def run_case(
     velocity_weight: str = "s",
     learning_rate: float | None = None,
     duration_s: float | None = None,
+    on_step: Callable[[int, int], None] | None = None,
 ) -> CaseResult:
-    """Simulate one case (see ``PaperCase.sim_settings`` for the arguments)."""
+    """Simulate one case (see ``PaperCase.sim_settings`` for the arguments); ``on_step`` as in ``simulate``."""
     settings = case.sim_settings(fidelity, controller, velocity_weight, learning_rate, duration_s)
-    return CaseResult(case, fidelity, controller, velocity_weight, simulate(settings))
+    return CaseResult(case, fidelity, controller, velocity_weight, simulate(settings, on_step))
 
 
 def run_paper_suite(
@@ -81,9 +90,17 @@ def run_paper_suite(
     controller: str = "float",
     velocity_weight: str = "s",
     cases: tuple[PaperCase, ...] = PAPER_CASES,
+    duration_s: float | None = None,
+    progress: Progress | None = None,
 ) -> list[CaseResult]:
-    """Run every case in ``cases`` (one process, one after the other)."""
-    return [run_case(case, fidelity, controller, velocity_weight) for case in cases]
+    """Run every case in ``cases`` (one process, one after the other), each for ``duration_s`` (None: the case's)."""
+    return [run_case(case, fidelity, controller, velocity_weight, duration_s=duration_s,
+                     on_step=_on_step(progress, f"{case.name} ({fidelity}, {controller})"))
+            for case in cases]
+
+
+def _on_step(progress: Progress | None, label: str) -> Callable[[int, int], None] | None:
+    return None if progress is None else progress(label)
 
 
 def tail_rms_rad(sim: SimResult, tail_s: float) -> float:
@@ -108,22 +125,24 @@ def tune_learning_rate(
 ) -> tuple[float, list[tuple[float, bool, float]]]:
     """Sweep ``grid``; best = converged first, then smallest tail RMS. Returns (best, rows).
 
-    rows: (learning rate, converged, tail RMS error [rad]) per grid point.
+    rows: (learning rate, converged (None: too short), tail RMS error [rad]) per grid point.
     """
     rows = []
     for rate in grid:
         result = run_case(case, fidelity, learning_rate=rate)
         rows.append((rate, result.sim.metrics.converged, result.tail_rms_rad))
-    best = max(rows, key=lambda row: (row[1], -row[2]))
+    best = max(rows, key=lambda row: (row[1] is True, -row[2]))
     return best[0], rows
 
 
 def damping_study(
-    fidelity: str = "exact", grid: tuple[tuple[float, float], ...] = DAMPING_GRID
+    fidelity: str = "exact", grid: tuple[tuple[float, float], ...] = DAMPING_GRID, progress: Progress | None = None
 ) -> list[tuple[float, float, CaseResult]]:
     """The Fig. 5 case (S = 0) on plants with the damping pairs of ``grid``."""
     fig5 = case_by_name("fig5")
-    return [(zeta, b, run_case(with_damping(fig5, zeta, b), fidelity)) for zeta, b in grid]
+    return [(zeta, b, run_case(with_damping(fig5, zeta, b), fidelity,
+                               on_step=_on_step(progress, f"fig5 zeta={zeta:g} b={b:g} ({fidelity})")))
+            for zeta, b in grid]
 
 
 @dataclass
@@ -133,6 +152,7 @@ class PaperReport:
     results: the suite on ``fidelity`` with ``controller``. other_fidelity: the same cases on the
     other model fidelity. other_controller: verdicts of the other ANN twin (float/fixed).
     damping: ``damping_study`` per fidelity. eq9: the Fig. 6 case with ``velocity_weight="2s/T"``.
+    long_horizon: ``results`` rerun for ``long_horizon_s`` (empty when not asked for).
     """
 
     fidelity: str
@@ -142,6 +162,8 @@ class PaperReport:
     other_controller: list[CaseResult]
     damping: dict[str, list[tuple[float, float, CaseResult]]]
     eq9: CaseResult
+    long_horizon: list[CaseResult]
+    long_horizon_s: float | None
 
 
 def other_fidelity(fidelity: str) -> str:
@@ -149,15 +171,21 @@ def other_fidelity(fidelity: str) -> str:
     return "paper" if fidelity == "exact" else "exact"
 
 
-def build_report(fidelity: str = "exact", controller: str = "float") -> PaperReport:
-    """Run the suite and the side studies behind the reproduction report."""
+def build_report(fidelity: str = "exact", controller: str = "float", long_horizon_s: float | None = None,
+                 progress: Progress | None = None) -> PaperReport:
+    """Run the suite and the side studies behind the reproduction report (and the long-horizon reruns if asked)."""
     other_kind = "fixed" if controller == "float" else "float"
+    long_horizon = [] if long_horizon_s is None else run_paper_suite(fidelity, controller, duration_s=long_horizon_s,
+                                                                     progress=progress)
     return PaperReport(
         fidelity=fidelity,
         controller=controller,
-        results=run_paper_suite(fidelity, controller),
-        other_fidelity=run_paper_suite(other_fidelity(fidelity), controller),
-        other_controller=run_paper_suite(fidelity, other_kind),
-        damping={f: damping_study(f) for f in (fidelity, other_fidelity(fidelity))},
-        eq9=run_case(case_by_name("fig6"), fidelity, controller, velocity_weight="2s/T"),
+        results=run_paper_suite(fidelity, controller, progress=progress),
+        other_fidelity=run_paper_suite(other_fidelity(fidelity), controller, progress=progress),
+        other_controller=run_paper_suite(fidelity, other_kind, progress=progress),
+        damping={f: damping_study(f, progress=progress) for f in (fidelity, other_fidelity(fidelity))},
+        eq9=run_case(case_by_name("fig6"), fidelity, controller, velocity_weight="2s/T",
+                     on_step=_on_step(progress, "fig6 (2s/T)")),
+        long_horizon=long_horizon,
+        long_horizon_s=long_horizon_s,
     )

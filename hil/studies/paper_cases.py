@@ -29,8 +29,8 @@ COMMON_CONTROLLER_SETTINGS = {
 LEARNING_RATE_GRID = (0.02, 0.05, 0.1, 0.2)
 """The bounded learning-rate sweep of ``tune_learning_rate``."""
 
-TUNING_TAIL_S = 10.0
-"""Tuning score: RMS tip error [rad] over the last this many seconds (one square-wave period)."""
+TUNING_TAIL_S = 20.0
+"""Tuning score: RMS tip error [rad] over the last this many seconds (one period of the 10-s-step square wave)."""
 
 
 @dataclass(frozen=True)
