@@ -261,7 +261,7 @@ so the plant must supply it. The Fig. 5 case (Q = R = 1, S = 0, learning rate
 Modal damping alone does not make the S = 0 controller converge on either model (the tip-error
 law has no velocity term, and damping the flexible modes leaves the rigid mode undamped); viscous
 **hub friction** does: about b = 0.1 N·m·s/rad on the paper model, and b = 0.3 N·m·s/rad together
-with ζ ≈ 0.2 (or b ≈ 1 alone) on the exact one. The suite's Fig. 5 uses ζ = {FIG5_MODAL_DAMPING:g},
+with ζ ≈ 0.2 on the exact one (see the table for the other pairs). The suite's Fig. 5 uses ζ = {FIG5_MODAL_DAMPING:g},
 b = {FIG5_HUB_FRICTION_NMS:g} N·m·s/rad. Hub friction b plays the role S·C1B plays in the
 modified cost (Kd = κ·S/R): both are a torque against hub velocity — which is the paper's point.
 
