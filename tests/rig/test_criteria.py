@@ -95,9 +95,11 @@ def test_bad_pass_values_are_rejected(values, message):
 
 
 def test_a_lockstep_run_that_does_not_converge_fails_and_says_why(tmp_path):
-    """The default 0.4 m settings (Q = R = 1, S = 0.2, undamped) over 3 steps of 10 s: the tip swings, FAILED."""
+    """Fig. 6's settings on the undamped 0.4 m beam (paper cost, Tustin, Q = R = 1, S = 0.2; its fixed-point law
+    is unstable, docs/paper-reproduction.md) over 3 steps of 10 s: the tip swings, FAILED."""
+    swing = {"velocity_estimator": "tustin", "cost": "paper", "q": 1.0, "r": 1.0, "s": 0.2}
     scenario = scenario_from_dict(with_overrides({"name": "swing", "controller": "fixed", "duration_s": 30.0,
-                                                  "timing": "lockstep"}))
+                                                  "timing": "lockstep", "controller_settings": swing}))
     result = run_hil(scenario, f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run")
     summary = result.summary
     assert not result.passed
