@@ -1,6 +1,6 @@
 """Hub-velocity estimators against the plant's true hub velocity on the paper's closed loops.
 
-For each setup of Figs. 5-8 (``hil.studies.paper.PAPER_CASES``) and each encoder resolution, one
+For each setup of Figs. 5-8 (``hil.studies.paper_cases.PAPER_CASES``) and each encoder resolution, one
 closed-loop run (``hil.studies.simulate.simulate``, fixed-point controller with the paper's Tustin
 estimator and cost, RK4 plant) records the encoder counts the controller received and the true
 hub velocity ``theta_rate_rad_s`` of the plant state at each sample instant. The same encoder

@@ -37,8 +37,8 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Command, Controller, ControllerState, Measurement
 from firmware_model.tables import TableError, TanhTable, TrigTable, tanh_error_lsb, trig_error_lsb
 from firmware_model.weights import Weights
-from hil.core.metrics import RunMetrics, run_metrics
-from hil.core.settings import SimSettings, prepare
+from hil.core.metrics import RunMetrics, VerdictBasis, run_metrics
+from hil.core.settings import SimSettings, prepare, verdict_basis
 from hil.core.trajectory import Q15_ONE, Trajectory, setpoint_counts
 from hil.studies.closed_loop import ClosedLoop
 
@@ -171,14 +171,15 @@ def run_loop(settings: SimSettings, record_weights: bool = False, kick: bool = F
         history.append(weight_vector(controller.weights))
 
     trajectory = loop.run(settings.duration_s, record if record_weights else None)
-    return LoopRun(settings, trajectory, trajectory_metrics(trajectory), controller.safety.counters(), initial,
-                   np.array(history))
+    return LoopRun(settings, trajectory, trajectory_metrics(trajectory, verdict_basis(parts.plant)),
+                   controller.safety.counters(), initial, np.array(history))
 
 
-def trajectory_metrics(trajectory: Trajectory, periods: int | None = None) -> RunMetrics:
+def trajectory_metrics(trajectory: Trajectory, basis: VerdictBasis, periods: int | None = None) -> RunMetrics:
     """``run_metrics`` of the first ``periods`` rows of ``trajectory`` (all when ``None``)."""
     cut = slice(0, periods)
-    return run_metrics(*(trajectory.array(name)[cut] for name in ("time_s", "tip_rad", "reference_rad", "applied_torque_nm")))
+    return run_metrics(*(trajectory.array(name)[cut] for name in ("time_s", "tip_rad", "reference_rad", "applied_torque_nm")),
+                       basis)
 
 
 @dataclass(frozen=True)

@@ -78,7 +78,7 @@ class SweepPoint:
     bits: int
     tip_rel: ErrorStats
     torque_lsb: ErrorStats
-    converged: bool
+    converged: bool | None
     saturations: int
     error: str | None = None
 
