@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from hil.cli.errors import CliError
-from hil.core.controllers import CONTROLLER_KINDS
+from hil.core.controllers import NODE_CONTROLLER_KINDS
 
 HELP = "replay a HIL run's frames into a fresh controller; exit 0 if its torque commands match bit for bit, else 1"
 
@@ -15,7 +15,7 @@ HELP = "replay a HIL run's frames into a fresh controller; exit 0 if its torque 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink replay``."""
     parser.add_argument("mcap", type=Path, metavar="RUN.mcap", help="HIL run log (finalised or truncated)")
-    parser.add_argument("--controller", choices=CONTROLLER_KINDS,
+    parser.add_argument("--controller", choices=NODE_CONTROLLER_KINDS,
                         help="controller kind to replay with (default: the recorded one)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="settings",
                         help="replace a recorded ControllerConfig field, e.g. learning_rate=0.1 (repeatable)")

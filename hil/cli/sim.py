@@ -77,7 +77,7 @@ def report(result: SimResult) -> dict[str, Any]:
 def title(result: SimResult) -> str:
     """One-line description of the run (summary header and plot title)."""
     s, c = result.settings, result.controller_config
-    gains = "" if s.controller == "baseline" else f", q={c.q:g} r={c.r:g} s={c.s:g} lr={c.learning_rate:g}"
+    gains = "" if s.controller in ("baseline", "lqr") else f", q={c.q:g} r={c.r:g} s={c.s:g} lr={c.learning_rate:g}"
     return (f"{s.controller} controller, L = {s.plant.beam.length_m:g} m ({s.plant.fidelity}, {s.plant.integrator}), "
             f"{s.reference}, {s.duration_s:g} s{gains}")
 

@@ -1,4 +1,8 @@
-"""Build a controller by name: the ANN in float or fixed point, its compiled C, or the baseline."""
+"""Build a controller by name: the ANN in float or fixed point, its compiled C, the baseline, or the LQR.
+
+"lqr" is the in-process yardstick only (``hil.core.lqr``): it reads the plant's true state, so no
+HIL node or replay can run it (``NODE_CONTROLLER_KINDS``).
+"""
 
 from __future__ import annotations
 
@@ -12,15 +16,19 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import Controller
 from firmware_model.weights import Weights
 from hil.core.baseline_design import design_baseline_gains
+from hil.core.lqr import LqrController, best_lqr_weight, lqr_gain
 from hil.core.plant import Plant
 
-CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
+NODE_CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
+"""Controllers that run on sensor frames alone (HIL nodes, replay)."""
+CONTROLLER_KINDS = NODE_CONTROLLER_KINDS + ("lqr",)
 
 
 def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights: Weights | None = None) -> Controller:
     """A fresh controller of ``kind`` for ``plant``.
 
     The baseline's gains are designed on the plant model, with the filtered velocity estimator.
+    The LQR's tip weight is the best of ``hil.core.lqr.best_lqr_weight`` on a 0.5 rad step.
     """
     if kind == "float":
         return FloatController(config, weights)
@@ -33,4 +41,15 @@ def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights:
         config = dataclasses.replace(config, velocity_estimator="filtered")
         gains = design_baseline_gains(plant.model, config, plant.gauges[0].counts_per_strain)
         return BaselineController(config, gains)
+    if kind == "lqr":
+        return build_lqr(config, plant)
     raise ValueError(f"controller = {kind!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}")
+
+
+def build_lqr(config: ControllerConfig, plant: Plant) -> LqrController:
+    """The saturating full-state LQR for ``plant`` (best tip weight on a 0.5 rad step), reading ``plant.state``."""
+    ss, phi, gamma = plant.model.ss, plant.integrator.phi, plant.integrator.gamma
+    tip = ss.c[ss.output_index("tip_angle_rad")]
+    duration_s = 40.0 if plant.config.beam.length_m > 1.4 else 20.0
+    best = best_lqr_weight(phi, gamma, tip, config.torque_limit_nm, config.period_s, duration_s=duration_s)
+    return LqrController(config, lqr_gain(phi, gamma, tip, best.tip_weight), lambda: plant.state)

@@ -36,7 +36,8 @@ class SimSettings:
     """What to simulate.
 
     plant: the plant (beam, fidelity, integrator, sensors, seed).
-    controller: "fixed" (firmware twin), "float" (reference ANN) or "baseline" (fixed gains).
+    controller: "fixed" (firmware twin), "float" (reference ANN), "c" (compiled firmware), "baseline"
+        (fixed gains) or "lqr" (full-state yardstick, in process only).
     controller_settings: ``ControllerConfig`` fields other than the plant-derived ones
         (e.g. ``q``, ``r``, ``s``, ``learning_rate``, ``velocity_weight``); unset fields keep
         the ``ControllerConfig`` defaults.
@@ -69,8 +70,8 @@ class SimSettings:
         if unknown:
             raise ValueError(f"SimSettings.controller_settings: unknown ControllerConfig field(s) {', '.join(unknown)}")
         if self.weights_path is not None:
-            if self.controller == "baseline":
-                raise ValueError("SimSettings.weights_path is set but controller = 'baseline' has no network weights")
+            if self.controller in ("baseline", "lqr"):
+                raise ValueError(f"SimSettings.weights_path is set but controller = {self.controller!r} has no network weights")
             if not Path(self.weights_path).is_file():
                 raise ValueError(f"SimSettings.weights_path = {self.weights_path!r} does not exist")
 
