@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
-from firmware_model.c_export import export_bundle, load_config_json
+from firmware_model.c_export import config_from_dict, config_to_dict, export_bundle, load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
+from flexsim.params import BeamParams
 from hil.can.protocol import DBC_PATH
 from hil.cli.errors import CliError
+from hil.core.configure import controller_config_for
+from hil.core.plant import Plant, PlantConfig
+from hil.core.tuning_table import with_tuned
 
 HELP = "write the C firmware bundle (sources, parameters header, CAN code, Makefile, golden vectors)"
 
@@ -17,6 +22,9 @@ HELP = "write the C firmware bundle (sources, parameters header, CAN code, Makef
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink export-c``."""
     parser.add_argument("--config", type=Path, metavar="FILE.json", help="ControllerConfig fields as JSON (default: defaults)")
+    parser.add_argument("--length-m", type=float, metavar="L",
+                        help="configure for a beam of this length [m]: plant-derived fields from the model, the shipped "
+                             "tuned settings of the nearest length (and its offline weights, if shipped); --config fields override")
     parser.add_argument("--weights", type=Path, metavar="FILE.npz", help="trained weights (default: the config's initial weights)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="bundle directory (created)")
     parser.add_argument(
@@ -35,10 +43,24 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--golden-steps {args.golden_steps}: must be >= 0")
     if args.out.exists() and not args.out.is_dir():
         raise CliError(f"--out {args.out}: exists and is not a directory")
-    config = load_config_json(args.config) if args.config else ControllerConfig()
-    weights = Weights.load(args.weights) if args.weights else None
+    weights_path = args.weights
+    if args.length_m is not None:
+        config, tuned_weights = _config_for_length(args.length_m, args.config)
+        weights_path = weights_path or tuned_weights
+    else:
+        config = load_config_json(args.config) if args.config else ControllerConfig()
+    weights = Weights.load(weights_path) if weights_path else None
     written = export_bundle(args.out, config, weights, DBC_PATH, golden_steps=args.golden_steps)
     for path in written:
         print(f"wrote {path}")
     print(f"next: make -C {args.out} check  (host), make -C {args.out} cortex-m4")
     return 0
+
+
+def _config_for_length(length_m: float, config_path: Path | None) -> tuple[ControllerConfig, str | None]:
+    """The configuration for ``length_m`` (tuned settings, ``config_path``'s fields on top) and the tuned weights path."""
+    plant_config, settings, entry = with_tuned(PlantConfig(beam=BeamParams(length_m=length_m)), {})
+    config = controller_config_for(Plant(plant_config), **settings)
+    if config_path is not None:
+        config = config_from_dict(config_to_dict(config) | dict(json.loads(config_path.read_text())))
+    return config, None if entry is None else entry.weights_path

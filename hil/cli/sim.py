@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any
@@ -16,12 +17,15 @@ from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.plant import PlantConfig
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.core.settings import SimResult, SimSettings
+from hil.core.tuning_table import GAUGE_POSITIONS, with_tuned
 from hil.studies.simulate import simulate
 
-HELP = "closed-loop simulation of the link under the ANN (fixed or float) or the baseline controller"
+HELP = ("closed-loop simulation of the link under the ANN (fixed or float), the baseline or the full-state LQR; "
+        "the ANN starts from the shipped tuned settings of the nearest length (hil/core/tuned/tuned.json)")
 
 INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "zoh")
-GAIN_ARGUMENTS = ("q", "r", "s", "learning_rate", "velocity_weight")
+GAIN_ARGUMENTS = ("q", "r", "s", "learning_rate", "velocity_weight", "cost", "tip_blend", "strain_rate_weight", "c3b",
+                  "velocity_estimator")
 """Arguments passed on as ``ControllerConfig`` fields when given (else the config's defaults)."""
 METRIC_KEYS = ("rise_time_s", "overshoot_pct", "undershoot_pct", "settling_time_s", "steady_state_error_rad",
                "rms_error_rad", "peak_torque_nm", "converged")
@@ -36,6 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms})")
     plant.add_argument("--modal-damping", type=float, default=beam.modal_damping, metavar="Z",
                        help=f"damping ratio of every flexible mode (default {beam.modal_damping})")
+    plant.add_argument("--modes", type=int, default=beam.n_modes, help=f"flexible modes of the model (default {beam.n_modes})")
     plant.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="model fidelity (default exact)")
     plant.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="rk4 (paper) or zoh (exact); default rk4")
     plant.add_argument("--torque-limit-nm", type=float, default=PlantConfig.torque_limit_nm,
@@ -49,6 +54,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     control.add_argument("--s", type=float, help=f"hub-velocity cost weight (default {cfg.s})")
     control.add_argument("--learning-rate", type=float, metavar="LR", help=f"default {cfg.learning_rate}")
     control.add_argument("--velocity-weight", choices=("s", "2s/T"), help=f"velocity term of dJ/dtau (default {cfg.velocity_weight})")
+    control.add_argument("--cost", choices=("paper", "extended"), help="cost of the learning rule (default: tuned)")
+    control.add_argument("--tip-blend", type=float, metavar="ALPHA", help="extended cost: tip/hub error blend in [0, 1]")
+    control.add_argument("--strain-rate-weight", type=float, metavar="W", help="extended cost: weight on the strain rate")
+    control.add_argument("--c3b", type=float, help="extended cost: torque -> strain-rate gain in dJ/dtau")
+    control.add_argument("--velocity-estimator", choices=("observer", "tustin", "filtered"), help="hub-velocity estimator")
+    control.add_argument("--gauges", type=int, choices=sorted(GAUGE_POSITIONS), help="strain gauges (default: tuned)")
+    control.add_argument("--untuned", action="store_true",
+                         help="ControllerConfig defaults instead of the shipped tuned settings for the nearest length")
     control.add_argument("--weights", metavar="NPZ", help="initial network weights (Weights.save file)")
     run = parser.add_argument_group("run")
     run.add_argument("--reference", default="square:0.5:10", help="step:A, square:A:P or file:CSV (default square:0.5:10)")
@@ -60,10 +73,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def settings_from(args: argparse.Namespace) -> SimSettings:
     """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one)."""
-    beam = BeamParams(length_m=args.length_m, hub_friction_nms=args.hub_friction, modal_damping=args.modal_damping)
+    beam = BeamParams(length_m=args.length_m, hub_friction_nms=args.hub_friction, modal_damping=args.modal_damping,
+                      n_modes=args.modes)
     plant = PlantConfig(beam=beam, fidelity=args.fidelity, integrator=args.integrator,
                         torque_limit_nm=args.torque_limit_nm, realistic_sensors=args.realistic_sensors, seed=args.seed)
     gains = {name: getattr(args, name) for name in GAIN_ARGUMENTS if getattr(args, name) is not None}
+    if not args.untuned:
+        plant, gains, _ = with_tuned(plant, gains, args.gauges)
+    elif args.gauges is not None:
+        plant = dataclasses.replace(plant, gauge_xi=GAUGE_POSITIONS[args.gauges])
     return SimSettings(plant=plant, controller=args.controller, controller_settings=gains,
                        reference=args.reference, duration_s=args.duration_s, weights_path=args.weights)
 

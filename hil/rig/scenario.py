@@ -9,6 +9,8 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
+    tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
+                                      #   ([controller_settings] and [plant] gauge_xi override it)
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
@@ -55,6 +57,7 @@ from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.core.tuning_table import with_tuned
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
@@ -62,7 +65,7 @@ TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
-                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
+                  "weights_path", "tuned", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
@@ -180,8 +183,15 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     check_node_id(node_id)
     faults = [_fault(i, entry) for i, entry in enumerate(data.get("fault", []))]
     plant = _plant_config(data.get("beam", {}), data.get("plant", {}), [f for f in faults if isinstance(f[1], Fault)])
+    controller_settings = dict(data.get("controller_settings", {}))
+    tuned = data.get("tuned", True)
+    if not isinstance(tuned, bool):
+        raise ValueError(f"scenario tuned = {tuned!r} is not allowed; choose true or false")
+    if tuned:
+        tuned_plant, controller_settings, _ = with_tuned(plant, controller_settings)
+        plant = plant if "gauge_xi" in data.get("plant", {}) else tuned_plant
     settings_fields = {k: data[k] for k in ("controller", "reference", "duration_s", "weights_path") if k in data}
-    settings = SimSettings(plant=plant, controller_settings=dict(data.get("controller_settings", {})), **settings_fields)
+    settings = SimSettings(plant=plant, controller_settings=controller_settings, **settings_fields)
     if settings.controller_settings.get("tip_source") == "truth":
         raise ValueError("scenario controller_settings.tip_source = 'truth' is not allowed: over CAN the controller "
                          "never reads plant truth")
