@@ -1,0 +1,86 @@
+"""The issue-10 goal table: every length, the shipped tuned settings, 1,000-s learning runs from random weights.
+
+Per length (``hil.studies.goal``): 5 weight seeds (converged after the run and over its last
+100 s, worst overshoot and settling of the last 3 steps), the settling bound (2 x LQR, or 1.2 x the
+tuned fixed-point law where the law cannot reach 2 x LQR), EI +-20 % and tip mass +-50 %, float vs
+fixed RMS tip difference, and the undamped idealisation. Never part of the test suite.
+
+    .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot DIR]
+
+``--quick``: 200 s, one seed, no robustness runs. Full: ~11 runs x 1,000 s per length (about 15 s each
+with the fixed-point controller), so ~20 min on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from multiprocessing import Pool
+from pathlib import Path
+
+from hil.core.jsonvalue import to_json_value
+from hil.studies.goal import GOAL_LENGTHS_M, GoalRow, goal_row
+
+
+def _row(job: tuple[float, float, int, bool]) -> GoalRow:
+    length, duration, seeds, robustness = job
+    return goal_row(length, duration, seeds, robustness)
+
+
+def _cell(score) -> str:
+    return "—" if score is None else ("yes" if score.holds else "**no**")
+
+
+def markdown(rows: list[GoalRow], duration_s: float) -> str:
+    """The goal table as markdown."""
+    head = ("| L [m] | gauges | Kp, Kd, Kw, α | converged (seeds) after "
+            f"{duration_s:g} s / last 100 s | overshoot max [%] | settling max [s] | LQR [s] | law [s] | bound [s] | "
+            "EI ±20 %, m ±50 % | float vs fixed [% step] | undamped | goal |")
+    lines = [head, "|" + "---|" * 13]
+    for r in rows:
+        s = r.settings
+        gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
+        conv = f"{sum(x.converged for x in r.seeds)}/{len(r.seeds)} / {sum(x.converged_tail for x in r.seeds)}/{len(r.seeds)}"
+        settle = "not settled" if r.worst_settling_s is None else f"{r.worst_settling_s:.2f}"
+        law = "—" if r.law_settling_s is None else f"{r.law_settling_s:.2f}"
+        variants = " ".join(_cell(v) for v in r.variants.values()) or "—"
+        ff = "—" if r.float_fixed_rms_pct is None else f"{r.float_fixed_rms_pct:.2f}"
+        lines.append(
+            f"| {r.length_m:g} | {r.gauges} | {gains} | {conv} | {r.worst_overshoot_pct:.1f} | {settle} | "
+            f"{r.lqr_settling_s:.2f} | {law} | {r.settling_bound_s:.2f} ({r.bound_kind}) | {variants} | {ff} | "
+            f"{_cell(r.undamped)} | {'met' if r.goal_met else '**missed**'} |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="200 s, 1 seed, no robustness runs")
+    parser.add_argument("--duration-s", type=float, help="run length [s] (default 1000; --quick 200)")
+    parser.add_argument("--seeds", type=int, help="weight seeds (default 5; --quick 1)")
+    parser.add_argument("--lengths", type=float, nargs="+", default=list(GOAL_LENGTHS_M), help="beam lengths [m]")
+    parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1: the machine is shared)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    duration = args.duration_s or (200.0 if args.quick else 1000.0)
+    seeds = args.seeds or (1 if args.quick else 5)
+    jobs = [(length, duration, seeds, not args.quick) for length in args.lengths]
+    start = time.perf_counter()
+    if args.jobs > 1:
+        with Pool(args.jobs) as pool:
+            rows = pool.map(_row, jobs)
+    else:
+        rows = [_row(job) for job in jobs]
+    wall = time.perf_counter() - start
+    if args.json:
+        print(json.dumps(to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall,
+                                        "rows": [r.as_dict() for r in rows]})))
+    else:
+        print(markdown(rows, duration))
+        print(f"\n{len(rows)} lengths, {duration:g} s runs, {seeds} seed(s), wall {wall:.0f} s", file=sys.stderr)
+    return 0 if all(r.goal_met for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,296 @@
+"""The automatic tuner: cost weights per beam length from the fixed-point law's sampled loop.
+
+The learned law's fixed point (``hil.studies.fixed_point``) depends on the cost only through
+``Kp = Q C2B / R``, ``Kd = kappa S C1B / R``, ``Kw = W C3B / R`` and the tip blend alpha. With
+R = C1B = C2B = 1 and C3B = sign(Kw) the tuner searches (Kp, Kd, Kw, alpha) for the shortest
+2 % settling of a 0.5 rad step of the linear law (torque saturated; the unsaturated demand must
+stay inside the limit), subject to the margins below on the nominal plant and on every
+variant (EI +-20 %, tip mass +-50 %, and their four corners), with the nominal controller
+configuration (the tip gains a drive would be commissioned with):
+
+- every closed-loop |z| <= ``MAX_RADIUS`` below the Nyquist frequency;
+- the dominant (slowest) pole's damping ratio >= ``MIN_DAMPING``.
+
+Search: a coarse grid, then Nelder-Mead on a penalised settling time from the best grid points.
+Where no law meets every margin the best penalised one is kept and ``meets_margins`` says so.
+Then the learning rate: closed-loop learning runs (fixed-point controller, realistic sensors,
+learning from random weights) over ``LEARNING_RATE_GRID``; best = converged first, then the
+smallest RMS tip error over the last reference period (``sweep_learning_rate``, shared with
+``flexlink paper --tune``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from firmware_model.config import ControllerConfig
+from flexsim.params import BeamParams
+from hil.core.configure import controller_config_for
+from hil.core.lqr import best_lqr_weight
+from hil.core.plant import Plant, PlantConfig
+from hil.core.settings import SimResult, SimSettings
+from hil.core.tuning_table import GAUGE_POSITIONS
+from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step
+
+MAX_RADIUS = 0.995
+"""Largest allowed |z| of a closed-loop pole below Nyquist."""
+MIN_DAMPING = 0.5
+"""Smallest allowed damping ratio of the dominant closed-loop pole."""
+STEP_RAD = 0.5
+"""Step of the settling / torque-limit check [rad]."""
+REALISTIC_DAMPING = 0.005
+"""Structural damping ratio of every flexible mode on the realistic plant (aluminium beam)."""
+ANALYSIS_MODES = 4
+"""Flexible modes of the plant the tuner (and the goal runs) use."""
+EI_FACTORS = (0.8, 1.2)
+TIP_MASS_FACTORS = (0.5, 1.5)
+OBSERVER_HZ = 20.0
+"""Bandwidth of the hub-velocity tracking observer [Hz] the tuned settings use."""
+UNSETTLED_PENALTY_S = 100.0
+SIMPLEX_STEPS = (0.4, 0.4, 0.05, 1.0)
+"""Nelder-Mead's first steps in (log Kp, log Kd, Kw, logit alpha): the settling time moves in whole periods."""
+
+
+def goal_beam(length_m: float, modal_damping: float = REALISTIC_DAMPING) -> BeamParams:
+    """The realistic beam of the goal: ``ANALYSIS_MODES`` modes, damping ``modal_damping`` on each."""
+    return BeamParams(length_m=length_m, n_modes=ANALYSIS_MODES, modal_damping=modal_damping)
+
+
+def goal_plant_config(length_m: float, gauges: int, **overrides: Any) -> PlantConfig:
+    """``PlantConfig`` of the goal plant with ``gauges`` gauges (``GAUGE_POSITIONS``); ``overrides`` set other fields."""
+    if gauges not in GAUGE_POSITIONS:
+        raise ValueError(f"gauges = {gauges!r} is not allowed; choose one of {', '.join(map(str, GAUGE_POSITIONS))}")
+    return PlantConfig(beam=goal_beam(length_m), gauge_xi=GAUGE_POSITIONS[gauges], **overrides)
+
+
+def variant_beams(beam: BeamParams) -> list[BeamParams]:
+    """``beam`` with EI x 0.8 / 1.2, tip mass x 0.5 / 1.5, and the four corners."""
+    e, m = beam.youngs_modulus_pa, beam.tip_mass_kg
+    singles = [(f, 1.0) for f in EI_FACTORS] + [(1.0, f) for f in TIP_MASS_FACTORS]
+    corners = list(itertools.product(EI_FACTORS, TIP_MASS_FACTORS))
+    return [dataclasses.replace(beam, youngs_modulus_pa=e * fe, tip_mass_kg=m * fm) for fe, fm in singles + corners]
+
+
+def law_settings(kp: float, kd: float, kw: float, alpha: float) -> dict[str, Any]:
+    """``ControllerConfig`` settings whose fixed-point law has these gains (R = C1B = C2B = 1, C3B = sign Kw)."""
+    return {
+        "cost": "extended", "q": kp, "r": 1.0, "s": kd, "strain_rate_weight": abs(kw), "c3b": 1.0 if kw >= 0 else -1.0,
+        "c1b": 1.0, "c2b": 1.0, "tip_blend": alpha, "velocity_weight": "s",
+        "velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ,
+    }
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One law's score: gains, nominal step, worst margins over the plant variants."""
+
+    kp: float
+    kd: float
+    kw: float
+    alpha: float
+    settling_time_s: float | None
+    overshoot_pct: float
+    peak_demand_nm: float
+    worst_radius: float
+    worst_damping: float
+    nominal: LoopAnalysis
+
+    @property
+    def meets_margins(self) -> bool:
+        """Every margin holds (radius, damping, torque limit) and the nominal step settles."""
+        return (self.worst_radius <= MAX_RADIUS and self.worst_damping >= MIN_DAMPING
+                and self.settling_time_s is not None and self.peak_demand_nm <= self.torque_limit_nm)
+
+    torque_limit_nm: float = 2.0
+
+
+class LawEvaluator:
+    """Scores laws on one length: the nominal plant, its variants, the nominal controller configuration."""
+
+    def __init__(self, plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> None:
+        self.plant_config = plant_config
+        self.nominal = Plant(plant_config)
+        self.variants = [Plant(dataclasses.replace(plant_config, beam=b)) for b in variant_beams(plant_config.beam)]
+        self.base_settings = dict(base_settings or {})
+        self.duration_s = 30.0 if plant_config.beam.length_m > 1.4 else 20.0
+
+    def config(self, kp: float, kd: float, kw: float, alpha: float) -> ControllerConfig:
+        """The nominal controller configuration for these gains."""
+        return controller_config_for(self.nominal, **(self.base_settings | law_settings(kp, kd, kw, alpha)))
+
+    def evaluate(self, kp: float, kd: float, kw: float, alpha: float, with_step: bool = True) -> Candidate:
+        """Margins on every plant and (``with_step``) the nominal saturated step response."""
+        config = self.config(kp, kd, kw, alpha)
+        nominal = analyse_loop(self.nominal, config)
+        analyses = [nominal] + [analyse_loop(p, config) for p in self.variants]
+        radius = max(a.radius for a in analyses)
+        damping = min(a.dominant_damping for a in analyses)
+        step = fixed_point_step(self.nominal, config, STEP_RAD, self.duration_s) if with_step and radius < 1.0 else None
+        return Candidate(
+            kp, kd, kw, alpha,
+            settling_time_s=None if step is None else step.settling_time_s,
+            overshoot_pct=math.inf if step is None else step.overshoot_pct,
+            peak_demand_nm=math.inf if step is None else step.peak_demand_nm,
+            worst_radius=radius, worst_damping=damping, nominal=nominal,
+            torque_limit_nm=config.torque_limit_nm,
+        )
+
+
+def penalised_settling(c: Candidate) -> float:
+    """Objective: settling time [s] plus penalties for each violated margin (0 penalty when all hold)."""
+    settling = UNSETTLED_PENALTY_S if c.settling_time_s is None else c.settling_time_s
+    penalty = 1e3 * max(0.0, c.worst_radius - MAX_RADIUS) + 20.0 * max(0.0, MIN_DAMPING - c.worst_damping)
+    if math.isfinite(c.peak_demand_nm):
+        penalty += 10.0 * max(0.0, c.peak_demand_nm - c.torque_limit_nm)
+    return settling + penalty
+
+
+def _unpack(v: np.ndarray) -> tuple[float, float, float, float]:
+    """Search vector (log kp, log kd, kw, alpha-logit) -> gains."""
+    return float(np.exp(v[0])), float(np.exp(v[1])), float(v[2]), float(1.0 / (1.0 + np.exp(-v[3])))
+
+
+def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None, iterations: int = 300) -> Candidate:
+    """The best law for ``plant_config``: grid, then Nelder-Mead from the three best grid points."""
+    evaluator = LawEvaluator(plant_config, base_settings)
+    grid = []
+    for kp, kd, kw, alpha in itertools.product((0.5, 1.0, 2.0, 3.5), (0.05, 0.2, 0.5), (-1.0, 0.0, 1.0), (0.3, 0.7, 1.0)):
+        grid.append((penalised_settling(evaluator.evaluate(kp, kd, kw, alpha)), (kp, kd, kw, alpha)))
+    grid.sort(key=lambda g: g[0])
+    best: Candidate | None = None
+    for _, (kp, kd, kw, alpha) in grid[:3]:
+        alpha = min(max(alpha, 1e-3), 1.0 - 1e-3)
+        start = np.array([math.log(kp), math.log(kd), kw, math.log(alpha / (1.0 - alpha))])
+        simplex = np.vstack([start] + [start + step for step in np.diag(SIMPLEX_STEPS)])
+        found = minimize(lambda v: penalised_settling(evaluator.evaluate(*_unpack(v))), start, method="Nelder-Mead",
+                         options={"maxfev": iterations, "xatol": 1e-3, "fatol": 1e-3, "initial_simplex": simplex})
+        candidate = evaluator.evaluate(*_unpack(found.x))
+        if best is None or penalised_settling(candidate) < penalised_settling(best):
+            best = candidate
+    assert best is not None
+    return best
+
+
+LEARNING_RATE_GRID = (0.05, 0.1, 0.2)
+"""Learning rates the tuner's verification runs try."""
+VERIFY_DURATION_S = 200.0
+"""Length of each learning-rate verification run [s]."""
+TWO_GAUGE_GAIN = 0.9
+"""A second gauge is chosen only when it cuts the settling time below this fraction of one gauge's."""
+
+
+def step_period_s(length_m: float) -> float:
+    """Square-wave period [s] of the goal reference: 10-s steps up to 1.4 m, 20-s steps beyond."""
+    return 20.0 if length_m <= 1.4 else 40.0
+
+
+def goal_reference(length_m: float) -> str:
+    """The goal's reference spec for ``length_m``: ``square:0.5:20`` or ``square:0.5:40``."""
+    return f"square:{STEP_RAD:g}:{step_period_s(length_m):g}"
+
+
+def tail_rms_rad(result: SimResult, tail_s: float) -> float:
+    """RMS tip error [rad] over the last ``tail_s`` seconds (inf when not finite)."""
+    n = max(1, round(tail_s / result.settings.plant.period_s))
+    error = result.trajectory.array("reference_rad")[-n:] - result.trajectory.array("tip_rad")[-n:]
+    value = float(np.sqrt(np.mean(error**2)))
+    return value if math.isfinite(value) else math.inf
+
+
+def sweep_learning_rate(
+    run_at: Callable[[float], SimResult], grid: tuple[float, ...], tail_s: float
+) -> tuple[float, list[tuple[float, bool, float]]]:
+    """Run ``run_at(rate)`` for each rate in ``grid``; best = converged first, then smallest tail RMS.
+
+    Returns (best rate, rows of (rate, converged, RMS tip error over the last ``tail_s`` s [rad])).
+    """
+    rows = []
+    for rate in grid:
+        result = run_at(rate)
+        rows.append((rate, result.metrics.converged, tail_rms_rad(result, tail_s)))
+    best = max(rows, key=lambda row: (row[1], -row[2]))
+    return best[0], rows
+
+
+def learning_run(length_m: float, gauges: int, settings: dict[str, Any], duration_s: float, weight_seed: int = 0,
+                 controller: str = "fixed", beam: BeamParams | None = None) -> SimResult:
+    """A goal run: realistic plant (``beam``, default ``goal_beam``) and sensors, learning from random weights."""
+    from hil.studies.simulate import simulate  # imported here: simulate is the heavier module
+
+    plant = dataclasses.replace(goal_plant_config(length_m, gauges, realistic_sensors=True), beam=beam or goal_beam(length_m))
+    return simulate(SimSettings(plant=plant, controller=controller, controller_settings=settings | {"weight_seed": weight_seed},
+                                reference=goal_reference(length_m), duration_s=duration_s))
+
+
+@dataclass(frozen=True)
+class TuneResult:
+    """The tuner's answer for one length.
+
+    best: the chosen law (margins and linear step). per_gauges: the best law per gauge count tried.
+    lqr_settling_s / lqr_tip_weight: the saturating LQR yardstick on the same plant.
+    learning_rate, learning_rows: the verification sweep ((rate, converged, tail RMS [rad]); empty
+    when not verified). settings: the ``ControllerConfig`` fields to ship.
+    """
+
+    length_m: float
+    gauges: int
+    best: Candidate
+    per_gauges: dict[int, Candidate]
+    lqr_settling_s: float
+    lqr_tip_weight: float
+    learning_rate: float
+    learning_rows: list[tuple[float, bool, float]]
+    settings: dict[str, Any]
+
+    def entry(self) -> dict[str, Any]:
+        """The row for ``hil/core/tuned/tuned.json``."""
+        b = self.best
+        return {
+            "length_m": self.length_m,
+            "gauges": self.gauges,
+            "controller_settings": self.settings,
+            "analysis": {
+                "kp_nm_per_rad": b.kp, "kd_nm_s_per_rad": b.kd, "kw_nm": b.kw, "tip_blend": b.alpha,
+                "settling_time_s": b.settling_time_s, "overshoot_pct": b.overshoot_pct,
+                "peak_demand_nm": b.peak_demand_nm, "worst_radius": b.worst_radius,
+                "worst_dominant_damping": b.worst_damping, "meets_margins": b.meets_margins,
+                "nominal": b.nominal.as_dict(),
+                "lqr_settling_s": self.lqr_settling_s, "lqr_tip_weight": self.lqr_tip_weight,
+                "learning_rows": [list(r) for r in self.learning_rows],
+            },
+        }
+
+
+def lqr_yardstick(length_m: float) -> tuple[float, float]:
+    """(settling time [s], tip weight) of the best saturating LQR on the goal plant and a 0.5 rad step."""
+    plant = Plant(goal_plant_config(length_m, 1))
+    ss = plant.model.ss
+    best = best_lqr_weight(plant.integrator.phi, plant.integrator.gamma, ss.c[ss.output_index("tip_angle_rad")],
+                           plant.config.torque_limit_nm, plant.config.period_s, STEP_RAD, step_period_s(length_m) / 2)
+    return float(best.settling_time_s), best.tip_weight
+
+
+def tune_length(length_m: float, gauges: int | None = None, verify: bool = True,
+                learning_rates: tuple[float, ...] = LEARNING_RATE_GRID) -> TuneResult:
+    """Tune one length: the law per gauge count (1 and 2 unless ``gauges``), then the learning rate."""
+    counts = (gauges,) if gauges is not None else tuple(GAUGE_POSITIONS)
+    per_gauges = {n: tune_law(goal_plant_config(length_m, n)) for n in counts}
+    chosen = min(per_gauges, key=lambda n: penalised_settling(per_gauges[n]) / (1.0 if n == min(counts) else TWO_GAUGE_GAIN))
+    best = per_gauges[chosen]
+    settings = law_settings(best.kp, best.kd, best.kw, best.alpha)
+    rate, rows = LEARNING_RATE_GRID[1], []
+    if verify:
+        rate, rows = sweep_learning_rate(
+            lambda lr: learning_run(length_m, chosen, settings | {"learning_rate": lr}, VERIFY_DURATION_S),
+            learning_rates, step_period_s(length_m))
+    lqr_settling, lqr_weight = lqr_yardstick(length_m)
+    return TuneResult(length_m, chosen, best, per_gauges, lqr_settling, lqr_weight, rate, rows,
+                      settings | {"learning_rate": rate})
