@@ -89,7 +89,7 @@ def fixed_point_law(config: ControllerConfig) -> FixedPointLaw:
         raise ValueError(f"ControllerConfig.r = {config.r!r}: the fixed-point law needs R > 0")
     kp = config.q * config.c2b / config.r
     kd = config.velocity_gain * config.s * config.c1b / config.r
-    if getattr(config, "cost", "paper") == "paper":
+    if config.cost == "paper":
         return FixedPointLaw(kp, kd, 0.0, 1.0)
     kw = config.strain_rate_weight * config.c3b / config.r
     return FixedPointLaw(kp, kd, kw, config.tip_blend)

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from hil.core.metrics import run_metrics
-from hil.core.settings import SimResult
+from hil.core.settings import SimResult, verdict_basis
 from hil.core.tuning_table import TunedEntry, tuned_entry
 from hil.studies.tune import STEP_RAD, goal_beam, learning_run
 
@@ -40,8 +40,9 @@ VARIANTS = {"EI x0.8": (0.8, 1.0), "EI x1.2": (1.2, 1.0), "tip mass x0.5": (1.0,
 
 @dataclass(frozen=True)
 class RunScore:
-    """One run's figures: converged (whole run), converged_tail (last ``TAIL_S``), overshoot_pct and
-    settling_time_s (worst of the last three steps; None: one of them never settled)."""
+    """One run's figures: converged (the verdict of the whole run; "too short" counts as not), converged_tail
+    (the verdict of its last ``TAIL_S``), overshoot_pct and settling_time_s (worst of the last three
+    complete steps; None: one of them never entered the band for good)."""
 
     converged: bool
     converged_tail: bool
@@ -59,12 +60,12 @@ def score(result: SimResult, tail_s: float = TAIL_S) -> RunScore:
     t = result.trajectory
     time_s, tip, ref, torque = (t.array(k) for k in ("time_s", "tip_rad", "reference_rad", "applied_torque_nm"))
     n = min(len(time_s), round(tail_s / result.settings.plant.period_s))
-    tail = run_metrics(time_s[-n:], tip[-n:], ref[-n:], torque[-n:])
-    last = result.metrics.steps[-LAST_STEPS:]
+    tail = run_metrics(time_s[-n:], tip[-n:], ref[-n:], torque[-n:], verdict_basis(result.plant))
+    last = [s for s in result.metrics.steps if s.complete][-LAST_STEPS:]
     settling = [s.settling_time_s for s in last]
     return RunScore(
-        converged=result.metrics.converged,
-        converged_tail=tail.converged,
+        converged=result.metrics.converged is True,
+        converged_tail=tail.converged is True,
         overshoot_pct=max(s.overshoot_pct for s in last),
         settling_time_s=None if any(v is None for v in settling) else max(settling),
     )

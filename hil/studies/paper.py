@@ -23,6 +23,7 @@ from hil.studies.paper_cases import (
     with_damping,
 )
 from hil.studies.simulate import simulate
+from hil.studies.tune import sweep_learning_rate, tail_rms_rad
 
 
 @dataclass
@@ -86,15 +87,6 @@ def run_paper_suite(
     return [run_case(case, fidelity, controller, velocity_weight) for case in cases]
 
 
-def tail_rms_rad(sim: SimResult, tail_s: float) -> float:
-    """RMS of reference - tip [rad] over the last ``tail_s`` seconds of a run (inf if not finite)."""
-    time_s = sim.trajectory.array("time_s")
-    tail = time_s >= time_s[-1] - tail_s
-    error = sim.trajectory.array("reference_rad")[tail] - sim.trajectory.array("tip_rad")[tail]
-    value = float(np.sqrt(np.mean(error**2)))
-    return value if np.isfinite(value) else float("inf")
-
-
 def half_period_rms_rad(sim: SimResult) -> np.ndarray:
     """RMS tip error [rad] of each reference step segment (half-period of a square wave), in order."""
     time_s = sim.trajectory.array("time_s")
@@ -106,16 +98,11 @@ def half_period_rms_rad(sim: SimResult) -> np.ndarray:
 def tune_learning_rate(
     case: PaperCase, fidelity: str = "exact", grid: tuple[float, ...] = LEARNING_RATE_GRID
 ) -> tuple[float, list[tuple[float, bool, float]]]:
-    """Sweep ``grid``; best = converged first, then smallest tail RMS. Returns (best, rows).
+    """The tuner's learning-rate sweep (``hil.studies.tune.sweep_learning_rate``) on one case. Returns (best, rows).
 
-    rows: (learning rate, converged, tail RMS error [rad]) per grid point.
+    rows: (learning rate, converged, RMS tip error over the last ``TUNING_TAIL_S`` [rad]) per grid point.
     """
-    rows = []
-    for rate in grid:
-        result = run_case(case, fidelity, learning_rate=rate)
-        rows.append((rate, result.sim.metrics.converged, result.tail_rms_rad))
-    best = max(rows, key=lambda row: (row[1], -row[2]))
-    return best[0], rows
+    return sweep_learning_rate(lambda rate: run_case(case, fidelity, learning_rate=rate).sim, grid, TUNING_TAIL_S)
 
 
 def damping_study(

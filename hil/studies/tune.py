@@ -36,6 +36,7 @@ from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
 from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
+from hil.core.reference import default_reference, parse_reference
 from hil.core.settings import SimResult, SimSettings
 from hil.core.tuning_table import GAUGE_POSITIONS
 from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step
@@ -55,6 +56,8 @@ TIP_MASS_FACTORS = (0.5, 1.5)
 OBSERVER_HZ = 20.0
 """Bandwidth of the hub-velocity tracking observer [Hz] the tuned settings use."""
 UNSETTLED_PENALTY_S = 100.0
+GRID = ((0.03, 0.06, 0.12, 0.25, 0.5, 1.0, 2.0), (0.03, 0.1, 0.3, 1.0), (-0.1, 0.0, 0.1), (0.05, 0.5, 0.95))
+"""The coarse grid over (Kp [N*m/rad], Kd [N*m*s/rad], Kw [N*m], alpha) that seeds the local search."""
 SIMPLEX_STEPS = (0.4, 0.4, 0.05, 1.0)
 """Nelder-Mead's first steps in (log Kp, log Kd, Kw, logit alpha): the settling time moves in whole periods."""
 
@@ -90,7 +93,8 @@ def law_settings(kp: float, kd: float, kw: float, alpha: float) -> dict[str, Any
 
 @dataclass(frozen=True)
 class Candidate:
-    """One law's score: gains, nominal step, worst margins over the plant variants."""
+    """One law's score: gains, nominal step (settling [s], overshoot [%], peak unsaturated demand [N*m]),
+    worst |z| and dominant damping over the plant variants, the nominal analysis, the torque limit [N*m]."""
 
     kp: float
     kd: float
@@ -102,14 +106,13 @@ class Candidate:
     worst_radius: float
     worst_damping: float
     nominal: LoopAnalysis
+    torque_limit_nm: float
 
     @property
     def meets_margins(self) -> bool:
         """Every margin holds (radius, damping, torque limit) and the nominal step settles."""
         return (self.worst_radius <= MAX_RADIUS and self.worst_damping >= MIN_DAMPING
                 and self.settling_time_s is not None and self.peak_demand_nm <= self.torque_limit_nm)
-
-    torque_limit_nm: float = 2.0
 
 
 class LawEvaluator:
@@ -158,11 +161,11 @@ def _unpack(v: np.ndarray) -> tuple[float, float, float, float]:
     return float(np.exp(v[0])), float(np.exp(v[1])), float(v[2]), float(1.0 / (1.0 + np.exp(-v[3])))
 
 
-def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None, iterations: int = 300) -> Candidate:
+def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None, iterations: int = 200) -> Candidate:
     """The best law for ``plant_config``: grid, then Nelder-Mead from the three best grid points."""
     evaluator = LawEvaluator(plant_config, base_settings)
     grid = []
-    for kp, kd, kw, alpha in itertools.product((0.5, 1.0, 2.0, 3.5), (0.05, 0.2, 0.5), (-1.0, 0.0, 1.0), (0.3, 0.7, 1.0)):
+    for kp, kd, kw, alpha in itertools.product(*GRID):
         grid.append((penalised_settling(evaluator.evaluate(kp, kd, kw, alpha)), (kp, kd, kw, alpha)))
     grid.sort(key=lambda g: g[0])
     best: Candidate | None = None
@@ -187,22 +190,25 @@ TWO_GAUGE_GAIN = 0.9
 """A second gauge is chosen only when it cuts the settling time below this fraction of one gauge's."""
 
 
-def step_period_s(length_m: float) -> float:
-    """Square-wave period [s] of the goal reference: 10-s steps up to 1.4 m, 20-s steps beyond."""
-    return 20.0 if length_m <= 1.4 else 40.0
-
-
 def goal_reference(length_m: float) -> str:
-    """The goal's reference spec for ``length_m``: ``square:0.5:20`` or ``square:0.5:40``."""
-    return f"square:{STEP_RAD:g}:{step_period_s(length_m):g}"
+    """The goal's reference spec for ``length_m`` (``hil.core.reference.default_reference``)."""
+    return default_reference(length_m)
 
 
-def tail_rms_rad(result: SimResult, tail_s: float) -> float:
-    """RMS tip error [rad] over the last ``tail_s`` seconds (inf when not finite)."""
-    n = max(1, round(tail_s / result.settings.plant.period_s))
-    error = result.trajectory.array("reference_rad")[-n:] - result.trajectory.array("tip_rad")[-n:]
+def step_period_s(length_m: float) -> float:
+    """Square-wave period [s] of the goal reference (two steps)."""
+    period = parse_reference(goal_reference(length_m)).period_s
+    assert period is not None
+    return period
+
+
+def tail_rms_rad(sim: SimResult, tail_s: float) -> float:
+    """RMS of reference - tip [rad] over the last ``tail_s`` seconds of a run (inf if not finite)."""
+    time_s = sim.trajectory.array("time_s")
+    tail = time_s >= time_s[-1] - tail_s
+    error = sim.trajectory.array("reference_rad")[tail] - sim.trajectory.array("tip_rad")[tail]
     value = float(np.sqrt(np.mean(error**2)))
-    return value if math.isfinite(value) else math.inf
+    return value if np.isfinite(value) else math.inf
 
 
 def sweep_learning_rate(

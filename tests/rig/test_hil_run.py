@@ -178,3 +178,15 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     assert sorted(logged) == list(range(len(torques)))
     assert all([logged[k][i] for i in sorted(logged[k])] == expected_modal[k] for k in logged)
     assert sorted(logged[0]) == list(range(1, plant.model.params.n_modes + 1))
+
+
+@pytest.mark.slow
+def test_the_readme_demo_converges_over_three_learned_steps(tmp_path):
+    """README command (1) in lock-step: 40 s of 10-s steps, tuned 0.4 m settings, learning from random weights."""
+    scenario = scenario_from_dict(with_overrides({"name": "demo", "duration_s": 40.0, "timing": "lockstep"},
+                                                 reference="square:0.5:20"))
+    assert scenario.settings.controller_settings["cost"] == "extended"  # the shipped tuned entry, not the defaults
+    result = run_hil(scenario, _channel("uds", tmp_path), tmp_path / "run")
+    metrics = result.summary["metrics"]
+    assert metrics["converged"], metrics
+    assert len(metrics["steps"]) >= 4

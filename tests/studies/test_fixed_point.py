@@ -6,7 +6,6 @@ import pytest
 from firmware_model.baseline import BaselineController, BaselineGains
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
-from hil.core.metrics import step_metrics
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import parse_reference
 from hil.studies.closed_loop import ClosedLoop
@@ -16,6 +15,7 @@ from hil.studies.fixed_point import (
     fixed_point_law,
     fixed_point_radius,
     fixed_point_step,
+    settling_time,
 )
 from hil.studies.paper_cases import PAPER_CASES
 
@@ -66,9 +66,9 @@ def test_linear_step_response_matches_the_firmware_law_in_closed_loop():
     controller = BaselineController(config, BaselineGains(0.5, 0.15, 0.0))
     trajectory = ClosedLoop(_plant(0.4, modal_damping=0.005), controller, parse_reference("step:0.5"),
                             record_telemetry=False).run(10.0)
-    measured = step_metrics(trajectory.array("time_s"), trajectory.array("tip_rad"), 0.0, 0.5)
+    measured = settling_time(trajectory.array("time_s"), trajectory.array("tip_rad"), 0.5)
     assert linear.settling_time_s is not None
-    assert measured.settling_time_s == pytest.approx(linear.settling_time_s, abs=3 * PERIOD_S)
+    assert measured == pytest.approx(linear.settling_time_s, abs=3 * PERIOD_S)
     assert np.max(np.abs(trajectory.array("tip_rad") - linear.tip_rad)) < 0.005 * 0.5
 
 

@@ -1,0 +1,62 @@
+"""The tuner: its margins on the shipped settings, a law that must fail them, a short learning run per length."""
+
+import pytest
+
+from hil.core.tuning_table import load_table
+from hil.studies.goal import GOAL_LENGTHS_M, score
+from hil.studies.tune import MAX_RADIUS, MIN_DAMPING, LawEvaluator, goal_plant_config, goal_reference, learning_run
+
+TABLE = {round(e.length_m, 3): e for e in load_table()}
+MARGINS_MET_UP_TO_M = 0.8
+"""Up to this length the tuned law meets every margin; beyond, |z| <= 0.995 is out of reach (docs/beyond-paper.md)."""
+
+
+def _law(entry) -> tuple[float, float, float, float]:
+    s = entry.controller_settings
+    return s["q"], s["s"], s["strain_rate_weight"] * s["c3b"], s["tip_blend"]
+
+
+def test_every_goal_length_is_shipped():
+    assert sorted(TABLE) == list(GOAL_LENGTHS_M)
+
+
+@pytest.mark.parametrize("length_m", GOAL_LENGTHS_M)
+def test_the_shipped_law_has_the_margins_the_table_states(length_m):
+    entry = TABLE[length_m]
+    candidate = LawEvaluator(goal_plant_config(length_m, entry.gauges)).evaluate(*_law(entry))
+    assert candidate.worst_radius == pytest.approx(entry.analysis["worst_radius"], abs=1e-9)
+    assert candidate.worst_damping == pytest.approx(entry.analysis["worst_dominant_damping"], abs=1e-9)
+    assert candidate.meets_margins == entry.analysis["meets_margins"]
+    assert candidate.peak_demand_nm <= 2.0
+    if length_m <= MARGINS_MET_UP_TO_M:
+        assert candidate.worst_radius <= MAX_RADIUS and candidate.worst_damping >= MIN_DAMPING
+        assert candidate.meets_margins
+    else:
+        assert candidate.worst_radius > MAX_RADIUS  # the documented miss, not a silent pass
+
+
+def test_the_paper_default_law_fails_the_margins_at_0_4_m():
+    # Q = R = 1, S = 0.2 on the tip error (the README default before tuning): unstable on the exact plant.
+    candidate = LawEvaluator(goal_plant_config(0.4, 1)).evaluate(1.0, 0.2, 0.0, 1.0)
+    assert candidate.worst_radius > 1.0
+    assert not candidate.meets_margins
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("length_m", GOAL_LENGTHS_M)
+def test_a_short_learning_run_from_random_weights_converges(length_m):
+    entry = TABLE[length_m]
+    steps = 4
+    duration_s = steps * float(goal_reference(length_m).split(":")[2]) / 2
+    result = learning_run(length_m, entry.gauges, entry.controller_settings, duration_s, weight_seed=1)
+    run = score(result, tail_s=duration_s)
+    assert run.converged, f"L = {length_m} m did not converge in {duration_s:g} s"
+    assert run.overshoot_pct <= 10.0
+
+
+@pytest.mark.slow
+def test_a_learning_run_with_an_untuned_law_does_not_converge():
+    entry = TABLE[0.4]
+    settings = entry.controller_settings | {"q": 1.0, "s": 0.2, "tip_blend": 1.0, "strain_rate_weight": 0.0}
+    result = learning_run(0.4, entry.gauges, settings, 40.0, weight_seed=1)
+    assert not score(result, tail_s=40.0).converged
