@@ -5,7 +5,7 @@ Per length (``hil.studies.goal``): 5 weight seeds (converged after the run and o
 tuned fixed-point law where the law cannot reach 2 x LQR), EI +-20 % and tip mass +-50 %, float vs
 fixed RMS tip difference, and the undamped idealisation. Never part of the test suite.
 
-    .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot DIR]
+    .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot PNG]
 
 ``--quick``: 200 s, one seed, no robustness runs. Full: ~11 runs x 1,000 s per length (about 15 s each
 with the fixed-point controller), so ~20 min on one core.
@@ -21,7 +21,7 @@ from multiprocessing import Pool
 from pathlib import Path
 
 from hil.core.jsonvalue import to_json_value
-from hil.studies.goal import GOAL_LENGTHS_M, GoalRow, goal_row
+from hil.studies.goal import GOAL_LENGTHS_M, GoalRow, goal_row, plot_goal, row_from_dict
 
 
 def _row(job: tuple[float, float, int, bool]) -> GoalRow:
@@ -62,17 +62,26 @@ def main() -> int:
     parser.add_argument("--lengths", type=float, nargs="+", default=list(GOAL_LENGTHS_M), help="beam lengths [m]")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1: the machine is shared)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
+                        help="no runs: render the table (and --plot) from earlier --json outputs")
+    parser.add_argument("--plot", type=Path, metavar="PNG", help="write the goal figure (settling per length, run tails)")
     args = parser.parse_args()
     duration = args.duration_s or (200.0 if args.quick else 1000.0)
     seeds = args.seeds or (1 if args.quick else 5)
     jobs = [(length, duration, seeds, not args.quick) for length in args.lengths]
     start = time.perf_counter()
-    if args.jobs > 1:
+    if args.from_json:
+        loaded = [json.loads(path.read_text()) for path in args.from_json]
+        duration = loaded[0]["duration_s"]
+        rows = sorted((row_from_dict(r) for data in loaded for r in data["rows"]), key=lambda r: r.length_m)
+    elif args.jobs > 1:
         with Pool(args.jobs) as pool:
             rows = pool.map(_row, jobs)
     else:
         rows = [_row(job) for job in jobs]
     wall = time.perf_counter() - start
+    if args.plot is not None:
+        plot_goal(rows, args.plot)
     if args.json:
         print(json.dumps(to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall,
                                         "rows": [r.as_dict() for r in rows]})))

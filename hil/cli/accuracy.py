@@ -21,8 +21,9 @@ from hil.studies.accuracy_sweep import SWEEP_FIELDS, formats_with
 
 HELP = "fixed-point vs float accuracy report: table errors, per-step torque, closed-loop tip, word-length sweep"
 
-NOT_FROM_SIM = ("--controller", "--out", "--progress")
-"""``flexlink sim`` options this verb does not take (both twins always run; its own ``--out``)."""
+NOT_FROM_SIM = ("--controller", "--out", "--progress", "--untuned", "--gauges")
+"""``flexlink sim`` options this verb does not take (both twins always run; its own ``--out``; the
+``ControllerConfig`` defaults, not the tuned table, so that the report stays what it documents)."""
 
 ALWAYS_SHOWN = ("--length-m",)
 """Options the report's command line names even at their default."""
@@ -143,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
     fields = parse_fields(args.sweep_fields, bits)
     checks = parse_checks(args.check_cases)
     args.controller = "float"  # settings_from needs one; accuracy_report runs both twins
+    args.untuned, args.gauges = True, None
     settings = sim.settings_from(args)
     sweep_s = min(DEFAULT_SWEEP_DURATION_S, settings.duration_s) if args.sweep_duration_s is None else args.sweep_duration_s
 

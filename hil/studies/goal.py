@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,8 @@ MAX_OVERSHOOT_PCT = 10.0
 LQR_FACTOR = 2.0
 LAW_FACTOR = 1.2
 MAX_FLOAT_FIXED_PCT = 1.0
+PLOT_TAIL_PERIODS = 2
+"""Reference periods of seed 0 kept for the goal figure."""
 VARIANTS = {"EI x0.8": (0.8, 1.0), "EI x1.2": (1.2, 1.0), "tip mass x0.5": (1.0, 0.5), "tip mass x1.5": (1.0, 1.5)}
 
 
@@ -84,6 +87,7 @@ class GoalRow:
     variants: dict[str, RunScore] = field(default_factory=dict)
     undamped: RunScore | None = None
     float_fixed_rms_pct: float | None = None
+    tail: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def settling_bound_s(self) -> float:
@@ -130,6 +134,15 @@ class GoalRow:
         }
 
 
+def trajectory_tail(result: SimResult, periods: int) -> dict[str, list[float]]:
+    """The last ``periods`` reference periods of a run (time [s], reference, tip [rad], applied torque [N*m]), for plots."""
+    reference = result.reference.period_s or result.settings.duration_s
+    n = round(periods * reference / result.settings.plant.period_s)
+    t = result.trajectory
+    return {name: [float(v) for v in t.array(name)[-n:]]
+            for name in ("time_s", "reference_rad", "tip_rad", "applied_torque_nm")}
+
+
 def float_fixed_rms_pct(fixed: SimResult, float_run: SimResult) -> float:
     """RMS difference of the two runs' tip angles as a percentage of the step."""
     a, b = fixed.trajectory.array("tip_rad"), float_run.trajectory.array("tip_rad")
@@ -150,6 +163,7 @@ def goal_row(length_m: float, duration_s: float, seeds: int = 5, robustness: boo
         return learning_run(length_m, entry.gauges, entry.controller_settings, duration_s, seed, controller, beam)
 
     first = run(0)
+    row.tail = trajectory_tail(first, PLOT_TAIL_PERIODS)
     row.seeds = [score(first)] + [score(run(seed)) for seed in range(1, seeds)]
     if robustness:
         nominal = goal_beam(length_m)
@@ -160,3 +174,53 @@ def goal_row(length_m: float, duration_s: float, seeds: int = 5, robustness: boo
         row.undamped = score(run(beam=goal_beam(length_m, 0.0)))
         row.float_fixed_rms_pct = float_fixed_rms_pct(first, run(0, "float"))
     return row
+
+
+def plot_goal(rows: list[GoalRow], path: Path) -> Path:
+    """Two figures' worth in one file: the settling times per length (learned worst seed, linear law, LQR,
+    bound) and each length's last two reference periods of seed 0 (tip and reference)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=(11, 3 + 2 * ((len(rows) + 1) // 2)))
+    grid = fig.add_gridspec(1 + (len(rows) + 1) // 2, 2)
+    bars = fig.add_subplot(grid[0, :])
+    x = np.arange(len(rows))
+    learned = [r.worst_settling_s or np.nan for r in rows]
+    bars.bar(x - 0.3, learned, 0.2, label="learned (worst seed, last 3 steps)")
+    bars.bar(x - 0.1, [r.law_settling_s or np.nan for r in rows], 0.2, label="tuned fixed-point law (linear)")
+    bars.bar(x + 0.1, [r.lqr_settling_s for r in rows], 0.2, label="full-state LQR")
+    bars.bar(x + 0.3, [r.settling_bound_s for r in rows], 0.2, label="goal bound", color="0.7")
+    bars.set_xticks(x, [f"{r.length_m:g} m" for r in rows])
+    bars.set_ylabel("2 % settling [s]")
+    bars.legend(fontsize=8)
+    for i, r in enumerate(rows):
+        ax = fig.add_subplot(grid[1 + i // 2, i % 2])
+        if r.tail:
+            ax.plot(r.tail["time_s"], r.tail["reference_rad"], "k--", lw=0.8)
+            ax.plot(r.tail["time_s"], r.tail["tip_rad"], lw=1.0)
+        ax.set_title(f"L = {r.length_m:g} m, seed 0, end of the run", fontsize=9)
+        ax.set_ylabel("tip [rad]")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def row_from_dict(data: dict[str, Any]) -> GoalRow:
+    """A ``GoalRow`` back from ``GoalRow.as_dict`` (derived keys ignored)."""
+
+    def run_score(value: dict[str, Any] | None) -> RunScore | None:
+        return None if value is None else RunScore(**value)
+
+    return GoalRow(
+        length_m=data["length_m"], gauges=data["gauges"], settings=data["settings"],
+        law_settling_s=data["law_settling_s"], lqr_settling_s=data["lqr_settling_s"],
+        seeds=[run_score(s) for s in data["seeds"]],
+        variants={k: run_score(v) for k, v in data["variants"].items()},
+        undamped=run_score(data.get("undamped")), float_fixed_rms_pct=data.get("float_fixed_rms_pct"),
+        tail=data.get("tail", {}),
+    )

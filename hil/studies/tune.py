@@ -9,7 +9,9 @@ variant (EI +-20 %, tip mass +-50 %, and their four corners), with the nominal c
 configuration (the tip gains a drive would be commissioned with):
 
 - every closed-loop |z| <= ``MAX_RADIUS`` below the Nyquist frequency;
-- the dominant (slowest) pole's damping ratio >= ``MIN_DAMPING``.
+- the dominant pole's damping ratio >= ``MIN_DAMPING``;
+- the linear step inside +-0.5 % of the step (so the verdict's dwell peak-to-peak of 1 % holds) by
+  half the step length.
 
 Search: a coarse grid, then Nelder-Mead on a penalised settling time from the best grid points.
 Where no law meets every margin the best penalised one is kept and ``meets_margins`` says so.
@@ -39,7 +41,7 @@ from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
 from hil.core.settings import SimResult, SimSettings
 from hil.core.tuning_table import GAUGE_POSITIONS
-from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step
+from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step, settling_time
 
 MAX_RADIUS = 0.995
 """Largest allowed |z| of a closed-loop pole below Nyquist."""
@@ -56,6 +58,10 @@ TIP_MASS_FACTORS = (0.5, 1.5)
 OBSERVER_HZ = 20.0
 """Bandwidth of the hub-velocity tracking observer [Hz] the tuned settings use."""
 UNSETTLED_PENALTY_S = 100.0
+FINE_BAND = 0.005
+"""Half of the verdict's dwell peak-to-peak limit (1 % of the step): inside +-0.5 % the dwell cannot fail it."""
+FINE_FRACTION = 0.5
+"""The linear law must be inside ``FINE_BAND`` by this fraction of the step length (room for the learned law)."""
 GRID = ((0.03, 0.06, 0.12, 0.25, 0.5, 1.0, 2.0), (0.03, 0.1, 0.3, 1.0), (-0.1, 0.0, 0.1), (0.05, 0.5, 0.95))
 """The coarse grid over (Kp [N*m/rad], Kd [N*m*s/rad], Kw [N*m], alpha) that seeds the local search."""
 SIMPLEX_STEPS = (0.4, 0.4, 0.05, 1.0)
@@ -107,12 +113,15 @@ class Candidate:
     worst_damping: float
     nominal: LoopAnalysis
     torque_limit_nm: float
+    fine_settling_time_s: float | None = None
+    fine_limit_s: float = math.inf
 
     @property
     def meets_margins(self) -> bool:
         """Every margin holds (radius, damping, torque limit) and the nominal step settles."""
         return (self.worst_radius <= MAX_RADIUS and self.worst_damping >= MIN_DAMPING
-                and self.settling_time_s is not None and self.peak_demand_nm <= self.torque_limit_nm)
+                and self.settling_time_s is not None and self.peak_demand_nm <= self.torque_limit_nm
+                and self.fine_settling_time_s is not None and self.fine_settling_time_s <= self.fine_limit_s)
 
 
 class LawEvaluator:
@@ -123,7 +132,8 @@ class LawEvaluator:
         self.nominal = Plant(plant_config)
         self.variants = [Plant(dataclasses.replace(plant_config, beam=b)) for b in variant_beams(plant_config.beam)]
         self.base_settings = dict(base_settings or {})
-        self.duration_s = 30.0 if plant_config.beam.length_m > 1.4 else 20.0
+        self.step_s = step_period_s(plant_config.beam.length_m) / 2.0
+        self.duration_s = 1.5 * self.step_s
 
     def config(self, kp: float, kd: float, kw: float, alpha: float) -> ControllerConfig:
         """The nominal controller configuration for these gains."""
@@ -140,6 +150,8 @@ class LawEvaluator:
         return Candidate(
             kp, kd, kw, alpha,
             settling_time_s=None if step is None else step.settling_time_s,
+            fine_settling_time_s=None if step is None else settling_time(step.time_s, step.tip_rad, STEP_RAD, FINE_BAND),
+            fine_limit_s=FINE_FRACTION * self.step_s,
             overshoot_pct=math.inf if step is None else step.overshoot_pct,
             peak_demand_nm=math.inf if step is None else step.peak_demand_nm,
             worst_radius=radius, worst_damping=damping, nominal=nominal,
@@ -153,6 +165,8 @@ def penalised_settling(c: Candidate) -> float:
     penalty = 1e3 * max(0.0, c.worst_radius - MAX_RADIUS) + 20.0 * max(0.0, MIN_DAMPING - c.worst_damping)
     if math.isfinite(c.peak_demand_nm):
         penalty += 10.0 * max(0.0, c.peak_demand_nm - c.torque_limit_nm)
+    fine = UNSETTLED_PENALTY_S if c.fine_settling_time_s is None else c.fine_settling_time_s
+    penalty += 10.0 * max(0.0, fine - c.fine_limit_s)
     return settling + penalty
 
 
@@ -265,7 +279,8 @@ class TuneResult:
             "controller_settings": self.settings,
             "analysis": {
                 "kp_nm_per_rad": b.kp, "kd_nm_s_per_rad": b.kd, "kw_nm": b.kw, "tip_blend": b.alpha,
-                "settling_time_s": b.settling_time_s, "overshoot_pct": b.overshoot_pct,
+                "settling_time_s": b.settling_time_s, "fine_settling_time_s": b.fine_settling_time_s,
+                "fine_limit_s": b.fine_limit_s, "overshoot_pct": b.overshoot_pct,
                 "peak_demand_nm": b.peak_demand_nm, "worst_radius": b.worst_radius,
                 "worst_dominant_damping": b.worst_damping, "meets_margins": b.meets_margins,
                 "nominal": b.nominal.as_dict(),

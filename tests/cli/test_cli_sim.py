@@ -23,7 +23,7 @@ def _run(capsys, *argv):
 
 def test_json_matches_simulate_with_the_same_settings(capsys):
     code, out = _run(capsys, "--controller", "float", "--length-m", "0.6", "--q", "2", "--s", "0.1",
-                     "--realistic-sensors", "--seed", "4", "--json")
+                     "--realistic-sensors", "--seed", "4", "--json", "--untuned")
     assert code == 0
     data = json.loads(out.out)
     expected = simulate(SimSettings(
@@ -100,3 +100,22 @@ def test_out_that_is_a_file_exits_2(capsys, tmp_path):
     path.write_text("x")
     code = main(["sim", *SHORT, "--out", str(path)])
     assert code == 2 and "--out" in capsys.readouterr().err
+
+
+def test_the_tuned_settings_of_the_nearest_length_are_the_default_and_options_override_them(capsys):
+    from hil.core.tuning_table import tuned_entry
+
+    entry = tuned_entry(0.45)
+    code, out = _run(capsys, "--controller", "float", "--length-m", "0.45", "--s", "0.3", "--json")
+    assert code == 0
+    data = json.loads(out.out)["settings"]
+    assert data["controller_settings"] == entry.controller_settings | {"s": 0.3}
+    assert tuple(data["plant"]["gauge_xi"]) == entry.gauge_xi
+
+
+def test_lqr_runs_in_process_and_settles_a_step(capsys):
+    code, out = main(["sim", "--controller", "lqr", "--length-m", "0.4", "--reference", "step:0.5", "--duration-s", "3",
+                      "--json"]), capsys.readouterr()
+    assert code == 0
+    data = json.loads(out.out)
+    assert data["settling_time_s"] is not None and data["settling_time_s"] < 1.0

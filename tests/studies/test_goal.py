@@ -1,9 +1,11 @@
 """The goal study: its scoring on a run that must pass and one that must fail; the 1,000-s goal under ``long``."""
 
+import json
+
 import pytest
 
 from hil.core.tuning_table import tuned_entry
-from hil.studies.goal import GoalRow, RunScore, goal_row, score
+from hil.studies.goal import GoalRow, RunScore, goal_row, row_from_dict, score
 from hil.studies.tune import learning_run
 
 
@@ -34,3 +36,10 @@ def test_a_frozen_random_network_scores_as_not_converged():
 def test_goal_at_0_4_m_over_1000_s():
     row = goal_row(0.4, 1000.0, seeds=5, robustness=True)
     assert row.goal_met, row.as_dict()
+
+
+def test_a_row_survives_its_json_form():
+    row = GoalRow(0.4, 1, {"q": 0.3}, 0.9, 0.5, seeds=[RunScore(True, False, 2.0, None)],
+                  variants={"EI x0.8": RunScore(True, True, 1.0, 0.8)}, undamped=None, float_fixed_rms_pct=0.3)
+    back = row_from_dict(json.loads(json.dumps(row.as_dict())))
+    assert back == row and back.goal_met == row.goal_met
