@@ -230,13 +230,13 @@ def sweep_learning_rate(
 ) -> tuple[float, list[tuple[float, bool, float]]]:
     """Run ``run_at(rate)`` for each rate in ``grid``; best = converged first, then smallest tail RMS.
 
-    Returns (best rate, rows of (rate, converged, RMS tip error over the last ``tail_s`` s [rad])).
+    Returns (best rate, rows of (rate, converged (None: too short), RMS tip error over the last ``tail_s`` s [rad])).
     """
     rows = []
     for rate in grid:
         result = run_at(rate)
         rows.append((rate, result.metrics.converged, tail_rms_rad(result, tail_s)))
-    best = max(rows, key=lambda row: (row[1], -row[2]))
+    best = max(rows, key=lambda row: (row[1] is True, -row[2]))
     return best[0], rows
 
 
