@@ -59,6 +59,7 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="200 s, 1 seed, no robustness runs")
     parser.add_argument("--duration-s", type=float, help="run length [s] (default 1000; --quick 200)")
     parser.add_argument("--seeds", type=int, help="weight seeds (default 5; --quick 1)")
+    parser.add_argument("--no-robustness", action="store_true", help="skip the EI / tip-mass / undamped / float runs")
     parser.add_argument("--lengths", type=float, nargs="+", default=list(GOAL_LENGTHS_M), help="beam lengths [m]")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1: the machine is shared)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -68,7 +69,7 @@ def main() -> int:
     args = parser.parse_args()
     duration = args.duration_s or (200.0 if args.quick else 1000.0)
     seeds = args.seeds or (1 if args.quick else 5)
-    jobs = [(length, duration, seeds, not args.quick) for length in args.lengths]
+    jobs = [(length, duration, seeds, not (args.quick or args.no_robustness)) for length in args.lengths]
     start = time.perf_counter()
     if args.from_json:
         loaded = [json.loads(path.read_text()) for path in args.from_json]
