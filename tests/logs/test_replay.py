@@ -31,7 +31,7 @@ def retuned_mcap(tmp_path_factory):
     out = tmp_path_factory.mktemp("retuned")
     scenario = scenario_from_dict(with_overrides({
         "name": "retuned", "controller": "fixed", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 6},
-        "parameters": [{"name": "learning_rate", "value": 0.05}, {"name": "learning_rate", "value": 0.2, "at_s": 0.8},
+        "parameters": [{"name": "learning_rate", "value": 0.02}, {"name": "learning_rate", "value": 0.2, "at_s": 0.8},
                        {"name": "reset_weights", "at_s": 1.4}], "pass": {"require_converged": False}}))
     result = run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run")
     assert result.passed, result.summary["failures"]
@@ -83,8 +83,8 @@ def test_the_recorded_commands_are_what_makes_the_replay_match(retuned_mcap):
     recorded = _recorded_torque_payloads(retuned_mcap)
     assert len(without["TorqueCommand"]) == len(recorded) == 250 and len(without["ParamAck"]) == 1  # the reset's
     differing = [k for k, (a, b) in enumerate(zip(without["TorqueCommand"], recorded)) if a != b]
-    assert differing and differing[0] < 10  # no 0.05 before enable: the first learning step differs
-    with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.05}),
+    assert differing and differing[0] < 10  # no 0.02 before enable (the recorded config holds the tuned rate): the first learning step differs
+    with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.02}),
                       dataclasses.replace(run, messages={"/can/frames": frames}))
     first = next(k for k, (a, b) in enumerate(zip(with_rates["TorqueCommand"], recorded)) if a != b)
     assert round(0.8 / 0.008) < first < 250  # the 0.2 written at 0.8 s is missing from there on
