@@ -1,42 +1,53 @@
-"""The ``flexlink`` command line: one module per verb in this package.
+"""The ``flexlink`` command line: one module per verb in this package, dispatched by ``VERBS``.
 
 Each verb module defines ``HELP`` (one line), ``add_arguments(parser)`` and
-``run(args) -> int`` (the process exit code). Verbs are discovered from the
-modules of this package, so adding a verb means adding one module; a module
-name's underscores become dashes on the command line (``export_c`` ->
-``export-c``).
+``run(args) -> int`` (the process exit code); ``VERBS`` maps the command-line name to it.
+
+One error path (``main``): a ``hil.core.errors.FlexlinkError`` or an ``OSError`` (disk full,
+permission denied, ...) ends the verb with one line on stderr, ``flexlink VERB: error: ...``, and
+the error's exit status (2 bad arguments or configuration, 1 a run or the bus failed, 3 a run
+invalidated by the harness); Ctrl-C exits 130; a closed stdout (``flexlink replay ... | head``)
+ends quietly. ``--debug`` re-raises instead, with the traceback. Anything else is a bug and
+keeps its traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import pkgutil
+import os
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
-from hil.cli.errors import CliError
+from hil.cli import accuracy, analyze, controller, export_c, hil, paper, plant, replay, report, sim
+from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
+from hil.logs.mcap_log import package_version
 
-
-def _verb_modules() -> dict[str, object]:
-    modules = {}
-    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
-        if info.name.startswith("_") or info.name == "errors":
-            continue
-        module = importlib.import_module(f"{__name__}.{info.name}")
-        modules[info.name.replace("_", "-")] = module
-    return modules
+VERBS: dict[str, ModuleType] = {
+    "analyze": analyze,
+    "sim": sim,
+    "paper": paper,
+    "accuracy": accuracy,
+    "plant": plant,
+    "controller": controller,
+    "hil": hil,
+    "report": report,
+    "replay": replay,
+    "export-c": export_c,
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser, one sub-command per verb module."""
+    """The full argument parser, one sub-command per entry of ``VERBS``."""
     parser = argparse.ArgumentParser(
         prog="flexlink",
         description="Flexible-link ANN controller: plant analysis, simulation, "
         "fixed-point firmware, CAN hardware-in-the-loop.",
     )
+    parser.add_argument("--version", action="version", version=f"flexlink {package_version()}")
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error instead of one line")
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    for name, module in _verb_modules().items():
+    for name, module in VERBS.items():
         sub = verbs.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(sub)
         sub.set_defaults(_run=module.run)
@@ -44,16 +55,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``flexlink`` console script."""
+    """Entry point of the ``flexlink`` console script (see the module docstring)."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args._run(args) or 0)
-    except CliError as error:
-        print(f"flexlink {args.verb}: error: {error}", file=sys.stderr)
-        return 2
-    except ValueError as error:  # configuration errors: stop before anything runs
-        print(f"flexlink {args.verb}: invalid configuration: {error}", file=sys.stderr)
-        return 2
+        code = int(args._run(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, inside the error path, not at interpreter exit
+        return code
+    except BrokenPipeError:
+        _silence_stdout()
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"flexlink {args.verb}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (FlexlinkError, OSError) as error:
+        if args.debug:
+            raise
+        print(f"flexlink {args.verb}: error: {describe(error)}", file=sys.stderr)
+        return error.exit_code if isinstance(error, FlexlinkError) else EXIT_FAILED
+
+
+def describe(error: BaseException) -> str:
+    """One line for ``error``: an ``OSError`` as ``what: path`` (``No space left on device: 'run.mcap'``)."""
+    if isinstance(error, OSError) and error.strerror:
+        where = f": {error.filename!r}" if error.filename is not None else ""
+        return f"{error.strerror}{where}"
+    return " ".join(str(error).split()) or type(error).__name__
+
+
+def _silence_stdout() -> None:
+    """A reader closed our stdout: point it at /dev/null so the interpreter's final flush is quiet too."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 if __name__ == "__main__":

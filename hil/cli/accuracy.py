@@ -10,13 +10,13 @@ import argparse
 import json
 import shlex
 import sys
-from pathlib import Path
 from typing import Any
 
 from firmware_model.config import FixedFormats
 from hil.cli import sim
-from hil.cli.errors import CliError
-from hil.studies.accuracy import accuracy_report
+from hil.cli._args import add_out_argument, check_out_dir, validating
+from hil.core.errors import ConfigError
+from hil.studies.accuracy import accuracy_report, check_sweep_duration
 from hil.studies.accuracy_sweep import SWEEP_FIELDS, formats_with
 
 HELP = "fixed-point vs float accuracy report: table errors, per-step torque, closed-loop tip, word-length sweep"
@@ -51,8 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink accuracy``: ``flexlink sim``'s plant/gain/run options and the report's own."""
     sim.add_arguments(_Without(parser, NOT_FROM_SIM))
     report = parser.add_argument_group("report")
-    report.add_argument("--out", type=Path, metavar="DIR",
-                        help="write accuracy.md, accuracy.json and figures/accuracy_*.png into DIR")
+    add_out_argument(report, "write accuracy.md, accuracy.json and figures/accuracy_*.png into DIR")
     report.add_argument("--sweep-bits", default="8:28:2", metavar="FIRST:LAST[:STEP]",
                         help="fractional bits to sweep, inclusive (default 8:28:2)")
     report.add_argument("--sweep-fields", default=",".join(SWEEP_FIELDS), metavar="F[,F]",
@@ -64,29 +63,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def parse_bits(text: str) -> list[int]:
-    """``FIRST:LAST[:STEP]`` as the inclusive list of bit counts (``CliError`` when malformed)."""
+    """``FIRST:LAST[:STEP]`` as the inclusive list of bit counts (``ConfigError`` when malformed)."""
     parts = text.split(":")
     try:
         numbers = [int(p) for p in parts]
     except ValueError:
         numbers = []
     if len(numbers) not in (2, 3) or (len(numbers) == 3 and numbers[2] < 1) or numbers[0] > numbers[1]:
-        raise CliError(f"--sweep-bits {text!r}: expected FIRST:LAST[:STEP] with integers FIRST <= LAST and STEP >= 1")
+        raise ConfigError(f"--sweep-bits {text!r}: expected FIRST:LAST[:STEP] with integers FIRST <= LAST and STEP >= 1")
     first, last = numbers[0], numbers[1]
     return list(range(first, last + 1, numbers[2] if len(numbers) == 3 else 1))
 
 
 def parse_fields(text: str, bits: list[int]) -> list[str]:
-    """The sweep fields of ``text``, each checked with every one of ``bits`` (``CliError`` otherwise)."""
+    """The sweep fields of ``text``, each checked with every one of ``bits`` (``ConfigError`` otherwise)."""
     fields = [f for f in text.split(",") if f]
     for name in fields:
         if name not in SWEEP_FIELDS:
-            raise CliError(f"--sweep-fields: {name!r} is not a sweepable field; choose from {', '.join(SWEEP_FIELDS)}")
+            raise ConfigError(f"--sweep-fields: {name!r} is not a sweepable field; choose from {', '.join(SWEEP_FIELDS)}")
         for b in bits:
             try:
                 formats_with(name, b, FixedFormats())
             except ValueError as error:
-                raise CliError(f"--sweep-bits: {name} = {b} is not a valid format: {error}") from None
+                raise ConfigError(f"--sweep-bits: {name} = {b} is not a valid format: {error}") from None
     return fields
 
 
@@ -137,14 +136,16 @@ def run(args: argparse.Namespace) -> int:
     """Validate, run the four comparisons, print (summary or JSON), write the report with ``--out``."""
     from hil.studies.accuracy_report import report_json, write_report  # matplotlib only here
 
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise CliError(f"--out {str(args.out)!r} exists and is not a directory")
+    check_out_dir(args.out)
     bits = parse_bits(args.sweep_bits)
     fields = parse_fields(args.sweep_fields, bits)
-    checks = parse_checks(args.check_cases)
     args.controller = "float"  # settings_from needs one; accuracy_report runs both twins
-    settings = sim.settings_from(args)
+    with validating():
+        checks = parse_checks(args.check_cases)
+        settings = sim.settings_from(args)
     sweep_s = min(DEFAULT_SWEEP_DURATION_S, settings.duration_s) if args.sweep_duration_s is None else args.sweep_duration_s
+    with validating():
+        check_sweep_duration(settings, sweep_s)
 
     def progress(message: str) -> None:
         print(f"flexlink accuracy: {message}", file=sys.stderr, flush=True)

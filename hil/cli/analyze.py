@@ -12,6 +12,7 @@ from flexsim.analysis import Analysis, analyze, critical_length_m
 from flexsim.model import FIDELITIES
 from flexsim.modes import BASES
 from flexsim.params import BeamParams
+from hil.cli._args import check_out_dir, validating
 
 HELP = "plant analysis: natural frequencies, poles, tip/hub zeros (or 'critical-length')"
 
@@ -64,7 +65,9 @@ def _summary(result: Analysis) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Print the analysis (or critical length); optionally write the figures."""
-    params = BeamParams(length_m=args.length_m, n_modes=args.modes)
+    check_out_dir(args.plot, "--plot")
+    with validating():
+        params = BeamParams(length_m=args.length_m, n_modes=args.modes)
     if args.action == "critical-length":
         length = critical_length_m(args.fidelity, args.modes, params, args.basis)
         if args.json:

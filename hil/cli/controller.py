@@ -7,11 +7,8 @@ import json
 import time
 from pathlib import Path
 
-import can
-
 from hil.can.fault_injection import SendPath
-from hil.can.transport import open_bus
-from hil.cli.errors import CliError
+from hil.cli._args import add_channel_argument, check_out_file, open_channel, validating
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
@@ -23,7 +20,7 @@ HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGT
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink controller``."""
-    parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
+    add_channel_argument(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_realtime_arguments(parser)
@@ -31,18 +28,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Serve sensor frames until SIGTERM/SIGINT, then write the report."""
-    scenario = scenario_from_args(args)
-    parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
+    check_out_file(args.report, "--report")
+    with validating():
+        scenario = scenario_from_args(args)
+        parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     lockstep = scenario.timing == "lockstep"
     node = ControllerNode(parts.controller, scenario.node_id,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
                           max_age_s=None if lockstep else parts.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "controller", scenario.timing)
-    try:
-        bus = open_bus(args.channel)
-    except can.CanError as err:
-        raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
+    bus = open_channel(args.channel)
     path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
     start_s = time.monotonic()
     try:

@@ -4,36 +4,57 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
+import sys
 
+from hil.cli._args import add_channel_argument, add_out_argument, check_out_dir, validating
+from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED
 from hil.logs.report import build_report, write_report
-from hil.rig.run import run_hil
+from hil.rig.live import LiveStatus
+from hil.rig.run import default_out_dir, run_hil
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario"
-EXIT_FAILED = 1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink hil``: the ``run`` sub-command."""
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
-    run_parser.add_argument("--channel", default="auto",
-                            help="vcan0, can0, ..., uds:/path/broker.sock, or auto (vcan0 if it opens, else a UDS broker)")
+    add_channel_argument(run_parser, default="auto",
+                         help="vcan0, can0, ..., uds:/path/broker.sock, or auto (vcan0 if it opens, else a UDS broker)")
     add_scenario_arguments(run_parser)
-    run_parser.add_argument("--out", type=Path, metavar="DIR", help="run directory (default runs/<time>-<scenario>)")
+    add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    run_parser.add_argument("--progress", action="store_true",
+                            help="always show the live status line on stderr (default: on a terminal)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died."""
-    scenario = scenario_from_args(args)
-    result = run_hil(scenario, args.channel, args.out)
+    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died.
+
+    Everything is checked first (scenario, reference, ``--out``); a Ctrl-C still writes the summary
+    and the report of what ran, and exits 130.
+    """
+    with validating():
+        scenario = scenario_from_args(args)
+    out = args.out if args.out is not None else default_out_dir(scenario.name)
+    check_out_dir(out)
+    show = args.progress or sys.stderr.isatty()
+    result = run_hil(scenario, args.channel, out, _draw if show else None)
+    if show:
+        print(file=sys.stderr)
     summary = result.summary
     report = write_report(build_report(result.mcap), result.mcap.parent)["report"]
     summary["report"] = str(report)
     print(json.dumps(summary) if args.json else _text(summary))
+    if result.interrupted:
+        print("flexlink hil: interrupted: nodes stopped, log and report of what ran written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0 if result.passed else EXIT_FAILED
+
+
+def _draw(live: LiveStatus) -> None:
+    print("\r" + live.line(), end="", file=sys.stderr, flush=True)
 
 
 def _ms(stats: dict) -> str:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from flexsim.model import FIDELITIES
+from hil.cli._args import add_out_argument, check_out_dir
 from hil.core.jsonvalue import to_json_value
 from hil.studies.paper import build_report, run_paper_suite, tune_learning_rate
 from hil.studies.paper_cases import PAPER_CASES
@@ -21,9 +21,7 @@ FIGURE_DIR = "figures"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink paper``."""
     parser.add_argument("--json", action="store_true", help="print one JSON list, one object per case")
-    parser.add_argument(
-        "--out", type=Path, metavar="DIR", help=f"write DIR/{REPORT_NAME} and DIR/{FIGURE_DIR}/paper_*.png"
-    )
+    add_out_argument(parser, f"write DIR/{REPORT_NAME} and DIR/{FIGURE_DIR}/paper_*.png")
     parser.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="plant model fidelity (default exact)")
     parser.add_argument("--controller", choices=("float", "fixed"), default="float", help="ANN twin (default float)")
     parser.add_argument("--tune", action="store_true", help="sweep the learning rate per case and print the best")
@@ -39,6 +37,7 @@ def _tune(fidelity: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Run the suite; print a table or JSON; with ``--out`` write the report and figures."""
+    check_out_dir(args.out)
     if args.tune:
         return _tune(args.fidelity)
     if args.out is not None:

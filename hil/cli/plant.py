@@ -7,11 +7,8 @@ import json
 import time
 from pathlib import Path
 
-import can
-
 from hil.can.fault_injection import SendPath
-from hil.can.transport import open_bus
-from hil.cli.errors import CliError
+from hil.cli._args import add_channel_argument, check_out_file, open_channel, validating
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
 from hil.nodes.plant_node import (
@@ -32,7 +29,7 @@ EXIT_NO_CONTROLLER = 3
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink plant``."""
-    parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
+    add_channel_argument(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--watchdog-timeout-s", type=float, default=WATCHDOG_TIMEOUT_S,
                         help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S})")
@@ -44,16 +41,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
-    scenario = scenario_from_args(args)
+    check_out_file(args.report, "--report")
+    with validating():
+        scenario = scenario_from_args(args)
     plant = Plant(scenario.settings.plant)
     node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, args.watchdog_timeout_s)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "plant", scenario.timing)
-    try:
-        bus = open_bus(args.channel)
-    except can.CanError as err:
-        raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
+    bus = open_channel(args.channel)
     path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
     lateness = None
     loop_start_s = loop_end_s = None

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.cli.errors import CliError
+from hil.cli._args import check_in_file, validating
+from hil.core.errors import ConfigError
 from hil.core.controllers import CONTROLLER_KINDS
 
 HELP = "replay a HIL run's frames into a fresh controller; exit 0 if its torque commands match bit for bit, else 1"
@@ -26,9 +27,13 @@ def run(args: argparse.Namespace) -> int:
     """Replay, print the comparison; 0 on a full match, 1 on any mismatch."""
     from hil.logs.replay import parse_settings, replay_run
 
-    if not args.mcap.is_file():
-        raise CliError(f"{str(args.mcap)!r} is not a file")
-    result = replay_run(args.mcap, args.controller, parse_settings(args.settings))
+    check_in_file(args.mcap, "RUN.mcap")
+    with validating():
+        settings = parse_settings(args.settings)
+    try:
+        result = replay_run(args.mcap, args.controller, settings)
+    except ValueError as error:  # the file is not a HIL run's MCAP
+        raise ConfigError(str(error)) from error
     data = result.as_dict()
     print(json.dumps(data) if args.json else _text(data))
     return 0 if result.matched else 1

@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.cli.errors import CliError
+from hil.cli._args import add_out_argument, check_in_file, check_out_dir
+from hil.core.errors import ConfigError
 
 HELP = "report of a HIL (or sim) run from its MCAP alone: metrics, plots, timing, frames, controller, config"
 
@@ -14,7 +15,7 @@ HELP = "report of a HIL (or sim) run from its MCAP alone: metrics, plots, timing
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink report``."""
     parser.add_argument("mcap", type=Path, metavar="RUN.mcap", help="run log (finalised or truncated)")
-    parser.add_argument("--out", type=Path, metavar="DIR", help="where to write the report (default: next to the MCAP)")
+    add_out_argument(parser, "where to write the report (default: next to the MCAP)")
     parser.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
@@ -22,12 +23,12 @@ def run(args: argparse.Namespace) -> int:
     """Build the report, write ``<stem>.report.md`` and PNGs, print a summary or the JSON."""
     from hil.logs.report import build_report, write_report  # matplotlib only when reporting
 
-    if not args.mcap.is_file():
-        raise CliError(f"{str(args.mcap)!r} is not a file")
+    check_in_file(args.mcap, "RUN.mcap")
+    check_out_dir(args.out)
     try:
         report = build_report(args.mcap)
     except ValueError as error:
-        raise CliError(str(error)) from error
+        raise ConfigError(str(error)) from error
     files = write_report(report, args.out if args.out is not None else args.mcap.parent)
     if args.json:
         print(json.dumps(report.as_dict() | {"files": {role: str(path) for role, path in files.items()}}))

@@ -11,7 +11,7 @@ from firmware_model.config import ControllerConfig
 from flexsim.integrate import IntegratorName
 from flexsim.model import FIDELITIES
 from flexsim.params import BeamParams
-from hil.cli.errors import CliError
+from hil.cli._args import add_out_argument, check_out_dir, validating
 from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.plant import PlantConfig
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
@@ -54,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--reference", default="square:0.5:10", help="step:A, square:A:P or file:CSV (default square:0.5:10)")
     run.add_argument("--duration-s", type=float, default=100.0, help="simulated time [s] (default 100)")
     run.add_argument("--json", action="store_true", help="print one JSON object (metrics and settings)")
-    run.add_argument("--out", type=Path, metavar="DIR", help="write metrics.json, run.png and run.mcap into DIR")
+    add_out_argument(run, "write metrics.json, run.png and run.mcap into DIR")
     run.add_argument("--progress", action="store_true", help="always show the progress bar (default: on a TTY, after 2 s)")
 
 
@@ -116,9 +116,9 @@ def write_outputs(result: SimResult, data: dict[str, Any], out: Path) -> list[Pa
 
 def run(args: argparse.Namespace) -> int:
     """Validate, simulate, print; write the run directory when ``--out`` is given."""
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise CliError(f"--out {str(args.out)!r} exists and is not a directory")
-    settings = settings_from(args)
+    check_out_dir(args.out)
+    with validating():
+        settings = settings_from(args)
     progress = ProgressBar("sim", force=args.progress, delay_s=0.0 if args.progress else DEFAULT_DELAY_S)
     result = simulate(settings, progress)
     data = report(result)

@@ -44,6 +44,8 @@ class Reference:
 
 def parse_reference(spec: str) -> Reference:
     """Parse a reference spec (see module docstring); ``ValueError`` names what is wrong."""
+    if not isinstance(spec, str):
+        raise ValueError(f"reference = {spec!r} must be a string: step:A, square:A:P or file:PATH")
     kind, _, rest = spec.partition(":")
     if kind == "step":
         amplitude = _number(spec, "amplitude_rad", rest, -math.pi, math.pi)

@@ -64,10 +64,13 @@ class SimSettings:
             raise ValueError(
                 f"SimSettings.duration_s = {d!r} is out of range; allowed {low:g} <= duration_s <= {MAX_DURATION_S:g}"
             )
+        if parse_reference(self.reference).step_amplitude_rad == 0.0:
+            raise ValueError(f"SimSettings.reference = {self.reference!r} has no step; metrics need one")
         known = {f.name for f in dataclasses.fields(ControllerConfig)}
         unknown = sorted(set(self.controller_settings) - known)
         if unknown:
             raise ValueError(f"SimSettings.controller_settings: unknown ControllerConfig field(s) {', '.join(unknown)}")
+        dataclasses.replace(ControllerConfig(), **self.controller_settings)  # each field's own range check
         if self.weights_path is not None:
             if self.controller == "baseline":
                 raise ValueError("SimSettings.weights_path is set but controller = 'baseline' has no network weights")
@@ -113,8 +116,6 @@ class SimParts:
 def prepare(settings: SimSettings) -> SimParts:
     """Build plant, controller configuration, controller and reference; ``ValueError`` if any is bad."""
     reference = parse_reference(settings.reference)
-    if reference.step_amplitude_rad == 0.0:
-        raise ValueError(f"SimSettings.reference = {settings.reference!r} has no step; metrics need one")
     plant = Plant(settings.plant)
     config = controller_config_for(plant, **settings.controller_settings)
     weights = None if settings.weights_path is None else Weights.load(settings.weights_path)

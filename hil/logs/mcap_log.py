@@ -187,12 +187,17 @@ class _WriteThroughFile:
     """
 
     def __init__(self, path: Path) -> None:
+        self._path = path
         self._raw = open(path, "wb", buffering=0)  # noqa: SIM115 - closed by close()
 
     def write(self, data: bytes | bytearray | memoryview) -> int:
+        """Write all of ``data``; an ``OSError`` (disk full) names the file."""
         view = memoryview(data)
-        while view:
-            view = view[self._raw.write(view):]
+        try:
+            while view:
+                view = view[self._raw.write(view):]
+        except OSError as err:
+            raise OSError(err.errno, err.strerror, str(self._path)) from None
         return len(data)
 
     def tell(self) -> int:

@@ -17,6 +17,8 @@ def failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
         failures.append(f"plant node failed (exit {codes['plant']})")
     if controller is None or codes["controller"] not in (0, None):
         failures.append(f"controller node failed (exit {codes['controller']})")
+    if tap.get("interrupted"):
+        failures.append("interrupted (Ctrl-C) before the end of the run")
     if tap["timed_out"]:
         failures.append("the run did not finish in time")
     failures.extend(parameter_failures(summary["parameters"]))

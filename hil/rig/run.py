@@ -22,7 +22,11 @@
 4. scores the run (``hil.core.metrics.run_metrics`` on plant truth) against the scenario's pass
    criteria; every parameter command must be answered *accepted* (summary ``parameters``).
 
-A Ctrl-C or SIGTERM of the orchestrator stops the nodes and still finalises the MCAP.
+A Ctrl-C of the orchestrator ends the tap loop: the nodes are stopped, the summary (``interrupted``)
+and the MCAP are finalised as for a finished run, and ``RunResult.interrupted`` is set. A SIGTERM
+stops the nodes and finalises the MCAP. The nodes and the broker are started with a lifeline
+(``hil.can.transport.lifeline``): they die with the orchestrator even when it is SIGKILLed.
+A channel that cannot be opened is a ``BusError`` before any node starts.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from contextlib import ExitStack
 from datetime import datetime
 from pathlib import Path
@@ -43,12 +48,15 @@ import can
 
 from hil.can.protocol import Decoder
 from hil.can.transport import open_bus, start_broker
+from hil.can.transport.lifeline import spawn
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.core.configure import controller_config_for
+from hil.core.errors import BusError
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
 from hil.rig.host import Host
+from hil.rig.live import PROGRESS_INTERVAL_S, LiveStatus
 from hil.rig.scenario import Scenario
 from hil.rig.summary import summarise
 from hil.rig.tap import TapLog, drain, enlarge_receive_buffer
@@ -66,33 +74,38 @@ class RunResult:
     summary: dict[str, Any]
     passed: bool
     mcap: Path
+    interrupted: bool = False
 
 
-def run_hil(scenario: Scenario, channel: str = "auto", out_dir: Path | None = None) -> RunResult:
-    """Run ``scenario`` as a HIL test on ``channel`` (see the module docstring)."""
+def run_hil(scenario: Scenario, channel: str = "auto", out_dir: Path | None = None,
+            on_progress: Callable[[LiveStatus], None] | None = None) -> RunResult:
+    """Run ``scenario`` as a HIL test on ``channel`` (see the module docstring).
+
+    on_progress: called with the tap's ``LiveStatus`` about every ``PROGRESS_INTERVAL_S``.
+    """
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir(scenario.name)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    scenario_path = out_dir / "scenario.json"
-    scenario_path.write_text(json.dumps(scenario.data, indent=1))
     run_config = _run_config(scenario)
+    out_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         channel, transport = _resolve_channel(channel, stack)
-        tap = open_bus(channel)
+        tap = _open(channel)
         stack.callback(tap.shutdown)
         enlarge_receive_buffer(tap)
-        host_bus = open_bus(channel)
+        host_bus = _open(channel)
         stack.callback(host_bus.shutdown)
+        scenario_path = out_dir / "scenario.json"
+        scenario_path.write_text(json.dumps(scenario.data, indent=1))
         log = stack.enter_context(RunLog(out_dir / "run.mcap"))
         stack.enter_context(sigterm_as_exit())
         log.add_metadata("run_config", run_config | {"transport": transport, "channel": channel})
         nodes = _Nodes(channel, scenario_path, out_dir)
         stack.callback(nodes.stop)
-        tap_stats = _tap(log, tap, Host.for_scenario(scenario, host_bus), nodes)
+        tap_stats = _tap(log, tap, Host.for_scenario(scenario, host_bus), nodes, on_progress)
         nodes.stop()
         summary = summarise(scenario, transport, nodes, tap_stats, log)
         summary["mcap"] = str(log.path)
         log.add_metadata("summary", {k: v for k, v in summary.items() if k != "mcap"})
-    return RunResult(summary, bool(summary["passed"]), out_dir / "run.mcap")
+    return RunResult(summary, bool(summary["passed"]), out_dir / "run.mcap", tap_stats["interrupted"])
 
 
 def default_out_dir(name: str) -> Path:
@@ -100,20 +113,32 @@ def default_out_dir(name: str) -> Path:
     return Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{name}"
 
 
+def _open(channel: str) -> can.BusABC:
+    try:
+        return open_bus(channel)
+    except can.CanError as err:
+        raise BusError(str(err)) from err
+
+
 def _resolve_channel(channel: str, stack: ExitStack) -> tuple[str, str]:
+    """The channel to use and its transport; a broker is started when a ``uds:`` channel has none."""
     if channel == "auto":
         try:
             open_bus("vcan0").shutdown()
             return "vcan0", "socketcan"
-        except (OSError, can.CanError):
+        except can.CanError:
             tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="flexlink-bus-")))
             channel = f"{CHANNEL_PREFIX}{tmp / 'bus.sock'}"
     if channel.startswith(CHANNEL_PREFIX):
         try:
             open_bus(channel).shutdown()
         except can.CanError:
-            stack.enter_context(start_broker(socket_path(channel)))
+            try:
+                stack.enter_context(start_broker(socket_path(channel)))
+            except can.CanError as err:
+                raise BusError(str(err)) from err
         return channel, "uds"
+    _open(channel).shutdown()
     return channel, "socketcan"
 
 
@@ -126,7 +151,7 @@ class _Nodes:
         for name in ("controller", "plant"):
             self.reports[name].unlink(missing_ok=True)
             with open(out_dir / f"{name}.log", "wb") as output:
-                self.processes[name] = subprocess.Popen(
+                self.processes[name] = spawn(
                     [sys.executable, "-m", "hil", name, "--channel", channel, "--scenario", str(scenario_path),
                      "--report", str(self.reports[name])],
                     stdout=output, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"})
@@ -173,14 +198,18 @@ def _run_config(scenario: Scenario) -> dict[str, Any]:
     }
 
 
-def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes) -> dict[str, Any]:
-    """Log every frame until the plant process ends, handing each to the ``host`` (``Host.on_frame``)."""
+def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes,
+         on_progress: Callable[[LiveStatus], None] | None) -> dict[str, Any]:
+    """Log every frame until the plant process ends (or Ctrl-C), handing each to the ``host``."""
     scenario = host.scenario
     frames = TapLog(log, Decoder(scenario.node_id))
     duration_s = scenario.settings.duration_s
     budget_s = START_TIMEOUT_S + (duration_s * LOCKSTEP_WALL_PER_SIM if scenario.timing == "lockstep"
                                   else duration_s + REALTIME_SLACK_S)
     deadline = time.monotonic() + budget_s
+    live = LiveStatus(duration_s, scenario.settings.plant.period_s, host.ids["PlantTruthAngles"])
+    next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
+    interrupted = False
     try:
         while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
             if nodes.processes["controller"].poll() is not None:
@@ -190,8 +219,14 @@ def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes) -> dict[str, A
             if frame is not None:
                 frames.add(frame, host.direction(frame))
                 host.on_frame(frame)
+                live.on_frame(frame)
+            if on_progress is not None and time.monotonic() >= next_report_s:
+                next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
+                on_progress(live)
         drain(frames, bus, host)
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         frames.decode_all()
     return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
-            "parameters": host.parameters()}
+            "parameters": host.parameters(), "interrupted": interrupted}

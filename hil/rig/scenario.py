@@ -55,6 +55,7 @@ from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.core.typecheck import check_table, check_tables, check_types
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
@@ -69,6 +70,20 @@ PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
 PARAM_RAW_RANGE = (round(message("ParamCommand").get_signal_by_name("param_value").minimum / PARAM_SCALE),
                    round(message("ParamCommand").get_signal_by_name("param_value").maximum / PARAM_SCALE))
 PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults"}
+
+
+@dataclass(frozen=True)
+class _TopLevel:
+    """The types of a scenario file's top-level scalar keys (for ``check_types``)."""
+
+    name: str
+    description: str
+    controller: str
+    reference: str
+    duration_s: float
+    timing: str
+    node_id: int
+    weights_path: str
 
 
 @dataclass(frozen=True)
@@ -173,15 +188,20 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     unknown = set(data) - TOP_LEVEL_KEYS
     if unknown:
         raise ValueError(f"scenario: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(TOP_LEVEL_KEYS))}")
+    check_types("scenario", _TopLevel, data)
     timing = data.get("timing", "realtime")
     if timing not in TIMING_MODES:
         raise ValueError(f"scenario timing = {timing!r} is not allowed; choose one of {', '.join(TIMING_MODES)}")
     node_id = data.get("node_id", 0)
     check_node_id(node_id)
-    faults = [_fault(i, entry) for i, entry in enumerate(data.get("fault", []))]
-    plant = _plant_config(data.get("beam", {}), data.get("plant", {}), [f for f in faults if isinstance(f[1], Fault)])
+    faults = [_fault(i, entry) for i, entry in enumerate(check_tables("scenario fault", data.get("fault", [])))]
+    plant = _plant_config(check_table("scenario beam", data.get("beam", {})),
+                          check_table("scenario plant", data.get("plant", {})),
+                          [f for f in faults if isinstance(f[1], Fault)])
     settings_fields = {k: data[k] for k in ("controller", "reference", "duration_s", "weights_path") if k in data}
-    settings = SimSettings(plant=plant, controller_settings=dict(data.get("controller_settings", {})), **settings_fields)
+    controller_settings = check_table("scenario controller_settings", data.get("controller_settings", {}))
+    check_types("scenario controller_settings", ControllerConfig, controller_settings)
+    settings = SimSettings(plant=plant, controller_settings=dict(controller_settings), **settings_fields)
     if settings.controller_settings.get("tip_source") == "truth":
         raise ValueError("scenario controller_settings.tip_source = 'truth' is not allowed: over CAN the controller "
                          "never reads plant truth")
@@ -191,7 +211,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         timing=timing,
         node_id=node_id,
         link_faults=tuple(f for _, f in faults if isinstance(f, LinkFault)),
-        passes=_pass_criteria(data.get("pass", {})),
+        passes=_pass_criteria(check_table("scenario pass", data.get("pass", {}))),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
     )
@@ -202,6 +222,8 @@ def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tupl
     plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
     _check_keys("beam", beam, beam_fields)
     _check_keys("plant", plant, plant_fields)
+    check_types("scenario beam", BeamParams, beam)
+    check_types("scenario plant", PlantConfig, plant)
     beam_values = {k: tuple(v) if isinstance(v, list) else v for k, v in beam.items()}
     plant_values = {k: tuple(v) if isinstance(v, list) else v for k, v in plant.items()}
     return PlantConfig(
@@ -219,15 +241,18 @@ def _fault(index: int, entry: dict[str, Any]) -> tuple[str, Fault | LinkFault]:
     entry = {k: v for k, v in entry.items() if k != "kind"}
     if kind in LINK_FAULT_KINDS:
         _check_keys(where, entry, {"node", "start_s", "end_s", "fraction", "delay_s"})
+        check_types(where, LinkFault, entry)
         return "link", LinkFault(kind=kind, **entry)
     if kind in SENSOR_FAULT_KINDS:
         _check_keys(where, entry, {"sensor", "start_s", "end_s", "magnitude"})
         sensor = entry.pop("sensor", None)
+        check_types(where, Fault, entry)
         if sensor not in SENSORS:
             raise ValueError(f"{where}.sensor = {sensor!r} is not allowed; choose one of {', '.join(SENSORS)}")
         return sensor, Fault(kind=kind, **entry)
     if kind in ACTUATOR_FAULT_KINDS:
         _check_keys(where, entry, {"start_s", "end_s", "magnitude"})
+        check_types(where, Fault, entry)
         return "actuator", Fault(kind=kind, **entry)
     kinds = LINK_FAULT_KINDS + SENSOR_FAULT_KINDS + ACTUATOR_FAULT_KINDS
     raise ValueError(f"{where}.kind = {kind!r} is not allowed; choose one of {', '.join(kinds)}")
@@ -293,6 +318,7 @@ def _at_s(where: str, entry: dict[str, Any], duration_s: float) -> float | None:
 
 def _pass_criteria(values: dict[str, Any]) -> PassCriteria:
     _check_keys("pass", values, {f.name for f in dataclasses.fields(PassCriteria)})
+    check_types("scenario pass", PassCriteria, values)
     return PassCriteria(**values)
 
 

@@ -68,6 +68,7 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "exit_codes": exit_codes,
         "tap_frames": tap["counters"]["received"],
         "parameters": tap["parameters"],
+        "interrupted": tap.get("interrupted", False),
     }
     found = failures(scenario, summary, plant, controller, tap)
     summary["failures"] = found

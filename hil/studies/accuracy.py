@@ -111,6 +111,13 @@ class AccuracyReport:
                              lambda p: p.error is None and p.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL)
 
 
+def check_sweep_duration(settings: SimSettings, sweep_duration_s: float) -> None:
+    """``ValueError`` unless two periods <= ``sweep_duration_s`` [s] <= ``settings.duration_s``."""
+    if not 2 * settings.plant.period_s <= sweep_duration_s <= settings.duration_s:
+        raise ValueError(f"sweep_duration_s = {sweep_duration_s!r} is out of range; allowed "
+                         f"{2 * settings.plant.period_s:g} <= sweep_duration_s <= duration_s = {settings.duration_s:g}")
+
+
 def accuracy_report(
     settings: SimSettings,
     sweep_bits: Sequence[int],
@@ -125,9 +132,7 @@ def accuracy_report(
     sweep_duration_s: length of each sweep run, at most ``settings.duration_s``.
     checks: further (name, settings) configurations to compare in closed loop (``TwinCheck``).
     """
-    if not 2 * settings.plant.period_s <= sweep_duration_s <= settings.duration_s:
-        raise ValueError(f"sweep_duration_s = {sweep_duration_s!r} is out of range; allowed "
-                         f"{2 * settings.plant.period_s:g} <= sweep_duration_s <= duration_s = {settings.duration_s:g}")
+    check_sweep_duration(settings, sweep_duration_s)
     say = progress or (lambda message: None)
     parts = prepare(settings)
     step = parts.reference.step_amplitude_rad

@@ -84,7 +84,7 @@ def test_bad_input_exits_2_naming_the_field(capsys, tmp_path, argv, field):
     code = main(["sim", *argv, "--out", str(out_dir)])
     err = capsys.readouterr().err
     assert code == 2
-    assert "invalid configuration" in err and field in err
+    assert err.startswith("flexlink sim: error: ") and err.count("\n") == 1 and field in err
     assert not out_dir.exists()
 
 

@@ -7,6 +7,8 @@ without SocketCAN, with ``start_broker`` to run the broker.
 
 from __future__ import annotations
 
+import errno
+import os
 import re
 import socket
 from typing import Any
@@ -30,12 +32,15 @@ def open_bus(channel: str, *, receive_buffer_bytes: int | None = None, **kwargs:
         for more (``SO_RCVBUFFORCE`` when privileged, else ``SO_RCVBUF`` capped by
         ``net.core.rmem_max``). The UDS broker keeps a per-client backlog instead.
     Raises ``ValueError`` for a channel name of neither kind and ``can.CanInitializationError``
-    when the interface or broker cannot be opened.
+    (one line: which channel, why, what to try) when the interface or broker cannot be opened.
     """
     if channel.startswith(CHANNEL_PREFIX):
         return can.Bus(interface="flexlink_uds", channel=channel, **kwargs)
     if SOCKETCAN_CHANNEL.match(channel):
-        bus = can.Bus(interface="socketcan", channel=channel, **kwargs)
+        try:
+            bus = can.Bus(interface="socketcan", channel=channel, **kwargs)
+        except OSError as err:
+            raise can.CanInitializationError(socketcan_error(channel, err)) from err
         if receive_buffer_bytes is not None:
             _grow_receive_buffer(bus.socket, receive_buffer_bytes)
         return bus
@@ -43,6 +48,17 @@ def open_bus(channel: str, *, receive_buffer_bytes: int | None = None, **kwargs:
         f"CAN channel {channel!r} is not supported; use a SocketCAN interface (vcan0, can0, ...) "
         f"or {CHANNEL_PREFIX}/path/to/broker.sock"
     )
+
+
+def socketcan_error(channel: str, err: OSError) -> str:
+    """Why SocketCAN ``channel`` did not open, in one line, with what to try instead."""
+    if err.errno == errno.EAFNOSUPPORT:
+        return (f"CAN channel {channel}: this kernel has no SocketCAN (AF_CAN: {os.strerror(err.errno)}); "
+                f"use --channel auto or {CHANNEL_PREFIX}PATH, or run inside a vcan VM")
+    if err.errno == errno.ENODEV:
+        return (f"CAN channel {channel}: no such interface "
+                f"(ip link add dev {channel} type vcan && ip link set up {channel})")
+    return f"CAN channel {channel}: cannot open it ({err.strerror or err})"
 
 
 def _grow_receive_buffer(sock: socket.socket, size_bytes: int) -> None:

@@ -14,6 +14,7 @@ orchestrator and returns a handle that stops it.
 from __future__ import annotations
 
 import collections
+import os
 import selectors
 import signal
 import socket
@@ -23,6 +24,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
+
+from hil.can.transport.lifeline import spawn
 from hil.can.transport.wire import RECORD_SIZE, unpack, with_timestamp
 
 BACKLOG_MAX_FRAMES = 100_000
@@ -186,19 +190,28 @@ class BrokerHandle:
 
 
 def start_broker(path: str | Path, timeout_s: float = START_TIMEOUT_S) -> BrokerHandle:
-    """Start a broker process on socket ``path`` and wait until it accepts connections."""
+    """Start a broker process on socket ``path`` and wait until it accepts connections.
+
+    ``can.CanInitializationError`` (one line) when the socket's directory is missing or not
+    writable, or the broker does not come up.
+    """
     path = Path(path)
-    process = subprocess.Popen([sys.executable, "-m", "hil.can.transport", str(path)])
+    directory = path.parent
+    if not directory.is_dir():
+        raise can.CanInitializationError(f"UDS broker {path}: directory {str(directory)!r} does not exist")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise can.CanInitializationError(f"UDS broker {path}: directory {str(directory)!r} is not writable")
+    process = spawn([sys.executable, "-m", "hil.can.transport", str(path)])
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if process.poll() is not None:
-            raise RuntimeError(f"UDS broker for {path} exited with status {process.returncode}")
+            raise can.CanInitializationError(f"UDS broker {path} exited with status {process.returncode}")
         if _accepts(path):
             return BrokerHandle(path, process)
         time.sleep(0.01)
     process.kill()
     process.wait()
-    raise RuntimeError(f"UDS broker for {path} did not start within {timeout_s} s")
+    raise can.CanInitializationError(f"UDS broker {path} did not start within {timeout_s} s")
 
 
 def _accepts(path: Path) -> bool:

@@ -43,7 +43,8 @@ class UdsBus(can.BusABC):
             self._sock.connect(path)
         except OSError as err:
             self._sock.close()
-            raise can.CanInitializationError(f"no flexlink UDS broker at {path}: {err}") from err
+            raise can.CanInitializationError(
+                f"CAN channel {channel}: no flexlink UDS broker answers at {path} ({err.strerror or err})") from err
         self.channel_info = f"flexlink UDS broker {path}"
         self._channel = str(channel)
         self._receive_own = receive_own_messages
