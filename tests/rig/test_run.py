@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -184,3 +185,40 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
     assert parameters["commands"][1]["sample"] == round(0.5 / 0.008)
     assert parameter_failures(parameters) == ["parameter command q = 2 (before enable) was refused",
                                                       "parameter command reset_weights (at 0.5 s) was unanswered"]
+
+
+def _children(pid):
+    """The pids of ``pid``'s live child processes (Linux /proc)."""
+    try:
+        return [int(p) for p in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _alive(pid):
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux only")
+def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
+    """Broker, controller and plant are gone a few seconds after a ``kill -9`` of ``hil run``."""
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 50:
+        time.sleep(0.2)
+    children = _children(process.pid)
+    assert len(children) == 3  # the auto channel's UDS broker, controller, plant
+    process.send_signal(signal.SIGKILL)
+    process.wait(10)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(pid) for pid in children):
+        time.sleep(0.1)
+    left = [pid for pid in children if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert left == []
