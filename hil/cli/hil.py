@@ -7,7 +7,7 @@ import json
 import sys
 
 from hil.cli._args import add_channel_argument, add_out_argument, check_out_dir, validating
-from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED
+from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID
 from hil.logs.report import build_report, write_report
 from hil.rig.live import LiveStatus
 from hil.rig.run import default_out_dir, run_hil
@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died.
+    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died,
+    3 when the run is invalid (a harness overrun: the plant itself stalled beyond the watchdog horizon).
 
     Everything is checked first (scenario, reference, ``--out``); a Ctrl-C still writes the summary
     and the report of what ran, and exits 130.
@@ -50,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     if result.interrupted:
         print("flexlink hil: interrupted: nodes stopped, log and report of what ran written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if summary["invalid"]:
+        return EXIT_INVALID
     return 0 if result.passed else EXIT_FAILED
 
 
@@ -61,6 +64,16 @@ def _ms(stats: dict) -> str:
     if stats.get("p50") is None:
         return "n/a"
     return f"p50 {stats['p50'] * 1e3:.3f} / p99 {stats['p99'] * 1e3:.3f} / max {stats['max'] * 1e3:.3f} ms"
+
+
+def _ms_value(seconds: float | None) -> str:
+    return "n/a" if seconds is None else f"{seconds * 1e3:.1f} ms"
+
+
+def _verdict(s: dict) -> str:
+    if s["passed"]:
+        return "PASSED"
+    return ("INVALID: " if s["invalid"] else "FAILED: ") + "; ".join(s["failures"])
 
 
 def _text(s: dict) -> str:
@@ -77,7 +90,9 @@ def _text(s: dict) -> str:
         f"(bad CRC {frames['bad_crc']}, stale {frames['stale']}, foreign {frames['foreign']})",
         f"  faults injected {s['faults_injected'] or 'none'}; detected {s['faults_detected']}",
         f"  controller {s['controller_state']} ({s['controller_fault']})",
-        f"  {'PASSED' if s['passed'] else 'FAILED: ' + '; '.join(s['failures'])}",
+        f"  harness overruns {s['harness']['overruns']} (worst plant lateness {_ms_value(s['harness']['worst_lateness_s'])}, "
+        f"watchdog trips they caused {s['harness']['watchdog_trips']})",
+        f"  {_verdict(s)}",
         f"  log {s['mcap']}",
         f"  report {s['report']}",
     ]

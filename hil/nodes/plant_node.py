@@ -27,6 +27,15 @@ Per sample k:
    node state FAULT in HeartbeatPlant (sent at once), latched for the run.
 
 ``run_realtime`` and ``run_lockstep`` are the two I/O loops.
+
+*The plant knows its own lateness.* A real-time loop passes each sample's lateness to
+``begin_sample``. A sample that starts more than ``watchdog_timeout_s`` late is a *harness
+overrun*: the host (this process, the machine) stalled beyond the watchdog horizon, so the
+samples it could not send on time say nothing about the controller. ``harness_overruns``
+counts such stalls (one per stretch of late samples). A watchdog trip within one horizon of a
+sample that started more than a period late is caused by the harness (``harness_trips``); any
+other trip is the controller's (it went silent or answered too late). The orchestrator marks a
+run with a harness overrun *invalid* (exit 3), not failed.
 """
 
 from __future__ import annotations
@@ -100,6 +109,11 @@ class PlantNode:
         self.watchdog_trips = 0
         self.stale_torque = 0
         self.controller_state: int | None = None
+        self.harness_overruns = 0
+        self.harness_trips = 0
+        self.worst_lateness_s = 0.0
+        self._late_sample_s: float | None = None
+        self._overrunning = False
         self._sample: SensorSample | None = None
         self._sample_reference_rad = 0.0
         self._awaiting = False
@@ -152,6 +166,7 @@ class PlantNode:
         self._answer_q15 = self._roundtrip_s = None
         self._sent_s = now_s
         self._lateness_s = lateness_s
+        self._check_lateness(t, lateness_s)
         frames = self._setpoint_frames(t, now_s)
         self._awaiting = sample.complete
         if sample.complete:
@@ -192,6 +207,8 @@ class PlantNode:
         elif not self.tripped and sample.time_s - self._last_valid_s >= self.watchdog_timeout_s - EPS_S:
             self.tripped = True
             self.watchdog_trips += 1
+            late_s = self._late_sample_s
+            self.harness_trips += late_s is not None and sample.time_s - late_s <= self.watchdog_timeout_s + EPS_S
             self.command_q15 = 0
             frames.append(self.heartbeat(self._sent_s))
         limit = self.plant.config.torque_limit_nm
@@ -199,6 +216,19 @@ class PlantNode:
         self._record(sample, applied, answered, self._lateness_s)
         self._awaiting = False
         return frames
+
+    def _check_lateness(self, time_s: float, lateness_s: float | None) -> None:
+        """Count a harness overrun when a sample starts more than the watchdog horizon late."""
+        if lateness_s is None:
+            return
+        self.worst_lateness_s = max(self.worst_lateness_s, lateness_s)
+        if lateness_s > self.plant.config.period_s:
+            self._late_sample_s = time_s
+        if lateness_s > self.watchdog_timeout_s:
+            self.harness_overruns += not self._overrunning
+            self._overrunning = True
+        elif lateness_s <= self.plant.config.period_s:
+            self._overrunning = False
 
     def _record(self, sample: SensorSample, applied_nm: float, answered: bool, lateness_s: float | None) -> None:
         log = self.log
@@ -267,7 +297,9 @@ class PlantNode:
         """Watchdog, stale answers and the round-trip statistics of the run so far."""
         trips = [r for r in self.log.roundtrip_s if r is not None]
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
-                "roundtrip_s": percentiles(trips), "steps": len(self.log.sample)}
+                "roundtrip_s": percentiles(trips), "steps": len(self.log.sample),
+                "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
+                "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s}
 
 
 def modal_coordinates(state: np.ndarray) -> list[float]:

@@ -12,6 +12,11 @@ from hil.rig.scenario import PassCriteria, Scenario
 def failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, controller: dict | None,
               tap: dict[str, Any]) -> list[str]:
     failures = []
+    harness = summary["harness"]
+    if summary["invalid"]:
+        failures.append(f"INVALID run: {harness['overruns']} harness overrun(s) — the plant itself started a sample "
+                        f"{harness['worst_lateness_s'] * 1e3:.1f} ms late, beyond the {harness['horizon_s'] * 1e3:g} ms "
+                        f"watchdog horizon (host stall; says nothing about the controller)")
     codes = summary["exit_codes"]
     if plant is None or codes["plant"] != 0:
         failures.append(f"plant node failed (exit {codes['plant']})")
@@ -26,7 +31,8 @@ def failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
         return failures
     passes = scenario.passes
     detected = summary["faults_detected"]
-    watchdog, timeout = detected["plant_watchdog_trips"] > 0, detected["controller_sensor_timeouts"] > 0
+    controller_trips = detected["plant_watchdog_trips"] - harness["watchdog_trips"]  # the harness's own are not the controller's
+    watchdog, timeout = controller_trips > 0, detected["controller_sensor_timeouts"] > 0
     faulted = watchdog or timeout or summary["controller_state"] == "FAULT"
     if passes.expect_fault == "none" and faulted:
         failures.append(f"unexpected FAULT (watchdog trips {detected['plant_watchdog_trips']}, sensor timeouts "

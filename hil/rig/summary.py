@@ -69,11 +69,20 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "tap_frames": tap["counters"]["received"],
         "parameters": tap["parameters"],
         "interrupted": tap.get("interrupted", False),
+        "harness": _harness(plant),
     }
+    summary["invalid"] = summary["harness"]["overruns"] > 0
     found = failures(scenario, summary, plant, controller, tap)
     summary["failures"] = found
     summary["passed"] = not found
     return summary
+
+
+def _harness(plant: dict | None) -> dict[str, Any]:
+    """The plant's own lateness: stalls beyond the watchdog horizon and the watchdog trips they caused."""
+    plant = plant or {}
+    return {"overruns": plant.get("harness_overruns", 0), "watchdog_trips": plant.get("harness_trips", 0),
+            "worst_lateness_s": plant.get("worst_lateness_s"), "horizon_s": plant.get("watchdog_timeout_s")}
 
 
 def _metrics(plant_log: dict[str, list]) -> dict[str, Any] | None:

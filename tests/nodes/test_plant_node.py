@@ -79,3 +79,47 @@ def test_one_modal_truth_frame_per_mode_with_the_plant_state():
     assert all(m["sample_counter"] == 30 for m in modal)
     assert [m["modal_coordinate"] for m in modal] == [float(np.float32(q)) for q in phi]
     assert any(abs(q) > 1e-6 for q in phi)  # the torque excited the modes
+
+
+def _run_samples(node, lateness, answer, controller):
+    """Run one sample per entry of ``lateness`` [s]; answer it when ``answer(k)`` is true."""
+    for k, late_s in enumerate(lateness):
+        node.begin_sample(0.0, late_s)
+        if answer(k):
+            node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
+        node.end_sample()
+
+
+def _stall(stall_s, period_s=0.008, before=20, after=40):
+    """Lateness of each sample when the plant process stalls ``stall_s`` once: the missed deadlines
+    are caught up back to back (each one ``period_s`` less late), then on time again."""
+    catch_up = [stall_s - i * period_s for i in range(int(stall_s / period_s) + 1)]
+    return [0.0001] * before + catch_up + [0.0001] * after
+
+
+def test_a_host_stall_beyond_the_watchdog_horizon_is_a_harness_overrun():
+    """A 70 ms stall of the plant: the samples it started late go unanswered (the loop ends each at the next,
+    already passed deadline), the watchdog trips — and the trip is the harness's, not the controller's."""
+    node, controller = _node(), Encoder(0)
+    lateness = _stall(0.070)
+    late = {k for k, s in enumerate(lateness) if s > node.plant.config.period_s}
+    _run_samples(node, lateness, lambda k: k not in late, controller)
+    assert node.watchdog_trips == 1 and node.harness_trips == 1
+    assert node.harness_overruns == 1 and node.worst_lateness_s == 0.070
+    assert node.summary()["harness_overruns"] == 1
+
+
+def test_a_stall_inside_the_horizon_and_a_silent_controller_are_not_harness_overruns():
+    node, controller = _node(), Encoder(0)
+    _run_samples(node, _stall(0.030), lambda k: True, controller)  # 30 ms late, every sample answered
+    assert node.harness_overruns == 0 and node.watchdog_trips == 0
+    silent, controller = _node(), Encoder(0)
+    _run_samples(silent, [0.0001] * 40, lambda k: k < 10, controller)  # on time, the controller goes silent
+    assert silent.watchdog_trips == 1 and silent.harness_trips == 0 and silent.harness_overruns == 0
+
+
+def test_two_separate_stalls_count_twice():
+    node, controller = _node(), Encoder(0)
+    lateness = _stall(0.060) + _stall(0.080, before=0)
+    _run_samples(node, lateness, lambda k: True, controller)
+    assert node.harness_overruns == 2 and node.worst_lateness_s == 0.080

@@ -222,3 +222,37 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert left == []
+
+
+def _node_pid(orchestrator_pid, name):
+    for pid in _children(orchestrator_pid):
+        argv = open(f"/proc/{pid}/cmdline").read().split("\0")
+        if argv[2:4] == ["hil", name]:
+            return pid
+    raise AssertionError(f"no {name} node under {orchestrator_pid}")
+
+
+@pytest.mark.parametrize("node", ["plant", "controller"])
+def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
+    """SIGSTOP 0.3 s, SIGCONT: a stopped plant is a harness overrun (run invalid, exit 3); a stopped controller
+    is the controller going silent (its watchdog trip, exit 1), not a harness overrun of the plant."""
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "6", "--out", str(out),
+                                "--json", "--channel", f"uds:{tmp_path / 'bus.sock'}"],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
+        time.sleep(0.1)
+    pid = _node_pid(process.pid, node)
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGCONT)
+    summary = json.loads(process.communicate(timeout=120)[0])
+    harness, trips = summary["harness"], summary["faults_detected"]["plant_watchdog_trips"]
+    if node == "plant":
+        assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
+        assert harness["overruns"] >= 1 and harness["worst_lateness_s"] >= 0.2
+        assert summary["failures"][0].startswith("INVALID run")
+    else:
+        assert trips - harness["watchdog_trips"] >= 1  # a trip the harness did not cause
+        assert process.returncode in (1, 3) and not summary["passed"]
