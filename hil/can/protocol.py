@@ -304,6 +304,11 @@ class Decoder:
         self.counters.accepted += 1
         return DecodedFrame(msg.name, frame.arbitration_id, frame.timestamp, data, signals)
 
+    def forget_counters(self) -> None:
+        """Forget every E2E stream's last rolling counter: the next frame of each starts it afresh."""
+        for checker in self._checkers.values():
+            checker.last_counter = None
+
     def _lookup(self, frame: can.Message) -> Message | None:
         if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame or frame.is_fd:
             return None

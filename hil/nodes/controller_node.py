@@ -48,7 +48,7 @@ from hil.can.protocol import (
 )
 from hil.nodes.timing import percentiles
 
-CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
+CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand", "HeartbeatPlant")
 HEARTBEAT_PERIOD_S = 0.1
 LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 """Sensor timeout on the wall clock in lock-step runs, where wall time between samples is arbitrary."""
@@ -91,6 +91,9 @@ class ControllerNode:
         self.setpoint_counts = 0
         self._clock = clock
         self._samples = SampleCounterTracker()
+        self._period_ms = config.period_s * 1e3
+        self.resync_pending = False
+        self.resyncs = 0
         self._sensor: DecodedFrame | None = None
         self._last_sensor_s: float | None = None
         self._pending_telemetry: tuple[int, float] | None = None
@@ -120,6 +123,14 @@ class ControllerNode:
         strain = tuple(int(frame.signals[f"strain_adc_{i}"]) for i in range(1, self.gauge_count))
         return self._step(now_s, strain)
 
+    def _on_HeartbeatPlant(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        """After a host reset, take the plant's sample number from its uptime (plant time, ms)."""
+        if self.resync_pending:
+            self._samples.value = round(int(frame.signals["uptime_ms"]) / self._period_ms) % SAMPLE_COUNTER_MODULUS
+            self.resync_pending = False
+            self.resyncs += 1
+        return []
+
     def _on_Setpoint(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         self.setpoint_counts = int(frame.signals["tip_setpoint_counts"])
         return []
@@ -137,6 +148,7 @@ class ControllerNode:
             controller.set_learning(self.learning_enabled)
         elif command == ModeCode.RESET:
             controller.reset()
+            self._resync()
         elif command == ModeCode.RESET_WEIGHTS:
             result = AckResult.ACCEPTED if controller.reset_weights() else AckResult.REFUSED
             return [self._param_ack(AckRequest.RESET_WEIGHTS, 0, 0, result, now_s)]
@@ -145,6 +157,21 @@ class ControllerNode:
             return []
         self._set_state(ControllerState(int(controller.telemetry()["state"])))
         return []
+
+    def _resync(self) -> None:
+        """Forget the sample counter and the sensor frames' rolling-counter history: the next sample counts afresh.
+
+        The host's explicit ``reset`` is the only path here (a plant restart or a gap of 16 samples
+        or more leaves the 4-bit rolling counter ambiguous). The next HeartbeatPlant (its uptime is
+        plant time, so ``uptime_ms / period`` is the sample it goes out with) seeds the full sample
+        counter; until then the counter restarts from the rolling counter (right after a plant
+        restart). To be authenticated with the bus security work: a forged reset must not resync
+        the loop.
+        """
+        self._samples = SampleCounterTracker()
+        self._sensor = None
+        self.decoder.forget_counters()
+        self.resync_pending = True
 
     def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         param_id, raw = int(frame.signals["param_id"]), int(frame.signals["param_value"])
@@ -294,6 +321,7 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "param_accepted": stats.param_accepted,
         "param_refused": stats.param_refused,
         "incomplete_samples": stats.incomplete_samples,
+        "resyncs": node.resyncs,
         "step_time_s": percentiles(stats.step_time_s),
         "state": ControllerState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,

@@ -24,7 +24,10 @@ Per sample k:
 3. ``end_sample()`` applies the torque through the actuator and advances one period. Without
    an answer the last valid command is held; the drive-style watchdog trips when no valid
    torque command came for ``watchdog_timeout_s`` of plant time: zero torque from then on,
-   node state FAULT in HeartbeatPlant (sent at once), latched for the run.
+   node state FAULT in HeartbeatPlant (sent at once), latched until the host re-enables the
+   controller: its heartbeat reporting a state other than RUN after the trip (the host's reset)
+   and then RUN again (the host's enable) re-arms the watchdog (``rearms``) and sends a heartbeat
+   with the next sample, whose uptime (plant time) lets the controller resync its sample counter.
 
 ``run_realtime`` and ``run_lockstep`` are the two I/O loops.
 
@@ -109,6 +112,8 @@ class PlantNode:
         self.watchdog_trips = 0
         self.stale_torque = 0
         self.controller_state: int | None = None
+        self.rearms = 0
+        self._rearm_seen_stop = False
         self.harness_overruns = 0
         self.harness_trips = 0
         self.worst_lateness_s = 0.0
@@ -184,6 +189,7 @@ class PlantNode:
             return []
         if decoded.name == "HeartbeatController":
             self.controller_state = int(decoded.signals["node_state"])
+            self._follow_recovery()
             return []
         counter = int(decoded.signals["sample_counter"])
         if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
@@ -193,6 +199,18 @@ class PlantNode:
         self._answer_q15 = int(decoded.signals["torque_q15"])
         self._roundtrip_s = now_s - self._sent_s
         return []
+
+    def _follow_recovery(self) -> None:
+        """Re-arm a tripped watchdog once the controller went through a non-RUN state back to RUN."""
+        if not self.tripped:
+            return
+        if self.controller_state != int(ControllerState.RUN):
+            self._rearm_seen_stop = True
+        elif self._rearm_seen_stop:
+            self.tripped = self._rearm_seen_stop = False
+            self._last_valid_s = self.time_s
+            self._next_heartbeat_s = 0.0  # announce RUN with the next sample: its uptime resyncs the controller
+            self.rearms += 1
 
     def end_sample(self) -> list[can.Message]:
         """Apply the torque and advance one period; returns a heartbeat if the watchdog just tripped."""
@@ -298,7 +316,7 @@ class PlantNode:
         trips = [r for r in self.log.roundtrip_s if r is not None]
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
                 "roundtrip_s": percentiles(trips), "steps": len(self.log.sample),
-                "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
+                "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
                 "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s}
 
 

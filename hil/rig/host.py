@@ -3,7 +3,11 @@
 ``Host`` follows the controller's heartbeat, the plant's samples (its truth frames) and the
 ParamAck answers, and decides what to send: enable once both nodes are up (after the
 ``before_enable`` commands), disable at a timed command's sample, the commands one ParamAck at
-a time, enable again, disable after the plant's last sample.
+a time, enable again, disable after the plant's last sample. With the scenario's ``recover``,
+a FAULT in either node's heartbeat is answered with ModeCommand reset and, once the controller
+reports INIT/READY, enable: the controller resyncs its sample counter from the plant's next
+heartbeat and the plant re-arms its watchdog (``hil.nodes``). This is the one resync path,
+a host command; it is to be authenticated with the bus security work.
 """
 
 from __future__ import annotations
@@ -19,8 +23,10 @@ from hil.can.contract import AckRequest, AckResult, ModeCode
 from hil.can.protocol import Decoder, Encoder, SampleUnwrapper, frame_id
 from hil.rig.scenario import RESET_WEIGHTS, HostCommand, Scenario
 
-STATE_INIT, STATE_READY = 0, 1
+STATE_INIT, STATE_READY, STATE_FAULT = 0, 1, 3
 ENABLE_RETRY_S = 1.0
+RESET_RETRY_S = 0.2
+"""Resend reset while a node still reports FAULT this long after it (a stopped controller drops a stale one)."""
 ACK_TIMEOUT_S = 1.0
 HOST_DISCARD_S = 0.1
 ACK_RESULTS = {result: result.name.lower() for result in AckResult}
@@ -58,6 +64,9 @@ class Host:
     results: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     in_flight: deque[tuple[int, bytes]] = dataclasses.field(default_factory=deque)
     discarded_at: float = 0.0
+    recovering: bool = False
+    reset_at: float = 0.0
+    recoveries: int = 0
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, bus: can.BusABC) -> Host:
@@ -82,8 +91,10 @@ class Host:
         frame_id_, ids = frame.arbitration_id, self.ids
         if frame_id_ == ids["HeartbeatPlant"]:
             self.plant_alive = True
+            self._recover_from(frame)
         elif frame_id_ == ids["HeartbeatController"] and len(frame.data) == 8:
             self.state = frame.data[2]
+            self._recover_from(frame)
         elif frame_id_ == ids["PlantTruthAngles"] and len(frame.data) == 8 and not self.stopped:
             if self.samples.update(int.from_bytes(frame.data[:2], "little")) >= self.last_sample:
                 self.stopped = True
@@ -106,6 +117,22 @@ class Host:
                 pass
 
     # -- decisions -----------------------------------------------------------------------------
+    def _recover_from(self, heartbeat: can.Message) -> None:
+        """With ``recover``: reset on a node's FAULT heartbeat, enable once the controller is back in INIT/READY."""
+        if not self.scenario.recover or self.stopped or self.enabled_at is None or len(heartbeat.data) != 8:
+            return
+        if self.recovering and heartbeat.arbitration_id == self.ids["HeartbeatController"] \
+                and self.state in (STATE_INIT, STATE_READY):
+            self.recovering = False
+            self.recoveries += 1
+            self.send_mode(ModeCode.ENABLE)
+            self.enabled_at = time.monotonic()
+        elif heartbeat.data[2] == STATE_FAULT and (not self.recovering or
+                                                   time.monotonic() - self.reset_at > RESET_RETRY_S):
+            self.recovering = True
+            self.reset_at = time.monotonic()
+            self.send_mode(ModeCode.RESET)
+
     def _advance(self) -> None:
         """Send what is due: the next host command (disabling first when running), else enable."""
         if self.stopped or self.outstanding is not None or not self.plant_alive:
@@ -116,7 +143,7 @@ class Host:
                 self.send_mode(ModeCode.DISABLE)
                 self.paused = True
             self._send_command(due)
-        elif self.paused or (self.state in (STATE_INIT, STATE_READY) and self._enable_waiting()):
+        elif not self.recovering and (self.paused or (self.state in (STATE_INIT, STATE_READY) and self._enable_waiting())):
             self.paused = False
             self.send_mode(ModeCode.ENABLE)
             self.enabled_at = time.monotonic()

@@ -229,4 +229,4 @@ def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     finally:
         frames.decode_all()
     return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
-            "parameters": host.parameters(), "interrupted": interrupted}
+            "parameters": host.parameters(), "interrupted": interrupted, "recoveries": host.recoveries}

@@ -9,6 +9,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
+    recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
@@ -62,7 +63,7 @@ DEFAULT_DURATION_S = 20.0
 TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
-TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
+TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id", "recover",
                   "weights_path", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
@@ -84,6 +85,7 @@ class _TopLevel:
     timing: str
     node_id: int
     weights_path: str
+    recover: bool
 
 
 @dataclass(frozen=True)
@@ -150,6 +152,7 @@ class Scenario:
     passes: PassCriteria
     data: dict[str, Any]
     parameters: tuple[HostCommand, ...] = ()
+    recover: bool = False
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -214,6 +217,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         passes=_pass_criteria(check_table("scenario pass", data.get("pass", {}))),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
+        recover=bool(data.get("recover", False)),
     )
 
 

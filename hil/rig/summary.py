@@ -70,6 +70,9 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "parameters": tap["parameters"],
         "interrupted": tap.get("interrupted", False),
         "harness": _harness(plant),
+        "recoveries": tap.get("recoveries", 0),
+        "resyncs": (controller or {}).get("resyncs", 0),
+        "watchdog_rearms": (plant or {}).get("rearms", 0),
     }
     summary["invalid"] = summary["harness"]["overruns"] > 0
     found = failures(scenario, summary, plant, controller, tap)

@@ -155,3 +155,71 @@ def test_cores_wired_directly_reproduce_closed_loop(kind):
     plant, controller = PlantNode(b.plant, b.reference), ControllerNode(b.controller)
     _enable(controller, Encoder(0))
     assert _wired(plant, controller, len(expected)) == expected
+
+
+def _serve(controller, plant_node, samples, now_s):
+    """Run ``samples`` plant samples through ``controller``; how many torque answers the plant accepted."""
+    accepted = 0
+    for _ in range(samples):
+        now_s += 0.008
+        for frame in plant_node.begin_sample(now_s):
+            for answer in controller.on_frame(frame, now_s):
+                stale = plant_node.stale_torque
+                plant_node.on_frame(answer, now_s)
+                accepted += plant_node.stale_torque == stale and answer.arbitration_id & 0x7F0 == 0x100
+        for frame in controller.poll(now_s):
+            plant_node.on_frame(frame, now_s)
+        plant_node.end_sample()
+    return accepted
+
+
+def _plant():
+    parts = prepare(SimSettings(controller="float", duration_s=10.0))
+    return PlantNode(parts.plant, parts.reference)
+
+
+def test_reset_and_enable_resync_the_sample_counter_after_a_plant_restart():
+    """A restarted plant counts from 0 again; the controller's tracker is 500 ahead (a multiple of 16 off
+    after the wrap). Without a resync none of its answers match; after the host's reset + enable all do."""
+    node, _ = _node()
+    host = Encoder(0)
+    _enable(node, host)
+    assert _serve(node, _plant(), 500, 0.0) == 500
+    restarted = _plant()
+    assert _serve(node, restarted, 100, 10.0) == 0
+    node.on_frame(host.encode("ModeCommand", {"command": 5}), 20.0)  # reset: the one resync path (host only)
+    _enable(node, host, 20.0)
+    again = _plant()
+    assert _serve(node, again, 100, 20.0) == 100
+
+
+def _stall(plant_node, samples):
+    """The plant runs on while the controller hears nothing (a SIGSTOPped controller)."""
+    for _ in range(samples):
+        plant_node.begin_sample(0.0)
+        plant_node.end_sample()
+
+
+@pytest.mark.parametrize("gap", [16, 48, 125])
+def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
+    """After a gap the 4-bit rolling counter is ambiguous: the tracker is a multiple of 16 off and no answer
+    matches, even after reset alone; the plant's heartbeat (uptime = plant time) reseeds it after the host's
+    reset, the plant's watchdog re-arms on the controller's reset -> RUN, and the answers are accepted again."""
+    node, _ = _node()
+    host = Encoder(0)
+    _enable(node, host)
+    plant = _plant()
+    assert _serve(node, plant, 200, 0.0) == 200
+    _stall(plant, gap)
+    assert plant.tripped
+    assert _serve(node, plant, 50, 1.6 + gap * 0.008) == 0  # before: 0 of 50 accepted
+    now_s = 10.0
+    node.on_frame(host.encode("ModeCommand", {"command": 5}), now_s)
+    for frame in node.poll(now_s):  # the controller's heartbeat shows the reset (INIT)
+        plant.on_frame(frame, now_s)
+    _enable(node, host, now_s)
+    accepted = _serve(node, plant, 100, now_s)
+    # the plant re-arms on the controller's RUN heartbeat (polled after sample 1) and sends its own heartbeat
+    # with sample 2, which reseeds the controller: from sample 3 on every answer is accepted and applied
+    assert accepted >= 98 and node.resyncs == 1 and plant.rearms == 1
+    assert not plant.tripped and all(plant.log.answered[-98:])

@@ -256,3 +256,29 @@ def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
     else:
         assert trips - harness["watchdog_trips"] >= 1  # a trip the harness did not cause
         assert process.returncode in (1, 3) and not summary["passed"]
+
+
+@pytest.mark.parametrize("node", ["plant", "controller"])
+def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, tmp_path):
+    """SIGSTOP 0.3 s (about 37 samples, more than 16: the rolling counter alone cannot resync), SIGCONT.
+    With ``recover = true`` the host answers the FAULT with reset + enable, the controller resyncs its sample
+    counter from the plant's heartbeat, the plant re-arms its watchdog, and the last 2 s are answered again."""
+    scenario = tmp_path / "recover.toml"
+    scenario.write_text('name = "recover"\ncontroller = "fixed"\nduration_s = 8.0\nrecover = true\n')
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--scenario", str(scenario), "--json",
+                                "--out", str(out), "--channel", f"uds:{tmp_path / 'bus.sock'}"],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
+        time.sleep(0.1)
+    pid = _node_pid(process.pid, node)
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGCONT)
+    summary = json.loads(process.communicate(timeout=120)[0])
+    assert summary["faults_detected"]["plant_watchdog_trips"] >= 1  # the stall did fault the loop
+    assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1 and summary["watchdog_rearms"] >= 1
+    answered = [m.data["answered"] for m in read_run(out / "run.mcap").messages["/timing"]]
+    tail = answered[-250:]  # the last 2 s
+    assert len(answered) >= 900 and sum(tail) >= 0.95 * len(tail)
