@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from flexsim.model import FIDELITIES
 from hil.cli._args import add_out_argument, check_out_dir
@@ -35,19 +36,24 @@ def _tune(fidelity: str) -> int:
     return 0
 
 
+def _progress(message: str) -> None:
+    """One line per part of the suite on stderr (stdout stays the table or the JSON)."""
+    print(f"flexlink paper: {message}", file=sys.stderr, flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the suite; print a table or JSON; with ``--out`` write the report and figures."""
     check_out_dir(args.out)
     if args.tune:
         return _tune(args.fidelity)
     if args.out is not None:
-        report = build_report(args.fidelity, args.controller)
+        report = build_report(args.fidelity, args.controller, _progress)
         results = report.results
         args.out.mkdir(parents=True, exist_ok=True)
         write_figures(results, args.out / FIGURE_DIR)
         (args.out / REPORT_NAME).write_text(render_markdown(report, FIGURE_DIR))
     else:
-        results = run_paper_suite(args.fidelity, args.controller)
+        results = run_paper_suite(args.fidelity, args.controller, progress=_progress)
     if args.json:
         print(json.dumps([to_json_value(r.as_dict()) for r in results]))
     else:

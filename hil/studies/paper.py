@@ -8,6 +8,7 @@ plants with other damping; ``build_report`` gathers what ``docs/paper-reproducti
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,9 +82,15 @@ def run_paper_suite(
     controller: str = "float",
     velocity_weight: str = "s",
     cases: tuple[PaperCase, ...] = PAPER_CASES,
+    progress: Callable[[str], None] | None = None,
 ) -> list[CaseResult]:
-    """Run every case in ``cases`` (one process, one after the other)."""
-    return [run_case(case, fidelity, controller, velocity_weight) for case in cases]
+    """Run every case in ``cases`` (one process, one after the other); ``progress`` hears of each case."""
+    say = progress or (lambda message: None)
+    results = []
+    for i, case in enumerate(cases, start=1):
+        say(f"{fidelity} model, {controller} controller: case {i}/{len(cases)} {case.name}")
+        results.append(run_case(case, fidelity, controller, velocity_weight))
+    return results
 
 
 def tail_rms_rad(sim: SimResult, tail_s: float) -> float:
@@ -149,15 +156,17 @@ def other_fidelity(fidelity: str) -> str:
     return "paper" if fidelity == "exact" else "exact"
 
 
-def build_report(fidelity: str = "exact", controller: str = "float") -> PaperReport:
-    """Run the suite and the side studies behind the reproduction report."""
+def build_report(fidelity: str = "exact", controller: str = "float",
+                 progress: Callable[[str], None] | None = None) -> PaperReport:
+    """Run the suite and the side studies behind the reproduction report (``progress`` hears of each part)."""
+    say = progress or (lambda message: None)
     other_kind = "fixed" if controller == "float" else "float"
-    return PaperReport(
-        fidelity=fidelity,
-        controller=controller,
-        results=run_paper_suite(fidelity, controller),
-        other_fidelity=run_paper_suite(other_fidelity(fidelity), controller),
-        other_controller=run_paper_suite(fidelity, other_kind),
-        damping={f: damping_study(f) for f in (fidelity, other_fidelity(fidelity))},
-        eq9=run_case(case_by_name("fig6"), fidelity, controller, velocity_weight="2s/T"),
-    )
+    results = run_paper_suite(fidelity, controller, progress=say)
+    other = run_paper_suite(other_fidelity(fidelity), controller, progress=say)
+    other_controller = run_paper_suite(fidelity, other_kind, progress=say)
+    say("damping study")
+    damping = {f: damping_study(f) for f in (fidelity, other_fidelity(fidelity))}
+    say("Eq. 9 velocity weight (fig6, 2s/T)")
+    return PaperReport(fidelity=fidelity, controller=controller, results=results, other_fidelity=other,
+                       other_controller=other_controller, damping=damping,
+                       eq9=run_case(case_by_name("fig6"), fidelity, controller, velocity_weight="2s/T"))

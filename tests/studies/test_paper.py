@@ -60,3 +60,16 @@ def test_undamped_s0_case_does_not_converge_in_the_same_budget():
     assert not result.sim.metrics.converged
     damped = run_case(case_by_name("fig5"), duration_s=30.0)
     assert damped.sim.metrics.converged
+
+
+def test_the_suite_reports_each_case_as_it_starts():
+    import dataclasses
+
+    from hil.studies.paper import run_paper_suite
+    from hil.studies.paper_cases import PAPER_CASES
+
+    short = tuple(dataclasses.replace(case, duration_s=1.0) for case in PAPER_CASES[:2])
+    heard = []
+    results = run_paper_suite(cases=short, progress=heard.append)
+    assert heard == [f"exact model, float controller: case {i}/2 {case.name}" for i, case in enumerate(short, 1)]
+    assert [r.case.name for r in results] == [c.name for c in short]
