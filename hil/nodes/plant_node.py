@@ -78,9 +78,14 @@ class NodeState:
 
 @dataclass
 class PlantLog:
-    """One entry per sample: plant truth, the torque applied, whether it was answered, timing."""
+    """One entry per sample: plant truth, the torque applied, whether it was answered, timing.
+
+    wall_s: the wall clock (``time.time()``, the clock of the CAN frame timestamps) when the
+    sample's frames were built, so the log can stamp truth and timing on the frames' clock.
+    """
 
     sample: list[int] = field(default_factory=list)
+    wall_s: list[float] = field(default_factory=list)
     time_s: list[float] = field(default_factory=list)
     reference_rad: list[float] = field(default_factory=list)
     tip_rad: list[float] = field(default_factory=list)
@@ -251,6 +256,7 @@ class PlantNode:
     def _record(self, sample: SensorSample, applied_nm: float, answered: bool, lateness_s: float | None) -> None:
         log = self.log
         log.sample.append(self.plant.periods - 1)
+        log.wall_s.append(self._sent_s)
         log.time_s.append(sample.time_s)
         log.reference_rad.append(self._sample_reference_rad)
         log.tip_rad.append(sample.tip_angle_rad)

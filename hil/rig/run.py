@@ -14,8 +14,10 @@
 3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``;
    frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own and
    the tap logs them when they come back, at their place in the bus order, which is the order
-   the controller received them in), decodes them onto ``/can/<Message>`` once the run
-   is over (``hil.rig.tap.TapLog``: the decoding stays out of the nodes' CPU time); when the plant
+   the controller received them in), decodes them onto ``/can/<Message>`` in batches every
+   ``DECODE_BATCH_S`` (``hil.rig.tap.TapLog``; the tap runs on the normal scheduler below the
+   real-time nodes, so the decoding waits for them, and holds at most one batch of frames in
+   RAM); when the plant
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
    on ``/plant/truth`` and timing on ``/timing``, metadata ``run_config`` (plant config,
    controller kind and full ``ControllerConfig``, timing mode, scenario) and ``summary``;
@@ -65,6 +67,8 @@ START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
 REALTIME_SLACK_S = 30.0
 LOCKSTEP_WALL_PER_SIM = 10.0
+DECODE_BATCH_S = 1.0
+"""The tap decodes the frames it logged raw every this many seconds: a killed run keeps all but its last batch."""
 
 
 @dataclasses.dataclass
@@ -209,6 +213,7 @@ def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     deadline = time.monotonic() + budget_s
     live = LiveStatus(duration_s, scenario.settings.plant.period_s, host.ids["PlantTruthAngles"])
     next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
+    next_batch_s = time.monotonic() + DECODE_BATCH_S
     interrupted = False
     try:
         while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
@@ -220,6 +225,9 @@ def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes,
                 frames.add(frame, host.direction(frame))
                 host.on_frame(frame)
                 live.on_frame(frame)
+            if time.monotonic() >= next_batch_s:
+                next_batch_s = time.monotonic() + DECODE_BATCH_S
+                frames.decode_all()
             if on_progress is not None and time.monotonic() >= next_report_s:
                 next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
                 on_progress(live)

@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any, Protocol
 
 import numpy as np
@@ -29,10 +28,12 @@ class NodeReports(Protocol):
     def report(self, name: str) -> dict[str, Any] | None: ...
 
 
-def _log_plant_steps(log: RunLog, plant_log: dict[str, list], start_ns: int) -> None:
+def _log_plant_steps(log: RunLog, plant_log: dict[str, list]) -> None:
+    """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
+    frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer."""
     keys = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
     for i, sample in enumerate(plant_log["sample"]):
-        t_ns = start_ns + round(plant_log["time_s"][i] * 1e9)
+        t_ns = round(plant_log["wall_s"][i] * 1e9)
         log.log("/plant/truth", {"sample": sample, **{k: plant_log[k][i] for k in keys}}, t_ns)
         log.log("/timing", {"sample": sample, "lateness_s": plant_log["lateness_s"][i],
                             "roundtrip_s": plant_log["roundtrip_s"][i], "answered": plant_log["answered"][i]}, t_ns)
@@ -43,8 +44,7 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
     exit_codes = nodes.exit_codes()
     metrics = None
     if plant is not None:
-        _log_plant_steps(log, plant["log"], time.time_ns() - round(len(plant["log"]["sample"]) *
-                                                                    scenario.settings.plant.period_s * 1e9))
+        _log_plant_steps(log, plant["log"])
         metrics = _metrics(plant["log"])
     lateness = (plant or {}).get("lateness") or {}
     detected = _faults_detected(plant, controller)

@@ -1,4 +1,4 @@
-"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded after the run."""
+"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded in batches."""
 
 from __future__ import annotations
 
@@ -31,12 +31,13 @@ def enlarge_receive_buffer(bus: can.BusABC) -> None:
 
 
 class TapLog:
-    """The tap's frames: raw on ``/can/frames`` as they arrive, decoded by ``decode_all`` later.
+    """The tap's frames: raw on ``/can/frames`` as they arrive, decoded by ``decode_all`` in batches.
 
     Checking and decoding a frame (E2E, cantools scaling, JSON of the signals) costs several
-    times what logging the raw frame costs; deferring it to the end of the run keeps the tap
-    from taking CPU the nodes need (the vcan VM has one CPU for all three processes). The
-    ``decoder`` sees every frame in bus order, so its counters are those of a live decode.
+    times what logging the raw frame costs; batching it (the orchestrator calls ``decode_all``
+    about once a second) keeps it out of the way of each sample's frames, and RAM holds one
+    batch at most. The ``decoder`` sees every frame in bus order, so its counters are those of
+    a live decode.
     """
 
     def __init__(self, log: RunLog, decoder: Decoder) -> None:

@@ -209,7 +209,7 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 50:
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 2500:  # several decode batches
         time.sleep(0.2)
     children = _children(process.pid)
     assert len(children) == 3  # the auto channel's UDS broker, controller, plant
@@ -222,6 +222,9 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     for pid in left:
         os.kill(pid, signal.SIGKILL)
     assert left == []
+    run = read_run(out / "run.mcap")  # the killed run's decoded topics: all but the last batch
+    raw_torque = sum(m.data["id"] == 0x100 for m in run.messages["/can/frames"])
+    assert raw_torque > 300 and len(run.messages.get("/can/TorqueCommand", [])) >= raw_torque - 150  # one batch: 125
 
 
 def _node_pid(orchestrator_pid, name):
@@ -282,3 +285,23 @@ def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, tmp
     answered = [m.data["answered"] for m in read_run(out / "run.mcap").messages["/timing"]]
     tail = answered[-250:]  # the last 2 s
     assert len(answered) >= 900 and sum(tail) >= 0.95 * len(tail)
+
+
+def test_one_clock_for_all_topics_of_a_sample(tmp_path):
+    """/plant/truth and /timing of sample k are stamped on the clock of the CAN truth frame of sample k: the
+    median offset is the send path's (< 2 ms; it was 548 ms, the whole log shifted), the worst one a stall's."""
+    scenario = scenario_from_dict(with_overrides({"name": "clock", "controller": "float", "duration_s": 3.0,
+                                                  "timing": "lockstep"}))
+    result = run_hil(scenario, f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run")
+    run = read_run(result.mcap)
+    can_truth = {}
+    unwrap = None
+    for m in run.messages["/can/PlantTruthAngles"]:
+        counter = m.data["sample_counter"]
+        unwrap = counter if unwrap is None else unwrap + (counter - unwrap) % 65536
+        can_truth[unwrap] = m.log_time_ns
+    offsets_s = [abs(m.log_time_ns - can_truth[m.data["sample"]]) * 1e-9 for m in run.messages["/plant/truth"]]
+    assert len(offsets_s) == 375 and sorted(offsets_s)[len(offsets_s) // 2] < 0.002 and max(offsets_s) < 0.1
+    timing = {m.data["sample"]: m.log_time_ns for m in run.messages["/timing"]}
+    truth = {m.data["sample"]: m.log_time_ns for m in run.messages["/plant/truth"]}
+    assert timing == truth
