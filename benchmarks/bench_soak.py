@@ -6,7 +6,8 @@ Starts ``flexlink hil run`` (fixed controller, nominal scenario, real time) for 
 and samples the resident set size (``VmRSS``) of the orchestrator and of each child it started
 (UDS broker, controller, plant) every ``--sample-s`` seconds. Reports RSS per process at the
 start of sampling, the middle and the end and its slope in MB/h (least squares over all
-samples after the first minute), MCAP MB per hour of run, and per hour of real-time running:
+samples after the first minute while the plant runs: the orchestrator's summary and report
+after the run are not the run), MCAP MB per hour of run, and per hour of real-time running:
 deadline misses, unanswered samples (``/timing`` answered = false), lost frames and harness
 overruns (``summary.harness``). A benchmark, not a test: the figures depend on the machine
 and its load; ``tests/rig/test_soak.py`` (marker ``soak``, skipped by default) runs 10 minutes.
@@ -86,7 +87,7 @@ def _figures(summary: dict[str, Any], samples: list[dict[str, Any]], mcap: Path)
     answered = [m.data["answered"] for m in read_run(mcap).messages.get("/timing", [])]
     rss: dict[str, Any] = {}
     for role in ("orchestrator", "broker", "controller", "plant"):
-        series = [(s["t_s"], s[role]) for s in samples if s.get(role) is not None]
+        series = [(s["t_s"], s[role]) for s in samples if s.get(role) is not None and s.get("plant") is not None]
         if not series:
             continue
         times, values = np.array(series).T

@@ -91,6 +91,7 @@ def _text(s: dict) -> str:
         f"  faults injected {s['faults_injected'] or 'none'}; detected {s['faults_detected']}",
         f"  controller {s['controller_state']} ({s['controller_fault']})",
         f"  harness overruns {s['harness']['overruns']} (worst plant lateness {_ms_value(s['harness']['worst_lateness_s'])}, "
+        f"worst controller loop gap {_ms_value(s['harness']['worst_controller_gap_s'])}, "
         f"watchdog trips they caused {s['harness']['watchdog_trips']})",
         f"  {_verdict(s)}",
         f"  log {s['mcap']}",

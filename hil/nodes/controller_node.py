@@ -72,6 +72,8 @@ class ControllerNodeStats:
     param_refused: int = 0
     incomplete_samples: int = 0
     step_time_s: list[float] = field(default_factory=list)
+    harness_overruns: int = 0
+    worst_gap_s: float = 0.0
 
 
 class ControllerNode:
@@ -285,6 +287,16 @@ class ControllerNode:
             self._start_s = now_s
             self._next_heartbeat_s = now_s
 
+    def note_gap(self, gap_s: float) -> None:
+        """The I/O loop did not run for ``gap_s`` [s]: beyond the sensor timeout that is a harness overrun.
+
+        The loop wakes at least every few ms, so such a gap means this process was not scheduled (a host
+        stall): the sensor timeout it causes says nothing about the controller.
+        """
+        self.stats.worst_gap_s = max(self.stats.worst_gap_s, gap_s)
+        if gap_s > self.sensor_timeout_s:
+            self.stats.harness_overruns += 1
+
     def counters(self) -> dict[str, int]:
         """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder."""
         return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
@@ -297,8 +309,11 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
     Frames go out through ``path`` (fault injection on the node clock ``clock_s()``); the loop
     returns when ``should_stop()`` is true.
     """
+    last_s = time.monotonic()
     while not should_stop():
         frame = bus.recv(timeout=idle_timeout_s)
+        node.note_gap(time.monotonic() - last_s)
+        last_s = time.monotonic()
         now_s = time.time()
         if frame is not None:
             for answer in node.on_frame(frame, now_s):
@@ -322,6 +337,8 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "param_refused": stats.param_refused,
         "incomplete_samples": stats.incomplete_samples,
         "resyncs": node.resyncs,
+        "harness_overruns": stats.harness_overruns,
+        "worst_gap_s": stats.worst_gap_s,
         "step_time_s": percentiles(stats.step_time_s),
         "state": ControllerState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,

@@ -14,9 +14,10 @@ def failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
     failures = []
     harness = summary["harness"]
     if summary["invalid"]:
-        failures.append(f"INVALID run: {harness['overruns']} harness overrun(s) — the plant itself started a sample "
-                        f"{harness['worst_lateness_s'] * 1e3:.1f} ms late, beyond the {harness['horizon_s'] * 1e3:g} ms "
-                        f"watchdog horizon (host stall; says nothing about the controller)")
+        failures.append(f"INVALID run: {harness['overruns']} harness overrun(s) (plant {harness['plant_overruns']}: "
+                        f"worst sample start {_ms(harness['worst_lateness_s'])} late; controller process "
+                        f"{harness['controller_overruns']}: worst loop gap {_ms(harness['worst_controller_gap_s'])}), "
+                        f"beyond the {_ms(harness['horizon_s'])} horizon — a host stall, says nothing about the controller")
     codes = summary["exit_codes"]
     if plant is None or codes["plant"] != 0:
         failures.append(f"plant node failed (exit {codes['plant']})")
@@ -45,6 +46,10 @@ def failures(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
         failures.append("expected a FAULT; there was none")
     failures.extend(_metric_failures(passes, summary))
     return failures
+
+
+def _ms(seconds: float | None) -> str:
+    return "n/a" if seconds is None else f"{seconds * 1e3:.1f} ms"
 
 
 def parameter_failures(parameters: dict[str, Any]) -> list[str]:

@@ -69,7 +69,7 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "tap_frames": tap["counters"]["received"],
         "parameters": tap["parameters"],
         "interrupted": tap.get("interrupted", False),
-        "harness": _harness(plant),
+        "harness": _harness(plant, controller),
         "recoveries": tap.get("recoveries", 0),
         "resyncs": (controller or {}).get("resyncs", 0),
         "watchdog_rearms": (plant or {}).get("rearms", 0),
@@ -81,11 +81,15 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
     return summary
 
 
-def _harness(plant: dict | None) -> dict[str, Any]:
-    """The plant's own lateness: stalls beyond the watchdog horizon and the watchdog trips they caused."""
-    plant = plant or {}
-    return {"overruns": plant.get("harness_overruns", 0), "watchdog_trips": plant.get("harness_trips", 0),
-            "worst_lateness_s": plant.get("worst_lateness_s"), "horizon_s": plant.get("watchdog_timeout_s")}
+def _harness(plant: dict | None, controller: dict | None) -> dict[str, Any]:
+    """Stalls of the harness: the plant's own lateness beyond the watchdog horizon (and the trips it caused),
+    and gaps of the controller process's loop beyond its sensor timeout."""
+    plant, controller = plant or {}, controller or {}
+    plant_overruns, controller_overruns = plant.get("harness_overruns", 0), controller.get("harness_overruns", 0)
+    return {"overruns": plant_overruns + controller_overruns, "plant_overruns": plant_overruns,
+            "controller_overruns": controller_overruns, "watchdog_trips": plant.get("harness_trips", 0),
+            "worst_lateness_s": plant.get("worst_lateness_s"), "worst_controller_gap_s": controller.get("worst_gap_s"),
+            "horizon_s": plant.get("watchdog_timeout_s")}
 
 
 def _metrics(plant_log: dict[str, list]) -> dict[str, Any] | None:

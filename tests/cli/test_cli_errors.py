@@ -125,7 +125,9 @@ def test_report_and_analyze_outputs_are_checked_first(tmp_path, capsys):
     ('[beam]\nlength_m = "long"\n', ("beam.length_m = 'long'", "number")),
     ('[[fault]]\nkind = "drop"\nnode = "plant"\nstart_s = "soon"\n', ("fault[0].start_s = 'soon'", "number")),
     ("duration_s = true\n", ("scenario.duration_s = True", "number")),
-], ids=["beam-int", "beam-list", "fault-int", "pass-str", "beam-field-str", "fault-field-str", "duration-bool"])
+    ('recover = "yes"\n', ("scenario.recover = 'yes'", "true or false")),
+], ids=["beam-int", "beam-list", "fault-int", "pass-str", "beam-field-str", "fault-field-str", "duration-bool",
+        "recover-str"])
 def test_scenario_type_errors_at_load_time(text, words, tmp_path, capsys):
     code, err = _run(["hil", "run", "--scenario", _scenario(tmp_path, text), "--out", str(tmp_path / "r")], capsys)
     assert code == 2

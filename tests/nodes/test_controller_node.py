@@ -223,3 +223,13 @@ def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     # with sample 2, which reseeds the controller: from sample 3 on every answer is accepted and applied
     assert accepted >= 98 and node.resyncs == 1 and plant.rearms == 1
     assert not plant.tripped and all(plant.log.answered[-98:])
+
+
+def test_a_loop_gap_beyond_the_sensor_timeout_is_a_harness_overrun():
+    node, _ = _node()
+    for gap_s in (0.002, 0.003, 0.049):
+        node.note_gap(gap_s)
+    assert node.stats.harness_overruns == 0 and node.stats.worst_gap_s == 0.049
+    node.note_gap(node.sensor_timeout_s + 0.001)
+    node.note_gap(0.3)
+    assert node.stats.harness_overruns == 2 and node.stats.worst_gap_s == 0.3

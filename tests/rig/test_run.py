@@ -254,11 +254,12 @@ def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
     harness, trips = summary["harness"], summary["faults_detected"]["plant_watchdog_trips"]
     if node == "plant":
         assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
-        assert harness["overruns"] >= 1 and harness["worst_lateness_s"] >= 0.2
+        assert harness["plant_overruns"] >= 1 and harness["worst_lateness_s"] >= 0.2
         assert summary["failures"][0].startswith("INVALID run")
-    else:
-        assert trips - harness["watchdog_trips"] >= 1  # a trip the harness did not cause
-        assert process.returncode in (1, 3) and not summary["passed"]
+    else:  # the plant sees a controller gone silent; the controller process knows it was not scheduled
+        assert trips - harness["watchdog_trips"] >= 1  # a trip the plant's own lateness did not cause
+        assert harness["controller_overruns"] >= 1 and harness["worst_controller_gap_s"] >= 0.2
+        assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
 
 
 @pytest.mark.parametrize("node", ["plant", "controller"])
