@@ -36,6 +36,9 @@ def run(args: argparse.Namespace) -> int:
     with validating():
         config = load_config_json(args.config) if args.config else ControllerConfig()
         weights = Weights.load(args.weights) if args.weights else None
+    if weights is not None and weights.hidden_units != config.hidden_units:
+        raise ConfigError(f"--weights {str(args.weights)!r} has {weights.hidden_units} hidden units; "
+                          f"the configuration has hidden_units = {config.hidden_units}")
     written = export_bundle(args.out, config, weights, DBC_PATH, golden_steps=args.golden_steps)
     for path in written:
         print(f"wrote {path}")

@@ -188,8 +188,10 @@ def test_a_closed_stdout_is_quiet():
     assert err == ""
 
 
-def _live_frames(path: Path) -> int:
-    return len(read_run(path).messages.get("/can/frames", [])) if path.exists() else 0
+def _live_samples(path: Path) -> int:
+    """PlantTruthAngles frames (one per plant sample) in the complete chunks of a run log being written."""
+    frames = read_run(path).messages.get("/can/frames", []) if path.exists() else []
+    return sum(m.data["id"] == 0x700 for m in frames)
 
 
 def test_ctrl_c_during_hil_run_stops_nodes_finalises_log_and_writes_report(tmp_path):
@@ -197,10 +199,11 @@ def test_ctrl_c_during_hil_run_stops_nodes_finalises_log_and_writes_report(tmp_p
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out),
                                 "--channel", f"uds:{tmp_path / 'bus.sock'}"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 60  # the nodes start slowly on a loaded machine: wait for logged frames
-    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 200:
+    deadline = time.monotonic() + 120  # the nodes start slowly on a loaded machine (load 25 seen here)
+    while time.monotonic() < deadline and (sampled := _live_samples(out / "run.mcap")) <= 50:
         time.sleep(0.2)
     process.send_signal(signal.SIGINT)
+    assert sampled > 50, "the plant did not start sampling within 120 s"
     out_text, err_text = (s.decode() for s in process.communicate(timeout=60))
     assert process.returncode == 130, (err_text[-2000:], out_text[-500:])
     assert "Traceback" not in err_text and "interrupted" in err_text
