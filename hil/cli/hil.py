@@ -7,7 +7,7 @@ import json
 import sys
 
 from hil.cli._args import add_channel_argument, add_out_argument, check_out_dir, validating
-from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID
+from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
 from hil.rig.live import LiveStatus
 from hil.rig.run import default_out_dir, run_hil
@@ -52,8 +52,10 @@ def run(args: argparse.Namespace) -> int:
         print("flexlink hil: interrupted: nodes stopped, log and report of what ran written", file=sys.stderr)
         return EXIT_INTERRUPTED
     if summary["invalid"]:
-        return EXIT_INVALID
-    return 0 if result.passed else EXIT_FAILED
+        raise RunInvalid(summary["failures"][0])
+    if not result.passed:
+        raise RunFailed("; ".join(summary["failures"]))
+    return 0
 
 
 def _draw(live: LiveStatus) -> None:
