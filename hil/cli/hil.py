@@ -74,7 +74,7 @@ def _ms_value(seconds: float | None) -> str:
 
 def _verdict(s: dict) -> str:
     if s["passed"]:
-        return "PASSED"
+        return "PASSED (every criterion held)"
     return ("INVALID: " if s["invalid"] else "FAILED: ") + "; ".join(s["failures"])
 
 
@@ -85,7 +85,8 @@ def _text(s: dict) -> str:
         f"HIL {s['scenario']}: {s['controller']} controller, {s['timing']} over {s['transport']}, "
         f"{s['duration_s']:g} s simulated",
         f"  tip: settling {m.get('settling_time_s')} s, overshoot {m.get('overshoot_pct', float('nan')):.3g} %, "
-        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad, converged {m.get('converged')}",
+        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad",
+        f"  {m.get('horizon', 'verdict: not scored')}",
         f"  lateness {_ms(s['lateness_s'])}, deadline misses {s['deadline_misses']}",
         f"  round trip {_ms(s['roundtrip_s'])}",
         f"  frames sent {frames['sent']}, received {frames['received']}, dropped {frames['dropped']} "
@@ -95,6 +96,9 @@ def _text(s: dict) -> str:
         f"  harness overruns {s['harness']['overruns']} (worst plant lateness {_ms_value(s['harness']['worst_lateness_s'])}, "
         f"worst controller loop gap {_ms_value(s['harness']['worst_controller_gap_s'])}, "
         f"watchdog trips they caused {s['harness']['watchdog_trips']})",
+        "  criteria:",
+        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {c['measured']} (limit {c['limit']})"
+          for c in s["criteria"]),
         f"  {_verdict(s)}",
         f"  log {s['mcap']}",
         f"  report {s['report']}",

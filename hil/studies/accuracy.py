@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from firmware_model.config import FixedFormats
 from hil.core.reference import parse_reference
-from hil.core.settings import SimSettings, prepare
+from hil.core.settings import SimSettings, prepare, verdict_basis
 from hil.studies.accuracy_compare import (
     OPEN_LOOP_TOLERANCE_LSB,
     ClosedLoopComparison,
@@ -55,13 +55,14 @@ class TwinCheck:
     length_m: float
     tip_rel: ErrorStats
     sensitivity_rel: ErrorStats
-    float_converged: bool
-    fixed_converged: bool
+    float_converged: bool | None
+    fixed_converged: bool | None
 
     @property
     def goal_met(self) -> bool:
         """RMS tip difference within the goal, and the fixed loop converged if the float one did."""
-        return self.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (self.fixed_converged or not self.float_converged)
+        return self.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (self.fixed_converged is True
+                                                              or self.float_converged is not True)
 
 
 def twin_check(name: str, settings: SimSettings) -> TwinCheck:
@@ -91,7 +92,7 @@ class AccuracyReport:
     open_loop_learning: OpenLoopComparison
     closed_loop: ClosedLoopComparison
     sweep_duration_s: float
-    float_converged_sweep: bool
+    float_converged_sweep: bool | None
     sensitivity_sweep_rel: ErrorStats
     sweep: tuple[SweepPoint, ...]
     checks: tuple[TwinCheck, ...]
@@ -167,7 +168,7 @@ def accuracy_report(
         open_loop_learning=learning,
         closed_loop=closed_loop_comparison(float_run, fixed_run, sensitivity, step),
         sweep_duration_s=sweep_duration_s,
-        float_converged_sweep=trajectory_metrics(float_run.trajectory, periods).converged,
+        float_converged_sweep=trajectory_metrics(float_run.trajectory, verdict_basis(parts.plant), periods).converged,
         sensitivity_sweep_rel=ErrorStats.of(
             (sensitivity.trajectory.array("tip_rad") - float_run.trajectory.array("tip_rad"))[:periods] / step),
         sweep=tuple(points),

@@ -30,7 +30,8 @@ SUMMARY_KEYS = {"transport", "timing", "duration_s", "metrics", "lateness_s", "r
 
 def test_cli_json_summary_and_failed_criterion_exit_code(tmp_path, capsys):
     scenario = tmp_path / "expect.toml"
-    scenario.write_text('controller = "float"\nduration_s = 1.0\ntiming = "lockstep"\n[pass]\nexpect_fault = "plant_watchdog"\n')
+    scenario.write_text('controller = "float"\nduration_s = 1.0\ntiming = "lockstep"\n[pass]\nexpect_fault = "plant_watchdog"\n'
+                        'require_converged = false\n')
     code = main(["hil", "run", "--scenario", str(scenario), "--channel", f"uds:{tmp_path / 'bus.sock'}",
                  "--out", str(tmp_path / "run"), "--json"])
     summary = json.loads(capsys.readouterr().out)
@@ -84,7 +85,8 @@ def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
 
 def _lockstep(parameters, seed=4):
     return scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
-                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters}))
+                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters,
+                                              "pass": {"require_converged": False}}))
 
 
 def _in_process(settings, **controller_settings):
@@ -306,3 +308,16 @@ def test_one_clock_for_all_topics_of_a_sample(tmp_path):
     timing = {m.data["sample"]: m.log_time_ns for m in run.messages["/timing"]}
     truth = {m.data["sample"]: m.log_time_ns for m in run.messages["/plant/truth"]}
     assert timing == truth
+
+
+def test_a_command_still_unanswered_when_the_run_ends_is_reported_unanswered():
+    """The run may end between a ParamCommand and its ParamAck: that command did not demonstrably take effect."""
+    scenario = _lockstep([{"name": "q", "value": 2.0}])
+    bus = _FakeBus()
+    host = Host.for_scenario(scenario, bus)
+    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 1, "uptime_ms": 0}))
+    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 1,
+                                                 "uptime_ms": 0}))
+    parameters = host.parameters()
+    assert (parameters["sent"], parameters["unanswered"], parameters["not_sent"]) == (1, 1, 0)
+    assert parameter_failures(parameters) == ["parameter command q = 2 (before enable) was unanswered"]
