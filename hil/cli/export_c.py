@@ -12,8 +12,9 @@ from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from flexsim.params import BeamParams
 from hil.can.protocol import DBC_PATH
-from hil.cli.errors import CliError
+from hil.cli._args import add_out_argument, check_in_file, check_out_dir, validating
 from hil.core.configure import controller_config_for
+from hil.core.errors import ConfigError
 from hil.core.plant import Plant, PlantConfig
 from hil.core.tuning_table import with_tuned
 
@@ -27,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="configure for a beam of this length [m]: plant-derived fields from the model, the shipped "
                              "tuned settings of the nearest length (and its offline weights, if shipped); --config fields override")
     parser.add_argument("--weights", type=Path, metavar="FILE.npz", help="trained weights (default: the config's initial weights)")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="bundle directory (created)")
+    add_out_argument(parser, "bundle directory (created)", required=True)
     parser.add_argument(
         "--golden-steps", type=int, default=2000, metavar="N",
         help="steps of golden vectors from the Python model for `make check` (default 2000; 0: none)",
@@ -36,21 +37,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the bundle and list what was written."""
-    for name in ("config", "weights"):
-        path = getattr(args, name)
-        if path is not None and not path.is_file():
-            raise CliError(f"--{name} {path}: no such file")
+    check_in_file(args.config, "--config")
+    check_in_file(args.weights, "--weights")
     if args.golden_steps < 0:
-        raise CliError(f"--golden-steps {args.golden_steps}: must be >= 0")
-    if args.out.exists() and not args.out.is_dir():
-        raise CliError(f"--out {args.out}: exists and is not a directory")
+        raise ConfigError(f"--golden-steps {args.golden_steps}: must be >= 0")
+    check_out_dir(args.out)
     weights_path = args.weights
-    if args.length_m is not None:
-        config, tuned_weights = _config_for_length(args.length_m, args.config)
-        weights_path = weights_path or tuned_weights
-    else:
-        config = load_config_json(args.config) if args.config else ControllerConfig()
-    weights = Weights.load(weights_path) if weights_path else None
+    with validating():
+        if args.length_m is not None:
+            config, tuned_weights = _config_for_length(args.length_m, args.config)
+            weights_path = weights_path or tuned_weights
+        else:
+            config = load_config_json(args.config) if args.config else ControllerConfig()
+        weights = Weights.load(weights_path) if weights_path else None
+    if weights is not None and weights.hidden_units != config.hidden_units:
+        raise ConfigError(f"--weights {str(weights_path)!r} has {weights.hidden_units} hidden units; "
+                          f"the configuration has hidden_units = {config.hidden_units}")
     written = export_bundle(args.out, config, weights, DBC_PATH, golden_steps=args.golden_steps)
     for path in written:
         print(f"wrote {path}")

@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 from flexsim.model import FIDELITIES
-from hil.cli.errors import CliError
+from hil.cli._args import check_out_dir
+from hil.core.errors import ConfigError
 from hil.core.jsonvalue import to_json_value
 from hil.core.progress import ProgressBar
 from hil.studies.paper import CaseResult, build_report, run_case, run_paper_suite, tune_learning_rate
@@ -47,17 +48,18 @@ def _tune(fidelity: str) -> int:
 
 def _check(args: argparse.Namespace) -> None:
     """Reject option combinations that cannot work, before anything runs."""
+    check_out_dir(args.out)
     if args.case is not None:
         try:
             case_by_name(args.case)
         except ValueError as error:
-            raise CliError(str(error)) from None
+            raise ConfigError(str(error)) from None
         if args.out is not None:
-            raise CliError("--out regenerates the whole report; it cannot be combined with --case")
+            raise ConfigError("--out regenerates the whole report; it cannot be combined with --case")
     if args.long_horizon_s is not None and args.out is None:
-        raise CliError("--long-horizon-s adds a column to the report: give --out DIR (or use --case/--duration-s)")
+        raise ConfigError("--long-horizon-s adds a column to the report: give --out DIR (or use --case/--duration-s)")
     if args.out is not None and args.duration_s is not None:
-        raise CliError("--out runs every case for its own 100 s; use --long-horizon-s for a longer rerun")
+        raise ConfigError("--out runs every case for its own 100 s; use --long-horizon-s for a longer rerun")
 
 
 def _row(r: CaseResult) -> str:

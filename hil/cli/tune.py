@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.cli.errors import CliError
+from hil.cli._args import add_out_argument, check_out_dir, validating
 from hil.core.jsonvalue import to_json_value
 from hil.core.tuning_table import GAUGE_POSITIONS, TUNED_PATH, write_entry
 from hil.studies.tune import MAX_RADIUS, MIN_DAMPING, TuneResult, tune_length
@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="strain gauges (default: try 1 and 2, keep 2 only if it settles >= 10 %% faster)")
     parser.add_argument("--no-verify", action="store_true", help="skip the learning-rate verification runs")
     parser.add_argument("--json", action="store_true", help="print the tuned entry as one JSON object")
-    parser.add_argument("--out", type=Path, metavar="DIR", help="write DIR/tuned.json (a one-entry table)")
+    add_out_argument(parser, "write DIR/tuned.json (a one-entry table)")
     parser.add_argument("--ship", action="store_true", help=f"insert the entry into the shipped table {TUNED_PATH}")
 
 
@@ -48,9 +48,9 @@ def summary(result: TuneResult) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Tune, print, optionally write the entry."""
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        raise CliError(f"--out {str(args.out)!r} exists and is not a directory")
-    result = tune_length(args.length_m, args.gauges, verify=not args.no_verify)
+    check_out_dir(args.out)
+    with validating():
+        result = tune_length(args.length_m, args.gauges, verify=not args.no_verify)
     entry = to_json_value(result.entry())
     print(json.dumps(entry) if args.json else summary(result))
     if args.out is not None:

@@ -34,6 +34,12 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
     def check(name: str, limit: Any, measured: Any, passed: bool, failure: str) -> None:
         rows.append(({"name": name, "limit": limit, "measured": measured, "passed": bool(passed)}, failure))
 
+    harness = summary["harness"]
+    check("harness overruns (run valid)", 0, harness["overruns"], not summary["invalid"],
+          f"INVALID run: {harness['overruns']} harness overrun(s) (plant {harness['plant_overruns']}: "
+          f"worst sample start {_ms(harness['worst_lateness_s'])} late; controller process "
+          f"{harness['controller_overruns']}: worst loop gap {_ms(harness['worst_controller_gap_s'])}), "
+          f"beyond the {_ms(harness['horizon_s'])} horizon — a host stall, says nothing about the controller")
     codes = summary["exit_codes"]
     check("plant node exit code", 0, codes["plant"], plant is not None and codes["plant"] == 0,
           f"plant node failed (exit {codes['plant']})")
@@ -41,6 +47,8 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
           controller is not None and codes["controller"] in (0, None),
           f"controller node failed (exit {codes['controller']})")
     check("finished in time", True, not tap["timed_out"], not tap["timed_out"], "the run did not finish in time")
+    interrupted = bool(tap.get("interrupted"))
+    check("not interrupted", False, interrupted, not interrupted, "interrupted (Ctrl-C) before the end of the run")
     commands = summary["parameters"]
     failed_commands = parameter_failures(commands)
     check("parameter commands accepted", "all", f"{commands['accepted']} of {len(commands['commands'])} sent, "
@@ -51,6 +59,10 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
         _deadline_criterion(scenario, summary, plant, check)
     criteria = [row for row, _ in rows]
     return criteria, [failure for row, failure in rows if not row["passed"]]
+
+
+def _ms(seconds: float | None) -> str:
+    return "n/a" if seconds is None else f"{seconds * 1e3:.1f} ms"
 
 
 def parameter_failures(parameters: dict[str, Any]) -> list[str]:
@@ -64,7 +76,8 @@ def parameter_failures(parameters: dict[str, Any]) -> list[str]:
 
 def _fault_criterion(passes: PassCriteria, summary: dict[str, Any], check) -> None:
     detected = summary["faults_detected"]
-    watchdog, timeout = detected["plant_watchdog_trips"] > 0, detected["controller_sensor_timeouts"] > 0
+    controller_trips = detected["plant_watchdog_trips"] - summary["harness"]["watchdog_trips"]  # not the harness's own
+    watchdog, timeout = controller_trips > 0, detected["controller_sensor_timeouts"] > 0
     faulted = watchdog or timeout or summary["controller_state"] == "FAULT"
     measured = (f"watchdog trips {detected['plant_watchdog_trips']}, sensor timeouts "
                 f"{detected['controller_sensor_timeouts']}, controller {summary['controller_state']}")

@@ -11,6 +11,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     node_id = 0
     tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
                                       #   ([controller_settings] and [plant] gauge_xi override it)
+    recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
@@ -58,13 +59,14 @@ from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 from hil.core.tuning_table import with_tuned
+from hil.core.typecheck import check_table, check_tables, check_types
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
 TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
-TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
+TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id", "recover",
                   "weights_path", "tuned", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
@@ -72,6 +74,21 @@ PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
 PARAM_RAW_RANGE = (round(message("ParamCommand").get_signal_by_name("param_value").minimum / PARAM_SCALE),
                    round(message("ParamCommand").get_signal_by_name("param_value").maximum / PARAM_SCALE))
 PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults"}
+
+
+@dataclass(frozen=True)
+class _TopLevel:
+    """The types of a scenario file's top-level scalar keys (for ``check_types``)."""
+
+    name: str
+    description: str
+    controller: str
+    reference: str
+    duration_s: float
+    timing: str
+    node_id: int
+    weights_path: str
+    recover: bool
 
 
 @dataclass(frozen=True)
@@ -148,6 +165,7 @@ class Scenario:
     passes: PassCriteria
     data: dict[str, Any]
     parameters: tuple[HostCommand, ...] = ()
+    recover: bool = False
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -186,20 +204,25 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     unknown = set(data) - TOP_LEVEL_KEYS
     if unknown:
         raise ValueError(f"scenario: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(TOP_LEVEL_KEYS))}")
+    check_types("scenario", _TopLevel, data)
     timing = data.get("timing", "realtime")
     if timing not in TIMING_MODES:
         raise ValueError(f"scenario timing = {timing!r} is not allowed; choose one of {', '.join(TIMING_MODES)}")
     node_id = data.get("node_id", 0)
     check_node_id(node_id)
-    faults = [_fault(i, entry) for i, entry in enumerate(data.get("fault", []))]
-    plant = _plant_config(data.get("beam", {}), data.get("plant", {}), [f for f in faults if isinstance(f[1], Fault)])
-    controller_settings = dict(data.get("controller_settings", {}))
+    faults = [_fault(i, entry) for i, entry in enumerate(check_tables("scenario fault", data.get("fault", [])))]
+    plant_table = check_table("scenario plant", data.get("plant", {}))
+    plant = _plant_config(check_table("scenario beam", data.get("beam", {})), plant_table,
+                          [f for f in faults if isinstance(f[1], Fault)])
+    controller_settings = check_table("scenario controller_settings", data.get("controller_settings", {}))
+    check_types("scenario controller_settings", ControllerConfig, controller_settings)
+    controller_settings = dict(controller_settings)
     tuned = data.get("tuned", True)
     if not isinstance(tuned, bool):
         raise ValueError(f"scenario tuned = {tuned!r} is not allowed; choose true or false")
     if tuned:
         tuned_plant, controller_settings, _ = with_tuned(plant, controller_settings)
-        plant = plant if "gauge_xi" in data.get("plant", {}) else tuned_plant
+        plant = plant if "gauge_xi" in plant_table else tuned_plant
     settings_fields = {k: data[k] for k in ("controller", "reference", "duration_s", "weights_path") if k in data}
     settings = SimSettings(plant=plant, controller_settings=controller_settings, **settings_fields)
     if settings.controller_settings.get("tip_source") == "truth":
@@ -211,9 +234,10 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         timing=timing,
         node_id=node_id,
         link_faults=tuple(f for _, f in faults if isinstance(f, LinkFault)),
-        passes=_pass_criteria(data.get("pass", {})),
+        passes=_pass_criteria(check_table("scenario pass", data.get("pass", {}))),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
+        recover=bool(data.get("recover", False)),
     )
 
 
@@ -222,6 +246,8 @@ def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tupl
     plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
     _check_keys("beam", beam, beam_fields)
     _check_keys("plant", plant, plant_fields)
+    check_types("scenario beam", BeamParams, beam)
+    check_types("scenario plant", PlantConfig, plant)
     beam_values = {k: tuple(v) if isinstance(v, list) else v for k, v in beam.items()}
     plant_values = {k: tuple(v) if isinstance(v, list) else v for k, v in plant.items()}
     return PlantConfig(
@@ -239,15 +265,18 @@ def _fault(index: int, entry: dict[str, Any]) -> tuple[str, Fault | LinkFault]:
     entry = {k: v for k, v in entry.items() if k != "kind"}
     if kind in LINK_FAULT_KINDS:
         _check_keys(where, entry, {"node", "start_s", "end_s", "fraction", "delay_s"})
+        check_types(where, LinkFault, entry)
         return "link", LinkFault(kind=kind, **entry)
     if kind in SENSOR_FAULT_KINDS:
         _check_keys(where, entry, {"sensor", "start_s", "end_s", "magnitude"})
         sensor = entry.pop("sensor", None)
+        check_types(where, Fault, entry)
         if sensor not in SENSORS:
             raise ValueError(f"{where}.sensor = {sensor!r} is not allowed; choose one of {', '.join(SENSORS)}")
         return sensor, Fault(kind=kind, **entry)
     if kind in ACTUATOR_FAULT_KINDS:
         _check_keys(where, entry, {"start_s", "end_s", "magnitude"})
+        check_types(where, Fault, entry)
         return "actuator", Fault(kind=kind, **entry)
     kinds = LINK_FAULT_KINDS + SENSOR_FAULT_KINDS + ACTUATOR_FAULT_KINDS
     raise ValueError(f"{where}.kind = {kind!r} is not allowed; choose one of {', '.join(kinds)}")
@@ -313,6 +342,7 @@ def _at_s(where: str, entry: dict[str, Any], duration_s: float) -> float | None:
 
 def _pass_criteria(values: dict[str, Any]) -> PassCriteria:
     _check_keys("pass", values, {f.name for f in dataclasses.fields(PassCriteria)})
+    check_types("scenario pass", PassCriteria, values)
     return PassCriteria(**values)
 
 

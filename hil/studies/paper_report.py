@@ -16,7 +16,6 @@ from hil.studies.paper_cases import (
     FIG5_HUB_FRICTION_NMS,
     FIG5_MODAL_DAMPING,
     LEARNING_RATE_GRID,
-    PaperCase,
     case_by_name,
 )
 

@@ -12,7 +12,6 @@ from it); any other pattern escapes with probability 2^-32.
 from __future__ import annotations
 
 import ctypes
-import struct
 import zlib
 from pathlib import Path
 

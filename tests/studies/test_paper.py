@@ -70,3 +70,4 @@ def test_undamped_s0_case_does_not_converge_in_the_same_budget():
     assert result.sim.metrics.converged is False
     damped = run_case(case_by_name("fig5"), duration_s=40.0)
     assert damped.sim.metrics.converged is True
+
