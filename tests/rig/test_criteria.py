@@ -22,12 +22,20 @@ def _metrics(oscillation_rad: float) -> dict:
     return run_metrics(t, y, ref, np.zeros_like(t), BASIS).as_dict()
 
 
+def _harness(plant_overruns: int = 0, harness_trips: int = 0) -> dict:
+    return {"overruns": plant_overruns, "plant_overruns": plant_overruns, "controller_overruns": 0,
+            "watchdog_trips": harness_trips, "worst_lateness_s": 0.07 if plant_overruns else 0.001,
+            "worst_controller_gap_s": 0.002, "horizon_s": 0.05}
+
+
 def _evaluate(passes: dict, metrics: dict, timing: str = "realtime", misses: int = 0, unanswered: int = 0,
-              duration_s: float = 40.0):
+              duration_s: float = 40.0, harness: dict | None = None, watchdog_trips: int = 0):
     scenario = scenario_from_dict(with_overrides({"duration_s": duration_s, "timing": timing, "pass": passes}))
+    harness = _harness() if harness is None else harness
     summary = {"exit_codes": {"plant": 0, "controller": 0}, "controller_state": "RUN", "metrics": metrics,
                "parameters": {"commands": [], "accepted": 0, "not_sent": 0}, "deadline_misses": misses,
-               "faults_detected": {"plant_watchdog_trips": 0, "controller_sensor_timeouts": 0}}
+               "faults_detected": {"plant_watchdog_trips": watchdog_trips, "controller_sensor_timeouts": 0},
+               "harness": harness, "invalid": harness["overruns"] > 0}
     n = round(duration_s / PERIOD_S)
     plant = {"log": {"answered": [True] * (n - unanswered) + [False] * unanswered}}
     return evaluate(scenario, summary, plant, {}, {"timed_out": False})
@@ -41,8 +49,9 @@ def test_every_criterion_is_listed_with_limit_measurement_and_verdict():
     criteria, failures = _evaluate({}, _metrics(0.0))
     assert failures == []
     names = [c["name"] for c in criteria]
-    assert names == ["plant node exit code", "controller node exit code", "finished in time",
-                     "parameter commands accepted", "fault", "converged", "deadline misses"]
+    assert names == ["harness overruns (run valid)", "plant node exit code", "controller node exit code",
+                     "finished in time", "not interrupted", "parameter commands accepted", "fault", "converged",
+                     "deadline misses"]
     assert all(set(c) == {"name", "limit", "measured", "passed"} and c["passed"] for c in criteria)
     converged = _by_name(criteria)["converged"]
     assert converged["limit"] == "last 3 steps settled"
@@ -108,3 +117,11 @@ def test_a_lockstep_run_that_does_not_converge_fails_and_says_why(tmp_path):
     assert "converged" in failing and set(failing) <= {"converged", "unanswered samples (lock-step)"}
     assert summary["metrics"]["verdict"] == "not converged" and summary["metrics"]["verdict_steps"] == [1, 3]
     assert max(s["dwell_peak_to_peak_rad"] for s in summary["metrics"]["steps"]) > 0.005  # 1 % of the 0.5 rad step
+
+
+def test_a_harness_overrun_makes_the_run_invalid_and_its_trip_is_not_the_controllers():
+    criteria, failures = _evaluate({}, _metrics(0.0), harness=_harness(1, 1), watchdog_trips=1)
+    assert failures[0].startswith("INVALID run: 1 harness overrun(s)") and "70.0 ms" in failures[0]
+    assert _by_name(criteria)["fault"]["passed"]  # the one trip was the harness's
+    _, failures = _evaluate({}, _metrics(0.0), watchdog_trips=1)  # on time, a trip: the controller's
+    assert len(failures) == 1 and failures[0].startswith("unexpected FAULT")
