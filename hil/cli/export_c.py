@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from firmware_model.c_export import config_from_dict, config_to_dict, export_bundle, load_config_json
+from firmware_model.c_bundle import export_bundle
+from firmware_model.c_params import config_from_dict, config_to_dict, load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from flexsim.params import BeamParams

@@ -37,7 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from firmware_model.c_export import config_from_dict  # noqa: E402
+from firmware_model.c_params import config_from_dict  # noqa: E402
 from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
 from hil.can.protocol import (  # noqa: E402
     SAMPLE_COUNTER_MODULUS,
