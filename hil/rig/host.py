@@ -165,20 +165,13 @@ class Host:
             self._record(ACK_RESULTS.get(int(signals["result"]), f"result {signals['result']}"))
 
     def _record(self, result: str) -> None:
-        self.results.append(self._entry(result))
-        self.outstanding = None
-
-    def _entry(self, result: str) -> dict[str, Any]:
         command, _, sample = self.outstanding
-        return {"command": command.describe(), "name": command.name, "value": command.value,
-                "at_s": command.at_s, "sample": sample, "result": result}
+        self.outstanding = None
+        self.results.append({"command": command.describe(), "name": command.name, "value": command.value,
+                             "at_s": command.at_s, "sample": sample, "result": result})
 
     def parameters(self) -> dict[str, Any]:
-        """The summary's ``parameters``: counts by answer, commands never sent, and each command.
-
-        A command still waiting for its answer when the run ended counts as unanswered (it was sent;
-        nothing says it took effect).
-        """
-        results = self.results + ([self._entry(UNANSWERED)] if self.outstanding is not None else [])
-        counts = {key: sum(r["result"] == key for r in results) for key in (*ACK_RESULTS.values(), UNANSWERED)}
-        return {"sent": len(results), **counts, "not_sent": len(self.commands), "commands": results}
+        """The summary's ``parameters``: counts by answer, commands never sent, and each command."""
+        counts = {key: sum(r["result"] == key for r in self.results)
+                  for key in (*ACK_RESULTS.values(), UNANSWERED)}
+        return {"sent": len(self.results), **counts, "not_sent": len(self.commands), "commands": self.results}

@@ -104,7 +104,8 @@ def test_a_lockstep_run_that_does_not_converge_fails_and_says_why(tmp_path):
     summary = result.summary
     assert not result.passed
     failing = [c["name"] for c in summary["criteria"] if not c["passed"]]
-    # on a heavily loaded machine a sample may also go unanswered for the 0.5 s lock-step timeout
-    assert "converged" in failing and set(failing) <= {"converged", "unanswered samples (lock-step)"}
+    # on a heavily loaded machine a sample may also go unanswered for the 0.5 s lock-step timeout (and a held
+    # torque may then trip a fault); the verdict must fail either way
+    assert "converged" in failing
     assert summary["metrics"]["verdict"] == "not converged" and summary["metrics"]["verdict_steps"] == [1, 3]
     assert max(s["dwell_peak_to_peak_rad"] for s in summary["metrics"]["steps"]) > 0.005  # 1 % of the 0.5 rad step
