@@ -1,6 +1,6 @@
 """The C firmware cross-compiled for Cortex-M4 / M0+ and run in an emulator, to measure its cost.
 
-``build_elf`` compiles the real controller sources of a bundle (``c_export.write_generated``:
+``build_elf`` compiles the real controller sources of a bundle (``c_bundle.write_generated``:
 ``flexctl.c``, ``fixed.c``, ``tables.c``, the generated ``flexctl_tables.c`` and
 ``flexctl_params.h``) with ``arm-none-eabi-gcc -mcpu=<cpu> -mthumb -O2`` plus a tiny harness
 (``HARNESS_C``: the generated parameters and initial weights as ``const`` objects, one
@@ -39,7 +39,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_model.c_export import C_DIR, GoldenOp, config_to_dict, master_weights_qm, write_generated
+from firmware_model.c_bundle import C_DIR, write_generated
+from firmware_model.c_golden import GoldenOp
+from firmware_model.c_params import config_to_dict, master_weights_qm
 from firmware_model.config import ControllerConfig
 from firmware_model.fixed_controller import COLUMNS
 from firmware_model.interface import Command, ControllerState, Measurement
@@ -113,7 +115,7 @@ void emu_step(void)
     flexctl_step(&emu_ctl, &emu_measurement, &emu_command);
 }
 
-/* The golden ops (c_export.GoldenOp, golden_runner.c apply_op). */
+/* The golden ops (c_golden.GoldenOp, golden_runner.c apply_op). */
 void emu_op(int32_t op)
 {
     switch (op) {
@@ -774,9 +776,9 @@ class CortexMController:
 
 def profile_golden(config: ControllerConfig, cpu: str, data: bytes, build_root: str | Path | None = None,
                    skip: int = 3, hw_crc: bool = False, extra_cflags: Iterable[str] = ()) -> tuple[Profile, "CortexMController"]:
-    """Replay golden ``data`` (``c_export.golden_bytes``) in the emulator, profiling every step
+    """Replay golden ``data`` (``c_golden.golden_bytes``) in the emulator, profiling every step
     after the first ``skip`` (arming and the first, not yet learning, step)."""
-    from firmware_model.c_export import GoldenStep, apply_op, read_golden
+    from firmware_model.c_golden import GoldenStep, apply_op, read_golden
 
     if build_root is None:
         import tempfile
