@@ -89,8 +89,9 @@ def _lockstep(parameters, seed=4):
                                               "pass": {"require_converged": False}}))
 
 
-def _in_process(settings, **controller_settings):
-    parts = prepare(dataclasses.replace(settings, controller_settings=controller_settings))
+def _in_process(settings, **changed):
+    """The scenario's own loop in process (its tuned controller settings kept), with ``changed`` fields."""
+    parts = prepare(dataclasses.replace(settings, controller_settings={**settings.controller_settings, **changed}))
     return ClosedLoop(parts.plant, parts.controller, parts.reference).run(settings.duration_s).torque_q15
 
 
@@ -101,7 +102,7 @@ def _run(scenario, tmp_path):
 
 
 def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_that_rate(tmp_path):
-    scenario = _lockstep([{"name": "learning_rate", "value": 0.05, "at": "before_enable"}])
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.02, "at": "before_enable"}])  # not the tuned 0.05
     result, run, torques = _run(scenario, tmp_path)
     rate = scenario.parameters[0].value
     assert result.passed, result.summary["failures"]
@@ -116,14 +117,14 @@ def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_tha
 
 
 def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques_from_there(tmp_path):
-    scenario = _lockstep([{"name": "learning_rate", "value": 0.02, "at_s": 1.0}])
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.2, "at_s": 1.0}])  # not the tuned 0.05
     result, run, torques = _run(scenario, tmp_path)
     due = round(1.0 / scenario.settings.plant.period_s)
     assert result.passed, result.summary["failures"]
     [command] = result.summary["parameters"]["commands"]
     assert command["result"] == "accepted" and command["sample"] >= due
     [ack] = [m.data for m in run.messages["/can/ParamAck"]]
-    assert (ack["result"], ack["param_value"]) == (AckResult.ACCEPTED, pytest.approx(0.02))
+    assert (ack["result"], ack["param_value"]) == (AckResult.ACCEPTED, pytest.approx(0.2))
 
     states = {m.data["sample_counter"]: m.data["controller_state"] for m in run.messages["/can/TorqueCommand"]}
     paused = [k for k in sorted(states) if states[k] == ControllerState.READY and k < len(torques) - 1]
