@@ -155,7 +155,8 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
         done.set()
         thread.join()
         broker.stop()
-    changed = dataclasses.replace(scenario.settings, controller_settings={"learning_rate": raw * PARAM_SCALE})
+    changed = dataclasses.replace(scenario.settings, controller_settings={**scenario.settings.controller_settings,
+                                                                  "learning_rate": raw * PARAM_SCALE})
     parts = prepare(changed)
     expected = ClosedLoop(parts.plant, parts.controller, parts.reference).run(2.0).torque_q15
     default = prepare(scenario.settings)

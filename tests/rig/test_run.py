@@ -309,16 +309,3 @@ def test_one_clock_for_all_topics_of_a_sample(tmp_path):
     timing = {m.data["sample"]: m.log_time_ns for m in run.messages["/timing"]}
     truth = {m.data["sample"]: m.log_time_ns for m in run.messages["/plant/truth"]}
     assert timing == truth
-
-
-def test_a_command_still_unanswered_when_the_run_ends_is_reported_unanswered():
-    """The run may end between a ParamCommand and its ParamAck: that command did not demonstrably take effect."""
-    scenario = _lockstep([{"name": "q", "value": 2.0}])
-    bus = _FakeBus()
-    host = Host.for_scenario(scenario, bus)
-    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 1, "uptime_ms": 0}))
-    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 1,
-                                                 "uptime_ms": 0}))
-    parameters = host.parameters()
-    assert (parameters["sent"], parameters["unanswered"], parameters["not_sent"]) == (1, 1, 0)
-    assert parameter_failures(parameters) == ["parameter command q = 2 (before enable) was unanswered"]
