@@ -37,8 +37,8 @@ def run(args: argparse.Namespace) -> int:
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
                           max_age_s=None if lockstep else parts.config.period_s)
     stop = StopFlag()
+    bus = open_channel(args.channel)  # before the scheduler changes: a bus that fails leaves the process as it was
     realtime = realtime_from_args(args, "controller", scenario.timing)
-    bus = open_channel(args.channel)
     path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
     start_s = time.monotonic()
     try:

@@ -48,8 +48,8 @@ def run(args: argparse.Namespace) -> int:
     node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, args.watchdog_timeout_s)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
+    bus = open_channel(args.channel)  # before the scheduler changes: a bus that fails leaves the process as it was
     realtime = realtime_from_args(args, "plant", scenario.timing)
-    bus = open_channel(args.channel)
     path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
     lateness = None
     loop_start_s = loop_end_s = None

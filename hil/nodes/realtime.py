@@ -129,7 +129,8 @@ def _set_fifo(priority: int) -> str | None:
     if not hasattr(os, "sched_setscheduler"):
         return "os.sched_setscheduler is not available here"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        # SCHED_RESET_ON_FORK: processes this node starts (compilers, helpers) run on the normal scheduler
+        os.sched_setscheduler(0, os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0), os.sched_param(priority))
     except PermissionError as err:
         return f"SCHED_FIFO {priority} not permitted: {err.strerror}"
     except OSError as err:
@@ -141,7 +142,7 @@ def _current_policy() -> tuple[str, int]:
     """(policy name, FIFO priority) of this process."""
     if not hasattr(os, "sched_getscheduler"):
         return "unknown", 0
-    if os.sched_getscheduler(0) == os.SCHED_FIFO:
+    if os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0) == os.SCHED_FIFO:
         return "SCHED_FIFO", os.sched_getparam(0).sched_priority
     return "SCHED_OTHER", 0
 

@@ -71,8 +71,13 @@ def _fifo_permitted():
                     reason="SCHED_FIFO not permitted here")
 def test_fifo_is_set_when_permitted():
     state = _in_child("import json, os; from hil.nodes.realtime import enter_realtime\n"
-                      "s = enter_realtime(12); print(json.dumps([s.as_dict(), os.sched_getscheduler(0) == os.SCHED_FIFO,"
-                      " os.sched_getparam(0).sched_priority]))")
-    reported, is_fifo, priority = state
+                      "s = enter_realtime(12); policy = os.sched_getscheduler(0)\n"
+                      "import subprocess, sys\n"
+                      "child = subprocess.run([sys.executable, '-c', 'import os; print(os.sched_getscheduler(0))'],"
+                      " capture_output=True, text=True).stdout\n"
+                      "print(json.dumps([s.as_dict(), policy & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO,"
+                      " os.sched_getparam(0).sched_priority, int(child) == os.SCHED_OTHER]))")
+    reported, is_fifo, priority, child_normal = state
     assert is_fifo and priority == 12
+    assert child_normal  # SCHED_RESET_ON_FORK: what a node starts does not inherit its real-time policy
     assert reported["policy"] == "SCHED_FIFO" and reported["priority"] == 12
