@@ -1,108 +1,182 @@
-"""HIL timing benchmark: real-time lateness, round trip, CAN bus load, lock-step speed.
+"""HIL timing benchmark: real-time lateness, round trip and misses under bus load, lock-step speed, 1 kHz.
 
-    python benchmarks/bench_hil.py [--duration-s 60] [--controller fixed] [--channel auto] [--json]
+    python benchmarks/bench_hil.py [--duration-s 60] [--repeat 3] [--rogue-hz 0,1000,2000]
+                                   [--fast-period-s 0.001] [--channel auto] [--json]
 
-Runs one real-time HIL run of ``--duration-s`` at the 8 ms period and one lock-step run of
-``--lockstep-s``, on ``--channel`` (``auto``: vcan0 where it exists — e.g. inside
-``../shared/vcan-vm/run-in-vcan-vm`` — else the UDS broker). Reports lateness p50/p99/max and
-deadline misses (plant node), sensor->torque round trip p50/p99/max (plant node, wall clock),
-bus load (bits on the wire per second / 500 kbit/s, every frame of the real-time run from
-the MCAP, with the exact bit stuffing of each frame incl. its CRC-15) and lock-step speed
-(simulated s per wall s of the plant loop). Goals: p99 lateness <= 0.5 ms, no deadline
-miss, round trip p99 <= 1 ms, lock-step >= 20x real time.
+On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vcan-vm/run-in-vcan-vm``
+— else the UDS broker) it runs:
+
+- ``--repeat`` real-time runs of ``--duration-s`` at the paper's 8 ms (500 kbit/s) for each
+  rate of a rogue sender (``hil.rig.rogue``: foreign ids, random payloads; 0 = none);
+- ``--repeat`` real-time runs at ``--fast-period-s`` (default 1 ms, 1 Mbit/s; 0 skips them);
+- one lock-step run of ``--lockstep-s`` at 8 ms.
+
+Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a sample started
+more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
+bus load (every frame of the run from the MCAP, exact bit stuffing, against the case's
+bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start. With ``--repeat`` > 1 each
+figure is the median over the runs (and the runs are listed). Goals (issue 14): at 8 ms <= 1
+miss, lateness p99 <= 0.2 ms, round trip p99 <= 1 ms (<= 1.5 ms with the 2,000 frames/s
+rogue); lock-step >= 20x (UDS) / 10x (VM); at 1 kHz misses <= 1 %, round trip p99 <= 0.8 ms.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
 import tempfile
+import time
 from pathlib import Path
 
 from hil.logs.mcap_log import read_run
-from hil.rig.run import run_hil
+from hil.rig.busload import frame_bits
+from hil.rig.rogue import foreign_ids, start_rogue
+from hil.can.transport import open_bus, start_broker
+from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
+from hil.rig.run import raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 
-BITRATE_BPS = 500_000
-CAN_CRC15_POLY = 0x4599
-INTERFRAME_BITS = 3
-TAIL_BITS = 1 + 1 + 1 + 7  # CRC delimiter, ACK slot, ACK delimiter, EOF (never stuffed)
+PAPER_PERIOD_S = 0.008
+PAPER_BITRATE_BPS = 500_000
+FAST_BITRATE_BPS = 1_000_000
+ROGUE_START_S = 0.5
+UDS_SOCKET = "bus.sock"
 
 
-def _bits(value: int, width: int) -> list[int]:
-    return [(value >> i) & 1 for i in range(width - 1, -1, -1)]
-
-
-def crc15(bits: list[int]) -> int:
-    """The CAN CRC-15 of a bit sequence (SOF through data)."""
-    crc = 0
-    for bit in bits:
-        feedback = bit ^ ((crc >> 14) & 1)
-        crc = (crc << 1) & 0x7FFF
-        if feedback:
-            crc ^= CAN_CRC15_POLY
-    return crc
-
-
-def frame_bits(arbitration_id: int, data: bytes) -> int:
-    """Bits on the wire of a classic base-format data frame, stuff bits and interframe space included."""
-    payload = [0, *_bits(arbitration_id, 11), 0, 0, 0, *_bits(len(data), 4)]  # SOF, id, RTR, IDE, r0, DLC
-    for byte in data:
-        payload += _bits(byte, 8)
-    stuffed = payload + _bits(crc15(payload), 15)
-    stuff, run, last = 0, 0, None
-    for bit in stuffed:
-        run = run + 1 if bit == last else 1
-        last = bit
-        if run == 5:
-            stuff += 1
-            last, run = 1 - bit, 1  # the stuff bit starts a new run
-    return len(stuffed) + stuff + TAIL_BITS + INTERFRAME_BITS
-
-
-def bus_load(mcap: Path, duration_s: float) -> float:
-    """Fraction of 500 kbit/s used by all frames logged in ``mcap`` over ``duration_s``."""
+def bus_load(mcap: Path, duration_s: float, bitrate_bps: int) -> tuple[float, float]:
+    """(the run's own frames over ``duration_s``, all frames incl. the rogue's over the log's span) / bitrate."""
     frames = read_run(mcap).messages["/can/frames"]
-    bits = sum(frame_bits(m.data["id"], bytes.fromhex(m.data["data"])) for m in frames)
-    return bits / duration_s / BITRATE_BPS
+    rogue, own, total = set(foreign_ids()), 0, 0
+    for m in frames:
+        bits = frame_bits(m.data["id"], bytes.fromhex(m.data["data"]))
+        total += bits
+        own += 0 if m.data["id"] in rogue else bits
+    span_s = frames[-1].data["timestamp_s"] - frames[0].data["timestamp_s"] if len(frames) > 1 else duration_s
+    return own / duration_s / bitrate_bps, total / span_s / bitrate_bps
 
 
-def _run(controller: str, duration_s: float, timing: str, channel: str, out: Path) -> dict:
-    scenario = scenario_from_dict(with_overrides({"name": f"bench-{timing}", "controller": controller,
-                                                  "duration_s": duration_s, "timing": timing}))
-    return run_hil(scenario, channel, out).summary
+def _channel(channel: str, tmp: Path) -> str:
+    """``auto`` -> vcan0 when it opens, else a UDS socket path (the run starts its broker there)."""
+    if channel != "auto":
+        return channel
+    try:
+        open_bus("vcan0").shutdown()
+        return "vcan0"
+    except Exception:  # noqa: BLE001 - no SocketCAN here: the UDS broker
+        return f"uds:{tmp / UDS_SOCKET}"
+
+
+def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: float, bitrate_bps: int,
+              rogue_hz: float, timing: str, duration_s: float) -> dict:
+    scenario = scenario_from_dict(with_overrides({"name": f"bench-{timing}", "controller": args.controller},
+                                                 duration_s=duration_s, timing=timing, period_s=period_s,
+                                                 bitrate_bps=bitrate_bps))
+    load_average = os.getloadavg()[0]
+    rogue = broker = None
+    if rogue_hz > 0:
+        if channel.startswith(CHANNEL_PREFIX):  # the rogue needs the broker before the run: start it as run_hil would
+            broker = start_broker(socket_path(channel))
+            raise_broker(broker.process.pid, timing)
+        rogue = start_rogue(channel, rogue_hz)
+        time.sleep(ROGUE_START_S)
+    try:
+        summary = run_hil(scenario, channel, out).summary
+    finally:
+        if rogue is not None:
+            rogue.terminate()
+            rogue.wait(10)
+        if broker is not None:
+            broker.stop()
+    steps = round(summary["duration_s"] / period_s) or 1
+    return {
+        "load_average": load_average, "lateness_s": summary["lateness_s"],
+        "deadline_misses": summary["deadline_misses"],
+        "miss_fraction": None if summary["deadline_misses"] is None else summary["deadline_misses"] / steps,
+        "roundtrip_s": summary["roundtrip_s"], "duration_s": summary["duration_s"], "wall_s": summary["wall_s"],
+        **_loads(summary, bitrate_bps),
+        "foreign_frames": summary["foreign_frames"], "passed": summary["passed"], "transport": summary["transport"],
+    }
+
+
+def _median(runs: list[dict]) -> dict:
+    """Each figure's median over ``runs`` (nested percentile dicts key by key), plus the runs."""
+    def med(values):
+        values = [v for v in values if v is not None]
+        return statistics.median(values) if values else None
+
+    keys = ("load_average", "deadline_misses", "miss_fraction", "bus_load", "bus_load_with_rogue", "foreign_frames",
+            "wall_s")
+    result = {k: med([r[k] for r in runs]) for k in keys}
+    for key in ("lateness_s", "roundtrip_s"):
+        result[key] = {q: med([r[key][q] for r in runs]) for q in ("p50", "p99", "max")}
+    result["passed_runs"] = sum(bool(r["passed"]) for r in runs)
+    result["runs"] = runs
+    return result
+
+
+def _case(args, channel, tmp, name, **kw) -> dict:
+    runs = [_run_once(args, channel, tmp / f"{name}-{i}", **kw) for i in range(args.repeat)]
+    return {"period_s": kw["period_s"], "bitrate_bps": kw["bitrate_bps"], "rogue_hz": kw["rogue_hz"],
+            "repeat": args.repeat, **_median(runs)}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0, help="real-time run length [s] (default 60)")
     parser.add_argument("--lockstep-s", type=float, default=20.0, help="lock-step run length [s] (default 20)")
+    parser.add_argument("--repeat", type=int, default=3, help="real-time runs per case, medians reported (default 3)")
+    parser.add_argument("--rogue-hz", default="0,1000,2000", help="rogue sender rates [frames/s] (default 0,1000,2000)")
+    parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
     parser.add_argument("--controller", default="fixed", help="controller kind (default fixed)")
     parser.add_argument("--channel", default="auto", help="vcan0, uds:PATH or auto (default)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory(prefix="bench-hil-") as tmp:
-        realtime = _run(args.controller, args.duration_s, "realtime", args.channel, Path(tmp) / "rt")
-        load = bus_load(Path(realtime["mcap"]), realtime["duration_s"])
-        lockstep = _run(args.controller, args.lockstep_s, "lockstep", args.channel, Path(tmp) / "ls")
-    result = {
-        "transport": realtime["transport"], "controller": args.controller, "duration_s": realtime["duration_s"],
-        "lateness_s": realtime["lateness_s"], "deadline_misses": realtime["deadline_misses"],
-        "roundtrip_s": realtime["roundtrip_s"], "bus_load": load,
-        "lockstep_speed": lockstep["duration_s"] / lockstep["wall_s"] if lockstep["wall_s"] else None,
-        "lockstep_roundtrip_s": lockstep["roundtrip_s"],
-    }
-    if args.json:
-        print(json.dumps(result))
-    else:
-        ms = {k: {q: None if v is None else round(v * 1e3, 3) for q, v in result[k].items()}
-              for k in ("lateness_s", "roundtrip_s")}
-        print(f"HIL bench, {args.controller} controller over {result['transport']}, {result['duration_s']:g} s real time")
-        print(f"  lateness [ms] {ms['lateness_s']}, deadline misses {result['deadline_misses']}")
-        print(f"  round trip [ms] {ms['roundtrip_s']}")
-        print(f"  bus load {result['bus_load'] * 100:.1f} % of 500 kbit/s")
-        print(f"  lock-step speed {result['lockstep_speed']:.1f}x real time")
+    rates = [float(r) for r in args.rogue_hz.split(",") if r.strip()]
+    with tempfile.TemporaryDirectory(prefix="bench-hil-") as tmp_name:
+        tmp = Path(tmp_name)
+        channel = _channel(args.channel, tmp)
+        common = {"timing": "realtime", "duration_s": args.duration_s}
+        cases = {f"realtime_8ms_rogue_{int(r)}": _case(args, channel, tmp, f"rt-{int(r)}", period_s=PAPER_PERIOD_S,
+                                                        bitrate_bps=PAPER_BITRATE_BPS, rogue_hz=r, **common)
+                 for r in rates}
+        if args.fast_period_s > 0:
+            cases["realtime_fast"] = _case(args, channel, tmp, "fast", period_s=args.fast_period_s,
+                                           bitrate_bps=FAST_BITRATE_BPS, rogue_hz=0.0, **common)
+        lockstep = _run_once(args, channel, tmp / "ls", period_s=PAPER_PERIOD_S, bitrate_bps=PAPER_BITRATE_BPS,
+                             rogue_hz=0.0, timing="lockstep", duration_s=args.lockstep_s)
+    transport = next(iter(cases.values()))["runs"][0]["transport"] if cases else lockstep["transport"]
+    result = {"transport": transport, "controller": args.controller, "duration_s": args.duration_s,
+              "cpu": _cpu(), **cases,
+              "lockstep_speed": lockstep["duration_s"] / lockstep["wall_s"] if lockstep["wall_s"] else None,
+              "lockstep_roundtrip_s": lockstep["roundtrip_s"], "lockstep_load_average": lockstep["load_average"]}
+    print(json.dumps(result) if args.json else _text(result))
     return 0
+
+
+def _cpu() -> str:
+    return f"{os.cpu_count()} CPUs"
+
+
+def _ms(stats: dict) -> str:
+    return " / ".join("n/a" if stats[q] is None else f"{stats[q] * 1e3:.3f}" for q in ("p50", "p99", "max"))
+
+
+def _text(result: dict) -> str:
+    lines = [f"HIL bench, {result['controller']} controller over {result['transport']} ({result['cpu']})"]
+    for name, case in result.items():
+        if not isinstance(case, dict) or "runs" not in case:
+            continue
+        lines.append(f"  {name}: period {case['period_s'] * 1e3:g} ms, {case['bitrate_bps'] // 1000} kbit/s, rogue "
+                     f"{case['rogue_hz']:g} frames/s, median of {case['repeat']} (load average {case['load_average']:.1f})")
+        lines.append(f"    lateness p50/p99/max [ms] {_ms(case['lateness_s'])}; deadline misses {case['deadline_misses']} "
+                     f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")
+        lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])}; bus load {case['bus_load'] * 100:.1f} % "
+                     f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
+    lines.append(f"  lock-step speed {result['lockstep_speed']:.1f}x real time "
+                 f"(load average {result['lockstep_load_average']:.1f})")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

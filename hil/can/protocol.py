@@ -40,6 +40,7 @@ PROTOCOL_VERSION = 1
 NODE_ID_MAX = 15
 NODE_ID_MASK = 0x00F
 BASE_ID_MASK = 0x7F0
+STANDARD_ID_MASK = 0x7FF
 SAMPLE_COUNTER_MODULUS = 1 << 16
 
 Signals = dict[str, int | float]
@@ -70,6 +71,15 @@ def frame_id(name: str, node_id: int = 0) -> int:
     """Arbitration id of message ``name`` for node id ``node_id``."""
     check_node_id(node_id)
     return message(name).frame_id + node_id
+
+
+def receive_filters(names: Iterable[str], node_id: int = 0) -> list[dict[str, int | bool]]:
+    """python-can ``can_filters`` passing exactly the (standard-format) ids of messages ``names`` of ``node_id``.
+
+    A node opens its bus with these, so SocketCAN (in the kernel) and the UDS broker (before
+    fan-out) deliver it nothing else: no truth, telemetry, other nodes' or foreign frames.
+    """
+    return [{"can_id": frame_id(name, node_id), "can_mask": STANDARD_ID_MASK, "extended": False} for name in names]
 
 
 def is_protected(msg: Message) -> bool:

@@ -9,14 +9,15 @@ from pathlib import Path
 
 import can
 
+from firmware_model.config import ControllerConfig
 from hil.can.fault_injection import SendPath
 from hil.can.transport import open_bus
 from hil.cli.errors import CliError
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
-from hil.nodes.timing import StopFlag
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.nodes.timing import StopFlag, scaled_to_period
+from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 
@@ -29,18 +30,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_realtime_arguments(parser)
 
 
+def _sensor_timeout_s(scenario: Scenario, config: ControllerConfig) -> float:
+    """The node's sensor timeout: the lock-step one, the scenario's own, or the default scaled to the period."""
+    if scenario.timing == "lockstep":
+        return LOCKSTEP_SENSOR_TIMEOUT_S
+    if "sensor_timeout_s" in scenario.settings.controller_settings:
+        return config.sensor_timeout_s
+    return scaled_to_period(config.sensor_timeout_s, config.period_s)
+
+
 def run(args: argparse.Namespace) -> int:
     """Serve sensor frames until SIGTERM/SIGINT, then write the report."""
     scenario = scenario_from_args(args)
     parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
-    lockstep = scenario.timing == "lockstep"
-    node = ControllerNode(parts.controller, scenario.node_id,
-                          sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
-                          max_age_s=None if lockstep else parts.config.period_s)
+    node = ControllerNode(parts.controller, scenario.node_id, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
+                          max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "controller", scenario.timing)
     try:
-        bus = open_bus(args.channel)
+        bus = open_bus(args.channel, can_filters=node.receive_filters())
     except can.CanError as err:
         raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
     path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)

@@ -23,7 +23,7 @@ from hil.nodes.plant_node import (
     wait_for_controller,
 )
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
-from hil.nodes.timing import StopFlag
+from hil.nodes.timing import StopFlag, scaled_to_period
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.nodes.plant_node)"
@@ -34,8 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink plant``."""
     parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
     add_scenario_arguments(parser)
-    parser.add_argument("--watchdog-timeout-s", type=float, default=WATCHDOG_TIMEOUT_S,
-                        help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S})")
+    parser.add_argument("--watchdog-timeout-s", type=float,
+                        help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S} at the 8 ms period, "
+                             "scaled to the scenario's period)")
     parser.add_argument("--start-timeout-s", type=float, default=30.0,
                         help="wait this long for the controller to report RUN (default 30)")
     parser.add_argument("--report", type=Path, metavar="FILE", help="write the per-step log and counters (JSON) here")
@@ -46,12 +47,15 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     scenario = scenario_from_args(args)
     plant = Plant(scenario.settings.plant)
-    node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, args.watchdog_timeout_s)
+    watchdog_s = args.watchdog_timeout_s
+    if watchdog_s is None:
+        watchdog_s = scaled_to_period(WATCHDOG_TIMEOUT_S, plant.config.period_s)
+    node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, watchdog_s)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "plant", scenario.timing)
     try:
-        bus = open_bus(args.channel)
+        bus = open_bus(args.channel, can_filters=node.receive_filters())
     except can.CanError as err:
         raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
     path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)

@@ -17,8 +17,14 @@ of the MCU's CAN receive interrupt feeding its control task:
   are counted in ``param_refused`` (and ``refused``), accepted ones in ``param_accepted``.
 - ``poll(now_s)`` does the periodic work: the sensor timeout (no sample for
   ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``), the telemetry of
-  the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first) and
-  the heartbeat every ``HEARTBEAT_PERIOD_S`` (at once after a state change).
+  the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first; sent
+  for every ``telemetry_every``-th step, ``telemetry_decimation``) and the heartbeat every
+  ``HEARTBEAT_PERIOD_S`` (at once after a state change).
+
+The sensor -> step -> torque path keeps to what the answer needs: a handler table built once
+(no name formatting per frame), nothing appended per step (the step time waits in one slot
+for the deferred telemetry, which records it), no telemetry read. ``receive_filters`` are the
+ids the node consumes; the I/O loop opens its bus with them, so nothing else wakes it.
 
 The decoder accepts only the controller's own messages, so PlantTruth* frames are ignored:
 the controller never reads plant truth. ``now_s`` is on the clock of the frame timestamps
@@ -29,6 +35,7 @@ In a lock-step run the wall time between samples means nothing, so the node is b
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,6 +52,7 @@ from hil.can.protocol import (
     Decoder,
     Encoder,
     SampleCounterTracker,
+    receive_filters,
 )
 from hil.nodes.timing import percentiles
 
@@ -55,6 +63,14 @@ LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
+TELEMETRY_DEFER_MAX_S = 0.0005
+TELEMETRY_MIN_PERIOD_S = 0.008
+"""Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
+
+
+def telemetry_decimation(period_s: float) -> int:
+    """Steps per telemetry set: the smallest n with ``n * period_s >= TELEMETRY_MIN_PERIOD_S`` (1 at 8 ms)."""
+    return max(1, math.ceil(TELEMETRY_MIN_PERIOD_S / period_s - 1e-9))
 
 
 @dataclass
@@ -85,6 +101,8 @@ class ControllerNode:
         self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
         self.encoder = Encoder(node_id)
         self.decoder = Decoder(node_id, CONTROLLER_ACCEPTS, max_age_s=max_age_s)
+        self.node_id = node_id
+        self.telemetry_every = telemetry_decimation(config.period_s)
         self.stats = ControllerNodeStats()
         self.state = ControllerState.INIT
         self.learning_enabled = bool(config.learning_enabled)
@@ -96,6 +114,14 @@ class ControllerNode:
         self._pending_telemetry: tuple[int, float] | None = None
         self._next_heartbeat_s: float | None = None
         self._start_s: float | None = None
+        self._handlers = {"SensorFrame": self._on_SensorFrame, "SensorStrain": self._on_SensorStrain,
+                          "Setpoint": self._on_Setpoint, "ModeCommand": self._on_ModeCommand,
+                          "ParamCommand": self._on_ParamCommand}
+
+    def receive_filters(self) -> list[dict[str, int | bool]]:
+        """python-can ``can_filters`` of the ids this node consumes (SensorStrain only with > 1 gauge)."""
+        names = [n for n in CONTROLLER_ACCEPTS if n != "SensorStrain" or self.gauge_count > 1]
+        return receive_filters(names, self.node_id)
 
     # -- receive path ---------------------------------------------------------------------
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
@@ -104,8 +130,7 @@ class ControllerNode:
         decoded = self.decoder.decode(frame, now_s)
         if decoded is None:
             return []
-        handler = getattr(self, f"_on_{decoded.name}")
-        return handler(decoded, now_s)
+        return self._handlers[decoded.name](decoded, now_s)
 
     def _on_SensorFrame(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         if self._sensor is not None:
@@ -181,10 +206,11 @@ class ControllerNode:
         step_time_s = self._clock() - started
         self._last_sensor_s = now_s
         self.stats.steps += 1
-        self.stats.step_time_s.append(step_time_s)
+        torque = self._torque_frame(command, sample_counter, now_s)
+        unsent = self._telemetry_frames(now_s)  # the previous step's, when no poll came in between
         self._pending_telemetry = (sample_counter, step_time_s)
         self._set_state(command.state)
-        return [self._torque_frame(command, sample_counter, now_s)]
+        return [torque, *unsent]
 
     def _torque_frame(self, command: Command, sample_counter: int, now_s: float) -> can.Message:
         fault = FaultCode.NONE
@@ -222,6 +248,9 @@ class ControllerNode:
             return []
         sample_counter, step_time_s = self._pending_telemetry
         self._pending_telemetry = None
+        self.stats.step_time_s.append(step_time_s)
+        if (self.stats.steps - 1) % self.telemetry_every:
+            return []
         t = self.controller.telemetry()
         encode = self.encoder.encode
         cost = {signal: min(COST_FULL_SCALE, max(0.0, float(t[key])))
@@ -263,21 +292,33 @@ class ControllerNode:
         return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
 
 
+def telemetry_defer_s(period_s: float) -> float:
+    """How long the loop waits after a torque answer before the periodic work: ``min(0.5 ms, period / 4)``."""
+    return min(TELEMETRY_DEFER_MAX_S, period_s / 4)
+
+
 def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
                    clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
 
-    Frames go out through ``path`` (fault injection on the node clock ``clock_s()``); the loop
-    returns when ``should_stop()`` is true.
+    After a frame that was answered (a torque command) the periodic work waits until no frame
+    came for ``telemetry_defer_s`` (or the next answer is out), so the plant gets the torque
+    frame, and the CPU, before the telemetry is built. Frames go out through ``path`` (fault
+    injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
+    defer_s = telemetry_defer_s(node.controller.config.period_s)
+    answered = False
     while not should_stop():
-        frame = bus.recv(timeout=idle_timeout_s)
+        frame = bus.recv(timeout=defer_s if answered else idle_timeout_s)
         now_s = time.time()
+        was_answered, answered = answered, False
         if frame is not None:
             for answer in node.on_frame(frame, now_s):
                 path.send(answer, clock_s())
-        for out in node.poll(now_s):
-            path.send(out, clock_s())
+                answered = True
+        if not answered or was_answered:
+            for out in node.poll(now_s):
+                path.send(out, clock_s())
         path.release(clock_s())
 
 

@@ -5,12 +5,11 @@ round-trip statistics only). Its clock is the plant's simulated time ``k * perio
 real-time run that is the deadline schedule, in a lock-step run it is the only clock there is.
 Per sample k:
 
-1. ``begin_sample(now_s)`` samples the sensors and returns the frames of sample k, in order:
-   Setpoint (when the reference's encoder-count value changes and every ``SETPOINT_PERIOD_S``),
-   SensorFrame (+ SensorStrain with more than one gauge; rolling counter = k mod 16), the
-   debug frames PlantTruthAngles and one PlantTruthModal per mode (``modal_coordinates``; log
-   only, the controller never reads them) and, when due, HeartbeatPlant. A sensor dropout sends no
-   sensor frame (as a drive would see a missing sample).
+1. ``begin_sample(now_s)`` samples the sensors and returns the frames the controller needs
+   for sample k, in order: Setpoint (when the reference's encoder-count value changes and every
+   ``SETPOINT_PERIOD_S``) and SensorFrame (+ SensorStrain with more than one gauge; rolling
+   counter = k mod 16). A sensor dropout sends no sensor frame (as a drive would see a
+   missing sample). Nothing else goes out before the torque answer.
 
    *Why the plant sends the setpoint:* the reference is a function of simulated time and only
    the plant knows it (in lock-step it is the only clock). Sending Setpoint k ahead of
@@ -24,13 +23,21 @@ Per sample k:
 3. ``end_sample()`` applies the torque through the actuator and advances one period. Without
    an answer the last valid command is held; the drive-style watchdog trips when no valid
    torque command came for ``watchdog_timeout_s`` of plant time: zero torque from then on,
-   node state FAULT in HeartbeatPlant (sent at once), latched for the run.
+   node state FAULT in HeartbeatPlant (sent at once), latched for the run. It returns the
+   deferred frames of sample k: the debug frames PlantTruthAngles (every sample) and one
+   PlantTruthModal per mode (``modal_coordinates``; every ``modal_every``-th sample,
+   ``truth_decimation``; log only, the controller never reads them) and, when due,
+   HeartbeatPlant.
+
+``receive_filters()`` are the ids the node consumes (TorqueCommand, HeartbeatController of
+its node id); the plant CLI opens its bus with them.
 
 ``run_realtime`` and ``run_lockstep`` are the two I/O loops.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -40,11 +47,19 @@ import numpy as np
 
 from firmware_model.interface import Command, ControllerState
 from hil.can.fault_injection import SendPath
-from hil.can.protocol import BASE_ID_MASK, PROTOCOL_VERSION, SAMPLE_COUNTER_MODULUS, Decoder, Encoder, frame_id
+from hil.can.protocol import (
+    BASE_ID_MASK,
+    PROTOCOL_VERSION,
+    SAMPLE_COUNTER_MODULUS,
+    Decoder,
+    Encoder,
+    frame_id,
+    receive_filters,
+)
 from hil.core.plant import Plant, SensorSample
 from hil.core.reference import Reference
 from hil.core.trajectory import setpoint_counts, torque_nm_of
-from hil.nodes.timing import LatenessStats, percentiles, wait_until
+from hil.nodes.timing import SPIN_MARGIN_S, LatenessStats, percentiles, scaled_to_period, wait_until
 
 PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")
 WATCHDOG_TIMEOUT_S = 0.05
@@ -56,6 +71,13 @@ REALTIME_START_DELAY_S = 0.005
 SENSOR_BASE_IDS = (frame_id("SensorFrame"), frame_id("SensorStrain"))
 COUNTER_MODULUS = 16
 EPS_S = 1e-9
+MODAL_MIN_PERIOD_S = 0.008
+"""PlantTruthModal frames go out at most this often (every sample at 8 ms, every 8th at 1 ms)."""
+
+
+def truth_decimation(period_s: float) -> int:
+    """Samples per set of PlantTruthModal frames: smallest n with ``n * period_s >= MODAL_MIN_PERIOD_S``."""
+    return max(1, math.ceil(MODAL_MIN_PERIOD_S / period_s - 1e-9))
 
 
 class NodeState:
@@ -94,6 +116,8 @@ class PlantNode:
         self.watchdog_timeout_s = watchdog_timeout_s
         self.encoder = Encoder(node_id)
         self.decoder = Decoder(node_id, PLANT_ACCEPTS)
+        self.node_id = node_id
+        self.modal_every = truth_decimation(plant.config.period_s)
         self.log = PlantLog()
         self.command_q15 = 0
         self.tripped = False
@@ -156,11 +180,11 @@ class PlantNode:
         self._awaiting = sample.complete
         if sample.complete:
             frames.extend(self._sensor_frames(sample, k, now_s))
-        frames.append(self._truth_frame(sample, k, now_s))
-        frames.extend(self._modal_frames(sample, k, now_s))
-        if t >= self._next_heartbeat_s - EPS_S:
-            frames.append(self.heartbeat(now_s))
         return frames
+
+    def receive_filters(self) -> list[dict[str, int | bool]]:
+        """python-can ``can_filters`` of the ids this node consumes."""
+        return receive_filters(PLANT_ACCEPTS, self.node_id)
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """Handle one received frame (the plant never answers a frame directly)."""
@@ -180,10 +204,14 @@ class PlantNode:
         return []
 
     def end_sample(self) -> list[can.Message]:
-        """Apply the torque and advance one period; returns a heartbeat if the watchdog just tripped."""
+        """Apply the torque and advance one period; the deferred frames of the sample (module docstring).
+
+        A heartbeat announcing a watchdog trip comes first.
+        """
         if not self.in_sample:
             raise RuntimeError("end_sample called without begin_sample")
         sample, self._sample = self._sample, None
+        k, now_s = self.plant.periods, self._sent_s
         answered = self._answer_q15 is not None and not self.tripped
         frames = []
         if answered:
@@ -198,6 +226,11 @@ class PlantNode:
         applied = self.plant.advance(torque_nm_of(Command(self.command_q15, ControllerState.RUN), limit))
         self._record(sample, applied, answered, self._lateness_s)
         self._awaiting = False
+        frames.append(self._truth_frame(sample, k, now_s))
+        if k % self.modal_every == 0:
+            frames.extend(self._modal_frames(sample, k, now_s))
+        if sample.time_s >= self._next_heartbeat_s - EPS_S:
+            frames.append(self.heartbeat(now_s))
         return frames
 
     def _record(self, sample: SensorSample, applied_nm: float, answered: bool, lateness_s: float | None) -> None:
@@ -316,11 +349,13 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
                  should_stop: Callable[[], bool]) -> LatenessStats:
     """Real-time loop: sample k goes out at deadline ``start + k T`` of ``time.monotonic()``.
 
-    Between deadlines the loop receives; the answer to sample k advances the plant at once,
-    so at the next deadline only sampling and sending remain. A sample still unanswered at the
+    Between deadlines the loop receives (spinning for the last ``SPIN_MARGIN_S`` scaled to the
+    period); the answer to sample k advances the plant at once and sends its deferred truth
+    frames, so at the next deadline only sampling and sending the sensor frame remain. A sample still unanswered at the
     next deadline is ended there (hold or watchdog).
     """
     period_s = node.plant.config.period_s
+    spin_margin_s = scaled_to_period(SPIN_MARGIN_S, period_s)
     stats = LatenessStats(period_s)
 
     def idle(timeout_s: float) -> None:
@@ -331,7 +366,7 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
     start_s = time.monotonic() + REALTIME_START_DELAY_S
     for k in range(steps + 1):
         deadline_s = start_s + k * period_s
-        now = wait_until(deadline_s, idle)
+        now = wait_until(deadline_s, idle, spin_margin_s)
         if node.in_sample:
             _end(node, path)
         if k == steps or should_stop():

@@ -35,9 +35,11 @@ from dataclasses import asdict, dataclass
 AUTO, OFF = "auto", "off"
 RT_PRIORITY_ENV = "FLEXLINK_RT_PRIORITY"
 """Environment variable with the default of ``--rt-priority`` (the orchestrator passes its environment on)."""
-DEFAULT_PRIORITY = {"plant": 40, "controller": 41}
+DEFAULT_PRIORITY = {"plant": 40, "controller": 41, "broker": 42}
 """SCHED_FIFO priorities ``auto`` asks for: below the kernel's threaded IRQ handlers (50), so
-interrupts are still served while a node spins, and far below the migration/watchdog threads (99)."""
+interrupts are still served while a node spins, and far below the migration/watchdog threads (99).
+The UDS broker (raised by the orchestrator, ``raise_process``) sits above both nodes: every
+frame between them passes through it, and it only forwards."""
 PRIORITY_RANGE = (1, 99)
 GEN2_OFF_THRESHOLD = 2**31 - 1
 """A gen-2 threshold no run reaches: full collections never start on their own."""
@@ -124,12 +126,17 @@ def freeze_gc() -> int:
     return gc.get_freeze_count()
 
 
-def _set_fifo(priority: int) -> str | None:
-    """Switch to SCHED_FIFO; the reason it failed, or None."""
+def raise_process(pid: int, priority: int) -> str | None:
+    """Put process ``pid`` (e.g. the UDS broker) under SCHED_FIFO ``priority``; the reason it failed, or None."""
+    return _set_fifo(priority, pid)
+
+
+def _set_fifo(priority: int, pid: int = 0) -> str | None:
+    """Switch ``pid`` (0: this process) to SCHED_FIFO; the reason it failed, or None."""
     if not hasattr(os, "sched_setscheduler"):
         return "os.sched_setscheduler is not available here"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
     except PermissionError as err:
         return f"SCHED_FIFO {priority} not permitted: {err.strerror}"
     except OSError as err:

@@ -23,8 +23,20 @@ SPIN_MARGIN_S = 0.003
 late (p99) on the loaded 2-core host and 2.4-4 ms late in the uniprocessor vcan VM, where an
 idle VM is also slow to wake for the next frame; 3 ms of an 8 ms period is the spin's cost."""
 
+PAPER_PERIOD_S = 0.008
+"""The paper's control period: the constants here and the nodes' watchdogs are given for it."""
+
 DEADLINE_TOLERANCE_FRACTION = 0.125
 """A step starting more than this fraction of the period late is a deadline miss (1 ms at 8 ms)."""
+
+
+def scaled_to_period(value_s: float, period_s: float) -> float:
+    """A time given for the paper's 8 ms period, scaled to ``period_s`` (unchanged at 8 ms).
+
+    The watchdogs (plant torque watchdog, controller sensor timeout) and the spin margin keep
+    the same number of periods: at 1 ms the 50 ms watchdog becomes 6.25 ms, the 3 ms spin 0.375 ms.
+    """
+    return value_s * (period_s / PAPER_PERIOD_S)
 
 
 def wait_until(deadline_s: float, idle: Callable[[float], None], spin_margin_s: float = SPIN_MARGIN_S,

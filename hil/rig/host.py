@@ -171,7 +171,12 @@ class Host:
                              "at_s": command.at_s, "sample": sample, "result": result})
 
     def parameters(self) -> dict[str, Any]:
-        """The summary's ``parameters``: counts by answer, commands never sent, and each command."""
+        """The summary's ``parameters``: counts by answer, commands never sent, and each command.
+
+        A command still waiting for its answer when the run ended counts as unanswered.
+        """
+        if self.outstanding is not None:
+            self._record(UNANSWERED)
         counts = {key: sum(r["result"] == key for r in self.results)
                   for key in (*ACK_RESULTS.values(), UNANSWERED)}
         return {"sent": len(self.results), **counts, "not_sent": len(self.commands), "commands": self.results}

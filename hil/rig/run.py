@@ -12,8 +12,9 @@
    at a timed command's sample the host disables, sends the due commands one ParamAck at a
    time and enables again (``hil.rig.host.Host``; writes are accepted only in INIT/READY);
 3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``;
-   frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own and
-   the tap logs them when they come back, at their place in the bus order, which is the order
+   frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own
+   (filtered to the ModeCommand id, so only another host's frames could wake it) and the tap,
+   the one connection without receive filters, logs them when they come back, at their place in the bus order, which is the order
    the controller received them in), decodes them onto ``/can/<Message>`` once the run
    is over (``hil.rig.tap.TapLog``: the decoding stays out of the nodes' CPU time); when the plant
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
@@ -41,13 +42,14 @@ from typing import Any
 
 import can
 
-from hil.can.protocol import Decoder
+from hil.can.protocol import Decoder, receive_filters
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.core.configure import controller_config_for
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
+from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_process, resolve_priority
 from hil.rig.host import Host
 from hil.rig.scenario import Scenario
 from hil.rig.summary import summarise
@@ -76,11 +78,11 @@ def run_hil(scenario: Scenario, channel: str = "auto", out_dir: Path | None = No
     scenario_path.write_text(json.dumps(scenario.data, indent=1))
     run_config = _run_config(scenario)
     with ExitStack() as stack:
-        channel, transport = _resolve_channel(channel, stack)
+        channel, transport = _resolve_channel(channel, stack, scenario.timing)
         tap = open_bus(channel)
         stack.callback(tap.shutdown)
         enlarge_receive_buffer(tap)
-        host_bus = open_bus(channel)
+        host_bus = open_bus(channel, can_filters=receive_filters(("ModeCommand",), scenario.node_id))
         stack.callback(host_bus.shutdown)
         log = stack.enter_context(RunLog(out_dir / "run.mcap"))
         stack.enter_context(sigterm_as_exit())
@@ -100,7 +102,12 @@ def default_out_dir(name: str) -> Path:
     return Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{name}"
 
 
-def _resolve_channel(channel: str, stack: ExitStack) -> tuple[str, str]:
+def _resolve_channel(channel: str, stack: ExitStack, timing: str) -> tuple[str, str]:
+    """The channel to use and its transport name; starts a UDS broker when none answers.
+
+    A broker started here for a real-time run goes under SCHED_FIFO like the nodes
+    (``--rt-priority`` rules via ``$FLEXLINK_RT_PRIORITY``; a warning if not permitted).
+    """
     if channel == "auto":
         try:
             open_bus("vcan0").shutdown()
@@ -112,9 +119,18 @@ def _resolve_channel(channel: str, stack: ExitStack) -> tuple[str, str]:
         try:
             open_bus(channel).shutdown()
         except can.CanError:
-            stack.enter_context(start_broker(socket_path(channel)))
+            broker = stack.enter_context(start_broker(socket_path(channel)))
+            raise_broker(broker.process.pid, timing)
         return channel, "uds"
     return channel, "socketcan"
+
+
+def raise_broker(pid: int, timing: str) -> None:
+    """SCHED_FIFO for the UDS broker process ``pid`` in a ``timing`` run as ``$FLEXLINK_RT_PRIORITY`` says."""
+    option = parse_rt_priority(os.environ.get(RT_PRIORITY_ENV, AUTO))
+    priority = resolve_priority(option, "broker", timing)
+    if priority is not None and (reason := raise_process(pid, priority)) is not None:
+        print(f"flexlink: warning: UDS broker stays under the normal scheduler ({reason})", file=sys.stderr)
 
 
 class _Nodes:
@@ -169,6 +185,7 @@ def _run_config(scenario: Scenario) -> dict[str, Any]:
         "duration_s": settings.duration_s,
         "timing": scenario.timing,
         "node_id": scenario.node_id,
+        "bitrate_bps": scenario.bitrate_bps,
         "link_faults": [dataclasses.asdict(f) for f in scenario.link_faults],
     }
 

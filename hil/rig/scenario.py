@@ -9,6 +9,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
+    bitrate_bps = 500000              # the CAN bus the run stands for; its load is checked (<= 60 %)
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
@@ -29,6 +30,12 @@ takes writes only in INIT/READY, so at a time ``at_s`` the orchestrator's host s
 ModeCommand disable, the due commands one at a time (each waits for its ParamAck), then enable;
 the controller answers the samples in between with zero torque (``hil.rig.run``). Values travel
 as ``round(value / 1e-6)`` (the DBC factor) and are checked on that wire value.
+
+The period is ``[plant] period_s`` (default the paper's 8 ms; ``--period-s 0.001`` for 1 kHz):
+the controller's configuration follows the plant's, and the nodes scale their watchdogs and
+spin margin to it and decimate telemetry and modal truth frames to one set per 8 ms. The frames
+per second that period makes must fit ``bitrate_bps`` (``hil.rig.busload.check_bus_load``:
+at most 60 % at worst-case frame length; 1 kHz needs 1 Mbit/s).
 
 Every value is checked when the scenario is built (``ValueError`` naming the key), before
 anything runs. ``Scenario.data`` is the plain dict, so the orchestrator hands the resolved
@@ -55,6 +62,7 @@ from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.rig.busload import DEFAULT_BITRATE_BPS, check_bus_load
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
@@ -62,7 +70,8 @@ TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
-                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
+                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault", "parameters",
+                  "bitrate_bps"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
@@ -135,6 +144,7 @@ class Scenario:
     passes: PassCriteria
     data: dict[str, Any]
     parameters: tuple[HostCommand, ...] = ()
+    bitrate_bps: int = DEFAULT_BITRATE_BPS
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -158,13 +168,17 @@ def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
 
 def with_overrides(data: dict[str, Any], *, length_m: float | None = None, controller: str | None = None,
                    reference: str | None = None, duration_s: float | None = None,
-                   timing: str | None = None) -> dict[str, Any]:
+                   timing: str | None = None, period_s: float | None = None,
+                   bitrate_bps: int | None = None) -> dict[str, Any]:
     """A copy of scenario ``data`` with the command-line settings that are not None applied."""
     data = json.loads(json.dumps(data))
-    top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing}
+    top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing,
+           "bitrate_bps": bitrate_bps}
     data.update({k: v for k, v in top.items() if v is not None})
     if length_m is not None:
         data.setdefault("beam", {})["length_m"] = length_m
+    if period_s is not None:
+        data.setdefault("plant", {})["period_s"] = period_s
     return data
 
 
@@ -185,6 +199,8 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     if settings.controller_settings.get("tip_source") == "truth":
         raise ValueError("scenario controller_settings.tip_source = 'truth' is not allowed: over CAN the controller "
                          "never reads plant truth")
+    bitrate_bps = data.get("bitrate_bps", DEFAULT_BITRATE_BPS)
+    check_bus_load(settings, bitrate_bps)
     return Scenario(
         name=str(data.get("name", "unnamed")),
         settings=settings,
@@ -194,6 +210,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         passes=_pass_criteria(data.get("pass", {})),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
+        bitrate_bps=bitrate_bps,
     )
 
 
@@ -320,12 +337,16 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference", help="reference spec (default square:0.5:10)")
     parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
     parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
+    parser.add_argument("--period-s", type=float, help="control period [s] (default 0.008, the paper's; 0.001: 1 kHz)")
+    parser.add_argument("--bitrate-bps", type=int,
+                        help=f"CAN bitrate the bus load is checked against (default {DEFAULT_BITRATE_BPS})")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides."""
     overrides = {"length_m": args.length_m, "controller": args.controller, "reference": args.reference,
-                 "duration_s": args.duration_s, "timing": args.timing}
+                 "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
+                 "bitrate_bps": args.bitrate_bps}
     if args.scenario is None:
         return scenario_from_dict(with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides))
     path = Path(args.scenario)

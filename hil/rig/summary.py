@@ -67,6 +67,7 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "controller_fault": (controller or {}).get("fault_code"),
         "exit_codes": exit_codes,
         "tap_frames": tap["counters"]["received"],
+        "foreign_frames": tap["counters"]["foreign"],
         "parameters": tap["parameters"],
     }
     found = failures(scenario, summary, plant, controller, tap)

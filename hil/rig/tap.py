@@ -59,7 +59,12 @@ class TapLog:
 
 
 def drain(frames: TapLog, bus: can.BusABC, host: Host, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
-    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed."""
+    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed.
+
+    The host still follows them: a lock-step plant may finish before the tap caught up, and an
+    answer to the host's last command may be among them.
+    """
     end = time.monotonic() + max_s
     while time.monotonic() < end and (frame := bus.recv(timeout=quiet_s)) is not None:
         frames.add(frame, host.direction(frame))
+        host.on_frame(frame)

@@ -22,10 +22,30 @@ def _torque(k, q15, encoder):
     return encoder.encode("TorqueCommand", {"torque_q15": q15, "sample_counter": k, "controller_state": 2})
 
 
-def test_setpoint_goes_ahead_of_the_sensor_frame():
+def test_only_setpoint_and_sensor_frame_go_before_the_torque_and_truth_after_it():
     node = _node()
-    names = _names(node.begin_sample(0.0))
-    assert names[:2] == ["Setpoint", "SensorFrame"] and "PlantTruthAngles" in names
+    assert _names(node.begin_sample(0.0)) == ["Setpoint", "SensorFrame"]
+    after = _names(node.end_sample())
+    assert after[0] == "PlantTruthAngles" and "PlantTruthModal" in after and "SensorFrame" not in after
+
+
+def test_receive_filters_name_exactly_the_consumed_ids():
+    node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3)
+    assert node.receive_filters() == [{"can_id": 0x103, "can_mask": 0x7FF, "extended": False},
+                                      {"can_id": 0x403, "can_mask": 0x7FF, "extended": False}]
+
+
+def test_modal_truth_is_decimated_to_one_set_per_8_ms_and_angles_stay_per_sample():
+    node, controller = _node(period_s=0.001), Encoder(0)
+    sets, angles = [], 0
+    for k in range(32):
+        node.begin_sample(0.0)
+        node.on_frame(_torque(k, 0, controller), 0.0)
+        names = _names(node.end_sample())
+        angles += names.count("PlantTruthAngles")
+        if "PlantTruthModal" in names:
+            sets.append(k)
+    assert angles == 32 and sets == [0, 8, 16, 24]
 
 
 def test_answer_is_applied_and_stale_answers_dropped():
@@ -44,10 +64,9 @@ def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
     node.begin_sample(0.0)
     node.on_frame(_torque(0, 2000, controller), 0.0)
     node.end_sample()
-    trip = []
     for _ in range(20):
         node.begin_sample(0.0)
-        trip.extend(node.end_sample())
+        trip = node.end_sample()  # the frames of the sample that tripped, the heartbeat first
         if node.tripped:
             break
     silent_s = node.time_s - node.plant.config.period_s
@@ -71,7 +90,8 @@ def test_one_modal_truth_frame_per_mode_with_the_plant_state():
         node.end_sample()
     state = node.plant.state.copy()
     names = node.plant.model.ss.state_names
-    frames = [Decoder(0).decode(f) for f in node.begin_sample(0.0)]
+    node.begin_sample(0.0)
+    frames = [Decoder(0).decode(f) for f in node.end_sample()]
     modal = [f.signals for f in frames if f.name == "PlantTruthModal"]
     phi = [state[names.index(f"phi_{i}_m")] for i in range(1, len(modal) + 1)]
     assert len(modal) == node.plant.model.params.n_modes >= 2

@@ -115,7 +115,9 @@ def test_malformed_and_foreign_frames_on_the_bus_are_counted(channel, tmp_path):
             broker.stop()
     frames = result.summary["frames"]
     assert result.summary["exit_codes"]["plant"] == 0
-    assert frames["bad_crc"] >= 5 and frames["foreign"] >= 10 and frames["dropped"] >= 25
+    assert frames["bad_crc"] >= 5 and frames["dropped"] >= 10
+    assert frames["foreign"] == 0  # the nodes' receive filters keep foreign ids away from them
+    assert result.summary["foreign_frames"] >= 10  # the tap, unfiltered, counts them
 
 
 def _send_until_accepted(channel, frame_of, done, acks):

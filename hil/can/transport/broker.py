@@ -3,7 +3,11 @@
 The broker listens on a ``SOCK_SEQPACKET`` socket (reliable, ordered, message boundaries
 kept). Each frame record (``hil.can.transport.wire``) a client sends is stamped with the time
 it reached the broker (``time.time()``, the role of a SocketCAN receive timestamp) and
-queued to every *other* connected client, like a vcan. A client that does not read keeps a
+queued to every *other* connected client whose receive filters it passes, like a vcan with
+``CAN_RAW_FILTER`` on each socket (``hil.can.transport.filters``; a client sets its filters with
+a filter record, ``hil.can.transport.wire.pack_filters``, and until then hears everything).
+Frames leave the broker in the order they reached it, for every client, so the one client
+without filters (the run's bus tap) sees the whole bus in one order. A client that does not read keeps a
 backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
 counted. Malformed records are counted and dropped.
 
@@ -23,17 +27,28 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hil.can.transport.wire import RECORD_SIZE, unpack, with_timestamp
+from hil.can.transport.filters import FrameFilter
+from hil.can.transport.wire import (
+    CONTROL_MAX_BYTES,
+    FILTER_ACK,
+    RECORD_SIZE,
+    id_and_extended,
+    unpack,
+    unpack_filters,
+    with_timestamp,
+)
 
 BACKLOG_MAX_FRAMES = 100_000
 SOCKET_BUFFER_BYTES = 1 << 20
 START_TIMEOUT_S = 10.0
+PASS_ALL = FrameFilter(())
 
 
 @dataclass
 class _Client:
     sock: socket.socket
     backlog: collections.deque[bytes] = field(default_factory=collections.deque)
+    filter: FrameFilter = field(default_factory=lambda: PASS_ALL)
 
 
 @dataclass
@@ -110,7 +125,7 @@ class Broker:
     def _read(self, client: _Client) -> None:
         while True:
             try:
-                record = client.sock.recv(RECORD_SIZE + 1)
+                record = client.sock.recv(CONTROL_MAX_BYTES)
             except BlockingIOError:
                 return
             except OSError:
@@ -118,16 +133,30 @@ class Broker:
             if not record:
                 self._drop(client)
                 return
+            if len(record) != RECORD_SIZE:
+                self._control(client, record)
+                continue
             if unpack(record) is None:
                 self.stats.malformed += 1
                 continue
             self._accept()  # a client that connected before this frame was sent must receive it
             self._fan_out(client, with_timestamp(record, time.time()))
 
+    def _control(self, client: _Client, record: bytes) -> None:
+        """A filter record: the client's new filters, acknowledged behind the frames already queued to it."""
+        triples = unpack_filters(record)
+        if triples is None:
+            self.stats.malformed += 1
+            return
+        client.filter = FrameFilter(triples)
+        client.backlog.append(FILTER_ACK)
+        self._flush(client)
+
     def _fan_out(self, sender: _Client, record: bytes) -> None:
         self.stats.frames += 1
+        arbitration_id, extended = id_and_extended(record)
         for client in list(self._clients.values()):
-            if client is sender:
+            if client is sender or not client.filter.matches(arbitration_id, extended):
                 continue
             if len(client.backlog) >= BACKLOG_MAX_FRAMES:
                 self.stats.overflow_dropped += 1

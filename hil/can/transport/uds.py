@@ -4,6 +4,10 @@ For machines without SocketCAN. The channel is ``uds:/path/to/broker.sock`` (or 
 path). Every frame sent reaches every *other* bus connected to the same broker, in order,
 with its arbitration id, DLC, data and flags; the receive timestamp is the time the frame
 reached the broker. ``receive_own_messages=True`` also returns this bus's own frames.
+
+``can_filters`` (python-can's rule, ``set_filters`` too) go to the broker, which applies them
+before fan-out, so frames that do not pass never reach this process. ``set_filters`` waits for
+the broker's acknowledgement; frames that arrive before it are filtered here.
 """
 
 from __future__ import annotations
@@ -16,9 +20,11 @@ from typing import Any
 
 import can
 
-from hil.can.transport.wire import RECORD_SIZE, pack, unpack
+from hil.can.transport.filters import check_filters
+from hil.can.transport.wire import CONTROL_MAX_BYTES, FILTER_ACK, RECORD_SIZE, pack, pack_filters, unpack
 
 CHANNEL_PREFIX = "uds:"
+FILTER_ACK_TIMEOUT_S = 5.0
 
 
 def socket_path(channel: str) -> str:
@@ -48,6 +54,7 @@ class UdsBus(can.BusABC):
         self._channel = str(channel)
         self._receive_own = receive_own_messages
         self._own: collections.deque[can.Message] = collections.deque()
+        self._early: collections.deque[can.Message] = collections.deque()
         self.malformed = 0
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
@@ -71,12 +78,31 @@ class UdsBus(can.BusABC):
                               channel=self._channel, is_rx=False)
             self._own.append(own)
 
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        """Send the filters to the broker and wait for its acknowledgement (frames before it: checked here)."""
+        triples = check_filters(filters)
+        try:
+            self._sock.settimeout(FILTER_ACK_TIMEOUT_S)
+            self._sock.send(pack_filters(triples))
+            while (record := self._sock.recv(CONTROL_MAX_BYTES)) != FILTER_ACK:
+                if not record:
+                    raise can.CanOperationError("the flexlink UDS broker closed the connection")
+                msg = unpack(record, channel=self._channel)
+                if msg is not None and self._matches_filters(msg):
+                    self._early.append(msg)
+        except TimeoutError as err:
+            raise can.CanOperationError(f"no filter acknowledgement within {FILTER_ACK_TIMEOUT_S} s") from err
+        except OSError as err:
+            raise can.CanOperationError(f"broker connection failed: {err}") from err
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._own:
-            return self._own.popleft(), False
+            return self._own.popleft(), False  # own frames never went through the broker's filter
+        if self._early:
+            return self._early.popleft(), True
         readable, _, _ = select.select([self._sock], [], [], timeout)
         if not readable:
-            return None, False
+            return None, True
         try:
             record = self._sock.recv(RECORD_SIZE + 1)
         except OSError as err:
@@ -86,7 +112,7 @@ class UdsBus(can.BusABC):
         msg = unpack(record, channel=self._channel)
         if msg is None:
             self.malformed += 1
-        return msg, False
+        return msg, True
 
     def fileno(self) -> int:
         """The socket's file descriptor (readable when a frame is waiting)."""

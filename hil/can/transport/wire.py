@@ -3,6 +3,12 @@
 Layout (little-endian, 22 bytes): timestamp_s float64, arbitration_id uint32, flags uint8
 (bit 0 extended id, bit 1 remote, bit 2 error frame), dlc uint8, data 8 bytes (zero padded).
 Classic CAN only: a DLC above 8 or a CAN FD frame is refused.
+
+A client sets its receive filters with a *filter record* (``pack_filters``): magic ``FLTR``,
+uint16 count, 2 reserved bytes, then per filter can_id uint32, can_mask uint32, extended int8
+(-1 any format, 0 standard, 1 extended) and 3 pad bytes — 8 + 12 n bytes, never the 22 of a
+frame record. The broker answers with ``FILTER_ACK`` queued behind the frames already on
+their way to that client, so every frame after the ack has passed the new filters.
 """
 
 from __future__ import annotations
@@ -19,6 +25,13 @@ FLAG_ERROR = 0x04
 CLASSIC_MAX_DLC = 8
 STANDARD_ID_MAX = 0x7FF
 EXTENDED_ID_MAX = 0x1FFFFFFF
+FILTER_MAGIC = b"FLTR"
+FILTER_HEADER = struct.Struct("<4sHxx")
+FILTER_ENTRY = struct.Struct("<IIbxxx")
+FILTER_MAX = 256
+FILTER_ACK = FILTER_MAGIC + b"\x00ACK"
+CONTROL_MAX_BYTES = FILTER_HEADER.size + FILTER_MAX * FILTER_ENTRY.size
+ID_AND_FLAGS = struct.Struct("<IB")
 
 
 def pack(msg: can.Message) -> bytes:
@@ -49,3 +62,29 @@ def unpack(record: bytes, channel: str | None = None) -> can.Message | None:
         is_remote_frame=bool(flags & FLAG_REMOTE), is_error_frame=bool(flags & FLAG_ERROR),
         dlc=dlc, data=b"" if flags & FLAG_REMOTE else data[:dlc], channel=channel, is_rx=True,
     )
+
+
+def pack_filters(triples: list[tuple[int, int, int]]) -> bytes:
+    """The filter record of ``(can_id, can_mask, extended)`` triples (``ValueError`` beyond ``FILTER_MAX``)."""
+    if len(triples) > FILTER_MAX:
+        raise ValueError(f"{len(triples)} receive filters; allowed at most {FILTER_MAX}")
+    return FILTER_HEADER.pack(FILTER_MAGIC, len(triples)) + b"".join(FILTER_ENTRY.pack(*t) for t in triples)
+
+
+def unpack_filters(record: bytes) -> list[tuple[int, int, int]] | None:
+    """The triples of a filter record, or ``None`` when ``record`` is not a well-formed one."""
+    if len(record) < FILTER_HEADER.size or not record.startswith(FILTER_MAGIC):
+        return None
+    _, count = FILTER_HEADER.unpack_from(record)
+    if count > FILTER_MAX or len(record) != FILTER_HEADER.size + count * FILTER_ENTRY.size:
+        return None
+    triples = [FILTER_ENTRY.unpack_from(record, FILTER_HEADER.size + i * FILTER_ENTRY.size) for i in range(count)]
+    if any(not (0 <= i <= EXTENDED_ID_MAX and 0 <= m <= EXTENDED_ID_MAX and -1 <= e <= 1) for i, m, e in triples):
+        return None
+    return triples
+
+
+def id_and_extended(record: bytes) -> tuple[int, bool]:
+    """Arbitration id and extended flag of a (well-formed) frame record, without building a message."""
+    arbitration_id, flags = ID_AND_FLAGS.unpack_from(record, 8)
+    return arbitration_id, bool(flags & FLAG_EXTENDED)
