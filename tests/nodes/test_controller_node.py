@@ -155,3 +155,63 @@ def test_cores_wired_directly_reproduce_closed_loop(kind):
     plant, controller = PlantNode(b.plant, b.reference), ControllerNode(b.controller)
     _enable(controller, Encoder(0))
     assert _wired(plant, controller, len(expected)) == expected
+
+
+def _retained_and_transient_bytes(call, frames, between):
+    """Per ``call(frame)``: bytes still allocated after it returned, and its peak above the start (tracemalloc)."""
+    import tracemalloc
+
+    retained, transient = [], []
+    tracemalloc.start()
+    try:
+        for frame in frames:
+            before = tracemalloc.get_traced_memory()[0]
+            tracemalloc.reset_peak()
+            call(frame)
+            after, peak = tracemalloc.get_traced_memory()
+            retained.append(after - before)
+            transient.append(peak - before)
+            between()
+    finally:
+        tracemalloc.stop()
+    return retained, transient
+
+
+def test_the_sensor_to_torque_path_keeps_nothing_per_step():
+    """A list append, a log line or a per-frame string kept on the path would leave bytes behind every step.
+
+    The deferred work (poll: telemetry, the step-time record) runs between the measured calls.
+    Python allocates the frame objects themselves (decoded signals, the Measurement, the torque
+    frame); they are gone when the call returns, and stay within a few kB while it runs.
+    """
+    import statistics
+
+    node, _ = _node("fixed")
+    host, plant = Encoder(0), Encoder(0)
+    _enable(node, host)
+    frames = [plant.encode("SensorFrame", {"encoder_counts": 3 * k, "strain_adc_0": 7 * k % 100}, counter=k % 16)
+              for k in range(3000)]
+    clock = iter(0.008 * k for k in range(1, 10_000))
+    for frame in frames[:500]:  # warm up: caches, E2E state, first telemetry
+        now = next(clock)
+        node.on_frame(frame, now)
+        node.poll(now)
+    now_s = [0.0]
+
+    def step(frame):
+        now_s[0] = next(clock)
+        assert len(node.on_frame(frame, now_s[0])) == 1
+
+    retained, transient = _retained_and_transient_bytes(step, frames[500:], lambda: node.poll(now_s[0]))
+    assert statistics.median(retained) <= 0 and sum(r > 0 for r in retained) < len(retained) // 2
+    assert statistics.median(transient) < 8192
+
+
+def test_a_step_time_kept_on_the_path_would_be_seen():
+    """The check above can fail: the same measurement on a path that appends one float per step."""
+    import statistics
+
+    kept = []
+    frames = [float(k) + 0.5 for k in range(2000)]
+    retained, _ = _retained_and_transient_bytes(lambda x: kept.append(x * 1.5), frames, lambda: None)
+    assert statistics.median(retained) >= 24
