@@ -16,6 +16,10 @@ from hil.rig.run import run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.studies.simulate import simulate
 
+RETUNED_DURATION_S = 15.0
+RETUNED_STEPS = round(RETUNED_DURATION_S / 0.008)
+HIL_STEPS = 250  # the 2-s lock-step run of hil_mcap
+
 
 @pytest.fixture(scope="module")
 def hil_mcap(tmp_path_factory):
@@ -29,8 +33,10 @@ def hil_mcap(tmp_path_factory):
 def retuned_mcap(tmp_path_factory):
     """A lock-step run with a learning-rate write before enable, another at 0.8 s and a weight reset at 1.4 s."""
     out = tmp_path_factory.mktemp("retuned")
+    # the host follows the lock-step plant through the tap, which may lag it by seconds of plant
+    # time on a loaded machine: the run goes on long enough for both timed commands to land
     scenario = scenario_from_dict(with_overrides({
-        "name": "retuned", "controller": "fixed", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 6},
+        "name": "retuned", "controller": "fixed", "duration_s": RETUNED_DURATION_S, "timing": "lockstep", "plant": {"seed": 6},
         "parameters": [{"name": "learning_rate", "value": 0.05}, {"name": "learning_rate", "value": 0.2, "at_s": 0.8},
                        {"name": "reset_weights", "at_s": 1.4}]}))
     result = run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run")
@@ -48,7 +54,7 @@ def test_replay_of_a_lockstep_run_matches_every_torque_command(hil_mcap):
     result = replay_run(hil_mcap)
     recorded = _recorded_torque_payloads(hil_mcap)
     assert result.matched and result.complete_file
-    assert result.recorded == result.replayed == result.compared == len(recorded) == 250  # 2 s at 8 ms
+    assert result.recorded == result.replayed == result.compared == len(recorded) == HIL_STEPS  # 2 s at 8 ms
     assert (result.mismatches, result.corrupted_recorded, result.not_recorded) == (0, 0, 0)
     assert result.first_mismatch is None
 
@@ -56,7 +62,7 @@ def test_replay_of_a_lockstep_run_matches_every_torque_command(hil_mcap):
 @pytest.mark.parametrize(("controller", "settings"), [(None, {"learning_rate": 0.06}), ("float", {})])
 def test_a_different_controller_reports_mismatches(hil_mcap, controller, settings):
     result = replay_run(hil_mcap, controller, settings)
-    assert not result.matched and result.mismatches > 0 and result.compared == 250
+    assert not result.matched and result.mismatches > 0 and result.compared == HIL_STEPS
     first = result.first_mismatch
     recorded = {Decoder(0, ("TorqueCommand",)).decode(_frame(p)).signals["sample_counter"]: p
                 for p in _recorded_torque_payloads(hil_mcap)}
@@ -68,7 +74,7 @@ def test_a_different_controller_reports_mismatches(hil_mcap, controller, setting
 def test_replay_of_a_run_with_parameter_commands_matches_torques_and_param_acks(retuned_mcap):
     result = replay_run(retuned_mcap)
     assert result.matched, result.first_mismatch or result.first_ack_mismatch
-    assert result.recorded == result.replayed == result.compared == 250 and result.mismatches == 0
+    assert result.recorded == result.replayed == result.compared == RETUNED_STEPS and result.mismatches == 0
     assert result.acks_recorded == result.acks_replayed == result.acks_compared == 3
     assert (result.ack_mismatches, result.acks_not_recorded, result.first_ack_mismatch) == (0, 0, None)
 
@@ -81,13 +87,13 @@ def test_the_recorded_commands_are_what_makes_the_replay_match(retuned_mcap):
     frames = [m for m in run.messages["/can/frames"] if m.data["id"] != param_id]
     without = feed(replay_node(config, "fixed", {}), dataclasses.replace(run, messages={"/can/frames": frames}))
     recorded = _recorded_torque_payloads(retuned_mcap)
-    assert len(without["TorqueCommand"]) == len(recorded) == 250 and len(without["ParamAck"]) == 1  # the reset's
+    assert len(without["TorqueCommand"]) == len(recorded) == RETUNED_STEPS and len(without["ParamAck"]) == 1  # the reset's
     differing = [k for k, (a, b) in enumerate(zip(without["TorqueCommand"], recorded)) if a != b]
     assert differing and differing[0] < 10  # no 0.05 before enable: the first learning step differs
     with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.05}),
                       dataclasses.replace(run, messages={"/can/frames": frames}))
     first = next(k for k, (a, b) in enumerate(zip(with_rates["TorqueCommand"], recorded)) if a != b)
-    assert round(0.8 / 0.008) < first < 250  # the 0.2 written at 0.8 s is missing from there on
+    assert round(0.8 / 0.008) < first < RETUNED_STEPS  # the 0.2 written at 0.8 s is missing from there on
 
 
 def test_a_differing_param_ack_is_a_mismatch(retuned_mcap, tmp_path, monkeypatch):
@@ -116,11 +122,11 @@ def test_a_truncated_file_replays_what_it_holds(hil_mcap, tmp_path):
     cut = tmp_path / "cut.mcap"
     for fraction in (0.5, 0.4, 0.3, 0.2, 0.1):  # decoded topics follow the raw frames: cut inside the frames
         cut.write_bytes(data[: int(len(data) * fraction)])
-        if 0 < len(_recorded_torque_payloads(cut)) < 250:
+        if 0 < len(_recorded_torque_payloads(cut)) < HIL_STEPS:
             break
     result = replay_run(cut)
     assert result.matched and not result.complete_file
-    assert 0 < result.compared == result.recorded == len(_recorded_torque_payloads(cut)) < 250
+    assert 0 < result.compared == result.recorded == len(_recorded_torque_payloads(cut)) < HIL_STEPS
     assert result.replayed - result.compared == result.not_recorded <= 1
 
 
