@@ -100,6 +100,13 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
     }
 
 
+def _loads(summary: dict, bitrate_bps: int) -> dict:
+    if not summary["duration_s"]:
+        return {"bus_load": None, "bus_load_with_rogue": None}
+    own, total = bus_load(Path(summary["mcap"]), summary["duration_s"], bitrate_bps)
+    return {"bus_load": own, "bus_load_with_rogue": total}
+
+
 def _median(runs: list[dict]) -> dict:
     """Each figure's median over ``runs`` (nested percentile dicts key by key), plus the runs."""
     def med(values):
