@@ -53,7 +53,8 @@ def _text(s: dict) -> str:
         f"  lateness {_ms(s['lateness_s'])}, deadline misses {s['deadline_misses']}",
         f"  round trip {_ms(s['roundtrip_s'])}",
         f"  frames sent {frames['sent']}, received {frames['received']}, dropped {frames['dropped']} "
-        f"(bad CRC {frames['bad_crc']}, stale {frames['stale']}, foreign {frames['foreign']})",
+        f"(bad CRC {frames['bad_crc']}, stale {frames['stale']}, foreign {frames['foreign']}); "
+        f"foreign frames on the bus (tap) {s.get('foreign_frames', 0)}",
         f"  faults injected {s['faults_injected'] or 'none'}; detected {s['faults_detected']}",
         f"  controller {s['controller_state']} ({s['controller_fault']})",
         f"  {'PASSED' if s['passed'] else 'FAILED: ' + '; '.join(s['failures'])}",
