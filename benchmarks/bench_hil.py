@@ -32,7 +32,7 @@ from pathlib import Path
 
 from hil.logs.mcap_log import read_run
 from hil.rig.busload import frame_bits
-from hil.rig.rogue import foreign_ids, start_rogue
+from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.rig.run import raise_broker, run_hil
@@ -85,8 +85,7 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
         summary = run_hil(scenario, channel, out).summary
     finally:
         if rogue is not None:
-            rogue.terminate()
-            rogue.wait(10)
+            stop_rogue(rogue)
         if broker is not None:
             broker.stop()
     steps = round(summary["duration_s"] / period_s) or 1

@@ -27,6 +27,7 @@ from hil.nodes.timing import StopFlag
 MAX_BURST = 16
 RATE_RANGE_HZ = (1.0, 20_000.0)
 SLEEP_FLOOR_S = 0.0002
+STOP_TIMEOUT_S = 5.0
 DEAF_FILTER = [{"can_id": 0, "can_mask": 0x1FFFFFFF, "extended": True}]
 """The rogue never reads: its connection subscribes to extended id 0 only, which nobody sends."""
 
@@ -82,14 +83,24 @@ def run_rogue(bus: can.BusABC, sender: RogueSender, should_stop: Callable[[], bo
 
 
 def start_rogue(channel: str, rate_hz: float, seed: int = 1) -> subprocess.Popen[bytes]:
-    """A rogue sender process on ``channel`` (terminate it to stop)."""
+    """A rogue sender process on ``channel`` (``stop_rogue`` ends it)."""
     check_rate(rate_hz)
     return subprocess.Popen([sys.executable, "-m", "hil.rig.rogue", "--channel", channel,
                              "--rate-hz", repr(float(rate_hz)), "--seed", str(seed)])
 
 
+def stop_rogue(process: subprocess.Popen[bytes], timeout_s: float = STOP_TIMEOUT_S) -> None:
+    """SIGTERM the rogue process, SIGKILL it when it has not ended after ``timeout_s``."""
+    process.terminate()
+    try:
+        process.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m hil.rig.rogue``; prints the frames sent when stopped."""
+    """Entry point of ``python -m hil.rig.rogue``; prints the frames sent to stderr when stopped."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--channel", required=True)
     parser.add_argument("--rate-hz", type=float, required=True)
@@ -102,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         run_rogue(bus, sender, stop)
     finally:
         bus.shutdown()
-        print(f"rogue: {sender.sent} frames", flush=True)
+        print(f"rogue: {sender.sent} frames", file=sys.stderr, flush=True)
     return 0
 
 

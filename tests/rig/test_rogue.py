@@ -6,7 +6,7 @@ import pytest
 
 from hil.can.protocol import Decoder, frame_id
 from hil.can.transport import open_bus, start_broker
-from hil.rig.rogue import MAX_BURST, RogueSender, check_rate, foreign_ids, start_rogue
+from hil.rig.rogue import MAX_BURST, RogueSender, check_rate, foreign_ids, start_rogue, stop_rogue
 
 
 def test_every_rogue_id_is_foreign_to_every_node_id_and_no_flexlink_id_is_rogue():
@@ -51,6 +51,5 @@ def test_the_rogue_process_floods_the_bus_with_foreign_frames(tmp_path):
                 if (frame := tap.recv(0.5)) is not None:
                     decoder.decode(frame)
         finally:
-            rogue.terminate()
-            rogue.wait(10)
+            stop_rogue(rogue)
     assert decoder.counters.received >= 100 and decoder.counters.foreign == decoder.counters.received
