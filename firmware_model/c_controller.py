@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
-from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm
+from firmware_model.c_export import HOST_LIBRARY, build_host, master_weights_qm, params_crc32
 from firmware_model.fixed import FixedGain, rshift_round, to_float
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
 from firmware_model.interface import Command, ControllerState, Measurement
@@ -26,7 +26,9 @@ MAX_GAUGES = 4
 _SIZEOF = {"state": 0, "weights": 1, "measurement": 2, "command": 3, "status": 4, "gains": 5}
 ERR_STATE = -3
 """``FLEXCTL_ERR_STATE``: the command is not allowed in the controller's state."""
-RUNTIME_GAINS = ("half_q", "half_r", "half_s", "grad_e", "grad_tau", "grad_v", "learning_rate")
+RUNTIME_GAINS = (
+    "half_q", "half_r", "half_s", "grad_e", "grad_tau", "grad_v", "learning_rate", "blend_tip", "blend_hub", "half_w", "grad_w",
+)
 """The ``FixedParams`` gains derived from the run-time parameters, in ``flexctl_gains_t`` order."""
 
 
@@ -68,6 +70,7 @@ class _Status(ctypes.Structure):
         ("cost_tip_qs", ctypes.c_int32),
         ("cost_torque_qs", ctypes.c_int32),
         ("cost_velocity_qs", ctypes.c_int32),
+        ("cost_strain_rate_qs", ctypes.c_int32),
         ("e_tip_qs", ctypes.c_int32),
         ("v_hub_qs", ctypes.c_int32),
         ("dj_dtau_qs", ctypes.c_int32),
@@ -107,6 +110,13 @@ class CController:
         self.library_path = Path(library_path) if library_path is not None else host_library(config)
         lib = ctypes.CDLL(str(self.library_path))
         self._lib = lib
+        lib.flexctl_host_params_crc32.restype = ctypes.c_uint32
+        built, expected = lib.flexctl_host_params_crc32(), params_crc32(config)
+        if built != expected:
+            raise ValueError(
+                f"{self.library_path} was built for another configuration: its parameters CRC-32 is 0x{built:08X}, "
+                f"this config's is 0x{expected:08X} (build it with c_export.build_host for this config)"
+            )
         max_hidden = lib.flexctl_host_max_hidden()
         if max_hidden < config.hidden_units:
             raise ValueError(f"{self.library_path} has storage for {max_hidden} hidden units; config.hidden_units = {config.hidden_units}")
@@ -236,10 +246,11 @@ class CController:
         hidden, output = self.master_weights()
         norm = math.sqrt(sum(to_float(rshift_round(v, shift), w) ** 2 for v in hidden + output))
         return {
-            "cost_j": sum(to_float(t, q) for t in (s.cost_tip_qs, s.cost_torque_qs, s.cost_velocity_qs)),
+            "cost_j": sum(to_float(t, q) for t in (s.cost_tip_qs, s.cost_torque_qs, s.cost_velocity_qs, s.cost_strain_rate_qs)),
             "cost_tip": to_float(s.cost_tip_qs, q),
             "cost_torque": to_float(s.cost_torque_qs, q),
             "cost_velocity": to_float(s.cost_velocity_qs, q),
+            "cost_strain_rate": to_float(s.cost_strain_rate_qs, q),
             "e_tip_rad": to_float(s.e_tip_qs, q),
             "v_hub_rad_s": to_float(s.v_hub_qs, q),
             "torque_nm": to_float(s.tau_prev_qs, q),
@@ -249,6 +260,7 @@ class CController:
             "cost_tip_qs": s.cost_tip_qs,
             "cost_torque_qs": s.cost_torque_qs,
             "cost_velocity_qs": s.cost_velocity_qs,
+            "cost_strain_rate_qs": s.cost_strain_rate_qs,
             "e_tip_qs": s.e_tip_qs,
             "v_hub_qs": s.v_hub_qs,
             "dj_dtau_qs": s.dj_dtau_qs,
