@@ -37,7 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from firmware_model.c_export import config_from_dict  # noqa: E402
+from firmware_model.c_params import config_from_dict  # noqa: E402
 from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
 from hil.can.protocol import (  # noqa: E402
     SAMPLE_COUNTER_MODULUS,
@@ -46,7 +46,7 @@ from hil.can.protocol import (  # noqa: E402
     SampleUnwrapper,  # noqa: E402
 )
 from hil.core.jsonvalue import to_json_value  # noqa: E402
-from hil.core.metrics import run_metrics  # noqa: E402
+from hil.core.metrics import VerdictBasis, run_metrics  # noqa: E402
 from hil.core.plots import plot_run  # noqa: E402
 from hil.core.trajectory import Trajectory  # noqa: E402
 from hil.logs.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
@@ -132,7 +132,7 @@ def _hil_report(path: Path, run: RunData) -> RunReport:
         trajectory, source = _truth_trajectory(run.messages[TRUTH_TOPIC]), SOURCE_TRUTH
     else:
         trajectory, source = _frame_trajectory(run, run_config), SOURCE_FRAMES
-    metrics, note = score(trajectory)
+    metrics, note = score(trajectory, run_config.get("verdict_basis"))
     timing, timing_source = _hil_timing(run)
     return RunReport(
         mcap=path, kind="hil", complete=run.complete, trajectory=trajectory, trajectory_source=source,
@@ -268,7 +268,7 @@ def _sim_report(path: Path, run: RunData) -> RunReport:
         hub_rad=[d["hub_angle_rad"] for d in p], tip_rad=[d["tip_angle_rad"] for d in p],
         torque_q15=[d["torque_q15"] for d in q], applied_torque_nm=[d["applied_torque_nm"] for d in q],
     )
-    metrics, note = score(trajectory)
+    metrics, note = score(trajectory, metadata_values(run, "verdict_basis"))
     states = _transitions([(d["time_s"], d["controller_state"]) for d in q])
     run_config = {name: metadata_values(run, name) for name in ("sim_settings", "controller_config")}
     return RunReport(mcap=path, kind="sim", complete=run.complete, trajectory=trajectory,
@@ -278,12 +278,19 @@ def _sim_report(path: Path, run: RunData) -> RunReport:
 
 
 # -- shared -----------------------------------------------------------------------------------
-def score(trajectory: Trajectory) -> tuple[dict[str, Any] | None, str | None]:
-    """``run_metrics`` of the trajectory as a dict, or None and the reason it cannot be scored."""
+def score(trajectory: Trajectory, basis: Mapping[str, Any] | None) -> tuple[dict[str, Any] | None, str | None]:
+    """``run_metrics`` of the trajectory as a dict, or None and the reason it cannot be scored.
+
+    basis: the logged ``VerdictBasis`` fields (first_mode_hz, torque_limit_nm); without them the
+    verdict's dwell and chatter limit are unknown and the run is not scored.
+    """
+    if basis is None:
+        return None, "the log records no verdict basis (first-mode frequency, torque limit)"
     try:
         result = run_metrics(trajectory.array("time_s"), trajectory.array("tip_rad"),
-                             trajectory.array("reference_rad"), trajectory.array("applied_torque_nm"))
-    except ValueError as error:
+                             trajectory.array("reference_rad"), trajectory.array("applied_torque_nm"),
+                             VerdictBasis(float(basis["first_mode_hz"]), float(basis["torque_limit_nm"])))
+    except (ValueError, KeyError, TypeError) as error:
         return None, str(error)
     return to_json_value(result.as_dict()), None
 
@@ -332,7 +339,7 @@ def _title(report: RunReport) -> str:
 METRIC_ROWS = (("rise_time_s", "rise time [s]"), ("overshoot_pct", "overshoot [%]"),
                ("undershoot_pct", "undershoot [%]"), ("settling_time_s", "settling time [s]"),
                ("steady_state_error_rad", "steady-state error [rad]"), ("rms_error_rad", "RMS error [rad]"),
-               ("peak_torque_nm", "peak torque [N*m]"), ("converged", "converged"))
+               ("peak_torque_nm", "peak torque [N*m]"), ("verdict", "verdict"))
 
 
 def report_markdown(report: RunReport, images: Mapping[str, str]) -> str:
@@ -349,9 +356,11 @@ def _header(report: RunReport) -> str:
     lines = [f"# Run report: {report.mcap.name}", "", f"- file: `{report.mcap}`, {state}",
              f"- kind: {report.kind}; {len(report.trajectory.time_s)} samples from {report.trajectory_source}"]
     if report.summary is not None and report.kind == "hil":
-        verdict = "PASSED" if report.summary.get("passed") else "FAILED"
-        failures = report.summary.get("failures") or []
-        lines.append(f"- verdict: {verdict}" + "".join(f"\n  - {f}" for f in failures))
+        verdict = "PASSED (every criterion held)" if report.summary.get("passed") else "FAILED"
+        criteria = report.summary.get("criteria") or []
+        lines.append(f"- run: {verdict}" + "".join(
+            f"\n  - {'pass' if c['passed'] else '**FAIL**'} {c['name']}: {_fmt(c['measured'])} (limit {_fmt(c['limit'])})"
+            for c in criteria))
     return "\n".join(lines)
 
 
@@ -361,11 +370,14 @@ def _metrics_section(report: RunReport, image: str | None) -> str:
     if metrics is None:
         lines.append(f"Not scored: {report.metrics_note}")
     else:
+        lines += [f"**{metrics['horizon']}** (hil.core.metrics; docs/verdict.md)", ""]
         lines += ["| metric | value |", "|---|---|"] + [f"| {label} | {_fmt(metrics[key])} |" for key, label in METRIC_ROWS]
-        lines += ["", "| step start [s] | step [rad] | rise [s] | overshoot [%] | undershoot [%] | settling [s] |",
-                  "|---|---|---|---|---|---|"]
+        lines += ["", "| step start [s] | step [rad] | rise [s] | overshoot [%] | undershoot [%] | settling [s] "
+                  "| dwell p-p [rad] | dwell HF torque RMS [N*m] | settled |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {_fmt(s['start_s'])} | {_fmt(s['step_rad'])} | {_fmt(s['rise_time_s'])} | "
-                  f"{_fmt(s['overshoot_pct'])} | {_fmt(s['undershoot_pct'])} | {_fmt(s['settling_time_s'])} |"
+                  f"{_fmt(s['overshoot_pct'])} | {_fmt(s['undershoot_pct'])} | {_fmt(s['settling_time_s'])} | "
+                  f"{_fmt(s['dwell_peak_to_peak_rad'])} | {_fmt(s['dwell_torque_hf_rms_nm'])} | {s['reason']} |"
                   for s in metrics["steps"]]
     if image:
         lines += ["", f"![tip, hub and torque]({image})"]

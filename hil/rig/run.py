@@ -48,6 +48,7 @@ from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.core.configure import controller_config_for
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
+from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
 from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_process, resolve_priority
 from hil.rig.host import Host
@@ -187,6 +188,7 @@ def _run_config(scenario: Scenario) -> dict[str, Any]:
         "node_id": scenario.node_id,
         "bitrate_bps": scenario.bitrate_bps,
         "link_faults": [dataclasses.asdict(f) for f in scenario.link_faults],
+        "verdict_basis": dataclasses.asdict(verdict_basis(plant)),
     }
 
 

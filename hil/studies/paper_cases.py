@@ -32,8 +32,8 @@ velocity, Eq. 4 cost)."""
 LEARNING_RATE_GRID = (0.02, 0.05, 0.1, 0.2)
 """The bounded learning-rate sweep of ``tune_learning_rate``."""
 
-TUNING_TAIL_S = 10.0
-"""Tuning score: RMS tip error [rad] over the last this many seconds (one square-wave period)."""
+TUNING_TAIL_S = 20.0
+"""Tuning score: RMS tip error [rad] over the last this many seconds (one period of the 10-s-step square wave)."""
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,9 @@ class PaperCase:
     hub_friction_nms: viscous hub friction [N*m*s/rad]. q, r, s: cost weights of Eq. 4.
     learning_rate: tuned here (``tune_learning_rate``, recorded by hand in ``PAPER_CASES``).
     paper_converges: what the paper reports. paper_claim: its words, briefly.
-    reference: reference spec. duration_s: learning run length [s].
+    reference: reference spec; None: ``hil.core.reference.default_reference`` for the length
+    (10-s steps up to 1.4 m, 20-s beyond: the paper gives no period, a step must be long
+    enough to settle). duration_s: learning run length [s].
     """
 
     name: str
@@ -59,7 +61,7 @@ class PaperCase:
     learning_rate: float
     paper_converges: bool
     paper_claim: str
-    reference: str = "square:0.5:10"
+    reference: str | None = None
     duration_s: float = 100.0
 
     def sim_settings(
