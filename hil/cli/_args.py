@@ -100,11 +100,12 @@ def _check_writable(directory: Path, option: str, path: Path) -> None:
         raise ConfigError(f"{option} {str(path)!r} is not writable{where}: {err.strerror or err}") from None
 
 
-def open_channel(channel: str) -> can.BusABC:
-    """The bus of ``channel`` (``hil.can.transport.open_bus``), or a ``BusError`` saying why it cannot open."""
+def open_channel(channel: str, can_filters: list[dict] | None = None) -> can.BusABC:
+    """The bus of ``channel`` (``hil.can.transport.open_bus``) receiving only ``can_filters`` (python-can
+    filter dicts; None: everything), or a ``BusError`` saying why it cannot open."""
     with validating():
         try:
-            return open_bus(channel)
+            return open_bus(channel, can_filters=can_filters)
         except can.CanError as err:
             raise BusError(str(err)) from err
 

@@ -7,13 +7,14 @@ import json
 import time
 from pathlib import Path
 
+from firmware_model.config import ControllerConfig
 from hil.can.fault_injection import SendPath
 from hil.cli._args import add_channel_argument, check_out_file, open_channel, validating
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
-from hil.nodes.timing import StopFlag
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.nodes.timing import StopFlag, scaled_to_period
+from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 
@@ -26,18 +27,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_realtime_arguments(parser)
 
 
+def _sensor_timeout_s(scenario: Scenario, config: ControllerConfig) -> float:
+    """The node's sensor timeout: the lock-step one, the scenario's own, or the default scaled to the period."""
+    if scenario.timing == "lockstep":
+        return LOCKSTEP_SENSOR_TIMEOUT_S
+    if "sensor_timeout_s" in scenario.settings.controller_settings:
+        return config.sensor_timeout_s
+    return scaled_to_period(config.sensor_timeout_s, config.period_s)
+
+
 def run(args: argparse.Namespace) -> int:
     """Serve sensor frames until SIGTERM/SIGINT, then write the report."""
     check_out_file(args.report, "--report")
     with validating():
         scenario = scenario_from_args(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
-    lockstep = scenario.timing == "lockstep"
-    node = ControllerNode(parts.controller, scenario.node_id,
-                          sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
-                          max_age_s=None if lockstep else parts.config.period_s)
+    node = ControllerNode(parts.controller, scenario.node_id, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
+                          max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s)
     stop = StopFlag()
-    bus = open_channel(args.channel)  # before the scheduler changes: a bus that fails leaves the process as it was
+    # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
+    bus = open_channel(args.channel, node.receive_filters())
     realtime = realtime_from_args(args, "controller", scenario.timing)
     path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
     start_s = time.monotonic()

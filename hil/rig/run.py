@@ -12,12 +12,13 @@
    at a timed command's sample the host disables, sends the due commands one ParamAck at a
    time and enables again (``hil.rig.host.Host``; writes are accepted only in INIT/READY);
 3. logs every frame on the bus to ``out_dir/run.mcap`` while the plant runs (``/can/frames``;
-   frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own and
-   the tap logs them when they come back, at their place in the bus order, which is the order
-   the controller received them in), decodes them onto ``/can/<Message>`` in batches every
-   ``DECODE_BATCH_S`` (``hil.rig.tap.TapLog``; the tap runs on the normal scheduler below the
-   real-time nodes, so the decoding waits for them, and holds at most one batch of frames in
-   RAM); when the plant
+   frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own
+   (filtered to the ModeCommand id, so only another host's frames could wake it) and the tap,
+   the one connection without receive filters, logs them when they come back, at their place
+   in the bus order, which is the order the controller received them in), decodes them onto
+   ``/can/<Message>`` in batches every ``DECODE_BATCH_S`` (``hil.rig.tap.TapLog``; the tap runs
+   on the normal scheduler below the real-time nodes, so the decoding waits for them, and holds
+   at most one batch of frames in RAM); when the plant
    process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
    on ``/plant/truth`` and timing on ``/timing``, metadata ``run_config`` (plant config,
    controller kind and full ``ControllerConfig``, timing mode, scenario) and ``summary``;
@@ -48,7 +49,7 @@ from typing import Any
 
 import can
 
-from hil.can.protocol import Decoder
+from hil.can.protocol import Decoder, receive_filters
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.lifeline import spawn
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
@@ -58,6 +59,7 @@ from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
+from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_process, resolve_priority
 from hil.rig.host import Host
 from hil.rig.live import PROGRESS_INTERVAL_S, LiveStatus
 from hil.rig.scenario import Scenario
@@ -92,11 +94,11 @@ def run_hil(scenario: Scenario, channel: str = "auto", out_dir: Path | None = No
     run_config = _run_config(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
-        channel, transport = _resolve_channel(channel, stack)
+        channel, transport = _resolve_channel(channel, stack, scenario.timing)
         tap = _open(channel)
         stack.callback(tap.shutdown)
         enlarge_receive_buffer(tap)
-        host_bus = _open(channel)
+        host_bus = _open(channel, receive_filters(("ModeCommand",), scenario.node_id))
         stack.callback(host_bus.shutdown)
         scenario_path = out_dir / "scenario.json"
         scenario_path.write_text(json.dumps(scenario.data, indent=1))
@@ -118,15 +120,19 @@ def default_out_dir(name: str) -> Path:
     return Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{name}"
 
 
-def _open(channel: str) -> can.BusABC:
+def _open(channel: str, can_filters: list[dict] | None = None) -> can.BusABC:
     try:
-        return open_bus(channel)
+        return open_bus(channel, can_filters=can_filters)
     except can.CanError as err:
         raise BusError(str(err)) from err
 
 
-def _resolve_channel(channel: str, stack: ExitStack) -> tuple[str, str]:
-    """The channel to use and its transport; a broker is started when a ``uds:`` channel has none."""
+def _resolve_channel(channel: str, stack: ExitStack, timing: str) -> tuple[str, str]:
+    """The channel to use and its transport name; starts a UDS broker when none answers.
+
+    A broker started here for a real-time run goes under SCHED_FIFO like the nodes
+    (``--rt-priority`` rules via ``$FLEXLINK_RT_PRIORITY``; a warning if not permitted).
+    """
     if channel == "auto":
         try:
             open_bus("vcan0").shutdown()
@@ -139,12 +145,21 @@ def _resolve_channel(channel: str, stack: ExitStack) -> tuple[str, str]:
             open_bus(channel).shutdown()
         except can.CanError:
             try:
-                stack.enter_context(start_broker(socket_path(channel)))
+                broker = stack.enter_context(start_broker(socket_path(channel)))
             except can.CanError as err:
                 raise BusError(str(err)) from err
+            raise_broker(broker.process.pid, timing)
         return channel, "uds"
     _open(channel).shutdown()
     return channel, "socketcan"
+
+
+def raise_broker(pid: int, timing: str) -> None:
+    """SCHED_FIFO for the UDS broker process ``pid`` in a ``timing`` run as ``$FLEXLINK_RT_PRIORITY`` says."""
+    option = parse_rt_priority(os.environ.get(RT_PRIORITY_ENV, AUTO))
+    priority = resolve_priority(option, "broker", timing)
+    if priority is not None and (reason := raise_process(pid, priority)) is not None:
+        print(f"flexlink: warning: UDS broker stays under the normal scheduler ({reason})", file=sys.stderr)
 
 
 class _Nodes:
@@ -199,6 +214,7 @@ def _run_config(scenario: Scenario) -> dict[str, Any]:
         "duration_s": settings.duration_s,
         "timing": scenario.timing,
         "node_id": scenario.node_id,
+        "bitrate_bps": scenario.bitrate_bps,
         "link_faults": [dataclasses.asdict(f) for f in scenario.link_faults],
         "verdict_basis": dataclasses.asdict(verdict_basis(plant)),
     }
