@@ -83,7 +83,7 @@ void control_isr(void)
         flexctl_sensor_timeout(&ctl); /* latches FAULT; this step commands zero torque */
     }
     m.encoder_counts = hal_encoder_counts();
-    m.setpoint_counts = 0; /* from the Setpoint frame (flexlink.dbc id 512) in a real drive */
+    m.setpoint_counts = 0; /* from the Setpoint frame (FLEXLINK_CAN_SETPOINT_FRAME_ID) in a real drive */
     m.tip_truth_counts = 0;
     for (i = 0; i < FLEXCTL_MAX_GAUGES; ++i) {
         m.strain_adc[i] = 0;

@@ -1,8 +1,10 @@
 """The flexlink CAN protocol: encode and decode frames from ``flexlink.dbc``.
 
 The DBC is the single source of truth (see ``docs/protocol.md``). It lists the ids of node
-id 0; a controller/plant pair with node id ``n`` (0..15) uses ``id = base id + n``. Every
-base id is a multiple of 0x10, so ``id & 0x7F0`` is the base and ``id & 0x00F`` the node id.
+id 0; an arm (controller, plant or drive, gauge node) with node id ``n`` (0..7) uses
+``id = base id + n``. Every base id is a multiple of 8 in 0x680..0x6F8, so ``id & 0x7F8`` is
+the base and ``id & 0x007`` the node id, and no flexlink id is one a CANopen or ODrive node
+uses by default (``hil.can.id_plan``).
 
 Messages that have ``crc`` and ``counter`` signals are E2E protected (``hil.can.e2e``): the
 ``Encoder`` fills in the rolling counter and CRC, the ``Decoder`` checks them. Signals are
@@ -36,10 +38,11 @@ from cantools.database.can import Database, Message
 from hil.can.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
 
 DBC_PATH = Path(__file__).with_name("flexlink.dbc")
-PROTOCOL_VERSION = 1
-NODE_ID_MAX = 15
-NODE_ID_MASK = 0x00F
-BASE_ID_MASK = 0x7F0
+PROTOCOL_VERSION = 2
+"""2: ids moved to 0x680..0x6FF (node ids 0..7), GaugeFrame added."""
+NODE_ID_MAX = 7
+NODE_ID_MASK = 0x007
+BASE_ID_MASK = 0x7F8
 SAMPLE_COUNTER_MODULUS = 1 << 16
 
 Signals = dict[str, int | float]
@@ -52,7 +55,7 @@ def database() -> Database:
 
 
 def check_node_id(node_id: int) -> None:
-    """Raise ``ValueError`` unless ``node_id`` is an integer in 0..15."""
+    """Raise ``ValueError`` unless ``node_id`` is an integer in 0..7."""
     if not isinstance(node_id, int) or isinstance(node_id, bool) or not 0 <= node_id <= NODE_ID_MAX:
         raise ValueError(f"node_id = {node_id!r} is not allowed; allowed 0 <= node_id <= {NODE_ID_MAX}")
 

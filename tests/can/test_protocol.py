@@ -28,21 +28,21 @@ CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", 
 
 def test_dbc_ids_leave_room_for_every_node_id() -> None:
     ids = [m.frame_id for m in database().messages]
-    assert all(i % 0x10 == 0 and i + NODE_ID_MAX <= 0x7FF for i in ids)
+    assert all(i % 8 == 0 and 0x680 <= i and i + NODE_ID_MAX <= 0x6FF for i in ids)
     assert len(set(ids)) == len(ids)
     assert all(m.length == 8 and not m.is_extended_frame for m in database().messages)
-    debug = [m.name for m in database().messages if m.frame_id >= 0x700]
+    debug = [m.name for m in database().messages if m.frame_id >= 0x6E8]
     assert debug == ["PlantTruthAngles", "PlantTruthModal"]
-    assert all(is_protected(m) for m in database().messages if m.frame_id < 0x700)
+    assert all(is_protected(m) for m in database().messages if m.frame_id < 0x6E8)
 
 
 def test_sensor_frame_layout_matches_hand_packing() -> None:
     msg = Encoder(node_id=3).encode("SensorFrame", {"encoder_counts": -123456, "strain_adc_0": -300,
                                                     "strain_fault": 1}, counter=9)
-    assert msg.arbitration_id == 0x113 and msg.dlc == 8 and not msg.is_extended_id
+    assert msg.arbitration_id == 0x693 and msg.dlc == 8 and not msg.is_extended_id
     payload = bytes([0x09 | 0x20]) + struct.pack("<ih", -123456, -300)
     assert msg.data[1:] == payload
-    assert msg.data[0] == crc8_j1850(bytes([0x13, 0x01]) + payload)
+    assert msg.data[0] == crc8_j1850(bytes([0x93, 0x06]) + payload)
 
 
 def test_torque_command_layout_matches_hand_packing() -> None:
@@ -144,8 +144,8 @@ def test_encoder_rejects_unknown_names_and_e2e_fields() -> None:
     with pytest.raises(ValueError, match="filled in"):
         Encoder().encode("SensorFrame", {"crc": 1})
     with pytest.raises(ValueError, match="node_id"):
-        Encoder(node_id=16)
-    assert frame_id("Setpoint", 2) == 0x202
+        Encoder(node_id=8)
+    assert frame_id("Setpoint", 2) == 0x6AA
 
 
 def test_receive_path_classifies_and_counts() -> None:
@@ -162,7 +162,7 @@ def test_receive_path_classifies_and_counts() -> None:
     assert dec.decode(enc.encode("PlantTruthAngles", {})) is None  # never consumed by the controller
     assert dec.decode(Encoder(node_id=2).encode("SensorFrame", {})) is None  # other node id
     assert dec.decode(can.Message(arbitration_id=0x5A1, data=bytes(8), is_extended_id=False)) is None
-    assert dec.decode(can.Message(arbitration_id=0x111, data=bytes(8), is_extended_id=True)) is None
+    assert dec.decode(can.Message(arbitration_id=0x691, data=bytes(8), is_extended_id=True)) is None
     assert dec.decode(enc.encode("SensorFrame", {})) is not None  # counter 3 after 0: two lost
     c = dec.counters
     assert (c.accepted, c.repeated, c.bad_crc, c.wrong_length, c.ignored, c.foreign) == (2, 1, 1, 1, 1, 3)
@@ -172,7 +172,7 @@ def test_receive_path_classifies_and_counts() -> None:
 
 def test_unprotected_frame_of_wrong_length_is_dropped() -> None:
     dec = Decoder()
-    assert dec.decode(can.Message(arbitration_id=0x700, data=bytes(4), is_extended_id=False)) is None
+    assert dec.decode(can.Message(arbitration_id=0x6E8, data=bytes(4), is_extended_id=False)) is None
     assert dec.counters.wrong_length == 1
 
 

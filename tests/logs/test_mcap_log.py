@@ -44,12 +44,12 @@ def test_log_round_trip_with_schemas_metadata_and_attachment(tmp_path: Path) -> 
     assert run.complete
     can_msg = run.messages[CAN_FRAMES_TOPIC][0]
     assert can_msg.log_time_ns == 1000_250_000_000
-    assert can_msg.data == {"id": 0x110, "extended": False, "dlc": 8, "data": bytes(frame.data).hex(),
+    assert can_msg.data == {"id": 0x690, "extended": False, "dlc": 8, "data": bytes(frame.data).hex(),
                             "direction": "tx", "timestamp_s": 1000.25}
     assert run.messages["/can/SensorFrame"][0].data["encoder_counts"] == -42
     assert run.messages["/plant/truth"] == [(5, {"tip_angle_rad": 0.125, "sample": 3})]
     assert run.metadata["config"] == {"period_s": "0.008", "name": "step"}
-    assert json.loads(run.metadata["flexlink"]["protocol_version"]) == 1
+    assert json.loads(run.metadata["flexlink"]["protocol_version"]) == 2
     assert run.attachments["flexlink.dbc"] == DBC_PATH.read_bytes()
     with open(path, "rb") as f:  # the official seeking reader sees the same file, summary included
         reader = make_reader(f)

@@ -34,12 +34,12 @@ def test_sensor_frame_answered_with_torque_for_that_sample():
 
 
 @pytest.mark.parametrize("frame", [
-    can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=True),          # extended id
+    can.Message(arbitration_id=0x690, data=bytes(8), is_extended_id=True),          # extended id
     can.Message(arbitration_id=0x111, data=bytes(8), is_extended_id=False),         # other node id
     can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False),         # unknown id
-    can.Message(arbitration_id=0x110, data=bytes(3), is_extended_id=False),         # wrong length
-    can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False),         # bad CRC
-    can.Message(arbitration_id=0x110, is_remote_frame=True, dlc=8, is_extended_id=False),
+    can.Message(arbitration_id=0x690, data=bytes(3), is_extended_id=False),         # wrong length
+    can.Message(arbitration_id=0x690, data=bytes(8), is_extended_id=False),         # bad CRC
+    can.Message(arbitration_id=0x690, is_remote_frame=True, dlc=8, is_extended_id=False),
 ])
 def test_malformed_and_foreign_frames_are_counted_and_dropped(frame):
     node, _ = _node()

@@ -86,10 +86,10 @@ def test_watchdogs_act(channel, name, detector, tmp_path):
 def test_malformed_and_foreign_frames_on_the_bus_are_counted(channel, tmp_path):
     scenario = scenario_from_dict(with_overrides({"name": "junk", "controller": "float", "duration_s": 1.5}))
     channel = _channel(channel, tmp_path)
-    junk = [can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False),   # bad CRC
+    junk = [can.Message(arbitration_id=0x690, data=bytes(8), is_extended_id=False),   # bad CRC
             can.Message(arbitration_id=0x115, data=bytes(8), is_extended_id=False),   # other node id
             can.Message(arbitration_id=0x7E0, data=bytes(8), is_extended_id=False),   # unknown id
-            can.Message(arbitration_id=0x100, data=bytes(2), is_extended_id=False)]   # wrong length
+            can.Message(arbitration_id=0x688, data=bytes(2), is_extended_id=False)]   # wrong length
 
     done = threading.Event()
 

@@ -161,8 +161,8 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
         bus.sent.clear()
         return names
 
-    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 1, "uptime_ms": 0}))
-    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 1,
+    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 2, "uptime_ms": 0}))
+    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 2,
                                                  "uptime_ms": 0}))
     assert sent() == [("ParamCommand", None)]
     host.on_frame(_frame("ParamAck", {"request": AckRequest.PARAM_COMMAND, "param_id": 1, "result": AckResult.ACCEPTED,
