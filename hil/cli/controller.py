@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
-import can
-
 from hil.can.fault_injection import SendPath
-from hil.can.transport import open_bus
-from hil.cli.errors import CliError
+from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
@@ -23,7 +21,7 @@ HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGT
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink controller``."""
-    parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
+    add_bus_arguments(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_realtime_arguments(parser)
@@ -39,16 +37,13 @@ def run(args: argparse.Namespace) -> int:
                           max_age_s=None if lockstep else parts.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "controller", scenario.timing)
-    try:
-        bus = open_bus(args.channel)
-    except can.CanError as err:
-        raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
-    path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
-    start_s = time.monotonic()
-    try:
-        run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
-    finally:
-        if args.report is not None:
-            args.report.write_text(json.dumps(controller_report(node, path) | {"realtime": realtime.as_dict()}))
-        bus.shutdown()
+    with ExitStack() as stack:
+        bus, _ = open_bus_from_args(args, stack)
+        path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
+        start_s = time.monotonic()
+        try:
+            run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
+        finally:
+            if args.report is not None:
+                args.report.write_text(json.dumps(controller_report(node, path) | {"realtime": realtime.as_dict()}))
     return 0

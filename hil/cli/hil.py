@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from hil.cli._bus_args import add_bus_arguments, bus_spec_from_args
 from hil.logs.report import build_report, write_report
 from hil.rig.run import run_hil
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
@@ -18,8 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink hil``: the ``run`` sub-command."""
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
-    run_parser.add_argument("--channel", default="auto",
-                            help="vcan0, can0, ..., uds:/path/broker.sock, or auto (vcan0 if it opens, else a UDS broker)")
+    add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
     run_parser.add_argument("--out", type=Path, metavar="DIR", help="run directory (default runs/<time>-<scenario>)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died."""
     scenario = scenario_from_args(args)
-    result = run_hil(scenario, args.channel, args.out)
+    result = run_hil(scenario, bus_spec_from_args(args), args.out)
     summary = result.summary
     report = write_report(build_report(result.mcap), result.mcap.parent)["report"]
     summary["report"] = str(report)

@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
-import can
-
 from hil.can.fault_injection import SendPath
-from hil.can.transport import open_bus
-from hil.cli.errors import CliError
+from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
 from hil.nodes.plant_node import (
@@ -32,7 +30,7 @@ EXIT_NO_CONTROLLER = 3
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink plant``."""
-    parser.add_argument("--channel", required=True, help="CAN channel: vcan0, can0, ... or uds:/path/broker.sock")
+    add_bus_arguments(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--watchdog-timeout-s", type=float, default=WATCHDOG_TIMEOUT_S,
                         help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S})")
@@ -50,27 +48,24 @@ def run(args: argparse.Namespace) -> int:
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "plant", scenario.timing)
-    try:
-        bus = open_bus(args.channel)
-    except can.CanError as err:
-        raise CliError(f"cannot open CAN channel {args.channel!r}: {err}") from err
-    path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
-    lateness = None
-    loop_start_s = loop_end_s = None
-    try:
-        if not wait_for_controller(node, bus, path, args.start_timeout_s):
-            print(f"flexlink plant: no controller in RUN on {args.channel} within {args.start_timeout_s} s")
-            return EXIT_NO_CONTROLLER
-        loop_start_s = time.monotonic()
-        if scenario.timing == "lockstep":
-            run_lockstep(node, bus, path, steps, stop)
-        else:
-            lateness = run_realtime(node, bus, path, steps, stop)
-        loop_end_s = time.monotonic()
-    finally:
-        if args.report is not None:
-            wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
-            args.report.write_text(json.dumps(plant_report(node, path, lateness) | {"loop_wall_s": wall_s,
-                                                                                  "realtime": realtime.as_dict()}))
-        bus.shutdown()
+    with ExitStack() as stack:
+        bus, spec = open_bus_from_args(args, stack)
+        path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
+        lateness = None
+        loop_start_s = loop_end_s = None
+        try:
+            if not wait_for_controller(node, bus, path, args.start_timeout_s):
+                print(f"flexlink plant: no controller in RUN on {spec.describe()} within {args.start_timeout_s} s")
+                return EXIT_NO_CONTROLLER
+            loop_start_s = time.monotonic()
+            if scenario.timing == "lockstep":
+                run_lockstep(node, bus, path, steps, stop)
+            else:
+                lateness = run_realtime(node, bus, path, steps, stop)
+            loop_end_s = time.monotonic()
+        finally:
+            if args.report is not None:
+                wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
+                args.report.write_text(json.dumps(plant_report(node, path, lateness) | {
+                    "loop_wall_s": wall_s, "realtime": realtime.as_dict()}))
     return 0

@@ -1,9 +1,10 @@
 """The HIL orchestrator: plant and controller as separate processes on one CAN bus, one MCAP.
 
-``run_hil(scenario, channel, out_dir)``:
+``run_hil(scenario, bus, out_dir)``:
 
-1. resolves the channel (``auto``: ``vcan0`` if it opens, else a UDS broker under a temp dir;
-   ``uds:PATH`` starts a broker there unless one answers) and writes the resolved scenario to
+1. resolves the bus (a ``BusSpec`` or a channel name; ``auto``: ``vcan0`` if it opens, else a UDS
+   broker under a temp dir; ``uds:PATH`` starts a broker there unless one answers; interfaces that
+   cannot carry several processes are refused) and writes the resolved scenario to
    ``out_dir/scenario.json`` for the nodes;
 2. opens its own bus (the tap), starts ``python -m hil controller`` and ``python -m hil plant``
    (stdout/stderr in ``out_dir/*.log``), sends ModeCommand enable once both nodes'
@@ -32,7 +33,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from contextlib import ExitStack
 from datetime import datetime
@@ -42,8 +42,8 @@ from typing import Any
 import can
 
 from hil.can.protocol import Decoder
-from hil.can.transport import open_bus, start_broker
-from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
+from hil.can.transport import BusSpec, open_bus, resolve_auto, resolve_bus_spec, transport_name
+from hil.can.transport.bus_spec import check_multi_process
 from hil.core.configure import controller_config_for
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
@@ -68,24 +68,28 @@ class RunResult:
     mcap: Path
 
 
-def run_hil(scenario: Scenario, channel: str = "auto", out_dir: Path | None = None) -> RunResult:
-    """Run ``scenario`` as a HIL test on ``channel`` (see the module docstring)."""
+def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | None = None) -> RunResult:
+    """Run ``scenario`` as a HIL test on ``bus`` (a ``BusSpec`` or a channel name; see the module docstring)."""
+    spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
+    check_multi_process(spec, "hil run")
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir(scenario.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario_path = out_dir / "scenario.json"
     scenario_path.write_text(json.dumps(scenario.data, indent=1))
     run_config = _run_config(scenario)
     with ExitStack() as stack:
-        channel, transport = _resolve_channel(channel, stack)
-        tap = open_bus(channel)
+        spec = resolve_auto(spec, stack)
+        transport = transport_name(spec)
+        tap = open_bus(spec)
         stack.callback(tap.shutdown)
         enlarge_receive_buffer(tap)
-        host_bus = open_bus(channel)
+        host_bus = open_bus(spec)
         stack.callback(host_bus.shutdown)
         log = stack.enter_context(RunLog(out_dir / "run.mcap"))
         stack.enter_context(sigterm_as_exit())
-        log.add_metadata("run_config", run_config | {"transport": transport, "channel": channel})
-        nodes = _Nodes(channel, scenario_path, out_dir)
+        log.add_metadata("run_config", run_config | {"transport": transport, "interface": spec.interface,
+                                                     "channel": spec.channel, "bitrate": spec.bitrate})
+        nodes = _Nodes(spec, scenario_path, out_dir)
         stack.callback(nodes.stop)
         tap_stats = _tap(log, tap, Host.for_scenario(scenario, host_bus), nodes)
         nodes.stop()
@@ -100,34 +104,17 @@ def default_out_dir(name: str) -> Path:
     return Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{name}"
 
 
-def _resolve_channel(channel: str, stack: ExitStack) -> tuple[str, str]:
-    if channel == "auto":
-        try:
-            open_bus("vcan0").shutdown()
-            return "vcan0", "socketcan"
-        except (OSError, can.CanError):
-            tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="flexlink-bus-")))
-            channel = f"{CHANNEL_PREFIX}{tmp / 'bus.sock'}"
-    if channel.startswith(CHANNEL_PREFIX):
-        try:
-            open_bus(channel).shutdown()
-        except can.CanError:
-            stack.enter_context(start_broker(socket_path(channel)))
-        return channel, "uds"
-    return channel, "socketcan"
-
-
 class _Nodes:
     """The plant and controller processes of one run."""
 
-    def __init__(self, channel: str, scenario_path: Path, out_dir: Path) -> None:
+    def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path) -> None:
         self.reports = {name: out_dir / f"{name}.json" for name in ("plant", "controller")}
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         for name in ("controller", "plant"):
             self.reports[name].unlink(missing_ok=True)
             with open(out_dir / f"{name}.log", "wb") as output:
                 self.processes[name] = subprocess.Popen(
-                    [sys.executable, "-m", "hil", name, "--channel", channel, "--scenario", str(scenario_path),
+                    [sys.executable, "-m", "hil", name, *spec.cli_args(), "--scenario", str(scenario_path),
                      "--report", str(self.reports[name])],
                     stdout=output, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"})
 

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import can
+import can.util
 import pytest
 
 from hil.can.transport import BrokerHandle, UdsBus, open_bus, start_broker
@@ -116,8 +117,10 @@ def test_fileno_becomes_readable_when_a_frame_waits(broker: BrokerHandle) -> Non
         assert select.select([b.fileno()], [], [], 2.0)[0] == [b.fileno()]
 
 
-def test_open_bus_errors(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="not supported"):
+def test_open_bus_errors(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.delenv("CAN_INTERFACE", raising=False)
+    monkeypatch.setattr(can.util, "CONFIG_FILES", [])
+    with pytest.raises(ValueError, match="does not name its interface"):
         open_bus("COM3")
     with pytest.raises(can.CanInitializationError, match="no flexlink UDS broker"):
         open_bus(f"uds:{tmp_path / 'absent.sock'}")

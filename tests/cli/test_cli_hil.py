@@ -27,3 +27,16 @@ def test_bad_duration_stops_before_anything_runs(tmp_path, capsys):
     assert code == 2
     assert "duration" in capsys.readouterr().err
     assert not (tmp_path / "run" / "run.mcap").exists()
+
+
+def test_bus_errors_are_one_line_with_exit_2(tmp_path, capsys):
+    from hil.cli import main
+    from hil.can.transport.bus_spec import socketcan_available
+
+    assert main(["hil", "run", "--interface", "virtual", "--channel", "x", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot cross processes" in err and "\n" not in err
+    if not socketcan_available():
+        assert main(["controller", "--interface", "socketcan", "--channel", "vcan0"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "SocketCAN is not available on this kernel" in err and "\n" not in err
