@@ -12,6 +12,7 @@ from hil.can.fault_injection import SendPath
 from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
+from hil.nodes.drives.profile import controller_link
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
@@ -34,7 +35,8 @@ def run(args: argparse.Namespace) -> int:
     lockstep = scenario.timing == "lockstep"
     node = ControllerNode(parts.controller, scenario.node_id,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
-                          max_age_s=None if lockstep else parts.config.period_s)
+                          max_age_s=None if lockstep else parts.config.period_s,
+                          drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev))
     stop = StopFlag()
     realtime = realtime_from_args(args, "controller", scenario.timing)
     with ExitStack() as stack:

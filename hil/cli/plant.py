@@ -12,9 +12,9 @@ from hil.can.fault_injection import SendPath
 from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
+from hil.nodes.drives.profile import plant_node
 from hil.nodes.plant_node import (
     WATCHDOG_TIMEOUT_S,
-    PlantNode,
     plant_report,
     run_lockstep,
     run_realtime,
@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     scenario = scenario_from_args(args)
     plant = Plant(scenario.settings.plant)
-    node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, args.watchdog_timeout_s)
+    node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
+                      args.watchdog_timeout_s)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "plant", scenario.timing)

@@ -23,6 +23,13 @@ of the MCU's CAN receive interrupt feeding its control task:
 The decoder accepts only the controller's own messages, so PlantTruth* frames are ignored:
 the controller never reads plant truth. ``now_s`` is on the clock of the frame timestamps
 (``time.time()`` for SocketCAN and the UDS broker). ``run_controller`` is the I/O loop.
+
+With a ``drive`` (a ``hil.nodes.drives.base.DriveLink``, e.g. the ``odrive`` profile) the hub
+position comes from the drive's own feedback frames and the strain from the gauge node's
+GaugeFrame, paired by their trigger counter (``GaugePairing``); the torque goes out in the
+drive's protocol (plus a TorqueCommand as the run's record). Enable/disable also enable/disable
+the drive; a drive-reported fault in RUN disables the controller (``drive_faults``), and a
+controller FAULT (e.g. the sensor timeout when the gauge node is silent) disables the drive.
 In a lock-step run the wall time between samples means nothing, so the node is built with
 ``LOCKSTEP_SENSOR_TIMEOUT_S`` (only a stalled plant trips it there).
 """
@@ -46,9 +53,12 @@ from hil.can.protocol import (
     Encoder,
     SampleCounterTracker,
 )
+from hil.core.trajectory import torque_nm_of
+from hil.nodes.drives.base import DriveLink, DriveSample, GaugePairing, GaugeSample
 from hil.nodes.timing import percentiles
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
+DRIVE_PROFILE_ACCEPTS = ("GaugeFrame", "Setpoint", "ModeCommand", "ParamCommand")
 HEARTBEAT_PERIOD_S = 0.1
 LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 """Sensor timeout on the wall clock in lock-step runs, where wall time between samples is arbitrary."""
@@ -71,6 +81,7 @@ class ControllerNodeStats:
     param_accepted: int = 0
     param_refused: int = 0
     incomplete_samples: int = 0
+    drive_faults: int = 0
     step_time_s: list[float] = field(default_factory=list)
 
 
@@ -78,13 +89,20 @@ class ControllerNode:
     """The pure core of the controller node (see the module docstring)."""
 
     def __init__(self, controller: Controller, node_id: int = 0, *, sensor_timeout_s: float | None = None,
-                 max_age_s: float | None = None, clock: Callable[[], float] = time.perf_counter) -> None:
+                 max_age_s: float | None = None, clock: Callable[[], float] = time.perf_counter,
+                 drive: DriveLink | None = None) -> None:
         config = controller.config
+        if drive is not None and config.gauge_count > 2:
+            raise ValueError(f"gauge_count = {config.gauge_count} is not allowed with a drive profile; "
+                             "the GaugeFrame carries 1 <= gauge_count <= 2")
+        self.drive = drive
+        self.pairing = GaugePairing()
         self.controller = controller
         self.gauge_count = config.gauge_count
         self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
         self.encoder = Encoder(node_id)
-        self.decoder = Decoder(node_id, CONTROLLER_ACCEPTS, max_age_s=max_age_s)
+        accepts = CONTROLLER_ACCEPTS if drive is None else DRIVE_PROFILE_ACCEPTS
+        self.decoder = Decoder(node_id, accepts, max_age_s=max_age_s)
         self.stats = ControllerNodeStats()
         self.state = ControllerState.INIT
         self.learning_enabled = bool(config.learning_enabled)
@@ -101,6 +119,8 @@ class ControllerNode:
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """Handle one received frame; returns the frames to send at once (a torque command or nothing)."""
         self._start(now_s)
+        if self.drive is not None and self.drive.owns(frame):
+            return self._on_drive_frame(frame, now_s)
         decoded = self.decoder.decode(frame, now_s)
         if decoded is None:
             return []
@@ -120,6 +140,36 @@ class ControllerNode:
         strain = tuple(int(frame.signals[f"strain_adc_{i}"]) for i in range(1, self.gauge_count))
         return self._step(now_s, strain)
 
+    def _on_drive_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
+        sample = self.drive.on_frame(frame, now_s)
+        frames = self._check_drive_fault(now_s)
+        if sample is not None:
+            frames += self._drive_step(self.pairing.add_drive(sample), now_s)
+        return frames
+
+    def _on_GaugeFrame(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        signals = frame.signals
+        gauge = GaugeSample((int(signals["strain_adc_0"]), int(signals["strain_adc_1"])), int(signals["sync_counter"]))
+        return self._drive_step(self.pairing.add_gauge(gauge), now_s)
+
+    def _drive_step(self, pair: tuple[DriveSample, GaugeSample] | None, now_s: float) -> list[can.Message]:
+        if pair is None:
+            return []
+        drive, gauge = pair
+        measurement = Measurement(encoder_counts=drive.encoder_counts, strain_adc=gauge.strain_adc[:self.gauge_count],
+                                  setpoint_counts=self.setpoint_counts)
+        command = self._run_step(measurement, drive.trigger_count, now_s)
+        torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
+        return [*self.drive.torque_frames(torque_nm, now_s), self._torque_frame(command, drive.trigger_count, now_s)]
+
+    def _check_drive_fault(self, now_s: float) -> list[can.Message]:
+        if self.drive.fault is None or self.state != ControllerState.RUN:
+            return []
+        self.controller.disable()
+        self.stats.drive_faults += 1
+        self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+        return self.drive.disable_frames(now_s)
+
     def _on_Setpoint(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         self.setpoint_counts = int(frame.signals["tip_setpoint_counts"])
         return []
@@ -127,11 +177,16 @@ class ControllerNode:
     def _on_ModeCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         command = int(frame.signals["command"])
         controller = self.controller
+        drive_frames: list[can.Message] = []
         if command == ModeCode.ENABLE:
             controller.enable()
             self._last_sensor_s = now_s
+            if self.drive is not None:
+                drive_frames = self.drive.enable_frames(now_s)
         elif command == ModeCode.DISABLE:
             controller.disable()
+            if self.drive is not None:
+                drive_frames = self.drive.disable_frames(now_s)
         elif command in (ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF):
             self.learning_enabled = command == ModeCode.LEARNING_ON
             controller.set_learning(self.learning_enabled)
@@ -144,7 +199,7 @@ class ControllerNode:
             self.stats.refused += 1
             return []
         self._set_state(ControllerState(int(controller.telemetry()["state"])))
-        return []
+        return drive_frames
 
     def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         param_id, raw = int(frame.signals["param_id"]), int(frame.signals["param_value"])
@@ -176,6 +231,11 @@ class ControllerNode:
             setpoint_counts=self.setpoint_counts,
         )
         sample_counter = self._samples.update(int(signals["counter"]))
+        command = self._run_step(measurement, sample_counter, now_s)
+        return [self._torque_frame(command, sample_counter, now_s)]
+
+    def _run_step(self, measurement: Measurement, sample_counter: int, now_s: float) -> Command:
+        """One controller step, timed; the telemetry of it is sent at the next poll."""
         started = self._clock()
         command = self.controller.step(measurement)
         step_time_s = self._clock() - started
@@ -184,7 +244,7 @@ class ControllerNode:
         self.stats.step_time_s.append(step_time_s)
         self._pending_telemetry = (sample_counter, step_time_s)
         self._set_state(command.state)
-        return [self._torque_frame(command, sample_counter, now_s)]
+        return command
 
     def _torque_frame(self, command: Command, sample_counter: int, now_s: float) -> can.Message:
         fault = FaultCode.NONE
@@ -203,19 +263,24 @@ class ControllerNode:
     def poll(self, now_s: float) -> list[can.Message]:
         """Sensor timeout, deferred telemetry and heartbeat due at ``now_s``."""
         self._start(now_s)
-        self._check_sensor_timeout(now_s)
-        frames = self._telemetry_frames(now_s)
+        frames = self._check_sensor_timeout(now_s)
+        frames += self._telemetry_frames(now_s)
+        if self.drive is not None:
+            frames += self.drive.poll(now_s)
         if now_s >= self._next_heartbeat_s:
             frames.append(self._heartbeat(now_s))
         return frames
 
-    def _check_sensor_timeout(self, now_s: float) -> None:
+    def _check_sensor_timeout(self, now_s: float) -> list[can.Message]:
+        """The sensor timeout in RUN: FAULT (and, with a drive, the drive disabled)."""
         if self.state != ControllerState.RUN or self._last_sensor_s is None:
-            return
-        if now_s - self._last_sensor_s >= self.sensor_timeout_s:
-            self.controller.on_sensor_timeout()
-            self.stats.sensor_timeouts += 1
-            self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+            return []
+        if now_s - self._last_sensor_s < self.sensor_timeout_s:
+            return []
+        self.controller.on_sensor_timeout()
+        self.stats.sensor_timeouts += 1
+        self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+        return [] if self.drive is None else self.drive.disable_frames(now_s)
 
     def _telemetry_frames(self, now_s: float) -> list[can.Message]:
         if self._pending_telemetry is None:
@@ -294,6 +359,9 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "param_accepted": stats.param_accepted,
         "param_refused": stats.param_refused,
         "incomplete_samples": stats.incomplete_samples,
+        "drive": None if node.drive is None else node.drive.profile,
+        "drive_faults": stats.drive_faults,
+        "unpaired_samples": node.pairing.unpaired,
         "step_time_s": percentiles(stats.step_time_s),
         "state": ControllerState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,

@@ -96,6 +96,7 @@ class PlantNode:
         self.decoder = Decoder(node_id, PLANT_ACCEPTS)
         self.log = PlantLog()
         self.command_q15 = 0
+        self.command_nm = 0.0
         self.tripped = False
         self.watchdog_trips = 0
         self.stale_torque = 0
@@ -103,7 +104,7 @@ class PlantNode:
         self._sample: SensorSample | None = None
         self._sample_reference_rad = 0.0
         self._awaiting = False
-        self._answer_q15: int | None = None
+        self._answer: tuple[int, float] | None = None
         self._sent_s = 0.0
         self._roundtrip_s: float | None = None
         self._lateness_s: float | None = None
@@ -137,7 +138,12 @@ class PlantNode:
     @property
     def answered(self) -> bool:
         """True when the torque answer to the current sample has arrived."""
-        return self._answer_q15 is not None
+        return self._answer is not None
+
+    @property
+    def ready_to_sample(self) -> bool:
+        """True once the controller reports RUN (a drive profile adds its own enable condition)."""
+        return self.controller_state == int(ControllerState.RUN)
 
     def begin_sample(self, now_s: float, lateness_s: float | None = None) -> list[can.Message]:
         """Sample the sensors at the current plant time; the frames to send for this sample.
@@ -149,7 +155,7 @@ class PlantNode:
         sample = self._sample = self.plant.sample()
         t, k = sample.time_s, self.plant.periods
         self._sample_reference_rad = self.reference.angle_rad(t)
-        self._answer_q15 = self._roundtrip_s = None
+        self._answer = self._roundtrip_s = None
         self._sent_s = now_s
         self._lateness_s = lateness_s
         frames = self._setpoint_frames(t, now_s)
@@ -159,7 +165,7 @@ class PlantNode:
         frames.append(self._truth_frame(sample, k, now_s))
         frames.extend(self._modal_frames(sample, k, now_s))
         if t >= self._next_heartbeat_s - EPS_S:
-            frames.append(self.heartbeat(now_s))
+            frames.extend(self.status_frames(now_s))
         return frames
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
@@ -174,28 +180,33 @@ class PlantNode:
         if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
             self.stale_torque += 1
             return []
-        self._awaiting = False
-        self._answer_q15 = int(decoded.signals["torque_q15"])
-        self._roundtrip_s = now_s - self._sent_s
+        q15 = int(decoded.signals["torque_q15"])
+        self.accept_answer(q15, torque_nm_of(Command(q15, ControllerState.RUN), self.plant.config.torque_limit_nm), now_s)
         return []
+
+    def accept_answer(self, torque_q15: int, torque_nm: float, now_s: float) -> None:
+        """The torque answering the current sample: Q15 (logged) and N*m (applied at ``end_sample``)."""
+        self._awaiting = False
+        self._answer = (torque_q15, torque_nm)
+        self._roundtrip_s = now_s - self._sent_s
 
     def end_sample(self) -> list[can.Message]:
         """Apply the torque and advance one period; returns a heartbeat if the watchdog just tripped."""
         if not self.in_sample:
             raise RuntimeError("end_sample called without begin_sample")
         sample, self._sample = self._sample, None
-        answered = self._answer_q15 is not None and not self.tripped
+        answered = self._answer is not None and not self.tripped
         frames = []
         if answered:
-            self.command_q15 = self._answer_q15
+            self.command_q15, self.command_nm = self._answer
             self._last_valid_s = sample.time_s
         elif not self.tripped and sample.time_s - self._last_valid_s >= self.watchdog_timeout_s - EPS_S:
             self.tripped = True
             self.watchdog_trips += 1
-            self.command_q15 = 0
-            frames.append(self.heartbeat(self._sent_s))
-        limit = self.plant.config.torque_limit_nm
-        applied = self.plant.advance(torque_nm_of(Command(self.command_q15, ControllerState.RUN), limit))
+            self.command_q15, self.command_nm = 0, 0.0
+            self.on_watchdog_trip()
+            frames.extend(self.status_frames(self._sent_s))
+        applied = self.plant.advance(self.command_nm)
         self._record(sample, applied, answered, self._lateness_s)
         self._awaiting = False
         return frames
@@ -223,8 +234,7 @@ class PlantNode:
 
     def _sensor_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
         counter = k % COUNTER_MODULUS
-        limit = self.plant.config.torque_limit_nm
-        saturated = abs(self.plant.applied_torque_nm) < abs(torque_nm_of(Command(self.command_q15, 0), limit)) - 1e-12
+        saturated = self.actuator_saturated()
         frames = [self.encoder.encode("SensorFrame", {
             "encoder_counts": sample.encoder_counts, "strain_adc_0": sample.strain_adc[0],
             "actuator_saturated": int(saturated),
@@ -249,6 +259,17 @@ class PlantNode:
         return [self.encoder.encode("PlantTruthModal", {
             "sample_counter": counter, "mode_index": i, "modal_coordinate": q_m,
         }, timestamp_s=now_s) for i, q_m in enumerate(modal_coordinates(sample.state), start=1)]
+
+    def actuator_saturated(self) -> bool:
+        """True when the actuator applied less torque than commanded (its limit)."""
+        return abs(self.plant.applied_torque_nm) < abs(self.command_nm) - 1e-12
+
+    def on_watchdog_trip(self) -> None:
+        """Called once when the torque watchdog trips (a drive profile records its own fault)."""
+
+    def status_frames(self, now_s: float) -> list[can.Message]:
+        """The periodic status frames: HeartbeatPlant (a drive profile adds the drive's own)."""
+        return [self.heartbeat(now_s)]
 
     def heartbeat(self, now_s: float) -> can.Message:
         """A HeartbeatPlant frame with the current node state."""
@@ -301,12 +322,13 @@ def wait_for_controller(node: PlantNode, bus: can.BusABC, path: SendPath, timeou
     """Send the INIT heartbeat and receive until the controller's heartbeat reports RUN; False after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s
     next_heartbeat = time.monotonic()
-    while node.controller_state != int(ControllerState.RUN):
+    while not node.ready_to_sample:
         now = time.monotonic()
         if now >= deadline:
             return False
         if now >= next_heartbeat:
-            path.send(node.heartbeat(time.time()), node.time_s)
+            for frame in node.status_frames(time.time()):
+                path.send(frame, node.time_s)
             next_heartbeat = now + HEARTBEAT_PERIOD_S
         receive(node, bus, min(deadline, next_heartbeat) - now)
     return True

@@ -9,6 +9,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
+    [drive]                           # profile = "flexlink" | "odrive", node_id, fault_at_s (hil.nodes.drives.profile)
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
@@ -55,6 +56,8 @@ from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.nodes.drives.base import PROFILES
+from hil.nodes.drives.profile import DriveSettings, drive_settings
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
@@ -62,7 +65,7 @@ TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
-                  "weights_path", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
+                  "weights_path", "drive", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
@@ -135,6 +138,7 @@ class Scenario:
     passes: PassCriteria
     data: dict[str, Any]
     parameters: tuple[HostCommand, ...] = ()
+    drive: DriveSettings = DriveSettings()
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -158,13 +162,21 @@ def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
 
 def with_overrides(data: dict[str, Any], *, length_m: float | None = None, controller: str | None = None,
                    reference: str | None = None, duration_s: float | None = None,
-                   timing: str | None = None) -> dict[str, Any]:
+                   timing: str | None = None, drive: str | None = None,
+                   node_id: int | None = None) -> dict[str, Any]:
     """A copy of scenario ``data`` with the command-line settings that are not None applied."""
     data = json.loads(json.dumps(data))
     top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing}
     data.update({k: v for k, v in top.items() if v is not None})
     if length_m is not None:
         data.setdefault("beam", {})["length_m"] = length_m
+    if drive is not None:
+        data.setdefault("drive", {})["profile"] = drive
+    if node_id is not None:
+        if data.get("drive", {}).get("profile", "flexlink") == "flexlink":
+            data["node_id"] = node_id
+        else:
+            data["drive"]["node_id"] = node_id
     return data
 
 
@@ -194,6 +206,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         passes=_pass_criteria(data.get("pass", {})),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
+        drive=drive_settings(data.get("drive", {})),
     )
 
 
@@ -320,12 +333,16 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--reference", help="reference spec (default square:0.5:10)")
     parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
     parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
+    parser.add_argument("--drive", choices=PROFILES, help="drive profile: flexlink (the project's frames) or odrive "
+                        "(CANSimple 0.6.x + a gauge node); default flexlink")
+    parser.add_argument("--node-id", type=int, help="the drive's node id (odrive 0..63, default 1); with flexlink the "
+                        "arm's node id 0..7")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides."""
     overrides = {"length_m": args.length_m, "controller": args.controller, "reference": args.reference,
-                 "duration_s": args.duration_s, "timing": args.timing}
+                 "duration_s": args.duration_s, "timing": args.timing, "drive": args.drive, "node_id": args.node_id}
     if args.scenario is None:
         return scenario_from_dict(with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides))
     path = Path(args.scenario)

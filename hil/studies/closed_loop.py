@@ -20,8 +20,12 @@ from hil.core.trajectory import Trajectory, setpoint_counts, torque_nm_of
 class ClosedLoop:
     """Plant + controller + reference; ``run`` steps it for a duration, ``step`` one period."""
 
-    def __init__(self, plant: Plant, controller: Controller, reference: Reference, record_telemetry: bool = True) -> None:
+    def __init__(self, plant: Plant, controller: Controller, reference: Reference, record_telemetry: bool = True,
+                 drive_torque_nm: Callable[[float], float] | None = None) -> None:
+        """``drive_torque_nm``: what the drive makes of a commanded torque [N*m] before the actuator
+        (e.g. the float32 of an ODrive's Set_Input_Torque); default: exactly the command."""
         self.plant = plant
+        self.drive_torque_nm = drive_torque_nm
         self.controller = controller
         self.reference = reference
         self.record_telemetry = record_telemetry
@@ -41,7 +45,10 @@ class ClosedLoop:
         elif sample.time_s - self._last_sample_s >= self._timeout_s - 1e-12:
             controller.on_sensor_timeout()
             self._command = Command(0, ControllerState.FAULT)
-        applied = plant.advance(torque_nm_of(self._command, plant.config.torque_limit_nm))
+        torque_nm = torque_nm_of(self._command, plant.config.torque_limit_nm)
+        if self.drive_torque_nm is not None:
+            torque_nm = self.drive_torque_nm(torque_nm)
+        applied = plant.advance(torque_nm)
         self._record(sample, reference_rad, applied)
         return sample
 

@@ -48,6 +48,29 @@ def test_lockstep_run_reproduces_closed_loop_bit_for_bit(channel, tmp_path):
     assert run.complete and "run_config" in run.metadata and "flexlink.dbc" in run.attachments
 
 
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_odrive_profile_lockstep_run_equals_the_in_process_loop_with_float32_torque(channel, tmp_path):
+    """The controller speaks CANSimple to the emulated ODrive, strain from the gauge node's GaugeFrame;
+    position travels as float32 rev (exact here), torque as float32 N*m: the in-process loop with the
+    same float32 torque must come out bit for bit."""
+    from hil.nodes.drives.emulated_odrive import float32
+
+    scenario = scenario_from_dict(with_overrides({"name": "odrive", "controller": "fixed", "duration_s": 2.0,
+                                                  "timing": "lockstep", "plant": {"seed": 3, "torque_limit_nm": 1.7}},
+                                                 drive="odrive"))
+    result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
+    parts = prepare(scenario.settings)
+    expected = ClosedLoop(parts.plant, parts.controller, parts.reference, drive_torque_nm=float32).run(2.0)
+    torques, run = _plant_torques(result)
+    assert result.passed, result.summary["failures"]
+    assert torques == expected.torque_q15
+    applied = [m.data["applied_torque_nm"] for m in run.messages["/plant/truth"]]
+    assert applied == expected.applied_torque_nm
+    ids = {m.data["id"] for m in run.messages["/can/frames"]}
+    assert {(1 << 5) | 0x09, (1 << 5) | 0x0E, 0x6A0} <= ids  # estimates, Set_Input_Torque, GaugeFrame
+    assert 0x690 not in ids  # no flexlink SensorFrame in this profile
+
+
 def test_lockstep_run_of_the_c_firmware_equals_the_fixed_point_model(tmp_path):
     """Software in the loop: the compiled C in the controller node, lock-step, against the Python model."""
     overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}}

@@ -1,0 +1,120 @@
+"""ODrive CANSimple, firmware 0.6.x layout: the frames the ``odrive`` profile exchanges.
+
+11-bit id = ``node_id << 5 | cmd``; little-endian payloads; the layout of ODrive's own
+``odrive-cansimple-0.6.10.dbc`` (``tests/nodes/test_cansimple.py`` checks every frame built
+here against that DBC, as shipped in the ``odrive-can`` package):
+
+| cmd | message | direction | payload |
+|---|---|---|---|
+| 0x01 | Heartbeat | ODrive -> | Axis_Error u32 @0, Axis_State u8 @32, Procedure_Result u8 @40, Trajectory_Done bit @48 |
+| 0x07 | Set_Axis_State | -> ODrive | Axis_Requested_State u32 @0 (1 IDLE, 8 CLOSED_LOOP_CONTROL) |
+| 0x09 | Get_Encoder_Estimates | ODrive -> (cyclic) | Pos_Estimate float32 @0 [rev], Vel_Estimate float32 @32 [rev/s] |
+| 0x0B | Set_Controller_Mode | -> ODrive | Control_Mode u32 @0 (1 TORQUE_CONTROL), Input_Mode u32 @32 (1 PASSTHROUGH) |
+| 0x0E | Set_Input_Torque | -> ODrive | Input_Torque float32 @0 [N*m] |
+| 0x18 | Clear_Errors | -> ODrive | Identify u8 @0 (1 byte) |
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import can
+
+CMD_HEARTBEAT = 0x01
+CMD_SET_AXIS_STATE = 0x07
+CMD_GET_ENCODER_ESTIMATES = 0x09
+CMD_SET_CONTROLLER_MODE = 0x0B
+CMD_SET_INPUT_TORQUE = 0x0E
+CMD_CLEAR_ERRORS = 0x18
+
+AXIS_STATE_IDLE = 1
+AXIS_STATE_CLOSED_LOOP = 8
+CONTROL_MODE_TORQUE = 1
+INPUT_MODE_PASSTHROUGH = 1
+AXIS_ERROR_NONE = 0
+AXIS_ERROR_DRV_FAULT = 0x20
+AXIS_ERROR_WATCHDOG_TIMER_EXPIRED = 0x0100_0000
+NODE_ID_MAX = 63
+
+
+def check_node_id(node_id: int) -> None:
+    """``ValueError`` unless ``node_id`` is an ODrive node id 0..63."""
+    if not isinstance(node_id, int) or isinstance(node_id, bool) or not 0 <= node_id <= NODE_ID_MAX:
+        raise ValueError(f"odrive node_id = {node_id!r} is not allowed; allowed 0 <= node_id <= {NODE_ID_MAX}")
+
+
+def arbitration_id(node_id: int, cmd: int) -> int:
+    """``node_id << 5 | cmd``."""
+    return (node_id << 5) | cmd
+
+
+def split_id(can_id: int) -> tuple[int, int]:
+    """(node_id, cmd) of an 11-bit CANSimple id."""
+    return can_id >> 5, can_id & 0x1F
+
+
+def frame(node_id: int, cmd: int, data: bytes, timestamp_s: float = 0.0) -> can.Message:
+    """A standard-id data frame of ``cmd`` for ``node_id``."""
+    return can.Message(arbitration_id=arbitration_id(node_id, cmd), data=data, is_extended_id=False,
+                       timestamp=timestamp_s)
+
+
+def heartbeat(node_id: int, axis_error: int, axis_state: int, timestamp_s: float = 0.0) -> can.Message:
+    """Heartbeat: axis error, axis state (procedure result 0, trajectory done 0)."""
+    return frame(node_id, CMD_HEARTBEAT, struct.pack("<IBBBx", axis_error, axis_state, 0, 0), timestamp_s)
+
+
+def encoder_estimates(node_id: int, pos_rev: float, vel_rev_s: float, timestamp_s: float = 0.0) -> can.Message:
+    """Get_Encoder_Estimates: position [rev] and velocity [rev/s] as float32."""
+    return frame(node_id, CMD_GET_ENCODER_ESTIMATES, struct.pack("<ff", pos_rev, vel_rev_s), timestamp_s)
+
+
+def set_axis_state(node_id: int, state: int, timestamp_s: float = 0.0) -> can.Message:
+    """Set_Axis_State (8 closed loop, 1 idle)."""
+    return frame(node_id, CMD_SET_AXIS_STATE, struct.pack("<Ixxxx", state), timestamp_s)
+
+
+def set_controller_mode(node_id: int, control_mode: int = CONTROL_MODE_TORQUE,
+                        input_mode: int = INPUT_MODE_PASSTHROUGH, timestamp_s: float = 0.0) -> can.Message:
+    """Set_Controller_Mode (torque control, passthrough by default)."""
+    return frame(node_id, CMD_SET_CONTROLLER_MODE, struct.pack("<II", control_mode, input_mode), timestamp_s)
+
+
+def set_input_torque(node_id: int, torque_nm: float, timestamp_s: float = 0.0) -> can.Message:
+    """Set_Input_Torque: float32 N*m (4 reserved bytes, zero)."""
+    return frame(node_id, CMD_SET_INPUT_TORQUE, struct.pack("<fxxxx", torque_nm), timestamp_s)
+
+
+def clear_errors(node_id: int, timestamp_s: float = 0.0) -> can.Message:
+    """Clear_Errors (Identify 0)."""
+    return frame(node_id, CMD_CLEAR_ERRORS, bytes(1), timestamp_s)
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """A CANSimple frame of one node: its command and the values of its payload."""
+
+    cmd: int
+    values: tuple[int | float, ...]
+
+
+_LAYOUTS = {
+    CMD_HEARTBEAT: ("<IBBB", 7),
+    CMD_SET_AXIS_STATE: ("<I", 4),
+    CMD_GET_ENCODER_ESTIMATES: ("<ff", 8),
+    CMD_SET_CONTROLLER_MODE: ("<II", 8),
+    CMD_SET_INPUT_TORQUE: ("<f", 4),
+    CMD_CLEAR_ERRORS: ("<B", 1),
+}
+
+
+def decode(node_id: int, message: can.Message) -> Decoded | None:
+    """The command and values of a data frame of ``node_id`` in the table above, else None (never raises)."""
+    if message.is_extended_id or message.is_remote_frame or message.is_error_frame:
+        return None
+    node, cmd = split_id(message.arbitration_id)
+    layout = _LAYOUTS.get(cmd)
+    if node != node_id or layout is None or len(message.data) < layout[1]:
+        return None
+    return Decoded(cmd, struct.unpack_from(layout[0], bytes(message.data)))

@@ -1,0 +1,74 @@
+"""Choosing a drive profile: the scenario's ``[drive]`` table and the nodes it builds.
+
+``[drive]`` keys: ``profile`` (``flexlink`` | ``odrive``; default flexlink), ``node_id`` (the
+drive's own node id: ODrive 0..63, default ``hil.can.id_plan.DEFAULT_ODRIVE_NODE_ID``; not used by
+flexlink, whose arm is the scenario's top-level ``node_id``), ``fault_at_s`` (plant time [s] at
+which the emulated drive reports a fault of its own; default none).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from hil.can.id_plan import DEFAULT_ODRIVE_NODE_ID
+from hil.core.plant import Plant
+from hil.core.reference import Reference
+from hil.nodes.drives import cansimple
+from hil.nodes.drives.base import PROFILES, DriveLink
+from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
+from hil.nodes.drives.odrive import ODriveLink
+from hil.nodes.plant_node import PlantNode
+
+DRIVE_KEYS = {"profile", "node_id", "fault_at_s"}
+
+
+@dataclass(frozen=True)
+class DriveSettings:
+    """Profile, the drive's node id (None for flexlink) and an injected drive fault time [s]."""
+
+    profile: str = "flexlink"
+    node_id: int | None = None
+    fault_at_s: float | None = None
+
+
+def drive_settings(table: dict[str, Any]) -> DriveSettings:
+    """The checked ``[drive]`` table (``ValueError`` naming ``drive.<key>`` and what is allowed)."""
+    unknown = set(table) - DRIVE_KEYS
+    if unknown:
+        raise ValueError(f"scenario drive: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(DRIVE_KEYS))}")
+    profile = table.get("profile", "flexlink")
+    if profile not in PROFILES:
+        raise ValueError(f"scenario drive.profile = {profile!r} is not allowed; choose one of {', '.join(PROFILES)}")
+    node_id = table.get("node_id")
+    if profile == "odrive":
+        node_id = DEFAULT_ODRIVE_NODE_ID if node_id is None else node_id
+        try:
+            cansimple.check_node_id(node_id)
+        except ValueError as err:
+            raise ValueError(f"scenario drive.node_id: {err}") from None
+    elif node_id is not None:
+        raise ValueError("scenario drive.node_id is not used by the flexlink profile (the arm's node_id is)")
+    fault_at_s = table.get("fault_at_s")
+    if fault_at_s is not None and (profile == "flexlink" or not isinstance(fault_at_s, int | float)
+                                   or not math.isfinite(fault_at_s) or fault_at_s <= 0):
+        raise ValueError(f"scenario drive.fault_at_s = {fault_at_s!r} is not allowed; allowed a plant time > 0 [s] "
+                         "in a drive profile (odrive)")
+    return DriveSettings(profile, node_id, None if fault_at_s is None else float(fault_at_s))
+
+
+def controller_link(settings: DriveSettings, counts_per_rev: int) -> DriveLink | None:
+    """The controller's link to the drive (None: the flexlink profile's own frames)."""
+    if settings.profile == "odrive":
+        return ODriveLink(settings.node_id, counts_per_rev)
+    return None
+
+
+def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
+               watchdog_timeout_s: float) -> PlantNode:
+    """The plant node that emulates the profile's drive (and gauge node)."""
+    if settings.profile == "odrive":
+        return EmulatedODrivePlant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
+                                   settings.fault_at_s)
+    return PlantNode(plant, reference, node_id, watchdog_timeout_s)

@@ -1,0 +1,77 @@
+"""odrive-can's own ODriveCAN client (third-party code, PyPI ``odrive-can``, CANSimple 0.6.10 DBC)
+drives the standalone emulated ODrive through closed-loop torque control over python-can's
+``virtual`` bus, reads its encoder estimates, and sees its watchdog trip when it stops sending."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+import can
+import pytest
+
+from hil.can.fault_injection import SendPath
+from hil.core.settings import prepare
+from hil.nodes.drives import cansimple
+from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
+from hil.nodes.plant_node import run_realtime, wait_for_controller
+from hil.rig.scenario import scenario_from_dict
+
+odrive = pytest.importorskip("odrive_can.odrive")
+NODE = 5
+CHANNEL = "flexlink-odrive-interop"
+WATCHDOG_S = 0.3  # longer than the 0.1 s heartbeat the client waits for before it sends a torque
+
+
+def _serve(node, stop):
+    bus = can.Bus(interface="virtual", channel=CHANNEL)
+    path = SendPath(bus, (), seed=1)
+    try:
+        if wait_for_controller(node, bus, path, 20.0):
+            run_realtime(node, bus, path, 10_000, stop.is_set)
+    finally:
+        bus.shutdown()
+
+
+async def _client(results):
+    client = odrive.ODriveCAN(axis_id=NODE, can_bus=can.Bus(interface="virtual", channel=CHANNEL))
+    positions = []
+    client.feedback_callback = lambda msg, _: positions.append(msg.data["Pos_Estimate"])
+    await client.start()
+    results["state_before"] = client.axis_state
+    client.set_controller_mode("TORQUE_CONTROL", "PASSTHROUGH")
+    await client.set_axis_state("CLOSED_LOOP_CONTROL")
+    results["state_running"] = client.axis_state
+    for _ in range(40):  # 0.4 s of +0.5 N*m, fed faster than the watchdog
+        client.set_input_torque(0.5)
+        await asyncio.sleep(0.01)
+    results["positions"] = list(positions)
+    await asyncio.sleep(WATCHDOG_S + 0.3)  # silence: the drive's watchdog must trip
+    results["heartbeat"] = dict(client._last_heartbeat.data)
+    try:
+        client.check_errors()
+        results["error"] = None
+    except odrive.DriveError as err:
+        results["error"] = str(err)
+    client._running = False
+
+
+def test_odrive_can_client_drives_the_emulated_odrive() -> None:
+    parts = prepare(scenario_from_dict({"name": "interop", "drive": {"profile": "odrive", "node_id": NODE}}).settings)
+    node = EmulatedODrivePlant(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=WATCHDOG_S)
+    stop = threading.Event()
+    server = threading.Thread(target=_serve, args=(node, stop), daemon=True)
+    server.start()
+    results = {}
+    try:
+        asyncio.run(asyncio.wait_for(_client(results), 20.0))
+    finally:
+        stop.set()
+        server.join(5.0)
+    assert results["state_before"] == "IDLE" and results["state_running"] == "CLOSED_LOOP_CONTROL"
+    positions = results["positions"]
+    assert len(positions) >= 10
+    assert positions[-1] > positions[0]  # +0.5 N*m turns the hub the positive way
+    assert results["heartbeat"]["Axis_State"] == "IDLE"
+    assert "WATCHDOG_TIMER_EXPIRED" in str(results["heartbeat"]["Axis_Error"]) and results["error"]
+    assert node.tripped and node.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED

@@ -1,0 +1,138 @@
+"""The odrive profile with the pure cores wired frame by frame (no processes, simulated time):
+the emulated ODrive + gauge node against the controller's ODrive link, compared with the
+in-process loop, and the three faults (drive fault, silent controller, silent gauge node)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_model.interface import ControllerState
+from hil.can.contract import ModeCode
+from hil.can.protocol import Encoder
+from hil.core.settings import prepare
+from hil.nodes.controller_node import ControllerNode
+from hil.nodes.drives import cansimple
+from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant, float32
+from hil.nodes.drives.odrive import ODriveLink
+from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.studies.closed_loop import ClosedLoop
+
+ODRIVE_NODE = 3
+
+
+def _parts(seed: int = 3, torque_limit_nm: float = 2.0):
+    scenario = scenario_from_dict(with_overrides({"name": "od", "controller": "fixed", "duration_s": 2.0,
+                                                  "plant": {"seed": seed, "torque_limit_nm": torque_limit_nm}},
+                                                 drive="odrive"))
+    return prepare(scenario.settings)
+
+
+def _wired(parts, fault_at_s=None):
+    plant = EmulatedODrivePlant(parts.plant, parts.reference, 0, ODRIVE_NODE, drive_fault_at_s=fault_at_s)
+    link = ODriveLink(ODRIVE_NODE, parts.config.encoder_counts_per_rev)
+    controller = ControllerNode(parts.controller, 0, drive=link)
+    return plant, controller
+
+
+def _run(plant, controller, steps, *, controller_silent_from=None, gauge_silent_from=None):
+    """Host enable, then ``steps`` samples; every frame goes to the other node at once (lock-step)."""
+    period_s = plant.plant.config.period_s
+    sent_to_drive = []
+
+    def to_plant(frames, now_s):
+        sent_to_drive.extend(frames)
+        for frame in frames:
+            plant.on_frame(frame, now_s)
+
+    enable = Encoder(0).encode("ModeCommand", {"command": int(ModeCode.ENABLE)})
+    to_plant(controller.on_frame(enable, 0.0), 0.0)
+    assert plant.ready_to_sample
+    for k in range(steps):
+        now_s = k * period_s
+        for frame in plant.begin_sample(now_s):
+            if gauge_silent_from is not None and k >= gauge_silent_from and frame.arbitration_id == 0x6A0:
+                continue
+            answers = controller.on_frame(frame, now_s)
+            if controller_silent_from is None or k < controller_silent_from:
+                to_plant(answers, now_s)
+        polled = controller.poll(now_s)
+        if controller_silent_from is None or k < controller_silent_from:
+            to_plant(polled, now_s)
+        plant.end_sample()
+    return sent_to_drive
+
+
+@pytest.mark.parametrize("torque_limit_nm", [2.0, 1.7])
+def test_torques_equal_the_in_process_loop_with_float32_torque_bit_for_bit(torque_limit_nm: float) -> None:
+    plant, controller = _wired(_parts(torque_limit_nm=torque_limit_nm))
+    _run(plant, controller, 250)
+    reference = _parts(torque_limit_nm=torque_limit_nm)
+    expected = ClosedLoop(reference.plant, reference.controller, reference.reference, drive_torque_nm=float32).run(2.0)
+    assert plant.log.torque_q15 == expected.torque_q15
+    assert plant.log.applied_torque_nm == expected.applied_torque_nm
+    assert any(plant.log.torque_q15) and controller.stats.steps == 250 and controller.pairing.unpaired == 0
+
+
+def test_float32_torque_is_exact_for_a_power_of_two_limit_and_rounds_otherwise() -> None:
+    """q15 / 32768 * 2.0 N*m is a 16-bit integer times 2**-14: float32 holds it exactly, so the
+    ODrive's float32 Set_Input_Torque changes nothing; with 1.7 N*m it rounds (relative <= 2**-24)."""
+    runs = {}
+    for limit in (2.0, 1.7):
+        plant, controller = _wired(_parts(torque_limit_nm=limit))
+        _run(plant, controller, 250)
+        reference = _parts(torque_limit_nm=limit)
+        runs[limit] = (plant.log, ClosedLoop(reference.plant, reference.controller, reference.reference).run(2.0))
+    hil, exact = runs[2.0]
+    assert hil.applied_torque_nm == exact.applied_torque_nm
+    hil, exact = runs[1.7]
+    first = next(i for i, (a, b) in enumerate(zip(hil.applied_torque_nm, exact.applied_torque_nm)) if a != b)
+    a, b = hil.applied_torque_nm[first], exact.applied_torque_nm[first]
+    assert 0 < abs(a - b) <= 2.0**-24 * abs(b)
+    assert np.max(np.abs(np.array(hil.tip_rad) - np.array(exact.tip_rad))) <= 1e-6
+
+
+def test_drive_fault_disables_the_controller_and_the_drive() -> None:
+    plant, controller = _wired(_parts(), fault_at_s=0.5)
+    sent = _run(plant, controller, 120)
+    assert controller.stats.drive_faults == 1
+    assert controller.state == ControllerState.READY
+    assert plant.axis_state == cansimple.AXIS_STATE_IDLE and plant.axis_error & cansimple.AXIS_ERROR_DRV_FAULT
+    after = [cansimple.decode(ODRIVE_NODE, f) for f in sent if f.timestamp >= 0.5]
+    assert any(d is not None and d.cmd == cansimple.CMD_SET_AXIS_STATE and d.values[0] == cansimple.AXIS_STATE_IDLE
+               for d in after)
+    assert all(q == 0 for q in plant.log.torque_q15[63:])  # zero torque from the fault sample (0.504 s) on
+
+
+def test_silent_controller_trips_the_odrive_watchdog_within_its_timeout() -> None:
+    plant, controller = _wired(_parts())
+    _run(plant, controller, 100, controller_silent_from=40)
+    timeout_samples = round(plant.watchdog_timeout_s / plant.plant.config.period_s)
+    assert plant.tripped and plant.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+    assert plant.axis_state == cansimple.AXIS_STATE_IDLE
+    first_zero = plant.log.watchdog.index(True)
+    assert 40 <= first_zero <= 40 + timeout_samples
+    assert all(q == 0 for q in plant.log.torque_q15[first_zero:])
+    assert not all(q == 0 for q in plant.log.torque_q15[:40])
+
+
+def test_silent_gauge_node_faults_the_controller_and_disables_the_drive() -> None:
+    parts = _parts()
+    plant, controller = _wired(parts)
+    sent = _run(plant, controller, 100, gauge_silent_from=30)
+    assert controller.state == ControllerState.FAULT and controller.stats.sensor_timeouts == 1
+    assert controller.stats.steps == 30
+    idle = [f for f in sent if (d := cansimple.decode(ODRIVE_NODE, f)) is not None
+            and d.cmd == cansimple.CMD_SET_AXIS_STATE and d.values[0] == cansimple.AXIS_STATE_IDLE]
+    assert idle and idle[0].timestamp - 29 * parts.config.period_s <= parts.config.sensor_timeout_s + parts.config.period_s
+    assert plant.axis_state == cansimple.AXIS_STATE_IDLE
+
+
+@pytest.mark.parametrize("table, field", [({"profile": "canopen"}, "drive.profile"),
+                                          ({"profile": "odrive", "node_id": 64}, "drive.node_id"),
+                                          ({"profile": "flexlink", "node_id": 1}, "drive.node_id"),
+                                          ({"profile": "odrive", "fault_at_s": -1}, "drive.fault_at_s"),
+                                          ({"profile": "odrive", "speed": 1}, "unknown key")])
+def test_bad_drive_tables_are_refused(table, field) -> None:
+    with pytest.raises(ValueError, match=field):
+        scenario_from_dict({"name": "x", "drive": table})
