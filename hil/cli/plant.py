@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--start-timeout-s", type=float, default=30.0,
                         help="wait this long for the controller to report RUN (default 30)")
     parser.add_argument("--report", type=Path, metavar="FILE", help="write the per-step log and counters (JSON) here")
+    parser.add_argument("--stream-idle", action="store_true",
+                        help="odrive: stream estimates, gauge frames and heartbeats from the start, before any client "
+                             "enables the axis, as a real ODrive does (for a pre-flight rehearsal); real time only")
     add_realtime_arguments(parser)
 
 
@@ -44,8 +47,10 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     scenario = scenario_from_args(args)
     plant = Plant(scenario.settings.plant)
+    if args.stream_idle and (scenario.drive.profile != "odrive" or scenario.timing != "realtime"):
+        raise ValueError("stream_idle is allowed only with --drive odrive and --timing realtime")
     node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
-                      args.watchdog_timeout_s)
+                      args.watchdog_timeout_s, stream_idle=args.stream_idle)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     realtime = realtime_from_args(args, "plant", scenario.timing)

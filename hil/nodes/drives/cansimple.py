@@ -6,6 +6,7 @@ here against that DBC, as shipped in the ``odrive-can`` package):
 
 | cmd | message | direction | payload |
 |---|---|---|---|
+| 0x00 | Get_Version | ODrive -> (on an RTR request) | Protocol_Version u8 @0, Hw major/minor/variant u8 @8/16/24, Fw major/minor/revision/unreleased u8 @32/40/48/56 |
 | 0x01 | Heartbeat | ODrive -> | Axis_Error u32 @0, Axis_State u8 @32, Procedure_Result u8 @40, Trajectory_Done bit @48 |
 | 0x07 | Set_Axis_State | -> ODrive | Axis_Requested_State u32 @0 (1 IDLE, 8 CLOSED_LOOP_CONTROL) |
 | 0x09 | Get_Encoder_Estimates | ODrive -> (cyclic) | Pos_Estimate float32 @0 [rev], Vel_Estimate float32 @32 [rev/s] |
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 
 import can
 
+CMD_GET_VERSION = 0x00
 CMD_HEARTBEAT = 0x01
 CMD_SET_AXIS_STATE = 0x07
 CMD_GET_ENCODER_ESTIMATES = 0x09
@@ -58,6 +60,24 @@ def frame(node_id: int, cmd: int, data: bytes, timestamp_s: float = 0.0) -> can.
     """A standard-id data frame of ``cmd`` for ``node_id``."""
     return can.Message(arbitration_id=arbitration_id(node_id, cmd), data=data, is_extended_id=False,
                        timestamp=timestamp_s)
+
+
+def version_request(node_id: int, timestamp_s: float = 0.0) -> can.Message:
+    """The RTR frame that asks for Get_Version."""
+    return can.Message(arbitration_id=arbitration_id(node_id, CMD_GET_VERSION), is_remote_frame=True, dlc=8,
+                       is_extended_id=False, timestamp=timestamp_s)
+
+
+def is_version_request(node_id: int, message: can.Message) -> bool:
+    """True for the Get_Version RTR of ``node_id``."""
+    return (message.is_remote_frame and not message.is_extended_id
+            and message.arbitration_id == arbitration_id(node_id, CMD_GET_VERSION))
+
+
+def version(node_id: int, firmware: tuple[int, int, int], hardware: tuple[int, int, int] = (4, 4, 58),
+            protocol: int = 2, timestamp_s: float = 0.0) -> can.Message:
+    """Get_Version: protocol, hardware (major, minor, variant), firmware (major, minor, revision), released."""
+    return frame(node_id, CMD_GET_VERSION, struct.pack("<8B", protocol, *hardware, *firmware, 0), timestamp_s)
 
 
 def heartbeat(node_id: int, axis_error: int, axis_state: int, timestamp_s: float = 0.0) -> can.Message:
@@ -100,6 +120,7 @@ class Decoded:
 
 
 _LAYOUTS = {
+    CMD_GET_VERSION: ("<8B", 8),
     CMD_HEARTBEAT: ("<IBBB", 7),
     CMD_SET_AXIS_STATE: ("<I", 4),
     CMD_GET_ENCODER_ESTIMATES: ("<ff", 8),

@@ -11,7 +11,8 @@ watchdog; the latest one wins (CANSimple carries no sample counter, so a late to
 told from a fresh one). Watchdog expiry (no Set_Input_Torque for ``watchdog_timeout_s`` of plant time): zero
 torque, ``Axis_Error`` WATCHDOG_TIMER_EXPIRED, state IDLE, Heartbeat at once, latched for the run.
 ``drive_fault_at_s`` injects a drive fault (DRV_FAULT, IDLE, zero torque) at that plant time.
-The Heartbeat (Axis_Error, Axis_State) goes out every 100 ms beside HeartbeatPlant. Samples start
+The Heartbeat (Axis_Error, Axis_State) goes out every 100 ms beside HeartbeatPlant; a Get_Version
+RTR is answered (firmware 0.6.10) with the next status frames. Samples start
 once the axis is in closed loop, whoever asked for it, so the node also serves as a standalone
 emulated ODrive for any CANSimple client (``flexlink plant --drive odrive``).
 """
@@ -29,6 +30,8 @@ from hil.nodes.drives import cansimple
 from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
 
 GAUGE_COUNTER_MODULUS = 256
+FIRMWARE_VERSION = (0, 6, 10)
+"""The firmware the emulation answers Get_Version with (the CANSimple layout it speaks)."""
 
 
 def float32(value: float) -> float:
@@ -40,7 +43,8 @@ class EmulatedODrivePlant(PlantNode):
     """The plant node in the ``odrive`` profile (see the module docstring)."""
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, odrive_node_id: int = 1,
-                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None) -> None:
+                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
+                 stream_idle: bool = False) -> None:
         super().__init__(plant, reference, node_id, watchdog_timeout_s)
         cansimple.check_node_id(odrive_node_id)
         if len(plant.config.gauge_xi) > 2:
@@ -49,6 +53,7 @@ class EmulatedODrivePlant(PlantNode):
         self.decoder.accept = {name: msg for name, msg in self.decoder.accept.items() if name == "HeartbeatController"}
         self.odrive_node_id = odrive_node_id
         self.drive_fault_at_s = drive_fault_at_s
+        self.stream_idle = stream_idle
         self.axis_state = cansimple.AXIS_STATE_IDLE
         self.axis_error = cansimple.AXIS_ERROR_NONE
         self.control_mode: int | None = None
@@ -56,6 +61,7 @@ class EmulatedODrivePlant(PlantNode):
         self.estimates_sent = 0
         self.torque_ignored = 0
         self._last_counts: int | None = None
+        self.pending: list[can.Message] = []
 
     @property
     def closed_loop(self) -> bool:
@@ -64,8 +70,9 @@ class EmulatedODrivePlant(PlantNode):
 
     @property
     def ready_to_sample(self) -> bool:
-        """The axis in closed loop: any ODrive client (the flexlink controller or a third party's) enabled it."""
-        return self.closed_loop
+        """The axis in closed loop (any client, the flexlink controller or a third party's, enabled it);
+        at once with ``stream_idle`` (estimates and heartbeats from power-up, as a real ODrive)."""
+        return self.stream_idle or self.closed_loop
 
     @property
     def awaiting_torque(self) -> bool:
@@ -74,6 +81,9 @@ class EmulatedODrivePlant(PlantNode):
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """CANSimple commands to this ODrive; the flexlink frames to the base node."""
+        if cansimple.is_version_request(self.odrive_node_id, frame):
+            self.pending.append(cansimple.version(self.odrive_node_id, FIRMWARE_VERSION, timestamp_s=now_s))
+            return []
         decoded = cansimple.decode(self.odrive_node_id, frame)
         if decoded is None:
             return super().on_frame(frame, now_s)
@@ -145,8 +155,9 @@ class EmulatedODrivePlant(PlantNode):
         self.axis_state = cansimple.AXIS_STATE_IDLE
 
     def status_frames(self, now_s: float) -> list[can.Message]:
-        """HeartbeatPlant and the ODrive's Heartbeat."""
-        return [*super().status_frames(now_s), self._odrive_heartbeat(now_s)]
+        """HeartbeatPlant, the ODrive's Heartbeat and any Get_Version answer due."""
+        answers, self.pending = self.pending, []
+        return [*super().status_frames(now_s), self._odrive_heartbeat(now_s), *answers]
 
     def _odrive_heartbeat(self, now_s: float) -> can.Message:
         return cansimple.heartbeat(self.odrive_node_id, self.axis_error, self.axis_state, now_s)

@@ -66,9 +66,9 @@ def controller_link(settings: DriveSettings, counts_per_rev: int) -> DriveLink |
 
 
 def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
-               watchdog_timeout_s: float) -> PlantNode:
-    """The plant node that emulates the profile's drive (and gauge node)."""
+               watchdog_timeout_s: float, stream_idle: bool = False) -> PlantNode:
+    """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only."""
     if settings.profile == "odrive":
         return EmulatedODrivePlant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
-                                   settings.fault_at_s)
+                                   settings.fault_at_s, stream_idle)
     return PlantNode(plant, reference, node_id, watchdog_timeout_s)

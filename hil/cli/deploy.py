@@ -1,0 +1,52 @@
+"""``flexlink deploy check``: the pre-flight checklist of a real (or emulated) drive; never enables torque."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from contextlib import ExitStack
+
+from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
+from hil.cli.errors import CliError
+from hil.core.settings import prepare
+from hil.rig.preflight import listen_odrive, odrive_checklist
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+
+HELP = "deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque)"
+EXIT_FAILED = 1
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink deploy``: the ``check`` sub-command."""
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    check = actions.add_parser("check", help="pre-flight checklist; exit 1 on any failed line", description=HELP)
+    add_bus_arguments(check)
+    add_scenario_arguments(check)
+    check.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
+                       help="the drive's configured torque limit [N*m] (CANSimple cannot read it back)")
+    check.add_argument("--drive-watchdog-s", type=float, metavar="S", help="the drive's configured watchdog timeout [s]")
+    check.add_argument("--listen-s", type=float, default=1.0, help="how long to listen [s] (default 1, 0.3..30)")
+    check.add_argument("--json", action="store_true", help="print the checklist as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Listen, print one line per check, exit 1 when any failed."""
+    if not 0.3 <= args.listen_s <= 30.0:
+        raise ValueError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
+    scenario = scenario_from_args(args)
+    if scenario.drive.profile != "odrive":
+        raise CliError(f"deploy check supports --drive odrive only (got {scenario.drive.profile!r}; "
+                       "cia402 is not implemented yet)")
+    config = prepare(scenario.settings).config
+    with ExitStack() as stack:
+        bus, spec = open_bus_from_args(args, stack)
+        heard = listen_odrive(bus, scenario.drive.node_id, scenario.node_id, args.listen_s)
+    items = odrive_checklist(heard, config.period_s, config.torque_limit_nm, args.drive_torque_limit_nm,
+                             args.drive_watchdog_s)
+    if args.json:
+        print(json.dumps([{"check": i.name, "passed": i.passed, "detail": i.detail} for i in items]))
+    else:
+        print(f"pre-flight, odrive node {scenario.drive.node_id} on {spec.describe()}:")
+        for item in items:
+            print(f"  [{'PASS' if item.passed else 'FAIL'}] {item.name}: {item.detail}")
+    return 0 if all(i.passed for i in items) else EXIT_FAILED
