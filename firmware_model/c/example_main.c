@@ -12,13 +12,21 @@
 #include "flexctl.h"
 #include "flexctl_params.h"
 #include "flexlink_can.h"
+#include "flexlink_e2e.h"
 #include "hal.h"
+
+#ifndef FLEXLINK_NODE_ID
+#define FLEXLINK_NODE_ID 0u /* the arm's node id 0..7: every flexlink id is the DBC id + it */
+#endif
+#define MODE_COMMAND_ID ((uint32_t)FLEXLINK_CAN_MODE_COMMAND_FRAME_ID + FLEXLINK_NODE_ID)
+#define TORQUE_COMMAND_ID ((uint32_t)FLEXLINK_CAN_TORQUE_COMMAND_FRAME_ID + FLEXLINK_NODE_ID)
 
 static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;      /* flash */
 static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
 static flexctl_t ctl;                                             /* RAM */
 static uint16_t sample_counter;
 static uint8_t tx_counter;
+static flexlink_e2e_checker_t mode_checker = {(uint16_t)MODE_COMMAND_ID, 3u, 0u, 0u, 0u};
 
 /* Host mode commands (ModeCommand.command values of flexlink.dbc). */
 static void apply_mode_command(uint8_t command)
@@ -41,9 +49,11 @@ static void receive_host_frames(void)
     uint32_t id;
     uint8_t data[8];
     while (hal_can_receive(&id, data)) {
-        if (id == FLEXLINK_CAN_MODE_COMMAND_FRAME_ID) {
+        if (id == MODE_COMMAND_ID) {
             struct flexlink_can_mode_command_t mode;
-            /* E2E CRC-8 / counter check of docs/protocol.md goes here before acting. */
+            if (flexlink_e2e_check(&mode_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK) {
+                continue; /* bad CRC, repeated or out of order: never acted on */
+            }
             if (flexlink_can_mode_command_unpack(&mode, data, sizeof data) == 0) {
                 apply_mode_command(mode.command);
             }
@@ -57,7 +67,7 @@ static void send_torque_frame(const flexctl_command_t *cmd)
     flexctl_status_t status;
     uint8_t data[8];
     flexctl_get_status(&ctl, &status);
-    frame.crc = 0u; /* E2E CRC-8 SAE J1850 over id and bytes 1..7, computed after packing */
+    frame.crc = 0u; /* filled in by flexlink_e2e_protect after packing */
     frame.counter = tx_counter;
     frame.controller_state = cmd->state;
     frame.torque_q15 = cmd->torque_q15;
@@ -66,7 +76,8 @@ static void send_torque_frame(const flexctl_command_t *cmd)
     frame.learning_enabled = status.learning_enabled;
     frame.torque_saturated = 0u;
     if (flexlink_can_torque_command_pack(data, &frame, sizeof data) == 8) {
-        (void)hal_can_send(FLEXLINK_CAN_TORQUE_COMMAND_FRAME_ID, data);
+        flexlink_e2e_protect((uint16_t)TORQUE_COMMAND_ID, data, tx_counter);
+        (void)hal_can_send(TORQUE_COMMAND_ID, data);
     }
     tx_counter = (uint8_t)((tx_counter + 1u) & 0x0Fu);
 }
