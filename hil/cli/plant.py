@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
         loop_start_s = loop_end_s = None
         try:
             if not wait_for_controller(node, bus, path, args.start_timeout_s):
-                print(f"flexlink plant: no controller in RUN on {spec.describe()} within {args.start_timeout_s} s")
+                waited_for = "controller in RUN" if scenario.drive.profile == "flexlink" else "client enabled the drive"
+                print(f"flexlink plant: no {waited_for} on {spec.describe()} within {args.start_timeout_s} s")
                 return EXIT_NO_CONTROLLER
             loop_start_s = time.monotonic()
             if scenario.timing == "lockstep":
