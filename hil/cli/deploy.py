@@ -1,18 +1,23 @@
-"""``flexlink deploy check``: the pre-flight checklist of a real (or emulated) drive; never enables torque."""
+"""``flexlink deploy check`` (pre-flight checklist, never enables torque) and ``flexlink deploy run`` (the controller against the drive)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from contextlib import ExitStack
+from pathlib import Path
 
 from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
 from hil.cli.errors import CliError
 from hil.core.settings import prepare
+from hil.nodes.timing import StopFlag
+from hil.rig.deploy import Limits, deploy_run
 from hil.rig.preflight import listen_odrive, odrive_checklist
+from hil.rig.run import default_out_dir
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
-HELP = "deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque)"
+HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
+        "'run' runs the controller against the drive, logged to MCAP")
 EXIT_FAILED = 1
 
 
@@ -27,9 +32,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     check.add_argument("--drive-watchdog-s", type=float, metavar="S", help="the drive's configured watchdog timeout [s]")
     check.add_argument("--listen-s", type=float, default=1.0, help="how long to listen [s] (default 1, 0.3..30)")
     check.add_argument("--json", action="store_true", help="print the checklist as JSON")
+    check.set_defaults(_action=_check)
+    run_parser = actions.add_parser("run", help="the controller against the drive; stops to zero torque on Ctrl-C, "
+                                    "a fault or a limit breach", description=HELP)
+    add_bus_arguments(run_parser)
+    add_scenario_arguments(run_parser)
+    run_parser.add_argument("--out", type=Path, metavar="DIR", help="run directory (default runs/<time>-deploy)")
+    run_parser.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
+                            help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
+    run_parser.add_argument("--hub-velocity-limit-rad-s", type=float, default=Limits.hub_velocity_rad_s,
+                            help=f"stop beyond this |hub velocity| [rad/s] (default {Limits.hub_velocity_rad_s:g})")
+    run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run_parser.set_defaults(_action=_run)
 
 
 def run(args: argparse.Namespace) -> int:
+    """``check`` or ``run``."""
+    return args._action(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The deploy run; exit 1 unless it ran its duration (or was stopped by a signal) without a fault."""
+    limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
+    scenario = scenario_from_args(args)
+    out = args.out if args.out is not None else default_out_dir("deploy")
+    stop = StopFlag()
+    with ExitStack() as stack:
+        bus, _ = open_bus_from_args(args, stack)
+        summary = deploy_run(scenario, bus, out, limits, stop)
+    print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
+    return 0 if summary["stopped_by"] in ("duration", "stop signal") else EXIT_FAILED
+
+
+def _check(args: argparse.Namespace) -> int:
     """Listen, print one line per check, exit 1 when any failed."""
     if not 0.3 <= args.listen_s <= 30.0:
         raise ValueError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")

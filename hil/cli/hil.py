@@ -6,7 +6,10 @@ import argparse
 import json
 from pathlib import Path
 
+import can
+
 from hil.cli._bus_args import add_bus_arguments, bus_spec_from_args
+from hil.cli.errors import CliError
 from hil.logs.report import build_report, write_report
 from hil.rig.run import run_hil
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
@@ -28,7 +31,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died."""
     scenario = scenario_from_args(args)
-    result = run_hil(scenario, bus_spec_from_args(args), args.out)
+    try:
+        result = run_hil(scenario, bus_spec_from_args(args), args.out)
+    except can.CanError as err:  # the bus did not open: one line, exit 2
+        raise CliError(str(err)) from err
     summary = result.summary
     report = write_report(build_report(result.mcap), result.mcap.parent)["report"]
     summary["report"] = str(report)

@@ -107,6 +107,7 @@ class ControllerNode:
         self.state = ControllerState.INIT
         self.learning_enabled = bool(config.learning_enabled)
         self.setpoint_counts = 0
+        self.last_encoder_counts: int | None = None
         self._clock = clock
         self._samples = SampleCounterTracker()
         self._sensor: DecodedFrame | None = None
@@ -240,6 +241,7 @@ class ControllerNode:
         command = self.controller.step(measurement)
         step_time_s = self._clock() - started
         self._last_sensor_s = now_s
+        self.last_encoder_counts = measurement.encoder_counts
         self.stats.steps += 1
         self.stats.step_time_s.append(step_time_s)
         self._pending_telemetry = (sample_counter, step_time_s)

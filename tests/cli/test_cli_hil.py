@@ -36,7 +36,7 @@ def test_bus_errors_are_one_line_with_exit_2(tmp_path, capsys):
     assert main(["hil", "run", "--interface", "virtual", "--channel", "x", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "cannot cross processes" in err and "\n" not in err
-    if not socketcan_available():
-        assert main(["controller", "--interface", "socketcan", "--channel", "vcan0"]) == 2
+    if not socketcan_available():  # (not the node verbs here: they set up the real-time scheduler of this process)
+        assert main(["hil", "run", "--interface", "socketcan", "--channel", "vcan0", "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip()
         assert "SocketCAN is not available on this kernel" in err and "\n" not in err

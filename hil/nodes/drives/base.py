@@ -72,6 +72,11 @@ class DriveLink(ABC):
 
     @property
     @abstractmethod
+    def heard(self) -> bool:
+        """True once the drive's status (heartbeat) was received."""
+
+    @property
+    @abstractmethod
     def fault(self) -> str | None:
         """The drive-reported fault since the last enable (None: none)."""
 

@@ -90,6 +90,11 @@ class ODriveLink(DriveLink):
         return []
 
     @property
+    def heard(self) -> bool:
+        """True once a Heartbeat of this axis arrived."""
+        return self.axis_state is not None
+
+    @property
     def fault(self) -> str | None:
         """The fault the ODrive reported since the last enable."""
         return self._fault
