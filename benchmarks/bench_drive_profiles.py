@@ -63,6 +63,7 @@ def measure(profile: str, duration_s: float, channel: str, out: Path) -> dict:
     rig_bits = sum(v for k, v in bits.items() if k != "debug")
     return {
         "profile": profile, "transport": summary["transport"], "passed": summary["passed"],
+        "failures": summary["failures"],
         "frames_per_sample": {k: round(v / samples, 2) for k, v in sorted(counts.items())},
         "bus_load_all": {str(b): round(sum(bits.values()) / duration_s / b, 4) for b in BITRATES_BPS},
         "bus_load_rig": {str(b): round(rig_bits / duration_s / b, 4) for b in BITRATES_BPS},
@@ -84,7 +85,7 @@ def main() -> int:
         print(json.dumps(results))
     else:
         for r in results:
-            print(f"{r['profile']} over {r['transport']} (passed {r['passed']}): frames/sample {r['frames_per_sample']}")
+            print(f"{r['profile']} over {r['transport']} (passed {r['passed']} {r['failures']}): frames/sample {r['frames_per_sample']}")
             print(f"  bus load all {r['bus_load_all']}, rig (no debug) {r['bus_load_rig']}, control {r['bus_load_control']}")
             print(f"  round trip [ms] {r['roundtrip_ms']}, deadline misses {r['deadline_misses']}")
     return 0

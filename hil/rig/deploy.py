@@ -73,14 +73,21 @@ class _Watch:
 
 
 def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limits,
-               should_stop: Callable[[], bool]) -> dict[str, Any]:
-    """Run the controller against the drive on ``bus`` for the scenario's duration; the summary."""
+               should_stop: Callable[[], bool], frame_max_age_s: float | None = None,
+               start_timeout_s: float = START_TIMEOUT_S) -> dict[str, Any]:
+    """Run the controller against the drive on ``bus`` for the scenario's duration; the summary.
+
+    frame_max_age_s: received frames older than this at their check are stale and dropped
+        (default: one control period, as in a real-time HIL run).
+    start_timeout_s: how long to wait for the drive's heartbeat before giving up [s].
+    """
     if scenario.drive.profile == "flexlink":
         raise ValueError("deploy run needs a drive profile (odrive); the flexlink profile's drive is the HIL plant")
     parts = prepare(scenario.settings)
     config = parts.config
     link = controller_link(scenario.drive, config.encoder_counts_per_rev)
-    node = ControllerNode(parts.controller, scenario.node_id, max_age_s=config.period_s, drive=link)
+    max_age_s = config.period_s if frame_max_age_s is None else frame_max_age_s
+    node = ControllerNode(parts.controller, scenario.node_id, max_age_s=max_age_s, drive=link)
     host = Encoder(scenario.node_id)
     watch = _Watch(config.encoder_counts_per_rev, config.period_s, limits)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -89,7 +96,7 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
                                         "controller": scenario.settings.controller, "limits": asdict(limits)})
         tap = TapLog(log, Decoder(scenario.node_id))
         session = _Session(node, bus, tap, host)
-        reason = None if session.wait_for_drive(should_stop) else "no drive heartbeat"
+        reason = None if session.wait_for_drive(should_stop, start_timeout_s) else "no drive heartbeat"
         start_s = time.time()
         if reason is None:
             session.host_command(ModeCode.ENABLE, start_s)

@@ -21,14 +21,17 @@ NODE = 4
 
 def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5):
     drive_table = {"profile": "odrive", "node_id": NODE} | ({} if fault_at_s is None else {"fault_at_s": fault_at_s})
-    scenario = scenario_from_dict({"name": "deploy", "duration_s": duration_s, "drive": drive_table})
+    # the mechanics under test, not the timing: a sensor timeout and frame age this loaded test machine meets
+    scenario = scenario_from_dict({"name": "deploy", "duration_s": duration_s, "drive": drive_table,
+                                   "controller_settings": {"sensor_timeout_s": 0.5}})
     (tmp_path / "drive.json").write_text(json.dumps({"name": "drive", "duration_s": 30.0, "drive": drive_table}))
     with start_broker(tmp_path / "bus.sock") as broker:
         drive = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
-                                  str(tmp_path / "drive.json"), "--watchdog-timeout-s", "0.2"])
+                                  str(tmp_path / "drive.json"), "--watchdog-timeout-s", "0.5"])
         try:
             with open_bus(broker.channel) as bus:
-                summary = deploy_run(scenario, bus, tmp_path / "run", limits, lambda: False)
+                summary = deploy_run(scenario, bus, tmp_path / "run", limits, lambda: False, frame_max_age_s=0.5,
+                                     start_timeout_s=60.0)  # the drive process starts slowly on a loaded machine
         finally:
             drive.terminate()
             drive.wait(30)
