@@ -32,7 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from firmware_model.c_export import build_host, golden_bytes, write_generated, _stack_depth
+from firmware_model.c_arm import stack_depth
+from firmware_model.c_bundle import build_host, write_generated
+from firmware_model.c_golden import golden_bytes
 from firmware_model.config import ControllerConfig
 from firmware_model.interface import Measurement
 from hil.can.protocol import DBC_PATH
@@ -148,7 +150,7 @@ def main() -> int:
         if shutil.which("arm-none-eabi-gcc") is not None:
             write_generated(arm, config, None, DBC_PATH)
             subprocess.run(["make", "-C", str(arm), "-s", "cortex-m4"], check=True, capture_output=True)
-            depth, _ = _stack_depth(sorted((arm / "build" / "cortex-m4").glob("*.ci")), "flexctl_step")
+            depth, _ = stack_depth(sorted((arm / "build" / "cortex-m4").glob("*.ci")), "flexctl_step")
             result["m4_stack_bytes"] = depth
             text.append(f"  worst stack depth of flexctl_step on Cortex-M4: {depth} bytes")
     if args.json:

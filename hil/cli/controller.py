@@ -9,7 +9,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from hil.can.fault_injection import SendPath
-from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
+from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args, validating
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.drives.profile import controller_link
@@ -30,8 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Serve sensor frames until SIGTERM/SIGINT, then write the report."""
-    scenario = scenario_from_args(args)
-    parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
+    check_out_file(args.report, "--report")
+    with validating():
+        scenario = scenario_from_args(args)
+        parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     lockstep = scenario.timing == "lockstep"
     node = ControllerNode(parts.controller, scenario.node_id,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,

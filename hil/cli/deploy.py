@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 from contextlib import ExitStack
-from pathlib import Path
 
-from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
-from hil.cli.errors import CliError
+from hil.cli._args import add_bus_arguments, add_out_argument, check_out_dir, open_bus_from_args, validating
+from hil.core.errors import ConfigError
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
 from hil.rig.deploy import Limits, deploy_run
@@ -37,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                     "a fault or a limit breach", description=HELP)
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
-    run_parser.add_argument("--out", type=Path, metavar="DIR", help="run directory (default runs/<time>-deploy)")
+    add_out_argument(run_parser, "run directory (default runs/<time>-deploy)")
     run_parser.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
                             help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
     run_parser.add_argument("--hub-velocity-limit-rad-s", type=float, default=Limits.hub_velocity_rad_s,
@@ -53,9 +52,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     """The deploy run; exit 1 unless it ran its duration (or was stopped by a signal) without a fault."""
-    limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
-    scenario = scenario_from_args(args)
+    with validating():
+        limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
+        scenario = scenario_from_args(args)
     out = args.out if args.out is not None else default_out_dir("deploy")
+    check_out_dir(out)
     stop = StopFlag()
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
@@ -67,12 +68,14 @@ def _run(args: argparse.Namespace) -> int:
 def _check(args: argparse.Namespace) -> int:
     """Listen, print one line per check, exit 1 when any failed."""
     if not 0.3 <= args.listen_s <= 30.0:
-        raise ValueError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
-    scenario = scenario_from_args(args)
+        raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
+    with validating():
+        scenario = scenario_from_args(args)
     if scenario.drive.profile != "odrive":
-        raise CliError(f"deploy check supports --drive odrive only (got {scenario.drive.profile!r}; "
+        raise ConfigError(f"deploy check supports --drive odrive only (got {scenario.drive.profile!r}; "
                        "cia402 is not implemented yet)")
-    config = prepare(scenario.settings).config
+    with validating():
+        config = prepare(scenario.settings).config
     with ExitStack() as stack:
         bus, spec = open_bus_from_args(args, stack)
         heard = listen_odrive(bus, scenario.drive.node_id, scenario.node_id, args.listen_s)

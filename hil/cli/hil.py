@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
+import sys
 
-import can
-
-from hil.cli._bus_args import add_bus_arguments, bus_spec_from_args
-from hil.cli.errors import CliError
+from hil.can.transport.bus_spec import check_multi_process
+from hil.cli._args import add_bus_arguments, add_out_argument, bus_spec_from_args, check_out_dir, validating
+from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
-from hil.rig.run import run_hil
+from hil.rig.live import LiveStatus
+from hil.rig.run import default_out_dir, run_hil
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario"
-EXIT_FAILED = 1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,28 +23,62 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
-    run_parser.add_argument("--out", type=Path, metavar="DIR", help="run directory (default runs/<time>-<scenario>)")
+    add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    run_parser.add_argument("--progress", action="store_true",
+                            help="always show the live status line on stderr (default: on a terminal)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died."""
-    scenario = scenario_from_args(args)
-    try:
-        result = run_hil(scenario, bus_spec_from_args(args), args.out)
-    except can.CanError as err:  # the bus did not open: one line, exit 2
-        raise CliError(str(err)) from err
+    """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died,
+    3 when the run is invalid (a harness overrun: the plant itself stalled beyond the watchdog horizon).
+
+    Everything is checked first (scenario, reference, bus options, ``--out``); a Ctrl-C still writes
+    the summary and the report of what ran, and exits 130.
+    """
+    with validating():
+        scenario = scenario_from_args(args)
+    spec = bus_spec_from_args(args)
+    with validating():
+        check_multi_process(spec, "hil run")
+    out = args.out if args.out is not None else default_out_dir(scenario.name)
+    check_out_dir(out)
+    show = args.progress or sys.stderr.isatty()
+    result = run_hil(scenario, spec, out, _draw if show else None)
+    if show:
+        print(file=sys.stderr)
     summary = result.summary
     report = write_report(build_report(result.mcap), result.mcap.parent)["report"]
     summary["report"] = str(report)
     print(json.dumps(summary) if args.json else _text(summary))
-    return 0 if result.passed else EXIT_FAILED
+    if result.interrupted:
+        print("flexlink hil: interrupted: nodes stopped, log and report of what ran written", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if summary["invalid"]:
+        raise RunInvalid(summary["failures"][0])
+    if not result.passed:
+        raise RunFailed("; ".join(summary["failures"]))
+    return 0
+
+
+def _draw(live: LiveStatus) -> None:
+    print("\r" + live.line(), end="", file=sys.stderr, flush=True)
 
 
 def _ms(stats: dict) -> str:
     if stats.get("p50") is None:
         return "n/a"
     return f"p50 {stats['p50'] * 1e3:.3f} / p99 {stats['p99'] * 1e3:.3f} / max {stats['max'] * 1e3:.3f} ms"
+
+
+def _ms_value(seconds: float | None) -> str:
+    return "n/a" if seconds is None else f"{seconds * 1e3:.1f} ms"
+
+
+def _verdict(s: dict) -> str:
+    if s["passed"]:
+        return "PASSED (every criterion held)"
+    return ("INVALID: " if s["invalid"] else "FAILED: ") + "; ".join(s["failures"])
 
 
 def _text(s: dict) -> str:
@@ -55,14 +88,21 @@ def _text(s: dict) -> str:
         f"HIL {s['scenario']}: {s['controller']} controller, {s['timing']} over {s['transport']}, "
         f"{s['duration_s']:g} s simulated",
         f"  tip: settling {m.get('settling_time_s')} s, overshoot {m.get('overshoot_pct', float('nan')):.3g} %, "
-        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad, converged {m.get('converged')}",
+        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad",
+        f"  {m.get('horizon', 'verdict: not scored')}",
         f"  lateness {_ms(s['lateness_s'])}, deadline misses {s['deadline_misses']}",
         f"  round trip {_ms(s['roundtrip_s'])}",
         f"  frames sent {frames['sent']}, received {frames['received']}, dropped {frames['dropped']} "
         f"(bad CRC {frames['bad_crc']}, stale {frames['stale']}, foreign {frames['foreign']})",
         f"  faults injected {s['faults_injected'] or 'none'}; detected {s['faults_detected']}",
         f"  controller {s['controller_state']} ({s['controller_fault']})",
-        f"  {'PASSED' if s['passed'] else 'FAILED: ' + '; '.join(s['failures'])}",
+        f"  harness overruns {s['harness']['overruns']} (worst plant lateness {_ms_value(s['harness']['worst_lateness_s'])}, "
+        f"worst controller loop gap {_ms_value(s['harness']['worst_controller_gap_s'])}, "
+        f"watchdog trips they caused {s['harness']['watchdog_trips']})",
+        "  criteria:",
+        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {c['measured']} (limit {c['limit']})"
+          for c in s["criteria"]),
+        f"  {_verdict(s)}",
         f"  log {s['mcap']}",
         f"  report {s['report']}",
     ]

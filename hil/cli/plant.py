@@ -9,7 +9,8 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from hil.can.fault_injection import SendPath
-from hil.cli._bus_args import add_bus_arguments, open_bus_from_args
+from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args, validating
+from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
 from hil.nodes.drives.profile import plant_node
@@ -45,10 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
-    scenario = scenario_from_args(args)
+    check_out_file(args.report, "--report")
+    with validating():
+        scenario = scenario_from_args(args)
     plant = Plant(scenario.settings.plant)
     if args.stream_idle and (scenario.drive.profile != "odrive" or scenario.timing != "realtime"):
-        raise ValueError("stream_idle is allowed only with --drive odrive and --timing realtime")
+        raise ConfigError("stream_idle is allowed only with --drive odrive and --timing realtime")
     node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
                       args.watchdog_timeout_s, stream_idle=args.stream_idle)
     steps = round(scenario.settings.duration_s / plant.config.period_s)

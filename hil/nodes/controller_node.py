@@ -57,7 +57,7 @@ from hil.core.trajectory import torque_nm_of
 from hil.nodes.drives.base import DriveLink, DriveSample, GaugePairing, GaugeSample
 from hil.nodes.timing import percentiles
 
-CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
+CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand", "HeartbeatPlant")
 DRIVE_PROFILE_ACCEPTS = ("GaugeFrame", "Setpoint", "ModeCommand", "ParamCommand")
 HEARTBEAT_PERIOD_S = 0.1
 LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
@@ -83,6 +83,8 @@ class ControllerNodeStats:
     incomplete_samples: int = 0
     drive_faults: int = 0
     step_time_s: list[float] = field(default_factory=list)
+    harness_overruns: int = 0
+    worst_gap_s: float = 0.0
 
 
 class ControllerNode:
@@ -110,6 +112,9 @@ class ControllerNode:
         self.last_encoder_counts: int | None = None
         self._clock = clock
         self._samples = SampleCounterTracker()
+        self._period_ms = config.period_s * 1e3
+        self.resync_pending = False
+        self.resyncs = 0
         self._sensor: DecodedFrame | None = None
         self._last_sensor_s: float | None = None
         self._pending_telemetry: tuple[int, float] | None = None
@@ -171,6 +176,14 @@ class ControllerNode:
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
         return self.drive.disable_frames(now_s)
 
+    def _on_HeartbeatPlant(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        """After a host reset, take the plant's sample number from its uptime (plant time, ms)."""
+        if self.resync_pending:
+            self._samples.value = round(int(frame.signals["uptime_ms"]) / self._period_ms) % SAMPLE_COUNTER_MODULUS
+            self.resync_pending = False
+            self.resyncs += 1
+        return []
+
     def _on_Setpoint(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         self.setpoint_counts = int(frame.signals["tip_setpoint_counts"])
         return []
@@ -193,6 +206,7 @@ class ControllerNode:
             controller.set_learning(self.learning_enabled)
         elif command == ModeCode.RESET:
             controller.reset()
+            self._resync()
         elif command == ModeCode.RESET_WEIGHTS:
             result = AckResult.ACCEPTED if controller.reset_weights() else AckResult.REFUSED
             return [self._param_ack(AckRequest.RESET_WEIGHTS, 0, 0, result, now_s)]
@@ -201,6 +215,21 @@ class ControllerNode:
             return []
         self._set_state(ControllerState(int(controller.telemetry()["state"])))
         return drive_frames
+
+    def _resync(self) -> None:
+        """Forget the sample counter and the sensor frames' rolling-counter history: the next sample counts afresh.
+
+        The host's explicit ``reset`` is the only path here (a plant restart or a gap of 16 samples
+        or more leaves the 4-bit rolling counter ambiguous). The next HeartbeatPlant (its uptime is
+        plant time, so ``uptime_ms / period`` is the sample it goes out with) seeds the full sample
+        counter; until then the counter restarts from the rolling counter (right after a plant
+        restart). To be authenticated with the bus security work: a forged reset must not resync
+        the loop.
+        """
+        self._samples = SampleCounterTracker()
+        self._sensor = None
+        self.decoder.forget_counters()
+        self.resync_pending = True
 
     def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         param_id, raw = int(frame.signals["param_id"]), int(frame.signals["param_value"])
@@ -325,6 +354,16 @@ class ControllerNode:
             self._start_s = now_s
             self._next_heartbeat_s = now_s
 
+    def note_gap(self, gap_s: float) -> None:
+        """The I/O loop did not run for ``gap_s`` [s]: beyond the sensor timeout that is a harness overrun.
+
+        The loop wakes at least every few ms, so such a gap means this process was not scheduled (a host
+        stall): the sensor timeout it causes says nothing about the controller.
+        """
+        self.stats.worst_gap_s = max(self.stats.worst_gap_s, gap_s)
+        if gap_s > self.sensor_timeout_s:
+            self.stats.harness_overruns += 1
+
     def counters(self) -> dict[str, int]:
         """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder."""
         return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
@@ -337,8 +376,11 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
     Frames go out through ``path`` (fault injection on the node clock ``clock_s()``); the loop
     returns when ``should_stop()`` is true.
     """
+    last_s = time.monotonic()
     while not should_stop():
         frame = bus.recv(timeout=idle_timeout_s)
+        node.note_gap(time.monotonic() - last_s)
+        last_s = time.monotonic()
         now_s = time.time()
         if frame is not None:
             for answer in node.on_frame(frame, now_s):
@@ -364,6 +406,9 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "drive": None if node.drive is None else node.drive.profile,
         "drive_faults": stats.drive_faults,
         "unpaired_samples": node.pairing.unpaired,
+        "resyncs": node.resyncs,
+        "harness_overruns": stats.harness_overruns,
+        "worst_gap_s": stats.worst_gap_s,
         "step_time_s": percentiles(stats.step_time_s),
         "state": ControllerState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,

@@ -16,7 +16,7 @@ Per sample k:
    the plant knows it (in lock-step it is the only clock). Sending Setpoint k ahead of
    SensorFrame k on the same ordered bus gives the controller exactly the measurement
    ``ClosedLoop`` builds, so a lock-step run reproduces the in-process loop bit for bit.
-   The frames use the Host's message (id 0x200 + node id), the plant acting as the host's
+   The frames use the Host's message (id 0x6A8 + node id), the plant acting as the host's
    setpoint generator.
 2. ``on_frame(frame, now_s)`` takes the TorqueCommand answering sample k (its
    ``sample_counter`` must equal k mod 65536; older answers are ``stale_torque`` and dropped)
@@ -24,9 +24,21 @@ Per sample k:
 3. ``end_sample()`` applies the torque through the actuator and advances one period. Without
    an answer the last valid command is held; the drive-style watchdog trips when no valid
    torque command came for ``watchdog_timeout_s`` of plant time: zero torque from then on,
-   node state FAULT in HeartbeatPlant (sent at once), latched for the run.
+   node state FAULT in HeartbeatPlant (sent at once), latched until the host re-enables the
+   controller: its heartbeat reporting a state other than RUN after the trip (the host's reset)
+   and then RUN again (the host's enable) re-arms the watchdog (``rearms``) and sends a heartbeat
+   with the next sample, whose uptime (plant time) lets the controller resync its sample counter.
 
 ``run_realtime`` and ``run_lockstep`` are the two I/O loops.
+
+*The plant knows its own lateness.* A real-time loop passes each sample's lateness to
+``begin_sample``. A sample that starts more than ``watchdog_timeout_s`` late is a *harness
+overrun*: the host (this process, the machine) stalled beyond the watchdog horizon, so the
+samples it could not send on time say nothing about the controller. ``harness_overruns``
+counts such stalls (one per stretch of late samples). A watchdog trip within one horizon of a
+sample that started more than a period late is caused by the harness (``harness_trips``); any
+other trip is the controller's (it went silent or answered too late). The orchestrator marks a
+run with a harness overrun *invalid* (exit 3), not failed.
 """
 
 from __future__ import annotations
@@ -66,9 +78,14 @@ class NodeState:
 
 @dataclass
 class PlantLog:
-    """One entry per sample: plant truth, the torque applied, whether it was answered, timing."""
+    """One entry per sample: plant truth, the torque applied, whether it was answered, timing.
+
+    wall_s: the wall clock (``time.time()``, the clock of the CAN frame timestamps) when the
+    sample's frames were built, so the log can stamp truth and timing on the frames' clock.
+    """
 
     sample: list[int] = field(default_factory=list)
+    wall_s: list[float] = field(default_factory=list)
     time_s: list[float] = field(default_factory=list)
     reference_rad: list[float] = field(default_factory=list)
     tip_rad: list[float] = field(default_factory=list)
@@ -101,6 +118,13 @@ class PlantNode:
         self.watchdog_trips = 0
         self.stale_torque = 0
         self.controller_state: int | None = None
+        self.rearms = 0
+        self._rearm_seen_stop = False
+        self.harness_overruns = 0
+        self.harness_trips = 0
+        self.worst_lateness_s = 0.0
+        self._late_sample_s: float | None = None
+        self._overrunning = False
         self._sample: SensorSample | None = None
         self._sample_reference_rad = 0.0
         self._awaiting = False
@@ -158,6 +182,7 @@ class PlantNode:
         self._answer = self._roundtrip_s = None
         self._sent_s = now_s
         self._lateness_s = lateness_s
+        self._check_lateness(t, lateness_s)
         frames = self._setpoint_frames(t, now_s)
         self._awaiting = sample.complete
         if sample.complete:
@@ -175,6 +200,7 @@ class PlantNode:
             return []
         if decoded.name == "HeartbeatController":
             self.controller_state = int(decoded.signals["node_state"])
+            self._follow_recovery()
             return []
         counter = int(decoded.signals["sample_counter"])
         if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
@@ -190,6 +216,18 @@ class PlantNode:
         self._answer = (torque_q15, torque_nm)
         self._roundtrip_s = now_s - self._sent_s
 
+    def _follow_recovery(self) -> None:
+        """Re-arm a tripped watchdog once the controller went through a non-RUN state back to RUN."""
+        if not self.tripped:
+            return
+        if self.controller_state != int(ControllerState.RUN):
+            self._rearm_seen_stop = True
+        elif self._rearm_seen_stop:
+            self.tripped = self._rearm_seen_stop = False
+            self._last_valid_s = self.time_s
+            self._next_heartbeat_s = 0.0  # announce RUN with the next sample: its uptime resyncs the controller
+            self.rearms += 1
+
     def end_sample(self) -> list[can.Message]:
         """Apply the torque and advance one period; returns a heartbeat if the watchdog just tripped."""
         if not self.in_sample:
@@ -203,6 +241,8 @@ class PlantNode:
         elif not self.tripped and sample.time_s - self._last_valid_s >= self.watchdog_timeout_s - EPS_S:
             self.tripped = True
             self.watchdog_trips += 1
+            late_s = self._late_sample_s
+            self.harness_trips += late_s is not None and sample.time_s - late_s <= self.watchdog_timeout_s + EPS_S
             self.command_q15, self.command_nm = 0, 0.0
             self.on_watchdog_trip()
             frames.extend(self.status_frames(self._sent_s))
@@ -211,9 +251,23 @@ class PlantNode:
         self._awaiting = False
         return frames
 
+    def _check_lateness(self, time_s: float, lateness_s: float | None) -> None:
+        """Count a harness overrun when a sample starts more than the watchdog horizon late."""
+        if lateness_s is None:
+            return
+        self.worst_lateness_s = max(self.worst_lateness_s, lateness_s)
+        if lateness_s > self.plant.config.period_s:
+            self._late_sample_s = time_s
+        if lateness_s > self.watchdog_timeout_s:
+            self.harness_overruns += not self._overrunning
+            self._overrunning = True
+        elif lateness_s <= self.plant.config.period_s:
+            self._overrunning = False
+
     def _record(self, sample: SensorSample, applied_nm: float, answered: bool, lateness_s: float | None) -> None:
         log = self.log
         log.sample.append(self.plant.periods - 1)
+        log.wall_s.append(self._sent_s)
         log.time_s.append(sample.time_s)
         log.reference_rad.append(self._sample_reference_rad)
         log.tip_rad.append(sample.tip_angle_rad)
@@ -288,7 +342,9 @@ class PlantNode:
         """Watchdog, stale answers and the round-trip statistics of the run so far."""
         trips = [r for r in self.log.roundtrip_s if r is not None]
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
-                "roundtrip_s": percentiles(trips), "steps": len(self.log.sample)}
+                "roundtrip_s": percentiles(trips), "steps": len(self.log.sample),
+                "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
+                "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s}
 
 
 def modal_coordinates(state: np.ndarray) -> list[float]:

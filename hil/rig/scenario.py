@@ -5,11 +5,14 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     name = "nominal"
     description = "..."
     controller = "fixed"              # fixed | float | baseline | ...   (hil.core.controllers)
-    reference = "square:0.5:10"        # hil.core.reference spec
+    reference = "square:0.5:20"        # hil.core.reference spec; default: by length (default_reference)
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
     [drive]                           # profile = "flexlink" | "odrive", node_id, fault_at_s (hil.nodes.drives.profile)
+    tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
+                                      #   ([controller_settings] and [plant] gauge_xi override it)
+    recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
     [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
@@ -58,14 +61,17 @@ from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 from hil.nodes.drives.base import PROFILES
 from hil.nodes.drives.profile import DriveSettings, drive_settings
+from hil.core.tuning_table import with_tuned
+from hil.core.typecheck import check_table, check_tables, check_types
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 DEFAULT_DURATION_S = 20.0
 TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
-TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id",
-                  "weights_path", "drive", "beam", "plant", "controller_settings", "pass", "fault", "parameters"}
+TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id", "recover",
+                  "weights_path", "tuned", "drive", "beam", "plant", "controller_settings", "pass", "fault",
+                  "parameters"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
@@ -75,25 +81,50 @@ PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator
 
 
 @dataclass(frozen=True)
+class _TopLevel:
+    """The types of a scenario file's top-level scalar keys (for ``check_types``)."""
+
+    name: str
+    description: str
+    controller: str
+    reference: str
+    duration_s: float
+    timing: str
+    node_id: int
+    weights_path: str
+    recover: bool
+
+
+@dataclass(frozen=True)
 class PassCriteria:
     """When a HIL run passes.
 
     expect_fault: "none" (no FAULT on either side), "controller_sensor_timeout" (the controller
     must latch SENSOR_TIMEOUT), "plant_watchdog" (the plant's watchdog must trip), "any".
     max_settling_time_s, max_overshoot_pct: limits on the last step (``hil.core.metrics``); None: unchecked.
-    require_converged: ``RunMetrics.converged`` must hold. max_deadline_misses: None: unchecked.
+    require_converged: the ``hil.core.metrics`` verdict must be "converged" (the last 3 complete
+        steps settled; a run too short for that fails). Default True; ``false`` opts out, and the
+        summary lists the criterion as "not required".
+    max_deadline_misses: allowance of deadline misses (real time) or unanswered samples
+        (lock-step); None: the default, 1 per started minute in real time, 0 in lock-step
+        (``hil.rig.criteria.deadline_allowance``).
     """
 
     expect_fault: str = "none"
     max_settling_time_s: float | None = None
     max_overshoot_pct: float | None = None
-    require_converged: bool = False
+    require_converged: bool = True
     max_deadline_misses: int | None = None
 
     def __post_init__(self) -> None:
         if self.expect_fault not in EXPECTED_FAULTS:
             raise ValueError(f"pass.expect_fault = {self.expect_fault!r} is not allowed; "
                              f"choose one of {', '.join(EXPECTED_FAULTS)}")
+        if not isinstance(self.require_converged, bool):
+            raise ValueError(f"pass.require_converged = {self.require_converged!r} is not allowed; use true or false")
+        misses = self.max_deadline_misses
+        if misses is not None and (isinstance(misses, bool) or not isinstance(misses, int) or misses < 0):
+            raise ValueError(f"pass.max_deadline_misses = {misses!r} is out of range; allowed an integer >= 0")
 
 
 @dataclass(frozen=True)
@@ -139,6 +170,7 @@ class Scenario:
     data: dict[str, Any]
     parameters: tuple[HostCommand, ...] = ()
     drive: DriveSettings = DriveSettings()
+    recover: bool = False
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -185,15 +217,27 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     unknown = set(data) - TOP_LEVEL_KEYS
     if unknown:
         raise ValueError(f"scenario: unknown key(s) {', '.join(sorted(unknown))}; known: {', '.join(sorted(TOP_LEVEL_KEYS))}")
+    check_types("scenario", _TopLevel, data)
     timing = data.get("timing", "realtime")
     if timing not in TIMING_MODES:
         raise ValueError(f"scenario timing = {timing!r} is not allowed; choose one of {', '.join(TIMING_MODES)}")
     node_id = data.get("node_id", 0)
     check_node_id(node_id)
-    faults = [_fault(i, entry) for i, entry in enumerate(data.get("fault", []))]
-    plant = _plant_config(data.get("beam", {}), data.get("plant", {}), [f for f in faults if isinstance(f[1], Fault)])
+    faults = [_fault(i, entry) for i, entry in enumerate(check_tables("scenario fault", data.get("fault", [])))]
+    plant_table = check_table("scenario plant", data.get("plant", {}))
+    plant = _plant_config(check_table("scenario beam", data.get("beam", {})), plant_table,
+                          [f for f in faults if isinstance(f[1], Fault)])
+    controller_settings = check_table("scenario controller_settings", data.get("controller_settings", {}))
+    check_types("scenario controller_settings", ControllerConfig, controller_settings)
+    controller_settings = dict(controller_settings)
+    tuned = data.get("tuned", True)
+    if not isinstance(tuned, bool):
+        raise ValueError(f"scenario tuned = {tuned!r} is not allowed; choose true or false")
+    if tuned:
+        tuned_plant, controller_settings, _ = with_tuned(plant, controller_settings)
+        plant = plant if "gauge_xi" in plant_table else tuned_plant
     settings_fields = {k: data[k] for k in ("controller", "reference", "duration_s", "weights_path") if k in data}
-    settings = SimSettings(plant=plant, controller_settings=dict(data.get("controller_settings", {})), **settings_fields)
+    settings = SimSettings(plant=plant, controller_settings=controller_settings, **settings_fields)
     if settings.controller_settings.get("tip_source") == "truth":
         raise ValueError("scenario controller_settings.tip_source = 'truth' is not allowed: over CAN the controller "
                          "never reads plant truth")
@@ -203,11 +247,17 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         timing=timing,
         node_id=node_id,
         link_faults=tuple(f for _, f in faults if isinstance(f, LinkFault)),
-        passes=_pass_criteria(data.get("pass", {})),
+        passes=_pass_criteria(check_table("scenario pass", data.get("pass", {}))),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
-        drive=drive_settings(data.get("drive", {})),
+        drive=_drive(check_table("scenario drive", data.get("drive", {}))),
+        recover=bool(data.get("recover", False)),
     )
+
+
+def _drive(table: dict[str, Any]) -> DriveSettings:
+    check_types("scenario drive", DriveSettings, table)
+    return drive_settings(table)
 
 
 def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]]) -> PlantConfig:
@@ -215,6 +265,8 @@ def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tupl
     plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
     _check_keys("beam", beam, beam_fields)
     _check_keys("plant", plant, plant_fields)
+    check_types("scenario beam", BeamParams, beam)
+    check_types("scenario plant", PlantConfig, plant)
     beam_values = {k: tuple(v) if isinstance(v, list) else v for k, v in beam.items()}
     plant_values = {k: tuple(v) if isinstance(v, list) else v for k, v in plant.items()}
     return PlantConfig(
@@ -232,15 +284,18 @@ def _fault(index: int, entry: dict[str, Any]) -> tuple[str, Fault | LinkFault]:
     entry = {k: v for k, v in entry.items() if k != "kind"}
     if kind in LINK_FAULT_KINDS:
         _check_keys(where, entry, {"node", "start_s", "end_s", "fraction", "delay_s"})
+        check_types(where, LinkFault, entry)
         return "link", LinkFault(kind=kind, **entry)
     if kind in SENSOR_FAULT_KINDS:
         _check_keys(where, entry, {"sensor", "start_s", "end_s", "magnitude"})
         sensor = entry.pop("sensor", None)
+        check_types(where, Fault, entry)
         if sensor not in SENSORS:
             raise ValueError(f"{where}.sensor = {sensor!r} is not allowed; choose one of {', '.join(SENSORS)}")
         return sensor, Fault(kind=kind, **entry)
     if kind in ACTUATOR_FAULT_KINDS:
         _check_keys(where, entry, {"start_s", "end_s", "magnitude"})
+        check_types(where, Fault, entry)
         return "actuator", Fault(kind=kind, **entry)
     kinds = LINK_FAULT_KINDS + SENSOR_FAULT_KINDS + ACTUATOR_FAULT_KINDS
     raise ValueError(f"{where}.kind = {kind!r} is not allowed; choose one of {', '.join(kinds)}")
@@ -306,6 +361,7 @@ def _at_s(where: str, entry: dict[str, Any], duration_s: float) -> float | None:
 
 def _pass_criteria(values: dict[str, Any]) -> PassCriteria:
     _check_keys("pass", values, {f.name for f in dataclasses.fields(PassCriteria)})
+    check_types("scenario pass", PassCriteria, values)
     return PassCriteria(**values)
 
 
@@ -330,7 +386,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         f"({', '.join(sorted(p.stem for p in SCENARIO_DIR.glob('*.toml')))})")
     parser.add_argument("--length-m", type=float, help="beam length [m] (default 0.4)")
     parser.add_argument("--controller", help="controller kind: fixed, float, baseline, ... (default fixed)")
-    parser.add_argument("--reference", help="reference spec (default square:0.5:10)")
+    parser.add_argument("--reference", help="reference spec (default square:0.5:20 up to 1.4 m, square:0.5:40 beyond)")
     parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
     parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
     parser.add_argument("--drive", choices=PROFILES, help="drive profile: flexlink (the project's frames) or odrive "

@@ -1,21 +1,23 @@
 """A HIL run's summary: the nodes' reports, the tap's counters and the metrics in one dict.
 
 ``summarise`` also writes the plant's per-step truth and timing to the MCAP (``/plant/truth``,
-``/timing``) and asks ``hil.rig.criteria.failures`` whether the run passed.
+``/timing``) and asks ``hil.rig.criteria.evaluate`` for every criterion (``summary["criteria"]``:
+name, limit, measured, passed) and the failures; ``passed`` means every criterion held.
 """
 
 from __future__ import annotations
 
-import time
 from typing import Any, Protocol
 
 import numpy as np
 
 from hil.core.jsonvalue import to_json_value
-from hil.core.metrics import run_metrics
+from hil.core.metrics import VerdictBasis, run_metrics
+from hil.core.plant import Plant
+from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog
 from hil.nodes.timing import percentiles
-from hil.rig.criteria import failures
+from hil.rig.criteria import evaluate
 from hil.rig.scenario import Scenario
 
 REJECTION_KEYS = ("wrong_length", "bad_crc", "repeated", "out_of_order", "stale", "undecodable", "foreign")
@@ -29,10 +31,12 @@ class NodeReports(Protocol):
     def report(self, name: str) -> dict[str, Any] | None: ...
 
 
-def _log_plant_steps(log: RunLog, plant_log: dict[str, list], start_ns: int) -> None:
+def _log_plant_steps(log: RunLog, plant_log: dict[str, list]) -> None:
+    """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
+    frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer."""
     keys = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
     for i, sample in enumerate(plant_log["sample"]):
-        t_ns = start_ns + round(plant_log["time_s"][i] * 1e9)
+        t_ns = round(plant_log["wall_s"][i] * 1e9)
         log.log("/plant/truth", {"sample": sample, **{k: plant_log[k][i] for k in keys}}, t_ns)
         log.log("/timing", {"sample": sample, "lateness_s": plant_log["lateness_s"][i],
                             "roundtrip_s": plant_log["roundtrip_s"][i], "answered": plant_log["answered"][i]}, t_ns)
@@ -43,9 +47,8 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
     exit_codes = nodes.exit_codes()
     metrics = None
     if plant is not None:
-        _log_plant_steps(log, plant["log"], time.time_ns() - round(len(plant["log"]["sample"]) *
-                                                                    scenario.settings.plant.period_s * 1e9))
-        metrics = _metrics(plant["log"])
+        _log_plant_steps(log, plant["log"])
+        metrics = _metrics(plant["log"], verdict_basis(Plant(scenario.settings.plant)))
     lateness = (plant or {}).get("lateness") or {}
     detected = _faults_detected(plant, controller)
     detected["bad_crc_frames"] = tap["counters"]["bad_crc"]
@@ -68,19 +71,36 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "exit_codes": exit_codes,
         "tap_frames": tap["counters"]["received"],
         "parameters": tap["parameters"],
+        "interrupted": tap.get("interrupted", False),
+        "harness": _harness(plant, controller),
+        "recoveries": tap.get("recoveries", 0),
+        "resyncs": (controller or {}).get("resyncs", 0),
+        "watchdog_rearms": (plant or {}).get("rearms", 0),
     }
-    found = failures(scenario, summary, plant, controller, tap)
+    summary["invalid"] = summary["harness"]["overruns"] > 0
+    summary["criteria"], found = evaluate(scenario, summary, plant, controller, tap)
     summary["failures"] = found
     summary["passed"] = not found
     return summary
 
 
-def _metrics(plant_log: dict[str, list]) -> dict[str, Any] | None:
+def _harness(plant: dict | None, controller: dict | None) -> dict[str, Any]:
+    """Stalls of the harness: the plant's own lateness beyond the watchdog horizon (and the trips it caused),
+    and gaps of the controller process's loop beyond its sensor timeout."""
+    plant, controller = plant or {}, controller or {}
+    plant_overruns, controller_overruns = plant.get("harness_overruns", 0), controller.get("harness_overruns", 0)
+    return {"overruns": plant_overruns + controller_overruns, "plant_overruns": plant_overruns,
+            "controller_overruns": controller_overruns, "watchdog_trips": plant.get("harness_trips", 0),
+            "worst_lateness_s": plant.get("worst_lateness_s"), "worst_controller_gap_s": controller.get("worst_gap_s"),
+            "horizon_s": plant.get("watchdog_timeout_s")}
+
+
+def _metrics(plant_log: dict[str, list], basis: VerdictBasis) -> dict[str, Any] | None:
     if len(plant_log["sample"]) < 2:
         return None
     try:
         result = run_metrics(np.array(plant_log["time_s"]), np.array(plant_log["tip_rad"]),
-                             np.array(plant_log["reference_rad"]), np.array(plant_log["applied_torque_nm"]))
+                             np.array(plant_log["reference_rad"]), np.array(plant_log["applied_torque_nm"]), basis)
     except ValueError:
         return None
     return to_json_value(result.as_dict())

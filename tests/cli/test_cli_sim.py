@@ -23,7 +23,7 @@ def _run(capsys, *argv):
 
 def test_json_matches_simulate_with_the_same_settings(capsys):
     code, out = _run(capsys, "--controller", "float", "--length-m", "0.6", "--q", "2", "--s", "0.1",
-                     "--realistic-sensors", "--seed", "4", "--json")
+                     "--realistic-sensors", "--seed", "4", "--json", "--untuned")
     assert code == 0
     data = json.loads(out.out)
     expected = simulate(SimSettings(
@@ -51,7 +51,7 @@ def test_readable_summary_and_out_directory(capsys, tmp_path):
     out_dir = tmp_path / "run"
     code, out = _run(capsys, "--controller", "fixed", "--out", str(out_dir))
     assert code == 0
-    assert "fixed controller, L = 0.4 m" in out.out and "rms error" in out.out and "converged" in out.out
+    assert "fixed controller, L = 0.4 m" in out.out and "rms error" in out.out and "verdict: too short" in out.out
     metrics = json.loads((out_dir / "metrics.json").read_text())
     assert metrics["settings"]["controller"] == "fixed" and metrics["rms_error_rad"] > 0
     image = matplotlib.image.imread(out_dir / "run.png")
@@ -84,7 +84,7 @@ def test_bad_input_exits_2_naming_the_field(capsys, tmp_path, argv, field):
     code = main(["sim", *argv, "--out", str(out_dir)])
     err = capsys.readouterr().err
     assert code == 2
-    assert "invalid configuration" in err and field in err
+    assert err.startswith("flexlink sim: error: ") and err.count("\n") == 1 and field in err
     assert not out_dir.exists()
 
 
@@ -100,3 +100,22 @@ def test_out_that_is_a_file_exits_2(capsys, tmp_path):
     path.write_text("x")
     code = main(["sim", *SHORT, "--out", str(path)])
     assert code == 2 and "--out" in capsys.readouterr().err
+
+
+def test_the_tuned_settings_of_the_nearest_length_are_the_default_and_options_override_them(capsys):
+    from hil.core.tuning_table import tuned_entry
+
+    entry = tuned_entry(0.45)
+    code, out = _run(capsys, "--controller", "float", "--length-m", "0.45", "--s", "0.3", "--json")
+    assert code == 0
+    data = json.loads(out.out)["settings"]
+    assert data["controller_settings"] == entry.controller_settings | {"s": 0.3}
+    assert tuple(data["plant"]["gauge_xi"]) == entry.gauge_xi
+
+
+def test_lqr_runs_in_process_and_settles_a_step(capsys):
+    code, out = main(["sim", "--controller", "lqr", "--length-m", "0.4", "--reference", "step:0.5", "--duration-s", "3",
+                      "--json"]), capsys.readouterr()
+    assert code == 0
+    data = json.loads(out.out)
+    assert data["settling_time_s"] is not None and data["settling_time_s"] < 1.0

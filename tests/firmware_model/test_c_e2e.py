@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.c_export import C_DIR
+from firmware_model.c_bundle import C_DIR
 from hil.can.e2e import E2EChecker, E2EStatus, crc8_j1850
 from hil.can.protocol import NODE_ID_MAX, Encoder, database, is_protected
 

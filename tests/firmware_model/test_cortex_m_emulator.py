@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.c_export import GoldenStep, apply_op, checkpoint_values, golden_bytes, load_config_json, read_golden
+from firmware_model.c_golden import GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden
+from firmware_model.c_params import load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.interface import Measurement
 

@@ -22,6 +22,8 @@ from hil.rig.scenario import builtin_scenario, load_scenario, scenario_from_dict
 from hil.studies.closed_loop import ClosedLoop
 
 CHANNELS = [pytest.param("uds", id="uds"), pytest.param("vcan0", id="vcan0", marks=pytest.mark.vcan)]
+MECHANICS = {"pass": {"require_converged": False}}
+"""Runs of 2 s test the transport, not the control: too short for the verdict, so they opt out (visibly)."""
 
 
 def _channel(name, tmp_path):
@@ -36,7 +38,7 @@ def _plant_torques(result):
 @pytest.mark.parametrize("channel", CHANNELS)
 def test_lockstep_run_reproduces_closed_loop_bit_for_bit(channel, tmp_path):
     scenario = scenario_from_dict(with_overrides({"name": "exact", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "plant": {"seed": 3}}))
+                                                  "timing": "lockstep", "plant": {"seed": 3}} | MECHANICS))
     result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
     parts = prepare(scenario.settings)
     expected = ClosedLoop(parts.plant, parts.controller, parts.reference).run(2.0).torque_q15
@@ -56,8 +58,8 @@ def test_odrive_profile_lockstep_run_equals_the_in_process_loop_with_float32_tor
     from hil.nodes.drives.emulated_odrive import float32
 
     scenario = scenario_from_dict(with_overrides({"name": "odrive", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "plant": {"seed": 3, "torque_limit_nm": 1.7}},
-                                                 drive="odrive"))
+                                                  "timing": "lockstep", "plant": {"seed": 3, "torque_limit_nm": 1.7}}
+                                                 | MECHANICS, drive="odrive"))
     result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
     parts = prepare(scenario.settings)
     expected = ClosedLoop(parts.plant, parts.controller, parts.reference, drive_torque_nm=float32).run(2.0)
@@ -73,7 +75,7 @@ def test_odrive_profile_lockstep_run_equals_the_in_process_loop_with_float32_tor
 
 def test_lockstep_run_of_the_c_firmware_equals_the_fixed_point_model(tmp_path):
     """Software in the loop: the compiled C in the controller node, lock-step, against the Python model."""
-    overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}}
+    overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}} | MECHANICS
     c_run = run_hil(scenario_from_dict(with_overrides(overrides | {"controller": "c"})),
                     _channel("uds", tmp_path / "c"), tmp_path / "c")
     fixed_run = run_hil(scenario_from_dict(with_overrides(overrides | {"controller": "fixed"})),
@@ -161,7 +163,7 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     controller built with that rate, and the plant's PlantTruthModal frames carry its modal coordinates."""
     raw = 300_000
     scenario = scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "plant": {"seed": 4}}))
+                                                  "timing": "lockstep", "plant": {"seed": 4}} | MECHANICS))
     channel = _channel("uds", tmp_path)
     host = Encoder(0)
     done, acks = threading.Event(), []
@@ -176,7 +178,8 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
         done.set()
         thread.join()
         broker.stop()
-    changed = dataclasses.replace(scenario.settings, controller_settings={"learning_rate": raw * PARAM_SCALE})
+    changed = dataclasses.replace(scenario.settings, controller_settings=scenario.settings.controller_settings
+                                  | {"learning_rate": raw * PARAM_SCALE})  # the tuned settings, that rate
     parts = prepare(changed)
     expected = ClosedLoop(parts.plant, parts.controller, parts.reference).run(2.0).torque_q15
     default = prepare(scenario.settings)
@@ -199,3 +202,15 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     assert sorted(logged) == list(range(len(torques)))
     assert all([logged[k][i] for i in sorted(logged[k])] == expected_modal[k] for k in logged)
     assert sorted(logged[0]) == list(range(1, plant.model.params.n_modes + 1))
+
+
+@pytest.mark.slow
+def test_the_readme_demo_converges_over_three_learned_steps(tmp_path):
+    """README command (1) in lock-step: 40 s of 10-s steps, tuned 0.4 m settings, learning from random weights."""
+    scenario = scenario_from_dict(with_overrides({"name": "demo", "duration_s": 40.0, "timing": "lockstep"},
+                                                 reference="square:0.5:20"))
+    assert scenario.settings.controller_settings["cost"] == "extended"  # the shipped tuned entry, not the defaults
+    result = run_hil(scenario, _channel("uds", tmp_path), tmp_path / "run")
+    metrics = result.summary["metrics"]
+    assert metrics["converged"], metrics
+    assert len(metrics["steps"]) >= 4

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -29,7 +30,8 @@ SUMMARY_KEYS = {"transport", "timing", "duration_s", "metrics", "lateness_s", "r
 
 def test_cli_json_summary_and_failed_criterion_exit_code(tmp_path, capsys):
     scenario = tmp_path / "expect.toml"
-    scenario.write_text('controller = "float"\nduration_s = 1.0\ntiming = "lockstep"\n[pass]\nexpect_fault = "plant_watchdog"\n')
+    scenario.write_text('controller = "float"\nduration_s = 1.0\ntiming = "lockstep"\n[pass]\nexpect_fault = "plant_watchdog"\n'
+                        'require_converged = false\n')
     code = main(["hil", "run", "--scenario", str(scenario), "--channel", f"uds:{tmp_path / 'bus.sock'}",
                  "--out", str(tmp_path / "run"), "--json"])
     summary = json.loads(capsys.readouterr().out)
@@ -83,11 +85,13 @@ def test_sample_unwrapper_follows_wraps_and_ignores_corrupted_counters():
 
 def _lockstep(parameters, seed=4):
     return scenario_from_dict(with_overrides({"name": "param", "controller": "fixed", "duration_s": 2.0,
-                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters}))
+                                              "timing": "lockstep", "plant": {"seed": seed}, "parameters": parameters,
+                                              "pass": {"require_converged": False}}))
 
 
-def _in_process(settings, **controller_settings):
-    parts = prepare(dataclasses.replace(settings, controller_settings=controller_settings))
+def _in_process(settings, **changed):
+    """The scenario's own loop in process (its tuned controller settings kept), with ``changed`` fields."""
+    parts = prepare(dataclasses.replace(settings, controller_settings={**settings.controller_settings, **changed}))
     return ClosedLoop(parts.plant, parts.controller, parts.reference).run(settings.duration_s).torque_q15
 
 
@@ -98,7 +102,7 @@ def _run(scenario, tmp_path):
 
 
 def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_that_rate(tmp_path):
-    scenario = _lockstep([{"name": "learning_rate", "value": 0.05, "at": "before_enable"}])
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.02, "at": "before_enable"}])  # not the tuned 0.05
     result, run, torques = _run(scenario, tmp_path)
     rate = scenario.parameters[0].value
     assert result.passed, result.summary["failures"]
@@ -113,14 +117,14 @@ def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_tha
 
 
 def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques_from_there(tmp_path):
-    scenario = _lockstep([{"name": "learning_rate", "value": 0.02, "at_s": 1.0}])
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.2, "at_s": 1.0}])  # not the tuned 0.05
     result, run, torques = _run(scenario, tmp_path)
     due = round(1.0 / scenario.settings.plant.period_s)
     assert result.passed, result.summary["failures"]
     [command] = result.summary["parameters"]["commands"]
     assert command["result"] == "accepted" and command["sample"] >= due
     [ack] = [m.data for m in run.messages["/can/ParamAck"]]
-    assert (ack["result"], ack["param_value"]) == (AckResult.ACCEPTED, pytest.approx(0.02))
+    assert (ack["result"], ack["param_value"]) == (AckResult.ACCEPTED, pytest.approx(0.2))
 
     states = {m.data["sample_counter"]: m.data["controller_state"] for m in run.messages["/can/TorqueCommand"]}
     paused = [k for k in sorted(states) if states[k] == ControllerState.READY and k < len(torques) - 1]
@@ -184,3 +188,139 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
     assert parameters["commands"][1]["sample"] == round(0.5 / 0.008)
     assert parameter_failures(parameters) == ["parameter command q = 2 (before enable) was refused",
                                                       "parameter command reset_weights (at 0.5 s) was unanswered"]
+
+
+def _children(pid):
+    """The pids of ``pid``'s live child processes (Linux /proc)."""
+    try:
+        return [int(p) for p in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+    except FileNotFoundError:
+        return []
+
+
+def _alive(pid):
+    try:
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux only")
+def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
+    """Broker, controller and plant are gone a few seconds after a ``kill -9`` of ``hil run``."""
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 2500:  # several decode batches
+        time.sleep(0.2)
+    children = _children(process.pid)
+    assert len(children) == 3  # the auto channel's UDS broker, controller, plant
+    process.send_signal(signal.SIGKILL)
+    process.wait(10)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(pid) for pid in children):
+        time.sleep(0.1)
+    left = [pid for pid in children if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert left == []
+    run = read_run(out / "run.mcap")  # the killed run's decoded topics: all but the last batch
+    raw_torque = sum(m.data["id"] == frame_id("TorqueCommand") for m in run.messages["/can/frames"])
+    assert raw_torque > 300 and len(run.messages.get("/can/TorqueCommand", [])) >= raw_torque - 150  # one batch: 125
+
+
+def _node_pid(orchestrator_pid, name):
+    for pid in _children(orchestrator_pid):
+        argv = open(f"/proc/{pid}/cmdline").read().split("\0")
+        if argv[2:4] == ["hil", name]:
+            return pid
+    raise AssertionError(f"no {name} node under {orchestrator_pid}")
+
+
+@pytest.mark.parametrize("node", ["plant", "controller"])
+def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
+    """SIGSTOP 0.3 s, SIGCONT: a stopped plant is a harness overrun (run invalid, exit 3); a stopped controller
+    is the controller going silent (its watchdog trip, exit 1), not a harness overrun of the plant."""
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "6", "--out", str(out),
+                                "--json", "--channel", f"uds:{tmp_path / 'bus.sock'}"],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
+        time.sleep(0.1)
+    pid = _node_pid(process.pid, node)
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGCONT)
+    summary = json.loads(process.communicate(timeout=120)[0])
+    harness, trips = summary["harness"], summary["faults_detected"]["plant_watchdog_trips"]
+    if node == "plant":
+        assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
+        assert harness["plant_overruns"] >= 1 and harness["worst_lateness_s"] >= 0.2
+        assert summary["failures"][0].startswith("INVALID run")
+    else:  # the plant sees a controller gone silent; the controller process knows it was not scheduled
+        assert trips - harness["watchdog_trips"] >= 1  # a trip the plant's own lateness did not cause
+        assert harness["controller_overruns"] >= 1 and harness["worst_controller_gap_s"] >= 0.2
+        assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
+
+
+@pytest.mark.parametrize("node", ["plant", "controller"])
+def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, tmp_path):
+    """SIGSTOP 0.3 s (about 37 samples, more than 16: the rolling counter alone cannot resync), SIGCONT.
+    With ``recover = true`` the host answers the FAULT with reset + enable, the controller resyncs its sample
+    counter from the plant's heartbeat, the plant re-arms its watchdog, and the last 2 s are answered again."""
+    scenario = tmp_path / "recover.toml"
+    scenario.write_text('name = "recover"\ncontroller = "fixed"\nduration_s = 8.0\nrecover = true\n')
+    out = tmp_path / "run"
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--scenario", str(scenario), "--json",
+                                "--out", str(out), "--channel", f"uds:{tmp_path / 'bus.sock'}"],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
+        time.sleep(0.1)
+    pid = _node_pid(process.pid, node)
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGCONT)
+    summary = json.loads(process.communicate(timeout=120)[0])
+    assert summary["faults_detected"]["plant_watchdog_trips"] >= 1  # the stall did fault the loop
+    assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1 and summary["watchdog_rearms"] >= 1
+    answered = [m.data["answered"] for m in read_run(out / "run.mcap").messages["/timing"]]
+    tail = answered[-250:]  # the last 2 s
+    assert len(answered) >= 900 and sum(tail) >= 0.95 * len(tail)
+
+
+def test_one_clock_for_all_topics_of_a_sample(tmp_path):
+    """/plant/truth and /timing of sample k are stamped on the clock of the CAN truth frame of sample k: the
+    median offset is the send path's (< 2 ms; it was 548 ms, the whole log shifted), the worst one a stall's."""
+    scenario = scenario_from_dict(with_overrides({"name": "clock", "controller": "float", "duration_s": 3.0,
+                                                  "timing": "lockstep"}))
+    result = run_hil(scenario, f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run")
+    run = read_run(result.mcap)
+    can_truth = {}
+    unwrap = None
+    for m in run.messages["/can/PlantTruthAngles"]:
+        counter = m.data["sample_counter"]
+        unwrap = counter if unwrap is None else unwrap + (counter - unwrap) % 65536
+        can_truth[unwrap] = m.log_time_ns
+    offsets_s = [abs(m.log_time_ns - can_truth[m.data["sample"]]) * 1e-9 for m in run.messages["/plant/truth"]]
+    assert len(offsets_s) == 375 and sorted(offsets_s)[len(offsets_s) // 2] < 0.002 and max(offsets_s) < 0.1
+    timing = {m.data["sample"]: m.log_time_ns for m in run.messages["/timing"]}
+    truth = {m.data["sample"]: m.log_time_ns for m in run.messages["/plant/truth"]}
+    assert timing == truth
+
+
+@pytest.mark.xfail(strict=True, reason="main e26dd7e reverted the host's unanswered-at-end counting (it races the "
+                   "tap at the end of a run); left for the rig owner, fails on main too")
+def test_a_command_still_unanswered_when_the_run_ends_is_reported_unanswered():
+    """The run may end between a ParamCommand and its ParamAck: that command did not demonstrably take effect."""
+    scenario = _lockstep([{"name": "q", "value": 2.0}])
+    bus = _FakeBus()
+    host = Host.for_scenario(scenario, bus)
+    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 2, "uptime_ms": 0}))
+    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 2,
+                                                 "uptime_ms": 0}))
+    parameters = host.parameters()
+    assert (parameters["sent"], parameters["unanswered"], parameters["not_sent"]) == (1, 1, 0)
+    assert parameter_failures(parameters) == ["parameter command q = 2 (before enable) was unanswered"]

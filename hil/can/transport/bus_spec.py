@@ -162,8 +162,9 @@ def open_spec(spec: BusSpec, **kwargs: Any) -> can.BusABC:
     if spec.interface == AUTO:
         raise ValueError("open_spec needs a concrete bus; resolve 'auto' first (hil.can.transport.resolve_auto)")
     if spec.interface == "socketcan" and not socketcan_available():
-        raise BusOpenError("SocketCAN is not available on this kernel (no AF_CAN sockets); use --interface auto "
-                           "(a UDS broker) or an adapter's python-can interface")
+        raise BusOpenError(f"CAN channel {spec.channel}: SocketCAN is not available on this kernel (no SocketCAN "
+                           "sockets, AF_CAN); use --channel auto or --interface auto (a UDS broker), uds:PATH, or an "
+                           "adapter's python-can interface")
     options = dict(kwargs)
     if spec.bitrate is not None:
         options["bitrate"] = spec.bitrate

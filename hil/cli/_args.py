@@ -1,0 +1,135 @@
+"""Arguments several verbs share, and their checks: output paths, the CAN bus, input files.
+
+Modelled on python-can's ``can/cli.py`` (``add_bus_arguments``): a verb adds the shared option
+with ``add_*`` and checks it with the matching ``check_*`` / ``open_*`` before any work starts,
+so a mistake is one ``ConfigError`` (exit 2) naming the option and what is wrong with it.
+``validating()`` turns the ``ValueError`` of a library's own argument checks into one too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from pathlib import Path
+
+import can
+
+from hil.can.transport import STANDALONE_BROKER_PATH, BusSpec, open_bus, resolve_auto, resolve_bus_spec
+from hil.core.errors import BusError, ConfigError
+
+
+@contextmanager
+def validating() -> Iterator[None]:
+    """Within the block, a ``ValueError`` (a library's check of an argument) becomes a ``ConfigError``."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
+
+
+def add_out_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup, help: str, *,
+                     required: bool = False, metavar: str = "DIR") -> None:
+    """``--out DIR``: a directory the verb creates (checked by ``check_out_dir``)."""
+    parser.add_argument("--out", type=Path, metavar=metavar, required=required, help=help)
+
+
+def check_out_dir(path: Path | None, option: str = "--out") -> None:
+    """``ConfigError`` unless ``path`` is a writable directory or can be created as one (None: nothing to check)."""
+    if path is None:
+        return
+    if path.exists():
+        if not path.is_dir():
+            raise ConfigError(f"{option} {str(path)!r} exists and is not a directory")
+        _check_writable(path, option, path)
+        return
+    parent = _existing_ancestor(path)
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {str(path)!r} cannot be created: {str(parent)!r} is not a directory")
+    _check_writable(parent, option, path)
+
+
+def check_out_file(path: Path | None, option: str) -> None:
+    """``ConfigError`` unless ``path`` is a file that can be written (its directory exists or can be made)."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise ConfigError(f"{option} {str(path)!r} is a directory, not a file")
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            raise ConfigError(f"{option} {str(path)!r} is not writable")
+        return
+    check_out_dir(path.parent if str(path.parent) else Path("."), option)
+
+
+def check_in_file(path: Path | None, option: str) -> None:
+    """``ConfigError`` unless ``path`` is an existing, readable file (None: nothing to check)."""
+    if path is None:
+        return
+    if not path.is_file():
+        raise ConfigError(f"{option} {str(path)!r}: no such file")
+    if not os.access(path, os.R_OK):
+        raise ConfigError(f"{option} {str(path)!r} is not readable")
+
+
+def _existing_ancestor(path: Path) -> Path:
+    path = path.absolute()
+    while not path.exists():
+        path = path.parent
+    return path
+
+
+def _check_writable(directory: Path, option: str, path: Path) -> None:
+    """Create and remove a probe file in ``directory`` (``os.access`` says yes to root everywhere, even /proc)."""
+    try:
+        with tempfile.TemporaryFile(dir=directory):
+            pass
+    except OSError as err:
+        where = "" if directory == path else f" (in {str(directory)!r})"
+        raise ConfigError(f"{option} {str(path)!r} is not writable{where}: {err.strerror or err}") from None
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--interface/--channel/--bitrate`` for every verb that opens a CAN bus (one argument group).
+
+    The options default to "not given", so ``hil.can.transport.bus_spec.resolve_bus_spec`` can fall
+    back to python-can's environment and config files and then to ``auto`` (precedence: command
+    line, python-can config, ``auto``).
+    """
+    group = parser.add_argument_group("CAN bus (default: python-can's CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE "
+                                      "or config file, else auto)")
+    group.add_argument("--interface", metavar="NAME",
+                       help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ixxat, vector, virtual, "
+                            "flexlink_uds, ... or auto (vcan0 where SocketCAN exists, else a UDS broker)")
+    group.add_argument("--channel", metavar="CH",
+                       help="the interface's channel: vcan0, can0, PCAN_USBBUS1, /dev/ttyACM0, uds:/path/broker.sock, "
+                            "... ('auto' as for --interface)")
+    group.add_argument("--bitrate", type=int, metavar="N", help="bit rate [bit/s], 10000..1000000 (adapters that set it)")
+
+
+def bus_spec_from_args(args: argparse.Namespace) -> BusSpec:
+    """The bus the parsed options name; a bad value is a ``ConfigError`` naming the field."""
+    with validating():
+        return resolve_bus_spec(args.interface, args.channel, args.bitrate)
+
+
+def open_bus_from_args(args: argparse.Namespace, stack: ExitStack) -> tuple[can.BusABC, BusSpec]:
+    """Open the bus the options name for a node started on its own; closed (with any broker) by ``stack``.
+
+    ``auto`` puts a UDS broker at ``STANDALONE_BROKER_PATH`` when there is no vcan0, so a second
+    node started the same way joins it. A bad option is a ``ConfigError``, a bus that does not
+    open a ``BusError`` (one line each).
+    """
+    spec = bus_spec_from_args(args)
+    with validating():
+        try:
+            spec = resolve_auto(spec, stack, STANDALONE_BROKER_PATH)
+            bus = open_bus(spec)
+        except can.CanError as err:
+            raise BusError(str(err)) from err
+    stack.callback(bus.shutdown)
+    return bus, spec
