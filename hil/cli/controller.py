@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
 from hil.can.fault_injection import SendPath
-from hil.cli._args import add_channel_argument, check_out_file, open_channel, validating
+from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args, validating
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
+from hil.nodes.drives.profile import controller_link
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag, scaled_to_period
 from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
@@ -21,7 +23,7 @@ HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGT
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink controller``."""
-    add_channel_argument(parser)
+    add_bus_arguments(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_realtime_arguments(parser)
@@ -43,17 +45,18 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario_from_args(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     node = ControllerNode(parts.controller, scenario.node_id, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
-                          max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s)
+                          max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
+                          drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev))
     stop = StopFlag()
-    # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
-    bus = open_channel(args.channel, node.receive_filters())
-    realtime = realtime_from_args(args, "controller", scenario.timing)
-    path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
-    start_s = time.monotonic()
-    try:
-        run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
-    finally:
-        if args.report is not None:
-            args.report.write_text(json.dumps(controller_report(node, path) | {"realtime": realtime.as_dict()}))
-        bus.shutdown()
+    with ExitStack() as stack:
+        # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
+        bus, _ = open_bus_from_args(args, stack, node.receive_filters())
+        realtime = realtime_from_args(args, "controller", scenario.timing)
+        path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
+        start_s = time.monotonic()
+        try:
+            run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
+        finally:
+            if args.report is not None:
+                args.report.write_text(json.dumps(controller_report(node, path) | {"realtime": realtime.as_dict()}))
     return 0

@@ -6,7 +6,8 @@ import argparse
 import json
 import sys
 
-from hil.cli._args import add_channel_argument, add_out_argument, check_out_dir, validating
+from hil.can.transport.bus_spec import check_multi_process
+from hil.cli._args import add_bus_arguments, add_out_argument, bus_spec_from_args, check_out_dir, validating
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
 from hil.rig.live import LiveStatus
@@ -20,8 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink hil``: the ``run`` sub-command."""
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
-    add_channel_argument(run_parser, default="auto",
-                         help="vcan0, can0, ..., uds:/path/broker.sock, or auto (vcan0 if it opens, else a UDS broker)")
+    add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -33,15 +33,18 @@ def run(args: argparse.Namespace) -> int:
     """Run the scenario, write the report beside the MCAP; exit 1 when a criterion failed or a node died,
     3 when the run is invalid (a harness overrun: the plant itself stalled beyond the watchdog horizon).
 
-    Everything is checked first (scenario, reference, ``--out``); a Ctrl-C still writes the summary
-    and the report of what ran, and exits 130.
+    Everything is checked first (scenario, reference, bus options, ``--out``); a Ctrl-C still writes
+    the summary and the report of what ran, and exits 130.
     """
     with validating():
         scenario = scenario_from_args(args)
+    spec = bus_spec_from_args(args)
+    with validating():
+        check_multi_process(spec, "hil run")
     out = args.out if args.out is not None else default_out_dir(scenario.name)
     check_out_dir(out)
     show = args.progress or sys.stderr.isatty()
-    result = run_hil(scenario, args.channel, out, _draw if show else None)
+    result = run_hil(scenario, spec, out, _draw if show else None)
     if show:
         print(file=sys.stderr)
     summary = result.summary

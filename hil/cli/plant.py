@@ -5,15 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from contextlib import ExitStack
 from pathlib import Path
 
 from hil.can.fault_injection import SendPath
-from hil.cli._args import add_channel_argument, check_out_file, open_channel, validating
+from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args, validating
+from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
+from hil.nodes.drives.profile import plant_node
 from hil.nodes.plant_node import (
     WATCHDOG_TIMEOUT_S,
-    PlantNode,
     plant_report,
     run_lockstep,
     run_realtime,
@@ -29,7 +31,7 @@ EXIT_NO_CONTROLLER = 3
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink plant``."""
-    add_channel_argument(parser)
+    add_bus_arguments(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--watchdog-timeout-s", type=float,
                         help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S} at the 8 ms period, "
@@ -37,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--start-timeout-s", type=float, default=30.0,
                         help="wait this long for the controller to report RUN (default 30)")
     parser.add_argument("--report", type=Path, metavar="FILE", help="write the per-step log and counters (JSON) here")
+    parser.add_argument("--stream-idle", action="store_true",
+                        help="odrive: stream estimates, gauge frames and heartbeats from the start, before any client "
+                             "enables the axis, as a real ODrive does (for a pre-flight rehearsal); real time only")
     add_realtime_arguments(parser)
 
 
@@ -49,29 +54,33 @@ def run(args: argparse.Namespace) -> int:
     watchdog_s = args.watchdog_timeout_s
     if watchdog_s is None:
         watchdog_s = scaled_to_period(WATCHDOG_TIMEOUT_S, plant.config.period_s)
-    node = PlantNode(plant, parse_reference(scenario.settings.reference), scenario.node_id, watchdog_s)
+    if args.stream_idle and (scenario.drive.profile != "odrive" or scenario.timing != "realtime"):
+        raise ConfigError("stream_idle is allowed only with --drive odrive and --timing realtime")
+    node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
+                      watchdog_s, stream_idle=args.stream_idle)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
-    # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
-    bus = open_channel(args.channel, node.receive_filters())
-    realtime = realtime_from_args(args, "plant", scenario.timing)
-    path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
-    lateness = None
-    loop_start_s = loop_end_s = None
-    try:
-        if not wait_for_controller(node, bus, path, args.start_timeout_s):
-            print(f"flexlink plant: no controller in RUN on {args.channel} within {args.start_timeout_s} s")
-            return EXIT_NO_CONTROLLER
-        loop_start_s = time.monotonic()
-        if scenario.timing == "lockstep":
-            run_lockstep(node, bus, path, steps, stop)
-        else:
-            lateness = run_realtime(node, bus, path, steps, stop)
-        loop_end_s = time.monotonic()
-    finally:
-        if args.report is not None:
-            wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
-            args.report.write_text(json.dumps(plant_report(node, path, lateness) | {"loop_wall_s": wall_s,
-                                                                                  "realtime": realtime.as_dict()}))
-        bus.shutdown()
+    with ExitStack() as stack:
+        # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
+        bus, spec = open_bus_from_args(args, stack, node.receive_filters())
+        realtime = realtime_from_args(args, "plant", scenario.timing)
+        path = SendPath(bus, scenario.faults_of("plant"), seed=plant.config.seed)
+        lateness = None
+        loop_start_s = loop_end_s = None
+        try:
+            if not wait_for_controller(node, bus, path, args.start_timeout_s):
+                waited_for = "controller in RUN" if scenario.drive.profile == "flexlink" else "client enabled the drive"
+                print(f"flexlink plant: no {waited_for} on {spec.describe()} within {args.start_timeout_s} s")
+                return EXIT_NO_CONTROLLER
+            loop_start_s = time.monotonic()
+            if scenario.timing == "lockstep":
+                run_lockstep(node, bus, path, steps, stop)
+            else:
+                lateness = run_realtime(node, bus, path, steps, stop)
+            loop_end_s = time.monotonic()
+        finally:
+            if args.report is not None:
+                wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
+                args.report.write_text(json.dumps(plant_report(node, path, lateness) | {
+                    "loop_wall_s": wall_s, "realtime": realtime.as_dict()}))
     return 0

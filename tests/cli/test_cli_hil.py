@@ -27,3 +27,17 @@ def test_bad_duration_stops_before_anything_runs(tmp_path, capsys):
     assert code == 2
     assert "duration" in capsys.readouterr().err
     assert not (tmp_path / "run" / "run.mcap").exists()
+
+
+def test_bus_errors_are_one_line(tmp_path, capsys):
+    """A bus option no run can use is a configuration error (exit 2); a bus that does not open, a bus error (1)."""
+    from hil.cli import main
+    from hil.can.transport.bus_spec import socketcan_available
+
+    assert main(["hil", "run", "--interface", "virtual", "--channel", "x", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cannot cross processes" in err and "\n" not in err
+    if not socketcan_available():  # (not the node verbs here: they set up the real-time scheduler of this process)
+        assert main(["hil", "run", "--interface", "socketcan", "--channel", "vcan0", "--out", str(tmp_path)]) == 1
+        err = capsys.readouterr().err.strip()
+        assert "SocketCAN is not available on this kernel" in err and "\n" not in err

@@ -31,8 +31,8 @@ def test_only_setpoint_and_sensor_frame_go_before_the_torque_and_truth_after_it(
 
 def test_receive_filters_name_exactly_the_consumed_ids():
     node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3)
-    assert node.receive_filters() == [{"can_id": 0x103, "can_mask": 0x7FF, "extended": False},
-                                      {"can_id": 0x403, "can_mask": 0x7FF, "extended": False}]
+    assert node.receive_filters() == [{"can_id": 0x688 + 3, "can_mask": 0x7FF, "extended": False},  # TorqueCommand
+                                      {"can_id": 0x6D8 + 3, "can_mask": 0x7FF, "extended": False}]  # HeartbeatController
 
 
 def test_modal_truth_is_decimated_to_one_set_per_8_ms_and_angles_stay_per_sample():

@@ -172,8 +172,8 @@ def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accep
         bus.sent.clear()
         return names
 
-    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 1, "uptime_ms": 0}))
-    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 1,
+    host.on_frame(_frame("HeartbeatPlant", {"node_state": 0, "protocol_version": 2, "uptime_ms": 0}))
+    host.on_frame(_frame("HeartbeatController", {"node_state": int(ControllerState.INIT), "protocol_version": 2,
                                                  "uptime_ms": 0}))
     assert sent() == [("ParamCommand", None)]
     host.on_frame(_frame("ParamAck", {"request": AckRequest.PARAM_COMMAND, "param_id": 1, "result": AckResult.ACCEPTED,
@@ -233,7 +233,7 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
         os.kill(pid, signal.SIGKILL)
     assert left == []
     run = read_run(out / "run.mcap")  # the killed run's decoded topics: all but the last batch
-    raw_torque = sum(m.data["id"] == 0x100 for m in run.messages["/can/frames"])
+    raw_torque = sum(m.data["id"] == frame_id("TorqueCommand") for m in run.messages["/can/frames"])
     assert raw_torque > 300 and len(run.messages.get("/can/TorqueCommand", [])) >= raw_torque - 150  # one batch: 125
 
 
