@@ -6,6 +6,7 @@ import select
 import socket
 import time
 from collections.abc import Iterator
+from contextlib import ExitStack
 from pathlib import Path
 
 import can
@@ -13,7 +14,7 @@ import can.util
 import pytest
 
 from hil.can.transport import BrokerHandle, UdsBus, open_bus, start_broker
-from hil.can.transport.wire import RECORD_SIZE, pack, unpack
+from hil.can.transport.wire import MAX_CLIENTS, RECORD_SIZE, pack, unpack
 
 BURST_FRAMES = 1000
 
@@ -152,3 +153,18 @@ def test_a_client_hears_every_frame_sent_after_it_connected(broker: BrokerHandle
                 a.send(frame(0x40 + i % 8, bytes([i])))
                 got = late.recv(2.0)
                 assert got is not None and bytes(got.data) == bytes([i])
+
+
+def test_the_broker_refuses_a_client_beyond_its_limit_and_serves_the_rest(tmp_path: Path) -> None:
+    """MAX_CLIENTS connections are served; one more fails to open with the reason; a freed slot is usable."""
+    with start_broker(tmp_path / "bus.sock") as handle, ExitStack() as stack:
+        buses = [stack.enter_context(open_bus(handle.channel)) for _ in range(MAX_CLIENTS)]
+        with pytest.raises(can.CanInitializationError, match=f"refused the connection: it already serves {MAX_CLIENTS}"):
+            open_bus(handle.channel)
+        buses[0].send(frame(0x42, b"\x07"))
+        assert buses[-1].recv(2.0).arbitration_id == 0x42
+        buses.pop(0).shutdown()
+        time.sleep(0.2)  # the broker sees the closed connection
+        with open_bus(handle.channel) as late:
+            buses[0].send(frame(0x43, b"\x08"))
+            assert late.recv(2.0).arbitration_id == 0x43

@@ -9,7 +9,9 @@ a filter record, ``hil.can.transport.wire.pack_filters``, and until then hears e
 Frames leave the broker in the order they reached it, for every client, so the one client
 without filters (the run's bus tap) sees the whole bus in one order. A client that does not read keeps a
 backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
-counted. Malformed records are counted and dropped.
+counted. Malformed records are counted and dropped. At most ``MAX_CLIENTS`` connections are
+served (every client costs a send per frame it passes): one more is answered ``REFUSED_FULL``,
+closed and counted, and its ``UdsBus`` fails to open with that reason.
 
 Run it as ``python -m hil.can.transport PATH``; ``start_broker(PATH)`` does that for the
 orchestrator and returns a handle that stops it.
@@ -35,7 +37,9 @@ from hil.can.transport.lifeline import spawn
 from hil.can.transport.wire import (
     CONTROL_MAX_BYTES,
     FILTER_ACK,
+    MAX_CLIENTS,
     RECORD_SIZE,
+    REFUSED_FULL,
     id_and_extended,
     unpack,
     unpack_filters,
@@ -62,6 +66,7 @@ class BrokerStats:
     frames: int = 0
     malformed: int = 0
     overflow_dropped: int = 0
+    refused_clients: int = 0
 
 
 class Broker:
@@ -121,10 +126,23 @@ class Broker:
                 sock, _ = self._listener.accept()
             except BlockingIOError:
                 return
+            if len(self._clients) >= MAX_CLIENTS:
+                self._refuse(sock)
+                continue
             sock.setblocking(False)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER_BYTES)
             self._clients[sock.fileno()] = _Client(sock)
             self._selector.register(sock, selectors.EVENT_READ)
+
+    def _refuse(self, sock: socket.socket) -> None:
+        """Tell a connection beyond ``MAX_CLIENTS`` why, and close it."""
+        self.stats.refused_clients += 1
+        try:
+            sock.send(REFUSED_FULL)
+        except OSError:
+            pass
+        sock.close()
+        print(f"flexlink UDS broker {self.path}: refused a client, {MAX_CLIENTS} already connected", file=sys.stderr)
 
     def _read(self, client: _Client) -> None:
         while True:

@@ -21,7 +21,16 @@ from typing import Any
 import can
 
 from hil.can.transport.filters import check_filters
-from hil.can.transport.wire import CONTROL_MAX_BYTES, FILTER_ACK, RECORD_SIZE, pack, pack_filters, unpack
+from hil.can.transport.wire import (
+    CONTROL_MAX_BYTES,
+    FILTER_ACK,
+    MAX_CLIENTS,
+    RECORD_SIZE,
+    REFUSED_FULL,
+    pack,
+    pack_filters,
+    unpack,
+)
 
 CHANNEL_PREFIX = "uds:"
 FILTER_ACK_TIMEOUT_S = 5.0
@@ -84,8 +93,13 @@ class UdsBus(can.BusABC):
         triples = check_filters(filters)
         try:
             self._sock.settimeout(FILTER_ACK_TIMEOUT_S)
-            self._sock.send(pack_filters(triples))
+            try:
+                self._sock.send(pack_filters(triples))
+            except OSError:
+                self._check_refused(self._sock.recv(CONTROL_MAX_BYTES, socket.MSG_DONTWAIT))
+                raise
             while (record := self._sock.recv(CONTROL_MAX_BYTES)) != FILTER_ACK:
+                self._check_refused(record)
                 if not record:
                     raise can.CanOperationError("the flexlink UDS broker closed the connection")
                 msg = unpack(record, channel=self._channel)
@@ -95,6 +109,12 @@ class UdsBus(can.BusABC):
             raise can.CanOperationError(f"no filter acknowledgement within {FILTER_ACK_TIMEOUT_S} s") from err
         except OSError as err:
             raise can.CanOperationError(f"broker connection failed: {err}") from err
+
+    def _check_refused(self, record: bytes) -> None:
+        """``can.CanInitializationError`` when ``record`` is the broker's "full" answer."""
+        if record == REFUSED_FULL:
+            raise can.CanInitializationError(f"CAN channel {self._channel}: the flexlink UDS broker refused "
+                                             f"the connection: it already serves {MAX_CLIENTS} clients")
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._own:

@@ -8,7 +8,9 @@ A client sets its receive filters with a *filter record* (``pack_filters``): mag
 uint16 count, 2 reserved bytes, then per filter can_id uint32, can_mask uint32, extended int8
 (-1 any format, 0 standard, 1 extended) and 3 pad bytes — 8 + 12 n bytes, never the 22 of a
 frame record. The broker answers with ``FILTER_ACK`` queued behind the frames already on
-their way to that client, so every frame after the ack has passed the new filters.
+their way to that client, so every frame after the ack has passed the new filters. A broker
+that already serves its ``MAX_CLIENTS`` answers a new connection with ``REFUSED_FULL`` (8 bytes)
+and closes it.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ FILTER_HEADER = struct.Struct("<4sHxx")
 FILTER_ENTRY = struct.Struct("<IIbxxx")
 FILTER_MAX = 256
 FILTER_ACK = FILTER_MAGIC + b"\x00ACK"
+REFUSED_FULL = FILTER_MAGIC + b"\x00FUL"
+MAX_CLIENTS = 32
+"""Connections one broker serves (a run uses 4: plant, controller, tap, host; a CAN bus rarely has 30 nodes)."""
 CONTROL_MAX_BYTES = FILTER_HEADER.size + FILTER_MAX * FILTER_ENTRY.size
 ID_AND_FLAGS = struct.Struct("<IB")
 
