@@ -1,4 +1,10 @@
-"""``flexlink replay``: a HIL run's recorded frames into a fresh controller; torque commands bit for bit (hil.logs.replay)."""
+"""``flexlink replay``: a HIL run's recorded frames, or a CAN capture, into a fresh controller; torque commands
+bit for bit (hil.logs.replay).
+
+An MCAP carries its own configuration; a capture (candump ``.log``, ``.asc``, ``.blf``, ``.trc``, e.g. of
+the C firmware on a drive) is replayed with the configuration the scenario options give (``--scenario``,
+``--length-m``, ``--controller``, ... as for ``hil run``: what the drive was exported with).
+"""
 
 from __future__ import annotations
 
@@ -9,15 +15,18 @@ from pathlib import Path
 from hil.cli._args import check_in_file, validating
 from hil.core.controllers import NODE_CONTROLLER_KINDS
 from hil.core.errors import ConfigError
+from hil.logs.capture import READABLE_SUFFIXES
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
-HELP = "replay a HIL run's frames into a fresh controller; exit 0 if its torque commands match bit for bit, else 1"
+HELP = ("replay a HIL run's frames (or a candump/ASC/BLF/TRC capture) into a fresh controller; exit 0 if its "
+        "torque commands match bit for bit, else 1")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink replay``."""
-    parser.add_argument("mcap", type=Path, metavar="RUN.mcap", help="HIL run log (finalised or truncated)")
-    parser.add_argument("--controller", choices=NODE_CONTROLLER_KINDS,
-                        help="controller kind to replay with (default: the recorded one)")
+    parser.add_argument("mcap", type=Path, metavar="RUN.mcap|CAPTURE",
+                        help="HIL run log (finalised or truncated), or a capture: " + ", ".join(READABLE_SUFFIXES))
+    add_scenario_arguments(parser)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="settings",
                         help="replace a recorded ControllerConfig field, e.g. learning_rate=0.1 (repeatable)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
@@ -25,14 +34,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay, print the comparison; 0 on a full match, 1 on any mismatch."""
-    from hil.logs.replay import parse_settings, replay_run
+    from hil.logs.replay import parse_settings, replay_capture, replay_run
+    from hil.rig.run import run_config_of
 
-    check_in_file(args.mcap, "RUN.mcap")
+    check_in_file(args.mcap, "RUN.mcap|CAPTURE")
     with validating():
         settings = parse_settings(args.settings)
+        if args.controller is not None and args.controller not in NODE_CONTROLLER_KINDS:
+            raise ConfigError(f"--controller {args.controller!r} is not allowed; choose one of "
+                              f"{', '.join(NODE_CONTROLLER_KINDS)}")
+        run_config = None if args.mcap.suffix == ".mcap" else run_config_of(scenario_from_args(args))
     try:
-        result = replay_run(args.mcap, args.controller, settings)
-    except ValueError as error:  # the file is not a HIL run's MCAP
+        if run_config is None:
+            result = replay_run(args.mcap, args.controller, settings)
+        else:
+            result = replay_capture(args.mcap, run_config, args.controller, settings)
+    except ValueError as error:  # not a HIL run's MCAP, or not a capture
         raise ConfigError(str(error)) from error
     data = result.as_dict()
     print(json.dumps(data) if args.json else _text(data))

@@ -1,6 +1,7 @@
 """Replay a HIL run's recorded frames into a fresh controller node and compare its torque commands.
 
-``replay_run(path, controller=None, settings={})``:
+``replay_run(path, controller=None, settings={})`` (a run's MCAP; ``replay_capture`` does the same
+for a CAN capture in candump/ASC/BLF/TRC form with the configuration given from outside):
 
 1. builds the controller from the MCAP's ``run_config`` record — the recorded controller kind
    (or ``controller``) and the full recorded ``ControllerConfig`` with ``settings`` replacing
@@ -30,10 +31,12 @@ frames of an outside sender went by before the controller joined the bus (all ar
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import can
 
 from firmware_model.c_params import config_from_dict
 from firmware_model.config import ControllerConfig
@@ -43,7 +46,8 @@ from hil.can.e2e import COUNTER_MODULUS
 from hil.can.protocol import Decoder, SampleUnwrapper, frame_id, message
 from hil.core.controllers import build_controller
 from hil.core.plant import Plant, PlantConfig
-from hil.logs.mcap_log import RunData, logged_frames, read_run
+from hil.logs.capture import read_capture
+from hil.logs.mcap_log import logged_frames, read_run
 from hil.logs.report import metadata_values
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
 
@@ -111,15 +115,29 @@ def replay_run(path: str | Path, controller: str | None = None, settings: Mappin
     run_config = metadata_values(run, "run_config")
     if not run_config or "controller_config" not in run_config:
         raise ValueError(f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP")
+    frames = [frame for frame, _direction in logged_frames(run)]
+    return replay_frames(frames, run_config, str(path), run.complete, controller, settings)
+
+
+def replay_capture(path: str | Path, run_config: Mapping[str, Any], controller: str | None = None,
+                   settings: Mapping[str, Any] | None = None) -> ReplayResult:
+    """Replay a CAN capture (``hil.logs.capture``: candump ``.log``, ``.asc``, ``.blf``, ``.trc``), e.g. of the
+    C firmware on a drive talking to its host, through a fresh controller built from ``run_config`` (the
+    form ``hil.rig.run.run_config_of`` gives a scenario). Offline: the frames are fed as recorded."""
+    return replay_frames(read_capture(path), run_config, str(path), True, controller, settings)
+
+
+def replay_frames(frames: Sequence[can.Message], run_config: Mapping[str, Any], source: str, complete: bool,
+                  controller: str | None = None, settings: Mapping[str, Any] | None = None) -> ReplayResult:
+    """Feed ``frames`` (bus order, bus timestamps [s]) through a fresh node and compare its answers with theirs."""
     kind = controller or run_config["controller"]
     settings = dict(settings or {})
     node = replay_node(run_config, kind, settings)
-    replayed = feed(node, run)
+    replayed = feed(node, frames)
     node_id = int(run_config.get("node_id", 0))
-    torque = _compare_torque(_recorded(run, node_id, TORQUE), replayed[TORQUE])
-    acks = _compare_acks(_recorded(run, node_id, ACK), replayed[ACK])
-    return ReplayResult(mcap=str(path), complete_file=run.complete, controller=kind, settings=settings,
-                        **torque, **acks)
+    torque = _compare_torque(_recorded(frames, node_id, TORQUE), replayed[TORQUE])
+    acks = _compare_acks(_recorded(frames, node_id, ACK), replayed[ACK])
+    return ReplayResult(mcap=source, complete_file=complete, controller=kind, settings=settings, **torque, **acks)
 
 
 def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any]) -> ControllerNode:
@@ -131,11 +149,11 @@ def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None)
 
 
-def feed(node: ControllerNode, run: RunData) -> dict[str, list[bytes]]:
+def feed(node: ControllerNode, frames: Iterable[can.Message]) -> dict[str, list[bytes]]:
     """Every recorded frame through ``node`` in order; the payloads of its TorqueCommand and ParamAck answers."""
     ids = {frame_id(name, node.encoder.node_id): name for name in (TORQUE, ACK)}
     answers: dict[str, list[bytes]] = {name: [] for name in ids.values()}
-    for frame, _direction in logged_frames(run):
+    for frame in frames:
         node.poll(frame.timestamp)
         for out in node.on_frame(frame, frame.timestamp):
             if out.arbitration_id in ids:
@@ -175,11 +193,11 @@ def _typed_like(default: Any, text: str, name: str) -> Any:
     return type(default)(text)
 
 
-def _recorded(run: RunData, node_id: int, name: str) -> tuple[list[bytes], int]:
+def _recorded(frames: Iterable[can.Message], node_id: int, name: str) -> tuple[list[bytes], int]:
     """The recorded ``name`` payloads that pass the E2E check, and how many did not."""
     wanted = frame_id(name, node_id)
     checker = Decoder(node_id, (name,))
-    intact = [bytes(frame.data) for frame, _ in logged_frames(run)
+    intact = [bytes(frame.data) for frame in frames
               if frame.arbitration_id == wanted and checker.decode(frame) is not None]
     return intact, checker.counters.received - checker.counters.accepted
 

@@ -94,7 +94,7 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
     spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
     check_multi_process(spec, "hil run")
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir(scenario.name)
-    run_config = _run_config(scenario)
+    run_config = run_config_of(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         try:
@@ -182,7 +182,8 @@ class _Nodes:
             return None
 
 
-def _run_config(scenario: Scenario) -> dict[str, Any]:
+def run_config_of(scenario: Scenario) -> dict[str, Any]:
+    """The run_config metadata record of ``scenario``: plant and controller configuration, timing, node id, ..."""
     settings = scenario.settings
     plant = Plant(settings.plant)
     config = controller_config_for(plant, **settings.controller_settings)

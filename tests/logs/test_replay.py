@@ -1,14 +1,12 @@
 """``hil.logs.replay``: a lock-step run (also one with parameter commands) replays bit for bit; a changed controller
 does not; truncated and non-HIL files."""
 
-import dataclasses
-
 import can
 import pytest
 
 from hil.can.protocol import Decoder, frame_id
 from hil.core.settings import SimSettings
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import logged_frames, read_run
 from hil.logs.replay import feed, parse_settings, replay_node, replay_run
 from hil.logs.report import metadata_values
 from hil.logs.sim_log import write_sim_log
@@ -18,15 +16,7 @@ from hil.studies.simulate import simulate
 
 RETUNED_DURATION_S = 15.0
 RETUNED_STEPS = round(RETUNED_DURATION_S / 0.008)
-HIL_STEPS = 250  # the 2-s lock-step run of hil_mcap
-
-
-@pytest.fixture(scope="module")
-def hil_mcap(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil")
-    scenario = scenario_from_dict(with_overrides({"name": "replay", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "plant": {"seed": 5}}))
-    return run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run").mcap
+HIL_STEPS = 250  # the 2-s lock-step run of the hil_mcap fixture (conftest.py)
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +74,13 @@ def test_the_recorded_commands_are_what_makes_the_replay_match(retuned_mcap):
     run = read_run(retuned_mcap)
     config = metadata_values(run, "run_config")
     param_id = frame_id("ParamCommand")
-    frames = [m for m in run.messages["/can/frames"] if m.data["id"] != param_id]
-    without = feed(replay_node(config, "fixed", {}), dataclasses.replace(run, messages={"/can/frames": frames}))
+    frames = [frame for frame, _ in logged_frames(run) if frame.arbitration_id != param_id]
+    without = feed(replay_node(config, "fixed", {}), frames)
     recorded = _recorded_torque_payloads(retuned_mcap)
     assert len(without["TorqueCommand"]) == len(recorded) == RETUNED_STEPS and len(without["ParamAck"]) == 1  # the reset's
     differing = [k for k, (a, b) in enumerate(zip(without["TorqueCommand"], recorded)) if a != b]
     assert differing and differing[0] < 10  # no 0.02 before enable (the recorded config holds the tuned rate): the first learning step differs
-    with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.02}),
-                      dataclasses.replace(run, messages={"/can/frames": frames}))
+    with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.02}), frames)
     first = next(k for k, (a, b) in enumerate(zip(with_rates["TorqueCommand"], recorded)) if a != b)
     assert round(0.8 / 0.008) < first < RETUNED_STEPS  # the 0.2 written at 0.8 s is missing from there on
 
