@@ -22,6 +22,7 @@ from hil.nodes.plant_node import (
     wait_for_controller,
 )
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
+from hil.nodes.step_log import StepLog, step_log_path
 from hil.nodes.timing import StopFlag, scaled_to_period
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
@@ -38,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "scaled to the scenario's period)")
     parser.add_argument("--start-timeout-s", type=float, default=30.0,
                         help="wait this long for the controller to report RUN (default 30)")
-    parser.add_argument("--report", type=Path, metavar="FILE", help="write the per-step log and counters (JSON) here")
+    parser.add_argument("--report", type=Path, metavar="FILE",
+                        help="write the counters (JSON) here, and stream the per-sample records (hil.nodes.step_log) "
+                             "to FILE with the suffix .steps")
     parser.add_argument("--stream-idle", action="store_true",
                         help="odrive: stream estimates, gauge frames and heartbeats from the start, before any client "
                              "enables the axis, as a real ODrive does (for a pre-flight rehearsal); real time only")
@@ -56,8 +59,9 @@ def run(args: argparse.Namespace) -> int:
         watchdog_s = scaled_to_period(WATCHDOG_TIMEOUT_S, plant.config.period_s)
     if args.stream_idle and (scenario.drive.profile != "odrive" or scenario.timing != "realtime"):
         raise ConfigError("stream_idle is allowed only with --drive odrive and --timing realtime")
+    log = None if args.report is None else StepLog(step_log_path(args.report))
     node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
-                      watchdog_s, stream_idle=args.stream_idle)
+                      watchdog_s, stream_idle=args.stream_idle, log=log)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     with ExitStack() as stack:
@@ -79,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
                 lateness = run_realtime(node, bus, path, steps, stop)
             loop_end_s = time.monotonic()
         finally:
+            node.log.close()
             if args.report is not None:
                 wall_s = None if loop_end_s is None else loop_end_s - loop_start_s
                 args.report.write_text(json.dumps(plant_report(node, path, lateness) | {

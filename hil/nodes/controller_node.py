@@ -63,7 +63,7 @@ from hil.can.protocol import (
 )
 from hil.core.trajectory import torque_nm_of
 from hil.nodes.drives.base import DriveLink, DriveSample, GaugePairing, GaugeSample
-from hil.nodes.timing import percentiles
+from hil.nodes.timing import Distribution
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand", "HeartbeatPlant")
 DRIVE_PROFILE_ACCEPTS = ("GaugeFrame", "Setpoint", "ModeCommand", "ParamCommand")
@@ -98,7 +98,7 @@ class ControllerNodeStats:
     param_refused: int = 0
     incomplete_samples: int = 0
     drive_faults: int = 0
-    step_time_s: list[float] = field(default_factory=list)
+    step_time_s: Distribution = field(default_factory=Distribution)
     harness_overruns: int = 0
     worst_gap_s: float = 0.0
 
@@ -345,7 +345,7 @@ class ControllerNode:
             return []
         sample_counter, step_time_s = self._pending_telemetry
         self._pending_telemetry = None
-        self.stats.step_time_s.append(step_time_s)
+        self.stats.step_time_s.add(step_time_s)
         if (self.stats.steps - 1) % self.telemetry_every:
             return []
         t = self.controller.telemetry()
@@ -451,7 +451,7 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "resyncs": node.resyncs,
         "harness_overruns": stats.harness_overruns,
         "worst_gap_s": stats.worst_gap_s,
-        "step_time_s": percentiles(stats.step_time_s),
+        "step_time_s": stats.step_time_s.summary(),
         "state": ControllerState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,
     }

@@ -52,7 +52,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
 
 import can
 import numpy as np
@@ -71,7 +70,8 @@ from hil.can.protocol import (
 from hil.core.plant import Plant, SensorSample
 from hil.core.reference import Reference
 from hil.core.trajectory import setpoint_counts, torque_nm_of
-from hil.nodes.timing import SPIN_MARGIN_S, LatenessStats, percentiles, scaled_to_period, wait_until
+from hil.nodes.step_log import StepLog
+from hil.nodes.timing import SPIN_MARGIN_S, Distribution, LatenessStats, scaled_to_period, wait_until
 
 PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")
 WATCHDOG_TIMEOUT_S = 0.05
@@ -98,33 +98,11 @@ class NodeState:
     INIT, RUN, FAULT = 0, 2, 3
 
 
-@dataclass
-class PlantLog:
-    """One entry per sample: plant truth, the torque applied, whether it was answered, timing.
-
-    wall_s: the wall clock (``time.time()``, the clock of the CAN frame timestamps) when the
-    sample's frames were built, so the log can stamp truth and timing on the frames' clock.
-    """
-
-    sample: list[int] = field(default_factory=list)
-    wall_s: list[float] = field(default_factory=list)
-    time_s: list[float] = field(default_factory=list)
-    reference_rad: list[float] = field(default_factory=list)
-    tip_rad: list[float] = field(default_factory=list)
-    hub_rad: list[float] = field(default_factory=list)
-    torque_q15: list[int] = field(default_factory=list)
-    applied_torque_nm: list[float] = field(default_factory=list)
-    answered: list[bool] = field(default_factory=list)
-    roundtrip_s: list[float | None] = field(default_factory=list)
-    lateness_s: list[float | None] = field(default_factory=list)
-    watchdog: list[bool] = field(default_factory=list)
-
-
 class PlantNode:
     """The pure core of the plant node (see the module docstring)."""
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0,
-                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S) -> None:
+                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, log: StepLog | None = None) -> None:
         if not plant.config.period_s <= watchdog_timeout_s <= 10.0:
             raise ValueError(f"watchdog_timeout_s = {watchdog_timeout_s!r} is out of range; "
                              f"allowed {plant.config.period_s} <= watchdog_timeout_s <= 10")
@@ -135,7 +113,8 @@ class PlantNode:
         self.decoder = Decoder(node_id, PLANT_ACCEPTS)
         self.node_id = node_id
         self.modal_every = truth_decimation(plant.config.period_s)
-        self.log = PlantLog()
+        self.log = StepLog() if log is None else log
+        self.roundtrip_s = Distribution()
         self.command_q15 = 0
         self.command_nm = 0.0
         self.tripped = False
@@ -298,19 +277,13 @@ class PlantNode:
             self._overrunning = False
 
     def _record(self, sample: SensorSample, applied_nm: float, answered: bool, lateness_s: float | None) -> None:
-        log = self.log
-        log.sample.append(self.plant.periods - 1)
-        log.wall_s.append(self._sent_s)
-        log.time_s.append(sample.time_s)
-        log.reference_rad.append(self._sample_reference_rad)
-        log.tip_rad.append(sample.tip_angle_rad)
-        log.hub_rad.append(sample.hub_angle_rad)
-        log.torque_q15.append(self.command_q15)
-        log.applied_torque_nm.append(applied_nm)
-        log.answered.append(answered)
-        log.roundtrip_s.append(self._roundtrip_s if answered else None)
-        log.lateness_s.append(lateness_s)
-        log.watchdog.append(self.tripped)
+        roundtrip_s = self._roundtrip_s if answered else None
+        if roundtrip_s is not None:
+            self.roundtrip_s.add(roundtrip_s)
+        self.log.append(sample=self.plant.periods - 1, wall_s=self._sent_s, time_s=sample.time_s,
+                        reference_rad=self._sample_reference_rad, tip_rad=sample.tip_angle_rad,
+                        hub_rad=sample.hub_angle_rad, torque_q15=self.command_q15, applied_torque_nm=applied_nm,
+                        answered=answered, roundtrip_s=roundtrip_s, lateness_s=lateness_s, watchdog=self.tripped)
 
     def _setpoint_frames(self, t: float, now_s: float) -> list[can.Message]:
         value = setpoint_counts(self._sample_reference_rad, self.plant.encoder.counts_per_rev)
@@ -373,9 +346,8 @@ class PlantNode:
 
     def summary(self) -> dict[str, object]:
         """Watchdog, stale answers and the round-trip statistics of the run so far."""
-        trips = [r for r in self.log.roundtrip_s if r is not None]
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
-                "roundtrip_s": percentiles(trips), "steps": len(self.log.sample),
+                "roundtrip_s": self.roundtrip_s.summary(), "steps": self.log.steps,
                 "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
                 "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s}
 
@@ -478,9 +450,13 @@ def run_lockstep(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int, s
 
 
 def plant_report(node: PlantNode, path: SendPath, lateness: LatenessStats | None) -> dict[str, object]:
-    """Everything the orchestrator needs from the plant process: per-step log, counters, timing."""
+    """Everything the orchestrator needs from the plant process: counters, timing, where its step log is.
+
+    The per-step records are in the node's ``StepLog`` file (``step_log``; None: kept in RAM).
+    """
+    node.log.flush()
     return {
-        "log": asdict(node.log),
+        "step_log": None if node.log.path is None else str(node.log.path),
         "counters": node.counters(),
         "send_path": path.stats(),
         "lateness": None if lateness is None else lateness.summary(),

@@ -11,6 +11,7 @@ period counts as a deadline miss.
 
 from __future__ import annotations
 
+import math
 import signal
 import time
 from collections.abc import Callable, Sequence
@@ -62,12 +63,58 @@ def percentiles(values: Sequence[float]) -> dict[str, float | None]:
             "max": float(np.max(array))}
 
 
+class Distribution:
+    """``{p50, p99, max}`` of a stream of durations [s] in constant memory (a log-binned histogram).
+
+    Bins grow by ``RATIO`` (0.1 %) from ``MIN_S`` (1 µs) to ``MAX_S`` (1,000 s); a percentile is
+    the geometric centre of its bin, so it is within 0.05 % of the exact nearest-rank percentile
+    (no interpolation between samples); values at or below 0 count as 0, values in (0, 1 µs] as
+    1 µs; the maximum is exact. 16,120 bins of int64: 129 kB whatever the run length.
+    """
+
+    MIN_S = 1e-6
+    MAX_S = 1e3
+    RATIO = 1.001
+
+    def __init__(self) -> None:
+        self._log_ratio = math.log(self.RATIO)
+        self.bins = math.ceil(math.log(self.MAX_S / self.MIN_S) / self._log_ratio) + 1
+        self.counts = np.zeros(self.bins + 1, dtype=np.int64)  # index 0: zero
+        self.count = 0
+        self.max_s: float | None = None
+
+    def add(self, value_s: float) -> None:
+        """Record one duration [s]."""
+        self.count += 1
+        self.max_s = value_s if self.max_s is None else max(self.max_s, value_s)
+        if value_s <= 0.0:
+            self.counts[0] += 1
+            return
+        index = math.ceil(math.log(max(value_s, self.MIN_S) / self.MIN_S) / self._log_ratio)
+        self.counts[1 + min(index, self.bins - 1)] += 1
+
+    def percentile(self, q: float) -> float | None:
+        """The ``q``-th percentile (0..100, nearest rank) [s]; None when empty."""
+        if self.count == 0:
+            return None
+        rank = max(1, math.ceil(q / 100 * self.count))
+        index = int(np.searchsorted(np.cumsum(self.counts), rank))
+        if index == 0:
+            return 0.0
+        centre = self.MIN_S * self.RATIO ** (index - 1.5) if index > 1 else self.MIN_S
+        return min(centre, self.max_s)
+
+    def summary(self) -> dict[str, float | None]:
+        """``{p50, p99, max}`` (all None when empty), as ``percentiles`` gives for a list."""
+        return {"p50": self.percentile(50), "p99": self.percentile(99), "max": self.max_s}
+
+
 @dataclass
 class LatenessStats:
-    """Lateness of every real-time step [s] and the deadline misses among them."""
+    """Lateness of every real-time step [s] (as a ``Distribution``) and the deadline misses among them."""
 
     period_s: float
-    lateness_s: list[float] = field(default_factory=list)
+    lateness_s: Distribution = field(default_factory=Distribution)
     misses: int = 0
 
     @property
@@ -78,13 +125,13 @@ class LatenessStats:
     def record(self, lateness_s: float) -> None:
         """Record one step's lateness (negative values are clamped to 0)."""
         lateness_s = max(0.0, lateness_s)
-        self.lateness_s.append(lateness_s)
+        self.lateness_s.add(lateness_s)
         if lateness_s > self.tolerance_s:
             self.misses += 1
 
     def summary(self) -> dict[str, object]:
         """``{p50, p99, max}`` of the lateness plus the miss count."""
-        return {**percentiles(self.lateness_s), "deadline_misses": self.misses}
+        return {**self.lateness_s.summary(), "deadline_misses": self.misses}
 
 
 class StopFlag:

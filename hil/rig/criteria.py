@@ -56,7 +56,7 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
     if plant is not None and controller is not None:
         _fault_criterion(scenario.passes, summary, check)
         _metric_criteria(scenario.passes, summary, check)
-        _deadline_criterion(scenario, summary, plant, check)
+        _deadline_criterion(scenario, summary, check)
     criteria = [row for row, _ in rows]
     return criteria, [failure for row, failure in rows if not row["passed"]]
 
@@ -121,10 +121,10 @@ def deadline_allowance(scenario: Scenario) -> int:
     return DEADLINE_MISSES_PER_MINUTE * max(1, math.ceil(scenario.settings.duration_s / 60.0 - 1e-9))
 
 
-def _deadline_criterion(scenario: Scenario, summary: dict[str, Any], plant: dict, check) -> None:
+def _deadline_criterion(scenario: Scenario, summary: dict[str, Any], check) -> None:
     allowance = deadline_allowance(scenario)
     if scenario.timing == "lockstep":
-        name, measured = "unanswered samples (lock-step)", sum(1 for answered in plant["log"]["answered"] if not answered)
+        name, measured = "unanswered samples (lock-step)", summary["unanswered_samples"]
     else:
         name, measured = "deadline misses", summary["deadline_misses"]
     source = "scenario" if scenario.passes.max_deadline_misses is not None else "default"

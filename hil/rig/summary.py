@@ -7,6 +7,8 @@ name, limit, measured, passed) and the failures; ``passed`` means every criterio
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -16,6 +18,7 @@ from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog
+from hil.nodes.step_log import FIELDS, STEP_DTYPE, read_step_log
 from hil.nodes.timing import percentiles
 from hil.rig.criteria import evaluate
 from hil.rig.scenario import Scenario
@@ -31,24 +34,40 @@ class NodeReports(Protocol):
     def report(self, name: str) -> dict[str, Any] | None: ...
 
 
-def _log_plant_steps(log: RunLog, plant_log: dict[str, list]) -> None:
+def _log_plant_steps(log: RunLog, steps: np.ndarray) -> None:
     """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
     frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer."""
-    keys = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
-    for i, sample in enumerate(plant_log["sample"]):
-        t_ns = round(plant_log["wall_s"][i] * 1e9)
-        log.log("/plant/truth", {"sample": sample, **{k: plant_log[k][i] for k in keys}}, t_ns)
-        log.log("/timing", {"sample": sample, "lateness_s": plant_log["lateness_s"][i],
-                            "roundtrip_s": plant_log["roundtrip_s"][i], "answered": plant_log["answered"][i]}, t_ns)
+    truth = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
+    for row in steps:
+        values = {name: _json_scalar(row[name]) for name in FIELDS}
+        t_ns = round(values["wall_s"] * 1e9)
+        log.log("/plant/truth", {"sample": values["sample"], **{k: values[k] for k in truth}}, t_ns)
+        log.log("/timing", {"sample": values["sample"], "lateness_s": values["lateness_s"],
+                            "roundtrip_s": values["roundtrip_s"], "answered": values["answered"]}, t_ns)
+
+
+def _json_scalar(value: np.generic) -> int | float | bool | None:
+    """A step-log field as JSON: NaN (no value) -> None."""
+    item = value.item()
+    return None if isinstance(item, float) and math.isnan(item) else item
+
+
+def plant_steps(plant: dict[str, Any] | None) -> np.ndarray:
+    """The plant process's per-sample records (``hil.nodes.step_log``), empty when it left none."""
+    path = (plant or {}).get("step_log")
+    if path is None or not Path(path).is_file():
+        return np.zeros(0, STEP_DTYPE)
+    return read_step_log(path)
 
 
 def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[str, Any], log: RunLog) -> dict[str, Any]:
     plant, controller = nodes.report("plant"), nodes.report("controller")
     exit_codes = nodes.exit_codes()
     metrics = None
+    steps = plant_steps(plant)
     if plant is not None:
-        _log_plant_steps(log, plant["log"])
-        metrics = _metrics(plant["log"], verdict_basis(Plant(scenario.settings.plant)))
+        _log_plant_steps(log, steps)
+        metrics = _metrics(steps, verdict_basis(Plant(scenario.settings.plant)))
     lateness = (plant or {}).get("lateness") or {}
     detected = _faults_detected(plant, controller)
     detected["bad_crc_frames"] = tap["counters"]["bad_crc"]
@@ -57,7 +76,8 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "transport": transport,
         "timing": scenario.timing,
         "controller": scenario.settings.controller,
-        "duration_s": len(plant["log"]["sample"]) * scenario.settings.plant.period_s if plant else 0.0,
+        "duration_s": len(steps) * scenario.settings.plant.period_s,
+        "unanswered_samples": int(np.count_nonzero(~steps["answered"])),
         "wall_s": (plant or {}).get("loop_wall_s"),
         "metrics": metrics,
         "lateness_s": {k: lateness.get(k) for k in ("p50", "p99", "max")},
@@ -96,12 +116,11 @@ def _harness(plant: dict | None, controller: dict | None) -> dict[str, Any]:
             "horizon_s": plant.get("watchdog_timeout_s")}
 
 
-def _metrics(plant_log: dict[str, list], basis: VerdictBasis) -> dict[str, Any] | None:
-    if len(plant_log["sample"]) < 2:
+def _metrics(steps: np.ndarray, basis: VerdictBasis) -> dict[str, Any] | None:
+    if len(steps) < 2:
         return None
     try:
-        result = run_metrics(np.array(plant_log["time_s"]), np.array(plant_log["tip_rad"]),
-                             np.array(plant_log["reference_rad"]), np.array(plant_log["applied_torque_nm"]), basis)
+        result = run_metrics(steps["time_s"], steps["tip_rad"], steps["reference_rad"], steps["applied_torque_nm"], basis)
     except ValueError:
         return None
     return to_json_value(result.as_dict())

@@ -143,7 +143,7 @@ def _wired(plant, controller, steps):
                 plant.on_frame(answer, 0.0)
         controller.poll(0.0)
         plant.end_sample()
-    return plant.log.torque_q15
+    return plant.log.column("torque_q15").tolist()
 
 
 @pytest.mark.parametrize("kind", ["fixed", "baseline"])
@@ -223,7 +223,7 @@ def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     # the plant re-arms on the controller's RUN heartbeat (polled after sample 1) and sends its own heartbeat
     # with sample 2, which reseeds the controller: from sample 3 on every answer is accepted and applied
     assert accepted >= 98 and node.resyncs == 1 and plant.rearms == 1
-    assert not plant.tripped and all(plant.log.answered[-98:])
+    assert not plant.tripped and all(plant.log.column("answered").tolist()[-98:])
 
 
 def test_a_loop_gap_beyond_the_sensor_timeout_is_a_harness_overrun():

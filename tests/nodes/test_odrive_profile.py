@@ -69,9 +69,9 @@ def test_torques_equal_the_in_process_loop_with_float32_torque_bit_for_bit(torqu
     _run(plant, controller, 250)
     reference = _parts(torque_limit_nm=torque_limit_nm)
     expected = ClosedLoop(reference.plant, reference.controller, reference.reference, drive_torque_nm=float32).run(2.0)
-    assert plant.log.torque_q15 == expected.torque_q15
-    assert plant.log.applied_torque_nm == expected.applied_torque_nm
-    assert any(plant.log.torque_q15) and controller.stats.steps == 250 and controller.pairing.unpaired == 0
+    assert plant.log.column("torque_q15").tolist() == expected.torque_q15
+    assert plant.log.column("applied_torque_nm").tolist() == expected.applied_torque_nm
+    assert any(plant.log.column("torque_q15").tolist()) and controller.stats.steps == 250 and controller.pairing.unpaired == 0
 
 
 def test_float32_torque_is_exact_for_a_power_of_two_limit_and_rounds_otherwise() -> None:
@@ -82,14 +82,14 @@ def test_float32_torque_is_exact_for_a_power_of_two_limit_and_rounds_otherwise()
         plant, controller = _wired(_parts(torque_limit_nm=limit))
         _run(plant, controller, 250)
         reference = _parts(torque_limit_nm=limit)
-        runs[limit] = (plant.log, ClosedLoop(reference.plant, reference.controller, reference.reference).run(2.0))
+        runs[limit] = (plant.log.records(), ClosedLoop(reference.plant, reference.controller, reference.reference).run(2.0))
     hil, exact = runs[2.0]
-    assert hil.applied_torque_nm == exact.applied_torque_nm
+    assert hil["applied_torque_nm"].tolist() == exact.applied_torque_nm
     hil, exact = runs[1.7]
-    first = next(i for i, (a, b) in enumerate(zip(hil.applied_torque_nm, exact.applied_torque_nm)) if a != b)
-    a, b = hil.applied_torque_nm[first], exact.applied_torque_nm[first]
+    first = next(i for i, (a, b) in enumerate(zip(hil["applied_torque_nm"], exact.applied_torque_nm)) if a != b)
+    a, b = hil["applied_torque_nm"][first], exact.applied_torque_nm[first]
     assert 0 < abs(a - b) <= 2.0**-24 * abs(b)
-    assert np.max(np.abs(np.array(hil.tip_rad) - np.array(exact.tip_rad))) <= 1e-6
+    assert np.max(np.abs(hil["tip_rad"] - np.array(exact.tip_rad))) <= 1e-6
 
 
 def test_drive_fault_disables_the_controller_and_the_drive() -> None:
@@ -101,7 +101,7 @@ def test_drive_fault_disables_the_controller_and_the_drive() -> None:
     after = [cansimple.decode(ODRIVE_NODE, f) for f in sent if f.timestamp >= 0.5]
     assert any(d is not None and d.cmd == cansimple.CMD_SET_AXIS_STATE and d.values[0] == cansimple.AXIS_STATE_IDLE
                for d in after)
-    assert all(q == 0 for q in plant.log.torque_q15[63:])  # zero torque from the fault sample (0.504 s) on
+    assert all(q == 0 for q in plant.log.column("torque_q15").tolist()[63:])  # zero torque from the fault sample (0.504 s) on
 
 
 def test_silent_controller_trips_the_odrive_watchdog_within_its_timeout() -> None:
@@ -110,10 +110,10 @@ def test_silent_controller_trips_the_odrive_watchdog_within_its_timeout() -> Non
     timeout_samples = round(plant.watchdog_timeout_s / plant.plant.config.period_s)
     assert plant.tripped and plant.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
     assert plant.axis_state == cansimple.AXIS_STATE_IDLE
-    first_zero = plant.log.watchdog.index(True)
+    first_zero = plant.log.column("watchdog").tolist().index(True)
     assert 40 <= first_zero <= 40 + timeout_samples
-    assert all(q == 0 for q in plant.log.torque_q15[first_zero:])
-    assert not all(q == 0 for q in plant.log.torque_q15[:40])
+    assert all(q == 0 for q in plant.log.column("torque_q15").tolist()[first_zero:])
+    assert not all(q == 0 for q in plant.log.column("torque_q15").tolist()[:40])
 
 
 def test_silent_gauge_node_faults_the_controller_and_disables_the_drive() -> None:

@@ -54,9 +54,9 @@ def test_answer_is_applied_and_stale_answers_dropped():
     node.on_frame(_torque(7, 1000, controller), 0.001)  # answers another sample
     assert node.stale_torque == 1 and node.awaiting_torque
     node.on_frame(_torque(0, 1000, controller), 0.002)
-    assert node.answered and node.log.roundtrip_s == []
+    assert node.answered and node.log.steps == 0
     node.end_sample()
-    assert node.log.torque_q15 == [1000] and node.log.roundtrip_s[0] == 0.002
+    assert node.log.column("torque_q15").tolist() == [1000] and node.log.column("roundtrip_s").tolist()[0] == 0.002
 
 
 def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
@@ -72,7 +72,7 @@ def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
     silent_s = node.time_s - node.plant.config.period_s
     assert node.tripped and node.watchdog_trips == 1
     assert abs(silent_s - WATCHDOG_TIMEOUT_S) < node.plant.config.period_s + 1e-9
-    assert node.log.torque_q15[-2] == 2000 and node.log.torque_q15[-1] == 0
+    assert node.log.column("torque_q15").tolist()[-2] == 2000 and node.log.column("torque_q15").tolist()[-1] == 0
     heartbeat = Decoder(0).decode(trip[0])
     assert heartbeat.name == "HeartbeatPlant" and heartbeat.signals["node_state"] == NodeState.FAULT
 

@@ -1,8 +1,12 @@
 """Deadline waiting and lateness statistics."""
 
+import math
 import time
 
-from hil.nodes.timing import LatenessStats, percentiles, wait_until
+import numpy as np
+import pytest
+
+from hil.nodes.timing import Distribution, LatenessStats, percentiles, wait_until
 
 
 class FakeClock:
@@ -41,9 +45,37 @@ def test_lateness_misses_beyond_tolerance():
         stats.record(lateness)
     assert stats.misses == 1
     assert stats.summary()["max"] == 0.0011
-    assert min(stats.lateness_s) == 0.0
+    assert stats.lateness_s.percentile(0) == 0.0 and stats.lateness_s.count == 4  # the negative one clamped
 
 
 def test_percentiles_empty_and_values():
     assert percentiles([]) == {"p50": None, "p99": None, "max": None}
     assert percentiles([1.0, 2.0, 3.0])["p50"] == 2.0
+
+
+def _nearest_rank(values, q):
+    ordered = sorted(values)
+    return ordered[max(1, math.ceil(q / 100 * len(ordered))) - 1]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_streamed_distribution_matches_exact_nearest_rank_percentiles(seed):
+    """Log-normal durations from 10 µs to seconds, plus zeros: every percentile within the 0.05 % bin half-width."""
+    rng = np.random.default_rng(seed)
+    values = list(np.exp(rng.normal(math.log(1e-3), 2.0, 20_000))) + [0.0] * 50
+    dist = Distribution()
+    for value in values:
+        dist.add(value)
+    for q in (0, 1, 50, 90, 99, 99.9, 100):
+        exact = _nearest_rank(values, q)
+        assert dist.percentile(q) == pytest.approx(exact, rel=5.1e-4, abs=1e-12), q
+    assert dist.summary() == {"p50": dist.percentile(50), "p99": dist.percentile(99), "max": max(values)}
+    assert Distribution().summary() == percentiles([])
+
+
+def test_the_distribution_keeps_constant_memory():
+    dist = Distribution()
+    size = dist.counts.nbytes
+    for k in range(100_000):
+        dist.add(1e-4 * (1 + k % 1000))
+    assert dist.counts.nbytes == size < 200_000 and dist.count == 100_000

@@ -35,10 +35,8 @@ def _evaluate(passes: dict, metrics: dict, timing: str = "realtime", misses: int
     summary = {"exit_codes": {"plant": 0, "controller": 0}, "controller_state": "RUN", "metrics": metrics,
                "parameters": {"commands": [], "accepted": 0, "not_sent": 0}, "deadline_misses": misses,
                "faults_detected": {"plant_watchdog_trips": watchdog_trips, "controller_sensor_timeouts": 0},
-               "harness": harness, "invalid": harness["overruns"] > 0}
-    n = round(duration_s / PERIOD_S)
-    plant = {"log": {"answered": [True] * (n - unanswered) + [False] * unanswered}}
-    return evaluate(scenario, summary, plant, {}, {"timed_out": False})
+               "harness": harness, "invalid": harness["overruns"] > 0, "unanswered_samples": unanswered}
+    return evaluate(scenario, summary, {"steps": round(duration_s / PERIOD_S)}, {}, {"timed_out": False})
 
 
 def _by_name(criteria):

@@ -299,8 +299,9 @@ def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, tmp
 
 
 def test_one_clock_for_all_topics_of_a_sample(tmp_path):
-    """/plant/truth and /timing of sample k are stamped on the clock of the CAN truth frame of sample k: the
-    median offset is the send path's (< 2 ms; it was 548 ms, the whole log shifted), the worst one a stall's."""
+    """/plant/truth and /timing of sample k are stamped on the clock of the CAN frames of sample k: the SensorFrame
+    that starts it is within the send path's delay (median < 2 ms; it was 548 ms, the whole log shifted), the
+    truth frame (sent after the torque answer since the torque-first change) within a round trip more."""
     scenario = scenario_from_dict(with_overrides({"name": "clock", "controller": "float", "duration_s": 3.0,
                                                   "timing": "lockstep"}))
     result = run_hil(scenario, f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run")
@@ -311,8 +312,12 @@ def test_one_clock_for_all_topics_of_a_sample(tmp_path):
         counter = m.data["sample_counter"]
         unwrap = counter if unwrap is None else unwrap + (counter - unwrap) % 65536
         can_truth[unwrap] = m.log_time_ns
-    offsets_s = [abs(m.log_time_ns - can_truth[m.data["sample"]]) * 1e-9 for m in run.messages["/plant/truth"]]
-    assert len(offsets_s) == 375 and sorted(offsets_s)[len(offsets_s) // 2] < 0.002 and max(offsets_s) < 0.1
+    sensor = [m.log_time_ns for m in run.messages["/can/SensorFrame"]]  # lock-step: one per sample, in order
+    offsets_s = [abs(m.log_time_ns - sensor[m.data["sample"]]) * 1e-9 for m in run.messages["/plant/truth"]]
+    assert len(offsets_s) == len(sensor) == 375
+    assert sorted(offsets_s)[len(offsets_s) // 2] < 0.002 and max(offsets_s) < 0.1
+    truth_lag_s = [(can_truth[m.data["sample"]] - m.log_time_ns) * 1e-9 for m in run.messages["/plant/truth"]]
+    assert 0 <= sorted(truth_lag_s)[len(truth_lag_s) // 2] < 0.01
     timing = {m.data["sample"]: m.log_time_ns for m in run.messages["/timing"]}
     truth = {m.data["sample"]: m.log_time_ns for m in run.messages["/plant/truth"]}
     assert timing == truth

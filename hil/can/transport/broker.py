@@ -49,6 +49,7 @@ from hil.can.transport.wire import (
 BACKLOG_MAX_FRAMES = 100_000
 SOCKET_BUFFER_BYTES = 1 << 20
 START_TIMEOUT_S = 10.0
+REFUSED_LINGER_S = 1.0
 PASS_ALL = FrameFilter(())
 
 
@@ -77,6 +78,7 @@ class Broker:
         self.stats = BrokerStats()
         self._selector = selectors.DefaultSelector()
         self._clients: dict[int, _Client] = {}
+        self._refused: dict[int, tuple[socket.socket, float]] = {}
         self._running = False
         self.path.unlink(missing_ok=True)
         self._listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -92,6 +94,7 @@ class Broker:
             while self._running:
                 for key, events in self._selector.select(timeout=0.2):
                     self._handle(key.fileobj, events)
+                self._expire_refused()
         finally:
             self.close()
 
@@ -103,6 +106,8 @@ class Broker:
         """Close every socket and remove the socket file."""
         for client in list(self._clients.values()):
             self._drop(client)
+        for sock, _ in list(self._refused.values()):
+            self._close_refused(sock)
         self._selector.close()
         self._listener.close()
         self.path.unlink(missing_ok=True)
@@ -110,6 +115,9 @@ class Broker:
     def _handle(self, sock: socket.socket, events: int) -> None:
         if sock is self._listener:
             self._accept()
+            return
+        if sock.fileno() in self._refused:
+            self._drain_refused(sock)
             return
         client = self._clients.get(sock.fileno())
         if client is None:
@@ -135,14 +143,41 @@ class Broker:
             self._selector.register(sock, selectors.EVENT_READ)
 
     def _refuse(self, sock: socket.socket) -> None:
-        """Tell a connection beyond ``MAX_CLIENTS`` why, and close it."""
+        """Tell a connection beyond ``MAX_CLIENTS`` why; it is closed once the client hangs up (or after
+        ``REFUSED_LINGER_S``): closing at once with the client's filter record unread would reset the
+        connection and lose the answer."""
         self.stats.refused_clients += 1
+        sock.setblocking(False)
         try:
             sock.send(REFUSED_FULL)
         except OSError:
-            pass
-        sock.close()
+            sock.close()
+            return
+        self._refused[sock.fileno()] = (sock, time.monotonic() + REFUSED_LINGER_S)
+        self._selector.register(sock, selectors.EVENT_READ)
         print(f"flexlink UDS broker {self.path}: refused a client, {MAX_CLIENTS} already connected", file=sys.stderr)
+
+    def _drain_refused(self, sock: socket.socket) -> None:
+        """Discard what a refused client sends; close it when it hangs up."""
+        try:
+            if sock.recv(CONTROL_MAX_BYTES):
+                return
+        except BlockingIOError:
+            return
+        except OSError:
+            pass
+        self._close_refused(sock)
+
+    def _close_refused(self, sock: socket.socket) -> None:
+        self._refused.pop(sock.fileno(), None)
+        self._selector.unregister(sock)
+        sock.close()
+
+    def _expire_refused(self) -> None:
+        now_s = time.monotonic()
+        for sock, deadline_s in list(self._refused.values()):
+            if now_s >= deadline_s:
+                self._close_refused(sock)
 
     def _read(self, client: _Client) -> None:
         while True:

@@ -29,6 +29,7 @@ from hil.core.reference import Reference
 from hil.core.trajectory import Q15_ONE
 from hil.nodes.drives import cansimple
 from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
+from hil.nodes.step_log import StepLog
 
 GAUGE_COUNTER_MODULUS = 256
 FIRMWARE_VERSION = (0, 6, 10)
@@ -45,8 +46,8 @@ class EmulatedODrivePlant(PlantNode):
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, odrive_node_id: int = 1,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
-                 stream_idle: bool = False) -> None:
-        super().__init__(plant, reference, node_id, watchdog_timeout_s)
+                 stream_idle: bool = False, log: StepLog | None = None) -> None:
+        super().__init__(plant, reference, node_id, watchdog_timeout_s, log)
         cansimple.check_node_id(odrive_node_id)
         if len(plant.config.gauge_xi) > 2:
             raise ValueError(f"gauge_xi has {len(plant.config.gauge_xi)} gauges; the GaugeFrame of the odrive "

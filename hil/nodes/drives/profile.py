@@ -20,6 +20,7 @@ from hil.nodes.drives.base import PROFILES, DriveLink
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
 from hil.nodes.drives.odrive import ODriveLink
 from hil.nodes.plant_node import PlantNode
+from hil.nodes.step_log import StepLog
 
 DRIVE_KEYS = {"profile", "node_id", "fault_at_s"}
 
@@ -66,9 +67,10 @@ def controller_link(settings: DriveSettings, counts_per_rev: int) -> DriveLink |
 
 
 def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
-               watchdog_timeout_s: float, stream_idle: bool = False) -> PlantNode:
-    """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only."""
+               watchdog_timeout_s: float, stream_idle: bool = False, log: StepLog | None = None) -> PlantNode:
+    """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only;
+    ``log``: where its per-sample records go (None: RAM)."""
     if settings.profile == "odrive":
         return EmulatedODrivePlant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
-                                   settings.fault_at_s, stream_idle)
-    return PlantNode(plant, reference, node_id, watchdog_timeout_s)
+                                   settings.fault_at_s, stream_idle, log)
+    return PlantNode(plant, reference, node_id, watchdog_timeout_s, log)
