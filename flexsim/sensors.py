@@ -140,6 +140,19 @@ class StrainGauge:
         """Nearest ADC code for the amplifier output ``output_v`` [V], saturated to the code range."""
         return min(max(math.floor(output_v / self.lsb_v + 0.5), self.code_min), self.code_max)
 
+    def draw_noise_v(self, count: int) -> np.ndarray:
+        """The input-referred noise [V] that the next ``count`` calls of ``read`` would add, drawn now from
+        the gauge's own stream (zeros for a noise-free gauge, which draws nothing).
+
+        A batched simulator reads many gauges with one array operation and takes their noise from here:
+        the draws are the very ones ``read`` would make, in the same order (``read`` must not be called
+        on the same gauge as well, or the stream is consumed twice).
+        """
+        check_integer("StrainGauge", "count", count, 0, 2**31)
+        if self.noise_std_v > 0.0:
+            return self._rng.normal(0.0, self.noise_std_v, size=count)
+        return np.zeros(count)
+
     def read(self, strain: float, time_s: float) -> int | None:
         """Signed ADC counts for surface strain ``strain`` [-] at ``time_s`` [s] (``None``: dropout)."""
         check_range("StrainGauge", "strain", strain, -1.0, 1.0)

@@ -202,15 +202,30 @@ def step_metrics(time_s: np.ndarray, output: np.ndarray, torque_nm: np.ndarray, 
 def _dwell_verdict(time_s: np.ndarray, z: np.ndarray, torque_hf_nm: np.ndarray, step: float, basis: VerdictBasis,
                    complete: bool) -> tuple[float | None, float | None, bool, str]:
     """(tip peak-to-peak [rad], HF torque RMS [N*m], settled, reason) over the dwell at the segment's end."""
+    first, reason = dwell_start(time_s, basis, complete)
+    if first is None:
+        return None, None, False, reason
+    return dwell_figures(z[first:], torque_hf_nm[first:], step, basis)
+
+
+def dwell_start(time_s: np.ndarray, basis: VerdictBasis, complete: bool) -> tuple[int | None, str]:
+    """Index of a segment's first dwell sample (``time_s`` [s]: its sample times), or None and why it is not judged."""
     if not complete:
-        return None, None, False, "incomplete: the run ended during this step"
+        return None, "incomplete: the run ended during this step"
     period = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.0
     if time_s[-1] - time_s[0] + period < basis.dwell_s - 1e-9:
-        return None, None, False, f"step shorter than the {basis.dwell_s:g} s dwell"
-    dwell = time_s >= time_s[-1] + period - basis.dwell_s - 1e-9
-    tip = z[dwell]
+        return None, f"step shorter than the {basis.dwell_s:g} s dwell"
+    return int(np.argmax(time_s >= time_s[-1] + period - basis.dwell_s - 1e-9)), ""
+
+
+def dwell_figures(tip: np.ndarray, torque_hf_nm: np.ndarray, step: float,
+                  basis: VerdictBasis) -> tuple[float, float, bool, str]:
+    """(tip peak-to-peak [rad], HF torque RMS [N*m], settled, reason) of one dwell.
+
+    tip: the normalised response (0 -> 1) over the dwell; torque_hf_nm: ``torque_high_pass`` over it.
+    """
     p2p = float((np.max(tip) - np.min(tip)) * abs(step))
-    hf_rms = float(np.sqrt(np.mean(torque_hf_nm[dwell] ** 2)))
+    hf_rms = float(np.sqrt(np.mean(torque_hf_nm ** 2)))
     if not np.all(np.isfinite(tip)) or not np.isfinite(hf_rms):
         return p2p, hf_rms, False, "non-finite samples in the dwell"
     worst = float(np.max(np.abs(tip - 1.0)))
@@ -247,9 +262,20 @@ def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, t
     steps = tuple(_segments(time_s, output, reference, torque_nm, basis))
     if not steps:
         raise ValueError("run_metrics: the reference has no step")
-    amplitude = max(abs(s.step_rad) for s in steps)
     finite = bool(np.all(np.isfinite(output)) and np.all(np.isfinite(torque_nm)))
-    bounded = finite and float(np.max(np.abs(output))) <= DIVERGENCE_FACTOR * amplitude
+    peak_output = float(np.max(np.abs(output))) if finite else float("nan")
+    return run_verdict(steps, float(np.sqrt(np.mean((reference - output) ** 2))), float(np.max(np.abs(torque_nm))),
+                       peak_output, finite, basis)
+
+
+def run_verdict(steps: tuple[StepMetrics, ...], rms_error_rad: float, peak_torque_nm: float, peak_output_rad: float,
+                finite: bool, basis: VerdictBasis) -> RunMetrics:
+    """The whole-run verdict from the steps' metrics and run-wide figures (``run_metrics`` without the samples).
+
+    peak_output_rad: max |output| over the run [rad]; finite: no output or torque sample was non-finite.
+    """
+    amplitude = max(abs(s.step_rad) for s in steps)
+    bounded = finite and peak_output_rad <= DIVERGENCE_FACTOR * amplitude
     complete = [i for i, s in enumerate(steps) if s.complete]
     judged = complete[-CONVERGED_STEPS:] if len(complete) >= CONVERGED_STEPS else []
     if not bounded:
@@ -266,8 +292,8 @@ def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, t
         undershoot_pct=last.undershoot_pct,
         settling_time_s=last.settling_time_s,
         steady_state_error_rad=last.steady_state_error_rad,
-        rms_error_rad=float(np.sqrt(np.mean((reference - output) ** 2))),
-        peak_torque_nm=float(np.max(np.abs(torque_nm))),
+        rms_error_rad=rms_error_rad,
+        peak_torque_nm=peak_torque_nm,
         converged=converged,
         verdict=verdict,
         verdict_steps=(judged[0] + 1, judged[-1] + 1) if judged else None,
@@ -280,21 +306,40 @@ def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, t
     )
 
 
-def _segments(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray,
-              basis: VerdictBasis):
-    """Yield the StepMetrics of each reference step (a step at sample 0 is from 0 rad)."""
+@dataclass(frozen=True)
+class Segment:
+    """One reference step as sample indices: samples ``start`` .. ``end - 1``, the reference ``before``
+    and ``after`` the step [rad], and whether the step is ``complete`` (see the module docstring)."""
+
+    start: int
+    end: int
+    before: float
+    after: float
+    complete: bool
+
+
+def reference_segments(reference: np.ndarray) -> list[Segment]:
+    """The steps of a sampled reference [rad]: jumps beyond 1 % of the largest (a step at sample 0 is from 0 rad)."""
     jumps = np.abs(np.diff(reference, prepend=0.0))
     largest = float(np.max(jumps))
     if largest == 0.0:
-        return
+        return []
     starts = np.flatnonzero(jumps > 0.01 * largest)
     ends = np.append(starts[1:], len(reference))
     lengths = ends - starts
-    for i, (start, end) in enumerate(zip(starts, ends)):
-        before = 0.0 if start == 0 else float(reference[start - 1])
-        complete = bool(i == 0 or i < len(starts) - 1 or lengths[i] >= np.min(lengths[:i]) - 1)
-        yield step_metrics(time_s[start:end], output[start:end], torque_nm[start:end], before, float(reference[start]),
-                           basis, complete)
+    return [
+        Segment(int(start), int(end), 0.0 if start == 0 else float(reference[start - 1]), float(reference[start]),
+                bool(i == 0 or i < len(starts) - 1 or lengths[i] >= np.min(lengths[:i]) - 1))
+        for i, (start, end) in enumerate(zip(starts, ends))
+    ]
+
+
+def _segments(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray,
+              basis: VerdictBasis):
+    """Yield the StepMetrics of each reference step."""
+    for g in reference_segments(reference):
+        yield step_metrics(time_s[g.start:g.end], output[g.start:g.end], torque_nm[g.start:g.end], g.before, g.after,
+                           basis, g.complete)
 
 
 def _first_index(mask: np.ndarray) -> int | None:

@@ -78,6 +78,15 @@ class SensorSample:
         return self.encoder_counts is not None and all(code is not None for code in self.strain_adc)
 
 
+def plant_gauges(config: PlantConfig) -> tuple[StrainGauge, ...]:
+    """The strain gauges of a plant built from ``config``: gauge i seeded with ``config.seed + 1 + i``."""
+    return tuple(
+        StrainGauge.realistic(config.strain_faults, seed=config.seed + 1 + i) if config.realistic_sensors
+        else StrainGauge(faults=config.strain_faults, seed=config.seed + 1 + i)
+        for i in range(len(config.gauge_xi))
+    )
+
+
 class Plant:
     """Beam + integrator + encoder + strain gauges + actuator, advanced one period at a time."""
 
@@ -86,7 +95,7 @@ class Plant:
         self.model: FlexibleLinkModel = build_model(config.beam, config.fidelity, config.basis, config.gauge_xi)
         self.integrator = make_integrator(config.integrator, self.model.ss, config.period_s, config.substep_s)
         self.encoder = HubEncoder(config.encoder_counts_per_rev, config.encoder_faults, seed=config.seed)
-        self.gauges = tuple(self._gauge(i) for i in range(len(config.gauge_xi)))
+        self.gauges = plant_gauges(config)
         self.actuator = Actuator(
             config.torque_limit_nm,
             lag_s=config.actuator_lag_s,
@@ -107,12 +116,6 @@ class Plant:
     def time_s(self) -> float:
         """Simulated time [s]: whole periods advanced times the period (no accumulated drift)."""
         return self.periods * self.config.period_s
-
-    def _gauge(self, index: int) -> StrainGauge:
-        seed = self.config.seed + 1 + index
-        if self.config.realistic_sensors:
-            return StrainGauge.realistic(self.config.strain_faults, seed=seed)
-        return StrainGauge(faults=self.config.strain_faults, seed=seed)
 
     def sample(self) -> SensorSample:
         """Sensor readings and truth at the current time (the start of the period)."""

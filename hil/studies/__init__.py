@@ -1,7 +1,7 @@
-"""Work that runs in one process without a bus: the closed loop, ``simulate``, the paper suite,
+"""Work that runs in one process without a bus: the closed loop and its batched twin, ``simulate``, the paper suite,
 the accuracy study and report, analysis plots. Uses only ``hil.core``; nothing else imports it
 but the CLI.
 """
 
-__all__ = ["accuracy", "accuracy_compare", "accuracy_report", "accuracy_sweep", "analysis_plots", "closed_loop", "fixed_point", "paper", "paper_cases",
+__all__ = ["accuracy", "accuracy_compare", "accuracy_report", "accuracy_sweep", "analysis_plots", "batched", "batched_metrics", "closed_loop", "fixed_point", "paper", "paper_cases",
            "paper_report", "simulate"]

@@ -114,3 +114,13 @@ def test_rejects_bad_readings() -> None:
         HubEncoder().read(float("nan"), 0.0)
     with pytest.raises(ValueError, match="StrainGauge.strain"):
         StrainGauge().read(2.0, 0.0)
+
+
+def test_drawn_noise_is_what_the_reads_would_add() -> None:
+    reading, drawing = StrainGauge.realistic(seed=5), StrainGauge.realistic(seed=5)
+    codes = [reading.read(0.0, 0.008 * k) for k in range(50)]
+    noise_v = drawing.draw_noise_v(50)
+    expected = np.floor((drawing.amplifier_gain * noise_v + drawing.amplifier_offset_v) / drawing.lsb_v + 0.5)
+    assert codes == expected.astype(int).tolist()
+    assert len(set(codes)) > 3
+    assert not StrainGauge(seed=5).draw_noise_v(4).any()

@@ -1,0 +1,254 @@
+"""The verdict of ``hil.core.metrics.run_metrics`` for N runs at once, fed one period at a time.
+
+A batch of 10,000 runs of 100 s cannot keep its trajectories (2 GB per signal); the verdict
+needs little of them. Per reference step ``StreamingMetrics`` keeps running figures — first 10 % /
+90 % crossings, the peak, the dip before the 10 % crossing, the last sample outside the 2 % band,
+the torque's running sum — and a buffer of only the step's last samples (the dwell, the chatter
+filter's half window before it, and the last 10 % for the steady-state error). At the end of each
+step it computes the ``StepMetrics`` with the same arithmetic as ``step_metrics`` (the same
+element-wise formulas, ``numpy.cumsum``'s sequential sums, ``numpy.mean`` over buffered rows, and
+``dwell_figures`` itself); the run's RMS error uses numpy's pairwise summation order
+(``PairwiseSum``). The result is ``run_verdict``'s ``RunMetrics``, equal to ``run_metrics`` on
+the full trajectory bit for bit (``tests/studies/test_batched_metrics.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from hil.core.metrics import (
+    CHATTER_WINDOW_S,
+    SETTLING_BAND,
+    RunMetrics,
+    Segment,
+    StepMetrics,
+    VerdictBasis,
+    dwell_figures,
+    dwell_start,
+    reference_segments,
+    run_verdict,
+)
+
+PAIRWISE_BLOCK = 128
+"""numpy's pairwise summation sums blocks of at most this many elements with 8 accumulators."""
+
+
+class PairwiseSum:
+    """Sums of N streams of ``length`` values each, in numpy's pairwise order (``np.sum`` of the stream).
+
+    numpy splits ``n > 128`` values at ``n2 = n // 2 - (n // 2) % 8`` recursively; a block of 8..128
+    values is summed by 8 interleaved accumulators, combined as ``((r0 + r1) + (r2 + r3)) +
+    ((r4 + r5) + (r6 + r7))``, then the remainder one by one; fewer than 8 values one by one from -0.0.
+    ``add(values)`` takes the next value of every stream; ``total()`` after the last.
+    """
+
+    def __init__(self, streams: int, length: int) -> None:
+        self._leaves = self._split(0, length)
+        self._leaf_sums = np.zeros((streams, len(self._leaves)))
+        self._acc = np.zeros((streams, 8))
+        self._res = np.zeros(streams)
+        self._leaf = 0
+        self._i = 0
+        self.length = length
+
+    @staticmethod
+    def _split(start: int, n: int) -> list[tuple[int, int]]:
+        if n <= PAIRWISE_BLOCK:
+            return [(start, n)]
+        n2 = n // 2
+        n2 -= n2 % 8
+        return PairwiseSum._split(start, n2) + PairwiseSum._split(start + n2, n - n2)
+
+    def add(self, values: np.ndarray) -> None:
+        """The next value of each stream."""
+        _, m = self._leaves[self._leaf]
+        i = self._i
+        if m < 8:
+            self._res = (np.full_like(values, -0.0) if i == 0 else self._res) + values
+        elif i < 8:
+            self._acc[:, i] = values
+        elif i < m - m % 8:
+            self._acc[:, i % 8] += values
+        else:
+            self._res = self._res + values
+        if m >= 8 and i == m - m % 8 - 1:
+            r = self._acc
+            self._res = ((r[:, 0] + r[:, 1]) + (r[:, 2] + r[:, 3])) + ((r[:, 4] + r[:, 5]) + (r[:, 6] + r[:, 7]))
+        self._i += 1
+        if self._i == m:
+            self._leaf_sums[:, self._leaf] = self._res
+            self._leaf += 1
+            self._i = 0
+
+    def total(self) -> np.ndarray:
+        """(N,) the sums, once ``length`` values were added."""
+        if self._leaf != len(self._leaves):
+            raise ValueError(f"PairwiseSum.total: {self._leaf} of {len(self._leaves)} blocks complete")
+        return self._combine(0, self.length, iter(range(len(self._leaves))))
+
+    def _combine(self, start: int, n: int, leaf_ids) -> np.ndarray:
+        if n <= PAIRWISE_BLOCK:
+            return self._leaf_sums[:, next(leaf_ids)]
+        n2 = n // 2
+        n2 -= n2 % 8
+        left = self._combine(start, n2, leaf_ids)
+        return left + self._combine(start + n2, n - n2, leaf_ids)
+
+
+@dataclass
+class _StepPlan:
+    """What is fixed about one reference step before it runs: its samples, times, dwell and buffer."""
+
+    segment: Segment
+    time_s: np.ndarray
+    half: int
+    tail_start: int
+    dwell_first: dict[float, tuple[int | None, str]]
+    buffer_start: int
+
+
+class StreamingMetrics:
+    """``run_metrics`` of N runs sampled at ``time_s`` [s] against ``reference_rad`` [rad] (shared).
+
+    bases: one ``VerdictBasis`` per run. ``add(k, output, torque_nm)`` takes sample k of every run
+    (true tip [rad], applied torque [N*m]); ``results()`` after the last sample.
+    """
+
+    def __init__(self, time_s: np.ndarray, reference_rad: np.ndarray, bases: Sequence[VerdictBasis]) -> None:
+        self.time_s = np.asarray(time_s, dtype=float)
+        self.reference_rad = np.asarray(reference_rad, dtype=float)
+        if not len(self.time_s) == len(self.reference_rad) >= 2:
+            raise ValueError("StreamingMetrics: time_s and reference_rad need equal lengths >= 2")
+        segments = reference_segments(self.reference_rad)
+        if not segments:
+            raise ValueError("StreamingMetrics: the reference has no step")
+        self.bases = tuple(bases)
+        self.n = len(self.bases)
+        self._plans = [self._plan(g) for g in segments]
+        self._segment_of = np.full(len(self.time_s), -1)
+        for i, g in enumerate(segments):
+            self._segment_of[g.start:g.end] = i
+        self._steps: list[list[StepMetrics]] = [[] for _ in range(self.n)]
+        self._squares = PairwiseSum(self.n, len(self.time_s))
+        self._peak_torque = np.zeros(self.n)
+        self._peak_output = np.zeros(self.n)
+        self._finite = np.ones(self.n, dtype=bool)
+        self._samples = 0
+
+    def _plan(self, g: Segment) -> _StepPlan:
+        t = self.time_s[g.start:g.end]
+        period = float(np.median(np.diff(t))) if len(t) > 1 else CHATTER_WINDOW_S
+        half = max(1, int(round(CHATTER_WINDOW_S / period / 2)))
+        length = g.end - g.start
+        tail_start = int(0.9 * length)
+        firsts = {b.dwell_s: dwell_start(t, b, g.complete) for b in self.bases}
+        earliest = min([tail_start] + [first - half for first, _ in firsts.values() if first is not None])
+        return _StepPlan(g, t, half, tail_start, firsts, max(0, earliest))
+
+    def _open(self, plan: _StepPlan) -> None:
+        """Reset the running figures at the start of a step."""
+        n, size = self.n, plan.segment.end - plan.segment.start - plan.buffer_start
+        self._reach10 = np.full(n, -1)
+        self._reach90 = np.full(n, -1)
+        self._zmax = np.full(n, -np.inf)
+        self._dip = np.full(n, np.inf)
+        self._last_out = np.full(n, -1)
+        self._cum = np.zeros(n)
+        self._tip_buf = np.empty((n, size))
+        self._torque_buf = np.empty((n, size))
+        self._cum_buf = np.empty((n, size + 1))
+
+    def add(self, k: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
+        """Sample ``k`` (0, 1, 2, ... in order) of every run: ``output`` [rad] and ``torque_nm`` [N*m], shape (N,)."""
+        if k != self._samples:
+            raise ValueError(f"StreamingMetrics.add: sample {k} given, {self._samples} expected")
+        self._samples += 1
+        error = self.reference_rad[k] - output
+        self._squares.add(error ** 2)
+        self._finite &= np.isfinite(output) & np.isfinite(torque_nm)
+        self._peak_output = np.maximum(self._peak_output, np.abs(output))
+        self._peak_torque = np.maximum(self._peak_torque, np.abs(torque_nm))
+        s = int(self._segment_of[k])
+        if s < 0:
+            return
+        plan = self._plans[s]
+        g = plan.segment
+        j = k - g.start
+        if j == 0:
+            self._open(plan)
+        z = (output - g.before) / (g.after - g.before)
+        dip_open = self._reach10 < 0  # the dip window ends with the 10 % crossing, that sample included
+        self._dip = np.where(dip_open, np.minimum(self._dip, z), self._dip)
+        self._reach10 = np.where(dip_open & (z >= 0.1), j, self._reach10)
+        self._reach90 = np.where((self._reach90 < 0) & (z >= 0.9), j, self._reach90)
+        self._zmax = np.maximum(self._zmax, z)
+        self._last_out = np.where(np.abs(z - 1.0) > SETTLING_BAND, j, self._last_out)
+        b = j - plan.buffer_start
+        if b >= 0:
+            self._tip_buf[:, b] = output
+            self._torque_buf[:, b] = torque_nm
+            self._cum_buf[:, b] = self._cum
+        self._cum = self._cum + torque_nm
+        if k == g.end - 1:
+            self._cum_buf[:, -1] = self._cum
+            self._close(plan)
+
+    def _close(self, plan: _StepPlan) -> None:
+        """The ``StepMetrics`` of every run for the step that just ended."""
+        g, t, b0 = plan.segment, plan.time_s, plan.buffer_start
+        step = g.after - g.before
+        length = g.end - g.start
+        steady = np.mean(self._tip_buf[:, plan.tail_start - b0:], axis=1)
+        hf = {first: self._high_pass(plan, first) for first, _ in plan.dwell_first.values() if first is not None}
+        t0 = float(t[0])
+        for m in range(self.n):
+            r10, r90, last = int(self._reach10[m]), int(self._reach90[m]), int(self._last_out[m])
+            first, reason = plan.dwell_first[self.bases[m].dwell_s]
+            if first is None:
+                p2p, hf_rms, settled = None, None, False
+            else:
+                z = (self._tip_buf[m, first - b0:] - g.before) / step
+                p2p, hf_rms, settled, reason = dwell_figures(z, hf[first][m], step, self.bases[m])
+            if last < 0:
+                settling: float | None = 0.0
+            elif last == length - 1:
+                settling = None
+            else:
+                settling = float(t[last + 1] - t0)
+            self._steps[m].append(StepMetrics(
+                start_s=t0,
+                end_s=float(t[-1]),
+                step_rad=float(step),
+                rise_time_s=None if r10 < 0 or r90 < 0 else float(t[r90] - t[r10]),
+                overshoot_pct=float(max(0.0, self._zmax[m] - 1.0) * 100.0),
+                undershoot_pct=float(max(0.0, -self._dip[m]) * 100.0),
+                settling_time_s=settling,
+                steady_state_error_rad=float(g.after - steady[m]),
+                dwell_peak_to_peak_rad=p2p,
+                dwell_torque_hf_rms_nm=hf_rms,
+                complete=g.complete,
+                settled=settled,
+                reason=reason,
+            ))
+
+    def _high_pass(self, plan: _StepPlan, first: int) -> np.ndarray:
+        """(N, dwell) ``torque_high_pass`` of every run's step over the dwell starting at sample ``first``."""
+        length = plan.segment.end - plan.segment.start
+        index = np.arange(first, length)
+        low = np.maximum(index - plan.half, 0)
+        high = np.minimum(index + plan.half + 1, length)
+        b0 = plan.buffer_start
+        cum = self._cum_buf
+        return self._torque_buf[:, index - b0] - (cum[:, high - b0] - cum[:, low - b0]) / (high - low)
+
+    def results(self) -> list[RunMetrics]:
+        """Each run's ``RunMetrics`` (as ``run_metrics`` on its full trajectory), once every sample is in."""
+        if self._samples != len(self.time_s):
+            raise ValueError(f"StreamingMetrics.results: {self._samples} of {len(self.time_s)} samples given")
+        rms = np.sqrt(self._squares.total() / len(self.time_s))
+        peak_output = np.where(self._finite, self._peak_output, np.nan)
+        return [run_verdict(tuple(self._steps[m]), float(rms[m]), float(self._peak_torque[m]), float(peak_output[m]),
+                            bool(self._finite[m]), self.bases[m]) for m in range(self.n)]

@@ -1,0 +1,109 @@
+"""Batched closed loop: bit-identical to the one-run loop (trajectory and verdict), whatever the batch."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from flexsim.faults import Fault
+from flexsim.params import BeamParams
+from hil.core.plant import PlantConfig
+from hil.core.settings import SimSettings
+from hil.core.tuning_table import with_tuned
+from hil.studies.batched import BatchedLoop, member_of
+from hil.studies.simulate import simulate
+
+REFERENCE = "square:0.5:10"
+DURATION_S = 30.0
+
+
+def _settings(length_m: float, realistic: bool = False, seed: int = 0, **gains) -> SimSettings:
+    plant = PlantConfig(beam=BeamParams(length_m=length_m), realistic_sensors=realistic, seed=seed)
+    plant, gains, _ = with_tuned(plant, gains)
+    return SimSettings(plant=plant, controller="float", controller_settings=gains, reference=REFERENCE,
+                       duration_s=DURATION_S)
+
+
+MIXED = (
+    _settings(0.4),  # tuned: converges
+    _settings(0.8, realistic=True, seed=3),  # strain noise from each gauge's own stream
+    _settings(0.4, cost="paper", q=1.0, r=1.0, s=0.2, velocity_estimator="tustin"),  # the paper's law
+    _settings(1.2, learning_rate=5.0),  # diverges: the envelope faults it
+    _settings(0.4, realistic=True, seed=1, velocity_estimator="filtered", weight_seed=7),
+)
+
+
+@pytest.fixture(scope="module")
+def batched() -> tuple[BatchedLoop, list]:
+    loop = BatchedLoop([member_of(s) for s in MIXED], REFERENCE, record=True)
+    return loop, loop.run(DURATION_S)
+
+
+@pytest.fixture(scope="module")
+def one_run() -> list:
+    return [simulate(s) for s in MIXED]
+
+
+@pytest.mark.parametrize("index", range(len(MIXED)))
+def test_each_member_equals_its_one_run_loop_bit_for_bit(batched, one_run, index):
+    loop, metrics = batched
+    single = one_run[index].trajectory
+    for name in ("tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "encoder_counts"):
+        np.testing.assert_array_equal(getattr(loop.trajectory, name)[:, index], single.array(name), err_msg=name)
+    np.testing.assert_array_equal(loop.trajectory.strain_adc[:, index], np.array(single.strain_adc, dtype=float))
+    assert metrics[index].as_dict() == one_run[index].metrics.as_dict()
+
+
+def test_the_mix_holds_converging_and_diverging_members(batched):
+    _, metrics = batched
+    verdicts = [m.verdict for m in metrics]
+    assert "diverged" in verdicts and "converged" in verdicts
+    loop, _ = batched
+    assert loop.faulted[3] and not loop.frozen.any()
+
+
+def test_results_do_not_depend_on_batch_size_or_order(batched):
+    loop, metrics = batched
+    order = [4, 1, 3]
+    other = BatchedLoop([member_of(MIXED[i]) for i in order], REFERENCE, record=True)
+    other_metrics = other.run(DURATION_S)
+    for j, i in enumerate(order):
+        np.testing.assert_array_equal(other.trajectory.tip_rad[:, j], loop.trajectory.tip_rad[:, i])
+        assert other_metrics[j].as_dict() == metrics[i].as_dict()
+    alone = BatchedLoop([member_of(MIXED[2])], REFERENCE)
+    assert alone.run(DURATION_S)[0].as_dict() == metrics[2].as_dict()
+
+
+def test_a_member_out_of_the_sensor_range_is_frozen_and_does_not_touch_the_others():
+    settings = [_settings(0.4), _settings(0.4, weight_seed=1), _settings(0.4, weight_seed=2)]
+    clean = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    clean_metrics = clean.run(4.0)
+    poisoned = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    poisoned.x[0] = np.nan  # as if its state had blown up
+    poisoned.x[2] = 1e7  # hub far beyond the encoder model's +-1e6 rad
+    metrics = poisoned.run(4.0)
+    assert poisoned.frozen.tolist() == [True, False, True]
+    assert poisoned.frozen_at_s[0] == 0.0 and np.isnan(poisoned.frozen_at_s[1])
+    assert metrics[0].verdict == metrics[2].verdict == "diverged"
+    assert np.all(np.isnan(poisoned.trajectory.tip_rad[:, 0])) and np.all(poisoned.trajectory.torque_q15[:, 0] == 0)
+    np.testing.assert_array_equal(poisoned.trajectory.tip_rad[:, 1], clean.trajectory.tip_rad[:, 1])
+    assert metrics[1].as_dict() == clean_metrics[1].as_dict()
+
+
+@pytest.mark.parametrize(("change", "field"), [
+    (dict(controller="fixed"), "controller"),
+    (dict(plant=PlantConfig(actuator_lag_s=0.001)), "actuator_lag_s"),
+    (dict(plant=PlantConfig(encoder_faults=(Fault("dropout", 1.0, 2.0),))), "encoder_faults"),
+])
+def test_what_the_batched_loop_does_not_model_is_refused_by_name(change, field):
+    settings = dataclasses.replace(SimSettings(controller="float", duration_s=1.0), **change)
+    with pytest.raises(ValueError, match=field):
+        member_of(settings)
+
+
+def test_members_of_different_shapes_cannot_share_a_batch():
+    two_gauges = SimSettings(plant=PlantConfig(gauge_xi=(0.05, 0.55)), controller="float")
+    with pytest.raises(ValueError, match="gauges"):
+        BatchedLoop([member_of(SimSettings(controller="float")), member_of(two_gauges)], REFERENCE)
