@@ -167,7 +167,8 @@ class BatchedLoop:
         self.hub_row = np.array([r[0] for r in ss_rows])[:, None, :].copy()
         self.tip_row = np.array([r[1] for r in ss_rows])[:, None, :].copy()
         self.strain_rows = np.array([r[2] for r in ss_rows])
-        self.x = np.zeros((n, self.n_states))
+        self._x_buffers = (np.zeros((n, self.n_states, 1)), np.zeros((n, self.n_states, 1)))
+        self.x = self._x_buffers[0][:, :, 0]
         self.encoder_rad_per_count = _stack([2.0 * math.pi / m.plant.config.encoder_counts_per_rev for m in ms])
         self.plant_limit_nm = _stack([float(m.plant.config.torque_limit_nm) for m in ms])
         g = [[gauge for gauge in m.gauges] for m in ms]
@@ -229,6 +230,17 @@ class BatchedLoop:
         self.filt_previous = np.zeros(n)
         self.filt_velocity = np.zeros(n)
         self.strain_previous = np.zeros(n)
+        self._estimators = {c.velocity_estimator for c in cs}
+        self._any_extended = bool(self.extended.any())
+        self._any_truth_tip = bool(self.truth_tip.any())
+        # work arrays of the matrix products and the weight update (allocated once)
+        self._w_hidden_flat = self.w_hidden.reshape(n, -1)
+        self._grad_hidden = np.empty_like(self.w_hidden)
+        self._pre_out = np.empty((n, h, 1))
+        self._dot_out = np.empty((n, 1, 1))
+        self._hub_out = np.empty((n, 1, 1))
+        self._tip_out = np.empty((n, 1, 1))
+        self._strain_out = np.empty((n, self.gauge_count, 1))
 
     # -- running ---------------------------------------------------------------------------------
     def run(self, duration_s: float, on_step: Callable[[int, int], None] | None = None) -> list[RunMetrics]:
@@ -274,71 +286,78 @@ class BatchedLoop:
 
     def _step(self, k: int, time_s: float, reference_rad: float, noise_v: np.ndarray | None) -> None:
         """One control period for every member (``ClosedLoop.step`` with ``FloatController.step``)."""
-        x = self.x
+        x3 = self.x[:, :, None]
         # plant.sample(): truth and sensors
-        hub = np.matmul(self.hub_row, x[:, :, None])[:, 0, 0]
-        tip = np.matmul(self.tip_row, x[:, :, None])[:, 0, 0]
-        strain = np.matmul(self.strain_rows, x[:, :, None])[:, :, 0]
-        bad = ~(np.abs(hub) <= HUB_RANGE_RAD) | ~np.all(np.abs(strain) <= STRAIN_RANGE, axis=1)
-        if bad.any():
+        hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
+        tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
+        strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
+        if not (np.max(np.abs(hub)) <= HUB_RANGE_RAD and np.max(np.abs(strain)) <= STRAIN_RANGE):
+            bad = ~(np.abs(hub) <= HUB_RANGE_RAD) | ~np.all(np.abs(strain) <= STRAIN_RANGE, axis=1)
             self._freeze(bad, time_s)
             hub[bad] = tip[bad] = strain[bad] = 0.0
         encoder = np.floor(hub / self.encoder_rad_per_count)
         bridge_v = self.bridge_v_per_strain * strain / 4.0
         if noise_v is not None:
             bridge_v += noise_v
-        adc = np.minimum(np.maximum(np.floor((self.amp_gain * bridge_v + self.amp_offset_v) / self.lsb_v + 0.5),
-                                    self.code_min), self.code_max)
+        adc = np.floor((self.amp_gain * bridge_v + self.amp_offset_v) / self.lsb_v + 0.5)
+        np.maximum(adc, self.code_min, out=adc)
+        np.minimum(adc, self.code_max, out=adc)
         setpoint = np.floor(reference_rad * self.cpr / (2.0 * math.pi) + 0.5)
         # controller.step(): front end (steps 1-3)
         hub_c = encoder * self.rad_per_count
         strains = adc - self.offsets
+        strain0 = strains[:, 0].copy()
         tip_c = hub_c
         for i in range(self.gauge_count):
             tip_c = tip_c + self.tip_gains[:, i] * strains[:, i]
-        if self.truth_tip.any():
+        if self._any_truth_tip:
             truth = np.floor(tip * self.cpr / (2.0 * math.pi) + 0.5) * self.rad_per_count
             tip_c = np.where(self.truth_tip, truth, tip_c)
         desired = setpoint * self.rad_per_count
         e_tip = desired - tip_c
-        e_hub = desired - hub_c
         v_hub = self._velocity(k, hub_c)
-        if k == 0:
-            strain_rate = np.zeros_like(hub_c)
-        else:
-            strain_rate = (strains[:, 0] - self.strain_previous) / self.period_s
-        self.strain_previous = strains[:, 0].copy()
-        outside = (np.abs(hub_c) > self.env_angle) | (np.abs(v_hub) > self.env_velocity) | np.any(
-            np.abs(strains) > self.env_strain[:, None], axis=1)
+        strain_rate = np.zeros_like(hub_c) if k == 0 else (strain0 - self.strain_previous) / self.period_s
+        self.strain_previous = strain0
+        outside = np.abs(hub_c) > self.env_angle
+        outside |= np.abs(v_hub) > self.env_velocity
+        outside |= np.any(np.abs(strains) > self.env_strain[:, None], axis=1)
         self.faulted |= outside
         run = ~self.faulted
         learn = run & self.prev_ran & self.learning_enabled
         if learn.any():
-            self._learn(learn, e_tip, e_hub, v_hub, strain_rate)
+            self._learn(learn, e_tip, desired - hub_c, v_hub, strain_rate)
         # step 5: inputs; forward pass
         xin = self.x_in
         raw = (np.sin(desired), np.cos(desired), np.sin(hub_c), np.cos(hub_c), v_hub / self.scales[:, 0],
-               strains[:, 0] / self.scales[:, 1], strain_rate / self.scales[:, 2], e_tip / self.scales[:, 3],
+               strain0 / self.scales[:, 1], strain_rate / self.scales[:, 2], e_tip / self.scales[:, 3],
                self.tau_prev_nm / self.limit_nm)
         for i, value in enumerate(raw):
             xin[:, i] = value
-        np.clip(xin[:, :NETWORK_INPUTS], -1.0, 1.0, out=xin[:, :NETWORK_INPUTS])
+        inputs = xin[:, :NETWORK_INPUTS]
+        np.clip(inputs, -1.0, 1.0, out=inputs)
         h = self.hidden_units
-        self.h_aug[:, :h] = np.tanh(np.matmul(self.w_hidden, xin[:, :, None])[:, :, 0])
-        dot = np.matmul(self.w_output[:, None, :], self.h_aug[:, :, None])[:, 0, 0]
-        o = np.array(list(map(math.tanh, dot.tolist())))
-        q15 = np.minimum(np.maximum(np.floor(o * Q15_ONE + 0.5), -Q15_ONE), Q15_ONE - 1.0)
-        q15[~run] = 0.0
+        self.h_aug[:, :h] = np.tanh(np.matmul(self.w_hidden, xin[:, :, None], out=self._pre_out)[:, :, 0])
+        dot = np.matmul(self.w_output[:, None, :], self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
+        o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
+        q15 = np.floor(o * Q15_ONE + 0.5)
+        np.maximum(q15, -Q15_ONE, out=q15)
+        np.minimum(q15, Q15_ONE - 1.0, out=q15)
+        if not run.all():
+            q15[~run] = 0.0
         self.tau_prev_nm = q15 / Q15_ONE * self.limit_nm
         self.prev_ran = run
         self.x_in, self.x_prev = self.x_prev, self.x_in
         self.h_aug, self.h_prev = self.h_prev, self.h_aug
         self.o_prev = o
         # torque -> actuator (ideal: the limit) -> integrator
-        command_nm = q15 / Q15_ONE * self.plant_limit_nm
-        applied = np.minimum(np.maximum(command_nm, -self.plant_limit_nm), self.plant_limit_nm)
-        self.x = np.matmul(self.phi, x[:, :, None])[:, :, 0] + self.gamma * applied[:, None]
-        tip_seen = np.where(self.frozen, np.nan, tip)
+        applied = q15 / Q15_ONE * self.plant_limit_nm
+        np.maximum(applied, -self.plant_limit_nm, out=applied)
+        np.minimum(applied, self.plant_limit_nm, out=applied)
+        self._x_buffers = self._x_buffers[::-1]
+        x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
+        x_next += self.gamma * applied[:, None]
+        self.x = x_next
+        tip_seen = np.where(self.frozen, np.nan, tip) if self.frozen.any() else tip
         self.metrics.add(k, tip_seen, applied)
         if self.trajectory is not None:
             t = self.trajectory
@@ -348,34 +367,42 @@ class BatchedLoop:
     def _velocity(self, k: int, hub: np.ndarray) -> np.ndarray:
         """Hub-velocity estimate [rad/s] of each member's estimator (``firmware_model.estimators``)."""
         t = self.period_s
-        two_over_t = 2.0 / t
-        est = self.estimator
-        # Tustin (Eq. 5)
-        x_t = hub / t if k == 0 else self.tustin_state
-        self.tustin_state = -x_t + two_over_t * hub
-        v_tustin = -2.0 * x_t + two_over_t * hub
-        # filtered difference
-        raw = np.zeros_like(hub) if k == 0 else (hub - self.filt_previous) / t
-        self.filt_previous = hub.copy()
-        self.filt_velocity = self.filt_velocity + self.filter_alpha * (raw - self.filt_velocity)
-        # tracking observer
-        if k == 0:
-            self.obs_position = hub.copy()
-        e = hub - self.obs_position
-        self.obs_position = self.obs_position + (t * self.obs_velocity + self.obs_g1 * e)
-        self.obs_velocity = self.obs_velocity + self.obs_g2_over_t * e
-        return np.where(est == 0, v_tustin, np.where(est == 1, self.filt_velocity, self.obs_velocity))
+        estimates = {}
+        if "tustin" in self._estimators:  # Eq. 5
+            two_over_t = 2.0 / t
+            x_t = hub / t if k == 0 else self.tustin_state
+            self.tustin_state = -x_t + two_over_t * hub
+            estimates["tustin"] = -2.0 * x_t + two_over_t * hub
+        if "filtered" in self._estimators:  # backward difference, first-order low-pass
+            raw = np.zeros_like(hub) if k == 0 else (hub - self.filt_previous) / t
+            self.filt_previous = hub
+            self.filt_velocity = self.filt_velocity + self.filter_alpha * (raw - self.filt_velocity)
+            estimates["filtered"] = self.filt_velocity
+        if "observer" in self._estimators:  # tracking observer
+            if k == 0:
+                self.obs_position = hub.copy()
+            e = hub - self.obs_position
+            self.obs_position = self.obs_position + (t * self.obs_velocity + self.obs_g1 * e)
+            self.obs_velocity = self.obs_velocity + self.obs_g2_over_t * e
+            estimates["observer"] = self.obs_velocity
+        if len(estimates) == 1:
+            return next(iter(estimates.values()))
+        v = np.empty_like(hub)
+        for name, estimate in estimates.items():
+            np.copyto(v, estimate, where=self.estimator == ESTIMATOR_CODES[name])
+        return v
 
     def _learn(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
                strain_rate: np.ndarray) -> None:
         """Eq. 9 and one backprop step on the previous step's inputs, for the members ``learn``."""
         e = np.where(self.extended, self.blend * e_tip + self.one_minus_blend * e_hub, e_tip)
-        strain_rate_n = strain_rate / self.scales[:, 2]
         dj = self.q_c2b * e + self.r * self.tau_prev_nm + self.s_c1b * v_hub
-        dj = np.where(self.extended, dj + self.w_c3b * strain_rate_n, dj)
+        if self._any_extended:
+            dj = np.where(self.extended, dj + self.w_c3b * (strain_rate / self.scales[:, 2]), dj)
         o = self.o_prev
         d_o = dj * self.limit_nm * (1.0 - o * o)
-        d_o[~learn] = 0.0
+        if not learn.all():
+            d_o[~learn] = 0.0
         h = self.hidden_units
         hidden = self.h_prev[:, :h]
         delta = hidden * hidden
@@ -383,8 +410,10 @@ class BatchedLoop:
         delta *= self.w_output[:, :h]
         delta *= d_o[:, None]
         grad_output = self.h_prev * d_o[:, None]
-        grad_hidden = delta[:, :, None] * self.x_prev[:, None, :]
-        grad_hidden *= self.learning_rate[:, None, None]
-        self.w_hidden -= grad_hidden
+        grad = self._grad_hidden
+        np.multiply(delta[:, :, None], self.x_prev[:, None, :], out=grad)
+        flat = grad.reshape(len(learn), -1)
+        flat *= self.learning_rate[:, None]
+        self._w_hidden_flat -= flat
         grad_output *= self.learning_rate[:, None]
         self.w_output -= grad_output
