@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from hil.cli import accuracy, analyze, controller, export_c, hil, paper, plant, replay, report, sim, tune
+from hil.cli import accuracy, analyze, controller, export_c, hil, paper, plant, replay, report, sim, sweep, tune
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
 from hil.logs.mcap_log import package_version
 
@@ -29,6 +29,7 @@ VERBS: dict[str, ModuleType] = {
     "paper": paper,
     "accuracy": accuracy,
     "tune": tune,
+    "sweep": sweep,
     "plant": plant,
     "controller": controller,
     "hil": hil,

@@ -4,4 +4,4 @@ but the CLI.
 """
 
 __all__ = ["accuracy", "accuracy_compare", "accuracy_report", "accuracy_sweep", "analysis_plots", "batched", "batched_metrics", "closed_loop", "fixed_point", "paper", "paper_cases",
-           "paper_report", "simulate"]
+           "paper_report", "simulate", "sweep", "sweep_grid", "sweep_report"]
