@@ -41,7 +41,7 @@ from pathlib import Path
 
 from firmware_model.c_bundle import C_DIR, write_generated
 from firmware_model.c_golden import GoldenOp
-from firmware_model.c_params import config_to_dict, master_weights_qm
+from firmware_model.c_params import config_to_dict
 from firmware_model.config import ControllerConfig
 from firmware_model.fixed_controller import COLUMNS
 from firmware_model.interface import Command, ControllerState, Measurement

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import eig
-from scipy.optimize import brentq
 
 from flexsim.model import Fidelity, FlexibleLinkModel, build_model
 from flexsim.modes import Basis, mode_set

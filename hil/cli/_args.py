@@ -1,4 +1,4 @@
-"""Arguments several verbs share, and their checks: output paths, CAN channels, input files.
+"""Arguments several verbs share, and their checks: output paths, the CAN bus, input files.
 
 Modelled on python-can's ``can/cli.py`` (``add_bus_arguments``): a verb adds the shared option
 with ``add_*`` and checks it with the matching ``check_*`` / ``open_*`` before any work starts,
@@ -12,15 +12,13 @@ import argparse
 import os
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import can
 
-from hil.can.transport import open_bus
+from hil.can.transport import STANDALONE_BROKER_PATH, BusSpec, open_bus, resolve_auto, resolve_bus_spec
 from hil.core.errors import BusError, ConfigError
-
-CHANNEL_HELP = "CAN channel: vcan0, can0, ... (SocketCAN) or uds:/path/broker.sock (flexlink UDS broker)"
 
 
 @contextmanager
@@ -38,11 +36,6 @@ def add_out_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup, 
                      required: bool = False, metavar: str = "DIR") -> None:
     """``--out DIR``: a directory the verb creates (checked by ``check_out_dir``)."""
     parser.add_argument("--out", type=Path, metavar=metavar, required=required, help=help)
-
-
-def add_channel_argument(parser: argparse.ArgumentParser, *, default: str | None = None, help: str = CHANNEL_HELP) -> None:
-    """``--channel``: required unless ``default`` is given."""
-    parser.add_argument("--channel", required=default is None, default=default, help=help)
 
 
 def check_out_dir(path: Path | None, option: str = "--out") -> None:
@@ -100,12 +93,47 @@ def _check_writable(directory: Path, option: str, path: Path) -> None:
         raise ConfigError(f"{option} {str(path)!r} is not writable{where}: {err.strerror or err}") from None
 
 
-def open_channel(channel: str, can_filters: list[dict] | None = None) -> can.BusABC:
-    """The bus of ``channel`` (``hil.can.transport.open_bus``) receiving only ``can_filters`` (python-can
-    filter dicts; None: everything), or a ``BusError`` saying why it cannot open."""
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--interface/--channel/--bitrate`` for every verb that opens a CAN bus (one argument group).
+
+    The options default to "not given", so ``hil.can.transport.bus_spec.resolve_bus_spec`` can fall
+    back to python-can's environment and config files and then to ``auto`` (precedence: command
+    line, python-can config, ``auto``).
+    """
+    group = parser.add_argument_group("CAN bus (default: python-can's CAN_INTERFACE/CAN_CHANNEL/CAN_BITRATE "
+                                      "or config file, else auto)")
+    group.add_argument("--interface", metavar="NAME",
+                       help="python-can interface: socketcan, pcan, kvaser, slcan, gs_usb, ixxat, vector, virtual, "
+                            "flexlink_uds, ... or auto (vcan0 where SocketCAN exists, else a UDS broker)")
+    group.add_argument("--channel", metavar="CH",
+                       help="the interface's channel: vcan0, can0, PCAN_USBBUS1, /dev/ttyACM0, uds:/path/broker.sock, "
+                            "... ('auto' as for --interface)")
+    group.add_argument("--bitrate", type=int, metavar="N",
+                       help="bit rate [bit/s], 10000..1000000 (set on adapters that take it; the run's bus load "
+                            "is checked against it; default the scenario's bitrate_bps, 500000)")
+
+
+def bus_spec_from_args(args: argparse.Namespace) -> BusSpec:
+    """The bus the parsed options name; a bad value is a ``ConfigError`` naming the field."""
+    with validating():
+        return resolve_bus_spec(args.interface, args.channel, args.bitrate)
+
+
+def open_bus_from_args(args: argparse.Namespace, stack: ExitStack,
+                       can_filters: list[dict] | None = None) -> tuple[can.BusABC, BusSpec]:
+    """Open the bus the options name for a node started on its own, receiving only ``can_filters``
+    (python-can filter dicts; None: everything); closed (with any broker) by ``stack``.
+
+    ``auto`` puts a UDS broker at ``STANDALONE_BROKER_PATH`` when there is no vcan0, so a second
+    node started the same way joins it. A bad option is a ``ConfigError``, a bus that does not
+    open a ``BusError`` (one line each).
+    """
+    spec = bus_spec_from_args(args)
     with validating():
         try:
-            return open_bus(channel, can_filters=can_filters)
+            spec = resolve_auto(spec, stack, STANDALONE_BROKER_PATH)
+            bus = open_bus(spec, can_filters=can_filters)
         except can.CanError as err:
             raise BusError(str(err)) from err
-
+    stack.callback(bus.shutdown)
+    return bus, spec

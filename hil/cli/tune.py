@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from hil.cli._args import add_out_argument, check_out_dir, validating
 from hil.core.jsonvalue import to_json_value

@@ -2,7 +2,7 @@
 
 ``python -m hil.rig.rogue --channel CH --rate-hz 2000 [--seed 1]`` sends until SIGTERM/SIGINT
 (``start_rogue`` does that for the HIL benchmark and returns the process). The ids are
-standard ids whose base (``id & 0x7F0``) is no flexlink message at all, so every receiver's
+standard ids whose base (``id & BASE_ID_MASK``) is no flexlink message at all, so every receiver's
 ``Decoder`` calls them ``foreign`` and the nodes' receive filters keep them out; the payload
 (0..8 bytes) is random. Frame ``n`` is due at ``start + n / rate_hz`` (absolute schedule, no
 drift); a sender that fell behind catches up with at most ``MAX_BURST`` frames at once.

@@ -9,6 +9,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
+    [drive]                           # profile = "flexlink" | "odrive", node_id, fault_at_s (hil.nodes.drives.profile)
     tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
                                       #   ([controller_settings] and [plant] gauge_xi override it)
     recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
@@ -65,6 +66,8 @@ from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.nodes.drives.base import PROFILES
+from hil.nodes.drives.profile import DriveSettings, drive_settings
 from hil.core.tuning_table import with_tuned
 from hil.core.typecheck import check_table, check_tables, check_types
 from hil.rig.busload import DEFAULT_BITRATE_BPS, check_bus_load
@@ -75,8 +78,8 @@ TIMING_MODES = ("realtime", "lockstep")
 EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id", "recover",
-                  "weights_path", "tuned", "beam", "plant", "controller_settings", "pass", "fault", "parameters",
-                  "bitrate_bps"}
+                  "weights_path", "tuned", "drive", "beam", "plant", "controller_settings", "pass", "fault",
+                  "parameters", "bitrate_bps"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
@@ -175,6 +178,7 @@ class Scenario:
     passes: PassCriteria
     data: dict[str, Any]
     parameters: tuple[HostCommand, ...] = ()
+    drive: DriveSettings = DriveSettings()
     recover: bool = False
     bitrate_bps: int = DEFAULT_BITRATE_BPS
 
@@ -201,7 +205,8 @@ def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
 def with_overrides(data: dict[str, Any], *, length_m: float | None = None, controller: str | None = None,
                    reference: str | None = None, duration_s: float | None = None,
                    timing: str | None = None, period_s: float | None = None,
-                   bitrate_bps: int | None = None) -> dict[str, Any]:
+                   bitrate_bps: int | None = None, drive: str | None = None,
+                   node_id: int | None = None) -> dict[str, Any]:
     """A copy of scenario ``data`` with the command-line settings that are not None applied."""
     data = json.loads(json.dumps(data))
     top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing,
@@ -211,6 +216,13 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
         data.setdefault("beam", {})["length_m"] = length_m
     if period_s is not None:
         data.setdefault("plant", {})["period_s"] = period_s
+    if drive is not None:
+        data.setdefault("drive", {})["profile"] = drive
+    if node_id is not None:
+        if data.get("drive", {}).get("profile", "flexlink") == "flexlink":
+            data["node_id"] = node_id
+        else:
+            data["drive"]["node_id"] = node_id
     return data
 
 
@@ -254,9 +266,15 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         passes=_pass_criteria(check_table("scenario pass", data.get("pass", {}))),
         data=data,
         parameters=_host_commands(data.get("parameters", []), settings),
+        drive=_drive(check_table("scenario drive", data.get("drive", {}))),
         recover=bool(data.get("recover", False)),
         bitrate_bps=bitrate_bps,
     )
+
+
+def _drive(table: dict[str, Any]) -> DriveSettings:
+    check_types("scenario drive", DriveSettings, table)
+    return drive_settings(table)
 
 
 def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]]) -> PlantConfig:
@@ -389,15 +407,17 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
     parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
     parser.add_argument("--period-s", type=float, help="control period [s] (default 0.008, the paper's; 0.001: 1 kHz)")
-    parser.add_argument("--bitrate-bps", type=int,
-                        help=f"CAN bitrate the bus load is checked against (default {DEFAULT_BITRATE_BPS})")
+    parser.add_argument("--drive", choices=PROFILES, help="drive profile: flexlink (the project's frames) or odrive "
+                        "(CANSimple 0.6.x + a gauge node); default flexlink")
+    parser.add_argument("--node-id", type=int, help="the drive's node id (odrive 0..63, default 1); with flexlink the "
+                        "arm's node id 0..7")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides."""
     overrides = {"length_m": args.length_m, "controller": args.controller, "reference": args.reference,
                  "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
-                 "bitrate_bps": args.bitrate_bps}
+                 "bitrate_bps": getattr(args, "bitrate", None), "drive": args.drive, "node_id": args.node_id}
     if args.scenario is None:
         return scenario_from_dict(with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides))
     path = Path(args.scenario)

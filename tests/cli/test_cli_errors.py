@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from hil.can.protocol import frame_id
 from hil.can.transport import open_bus
 from hil.cli import main
 from hil.logs.mcap_log import RunLog, read_run
@@ -78,10 +79,12 @@ def test_uds_channel_in_a_missing_directory(tmp_path, capsys):
     assert not (tmp_path / "r" / "run.mcap").exists()
 
 
-def test_controller_on_a_uds_channel_without_broker(tmp_path, capsys):
-    code, err = _run(["controller", "--channel", f"uds:{tmp_path / 'none.sock'}"], capsys)
+def test_controller_on_a_uds_channel_in_a_missing_directory(capsys):
+    # (a uds: channel nobody serves gets a broker of the node's own, so a second node joins it: only
+    # a broker that cannot start is an error)
+    code, err = _run(["controller", "--channel", "uds:/nonexistent/dir/bus.sock"], capsys)
     assert code == 1
-    _assert_one_line(err, "controller", "no flexlink UDS broker", "No such file")
+    _assert_one_line(err, "controller", "/nonexistent/dir", "does not exist")
 
 
 @pytest.mark.parametrize("argv", OUT_VERBS, ids=lambda a: a[0])
@@ -191,7 +194,8 @@ def test_a_closed_stdout_is_quiet():
 def _live_samples(path: Path) -> int:
     """PlantTruthAngles frames (one per plant sample) in the complete chunks of a run log being written."""
     frames = read_run(path).messages.get("/can/frames", []) if path.exists() else []
-    return sum(m.data["id"] == 0x700 for m in frames)
+    truth_id = frame_id("PlantTruthAngles", 0)
+    return sum(m.data["id"] == truth_id for m in frames)
 
 
 def test_ctrl_c_during_hil_run_stops_nodes_finalises_log_and_writes_report(tmp_path):

@@ -4,7 +4,7 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil.can.protocol import Decoder, Encoder
+from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.core.settings import SimSettings, prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.plant_node import PlantNode
@@ -34,12 +34,12 @@ def test_sensor_frame_answered_with_torque_for_that_sample():
 
 
 @pytest.mark.parametrize("frame", [
-    can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=True),          # extended id
+    can.Message(arbitration_id=0x690, data=bytes(8), is_extended_id=True),          # extended id
     can.Message(arbitration_id=0x111, data=bytes(8), is_extended_id=False),         # other node id
     can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False),         # unknown id
-    can.Message(arbitration_id=0x110, data=bytes(3), is_extended_id=False),         # wrong length
-    can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False),         # bad CRC
-    can.Message(arbitration_id=0x110, is_remote_frame=True, dlc=8, is_extended_id=False),
+    can.Message(arbitration_id=0x690, data=bytes(3), is_extended_id=False),         # wrong length
+    can.Message(arbitration_id=0x690, data=bytes(8), is_extended_id=False),         # bad CRC
+    can.Message(arbitration_id=0x690, is_remote_frame=True, dlc=8, is_extended_id=False),
 ])
 def test_malformed_and_foreign_frames_are_counted_and_dropped(frame):
     node, _ = _node()
@@ -166,7 +166,7 @@ def _serve(controller, plant_node, samples, now_s):
             for answer in controller.on_frame(frame, now_s):
                 stale = plant_node.stale_torque
                 plant_node.on_frame(answer, now_s)
-                accepted += plant_node.stale_torque == stale and answer.arbitration_id & 0x7F0 == 0x100
+                accepted += plant_node.stale_torque == stale and answer.arbitration_id == frame_id("TorqueCommand")
         for frame in controller.poll(now_s):
             plant_node.on_frame(frame, now_s)
         for frame in plant_node.end_sample():  # deferred frames: truth (ignored) and the heartbeat

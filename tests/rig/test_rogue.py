@@ -4,21 +4,21 @@ import time
 
 import pytest
 
-from hil.can.protocol import Decoder, frame_id
+from hil.can.protocol import NODE_ID_MAX, Decoder, frame_id
 from hil.can.transport import open_bus, start_broker
 from hil.rig.rogue import MAX_BURST, RogueSender, check_rate, foreign_ids, start_rogue, stop_rogue
 
 
 def test_every_rogue_id_is_foreign_to_every_node_id_and_no_flexlink_id_is_rogue():
     ids = set(foreign_ids())
-    decoders = [Decoder(n) for n in range(16)]
+    decoders = [Decoder(n) for n in range(NODE_ID_MAX + 1)]
     sender = RogueSender(1000.0, 0.0, seed=3)
     frames = [sender.frame() for _ in range(2000)]
     for frame in frames:
         assert all(d.decode(frame) is None for d in decoders)
     assert all(d.counters.foreign == len(frames) for d in decoders)
     assert not ids & {frame_id(name, n) for name in ("TorqueCommand", "SensorFrame", "PlantTruthAngles")
-                      for n in range(16)}
+                      for n in range(NODE_ID_MAX + 1)}
     assert len({f.arbitration_id for f in frames}) > 200 and len({bytes(f.data) for f in frames}) > 1500
     assert {f.dlc for f in frames} == set(range(9))
 

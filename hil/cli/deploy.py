@@ -1,0 +1,90 @@
+"""``flexlink deploy check`` (pre-flight checklist, never enables torque) and ``flexlink deploy run`` (the controller against the drive)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from contextlib import ExitStack
+
+from hil.cli._args import add_bus_arguments, add_out_argument, check_out_dir, open_bus_from_args, validating
+from hil.core.errors import ConfigError
+from hil.core.settings import prepare
+from hil.nodes.timing import StopFlag
+from hil.rig.deploy import Limits, deploy_run
+from hil.rig.preflight import listen_odrive, odrive_checklist
+from hil.rig.run import default_out_dir
+from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+
+HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
+        "'run' runs the controller against the drive, logged to MCAP")
+EXIT_FAILED = 1
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink deploy``: the ``check`` sub-command."""
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    check = actions.add_parser("check", help="pre-flight checklist; exit 1 on any failed line", description=HELP)
+    add_bus_arguments(check)
+    add_scenario_arguments(check)
+    check.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
+                       help="the drive's configured torque limit [N*m] (CANSimple cannot read it back)")
+    check.add_argument("--drive-watchdog-s", type=float, metavar="S", help="the drive's configured watchdog timeout [s]")
+    check.add_argument("--listen-s", type=float, default=1.0, help="how long to listen [s] (default 1, 0.3..30)")
+    check.add_argument("--json", action="store_true", help="print the checklist as JSON")
+    check.set_defaults(_action=_check)
+    run_parser = actions.add_parser("run", help="the controller against the drive; stops to zero torque on Ctrl-C, "
+                                    "a fault or a limit breach", description=HELP)
+    add_bus_arguments(run_parser)
+    add_scenario_arguments(run_parser)
+    add_out_argument(run_parser, "run directory (default runs/<time>-deploy)")
+    run_parser.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
+                            help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
+    run_parser.add_argument("--hub-velocity-limit-rad-s", type=float, default=Limits.hub_velocity_rad_s,
+                            help=f"stop beyond this |hub velocity| [rad/s] (default {Limits.hub_velocity_rad_s:g})")
+    run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run_parser.set_defaults(_action=_run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``check`` or ``run``."""
+    return args._action(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The deploy run; exit 1 unless it ran its duration (or was stopped by a signal) without a fault."""
+    with validating():
+        limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
+        scenario = scenario_from_args(args)
+    out = args.out if args.out is not None else default_out_dir("deploy")
+    check_out_dir(out)
+    stop = StopFlag()
+    with ExitStack() as stack:
+        bus, _ = open_bus_from_args(args, stack)
+        summary = deploy_run(scenario, bus, out, limits, stop)
+    print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
+    return 0 if summary["stopped_by"] in ("duration", "stop signal") else EXIT_FAILED
+
+
+def _check(args: argparse.Namespace) -> int:
+    """Listen, print one line per check, exit 1 when any failed."""
+    if not 0.3 <= args.listen_s <= 30.0:
+        raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
+    with validating():
+        scenario = scenario_from_args(args)
+    if scenario.drive.profile != "odrive":
+        raise ConfigError(f"deploy check supports --drive odrive only (got {scenario.drive.profile!r}; "
+                       "cia402 is not implemented yet)")
+    with validating():
+        config = prepare(scenario.settings).config
+    with ExitStack() as stack:
+        bus, spec = open_bus_from_args(args, stack)
+        heard = listen_odrive(bus, scenario.drive.node_id, scenario.node_id, args.listen_s)
+    items = odrive_checklist(heard, config.period_s, config.torque_limit_nm, args.drive_torque_limit_nm,
+                             args.drive_watchdog_s)
+    if args.json:
+        print(json.dumps([{"check": i.name, "passed": i.passed, "detail": i.detail} for i in items]))
+    else:
+        print(f"pre-flight, odrive node {scenario.drive.node_id} on {spec.describe()}:")
+        for item in items:
+            print(f"  [{'PASS' if item.passed else 'FAIL'}] {item.name}: {item.detail}")
+    return 0 if all(i.passed for i in items) else EXIT_FAILED
