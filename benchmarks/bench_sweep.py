@@ -1,0 +1,126 @@
+"""Sweep speed in one run: batched vs one-run loop, Dask 2 workers vs 1, 10,000 x 100 s, batch memory.
+
+- ``batched_speedup``: configurations per second of ``BatchedLoop`` at N = ``--batch`` (1,000) over those
+  of ``simulate()`` (the one-run loop, as ``flexlink sim`` runs it), both for the same simulated time,
+  same machine, same process (float ANN, 0.4 m tuned settings, RK4, 10-s steps).
+- ``dask_2_workers_speedup``: wall time of the same ``--dask-configs`` (2,000) sweep on a Dask
+  ``LocalCluster`` with 1 worker over the one with 2 (clusters started and warmed up before timing).
+  BLAS is pinned to one thread per worker: the nanny's pre-spawn environment sets
+  ``OPENBLAS_NUM_THREADS=MKL_NUM_THREADS=OMP_NUM_THREADS=1`` (the workers report it, ``worker_blas``),
+  and this process sets the same before numpy loads.
+- ``sweep_10000_x_100s_wall_s``: 10,000 configurations x 100 s on 2 workers — measured over
+  ``--long-duration-s`` of simulated time and scaled to 100 s (``--long-duration-s 100`` measures it).
+- ``batch_state_mb_10000``: peak traced memory (``tracemalloc``: numpy's arrays included) of one
+  batch of 10,000 while it runs, construction of the batch included.
+
+    python benchmarks/bench_sweep.py [--json] [--batch 1000] [--duration-s 4] [--dask-configs 2000]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ[_name] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+import tracemalloc  # noqa: E402
+
+from hil.studies.batched import BatchedLoop, member_of  # noqa: E402
+from hil.studies.simulate import simulate  # noqa: E402
+from hil.studies.sweep import jobs_of, run_sweep, worker_environment  # noqa: E402
+from hil.studies.sweep_grid import OPTIONS, SweepSpec  # noqa: E402
+
+REFERENCE = "square:0.5:20"
+
+
+def spec(configs: int, duration_s: float) -> SweepSpec:
+    """``configs`` points at 0.4 m (tuned), differing in weight seed and Q, ``duration_s`` each."""
+    return SweepSpec({"weight_seed": tuple(range(configs))}, OPTIONS | {"duration_s": duration_s, "reference": REFERENCE})
+
+
+def one_run_rate(duration_s: float, runs: int = 3) -> float:
+    """Configurations per second of ``simulate()`` for runs of ``duration_s``."""
+    jobs = jobs_of(spec(runs, duration_s))
+    start = time.perf_counter()
+    for job in jobs:
+        simulate(job.settings)
+    return runs / (time.perf_counter() - start)
+
+
+def batched_rate(n: int, duration_s: float) -> float:
+    """Configurations per second of one ``BatchedLoop`` of ``n`` for ``duration_s`` (construction excluded)."""
+    members = [member_of(job.settings) for job in jobs_of(spec(n, duration_s))]
+    loop = BatchedLoop(members, REFERENCE)
+    start = time.perf_counter()
+    loop.run(duration_s)
+    return n / (time.perf_counter() - start)
+
+
+def dask_wall_s(workers: int, configs: int, duration_s: float, batch_size: int) -> tuple[float, dict]:
+    """Wall time [s] of a ``configs`` sweep on a warmed-up LocalCluster of ``workers``, and a worker's BLAS variables."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        environment = next(iter(client.run(worker_environment).values()))
+        run_sweep(jobs_of(spec(2 * workers, 0.5)), scheduler=cluster.scheduler_address, workers=workers, batch_size=1)
+        jobs = jobs_of(spec(configs, duration_s))
+        summary = run_sweep(jobs, scheduler=cluster.scheduler_address, workers=workers, batch_size=batch_size)
+    return summary.wall_s, environment
+
+
+def batch_memory_mb(n: int) -> float:
+    """Peak traced memory [MB] of building and running (0.4 s) one batch of ``n``."""
+    jobs = jobs_of(spec(n, 0.4))
+    tracemalloc.start()
+    loop = BatchedLoop([member_of(job.settings) for job in jobs], REFERENCE)
+    loop.run(0.4)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return peak / 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    parser.add_argument("--batch", type=int, default=1000)
+    parser.add_argument("--duration-s", type=float, default=4.0, help="simulated time of the rate runs [s]")
+    parser.add_argument("--dask-configs", type=int, default=2000)
+    parser.add_argument("--dask-duration-s", type=float, default=10.0)
+    parser.add_argument("--long-duration-s", type=float, default=5.0, help="simulated time of the 10,000 sweep [s]")
+    args = parser.parse_args()
+    single = one_run_rate(args.duration_s)
+    batched = batched_rate(args.batch, args.duration_s)
+    one, _ = dask_wall_s(1, args.dask_configs, args.dask_duration_s, 500)
+    two, environment = dask_wall_s(2, args.dask_configs, args.dask_duration_s, 500)
+    long_wall, _ = dask_wall_s(2, 10_000, args.long_duration_s, 1000)
+    result = {
+        "one_run_configs_per_s": single,
+        "batched_configs_per_s": batched,
+        "batched_speedup": batched / single,
+        "batch": args.batch,
+        "rate_duration_s": args.duration_s,
+        "dask_1_worker_wall_s": one,
+        "dask_2_workers_wall_s": two,
+        "dask_2_workers_speedup": one / two,
+        "dask_configs": args.dask_configs,
+        "dask_duration_s": args.dask_duration_s,
+        "worker_blas": environment,
+        "sweep_10000_measured_wall_s": long_wall,
+        "sweep_10000_measured_duration_s": args.long_duration_s,
+        "sweep_10000_x_100s_wall_s": long_wall * 100.0 / args.long_duration_s,
+        "batch_state_mb_10000": batch_memory_mb(10_000),
+        "load_average": os.getloadavg()[0],
+    }
+    if args.json:
+        print(json.dumps(result))
+        return
+    for key, value in result.items():
+        print(f"{key:34s} {value:.4g}" if isinstance(value, float) else f"{key:34s} {value}")
+
+
+if __name__ == "__main__":
+    main()
