@@ -32,6 +32,7 @@ from hil.cli import (
     replay,
     report,
     sim,
+    sweep,
     tune,
 )
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
@@ -43,6 +44,7 @@ VERBS: dict[str, ModuleType] = {
     "paper": paper,
     "accuracy": accuracy,
     "tune": tune,
+    "sweep": sweep,
     "plant": plant,
     "controller": controller,
     "hil": hil,
