@@ -23,7 +23,7 @@ from pathlib import Path
 from bench_hil import frame_bits
 
 from hil.can.protocol import frame_id
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import frame_data, read_run
 from hil.rig.run import run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 
@@ -59,7 +59,7 @@ def measure(profile: str, duration_s: float, channel: str, out: Path) -> dict:
     for m in frames:
         kind = _kind(profile, m.data["id"])
         counts[kind] += 1
-        bits[kind] += frame_bits(m.data["id"], bytes.fromhex(m.data["data"]))
+        bits[kind] += frame_bits(m.data["id"], frame_data(m.data))
     rig_bits = sum(v for k, v in bits.items() if k != "debug")
     return {
         "profile": profile, "transport": summary["transport"], "passed": summary["passed"],

@@ -30,7 +30,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import frame_data, read_run
 from hil.rig.busload import frame_bits
 from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
@@ -50,7 +50,7 @@ def bus_load(mcap: Path, duration_s: float, bitrate_bps: int) -> tuple[float, fl
     frames = read_run(mcap).messages["/can/frames"]
     rogue, own, total = set(foreign_ids()), 0, 0
     for m in frames:
-        bits = frame_bits(m.data["id"], bytes.fromhex(m.data["data"]))
+        bits = frame_bits(m.data["id"], frame_data(m.data))
         total += bits
         own += 0 if m.data["id"] in rogue else bits
     span_s = frames[-1].data["timestamp_s"] - frames[0].data["timestamp_s"] if len(frames) > 1 else duration_s

@@ -4,10 +4,13 @@
 at least every ``FLUSH_INTERVAL_S`` while messages arrive, straight to the kernel (the file
 is unbuffered), so a killed process loses only the chunk in progress. Topics:
 
-``/can/frames``      every CAN frame, both directions: id, dlc, data (hex), direction, timestamp.
-``/can/<Message>``   one topic per decoded flexlink message (physical signal values).
-anything else        registered on the fly by ``log`` (plant truth, telemetry, step timing);
-                     the JSON schema is inferred from the first payload unless given.
+``/can/frames``      every CAN frame, both directions: id, dlc, data (base64), direction, timestamp
+                     (registered with the first frame: a sim log has none).
+``/can/<Message>``   one topic per decoded flexlink message (physical signal values; schema from
+                     the DBC with units and value names, ``hil.logs.schemas``).
+anything else        registered by the writer with its schema (``/plant/truth``, ``/timing``:
+                     ``hil.logs.schemas``), or on the fly by ``log`` with a schema inferred from
+                     the first payload.
 
 Every file carries the metadata record ``flexlink`` (package and protocol version, Python,
 creation time) and the DBC as an attachment. ``RunLog`` is a context manager; together with
@@ -17,6 +20,7 @@ creation time) and the DBC as an attachment. ``RunLog`` is a context manager; to
 
 from __future__ import annotations
 
+import base64
 import json
 import platform
 import signal
@@ -37,27 +41,13 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from hil.can.protocol import DBC_PATH, PROTOCOL_VERSION, DecodedFrame
+from hil.logs.schemas import DIRECTIONS, can_frame_schema, decoded_schema
 
 CAN_FRAMES_TOPIC = "/can/frames"
 DECODED_TOPIC_PREFIX = "/can/"
 CHUNK_SIZE_BYTES = 32 * 1024
 FLUSH_INTERVAL_S = 0.5
 Direction = str  # "rx" or "tx"
-DIRECTIONS = ("rx", "tx")
-
-CAN_FRAME_SCHEMA: dict[str, Any] = {
-    "title": "flexlink.CanFrame",
-    "type": "object",
-    "properties": {
-        "id": {"type": "integer", "description": "arbitration id"},
-        "extended": {"type": "boolean"},
-        "dlc": {"type": "integer"},
-        "data": {"type": "string", "description": "payload bytes, hex"},
-        "direction": {"type": "string", "enum": list(DIRECTIONS)},
-        "timestamp_s": {"type": "number", "description": "frame timestamp, s since the epoch"},
-    },
-    "required": ["id", "dlc", "data", "direction", "timestamp_s"],
-}
 
 _JSON_TYPES: tuple[tuple[type, str], ...] = (
     (bool, "boolean"), (int, "integer"), (float, "number"), (str, "string"),
@@ -104,7 +94,6 @@ class RunLog:
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         })
         self.add_attachment(DBC_PATH.name, DBC_PATH.read_bytes(), media_type="text/plain")
-        self.register_topic(CAN_FRAMES_TOPIC, CAN_FRAME_SCHEMA)
 
     @property
     def topics(self) -> tuple[str, ...]:
@@ -134,15 +123,21 @@ class RunLog:
         """Log a CAN frame on ``/can/frames``; log time is the frame timestamp (or now if 0)."""
         if direction not in DIRECTIONS:
             raise ValueError(f"direction = {direction!r}; allowed {DIRECTIONS}")
+        if CAN_FRAMES_TOPIC not in self._channels:
+            self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
         self.log(CAN_FRAMES_TOPIC, {
             "id": frame.arbitration_id, "extended": frame.is_extended_id, "dlc": frame.dlc,
-            "data": bytes(frame.data).hex(), "direction": direction, "timestamp_s": frame.timestamp,
+            "data": base64.b64encode(bytes(frame.data)).decode("ascii"), "direction": direction,
+            "timestamp_s": frame.timestamp,
         }, _frame_time_ns(frame.timestamp))
 
     def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
         """Log a decoded flexlink message on ``/can/<name>`` with physical signal values."""
+        topic = DECODED_TOPIC_PREFIX + frame.name
+        if topic not in self._channels:
+            self.register_topic(topic, decoded_schema(frame.name))
         payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **frame.physical()}
-        self.log(DECODED_TOPIC_PREFIX + frame.name, payload, _frame_time_ns(frame.timestamp_s))
+        self.log(topic, payload, _frame_time_ns(frame.timestamp_s))
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
@@ -286,5 +281,10 @@ def _collect(run: RunData, channels: dict[int, Channel], record: object) -> None
 def logged_frames(run: RunData) -> list[tuple[can.Message, Direction]]:
     """The frames of ``/can/frames`` as ``can.Message`` with their direction, in log-time order."""
     return [(can.Message(arbitration_id=m.data["id"], is_extended_id=bool(m.data.get("extended", False)),
-                         dlc=m.data["dlc"], data=bytes.fromhex(m.data["data"]), timestamp=m.data["timestamp_s"]),
+                         dlc=m.data["dlc"], data=frame_data(m.data), timestamp=m.data["timestamp_s"]),
              m.data["direction"]) for m in run.messages.get(CAN_FRAMES_TOPIC, [])]
+
+
+def frame_data(record: Mapping[str, Any]) -> bytes:
+    """The payload bytes of one ``/can/frames`` record (base64 in the log)."""
+    return base64.b64decode(record["data"])

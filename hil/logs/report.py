@@ -1,7 +1,7 @@
 """The report of one run, built from its MCAP file alone (``flexlink report``).
 
 ``build_report(path)`` reads a HIL run (``hil.rig.run``: ``/can/*``, ``/plant/truth``, ``/timing``,
-metadata ``run_config`` and ``summary``) or a simulation run (``hil.logs.sim_log``: ``/sim/*``) and
+metadata ``run_config`` and ``summary``) or a simulation run (``hil.logs.sim_log``: ``/plant/truth``, ``/sim/*``) and
 gathers:
 
 - the closed-loop trajectory and its ``hil.core.metrics.run_metrics`` (tip vs reference, torque);
@@ -54,11 +54,11 @@ from hil.nodes.timing import percentiles  # noqa: E402
 
 TRUTH_TOPIC = "/plant/truth"
 TIMING_TOPIC = "/timing"
-SIM_PLANT_TOPIC = "/sim/plant"
-SIM_TORQUE_TOPIC = "/sim/torque"
+SIM_STATE_TOPIC = "/sim/state"
+SIM_CONTROLLER_TOPIC = "/sim/controller"
 SOURCE_TRUTH = "plant truth (/plant/truth)"
 SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has no /plant/truth)"
-SOURCE_SIM = "simulation (/sim/plant, /sim/torque)"
+SOURCE_SIM = "simulation (/plant/truth, /sim/controller)"
 TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"
 TIMING_KEYS = ("lateness_s", "roundtrip_s")
 MAX_TRUTH_GAP = 16
@@ -104,7 +104,7 @@ def build_report(path: str | Path) -> RunReport:
     run = read_run(path)
     if not run.messages and not run.metadata:
         raise ValueError(f"{path} holds no MCAP record (not an MCAP file, or cut before its first record)")
-    if SIM_PLANT_TOPIC in run.messages:
+    if SIM_STATE_TOPIC in run.messages:
         return _sim_report(path, run)
     return _hil_report(path, run)
 
@@ -260,13 +260,13 @@ def _transitions(events: Sequence[tuple[float, int]]) -> list[dict[str, Any]]:
 
 # -- simulation runs --------------------------------------------------------------------------
 def _sim_report(path: Path, run: RunData) -> RunReport:
-    plant, torque = run.messages[SIM_PLANT_TOPIC], run.messages.get(SIM_TORQUE_TOPIC, [])
-    rows = min(len(plant), len(torque))
-    p, q = [m.data for m in plant[:rows]], [m.data for m in torque[:rows]]
+    plant, controller = run.messages.get(TRUTH_TOPIC, []), run.messages.get(SIM_CONTROLLER_TOPIC, [])
+    rows = min(len(plant), len(controller))
+    p, q = [m.data for m in plant[:rows]], [m.data for m in controller[:rows]]
     trajectory = Trajectory(
         time_s=[d["time_s"] for d in p], reference_rad=[d["reference_rad"] for d in p],
-        hub_rad=[d["hub_angle_rad"] for d in p], tip_rad=[d["tip_angle_rad"] for d in p],
-        torque_q15=[d["torque_q15"] for d in q], applied_torque_nm=[d["applied_torque_nm"] for d in q],
+        hub_rad=[d["hub_rad"] for d in p], tip_rad=[d["tip_rad"] for d in p],
+        torque_q15=[d["torque_q15"] for d in p], applied_torque_nm=[d["applied_torque_nm"] for d in p],
     )
     metrics, note = score(trajectory, metadata_values(run, "verdict_basis"))
     states = _transitions([(d["time_s"], d["controller_state"]) for d in q])

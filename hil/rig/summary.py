@@ -18,6 +18,7 @@ from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog
+from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
 from hil.nodes.step_log import FIELDS, STEP_DTYPE, read_step_log
 from hil.nodes.timing import percentiles
 from hil.rig.criteria import evaluate
@@ -38,11 +39,13 @@ def _log_plant_steps(log: RunLog, steps: np.ndarray) -> None:
     """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
     frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer."""
     truth = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
+    log.register_topic(PLANT_TRUTH_TOPIC, PLANT_TRUTH_SCHEMA)
+    log.register_topic(TIMING_TOPIC, TIMING_SCHEMA)
     for row in steps:
         values = {name: _json_scalar(row[name]) for name in FIELDS}
         t_ns = round(values["wall_s"] * 1e9)
-        log.log("/plant/truth", {"sample": values["sample"], **{k: values[k] for k in truth}}, t_ns)
-        log.log("/timing", {"sample": values["sample"], "lateness_s": values["lateness_s"],
+        log.log(PLANT_TRUTH_TOPIC, {"sample": values["sample"], **{k: values[k] for k in truth}}, t_ns)
+        log.log(TIMING_TOPIC, {"sample": values["sample"], "lateness_s": values["lateness_s"],
                             "roundtrip_s": values["roundtrip_s"], "answered": values["answered"]}, t_ns)
 
 

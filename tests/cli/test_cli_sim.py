@@ -10,7 +10,7 @@ from hil.cli import main
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 from hil.logs.mcap_log import read_run
-from hil.logs.sim_log import TORQUE_TOPIC
+from hil.logs.schemas import PLANT_TRUTH_TOPIC
 from hil.studies.simulate import simulate
 
 SHORT = ["--duration-s", "2", "--reference", "square:0.5:2"]
@@ -57,7 +57,7 @@ def test_readable_summary_and_out_directory(capsys, tmp_path):
     image = matplotlib.image.imread(out_dir / "run.png")
     assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
     log = read_run(out_dir / "run.mcap")
-    assert log.complete and len(log.messages[TORQUE_TOPIC]) == 250
+    assert log.complete and len(log.messages[PLANT_TRUTH_TOPIC]) == 250
     assert json.loads(log.metadata["metrics"]["rms_error_rad"]) == metrics["rms_error_rad"]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import signal
 import subprocess
@@ -44,7 +45,7 @@ def test_log_round_trip_with_schemas_metadata_and_attachment(tmp_path: Path) -> 
     assert run.complete
     can_msg = run.messages[CAN_FRAMES_TOPIC][0]
     assert can_msg.log_time_ns == 1000_250_000_000
-    assert can_msg.data == {"id": 0x690, "extended": False, "dlc": 8, "data": bytes(frame.data).hex(),
+    assert can_msg.data == {"id": 0x690, "extended": False, "dlc": 8, "data": base64.b64encode(bytes(frame.data)).decode(),
                             "direction": "tx", "timestamp_s": 1000.25}
     assert run.messages["/can/SensorFrame"][0].data["encoder_counts"] == -42
     assert run.messages["/plant/truth"] == [(5, {"tip_angle_rad": 0.125, "sample": 3})]
@@ -70,6 +71,7 @@ def test_bad_use_is_refused(tmp_path: Path) -> None:
     log = RunLog(tmp_path / "r.mcap")
     with pytest.raises(ValueError, match="direction"):
         log.log_can(can.Message(arbitration_id=1), "sideways")
+    log.log_can(can.Message(arbitration_id=1), "rx")
     with pytest.raises(ValueError, match="already registered"):
         log.register_topic(CAN_FRAMES_TOPIC, {})
     log.close()

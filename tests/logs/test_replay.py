@@ -6,7 +6,7 @@ import pytest
 
 from hil.can.protocol import Decoder, frame_id
 from hil.core.settings import SimSettings
-from hil.logs.mcap_log import logged_frames, read_run
+from hil.logs.mcap_log import frame_data, logged_frames, read_run
 from hil.logs.replay import feed, parse_settings, replay_node, replay_run
 from hil.logs.report import metadata_values
 from hil.logs.sim_log import write_sim_log
@@ -37,7 +37,7 @@ def retuned_mcap(tmp_path_factory):
 
 def _recorded_torque_payloads(path):
     frames = [m.data for m in read_run(path).messages["/can/frames"]]
-    return [bytes.fromhex(f["data"]) for f in frames if f["id"] == frame_id("TorqueCommand")]
+    return [frame_data(f) for f in frames if f["id"] == frame_id("TorqueCommand")]
 
 
 def test_replay_of_a_lockstep_run_matches_every_torque_command(hil_mcap):

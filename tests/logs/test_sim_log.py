@@ -1,7 +1,9 @@
 """write_sim_log: read back with the mcap library's own reader; messages equal the trajectory."""
 
 import json
+import time
 
+import jsonschema
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -9,7 +11,8 @@ from mcap.reader import make_reader
 from flexsim.faults import Fault
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
-from hil.logs.sim_log import CONTROLLER_TOPIC, PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, write_sim_log
+from hil.logs.schemas import PLANT_TRUTH_TOPIC, TIMING_TOPIC
+from hil.logs.sim_log import CONTROLLER_TOPIC, SENSORS_TOPIC, STATE_TOPIC, write_sim_log
 from hil.studies.simulate import simulate
 
 SETTINGS = SimSettings(
@@ -39,20 +42,24 @@ def logged(tmp_path_factory):
 def test_every_topic_has_one_message_per_period_stamped_with_sim_time(logged):
     result, messages, _, _ = logged
     periods = len(result.trajectory.time_s)
-    for topic in (PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, CONTROLLER_TOPIC):
-        stamps = [stamp for stamp, _ in messages[topic]]
+    start_ns = messages[PLANT_TRUTH_TOPIC][0][0]
+    assert abs(start_ns * 1e-9 - time.time()) < 3600  # a real time base: the file's creation, not 1970
+    for topic in (PLANT_TRUTH_TOPIC, TIMING_TOPIC, STATE_TOPIC, SENSORS_TOPIC, CONTROLLER_TOPIC):
+        stamps = [stamp - start_ns for stamp, _ in messages[topic]]
         assert stamps == [round(k * 0.008 * 1e9) for k in range(periods)], topic
 
 
 def test_plant_truth_and_modal_state_equal_the_run(logged):
     result, messages, _, _ = logged
-    rows = [data for _, data in messages[PLANT_TOPIC]]
+    rows = [data for _, data in messages[PLANT_TRUTH_TOPIC]]
     t = result.trajectory
-    assert [r["tip_angle_rad"] for r in rows] == t.tip_rad
-    assert [r["hub_angle_rad"] for r in rows] == t.hub_rad
+    assert [r["tip_rad"] for r in rows] == t.tip_rad
+    assert [r["hub_rad"] for r in rows] == t.hub_rad
     assert [r["reference_rad"] for r in rows] == t.reference_rad
+    assert [r["sample"] for r in rows] == list(range(len(t.time_s)))
     names = result.plant.model.ss.state_names
-    np.testing.assert_array_equal([[r[n] for n in names] for r in rows], result.plant_states)
+    states = [data for _, data in messages[STATE_TOPIC]]
+    np.testing.assert_array_equal([[r[n] for n in names] for r in states], result.plant_states)
 
 
 def test_sensors_torque_and_telemetry_equal_the_run(logged):
@@ -62,20 +69,24 @@ def test_sensors_torque_and_telemetry_equal_the_run(logged):
     assert [s["encoder_counts"] for s in sensors] == t.encoder_counts
     assert None in t.encoder_counts  # the dropout is logged as null
     assert [(s["strain_adc_0"],) for s in sensors] == t.strain_adc
-    torque = [data for _, data in messages[TORQUE_TOPIC]]
-    assert [m["torque_q15"] for m in torque] == t.torque_q15
-    assert [m["applied_torque_nm"] for m in torque] == t.applied_torque_nm
-    assert [m["controller_state"] for m in torque] == t.state
+    truth = [data for _, data in messages[PLANT_TRUTH_TOPIC]]
+    assert [m["torque_q15"] for m in truth] == t.torque_q15
+    assert [m["applied_torque_nm"] for m in truth] == t.applied_torque_nm
     telemetry = [data for _, data in messages[CONTROLLER_TOPIC]]
-    assert [{k: v for k, v in m.items() if k != "time_s"} for m in telemetry] == t.telemetry
+    assert [m["controller_state"] for m in telemetry] == t.state
+    assert [{k: v for k, v in m.items() if k not in ("time_s", "controller_state")} for m in telemetry] == t.telemetry
 
 
-def test_schemas_are_json_schemas_covering_every_field(logged):
+def test_every_message_validates_against_its_topics_json_schema(logged):
     _, messages, _, schemas = logged
-    for topic in (PLANT_TOPIC, SENSORS_TOPIC, TORQUE_TOPIC, CONTROLLER_TOPIC):
+    assert set(messages) == {PLANT_TRUTH_TOPIC, TIMING_TOPIC, STATE_TOPIC, SENSORS_TOPIC, CONTROLLER_TOPIC}  # no empty channel
+    for topic, rows in messages.items():
         assert schemas[topic].encoding == "jsonschema"
-        properties = json.loads(schemas[topic].data)["properties"]
-        assert set(properties) == set(messages[topic][0][1]), topic
+        schema = json.loads(schemas[topic].data)
+        validator = jsonschema.Draft202012Validator(schema)
+        assert set(schema["properties"]) == set(rows[0][1]), topic
+        for _, data in rows:
+            validator.validate(data)
 
 
 def test_metadata_holds_settings_controller_config_metrics_and_version(logged):

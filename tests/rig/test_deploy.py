@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from hil.can.transport import open_bus, start_broker
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import frame_data, read_run
 from hil.nodes.drives import cansimple
 from hil.rig.deploy import Limits, deploy_run
 from hil.rig.scenario import scenario_from_dict
@@ -51,9 +51,9 @@ def test_a_deploy_run_steps_logs_and_ends_at_zero_torque(tmp_path) -> None:
     assert any(m.data["id"] == estimates_id and m.data["direction"] == "rx" for m in frames)
     assert any(m.data["id"] == torque_id and m.data["direction"] == "tx" for m in frames)
     last_torque = [m for m in frames if m.data["id"] == torque_id][-1]
-    assert bytes.fromhex(last_torque.data["data"])[:4] == bytes(4)  # the last command is 0 N*m
+    assert frame_data(last_torque.data)[:4] == bytes(4)  # the last command is 0 N*m
     idle = [m for m in frames if m.data["id"] == (NODE << 5) | cansimple.CMD_SET_AXIS_STATE][-1]
-    assert bytes.fromhex(idle.data["data"])[0] == cansimple.AXIS_STATE_IDLE and idle.log_time_ns >= last_torque.log_time_ns
+    assert frame_data(idle.data)[0] == cansimple.AXIS_STATE_IDLE and idle.log_time_ns >= last_torque.log_time_ns
 
 
 def test_a_limit_breach_stops_the_run(tmp_path) -> None:
@@ -61,7 +61,7 @@ def test_a_limit_breach_stops_the_run(tmp_path) -> None:
     assert summary["stopped_by"].startswith("limit: hub angle")
     assert summary["wall_s"] < 1.4
     torque_id = (NODE << 5) | cansimple.CMD_SET_INPUT_TORQUE
-    assert bytes.fromhex([m for m in _frames(tmp_path) if m.data["id"] == torque_id][-1].data["data"])[:4] == bytes(4)
+    assert frame_data([m for m in _frames(tmp_path) if m.data["id"] == torque_id][-1].data)[:4] == bytes(4)
 
 
 def test_a_drive_fault_stops_the_run(tmp_path) -> None:
