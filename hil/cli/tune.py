@@ -41,7 +41,8 @@ def summary(result: TuneResult) -> str:
     ]
     if result.learning_rows:
         cells = ", ".join(f"{lr:g}: {'conv' if ok else 'no'} {rms:.4f} rad" for lr, ok, rms in result.learning_rows)
-        lines.append(f"  learning rate {result.learning_rate:g}  [{cells}]")
+        lines.append(f"  learning rate {result.learning_rate:g}  [batched float runs: {cells}]; fixed point at that "
+                     f"rate: {'converged' if result.fixed_confirmed else 'NOT converged'}")
     return "\n".join(lines)
 
 

@@ -15,10 +15,12 @@ configuration (the tip gains a drive would be commissioned with):
 
 Search: a coarse grid, then Nelder-Mead on a penalised settling time from the best grid points.
 Where no law meets every margin the best penalised one is kept and ``meets_margins`` says so.
-Then the learning rate: closed-loop learning runs (fixed-point controller, realistic sensors,
-learning from random weights) over ``LEARNING_RATE_GRID``; best = converged first, then the
-smallest RMS tip error over the last reference period (``sweep_learning_rate``, shared with
-``flexlink paper --tune``).
+Then the learning rate: closed-loop learning runs (realistic sensors, learning from random
+weights) over ``LEARNING_RATE_GRID``, all rates in one batched float run (``hil.studies.batched``,
+bit-identical to the one-run float loop); best = converged first, then the smallest RMS tip error
+over the last reference period (the rule ``sweep_learning_rate`` applies, shared with ``flexlink
+paper --tune``); the chosen rate is then confirmed by one run of the fixed-point controller (its
+verdict in ``fixed_confirmed``).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
 from hil.core.settings import SimResult, SimSettings
 from hil.core.tuning_table import GAUGE_POSITIONS
+from hil.studies.batched import BatchedLoop, member_of
 from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step, settling_time
 
 MAX_RADIUS = 0.995
@@ -269,6 +272,7 @@ class TuneResult:
     learning_rate: float
     learning_rows: list[tuple[float, bool, float]]
     settings: dict[str, Any]
+    fixed_confirmed: bool | None = None
 
     def entry(self) -> dict[str, Any]:
         """The row for ``hil/core/tuned/tuned.json``."""
@@ -286,6 +290,7 @@ class TuneResult:
                 "nominal": b.nominal.as_dict(),
                 "lqr_settling_s": self.lqr_settling_s, "lqr_tip_weight": self.lqr_tip_weight,
                 "learning_rows": [list(r) for r in self.learning_rows],
+                "fixed_confirmed": self.fixed_confirmed,
             },
         }
 
@@ -307,11 +312,34 @@ def tune_length(length_m: float, gauges: int | None = None, verify: bool = True,
     chosen = min(per_gauges, key=lambda n: penalised_settling(per_gauges[n]) / (1.0 if n == min(counts) else TWO_GAUGE_GAIN))
     best = per_gauges[chosen]
     settings = law_settings(best.kp, best.kd, best.kw, best.alpha)
-    rate, rows = LEARNING_RATE_GRID[1], []
+    rate, rows, confirmed = LEARNING_RATE_GRID[1], [], None
     if verify:
-        rate, rows = sweep_learning_rate(
-            lambda lr: learning_run(length_m, chosen, settings | {"learning_rate": lr}, VERIFY_DURATION_S),
-            learning_rates, step_period_s(length_m))
+        rate, rows = batched_rate_sweep(length_m, chosen, settings, learning_rates, VERIFY_DURATION_S)
+        fixed = learning_run(length_m, chosen, settings | {"learning_rate": rate}, VERIFY_DURATION_S)
+        confirmed = bool(fixed.metrics.converged)
     lqr_settling, lqr_weight = lqr_yardstick(length_m)
     return TuneResult(length_m, chosen, best, per_gauges, lqr_settling, lqr_weight, rate, rows,
-                      settings | {"learning_rate": rate})
+                      settings | {"learning_rate": rate}, confirmed)
+
+
+def batched_rate_sweep(length_m: float, gauges: int, settings: dict[str, Any], rates: tuple[float, ...],
+                       duration_s: float) -> tuple[float, list[tuple[float, bool | None, float]]]:
+    """The learning-rate verification in one batched float run (goal plant, realistic sensors, weight seed 0).
+
+    Returns (best rate, rows of (rate, converged (None: too short), RMS tip error over the last
+    reference period [rad], inf when not finite)); best as ``sweep_learning_rate`` picks it.
+    """
+    plant = goal_plant_config(length_m, gauges, realistic_sensors=True)
+    members = [member_of(SimSettings(plant=plant, controller="float", reference=goal_reference(length_m),
+                                     controller_settings=settings | {"learning_rate": rate, "weight_seed": 0},
+                                     duration_s=duration_s)) for rate in rates]
+    loop = BatchedLoop(members, goal_reference(length_m), record=True)
+    verdicts = loop.run(duration_s)
+    trajectory = loop.trajectory
+    tail = trajectory.time_s >= trajectory.time_s[-1] - step_period_s(length_m)
+    with np.errstate(over="ignore", invalid="ignore"):
+        rms = np.sqrt(np.mean((trajectory.reference_rad[tail, None] - trajectory.tip_rad[tail]) ** 2, axis=0))
+    rows = [(rate, metrics.converged, float(r) if np.isfinite(r) else math.inf)
+            for rate, metrics, r in zip(rates, verdicts, rms)]
+    best = max(rows, key=lambda row: (row[1] is True, -row[2]))
+    return best[0], rows

@@ -1,10 +1,21 @@
 """The tuner: its margins on the shipped settings, a law that must fail them, a short learning run per length."""
 
+import math
+
 import pytest
 
-from hil.core.tuning_table import load_table
+from hil.core.tuning_table import load_table, tuned_entry
 from hil.studies.goal import GOAL_LENGTHS_M, score
-from hil.studies.tune import MAX_RADIUS, MIN_DAMPING, LawEvaluator, goal_plant_config, learning_run, step_period_s
+from hil.studies.tune import (
+    MAX_RADIUS,
+    MIN_DAMPING,
+    LawEvaluator,
+    batched_rate_sweep,
+    goal_plant_config,
+    learning_run,
+    step_period_s,
+    sweep_learning_rate,
+)
 
 TABLE = {round(e.length_m, 3): e for e in load_table()}
 MARGINS_MET_UP_TO_M = 0.8
@@ -63,3 +74,19 @@ def test_a_learning_run_with_an_untuned_law_does_not_converge():
     settings = entry.controller_settings | {"q": 1.0, "s": 0.2, "tip_blend": 1.0, "strain_rate_weight": 0.0}
     result = learning_run(0.4, entry.gauges, settings, 40.0, weight_seed=1)
     assert not score(result, tail_s=40.0).converged
+
+
+def test_the_batched_rate_sweep_gives_the_one_run_loops_rows_and_choice():
+    """The tuner's verification runs all rates in one batched float run: same verdicts, same tail RMS
+    (up to the order of the mean's summation) and the same choice as one float run per rate."""
+    entry = tuned_entry(0.4)
+    settings = {k: v for k, v in entry.controller_settings.items() if k != "learning_rate"}
+    rates = (0.05, 0.5, 5.0)  # the last one diverges
+    best, rows = batched_rate_sweep(0.4, entry.gauges, settings, rates, 30.0)
+    one_run = sweep_learning_rate(lambda lr: learning_run(0.4, entry.gauges, settings | {"learning_rate": lr}, 30.0,
+                                                          controller="float"), rates, step_period_s(0.4))
+    assert best == one_run[0]
+    for (rate, converged, rms), (rate1, converged1, rms1) in zip(rows, one_run[1]):
+        assert (rate, converged) == (rate1, converged1)
+        assert rms == pytest.approx(rms1, rel=1e-12) or rms == rms1 == math.inf
+    assert rows[-1][1] is not True  # the diverging rate is told apart
