@@ -1,6 +1,9 @@
 """The README's commands are the ones the code takes: every ``flexlink …`` command it shows (code blocks and
-inline) parses with the real argument parser, every ``python benchmarks/….py`` script exists and knows the
-options the README gives it, and the README's two fresh-machine commands are the ones ``.ci/run`` runs."""
+inline) parses with the real argument parser, and each one that needs no CAN bus runs to exit 0 on a short
+setting (its duration cut to a few seconds, output into a temporary directory; ``paper`` on one case
+without its report, which needs all eight 100-s cases);
+every ``python benchmarks/….py`` script exists and knows the options the README gives it; the README's
+two fresh-machine commands are the ones ``.ci/run`` runs. (The HIL demo itself runs in ``.ci/check-installed``.)"""
 
 import re
 import shlex
@@ -70,3 +73,47 @@ def test_the_fresh_machine_commands_are_the_ones_ci_runs():
     setup, tests = _code_block_commands()[0:3], _code_block_commands()[3:6]
     assert "flexlink hil run" in setup[-1]
     assert " && ".join(tests) in ci
+
+
+SHORT_DURATION_S = "2"
+NEEDS_A_BUS = ("hil", "plant", "controller", "deploy")
+"""Verbs that open a CAN bus: their README commands are checked by parsing here and run by the HIL tests."""
+
+
+def _short(argv: list[str], out_dir: Path) -> list[str]:
+    """``argv`` with its duration cut, its outputs in ``out_dir`` and ``paper`` on one case."""
+    args = build_parser().parse_args(argv)
+    short, skip = [], False
+    for word in argv:
+        if skip:
+            skip = False
+            continue
+        if word in ("--duration-s", "--long-horizon-s", "--out", "--plot"):
+            skip = True
+            continue
+        short.append(word)
+    if hasattr(args, "duration_s"):
+        short += ["--duration-s", SHORT_DURATION_S]
+    if argv[0] == "paper":  # --out regenerates all eight 100-s cases (minutes); one short case instead
+        return short + ["--case", "fig5"]
+    for option in ("out", "plot"):
+        if getattr(args, option, None) is not None:
+            short += [f"--{option}", str(out_dir / option)]
+    return short
+
+
+RUNNABLE = [c for c in FLEXLINK if shlex.split(c)[1] not in NEEDS_A_BUS and shlex.split(c)[1].startswith(tuple("aps"))]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", RUNNABLE)
+def test_every_readme_command_without_a_bus_runs_on_a_short_setting(command, tmp_path):
+    from hil.cli import main
+
+    argv = _short(shlex.split(command)[1:], tmp_path)
+    assert main(argv) == 0, f"{command} (run as {' '.join(argv)})"
+
+
+def test_the_runnable_commands_cover_every_verb_without_a_bus():
+    verbs = {shlex.split(c)[1] for c in FLEXLINK} - set(NEEDS_A_BUS) - {"--version"}
+    assert verbs <= {shlex.split(c)[1] for c in RUNNABLE}, verbs
