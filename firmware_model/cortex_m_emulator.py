@@ -502,6 +502,7 @@ class CortexMController:
         self._cs = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
         self._cs.detail = True
         self._blocks: dict[tuple[int, int], list[_Insn]] = {}
+        self._it_open: dict[int, int] = {}  # block start -> instructions of an IT block still to come
         self._profile: Profile | None = None
         self._trace: list[tuple[int, int]] = []
         self._crc_words = 0
@@ -559,16 +560,22 @@ class CortexMController:
             code = self._read(addr, size)
             insns = []
             prev = None
+            # unicorn may end a block right after an IT: the block that follows starts inside the IT
+            # block, where capstone, decoding it alone, cannot see the condition
+            it_left = self._it_open.pop(addr, 0)
             for ci in self._cs.disasm(code, addr):
                 cls, cycles, taken = _classify(ci, self.timing, self._cs_arm)
                 if cls == "load" and prev is not None and self._pipelines(prev, ci):
                     cls, cycles = "load pipelined", self.timing.load_pipelined
                 elif cls in ("load", "store", "double") and prev is not None and self._address_stall(prev, ci):
                     cls, cycles = cls + " (address stall)", cycles + 1
-                cond = ci.cc not in (self._cs_arm.ARM_CC_AL, self._cs_arm.ARM_CC_INVALID)
+                cond = it_left > 0 or ci.cc not in (self._cs_arm.ARM_CC_AL, self._cs_arm.ARM_CC_INVALID)
+                it_left = len(ci.mnemonic) - 1 if ci.id == self._cs_arm.ARM_INS_IT else max(it_left - 1, 0)
                 insns.append(_Insn(ci.address, ci.size, f"{ci.mnemonic} {ci.op_str}", cls, cycles, taken,
                                    self._function_of(ci.address), cond))
                 prev = ci
+            if it_left:
+                self._it_open[addr + size] = it_left
             if sum(i.size for i in insns) != size:
                 raise RuntimeError(f"capstone decoded {sum(i.size for i in insns)} of {size} bytes at 0x{addr:08X}")
             self._blocks[key] = insns

@@ -187,23 +187,54 @@ static void cost_terms(flexctl_t *ctl)
         p->extended_cost ? weighted_square_qs(ctl->strain_rate_n_qs, ctl->gains.half_w, p->signal_frac_bits, &ctl->sat) : 0;
 }
 
-/* master[k] -= step * x (Q.M, clamped to the forward range); forward[k] re-rounded. The clamp
- * keeps rshift_round(master, M - W) inside int32, so no second saturation. */
-static void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, uint32_t k, int64_t step_qm, int16_t x_q15)
+/* The clamp of descend: master m to +-master_limit_qm (counted), off the hot loop. */
+static int64_t clamp_master(flexctl_t *ctl, int64_t m)
 {
-    const flexctl_params_t *p = ctl->params;
-    const int64_t m = sat_abs(master[k] - rshift_round(step_qm * x_q15, Q15_SHIFT), p->master_limit_qm, &ctl->sat);
-    master[k] = m;
-    forward[k] = (int32_t)rshift_round(m, p->master_shift);
+    return sat_abs(m, ctl->params->master_limit_qm, &ctl->sat);
 }
 
-/* Bias update: the bias input is exactly 1.0, so master[k] -= step. */
-static void descend_bias(flexctl_t *ctl, int64_t *master, int32_t *forward, uint32_t k, int64_t step_qm)
+/* One neuron (fixed_controller.py _descend): master[k] -= rshift_round(step * inputs[k], 15) for
+ * k < n, then the bias master[n] -= step (its input is exactly 1.0); each clamped to
+ * +-master_limit (counted) and forward[k] = rshift_round(master[k], M - W).
+ * - The rounding shifts are written (x + half) >> s, equal to rshift_round wherever the sum
+ *   cannot overflow, which the bounds guarantee: |step| <= 2^47 (update_limit) so
+ *   |step * x| <= 2^62, and |master| <= INT32_MAX << (M - W) < 2^62.
+ * - The clamp is tested on the high word first: |m_hi| < (limit >> 32) - 1 (|m_hi| taken as
+ *   m_hi ^ sign, which is |m_hi| - 1 for a negative m_hi) puts m strictly inside +-limit;
+ *   only a master near the limit takes the exact test (clamp_master).
+ * - The clamp keeps the forward weight inside int32 (no second saturation), and M - W is
+ *   0..31 (config.py), so it is the low word of the shift: lo >> s | hi << (32 - s), the
+ *   second shift written as a multiply by 2^(32 - s) mod 2^32 (0 for s = 0: no shift by 32). */
+static void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm)
 {
     const flexctl_params_t *p = ctl->params;
-    const int64_t m = sat_abs(master[k] - step_qm, p->master_limit_qm, &ctl->sat);
-    master[k] = m;
-    forward[k] = (int32_t)rshift_round(m, p->master_shift);
+    const unsigned shift = p->master_shift;
+    const uint32_t half = ((uint32_t)1 << shift) >> 1;
+    const uint32_t up = (uint32_t)((uint64_t)1 << (32u - shift));
+    const int32_t quick = (int32_t)(p->master_limit_qm >> 32) - 1;
+    const int16_t *x = inputs;
+    const int16_t *x_end = inputs + n;
+    int64_t m;
+    uint64_t v;
+
+    while (x != x_end) {
+        int32_t m_hi;
+        m = *master - ((step_qm * *x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
+        m_hi = (int32_t)(m >> 32);
+        if ((m_hi ^ (m_hi >> 31)) >= quick) {
+            m = clamp_master(ctl, m);
+        }
+        *master = m;
+        v = (uint64_t)m + half;
+        *forward = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
+        ++master;
+        ++forward;
+        ++x;
+    }
+    m = clamp_master(ctl, *master - step_qm);
+    *master = m;
+    v = (uint64_t)m + half;
+    *forward = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
 }
 
 /* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
@@ -217,7 +248,6 @@ static void learn(flexctl_t *ctl)
     int32_t scaled;
     int32_t d_o;
     int64_t step_o;
-    uint32_t i;
     uint32_t j;
 
     dj = add64_sat(mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
@@ -233,17 +263,11 @@ static void learn(flexctl_t *ctl)
         d_hidden_qs[j] = sat32(rshift_round((int64_t)back * dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
     step_o = sat_abs(mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
-    for (j = 0; j < h; ++j) {
-        descend(ctl, ctl->master.output_qm, ctl->w_output_qw, j, step_o, ctl->h_q15[j]);
-    }
-    descend_bias(ctl, ctl->master.output_qm, ctl->w_output_qw, h, step_o);
+    descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o);
     for (j = 0; j < h; ++j) {
         const int64_t step_h = sat_abs(mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
         const uint32_t row = j * FLEXCTL_COLUMNS;
-        for (i = 0; i < FLEXCTL_INPUTS; ++i) {
-            descend(ctl, ctl->master.hidden_qm, ctl->w_hidden_qw, row + i, step_h, ctl->x_q15[i]);
-        }
-        descend_bias(ctl, ctl->master.hidden_qm, ctl->w_hidden_qw, row + FLEXCTL_INPUTS, step_h);
+        descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h);
     }
     ctl->weight_crc32 = checksum(ctl);
     ctl->learn_steps += 1u;
