@@ -543,8 +543,8 @@ class FixedController(SafetyCommands):
         """Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table.
 
         The dot products are plain sums: with int32 weights and int16 activations they stay
-        below 2**52 (docs/fixed-point.md, accumulator widths), so ``mac64`` — which the C
-        uses — can never saturate on them and the result is the same.
+        below 2**52 (docs/fixed-point.md, accumulator widths), so ``mac64`` can never
+        saturate on them: the sum is the same (the C ``dot_q15`` sums plainly too).
         """
         p = self.params
         sat = self.sat

@@ -5,7 +5,8 @@
  * - Every narrowing store goes through sat16 / sat32 / sat_abs; a clamp is counted in
  *   *sat (a uint32_t saturating counter; NULL: not counted).
  * - int32 x int32 products are formed in int64 (never overflow); accumulation saturates at
- *   the int64 limits (add64_sat, mac64).
+ *   the int64 limits (add64_sat). fixed.py's mac64 has no C twin: the only dot products
+ *   (flexctl.c dot_q15) are plain sums that provably stay below 2^52.
  * - rshift_round is round-half-up: floor((x + 2^(s-1)) / 2^s), computed without the sum.
  * - Signed >> must be an arithmetic shift (floor division by 2^s). C99 leaves it
  *   implementation-defined (6.5.7p5); GCC and Clang define it as arithmetic and ARM's ASR is.
@@ -96,20 +97,17 @@ inline int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat)
     return a + b;
 }
 
-/* acc + a*b: int32 x int32 product in int64 (exact), saturating int64 accumulate. */
-inline int64_t mac64(int64_t acc, int32_t a, int32_t b, uint32_t *sat)
-{
-    return add64_sat(acc, (int64_t)a * b, sat);
-}
-
 /* Round-half-up arithmetic right shift of an int64, shift 0..62 (0: x unchanged):
- * (x >> shift) + ((x >> (shift - 1)) & 1), the rounding constant is never added. */
+ * (x >> shift) + ((x >> (shift - 1)) & 1), the rounding constant is never added. Written with
+ * the common shift y = x >> (shift - 1) done once: (y >> 1) + (y & 1), the same value. */
 inline int64_t rshift_round(int64_t x, unsigned shift)
 {
+    int64_t y;
     if (shift == 0u) {
         return x;
     }
-    return (x >> shift) + ((x >> (shift - 1u)) & 1);
+    y = x >> (shift - 1u);
+    return (y >> 1) + (y & 1);
 }
 
 /* x times a build-time constant, rounded half up; int64 result (saturate before storing).

@@ -290,6 +290,21 @@ static void fill_inputs(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t 
     x[8] = ctl->torque_prev_q15;
 }
 
+/* Dot product of n int32 weights and Q15 activations plus the bias weight (input 1.0 = 2^15),
+ * in int64. A plain sum: |w x| < 2^46 and at most 33 terms, so it stays below 2^52
+ * (docs/fixed-point.md, accumulator widths) and mac64 would never saturate on it. */
+static int64_t dot_q15(const int32_t *w, const int16_t *x, uint32_t n, int32_t bias)
+{
+    const int32_t *w_end = w + n;
+    int64_t acc = (int64_t)bias * ((int64_t)1 << Q15_SHIFT);
+    while (w != w_end) {
+        acc += (int64_t)*w * *x;
+        ++w;
+        ++x;
+    }
+    return acc;
+}
+
 /* Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table. */
 static void forward(flexctl_t *ctl)
 {
@@ -299,21 +314,14 @@ static void forward(flexctl_t *ctl)
     const int32_t *w = ctl->w_hidden_qw;
     const int32_t *wo = ctl->w_output_qw;
     int64_t acc;
-    uint32_t i;
     uint32_t j;
 
     for (j = 0; j < h; ++j) {
-        const uint32_t row = j * FLEXCTL_COLUMNS;
-        acc = (int64_t)w[row + FLEXCTL_INPUTS] * ((int64_t)1 << Q15_SHIFT);
-        for (i = 0; i < FLEXCTL_INPUTS; ++i) {
-            acc = mac64(acc, w[row + i], ctl->x_q15[i], sat);
-        }
+        acc = dot_q15(w, ctl->x_q15, FLEXCTL_INPUTS, w[FLEXCTL_INPUTS]);
         ctl->h_q15[j] = tanh_q15(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat));
+        w += FLEXCTL_COLUMNS;
     }
-    acc = (int64_t)wo[h] * ((int64_t)1 << Q15_SHIFT);
-    for (j = 0; j < h; ++j) {
-        acc = mac64(acc, wo[j], ctl->h_q15[j], sat);
-    }
+    acc = dot_q15(wo, ctl->h_q15, h, wo[h]);
     ctl->o_q15 = sat16(rshift_round(tanh_q30(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat)),
                                     TABLE_FRAC_BITS - Q15_SHIFT),
                        &ctl->clamp);

@@ -8,6 +8,27 @@
 #include "tables.h"
 
 #ifndef FLEXCTL_HAL_CRC32_EXTERNAL
+#if !defined(__ARM_ARCH_6M__)
+/* The four slicing-by-4 tables (tables.c crc32_table), one pointer each: one base register per table. */
+typedef struct {
+    const uint32_t *t0;
+    const uint32_t *t1;
+    const uint32_t *t2;
+    const uint32_t *t3;
+} crc32_tables_t;
+
+/* One word: four independent lookups, the indices formed before the loads. */
+static inline uint32_t crc32_word(const crc32_tables_t *t, uint32_t crc, uint32_t word)
+{
+    const uint32_t c = crc ^ word;
+    const uint32_t i0 = c & 0xFFu;
+    const uint32_t i1 = (c >> 8) & 0xFFu;
+    const uint32_t i2 = (c >> 16) & 0xFFu;
+    const uint32_t i3 = c >> 24;
+    return t->t3[i0] ^ t->t2[i1] ^ t->t1[i2] ^ t->t0[i3];
+}
+#endif
+
 /* One word per iteration, four independent slicing-by-4 lookups (tables.c crc32_word). */
 uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
 {
@@ -22,24 +43,19 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
               *(const uint32_t *)(t + 1024u + ((c >> 14) & mask)) ^ *(const uint32_t *)(t + ((c >> 22) & mask));
     }
 #else
-    /* ARMv7-M: two words per iteration (half the loop overhead, the table loads pipeline). */
-    const uint32_t *t0 = crc32_table[0];
-    const uint32_t *t1 = crc32_table[1];
-    const uint32_t *t2 = crc32_table[2];
-    const uint32_t *t3 = crc32_table[3];
-    const uint32_t *pairs_end = data + (words & ~1u);
-    while (data != pairs_end) {
-        const uint32_t a = data[0];
-        const uint32_t b = data[1];
-        uint32_t c = crc ^ a;
-        data += 2;
-        crc = t3[c & 0xFFu] ^ t2[(c >> 8) & 0xFFu] ^ t1[(c >> 16) & 0xFFu] ^ t0[c >> 24];
-        c = crc ^ b;
-        crc = t3[c & 0xFFu] ^ t2[(c >> 8) & 0xFFu] ^ t1[(c >> 16) & 0xFFu] ^ t0[c >> 24];
+    /* ARMv7-M: four words per iteration; each word's four table indices are formed before its
+     * four loads, so the loads issue back to back (the core pipelines consecutive loads). */
+    const crc32_tables_t t = {crc32_table[0], crc32_table[1], crc32_table[2], crc32_table[3]};
+    const uint32_t *quads_end = data + (words & ~3u);
+    while (data != quads_end) {
+        crc = crc32_word(&t, crc, data[0]);
+        crc = crc32_word(&t, crc, data[1]);
+        crc = crc32_word(&t, crc, data[2]);
+        crc = crc32_word(&t, crc, data[3]);
+        data += 4;
     }
-    if (data != end) {
-        const uint32_t c = crc ^ *data;
-        crc = t3[c & 0xFFu] ^ t2[(c >> 8) & 0xFFu] ^ t1[(c >> 16) & 0xFFu] ^ t0[c >> 24];
+    while (data != end) {
+        crc = crc32_word(&t, crc, *data++);
     }
 #endif
     return crc;
