@@ -30,31 +30,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from firmware_model.c_arm import stack_depth
 from firmware_model.c_bundle import build_host, write_generated
-from firmware_model.c_golden import golden_bytes
+from firmware_model.c_golden import golden_bytes, steady_scenario
 from firmware_model.config import ControllerConfig
-from firmware_model.interface import Measurement
 from hil.can.protocol import DBC_PATH
 
 M4_HZ = 170e6
 BUDGET_FRACTION = 0.01
-
-
-def steady(learning: bool):
-    """A scenario source: armed and enabled, learning on/off, small random sensor values (the hub within
-    +-40 counts, so the motion envelope never trips and every step runs the full path)."""
-
-    def source(config: ControllerConfig, steps: int, seed: int):
-        rng = np.random.default_rng(seed)
-        ops = [1, 2, 6 if learning else 7]
-        for _ in range(steps):
-            m = Measurement(int(rng.integers(-40, 40)), (int(rng.integers(-500, 500)),), int(rng.integers(-500, 500)))
-            yield (ops.pop(0) if ops else 0), m
-
-    return source
 
 
 def callgrind_per_step(runner: Path, golden: Path, steps: int) -> float:
@@ -112,7 +95,7 @@ def main() -> int:
                         f"H = {config.hidden_units}):")
             for label, learning in (("learning", True), ("frozen", False)):
                 path = tmp / f"{label}.golden"
-                path.write_bytes(golden_bytes(config, None, args.steps, 5, source=steady(learning)))
+                path.write_bytes(golden_bytes(config, None, args.steps, 5, source=steady_scenario(learning)))
                 ir = callgrind_per_step(runner, path, args.steps)
                 result[f"callgrind_{label}"] = round(ir, 1)
                 text.append(f"  {label:9s} {ir:9.1f}")
@@ -120,7 +103,7 @@ def main() -> int:
             text.append("arm-none-eabi-gcc not installed: no Cortex-M figures "
                         "(apt-get update && apt-get install -y gcc-arm-none-eabi)")
         else:
-            golden = {label: golden_bytes(config, None, args.emu_steps, 5, source=steady(learning))
+            golden = {label: golden_bytes(config, None, args.emu_steps, 5, source=steady_scenario(learning))
                       for label, learning in (("learning", True), ("frozen", False))}
             emu = emulated(config, golden, tmp / "emu", args.cflags)
             result["cflags_extra"] = args.cflags

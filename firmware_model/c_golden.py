@@ -303,6 +303,22 @@ def nyquist_scenario(config: ControllerConfig, steps: int, seed: int) -> Iterato
     return _overlay(config, steps, seed, excursion, (200, 1000))
 
 
+def steady_scenario(learning: bool):
+    """A ``scenario``-like source for cost measurements: armed and enabled (ops ARM, ENABLE, then
+    learning on or off), small random sensor values (the hub within +-40 counts, so the motion
+    envelope never trips and every step runs the full path: with ``learning`` every step after
+    the first learns). Used by ``benchmarks/bench_c_step.py`` and the emulator tests."""
+
+    def source(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[int, Measurement]]:
+        rng = np.random.default_rng(seed)
+        ops = [GoldenOp.ARM, GoldenOp.ENABLE, GoldenOp.LEARNING_ON if learning else GoldenOp.LEARNING_OFF]
+        for _ in range(steps):
+            m = Measurement(int(rng.integers(-40, 40)), (int(rng.integers(-500, 500)),), int(rng.integers(-500, 500)))
+            yield (int(ops.pop(0)) if ops else GoldenOp.NONE), m
+
+    return source
+
+
 def run_golden(model, config: ControllerConfig, steps: int, seed: int, interval: int = 500, source=scenario):
     """Drive ``model`` through ``source`` (a ``scenario``-like generator); yields each
     ``GoldenStep`` and the checkpoint tuples."""

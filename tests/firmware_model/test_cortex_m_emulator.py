@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.c_golden import GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden
+from firmware_model.c_golden import (GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden,
+                                     steady_scenario)
 from firmware_model.c_params import load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.interface import Measurement
@@ -76,19 +77,6 @@ def test_m0plus_emulation_matches_golden(name: str, emu_root: Path) -> None:
     assert replay(emu.CortexMController(config, "cortex-m0plus", build_root=emu_root), config, data, 10_000) == 10_000
 
 
-def _steady(learning: bool):
-    import numpy as np
-
-    def source(config: ControllerConfig, steps: int, seed: int):
-        rng = np.random.default_rng(seed)
-        ops = [1, 2, 6 if learning else 7]
-        for _ in range(steps):
-            m = Measurement(int(rng.integers(-40, 40)), (int(rng.integers(-500, 500)),), int(rng.integers(-500, 500)))
-            yield (ops.pop(0) if ops else 0), m
-
-    return source
-
-
 @pytest.mark.parametrize("cpu", emu.CPUS)
 def test_block_profile_counts_every_instruction(cpu: str, emu_root: Path) -> None:
     """The block-hook count agrees with a per-instruction code hook on every unconditional
@@ -100,7 +88,7 @@ def test_block_profile_counts_every_instruction(cpu: str, emu_root: Path) -> Non
     import unicorn
 
     config = ControllerConfig()
-    data = golden_bytes(config, None, 8, 5, source=_steady(True))
+    data = golden_bytes(config, None, 8, 5, source=steady_scenario(True))
     ctl = emu.CortexMController(config, cpu, build_root=emu_root)
     _, items = read_golden(data)
     steps = [i for i in items if isinstance(i, GoldenStep)]
@@ -130,8 +118,10 @@ def test_block_profile_counts_every_instruction(cpu: str, emu_root: Path) -> Non
 def test_learning_profile(emu_root: Path) -> None:
     """A learning step costs more than a frozen one; learning runs descend, both run the step's callees."""
     config = ControllerConfig()
-    learning, _ = emu.profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=_steady(True)), emu_root)
-    frozen, _ = emu.profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=_steady(False)), emu_root)
+    learning, _ = emu.profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=steady_scenario(True)),
+                                     emu_root)
+    frozen, _ = emu.profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=steady_scenario(False)),
+                                   emu_root)
     assert learning.calls == frozen.calls == 9
     assert learning.per_call()[1] > frozen.per_call()[1]
     assert "descend" in learning.functions and "descend" not in frozen.functions
@@ -156,7 +146,7 @@ def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
     config = ControllerConfig()
-    golden = {label: golden_bytes(config, None, 8, 5, source=bench.steady(learning))
+    golden = {label: golden_bytes(config, None, 8, 5, source=steady_scenario(learning))
               for label, learning in (("learning", True), ("frozen", False))}
     out = bench.emulated(config, golden, emu_root)
     for key in ("m4_instructions_learning", "m4_cycles_learning", "m4_cycles_frozen", "m0plus_cycles_learning",

@@ -62,7 +62,7 @@ def test_image_size_and_hook_equals_zlib(lib) -> None:
     assert len(image) == 4 * IMAGE_WORDS == 1068
     assert c_crc(lib, image) == zlib.crc32(image) == FixedController(CONFIG).weight_crc32
     rng = np.random.default_rng(3)
-    for n in (0, 1, 2, 7, 64, 267):
+    for n in (0, 1, 2, 3, 4, 5, 6, 7, 8, 64, 267):  # every remainder of the four-word loop
         data = rng.integers(0, 256, 4 * n, dtype=np.uint8).tobytes()
         assert c_crc(lib, data) == zlib.crc32(data)
 
