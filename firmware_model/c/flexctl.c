@@ -13,6 +13,14 @@
 #define Q15_SHIFT 15u
 #define COUNTER_MAX UINT32_MAX
 
+/* The weight update (descend: one call per neuron, 89 weights per learning step at H = 8) is
+ * inlined into learn even at -O2, where GCC would call it (GCC and Clang; else static inline). */
+#if defined(__GNUC__)
+#define FLEXCTL_HOT_INLINE static inline __attribute__((always_inline))
+#else
+#define FLEXCTL_HOT_INLINE static inline
+#endif
+
 static uint32_t bump(uint32_t counter)
 {
     return counter == COUNTER_MAX ? counter : counter + 1u;
@@ -205,7 +213,7 @@ static int64_t clamp_master(flexctl_t *ctl, int64_t m)
  * - The clamp keeps the forward weight inside int32 (no second saturation), and M - W is
  *   0..31 (config.py), so it is the low word of the shift: lo >> s | hi << (32 - s), the
  *   second shift written as a multiply by 2^(32 - s) mod 2^32 (0 for s = 0: no shift by 32). */
-static void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm)
+FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm)
 {
     const flexctl_params_t *p = ctl->params;
     const unsigned shift = p->master_shift;

@@ -116,7 +116,8 @@ def test_block_profile_counts_every_instruction(cpu: str, emu_root: Path) -> Non
 
 
 def test_learning_profile(emu_root: Path) -> None:
-    """A learning step costs more than a frozen one; learning runs descend, both run the step's callees."""
+    """A learning step costs more than a frozen one: the update (descend, inlined into flexctl_step) and the
+    second CRC pass (the new image's); both run the step's callees."""
     config = ControllerConfig()
     learning, _ = emu.profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=steady_scenario(True)),
                                      emu_root)
@@ -124,7 +125,9 @@ def test_learning_profile(emu_root: Path) -> None:
                                    emu_root)
     assert learning.calls == frozen.calls == 9
     assert learning.per_call()[1] > frozen.per_call()[1]
-    assert "descend" in learning.functions and "descend" not in frozen.functions
+    assert "descend" not in learning.functions  # always inlined (flexctl.c FLEXCTL_HOT_INLINE)
+    assert learning.functions["flexctl_step"] > 2 * frozen.functions["flexctl_step"]
+    assert learning.functions["flexctl_hal_crc32"] == 2 * frozen.functions["flexctl_hal_crc32"]  # verify + new image
     assert {"flexctl_step", "tanh_q15"} <= set(frozen.functions)
     assert max(learning.per_call_cycles) - min(learning.per_call_cycles) < 0.05 * learning.per_call()[1]
     print(learning.report())
