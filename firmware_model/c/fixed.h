@@ -10,7 +10,8 @@
  * - rshift_round is round-half-up: floor((x + 2^(s-1)) / 2^s), computed without the sum.
  * - Signed >> must be an arithmetic shift (floor division by 2^s). C99 leaves it
  *   implementation-defined (6.5.7p5); GCC and Clang define it as arithmetic and ARM's ASR is.
- *   FIXED_ASR_CHECK below refuses to compile on any other compiler.
+ *   FIXED_ASR_CHECK below refuses to compile on any other compiler (FIXED_WRAP_CHECK likewise
+ *   for the modulo conversion of a uint32 to int32).
  *
  * Build-time helpers of fixed.py (to_fixed, make_gain, to_float) have no C counterpart: the
  * constants arrive already quantised in the generated flexctl_params.h.
@@ -26,6 +27,10 @@
 /* Compile-time checks (C99 has no _Static_assert: a negative array size is the error). */
 typedef char FIXED_ASR_CHECK_INT32[((int32_t)-5 >> 1) == (int32_t)-3 ? 1 : -1];
 typedef char FIXED_ASR_CHECK_INT64[((int64_t)-5 >> 1) == (int64_t)-3 ? 1 : -1];
+/* Converting an out-of-range unsigned value to a signed type is implementation-defined too
+ * (6.3.1.3p3); GCC and Clang wrap modulo 2^N, which flexctl.c descend relies on (a forward weight
+ * assembled as the uint32 low word of a shift). */
+typedef char FIXED_WRAP_CHECK_INT32[(int32_t)(uint32_t)0xFFFFFFFEu == (int32_t)-2 ? 1 : -1];
 
 /* A build-time constant multiplier: y = rshift_round(x * mant, shift) (fixed.py FixedGain). */
 typedef struct {
