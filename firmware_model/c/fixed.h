@@ -5,11 +5,13 @@
  * - Every narrowing store goes through sat16 / sat32 / sat_abs; a clamp is counted in
  *   *sat (a uint32_t saturating counter; NULL: not counted).
  * - int32 x int32 products are formed in int64 (never overflow); accumulation saturates at
- *   the int64 limits (add64_sat, mac64).
+ *   the int64 limits (add64_sat). fixed.py's mac64 has no C twin: the only dot products
+ *   (flexctl.c dot_q15) are plain sums that provably stay below 2^52.
  * - rshift_round is round-half-up: floor((x + 2^(s-1)) / 2^s), computed without the sum.
  * - Signed >> must be an arithmetic shift (floor division by 2^s). C99 leaves it
  *   implementation-defined (6.5.7p5); GCC and Clang define it as arithmetic and ARM's ASR is.
- *   FIXED_ASR_CHECK below refuses to compile on any other compiler.
+ *   FIXED_ASR_CHECK below refuses to compile on any other compiler (FIXED_WRAP_CHECK likewise
+ *   for the modulo conversion of a uint32 to int32).
  *
  * Build-time helpers of fixed.py (to_fixed, make_gain, to_float) have no C counterpart: the
  * constants arrive already quantised in the generated flexctl_params.h.
@@ -25,6 +27,10 @@
 /* Compile-time checks (C99 has no _Static_assert: a negative array size is the error). */
 typedef char FIXED_ASR_CHECK_INT32[((int32_t)-5 >> 1) == (int32_t)-3 ? 1 : -1];
 typedef char FIXED_ASR_CHECK_INT64[((int64_t)-5 >> 1) == (int64_t)-3 ? 1 : -1];
+/* Converting an out-of-range unsigned value to a signed type is implementation-defined too
+ * (6.3.1.3p3); GCC and Clang wrap modulo 2^N, which flexctl.c descend relies on (a forward weight
+ * assembled as the uint32 low word of a shift). */
+typedef char FIXED_WRAP_CHECK_INT32[(int32_t)(uint32_t)0xFFFFFFFEu == (int32_t)-2 ? 1 : -1];
 
 /* A build-time constant multiplier: y = rshift_round(x * mant, shift) (fixed.py FixedGain). */
 typedef struct {
@@ -96,20 +102,17 @@ inline int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat)
     return a + b;
 }
 
-/* acc + a*b: int32 x int32 product in int64 (exact), saturating int64 accumulate. */
-inline int64_t mac64(int64_t acc, int32_t a, int32_t b, uint32_t *sat)
-{
-    return add64_sat(acc, (int64_t)a * b, sat);
-}
-
 /* Round-half-up arithmetic right shift of an int64, shift 0..62 (0: x unchanged):
- * (x >> shift) + ((x >> (shift - 1)) & 1), the rounding constant is never added. */
+ * (x >> shift) + ((x >> (shift - 1)) & 1), the rounding constant is never added. Written with
+ * the common shift y = x >> (shift - 1) done once: (y >> 1) + (y & 1), the same value. */
 inline int64_t rshift_round(int64_t x, unsigned shift)
 {
+    int64_t y;
     if (shift == 0u) {
         return x;
     }
-    return (x >> shift) + ((x >> (shift - 1u)) & 1);
+    y = x >> (shift - 1u);
+    return (y >> 1) + (y & 1);
 }
 
 /* x times a build-time constant, rounded half up; int64 result (saturate before storing).
