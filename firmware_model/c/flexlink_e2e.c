@@ -47,29 +47,63 @@ void flexlink_e2e_protect(uint16_t data_id, uint8_t frame[FLEXLINK_E2E_FRAME_LEN
     frame[0] = flexlink_e2e_frame_crc(data_id, frame);
 }
 
+static int same_frame(const uint8_t *a, const uint8_t *b)
+{
+    uint32_t i;
+    for (i = 0u; i < FLEXLINK_E2E_FRAME_LENGTH; ++i) {
+        if (a[i] != b[i]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* Note an out-of-order counter; nonzero once FLEXLINK_E2E_RESYNC_FRAMES of them follow each other. */
+static int follows_candidate(flexlink_e2e_checker_t *checker, uint8_t counter)
+{
+    uint8_t step = (uint8_t)((uint8_t)(counter - checker->candidate_counter) & 0x0Fu);
+    uint8_t run = 1u;
+    if (checker->candidate_run != 0u && step >= 1u && step <= checker->max_delta) {
+        run = (uint8_t)(checker->candidate_run + 1u);
+    }
+    checker->candidate_counter = counter;
+    checker->candidate_run = run;
+    return run >= FLEXLINK_E2E_RESYNC_FRAMES;
+}
+
 flexlink_e2e_status_t flexlink_e2e_check(flexlink_e2e_checker_t *checker, const uint8_t *frame, uint32_t len)
 {
     uint8_t counter;
     uint8_t delta;
+    uint32_t i;
     if (len != FLEXLINK_E2E_FRAME_LENGTH) {
         return FLEXLINK_E2E_WRONG_LENGTH;
     }
     if (frame[0] != flexlink_e2e_frame_crc(checker->data_id, frame)) {
         return FLEXLINK_E2E_BAD_CRC;
     }
+    if (checker->sequence == 0u) {
+        return FLEXLINK_E2E_OK;
+    }
     counter = (uint8_t)(frame[1] & 0x0Fu);
     delta = 1u;
     if (checker->have_last != 0u) {
         delta = (uint8_t)((uint8_t)(counter - checker->last_counter) & 0x0Fu);
     }
-    checker->have_last = 1u;
-    checker->last_counter = counter;
     if (delta == 0u) {
-        return FLEXLINK_E2E_REPEATED;
+        return same_frame(frame, checker->last_data) ? FLEXLINK_E2E_REPEATED : FLEXLINK_E2E_CONFLICTING;
     }
-    if (delta > checker->max_delta) {
+    if (delta > checker->max_delta && !follows_candidate(checker, counter)) {
         return FLEXLINK_E2E_OUT_OF_ORDER;
     }
-    checker->lost += (uint32_t)delta - 1u;
+    checker->candidate_run = 0u;
+    checker->have_last = 1u;
+    checker->last_counter = counter;
+    for (i = 0u; i < FLEXLINK_E2E_FRAME_LENGTH; ++i) {
+        checker->last_data[i] = frame[i];
+    }
+    if (delta <= checker->max_delta) {
+        checker->lost += (uint32_t)delta - 1u;
+    }
     return FLEXLINK_E2E_OK;
 }

@@ -20,15 +20,25 @@ typedef enum {
     FLEXLINK_E2E_WRONG_LENGTH = 1,
     FLEXLINK_E2E_BAD_CRC = 2,
     FLEXLINK_E2E_REPEATED = 3,
-    FLEXLINK_E2E_OUT_OF_ORDER = 4
+    FLEXLINK_E2E_OUT_OF_ORDER = 4,
+    FLEXLINK_E2E_CONFLICTING = 5
 } flexlink_e2e_status_t;
 
-/* The receiver state of one stream (one arbitration id). Zero-initialise, then set max_delta. */
+/* Consecutive frames, the first of them out of order, after which the checker follows them. */
+#define FLEXLINK_E2E_RESYNC_FRAMES 2u
+
+/* The receiver state of one stream (one arbitration id). Zero-initialise, then set data_id,
+ * max_delta and sequence (1: check the rolling counter; 0: length and CRC only, for the streams
+ * whose order is the SecOC freshness value: ModeCommand, ParamCommand, Setpoint, SecOcAuth). */
 typedef struct {
     uint16_t data_id;   /* the sender's data id: the frame's arbitration id */
     uint8_t max_delta;  /* largest counter step still OK, 1..7 (the Python default is 3) */
-    uint8_t have_last;  /* 0 until the first frame that passed the CRC */
+    uint8_t sequence;   /* 1: rolling counter checked */
+    uint8_t have_last;  /* 0 until the first frame in sequence */
     uint8_t last_counter;
+    uint8_t candidate_counter; /* last out-of-order counter */
+    uint8_t candidate_run;     /* consecutive out-of-order frames ending at candidate_counter (0: none) */
+    uint8_t last_data[FLEXLINK_E2E_FRAME_LENGTH]; /* the last frame in sequence (repeated vs conflicting) */
     uint32_t lost;      /* frames skipped by OK steps */
 } flexlink_e2e_checker_t;
 
@@ -41,8 +51,9 @@ uint8_t flexlink_e2e_frame_crc(uint16_t data_id, const uint8_t frame[FLEXLINK_E2
 /* Put counter (0..15) into the low nibble of frame[1] and the CRC into frame[0]. */
 void flexlink_e2e_protect(uint16_t data_id, uint8_t frame[FLEXLINK_E2E_FRAME_LENGTH], uint8_t counter);
 
-/* Classify one received frame, in the order of hil/can/e2e.py (length, CRC, counter); the age
- * check (stale) is the caller's, who owns the clock. */
+/* Classify one received frame, in the order of hil/can/e2e.py (length, CRC, counter; a delta of 0
+ * with other bytes is CONFLICTING, one out-of-order frame never moves the sequence); the age check
+ * (stale) is the caller's, who owns the clock. */
 flexlink_e2e_status_t flexlink_e2e_check(flexlink_e2e_checker_t *checker, const uint8_t *frame, uint32_t len);
 
 #endif /* FLEXLINK_E2E_H */

@@ -14,15 +14,25 @@ checked in this order):
 
 wrong_length  the frame is not ``length`` bytes long. Dropped; sequence state unchanged.
 bad_crc       the CRC byte does not match. Dropped; sequence state unchanged.
-repeated      the counter equals that of the last frame in sequence (delta 0). Dropped.
+repeated      the counter equals that of the last frame in sequence (delta 0) and so do the
+              bytes: the same frame again. Dropped.
+conflicting   delta 0 but different bytes: two different frames for one counter value, i.e. a
+              second sender on this id. Dropped; the receiver treats it as a fault.
 out_of_order  delta = (counter - last) mod 16 is larger than ``max_delta``: the frame is older
-              than the last one, or too many frames were lost to trust the stream. Dropped;
-              the checker resynchronises on it, so the next consecutive frame is ``ok``.
+              than the last one, or too many frames were lost to trust the stream. Dropped.
+              One such frame never moves the sequence: it becomes the *candidate*, and only a
+              next frame in sequence with the candidate (not with the last frame) resynchronises
+              the checker (``RESYNC_FRAMES`` consecutive frames), so a single forged out-of-order
+              frame cannot make the sender's next genuine frame look out of order.
 stale         in sequence, but the frame waited longer than ``max_age_s`` between its
               reception timestamp and the check. Dropped (too old to act on); the sequence
               state advances.
 ok            the first frame seen, or delta in 1..max_delta; delta - 1 frames were lost
               (added to ``lost``).
+
+A checker built with ``sequence=False`` checks length and CRC only: the streams authenticated
+by SecOC (``hil.can.secoc``) take their order from the authenticated freshness value instead
+of the 4-bit counter, which anyone can forge.
 """
 
 from __future__ import annotations
@@ -37,6 +47,8 @@ COUNTER_MODULUS = 16
 CRC_BYTE = 0
 COUNTER_BYTE = 1
 FRAME_LENGTH = 8
+RESYNC_FRAMES = 2
+"""Consecutive frames, the first of them out of order, after which the checker follows them."""
 
 
 def _build_crc8_table(poly: int) -> tuple[int, ...]:
@@ -92,6 +104,7 @@ class E2EStatus(str, Enum):
     WRONG_LENGTH = "wrong_length"
     BAD_CRC = "bad_crc"
     REPEATED = "repeated"
+    CONFLICTING = "conflicting"
     OUT_OF_ORDER = "out_of_order"
     STALE = "stale"
 
@@ -102,11 +115,12 @@ class E2EChecker:
     data_id: the data id the sender used (flexlink: the arbitration id).
     max_delta: largest counter step still ``ok`` (1 = no frame may be lost).
     max_age_s: frames older than this at check time are ``stale``; ``None`` disables it.
+    sequence: False checks length and CRC only (a SecOC-authenticated stream).
     ``counts`` holds one count per ``E2EStatus``; ``lost`` the frames skipped by ok steps.
     """
 
     def __init__(self, data_id: int, *, length: int = FRAME_LENGTH, max_delta: int = 3,
-                 max_age_s: float | None = None) -> None:
+                 max_age_s: float | None = None, sequence: bool = True) -> None:
         if not 1 <= max_delta < COUNTER_MODULUS // 2:
             raise ValueError(f"max_delta = {max_delta!r} must be in 1..{COUNTER_MODULUS // 2 - 1}")
         if max_age_s is not None and not max_age_s > 0:
@@ -115,7 +129,10 @@ class E2EChecker:
         self.length = length
         self.max_delta = max_delta
         self.max_age_s = max_age_s
+        self.sequence = sequence
         self.last_counter: int | None = None
+        self.last_data: bytes | None = None
+        self._candidate: tuple[int, int] | None = None  # (counter, consecutive frames) of an out-of-order run
         self.counts: Counter[E2EStatus] = Counter()
         self.lost = 0
 
@@ -130,14 +147,31 @@ class E2EChecker:
             return E2EStatus.WRONG_LENGTH
         if data[CRC_BYTE] != frame_crc(self.data_id, data):
             return E2EStatus.BAD_CRC
+        if not self.sequence:
+            return E2EStatus.OK
         counter = data[COUNTER_BYTE] & 0x0F
-        last, self.last_counter = self.last_counter, counter
+        last = self.last_counter
         delta = 1 if last is None else (counter - last) % COUNTER_MODULUS
         if delta == 0:
-            return E2EStatus.REPEATED
-        if delta > self.max_delta:
+            return E2EStatus.REPEATED if bytes(data) == self.last_data else E2EStatus.CONFLICTING
+        if delta > self.max_delta and not self._follows_candidate(counter):
             return E2EStatus.OUT_OF_ORDER
+        self._candidate = None
+        self.last_counter, self.last_data = counter, bytes(data)
         if self.max_age_s is not None and now_s is not None and now_s - timestamp_s > self.max_age_s:
             return E2EStatus.STALE
-        self.lost += delta - 1
+        self.lost += delta - 1 if delta <= self.max_delta else 0
         return E2EStatus.OK
+
+    def _follows_candidate(self, counter: int) -> bool:
+        """Note an out-of-order ``counter``; True once ``RESYNC_FRAMES`` of them follow each other."""
+        candidate = self._candidate
+        run = 1
+        if candidate is not None and 1 <= (counter - candidate[0]) % COUNTER_MODULUS <= self.max_delta:
+            run = candidate[1] + 1
+        self._candidate = (counter, run)
+        return run >= RESYNC_FRAMES
+
+    def forget(self) -> None:
+        """Forget the sequence: the next frame starts it afresh."""
+        self.last_counter = self.last_data = self._candidate = None

@@ -13,8 +13,11 @@ applies the DBC scaling for logs and plots.
 
 Nothing in the receive path raises on bad input: a frame whose id is not a flexlink id of
 this node is ``foreign``, a known frame the receiver does not consume is ``ignored``, a
-malformed one (wrong length, bad CRC, bad counter) is dropped; all are counted in
-``FrameCounters``.
+malformed one (wrong length, bad CRC, bad counter, a second sender's frame) is dropped; all are
+counted in ``FrameCounters``. A well-formed frame carrying a value its signal cannot mean (a
+number outside the signal's DBC value table, a NaN or infinite float) is decoded with its raw
+value and named in ``DecodedFrame.out_of_range`` (counted in ``out_of_range``); the receiver
+decides what to do with it.
 
 Per-sample frames are the HIL's hot path, so integer messages with raw values go through
 ``FastCodec``: a little-endian bit-field codec built once from the same DBC signals
@@ -38,8 +41,12 @@ from cantools.database.can import Database, Message
 from hil.can.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
 
 DBC_PATH = Path(__file__).with_name("flexlink.dbc")
-PROTOCOL_VERSION = 2
-"""2: ids moved to 0x680..0x6FF (node ids 0..7), GaugeFrame added."""
+PROTOCOL_VERSION = 3
+"""2: ids moved to 0x680..0x6FF (node ids 0..7), GaugeFrame added. 3: SecOcAuth (authenticated host
+commands and sensor samples), ParamAck answers every ModeCommand (request 3), fault code 4 ENVELOPE,
+param ids 7..9 (tip_blend, strain_rate_weight, c3b), the E2E ``conflicting`` status."""
+SECURED_BY_FRESHNESS = ("ModeCommand", "ParamCommand", "Setpoint", "SecOcAuth")
+"""Streams whose order is the SecOC freshness value, not the 4-bit counter: E2E checks length and CRC only."""
 NODE_ID_MAX = 7
 NODE_ID_MASK = 0x007
 BASE_ID_MASK = 0x7F8
@@ -177,6 +184,21 @@ def codec(name: str) -> FastCodec:
     return FastCodec(message(name))
 
 
+@cache
+def _value_checks(name: str) -> tuple[tuple[tuple[str, frozenset[int]], ...], tuple[str, ...]]:
+    """(signals with a value table and their allowed raw values, float signals) of message ``name``."""
+    msg = message(name)
+    tables = tuple((s.name, frozenset(int(v) for v in s.choices)) for s in msg.signals if s.choices)
+    return tables, tuple(s.name for s in msg.signals if s.is_float)
+
+
+def out_of_range(name: str, signals: Mapping[str, int | float]) -> tuple[str, ...]:
+    """The signals of message ``name`` whose raw value is not in their DBC value table or not finite."""
+    tables, floats = _value_checks(name)
+    bad = tuple(s for s, allowed in tables if signals[s] not in allowed)
+    return bad + tuple(s for s in floats if not math.isfinite(signals[s]))
+
+
 @dataclass
 class FrameCounters:
     """Frame statistics of one node or one run (all counts since creation).
@@ -184,9 +206,11 @@ class FrameCounters:
     sent: frames encoded for sending. received: frames given to the decoder.
     accepted: frames decoded and handed on. foreign: id not a flexlink id of this node
     (or extended/remote/error/FD frame). ignored: flexlink frames this receiver does not
-    consume. wrong_length, bad_crc, repeated, out_of_order, stale: E2E rejections (see
-    ``hil.can.e2e``). undecodable: unprotected frames cantools could not decode. lost: frames
-    missing between accepted ones (counter gaps).
+    consume. wrong_length, bad_crc, repeated, conflicting, out_of_order, stale: E2E rejections
+    (see ``hil.can.e2e``). undecodable: unprotected frames cantools could not decode.
+    ``received = accepted + foreign + ignored + the rejections``: every frame is in exactly one.
+    lost: frames missing between accepted ones (counter gaps). out_of_range: accepted frames
+    with a value outside its signal's table or a non-finite float (a flag, also in accepted).
     """
 
     sent: int = 0
@@ -197,10 +221,12 @@ class FrameCounters:
     wrong_length: int = 0
     bad_crc: int = 0
     repeated: int = 0
+    conflicting: int = 0
     out_of_order: int = 0
     stale: int = 0
     undecodable: int = 0
     lost: int = 0
+    out_of_range: int = 0
 
     @property
     def dropped(self) -> int:
@@ -214,13 +240,15 @@ class FrameCounters:
 
 @dataclass(frozen=True, slots=True)
 class DecodedFrame:
-    """One accepted frame: message name, id, reception time and raw signal values."""
+    """One accepted frame: message name, id, reception time, raw signal values and the names of
+    the signals whose value is outside their DBC value table or not finite (``out_of_range``)."""
 
     name: str
     arbitration_id: int
     timestamp_s: float
     data: bytes
     signals: Signals
+    out_of_range: tuple[str, ...] = ()
 
     def physical(self) -> Signals:
         """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction)."""
@@ -292,7 +320,8 @@ class Decoder:
         self.accept = {name: message(name) for name in names}
         self.counters = FrameCounters()
         self._checkers = {
-            name: E2EChecker(msg.frame_id + node_id, max_delta=max_delta, max_age_s=max_age_s)
+            name: E2EChecker(msg.frame_id + node_id, max_delta=max_delta, max_age_s=max_age_s,
+                             sequence=name not in SECURED_BY_FRESHNESS)
             for name, msg in self.accept.items() if is_protected(msg)
         }
 
@@ -315,12 +344,14 @@ class Decoder:
             self.counters.undecodable += 1
             return None
         self.counters.accepted += 1
-        return DecodedFrame(msg.name, frame.arbitration_id, frame.timestamp, data, signals)
+        bad = out_of_range(msg.name, signals)
+        self.counters.out_of_range += bool(bad)
+        return DecodedFrame(msg.name, frame.arbitration_id, frame.timestamp, data, signals, bad)
 
     def forget_counters(self) -> None:
         """Forget every E2E stream's last rolling counter: the next frame of each starts it afresh."""
         for checker in self._checkers.values():
-            checker.last_counter = None
+            checker.forget()
 
     def _lookup(self, frame: can.Message) -> Message | None:
         if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame or frame.is_fd:

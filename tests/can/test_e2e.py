@@ -86,9 +86,36 @@ def test_gap_within_max_delta_is_ok_and_counts_lost() -> None:
 
 def test_repeated_out_of_order_and_resync() -> None:
     checker = E2EChecker(0x110, max_delta=2)
-    assert classify(checker, [5, 5, 4, 5, 9, 10]) == ["ok", "repeated", "out_of_order", "ok", "out_of_order", "ok"]
-    assert checker.counts[E2EStatus.OK] == 3
+    # 4 is out of order and does not move the sequence: 5 again is a repeat; 9, 10 follow each other: resync
+    assert classify(checker, [5, 5, 4, 5, 6, 9, 10, 11]) == ["ok", "repeated", "out_of_order", "repeated", "ok",
+                                                               "out_of_order", "ok", "ok"]
+    assert checker.counts[E2EStatus.OK] == 4
     assert checker.counts[E2EStatus.OUT_OF_ORDER] == 2
+
+
+def test_one_forged_out_of_order_frame_does_not_drop_the_next_genuine_one() -> None:
+    """On main the checker resynchronised on any out-of-order frame, so the sender's next frame was dropped."""
+    checker = E2EChecker(0x110)
+    genuine = frames([3, 4, 5])
+    forged = frames([12])[0]
+    assert checker.check(genuine[0]) is E2EStatus.OK
+    assert checker.check(forged) is E2EStatus.OUT_OF_ORDER
+    assert checker.check(genuine[1]) is E2EStatus.OK
+    assert checker.check(genuine[2]) is E2EStatus.OK
+
+
+def test_same_counter_with_other_bytes_is_conflicting() -> None:
+    checker = E2EChecker(0x110)
+    first = protect(0x110, bytes([0, 0, 1, 0, 0, 0, 0, 0]), 7)
+    second = protect(0x110, bytes([0, 0, 2, 0, 0, 0, 0, 0]), 7)
+    assert [checker.check(f) for f in (first, first, second)] == [E2EStatus.OK, E2EStatus.REPEATED,
+                                                                  E2EStatus.CONFLICTING]
+
+
+def test_an_unsequenced_checker_checks_length_and_crc_only() -> None:
+    checker = E2EChecker(0x110, sequence=False)
+    assert classify(checker, [5, 5, 4, 12]) == ["ok"] * 4
+    assert checker.check(frames([1])[0][:7]) is E2EStatus.WRONG_LENGTH
 
 
 def test_bad_crc_and_wrong_length_leave_sequence_state() -> None:

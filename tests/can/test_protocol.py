@@ -31,9 +31,9 @@ def test_dbc_ids_leave_room_for_every_node_id() -> None:
     assert all(i % 8 == 0 and 0x680 <= i and i + NODE_ID_MAX <= 0x6FF for i in ids)
     assert len(set(ids)) == len(ids)
     assert all(m.length == 8 and not m.is_extended_frame for m in database().messages)
-    debug = [m.name for m in database().messages if m.frame_id >= 0x6E8]
-    assert debug == ["PlantTruthAngles", "PlantTruthModal"]
-    assert all(is_protected(m) for m in database().messages if m.frame_id < 0x6E8)
+    unprotected = [m.name for m in database().messages if not is_protected(m)]
+    assert unprotected == ["PlantTruthAngles", "PlantTruthModal"]
+    assert database().get_message_by_name("SecOcAuth").frame_id == 0x6F8  # the last id of the block
 
 
 def test_sensor_frame_layout_matches_hand_packing() -> None:

@@ -16,12 +16,13 @@ from hil.can.e2e import E2EChecker, E2EStatus, crc8_j1850
 from hil.can.protocol import NODE_ID_MAX, Encoder, database, is_protected
 
 STATUS = {0: E2EStatus.OK, 1: E2EStatus.WRONG_LENGTH, 2: E2EStatus.BAD_CRC, 3: E2EStatus.REPEATED,
-          4: E2EStatus.OUT_OF_ORDER}
+          4: E2EStatus.OUT_OF_ORDER, 5: E2EStatus.CONFLICTING}
 
 
 class _Checker(ctypes.Structure):
-    _fields_ = [("data_id", ctypes.c_uint16), ("max_delta", ctypes.c_uint8), ("have_last", ctypes.c_uint8),
-                ("last_counter", ctypes.c_uint8), ("lost", ctypes.c_uint32)]
+    _fields_ = [("data_id", ctypes.c_uint16), ("max_delta", ctypes.c_uint8), ("sequence", ctypes.c_uint8),
+                ("have_last", ctypes.c_uint8), ("last_counter", ctypes.c_uint8), ("candidate_counter", ctypes.c_uint8),
+                ("candidate_run", ctypes.c_uint8), ("last_data", ctypes.c_uint8 * 8), ("lost", ctypes.c_uint32)]
 
 
 @pytest.fixture(scope="module")
@@ -80,20 +81,22 @@ def test_every_protected_message_of_every_node_id_gets_the_python_crc(lib) -> No
         lib.flexlink_e2e_protect(ctypes.c_uint16(frame.arbitration_id), buffer, ctypes.c_uint8(counter))
         assert bytes(buffer) == data
         count += 1
-    assert count == 13 * (NODE_ID_MAX + 1) * 3  # every protected message, node id and counter
+    assert count == 14 * (NODE_ID_MAX + 1) * 3  # every protected message, node id and counter
 
 
 def test_the_receive_sequence_is_classified_as_in_python(lib) -> None:
     data_id = 0x690 + 3
     encoder = Encoder(3)
-    counters = [0, 1, 1, 2, 5, 4, 9, 10, 11, 15, 0, 0, 3]
+    counters = [0, 1, 1, 2, 5, 4, 9, 10, 11, 15, 0, 0, 3, 4, 12, 5, 13, 14]
     frames = [bytes(encoder.encode("SensorFrame", {"encoder_counts": i}, counter=c).data) for i, c in enumerate(counters)]
     frames.insert(4, bytes([frames[3][0] ^ 0x01]) + frames[3][1:])  # bad CRC
     frames.insert(7, frames[6][:6])                                  # wrong length
+    frames.insert(2, frames[1])                                      # the same frame again: repeated
     python = E2EChecker(data_id)
-    checker = _Checker(data_id, 3, 0, 0, 0)
+    checker = _Checker(data_id=data_id, max_delta=3, sequence=1)
     c_statuses = [STATUS[lib.flexlink_e2e_check(ctypes.byref(checker), _buffer(f), len(f))] for f in frames]
     py_statuses = [python.check(f) for f in frames]
     assert c_statuses == py_statuses
     assert checker.lost == python.lost
-    assert {E2EStatus.OK, E2EStatus.REPEATED, E2EStatus.OUT_OF_ORDER, E2EStatus.BAD_CRC, E2EStatus.WRONG_LENGTH} <= set(py_statuses)
+    assert {E2EStatus.OK, E2EStatus.REPEATED, E2EStatus.CONFLICTING, E2EStatus.OUT_OF_ORDER, E2EStatus.BAD_CRC,
+            E2EStatus.WRONG_LENGTH} <= set(py_statuses)

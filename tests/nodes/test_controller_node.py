@@ -84,7 +84,7 @@ def test_param_command_applied_in_init_refused_in_run_invalid_out_of_range(kind)
     assert ack == {"crc": ack["crc"], "counter": 0, "request": 1, "param_id": 4, "result": 0, "param_value": 250_000}
     assert node.controller.config.learning_rate == 250_000 * 1e-6
     assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 1, "param_value": -1}), 0.0))["result"] == 2
-    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 9, "param_value": 1}), 0.0))["result"] == 2
+    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 10, "param_value": 1}), 0.0))["result"] == 2
     _enable(node, host)
     assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 2, "param_value": 3_000_000}), 0.0))["result"] == 1
     assert node.controller.config.q == 1.0 and node.controller.config.r == 1.0
