@@ -13,6 +13,7 @@
 #include "flexctl_params.h"
 #include "flexlink_can.h"
 #include "flexlink_e2e.h"
+#include "flexlink_secoc.h"
 #include "hal.h"
 
 #ifndef FLEXLINK_NODE_ID
@@ -26,7 +27,14 @@ static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash 
 static flexctl_t ctl;                                             /* RAM */
 static uint16_t sample_counter;
 static uint8_t tx_counter;
-static flexlink_e2e_checker_t mode_checker = {(uint16_t)MODE_COMMAND_ID, 3u, 0u, 0u, 0u};
+#define SECOC_AUTH_ID ((uint32_t)FLEXLINK_CAN_SEC_OC_AUTH_FRAME_ID + FLEXLINK_NODE_ID)
+/* sequence 0: CRC only, the SecOC freshness value orders these streams */
+static flexlink_e2e_checker_t mode_checker = {.data_id = (uint16_t)MODE_COMMAND_ID, .max_delta = 3u, .sequence = 0u};
+static flexlink_e2e_checker_t auth_checker = {.data_id = (uint16_t)SECOC_AUTH_ID, .max_delta = 3u, .sequence = 0u};
+static flexlink_secoc_key_t secoc_key;                 /* RAM, expanded from hal_secoc_key() at start-up */
+static flexlink_secoc_freshness_t mode_freshness;      /* the last authenticated ModeCommand FV */
+static uint8_t pending_mode[8];                        /* the last ModeCommand, waiting for its SecOcAuth */
+static uint8_t mode_pending;
 
 /* Host mode commands (ModeCommand.command values of flexlink.dbc). */
 static void apply_mode_command(uint8_t command)
@@ -44,17 +52,35 @@ static void apply_mode_command(uint8_t command)
     }
 }
 
+/* A ModeCommand waits for the SecOcAuth after it; only an authenticated one is carried out (a single
+ * pending frame here; hil/nodes/controller_node.py keeps the last four, so a forged frame slipped in
+ * between cannot make the genuine one fail). */
 static void receive_host_frames(void)
 {
     uint32_t id;
     uint8_t data[8];
     while (hal_can_receive(&id, data)) {
         if (id == MODE_COMMAND_ID) {
-            struct flexlink_can_mode_command_t mode;
+            uint32_t i;
             if (flexlink_e2e_check(&mode_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK) {
-                continue; /* bad CRC, repeated or out of order: never acted on */
+                continue; /* wrong length or bad CRC: never acted on */
             }
-            if (flexlink_can_mode_command_unpack(&mode, data, sizeof data) == 0) {
+            for (i = 0u; i < 8u; ++i) {
+                pending_mode[i] = data[i];
+            }
+            mode_pending = 1u;
+        } else if (id == SECOC_AUTH_ID && mode_pending != 0u) {
+            struct flexlink_can_sec_oc_auth_t auth;
+            struct flexlink_can_mode_command_t mode;
+            if (flexlink_e2e_check(&auth_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK
+                || flexlink_can_sec_oc_auth_unpack(&auth, data, sizeof data) != 0
+                || auth.secured_message != FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_MODE_COMMAND_CHOICE) {
+                continue;
+            }
+            if (flexlink_secoc_verify(&secoc_key, &mode_freshness, (uint16_t)MODE_COMMAND_ID, pending_mode, 1u,
+                                      auth.freshness, auth.mac)
+                && flexlink_can_mode_command_unpack(&mode, pending_mode, sizeof pending_mode) == 0) {
+                mode_pending = 0u;
                 apply_mode_command(mode.command);
             }
         }
@@ -111,6 +137,15 @@ int main(void)
     if (flexctl_init(&ctl, &params, &initial_weights) != FLEXCTL_OK) {
         for (;;) {
             hal_wait_for_interrupt(); /* configuration does not fit this build: never run */
+        }
+    }
+    {
+        uint8_t raw[FLEXLINK_SECOC_KEY_BYTES];
+        uint32_t i;
+        hal_secoc_key(raw);
+        flexlink_secoc_init(&secoc_key, raw);
+        for (i = 0u; i < FLEXLINK_SECOC_KEY_BYTES; ++i) {
+            raw[i] = 0u; /* the raw key does not stay on the stack */
         }
     }
     flexctl_arm(&ctl);

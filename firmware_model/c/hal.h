@@ -29,6 +29,11 @@ void hal_set_torque_q15(int16_t torque_q15);
 int hal_can_receive(uint32_t *id, uint8_t data[8]);
 int hal_can_send(uint32_t id, const uint8_t data[8]);
 
+/* The deployment's 16-byte SecOC key (flexlink keygen), provisioned separately from the firmware image
+ * (e.g. a flash page written at commissioning, readable only by this code); called once at start-up.
+ * Never compiled into the bundle, so every export is byte-identical and one image fits every arm. */
+void hal_secoc_key(uint8_t key[16]);
+
 /* Sleep until the next interrupt (WFI). */
 void hal_wait_for_interrupt(void);
 

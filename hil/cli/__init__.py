@@ -19,7 +19,21 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from hil.cli import accuracy, analyze, controller, deploy, export_c, hil, paper, plant, replay, report, sim, tune
+from hil.cli import (
+    accuracy,
+    analyze,
+    controller,
+    deploy,
+    export_c,
+    hil,
+    keygen,
+    paper,
+    plant,
+    replay,
+    report,
+    sim,
+    tune,
+)
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
 from hil.logs.mcap_log import package_version
 
@@ -36,6 +50,7 @@ VERBS: dict[str, ModuleType] = {
     "report": report,
     "replay": replay,
     "export-c": export_c,
+    "keygen": keygen,
 }
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import can
 
+from hil.can.secoc import KEY_FILE_ENV, Key, load_key
 from hil.can.transport import STANDALONE_BROKER_PATH, BusSpec, open_bus, resolve_auto, resolve_bus_spec
 from hil.core.errors import BusError, ConfigError
 
@@ -137,3 +138,28 @@ def open_bus_from_args(args: argparse.Namespace, stack: ExitStack,
             raise BusError(str(err)) from err
     stack.callback(bus.shutdown)
     return bus, spec
+
+
+def add_key_argument(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--key-file FILE``: the deployment's SecOC key (``flexlink keygen``); ``default`` says what happens without it."""
+    parser.add_argument("--key-file", type=Path, metavar="FILE",
+                        help=f"SecOC key file made by `flexlink keygen` (mode 0600), else ${KEY_FILE_ENV}; {default}")
+
+
+def key_file_from_args(args: argparse.Namespace) -> Path | None:
+    """``--key-file``, else ``$FLEXLINK_KEY_FILE``, else None; the file checked (``ConfigError`` naming what is wrong)."""
+    path = args.key_file if args.key_file is not None else os.environ.get(KEY_FILE_ENV)
+    if path is None:
+        return None
+    with validating():
+        load_key(path)
+    return Path(path)
+
+
+def key_from_args(args: argparse.Namespace) -> Key:
+    """The key a node must have: ``ConfigError`` when there is none (a node never runs unauthenticated)."""
+    path = key_file_from_args(args)
+    if path is None:
+        raise ConfigError(f"no SecOC key: give --key-file FILE (make one with `flexlink keygen --out FILE`) "
+                          f"or set {KEY_FILE_ENV}")
+    return load_key(path)

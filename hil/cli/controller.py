@@ -10,7 +10,14 @@ from pathlib import Path
 
 from firmware_model.config import ControllerConfig
 from hil.can.fault_injection import SendPath
-from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args, validating
+from hil.cli._args import (
+    add_bus_arguments,
+    add_key_argument,
+    check_out_file,
+    key_from_args,
+    open_bus_from_args,
+    validating,
+)
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.drives.profile import controller_link
@@ -26,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     add_scenario_arguments(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
+    add_key_argument(parser, "required (the node refuses to run without a key)")
     add_realtime_arguments(parser)
 
 
@@ -41,10 +49,11 @@ def _sensor_timeout_s(scenario: Scenario, config: ControllerConfig) -> float:
 def run(args: argparse.Namespace) -> int:
     """Serve sensor frames until SIGTERM/SIGINT, then write the report."""
     check_out_file(args.report, "--report")
+    key = key_from_args(args)
     with validating():
         scenario = scenario_from_args(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
-    node = ControllerNode(parts.controller, scenario.node_id, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
+    node = ControllerNode(parts.controller, scenario.node_id, key=key, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
                           max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
                           drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev))
     stop = StopFlag()

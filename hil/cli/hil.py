@@ -7,7 +7,15 @@ import json
 import sys
 
 from hil.can.transport.bus_spec import check_multi_process
-from hil.cli._args import add_bus_arguments, add_out_argument, bus_spec_from_args, check_out_dir, validating
+from hil.cli._args import (
+    add_bus_arguments,
+    add_key_argument,
+    add_out_argument,
+    bus_spec_from_args,
+    check_out_dir,
+    key_file_from_args,
+    validating,
+)
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
 from hil.rig.live import LiveStatus
@@ -24,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
+    add_key_argument(run_parser, "without either the run makes a key of its own (0600 file in a 0700 temp dir, "
+                                 "removed afterwards)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     run_parser.add_argument("--progress", action="store_true",
                             help="always show the live status line on stderr (default: on a terminal)")
@@ -43,8 +53,9 @@ def run(args: argparse.Namespace) -> int:
         check_multi_process(spec, "hil run")
     out = args.out if args.out is not None else default_out_dir(scenario.name)
     check_out_dir(out)
+    key_file = key_file_from_args(args)
     show = args.progress or sys.stderr.isatty()
-    result = run_hil(scenario, spec, out, _draw if show else None)
+    result = run_hil(scenario, spec, out, _draw if show else None, key_file)
     if show:
         print(file=sys.stderr)
     summary = result.summary

@@ -9,7 +9,14 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from hil.can.fault_injection import SendPath
-from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args, validating
+from hil.cli._args import (
+    add_bus_arguments,
+    add_key_argument,
+    check_out_file,
+    key_from_args,
+    open_bus_from_args,
+    validating,
+)
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
@@ -42,12 +49,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stream-idle", action="store_true",
                         help="odrive: stream estimates, gauge frames and heartbeats from the start, before any client "
                              "enables the axis, as a real ODrive does (for a pre-flight rehearsal); real time only")
+    add_key_argument(parser, "required (the node refuses to run without a key)")
     add_realtime_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     check_out_file(args.report, "--report")
+    key = key_from_args(args)
     with validating():
         scenario = scenario_from_args(args)
     plant = Plant(scenario.settings.plant)
@@ -57,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     if args.stream_idle and (scenario.drive.profile != "odrive" or scenario.timing != "realtime"):
         raise ConfigError("stream_idle is allowed only with --drive odrive and --timing realtime")
     node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
-                      watchdog_s, stream_idle=args.stream_idle)
+                      watchdog_s, stream_idle=args.stream_idle, key=key)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     with ExitStack() as stack:

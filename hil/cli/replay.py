@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.cli._args import check_in_file, validating
+from hil.can.secoc import load_key
+from hil.cli._args import add_key_argument, check_in_file, key_file_from_args, validating
 from hil.core.controllers import NODE_CONTROLLER_KINDS
 from hil.core.errors import ConfigError
 
@@ -20,6 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="controller kind to replay with (default: the recorded one)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="settings",
                         help="replace a recorded ControllerConfig field, e.g. learning_rate=0.1 (repeatable)")
+    add_key_argument(parser, "without either the recorded MACs are trusted (their freshness is still checked)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -30,8 +32,9 @@ def run(args: argparse.Namespace) -> int:
     check_in_file(args.mcap, "RUN.mcap")
     with validating():
         settings = parse_settings(args.settings)
+    key_file = key_file_from_args(args)
     try:
-        result = replay_run(args.mcap, args.controller, settings)
+        result = replay_run(args.mcap, args.controller, settings, None if key_file is None else load_key(key_file))
     except ValueError as error:  # the file is not a HIL run's MCAP
         raise ConfigError(str(error)) from error
     data = result.as_dict()

@@ -18,6 +18,7 @@ creation time) and the DBC as an attachment. ``RunLog`` is a context manager; to
 from __future__ import annotations
 
 import json
+import math
 import platform
 import signal
 import struct
@@ -140,8 +141,15 @@ class RunLog:
         }, _frame_time_ns(frame.timestamp))
 
     def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
-        """Log a decoded flexlink message on ``/can/<name>`` with physical signal values."""
-        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **frame.physical()}
+        """Log a decoded flexlink message on ``/can/<name>`` with physical signal values.
+
+        A NaN or infinite float is logged as null (JSON has no such number), and the names of the
+        signals outside their value table or not finite are listed in ``out_of_range``.
+        """
+        values = {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in frame.physical().items()}
+        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
+        if frame.out_of_range:
+            payload["out_of_range"] = list(frame.out_of_range)
         self.log(DECODED_TOPIC_PREFIX + frame.name, payload, _frame_time_ns(frame.timestamp_s))
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:

@@ -41,6 +41,7 @@ from flexsim.faults import Fault
 from flexsim.params import BeamParams
 from hil.can.e2e import COUNTER_MODULUS
 from hil.can.protocol import Decoder, SampleUnwrapper, frame_id, message
+from hil.can.secoc import Key
 from hil.core.controllers import build_controller
 from hil.core.plant import Plant, PlantConfig
 from hil.logs.mcap_log import RunData, logged_frames, read_run
@@ -105,15 +106,20 @@ class ReplayResult:
         return dataclasses.asdict(self) | {"matched": self.matched}
 
 
-def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None) -> ReplayResult:
-    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run."""
+def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None,
+               key: Key | None = None) -> ReplayResult:
+    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run.
+
+    key: the run's SecOC key when it still exists (``--key-file``); without it the node checks the
+    recorded authenticators' freshness but trusts their MACs (the MCAP never holds the key).
+    """
     run = read_run(path)
     run_config = metadata_values(run, "run_config")
     if not run_config or "controller_config" not in run_config:
         raise ValueError(f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP")
     kind = controller or run_config["controller"]
     settings = dict(settings or {})
-    node = replay_node(run_config, kind, settings)
+    node = replay_node(run_config, kind, settings, key)
     replayed = feed(node, run)
     node_id = int(run_config.get("node_id", 0))
     torque = _compare_torque(_recorded(run, node_id, TORQUE), replayed[TORQUE])
@@ -122,12 +128,14 @@ def replay_run(path: str | Path, controller: str | None = None, settings: Mappin
                         **torque, **acks)
 
 
-def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any]) -> ControllerNode:
-    """A fresh controller node as the run's ``flexlink controller`` built it (``settings`` override fields)."""
+def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any],
+                key: Key | None = None) -> ControllerNode:
+    """A fresh controller node as the run's ``flexlink controller`` built it (``settings`` override fields;
+    ``key`` None: MACs trusted, freshness checked)."""
     config = dataclasses.replace(config_from_dict(run_config["controller_config"]), **settings)
     plant = Plant(plant_config_from_dict(run_config["plant_config"])) if kind == "baseline" else None
     lockstep = run_config.get("timing") == "lockstep"
-    return ControllerNode(build_controller(kind, config, plant), int(run_config.get("node_id", 0)),
+    return ControllerNode(build_controller(kind, config, plant), int(run_config.get("node_id", 0)), key=key,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None)
 
 

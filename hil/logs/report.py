@@ -25,6 +25,8 @@ torque) and, for HIL runs with timing samples, ``<stem>.timing.png``.
 
 from __future__ import annotations
 
+from enum import IntEnum
+
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -237,7 +239,7 @@ def _hil_controller(run: RunData, summary: Mapping[str, Any] | None) -> dict[str
     last_status = status[-1].data if status else {}
     return {
         "transitions": _transitions([((t - start_ns) * 1e-9, s) for t, s in sorted(events)]),
-        "fault_frames": {FaultCode(code).name: faults.count(code) for code in sorted(set(faults)) if code},
+        "fault_frames": {enum_name(FaultCode, code): faults.count(code) for code in sorted(set(faults)) if code},
         "weight_checksum": last_status.get("weight_checksum"),
         "torque_saturation_count": last_status.get("torque_saturation_count"),
         "arithmetic_saturation_count": timing[-1].data.get("arithmetic_saturation_count") if timing else None,
@@ -248,11 +250,19 @@ def _hil_controller(run: RunData, summary: Mapping[str, Any] | None) -> dict[str
     }
 
 
+def enum_name(enum: type[IntEnum], value: float) -> str:
+    """The member name of ``value``, or ``UNKNOWN(value)`` for a value off the bus that names none (never raises)."""
+    try:
+        return enum(int(value)).name
+    except ValueError:
+        return f"UNKNOWN({int(value)})"
+
+
 def _transitions(events: Sequence[tuple[float, int]]) -> list[dict[str, Any]]:
     """The state changes in time-ordered ``(t_s, state)`` events."""
     changes: list[dict[str, Any]] = []
     for t_s, state in events:
-        name = ControllerState(int(state)).name
+        name = enum_name(ControllerState, state)
         if not changes or changes[-1]["state"] != name:
             changes.append({"t_s": t_s, "state": name})
     return changes

@@ -42,6 +42,7 @@ In a lock-step run the wall time between samples means nothing, so the node is b
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -59,20 +60,29 @@ from hil.can.protocol import (
     Decoder,
     Encoder,
     SampleCounterTracker,
+    codec,
+    frame_id,
     receive_filters,
 )
+from hil.can.secoc import SECURED, Key, SecOcReceiver, sensor_auth_every
 from hil.core.trajectory import torque_nm_of
 from hil.nodes.drives.base import DriveLink, DriveSample, GaugePairing, GaugeSample
 from hil.nodes.timing import percentiles
 
-CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand", "HeartbeatPlant")
-DRIVE_PROFILE_ACCEPTS = ("GaugeFrame", "Setpoint", "ModeCommand", "ParamCommand")
+CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand", "HeartbeatPlant",
+                      "SecOcAuth")
+DRIVE_PROFILE_ACCEPTS = ("GaugeFrame", "Setpoint", "ModeCommand", "ParamCommand", "SecOcAuth")
+MODE_EXPECTED = {ModeCode.ENABLE: (ControllerState.RUN,), ModeCode.DISABLE: (ControllerState.INIT, ControllerState.READY),
+                 ModeCode.RESET: (ControllerState.INIT, ControllerState.READY)}
+"""The states a ModeCommand must leave the controller in to be answered *accepted* (others: any state)."""
 HEARTBEAT_PERIOD_S = 0.1
 LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 """Sensor timeout on the wall clock in lock-step runs, where wall time between samples is arbitrary."""
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
+SENSOR_FAULT_BITS = 0x30
+"""SensorFrame byte 1 bits 4, 5: encoder_fault, strain_fault (DBC start bits 12, 13)."""
 TELEMETRY_DEFER_MAX_S = 0.0005
 TELEMETRY_MIN_PERIOD_S = 0.008
 """Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
@@ -89,6 +99,10 @@ class ControllerNodeStats:
 
     refused: host commands not carried out (unknown ModeCommand codes and ``param_refused``).
     param_accepted / param_refused: ParamCommand and reset_weights commands applied / not.
+    mode_accepted / mode_refused: other ModeCommands that left the controller in the state asked for / not.
+    sensor_conflicts: second senders seen on the sensor ids (E2E ``conflicting``) -> FAULT.
+    sensor_auth_failures: SecOcAuth of a sensor sample that authenticated nothing -> FAULT.
+    sensor_faults: samples whose SensorFrame carried encoder_fault or strain_fault (not stepped).
     """
 
     steps: int = 0
@@ -96,6 +110,11 @@ class ControllerNodeStats:
     refused: int = 0
     param_accepted: int = 0
     param_refused: int = 0
+    mode_accepted: int = 0
+    mode_refused: int = 0
+    sensor_conflicts: int = 0
+    sensor_auth_failures: int = 0
+    sensor_faults: int = 0
     incomplete_samples: int = 0
     drive_faults: int = 0
     step_time_s: list[float] = field(default_factory=list)
@@ -106,9 +125,9 @@ class ControllerNodeStats:
 class ControllerNode:
     """The pure core of the controller node (see the module docstring)."""
 
-    def __init__(self, controller: Controller, node_id: int = 0, *, sensor_timeout_s: float | None = None,
-                 max_age_s: float | None = None, clock: Callable[[], float] = time.perf_counter,
-                 drive: DriveLink | None = None) -> None:
+    def __init__(self, controller: Controller, node_id: int = 0, *, key: Key | None,
+                 sensor_timeout_s: float | None = None, max_age_s: float | None = None,
+                 clock: Callable[[], float] = time.perf_counter, drive: DriveLink | None = None) -> None:
         config = controller.config
         if drive is not None and config.gauge_count > 2:
             raise ValueError(f"gauge_count = {config.gauge_count} is not allowed with a drive profile; "
@@ -123,6 +142,8 @@ class ControllerNode:
         self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s)
         self.node_id = node_id
         self.telemetry_every = telemetry_decimation(config.period_s)
+        self.secoc = SecOcReceiver(key)
+        self.auth_every = sensor_auth_every(config.period_s)
         self.stats = ControllerNodeStats()
         self.state = ControllerState.INIT
         self.learning_enabled = bool(config.learning_enabled)
@@ -139,6 +160,9 @@ class ControllerNode:
         self._next_heartbeat_s: float | None = None
         self._start_s: float | None = None
         self._handlers = {name: getattr(self, f"_on_{name}") for name in self.accepts}
+        self._secured = {"ModeCommand": self._apply_mode, "ParamCommand": self._apply_param,
+                         "Setpoint": self._apply_setpoint, "SensorFrame": self._sensor_authenticated}
+        self._sensor_ids = {frame_id(name, node_id) for name in ("SensorFrame", "SensorStrain")}
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """python-can ``can_filters`` of the ids this node consumes (SensorStrain only with > 1 gauge;
@@ -153,23 +177,65 @@ class ControllerNode:
         self._start(now_s)
         if self.drive is not None and self.drive.owns(frame):
             return self._on_drive_frame(frame, now_s)
+        conflicting = self.decoder.counters.conflicting
         decoded = self.decoder.decode(frame, now_s)
         if decoded is None:
+            if self.decoder.counters.conflicting != conflicting and frame.arbitration_id in self._sensor_ids:
+                self.stats.sensor_conflicts += 1
+                return self._sensor_fault(now_s)
             return []
         return self._handlers[decoded.name](decoded, now_s)
+
+    def _sensor_fault(self, now_s: float) -> list[can.Message]:
+        """No trustworthy sensor sample (a second sender, a failed authenticator):
+        FAULT as on a sensor timeout (fault code SENSOR_TIMEOUT), torque zero, the drive disabled."""
+        self._sensor = None
+        if self.state == ControllerState.FAULT:
+            return []
+        self.controller.on_sensor_timeout()
+        self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+        return [] if self.drive is None else self.drive.disable_frames(now_s)
 
     def _on_SensorFrame(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         if self._sensor is not None:
             self.stats.incomplete_samples += 1
         self._sensor = frame
-        return self._step(now_s) if self.gauge_count == 1 else []
+        if frame.signals["encoder_fault"] or frame.signals["strain_fault"]:
+            return self._flagged_sample(frame)
+        return self._step(now_s, (), (frame,)) if self.gauge_count == 1 else []
+
+    def _flagged_sample(self, frame: DecodedFrame) -> list[can.Message]:
+        """The plant's sensor reported a fault: degrade — the sample is not stepped (the plant holds the last
+        torque), and it does not count as fresh, so a fault that lasts faults the controller on the sensor timeout."""
+        self.stats.sensor_faults += 1
+        self._sensor = None
+        if self._samples.update(int(frame.signals["counter"])) % self.auth_every == 0:
+            self.secoc.offer("SensorFrame", [_raw(frame)])
+        return []
 
     def _on_SensorStrain(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
         if self._sensor is None or self._sensor.signals["counter"] != frame.signals["counter"]:
             self.stats.incomplete_samples += 1
             return []
         strain = tuple(int(frame.signals[f"strain_adc_{i}"]) for i in range(1, self.gauge_count))
-        return self._step(now_s, strain)
+        return self._step(now_s, strain, (self._sensor, frame))
+
+    def _on_SecOcAuth(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        """Hand the secured message ``frame`` authenticates to its handler; a sensor sample it fails on faults."""
+        verified = self.secoc.verify(frame)
+        if verified is None:
+            if int(frame.signals["secured_message"]) == SECURED["SensorFrame"]:
+                self.stats.sensor_auth_failures += 1
+                return self._sensor_fault(now_s)
+            return []
+        name, frames = verified
+        return self._secured[name](frames, now_s)
+
+    def _sensor_authenticated(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
+        """An authenticated sensor sample without a fault flag: the sensor timeout counts from here."""
+        if not frames[0].data[1] & SENSOR_FAULT_BITS:
+            self._last_sensor_s = now_s
+        return []
 
     def _on_drive_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         sample = self.drive.on_frame(frame, now_s)
@@ -211,11 +277,24 @@ class ControllerNode:
         return []
 
     def _on_Setpoint(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        self.setpoint_counts = int(frame.signals["tip_setpoint_counts"])
+        self.secoc.offer("Setpoint", [_raw(frame)])
         return []
 
     def _on_ModeCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        command = int(frame.signals["command"])
+        self.secoc.offer("ModeCommand", [_raw(frame)])
+        return []
+
+    def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
+        self.secoc.offer("ParamCommand", [_raw(frame)])
+        return []
+
+    def _apply_setpoint(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
+        self.setpoint_counts = int(codec("Setpoint").decode(bytes(frames[0].data))["tip_setpoint_counts"])
+        return []
+
+    def _apply_mode(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
+        """An authenticated ModeCommand: carried out and answered with a ParamAck (request 3, or 2 for reset_weights)."""
+        command = int(codec("ModeCommand").decode(bytes(frames[0].data))["command"])
         controller = self.controller
         drive_frames: list[can.Message] = []
         if command == ModeCode.ENABLE:
@@ -238,9 +317,16 @@ class ControllerNode:
             return [self._param_ack(AckRequest.RESET_WEIGHTS, 0, 0, result, now_s)]
         else:
             self.stats.refused += 1
-            return []
+            self.stats.mode_refused += 1
+            return [self._ack(AckRequest.MODE_COMMAND, command, int(self.state), AckResult.INVALID, now_s)]
         self._set_state(ControllerState(int(controller.telemetry()["state"])))
-        return drive_frames
+        accepted = self.state in MODE_EXPECTED.get(command, tuple(ControllerState))
+        if accepted:
+            self.stats.mode_accepted += 1
+        else:
+            self.stats.mode_refused += 1
+        result = AckResult.ACCEPTED if accepted else AckResult.REFUSED
+        return [*drive_frames, self._ack(AckRequest.MODE_COMMAND, command, int(self.state), result, now_s)]
 
     def _resync(self) -> None:
         """Forget the sample counter and the sensor frames' rolling-counter history: the next sample counts afresh.
@@ -255,10 +341,13 @@ class ControllerNode:
         self._samples = SampleCounterTracker()
         self._sensor = None
         self.decoder.forget_counters()
+        self.secoc.forget("SensorFrame")
         self.resync_pending = True
 
-    def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        param_id, raw = int(frame.signals["param_id"]), int(frame.signals["param_value"])
+    def _apply_param(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
+        """An authenticated ParamCommand: applied (INIT/READY) or not, answered with a ParamAck (request 1)."""
+        signals = codec("ParamCommand").decode(bytes(frames[0].data))
+        param_id, raw = int(signals["param_id"]), int(signals["param_value"])
         name = PARAM_NAMES.get(param_id)
         result = AckResult.INVALID
         if name is not None:
@@ -275,10 +364,15 @@ class ControllerNode:
         else:
             self.stats.param_refused += 1
             self.stats.refused += 1
+        return self._ack(request, param_id, raw_value, result, now_s)
+
+    def _ack(self, request: int, param_id: int, raw_value: int, result: int, now_s: float) -> can.Message:
         return self.encoder.encode("ParamAck", {"request": request, "param_id": param_id, "result": result,
                                                 "param_value": raw_value}, timestamp_s=now_s)
 
-    def _step(self, now_s: float, extra_strain: tuple[int, ...] = ()) -> list[can.Message]:
+    def _step(self, now_s: float, extra_strain: tuple[int, ...], frames: tuple[DecodedFrame, ...]) -> list[can.Message]:
+        """Step on a complete sensor sample at once; the sample waits for its authenticator when it is due one
+        (one in ``auth_every``), which comes after the torque answer (``docs/security.md``)."""
         sensor, self._sensor = self._sensor, None
         signals = sensor.signals
         measurement = Measurement(
@@ -287,6 +381,8 @@ class ControllerNode:
             setpoint_counts=self.setpoint_counts,
         )
         sample_counter = self._samples.update(int(signals["counter"]))
+        if sample_counter % self.auth_every == 0:
+            self.secoc.offer("SensorFrame", [_raw(f) for f in frames])
         command, unsent = self._run_step(measurement, sample_counter, now_s)
         return [self._torque_frame(command, sample_counter, now_s), *unsent]
 
@@ -296,7 +392,8 @@ class ControllerNode:
         started = self._clock()
         command = self.controller.step(measurement)
         step_time_s = self._clock() - started
-        self._last_sensor_s = now_s
+        if self.drive is not None:  # the drive's frames carry no authenticator: any sample is fresh
+            self._last_sensor_s = now_s
         self.last_encoder_counts = measurement.encoder_counts
         self.stats.steps += 1
         unsent = self._telemetry_frames(now_s)
@@ -395,8 +492,16 @@ class ControllerNode:
             self.stats.harness_overruns += 1
 
     def counters(self) -> dict[str, int]:
-        """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder."""
-        return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent}
+        """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder,
+        and the SecOC outcomes (authenticated, unauthenticated, unanswered)."""
+        return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent,
+                **dataclasses.asdict(self.secoc.stats)}
+
+
+def _raw(frame: DecodedFrame) -> can.Message:
+    """The frame as it came off the bus (id and bytes, what a MAC covers)."""
+    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
+                       timestamp=frame.timestamp_s)
 
 
 def telemetry_defer_s(period_s: float) -> float:
@@ -444,6 +549,12 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "refused": stats.refused,
         "param_accepted": stats.param_accepted,
         "param_refused": stats.param_refused,
+        "mode_accepted": stats.mode_accepted,
+        "mode_refused": stats.mode_refused,
+        "sensor_conflicts": stats.sensor_conflicts,
+        "sensor_auth_failures": stats.sensor_auth_failures,
+        "sensor_faults": stats.sensor_faults,
+        "unauthenticated_by_message": dict(node.secoc.unauthenticated_by),
         "incomplete_samples": stats.incomplete_samples,
         "drive": None if node.drive is None else node.drive.profile,
         "drive_faults": stats.drive_faults,

@@ -68,6 +68,7 @@ from hil.can.protocol import (
     frame_id,
     receive_filters,
 )
+from hil.can.secoc import Key, SecOcSender, sensor_auth_every
 from hil.core.plant import Plant, SensorSample
 from hil.core.reference import Reference
 from hil.core.trajectory import setpoint_counts, torque_nm_of
@@ -124,7 +125,7 @@ class PlantNode:
     """The pure core of the plant node (see the module docstring)."""
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0,
-                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S) -> None:
+                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, *, key: Key) -> None:
         if not plant.config.period_s <= watchdog_timeout_s <= 10.0:
             raise ValueError(f"watchdog_timeout_s = {watchdog_timeout_s!r} is out of range; "
                              f"allowed {plant.config.period_s} <= watchdog_timeout_s <= 10")
@@ -133,7 +134,12 @@ class PlantNode:
         self.watchdog_timeout_s = watchdog_timeout_s
         self.encoder = Encoder(node_id)
         self.decoder = Decoder(node_id, PLANT_ACCEPTS)
+        self.secoc = SecOcSender(key, node_id)
+        self.auth_every = sensor_auth_every(plant.config.period_s)
         self.node_id = node_id
+        self.conflicts = 0
+        self.torque_outside_run = 0
+        self.sensor_fault_frames = 0
         self.modal_every = truth_decimation(plant.config.period_s)
         self.log = PlantLog()
         self.command_q15 = 0
@@ -153,6 +159,7 @@ class PlantNode:
         self._sample_reference_rad = 0.0
         self._awaiting = False
         self._answer: tuple[int, float] | None = None
+        self._applied: tuple[int, bytes] | None = None  # (sample_counter, bytes) of the last torque frame taken
         self._sent_s = 0.0
         self._roundtrip_s: float | None = None
         self._lateness_s: float | None = None
@@ -208,9 +215,8 @@ class PlantNode:
         self._lateness_s = lateness_s
         self._check_lateness(t, lateness_s)
         frames = self._setpoint_frames(t, now_s)
-        self._awaiting = sample.complete
-        if sample.complete:
-            frames.extend(self._sensor_frames(sample, k, now_s))
+        self._awaiting = sample.complete and not self.tripped
+        frames.extend(self._sensor_frames(sample, k, now_s))
         return frames
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
@@ -218,21 +224,53 @@ class PlantNode:
         return receive_filters(PLANT_ACCEPTS, self.node_id)
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
-        """Handle one received frame (the plant never answers a frame directly)."""
+        """Handle one received frame (the plant never answers a frame directly).
+
+        A TorqueCommand is applied only when its ``controller_state`` is RUN (any other state is zero
+        torque; a non-zero torque there is counted in ``torque_outside_run``). Two different frames
+        for one sample (E2E ``conflicting``, or a second answer to the answered sample) are a second
+        sender: zero torque, latched like a watchdog trip (``conflicts``).
+        """
+        conflicting = self.decoder.counters.conflicting
         decoded = self.decoder.decode(frame, now_s)
         if decoded is None:
+            if self.decoder.counters.conflicting != conflicting:
+                self._latch_conflict()
+            return []
+        if decoded.out_of_range:  # e.g. a node_state or controller_state no controller sends: counted, not used
             return []
         if decoded.name == "HeartbeatController":
             self.controller_state = int(decoded.signals["node_state"])
             self._follow_recovery()
             return []
         counter = int(decoded.signals["sample_counter"])
+        if self._applied is not None and counter == self._applied[0]:
+            if decoded.data != self._applied[1]:
+                self._latch_conflict()
+            else:
+                self.stale_torque += 1
+            return []
         if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
             self.stale_torque += 1
             return []
         q15 = int(decoded.signals["torque_q15"])
+        if decoded.signals["controller_state"] != ControllerState.RUN:
+            self.torque_outside_run += q15 != 0
+            q15 = 0
+        self._applied = (counter, decoded.data)
         self.accept_answer(q15, torque_nm_of(Command(q15, ControllerState.RUN), self.plant.config.torque_limit_nm), now_s)
         return []
+
+    def _latch_conflict(self) -> None:
+        """A second sender on the torque id: zero torque now, latched as a watchdog trip, FAULT announced."""
+        self.conflicts += 1
+        if not self.tripped:
+            self.tripped = True
+            self._rearm_seen_stop = False
+            self.command_q15, self.command_nm = 0, 0.0
+            self._awaiting = False
+            self._answer = None
+            self._next_heartbeat_s = 0.0
 
     def accept_answer(self, torque_q15: int, torque_nm: float, now_s: float) -> None:
         """The torque answering the current sample: Q15 (logged) and N*m (applied at ``end_sample``)."""
@@ -317,18 +355,29 @@ class PlantNode:
         if value == self._setpoint and t - self._setpoint_sent_s < SETPOINT_PERIOD_S - EPS_S:
             return []
         self._setpoint, self._setpoint_sent_s = value, t
-        return [self.encoder.encode("Setpoint", {"tip_setpoint_counts": value}, timestamp_s=now_s)]
+        frame = self.encoder.encode("Setpoint", {"tip_setpoint_counts": value}, timestamp_s=now_s)
+        return self.secoc.secure("Setpoint", frame, timestamp_s=now_s)
 
     def _sensor_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
+        """SensorFrame (+ SensorStrain) of sample k, and its SecOcAuth (FV = k) when k is an authenticated sample.
+
+        A sensor that dropped out sets its fault flag (``encoder_fault``, ``strain_fault``) with a reading of 0
+        and SensorStrain is left out; the controller does not step on such a sample.
+        """
         counter = k % COUNTER_MODULUS
         saturated = self.actuator_saturated()
+        encoder_fault = sample.encoder_counts is None
+        strain_fault = any(code is None for code in sample.strain_adc)
+        self.sensor_fault_frames += encoder_fault or strain_fault
         frames = [self.encoder.encode("SensorFrame", {
-            "encoder_counts": sample.encoder_counts, "strain_adc_0": sample.strain_adc[0],
-            "actuator_saturated": int(saturated),
+            "encoder_counts": sample.encoder_counts or 0, "strain_adc_0": sample.strain_adc[0] or 0,
+            "actuator_saturated": int(saturated), "encoder_fault": int(encoder_fault), "strain_fault": int(strain_fault),
         }, counter=counter, timestamp_s=now_s)]
-        if len(sample.strain_adc) > 1:
+        if len(sample.strain_adc) > 1 and not strain_fault:
             extra = {f"strain_adc_{i}": code for i, code in enumerate(sample.strain_adc) if i > 0}
             frames.append(self.encoder.encode("SensorStrain", extra, counter=counter, timestamp_s=now_s))
+        if k % self.auth_every == 0:
+            frames.append(self.secoc.authenticate("SensorFrame", frames, fv=k, timestamp_s=now_s))
         return frames
 
     def _truth_frame(self, sample: SensorSample, k: int, now_s: float) -> can.Message:
@@ -375,6 +424,8 @@ class PlantNode:
         """Watchdog, stale answers and the round-trip statistics of the run so far."""
         trips = [r for r in self.log.roundtrip_s if r is not None]
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
+                "conflicts": self.conflicts, "torque_outside_run": self.torque_outside_run,
+                "sensor_fault_frames": self.sensor_fault_frames,
                 "roundtrip_s": percentiles(trips), "steps": len(self.log.sample),
                 "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
                 "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s}

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hil.can.secoc import sensor_auth_every
 from hil.core.settings import SimSettings
 from hil.nodes.controller_node import HEARTBEAT_PERIOD_S as CONTROLLER_HEARTBEAT_S
 from hil.nodes.controller_node import telemetry_decimation
@@ -91,9 +92,11 @@ def planned_load(settings: SimSettings, bitrate_bps: int) -> PlannedLoad:
     per_sample = (1 + (len(settings.plant.gauge_xi) > 1)  # SensorFrame (+ SensorStrain)
                   + 1  # TorqueCommand
                   + 1  # PlantTruthAngles
+                  + 1 / sensor_auth_every(period_s)  # SecOcAuth of the authenticated samples
                   + settings.plant.beam.n_modes / truth_decimation(period_s)
                   + TELEMETRY_FRAMES / telemetry_decimation(period_s))
-    events = (1 / CONTROLLER_HEARTBEAT_S + 1 / PLANT_HEARTBEAT_S + 1 / SETPOINT_PERIOD_S + SETPOINT_CHANGES_PER_S)
+    setpoints = 1 / SETPOINT_PERIOD_S + SETPOINT_CHANGES_PER_S
+    events = 1 / CONTROLLER_HEARTBEAT_S + 1 / PLANT_HEARTBEAT_S + 2 * setpoints  # each Setpoint with its SecOcAuth
     frames_per_s = per_sample / period_s + events
     return PlannedLoad(frames_per_s, frames_per_s * WORST_FRAME_BITS, bitrate_bps)
 

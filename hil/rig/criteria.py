@@ -11,6 +11,12 @@ run PASSES only if every criterion held. Two criteria apply by default:
   simulated running; lock-step, 0 samples left unanswered (the lock-step plant waits for every
   answer, so an unanswered sample is a lost or late torque frame). ``max_deadline_misses`` sets
   another allowance.
+- ``bus attacks``: no SecOcAuth that authenticated nothing, no second sender (``conflicting``), no
+  torque frame outside RUN, no parameter change the host did not make, and no E2E-refused frame on a
+  control id (not judged when the scenario injects link faults, which cause exactly those); the
+  summary's ``security`` lists the counts (``docs/security.md``).
+- ``mode commands answered``: every ModeCommand of the host was answered (after retries), and no
+  disable left the controller in RUN.
 """
 
 from __future__ import annotations
@@ -53,7 +59,9 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
     failed_commands = parameter_failures(commands)
     check("parameter commands accepted", "all", f"{commands['accepted']} of {len(commands['commands'])} sent, "
           f"{commands['not_sent']} not sent", not failed_commands, "; ".join(failed_commands))
+    _mode_criterion(summary, check)
     if plant is not None and controller is not None:
+        _attack_criterion(scenario, summary, check)
         _fault_criterion(scenario.passes, summary, check)
         _metric_criteria(scenario.passes, summary, check)
         _deadline_criterion(scenario, summary, plant, check)
@@ -72,6 +80,25 @@ def parameter_failures(parameters: dict[str, Any]) -> list[str]:
     if parameters["not_sent"]:
         failures.append(f"{parameters['not_sent']} parameter command(s) were never sent (the run ended first)")
     return failures
+
+
+def _mode_criterion(summary: dict[str, Any], check) -> None:
+    modes = summary.get("mode_commands") or {"sent": 0, "retries": 0, "failures": []}
+    failures = modes["failures"]
+    check("mode commands answered", "all, state following", f"{modes['sent']} sent, {modes['retries']} retries, "
+          f"{len(failures)} failed", not failures, "; ".join(failures))
+
+
+def _attack_criterion(scenario: Scenario, summary: dict[str, Any], check) -> None:
+    found = summary["security"]
+    judged = ["unauthenticated", "conflicting", "torque_outside_run", "unexpected_parameter_changes"]
+    if not scenario.link_faults:
+        judged.append("refused")
+    seen = {k: found[k] for k in judged if found[k]}
+    measured = ", ".join(f"{k} {found[k]}" for k in judged)
+    limit = "0 each" + ("" if "refused" in judged else " (refused: not judged, link faults injected)")
+    check("bus attacks", limit, measured, not seen,
+          "bus attack seen: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in seen.items()))
 
 
 def _fault_criterion(passes: PassCriteria, summary: dict[str, Any], check) -> None:

@@ -26,6 +26,7 @@ import can
 from firmware_model.interface import ControllerState
 from hil.can.contract import ModeCode
 from hil.can.protocol import Decoder, Encoder
+from hil.can.secoc import Key, SecOcSender, generate_key
 from hil.core.settings import prepare
 from hil.core.trajectory import setpoint_counts
 from hil.logs.mcap_log import RunLog
@@ -87,7 +88,8 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
     config = parts.config
     link = controller_link(scenario.drive, config.encoder_counts_per_rev)
     max_age_s = config.period_s if frame_max_age_s is None else frame_max_age_s
-    node = ControllerNode(parts.controller, scenario.node_id, max_age_s=max_age_s, drive=link)
+    key = Key(generate_key())  # host and controller share this process: the key never leaves it
+    node = ControllerNode(parts.controller, scenario.node_id, key=key, max_age_s=max_age_s, drive=link)
     host = Encoder(scenario.node_id)
     watch = _Watch(config.encoder_counts_per_rev, config.period_s, limits)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -95,7 +97,7 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
         log.add_metadata("run_config", {"scenario": scenario.name, "drive": asdict(scenario.drive),
                                         "controller": scenario.settings.controller, "limits": asdict(limits)})
         tap = TapLog(log, Decoder(scenario.node_id))
-        session = _Session(node, bus, tap, host)
+        session = _Session(node, bus, tap, host, SecOcSender(key, scenario.node_id))
         reason = None if session.wait_for_drive(should_stop, start_timeout_s) else "no drive heartbeat"
         start_s = time.time()
         if reason is None:
@@ -115,8 +117,8 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
 class _Session:
     """The controller node, the bus and the log of one deploy run."""
 
-    def __init__(self, node: ControllerNode, bus: can.BusABC, tap: TapLog, host: Encoder) -> None:
-        self.node, self.bus, self.tap, self.host = node, bus, tap, host
+    def __init__(self, node: ControllerNode, bus: can.BusABC, tap: TapLog, host: Encoder, secoc: SecOcSender) -> None:
+        self.node, self.bus, self.tap, self.host, self.secoc = node, bus, tap, host, secoc
         self.setpoint: int | None = None
         self.setpoint_sent_s = -math.inf
 
@@ -139,8 +141,9 @@ class _Session:
 
     def host_command(self, code: int, now_s: float) -> None:
         frame = self.host.encode("ModeCommand", {"command": int(code)}, timestamp_s=now_s)
-        self.tap.add(frame, "tx")
-        self.send(self.node.on_frame(frame, now_s))
+        for out in self.secoc.secure("ModeCommand", frame, timestamp_s=now_s):
+            self.tap.add(out, "tx")
+            self.send(self.node.on_frame(out, now_s))
 
     def loop(self, start_s: float, scenario: Scenario, reference, watch: _Watch, should_stop: Callable[[], bool]) -> str:
         steps = self.node.stats.steps
@@ -172,6 +175,7 @@ class _Session:
             return
         self.setpoint, self.setpoint_sent_s = counts, now_s
         frame = self.host.encode("Setpoint", {"tip_setpoint_counts": counts}, timestamp_s=now_s)
-        self.tap.add(frame, "tx")
-        self.node.on_frame(frame, now_s)
-        self.bus.send(frame)
+        for out in self.secoc.secure("Setpoint", frame, timestamp_s=now_s):
+            self.tap.add(out, "tx")
+            self.node.on_frame(out, now_s)
+            self.bus.send(out)

@@ -7,7 +7,14 @@ a time, enable again, disable after the plant's last sample. With the scenario's
 a FAULT in either node's heartbeat is answered with ModeCommand reset and, once the controller
 reports INIT/READY, enable: the controller resyncs its sample counter from the plant's next
 heartbeat and the plant re-arms its watchdog (``hil.nodes``). This is the one resync path,
-a host command; it is to be authenticated with the bus security work.
+an authenticated host command.
+
+Every ModeCommand and ParamCommand goes out with its SecOcAuth (``hil.can.secoc``). Every
+ModeCommand is answered by a ParamAck (request 3, or 2 for reset_weights) carrying the state the
+controller is in after it; the host tracks the latest one: without an answer within
+``MODE_ACK_TIMEOUT_S`` it sends it again (a new freshness value), up to ``MODE_TRIES`` times, and
+then records a failure, as it does for a disable answered with the controller still in RUN
+(``mode_commands()``, a pass criterion).
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import can
 
 from hil.can.contract import AckRequest, AckResult, ModeCode
 from hil.can.protocol import Decoder, Encoder, SampleUnwrapper, frame_id
+from hil.can.secoc import Key, SecOcSender
 from hil.rig.scenario import RESET_WEIGHTS, HostCommand, Scenario
 
 STATE_INIT, STATE_READY, STATE_FAULT = 0, 1, 3
@@ -31,6 +39,9 @@ ACK_TIMEOUT_S = 1.0
 HOST_DISCARD_S = 0.1
 ACK_RESULTS = {result: result.name.lower() for result in AckResult}
 UNANSWERED = "unanswered"
+MODE_ACK_TIMEOUT_S = 0.25
+MODE_TRIES = 4
+STATE_RUN = 2
 
 
 @dataclasses.dataclass
@@ -67,16 +78,21 @@ class Host:
     recovering: bool = False
     reset_at: float = 0.0
     recoveries: int = 0
+    secoc: SecOcSender | None = None
+    mode_outstanding: tuple[int, float, int] | None = None
+    mode_counts: dict[str, int] = dataclasses.field(default_factory=lambda: {
+        "sent": 0, "accepted": 0, "refused": 0, "invalid": 0, "retries": 0, "superseded": 0, "unanswered": 0})
+    mode_failures: list[str] = dataclasses.field(default_factory=list)
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario, bus: can.BusABC) -> Host:
-        """The host of ``scenario``'s node id, sending on ``bus``."""
+    def for_scenario(cls, scenario: Scenario, bus: can.BusABC, key: Key) -> Host:
+        """The host of ``scenario``'s node id, sending on ``bus``, authenticating with ``key``."""
         node_id = scenario.node_id
         names = ("HeartbeatController", "HeartbeatPlant", "PlantTruthAngles", "ParamAck")
         settings = scenario.settings
         return cls(scenario, bus, Encoder(node_id), {name: frame_id(name, node_id) for name in names},
                    deque(scenario.parameters), round(settings.duration_s / settings.plant.period_s) - 1,
-                   Decoder(node_id, ("ParamAck",)))
+                   Decoder(node_id, ("ParamAck",)), secoc=SecOcSender(key, node_id))
 
     # -- what the tap hands over ----------------------------------------------------------------
     def direction(self, frame: can.Message) -> str:
@@ -106,11 +122,21 @@ class Host:
         self._advance()
 
     def poll(self) -> None:
-        """Give up on an answer after ``ACK_TIMEOUT_S``; discard what arrived on the host's bus."""
+        """Give up on an answer after ``ACK_TIMEOUT_S``; resend an unanswered ModeCommand or record its
+        failure; discard what arrived on the host's bus."""
         now = time.monotonic()
         if self.outstanding is not None and now - self.outstanding[1] > ACK_TIMEOUT_S:
             self._record(UNANSWERED)
             self._advance()
+        if self.mode_outstanding is not None and now - self.mode_outstanding[1] > MODE_ACK_TIMEOUT_S:
+            command, _, tries = self.mode_outstanding
+            if tries >= MODE_TRIES:
+                self.mode_outstanding = None
+                self.mode_counts["unanswered"] += 1
+                self.mode_failures.append(f"ModeCommand {ModeCode(command).name.lower()} unanswered after {tries} tries")
+            else:
+                self.mode_counts["retries"] += 1
+                self._send_mode(command, tries + 1)
         if now - self.discarded_at > HOST_DISCARD_S:
             self.discarded_at = now
             while self.bus.recv(timeout=0.0) is not None:
@@ -162,19 +188,36 @@ class Host:
         return self.enabled_at is None or time.monotonic() - self.enabled_at > ENABLE_RETRY_S
 
     # -- frames out ----------------------------------------------------------------------------
+    @property
+    def awaiting_mode_ack(self) -> bool:
+        """True while the latest ModeCommand has neither been answered nor given up on."""
+        return self.mode_outstanding is not None
+
     def send_mode(self, command: int) -> None:
-        """Send one ModeCommand."""
-        self._send(self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time()))
+        """Send one authenticated ModeCommand and wait for its answer (an earlier one still waiting is superseded)."""
+        if self.mode_outstanding is not None:
+            self.mode_counts["superseded"] += 1
+        self.mode_counts["sent"] += 1
+        self._send_mode(command, 1)
+
+    def _send_mode(self, command: int, tries: int) -> None:
+        self.mode_outstanding = (int(command), time.monotonic(), tries)
+        self._send_secured("ModeCommand", self.encoder.encode("ModeCommand", {"command": command}, timestamp_s=time.time()))
 
     def _send_command(self, command: HostCommand) -> None:
         if command.name == RESET_WEIGHTS:
-            frame = self.encoder.encode("ModeCommand", {"command": ModeCode.RESET_WEIGHTS}, timestamp_s=time.time())
+            self.send_mode(ModeCode.RESET_WEIGHTS)
         else:
             frame = self.encoder.encode("ParamCommand", {"param_id": command.param_id,
                                                          "param_value": command.raw_value}, timestamp_s=time.time())
         self.commands.popleft()
         self.outstanding = (command, time.monotonic(), None if command.at_s is None else self.samples.value)
-        self._send(frame)
+        if command.name != RESET_WEIGHTS:
+            self._send_secured("ParamCommand", frame)
+
+    def _send_secured(self, name: str, frame: can.Message) -> None:
+        for out in self.secoc.secure(name, frame, timestamp_s=frame.timestamp):
+            self._send(out)
 
     def _send(self, frame: can.Message) -> None:
         self.in_flight.append((frame.arbitration_id, bytes(frame.data)))
@@ -183,6 +226,7 @@ class Host:
     # -- answers -------------------------------------------------------------------------------
     def _on_ack(self, signals: dict[str, int]) -> None:
         """Record the answer to the outstanding command (answers to other senders' commands are ignored)."""
+        self._on_mode_ack(signals)
         if self.outstanding is None:
             return
         command = self.outstanding[0]
@@ -190,6 +234,25 @@ class Host:
         if (signals["request"], signals["param_id"], signals["param_value"]) == \
                 (request, command.param_id, command.raw_value):
             self._record(ACK_RESULTS.get(int(signals["result"]), f"result {signals['result']}"))
+
+    def _on_mode_ack(self, signals: dict[str, int]) -> None:
+        """The answer to the latest ModeCommand: counted; a disable that leaves the controller in RUN is a failure."""
+        if self.mode_outstanding is None:
+            return
+        command = self.mode_outstanding[0]
+        request = AckRequest.RESET_WEIGHTS if command == ModeCode.RESET_WEIGHTS else AckRequest.MODE_COMMAND
+        expected_id = 0 if command == ModeCode.RESET_WEIGHTS else command
+        if (signals["request"], signals["param_id"]) != (request, expected_id):
+            return
+        self.mode_outstanding = None
+        result = ACK_RESULTS.get(int(signals["result"]), "invalid")
+        self.mode_counts[result] += 1
+        if command == ModeCode.DISABLE and signals["param_value"] == STATE_RUN:
+            self.mode_failures.append("ModeCommand disable answered with the controller still in RUN")
+
+    def mode_commands(self) -> dict[str, Any]:
+        """The summary's ``mode_commands``: counts by answer, retries, and the failures (unanswered, state not following)."""
+        return {**self.mode_counts, "failures": list(self.mode_failures)}
 
     def _record(self, result: str) -> None:
         command, _, sample = self.outstanding

@@ -26,6 +26,11 @@
 4. scores the run (``hil.core.metrics.run_metrics`` on plant truth) against the scenario's pass
    criteria; every parameter command must be answered *accepted* (summary ``parameters``).
 
+The SecOC key (``docs/security.md``): ``key_file`` (``--key-file``) is handed to both nodes by
+path (``--key-file``; the key itself never travels on a command line, in the scenario file, the
+logs or the MCAP); without one the run makes an ephemeral key (``ephemeral_key``) in a 0700
+directory of its own, removed when the run ends. The summary says which (``key``).
+
 A Ctrl-C of the orchestrator ends the tap loop: the nodes are stopped, the summary (``interrupted``)
 and the MCAP are finalised as for a finished run, and ``RunResult.interrupted`` is set. A SIGTERM
 stops the nodes and finalises the MCAP. The nodes and the broker are started with a lifeline
@@ -38,11 +43,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Callable
-from contextlib import ExitStack
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -50,6 +57,7 @@ from typing import Any
 import can
 
 from hil.can.protocol import Decoder, receive_filters
+from hil.can.secoc import load_key, write_key_file
 from hil.can.transport import BusSpec, open_bus, resolve_auto, resolve_bus_spec, transport_name
 from hil.can.transport.bus_spec import check_multi_process
 from hil.can.transport.lifeline import spawn
@@ -85,11 +93,12 @@ class RunResult:
 
 
 def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | None = None,
-            on_progress: Callable[[LiveStatus], None] | None = None) -> RunResult:
+            on_progress: Callable[[LiveStatus], None] | None = None, key_file: Path | None = None) -> RunResult:
     """Run ``scenario`` as a HIL test on ``bus`` (a ``BusSpec`` or a channel name; see the module docstring).
 
     A bus option that names no usable bus is a ``ValueError``; a bus that does not open a ``BusError``.
     on_progress: called with the tap's ``LiveStatus`` about every ``PROGRESS_INTERVAL_S``.
+    key_file: the deployment's SecOC key (``flexlink keygen``); None: a key of this run only (``ephemeral_key``).
     """
     spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
     check_multi_process(spec, "hil run")
@@ -97,6 +106,9 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
     run_config = _run_config(scenario)
     out_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
+        key_source = "file" if key_file is not None else "ephemeral"
+        key_file = key_file if key_file is not None else stack.enter_context(ephemeral_key())
+        key = load_key(key_file)
         try:
             spec = resolve_auto(spec, stack, on_broker=lambda broker: raise_broker(broker.process.pid, scenario.timing))
         except can.CanError as err:
@@ -113,11 +125,12 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         stack.enter_context(sigterm_as_exit())
         log.add_metadata("run_config", run_config | {"transport": transport, "interface": spec.interface,
                                                      "channel": spec.channel, "bitrate": spec.bitrate})
-        nodes = _Nodes(spec, scenario_path, out_dir)
+        nodes = _Nodes(spec, scenario_path, out_dir, key_file)
         stack.callback(nodes.stop)
-        tap_stats = _tap(log, tap, Host.for_scenario(scenario, host_bus), nodes, on_progress)
+        tap_stats = _tap(log, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
         nodes.stop()
         summary = summarise(scenario, transport, nodes, tap_stats, log)
+        summary["key"] = key_source
         summary["mcap"] = str(log.path)
         log.add_metadata("summary", {k: v for k, v in summary.items() if k != "mcap"})
     return RunResult(summary, bool(summary["passed"]), out_dir / "run.mcap", tap_stats["interrupted"])
@@ -143,10 +156,24 @@ def raise_broker(pid: int, timing: str) -> None:
         print(f"flexlink: warning: UDS broker stays under the normal scheduler ({reason})", file=sys.stderr)
 
 
+@contextmanager
+def ephemeral_key() -> Iterator[Path]:
+    """A fresh key in a file of its own (mode 0600) in a new directory (mode 0700), both removed afterwards.
+
+    What ``hil run`` uses without ``--key-file``: the host and the two nodes of this run share a key no
+    earlier recording was made with, so nothing recorded before can be replayed into it.
+    """
+    directory = Path(tempfile.mkdtemp(prefix="flexlink-key-"))  # mkdtemp: mode 0700
+    try:
+        yield write_key_file(directory / "secoc.key")
+    finally:
+        shutil.rmtree(directory, ignore_errors=True)
+
+
 class _Nodes:
     """The plant and controller processes of one run."""
 
-    def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path) -> None:
+    def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path, key_file: Path) -> None:
         self.reports = {name: out_dir / f"{name}.json" for name in ("plant", "controller")}
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         for name in ("controller", "plant"):
@@ -154,7 +181,7 @@ class _Nodes:
             with open(out_dir / f"{name}.log", "wb") as output:
                 self.processes[name] = spawn(
                     [sys.executable, "-m", "hil", name, *spec.cli_args(), "--scenario", str(scenario_path),
-                     "--report", str(self.reports[name])],
+                     "--report", str(self.reports[name]), "--key-file", str(key_file)],
                     stdout=output, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"})
 
     def stop(self) -> None:
@@ -236,4 +263,5 @@ def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     finally:
         frames.decode_all()
     return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
-            "parameters": host.parameters(), "interrupted": interrupted, "recoveries": host.recoveries}
+            "parameters": host.parameters(), "interrupted": interrupted, "recoveries": host.recoveries,
+            "mode_commands": host.mode_commands()}

@@ -20,7 +20,10 @@ from hil.nodes.timing import percentiles
 from hil.rig.criteria import evaluate
 from hil.rig.scenario import Scenario
 
-REJECTION_KEYS = ("wrong_length", "bad_crc", "repeated", "out_of_order", "stale", "undecodable", "foreign")
+REJECTION_KEYS = ("wrong_length", "bad_crc", "repeated", "conflicting", "out_of_order", "stale", "undecodable",
+                  "foreign")
+REFUSED_KEYS = ("wrong_length", "bad_crc", "repeated", "out_of_order")
+"""E2E rejections the nodes count on the ids they consume (their receive filters pass nothing else)."""
 
 
 class NodeReports(Protocol):
@@ -75,6 +78,8 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "interrupted": tap.get("interrupted", False),
         "harness": _harness(plant, controller),
         "recoveries": tap.get("recoveries", 0),
+        "mode_commands": tap.get("mode_commands"),
+        "security": security(plant, controller, tap),
         "resyncs": (controller or {}).get("resyncs", 0),
         "watchdog_rearms": (plant or {}).get("rearms", 0),
     }
@@ -83,6 +88,34 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
     summary["failures"] = found
     summary["passed"] = not found
     return summary
+
+
+def security(plant: dict | None, controller: dict | None, tap: dict[str, Any]) -> dict[str, Any]:
+    """What the nodes saw of other senders (``docs/security.md``): the counts the ``bus attacks`` criterion judges.
+
+    unauthenticated: SecOcAuth frames that authenticated nothing (by secured message); conflicting:
+    second senders (E2E ``conflicting`` at either node, a second answer to a plant sample); refused:
+    E2E rejections on the control ids (wrong_length, bad_crc, repeated, out_of_order); torque_outside_run:
+    non-zero TorqueCommands that did not say RUN (not applied); unexpected_parameter_changes: parameter
+    and weight commands the controller accepted beyond those the host sent and saw accepted;
+    out_of_range: frames with a value outside their DBC value table or a non-finite float (nodes and tap).
+    """
+    plant, controller = plant or {"counters": {}}, controller or {"counters": {}}
+    counters = (plant["counters"], controller["counters"])
+    host_accepted = sum(c["result"] == "accepted" for c in tap["parameters"]["commands"])
+    return {
+        "unauthenticated": controller["counters"].get("unauthenticated", 0),
+        "unauthenticated_by_message": controller.get("unauthenticated_by_message", {}),
+        "unanswered_secured": controller["counters"].get("unanswered", 0),
+        "conflicting": sum(c.get("conflicting", 0) for c in counters) + plant.get("conflicts", 0),
+        "refused": sum(c.get(k, 0) for c in counters for k in REFUSED_KEYS),
+        "torque_outside_run": plant.get("torque_outside_run", 0),
+        "unexpected_parameter_changes": max(0, controller.get("param_accepted", 0) - host_accepted),
+        "sensor_auth_failures": controller.get("sensor_auth_failures", 0),
+        "sensor_fault_frames": plant.get("sensor_fault_frames", 0),
+        "sensor_faults_seen": controller.get("sensor_faults", 0),
+        "out_of_range": sum(c.get("out_of_range", 0) for c in counters) + tap["counters"].get("out_of_range", 0),
+    }
 
 
 def _harness(plant: dict | None, controller: dict | None) -> dict[str, Any]:

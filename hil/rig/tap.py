@@ -59,13 +59,20 @@ class TapLog:
                 self.log.log_decoded(decoded, direction)
 
 
-def drain(frames: TapLog, bus: can.BusABC, host: Host, quiet_s: float = 0.1, max_s: float = 1.0) -> None:
-    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` or ``max_s`` passed.
+def drain(frames: TapLog, bus: can.BusABC, host: Host, quiet_s: float = 0.1, max_s: float = 1.5) -> None:
+    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` (and the host's last
+    ModeCommand is answered or given up on) or ``max_s`` passed.
 
     The host still follows them: a lock-step plant may finish before the tap caught up, and an
-    answer to the host's last command may be among them.
+    answer to the host's last command may be among them (the host resends it when it is not).
     """
     end = time.monotonic() + max_s
-    while time.monotonic() < end and (frame := bus.recv(timeout=quiet_s)) is not None:
+    while time.monotonic() < end:
+        host.poll()
+        frame = bus.recv(timeout=quiet_s)
+        if frame is None:
+            if not host.awaiting_mode_ack:
+                return
+            continue
         frames.add(frame, host.direction(frame))
         host.on_frame(frame)

@@ -6,6 +6,7 @@ import dataclasses
 import can
 import pytest
 
+from hil.can.contract import AckRequest
 from hil.can.protocol import Decoder, frame_id
 from hil.core.settings import SimSettings
 from hil.logs.mcap_log import read_run
@@ -75,7 +76,9 @@ def test_replay_of_a_run_with_parameter_commands_matches_torques_and_param_acks(
     result = replay_run(retuned_mcap)
     assert result.matched, result.first_mismatch or result.first_ack_mismatch
     assert result.recorded == result.replayed == result.compared == RETUNED_STEPS and result.mismatches == 0
-    assert result.acks_recorded == result.acks_replayed == result.acks_compared == 3
+    mode_acks = _mode_acks(retuned_mcap)  # since protocol 3 every ModeCommand is answered too
+    assert mode_acks >= 3  # enable, disable + enable around the timed write, ...
+    assert result.acks_recorded == result.acks_replayed == result.acks_compared == 3 + mode_acks
     assert (result.ack_mismatches, result.acks_not_recorded, result.first_ack_mismatch) == (0, 0, None)
 
 
@@ -87,7 +90,8 @@ def test_the_recorded_commands_are_what_makes_the_replay_match(retuned_mcap):
     frames = [m for m in run.messages["/can/frames"] if m.data["id"] != param_id]
     without = feed(replay_node(config, "fixed", {}), dataclasses.replace(run, messages={"/can/frames": frames}))
     recorded = _recorded_torque_payloads(retuned_mcap)
-    assert len(without["TorqueCommand"]) == len(recorded) == RETUNED_STEPS and len(without["ParamAck"]) == 1  # the reset's
+    not_mode = [a for a in without["ParamAck"] if a[1] >> 4 != AckRequest.MODE_COMMAND]
+    assert len(without["TorqueCommand"]) == len(recorded) == RETUNED_STEPS and len(not_mode) == 1  # the reset's
     differing = [k for k, (a, b) in enumerate(zip(without["TorqueCommand"], recorded)) if a != b]
     assert differing and differing[0] < 10  # no 0.02 before enable (the recorded config holds the tuned rate): the first learning step differs
     with_rates = feed(replay_node(config, "fixed", {"learning_rate": 0.02}),
@@ -101,16 +105,23 @@ def test_a_differing_param_ack_is_a_mismatch(retuned_mcap, tmp_path, monkeypatch
 
     real = replay.feed
 
+    index = []
+
     def tampered(node, run):
         answers = real(node, run)
-        answers["ParamAck"][1] = bytes(8)
+        index.append([i for i, a in enumerate(answers["ParamAck"]) if a[1] >> 4 == AckRequest.PARAM_COMMAND][1])
+        answers["ParamAck"][index[0]] = bytes(8)  # the answer to the second ParamCommand
         return answers
 
     monkeypatch.setattr(replay, "feed", tampered)
     result = replay_run(retuned_mcap)
     assert not result.matched and result.mismatches == 0 and result.ack_mismatches == 1
-    assert result.first_ack_mismatch.index == 1 and result.first_ack_mismatch.replayed_hex == "00" * 8
+    assert result.first_ack_mismatch.index == index[0] and result.first_ack_mismatch.replayed_hex == "00" * 8
     assert result.first_ack_mismatch.recorded_signals["param_value"] == 200_000
+
+
+def _mode_acks(path):
+    return sum(m.data["request"] == AckRequest.MODE_COMMAND for m in read_run(path).messages["/can/ParamAck"])
 
 
 def _frame(payload):

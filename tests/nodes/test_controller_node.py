@@ -5,24 +5,39 @@ import pytest
 
 from firmware_model.interface import ControllerState
 from hil.can.protocol import Decoder, Encoder, frame_id
+from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.plant_node import PlantNode
 from hil.studies.closed_loop import ClosedLoop
 
+KEY = Key(bytes(range(16)))
+
+
+class _Host:
+    """The host side in a test: each command with its SecOcAuth, straight into a node."""
+
+    def __init__(self, key=KEY):
+        self.encoder, self.secoc = Encoder(0), SecOcSender(key)
+
+    def send(self, node, name, signals, now_s=0.0):
+        """Every frame ``node`` answers the command and its authenticator with."""
+        frames = self.secoc.secure(name, self.encoder.encode(name, signals))
+        return [out for frame in frames for out in node.on_frame(frame, now_s)]
+
 
 def _node(kind="float"):
     parts = prepare(SimSettings(controller=kind, duration_s=1.0))
-    return ControllerNode(parts.controller), parts
+    return ControllerNode(parts.controller, key=KEY), parts
 
 
 def _enable(node, host, now_s=0.0):
-    node.on_frame(host.encode("ModeCommand", {"command": 1}), now_s)
+    return host.send(node, "ModeCommand", {"command": 1}, now_s)
 
 
 def test_sensor_frame_answered_with_torque_for_that_sample():
     node, _ = _node()
-    host, plant = Encoder(0), Encoder(0)
+    host, plant = _Host(), Encoder(0)
     _enable(node, host)
     out = node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 0}, counter=5), 0.001)
     signals = Decoder(0).decode(out[0]).signals
@@ -43,10 +58,10 @@ def test_sensor_frame_answered_with_torque_for_that_sample():
 ])
 def test_malformed_and_foreign_frames_are_counted_and_dropped(frame):
     node, _ = _node()
-    _enable(node, Encoder(0))
+    _enable(node, _Host())
     assert node.on_frame(frame, 0.001) == []
     c = node.counters()
-    assert c["received"] == 2 and c["accepted"] == 1 and c["dropped"] == 1
+    assert c["received"] == 3 and c["accepted"] == 2 and c["dropped"] == 1  # enable, its SecOcAuth, the frame
 
 
 @pytest.mark.parametrize("name, signals", [("PlantTruthAngles", {"sample_counter": 1, "tip_angle_rad": 1.0}),
@@ -63,7 +78,7 @@ def test_sensor_timeout_latches_fault_in_run_only():
     node.poll(0.0)
     node.poll(10.0)
     assert node.state != ControllerState.FAULT  # not enabled: no timeout
-    _enable(node, Encoder(0), 10.0)
+    _enable(node, _Host(), 10.0)
     node.poll(10.0 + node.sensor_timeout_s / 2)
     assert node.state == ControllerState.RUN
     node.poll(10.0 + node.sensor_timeout_s)
@@ -79,14 +94,14 @@ def _ack(frames):
 @pytest.mark.parametrize("kind", ["float", "fixed", "c"])
 def test_param_command_applied_in_init_refused_in_run_invalid_out_of_range(kind):
     node, _ = _node(kind)
-    host = Encoder(0)
-    ack = _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 4, "param_value": 250_000}), 0.0))
+    host = _Host()
+    ack = _ack(host.send(node, "ParamCommand", {"param_id": 4, "param_value": 250_000}, 0.0))
     assert ack == {"crc": ack["crc"], "counter": 0, "request": 1, "param_id": 4, "result": 0, "param_value": 250_000}
     assert node.controller.config.learning_rate == 250_000 * 1e-6
-    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 1, "param_value": -1}), 0.0))["result"] == 2
-    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 10, "param_value": 1}), 0.0))["result"] == 2
+    assert _ack(host.send(node, "ParamCommand", {"param_id": 1, "param_value": -1}, 0.0))["result"] == 2
+    assert _ack(host.send(node, "ParamCommand", {"param_id": 10, "param_value": 1}, 0.0))["result"] == 2
     _enable(node, host)
-    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 2, "param_value": 3_000_000}), 0.0))["result"] == 1
+    assert _ack(host.send(node, "ParamCommand", {"param_id": 2, "param_value": 3_000_000}, 0.0))["result"] == 1
     assert node.controller.config.q == 1.0 and node.controller.config.r == 1.0
     s = node.stats
     assert (s.param_accepted, s.param_refused, s.refused) == (1, 3, 3)
@@ -95,14 +110,14 @@ def test_param_command_applied_in_init_refused_in_run_invalid_out_of_range(kind)
 def test_reset_weights_refused_in_run_then_restores_the_initial_checksum():
     node, parts = _node("fixed")
     initial = node.controller.telemetry()["weight_crc32"]
-    host, plant = Encoder(0), Encoder(0)
+    host, plant = _Host(), Encoder(0)
     _enable(node, host)
     for k in range(20):
         node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 40 * k, "strain_adc_0": 5 * k}, counter=k % 16), 0.0)
     assert node.controller.telemetry()["weight_crc32"] != initial
-    assert _ack(node.on_frame(host.encode("ModeCommand", {"command": 6}), 0.0))["result"] == 1
-    node.on_frame(host.encode("ModeCommand", {"command": 2}), 0.0)
-    ack = _ack(node.on_frame(host.encode("ModeCommand", {"command": 6}), 0.0))
+    assert _ack(host.send(node, "ModeCommand", {"command": 6}, 0.0))["result"] == 1
+    host.send(node, "ModeCommand", {"command": 2}, 0.0)
+    ack = _ack(host.send(node, "ModeCommand", {"command": 6}, 0.0))
     assert (ack["request"], ack["result"]) == (2, 0)
     assert node.controller.telemetry()["weight_crc32"] == initial
     assert (node.stats.param_accepted, node.stats.param_refused) == (1, 1)
@@ -110,10 +125,10 @@ def test_reset_weights_refused_in_run_then_restores_the_initial_checksum():
 
 def test_baseline_answers_learning_parameters_as_invalid_and_has_no_weights_to_reset():
     node, _ = _node("baseline")
-    host = Encoder(0)
-    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 4, "param_value": 1000}), 0.0))["result"] == 2
-    assert _ack(node.on_frame(host.encode("ParamCommand", {"param_id": 3, "param_value": 1000}), 0.0))["result"] == 0
-    assert _ack(node.on_frame(host.encode("ModeCommand", {"command": 6}), 0.0))["result"] == 1
+    host = _Host()
+    assert _ack(host.send(node, "ParamCommand", {"param_id": 4, "param_value": 1000}, 0.0))["result"] == 2
+    assert _ack(host.send(node, "ParamCommand", {"param_id": 3, "param_value": 1000}, 0.0))["result"] == 0
+    assert _ack(host.send(node, "ModeCommand", {"command": 6}, 0.0))["result"] == 1
 
 
 def test_learning_rate_sent_before_enable_gives_the_torques_of_a_controller_built_with_it():
@@ -124,9 +139,9 @@ def test_learning_rate_sent_before_enable_gives_the_torques_of_a_controller_buil
     expected = _closed_loop_torques(changed)
     assert expected != _closed_loop_torques(settings)
     b = prepare(settings)
-    plant, controller = PlantNode(b.plant, b.reference), ControllerNode(b.controller)
-    host = Encoder(0)
-    assert _ack(controller.on_frame(host.encode("ParamCommand", {"param_id": 4, "param_value": raw}), 0.0))["result"] == 0
+    plant, controller = PlantNode(b.plant, b.reference, key=KEY), ControllerNode(b.controller, key=KEY)
+    host = _Host()
+    assert _ack(host.send(controller, "ParamCommand", {"param_id": 4, "param_value": raw}, 0.0))["result"] == 0
     _enable(controller, host)
     assert _wired(plant, controller, len(expected)) == expected
 
@@ -152,8 +167,8 @@ def test_cores_wired_directly_reproduce_closed_loop(kind):
     a = prepare(settings)
     expected = ClosedLoop(a.plant, a.controller, a.reference).run(1.0).torque_q15
     b = prepare(settings)
-    plant, controller = PlantNode(b.plant, b.reference), ControllerNode(b.controller)
-    _enable(controller, Encoder(0))
+    plant, controller = PlantNode(b.plant, b.reference, key=KEY), ControllerNode(b.controller, key=KEY)
+    _enable(controller, _Host())
     assert _wired(plant, controller, len(expected)) == expected
 
 
@@ -176,19 +191,19 @@ def _serve(controller, plant_node, samples, now_s):
 
 def _plant():
     parts = prepare(SimSettings(controller="float", duration_s=10.0))
-    return PlantNode(parts.plant, parts.reference)
+    return PlantNode(parts.plant, parts.reference, key=KEY)
 
 
 def test_reset_and_enable_resync_the_sample_counter_after_a_plant_restart():
     """A restarted plant counts from 0 again; the controller's tracker is 500 ahead (a multiple of 16 off
     after the wrap). Without a resync none of its answers match; after the host's reset + enable all do."""
     node, _ = _node()
-    host = Encoder(0)
+    host = _Host()
     _enable(node, host)
     assert _serve(node, _plant(), 500, 0.0) == 500
     restarted = _plant()
     assert _serve(node, restarted, 100, 10.0) == 0
-    node.on_frame(host.encode("ModeCommand", {"command": 5}), 20.0)  # reset: the one resync path (host only)
+    host.send(node, "ModeCommand", {"command": 5}, 20.0)  # reset: the one resync path (host only)
     _enable(node, host, 20.0)
     again = _plant()
     assert _serve(node, again, 100, 20.0) == 100
@@ -207,7 +222,7 @@ def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     matches, even after reset alone; the plant's heartbeat (uptime = plant time) reseeds it after the host's
     reset, the plant's watchdog re-arms on the controller's reset -> RUN, and the answers are accepted again."""
     node, _ = _node()
-    host = Encoder(0)
+    host = _Host()
     _enable(node, host)
     plant = _plant()
     assert _serve(node, plant, 200, 0.0) == 200
@@ -215,7 +230,7 @@ def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     assert plant.tripped
     assert _serve(node, plant, 50, 1.6 + gap * 0.008) == 0  # before: 0 of 50 accepted
     now_s = 10.0
-    node.on_frame(host.encode("ModeCommand", {"command": 5}), now_s)
+    host.send(node, "ModeCommand", {"command": 5}, now_s)
     for frame in node.poll(now_s):  # the controller's heartbeat shows the reset (INIT)
         plant.on_frame(frame, now_s)
     _enable(node, host, now_s)
@@ -264,22 +279,26 @@ def test_the_sensor_to_torque_path_keeps_nothing_per_step():
     import statistics
 
     node, _ = _node("fixed")
-    host, plant = Encoder(0), Encoder(0)
+    host, plant, secoc = _Host(), Encoder(0), SecOcSender(KEY)
     _enable(node, host)
-    frames = [plant.encode("SensorFrame", {"encoder_counts": 3 * k, "strain_adc_0": 7 * k % 100}, counter=k % 16)
-              for k in range(3000)]
+    sensors = [plant.encode("SensorFrame", {"encoder_counts": 3 * k, "strain_adc_0": 7 * k % 100}, counter=k % 16)
+               for k in range(3000)]
+    frames = [(s, secoc.authenticate("SensorFrame", [s], fv=k)) for k, s in enumerate(sensors)]
     clock = iter(0.008 * k for k in range(1, 10_000))
-    for frame in frames[:500]:  # warm up: caches, E2E state, first telemetry
+    for sensor, auth in frames[:500]:  # warm up: caches, E2E state, first telemetry
         now = next(clock)
-        node.on_frame(frame, now)
+        node.on_frame(sensor, now)
+        node.on_frame(auth, now)
         node.poll(now)
     now_s = [0.0]
 
-    def step(frame):
+    def step(pair):
         now_s[0] = next(clock)
-        assert len(node.on_frame(frame, now_s[0])) == 1
+        assert len(node.on_frame(pair[0], now_s[0])) == 1
+        assert node.on_frame(pair[1], now_s[0]) == []  # the authenticator, checked after the torque answer
 
     retained, transient = _retained_and_transient_bytes(step, frames[500:], lambda: node.poll(now_s[0]))
+    assert node.state == ControllerState.RUN and node.secoc.stats.authenticated == 3001  # enable + 3000 samples
     assert statistics.median(retained) <= 0 and sum(r > 0 for r in retained) < len(retained) // 2
     assert statistics.median(transient) < 8192
 

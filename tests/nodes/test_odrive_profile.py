@@ -10,6 +10,7 @@ import pytest
 from firmware_model.interface import ControllerState
 from hil.can.contract import ModeCode
 from hil.can.protocol import Encoder
+from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.drives import cansimple
@@ -19,6 +20,7 @@ from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.studies.closed_loop import ClosedLoop
 
 ODRIVE_NODE = 3
+KEY = Key(bytes(range(16)))
 
 
 def _parts(seed: int = 3, torque_limit_nm: float = 2.0):
@@ -29,9 +31,9 @@ def _parts(seed: int = 3, torque_limit_nm: float = 2.0):
 
 
 def _wired(parts, fault_at_s=None):
-    plant = EmulatedODrivePlant(parts.plant, parts.reference, 0, ODRIVE_NODE, drive_fault_at_s=fault_at_s)
+    plant = EmulatedODrivePlant(parts.plant, parts.reference, 0, ODRIVE_NODE, drive_fault_at_s=fault_at_s, key=KEY)
     link = ODriveLink(ODRIVE_NODE, parts.config.encoder_counts_per_rev)
-    controller = ControllerNode(parts.controller, 0, drive=link)
+    controller = ControllerNode(parts.controller, 0, drive=link, key=KEY)
     return plant, controller
 
 
@@ -46,7 +48,8 @@ def _run(plant, controller, steps, *, controller_silent_from=None, gauge_silent_
             plant.on_frame(frame, now_s)
 
     enable = Encoder(0).encode("ModeCommand", {"command": int(ModeCode.ENABLE)})
-    to_plant(controller.on_frame(enable, 0.0), 0.0)
+    for frame in SecOcSender(KEY).secure("ModeCommand", enable):
+        to_plant(controller.on_frame(frame, 0.0), 0.0)
     assert plant.ready_to_sample
     for k in range(steps):
         now_s = k * period_s

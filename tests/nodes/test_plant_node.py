@@ -1,16 +1,20 @@
 """The plant node core: sample frames, torque answers, the watchdog."""
 
 import numpy as np
+import pytest
 
 from flexsim.faults import Fault
 from hil.can.protocol import Decoder, Encoder
+from hil.can.secoc import Key
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import parse_reference
 from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, NodeState, PlantNode
 
+KEY = Key(bytes(range(16)))
+
 
 def _node(**config):
-    return PlantNode(Plant(PlantConfig(**config)), parse_reference("step:0.5"))
+    return PlantNode(Plant(PlantConfig(**config)), parse_reference("step:0.5"), key=KEY)
 
 
 def _names(frames):
@@ -24,13 +28,13 @@ def _torque(k, q15, encoder):
 
 def test_only_setpoint_and_sensor_frame_go_before_the_torque_and_truth_after_it():
     node = _node()
-    assert _names(node.begin_sample(0.0)) == ["Setpoint", "SensorFrame"]
+    assert _names(node.begin_sample(0.0)) == ["Setpoint", "SecOcAuth", "SensorFrame", "SecOcAuth"]
     after = _names(node.end_sample())
     assert after[0] == "PlantTruthAngles" and "PlantTruthModal" in after and "SensorFrame" not in after
 
 
 def test_receive_filters_name_exactly_the_consumed_ids():
-    node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3)
+    node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3, key=KEY)
     assert node.receive_filters() == [{"can_id": 0x688 + 3, "can_mask": 0x7FF, "extended": False},  # TorqueCommand
                                       {"can_id": 0x6D8 + 3, "can_mask": 0x7FF, "extended": False}]  # HeartbeatController
 
@@ -77,9 +81,43 @@ def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
     assert heartbeat.name == "HeartbeatPlant" and heartbeat.signals["node_state"] == NodeState.FAULT
 
 
-def test_dropout_sends_no_sensor_frame():
+def test_dropout_sends_a_sensor_frame_with_its_fault_flag_and_waits_for_no_answer():
+    """On main a dropout sent no SensorFrame and the flags were never set."""
     node = _node(encoder_faults=(Fault("dropout", 0.0, 1.0),))
-    assert "SensorFrame" not in _names(node.begin_sample(0.0)) and not node.awaiting_torque
+    sensor = [f for f in map(Decoder(0).decode, node.begin_sample(0.0)) if f.name == "SensorFrame"]
+    assert [(s.signals["encoder_fault"], s.signals["strain_fault"]) for s in sensor] == [(1, 0)]
+    assert not node.awaiting_torque and node.summary()["sensor_fault_frames"] == 1
+
+
+def test_a_torque_command_not_in_run_is_zero_torque_and_counted():
+    """On main the plant applied a TorqueCommand that said controller_state = FAULT."""
+    node, controller = _node(), Encoder(0)
+    node.begin_sample(0.0)
+    node.on_frame(controller.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": 0,
+                                                      "controller_state": 3}), 0.0)
+    node.end_sample()
+    assert node.log.torque_q15 == [0] and node.torque_outside_run == 1
+
+
+@pytest.mark.parametrize("rogue_counter", [1, 2])  # the genuine frame's counter (E2E conflicting), the next one
+def test_a_second_different_answer_to_a_sample_latches_zero_torque(rogue_counter):
+    """On main a second sender's torque frame with a valid CRC and counter was obeyed (only ``repeated`` counted)."""
+    node, controller, rogue = _node(), Encoder(0), Encoder(0)
+    node.begin_sample(0.0)
+    node.on_frame(_torque(0, 1000, controller), 0.0)
+    node.end_sample()
+    node.begin_sample(0.0)
+    node.on_frame(_torque(1, 1000, controller), 0.0)
+    node.on_frame(rogue.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": 1, "controller_state": 2},
+                               counter=rogue_counter), 0.0)
+    frames = [Decoder(0).decode(f) for f in node.end_sample()]
+    assert node.conflicts == 1 and node.tripped and node.log.torque_q15[-1] == 0
+    assert any(f.name == "HeartbeatPlant" and f.signals["node_state"] == NodeState.FAULT for f in frames)
+    for k in range(2, 6):  # latched: further answers change nothing
+        node.begin_sample(0.0)
+        node.on_frame(_torque(k, 1000, controller), 0.0)
+        node.end_sample()
+    assert node.log.torque_q15[-4:] == [0] * 4
 
 
 def test_one_modal_truth_frame_per_mode_with_the_plant_state():

@@ -5,6 +5,7 @@ import random
 import pytest
 
 from hil.can.protocol import Encoder
+from hil.can.secoc import Key, SecOcSender
 from hil.core.reference import parse_reference
 from hil.core.settings import prepare
 from hil.nodes.controller_node import ControllerNode
@@ -27,9 +28,11 @@ def _frames_per_s(period_s: float, seconds: float = 1.0) -> float:
     """Frames the two node cores send in ``seconds`` of a loop in which every sample is answered."""
     scenario = scenario_from_dict(with_overrides({"name": "load"}, period_s=period_s, bitrate_bps=1_000_000))
     parts = prepare(scenario.settings)
-    plant = PlantNode(parts.plant, parse_reference(scenario.settings.reference))
-    controller = ControllerNode(parts.controller)
-    sent = len(controller.on_frame(Encoder(0).encode("ModeCommand", {"command": 1}), 0.0))
+    key = Key(bytes(16))
+    plant = PlantNode(parts.plant, parse_reference(scenario.settings.reference), key=key)
+    controller = ControllerNode(parts.controller, key=key)
+    enable = SecOcSender(key).secure("ModeCommand", Encoder(0).encode("ModeCommand", {"command": 1}))
+    sent = sum(len(controller.on_frame(frame, 0.0)) for frame in enable) - 1  # its ParamAck: once, not per second
     for k in range(round(seconds / period_s)):
         now = k * period_s
         frames = plant.begin_sample(now)
@@ -50,7 +53,7 @@ def test_planned_frames_per_second_bound_what_the_nodes_send(period_s):
 
 
 def test_a_period_the_bitrate_cannot_carry_is_refused_before_anything_runs():
-    with pytest.raises(ValueError, match=r"scenario bus load: period_s = 0.001 needs 3665 frames/s, .* = 99% of "
+    with pytest.raises(ValueError, match=r"scenario bus load: period_s = 0.001 needs 4185 frames/s, .* = 113% of "
                                          r"bitrate_bps = 500000; allowed <= 60%"):
         scenario_from_dict(with_overrides({"name": "fast"}, period_s=0.001))
     assert scenario_from_dict(with_overrides({"name": "fast"}, period_s=0.001, bitrate_bps=1_000_000)).bitrate_bps \

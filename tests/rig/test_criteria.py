@@ -28,11 +28,21 @@ def _harness(plant_overruns: int = 0, harness_trips: int = 0) -> dict:
             "worst_controller_gap_s": 0.002, "horizon_s": 0.05}
 
 
+SECURITY_CLEAN = {"unauthenticated": 0, "conflicting": 0, "refused": 0, "torque_outside_run": 0,
+                  "unexpected_parameter_changes": 0}
+
+
 def _evaluate(passes: dict, metrics: dict, timing: str = "realtime", misses: int = 0, unanswered: int = 0,
-              duration_s: float = 40.0, harness: dict | None = None, watchdog_trips: int = 0):
-    scenario = scenario_from_dict(with_overrides({"duration_s": duration_s, "timing": timing, "pass": passes}))
+              duration_s: float = 40.0, harness: dict | None = None, watchdog_trips: int = 0,
+              security: dict | None = None, mode_failures: tuple[str, ...] = (), link_faults: list | None = None):
+    data = {"duration_s": duration_s, "timing": timing, "pass": passes}
+    if link_faults:
+        data["fault"] = link_faults
+    scenario = scenario_from_dict(with_overrides(data))
     harness = _harness() if harness is None else harness
     summary = {"exit_codes": {"plant": 0, "controller": 0}, "controller_state": "RUN", "metrics": metrics,
+               "security": SECURITY_CLEAN | (security or {}),
+               "mode_commands": {"sent": 2, "retries": 0, "failures": list(mode_failures)},
                "parameters": {"commands": [], "accepted": 0, "not_sent": 0}, "deadline_misses": misses,
                "faults_detected": {"plant_watchdog_trips": watchdog_trips, "controller_sensor_timeouts": 0},
                "harness": harness, "invalid": harness["overruns"] > 0}
@@ -50,8 +60,8 @@ def test_every_criterion_is_listed_with_limit_measurement_and_verdict():
     assert failures == []
     names = [c["name"] for c in criteria]
     assert names == ["harness overruns (run valid)", "plant node exit code", "controller node exit code",
-                     "finished in time", "not interrupted", "parameter commands accepted", "fault", "converged",
-                     "deadline misses"]
+                     "finished in time", "not interrupted", "parameter commands accepted", "mode commands answered",
+                     "bus attacks", "fault", "converged", "deadline misses"]
     assert all(set(c) == {"name", "limit", "measured", "passed"} and c["passed"] for c in criteria)
     converged = _by_name(criteria)["converged"]
     assert converged["limit"] == "last 3 steps settled"
@@ -126,3 +136,25 @@ def test_a_harness_overrun_makes_the_run_invalid_and_its_trip_is_not_the_control
     assert _by_name(criteria)["fault"]["passed"]  # the one trip was the harness's
     _, failures = _evaluate({}, _metrics(0.0), watchdog_trips=1)  # on time, a trip: the controller's
     assert len(failures) == 1 and failures[0].startswith("unexpected FAULT")
+
+
+@pytest.mark.parametrize("seen", [{"unauthenticated": 2}, {"conflicting": 1}, {"torque_outside_run": 5},
+                                  {"unexpected_parameter_changes": 1}, {"refused": 3}])
+def test_any_sign_of_a_second_sender_fails_the_run(seen):
+    """On main a torque spoof that spun the beam printed PASSED: no criterion read what the nodes counted."""
+    criteria, failures = _evaluate({}, _metrics(0.0), security=seen)
+    attacks = _by_name(criteria)["bus attacks"]
+    assert not attacks["passed"] and failures == [f"bus attack seen: {next(iter(seen.values()))} "
+                                                  f"{next(iter(seen)).replace('_', ' ')}"]
+
+
+def test_refused_frames_are_not_judged_when_the_scenario_injects_link_faults():
+    faults = [{"node": "plant", "kind": "corrupt", "start_s": 2.0, "end_s": 4.0, "fraction": 0.1}]
+    criteria, failures = _evaluate({}, _metrics(0.0), security={"refused": 40}, link_faults=faults)
+    assert failures == [] and "not judged" in _by_name(criteria)["bus attacks"]["limit"]
+
+
+def test_a_mode_command_the_controller_did_not_follow_fails_the_run():
+    criteria, failures = _evaluate({}, _metrics(0.0), mode_failures=("ModeCommand disable unanswered after 4 tries",))
+    assert not _by_name(criteria)["mode commands answered"]["passed"]
+    assert failures == ["ModeCommand disable unanswered after 4 tries"]

@@ -14,6 +14,7 @@ import pytest
 from firmware_model.interface import ControllerState
 from hil.can.contract import AckRequest, AckResult, ModeCode
 from hil.can.protocol import Decoder, Encoder, frame_id
+from hil.can.secoc import Key
 from hil.cli import main
 from hil.core.settings import prepare
 from hil.logs.mcap_log import read_run
@@ -111,9 +112,13 @@ def test_a_before_enable_learning_rate_write_equals_the_in_process_loop_with_tha
     assert torques == _in_process(scenario.settings, learning_rate=rate)
     assert torques != _in_process(scenario.settings)
     acks = [m.data for m in run.messages["/can/ParamAck"]]
-    assert [(a["request"], a["param_id"], a["result"]) for a in acks] == [(AckRequest.PARAM_COMMAND, 4, AckResult.ACCEPTED)]
+    assert [(a["request"], a["param_id"], a["result"]) for a in acks] == [
+        (AckRequest.PARAM_COMMAND, 4, AckResult.ACCEPTED), (AckRequest.MODE_COMMAND, ModeCode.ENABLE, AckResult.ACCEPTED),
+        (AckRequest.MODE_COMMAND, ModeCode.DISABLE, AckResult.ACCEPTED)]  # every ModeCommand is answered
     host = [(m.data["id"], m.data["direction"]) for m in run.messages["/can/frames"] if m.data["direction"] == "tx"]
-    assert host[0] == (frame_id("ParamCommand"), "tx") and host[1] == (frame_id("ModeCommand"), "tx")
+    assert host[:4] == [(frame_id("ParamCommand"), "tx"), (frame_id("SecOcAuth"), "tx"),
+                        (frame_id("ModeCommand"), "tx"), (frame_id("SecOcAuth"), "tx")]
+    assert result.summary["mode_commands"]["failures"] == [] and result.summary["key"] == "ephemeral"
 
 
 def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques_from_there(tmp_path):
@@ -125,7 +130,7 @@ def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques
     assert result.passed, result.summary["failures"]
     [command] = result.summary["parameters"]["commands"]
     assert command["result"] == "accepted" and command["sample"] >= due
-    [ack] = [m.data for m in run.messages["/can/ParamAck"]]
+    [ack] = [m.data for m in run.messages["/can/ParamAck"] if m.data["request"] == AckRequest.PARAM_COMMAND]
     assert (ack["result"], ack["param_value"]) == (AckResult.ACCEPTED, pytest.approx(0.2))
 
     states = {m.data["sample_counter"]: m.data["controller_state"] for m in run.messages["/can/TorqueCommand"]}
@@ -164,11 +169,12 @@ def _frame(name, signals, **kw):
 def test_the_host_pauses_for_timed_commands_and_reports_answers_other_than_accepted(monkeypatch):
     scenario = _lockstep([{"name": "q", "value": 2.0}, {"name": "reset_weights", "at_s": 0.5}])
     bus = _FakeBus()
-    host = Host.for_scenario(scenario, bus)
+    host = Host.for_scenario(scenario, bus, Key(bytes(16)))
     decoder = Decoder(0)
 
     def sent():
-        names = [(d.name, d.signals.get("command")) for d in map(decoder.decode, bus.sent)]
+        names = [(d.name, d.signals.get("command")) for d in map(decoder.decode, bus.sent) if d.name != "SecOcAuth"]
+        assert len(bus.sent) == 2 * len(names)  # each with its SecOcAuth
         bus.sent.clear()
         return names
 

@@ -24,6 +24,7 @@ import struct
 import can
 
 from hil.can.protocol import receive_filters
+from hil.can.secoc import Key
 from hil.core.plant import Plant, SensorSample
 from hil.core.reference import Reference
 from hil.core.trajectory import Q15_ONE
@@ -45,8 +46,8 @@ class EmulatedODrivePlant(PlantNode):
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, odrive_node_id: int = 1,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
-                 stream_idle: bool = False) -> None:
-        super().__init__(plant, reference, node_id, watchdog_timeout_s)
+                 stream_idle: bool = False, *, key: Key) -> None:
+        super().__init__(plant, reference, node_id, watchdog_timeout_s, key=key)
         cansimple.check_node_id(odrive_node_id)
         if len(plant.config.gauge_xi) > 2:
             raise ValueError(f"gauge_xi has {len(plant.config.gauge_xi)} gauges; the GaugeFrame of the odrive "
@@ -137,6 +138,10 @@ class EmulatedODrivePlant(PlantNode):
         return frames + super().begin_sample(now_s, lateness_s)
 
     def _sensor_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
+        """Get_Encoder_Estimates and the gauge node's GaugeFrame; nothing when a sensor dropped out (as before
+        the flexlink profile's fault flags: the ODrive's frames have none for the strain gauges)."""
+        if not sample.complete:
+            return []
         cpr = self.plant.encoder.counts_per_rev
         counts = sample.encoder_counts
         previous = counts if self._last_counts is None else self._last_counts

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from hil.can.id_plan import DEFAULT_ODRIVE_NODE_ID
+from hil.can.secoc import Key
 from hil.core.plant import Plant
 from hil.core.reference import Reference
 from hil.nodes.drives import cansimple
@@ -66,9 +67,10 @@ def controller_link(settings: DriveSettings, counts_per_rev: int) -> DriveLink |
 
 
 def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
-               watchdog_timeout_s: float, stream_idle: bool = False) -> PlantNode:
-    """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only."""
+               watchdog_timeout_s: float, stream_idle: bool = False, *, key: Key) -> PlantNode:
+    """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only.
+    ``key`` authenticates the Setpoint frames (and the flexlink profile's sensor samples)."""
     if settings.profile == "odrive":
         return EmulatedODrivePlant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
-                                   settings.fault_at_s, stream_idle)
-    return PlantNode(plant, reference, node_id, watchdog_timeout_s)
+                                   settings.fault_at_s, stream_idle, key=key)
+    return PlantNode(plant, reference, node_id, watchdog_timeout_s, key=key)

@@ -1,0 +1,230 @@
+"""Authenticated frames, AUTOSAR SecOC style: truncated AES-128-CMAC over id + payload + freshness.
+
+A secured message (ModeCommand, ParamCommand, Setpoint, and the SensorFrame of an authenticated
+sample with its SensorStrain) is followed by one SecOcAuth frame (``flexlink.dbc``,
+``docs/protocol.md`` "Authentication", ``docs/security.md``)::
+
+    data to authenticate = arbitration id of the secured frame (2 bytes, LE)
+                           || its 8 data bytes (|| SensorStrain's 8 bytes when it was sent)
+                           || freshness value (8 bytes, big-endian)
+    mac = AES-128-CMAC(key, data to authenticate)[:4]  (SecOcAuth ``mac``: the 4 bytes big-endian)
+
+``SecOcSender`` builds the SecOcAuth frames; ``SecOcReceiver`` keeps the last few secured frames
+of each message that have not been authenticated yet (``PENDING_FRAMES``), checks each SecOcAuth
+against them, newest first, and hands on the one it authenticates: a forged frame slipped in
+between a genuine frame and its authenticator does not make the genuine one fail. Only an
+authenticated frame moves a stream's freshness value (``hil.can.freshness``). Everything else is
+counted: ``unauthenticated`` (an authenticator that matches no pending frame: forged, replayed, a
+key mismatch) and ``unanswered`` (a secured frame no authenticator ever came for).
+
+The key: 16 random bytes per deployment (``generate_key``), kept in a file of 32 hex digits
+readable by its owner only (``write_key_file``; ``load_key`` refuses a file any other user can
+read or write, or one owned by someone else). ``Key`` never shows its bytes (repr, str).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+import stat
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+from cryptography.hazmat.primitives import cmac
+from cryptography.hazmat.primitives.ciphers import algorithms
+
+from hil.can.freshness import FreshnessCounter, check_fv, reconstruct, truncate
+from hil.can.protocol import DecodedFrame, Encoder, message
+
+KEY_BYTES = 16
+MAC_BYTES = 4
+AUTH_MESSAGE = "SecOcAuth"
+PENDING_FRAMES = 4
+"""Secured frames of one message kept waiting for their authenticator (the rest are ``unanswered``)."""
+SENSOR_AUTH_MIN_PERIOD_S = 0.002
+"""The plant authenticates one sample per this much time at least: every sample at 8 ms, every 2nd at 1 ms."""
+KEY_FILE_MODE = 0o600
+KEY_FILE_ENV = "FLEXLINK_KEY_FILE"
+"""Environment variable naming the key file when ``--key-file`` is not given."""
+
+SECURED: dict[str, int] = {
+    str(name): int(value) for value, name in message(AUTH_MESSAGE).get_signal_by_name("secured_message").choices.items()
+}
+"""Secured message name -> SecOcAuth ``secured_message`` code (the DBC's value table)."""
+SECURED_NAMES: dict[int, str] = {code: name for name, code in SECURED.items()}
+
+
+class KeyFileError(ValueError):
+    """A key file that cannot be used: missing, too open, someone else's, malformed (message names why)."""
+
+
+class Key:
+    """An AES-128 key for SecOC MACs. The bytes are never shown (``repr`` and ``str`` say ``Key(***)``)."""
+
+    __slots__ = ("_cmac",)
+
+    def __init__(self, raw: bytes) -> None:
+        if not isinstance(raw, bytes) or len(raw) != KEY_BYTES:
+            raise ValueError(f"a SecOC key is {KEY_BYTES} bytes; got {len(raw) if isinstance(raw, bytes) else raw!r}")
+        self._cmac = cmac.CMAC(algorithms.AES(raw))
+
+    def tag(self, data: bytes) -> bytes:
+        """The full 16-byte AES-128-CMAC of ``data``."""
+        mac = self._cmac.copy()
+        mac.update(data)
+        return mac.finalize()
+
+    def mac(self, data: bytes) -> int:
+        """The truncated MAC: the first ``MAC_BYTES`` bytes of the tag as a big-endian integer."""
+        return int.from_bytes(self.tag(data)[:MAC_BYTES], "big")
+
+    def __repr__(self) -> str:
+        return "Key(***)"
+
+    __str__ = __repr__
+
+
+def sensor_auth_every(period_s: float) -> int:
+    """Samples per authenticated sample: the smallest n with ``n * period_s >= SENSOR_AUTH_MIN_PERIOD_S``.
+
+    The sample whose number k has ``k % n == 0`` carries a SecOcAuth (every sample at 8 ms).
+    """
+    return max(1, math.ceil(SENSOR_AUTH_MIN_PERIOD_S / period_s - 1e-9))
+
+
+def generate_key() -> bytes:
+    """16 bytes from the operating system's CSPRNG."""
+    return secrets.token_bytes(KEY_BYTES)
+
+
+def write_key_file(path: str | Path, raw: bytes | None = None) -> Path:
+    """Create ``path`` (mode 0600, refused if it exists) holding ``raw`` (default: a new key) as 32 hex digits."""
+    path = Path(path)
+    raw = generate_key() if raw is None else raw
+    Key(raw)  # length check
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, KEY_FILE_MODE)
+    try:
+        os.fchmod(fd, KEY_FILE_MODE)  # whatever the umask
+        os.write(fd, (raw.hex() + "\n").encode())
+    finally:
+        os.close(fd)
+    return path
+
+
+def load_key(path: str | Path) -> Key:
+    """The key in ``path``; ``KeyFileError`` naming what is wrong (permissions looser than 0600, owner, format)."""
+    path = Path(path)
+    try:
+        info = path.stat()
+    except OSError as err:
+        raise KeyFileError(f"key file {str(path)!r}: {err.strerror}") from None
+    if not stat.S_ISREG(info.st_mode):
+        raise KeyFileError(f"key file {str(path)!r} is not a regular file")
+    mode = stat.S_IMODE(info.st_mode)
+    if mode & 0o077:
+        raise KeyFileError(f"key file {str(path)!r} has mode {mode:04o}; allowed: readable by its owner only "
+                        f"(chmod 600 {path})")
+    if info.st_uid != os.getuid():
+        raise KeyFileError(f"key file {str(path)!r} belongs to uid {info.st_uid}, not to this user ({os.getuid()})")
+    text = path.read_text().strip()
+    try:
+        raw = bytes.fromhex(text)
+    except ValueError:
+        raw = b""
+    if len(raw) != KEY_BYTES:
+        raise KeyFileError(f"key file {str(path)!r} must hold {2 * KEY_BYTES} hex digits (flexlink keygen makes one)")
+    return Key(raw)
+
+
+def authenticated_data(frames: Sequence[can.Message], fv: int) -> bytes:
+    """The data to authenticate: first frame's id (2 bytes LE), every frame's 8 bytes, FV (8 bytes BE)."""
+    head = frames[0].arbitration_id.to_bytes(2, "little")
+    return head + b"".join(bytes(f.data) for f in frames) + check_fv(fv).to_bytes(8, "big")
+
+
+class SecOcSender:
+    """The SecOcAuth frames of one sender: one FV counter per secured message (or an explicit FV)."""
+
+    def __init__(self, key: Key, node_id: int = 0) -> None:
+        self.key = key
+        self.encoder = Encoder(node_id)
+        self._fv = {name: FreshnessCounter() for name in SECURED}
+
+    def authenticate(self, name: str, frames: Sequence[can.Message], *, fv: int | None = None,
+                     timestamp_s: float = 0.0) -> can.Message:
+        """The SecOcAuth frame of ``frames`` (the secured message ``name`` and what it carries along)."""
+        if name not in SECURED:
+            raise ValueError(f"{name!r} is not a secured message; secured: {', '.join(SECURED)}")
+        fv = self._fv[name].next() if fv is None else check_fv(fv)
+        return self.encoder.encode(AUTH_MESSAGE, {
+            "secured_message": SECURED[name], "freshness": truncate(fv),
+            "mac": self.key.mac(authenticated_data(frames, fv)),
+        }, timestamp_s=timestamp_s)
+
+    def secure(self, name: str, frame: can.Message, timestamp_s: float = 0.0) -> list[can.Message]:
+        """``[frame, its SecOcAuth]`` for a one-frame secured message."""
+        return [frame, self.authenticate(name, [frame], timestamp_s=timestamp_s)]
+
+
+@dataclass
+class SecOcStats:
+    """authenticated: secured messages handed on. unauthenticated: SecOcAuth frames matching no pending
+    frame (bad MAC, replayed or stale freshness, nothing pending). unanswered: secured frames pushed
+    out of the pending queue, or forgotten, without an authenticator."""
+
+    authenticated: int = 0
+    unauthenticated: int = 0
+    unanswered: int = 0
+
+
+class SecOcReceiver:
+    """Checks SecOcAuth frames against the secured frames waiting for them (see the module docstring).
+
+    key: the deployment key; None trusts every MAC and checks only the freshness — for an offline
+    replay of a recording whose key is gone, never on a bus.
+    """
+
+    def __init__(self, key: Key | None) -> None:
+        self.key = key
+        self.stats = SecOcStats()
+        self.last_fv: dict[str, int | None] = {name: None for name in SECURED}
+        self._pending: dict[str, deque[tuple[can.Message, ...]]] = {name: deque() for name in SECURED}
+        self.unauthenticated_by: dict[str, int] = {name: 0 for name in SECURED}
+
+    def offer(self, name: str, frames: Sequence[can.Message]) -> None:
+        """A secured message ``name`` (its frames) arrived; it waits for its authenticator."""
+        queue = self._pending[name]
+        if len(queue) >= PENDING_FRAMES:
+            queue.popleft()
+            self.stats.unanswered += 1
+        queue.append(tuple(frames))
+
+    def verify(self, auth: DecodedFrame) -> tuple[str, tuple[can.Message, ...]] | None:
+        """The secured message (name, frames) ``auth`` authenticates, or None (counted) when it authenticates none."""
+        name = SECURED_NAMES.get(int(auth.signals["secured_message"]))
+        if name is None:
+            self.stats.unauthenticated += 1
+            return None
+        fv = reconstruct(self.last_fv[name], int(auth.signals["freshness"]))
+        mac = int(auth.signals["mac"])
+        queue = self._pending[name]
+        for i in range(len(queue) - 1, -1, -1):
+            frames = queue[i]
+            if self.key is None or self.key.mac(authenticated_data(frames, fv)) == mac:
+                del queue[i]
+                self.last_fv[name] = fv
+                self.stats.authenticated += 1
+                return name, frames
+        self.stats.unauthenticated += 1
+        self.unauthenticated_by[name] += 1
+        return None
+
+    def forget(self, name: str) -> None:
+        """Start stream ``name`` afresh (after an authenticated reset): its FV and pending frames."""
+        self.last_fv[name] = None
+        self.stats.unanswered += len(self._pending[name])
+        self._pending[name].clear()
