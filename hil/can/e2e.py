@@ -30,7 +30,7 @@ stale         in sequence, but the frame waited longer than ``max_age_s`` betwee
 ok            the first frame seen, or delta in 1..max_delta; delta - 1 frames were lost
               (added to ``lost``).
 
-A checker built with ``sequence=False`` checks length and CRC only: the streams authenticated
+A checker built with ``sequence=False`` checks length, CRC and age only: the streams authenticated
 by SecOC (``hil.can.secoc``) take their order from the authenticated freshness value instead
 of the 4-bit counter, which anyone can forge.
 """
@@ -148,7 +148,7 @@ class E2EChecker:
         if data[CRC_BYTE] != frame_crc(self.data_id, data):
             return E2EStatus.BAD_CRC
         if not self.sequence:
-            return E2EStatus.OK
+            return self._age(timestamp_s, now_s)
         counter = data[COUNTER_BYTE] & 0x0F
         last = self.last_counter
         delta = 1 if last is None else (counter - last) % COUNTER_MODULUS
@@ -158,9 +158,14 @@ class E2EChecker:
             return E2EStatus.OUT_OF_ORDER
         self._candidate = None
         self.last_counter, self.last_data = counter, bytes(data)
-        if self.max_age_s is not None and now_s is not None and now_s - timestamp_s > self.max_age_s:
+        if self._age(timestamp_s, now_s) is E2EStatus.STALE:
             return E2EStatus.STALE
         self.lost += delta - 1 if delta <= self.max_delta else 0
+        return E2EStatus.OK
+
+    def _age(self, timestamp_s: float, now_s: float | None) -> E2EStatus:
+        if self.max_age_s is not None and now_s is not None and now_s - timestamp_s > self.max_age_s:
+            return E2EStatus.STALE
         return E2EStatus.OK
 
     def _follows_candidate(self, counter: int) -> bool:

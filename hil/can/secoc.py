@@ -14,8 +14,10 @@ of each message that have not been authenticated yet (``PENDING_FRAMES``), check
 against them, newest first, and hands on the one it authenticates: a forged frame slipped in
 between a genuine frame and its authenticator does not make the genuine one fail. Only an
 authenticated frame moves a stream's freshness value (``hil.can.freshness``). Everything else is
-counted: ``unauthenticated`` (an authenticator that matches no pending frame: forged, replayed, a
-key mismatch) and ``unanswered`` (a secured frame no authenticator ever came for).
+counted: ``unauthenticated`` (an authenticator that matches none of the frames waiting: forged,
+replayed, a key mismatch — an attack), ``orphaned`` (an authenticator with nothing waiting: its
+secured frame was dropped on receipt, e.g. stale, or a lone forged one) and ``unanswered`` (a
+secured frame no authenticator ever came for).
 
 The key: 16 random bytes per deployment (``generate_key``), kept in a file of 32 hex digits
 readable by its owner only (``write_key_file``; ``load_key`` refuses a file any other user can
@@ -172,12 +174,14 @@ class SecOcSender:
 
 @dataclass
 class SecOcStats:
-    """authenticated: secured messages handed on. unauthenticated: SecOcAuth frames matching no pending
-    frame (bad MAC, replayed or stale freshness, nothing pending). unanswered: secured frames pushed
-    out of the pending queue, or forgotten, without an authenticator."""
+    """authenticated: secured messages handed on. unauthenticated: SecOcAuth frames matching none of the
+    pending frames (bad MAC, replayed freshness) or naming no secured message. orphaned: SecOcAuth frames
+    with nothing pending. unanswered: secured frames pushed out of the pending queue, or forgotten,
+    without an authenticator."""
 
     authenticated: int = 0
     unauthenticated: int = 0
+    orphaned: int = 0
     unanswered: int = 0
 
 
@@ -194,6 +198,7 @@ class SecOcReceiver:
         self.last_fv: dict[str, int | None] = {name: None for name in SECURED}
         self._pending: dict[str, deque[tuple[can.Message, ...]]] = {name: deque() for name in SECURED}
         self.unauthenticated_by: dict[str, int] = {name: 0 for name in SECURED}
+        self.rejected = False
 
     def offer(self, name: str, frames: Sequence[can.Message]) -> None:
         """A secured message ``name`` (its frames) arrived; it waits for its authenticator."""
@@ -204,14 +209,22 @@ class SecOcReceiver:
         queue.append(tuple(frames))
 
     def verify(self, auth: DecodedFrame) -> tuple[str, tuple[can.Message, ...]] | None:
-        """The secured message (name, frames) ``auth`` authenticates, or None (counted) when it authenticates none."""
+        """The secured message (name, frames) ``auth`` authenticates, or None (counted) when it authenticates none.
+
+        ``rejected`` tells the two Nones apart: True when frames were waiting and none matched (an attack).
+        """
+        self.rejected = False
         name = SECURED_NAMES.get(int(auth.signals["secured_message"]))
         if name is None:
+            self.rejected = True
             self.stats.unauthenticated += 1
+            return None
+        queue = self._pending[name]
+        if not queue:
+            self.stats.orphaned += 1
             return None
         fv = reconstruct(self.last_fv[name], int(auth.signals["freshness"]))
         mac = int(auth.signals["mac"])
-        queue = self._pending[name]
         for i in range(len(queue) - 1, -1, -1):
             frames = queue[i]
             if self.key is None or self.key.mac(authenticated_data(frames, fv)) == mac:
@@ -219,6 +232,7 @@ class SecOcReceiver:
                 self.last_fv[name] = fv
                 self.stats.authenticated += 1
                 return name, frames
+        self.rejected = True
         self.stats.unauthenticated += 1
         self.unauthenticated_by[name] += 1
         return None

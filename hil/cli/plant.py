@@ -9,10 +9,12 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from hil.can.fault_injection import SendPath
+from hil.can.secoc import Key, generate_key
 from hil.cli._args import (
     add_bus_arguments,
     add_key_argument,
     check_out_file,
+    key_file_from_args,
     key_from_args,
     open_bus_from_args,
     validating,
@@ -49,16 +51,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stream-idle", action="store_true",
                         help="odrive: stream estimates, gauge frames and heartbeats from the start, before any client "
                              "enables the axis, as a real ODrive does (for a pre-flight rehearsal); real time only")
-    add_key_argument(parser, "required (the node refuses to run without a key)")
+    add_key_argument(parser, "required with the flexlink profile (the node refuses to run without a key)")
     add_realtime_arguments(parser)
+
+
+def _key(args: argparse.Namespace, profile: str) -> Key:
+    """The flexlink plant needs the deployment key (it authenticates its sensor samples and setpoints); an
+    emulated ODrive on its own authenticates its Setpoint frames with a key nobody else has, so a controller
+    takes the setpoint from its real host only."""
+    if profile == "flexlink" or key_file_from_args(args) is not None:
+        return key_from_args(args)
+    return Key(generate_key())
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     check_out_file(args.report, "--report")
-    key = key_from_args(args)
     with validating():
         scenario = scenario_from_args(args)
+    key = _key(args, scenario.drive.profile)
     plant = Plant(scenario.settings.plant)
     watchdog_s = args.watchdog_timeout_s
     if watchdog_s is None:

@@ -224,7 +224,7 @@ class ControllerNode:
         """Hand the secured message ``frame`` authenticates to its handler; a sensor sample it fails on faults."""
         verified = self.secoc.verify(frame)
         if verified is None:
-            if int(frame.signals["secured_message"]) == SECURED["SensorFrame"]:
+            if self.secoc.rejected and int(frame.signals["secured_message"]) == SECURED["SensorFrame"]:
                 self.stats.sensor_auth_failures += 1
                 return self._sensor_fault(now_s)
             return []

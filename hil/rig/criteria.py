@@ -59,7 +59,7 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
     failed_commands = parameter_failures(commands)
     check("parameter commands accepted", "all", f"{commands['accepted']} of {len(commands['commands'])} sent, "
           f"{commands['not_sent']} not sent", not failed_commands, "; ".join(failed_commands))
-    _mode_criterion(summary, check)
+    _mode_criterion(scenario, summary, check)
     if plant is not None and controller is not None:
         _attack_criterion(scenario, summary, check)
         _fault_criterion(scenario.passes, summary, check)
@@ -82,11 +82,14 @@ def parameter_failures(parameters: dict[str, Any]) -> list[str]:
     return failures
 
 
-def _mode_criterion(summary: dict[str, Any], check) -> None:
+def _mode_criterion(scenario: Scenario, summary: dict[str, Any], check) -> None:
+    """Unanswered commands are not judged when link faults may silence the controller's answers."""
     modes = summary.get("mode_commands") or {"sent": 0, "retries": 0, "failures": []}
-    failures = modes["failures"]
-    check("mode commands answered", "all, state following", f"{modes['sent']} sent, {modes['retries']} retries, "
-          f"{len(failures)} failed", not failures, "; ".join(failures))
+    silenced = bool(scenario.faults_of("controller"))
+    failures = [f for f in modes["failures"] if not (silenced and "unanswered" in f)]
+    limit = "all, state following" + (" (unanswered: not judged, link faults on the controller)" if silenced else "")
+    check("mode commands answered", limit, f"{modes['sent']} sent, {modes['retries']} retries, "
+          f"{len(modes['failures'])} failed", not failures, "; ".join(failures))
 
 
 def _attack_criterion(scenario: Scenario, summary: dict[str, Any], check) -> None:

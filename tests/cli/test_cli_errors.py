@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from hil.can.protocol import frame_id
+from hil.can.secoc import write_key_file
 from hil.can.transport import open_bus
 from hil.cli import main
 from hil.logs.mcap_log import RunLog, read_run
@@ -64,7 +65,8 @@ def _assert_one_line(err: str, verb: str, *words: str) -> None:
 @NO_SOCKETCAN
 @pytest.mark.parametrize("argv", [["hil", "run", "--duration-s", "0.5"], ["plant"], ["controller"]])
 def test_vcan0_without_socketcan(argv, tmp_path, capsys):
-    code, err = _run([*argv, "--channel", "vcan0", *([] if argv[0] != "hil" else ["--out", str(tmp_path / "r")])],
+    key = [] if argv[0] == "hil" else ["--key-file", str(write_key_file(tmp_path / "k"))]
+    code, err = _run([*argv, "--channel", "vcan0", *key, *([] if argv[0] != "hil" else ["--out", str(tmp_path / "r")])],
                      capsys)
     assert code == 1
     _assert_one_line(err, argv[0], "vcan0", "no SocketCAN", "--channel auto")
@@ -79,10 +81,11 @@ def test_uds_channel_in_a_missing_directory(tmp_path, capsys):
     assert not (tmp_path / "r" / "run.mcap").exists()
 
 
-def test_controller_on_a_uds_channel_in_a_missing_directory(capsys):
+def test_controller_on_a_uds_channel_in_a_missing_directory(tmp_path, capsys):
     # (a uds: channel nobody serves gets a broker of the node's own, so a second node joins it: only
     # a broker that cannot start is an error)
-    code, err = _run(["controller", "--channel", "uds:/nonexistent/dir/bus.sock"], capsys)
+    code, err = _run(["controller", "--channel", "uds:/nonexistent/dir/bus.sock",
+                      "--key-file", str(write_key_file(tmp_path / "k"))], capsys)
     assert code == 1
     _assert_one_line(err, "controller", "/nonexistent/dir", "does not exist")
 
@@ -217,3 +220,24 @@ def test_ctrl_c_during_hil_run_stops_nodes_finalises_log_and_writes_report(tmp_p
     assert (out / "run.report.md").is_file()
     for name in ("plant", "controller"):  # both nodes stopped cleanly and wrote their reports
         assert (out / f"{name}.json").is_file()
+
+
+def test_a_node_without_a_key_and_a_key_file_too_open_are_refused_naming_why(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("FLEXLINK_KEY_FILE", raising=False)
+    code, err = _run(["controller", "--channel", "uds:/nonexistent/dir/bus.sock"], capsys)
+    assert code == 2
+    _assert_one_line(err, "controller", "no SecOC key", "--key-file", "flexlink keygen")
+    loose = write_key_file(tmp_path / "loose")
+    loose.chmod(0o644)
+    code, err = _run(["plant", "--key-file", str(loose)], capsys)
+    assert code == 2
+    _assert_one_line(err, "plant", "mode 0644", "chmod 600")
+
+
+def test_keygen_writes_a_0600_file_and_never_overwrites(tmp_path, capsys):
+    path = tmp_path / "deploy.key"
+    assert _run(["keygen", "--out", str(path)], capsys)[0] == 0
+    assert path.stat().st_mode & 0o777 == 0o600 and len(bytes.fromhex(path.read_text().strip())) == 16
+    before = path.read_text()
+    code, err = _run(["keygen", "--out", str(path)], capsys)
+    assert code == 2 and "never overwritten" in err and path.read_text() == before

@@ -48,7 +48,7 @@ def test_replay_exit_codes(run_dir, capsys):
     mcap = str(run_dir / "run.mcap")
     assert main(["replay", mcap, "--controller", "fixed"]) == 0
     text = capsys.readouterr().out
-    assert text.startswith("MATCH") and "ParamAck) recorded 0, replayed 0, compared 0, mismatches 0" in text
+    assert text.startswith("MATCH") and "ParamAck) recorded 2, replayed 2, compared 2, mismatches 0" in text  # enable, disable
     assert main(["replay", mcap, "--set", "learning_rate=0.07", "--json"]) == 1
     data = json.loads(capsys.readouterr().out)
     assert not data["matched"] and data["mismatches"] > 0 and data["settings"] == {"learning_rate": 0.07}

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from firmware_model.interface import Command, ControllerState
-from hil.can.contract import PARAM_SCALE, AckResult
+from hil.can.contract import PARAM_SCALE, AckRequest, AckResult
 from hil.can.protocol import Decoder, Encoder
+from hil.can.secoc import SecOcSender, load_key, write_key_file
 from hil.can.transport import open_bus
 from hil.core.settings import prepare
 from hil.core.trajectory import torque_nm_of
@@ -150,10 +151,11 @@ def _send_until_accepted(channel, frame_of, done, acks):
     bus = open_bus(channel)
     decoder = Decoder(0, ["ParamAck"])
     while not done.is_set():
-        bus.send(frame_of())
+        for frame in frame_of():
+            bus.send(frame)
         received = bus.recv(timeout=0.001)
         ack = decoder.decode(received) if received is not None else None
-        if ack is not None:
+        if ack is not None and ack.signals["request"] == AckRequest.PARAM_COMMAND:
             acks.append(ack.signals)
             if ack.signals["result"] == AckResult.ACCEPTED:
                 break
@@ -168,14 +170,17 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
                                                   "timing": "lockstep", "plant": {"seed": 4}} | MECHANICS))
     channel = _channel("uds", tmp_path)
     host = Encoder(0)
+    key_file = write_key_file(tmp_path / "secoc.key")  # the outside host holds the run's key
+    secoc = SecOcSender(load_key(key_file))
     done, acks = threading.Event(), []
     from hil.can.transport import start_broker
     broker = start_broker(channel[4:])
     thread = threading.Thread(target=_send_until_accepted, args=(
-        channel, lambda: host.encode("ParamCommand", {"param_id": 4, "param_value": raw}), done, acks))
+        channel, lambda: secoc.secure("ParamCommand", host.encode("ParamCommand", {"param_id": 4, "param_value": raw})),
+        done, acks))
     thread.start()
     try:
-        result = run_hil(scenario, channel, tmp_path / "run")
+        result = run_hil(scenario, channel, tmp_path / "run", key_file=key_file)
     finally:
         done.set()
         thread.join()
@@ -187,7 +192,10 @@ def test_lockstep_run_with_a_host_learning_rate_write_equals_that_controller_in_
     default = prepare(scenario.settings)
     torques, run = _plant_torques(result)
     report = json.loads((tmp_path / "run" / "controller.json").read_text())
-    assert result.passed, result.summary["failures"]
+    # the orchestrator did not make this write: the run says so (it is the one failure)
+    [failure] = result.summary["failures"]
+    assert failure == f"bus attack seen: {report['param_accepted']} unexpected parameter changes"
+    assert result.summary["key"] == "file"
     assert acks and acks[-1]["result"] == AckResult.ACCEPTED and acks[-1]["param_value"] == raw
     assert report["param_accepted"] >= 1
     assert torques == expected

@@ -12,6 +12,7 @@ from hil.can.fault_injection import SendPath
 from hil.cli import main
 from hil.core.settings import prepare
 from hil.nodes.drives import cansimple
+from hil.can.secoc import Key
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
 from hil.nodes.plant_node import run_realtime
 from hil.rig.preflight import listen_odrive, odrive_checklist
@@ -28,7 +29,8 @@ class _NoGauge(EmulatedODrivePlant):
 
 def _heard(channel: str, node_class=EmulatedODrivePlant, closed_loop: bool = False):
     parts = prepare(scenario_from_dict({"name": "pf", "drive": {"profile": "odrive", "node_id": NODE}}).settings)
-    node = node_class(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=1.0, stream_idle=True)
+    node = node_class(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=1.0, stream_idle=True,
+                      key=Key(bytes(16)))
     if closed_loop:
         node.control_mode, node.axis_state = cansimple.CONTROL_MODE_TORQUE, cansimple.AXIS_STATE_CLOSED_LOOP
     stop = threading.Event()
