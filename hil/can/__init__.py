@@ -2,7 +2,8 @@
 
 Imports no other room of ``hil``. Public to the other rooms: ``protocol`` (Encoder, Decoder,
 frame ids, counters), ``contract`` (enums made from the DBC's value tables), ``e2e``,
-``fault_injection`` (SendPath) and ``transport`` (``open_bus``, the UDS broker).
+``fault_injection`` (SendPath), ``transport`` (``open_bus``, the UDS broker), ``secoc`` and
+``freshness`` (authenticated frames, the key file; ``docs/security.md``).
 """
 
-__all__ = ["contract", "e2e", "fault_injection", "protocol", "transport"]
+__all__ = ["contract", "e2e", "fault_injection", "freshness", "protocol", "secoc", "transport"]

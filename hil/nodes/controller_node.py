@@ -514,24 +514,30 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
 
     After a frame that was answered (a torque command) the periodic work waits until no frame
-    came for ``telemetry_defer_s`` (or the next answer is out), so the plant gets the torque
-    frame, and the CPU, before the telemetry is built. Frames go out through ``path`` (fault
+    came for ``telemetry_defer_s`` (frames without an answer, such as the sample's SecOcAuth,
+    extend the wait) or the next answer is out, so the plant gets the torque frame, and the CPU,
+    before the telemetry is built. Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
     defer_s = telemetry_defer_s(node.controller.config.period_s)
-    answered = False
+    deferring = False
     last_s = time.monotonic()
     while not should_stop():
-        frame = bus.recv(timeout=defer_s if answered else idle_timeout_s)
+        frame = bus.recv(timeout=defer_s if deferring else idle_timeout_s)
         node.note_gap(time.monotonic() - last_s)
         last_s = time.monotonic()
         now_s = time.time()
-        was_answered, answered = answered, False
+        answered = False
         if frame is not None:
             for answer in node.on_frame(frame, now_s):
                 path.send(answer, clock_s())
                 answered = True
-        if not answered or was_answered:
+        if frame is not None and deferring and not answered:
+            pass  # a frame of the burst after the answer (e.g. the sample's SecOcAuth): keep waiting
+        elif answered and not deferring:
+            deferring = True  # the torque answer is out: the periodic work waits
+        else:
+            deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
             for out in node.poll(now_s):
                 path.send(out, clock_s())
         path.release(clock_s())

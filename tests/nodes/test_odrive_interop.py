@@ -11,6 +11,7 @@ import can
 import pytest
 
 from hil.can.fault_injection import SendPath
+from hil.can.secoc import Key
 from hil.core.settings import prepare
 from hil.nodes.drives import cansimple
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
@@ -58,7 +59,7 @@ async def _client(results):
 
 def test_odrive_can_client_drives_the_emulated_odrive() -> None:
     parts = prepare(scenario_from_dict({"name": "interop", "drive": {"profile": "odrive", "node_id": NODE}}).settings)
-    node = EmulatedODrivePlant(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=WATCHDOG_S)
+    node = EmulatedODrivePlant(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=WATCHDOG_S, key=Key(bytes(16)))
     stop = threading.Event()
     server = threading.Thread(target=_serve, args=(node, stop), daemon=True)
     server.start()
