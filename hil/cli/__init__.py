@@ -27,6 +27,7 @@ from hil.cli import (
     export_c,
     export_log,
     hil,
+    keygen,
     paper,
     plant,
     replay,
@@ -53,6 +54,7 @@ VERBS: dict[str, ModuleType] = {
     "replay": replay,
     "export-c": export_c,
     "export-log": export_log,
+    "keygen": keygen,
 }
 
 

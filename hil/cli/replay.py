@@ -12,7 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hil.cli._args import check_in_file, validating
+from hil.can.secoc import load_key
+from hil.cli._args import add_key_argument, check_in_file, key_file_from_args, validating
 from hil.core.controllers import NODE_CONTROLLER_KINDS
 from hil.core.errors import ConfigError
 from hil.logs.capture import READABLE_SUFFIXES
@@ -29,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(parser)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="settings",
                         help="replace a recorded ControllerConfig field, e.g. learning_rate=0.1 (repeatable)")
+    add_key_argument(parser, "without either the recorded MACs are trusted (their freshness is still checked)")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
@@ -44,11 +46,13 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--controller {args.controller!r} is not allowed; choose one of "
                               f"{', '.join(NODE_CONTROLLER_KINDS)}")
         run_config = None if args.mcap.suffix == ".mcap" else run_config_of(scenario_from_args(args))
+    key_file = key_file_from_args(args)
+    key = None if key_file is None else load_key(key_file)
     try:
         if run_config is None:
-            result = replay_run(args.mcap, args.controller, settings)
+            result = replay_run(args.mcap, args.controller, settings, key)
         else:
-            result = replay_capture(args.mcap, run_config, args.controller, settings)
+            result = replay_capture(args.mcap, run_config, args.controller, settings, key)
     except ValueError as error:  # not a HIL run's MCAP, or not a capture
         raise ConfigError(str(error)) from error
     data = result.as_dict()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import platform
 import signal
 import struct
@@ -132,11 +133,18 @@ class RunLog:
         }, _frame_time_ns(frame.timestamp))
 
     def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
-        """Log a decoded flexlink message on ``/can/<name>`` with physical signal values."""
+        """Log a decoded flexlink message on ``/can/<name>`` with physical signal values.
+
+        A NaN or infinite float is logged as null (JSON has no such number), and the names of the
+        signals outside their value table or not finite are listed in ``out_of_range``.
+        """
         topic = DECODED_TOPIC_PREFIX + frame.name
         if topic not in self._channels:
             self.register_topic(topic, decoded_schema(frame.name))
-        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **frame.physical()}
+        values = {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in frame.physical().items()}
+        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
+        if frame.out_of_range:
+            payload["out_of_range"] = list(frame.out_of_range)
         self.log(topic, payload, _frame_time_ns(frame.timestamp_s))
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:

@@ -44,6 +44,7 @@ from flexsim.faults import Fault
 from flexsim.params import BeamParams
 from hil.can.e2e import COUNTER_MODULUS
 from hil.can.protocol import Decoder, SampleUnwrapper, frame_id, message
+from hil.can.secoc import Key
 from hil.core.controllers import build_controller
 from hil.core.plant import Plant, PlantConfig
 from hil.logs.capture import read_capture
@@ -109,30 +110,36 @@ class ReplayResult:
         return dataclasses.asdict(self) | {"matched": self.matched}
 
 
-def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None) -> ReplayResult:
-    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run."""
+def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None,
+               key: Key | None = None) -> ReplayResult:
+    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run.
+
+    key: the run's SecOC key when it still exists (``--key-file``); without it the node checks the
+    recorded authenticators' freshness but trusts their MACs (the MCAP never holds the key).
+    """
     run = read_run(path)
     run_config = metadata_values(run, "run_config")
     if not run_config or "controller_config" not in run_config:
         raise ValueError(f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP")
     frames = [frame for frame, _direction in logged_frames(run)]
-    return replay_frames(frames, run_config, str(path), run.complete, controller, settings)
+    return replay_frames(frames, run_config, str(path), run.complete, controller, settings, key)
 
 
 def replay_capture(path: str | Path, run_config: Mapping[str, Any], controller: str | None = None,
-                   settings: Mapping[str, Any] | None = None) -> ReplayResult:
+                   settings: Mapping[str, Any] | None = None, key: Key | None = None) -> ReplayResult:
     """Replay a CAN capture (``hil.logs.capture``: candump ``.log``, ``.asc``, ``.blf``, ``.trc``), e.g. of the
     C firmware on a drive talking to its host, through a fresh controller built from ``run_config`` (the
     form ``hil.rig.run.run_config_of`` gives a scenario). Offline: the frames are fed as recorded."""
-    return replay_frames(read_capture(path), run_config, str(path), True, controller, settings)
+    return replay_frames(read_capture(path), run_config, str(path), True, controller, settings, key)
 
 
 def replay_frames(frames: Sequence[can.Message], run_config: Mapping[str, Any], source: str, complete: bool,
-                  controller: str | None = None, settings: Mapping[str, Any] | None = None) -> ReplayResult:
+                  controller: str | None = None, settings: Mapping[str, Any] | None = None,
+                  key: Key | None = None) -> ReplayResult:
     """Feed ``frames`` (bus order, bus timestamps [s]) through a fresh node and compare its answers with theirs."""
     kind = controller or run_config["controller"]
     settings = dict(settings or {})
-    node = replay_node(run_config, kind, settings)
+    node = replay_node(run_config, kind, settings, key)
     replayed = feed(node, frames)
     node_id = int(run_config.get("node_id", 0))
     torque = _compare_torque(_recorded(frames, node_id, TORQUE), replayed[TORQUE])
@@ -140,12 +147,14 @@ def replay_frames(frames: Sequence[can.Message], run_config: Mapping[str, Any], 
     return ReplayResult(mcap=source, complete_file=complete, controller=kind, settings=settings, **torque, **acks)
 
 
-def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any]) -> ControllerNode:
-    """A fresh controller node as the run's ``flexlink controller`` built it (``settings`` override fields)."""
+def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any],
+                key: Key | None = None) -> ControllerNode:
+    """A fresh controller node as the run's ``flexlink controller`` built it (``settings`` override fields;
+    ``key`` None: MACs trusted, freshness checked)."""
     config = dataclasses.replace(config_from_dict(run_config["controller_config"]), **settings)
     plant = Plant(plant_config_from_dict(run_config["plant_config"])) if kind == "baseline" else None
     lockstep = run_config.get("timing") == "lockstep"
-    return ControllerNode(build_controller(kind, config, plant), int(run_config.get("node_id", 0)),
+    return ControllerNode(build_controller(kind, config, plant), int(run_config.get("node_id", 0)), key=key,
                           sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None)
 
 

@@ -9,7 +9,8 @@ the schemas as they are: ``/can/frames`` carries the payload as base64 bytes (``
 and numeric ``id`` / ``dlc``.
 
 - ``can_frame_schema()``: ``/can/frames``;
-- ``decoded_schema(name)``: ``/can/<Message>`` from the DBC (unit, range, value names of enums);
+- ``decoded_schema(name)``: ``/can/<Message>`` from the DBC (unit, value names of enums; a value outside
+  its table or range is logged raw and named in ``out_of_range``, a float32 NaN/Inf as null);
 - ``PLANT_TRUTH_SCHEMA``, ``TIMING_SCHEMA``: ``/plant/truth`` and ``/timing`` (HIL: from the plant's
   step log; sim: from the closed-loop trajectory).
 """
@@ -52,15 +53,17 @@ def decoded_schema(name: str) -> dict[str, Any]:
     }
     for signal in msg.signals:
         properties[signal.name] = _signal_schema(signal)
+    required = list(properties)
+    properties["out_of_range"] = {"type": "array", "items": {"type": "string"},
+                                  "description": "signals outside their value table or range, or not finite "
+                                                 "(logged raw, or null for NaN/Inf); absent when none"}
     return {"title": f"flexlink.{name}", "type": "object", "properties": properties,
-            "required": list(properties), "additionalProperties": False}
+            "required": required, "additionalProperties": False}
 
 
 def _signal_schema(signal: Any) -> dict[str, Any]:
     integral = not signal.is_float and float(signal.scale).is_integer() and float(signal.offset).is_integer()
-    schema: dict[str, Any] = {"type": "integer" if integral else "number"}
-    if signal.minimum is not None and signal.maximum is not None and not signal.is_float:
-        schema["minimum"], schema["maximum"] = signal.minimum, signal.maximum
+    schema: dict[str, Any] = {"type": "integer" if integral else ["number", "null"] if signal.is_float else "number"}
     words = [signal.comment or signal.name]
     if signal.unit:
         words.append(f"[{signal.unit}]")

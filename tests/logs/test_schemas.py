@@ -41,14 +41,16 @@ def test_raw_frames_are_base64_bytes_with_numeric_id_and_dlc(channels):
         assert isinstance(frame["id"], int) and len(data) == frame["dlc"] <= 8
 
 
-def test_decoded_schemas_carry_the_dbc_units_ranges_and_value_names():
+def test_decoded_schemas_carry_the_dbc_units_and_value_names():
     torque = decoded_schema("TorqueCommand")["properties"]
     assert "0 INIT, 1 READY, 2 RUN, 3 FAULT" in torque["controller_state"]["description"]
     assert torque["controller_state"]["type"] == "integer" and torque["torque_q15"]["type"] == "number"
     angles = decoded_schema("PlantTruthAngles")["properties"]
     assert "[rad]" in angles["tip_angle_rad"]["description"]
     for msg in database().messages:  # every message has one, covering every signal
-        assert set(decoded_schema(msg.name)["properties"]) == {"direction", "timestamp_s", *(s.name for s in msg.signals)}
+        schema = decoded_schema(msg.name)
+        assert set(schema["required"]) == {"direction", "timestamp_s", *(s.name for s in msg.signals)}
+        assert set(schema["properties"]) == {*schema["required"], "out_of_range"}
 
 
 @pytest.mark.parametrize(("schema", "bad"), [
