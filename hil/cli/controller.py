@@ -46,7 +46,9 @@ def run(args: argparse.Namespace) -> int:
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     node = ControllerNode(parts.controller, scenario.node_id, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
                           max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
-                          drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev))
+                          drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev,
+                                                parts.config.period_s, parts.config.torque_limit_nm,
+                                                lockstep=scenario.timing == "lockstep"))
     stop = StopFlag()
     with ExitStack() as stack:
         # the bus opens before the scheduler changes: a bus that fails leaves the process as it was

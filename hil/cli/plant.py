@@ -13,6 +13,7 @@ from hil.cli._args import add_bus_arguments, check_out_file, open_bus_from_args,
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
+from hil.nodes.drives.emulated_cia402 import EmulatedCiA402Plant, run_on_sync
 from hil.nodes.drives.profile import plant_node
 from hil.nodes.plant_node import (
     WATCHDOG_TIMEOUT_S,
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("stream_idle is allowed only with --drive odrive and --timing realtime")
     log = None if args.report is None else StepLog(step_log_path(args.report))
     node = plant_node(scenario.drive, plant, parse_reference(scenario.settings.reference), scenario.node_id,
-                      watchdog_s, stream_idle=args.stream_idle, log=log)
+                      watchdog_s, stream_idle=args.stream_idle, log=log, lockstep=scenario.timing == "lockstep")
     steps = round(scenario.settings.duration_s / plant.config.period_s)
     stop = StopFlag()
     with ExitStack() as stack:
@@ -72,6 +73,14 @@ def run(args: argparse.Namespace) -> int:
         lateness = None
         loop_start_s = loop_end_s = None
         try:
+            if isinstance(node, EmulatedCiA402Plant):  # SYNC-driven in both timings: the master paces the samples
+                loop_start_s = time.monotonic()
+                if not run_on_sync(node, bus, path, steps, stop, args.start_timeout_s):
+                    print(f"flexlink plant: no CANopen master enabled the drive on {spec.describe()} "
+                          f"within {args.start_timeout_s} s")
+                    return EXIT_NO_CONTROLLER
+                loop_end_s = time.monotonic()
+                return 0
             if not wait_for_controller(node, bus, path, args.start_timeout_s):
                 waited_for = "controller in RUN" if scenario.drive.profile == "flexlink" else "client enabled the drive"
                 print(f"flexlink plant: no {waited_for} on {spec.describe()} within {args.start_timeout_s} s")

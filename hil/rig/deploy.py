@@ -82,10 +82,10 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
     start_timeout_s: how long to wait for the drive's heartbeat before giving up [s].
     """
     if scenario.drive.profile == "flexlink":
-        raise ValueError("deploy run needs a drive profile (odrive); the flexlink profile's drive is the HIL plant")
+        raise ValueError("deploy run needs a drive profile (odrive, cia402); the flexlink profile's drive is the HIL plant")
     parts = prepare(scenario.settings)
     config = parts.config
-    link = controller_link(scenario.drive, config.encoder_counts_per_rev)
+    link = controller_link(scenario.drive, config.encoder_counts_per_rev, config.period_s, config.torque_limit_nm)
     max_age_s = config.period_s if frame_max_age_s is None else frame_max_age_s
     node = ControllerNode(parts.controller, scenario.node_id, max_age_s=max_age_s, drive=link)
     host = Encoder(scenario.node_id)

@@ -9,7 +9,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     duration_s = 20.0
     timing = "realtime"               # realtime | lockstep
     node_id = 0
-    [drive]                           # profile = "flexlink" | "odrive", node_id, fault_at_s (hil.nodes.drives.profile)
+    [drive]                           # profile = "flexlink" | "odrive" | "cia402", node_id, fault_at_s (hil.nodes.drives.profile)
     tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
                                       #   ([controller_settings] and [plant] gauge_xi override it)
     recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
@@ -407,9 +407,10 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration-s", type=float, help=f"simulated duration [s] (default {DEFAULT_DURATION_S:g})")
     parser.add_argument("--timing", choices=TIMING_MODES, help="realtime (deadlines) or lockstep (default realtime)")
     parser.add_argument("--period-s", type=float, help="control period [s] (default 0.008, the paper's; 0.001: 1 kHz)")
-    parser.add_argument("--drive", choices=PROFILES, help="drive profile: flexlink (the project's frames) or odrive "
-                        "(CANSimple 0.6.x + a gauge node); default flexlink")
-    parser.add_argument("--node-id", type=int, help="the drive's node id (odrive 0..63, default 1); with flexlink the "
+    parser.add_argument("--drive", choices=PROFILES, help="drive profile: flexlink (the project's frames), odrive "
+                        "(CANSimple 0.6.x + a gauge node) or cia402 (CANopen CiA 402, SYNC-driven, + a gauge node); "
+                        "default flexlink")
+    parser.add_argument("--node-id", type=int, help="the drive's node id (odrive 0..63, cia402 1..127, default 1); with flexlink the "
                         "arm's node id 0..7")
 
 

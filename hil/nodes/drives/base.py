@@ -6,7 +6,7 @@ the drive's feedback frames into ``DriveSample`` s and the controller's torque i
 frames; the strain comes from the separate gauge node (GaugeFrame), paired by ``GaugePairing``.
 
 Pairing rule: every feedback frame of the drive is a *trigger* with a counter (the link counts
-the ODrive's Get_Encoder_Estimates frames; CiA 402 would use the SYNC counter); the gauge node
+the ODrive's Get_Encoder_Estimates frames; CiA 402 uses the master SYNC's counter byte); the gauge node
 samples at the same trigger and sends GaugeFrame with ``sync_counter`` = that counter mod 256.
 A control step runs when a drive sample and a gauge frame with equal counters are both there.
 When the counters disagree, the older of the two is discarded and counted ``unpaired``; no step
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import can
 
-PROFILES = ("flexlink", "odrive")
+PROFILES = ("flexlink", "odrive", "cia402")
 COUNTER_MODULUS = 256
 
 
@@ -72,7 +72,8 @@ class DriveLink(ABC):
 
     @abstractmethod
     def poll(self, now_s: float) -> list[can.Message]:
-        """Periodic frames due at ``now_s`` (none for a drive that streams on its own)."""
+        """Frames due at ``now_s``: periodic ones (a master's SYNC; none for a drive that streams on its own)
+        and the next request of an exchange answered since (CiA 402's SDO configuration)."""
 
     @property
     @abstractmethod

@@ -1,8 +1,9 @@
 """Choosing a drive profile: the scenario's ``[drive]`` table and the nodes it builds.
 
-``[drive]`` keys: ``profile`` (``flexlink`` | ``odrive``; default flexlink), ``node_id`` (the
-drive's own node id: ODrive 0..63, default ``hil.can.id_plan.DEFAULT_ODRIVE_NODE_ID``; not used by
-flexlink, whose arm is the scenario's top-level ``node_id``), ``fault_at_s`` (plant time [s] at
+``[drive]`` keys: ``profile`` (``flexlink`` | ``odrive`` | ``cia402``; default flexlink), ``node_id``
+(the drive's own node id: ODrive 0..63, default ``hil.can.id_plan.DEFAULT_ODRIVE_NODE_ID``; CiA 402
+1..127, default ``DEFAULT_CIA402_NODE_ID``; not used by flexlink, whose arm is the scenario's
+top-level ``node_id``), ``fault_at_s`` (plant time [s] at
 which the emulated drive reports a fault of its own; default none).
 """
 
@@ -12,17 +13,21 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from hil.can.id_plan import DEFAULT_ODRIVE_NODE_ID
+from hil.can.id_plan import DEFAULT_CIA402_NODE_ID, DEFAULT_ODRIVE_NODE_ID
 from hil.core.plant import Plant
 from hil.core.reference import Reference
-from hil.nodes.drives import cansimple
+from hil.nodes.drives import cansimple, cia301
 from hil.nodes.drives.base import PROFILES, DriveLink
+from hil.nodes.drives.cia402 import HEARTBEAT_TIMEOUT_S, LOCKSTEP_SYNC_TIMEOUT_S, CiA402Link
+from hil.nodes.drives.emulated_cia402 import EmulatedCiA402Plant
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
 from hil.nodes.drives.odrive import ODriveLink
 from hil.nodes.plant_node import PlantNode
 from hil.nodes.step_log import StepLog
 
 DRIVE_KEYS = {"profile", "node_id", "fault_at_s"}
+LOCKSTEP_HEARTBEAT_TIMEOUT_S = 2.0
+"""cia402 heartbeat consumer time in lock-step runs (the heartbeat is on the wall clock there too)."""
 
 
 @dataclass(frozen=True)
@@ -43,10 +48,12 @@ def drive_settings(table: dict[str, Any]) -> DriveSettings:
     if profile not in PROFILES:
         raise ValueError(f"scenario drive.profile = {profile!r} is not allowed; choose one of {', '.join(PROFILES)}")
     node_id = table.get("node_id")
-    if profile == "odrive":
-        node_id = DEFAULT_ODRIVE_NODE_ID if node_id is None else node_id
+    if profile in ("odrive", "cia402"):
+        default, check = ((DEFAULT_ODRIVE_NODE_ID, cansimple.check_node_id) if profile == "odrive"
+                          else (DEFAULT_CIA402_NODE_ID, cia301.check_node_id))
+        node_id = default if node_id is None else node_id
         try:
-            cansimple.check_node_id(node_id)
+            check(node_id)
         except ValueError as err:
             raise ValueError(f"scenario drive.node_id: {err}") from None
     elif node_id is not None:
@@ -55,21 +62,34 @@ def drive_settings(table: dict[str, Any]) -> DriveSettings:
     if fault_at_s is not None and (profile == "flexlink" or not isinstance(fault_at_s, int | float)
                                    or not math.isfinite(fault_at_s) or fault_at_s <= 0):
         raise ValueError(f"scenario drive.fault_at_s = {fault_at_s!r} is not allowed; allowed a plant time > 0 [s] "
-                         "in a drive profile (odrive)")
+                         "in a drive profile (odrive, cia402)")
     return DriveSettings(profile, node_id, None if fault_at_s is None else float(fault_at_s))
 
 
-def controller_link(settings: DriveSettings, counts_per_rev: int) -> DriveLink | None:
-    """The controller's link to the drive (None: the flexlink profile's own frames)."""
+def controller_link(settings: DriveSettings, counts_per_rev: int, period_s: float, torque_limit_nm: float,
+                    lockstep: bool = False) -> DriveLink | None:
+    """The controller's link to the drive (None: the flexlink profile's own frames); ``period_s`` [s],
+    ``torque_limit_nm`` [N*m] and ``lockstep`` (SYNC pacing, a heartbeat timeout on the lock-step
+    scale) are used by cia402 only."""
     if settings.profile == "odrive":
         return ODriveLink(settings.node_id, counts_per_rev)
+    if settings.profile == "cia402":
+        heartbeat_timeout_s = LOCKSTEP_HEARTBEAT_TIMEOUT_S if lockstep else HEARTBEAT_TIMEOUT_S
+        return CiA402Link(settings.node_id, counts_per_rev, period_s, torque_limit_nm, lockstep=lockstep,
+                          heartbeat_timeout_s=heartbeat_timeout_s)
     return None
 
 
 def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
-               watchdog_timeout_s: float, stream_idle: bool = False, log: StepLog | None = None) -> PlantNode:
+               watchdog_timeout_s: float, stream_idle: bool = False, log: StepLog | None = None,
+               lockstep: bool = False) -> PlantNode:
     """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only;
-    ``log``: where its per-sample records go (None: RAM)."""
+    ``log``: where its per-sample records go (None: RAM); ``lockstep``: cia402's SYNC-loss watchdog
+    waits ``LOCKSTEP_SYNC_TIMEOUT_S`` * 4 of wall time (real time: ``watchdog_timeout_s``)."""
+    if settings.profile == "cia402":
+        sync_timeout_s = 4 * LOCKSTEP_SYNC_TIMEOUT_S if lockstep else watchdog_timeout_s
+        return EmulatedCiA402Plant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
+                                   settings.fault_at_s, sync_timeout_s, log)
     if settings.profile == "odrive":
         return EmulatedODrivePlant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
                                    settings.fault_at_s, stream_idle, log)

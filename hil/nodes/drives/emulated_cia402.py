@@ -1,0 +1,365 @@
+"""The ``cia402`` profile, plant side: the beam behind an emulated CiA 402 drive (CANopen slave)
+and a separate emulated gauge node, both driven by the master's SYNC.
+
+The drive is a python ``canopen`` ``LocalNode`` built from the shipped EDS
+(``flexlink_cia402.eds``: identity 0x1018, heartbeat producer 0x1017, RPDO1 0x1400/0x1600,
+TPDO1/2 0x1800/0x1801/0x1A00/0x1A01, the CiA 402 objects 0x6040..0x608F); its SDO server
+(canopen's own) answers every expedited or segmented SDO; this node handles NMT, SYNC, the PDOs
+(whatever mapping the master wrote, read back from the object dictionary) and the CiA 402 state
+machine (``cia402_states``; controlword by SDO or RPDO). Units: position actual 0x6064 = the hub
+encoder counts [increments], 0x608F = ``counts_per_rev`` increments per 1 rev; velocity actual
+0x606C [increments/s] = the counts' difference over one period; target torque 0x6071 [‰ of the
+motor rated torque 0x6076, mN*m], clamped to max torque 0x6072 [‰], applied on reception (RPDO
+transmission type 255) and only in OPERATION ENABLED with modes of operation 0x6060 = 10.
+
+SYNC c (NMT OPERATIONAL): the drive sends the synchronous TPDOs (type n: every n-th SYNC) and,
+once the drive reached OPERATION ENABLED, the plant samples: the TPDOs carry sample k and the
+gauge node sends GaugeFrame with ``sync_counter`` = c (the SYNC's counter byte, or the number of
+SYNCs mod 256 for an empty SYNC). The RPDO answering it ends the sample at once (the torque
+holds until the next RPDO); a sample still unanswered at the next SYNC is ended there. Before
+OPERATION ENABLED the TPDOs carry the last sampled position (0 before the first sample).
+
+Faults: ``drive_fault_at_s`` (plant time [s], once): FAULT, EMCY 0x2310 (over-current), zero
+torque. Watchdog: no RPDO torque for ``watchdog_timeout_s`` of plant time in OPERATION ENABLED
+(EMCY 0x8250, RPDO timeout) or no SYNC for ``sync_timeout_s`` of wall time (EMCY 0x8100,
+communication): FAULT, zero torque. FAULT holds zero torque until a fault reset (controlword bit 7
+rising edge): SWITCH ON DISABLED, EMCY 0x0000 (error reset), the watchdog re-armed. The
+heartbeat (0x700 + n) goes out every 0x1017 ms of the ``poll`` clock, beside HeartbeatPlant. The
+node serves as a standalone emulated drive for any CANopen master (``flexlink plant --drive
+cia402``): ``run_on_sync`` is its I/O loop.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable
+from importlib.resources import files
+
+import can
+import canopen
+
+from hil.can.fault_injection import SendPath
+from hil.can.protocol import receive_filters
+from hil.core.plant import Plant, SensorSample
+from hil.core.reference import Reference
+from hil.core.trajectory import Q15_ONE
+from hil.nodes.drives import cia301
+from hil.nodes.drives import cia402_states as states
+from hil.nodes.drives.cia402 import torque_nm_of_permille
+from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
+from hil.nodes.step_log import StepLog
+
+EDS_PATH = str(files("hil.nodes.drives") / "flexlink_cia402.eds")
+GAUGE_COUNTER_MODULUS = 256
+EMCY_OVER_CURRENT = 0x2310
+EMCY_RPDO_TIMEOUT = 0x8250
+EMCY_COMMUNICATION = 0x8100
+ERROR_REGISTER_GENERIC, ERROR_REGISTER_CURRENT, ERROR_REGISTER_COMMUNICATION = 0x01, 0x02, 0x10
+TPDO_CHANNELS = ((0x1800, 0x1A00), (0x1801, 0x1A01))
+RPDO_CHANNELS = ((0x1400, 0x1600),)
+RECV_TIMEOUT_S = 0.001
+
+
+class _Outbox(canopen.Network):
+    """A canopen network with no bus: what the node's SDO server sends is collected, not sent."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.frames: list[can.Message] = []
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        self.frames.append(cia301.frame(can_id, bytes(data)))
+
+
+def object_dictionary_node(node_id: int) -> canopen.LocalNode:
+    """A plain python ``canopen`` ``LocalNode`` of the shipped EDS (no network)."""
+    return canopen.LocalNode(node_id, EDS_PATH)
+
+
+class EmulatedCiA402Plant(PlantNode):
+    """The plant node in the ``cia402`` profile (see the module docstring)."""
+
+    def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, drive_node_id: int = 1,
+                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
+                 sync_timeout_s: float | None = None, log: StepLog | None = None) -> None:
+        super().__init__(plant, reference, node_id, watchdog_timeout_s, log)
+        cia301.check_node_id(drive_node_id)
+        if len(plant.config.gauge_xi) > 2:
+            raise ValueError(f"gauge_xi has {len(plant.config.gauge_xi)} gauges; the GaugeFrame of the cia402 "
+                             "profile carries at most 2")
+        if sync_timeout_s is not None and not plant.config.period_s <= sync_timeout_s <= 10.0:
+            raise ValueError(f"sync_timeout_s = {sync_timeout_s!r} is out of range; "
+                             f"allowed {plant.config.period_s} <= sync_timeout_s <= 10 [s]")
+        self.decoder.accept = {name: msg for name, msg in self.decoder.accept.items() if name == "HeartbeatController"}
+        self.drive_node_id = drive_node_id
+        self.drive_fault_at_s = drive_fault_at_s
+        self.sync_timeout_s = sync_timeout_s
+        self.network = _Outbox()
+        self.od = canopen.LocalNode(drive_node_id, EDS_PATH)
+        self.od.associate_network(self.network)
+        self.od._write_callbacks.remove(self.od.nmt.on_write)  # the heartbeat is produced by ``poll``, no thread
+        self.od.add_write_callback(self._on_write)
+        self._put(0x608F, 1, "<I", plant.encoder.counts_per_rev)
+        self.nmt_state = cia301.STATE_PRE_OPERATIONAL
+        self.state = states.SWITCH_ON_DISABLED
+        self.sampling = False
+        self.sample_limit: int | None = None
+        self.syncs = 0
+        self.sync_counter = 0
+        self.emcy_sent: list[int] = []
+        self.torque_ignored = 0
+        self.pending: list[can.Message] = [cia301.heartbeat(drive_node_id, cia301.STATE_BOOTUP)]
+        self._fault_injected = False
+        self._last_counts = 0
+        self._last_sync_s: float | None = None
+        self._next_drive_heartbeat_s: float | None = None
+        self._now_s = 0.0
+        self._put(0x6041, 0, "<H", states.statusword(self.state))
+
+    # -- the object dictionary --------------------------------------------------------------
+    def _put(self, index: int, subindex: int, fmt: str, value: int) -> None:
+        self.od.data_store.setdefault(index, {})[subindex] = struct.pack(fmt, value)
+
+    def _get(self, index: int, subindex: int, fmt: str) -> int:
+        return struct.unpack(fmt, self.od.get_data(index, subindex))[0]
+
+    @property
+    def rated_torque_nm(self) -> float:
+        """Motor rated torque 0x6076 [N*m] (the object holds mN*m)."""
+        return self._get(0x6076, 0, "<I") / 1000
+
+    @property
+    def operation_enabled(self) -> bool:
+        """True in OPERATION ENABLED."""
+        return self.state == states.OPERATION_ENABLED
+
+    @property
+    def ready_to_sample(self) -> bool:
+        """The plant samples once the drive reached OPERATION ENABLED on a SYNC (any master enabled it)."""
+        return self.sampling
+
+    @property
+    def awaiting_torque(self) -> bool:
+        """Only an operation-enabled drive takes a torque."""
+        return super().awaiting_torque and self.operation_enabled
+
+    def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
+        """Every write (SDO or RPDO): the controlword moves the state machine, the target torque applies."""
+        if index == 0x6040:
+            previous = self._get(0x6040, 0, "<H")
+            self._set_state(states.next_state(self.state, struct.unpack("<H", data)[0], previous))
+        elif index == 0x6071:
+            self._on_torque(struct.unpack("<h", data)[0])
+
+    def _set_state(self, state: str) -> None:
+        if state == self.state:
+            return
+        if self.state == states.FAULT:  # fault reset: clear, re-arm, tell the bus
+            self._put(0x603F, 0, "<H", 0)
+            self._put(0x1001, 0, "<B", 0)
+            self.tripped = False
+            self._last_valid_s = self.time_s
+            self._emcy(0, 0)
+        if state == states.OPERATION_ENABLED and not self.tripped:
+            self._last_valid_s = self.time_s
+        elif state != states.OPERATION_ENABLED:
+            self.command_q15, self.command_nm = 0, 0.0
+        self.state = state
+        self._put(0x6041, 0, "<H", states.statusword(state))
+
+    def _fault(self, error_code: int, error_register: int) -> None:
+        self._set_state(states.FAULT)
+        self._put(0x603F, 0, "<H", error_code)
+        self._put(0x1001, 0, "<B", error_register)
+        self._emcy(error_code, error_register)
+
+    def _emcy(self, error_code: int, error_register: int) -> None:
+        self.emcy_sent.append(error_code)
+        self.pending.append(cia301.emcy(self.drive_node_id, error_code, error_register))
+
+    def _on_torque(self, permille: int) -> None:
+        """Target torque [‰]: applied in OPERATION ENABLED with mode 10, ends the sample it answers."""
+        mode = self._get(0x6060, 0, "<b")
+        if not self.operation_enabled or self.tripped or mode != states.MODE_CYCLIC_SYNCHRONOUS_TORQUE:
+            self.torque_ignored += permille != 0
+            return
+        limit = self._get(0x6072, 0, "<H")
+        torque_nm = torque_nm_of_permille(max(-limit, min(limit, permille)), self.rated_torque_nm)
+        q15 = max(-Q15_ONE, min(Q15_ONE - 1, round(torque_nm / self.plant.config.torque_limit_nm * Q15_ONE)))
+        if self.in_sample:
+            self.accept_answer(q15, torque_nm, self._now_s)
+        else:
+            self.command_q15, self.command_nm = q15, torque_nm
+            self._last_valid_s = self.time_s
+
+    # -- frames in ----------------------------------------------------------------------------
+    def receive_filters(self) -> list[dict[str, int | bool]]:
+        """HeartbeatController of the flexlink node id, NMT, SYNC, this drive's SDO request and RPDO1 ids."""
+        ids = (cia301.NMT_ID, cia301.SYNC_ID, cia301.SDO_RX_BASE + self.drive_node_id,
+               cia301.RPDO1_BASE + self.drive_node_id)
+        return [*receive_filters(("HeartbeatController",), self.node_id),
+                *({"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids)]
+
+    def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
+        """NMT, SYNC, SDO and RPDOs of this drive; the frames to send at once (TPDOs, SDO answers, ...)."""
+        if frame.is_extended_id or frame.is_remote_frame or frame.is_error_frame:
+            return []
+        self._now_s = now_s
+        can_id, data = frame.arbitration_id, bytes(frame.data)
+        frames: list[can.Message] = []
+        if can_id == cia301.NMT_ID and len(data) >= 2 and data[1] in (0, self.drive_node_id):
+            self._on_nmt(data[0])
+        elif can_id == cia301.SYNC_ID:
+            frames = self._on_sync(data[0] if data else None, now_s)
+        elif can_id == cia301.SDO_RX_BASE + self.drive_node_id and len(data) == 8:
+            if self.nmt_state != cia301.STATE_STOPPED:
+                self.od.sdo.on_request(can_id, data, now_s)
+        elif self.nmt_state == cia301.STATE_OPERATIONAL and self._on_rpdo(can_id, data):
+            if self.in_sample and self.answered:
+                frames = self.end_sample()
+        else:
+            super().on_frame(frame, now_s)
+        return [*frames, *self._take_pending(now_s)]
+
+    def _take_pending(self, now_s: float) -> list[can.Message]:
+        out = [*self.network.frames, *self.pending]
+        self.network.frames, self.pending = [], []
+        for message in out:
+            message.timestamp = now_s
+        return out
+
+    def _on_nmt(self, command: int) -> None:
+        if command == cia301.NMT_START:
+            self.nmt_state = cia301.STATE_OPERATIONAL
+        elif command == cia301.NMT_STOP:
+            self.nmt_state = cia301.STATE_STOPPED
+        elif command == cia301.NMT_PRE_OPERATIONAL:
+            self.nmt_state = cia301.STATE_PRE_OPERATIONAL
+        elif command in (cia301.NMT_RESET_NODE, cia301.NMT_RESET_COMMUNICATION):
+            last = 0x9FFF if command == cia301.NMT_RESET_NODE else 0x1FFF  # application and communication / communication
+            for index in [i for i in self.od.data_store if 0x1000 <= i <= last and i not in (0x1001, 0x6041, 0x608F)]:
+                del self.od.data_store[index]
+            self.nmt_state = cia301.STATE_PRE_OPERATIONAL
+            self.pending.append(cia301.heartbeat(self.drive_node_id, cia301.STATE_BOOTUP))
+
+    def _on_rpdo(self, can_id: int, data: bytes) -> bool:
+        """Write the objects an RPDO maps (asynchronous: applied at once); False when no RPDO has ``can_id``."""
+        for com, mapping in RPDO_CHANNELS:
+            cob = self._get(com, 1, "<I")
+            if cob & cia301.PDO_INVALID or cob & 0x7FF != can_id:
+                continue
+            offset = 0
+            for index, subindex, size in self._mapping(mapping):
+                if offset + size > len(data):
+                    return True
+                self.od.set_data(index, subindex, data[offset:offset + size])
+                offset += size
+            return True
+        return False
+
+    def _mapping(self, mapping: int) -> list[tuple[int, int, int]]:
+        """(index, subindex, bytes) of each object the PDO mapping object ``mapping`` lists."""
+        entries = []
+        for sub in range(1, self._get(mapping, 0, "<B") + 1):
+            entry = self._get(mapping, sub, "<I")
+            entries.append((entry >> 16, (entry >> 8) & 0xFF, (entry & 0xFF) // 8))
+        return entries
+
+    def _on_sync(self, counter: int | None, now_s: float) -> list[can.Message]:
+        if self.nmt_state != cia301.STATE_OPERATIONAL:
+            return []
+        self._last_sync_s = now_s
+        self.syncs += 1
+        self.sync_counter = (self.syncs % GAUGE_COUNTER_MODULUS) if counter is None else counter
+        frames = self.end_sample() if self.in_sample else []
+        self.sampling |= self.operation_enabled
+        if self.sampling and (self.sample_limit is None or self.plant.periods < self.sample_limit):
+            return frames + self.begin_sample(now_s)
+        return frames + self._tpdos(now_s)
+
+    def _tpdos(self, now_s: float) -> list[can.Message]:
+        """The synchronous TPDOs due at this SYNC (transmission type n: every n-th SYNC)."""
+        frames = []
+        for com, mapping in TPDO_CHANNELS:
+            cob, trans_type = self._get(com, 1, "<I"), self._get(com, 2, "<B")
+            if cob & cia301.PDO_INVALID or not 1 <= trans_type <= 240 or self.syncs % trans_type:
+                continue
+            data = b"".join(self.od.get_data(i, s)[:size] for i, s, size in self._mapping(mapping))
+            frames.append(cia301.frame(cob & 0x7FF, data, now_s))
+        return frames
+
+    # -- the sample ---------------------------------------------------------------------------
+    def begin_sample(self, now_s: float, lateness_s: float | None = None) -> list[can.Message]:
+        """A drive fault due at this plant time first, then the base node's sample."""
+        if (self.drive_fault_at_s is not None and not self._fault_injected and self.operation_enabled
+                and self.time_s >= self.drive_fault_at_s - 1e-9):
+            self._fault_injected = True
+            self._fault(EMCY_OVER_CURRENT, ERROR_REGISTER_GENERIC | ERROR_REGISTER_CURRENT)
+        return super().begin_sample(now_s, lateness_s)
+
+    def _sensor_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
+        counts = sample.encoder_counts
+        velocity = round((counts - self._last_counts) / self.plant.config.period_s) if k else 0
+        self._last_counts = counts
+        self._put(0x6064, 0, "<i", counts)
+        self._put(0x606C, 0, "<i", velocity)
+        self._put(0x6077, 0, "<h", round(self.command_nm / self.rated_torque_nm * 1000))
+        strain = (*sample.strain_adc, 0)[:2]
+        gauge = self.encoder.encode("GaugeFrame", {
+            "sync_counter": self.sync_counter, "strain_adc_0": strain[0], "strain_adc_1": strain[1],
+            "strain_fault": 0}, timestamp_s=now_s)
+        return [*self._tpdos(now_s), gauge]
+
+    def end_sample(self) -> list[can.Message]:
+        """As the base node; the watchdog runs only in OPERATION ENABLED."""
+        if not self.operation_enabled and not self.tripped:
+            self._last_valid_s = self.time_s
+        return super().end_sample()
+
+    def on_watchdog_trip(self) -> None:
+        """No torque for the watchdog time: FAULT, EMCY RPDO timeout."""
+        self._fault(EMCY_RPDO_TIMEOUT, ERROR_REGISTER_GENERIC | ERROR_REGISTER_COMMUNICATION)
+
+    def status_frames(self, now_s: float) -> list[can.Message]:
+        """HeartbeatPlant and any EMCY due."""
+        return [*super().status_frames(now_s), *self._take_pending(now_s)]
+
+    # -- the clock of the I/O loop -------------------------------------------------------------
+    def poll(self, now_s: float) -> list[can.Message]:
+        """The heartbeat every 0x1017 ms and the SYNC-loss watchdog, on the loop's clock ``now_s`` [s]."""
+        producer_ms = self._get(0x1017, 0, "<H")
+        if producer_ms and (self._next_drive_heartbeat_s is None or now_s >= self._next_drive_heartbeat_s):
+            self._next_drive_heartbeat_s = now_s + producer_ms / 1000
+            self.pending.append(cia301.heartbeat(self.drive_node_id, self.nmt_state))
+        silent = self._last_sync_s is not None and now_s - self._last_sync_s > (self.sync_timeout_s or float("inf"))
+        if silent and self.operation_enabled and not self.tripped:
+            self.tripped = True
+            self.watchdog_trips += 1
+            self._fault(EMCY_COMMUNICATION, ERROR_REGISTER_GENERIC | ERROR_REGISTER_COMMUNICATION)
+        return self._take_pending(now_s)
+
+
+def run_on_sync(node: EmulatedCiA402Plant, bus: can.BusABC, path: SendPath, steps: int,
+                should_stop: Callable[[], bool], start_timeout_s: float, silence_s: float = 2.0) -> bool:
+    """The I/O loop of the SYNC-driven plant: answer frames as they come, ``poll`` in between.
+
+    Returns False when no master enabled the drive within ``start_timeout_s``; otherwise runs
+    ``steps`` samples, until ``should_stop()``, or until no SYNC came for ``silence_s`` [s].
+    """
+    node.sample_limit = steps
+    start = time.monotonic()
+    while not should_stop():
+        message = bus.recv(timeout=RECV_TIMEOUT_S)
+        now_s = time.time()
+        out = [] if message is None else node.on_frame(message, now_s)
+        for frame in [*out, *node.poll(now_s)]:
+            path.send(frame, node.time_s)
+        path.release(node.time_s)
+        if node.plant.periods >= steps and not node.in_sample:
+            break
+        if not node.sampling and time.monotonic() - start > start_timeout_s:
+            return False
+        if node.sampling and node._last_sync_s is not None and now_s - node._last_sync_s > silence_s:
+            break
+    return node.sampling
