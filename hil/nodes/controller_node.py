@@ -325,6 +325,7 @@ class ControllerNode:
         frames += self._telemetry_frames(now_s)
         if self.drive is not None:
             frames += self.drive.poll(now_s)
+            frames += self._check_drive_fault(now_s)  # a fault the link found on its clock (a lost heartbeat)
         if now_s >= self._next_heartbeat_s:
             frames.append(self._heartbeat(now_s))
         return frames

@@ -220,7 +220,7 @@ class EmulatedCiA402Plant(PlantNode):
                 frames = self.end_sample()
         else:
             super().on_frame(frame, now_s)
-        return [*frames, *self._take_pending(now_s)]
+        return [*self._take_pending(now_s), *frames]  # an EMCY wins arbitration over the TPDOs (lower id)
 
     def _take_pending(self, now_s: float) -> list[can.Message]:
         out = [*self.network.frames, *self.pending]
