@@ -73,6 +73,30 @@ def test_odrive_profile_lockstep_run_equals_the_in_process_loop_with_float32_tor
     assert 0x690 not in ids  # no flexlink SensorFrame in this profile
 
 
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_cia402_profile_lockstep_run_equals_the_in_process_loop_with_permille_torque(channel, tmp_path):
+    """The controller is the CANopen master of the emulated CiA 402 drive (SDO configuration, SYNC
+    paced by the answers, TPDO position in increments, RPDO torque in ‰ of the 1 N*m rated torque),
+    strain from the gauge node's GaugeFrame paired by the SYNC counter: the in-process loop with the
+    same ‰ quantisation must come out bit for bit (the increments are the encoder counts)."""
+    from hil.nodes.drives.cia402 import drive_torque_nm
+
+    scenario = scenario_from_dict(with_overrides({"name": "cia402", "controller": "fixed", "duration_s": 2.0,
+                                                  "timing": "lockstep", "plant": {"seed": 3, "torque_limit_nm": 1.7}}
+                                                 | MECHANICS, drive="cia402"))
+    result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
+    parts = prepare(scenario.settings)
+    expected = ClosedLoop(parts.plant, parts.controller, parts.reference,
+                          drive_torque_nm=drive_torque_nm(1.0, 1700)).run(2.0)
+    _, run = _plant_torques(result)
+    assert result.passed, result.summary["failures"]
+    applied = [m.data["applied_torque_nm"] for m in run.messages["/plant/truth"]]
+    assert applied == expected.applied_torque_nm
+    ids = {m.data["id"] for m in run.messages["/can/frames"]}
+    assert {0x080, 0x181, 0x281, 0x201, 0x581, 0x601, 0x701, 0x6A0} <= ids  # SYNC, TPDO1/2, RPDO1, SDO, heartbeat, gauge
+    assert 0x690 not in ids  # no flexlink SensorFrame in this profile
+
+
 def test_lockstep_run_of_the_c_firmware_equals_the_fixed_point_model(tmp_path):
     """Software in the loop: the compiled C in the controller node, lock-step, against the Python model."""
     overrides = {"name": "c", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 5}} | MECHANICS

@@ -47,7 +47,7 @@ from hil.core.trajectory import Q15_ONE
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.cia402 import torque_nm_of_permille
-from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
+from hil.nodes.plant_node import HEARTBEAT_PERIOD_S, WATCHDOG_TIMEOUT_S, PlantNode
 from hil.nodes.step_log import StepLog
 
 EDS_PATH = str(files("hil.nodes.drives") / "flexlink_cia402.eds")
@@ -114,6 +114,7 @@ class EmulatedCiA402Plant(PlantNode):
         self._last_counts = 0
         self._last_sync_s: float | None = None
         self._next_drive_heartbeat_s: float | None = None
+        self._next_idle_heartbeat_s: float | None = None
         self._now_s = 0.0
         self._put(0x6041, 0, "<H", states.statusword(self.state))
 
@@ -327,7 +328,11 @@ class EmulatedCiA402Plant(PlantNode):
 
     # -- the clock of the I/O loop -------------------------------------------------------------
     def poll(self, now_s: float) -> list[can.Message]:
-        """The heartbeat every 0x1017 ms and the SYNC-loss watchdog, on the loop's clock ``now_s`` [s]."""
+        """The heartbeat every 0x1017 ms, HeartbeatPlant every ``HEARTBEAT_PERIOD_S`` until the samples start
+        (afterwards it goes with the samples) and the SYNC-loss watchdog, on the loop's clock ``now_s`` [s]."""
+        if not self.sampling and (self._next_idle_heartbeat_s is None or now_s >= self._next_idle_heartbeat_s):
+            self._next_idle_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+            self.pending.append(self.heartbeat(now_s))
         producer_ms = self._get(0x1017, 0, "<H")
         if producer_ms and (self._next_drive_heartbeat_s is None or now_s >= self._next_drive_heartbeat_s):
             self._next_drive_heartbeat_s = now_s + producer_ms / 1000
