@@ -2,14 +2,14 @@
 
     python benchmarks/bench_drive_profiles.py [--duration-s 10] [--channel auto] [--json]
 
-One real-time HIL run per profile (flexlink, odrive) of ``--duration-s`` at the 8 ms period on
+One real-time HIL run per profile (flexlink, odrive, cia402) of ``--duration-s`` at the 8 ms period on
 ``--channel`` (``auto``: vcan0 where it exists, e.g. inside ``../shared/vcan-vm/run-in-vcan-vm``,
 else the UDS broker). From the run's MCAP: frames per sample split into *control* (what a real rig
 needs each sample: the drive's feedback and command frames, the gauge frame), *record*
 (telemetry and, in a drive profile, the TorqueCommand record), *debug* (PlantTruth, HIL only) and
 the rest (heartbeats, setpoints), each frame's exact stuffed bit count (``bench_hil.frame_bits``),
 and the bus load of all frames and of the frames a rig would carry (all but debug). Round trip:
-the plant node's sensor frame -> torque answer, wall clock.
+the plant node's sensor frame (cia402: the SYNC it samples on) -> torque answer, wall clock.
 """
 
 from __future__ import annotations
@@ -27,12 +27,15 @@ from hil.logs.mcap_log import frame_data, read_run
 from hil.rig.run import run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 
-PROFILES = ("flexlink", "odrive")
+PROFILES = ("flexlink", "odrive", "cia402")
 BITRATES_BPS = (500_000, 1_000_000)
 DEBUG = {frame_id("PlantTruthAngles"), frame_id("PlantTruthModal")}
 RECORD = {frame_id(n) for n in ("TelemetryCost", "TelemetryStatus", "TelemetryTiming")}
 FLEXLINK_CONTROL = {frame_id(n) for n in ("TorqueCommand", "SensorFrame", "SensorStrain")}
 ODRIVE_NODE = 1
+CIA402_NODE = 1
+CIA402_CONTROL = {0x080, 0x180 + CIA402_NODE, 0x280 + CIA402_NODE, 0x200 + CIA402_NODE}
+"""SYNC, TPDO1 (statusword + position), TPDO2 (velocity), RPDO1 (controlword + target torque)."""
 
 
 def _kind(profile: str, can_id: int) -> str:
@@ -44,6 +47,8 @@ def _kind(profile: str, can_id: int) -> str:
         return "control"
     if profile == "odrive" and (can_id == frame_id("GaugeFrame") or can_id in ((ODRIVE_NODE << 5) | 0x09,
                                                                               (ODRIVE_NODE << 5) | 0x0E)):
+        return "control"
+    if profile == "cia402" and (can_id == frame_id("GaugeFrame") or can_id in CIA402_CONTROL):
         return "control"
     return "other"
 
@@ -78,9 +83,10 @@ def main() -> int:
     parser.add_argument("--duration-s", type=float, default=10.0, help="real-time run length per profile [s]")
     parser.add_argument("--channel", default="auto", help="vcan0, uds:PATH or auto (default)")
     parser.add_argument("--json", action="store_true", help="print one JSON list")
+    parser.add_argument("--profiles", nargs="+", choices=PROFILES, default=list(PROFILES), help="profiles to run (default all)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-drives-") as tmp:
-        results = [measure(p, args.duration_s, args.channel, Path(tmp) / p) for p in PROFILES]
+        results = [measure(p, args.duration_s, args.channel, Path(tmp) / p) for p in args.profiles]
     if args.json:
         print(json.dumps(results))
     else:

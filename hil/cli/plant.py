@@ -24,7 +24,7 @@ from hil.nodes.plant_node import (
 )
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.step_log import StepLog, step_log_path
-from hil.nodes.timing import StopFlag, scaled_to_period
+from hil.nodes.timing import LatenessStats, StopFlag, scaled_to_period
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
 HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.nodes.plant_node)"
@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             if isinstance(node, EmulatedCiA402Plant):  # SYNC-driven in both timings: the master paces the samples
                 loop_start_s = time.monotonic()
-                if not run_on_sync(node, bus, path, steps, stop, args.start_timeout_s):
+                lateness = None if scenario.timing == "lockstep" else LatenessStats(plant.config.period_s)
+                if not run_on_sync(node, bus, path, steps, stop, args.start_timeout_s, lateness):
                     print(f"flexlink plant: no CANopen master enabled the drive on {spec.describe()} "
                           f"within {args.start_timeout_s} s")
                     return EXIT_NO_CONTROLLER

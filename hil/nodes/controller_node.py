@@ -409,7 +409,8 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
                    clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
 
-    After a frame that was answered (a torque command) the periodic work waits until no frame
+    The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
+    master's SYNC). After a frame that was answered (a torque command) the periodic work waits until no frame
     came for ``telemetry_defer_s`` (or the next answer is out), so the plant gets the torque
     frame, and the CPU, before the telemetry is built. Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
@@ -418,7 +419,11 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
     answered = False
     last_s = time.monotonic()
     while not should_stop():
-        frame = bus.recv(timeout=defer_s if answered else idle_timeout_s)
+        timeout_s = defer_s if answered else idle_timeout_s
+        due_s = None if node.drive is None else node.drive.poll_due_s()
+        if due_s is not None:  # wake for the drive link's next periodic frame (a master's SYNC)
+            timeout_s = min(timeout_s, max(0.0, due_s - time.time()))
+        frame = bus.recv(timeout=timeout_s)
         node.note_gap(time.monotonic() - last_s)
         last_s = time.monotonic()
         now_s = time.time()

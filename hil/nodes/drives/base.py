@@ -75,6 +75,10 @@ class DriveLink(ABC):
         """Frames due at ``now_s``: periodic ones (a master's SYNC; none for a drive that streams on its own)
         and the next request of an exchange answered since (CiA 402's SDO configuration)."""
 
+    def poll_due_s(self) -> float | None:
+        """When ``poll`` next has periodic frames due [s, the ``now_s`` clock] (None: only after frames arrive)."""
+        return None
+
     @property
     @abstractmethod
     def heard(self) -> bool:

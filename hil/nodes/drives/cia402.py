@@ -328,6 +328,10 @@ class CiA402Link(DriveLink):
         self._next_sync_s = (now_s if behind else self._next_sync_s) + self.period_s
         return True
 
+    def poll_due_s(self) -> float | None:
+        """The next SYNC's time in real time (the I/O loop wakes for it); None in lock-step or before running."""
+        return self._next_sync_s if self._running and not self.lockstep else None
+
     def _take_outbox(self) -> list[can.Message]:
         frames, self._outbox = self._outbox, []
         return frames

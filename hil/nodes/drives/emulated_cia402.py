@@ -49,6 +49,7 @@ from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.cia402 import torque_nm_of_permille
 from hil.nodes.plant_node import HEARTBEAT_PERIOD_S, WATCHDOG_TIMEOUT_S, PlantNode
 from hil.nodes.step_log import StepLog
+from hil.nodes.timing import LatenessStats
 
 EDS_PATH = str(files("hil.nodes.drives") / "flexlink_cia402.eds")
 GAUGE_COUNTER_MODULUS = 256
@@ -346,24 +347,33 @@ class EmulatedCiA402Plant(PlantNode):
 
 
 def run_on_sync(node: EmulatedCiA402Plant, bus: can.BusABC, path: SendPath, steps: int,
-                should_stop: Callable[[], bool], start_timeout_s: float, silence_s: float = 2.0) -> bool:
+                should_stop: Callable[[], bool], start_timeout_s: float, lateness: LatenessStats | None = None,
+                silence_s: float = 2.0) -> bool:
     """The I/O loop of the SYNC-driven plant: answer frames as they come, ``poll`` in between.
 
     Returns False when no master enabled the drive within ``start_timeout_s``; otherwise runs
     ``steps`` samples, until ``should_stop()``, or until no SYNC came for ``silence_s`` [s].
+    ``lateness`` (real time): each sample's SYNC arrival against ``first + k * period`` of
+    ``time.monotonic()`` (the master's schedule as this node sees it).
     """
     node.sample_limit = steps
+    period_s = node.plant.config.period_s
     start = time.monotonic()
+    first_sample_s: float | None = None
     while not should_stop():
         message = bus.recv(timeout=RECV_TIMEOUT_S)
-        now_s = time.time()
+        now_s, mono_s = time.time(), time.monotonic()
+        periods = node.plant.periods + node.in_sample
         out = [] if message is None else node.on_frame(message, now_s)
+        if lateness is not None and node.plant.periods + node.in_sample > periods:  # a sample began
+            first_sample_s = mono_s if first_sample_s is None else first_sample_s
+            lateness.record(mono_s - first_sample_s - (node.plant.periods + node.in_sample - 1) * period_s)
         for frame in [*out, *node.poll(now_s)]:
             path.send(frame, node.time_s)
         path.release(node.time_s)
         if node.plant.periods >= steps and not node.in_sample:
             break
-        if not node.sampling and time.monotonic() - start > start_timeout_s:
+        if not node.sampling and mono_s - start > start_timeout_s:
             return False
         if node.sampling and node._last_sync_s is not None and now_s - node._last_sync_s > silence_s:
             break
