@@ -12,7 +12,7 @@ import pytest
 
 from hil.cli import build_parser
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 README = (ROOT / "README.md").read_text()
 SYNOPSIS = re.compile(r"[\[\]|…]|\b(VERB|WHAT|WHY)\b")
 """Usage synopses (``[--opt A|B]``, ``…``, placeholders for words) are not commands to run."""
