@@ -63,10 +63,13 @@ def processes(orchestrator: int) -> dict[str, int]:
 def soak(minutes: float, channel: str = "auto", sample_s: float = 10.0, out: Path | None = None) -> dict[str, Any]:
     """Run the soak (see the module docstring); the measured figures as a dict."""
     out = Path(tempfile.mkdtemp(prefix="flexlink-soak-")) if out is None else out
+    out.mkdir(parents=True, exist_ok=True)
     duration_s = minutes * 60
     command = [sys.executable, "-m", "hil", "hil", "run", "--duration-s", f"{duration_s:g}", "--controller", "fixed",
                "--channel", channel, "--out", str(out / "run"), "--json"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    summary_path = out / "summary.json"  # a file, not a pipe: the summary (>64 kB) must not block the run's exit
+    with summary_path.open("wb") as stdout:
+        process = subprocess.Popen(command, stdout=stdout, stderr=subprocess.DEVNULL)
     samples: list[dict[str, Any]] = []
     start = None
     while process.poll() is None:
@@ -78,7 +81,7 @@ def soak(minutes: float, channel: str = "auto", sample_s: float = 10.0, out: Pat
             row.update({role: rss_mb(pid) for role, pid in pids.items()})
             samples.append(row)
         time.sleep(sample_s if start is not None else 0.2)
-    summary = json.loads(process.communicate()[0])
+    summary = json.loads(summary_path.read_text())
     return _figures(summary, samples, out / "run" / "run.mcap")
 
 
