@@ -225,7 +225,7 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 2500:  # several decode batches
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 4000:  # several decode batches (≈ 9 frames per sample)
         time.sleep(0.2)
     children = _children(process.pid)
     assert len(children) == 3  # the auto channel's UDS broker, controller, plant
