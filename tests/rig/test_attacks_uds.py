@@ -79,5 +79,6 @@ def test_a_torque_spoofer_and_bad_heartbeats_on_the_uds_broker_fail_the_run(tmp_
 
 @pytest.mark.vcan
 def test_a_torque_spoofer_on_vcan0_fails_the_run(tmp_path):
-    result, attacker = _attacked_run("vcan0", tmp_path / "run")
+    # vcan0 exists before the run: the attacker waits for the run's MCAP (the tap is listening by then)
+    result, attacker = _attacked_run("vcan0", tmp_path / "run", wait_for=tmp_path / "run" / "run.mcap")
     _assert_detected(result, attacker)
