@@ -13,9 +13,7 @@ from hil.cli._args import add_out_argument, check_in_file, check_out_dir, valida
 from hil.core.errors import ConfigError
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.studies.simulate import simulate
-from hil.studies.sweep import DEFAULT_BATCH_SIZE, Job, jobs_of, run_sweep
-from hil.studies.sweep_grid import AXES, OPTIONS, SweepSpec, load_toml, parse_values
-from hil.studies.sweep_report import markdown, plot_maps, read_rows
+from hil.studies.sweep_grid import AXES, DEFAULT_BATCH_SIZE, OPTIONS, SweepSpec, load_toml, parse_values
 
 HELP = ("a sweep of float closed-loop learning runs (grid or random sample over lengths, cost weights, learning "
         "rate, gauges, EI and tip mass, seeds), batched and run on Dask: results.parquet, maps, summary.md")
@@ -103,7 +101,7 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise ConfigError(f"--scheduler {args.scheduler!r} is not a scheduler address; use tcp://HOST:PORT")
 
 
-def verify_fixed(jobs: list[Job], best: list[dict[str, Any]]) -> list[dict[str, Any]]:
+def verify_fixed(jobs: list, best: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The best points rerun with the fixed-point controller (one-run loop): verdict, settling, overshoot."""
     by_index = {job.index: job for job in jobs}
     out = []
@@ -118,6 +116,11 @@ def verify_fixed(jobs: list[Job], best: list[dict[str, Any]]) -> list[dict[str, 
 
 def run(args: argparse.Namespace) -> int:
     """Check everything, run the sweep, print the summary, write the run directory."""
+    try:  # pyarrow and dask are the `sweep` extra: every other verb works without them
+        from hil.studies.sweep import jobs_of, run_sweep
+        from hil.studies.sweep_report import markdown, plot_maps, read_rows
+    except ModuleNotFoundError as err:
+        raise ConfigError(f"flexlink sweep needs {err.name}: pip install 'flexlink[sweep]'") from err
     check_arguments(args)
     with validating():
         spec = spec_from(args)

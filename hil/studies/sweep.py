@@ -39,10 +39,9 @@ from hil.core.plant import Plant
 from hil.core.settings import SimSettings
 from hil.studies.batched import BatchedLoop, BatchMember, member_of
 from hil.studies.fixed_point import analyse_loop
-from hil.studies.sweep_grid import SweepSpec, check_spec, columns_of, points, settings_of
+from hil.studies.sweep_grid import DEFAULT_BATCH_SIZE, SweepSpec, check_spec, columns_of, points, settings_of
 
 RESULTS_FILE = "results.parquet"
-DEFAULT_BATCH_SIZE = 1000
 """Points per batch: large enough to amortise numpy's per-call cost, small enough for the CPU caches."""
 
 SETTING_TYPES: dict[str, pa.DataType] = {

@@ -30,6 +30,9 @@ from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 from hil.core.tuning_table import GAUGE_POSITIONS, with_tuned
 
+DEFAULT_BATCH_SIZE = 1000
+"""Configurations one batch advances together."""
+
 MAX_POINTS = 1_000_000
 """Largest sweep (points) accepted."""
 

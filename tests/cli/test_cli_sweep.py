@@ -60,3 +60,17 @@ def test_bad_input_is_one_line_and_exit_2(capsys, argv, message):
     err = capsys.readouterr().err
     assert err.startswith("flexlink sweep: error: ") and len(err.strip().splitlines()) == 1
     assert re.search(message, err)
+
+
+def test_without_the_sweep_extra_every_other_verb_works_and_sweep_says_what_to_install(tmp_path):
+    """A plain ``pip install flexlink`` has no pyarrow/dask: the CLI must still start (it imported them eagerly)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['pyarrow'] = None; sys.modules['pyarrow.parquet'] = None\n"
+            "from hil.cli import main\n"
+            "assert main(['analyze', '--length-m', '0.4']) == 0\n"
+            "sys.exit(main(['sweep', '--duration-s', '1', '--workers', '0']))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    assert "flexlink sweep needs pyarrow: pip install 'flexlink[sweep]'" in done.stderr
