@@ -251,6 +251,18 @@ def _node_pid(orchestrator_pid, name):
     raise AssertionError(f"no {name} node under {orchestrator_pid}")
 
 
+def _stall_a_node(process, out, node):
+    """Once the run logs frames, SIGSTOP ``node`` for 0.3 s, SIGCONT it; the run's JSON summary."""
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
+        time.sleep(0.1)
+    pid = _node_pid(process.pid, node)
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.3)
+    os.kill(pid, signal.SIGCONT)
+    return json.loads(process.communicate(timeout=120)[0])
+
+
 @pytest.mark.parametrize("node", ["plant", "controller"])
 def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
     """SIGSTOP 0.3 s, SIGCONT: a stopped plant is a harness overrun (run invalid, exit 3); a stopped controller
@@ -259,14 +271,7 @@ def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "6", "--out", str(out),
                                 "--json", "--channel", f"uds:{tmp_path / 'bus.sock'}"],
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
-        time.sleep(0.1)
-    pid = _node_pid(process.pid, node)
-    os.kill(pid, signal.SIGSTOP)
-    time.sleep(0.3)
-    os.kill(pid, signal.SIGCONT)
-    summary = json.loads(process.communicate(timeout=120)[0])
+    summary = _stall_a_node(process, out, node)
     harness, trips = summary["harness"], summary["faults_detected"]["plant_watchdog_trips"]
     if node == "plant":
         assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
@@ -289,14 +294,7 @@ def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, tmp
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--scenario", str(scenario), "--json",
                                 "--out", str(out), "--channel", f"uds:{tmp_path / 'bus.sock'}"],
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 300:
-        time.sleep(0.1)
-    pid = _node_pid(process.pid, node)
-    os.kill(pid, signal.SIGSTOP)
-    time.sleep(0.3)
-    os.kill(pid, signal.SIGCONT)
-    summary = json.loads(process.communicate(timeout=120)[0])
+    summary = _stall_a_node(process, out, node)
     assert summary["faults_detected"]["plant_watchdog_trips"] >= 1  # the stall did fault the loop
     assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1 and summary["watchdog_rearms"] >= 1
     answered = [m.data["answered"] for m in read_run(out / "run.mcap").messages["/timing"]]
