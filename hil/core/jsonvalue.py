@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from typing import Any
 
 import numpy as np
@@ -18,3 +19,11 @@ def to_json_value(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     return str(value)
+
+
+def json_or_text(text: str) -> Any:
+    """A metadata value as stored by ``RunLog.add_metadata``: JSON text parsed, a plain string kept."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text

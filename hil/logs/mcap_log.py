@@ -2,7 +2,9 @@
 
 ``RunLog`` writes zstd-compressed chunks of at most ``CHUNK_SIZE_BYTES`` and closes a chunk
 at least every ``FLUSH_INTERVAL_S`` while messages arrive, straight to the kernel (the file
-is unbuffered), so a killed process loses only the chunk in progress. Topics:
+is unbuffered), so a killed process loses only the chunk in progress. What the writer keeps in
+RAM grows per chunk, not per message: the chunk index of the summary section (about 2 kB per
+chunk with its message-index offsets), so about one chunk a second in a real-time run. Topics:
 
 ``/can/frames``      every CAN frame, both directions: id, dlc, data (base64), direction, timestamp
                      (registered with the first frame: a sim log has none).
@@ -15,7 +17,7 @@ anything else        registered by the writer with its schema (``/plant/truth``,
 Every file carries the metadata record ``flexlink`` (package and protocol version, Python,
 creation time) and the DBC as an attachment. ``RunLog`` is a context manager; together with
 ``sigterm_as_exit`` a Ctrl-C or SIGTERM unwinds the ``with`` block and finalises the file.
-``read_run`` reads a finalised or truncated (SIGKILLed) file back.
+``read_run`` reads a finalised or truncated (SIGKILLed) file back, ``RunScan`` streams one.
 """
 
 from __future__ import annotations
@@ -46,8 +48,8 @@ from hil.logs.schemas import DIRECTIONS, can_frame_schema, decoded_schema
 
 CAN_FRAMES_TOPIC = "/can/frames"
 DECODED_TOPIC_PREFIX = "/can/"
-CHUNK_SIZE_BYTES = 32 * 1024
-FLUSH_INTERVAL_S = 0.5
+CHUNK_SIZE_BYTES = 1 << 20
+FLUSH_INTERVAL_S = 1.0
 Direction = str  # "rx" or "tx"
 
 _JSON_TYPES: tuple[tuple[type, str], ...] = (
@@ -256,41 +258,66 @@ class RunData:
     complete: bool = False
 
 
+class RunScan:
+    """One sequential pass over a run log that keeps nothing per message (``build_report`` of long runs).
+
+    Iterating yields ``(topic, log_time_ns, payload)`` in file order; once the iteration ends,
+    ``metadata``, ``attachments`` and ``complete`` hold what the file had (a truncated file ends the
+    iteration at its last complete record, ``complete`` False). ``topics`` lists every channel seen.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.attachments: dict[str, bytes] = {}
+        self.topics: list[str] = []
+        self.complete = False
+
+    def __iter__(self) -> Iterator[tuple[str, int, dict[str, Any]]]:
+        channels: dict[int, str] = {}
+        with open(self.path, "rb") as stream:
+            try:
+                for record in StreamReader(stream).records:
+                    if isinstance(record, Message):
+                        yield channels[record.channel_id], record.log_time, json.loads(record.data)
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record.topic
+                        if record.topic not in self.topics:
+                            self.topics.append(record.topic)
+                    elif isinstance(record, Metadata):
+                        self.metadata[record.name] = dict(record.metadata)
+                    elif isinstance(record, Attachment):
+                        self.attachments[record.name] = bytes(record.data)
+                    elif isinstance(record, Footer):
+                        self.complete = True
+            except (McapError, struct.error):  # a record cut short: EndOfFile, or struct.error in mcap's readers
+                self.complete = False
+
+
 def read_run(path: str | Path) -> RunData:
-    """Read a run log in one sequential pass; a truncated file yields what its complete chunks hold."""
+    """Read a whole run log into RAM, each topic in log-time order; a truncated file yields what its
+    complete chunks hold (``RunScan`` reads one without keeping the messages)."""
+    scan = RunScan(path)
     run = RunData()
-    channels: dict[int, Channel] = {}
-    with open(path, "rb") as stream:
-        try:
-            for record in StreamReader(stream).records:
-                _collect(run, channels, record)
-        except (McapError, struct.error):  # a record cut short: EndOfFile, or struct.error in mcap's readers
-            run.complete = False
+    for topic, log_time_ns, payload in scan:
+        run.messages.setdefault(topic, []).append(LoggedMessage(log_time_ns, payload))
+    for topic in scan.topics:
+        run.messages.setdefault(topic, [])
+    run.metadata, run.attachments, run.complete = scan.metadata, scan.attachments, scan.complete
     for topic_messages in run.messages.values():
         topic_messages.sort(key=lambda m: m.log_time_ns)
     return run
 
 
-def _collect(run: RunData, channels: dict[int, Channel], record: object) -> None:
-    if isinstance(record, Channel):
-        channels[record.id] = record
-        run.messages.setdefault(record.topic, [])
-    elif isinstance(record, Message):
-        run.messages[channels[record.channel_id].topic].append(
-            LoggedMessage(record.log_time, json.loads(record.data)))
-    elif isinstance(record, Metadata):
-        run.metadata[record.name] = dict(record.metadata)
-    elif isinstance(record, Attachment):
-        run.attachments[record.name] = bytes(record.data)
-    elif isinstance(record, Footer):
-        run.complete = True
-
-
 def logged_frames(run: RunData) -> list[tuple[can.Message, Direction]]:
     """The frames of ``/can/frames`` as ``can.Message`` with their direction, in log-time order."""
-    return [(can.Message(arbitration_id=m.data["id"], is_extended_id=bool(m.data.get("extended", False)),
-                         dlc=m.data["dlc"], data=frame_data(m.data), timestamp=m.data["timestamp_s"]),
-             m.data["direction"]) for m in run.messages.get(CAN_FRAMES_TOPIC, [])]
+    return [(frame_of(m.data), m.data["direction"]) for m in run.messages.get(CAN_FRAMES_TOPIC, [])]
+
+
+def frame_of(record: Mapping[str, Any]) -> can.Message:
+    """One ``/can/frames`` record as a ``can.Message`` (timestamp: the frame's, in seconds)."""
+    return can.Message(arbitration_id=record["id"], is_extended_id=bool(record.get("extended", False)),
+                       dlc=record["dlc"], data=frame_data(record), timestamp=record["timestamp_s"])
 
 
 def frame_data(record: Mapping[str, Any]) -> bytes:

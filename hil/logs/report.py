@@ -12,11 +12,13 @@ gathers:
 - the controller's state transitions, fault codes and last telemetry;
 - the run configuration and summary records.
 
-A truncated (killed) file has no ``/plant/truth``, ``/timing`` or ``summary`` (the
-orchestrator writes them at the end). The trajectory is then rebuilt from the CAN frames —
-PlantTruthAngles (tip and hub, 1e-6 rad), Setpoint (reference, quantised to encoder counts)
-and TorqueCommand (the commanded torque, held over samples without a recorded answer) — and
-the round trip is measured on the tap's timestamps (SensorFrame -> TorqueCommand of the same
+The file is streamed (``hil.logs.digest``): no message is kept, so an hour's log needs tens of MB.
+The orchestrator logs ``/plant/truth`` and ``/timing`` in batches during the run, so a killed
+run's file holds all but its last batch. A file without them (a deploy run against a real drive,
+a file cut before the first batch) is read a second time: the trajectory rebuilt from the CAN
+frames — PlantTruthAngles (tip and hub, 1e-6 rad), Setpoint (reference, quantised to encoder
+counts) and TorqueCommand (the commanded torque, held over samples without a recorded answer) —
+and the round trip measured on the tap's timestamps (SensorFrame -> TorqueCommand of the same
 sample); lateness is not available. The report says which source it used.
 
 ``write_report(report, out_dir)`` writes ``<stem>.report.md``, ``<stem>.loop.png`` (tip, hub,
@@ -25,11 +27,10 @@ torque) and, for HIL runs with timing samples, ``<stem>.timing.png``.
 
 from __future__ import annotations
 
-from enum import IntEnum
-
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from enum import IntEnum
 from pathlib import Path
 from typing import Any
 
@@ -39,32 +40,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 import numpy as np  # noqa: E402
 
-from firmware_model.c_params import config_from_dict  # noqa: E402
 from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
-from hil.can.protocol import (  # noqa: E402
-    SAMPLE_COUNTER_MODULUS,
-    Decoder,
-    SampleCounterTracker,
-    SampleUnwrapper,  # noqa: E402
-)
-from hil.core.jsonvalue import to_json_value  # noqa: E402
+from hil.core.jsonvalue import json_or_text, to_json_value  # noqa: E402
 from hil.core.metrics import VerdictBasis, run_metrics  # noqa: E402
 from hil.core.plots import plot_run  # noqa: E402
 from hil.core.trajectory import Trajectory  # noqa: E402
-from hil.logs.mcap_log import LoggedMessage, RunData, logged_frames, read_run  # noqa: E402
+from hil.logs.digest import TIMING_KEYS, TRUTH_COLUMNS, RunDigest, digest_run, frame_fallback  # noqa: E402
+from hil.logs.mcap_log import RunData  # noqa: E402
 from hil.nodes.timing import percentiles  # noqa: E402
 
-TRUTH_TOPIC = "/plant/truth"
-TIMING_TOPIC = "/timing"
-SIM_STATE_TOPIC = "/sim/state"
-SIM_CONTROLLER_TOPIC = "/sim/controller"
 SOURCE_TRUTH = "plant truth (/plant/truth)"
 SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has no /plant/truth)"
 SOURCE_SIM = "simulation (/plant/truth, /sim/controller)"
 TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"
-TIMING_KEYS = ("lateness_s", "roundtrip_s")
-MAX_TRUTH_GAP = 16
-"""Largest plausible jump of PlantTruthAngles' sample counter between frames kept (lost frames)."""
 
 
 @dataclass
@@ -78,7 +66,7 @@ class RunReport:
     trajectory_source: str
     metrics: dict[str, Any] | None
     metrics_note: str | None
-    timing: dict[str, list[float]] = field(default_factory=dict)
+    timing: dict[str, np.ndarray] = field(default_factory=dict)
     timing_source: str | None = None
     frames: dict[str, Any] = field(default_factory=dict)
     controller: dict[str, Any] = field(default_factory=dict)
@@ -98,17 +86,16 @@ class RunReport:
 
 
 def build_report(path: str | Path) -> RunReport:
-    """Read ``path`` (HIL or sim MCAP, finalised or truncated) into a ``RunReport``.
+    """Read ``path`` (HIL or sim MCAP, finalised or truncated) into a ``RunReport``, streaming it
+    (``hil.logs.digest``: no message is kept, an hour's log is read in tens of MB).
 
     ``ValueError`` when the file holds no record at all (not an MCAP file, or cut inside its header).
     """
     path = Path(path)
-    run = read_run(path)
-    if not run.messages and not run.metadata:
+    run = digest_run(path)
+    if run.empty:
         raise ValueError(f"{path} holds no MCAP record (not an MCAP file, or cut before its first record)")
-    if SIM_STATE_TOPIC in run.messages:
-        return _sim_report(path, run)
-    return _hil_report(path, run)
+    return _sim_report(run) if run.kind == "sim" else _hil_report(run)
 
 
 def metadata_values(run: RunData, name: str) -> dict[str, Any] | None:
@@ -116,134 +103,54 @@ def metadata_values(run: RunData, name: str) -> dict[str, Any] | None:
     record = run.metadata.get(name)
     if record is None:
         return None
-    return {key: _json_or_text(value) for key, value in record.items()}
-
-
-def _json_or_text(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
+    return {key: json_or_text(value) for key, value in record.items()}
 
 
 # -- HIL runs ---------------------------------------------------------------------------------
-def _hil_report(path: Path, run: RunData) -> RunReport:
-    run_config = metadata_values(run, "run_config") or {}
-    summary = metadata_values(run, "summary")
-    if run.messages.get(TRUTH_TOPIC):
-        trajectory, source = _truth_trajectory(run.messages[TRUTH_TOPIC]), SOURCE_TRUTH
+def _hil_report(run: RunDigest) -> RunReport:
+    run_config = run.metadata.get("run_config") or {}
+    summary = run.metadata.get("summary")
+    fallback = None
+    if len(run.truth["time_s"]) == 0 or run.timing is None:
+        fallback = frame_fallback(run.path, run_config)
+    if len(run.truth["time_s"]):
+        trajectory, source = _trajectory(run.truth), SOURCE_TRUTH
     else:
-        trajectory, source = _frame_trajectory(run, run_config), SOURCE_FRAMES
+        trajectory, source = _trajectory(fallback[0]), SOURCE_FRAMES
     metrics, note = score(trajectory, run_config.get("verdict_basis"))
-    timing, timing_source = _hil_timing(run)
+    if run.timing is not None:
+        timing, timing_source = run.timing, "plant node (/timing)"
+    else:
+        timing, timing_source = {"roundtrip_s": fallback[1]}, TIMING_FROM_FRAMES
     return RunReport(
-        mcap=path, kind="hil", complete=run.complete, trajectory=trajectory, trajectory_source=source,
+        mcap=run.path, kind="hil", complete=run.complete, trajectory=trajectory, trajectory_source=source,
         metrics=metrics, metrics_note=note, timing=timing, timing_source=timing_source,
-        frames=_frame_counts(run, int(run_config.get("node_id", 0)), summary),
-        controller=_hil_controller(run, summary), run_config=run_config, summary=summary,
+        frames=_frame_counts(run, summary), controller=_hil_controller(run, summary),
+        run_config=run_config, summary=summary,
     )
 
 
-def _truth_trajectory(rows: Sequence[LoggedMessage]) -> Trajectory:
-    data = [row.data for row in rows]
-    return Trajectory(
-        time_s=[d["time_s"] for d in data], reference_rad=[d["reference_rad"] for d in data],
-        hub_rad=[d["hub_rad"] for d in data], tip_rad=[d["tip_rad"] for d in data],
-        torque_q15=[d["torque_q15"] for d in data], applied_torque_nm=[d["applied_torque_nm"] for d in data],
-    )
+def _trajectory(columns: Mapping[str, np.ndarray]) -> Trajectory:
+    """A report's trajectory: the ``TRUTH_COLUMNS`` as arrays (one row per sample)."""
+    return Trajectory(**{name: columns[name] for name in TRUTH_COLUMNS})
 
 
-def _frame_trajectory(run: RunData, run_config: Mapping[str, Any]) -> Trajectory:
-    """Tip/hub from PlantTruthAngles, reference from the last Setpoint, the commanded torque held.
-
-    Truth frames whose sample counter does not advance by 1..``MAX_TRUTH_GAP`` are skipped.
-    """
-    trajectory = Trajectory()
-    config = run_config.get("controller_config")
-    if config is None:
-        return trajectory
-    config = config_from_dict(config)
-    torque_fraction = _torque_by_sample(run.messages.get("/can/TorqueCommand", []))
-    setpoints = run.messages.get("/can/Setpoint", [])
-    next_setpoint, sample = 0, -1
-    reference_rad = torque = 0.0
-    for truth in run.messages.get("/can/PlantTruthAngles", []):
-        while next_setpoint < len(setpoints) and setpoints[next_setpoint].log_time_ns <= truth.log_time_ns:
-            reference_rad = setpoints[next_setpoint].data["tip_setpoint_counts"] * config.rad_per_count
-            next_setpoint += 1
-        step = (int(truth.data["sample_counter"]) - sample) % SAMPLE_COUNTER_MODULUS
-        if not 1 <= step <= MAX_TRUTH_GAP:
-            continue  # PlantTruthAngles has no E2E: a counter that jumps is a frame corrupted on the link
-        sample += step
-        torque = torque_fraction.get(sample, torque / config.torque_limit_nm) * config.torque_limit_nm
-        for name, value in (("time_s", sample * config.period_s), ("reference_rad", reference_rad),
-                            ("hub_rad", truth.data["hub_angle_rad"]), ("tip_rad", truth.data["tip_angle_rad"]),
-                            ("applied_torque_nm", torque), ("torque_q15", round(torque / config.torque_limit_nm * 32768))):
-            getattr(trajectory, name).append(value)
-    return trajectory
-
-
-def _torque_by_sample(commands: Sequence[LoggedMessage]) -> dict[int, float]:
-    """TorqueCommand torque (fraction of the limit) keyed by the unwrapped sample it answers."""
-    samples = SampleUnwrapper()
-    return {samples.update(int(c.data["sample_counter"])): float(c.data["torque_q15"]) for c in commands}
-
-
-def _hil_timing(run: RunData) -> tuple[dict[str, list[float]], str]:
-    rows = run.messages.get(TIMING_TOPIC)
-    if rows:
-        timing = {key: [r.data[key] for r in rows if r.data.get(key) is not None] for key in TIMING_KEYS}
-        return timing, "plant node (/timing)"
-    return {"roundtrip_s": _tap_roundtrips(run)}, TIMING_FROM_FRAMES
-
-
-def _tap_roundtrips(run: RunData) -> list[float]:
-    """SensorFrame -> TorqueCommand of the same sample, on the tap's (broker's) timestamps [s]."""
-    sensor_s: dict[int, float] = {}
-    tracker = SampleCounterTracker()
-    events = [(m.log_time_ns, 0, m.data) for m in run.messages.get("/can/SensorFrame", [])]
-    events += [(m.log_time_ns, 1, m.data) for m in run.messages.get("/can/TorqueCommand", [])]
-    roundtrips = []
-    for _, is_torque, data in sorted(events, key=lambda e: (e[0], e[1])):
-        if not is_torque:
-            sensor_s[tracker.update(int(data["counter"]))] = data["timestamp_s"]
-        elif (sent_s := sensor_s.pop(int(data["sample_counter"]), None)) is not None:
-            roundtrips.append(data["timestamp_s"] - sent_s)
-    return roundtrips
-
-
-def _frame_counts(run: RunData, node_id: int, summary: Mapping[str, Any] | None) -> dict[str, Any]:
+def _frame_counts(run: RunDigest, summary: Mapping[str, Any] | None) -> dict[str, Any]:
     """Per-message counts, the tap's counters recomputed from /can/frames, the nodes' from the summary."""
-    decoder = Decoder(node_id)
-    for frame, _direction in logged_frames(run):
-        decoder.decode(frame)
-    per_message = {topic.removeprefix("/can/"): len(rows) for topic, rows in sorted(run.messages.items())
-                   if topic.startswith("/can/") and topic != "/can/frames"}
     summary = summary or {}
-    return {"per_message": per_message, "tap": decoder.counters.as_dict(), "nodes": summary.get("frames"),
+    return {"per_message": run.per_message, "tap": run.tap_counters, "nodes": summary.get("frames"),
             "summary_tap_frames": summary.get("tap_frames"),
             "summary_bad_crc_frames": (summary.get("faults_detected") or {}).get("bad_crc_frames")}
 
 
-def _hil_controller(run: RunData, summary: Mapping[str, Any] | None) -> dict[str, Any]:
-    messages = run.messages
-    frames = messages.get("/can/frames", [])
-    start_ns = frames[0].log_time_ns if frames else 0
-    events = [(m.log_time_ns, m.data["node_state"]) for m in messages.get("/can/HeartbeatController", [])]
-    events += [(m.log_time_ns, m.data["controller_state"]) for topic in ("/can/TorqueCommand", "/can/TelemetryStatus")
-               for m in messages.get(topic, [])]
-    faults = [int(m.data["fault_code"]) for topic in ("/can/TorqueCommand", "/can/TelemetryStatus")
-              for m in messages.get(topic, [])]
-    status = messages.get("/can/TelemetryStatus") or []
-    timing = messages.get("/can/TelemetryTiming") or []
-    last_status = status[-1].data if status else {}
+def _hil_controller(run: RunDigest, summary: Mapping[str, Any] | None) -> dict[str, Any]:
     return {
-        "transitions": _transitions([((t - start_ns) * 1e-9, s) for t, s in sorted(events)]),
-        "fault_frames": {enum_name(FaultCode, code): faults.count(code) for code in sorted(set(faults)) if code},
-        "weight_checksum": last_status.get("weight_checksum"),
-        "torque_saturation_count": last_status.get("torque_saturation_count"),
-        "arithmetic_saturation_count": timing[-1].data.get("arithmetic_saturation_count") if timing else None,
-        "step_time_s": percentiles([m.data["step_time_us"] * 1e-6 for m in timing]),
+        "transitions": _transitions(run.states),
+        "fault_frames": {enum_name(FaultCode, code): count for code, count in run.faults.items()},
+        "weight_checksum": run.last_status.get("weight_checksum"),
+        "torque_saturation_count": run.last_status.get("torque_saturation_count"),
+        "arithmetic_saturation_count": run.last_timing.get("arithmetic_saturation_count"),
+        "step_time_s": percentiles(run.step_time_s),
         "final_state": (summary or {}).get("controller_state"),
         "final_fault": (summary or {}).get("controller_fault"),
         "faults_detected": (summary or {}).get("faults_detected"),
@@ -269,22 +176,14 @@ def _transitions(events: Sequence[tuple[float, int]]) -> list[dict[str, Any]]:
 
 
 # -- simulation runs --------------------------------------------------------------------------
-def _sim_report(path: Path, run: RunData) -> RunReport:
-    plant, controller = run.messages.get(TRUTH_TOPIC, []), run.messages.get(SIM_CONTROLLER_TOPIC, [])
-    rows = min(len(plant), len(controller))
-    p, q = [m.data for m in plant[:rows]], [m.data for m in controller[:rows]]
-    trajectory = Trajectory(
-        time_s=[d["time_s"] for d in p], reference_rad=[d["reference_rad"] for d in p],
-        hub_rad=[d["hub_rad"] for d in p], tip_rad=[d["tip_rad"] for d in p],
-        torque_q15=[d["torque_q15"] for d in p], applied_torque_nm=[d["applied_torque_nm"] for d in p],
-    )
-    metrics, note = score(trajectory, metadata_values(run, "verdict_basis"))
-    states = _transitions([(d["time_s"], d["controller_state"]) for d in q])
-    run_config = {name: metadata_values(run, name) for name in ("sim_settings", "controller_config")}
-    return RunReport(mcap=path, kind="sim", complete=run.complete, trajectory=trajectory,
+def _sim_report(run: RunDigest) -> RunReport:
+    trajectory = _trajectory(run.truth)
+    metrics, note = score(trajectory, run.metadata.get("verdict_basis"))
+    run_config = {name: run.metadata.get(name) for name in ("sim_settings", "controller_config")}
+    return RunReport(mcap=run.path, kind="sim", complete=run.complete, trajectory=trajectory,
                      trajectory_source=SOURCE_SIM, metrics=metrics, metrics_note=note,
-                     controller={"transitions": states}, run_config={k: v for k, v in run_config.items() if v},
-                     summary=metadata_values(run, "metrics"))
+                     controller={"transitions": _transitions(run.sim_states)},
+                     run_config={k: v for k, v in run_config.items() if v}, summary=run.metadata.get("metrics"))
 
 
 # -- shared -----------------------------------------------------------------------------------
@@ -313,7 +212,7 @@ def write_report(report: RunReport, out_dir: str | Path) -> dict[str, Path]:
     files: dict[str, Path] = {}
     if len(report.trajectory.time_s) >= 1:
         files["loop"] = plot_run(report.trajectory, out_dir / f"{stem}.loop.png", _title(report))
-    if any(report.timing.values()):
+    if any(len(values) for values in report.timing.values()):
         files["timing"] = plot_timing(report.timing, out_dir / f"{stem}.timing.png", _title(report))
     markdown = out_dir / f"{stem}.report.md"
     markdown.write_text(report_markdown(report, {role: p.name for role, p in files.items()}))

@@ -8,7 +8,9 @@ command held ``torque_q15`` (Q15 fraction of the torque limit, raw int), ``appli
 ``lateness_s`` [s] (NaN: none), ``watchdog`` (tripped). ``StepLog(path)`` appends the records to
 ``path`` every ``CHUNK_ROWS`` samples (1 s at 8 ms) and keeps no more than that chunk in RAM, so
 a plant process of any run length stays flat and a killed run keeps all but its last second;
-``StepLog()`` keeps every record in RAM (``column``). ``read_step_log(path)`` reads a file back.
+``StepLog()`` keeps every record in RAM (``column``). ``read_step_log(path)`` reads a file back;
+``StepLogTail(path)`` reads what a running plant appended since its last read (the orchestrator's
+batches of ``/plant/truth`` and ``/timing``).
 """
 
 from __future__ import annotations
@@ -86,3 +88,23 @@ def read_step_log(path: str | Path) -> np.ndarray:
     data = Path(path).read_bytes()
     usable = len(data) - len(data) % STEP_DTYPE.itemsize
     return np.frombuffer(data[:usable], STEP_DTYPE)
+
+
+class StepLogTail:
+    """The whole records appended to a step-log file since the previous ``read_new`` (a reader beside the writer)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._offset = 0
+
+    def read_new(self) -> np.ndarray:
+        """The new whole records (none while the file does not exist); a partial last record waits for its rest."""
+        try:
+            with self.path.open("rb") as stream:
+                stream.seek(self._offset)
+                data = stream.read()
+        except FileNotFoundError:
+            return np.zeros(0, STEP_DTYPE)
+        usable = len(data) - len(data) % STEP_DTYPE.itemsize
+        self._offset += usable
+        return np.frombuffer(data[:usable], STEP_DTYPE)

@@ -19,10 +19,12 @@
    in the bus order, which is the order the controller received them in), decodes them onto
    ``/can/<Message>`` in batches every ``DECODE_BATCH_S`` (``hil.rig.tap.TapLog``; the tap runs
    on the normal scheduler below the real-time nodes, so the decoding waits for them, and holds
-   at most one batch of frames in RAM); when the plant
-   process ends, SIGTERMs the controller and reads both nodes' reports: per-step plant truth
-   on ``/plant/truth`` and timing on ``/timing``, metadata ``run_config`` (plant config,
-   controller kind and full ``ControllerConfig``, timing mode, scenario) and ``summary``;
+   at most one batch of frames in RAM), and in the same batches the plant's per-sample truth on
+   ``/plant/truth`` and timing on ``/timing``, read from the step log the plant streams beside its
+   report (``hil.nodes.step_log``); a killed orchestrator leaves all but its last batch. When the
+   plant process ends, it SIGTERMs the controller, logs the plant's last samples and reads both
+   nodes' reports: metadata ``run_config`` (plant config, controller kind and full
+   ``ControllerConfig``, timing mode, scenario) and ``summary``;
 4. scores the run (``hil.core.metrics.run_metrics`` on plant truth) against the scenario's pass
    criteria; every parameter command must be answered *accepted* (summary ``parameters``).
 
@@ -68,6 +70,7 @@ from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
 from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_process, resolve_priority
+from hil.nodes.step_log import step_log_path
 from hil.rig.host import Host
 from hil.rig.live import PROGRESS_INTERVAL_S, LiveStatus
 from hil.rig.scenario import Scenario
@@ -127,9 +130,11 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
                                                      "channel": spec.channel, "bitrate": spec.bitrate})
         nodes = _Nodes(spec, scenario_path, out_dir, key_file)
         stack.callback(nodes.stop)
-        tap_stats = _tap(log, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
+        frames = TapLog(log, Decoder(scenario.node_id), step_log_path(nodes.reports["plant"]))
+        tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
         nodes.stop()
-        summary = summarise(scenario, transport, nodes, tap_stats, log)
+        frames.decode_all()  # the plant's last samples
+        summary = summarise(scenario, transport, nodes, tap_stats)
         summary["key"] = key_source
         summary["mcap"] = str(log.path)
         log.add_metadata("summary", {k: v for k, v in summary.items() if k != "mcap"})
@@ -176,6 +181,7 @@ class _Nodes:
     def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path, key_file: Path) -> None:
         self.reports = {name: out_dir / f"{name}.json" for name in ("plant", "controller")}
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        step_log_path(self.reports["plant"]).unlink(missing_ok=True)  # the tap must not read an earlier run's
         for name in ("controller", "plant"):
             self.reports[name].unlink(missing_ok=True)
             with open(out_dir / f"{name}.log", "wb") as output:
@@ -229,11 +235,10 @@ def run_config_of(scenario: Scenario) -> dict[str, Any]:
     }
 
 
-def _tap(log: RunLog, bus: can.BusABC, host: Host, nodes: _Nodes,
+def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
          on_progress: Callable[[LiveStatus], None] | None) -> dict[str, Any]:
     """Log every frame until the plant process ends (or Ctrl-C), handing each to the ``host``."""
     scenario = host.scenario
-    frames = TapLog(log, Decoder(scenario.node_id))
     duration_s = scenario.settings.duration_s
     budget_s = START_TIMEOUT_S + (duration_s * LOCKSTEP_WALL_PER_SIM if scenario.timing == "lockstep"
                                   else duration_s + REALTIME_SLACK_S)

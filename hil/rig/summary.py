@@ -1,13 +1,12 @@
 """A HIL run's summary: the nodes' reports, the tap's counters and the metrics in one dict.
 
-``summarise`` also writes the plant's per-step truth and timing to the MCAP (``/plant/truth``,
-``/timing``) and asks ``hil.rig.criteria.evaluate`` for every criterion (``summary["criteria"]``:
+``summarise`` scores the plant's per-step records (its step log; the tap has logged them on
+``/plant/truth`` and ``/timing``) and asks ``hil.rig.criteria.evaluate`` for every criterion (``summary["criteria"]``:
 name, limit, measured, passed) and the failures; ``passed`` means every criterion held.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -17,9 +16,7 @@ from hil.core.jsonvalue import to_json_value
 from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
-from hil.logs.mcap_log import RunLog
-from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
-from hil.nodes.step_log import FIELDS, STEP_DTYPE, read_step_log
+from hil.nodes.step_log import STEP_DTYPE, read_step_log
 from hil.nodes.timing import percentiles
 from hil.rig.criteria import evaluate
 from hil.rig.scenario import Scenario
@@ -38,26 +35,6 @@ class NodeReports(Protocol):
     def report(self, name: str) -> dict[str, Any] | None: ...
 
 
-def _log_plant_steps(log: RunLog, steps: np.ndarray) -> None:
-    """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
-    frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer."""
-    truth = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
-    log.register_topic(PLANT_TRUTH_TOPIC, PLANT_TRUTH_SCHEMA)
-    log.register_topic(TIMING_TOPIC, TIMING_SCHEMA)
-    for row in steps:
-        values = {name: _json_scalar(row[name]) for name in FIELDS}
-        t_ns = round(values["wall_s"] * 1e9)
-        log.log(PLANT_TRUTH_TOPIC, {"sample": values["sample"], **{k: values[k] for k in truth}}, t_ns)
-        log.log(TIMING_TOPIC, {"sample": values["sample"], "lateness_s": values["lateness_s"],
-                            "roundtrip_s": values["roundtrip_s"], "answered": values["answered"]}, t_ns)
-
-
-def _json_scalar(value: np.generic) -> int | float | bool | None:
-    """A step-log field as JSON: NaN (no value) -> None."""
-    item = value.item()
-    return None if isinstance(item, float) and math.isnan(item) else item
-
-
 def plant_steps(plant: dict[str, Any] | None) -> np.ndarray:
     """The plant process's per-sample records (``hil.nodes.step_log``), empty when it left none."""
     path = (plant or {}).get("step_log")
@@ -66,13 +43,12 @@ def plant_steps(plant: dict[str, Any] | None) -> np.ndarray:
     return read_step_log(path)
 
 
-def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[str, Any], log: RunLog) -> dict[str, Any]:
+def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[str, Any]) -> dict[str, Any]:
     plant, controller = nodes.report("plant"), nodes.report("controller")
     exit_codes = nodes.exit_codes()
     metrics = None
     steps = plant_steps(plant)
     if plant is not None:
-        _log_plant_steps(log, steps)
         metrics = _metrics(steps, verdict_basis(Plant(scenario.settings.plant)))
     lateness = (plant or {}).get("lateness") or {}
     detected = _faults_detected(plant, controller)

@@ -1,15 +1,23 @@
-"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded in batches."""
+"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded in batches, and the
+plant's per-sample records (``/plant/truth``, ``/timing``) from its step log in the same batches."""
 
 from __future__ import annotations
 
+import math
 import socket
 import time
+from pathlib import Path
 
 import can
+import numpy as np
 
 from hil.can.protocol import Decoder
 from hil.logs.mcap_log import RunLog
+from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
+from hil.nodes.step_log import FIELDS, StepLogTail
 from hil.rig.host import Host
+
+TRUTH_FIELDS = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
 
 TAP_RECEIVE_BUFFER_BYTES = 16 << 20
 
@@ -37,13 +45,15 @@ class TapLog:
     times what logging the raw frame costs; batching it (the orchestrator calls ``decode_all``
     about once a second) keeps it out of the way of each sample's frames, and RAM holds one
     batch at most. The ``decoder`` sees every frame in bus order, so its counters are those of
-    a live decode.
+    a live decode. With ``step_log`` (the plant process's step-log file) each batch also logs the
+    samples the plant recorded since the last one, so a killed run keeps all but its last batch.
     """
 
-    def __init__(self, log: RunLog, decoder: Decoder) -> None:
+    def __init__(self, log: RunLog, decoder: Decoder, step_log: Path | None = None) -> None:
         self.log = log
         self.decoder = decoder
         self._pending: list[tuple[can.Message, str]] = []
+        self._steps = None if step_log is None else StepLogTail(step_log)
 
     def add(self, frame: can.Message, direction: str) -> None:
         """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_all``."""
@@ -51,12 +61,36 @@ class TapLog:
         self._pending.append((frame, direction))
 
     def decode_all(self) -> None:
-        """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time)."""
+        """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time),
+        and log the plant's new samples."""
         pending, self._pending = self._pending, []
         for frame, direction in pending:
             decoded = self.decoder.decode(frame)
             if decoded is not None:
                 self.log.log_decoded(decoded, direction)
+        if self._steps is not None:
+            log_plant_steps(self.log, self._steps.read_new())
+
+
+def log_plant_steps(log: RunLog, steps: np.ndarray) -> None:
+    """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
+    frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer.
+    The topics are registered with their first sample (no empty channel)."""
+    if len(steps) and PLANT_TRUTH_TOPIC not in log.topics:
+        log.register_topic(PLANT_TRUTH_TOPIC, PLANT_TRUTH_SCHEMA)
+        log.register_topic(TIMING_TOPIC, TIMING_SCHEMA)
+    for row in steps:
+        values = {name: _json_scalar(row[name]) for name in FIELDS}
+        t_ns = round(values["wall_s"] * 1e9)
+        log.log(PLANT_TRUTH_TOPIC, {"sample": values["sample"], **{k: values[k] for k in TRUTH_FIELDS}}, t_ns)
+        log.log(TIMING_TOPIC, {"sample": values["sample"], "lateness_s": values["lateness_s"],
+                               "roundtrip_s": values["roundtrip_s"], "answered": values["answered"]}, t_ns)
+
+
+def _json_scalar(value: np.generic) -> int | float | bool | None:
+    """A step-log field as JSON: NaN (no value) -> None."""
+    item = value.item()
+    return None if isinstance(item, float) and math.isnan(item) else item
 
 
 def drain(frames: TapLog, bus: can.BusABC, host: Host, quiet_s: float = 0.1, max_s: float = 1.5) -> None:

@@ -12,30 +12,21 @@ from hil.core.settings import SimSettings
 from hil.logs.mcap_log import read_run
 from hil.logs.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
 from hil.logs.sim_log import write_sim_log
-from hil.rig.run import run_hil
-from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.studies.simulate import simulate
 
 
 @pytest.fixture(scope="module")
-def hil_mcap(tmp_path_factory):
-    out = tmp_path_factory.mktemp("hil")
-    scenario = scenario_from_dict(with_overrides({"name": "report", "controller": "fixed", "duration_s": 2.0,
-                                                  "timing": "lockstep", "reference": "square:0.5:1"}))
-    return run_hil(scenario, f"uds:{out / 'bus.sock'}", out / "run").mcap
-
-
-@pytest.fixture(scope="module")
 def truncated_mcap(hil_mcap, tmp_path_factory):
-    """The run cut inside its raw frames (decoded topics follow them), holding part of the samples."""
+    """The run cut before its first ``/plant/truth`` batch, holding part of the samples as CAN frames."""
     data = hil_mcap.read_bytes()
     path = tmp_path_factory.mktemp("cut") / "cut.mcap"
     samples = len(_truth_columns(hil_mcap)["time_s"])
-    for fraction in (0.5, 0.6, 0.7, 0.8, 0.4, 0.3):
+    for fraction in (0.5, 0.6, 0.7, 0.8, 0.4, 0.3, 0.2):
         path.write_bytes(data[: int(len(data) * fraction)])
-        if 0.3 * samples < len(build_report(path).trajectory.time_s) < samples:
-            break
-    return path
+        report = build_report(path)
+        if report.trajectory_source == SOURCE_FRAMES and 0.3 * samples < len(report.trajectory.time_s) < samples:
+            return path
+    pytest.fail("no cut of the run falls inside its frames before its first truth batch")
 
 
 def _truth_columns(path):
@@ -73,7 +64,7 @@ def test_counters_equal_the_summary_and_the_raw_frames(hil_mcap):
 def test_timing_samples_are_the_recorded_ones(hil_mcap):
     report = build_report(hil_mcap)
     rows = [m.data for m in read_run(hil_mcap).messages["/timing"]]
-    assert report.timing["roundtrip_s"] == [r["roundtrip_s"] for r in rows if r["roundtrip_s"] is not None]
+    assert report.timing["roundtrip_s"].tolist() == [r["roundtrip_s"] for r in rows if r["roundtrip_s"] is not None]
     assert len(report.timing["roundtrip_s"]) > 100
 
 
@@ -89,7 +80,7 @@ def test_a_cut_file_still_yields_a_report_from_its_frames(hil_mcap, truncated_mc
     assert np.array_equal(report.trajectory.applied_torque_nm[:answered], full["applied_torque_nm"][:answered])
     assert np.allclose(report.trajectory.reference_rad, full["reference_rad"][:n], atol=2e-4)  # encoder counts
     assert report.metrics is not None and report.metrics["peak_torque_nm"] > 0.0
-    assert report.timing["roundtrip_s"] and "lateness_s" not in report.timing
+    assert len(report.timing["roundtrip_s"]) and "lateness_s" not in report.timing
     files = write_report(report, tmp_path)
     text = files["report"].read_text()
     assert "truncated" in text and SOURCE_FRAMES in text

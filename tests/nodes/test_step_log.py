@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.nodes.step_log import CHUNK_ROWS, FIELDS, STEP_DTYPE, StepLog, read_step_log, step_log_path
+from hil.nodes.step_log import CHUNK_ROWS, FIELDS, STEP_DTYPE, StepLog, StepLogTail, read_step_log, step_log_path
 
 
 def _row(k):
@@ -57,3 +57,18 @@ def test_a_truncated_file_keeps_every_whole_record(tmp_path):
 
 def test_the_step_log_lies_beside_the_report():
     assert step_log_path("runs/x/plant.json").as_posix() == "runs/x/plant.steps"
+
+
+def test_a_tail_reads_each_record_once_as_the_writer_appends(tmp_path):
+    path = tmp_path / "plant.steps"
+    tail = StepLogTail(path)
+    assert len(tail.read_new()) == 0  # before the plant created its file
+    log = StepLog(path)
+    seen = []
+    for k in range(3 * CHUNK_ROWS):
+        log.append(**_row(k))
+        seen.extend(tail.read_new()["sample"].tolist())
+    with path.open("ab") as stream:
+        stream.write(b"\x01\x02\x03")  # the first bytes of a record still being written
+    seen.extend(tail.read_new()["sample"].tolist())
+    assert seen == list(range(3 * CHUNK_ROWS))  # every whole record once, in order; the partial one waits

@@ -18,6 +18,7 @@ from hil.can.secoc import Key
 from hil.cli import main
 from hil.core.settings import prepare
 from hil.logs.mcap_log import read_run
+from hil.logs.report import SOURCE_TRUTH, build_report
 from hil.rig import host as hil_host
 from hil.rig.criteria import parameter_failures
 from hil.rig.host import Host
@@ -241,6 +242,9 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     run = read_run(out / "run.mcap")  # the killed run's decoded topics: all but the last batch
     raw_torque = sum(m.data["id"] == frame_id("TorqueCommand") for m in run.messages["/can/frames"])
     assert raw_torque > 300 and len(run.messages.get("/can/TorqueCommand", [])) >= raw_torque - 150  # one batch: 125
+    # the plant's truth too: its step log flushes every 125 samples, the tap logs what is there every second
+    assert len(run.messages.get("/plant/truth", [])) >= raw_torque - 300
+    assert build_report(out / "run.mcap").trajectory_source == SOURCE_TRUTH
 
 
 def _node_pid(orchestrator_pid, name):

@@ -1,0 +1,236 @@
+"""What a run report needs from an MCAP file, gathered in one pass that keeps no message.
+
+``digest_run(path)`` streams a HIL or simulation log (``hil.logs.mcap_log.RunScan``) and keeps
+only columns of numbers and counters, so reading an hour's log (about 400 MB of JSON messages)
+needs tens of MB, not the GB that holding every message as a dict would:
+
+- ``/plant/truth``: the trajectory columns (``TRUTH_COLUMNS``), 8 bytes a value;
+- ``/timing``: lateness and round trip [s] (samples without a value left out);
+- ``/can/frames``: every frame through a fresh ``hil.can.protocol.Decoder`` (the tap's counters
+  recomputed), the first frame's log time (the run's time origin);
+- ``/can/<Message>``: a count per message; the controller's state changes (HeartbeatController
+  ``node_state``, TorqueCommand and TelemetryStatus ``controller_state``) in file order, which
+  is the bus order the tap decoded them in; fault codes counted; the last TelemetryStatus and
+  TelemetryTiming; the step times;
+- ``/sim/controller``: the controller's state changes of a simulation log.
+
+A log without ``/plant/truth`` (a deploy run, a file cut before its first batch) is read a second
+time by ``frame_fallback``: the trajectory rebuilt from the CAN frames and the round trip on the
+tap's timestamps (see ``hil.logs.report``).
+"""
+
+from __future__ import annotations
+
+from array import array
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_model.c_params import config_from_dict
+from hil.can.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTracker, SampleUnwrapper
+from hil.core.jsonvalue import json_or_text
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunScan, frame_of
+
+TRUTH_TOPIC = "/plant/truth"
+TIMING_TOPIC = "/timing"
+SIM_STATE_TOPIC = "/sim/state"
+SIM_CONTROLLER_TOPIC = "/sim/controller"
+TRUTH_COLUMNS = ("time_s", "reference_rad", "hub_rad", "tip_rad", "torque_q15", "applied_torque_nm")
+TIMING_KEYS = ("lateness_s", "roundtrip_s")
+STATE_FIELDS = {"/can/HeartbeatController": "node_state", "/can/TorqueCommand": "controller_state",
+                "/can/TelemetryStatus": "controller_state"}
+FAULT_TOPICS = ("/can/TorqueCommand", "/can/TelemetryStatus")
+MAX_TRUTH_GAP = 16
+"""Largest plausible jump of PlantTruthAngles' sample counter between frames kept (lost frames)."""
+
+
+class Columns:
+    """Named float columns filled a row at a time (``array('d')``: 8 bytes a value)."""
+
+    def __init__(self, names: Iterable[str]) -> None:
+        self._data = {name: array("d") for name in names}
+
+    def append(self, row: Mapping[str, float]) -> None:
+        """One row: a value for every column, by name."""
+        for name, column in self._data.items():
+            column.append(row[name])
+
+    def __len__(self) -> int:
+        return len(next(iter(self._data.values()), ()))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every column as a float array."""
+        return {name: np.array(column, dtype=float) for name, column in self._data.items()}
+
+
+class StateChanges:
+    """``(t_s, state)`` events reduced to the changes, as they arrive (time order is the caller's)."""
+
+    def __init__(self) -> None:
+        self.changes: list[tuple[float, int]] = []
+
+    def add(self, t_s: float, state: int) -> None:
+        """One event; kept only when ``state`` differs from the last change."""
+        if not self.changes or self.changes[-1][1] != state:
+            self.changes.append((t_s, state))
+
+
+@dataclass
+class RunDigest:
+    """What ``digest_run`` kept of one log (see the module docstring)."""
+
+    path: Path
+    topics: list[str]
+    metadata: dict[str, dict[str, Any]]
+    complete: bool
+    truth: dict[str, np.ndarray]
+    timing: dict[str, np.ndarray] | None
+    per_message: dict[str, int]
+    tap_counters: dict[str, int]
+    states: list[tuple[float, int]]
+    faults: dict[int, int]
+    last_status: dict[str, Any]
+    last_timing: dict[str, Any]
+    step_time_s: np.ndarray
+    sim_states: list[tuple[float, int]] = field(default_factory=list)
+
+    @property
+    def empty(self) -> bool:
+        """True when the file held no message and no metadata (not an MCAP file, or cut in its header)."""
+        return not self.topics and not self.metadata
+
+    @property
+    def kind(self) -> str:
+        """``sim`` for a simulation log, ``hil`` otherwise."""
+        return "sim" if SIM_STATE_TOPIC in self.topics else "hil"
+
+
+class _Gatherer:
+    """The per-topic accumulators of one pass."""
+
+    def __init__(self, scan: RunScan) -> None:
+        self.scan = scan
+        self.truth = Columns(TRUTH_COLUMNS)
+        self.timing = {key: array("d") for key in TIMING_KEYS}
+        self.per_message: Counter[str] = Counter()
+        self.decoder: Decoder | None = None
+        self.start_ns: int | None = None
+        self.states, self.sim_states = StateChanges(), StateChanges()
+        self.faults: Counter[int] = Counter()
+        self.last: dict[str, dict[str, Any]] = {}
+        self.step_time_s = array("d")
+
+    def add(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
+        if topic == CAN_FRAMES_TOPIC:
+            self._frame(log_time_ns, data)
+        elif topic == TRUTH_TOPIC:
+            self.truth.append(data)
+        elif topic == TIMING_TOPIC:
+            for key in TIMING_KEYS:
+                if data.get(key) is not None:
+                    self.timing[key].append(data[key])
+        elif topic == SIM_CONTROLLER_TOPIC:
+            self.sim_states.add(data["time_s"], int(data["controller_state"]))
+        elif topic.startswith(DECODED_TOPIC_PREFIX):
+            self._decoded(topic, log_time_ns, data)
+
+    def _frame(self, log_time_ns: int, data: dict[str, Any]) -> None:
+        if self.decoder is None:
+            self.start_ns = log_time_ns
+            self.decoder = Decoder(node_id_of(self.scan.metadata))  # run_config precedes the first frame
+        self.decoder.decode(frame_of(data))
+
+    def _decoded(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
+        self.per_message[topic.removeprefix(DECODED_TOPIC_PREFIX)] += 1
+        if (state_field := STATE_FIELDS.get(topic)) is not None:
+            start_ns = self.start_ns if self.start_ns is not None else log_time_ns
+            self.states.add((log_time_ns - start_ns) * 1e-9, int(data[state_field]))
+        if topic in FAULT_TOPICS and data["fault_code"]:
+            self.faults[int(data["fault_code"])] += 1
+        if topic in ("/can/TelemetryStatus", "/can/TelemetryTiming"):
+            self.last[topic] = data
+        if topic == "/can/TelemetryTiming":
+            self.step_time_s.append(data["step_time_us"] * 1e-6)
+
+    def digest(self) -> RunDigest:
+        scan = self.scan
+        return RunDigest(
+            path=scan.path, topics=list(scan.topics),
+            metadata={name: {k: json_or_text(v) for k, v in record.items()} for name, record in scan.metadata.items()},
+            complete=scan.complete, truth=self.truth.arrays(),
+            timing={k: np.array(v, dtype=float) for k, v in self.timing.items()} if TIMING_TOPIC in scan.topics else None,
+            per_message=dict(sorted(self.per_message.items())),
+            tap_counters=(self.decoder or Decoder(node_id_of(scan.metadata))).counters.as_dict(),
+            states=self.states.changes, faults=dict(sorted(self.faults.items())),
+            last_status=self.last.get("/can/TelemetryStatus", {}), last_timing=self.last.get("/can/TelemetryTiming", {}),
+            step_time_s=np.array(self.step_time_s, dtype=float), sim_states=self.sim_states.changes,
+        )
+
+
+def digest_run(path: str | Path) -> RunDigest:
+    """One pass over ``path`` (finalised or truncated); see the module docstring."""
+    scan = RunScan(path)
+    gatherer = _Gatherer(scan)
+    for topic, log_time_ns, data in scan:
+        gatherer.add(topic, log_time_ns, data)
+    return gatherer.digest()
+
+
+def node_id_of(metadata: Mapping[str, Mapping[str, str]]) -> int:
+    """The arm's node id from the ``run_config`` metadata record (0 when the file has none)."""
+    record = metadata.get("run_config") or {}
+    return int(json_or_text(record.get("node_id", "0")))
+
+
+def frame_fallback(path: str | Path, run_config: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The trajectory from the CAN frames and the tap's round trips [s] (a second pass; see ``hil.logs.report``).
+
+    Trajectory: tip/hub from PlantTruthAngles (truth frames whose sample counter does not advance
+    by 1..``MAX_TRUTH_GAP`` are skipped: they carry no E2E), reference from the last Setpoint
+    before it (encoder counts), the commanded torque of the sample's TorqueCommand held over samples
+    without one. Round trip: SensorFrame -> TorqueCommand of the same sample, on the tap's timestamps.
+    Empty without a ``controller_config`` in ``run_config``.
+    """
+    trajectory = Columns(TRUTH_COLUMNS)
+    roundtrips = array("d")
+    config = run_config.get("controller_config")
+    if config is None:
+        return trajectory.arrays(), np.zeros(0)
+    config = config_from_dict(config)
+    truths, setpoints = Columns(("t_ns", "counter", "hub", "tip")), Columns(("t_ns", "counts"))
+    torque_by_sample: dict[int, float] = {}
+    unwrap, tracker = SampleUnwrapper(), SampleCounterTracker()
+    sensor_s: dict[int, float] = {}
+    for topic, log_time_ns, data in RunScan(path):
+        if topic == "/can/PlantTruthAngles":
+            truths.append({"t_ns": log_time_ns, "counter": data["sample_counter"], "hub": data["hub_angle_rad"],
+                           "tip": data["tip_angle_rad"]})
+        elif topic == "/can/Setpoint":
+            setpoints.append({"t_ns": log_time_ns, "counts": data["tip_setpoint_counts"]})
+        elif topic == "/can/TorqueCommand":
+            torque_by_sample[unwrap.update(int(data["sample_counter"]))] = float(data["torque_q15"])
+            if (sent_s := sensor_s.pop(int(data["sample_counter"]), None)) is not None:
+                roundtrips.append(data["timestamp_s"] - sent_s)
+        elif topic == "/can/SensorFrame":
+            sensor_s[tracker.update(int(data["counter"]))] = data["timestamp_s"]
+    truth, setpoint = truths.arrays(), setpoints.arrays()
+    next_setpoint, sample = 0, -1
+    reference_rad = torque = 0.0
+    for t_ns, counter, hub_rad, tip_rad in zip(truth["t_ns"], truth["counter"], truth["hub"], truth["tip"]):
+        while next_setpoint < len(setpoint["t_ns"]) and setpoint["t_ns"][next_setpoint] <= t_ns:
+            reference_rad = setpoint["counts"][next_setpoint] * config.rad_per_count
+            next_setpoint += 1
+        step = (int(counter) - sample) % SAMPLE_COUNTER_MODULUS
+        if not 1 <= step <= MAX_TRUTH_GAP:
+            continue
+        sample += step
+        torque = torque_by_sample.get(sample, torque / config.torque_limit_nm) * config.torque_limit_nm
+        trajectory.append({"time_s": sample * config.period_s, "reference_rad": reference_rad, "hub_rad": hub_rad,
+                           "tip_rad": tip_rad, "applied_torque_nm": torque,
+                           "torque_q15": round(torque / config.torque_limit_nm * 32768)})
+    return trajectory.arrays(), np.array(roundtrips, dtype=float)
+
