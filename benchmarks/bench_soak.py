@@ -5,9 +5,9 @@
 Starts ``flexlink hil run`` (fixed controller, nominal scenario, real time) for ``--minutes``
 and samples the resident set size (``VmRSS``) of the orchestrator and of each child it started
 (UDS broker, controller, plant) every ``--sample-s`` seconds. Reports RSS per process at the
-start of sampling, the middle and the end and its slope in MB/h (least squares over all
+start of sampling, the middle and the end (0 / 30 / 60 min of a 60-minute soak) and its slope in MB/h (least squares over all
 samples after the first minute while the plant runs: the orchestrator's summary and report
-after the run are not the run), MCAP MB per hour of run, and per hour of real-time running:
+after the run are not the run; its peak, ``VmHWM``, includes them), MCAP MB per hour of run, and per hour of real-time running:
 deadline misses, unanswered samples (``/timing`` answered = false), lost frames and harness
 overruns (``summary.harness``). A benchmark, not a test: the figures depend on the machine
 and its load; ``tests/rig/test_soak.py`` (marker ``soak``, skipped by default) runs 10 minutes.
@@ -26,16 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import RunScan
 
 ROLES = {"hil.can.transport": "broker", "controller": "controller", "plant": "plant"}
 
 
-def rss_mb(pid: int) -> float | None:
-    """Resident set size of ``pid`` [MB], None once it is gone."""
+def rss_mb(pid: int, field: str = "VmRSS") -> float | None:
+    """Resident set size of ``pid`` [MB] (``VmHWM``: its peak so far), None once it is gone."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{field}:"):
                 return int(line.split()[1]) / 1024
     except (FileNotFoundError, ProcessLookupError):
         return None
@@ -79,6 +79,7 @@ def soak(minutes: float, channel: str = "auto", sample_s: float = 10.0, out: Pat
         if start is not None:
             row = {"t_s": time.monotonic() - start}
             row.update({role: rss_mb(pid) for role, pid in pids.items()})
+            row["orchestrator_peak"] = rss_mb(process.pid, "VmHWM")
             samples.append(row)
         time.sleep(sample_s if start is not None else 0.2)
     summary = json.loads(summary_path.read_text())
@@ -87,7 +88,7 @@ def soak(minutes: float, channel: str = "auto", sample_s: float = 10.0, out: Pat
 
 def _figures(summary: dict[str, Any], samples: list[dict[str, Any]], mcap: Path) -> dict[str, Any]:
     hours = summary["duration_s"] / 3600
-    answered = [m.data["answered"] for m in read_run(mcap).messages.get("/timing", [])]
+    answered = [data["answered"] for topic, _t, data in RunScan(mcap) if topic == "/timing"]
     rss: dict[str, Any] = {}
     for role in ("orchestrator", "broker", "controller", "plant"):
         series = [(s["t_s"], s[role]) for s in samples if s.get(role) is not None and s.get("plant") is not None]
@@ -101,6 +102,7 @@ def _figures(summary: dict[str, Any], samples: list[dict[str, Any]], mcap: Path)
     per_hour = (lambda count: None if hours == 0 or count is None else count / hours)
     return {
         "duration_s": summary["duration_s"], "rss": rss,
+        "orchestrator_peak_mb": max((s["orchestrator_peak"] for s in samples if s.get("orchestrator_peak")), default=None),
         "mcap_mb_per_h": per_hour(mcap.stat().st_size / 1e6),
         "deadline_misses_per_h": per_hour(summary["deadline_misses"]),
         "unanswered_samples_per_h": per_hour(len(answered) - sum(answered)),
@@ -126,6 +128,7 @@ def main() -> None:
     for role, r in figures["rss"].items():
         slope = "n/a" if r["slope_mb_per_h"] is None else f"{r['slope_mb_per_h']:+.1f} MB/h"
         print(f"  {role:12s} RSS {r['start_mb']:.1f} / {r['middle_mb']:.1f} / {r['end_mb']:.1f} MB (start/middle/end), {slope}")
+    print(f"  orchestrator peak RSS {figures['orchestrator_peak_mb']:.1f} MB (VmHWM, the end-of-run report included)")
     print(f"  per hour: deadline misses {figures['deadline_misses_per_h']:.0f}, unanswered samples "
           f"{figures['unanswered_samples_per_h']:.0f}, lost frames {figures['lost_frames_per_h']:.0f}, harness overruns "
           f"{figures['harness_overruns_per_h']:.1f} (worst plant lateness {figures['worst_lateness_s'] * 1e3:.1f} ms)")
