@@ -141,11 +141,12 @@ int main(void)
     }
     {
         uint8_t raw[FLEXLINK_SECOC_KEY_BYTES];
+        volatile uint8_t *const wipe = raw; /* volatile: the compiler must not drop the dead stores */
         uint32_t i;
         hal_secoc_key(raw);
         flexlink_secoc_init(&secoc_key, raw);
         for (i = 0u; i < FLEXLINK_SECOC_KEY_BYTES; ++i) {
-            raw[i] = 0u; /* the raw key does not stay on the stack */
+            wipe[i] = 0u; /* the raw key does not stay on the stack */
         }
     }
     flexctl_arm(&ctl);

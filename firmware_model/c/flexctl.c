@@ -208,7 +208,7 @@ static int64_t clamp_master(flexctl_t *ctl, int64_t m)
  *   cannot overflow, which the bounds guarantee: |step| <= 2^47 (update_limit) so
  *   |step * x| <= 2^62, and |master| <= INT32_MAX << (M - W) < 2^62.
  * - The clamp is tested on the high word first: |m_hi| < (limit >> 32) - 1 (|m_hi| taken as
- *   m_hi ^ sign, which is |m_hi| - 1 for a negative m_hi) puts m strictly inside +-limit;
+ *   ~m_hi = |m_hi| - 1 for a negative m_hi, GCC's m_hi ^ (m_hi >> 31)) puts m strictly inside +-limit;
  *   only a master near the limit takes the exact test (clamp_master).
  * - The clamp keeps the forward weight inside int32 (no second saturation), and M - W is
  *   0..31 (config.py), so it is the low word of the shift: lo >> s | hi << (32 - s), the
@@ -229,7 +229,7 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
         int32_t m_hi;
         m = *master - ((step_qm * *x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
         m_hi = (int32_t)(m >> 32);
-        if ((m_hi ^ (m_hi >> 31)) >= quick) {
+        if ((m_hi < 0 ? ~m_hi : m_hi) >= quick) {
             m = clamp_master(ctl, m);
         }
         *master = m;
