@@ -59,7 +59,7 @@ static void receive_host_frames(void)
 {
     uint32_t id;
     uint8_t data[8];
-    while (hal_can_receive(&id, data)) {
+    while (hal_can_receive(&id, data) != 0) {
         if (id == MODE_COMMAND_ID) {
             uint32_t i;
             if (flexlink_e2e_check(&mode_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK) {
@@ -69,20 +69,22 @@ static void receive_host_frames(void)
                 pending_mode[i] = data[i];
             }
             mode_pending = 1u;
-        } else if (id == SECOC_AUTH_ID && mode_pending != 0u) {
+        } else if ((id == SECOC_AUTH_ID) && (mode_pending != 0u)) {
             struct flexlink_can_sec_oc_auth_t auth;
             struct flexlink_can_mode_command_t mode;
-            if (flexlink_e2e_check(&auth_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK
-                || flexlink_can_sec_oc_auth_unpack(&auth, data, sizeof data) != 0
-                || auth.secured_message != FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_MODE_COMMAND_CHOICE) {
+            if ((flexlink_e2e_check(&auth_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK)
+                || (flexlink_can_sec_oc_auth_unpack(&auth, data, sizeof data) != 0)
+                || (auth.secured_message != FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_MODE_COMMAND_CHOICE)) {
                 continue;
             }
-            if (flexlink_secoc_verify(&secoc_key, &mode_freshness, (uint16_t)MODE_COMMAND_ID, pending_mode, 1u,
-                                      auth.freshness, auth.mac)
-                && flexlink_can_mode_command_unpack(&mode, pending_mode, sizeof pending_mode) == 0) {
+            if ((flexlink_secoc_verify(&secoc_key, &mode_freshness, (uint16_t)MODE_COMMAND_ID, pending_mode, 1u,
+                                       auth.freshness, auth.mac) != 0)
+                && (flexlink_can_mode_command_unpack(&mode, pending_mode, sizeof pending_mode) == 0)) {
                 mode_pending = 0u;
                 apply_mode_command(mode.command);
             }
+        } else {
+            /* another node's frame or a SecOcAuth without a pending ModeCommand: ignored */
         }
     }
 }
@@ -116,13 +118,13 @@ void control_isr(void)
     uint32_t i;
 
     receive_host_frames();
-    if (!hal_sensor_fresh()) {
+    if (hal_sensor_fresh() == 0) {
         flexctl_sensor_timeout(&ctl); /* latches FAULT; this step commands zero torque */
     }
     m.encoder_counts = hal_encoder_counts();
     m.setpoint_counts = 0; /* from the Setpoint frame (FLEXLINK_CAN_SETPOINT_FRAME_ID) in a real drive */
     m.tip_truth_counts = 0;
-    for (i = 0; i < FLEXCTL_MAX_GAUGES; ++i) {
+    for (i = 0u; i < FLEXCTL_MAX_GAUGES; ++i) {
         m.strain_adc[i] = 0;
     }
     hal_strain_adc(m.strain_adc, params.gauge_count);

@@ -22,6 +22,7 @@
 #ifndef FIXED_H
 #define FIXED_H
 
+#include <stddef.h>
 #include <stdint.h>
 
 /* Compile-time checks (C99 has no _Static_assert: a negative array size is the error). */
@@ -41,7 +42,7 @@ typedef struct {
 /* Count one saturation in *sat (saturating at 2^32 - 1); NULL: not counted (SatCounter.hit). */
 inline void sat_hit(uint32_t *sat)
 {
-    if (sat != 0 && *sat != UINT32_MAX) {
+    if ((sat != NULL) && (*sat != UINT32_MAX)) {
         *sat += 1u;
     }
 }
@@ -91,11 +92,11 @@ inline int64_t sat_abs(int64_t x, int64_t limit, uint32_t *sat)
 /* a + b saturated to the int64 range (the overflow test never forms the overflowing sum). */
 inline int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat)
 {
-    if (b > 0 && a > INT64_MAX - b) {
+    if ((b > 0) && (a > (INT64_MAX - b))) {
         sat_hit(sat);
         return INT64_MAX;
     }
-    if (b < 0 && a < INT64_MIN - b) {
+    if ((b < 0) && (a < (INT64_MIN - b))) {
         sat_hit(sat);
         return INT64_MIN;
     }

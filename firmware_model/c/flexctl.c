@@ -12,6 +12,7 @@
 
 #define Q15_SHIFT 15u
 #define COUNTER_MAX UINT32_MAX
+#define COLUMNS ((uint32_t)FLEXCTL_INPUTS + 1u) /* FLEXCTL_COLUMNS, unsigned */
 
 /* The weight update (descend: one call per neuron, 89 weights per learning step at H = 8) is
  * inlined into learn even at -O2, where GCC would call it (GCC and Clang; else static inline). */
@@ -23,7 +24,7 @@
 
 static uint32_t bump(uint32_t counter)
 {
-    return counter == COUNTER_MAX ? counter : counter + 1u;
+    return (counter == COUNTER_MAX) ? counter : (counter + 1u);
 }
 
 /* SafetyMonitor.fault: latch FAULT with code (the first fault's code is kept). */
@@ -41,9 +42,9 @@ static void fault(flexctl_t *ctl, uint8_t code)
 static uint32_t checksum(const flexctl_t *ctl)
 {
     const uint32_t h = ctl->params->hidden_units;
-    uint32_t c = flexctl_hal_crc32(CRC32_INIT, (const uint32_t *)ctl->w_hidden_qw, h * FLEXCTL_COLUMNS);
+    uint32_t c = flexctl_hal_crc32(CRC32_INIT, (const uint32_t *)ctl->w_hidden_qw, h * COLUMNS);
     c = flexctl_hal_crc32(c, (const uint32_t *)ctl->w_output_qw, h + 1u);
-    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.hidden_qm, 2u * h * FLEXCTL_COLUMNS);
+    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.hidden_qm, 2u * h * COLUMNS);
     c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.output_qm, 2u * (h + 1u));
     return c ^ CRC32_INIT;
 }
@@ -74,7 +75,7 @@ static int32_t tustin(flexctl_t *ctl, int32_t y_counts)
     const flexctl_params_t *p = ctl->params;
     const int64_t two_over_t_y = 2 * (int64_t)p->inv_period_qv * y_counts;
     const int64_t x = ctl->tustin_x_qv;
-    int64_t v_qv = -2 * x + two_over_t_y;
+    int64_t v_qv = (-2 * x) + two_over_t_y;
     ctl->tustin_x_qv = sat_abs(-x + two_over_t_y, p->tustin_state_limit_qv, &ctl->sat);
     v_qv = sat_abs(v_qv, p->velocity_counts_limit_qv, &ctl->sat);
     return sat32(mul_gain(v_qv, p->rad_per_count_v), &ctl->sat);
@@ -116,18 +117,18 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
     int64_t e;
     const int32_t s0 = (int32_t)m->strain_adc[0] - p->strain_offset_counts[0];
 
-    if (p->tip_from_truth) {
+    if (p->tip_from_truth != 0u) {
         e = mul_gain((int64_t)m->setpoint_counts - m->tip_truth_counts, p->rad_per_count);
     } else {
         int64_t correction = 0;
         uint32_t i;
-        for (i = 0; i < p->gauge_count; ++i) {
+        for (i = 0u; i < p->gauge_count; ++i) {
             correction += mul_gain((int64_t)m->strain_adc[i] - p->strain_offset_counts[i], p->tip_gain[i]);
         }
         e = mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count) - correction;
     }
     ctl->e_tip_qs = sat32(e, &ctl->sat);
-    if (ctl->first_sample) {
+    if (ctl->first_sample != 0u) {
         /* First sample: Tustin state y/T (a constant angle gives v = 0), observer at y with v = 0,
          * previous = this one. */
         ctl->tustin_x_qv = (int64_t)p->inv_period_qv * m->encoder_counts;
@@ -148,7 +149,7 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
         ctl->v_hub_qs = observer(ctl, m->encoder_counts);
     }
     ctl->encoder_prev = m->encoder_counts;
-    if (p->extended_cost) {
+    if (p->extended_cost != 0u) {
         const int32_t e_hub = sat32(mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), &ctl->sat);
         ctl->e_cost_qs = sat32(mul_gain(ctl->e_tip_qs, ctl->gains.blend_tip) + mul_gain(e_hub, ctl->gains.blend_hub), &ctl->sat);
         ctl->strain_rate_n_qs = sat32(mul_gain(*strain_diff, p->strain_rate_norm), &ctl->sat);
@@ -165,12 +166,12 @@ static int outside_envelope(const flexctl_t *ctl, const flexctl_measurement_t *m
     const int64_t enc = m->encoder_counts;
     const int64_t v = ctl->v_hub_qs;
     uint32_t i;
-    if ((enc < 0 ? -enc : enc) > p->envelope_counts || (v < 0 ? -v : v) > p->envelope_velocity_qs) {
+    if ((((enc < 0) ? -enc : enc) > p->envelope_counts) || (((v < 0) ? -v : v) > p->envelope_velocity_qs)) {
         return 1;
     }
-    for (i = 0; i < p->gauge_count; ++i) {
+    for (i = 0u; i < p->gauge_count; ++i) {
         const int32_t strain = (int32_t)m->strain_adc[i] - p->strain_offset_counts[i];
-        if ((strain < 0 ? -strain : strain) > p->envelope_strain_counts) {
+        if (((strain < 0) ? -strain : strain) > p->envelope_strain_counts) {
             return 1;
         }
     }
@@ -229,7 +230,7 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
         int32_t m_hi;
         m = *master - ((step_qm * *x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
         m_hi = (int32_t)(m >> 32);
-        if ((m_hi < 0 ? ~m_hi : m_hi) >= quick) {
+        if (((m_hi < 0) ? ~m_hi : m_hi) >= quick) {
             m = clamp_master(ctl, m);
         }
         *master = m;
@@ -260,21 +261,21 @@ static void learn(flexctl_t *ctl)
 
     dj = add64_sat(mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
     dj = add64_sat(dj, mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
-    if (p->extended_cost) {
+    if (p->extended_cost != 0u) {
         dj = add64_sat(dj, mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
     }
     ctl->dj_dtau_qs = sat32(dj, sat);
     scaled = sat32(mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
     d_o = sat32(rshift_round((int64_t)scaled * dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
-    for (j = 0; j < h; ++j) {
+    for (j = 0u; j < h; ++j) {
         const int32_t back = sat32(rshift_round((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
         d_hidden_qs[j] = sat32(rshift_round((int64_t)back * dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
     step_o = sat_abs(mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
     descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o);
-    for (j = 0; j < h; ++j) {
+    for (j = 0u; j < h; ++j) {
         const int64_t step_h = sat_abs(mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
-        const uint32_t row = j * FLEXCTL_COLUMNS;
+        const uint32_t row = j * COLUMNS;
         descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h);
     }
     ctl->weight_crc32 = checksum(ctl);
@@ -324,7 +325,7 @@ static void forward(flexctl_t *ctl)
     int64_t acc;
     uint32_t j;
 
-    for (j = 0; j < h; ++j) {
+    for (j = 0u; j < h; ++j) {
         acc = dot_q15(w, ctl->x_q15, FLEXCTL_INPUTS, w[FLEXCTL_INPUTS]);
         ctl->h_q15[j] = tanh_q15(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat));
         w += FLEXCTL_COLUMNS;
@@ -338,8 +339,8 @@ static void forward(flexctl_t *ctl)
 int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_weights_t *weights)
 {
     uint32_t k;
-    if (params->hidden_units < 1u || params->hidden_units > FLEXCTL_MAX_HIDDEN || params->gauge_count < 1u ||
-        params->gauge_count > FLEXCTL_MAX_GAUGES) {
+    if ((params->hidden_units < 1u) || (params->hidden_units > (uint32_t)FLEXCTL_MAX_HIDDEN) || (params->gauge_count < 1u) ||
+        (params->gauge_count > FLEXCTL_MAX_GAUGES)) {
         return FLEXCTL_ERR_PARAMS;
     }
     ctl->params = params;
@@ -355,10 +356,10 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     ctl->gains.blend_hub = params->blend_hub;
     ctl->gains.half_w = params->half_w;
     ctl->gains.grad_w = params->grad_w;
-    for (k = 0; k < FLEXCTL_INPUTS; ++k) {
+    for (k = 0u; k < (uint32_t)FLEXCTL_INPUTS; ++k) {
         ctl->x_q15[k] = 0;
     }
-    for (k = 0; k < FLEXCTL_MAX_HIDDEN; ++k) {
+    for (k = 0u; k < (uint32_t)FLEXCTL_MAX_HIDDEN; ++k) {
         ctl->h_q15[k] = 0;
     }
     ctl->e_tip_qs = 0;
@@ -369,7 +370,7 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     ctl->cost_torque_qs = 0;
     ctl->cost_velocity_qs = 0;
     ctl->cost_strain_rate_qs = 0;
-    ctl->learning_enabled = params->learning_enabled ? 1u : 0u;
+    ctl->learning_enabled = (params->learning_enabled != 0u) ? 1u : 0u;
     ctl->state = FLEXCTL_STATE_INIT;
     ctl->fault_code = FLEXCTL_FAULT_NONE;
     ctl->learn_steps = 0u;
@@ -380,11 +381,11 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     ctl->sat = 0u;
     ctl->clamp = 0u;
     ctl->weight_crc32 = 0u;
-    for (k = 0; k < FLEXCTL_MAX_HIDDEN * FLEXCTL_COLUMNS; ++k) {
+    for (k = 0u; k < ((uint32_t)FLEXCTL_MAX_HIDDEN * COLUMNS); ++k) {
         ctl->w_hidden_qw[k] = 0;
         ctl->master.hidden_qm[k] = 0;
     }
-    for (k = 0; k < FLEXCTL_MAX_HIDDEN + 1; ++k) {
+    for (k = 0u; k < ((uint32_t)FLEXCTL_MAX_HIDDEN + 1u); ++k) {
         ctl->w_output_qw[k] = 0;
         ctl->master.output_qm[k] = 0;
     }
@@ -400,23 +401,23 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     int16_t q15 = 0;
     uint8_t run;
 
-    if (ctl->state != FLEXCTL_STATE_FAULT && checksum(ctl) != ctl->weight_crc32) {
+    if ((ctl->state != FLEXCTL_STATE_FAULT) && (checksum(ctl) != ctl->weight_crc32)) {
         fault(ctl, FLEXCTL_FAULT_WEIGHT_CHECKSUM);
     }
     front_end(ctl, m, &strain0, &strain_diff);
-    if (outside_envelope(ctl, m)) {
+    if (outside_envelope(ctl, m) != 0) {
         fault(ctl, FLEXCTL_FAULT_ENVELOPE);
     }
     cost_terms(ctl);
-    run = ctl->state == FLEXCTL_STATE_RUN;
-    if (run && ctl->prev_ran && ctl->learning_enabled) {
+    run = (uint8_t)(ctl->state == FLEXCTL_STATE_RUN);
+    if ((run != 0u) && (ctl->prev_ran != 0u) && (ctl->learning_enabled != 0u)) {
         learn(ctl);
     }
     fill_inputs(ctl, m, strain0, strain_diff);
     forward(ctl);
-    if (run) {
+    if (run != 0u) {
         q15 = ctl->o_q15;
-        if (ctl->clamp) {
+        if (ctl->clamp != 0u) {
             ctl->torque_clamps = bump(ctl->torque_clamps);
         }
     }
@@ -424,8 +425,8 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     ctl->torque_prev_q15 = q15;
     ctl->tau_prev_qs = sat32(mul_gain(q15, ctl->params->torque_nm), &ctl->sat);
     ctl->prev_ran = run;
-    if (ctl->sat) {
-        ctl->saturations = ctl->saturations > COUNTER_MAX - ctl->sat ? COUNTER_MAX : ctl->saturations + ctl->sat;
+    if (ctl->sat != 0u) {
+        ctl->saturations = (ctl->saturations > (COUNTER_MAX - ctl->sat)) ? COUNTER_MAX : (ctl->saturations + ctl->sat);
         ctl->sat = 0u;
     }
     cmd->torque_q15 = q15;
@@ -441,7 +442,7 @@ void flexctl_arm(flexctl_t *ctl)
 
 void flexctl_enable(flexctl_t *ctl)
 {
-    if (ctl->state == FLEXCTL_STATE_INIT || ctl->state == FLEXCTL_STATE_READY) {
+    if ((ctl->state == FLEXCTL_STATE_INIT) || (ctl->state == FLEXCTL_STATE_READY)) {
         ctl->state = FLEXCTL_STATE_RUN;
     }
 }
@@ -469,7 +470,7 @@ void flexctl_sensor_timeout(flexctl_t *ctl)
 
 void flexctl_set_learning(flexctl_t *ctl, int enabled)
 {
-    ctl->learning_enabled = enabled ? 1u : 0u;
+    ctl->learning_enabled = (enabled != 0) ? 1u : 0u;
 }
 
 void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out)
@@ -485,21 +486,21 @@ int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
     const int64_t lim = p->master_limit_qm;
     uint32_t k;
 
-    for (k = 0; k < n_hidden; ++k) {
-        if (weights->hidden_qm[k] > lim || weights->hidden_qm[k] < -lim) {
+    for (k = 0u; k < n_hidden; ++k) {
+        if ((weights->hidden_qm[k] > lim) || (weights->hidden_qm[k] < -lim)) {
             return FLEXCTL_ERR_WEIGHTS;
         }
     }
-    for (k = 0; k < n_output; ++k) {
-        if (weights->output_qm[k] > lim || weights->output_qm[k] < -lim) {
+    for (k = 0u; k < n_output; ++k) {
+        if ((weights->output_qm[k] > lim) || (weights->output_qm[k] < -lim)) {
             return FLEXCTL_ERR_WEIGHTS;
         }
     }
-    for (k = 0; k < n_hidden; ++k) {
+    for (k = 0u; k < n_hidden; ++k) {
         ctl->master.hidden_qm[k] = weights->hidden_qm[k];
         ctl->w_hidden_qw[k] = (int32_t)rshift_round(weights->hidden_qm[k], p->master_shift);
     }
-    for (k = 0; k < n_output; ++k) {
+    for (k = 0u; k < n_output; ++k) {
         ctl->master.output_qm[k] = weights->output_qm[k];
         ctl->w_output_qw[k] = (int32_t)rshift_round(weights->output_qm[k], p->master_shift);
     }
@@ -532,12 +533,12 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
 
 static int gain_valid(fixed_gain_t g)
 {
-    return g.shift <= 62u && g.mant != INT32_MIN;
+    return (g.shift <= 62u) && (g.mant != INT32_MIN);
 }
 
 int flexctl_set_gains(flexctl_t *ctl, const flexctl_gains_t *gains)
 {
-    if (ctl->state != FLEXCTL_STATE_INIT && ctl->state != FLEXCTL_STATE_READY) {
+    if ((ctl->state != FLEXCTL_STATE_INIT) && (ctl->state != FLEXCTL_STATE_READY)) {
         return FLEXCTL_ERR_STATE;
     }
     if (!gain_valid(gains->half_q) || !gain_valid(gains->half_r) || !gain_valid(gains->half_s) ||

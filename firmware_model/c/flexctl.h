@@ -36,7 +36,7 @@
 
 #define FLEXCTL_INPUTS 9                      /* network inputs (docs/controller.md step 5) */
 #define FLEXCTL_COLUMNS (FLEXCTL_INPUTS + 1)  /* hidden-weight row: 9 inputs and the bias */
-#define FLEXCTL_MAX_GAUGES 4
+#define FLEXCTL_MAX_GAUGES 4u
 #define FLEXCTL_VELOCITY_COUNTS_FRAC_BITS 8   /* Tustin state / observer velocity in counts/s */
 #define FLEXCTL_OBSERVER_POSITION_FRAC_BITS 16 /* observer position in counts */
 #define FLEXCTL_OBSERVER_POSITION_BITS 48      /* ... wrapped like an int32 count: 32 + 16 bits */

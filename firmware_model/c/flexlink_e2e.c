@@ -63,12 +63,12 @@ static int follows_candidate(flexlink_e2e_checker_t *checker, uint8_t counter)
 {
     uint8_t step = (uint8_t)((uint8_t)(counter - checker->candidate_counter) & 0x0Fu);
     uint8_t run = 1u;
-    if (checker->candidate_run != 0u && step >= 1u && step <= checker->max_delta) {
+    if ((checker->candidate_run != 0u) && (step >= 1u) && (step <= checker->max_delta)) {
         run = (uint8_t)(checker->candidate_run + 1u);
     }
     checker->candidate_counter = counter;
     checker->candidate_run = run;
-    return run >= FLEXLINK_E2E_RESYNC_FRAMES;
+    return (run >= FLEXLINK_E2E_RESYNC_FRAMES) ? 1 : 0;
 }
 
 flexlink_e2e_status_t flexlink_e2e_check(flexlink_e2e_checker_t *checker, const uint8_t *frame, uint32_t len)
@@ -91,9 +91,9 @@ flexlink_e2e_status_t flexlink_e2e_check(flexlink_e2e_checker_t *checker, const 
         delta = (uint8_t)((uint8_t)(counter - checker->last_counter) & 0x0Fu);
     }
     if (delta == 0u) {
-        return same_frame(frame, checker->last_data) ? FLEXLINK_E2E_REPEATED : FLEXLINK_E2E_CONFLICTING;
+        return (same_frame(frame, checker->last_data) != 0) ? FLEXLINK_E2E_REPEATED : FLEXLINK_E2E_CONFLICTING;
     }
-    if (delta > checker->max_delta && !follows_candidate(checker, counter)) {
+    if ((delta > checker->max_delta) && (follows_candidate(checker, counter) == 0)) {
         return FLEXLINK_E2E_OUT_OF_ORDER;
     }
     checker->candidate_run = 0u;

@@ -32,8 +32,11 @@ static void expand_key(uint8_t round_keys[176], const uint8_t raw[FLEXLINK_SECOC
         round_keys[i] = raw[i];
     }
     for (i = 16u; i < 176u; i += 4u) {
-        uint8_t t0 = round_keys[i - 4u], t1 = round_keys[i - 3u], t2 = round_keys[i - 2u], t3 = round_keys[i - 1u];
-        if (i % 16u == 0u) {
+        uint8_t t0 = round_keys[i - 4u];
+        uint8_t t1 = round_keys[i - 3u];
+        uint8_t t2 = round_keys[i - 2u];
+        uint8_t t3 = round_keys[i - 1u];
+        if ((i % 16u) == 0u) {
             uint8_t rotated = t0;
             t0 = (uint8_t)(SBOX[t1] ^ rcon);
             t1 = SBOX[t2];
@@ -52,7 +55,8 @@ void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[F
                              uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
 {
     uint8_t s[16];
-    uint32_t i, round;
+    uint32_t i;
+    uint32_t round;
     for (i = 0u; i < 16u; ++i) {
         s[i] = (uint8_t)(in[i] ^ key->round_keys[i]);
     }
@@ -61,13 +65,17 @@ void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[F
         const uint8_t *rk = &key->round_keys[16u * round];
         /* SubBytes and ShiftRows (state column-major: s[4c + r]) */
         for (i = 0u; i < 16u; ++i) {
-            uint32_t r = i % 4u, c = i / 4u;
-            t[i] = SBOX[s[4u * ((c + r) % 4u) + r]];
+            const uint32_t r = i % 4u;
+            const uint32_t c = i / 4u;
+            t[i] = SBOX[s[(4u * ((c + r) % 4u)) + r]];
         }
         if (round < 10u) { /* MixColumns */
             for (i = 0u; i < 16u; i += 4u) {
-                uint8_t a0 = t[i], a1 = t[i + 1u], a2 = t[i + 2u], a3 = t[i + 3u];
-                uint8_t all = (uint8_t)(a0 ^ a1 ^ a2 ^ a3);
+                const uint8_t a0 = t[i];
+                const uint8_t a1 = t[i + 1u];
+                const uint8_t a2 = t[i + 2u];
+                const uint8_t a3 = t[i + 3u];
+                const uint8_t all = (uint8_t)(a0 ^ a1 ^ a2 ^ a3);
                 t[i] = (uint8_t)(a0 ^ all ^ xtime((uint8_t)(a0 ^ a1)));
                 t[i + 1u] = (uint8_t)(a1 ^ all ^ xtime((uint8_t)(a1 ^ a2)));
                 t[i + 2u] = (uint8_t)(a2 ^ all ^ xtime((uint8_t)(a2 ^ a3)));
@@ -110,27 +118,29 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
     uint8_t x[16] = {0};
     uint8_t last[16];
     uint32_t blocks = (len + 15u) / 16u;
-    uint32_t b, i;
-    int complete;
+    uint32_t b;
+    uint32_t i;
+    uint32_t complete = 0u;
     if (blocks == 0u) {
         blocks = 1u;
-        complete = 0;
+    } else if ((len % 16u) == 0u) {
+        complete = 1u;
     } else {
-        complete = (len % 16u) == 0u;
+        /* a partial last block: padded with 0x80 0x00 ... and masked with k2 */
     }
-    for (b = 0u; b + 1u < blocks; ++b) {
+    for (b = 0u; (b + 1u) < blocks; ++b) {
         for (i = 0u; i < 16u; ++i) {
-            x[i] = (uint8_t)(x[i] ^ msg[16u * b + i]);
+            x[i] = (uint8_t)(x[i] ^ msg[(16u * b) + i]);
         }
         flexlink_aes128_encrypt(key, x, x);
     }
     for (i = 0u; i < 16u; ++i) {
-        uint32_t at = 16u * (blocks - 1u) + i;
+        const uint32_t at = (16u * (blocks - 1u)) + i;
         uint8_t byte;
-        if (complete) {
+        if (complete != 0u) {
             byte = (uint8_t)(msg[at] ^ key->k1[i]);
         } else {
-            byte = (uint8_t)((at < len ? msg[at] : (at == len ? 0x80u : 0x00u)) ^ key->k2[i]);
+            byte = (uint8_t)(((at < len) ? msg[at] : ((at == len) ? 0x80u : 0x00u)) ^ key->k2[i]);
         }
         last[i] = (uint8_t)(x[i] ^ byte);
     }
@@ -140,19 +150,23 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
 uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t *frames,
                             uint32_t n_frames, uint64_t fv)
 {
-    uint8_t data[2u + 8u * FLEXLINK_SECOC_MAX_FRAMES + 8u];
+    uint8_t data[2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u];
     uint8_t tag[16];
-    uint32_t len = 0u, i;
-    if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES) {
+    uint32_t len;
+    uint32_t i;
+    if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)) {
         return 0u;
     }
-    data[len++] = (uint8_t)(data_id & 0xFFu);
-    data[len++] = (uint8_t)(data_id >> 8);
-    for (i = 0u; i < 8u * n_frames; ++i) {
-        data[len++] = frames[i];
+    data[0] = (uint8_t)(data_id & 0xFFu);
+    data[1] = (uint8_t)(data_id >> 8);
+    len = 2u;
+    for (i = 0u; i < (8u * n_frames); ++i) {
+        data[len] = frames[i];
+        ++len;
     }
     for (i = 0u; i < 8u; ++i) {
-        data[len++] = (uint8_t)(fv >> (56u - 8u * i));
+        data[len] = (uint8_t)(fv >> (56u - (8u * i)));
+        ++len;
     }
     flexlink_aes_cmac(key, data, len, tag);
     return ((uint32_t)tag[0] << 24) | ((uint32_t)tag[1] << 16) | ((uint32_t)tag[2] << 8) | (uint32_t)tag[3];
@@ -176,7 +190,7 @@ int flexlink_secoc_verify(const flexlink_secoc_key_t *key, flexlink_secoc_freshn
                           const uint8_t *frames, uint32_t n_frames, uint16_t lsb, uint32_t mac)
 {
     uint64_t fv = flexlink_secoc_reconstruct(freshness, lsb);
-    if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES || flexlink_secoc_mac(key, data_id, frames, n_frames, fv) != mac) {
+    if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES) || (flexlink_secoc_mac(key, data_id, frames, n_frames, fv) != mac)) {
         return 0;
     }
     freshness->have_last = 1u;

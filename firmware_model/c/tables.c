@@ -18,16 +18,16 @@ int32_t tanh_q30(const tanh_table_t *table, int32_t x)
     if (x <= -table->limit) {
         return -t[TANH_SEGMENTS];
     }
-    ax = x < 0 ? -x : x; /* |x| < limit <= 2^30: no INT32_MIN negation */
+    ax = (x < 0) ? -x : x; /* |x| < limit <= 2^30: no INT32_MIN negation */
     i = ax >> table->frac_shift;
     y = t[i] + (int32_t)rshift_round((int64_t)(t[i + 1] - t[i]) * (ax & table->frac_mask), table->frac_shift);
-    return x < 0 ? -y : y;
+    return (x < 0) ? -y : y;
 }
 
 /* tanh of x (Q.P) in Q15: floor(tanh_q30 / 2^15 + 0.5), +1.0 clamped to 32767 (not counted). */
 int16_t tanh_q15(const tanh_table_t *table, int32_t x)
 {
-    return sat16(rshift_round(tanh_q30(table, x), TABLE_FRAC_BITS - 15), 0);
+    return sat16(rshift_round(tanh_q30(table, x), TABLE_FRAC_BITS - 15u), 0);
 }
 
 /* tanh' from the output: 1 - y^2 rounded to Q1.15, in [0, 32768] (int32: 1.0 fits). */
@@ -49,20 +49,20 @@ int32_t sin_phase_q30(uint32_t phase)
     const unsigned frac_shift = PHASE_BITS - SINE_SEGMENTS_LOG2;
     const uint32_t i = phase >> frac_shift;
     const int64_t frac = (int64_t)(phase & ((1u << frac_shift) - 1u));
-    return t[i] + (int32_t)rshift_round((int64_t)(t[i + 1] - t[i]) * frac, frac_shift);
+    return t[i] + (int32_t)rshift_round((int64_t)(t[i + 1u] - t[i]) * frac, frac_shift);
 }
 
 /* sin of the encoder angle in Q15 (+1.0 clamped to 32767). */
 int16_t sin_q15(const trig_table_t *table, int32_t counts)
 {
-    return sat16(rshift_round(sin_phase_q30(trig_phase(table, counts)), TABLE_FRAC_BITS - 15), 0);
+    return sat16(rshift_round(sin_phase_q30(trig_phase(table, counts)), TABLE_FRAC_BITS - 15u), 0);
 }
 
 /* cos of the encoder angle in Q15 (+1.0 clamped to 32767): sine a quarter turn ahead. */
 int16_t cos_q15(const trig_table_t *table, int32_t counts)
 {
     const uint32_t phase = trig_phase(table, counts) + (1u << (PHASE_BITS - 2)); /* wraps mod 2^32 */
-    return sat16(rshift_round(sin_phase_q30(phase), TABLE_FRAC_BITS - 15), 0);
+    return sat16(rshift_round(sin_phase_q30(phase), TABLE_FRAC_BITS - 15u), 0);
 }
 
 /* The CRC-32 over the weight image is flexctl_hal_crc32 (flexctl_crc.c), on crc32_table. */

@@ -19,7 +19,7 @@
 
 #include "fixed.h"
 
-#define TABLE_FRAC_BITS 30      /* table entries are Q1.30 in int32 */
+#define TABLE_FRAC_BITS 30u     /* table entries are Q1.30 in int32 */
 #define TANH_SEGMENT_LOG2 7     /* tanh segments are 2^-7 wide */
 #define TANH_SEGMENTS 1024      /* segments covering [0, 8) */
 #define SINE_SEGMENTS_LOG2 10   /* 2^10 sine segments per revolution */
