@@ -26,15 +26,8 @@ static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;      /* flash */
 static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
 static flexctl_t ctl;                                             /* RAM */
 static uint16_t sample_counter;
-static uint8_t tx_counter;
 #define SECOC_AUTH_ID ((uint32_t)FLEXLINK_CAN_SEC_OC_AUTH_FRAME_ID + FLEXLINK_NODE_ID)
-/* sequence 0: CRC only, the SecOC freshness value orders these streams */
-static flexlink_e2e_checker_t mode_checker = {.data_id = (uint16_t)MODE_COMMAND_ID, .max_delta = 3u, .sequence = 0u};
-static flexlink_e2e_checker_t auth_checker = {.data_id = (uint16_t)SECOC_AUTH_ID, .max_delta = 3u, .sequence = 0u};
 static flexlink_secoc_key_t secoc_key;                 /* RAM, expanded from hal_secoc_key() at start-up */
-static flexlink_secoc_freshness_t mode_freshness;      /* the last authenticated ModeCommand FV */
-static uint8_t pending_mode[8];                        /* the last ModeCommand, waiting for its SecOcAuth */
-static uint8_t mode_pending;
 
 /* Host mode commands (ModeCommand.command values of flexlink.dbc). */
 static void apply_mode_command(uint8_t command)
@@ -57,6 +50,12 @@ static void apply_mode_command(uint8_t command)
  * between cannot make the genuine one fail). */
 static void receive_host_frames(void)
 {
+    /* sequence 0: CRC only, the SecOC freshness value orders these streams */
+    static flexlink_e2e_checker_t mode_checker = {.data_id = (uint16_t)MODE_COMMAND_ID, .max_delta = 3u, .sequence = 0u};
+    static flexlink_e2e_checker_t auth_checker = {.data_id = (uint16_t)SECOC_AUTH_ID, .max_delta = 3u, .sequence = 0u};
+    static flexlink_secoc_freshness_t mode_freshness; /* the last authenticated ModeCommand FV */
+    static uint8_t pending_mode[8];                   /* the last ModeCommand, waiting for its SecOcAuth */
+    static uint8_t mode_pending;
     uint32_t id;
     uint8_t data[8];
     while (hal_can_receive(&id, data) != 0) {
@@ -91,6 +90,7 @@ static void receive_host_frames(void)
 
 static void send_torque_frame(const flexctl_command_t *cmd)
 {
+    static uint8_t tx_counter;
     struct flexlink_can_torque_command_t frame;
     flexctl_status_t status;
     uint8_t data[8];

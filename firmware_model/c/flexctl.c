@@ -222,28 +222,30 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
     const uint32_t up = (uint32_t)((uint64_t)1 << (32u - shift));
     const int32_t quick = (int32_t)(p->master_limit_qm >> 32) - 1;
     const int16_t *x = inputs;
-    const int16_t *x_end = inputs + n;
+    const int16_t *const x_end = &inputs[n];
+    int64_t *mp = master;
+    int32_t *wp = forward;
     int64_t m;
     uint64_t v;
 
     while (x != x_end) {
         int32_t m_hi;
-        m = *master - ((step_qm * *x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
+        m = *mp - ((step_qm * *x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
         m_hi = (int32_t)(m >> 32);
         if (((m_hi < 0) ? ~m_hi : m_hi) >= quick) {
             m = clamp_master(ctl, m);
         }
-        *master = m;
+        *mp = m;
         v = (uint64_t)m + half;
-        *forward = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
-        ++master;
-        ++forward;
+        *wp = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
+        ++mp;
+        ++wp;
         ++x;
     }
-    m = clamp_master(ctl, *master - step_qm);
-    *master = m;
+    m = clamp_master(ctl, *mp - step_qm);
+    *mp = m;
     v = (uint64_t)m + half;
-    *forward = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
+    *wp = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
 }
 
 /* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
@@ -304,12 +306,14 @@ static void fill_inputs(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t 
  * (docs/fixed-point.md, accumulator widths) and mac64 would never saturate on it. */
 static int64_t dot_q15(const int32_t *w, const int16_t *x, uint32_t n, int32_t bias)
 {
-    const int32_t *w_end = w + n;
+    const int32_t *wp = w;
+    const int16_t *xp = x;
+    const int32_t *const w_end = &w[n];
     int64_t acc = (int64_t)bias * ((int64_t)1 << Q15_SHIFT);
-    while (w != w_end) {
-        acc += (int64_t)*w * *x;
-        ++w;
-        ++x;
+    while (wp != w_end) {
+        acc += (int64_t)*wp * *xp;
+        ++wp;
+        ++xp;
     }
     return acc;
 }
@@ -328,7 +332,7 @@ static void forward(flexctl_t *ctl)
     for (j = 0u; j < h; ++j) {
         acc = dot_q15(w, ctl->x_q15, FLEXCTL_INPUTS, w[FLEXCTL_INPUTS]);
         ctl->h_q15[j] = tanh_q15(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat));
-        w += FLEXCTL_COLUMNS;
+        w = &w[FLEXCTL_COLUMNS];
     }
     acc = dot_q15(wo, ctl->h_q15, h, wo[h]);
     ctl->o_q15 = sat16(rshift_round(tanh_q30(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat)),

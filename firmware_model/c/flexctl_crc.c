@@ -32,9 +32,10 @@ static inline uint32_t crc32_word(const crc32_tables_t *t, uint32_t crc, uint32_
 /* One word per iteration, four independent slicing-by-4 lookups (tables.c crc32_word). */
 uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
 {
-    const uint32_t *end = data + words;
 #if defined(__ARM_ARCH_6M__)
-    /* ARMv6-M has no scaled register offset: byte offsets from one base (the same lookups). */
+    /* ARMv6-M has no scaled register offset: byte offsets from one base (the same lookups). Written
+     * on the parameters: local copies cost GCC two moves per call here (docs/misra.md, Rule 17.8). */
+    const uint32_t *end = data + words;
     const uint8_t *t = (const uint8_t *)crc32_table;
     const uint32_t mask = 0x3FCu;
     while (data != end) {
@@ -42,23 +43,28 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
         crc = *(const uint32_t *)(t + 3072u + ((c << 2) & mask)) ^ *(const uint32_t *)(t + 2048u + ((c >> 6) & mask)) ^
               *(const uint32_t *)(t + 1024u + ((c >> 14) & mask)) ^ *(const uint32_t *)(t + ((c >> 22) & mask));
     }
+    return crc;
 #else
     /* ARMv7-M: four words per iteration; each word's four table indices are formed before its
      * four loads, so the loads issue back to back (the core pipelines consecutive loads). */
+    uint32_t c = crc;
+    const uint32_t *word = data;
+    const uint32_t *const end = &data[words];
     const crc32_tables_t t = {crc32_table[0], crc32_table[1], crc32_table[2], crc32_table[3]};
-    const uint32_t *quads_end = data + (words & ~3u);
-    while (data != quads_end) {
-        crc = crc32_word(&t, crc, data[0]);
-        crc = crc32_word(&t, crc, data[1]);
-        crc = crc32_word(&t, crc, data[2]);
-        crc = crc32_word(&t, crc, data[3]);
-        data += 4;
+    const uint32_t *const quads_end = &data[words & ~3u];
+    while (word != quads_end) {
+        c = crc32_word(&t, c, word[0]);
+        c = crc32_word(&t, c, word[1]);
+        c = crc32_word(&t, c, word[2]);
+        c = crc32_word(&t, c, word[3]);
+        word = &word[4];
     }
-    while (data != end) {
-        crc = crc32_word(&t, crc, *data++);
+    while (word != end) {
+        c = crc32_word(&t, c, *word);
+        ++word;
     }
+    return c;
 #endif
-    return crc;
 }
 #else
 typedef char FLEXCTL_CRC_EMPTY_UNIT; /* ISO C: a translation unit must not be empty */
