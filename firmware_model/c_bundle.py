@@ -51,7 +51,7 @@ const int32_t tanh_values_q30[TANH_SEGMENTS + 1] = {{
 {body([str(v) for v in tanh])}
 }};
 
-const int32_t sine_values_q30[(1 << SINE_SEGMENTS_LOG2) + 1] = {{
+const int32_t sine_values_q30[((uint32_t)1 << SINE_SEGMENTS_LOG2) + 1u] = {{
 {body([str(v) for v in sine])}
 }};
 

@@ -61,7 +61,7 @@ int16_t sin_q15(const trig_table_t *table, int32_t counts)
 /* cos of the encoder angle in Q15 (+1.0 clamped to 32767): sine a quarter turn ahead. */
 int16_t cos_q15(const trig_table_t *table, int32_t counts)
 {
-    const uint32_t phase = trig_phase(table, counts) + (1u << (PHASE_BITS - 2)); /* wraps mod 2^32 */
+    const uint32_t phase = trig_phase(table, counts) + ((uint32_t)1 << (PHASE_BITS - 2u)); /* wraps mod 2^32 */
     return sat16(rshift_round(sin_phase_q30(phase), TABLE_FRAC_BITS - 15u), 0);
 }
 

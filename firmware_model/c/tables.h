@@ -22,12 +22,12 @@
 #define TABLE_FRAC_BITS 30u     /* table entries are Q1.30 in int32 */
 #define TANH_SEGMENT_LOG2 7     /* tanh segments are 2^-7 wide */
 #define TANH_SEGMENTS 1024      /* segments covering [0, 8) */
-#define SINE_SEGMENTS_LOG2 10   /* 2^10 sine segments per revolution */
-#define PHASE_BITS 32           /* phase: unsigned Q32 fraction of a revolution */
+#define SINE_SEGMENTS_LOG2 10u  /* 2^10 sine segments per revolution */
+#define PHASE_BITS 32u          /* phase: unsigned Q32 fraction of a revolution */
 #define CRC32_INIT 0xFFFFFFFFu  /* start value; the finished CRC is crc ^ CRC32_INIT */
 
 extern const int32_t tanh_values_q30[TANH_SEGMENTS + 1];            /* round(tanh(i/128) 2^30) */
-extern const int32_t sine_values_q30[(1 << SINE_SEGMENTS_LOG2) + 1]; /* round(sin(2 pi i/1024) 2^30) */
+extern const int32_t sine_values_q30[((uint32_t)1 << SINE_SEGMENTS_LOG2) + 1u]; /* round(sin(2 pi i/1024) 2^30) */
 extern const uint32_t crc32_table[4][256];
 
 /* TanhTable for pre-activations with P fractional bits (tables.py TanhTable slots). */
