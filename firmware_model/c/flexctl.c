@@ -413,7 +413,7 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
         fault(ctl, FLEXCTL_FAULT_ENVELOPE);
     }
     cost_terms(ctl);
-    run = (uint8_t)(ctl->state == FLEXCTL_STATE_RUN);
+    run = (uint8_t)(ctl->state == FLEXCTL_STATE_RUN); /* not "? 1u : 0u": GCC's code differs (docs/misra.md) */
     if ((run != 0u) && (ctl->prev_ran != 0u) && (ctl->learning_enabled != 0u)) {
         learn(ctl);
     }
@@ -485,7 +485,7 @@ void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out)
 int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
 {
     const flexctl_params_t *p = ctl->params;
-    const uint32_t n_hidden = p->hidden_units * FLEXCTL_COLUMNS;
+    const uint32_t n_hidden = p->hidden_units * FLEXCTL_COLUMNS; /* not COLUMNS: GCC's code differs (docs/misra.md) */
     const uint32_t n_output = p->hidden_units + 1u;
     const int64_t lim = p->master_limit_qm;
     uint32_t k;
