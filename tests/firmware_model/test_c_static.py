@@ -17,12 +17,12 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.c_bundle import C_DIR, export_bundle
+from firmware_model.c_bundle import export_bundle
 from firmware_model.config import ControllerConfig
 from hil.can.protocol import DBC_PATH
 
 ROOT = Path(__file__).resolve().parents[2]
-DEVIATIONS = C_DIR / "misra_deviations.txt"
+DEVIATIONS = ROOT / "firmware_model" / "c" / "misra_deviations.txt"
 DOC = ROOT / "docs" / "misra.md"
 
 CPPCHECK_VERSION = "Cppcheck 2.10"
