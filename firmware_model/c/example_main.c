@@ -26,15 +26,8 @@ static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;      /* flash */
 static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
 static flexctl_t ctl;                                             /* RAM */
 static uint16_t sample_counter;
-static uint8_t tx_counter;
 #define SECOC_AUTH_ID ((uint32_t)FLEXLINK_CAN_SEC_OC_AUTH_FRAME_ID + FLEXLINK_NODE_ID)
-/* sequence 0: CRC only, the SecOC freshness value orders these streams */
-static flexlink_e2e_checker_t mode_checker = {.data_id = (uint16_t)MODE_COMMAND_ID, .max_delta = 3u, .sequence = 0u};
-static flexlink_e2e_checker_t auth_checker = {.data_id = (uint16_t)SECOC_AUTH_ID, .max_delta = 3u, .sequence = 0u};
 static flexlink_secoc_key_t secoc_key;                 /* RAM, expanded from hal_secoc_key() at start-up */
-static flexlink_secoc_freshness_t mode_freshness;      /* the last authenticated ModeCommand FV */
-static uint8_t pending_mode[8];                        /* the last ModeCommand, waiting for its SecOcAuth */
-static uint8_t mode_pending;
 
 /* Host mode commands (ModeCommand.command values of flexlink.dbc). */
 static void apply_mode_command(uint8_t command)
@@ -57,9 +50,15 @@ static void apply_mode_command(uint8_t command)
  * between cannot make the genuine one fail). */
 static void receive_host_frames(void)
 {
+    /* sequence 0: CRC only, the SecOC freshness value orders these streams */
+    static flexlink_e2e_checker_t mode_checker = {.data_id = (uint16_t)MODE_COMMAND_ID, .max_delta = 3u, .sequence = 0u};
+    static flexlink_e2e_checker_t auth_checker = {.data_id = (uint16_t)SECOC_AUTH_ID, .max_delta = 3u, .sequence = 0u};
+    static flexlink_secoc_freshness_t mode_freshness; /* the last authenticated ModeCommand FV */
+    static uint8_t pending_mode[8];                   /* the last ModeCommand, waiting for its SecOcAuth */
+    static uint8_t mode_pending;
     uint32_t id;
     uint8_t data[8];
-    while (hal_can_receive(&id, data)) {
+    while (hal_can_receive(&id, data) != 0) {
         if (id == MODE_COMMAND_ID) {
             uint32_t i;
             if (flexlink_e2e_check(&mode_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK) {
@@ -69,26 +68,29 @@ static void receive_host_frames(void)
                 pending_mode[i] = data[i];
             }
             mode_pending = 1u;
-        } else if (id == SECOC_AUTH_ID && mode_pending != 0u) {
+        } else if ((id == SECOC_AUTH_ID) && (mode_pending != 0u)) {
             struct flexlink_can_sec_oc_auth_t auth;
             struct flexlink_can_mode_command_t mode;
-            if (flexlink_e2e_check(&auth_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK
-                || flexlink_can_sec_oc_auth_unpack(&auth, data, sizeof data) != 0
-                || auth.secured_message != FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_MODE_COMMAND_CHOICE) {
+            if ((flexlink_e2e_check(&auth_checker, data, (uint32_t)sizeof data) != FLEXLINK_E2E_OK)
+                || (flexlink_can_sec_oc_auth_unpack(&auth, data, sizeof data) != 0)
+                || (auth.secured_message != FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_MODE_COMMAND_CHOICE)) {
                 continue;
             }
-            if (flexlink_secoc_verify(&secoc_key, &mode_freshness, (uint16_t)MODE_COMMAND_ID, pending_mode, 1u,
-                                      auth.freshness, auth.mac)
-                && flexlink_can_mode_command_unpack(&mode, pending_mode, sizeof pending_mode) == 0) {
+            if ((flexlink_secoc_verify(&secoc_key, &mode_freshness, (uint16_t)MODE_COMMAND_ID, pending_mode, 1u,
+                                       auth.freshness, auth.mac) != 0)
+                && (flexlink_can_mode_command_unpack(&mode, pending_mode, sizeof pending_mode) == 0)) {
                 mode_pending = 0u;
                 apply_mode_command(mode.command);
             }
+        } else {
+            /* another node's frame or a SecOcAuth without a pending ModeCommand: ignored */
         }
     }
 }
 
 static void send_torque_frame(const flexctl_command_t *cmd)
 {
+    static uint8_t tx_counter;
     struct flexlink_can_torque_command_t frame;
     flexctl_status_t status;
     uint8_t data[8];
@@ -116,13 +118,13 @@ void control_isr(void)
     uint32_t i;
 
     receive_host_frames();
-    if (!hal_sensor_fresh()) {
+    if (hal_sensor_fresh() == 0) {
         flexctl_sensor_timeout(&ctl); /* latches FAULT; this step commands zero torque */
     }
     m.encoder_counts = hal_encoder_counts();
     m.setpoint_counts = 0; /* from the Setpoint frame (FLEXLINK_CAN_SETPOINT_FRAME_ID) in a real drive */
     m.tip_truth_counts = 0;
-    for (i = 0; i < FLEXCTL_MAX_GAUGES; ++i) {
+    for (i = 0u; i < FLEXCTL_MAX_GAUGES; ++i) {
         m.strain_adc[i] = 0;
     }
     hal_strain_adc(m.strain_adc, params.gauge_count);
@@ -141,11 +143,12 @@ int main(void)
     }
     {
         uint8_t raw[FLEXLINK_SECOC_KEY_BYTES];
+        volatile uint8_t *const wipe = raw; /* volatile: the compiler must not drop the dead stores */
         uint32_t i;
         hal_secoc_key(raw);
         flexlink_secoc_init(&secoc_key, raw);
         for (i = 0u; i < FLEXLINK_SECOC_KEY_BYTES; ++i) {
-            raw[i] = 0u; /* the raw key does not stay on the stack */
+            wipe[i] = 0u; /* the raw key does not stay on the stack */
         }
     }
     flexctl_arm(&ctl);
