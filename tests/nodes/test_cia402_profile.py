@@ -18,9 +18,12 @@ from hil.core.settings import prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
-from hil.nodes.drives.cia402 import CiA402Link, drive_torque_nm
+from hil.can.id_plan import DEFAULT_MASTER_NODE_ID, canopen_master_ids, collisions, default_roles
+from hil.nodes.drives.cia402 import MASTER_HEARTBEAT_PERIOD_S, CiA402Link, drive_torque_nm
 from hil.nodes.drives.emulated_cia402 import (
+    CONSUMER_HEARTBEAT_MS,
     EMCY_COMMUNICATION,
+    EMCY_HEARTBEAT,
     EMCY_OVER_CURRENT,
     EMCY_RPDO_TIMEOUT,
     EmulatedCiA402Plant,
@@ -265,6 +268,52 @@ def test_lost_heartbeat_faults_the_link_and_disables_the_controller() -> None:
     bus.until(lambda: link.fault is not None, 2.0)
     assert link.fault.startswith("heartbeat lost") and controller.stats.drive_faults == 1
     assert controller.state == ControllerState.READY and plant.state == states.READY_TO_SWITCH_ON
+
+
+def test_the_master_sends_its_heartbeat_every_100_ms_and_its_id_collides_with_nothing() -> None:
+    parts = _parts()
+    plant, controller, _ = _wired(parts, lockstep=False)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    bus.until(lambda: False, 1.0)
+    master = cia301.HEARTBEAT_BASE + DEFAULT_MASTER_NODE_ID
+    beats = [f for f in bus.to_plant if f.arbitration_id == master]
+    assert all(bytes(f.data) == bytes((cia301.STATE_OPERATIONAL,)) for f in beats)
+    assert len(beats) == pytest.approx(1.0 / MASTER_HEARTBEAT_PERIOD_S, abs=1)
+    assert master in canopen_master_ids() and collisions(default_roles()) == {}
+
+
+def test_a_lost_master_heartbeat_faults_the_drive_within_its_consumer_time() -> None:
+    parts = _parts()
+    plant, controller, _ = _wired(parts, lockstep=False)
+    assert plant.consumer_heartbeats() == {DEFAULT_MASTER_NODE_ID: CONSUMER_HEARTBEAT_MS / 1000}
+    master = cia301.HEARTBEAT_BASE + DEFAULT_MASTER_NODE_ID
+    silent_from_s = 0.5
+    bus = _Bus(plant, controller, drop=lambda frame, now_s, to: now_s >= silent_from_s and frame.arbitration_id == master)
+    bus.enable()
+    end_s = bus.until(lambda: plant.state == states.FAULT, 2.0)
+    last_beat_s = max(f.timestamp for f in bus.to_plant if f.arbitration_id == master)
+    assert plant.state == states.FAULT and plant.emcy_sent[-1] == EMCY_HEARTBEAT and plant.command_nm == 0.0
+    assert CONSUMER_HEARTBEAT_MS / 1000 < end_s - last_beat_s <= CONSUMER_HEARTBEAT_MS / 1000 + 2 * TICK_S
+    assert any(f.arbitration_id == cia301.EMCY_BASE + DRIVE and f.data[:2] == EMCY_HEARTBEAT.to_bytes(2, "little")
+               for f in bus.to_controller)
+
+
+def test_a_drive_monitors_the_master_only_after_its_first_heartbeat() -> None:
+    parts = _parts()
+    plant, _, _ = _wired(parts, lockstep=False)
+    assert not any(f.arbitration_id == cia301.EMCY_BASE + DRIVE for f in plant.poll(0.0) + plant.poll(5.0))
+    plant.on_frame(cia301.heartbeat(DEFAULT_MASTER_NODE_ID, cia301.STATE_OPERATIONAL), 5.0)
+    assert EMCY_HEARTBEAT not in plant.emcy_sent and plant.poll(5.2) is not None
+    plant.poll(5.0 + CONSUMER_HEARTBEAT_MS / 1000 + 0.01)
+    assert plant.emcy_sent == [EMCY_HEARTBEAT] and plant.state == states.FAULT
+
+
+@pytest.mark.parametrize("kwargs, field", [({"master_node_id": 0}, "master_node_id"),
+                                           ({"master_node_id": DRIVE}, "node_id")])
+def test_bad_master_node_ids_are_refused(kwargs, field) -> None:
+    with pytest.raises(ValueError, match=field):
+        CiA402Link(DRIVE, 4096, 0.008, 2.0, **kwargs)
 
 
 def test_a_wrong_encoder_resolution_is_a_drive_fault_before_any_torque() -> None:

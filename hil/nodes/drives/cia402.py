@@ -13,6 +13,13 @@ NMT start; then the state machine by SDO (read 0x6041, write 0x6040: fault reset
 0x06, switch on 0x07, enable operation 0x0F) until OPERATION ENABLED. SDO aborts, a missing SDO
 answer within ``SDO_TIMEOUT_S`` or a wrong encoder resolution are drive faults.
 
+Master heartbeat: from its first ``poll`` the link produces the master's own CANopen heartbeat
+(0x700 + ``master_node_id``, default ``hil.can.id_plan.DEFAULT_MASTER_NODE_ID`` = 127, NMT state
+OPERATIONAL) every ``MASTER_HEARTBEAT_PERIOD_S``, so that the drive's consumer heartbeat 0x1016
+(an entry for node 127) trips the drive's fault reaction when the master stops. Node id 127 is
+the highest CANopen node id: no drive at its default id (1) and no flexlink or gauge id
+(0x680..0x6FF) collides with 0x77F; a drive configured to node id 127 is refused.
+
 Running: the link sends SYNC with the CiA 301 counter (1..240) every ``period_s`` of ``now_s``
 (``lockstep``: as soon as the torque answering the previous SYNC is out, or
 ``LOCKSTEP_SYNC_TIMEOUT_S`` after it when none came). The TPDO1 after SYNC c is one feedback
@@ -35,6 +42,7 @@ from dataclasses import dataclass
 
 import can
 
+from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.base import DriveLink, DriveSample
@@ -42,6 +50,8 @@ from hil.nodes.drives.base import DriveLink, DriveSample
 HEARTBEAT_PRODUCER_MS = 100
 HEARTBEAT_TIMEOUT_S = 0.35
 """Heartbeat consumer time: 3.5 producer periods."""
+MASTER_HEARTBEAT_PERIOD_S = 0.1
+"""The master's own heartbeat producer period [s] (what the drive's 0x1016 entry watches)."""
 SDO_TIMEOUT_S = 0.5
 LOCKSTEP_SYNC_TIMEOUT_S = 0.5
 STATE_STEPS_MAX = 6
@@ -95,8 +105,15 @@ class CiA402Link(DriveLink):
     profile = "cia402"
 
     def __init__(self, node_id: int, counts_per_rev: int, period_s: float, torque_limit_nm: float, *,
-                 lockstep: bool = False, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> None:
+                 lockstep: bool = False, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
+                 master_node_id: int = DEFAULT_MASTER_NODE_ID) -> None:
         cia301.check_node_id(node_id)
+        if not isinstance(master_node_id, int) or not 1 <= master_node_id <= cia301.NODE_ID_MAX:
+            raise ValueError(f"master_node_id = {master_node_id!r} is not allowed; "
+                             f"allowed 1 <= master_node_id <= {cia301.NODE_ID_MAX}")
+        if node_id == master_node_id:
+            raise ValueError(f"cia402 node_id = {node_id} is the master's own node id; allowed 1 <= node_id <= "
+                             f"{cia301.NODE_ID_MAX}, node_id != {master_node_id}")
         if not isinstance(counts_per_rev, int) or not 1 <= counts_per_rev <= 1 << 24:
             raise ValueError(f"counts_per_rev = {counts_per_rev!r} is not allowed; allowed 1 <= counts_per_rev <= 2**24")
         if not 1e-4 <= period_s <= 1.0:
@@ -104,6 +121,7 @@ class CiA402Link(DriveLink):
         if not (math.isfinite(torque_limit_nm) and torque_limit_nm > 0):
             raise ValueError(f"torque_limit_nm = {torque_limit_nm!r} is not allowed; allowed a torque > 0 [N*m]")
         self.node_id = node_id
+        self.master_node_id = master_node_id
         self.counts_per_rev = counts_per_rev
         self.period_s = period_s
         self.torque_limit_nm = torque_limit_nm
@@ -131,6 +149,7 @@ class CiA402Link(DriveLink):
         self._next_sync_s: float | None = None
         self._cycle_done = True
         self._last_heartbeat_s: float | None = None
+        self._next_master_heartbeat_s: float | None = None
         self._sampling = False
         self._encoder_increments = 0
 
@@ -299,7 +318,8 @@ class CiA402Link(DriveLink):
         return cia301.frame(cia301.RPDO1_BASE + self.node_id, struct.pack("<Hh", self._controlword, permille), now_s)
 
     def poll(self, now_s: float) -> list[can.Message]:
-        """The next SDO of the enable script, SYNC when due, the heartbeat consumer and SDO timeouts."""
+        """The next SDO of the enable script, SYNC and the master's heartbeat when due, the heartbeat
+        consumer and SDO timeouts; ``now_s`` [s, wall clock in both timings]."""
         if self._sdo_pending is not None and now_s - self._sdo_sent_s > SDO_TIMEOUT_S:
             pending = self._sdo_pending
             self._set_fault(f"no SDO answer for 0x{pending.index:04X}:{pending.subindex:02X} within {SDO_TIMEOUT_S} s")
@@ -307,6 +327,9 @@ class CiA402Link(DriveLink):
                 and now_s - self._last_heartbeat_s > self.heartbeat_timeout_s):
             self._set_fault(f"heartbeat lost (none for {self.heartbeat_timeout_s} s)")
         frames = self._take_outbox()
+        if self._next_master_heartbeat_s is None or now_s >= self._next_master_heartbeat_s:
+            self._next_master_heartbeat_s = now_s + MASTER_HEARTBEAT_PERIOD_S
+            frames.append(cia301.heartbeat(self.master_node_id, cia301.STATE_OPERATIONAL, now_s))
         if self._running and self._sync_due(now_s):
             self._sync_counter = cia301.next_sync_counter(self._sync_counter)
             self.syncs_sent += 1

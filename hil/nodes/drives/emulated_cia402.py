@@ -24,7 +24,13 @@ torque. Watchdog: no RPDO torque for ``watchdog_timeout_s`` of plant time in OPE
 (EMCY 0x8250, RPDO timeout) or no SYNC for ``sync_timeout_s`` of wall time (EMCY 0x8100,
 communication): FAULT, zero torque. FAULT holds zero torque until a fault reset (controlword bit 7
 rising edge): SWITCH ON DISABLED, EMCY 0x0000 (error reset), the watchdog re-armed. The
-heartbeat (0x700 + n) goes out every 0x1017 ms of the ``poll`` clock, beside HeartbeatPlant. The
+heartbeat (0x700 + n) goes out every 0x1017 ms of the ``poll`` clock, beside HeartbeatPlant.
+
+Consumer heartbeat 0x1016 (CiA 301; entry = producer node id << 16 | time [ms], 0 = unused; the
+EDS default watches the master, node 127, with ``CONSUMER_HEARTBEAT_MS``): an entry is monitored
+from the first heartbeat of its producer; no heartbeat of it for its time on the ``poll`` clock is
+the heartbeat event: FAULT (the fault reaction: zero torque), EMCY 0x8130 (heartbeat error); the
+entry is monitored again from the producer's next heartbeat. The
 node serves as a standalone emulated drive for any CANopen master (``flexlink plant --drive
 cia402``): ``run_on_sync`` is its I/O loop.
 """
@@ -57,6 +63,9 @@ GAUGE_COUNTER_MODULUS = 256
 EMCY_OVER_CURRENT = 0x2310
 EMCY_RPDO_TIMEOUT = 0x8250
 EMCY_COMMUNICATION = 0x8100
+EMCY_HEARTBEAT = 0x8130
+CONSUMER_HEARTBEAT_MS = 300
+"""The EDS default of 0x1016:1's time [ms] (three periods of the master's 100 ms heartbeat)."""
 ERROR_REGISTER_GENERIC, ERROR_REGISTER_CURRENT, ERROR_REGISTER_COMMUNICATION = 0x01, 0x02, 0x10
 TPDO_CHANNELS = ((0x1800, 0x1A00), (0x1801, 0x1A01))
 RPDO_CHANNELS = ((0x1400, 0x1600),)
@@ -84,7 +93,9 @@ class EmulatedCiA402Plant(PlantNode):
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, drive_node_id: int = 1,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
-                 sync_timeout_s: float | None = None, log: StepLog | None = None, *, key: Key) -> None:
+                 sync_timeout_s: float | None = None, log: StepLog | None = None, *, key: Key,
+                 consumer_heartbeat_s: float | None = None) -> None:
+        """``consumer_heartbeat_s``: the time of 0x1016:1 [s] (None: the EDS default, ``CONSUMER_HEARTBEAT_MS``)."""
         super().__init__(plant, reference, node_id, watchdog_timeout_s, log, key=key)
         cia301.check_node_id(drive_node_id)
         if len(plant.config.gauge_xi) > 2:
@@ -103,6 +114,12 @@ class EmulatedCiA402Plant(PlantNode):
         self.od._write_callbacks.remove(self.od.nmt.on_write)  # the heartbeat is produced by ``poll``, no thread
         self.od.add_write_callback(self._on_write)
         self._put(0x608F, 1, "<I", plant.encoder.counts_per_rev)
+        if consumer_heartbeat_s is not None:
+            if not 0.001 <= consumer_heartbeat_s <= 65.535:
+                raise ValueError(f"consumer_heartbeat_s = {consumer_heartbeat_s!r} is out of range; "
+                                 "allowed 0.001 <= consumer_heartbeat_s <= 65.535 [s]")
+            entry = self._get(0x1016, 1, "<I")
+            self._put(0x1016, 1, "<I", entry & 0x00FF_0000 | round(consumer_heartbeat_s * 1000))
         self.nmt_state = cia301.STATE_PRE_OPERATIONAL
         self.state = states.SWITCH_ON_DISABLED
         self.sampling = False
@@ -115,6 +132,8 @@ class EmulatedCiA402Plant(PlantNode):
         self._fault_injected = False
         self._last_counts = 0
         self._last_sync_s: float | None = None
+        self._producer_heard_s: dict[int, float] = {}
+        """Last heartbeat [s, ``on_frame`` clock] of each producer a 0x1016 entry watches, while monitored."""
         self._next_drive_heartbeat_s: float | None = None
         self._next_idle_heartbeat_s: float | None = None
         self._now_s = 0.0
@@ -198,11 +217,13 @@ class EmulatedCiA402Plant(PlantNode):
 
     # -- frames in ----------------------------------------------------------------------------
     def receive_filters(self) -> list[dict[str, int | bool]]:
-        """HeartbeatController of the flexlink node id, NMT, SYNC, this drive's SDO request and RPDO1 ids."""
+        """HeartbeatController of the flexlink node id, NMT, SYNC, this drive's SDO request and RPDO1 ids
+        and the CANopen heartbeats (0x700..0x77F, for the consumer heartbeat 0x1016)."""
         ids = (cia301.NMT_ID, cia301.SYNC_ID, cia301.SDO_RX_BASE + self.drive_node_id,
                cia301.RPDO1_BASE + self.drive_node_id)
         return [*receive_filters(("HeartbeatController",), self.node_id),
-                *({"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids)]
+                *({"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids),
+                {"can_id": cia301.HEARTBEAT_BASE, "can_mask": 0x780, "extended": False}]
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """NMT, SYNC, SDO and RPDOs of this drive; the frames to send at once (TPDOs, SDO answers, ...)."""
@@ -218,6 +239,9 @@ class EmulatedCiA402Plant(PlantNode):
         elif can_id == cia301.SDO_RX_BASE + self.drive_node_id and len(data) == 8:
             if self.nmt_state != cia301.STATE_STOPPED:
                 self.od.sdo.on_request(can_id, data, now_s)
+        elif cia301.HEARTBEAT_BASE < can_id <= cia301.HEARTBEAT_BASE + cia301.NODE_ID_MAX:
+            if data and can_id - cia301.HEARTBEAT_BASE in self.consumer_heartbeats():
+                self._producer_heard_s[can_id - cia301.HEARTBEAT_BASE] = now_s
         elif self.nmt_state == cia301.STATE_OPERATIONAL and self._on_rpdo(can_id, data):
             if self.in_sample and self.answered:
                 frames = self.end_sample()
@@ -231,6 +255,24 @@ class EmulatedCiA402Plant(PlantNode):
         for message in out:
             message.timestamp = now_s
         return out
+
+    def consumer_heartbeats(self) -> dict[int, float]:
+        """Producer node id -> consumer time [s] of each used 0x1016 entry (node id and time non-zero)."""
+        entries = {}
+        for sub in range(1, self._get(0x1016, 0, "<B") + 1):
+            entry = self._get(0x1016, sub, "<I")
+            node, time_ms = (entry >> 16) & 0x7F, entry & 0xFFFF
+            if node and time_ms:
+                entries[node] = time_ms / 1000
+        return entries
+
+    def _check_consumer_heartbeats(self, now_s: float) -> None:
+        """The heartbeat event of every monitored producer silent for its consumer time."""
+        for node, time_s in self.consumer_heartbeats().items():
+            heard_s = self._producer_heard_s.get(node)
+            if heard_s is not None and now_s - heard_s > time_s:
+                del self._producer_heard_s[node]  # monitored again from its next heartbeat
+                self._fault(EMCY_HEARTBEAT, ERROR_REGISTER_GENERIC | ERROR_REGISTER_COMMUNICATION)
 
     def _on_nmt(self, command: int) -> None:
         if command == cia301.NMT_START:
@@ -331,7 +373,9 @@ class EmulatedCiA402Plant(PlantNode):
     # -- the clock of the I/O loop -------------------------------------------------------------
     def poll(self, now_s: float) -> list[can.Message]:
         """The heartbeat every 0x1017 ms, HeartbeatPlant every ``HEARTBEAT_PERIOD_S`` until the samples start
-        (afterwards it goes with the samples) and the SYNC-loss watchdog, on the loop's clock ``now_s`` [s]."""
+        (afterwards it goes with the samples), the consumer heartbeat 0x1016 and the SYNC-loss watchdog,
+        on the loop's clock ``now_s`` [s]."""
+        self._check_consumer_heartbeats(now_s)
         if not self.sampling and (self._next_idle_heartbeat_s is None or now_s >= self._next_idle_heartbeat_s):
             self._next_idle_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
             self.pending.append(self.heartbeat(now_s))

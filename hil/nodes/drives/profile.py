@@ -28,7 +28,8 @@ from hil.nodes.step_log import StepLog
 
 DRIVE_KEYS = {"profile", "node_id", "fault_at_s"}
 LOCKSTEP_HEARTBEAT_TIMEOUT_S = 2.0
-"""cia402 heartbeat consumer time in lock-step runs (the heartbeat is on the wall clock there too)."""
+"""cia402 heartbeat consumer time [s] in lock-step runs, of the master and of the emulated drive (0x1016)
+(the heartbeat is on the wall clock there too)."""
 
 
 @dataclass(frozen=True)
@@ -86,12 +87,14 @@ def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node
                lockstep: bool = False, *, key: Key) -> PlantNode:
     """The plant node that emulates the profile's drive (and gauge node); ``stream_idle``: odrive only;
     ``log``: where its per-sample records go (None: RAM); ``lockstep``: cia402's SYNC-loss watchdog
-    waits ``LOCKSTEP_SYNC_TIMEOUT_S`` * 4 of wall time (real time: ``watchdog_timeout_s``); ``key``
+    waits ``LOCKSTEP_SYNC_TIMEOUT_S`` * 4 of wall time (real time: ``watchdog_timeout_s``) and its
+    consumer heartbeat 0x1016 ``LOCKSTEP_HEARTBEAT_TIMEOUT_S`` (real time: the EDS's); ``key``
     authenticates the Setpoint frames (and the flexlink profile's sensor samples)."""
     if settings.profile == "cia402":
         sync_timeout_s = 4 * LOCKSTEP_SYNC_TIMEOUT_S if lockstep else watchdog_timeout_s
         return EmulatedCiA402Plant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
-                                   settings.fault_at_s, sync_timeout_s, log, key=key)
+                                   settings.fault_at_s, sync_timeout_s, log, key=key,
+                                   consumer_heartbeat_s=LOCKSTEP_HEARTBEAT_TIMEOUT_S if lockstep else None)
     if settings.profile == "odrive":
         return EmulatedODrivePlant(plant, reference, node_id, settings.node_id, watchdog_timeout_s,
                                    settings.fault_at_s, stream_idle, log, key=key)
