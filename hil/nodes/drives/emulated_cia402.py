@@ -15,7 +15,9 @@ transmission type 255) and only in OPERATION ENABLED with modes of operation 0x6
 SYNC c (NMT OPERATIONAL): the drive sends the synchronous TPDOs (type n: every n-th SYNC) and,
 once the drive reached OPERATION ENABLED, the plant samples: the TPDOs carry sample k and the
 gauge node sends GaugeFrame with ``sync_counter`` = c (the SYNC's counter byte, or the number of
-SYNCs mod 256 for an empty SYNC). The RPDO answering it ends the sample at once (the torque
+SYNCs mod 256 for an empty SYNC). The gauge node is a node of its own: it answers every SYNC, also
+while the drive is not OPERATIONAL or not sampling (then with the last sampled strain, 0 before
+the first sample), as a pre-flight check sees it. The RPDO answering it ends the sample at once (the torque
 holds until the next RPDO); a sample still unanswered at the next SYNC is ended there. Before
 OPERATION ENABLED the TPDOs carry the last sampled position (0 before the first sample).
 
@@ -125,7 +127,9 @@ class EmulatedCiA402Plant(PlantNode):
         self.sampling = False
         self.sample_limit: int | None = None
         self.syncs = 0
+        self.gauge_syncs = 0
         self.sync_counter = 0
+        self._last_strain = (0, 0)
         self.emcy_sent: list[int] = []
         self.torque_ignored = 0
         self.pending: list[can.Message] = [cia301.heartbeat(drive_node_id, cia301.STATE_BOOTUP)]
@@ -312,16 +316,18 @@ class EmulatedCiA402Plant(PlantNode):
         return entries
 
     def _on_sync(self, counter: int | None, now_s: float) -> list[can.Message]:
+        self.gauge_syncs += 1
+        self.sync_counter = (self.gauge_syncs % GAUGE_COUNTER_MODULUS) if counter is None else counter
         if self.nmt_state != cia301.STATE_OPERATIONAL:
-            return []
+            return [self._gauge_frame(self._last_strain, now_s)]
         self._last_sync_s = now_s
         self.syncs += 1
-        self.sync_counter = (self.syncs % GAUGE_COUNTER_MODULUS) if counter is None else counter
         frames = self.end_sample() if self.in_sample else []
         self.sampling |= self.operation_enabled
         if self.sampling and (self.sample_limit is None or self.plant.periods < self.sample_limit):
             return frames + self.begin_sample(now_s)
-        return frames + self._tpdos(now_s)
+        idle_gauge = [] if self.sampling else [self._gauge_frame(self._last_strain, now_s)]  # none past sample_limit
+        return frames + self._tpdos(now_s) + idle_gauge
 
     def _tpdos(self, now_s: float) -> list[can.Message]:
         """The synchronous TPDOs due at this SYNC (transmission type n: every n-th SYNC)."""
@@ -350,11 +356,14 @@ class EmulatedCiA402Plant(PlantNode):
         self._put(0x6064, 0, "<i", counts)
         self._put(0x606C, 0, "<i", velocity)
         self._put(0x6077, 0, "<h", round(self.command_nm / self.rated_torque_nm * 1000))
-        strain = (*sample.strain_adc, 0)[:2]
-        gauge = self.encoder.encode("GaugeFrame", {
+        self._last_strain = (*sample.strain_adc, 0)[:2]
+        return [*self._tpdos(now_s), self._gauge_frame(self._last_strain, now_s)]
+
+    def _gauge_frame(self, strain: tuple[int, int], now_s: float) -> can.Message:
+        """The gauge node's GaugeFrame for the current SYNC: strain ADC codes of gauges 0 and 1."""
+        return self.encoder.encode("GaugeFrame", {
             "sync_counter": self.sync_counter, "strain_adc_0": strain[0], "strain_adc_1": strain[1],
             "strain_fault": 0}, timestamp_s=now_s)
-        return [*self._tpdos(now_s), gauge]
 
     def end_sample(self) -> list[can.Message]:
         """As the base node; the watchdog runs only in OPERATION ENABLED."""
