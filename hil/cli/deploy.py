@@ -11,7 +11,7 @@ from hil.core.errors import ConfigError
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
 from hil.rig.deploy import Limits, deploy_run
-from hil.rig.preflight import listen_odrive, odrive_checklist
+from hil.rig.preflight import CheckItem, cia402_checklist, format_checklist, listen_cia402, listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
@@ -21,14 +21,16 @@ EXIT_FAILED = 1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``flexlink deploy``: the ``check`` sub-command."""
+    """Arguments of ``flexlink deploy``: the ``check`` and ``run`` sub-commands (``--drive odrive|cia402``)."""
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     check = actions.add_parser("check", help="pre-flight checklist; exit 1 on any failed line", description=HELP)
     add_bus_arguments(check)
     add_scenario_arguments(check)
     check.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
-                       help="the drive's configured torque limit [N*m] (CANSimple cannot read it back)")
-    check.add_argument("--drive-watchdog-s", type=float, metavar="S", help="the drive's configured watchdog timeout [s]")
+                       help="odrive: the drive's configured torque limit [N*m] (CANSimple cannot read it back; "
+                       "cia402 reads 0x6072)")
+    check.add_argument("--drive-watchdog-s", type=float, metavar="S",
+                       help="odrive: the drive's configured watchdog timeout [s] (cia402 reads 0x1016)")
     check.add_argument("--listen-s", type=float, default=1.0, help="how long to listen [s] (default 1, 0.3..30)")
     check.add_argument("--json", action="store_true", help="print the checklist as JSON")
     check.set_defaults(_action=_check)
@@ -55,6 +57,8 @@ def _run(args: argparse.Namespace) -> int:
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
         scenario = scenario_from_args(args)
+    if scenario.drive.profile not in ("odrive", "cia402"):
+        raise ConfigError(f"drive = {scenario.drive.profile!r} is not allowed in deploy run; allowed odrive, cia402")
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
     stop = StopFlag()
@@ -71,20 +75,31 @@ def _check(args: argparse.Namespace) -> int:
         raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
     with validating():
         scenario = scenario_from_args(args)
-    if scenario.drive.profile != "odrive":
-        raise ConfigError(f"deploy check supports --drive odrive only (got {scenario.drive.profile!r}; "
-                       "cia402 is not implemented yet)")
+    profile = scenario.drive.profile
+    if profile not in ("odrive", "cia402"):
+        raise ConfigError(f"drive = {profile!r} is not allowed in deploy check; allowed odrive, cia402")
+    if profile == "cia402":
+        for option in ("drive_torque_limit_nm", "drive_watchdog_s"):
+            if getattr(args, option) is not None:
+                raise ConfigError(f"{option} is not allowed with --drive cia402; allowed with --drive odrive only "
+                                  "(the cia402 check reads the drive's own 0x6072 and 0x1016)")
     with validating():
         config = prepare(scenario.settings).config
+    node_id = scenario.drive.node_id
     with ExitStack() as stack:
         bus, spec = open_bus_from_args(args, stack)
-        heard = listen_odrive(bus, scenario.drive.node_id, scenario.node_id, args.listen_s)
-    items = odrive_checklist(heard, config.period_s, config.torque_limit_nm, args.drive_torque_limit_nm,
-                             args.drive_watchdog_s)
-    if args.json:
+        if profile == "odrive":
+            items = odrive_checklist(listen_odrive(bus, node_id, scenario.node_id, args.listen_s), config.period_s,
+                                     config.torque_limit_nm, args.drive_torque_limit_nm, args.drive_watchdog_s)
+        else:
+            items = cia402_checklist(listen_cia402(bus, node_id, scenario.node_id, config.period_s, args.listen_s),
+                                     node_id, config.period_s, config.torque_limit_nm, config.encoder_counts_per_rev)
+    _print_checklist(items, f"pre-flight, {profile} node {node_id} on {spec.describe()}:", args.json)
+    return 0 if all(i.passed for i in items) else EXIT_FAILED
+
+
+def _print_checklist(items: list[CheckItem], header: str, as_json: bool) -> None:
+    if as_json:
         print(json.dumps([{"check": i.name, "passed": i.passed, "detail": i.detail} for i in items]))
     else:
-        print(f"pre-flight, odrive node {scenario.drive.node_id} on {spec.describe()}:")
-        for item in items:
-            print(f"  [{'PASS' if item.passed else 'FAIL'}] {item.name}: {item.detail}")
-    return 0 if all(i.passed for i in items) else EXIT_FAILED
+        print("\n".join([header, *format_checklist(items)]))

@@ -57,6 +57,10 @@ LOCKSTEP_SYNC_TIMEOUT_S = 0.5
 STATE_STEPS_MAX = 6
 """SDO statusword reads while walking to OPERATION ENABLED before the enable counts as failed."""
 PERMILLE = 1000
+TPDO1_TRANSMISSION_TYPE = 1
+"""TPDO1's transmission type as the master writes it (0x1800:2): synchronous, every SYNC."""
+TPDO1_MAPPING = (0x6041_0010, 0x6064_0020)
+"""TPDO1's mapping as the master writes it (0x1A00:1..2): statusword u16, position actual i32."""
 
 
 def torque_permille(torque_nm: float, rated_torque_nm: float, max_permille: int) -> int:
@@ -241,9 +245,10 @@ class CiA402Link(DriveLink):
             _Sdo(0x1400, 1, _u32(invalid | rpdo1)), _Sdo(0x1400, 2, _u8(255)), _Sdo(0x1600, 0, _u8(0)),
             _Sdo(0x1600, 1, _u32(0x6040_0010)), _Sdo(0x1600, 2, _u32(0x6071_0010)), _Sdo(0x1600, 0, _u8(2)),
             _Sdo(0x1400, 1, _u32(rpdo1)),
-            _Sdo(0x1800, 1, _u32(invalid | tpdo1)), _Sdo(0x1800, 2, _u8(1)), _Sdo(0x1A00, 0, _u8(0)),
-            _Sdo(0x1A00, 1, _u32(0x6041_0010)), _Sdo(0x1A00, 2, _u32(0x6064_0020)), _Sdo(0x1A00, 0, _u8(2)),
-            _Sdo(0x1800, 1, _u32(tpdo1)),
+            _Sdo(0x1800, 1, _u32(invalid | tpdo1)), _Sdo(0x1800, 2, _u8(TPDO1_TRANSMISSION_TYPE)),
+            _Sdo(0x1A00, 0, _u8(0)),
+            *(_Sdo(0x1A00, sub, _u32(entry)) for sub, entry in enumerate(TPDO1_MAPPING, start=1)),
+            _Sdo(0x1A00, 0, _u8(len(TPDO1_MAPPING))), _Sdo(0x1800, 1, _u32(tpdo1)),
             _Sdo(0x1801, 1, _u32(invalid | tpdo2)), _Sdo(0x1801, 2, _u8(1)), _Sdo(0x1A01, 0, _u8(0)),
             _Sdo(0x1A01, 1, _u32(0x606C_0020)), _Sdo(0x1A01, 0, _u8(1)), _Sdo(0x1801, 1, _u32(tpdo2)),
             _Sdo(0x6060, 0, struct.pack("<b", states.MODE_CYCLIC_SYNCHRONOUS_TORQUE)),

@@ -1,0 +1,180 @@
+"""``deploy check --drive cia402`` against the emulated CiA 402 drive + gauge node (python-can
+``virtual`` bus, the drive's own I/O loop ``run_on_sync`` in a thread): every line passes on a
+healthy drive, each fails alone when its item is missing, and the check never changes the drive's
+state (a watcher on the bus sees no NMT command, no SDO download, no RPDO)."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+
+import can
+import pytest
+
+from hil.can.fault_injection import SendPath
+from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
+from hil.can.protocol import Encoder, frame_id
+from hil.can.secoc import Key
+from hil.cli import main
+from hil.core.settings import prepare
+from hil.nodes.drives import cia301
+from hil.nodes.drives import cia402_states as states
+from hil.nodes.drives.emulated_cia402 import EMCY_OVER_CURRENT, EmulatedCiA402Plant, run_on_sync
+from hil.rig.preflight import cia402_checklist, listen_cia402
+from hil.rig.scenario import scenario_from_dict
+
+NODE = 3
+LISTEN_S = 1.0
+_channels = itertools.count()
+PARTS = prepare(scenario_from_dict({"name": "pf402", "drive": {"profile": "cia402", "node_id": NODE}}).settings)
+CONFIG = PARTS.config
+
+
+class _NoGauge(EmulatedCiA402Plant):
+    def _on_sync(self, counter, now_s):
+        return [f for f in super()._on_sync(counter, now_s) if f.arbitration_id != frame_id("GaugeFrame", 0)]
+
+
+def _run_check(setup=lambda node: None, node_class=EmulatedCiA402Plant, drive=True, before=()):
+    """The check against a drive prepared by ``setup(node)``; (items, the drive, every frame on the bus).
+    ``before``: frames another node sends as the check starts."""
+    channel = f"pf402-{next(_channels)}"
+    parts = prepare(scenario_from_dict({"name": "pf402", "drive": {"profile": "cia402", "node_id": NODE}}).settings)
+    node = node_class(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=1.0, sync_timeout_s=1.0,
+                      key=Key(bytes(16)))
+    setup(node)
+    stop = threading.Event()
+    watcher = can.Bus(interface="virtual", channel=channel)
+    bus = can.Bus(interface="virtual", channel=channel)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    server = threading.Thread(target=run_on_sync, args=(node, drive_bus, SendPath(drive_bus, (), seed=1), 100_000,
+                                                        stop.is_set, 60.0), daemon=True)
+    try:
+        if drive:
+            server.start()
+        for frame in before:
+            watcher.send(frame)
+        heard = listen_cia402(bus, NODE, 0, CONFIG.period_s, LISTEN_S)
+    finally:
+        stop.set()
+        if drive:
+            server.join(5.0)
+        drive_bus.shutdown()
+        bus.shutdown()
+    frames = list(iter(lambda: watcher.recv(0), None))
+    watcher.shutdown()
+    items = cia402_checklist(heard, NODE, CONFIG.period_s, CONFIG.torque_limit_nm, CONFIG.encoder_counts_per_rev)
+    return items, node, frames
+
+
+def _failed(items):
+    return {i.name for i in items if not i.passed}
+
+
+@pytest.fixture(scope="module")
+def healthy():
+    return _run_check()
+
+
+def test_a_healthy_drive_passes_every_line(healthy) -> None:
+    items, _, _ = healthy
+    assert _failed(items) == set(), [i for i in items if not i.passed]
+    assert len(items) == 13
+    by_name = {i.name: i for i in items}
+    assert "vendor id 0x00000000, product code 0x00000402, revision 0x00010000" == by_name["identity 0x1018"].detail
+    assert by_name["NMT state"].detail.startswith("PRE-OPERATIONAL")
+    assert "300 ms" in by_name["consumer heartbeat 0x1016"].detail
+
+
+def test_the_check_never_changes_the_drive_state(healthy) -> None:
+    _, node, frames = healthy
+    ids = {f.arbitration_id for f in frames}
+    assert cia301.NMT_ID not in ids and cia301.RPDO1_BASE + NODE not in ids
+    requests = [f for f in frames if f.arbitration_id == cia301.SDO_RX_BASE + NODE]
+    assert requests and all(f.data[0] == cia301.SDO_UPLOAD_REQUEST for f in requests)  # reads only
+    assert node.nmt_state == cia301.STATE_PRE_OPERATIONAL and node.state == states.SWITCH_ON_DISABLED
+    assert node.command_nm == 0.0 and node.plant.periods == 0
+
+
+def _put(index, subindex, fmt, value):
+    return lambda node: node._put(index, subindex, fmt, value)
+
+
+def _foreign_controller():
+    torque = Encoder(0).encode("TorqueCommand", {"torque_q15": 0, "sample_counter": 0, "controller_state": 0})
+    return [torque, torque, cia301.heartbeat(DEFAULT_MASTER_NODE_ID, cia301.STATE_OPERATIONAL)]
+
+
+CASES = {
+    "no drive": ({"drive": False}, {"drive found", "identity 0x1018", "device type 0x1000 = 402", "NMT state",
+                                    "statusword 0x6041", "cyclic synchronous torque (0x6502 bit 9)", "max torque 0x6072",
+                                    "heartbeat producer 0x1017", "consumer heartbeat 0x1016", "TPDO1 feedback mapping",
+                                    "encoder resolution 0x608F", "gauge node present"}),
+    "wrong device type": ({"setup": _put(0x1000, 0, "<I", 0x0002_0191)}, {"device type 0x1000 = 402"}),
+    "mode 10 unsupported": ({"setup": _put(0x6502, 0, "<I", 0x0000_0100)}, {"cyclic synchronous torque (0x6502 bit 9)"}),
+    "max torque above the controller's": ({"setup": _put(0x6072, 0, "<H", 2500)}, {"max torque 0x6072"}),
+    # no producer: only the boot-up is heard, so the NMT state line fails with it
+    "no heartbeat producer": ({"setup": _put(0x1017, 0, "<H", 0)}, {"heartbeat producer 0x1017", "NMT state"}),
+    "no consumer heartbeat": ({"setup": _put(0x1016, 1, "<I", 0)}, {"consumer heartbeat 0x1016"}),
+    "consumer heartbeat for another node": ({"setup": _put(0x1016, 1, "<I", 0x0005_012C)}, {"consumer heartbeat 0x1016"}),
+    "consumer heartbeat too long": ({"setup": _put(0x1016, 1, "<I", 0x007F_07D0)}, {"consumer heartbeat 0x1016"}),
+    "wrong encoder resolution": ({"setup": _put(0x608F, 1, "<I", 4096)}, {"encoder resolution 0x608F"}),
+    "TPDO1 not synchronous": ({"setup": _put(0x1800, 2, "<B", 255)}, {"TPDO1 feedback mapping"}),
+    "drive in FAULT": ({"setup": lambda node: node._fault(EMCY_OVER_CURRENT, 0x03)}, {"statusword 0x6041"}),
+    "no gauge node": ({"node_class": _NoGauge}, {"gauge node present"}),
+    "a foreign flexlink controller on the ids": ({"before": _foreign_controller()}, {"flexlink ids free"}),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_each_missing_item_fails_its_own_line(case) -> None:
+    kwargs, expected = CASES[case]
+    items, _, _ = _run_check(**kwargs)
+    assert _failed(items) == expected, [i for i in items if not i.passed]
+
+
+def test_an_operation_enabled_drive_fails_the_statusword_line() -> None:
+    def enabled(node):
+        node.state = states.OPERATION_ENABLED
+        node._put(0x6041, 0, "<H", states.statusword(states.OPERATION_ENABLED))
+
+    items, _, _ = _run_check(setup=enabled)
+    assert _failed(items) == {"statusword 0x6041"}
+
+
+def _serve(channel, stop):
+    node = EmulatedCiA402Plant(PARTS.plant, PARTS.reference, 0, NODE, watchdog_timeout_s=1.0, sync_timeout_s=1.0,
+                               key=Key(bytes(16)))
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    try:
+        run_on_sync(node, drive_bus, SendPath(drive_bus, (), seed=1), 100_000, stop.is_set, 60.0)
+    finally:
+        drive_bus.shutdown()
+
+
+def test_cli_passes_against_the_emulated_drive_and_prints_every_line(capsys) -> None:
+    stop = threading.Event()
+    server = threading.Thread(target=_serve, args=("pf402-cli", stop), daemon=True)
+    server.start()
+    try:
+        code = main(["deploy", "check", "--drive", "cia402", "--node-id", str(NODE), "--interface", "virtual",
+                     "--channel", "pf402-cli", "--listen-s", "1"])
+    finally:
+        stop.set()
+        server.join(5.0)
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert out.startswith(f"pre-flight, cia402 node {NODE} on ") and out.count("[PASS]") == 13
+
+
+def test_cli_exits_1_when_no_drive_answers(capsys) -> None:
+    code = main(["deploy", "check", "--drive", "cia402", "--node-id", "5", "--interface", "virtual",
+                 "--channel", "pf402-empty", "--listen-s", "0.3"])
+    out = capsys.readouterr().out
+    assert code == 1 and "[FAIL] drive found" in out and "[FAIL] gauge node present" in out
+
+
+@pytest.mark.parametrize("option", ["--drive-torque-limit-nm", "--drive-watchdog-s"])
+def test_cli_refuses_the_odrive_only_options(option, capsys) -> None:
+    code = main(["deploy", "check", "--drive", "cia402", "--interface", "virtual", "--channel", "pf402-x", option, "1"])
+    assert code == 2 and option.lstrip("-").replace("-", "_") in capsys.readouterr().err
