@@ -6,10 +6,16 @@ enables the controller (which enables the drive), sends the scenario's reference
 (on change and every 100 ms) and logs every frame to ``out_dir/run.mcap`` (``/can/frames``, rx and
 tx, decoded flexlink topics after the run) with ``run_config`` and ``summary`` metadata.
 
-It waits up to ``START_TIMEOUT_S`` for the drive's heartbeat before it enables anything. It stops — ModeCommand disable applied to the controller, the drive's disable frames (zero
-torque, IDLE) sent, then the log closed — on the duration, Ctrl-C/SIGTERM, a controller FAULT or
-a drive fault, or a limit breach: |hub angle| > ``Limits.hub_angle_rad`` or |hub velocity|
-(from consecutive drive samples) > ``Limits.hub_velocity_rad_s``.
+Profiles ``odrive`` and ``cia402`` (``hil.nodes.drives.profile.controller_link``); with cia402 this
+process is the drive's CANopen master (SDO configuration, SYNC every period, its own heartbeat
+0x77F every 100 ms for the drive's consumer heartbeat 0x1016).
+
+It waits up to ``START_TIMEOUT_S`` for the drive's heartbeat before it enables anything. It stops —
+ModeCommand disable applied to the controller, the drive's disable frames sent (odrive: zero
+torque, IDLE; cia402: RPDO1 controlword shutdown 0x06, target torque 0), then the log closed — on
+the duration, Ctrl-C/SIGTERM, a controller FAULT or a drive fault, or a limit breach: |hub angle|
+> ``Limits.hub_angle_rad`` or |hub velocity| (from consecutive drive samples) >
+``Limits.hub_velocity_rad_s``.
 """
 
 from __future__ import annotations

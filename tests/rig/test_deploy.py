@@ -1,30 +1,40 @@
-"""``deploy run`` against the standalone emulated ODrive (``flexlink plant --drive odrive`` as its own
-process, UDS broker): it runs, logs both directions, and always ends with the drive at zero
-torque and IDLE — after its duration, a limit breach or a drive fault."""
+"""``deploy run`` against the standalone emulated ODrive and CiA 402 drive (``flexlink plant --drive
+odrive|cia402`` as its own process, UDS broker): it runs, logs both directions to an MCAP that
+``flexlink report`` reads, and always ends with the drive at zero torque (ODrive: IDLE; CiA 402:
+controlword shutdown, target torque 0) — after its duration, a limit breach or a drive fault. With
+cia402 the drive faults (EMCY 0x8130) within its consumer heartbeat time once the master stops."""
 
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
+import time
 
 import pytest
 
 from hil.can.transport import open_bus, start_broker
 from hil.logs.mcap_log import frame_data, read_run
-from hil.nodes.drives import cansimple
+from hil.cli import main
+from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
+from hil.nodes.drives import cansimple, cia301
+from hil.nodes.drives import cia402_states as states
+from hil.nodes.drives.emulated_cia402 import CONSUMER_HEARTBEAT_MS, EMCY_HEARTBEAT, EMCY_OVER_CURRENT
 from hil.rig.deploy import Limits, deploy_run
 from hil.rig.scenario import scenario_from_dict
 
 NODE = 4
 
 
-def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5):
-    drive_table = {"profile": "odrive", "node_id": NODE} | ({} if fault_at_s is None else {"fault_at_s": fault_at_s})
+def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5, profile="odrive", listen_after_s=0.0):
+    """The summary, and the frames (with their receive time [s]) heard for ``listen_after_s`` after the run."""
+    drive_table = {"profile": profile, "node_id": NODE} | ({} if fault_at_s is None else {"fault_at_s": fault_at_s})
     # the mechanics under test, not the timing: a sensor timeout and frame age this loaded test machine meets
     scenario = scenario_from_dict({"name": "deploy", "duration_s": duration_s, "drive": drive_table,
                                    "controller_settings": {"sensor_timeout_s": 0.5}})
     (tmp_path / "drive.json").write_text(json.dumps({"name": "drive", "duration_s": 30.0, "drive": drive_table}))
+    after = []
     with start_broker(tmp_path / "bus.sock") as broker:
         drive = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
                                   str(tmp_path / "drive.json"), "--watchdog-timeout-s", "0.5"])
@@ -32,10 +42,14 @@ def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5):
             with open_bus(broker.channel) as bus:
                 summary = deploy_run(scenario, bus, tmp_path / "run", limits, lambda: False, frame_max_age_s=0.5,
                                      start_timeout_s=60.0)  # the drive process starts slowly on a loaded machine
+                end_s = time.time() + listen_after_s
+                while (left := end_s - time.time()) > 0:
+                    if (frame := bus.recv(timeout=left)) is not None:
+                        after.append((time.time(), frame))
         finally:
             drive.terminate()
             drive.wait(30)
-    return summary
+    return summary, after
 
 
 def _frames(tmp_path):
@@ -43,7 +57,7 @@ def _frames(tmp_path):
 
 
 def test_a_deploy_run_steps_logs_and_ends_at_zero_torque(tmp_path) -> None:
-    summary = _deploy(tmp_path)
+    summary, _ = _deploy(tmp_path)
     assert summary["stopped_by"] == "duration" and summary["drive_faults"] == 0
     assert summary["steps"] > 50
     frames = _frames(tmp_path)
@@ -57,7 +71,7 @@ def test_a_deploy_run_steps_logs_and_ends_at_zero_torque(tmp_path) -> None:
 
 
 def test_a_limit_breach_stops_the_run(tmp_path) -> None:
-    summary = _deploy(tmp_path, limits=Limits(hub_angle_rad=0.002))
+    summary, _ = _deploy(tmp_path, limits=Limits(hub_angle_rad=0.002))
     assert summary["stopped_by"].startswith("limit: hub angle")
     assert summary["wall_s"] < 1.4
     torque_id = (NODE << 5) | cansimple.CMD_SET_INPUT_TORQUE
@@ -65,9 +79,53 @@ def test_a_limit_breach_stops_the_run(tmp_path) -> None:
 
 
 def test_a_drive_fault_stops_the_run(tmp_path) -> None:
-    summary = _deploy(tmp_path, fault_at_s=0.3)
+    summary, _ = _deploy(tmp_path, fault_at_s=0.3)
     assert summary["stopped_by"].startswith("drive fault: axis_error")
     assert summary["controller_state"] == "READY"
+
+
+RPDO1, TPDO1 = cia301.RPDO1_BASE + NODE, cia301.TPDO1_BASE + NODE
+MASTER_HEARTBEAT = cia301.HEARTBEAT_BASE + DEFAULT_MASTER_NODE_ID
+
+
+def _last_rpdo1(tmp_path):
+    """(controlword, target torque [‰]) of the last RPDO1 the run sent."""
+    return struct.unpack("<Hh", frame_data([m for m in _frames(tmp_path) if m.data["id"] == RPDO1][-1].data))
+
+
+def test_a_cia402_deploy_run_steps_logs_reports_and_ends_at_zero_torque(tmp_path, capsys) -> None:
+    summary, after = _deploy(tmp_path, profile="cia402", listen_after_s=CONSUMER_HEARTBEAT_MS / 1000 + 1.0)
+    assert summary["stopped_by"] == "duration" and summary["drive_faults"] == 0, summary
+    assert summary["steps"] > 50
+    frames = _frames(tmp_path)
+    assert any(m.data["id"] == TPDO1 and m.data["direction"] == "rx" for m in frames)
+    assert any(m.data["id"] == cia301.SYNC_ID and m.data["direction"] == "tx" for m in frames)
+    torques = [struct.unpack("<Hh", frame_data(m.data))[1] for m in frames if m.data["id"] == RPDO1]
+    assert any(torques)
+    assert _last_rpdo1(tmp_path) == (states.CW_SHUTDOWN, 0)
+    beats = [m for m in frames if m.data["id"] == MASTER_HEARTBEAT and m.data["direction"] == "tx"]
+    assert len(beats) >= 10 and all(frame_data(m.data) == bytes((cia301.STATE_OPERATIONAL,)) for m in beats)
+    # the master stopped: the drive's consumer heartbeat 0x1016 trips within its time (+ this machine's latency)
+    emcy = [(t, f) for t, f in after if f.arbitration_id == cia301.EMCY_BASE + NODE
+            and struct.unpack_from("<H", bytes(f.data))[0] == EMCY_HEARTBEAT]
+    assert emcy, "no EMCY 0x8130 after the master's heartbeat stopped"
+    assert emcy[0][0] - beats[-1].log_time_ns / 1e9 <= CONSUMER_HEARTBEAT_MS / 1000 + 0.3
+    assert main(["report", str(tmp_path / "run" / "run.mcap"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["files"]
+
+
+def test_a_cia402_limit_breach_stops_the_run_at_zero_torque(tmp_path) -> None:
+    summary, _ = _deploy(tmp_path, limits=Limits(hub_angle_rad=0.002), profile="cia402")
+    assert summary["stopped_by"].startswith("limit: hub angle")
+    assert summary["wall_s"] < 1.4
+    assert _last_rpdo1(tmp_path) == (states.CW_SHUTDOWN, 0)
+
+
+def test_a_cia402_drive_fault_stops_the_run_at_zero_torque(tmp_path) -> None:
+    summary, _ = _deploy(tmp_path, fault_at_s=0.3, profile="cia402")
+    assert summary["stopped_by"] == f"drive fault: EMCY 0x{EMCY_OVER_CURRENT:04X} (error register 0x03)", summary
+    assert summary["controller_state"] == "READY"
+    assert _last_rpdo1(tmp_path) == (states.CW_SHUTDOWN, 0)
 
 
 @pytest.mark.parametrize("field", ["hub_angle_rad", "hub_velocity_rad_s"])
