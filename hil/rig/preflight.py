@@ -399,5 +399,5 @@ def _tpdo1_item(heard: CiA402Heard, drive_node_id: int) -> CheckItem:
     got = f"COB-ID 0x{cob_id:08X}, type {trans_type}, mapping {', '.join(f'0x{m:08X}' for m in mapping[:count])}"
     want = (f"COB-ID 0x{expected_cob:08X}, type {TPDO1_TRANSMISSION_TYPE}, "
             f"mapping {', '.join(f'0x{m:08X}' for m in TPDO1_MAPPING)}")
-    return CheckItem(name, ok, f"{got}" + (" as the master configures it" if ok else f"; the master configures {want}")
-                     + " (read back; the rate at the period needs SYNC with started PDOs, which the check does not do)")
+    return CheckItem(name, ok, got + (" as the master configures it" if ok else f"; the master configures {want}")
+                     + " (read back: the check starts no PDOs, so their rate is not measured)")
