@@ -7,13 +7,14 @@ import json
 from contextlib import ExitStack
 
 from hil.cli._args import add_bus_arguments, add_out_argument, check_out_dir, open_bus_from_args, validating
+from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.core.errors import ConfigError
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
 from hil.rig.deploy import Limits, deploy_run
 from hil.rig.preflight import CheckItem, cia402_checklist, format_checklist, listen_cia402, listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
 
 HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
         "'run' runs the controller against the drive, logged to MCAP")
@@ -57,8 +58,7 @@ def _run(args: argparse.Namespace) -> int:
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
         scenario = scenario_from_args(args)
-    if scenario.drive.profile not in ("odrive", "cia402"):
-        raise ConfigError(f"drive = {scenario.drive.profile!r} is not allowed in deploy run; allowed odrive, cia402")
+    _check_drive(scenario, "run")
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
     stop = StopFlag()
@@ -75,9 +75,8 @@ def _check(args: argparse.Namespace) -> int:
         raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
     with validating():
         scenario = scenario_from_args(args)
+    _check_drive(scenario, "check")
     profile = scenario.drive.profile
-    if profile not in ("odrive", "cia402"):
-        raise ConfigError(f"drive = {profile!r} is not allowed in deploy check; allowed odrive, cia402")
     if profile == "cia402":
         for option in ("drive_torque_limit_nm", "drive_watchdog_s"):
             if getattr(args, option) is not None:
@@ -96,6 +95,16 @@ def _check(args: argparse.Namespace) -> int:
                                      node_id, config.period_s, config.torque_limit_nm, config.encoder_counts_per_rev)
     _print_checklist(items, f"pre-flight, {profile} node {node_id} on {spec.describe()}:", args.json)
     return 0 if all(i.passed for i in items) else EXIT_FAILED
+
+
+def _check_drive(scenario: Scenario, action: str) -> None:
+    """A drive profile, and with cia402 a node id other than the master's own (its heartbeat 0x700 + 127)."""
+    drive = scenario.drive
+    if drive.profile not in ("odrive", "cia402"):
+        raise ConfigError(f"drive = {drive.profile!r} is not allowed in deploy {action}; allowed odrive, cia402")
+    if drive.profile == "cia402" and drive.node_id == DEFAULT_MASTER_NODE_ID:
+        raise ConfigError(f"node_id = {drive.node_id} is not allowed with --drive cia402 (the master's own node id); "
+                          f"allowed 1 <= node_id <= {DEFAULT_MASTER_NODE_ID - 1}")
 
 
 def _print_checklist(items: list[CheckItem], header: str, as_json: bool) -> None:

@@ -304,7 +304,8 @@ def test_a_drive_monitors_the_master_only_after_its_first_heartbeat() -> None:
     plant, _, _ = _wired(parts, lockstep=False)
     assert not any(f.arbitration_id == cia301.EMCY_BASE + DRIVE for f in plant.poll(0.0) + plant.poll(5.0))
     plant.on_frame(cia301.heartbeat(DEFAULT_MASTER_NODE_ID, cia301.STATE_OPERATIONAL), 5.0)
-    assert EMCY_HEARTBEAT not in plant.emcy_sent and plant.poll(5.2) is not None
+    plant.poll(5.0 + CONSUMER_HEARTBEAT_MS / 1000 - 0.01)
+    assert plant.emcy_sent == [] and plant.state == states.SWITCH_ON_DISABLED
     plant.poll(5.0 + CONSUMER_HEARTBEAT_MS / 1000 + 0.01)
     assert plant.emcy_sent == [EMCY_HEARTBEAT] and plant.state == states.FAULT
 

@@ -178,3 +178,10 @@ def test_cli_exits_1_when_no_drive_answers(capsys) -> None:
 def test_cli_refuses_the_odrive_only_options(option, capsys) -> None:
     code = main(["deploy", "check", "--drive", "cia402", "--interface", "virtual", "--channel", "pf402-x", option, "1"])
     assert code == 2 and option.lstrip("-").replace("-", "_") in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("action", ["check", "run"])
+def test_cli_refuses_the_masters_own_node_id(action, capsys) -> None:
+    code = main(["deploy", action, "--drive", "cia402", "--node-id", str(DEFAULT_MASTER_NODE_ID), "--interface",
+                 "virtual", "--channel", "pf402-127"])
+    assert code == 2 and "node_id = 127 is not allowed" in capsys.readouterr().err
