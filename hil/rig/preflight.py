@@ -181,16 +181,28 @@ def _rate_item(name: str, times: list[float], period_s: float, tolerance: float)
     return CheckItem(name, ok, f"median {median * 1e3:.2f} ms, period {period_s * 1e3:g} ms")
 
 
-def gauge_item(counters: list[int], triggers: int, trigger_name: str,
+def gauge_item(counters: list[int], triggers: list[int] | int, trigger_name: str,
                next_counter: Callable[[int], int]) -> CheckItem:
     """*gauge node present*: at least 3 valid GaugeFrames whose ``sync_counter`` s follow
-    ``next_counter`` one frame per trigger, within one of the ``triggers`` count."""
+    ``next_counter``, one frame per trigger (their count within one of the triggers'). ``triggers``:
+    the trigger counters when known (cia402: the SYNCs sent; the ``sync_counter`` s must then be a run
+    of them), else only how many triggers there were (odrive: the estimates frames)."""
+    count = triggers if isinstance(triggers, int) else len(triggers)
     if len(counters) < 3:
         return CheckItem("gauge node present", False, f"{len(counters)} valid GaugeFrames")
     jumps = sorted({(b - a) % COUNTER_MODULUS for a, b in zip(counters, counters[1:]) if b != next_counter(a)})
-    in_step = not jumps and abs(len(counters) - triggers) <= 1
-    return CheckItem("gauge node present", in_step, f"{len(counters)} GaugeFrames for {triggers} {trigger_name}, "
-                     "sync_counter " + ("advances one per frame" if not jumps else f"jumps {jumps}"))
+    detail = f"{len(counters)} GaugeFrames for {count} {trigger_name}, sync_counter "
+    if jumps:
+        return CheckItem("gauge node present", False, detail + f"jumps {jumps}")
+    if not isinstance(triggers, int) and not _is_run_of(counters, triggers):
+        return CheckItem("gauge node present", False, detail + f"{counters[0]}.. is not the counter of the "
+                         f"{trigger_name} ({triggers[0]}..)")
+    return CheckItem("gauge node present", abs(len(counters) - count) <= 1, detail + "advances one per frame")
+
+
+def _is_run_of(counters: list[int], triggers: list[int]) -> bool:
+    """True when ``counters`` equal consecutive entries of ``triggers``."""
+    return any(triggers[i:i + len(counters)] == counters for i, c in enumerate(triggers) if c == counters[0])
 
 
 def ids_item(foreign_frames: int, whose: str) -> CheckItem:
@@ -352,7 +364,7 @@ def cia402_checklist(heard: CiA402Heard, drive_node_id: int, period_s: float, co
                            and resolution[0] == counts_per_rev * resolution[1], why or
                            f"{resolution[0]} increments / {resolution[1]} rev; the controller needs {counts_per_rev} "
                            "increments/rev"))
-    items.append(gauge_item(heard.gauges, len(heard.syncs), "SYNCs", cia301.next_sync_counter))
+    items.append(gauge_item(heard.gauges, heard.syncs, "SYNCs", cia301.next_sync_counter))
     items.append(ids_item(heard.foreign_flexlink, "this arm's controller ids and the master's heartbeat id"))
     return items
 

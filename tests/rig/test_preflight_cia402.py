@@ -20,7 +20,7 @@ from hil.core.settings import prepare
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.emulated_cia402 import EMCY_OVER_CURRENT, EmulatedCiA402Plant, run_on_sync
-from hil.rig.preflight import cia402_checklist, listen_cia402
+from hil.rig.preflight import cia402_checklist, gauge_item, listen_cia402
 from hil.rig.scenario import scenario_from_dict
 
 NODE = 3
@@ -33,6 +33,13 @@ CONFIG = PARTS.config
 class _NoGauge(EmulatedCiA402Plant):
     def _on_sync(self, counter, now_s):
         return [f for f in super()._on_sync(counter, now_s) if f.arbitration_id != frame_id("GaugeFrame", 0)]
+
+
+class _GaugeOffByOne(EmulatedCiA402Plant):
+    """A gauge node whose ``sync_counter`` is one SYNC ahead of the SYNC's counter byte."""
+
+    def _on_sync(self, counter, now_s):
+        return super()._on_sync(cia301.next_sync_counter(counter), now_s)
 
 
 def _run_check(setup=lambda node: None, node_class=EmulatedCiA402Plant, drive=True, before=()):
@@ -122,6 +129,7 @@ CASES = {
     "TPDO1 not synchronous": ({"setup": _put(0x1800, 2, "<B", 255)}, {"TPDO1 feedback mapping"}),
     "drive in FAULT": ({"setup": lambda node: node._fault(EMCY_OVER_CURRENT, 0x03)}, {"statusword 0x6041"}),
     "no gauge node": ({"node_class": _NoGauge}, {"gauge node present"}),
+    "gauge node not on the SYNC counter": ({"node_class": _GaugeOffByOne}, {"gauge node present"}),
     "a foreign flexlink controller on the ids": ({"before": _foreign_controller()}, {"flexlink ids free"}),
 }
 
@@ -185,3 +193,9 @@ def test_cli_refuses_the_masters_own_node_id(action, capsys) -> None:
     code = main(["deploy", action, "--drive", "cia402", "--node-id", str(DEFAULT_MASTER_NODE_ID), "--interface",
                  "virtual", "--channel", "pf402-127"])
     assert code == 2 and "node_id = 127 is not allowed" in capsys.readouterr().err
+
+
+def test_the_gauge_line_follows_the_sync_counter_across_its_wrap() -> None:
+    syncs = list(range(235, 241)) + [1, 2, 3]
+    assert gauge_item(syncs[1:], syncs, "SYNCs", cia301.next_sync_counter).passed
+    assert not gauge_item([s % 240 for s in syncs], syncs, "SYNCs", cia301.next_sync_counter).passed
