@@ -15,11 +15,12 @@ transmission type 255) and only in OPERATION ENABLED with modes of operation 0x6
 SYNC c (NMT OPERATIONAL): the drive sends the synchronous TPDOs (type n: every n-th SYNC) and,
 once the drive reached OPERATION ENABLED, the plant samples: the TPDOs carry sample k and the
 gauge node sends GaugeFrame with ``sync_counter`` = c (the SYNC's counter byte, or the number of
-SYNCs mod 256 for an empty SYNC). The gauge node is a node of its own: it answers every SYNC, also
-while the drive is not OPERATIONAL or not sampling (then with the last sampled strain, 0 before
-the first sample), as a pre-flight check sees it. The RPDO answering it ends the sample at once (the torque
+SYNCs mod 256 for an empty SYNC). The RPDO answering it ends the sample at once (the torque
 holds until the next RPDO); a sample still unanswered at the next SYNC is ended there. Before
-OPERATION ENABLED the TPDOs carry the last sampled position (0 before the first sample).
+OPERATION ENABLED the TPDOs carry the last sampled position (0 before the first sample). The
+gauge node is a node of its own: it answers every SYNC, also while the drive is not OPERATIONAL
+or not yet sampling (then with the last sampled strain, 0 before the first sample), as a
+pre-flight check sees it; past ``sample_limit`` it is silent like the plant.
 
 Faults: ``drive_fault_at_s`` (plant time [s], once): FAULT, EMCY 0x2310 (over-current), zero
 torque. Watchdog: no RPDO torque for ``watchdog_timeout_s`` of plant time in OPERATION ENABLED
