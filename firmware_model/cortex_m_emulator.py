@@ -52,7 +52,7 @@ FLASH_BASE = 0x0800_0000
 FLASH_SIZE = 0x0008_0000
 RAM_BASE = 0x2000_0000
 RAM_SIZE = 0x0002_0000
-CORE_SOURCES = ("flexctl.c", "flexctl_crc.c", "fixed.c", "tables.c", "flexctl_tables.c")
+CORE_SOURCES = ("flexctl.c", "flexctl_crc.c", "fixed.c", "tables.c", "flexctl_tables.c", "flexlink_secoc.c")
 CFLAGS = (
     "-std=c99", "-O2", "-mthumb", "-mfloat-abi=soft", "-ffreestanding", "-ffunction-sections", "-fdata-sections",
     "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion", "-Wno-sign-conversion",
@@ -83,6 +83,7 @@ HARNESS_C = """\
 #include "flexctl.h"
 #include "flexctl_crc.h"
 #include "flexctl_params.h"
+#include "flexlink_secoc.h"
 
 static const flexctl_params_t emu_params = FLEXCTL_PARAMS_INIT;
 const flexctl_weights_t emu_initial_weights = FLEXCTL_WEIGHTS_INIT;
@@ -92,6 +93,12 @@ flexctl_command_t emu_command;
 flexctl_status_t emu_status;
 flexctl_weights_t emu_weights;
 volatile int32_t emu_result;
+/* SecOC: the emulator writes the raw key and the secured frames, then calls emu_secoc_init and
+ * flexlink_secoc_verify / flexlink_secoc_mac itself (arguments 5.. on the stack). */
+uint8_t emu_secoc_raw[FLEXLINK_SECOC_KEY_BYTES];
+uint8_t emu_secoc_frames[8u * FLEXLINK_SECOC_MAX_FRAMES];
+flexlink_secoc_key_t emu_secoc_key;
+flexlink_secoc_freshness_t emu_secoc_freshness;
 /* Layout facts the emulator reads from the ELF. */
 const uint32_t emu_layout[6] = {
     (uint32_t)offsetof(flexctl_t, weight_crc32), (uint32_t)sizeof(flexctl_t),
@@ -108,6 +115,13 @@ void emu_halt(void)
 void emu_init(void)
 {
     emu_result = flexctl_init(&emu_ctl, &emu_params, &emu_initial_weights);
+}
+
+void emu_secoc_init(void)
+{
+    flexlink_secoc_init(&emu_secoc_key, emu_secoc_raw);
+    emu_secoc_freshness.have_last = 0u;
+    emu_secoc_freshness.last_fv = 0u;
 }
 
 void emu_step(void)
@@ -193,7 +207,9 @@ void *memset(void *dst, int c, size_t n)
 """
 
 _ENTRY_POINTS = ("emu_init", "emu_step", "emu_op", "emu_flip", "emu_read", "emu_halt", "flexctl_step", "emu_layout",
-                 "emu_ctl", "emu_measurement", "emu_command", "emu_status", "emu_weights", "emu_result")
+                 "emu_ctl", "emu_measurement", "emu_command", "emu_status", "emu_weights", "emu_result",
+                 "emu_secoc_init", "emu_secoc_raw", "emu_secoc_frames", "emu_secoc_key", "emu_secoc_freshness",
+                 "flexlink_secoc_verify", "flexlink_secoc_mac")
 
 
 _STATUS = struct.Struct("<4B6I8ih2x")  # flexctl_status_t under the AAPCS
@@ -525,12 +541,18 @@ class CortexMController:
         return struct.unpack("<i", self._read(self.symbols[name][0], 4))[0]
 
     def _call(self, name: str, *args: int) -> None:
+        """Call ``name`` under the AAPCS: 32-bit words ``args`` in r0..r3, the rest on the stack (at most 4)."""
         uc = self._uc
         a = self._uc_mod.arm_const
+        if len(args) > 8:
+            raise ValueError("at most 8 argument words")
         for reg, value in zip((a.UC_ARM_REG_R0, a.UC_ARM_REG_R1, a.UC_ARM_REG_R2, a.UC_ARM_REG_R3), args):
             uc.reg_write(reg, value & 0xFFFFFFFF)
         halt = self.symbols["emu_halt"][0]
-        uc.reg_write(a.UC_ARM_REG_SP, RAM_BASE + RAM_SIZE - 16)
+        sp = RAM_BASE + RAM_SIZE - 16
+        if len(args) > 4:
+            uc.mem_write(sp, struct.pack(f"<{len(args) - 4}I", *(v & 0xFFFFFFFF for v in args[4:])))
+        uc.reg_write(a.UC_ARM_REG_SP, sp)
         uc.reg_write(a.UC_ARM_REG_LR, halt | 1)
         start = self.symbols[name][0]
         uc.emu_start(start | 1, halt, count=50_000_000)
@@ -679,7 +701,8 @@ class CortexMController:
         profile.per_call_cycles.append(cyc)
 
     def start_profile(self) -> Profile:
-        """Profile every following ``step`` (flexctl_step inclusive) until ``stop_profile``."""
+        """Profile every following ``step`` (flexctl_step inclusive), ``secoc_mac`` and ``secoc_verify``
+        until ``stop_profile``."""
         self._profile = Profile(self.cpu)
         if self._hook is None:
             self._hook = self._uc.hook_add(self._uc_mod.UC_HOOK_BLOCK, self._on_block)
@@ -704,9 +727,15 @@ class CortexMController:
         c_addr = self.symbols["emu_command"][0]
         self._uc.mem_write(m_addr, struct.pack("<iii4h", measurement.encoder_counts, measurement.setpoint_counts,
                                                truth, *adc))
+        self._profiled_call("flexctl_step", self._ctl, m_addr, c_addr)
+        torque, state = struct.unpack("<hB", self._read(c_addr, 3))
+        return Command(torque, ControllerState(state))
+
+    def _profiled_call(self, name: str, *args: int) -> None:
+        """``_call``, accounted in the current profile (if any) as one call of ``name``."""
         self._trace = []
         self._crc_words = 0
-        self._call("flexctl_step", self._ctl, m_addr, c_addr)
+        self._call(name, *args)
         if self._profile is not None:
             self._account(self._profile, self._trace, self.symbols["emu_halt"][0])
             if self._crc_words:
@@ -717,8 +746,39 @@ class CortexMController:
                 self._profile.function_cycles["flexctl_hal_crc32"] += stall
                 self._profile.cycles += stall
                 self._profile.per_call_cycles[-1] += stall
-        torque, state = struct.unpack("<hB", self._read(c_addr, 3))
-        return Command(torque, ControllerState(state))
+
+    # -- SecOC (flexlink_secoc.c) --------------------------------------------------------------
+    def secoc_init(self, raw_key: bytes) -> None:
+        """Expand the 16-byte AES-128 key (``flexlink_secoc_init``) and clear the freshness state."""
+        if len(raw_key) != 16:
+            raise ValueError("the key is 16 bytes")
+        self._uc.mem_write(self.symbols["emu_secoc_raw"][0], raw_key)
+        self._call("emu_secoc_init")
+
+    def _secoc_frames(self, frames: bytes) -> int:
+        if len(frames) not in (8, 16):
+            raise ValueError("one or two 8-byte frames")
+        self._uc.mem_write(self.symbols["emu_secoc_frames"][0], frames)
+        return len(frames) // 8
+
+    def secoc_mac(self, data_id: int, frames: bytes, fv: int) -> int:
+        """``flexlink_secoc_mac``: the 32-bit truncated CMAC of ``frames`` (8 or 16 bytes) under CAN id
+        ``data_id`` and freshness value ``fv`` (profiled while a profile is on)."""
+        n = self._secoc_frames(frames)
+        # uint64 fv: the 5th argument, 8-byte aligned on the stack (low word first)
+        self._profiled_call("flexlink_secoc_mac", self.symbols["emu_secoc_key"][0], data_id,
+                            self.symbols["emu_secoc_frames"][0], n, fv & 0xFFFFFFFF, fv >> 32)
+        return self._uc.reg_read(self._uc_mod.arm_const.UC_ARM_REG_R0)
+
+    def secoc_verify(self, data_id: int, frames: bytes, lsb: int, mac: int) -> bool:
+        """``flexlink_secoc_verify`` as the controller runs it on each authenticated sample: the FV
+        rebuilt from its 16 ``lsb``, the MAC checked, the freshness state moved on success
+        (profiled while a profile is on)."""
+        n = self._secoc_frames(frames)
+        self._profiled_call("flexlink_secoc_verify", self.symbols["emu_secoc_key"][0],
+                            self.symbols["emu_secoc_freshness"][0], data_id, self.symbols["emu_secoc_frames"][0],
+                            n, lsb, mac)
+        return self._uc.reg_read(self._uc_mod.arm_const.UC_ARM_REG_R0) == 1
 
     def _op(self, op: int) -> None:
         self._call("emu_op", op)
@@ -806,3 +866,42 @@ def profile_golden(config: ControllerConfig, cpu: str, data: bytes, build_root: 
                 raise RuntimeError(f"{cpu} emulation differs from the golden record at step {k}")
             k += 1
     return ctl.stop_profile(), ctl
+
+
+@dataclass(frozen=True)
+class SecocVector:
+    """One authenticated message as the Python sender (``hil.can.secoc``) produced it."""
+
+    data_id: int   # CAN id of the secured frame
+    frames: bytes  # the secured frame(s), 8 bytes each
+    fv: int        # the 64-bit freshness value
+    mac: int       # the 32-bit truncated AES-CMAC Python computed
+
+
+def profile_secoc(config: ControllerConfig, cpu: str, raw_key: bytes, vectors: Iterable[SecocVector],
+                  build_root: str | Path | None = None,
+                  extra_cflags: Iterable[str] = ()) -> tuple[Profile, Profile, "CortexMController"]:
+    """Profile ``flexlink_secoc_verify`` on ``vectors`` in order (FVs rising, as a receiver sees them),
+    then ``flexlink_secoc_mac`` on each; returns (verify, mac) profiles. Raises unless every emulated
+    MAC equals the vector's, every verify accepts and the same frames with a flipped MAC bit are refused."""
+    if build_root is None:
+        import tempfile
+
+        build_root = Path(tempfile.gettempdir()) / "flexlink-emu"
+    vectors = list(vectors)
+    ctl = CortexMController(config, cpu, elf=build_elf(config, cpu, build_root, extra_cflags))
+    ctl.secoc_init(raw_key)
+    ctl.start_profile()
+    for k, v in enumerate(vectors):
+        if not ctl.secoc_verify(v.data_id, v.frames, v.fv & 0xFFFF, v.mac):
+            raise RuntimeError(f"{cpu}: flexlink_secoc_verify refused vector {k} (FV {v.fv})")
+    verify = ctl.stop_profile()
+    for k, v in enumerate(vectors):
+        if ctl.secoc_verify(v.data_id, v.frames, (v.fv + 1) & 0xFFFF, v.mac ^ 1):
+            raise RuntimeError(f"{cpu}: flexlink_secoc_verify accepted a flipped MAC bit (vector {k})")
+    ctl.start_profile()
+    for k, v in enumerate(vectors):
+        mac = ctl.secoc_mac(v.data_id, v.frames, v.fv)
+        if mac != v.mac:
+            raise RuntimeError(f"{cpu}: flexlink_secoc_mac of vector {k} is 0x{mac:08X}, Python 0x{v.mac:08X}")
+    return verify, ctl.stop_profile(), ctl
