@@ -16,6 +16,13 @@ with learning off.
    per-function profile and the instruction mix), zero-wait-state memory assumed. Every
    emulated step is checked against the golden record (torque, state, weight CRC).
 
+3. SecOC (``flexlink_secoc.c``): ``flexlink_secoc_verify`` of one sensor sample's authenticator
+   (SensorFrame + SensorStrain, 26 authenticated bytes, as the controller checks it after the step)
+   and ``flexlink_secoc_mac`` of one ModeCommand (18 bytes), on golden frames from
+   ``hil.can.secoc`` (every emulated MAC must equal Python's ``cryptography`` CMAC), M4 and M0+, the
+   default (T-table) AES and the byte-oriented reference (``-DFLEXLINK_SECOC_AES_REFERENCE``); the
+   learning step + verify against the budget at 8 ms and 1 ms (``secoc_fit``).
+
 ``--json`` prints one JSON object (``callgrind_*``, ``m4_*``, ``m0plus_*``, budget) instead.
 """
 
@@ -38,6 +45,10 @@ from hil.can.protocol import DBC_PATH
 
 M4_HZ = 170e6
 BUDGET_FRACTION = 0.01
+SECOC_M4_HZ = 168e6
+"""The clock the SecOC budget figures are given at (an STM32F4-class M4)."""
+SECOC_PERIODS_S = (0.008, 0.001)
+SECOC_REFERENCE_FLAG = "-DFLEXLINK_SECOC_AES_REFERENCE"
 
 
 def callgrind_per_step(runner: Path, golden: Path, steps: int) -> float:
@@ -71,6 +82,69 @@ def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Pat
                 out[f"{key}_cycles_{label}_p3"] = round(cyc + refills, 1)
             out[f"{key}_profile_{label}"] = profile
     return out
+
+
+def secoc_vectors(n: int, seed: int = 12):
+    """(raw key, sensor-sample vectors, ModeCommand vectors): ``n`` of each, MACs by ``hil.can.secoc``
+    (``cryptography`` AES-CMAC), FVs rising from 1 as the receiver sees them."""
+    import random
+
+    from firmware_model.cortex_m_emulator import SecocVector
+    from hil.can.protocol import Encoder
+    from hil.can.secoc import Key, authenticated_data
+
+    rng = random.Random(seed)
+    raw = rng.randbytes(16)
+    key = Key(raw)
+    plant, host = Encoder(0), Encoder(0)
+    sensor, mode = [], []
+    for fv in range(1, n + 1):
+        frames = [plant.encode("SensorFrame", {"encoder_counts": rng.randrange(-30_000, 30_000),
+                                               "strain_adc_0": rng.randrange(-2_000, 2_000)}),
+                  plant.encode("SensorStrain", {"strain_adc_1": rng.randrange(-2_000, 2_000)})]
+        sensor.append(SecocVector(frames[0].arbitration_id, b"".join(bytes(f.data) for f in frames), fv,
+                                  key.mac(authenticated_data(frames, fv))))
+        frame = host.encode("ModeCommand", {"command": rng.randrange(1, 5)})
+        mode.append(SecocVector(frame.arbitration_id, bytes(frame.data), fv, key.mac(authenticated_data([frame], fv))))
+    return raw, sensor, mode
+
+
+def emulated_secoc(config: ControllerConfig, build_root: Path, calls: int = 50) -> dict[str, object]:
+    """Cycles per ``flexlink_secoc_verify`` (sensor sample) and per ``flexlink_secoc_mac`` (ModeCommand)
+    on M4 and M0+, default and reference AES, each checked against Python's MACs."""
+    from firmware_model.cortex_m_emulator import profile_secoc
+
+    raw, sensor, mode = secoc_vectors(calls)
+    out: dict[str, object] = {}
+    for cpu, key in (("cortex-m4", "m4"), ("cortex-m0plus", "m0plus")):
+        for suffix, flags in (("", ()), ("_reference", (SECOC_REFERENCE_FLAG,))):
+            verify, _, _ = profile_secoc(config, cpu, raw, sensor, build_root, flags)
+            _, mac, _ = profile_secoc(config, cpu, raw, mode, build_root, flags)
+            out[f"{key}_cycles_secoc_verify{suffix}"] = round(verify.per_call()[1], 1)
+            out[f"{key}_max_cycles_secoc_verify{suffix}"] = max(verify.per_call_cycles)
+            out[f"{key}_cycles_secoc_mac_mode_command{suffix}"] = round(mac.per_call()[1], 1)
+            out[f"{key}_profile_secoc_verify{suffix}"] = verify
+    return out
+
+
+def secoc_fit(step_cycles: dict[str, float], verify_cycles: float, budget_cycles: float) -> list[dict[str, object]]:
+    """Learning step + one sensor verify against ``budget_cycles`` and the period at ``SECOC_M4_HZ``, for
+    each period of ``SECOC_PERIODS_S`` (``step_cycles``: label -> cycles of the learning step). At 1 ms
+    every second sample is authenticated (docs/security.md): the worst sample carries the whole verify,
+    the mean one half of it."""
+    rows = []
+    for period_s in SECOC_PERIODS_S:
+        every = max(1, round(0.002 / period_s + 0.499))  # ceil(2 ms / T)
+        for label, step in step_cycles.items():
+            worst = step + verify_cycles
+            rows.append({"period_s": period_s, "step": label, "step_cycles": step, "verify_cycles": verify_cycles,
+                         "authenticated_every": every, "worst_cycles": round(worst, 1),
+                         "mean_cycles": round(step + verify_cycles / every, 1),
+                         "period_cycles": period_s * SECOC_M4_HZ,
+                         "worst_share_of_period": round(worst / (period_s * SECOC_M4_HZ), 4),
+                         "worst_us": round(worst / SECOC_M4_HZ * 1e6, 1),
+                         "fits_budget": worst <= budget_cycles, "over_budget_cycles": round(worst - budget_cycles, 1)})
+    return rows
 
 
 def main() -> int:
@@ -127,7 +201,27 @@ def main() -> int:
                 for key in ("m4", "m0plus", "m4_hwcrc"):
                     for label in golden:
                         text += ["", f"{label}:", emu[f"{key}_profile_{label}"].report(16)]
-            for k, v in emu.items():
+            sec = emulated_secoc(config, tmp / "emu")
+            text.append("SecOC on Cortex-M, cycles per call (T-table AES / byte-oriented reference), MACs equal "
+                        "to Python's:")
+            for key, cpu in (("m4", "Cortex-M4"), ("m0plus", "Cortex-M0+")):
+                text.append(f"  {cpu:10s} flexlink_secoc_verify (sensor sample, 26 B) "
+                            f"{sec[f'{key}_cycles_secoc_verify']:8.1f} / {sec[f'{key}_cycles_secoc_verify_reference']:8.1f}"
+                            f"; flexlink_secoc_mac (ModeCommand, 18 B) {sec[f'{key}_cycles_secoc_mac_mode_command']:8.1f}"
+                            f" / {sec[f'{key}_cycles_secoc_mac_mode_command_reference']:8.1f}")
+            fit = secoc_fit({"software CRC": emu["m4_cycles_learning"], "CRC unit": emu["m4_hwcrc_cycles_learning"]},
+                            sec["m4_cycles_secoc_verify"], budget)
+            result["secoc_m4_hz"] = SECOC_M4_HZ
+            result["secoc_fit"] = fit
+            for row in fit:
+                text.append(f"  {row['period_s'] * 1e3:.0f} ms, {row['step']:12s}: step + verify {row['worst_cycles']:8.1f} "
+                            f"cycles = {row['worst_us']:6.1f} us at {SECOC_M4_HZ / 1e6:.0f} MHz = "
+                            f"{100 * row['worst_share_of_period']:4.1f} % of the period; "
+                            f"{'fits' if row['fits_budget'] else 'over'} the {budget:.0f}-cycle budget "
+                            f"({row['over_budget_cycles']:+.0f})")
+            if args.profile:
+                text += ["", "flexlink_secoc_verify:", sec["m4_profile_secoc_verify"].report(8)]
+            for k, v in {**emu, **sec}.items():
                 result[k] = v.as_dict() if hasattr(v, "as_dict") else v
         arm = tmp / "bundle"
         if shutil.which("arm-none-eabi-gcc") is not None:

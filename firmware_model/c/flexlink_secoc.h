@@ -3,8 +3,10 @@
  * of hil/can/secoc.py and hil/can/freshness.py, checked against them and against the RFC 4493 test
  * vectors by tests/firmware_model/test_c_secoc.py).
  *
- * AES-128 (FIPS-197) and AES-CMAC (RFC 4493) of our own: byte-oriented, table S-box, no floating
- * point, no allocation, no .data/.bss (every state lives in the caller's structs). The MAC of a
+ * AES-128 (FIPS-197) and AES-CMAC (RFC 4493) of our own: no floating point, no allocation, no .data/.bss
+ * (every state lives in the caller's structs). Two implementations of the block cipher, the same result:
+ * the default works on 32-bit state columns with one 1 KB const T-table (flash) and rotations; built with
+ * -DFLEXLINK_SECOC_AES_REFERENCE, the byte-oriented reference (S-box and xtime only, FIPS-197 5.1). The MAC of a
  * secured message is the first 4 bytes of AES-CMAC(key, data id (2 bytes LE) || the secured frames'
  * 8 bytes each || 64-bit freshness value (8 bytes BE)); its SecOcAuth frame carries that MAC and the
  * 16 least significant bits of the freshness value (FV).
@@ -23,9 +25,12 @@
 #define FLEXLINK_SECOC_MAX_FRAMES 2u /* SensorFrame + SensorStrain */
 #define FLEXLINK_SECOC_FRESHNESS_BITS 16u
 
-/* An expanded key: the 11 AES-128 round keys and the two CMAC subkeys. */
+#define FLEXLINK_SECOC_ROUND_KEY_WORDS 44u
+
+/* An expanded key: the 11 AES-128 round keys as column words (word 4 r + c is column c of round key r,
+ * its row i at bits 8 i) and the two CMAC subkeys. */
 typedef struct {
-    uint8_t round_keys[176];
+    uint32_t round_keys[FLEXLINK_SECOC_ROUND_KEY_WORDS];
     uint8_t k1[FLEXLINK_SECOC_BLOCK_BYTES];
     uint8_t k2[FLEXLINK_SECOC_BLOCK_BYTES];
 } flexlink_secoc_key_t;

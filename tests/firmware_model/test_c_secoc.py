@@ -1,6 +1,7 @@
-"""The C SecOC code of the firmware bundle (firmware_model/c/flexlink_secoc.c): AES-128 against FIPS-197,
-AES-CMAC against the RFC 4493 vectors and against the ``cryptography`` package, the truncated MAC and the
-freshness rule bit-exact with hil/can/secoc.py and hil/can/freshness.py on golden frames."""
+"""The C SecOC code of the firmware bundle (firmware_model/c/flexlink_secoc.c), both AES paths (T-table and
+reference): AES-128 against FIPS-197, AES-CMAC against the RFC 4493 vectors and against the ``cryptography``
+package, the truncated MAC and the freshness rule bit-exact with hil/can/secoc.py and hil/can/freshness.py on
+golden frames."""
 
 from __future__ import annotations
 
@@ -26,19 +27,22 @@ RFC4493 = [(0, "bb1d6929e95937287fa37d129b756746"), (16, "070a16b46b4d4144f79bdd
 
 
 class _Key(ctypes.Structure):
-    _fields_ = [("round_keys", ctypes.c_uint8 * 176), ("k1", ctypes.c_uint8 * 16), ("k2", ctypes.c_uint8 * 16)]
+    _fields_ = [("round_keys", ctypes.c_uint32 * 44), ("k1", ctypes.c_uint8 * 16), ("k2", ctypes.c_uint8 * 16)]
 
 
 class _Freshness(ctypes.Structure):
     _fields_ = [("have_last", ctypes.c_uint8), ("last_fv", ctypes.c_uint64)]
 
 
-@pytest.fixture(scope="module")
-def lib(tmp_path_factory):
+@pytest.fixture(scope="module", params=["t-table", "reference"])
+def lib(request, tmp_path_factory):
+    """The library built with the default (T-table) AES and with -DFLEXLINK_SECOC_AES_REFERENCE (byte-oriented):
+    every test runs on both."""
     if shutil.which("gcc") is None:
         pytest.skip("no gcc")
     out = tmp_path_factory.mktemp("secoc") / "libsecoc.so"
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
+    variant = ["-DFLEXLINK_SECOC_AES_REFERENCE"] if request.param == "reference" else []
+    subprocess.run(["gcc", *variant, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wshadow", "-Wconversion",
                     "-Wno-sign-conversion", "-O2", "-fPIC", "-shared", "-o", str(out), str(C_DIR / "flexlink_secoc.c")],
                    check=True)
     library = ctypes.CDLL(str(out))

@@ -142,12 +142,7 @@ def test_timing_tables() -> None:
 
 def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
     """benchmarks/bench_c_step.py --json: the emulated figures it prints (tiny runs here)."""
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_c_step.py"
-    spec = importlib.util.spec_from_file_location("bench_c_step", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _bench()
     config = ControllerConfig()
     golden = {label: golden_bytes(config, None, 8, 5, source=steady_scenario(learning))
               for label, learning in (("learning", True), ("frozen", False))}
@@ -158,3 +153,36 @@ def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
     assert out["m4_cycles_learning_p1"] < out["m4_cycles_learning"] < out["m4_cycles_learning_p3"]
     assert out["m4_hwcrc_cycles_learning"] < out["m4_cycles_learning"] < out["m0plus_cycles_learning"]
     assert out["m4_cycles_frozen"] < out["m4_cycles_learning"]
+
+
+def _bench():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_c_step.py"
+    spec = importlib.util.spec_from_file_location("bench_c_step", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
+def test_secoc_in_the_emulator_equals_python_and_is_costed(emu_root: Path) -> None:
+    """flexlink_secoc_verify / _mac on M4 and M0+, T-table and reference AES: every MAC equals hil.can.secoc's
+    (profile_secoc raises otherwise), a flipped MAC bit is refused, the T-table path is the faster one."""
+    out = _bench().emulated_secoc(ControllerConfig(), emu_root, calls=4)
+    for cpu in ("m4", "m0plus"):
+        assert 0 < out[f"{cpu}_cycles_secoc_verify"] < out[f"{cpu}_cycles_secoc_verify_reference"]
+        assert out[f"{cpu}_profile_secoc_verify"].calls == 4
+        assert "flexlink_aes128_encrypt" in out[f"{cpu}_profile_secoc_verify"].functions
+    assert out["m4_cycles_secoc_verify"] < out["m0plus_cycles_secoc_verify"]
+    assert out["m4_cycles_secoc_mac_mode_command"] > 0
+
+
+def test_secoc_verify_refuses_a_wrong_mac_in_the_emulator(emu_root: Path) -> None:
+    raw, sensor, _ = _bench().secoc_vectors(2)
+    ctl = emu.CortexMController(ControllerConfig(), "cortex-m4", build_root=emu_root)
+    ctl.secoc_init(raw)
+    v = sensor[0]
+    assert not ctl.secoc_verify(v.data_id, v.frames, v.fv, v.mac ^ 0x8000_0000)
+    assert ctl.secoc_verify(v.data_id, v.frames, v.fv, v.mac)
+    assert not ctl.secoc_verify(v.data_id, v.frames, v.fv, v.mac)  # replayed: the FV is not above the last
+    assert ctl.secoc_mac(v.data_id, v.frames, v.fv) == v.mac
