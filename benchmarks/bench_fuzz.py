@@ -1,6 +1,7 @@
-"""Fuzz benchmark: random frames (``hil.nodes.fuzz``) through both node cores, in process.
+"""Fuzz benchmark: random frames (``hil.nodes.fuzz``) through both node cores, in process or over a UDS broker.
 
     python benchmarks/bench_fuzz.py [--frames 1000000] [--seed 1] [--json]
+    python benchmarks/bench_fuzz.py --broker [--frames 100000] [--bitrate 500000] [--json]
 
 Both cores run a genuine loop (the controller enabled by an authenticated command, one plant
 sample per ``--per-sample`` fuzz frames) and every fuzz frame goes to both: random bytes on every
@@ -9,6 +10,20 @@ frames made with a wrong key, replays of earlier frames, in random order. Report
 second, crashes (any exception: the run stops and says where), torque taken outside RUN (a
 non-zero plant torque from a frame that did not say RUN: must be 0), and the accounting check
 (every frame in exactly one decoder counter) with the counters of both cores.
+
+``--broker`` (``run_broker``): a real UDS broker process (``hil.can.transport``), the two node
+cores each behind their own ``UdsBus`` with the node's receive filters, the host's authenticated
+enable sent over the bus, and a fuzzer *client process* (``fuzz_client``) sending the frames at
+full bus load: as fast as the bitrate allows for worst-case classic frames
+(``hil.rig.busload.WORST_FRAME_BITS`` = 135 bits, 8 data bytes, worst-case stuffing, interframe
+space), i.e. ``bitrate / 135`` frames per second (3,703.7/s at 500 kbit/s), on an absolute
+schedule. The nodes run in real time meanwhile (one plant sample every 8 ms of wall clock, the
+controller answering over the bus). Reported: crashes (an exception in either core, or a node that
+stopped answering over the bus: a clean tail of samples after the fuzzer must be received and
+answered), torque applied outside RUN, and the accounting: for each node, ``received`` = the
+genuine frames the other node sent that pass its filters + the fuzz frames that pass its filters
+(the filtered-out rest is computed from the fuzzer's id histogram with the broker's own
+``FrameFilter``), and ``received`` = accepted + every rejection counter.
 """
 
 from __future__ import annotations
@@ -16,7 +31,15 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import select
+import subprocess
+import sys
+import tempfile
 import time
+from collections import Counter
+from pathlib import Path
+
+import can
 
 from hil.can.contract import ModeCode
 from hil.can.protocol import Encoder
@@ -27,6 +50,12 @@ from hil.nodes.fuzz import check_accounting, random_frames
 from hil.nodes.plant_node import PlantNode
 
 KEY = Key(bytes(range(16)))
+PERIOD_S = 0.008
+"""The plant's sample period in the broker run (the default scenario's)."""
+TAIL_SAMPLES = 25
+"""Clean samples after the fuzzer finished: both nodes must still receive and answer (0.2 s)."""
+QUIET_S = 0.2
+"""The run ends once no frame arrived at either node for this long after the last sample (s)."""
 
 
 def run(frames: int, seed: int, per_sample: int) -> dict:
@@ -68,14 +97,193 @@ def run(frames: int, seed: int, per_sample: int) -> dict:
             "controller": controller.counters() | {"state": controller.state.name}}
 
 
+def full_load_rate_hz(bitrate_bps: int) -> float:
+    """Frames per second a ``bitrate_bps`` bus carries back to back at worst-case frame length."""
+    from hil.rig.busload import WORST_FRAME_BITS
+
+    return bitrate_bps / WORST_FRAME_BITS
+
+
+def fuzz_client(channel: str, frames: int, seed: int, rate_hz: float) -> dict:
+    """Send ``frames`` fuzz frames on ``channel`` at ``rate_hz`` (frame n due at start + n / rate_hz; a
+    sender behind schedule sends at once); the achieved rate and the id histogram (for the filters)."""
+    from hil.can.transport import open_bus
+    from hil.rig.rogue import DEAF_FILTER
+
+    fuzz = list(random_frames(random.Random(seed), Key(bytes(16)), frames))
+    ids = Counter(frame.arbitration_id for frame in fuzz)
+    with open_bus(channel, can_filters=DEAF_FILTER) as bus:
+        start_s = time.perf_counter()
+        for n, frame in enumerate(fuzz):
+            ahead_s = start_s + n / rate_hz - time.perf_counter()
+            if ahead_s > 0.0002:
+                time.sleep(ahead_s)
+            bus.send(frame)
+        elapsed_s = time.perf_counter() - start_s
+    return {"sent": len(fuzz), "seconds": elapsed_s, "rate_hz": len(fuzz) / elapsed_s,
+            "ids": {str(i): n for i, n in sorted(ids.items())}}
+
+
+class _Node:
+    """One core behind its own ``UdsBus`` (its receive filters), counting what it sends to each other node."""
+
+    def __init__(self, name: str, core, channel: str) -> None:
+        from hil.can.transport import open_bus
+        from hil.can.transport.filters import FrameFilter, check_filters
+
+        self.name, self.core = name, core
+        self.filter = FrameFilter(check_filters(core.receive_filters()))
+        self.bus = open_bus(channel, can_filters=core.receive_filters())
+        self.genuine_received = 0  # genuine frames of the other nodes that pass this node's filters
+        self.peers: list[_Node] = []
+
+    def send(self, frames: list[can.Message]) -> None:
+        for frame in frames:
+            self.bus.send(frame)
+            for peer in self.peers:
+                peer.genuine_received += peer.filter.matches(frame.arbitration_id, frame.is_extended_id)
+
+
+def run_broker(frames: int, seed: int, bitrate_bps: int) -> dict:
+    """The ``--broker`` run (module docstring): a broker process, both cores on real UDS connections, the
+    fuzzer client process at full bus load, real-time samples; the counts."""
+    from hil.can.transport import open_bus
+    from hil.can.transport.broker import start_broker
+    from hil.rig.rogue import DEAF_FILTER
+
+    rate_hz = full_load_rate_hz(bitrate_bps)
+    duration_s = frames / rate_hz + 300.0  # the fuzzer builds its frames first (seconds of real-time samples)
+    parts = prepare(SimSettings(controller="fixed", duration_s=duration_s))
+    plant_core = PlantNode(parts.plant, parts.reference, key=KEY)
+    controller_core = ControllerNode(parts.controller, key=KEY)
+    with tempfile.TemporaryDirectory() as tmp, start_broker(Path(tmp) / "bus.sock") as broker:
+        plant, controller = _Node("plant", plant_core, broker.channel), _Node("controller", controller_core, broker.channel)
+        plant.peers, controller.peers = [controller], [plant]
+        with open_bus(broker.channel, can_filters=DEAF_FILTER) as host_bus:
+            enable = SecOcSender(KEY).secure("ModeCommand", Encoder(0).encode("ModeCommand", {"command": ModeCode.ENABLE}))
+            for frame in enable:
+                host_bus.send(frame)
+            controller.genuine_received += sum(controller.filter.matches(f.arbitration_id, False) for f in enable)
+            fuzzer = subprocess.Popen([sys.executable, __file__, "--fuzz-client", broker.channel, "--frames",
+                                       str(frames), "--seed", str(seed), "--rate-hz", repr(rate_hz)],
+                                      stdout=subprocess.PIPE, text=True)
+            result = _realtime_loop(plant, controller, fuzzer)
+            client = json.loads(fuzzer.communicate(timeout=60)[0])
+        broker_alive = broker.process.poll() is None
+        for node in (plant, controller):
+            node.bus.shutdown()
+    fuzz_passing = {node.name: sum(n for i, n in client["ids"].items() if node.filter.matches(int(i), False))
+                    for node in (plant, controller)}
+    accounting = {}
+    for node in (plant, controller):
+        counters = node.core.counters()
+        check_accounting(counters)
+        expected = node.genuine_received + fuzz_passing[node.name]
+        accounting[node.name] = {"received": counters["received"], "genuine_received": node.genuine_received,
+                                 "fuzz_passing_filters": fuzz_passing[node.name],
+                                 "fuzz_dropped_by_filters": client["sent"] - fuzz_passing[node.name],
+                                 "reconciles": counters["received"] == expected}
+    return {"mode": "broker", "bitrate_bps": bitrate_bps, "full_load_rate_hz": rate_hz, "frames": client["sent"],
+            "fuzz_seconds": client["seconds"], "fuzz_rate_hz": client["rate_hz"], "broker_alive": broker_alive,
+            **result, "accounting": accounting,
+            "plant": plant_core.counters() | {"conflicts": plant_core.conflicts,
+                                              "torque_outside_run": plant_core.torque_outside_run},
+            "controller": controller_core.counters() | {"state": controller_core.state.name}}
+
+
+def _drain(node: _Node, now_s: float, on_frame) -> int:
+    """Hand every frame waiting on the node's connection to ``on_frame``; frames handled."""
+    n = 0
+    while (frame := node.bus.recv(0.0)) is not None:
+        on_frame(frame, now_s)
+        n += 1
+    return n
+
+
+def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) -> dict:
+    """Samples every ``PERIOD_S`` of wall clock until the fuzzer exited, then ``TAIL_SAMPLES`` clean ones."""
+    p, c = plant.core, controller.core
+    torque_outside_run_applied = crashes = samples = 0
+    tail_left = None
+    tail_received = {"plant": 0, "controller": 0}
+    answered_tail = 0
+    next_sample_s = time.time()
+
+    def plant_frame(frame: can.Message, now_s: float) -> None:
+        nonlocal torque_outside_run_applied
+        outside = p.torque_outside_run
+        plant.send(p.on_frame(frame, now_s))
+        if p.torque_outside_run != outside and p._answer is not None and p._answer[0] != 0:
+            torque_outside_run_applied += 1
+
+    def controller_frame(frame: can.Message, now_s: float) -> None:
+        controller.send(c.on_frame(frame, now_s))
+
+    try:
+        while tail_left is None or tail_left > 0:
+            now_s = time.time()
+            if now_s >= next_sample_s:
+                if p.in_sample:
+                    answered_tail += tail_left is not None and p.answered
+                    plant.send(p.end_sample())
+                plant.send(p.begin_sample(now_s, now_s - next_sample_s))
+                controller.send(c.poll(now_s))
+                samples += 1
+                next_sample_s += PERIOD_S
+                if tail_left is not None:
+                    tail_left -= 1
+                elif fuzzer.poll() is not None:
+                    tail_left = TAIL_SAMPLES
+            select.select([plant.bus.fileno(), controller.bus.fileno()], [], [], max(0.0, next_sample_s - time.time()))
+            now_s = time.time()
+            got_p = _drain(plant, now_s, plant_frame)
+            got_c = _drain(controller, now_s, controller_frame)
+            if tail_left is not None:
+                tail_received["plant"] += got_p
+                tail_received["controller"] += got_c
+        quiet_since_s = time.time()
+        while time.time() - quiet_since_s < QUIET_S:  # the frames still in flight (and their answers)
+            select.select([plant.bus.fileno(), controller.bus.fileno()], [], [], QUIET_S)
+            if _drain(plant, time.time(), plant_frame) + _drain(controller, time.time(), controller_frame):
+                quiet_since_s = time.time()
+    except Exception as error:  # a crash is the finding: report it, do not hide it
+        crashes = 1
+        print(f"crash after {samples} samples: {error!r}", file=sys.stderr)
+        fuzzer.kill()
+    alive = {name: n > 0 for name, n in tail_received.items()}
+    return {"crashes": crashes + sum(not a for a in alive.values()), "samples": samples,
+            "alive_after_fuzz": alive, "tail_frames_received": tail_received,
+            "tail_samples_answered": answered_tail, "torque_outside_run_applied": torque_outside_run_applied}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=1_000_000)
+    parser.add_argument("--frames", type=int, default=None, help="default 10^6 in process, 10^5 with --broker")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--per-sample", type=int, default=4, help="fuzz frames per plant sample")
+    parser.add_argument("--per-sample", type=int, default=4, help="fuzz frames per plant sample (in process)")
+    parser.add_argument("--broker", action="store_true", help="over a real UDS broker at full bus load")
+    parser.add_argument("--bitrate", type=int, default=500_000, help="bit/s whose full load --broker sends at")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--fuzz-client", metavar="CHANNEL", help=argparse.SUPPRESS)
+    parser.add_argument("--rate-hz", type=float, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    result = run(args.frames, args.seed, args.per_sample)
+    if args.fuzz_client:
+        print(json.dumps(fuzz_client(args.fuzz_client, args.frames, args.seed, args.rate_hz)))
+        return
+    if args.broker:
+        result = run_broker(args.frames or 100_000, args.seed, args.bitrate)
+        if args.json:
+            print(json.dumps(result))
+            return
+        print(f"{result['frames']} frames over the broker in {result['fuzz_seconds']:.1f} s "
+              f"({result['fuzz_rate_hz']:.0f}/s; full load at {args.bitrate} bit/s: {result['full_load_rate_hz']:.1f}/s), "
+              f"{result['samples']} real-time samples: {result['crashes']} crashes (alive after: "
+              f"{result['alive_after_fuzz']}), {result['torque_outside_run_applied']} torques applied outside RUN")
+        for node in ("plant", "controller"):
+            print(f"  {node}: accounting {json.dumps(result['accounting'][node])}")
+            print(f"  {node}: {json.dumps(result[node])}")
+        return
+    result = run(args.frames or 1_000_000, args.seed, args.per_sample)
     if args.json:
         print(json.dumps(result))
         return

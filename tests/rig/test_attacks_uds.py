@@ -82,3 +82,27 @@ def test_a_torque_spoofer_on_vcan0_fails_the_run(tmp_path):
     # vcan0 exists before the run: the attacker waits for the run's MCAP (the tap is listening by then)
     result, attacker = _attacked_run("vcan0", tmp_path / "run", wait_for=tmp_path / "run" / "run.mcap")
     _assert_detected(result, attacker)
+
+
+@pytest.mark.slow
+def test_fuzz_over_the_broker_at_full_bus_load() -> None:
+    """benchmarks/bench_fuzz.py --broker, 2,000 frames: a fuzzer client process at 500 kbit/s full load
+    (3,703.7 worst-case frames/s) against both cores on real UDS connections in a real-time run."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_fuzz.py"
+    spec = importlib.util.spec_from_file_location("bench_fuzz", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    assert bench.full_load_rate_hz(500_000) == pytest.approx(3703.7, abs=0.1)
+    result = bench.run_broker(2_000, seed=3, bitrate_bps=500_000)
+    assert result["frames"] == 2_000
+    assert result["fuzz_rate_hz"] > 0.9 * result["full_load_rate_hz"]
+    assert result["crashes"] == 0 and all(result["alive_after_fuzz"].values()) and result["broker_alive"]
+    assert result["torque_outside_run_applied"] == 0
+    for node in ("plant", "controller"):
+        books = result["accounting"][node]
+        assert books["reconciles"], books
+        assert books["fuzz_passing_filters"] + books["fuzz_dropped_by_filters"] == 2_000
+        assert books["fuzz_passing_filters"] > 0
