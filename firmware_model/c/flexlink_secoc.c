@@ -58,15 +58,25 @@ static void expand_key(uint32_t round_keys[FLEXLINK_SECOC_ROUND_KEY_WORDS], cons
 }
 
 #ifdef FLEXLINK_SECOC_AES_REFERENCE
+/* s = in ^ round key rk (four column words), byte by byte. */
+static void add_round_key(uint8_t s[16], const uint8_t in[16], const uint32_t rk[4])
+{
+    uint32_t c;
+    for (c = 0u; c < 4u; ++c) {
+        s[4u * c] = (uint8_t)(in[4u * c] ^ COLUMN_BYTE(rk[c], 0u));
+        s[4u * c + 1u] = (uint8_t)(in[4u * c + 1u] ^ COLUMN_BYTE(rk[c], 1u));
+        s[4u * c + 2u] = (uint8_t)(in[4u * c + 2u] ^ COLUMN_BYTE(rk[c], 2u));
+        s[4u * c + 3u] = (uint8_t)(in[4u * c + 3u] ^ COLUMN_BYTE(rk[c], 3u));
+    }
+}
+
 /* The reference AES-128: byte state, one S-box lookup per byte, MixColumns with xtime (FIPS-197 5.1). */
 void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
                              uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
 {
     uint8_t s[16];
     uint32_t i, round;
-    for (i = 0u; i < 16u; ++i) {
-        s[i] = (uint8_t)(in[i] ^ COLUMN_BYTE(key->round_keys[i / 4u], i % 4u));
-    }
+    add_round_key(s, in, key->round_keys);
     for (round = 1u; round <= 10u; ++round) {
         uint8_t t[16];
         const uint32_t *rk = &key->round_keys[4u * round];
@@ -85,9 +95,7 @@ void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[F
                 t[i + 3u] = (uint8_t)(a3 ^ all ^ xtime((uint8_t)(a3 ^ a0)));
             }
         }
-        for (i = 0u; i < 16u; ++i) {
-            s[i] = (uint8_t)(t[i] ^ COLUMN_BYTE(rk[i / 4u], i % 4u));
-        }
+        add_round_key(s, t, rk);
     }
     for (i = 0u; i < 16u; ++i) {
         out[i] = s[i];
@@ -142,20 +150,27 @@ static const uint32_t TE0[256] = {
       | ((uint32_t)SBOX[COLUMN_BYTE(c, 2u)] << 16) | ((uint32_t)SBOX[COLUMN_BYTE(d, 3u)] << 24)) \
      ^ (k))
 
+/* Column c (bytes 4c..4c+3 of a block) as a word, row r at bits 8r, and back. */
+#define LOAD_COLUMN(p, c)                                                                             \
+    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[4u * (c) + 1u] << 8) | ((uint32_t)(p)[4u * (c) + 2u] << 16) \
+     | ((uint32_t)(p)[4u * (c) + 3u] << 24))
+
+static void store_column(uint8_t *p, uint32_t w)
+{
+    p[0] = COLUMN_BYTE(w, 0u);
+    p[1] = COLUMN_BYTE(w, 1u);
+    p[2] = COLUMN_BYTE(w, 2u);
+    p[3] = COLUMN_BYTE(w, 3u);
+}
+
 /* AES-128 on four 32-bit column words and one T-table (the same result as the reference path). */
 void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
                              uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
 {
     const uint32_t *rk = key->round_keys;
-    uint32_t s[4], t0, t1, t2, t3, round, i;
-    for (i = 0u; i < 4u; ++i) {
-        s[i] = ((uint32_t)in[4u * i] | ((uint32_t)in[4u * i + 1u] << 8) | ((uint32_t)in[4u * i + 2u] << 16)
-                | ((uint32_t)in[4u * i + 3u] << 24)) ^ rk[i];
-    }
-    t0 = s[0];
-    t1 = s[1];
-    t2 = s[2];
-    t3 = s[3];
+    uint32_t t0 = LOAD_COLUMN(in, 0u) ^ rk[0], t1 = LOAD_COLUMN(in, 1u) ^ rk[1];
+    uint32_t t2 = LOAD_COLUMN(in, 2u) ^ rk[2], t3 = LOAD_COLUMN(in, 3u) ^ rk[3];
+    uint32_t round;
     for (round = 1u; round < 10u; ++round) {
         uint32_t u0, u1, u2, u3;
         rk += 4;
@@ -169,13 +184,10 @@ void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[F
         t3 = u3;
     }
     rk += 4;
-    s[0] = LAST_ROUND_COLUMN(t0, t1, t2, t3, rk[0]);
-    s[1] = LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
-    s[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
-    s[3] = LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]);
-    for (i = 0u; i < 16u; ++i) {
-        out[i] = COLUMN_BYTE(s[i / 4u], i % 4u);
-    }
+    store_column(&out[0], LAST_ROUND_COLUMN(t0, t1, t2, t3, rk[0]));
+    store_column(&out[4], LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]));
+    store_column(&out[8], LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]));
+    store_column(&out[12], LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]));
 }
 #endif
 
@@ -205,8 +217,9 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
 {
     uint8_t x[16] = {0};
     uint8_t last[16];
+    const uint8_t *subkey;
     uint32_t blocks = (len + 15u) / 16u;
-    uint32_t b, i;
+    uint32_t b, i, rest;
     int complete;
     if (blocks == 0u) {
         blocks = 1u;
@@ -214,21 +227,28 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
     } else {
         complete = (len % 16u) == 0u;
     }
-    for (b = 0u; b + 1u < blocks; ++b) {
+    if (blocks > 1u) { /* X_1 = E(0 ^ M_1) = E(M_1) */
+        flexlink_aes128_encrypt(key, msg, x);
+    }
+    for (b = 1u; b + 1u < blocks; ++b) {
         for (i = 0u; i < 16u; ++i) {
             x[i] = (uint8_t)(x[i] ^ msg[16u * b + i]);
         }
         flexlink_aes128_encrypt(key, x, x);
     }
-    for (i = 0u; i < 16u; ++i) {
-        uint32_t at = 16u * (blocks - 1u) + i;
-        uint8_t byte;
-        if (complete) {
-            byte = (uint8_t)(msg[at] ^ key->k1[i]);
-        } else {
-            byte = (uint8_t)((at < len ? msg[at] : (at == len ? 0x80u : 0x00u)) ^ key->k2[i]);
+    rest = len - 16u * (blocks - 1u); /* bytes in the last block: 16 when complete, else 0..15 */
+    subkey = complete ? key->k1 : key->k2;
+    for (i = 0u; i < rest; ++i) {
+        last[i] = msg[16u * (blocks - 1u) + i];
+    }
+    if (!complete) { /* padding 10..0 */
+        last[rest] = 0x80u;
+        for (i = rest + 1u; i < 16u; ++i) {
+            last[i] = 0x00u;
         }
-        last[i] = (uint8_t)(x[i] ^ byte);
+    }
+    for (i = 0u; i < 16u; ++i) {
+        last[i] = (uint8_t)(last[i] ^ x[i] ^ subkey[i]);
     }
     flexlink_aes128_encrypt(key, last, tag);
 }
@@ -239,6 +259,7 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
     uint8_t data[2u + 8u * FLEXLINK_SECOC_MAX_FRAMES + 8u];
     uint8_t tag[16];
     uint32_t len = 0u, i;
+    const uint32_t fv_high = (uint32_t)(fv >> 32), fv_low = (uint32_t)fv;
     if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES) {
         return 0u;
     }
@@ -247,9 +268,11 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
     for (i = 0u; i < 8u * n_frames; ++i) {
         data[len++] = frames[i];
     }
-    for (i = 0u; i < 8u; ++i) {
-        data[len++] = (uint8_t)(fv >> (56u - 8u * i));
+    for (i = 0u; i < 4u; ++i) { /* big-endian, on 32-bit halves (no 64-bit shifts) */
+        data[len + i] = (uint8_t)(fv_high >> (24u - 8u * i));
+        data[len + 4u + i] = (uint8_t)(fv_low >> (24u - 8u * i));
     }
+    len += 8u;
     flexlink_aes_cmac(key, data, len, tag);
     return ((uint32_t)tag[0] << 24) | ((uint32_t)tag[1] << 16) | ((uint32_t)tag[2] << 8) | (uint32_t)tag[3];
 }
