@@ -121,6 +121,10 @@ def emulated_secoc(config: ControllerConfig, build_root: Path, calls: int = 50) 
             verify, _, _ = profile_secoc(config, cpu, raw, sensor, build_root, flags)
             _, mac, _ = profile_secoc(config, cpu, raw, mode, build_root, flags)
             out[f"{key}_cycles_secoc_verify{suffix}"] = round(verify.per_call()[1], 1)
+            if key == "m4":  # the pipeline refill P = 1..3 (2 modelled), as for the step
+                refills = verify.refills / verify.calls
+                out[f"m4_cycles_secoc_verify{suffix}_p1"] = round(verify.per_call()[1] - refills, 1)
+                out[f"m4_cycles_secoc_verify{suffix}_p3"] = round(verify.per_call()[1] + refills, 1)
             out[f"{key}_max_cycles_secoc_verify{suffix}"] = max(verify.per_call_cycles)
             out[f"{key}_cycles_secoc_mac_mode_command{suffix}"] = round(mac.per_call()[1], 1)
             out[f"{key}_profile_secoc_verify{suffix}"] = verify

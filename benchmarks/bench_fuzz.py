@@ -207,6 +207,7 @@ def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) ->
     tail_left = None
     tail_received = {"plant": 0, "controller": 0}
     answered_tail = 0
+    max_lateness_s = 0.0
     next_sample_s = time.time()
 
     def plant_frame(frame: can.Message, now_s: float) -> None:
@@ -227,6 +228,7 @@ def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) ->
                     answered_tail += tail_left is not None and p.answered
                     plant.send(p.end_sample())
                 plant.send(p.begin_sample(now_s, now_s - next_sample_s))
+                max_lateness_s = max(max_lateness_s, now_s - next_sample_s)
                 controller.send(c.poll(now_s))
                 samples += 1
                 next_sample_s += PERIOD_S
@@ -253,7 +255,8 @@ def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) ->
     alive = {name: n > 0 for name, n in tail_received.items()}
     return {"crashes": crashes + sum(not a for a in alive.values()), "samples": samples,
             "alive_after_fuzz": alive, "tail_frames_received": tail_received,
-            "tail_samples_answered": answered_tail, "torque_outside_run_applied": torque_outside_run_applied}
+            "tail_samples_answered": answered_tail, "torque_outside_run_applied": torque_outside_run_applied,
+            "max_sample_lateness_s": max_lateness_s}
 
 
 def main() -> None:
@@ -278,7 +281,8 @@ def main() -> None:
         print(f"{result['frames']} frames over the broker in {result['fuzz_seconds']:.1f} s "
               f"({result['fuzz_rate_hz']:.0f}/s; full load at {args.bitrate} bit/s: {result['full_load_rate_hz']:.1f}/s), "
               f"{result['samples']} real-time samples: {result['crashes']} crashes (alive after: "
-              f"{result['alive_after_fuzz']}), {result['torque_outside_run_applied']} torques applied outside RUN")
+              f"{result['alive_after_fuzz']}), {result['torque_outside_run_applied']} torques applied outside RUN, "
+              f"samples at most {result['max_sample_lateness_s'] * 1e3:.1f} ms late")
         for node in ("plant", "controller"):
             print(f"  {node}: accounting {json.dumps(result['accounting'][node])}")
             print(f"  {node}: {json.dumps(result[node])}")

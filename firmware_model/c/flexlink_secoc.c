@@ -27,6 +27,19 @@ static uint8_t xtime(uint8_t x)
 /* Byte r (0..3) of column word w: row r of that state column. */
 #define COLUMN_BYTE(w, r) ((uint8_t)((w) >> (8u * (r))))
 
+/* Column c (bytes 4c..4c+3 of a block) as a word, row r at bits 8r, and back. */
+#define LOAD_COLUMN(p, c)                                                                             \
+    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[4u * (c) + 1u] << 8) | ((uint32_t)(p)[4u * (c) + 2u] << 16) \
+     | ((uint32_t)(p)[4u * (c) + 3u] << 24))
+
+static void store_column(uint8_t *p, uint32_t w)
+{
+    p[0] = COLUMN_BYTE(w, 0u);
+    p[1] = COLUMN_BYTE(w, 1u);
+    p[2] = COLUMN_BYTE(w, 2u);
+    p[3] = COLUMN_BYTE(w, 3u);
+}
+
 static uint32_t sub_word(uint32_t w)
 {
     return (uint32_t)SBOX[COLUMN_BYTE(w, 0u)] | ((uint32_t)SBOX[COLUMN_BYTE(w, 1u)] << 8)
@@ -44,8 +57,7 @@ static void expand_key(uint32_t round_keys[FLEXLINK_SECOC_ROUND_KEY_WORDS], cons
     uint32_t rcon = 0x01u;
     uint32_t i;
     for (i = 0u; i < 4u; ++i) {
-        round_keys[i] = (uint32_t)raw[4u * i] | ((uint32_t)raw[4u * i + 1u] << 8) | ((uint32_t)raw[4u * i + 2u] << 16)
-                        | ((uint32_t)raw[4u * i + 3u] << 24);
+        round_keys[i] = LOAD_COLUMN(raw, i);
     }
     for (i = 4u; i < FLEXLINK_SECOC_ROUND_KEY_WORDS; ++i) {
         uint32_t temp = round_keys[i - 1u];
@@ -70,12 +82,15 @@ static void add_round_key(uint8_t s[16], const uint8_t in[16], const uint32_t rk
     }
 }
 
-/* The reference AES-128: byte state, one S-box lookup per byte, MixColumns with xtime (FIPS-197 5.1). */
-void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
-                             uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
+/* The reference AES-128 on state columns w (in place): byte state, one S-box lookup per byte, MixColumns
+ * with xtime (FIPS-197 5.1). */
+static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
-    uint8_t s[16];
+    uint8_t in[16], s[16];
     uint32_t i, round;
+    for (i = 0u; i < 4u; ++i) {
+        store_column(&in[4u * i], w[i]);
+    }
     add_round_key(s, in, key->round_keys);
     for (round = 1u; round <= 10u; ++round) {
         uint8_t t[16];
@@ -97,8 +112,8 @@ void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[F
         }
         add_round_key(s, t, rk);
     }
-    for (i = 0u; i < 16u; ++i) {
-        out[i] = s[i];
+    for (i = 0u; i < 4u; ++i) {
+        w[i] = LOAD_COLUMN(s, i);
     }
 }
 #else
@@ -150,26 +165,11 @@ static const uint32_t TE0[256] = {
       | ((uint32_t)SBOX[COLUMN_BYTE(c, 2u)] << 16) | ((uint32_t)SBOX[COLUMN_BYTE(d, 3u)] << 24)) \
      ^ (k))
 
-/* Column c (bytes 4c..4c+3 of a block) as a word, row r at bits 8r, and back. */
-#define LOAD_COLUMN(p, c)                                                                             \
-    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[4u * (c) + 1u] << 8) | ((uint32_t)(p)[4u * (c) + 2u] << 16) \
-     | ((uint32_t)(p)[4u * (c) + 3u] << 24))
-
-static void store_column(uint8_t *p, uint32_t w)
-{
-    p[0] = COLUMN_BYTE(w, 0u);
-    p[1] = COLUMN_BYTE(w, 1u);
-    p[2] = COLUMN_BYTE(w, 2u);
-    p[3] = COLUMN_BYTE(w, 3u);
-}
-
-/* AES-128 on four 32-bit column words and one T-table (the same result as the reference path). */
-void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
-                             uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
+/* AES-128 on state columns w (in place) with one T-table (the same result as the reference path). */
+static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
     const uint32_t *rk = key->round_keys;
-    uint32_t t0 = LOAD_COLUMN(in, 0u) ^ rk[0], t1 = LOAD_COLUMN(in, 1u) ^ rk[1];
-    uint32_t t2 = LOAD_COLUMN(in, 2u) ^ rk[2], t3 = LOAD_COLUMN(in, 3u) ^ rk[3];
+    uint32_t t0 = w[0] ^ rk[0], t1 = w[1] ^ rk[1], t2 = w[2] ^ rk[2], t3 = w[3] ^ rk[3];
     uint32_t round;
     for (round = 1u; round < 10u; ++round) {
         uint32_t u0, u1, u2, u3;
@@ -184,12 +184,25 @@ void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[F
         t3 = u3;
     }
     rk += 4;
-    store_column(&out[0], LAST_ROUND_COLUMN(t0, t1, t2, t3, rk[0]));
-    store_column(&out[4], LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]));
-    store_column(&out[8], LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]));
-    store_column(&out[12], LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]));
+    w[0] = LAST_ROUND_COLUMN(t0, t1, t2, t3, rk[0]);
+    w[1] = LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
+    w[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
+    w[3] = LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]);
 }
 #endif
+
+void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
+                             uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
+{
+    uint32_t w[4], c;
+    for (c = 0u; c < 4u; ++c) {
+        w[c] = LOAD_COLUMN(in, c);
+    }
+    encrypt_columns(key, w);
+    for (c = 0u; c < 4u; ++c) {
+        store_column(&out[4u * c], w[c]);
+    }
+}
 
 /* out = in << 1 (128-bit, big-endian), xor 0x87 into the last byte when the top bit fell out (RFC 4493). */
 static void double_block(const uint8_t in[16], uint8_t out[16])
@@ -205,19 +218,24 @@ static void double_block(const uint8_t in[16], uint8_t out[16])
 void flexlink_secoc_init(flexlink_secoc_key_t *key, const uint8_t raw[FLEXLINK_SECOC_KEY_BYTES])
 {
     uint8_t zero[16] = {0};
-    uint8_t l[16];
+    uint8_t l[16], k1[16], k2[16];
+    uint32_t c;
     expand_key(key->round_keys, raw);
     flexlink_aes128_encrypt(key, zero, l);
-    double_block(l, key->k1);
-    double_block(key->k1, key->k2);
+    double_block(l, k1);
+    double_block(k1, k2);
+    for (c = 0u; c < 4u; ++c) {
+        key->k1[c] = LOAD_COLUMN(k1, c);
+        key->k2[c] = LOAD_COLUMN(k2, c);
+    }
 }
 
 void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint32_t len,
                        uint8_t tag[FLEXLINK_SECOC_BLOCK_BYTES])
 {
-    uint8_t x[16] = {0};
+    uint32_t x[4] = {0u, 0u, 0u, 0u}; /* the chaining value X, as state columns */
     uint8_t last[16];
-    const uint8_t *subkey;
+    const uint32_t *subkey;
     uint32_t blocks = (len + 15u) / 16u;
     uint32_t b, i, rest;
     int complete;
@@ -227,17 +245,15 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
     } else {
         complete = (len % 16u) == 0u;
     }
-    if (blocks > 1u) { /* X_1 = E(0 ^ M_1) = E(M_1) */
-        flexlink_aes128_encrypt(key, msg, x);
-    }
-    for (b = 1u; b + 1u < blocks; ++b) {
-        for (i = 0u; i < 16u; ++i) {
-            x[i] = (uint8_t)(x[i] ^ msg[16u * b + i]);
-        }
-        flexlink_aes128_encrypt(key, x, x);
+    for (b = 0u; b + 1u < blocks; ++b) {
+        const uint8_t *m = &msg[16u * b];
+        x[0] ^= LOAD_COLUMN(m, 0u);
+        x[1] ^= LOAD_COLUMN(m, 1u);
+        x[2] ^= LOAD_COLUMN(m, 2u);
+        x[3] ^= LOAD_COLUMN(m, 3u);
+        encrypt_columns(key, x);
     }
     rest = len - 16u * (blocks - 1u); /* bytes in the last block: 16 when complete, else 0..15 */
-    subkey = complete ? key->k1 : key->k2;
     for (i = 0u; i < rest; ++i) {
         last[i] = msg[16u * (blocks - 1u) + i];
     }
@@ -247,10 +263,16 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
             last[i] = 0x00u;
         }
     }
-    for (i = 0u; i < 16u; ++i) {
-        last[i] = (uint8_t)(last[i] ^ x[i] ^ subkey[i]);
-    }
-    flexlink_aes128_encrypt(key, last, tag);
+    subkey = complete ? key->k1 : key->k2;
+    x[0] ^= LOAD_COLUMN(last, 0u) ^ subkey[0];
+    x[1] ^= LOAD_COLUMN(last, 1u) ^ subkey[1];
+    x[2] ^= LOAD_COLUMN(last, 2u) ^ subkey[2];
+    x[3] ^= LOAD_COLUMN(last, 3u) ^ subkey[3];
+    encrypt_columns(key, x);
+    store_column(&tag[0], x[0]);
+    store_column(&tag[4], x[1]);
+    store_column(&tag[8], x[2]);
+    store_column(&tag[12], x[3]);
 }
 
 uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t *frames,
@@ -265,8 +287,18 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
     }
     data[len++] = (uint8_t)(data_id & 0xFFu);
     data[len++] = (uint8_t)(data_id >> 8);
-    for (i = 0u; i < 8u * n_frames; ++i) {
-        data[len++] = frames[i];
+    for (i = 0u; i < n_frames; ++i) { /* one 8-byte frame per pass */
+        const uint8_t *src = &frames[8u * i];
+        uint8_t *dst = &data[len];
+        dst[0] = src[0];
+        dst[1] = src[1];
+        dst[2] = src[2];
+        dst[3] = src[3];
+        dst[4] = src[4];
+        dst[5] = src[5];
+        dst[6] = src[6];
+        dst[7] = src[7];
+        len += 8u;
     }
     for (i = 0u; i < 4u; ++i) { /* big-endian, on 32-bit halves (no 64-bit shifts) */
         data[len + i] = (uint8_t)(fv_high >> (24u - 8u * i));

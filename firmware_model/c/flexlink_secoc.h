@@ -27,12 +27,12 @@
 
 #define FLEXLINK_SECOC_ROUND_KEY_WORDS 44u
 
-/* An expanded key: the 11 AES-128 round keys as column words (word 4 r + c is column c of round key r,
- * its row i at bits 8 i) and the two CMAC subkeys. */
+/* An expanded key, as column words (bytes 4 c .. 4 c + 3 of a block in word c, byte 4 c + i at bits 8 i):
+ * the 11 AES-128 round keys (word 4 r + c is column c of round key r) and the two CMAC subkeys. */
 typedef struct {
     uint32_t round_keys[FLEXLINK_SECOC_ROUND_KEY_WORDS];
-    uint8_t k1[FLEXLINK_SECOC_BLOCK_BYTES];
-    uint8_t k2[FLEXLINK_SECOC_BLOCK_BYTES];
+    uint32_t k1[4];
+    uint32_t k2[4];
 } flexlink_secoc_key_t;
 
 /* The receiver's freshness state of one secured message: zero-initialise. */

@@ -27,7 +27,7 @@ RFC4493 = [(0, "bb1d6929e95937287fa37d129b756746"), (16, "070a16b46b4d4144f79bdd
 
 
 class _Key(ctypes.Structure):
-    _fields_ = [("round_keys", ctypes.c_uint32 * 44), ("k1", ctypes.c_uint8 * 16), ("k2", ctypes.c_uint8 * 16)]
+    _fields_ = [("round_keys", ctypes.c_uint32 * 44), ("k1", ctypes.c_uint32 * 4), ("k2", ctypes.c_uint32 * 4)]
 
 
 class _Freshness(ctypes.Structure):
