@@ -22,6 +22,11 @@ from the next executed block. The model assumes zero-wait-state memory (code and
 SRAM / CCM-SRAM, or flash behind an accelerator that never misses): a cycle *model* of the
 executed instruction stream, not a cycle-accurate simulation of a particular MCU.
 
+The image also holds ``flexlink_secoc.c``: ``secoc_init`` expands a key, ``secoc_verify`` and
+``secoc_mac`` call ``flexlink_secoc_verify`` / ``flexlink_secoc_mac`` directly (arguments 5.. on the
+stack), profiled like ``step``; ``profile_secoc`` runs them on ``SecocVector`` s (the caller's golden
+frames with their Python MACs) and fails unless every emulated MAC equals the Python one.
+
 ``hw_crc=True`` builds the harness's ``flexctl_hal_crc32`` instead of the software default: it
 feeds an STM32-style CRC unit that the emulator models at ``CRC_UNIT_BASE`` (same CRC-32), each
 word costing the unit's ``CRC_UNIT_CYCLES_PER_WORD`` bus cycles ("CRC unit wait" in the profile).
