@@ -13,7 +13,8 @@ non-zero plant torque from a frame that did not say RUN: must be 0), and the acc
 
 ``--broker`` (``run_broker``): a real UDS broker process (``hil.can.transport``), the two node
 cores each behind their own ``UdsBus`` with the node's receive filters, the host's authenticated
-enable sent over the bus, and a fuzzer *client process* (``fuzz_client``) sending the frames at
+mode commands over the bus (enable; reset + enable after each FAULT, ``_Host``), and a fuzzer
+*client process* (``fuzz_client``, frames built before the run starts) sending the frames at
 full bus load: as fast as the bitrate allows for worst-case classic frames
 (``hil.rig.busload.WORST_FRAME_BITS`` = 135 bits, 8 data bytes, worst-case stuffing, interframe
 space), i.e. ``bitrate / 135`` frames per second (3,703.7/s at 500 kbit/s), on an absolute
@@ -37,10 +38,12 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import can
 
+from firmware_model.interface import ControllerState
 from hil.can.contract import ModeCode
 from hil.can.protocol import Encoder
 from hil.can.secoc import Key, SecOcSender
@@ -55,6 +58,10 @@ PERIOD_S = 0.008
 TAIL_SAMPLES = 25
 """Clean samples after the fuzzer finished: both nodes must still receive and answer (0.2 s)."""
 QUIET_S = 0.2
+HOST_RETRY_S = 0.1
+"""The host's mode commands are at least this far apart (s)."""
+READY = "ready"
+"""The fuzzer client's first line: its frames are built and it starts sending (the run starts then)."""
 """The run ends once no frame arrived at either node for this long after the last sample (s)."""
 
 
@@ -105,14 +112,16 @@ def full_load_rate_hz(bitrate_bps: int) -> float:
 
 
 def fuzz_client(channel: str, frames: int, seed: int, rate_hz: float) -> dict:
-    """Send ``frames`` fuzz frames on ``channel`` at ``rate_hz`` (frame n due at start + n / rate_hz; a
-    sender behind schedule sends at once); the achieved rate and the id histogram (for the filters)."""
+    """Build ``frames`` fuzz frames, print ``READY``, send them on ``channel`` at ``rate_hz`` (frames/s; frame n
+    due at start + n / rate_hz, a sender behind schedule sends at once); the achieved rate and the id
+    histogram (for the filters)."""
     from hil.can.transport import open_bus
     from hil.rig.rogue import DEAF_FILTER
 
     fuzz = list(random_frames(random.Random(seed), Key(bytes(16)), frames))
     ids = Counter(frame.arbitration_id for frame in fuzz)
     with open_bus(channel, can_filters=DEAF_FILTER) as bus:
+        print(READY, flush=True)  # the frames are built: the run may start
         start_s = time.perf_counter()
         for n, frame in enumerate(fuzz):
             ahead_s = start_s + n / rate_hz - time.perf_counter()
@@ -127,47 +136,76 @@ def fuzz_client(channel: str, frames: int, seed: int, rate_hz: float) -> dict:
 class _Node:
     """One core behind its own ``UdsBus`` (its receive filters), counting what it sends to each other node."""
 
-    def __init__(self, name: str, core, channel: str) -> None:
+    def __init__(self, name: str, core: PlantNode | ControllerNode, channel: str) -> None:
         from hil.can.transport import open_bus
         from hil.can.transport.filters import FrameFilter, check_filters
 
         self.name, self.core = name, core
         self.filter = FrameFilter(check_filters(core.receive_filters()))
         self.bus = open_bus(channel, can_filters=core.receive_filters())
-        self.genuine_received = 0  # genuine frames of the other nodes that pass this node's filters
+        self.genuine_received = 0  # frames the other nodes sent that pass this node's filters
         self.peers: list[_Node] = []
 
     def send(self, frames: list[can.Message]) -> None:
-        for frame in frames:
-            self.bus.send(frame)
-            for peer in self.peers:
-                peer.genuine_received += peer.filter.matches(frame.arbitration_id, frame.is_extended_id)
+        _send(self.bus, self.peers, frames)
+
+
+def _send(bus: can.BusABC, peers: list[_Node], frames: list[can.Message]) -> None:
+    """Send ``frames`` on ``bus``; count each in every peer whose receive filters pass it."""
+    for frame in frames:
+        bus.send(frame)
+        for peer in peers:
+            peer.genuine_received += peer.filter.matches(frame.arbitration_id, frame.is_extended_id)
+
+
+class _Host:
+    """The host's authenticated ModeCommands on a connection of its own that hears nothing: an enable
+    when the controller is in INIT/READY, a reset when it is in FAULT (each at most every
+    ``HOST_RETRY_S``), as ``hil.rig.host`` recovers; the state is read from the core (the heartbeat's)."""
+
+    def __init__(self, channel: str, peers: list[_Node]) -> None:
+        from hil.can.transport import open_bus
+        from hil.rig.rogue import DEAF_FILTER
+
+        self.bus = open_bus(channel, can_filters=DEAF_FILTER)
+        self.peers = peers
+        self.sender, self.encoder = SecOcSender(KEY), Encoder(0)
+        self.resets = self.enables = 0
+        self._last_s = float("-inf")
+
+    def poll(self, state: ControllerState, now_s: float) -> None:
+        if now_s - self._last_s < HOST_RETRY_S or state not in (ControllerState.INIT, ControllerState.READY,
+                                                                 ControllerState.FAULT):
+            return
+        command = ModeCode.RESET if state == ControllerState.FAULT else ModeCode.ENABLE
+        self.resets += command == ModeCode.RESET
+        self.enables += command == ModeCode.ENABLE
+        _send(self.bus, self.peers, self.sender.secure("ModeCommand", self.encoder.encode("ModeCommand",
+                                                                                          {"command": command})))
+        self._last_s = now_s
 
 
 def run_broker(frames: int, seed: int, bitrate_bps: int) -> dict:
     """The ``--broker`` run (module docstring): a broker process, both cores on real UDS connections, the
     fuzzer client process at full bus load, real-time samples; the counts."""
-    from hil.can.transport import open_bus
     from hil.can.transport.broker import start_broker
-    from hil.rig.rogue import DEAF_FILTER
 
     rate_hz = full_load_rate_hz(bitrate_bps)
-    duration_s = frames / rate_hz + 300.0  # the fuzzer builds its frames first (seconds of real-time samples)
+    duration_s = frames / rate_hz + 60.0
     parts = prepare(SimSettings(controller="fixed", duration_s=duration_s))
     plant_core = PlantNode(parts.plant, parts.reference, key=KEY)
     controller_core = ControllerNode(parts.controller, key=KEY)
     with tempfile.TemporaryDirectory() as tmp, start_broker(Path(tmp) / "bus.sock") as broker:
         plant, controller = _Node("plant", plant_core, broker.channel), _Node("controller", controller_core, broker.channel)
         plant.peers, controller.peers = [controller], [plant]
-        with open_bus(broker.channel, can_filters=DEAF_FILTER) as host_bus:
-            enable = SecOcSender(KEY).secure("ModeCommand", Encoder(0).encode("ModeCommand", {"command": ModeCode.ENABLE}))
-            for frame in enable:
-                host_bus.send(frame)
-            controller.genuine_received += sum(controller.filter.matches(f.arbitration_id, False) for f in enable)
+        host = _Host(broker.channel, [plant, controller])
+        with host.bus:
             fuzzer = subprocess.Popen([sys.executable, __file__, "--fuzz-client", broker.channel, "--frames",
                                        str(frames), "--seed", str(seed), "--rate-hz", repr(rate_hz)],
                                       stdout=subprocess.PIPE, text=True)
-            result = _realtime_loop(plant, controller, fuzzer)
+            if fuzzer.stdout.readline().strip() != READY:
+                raise RuntimeError("the fuzzer client did not start")
+            result = _realtime_loop(plant, controller, host, fuzzer)
             client = json.loads(fuzzer.communicate(timeout=60)[0])
         broker_alive = broker.process.poll() is None
         for node in (plant, controller):
@@ -191,7 +229,7 @@ def run_broker(frames: int, seed: int, bitrate_bps: int) -> dict:
             "controller": controller_core.counters() | {"state": controller_core.state.name}}
 
 
-def _drain(node: _Node, now_s: float, on_frame) -> int:
+def _drain(node: _Node, now_s: float, on_frame: Callable[[can.Message, float], None]) -> int:
     """Hand every frame waiting on the node's connection to ``on_frame``; frames handled."""
     n = 0
     while (frame := node.bus.recv(0.0)) is not None:
@@ -200,7 +238,7 @@ def _drain(node: _Node, now_s: float, on_frame) -> int:
     return n
 
 
-def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) -> dict:
+def _realtime_loop(plant: _Node, controller: _Node, host: _Host, fuzzer: subprocess.Popen) -> dict:
     """Samples every ``PERIOD_S`` of wall clock until the fuzzer exited, then ``TAIL_SAMPLES`` clean ones."""
     p, c = plant.core, controller.core
     torque_outside_run_applied = crashes = samples = 0
@@ -208,6 +246,7 @@ def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) ->
     tail_received = {"plant": 0, "controller": 0}
     answered_tail = 0
     max_lateness_s = 0.0
+    run_samples = 0  # samples that found the controller in RUN
     next_sample_s = time.time()
 
     def plant_frame(frame: can.Message, now_s: float) -> None:
@@ -230,7 +269,10 @@ def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) ->
                 plant.send(p.begin_sample(now_s, now_s - next_sample_s))
                 max_lateness_s = max(max_lateness_s, now_s - next_sample_s)
                 controller.send(c.poll(now_s))
+                if tail_left is None:  # the host recovers while the fuzzer runs; the tail is left alone
+                    host.poll(c.state, now_s)
                 samples += 1
+                run_samples += c.state == ControllerState.RUN
                 next_sample_s += PERIOD_S
                 if tail_left is not None:
                     tail_left -= 1
@@ -256,7 +298,8 @@ def _realtime_loop(plant: _Node, controller: _Node, fuzzer: subprocess.Popen) ->
     return {"crashes": crashes + sum(not a for a in alive.values()), "samples": samples,
             "alive_after_fuzz": alive, "tail_frames_received": tail_received,
             "tail_samples_answered": answered_tail, "torque_outside_run_applied": torque_outside_run_applied,
-            "max_sample_lateness_s": max_lateness_s}
+            "max_sample_lateness_s": max_lateness_s, "controller_run_samples": run_samples,
+            "host_resets": host.resets, "host_enables": host.enables}
 
 
 def main() -> None:
@@ -282,7 +325,9 @@ def main() -> None:
               f"({result['fuzz_rate_hz']:.0f}/s; full load at {args.bitrate} bit/s: {result['full_load_rate_hz']:.1f}/s), "
               f"{result['samples']} real-time samples: {result['crashes']} crashes (alive after: "
               f"{result['alive_after_fuzz']}), {result['torque_outside_run_applied']} torques applied outside RUN, "
-              f"samples at most {result['max_sample_lateness_s'] * 1e3:.1f} ms late")
+              f"samples at most {result['max_sample_lateness_s'] * 1e3:.1f} ms late, controller in RUN at "
+              f"{result['controller_run_samples']} sample starts ({result['host_resets']} resets and "
+              f"{result['host_enables']} enables by the host)")
         for node in ("plant", "controller"):
             print(f"  {node}: accounting {json.dumps(result['accounting'][node])}")
             print(f"  {node}: {json.dumps(result[node])}")
