@@ -20,9 +20,9 @@ full bus load: as fast as the bitrate allows for worst-case classic frames
 space), i.e. ``bitrate / 135`` frames per second (3,703.7/s at 500 kbit/s), on an absolute
 schedule. The nodes run in real time meanwhile (one plant sample every 8 ms of wall clock, the
 controller answering over the bus). Reported: crashes (an exception in either core, or a node that
-stopped answering over the bus: a clean tail of samples after the fuzzer must be received and
-answered), torque applied outside RUN, and the accounting: for each node, ``received`` = the
-genuine frames the other node sent that pass its filters + the fuzz frames that pass its filters
+went deaf or silent: once every fuzz frame is delivered, ``TAIL_SAMPLES`` more samples must still
+bring each node frames of the other), torque applied outside RUN, and the accounting: for each node, ``received`` = the
+genuine frames the other node and the host sent that pass its filters + the fuzz frames that pass them
 (the filtered-out rest is computed from the fuzzer's id histogram with the broker's own
 ``FrameFilter``), and ``received`` = accepted + every rejection counter.
 """
@@ -55,8 +55,9 @@ from hil.nodes.plant_node import PlantNode
 KEY = Key(bytes(range(16)))
 PERIOD_S = 0.008
 """The plant's sample period in the broker run (the default scenario's)."""
-TAIL_SAMPLES = 25
-"""Clean samples after the fuzzer finished: both nodes must still receive and answer (0.2 s)."""
+TAIL_SAMPLES = 50
+"""Samples after every fuzz frame was delivered (0.4 s): each node must still receive the other's (and the
+host's) frames over the bus."""
 QUIET_S = 0.2
 HOST_RETRY_S = 0.1
 """The host's mode commands are at least this far apart (s)."""
@@ -143,7 +144,7 @@ class _Node:
         self.name, self.core = name, core
         self.filter = FrameFilter(check_filters(core.receive_filters()))
         self.bus = open_bus(channel, can_filters=core.receive_filters())
-        self.genuine_received = 0  # frames the other nodes sent that pass this node's filters
+        self.genuine_received = 0  # frames the other node and the host sent that pass this node's filters
         self.peers: list[_Node] = []
 
     def send(self, frames: list[can.Message]) -> None:
@@ -206,7 +207,9 @@ def run_broker(frames: int, seed: int, bitrate_bps: int) -> dict:
             if fuzzer.stdout.readline().strip() != READY:
                 raise RuntimeError("the fuzzer client did not start")
             result = _realtime_loop(plant, controller, host, fuzzer)
-            client = json.loads(fuzzer.communicate(timeout=60)[0])
+            report = fuzzer.communicate(timeout=60)[0]
+            # a crash killed the fuzzer before its report: nothing sent is known
+            client = json.loads(report) if report.strip() else {"sent": 0, "seconds": 0.0, "rate_hz": 0.0, "ids": {}}
         broker_alive = broker.process.poll() is None
         for node in (plant, controller):
             node.bus.shutdown()
@@ -239,13 +242,14 @@ def _drain(node: _Node, now_s: float, on_frame: Callable[[can.Message, float], N
 
 
 def _realtime_loop(plant: _Node, controller: _Node, host: _Host, fuzzer: subprocess.Popen) -> dict:
-    """Samples every ``PERIOD_S`` of wall clock until the fuzzer exited, then ``TAIL_SAMPLES`` clean ones."""
+    """Samples every ``PERIOD_S`` of wall clock until the fuzzer exited and its frames are delivered, then
+    ``TAIL_SAMPLES`` genuine ones."""
     p, c = plant.core, controller.core
     torque_outside_run_applied = crashes = samples = 0
     tail_left = None
     tail_received = {"plant": 0, "controller": 0}
-    answered_tail = 0
     max_lateness_s = 0.0
+    late_samples = 0  # samples started more than one period late
     run_samples = 0  # samples that found the controller in RUN
     next_sample_s = time.time()
 
@@ -259,37 +263,41 @@ def _realtime_loop(plant: _Node, controller: _Node, host: _Host, fuzzer: subproc
     def controller_frame(frame: can.Message, now_s: float) -> None:
         controller.send(c.on_frame(frame, now_s))
 
+    def drain_until_quiet() -> None:
+        """Every frame still in flight (and the answers to them), until none came for ``QUIET_S``."""
+        quiet_since_s = time.time()
+        while time.time() - quiet_since_s < QUIET_S:
+            select.select([plant.bus.fileno(), controller.bus.fileno()], [], [], QUIET_S)
+            if _drain(plant, time.time(), plant_frame) + _drain(controller, time.time(), controller_frame):
+                quiet_since_s = time.time()
+
     try:
         while tail_left is None or tail_left > 0:
             now_s = time.time()
             if now_s >= next_sample_s:
                 if p.in_sample:
-                    answered_tail += tail_left is not None and p.answered
                     plant.send(p.end_sample())
                 plant.send(p.begin_sample(now_s, now_s - next_sample_s))
                 max_lateness_s = max(max_lateness_s, now_s - next_sample_s)
+                late_samples += now_s - next_sample_s > PERIOD_S
                 controller.send(c.poll(now_s))
-                if tail_left is None:  # the host recovers while the fuzzer runs; the tail is left alone
-                    host.poll(c.state, now_s)
+                host.poll(c.state, now_s)
                 samples += 1
                 run_samples += c.state == ControllerState.RUN
                 next_sample_s += PERIOD_S
                 if tail_left is not None:
                     tail_left -= 1
-                elif fuzzer.poll() is not None:
+                elif fuzzer.poll() is not None:  # every fuzz frame delivered first: the tail is genuine traffic
+                    drain_until_quiet()
                     tail_left = TAIL_SAMPLES
+                    before = {node.name: node.core.counters()["received"] for node in (plant, controller)}
+                    next_sample_s = time.time()
             select.select([plant.bus.fileno(), controller.bus.fileno()], [], [], max(0.0, next_sample_s - time.time()))
             now_s = time.time()
-            got_p = _drain(plant, now_s, plant_frame)
-            got_c = _drain(controller, now_s, controller_frame)
-            if tail_left is not None:
-                tail_received["plant"] += got_p
-                tail_received["controller"] += got_c
-        quiet_since_s = time.time()
-        while time.time() - quiet_since_s < QUIET_S:  # the frames still in flight (and their answers)
-            select.select([plant.bus.fileno(), controller.bus.fileno()], [], [], QUIET_S)
-            if _drain(plant, time.time(), plant_frame) + _drain(controller, time.time(), controller_frame):
-                quiet_since_s = time.time()
+            _drain(plant, now_s, plant_frame)
+            _drain(controller, now_s, controller_frame)
+        drain_until_quiet()
+        tail_received = {node.name: node.core.counters()["received"] - before[node.name] for node in (plant, controller)}
     except Exception as error:  # a crash is the finding: report it, do not hide it
         crashes = 1
         print(f"crash after {samples} samples: {error!r}", file=sys.stderr)
@@ -297,8 +305,8 @@ def _realtime_loop(plant: _Node, controller: _Node, host: _Host, fuzzer: subproc
     alive = {name: n > 0 for name, n in tail_received.items()}
     return {"crashes": crashes + sum(not a for a in alive.values()), "samples": samples,
             "alive_after_fuzz": alive, "tail_frames_received": tail_received,
-            "tail_samples_answered": answered_tail, "torque_outside_run_applied": torque_outside_run_applied,
-            "max_sample_lateness_s": max_lateness_s, "controller_run_samples": run_samples,
+            "torque_outside_run_applied": torque_outside_run_applied,
+            "max_sample_lateness_s": max_lateness_s, "late_samples": late_samples, "controller_run_samples": run_samples,
             "host_resets": host.resets, "host_enables": host.enables}
 
 
@@ -325,7 +333,8 @@ def main() -> None:
               f"({result['fuzz_rate_hz']:.0f}/s; full load at {args.bitrate} bit/s: {result['full_load_rate_hz']:.1f}/s), "
               f"{result['samples']} real-time samples: {result['crashes']} crashes (alive after: "
               f"{result['alive_after_fuzz']}), {result['torque_outside_run_applied']} torques applied outside RUN, "
-              f"samples at most {result['max_sample_lateness_s'] * 1e3:.1f} ms late, controller in RUN at "
+              f"samples at most {result['max_sample_lateness_s'] * 1e3:.1f} ms late ({result['late_samples']} more than "
+              f"one period), controller in RUN at "
               f"{result['controller_run_samples']} sample starts ({result['host_resets']} resets and "
               f"{result['host_enables']} enables by the host)")
         for node in ("plant", "controller"):
