@@ -23,7 +23,9 @@ with learning off.
    default (T-table) AES and the byte-oriented reference (``-DFLEXLINK_SECOC_AES_REFERENCE``); the
    learning step + verify against the budget at 8 ms and 1 ms (``secoc_fit``).
 
-``--json`` prints one JSON object (``callgrind_*``, ``m4_*``, ``m0plus_*``, budget) instead.
+``--json`` prints one JSON object (``callgrind_*``, ``m4_*``, ``m0plus_*``, budget; SecOC:
+``m4_cycles_secoc_verify``, ``m4_cycles_secoc_mac_mode_command``, ``m0plus_*``, ``*_reference``,
+``secoc_fit``) instead.
 """
 
 from __future__ import annotations
@@ -36,12 +38,17 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_model.c_arm import stack_depth
 from firmware_model.c_bundle import build_host, write_generated
 from firmware_model.c_golden import golden_bytes, steady_scenario
 from firmware_model.config import ControllerConfig
 from hil.can.protocol import DBC_PATH
+from hil.can.secoc import sensor_auth_every
+
+if TYPE_CHECKING:
+    from firmware_model.cortex_m_emulator import SecocVector
 
 M4_HZ = 170e6
 BUDGET_FRACTION = 0.01
@@ -84,7 +91,7 @@ def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Pat
     return out
 
 
-def secoc_vectors(n: int, seed: int = 12):
+def secoc_vectors(n: int, seed: int = 12) -> tuple[bytes, list[SecocVector], list[SecocVector]]:
     """(raw key, sensor-sample vectors, ModeCommand vectors): ``n`` of each, MACs by ``hil.can.secoc``
     (``cryptography`` AES-CMAC), FVs rising from 1 as the receiver sees them."""
     import random
@@ -134,11 +141,11 @@ def emulated_secoc(config: ControllerConfig, build_root: Path, calls: int = 50) 
 def secoc_fit(step_cycles: dict[str, float], verify_cycles: float, budget_cycles: float) -> list[dict[str, object]]:
     """Learning step + one sensor verify against ``budget_cycles`` and the period at ``SECOC_M4_HZ``, for
     each period of ``SECOC_PERIODS_S`` (``step_cycles``: label -> cycles of the learning step). At 1 ms
-    every second sample is authenticated (docs/security.md): the worst sample carries the whole verify,
-    the mean one half of it."""
+    every second sample is authenticated (``hil.can.secoc.sensor_auth_every``): the worst sample carries
+    the whole verify, the mean one half of it."""
     rows = []
     for period_s in SECOC_PERIODS_S:
-        every = max(1, round(0.002 / period_s + 0.499))  # ceil(2 ms / T)
+        every = sensor_auth_every(period_s)
         for label, step in step_cycles.items():
             worst = step + verify_cycles
             rows.append({"period_s": period_s, "step": label, "step_cycles": step, "verify_cycles": verify_cycles,
