@@ -29,8 +29,8 @@ static uint8_t xtime(uint8_t x)
 
 /* Column c (bytes 4c..4c+3 of a block) as a word, row r at bits 8r, and back. */
 #define LOAD_COLUMN(p, c)                                                                             \
-    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[4u * (c) + 1u] << 8) | ((uint32_t)(p)[4u * (c) + 2u] << 16) \
-     | ((uint32_t)(p)[4u * (c) + 3u] << 24))
+    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[(4u * (c)) + 1u] << 8) | ((uint32_t)(p)[(4u * (c)) + 2u] << 16) \
+     | ((uint32_t)(p)[(4u * (c)) + 3u] << 24))
 
 static void store_column(uint8_t *p, uint32_t w)
 {
@@ -61,7 +61,7 @@ static void expand_key(uint32_t round_keys[FLEXLINK_SECOC_ROUND_KEY_WORDS], cons
     }
     for (i = 4u; i < FLEXLINK_SECOC_ROUND_KEY_WORDS; ++i) {
         uint32_t temp = round_keys[i - 1u];
-        if (i % 4u == 0u) {
+        if ((i % 4u) == 0u) {
             temp = sub_word(ror32(temp, 8u)) ^ rcon;
             rcon = xtime((uint8_t)rcon);
         }
@@ -76,9 +76,9 @@ static void add_round_key(uint8_t s[16], const uint8_t in[16], const uint32_t rk
     uint32_t c;
     for (c = 0u; c < 4u; ++c) {
         s[4u * c] = (uint8_t)(in[4u * c] ^ COLUMN_BYTE(rk[c], 0u));
-        s[4u * c + 1u] = (uint8_t)(in[4u * c + 1u] ^ COLUMN_BYTE(rk[c], 1u));
-        s[4u * c + 2u] = (uint8_t)(in[4u * c + 2u] ^ COLUMN_BYTE(rk[c], 2u));
-        s[4u * c + 3u] = (uint8_t)(in[4u * c + 3u] ^ COLUMN_BYTE(rk[c], 3u));
+        s[(4u * c) + 1u] = (uint8_t)(in[(4u * c) + 1u] ^ COLUMN_BYTE(rk[c], 1u));
+        s[(4u * c) + 2u] = (uint8_t)(in[(4u * c) + 2u] ^ COLUMN_BYTE(rk[c], 2u));
+        s[(4u * c) + 3u] = (uint8_t)(in[(4u * c) + 3u] ^ COLUMN_BYTE(rk[c], 3u));
     }
 }
 
@@ -86,8 +86,10 @@ static void add_round_key(uint8_t s[16], const uint8_t in[16], const uint32_t rk
  * with xtime (FIPS-197 5.1). */
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
-    uint8_t in[16], s[16];
-    uint32_t i, round;
+    uint8_t in[16];
+    uint8_t s[16];
+    uint32_t i;
+    uint32_t round;
     for (i = 0u; i < 4u; ++i) {
         store_column(&in[4u * i], w[i]);
     }
@@ -97,8 +99,9 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
         const uint32_t *rk = &key->round_keys[4u * round];
         /* SubBytes and ShiftRows (state column-major: s[4c + r]) */
         for (i = 0u; i < 16u; ++i) {
-            uint32_t r = i % 4u, c = i / 4u;
-            t[i] = SBOX[s[4u * ((c + r) % 4u) + r]];
+            uint32_t r = i % 4u;
+            uint32_t c = i / 4u;
+            t[i] = SBOX[s[(4u * ((c + r) % 4u)) + r]];
         }
         if (round < 10u) { /* MixColumns */
             for (i = 0u; i < 16u; i += 4u) {
@@ -169,11 +172,17 @@ static const uint32_t TE0[256] = {
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
     const uint32_t *rk = key->round_keys;
-    uint32_t t0 = w[0] ^ rk[0], t1 = w[1] ^ rk[1], t2 = w[2] ^ rk[2], t3 = w[3] ^ rk[3];
+    uint32_t t0 = w[0] ^ rk[0];
+    uint32_t t1 = w[1] ^ rk[1];
+    uint32_t t2 = w[2] ^ rk[2];
+    uint32_t t3 = w[3] ^ rk[3];
     uint32_t round;
     for (round = 1u; round < 10u; ++round) {
-        uint32_t u0, u1, u2, u3;
-        rk += 4;
+        uint32_t u0;
+        uint32_t u1;
+        uint32_t u2;
+        uint32_t u3;
+        rk = &rk[4];
         u0 = T_ROUND_COLUMN(t0, t1, t2, t3, rk[0]);
         u1 = T_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
         u2 = T_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
@@ -183,7 +192,7 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
         t2 = u2;
         t3 = u3;
     }
-    rk += 4;
+    rk = &rk[4];
     w[0] = LAST_ROUND_COLUMN(t0, t1, t2, t3, rk[0]);
     w[1] = LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
     w[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
@@ -194,7 +203,8 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
                              uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
 {
-    uint32_t w[4], c;
+    uint32_t w[4];
+    uint32_t c;
     for (c = 0u; c < 4u; ++c) {
         w[c] = LOAD_COLUMN(in, c);
     }
@@ -218,7 +228,9 @@ static void double_block(const uint8_t in[16], uint8_t out[16])
 void flexlink_secoc_init(flexlink_secoc_key_t *key, const uint8_t raw[FLEXLINK_SECOC_KEY_BYTES])
 {
     uint8_t zero[16] = {0};
-    uint8_t l[16], k1[16], k2[16];
+    uint8_t l[16];
+    uint8_t k1[16];
+    uint8_t k2[16];
     uint32_t c;
     expand_key(key->round_keys, raw);
     flexlink_aes128_encrypt(key, zero, l);
@@ -237,15 +249,18 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
     uint8_t last[16];
     const uint32_t *subkey;
     uint32_t blocks = (len + 15u) / 16u;
-    uint32_t b, i, rest;
-    int complete;
+    uint32_t b;
+    uint32_t i;
+    uint32_t rest;
+    int complete = 0;
     if (blocks == 0u) {
         blocks = 1u;
-        complete = 0;
+    } else if ((len % 16u) == 0u) {
+        complete = 1;
     } else {
-        complete = (len % 16u) == 0u;
+        /* a partial last block: complete stays 0 */
     }
-    for (b = 0u; b + 1u < blocks; ++b) {
+    for (b = 0u; (b + 1u) < blocks; ++b) {
         const uint8_t *m = &msg[16u * b];
         x[0] ^= LOAD_COLUMN(m, 0u);
         x[1] ^= LOAD_COLUMN(m, 1u);
@@ -253,9 +268,9 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
         x[3] ^= LOAD_COLUMN(m, 3u);
         encrypt_columns(key, x);
     }
-    rest = len - 16u * (blocks - 1u); /* bytes in the last block: 16 when complete, else 0..15 */
+    rest = len - (16u * (blocks - 1u)); /* bytes in the last block: 16 when complete, else 0..15 */
     for (i = 0u; i < rest; ++i) {
-        last[i] = msg[16u * (blocks - 1u) + i];
+        last[i] = msg[(16u * (blocks - 1u)) + i];
     }
     if (!complete) { /* padding 10..0 */
         last[rest] = 0x80u;
@@ -278,15 +293,18 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
 uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t *frames,
                             uint32_t n_frames, uint64_t fv)
 {
-    uint8_t data[2u + 8u * FLEXLINK_SECOC_MAX_FRAMES + 8u];
+    uint8_t data[2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u];
     uint8_t tag[16];
-    uint32_t len = 0u, i;
-    const uint32_t fv_high = (uint32_t)(fv >> 32), fv_low = (uint32_t)fv;
-    if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES) {
+    uint32_t len;
+    uint32_t i;
+    const uint32_t fv_high = (uint32_t)(fv >> 32);
+    const uint32_t fv_low = (uint32_t)fv;
+    if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)) {
         return 0u;
     }
-    data[len++] = (uint8_t)(data_id & 0xFFu);
-    data[len++] = (uint8_t)(data_id >> 8);
+    data[0] = (uint8_t)(data_id & 0xFFu);
+    data[1] = (uint8_t)(data_id >> 8);
+    len = 2u;
     for (i = 0u; i < n_frames; ++i) { /* one 8-byte frame per pass */
         const uint8_t *src = &frames[8u * i];
         uint8_t *dst = &data[len];
@@ -301,8 +319,8 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
         len += 8u;
     }
     for (i = 0u; i < 4u; ++i) { /* big-endian, on 32-bit halves (no 64-bit shifts) */
-        data[len + i] = (uint8_t)(fv_high >> (24u - 8u * i));
-        data[len + 4u + i] = (uint8_t)(fv_low >> (24u - 8u * i));
+        data[len + i] = (uint8_t)(fv_high >> (24u - (8u * i)));
+        data[(len + 4u) + i] = (uint8_t)(fv_low >> (24u - (8u * i)));
     }
     len += 8u;
     flexlink_aes_cmac(key, data, len, tag);
@@ -327,7 +345,8 @@ int flexlink_secoc_verify(const flexlink_secoc_key_t *key, flexlink_secoc_freshn
                           const uint8_t *frames, uint32_t n_frames, uint16_t lsb, uint32_t mac)
 {
     uint64_t fv = flexlink_secoc_reconstruct(freshness, lsb);
-    if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES || flexlink_secoc_mac(key, data_id, frames, n_frames, fv) != mac) {
+    if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)
+        || (flexlink_secoc_mac(key, data_id, frames, n_frames, fv) != mac)) {
         return 0;
     }
     freshness->have_last = 1u;
