@@ -29,8 +29,8 @@ static uint8_t xtime(uint8_t x)
 
 /* Column c (bytes 4c..4c+3 of a block) as a word, row r at bits 8r, and back. */
 #define LOAD_COLUMN(p, c)                                                                             \
-    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[4u * (c) + 1u] << 8) | ((uint32_t)(p)[4u * (c) + 2u] << 16) \
-     | ((uint32_t)(p)[4u * (c) + 3u] << 24))
+    ((uint32_t)(p)[4u * (c)] | ((uint32_t)(p)[(4u * (c)) + 1u] << 8) | ((uint32_t)(p)[(4u * (c)) + 2u] << 16) \
+     | ((uint32_t)(p)[(4u * (c)) + 3u] << 24))
 
 static void store_column(uint8_t *p, uint32_t w)
 {
@@ -61,7 +61,7 @@ static void expand_key(uint32_t round_keys[FLEXLINK_SECOC_ROUND_KEY_WORDS], cons
     }
     for (i = 4u; i < FLEXLINK_SECOC_ROUND_KEY_WORDS; ++i) {
         uint32_t temp = round_keys[i - 1u];
-        if (i % 4u == 0u) {
+        if ((i % 4u) == 0u) {
             temp = sub_word(ror32(temp, 8u)) ^ rcon;
             rcon = xtime((uint8_t)rcon);
         }
@@ -76,9 +76,9 @@ static void add_round_key(uint8_t s[16], const uint8_t in[16], const uint32_t rk
     uint32_t c;
     for (c = 0u; c < 4u; ++c) {
         s[4u * c] = (uint8_t)(in[4u * c] ^ COLUMN_BYTE(rk[c], 0u));
-        s[4u * c + 1u] = (uint8_t)(in[4u * c + 1u] ^ COLUMN_BYTE(rk[c], 1u));
-        s[4u * c + 2u] = (uint8_t)(in[4u * c + 2u] ^ COLUMN_BYTE(rk[c], 2u));
-        s[4u * c + 3u] = (uint8_t)(in[4u * c + 3u] ^ COLUMN_BYTE(rk[c], 3u));
+        s[(4u * c) + 1u] = (uint8_t)(in[(4u * c) + 1u] ^ COLUMN_BYTE(rk[c], 1u));
+        s[(4u * c) + 2u] = (uint8_t)(in[(4u * c) + 2u] ^ COLUMN_BYTE(rk[c], 2u));
+        s[(4u * c) + 3u] = (uint8_t)(in[(4u * c) + 3u] ^ COLUMN_BYTE(rk[c], 3u));
     }
 }
 
@@ -86,8 +86,10 @@ static void add_round_key(uint8_t s[16], const uint8_t in[16], const uint32_t rk
  * with xtime (FIPS-197 5.1). */
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
-    uint8_t in[16], s[16];
-    uint32_t i, round;
+    uint8_t in[16];
+    uint8_t s[16];
+    uint32_t i;
+    uint32_t round;
     for (i = 0u; i < 4u; ++i) {
         store_column(&in[4u * i], w[i]);
     }
@@ -97,12 +99,16 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
         const uint32_t *rk = &key->round_keys[4u * round];
         /* SubBytes and ShiftRows (state column-major: s[4c + r]) */
         for (i = 0u; i < 16u; ++i) {
-            uint32_t r = i % 4u, c = i / 4u;
-            t[i] = SBOX[s[4u * ((c + r) % 4u) + r]];
+            uint32_t r = i % 4u;
+            uint32_t c = i / 4u;
+            t[i] = SBOX[s[(4u * ((c + r) % 4u)) + r]];
         }
         if (round < 10u) { /* MixColumns */
             for (i = 0u; i < 16u; i += 4u) {
-                uint8_t a0 = t[i], a1 = t[i + 1u], a2 = t[i + 2u], a3 = t[i + 3u];
+                uint8_t a0 = t[i];
+                uint8_t a1 = t[i + 1u];
+                uint8_t a2 = t[i + 2u];
+                uint8_t a3 = t[i + 3u];
                 uint8_t all = (uint8_t)(a0 ^ a1 ^ a2 ^ a3);
                 t[i] = (uint8_t)(a0 ^ all ^ xtime((uint8_t)(a0 ^ a1)));
                 t[i + 1u] = (uint8_t)(a1 ^ all ^ xtime((uint8_t)(a1 ^ a2)));
@@ -117,42 +123,6 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     }
 }
 #else
-/* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
- * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four. */
-static const uint32_t TE0[256] = {
-    0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
-    0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
-    0x45caca8fu, 0x9d82821fu, 0x40c9c989u, 0x877d7dfau, 0x15fafaefu, 0xeb5959b2u, 0xc947478eu, 0x0bf0f0fbu,
-    0xecadad41u, 0x67d4d4b3u, 0xfda2a25fu, 0xeaafaf45u, 0xbf9c9c23u, 0xf7a4a453u, 0x967272e4u, 0x5bc0c09bu,
-    0xc2b7b775u, 0x1cfdfde1u, 0xae93933du, 0x6a26264cu, 0x5a36366cu, 0x413f3f7eu, 0x02f7f7f5u, 0x4fcccc83u,
-    0x5c343468u, 0xf4a5a551u, 0x34e5e5d1u, 0x08f1f1f9u, 0x937171e2u, 0x73d8d8abu, 0x53313162u, 0x3f15152au,
-    0x0c040408u, 0x52c7c795u, 0x65232346u, 0x5ec3c39du, 0x28181830u, 0xa1969637u, 0x0f05050au, 0xb59a9a2fu,
-    0x0907070eu, 0x36121224u, 0x9b80801bu, 0x3de2e2dfu, 0x26ebebcdu, 0x6927274eu, 0xcdb2b27fu, 0x9f7575eau,
-    0x1b090912u, 0x9e83831du, 0x742c2c58u, 0x2e1a1a34u, 0x2d1b1b36u, 0xb26e6edcu, 0xee5a5ab4u, 0xfba0a05bu,
-    0xf65252a4u, 0x4d3b3b76u, 0x61d6d6b7u, 0xceb3b37du, 0x7b292952u, 0x3ee3e3ddu, 0x712f2f5eu, 0x97848413u,
-    0xf55353a6u, 0x68d1d1b9u, 0x00000000u, 0x2cededc1u, 0x60202040u, 0x1ffcfce3u, 0xc8b1b179u, 0xed5b5bb6u,
-    0xbe6a6ad4u, 0x46cbcb8du, 0xd9bebe67u, 0x4b393972u, 0xde4a4a94u, 0xd44c4c98u, 0xe85858b0u, 0x4acfcf85u,
-    0x6bd0d0bbu, 0x2aefefc5u, 0xe5aaaa4fu, 0x16fbfbedu, 0xc5434386u, 0xd74d4d9au, 0x55333366u, 0x94858511u,
-    0xcf45458au, 0x10f9f9e9u, 0x06020204u, 0x817f7ffeu, 0xf05050a0u, 0x443c3c78u, 0xba9f9f25u, 0xe3a8a84bu,
-    0xf35151a2u, 0xfea3a35du, 0xc0404080u, 0x8a8f8f05u, 0xad92923fu, 0xbc9d9d21u, 0x48383870u, 0x04f5f5f1u,
-    0xdfbcbc63u, 0xc1b6b677u, 0x75dadaafu, 0x63212142u, 0x30101020u, 0x1affffe5u, 0x0ef3f3fdu, 0x6dd2d2bfu,
-    0x4ccdcd81u, 0x140c0c18u, 0x35131326u, 0x2fececc3u, 0xe15f5fbeu, 0xa2979735u, 0xcc444488u, 0x3917172eu,
-    0x57c4c493u, 0xf2a7a755u, 0x827e7efcu, 0x473d3d7au, 0xac6464c8u, 0xe75d5dbau, 0x2b191932u, 0x957373e6u,
-    0xa06060c0u, 0x98818119u, 0xd14f4f9eu, 0x7fdcdca3u, 0x66222244u, 0x7e2a2a54u, 0xab90903bu, 0x8388880bu,
-    0xca46468cu, 0x29eeeec7u, 0xd3b8b86bu, 0x3c141428u, 0x79dedea7u, 0xe25e5ebcu, 0x1d0b0b16u, 0x76dbdbadu,
-    0x3be0e0dbu, 0x56323264u, 0x4e3a3a74u, 0x1e0a0a14u, 0xdb494992u, 0x0a06060cu, 0x6c242448u, 0xe45c5cb8u,
-    0x5dc2c29fu, 0x6ed3d3bdu, 0xefacac43u, 0xa66262c4u, 0xa8919139u, 0xa4959531u, 0x37e4e4d3u, 0x8b7979f2u,
-    0x32e7e7d5u, 0x43c8c88bu, 0x5937376eu, 0xb76d6ddau, 0x8c8d8d01u, 0x64d5d5b1u, 0xd24e4e9cu, 0xe0a9a949u,
-    0xb46c6cd8u, 0xfa5656acu, 0x07f4f4f3u, 0x25eaeacfu, 0xaf6565cau, 0x8e7a7af4u, 0xe9aeae47u, 0x18080810u,
-    0xd5baba6fu, 0x887878f0u, 0x6f25254au, 0x722e2e5cu, 0x241c1c38u, 0xf1a6a657u, 0xc7b4b473u, 0x51c6c697u,
-    0x23e8e8cbu, 0x7cdddda1u, 0x9c7474e8u, 0x211f1f3eu, 0xdd4b4b96u, 0xdcbdbd61u, 0x868b8b0du, 0x858a8a0fu,
-    0x907070e0u, 0x423e3e7cu, 0xc4b5b571u, 0xaa6666ccu, 0xd8484890u, 0x05030306u, 0x01f6f6f7u, 0x120e0e1cu,
-    0xa36161c2u, 0x5f35356au, 0xf95757aeu, 0xd0b9b969u, 0x91868617u, 0x58c1c199u, 0x271d1d3au, 0xb99e9e27u,
-    0x38e1e1d9u, 0x13f8f8ebu, 0xb398982bu, 0x33111122u, 0xbb6969d2u, 0x70d9d9a9u, 0x898e8e07u, 0xa7949433u,
-    0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
-    0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
-    0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
-
 /* One full round's output column c: rows r = 0..3 of input columns c + r (ShiftRows), SubBytes and
  * MixColumns by TE0 lookups, AddRoundKey. */
 #define T_ROUND_COLUMN(a, b, c, d, k)                                                                      \
@@ -168,12 +138,54 @@ static const uint32_t TE0[256] = {
 /* AES-128 on state columns w (in place) with one T-table (the same result as the reference path). */
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
+    /* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
+     * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four. Block
+     * scope (MISRA C:2012 8.9): only this function reads it, through T_ROUND_COLUMN above. */
+    static const uint32_t TE0[256] = {
+        0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
+        0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
+        0x45caca8fu, 0x9d82821fu, 0x40c9c989u, 0x877d7dfau, 0x15fafaefu, 0xeb5959b2u, 0xc947478eu, 0x0bf0f0fbu,
+        0xecadad41u, 0x67d4d4b3u, 0xfda2a25fu, 0xeaafaf45u, 0xbf9c9c23u, 0xf7a4a453u, 0x967272e4u, 0x5bc0c09bu,
+        0xc2b7b775u, 0x1cfdfde1u, 0xae93933du, 0x6a26264cu, 0x5a36366cu, 0x413f3f7eu, 0x02f7f7f5u, 0x4fcccc83u,
+        0x5c343468u, 0xf4a5a551u, 0x34e5e5d1u, 0x08f1f1f9u, 0x937171e2u, 0x73d8d8abu, 0x53313162u, 0x3f15152au,
+        0x0c040408u, 0x52c7c795u, 0x65232346u, 0x5ec3c39du, 0x28181830u, 0xa1969637u, 0x0f05050au, 0xb59a9a2fu,
+        0x0907070eu, 0x36121224u, 0x9b80801bu, 0x3de2e2dfu, 0x26ebebcdu, 0x6927274eu, 0xcdb2b27fu, 0x9f7575eau,
+        0x1b090912u, 0x9e83831du, 0x742c2c58u, 0x2e1a1a34u, 0x2d1b1b36u, 0xb26e6edcu, 0xee5a5ab4u, 0xfba0a05bu,
+        0xf65252a4u, 0x4d3b3b76u, 0x61d6d6b7u, 0xceb3b37du, 0x7b292952u, 0x3ee3e3ddu, 0x712f2f5eu, 0x97848413u,
+        0xf55353a6u, 0x68d1d1b9u, 0x00000000u, 0x2cededc1u, 0x60202040u, 0x1ffcfce3u, 0xc8b1b179u, 0xed5b5bb6u,
+        0xbe6a6ad4u, 0x46cbcb8du, 0xd9bebe67u, 0x4b393972u, 0xde4a4a94u, 0xd44c4c98u, 0xe85858b0u, 0x4acfcf85u,
+        0x6bd0d0bbu, 0x2aefefc5u, 0xe5aaaa4fu, 0x16fbfbedu, 0xc5434386u, 0xd74d4d9au, 0x55333366u, 0x94858511u,
+        0xcf45458au, 0x10f9f9e9u, 0x06020204u, 0x817f7ffeu, 0xf05050a0u, 0x443c3c78u, 0xba9f9f25u, 0xe3a8a84bu,
+        0xf35151a2u, 0xfea3a35du, 0xc0404080u, 0x8a8f8f05u, 0xad92923fu, 0xbc9d9d21u, 0x48383870u, 0x04f5f5f1u,
+        0xdfbcbc63u, 0xc1b6b677u, 0x75dadaafu, 0x63212142u, 0x30101020u, 0x1affffe5u, 0x0ef3f3fdu, 0x6dd2d2bfu,
+        0x4ccdcd81u, 0x140c0c18u, 0x35131326u, 0x2fececc3u, 0xe15f5fbeu, 0xa2979735u, 0xcc444488u, 0x3917172eu,
+        0x57c4c493u, 0xf2a7a755u, 0x827e7efcu, 0x473d3d7au, 0xac6464c8u, 0xe75d5dbau, 0x2b191932u, 0x957373e6u,
+        0xa06060c0u, 0x98818119u, 0xd14f4f9eu, 0x7fdcdca3u, 0x66222244u, 0x7e2a2a54u, 0xab90903bu, 0x8388880bu,
+        0xca46468cu, 0x29eeeec7u, 0xd3b8b86bu, 0x3c141428u, 0x79dedea7u, 0xe25e5ebcu, 0x1d0b0b16u, 0x76dbdbadu,
+        0x3be0e0dbu, 0x56323264u, 0x4e3a3a74u, 0x1e0a0a14u, 0xdb494992u, 0x0a06060cu, 0x6c242448u, 0xe45c5cb8u,
+        0x5dc2c29fu, 0x6ed3d3bdu, 0xefacac43u, 0xa66262c4u, 0xa8919139u, 0xa4959531u, 0x37e4e4d3u, 0x8b7979f2u,
+        0x32e7e7d5u, 0x43c8c88bu, 0x5937376eu, 0xb76d6ddau, 0x8c8d8d01u, 0x64d5d5b1u, 0xd24e4e9cu, 0xe0a9a949u,
+        0xb46c6cd8u, 0xfa5656acu, 0x07f4f4f3u, 0x25eaeacfu, 0xaf6565cau, 0x8e7a7af4u, 0xe9aeae47u, 0x18080810u,
+        0xd5baba6fu, 0x887878f0u, 0x6f25254au, 0x722e2e5cu, 0x241c1c38u, 0xf1a6a657u, 0xc7b4b473u, 0x51c6c697u,
+        0x23e8e8cbu, 0x7cdddda1u, 0x9c7474e8u, 0x211f1f3eu, 0xdd4b4b96u, 0xdcbdbd61u, 0x868b8b0du, 0x858a8a0fu,
+        0x907070e0u, 0x423e3e7cu, 0xc4b5b571u, 0xaa6666ccu, 0xd8484890u, 0x05030306u, 0x01f6f6f7u, 0x120e0e1cu,
+        0xa36161c2u, 0x5f35356au, 0xf95757aeu, 0xd0b9b969u, 0x91868617u, 0x58c1c199u, 0x271d1d3au, 0xb99e9e27u,
+        0x38e1e1d9u, 0x13f8f8ebu, 0xb398982bu, 0x33111122u, 0xbb6969d2u, 0x70d9d9a9u, 0x898e8e07u, 0xa7949433u,
+        0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
+        0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
+        0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
     const uint32_t *rk = key->round_keys;
-    uint32_t t0 = w[0] ^ rk[0], t1 = w[1] ^ rk[1], t2 = w[2] ^ rk[2], t3 = w[3] ^ rk[3];
+    uint32_t t0 = w[0] ^ rk[0];
+    uint32_t t1 = w[1] ^ rk[1];
+    uint32_t t2 = w[2] ^ rk[2];
+    uint32_t t3 = w[3] ^ rk[3];
     uint32_t round;
     for (round = 1u; round < 10u; ++round) {
-        uint32_t u0, u1, u2, u3;
-        rk += 4;
+        uint32_t u0;
+        uint32_t u1;
+        uint32_t u2;
+        uint32_t u3;
+        rk = &rk[4];
         u0 = T_ROUND_COLUMN(t0, t1, t2, t3, rk[0]);
         u1 = T_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
         u2 = T_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
@@ -183,7 +195,7 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
         t2 = u2;
         t3 = u3;
     }
-    rk += 4;
+    rk = &rk[4];
     w[0] = LAST_ROUND_COLUMN(t0, t1, t2, t3, rk[0]);
     w[1] = LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
     w[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
@@ -194,7 +206,8 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
                              uint8_t out[FLEXLINK_SECOC_BLOCK_BYTES])
 {
-    uint32_t w[4], c;
+    uint32_t w[4];
+    uint32_t c;
     for (c = 0u; c < 4u; ++c) {
         w[c] = LOAD_COLUMN(in, c);
     }
@@ -218,7 +231,9 @@ static void double_block(const uint8_t in[16], uint8_t out[16])
 void flexlink_secoc_init(flexlink_secoc_key_t *key, const uint8_t raw[FLEXLINK_SECOC_KEY_BYTES])
 {
     uint8_t zero[16] = {0};
-    uint8_t l[16], k1[16], k2[16];
+    uint8_t l[16];
+    uint8_t k1[16];
+    uint8_t k2[16];
     uint32_t c;
     expand_key(key->round_keys, raw);
     flexlink_aes128_encrypt(key, zero, l);
@@ -237,15 +252,18 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
     uint8_t last[16];
     const uint32_t *subkey;
     uint32_t blocks = (len + 15u) / 16u;
-    uint32_t b, i, rest;
-    int complete;
+    uint32_t b;
+    uint32_t i;
+    uint32_t rest;
+    int complete = 0;
     if (blocks == 0u) {
         blocks = 1u;
-        complete = 0;
+    } else if ((len % 16u) == 0u) {
+        complete = 1;
     } else {
-        complete = (len % 16u) == 0u;
+        /* a partial last block: complete stays 0 */
     }
-    for (b = 0u; b + 1u < blocks; ++b) {
+    for (b = 0u; (b + 1u) < blocks; ++b) {
         const uint8_t *m = &msg[16u * b];
         x[0] ^= LOAD_COLUMN(m, 0u);
         x[1] ^= LOAD_COLUMN(m, 1u);
@@ -253,9 +271,9 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
         x[3] ^= LOAD_COLUMN(m, 3u);
         encrypt_columns(key, x);
     }
-    rest = len - 16u * (blocks - 1u); /* bytes in the last block: 16 when complete, else 0..15 */
+    rest = len - (16u * (blocks - 1u)); /* bytes in the last block: 16 when complete, else 0..15 */
     for (i = 0u; i < rest; ++i) {
-        last[i] = msg[16u * (blocks - 1u) + i];
+        last[i] = msg[(16u * (blocks - 1u)) + i];
     }
     if (!complete) { /* padding 10..0 */
         last[rest] = 0x80u;
@@ -278,15 +296,18 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
 uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t *frames,
                             uint32_t n_frames, uint64_t fv)
 {
-    uint8_t data[2u + 8u * FLEXLINK_SECOC_MAX_FRAMES + 8u];
+    uint8_t data[2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u];
     uint8_t tag[16];
-    uint32_t len = 0u, i;
-    const uint32_t fv_high = (uint32_t)(fv >> 32), fv_low = (uint32_t)fv;
-    if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES) {
+    uint32_t len;
+    uint32_t i;
+    const uint32_t fv_high = (uint32_t)(fv >> 32);
+    const uint32_t fv_low = (uint32_t)fv;
+    if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)) {
         return 0u;
     }
-    data[len++] = (uint8_t)(data_id & 0xFFu);
-    data[len++] = (uint8_t)(data_id >> 8);
+    data[0] = (uint8_t)(data_id & 0xFFu);
+    data[1] = (uint8_t)(data_id >> 8);
+    len = 2u;
     for (i = 0u; i < n_frames; ++i) { /* one 8-byte frame per pass */
         const uint8_t *src = &frames[8u * i];
         uint8_t *dst = &data[len];
@@ -301,8 +322,8 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
         len += 8u;
     }
     for (i = 0u; i < 4u; ++i) { /* big-endian, on 32-bit halves (no 64-bit shifts) */
-        data[len + i] = (uint8_t)(fv_high >> (24u - 8u * i));
-        data[len + 4u + i] = (uint8_t)(fv_low >> (24u - 8u * i));
+        data[len + i] = (uint8_t)(fv_high >> (24u - (8u * i)));
+        data[(len + 4u) + i] = (uint8_t)(fv_low >> (24u - (8u * i)));
     }
     len += 8u;
     flexlink_aes_cmac(key, data, len, tag);
@@ -327,7 +348,8 @@ int flexlink_secoc_verify(const flexlink_secoc_key_t *key, flexlink_secoc_freshn
                           const uint8_t *frames, uint32_t n_frames, uint16_t lsb, uint32_t mac)
 {
     uint64_t fv = flexlink_secoc_reconstruct(freshness, lsb);
-    if (n_frames < 1u || n_frames > FLEXLINK_SECOC_MAX_FRAMES || flexlink_secoc_mac(key, data_id, frames, n_frames, fv) != mac) {
+    if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)
+        || (flexlink_secoc_mac(key, data_id, frames, n_frames, fv) != mac)) {
         return 0;
     }
     freshness->have_last = 1u;
