@@ -31,6 +31,22 @@ def _channel(name, tmp_path):
     return f"uds:{tmp_path / 'bus.sock'}" if name == "uds" else name
 
 
+REALTIME_ATTEMPTS = 3
+
+
+def _valid_realtime_run(scenario, channel, tmp_path):
+    """A real-time run, repeated (up to ``REALTIME_ATTEMPTS``) only while the run itself says it is *invalid*:
+    a harness overrun, a host stall beyond the watchdog horizon that says nothing about the code under
+    test (a loaded host starves the single-CPU vcan VM). A valid run that fails is returned as it is."""
+    for attempt in range(REALTIME_ATTEMPTS):
+        out = tmp_path / f"attempt{attempt}"
+        out.mkdir()
+        result = run_hil(scenario, _channel(channel, out), out / "run")
+        if not result.summary["invalid"]:
+            return result
+    return result
+
+
 def _plant_torques(result):
     run = read_run(result.mcap)
     return [m.data["torque_q15"] for m in run.messages["/plant/truth"]], run
@@ -127,7 +143,7 @@ def test_short_realtime_run(channel, tmp_path):
                                             ("silent_plant", "controller_sensor_timeouts")])
 def test_watchdogs_act(channel, name, detector, tmp_path):
     scenario = load_scenario(builtin_scenario(name), duration_s=1.5, controller="float")
-    result = run_hil(scenario, _channel(channel, tmp_path), tmp_path / "run")
+    result = _valid_realtime_run(scenario, channel, tmp_path)
     assert result.passed, result.summary["failures"]
     assert result.summary["faults_detected"][detector] >= 1
 
