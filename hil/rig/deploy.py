@@ -4,7 +4,7 @@ The controller node (the same ``ControllerNode`` and safety state machine as in 
 the adapter, so single-process adapters (slcan, gs_usb) work. This process is also the host: it
 enables the controller (which enables the drive), sends the scenario's reference as Setpoint frames
 (on change and every 100 ms) and logs every frame to ``out_dir/run.mcap`` (``/can/frames``, rx and
-tx, decoded flexlink topics after the run) with ``run_config`` and ``summary`` metadata.
+tx, decoded flexlink topics while the bus is quiet between samples) with ``run_config`` and ``summary`` metadata.
 
 Profiles ``odrive`` and ``cia402`` (``hil.nodes.drives.profile.controller_link``); with cia402 this
 process is the drive's CANopen master (SDO configuration, SYNC every period, its own heartbeat
@@ -42,6 +42,8 @@ from hil.rig.scenario import Scenario
 from hil.rig.tap import TapLog
 
 SETPOINT_PERIOD_S = 0.1
+IDLE_DECODE_S = 0.0005
+"""The longest the loop decodes logged frames at a time, and only on a quiet bus: RAM holds a few samples' frames."""
 START_TIMEOUT_S = 10.0
 
 
@@ -167,6 +169,8 @@ class _Session:
                 if self.node.stats.steps != steps:
                     steps = self.node.stats.steps
                     watch.sample(self.node.last_encoder_counts)
+            else:  # 2 ms of quiet bus: decode what was logged raw, briefly (the next sample may be near)
+                self.tap.decode_pending(IDLE_DECODE_S)
             self.send(self.node.poll(time.time()))
             if watch.breach is not None:
                 return f"limit: {watch.breach}"

@@ -17,9 +17,9 @@
    (filtered to the ModeCommand id, so only another host's frames could wake it) and the tap,
    the one connection without receive filters, logs them when they come back, at their place
    in the bus order, which is the order the controller received them in), decodes them onto
-   ``/can/<Message>`` in batches every ``DECODE_BATCH_S`` (``hil.rig.tap.TapLog``; the tap runs
-   on the normal scheduler below the real-time nodes, so the decoding waits for them, and holds
-   at most one batch of frames in RAM), and in the same batches the plant's per-sample truth on
+   ``/can/<Message>`` in slices of at most ``DECODE_SLICE_S`` between frames (``hil.rig.tap.TapLog``;
+   the tap runs on the normal scheduler below the real-time nodes, and the host following the bus
+   through it reacts within a few ms), and every ``STEPS_BATCH_S`` the plant's per-sample truth on
    ``/plant/truth`` and timing on ``/timing``, read from the step log the plant streams beside its
    report (``hil.nodes.step_log``); a killed orchestrator leaves all but its last batch. When the
    plant process ends, it SIGTERMs the controller, logs the plant's last samples and reads both
@@ -81,8 +81,10 @@ START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
 REALTIME_SLACK_S = 30.0
 LOCKSTEP_WALL_PER_SIM = 10.0
-DECODE_BATCH_S = 1.0
-"""The tap decodes the frames it logged raw every this many seconds: a killed run keeps all but its last batch."""
+STEPS_BATCH_S = 1.0
+"""The tap logs the plant's new samples every this many seconds: a killed run keeps all but its last batch."""
+DECODE_SLICE_S = 0.002
+"""The longest the tap decodes at a time between frames: the host reacts to the bus within about this."""
 
 
 @dataclasses.dataclass
@@ -245,7 +247,7 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     deadline = time.monotonic() + budget_s
     live = LiveStatus(duration_s, scenario.settings.plant.period_s, host.ids["PlantTruthAngles"])
     next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
-    next_batch_s = time.monotonic() + DECODE_BATCH_S
+    next_batch_s = time.monotonic() + STEPS_BATCH_S
     interrupted = False
     try:
         while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
@@ -258,7 +260,7 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
                 host.on_frame(frame)
                 live.on_frame(frame)
             if time.monotonic() >= next_batch_s:
-                next_batch_s = time.monotonic() + DECODE_BATCH_S
+                next_batch_s = time.monotonic() + STEPS_BATCH_S
                 frames.decode_all()
             if on_progress is not None and time.monotonic() >= next_report_s:
                 next_report_s = time.monotonic() + PROGRESS_INTERVAL_S

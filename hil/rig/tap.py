@@ -1,11 +1,12 @@
-"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded in batches, and the
-plant's per-sample records (``/plant/truth``, ``/timing``) from its step log in the same batches."""
+"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded in short slices between
+frames, and the plant's per-sample records (``/plant/truth``, ``/timing``) from its step log once a second."""
 
 from __future__ import annotations
 
 import math
 import socket
 import time
+from collections import deque
 from pathlib import Path
 
 import can
@@ -39,37 +40,51 @@ def enlarge_receive_buffer(bus: can.BusABC) -> None:
 
 
 class TapLog:
-    """The tap's frames: raw on ``/can/frames`` as they arrive, decoded by ``decode_all`` in batches.
+    """The tap's frames: raw on ``/can/frames`` as they arrive, decoded onto ``/can/<Message>`` in slices.
 
     Checking and decoding a frame (E2E, cantools scaling, JSON of the signals) costs several
-    times what logging the raw frame costs; batching it (the orchestrator calls ``decode_all``
-    about once a second) keeps it out of the way of each sample's frames, and RAM holds one
-    batch at most. The ``decoder`` sees every frame in bus order, so its counters are those of
-    a live decode. With ``step_log`` (the plant process's step-log file) each batch also logs the
-    samples the plant recorded since the last one, so a killed run keeps all but its last batch.
+    times what logging the raw frame costs. The orchestrator calls ``decode_pending`` with a short
+    time budget after each frame it receives, so decoding never holds the tap (and the host that
+    follows the bus through it: the end-of-run disable is due within the controller's 50 ms sensor
+    timeout) for longer than that budget, and RAM holds only the frames not decoded yet. The
+    ``decoder`` sees every frame in bus order, so its counters are those of a live decode. With
+    ``step_log`` (the plant process's step-log file) ``log_new_steps`` logs the samples the plant
+    recorded since its last call (the orchestrator calls it once a second), so a killed run keeps
+    all but its last second.
     """
 
     def __init__(self, log: RunLog, decoder: Decoder, step_log: Path | None = None) -> None:
         self.log = log
         self.decoder = decoder
-        self._pending: list[tuple[can.Message, str]] = []
+        self._pending: deque[tuple[can.Message, str]] = deque()
         self._steps = None if step_log is None else StepLogTail(step_log)
 
     def add(self, frame: can.Message, direction: str) -> None:
-        """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_all``."""
+        """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_pending``."""
         self.log.log_can(frame, direction)
         self._pending.append((frame, direction))
 
-    def decode_all(self) -> None:
-        """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time),
-        and log the plant's new samples."""
-        pending, self._pending = self._pending, []
-        for frame, direction in pending:
+    def decode_pending(self, budget_s: float | None = None) -> None:
+        """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time):
+        all of them, or (``budget_s``) at least one and then as many as fit in ``budget_s`` [s]."""
+        end_s = None if budget_s is None else time.monotonic() + budget_s
+        while self._pending:
+            frame, direction = self._pending.popleft()
             decoded = self.decoder.decode(frame)
             if decoded is not None:
                 self.log.log_decoded(decoded, direction)
+            if end_s is not None and time.monotonic() >= end_s:
+                return
+
+    def log_new_steps(self) -> None:
+        """Log the plant's samples recorded since the last call (nothing without a step log)."""
         if self._steps is not None:
             log_plant_steps(self.log, self._steps.read_new())
+
+    def decode_all(self) -> None:
+        """Every frame kept and every new plant sample (the end of a run)."""
+        self.decode_pending()
+        self.log_new_steps()
 
 
 def log_plant_steps(log: RunLog, steps: np.ndarray) -> None:

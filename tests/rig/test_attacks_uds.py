@@ -72,8 +72,8 @@ def _assert_detected(result, attacker):
 
 
 def test_a_torque_spoofer_and_bad_heartbeats_on_the_uds_broker_fail_the_run(tmp_path):
-    sock = tmp_path / "bus.sock"
-    result, attacker = _attacked_run(f"uds:{sock}", tmp_path / "run", wait_for=sock)
+    # the attacker waits for the run's MCAP: the tap is listening by then (the broker's socket comes earlier)
+    result, attacker = _attacked_run(f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run", wait_for=tmp_path / "run" / "run.mcap")
     _assert_detected(result, attacker)
 
 

@@ -1,0 +1,56 @@
+"""``hil.rig.tap.TapLog``: raw frames logged at once, decoded in order in budgeted slices, the plant's samples from its step log."""
+
+import can
+
+from hil.can.protocol import Decoder, Encoder
+from hil.logs.mcap_log import RunLog, read_run
+from hil.nodes.step_log import CHUNK_ROWS, StepLog
+from hil.rig.tap import TapLog
+
+
+def _setpoints(n):
+    encoder = Encoder(0)
+    return [encoder.encode("Setpoint", {"tip_setpoint_counts": k}, timestamp_s=1.7e9 + 0.001 * k) for k in range(n)]
+
+
+def test_slices_decode_in_bus_order_and_a_zero_budget_still_makes_progress(tmp_path):
+    frames = _setpoints(40)
+    with RunLog(tmp_path / "t.mcap") as log:
+        tap = TapLog(log, Decoder(0))
+        for frame in frames:
+            tap.add(frame, "rx")
+        for _ in range(10):
+            tap.decode_pending(0.0)  # at least one frame per call, whatever the budget
+        assert len(tap._pending) == 30
+        tap.decode_pending()
+        assert len(tap._pending) == 0
+    run = read_run(tmp_path / "t.mcap")
+    assert [m.data["tip_setpoint_counts"] for m in run.messages["/can/Setpoint"]] == list(range(40))
+    assert len(run.messages["/can/frames"]) == 40
+
+
+def test_new_plant_samples_are_logged_once_each(tmp_path):
+    steps = StepLog(tmp_path / "plant.steps")
+    row = {"wall_s": 1.7e9, "time_s": 0.0, "reference_rad": 0.5, "tip_rad": 0.1, "hub_rad": 0.2, "torque_q15": 7,
+           "applied_torque_nm": 0.01, "answered": True, "roundtrip_s": 1e-3, "lateness_s": None, "watchdog": False}
+    with RunLog(tmp_path / "t.mcap") as log:
+        tap = TapLog(log, Decoder(0), tmp_path / "plant.steps")
+        tap.log_new_steps()  # nothing yet: no empty channel registered
+        assert "/plant/truth" not in log.topics
+        for k in range(2 * CHUNK_ROWS):
+            steps.append(sample=k, **row)
+            tap.log_new_steps()
+        steps.close()
+        tap.decode_all()
+    truth = read_run(tmp_path / "t.mcap").messages["/plant/truth"]
+    assert [m.data["sample"] for m in truth] == list(range(2 * CHUNK_ROWS))
+    assert truth[0].data["torque_q15"] == 7 and read_run(tmp_path / "t.mcap").messages["/timing"][0].data["lateness_s"] is None
+
+
+def test_a_frame_that_is_not_flexlink_is_logged_raw_only(tmp_path):
+    with RunLog(tmp_path / "t.mcap") as log:
+        tap = TapLog(log, Decoder(0))
+        tap.add(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False), "rx")
+        tap.decode_all()
+    run = read_run(tmp_path / "t.mcap")
+    assert len(run.messages["/can/frames"]) == 1 and not any(t.startswith("/can/") and t != "/can/frames" for t in run.messages)
