@@ -43,6 +43,7 @@ A channel that cannot be opened is a ``BusError`` before any node starts.
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import os
 import shutil
@@ -82,7 +83,9 @@ STOP_TIMEOUT_S = 10.0
 REALTIME_SLACK_S = 30.0
 LOCKSTEP_WALL_PER_SIM = 10.0
 STEPS_BATCH_S = 1.0
-"""The tap logs the plant's new samples every this many seconds: a killed run keeps all but its last batch."""
+"""The tap reads the plant's new samples every this many seconds: a killed run keeps all but its last batch."""
+STEP_SLICE_ROWS = 8
+"""Plant samples the tap logs at a time between frames (about 1 ms of JSON)."""
 DECODE_SLICE_S = 0.002
 """The longest the tap decodes at a time between frames: the host reacts to the bus within about this."""
 
@@ -133,6 +136,8 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         nodes = _Nodes(spec, scenario_path, out_dir, key_file)
         stack.callback(nodes.stop)
         frames = TapLog(log, Decoder(scenario.node_id), step_log_path(nodes.reports["plant"]))
+        gc.collect()
+        gc.freeze()  # what is set up stays out of the collector's full passes: one took 40 ms mid-run, beyond a host reaction
         tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
         nodes.stop()
         frames.decode_all()  # the plant's last samples
@@ -259,9 +264,11 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
                 frames.add(frame, host.direction(frame))
                 host.on_frame(frame)
                 live.on_frame(frame)
+            frames.decode_pending(DECODE_SLICE_S)
+            frames.log_steps(STEP_SLICE_ROWS)
             if time.monotonic() >= next_batch_s:
                 next_batch_s = time.monotonic() + STEPS_BATCH_S
-                frames.decode_all()
+                frames.read_new_steps()
             if on_progress is not None and time.monotonic() >= next_report_s:
                 next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
                 on_progress(live)

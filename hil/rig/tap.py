@@ -15,7 +15,7 @@ import numpy as np
 from hil.can.protocol import Decoder
 from hil.logs.mcap_log import RunLog
 from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
-from hil.nodes.step_log import FIELDS, StepLogTail
+from hil.nodes.step_log import FIELDS, STEP_DTYPE, StepLogTail
 from hil.rig.host import Host
 
 TRUTH_FIELDS = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
@@ -48,9 +48,10 @@ class TapLog:
     follows the bus through it: the end-of-run disable is due within the controller's 50 ms sensor
     timeout) for longer than that budget, and RAM holds only the frames not decoded yet. The
     ``decoder`` sees every frame in bus order, so its counters are those of a live decode. With
-    ``step_log`` (the plant process's step-log file) ``log_new_steps`` logs the samples the plant
-    recorded since its last call (the orchestrator calls it once a second), so a killed run keeps
-    all but its last second.
+    ``step_log`` (the plant process's step-log file) ``read_new_steps`` reads the samples the plant
+    recorded since its last call (the orchestrator calls it once a second; the plant writes them a
+    second at a time) and ``log_steps`` logs them a few at a time, so a killed run keeps all but its
+    last second or two.
     """
 
     def __init__(self, log: RunLog, decoder: Decoder, step_log: Path | None = None) -> None:
@@ -58,6 +59,7 @@ class TapLog:
         self.decoder = decoder
         self._pending: deque[tuple[can.Message, str]] = deque()
         self._steps = None if step_log is None else StepLogTail(step_log)
+        self._step_rows = np.zeros(0, STEP_DTYPE)
 
     def add(self, frame: can.Message, direction: str) -> None:
         """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_pending``."""
@@ -76,15 +78,21 @@ class TapLog:
             if end_s is not None and time.monotonic() >= end_s:
                 return
 
-    def log_new_steps(self) -> None:
-        """Log the plant's samples recorded since the last call (nothing without a step log)."""
+    def read_new_steps(self) -> None:
+        """Read the plant's samples recorded since the last call (nothing without a step log)."""
         if self._steps is not None:
-            log_plant_steps(self.log, self._steps.read_new())
+            self._step_rows = np.concatenate([self._step_rows, self._steps.read_new()])
+
+    def log_steps(self, max_rows: int | None = None) -> None:
+        """Log the samples read and not logged yet: all, or at most ``max_rows`` (the rest wait)."""
+        rows, self._step_rows = self._step_rows[:max_rows], self._step_rows[len(self._step_rows[:max_rows]):]
+        log_plant_steps(self.log, rows)
 
     def decode_all(self) -> None:
         """Every frame kept and every new plant sample (the end of a run)."""
         self.decode_pending()
-        self.log_new_steps()
+        self.read_new_steps()
+        self.log_steps()
 
 
 def log_plant_steps(log: RunLog, steps: np.ndarray) -> None:

@@ -35,11 +35,13 @@ def test_new_plant_samples_are_logged_once_each(tmp_path):
            "applied_torque_nm": 0.01, "answered": True, "roundtrip_s": 1e-3, "lateness_s": None, "watchdog": False}
     with RunLog(tmp_path / "t.mcap") as log:
         tap = TapLog(log, Decoder(0), tmp_path / "plant.steps")
-        tap.log_new_steps()  # nothing yet: no empty channel registered
+        tap.read_new_steps()
+        tap.log_steps()  # nothing yet: no empty channel registered
         assert "/plant/truth" not in log.topics
         for k in range(2 * CHUNK_ROWS):
             steps.append(sample=k, **row)
-            tap.log_new_steps()
+            tap.read_new_steps()
+            tap.log_steps(3)  # a few at a time: the rest wait, in order
         steps.close()
         tap.decode_all()
     truth = read_run(tmp_path / "t.mcap").messages["/plant/truth"]
