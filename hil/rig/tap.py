@@ -85,7 +85,8 @@ class TapLog:
 
     def log_steps(self, max_rows: int | None = None) -> None:
         """Log the samples read and not logged yet: all, or at most ``max_rows`` (the rest wait)."""
-        rows, self._step_rows = self._step_rows[:max_rows], self._step_rows[len(self._step_rows[:max_rows]):]
+        rows = self._step_rows[:max_rows]  # [:None]: all
+        self._step_rows = self._step_rows[len(rows):]
         log_plant_steps(self.log, rows)
 
     def decode_all(self) -> None:
