@@ -103,9 +103,30 @@ def test_room_direction_has_no_cycle() -> None:
     assert max(depth(room) for room in ROOMS) == depth("cli")
 
 
-def test_each_room_names_its_public_surface() -> None:
-    missing = [room for room in ROOMS if room != "cli" and "__all__" not in (ROOT / "hil" / room / "__init__.py").read_text()]
-    assert missing == []
+def room_members(room: str) -> list[str]:
+    """The modules and subpackages a room holds (``hil/can`` -> ``contract``, ``e2e``, ..., ``transport``)."""
+    folder = ROOT / "hil" / room
+    modules = [p.stem for p in folder.glob("*.py") if p.name not in ("__init__.py", "__main__.py")]
+    packages = [p.name for p in folder.iterdir() if (p / "__init__.py").is_file()]
+    return sorted(modules + packages)
+
+
+def declared_all(init: Path) -> list[str]:
+    """The names in the module-level ``__all__ = [...]`` of ``init`` (read from its syntax tree, not imported)."""
+    for node in ast.parse(init.read_text()).body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets):
+            return sorted(ast.literal_eval(node.value))
+    return []
+
+
+@pytest.mark.parametrize("room", [room for room in ROOMS if room != "cli"])
+def test_each_room_names_every_module_it_holds(room: str) -> None:
+    assert declared_all(ROOT / "hil" / room / "__init__.py") == room_members(room)
+
+
+def test_room_members_finds_modules_and_subpackages() -> None:
+    members = room_members("can")
+    assert {"e2e", "protocol", "transport"} <= set(members) and "__init__" not in members
 
 
 def test_tests_mirror_the_layout() -> None:

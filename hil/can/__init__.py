@@ -6,4 +6,4 @@ frame ids, counters), ``contract`` (enums made from the DBC's value tables), ``e
 ``freshness`` (authenticated frames, the key file; ``docs/security.md``).
 """
 
-__all__ = ["contract", "e2e", "fault_injection", "freshness", "protocol", "secoc", "transport"]
+__all__ = ["contract", "e2e", "fault_injection", "freshness", "id_plan", "protocol", "secoc", "transport"]

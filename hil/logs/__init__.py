@@ -4,4 +4,4 @@ Uses ``hil.can``, ``hil.core`` and ``hil.nodes`` (replay re-runs recorded frames
 controller node's core).
 """
 
-__all__ = ["mcap_log", "replay", "report", "sim_log"]
+__all__ = ["capture", "digest", "mcap_log", "replay", "report", "schemas", "sim_log"]

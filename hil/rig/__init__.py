@@ -4,4 +4,5 @@ the planned bus load (``busload``) and a rogue sender for load tests (``rogue``)
 Uses ``hil.can``, ``hil.core``, ``hil.nodes`` and ``hil.logs``.
 """
 
-__all__ = ["busload", "criteria", "host", "rogue", "run", "scenario", "summary", "tap"]
+__all__ = ["busload", "criteria", "deploy", "host", "live", "preflight", "rogue", "run", "scenario",
+           "summary", "tap"]
