@@ -12,7 +12,9 @@ from hil.core.errors import ConfigError
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
 from hil.rig.deploy import Limits, deploy_run
-from hil.rig.preflight import CheckItem, cia402_checklist, format_checklist, listen_cia402, listen_odrive, odrive_checklist
+from hil.rig.preflight.checklist import CheckItem, format_checklist
+from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
+from hil.rig.preflight.odrive import listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
 from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
 
@@ -92,7 +94,7 @@ def _check(args: argparse.Namespace) -> int:
                                      config.torque_limit_nm, args.drive_torque_limit_nm, args.drive_watchdog_s)
         else:
             items = cia402_checklist(listen_cia402(bus, node_id, scenario.node_id, config.period_s, args.listen_s),
-                                     node_id, config.period_s, config.torque_limit_nm, config.encoder_counts_per_rev)
+                                     node_id, config.torque_limit_nm, config.encoder_counts_per_rev)
     _print_checklist(items, f"pre-flight, {profile} node {node_id} on {spec.describe()}:", args.json)
     return 0 if all(i.passed for i in items) else EXIT_FAILED
 

@@ -20,7 +20,7 @@ from hil.core.settings import prepare
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.emulated_cia402 import EMCY_OVER_CURRENT, EmulatedCiA402Plant, run_on_sync
-from hil.rig.preflight import cia402_checklist, gauge_item, listen_cia402
+from hil.rig.preflight.cia402 import READS, ROWS, cia402_checklist, listen_cia402
 from hil.rig.scenario import scenario_from_dict
 
 NODE = 3
@@ -70,7 +70,7 @@ def _run_check(setup=lambda node: None, node_class=EmulatedCiA402Plant, drive=Tr
         bus.shutdown()
     frames = list(iter(lambda: watcher.recv(0), None))
     watcher.shutdown()
-    items = cia402_checklist(heard, NODE, CONFIG.period_s, CONFIG.torque_limit_nm, CONFIG.encoder_counts_per_rev)
+    items = cia402_checklist(heard, NODE, CONFIG.torque_limit_nm, CONFIG.encoder_counts_per_rev)
     return items, node, frames
 
 
@@ -86,7 +86,7 @@ def healthy():
 def test_a_healthy_drive_passes_every_line(healthy) -> None:
     items, _, _ = healthy
     assert _failed(items) == set(), [i for i in items if not i.passed]
-    assert len(items) == 13
+    assert len(items) == len(ROWS) == 13
     by_name = {i.name: i for i in items}
     assert "vendor id 0x00000000, product code 0x00000402, revision 0x00010000" == by_name["identity 0x1018"].detail
     assert by_name["NMT state"].detail.startswith("PRE-OPERATIONAL")
@@ -195,7 +195,13 @@ def test_cli_refuses_the_masters_own_node_id(action, capsys) -> None:
     assert code == 2 and "node_id = 127 is not allowed" in capsys.readouterr().err
 
 
-def test_the_gauge_line_follows_the_sync_counter_across_its_wrap() -> None:
-    syncs = list(range(235, 241)) + [1, 2, 3]
-    assert gauge_item(syncs[1:], syncs, "SYNCs", cia301.next_sync_counter).passed
-    assert not gauge_item([s % 240 for s in syncs], syncs, "SYNCs", cia301.next_sync_counter).passed
+def test_the_check_reads_each_object_of_the_table_once_in_row_order(healthy) -> None:
+    """``READS`` (the table's objects), with the entries of 0x1016 read right after their count."""
+    keys = [obj.key for obj in READS]
+    assert len(keys) == len(set(keys))
+    _, _, frames = healthy
+    read = [(f.data[1] | f.data[2] << 8, f.data[3]) for f in frames if f.arbitration_id == cia301.SDO_RX_BASE + NODE]
+    entries = [key for key in read if key[0] == 0x1016 and key[1] > 0]
+    assert entries == [(0x1016, sub) for sub in range(1, len(entries) + 1)] and entries
+    counter = keys.index((0x1016, 0)) + 1
+    assert read == keys[:counter] + entries + keys[counter:]

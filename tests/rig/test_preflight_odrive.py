@@ -15,7 +15,7 @@ from hil.nodes.drives import cansimple
 from hil.can.secoc import Key
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
 from hil.nodes.plant_node import run_realtime
-from hil.rig.preflight import listen_odrive, odrive_checklist
+from hil.rig.preflight.odrive import ROWS, listen_odrive, odrive_checklist
 from hil.rig.scenario import scenario_from_dict
 
 NODE = 2
@@ -60,7 +60,7 @@ def healthy():
 def test_a_healthy_drive_passes_every_line(healthy) -> None:
     items = odrive_checklist(healthy, PERIOD_S, 2.0, 1.5, 0.05)
     assert all(i.passed for i in items), [i for i in items if not i.passed]
-    assert len(items) == 10
+    assert [i.name for i in items] == [row.name for row in ROWS] and len(items) == 10
 
 
 def test_stated_limits_fail_when_missing_or_out_of_range(healthy) -> None:
@@ -96,3 +96,9 @@ def test_another_controller_on_the_arm_fails_the_ids_line(healthy) -> None:
 
     assert not _by_name(odrive_checklist(replace(healthy, foreign_flexlink=3), PERIOD_S, 2.0, 1.5, 0.05))[
         "flexlink ids free"].passed
+
+
+def test_the_table_drives_what_is_heard(healthy) -> None:
+    assert set(healthy.frames) == {cansimple.CMD_HEARTBEAT, cansimple.CMD_GET_ENCODER_ESTIMATES,
+                                   cansimple.CMD_GET_VERSION}  # Get_Version answered the one request
+    assert len(healthy.frames[cansimple.CMD_GET_VERSION]) == 1
