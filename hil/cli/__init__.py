@@ -3,6 +3,9 @@
 Each verb module defines ``HELP`` (one line), ``add_arguments(parser)`` and
 ``run(args) -> int`` (the process exit code); ``VERBS`` maps the command-line name to it.
 
+A usage mistake is argparse's (``hil.cli._parser.Parser``): the usage of the (sub-)command, one
+line ``flexlink VERB ...: error: ...`` naming the closest valid option or verb, exit 2.
+
 One error path (``main``): a ``hil.core.errors.FlexlinkError`` or an ``OSError`` (disk full,
 permission denied, ...) ends the verb with one line on stderr, ``flexlink VERB: error: ...``, and
 the error's exit status (2 bad arguments or configuration, 1 a run or the bus failed, 3 a run
@@ -36,6 +39,7 @@ from hil.cli import (
     sweep,
     tune,
 )
+from hil.cli._parser import Parser
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
 from hil.logs.mcap_log import package_version
 
@@ -59,8 +63,8 @@ VERBS: dict[str, ModuleType] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser, one sub-command per entry of ``VERBS``."""
-    parser = argparse.ArgumentParser(
+    """The full argument parser, one sub-command per entry of ``VERBS`` (every one a ``Parser``)."""
+    parser = Parser(
         prog="flexlink",
         description="Flexible-link ANN controller: plant analysis, simulation, "
         "fixed-point firmware, CAN hardware-in-the-loop.",
