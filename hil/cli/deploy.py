@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
+import sys
 from contextlib import ExitStack
 
 from hil.cli._args import add_bus_arguments, add_out_argument, check_out_dir, open_bus_from_args, validating
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
-from hil.core.errors import ConfigError
+from hil.core.errors import EXIT_INTERRUPTED, ConfigError
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
 from hil.rig.deploy import Limits, deploy_run
@@ -37,8 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     check.add_argument("--listen-s", type=float, default=1.0, help="how long to listen [s] (default 1, 0.3..30)")
     check.add_argument("--json", action="store_true", help="print the checklist as JSON")
     check.set_defaults(_action=_check)
-    run_parser = actions.add_parser("run", help="the controller against the drive; stops to zero torque on Ctrl-C, "
-                                    "a fault or a limit breach", description=HELP)
+    run_parser = actions.add_parser("run", help="the controller against the drive; stops to zero torque on Ctrl-C "
+                                    "(exit 130), a fault or a limit breach", description=HELP)
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-deploy)")
@@ -56,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    """The deploy run; exit 1 unless it ran its duration (or was stopped by a signal) without a fault."""
+    """The deploy run; exit 130 when Ctrl-C (SIGINT) stopped it (the drive at zero torque, the log of what
+    ran written), else 1 unless it ran its duration (or was stopped by SIGTERM) without a fault."""
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
         scenario = scenario_from_args(args)
@@ -68,6 +71,9 @@ def _run(args: argparse.Namespace) -> int:
         bus, _ = open_bus_from_args(args, stack)
         summary = deploy_run(scenario, bus, out, limits, stop)
     print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
+    if stop.signum == signal.SIGINT:
+        print("flexlink deploy: interrupted: drive stopped at zero torque, log of what ran written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0 if summary["stopped_by"] in ("duration", "stop signal") else EXIT_FAILED
 
 

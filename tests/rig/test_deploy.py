@@ -7,6 +7,7 @@ cia402 the drive faults (EMCY 0x8130) within its consumer heartbeat time once th
 from __future__ import annotations
 
 import json
+import signal
 import struct
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import time
 import pytest
 
 from hil.can.transport import open_bus, start_broker
+from hil.core.errors import EXIT_INTERRUPTED
 from hil.logs.mcap_log import frame_data, read_run
 from hil.cli import main
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
@@ -132,3 +134,45 @@ def test_a_cia402_drive_fault_stops_the_run_at_zero_torque(tmp_path) -> None:
 def test_bad_limits_are_refused(field) -> None:
     with pytest.raises(ValueError, match=f"Limits.{field}"):
         Limits(**{field: 0.0})
+
+
+def _wait_for(bus, can_id: int, timeout_s: float) -> bool:
+    """True once a frame of ``can_id`` arrives on ``bus`` within ``timeout_s`` [s]."""
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        frame = bus.recv(timeout=left)
+        if frame is not None and frame.arbitration_id == can_id:
+            return True
+    return False
+
+
+def test_ctrl_c_of_deploy_run_stops_at_zero_torque_finalises_the_log_and_exits_130(tmp_path) -> None:
+    drive_table = {"profile": "odrive", "node_id": NODE}
+    (tmp_path / "drive.json").write_text(json.dumps({"name": "drive", "duration_s": 120.0, "drive": drive_table}))
+    (tmp_path / "deploy.json").write_text(json.dumps({"name": "deploy", "duration_s": 60.0, "drive": drive_table,
+                                                      "controller_settings": {"sensor_timeout_s": 0.5}}))
+    torque_id = cansimple.arbitration_id(NODE, cansimple.CMD_SET_INPUT_TORQUE)
+    with start_broker(tmp_path / "bus.sock") as broker, open_bus(broker.channel) as bus:
+        drive = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
+                                  str(tmp_path / "drive.json"), "--watchdog-timeout-s", "0.5"])
+        deploy = None
+        try:  # the processes start slowly on a loaded machine
+            assert _wait_for(bus, cansimple.arbitration_id(NODE, cansimple.CMD_HEARTBEAT), 60.0), "no drive heartbeat"
+            deploy = subprocess.Popen([sys.executable, "-m", "hil", "deploy", "run", "--channel", broker.channel,
+                                       "--scenario", str(tmp_path / "deploy.json"), "--out", str(tmp_path / "run")],
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            assert _wait_for(bus, torque_id, 60.0), "the deploy run sent no torque command"
+            deploy.send_signal(signal.SIGINT)
+            out, err = deploy.communicate(timeout=60)
+        finally:
+            if deploy is not None and deploy.poll() is None:
+                deploy.kill()
+            drive.terminate()
+            drive.wait(30)
+    assert deploy.returncode == EXIT_INTERRUPTED, (out, err)
+    assert "Traceback" not in err and err.splitlines()[-1].startswith("flexlink deploy: interrupted: ")
+    assert "stopped_by: stop signal" in out
+    run = read_run(tmp_path / "run" / "run.mcap")
+    assert run.complete and run.metadata["summary"]["stopped_by"] == "stop signal"
+    torques = [m for m in run.messages["/can/frames"] if m.data["id"] == torque_id]
+    assert torques and frame_data(torques[-1].data)[:4] == bytes(4)  # the last command is 0 N*m
