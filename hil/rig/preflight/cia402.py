@@ -86,6 +86,7 @@ class SdoObject:
 
     @property
     def key(self) -> tuple[int, int]:
+        """(index, subindex), the key of ``CiA402Heard.objects``."""
         return self.index, self.subindex
 
     @property
@@ -99,7 +100,7 @@ class SdoObject:
         return f"{self.label}:{self.subindex:02X}"
 
     def entry(self, subindex: int) -> SdoObject:
-        """Entry ``subindex`` of the array this object counts."""
+        """Entry ``subindex`` of the array this object counts (in the ``entries`` format)."""
         return SdoObject(self.index, subindex, self.entries or self.fmt)
 
 
