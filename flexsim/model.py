@@ -20,7 +20,12 @@ measured from that line is ``z(xi, t) = sum_n psi_n(xi) phi_n(t)`` (``xi = x / L
 Both: tip angle ``theta + sum psi_n(1) phi_n / L``; surface strain at gauge ``xi_i``
 ``(w/2) * sum psi_n''(xi_i) phi_n / L^2`` [-]. Damping: modal damping ratios are applied to the
 model's own undamped eigenmodes (``C = M Phi diag(2 zeta omega) Phi^T M``, rigid mode undamped),
-and hub viscous friction ``-b * hub rate`` enters where the torque does.
+and hub viscous friction ``-b * hub rate`` enters where the torque does. Coulomb and static hub
+friction are not linear; :mod:`flexsim.friction` integrates them on top of this model.
+
+Drive: the input ``torque_nm`` is the drive's (motor) torque; the hub receives ``gear_ratio``
+times it, so ``B = M^-1 * input_vector * gear_ratio``. ``J0`` is ``total_hub_inertia_kgm2`` (hub
+plus the reflected rotor ``gear_ratio**2 * rotor_inertia_kgm2``) everywhere, mode shapes included.
 """
 
 from __future__ import annotations
@@ -46,7 +51,7 @@ class FlexibleLinkModel:
     """A built model: second-order matrices, the state space and the data behind them.
 
     mass_matrix [kg m^2 / kg m / kg], stiffness_matrix, damping_matrix: in ``q`` coordinates.
-    input_vector: generalised force per N*m of torque. hub_row, tip_row: output rows on ``q``
+    input_vector: generalised force per N*m of torque at the hub (``ss.b`` adds the gear ratio). hub_row, tip_row: output rows on ``q``
     [rad per coordinate]; strain_rows: shape (gauges, N+1) [-].
     natural_frequencies_hz: undamped flexible natural frequencies of this model, ascending.
     """
@@ -80,7 +85,7 @@ def _check_inputs(fidelity: str, gauge_xi: tuple[float, ...]) -> None:
 def _mass_stiffness_input(params: BeamParams, modes: ModeSet, fidelity: str) -> tuple[np.ndarray, ...]:
     """(M, K, input vector, hub row) in ``q`` coordinates for ``fidelity``."""
     n = modes.n_modes
-    L, rho_a, j0, m_tip = params.length_m, params.mass_per_length_kgm, params.hub_inertia_kgm2, params.tip_mass_kg
+    L, rho_a, j0, m_tip = params.length_m, params.mass_per_length_kgm, params.total_hub_inertia_kgm2, params.tip_mass_kg
     slope0 = modes.values(0.0, 1)[:, 0]
     tip = modes.values(1.0)[:, 0]
     moment = modes.first_moment()
@@ -161,7 +166,7 @@ def build_model(
     a[:size, size:] = np.eye(size)
     a[size:, :size] = -mass_inv @ stiffness
     a[size:, size:] = -mass_inv @ damping
-    b = np.concatenate((np.zeros(size), mass_inv @ input_vector))[:, None]
+    b = np.concatenate((np.zeros(size), mass_inv @ (params.gear_ratio * input_vector)))[:, None]
     rows = np.vstack((hub_row, tip_row, strain_rows))
     c = np.hstack((rows, np.zeros_like(rows)))
     coords = ("theta_rad",) + tuple(f"phi_{i}_m" for i in range(1, n + 1))

@@ -13,15 +13,15 @@ from dataclasses import dataclass, replace
 from flexsim.validate import check_range
 
 MAX_MODES = 8
-
-
+MAX_GEAR_RATIO = 1000.0
 
 
 @dataclass(frozen=True)
 class BeamParams:
     """Hub, beam and tip-mass parameters.
 
-    hub_inertia_kgm2: hub (rotor) inertia J0 [kg m^2].
+    hub_inertia_kgm2: hub inertia [kg m^2] (a direct-drive rotor included; a geared rotor goes in
+        ``rotor_inertia_kgm2``).
     density_kgm3: beam density rho [kg/m^3].
     width_m: beam thickness in the bending direction w [m].
     height_m: beam height (stiff direction) h [m].
@@ -32,6 +32,17 @@ class BeamParams:
     modal_damping: damping ratio per flexible mode [-]; a scalar applies to every mode,
         a tuple must have ``n_modes`` entries.
     hub_friction_nms: viscous hub friction b [N m s/rad] (torque -b * hub rate).
+    coulomb_friction_nm: Coulomb (sliding) hub friction Tc [N m] (0: none).
+    static_friction_nm: static (breakaway) hub friction Ts [N m], Tc <= Ts; the friction torque
+        while slipping is -sign(w) * (Tc + (Ts - Tc) * exp(-(w / ws)**2)) (``flexsim.friction``).
+    stribeck_velocity_rad_s: Stribeck velocity ws [rad/s] of the hub rate w.
+    gear_ratio: motor revolutions per hub revolution N (>= 1): the hub receives N times the
+        drive's torque.
+    rotor_inertia_kgm2: motor rotor inertia about the motor shaft J_r [kg m^2]; it reaches the
+        hub as N**2 * J_r, added to ``hub_inertia_kgm2`` (which excludes the rotor) in
+        ``total_hub_inertia_kgm2``.
+
+    All friction values are hub-side: friction in the motor or gearbox enters multiplied by N.
     """
 
     hub_inertia_kgm2: float = 0.01
@@ -44,6 +55,11 @@ class BeamParams:
     n_modes: int = 2
     modal_damping: float | tuple[float, ...] = 0.0
     hub_friction_nms: float = 0.0
+    coulomb_friction_nm: float = 0.0
+    static_friction_nm: float = 0.0
+    stribeck_velocity_rad_s: float = 0.01
+    gear_ratio: float = 1.0
+    rotor_inertia_kgm2: float = 0.0
 
     def __post_init__(self) -> None:
         check_range("BeamParams", "hub_inertia_kgm2", self.hub_inertia_kgm2, 1e-6, 1e3)
@@ -67,6 +83,11 @@ class BeamParams:
         else:
             check_range("BeamParams", "modal_damping", self.modal_damping, 0.0, 1.0)
         check_range("BeamParams", "hub_friction_nms", self.hub_friction_nms, 0.0, 1e3)
+        check_range("BeamParams", "coulomb_friction_nm", self.coulomb_friction_nm, 0.0, 1e3)
+        check_range("BeamParams", "static_friction_nm", self.static_friction_nm, float(self.coulomb_friction_nm), 1e3)
+        check_range("BeamParams", "stribeck_velocity_rad_s", self.stribeck_velocity_rad_s, 1e-6, 1e3)
+        check_range("BeamParams", "gear_ratio", self.gear_ratio, 1.0, MAX_GEAR_RATIO)
+        check_range("BeamParams", "rotor_inertia_kgm2", self.rotor_inertia_kgm2, 0.0, 1e3)
 
     def with_length(self, length_m: float) -> BeamParams:
         """A copy with another beam length [m]."""
@@ -79,7 +100,17 @@ class BeamParams:
 
     def undamped(self) -> BeamParams:
         """A copy without modal damping and hub friction (the paper's conservative model)."""
-        return replace(self, modal_damping=0.0, hub_friction_nms=0.0)
+        return replace(self, modal_damping=0.0, hub_friction_nms=0.0, coulomb_friction_nm=0.0, static_friction_nm=0.0)
+
+    @property
+    def has_dry_friction(self) -> bool:
+        """True when Coulomb or static hub friction is set (the plant then needs ``flexsim.friction``)."""
+        return self.coulomb_friction_nm > 0.0 or self.static_friction_nm > 0.0
+
+    @property
+    def total_hub_inertia_kgm2(self) -> float:
+        """Hub inertia with the reflected rotor, J0 + N**2 * J_r [kg m^2]: the J0 of the model."""
+        return self.hub_inertia_kgm2 + self.gear_ratio**2 * self.rotor_inertia_kgm2
 
     @property
     def damping_ratios(self) -> tuple[float, ...]:
@@ -115,13 +146,13 @@ class BeamParams:
 
     @property
     def rigid_inertia_kgm2(self) -> float:
-        """Inertia of the undeformed arm about the hub, J0 + rho*A*L^3/3 + m_l*L^2 [kg m^2]."""
-        return self.hub_inertia_kgm2 + self.mass_per_length_kgm * self.length_m**3 / 3.0 + self.tip_mass_kg * self.length_m**2
+        """Inertia of the undeformed arm about the hub, J0 + rho*A*L^3/3 + m_l*L^2 [kg m^2] (J0 with the rotor)."""
+        return self.total_hub_inertia_kgm2 + self.mass_per_length_kgm * self.length_m**3 / 3.0 + self.tip_mass_kg * self.length_m**2
 
     @property
     def hub_inertia_ratio(self) -> float:
-        """Dimensionless hub inertia J0 / (rho*A*L^3) [-]."""
-        return self.hub_inertia_kgm2 / (self.mass_per_length_kgm * self.length_m**3)
+        """Dimensionless hub inertia J0 / (rho*A*L^3) [-] (J0 with the rotor)."""
+        return self.total_hub_inertia_kgm2 / (self.mass_per_length_kgm * self.length_m**3)
 
     @property
     def tip_mass_ratio(self) -> float:
