@@ -3,14 +3,16 @@
 Per control period the command goes through, in order: quantisation to ``resolution_nm``
 (round to nearest), the torque limit (``torque_limit_nm``, lowered while a "saturation" fault is
 active), a transport delay of ``delay_periods`` whole periods, and the current loop modelled as a
-first-order lag with time constant ``lag_s``.
+first-order lag with time constant ``lag_s``, and the torque constant: the delivered torque is
+``torque_constant_scale`` times the commanded one (the motor's real torque constant over the one
+the drive assumes; the limit acts on the command, as a drive limits its current).
 
 ``apply`` returns one number per period: the *average* of the lagged torque over the period, which
 the plant then holds (zero-order hold). The average carries the period's exact torque impulse, so
 the rigid-body velocity at every period boundary is exact; only the shape of the torque inside a
 period is lost (an error in the angles of order ``lag_s * period_s * torque step / inertia``,
 none when ``lag_s = 0``). The default actuator is ideal: no lag, no quantisation, no delay, just
-the limit.
+the limit, with the exact torque constant (``torque_constant_scale = 1.0``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from typing import Sequence
 from flexsim.faults import ActuatorFaults, Fault
 from flexsim.validate import check_range
 
-
+TORQUE_CONSTANT_SCALE_RANGE = (0.5, 2.0)
+"""Allowed ``torque_constant_scale`` (delivered / commanded torque) [-]."""
 
 
 class Actuator:
@@ -31,6 +34,7 @@ class Actuator:
     torque_limit_nm: |torque| limit [N*m]. lag_s: current-loop time constant [s] (0: none).
     resolution_nm: command step [N*m] (0: continuous). delay_periods: whole periods of
     transport delay. period_s: control period [s]. faults: "saturation" faults.
+    torque_constant_scale: delivered / commanded torque [-] (1.0: the exact torque constant).
     """
 
     def __init__(
@@ -41,6 +45,7 @@ class Actuator:
         delay_periods: int = 0,
         period_s: float = 0.008,
         faults: Sequence[Fault] = (),
+        torque_constant_scale: float = 1.0,
     ) -> None:
         check_range("Actuator", "torque_limit_nm", torque_limit_nm, 1e-6, 1e4)
         check_range("Actuator", "period_s", period_s, 1e-5, 1.0)
@@ -48,7 +53,9 @@ class Actuator:
         check_range("Actuator", "resolution_nm", resolution_nm, 0.0, torque_limit_nm)
         if isinstance(delay_periods, bool) or not isinstance(delay_periods, int) or not 0 <= delay_periods <= 1000:
             raise ValueError(f"Actuator.delay_periods = {delay_periods!r} is not allowed; allowed an integer 0 <= delay_periods <= 1000")
+        check_range("Actuator", "torque_constant_scale", torque_constant_scale, *TORQUE_CONSTANT_SCALE_RANGE)
         self.torque_limit_nm = float(torque_limit_nm)
+        self.torque_constant_scale = float(torque_constant_scale)
         self.lag_s = float(lag_s)
         self.resolution_nm = float(resolution_nm)
         self.delay_periods = delay_periods
@@ -79,6 +86,7 @@ class Actuator:
         target_nm = min(max(target_nm, -limit_nm), limit_nm)
         self._pipeline.append(target_nm)
         target_nm = self._pipeline.popleft()
+        target_nm *= self.torque_constant_scale
         if self.lag_s == 0.0:
             self._torque_nm = target_nm
             return target_nm

@@ -13,6 +13,11 @@ The Fig. 9 open-loop run (``flexsim.gauge``: 0.1 N*m for 0.1 s, the 0.4 m arm th
 i.e. 25-46 % of the range; beyond +-1000 microstrain the reading saturates at -32768 / +32767.
 ``StrainGauge.realistic()`` adds 1 uV rms input-referred noise (13 counts, 0.4 microstrain) and a
 50 mV amplifier offset (655 counts).
+
+Two errors a calibration does not see are off by default: a gain error (``gain_scale``, the real
+chain's slope over the nominal ``counts_per_strain``: gauge-factor tolerance and amplifier gain
+error together) and an offset that drifts linearly in time (``offset_drift_counts_s``, thermal
+drift of the bridge and amplifier after the offset was taken at t = 0).
 """
 
 from __future__ import annotations
@@ -25,9 +30,11 @@ import numpy as np
 from flexsim.faults import Fault, SensorFaults
 from flexsim.validate import check_integer, check_range
 
+GAIN_SCALE_RANGE = (0.5, 2.0)
+"""Allowed ``StrainGauge.gain_scale`` (real / nominal slope) [-]."""
 
-
-
+MAX_OFFSET_DRIFT_COUNTS_S = 1e3
+"""Largest |offset drift| [counts/s] accepted."""
 
 
 def _seeds(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
@@ -72,6 +79,10 @@ class StrainGauge:
     ``amplifier_offset_v`` [V, at the output]; converted by an ``adc_bits`` bipolar ADC with input
     range +-``adc_full_scale_v`` [V], rounding to the nearest code (mid-tread: zero volts reads 0)
     and saturating at ``-2**(bits-1)`` and ``2**(bits-1) - 1``.
+
+    gain_scale: the real slope over the nominal one [-] (``counts_per_strain`` stays nominal, as a
+    datasheet would give it). offset_drift_counts_s: drift of the zero-strain reading [counts/s]
+    from ``time_s = 0`` on (``offset_counts`` is the reading at t = 0).
     """
 
     def __init__(
@@ -85,6 +96,8 @@ class StrainGauge:
         adc_full_scale_v: float = 2.5,
         faults: Sequence[Fault] = (),
         seed: int = 0,
+        gain_scale: float = 1.0,
+        offset_drift_counts_s: float = 0.0,
     ) -> None:
         owner = "StrainGauge"
         check_range(owner, "gauge_factor", gauge_factor, 0.1, 200.0)
@@ -95,6 +108,8 @@ class StrainGauge:
         check_range(owner, "noise_std_v", noise_std_v, 0.0, 1.0)
         check_integer(owner, "adc_bits", adc_bits, 8, 24)
         check_integer(owner, "seed", seed, 0, 2**63 - 1)
+        check_range(owner, "gain_scale", gain_scale, *GAIN_SCALE_RANGE)
+        check_range(owner, "offset_drift_counts_s", offset_drift_counts_s, -MAX_OFFSET_DRIFT_COUNTS_S, MAX_OFFSET_DRIFT_COUNTS_S)
         self.gauge_factor = float(gauge_factor)
         self.excitation_v = float(excitation_v)
         self.amplifier_gain = float(amplifier_gain)
@@ -102,14 +117,22 @@ class StrainGauge:
         self.noise_std_v = float(noise_std_v)
         self.adc_bits = adc_bits
         self.adc_full_scale_v = float(adc_full_scale_v)
+        self.gain_scale = float(gain_scale)
+        self.offset_drift_counts_s = float(offset_drift_counts_s)
+        self._real_gain = self.amplifier_gain * self.gain_scale
         noise_seed, fault_seed = _seeds(seed)
         self._rng = np.random.default_rng(noise_seed)
         self._faults = SensorFaults(faults, fault_seed)
 
     @classmethod
-    def realistic(cls, faults: Sequence[Fault] = (), seed: int = 0) -> StrainGauge:
-        """The default chain with 1 uV rms input noise and a 50 mV amplifier offset."""
-        return cls(noise_std_v=1e-6, amplifier_offset_v=0.05, faults=faults, seed=seed)
+    def realistic(
+        cls, faults: Sequence[Fault] = (), seed: int = 0, gain_scale: float = 1.0, offset_drift_counts_s: float = 0.0
+    ) -> StrainGauge:
+        """The default chain with 1 uV rms input noise and a 50 mV amplifier offset (gain error and drift as given)."""
+        return cls(
+            noise_std_v=1e-6, amplifier_offset_v=0.05, faults=faults, seed=seed,
+            gain_scale=gain_scale, offset_drift_counts_s=offset_drift_counts_s,
+        )
 
     @property
     def lsb_v(self) -> float:
@@ -159,5 +182,6 @@ class StrainGauge:
         bridge_v = self.excitation_v * self.gauge_factor * strain / 4.0
         if self.noise_std_v > 0.0:
             bridge_v += float(self._rng.normal(0.0, self.noise_std_v))
-        code = self._faults.apply(self._quantise(self.amplifier_gain * bridge_v + self.amplifier_offset_v), time_s)
+        output_v = self._real_gain * bridge_v + self.amplifier_offset_v + self.offset_drift_counts_s * time_s * self.lsb_v
+        code = self._faults.apply(self._quantise(output_v), time_s)
         return None if code is None else min(max(code, self.code_min), self.code_max)

@@ -70,9 +70,25 @@ def test_saturation_fault_lowers_the_limit_in_its_window() -> None:
     assert actuator.apply(0.4, time_s=0.02) == 0.1
 
 
+def test_torque_constant_scale_acts_after_the_limit() -> None:
+    actuator = Actuator(torque_limit_nm=0.5, torque_constant_scale=0.9)
+    assert [actuator.apply(c) for c in (0.2, -0.7)] == [0.2 * 0.9, -0.5 * 0.9]
+    lagged, exact = Actuator(lag_s=0.01, torque_constant_scale=1.1), Actuator(lag_s=0.01)
+    for command in (0.3, -0.1, 0.2):
+        assert lagged.apply(command) == pytest.approx(1.1 * exact.apply(command), rel=1e-12)
+
+
+def test_default_torque_constant_is_exact() -> None:
+    commands = np.random.default_rng(8).uniform(-0.6, 0.6, 50)
+    default, explicit = Actuator(lag_s=0.003), Actuator(lag_s=0.003, torque_constant_scale=1.0)
+    assert default.torque_constant_scale == 1.0
+    assert [default.apply(float(c)) for c in commands] == [explicit.apply(float(c)) for c in commands]
+
+
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
+        ({"torque_constant_scale": 0.4}, "torque_constant_scale"),
         ({"torque_limit_nm": 0.0}, "torque_limit_nm"),
         ({"lag_s": -0.001}, "lag_s"),
         ({"resolution_nm": 1.0}, "resolution_nm"),

@@ -132,3 +132,12 @@ def test_bad_arguments(kwargs, field):
 def test_per_mode_damping_with_other_mode_count_is_refused():
     with pytest.raises(ValueError, match="modal_damping"):
         build_model(BeamParams(n_modes=2, modal_damping=(0.01, 0.02)), n_modes=4)
+
+
+def test_gear_scales_the_input_and_the_reflected_rotor_is_hub_inertia():
+    geared = build_model(BeamParams(gear_ratio=4.0, rotor_inertia_kgm2=1e-4))
+    direct = build_model(BeamParams(hub_inertia_kgm2=0.01 + 16 * 1e-4))
+    np.testing.assert_allclose(geared.ss.a, direct.ss.a, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(geared.ss.b, 4.0 * direct.ss.b, rtol=1e-12, atol=0.0)
+    np.testing.assert_allclose(geared.natural_frequencies_hz, direct.natural_frequencies_hz, rtol=1e-12)
+    np.testing.assert_array_equal(geared.input_vector, direct.input_vector)

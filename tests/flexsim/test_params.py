@@ -43,7 +43,8 @@ def test_helpers_copy():
     [("hub_inertia_kgm2", 0.0), ("density_kgm3", -1.0), ("width_m", float("nan")), ("height_m", 2.0),
      ("tip_mass_kg", -0.1), ("youngs_modulus_pa", 1.0), ("length_m", 0.01), ("length_m", 11.0),
      ("n_modes", 0), ("n_modes", 9), ("n_modes", 2.0), ("modal_damping", -0.1), ("modal_damping", 1.5),
-     ("hub_friction_nms", -1.0)],
+     ("hub_friction_nms", -1.0), ("coulomb_friction_nm", -0.01), ("coulomb_friction_nm", float("inf")),
+     ("stribeck_velocity_rad_s", 0.0), ("gear_ratio", 0.5), ("gear_ratio", 2000.0), ("rotor_inertia_kgm2", -1e-6)],
 )
 def test_bad_field_raises_naming_it(field, value):
     with pytest.raises(ValueError, match=field):
@@ -53,3 +54,19 @@ def test_bad_field_raises_naming_it(field, value):
 def test_per_mode_damping_length_must_match():
     with pytest.raises(ValueError, match="modal_damping"):
         BeamParams(n_modes=3, modal_damping=(0.01, 0.02))
+
+
+def test_static_friction_below_coulomb_is_rejected_naming_the_range():
+    with pytest.raises(ValueError, match=r"static_friction_nm = 0.05 is out of range; allowed 0.06 <= static_friction_nm"):
+        BeamParams(coulomb_friction_nm=0.06, static_friction_nm=0.05)
+
+
+def test_drive_defaults_are_off_and_the_rotor_reaches_the_hub_through_the_gear_squared():
+    p = BeamParams()
+    assert (p.coulomb_friction_nm, p.static_friction_nm, p.gear_ratio, p.rotor_inertia_kgm2) == (0.0, 0.0, 1.0, 0.0)
+    assert not p.has_dry_friction and p.total_hub_inertia_kgm2 == p.hub_inertia_kgm2
+    geared = BeamParams(gear_ratio=5.0, rotor_inertia_kgm2=2e-5)
+    assert geared.total_hub_inertia_kgm2 == pytest.approx(0.01 + 25 * 2e-5, rel=1e-14)
+    assert geared.rigid_inertia_kgm2 == pytest.approx(p.rigid_inertia_kgm2 + 25 * 2e-5, rel=1e-14)
+    assert BeamParams(static_friction_nm=0.01).has_dry_friction
+    assert not BeamParams(coulomb_friction_nm=0.05, static_friction_nm=0.06).undamped().has_dry_friction

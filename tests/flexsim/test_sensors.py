@@ -100,6 +100,8 @@ def test_fault_does_not_shift_the_noise_stream() -> None:
         ({"amplifier_offset_v": 3.0}, "amplifier_offset_v"),
         ({"noise_std_v": -1e-6}, "noise_std_v"),
         ({"excitation_v": float("nan")}, "excitation_v"),
+        ({"gain_scale": 0.0}, "gain_scale"),
+        ({"offset_drift_counts_s": 2e3}, "offset_drift_counts_s"),
     ],
 )
 def test_gauge_rejects_bad_parameters(kwargs: dict, field: str) -> None:
@@ -124,3 +126,22 @@ def test_drawn_noise_is_what_the_reads_would_add() -> None:
     assert codes == expected.astype(int).tolist()
     assert len(set(codes)) > 3
     assert not StrainGauge(seed=5).draw_noise_v(4).any()
+
+
+def test_gain_error_scales_the_reading_but_not_the_nominal_slope() -> None:
+    gauge = StrainGauge(gain_scale=1.02)
+    assert gauge.counts_per_strain == StrainGauge().counts_per_strain
+    assert gauge.read(500e-6, 0.0) == round(1.02 * 16384)
+    assert gauge.read(-250e-6, 0.0) == round(-1.02 * 8192)
+
+
+def test_offset_drifts_linearly_from_time_zero() -> None:
+    gauge = StrainGauge(amplifier_offset_v=0.01, offset_drift_counts_s=0.5)
+    start = gauge.offset_counts
+    assert [gauge.read(0.0, t) for t in (0.0, 10.0, 60.0, 600.0)] == [start, start + 5, start + 30, start + 300]
+    assert gauge.offset_counts == start
+
+
+def test_realistic_gauge_takes_the_gain_error_and_drift() -> None:
+    gauge = StrainGauge.realistic(gain_scale=0.99, offset_drift_counts_s=-0.1)
+    assert (gauge.gain_scale, gauge.offset_drift_counts_s, gauge.noise_std_v) == (0.99, -0.1, 1e-6)
