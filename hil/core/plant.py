@@ -5,17 +5,25 @@ same arithmetic and can be compared bit for bit. Per control period the caller d
 ``sample(time_s)`` (sensor readings at the start of the period) then ``advance(torque_nm)``
 (the actuator turns the command into the torque held over the period, the integrator moves the
 state one period).
+
+A beam with Coulomb or static hub friction (``BeamParams.has_dry_friction``) is moved by
+``flexsim.friction.StickSlipIntegrator`` (RK4 sub-steps, stick-slip located inside them);
+``Plant.integrator`` stays the linear integrator of the same model, the one a controller is
+designed on. ``with_bench`` applies a ``flexsim.bench.BenchPreset`` to a configuration.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from flexsim.actuator import Actuator
+from flexsim.bench import BenchPreset
 from flexsim.faults import Fault
-from flexsim.integrate import IntegratorName, make_integrator
+from flexsim.friction import StickSlipIntegrator
+from flexsim.integrate import Integrator, IntegratorName, make_integrator
 from flexsim.model import FlexibleLinkModel, build_model
 from flexsim.params import BeamParams
 from flexsim.sensors import HubEncoder, StrainGauge
@@ -30,6 +38,11 @@ class PlantConfig:
     0.25 ms sub-steps) or "zoh" (exact). realistic_sensors: strain noise and amplifier offset,
     actuator lag/quantisation (else ideal). encoder_faults/strain_faults/actuator_faults:
     timed fault hooks (``flexsim.faults.Fault``). seed: sensor noise seed.
+    encoder_on_motor: the encoder sits on the motor, so it counts ``beam.gear_ratio`` times
+    ``encoder_counts_per_rev`` per hub revolution (which must be a whole number); else on the hub.
+    torque_constant_scale: delivered / commanded torque (``flexsim.actuator.Actuator``).
+    gauge_gain_scale, gauge_offset_drift_counts_s [counts/s]: strain-chain errors
+    (``flexsim.sensors.StrainGauge``). Dry hub friction and the gear are ``beam`` fields.
     """
 
     beam: BeamParams = field(default_factory=BeamParams)
@@ -49,10 +62,45 @@ class PlantConfig:
     strain_faults: tuple[Fault, ...] = ()
     actuator_faults: tuple[Fault, ...] = ()
     seed: int = 0
+    encoder_on_motor: bool = False
+    torque_constant_scale: float = 1.0
+    gauge_gain_scale: float = 1.0
+    gauge_offset_drift_counts_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.integrator not in ("rk4", "zoh"):
             raise ValueError(f"PlantConfig.integrator = {self.integrator!r} is not allowed; choose one of rk4, zoh")
+        if self.integrator == "zoh" and self.beam.has_dry_friction:
+            raise ValueError(
+                "PlantConfig.integrator = 'zoh' with Coulomb/static hub friction is not allowed; "
+                "the stick-slip integrator uses RK4 sub-steps: choose rk4"
+            )
+        if not isinstance(self.encoder_on_motor, bool):
+            raise ValueError(f"PlantConfig.encoder_on_motor = {self.encoder_on_motor!r} is not a bool")
+        hub_counts = self.beam.gear_ratio * self.encoder_counts_per_rev
+        if self.encoder_on_motor and hub_counts != math.floor(hub_counts):
+            raise ValueError(
+                f"PlantConfig.encoder_on_motor: gear_ratio {self.beam.gear_ratio!r} x encoder_counts_per_rev "
+                f"{self.encoder_counts_per_rev!r} = {hub_counts!r} counts per hub revolution; allowed a whole number"
+            )
+
+    @property
+    def hub_counts_per_rev(self) -> int:
+        """Encoder counts per hub revolution: ``encoder_counts_per_rev``, times the gear ratio on the motor."""
+        if self.encoder_on_motor:
+            return int(self.beam.gear_ratio * self.encoder_counts_per_rev)
+        return self.encoder_counts_per_rev
+
+
+def with_bench(config: PlantConfig, preset: BenchPreset) -> PlantConfig:
+    """``config`` with the bench non-idealities of ``preset`` (``flexsim.bench.realistic_bench()``)."""
+    return replace(
+        config,
+        beam=preset.beam(config.beam),
+        torque_constant_scale=preset.torque_constant_scale,
+        gauge_gain_scale=preset.gauge_gain_scale,
+        gauge_offset_drift_counts_s=preset.gauge_offset_drift_counts_s,
+    )
 
 
 @dataclass(slots=True)
@@ -80,21 +128,30 @@ class SensorSample:
 
 def plant_gauges(config: PlantConfig) -> tuple[StrainGauge, ...]:
     """The strain gauges of a plant built from ``config``: gauge i seeded with ``config.seed + 1 + i``."""
+    errors = {"gain_scale": config.gauge_gain_scale, "offset_drift_counts_s": config.gauge_offset_drift_counts_s}
     return tuple(
-        StrainGauge.realistic(config.strain_faults, seed=config.seed + 1 + i) if config.realistic_sensors
-        else StrainGauge(faults=config.strain_faults, seed=config.seed + 1 + i)
+        StrainGauge.realistic(config.strain_faults, seed=config.seed + 1 + i, **errors) if config.realistic_sensors
+        else StrainGauge(faults=config.strain_faults, seed=config.seed + 1 + i, **errors)
         for i in range(len(config.gauge_xi))
     )
 
 
 class Plant:
-    """Beam + integrator + encoder + strain gauges + actuator, advanced one period at a time."""
+    """Beam + integrator + encoder + strain gauges + actuator, advanced one period at a time.
+
+    ``integrator`` is the linear model's (a controller's design model); ``propagator`` moves the
+    state: the same integrator, or the stick-slip one when the beam has dry hub friction.
+    """
 
     def __init__(self, config: PlantConfig) -> None:
         self.config = config
         self.model: FlexibleLinkModel = build_model(config.beam, config.fidelity, config.basis, config.gauge_xi)
         self.integrator = make_integrator(config.integrator, self.model.ss, config.period_s, config.substep_s)
-        self.encoder = HubEncoder(config.encoder_counts_per_rev, config.encoder_faults, seed=config.seed)
+        self.propagator: Integrator | StickSlipIntegrator = (
+            StickSlipIntegrator.for_model(self.model, config.period_s, config.substep_s) if config.beam.has_dry_friction
+            else self.integrator
+        )
+        self.encoder = HubEncoder(config.hub_counts_per_rev, config.encoder_faults, seed=config.seed)
         self.gauges = plant_gauges(config)
         self.actuator = Actuator(
             config.torque_limit_nm,
@@ -103,6 +160,7 @@ class Plant:
             delay_periods=config.actuator_delay_periods,
             period_s=config.period_s,
             faults=config.actuator_faults,
+            torque_constant_scale=config.torque_constant_scale,
         )
         ss = self.model.ss
         self._hub_row = ss.c[ss.output_index("hub_angle_rad")]
@@ -135,6 +193,6 @@ class Plant:
     def advance(self, command_nm: float) -> float:
         """Apply ``command_nm`` [N*m] through the actuator for one period; returns the held torque."""
         self.applied_torque_nm = self.actuator.apply(command_nm, self.time_s)
-        self.state = self.integrator.step(self.state, self.applied_torque_nm)
+        self.state = self.propagator.step(self.state, self.applied_torque_nm)
         self.periods += 1
         return self.applied_torque_nm
