@@ -98,8 +98,7 @@ class StickSlipIntegrator:
         period_s: float,
         substep_s: float = DEFAULT_SUBSTEP_S,
     ) -> None:
-        linear = Rk4Integrator(ss, substep_s, substep_s)  # validates the sub-step and RK4 stability
-        substeps = Rk4Integrator(ss, period_s, substep_s).substeps
+        substeps = Rk4Integrator(ss, period_s, substep_s).substeps  # validates the sub-step and RK4 stability
         self._c = np.asarray(hub_rate_row, dtype=float)
         self._f = np.asarray(hub_torque_column, dtype=float)
         authority = float(self._c @ self._f)
@@ -110,8 +109,9 @@ class StickSlipIntegrator:
         self._projector = np.eye(ss.n_states) - np.outer(self._f, self._c) / authority
         self._stick_a = self._projector @ ss.a
         self._stick_b = self._projector @ self._b
-        self._stick_p, self._stick_q = Rk4Integrator._substep_map(self._stick_a, self._stick_b, substep_s)
-        self._slip_p, self._slip_q, self._slip_qf = linear.phi, linear.gamma, Rk4Integrator._substep_map(ss.a, self._f, substep_s)[1]
+        self._stick_p, self._stick_q = Rk4Integrator.substep_map(self._stick_a, self._stick_b, substep_s)
+        self._slip_p, self._slip_q = Rk4Integrator.substep_map(ss.a, self._b, substep_s)
+        self._slip_qf = Rk4Integrator.substep_map(ss.a, self._f, substep_s)[1]
         self._authority = authority
         self._stuck_period = self._stuck_period_maps(substeps)
         self.friction = friction

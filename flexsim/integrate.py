@@ -126,7 +126,7 @@ class Rk4Integrator(Integrator):
                 f"Rk4Integrator.substep_s = {substep_s!r} makes RK4 unstable on this model "
                 f"(amplification {amplification:.9g} > 1 on the fastest mode); allowed: a smaller substep_s"
             )
-        p, q = self._substep_map(ss.a, ss.b[:, 0], substep_s)
+        p, q = self.substep_map(ss.a, ss.b[:, 0], substep_s)
         phi = np.eye(ss.n_states)
         gamma = np.zeros(ss.n_states)
         for _ in range(substeps):
@@ -139,7 +139,7 @@ class Rk4Integrator(Integrator):
         self.gamma = gamma
 
     @staticmethod
-    def _substep_map(a: np.ndarray, b: np.ndarray, h_s: float) -> tuple[np.ndarray, np.ndarray]:
+    def substep_map(a: np.ndarray, b: np.ndarray, h_s: float) -> tuple[np.ndarray, np.ndarray]:
         """One RK4 step of ``x' = a x + b u`` (``u`` constant) as ``x <- P x + q u``.
 
         With ``M = h a``: ``P = I + M + M^2/2 + M^3/6 + M^4/24`` and

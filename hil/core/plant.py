@@ -77,12 +77,13 @@ class PlantConfig:
             )
         if not isinstance(self.encoder_on_motor, bool):
             raise ValueError(f"PlantConfig.encoder_on_motor = {self.encoder_on_motor!r} is not a bool")
-        hub_counts = self.beam.gear_ratio * self.encoder_counts_per_rev
-        if self.encoder_on_motor and hub_counts != math.floor(hub_counts):
-            raise ValueError(
-                f"PlantConfig.encoder_on_motor: gear_ratio {self.beam.gear_ratio!r} x encoder_counts_per_rev "
-                f"{self.encoder_counts_per_rev!r} = {hub_counts!r} counts per hub revolution; allowed a whole number"
-            )
+        if self.encoder_on_motor:
+            hub_counts = self.beam.gear_ratio * self.encoder_counts_per_rev
+            if hub_counts != math.floor(hub_counts):
+                raise ValueError(
+                    f"PlantConfig.encoder_on_motor: gear_ratio {self.beam.gear_ratio!r} x encoder_counts_per_rev "
+                    f"{self.encoder_counts_per_rev!r} = {hub_counts!r} counts per hub revolution; allowed a whole number"
+                )
 
     @property
     def hub_counts_per_rev(self) -> int:

@@ -54,7 +54,7 @@ def test_stribeck_curve_values() -> None:
 
 
 def test_coulomb_friction_stops_a_spinning_hub_at_the_analytic_time_and_angle() -> None:
-    # A method without event location would stop up to one sub-step late: rate error Tc h / J, angle error ~ w0 h.
+    # Switching only at sub-step ends would be off by up to Tc h / J = 4e-4 rad/s and (Tc / J) h^2 / 2 = 4e-8 rad.
     rate0 = 2.0
     states = rigid_integrator().simulate(np.array([0.0, rate0]), np.zeros(250))
     t_s = np.arange(251) * PERIOD_S
