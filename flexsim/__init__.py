@@ -1,1 +1,4 @@
-"""flexsim: physics of a single flexible link (assumed modes, state space, zeros, integrators, hub friction, sensors, actuator)."""
+"""flexsim: physics of a single flexible link.
+
+Assumed modes, state space, zeros, integrators, hub friction, sensors and actuator.
+"""

@@ -196,7 +196,9 @@ class StickSlipIntegrator:
             if used_s >= left_s:
                 return x, regime
             left_s -= used_s
-        raise RuntimeError(f"StickSlipIntegrator: more than {MAX_EVENTS_PER_SUBSTEP} stick/slip switches in one sub-step; use a smaller substep_s")
+        raise RuntimeError(
+            f"StickSlipIntegrator: more than {MAX_EVENTS_PER_SUBSTEP} stick/slip switches in one sub-step; use a smaller substep_s"
+        )
 
     def _stick(self, x: np.ndarray, torque_nm: float, left_s: float) -> tuple[np.ndarray, float, int]:
         """Hub held: advance ``left_s`` or up to breakaway. Returns (state, time used [s], next regime)."""

@@ -51,8 +51,8 @@ class FlexibleLinkModel:
     """A built model: second-order matrices, the state space and the data behind them.
 
     mass_matrix [kg m^2 / kg m / kg], stiffness_matrix, damping_matrix: in ``q`` coordinates.
-    input_vector: generalised force per N*m of torque at the hub (``ss.b`` adds the gear ratio). hub_row, tip_row: output rows on ``q``
-    [rad per coordinate]; strain_rows: shape (gauges, N+1) [-].
+    input_vector: generalised force per N*m of torque at the hub (``ss.b`` adds the gear ratio).
+    hub_row, tip_row: output rows on ``q`` [rad per coordinate]; strain_rows: shape (gauges, N+1) [-].
     natural_frequencies_hz: undamped flexible natural frequencies of this model, ascending.
     """
 

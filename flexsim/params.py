@@ -147,7 +147,8 @@ class BeamParams:
     @property
     def rigid_inertia_kgm2(self) -> float:
         """Inertia of the undeformed arm about the hub, J0 + rho*A*L^3/3 + m_l*L^2 [kg m^2] (J0 with the rotor)."""
-        return self.total_hub_inertia_kgm2 + self.mass_per_length_kgm * self.length_m**3 / 3.0 + self.tip_mass_kg * self.length_m**2
+        beam_kgm2 = self.mass_per_length_kgm * self.length_m**3 / 3.0
+        return self.total_hub_inertia_kgm2 + beam_kgm2 + self.tip_mass_kg * self.length_m**2
 
     @property
     def hub_inertia_ratio(self) -> float:

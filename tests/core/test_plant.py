@@ -31,8 +31,9 @@ def test_default_plant_is_moved_by_its_linear_integrator() -> None:
 
 
 def test_explicit_defaults_run_bit_for_bit_like_the_default() -> None:
-    explicit = PlantConfig(beam=BeamParams(coulomb_friction_nm=0.0, static_friction_nm=0.0, gear_ratio=1.0, rotor_inertia_kgm2=0.0),
-                           torque_constant_scale=1.0, gauge_gain_scale=1.0, gauge_offset_drift_counts_s=0.0, realistic_sensors=True)
+    beam = BeamParams(coulomb_friction_nm=0.0, static_friction_nm=0.0, gear_ratio=1.0, rotor_inertia_kgm2=0.0)
+    explicit = PlantConfig(beam=beam, torque_constant_scale=1.0, gauge_gain_scale=1.0, gauge_offset_drift_counts_s=0.0,
+                           realistic_sensors=True)
     a, b = Plant(explicit), Plant(PlantConfig(realistic_sensors=True))
     for k in range(200):
         command = 0.3 * math.sin(0.05 * k)

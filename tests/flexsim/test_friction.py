@@ -28,7 +28,8 @@ def rigid_body() -> StateSpace:
 
 def rigid_integrator(static_nm: float = COULOMB_NM, substep_s: float = 0.00025) -> StickSlipIntegrator:
     friction = HubFriction(COULOMB_NM, static_nm, 0.01)
-    return StickSlipIntegrator(rigid_body(), np.array([0.0, 1.0]), np.array([0.0, 1.0 / INERTIA_KGM2]), friction, PERIOD_S, substep_s)
+    rate_row, torque_column = np.array([0.0, 1.0]), np.array([0.0, 1.0 / INERTIA_KGM2])
+    return StickSlipIntegrator(rigid_body(), rate_row, torque_column, friction, PERIOD_S, substep_s)
 
 
 def hub_angle_and_rate(model: FlexibleLinkModel, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -40,7 +41,8 @@ def energy_j(model: FlexibleLinkModel, states: np.ndarray) -> np.ndarray:
     """Kinetic plus strain energy [J] of each state row."""
     size = model.ss.n_states // 2
     q, rate = states[:, :size], states[:, size:]
-    return 0.5 * np.einsum("ki,ij,kj->k", rate, model.mass_matrix, rate) + 0.5 * np.einsum("ki,ij,kj->k", q, model.stiffness_matrix, q)
+    kinetic = 0.5 * np.einsum("ki,ij,kj->k", rate, model.mass_matrix, rate)
+    return kinetic + 0.5 * np.einsum("ki,ij,kj->k", q, model.stiffness_matrix, q)
 
 
 def test_stribeck_curve_values() -> None:
@@ -67,7 +69,8 @@ def test_coulomb_friction_stops_a_spinning_hub_at_the_analytic_time_and_angle() 
 
 def test_coulomb_stop_of_a_stiff_beam_is_within_its_quasi_static_deflection() -> None:
     # The rigid-body answer with J_total; the flexible mode moves the hub by about (Tc / J) / w1^2 at the stop.
-    params = BeamParams(youngs_modulus_pa=1e12, width_m=0.004, n_modes=1, coulomb_friction_nm=COULOMB_NM, static_friction_nm=COULOMB_NM)
+    params = BeamParams(youngs_modulus_pa=1e12, width_m=0.004, n_modes=1,
+                        coulomb_friction_nm=COULOMB_NM, static_friction_nm=COULOMB_NM)
     model = build_model(params)
     total_kgm2, rate0 = params.rigid_inertia_kgm2, 2.0
     x0 = np.zeros(4)
@@ -135,7 +138,8 @@ def test_stick_slip_keeps_fourth_order_through_many_switches() -> None:
     params = BeamParams(coulomb_friction_nm=0.06, static_friction_nm=0.078, stribeck_velocity_rad_s=0.05, modal_damping=0.01)
     model = build_model(params)
     torques = np.random.default_rng(1).uniform(-0.15, 0.15, 100)
-    runs = [StickSlipIntegrator.for_model(model, PERIOD_S, h).simulate(np.zeros(6), torques) for h in (0.00025, 0.000125, 0.0000625)]
+    substeps_s = (0.00025, 0.000125, 0.0000625)
+    runs = [StickSlipIntegrator.for_model(model, PERIOD_S, h).simulate(np.zeros(6), torques) for h in substeps_s]
     _, rate = hub_angle_and_rate(model, runs[-1])
     assert np.sum(np.abs(rate) < 1e-12) > 10 and np.sum(np.diff(np.sign(rate)) != 0) > 10
     ratio = np.max(np.abs(runs[0] - runs[2])) / np.max(np.abs(runs[1] - runs[2]))
