@@ -10,6 +10,7 @@ import pytest
 from flexsim.bench import realistic_bench
 from flexsim.friction import StickSlipIntegrator
 from flexsim.params import BeamParams
+from hil.core.configure import controller_config_for
 from hil.core.plant import Plant, PlantConfig, with_bench
 
 
@@ -75,6 +76,7 @@ def test_encoder_on_the_motor_counts_gear_times_per_hub_revolution() -> None:
     config = PlantConfig(beam=BeamParams(gear_ratio=2.5), encoder_counts_per_rev=4096, encoder_on_motor=True)
     plant = Plant(config)
     assert config.hub_counts_per_rev == plant.encoder.counts_per_rev == 10240
+    assert controller_config_for(plant).encoder_counts_per_rev == 10240  # the controller reads hub counts
     assert Plant(PlantConfig(beam=BeamParams(gear_ratio=2.5), encoder_counts_per_rev=4096)).encoder.counts_per_rev == 4096
     with pytest.raises(ValueError, match="whole number"):
         PlantConfig(beam=BeamParams(gear_ratio=2.3), encoder_counts_per_rev=4095, encoder_on_motor=True)
