@@ -242,7 +242,8 @@ def main() -> int:
             result["m4_stack_bytes"] = depth
             text.append(f"  worst stack depth of flexctl_step on Cortex-M4: {depth} bytes")
     if args.json:
-        print(json.dumps(result, indent=2))
+        from _results import publish  # also writes benchmarks/results/bench_c_step.json
+        publish("bench_c_step", result, indent=2)
     else:
         print("\n".join(text))
     return 0

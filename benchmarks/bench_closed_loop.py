@@ -12,8 +12,10 @@ ANN measured in the same run.
 from __future__ import annotations
 
 import argparse
+import functools
 import dataclasses
 import statistics
+import sys
 import time
 
 from firmware_model.interface import Measurement
@@ -61,12 +63,14 @@ def main() -> None:
     parser.add_argument("--length-m", type=float, default=BeamParams().length_m)
     parser.add_argument("--duration-s", type=float, default=20.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", action="store_true", help="print one JSON object (the table goes to stderr)")
     args = parser.parse_args()
+    say = functools.partial(print, file=sys.stderr if args.json else sys.stdout)
 
     base = SimSettings(plant=PlantConfig(beam=BeamParams(length_m=args.length_m)), controller="float",
                        reference="square:0.5:10", duration_s=args.duration_s)
-    print(f"beam {args.length_m} m, {args.duration_s:g} s simulated per run, best of {args.repeats}")
-    print(f"{'closed loop (float ANN)':<26} {'run s':>8} {'real-time factor':>17}")
+    say(f"beam {args.length_m} m, {args.duration_s:g} s simulated per run, best of {args.repeats}")
+    say(f"{'closed loop (float ANN)':<26} {'run s':>8} {'real-time factor':>17}")
     factors, trajectory = {}, None
     for integrator in ("rk4", "zoh"):
         settings = dataclasses.replace(base, plant=dataclasses.replace(base.plant, integrator=integrator))
@@ -74,15 +78,18 @@ def main() -> None:
         wall_s = min(w for w, _ in runs)
         trajectory = runs[0][1] if integrator == "rk4" else trajectory
         factors[integrator] = args.duration_s / wall_s
-        print(f"{integrator:<26} {wall_s:8.3f} {factors[integrator]:17.1f}")
-    print(f"ratio zoh/rk4 real-time factor: {factors['zoh'] / factors['rk4']:.2f}")
+        say(f"{integrator:<26} {wall_s:8.3f} {factors[integrator]:17.1f}")
+    say(f"ratio zoh/rk4 real-time factor: {factors['zoh'] / factors['rk4']:.2f}")
 
     measurements = recorded_measurements(trajectory, base.plant.encoder_counts_per_rev)
-    print(f"\ncontroller step() over {len(measurements)} recorded measurements")
-    print(f"{'controller':<26} {'median us':>10} {'vs float':>9}")
+    say(f"\ncontroller step() over {len(measurements)} recorded measurements")
+    say(f"{'controller':<26} {'median us':>10} {'vs float':>9}")
     steps = {kind: median_step_s(dataclasses.replace(base, controller=kind), measurements) for kind in CONTROLLER_KINDS}
     for kind in ("float", "fixed", "baseline"):
-        print(f"{kind:<26} {steps[kind] * 1e6:10.1f} {steps[kind] / steps['float']:9.2f}")
+        say(f"{kind:<26} {steps[kind] * 1e6:10.1f} {steps[kind] / steps['float']:9.2f}")
+    if args.json:
+        from _results import publish  # also writes benchmarks/results/bench_closed_loop.json
+        publish("bench_closed_loop", {"length_m": args.length_m, "duration_s": args.duration_s, "repeats": args.repeats, "real_time_factor": factors, "step_median_us": {k: v * 1e6 for k, v in steps.items()}})
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ the plant node's sensor frame (cia402: the SYNC it samples on) -> torque answer,
 from __future__ import annotations
 
 import argparse
-import json
 import tempfile
 from collections import Counter
 from pathlib import Path
@@ -88,7 +87,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-drives-") as tmp:
         results = [measure(p, args.duration_s, args.channel, Path(tmp) / p) for p in args.profiles]
     if args.json:
-        print(json.dumps(results))
+        from _results import publish  # also writes benchmarks/results/bench_drive_profiles.json
+        publish("bench_drive_profiles", results)
     else:
         for r in results:
             print(f"{r['profile']} over {r['transport']} (passed {r['passed']} {r['failures']}): frames/sample {r['frames_per_sample']}")

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 
 import numpy as np
@@ -116,7 +115,11 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print the rows as JSON instead of the table")
     args = parser.parse_args()
     rows = run(args.duration_s, args.skip_s, args.observer_hz)
-    print(json.dumps(rows, indent=2) if args.json else table(rows))
+    if args.json:
+        from _results import publish  # also writes benchmarks/results/bench_estimators.json
+        publish("bench_estimators", rows, indent=2)
+    else:
+        print(table(rows))
 
 
 if __name__ == "__main__":

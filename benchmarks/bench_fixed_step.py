@@ -12,8 +12,10 @@ sweep runs it), best of ``--repeats``.
 from __future__ import annotations
 
 import argparse
+import functools
 import dataclasses
 import statistics
+import sys
 import time
 from collections.abc import Sequence
 
@@ -65,7 +67,9 @@ def main() -> None:
     parser.add_argument("--length-m", type=float, default=BeamParams().length_m)
     parser.add_argument("--duration-s", type=float, default=10.0)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", action="store_true", help="print one JSON object (the table goes to stderr)")
     args = parser.parse_args()
+    say = functools.partial(print, file=sys.stderr if args.json else sys.stdout)
 
     settings = SimSettings(plant=PlantConfig(beam=BeamParams(length_m=args.length_m)), controller="float",
                            duration_s=args.duration_s)
@@ -73,14 +77,17 @@ def main() -> None:
     config = prepare(settings).config
     measurements = recorded_measurements(float_run.trajectory, config.encoder_counts_per_rev)
     times = step_times_s(config, float_run.initial_weights, measurements)
-    print(f"beam {args.length_m:g} m, {len(measurements)} recorded measurements, default controller settings")
-    print(f"{'step()':<10} {'float µs':>9} {'fixed µs':>9} {'fixed/float':>12}")
+    say(f"beam {args.length_m:g} m, {len(measurements)} recorded measurements, default controller settings")
+    say(f"{'step()':<10} {'float µs':>9} {'fixed µs':>9} {'fixed/float':>12}")
     for mode in ("learning", "frozen"):
         f, x = times[f"float {mode}"], times[f"fixed {mode}"]
-        print(f"{mode:<10} {f * 1e6:9.1f} {x * 1e6:9.1f} {x / f:12.1f}")
+        say(f"{mode:<10} {f * 1e6:9.1f} {x * 1e6:9.1f} {x / f:12.1f}")
     factor = best_real_time_factor(dataclasses.replace(settings, controller="fixed"), args.repeats)
-    print(f"closed loop, fixed controller, RK4 plant: real-time factor {factor:.1f} "
+    say(f"closed loop, fixed controller, RK4 plant: real-time factor {factor:.1f} "
           f"({args.duration_s:g} s simulated, best of {args.repeats})")
+    if args.json:
+        from _results import publish  # also writes benchmarks/results/bench_fixed_step.json
+        publish("bench_fixed_step", {"length_m": args.length_m, "duration_s": args.duration_s, "repeats": args.repeats, "step_us": {k: v * 1e6 for k, v in times.items()}, "fixed_closed_loop_real_time_factor": factor})
 
 
 if __name__ == "__main__":

@@ -327,7 +327,8 @@ def main() -> None:
     if args.broker:
         result = run_broker(args.frames or 100_000, args.seed, args.bitrate)
         if args.json:
-            print(json.dumps(result))
+            from _results import publish  # also writes benchmarks/results/bench_fuzz_broker.json
+            publish("bench_fuzz_broker", result)
             return
         print(f"{result['frames']} frames over the broker in {result['fuzz_seconds']:.1f} s "
               f"({result['fuzz_rate_hz']:.0f}/s; full load at {args.bitrate} bit/s: {result['full_load_rate_hz']:.1f}/s), "
@@ -343,7 +344,8 @@ def main() -> None:
         return
     result = run(args.frames or 1_000_000, args.seed, args.per_sample)
     if args.json:
-        print(json.dumps(result))
+        from _results import publish  # also writes benchmarks/results/bench_fuzz.json
+        publish("bench_fuzz", result)
         return
     print(f"{result['frames']} frames in {result['seconds']:.1f} s ({result['frames_per_s']:.0f}/s): "
           f"{result['crashes']} crashes, {result['torque_outside_run_applied']} torques taken outside RUN, "

@@ -84,8 +84,9 @@ def main() -> int:
     if args.plot is not None:
         plot_goal(rows, args.plot)
     if args.json:
-        print(json.dumps(to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall,
-                                        "rows": [r.as_dict() for r in rows]})))
+        from _results import publish  # also writes benchmarks/results/bench_goal.json
+        publish("bench_goal", to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall,
+                                              "rows": [r.as_dict() for r in rows]}))
     else:
         print(markdown(rows, duration))
         print(f"\n{len(rows)} lengths, {duration:g} s runs, {seeds} seed(s), wall {wall:.0f} s", file=sys.stderr)

@@ -23,7 +23,6 @@ rogue); lock-step >= 20x (UDS) / 10x (VM); at 1 kHz misses <= 1 %, round trip p9
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import tempfile
@@ -157,7 +156,11 @@ def main() -> int:
               "cpu": _cpu(), **cases,
               "lockstep_speed": lockstep["duration_s"] / lockstep["wall_s"] if lockstep["wall_s"] else None,
               "lockstep_roundtrip_s": lockstep["roundtrip_s"], "lockstep_load_average": lockstep["load_average"]}
-    print(json.dumps(result) if args.json else _text(result))
+    if args.json:
+        from _results import publish  # also writes benchmarks/results/bench_hil.json
+        publish("bench_hil", result)
+    else:
+        print(_text(result))
     return 0
 
 

@@ -12,6 +12,8 @@ a noisy torque); the two lengths are timed alternately, best of ``--repeats`` ea
 from __future__ import annotations
 
 import argparse
+import functools
+import sys
 import time
 
 import numpy as np
@@ -48,10 +50,15 @@ def best_wall_s(durations_s: tuple[float, ...], repeats: int) -> list[float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--json", action="store_true", help="print one JSON object (the table goes to stderr)")
     args = parser.parse_args()
+    say = functools.partial(print, file=sys.stderr if args.json else sys.stdout)
     short, long = best_wall_s((100.0, 1000.0), args.repeats)
-    print(f"run_metrics: 100 s {short * 1e3:.2f} ms, 1000 s {long * 1e3:.2f} ms, ratio {long / short:.1f} "
+    say(f"run_metrics: 100 s {short * 1e3:.2f} ms, 1000 s {long * 1e3:.2f} ms, ratio {long / short:.1f} "
           "(O(n): ~10, O(n^2): ~100)")
+    if args.json:
+        from _results import publish  # also writes benchmarks/results/bench_metrics.json
+        publish("bench_metrics", {"repeats": args.repeats, "run_metrics_100s_ms": short * 1e3, "run_metrics_1000s_ms": long * 1e3, "ratio": long / short})
 
 
 if __name__ == "__main__":

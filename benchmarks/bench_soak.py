@@ -122,7 +122,8 @@ def main() -> None:
     args = parser.parse_args()
     figures = soak(args.minutes, args.channel, args.sample_s)
     if args.json:
-        print(json.dumps(figures))
+        from _results import publish  # also writes benchmarks/results/bench_soak.json
+        publish("bench_soak", figures)
         return
     print(f"soak {figures['duration_s']:g} s over {figures['transport']}: MCAP {figures['mcap_mb_per_h']:.1f} MB/h")
     for role, r in figures["rss"].items():

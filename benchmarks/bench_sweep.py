@@ -116,7 +116,8 @@ def main() -> None:
         "load_average": os.getloadavg()[0],
     }
     if args.json:
-        print(json.dumps(result))
+        from _results import publish  # also writes benchmarks/results/bench_sweep.json
+        publish("bench_sweep", result)
         return
     for key, value in result.items():
         print(f"{key:34s} {value:.4g}" if isinstance(value, float) else f"{key:34s} {value}")
