@@ -1,4 +1,4 @@
-"""The issue-10 goal table: every length, the shipped tuned settings, 1,000-s learning runs from random weights.
+"""The goal table: every length, the shipped tuned settings, 1,000-s learning runs from random weights.
 
 Per length (``hil.studies.goal``): 5 weight seeds (converged after the run and over its last
 100 s, worst overshoot and settling of the last 3 steps), the settling bound (2 x LQR, or 1.2 x the

@@ -15,7 +15,7 @@ Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a samp
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
 bus load (every frame of the run from the MCAP, exact bit stuffing, against the case's
 bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start. With ``--repeat`` > 1 each
-figure is the median over the runs (and the runs are listed). Goals (issue 14): at 8 ms <= 1
+figure is the median over the runs (and the runs are listed). Goals: at 8 ms <= 1
 miss, lateness p99 <= 0.2 ms, round trip p99 <= 1 ms (<= 1.5 ms with the 2,000 frames/s
 rogue); lock-step >= 20x (UDS) / 10x (VM); at 1 kHz misses <= 1 %, round trip p99 <= 0.8 ms.
 """

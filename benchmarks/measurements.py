@@ -61,6 +61,9 @@ HEADLINES: dict[str, list[tuple[str, str]]] = {
         ("frames", "fuzz frames"), ("fuzz_rate_hz", "fuzz rate [frames/s]"),
         ("full_load_rate_hz", "full bus load [frames/s]"), ("crashes", "crashes"),
         ("torque_outside_run_applied", "torques applied outside RUN"),
+        ("accounting.plant.reconciles", "plant: every delivered frame counted once"),
+        ("accounting.controller.reconciles", "controller: every delivered frame counted once"),
+        ("max_sample_lateness_s", "latest real-time sample [s]"),
     ],
     "bench_sweep": [
         ("batched_speedup", "batched vs one-run loop [× configurations/s]"),
