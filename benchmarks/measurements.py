@@ -23,7 +23,7 @@ HERE = Path(__file__).resolve().parent
 RESULTS_DIR = HERE / "results"
 PAGE = HERE.parent / "docs" / "measurements.md"
 
-HEADLINES: dict[str, list[tuple[str, str]]] = {
+HEADLINES: dict[str, list[tuple]] = {
     "bench_c_step": [
         ("m4_hwcrc_cycles_learning", "Cortex-M4 cycles per learning step, CRC unit behind `flexctl_hal_crc32`"),
         ("m4_hwcrc_cycles_frozen", "Cortex-M4 cycles per frozen step, CRC unit"),
@@ -43,15 +43,23 @@ HEADLINES: dict[str, list[tuple[str, str]]] = {
     "bench_hil": [
         ("transport", "transport"),
         ("realtime_8ms_rogue_0.deadline_misses", "8 ms, no rogue: deadline misses"),
-        ("realtime_8ms_rogue_0.lateness_s.p99", "8 ms, no rogue: plant lateness p99 [s]"),
-        ("realtime_8ms_rogue_0.roundtrip_s.p50", "8 ms, no rogue: sensor → torque round trip p50 [s]"),
-        ("realtime_8ms_rogue_0.roundtrip_s.p99", "8 ms, no rogue: round trip p99 [s]"),
+        ("realtime_8ms_rogue_0.lateness_s.p99", "8 ms, no rogue: plant lateness p99 [ms]", 1e3),
+        ("realtime_8ms_rogue_0.roundtrip_s.p50", "8 ms, no rogue: sensor → torque round trip p50 [ms]", 1e3),
+        ("realtime_8ms_rogue_0.roundtrip_s.p99", "8 ms, no rogue: round trip p99 [ms]", 1e3),
         ("realtime_8ms_rogue_0.bus_load", "8 ms: bus load (fraction of 500 kbit/s)"),
+        ("realtime_8ms_rogue_1000.deadline_misses", "8 ms, rogue 1,000 frames/s: deadline misses"),
+        ("realtime_8ms_rogue_1000.roundtrip_s.p99", "8 ms, rogue 1,000 frames/s: round trip p99 [ms]", 1e3),
         ("realtime_8ms_rogue_2000.deadline_misses", "8 ms, rogue 2,000 frames/s: deadline misses"),
-        ("realtime_8ms_rogue_2000.roundtrip_s.p99", "8 ms, rogue 2,000 frames/s: round trip p99 [s]"),
+        ("realtime_8ms_rogue_2000.roundtrip_s.p99", "8 ms, rogue 2,000 frames/s: round trip p99 [ms]", 1e3),
         ("realtime_fast.miss_fraction", "1 kHz: fraction of samples missed"),
-        ("realtime_fast.roundtrip_s.p99", "1 kHz: round trip p99 [s]"),
+        ("realtime_fast.roundtrip_s.p99", "1 kHz: round trip p99 [ms]", 1e3),
         ("lockstep_speed", "lock-step speed [× real time]"),
+    ],
+    "bench_drive_profiles": [
+        *((f"[profile={p}].{key}", f"{p}: {label}") for p in ("flexlink", "odrive", "cia402") for key, label in (
+            ("transport", "transport"), ("passed", "run passed"), ("roundtrip_ms.p50", "round trip p50 [ms]"),
+            ("roundtrip_ms.p99", "round trip p99 [ms]"), ("deadline_misses", "deadline misses"),
+            ("bus_load_rig.500000", "bus load without debug frames, fraction of 500 kbit/s"))),
     ],
     "bench_fuzz": [
         ("frames", "fuzz frames"), ("crashes", "crashes"),
@@ -63,7 +71,7 @@ HEADLINES: dict[str, list[tuple[str, str]]] = {
         ("torque_outside_run_applied", "torques applied outside RUN"),
         ("accounting.plant.reconciles", "plant: every delivered frame counted once"),
         ("accounting.controller.reconciles", "controller: every delivered frame counted once"),
-        ("max_sample_lateness_s", "latest real-time sample [s]"),
+        ("max_sample_lateness_s", "latest real-time sample [ms]", 1e3),
     ],
     "bench_sweep": [
         ("batched_speedup", "batched vs one-run loop [× configurations/s]"),
@@ -91,7 +99,20 @@ HEADLINES: dict[str, list[tuple[str, str]]] = {
         ("run_metrics_1000s_ms", "`run_metrics` of a 1,000-s run [ms]"),
     ],
 }
-"""Per benchmark, the figures shown first: (dotted key in the result, label)."""
+"""Per benchmark, the figures shown first: (flattened key of the result, label[, factor the value is shown times])."""
+
+NOTES = {
+    "bench_drive_profiles": "Each profile is one 10-s real-time HIL run: one reference step, too short for the verdict, so "
+                            "*run passed* is no by design; the figures are its frames, bus load and round trip. A controller "
+                            "sensor-timeout FAULT after the last sample is the host's end-of-run disable arriving after "
+                            "the 50 ms sensor timeout, which happens when the tap trails the bus on a loaded or "
+                            "single-CPU host.",
+    "bench_hil": "Real-time figures need the CPUs: compare them only at a similar load. Times in seconds.",
+    "bench_c_step": "Emulated cycles and callgrind instructions are repeatable to the cycle: the load does not change them.",
+    "bench_goal": "`--quick`: 200-s runs, one weight seed, no robustness runs; the full table (`--seeds 5`, 1,000-s runs) "
+                  "is in `docs/beyond-paper.md`.",
+}
+"""A sentence shown under a benchmark's heading: how to read its figures."""
 
 NOT_MEASURED = {
     "bench_soak": ("python benchmarks/bench_soak.py --minutes 60 --json",
@@ -103,7 +124,7 @@ NOT_MEASURED = {
 
 LABEL_KEYS = ("profile", "case", "name", "length_m", "estimator", "encoder_bits", "period_s", "step")
 MAX_ROWS = 80
-SKIP = re.compile(r"profile_|_runs\b|\.runs\.|worker_blas")
+SKIP = re.compile(r"profile_|\.runs\[|worker_blas")
 
 
 def published_names() -> dict[str, Path]:
@@ -156,15 +177,6 @@ def _scalar(value) -> str:
     return str(value).replace("|", "\\|").replace("\n", " ")
 
 
-def _lookup(result, dotted: str):
-    value = result
-    for part in dotted.split("."):
-        if not isinstance(value, dict) or part not in value:
-            return None
-        value = value[part]
-    return value
-
-
 def _description(script: Path) -> str:
     doc = ast.get_docstring(ast.parse(script.read_text())) or ""
     return doc.splitlines()[0] if doc else ""
@@ -178,18 +190,21 @@ def _machine(meta: dict) -> str:
 def section(name: str, script: Path, record: dict) -> list[str]:
     meta, result = record["meta"], record["result"]
     load = meta.get("load_average_1_5_15") or []
-    lines = [f"## {name}", "", _description(script), "",
+    lines = [f"## {name}", "", _description(script) + (f" {NOTES[name]}" if name in NOTES else ""), "",
              "| command | date (UTC) | machine | load average 1 / 5 / 15 min at the end |", "|---|---|---|---|",
              f"| `{meta['command']}` | {meta.get('started_utc') or '?'} → {meta.get('finished_utc') or '?'} | "
              f"{_machine(meta)} | {' / '.join(f'{x:.2f}' for x in load)} |", ""]
     rows: list[tuple[str, str]] = []
     shown = set()
-    for key, label in HEADLINES.get(name, []):
-        value = _lookup(result, key)
-        if value is not None and not isinstance(value, (dict, list)):
+    flat = dict(flatten(result))
+    for key, label, *factor in HEADLINES.get(name, []):
+        value = flat.get(key)
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and factor:
+            value = value * factor[0]
+        if value is not None:
             rows.append((f"**{label}**", f"**{_scalar(value)}**"))
             shown.add(key)
-    rest = [(k, v) for k, v in flatten(result) if k not in shown and not SKIP.search(k)]
+    rest = [(k, v) for k, v in flat.items() if k not in shown and not SKIP.search(k)]
     for key, value in rest[:MAX_ROWS]:
         rows.append((f"`{key}`", _scalar(value)))
     lines += ["| figure | value |", "|---|---|", *(f"| {label} | {value} |" for label, value in rows)]
