@@ -179,7 +179,7 @@ def _scalar(value) -> str:
 
 def _description(script: Path) -> str:
     doc = ast.get_docstring(ast.parse(script.read_text())) or ""
-    return doc.splitlines()[0] if doc else ""
+    return doc.splitlines()[0].rstrip(".") + "." if doc else ""
 
 
 def _machine(meta: dict) -> str:
@@ -222,15 +222,17 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
              "`--json` benchmark writes its result there with the command line, the date, the machine and the",
              "load average; rerun a command below and then the generator to refresh a section. Figures depend",
              "on the machine and its load, real-time ones most: compare figures of one machine and load.", "",
-             "| benchmark | command | date (UTC) | load 1 / 5 / 15 min |", "|---|---|---|---|"]
+             "| benchmark | command | finished (UTC) | machine | load 1 / 5 / 15 min at the end |", "|---|---|---|---|---|"]
     for name, record in records.items():
         meta = record["meta"]
         load = " / ".join(f"{x:.2f}" for x in meta.get("load_average_1_5_15") or [])
-        lines.append(f"| [{name}](#{name}) | `{meta['command']}` | {meta.get('finished_utc')} | {load} |")
+        machine = meta.get("machine", {})
+        lines.append(f"| [{name}](#{name}) | `{meta['command']}` | {meta.get('finished_utc')} | "
+                     f"{machine.get('cpu_model') or '?'}, {machine.get('cpu_count')} CPUs | {load} |")
     missing = [n for n in names if n not in records]
     for name in missing:
         command = NOT_MEASURED.get(name, (f"python benchmarks/{names[name].name} --json", ""))[0]
-        lines.append(f"| {name} | `{command}` | not measured in this revision | |")
+        lines.append(f"| {name} | `{command}` | not measured in this revision | | |")
     lines.append("")
     for name, record in records.items():
         lines += section(name, names.get(name, HERE / f"{name}.py"), record)
@@ -238,7 +240,7 @@ def render(results_dir: Path = RESULTS_DIR) -> str:
         lines += ["## Not measured in this revision", ""]
         for name in missing:
             command, why = NOT_MEASURED.get(name, (f"python benchmarks/{names[name].name} --json", ""))
-            lines += [f"- **{name}** ({_description(names[name])}): `{command}`" + (f" — {why}" if why else "")]
+            lines += [f"- **{name}** ({_description(names[name]).rstrip('.')}): `{command}`" + (f" — {why}" if why else "")]
         lines.append("")
     return "\n".join(lines)
 
