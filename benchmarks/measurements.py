@@ -79,6 +79,13 @@ HEADLINES: dict[str, list[tuple]] = {
         ("sweep_10000_x_100s_wall_s", "10,000 × 100 s on 2 workers, scaled [s]"),
         ("batch_state_mb_10000", "batch state at N = 10,000 [MB]"),
     ],
+    "bench_goal": [
+        ("rows[length_m=0.4].seeds[0].converged", "0.4 m: converged"),
+        ("rows[length_m=0.4].worst_settling_s", "0.4 m: settling, worst seed [s]"),
+        ("rows[length_m=0.4].settling_bound_s", "0.4 m: settling bound [s]"),
+        ("rows[length_m=0.4].worst_overshoot_pct", "0.4 m: overshoot, worst seed [%]"),
+        ("rows[length_m=0.4].goal_met", "0.4 m: goal met"),
+    ],
     "bench_closed_loop": [
         ("real_time_factor.rk4", "closed loop, float ANN, RK4 [× real time]"),
         ("real_time_factor.zoh", "closed loop, float ANN, exact ZOH [× real time]"),
@@ -124,6 +131,7 @@ NOT_MEASURED = {
 
 LABEL_KEYS = ("profile", "case", "name", "length_m", "estimator", "encoder_bits", "period_s", "step")
 MAX_ROWS = 80
+MAX_LIST = 12
 SKIP = re.compile(r"profile_|\.runs\[|worker_blas")
 
 
@@ -150,6 +158,8 @@ def flatten(value, prefix: str = "") -> list[tuple[str, object]]:
         return rows
     if isinstance(value, list):
         if all(not isinstance(v, (dict, list)) for v in value):
+            if len(value) > MAX_LIST:
+                return [(prefix, f"({len(value):,} values)")]
             return [(prefix, ", ".join(_scalar(v) for v in value))]
         rows = []
         for i, item in enumerate(value):
