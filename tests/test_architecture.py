@@ -4,7 +4,7 @@
 - Rooms of hil: ``can`` and ``core`` import no other room; ``nodes`` uses ``can`` and ``core``;
   ``logs`` uses those and ``nodes`` (replay re-runs the controller node); ``rig`` uses all four;
   ``studies`` uses only ``core``; nothing but ``hil/__main__.py`` imports ``cli``.
-- Tests mirror the layout: one directory per package or room.
+- Tests mirror the layout: one directory per package or room, and ``tests/benchmarks`` for the scripts.
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ def test_room_members_finds_modules_and_subpackages() -> None:
 
 
 def test_tests_mirror_the_layout() -> None:
-    expected = {"flexsim", "firmware_model", *ROOMS}
+    expected = {"flexsim", "firmware_model", "benchmarks", *ROOMS}
     directories = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and any(p.glob("test_*.py"))}
     assert directories == expected
     assert sorted(p.name for p in (ROOT / "tests").glob("test_*.py")) == ["test_architecture.py"]

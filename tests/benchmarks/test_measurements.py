@@ -3,10 +3,16 @@ and every results file says which command produced it, when, where and under wha
 
 from __future__ import annotations
 
+import importlib.util
 import json
+from pathlib import Path
 
-import measurements  # benchmarks/ is on sys.path for the tests beside it (no __init__.py: rootdir import)
 import pytest
+
+_SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "measurements.py"
+_SPEC = importlib.util.spec_from_file_location("measurements", _SCRIPT)
+measurements = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(measurements)
 
 RESULTS = sorted(measurements.RESULTS_DIR.glob("*.json"))
 
