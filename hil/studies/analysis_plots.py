@@ -18,7 +18,6 @@ from flexsim.params import BeamParams  # noqa: E402
 
 FIG1_LENGTHS_M = np.linspace(0.2, 2.0, 91)
 PAPER_POLE_ZERO_LENGTHS_M = (0.8, 1.4)
-FIG9_LENGTH_M = 1.4
 
 
 def _finish(fig: plt.Figure, ax: plt.Axes, path: Path, which: str = "major") -> Path:
@@ -59,7 +58,7 @@ def plot_pole_zero(params: BeamParams, fidelity: Fidelity, basis: Basis, path: P
 
 
 def plot_gauge_prediction(params: BeamParams, fidelity: Fidelity, path: Path) -> Path:
-    """Fig. 9: true and single-gauge predicted tip angle [rad] after a +/- torque pulse."""
+    """Fig. 9 at ``params.length_m``: true and single-gauge predicted tip angle [rad] after a +/- torque pulse."""
     prediction = gauge_prediction(params, fidelity=fidelity)
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(prediction.time_s, prediction.tip_true_rad, label="model tip")
@@ -71,11 +70,12 @@ def plot_gauge_prediction(params: BeamParams, fidelity: Fidelity, path: Path) ->
 
 
 def write_analysis_plots(params: BeamParams, fidelity: Fidelity, basis: Basis, directory: Path) -> list[Path]:
-    """Write Fig. 1, the pole-zero maps at ``params.length_m``, 0.8 m and 1.4 m, and Fig. 9 (1.4 m) into ``directory``."""
+    """Write Fig. 1, the pole-zero maps at ``params.length_m``, 0.8 m and 1.4 m, and Fig. 9 at ``params.length_m``
+    into ``directory``."""
     directory.mkdir(parents=True, exist_ok=True)
     written = [plot_frequencies(params, directory / "fig1_frequencies.png")]
     lengths = sorted({params.length_m, *PAPER_POLE_ZERO_LENGTHS_M})
     for length in lengths:
         written.append(plot_pole_zero(params.with_length(length), fidelity, basis, directory / f"pole_zero_{length:g}m.png"))
-    written.append(plot_gauge_prediction(params.with_length(FIG9_LENGTH_M), fidelity, directory / "fig9_gauge_prediction.png"))
+    written.append(plot_gauge_prediction(params, fidelity, directory / "fig9_gauge_prediction.png"))
     return written

@@ -57,3 +57,24 @@ def test_bad_length_is_a_configuration_error(capsys):
     assert code == 2 and "length_m" in out.err
     code, out = _run(capsys, "--modes", "9")
     assert code == 2 and "n_modes" in out.err
+
+
+def test_the_gauge_figure_is_of_the_requested_length(capsys, tmp_path, monkeypatch):
+    from flexsim.gauge import gauge_prediction
+    from hil.studies import analysis_plots
+
+    drawn = {}
+
+    def spy(params, **kwargs):
+        prediction = gauge_prediction(params, **kwargs)
+        drawn[params.length_m] = prediction.tip_true_rad
+        return prediction
+
+    monkeypatch.setattr(analysis_plots, "gauge_prediction", spy)
+    for length in ("0.6", "1.0"):
+        code, _ = _run(capsys, "--length-m", length, "--plot", str(tmp_path / length))
+        assert code == 0
+    assert sorted(drawn) == [0.6, 1.0]
+    assert not np.array_equal(drawn[0.6][:len(drawn[1.0])], drawn[1.0][:len(drawn[0.6])])
+    figures = [(tmp_path / length / "fig9_gauge_prediction.png").read_bytes() for length in ("0.6", "1.0")]
+    assert figures[0] != figures[1]
