@@ -114,6 +114,16 @@ def command_line(args: argparse.Namespace) -> str:
     return shlex.join(words)
 
 
+def _converged(flag: bool | None) -> str:
+    """yes / no; None (a run too short for the verdict's 3 steps): "too short"."""
+    return "too short" if flag is None else "yes" if flag else "no"
+
+
+def _goal(data: dict[str, Any]) -> str:
+    """``met``, or ``NOT met: `` and why (``goal_shortfalls``)."""
+    return "met" if data["goal_met"] else "NOT met: " + "; ".join(data["goal_shortfalls"])
+
+
 def summary(data: dict[str, Any]) -> str:
     """A few readable lines of the report's headline numbers."""
     return "\n".join((
@@ -125,8 +135,8 @@ def summary(data: dict[str, Any]) -> str:
         f"closed loop tip: RMS {100 * data['closed_loop_rms_tip_diff_rel']:.3g} % of the step, max "
         f"{100 * data['closed_loop_max_tip_diff_rel']:.3g} % (float kicked by 1 LSB vs float: RMS "
         f"{100 * data['closed_loop_sensitivity_rms_tip_diff_rel']:.3g} %)",
-        f"converged: float {'yes' if data['float_converged'] else 'no'}, fixed {'yes' if data['fixed_converged'] else 'no'}; "
-        f"goal (RMS <= 1 %, fixed converges where float does) {'met' if data['goal_met'] else 'NOT met'}",
+        f"converged: float {_converged(data['float_converged'])}, fixed {_converged(data['fixed_converged'])}; "
+        f"goal (RMS <= 1 %, float and fixed converge) {_goal(data)}",
         f"sweep ({data['sweep_duration_s']:g} s runs): smallest converging bits {data['smallest_converging_bits']}, "
         f"within 1 % {data['smallest_bits_within_goal']}, open loop within tolerance "
         f"{data['smallest_bits_open_loop_tolerance']}",

@@ -156,6 +156,22 @@ def horizon_line(metrics: dict) -> str:
     return f"verdict over steps {k}..{last} of {n}, t = {a:g}..{b:g} s (dwell {metrics['dwell_s']:g} s): {metrics['verdict']}"
 
 
+def verdict_reason(metrics: RunMetrics) -> str:
+    """Why a run has its verdict, in a few words: the first judged step not settled, or what the run lacks."""
+    steps = metrics.steps
+    complete = [(i, s) for i, s in enumerate(steps, 1) if s.complete]
+    if metrics.verdict == "diverged":
+        return f"a non-finite sample or |tip| beyond {DIVERGENCE_FACTOR:g} step amplitudes"
+    if metrics.verdict_steps is None:
+        last = f"; step {complete[-1][0]}: {complete[-1][1].reason}" if complete else ""
+        return f"{len(complete)} complete step(s), {CONVERGED_STEPS} needed{last}"
+    first, last_step = metrics.verdict_steps
+    unsettled = [(i, s) for i, s in complete if first <= i <= last_step and not s.settled]
+    if not unsettled:
+        return f"steps {first}..{last_step} settled"
+    return f"step {unsettled[0][0]}: {unsettled[0][1].reason}"
+
+
 def step_metrics(time_s: np.ndarray, output: np.ndarray, torque_nm: np.ndarray, before: float, after: float,
                  basis: VerdictBasis, complete: bool = True) -> StepMetrics:
     """Metrics and verdict of one step segment: ``output`` and ``torque_nm`` sampled at ``time_s``.

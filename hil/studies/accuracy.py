@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from firmware_model.config import FixedFormats
+from hil.core.metrics import RunMetrics, verdict_reason
 from hil.core.reference import parse_reference
 from hil.core.settings import SimSettings, prepare, verdict_basis
 from hil.studies.accuracy_compare import (
@@ -43,12 +44,28 @@ GOAL_RMS_TIP_DIFF_REL = 0.01
 """Goal for the default formats: closed-loop RMS tip difference <= 1 % of the step amplitude."""
 
 
+def goal_shortfalls(tip_rms_rel: float, float_metrics: RunMetrics, fixed_metrics: RunMetrics) -> tuple[str, ...]:
+    """Why fixed vs float misses the goal; empty when it is met.
+
+    The goal: RMS tip difference (``tip_rms_rel``, a fraction of the step) at most
+    ``GOAL_RMS_TIP_DIFF_REL``, and both loops converged by the verdict (``hil.core.metrics``). Two
+    loops that do not converge can agree closely (the same limit cycle): that is no goal met.
+    """
+    found = [] if tip_rms_rel <= GOAL_RMS_TIP_DIFF_REL else [
+        f"RMS tip difference {100 * tip_rms_rel:.3g} % > {100 * GOAL_RMS_TIP_DIFF_REL:g} % of the step"]
+    for name, metrics in (("float", float_metrics), ("fixed", fixed_metrics)):
+        if metrics.converged is not True:
+            found.append(f"{name} {metrics.verdict} ({verdict_reason(metrics)})")
+    return tuple(found)
+
+
 @dataclass(frozen=True)
 class TwinCheck:
     """Float and fixed closed loops of one configuration, scored against the goal.
 
     name: the configuration (a paper case). tip_rel: fixed vs float tip difference / step.
-    sensitivity_rel: kicked float vs float (``sensitivity_run``), same scale.
+    sensitivity_rel: kicked float vs float (``sensitivity_run``), same scale. shortfalls: why the
+    goal is not met (``goal_shortfalls``; empty when it is).
     """
 
     name: str
@@ -57,12 +74,12 @@ class TwinCheck:
     sensitivity_rel: ErrorStats
     float_converged: bool | None
     fixed_converged: bool | None
+    shortfalls: tuple[str, ...]
 
     @property
     def goal_met(self) -> bool:
-        """RMS tip difference within the goal, and the fixed loop converged if the float one did."""
-        return self.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (self.fixed_converged is True
-                                                              or self.float_converged is not True)
+        """RMS tip difference within the goal, and both loops converged."""
+        return not self.shortfalls
 
 
 def twin_check(name: str, settings: SimSettings) -> TwinCheck:
@@ -70,8 +87,10 @@ def twin_check(name: str, settings: SimSettings) -> TwinCheck:
     float_run, fixed_run = (run_loop(dataclasses.replace(settings, controller=kind)) for kind in ("float", "fixed"))
     step = parse_reference(settings.reference).step_amplitude_rad
     sensitivity = sensitivity_run(settings)
-    return TwinCheck(name, settings.plant.beam.length_m, tip_rel(fixed_run, float_run, step),
-                     tip_rel(sensitivity, float_run, step), float_run.metrics.converged, fixed_run.metrics.converged)
+    tip = tip_rel(fixed_run, float_run, step)
+    return TwinCheck(name, settings.plant.beam.length_m, tip, tip_rel(sensitivity, float_run, step),
+                     float_run.metrics.converged, fixed_run.metrics.converged,
+                     goal_shortfalls(tip.rms, float_run.metrics, fixed_run.metrics))
 
 
 # -- the whole report -----------------------------------------------------------------------

@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 from firmware_model.tables import TableError  # noqa: E402
 from hil.core.metrics import RunMetrics  # noqa: E402
 from hil.core.plots import plot_runs  # noqa: E402
-from hil.studies.accuracy import GOAL_RMS_TIP_DIFF_REL, AccuracyReport, TwinCheck
+from hil.studies.accuracy import GOAL_RMS_TIP_DIFF_REL, AccuracyReport, TwinCheck, goal_shortfalls
 from hil.studies.accuracy_compare import OPEN_LOOP_TOLERANCE_LSB, ErrorStats, OpenLoopComparison
 from hil.studies.accuracy_sweep import MASTER_GUARD_BITS, SWEEP_FIELDS, SweepPoint
 
@@ -77,14 +77,19 @@ def _sweep_point(point: SweepPoint) -> dict[str, Any]:
 def _check(check: TwinCheck) -> dict[str, Any]:
     return {"name": check.name, "length_m": check.length_m, "rms_tip_diff_rel": number(check.tip_rel.rms),
             "max_tip_diff_rel": number(check.tip_rel.max), "sensitivity_rms_tip_diff_rel": number(check.sensitivity_rel.rms),
-            "float_converged": check.float_converged, "fixed_converged": check.fixed_converged, "goal_met": check.goal_met}
+            "float_converged": check.float_converged, "fixed_converged": check.fixed_converged, "goal_met": check.goal_met,
+            "goal_shortfalls": list(check.shortfalls)}
+
+
+def shortfalls(report: AccuracyReport) -> tuple[str, ...]:
+    """Why the main configuration misses the goal (``goal_shortfalls``); empty when it meets it."""
+    c = report.closed_loop
+    return goal_shortfalls(c.tip_rel.rms, c.float_run.metrics, c.fixed_run.metrics)
 
 
 def goal_met(report: AccuracyReport) -> bool:
-    """The main configuration meets the goal: RMS tip difference <= 1 % and fixed converges where float does."""
-    c = report.closed_loop
-    return c.tip_rel.rms <= GOAL_RMS_TIP_DIFF_REL and (c.fixed_run.metrics.converged is True
-                                                      or c.float_run.metrics.converged is not True)
+    """The main configuration meets the goal: RMS tip difference <= 1 % and float and fixed both converged."""
+    return not shortfalls(report)
 
 
 def report_json(report: AccuracyReport) -> dict[str, Any]:
@@ -112,6 +117,7 @@ def report_json(report: AccuracyReport) -> dict[str, Any]:
             "fixed_metrics": _metrics_json(c.fixed_run.metrics),
             "goal_rms_tip_diff_rel": GOAL_RMS_TIP_DIFF_REL,
             "goal_met": goal_met(report),
+            "goal_shortfalls": list(shortfalls(report)),
             "sweep_duration_s": report.sweep_duration_s,
             "float_converged_sweep": report.float_converged_sweep,
             "sweep_sensitivity_rms_tip_diff_rel": number(report.sensitivity_sweep_rel.rms),
@@ -251,7 +257,7 @@ def _summary_section(report: AccuracyReport) -> str:
     c = report.closed_loop
     s = report.settings
     cfg = report.settings.controller_settings
-    verdict = "**met**" if goal_met(report) else "**not met**"
+    verdict = "**met**" if goal_met(report) else f"**not met** ({'; '.join(shortfalls(report))})"
     lines = [
         "## Summary",
         "",
@@ -260,8 +266,8 @@ def _summary_section(report: AccuracyReport) -> str:
         f"torque limit {s.plant.torque_limit_nm:g} N·m. Reference `{s.reference}`, {s.duration_s:g} s of online learning. "
         f"Controller settings: {', '.join(f'{k} = {v}' for k, v in cfg.items()) or 'defaults'}.",
         "",
-        f"- Goal (RMS closed-loop tip difference ≤ {_pct(GOAL_RMS_TIP_DIFF_REL)} of the step, fixed converges "
-        f"where float does): {verdict} — RMS {_pct(c.tip_rel.rms)}, max {_pct(c.tip_rel.max)}; "
+        f"- Goal (RMS closed-loop tip difference ≤ {_pct(GOAL_RMS_TIP_DIFF_REL)} of the step, float and fixed "
+        f"both converge): {verdict} — RMS {_pct(c.tip_rel.rms)}, max {_pct(c.tip_rel.max)}; "
         f"float converged {_yes(c.float_run.metrics.converged)}, fixed converged {_yes(c.fixed_run.metrics.converged)}.",
         f"- Sensitivity of the loop itself: float against the same float loop whose first torque command "
         f"is one LSB off gives RMS {_pct(c.sensitivity_rel.rms)}. When this is as large as the fixed-vs-float "

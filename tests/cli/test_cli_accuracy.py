@@ -55,3 +55,12 @@ def test_out_must_be_a_directory(capsys, tmp_path):
     target.write_text("")
     assert main(["accuracy", *SHORT, "--out", str(target)]) == 2
     assert "not a directory" in capsys.readouterr().err
+
+
+def test_the_goal_is_met_only_when_both_loops_converge(capsys):
+    code = main(["accuracy", *SHORT, "--length-m", "0.6"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert ("converged: float too short, fixed too short; goal (RMS <= 1 %, float and fixed converge) NOT met: "
+            "float too short (2 complete step(s), 3 needed; step 2: step shorter than the 3 s dwell); fixed too short") in out
+    assert "goal (RMS <= 1 %, float and fixed converge) met" not in out

@@ -163,3 +163,35 @@ def test_report_json_keys_and_types():
 def test_sweep_duration_longer_than_the_run_is_rejected():
     with pytest.raises(ValueError, match="sweep_duration_s"):
         accuracy_report(dataclasses.replace(DAMPED, duration_s=1.0), [8], 2.0)
+
+
+def _limit_cycle_metrics():
+    """Metrics of a tip that sits in a ±0.9 rad limit cycle around a square reference (60 s, 10-s steps)."""
+    from hil.core.metrics import VerdictBasis, run_metrics
+
+    t = np.arange(0.0, 60.0, 0.008)
+    reference = np.where((t // 10) % 2 == 0, 0.5, 0.0)
+    tip = reference + 0.9 * np.sin(2 * np.pi * 1.7 * t)
+    return run_metrics(t, tip, reference, np.zeros_like(t), VerdictBasis(first_mode_hz=2.0, torque_limit_nm=2.0))
+
+
+def test_the_goal_is_not_met_when_float_and_fixed_agree_on_a_limit_cycle():
+    from hil.studies.accuracy import goal_shortfalls
+
+    cycle = _limit_cycle_metrics()
+    assert cycle.verdict == "not converged"
+    found = goal_shortfalls(0.0, cycle, cycle)  # identical tips: 0 % difference, neither loop converged
+    assert [f.split(" (")[0] for f in found] == ["float not converged", "fixed not converged"]
+    assert "left the 2 % band" in found[0]
+
+
+def test_the_goal_names_a_loop_too_short_to_judge_and_a_large_difference():
+    from hil.studies.accuracy import goal_shortfalls
+
+    cycle = _limit_cycle_metrics()
+    short = dataclasses.replace(cycle, converged=None, verdict="too short", verdict_steps=None, verdict_window_s=None,
+                                steps=cycle.steps[:2])
+    found = goal_shortfalls(0.02, short, cycle)
+    assert found[0] == "RMS tip difference 2 % > 1 % of the step"
+    assert found[1].startswith("float too short (2 complete step(s), 3 needed; step 2: left the 2 % band")
+    assert found[2].startswith("fixed not converged (step 4: ")
