@@ -46,6 +46,8 @@ from mcap.writer import CompressionType, Writer
 from hil.can.protocol import DBC_PATH, PROTOCOL_VERSION, DecodedFrame
 from hil.logs.schemas import DIRECTIONS, can_frame_schema, decoded_schema
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+"""The 8 bytes every MCAP file starts (and a finalised one ends) with."""
 CAN_FRAMES_TOPIC = "/can/frames"
 DECODED_TOPIC_PREFIX = "/can/"
 CHUNK_SIZE_BYTES = 1 << 20
@@ -307,6 +309,18 @@ def read_run(path: str | Path) -> RunData:
     for topic_messages in run.messages.values():
         topic_messages.sort(key=lambda m: m.log_time_ns)
     return run
+
+
+def starts_as_mcap(path: str | Path) -> bool:
+    """``path`` starts with the MCAP magic, or with the start of it (a file cut inside its first 8 bytes)."""
+    with open(path, "rb") as stream:
+        head = stream.read(len(MCAP_MAGIC))
+    return MCAP_MAGIC.startswith(head)
+
+
+def cut_note(path: str | Path) -> str:
+    """``<path>: the file is cut (it ends after N bytes, without its summary and footer)`` for an error message."""
+    return f"{path}: the file is cut (it ends after {Path(path).stat().st_size} bytes, without its summary and footer)"
 
 
 def logged_frames(run: RunData) -> list[tuple[can.Message, Direction]]:

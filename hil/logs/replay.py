@@ -23,9 +23,11 @@ for a CAN capture in candump/ASC/BLF/TRC form with the configuration given from 
 Recorded torque and ack frames that fail the E2E check (corrupted on the link) are not
 compared; a replayed answer with no recorded one (dropped on the link, or past the end of a
 truncated file) is counted, not a mismatch; a recorded answer the replay did not give is a
-mismatch. Limits: the replay cannot know frames the real node dropped as stale (real-time
-runs judge age on the node's own clock), nor initial weights loaded from a file, nor which
-frames of an outside sender went by before the controller joined the bus (all are fed).
+mismatch. A file cut (truncated) before its ``run_config`` record or its first TorqueCommand cannot
+be replayed: the ``ValueError`` says where it ends. Limits: the replay cannot know frames the real
+node dropped as stale (real-time runs judge age on the node's own clock), nor initial weights
+loaded from a file, nor which frames of an outside sender went by before the controller joined
+the bus (all are fed).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from hil.can.secoc import Key
 from hil.core.controllers import build_controller
 from hil.core.plant import Plant, PlantConfig
 from hil.logs.capture import read_capture
-from hil.logs.mcap_log import logged_frames, read_run
+from hil.logs.mcap_log import RunData, cut_note, logged_frames, read_run, starts_as_mcap
 from hil.logs.report import metadata_values
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
 
@@ -112,7 +114,8 @@ class ReplayResult:
 
 def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None,
                key: Key | None = None) -> ReplayResult:
-    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run.
+    """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run, or is
+    cut before its ``run_config`` record or its first TorqueCommand.
 
     key: the run's SecOC key when it still exists (``--key-file``); without it the node checks the
     recorded authenticators' freshness but trusts their MACs (the MCAP never holds the key).
@@ -120,9 +123,21 @@ def replay_run(path: str | Path, controller: str | None = None, settings: Mappin
     run = read_run(path)
     run_config = metadata_values(run, "run_config")
     if not run_config or "controller_config" not in run_config:
-        raise ValueError(f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP")
+        raise ValueError(unconfigured(path, run))
     frames = [frame for frame, _direction in logged_frames(run)]
+    wanted = frame_id(TORQUE, int(run_config.get("node_id", 0)))
+    if not run.complete and not any(frame.arbitration_id == wanted for frame in frames):
+        raise ValueError(f"{cut_note(path)} before its first TorqueCommand: nothing to compare")
     return replay_frames(frames, run_config, str(path), run.complete, controller, settings, key)
+
+
+def unconfigured(path: str | Path, run: RunData) -> str:
+    """Why the MCAP ``path`` (read as ``run``) holds no run_config to replay with: not MCAP, cut, or not a HIL run."""
+    if not starts_as_mcap(path):
+        return f"{path}: not an MCAP file"
+    if not run.complete:
+        return f"{cut_note(path)} before its run_config record: nothing to replay"
+    return f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP"
 
 
 def replay_capture(path: str | Path, run_config: Mapping[str, Any], controller: str | None = None,

@@ -142,3 +142,28 @@ def test_settings_are_typed_like_the_config_fields():
     for bad in ("learning_rate", "nope=1", "learning_enabled=maybe"):
         with pytest.raises(ValueError):
             parse_settings([bad])
+
+
+def test_a_file_cut_before_what_replay_needs_says_it_is_cut(hil_mcap, tmp_path):
+    data = hil_mcap.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    seen = set()
+    for size in (4, 100, 2000, *range(4096, 40960, 1024)):
+        cut.write_bytes(data[:size])
+        try:
+            result = replay_run(cut)
+        except ValueError as error:
+            text = str(error)
+            assert text.startswith(f"{cut}: the file is cut (it ends after {size} bytes, without its summary and "
+                                   "footer) before its "), text
+            seen.add(text.split(" before its ")[1].split(":")[0])
+        else:
+            assert not result.complete_file and result.matched
+    assert seen == {"run_config record", "first TorqueCommand"}
+
+
+def test_a_file_that_is_no_mcap_is_named_so(tmp_path):
+    path = tmp_path / "notes.mcap"
+    path.write_text("not a log\n")
+    with pytest.raises(ValueError, match="notes.mcap: not an MCAP file"):
+        replay_run(path)
