@@ -15,6 +15,7 @@ from typing import Any
 from firmware_model.config import FixedFormats
 from hil.cli import sim
 from hil.cli._args import add_out_argument, check_out_dir, validating
+from hil.core.display import absent
 from hil.core.errors import ConfigError
 from hil.studies.accuracy import accuracy_report, check_sweep_duration
 from hil.studies.accuracy_sweep import SWEEP_FIELDS, formats_with
@@ -27,6 +28,9 @@ NOT_FROM_SIM = ("--controller", "--out", "--progress", "--untuned", "--gauges")
 
 ALWAYS_SHOWN = ("--length-m",)
 """Options the report's command line names even at their default."""
+
+NO_SMALLEST = "not met at the largest bits swept"
+"""Why a sweep field has no smallest bit count from which a property holds."""
 
 DEFAULT_SWEEP_DURATION_S = 20.0
 """Length of each sweep run unless ``--sweep-duration-s`` (capped at ``--duration-s``)."""
@@ -124,6 +128,12 @@ def _goal(data: dict[str, Any]) -> str:
     return "met" if data["goal_met"] else "NOT met: " + "; ".join(data["goal_shortfalls"])
 
 
+def _bits(smallest: dict[str, int | None]) -> str:
+    """``{field: bits}`` of the sweep as ``{'field': 12}``; a field with none as ``— (reason)``."""
+    shown = {name: absent(NO_SMALLEST) if bits is None else bits for name, bits in smallest.items()}
+    return "{" + ", ".join(f"{name!r}: {value}" for name, value in shown.items()) + "}"
+
+
 def summary(data: dict[str, Any]) -> str:
     """A few readable lines of the report's headline numbers."""
     return "\n".join((
@@ -137,9 +147,9 @@ def summary(data: dict[str, Any]) -> str:
         f"{100 * data['closed_loop_sensitivity_rms_tip_diff_rel']:.3g} %)",
         f"converged: float {_converged(data['float_converged'])}, fixed {_converged(data['fixed_converged'])}; "
         f"goal (RMS <= 1 %, float and fixed converge) {_goal(data)}",
-        f"sweep ({data['sweep_duration_s']:g} s runs): smallest converging bits {data['smallest_converging_bits']}, "
-        f"within 1 % {data['smallest_bits_within_goal']}, open loop within tolerance "
-        f"{data['smallest_bits_open_loop_tolerance']}",
+        f"sweep ({data['sweep_duration_s']:g} s runs): smallest converging bits {_bits(data['smallest_converging_bits'])}, "
+        f"within 1 % {_bits(data['smallest_bits_within_goal'])}, open loop within tolerance "
+        f"{_bits(data['smallest_bits_open_loop_tolerance'])}",
     ))
 
 

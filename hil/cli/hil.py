@@ -16,6 +16,7 @@ from hil.cli._args import (
     key_file_from_args,
     validating,
 )
+from hil.core.display import absent, figure, seconds
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
 from hil.rig.live import LiveStatus
@@ -76,9 +77,10 @@ def _draw(live: LiveStatus) -> None:
     print("\r" + live.line(), end="", file=sys.stderr, flush=True)
 
 
-def _ms(stats: dict) -> str:
+def _ms(stats: dict, reason: str | None) -> str:
+    """Percentiles [s] as ``p50 … / p99 … / max … ms``; ``absent(reason)`` without samples."""
     if stats.get("p50") is None:
-        return "n/a"
+        return absent(reason)
     return f"p50 {stats['p50'] * 1e3:.3f} / p99 {stats['p99'] * 1e3:.3f} / max {stats['max'] * 1e3:.3f} ms"
 
 
@@ -92,17 +94,28 @@ def _verdict(s: dict) -> str:
     return ("INVALID: " if s["invalid"] else "FAILED: ") + "; ".join(s["failures"])
 
 
+def _tip(s: dict) -> str:
+    """The tip line: the reported step's settling and overshoot, the run's RMS error (or why there are none)."""
+    m = s["metrics"]
+    if m is None:
+        return f"tip: {absent('not scored: ' + s['metrics_reason'])}"
+    return (f"tip: settling {seconds(m['settling_time_s'], s['period_s'], m.get('settling_time_s_reason'))}, "
+            f"overshoot {figure(m['overshoot_pct'], '.3g', '%', m.get('overshoot_pct_reason'))}, "
+            f"rms error {m['rms_error_rad']:.4g} rad")
+
+
 def _text(s: dict) -> str:
     m = s["metrics"] or {}
     frames = s["frames"]
+    no_deadlines = s["deadline_misses_reason"]
     lines = [
         f"HIL {s['scenario']}: {s['controller']} controller, {s['timing']} over {s['transport']}, "
         f"{s['duration_s']:g} s simulated",
-        f"  tip: settling {m.get('settling_time_s')} s, overshoot {m.get('overshoot_pct', float('nan')):.3g} %, "
-        f"rms error {m.get('rms_error_rad', float('nan')):.4g} rad",
+        f"  {_tip(s)}",
         f"  {m.get('horizon', 'verdict: not scored')}",
-        f"  lateness {_ms(s['lateness_s'])}, deadline misses {s['deadline_misses']}",
-        f"  round trip {_ms(s['roundtrip_s'])}",
+        f"  lateness {_ms(s['lateness_s'], no_deadlines)}, "
+        f"deadline misses {figure(s['deadline_misses'], 'd', reason=no_deadlines)}",
+        f"  round trip {_ms(s['roundtrip_s'], 'no sample answered')}",
         f"  frames sent {frames['sent']}, received {frames['received']}, dropped {frames['dropped']} "
         f"(bad CRC {frames['bad_crc']}, stale {frames['stale']}, foreign {frames['foreign']}); "
         f"foreign frames on the bus (tap) {s.get('foreign_frames', 0)}",
@@ -112,7 +125,8 @@ def _text(s: dict) -> str:
         f"worst controller loop gap {_ms_value(s['harness']['worst_controller_gap_s'])}, "
         f"watchdog trips they caused {s['harness']['watchdog_trips']})",
         "  criteria:",
-        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {c['measured']} (limit {c['limit']})"
+        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {absent(None) if c['measured'] is None else c['measured']} "
+          f"(limit {c['limit']})"
           for c in s["criteria"]),
         f"  {_verdict(s)}",
         f"  log {s['mcap']}",

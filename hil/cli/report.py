@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 
 from hil.cli._args import add_out_argument, check_in_file, check_out_dir
+from hil.core.display import figure, seconds
 from hil.core.errors import ConfigError
+from hil.core.plant import PlantConfig
 
 HELP = "report of a HIL (or sim) run from its MCAP alone: metrics, plots, timing, frames, controller, config"
 
@@ -46,7 +48,14 @@ def _text(data: dict) -> str:
     if metrics is None:
         lines.append(f"  not scored: {data['metrics_note']}")
     else:
-        lines.append(f"  settling {metrics['settling_time_s']} s, overshoot {metrics['overshoot_pct']:.3g} %, "
-                     f"rms error {metrics['rms_error_rad']:.4g} rad")
+        settling = seconds(metrics["settling_time_s"], _period_s(data["run_config"]), metrics.get("settling_time_s_reason"))
+        overshoot = figure(metrics["overshoot_pct"], ".3g", "%", metrics.get("overshoot_pct_reason"))
+        lines.append(f"  settling {settling}, overshoot {overshoot}, rms error {metrics['rms_error_rad']:.4g} rad")
         lines.append(f"  {metrics['horizon']}")
     return "\n".join(lines)
+
+
+def _period_s(run_config: dict) -> float:
+    """The run's sample period [s] from its recorded configuration (HIL ``plant_config``, sim ``sim_settings``)."""
+    plant = run_config.get("plant_config") or (run_config.get("sim_settings") or {}).get("plant") or {}
+    return plant.get("period_s", PlantConfig.period_s)

@@ -14,6 +14,8 @@ from flexsim.model import FIDELITIES
 from flexsim.params import BeamParams
 from hil.cli._args import add_out_argument, check_out_dir, validating
 from hil.core.controllers import CONTROLLER_KINDS
+from hil.core.display import figure, seconds
+from hil.core.metrics import absent_reasons, reported_step
 from hil.core.plant import PlantConfig
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.core.settings import SimResult, SimSettings
@@ -88,9 +90,12 @@ def settings_from(args: argparse.Namespace) -> SimSettings:
 
 
 def report(result: SimResult) -> dict[str, Any]:
-    """The JSON object of a run: the metric keys, every step's metrics, and the settings."""
+    """The JSON object of a run: the metric keys (an absent one with its ``<key>_reason``), every step's metrics,
+    and the settings."""
     metrics = result.metrics.as_dict()
-    return {key: metrics[key] for key in METRIC_KEYS} | {"steps": metrics["steps"], "settings": result.settings.as_dict()}
+    reasons = {key: text for key, text in metrics.items() if key.endswith("_reason")}
+    return ({key: metrics[key] for key in METRIC_KEYS} | reasons
+            | {"steps": metrics["steps"], "settings": result.settings.as_dict()})
 
 
 def title(result: SimResult) -> str:
@@ -104,18 +109,20 @@ def title(result: SimResult) -> str:
 def summary(result: SimResult) -> str:
     """Readable metrics of the last step and the run."""
     m = result.metrics
+    why = absent_reasons(reported_step(m.steps))
+    period_s = result.settings.plant.period_s
 
-    def seconds(value: float | None) -> str:
-        return "not reached" if value is None else f"{value:.3f} s"
+    def shown(key: str, spec: str, unit: str) -> str:
+        return figure(getattr(m, key), spec, unit, why.get(f"{key}_reason"))
 
     return "\n".join((
         title(result),
         f"  last complete step ({len(m.steps)} steps):",
-        f"    rise time        {seconds(m.rise_time_s)}",
-        f"    overshoot        {m.overshoot_pct:.2f} %",
-        f"    undershoot       {m.undershoot_pct:.2f} %",
-        f"    settling time    {seconds(m.settling_time_s)}",
-        f"    steady-state err {m.steady_state_error_rad:.2e} rad",
+        f"    rise time        {seconds(m.rise_time_s, period_s, why.get('rise_time_s_reason'))}",
+        f"    overshoot        {shown('overshoot_pct', '.2f', '%')}",
+        f"    undershoot       {shown('undershoot_pct', '.2f', '%')}",
+        f"    settling time    {seconds(m.settling_time_s, period_s, why.get('settling_time_s_reason'))}",
+        f"    steady-state err {shown('steady_state_error_rad', '.2e', 'rad')}",
         f"  rms error          {m.rms_error_rad:.4f} rad",
         f"  peak torque        {m.peak_torque_nm:.3f} N*m",
         f"  {m.horizon}",

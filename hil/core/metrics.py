@@ -24,6 +24,12 @@ passed in by the caller in ``VerdictBasis``):
 
 A step shorter than the dwell cannot be settled. The last segment is *incomplete* when it is
 shorter than the shortest earlier segment (the run ended during it): it is listed but not judged.
+A step during which the controller was not in RUN for a sample (``controller_state``: FAULT, a
+disable) is *not scored*: the controller did not drive it, so its step-response figures are None
+and it is not settled.
+
+Absent figures: a figure that is None comes with a reason, ``<figure>_reason`` in the JSON of
+``RunMetrics.as_dict`` and of each step (``absent_reasons``).
 
 **Converged** = no sample non-finite or beyond 5 step amplitudes, and the last
 ``CONVERGED_STEPS`` complete steps settled. A run with fewer complete steps is *too short*:
@@ -41,6 +47,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from firmware_model.interface import ControllerState
+
 SETTLING_BAND = 0.02
 """Settling band: |tip - reference| <= 2 % of the step."""
 DWELL_MIN_S = 3.0
@@ -57,6 +65,13 @@ CONVERGED_STEPS = 3
 """Converged = this many last complete steps settled."""
 DIVERGENCE_FACTOR = 5.0
 """|output| beyond this many step amplitudes: diverged."""
+NOT_SCORED = "not scored"
+"""How the reason of a step the controller did not drive (not in RUN) begins."""
+STEP_FIGURES = ("rise_time_s", "overshoot_pct", "undershoot_pct", "settling_time_s", "steady_state_error_rad")
+"""A step's step-response figures (None when absent, with a reason: ``absent_reasons``)."""
+ABSENT_WHY = {"rise_time_s": "the tip never reached 90 % of the step",
+              "settling_time_s": "the tip is outside the 2 % band at the end of the step"}
+"""Why a figure of a scored step is None."""
 
 
 @dataclass(frozen=True)
@@ -90,17 +105,18 @@ class StepMetrics:
     end_s: time of the segment's last sample [s]. complete: False for a last segment cut short
     by the end of the run (not judged). dwell_peak_to_peak_rad: tip max - min over the dwell.
     dwell_torque_hf_rms_nm: high-frequency torque RMS over the dwell. settled: the verdict of
-    this step; reason: why not ("settled" when it is).
+    this step; reason: why not ("settled" when it is; "not scored: ..." when the controller did
+    not drive it, every step-response figure None).
     """
 
     start_s: float
     end_s: float
     step_rad: float
     rise_time_s: float | None
-    overshoot_pct: float
-    undershoot_pct: float
+    overshoot_pct: float | None
+    undershoot_pct: float | None
     settling_time_s: float | None
-    steady_state_error_rad: float
+    steady_state_error_rad: float | None
     dwell_peak_to_peak_rad: float | None
     dwell_torque_hf_rms_nm: float | None
     complete: bool
@@ -118,10 +134,10 @@ class RunMetrics:
     """
 
     rise_time_s: float | None
-    overshoot_pct: float
-    undershoot_pct: float
+    overshoot_pct: float | None
+    undershoot_pct: float | None
     settling_time_s: float | None
-    steady_state_error_rad: float
+    steady_state_error_rad: float | None
     rms_error_rad: float
     peak_torque_nm: float
     converged: bool | None
@@ -140,9 +156,22 @@ class RunMetrics:
         return horizon_line(self.as_dict())
 
     def as_dict(self) -> dict:
-        """Plain dict for JSON (steps as a list of dicts, horizon line included)."""
-        data = asdict(self) | {"steps": [asdict(s) for s in self.steps]}
+        """Plain dict for JSON (steps as a list of dicts, horizon line and ``<figure>_reason`` of absent figures
+        included)."""
+        data = (asdict(self) | absent_reasons(reported_step(self.steps))
+                | {"steps": [asdict(s) | absent_reasons(s) for s in self.steps]})
         return data | {"horizon": horizon_line(data)}
+
+
+def reported_step(steps: tuple[StepMetrics, ...]) -> StepMetrics:
+    """The step whose figures a run reports: the last complete one (the last one when none is complete)."""
+    return next((s for s in reversed(steps) if s.complete), steps[-1])
+
+
+def absent_reasons(step: StepMetrics) -> dict[str, str]:
+    """``{"<figure>_reason": why}`` for each step-response figure of ``step`` that is None."""
+    return {f"{key}_reason": step.reason if step.reason.startswith(NOT_SCORED) else ABSENT_WHY[key]
+            for key in STEP_FIGURES if getattr(step, key) is None}
 
 
 def horizon_line(metrics: dict) -> str:
@@ -173,15 +202,20 @@ def verdict_reason(metrics: RunMetrics) -> str:
 
 
 def step_metrics(time_s: np.ndarray, output: np.ndarray, torque_nm: np.ndarray, before: float, after: float,
-                 basis: VerdictBasis, complete: bool = True) -> StepMetrics:
+                 basis: VerdictBasis, complete: bool = True, controller_state: np.ndarray | None = None) -> StepMetrics:
     """Metrics and verdict of one step segment: ``output`` and ``torque_nm`` sampled at ``time_s``.
 
     The reference goes ``before`` -> ``after`` at ``time_s[0]``; ``complete=False`` marks a segment
-    the run cut short (listed, not judged).
+    the run cut short (listed, not judged). controller_state: the ``ControllerState`` of each
+    sample (negative: unknown), None when not known; a step with a sample not in RUN is not scored.
     """
     step = after - before
     if step == 0.0:
         raise ValueError("step_metrics: the step size (after - before) must be non-zero")
+    undriven = undriven_reason(time_s, controller_state)
+    if undriven is not None:
+        return StepMetrics(float(time_s[0]), float(time_s[-1]), float(step), None, None, None, None, None, None, None,
+                           complete, False, undriven)
     z = (output - before) / step
     t0 = float(time_s[0])
     reach10 = _first_index(z >= 0.1)
@@ -213,6 +247,27 @@ def step_metrics(time_s: np.ndarray, output: np.ndarray, torque_nm: np.ndarray, 
         settled=settled,
         reason=reason,
     )
+
+
+def undriven_reason(time_s: np.ndarray, controller_state: np.ndarray | None) -> str | None:
+    """``not scored: ...`` when a sample of a step (``time_s`` [s]) has a known ``controller_state`` other than RUN."""
+    if controller_state is None:
+        return None
+    state = np.asarray(controller_state)
+    off = (state >= 0) & (state != ControllerState.RUN)
+    if not np.any(off):
+        return None
+    period = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.0
+    names = "/".join(_state_name(v) for v in np.unique(state[off]))
+    return (f"{NOT_SCORED}: the controller was in {names}, not RUN, for {np.count_nonzero(off) * period:.3g} s "
+            "of this step")
+
+
+def _state_name(value: int) -> str:
+    try:
+        return ControllerState(int(value)).name
+    except ValueError:
+        return f"UNKNOWN({int(value)})"
 
 
 def _dwell_verdict(time_s: np.ndarray, z: np.ndarray, torque_hf_nm: np.ndarray, step: float, basis: VerdictBasis,
@@ -270,12 +325,18 @@ def torque_high_pass(time_s: np.ndarray, torque_nm: np.ndarray) -> np.ndarray:
 
 
 def run_metrics(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray,
-                basis: VerdictBasis) -> RunMetrics:
-    """Score a whole run (arrays of equal length, one sample per control period) and give the verdict."""
+                basis: VerdictBasis, controller_state: np.ndarray | None = None) -> RunMetrics:
+    """Score a whole run (arrays of equal length, one sample per control period) and give the verdict.
+
+    controller_state: the ``ControllerState`` of each sample (negative: unknown), when known; a step
+    with a sample not in RUN is not scored (``step_metrics``).
+    """
     time_s, output, reference, torque_nm = (np.asarray(a, dtype=float) for a in (time_s, output, reference, torque_nm))
     if not len(time_s) == len(output) == len(reference) == len(torque_nm) >= 2:
         raise ValueError("run_metrics: time_s, output, reference and torque_nm need equal lengths >= 2")
-    steps = tuple(_segments(time_s, output, reference, torque_nm, basis))
+    if controller_state is not None and len(controller_state) != len(time_s):
+        raise ValueError("run_metrics: controller_state needs one value per sample")
+    steps = tuple(_segments(time_s, output, reference, torque_nm, basis, controller_state))
     if not steps:
         raise ValueError("run_metrics: the reference has no step")
     finite = bool(np.all(np.isfinite(output)) and np.all(np.isfinite(torque_nm)))
@@ -301,7 +362,7 @@ def run_verdict(steps: tuple[StepMetrics, ...], rms_error_rad: float, peak_torqu
     else:
         converged = all(steps[i].settled for i in judged)
         verdict = "converged" if converged else "not converged"
-    last = steps[complete[-1]] if complete else steps[-1]
+    last = reported_step(steps)
     return RunMetrics(
         rise_time_s=last.rise_time_s,
         overshoot_pct=last.overshoot_pct,
@@ -351,11 +412,12 @@ def reference_segments(reference: np.ndarray) -> list[Segment]:
 
 
 def _segments(time_s: np.ndarray, output: np.ndarray, reference: np.ndarray, torque_nm: np.ndarray,
-              basis: VerdictBasis):
+              basis: VerdictBasis, controller_state: np.ndarray | None):
     """Yield the StepMetrics of each reference step."""
     for g in reference_segments(reference):
+        state = None if controller_state is None else np.asarray(controller_state)[g.start:g.end]
         yield step_metrics(time_s[g.start:g.end], output[g.start:g.end], torque_nm[g.start:g.end], g.before, g.after,
-                           basis, g.complete)
+                           basis, g.complete, state)
 
 
 def _first_index(mask: np.ndarray) -> int | None:

@@ -25,6 +25,7 @@ import math
 from typing import Any
 
 from hil.can.contract import AckResult
+from hil.core.display import figure
 from hil.rig.host import ACK_RESULTS
 from hil.rig.scenario import PassCriteria, Scenario
 
@@ -129,11 +130,14 @@ def _metric_criteria(passes: PassCriteria, summary: dict[str, Any], check) -> No
         settling = metrics["settling_time_s"]
         check("settling time [s]", passes.max_settling_time_s, settling,
               settling is not None and settling <= passes.max_settling_time_s,
-              f"settling time {settling} s > {passes.max_settling_time_s} s")
+              f"settling time {figure(settling, '.4g', 's', metrics.get('settling_time_s_reason'))} "
+              f"> {passes.max_settling_time_s} s")
     if passes.max_overshoot_pct is not None:
-        check("overshoot [%]", passes.max_overshoot_pct, metrics["overshoot_pct"],
-              metrics["overshoot_pct"] <= passes.max_overshoot_pct,
-              f"overshoot {metrics['overshoot_pct']:.3g} % > {passes.max_overshoot_pct} %")
+        overshoot = metrics["overshoot_pct"]
+        check("overshoot [%]", passes.max_overshoot_pct, overshoot,
+              overshoot is not None and overshoot <= passes.max_overshoot_pct,
+              f"overshoot {figure(overshoot, '.3g', '%', metrics.get('overshoot_pct_reason'))} "
+              f"> {passes.max_overshoot_pct} %")
     horizon = metrics["horizon"]
     if passes.require_converged:
         check("converged", "last 3 steps settled", horizon, metrics["converged"] is True,

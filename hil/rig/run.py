@@ -279,4 +279,4 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
         frames.decode_all()
     return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
             "parameters": host.parameters(), "interrupted": interrupted, "recoveries": host.recoveries,
-            "mode_commands": host.mode_commands()}
+            "mode_commands": host.mode_commands(), "answered_states": frames.states.changes}

@@ -2,7 +2,10 @@
 
 ``summarise`` scores the plant's per-step records (its step log; the tap has logged them on
 ``/plant/truth`` and ``/timing``) and asks ``hil.rig.criteria.evaluate`` for every criterion (``summary["criteria"]``:
-name, limit, measured, passed) and the failures; ``passed`` means every criterion held.
+name, limit, measured, passed) and the failures; ``passed`` means every criterion held. The
+controller state of each record comes from the TorqueCommand answering it (the tap's
+``answered_states``): a step the controller did not drive is not scored (``hil.core.metrics``).
+An absent figure is ``null`` beside a ``<key>_reason`` (``metrics_reason``, ``deadline_misses_reason``).
 """
 
 from __future__ import annotations
@@ -46,10 +49,11 @@ def plant_steps(plant: dict[str, Any] | None) -> np.ndarray:
 def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[str, Any]) -> dict[str, Any]:
     plant, controller = nodes.report("plant"), nodes.report("controller")
     exit_codes = nodes.exit_codes()
-    metrics = None
+    metrics, metrics_reason = None, "the plant node left no report"
     steps = plant_steps(plant)
     if plant is not None:
-        metrics = _metrics(steps, verdict_basis(Plant(scenario.settings.plant)))
+        states = states_per_sample(tap.get("answered_states", []), steps["sample"])
+        metrics, metrics_reason = _metrics(steps, verdict_basis(Plant(scenario.settings.plant)), states)
     lateness = (plant or {}).get("lateness") or {}
     detected = _faults_detected(plant, controller)
     detected["bad_crc_frames"] = tap["counters"]["bad_crc"]
@@ -59,12 +63,15 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "timing": scenario.timing,
         "controller": scenario.settings.controller,
         "duration_s": len(steps) * scenario.settings.plant.period_s,
+        "period_s": scenario.settings.plant.period_s,
         "unanswered_samples": int(np.count_nonzero(~steps["answered"])),
         "wall_s": (plant or {}).get("loop_wall_s"),
         "metrics": metrics,
+        "metrics_reason": metrics_reason,
         "lateness_s": {k: lateness.get(k) for k in ("p50", "p99", "max")},
         "roundtrip_s": (plant or {}).get("roundtrip_s", percentiles([])),
         "deadline_misses": lateness.get("deadline_misses"),
+        "deadline_misses_reason": _no_deadlines(scenario, plant, lateness),
         "frames": _frames(plant, controller),
         "faults_injected": _faults_injected(scenario, plant, controller),
         "faults_detected": detected,
@@ -128,14 +135,36 @@ def _harness(plant: dict | None, controller: dict | None) -> dict[str, Any]:
             "horizon_s": plant.get("watchdog_timeout_s")}
 
 
-def _metrics(steps: np.ndarray, basis: VerdictBasis) -> dict[str, Any] | None:
+def states_per_sample(changes: list[tuple[int, int]], samples: np.ndarray) -> np.ndarray:
+    """The controller state in force at each of ``samples`` (plant sample numbers), from the tap's
+    ``(sample, state)`` changes of the TorqueCommands; -1 (unknown) before the first answer."""
+    if not changes:
+        return np.full(len(samples), -1, dtype=np.int64)
+    at, states = np.array(changes, dtype=np.int64).T
+    index = np.searchsorted(at, samples, side="right") - 1
+    return np.where(index >= 0, states[np.maximum(index, 0)], -1)
+
+
+def _metrics(steps: np.ndarray, basis: VerdictBasis, states: np.ndarray) -> tuple[dict[str, Any] | None, str | None]:
+    """(the run's metrics on the plant's records, None) or (None, why there are none); ``states``: the controller
+    state of each record (a step it did not drive is not scored)."""
     if len(steps) < 2:
-        return None
+        return None, f"the plant recorded {len(steps)} sample(s), 2 needed"
     try:
-        result = run_metrics(steps["time_s"], steps["tip_rad"], steps["reference_rad"], steps["applied_torque_nm"], basis)
-    except ValueError:
+        result = run_metrics(steps["time_s"], steps["tip_rad"], steps["reference_rad"], steps["applied_torque_nm"], basis,
+                             states)
+    except ValueError as error:
+        return None, str(error).removeprefix("run_metrics: ")
+    return to_json_value(result.as_dict()), None
+
+
+def _no_deadlines(scenario: Scenario, plant: dict | None, lateness: dict[str, Any]) -> str | None:
+    """Why the summary has no deadline-miss count (None when it has one)."""
+    if lateness.get("deadline_misses") is not None:
         return None
-    return to_json_value(result.as_dict())
+    if scenario.timing == "lockstep":
+        return "lock-step run: no deadlines"
+    return "the plant node reported no lateness" if plant is not None else "the plant node left no report"
 
 
 def _frames(plant: dict | None, controller: dict | None) -> dict[str, int]:

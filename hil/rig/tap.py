@@ -12,7 +12,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.can.protocol import Decoder
+from hil.can.protocol import Decoder, SampleUnwrapper
 from hil.logs.mcap_log import RunLog
 from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
 from hil.nodes.step_log import FIELDS, STEP_DTYPE, StepLogTail
@@ -39,6 +39,22 @@ def enlarge_receive_buffer(bus: can.BusABC) -> None:
 
 
 
+class AnsweredStates:
+    """The controller state each TorqueCommand reported, by the plant sample it answers (its unwrapped
+    ``sample_counter``): ``changes`` holds ``(sample, state)`` where the state changed, in bus order."""
+
+    def __init__(self) -> None:
+        self._samples = SampleUnwrapper()
+        self.changes: list[tuple[int, int]] = []
+
+    def add(self, signals: dict[str, int]) -> None:
+        """One TorqueCommand's raw signals."""
+        sample, state = self._samples.update(int(signals["sample_counter"])), int(signals["controller_state"])
+        if not self.changes or self.changes[-1][1] != state:
+            self.changes.append((sample, state))
+
+
+
 class TapLog:
     """The tap's frames: raw on ``/can/frames`` as they arrive, decoded onto ``/can/<Message>`` in slices.
 
@@ -51,12 +67,13 @@ class TapLog:
     ``step_log`` (the plant process's step-log file) ``read_new_steps`` reads the samples the plant
     recorded since its last call (the orchestrator calls it once a second; the plant writes them a
     second at a time) and ``log_steps`` logs them a few at a time, so a killed run keeps all but its
-    last second or two.
+    last second or two. ``states`` follows the controller state of every TorqueCommand decoded.
     """
 
     def __init__(self, log: RunLog, decoder: Decoder, step_log: Path | None = None) -> None:
         self.log = log
         self.decoder = decoder
+        self.states = AnsweredStates()
         self._pending: deque[tuple[can.Message, str]] = deque()
         self._steps = None if step_log is None else StepLogTail(step_log)
         self._step_rows = np.zeros(0, STEP_DTYPE)
@@ -75,6 +92,8 @@ class TapLog:
             decoded = self.decoder.decode(frame)
             if decoded is not None:
                 self.log.log_decoded(decoded, direction)
+                if decoded.name == "TorqueCommand":
+                    self.states.add(decoded.signals)
             if end_s is not None and time.monotonic() >= end_s:
                 return
 

@@ -64,3 +64,5 @@ def test_the_goal_is_met_only_when_both_loops_converge(capsys):
     assert ("converged: float too short, fixed too short; goal (RMS <= 1 %, float and fixed converge) NOT met: "
             "float too short (2 complete step(s), 3 needed; step 2: step shorter than the 3 s dwell); fixed too short") in out
     assert "goal (RMS <= 1 %, float and fixed converge) met" not in out
+    assert "smallest converging bits {'weight_frac_bits': — (not met at the largest bits swept)}" in out
+    assert "None" not in out

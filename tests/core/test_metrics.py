@@ -208,3 +208,34 @@ def test_bad_input_is_rejected():
         VerdictBasis(0, 2.0)
     with pytest.raises(ValueError, match="torque_limit_nm"):
         VerdictBasis(1.0, float("nan"))
+
+
+def test_a_step_the_controller_did_not_drive_is_not_scored():
+    from firmware_model.interface import ControllerState
+
+    t = np.arange(0.0, 40.0, 0.008)
+    ref = np.where((t // 10.0) % 2 == 0, 0.5, 0.0)
+    tip = np.where(t < 10.0, 0.5 * (1 - np.exp(-t / 0.3)), 0.0)  # from 10 s on the arm rests at 0: the 0.5 -> 0 steps
+    basis = VerdictBasis(2.2, 2.0)
+    unknown = run_metrics(t, tip, ref, np.zeros_like(t), basis)
+    assert unknown.steps[1].settled and unknown.steps[1].settling_time_s == 0.0  # what main printed: "settling 0.0 s"
+    state = np.where(t < 10.0, ControllerState.RUN, ControllerState.FAULT)
+    scored = run_metrics(t, tip, ref, np.zeros_like(t), basis, state)
+    first, *faulted = scored.steps
+    assert not first.reason.startswith("not scored") and first.settling_time_s is not None  # driven: scored
+    for step in faulted:
+        assert not step.settled and step.settling_time_s is None and step.overshoot_pct is None
+        assert step.reason == "not scored: the controller was in FAULT, not RUN, for 10 s of this step"
+    data = scored.as_dict()
+    assert data["settling_time_s"] is None and data["settling_time_s_reason"] == faulted[-1].reason
+    assert data["steps"][3]["overshoot_pct_reason"] == faulted[-1].reason
+    assert scored.verdict == "not converged"
+
+
+def test_an_absent_figure_of_a_scored_step_says_why():
+    t = np.arange(0.0, 10.0, 0.008)
+    data = run_metrics(t, np.zeros_like(t), np.full_like(t, 0.5), np.zeros_like(t), VerdictBasis(2.2, 2.0)).as_dict()
+    assert data["settling_time_s"] is None and data["rise_time_s"] is None
+    assert data["settling_time_s_reason"] == "the tip is outside the 2 % band at the end of the step"
+    assert data["rise_time_s_reason"] == "the tip never reached 90 % of the step"
+    assert "overshoot_pct_reason" not in data
