@@ -84,8 +84,9 @@ def _ms(stats: dict, reason: str | None) -> str:
     return f"p50 {stats['p50'] * 1e3:.3f} / p99 {stats['p99'] * 1e3:.3f} / max {stats['max'] * 1e3:.3f} ms"
 
 
-def _ms_value(seconds: float | None) -> str:
-    return "n/a" if seconds is None else f"{seconds * 1e3:.1f} ms"
+def _ms_value(value_s: float | None) -> str:
+    """A time [s] in ms to 0.1 ms; None as ``— (not reported)``."""
+    return figure(None if value_s is None else value_s * 1e3, ".1f", "ms", "not reported")
 
 
 def _verdict(s: dict) -> str:

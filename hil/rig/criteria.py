@@ -71,7 +71,7 @@ def evaluate(scenario: Scenario, summary: dict[str, Any], plant: dict | None, co
 
 
 def _ms(seconds: float | None) -> str:
-    return "n/a" if seconds is None else f"{seconds * 1e3:.1f} ms"
+    return figure(None if seconds is None else seconds * 1e3, ".1f", "ms", "not reported")
 
 
 def parameter_failures(parameters: dict[str, Any]) -> list[str]:
