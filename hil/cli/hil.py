@@ -95,6 +95,11 @@ def _verdict(s: dict) -> str:
     return ("INVALID: " if s["invalid"] else "FAILED: ") + "; ".join(s["failures"])
 
 
+def _measured(value: object) -> str:
+    """A criterion's measured value as printed; None (nothing measured) as ``—``."""
+    return absent(None) if value is None else str(value)
+
+
 def _tip(s: dict) -> str:
     """The tip line: the reported step's settling and overshoot, the run's RMS error (or why there are none)."""
     m = s["metrics"]
@@ -108,7 +113,7 @@ def _tip(s: dict) -> str:
 def _text(s: dict) -> str:
     m = s["metrics"] or {}
     frames = s["frames"]
-    no_deadlines = s["deadline_misses_reason"]
+    no_deadlines = s.get("deadline_misses_reason")
     lines = [
         f"HIL {s['scenario']}: {s['controller']} controller, {s['timing']} over {s['transport']}, "
         f"{s['duration_s']:g} s simulated",
@@ -126,8 +131,7 @@ def _text(s: dict) -> str:
         f"worst controller loop gap {_ms_value(s['harness']['worst_controller_gap_s'])}, "
         f"watchdog trips they caused {s['harness']['watchdog_trips']})",
         "  criteria:",
-        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {absent(None) if c['measured'] is None else c['measured']} "
-          f"(limit {c['limit']})"
+        *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {_measured(c['measured'])} (limit {c['limit']})"
           for c in s["criteria"]),
         f"  {_verdict(s)}",
         f"  log {s['mcap']}",

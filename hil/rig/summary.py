@@ -5,7 +5,8 @@
 name, limit, measured, passed) and the failures; ``passed`` means every criterion held. The
 controller state of each record comes from the TorqueCommand answering it (the tap's
 ``answered_states``): a step the controller did not drive is not scored (``hil.core.metrics``).
-An absent figure is ``null`` beside a ``<key>_reason`` (``metrics_reason``, ``deadline_misses_reason``).
+An absent figure is ``null`` beside a ``<key>_reason`` (``metrics_reason``, ``deadline_misses_reason``; only
+when it is absent).
 """
 
 from __future__ import annotations
@@ -67,11 +68,9 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "unanswered_samples": int(np.count_nonzero(~steps["answered"])),
         "wall_s": (plant or {}).get("loop_wall_s"),
         "metrics": metrics,
-        "metrics_reason": metrics_reason,
         "lateness_s": {k: lateness.get(k) for k in ("p50", "p99", "max")},
         "roundtrip_s": (plant or {}).get("roundtrip_s", percentiles([])),
         "deadline_misses": lateness.get("deadline_misses"),
-        "deadline_misses_reason": _no_deadlines(scenario, plant, lateness),
         "frames": _frames(plant, controller),
         "faults_injected": _faults_injected(scenario, plant, controller),
         "faults_detected": detected,
@@ -89,6 +88,8 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "resyncs": (controller or {}).get("resyncs", 0),
         "watchdog_rearms": (plant or {}).get("rearms", 0),
     }
+    reasons = {"metrics_reason": metrics_reason, "deadline_misses_reason": _no_deadlines(scenario, plant, lateness)}
+    summary |= {key: reason for key, reason in reasons.items() if reason is not None}
     summary["invalid"] = summary["harness"]["overruns"] > 0
     summary["criteria"], found = evaluate(scenario, summary, plant, controller, tap)
     summary["failures"] = found

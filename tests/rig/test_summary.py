@@ -53,7 +53,7 @@ def test_a_step_the_controller_spent_in_fault_is_not_scored(tmp_path):
     fault_at = round(10.0 / PERIOD_S)
     summary = _summary(tmp_path, [(0, ControllerState.RUN), (fault_at, ControllerState.FAULT)])
     metrics = summary["metrics"]
-    assert [s["reason"].split(":")[0] for s in metrics["steps"]] [1:] == ["not scored"] * 3
+    assert [s["reason"].split(":")[0] for s in metrics["steps"]][1:] == ["not scored"] * 3
     assert metrics["settling_time_s"] is None and not metrics["converged"]
     text = _text(summary | {"mcap": "run.mcap", "report": "run.report.md"})
     assert ("tip: settling — (not scored: the controller was in FAULT, not RUN, for 10 s of this step), overshoot — "
@@ -71,4 +71,5 @@ def test_a_lockstep_summary_names_its_absent_figures(tmp_path):
     assert summary["deadline_misses"] is None and summary["deadline_misses_reason"] == "lock-step run: no deadlines"
     text = _text(summary | {"mcap": "run.mcap", "report": "run.report.md"})
     assert "lateness — (lock-step run: no deadlines), deadline misses — (lock-step run: no deadlines)" in text
+    assert "tip: settling 0.000 s, overshoot 0 %" in text  # to the 8-ms sample
     assert "None" not in text.split("criteria:")[0]
