@@ -56,3 +56,22 @@ def test_a_frame_that_is_not_flexlink_is_logged_raw_only(tmp_path):
         tap.decode_all()
     run = read_run(tmp_path / "t.mcap")
     assert len(run.messages["/can/frames"]) == 1 and not any(t.startswith("/can/") and t != "/can/frames" for t in run.messages)
+
+
+def test_the_controller_state_of_each_answered_sample_is_followed(tmp_path):
+    from firmware_model.interface import ControllerState
+    from hil.rig.summary import states_per_sample
+
+    encoder = Encoder(0)
+    states = [ControllerState.RUN] * 3 + [ControllerState.FAULT] * 2
+    frames = [encoder.encode("TorqueCommand", {"controller_state": int(state), "sample_counter": (65534 + k) % 65536},
+                             timestamp_s=1.7e9 + 0.008 * k) for k, state in enumerate(states)]
+    with RunLog(tmp_path / "t.mcap") as log:
+        tap = TapLog(log, Decoder(0))
+        for frame in frames:
+            tap.add(frame, "rx")
+        tap.decode_all()
+    assert tap.states.changes == [(65534, ControllerState.RUN), (65537, ControllerState.FAULT)]  # unwrapped past 65535
+    per_sample = states_per_sample(tap.states.changes, [65533, 65534, 65536, 65537, 65540])
+    run, fault = ControllerState.RUN, ControllerState.FAULT
+    assert per_sample.tolist() == [-1, run, run, fault, fault]
