@@ -105,9 +105,11 @@ def _tip(s: dict) -> str:
     m = s["metrics"]
     if m is None:
         return f"tip: {absent('not scored: ' + s['metrics_reason'])}"
-    return (f"tip: settling {seconds(m['settling_time_s'], s['period_s'], m.get('settling_time_s_reason'))}, "
-            f"overshoot {figure(m['overshoot_pct'], '.3g', '%', m.get('overshoot_pct_reason'))}, "
-            f"rms error {m['rms_error_rad']:.4g} rad")
+    settling_why, overshoot_why = m.get("settling_time_s_reason"), m.get("overshoot_pct_reason")
+    if settling_why is not None and settling_why == overshoot_why:  # the step was not scored: one reason for both
+        return f"tip: settling {absent(None)}, overshoot {absent(settling_why)}, rms error {m['rms_error_rad']:.4g} rad"
+    return (f"tip: settling {seconds(m['settling_time_s'], s['period_s'], settling_why)}, "
+            f"overshoot {figure(m['overshoot_pct'], '.3g', '%', overshoot_why)}, rms error {m['rms_error_rad']:.4g} rad")
 
 
 def _text(s: dict) -> str:

@@ -56,8 +56,8 @@ def test_a_step_the_controller_spent_in_fault_is_not_scored(tmp_path):
     assert [s["reason"].split(":")[0] for s in metrics["steps"]][1:] == ["not scored"] * 3
     assert metrics["settling_time_s"] is None and not metrics["converged"]
     text = _text(summary | {"mcap": "run.mcap", "report": "run.report.md"})
-    assert ("tip: settling — (not scored: the controller was in FAULT, not RUN, for 10 s of this step), overshoot — "
-            "(not scored: ") in text
+    assert ("tip: settling —, overshoot — (not scored: the controller was in FAULT, not RUN, for 10 s of this step), "
+            "rms error ") in text
     assert "settling 0.0 s" not in text
 
 
