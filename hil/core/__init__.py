@@ -7,5 +7,5 @@ conversions, step metrics and the verdict (``metrics``), plots, progress and JSO
 Imports no other room of ``hil``.
 """
 
-__all__ = ["baseline_design", "configure", "controllers", "errors", "jsonvalue", "lqr", "metrics", "plant",
-           "plots", "progress", "reference", "settings", "trajectory", "tuning_table", "typecheck"]
+__all__ = ["baseline_design", "configure", "controllers", "display", "errors", "jsonvalue", "lqr", "metrics",
+           "plant", "plots", "progress", "reference", "settings", "trajectory", "tuning_table", "typecheck"]
