@@ -93,7 +93,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (FlexlinkError, OSError) as error:
         if args.debug:
             raise
-        print(f"flexlink {args.verb}: error: {describe(error)}", file=sys.stderr)
+        print(f"flexlink {getattr(args, 'error_prefix', args.verb)}: error: {describe(error)}", file=sys.stderr)
         return error.exit_code if isinstance(error, FlexlinkError) else EXIT_FAILED
 
 

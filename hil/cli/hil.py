@@ -1,10 +1,15 @@
-"""``flexlink hil run``: a hardware-in-the-loop run over CAN (plant and controller processes), logged to MCAP."""
+"""``flexlink hil run``: a hardware-in-the-loop run over CAN (plant and controller processes), logged to MCAP;
+``flexlink hil suite``: scenario files and folders as a test suite, with JUnit XML and an HTML report
+(``hil.rig.suite``, ``docs/suite.md``)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import tempfile
+from datetime import datetime
+from pathlib import Path
 
 from hil.can.transport.bus_spec import check_multi_process
 from hil.cli._args import (
@@ -13,20 +18,29 @@ from hil.cli._args import (
     add_out_argument,
     bus_spec_from_args,
     check_out_dir,
+    check_out_file,
     key_file_from_args,
     validating,
 )
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
+from hil.rig.html_report import write_html
+from hil.rig.junit import write_junit
 from hil.rig.live import LiveStatus
+from hil.rig.rigs import AUTO, rig_channels
 from hil.rig.run import default_out_dir, run_hil
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import TIMING_MODES, add_scenario_arguments, scenario_from_args
+from hil.rig.suite import CaseResult, SuiteResult, check_parallel, collect, run_suite
 
 HELP = "hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario"
+SUITE_HELP = ("run scenario files and folders as a test suite, one case per scenario (and per [suite] "
+              "combination), each on a bus of its own; JUnit XML and a self-contained HTML report")
+SUITE_EPILOG = ("exit status: 0 every case passed, 1 a case failed or raised, 3 a case was invalid (harness "
+                "overrun) and none failed, 2 bad arguments or scenarios (checked before anything runs)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``flexlink hil``: the ``run`` sub-command."""
+    """Arguments of ``flexlink hil``: the ``run`` and ``suite`` sub-commands."""
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
     add_bus_arguments(run_parser)
@@ -37,6 +51,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     run_parser.add_argument("--progress", action="store_true",
                             help="always show the live status line on stderr (default: on a terminal)")
+    add_suite_arguments(actions.add_parser("suite", help=SUITE_HELP, description=SUITE_HELP, epilog=SUITE_EPILOG))
+
+
+def add_suite_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``flexlink hil suite``."""
+    parser.add_argument("paths", nargs="+", type=Path, metavar="PATH",
+                        help="scenario file (TOML/JSON) or folder (every *.toml in it, sorted)")
+    parser.add_argument("--junit", type=Path, metavar="FILE", help="write JUnit XML here")
+    parser.add_argument("--html", type=Path, metavar="FILE", help="write the HTML report here (one file)")
+    parser.add_argument("--parallel", type=int, default=1, metavar="N",
+                        help="cases at once, each on its own bus (default 1; real time: 1 unless --allow-shared-cpu)")
+    parser.add_argument("--timing", choices=TIMING_MODES, default="lockstep",
+                        help="timing of every case (default lockstep, the CI case)")
+    parser.add_argument("-k", dest="keyword", metavar="EXPR", help="only the cases whose name contains EXPR "
+                        "(case-insensitive)")
+    parser.add_argument("--duration-s", type=float, help="simulated duration [s] of every case (default: each "
+                        "scenario's own)")
+    add_out_argument(parser, "suite directory, one run directory per case (default runs/<time>-suite)")
+    parser.add_argument("--channels", default=AUTO, metavar="auto|uds|CH[,CH...]",
+                        help="the rigs' buses: auto (vcan0..vcanN-1 when all open, else a UDS broker per case), "
+                             "uds, or one channel per rig, e.g. vcan0,vcan1 (default auto)")
+    parser.add_argument("--allow-shared-cpu", action="store_true",
+                        help="let real-time cases run in parallel (their timing then measures each other's load)")
+    add_key_argument(parser, "without either each case makes a key of its own")
+    parser.add_argument("--json", action="store_true", help="print the results as one JSON object at the end")
+    parser.set_defaults(_run=suite, error_prefix="hil suite")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +110,47 @@ def run(args: argparse.Namespace) -> int:
     if not result.passed:
         raise RunFailed("; ".join(summary["failures"]))
     return 0
+
+
+def suite(args: argparse.Namespace) -> int:
+    """Run the suite (``hil.rig.suite``); every argument and every case is checked before anything runs."""
+    with validating():
+        check_parallel(args.parallel, args.timing, args.allow_shared_cpu)
+        cases = collect(args.paths, args.keyword, timing=args.timing, duration_s=args.duration_s)
+    out = args.out if args.out is not None else Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-suite"
+    check_out_dir(out)
+    check_out_file(args.junit, "--junit")
+    check_out_file(args.html, "--html")
+    key_file = key_file_from_args(args)
+    with tempfile.TemporaryDirectory(prefix="flexlink-rigs-") as sockets, validating():
+        channels = rig_channels(args.channels, min(args.parallel, len(cases)), Path(sockets))
+        result = run_suite(cases, out, channels, args.timing, key_file, None if args.json else _print_case)
+    written = {"junit": args.junit and write_junit(result, args.junit),
+               "html": args.html and write_html(result, args.html)}
+    print(json.dumps(_suite_json(result, written)) if args.json else _suite_text(result, written))
+    return result.exit_code
+
+
+def _print_case(result: CaseResult) -> None:
+    status = {"passed": "PASS", "failed": "FAIL", "invalid": "INVALID", "error": "ERROR"}[result.status]
+    problems = [f"{result.error[0]}: {result.error[1]}"] if result.error is not None else list(result.failures)
+    where = f" ({result.time_s:.1f} s, {result.channel})"
+    print(f"{status:7} {result.case.name}{where}" + (": " + "; ".join(problems) if problems else ""), flush=True)
+
+
+def _suite_text(result: SuiteResult, written: dict[str, Path | None]) -> str:
+    counts = ", ".join(f"{result.count(status)} {status}" for status in ("passed", "failed", "invalid", "error"))
+    lines = [f"suite: {len(result.cases)} cases, {counts} in {result.time_s:.1f} s "
+             f"({result.timing}, parallel {result.parallel})"]
+    return "\n".join(lines + [f"  {role} {path}" for role, path in written.items() if path])
+
+
+def _suite_json(result: SuiteResult, written: dict[str, Path | None]) -> dict:
+    cases = [{"name": c.case.name, "scenario": str(c.case.source), "status": c.status, "time_s": c.time_s,
+              "channel": c.channel, "failures": list(c.failures), "error": c.error and list(c.error[:2]),
+              "mcap": str(c.mcap), "criteria": c.criteria} for c in result.cases]
+    return {"cases": cases, "time_s": result.time_s, "timing": result.timing, "parallel": result.parallel,
+            "exit_code": result.exit_code, **{role: path and str(path) for role, path in written.items()}}
 
 
 def _draw(live: LiveStatus) -> None:

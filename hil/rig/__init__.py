@@ -1,8 +1,9 @@
 """The HIL rig: the orchestrator (``run``), its host and tap, scenarios (``scenarios/*.toml``), pass criteria,
-the planned bus load (``busload``) and a rogue sender for load tests (``rogue``).
+the planned bus load (``busload``), a rogue sender for load tests (``rogue``), and test suites of scenarios
+(``suite``) on rigs of their own (``rigs``) with their JUnit XML (``junit``) and HTML report (``html_report``).
 
 Uses ``hil.can``, ``hil.core``, ``hil.nodes`` and ``hil.logs``.
 """
 
-__all__ = ["busload", "criteria", "deploy", "host", "live", "preflight", "rogue", "run", "scenario",
-           "summary", "tap"]
+__all__ = ["busload", "criteria", "deploy", "host", "html_report", "junit", "live", "preflight", "rigs", "rogue",
+           "run", "scenario", "suite", "summary", "tap"]

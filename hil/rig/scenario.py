@@ -28,6 +28,14 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     name = "learning_rate"  value = 0.05  at = "before_enable"    # a RUNTIME_PARAMETERS field
     name = "q"  value = 2.0  at_s = 10.0                          # timed: disable, write, ParamAck, enable
     name = "reset_weights"  at_s = 15.0                           # ModeCommand reset_weights (no value)
+    [suite]                           # the cases `flexlink hil suite` makes of this file (SuiteGrid)
+    length_m = [0.4, 0.8]             #   beam lengths [m] (BeamParams' range), each once
+    seed = [1, 2]                     #   plant sensor-noise seeds, 0 <= seed < 2**32, each once
+
+A ``[suite]`` table parametrises the scenario for ``flexlink hil suite`` (``hil.rig.suite``): one
+case per combination of its lists (here 4), named ``name[length_m=0.4,seed=1]``, each the file
+with ``[beam] length_m`` / ``[plant] seed`` set to that combination (``suite_cases``). ``flexlink
+hil run`` runs the file's own values and ignores the table (it is checked all the same).
 
 A ``[[parameters]]`` entry without ``at``/``at_s`` is sent before the first enable. The firmware
 takes writes only in INIT/READY, so at a time ``at_s`` the orchestrator's host sends
@@ -50,9 +58,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,13 +89,15 @@ EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id", "recover",
                   "weights_path", "tuned", "drive", "beam", "plant", "controller_settings", "pass", "fault",
-                  "parameters", "bitrate_bps"}
+                  "parameters", "bitrate_bps", "suite"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
 PARAM_RAW_RANGE = (round(message("ParamCommand").get_signal_by_name("param_value").minimum / PARAM_SCALE),
                    round(message("ParamCommand").get_signal_by_name("param_value").maximum / PARAM_SCALE))
 PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults"}
+SEED_LIMIT = 2**32
+"""``[suite] seed`` values are integers 0 <= seed < SEED_LIMIT (numpy's legacy seed range)."""
 
 
 @dataclass(frozen=True)
@@ -167,6 +179,24 @@ class HostCommand:
 
 
 @dataclass(frozen=True)
+class SuiteGrid:
+    """A scenario's ``[suite]`` table: the values its suite cases take, one case per combination.
+
+    length_m: beam lengths [m] (``[beam] length_m`` of each case); empty: the file's own.
+    seed: plant sensor-noise seeds (``[plant] seed`` of each case); empty: the file's own.
+    """
+
+    length_m: tuple[float, ...] = ()
+    seed: tuple[int, ...] = ()
+
+    def combinations(self) -> list[dict[str, float | int]]:
+        """Every combination as ``{field: value}`` in file order (length outermost); ``[{}]`` when empty."""
+        lists = [(name, values) for name, values in (("length_m", self.length_m), ("seed", self.seed)) if values]
+        return [dict(zip([name for name, _ in lists], values)) for values in
+                itertools.product(*(values for _, values in lists))]
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A resolved scenario: simulation settings, timing, link faults, pass criteria, the raw dict."""
 
@@ -181,6 +211,7 @@ class Scenario:
     drive: DriveSettings = DriveSettings()
     recover: bool = False
     bitrate_bps: int = DEFAULT_BITRATE_BPS
+    suite: SuiteGrid = SuiteGrid()
 
     def faults_of(self, node: str) -> tuple[LinkFault, ...]:
         """The link faults on ``node``'s send path."""
@@ -189,6 +220,12 @@ class Scenario:
 
 def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
     """Read a TOML (or JSON) scenario file and apply ``overrides`` (see ``with_overrides``)."""
+    return scenario_from_dict(with_overrides(read_scenario_file(path), **overrides))
+
+
+def read_scenario_file(path: str | Path) -> dict[str, Any]:
+    """The plain dict of a TOML (or JSON) scenario file, ``name`` (the file's stem) and ``duration_s``
+    defaulted; not yet checked (``scenario_from_dict`` does that)."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"scenario file {str(path)!r} does not exist")
@@ -199,7 +236,7 @@ def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
         raise ValueError(f"scenario file {str(path)!r}: {err}") from None
     data.setdefault("name", path.stem)
     data.setdefault("duration_s", DEFAULT_DURATION_S)
-    return scenario_from_dict(with_overrides(data, **overrides))
+    return data
 
 
 def with_overrides(data: dict[str, Any], *, length_m: float | None = None, controller: str | None = None,
@@ -269,7 +306,62 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
         drive=_drive(check_table("scenario drive", data.get("drive", {}))),
         recover=bool(data.get("recover", False)),
         bitrate_bps=bitrate_bps,
+        suite=suite_grid(data.get("suite", {})),
     )
+
+
+def suite_grid(table: Any) -> SuiteGrid:
+    """The checked ``[suite]`` table (``ValueError`` naming the field and its allowed values)."""
+    table = check_table("scenario suite", table)
+    _check_keys("suite", table, {f.name for f in dataclasses.fields(SuiteGrid)})
+    lengths = _suite_list("length_m", table["length_m"], _suite_length) if "length_m" in table else []
+    seeds = _suite_list("seed", table["seed"], _suite_seed) if "seed" in table else []
+    return SuiteGrid(length_m=tuple(float(v) for v in lengths), seed=tuple(seeds))
+
+
+def _suite_list(name: str, values: Any, check: Callable[[str, Any], None]) -> list[Any]:
+    """``[suite] name``: a non-empty list of distinct values, each passed through ``check``."""
+    if not isinstance(values, list) or not values:
+        raise ValueError(f"scenario suite.{name} = {values!r} is not allowed; it must be a non-empty list")
+    for index, value in enumerate(values):
+        check(f"scenario suite.{name}[{index}]", value)
+    if len(set(values)) != len(values):
+        raise ValueError(f"scenario suite.{name} = {values!r} lists a value twice; each case must differ")
+    return values
+
+
+def _suite_length(where: str, value: Any) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        raise ValueError(f"{where} = {value!r} has the wrong type; it must be a number [m]")
+    try:
+        BeamParams().with_length(float(value))
+    except ValueError as err:
+        raise ValueError(f"{where} = {value!r} is out of range: {err}") from None
+
+
+def _suite_seed(where: str, value: Any) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < SEED_LIMIT:
+        raise ValueError(f"{where} = {value!r} is out of range; allowed an integer 0 <= seed < 2**32")
+
+
+def suite_cases(data: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """The concrete scenarios ``(name, data)`` a scenario dict stands for in a suite (``SuiteGrid``):
+    the dict itself without ``[suite]``, once per combination, named ``name[length_m=0.4,seed=1]``
+    (just ``name`` without a ``[suite]`` table), with ``[beam] length_m`` / ``[plant] seed`` set."""
+    base = {k: v for k, v in json.loads(json.dumps(data)).items() if k != "suite"}
+    name = str(base.get("name", "unnamed"))
+    cases = []
+    for combination in suite_grid(data.get("suite", {})).combinations():
+        case = json.loads(json.dumps(base))
+        if "length_m" in combination:
+            case.setdefault("beam", {})["length_m"] = combination["length_m"]
+        if "seed" in combination:
+            case.setdefault("plant", {})["seed"] = combination["seed"]
+        label = ",".join(f"{field}={value:g}" if isinstance(value, float) else f"{field}={value}"
+                         for field, value in combination.items())
+        case["name"] = f"{name}[{label}]" if label else name
+        cases.append((case["name"], case))
+    return cases
 
 
 def _drive(table: dict[str, Any]) -> DriveSettings:
