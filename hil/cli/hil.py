@@ -66,7 +66,7 @@ def add_suite_arguments(parser: argparse.ArgumentParser) -> None:
                         help="timing of every case (default lockstep, the CI case)")
     parser.add_argument("-k", dest="keyword", metavar="EXPR", help="only the cases whose name contains EXPR "
                         "(case-insensitive)")
-    parser.add_argument("--duration-s", type=float, help="simulated duration [s] of every case (default: each "
+    parser.add_argument("--duration-s", type=float, metavar="S", help="simulated duration [s] of every case (default: each "
                         "scenario's own)")
     add_out_argument(parser, "suite directory, one run directory per case (default runs/<time>-suite)")
     parser.add_argument("--channels", default=AUTO, metavar="auto|uds|CH[,CH...]",
