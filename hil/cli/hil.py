@@ -122,8 +122,9 @@ def suite(args: argparse.Namespace) -> int:
     check_out_file(args.junit, "--junit")
     check_out_file(args.html, "--html")
     key_file = key_file_from_args(args)
-    with tempfile.TemporaryDirectory(prefix="flexlink-rigs-") as sockets, validating():
-        channels = rig_channels(args.channels, min(args.parallel, len(cases)), Path(sockets))
+    with tempfile.TemporaryDirectory(prefix="flexlink-rigs-") as sockets:
+        with validating():
+            channels = rig_channels(args.channels, min(args.parallel, len(cases)), Path(sockets))
         result = run_suite(cases, out, channels, args.timing, key_file, None if args.json else _print_case)
     written = {"junit": args.junit and write_junit(result, args.junit),
                "html": args.html and write_html(result, args.html)}

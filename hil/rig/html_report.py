@@ -18,6 +18,7 @@ import base64
 import html
 import os
 from pathlib import Path
+from urllib.parse import quote
 
 from hil.rig.suite import STATUSES, CaseResult, SuiteResult
 
@@ -52,7 +53,7 @@ def write_html(result: SuiteResult, path: Path) -> Path:
 
 def relative(path: Path, start: Path) -> str:
     """``path`` relative to the directory ``start`` (``..`` where needed), ``/``-separated and URL-safe."""
-    return "/".join(html.escape(part) for part in Path(os.path.relpath(path.absolute(), start)).parts)
+    return "/".join(quote(part) for part in Path(os.path.relpath(path.absolute(), start)).parts)
 
 
 def _header(result: SuiteResult) -> str:

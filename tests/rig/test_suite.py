@@ -35,9 +35,11 @@ timing = "lockstep"
 require_converged = false
 """
 SAMPLE_TOPICS = ("/plant/truth", "/can/SensorFrame", "/can/TorqueCommand", "/can/PlantTruthAngles",
-                 "/can/PlantTruthModal", "/can/TelemetryCost", "/can/TelemetryStatus", "/can/ModeCommand",
-                 "/can/ParamAck", "/can/Setpoint")
+                 "/can/PlantTruthModal", "/can/ModeCommand", "/can/ParamAck", "/can/Setpoint")
 """Topics paced by the plant's samples: identical, message for message, in every lock-step run of a case."""
+WALL_CLOCK_TOPICS = {"/can/HeartbeatController", "/can/HeartbeatPlant", "/can/SecOcAuth", "/can/TelemetryCost",
+                     "/can/TelemetryStatus", "/can/TelemetryTiming", "/can/frames", "/timing"}
+"""Topics whose content follows the wall clock or the run's own key (see the test's docstring)."""
 WALL_CLOCK = {"timestamp_s"}
 """Fields of the wall clock (tap receive time)."""
 FOREIGN_ID = 0x7E0
@@ -174,10 +176,13 @@ def _decoded(mcap: Path) -> dict[str, list[dict]]:
 
 def test_parallel_2_gives_the_verdicts_and_messages_of_parallel_1(suite_parallel_1, suite_parallel_2):
     """The same lock-step cases on two rigs at once and one after the other: the same criteria outcomes
-    and, topic by topic, the same decoded messages on every sample-paced topic. What may differ is
-    of the wall clock: tap timestamps, heartbeats (sent every 100 ms of wall time: their count and
-    uptime), ``/timing`` (round trip, lateness), TelemetryTiming's step time, SecOcAuth and raw
-    ``/can/frames`` (the MACs of each run's own ephemeral key, the heartbeats)."""
+    and, topic by topic, the same decoded messages on every sample-paced topic (the closed loop bit for
+    bit). What differs is of the wall clock or of the run's key: tap timestamps; heartbeats (every
+    100 ms of wall time: count, uptime, state); ``/timing`` (round trip); SecOcAuth MACs (each run's
+    ephemeral key); the raw ``/can/frames`` (all of these); and TelemetryCost/Status/Timing — the
+    controller node sends a step's telemetry deferred, reading the controller's cost, weight checksum
+    and saturation count when it sends, so when the next sample has been stepped by then they are
+    that sample's (and step time is wall time)."""
     one = {c.case.name: c for c in suite_parallel_1[0].cases}
     two = {c.case.name: c for c in suite_parallel_2[0].cases}
     for name in ("lockstep_a", "lockstep_b"):
@@ -185,15 +190,11 @@ def test_parallel_2_gives_the_verdicts_and_messages_of_parallel_1(suite_parallel
         assert [(c["name"], c["passed"]) for c in one[name].criteria] == \
                [(c["name"], c["passed"]) for c in two[name].criteria]
         first, second = _decoded(one[name].mcap), _decoded(two[name].mcap)
+        assert set(first) == set(second)
+        assert {topic for topic in first if first[topic] != second[topic]} <= WALL_CLOCK_TOPICS
         for topic in SAMPLE_TOPICS:
             assert first[topic] == second[topic], (name, topic)
-        assert len(first["/plant/truth"]) == 250
-        assert _without(first["/can/TelemetryTiming"], "step_time_us") == \
-               _without(second["/can/TelemetryTiming"], "step_time_us")
-
-
-def _without(messages: list[dict], field: str) -> list[dict]:
-    return [{k: v for k, v in m.items() if k != field} for m in messages]
+        assert len(first["/plant/truth"]) == len(first["/can/TelemetryCost"]) == 250
 
 
 def _flood(channel: str, done: threading.Event) -> None:
