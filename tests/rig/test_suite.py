@@ -42,9 +42,9 @@ WALL_CLOCK_TOPICS = {"/can/HeartbeatController", "/can/HeartbeatPlant", "/can/Se
 """Topics whose content follows the wall clock or the run's own key (see the test's docstring)."""
 WALL_CLOCK = {"timestamp_s"}
 """Fields of the wall clock (tap receive time)."""
-VM_DURATION_S = 8.0
+VM_DURATION_S = 20.0
 """The vcan cases run longer in the VM: a lock-step run's wall budget is 30 s + 10 x its duration, and the VM's
-one CPU starts four node processes at once over hostfs (in 2-s cases they had not sent a frame within it)."""
+one CPU starts four node processes at once over hostfs (on a loaded host 50 to over 110 s before the first frame)."""
 VM_ALLOWED_FAILURES = frozenset({"the run did not finish in time"})
 """On a loaded host the VM's one CPU takes about 60 ms per lock-step sample of two cases at once: the runs
 outlast their wall budget. Every other criterion must hold; the bus separation does not depend on the budget."""
