@@ -33,7 +33,8 @@ from hil.rig.run import default_out_dir, run_hil
 from hil.rig.scenario import TIMING_MODES, add_scenario_arguments, scenario_from_args
 from hil.rig.suite import CaseResult, SuiteResult, check_parallel, collect, run_suite
 
-HELP = "hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario"
+HELP = ("hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario; "
+        "'suite' runs scenario files as test cases (JUnit XML, HTML report)")
 SUITE_HELP = ("run scenario files and folders as a test suite, one case per scenario (and per [suite] "
               "combination), each on a bus of its own; JUnit XML and a self-contained HTML report")
 SUITE_EPILOG = ("exit status: 0 every case passed, 1 a case failed or raised, 3 a case was invalid (harness "

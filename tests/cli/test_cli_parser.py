@@ -47,7 +47,7 @@ def test_several_mistyped_options_each_get_their_suggestion(capsys) -> None:
 
 @pytest.mark.parametrize("argv, prog, error", [
     (["sym"], "flexlink", "argument VERB: invalid choice: 'sym'; did you mean sim? (choose from 'analyze', "),
-    (["hil", "rnu"], "flexlink hil", "argument ACTION: invalid choice: 'rnu'; did you mean run? (choose from 'run')"),
+    (["hil", "rnu"], "flexlink hil", "argument ACTION: invalid choice: 'rnu'; did you mean run? (choose from 'run', 'suite')"),
     (["deploy", "chek"], "flexlink deploy", "argument ACTION: invalid choice: 'chek'; did you mean check? "),
     (["hil", "run", "--timing", "lockstp"], "flexlink hil run",
      "argument --timing: invalid choice: 'lockstp'; did you mean lockstep? (choose from 'realtime', 'lockstep')"),
