@@ -57,6 +57,8 @@ import can
 import numpy as np
 
 from firmware_model.interface import Command, ControllerState
+from hil.can.contract import HEARTBEAT_PERIOD_S, NodeState
+from hil.can.e2e import COUNTER_MODULUS
 from hil.can.fault_injection import SendPath
 from hil.can.protocol import (
     BASE_ID_MASK,
@@ -77,12 +79,10 @@ from hil.nodes.timing import SPIN_MARGIN_S, Distribution, LatenessStats, scaled_
 PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")
 WATCHDOG_TIMEOUT_S = 0.05
 SETPOINT_PERIOD_S = 0.1
-HEARTBEAT_PERIOD_S = 0.1
 TRUTH_LIMIT_RAD = 8.388607
 LOCKSTEP_TORQUE_TIMEOUT_S = 0.5
 REALTIME_START_DELAY_S = 0.005
 SENSOR_BASE_IDS = (frame_id("SensorFrame"), frame_id("SensorStrain"))
-COUNTER_MODULUS = 16
 EPS_S = 1e-9
 MODAL_MIN_PERIOD_S = 0.008
 """PlantTruthModal frames go out at most this often (every sample at 8 ms, every 8th at 1 ms)."""
@@ -91,12 +91,6 @@ MODAL_MIN_PERIOD_S = 0.008
 def truth_decimation(period_s: float) -> int:
     """Samples per set of PlantTruthModal frames: smallest n with ``n * period_s >= MODAL_MIN_PERIOD_S``."""
     return max(1, math.ceil(MODAL_MIN_PERIOD_S / period_s - 1e-9))
-
-
-class NodeState:
-    """HeartbeatPlant node_state values (the DBC's INIT/READY/RUN/FAULT)."""
-
-    INIT, RUN, FAULT = 0, 2, 3
 
 
 class PlantNode:
@@ -163,7 +157,7 @@ class PlantNode:
         return self._awaiting and not self.tripped
 
     @property
-    def node_state(self) -> int:
+    def node_state(self) -> NodeState:
         """HeartbeatPlant node_state: INIT before the first sample, RUN, FAULT once the watchdog tripped."""
         if self.tripped:
             return NodeState.FAULT
@@ -177,7 +171,7 @@ class PlantNode:
     @property
     def ready_to_sample(self) -> bool:
         """True once the controller reports RUN (a drive profile adds its own enable condition)."""
-        return self.controller_state == int(ControllerState.RUN)
+        return self.controller_state == NodeState.RUN
 
     def begin_sample(self, now_s: float, lateness_s: float | None = None) -> list[can.Message]:
         """Sample the sensors at the current plant time; the frames to send for this sample.
@@ -233,7 +227,7 @@ class PlantNode:
             self.stale_torque += 1
             return []
         q15 = int(decoded.signals["torque_q15"])
-        if decoded.signals["controller_state"] != ControllerState.RUN:
+        if decoded.signals["controller_state"] != NodeState.RUN:
             self.torque_outside_run += q15 != 0
             q15 = 0
         self._applied = (counter, decoded.data)
@@ -261,7 +255,7 @@ class PlantNode:
         """Re-arm a tripped watchdog once the controller went through a non-RUN state back to RUN."""
         if not self.tripped:
             return
-        if self.controller_state != int(ControllerState.RUN):
+        if self.controller_state != NodeState.RUN:
             self._rearm_seen_stop = True
         elif self._rearm_seen_stop:
             self.tripped = self._rearm_seen_stop = False
@@ -385,7 +379,7 @@ class PlantNode:
         t = self.time_s
         self._next_heartbeat_s = t + HEARTBEAT_PERIOD_S
         return self.encoder.encode("HeartbeatPlant", {
-            "node_state": self.node_state, "protocol_version": PROTOCOL_VERSION,
+            "node_state": int(self.node_state), "protocol_version": PROTOCOL_VERSION,
             "uptime_ms": round(t * 1e3) & 0xFFFFFFFF,
         }, timestamp_s=now_s)
 

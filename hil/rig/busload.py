@@ -12,11 +12,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from hil.can.contract import HEARTBEAT_PERIOD_S
 from hil.can.secoc import sensor_auth_every
 from hil.core.settings import SimSettings
-from hil.nodes.controller_node import HEARTBEAT_PERIOD_S as CONTROLLER_HEARTBEAT_S
 from hil.nodes.controller_node import telemetry_decimation
-from hil.nodes.plant_node import HEARTBEAT_PERIOD_S as PLANT_HEARTBEAT_S
 from hil.nodes.plant_node import SETPOINT_PERIOD_S, truth_decimation
 
 CAN_CRC15_POLY = 0x4599
@@ -96,7 +95,7 @@ def planned_load(settings: SimSettings, bitrate_bps: int) -> PlannedLoad:
                   + settings.plant.beam.n_modes / truth_decimation(period_s)
                   + TELEMETRY_FRAMES / telemetry_decimation(period_s))
     setpoints = 1 / SETPOINT_PERIOD_S + SETPOINT_CHANGES_PER_S
-    events = 1 / CONTROLLER_HEARTBEAT_S + 1 / PLANT_HEARTBEAT_S + 2 * setpoints  # each Setpoint with its SecOcAuth
+    events = 2 / HEARTBEAT_PERIOD_S + 2 * setpoints  # both heartbeats; each Setpoint with its SecOcAuth
     frames_per_s = per_sample / period_s + events
     return PlannedLoad(frames_per_s, frames_per_s * WORST_FRAME_BITS, bitrate_bps)
 

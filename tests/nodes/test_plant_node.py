@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from flexsim.faults import Fault
+from hil.can.contract import NodeState
 from hil.can.protocol import Decoder, Encoder
 from hil.can.secoc import Key
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import parse_reference
-from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, NodeState, PlantNode
+from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
 
 KEY = Key(bytes(range(16)))
 

@@ -48,6 +48,7 @@ from importlib.resources import files
 import can
 import canopen
 
+from hil.can.contract import HEARTBEAT_PERIOD_S, SYNC_COUNTER_MODULUS
 from hil.can.fault_injection import SendPath
 from hil.can.protocol import receive_filters
 from hil.can.secoc import Key
@@ -57,12 +58,11 @@ from hil.core.trajectory import Q15_ONE
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.cia402 import torque_nm_of_permille
-from hil.nodes.plant_node import HEARTBEAT_PERIOD_S, WATCHDOG_TIMEOUT_S, PlantNode
+from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
 from hil.nodes.step_log import StepLog
 from hil.nodes.timing import LatenessStats
 
 EDS_PATH = str(files("hil.nodes.drives") / "flexlink_cia402.eds")
-GAUGE_COUNTER_MODULUS = 256
 EMCY_OVER_CURRENT = 0x2310
 EMCY_RPDO_TIMEOUT = 0x8250
 EMCY_COMMUNICATION = 0x8100
@@ -318,7 +318,7 @@ class EmulatedCiA402Plant(PlantNode):
 
     def _on_sync(self, counter: int | None, now_s: float) -> list[can.Message]:
         self.gauge_syncs += 1
-        self.sync_counter = (self.gauge_syncs % GAUGE_COUNTER_MODULUS) if counter is None else counter
+        self.sync_counter = (self.gauge_syncs % SYNC_COUNTER_MODULUS) if counter is None else counter
         if self.nmt_state != cia301.STATE_OPERATIONAL:
             return [self._gauge_frame(self._last_strain, now_s)]
         self._last_sync_s = now_s

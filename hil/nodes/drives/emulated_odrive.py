@@ -23,6 +23,7 @@ import struct
 
 import can
 
+from hil.can.contract import SYNC_COUNTER_MODULUS
 from hil.can.protocol import receive_filters
 from hil.can.secoc import Key
 from hil.core.plant import Plant, SensorSample
@@ -32,7 +33,6 @@ from hil.nodes.drives import cansimple
 from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
 from hil.nodes.step_log import StepLog
 
-GAUGE_COUNTER_MODULUS = 256
 FIRMWARE_VERSION = (0, 6, 10)
 """The firmware the emulation answers Get_Version with (the CANSimple layout it speaks)."""
 
@@ -151,7 +151,7 @@ class EmulatedODrivePlant(PlantNode):
         estimates = cansimple.encoder_estimates(self.odrive_node_id, counts / cpr, velocity, now_s)
         strain = (*sample.strain_adc, 0)[:2]
         gauge = self.encoder.encode("GaugeFrame", {
-            "sync_counter": self.estimates_sent % GAUGE_COUNTER_MODULUS, "strain_adc_0": strain[0],
+            "sync_counter": self.estimates_sent % SYNC_COUNTER_MODULUS, "strain_adc_0": strain[0],
             "strain_adc_1": strain[1], "strain_fault": 0}, timestamp_s=now_s)
         self.estimates_sent += 1
         return [estimates, gauge]
