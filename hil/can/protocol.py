@@ -83,6 +83,12 @@ def frame_id(name: str, node_id: int = 0) -> int:
     return message(name).frame_id + node_id
 
 
+def messages_between(sender: str, receiver: str) -> tuple[str, ...]:
+    """Names of the messages ``sender`` sends and ``receiver`` reads (the DBC's senders and signal receivers), in DBC order."""
+    return tuple(m.name for m in database().messages
+                 if sender in m.senders and any(receiver in s.receivers for s in m.signals))
+
+
 def receive_filters(names: Iterable[str], node_id: int = 0) -> list[dict[str, int | bool]]:
     """python-can ``can_filters`` passing exactly the (standard-format) ids of messages ``names`` of ``node_id``.
 
@@ -249,6 +255,11 @@ class DecodedFrame:
     data: bytes
     signals: Signals
     out_of_range: tuple[str, ...] = ()
+
+    def raw(self) -> can.Message:
+        """The frame as it came off the bus (id, bytes and timestamp: what a MAC covers)."""
+        return can.Message(arbitration_id=self.arbitration_id, data=self.data, is_extended_id=False,
+                           timestamp=self.timestamp_s)
 
     def physical(self) -> Signals:
         """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction)."""

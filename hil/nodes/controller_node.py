@@ -3,55 +3,63 @@
 ``ControllerNode`` is the pure core (frames in, frames out, time passed in, no I/O), the role
 of the MCU's CAN receive interrupt feeding its control task:
 
-- ``on_frame(frame, now_s)`` checks every frame with the protocol ``Decoder`` (id, length,
-  E2E CRC and rolling counter; foreign, malformed and stale frames are counted and dropped).
-  A complete sensor sample (SensorFrame, plus SensorStrain when the controller reads more than
-  one gauge, both with the same counter) is turned into a ``Measurement`` with the last
-  setpoint, ``controller.step()`` runs and the answer is one TorqueCommand carrying the
-  sample counter it answers. Setpoint frames update the setpoint, ModeCommand frames call
-  enable/disable/learning/reset. ParamCommand (``controller.set_parameter``) and ModeCommand
-  reset_weights (``controller.reset_weights``) are answered at once with a ParamAck: accepted
-  (applied before the next sample), refused (a parameter write outside INIT/READY, a weight
-  reset in RUN, nothing to reset) or invalid (unknown id, value outside ``ControllerConfig``'s
-  range, not a parameter of this controller); refused and invalid ones change nothing and
-  are counted in ``param_refused`` (and ``refused``), accepted ones in ``param_accepted``.
-- ``poll(now_s)`` does the periodic work: the sensor timeout (no sample for
+- ``on_frame(frame, now_s)``: a frame of the drive profile goes to the node's ``drive``
+  (``hil.nodes.drives.base.DriveLink``; default the ``flexlink`` profile's own sensor frames,
+  ``hil.nodes.drives.flexlink``), which answers with a ``LinkEvent``. A complete sample is turned
+  into a ``Measurement`` with the last setpoint, ``controller.step()`` runs and the answer is the
+  drive's torque frames (none for flexlink) and one TorqueCommand carrying the sample counter it
+  answers. Every other frame is checked by the protocol ``Decoder`` (id, length, E2E CRC and
+  rolling counter; foreign, malformed and stale frames are counted and dropped) and dispatched
+  through a table built from the DBC: the host's messages (the DBC's Host -> Controller ones). Setpoint,
+  ModeCommand and ParamCommand wait for their SecOcAuth; authenticated, Setpoint frames update the
+  setpoint, ModeCommand frames call enable/disable/learning/reset. ParamCommand
+  (``controller.set_parameter``) and ModeCommand reset_weights (``controller.reset_weights``) are
+  answered at once with a ParamAck: accepted (applied before the next sample), refused (a parameter
+  write outside INIT/READY, a weight reset in RUN, nothing to reset) or invalid (unknown id, value
+  outside ``ControllerConfig``'s range, not a parameter of this controller); refused and invalid ones
+  change nothing and are counted in ``param_refused`` (and ``refused``), accepted ones in
+  ``param_accepted``.
+- ``poll(now_s)`` does the periodic work: the sensor timeout (no fresh sample for
   ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``), the telemetry of
   the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first; sent
-  for every ``telemetry_every``-th step, ``telemetry_decimation``) and the heartbeat every
-  ``HEARTBEAT_PERIOD_S`` (at once after a state change).
+  for every ``telemetry_every``-th step, ``telemetry_decimation``), the drive's periodic frames
+  and the heartbeat every ``HEARTBEAT_PERIOD_S`` (at once after a state change).
 
-The sensor -> step -> torque path keeps to what the answer needs: a handler table built once
+The sensor -> step -> torque path keeps to what the answer needs: handler tables built once
 (no name formatting per frame), nothing appended per step (the step time waits in one slot
 for the deferred telemetry, which records it), no telemetry read. ``receive_filters`` are the
 ids the node consumes; the I/O loop opens its bus with them, so nothing else wakes it.
 
-The decoder accepts only the controller's own messages, so PlantTruth* frames are ignored:
-the controller never reads plant truth. ``now_s`` is on the clock of the frame timestamps
+The decoder accepts only the host's messages and the drive profile's, so PlantTruth* frames are
+ignored: the controller never reads plant truth. ``now_s`` is on the clock of the frame timestamps
 (``time.time()`` for SocketCAN and the UDS broker). ``run_controller`` is the I/O loop.
 
-With a ``drive`` (a ``hil.nodes.drives.base.DriveLink``, e.g. the ``odrive`` profile) the hub
-position comes from the drive's own feedback frames and the strain from the gauge node's
-GaugeFrame, paired by their trigger counter (``GaugePairing``); the torque goes out in the
-drive's protocol (plus a TorqueCommand as the run's record). Enable/disable also enable/disable
-the drive; a drive-reported fault in RUN disables the controller (``drive_faults``), and a
-controller FAULT (e.g. the sensor timeout when the gauge node is silent) disables the drive.
-In a lock-step run the wall time between samples means nothing, so the node is built with
-``LOCKSTEP_SENSOR_TIMEOUT_S`` (only a stalled plant trips it there).
+Enable/disable also enable/disable the drive; a drive-reported fault in RUN disables the
+controller (``drive_faults``), and a controller FAULT (the sensor timeout, an untrusted sample)
+disables the drive. In a lock-step run the wall time between samples means nothing, so the node
+is built with ``LOCKSTEP_SENSOR_TIMEOUT_S`` (only a stalled plant trips it there).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import can
 
-from firmware_model.interface import Command, Controller, ControllerState, FaultCode, Measurement
-from hil.can.contract import PARAM_NAMES, PARAM_SCALE, AckRequest, AckResult, ModeCode
+from firmware_model.interface import Command, Controller, ControllerState, Measurement
+from hil.can.contract import (
+    HEARTBEAT_PERIOD_S,
+    PARAM_NAMES,
+    PARAM_SCALE,
+    AckRequest,
+    AckResult,
+    FaultCode,
+    ModeCode,
+    NodeState,
+)
 from hil.can.fault_injection import SendPath
 from hil.can.protocol import (
     PROTOCOL_VERSION,
@@ -59,30 +67,26 @@ from hil.can.protocol import (
     DecodedFrame,
     Decoder,
     Encoder,
-    SampleCounterTracker,
     codec,
-    frame_id,
+    messages_between,
     receive_filters,
 )
-from hil.can.secoc import SECURED, Key, SecOcReceiver, sensor_auth_every
+from hil.can.secoc import AUTH_MESSAGE, SECURED, Key, SecOcReceiver
 from hil.core.trajectory import torque_nm_of
-from hil.nodes.drives.base import DriveLink, DriveSample, GaugePairing, GaugeSample
+from hil.nodes.drives.base import DriveLink, LinkEvent, NodeContext, Sample
+from hil.nodes.drives.flexlink import FlexlinkLink
 from hil.nodes.timing import Distribution
 
-CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand", "HeartbeatPlant",
-                      "SecOcAuth")
-DRIVE_PROFILE_ACCEPTS = ("GaugeFrame", "Setpoint", "ModeCommand", "ParamCommand", "SecOcAuth")
+HOST_MESSAGES = messages_between("Host", "Controller")
+"""The host's messages the controller reads (ModeCommand, Setpoint, ParamCommand, SecOcAuth)."""
 MODE_EXPECTED = {ModeCode.ENABLE: (ControllerState.RUN,), ModeCode.DISABLE: (ControllerState.INIT, ControllerState.READY),
                  ModeCode.RESET: (ControllerState.INIT, ControllerState.READY)}
 """The states a ModeCommand must leave the controller in to be answered *accepted* (others: any state)."""
-HEARTBEAT_PERIOD_S = 0.1
 LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 """Sensor timeout on the wall clock in lock-step runs, where wall time between samples is arbitrary."""
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
-SENSOR_FAULT_BITS = 0x30
-"""SensorFrame byte 1 bits 4, 5: encoder_fault, strain_fault (DBC start bits 12, 13)."""
 TELEMETRY_DEFER_MAX_S = 0.0005
 TELEMETRY_MIN_PERIOD_S = 0.008
 """Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
@@ -95,14 +99,14 @@ def telemetry_decimation(period_s: float) -> int:
 
 @dataclass
 class ControllerNodeStats:
-    """What the node saw besides the frame counters: steps, timeouts, host commands.
+    """What the node saw besides the frame counters and its drive link's ``LinkStats``.
 
+    steps: controller steps. sensor_timeouts: sensor timeouts in RUN.
     refused: host commands not carried out (unknown ModeCommand codes and ``param_refused``).
     param_accepted / param_refused: ParamCommand and reset_weights commands applied / not.
     mode_accepted / mode_refused: other ModeCommands that left the controller in the state asked for / not.
-    sensor_conflicts: second senders seen on the sensor ids (E2E ``conflicting``) -> FAULT.
-    sensor_auth_failures: SecOcAuth of a sensor sample that authenticated nothing -> FAULT.
-    sensor_faults: samples whose SensorFrame carried encoder_fault or strain_fault (not stepped).
+    drive_faults: drive-reported faults in RUN (the controller disabled).
+    step_time_s: ``controller.step()`` durations [s]. harness_overruns, worst_gap_s: ``note_gap``.
     """
 
     steps: int = 0
@@ -112,10 +116,6 @@ class ControllerNodeStats:
     param_refused: int = 0
     mode_accepted: int = 0
     mode_refused: int = 0
-    sensor_conflicts: int = 0
-    sensor_auth_failures: int = 0
-    sensor_faults: int = 0
-    incomplete_samples: int = 0
     drive_faults: int = 0
     step_time_s: Distribution = field(default_factory=Distribution)
     harness_overruns: int = 0
@@ -128,137 +128,66 @@ class ControllerNode:
     def __init__(self, controller: Controller, node_id: int = 0, *, key: Key | None,
                  sensor_timeout_s: float | None = None, max_age_s: float | None = None,
                  clock: Callable[[], float] = time.perf_counter, drive: DriveLink | None = None) -> None:
+        """``drive``: the drive profile's link (default a ``FlexlinkLink``); ``key``: the SecOC key (None
+        trusts every MAC, for an offline replay only); ``max_age_s``: frames older than this at their
+        check are stale [s]; ``clock``: times ``controller.step()`` [s]."""
         config = controller.config
-        if drive is not None and config.gauge_count > 2:
-            raise ValueError(f"gauge_count = {config.gauge_count} is not allowed with a drive profile; "
-                             "the GaugeFrame carries 1 <= gauge_count <= 2")
-        self.drive = drive
-        self.pairing = GaugePairing()
+        self.drive = drive or FlexlinkLink()
         self.controller = controller
-        self.gauge_count = config.gauge_count
         self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
         self.encoder = Encoder(node_id)
-        self.accepts = CONTROLLER_ACCEPTS if drive is None else DRIVE_PROFILE_ACCEPTS
+        self.accepts = HOST_MESSAGES + self.drive.messages
         self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s)
         self.node_id = node_id
         self.telemetry_every = telemetry_decimation(config.period_s)
         self.secoc = SecOcReceiver(key)
-        self.auth_every = sensor_auth_every(config.period_s)
+        self.drive.attach(NodeContext(node_id, self.decoder, self.secoc, config.gauge_count, config.period_s))
         self.stats = ControllerNodeStats()
         self.state = ControllerState.INIT
         self.learning_enabled = bool(config.learning_enabled)
         self.setpoint_counts = 0
         self.last_encoder_counts: int | None = None
         self._clock = clock
-        self._samples = SampleCounterTracker()
-        self._period_ms = config.period_s * 1e3
-        self.resync_pending = False
-        self.resyncs = 0
-        self._sensor: DecodedFrame | None = None
         self._last_sensor_s: float | None = None
         self._pending_telemetry: tuple[int, float] | None = None
         self._next_heartbeat_s: float | None = None
         self._start_s: float | None = None
-        self._handlers = {name: getattr(self, f"_on_{name}") for name in self.accepts}
-        self._secured = {"ModeCommand": self._apply_mode, "ParamCommand": self._apply_param,
-                         "Setpoint": self._apply_setpoint, "SensorFrame": self._sensor_authenticated}
-        self._sensor_ids = {frame_id(name, node_id) for name in ("SensorFrame", "SensorStrain")}
+        self._handlers = {name: self._on_secured for name in HOST_MESSAGES if name in SECURED}
+        self._handlers[AUTH_MESSAGE] = self._on_auth
+        self._apply = {"ModeCommand": self._apply_mode, "ParamCommand": self._apply_param,
+                       "Setpoint": self._apply_setpoint}
+        self._link_secured = {SECURED[name] for name in self.drive.secured}
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
-        """python-can ``can_filters`` of the ids this node consumes (SensorStrain only with > 1 gauge;
-        with a drive profile also the drive's own ids)."""
-        names = [n for n in self.accepts if n != "SensorStrain" or self.gauge_count > 1]
-        drive_filters = [] if self.drive is None else self.drive.receive_filters()
-        return receive_filters(names, self.node_id) + drive_filters
+        """python-can ``can_filters`` of the ids this node consumes: the host's messages and the drive link's."""
+        return receive_filters(HOST_MESSAGES, self.node_id) + self.drive.receive_filters()
 
     # -- receive path ---------------------------------------------------------------------
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """Handle one received frame; returns the frames to send at once (a torque command or nothing)."""
         self._start(now_s)
-        if self.drive is not None and self.drive.owns(frame):
-            return self._on_drive_frame(frame, now_s)
-        conflicting = self.decoder.counters.conflicting
+        if self.drive.owns(frame):
+            event = self.drive.on_frame(frame, now_s)
+            return self._check_drive_fault(now_s) + self._on_event(event, now_s)
         decoded = self.decoder.decode(frame, now_s)
-        if decoded is None:
-            if self.decoder.counters.conflicting != conflicting and frame.arbitration_id in self._sensor_ids:
-                self.stats.sensor_conflicts += 1
-                return self._sensor_fault(now_s)
-            return []
-        return self._handlers[decoded.name](decoded, now_s)
+        return [] if decoded is None else self._handlers[decoded.name](decoded, now_s)
+
+    def _on_event(self, event: LinkEvent, now_s: float) -> list[can.Message]:
+        """What the drive link made of a frame: a sample to step on, a fresh sensor, or an untrusted one."""
+        if event.untrusted:
+            return self._sensor_fault(now_s)
+        if event.fresh:
+            self._last_sensor_s = now_s
+        return [] if event.sample is None else self._step(event.sample, now_s)
 
     def _sensor_fault(self, now_s: float) -> list[can.Message]:
         """No trustworthy sensor sample (a second sender, a failed authenticator):
         FAULT as on a sensor timeout (fault code SENSOR_TIMEOUT), torque zero, the drive disabled."""
-        self._sensor = None
         if self.state == ControllerState.FAULT:
             return []
         self.controller.on_sensor_timeout()
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
-        return [] if self.drive is None else self.drive.disable_frames(now_s)
-
-    def _on_SensorFrame(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        if self._sensor is not None:
-            self.stats.incomplete_samples += 1
-        self._sensor = frame
-        if frame.signals["encoder_fault"] or frame.signals["strain_fault"]:
-            return self._flagged_sample(frame)
-        return self._step(now_s, (), (frame,)) if self.gauge_count == 1 else []
-
-    def _flagged_sample(self, frame: DecodedFrame) -> list[can.Message]:
-        """The plant's sensor reported a fault: degrade — the sample is not stepped (the plant holds the last
-        torque), and it does not count as fresh, so a fault that lasts faults the controller on the sensor timeout."""
-        self.stats.sensor_faults += 1
-        self._sensor = None
-        if self._samples.update(int(frame.signals["counter"])) % self.auth_every == 0:
-            self.secoc.offer("SensorFrame", [_raw(frame)])
-        return []
-
-    def _on_SensorStrain(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        if self._sensor is None or self._sensor.signals["counter"] != frame.signals["counter"]:
-            self.stats.incomplete_samples += 1
-            return []
-        strain = tuple(int(frame.signals[f"strain_adc_{i}"]) for i in range(1, self.gauge_count))
-        return self._step(now_s, strain, (self._sensor, frame))
-
-    def _on_SecOcAuth(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        """Hand the secured message ``frame`` authenticates to its handler; a sensor sample it fails on faults."""
-        verified = self.secoc.verify(frame)
-        if verified is None:
-            if self.secoc.rejected and int(frame.signals["secured_message"]) == SECURED["SensorFrame"]:
-                self.stats.sensor_auth_failures += 1
-                return self._sensor_fault(now_s)
-            return []
-        name, frames = verified
-        return self._secured[name](frames, now_s)
-
-    def _sensor_authenticated(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
-        """An authenticated sensor sample without a fault flag: the sensor timeout counts from here."""
-        if not frames[0].data[1] & SENSOR_FAULT_BITS:
-            self._last_sensor_s = now_s
-        return []
-
-    def _on_drive_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
-        sample = self.drive.on_frame(frame, now_s)
-        frames = self._check_drive_fault(now_s)
-        if sample is not None:
-            frames += self._drive_step(self.pairing.add_drive(sample), now_s)
-        return frames
-
-    def _on_GaugeFrame(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        signals = frame.signals
-        gauge = GaugeSample((int(signals["strain_adc_0"]), int(signals["strain_adc_1"])), int(signals["sync_counter"]))
-        return self._drive_step(self.pairing.add_gauge(gauge), now_s)
-
-    def _drive_step(self, pair: tuple[DriveSample, GaugeSample] | None, now_s: float) -> list[can.Message]:
-        if pair is None:
-            return []
-        drive, gauge = pair
-        measurement = Measurement(encoder_counts=drive.encoder_counts, strain_adc=gauge.strain_adc[:self.gauge_count],
-                                  setpoint_counts=self.setpoint_counts)
-        command, unsent = self._run_step(measurement, drive.trigger_count, now_s)
-        torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
-        return [*self.drive.torque_frames(torque_nm, now_s), self._torque_frame(command, drive.trigger_count, now_s),
-                *unsent]
+        return self.drive.disable_frames(now_s)
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
         if self.drive.fault is None or self.state != ControllerState.RUN:
@@ -268,25 +197,20 @@ class ControllerNode:
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
         return self.drive.disable_frames(now_s)
 
-    def _on_HeartbeatPlant(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        """After a host reset, take the plant's sample number from its uptime (plant time, ms)."""
-        if self.resync_pending:
-            self._samples.value = round(int(frame.signals["uptime_ms"]) / self._period_ms) % SAMPLE_COUNTER_MODULUS
-            self.resync_pending = False
-            self.resyncs += 1
+    def _on_secured(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:
+        """A host command: it waits for its authenticator."""
+        self.secoc.offer(frame.name, [frame.raw()])
         return []
 
-    def _on_Setpoint(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        self.secoc.offer("Setpoint", [_raw(frame)])
-        return []
-
-    def _on_ModeCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        self.secoc.offer("ModeCommand", [_raw(frame)])
-        return []
-
-    def _on_ParamCommand(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:  # noqa: N802
-        self.secoc.offer("ParamCommand", [_raw(frame)])
-        return []
+    def _on_auth(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:
+        """Hand the secured message ``frame`` authenticates to its handler (the drive link's own to the link)."""
+        if int(frame.signals["secured_message"]) in self._link_secured:
+            return self._on_event(self.drive.on_auth(frame, now_s), now_s)
+        verified = self.secoc.verify(frame)
+        if verified is None:
+            return []
+        name, frames = verified
+        return self._apply[name](frames, now_s)
 
     def _apply_setpoint(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
         self.setpoint_counts = int(codec("Setpoint").decode(bytes(frames[0].data))["tip_setpoint_counts"])
@@ -300,12 +224,10 @@ class ControllerNode:
         if command == ModeCode.ENABLE:
             controller.enable()
             self._last_sensor_s = now_s
-            if self.drive is not None:
-                drive_frames = self.drive.enable_frames(now_s)
+            drive_frames = self.drive.enable_frames(now_s)
         elif command == ModeCode.DISABLE:
             controller.disable()
-            if self.drive is not None:
-                drive_frames = self.drive.disable_frames(now_s)
+            drive_frames = self.drive.disable_frames(now_s)
         elif command in (ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF):
             self.learning_enabled = command == ModeCode.LEARNING_ON
             controller.set_learning(self.learning_enabled)
@@ -329,20 +251,14 @@ class ControllerNode:
         return [*drive_frames, self._ack(AckRequest.MODE_COMMAND, command, int(self.state), result, now_s)]
 
     def _resync(self) -> None:
-        """Forget the sample counter and the sensor frames' rolling-counter history: the next sample counts afresh.
+        """The host's reset, authenticated like every ModeCommand: forget the rolling-counter history of
+        every E2E stream and the drive link's sample history, so the next sample counts afresh.
 
-        The host's explicit ``reset`` is the only path here (a plant restart or a gap of 16 samples
-        or more leaves the 4-bit rolling counter ambiguous). The next HeartbeatPlant (its uptime is
-        plant time, so ``uptime_ms / period`` is the sample it goes out with) seeds the full sample
-        counter; until then the counter restarts from the rolling counter (right after a plant
-        restart). To be authenticated with the bus security work: a forged reset must not resync
-        the loop.
+        The host's explicit reset is the only path here (a plant restart or a gap of 16 samples or more
+        leaves the 4-bit rolling counter ambiguous); a forged reset is not authenticated and never gets here.
         """
-        self._samples = SampleCounterTracker()
-        self._sensor = None
         self.decoder.forget_counters()
-        self.secoc.forget("SensorFrame")
-        self.resync_pending = True
+        self.drive.reset()
 
     def _apply_param(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
         """An authenticated ParamCommand: applied (INIT/READY) or not, answered with a ParamAck (request 1)."""
@@ -370,21 +286,14 @@ class ControllerNode:
         return self.encoder.encode("ParamAck", {"request": request, "param_id": param_id, "result": result,
                                                 "param_value": raw_value}, timestamp_s=now_s)
 
-    def _step(self, now_s: float, extra_strain: tuple[int, ...], frames: tuple[DecodedFrame, ...]) -> list[can.Message]:
-        """Step on a complete sensor sample at once; the sample waits for its authenticator when it is due one
-        (one in ``auth_every``), which comes after the torque answer (``docs/security.md``)."""
-        sensor, self._sensor = self._sensor, None
-        signals = sensor.signals
-        measurement = Measurement(
-            encoder_counts=int(signals["encoder_counts"]),
-            strain_adc=(int(signals["strain_adc_0"]), *extra_strain),
-            setpoint_counts=self.setpoint_counts,
-        )
-        sample_counter = self._samples.update(int(signals["counter"]))
-        if sample_counter % self.auth_every == 0:
-            self.secoc.offer("SensorFrame", [_raw(f) for f in frames])
-        command, unsent = self._run_step(measurement, sample_counter, now_s)
-        return [self._torque_frame(command, sample_counter, now_s), *unsent]
+    def _step(self, sample: Sample, now_s: float) -> list[can.Message]:
+        """Step on a complete sample at once: the drive's torque frames, then the TorqueCommand answering it."""
+        measurement = Measurement(encoder_counts=sample.encoder_counts, strain_adc=sample.strain_adc,
+                                  setpoint_counts=self.setpoint_counts)
+        command, unsent = self._run_step(measurement, sample.sample_counter, now_s)
+        torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
+        return [*self.drive.torque_frames(torque_nm, now_s), self._torque_frame(command, sample.sample_counter, now_s),
+                *unsent]
 
     def _run_step(self, measurement: Measurement, sample_counter: int, now_s: float) -> tuple[Command, list[can.Message]]:
         """One controller step, timed; its command and the previous step's telemetry when no poll came
@@ -392,8 +301,6 @@ class ControllerNode:
         started = self._clock()
         command = self.controller.step(measurement)
         step_time_s = self._clock() - started
-        if self.drive is not None:  # the drive's frames carry no authenticator: any sample is fresh
-            self._last_sensor_s = now_s
         self.last_encoder_counts = measurement.encoder_counts
         self.stats.steps += 1
         unsent = self._telemetry_frames(now_s)
@@ -420,15 +327,14 @@ class ControllerNode:
         self._start(now_s)
         frames = self._check_sensor_timeout(now_s)
         frames += self._telemetry_frames(now_s)
-        if self.drive is not None:
-            frames += self.drive.poll(now_s)
-            frames += self._check_drive_fault(now_s)  # a fault the link found on its clock (a lost heartbeat)
+        frames += self.drive.poll(now_s)
+        frames += self._check_drive_fault(now_s)  # a fault the link found on its clock (a lost heartbeat)
         if now_s >= self._next_heartbeat_s:
             frames.append(self._heartbeat(now_s))
         return frames
 
     def _check_sensor_timeout(self, now_s: float) -> list[can.Message]:
-        """The sensor timeout in RUN: FAULT (and, with a drive, the drive disabled)."""
+        """The sensor timeout in RUN: FAULT, the drive disabled."""
         if self.state != ControllerState.RUN or self._last_sensor_s is None:
             return []
         if now_s - self._last_sensor_s < self.sensor_timeout_s:
@@ -436,7 +342,7 @@ class ControllerNode:
         self.controller.on_sensor_timeout()
         self.stats.sensor_timeouts += 1
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
-        return [] if self.drive is None else self.drive.disable_frames(now_s)
+        return self.drive.disable_frames(now_s)
 
     def _telemetry_frames(self, now_s: float) -> list[can.Message]:
         if self._pending_telemetry is None:
@@ -469,7 +375,7 @@ class ControllerNode:
         self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
         uptime_ms = round((now_s - self._start_s) * 1e3) & 0xFFFFFFFF
         return self.encoder.encode("HeartbeatController", {
-            "node_state": int(self.state), "protocol_version": PROTOCOL_VERSION, "uptime_ms": uptime_ms,
+            "node_state": int(NodeState(self.state)), "protocol_version": PROTOCOL_VERSION, "uptime_ms": uptime_ms,
         }, timestamp_s=now_s)
 
     def _set_state(self, state: ControllerState) -> None:
@@ -496,13 +402,7 @@ class ControllerNode:
         """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder,
         and the SecOC outcomes (authenticated, unauthenticated, unanswered)."""
         return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent,
-                **dataclasses.asdict(self.secoc.stats)}
-
-
-def _raw(frame: DecodedFrame) -> can.Message:
-    """The frame as it came off the bus (id and bytes, what a MAC covers)."""
-    return can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
-                       timestamp=frame.timestamp_s)
+                **asdict(self.secoc.stats)}
 
 
 def telemetry_defer_s(period_s: float) -> float:
@@ -526,7 +426,7 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
     last_s = time.monotonic()
     while not should_stop():
         timeout_s = defer_s if deferring else idle_timeout_s
-        due_s = None if node.drive is None else node.drive.poll_due_s()
+        due_s = node.drive.poll_due_s()
         if due_s is not None:  # wake for the drive link's next periodic frame (a master's SYNC)
             timeout_s = min(timeout_s, max(0.0, due_s - time.time()))
         frame = bus.recv(timeout=timeout_s)
@@ -550,31 +450,22 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
 
 
 def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]:
-    """What the orchestrator needs from the controller process: counters, timeouts, final state."""
-    stats = node.stats
+    """What the orchestrator needs from the controller process: counters, the node's and its drive link's
+    stats (a ``Distribution`` as its summary), the final state and fault code."""
     telemetry = node.controller.telemetry()
     return {
         "counters": node.counters(),
         "send_path": path.stats(),
-        "steps": stats.steps,
-        "sensor_timeouts": stats.sensor_timeouts,
-        "refused": stats.refused,
-        "param_accepted": stats.param_accepted,
-        "param_refused": stats.param_refused,
-        "mode_accepted": stats.mode_accepted,
-        "mode_refused": stats.mode_refused,
-        "sensor_conflicts": stats.sensor_conflicts,
-        "sensor_auth_failures": stats.sensor_auth_failures,
-        "sensor_faults": stats.sensor_faults,
+        **_stats_dict(node.stats),
+        **_stats_dict(node.drive.stats),
         "unauthenticated_by_message": dict(node.secoc.unauthenticated_by),
-        "incomplete_samples": stats.incomplete_samples,
-        "drive": None if node.drive is None else node.drive.profile,
-        "drive_faults": stats.drive_faults,
-        "unpaired_samples": node.pairing.unpaired,
-        "resyncs": node.resyncs,
-        "harness_overruns": stats.harness_overruns,
-        "worst_gap_s": stats.worst_gap_s,
-        "step_time_s": stats.step_time_s.summary(),
-        "state": ControllerState(int(telemetry["state"])).name,
+        "drive": node.drive.profile,
+        "state": NodeState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,
     }
+
+
+def _stats_dict(stats: object) -> dict[str, object]:
+    """The fields of a stats dataclass, a ``Distribution`` as its ``summary()``."""
+    values = {f.name: getattr(stats, f.name) for f in fields(stats)}
+    return {name: v.summary() if isinstance(v, Distribution) else v for name, v in values.items()}

@@ -115,7 +115,7 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
         session.send(link.disable_frames(time.time()))
         tap.decode_all()
         summary = {"stopped_by": reason, "steps": node.stats.steps, "drive_faults": node.stats.drive_faults,
-                   "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": node.pairing.unpaired,
+                   "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": node.drive.stats.unpaired_samples,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
                    "mcap": str(log.path)}
         log.add_metadata("summary", {k: str(v) for k, v in summary.items()})

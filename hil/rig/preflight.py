@@ -58,11 +58,11 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from hil.can.contract import SYNC_COUNTER_MODULUS as COUNTER_MODULUS
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.can.protocol import Decoder, database, frame_id
 from hil.nodes.drives import cansimple, cia301
 from hil.nodes.drives import cia402_states as states
-from hil.nodes.drives.base import COUNTER_MODULUS
 from hil.nodes.drives.cia402 import (
     MASTER_HEARTBEAT_PERIOD_S,
     SDO_TIMEOUT_S,

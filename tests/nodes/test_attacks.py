@@ -174,7 +174,7 @@ def test_a_replayed_16_frame_sensor_cycle_faults_the_controller_at_its_first_aut
     assert loop.controller.state == ControllerState.FAULT
     assert loop.controller.decoder.counters.out_of_order == 0  # the 4-bit counter alone let the cycle through
     assert loop.now_s - start_s <= PERIOD_S + 1e-9  # at the first replayed sample's authenticator
-    assert loop.controller.stats.sensor_auth_failures == 1
+    assert loop.controller.drive.stats.sensor_auth_failures == 1
     assert sum(t["torque_q15"] != 0 and t["controller_state"] == ControllerState.RUN for t in torques) <= 1
 
 
@@ -202,7 +202,7 @@ def test_a_second_sender_on_the_sensor_id_faults_the_controller():
     k = loop.plant.plant.periods
     forged = Encoder(0).encode("SensorFrame", {"encoder_counts": 5000, "strain_adc_0": 0}, counter=k % 16)
     loop.sample(after=[forged])
-    assert loop.controller.state == ControllerState.FAULT and loop.controller.stats.sensor_conflicts == 1
+    assert loop.controller.state == ControllerState.FAULT and loop.controller.drive.stats.sensor_conflicts == 1
     loop.run(3)
     assert loop.plant.log.column("torque_q15").tolist()[-3:] == [0, 0, 0]
 
@@ -232,7 +232,7 @@ def test_sensor_fault_flags_degrade_then_fault_on_the_sensor_timeout():
         for frame in (sensor, secoc.authenticate("SensorFrame", [sensor], fv=k)):
             answers += controller.on_frame(frame, k * PERIOD_S)
         controller.poll(k * PERIOD_S)
-    assert answers == [] and controller.stats.sensor_faults == 10  # no step on a flagged sample
+    assert answers == [] and controller.drive.stats.sensor_faults == 10  # no step on a flagged sample
     assert controller.state == ControllerState.FAULT and controller.stats.sensor_timeouts == 1
 
 

@@ -119,7 +119,7 @@ def test_torques_equal_the_in_process_loop_with_permille_torque_bit_for_bit(lock
     expected = _closed_loop(torque_limit_nm=torque_limit_nm, max_permille=link.max_torque_permille)
     assert plant.log.column("applied_torque_nm").tolist() == expected.applied_torque_nm
     assert plant.log.column("tip_rad").tolist() == expected.tip_rad
-    assert controller.stats.steps == 250 and controller.pairing.unpaired == 0
+    assert controller.stats.steps == 250 and controller.drive.stats.unpaired_samples == 0
     assert any(plant.log.column("torque_q15").tolist())
     if not lockstep:  # one SYNC per 8 ms of the clock
         assert abs(link.syncs_sent * parts.config.period_s - end_s) <= 2 * parts.config.period_s

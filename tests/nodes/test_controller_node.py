@@ -237,7 +237,7 @@ def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     accepted = _serve(node, plant, 100, now_s)
     # the plant re-arms on the controller's RUN heartbeat (polled after sample 1) and sends its own heartbeat
     # with sample 2, which reseeds the controller: from sample 3 on every answer is accepted and applied
-    assert accepted >= 98 and node.resyncs == 1 and plant.rearms == 1
+    assert accepted >= 98 and node.drive.stats.resyncs == 1 and plant.rearms == 1
     assert not plant.tripped and all(plant.log.column("answered").tolist()[-98:])
 
 

@@ -74,7 +74,7 @@ def test_torques_equal_the_in_process_loop_with_float32_torque_bit_for_bit(torqu
     expected = ClosedLoop(reference.plant, reference.controller, reference.reference, drive_torque_nm=float32).run(2.0)
     assert plant.log.column("torque_q15").tolist() == expected.torque_q15
     assert plant.log.column("applied_torque_nm").tolist() == expected.applied_torque_nm
-    assert any(plant.log.column("torque_q15").tolist()) and controller.stats.steps == 250 and controller.pairing.unpaired == 0
+    assert any(plant.log.column("torque_q15").tolist()) and controller.stats.steps == 250 and controller.drive.stats.unpaired_samples == 0
 
 
 def test_float32_torque_is_exact_for_a_power_of_two_limit_and_rounds_otherwise() -> None:

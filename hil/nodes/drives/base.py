@@ -1,17 +1,19 @@
-"""The drive link: how the controller node talks to the drive in the drive's own protocol.
+"""The drive link: how the controller node hears its sensors and talks to its drive, one link per profile.
 
-The ``flexlink`` profile needs no link (the controller's own TorqueCommand/SensorFrame, built into
-``hil.nodes.controller_node``). The ``odrive`` profile's link (``hil.nodes.drives.odrive``) turns
-the drive's feedback frames into ``DriveSample`` s and the controller's torque into the drive's
-frames; the strain comes from the separate gauge node (GaugeFrame), paired by ``GaugePairing``.
+The controller node has one sample path for every profile: each frame the link ``owns`` goes to
+``DriveLink.on_frame``, which answers with a ``LinkEvent`` (a complete ``Sample`` to step on, the
+sensor found fresh, or the sensor untrusted); the torque of the step goes out through
+``torque_frames`` (and, as the run's record, the node's own TorqueCommand). The links:
+``flexlink`` (``hil.nodes.drives.flexlink``: the plant's SensorFrame/SensorStrain, E2E-checked
+and SecOC-authenticated), ``odrive`` (``odrive``) and ``cia402`` (``cia402``), the last two a
+drive of their own beside a gauge node (``hil.nodes.drives.gauge``).
 
-Pairing rule: every feedback frame of the drive is a *trigger* with a counter (the link counts
-the ODrive's Get_Encoder_Estimates frames; CiA 402 uses the master SYNC's counter byte); the gauge node
-samples at the same trigger and sends GaugeFrame with ``sync_counter`` = that counter mod 256.
-A control step runs when a drive sample and a gauge frame with equal counters are both there.
-When the counters disagree, the older of the two is discarded and counted ``unpaired``; no step
-runs for that trigger (the torque is held), and a gauge node that stays silent or out of step
-trips the controller's sensor timeout (FAULT, zero torque, the drive disabled).
+A link is built from its profile's settings (``hil.nodes.drives.profile.controller_link``) and
+``attach``-ed by the node it serves to the node's ``NodeContext``: the arm's flexlink node id, the
+node's ``Decoder`` (every flexlink frame is E2E-checked and counted there, whoever reads it) and
+SecOC receiver, the controller's gauge count and control period. The node's decoder accepts the
+link's ``messages`` (flexlink messages of the sample path); SecOcAuth frames of the link's
+``secured`` messages go to ``on_auth``.
 """
 
 from __future__ import annotations
@@ -21,42 +23,104 @@ from dataclasses import dataclass
 
 import can
 
+from hil.can.protocol import DecodedFrame, Decoder
+from hil.can.secoc import SecOcReceiver
+
 PROFILES = ("flexlink", "odrive", "cia402")
-COUNTER_MODULUS = 256
 
 
-@dataclass(frozen=True)
-class DriveSample:
-    """One feedback sample of the drive: hub encoder counts and the trigger count (mod 65536)."""
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """One complete sensor sample: hub encoder counts, the strain ADC codes of the gauges the controller
+    reads, and the sample counter its TorqueCommand answers (mod 65536)."""
 
     encoder_counts: int
-    trigger_count: int
+    strain_adc: tuple[int, ...]
+    sample_counter: int
+
+
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """What one frame meant to the controller.
+
+    sample: a complete sample to step on (None: none). fresh: the sensor is alive (the sensor timeout
+    counts from here). untrusted: no trustworthy sample (a second sender, a failed authenticator): FAULT.
+    """
+
+    sample: Sample | None = None
+    fresh: bool = False
+    untrusted: bool = False
+
+
+NOTHING = LinkEvent()
+FRESH = LinkEvent(fresh=True)
+UNTRUSTED = LinkEvent(untrusted=True)
+
+
+@dataclass
+class LinkStats:
+    """What a link saw of its samples (all counts since creation).
+
+    sensor_conflicts: second senders seen on the sensor ids (E2E ``conflicting``) -> FAULT.
+    sensor_auth_failures: SecOcAuth of a sensor sample that authenticated nothing -> FAULT.
+    sensor_faults: samples whose SensorFrame carried encoder_fault or strain_fault (not stepped).
+    incomplete_samples: SensorFrames without their SensorStrain (or the other way round).
+    unpaired_samples: drive samples and gauge frames discarded for want of a partner (``gauge``).
+    resyncs: sample counters seeded from the plant's heartbeat after a host reset.
+    """
+
+    sensor_conflicts: int = 0
+    sensor_auth_failures: int = 0
+    sensor_faults: int = 0
+    incomplete_samples: int = 0
+    unpaired_samples: int = 0
+    resyncs: int = 0
 
 
 @dataclass(frozen=True)
-class GaugeSample:
-    """One GaugeFrame: strain ADC codes of gauges 0 and 1 and the trigger counter (mod 256)."""
+class NodeContext:
+    """What the controller node shares with its link: the arm's flexlink node id (0..7), the node's
+    decoder and SecOC receiver, the controller's gauge count and control period [s]."""
 
-    strain_adc: tuple[int, int]
-    sync_counter: int
+    node_id: int
+    decoder: Decoder
+    secoc: SecOcReceiver
+    gauge_count: int
+    period_s: float
 
 
 class DriveLink(ABC):
-    """The controller's side of a drive protocol (frames in, frames out, no I/O)."""
+    """The controller's side of one drive profile (frames in, frames out, no I/O; module docstring)."""
 
     profile: str
+    messages: tuple[str, ...]
+    """The flexlink messages of the sample path (the node's decoder accepts them)."""
+    secured: tuple[str, ...] = ()
+    """The secured messages whose SecOcAuth frames go to ``on_auth``."""
+    stats: LinkStats
+
+    @abstractmethod
+    def attach(self, context: NodeContext) -> None:
+        """Serve the node of ``context`` (``ValueError`` when the profile cannot serve its controller)."""
 
     @abstractmethod
     def owns(self, frame: can.Message) -> bool:
-        """True when ``frame`` belongs to this drive's protocol (it then goes to ``on_frame``)."""
+        """True when ``frame`` belongs to this link (it then goes to ``on_frame``)."""
 
     @abstractmethod
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """python-can ``can_filters`` passing the ids ``owns`` accepts."""
 
     @abstractmethod
-    def on_frame(self, frame: can.Message, now_s: float) -> DriveSample | None:
-        """Handle a drive frame; a feedback frame gives a ``DriveSample``."""
+    def on_frame(self, frame: can.Message, now_s: float) -> LinkEvent:
+        """Handle one frame this link owns."""
+
+    def on_auth(self, auth: DecodedFrame, now_s: float) -> LinkEvent:
+        """Handle a SecOcAuth of one of the ``secured`` messages (none by default)."""
+        return NOTHING
+
+    def reset(self) -> None:
+        """The host's authenticated reset: forget the sample history, so the next sample counts afresh."""
 
     @abstractmethod
     def enable_frames(self, now_s: float) -> list[can.Message]:
@@ -68,7 +132,7 @@ class DriveLink(ABC):
 
     @abstractmethod
     def torque_frames(self, torque_nm: float, now_s: float) -> list[can.Message]:
-        """The frames commanding ``torque_nm`` [N*m]."""
+        """The drive's frames commanding ``torque_nm`` [N*m] (besides the node's TorqueCommand)."""
 
     @abstractmethod
     def poll(self, now_s: float) -> list[can.Message]:
@@ -88,41 +152,3 @@ class DriveLink(ABC):
     @abstractmethod
     def fault(self) -> str | None:
         """The drive-reported fault since the last enable (None: none)."""
-
-
-class GaugePairing:
-    """Pairs drive samples with gauge frames by their trigger counter (see the module docstring)."""
-
-    def __init__(self) -> None:
-        self.drive: DriveSample | None = None
-        self.gauge: GaugeSample | None = None
-        self.unpaired = 0
-
-    def add_drive(self, sample: DriveSample) -> tuple[DriveSample, GaugeSample] | None:
-        """Store a drive sample; the pair when its gauge frame is already there."""
-        if self.drive is not None:
-            self.unpaired += 1
-        self.drive = sample
-        return self._pair()
-
-    def add_gauge(self, sample: GaugeSample) -> tuple[DriveSample, GaugeSample] | None:
-        """Store a gauge frame; the pair when its drive sample is already there."""
-        if self.gauge is not None:
-            self.unpaired += 1
-        self.gauge = sample
-        return self._pair()
-
-    def _pair(self) -> tuple[DriveSample, GaugeSample] | None:
-        drive, gauge = self.drive, self.gauge
-        if drive is None or gauge is None:
-            return None
-        drive_counter = drive.trigger_count % COUNTER_MODULUS
-        if drive_counter == gauge.sync_counter:
-            self.drive = self.gauge = None
-            return drive, gauge
-        self.unpaired += 1
-        if (drive_counter - gauge.sync_counter) % COUNTER_MODULUS < COUNTER_MODULUS // 2:
-            self.gauge = None  # the gauge frame is older
-        else:
-            self.drive = None
-        return None

@@ -30,7 +30,8 @@ target torque ``round(torque / rated * 1000)`` ‰ (clamped to max torque).
 Faults (while enabled): an EMCY with a non-zero error code, a statusword reporting FAULT, the
 drive leaving OPERATION ENABLED after reaching it, a heartbeat reporting an NMT state other
 than OPERATIONAL, no heartbeat for ``heartbeat_timeout_s``. Disable: RPDO1 controlword 0x06
-(shutdown: READY TO SWITCH ON, no torque), target torque 0; SYNC keeps running.
+(shutdown: READY TO SWITCH ON, no torque), target torque 0; SYNC keeps running. The strain comes
+from the gauge node (``hil.nodes.drives.gauge``).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ import can
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
-from hil.nodes.drives.base import DriveLink, DriveSample
+from hil.nodes.drives.gauge import DriveSample, GaugedDriveLink
 
 HEARTBEAT_PRODUCER_MS = 100
 HEARTBEAT_TIMEOUT_S = 0.35
@@ -103,7 +104,7 @@ def _u32(v: int) -> bytes:
     return struct.pack("<I", v)
 
 
-class CiA402Link(DriveLink):
+class CiA402Link(GaugedDriveLink):
     """Controller side of one CiA 402 drive (see the module docstring)."""
 
     profile = "cia402"
@@ -111,6 +112,7 @@ class CiA402Link(DriveLink):
     def __init__(self, node_id: int, counts_per_rev: int, period_s: float, torque_limit_nm: float, *,
                  lockstep: bool = False, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
                  master_node_id: int = DEFAULT_MASTER_NODE_ID) -> None:
+        super().__init__()
         cia301.check_node_id(node_id)
         if not isinstance(master_node_id, int) or not 1 <= master_node_id <= cia301.NODE_ID_MAX:
             raise ValueError(f"master_node_id = {master_node_id!r} is not allowed; "
@@ -158,15 +160,15 @@ class CiA402Link(DriveLink):
         self._encoder_increments = 0
 
     # -- frames in ------------------------------------------------------------------------
-    def owns(self, frame: can.Message) -> bool:
+    def owns_drive(self, frame: can.Message) -> bool:
         """EMCY, TPDO1/2, SDO answers and the heartbeat of this drive's node id."""
         return not frame.is_extended_id and frame.arbitration_id in self._ids
 
-    def receive_filters(self) -> list[dict[str, int | bool]]:
-        """One exact filter per id ``owns`` accepts."""
+    def drive_filters(self) -> list[dict[str, int | bool]]:
+        """One exact filter per id ``owns_drive`` accepts."""
         return [{"can_id": can_id, "can_mask": 0x7FF, "extended": False} for can_id in sorted(self._ids)]
 
-    def on_frame(self, frame: can.Message, now_s: float) -> DriveSample | None:
+    def on_drive_frame(self, frame: can.Message, now_s: float) -> DriveSample | None:
         """TPDO1 -> a ``DriveSample`` once OPERATION ENABLED was reached; the rest updates state/faults."""
         if frame.is_remote_frame or frame.is_error_frame:
             return None

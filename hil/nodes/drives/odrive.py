@@ -7,7 +7,8 @@ CLOSED_LOOP_CONTROL. Each Get_Encoder_Estimates frame the ODrive streams (every
 trigger count = the number of such frames seen. The answer is one Set_Input_Torque [N*m, float32],
 which the ODrive applies at once and which also feeds its watchdog. A Heartbeat with
 ``Axis_Error != 0``, or an axis that leaves CLOSED_LOOP_CONTROL after reaching it, is a drive
-fault. Disable: Set_Input_Torque 0, Set_Axis_State IDLE.
+fault. Disable: Set_Input_Torque 0, Set_Axis_State IDLE. The strain comes from the gauge node
+(``hil.nodes.drives.gauge``).
 """
 
 from __future__ import annotations
@@ -15,17 +16,18 @@ from __future__ import annotations
 import can
 
 from hil.nodes.drives import cansimple
-from hil.nodes.drives.base import DriveLink, DriveSample
+from hil.nodes.drives.gauge import DriveSample, GaugedDriveLink
 
 TRIGGER_MODULUS = 1 << 16
 
 
-class ODriveLink(DriveLink):
+class ODriveLink(GaugedDriveLink):
     """Controller side of one ODrive axis (see the module docstring)."""
 
     profile = "odrive"
 
     def __init__(self, node_id: int, counts_per_rev: int) -> None:
+        super().__init__()
         cansimple.check_node_id(node_id)
         if not isinstance(counts_per_rev, int) or not 1 <= counts_per_rev <= 1 << 24:
             raise ValueError(f"counts_per_rev = {counts_per_rev!r} is not allowed; allowed 1 <= counts_per_rev <= 2**24")
@@ -38,16 +40,16 @@ class ODriveLink(DriveLink):
         self._reached_closed_loop = False
         self._fault: str | None = None
 
-    def owns(self, frame: can.Message) -> bool:
+    def owns_drive(self, frame: can.Message) -> bool:
         """Every standard frame whose id is ``node_id << 5 | cmd``."""
         return not frame.is_extended_id and cansimple.split_id(frame.arbitration_id)[0] == self.node_id
 
-    def receive_filters(self) -> list[dict[str, int | bool]]:
+    def drive_filters(self) -> list[dict[str, int | bool]]:
         """One filter: the 32 command ids ``node_id << 5 | cmd`` of this axis."""
         return [{"can_id": cansimple.arbitration_id(self.node_id, 0), "can_mask": cansimple.NODE_ID_MASK,
                  "extended": False}]
 
-    def on_frame(self, frame: can.Message, now_s: float) -> DriveSample | None:
+    def on_drive_frame(self, frame: can.Message, now_s: float) -> DriveSample | None:
         """Heartbeat -> state and fault; Get_Encoder_Estimates -> a ``DriveSample``."""
         decoded = cansimple.decode(self.node_id, frame)
         if decoded is None:

@@ -22,6 +22,7 @@ from hil.nodes.drives.base import PROFILES, DriveLink
 from hil.nodes.drives.cia402 import HEARTBEAT_TIMEOUT_S, LOCKSTEP_SYNC_TIMEOUT_S, CiA402Link
 from hil.nodes.drives.emulated_cia402 import EmulatedCiA402Plant
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
+from hil.nodes.drives.flexlink import FlexlinkLink
 from hil.nodes.drives.odrive import ODriveLink
 from hil.nodes.plant_node import PlantNode
 from hil.nodes.step_log import StepLog
@@ -69,8 +70,8 @@ def drive_settings(table: dict[str, Any]) -> DriveSettings:
 
 
 def controller_link(settings: DriveSettings, counts_per_rev: int, period_s: float, torque_limit_nm: float,
-                    lockstep: bool = False) -> DriveLink | None:
-    """The controller's link to the drive (None: the flexlink profile's own frames); ``period_s`` [s],
+                    lockstep: bool = False) -> DriveLink:
+    """The controller's link to the drive of the profile (``FlexlinkLink``: the plant's own frames); ``period_s`` [s],
     ``torque_limit_nm`` [N*m] and ``lockstep`` (SYNC pacing, a heartbeat timeout on the lock-step
     scale) are used by cia402 only."""
     if settings.profile == "odrive":
@@ -79,7 +80,7 @@ def controller_link(settings: DriveSettings, counts_per_rev: int, period_s: floa
         heartbeat_timeout_s = LOCKSTEP_HEARTBEAT_TIMEOUT_S if lockstep else HEARTBEAT_TIMEOUT_S
         return CiA402Link(settings.node_id, counts_per_rev, period_s, torque_limit_nm, lockstep=lockstep,
                           heartbeat_timeout_s=heartbeat_timeout_s)
-    return None
+    return FlexlinkLink()
 
 
 def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
