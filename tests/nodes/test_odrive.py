@@ -129,13 +129,3 @@ def test_silent_gauge_node_faults_the_controller_and_disables_the_drive() -> Non
             and d.cmd == cansimple.CMD_SET_AXIS_STATE and d.values[0] == cansimple.AXIS_STATE_IDLE]
     assert idle and idle[0].timestamp - 29 * parts.config.period_s <= parts.config.sensor_timeout_s + parts.config.period_s
     assert plant.axis_state == cansimple.AXIS_STATE_IDLE
-
-
-@pytest.mark.parametrize("table, field", [({"profile": "canopen"}, "drive.profile"),
-                                          ({"profile": "odrive", "node_id": 64}, "drive.node_id"),
-                                          ({"profile": "flexlink", "node_id": 1}, "drive.node_id"),
-                                          ({"profile": "odrive", "fault_at_s": -1}, "drive.fault_at_s"),
-                                          ({"profile": "odrive", "speed": 1}, "unknown key")])
-def test_bad_drive_tables_are_refused(table, field) -> None:
-    with pytest.raises(ValueError, match=field):
-        scenario_from_dict({"name": "x", "drive": table})

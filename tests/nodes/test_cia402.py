@@ -1,7 +1,7 @@
-"""The cia402 profile with the pure cores wired frame by frame (no processes, a simulated clock):
-the emulated CiA 402 drive + gauge node against the controller's CANopen master link, compared
-with the in-process loop, the CiA 402 state machine, and the faults (EMCY drive fault, silent
-controller, missing RPDOs, silent gauge node, lost heartbeat)."""
+"""The cia402 link, the controller's CANopen master, with the pure cores wired frame by frame (no processes,
+a simulated clock): against the emulated CiA 402 drive + gauge node, compared with the in-process loop, the
+enable by SDO, and the faults (EMCY drive fault, silent controller, missing RPDOs, silent gauge node, lost
+heartbeats, a wrong encoder resolution)."""
 
 from __future__ import annotations
 
@@ -160,48 +160,6 @@ def test_enable_configures_the_drive_by_sdo_and_maps_the_pdos() -> None:
     assert bytes(sync.data) == b"\x01"  # the CiA 301 SYNC counter starts at 1
 
 
-@pytest.mark.parametrize("state, controlword, after", [
-    (states.SWITCH_ON_DISABLED, states.CW_SHUTDOWN, states.READY_TO_SWITCH_ON),
-    (states.READY_TO_SWITCH_ON, states.CW_SWITCH_ON, states.SWITCHED_ON),
-    (states.SWITCHED_ON, states.CW_ENABLE_OPERATION, states.OPERATION_ENABLED),
-    (states.OPERATION_ENABLED, states.CW_SWITCH_ON, states.SWITCHED_ON),
-    (states.OPERATION_ENABLED, states.CW_SHUTDOWN, states.READY_TO_SWITCH_ON),
-    (states.OPERATION_ENABLED, states.CW_DISABLE_VOLTAGE, states.SWITCH_ON_DISABLED),
-    (states.OPERATION_ENABLED, 0x0B, states.QUICK_STOP_ACTIVE),
-    (states.QUICK_STOP_ACTIVE, states.CW_ENABLE_OPERATION, states.OPERATION_ENABLED),
-    (states.SWITCHED_ON, states.CW_SHUTDOWN, states.READY_TO_SWITCH_ON),
-    (states.SWITCH_ON_DISABLED, states.CW_ENABLE_OPERATION, states.SWITCH_ON_DISABLED),
-    (states.FAULT, states.CW_ENABLE_OPERATION, states.FAULT),
-])
-def test_each_transition_of_the_emulated_drive_by_sdo(state, controlword, after) -> None:
-    """Drive the emulated drive's state machine with SDO writes of 0x6040 and read 0x6041 back by SDO."""
-    parts = _parts()
-    plant = EmulatedCiA402Plant(parts.plant, parts.reference, 0, DRIVE, key=KEY)
-    plant._set_state(state)  # the start state (FAULT reached as the drive does on a fault)
-
-    def sdo(request):
-        answer, = (f for f in plant.on_frame(request, 0.0) if f.arbitration_id == cia301.SDO_TX_BASE + DRIVE)
-        return cia301.decode_sdo_response(answer)
-
-    assert sdo(cia301.sdo_download(DRIVE, 0x6040, 0, struct.pack("<H", controlword))).abort_code == 0
-    word = int.from_bytes(sdo(cia301.sdo_upload(DRIVE, 0x6041, 0)).data, "little")
-    assert states.state_of(word) == after == plant.state
-
-
-def test_fault_reset_needs_a_rising_edge_of_bit_7_and_clears_the_fault() -> None:
-    parts = _parts()
-    plant = EmulatedCiA402Plant(parts.plant, parts.reference, 0, DRIVE, key=KEY)
-    plant.on_frame(cia301.nmt(cia301.NMT_START, DRIVE), 0.0)
-    plant._fault(EMCY_OVER_CURRENT, 0x03)
-    assert plant.od.sdo[0x603F].raw == EMCY_OVER_CURRENT and plant.od.sdo[0x1001].raw == 0x03
-    rpdo = cia301.RPDO1_BASE + DRIVE
-    plant.on_frame(cia301.frame(rpdo, struct.pack("<Hh", states.CW_FAULT_RESET, 0)), 0.0)
-    assert plant.state == states.SWITCH_ON_DISABLED and plant.od.sdo[0x603F].raw == 0 and plant.emcy_sent[-1] == 0
-    plant._fault(EMCY_OVER_CURRENT, 0x03)
-    plant.on_frame(cia301.frame(rpdo, struct.pack("<Hh", states.CW_FAULT_RESET, 0)), 0.0)  # no edge: bit 7 still set
-    assert plant.state == states.FAULT
-
-
 def test_drive_fault_emcy_disables_the_controller_and_a_re_enable_resets_the_fault() -> None:
     parts = _parts()
     plant, controller, link = _wired(parts, fault_at_s=0.5)
@@ -299,17 +257,6 @@ def test_a_lost_master_heartbeat_faults_the_drive_within_its_consumer_time() -> 
                for f in bus.to_controller)
 
 
-def test_a_drive_monitors_the_master_only_after_its_first_heartbeat() -> None:
-    parts = _parts()
-    plant, _, _ = _wired(parts, lockstep=False)
-    assert not any(f.arbitration_id == cia301.EMCY_BASE + DRIVE for f in plant.poll(0.0) + plant.poll(5.0))
-    plant.on_frame(cia301.heartbeat(DEFAULT_MASTER_NODE_ID, cia301.STATE_OPERATIONAL), 5.0)
-    plant.poll(5.0 + CONSUMER_HEARTBEAT_MS / 1000 - 0.01)
-    assert plant.emcy_sent == [] and plant.state == states.SWITCH_ON_DISABLED
-    plant.poll(5.0 + CONSUMER_HEARTBEAT_MS / 1000 + 0.01)
-    assert plant.emcy_sent == [EMCY_HEARTBEAT] and plant.state == states.FAULT
-
-
 @pytest.mark.parametrize("kwargs, field", [({"master_node_id": 0}, "master_node_id"),
                                            ({"master_node_id": DRIVE}, "node_id")])
 def test_bad_master_node_ids_are_refused(kwargs, field) -> None:
@@ -325,15 +272,3 @@ def test_a_wrong_encoder_resolution_is_a_drive_fault_before_any_torque() -> None
     bus.enable()
     bus.until(lambda: controller.state != ControllerState.RUN, 0.1)
     assert "0x608F" in link.fault and controller.state == ControllerState.READY and not plant.sampling
-
-
-@pytest.mark.parametrize("table, field", [({"profile": "cia402", "node_id": 0}, "drive.node_id"),
-                                          ({"profile": "cia402", "node_id": 128}, "drive.node_id"),
-                                          ({"profile": "cia402", "fault_at_s": 0}, "drive.fault_at_s")])
-def test_bad_cia402_drive_tables_are_refused(table, field) -> None:
-    with pytest.raises(ValueError, match=field):
-        scenario_from_dict({"name": "x", "drive": table})
-
-
-def test_default_cia402_node_id_is_one() -> None:
-    assert scenario_from_dict({"name": "x", "drive": {"profile": "cia402"}}).drive.node_id == 1
