@@ -31,12 +31,13 @@ import can
 from hil.can.protocol import (
     SAMPLE_COUNTER_MODULUS,
     DecodedFrame,
+    Decoder,
     SampleCounterTracker,
     frame_id,
     message,
     receive_filters,
 )
-from hil.can.secoc import sensor_auth_every
+from hil.can.secoc import SecOcReceiver, sensor_auth_every
 from hil.nodes.drives.base import FRESH, NOTHING, UNTRUSTED, DriveLink, LinkEvent, LinkStats, NodeContext, Sample
 
 SENSOR_MESSAGE, STRAIN_MESSAGE, HEARTBEAT_MESSAGE = "SensorFrame", "SensorStrain", "HeartbeatPlant"
@@ -59,11 +60,16 @@ class FlexlinkLink(DriveLink):
 
     def __init__(self) -> None:
         self.stats = LinkStats()
+        self.node_id, self.gauge_count, self.auth_every = 0, 1, 1
         self.resync_pending = False
+        self._decoder: Decoder | None = None
+        self._secoc: SecOcReceiver | None = None
+        self._period_ms = 0.0
         self._samples = SampleCounterTracker()
         self._sensor: DecodedFrame | None = None
         self._heard = False
         self._handlers: dict[int, Callable[[DecodedFrame], LinkEvent]] = {}
+        self._sensor_ids: set[int] = set()
 
     def attach(self, context: NodeContext) -> None:
         """Read the sensor frames of the arm's node id through the node's decoder and SecOC receiver."""
