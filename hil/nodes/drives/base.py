@@ -3,10 +3,9 @@
 The controller node has one sample path for every profile: each frame the link ``owns`` goes to
 ``DriveLink.on_frame``, which answers with a ``LinkEvent`` (a complete ``Sample`` to step on, the
 sensor found fresh, or the sensor untrusted); the torque of the step goes out through
-``torque_frames`` (and, as the run's record, the node's own TorqueCommand). The links:
-``flexlink`` (``hil.nodes.drives.flexlink``: the plant's SensorFrame/SensorStrain, E2E-checked
-and SecOC-authenticated), ``odrive`` (``odrive``) and ``cia402`` (``cia402``), the last two a
-drive of their own beside a gauge node (``hil.nodes.drives.gauge``).
+``torque_frames`` (and, as the run's record, the node's own TorqueCommand). One module per
+profile: ``flexlink`` (the plant's SensorFrame/SensorStrain, E2E-checked and SecOC-authenticated),
+``odrive`` and ``cia402``, the last two a drive of its own beside a gauge node (``gauge_node``).
 
 A link is built from its profile's settings (``hil.nodes.drives.profile.controller_link``) and
 ``attach``-ed by the node it serves to the node's ``NodeContext``: the arm's flexlink node id, the
@@ -65,7 +64,7 @@ class LinkStats:
     sensor_auth_failures: SecOcAuth of a sensor sample that authenticated nothing -> FAULT.
     sensor_faults: samples whose SensorFrame carried encoder_fault or strain_fault (not stepped).
     incomplete_samples: SensorFrames without their SensorStrain (or the other way round).
-    unpaired_samples: drive samples and gauge frames discarded for want of a partner (``gauge``).
+    unpaired_samples: drive samples and gauge frames discarded for want of a partner (``gauge_node``).
     resyncs: sample counters seeded from the plant's heartbeat after a host reset.
     """
 

@@ -31,7 +31,7 @@ Faults (while enabled): an EMCY with a non-zero error code, a statusword reporti
 drive leaving OPERATION ENABLED after reaching it, a heartbeat reporting an NMT state other
 than OPERATIONAL, no heartbeat for ``heartbeat_timeout_s``. Disable: RPDO1 controlword 0x06
 (shutdown: READY TO SWITCH ON, no torque), target torque 0; SYNC keeps running. The strain comes
-from the gauge node (``hil.nodes.drives.gauge``).
+from the gauge node (``hil.nodes.drives.gauge_node``).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ import can
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
-from hil.nodes.drives.gauge import DriveSample, GaugedDriveLink
+from hil.nodes.drives.gauge_node import DriveSample, GaugedDriveLink
 
 HEARTBEAT_PRODUCER_MS = 100
 HEARTBEAT_TIMEOUT_S = 0.35

@@ -8,7 +8,7 @@ trigger count = the number of such frames seen. The answer is one Set_Input_Torq
 which the ODrive applies at once and which also feeds its watchdog. A Heartbeat with
 ``Axis_Error != 0``, or an axis that leaves CLOSED_LOOP_CONTROL after reaching it, is a drive
 fault. Disable: Set_Input_Torque 0, Set_Axis_State IDLE. The strain comes from the gauge node
-(``hil.nodes.drives.gauge``).
+(``hil.nodes.drives.gauge_node``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 import can
 
 from hil.nodes.drives import cansimple
-from hil.nodes.drives.gauge import DriveSample, GaugedDriveLink
+from hil.nodes.drives.gauge_node import DriveSample, GaugedDriveLink
 
 TRIGGER_MODULUS = 1 << 16
 

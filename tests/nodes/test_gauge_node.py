@@ -8,7 +8,7 @@ from hil.can.protocol import Decoder, Encoder
 from hil.can.secoc import SecOcReceiver
 from hil.nodes.drives import cansimple
 from hil.nodes.drives.base import NOTHING, LinkStats, NodeContext, Sample
-from hil.nodes.drives.gauge import DriveSample, GaugePairing, GaugeSample
+from hil.nodes.drives.gauge_node import DriveSample, GaugePairing, GaugeSample
 from hil.nodes.drives.odrive import ODriveLink
 
 
