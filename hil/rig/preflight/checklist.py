@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import can
 
 from hil.can.protocol import Decoder, database, frame_id
-from hil.nodes.drives.base import COUNTER_MODULUS
+from hil.can.contract import SYNC_COUNTER_MODULUS
 
 HEARTBEAT_MAX_S = 0.2
 """The longest drive heartbeat period a deploy run accepts [s] (the controller's drive-fault latency)."""
@@ -68,7 +68,7 @@ def gauge_item(counters: list[int], triggers: list[int] | int, trigger_name: str
     count = triggers if isinstance(triggers, int) else len(triggers)
     if len(counters) < 3:
         return CheckItem(GAUGE_LINE, False, f"{len(counters)} valid GaugeFrames")
-    jumps = sorted({(b - a) % COUNTER_MODULUS for a, b in zip(counters, counters[1:]) if b != next_counter(a)})
+    jumps = sorted({(b - a) % SYNC_COUNTER_MODULUS for a, b in zip(counters, counters[1:]) if b != next_counter(a)})
     detail = f"{len(counters)} GaugeFrames for {count} {trigger_name}, sync_counter "
     if jumps:
         return CheckItem(GAUGE_LINE, False, detail + f"jumps {jumps}")

@@ -8,7 +8,7 @@ judges; the listening records the frames of those commands and sends the request
 4. *feedback at the period*: median interval of Get_Encoder_Estimates within 10 % of the control period;
 5. *heartbeat <= 200 ms*: median Heartbeat interval (the controller's drive-fault latency);
 6. *gauge node present*: GaugeFrame of the arm with a valid E2E CRC/counter, and its ``sync_counter``
-   advancing one per estimates frame (the pairing rule of ``hil.nodes.drives.base``);
+   advancing one per estimates frame (the pairing rule of ``hil.nodes.drives.gauge_node``);
 7. *torque limit*: the drive's torque limit, which CANSimple cannot read back, as stated with
    ``--drive-torque-limit-nm``, must not exceed the controller's; not stated = fail;
 8. *watchdog*: the drive's watchdog timeout as stated with ``--drive-watchdog-s`` must lie in
@@ -26,7 +26,7 @@ import can
 import numpy as np
 
 from hil.nodes.drives import cansimple
-from hil.nodes.drives.base import COUNTER_MODULUS
+from hil.can.contract import SYNC_COUNTER_MODULUS
 from hil.rig.preflight.checklist import (
     GAUGE_LINE,
     HEARTBEAT_MAX_S,
@@ -100,7 +100,7 @@ def _period_detail(r: Reading) -> str:
 
 def _gauge(r: Reading) -> CheckItem:
     """The gauge line: one GaugeFrame per estimates frame (the ``times`` of this row)."""
-    return gauge_item(r.heard.gauges, len(r.times), "estimates frames", lambda c: (c + 1) % COUNTER_MODULUS)
+    return gauge_item(r.heard.gauges, len(r.times), "estimates frames", lambda c: (c + 1) % SYNC_COUNTER_MODULUS)
 
 
 def _ids(r: Reading) -> CheckItem:

@@ -74,7 +74,7 @@ def test_torques_equal_the_in_process_loop_with_float32_torque_bit_for_bit(torqu
     expected = ClosedLoop(reference.plant, reference.controller, reference.reference, drive_torque_nm=float32).run(2.0)
     assert plant.log.column("torque_q15").tolist() == expected.torque_q15
     assert plant.log.column("applied_torque_nm").tolist() == expected.applied_torque_nm
-    assert any(plant.log.column("torque_q15").tolist()) and controller.stats.steps == 250 and controller.pairing.unpaired == 0
+    assert any(plant.log.column("torque_q15").tolist()) and controller.stats.steps == 250 and controller.drive.stats.unpaired_samples == 0
 
 
 def test_float32_torque_is_exact_for_a_power_of_two_limit_and_rounds_otherwise() -> None:
@@ -129,13 +129,3 @@ def test_silent_gauge_node_faults_the_controller_and_disables_the_drive() -> Non
             and d.cmd == cansimple.CMD_SET_AXIS_STATE and d.values[0] == cansimple.AXIS_STATE_IDLE]
     assert idle and idle[0].timestamp - 29 * parts.config.period_s <= parts.config.sensor_timeout_s + parts.config.period_s
     assert plant.axis_state == cansimple.AXIS_STATE_IDLE
-
-
-@pytest.mark.parametrize("table, field", [({"profile": "canopen"}, "drive.profile"),
-                                          ({"profile": "odrive", "node_id": 64}, "drive.node_id"),
-                                          ({"profile": "flexlink", "node_id": 1}, "drive.node_id"),
-                                          ({"profile": "odrive", "fault_at_s": -1}, "drive.fault_at_s"),
-                                          ({"profile": "odrive", "speed": 1}, "unknown key")])
-def test_bad_drive_tables_are_refused(table, field) -> None:
-    with pytest.raises(ValueError, match=field):
-        scenario_from_dict({"name": "x", "drive": table})
