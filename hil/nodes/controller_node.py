@@ -149,7 +149,8 @@ class ControllerNode:
         self.last_encoder_counts: int | None = None
         self._clock = clock
         self._last_sensor_s: float | None = None
-        self._pending_telemetry: tuple[int, float] | None = None
+        self._pending_telemetry: tuple[int, int, float] | None = None
+        """(step number from 1, sample counter, step time [s]) of the step whose telemetry is not sent yet."""
         self._next_heartbeat_s: float | None = None
         self._start_s: float | None = None
         self._handlers = {name: self._on_secured for name in HOST_MESSAGES if name in SECURED}
@@ -297,14 +298,15 @@ class ControllerNode:
 
     def _run_step(self, measurement: Measurement, sample_counter: int, now_s: float) -> tuple[Command, list[can.Message]]:
         """One controller step, timed; its command and the previous step's telemetry when no poll came
-        in between (sent after the torque frame). This step's telemetry goes out at the next poll."""
+        in between (built before this step, so it reports the step it names; sent after the torque
+        frame). This step's telemetry goes out at the next poll."""
+        unsent = self._telemetry_frames(now_s)
         started = self._clock()
         command = self.controller.step(measurement)
         step_time_s = self._clock() - started
         self.last_encoder_counts = measurement.encoder_counts
         self.stats.steps += 1
-        unsent = self._telemetry_frames(now_s)
-        self._pending_telemetry = (sample_counter, step_time_s)
+        self._pending_telemetry = (self.stats.steps, sample_counter, step_time_s)
         self._set_state(command.state)
         return command, unsent
 
@@ -325,8 +327,8 @@ class ControllerNode:
     def poll(self, now_s: float) -> list[can.Message]:
         """Sensor timeout, deferred telemetry and heartbeat due at ``now_s``."""
         self._start(now_s)
-        frames = self._check_sensor_timeout(now_s)
-        frames += self._telemetry_frames(now_s)
+        frames = self._telemetry_frames(now_s)  # the last step's, before a timeout changes the state
+        frames += self._check_sensor_timeout(now_s)
         frames += self.drive.poll(now_s)
         frames += self._check_drive_fault(now_s)  # a fault the link found on its clock (a lost heartbeat)
         if now_s >= self._next_heartbeat_s:
@@ -347,10 +349,10 @@ class ControllerNode:
     def _telemetry_frames(self, now_s: float) -> list[can.Message]:
         if self._pending_telemetry is None:
             return []
-        sample_counter, step_time_s = self._pending_telemetry
+        step, sample_counter, step_time_s = self._pending_telemetry
         self._pending_telemetry = None
         self.stats.step_time_s.add(step_time_s)
-        if (self.stats.steps - 1) % self.telemetry_every:
+        if (step - 1) % self.telemetry_every:
             return []
         t = self.controller.telemetry()
         encode = self.encoder.encode

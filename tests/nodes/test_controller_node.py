@@ -311,3 +311,26 @@ def test_a_step_time_kept_on_the_path_would_be_seen():
     frames = [float(k) + 0.5 for k in range(2000)]
     retained, _ = _retained_and_transient_bytes(lambda x: kept.append(x * 1.5), frames, lambda: None)
     assert statistics.median(retained) >= 24
+
+
+def test_telemetry_sent_with_the_next_answer_reports_the_step_it_names():
+    """Two samples with no poll between them (lock-step): the telemetry that rides on the second
+    answer is the first step's (its sample counter, cost and state), not the second's."""
+    from hil.nodes.controller_node import COST_FULL_SCALE, COST_SIGNALS
+
+    node, _ = _node()
+    host, plant = _Host(), Encoder(0)
+    _enable(node, host)
+    node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 400}, counter=5), 0.001)
+    after_first = dict(node.controller.telemetry())
+    out = node.on_frame(plant.encode("SensorFrame", {"encoder_counts": -900}, counter=6), 0.002)
+    after_second = node.controller.telemetry()
+    decoded = {d.name: d.signals for d in (Decoder(0, ["TelemetryCost", "TelemetryTiming"]).decode(f) for f in out) if d}
+    assert decoded["TelemetryTiming"]["sample_counter"] == 5
+
+    def wire(t):
+        return {s: round(min(COST_FULL_SCALE, max(0.0, float(t[k]))) * 1e4) for s, k in COST_SIGNALS.items()}
+
+    assert wire(after_first) != wire(after_second)  # else the test could not tell the two steps apart
+    sent = {s: v for s, v in decoded["TelemetryCost"].items() if s in COST_SIGNALS}  # raw: 1e-4 per count
+    assert sent == wire(after_first)
