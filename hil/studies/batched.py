@@ -211,18 +211,11 @@ class BatchedLoop:
         h = self.hidden_units
         self.w_hidden = np.array([m.weights.hidden for m in self.members])
         self.w_output = np.array([m.weights.output for m in self.members])
-        self.x_in = np.zeros((n, NETWORK_INPUTS + 1))
-        self.x_in[:, NETWORK_INPUTS] = 1.0
-        self.x_prev = self.x_in.copy()
-        self.h_aug = np.zeros((n, h + 1))
-        self.h_aug[:, h] = 1.0
-        self.h_prev = self.h_aug.copy()
-        self.o_prev = np.zeros(n)
-        self.tau_prev_nm = np.zeros(n)
         self.faulted = np.zeros(n, dtype=bool)
         self.prev_ran = np.zeros(n, dtype=bool)
         self.frozen = np.zeros(n, dtype=bool)
         self.frozen_at_s = np.full(n, np.nan)
+        self._any_frozen = False
         # estimator states (docs/controller.md step 2), all three kept for every member
         self.tustin_state = np.zeros(n)
         self.obs_position = np.zeros(n)
@@ -230,17 +223,58 @@ class BatchedLoop:
         self.filt_previous = np.zeros(n)
         self.filt_velocity = np.zeros(n)
         self.strain_previous = np.zeros(n)
+        self.o_prev = np.zeros(n)
+        self.tau_prev_nm = np.zeros(n)
         self._estimators = {c.velocity_estimator for c in cs}
-        self._any_extended = bool(self.extended.any())
+        self._estimator_masks = {name: self.estimator == code for name, code in ESTIMATOR_CODES.items()}
+        self._extended_mode = "all" if self.extended.all() else "mixed" if self.extended.any() else "none"
         self._any_truth_tip = bool(self.truth_tip.any())
-        # work arrays of the matrix products and the weight update (allocated once)
+        self._build_network_buffers(n, h)
+        self._build_work(n)
+
+    def _build_network_buffers(self, n: int, h: int) -> None:
+        """The network's vectors (two of each, swapped every period), their matmul views and the learning rates
+        laid out as the gradients (so that scaling a gradient is one contiguous product)."""
+        x_in = np.zeros((n, NETWORK_INPUTS + 1))
+        x_in[:, NETWORK_INPUTS] = 1.0
+        h_aug = np.zeros((n, h + 1))
+        h_aug[:, h] = 1.0
+        self.x_in, self.x_prev = x_in, x_in.copy()
+        self.h_aug, self.h_prev = h_aug, h_aug.copy()
         self._w_hidden_flat = self.w_hidden.reshape(n, -1)
+        self._w_output_row = self.w_output[:, None, :]
+        self._rate_hidden = np.repeat(self.learning_rate[:, None], self._w_hidden_flat.shape[1], axis=1)
+        self._rate_output = np.repeat(self.learning_rate[:, None], h + 1, axis=1)
         self._grad_hidden = np.empty_like(self.w_hidden)
+        self._grad_hidden_flat = self._grad_hidden.reshape(n, -1)
+        self._grad_output = np.empty_like(self.w_output)
+        self._delta = np.empty((n, h))
         self._pre_out = np.empty((n, h, 1))
         self._dot_out = np.empty((n, 1, 1))
+
+    def _build_work(self, n: int) -> None:
+        """Work arrays of one period (allocated once; every stage writes into them with ``out=``)."""
+        g = self.gauge_count
         self._hub_out = np.empty((n, 1, 1))
         self._tip_out = np.empty((n, 1, 1))
-        self._strain_out = np.empty((n, self.gauge_count, 1))
+        self._strain_out = np.empty((n, g, 1))
+        self._state_term = np.empty((n, self.n_states))
+        self._tip_gain_columns = [np.ascontiguousarray(self.tip_gains[:, i]) for i in range(g)]
+        self._scale_columns = [np.ascontiguousarray(self.scales[:, i]) for i in range(self.scales.shape[1])]
+        self._neg_plant_limit_nm = -self.plant_limit_nm
+        self._env_strain_column = self.env_strain[:, None].copy()
+        for name in ("_abs", "_encoder", "_hub_c", "_tip_c", "_e_tip", "_e_hub", "_v_mixed", "_strain_rate_out",
+                     "_tmp", "_tmp2", "_error", "_dj", "_d_o", "_q15", "_applied", "_tip_truth", "_tustin_out",
+                     "_filter_raw", "_observer_error", "_observer_step"):
+            setattr(self, name, np.empty(n))
+        for name in ("_outside", "_outside2", "_run", "_learn_mask", "_not_learn"):
+            setattr(self, name, np.empty(n, dtype=bool))
+        self._bridge_v = np.empty((n, g))
+        self._adc = np.empty((n, g))
+        self._strains = np.empty((n, g))
+        self._abs_strains = np.empty((n, g))
+        self._strain_outside = np.empty((n, g), dtype=bool)
+        self._desired_of: tuple[float, np.ndarray, np.ndarray] | None = None
 
     # -- running ---------------------------------------------------------------------------------
     def run(self, duration_s: float, on_step: Callable[[int, int], None] | None = None) -> list[RunMetrics]:
@@ -277,6 +311,7 @@ class BatchedLoop:
     def _freeze(self, bad: np.ndarray, time_s: float) -> None:
         """Freeze the members ``bad`` (see the module docstring)."""
         self.frozen |= bad
+        self._any_frozen = True
         self.frozen_at_s[bad] = time_s
         self.faulted |= bad
         for array in (self.x, self.w_hidden, self.w_output, self.x_prev, self.h_prev, self.o_prev, self.tau_prev_nm,
@@ -286,134 +321,245 @@ class BatchedLoop:
 
     def _step(self, k: int, time_s: float, reference_rad: float, noise_v: np.ndarray | None) -> None:
         """One control period for every member (``ClosedLoop.step`` with ``FloatController.step``)."""
-        x3 = self.x[:, :, None]
-        # plant.sample(): truth and sensors
-        hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
-        tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
-        strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
-        if not (np.max(np.abs(hub)) <= HUB_RANGE_RAD and np.max(np.abs(strain)) <= STRAIN_RANGE):
-            bad = ~(np.abs(hub) <= HUB_RANGE_RAD) | ~np.all(np.abs(strain) <= STRAIN_RANGE, axis=1)
-            self._freeze(bad, time_s)
-            hub[bad] = tip[bad] = strain[bad] = 0.0
-        encoder = np.floor(hub / self.encoder_rad_per_count)
-        bridge_v = self.bridge_v_per_strain * strain / 4.0
-        if noise_v is not None:
-            bridge_v += noise_v
-        adc = np.floor((self.amp_gain * bridge_v + self.amp_offset_v) / self.lsb_v + 0.5)
-        np.maximum(adc, self.code_min, out=adc)
-        np.minimum(adc, self.code_max, out=adc)
-        setpoint = np.floor(reference_rad * self.cpr / (2.0 * math.pi) + 0.5)
-        # controller.step(): front end (steps 1-3)
-        hub_c = encoder * self.rad_per_count
-        strains = adc - self.offsets
-        strain0 = strains[:, 0].copy()
-        tip_c = hub_c
-        for i in range(self.gauge_count):
-            tip_c = tip_c + self.tip_gains[:, i] * strains[:, i]
-        if self._any_truth_tip:
-            truth = np.floor(tip * self.cpr / (2.0 * math.pi) + 0.5) * self.rad_per_count
-            tip_c = np.where(self.truth_tip, truth, tip_c)
-        desired = setpoint * self.rad_per_count
-        e_tip = desired - tip_c
+        hub, tip, strain = self._sample(time_s)
+        encoder, adc = self._quantise(hub, strain, noise_v)
+        hub_c, strains, desired, e_tip = self._front_end(encoder, adc, tip, reference_rad)
         v_hub = self._velocity(k, hub_c)
-        strain_rate = np.zeros_like(hub_c) if k == 0 else (strain0 - self.strain_previous) / self.period_s
-        self.strain_previous = strain0
-        outside = np.abs(hub_c) > self.env_angle
-        outside |= np.abs(v_hub) > self.env_velocity
-        outside |= np.any(np.abs(strains) > self.env_strain[:, None], axis=1)
-        self.faulted |= outside
-        run = ~self.faulted
-        learn = run & self.prev_ran & self.learning_enabled
+        strain_rate = self._strain_rate(k, strains[:, 0])
+        run = self._envelope(hub_c, v_hub, strains)
+        learn = np.logical_and(run, self.prev_ran, out=self._learn_mask)
+        learn &= self.learning_enabled
         if learn.any():
-            self._learn(learn, e_tip, desired - hub_c, v_hub, strain_rate)
-        # step 5: inputs; forward pass
-        xin = self.x_in
-        raw = (np.sin(desired), np.cos(desired), np.sin(hub_c), np.cos(hub_c), v_hub / self.scales[:, 0],
-               strain0 / self.scales[:, 1], strain_rate / self.scales[:, 2], e_tip / self.scales[:, 3],
-               self.tau_prev_nm / self.limit_nm)
-        for i, value in enumerate(raw):
-            xin[:, i] = value
-        inputs = xin[:, :NETWORK_INPUTS]
-        np.clip(inputs, -1.0, 1.0, out=inputs)
-        h = self.hidden_units
-        self.h_aug[:, :h] = np.tanh(np.matmul(self.w_hidden, xin[:, :, None], out=self._pre_out)[:, :, 0])
-        dot = np.matmul(self.w_output[:, None, :], self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
-        o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
-        q15 = np.floor(o * Q15_ONE + 0.5)
-        np.maximum(q15, -Q15_ONE, out=q15)
-        np.minimum(q15, Q15_ONE - 1.0, out=q15)
-        if not run.all():
-            q15[~run] = 0.0
-        self.tau_prev_nm = q15 / Q15_ONE * self.limit_nm
-        self.prev_ran = run
+            self._learn(learn, e_tip, np.subtract(desired, hub_c, out=self._e_hub), v_hub, strain_rate)
+        self._fill_inputs(hub_c, v_hub, strains[:, 0], strain_rate, e_tip)
+        q15 = self._forward(run)
+        applied = self._torque(q15)
+        self.prev_ran, self._run = run, self.prev_ran
         self.x_in, self.x_prev = self.x_prev, self.x_in
         self.h_aug, self.h_prev = self.h_prev, self.h_aug
-        self.o_prev = o
-        # torque -> actuator (ideal: the limit) -> integrator
-        applied = q15 / Q15_ONE * self.plant_limit_nm
-        np.maximum(applied, -self.plant_limit_nm, out=applied)
-        np.minimum(applied, self.plant_limit_nm, out=applied)
-        self._x_buffers = self._x_buffers[::-1]
-        x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
-        x_next += self.gamma * applied[:, None]
-        self.x = x_next
-        tip_seen = np.where(self.frozen, np.nan, tip) if self.frozen.any() else tip
+        self._advance(applied)
+        tip_seen = np.where(self.frozen, np.nan, tip) if self._any_frozen else tip
         self.metrics.add(k, tip_seen, applied)
         if self.trajectory is not None:
             t = self.trajectory
             t.tip_rad[k], t.hub_rad[k], t.torque_q15[k], t.applied_torque_nm[k] = tip_seen, hub, q15, applied
             t.encoder_counts[k], t.strain_adc[k] = encoder, adc
 
+    def _sample(self, time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``plant.sample()``'s truth: hub and tip [rad] (N,), strain (N, gauges); out-of-range members frozen."""
+        x3 = self.x[:, :, None]
+        hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
+        tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
+        strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
+        if not (np.abs(hub, out=self._abs).max() <= HUB_RANGE_RAD
+                and np.abs(strain, out=self._abs_strains).max() <= STRAIN_RANGE):
+            bad = ~(np.abs(hub) <= HUB_RANGE_RAD) | ~np.all(np.abs(strain) <= STRAIN_RANGE, axis=1)
+            self._freeze(bad, time_s)
+            hub[bad] = tip[bad] = strain[bad] = 0.0
+        return hub, tip, strain
+
+    def _quantise(self, hub: np.ndarray, strain: np.ndarray, noise_v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """Encoder counts (N,) and ADC codes (N, gauges), integers as float64 (``HubEncoder`` / ``StrainGauge.read``)."""
+        encoder = np.divide(hub, self.encoder_rad_per_count, out=self._encoder)
+        np.floor(encoder, out=encoder)
+        bridge_v = np.multiply(self.bridge_v_per_strain, strain, out=self._bridge_v)
+        bridge_v /= 4.0
+        if noise_v is not None:
+            bridge_v += noise_v
+        adc = np.multiply(self.amp_gain, bridge_v, out=self._adc)
+        adc += self.amp_offset_v
+        adc /= self.lsb_v
+        adc += 0.5
+        np.floor(adc, out=adc)
+        np.maximum(adc, self.code_min, out=adc)
+        np.minimum(adc, self.code_max, out=adc)
+        return encoder, adc
+
+    def _front_end(self, encoder: np.ndarray, adc: np.ndarray, tip: np.ndarray,
+                   reference_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Steps 1 and 3: hub [rad], offset-free strains [counts] (N, gauges), desired tip and tip error [rad]."""
+        hub_c = np.multiply(encoder, self.rad_per_count, out=self._hub_c)
+        strains = np.subtract(adc, self.offsets, out=self._strains)
+        tip_c = self._tip_c
+        np.copyto(tip_c, hub_c)
+        for i, gain in enumerate(self._tip_gain_columns):
+            tip_c += np.multiply(gain, strains[:, i], out=self._tmp)
+        if self._any_truth_tip:
+            truth = np.multiply(tip, self.cpr, out=self._tip_truth)
+            truth /= 2.0 * math.pi
+            truth += 0.5
+            np.floor(truth, out=truth)
+            truth *= self.rad_per_count
+            np.copyto(tip_c, truth, where=self.truth_tip)
+        desired = self._desired(reference_rad)[0]
+        return hub_c, strains, desired, np.subtract(desired, tip_c, out=self._e_tip)
+
+    def _desired(self, reference_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each member's desired tip [rad] (the reference as whole encoder counts) (N,) and its sine and cosine
+        (N, 2), computed again only when the reference moves."""
+        if self._desired_of is None or self._desired_of[0] != reference_rad:
+            setpoint = np.floor(reference_rad * self.cpr / (2.0 * math.pi) + 0.5)
+            desired = setpoint * self.rad_per_count
+            self._desired_of = (reference_rad, desired, np.stack([np.sin(desired), np.cos(desired)], axis=1))
+        return self._desired_of[1], self._desired_of[2]
+
+    def _strain_rate(self, k: int, strain0: np.ndarray) -> np.ndarray:
+        """Backward difference of gauge 0 [counts/s] (0 on the first period)."""
+        rate = self._strain_rate_out
+        if k == 0:
+            rate.fill(0.0)
+        else:
+            np.subtract(strain0, self.strain_previous, out=rate)
+            rate /= self.period_s
+        np.copyto(self.strain_previous, strain0)
+        return rate
+
+    def _envelope(self, hub_c: np.ndarray, v_hub: np.ndarray, strains: np.ndarray) -> np.ndarray:
+        """Latch FAULT(ENVELOPE) on the members outside the motion envelope; (N,) bool: the members in RUN."""
+        outside = np.greater(np.abs(hub_c, out=self._abs), self.env_angle, out=self._outside)
+        outside |= np.greater(np.abs(v_hub, out=self._abs), self.env_velocity, out=self._outside2)
+        np.greater(np.abs(strains, out=self._abs_strains), self._env_strain_column, out=self._strain_outside)
+        for i in range(self.gauge_count):
+            outside |= self._strain_outside[:, i]
+        self.faulted |= outside
+        return np.logical_not(self.faulted, out=self._run)
+
     def _velocity(self, k: int, hub: np.ndarray) -> np.ndarray:
-        """Hub-velocity estimate [rad/s] of each member's estimator (``firmware_model.estimators``)."""
-        t = self.period_s
-        estimates = {}
-        if "tustin" in self._estimators:  # Eq. 5
-            two_over_t = 2.0 / t
-            x_t = hub / t if k == 0 else self.tustin_state
-            self.tustin_state = -x_t + two_over_t * hub
-            estimates["tustin"] = -2.0 * x_t + two_over_t * hub
-        if "filtered" in self._estimators:  # backward difference, first-order low-pass
-            raw = np.zeros_like(hub) if k == 0 else (hub - self.filt_previous) / t
-            self.filt_previous = hub
-            self.filt_velocity = self.filt_velocity + self.filter_alpha * (raw - self.filt_velocity)
-            estimates["filtered"] = self.filt_velocity
-        if "observer" in self._estimators:  # tracking observer
-            if k == 0:
-                self.obs_position = hub.copy()
-            e = hub - self.obs_position
-            self.obs_position = self.obs_position + (t * self.obs_velocity + self.obs_g1 * e)
-            self.obs_velocity = self.obs_velocity + self.obs_g2_over_t * e
-            estimates["observer"] = self.obs_velocity
+        """Hub-velocity estimate [rad/s] (N,) of each member's estimator (``firmware_model.estimators``)."""
+        estimates = {name: getattr(self, f"_{name}_velocity")(k, hub) for name in self._estimators}
         if len(estimates) == 1:
             return next(iter(estimates.values()))
-        v = np.empty_like(hub)
+        v = self._v_mixed
         for name, estimate in estimates.items():
-            np.copyto(v, estimate, where=self.estimator == ESTIMATOR_CODES[name])
+            np.copyto(v, estimate, where=self._estimator_masks[name])
         return v
+
+    def _tustin_velocity(self, k: int, hub: np.ndarray) -> np.ndarray:
+        """Eq. 5: ``v = -2 x + (2/T) y``, ``x <- -x + (2/T) y`` (``x = y / T`` on the first period)."""
+        t = self.period_s
+        if k == 0:
+            np.divide(hub, t, out=self.tustin_state)
+        x_t = self.tustin_state
+        scaled = np.multiply(hub, 2.0 / t, out=self._tmp2)
+        v = np.multiply(x_t, -2.0, out=self._tustin_out)
+        v += scaled
+        np.subtract(scaled, x_t, out=x_t)
+        return v
+
+    def _filtered_velocity(self, k: int, hub: np.ndarray) -> np.ndarray:
+        """Backward difference (0 on the first period), then the first-order low-pass."""
+        raw = self._filter_raw
+        if k == 0:
+            raw.fill(0.0)
+        else:
+            np.subtract(hub, self.filt_previous, out=raw)
+            raw /= self.period_s
+        np.copyto(self.filt_previous, hub)
+        raw -= self.filt_velocity
+        raw *= self.filter_alpha
+        self.filt_velocity += raw
+        return self.filt_velocity
+
+    def _observer_velocity(self, k: int, hub: np.ndarray) -> np.ndarray:
+        """Tracking observer: ``e = y - p``, ``p <- p + (T v + g1 e)``, ``v <- v + (g2 / T) e`` (``p = y`` first)."""
+        if k == 0:
+            np.copyto(self.obs_position, hub)
+        e = np.subtract(hub, self.obs_position, out=self._observer_error)
+        step = np.multiply(self.obs_velocity, self.period_s, out=self._observer_step)
+        step += np.multiply(self.obs_g1, e, out=self._tmp2)
+        self.obs_position += step
+        self.obs_velocity += np.multiply(self.obs_g2_over_t, e, out=self._tmp2)
+        return self.obs_velocity
 
     def _learn(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
                strain_rate: np.ndarray) -> None:
-        """Eq. 9 and one backprop step on the previous step's inputs, for the members ``learn``."""
-        e = np.where(self.extended, self.blend * e_tip + self.one_minus_blend * e_hub, e_tip)
-        dj = self.q_c2b * e + self.r * self.tau_prev_nm + self.s_c1b * v_hub
-        if self._any_extended:
-            dj = np.where(self.extended, dj + self.w_c3b * (strain_rate / self.scales[:, 2]), dj)
-        o = self.o_prev
-        d_o = dj * self.limit_nm * (1.0 - o * o)
-        if not learn.all():
-            d_o[~learn] = 0.0
+        """Eq. 9 and one backprop step on the previous period's inputs, for the members ``learn`` (N,) bool."""
+        d_o = self._output_delta(learn, e_tip, e_hub, v_hub, strain_rate)
         h = self.hidden_units
         hidden = self.h_prev[:, :h]
-        delta = hidden * hidden
+        delta = np.multiply(hidden, hidden, out=self._delta)
         np.subtract(1.0, delta, out=delta)
         delta *= self.w_output[:, :h]
         delta *= d_o[:, None]
-        grad_output = self.h_prev * d_o[:, None]
-        grad = self._grad_hidden
-        np.multiply(delta[:, :, None], self.x_prev[:, None, :], out=grad)
-        flat = grad.reshape(len(learn), -1)
-        flat *= self.learning_rate[:, None]
-        self._w_hidden_flat -= flat
-        grad_output *= self.learning_rate[:, None]
+        grad_output = np.multiply(self.h_prev, d_o[:, None], out=self._grad_output)
+        np.multiply(delta[:, :, None], self.x_prev[:, None, :], out=self._grad_hidden)
+        self._grad_hidden_flat *= self._rate_hidden
+        self._w_hidden_flat -= self._grad_hidden_flat
+        grad_output *= self._rate_output
         self.w_output -= grad_output
+
+    def _output_delta(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
+                      strain_rate: np.ndarray) -> np.ndarray:
+        """``d_o = dJ/dtau * limit * (1 - o^2)`` (N,) of the previous output, 0 where not ``learn``."""
+        if self._extended_mode == "none":
+            e = e_tip
+        else:
+            blended = np.multiply(self.blend, e_tip, out=self._error)
+            blended += np.multiply(self.one_minus_blend, e_hub, out=self._tmp)
+            e = blended if self._extended_mode == "all" else np.where(self.extended, blended, e_tip)
+        dj = np.multiply(self.q_c2b, e, out=self._dj)
+        dj += np.multiply(self.r, self.tau_prev_nm, out=self._tmp)
+        dj += np.multiply(self.s_c1b, v_hub, out=self._tmp)
+        if self._extended_mode != "none":
+            rate_term = np.divide(strain_rate, self._scale_columns[2], out=self._tmp)
+            rate_term *= self.w_c3b
+            np.add(dj, rate_term, out=dj, where=self.extended)
+        d_o = np.multiply(dj, self.limit_nm, out=self._d_o)
+        one_minus = np.multiply(self.o_prev, self.o_prev, out=self._tmp)
+        np.subtract(1.0, one_minus, out=one_minus)
+        d_o *= one_minus
+        if not learn.all():
+            d_o[~learn] = 0.0
+        return d_o
+
+    def _fill_inputs(self, hub_c: np.ndarray, v_hub: np.ndarray, strain0: np.ndarray, strain_rate: np.ndarray,
+                     e_tip: np.ndarray) -> None:
+        """Step 5: the nine inputs of this period into ``x_in``, each clipped to [-1, 1]."""
+        xin = self.x_in
+        np.copyto(xin[:, 0:2], self._desired_of[2])
+        np.sin(hub_c, out=xin[:, 2])
+        np.cos(hub_c, out=xin[:, 3])
+        scales = self._scale_columns
+        np.divide(v_hub, scales[0], out=xin[:, 4])
+        np.divide(strain0, scales[1], out=xin[:, 5])
+        np.divide(strain_rate, scales[2], out=xin[:, 6])
+        np.divide(e_tip, scales[3], out=xin[:, 7])
+        np.divide(self.tau_prev_nm, self.limit_nm, out=xin[:, 8])
+        inputs = xin[:, :NETWORK_INPUTS]
+        np.maximum(inputs, -1.0, out=inputs)
+        np.minimum(inputs, 1.0, out=inputs)
+
+    def _forward(self, run: np.ndarray) -> np.ndarray:
+        """The forward pass and step 6: Q15 torque (N,), integers as float64 (0 outside RUN); keeps ``o`` and
+        ``tau_prev_nm`` for the next period."""
+        h = self.hidden_units
+        pre = np.matmul(self.w_hidden, self.x_in[:, :, None], out=self._pre_out)[:, :, 0]
+        np.tanh(pre, out=self.h_aug[:, :h])
+        dot = np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
+        o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
+        q15 = np.multiply(o, Q15_ONE, out=self._q15)
+        q15 += 0.5
+        np.floor(q15, out=q15)
+        np.maximum(q15, -Q15_ONE, out=q15)
+        np.minimum(q15, Q15_ONE - 1.0, out=q15)
+        if not run.all():
+            q15[~run] = 0.0
+        self.o_prev = o
+        return q15
+
+    def _torque(self, q15: np.ndarray) -> np.ndarray:
+        """The commanded torque kept as ``tau_prev_nm`` and the actuator's applied torque [N*m] (N,)."""
+        fraction = np.divide(q15, Q15_ONE, out=self._tmp)
+        np.multiply(fraction, self.limit_nm, out=self.tau_prev_nm)
+        applied = np.multiply(fraction, self.plant_limit_nm, out=self._applied)
+        np.maximum(applied, self._neg_plant_limit_nm, out=applied)
+        np.minimum(applied, self.plant_limit_nm, out=applied)
+        return applied
+
+    def _advance(self, applied: np.ndarray) -> None:
+        """The integrator's ``x <- phi x + gamma u`` for every member (``u``: ``applied`` [N*m])."""
+        x3 = self.x[:, :, None]
+        self._x_buffers = self._x_buffers[::-1]
+        x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
+        x_next += np.multiply(self.gamma, applied[:, None], out=self._state_term)
+        self.x = x_next

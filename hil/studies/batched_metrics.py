@@ -127,6 +127,7 @@ class StreamingMetrics:
             raise ValueError("StreamingMetrics: the reference has no step")
         self.bases = tuple(bases)
         self.n = len(self.bases)
+        self._dwell_bases = {b.dwell_s: b for b in self.bases}  # dwell_start depends on the basis's dwell only
         self._plans = [self._plan(g) for g in segments]
         self._segment_of = np.full(len(self.time_s), -1)
         for i, g in enumerate(segments):
@@ -144,7 +145,7 @@ class StreamingMetrics:
         half = max(1, int(round(CHATTER_WINDOW_S / period / 2)))
         length = g.end - g.start
         tail_start = int(0.9 * length)
-        firsts = {b.dwell_s: dwell_start(t, b, g.complete) for b in self.bases}
+        firsts = {dwell_s: dwell_start(t, basis, g.complete) for dwell_s, basis in self._dwell_bases.items()}
         earliest = min([tail_start] + [first - half for first, _ in firsts.values() if first is not None])
         return _StepPlan(g, t, half, tail_start, firsts, max(0, earliest))
 
