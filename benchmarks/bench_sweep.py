@@ -10,10 +10,14 @@
   and this process sets the same before numpy loads.
 - ``sweep_10000_x_100s_wall_s``: 10,000 configurations x 100 s on 2 workers — measured over
   ``--long-duration-s`` of simulated time and scaled to 100 s (``--long-duration-s 100`` measures it).
+- ``sweep_10k_100s_wall_s`` (with ``--full`` only): the wall time of that sweep measured whole —
+  10,000 configurations of 100 s each on a warmed-up 2-worker ``LocalCluster``, batches of 1,000 —
+  a few minutes on two quiet cores; ``sweep_10k_100s_configs_per_s`` beside it.
 - ``batch_state_mb_10000``: peak traced memory (``tracemalloc``: numpy's arrays included) of one
   batch of 10,000 while it runs, construction of the batch included.
+- ``load_average``: the host's 1-minute load average at the end (the figures are only comparable on a quiet host).
 
-    python benchmarks/bench_sweep.py [--json] [--batch 1000] [--duration-s 4] [--dask-configs 2000]
+    python benchmarks/bench_sweep.py [--json] [--full] [--batch 1000] [--duration-s 4] [--dask-configs 2000]
 """
 
 from __future__ import annotations
@@ -91,6 +95,9 @@ def main() -> None:
     parser.add_argument("--dask-configs", type=int, default=2000)
     parser.add_argument("--dask-duration-s", type=float, default=10.0)
     parser.add_argument("--long-duration-s", type=float, default=5.0, help="simulated time of the 10,000 sweep [s]")
+    parser.add_argument("--full", action="store_true",
+                        help="also run the whole sweep of 10,000 configurations x 100 s on 2 workers and report its "
+                             "wall time (sweep_10k_100s_wall_s; minutes)")
     args = parser.parse_args()
     single = one_run_rate(args.duration_s)
     batched = batched_rate(args.batch, args.duration_s)
@@ -113,8 +120,11 @@ def main() -> None:
         "sweep_10000_measured_duration_s": args.long_duration_s,
         "sweep_10000_x_100s_wall_s": long_wall * 100.0 / args.long_duration_s,
         "batch_state_mb_10000": batch_memory_mb(10_000),
-        "load_average": os.getloadavg()[0],
     }
+    if args.full:
+        full_wall, _ = dask_wall_s(2, 10_000, 100.0, 1000)
+        result |= {"sweep_10k_100s_wall_s": full_wall, "sweep_10k_100s_configs_per_s": 10_000 / full_wall}
+    result["load_average"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(result))
         return
