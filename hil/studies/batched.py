@@ -233,22 +233,20 @@ class BatchedLoop:
         self._build_work(n)
 
     def _build_network_buffers(self, n: int, h: int) -> None:
-        """The network's vectors (two of each, swapped every period), their matmul views and the learning rates
-        laid out as the gradients (so that scaling a gradient is one contiguous product)."""
-        x_in = np.zeros((n, NETWORK_INPUTS + 1))
-        x_in[:, NETWORK_INPUTS] = 1.0
-        h_aug = np.zeros((n, h + 1))
-        h_aug[:, h] = 1.0
-        self.x_in, self.x_prev = x_in, x_in.copy()
-        self.h_aug, self.h_prev = h_aug, h_aug.copy()
-        self._w_hidden_flat = self.w_hidden.reshape(n, -1)
+        """The network's vectors in two layouts: member-major for the matrix products (``x_in`` (N, 10),
+        ``h_aug`` (N, H + 1), bias entries 1.0) and batch-last for the element-wise work (inputs (10, N),
+        hidden (H + 1, N): one contiguous row per entry, this period's and the previous one's)."""
+        self.x_in = np.ones((n, NETWORK_INPUTS + 1))
+        self.h_aug = np.ones((n, h + 1))
+        self.inputs_t, self.inputs_prev_t = np.ones((NETWORK_INPUTS + 1, n)), np.zeros((NETWORK_INPUTS + 1, n))
+        self.hidden_t, self.hidden_prev_t = np.ones((h + 1, n)), np.zeros((h + 1, n))
+        self.inputs_prev_t[NETWORK_INPUTS] = self.hidden_prev_t[h] = 1.0
         self._w_output_row = self.w_output[:, None, :]
-        self._rate_hidden = np.repeat(self.learning_rate[:, None], self._w_hidden_flat.shape[1], axis=1)
-        self._rate_output = np.repeat(self.learning_rate[:, None], h + 1, axis=1)
-        self._grad_hidden = np.empty_like(self.w_hidden)
-        self._grad_hidden_flat = self._grad_hidden.reshape(n, -1)
-        self._grad_output = np.empty_like(self.w_output)
-        self._delta = np.empty((n, h))
+        self._w_hidden_t = self.w_hidden.transpose(1, 2, 0)
+        self._w_output_t = self.w_output.T
+        self._grad_hidden_t = np.empty((h, NETWORK_INPUTS + 1, n))
+        self._grad_output_t = np.empty((h + 1, n))
+        self._delta_t = np.empty((h, n))
         self._pre_out = np.empty((n, h, 1))
         self._dot_out = np.empty((n, 1, 1))
 
@@ -314,10 +312,11 @@ class BatchedLoop:
         self._any_frozen = True
         self.frozen_at_s[bad] = time_s
         self.faulted |= bad
-        for array in (self.x, self.w_hidden, self.w_output, self.x_prev, self.h_prev, self.o_prev, self.tau_prev_nm,
+        for array in (self.x, self.w_hidden, self.w_output, self.o_prev, self.tau_prev_nm,
                       self.tustin_state, self.obs_position, self.obs_velocity, self.filt_previous,
                       self.filt_velocity, self.strain_previous):
             array[bad] = 0.0
+        self.inputs_prev_t[:, bad] = self.hidden_prev_t[:, bad] = 0.0
 
     def _step(self, k: int, time_s: float, reference_rad: float, noise_v: np.ndarray | None) -> None:
         """One control period for every member (``ClosedLoop.step`` with ``FloatController.step``)."""
@@ -335,8 +334,8 @@ class BatchedLoop:
         q15 = self._forward(run)
         applied = self._torque(q15)
         self.prev_ran, self._run = run, self.prev_ran
-        self.x_in, self.x_prev = self.x_prev, self.x_in
-        self.h_aug, self.h_prev = self.h_prev, self.h_aug
+        self.inputs_t, self.inputs_prev_t = self.inputs_prev_t, self.inputs_t
+        self.hidden_t, self.hidden_prev_t = self.hidden_prev_t, self.hidden_t
         self._advance(applied)
         tip_seen = np.where(self.frozen, np.nan, tip) if self._any_frozen else tip
         self.metrics.add(k, tip_seen, applied)
@@ -396,11 +395,11 @@ class BatchedLoop:
 
     def _desired(self, reference_rad: float) -> tuple[np.ndarray, np.ndarray]:
         """Each member's desired tip [rad] (the reference as whole encoder counts) (N,) and its sine and cosine
-        (N, 2), computed again only when the reference moves."""
+        (2, N), computed again only when the reference moves."""
         if self._desired_of is None or self._desired_of[0] != reference_rad:
             setpoint = np.floor(reference_rad * self.cpr / (2.0 * math.pi) + 0.5)
             desired = setpoint * self.rad_per_count
-            self._desired_of = (reference_rad, desired, np.stack([np.sin(desired), np.cos(desired)], axis=1))
+            self._desired_of = (reference_rad, desired, np.stack([np.sin(desired), np.cos(desired)]))
         return self._desired_of[1], self._desired_of[2]
 
     def _strain_rate(self, k: int, strain0: np.ndarray) -> np.ndarray:
@@ -476,17 +475,17 @@ class BatchedLoop:
         """Eq. 9 and one backprop step on the previous period's inputs, for the members ``learn`` (N,) bool."""
         d_o = self._output_delta(learn, e_tip, e_hub, v_hub, strain_rate)
         h = self.hidden_units
-        hidden = self.h_prev[:, :h]
-        delta = np.multiply(hidden, hidden, out=self._delta)
+        hidden = self.hidden_prev_t[:h]
+        delta = np.multiply(hidden, hidden, out=self._delta_t)
         np.subtract(1.0, delta, out=delta)
-        delta *= self.w_output[:, :h]
-        delta *= d_o[:, None]
-        grad_output = np.multiply(self.h_prev, d_o[:, None], out=self._grad_output)
-        np.multiply(delta[:, :, None], self.x_prev[:, None, :], out=self._grad_hidden)
-        self._grad_hidden_flat *= self._rate_hidden
-        self._w_hidden_flat -= self._grad_hidden_flat
-        grad_output *= self._rate_output
-        self.w_output -= grad_output
+        delta *= self._w_output_t[:h]
+        delta *= d_o
+        grad_output = np.multiply(self.hidden_prev_t, d_o, out=self._grad_output_t)
+        grad_hidden = np.multiply(delta[:, None, :], self.inputs_prev_t[None, :, :], out=self._grad_hidden_t)
+        grad_hidden *= self.learning_rate
+        self._w_hidden_t -= grad_hidden
+        grad_output *= self.learning_rate
+        self._w_output_t -= grad_output
 
     def _output_delta(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
                       strain_rate: np.ndarray) -> np.ndarray:
@@ -514,27 +513,30 @@ class BatchedLoop:
 
     def _fill_inputs(self, hub_c: np.ndarray, v_hub: np.ndarray, strain0: np.ndarray, strain_rate: np.ndarray,
                      e_tip: np.ndarray) -> None:
-        """Step 5: the nine inputs of this period into ``x_in``, each clipped to [-1, 1]."""
-        xin = self.x_in
-        np.copyto(xin[:, 0:2], self._desired_of[2])
-        np.sin(hub_c, out=xin[:, 2])
-        np.cos(hub_c, out=xin[:, 3])
+        """Step 5: the nine inputs of this period, each clipped to [-1, 1], into ``inputs_t`` and ``x_in``."""
+        raw = self.inputs_t
+        raw[0:2] = self._desired_of[2]
+        np.sin(hub_c, out=raw[2])
+        np.cos(hub_c, out=raw[3])
         scales = self._scale_columns
-        np.divide(v_hub, scales[0], out=xin[:, 4])
-        np.divide(strain0, scales[1], out=xin[:, 5])
-        np.divide(strain_rate, scales[2], out=xin[:, 6])
-        np.divide(e_tip, scales[3], out=xin[:, 7])
-        np.divide(self.tau_prev_nm, self.limit_nm, out=xin[:, 8])
-        inputs = xin[:, :NETWORK_INPUTS]
+        np.divide(v_hub, scales[0], out=raw[4])
+        np.divide(strain0, scales[1], out=raw[5])
+        np.divide(strain_rate, scales[2], out=raw[6])
+        np.divide(e_tip, scales[3], out=raw[7])
+        np.divide(self.tau_prev_nm, self.limit_nm, out=raw[8])
+        inputs = raw[:NETWORK_INPUTS]
         np.maximum(inputs, -1.0, out=inputs)
         np.minimum(inputs, 1.0, out=inputs)
+        self.x_in[:, :NETWORK_INPUTS] = inputs.T
 
     def _forward(self, run: np.ndarray) -> np.ndarray:
         """The forward pass and step 6: Q15 torque (N,), integers as float64 (0 outside RUN); keeps ``o`` and
         ``tau_prev_nm`` for the next period."""
         h = self.hidden_units
         pre = np.matmul(self.w_hidden, self.x_in[:, :, None], out=self._pre_out)[:, :, 0]
-        np.tanh(pre, out=self.h_aug[:, :h])
+        np.tanh(pre, out=pre)
+        self.h_aug[:, :h] = pre
+        self.hidden_t[:h] = pre.T
         dot = np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
         o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
         q15 = np.multiply(o, Q15_ONE, out=self._q15)

@@ -136,7 +136,10 @@ class StreamingMetrics:
         self._squares = PairwiseSum(self.n, len(self.time_s))
         self._peak_torque = np.zeros(self.n)
         self._peak_output = np.zeros(self.n)
-        self._finite = np.ones(self.n, dtype=bool)
+        self._error = np.empty(self.n)
+        self._scratch = np.empty(self.n)
+        self._mask = np.empty(self.n, dtype=bool)
+        self._mask2 = np.empty(self.n, dtype=bool)
         self._samples = 0
 
     def _plan(self, g: Segment) -> _StepPlan:
@@ -150,51 +153,65 @@ class StreamingMetrics:
         return _StepPlan(g, t, half, tail_start, firsts, max(0, earliest))
 
     def _open(self, plan: _StepPlan) -> None:
-        """Reset the running figures at the start of a step."""
+        """Reset the running figures at the start of a step; buffers batch-last: one row (N,) per buffered sample."""
         n, size = self.n, plan.segment.end - plan.segment.start - plan.buffer_start
         self._reach10 = np.full(n, -1)
         self._reach90 = np.full(n, -1)
         self._zmax = np.full(n, -np.inf)
         self._dip = np.full(n, np.inf)
         self._last_out = np.full(n, -1)
+        self._below10 = self._below90 = True  # some run has not reached 10 % / 90 % yet
         self._cum = np.zeros(n)
-        self._tip_buf = np.empty((n, size))
-        self._torque_buf = np.empty((n, size))
-        self._cum_buf = np.empty((n, size + 1))
+        self._tip_buf = np.empty((size, n))
+        self._torque_buf = np.empty((size, n))
+        self._cum_buf = np.empty((size + 1, n))
+        self._z = np.empty(n)
 
     def add(self, k: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
         """Sample ``k`` (0, 1, 2, ... in order) of every run: ``output`` [rad] and ``torque_nm`` [N*m], shape (N,)."""
         if k != self._samples:
             raise ValueError(f"StreamingMetrics.add: sample {k} given, {self._samples} expected")
         self._samples += 1
-        error = self.reference_rad[k] - output
-        self._squares.add(error ** 2)
-        self._finite &= np.isfinite(output) & np.isfinite(torque_nm)
-        self._peak_output = np.maximum(self._peak_output, np.abs(output))
-        self._peak_torque = np.maximum(self._peak_torque, np.abs(torque_nm))
+        error = np.subtract(self.reference_rad[k], output, out=self._error)
+        self._squares.add(np.multiply(error, error, out=error))
+        # the running peaks propagate NaN and inf: they tell at the end whether every sample was finite
+        np.maximum(self._peak_output, np.abs(output, out=self._scratch), out=self._peak_output)
+        np.maximum(self._peak_torque, np.abs(torque_nm, out=self._scratch), out=self._peak_torque)
         s = int(self._segment_of[k])
-        if s < 0:
-            return
-        plan = self._plans[s]
+        if s >= 0:
+            self._add_to_step(self._plans[s], k, output, torque_nm)
+
+    def _add_to_step(self, plan: _StepPlan, k: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
+        """Sample ``k`` into the running figures and buffers of its step; the step's metrics at its last sample."""
         g = plan.segment
         j = k - g.start
         if j == 0:
             self._open(plan)
-        z = (output - g.before) / (g.after - g.before)
-        dip_open = self._reach10 < 0  # the dip window ends with the 10 % crossing, that sample included
-        self._dip = np.where(dip_open, np.minimum(self._dip, z), self._dip)
-        self._reach10 = np.where(dip_open & (z >= 0.1), j, self._reach10)
-        self._reach90 = np.where((self._reach90 < 0) & (z >= 0.9), j, self._reach90)
-        self._zmax = np.maximum(self._zmax, z)
-        self._last_out = np.where(np.abs(z - 1.0) > SETTLING_BAND, j, self._last_out)
+        z = np.subtract(output, g.before, out=self._z)
+        z /= g.after - g.before
+        if self._below10:  # the dip window ends with the 10 % crossing, that sample included
+            dip_open = np.less(self._reach10, 0, out=self._mask)
+            np.minimum(self._dip, z, out=self._dip, where=dip_open)
+            dip_open &= np.greater_equal(z, 0.1, out=self._mask2)
+            np.copyto(self._reach10, j, where=dip_open)
+            self._below10 = bool((self._reach10 < 0).any())
+        if self._below90:
+            below = np.less(self._reach90, 0, out=self._mask)
+            below &= np.greater_equal(z, 0.9, out=self._mask2)
+            np.copyto(self._reach90, j, where=below)
+            self._below90 = bool((self._reach90 < 0).any())
+        np.maximum(self._zmax, z, out=self._zmax)
+        distance = np.subtract(z, 1.0, out=self._scratch)
+        np.abs(distance, out=distance)
+        np.copyto(self._last_out, j, where=np.greater(distance, SETTLING_BAND, out=self._mask))
         b = j - plan.buffer_start
         if b >= 0:
-            self._tip_buf[:, b] = output
-            self._torque_buf[:, b] = torque_nm
-            self._cum_buf[:, b] = self._cum
-        self._cum = self._cum + torque_nm
+            self._tip_buf[b] = output
+            self._torque_buf[b] = torque_nm
+            self._cum_buf[b] = self._cum
+        self._cum += torque_nm
         if k == g.end - 1:
-            self._cum_buf[:, -1] = self._cum
+            self._cum_buf[-1] = self._cum
             self._close(plan)
 
     def _close(self, plan: _StepPlan) -> None:
@@ -202,8 +219,10 @@ class StreamingMetrics:
         g, t, b0 = plan.segment, plan.time_s, plan.buffer_start
         step = g.after - g.before
         length = g.end - g.start
-        steady = np.mean(self._tip_buf[:, plan.tail_start - b0:], axis=1)
-        hf = {first: self._high_pass(plan, first) for first, _ in plan.dwell_first.values() if first is not None}
+        tip = np.ascontiguousarray(self._tip_buf.T)  # (N, buffered): each run's samples contiguous, as step_metrics sees them
+        steady = np.mean(tip[:, plan.tail_start - b0:], axis=1)
+        dwells = {first: ((tip[:, first - b0:] - g.before) / step, self._high_pass(plan, first))
+                  for first, _ in plan.dwell_first.values() if first is not None}
         t0 = float(t[0])
         for m in range(self.n):
             r10, r90, last = int(self._reach10[m]), int(self._reach90[m]), int(self._last_out[m])
@@ -211,8 +230,8 @@ class StreamingMetrics:
             if first is None:
                 p2p, hf_rms, settled = None, None, False
             else:
-                z = (self._tip_buf[m, first - b0:] - g.before) / step
-                p2p, hf_rms, settled, reason = dwell_figures(z, hf[first][m], step, self.bases[m])
+                z, hf = dwells[first]
+                p2p, hf_rms, settled, reason = dwell_figures(z[m], hf[m], step, self.bases[m])
             if last < 0:
                 settling: float | None = 0.0
             elif last == length - 1:
@@ -243,13 +262,15 @@ class StreamingMetrics:
         high = np.minimum(index + plan.half + 1, length)
         b0 = plan.buffer_start
         cum = self._cum_buf
-        return self._torque_buf[:, index - b0] - (cum[:, high - b0] - cum[:, low - b0]) / (high - low)
+        high_pass = self._torque_buf[index - b0] - (cum[high - b0] - cum[low - b0]) / (high - low)[:, None]
+        return np.ascontiguousarray(high_pass.T)
 
     def results(self) -> list[RunMetrics]:
         """Each run's ``RunMetrics`` (as ``run_metrics`` on its full trajectory), once every sample is in."""
         if self._samples != len(self.time_s):
             raise ValueError(f"StreamingMetrics.results: {self._samples} of {len(self.time_s)} samples given")
         rms = np.sqrt(self._squares.total() / len(self.time_s))
-        peak_output = np.where(self._finite, self._peak_output, np.nan)
+        finite = np.isfinite(self._peak_output) & np.isfinite(self._peak_torque)
+        peak_output = np.where(finite, self._peak_output, np.nan)
         return [run_verdict(tuple(self._steps[m]), float(rms[m]), float(self._peak_torque[m]), float(peak_output[m]),
-                            bool(self._finite[m]), self.bases[m]) for m in range(self.n)]
+                            bool(finite[m]), self.bases[m]) for m in range(self.n)]
