@@ -21,12 +21,12 @@ import numpy as np
 
 from hil.core.metrics import (
     CHATTER_WINDOW_S,
+    DWELL_PEAK_TO_PEAK,
     SETTLING_BAND,
     RunMetrics,
     Segment,
     StepMetrics,
     VerdictBasis,
-    dwell_figures,
     dwell_start,
     reference_segments,
     run_verdict,
@@ -96,6 +96,35 @@ class PairwiseSum:
         n2 -= n2 % 8
         left = self._combine(start, n2, leaf_ids)
         return left + self._combine(start + n2, n - n2, leaf_ids)
+
+
+def _dwell_columns(tip: np.ndarray, torque_hf_nm: np.ndarray, step: float) -> tuple[list, list, list, list]:
+    """``dwell_figures``' figures of N dwells at once: tip (N, L) normalised response, torque_hf_nm (N, L) [N*m].
+
+    Per run (lists of N): peak-to-peak [rad], HF torque RMS [N*m], whether every tip sample is finite,
+    and the largest |tip - 1| — each the same arithmetic as ``dwell_figures`` on the run's row (maxima and
+    minima are exact; the mean of a contiguous row is summed pairwise as ``np.mean`` of the row).
+    """
+    p2p = (np.max(tip, axis=1) - np.min(tip, axis=1)) * abs(step)
+    hf_rms = np.sqrt(np.mean(torque_hf_nm ** 2, axis=1))
+    worst = np.max(np.abs(tip - 1.0), axis=1)
+    return p2p.tolist(), hf_rms.tolist(), np.all(np.isfinite(tip), axis=1).tolist(), worst.tolist()
+
+
+def _dwell_verdict(p2p: float, hf_rms: float, finite: bool, worst: float, step: float,
+                   basis: VerdictBasis) -> tuple[float, float, bool, str]:
+    """``dwell_figures``' (peak-to-peak [rad], HF torque RMS [N*m], settled, reason) from one run's
+    ``_dwell_columns`` figures: the same tests in the same order, the same reasons."""
+    if not finite or not np.isfinite(hf_rms):
+        return p2p, hf_rms, False, "non-finite samples in the dwell"
+    if worst > SETTLING_BAND:
+        return p2p, hf_rms, False, f"left the 2 % band in the dwell (by up to {worst * 100:.1f} % of the step)"
+    if p2p > DWELL_PEAK_TO_PEAK * abs(step):
+        return p2p, hf_rms, False, (f"peak-to-peak {p2p:.4g} rad > {DWELL_PEAK_TO_PEAK * 100:g} % of the step "
+                                    "in the dwell")
+    if hf_rms > basis.chatter_limit_nm:
+        return p2p, hf_rms, False, f"torque chatter {hf_rms:.3g} N*m RMS > {basis.chatter_limit_nm:.3g} N*m"
+    return p2p, hf_rms, True, "settled"
 
 
 @dataclass
@@ -221,7 +250,7 @@ class StreamingMetrics:
         length = g.end - g.start
         tip = np.ascontiguousarray(self._tip_buf.T)  # (N, buffered): each run's samples contiguous, as step_metrics sees them
         steady = np.mean(tip[:, plan.tail_start - b0:], axis=1)
-        dwells = {first: ((tip[:, first - b0:] - g.before) / step, self._high_pass(plan, first))
+        dwells = {first: _dwell_columns((tip[:, first - b0:] - g.before) / step, self._high_pass(plan, first), step)
                   for first, _ in plan.dwell_first.values() if first is not None}
         t0 = float(t[0])
         for m in range(self.n):
@@ -230,8 +259,8 @@ class StreamingMetrics:
             if first is None:
                 p2p, hf_rms, settled = None, None, False
             else:
-                z, hf = dwells[first]
-                p2p, hf_rms, settled, reason = dwell_figures(z[m], hf[m], step, self.bases[m])
+                p2p, hf_rms, settled, reason = _dwell_verdict(*(column[m] for column in dwells[first]), step,
+                                                              self.bases[m])
             if last < 0:
                 settling: float | None = 0.0
             elif last == length - 1:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil.core.metrics import VerdictBasis, run_metrics
+from hil.core.metrics import VerdictBasis, dwell_figures, run_metrics
 from hil.core.reference import parse_reference
-from hil.studies.batched_metrics import PairwiseSum, StreamingMetrics
+from hil.studies.batched_metrics import PairwiseSum, StreamingMetrics, _dwell_columns, _dwell_verdict
 
 PERIOD_S = 0.008
 
@@ -81,3 +81,24 @@ def test_pairwise_sum_follows_numpy_summation_order(length):
     for k in range(length):
         total.add(values[:, k])
     np.testing.assert_array_equal(total.total(), np.sum(values, axis=1))
+
+
+def test_dwell_verdicts_of_a_batch_equal_dwell_figures_run_by_run():
+    """The batched twin of ``dwell_figures``: every branch (settled, band, peak-to-peak, chatter, non-finite)."""
+    rng = np.random.default_rng(7)
+    length, basis, step = 375, VerdictBasis(2.2, 2.0), -0.5
+    tip = 1.0 + 1e-3 * rng.normal(size=(6, length))
+    hf = 1e-3 * rng.normal(size=(6, length))
+    tip[1, 100] = 1.05  # leaves the 2 % band
+    tip[2] = 1.0 + 0.009 * np.sin(np.linspace(0.0, 20.0, length))  # in the band, peak-to-peak over 1 %
+    hf[3] *= 1e3  # chatter
+    tip[4, 7] = np.nan
+    hf[5, 9] = np.inf
+    columns = _dwell_columns(tip, hf, step)
+    reasons = set()
+    for m in range(tip.shape[0]):
+        expected = dwell_figures(tip[m], hf[m], step, basis)
+        got = _dwell_verdict(*(column[m] for column in columns), step, basis)
+        assert repr(got) == repr(expected)
+        reasons.add(expected[3].split(" ")[0])
+    assert reasons == {"settled", "left", "peak-to-peak", "torque", "non-finite"}
