@@ -12,7 +12,9 @@
   ``--long-duration-s`` of simulated time and scaled to 100 s (``--long-duration-s 100`` measures it).
 - ``sweep_10k_100s_wall_s`` (with ``--full`` only): the wall time of that sweep measured whole —
   10,000 configurations of 100 s each on a warmed-up 2-worker ``LocalCluster``, batches of 1,000 —
-  a few minutes on two quiet cores; ``sweep_10k_100s_configs_per_s`` beside it.
+  a few minutes on two quiet cores; ``sweep_10k_100s_configs_per_s`` beside it, and
+  ``sweep_10k_100s_worker_cpu_s``: the CPU time of the busier worker process over the sweep (on a host
+  shared with other work the wall time grows with the load; this does much less).
 - ``batch_state_mb_10000``: peak traced memory (``tracemalloc``: numpy's arrays included) of one
   batch of 10,000 while it runs, construction of the batch included.
 - ``load_average``: the host's 1-minute load average at the end (the figures are only comparable on a quiet host).
@@ -63,8 +65,9 @@ def batched_rate(n: int, duration_s: float) -> float:
     return n / (time.perf_counter() - start)
 
 
-def dask_wall_s(workers: int, configs: int, duration_s: float, batch_size: int) -> tuple[float, dict]:
-    """Wall time [s] of a ``configs`` sweep on a warmed-up LocalCluster of ``workers``, and a worker's BLAS variables."""
+def dask_wall_s(workers: int, configs: int, duration_s: float, batch_size: int) -> tuple[float, dict, float]:
+    """Wall time [s] of a ``configs`` sweep on a warmed-up LocalCluster of ``workers``, a worker's BLAS variables
+    and the CPU time [s] of the busiest worker process during the sweep (what the wall time would be on idle cores)."""
     from distributed import Client, LocalCluster
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
@@ -72,8 +75,10 @@ def dask_wall_s(workers: int, configs: int, duration_s: float, batch_size: int) 
         environment = next(iter(client.run(worker_environment).values()))
         run_sweep(jobs_of(spec(2 * workers, 0.5)), scheduler=cluster.scheduler_address, workers=workers, batch_size=1)
         jobs = jobs_of(spec(configs, duration_s))
+        cpu_before = client.run(time.process_time)
         summary = run_sweep(jobs, scheduler=cluster.scheduler_address, workers=workers, batch_size=batch_size)
-    return summary.wall_s, environment
+        cpu_after = client.run(time.process_time)
+    return summary.wall_s, environment, max(cpu_after[w] - cpu_before[w] for w in cpu_after)
 
 
 def batch_memory_mb(n: int) -> float:
@@ -101,9 +106,9 @@ def main() -> None:
     args = parser.parse_args()
     single = one_run_rate(args.duration_s)
     batched = batched_rate(args.batch, args.duration_s)
-    one, _ = dask_wall_s(1, args.dask_configs, args.dask_duration_s, 500)
-    two, environment = dask_wall_s(2, args.dask_configs, args.dask_duration_s, 500)
-    long_wall, _ = dask_wall_s(2, 10_000, args.long_duration_s, 1000)
+    one, _, _ = dask_wall_s(1, args.dask_configs, args.dask_duration_s, 500)
+    two, environment, _ = dask_wall_s(2, args.dask_configs, args.dask_duration_s, 500)
+    long_wall, _, _ = dask_wall_s(2, 10_000, args.long_duration_s, 1000)
     result = {
         "one_run_configs_per_s": single,
         "batched_configs_per_s": batched,
@@ -122,8 +127,9 @@ def main() -> None:
         "batch_state_mb_10000": batch_memory_mb(10_000),
     }
     if args.full:
-        full_wall, _ = dask_wall_s(2, 10_000, 100.0, 1000)
-        result |= {"sweep_10k_100s_wall_s": full_wall, "sweep_10k_100s_configs_per_s": 10_000 / full_wall}
+        full_wall, _, full_cpu = dask_wall_s(2, 10_000, 100.0, 1000)
+        result |= {"sweep_10k_100s_wall_s": full_wall, "sweep_10k_100s_configs_per_s": 10_000 / full_wall,
+                   "sweep_10k_100s_worker_cpu_s": full_cpu}
     result["load_average"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(result))
