@@ -107,3 +107,27 @@ def test_members_of_different_shapes_cannot_share_a_batch():
     two_gauges = SimSettings(plant=PlantConfig(gauge_xi=(0.05, 0.55)), controller="float")
     with pytest.raises(ValueError, match="gauges"):
         BatchedLoop([member_of(SimSettings(controller="float")), member_of(two_gauges)], REFERENCE)
+
+
+def _thousand() -> list[SimSettings]:
+    """1,000 mixed members: three lengths, ideal and noisy gauges, the three estimators, both costs, seeds."""
+    estimators = ("observer", "tustin", "filtered")
+    return [dataclasses.replace(
+        _settings((0.4, 0.8, 1.2)[i % 3], realistic=i % 2 == 1, seed=i, weight_seed=i,
+                  velocity_estimator=estimators[i // 3 % 3], **({"cost": "paper"} if i % 5 == 0 else {})),
+        duration_s=3.0) for i in range(1000)]
+
+
+def test_members_of_a_batch_of_1000_equal_their_one_run_loops_bit_for_bit():
+    settings = _thousand()
+    loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    metrics = loop.run(3.0)
+    for index in (0, 1, 2, 5, 13, 314, 500, 777, 998, 999):
+        single = simulate(settings[index])
+        for name in ("tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "encoder_counts"):
+            np.testing.assert_array_equal(getattr(loop.trajectory, name)[:, index], single.trajectory.array(name),
+                                          err_msg=f"member {index}: {name}")
+        np.testing.assert_array_equal(loop.trajectory.strain_adc[:, index],
+                                      np.array(single.trajectory.strain_adc, dtype=float))
+        np.testing.assert_array_equal(loop.w_hidden[index], single.controller.weights.hidden)
+        assert metrics[index].as_dict() == single.metrics.as_dict()
