@@ -10,9 +10,14 @@ actuator's torque limit and the integrator's ``phi x + gamma u`` — with per-me
 Each member keeps exactly the operation order of the one-run loop (``ClosedLoop`` with a
 ``FloatController``): products and sums in the same order, matrix-vector products through
 ``np.matmul`` on stacked per-member matrices (one BLAS call per member, the same call
-``phi @ x`` makes), the output ``tanh`` with ``math.tanh``. Nothing reduces across the batch, so a
-member's trajectory is bit-identical whatever the batch size or the worker that runs it, and equal
-to its one-run loop (``tests/studies/test_batched.py``).
+``phi @ x`` makes), the hidden ``tanh`` with ``np.tanh`` and the output's with ``math.tanh``. Nothing
+reduces across the batch, so a member's trajectory is bit-identical whatever the batch size or the
+worker that runs it, and equal to its one-run loop (``tests/studies/test_batched.py``).
+
+Layouts: what the matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
+state (N, n, 1)); the element-wise work on the network's vectors is batch-last (inputs (10, N),
+hidden activations (H + 1, N), gradients (H, 10, N): one contiguous row per entry, so each numpy
+call is a few long loops rather than N short ones). Every stage writes into arrays allocated once.
 
 Supported: the float controller (paper and extended cost, the Tustin, filtered and observer
 velocity estimators, gauge or true tip, learning on or off, the motion envelope), RK4 or exact ZOH,
@@ -265,7 +270,7 @@ class BatchedLoop:
                      "_tmp", "_tmp2", "_error", "_dj", "_d_o", "_q15", "_applied", "_tip_truth", "_tustin_out",
                      "_filter_raw", "_observer_error", "_observer_step"):
             setattr(self, name, np.empty(n))
-        for name in ("_outside", "_outside2", "_run", "_learn_mask", "_not_learn"):
+        for name in ("_outside", "_outside2", "_run", "_learn_mask"):
             setattr(self, name, np.empty(n, dtype=bool))
         self._bridge_v = np.empty((n, g))
         self._adc = np.empty((n, g))
