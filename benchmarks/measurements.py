@@ -76,6 +76,7 @@ HEADLINES: dict[str, list[tuple]] = {
     "bench_sweep": [
         ("batched_speedup", "batched vs one-run loop [× configurations/s]"),
         ("dask_2_workers_speedup", "Dask 2 workers vs 1 [×]"),
+        ("sweep_10k_100s_wall_s", "10,000 × 100 s on 2 workers, measured whole (--full) [s]"),
         ("sweep_10000_x_100s_wall_s", "10,000 × 100 s on 2 workers, scaled [s]"),
         ("batch_state_mb_10000", "batch state at N = 10,000 [MB]"),
     ],
