@@ -93,6 +93,7 @@ def member_of(settings: SimSettings) -> BatchMember:
     for name in ("actuator_lag_s", "actuator_resolution_nm", "actuator_delay_periods"):
         if getattr(plant_config, name) != 0:
             raise ValueError(f"PlantConfig.{name} = {getattr(plant_config, name)!r}: the batched loop models an ideal actuator (0)")
+    _refuse_bench_physics(plant_config)
     plant = _template_plant(dataclasses.replace(plant_config, seed=0))
     config = controller_config_for(plant, **settings.controller_settings)
     weights = initial_weights(config) if settings.weights_path is None else Weights.load(settings.weights_path)
@@ -100,6 +101,25 @@ def member_of(settings: SimSettings) -> BatchMember:
         raise ValueError(f"SimSettings.weights_path = {settings.weights_path!r} has {weights.hidden_units} hidden units; "
                          f"ControllerConfig.hidden_units = {config.hidden_units}")
     return BatchMember(plant, plant_gauges(plant_config), config, weights)
+
+
+BENCH_DEFAULTS = {"torque_constant_scale": 1.0, "gauge_gain_scale": 1.0, "gauge_offset_drift_counts_s": 0.0,
+                  "encoder_on_motor": False}
+"""``PlantConfig`` fields of a bench's physics the batched loop does not model, at their exact defaults."""
+
+
+def _refuse_bench_physics(plant_config: PlantConfig) -> None:
+    """``ValueError`` naming the field when the plant has physics the batched loop leaves out: dry hub
+    friction (it moves the state with the linear integrator), a torque-constant or gauge error, a motor
+    encoder. Gear ratio and rotor inertia live in the model matrices and are modelled."""
+    beam = plant_config.beam
+    if beam.has_dry_friction:
+        raise ValueError(f"BeamParams.coulomb_friction_nm = {beam.coulomb_friction_nm!r}, static_friction_nm = "
+                         f"{beam.static_friction_nm!r}: the batched loop models viscous hub friction only (0)")
+    for name, exact in BENCH_DEFAULTS.items():
+        if getattr(plant_config, name) != exact:
+            raise ValueError(f"PlantConfig.{name} = {getattr(plant_config, name)!r}: the batched loop models "
+                             f"only {exact!r}")
 
 
 @dataclass

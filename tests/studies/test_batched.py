@@ -96,6 +96,10 @@ def test_a_member_out_of_the_sensor_range_is_frozen_and_does_not_touch_the_other
     (dict(controller="fixed"), "controller"),
     (dict(plant=PlantConfig(actuator_lag_s=0.001)), "actuator_lag_s"),
     (dict(plant=PlantConfig(encoder_faults=(Fault("dropout", 1.0, 2.0),))), "encoder_faults"),
+    (dict(plant=PlantConfig(beam=BeamParams(coulomb_friction_nm=0.05, static_friction_nm=0.06))), "coulomb_friction_nm"),
+    (dict(plant=PlantConfig(torque_constant_scale=0.9)), "torque_constant_scale"),
+    (dict(plant=PlantConfig(gauge_gain_scale=1.01)), "gauge_gain_scale"),
+    (dict(plant=PlantConfig(gauge_offset_drift_counts_s=0.05)), "gauge_offset_drift_counts_s"),
 ])
 def test_what_the_batched_loop_does_not_model_is_refused_by_name(change, field):
     settings = dataclasses.replace(SimSettings(controller="float", duration_s=1.0), **change)
