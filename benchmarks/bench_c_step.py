@@ -10,7 +10,7 @@ with learning off.
    --toggle-collect=flexctl_step``; instructions inside ``flexctl_step`` divided by steps;
    repeatable to the instruction (same binary, same inputs).
 2. Cortex-M4 and Cortex-M0+, ``arm-none-eabi-gcc -mcpu=<cpu> -mthumb -O2``: the same sources
-   linked into a bare-metal ELF and run in unicorn (``firmware_model.cortex_m_emulator``);
+   linked into a bare-metal ELF and run in unicorn (``firmware_model.cortex_m``);
    every executed instruction of ``flexctl_step`` and its callees (libgcc helpers included)
    is counted and costed with the core's TRM timings (``--profile`` prints the table, the
    per-function profile and the instruction mix), zero-wait-state memory assumed. Every
@@ -48,7 +48,7 @@ from hil.can.protocol import DBC_PATH
 from hil.can.secoc import sensor_auth_every
 
 if TYPE_CHECKING:
-    from firmware_model.cortex_m_emulator import SecocVector
+    from firmware_model.cortex_m import SecocVector
 
 M4_HZ = 170e6
 BUDGET_FRACTION = 0.01
@@ -73,7 +73,7 @@ def callgrind_per_step(runner: Path, golden: Path, steps: int) -> float:
 
 def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Path, cflags: str = "") -> dict[str, object]:
     """Per-step executed instructions and cycles on Cortex-M4 and M0+ (learning and frozen)."""
-    from firmware_model.cortex_m_emulator import profile_golden
+    from firmware_model.cortex_m import profile_golden
 
     out: dict[str, object] = {}
     for cpu, key, hw in (("cortex-m4", "m4", False), ("cortex-m0plus", "m0plus", False), ("cortex-m4", "m4_hwcrc", True)):
@@ -96,7 +96,7 @@ def secoc_vectors(n: int, seed: int = 12) -> tuple[bytes, list[SecocVector], lis
     (``cryptography`` AES-CMAC), FVs rising from 1 as the receiver sees them."""
     import random
 
-    from firmware_model.cortex_m_emulator import SecocVector
+    from firmware_model.cortex_m import SecocVector
     from hil.can.protocol import Encoder
     from hil.can.secoc import Key, authenticated_data
 
@@ -119,7 +119,7 @@ def secoc_vectors(n: int, seed: int = 12) -> tuple[bytes, list[SecocVector], lis
 def emulated_secoc(config: ControllerConfig, build_root: Path, calls: int = 50) -> dict[str, object]:
     """Cycles per ``flexlink_secoc_verify`` (sensor sample) and per ``flexlink_secoc_mac`` (ModeCommand)
     on M4 and M0+, default and reference AES, each checked against Python's MACs."""
-    from firmware_model.cortex_m_emulator import profile_secoc
+    from firmware_model.cortex_m import profile_secoc
 
     raw, sensor, mode = secoc_vectors(calls)
     out: dict[str, object] = {}
@@ -205,7 +205,7 @@ def main() -> int:
                                  f"1 % budget ({budget:.0f} cycles)")
                     text.append(line)
             if args.profile:
-                from firmware_model.cortex_m_emulator import timing_table
+                from firmware_model.cortex_m import timing_table
 
                 for cpu in ("cortex-m4", "cortex-m0plus"):
                     text += ["", timing_table(cpu)]

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 from firmware_model.config import ControllerConfig, check_range
 from firmware_model.estimators import SensorFrontEnd
-from firmware_model.float_controller import Q15_ONE, quantise_torque
+from firmware_model.fixed import Q15_ONE
+from firmware_model.float_controller import quantise_torque
 from firmware_model.interface import Command, Measurement
 from firmware_model.network import cost_terms
 from firmware_model.safety import SafetyCommands, SafetyMonitor

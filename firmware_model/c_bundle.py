@@ -10,13 +10,13 @@ This module never imports ``hil`` or ``flexsim``: callers pass the DBC path.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import shutil
 import subprocess
 from pathlib import Path
 
+from firmware_model.build_cache import build_once, inputs_digest
 from firmware_model.c_golden import write_golden
 from firmware_model.c_params import config_to_dict, params_header, wrap_initializer
 from firmware_model.config import ControllerConfig
@@ -112,7 +112,7 @@ def write_generated(out: Path, config: ControllerConfig, weights: Weights | None
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for src in sorted(C_DIR.iterdir()):
-        if src.suffix in (".c", ".h", ".md") or src.name == "Makefile":
+        if src.suffix in (".c", ".h", ".ld", ".md") or src.name == "Makefile":
             shutil.copy2(src, out / src.name)
             written.append(out / src.name)
     files = {
@@ -160,28 +160,20 @@ def build_host(
 ) -> Path:
     """Generate and ``make host`` into a directory keyed by the inputs; returns that directory.
 
-    The directory holds ``libflexctl.so`` and ``golden_runner``; an existing build with the
-    same sources, configuration and flags is reused.
+    The directory holds ``build/libflexctl.so`` and ``build/golden_runner``; an existing build
+    with the same sources, configuration and flags is reused.
     """
-    key = hashlib.sha256()
-    for src in sorted(C_DIR.iterdir()):
-        if src.is_file():
-            key.update(src.name.encode() + src.read_bytes())
-    key.update(json.dumps(config_to_dict(config), sort_keys=True).encode())
-    key.update(extra_cflags.encode() + cc.encode())
-    out = Path(build_root) / key.hexdigest()[:16]
-    if (out / HOST_LIBRARY).exists() and (out / GOLDEN_RUNNER).exists():
-        return out
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    write_generated(tmp, config, None, None)
-    result = subprocess.run(
-        ["make", "-C", str(tmp), "host", f"CC={cc}", f"EXTRA_CFLAGS={extra_cflags}"],
-        capture_output=True,
-        text=True,
-    )
-    if result.returncode != 0:
-        raise RuntimeError(f"make host failed in {tmp}:\n{result.stdout}\n{result.stderr}")
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
+    out = Path(build_root) / inputs_digest(C_DIR, config, (extra_cflags, cc))
+
+    def build(tmp: Path) -> None:
+        write_generated(tmp, config, None, None)
+        result = subprocess.run(
+            ["make", "-C", str(tmp), "host", f"CC={cc}", f"EXTRA_CFLAGS={extra_cflags}"],
+            capture_output=True,
+            text=True,
+        )
+        if result.returncode != 0:
+            raise RuntimeError(f"make host failed in {tmp}:\n{result.stdout}\n{result.stderr}")
+
+    build_once(out, f"build/{GOLDEN_RUNNER}", build)
     return out

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from firmware_model.config import ControllerConfig
 from firmware_model.c_bundle import HOST_LIBRARY, build_host
+from firmware_model.c_contract import RUNTIME_GAINS, STATUS_FIELDS, FixedGainC, gains_ctypes, status_ctypes, telemetry
 from firmware_model.c_params import master_weights_qm, params_crc32
 from firmware_model.fixed import FixedGain, rshift_round, to_float
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
@@ -27,10 +28,6 @@ MAX_GAUGES = 4
 _SIZEOF = {"state": 0, "weights": 1, "measurement": 2, "command": 3, "status": 4, "gains": 5}
 ERR_STATE = -3
 """``FLEXCTL_ERR_STATE``: the command is not allowed in the controller's state."""
-RUNTIME_GAINS = (
-    "half_q", "half_r", "half_s", "grad_e", "grad_tau", "grad_v", "learning_rate", "blend_tip", "blend_hub", "half_w", "grad_w",
-)
-"""The ``FixedParams`` gains derived from the run-time parameters, in ``flexctl_gains_t`` order."""
 
 
 def default_build_root() -> Path:
@@ -56,36 +53,8 @@ class _Command(ctypes.Structure):
     _fields_ = [("torque_q15", ctypes.c_int16), ("state", ctypes.c_uint8)]
 
 
-class _Status(ctypes.Structure):
-    _fields_ = [
-        ("state", ctypes.c_uint8),
-        ("fault_code", ctypes.c_uint8),
-        ("learning_enabled", ctypes.c_uint8),
-        ("signal_frac_bits", ctypes.c_uint8),
-        ("weight_crc32", ctypes.c_uint32),
-        ("torque_clamps", ctypes.c_uint32),
-        ("saturations", ctypes.c_uint32),
-        ("sensor_timeouts", ctypes.c_uint32),
-        ("faults", ctypes.c_uint32),
-        ("learn_steps", ctypes.c_uint32),
-        ("cost_tip_qs", ctypes.c_int32),
-        ("cost_torque_qs", ctypes.c_int32),
-        ("cost_velocity_qs", ctypes.c_int32),
-        ("cost_strain_rate_qs", ctypes.c_int32),
-        ("e_tip_qs", ctypes.c_int32),
-        ("v_hub_qs", ctypes.c_int32),
-        ("dj_dtau_qs", ctypes.c_int32),
-        ("tau_prev_qs", ctypes.c_int32),
-        ("torque_q15", ctypes.c_int16),
-    ]
-
-
-class _Gain(ctypes.Structure):
-    _fields_ = [("mant", ctypes.c_int32), ("shift", ctypes.c_uint8)]
-
-
-class _Gains(ctypes.Structure):
-    _fields_ = [(name, _Gain) for name in RUNTIME_GAINS]
+_Status = status_ctypes()
+_Gains = gains_ctypes()
 
 
 def _weights_type(max_hidden: int) -> type[ctypes.Structure]:
@@ -241,40 +210,11 @@ class CController:
         """``FixedController.telemetry()``'s keys and values, read from the C status."""
         s = self._s
         self._lib.flexctl_get_status(self._state, ctypes.byref(s))
-        q = s.signal_frac_bits
         w = self.params.weight_frac_bits
         shift = self.params.master_shift
         hidden, output = self.master_weights()
         norm = math.sqrt(sum(to_float(rshift_round(v, shift), w) ** 2 for v in hidden + output))
-        return {
-            "cost_j": sum(to_float(t, q) for t in (s.cost_tip_qs, s.cost_torque_qs, s.cost_velocity_qs, s.cost_strain_rate_qs)),
-            "cost_tip": to_float(s.cost_tip_qs, q),
-            "cost_torque": to_float(s.cost_torque_qs, q),
-            "cost_velocity": to_float(s.cost_velocity_qs, q),
-            "cost_strain_rate": to_float(s.cost_strain_rate_qs, q),
-            "e_tip_rad": to_float(s.e_tip_qs, q),
-            "v_hub_rad_s": to_float(s.v_hub_qs, q),
-            "torque_nm": to_float(s.tau_prev_qs, q),
-            "weight_norm": norm,
-            "weight_crc32": s.weight_crc32,
-            "learning_enabled": s.learning_enabled,
-            "cost_tip_qs": s.cost_tip_qs,
-            "cost_torque_qs": s.cost_torque_qs,
-            "cost_velocity_qs": s.cost_velocity_qs,
-            "cost_strain_rate_qs": s.cost_strain_rate_qs,
-            "e_tip_qs": s.e_tip_qs,
-            "v_hub_qs": s.v_hub_qs,
-            "dj_dtau_qs": s.dj_dtau_qs,
-            "torque_q15": s.torque_q15,
-            "signal_frac_bits": q,
-            "learn_steps": s.learn_steps,
-            "state": s.state,
-            "fault_code": s.fault_code,
-            "torque_clamps": s.torque_clamps,
-            "saturations": s.saturations,
-            "sensor_timeouts": s.sensor_timeouts,
-            "faults": s.faults,
-        }
+        return telemetry({f.name: getattr(s, f.name) for f in STATUS_FIELDS}, norm)
 
     # -- run-time parameters and weight reset ------------------------------------------------
     def set_parameter(self, name: str, value: float) -> bool:
@@ -285,7 +225,7 @@ class CController:
         """
         config = self.config.with_parameter(name, value)
         params = FixedParams.from_config(config)
-        gains = _Gains(*(_Gain(*getattr(params, field)) for field in RUNTIME_GAINS))
+        gains = _Gains(*(FixedGainC(*getattr(params, field)) for field in RUNTIME_GAINS))
         rc = self._lib.flexctl_set_gains(self._state, ctypes.byref(gains))
         if rc == ERR_STATE:
             return False

@@ -32,6 +32,9 @@ INT64_MIN = -(2**63)
 INT64_MAX = 2**63 - 1
 UINT32_MASK = 2**32 - 1
 
+Q15_ONE = 2**15
+"""1.0 in Q15: ``q15 = round(fraction * Q15_ONE)``; not representable in int16 (outputs clamp to 32767)."""
+
 GAIN_MANTISSA_MAX = INT32_MAX
 """|mantissa| of a ``FixedGain``: it is an int32 in C."""
 

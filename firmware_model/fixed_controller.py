@@ -21,6 +21,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 
+from firmware_model.c_contract import telemetry
 from firmware_model.config import NETWORK_INPUTS, VELOCITY_ESTIMATORS, ControllerConfig
 from firmware_model.estimators import observer_gains
 from firmware_model.fixed import (
@@ -318,24 +319,14 @@ class FixedController(SafetyCommands):
         """Freeze (False) or resume (True) online learning."""
         self.learning_enabled = int(bool(enabled))
 
-    def telemetry(self) -> dict[str, float | int]:
-        """Float twin's keys (cost J and terms, e_tip, v_hub, torque, weight norm, CRC-32, counters)
-        plus the raw integers with their formats (``*_qs``: Q.S) and ``learn_steps``."""
-        s = self.params.signal_frac_bits
-        w = self.params.weight_frac_bits
-        terms = (self.cost_tip_qs, self.cost_torque_qs, self.cost_velocity_qs, self.cost_strain_rate_qs)
+    def status(self) -> dict[str, int]:
+        """The integers of ``flexctl_status_t`` (``c_contract.STATUS_FIELDS``), by field name."""
         return {
-            "cost_j": sum(to_float(t, s) for t in terms),
-            "cost_tip": to_float(self.cost_tip_qs, s),
-            "cost_torque": to_float(self.cost_torque_qs, s),
-            "cost_velocity": to_float(self.cost_velocity_qs, s),
-            "cost_strain_rate": to_float(self.cost_strain_rate_qs, s),
-            "e_tip_rad": to_float(self.e_tip_qs, s),
-            "v_hub_rad_s": to_float(self.v_hub_qs, s),
-            "torque_nm": to_float(self.tau_prev_qs, s),
-            "weight_norm": math.sqrt(sum(to_float(x, w) ** 2 for x in self.w_hidden_qw + self.w_output_qw)),
-            "weight_crc32": self.weight_crc32,
+            **self.safety.counters(),
             "learning_enabled": self.learning_enabled,
+            "signal_frac_bits": self.params.signal_frac_bits,
+            "weight_crc32": self.weight_crc32,
+            "learn_steps": self.learn_steps,
             "cost_tip_qs": self.cost_tip_qs,
             "cost_torque_qs": self.cost_torque_qs,
             "cost_velocity_qs": self.cost_velocity_qs,
@@ -343,11 +334,16 @@ class FixedController(SafetyCommands):
             "e_tip_qs": self.e_tip_qs,
             "v_hub_qs": self.v_hub_qs,
             "dj_dtau_qs": self.dj_dtau_qs,
+            "tau_prev_qs": self.tau_prev_qs,
             "torque_q15": self.torque_prev_q15,
-            "signal_frac_bits": s,
-            "learn_steps": self.learn_steps,
-            **self.safety.counters(),
         }
+
+    def telemetry(self) -> dict[str, float | int]:
+        """Float twin's keys (cost J and terms, e_tip, v_hub, torque, weight norm) plus the status
+        integers with their formats (``*_qs``: Q.S): ``c_contract.telemetry``."""
+        w = self.params.weight_frac_bits
+        norm = math.sqrt(sum(to_float(x, w) ** 2 for x in self.w_hidden_qw + self.w_output_qw))
+        return telemetry(self.status(), norm)
 
     # -- step internals -------------------------------------------------------------------
     def _checksum(self) -> int:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
 from firmware_model.estimators import SensorFrontEnd
+from firmware_model.fixed import Q15_ONE
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.network import (
     TanhNetwork,
@@ -26,9 +27,6 @@ from firmware_model.network import (
 )
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.weights import Weights, initial_weights
-
-Q15_ONE = 32768
-"""Scale of a Q15 fraction: ``torque_q15 = round(fraction * Q15_ONE)``."""
 
 
 def quantise_torque(fraction: float) -> tuple[int, bool]:

@@ -19,6 +19,7 @@ import math
 from typing import NamedTuple
 
 from firmware_model.fixed import (
+    Q15_ONE,
     FixedGain,
     UINT32_MASK,
     make_gain,
@@ -30,9 +31,6 @@ from firmware_model.fixed import (
 
 TABLE_FRAC_BITS = 30
 """Fractional bits of the tanh and sine table entries (Q1.30 in int32)."""
-
-Q15_ONE = 2**15
-"""1.0 in Q15 (not representable in int16; table outputs clamp it to 32767)."""
 
 TANH_SEGMENT_LOG2 = 7
 """tanh segments are 2**-7 wide (interpolation error <= max|tanh''| h**2 / 8 = 0.19 LSB Q15)."""

@@ -4,6 +4,8 @@
 #   make check          host, then golden_runner on every *.golden / golden.bin here
 #   make cortex-m4      object files for Cortex-M4 (soft-float ABI), size and stack report
 #   make cortex-m0plus  the same for Cortex-M0+
+#   make emu-cortex-m4  the bare-metal image the emulator runs (emu_harness.c, emu.ld);
+#   make emu-cortex-m0plus                            also for Cortex-M0+
 #
 # Needs the generated files of `flexlink export-c`: flexctl_params.h, flexctl_tables.c,
 # config.mk (and flexlink_can.[ch] for the CAN code).
@@ -27,7 +29,7 @@ ARM_FLAGS = $(CFLAGS_COMMON) -mthumb -mfloat-abi=soft -ffreestanding -ffunction-
 	-fstack-usage -fcallgraph-info=su
 ARM_SRC = $(CORE_SRC) $(CAN_SRC) example_main.c
 
-.PHONY: host check cortex-m4 cortex-m0plus clean
+.PHONY: host check cortex-m4 cortex-m0plus emu-cortex-m4 emu-cortex-m0plus clean
 
 host: $(BUILD)/libflexctl.so $(BUILD)/golden_runner
 
@@ -62,6 +64,30 @@ $(BUILD)/$(1):
 endef
 $(eval $(call ARM_TARGET,cortex-m4))
 $(eval $(call ARM_TARGET,cortex-m0plus))
+
+# The emulator image (firmware_model/cortex_m): the controller and SecOC code with emu_harness.c,
+# linked bare-metal by emu.ld (no libc: the harness has memcpy/memset; libgcc for the helpers).
+EMU_SRC = flexctl.c flexctl_crc.c fixed.c tables.c flexctl_tables.c flexlink_secoc.c emu_harness.c
+EMU_FLAGS = $(CFLAGS_COMMON) -mthumb -mfloat-abi=soft -ffreestanding -ffunction-sections -fdata-sections \
+	$(EXTRA_CFLAGS)
+define EMU_TARGET
+$(BUILD)/emu-$(1)/%.o: %.c *.h | $(BUILD)/emu-$(1)
+	$(ARM_CC) $(EMU_FLAGS) -mcpu=$(1) -c -o $$@ $$<
+
+$(BUILD)/emu-$(1)/emu_harness.o: emu_harness.c *.h | $(BUILD)/emu-$(1)
+	$(ARM_CC) $(EMU_FLAGS) -mcpu=$(1) -fno-tree-loop-distribute-patterns -c -o $$@ $$<
+
+$(BUILD)/emu-$(1)/flexctl.elf: $(addprefix $(BUILD)/emu-$(1)/,$(EMU_SRC:.c=.o)) emu.ld
+	$(ARM_CC) -mcpu=$(1) -mthumb -mfloat-abi=soft -nostdlib -nostartfiles -T emu.ld -Wl,--gc-sections \
+		-o $$@ $(addprefix $(BUILD)/emu-$(1)/,$(EMU_SRC:.c=.o)) -lgcc
+
+emu-$(1): $(BUILD)/emu-$(1)/flexctl.elf
+
+$(BUILD)/emu-$(1):
+	mkdir -p $$@
+endef
+$(eval $(call EMU_TARGET,cortex-m4))
+$(eval $(call EMU_TARGET,cortex-m0plus))
 
 $(BUILD):
 	mkdir -p $@

@@ -25,6 +25,7 @@
 #include <stdint.h>
 
 #include "fixed.h"
+#include "flexctl_contract.h" /* flexctl_status_t, flexctl_gains_t (generated) */
 #include "tables.h"
 
 #ifndef FLEXCTL_MAX_HIDDEN
@@ -132,26 +133,6 @@ typedef struct {
     trig_table_t trig;            /* encoder phase */
 } flexctl_params_t;
 
-/*
- * The gains a host may change at run time: every constant derived from q, r, s, c1b, c2b,
- * learning_rate, tip_blend, strain_rate_weight and c3b (FixedParams fields of the same names). The host tool quantises them
- * (FixedParams.from_config); the controller only takes the integers. flexctl_init copies them
- * from the parameters; the step reads them from here (RAM).
- */
-typedef struct {
-    fixed_gain_t half_q;        /* Q.S -> Q.S, 0.5 Q */
-    fixed_gain_t half_r;        /* 0.5 R */
-    fixed_gain_t half_s;        /* 0.5 S */
-    fixed_gain_t grad_e;        /* -Q C2B */
-    fixed_gain_t grad_tau;      /* R */
-    fixed_gain_t grad_v;        /* kappa S C1B */
-    fixed_gain_t learning_rate; /* Q.S -> Q.M */
-    fixed_gain_t blend_tip;     /* alpha (tip_blend) */
-    fixed_gain_t blend_hub;     /* 1 - alpha */
-    fixed_gain_t half_w;        /* 0.5 W (strain_rate_weight) */
-    fixed_gain_t grad_w;        /* W C3B */
-} flexctl_gains_t;
-
 /* Master weights (the saved/restored state): hidden row-major [j * 10 + i], column 9 the
  * bias; output element H the bias. Q(63-M).M. */
 typedef struct {
@@ -172,29 +153,6 @@ typedef struct {
     int16_t torque_q15; /* Q15 fraction of the torque limit; zero outside RUN */
     uint8_t state;      /* FLEXCTL_STATE_* after this step */
 } flexctl_command_t;
-
-/* Status and telemetry (fixed_controller.py telemetry() integers). Counters saturate. */
-typedef struct {
-    uint8_t state;
-    uint8_t fault_code;
-    uint8_t learning_enabled;
-    uint8_t signal_frac_bits;
-    uint32_t weight_crc32;
-    uint32_t torque_clamps;
-    uint32_t saturations;
-    uint32_t sensor_timeouts;
-    uint32_t faults;
-    uint32_t learn_steps;
-    int32_t cost_tip_qs;
-    int32_t cost_torque_qs;
-    int32_t cost_velocity_qs;
-    int32_t cost_strain_rate_qs;
-    int32_t e_tip_qs;
-    int32_t v_hub_qs;
-    int32_t dj_dtau_qs;
-    int32_t tau_prev_qs;
-    int16_t torque_q15;
-} flexctl_status_t;
 
 /* The controller instance: caller-provided storage, fields private to flexctl.c. */
 typedef struct {

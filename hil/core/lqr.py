@@ -18,7 +18,8 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from firmware_model.config import ControllerConfig
-from firmware_model.float_controller import Q15_ONE, quantise_torque
+from firmware_model.fixed import Q15_ONE
+from firmware_model.float_controller import quantise_torque
 from firmware_model.interface import Command, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 

@@ -13,9 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_model.fixed import Q15_ONE
 from firmware_model.interface import Command
-
-Q15_ONE = 32768
 
 
 def setpoint_counts(angle_rad: float, counts_per_rev: int) -> int:

@@ -8,7 +8,8 @@ import random
 import pytest
 
 from firmware_model.baseline import BaselineController, BaselineGains
-from firmware_model.c_controller import RUNTIME_GAINS, CController
+from firmware_model.c_contract import RUNTIME_GAINS
+from firmware_model.c_controller import CController
 from firmware_model.config import ENVELOPE_OFF, RUNTIME_PARAMETERS, ControllerConfig
 from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.float_controller import FloatController

@@ -150,14 +150,14 @@ def test_python_model_faults_on_the_first_step_for_every_word() -> None:
         assert model.safety.state == ControllerState.RUN
 
 
-from firmware_model import cortex_m_emulator as emu  # noqa: E402
+from firmware_model.cortex_m import CortexMController, arm_gcc_available  # noqa: E402
 
 
 def _emulator(tmp_path_factory, hw_crc: bool, config: ControllerConfig = CONFIG):
     pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[test]')")
-    if not emu.arm_gcc_available():
+    if not arm_gcc_available():
         pytest.skip("arm-none-eabi-gcc not installed (apt-get update && apt-get install -y gcc-arm-none-eabi)")
-    return emu.CortexMController(config, "cortex-m4", build_root=tmp_path_factory.mktemp("crc-emu"), hw_crc=hw_crc)
+    return CortexMController(config, "cortex-m4", build_root=tmp_path_factory.mktemp("crc-emu"), hw_crc=hw_crc)
 
 
 @pytest.mark.parametrize("hw_crc", [False, True], ids=["software", "crc-unit"])

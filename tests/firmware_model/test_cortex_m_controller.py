@@ -1,0 +1,117 @@
+"""The controller cross-compiled for Cortex-M4 / M0+ and run in unicorn (firmware_model.cortex_m.controller).
+
+The emulated ``flexctl_step`` must reproduce the golden vectors (every torque, state and
+weight CRC, every checkpoint), so the cost measurement runs the real firmware code.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+from firmware_model.c_golden import (GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden,
+                                     steady_scenario)
+from firmware_model.c_params import load_config_json
+from firmware_model.config import ControllerConfig
+from firmware_model.interface import Measurement
+
+pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[test]')")
+pytest.importorskip("capstone", reason="capstone not installed (pip install -e '.[test]')")
+pytest.importorskip("elftools", reason="pyelftools not installed (pip install -e '.[test]')")
+
+from firmware_model.cortex_m.image import arm_gcc_available  # noqa: E402
+
+pytestmark = pytest.mark.skipif(
+    not arm_gcc_available(),
+    reason="arm-none-eabi-gcc not installed (CI: apt-get update && apt-get install -y gcc-arm-none-eabi)",
+)
+
+from firmware_model.cortex_m.controller import CortexMController, profile_golden  # noqa: E402
+
+GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
+CASES = ("default", "filtered_2gauge", "truth_4gauge")
+
+
+def _measurement(config: ControllerConfig, item: GoldenStep) -> Measurement:
+    truth = item.tip_truth_counts if config.tip_source == "truth" else None
+    return Measurement(item.encoder_counts, item.strain_adc, item.setpoint_counts, truth)
+
+
+def replay(ctl, config: ControllerConfig, data: bytes, max_steps: int | None = None) -> int:
+    """Every golden record and checkpoint against the emulated controller; returns steps checked."""
+    _, items = read_golden(data)
+    steps = 0
+    for item in items:
+        if isinstance(item, GoldenStep):
+            if max_steps is not None and steps == max_steps:
+                break
+            apply_op(ctl, item.op)
+            cmd = ctl.step(_measurement(config, item))
+            got = (cmd.torque_q15, int(cmd.state), ctl.weight_crc32)
+            assert got == (item.torque_q15, item.state, item.weight_crc32), f"step {steps}"
+            steps += 1
+        else:
+            assert checkpoint_values(ctl) == item, f"checkpoint after step {steps}"
+    return steps
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_m4_emulation_matches_golden(name: str, emu_root: Path) -> None:
+    """Cortex-M4 -O2 build: all 100,000 golden steps (faults, corruption, modes) bit-exact."""
+    config = load_config_json(GOLDEN_DIR / f"{name}.json")
+    data = (GOLDEN_DIR / f"{name}.golden").read_bytes()
+    header, _ = read_golden(data)
+    assert replay(CortexMController(config, "cortex-m4", build_root=emu_root), config, data) == header[2]
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_m0plus_emulation_matches_golden(name: str, emu_root: Path) -> None:
+    """Cortex-M0+ build (64-bit multiplies and the modulo through libgcc): 10,000 steps per case."""
+    config = load_config_json(GOLDEN_DIR / f"{name}.json")
+    data = (GOLDEN_DIR / f"{name}.golden").read_bytes()
+    assert replay(CortexMController(config, "cortex-m0plus", build_root=emu_root), config, data, 10_000) == 10_000
+
+
+def test_learning_profile(emu_root: Path) -> None:
+    """A learning step costs more than a frozen one: the update (descend, inlined into flexctl_step) and the
+    second CRC pass (the new image's); both run the step's callees."""
+    config = ControllerConfig()
+    learning, _ = profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=steady_scenario(True)),
+                                     emu_root)
+    frozen, _ = profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=steady_scenario(False)),
+                                   emu_root)
+    assert learning.calls == frozen.calls == 9
+    assert learning.per_call()[1] > frozen.per_call()[1]
+    assert "descend" not in learning.functions  # always inlined (flexctl.c FLEXCTL_HOT_INLINE)
+    assert learning.functions["flexctl_step"] > 2 * frozen.functions["flexctl_step"]
+    assert learning.functions["flexctl_hal_crc32"] == 2 * frozen.functions["flexctl_hal_crc32"]  # verify + new image
+    assert {"flexctl_step", "tanh_q15"} <= set(frozen.functions)
+    assert max(learning.per_call_cycles) - min(learning.per_call_cycles) < 0.05 * learning.per_call()[1]
+    print(learning.report())
+
+
+def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
+    """benchmarks/bench_c_step.py --json: the emulated figures it prints (tiny runs here)."""
+    bench = _bench()
+    config = ControllerConfig()
+    golden = {label: golden_bytes(config, None, 8, 5, source=steady_scenario(learning))
+              for label, learning in (("learning", True), ("frozen", False))}
+    out = bench.emulated(config, golden, emu_root)
+    for key in ("m4_instructions_learning", "m4_cycles_learning", "m4_cycles_frozen", "m0plus_cycles_learning",
+                "m0plus_cycles_frozen", "m4_hwcrc_cycles_learning", "m4_cycles_learning_p1", "m4_cycles_learning_p3"):
+        assert out[key] > 0, key
+    assert out["m4_cycles_learning_p1"] < out["m4_cycles_learning"] < out["m4_cycles_learning_p3"]
+    assert out["m4_hwcrc_cycles_learning"] < out["m4_cycles_learning"] < out["m0plus_cycles_learning"]
+    assert out["m4_cycles_frozen"] < out["m4_cycles_learning"]
+
+
+def _bench():
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_c_step.py"
+    spec = importlib.util.spec_from_file_location("bench_c_step", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
