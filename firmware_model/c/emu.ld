@@ -9,10 +9,10 @@ MEMORY
     FLASH (rx) : ORIGIN = 0x08000000, LENGTH = 0x80000
     RAM (rwx)  : ORIGIN = 0x20000000, LENGTH = 0x20000
 }
-ENTRY(emu_init)
-EXTERN(emu_init emu_step emu_op emu_flip emu_read emu_halt flexctl_step emu_layout)
-EXTERN(emu_ctl emu_measurement emu_command emu_status emu_weights emu_result)
-EXTERN(emu_secoc_init emu_secoc_raw emu_secoc_frames emu_secoc_key emu_secoc_freshness)
+ENTRY(flexctl_emu_init)
+EXTERN(flexctl_emu_init flexctl_emu_step flexctl_emu_op flexctl_emu_flip flexctl_emu_read flexctl_emu_halt flexctl_step flexctl_emu_layout)
+EXTERN(flexctl_emu_ctl flexctl_emu_measurement flexctl_emu_command flexctl_emu_status flexctl_emu_weights flexctl_emu_result)
+EXTERN(flexctl_emu_secoc_init flexctl_emu_secoc_raw flexctl_emu_secoc_frames flexctl_emu_secoc_key flexctl_emu_secoc_freshness)
 EXTERN(flexlink_secoc_verify flexlink_secoc_mac)
 SECTIONS
 {

@@ -2,87 +2,90 @@
  * emu_harness.c - the controller as a bare-metal image for the Cortex-M emulator
  * (firmware_model/cortex_m): the generated parameters and initial weights as const objects, one
  * flexctl_t in RAM, entry points for init and the golden ops. The emulator calls these functions
- * and flexctl_step itself (AAPCS; the return address is emu_halt), and reads and writes the
+ * and flexctl_step itself (AAPCS; the return address is flexctl_emu_halt), and reads and writes the
  * objects below at their ELF addresses. Built and linked (emu.ld) by `make emu-<cpu>`.
  */
+#include "emu_harness.h"
+
 #include <stddef.h>
+#include <string.h>
 
 #include "flexctl.h"
 #include "flexctl_crc.h"
 #include "flexctl_params.h"
 #include "flexlink_secoc.h"
 
-static const flexctl_params_t emu_params = FLEXCTL_PARAMS_INIT;
-const flexctl_weights_t emu_initial_weights = FLEXCTL_WEIGHTS_INIT;
-flexctl_t emu_ctl;
-flexctl_measurement_t emu_measurement;
-flexctl_command_t emu_command;
-flexctl_status_t emu_status;
-flexctl_weights_t emu_weights;
-volatile int32_t emu_result;
-/* SecOC: the emulator writes the raw key and the secured frames, then calls emu_secoc_init and
+static const flexctl_params_t flexctl_emu_params = FLEXCTL_PARAMS_INIT;
+const flexctl_weights_t flexctl_emu_initial_weights = FLEXCTL_WEIGHTS_INIT;
+flexctl_t flexctl_emu_ctl;
+flexctl_measurement_t flexctl_emu_measurement;
+flexctl_command_t flexctl_emu_command;
+flexctl_status_t flexctl_emu_status;
+flexctl_weights_t flexctl_emu_weights;
+volatile int32_t flexctl_emu_result;
+/* SecOC: the emulator writes the raw key and the secured frames, then calls flexctl_emu_secoc_init and
  * flexlink_secoc_verify / flexlink_secoc_mac itself (arguments 5.. on the stack). */
-uint8_t emu_secoc_raw[FLEXLINK_SECOC_KEY_BYTES];
-uint8_t emu_secoc_frames[8u * FLEXLINK_SECOC_MAX_FRAMES];
-flexlink_secoc_key_t emu_secoc_key;
-flexlink_secoc_freshness_t emu_secoc_freshness;
+uint8_t flexctl_emu_secoc_raw[FLEXLINK_SECOC_KEY_BYTES];
+uint8_t flexctl_emu_secoc_frames[8u * FLEXLINK_SECOC_MAX_FRAMES];
+flexlink_secoc_key_t flexctl_emu_secoc_key;
+flexlink_secoc_freshness_t flexctl_emu_secoc_freshness;
 /* Layout facts the emulator reads from the ELF. */
-const uint32_t emu_layout[6] = {
+const uint32_t flexctl_emu_layout[6] = {
     (uint32_t)offsetof(flexctl_t, weight_crc32), (uint32_t)sizeof(flexctl_t),
     (uint32_t)offsetof(flexctl_t, master), (uint32_t)sizeof(flexctl_status_t),
     (uint32_t)offsetof(flexctl_t, w_hidden_qw), (uint32_t)offsetof(flexctl_t, w_output_qw)};
 
 /* The emulator stops when the return address reaches here. */
-void emu_halt(void)
+void flexctl_emu_halt(void)
 {
     for (;;) {
     }
 }
 
-void emu_init(void)
+void flexctl_emu_init(void)
 {
-    emu_result = flexctl_init(&emu_ctl, &emu_params, &emu_initial_weights);
+    flexctl_emu_result = flexctl_init(&flexctl_emu_ctl, &flexctl_emu_params, &flexctl_emu_initial_weights);
 }
 
-void emu_secoc_init(void)
+void flexctl_emu_secoc_init(void)
 {
-    flexlink_secoc_init(&emu_secoc_key, emu_secoc_raw);
-    emu_secoc_freshness.have_last = 0u;
-    emu_secoc_freshness.last_fv = 0u;
+    flexlink_secoc_init(&flexctl_emu_secoc_key, flexctl_emu_secoc_raw);
+    flexctl_emu_secoc_freshness.have_last = 0u;
+    flexctl_emu_secoc_freshness.last_fv = 0u;
 }
 
-void emu_step(void)
+void flexctl_emu_step(void)
 {
-    flexctl_step(&emu_ctl, &emu_measurement, &emu_command);
+    flexctl_step(&flexctl_emu_ctl, &flexctl_emu_measurement, &flexctl_emu_command);
 }
 
 /* The golden ops (c_golden.GoldenOp, golden_runner.c apply_op). */
-void emu_op(int32_t op)
+void flexctl_emu_op(int32_t op)
 {
     switch (op) {
-    case 1: flexctl_arm(&emu_ctl); break;
-    case 2: flexctl_enable(&emu_ctl); break;
-    case 3: flexctl_disable(&emu_ctl); break;
-    case 4: flexctl_reset(&emu_ctl); break;
-    case 5: flexctl_sensor_timeout(&emu_ctl); break;
-    case 6: flexctl_set_learning(&emu_ctl, 1); break;
-    case 7: flexctl_set_learning(&emu_ctl, 0); break;
-    case 8: emu_ctl.master.hidden_qm[0] ^= 1; break;
-    case 9: emu_result = flexctl_restore_weights(&emu_ctl, &emu_initial_weights); break;
+    case 1: flexctl_arm(&flexctl_emu_ctl); break;
+    case 2: flexctl_enable(&flexctl_emu_ctl); break;
+    case 3: flexctl_disable(&flexctl_emu_ctl); break;
+    case 4: flexctl_reset(&flexctl_emu_ctl); break;
+    case 5: flexctl_sensor_timeout(&flexctl_emu_ctl); break;
+    case 6: flexctl_set_learning(&flexctl_emu_ctl, 1); break;
+    case 7: flexctl_set_learning(&flexctl_emu_ctl, 0); break;
+    case 8: flexctl_emu_ctl.master.hidden_qm[0] ^= 1; break;
+    case 9: flexctl_emu_result = flexctl_restore_weights(&flexctl_emu_ctl, &flexctl_emu_initial_weights); break;
     default: break;
     }
 }
 
 /* Flip bit `bit` of byte `offset` of the weight image (fault injection for the tests). */
-void emu_flip(uint32_t offset, uint32_t bit)
+void flexctl_emu_flip(uint32_t offset, uint32_t bit)
 {
-    ((volatile uint8_t *)&emu_ctl)[offset] ^= (uint8_t)(1u << bit);
+    ((volatile uint8_t *)&flexctl_emu_ctl)[offset] ^= (uint8_t)(1u << bit);
 }
 
-void emu_read(void)
+void flexctl_emu_read(void)
 {
-    flexctl_get_status(&emu_ctl, &emu_status);
-    flexctl_save_weights(&emu_ctl, &emu_weights);
+    flexctl_get_status(&flexctl_emu_ctl, &flexctl_emu_status);
+    flexctl_save_weights(&flexctl_emu_ctl, &flexctl_emu_weights);
 }
 
 #ifdef EMU_HW_CRC

@@ -111,7 +111,7 @@ static void send_torque_frame(const flexctl_command_t *cmd)
 }
 
 /* The periodic timer interrupt: one control period. */
-void control_isr(void)
+void flexlink_control_isr(void)
 {
     flexctl_measurement_t m;
     flexctl_command_t cmd;

@@ -1,13 +1,15 @@
 /*
  * fixed.h - fixed-point primitives of the flexlink firmware (C twin of firmware_model/fixed.py).
  *
- * Function for function the same names and semantics as fixed.py; see docs/fixed-point.md.
- * - Every narrowing store goes through sat16 / sat32 / sat_abs; a clamp is counted in
+ * Function for function the semantics of fixed.py, named flexctl_<fixed.py name> (sat16 ->
+ * flexctl_sat16): every external symbol of the controller library carries the flexctl_ prefix.
+ * See docs/fixed-point.md.
+ * - Every narrowing store goes through flexctl_sat16 / flexctl_sat32 / flexctl_sat_abs; a clamp is counted in
  *   *sat (a uint32_t saturating counter; NULL: not counted).
  * - int32 x int32 products are formed in int64 (never overflow); accumulation saturates at
- *   the int64 limits (add64_sat). fixed.py's mac64 has no C twin: the only dot products
+ *   the int64 limits (flexctl_add64_sat). fixed.py's mac64 has no C twin: the only dot products
  *   (flexctl.c dot_q15) are plain sums that provably stay below 2^52.
- * - rshift_round is round-half-up: floor((x + 2^(s-1)) / 2^s), computed without the sum.
+ * - flexctl_rshift_round is round-half-up: floor((x + 2^(s-1)) / 2^s), computed without the sum.
  * - Signed >> must be an arithmetic shift (floor division by 2^s). C99 leaves it
  *   implementation-defined (6.5.7p5); GCC and Clang define it as arithmetic and ARM's ASR is.
  *   FIXED_ASR_CHECK below refuses to compile on any other compiler (FIXED_WRAP_CHECK likewise
@@ -33,14 +35,14 @@ typedef char FIXED_ASR_CHECK_INT64[((int64_t)-5 >> 1) == (int64_t)-3 ? 1 : -1];
  * assembled as the uint32 low word of a shift). */
 typedef char FIXED_WRAP_CHECK_INT32[(int32_t)(uint32_t)0xFFFFFFFEu == (int32_t)-2 ? 1 : -1];
 
-/* A build-time constant multiplier: y = rshift_round(x * mant, shift) (fixed.py FixedGain). */
+/* A build-time constant multiplier: y = flexctl_rshift_round(x * mant, shift) (fixed.py FixedGain). */
 typedef struct {
     int32_t mant;  /* signed mantissa, |mant| <= 2^31 - 1 */
     uint8_t shift; /* 0..62 */
 } fixed_gain_t;
 
 /* Count one saturation in *sat (saturating at 2^32 - 1); NULL: not counted (SatCounter.hit). */
-inline void sat_hit(uint32_t *sat)
+inline void flexctl_sat_hit(uint32_t *sat)
 {
     if ((sat != NULL) && (*sat != UINT32_MAX)) {
         *sat += 1u;
@@ -48,56 +50,56 @@ inline void sat_hit(uint32_t *sat)
 }
 
 /* x clamped to [-32768, 32767]; a clamp is counted in *sat. */
-inline int16_t sat16(int64_t x, uint32_t *sat)
+inline int16_t flexctl_sat16(int64_t x, uint32_t *sat)
 {
     if (x > INT16_MAX) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return INT16_MAX;
     }
     if (x < INT16_MIN) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return INT16_MIN;
     }
     return (int16_t)x;
 }
 
 /* x clamped to [-2^31, 2^31 - 1]; a clamp is counted in *sat. */
-inline int32_t sat32(int64_t x, uint32_t *sat)
+inline int32_t flexctl_sat32(int64_t x, uint32_t *sat)
 {
     if (x > INT32_MAX) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return INT32_MAX;
     }
     if (x < INT32_MIN) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return INT32_MIN;
     }
     return (int32_t)x;
 }
 
 /* x clamped to [-limit, limit] (0 < limit < 2^63); a clamp is counted in *sat. */
-inline int64_t sat_abs(int64_t x, int64_t limit, uint32_t *sat)
+inline int64_t flexctl_sat_abs(int64_t x, int64_t limit, uint32_t *sat)
 {
     if (x > limit) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return limit;
     }
     if (x < -limit) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return -limit;
     }
     return x;
 }
 
 /* a + b saturated to the int64 range (the overflow test never forms the overflowing sum). */
-inline int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat)
+inline int64_t flexctl_add64_sat(int64_t a, int64_t b, uint32_t *sat)
 {
     if ((b > 0) && (a > (INT64_MAX - b))) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return INT64_MAX;
     }
     if ((b < 0) && (a < (INT64_MIN - b))) {
-        sat_hit(sat);
+        flexctl_sat_hit(sat);
         return INT64_MIN;
     }
     return a + b;
@@ -106,7 +108,7 @@ inline int64_t add64_sat(int64_t a, int64_t b, uint32_t *sat)
 /* Round-half-up arithmetic right shift of an int64, shift 0..62 (0: x unchanged):
  * (x >> shift) + ((x >> (shift - 1)) & 1), the rounding constant is never added. Written with
  * the common shift y = x >> (shift - 1) done once: (y >> 1) + (y & 1), the same value. */
-inline int64_t rshift_round(int64_t x, unsigned shift)
+inline int64_t flexctl_rshift_round(int64_t x, unsigned shift)
 {
     int64_t y;
     if (shift == 0u) {
@@ -118,14 +120,14 @@ inline int64_t rshift_round(int64_t x, unsigned shift)
 
 /* x times a build-time constant, rounded half up; int64 result (saturate before storing).
  * The caller keeps |x| within the bound the gain was built for, so x * mant fits int64. */
-inline int64_t mul_gain(int64_t x, fixed_gain_t gain)
+inline int64_t flexctl_mul_gain(int64_t x, fixed_gain_t gain)
 {
-    return rshift_round(x * gain.mant, gain.shift);
+    return flexctl_rshift_round(x * gain.mant, gain.shift);
 }
 
 /* x wrapped into [-2^(bits-1), 2^(bits-1)), bits 2..62: ((x + 2^(bits-1)) mod 2^bits) - 2^(bits-1),
  * computed in uint64 (where wrapping is defined); the result converts back to int64 exactly. */
-inline int64_t wrap_signed(int64_t x, unsigned bits)
+inline int64_t flexctl_wrap_signed(int64_t x, unsigned bits)
 {
     const uint64_t half = (uint64_t)1 << (bits - 1u);
     const uint64_t mask = ((uint64_t)1 << bits) - 1u;
@@ -133,7 +135,7 @@ inline int64_t wrap_signed(int64_t x, unsigned bits)
 }
 
 /* a mod n in [0, n) for n > 0 (C's % truncates towards zero). */
-inline int32_t mod_floor(int32_t a, int32_t n)
+inline int32_t flexctl_mod_floor(int32_t a, int32_t n)
 {
     int32_t r = a % n;
     if (r < 0) {

@@ -76,18 +76,18 @@ static int32_t tustin(flexctl_t *ctl, int32_t y_counts)
     const int64_t two_over_t_y = 2 * (int64_t)p->inv_period_qv * y_counts;
     const int64_t x = ctl->tustin_x_qv;
     int64_t v_qv = (-2 * x) + two_over_t_y;
-    ctl->tustin_x_qv = sat_abs(-x + two_over_t_y, p->tustin_state_limit_qv, &ctl->sat);
-    v_qv = sat_abs(v_qv, p->velocity_counts_limit_qv, &ctl->sat);
-    return sat32(mul_gain(v_qv, p->rad_per_count_v), &ctl->sat);
+    ctl->tustin_x_qv = flexctl_sat_abs(-x + two_over_t_y, p->tustin_state_limit_qv, &ctl->sat);
+    v_qv = flexctl_sat_abs(v_qv, p->velocity_counts_limit_qv, &ctl->sat);
+    return flexctl_sat32(flexctl_mul_gain(v_qv, p->rad_per_count_v), &ctl->sat);
 }
 
 /* Backward difference [rad/s Q.S] and first-order low-pass v += a (v_raw - v). */
 static int32_t filtered(flexctl_t *ctl, int32_t y_counts)
 {
     const flexctl_params_t *p = ctl->params;
-    const int32_t raw = sat32(mul_gain((int64_t)y_counts - ctl->encoder_prev, p->rad_per_count_dt), &ctl->sat);
+    const int32_t raw = flexctl_sat32(flexctl_mul_gain((int64_t)y_counts - ctl->encoder_prev, p->rad_per_count_dt), &ctl->sat);
     const int32_t v = ctl->v_hub_qs;
-    return sat32(v + mul_gain((int64_t)raw - v, p->velocity_alpha), &ctl->sat);
+    return flexctl_sat32(v + flexctl_mul_gain((int64_t)raw - v, p->velocity_alpha), &ctl->sat);
 }
 
 /* Tracking observer in counts: e = wrap(y - p), p += T v + g1 e, v += (g2 / T) e. Position Q.16
@@ -97,16 +97,16 @@ static int32_t observer(flexctl_t *ctl, int32_t y_counts)
 {
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
-    int64_t e = wrap_signed((int64_t)y_counts * ((int64_t)1 << FLEXCTL_OBSERVER_POSITION_FRAC_BITS) - ctl->observer_p_qp,
+    int64_t e = flexctl_wrap_signed((int64_t)y_counts * ((int64_t)1 << FLEXCTL_OBSERVER_POSITION_FRAC_BITS) - ctl->observer_p_qp,
                             FLEXCTL_OBSERVER_POSITION_BITS);
     int64_t position;
     int64_t v_qv = ctl->observer_v_qv;
-    e = sat_abs(e, p->observer_error_limit_qp, sat);
-    position = ctl->observer_p_qp + mul_gain(v_qv, p->observer_period) + mul_gain(e, p->observer_g1);
-    ctl->observer_p_qp = wrap_signed(position, FLEXCTL_OBSERVER_POSITION_BITS);
-    v_qv = sat_abs(v_qv + mul_gain(e, p->observer_g2), p->velocity_counts_limit_qv, sat);
+    e = flexctl_sat_abs(e, p->observer_error_limit_qp, sat);
+    position = ctl->observer_p_qp + flexctl_mul_gain(v_qv, p->observer_period) + flexctl_mul_gain(e, p->observer_g1);
+    ctl->observer_p_qp = flexctl_wrap_signed(position, FLEXCTL_OBSERVER_POSITION_BITS);
+    v_qv = flexctl_sat_abs(v_qv + flexctl_mul_gain(e, p->observer_g2), p->velocity_counts_limit_qv, sat);
     ctl->observer_v_qv = v_qv;
-    return sat32(mul_gain(v_qv, p->rad_per_count_v), sat);
+    return flexctl_sat32(flexctl_mul_gain(v_qv, p->rad_per_count_v), sat);
 }
 
 /* Steps 1-3: tip error, cost error and hub velocity (Q.S); strain of gauge 0 and its difference
@@ -118,16 +118,16 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
     const int32_t s0 = (int32_t)m->strain_adc[0] - p->strain_offset_counts[0];
 
     if (p->tip_from_truth != 0u) {
-        e = mul_gain((int64_t)m->setpoint_counts - m->tip_truth_counts, p->rad_per_count);
+        e = flexctl_mul_gain((int64_t)m->setpoint_counts - m->tip_truth_counts, p->rad_per_count);
     } else {
         int64_t correction = 0;
         uint32_t i;
         for (i = 0u; i < p->gauge_count; ++i) {
-            correction += mul_gain((int64_t)m->strain_adc[i] - p->strain_offset_counts[i], p->tip_gain[i]);
+            correction += flexctl_mul_gain((int64_t)m->strain_adc[i] - p->strain_offset_counts[i], p->tip_gain[i]);
         }
-        e = mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count) - correction;
+        e = flexctl_mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count) - correction;
     }
-    ctl->e_tip_qs = sat32(e, &ctl->sat);
+    ctl->e_tip_qs = flexctl_sat32(e, &ctl->sat);
     if (ctl->first_sample != 0u) {
         /* First sample: Tustin state y/T (a constant angle gives v = 0), observer at y with v = 0,
          * previous = this one. */
@@ -150,9 +150,9 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
     }
     ctl->encoder_prev = m->encoder_counts;
     if (p->extended_cost != 0u) {
-        const int32_t e_hub = sat32(mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), &ctl->sat);
-        ctl->e_cost_qs = sat32(mul_gain(ctl->e_tip_qs, ctl->gains.blend_tip) + mul_gain(e_hub, ctl->gains.blend_hub), &ctl->sat);
-        ctl->strain_rate_n_qs = sat32(mul_gain(*strain_diff, p->strain_rate_norm), &ctl->sat);
+        const int32_t e_hub = flexctl_sat32(flexctl_mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), &ctl->sat);
+        ctl->e_cost_qs = flexctl_sat32(flexctl_mul_gain(ctl->e_tip_qs, ctl->gains.blend_tip) + flexctl_mul_gain(e_hub, ctl->gains.blend_hub), &ctl->sat);
+        ctl->strain_rate_n_qs = flexctl_sat32(flexctl_mul_gain(*strain_diff, p->strain_rate_norm), &ctl->sat);
     } else {
         ctl->e_cost_qs = ctl->e_tip_qs;
         ctl->strain_rate_n_qs = 0;
@@ -181,8 +181,8 @@ static int outside_envelope(const flexctl_t *ctl, const flexctl_measurement_t *m
 /* c * x^2 of a Q.S int32 in Q.S: (c x) saturated to int32, times x in int64, rounded. */
 static int32_t weighted_square_qs(int32_t x_qs, fixed_gain_t c, unsigned frac_bits, uint32_t *sat)
 {
-    const int32_t cx = sat32(mul_gain(x_qs, c), sat);
-    return sat32(rshift_round((int64_t)cx * x_qs, frac_bits), sat);
+    const int32_t cx = flexctl_sat32(flexctl_mul_gain(x_qs, c), sat);
+    return flexctl_sat32(flexctl_rshift_round((int64_t)cx * x_qs, frac_bits), sat);
 }
 
 /* Cost terms 0.5 Q e^2, 0.5 R tau_prev^2, 0.5 S v^2 (extended: 0.5 W sdot_n^2) in Q.S (telemetry). */
@@ -199,13 +199,13 @@ static void cost_terms(flexctl_t *ctl)
 /* The clamp of descend: master m to +-master_limit_qm (counted), off the hot loop. */
 static int64_t clamp_master(flexctl_t *ctl, int64_t m)
 {
-    return sat_abs(m, ctl->params->master_limit_qm, &ctl->sat);
+    return flexctl_sat_abs(m, ctl->params->master_limit_qm, &ctl->sat);
 }
 
-/* One neuron (fixed_controller.py _descend): master[k] -= rshift_round(step * inputs[k], 15) for
+/* One neuron (fixed_controller.py _descend): master[k] -= flexctl_rshift_round(step * inputs[k], 15) for
  * k < n, then the bias master[n] -= step (its input is exactly 1.0); each clamped to
- * +-master_limit (counted) and forward[k] = rshift_round(master[k], M - W).
- * - The rounding shifts are written (x + half) >> s, equal to rshift_round wherever the sum
+ * +-master_limit (counted) and forward[k] = flexctl_rshift_round(master[k], M - W).
+ * - The rounding shifts are written (x + half) >> s, equal to flexctl_rshift_round wherever the sum
  *   cannot overflow, which the bounds guarantee: |step| <= 2^47 (update_limit) so
  *   |step * x| <= 2^62, and |master| <= INT32_MAX << (M - W) < 2^62.
  * - The clamp is tested on the high word first: |m_hi| < (limit >> 32) - 1 (|m_hi| taken as
@@ -261,22 +261,22 @@ static void learn(flexctl_t *ctl)
     int64_t step_o;
     uint32_t j;
 
-    dj = add64_sat(mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
-    dj = add64_sat(dj, mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
+    dj = flexctl_add64_sat(flexctl_mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
+    dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
     if (p->extended_cost != 0u) {
-        dj = add64_sat(dj, mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
+        dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
     }
-    ctl->dj_dtau_qs = sat32(dj, sat);
-    scaled = sat32(mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
-    d_o = sat32(rshift_round((int64_t)scaled * dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
+    ctl->dj_dtau_qs = flexctl_sat32(dj, sat);
+    scaled = flexctl_sat32(flexctl_mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
+    d_o = flexctl_sat32(flexctl_rshift_round((int64_t)scaled * flexctl_dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
     for (j = 0u; j < h; ++j) {
-        const int32_t back = sat32(rshift_round((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
-        d_hidden_qs[j] = sat32(rshift_round((int64_t)back * dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
+        const int32_t back = flexctl_sat32(flexctl_rshift_round((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
+        d_hidden_qs[j] = flexctl_sat32(flexctl_rshift_round((int64_t)back * flexctl_dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
-    step_o = sat_abs(mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
+    step_o = flexctl_sat_abs(flexctl_mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
     descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o);
     for (j = 0u; j < h; ++j) {
-        const int64_t step_h = sat_abs(mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
+        const int64_t step_h = flexctl_sat_abs(flexctl_mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
         const uint32_t row = j * COLUMNS;
         descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h);
     }
@@ -290,14 +290,14 @@ static void fill_inputs(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t 
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
     int16_t *x = ctl->x_q15;
-    x[0] = sin_q15(&p->trig, m->setpoint_counts);
-    x[1] = cos_q15(&p->trig, m->setpoint_counts);
-    x[2] = sin_q15(&p->trig, m->encoder_counts);
-    x[3] = cos_q15(&p->trig, m->encoder_counts);
-    x[4] = sat16(mul_gain(ctl->v_hub_qs, p->in_velocity), sat);
-    x[5] = sat16(mul_gain(strain0, p->in_strain), sat);
-    x[6] = sat16(mul_gain(strain_diff, p->in_strain_rate), sat);
-    x[7] = sat16(mul_gain(ctl->e_tip_qs, p->in_error), sat);
+    x[0] = flexctl_sin_q15(&p->trig, m->setpoint_counts);
+    x[1] = flexctl_cos_q15(&p->trig, m->setpoint_counts);
+    x[2] = flexctl_sin_q15(&p->trig, m->encoder_counts);
+    x[3] = flexctl_cos_q15(&p->trig, m->encoder_counts);
+    x[4] = flexctl_sat16(flexctl_mul_gain(ctl->v_hub_qs, p->in_velocity), sat);
+    x[5] = flexctl_sat16(flexctl_mul_gain(strain0, p->in_strain), sat);
+    x[6] = flexctl_sat16(flexctl_mul_gain(strain_diff, p->in_strain_rate), sat);
+    x[7] = flexctl_sat16(flexctl_mul_gain(ctl->e_tip_qs, p->in_error), sat);
     x[8] = ctl->torque_prev_q15;
 }
 
@@ -331,11 +331,11 @@ static void forward(flexctl_t *ctl)
 
     for (j = 0u; j < h; ++j) {
         acc = dot_q15(w, ctl->x_q15, FLEXCTL_INPUTS, w[FLEXCTL_INPUTS]);
-        ctl->h_q15[j] = tanh_q15(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat));
+        ctl->h_q15[j] = flexctl_tanh_q15(&p->tanh, flexctl_sat32(flexctl_rshift_round(acc, p->preact_shift), sat));
         w = &w[FLEXCTL_COLUMNS];
     }
     acc = dot_q15(wo, ctl->h_q15, h, wo[h]);
-    ctl->o_q15 = sat16(rshift_round(tanh_q30(&p->tanh, sat32(rshift_round(acc, p->preact_shift), sat)),
+    ctl->o_q15 = flexctl_sat16(flexctl_rshift_round(flexctl_tanh_q30(&p->tanh, flexctl_sat32(flexctl_rshift_round(acc, p->preact_shift), sat)),
                                     TABLE_FRAC_BITS - Q15_SHIFT),
                        &ctl->clamp);
 }
@@ -427,7 +427,7 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     }
     ctl->clamp = 0u;
     ctl->torque_prev_q15 = q15;
-    ctl->tau_prev_qs = sat32(mul_gain(q15, ctl->params->torque_nm), &ctl->sat);
+    ctl->tau_prev_qs = flexctl_sat32(flexctl_mul_gain(q15, ctl->params->torque_nm), &ctl->sat);
     ctl->prev_ran = run;
     if (ctl->sat != 0u) {
         ctl->saturations = (ctl->saturations > (COUNTER_MAX - ctl->sat)) ? COUNTER_MAX : (ctl->saturations + ctl->sat);
@@ -502,11 +502,11 @@ int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
     }
     for (k = 0u; k < n_hidden; ++k) {
         ctl->master.hidden_qm[k] = weights->hidden_qm[k];
-        ctl->w_hidden_qw[k] = (int32_t)rshift_round(weights->hidden_qm[k], p->master_shift);
+        ctl->w_hidden_qw[k] = (int32_t)flexctl_rshift_round(weights->hidden_qm[k], p->master_shift);
     }
     for (k = 0u; k < n_output; ++k) {
         ctl->master.output_qm[k] = weights->output_qm[k];
-        ctl->w_output_qw[k] = (int32_t)rshift_round(weights->output_qm[k], p->master_shift);
+        ctl->w_output_qw[k] = (int32_t)flexctl_rshift_round(weights->output_qm[k], p->master_shift);
     }
     ctl->weight_crc32 = checksum(ctl);
     return FLEXCTL_OK;

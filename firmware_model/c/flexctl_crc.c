@@ -9,7 +9,7 @@
 
 #ifndef FLEXCTL_HAL_CRC32_EXTERNAL
 #if !defined(__ARM_ARCH_6M__)
-/* The four slicing-by-4 tables (tables.c crc32_table), one pointer each: one base register per table. */
+/* The four slicing-by-4 tables (tables.c flexctl_crc32_table), one pointer each: one base register per table. */
 typedef struct {
     const uint32_t *t0;
     const uint32_t *t1;
@@ -36,7 +36,7 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
     /* ARMv6-M has no scaled register offset: byte offsets from one base (the same lookups). Written
      * on the parameters: local copies cost GCC two moves per call here (docs/misra.md, Rule 17.8). */
     const uint32_t *end = data + words;
-    const uint8_t *t = (const uint8_t *)crc32_table;
+    const uint8_t *t = (const uint8_t *)flexctl_crc32_table;
     const uint32_t mask = 0x3FCu;
     while (data != end) {
         const uint32_t c = crc ^ *data++;
@@ -50,7 +50,7 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
     uint32_t c = crc;
     const uint32_t *word = data;
     const uint32_t *const end = &data[words];
-    const crc32_tables_t t = {crc32_table[0], crc32_table[1], crc32_table[2], crc32_table[3]};
+    const crc32_tables_t t = {flexctl_crc32_table[0], flexctl_crc32_table[1], flexctl_crc32_table[2], flexctl_crc32_table[3]};
     const uint32_t *const quads_end = &data[words & ~3u];
     while (word != quads_end) {
         c = crc32_word(&t, c, word[0]);

@@ -10,7 +10,7 @@
 #include <stdint.h>
 
 /* Clocks, encoder timer, ADC, CAN, and a periodic timer interrupt every period_us that calls
- * control_isr() (the vector table entry of that timer). */
+ * flexlink_control_isr() (the vector table entry of that timer). */
 void hal_init(uint32_t period_us);
 
 /* Latest hub encoder position (accumulated, signed) and strain ADC readings (gauges of them). */
@@ -38,6 +38,6 @@ void hal_secoc_key(uint8_t key[16]);
 void hal_wait_for_interrupt(void);
 
 /* Implemented by the application: the periodic timer interrupt handler. */
-void control_isr(void);
+void flexlink_control_isr(void);
 
 #endif /* HAL_H */

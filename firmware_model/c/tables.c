@@ -1,13 +1,13 @@
 /*
- * tables.c - table lookups (tables.py TanhTable, dtanh_q15, TrigTable, Crc32), integers only.
+ * tables.c - table lookups (tables.py TanhTable, flexctl_dtanh_q15, TrigTable, Crc32), integers only.
  * The entries themselves are in the generated flexctl_tables.c.
  */
 #include "tables.h"
 
 /* tanh of the int32 pre-activation x (Q.P) in Q1.30, in [-tanh(8), tanh(8)] * 2^30. */
-int32_t tanh_q30(const tanh_table_t *table, int32_t x)
+int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x)
 {
-    const int32_t *t = tanh_values_q30;
+    const int32_t *t = flexctl_tanh_values_q30;
     int32_t ax;
     int32_t i;
     int32_t y;
@@ -20,49 +20,49 @@ int32_t tanh_q30(const tanh_table_t *table, int32_t x)
     }
     ax = (x < 0) ? -x : x; /* |x| < limit <= 2^30: no INT32_MIN negation */
     i = ax >> table->frac_shift;
-    y = t[i] + (int32_t)rshift_round((int64_t)(t[i + 1] - t[i]) * (ax & table->frac_mask), table->frac_shift);
+    y = t[i] + (int32_t)flexctl_rshift_round((int64_t)(t[i + 1] - t[i]) * (ax & table->frac_mask), table->frac_shift);
     return (x < 0) ? -y : y;
 }
 
-/* tanh of x (Q.P) in Q15: floor(tanh_q30 / 2^15 + 0.5), +1.0 clamped to 32767 (not counted). */
-int16_t tanh_q15(const tanh_table_t *table, int32_t x)
+/* tanh of x (Q.P) in Q15: floor(flexctl_tanh_q30 / 2^15 + 0.5), +1.0 clamped to 32767 (not counted). */
+int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x)
 {
-    return sat16(rshift_round(tanh_q30(table, x), TABLE_FRAC_BITS - 15u), 0);
+    return flexctl_sat16(flexctl_rshift_round(flexctl_tanh_q30(table, x), TABLE_FRAC_BITS - 15u), 0);
 }
 
 /* tanh' from the output: 1 - y^2 rounded to Q1.15, in [0, 32768] (int32: 1.0 fits). */
-int32_t dtanh_q15(int16_t y_q15)
+int32_t flexctl_dtanh_q15(int16_t y_q15)
 {
-    return (int32_t)rshift_round(((int64_t)1 << 30) - (int64_t)y_q15 * y_q15, 15);
+    return (int32_t)flexctl_rshift_round(((int64_t)1 << 30) - (int64_t)y_q15 * y_q15, 15);
 }
 
 /* Unsigned 32-bit phase (Q32 revolutions) of an encoder position in counts. */
-uint32_t trig_phase(const trig_table_t *table, int32_t counts)
+uint32_t flexctl_trig_phase(const trig_table_t *table, int32_t counts)
 {
-    return (uint32_t)mul_gain(mod_floor(counts, table->counts_per_rev), table->phase_gain);
+    return (uint32_t)flexctl_mul_gain(flexctl_mod_floor(counts, table->counts_per_rev), table->phase_gain);
 }
 
 /* sin(2 pi phase / 2^32) in Q1.30 by linear interpolation (entry 1024 is the guard). */
-int32_t sin_phase_q30(uint32_t phase)
+int32_t flexctl_sin_phase_q30(uint32_t phase)
 {
-    const int32_t *t = sine_values_q30;
+    const int32_t *t = flexctl_sine_values_q30;
     const unsigned frac_shift = PHASE_BITS - SINE_SEGMENTS_LOG2;
     const uint32_t i = phase >> frac_shift;
     const int64_t frac = (int64_t)(phase & ((1u << frac_shift) - 1u));
-    return t[i] + (int32_t)rshift_round((int64_t)(t[i + 1u] - t[i]) * frac, frac_shift);
+    return t[i] + (int32_t)flexctl_rshift_round((int64_t)(t[i + 1u] - t[i]) * frac, frac_shift);
 }
 
 /* sin of the encoder angle in Q15 (+1.0 clamped to 32767). */
-int16_t sin_q15(const trig_table_t *table, int32_t counts)
+int16_t flexctl_sin_q15(const trig_table_t *table, int32_t counts)
 {
-    return sat16(rshift_round(sin_phase_q30(trig_phase(table, counts)), TABLE_FRAC_BITS - 15u), 0);
+    return flexctl_sat16(flexctl_rshift_round(flexctl_sin_phase_q30(flexctl_trig_phase(table, counts)), TABLE_FRAC_BITS - 15u), 0);
 }
 
 /* cos of the encoder angle in Q15 (+1.0 clamped to 32767): sine a quarter turn ahead. */
-int16_t cos_q15(const trig_table_t *table, int32_t counts)
+int16_t flexctl_cos_q15(const trig_table_t *table, int32_t counts)
 {
-    const uint32_t phase = trig_phase(table, counts) + ((uint32_t)1 << (PHASE_BITS - 2u)); /* wraps mod 2^32 */
-    return sat16(rshift_round(sin_phase_q30(phase), TABLE_FRAC_BITS - 15u), 0);
+    const uint32_t phase = flexctl_trig_phase(table, counts) + ((uint32_t)1 << (PHASE_BITS - 2u)); /* wraps mod 2^32 */
+    return flexctl_sat16(flexctl_rshift_round(flexctl_sin_phase_q30(phase), TABLE_FRAC_BITS - 15u), 0);
 }
 
-/* The CRC-32 over the weight image is flexctl_hal_crc32 (flexctl_crc.c), on crc32_table. */
+/* The CRC-32 over the weight image is flexctl_hal_crc32 (flexctl_crc.c), on flexctl_crc32_table. */

@@ -1,5 +1,6 @@
 /*
- * tables.h - lookup tables of the flexlink firmware (C twin of firmware_model/tables.py).
+ * tables.h - lookup tables of the flexlink firmware (C twin of firmware_model/tables.py; its
+ * functions and table names with the flexctl_ prefix, as fixed.h: dtanh_q15 -> flexctl_dtanh_q15).
  *
  * The table entries are generated from the Python tables by firmware_model/c_bundle.py into
  * flexctl_tables.c (one source of truth); the lookups below use only fixed.h arithmetic.
@@ -7,8 +8,8 @@
  *   symmetry, constant beyond |x| >= 8; input Q(31-P).P, output Q30 or Q15.
  * - sine over one revolution in 1024 segments, entries Q1.30 plus a guard entry, indexed by a
  *   32-bit phase (Q32 revolutions) computed from encoder counts.
- * - CRC-32 (reflected, poly 0xEDB88320, as zlib) with slicing-by-4 tables: crc32_table[0] is
- *   the byte table of tables.py Crc32, crc32_table[k][n] = (t[k-1][n] >> 8) ^ t[0][t[k-1][n] & 0xFF]
+ * - CRC-32 (reflected, poly 0xEDB88320, as zlib) with slicing-by-4 tables: flexctl_crc32_table[0] is
+ *   the byte table of tables.py Crc32, flexctl_crc32_table[k][n] = (t[k-1][n] >> 8) ^ t[0][t[k-1][n] & 0xFF]
  *   advances a byte through k more zero bytes, so one 32-bit word takes 4 independent lookups
  *   instead of 4 dependent byte steps (the same CRC); the loop is flexctl_hal_crc32 (flexctl_crc.c).
  */
@@ -26,9 +27,9 @@
 #define PHASE_BITS 32u          /* phase: unsigned Q32 fraction of a revolution */
 #define CRC32_INIT 0xFFFFFFFFu  /* start value; the finished CRC is crc ^ CRC32_INIT */
 
-extern const int32_t tanh_values_q30[TANH_SEGMENTS + 1];            /* round(tanh(i/128) 2^30) */
-extern const int32_t sine_values_q30[((uint32_t)1 << SINE_SEGMENTS_LOG2) + 1u]; /* round(sin(2 pi i/1024) 2^30) */
-extern const uint32_t crc32_table[4][256];
+extern const int32_t flexctl_tanh_values_q30[TANH_SEGMENTS + 1];            /* round(tanh(i/128) 2^30) */
+extern const int32_t flexctl_sine_values_q30[((uint32_t)1 << SINE_SEGMENTS_LOG2) + 1u]; /* round(sin(2 pi i/1024) 2^30) */
+extern const uint32_t flexctl_crc32_table[4][256];
 
 /* TanhTable for pre-activations with P fractional bits (tables.py TanhTable slots). */
 typedef struct {
@@ -43,13 +44,13 @@ typedef struct {
     fixed_gain_t phase_gain;  /* counts mod N -> Q32 phase, round(2^32 / N) */
 } trig_table_t;
 
-int32_t tanh_q30(const tanh_table_t *table, int32_t x);
-int16_t tanh_q15(const tanh_table_t *table, int32_t x);
-int32_t dtanh_q15(int16_t y_q15);
+int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x);
+int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x);
+int32_t flexctl_dtanh_q15(int16_t y_q15);
 
-uint32_t trig_phase(const trig_table_t *table, int32_t counts);
-int32_t sin_phase_q30(uint32_t phase);
-int16_t sin_q15(const trig_table_t *table, int32_t counts);
-int16_t cos_q15(const trig_table_t *table, int32_t counts);
+uint32_t flexctl_trig_phase(const trig_table_t *table, int32_t counts);
+int32_t flexctl_sin_phase_q30(uint32_t phase);
+int16_t flexctl_sin_q15(const trig_table_t *table, int32_t counts);
+int16_t flexctl_cos_q15(const trig_table_t *table, int32_t counts);
 
 #endif /* TABLES_H */

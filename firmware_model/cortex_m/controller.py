@@ -24,7 +24,7 @@ from firmware_model.cortex_m.profile import Profile
 from firmware_model.fixed_controller import COLUMNS
 from firmware_model.interface import Command, ControllerState, Measurement
 
-_LAYOUT = struct.Struct("<6I")          # emu_layout: offsets and sizes the harness exports
+_LAYOUT = struct.Struct("<6I")          # flexctl_emu_layout: offsets and sizes the harness exports
 
 
 def harness_memory_map(hw_crc: bool) -> MemoryMap:
@@ -49,11 +49,11 @@ class CortexMController:
         self.machine = CortexM(elf, cpu, harness_memory_map(hw_crc))
         m = self.machine
         (self._crc_offset, self._ctl_size, self._master_offset, status_size, self._w_hidden_offset,
-         self._w_output_offset) = _LAYOUT.unpack(m.read(m.address("emu_layout"), _LAYOUT.size))
-        self._ctl = m.address("emu_ctl")
-        m.call("emu_init")
-        if m.i32("emu_result") != 0:
-            raise RuntimeError(f"flexctl_init failed in the emulator ({m.i32('emu_result')})")
+         self._w_output_offset) = _LAYOUT.unpack(m.read(m.address("flexctl_emu_layout"), _LAYOUT.size))
+        self._ctl = m.address("flexctl_emu_ctl")
+        m.call("flexctl_emu_init")
+        if m.i32("flexctl_emu_result") != 0:
+            raise RuntimeError(f"flexctl_init failed in the emulator ({m.i32('flexctl_emu_result')})")
         if status_size != STATUS_STRUCT.size:
             raise RuntimeError(f"flexctl_status_t is {status_size} bytes on {cpu}; the emulator expects {STATUS_STRUCT.size}")
 
@@ -71,15 +71,15 @@ class CortexMController:
         m = self.machine
         adc = list(measurement.strain_adc) + [0] * (4 - len(measurement.strain_adc))
         truth = measurement.tip_truth_counts if measurement.tip_truth_counts is not None else 0
-        m_addr = m.address("emu_measurement")
-        c_addr = m.address("emu_command")
+        m_addr = m.address("flexctl_emu_measurement")
+        c_addr = m.address("flexctl_emu_command")
         m.write(m_addr, struct.pack("<iii4h", measurement.encoder_counts, measurement.setpoint_counts, truth, *adc))
         m.profiled_call("flexctl_step", self._ctl, m_addr, c_addr)
         torque, state = struct.unpack("<hB", m.read(c_addr, 3))
         return Command(torque, ControllerState(state))
 
     def _op(self, op: int) -> None:
-        self.machine.call("emu_op", op)
+        self.machine.call("flexctl_emu_op", op)
 
     def arm(self) -> None:
         """INIT -> READY."""
@@ -115,7 +115,7 @@ class CortexMController:
 
     def flip_bit(self, byte_offset: int, bit: int) -> None:
         """Flip one bit of ``flexctl_t`` (fault injection: ``byte_offset`` from the struct start)."""
-        self.machine.call("emu_flip", byte_offset, bit)
+        self.machine.call("flexctl_emu_flip", byte_offset, bit)
 
     @property
     def weight_crc32(self) -> int:
@@ -125,16 +125,16 @@ class CortexMController:
     def telemetry(self) -> dict[str, int]:
         """The status integers (``flexctl_get_status``) by ``c_contract.STATUS_FIELDS`` name."""
         m = self.machine
-        m.call("emu_read")
-        return status_from_bytes(m.read(m.address("emu_status"), STATUS_STRUCT.size))
+        m.call("flexctl_emu_read")
+        return status_from_bytes(m.read(m.address("flexctl_emu_status"), STATUS_STRUCT.size))
 
     def master_weights(self) -> tuple[list[int], list[int]]:
         """The master weights (Q.M): hidden row-major ``[j * 10 + i]`` and output, biases last."""
         m = self.machine
-        m.call("emu_read")
+        m.call("flexctl_emu_read")
         h = self.config.hidden_units
         n = h * COLUMNS
-        words = struct.unpack(f"<{n + h + 1}q", m.read(m.address("emu_weights"), 8 * (n + h + 1)))
+        words = struct.unpack(f"<{n + h + 1}q", m.read(m.address("flexctl_emu_weights"), 8 * (n + h + 1)))
         return list(words[:n]), list(words[n:])
 
     def weight_image_offsets(self) -> list[tuple[int, int]]:

@@ -53,7 +53,7 @@ def _elf_contents(path: Path) -> tuple[list[tuple[int, bytes]], dict[str, tuple[
 class CortexM:
     """One core running ``elf`` (see module docstring); ``halt``: the function calls return to."""
 
-    def __init__(self, elf: str | Path, cpu: str, memory_map: MemoryMap | None = None, halt: str = "emu_halt") -> None:
+    def __init__(self, elf: str | Path, cpu: str, memory_map: MemoryMap | None = None, halt: str = "flexctl_emu_halt") -> None:
         import capstone
         import capstone.arm as cs_arm
         import unicorn

@@ -1,7 +1,7 @@
 """SecOC (``flexlink_secoc.c``) in the emulator image: the MAC and the verify, profiled and checked against Python.
 
 ``EmulatedSecoc`` drives the harness objects: ``init`` writes the raw key and calls
-``emu_secoc_init`` (``flexlink_secoc_init``, freshness cleared); ``mac`` and ``verify`` call
+``flexctl_emu_secoc_init`` (``flexlink_secoc_init``, freshness cleared); ``mac`` and ``verify`` call
 ``flexlink_secoc_mac`` / ``flexlink_secoc_verify`` directly (arguments 5.. on the stack),
 profiled like the step. ``profile_secoc`` runs them on ``SecocVector`` s (the caller's golden
 frames with their Python MACs) and fails unless every emulated MAC equals the Python one.
@@ -43,13 +43,13 @@ class EmulatedSecoc:
         """Expand the 16-byte AES-128 key (``flexlink_secoc_init``) and clear the freshness state."""
         if len(raw_key) != KEY_BYTES:
             raise ValueError("the key is 16 bytes")
-        self.machine.write(self.machine.address("emu_secoc_raw"), raw_key)
-        self.machine.call("emu_secoc_init")
+        self.machine.write(self.machine.address("flexctl_emu_secoc_raw"), raw_key)
+        self.machine.call("flexctl_emu_secoc_init")
 
     def _frames(self, frames: bytes) -> int:
         if len(frames) not in (FRAME_BYTES, 2 * FRAME_BYTES):
             raise ValueError("one or two 8-byte frames")
-        self.machine.write(self.machine.address("emu_secoc_frames"), frames)
+        self.machine.write(self.machine.address("flexctl_emu_secoc_frames"), frames)
         return len(frames) // FRAME_BYTES
 
     def mac(self, data_id: int, frames: bytes, fv: int) -> int:
@@ -58,7 +58,7 @@ class EmulatedSecoc:
         m = self.machine
         n = self._frames(frames)
         # uint64 fv: the 5th argument, 8-byte aligned on the stack (low word first)
-        m.profiled_call("flexlink_secoc_mac", m.address("emu_secoc_key"), data_id, m.address("emu_secoc_frames"), n,
+        m.profiled_call("flexlink_secoc_mac", m.address("flexctl_emu_secoc_key"), data_id, m.address("flexctl_emu_secoc_frames"), n,
                         fv & 0xFFFFFFFF, fv >> 32)
         return m.r0()
 
@@ -68,8 +68,8 @@ class EmulatedSecoc:
         (profiled while a profile is on)."""
         m = self.machine
         n = self._frames(frames)
-        m.profiled_call("flexlink_secoc_verify", m.address("emu_secoc_key"), m.address("emu_secoc_freshness"), data_id,
-                        m.address("emu_secoc_frames"), n, lsb, mac)
+        m.profiled_call("flexlink_secoc_verify", m.address("flexctl_emu_secoc_key"), m.address("flexctl_emu_secoc_freshness"), data_id,
+                        m.address("flexctl_emu_secoc_frames"), n, lsb, mac)
         return m.r0() == 1
 
 

@@ -32,14 +32,14 @@ def _array(source: str, name: str) -> list[int]:
 
 def test_tables_source_is_the_python_tables() -> None:
     src = tables_source()
-    assert _array(src, "tanh_values_q30") == TanhTable(12).values_q30
-    assert _array(src, "sine_values_q30") == TrigTable(1000).values_q30
-    crc = _array(src, "crc32_table")
+    assert _array(src, "flexctl_tanh_values_q30") == TanhTable(12).values_q30
+    assert _array(src, "flexctl_sine_values_q30") == TrigTable(1000).values_q30
+    crc = _array(src, "flexctl_crc32_table")
     assert crc[:256] == Crc32().table and crc == [v for t in crc32_slicing_tables() for v in t]
 
 
 def test_slicing_tables_advance_through_zero_bytes() -> None:
-    """crc32_table[k][n] is byte n followed by k zero bytes through the byte-wise CRC step."""
+    """flexctl_crc32_table[k][n] is byte n followed by k zero bytes through the byte-wise CRC step."""
     t = Crc32().table
     for k, table in enumerate(crc32_slicing_tables()):
         for n in (0, 1, 0x80, 0xA5, 0xFF):

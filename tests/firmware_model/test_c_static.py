@@ -30,9 +30,10 @@ CPPCHECK_VERSION = "Cppcheck 2.10"
 
 MCU_SOURCES = (
     "flexctl.c", "flexctl_crc.c", "fixed.c", "tables.c", "flexctl_tables.c",
-    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "example_main.c",
+    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "example_main.c", "emu_harness.c",
 )
-"""The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, example_main.c); the headers come in through them."""
+"""The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, example_main.c) and the emulator image's harness
+(EMU_SRC adds emu_harness.c); the headers come in through them."""
 
 
 def cppcheck_command(hidden_units: int) -> list[str]:

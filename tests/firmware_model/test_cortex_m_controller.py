@@ -87,7 +87,7 @@ def test_learning_profile(emu_root: Path) -> None:
     assert "descend" not in learning.functions  # always inlined (flexctl.c FLEXCTL_HOT_INLINE)
     assert learning.functions["flexctl_step"] > 2 * frozen.functions["flexctl_step"]
     assert learning.functions["flexctl_hal_crc32"] == 2 * frozen.functions["flexctl_hal_crc32"]  # verify + new image
-    assert {"flexctl_step", "tanh_q15"} <= set(frozen.functions)
+    assert {"flexctl_step", "flexctl_tanh_q15"} <= set(frozen.functions)
     assert max(learning.per_call_cycles) - min(learning.per_call_cycles) < 0.05 * learning.per_call()[1]
     print(learning.report())
 
