@@ -113,3 +113,9 @@ def test_tests_mirror_the_layout() -> None:
     directories = {p.name for p in (ROOT / "tests").iterdir() if p.is_dir() and any(p.glob("test_*.py"))}
     assert directories == expected
     assert sorted(p.name for p in (ROOT / "tests").glob("test_*.py")) == ["test_architecture.py"]
+
+
+def test_firmware_subpackages_name_their_public_surface() -> None:
+    packages = [p for p in (ROOT / "firmware_model").iterdir() if (p / "__init__.py").exists()]
+    assert [p.name for p in packages] == ["cortex_m"]
+    assert all("__all__" in (p / "__init__.py").read_text() for p in packages)
