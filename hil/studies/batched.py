@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
+from firmware_model.fixed import Q15_ONE
 from firmware_model.weights import Weights, initial_weights
 from flexsim.sensors import StrainGauge
 from hil.core.configure import controller_config_for
@@ -52,7 +53,6 @@ from hil.core.metrics import RunMetrics
 from hil.core.settings import SimSettings, verdict_basis
 from hil.studies.batched_metrics import StreamingMetrics
 
-Q15_ONE = 32768.0
 HUB_RANGE_RAD = 1e6
 """|hub angle| beyond which the encoder model raises (``HubEncoder.read``): the member is frozen."""
 STRAIN_RANGE = 1.0
