@@ -1,4 +1,4 @@
-"""Arguments several verbs share, and their checks: output paths, the CAN bus, input files.
+"""Arguments several verbs share, and their checks: output paths, the CAN bus, input files, the beam.
 
 Modelled on python-can's ``can/cli.py`` (``add_bus_arguments``): a verb adds the shared option
 with ``add_*`` and checks it with the matching ``check_*`` / ``open_*`` before any work starts,
@@ -17,6 +17,8 @@ from pathlib import Path
 
 import can
 
+from flexsim.beam_file import load_beam
+from flexsim.params import BeamParams
 from hil.can.secoc import KEY_FILE_ENV, Key, load_key
 from hil.can.transport import STANDALONE_BROKER_PATH, BusSpec, open_bus, resolve_auto, resolve_bus_spec
 from hil.core.errors import BusError, ConfigError
@@ -92,6 +94,25 @@ def _check_writable(directory: Path, option: str, path: Path) -> None:
     except OSError as err:
         where = "" if directory == path else f" (in {str(directory)!r})"
         raise ConfigError(f"{option} {str(path)!r} is not writable{where}: {err.strerror or err}") from None
+
+
+def add_beam_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--beam FILE``: the beam as a TOML file of ``BeamParams`` fields (``flexsim.beam_file``), instead of ``--length-m``."""
+    parser.add_argument("--beam", type=Path, metavar="FILE.toml",
+                        help="the beam: a TOML file of BeamParams fields (length_m, width_m, tip_mass_kg, gear_ratio, "
+                             "coulomb_friction_nm, ...; flexsim.beam_file); not with --length-m")
+
+
+def beam_from_args(args: argparse.Namespace, length_m: object) -> BeamParams | None:
+    """The beam of ``--beam`` (None without it), checked; ``length_m`` is the verb's ``--length-m`` value (None: not
+    given). A ``ConfigError`` when both are given or the file is bad (naming the file, the key and its range)."""
+    if args.beam is None:
+        return None
+    if length_m is not None:
+        raise ConfigError("--beam and --length-m are exclusive: the beam file gives the length (length_m)")
+    check_in_file(args.beam, "--beam")
+    with validating():
+        return load_beam(args.beam)
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:

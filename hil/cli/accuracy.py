@@ -13,6 +13,7 @@ import sys
 from typing import Any
 
 from firmware_model.config import FixedFormats
+from flexsim.params import BeamParams
 from hil.cli import sim
 from hil.cli._args import add_out_argument, check_out_dir, validating
 from hil.core.errors import ConfigError
@@ -106,7 +107,7 @@ def command_line(args: argparse.Namespace) -> str:
         if not action.option_strings or action.dest == "help":
             continue
         value = getattr(args, action.dest)
-        if value == action.default and action.option_strings[0] not in ALWAYS_SHOWN:
+        if value is None or (value == action.default and action.option_strings[0] not in ALWAYS_SHOWN):
             continue
         words.append(action.option_strings[0])
         if action.nargs != 0:
@@ -142,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     fields = parse_fields(args.sweep_fields, bits)
     args.controller = "float"  # settings_from needs one; accuracy_report runs both twins
     args.untuned, args.gauges = True, None
+    if args.beam is None and args.length_m is None:
+        args.length_m = BeamParams().length_m  # the report's command line always names the length
     with validating():
         checks = parse_checks(args.check_cases)
         settings = sim.settings_from(args)

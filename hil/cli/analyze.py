@@ -12,16 +12,19 @@ from flexsim.analysis import Analysis, analyze, critical_length_m
 from flexsim.model import FIDELITIES
 from flexsim.modes import BASES
 from flexsim.params import BeamParams
-from hil.cli._args import check_out_dir, validating
+from hil.cli._args import add_beam_argument, beam_from_args, check_out_dir, validating
 
+DEFAULT_LENGTH_M = 0.8
+DEFAULT_MODES = 2
 HELP = "plant analysis: natural frequencies, poles, tip/hub zeros (or 'critical-length')"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink analyze``."""
     parser.add_argument("action", nargs="?", choices=["critical-length"], help="compute the critical length instead")
-    parser.add_argument("--length-m", type=float, default=0.8, help="beam length [m] (default 0.8)")
-    parser.add_argument("--modes", type=int, default=2, help="number of flexible modes, 1..8 (default 2)")
+    parser.add_argument("--length-m", type=float, help=f"beam length [m] (default {DEFAULT_LENGTH_M})")
+    add_beam_argument(parser)
+    parser.add_argument("--modes", type=int, help="number of flexible modes, 1..8 (default 2, or the beam file's)")
     parser.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="model fidelity (default exact)")
     parser.add_argument("--basis", choices=BASES, default="pinned", help="assumed-modes basis (default pinned)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -63,19 +66,28 @@ def _summary(result: Analysis) -> str:
     )
 
 
+def beam_params(args: argparse.Namespace) -> BeamParams:
+    """The beam to analyse: ``--beam`` (``--modes`` overrides its n_modes) or the built-in beam of ``--length-m``."""
+    beam = beam_from_args(args, args.length_m)
+    if beam is None:
+        length_m = DEFAULT_LENGTH_M if args.length_m is None else args.length_m
+        return BeamParams(length_m=length_m, n_modes=DEFAULT_MODES if args.modes is None else args.modes)
+    return beam if args.modes is None else beam.with_modes(args.modes)
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the analysis (or critical length); optionally write the figures."""
     check_out_dir(args.plot, "--plot")
     with validating():
-        params = BeamParams(length_m=args.length_m, n_modes=args.modes)
+        params = beam_params(args)
     if args.action == "critical-length":
-        length = critical_length_m(args.fidelity, args.modes, params, args.basis)
+        length = critical_length_m(args.fidelity, params.n_modes, params, args.basis)
         if args.json:
             print(json.dumps({"critical_length_m": length}))
         elif length is None:
-            print(f"critical length ({args.fidelity}, {args.modes} modes): none in 0.1-3 m")
+            print(f"critical length ({args.fidelity}, {params.n_modes} modes): none in 0.1-3 m")
         else:
-            print(f"critical length ({args.fidelity}, {args.modes} modes): {length:.4f} m")
+            print(f"critical length ({args.fidelity}, {params.n_modes} modes): {length:.4f} m")
     else:
         result = analyze(params, args.fidelity, args.basis)
         print(json.dumps(_as_json(result)) if args.json else _summary(result))

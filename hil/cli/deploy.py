@@ -8,7 +8,15 @@ import signal
 import sys
 from contextlib import ExitStack
 
-from hil.cli._args import add_bus_arguments, add_out_argument, check_out_dir, open_bus_from_args, validating
+from hil.cli._args import (
+    add_beam_argument,
+    add_bus_arguments,
+    add_out_argument,
+    beam_from_args,
+    check_out_dir,
+    open_bus_from_args,
+    validating,
+)
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.core.errors import EXIT_INTERRUPTED, ConfigError
 from hil.core.settings import prepare
@@ -31,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     check = actions.add_parser("check", help="pre-flight checklist; exit 1 on any failed line", description=HELP)
     add_bus_arguments(check)
     add_scenario_arguments(check)
+    add_beam_argument(check)
     check.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
                        help="odrive: the drive's configured torque limit [N*m] (CANSimple cannot read it back; "
                        "cia402 reads 0x6072)")
@@ -43,6 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                     "(exit 130), a fault or a limit breach", description=HELP)
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
+    add_beam_argument(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-deploy)")
     run_parser.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
                             help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
@@ -62,7 +72,7 @@ def _run(args: argparse.Namespace) -> int:
     ran written), else 1 unless it ran its duration (or was stopped by SIGTERM) without a fault."""
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
     _check_drive(scenario, "run")
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
@@ -82,7 +92,7 @@ def _check(args: argparse.Namespace) -> int:
     if not 0.3 <= args.listen_s <= 30.0:
         raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
     with validating():
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
     _check_drive(scenario, "check")
     profile = scenario.drive.profile
     if profile == "cia402":

@@ -12,7 +12,7 @@ from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from flexsim.params import BeamParams
 from hil.can.protocol import DBC_PATH
-from hil.cli._args import add_out_argument, check_in_file, check_out_dir, validating
+from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_in_file, check_out_dir, validating
 from hil.core.configure import controller_config_for
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant, PlantConfig
@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--length-m", type=float, metavar="L",
                         help="configure for a beam of this length [m]: plant-derived fields from the model, the shipped "
                              "tuned settings of the nearest length (and its offline weights, if shipped); --config fields override")
+    add_beam_argument(parser)
     parser.add_argument("--weights", type=Path, metavar="FILE.npz", help="trained weights (default: the config's initial weights)")
     add_out_argument(parser, "bundle directory (created)", required=True)
     parser.add_argument(
@@ -43,9 +44,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--golden-steps {args.golden_steps}: must be >= 0")
     check_out_dir(args.out)
     weights_path = args.weights
+    beam = beam_from_args(args, args.length_m)
+    if beam is None and args.length_m is not None:
+        with validating():
+            beam = BeamParams(length_m=args.length_m)
     with validating():
-        if args.length_m is not None:
-            config, tuned_weights = _config_for_length(args.length_m, args.config)
+        if beam is not None:
+            config, tuned_weights = _config_for_beam(beam, args.config)
             weights_path = weights_path or tuned_weights
         else:
             config = load_config_json(args.config) if args.config else ControllerConfig()
@@ -60,9 +65,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _config_for_length(length_m: float, config_path: Path | None) -> tuple[ControllerConfig, str | None]:
-    """The configuration for ``length_m`` (tuned settings, ``config_path``'s fields on top) and the tuned weights path."""
-    plant_config, settings, entry = with_tuned(PlantConfig(beam=BeamParams(length_m=length_m)), {})
+def _config_for_beam(beam: BeamParams, config_path: Path | None) -> tuple[ControllerConfig, str | None]:
+    """The configuration for ``beam`` (tuned settings, ``config_path``'s fields on top) and the tuned weights path."""
+    plant_config, settings, entry = with_tuned(PlantConfig(beam=beam), {})
     config = controller_config_for(Plant(plant_config), **settings)
     if config_path is not None:
         config = config_from_dict(config_to_dict(config) | dict(json.loads(config_path.read_text())))

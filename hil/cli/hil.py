@@ -8,8 +8,10 @@ import sys
 
 from hil.can.transport.bus_spec import check_multi_process
 from hil.cli._args import (
+    add_beam_argument,
     add_bus_arguments,
     add_key_argument,
+    beam_from_args,
     add_out_argument,
     bus_spec_from_args,
     check_out_dir,
@@ -31,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
+    add_beam_argument(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     add_key_argument(run_parser, "without either the run makes a key of its own (0600 file in a 0700 temp dir, "
                                  "removed afterwards)")
@@ -47,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     the summary and the report of what ran, and exits 130.
     """
     with validating():
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
     spec = bus_spec_from_args(args)
     with validating():
         check_multi_process(spec, "hil run")

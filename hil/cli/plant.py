@@ -11,8 +11,10 @@ from pathlib import Path
 from hil.can.fault_injection import SendPath
 from hil.can.secoc import Key, generate_key
 from hil.cli._args import (
+    add_beam_argument,
     add_bus_arguments,
     add_key_argument,
+    beam_from_args,
     check_out_file,
     key_file_from_args,
     key_from_args,
@@ -44,6 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink plant``."""
     add_bus_arguments(parser)
     add_scenario_arguments(parser)
+    add_beam_argument(parser)
     parser.add_argument("--watchdog-timeout-s", type=float,
                         help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S} at the 8 ms period, "
                              "scaled to the scenario's period)")
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     check_out_file(args.report, "--report")
     with validating():
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
     key = _key(args, scenario.drive.profile)
     plant = Plant(scenario.settings.plant)
     watchdog_s = args.watchdog_timeout_s

@@ -12,7 +12,7 @@ from firmware_model.config import ControllerConfig
 from flexsim.integrate import IntegratorName
 from flexsim.model import FIDELITIES
 from flexsim.params import BeamParams
-from hil.cli._args import add_out_argument, check_out_dir, validating
+from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_out_dir, validating
 from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.plant import PlantConfig
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
@@ -35,12 +35,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink sim``."""
     beam, cfg = BeamParams(), ControllerConfig
     plant = parser.add_argument_group("plant")
-    plant.add_argument("--length-m", type=float, default=beam.length_m, help=f"beam length [m] (default {beam.length_m})")
-    plant.add_argument("--hub-friction", type=float, default=beam.hub_friction_nms, metavar="NMS",
-                       help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms})")
-    plant.add_argument("--modal-damping", type=float, default=beam.modal_damping, metavar="Z",
-                       help=f"damping ratio of every flexible mode (default {beam.modal_damping})")
-    plant.add_argument("--modes", type=int, default=beam.n_modes, help=f"flexible modes of the model (default {beam.n_modes})")
+    plant.add_argument("--length-m", type=float, help=f"beam length [m] (default {beam.length_m})")
+    add_beam_argument(plant)
+    plant.add_argument("--hub-friction", type=float, metavar="NMS",
+                       help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms}, or the beam file's)")
+    plant.add_argument("--modal-damping", type=float, metavar="Z",
+                       help=f"damping ratio of every flexible mode (default {beam.modal_damping}, or the beam file's)")
+    plant.add_argument("--modes", type=int,
+                       help=f"flexible modes of the model (default {beam.n_modes}, or the beam file's)")
     plant.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="model fidelity (default exact)")
     plant.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="rk4 (paper) or zoh (exact); default rk4")
     plant.add_argument("--torque-limit-nm", type=float, default=PlantConfig.torque_limit_nm,
@@ -72,10 +74,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--progress", action="store_true", help="always show the progress bar (default: on a TTY, after 2 s)")
 
 
+BEAM_ARGUMENTS = {"hub_friction": "hub_friction_nms", "modal_damping": "modal_damping"}
+"""Arguments that set a ``BeamParams`` field when given (over the beam file's or the default)."""
+
+
+def beam_of(args: argparse.Namespace) -> BeamParams:
+    """The beam: ``--beam`` or the built-in beam of ``--length-m``, with ``--modes`` and ``BEAM_ARGUMENTS`` on top."""
+    beam = beam_from_args(args, args.length_m)
+    if beam is None:
+        beam = BeamParams() if args.length_m is None else BeamParams(length_m=args.length_m)
+    if args.modes is not None:
+        beam = beam.with_modes(args.modes)
+    return dataclasses.replace(beam, **{field: getattr(args, name) for name, field in BEAM_ARGUMENTS.items()
+                                        if getattr(args, name) is not None})
+
+
 def settings_from(args: argparse.Namespace) -> SimSettings:
     """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one)."""
-    beam = BeamParams(length_m=args.length_m, hub_friction_nms=args.hub_friction, modal_damping=args.modal_damping,
-                      n_modes=args.modes)
+    beam = beam_of(args)
     plant = PlantConfig(beam=beam, fidelity=args.fidelity, integrator=args.integrator,
                         torque_limit_nm=args.torque_limit_nm, realistic_sensors=args.realistic_sensors, seed=args.seed)
     gains = {name: getattr(args, name) for name in GAIN_ARGUMENTS if getattr(args, name) is not None}

@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hil.cli._args import add_out_argument, check_in_file, check_out_dir, validating
+from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_in_file, check_out_dir, validating
 from hil.core.errors import ConfigError
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.studies.simulate import simulate
@@ -36,6 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     grid.add_argument("--sample", type=int, metavar="N", help="N points drawn at random from the grid instead of all")
     grid.add_argument("--sample-seed", type=int, default=None, metavar="S", help="seed of --sample (default 0)")
     shared = parser.add_argument_group("shared settings (as flexlink sim)")
+    add_beam_argument(shared)
     shared.add_argument("--duration-s", type=float, help=f"simulated time per run [s] (default {OPTIONS['duration_s']:g})")
     shared.add_argument("--reference", help="step:A or square:A:P (default square:0.5:20 up to 1.4 m, square:0.5:40 beyond)")
     shared.add_argument("--integrator", choices=("rk4", "zoh"), help="default rk4")
@@ -77,6 +78,13 @@ def spec_from(args: argparse.Namespace) -> SweepSpec:
         value = getattr(args, name)
         if value is not None:
             options[name] = value
+    beam = beam_from_args(args, args.axis_length_m)
+    if beam is not None:
+        given = [option for option, value in (("--modes", args.modes), ("--hub-friction", args.hub_friction))
+                 if value is not None]
+        if given:
+            raise ConfigError(f"--beam and {given[0]} are exclusive: the beam file gives n_modes and hub_friction_nms")
+        options["beam"] = beam
     sample = args.sample if args.sample is not None else spec.sample
     seed = args.sample_seed if args.sample_seed is not None else spec.sample_seed
     return SweepSpec(axes, options, sample, seed)

@@ -5,17 +5,21 @@ from __future__ import annotations
 import argparse
 import json
 
-from hil.cli._args import add_out_argument, check_out_dir, validating
+from flexsim.params import BeamParams
+from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_out_dir, validating
+from hil.core.errors import ConfigError
 from hil.core.jsonvalue import to_json_value
 from hil.core.tuning_table import GAUGE_POSITIONS, TUNED_PATH, write_entry
-from hil.studies.tune import MAX_RADIUS, MIN_DAMPING, TuneResult, tune_length
+from hil.studies.tune import LENGTH_RANGE_M, MAX_RADIUS, MIN_DAMPING, TuneResult, tune_beam
 
-HELP = "tune the cost weights (fixed-point law margins) and the learning rate (learning runs) for one length"
+HELP = "tune the cost weights (fixed-point law margins) and the learning rate (learning runs) for one beam"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink tune``."""
-    parser.add_argument("--length-m", type=float, required=True, help="beam length [m]")
+    parser.add_argument("--length-m", type=float, help=f"beam length [m] of the built-in beam, {LENGTH_RANGE_M[0]:g}.."
+                        f"{LENGTH_RANGE_M[1]:g} (this or --beam)")
+    add_beam_argument(parser)
     parser.add_argument("--gauges", type=int, choices=sorted(GAUGE_POSITIONS),
                         help="strain gauges (default: try 1 and 2, keep 2 only if it settles >= 10 %% faster)")
     parser.add_argument("--no-verify", action="store_true", help="skip the learning-rate verification runs")
@@ -46,11 +50,25 @@ def summary(result: TuneResult) -> str:
     return "\n".join(lines)
 
 
+def beam_of(args: argparse.Namespace) -> BeamParams:
+    """The beam to tune: ``--beam`` or the built-in beam of ``--length-m`` (one of them is needed)."""
+    beam = beam_from_args(args, args.length_m)
+    if beam is not None:
+        if args.ship:
+            raise ConfigError("--ship is for the built-in beam (--length-m); a beam file's settings go to --out DIR")
+        return beam
+    if args.length_m is None:
+        raise ConfigError("give the beam: --length-m L (the built-in beam) or --beam FILE.toml")
+    with validating():
+        return BeamParams(length_m=args.length_m)
+
+
 def run(args: argparse.Namespace) -> int:
     """Tune, print, optionally write the entry."""
     check_out_dir(args.out)
+    beam = beam_of(args)
     with validating():
-        result = tune_length(args.length_m, args.gauges, verify=not args.no_verify)
+        result = tune_beam(beam, args.gauges, verify=not args.no_verify)
     entry = to_json_value(result.entry())
     print(json.dumps(entry) if args.json else summary(result))
     if args.out is not None:

@@ -14,7 +14,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
                                       #   ([controller_settings] and [plant] gauge_xi override it)
     recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
     bitrate_bps = 500000              # the CAN bus the run stands for; its load is checked (<= 60 %)
-    [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
+    [beam]                            # a beam file's keys (flexsim.beam_file: BeamParams fields), e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
     [pass]                            # PassCriteria fields
@@ -60,6 +60,7 @@ from typing import Any
 from firmware_model.baseline import COST_PARAMETERS
 from firmware_model.config import RUNTIME_PARAMETERS, ControllerConfig
 from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
+from flexsim.beam_file import beam_from_table, beam_table
 from flexsim.params import BeamParams
 from hil.can.contract import PARAM_NAMES, PARAM_SCALE
 from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
@@ -206,9 +207,14 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
                    reference: str | None = None, duration_s: float | None = None,
                    timing: str | None = None, period_s: float | None = None,
                    bitrate_bps: int | None = None, drive: str | None = None,
-                   node_id: int | None = None) -> dict[str, Any]:
-    """A copy of scenario ``data`` with the command-line settings that are not None applied."""
+                   node_id: int | None = None, beam: BeamParams | None = None) -> dict[str, Any]:
+    """A copy of scenario ``data`` with the command-line settings that are not None applied; ``beam`` (a beam
+    file's) becomes the ``[beam]`` table, refused when the scenario has one."""
     data = json.loads(json.dumps(data))
+    if beam is not None:
+        if "beam" in data:
+            raise ValueError("--beam is not allowed with a scenario that has a [beam] table; use one of them")
+        data["beam"] = beam_table(beam)
     top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing,
            "bitrate_bps": bitrate_bps}
     data.update({k: v for k, v in top.items() if v is not None})
@@ -278,16 +284,12 @@ def _drive(table: dict[str, Any]) -> DriveSettings:
 
 
 def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]]) -> PlantConfig:
-    beam_fields = {f.name for f in dataclasses.fields(BeamParams)}
     plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
-    _check_keys("beam", beam, beam_fields)
     _check_keys("plant", plant, plant_fields)
-    check_types("scenario beam", BeamParams, beam)
     check_types("scenario plant", PlantConfig, plant)
-    beam_values = {k: tuple(v) if isinstance(v, list) else v for k, v in beam.items()}
     plant_values = {k: tuple(v) if isinstance(v, list) else v for k, v in plant.items()}
     return PlantConfig(
-        beam=BeamParams(**beam_values),
+        beam=beam_from_table(beam, "scenario [beam]"),
         encoder_faults=tuple(f for target, f in faults if target == "encoder"),
         strain_faults=tuple(f for target, f in faults if target == "strain"),
         actuator_faults=tuple(f for target, f in faults if target == "actuator"),
@@ -414,9 +416,10 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         "arm's node id 0..7")
 
 
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides."""
-    overrides = {"length_m": args.length_m, "controller": args.controller, "reference": args.reference,
+def scenario_from_args(args: argparse.Namespace, beam: BeamParams | None = None) -> Scenario:
+    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides and ``beam``
+    (``--beam``'s, checked by the caller)."""
+    overrides = {"beam": beam, "length_m": args.length_m, "controller": args.controller, "reference": args.reference,
                  "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
                  "bitrate_bps": getattr(args, "bitrate", None), "drive": args.drive, "node_id": args.node_id}
     if args.scenario is None:

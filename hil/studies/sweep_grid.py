@@ -202,10 +202,13 @@ def points(spec: SweepSpec) -> Iterator[dict[str, Any]]:
 
 
 def settings_of(point: dict[str, Any], options: dict[str, Any]) -> SimSettings:
-    """The float closed loop of ``point`` with the shared ``options`` (``ValueError`` names a bad setting)."""
+    """The float closed loop of ``point`` with the shared ``options`` (``ValueError`` names a bad setting);
+    ``options["beam"]``, a ``BeamParams`` (``flexlink sweep --beam``), replaces the built-in beam and its
+    ``modes`` / ``hub_friction`` (the length and damping axes still apply when given)."""
     value = {name: point.get(name, axis.default) for name, axis in AXES.items()}
-    beam = BeamParams(length_m=value["length_m"], hub_friction_nms=options["hub_friction"],
-                      modal_damping=value["modal_damping"], n_modes=options["modes"])
+    base = options.get("beam") or BeamParams(hub_friction_nms=options["hub_friction"], n_modes=options["modes"])
+    beam = dataclasses.replace(base, length_m=point.get("length_m", base.length_m),
+                               modal_damping=point.get("modal_damping", base.modal_damping))
     beam = dataclasses.replace(beam, youngs_modulus_pa=beam.youngs_modulus_pa * value["ei_factor"],
                                tip_mass_kg=beam.tip_mass_kg * value["tip_mass_factor"])
     plant = PlantConfig(beam=beam, fidelity=options["fidelity"], integrator=options["integrator"],

@@ -71,16 +71,40 @@ SIMPLEX_STEPS = (0.4, 0.4, 0.05, 1.0)
 """Nelder-Mead's first steps in (log Kp, log Kd, Kw, logit alpha): the settling time moves in whole periods."""
 
 
+LENGTH_RANGE_M = (0.2, 2.0)
+"""The beam lengths [m] the tuner supports (inclusive): the span of its goal lengths, the shipped table's; outside
+it the goal reference, the margins and the learning-rate grid have not been shown to fit."""
+
+
+def check_tunable(length_m: float) -> None:
+    """``ValueError`` unless ``length_m`` [m] is inside ``LENGTH_RANGE_M``."""
+    low, high = LENGTH_RANGE_M
+    if not low <= length_m <= high:
+        raise ValueError(f"length_m = {length_m:g} m is outside the tuner's range; allowed {low:g} <= length_m <= "
+                         f"{high:g} m")
+
+
 def goal_beam(length_m: float, modal_damping: float = REALISTIC_DAMPING) -> BeamParams:
     """The realistic beam of the goal: ``ANALYSIS_MODES`` modes, damping ``modal_damping`` on each."""
     return BeamParams(length_m=length_m, n_modes=ANALYSIS_MODES, modal_damping=modal_damping)
 
 
-def goal_plant_config(length_m: float, gauges: int, **overrides: Any) -> PlantConfig:
-    """``PlantConfig`` of the goal plant with ``gauges`` gauges (``GAUGE_POSITIONS``); ``overrides`` set other fields."""
+def tuning_beam(beam: BeamParams) -> BeamParams:
+    """The beam the tuner designs on for ``beam``: ``ANALYSIS_MODES`` flexible modes, and ``REALISTIC_DAMPING`` on
+    each unless ``beam`` states a damping (a per-mode tuple keeps its own modes);
+    ``tuning_beam(BeamParams(length_m=L)) == goal_beam(L)``."""
+    if isinstance(beam.modal_damping, tuple):
+        return beam
+    damping = beam.modal_damping if beam.modal_damping > 0.0 else REALISTIC_DAMPING
+    return dataclasses.replace(beam, n_modes=ANALYSIS_MODES, modal_damping=damping)
+
+
+def goal_plant_config(length_m: float, gauges: int, beam: BeamParams | None = None, **overrides: Any) -> PlantConfig:
+    """``PlantConfig`` of the goal plant (``beam``, default ``goal_beam(length_m)``) with ``gauges`` gauges
+    (``GAUGE_POSITIONS``); ``overrides`` set other fields."""
     if gauges not in GAUGE_POSITIONS:
         raise ValueError(f"gauges = {gauges!r} is not allowed; choose one of {', '.join(map(str, GAUGE_POSITIONS))}")
-    return PlantConfig(beam=goal_beam(length_m), gauge_xi=GAUGE_POSITIONS[gauges], **overrides)
+    return PlantConfig(beam=beam or goal_beam(length_m), gauge_xi=GAUGE_POSITIONS[gauges], **overrides)
 
 
 def variant_beams(beam: BeamParams) -> list[BeamParams]:
@@ -248,7 +272,7 @@ def learning_run(length_m: float, gauges: int, settings: dict[str, Any], duratio
     """A goal run: realistic plant (``beam``, default ``goal_beam``) and sensors, learning from random weights."""
     from hil.studies.simulate import simulate  # imported here: simulate is the heavier module
 
-    plant = dataclasses.replace(goal_plant_config(length_m, gauges, realistic_sensors=True), beam=beam or goal_beam(length_m))
+    plant = goal_plant_config(length_m, gauges, beam, realistic_sensors=True)
     return simulate(SimSettings(plant=plant, controller=controller, controller_settings=settings | {"weight_seed": weight_seed},
                                 reference=goal_reference(length_m), duration_s=duration_s))
 
@@ -260,7 +284,8 @@ class TuneResult:
     best: the chosen law (margins and linear step). per_gauges: the best law per gauge count tried.
     lqr_settling_s / lqr_tip_weight: the saturating LQR yardstick on the same plant.
     learning_rate, learning_rows: the verification sweep ((rate, converged, tail RMS [rad]); empty
-    when not verified). settings: the ``ControllerConfig`` fields to ship.
+    when not verified). settings: the ``ControllerConfig`` fields to ship. beam: the beam tuned on
+    (``tuning_beam``; None: ``goal_beam(length_m)``).
     """
 
     length_m: float
@@ -273,6 +298,12 @@ class TuneResult:
     learning_rows: list[tuple[float, bool, float]]
     settings: dict[str, Any]
     fixed_confirmed: bool | None = None
+    beam: BeamParams | None = None
+
+    @property
+    def succeeded(self) -> bool:
+        """Every margin met and, when verified, the fixed-point learning run converged."""
+        return self.best.meets_margins and self.fixed_confirmed is not False
 
     def entry(self) -> dict[str, Any]:
         """The row for ``hil/core/tuned/tuned.json``."""
@@ -295,9 +326,9 @@ class TuneResult:
         }
 
 
-def lqr_yardstick(length_m: float) -> tuple[float, float]:
-    """(settling time [s], tip weight) of the best saturating LQR on the goal plant and a 0.5 rad step."""
-    plant = Plant(goal_plant_config(length_m, 1))
+def lqr_yardstick(length_m: float, beam: BeamParams | None = None) -> tuple[float, float]:
+    """(settling time [s], tip weight) of the best saturating LQR on the goal plant (``beam``) and a 0.5 rad step."""
+    plant = Plant(goal_plant_config(length_m, 1, beam))
     ss = plant.model.ss
     best = best_lqr_weight(plant.integrator.phi, plant.integrator.gamma, ss.c[ss.output_index("tip_angle_rad")],
                            plant.config.torque_limit_nm, plant.config.period_s, STEP_RAD, step_period_s(length_m) / 2)
@@ -306,30 +337,41 @@ def lqr_yardstick(length_m: float) -> tuple[float, float]:
 
 def tune_length(length_m: float, gauges: int | None = None, verify: bool = True,
                 learning_rates: tuple[float, ...] = LEARNING_RATE_GRID) -> TuneResult:
-    """Tune one length: the law per gauge count (1 and 2 unless ``gauges``), then the learning rate."""
+    """Tune one length of the built-in beam (``tune_beam`` of ``BeamParams(length_m=length_m)``)."""
+    return tune_beam(BeamParams(length_m=length_m), gauges, verify, learning_rates)
+
+
+def tune_beam(beam: BeamParams, gauges: int | None = None, verify: bool = True,
+              learning_rates: tuple[float, ...] = LEARNING_RATE_GRID) -> TuneResult:
+    """Tune one beam (on ``tuning_beam(beam)``): the law per gauge count (1 and 2 unless ``gauges``), then the
+    learning rate; ``ValueError`` for a length outside ``LENGTH_RANGE_M``."""
+    check_tunable(beam.length_m)
+    beam = tuning_beam(beam)
+    length_m = beam.length_m
     counts = (gauges,) if gauges is not None else tuple(GAUGE_POSITIONS)
-    per_gauges = {n: tune_law(goal_plant_config(length_m, n)) for n in counts}
+    per_gauges = {n: tune_law(goal_plant_config(length_m, n, beam)) for n in counts}
     chosen = min(per_gauges, key=lambda n: penalised_settling(per_gauges[n]) / (1.0 if n == min(counts) else TWO_GAUGE_GAIN))
     best = per_gauges[chosen]
     settings = law_settings(best.kp, best.kd, best.kw, best.alpha)
     rate, rows, confirmed = LEARNING_RATE_GRID[1], [], None
     if verify:
-        rate, rows = batched_rate_sweep(length_m, chosen, settings, learning_rates, VERIFY_DURATION_S)
-        fixed = learning_run(length_m, chosen, settings | {"learning_rate": rate}, VERIFY_DURATION_S)
+        rate, rows = batched_rate_sweep(length_m, chosen, settings, learning_rates, VERIFY_DURATION_S, beam)
+        fixed = learning_run(length_m, chosen, settings | {"learning_rate": rate}, VERIFY_DURATION_S, beam=beam)
         confirmed = bool(fixed.metrics.converged)
-    lqr_settling, lqr_weight = lqr_yardstick(length_m)
+    lqr_settling, lqr_weight = lqr_yardstick(length_m, beam)
     return TuneResult(length_m, chosen, best, per_gauges, lqr_settling, lqr_weight, rate, rows,
-                      settings | {"learning_rate": rate}, confirmed)
+                      settings | {"learning_rate": rate}, confirmed, beam)
 
 
 def batched_rate_sweep(length_m: float, gauges: int, settings: dict[str, Any], rates: tuple[float, ...],
-                       duration_s: float) -> tuple[float, list[tuple[float, bool | None, float]]]:
-    """The learning-rate verification in one batched float run (goal plant, realistic sensors, weight seed 0).
+                       duration_s: float, beam: BeamParams | None = None) -> tuple[float, list[tuple[float, bool | None, float]]]:
+    """The learning-rate verification in one batched float run (goal plant of ``beam``, realistic sensors, weight
+    seed 0).
 
     Returns (best rate, rows of (rate, converged (None: too short), RMS tip error over the last
     reference period [rad], inf when not finite)); best as ``sweep_learning_rate`` picks it.
     """
-    plant = goal_plant_config(length_m, gauges, realistic_sensors=True)
+    plant = goal_plant_config(length_m, gauges, beam, realistic_sensors=True)
     members = [member_of(SimSettings(plant=plant, controller="float", reference=goal_reference(length_m),
                                      controller_settings=settings | {"learning_rate": rate, "weight_seed": 0},
                                      duration_s=duration_s)) for rate in rates]

@@ -128,7 +128,7 @@ def test_report_and_analyze_outputs_are_checked_first(tmp_path, capsys):
     ("beam = [1, 2]\n", ("scenario beam = [1, 2]", "table")),
     ("fault = 3\n", ("scenario fault = 3", "list of tables")),
     ('[pass]\nmax_overshoot_pct = "x"\n', ("pass.max_overshoot_pct = 'x'", "number")),
-    ('[beam]\nlength_m = "long"\n', ("beam.length_m = 'long'", "number")),
+    ('[beam]\nlength_m = "long"\n', ("scenario [beam]: length_m = 'long'", "number")),
     ('[[fault]]\nkind = "drop"\nnode = "plant"\nstart_s = "soon"\n', ("fault[0].start_s = 'soon'", "number")),
     ("duration_s = true\n", ("scenario.duration_s = True", "number")),
     ('recover = "yes"\n', ("scenario.recover = 'yes'", "true or false")),

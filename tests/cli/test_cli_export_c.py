@@ -3,7 +3,7 @@
 import json
 
 from flexsim.params import BeamParams
-from hil.cli.export_c import _config_for_length
+from hil.cli.export_c import _config_for_beam
 from hil.core.configure import controller_config_for
 from hil.core.plant import Plant, PlantConfig
 from hil.core.tuning_table import tuned_entry
@@ -11,10 +11,10 @@ from hil.core.tuning_table import tuned_entry
 
 def test_length_gives_the_tuned_settings_and_the_models_gauge_gains(tmp_path):
     entry = tuned_entry(0.8)
-    config, weights = _config_for_length(0.8, None)
+    config, weights = _config_for_beam(BeamParams(length_m=0.8), None)
     plant = Plant(PlantConfig(beam=BeamParams(length_m=0.8), gauge_xi=entry.gauge_xi))
     assert config == controller_config_for(plant, **entry.controller_settings)
     assert config.tip_gain_rad_per_count[0] != 0.0 and weights == entry.weights_path
     override = tmp_path / "c.json"
     override.write_text(json.dumps({"learning_rate": 0.01}))
-    assert _config_for_length(0.8, override)[0].learning_rate == 0.01
+    assert _config_for_beam(BeamParams(length_m=0.8), override)[0].learning_rate == 0.01
