@@ -1,4 +1,4 @@
-"""Arguments several verbs share, and their checks: output paths, the CAN bus, input files, the beam.
+"""Arguments several verbs share, and their checks: output paths, the CAN bus, input files, the beam and settings.
 
 Modelled on python-can's ``can/cli.py`` (``add_bus_arguments``): a verb adds the shared option
 with ``add_*`` and checks it with the matching ``check_*`` / ``open_*`` before any work starts,
@@ -22,6 +22,7 @@ from flexsim.params import BeamParams
 from hil.can.secoc import KEY_FILE_ENV, Key, load_key
 from hil.can.transport import STANDALONE_BROKER_PATH, BusSpec, open_bus, resolve_auto, resolve_bus_spec
 from hil.core.errors import BusError, ConfigError
+from hil.core.settings_file import ControllerSettings, load_settings
 
 
 @contextmanager
@@ -113,6 +114,33 @@ def beam_from_args(args: argparse.Namespace, length_m: object) -> BeamParams | N
     check_in_file(args.beam, "--beam")
     with validating():
         return load_beam(args.beam)
+
+
+def add_settings_argument(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--settings FILE``: the controller settings for one beam (``flexlink tune --out DIR`` writes DIR/settings.toml)."""
+    parser.add_argument("--settings", type=Path, metavar="FILE.toml",
+                        help="controller settings, the beam and its gauges (DIR/settings.toml of `flexlink tune "
+                             "--out DIR`; hil.core.settings_file); not with --beam or --length-m")
+
+
+def settings_from_args(args: argparse.Namespace, length_m: object) -> ControllerSettings | None:
+    """The settings of ``--settings`` (None without it), checked; ``length_m`` is the verb's ``--length-m`` value.
+    A ``ConfigError`` when ``--beam`` or ``--length-m`` is given too (the file has the beam) or the file is bad."""
+    if args.settings is None:
+        return None
+    for option, value in (("--beam", args.beam), ("--length-m", length_m)):
+        if value is not None:
+            raise ConfigError(f"--settings and {option} are exclusive: the settings file gives the beam it was tuned for")
+    check_in_file(args.settings, "--settings")
+    with validating():
+        return load_settings(args.settings)
+
+
+def plant_files_from_args(args: argparse.Namespace) -> dict[str, BeamParams | ControllerSettings | None]:
+    """``beam`` and ``settings`` of ``--beam`` / ``--settings`` (each None when not given), checked as
+    ``beam_from_args`` / ``settings_from_args`` do: the keywords of ``hil.rig.scenario.scenario_from_args``."""
+    settings = settings_from_args(args, args.length_m)
+    return {"beam": beam_from_args(args, args.length_m), "settings": settings}
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:

@@ -24,7 +24,8 @@ HELP = "fixed-point vs float accuracy report: table errors, per-step torque, clo
 
 NOT_FROM_SIM = ("--controller", "--out", "--progress", "--untuned", "--gauges")
 """``flexlink sim`` options this verb does not take (both twins always run; its own ``--out``; the
-``ControllerConfig`` defaults, not the tuned table, so that the report stays what it documents)."""
+``ControllerConfig`` defaults or a ``--settings`` file's, not the tuned table, so that the report stays what it
+documents)."""
 
 ALWAYS_SHOWN = ("--length-m",)
 """Options the report's command line names even at their default."""
@@ -142,8 +143,8 @@ def run(args: argparse.Namespace) -> int:
     bits = parse_bits(args.sweep_bits)
     fields = parse_fields(args.sweep_fields, bits)
     args.controller = "float"  # settings_from needs one; accuracy_report runs both twins
-    args.untuned, args.gauges = True, None
-    if args.beam is None and args.length_m is None:
+    args.untuned, args.gauges = args.settings is None, None  # a settings file's ControllerConfig, else the defaults
+    if args.beam is None and args.settings is None and args.length_m is None:
         args.length_m = BeamParams().length_m  # the report's command line always names the length
     with validating():
         checks = parse_checks(args.check_cases)

@@ -14,10 +14,11 @@ from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
     add_key_argument,
-    beam_from_args,
+    add_settings_argument,
     check_out_file,
     key_from_args,
     open_bus_from_args,
+    plant_files_from_args,
     validating,
 )
 from hil.core.settings import prepare
@@ -35,6 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     add_scenario_arguments(parser)
     add_beam_argument(parser)
+    add_settings_argument(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_key_argument(parser, "required (the node refuses to run without a key)")
     add_realtime_arguments(parser)
@@ -54,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     check_out_file(args.report, "--report")
     key = key_from_args(args)
     with validating():
-        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
+        scenario = scenario_from_args(args, **plant_files_from_args(args))
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     node = ControllerNode(parts.controller, scenario.node_id, key=key, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
                           max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,

@@ -12,9 +12,10 @@ from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
     add_out_argument,
-    beam_from_args,
+    add_settings_argument,
     check_out_dir,
     open_bus_from_args,
+    plant_files_from_args,
     validating,
 )
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
@@ -40,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(check)
     add_scenario_arguments(check)
     add_beam_argument(check)
+    add_settings_argument(check)
     check.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
                        help="odrive: the drive's configured torque limit [N*m] (CANSimple cannot read it back; "
                        "cia402 reads 0x6072)")
@@ -53,6 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
     add_beam_argument(run_parser)
+    add_settings_argument(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-deploy)")
     run_parser.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
                             help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
@@ -72,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
     ran written), else 1 unless it ran its duration (or was stopped by SIGTERM) without a fault."""
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
-        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
+        scenario = scenario_from_args(args, **plant_files_from_args(args))
     _check_drive(scenario, "run")
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
@@ -92,7 +95,7 @@ def _check(args: argparse.Namespace) -> int:
     if not 0.3 <= args.listen_s <= 30.0:
         raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
     with validating():
-        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
+        scenario = scenario_from_args(args, **plant_files_from_args(args))
     _check_drive(scenario, "check")
     profile = scenario.drive.profile
     if profile == "cia402":

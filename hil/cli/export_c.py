@@ -3,16 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from firmware_model.c_bundle import export_bundle
-from firmware_model.c_params import config_from_dict, config_to_dict, load_config_json
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from flexsim.params import BeamParams
 from hil.can.protocol import DBC_PATH
-from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_in_file, check_out_dir, validating
+from hil.cli._args import (
+    add_beam_argument,
+    add_out_argument,
+    add_settings_argument,
+    beam_from_args,
+    check_in_file,
+    check_out_dir,
+    settings_from_args,
+    validating,
+)
 from hil.core.configure import controller_config_for
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant, PlantConfig
@@ -23,12 +30,13 @@ HELP = "write the C firmware bundle (sources, parameters header, CAN code, Makef
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink export-c``."""
-    parser.add_argument("--config", type=Path, metavar="FILE.json", help="ControllerConfig fields as JSON (default: defaults)")
     parser.add_argument("--length-m", type=float, metavar="L",
                         help="configure for a beam of this length [m]: plant-derived fields from the model, the shipped "
-                             "tuned settings of the nearest length (and its offline weights, if shipped); --config fields override")
+                             "tuned settings of the nearest length (and its offline weights, if shipped)")
     add_beam_argument(parser)
-    parser.add_argument("--weights", type=Path, metavar="FILE.npz", help="trained weights (default: the config's initial weights)")
+    add_settings_argument(parser)
+    parser.add_argument("--weights", type=Path, metavar="FILE.npz",
+                        help="trained weights (default: the settings file's, else the configuration's initial weights)")
     add_out_argument(parser, "bundle directory (created)", required=True)
     parser.add_argument(
         "--golden-steps", type=int, default=2000, metavar="N",
@@ -38,22 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Write the bundle and list what was written."""
-    check_in_file(args.config, "--config")
     check_in_file(args.weights, "--weights")
     if args.golden_steps < 0:
         raise ConfigError(f"--golden-steps {args.golden_steps}: must be >= 0")
     check_out_dir(args.out)
-    weights_path = args.weights
-    beam = beam_from_args(args, args.length_m)
-    if beam is None and args.length_m is not None:
-        with validating():
-            beam = BeamParams(length_m=args.length_m)
+    config, weights_path = configuration(args)
     with validating():
-        if beam is not None:
-            config, tuned_weights = _config_for_beam(beam, args.config)
-            weights_path = weights_path or tuned_weights
-        else:
-            config = load_config_json(args.config) if args.config else ControllerConfig()
         weights = Weights.load(weights_path) if weights_path else None
     if weights is not None and weights.hidden_units != config.hidden_units:
         raise ConfigError(f"--weights {str(weights_path)!r} has {weights.hidden_units} hidden units; "
@@ -65,10 +63,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _config_for_beam(beam: BeamParams, config_path: Path | None) -> tuple[ControllerConfig, str | None]:
-    """The configuration for ``beam`` (tuned settings, ``config_path``'s fields on top) and the tuned weights path."""
+def configuration(args: argparse.Namespace) -> tuple[ControllerConfig, str | Path | None]:
+    """The bundle's configuration and weights path: ``--settings``', else the tuned settings of ``--beam`` /
+    ``--length-m``, else the defaults; ``--weights`` wins over the weights those name."""
+    settings = settings_from_args(args, args.length_m)
+    beam = beam_from_args(args, args.length_m)
+    with validating():
+        if settings is not None:
+            return settings.controller_config(), args.weights or settings.weights_path
+        if beam is None and args.length_m is None:
+            return ControllerConfig(), args.weights
+        config, tuned_weights = _config_for_beam(beam or BeamParams(length_m=args.length_m))
+        return config, args.weights or tuned_weights
+
+
+def _config_for_beam(beam: BeamParams) -> tuple[ControllerConfig, str | None]:
+    """The configuration for ``beam`` (its tuned settings) and the tuned weights path."""
     plant_config, settings, entry = with_tuned(PlantConfig(beam=beam), {})
     config = controller_config_for(Plant(plant_config), **settings)
-    if config_path is not None:
-        config = config_from_dict(config_to_dict(config) | dict(json.loads(config_path.read_text())))
     return config, None if entry is None else entry.weights_path

@@ -11,11 +11,12 @@ from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
     add_key_argument,
-    beam_from_args,
     add_out_argument,
+    add_settings_argument,
     bus_spec_from_args,
     check_out_dir,
     key_file_from_args,
+    plant_files_from_args,
     validating,
 )
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
@@ -34,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
     add_beam_argument(run_parser)
+    add_settings_argument(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     add_key_argument(run_parser, "without either the run makes a key of its own (0600 file in a 0700 temp dir, "
                                  "removed afterwards)")
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     the summary and the report of what ran, and exits 130.
     """
     with validating():
-        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
+        scenario = scenario_from_args(args, **plant_files_from_args(args))
     spec = bus_spec_from_args(args)
     with validating():
         check_multi_process(spec, "hil run")

@@ -14,11 +14,12 @@ from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
     add_key_argument,
-    beam_from_args,
+    add_settings_argument,
     check_out_file,
     key_file_from_args,
     key_from_args,
     open_bus_from_args,
+    plant_files_from_args,
     validating,
 )
 from hil.core.errors import ConfigError
@@ -47,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     add_scenario_arguments(parser)
     add_beam_argument(parser)
+    add_settings_argument(parser)
     parser.add_argument("--watchdog-timeout-s", type=float,
                         help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S} at the 8 ms period, "
                              "scaled to the scenario's period)")
@@ -75,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     check_out_file(args.report, "--report")
     with validating():
-        scenario = scenario_from_args(args, beam_from_args(args, args.length_m))
+        scenario = scenario_from_args(args, **plant_files_from_args(args))
     key = _key(args, scenario.drive.profile)
     plant = Plant(scenario.settings.plant)
     watchdog_s = args.watchdog_timeout_s

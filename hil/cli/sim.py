@@ -12,11 +12,21 @@ from firmware_model.config import ControllerConfig
 from flexsim.integrate import IntegratorName
 from flexsim.model import FIDELITIES
 from flexsim.params import BeamParams
-from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_out_dir, validating
+from hil.cli._args import (
+    add_beam_argument,
+    add_out_argument,
+    add_settings_argument,
+    beam_from_args,
+    check_out_dir,
+    settings_from_args,
+    validating,
+)
+from hil.core.errors import ConfigError
 from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.plant import PlantConfig
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.core.settings import SimResult, SimSettings
+from hil.core.settings_file import ControllerSettings
 from hil.core.tuning_table import GAUGE_POSITIONS, with_tuned
 from hil.studies.simulate import simulate
 
@@ -37,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     plant = parser.add_argument_group("plant")
     plant.add_argument("--length-m", type=float, help=f"beam length [m] (default {beam.length_m})")
     add_beam_argument(plant)
+    add_settings_argument(plant)
     plant.add_argument("--hub-friction", type=float, metavar="NMS",
                        help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms}, or the beam file's)")
     plant.add_argument("--modal-damping", type=float, metavar="Z",
@@ -45,8 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"flexible modes of the model (default {beam.n_modes}, or the beam file's)")
     plant.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="model fidelity (default exact)")
     plant.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="rk4 (paper) or zoh (exact); default rk4")
-    plant.add_argument("--torque-limit-nm", type=float, default=PlantConfig.torque_limit_nm,
-                       help=f"actuator torque limit [N*m] (default {PlantConfig.torque_limit_nm})")
+    plant.add_argument("--torque-limit-nm", type=float,
+                       help=f"actuator torque limit [N*m] (default {PlantConfig.torque_limit_nm}, or the settings file's)")
     plant.add_argument("--realistic-sensors", action="store_true", help="strain noise and offset, actuator lag")
     plant.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     control = parser.add_argument_group("controller")
@@ -78,9 +89,10 @@ BEAM_ARGUMENTS = {"hub_friction": "hub_friction_nms", "modal_damping": "modal_da
 """Arguments that set a ``BeamParams`` field when given (over the beam file's or the default)."""
 
 
-def beam_of(args: argparse.Namespace) -> BeamParams:
-    """The beam: ``--beam`` or the built-in beam of ``--length-m``, with ``--modes`` and ``BEAM_ARGUMENTS`` on top."""
-    beam = beam_from_args(args, args.length_m)
+def beam_of(args: argparse.Namespace, settings: ControllerSettings | None = None) -> BeamParams:
+    """The beam: ``settings``', ``--beam`` or the built-in beam of ``--length-m``, with ``--modes`` and
+    ``BEAM_ARGUMENTS`` on top."""
+    beam = settings.beam if settings is not None else beam_from_args(args, args.length_m)
     if beam is None:
         beam = BeamParams() if args.length_m is None else BeamParams(length_m=args.length_m)
     if args.modes is not None:
@@ -90,11 +102,24 @@ def beam_of(args: argparse.Namespace) -> BeamParams:
 
 
 def settings_from(args: argparse.Namespace) -> SimSettings:
-    """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one)."""
-    beam = beam_of(args)
-    plant = PlantConfig(beam=beam, fidelity=args.fidelity, integrator=args.integrator,
-                        torque_limit_nm=args.torque_limit_nm, realistic_sensors=args.realistic_sensors, seed=args.seed)
+    """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one); with ``--settings`` its plant,
+    gauges, torque limit, ``ControllerConfig`` fields and weights, each explicit option on top."""
+    settings = settings_from_args(args, args.length_m)
+    plant_fields = {"fidelity": args.fidelity, "integrator": args.integrator, "realistic_sensors": args.realistic_sensors,
+                    "seed": args.seed}
     gains = {name: getattr(args, name) for name in GAIN_ARGUMENTS if getattr(args, name) is not None}
+    if args.torque_limit_nm is not None:
+        plant_fields["torque_limit_nm"] = args.torque_limit_nm
+    if settings is not None:
+        for option, given in (("--untuned", args.untuned), ("--gauges", args.gauges is not None)):
+            if given:
+                raise ConfigError(f"--settings and {option} are exclusive: the settings file gives the controller "
+                                  "settings and the gauges")
+        plant = dataclasses.replace(settings.plant_config(**plant_fields), beam=beam_of(args, settings))
+        return SimSettings(plant=plant, controller=args.controller, controller_settings=settings.controller_settings()
+                           | gains, reference=args.reference, duration_s=args.duration_s,
+                           weights_path=args.weights or settings.weights_path)
+    plant = PlantConfig(beam=beam_of(args), **plant_fields)
     if not args.untuned:
         plant, gains, _ = with_tuned(plant, gains, args.gauges)
     elif args.gauges is not None:

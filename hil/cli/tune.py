@@ -9,6 +9,7 @@ from flexsim.params import BeamParams
 from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_out_dir, validating
 from hil.core.errors import ConfigError
 from hil.core.jsonvalue import to_json_value
+from hil.core.settings_file import SETTINGS_NAME, dump_settings
 from hil.core.tuning_table import GAUGE_POSITIONS, TUNED_PATH, write_entry
 from hil.studies.tune import LENGTH_RANGE_M, MAX_RADIUS, MIN_DAMPING, TuneResult, tune_beam
 
@@ -24,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="strain gauges (default: try 1 and 2, keep 2 only if it settles >= 10 %% faster)")
     parser.add_argument("--no-verify", action="store_true", help="skip the learning-rate verification runs")
     parser.add_argument("--json", action="store_true", help="print the tuned entry as one JSON object")
-    add_out_argument(parser, "write DIR/tuned.json (a one-entry table)")
+    add_out_argument(parser, f"write DIR/{SETTINGS_NAME}: the settings file every verb takes as --settings")
     parser.add_argument("--ship", action="store_true", help=f"insert the entry into the shipped table {TUNED_PATH}")
 
 
@@ -63,6 +64,13 @@ def beam_of(args: argparse.Namespace) -> BeamParams:
         return BeamParams(length_m=args.length_m)
 
 
+def command(args: argparse.Namespace) -> str:
+    """What was tuned, for the settings file's header: the beam file or the length, and the gauges."""
+    beam = f"--beam {args.beam}" if args.beam is not None else f"--length-m {args.length_m:g}"
+    gauges = "" if args.gauges is None else f" --gauges {args.gauges}"
+    return f"{beam}{gauges}{' --no-verify' if args.no_verify else ''}"
+
+
 def run(args: argparse.Namespace) -> int:
     """Tune, print, optionally write the entry."""
     check_out_dir(args.out)
@@ -72,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
     entry = to_json_value(result.entry())
     print(json.dumps(entry) if args.json else summary(result))
     if args.out is not None:
-        path = write_entry(entry, args.out / "tuned.json")
+        args.out.mkdir(parents=True, exist_ok=True)
+        path = dump_settings(result.controller_settings(), args.out / SETTINGS_NAME,
+                             comment=f"flexlink tune: {command(args)}")
         if not args.json:
             print(f"wrote {path}")
     if args.ship:

@@ -8,4 +8,4 @@ Imports no other room of ``hil``.
 """
 
 __all__ = ["baseline_design", "configure", "controllers", "errors", "jsonvalue", "lqr", "metrics", "plant",
-           "plots", "progress", "reference", "settings", "trajectory", "tuning_table", "typecheck"]
+           "plots", "progress", "reference", "settings", "settings_file", "trajectory", "tuning_table", "typecheck"]

@@ -67,6 +67,7 @@ from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.core.settings_file import ControllerSettings, controller_settings_of
 from hil.nodes.drives.base import PROFILES
 from hil.nodes.drives.profile import DriveSettings, drive_settings
 from hil.core.tuning_table import with_tuned
@@ -207,14 +208,18 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
                    reference: str | None = None, duration_s: float | None = None,
                    timing: str | None = None, period_s: float | None = None,
                    bitrate_bps: int | None = None, drive: str | None = None,
-                   node_id: int | None = None, beam: BeamParams | None = None) -> dict[str, Any]:
+                   node_id: int | None = None, beam: BeamParams | None = None,
+                   settings: ControllerSettings | None = None) -> dict[str, Any]:
     """A copy of scenario ``data`` with the command-line settings that are not None applied; ``beam`` (a beam
-    file's) becomes the ``[beam]`` table, refused when the scenario has one."""
+    file's) becomes the ``[beam]`` table, refused when the scenario has one; ``settings`` (a settings file's, see
+    ``with_settings``) replace the tuned table."""
     data = json.loads(json.dumps(data))
     if beam is not None:
         if "beam" in data:
             raise ValueError("--beam is not allowed with a scenario that has a [beam] table; use one of them")
         data["beam"] = beam_table(beam)
+    if settings is not None:
+        data = with_settings(data, settings)
     top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing,
            "bitrate_bps": bitrate_bps}
     data.update({k: v for k, v in top.items() if v is not None})
@@ -229,6 +234,24 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
             data["node_id"] = node_id
         else:
             data["drive"]["node_id"] = node_id
+    return data
+
+
+def with_settings(data: dict[str, Any], settings: ControllerSettings) -> dict[str, Any]:
+    """Scenario ``data`` run with a settings file (``hil.core.settings_file``): its beam as ``[beam]`` (refused when
+    the scenario has one), its gauges and torque limit as ``[plant]`` defaults, its ``ControllerConfig`` fields under
+    the scenario's own ``[controller_settings]``, its weights unless the scenario names some, and ``tuned = false``."""
+    if "beam" in data:
+        raise ValueError("--settings is not allowed with a scenario that has a [beam] table; the settings file gives "
+                         "the beam")
+    data["beam"] = beam_table(settings.beam)
+    plant = data.setdefault("plant", {})
+    plant.setdefault("gauge_xi", list(settings.gauge_xi))
+    plant.setdefault("torque_limit_nm", settings.torque_limit_nm)
+    data["controller_settings"] = settings.controller | data.get("controller_settings", {})
+    data["tuned"] = False
+    if settings.weights_path is not None:
+        data.setdefault("weights_path", settings.weights_path)
     return data
 
 
@@ -249,7 +272,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
                           [f for f in faults if isinstance(f[1], Fault)])
     controller_settings = check_table("scenario controller_settings", data.get("controller_settings", {}))
     check_types("scenario controller_settings", ControllerConfig, controller_settings)
-    controller_settings = dict(controller_settings)
+    controller_settings = controller_settings_of(controller_settings)
     tuned = data.get("tuned", True)
     if not isinstance(tuned, bool):
         raise ValueError(f"scenario tuned = {tuned!r} is not allowed; choose true or false")
@@ -416,10 +439,11 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         "arm's node id 0..7")
 
 
-def scenario_from_args(args: argparse.Namespace, beam: BeamParams | None = None) -> Scenario:
-    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides and ``beam``
-    (``--beam``'s, checked by the caller)."""
-    overrides = {"beam": beam, "length_m": args.length_m, "controller": args.controller, "reference": args.reference,
+def scenario_from_args(args: argparse.Namespace, beam: BeamParams | None = None,
+                       settings: ControllerSettings | None = None) -> Scenario:
+    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides, ``beam``
+    (``--beam``'s) and ``settings`` (``--settings``'), both checked by the caller."""
+    overrides = {"beam": beam, "settings": settings, "length_m": args.length_m, "controller": args.controller, "reference": args.reference,
                  "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
                  "bitrate_bps": getattr(args, "bitrate", None), "drive": args.drive, "node_id": args.node_id}
     if args.scenario is None:

@@ -42,6 +42,7 @@ from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
 from hil.core.settings import SimResult, SimSettings
+from hil.core.settings_file import ControllerSettings
 from hil.core.tuning_table import GAUGE_POSITIONS
 from hil.studies.batched import BatchedLoop, member_of
 from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step, settling_time
@@ -304,6 +305,29 @@ class TuneResult:
     def succeeded(self) -> bool:
         """Every margin met and, when verified, the fixed-point learning run converged."""
         return self.best.meets_margins and self.fixed_confirmed is not False
+
+    def controller_settings(self) -> ControllerSettings:
+        """The settings file of this result (``hil.core.settings_file``): the beam tuned on, its gauges, the goal
+        plant's torque limit, the chosen ``ControllerConfig`` fields with the weight seed the verification runs
+        learned from, and ``margins``."""
+        beam = self.beam or goal_beam(self.length_m)
+        return ControllerSettings(beam=beam, controller=self.settings | {"weight_seed": 0},
+                                  gauge_xi=GAUGE_POSITIONS[self.gauges], torque_limit_nm=PlantConfig.torque_limit_nm,
+                                  margins=self.margins())
+
+    def margins(self) -> dict[str, Any]:
+        """The law's gains and margins and the LQR yardstick (finite values only; informational)."""
+        b = self.best
+        figures = {
+            "kp_nm_per_rad": b.kp, "kd_nm_s_per_rad": b.kd, "kw_nm": b.kw, "tip_blend": b.alpha,
+            "settling_time_s": b.settling_time_s, "fine_settling_time_s": b.fine_settling_time_s,
+            "overshoot_pct": b.overshoot_pct, "peak_demand_nm": b.peak_demand_nm, "worst_radius": b.worst_radius,
+            "max_radius": MAX_RADIUS, "worst_dominant_damping": b.worst_damping, "min_damping": MIN_DAMPING,
+            "meets_margins": b.meets_margins, "fixed_confirmed": self.fixed_confirmed,
+            "lqr_settling_s": self.lqr_settling_s,
+        }
+        return {k: v for k, v in figures.items()
+                if isinstance(v, bool) or (isinstance(v, (int, float)) and math.isfinite(v))}
 
     def entry(self) -> dict[str, Any]:
         """The row for ``hil/core/tuned/tuned.json``."""

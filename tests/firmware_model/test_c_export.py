@@ -16,8 +16,10 @@ from firmware_model.config import ControllerConfig, FixedFormats
 from firmware_model.fixed_controller import FixedController, FixedParams
 from firmware_model.tables import Crc32, TanhTable, TrigTable
 from firmware_model.weights import Weights, initial_weights
+from flexsim.params import BeamParams
 from hil.cli import main
 from hil.can.protocol import DBC_PATH
+from hil.core.settings_file import ControllerSettings, dump_settings, load_settings
 
 CONFIG = ControllerConfig(
     tip_gain_rad_per_count=(-2e-5, 3e-6), strain_offset_counts=(7, -9), hidden_units=6,
@@ -85,14 +87,23 @@ def test_config_json_round_trip() -> None:
         config_from_dict({"hiden_units": 3})
 
 
+def _settings_file(path: Path, config: ControllerConfig) -> Path:
+    """A settings file whose configuration is ``config`` (every field in ``[controller]``)."""
+    fields = {k: v for k, v in config_to_dict(config).items() if k != "torque_limit_nm"}
+    settings = ControllerSettings(BeamParams(), fields, gauge_xi=(0.05, 0.55)[:config.gauge_count],
+                                  torque_limit_nm=config.torque_limit_nm)
+    dump_settings(settings, path)
+    assert load_settings(path).controller_config() == config
+    return path
+
+
 def test_cli_export_c_bundle_builds_and_checks(tmp_path: Path) -> None:
-    config_path = tmp_path / "config.json"
-    config_path.write_text(__import__("json").dumps(config_to_dict(CONFIG)))
+    config_path = _settings_file(tmp_path / "settings.toml", CONFIG)
     weights_path = tmp_path / "w.npz"
     w = initial_weights(CONFIG)
     Weights(w.hidden * 3.0, w.output * 2.0).save(weights_path)
     out = tmp_path / "bundle"
-    assert main(["export-c", "--config", str(config_path), "--weights", str(weights_path), "--out", str(out), "--golden-steps", "600"]) == 0
+    assert main(["export-c", "--settings", str(config_path), "--weights", str(weights_path), "--out", str(out), "--golden-steps", "600"]) == 0
     for name in ("flexctl.h", "flexctl.c", "fixed.h", "fixed.c", "flexctl_params.h", "flexctl_tables.c",
                  "flexlink_can.h", "flexlink_can.c", "Makefile", "README.md", "hal.h", "example_main.c", "golden.bin"):
         assert (out / name).is_file(), name
@@ -104,11 +115,11 @@ def test_cli_export_c_bundle_builds_and_checks(tmp_path: Path) -> None:
 
 
 def test_cli_export_c_errors(tmp_path: Path, capsys) -> None:
-    assert main(["export-c", "--config", str(tmp_path / "missing.json"), "--out", str(tmp_path / "b")]) == 2
+    assert main(["export-c", "--settings", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "b")]) == 2
     assert "no such file" in capsys.readouterr().err
-    bad = tmp_path / "bad.json"
-    bad.write_text('{"hidden_units": 99}')
-    assert main(["export-c", "--config", str(bad), "--out", str(tmp_path / "b")]) == 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[controller]\nhidden_units = 99\n")
+    assert main(["export-c", "--settings", str(bad), "--out", str(tmp_path / "b")]) == 2
     assert "hidden_units" in capsys.readouterr().err
     np.savez(tmp_path / "w.npz", hidden=np.zeros((3, 10)), output=np.zeros(4))
     assert main(["export-c", "--weights", str(tmp_path / "w.npz"), "--out", str(tmp_path / "b")]) == 2

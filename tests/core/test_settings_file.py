@@ -1,0 +1,60 @@
+"""Settings files: a round trip keeps every field; bad keys and values name the file, the field and the range."""
+
+import pytest
+
+from firmware_model.config import ControllerConfig, FixedFormats
+from flexsim.params import BeamParams
+from hil.core.configure import controller_config_for
+from hil.core.plant import Plant
+from hil.core.settings_file import ControllerSettings, dump_settings, load_settings
+
+SETTINGS = ControllerSettings(
+    beam=BeamParams(length_m=0.6, n_modes=4, modal_damping=0.005, gear_ratio=3.0, rotor_inertia_kgm2=1e-5),
+    controller={"cost": "extended", "q": 0.2, "s": 0.12, "tip_blend": 0.5, "c3b": -1.0, "learning_rate": 0.05,
+                "weight_seed": 0, "formats": {"weight_frac_bits": 22, "master_frac_bits": 44}},
+    gauge_xi=(0.05, 0.55), torque_limit_nm=1.5, margins={"settling_time_s": 1.18, "meets_margins": True},
+)
+
+
+def test_round_trip_and_the_configuration(tmp_path):
+    path = dump_settings(SETTINGS, tmp_path / "settings.toml", comment="test")
+    loaded = load_settings(path)
+    assert loaded == SETTINGS and loaded.gear_ratio == 3.0
+    config = loaded.controller_config()
+    assert config == controller_config_for(Plant(SETTINGS.plant_config()), **SETTINGS.controller_settings())
+    assert config.torque_limit_nm == 1.5 and config.gauge_count == 2 and config.q == 0.2
+    assert config.formats == FixedFormats(weight_frac_bits=22, master_frac_bits=44)
+
+
+def test_weights_beside_the_file(tmp_path):
+    from firmware_model.weights import initial_weights
+
+    initial_weights(ControllerConfig(weight_seed=3)).save(tmp_path / "w.npz")
+    path = dump_settings(ControllerSettings(BeamParams(), {}, weights_path=str(tmp_path / "w.npz")),
+                         tmp_path / "s.toml")
+    assert 'weights = "w.npz"' in path.read_text()
+    assert load_settings(path).weights_path == str(tmp_path / "w.npz")
+
+
+@pytest.mark.parametrize("text, words", [
+    ("colour = 1", ["unknown key(s) colour", "known: torque_limit_nm, gear_ratio"]),
+    ("[controller]\nqq = 1", ["[controller]: unknown key(s) qq"]),
+    ("[controller]\nq = -1.0", ["ControllerConfig.q = -1.0 is out of range", "0.0 <= q <= 1000000.0"]),
+    ('[controller]\nq = "big"', ["q = 'big' has the wrong type"]),
+    ("[controller]\ntorque_limit_nm = 1.0", ["[controller]: unknown key(s) torque_limit_nm"]),
+    ("torque_limit_nm = 0.0", ["torque_limit_nm = 0.0 is out of range", "0.0001 <= torque_limit_nm <= 1000"]),
+    ("gear_ratio = 0.5", ["gear_ratio = 0.5 is out of range", "1.0 <= gear_ratio <= 1000.0"]),
+    ("[beam]\ngear_ratio = 2.0", ["gear_ratio is a top-level key"]),
+    ("[beam]\nlength_m = 99.0", ["[beam]: BeamParams.length_m = 99.0 is out of range"]),
+    ("gauge_xi = [1.5]", ["gauge_xi entry 1.5 is out of range", "0 < gauge_xi[i] < 1"]),
+    ('weights = "none.npz"', ["weights = 'none.npz': no such file"]),
+    ("q = ", ["not TOML"]),
+])
+def test_bad_files_name_the_field_and_its_range(tmp_path, text, words):
+    path = tmp_path / "bad.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(ValueError) as err:
+        load_settings(path)
+    assert f"settings file {str(path)!r}" in str(err.value)
+    for word in words:
+        assert word in str(err.value)
