@@ -18,15 +18,15 @@ from hil.cli._args import (
     check_out_file,
     key_from_args,
     open_bus_from_args,
-    plant_files_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.drives.profile import controller_link
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag, scaled_to_period
-from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import Scenario, add_scenario_arguments
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     check_out_file(args.report, "--report")
     key = key_from_args(args)
     with validating():
-        scenario = scenario_from_args(args, **plant_files_from_args(args))
+        scenario = scenario_from_cli(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     node = ControllerNode(parts.controller, scenario.node_id, key=key, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
                           max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,

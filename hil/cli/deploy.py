@@ -15,9 +15,9 @@ from hil.cli._args import (
     add_settings_argument,
     check_out_dir,
     open_bus_from_args,
-    plant_files_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.core.errors import EXIT_INTERRUPTED, ConfigError
 from hil.core.settings import prepare
@@ -27,7 +27,7 @@ from hil.rig.preflight.checklist import CheckItem, format_checklist
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
 from hil.rig.preflight.odrive import listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
-from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import Scenario, add_scenario_arguments
 
 HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
         "'run' runs the controller against the drive, logged to MCAP")
@@ -75,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
     ran written), else 1 unless it ran its duration (or was stopped by SIGTERM) without a fault."""
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
-        scenario = scenario_from_args(args, **plant_files_from_args(args))
+        scenario = scenario_from_cli(args)
     _check_drive(scenario, "run")
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
@@ -95,7 +95,7 @@ def _check(args: argparse.Namespace) -> int:
     if not 0.3 <= args.listen_s <= 30.0:
         raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
     with validating():
-        scenario = scenario_from_args(args, **plant_files_from_args(args))
+        scenario = scenario_from_cli(args)
     _check_drive(scenario, "check")
     profile = scenario.drive.profile
     if profile == "cia402":

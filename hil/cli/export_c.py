@@ -20,6 +20,7 @@ from hil.cli._args import (
     settings_from_args,
     validating,
 )
+from hil.cli._tuning import tuned_on_the_spot
 from hil.core.configure import controller_config_for
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant, PlantConfig
@@ -32,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink export-c``."""
     parser.add_argument("--length-m", type=float, metavar="L",
                         help="configure for a beam of this length [m]: plant-derived fields from the model, the shipped "
-                             "tuned settings of the nearest length (and its offline weights, if shipped)")
+                             "tuned settings of that length (and its offline weights, if shipped), else settings tuned "
+                             "on the spot")
     add_beam_argument(parser)
     add_settings_argument(parser)
     parser.add_argument("--weights", type=Path, metavar="FILE.npz",
@@ -73,12 +75,18 @@ def configuration(args: argparse.Namespace) -> tuple[ControllerConfig, str | Pat
             return settings.controller_config(), args.weights or settings.weights_path
         if beam is None and args.length_m is None:
             return ControllerConfig(), args.weights
-        config, tuned_weights = _config_for_beam(beam or BeamParams(length_m=args.length_m))
+        given = f"--beam {args.beam}" if beam is not None else f"--length-m {args.length_m:g}"
+        config, tuned_weights = _config_for_beam(beam or BeamParams(length_m=args.length_m), given)
         return config, args.weights or tuned_weights
 
 
-def _config_for_beam(beam: BeamParams) -> tuple[ControllerConfig, str | None]:
-    """The configuration for ``beam`` (its tuned settings) and the tuned weights path."""
+def _config_for_beam(beam: BeamParams, given: str) -> tuple[ControllerConfig, str | None]:
+    """The configuration for ``beam`` (its shipped settings, else tuned on the spot; ``given`` names the beam as
+    ``flexlink tune`` takes it) and the tuned weights path."""
+    on_the_spot = tuned_on_the_spot(beam, given)
+    if on_the_spot is not None:
+        plant = Plant(on_the_spot.plant_config(beam=beam))
+        return controller_config_for(plant, **on_the_spot.controller_settings()), None
     plant_config, settings, entry = with_tuned(PlantConfig(beam=beam), {})
     config = controller_config_for(Plant(plant_config), **settings)
     return config, None if entry is None else entry.weights_path

@@ -16,14 +16,14 @@ from hil.cli._args import (
     bus_spec_from_args,
     check_out_dir,
     key_file_from_args,
-    plant_files_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
 from hil.rig.live import LiveStatus
 from hil.rig.run import default_out_dir, run_hil
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import add_scenario_arguments
 
 HELP = "hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario"
 
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     the summary and the report of what ran, and exits 130.
     """
     with validating():
-        scenario = scenario_from_args(args, **plant_files_from_args(args))
+        scenario = scenario_from_cli(args)
     spec = bus_spec_from_args(args)
     with validating():
         check_multi_process(spec, "hil run")

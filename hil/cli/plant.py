@@ -19,9 +19,9 @@ from hil.cli._args import (
     key_file_from_args,
     key_from_args,
     open_bus_from_args,
-    plant_files_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
@@ -37,7 +37,7 @@ from hil.nodes.plant_node import (
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.step_log import StepLog, step_log_path
 from hil.nodes.timing import LatenessStats, StopFlag, scaled_to_period
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import add_scenario_arguments
 
 HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.nodes.plant_node)"
 EXIT_NO_CONTROLLER = 3
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     check_out_file(args.report, "--report")
     with validating():
-        scenario = scenario_from_args(args, **plant_files_from_args(args))
+        scenario = scenario_from_cli(args)
     key = _key(args, scenario.drive.profile)
     plant = Plant(scenario.settings.plant)
     watchdog_s = args.watchdog_timeout_s

@@ -21,6 +21,7 @@ from hil.cli._args import (
     settings_from_args,
     validating,
 )
+from hil.cli._tuning import tuned_on_the_spot
 from hil.core.errors import ConfigError
 from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.plant import PlantConfig
@@ -31,7 +32,8 @@ from hil.core.tuning_table import GAUGE_POSITIONS, with_tuned
 from hil.studies.simulate import simulate
 
 HELP = ("closed-loop simulation of the link under the ANN (fixed or float), the baseline or the full-state LQR; "
-        "the ANN starts from the shipped tuned settings of the nearest length (hil/core/tuned/tuned.json)")
+        "the ANN starts from --settings FILE, else the shipped tuned settings of the length (hil/core/tuned/tuned.json), "
+        "else settings tuned on the spot")
 
 INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "zoh")
 GAIN_ARGUMENTS = ("q", "r", "s", "learning_rate", "velocity_weight", "cost", "tip_blend", "strain_rate_weight", "c3b",
@@ -74,7 +76,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     control.add_argument("--velocity-estimator", choices=("observer", "tustin", "filtered"), help="hub-velocity estimator")
     control.add_argument("--gauges", type=int, choices=sorted(GAUGE_POSITIONS), help="strain gauges (default: tuned)")
     control.add_argument("--untuned", action="store_true",
-                         help="ControllerConfig defaults instead of the shipped tuned settings for the nearest length")
+                         help="ControllerConfig defaults instead of the shipped (or on-the-spot) tuned settings")
     control.add_argument("--weights", metavar="NPZ", help="initial network weights (Weights.save file)")
     run = parser.add_argument_group("run")
     run.add_argument("--reference", help="step:A, square:A:P or file:CSV (default square:0.5:20 up to 1.4 m, "
@@ -101,6 +103,13 @@ def beam_of(args: argparse.Namespace, settings: ControllerSettings | None = None
                                         if getattr(args, name) is not None})
 
 
+def given_beam(args: argparse.Namespace) -> str:
+    """How the arguments name the beam, as ``flexlink tune`` takes it (``--beam FILE`` / ``--length-m L``)."""
+    if args.beam is not None:
+        return f"--beam {args.beam}"
+    return f"--length-m {BeamParams().length_m if args.length_m is None else args.length_m:g}"
+
+
 def settings_from(args: argparse.Namespace) -> SimSettings:
     """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one); with ``--settings`` its plant,
     gauges, torque limit, ``ControllerConfig`` fields and weights, each explicit option on top."""
@@ -120,7 +129,11 @@ def settings_from(args: argparse.Namespace) -> SimSettings:
                            | gains, reference=args.reference, duration_s=args.duration_s,
                            weights_path=args.weights or settings.weights_path)
     plant = PlantConfig(beam=beam_of(args), **plant_fields)
-    if not args.untuned:
+    on_the_spot = None if args.untuned else tuned_on_the_spot(plant.beam, given_beam(args), args.gauges)
+    if on_the_spot is not None:
+        plant = dataclasses.replace(plant, gauge_xi=on_the_spot.gauge_xi)
+        gains = on_the_spot.controller_settings() | gains
+    elif not args.untuned:
         plant, gains, _ = with_tuned(plant, gains, args.gauges)
     elif args.gauges is not None:
         plant = dataclasses.replace(plant, gauge_xi=GAUGE_POSITIONS[args.gauges])

@@ -46,7 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     shared.add_argument("--torque-limit-nm", type=float, help=f"default {OPTIONS['torque_limit_nm']:g}")
     shared.add_argument("--realistic-sensors", action="store_true", default=None, help="strain noise and offset")
     shared.add_argument("--untuned", action="store_true", default=None,
-                        help="ControllerConfig defaults instead of the shipped tuned settings of the nearest length")
+                        help="ControllerConfig defaults instead of the shipped tuned settings of each length (a length "
+                             "without a shipped entry is refused unless --untuned)")
     run = parser.add_argument_group("run")
     run.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                      help="Dask LocalCluster workers, one thread each (default: one per core); 0: in this process")
@@ -84,6 +85,9 @@ def spec_from(args: argparse.Namespace) -> SweepSpec:
                  if value is not None]
         if given:
             raise ConfigError(f"--beam and {given[0]} are exclusive: the beam file gives n_modes and hub_friction_nms")
+        if not options["untuned"]:
+            raise ConfigError("--beam needs --untuned here: the shipped tuned settings are the built-in beam's (a sweep "
+                              "of a beam file runs the ControllerConfig defaults and the gain axes)")
         options["beam"] = beam
     sample = args.sample if args.sample is not None else spec.sample
     seed = args.sample_seed if args.sample_seed is not None else spec.sample_seed

@@ -7,7 +7,7 @@ import json
 
 from flexsim.params import BeamParams
 from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_out_dir, validating
-from hil.core.errors import ConfigError
+from hil.core.errors import ConfigError, RunFailed
 from hil.core.jsonvalue import to_json_value
 from hil.core.settings_file import SETTINGS_NAME, dump_settings
 from hil.core.tuning_table import GAUGE_POSITIONS, TUNED_PATH, write_entry
@@ -72,13 +72,17 @@ def command(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Tune, print, optionally write the entry."""
+    """Tune, print, optionally write the settings file (and the shipped entry); exit 1 when the tune failed
+    (margins not met, or the fixed-point verification did not converge), 2 for a length outside the tuner's range."""
     check_out_dir(args.out)
     beam = beam_of(args)
     with validating():
         result = tune_beam(beam, args.gauges, verify=not args.no_verify)
     entry = to_json_value(result.entry())
     print(json.dumps(entry) if args.json else summary(result))
+    if not result.succeeded:
+        what = "its margins are not met" if not result.best.meets_margins else "the fixed-point run did not converge"
+        raise RunFailed(f"tuning failed: {what}; nothing written")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         path = dump_settings(result.controller_settings(), args.out / SETTINGS_NAME,

@@ -10,8 +10,9 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     timing = "realtime"               # realtime | lockstep
     node_id = 0
     [drive]                           # profile = "flexlink" | "odrive" | "cia402", node_id, fault_at_s (hil.nodes.drives.profile)
-    tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
-                                      #   ([controller_settings] and [plant] gauge_xi override it)
+    tuned = true                      # start from hil/core/tuned/tuned.json for the beam's length (an entry
+                                      #   within 1 mm; the CLI tunes a beam without one on the spot;
+                                      #   [controller_settings] and [plant] gauge_xi override it)
     recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
     bitrate_bps = 500000              # the CAN bus the run stands for; its load is checked (<= 60 %)
     [beam]                            # a beam file's keys (flexsim.beam_file: BeamParams fields), e.g. length_m = 0.4
@@ -191,6 +192,11 @@ class Scenario:
 
 def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
     """Read a TOML (or JSON) scenario file and apply ``overrides`` (see ``with_overrides``)."""
+    return scenario_from_dict(with_overrides(scenario_file_data(path), **overrides))
+
+
+def scenario_file_data(path: str | Path) -> dict[str, Any]:
+    """The plain dict of a TOML (or JSON) scenario file, with its name and duration defaulted."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"scenario file {str(path)!r} does not exist")
@@ -201,7 +207,7 @@ def load_scenario(path: str | Path, **overrides: Any) -> Scenario:
         raise ValueError(f"scenario file {str(path)!r}: {err}") from None
     data.setdefault("name", path.stem)
     data.setdefault("duration_s", DEFAULT_DURATION_S)
-    return scenario_from_dict(with_overrides(data, **overrides))
+    return data
 
 
 def with_overrides(data: dict[str, Any], *, length_m: float | None = None, controller: str | None = None,
@@ -239,15 +245,20 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
 
 def with_settings(data: dict[str, Any], settings: ControllerSettings) -> dict[str, Any]:
     """Scenario ``data`` run with a settings file (``hil.core.settings_file``): its beam as ``[beam]`` (refused when
-    the scenario has one), its gauges and torque limit as ``[plant]`` defaults, its ``ControllerConfig`` fields under
-    the scenario's own ``[controller_settings]``, its weights unless the scenario names some, and ``tuned = false``."""
+    the scenario has one), its torque limit as a ``[plant]`` default, and its controller (``with_controller``)."""
     if "beam" in data:
         raise ValueError("--settings is not allowed with a scenario that has a [beam] table; the settings file gives "
                          "the beam")
     data["beam"] = beam_table(settings.beam)
-    plant = data.setdefault("plant", {})
-    plant.setdefault("gauge_xi", list(settings.gauge_xi))
-    plant.setdefault("torque_limit_nm", settings.torque_limit_nm)
+    data.setdefault("plant", {}).setdefault("torque_limit_nm", settings.torque_limit_nm)
+    return with_controller(data, settings)
+
+
+def with_controller(data: dict[str, Any], settings: ControllerSettings) -> dict[str, Any]:
+    """Scenario ``data`` with the controller of ``settings`` instead of the tuned table: its gauges as a ``[plant]``
+    default, its ``ControllerConfig`` fields under the scenario's own ``[controller_settings]``, its weights unless
+    the scenario names some, and ``tuned = false``."""
+    data.setdefault("plant", {}).setdefault("gauge_xi", list(settings.gauge_xi))
     data["controller_settings"] = settings.controller | data.get("controller_settings", {})
     data["tuned"] = False
     if settings.weights_path is not None:
@@ -443,10 +454,16 @@ def scenario_from_args(args: argparse.Namespace, beam: BeamParams | None = None,
                        settings: ControllerSettings | None = None) -> Scenario:
     """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides, ``beam``
     (``--beam``'s) and ``settings`` (``--settings``'), both checked by the caller."""
-    overrides = {"beam": beam, "settings": settings, "length_m": args.length_m, "controller": args.controller, "reference": args.reference,
-                 "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
+    return scenario_from_dict(scenario_data_from_args(args, beam, settings))
+
+
+def scenario_data_from_args(args: argparse.Namespace, beam: BeamParams | None = None,
+                            settings: ControllerSettings | None = None) -> dict[str, Any]:
+    """The plain-dict scenario of ``scenario_from_args``, before it is built and checked."""
+    overrides = {"beam": beam, "settings": settings, "length_m": args.length_m, "controller": args.controller,
+                 "reference": args.reference, "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
                  "bitrate_bps": getattr(args, "bitrate", None), "drive": args.drive, "node_id": args.node_id}
     if args.scenario is None:
-        return scenario_from_dict(with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides))
+        return with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides)
     path = Path(args.scenario)
-    return load_scenario(path if path.suffix else builtin_scenario(args.scenario), **overrides)
+    return with_overrides(scenario_file_data(path if path.suffix else builtin_scenario(args.scenario)), **overrides)

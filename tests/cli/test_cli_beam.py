@@ -59,8 +59,9 @@ def test_analyze_takes_the_beam(arm, capsys):
 
 
 def test_sim_and_accuracy_take_the_beam(arm):
-    assert settings_from(_args("sim", "--beam", arm)).plant.beam == ARM
-    assert settings_from(_args("sim", "--beam", arm, "--modal-damping", "0.01")).plant.beam.modal_damping == 0.01
+    assert settings_from(_args("sim", "--beam", arm, "--untuned")).plant.beam == ARM  # not the built-in beam: untuned
+    assert settings_from(_args("sim", "--beam", arm, "--modal-damping", "0.01", "--untuned")).plant.beam.modal_damping \
+        == 0.01
     assert settings_from(_args("sim")).plant.beam == BeamParams()
     args = _args("accuracy", "--beam", arm)
     args.controller, args.untuned, args.gauges = "float", True, None  # as accuracy's run sets them
@@ -68,13 +69,13 @@ def test_sim_and_accuracy_take_the_beam(arm):
 
 
 def test_sim_runs_on_the_beam(arm, capsys):
-    assert main(["sim", "--beam", arm, "--duration-s", "1", "--reference", "square:0.5:1", "--json"]) == 0
+    assert main(["sim", "--beam", arm, "--duration-s", "1", "--reference", "square:0.5:1", "--json", "--untuned"]) == 0
     beam = json.loads(capsys.readouterr().out)["settings"]["plant"]["beam"]
     assert beam["gear_ratio"] == ARM.gear_ratio and beam["tip_mass_kg"] == ARM.tip_mass_kg
 
 
 def test_sweep_takes_the_beam(arm):
-    spec = spec_from(_args("sweep", "--beam", arm, "--q", "1,2"))
+    spec = spec_from(_args("sweep", "--beam", arm, "--q", "1,2", "--untuned"))
     assert settings_of({"q": 1.0}, spec.options).plant.beam == ARM
     assert settings_of({"q": 1.0, "ei_factor": 1.2}, spec.options).plant.beam.youngs_modulus_pa == pytest.approx(
         1.2 * ARM.youngs_modulus_pa)
@@ -86,8 +87,9 @@ def test_scenario_verbs_take_the_beam(verb, arm):
     assert scenario_from_args(args, beam_from_args(args, args.length_m)).settings.plant.beam == ARM
 
 
-def test_export_c_takes_the_beam(arm, tmp_path, capsys):
-    assert main(["export-c", "--beam", arm, "--out", str(tmp_path / "bundle"), "--golden-steps", "0"]) == 0
+def test_export_c_takes_the_beam(tmp_path, capsys):
+    builtin = dump_beam(BeamParams(length_m=0.8, n_modes=3), tmp_path / "builtin.toml")  # shipped: not tuned here
+    assert main(["export-c", "--beam", str(builtin), "--out", str(tmp_path / "bundle"), "--golden-steps", "0"]) == 0
     assert "wrote" in capsys.readouterr().out
 
 
@@ -100,6 +102,7 @@ def test_beam_with_length_is_one_line_exit_2(verb, arm, key, capsys):
 def test_sweep_beam_with_a_length_axis_or_modes_is_refused(arm, capsys):
     _one_line_error(capsys, ["sweep", "--beam", arm, "--length-m", "0.4,0.6"], "--beam and --length-m are exclusive")
     _one_line_error(capsys, ["sweep", "--beam", arm, "--modes", "3"], "--beam and --modes are exclusive")
+    _one_line_error(capsys, ["sweep", "--beam", arm], "--beam needs --untuned")
 
 
 @pytest.mark.parametrize("verb", SCENARIO_VERBS, ids=lambda v: " ".join(v[:2]))

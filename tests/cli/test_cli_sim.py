@@ -102,11 +102,11 @@ def test_out_that_is_a_file_exits_2(capsys, tmp_path):
     assert code == 2 and "--out" in capsys.readouterr().err
 
 
-def test_the_tuned_settings_of_the_nearest_length_are_the_default_and_options_override_them(capsys):
+def test_the_tuned_settings_of_a_shipped_length_are_the_default_and_options_override_them(capsys):
     from hil.core.tuning_table import tuned_entry
 
-    entry = tuned_entry(0.45)
-    code, out = _run(capsys, "--controller", "float", "--length-m", "0.45", "--s", "0.3", "--json")
+    entry = tuned_entry(0.4)
+    code, out = _run(capsys, "--controller", "float", "--length-m", "0.4005", "--s", "0.3", "--json")
     assert code == 0
     data = json.loads(out.out)["settings"]
     assert data["controller_settings"] == entry.controller_settings | {"s": 0.3}

@@ -1,4 +1,4 @@
-"""The shipped tuned-settings table: nearest-length rule, overrides, writing."""
+"""The shipped tuned-settings table: exact lengths (within 1 mm) of the built-in beam, overrides, writing."""
 
 import json
 
@@ -6,7 +6,15 @@ import pytest
 
 from flexsim.params import BeamParams
 from hil.core.plant import PlantConfig
-from hil.core.tuning_table import GAUGE_POSITIONS, load_table, tuned_entry, with_tuned, write_entry
+from hil.core.tuning_table import (
+    GAUGE_POSITIONS,
+    is_builtin_beam,
+    load_table,
+    shipped_entry,
+    tuned_entry,
+    with_tuned,
+    write_entry,
+)
 
 
 def _table(tmp_path):
@@ -16,18 +24,34 @@ def _table(tmp_path):
     return path
 
 
-def test_nearest_shipped_length_wins_and_a_tie_takes_the_shorter(tmp_path):
+def test_only_a_shipped_length_within_1_mm_has_an_entry(tmp_path):
     path = _table(tmp_path)
-    assert tuned_entry(0.5, path).length_m == 0.4
-    assert tuned_entry(0.7, path).length_m == 0.8
-    assert tuned_entry(0.6, path).length_m == 0.4  # equidistant
-    assert tuned_entry(5.0, path).length_m == 0.8
+    assert tuned_entry(0.4, path).length_m == 0.4 and tuned_entry(0.8009, path).length_m == 0.8
+    assert tuned_entry(0.3995, path).length_m == 0.4
+    for length_m in (0.402, 0.5, 0.6, 5.0):
+        assert tuned_entry(length_m, path) is None
     assert tuned_entry(0.4, tmp_path / "absent.json") is None
+
+
+def test_only_the_built_in_beam_has_shipped_entries(tmp_path):
+    path = _table(tmp_path)
+    assert shipped_entry(BeamParams(length_m=0.8, n_modes=4, modal_damping=0.005, hub_friction_nms=0.01), path)
+    assert is_builtin_beam(BeamParams(length_m=1.0))
+    for beam in (BeamParams(length_m=0.6), BeamParams(length_m=0.4, gear_ratio=2.0),
+                 BeamParams(length_m=0.4, coulomb_friction_nm=0.01, static_friction_nm=0.01),
+                 BeamParams(length_m=0.4, tip_mass_kg=0.1)):
+        assert shipped_entry(beam, path) is None, beam
+
+
+def test_a_length_without_an_entry_is_refused_naming_the_way_out(tmp_path):
+    with pytest.raises(ValueError, match=r"no shipped tuned settings for length_m = 0.6 m \(shipped, within 1 mm: "
+                                         r"0.4, 0.8\); tune it \(`flexlink tune --length-m 0.6 --out DIR`"):
+        with_tuned(PlantConfig(beam=BeamParams(length_m=0.6)), {}, path=_table(tmp_path))
 
 
 def test_explicit_settings_override_the_entry_and_the_gauges_follow_it(tmp_path):
     path = _table(tmp_path)
-    plant = PlantConfig(beam=BeamParams(length_m=0.75))
+    plant = PlantConfig(beam=BeamParams(length_m=0.8))
     tuned_plant, settings, entry = with_tuned(plant, {"q": 2.0}, path=path)
     assert settings == {"q": 2.0, "s": 0.12}
     assert tuned_plant.gauge_xi == GAUGE_POSITIONS[2]
