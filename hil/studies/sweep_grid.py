@@ -5,9 +5,10 @@ each a number, an integer range ``a-b`` (every integer from a to b: seeds, gauge
 (n evenly spaced values from a to b, ends included), or a word for the word-valued axes
 (``cost``, ``velocity_estimator``). A point is one value per axis; the grid is every combination,
 ``sample=N`` draws N of them at random (seeded). ``settings_of`` turns a point into the
-``SimSettings`` of its float closed loop — starting, as ``flexlink sim`` does, from the shipped tuned
-settings of the nearest length unless ``untuned`` — and ``columns_of`` into its row's settings,
-named as the ``flexlink sim`` options.
+``SimSettings`` of its float closed loop — starting from the shipped tuned settings of its length
+unless ``untuned`` (``hil.core.tuning_table.with_tuned``: a length without an entry within 1 mm is
+refused; the EI and tip-mass factors keep the length's settings, a robustness study of them) — and
+``columns_of`` into its row's settings, named as the ``flexlink sim`` options.
 """
 
 from __future__ import annotations

@@ -15,7 +15,8 @@ from hil.rig.scenario import scenario_from_args
 from hil.studies.sweep_grid import settings_of
 
 ARM = BeamParams(length_m=0.4, tip_mass_kg=0.08, hub_friction_nms=0.001, gear_ratio=2.0, rotor_inertia_kgm2=1e-4)
-SCENARIO_VERBS = [["hil", "run"], ["plant"], ["controller", "--key-file", "KEY"], ["deploy", "check", "--drive", "odrive"],
+SCENARIO_VERBS = [["hil", "run"], ["plant"], ["plant", "--drive", "odrive"], ["plant", "--drive", "cia402"],
+                  ["controller", "--key-file", "KEY"], ["deploy", "check", "--drive", "odrive"],
                   ["deploy", "run", "--drive", "odrive"]]
 
 
@@ -81,7 +82,7 @@ def test_sweep_takes_the_beam(arm):
         1.2 * ARM.youngs_modulus_pa)
 
 
-@pytest.mark.parametrize("verb", SCENARIO_VERBS, ids=lambda v: " ".join(v[:2]))
+@pytest.mark.parametrize("verb", SCENARIO_VERBS, ids=lambda v: " ".join(v[:3]))
 def test_scenario_verbs_take_the_beam(verb, arm):
     args = _args(*verb, "--beam", arm)
     assert scenario_from_args(args, beam_from_args(args, args.length_m)).settings.plant.beam == ARM
@@ -105,7 +106,7 @@ def test_sweep_beam_with_a_length_axis_or_modes_is_refused(arm, capsys):
     _one_line_error(capsys, ["sweep", "--beam", arm], "--beam needs --untuned")
 
 
-@pytest.mark.parametrize("verb", SCENARIO_VERBS, ids=lambda v: " ".join(v[:2]))
+@pytest.mark.parametrize("verb", SCENARIO_VERBS, ids=lambda v: " ".join(v[:3]))
 def test_beam_with_a_scenario_beam_table_is_one_line_exit_2(verb, arm, key, capsys):
     _one_line_error(capsys, [*_with_key(verb, key), "--scenario", "nominal", "--beam", arm], "--beam is not allowed with a scenario "
                     "that has a [beam] table")
