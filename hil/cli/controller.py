@@ -11,19 +11,22 @@ from pathlib import Path
 from firmware_model.config import ControllerConfig
 from hil.can.fault_injection import SendPath
 from hil.cli._args import (
+    add_beam_argument,
     add_bus_arguments,
     add_key_argument,
+    add_settings_argument,
     check_out_file,
     key_from_args,
     open_bus_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.core.settings import prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.drives.profile import controller_link
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag, scaled_to_period
-from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import Scenario, add_scenario_arguments
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 
@@ -32,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink controller``."""
     add_bus_arguments(parser)
     add_scenario_arguments(parser)
+    add_beam_argument(parser)
+    add_settings_argument(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_key_argument(parser, "required (the node refuses to run without a key)")
     add_realtime_arguments(parser)
@@ -51,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     check_out_file(args.report, "--report")
     key = key_from_args(args)
     with validating():
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_cli(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
     node = ControllerNode(parts.controller, scenario.node_id, key=key, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
                           max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,

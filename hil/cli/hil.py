@@ -13,15 +13,18 @@ from pathlib import Path
 
 from hil.can.transport.bus_spec import check_multi_process
 from hil.cli._args import (
+    add_beam_argument,
     add_bus_arguments,
     add_key_argument,
     add_out_argument,
+    add_settings_argument,
     bus_spec_from_args,
     check_out_dir,
     check_out_file,
     key_file_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.core.display import absent, figure, seconds
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.report import build_report, write_report
@@ -30,7 +33,7 @@ from hil.rig.junit import write_junit
 from hil.rig.live import LiveStatus
 from hil.rig.rigs import AUTO, rig_channels
 from hil.rig.run import default_out_dir, run_hil
-from hil.rig.scenario import TIMING_MODES, add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import TIMING_MODES, add_scenario_arguments
 from hil.rig.suite import CaseResult, SuiteResult, check_parallel, collect, run_suite
 
 HELP = ("hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario; "
@@ -47,6 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser = actions.add_parser("run", help="run one HIL test", description=HELP)
     add_bus_arguments(run_parser)
     add_scenario_arguments(run_parser)
+    add_beam_argument(run_parser)
+    add_settings_argument(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     add_key_argument(run_parser, "without either the run makes a key of its own (0600 file in a 0700 temp dir, "
                                  "removed afterwards)")
@@ -89,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     the summary and the report of what ran, and exits 130.
     """
     with validating():
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_cli(args)
     spec = bus_spec_from_args(args)
     with validating():
         check_multi_process(spec, "hil run")

@@ -11,14 +11,17 @@ from pathlib import Path
 from hil.can.fault_injection import SendPath
 from hil.can.secoc import Key, generate_key
 from hil.cli._args import (
+    add_beam_argument,
     add_bus_arguments,
     add_key_argument,
+    add_settings_argument,
     check_out_file,
     key_file_from_args,
     key_from_args,
     open_bus_from_args,
     validating,
 )
+from hil.cli._tuning import scenario_from_cli
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
@@ -34,7 +37,7 @@ from hil.nodes.plant_node import (
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.step_log import StepLog, step_log_path
 from hil.nodes.timing import LatenessStats, StopFlag, scaled_to_period
-from hil.rig.scenario import add_scenario_arguments, scenario_from_args
+from hil.rig.scenario import add_scenario_arguments
 
 HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.nodes.plant_node)"
 EXIT_NO_CONTROLLER = 3
@@ -44,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink plant``."""
     add_bus_arguments(parser)
     add_scenario_arguments(parser)
+    add_beam_argument(parser)
+    add_settings_argument(parser)
     parser.add_argument("--watchdog-timeout-s", type=float,
                         help=f"torque watchdog [s of plant time] (default {WATCHDOG_TIMEOUT_S} at the 8 ms period, "
                              "scaled to the scenario's period)")
@@ -72,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the plant for the scenario's duration; exit 3 if the controller never reports RUN."""
     check_out_file(args.report, "--report")
     with validating():
-        scenario = scenario_from_args(args)
+        scenario = scenario_from_cli(args)
     key = _key(args, scenario.drive.profile)
     plant = Plant(scenario.settings.plant)
     watchdog_s = args.watchdog_timeout_s

@@ -12,18 +12,30 @@ from firmware_model.config import ControllerConfig
 from flexsim.integrate import IntegratorName
 from flexsim.model import FIDELITIES
 from flexsim.params import BeamParams
-from hil.cli._args import add_out_argument, check_out_dir, validating
+from hil.cli._args import (
+    add_beam_argument,
+    add_out_argument,
+    add_settings_argument,
+    beam_from_args,
+    check_out_dir,
+    settings_from_args,
+    validating,
+)
+from hil.cli._tuning import tuned_on_the_spot
+from hil.core.errors import ConfigError
 from hil.core.controllers import CONTROLLER_KINDS
 from hil.core.display import figure, seconds
 from hil.core.metrics import absent_reasons, reported_step
 from hil.core.plant import PlantConfig
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.core.settings import SimResult, SimSettings
+from hil.core.settings_file import ControllerSettings
 from hil.core.tuning_table import GAUGE_POSITIONS, with_tuned
 from hil.studies.simulate import simulate
 
 HELP = ("closed-loop simulation of the link under the ANN (fixed or float), the baseline or the full-state LQR; "
-        "the ANN starts from the shipped tuned settings of the nearest length (hil/core/tuned/tuned.json)")
+        "the ANN starts from --settings FILE, else the shipped tuned settings of the length (hil/core/tuned/tuned.json), "
+        "else settings tuned on the spot")
 
 INTEGRATORS: tuple[IntegratorName, ...] = ("rk4", "zoh")
 GAIN_ARGUMENTS = ("q", "r", "s", "learning_rate", "velocity_weight", "cost", "tip_blend", "strain_rate_weight", "c3b",
@@ -37,16 +49,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink sim``."""
     beam, cfg = BeamParams(), ControllerConfig
     plant = parser.add_argument_group("plant")
-    plant.add_argument("--length-m", type=float, default=beam.length_m, help=f"beam length [m] (default {beam.length_m})")
-    plant.add_argument("--hub-friction", type=float, default=beam.hub_friction_nms, metavar="NMS",
-                       help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms})")
-    plant.add_argument("--modal-damping", type=float, default=beam.modal_damping, metavar="Z",
-                       help=f"damping ratio of every flexible mode (default {beam.modal_damping})")
-    plant.add_argument("--modes", type=int, default=beam.n_modes, help=f"flexible modes of the model (default {beam.n_modes})")
+    plant.add_argument("--length-m", type=float, help=f"beam length [m] (default {beam.length_m})")
+    add_beam_argument(plant)
+    add_settings_argument(plant)
+    plant.add_argument("--hub-friction", type=float, metavar="NMS",
+                       help=f"viscous hub friction [N*m*s/rad] (default {beam.hub_friction_nms}, or the beam file's)")
+    plant.add_argument("--modal-damping", type=float, metavar="Z",
+                       help=f"damping ratio of every flexible mode (default {beam.modal_damping}, or the beam file's)")
+    plant.add_argument("--modes", type=int,
+                       help=f"flexible modes of the model (default {beam.n_modes}, or the beam file's)")
     plant.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="model fidelity (default exact)")
     plant.add_argument("--integrator", choices=INTEGRATORS, default="rk4", help="rk4 (paper) or zoh (exact); default rk4")
-    plant.add_argument("--torque-limit-nm", type=float, default=PlantConfig.torque_limit_nm,
-                       help=f"actuator torque limit [N*m] (default {PlantConfig.torque_limit_nm})")
+    plant.add_argument("--torque-limit-nm", type=float,
+                       help=f"actuator torque limit [N*m] (default {PlantConfig.torque_limit_nm}, or the settings file's)")
     plant.add_argument("--realistic-sensors", action="store_true", help="strain noise and offset, actuator lag")
     plant.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     control = parser.add_argument_group("controller")
@@ -63,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     control.add_argument("--velocity-estimator", choices=("observer", "tustin", "filtered"), help="hub-velocity estimator")
     control.add_argument("--gauges", type=int, choices=sorted(GAUGE_POSITIONS), help="strain gauges (default: tuned)")
     control.add_argument("--untuned", action="store_true",
-                         help="ControllerConfig defaults instead of the shipped tuned settings for the nearest length")
+                         help="ControllerConfig defaults instead of the shipped (or on-the-spot) tuned settings")
     control.add_argument("--weights", metavar="NPZ", help="initial network weights (Weights.save file)")
     run = parser.add_argument_group("run")
     run.add_argument("--reference", help="step:A, square:A:P or file:CSV (default square:0.5:20 up to 1.4 m, "
@@ -74,14 +89,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--progress", action="store_true", help="always show the progress bar (default: on a TTY, after 2 s)")
 
 
+BEAM_ARGUMENTS = {"hub_friction": "hub_friction_nms", "modal_damping": "modal_damping"}
+"""Arguments that set a ``BeamParams`` field when given (over the beam file's or the default)."""
+
+
+def beam_of(args: argparse.Namespace, settings: ControllerSettings | None = None) -> BeamParams:
+    """The beam: ``settings``', ``--beam`` or the built-in beam of ``--length-m``, with ``--modes`` and
+    ``BEAM_ARGUMENTS`` on top."""
+    beam = settings.beam if settings is not None else beam_from_args(args, args.length_m)
+    if beam is None:
+        beam = BeamParams() if args.length_m is None else BeamParams(length_m=args.length_m)
+    if args.modes is not None:
+        beam = beam.with_modes(args.modes)
+    return dataclasses.replace(beam, **{field: getattr(args, name) for name, field in BEAM_ARGUMENTS.items()
+                                        if getattr(args, name) is not None})
+
+
+def given_beam(args: argparse.Namespace) -> str:
+    """How the arguments name the beam, as ``flexlink tune`` takes it (``--beam FILE`` / ``--length-m L``)."""
+    if args.beam is not None:
+        return f"--beam {args.beam}"
+    return f"--length-m {BeamParams().length_m if args.length_m is None else args.length_m:g}"
+
+
 def settings_from(args: argparse.Namespace) -> SimSettings:
-    """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one)."""
-    beam = BeamParams(length_m=args.length_m, hub_friction_nms=args.hub_friction, modal_damping=args.modal_damping,
-                      n_modes=args.modes)
-    plant = PlantConfig(beam=beam, fidelity=args.fidelity, integrator=args.integrator,
-                        torque_limit_nm=args.torque_limit_nm, realistic_sensors=args.realistic_sensors, seed=args.seed)
+    """The ``SimSettings`` the arguments ask for (``ValueError`` names a bad one); with ``--settings`` its plant,
+    gauges, torque limit, ``ControllerConfig`` fields and weights, each explicit option on top."""
+    settings = settings_from_args(args, args.length_m)
+    plant_fields = {"fidelity": args.fidelity, "integrator": args.integrator, "realistic_sensors": args.realistic_sensors,
+                    "seed": args.seed}
     gains = {name: getattr(args, name) for name in GAIN_ARGUMENTS if getattr(args, name) is not None}
-    if not args.untuned:
+    if args.torque_limit_nm is not None:
+        plant_fields["torque_limit_nm"] = args.torque_limit_nm
+    if settings is not None:
+        for option, given in (("--untuned", args.untuned), ("--gauges", args.gauges is not None)):
+            if given:
+                raise ConfigError(f"--settings and {option} are exclusive: the settings file gives the controller "
+                                  "settings and the gauges")
+        plant = dataclasses.replace(settings.plant_config(**plant_fields), beam=beam_of(args, settings))
+        return SimSettings(plant=plant, controller=args.controller, controller_settings=settings.controller_settings()
+                           | gains, reference=args.reference, duration_s=args.duration_s,
+                           weights_path=args.weights or settings.weights_path)
+    plant = PlantConfig(beam=beam_of(args), **plant_fields)
+    on_the_spot = None if args.untuned else tuned_on_the_spot(plant.beam, given_beam(args), args.gauges)
+    if on_the_spot is not None:
+        plant = dataclasses.replace(plant, gauge_xi=on_the_spot.gauge_xi)
+        gains = on_the_spot.controller_settings() | gains
+    elif not args.untuned:
         plant, gains, _ = with_tuned(plant, gains, args.gauges)
     elif args.gauges is not None:
         plant = dataclasses.replace(plant, gauge_xi=GAUGE_POSITIONS[args.gauges])

@@ -5,22 +5,27 @@ from __future__ import annotations
 import argparse
 import json
 
-from hil.cli._args import add_out_argument, check_out_dir, validating
+from flexsim.params import BeamParams
+from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_out_dir, validating
+from hil.core.errors import ConfigError, RunFailed
 from hil.core.jsonvalue import to_json_value
+from hil.core.settings_file import SETTINGS_NAME, dump_settings
 from hil.core.tuning_table import GAUGE_POSITIONS, TUNED_PATH, write_entry
-from hil.studies.tune import MAX_RADIUS, MIN_DAMPING, TuneResult, tune_length
+from hil.studies.tune import LENGTH_RANGE_M, MAX_RADIUS, MIN_DAMPING, TuneResult, tune_beam
 
-HELP = "tune the cost weights (fixed-point law margins) and the learning rate (learning runs) for one length"
+HELP = "tune the cost weights (fixed-point law margins) and the learning rate (learning runs) for one beam"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink tune``."""
-    parser.add_argument("--length-m", type=float, required=True, help="beam length [m]")
+    parser.add_argument("--length-m", type=float, help=f"beam length [m] of the built-in beam, {LENGTH_RANGE_M[0]:g}.."
+                        f"{LENGTH_RANGE_M[1]:g} (this or --beam)")
+    add_beam_argument(parser)
     parser.add_argument("--gauges", type=int, choices=sorted(GAUGE_POSITIONS),
                         help="strain gauges (default: try 1 and 2, keep 2 only if it settles >= 10 %% faster)")
     parser.add_argument("--no-verify", action="store_true", help="skip the learning-rate verification runs")
     parser.add_argument("--json", action="store_true", help="print the tuned entry as one JSON object")
-    add_out_argument(parser, "write DIR/tuned.json (a one-entry table)")
+    add_out_argument(parser, f"write DIR/{SETTINGS_NAME}: the settings file every verb takes as --settings")
     parser.add_argument("--ship", action="store_true", help=f"insert the entry into the shipped table {TUNED_PATH}")
 
 
@@ -46,15 +51,42 @@ def summary(result: TuneResult) -> str:
     return "\n".join(lines)
 
 
-def run(args: argparse.Namespace) -> int:
-    """Tune, print, optionally write the entry."""
-    check_out_dir(args.out)
+def beam_of(args: argparse.Namespace) -> BeamParams:
+    """The beam to tune: ``--beam`` or the built-in beam of ``--length-m`` (one of them is needed)."""
+    beam = beam_from_args(args, args.length_m)
+    if beam is not None:
+        if args.ship:
+            raise ConfigError("--ship is for the built-in beam (--length-m); a beam file's settings go to --out DIR")
+        return beam
+    if args.length_m is None:
+        raise ConfigError("give the beam: --length-m L (the built-in beam) or --beam FILE.toml")
     with validating():
-        result = tune_length(args.length_m, args.gauges, verify=not args.no_verify)
+        return BeamParams(length_m=args.length_m)
+
+
+def command(args: argparse.Namespace) -> str:
+    """What was tuned, for the settings file's header: the beam file or the length, and the gauges."""
+    beam = f"--beam {args.beam}" if args.beam is not None else f"--length-m {args.length_m:g}"
+    gauges = "" if args.gauges is None else f" --gauges {args.gauges}"
+    return f"{beam}{gauges}{' --no-verify' if args.no_verify else ''}"
+
+
+def run(args: argparse.Namespace) -> int:
+    """Tune, print, optionally write the settings file (and the shipped entry); exit 1 when the tune failed
+    (margins not met, or the fixed-point verification did not converge), 2 for a length outside the tuner's range."""
+    check_out_dir(args.out)
+    beam = beam_of(args)
+    with validating():
+        result = tune_beam(beam, args.gauges, verify=not args.no_verify)
     entry = to_json_value(result.entry())
     print(json.dumps(entry) if args.json else summary(result))
+    if not result.succeeded:
+        what = "its margins are not met" if not result.best.meets_margins else "the fixed-point run did not converge"
+        raise RunFailed(f"tuning failed: {what}; nothing written")
     if args.out is not None:
-        path = write_entry(entry, args.out / "tuned.json")
+        args.out.mkdir(parents=True, exist_ok=True)
+        path = dump_settings(result.controller_settings(), args.out / SETTINGS_NAME,
+                             comment=f"flexlink tune: {command(args)}")
         if not args.json:
             print(f"wrote {path}")
     if args.ship:

@@ -8,4 +8,5 @@ Imports no other room of ``hil``.
 """
 
 __all__ = ["baseline_design", "configure", "controllers", "display", "errors", "jsonvalue", "lqr", "metrics",
-           "plant", "plots", "progress", "reference", "settings", "trajectory", "tuning_table", "typecheck"]
+           "plant", "plots", "progress", "reference", "settings", "settings_file", "trajectory",
+           "tuning_table", "typecheck"]

@@ -10,11 +10,12 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     timing = "realtime"               # realtime | lockstep
     node_id = 0
     [drive]                           # profile = "flexlink" | "odrive" | "cia402", node_id, fault_at_s (hil.nodes.drives.profile)
-    tuned = true                      # start from hil/core/tuned/tuned.json for the nearest length
-                                      #   ([controller_settings] and [plant] gauge_xi override it)
+    tuned = true                      # start from hil/core/tuned/tuned.json for the beam's length (an entry
+                                      #   within 1 mm; the CLI tunes a beam without one on the spot;
+                                      #   [controller_settings] and [plant] gauge_xi override it)
     recover = false                   # true: the host answers a FAULT with reset + enable (resyncs the loop)
     bitrate_bps = 500000              # the CAN bus the run stands for; its load is checked (<= 60 %)
-    [beam]                            # flexsim.params.BeamParams fields, e.g. length_m = 0.4
+    [beam]                            # a beam file's keys (flexsim.beam_file: BeamParams fields), e.g. length_m = 0.4
     [plant]                           # scalar hil.core.plant.PlantConfig fields (integrator, seed, ...)
     [controller_settings]             # ControllerConfig fields (q, r, s, learning_rate, ...)
     [pass]                            # PassCriteria fields
@@ -70,12 +71,14 @@ from typing import Any
 from firmware_model.baseline import COST_PARAMETERS
 from firmware_model.config import RUNTIME_PARAMETERS, ControllerConfig
 from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
+from flexsim.beam_file import beam_from_table, beam_table
 from flexsim.params import BeamParams
 from hil.can.contract import PARAM_NAMES, PARAM_SCALE
 from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
+from hil.core.settings_file import ControllerSettings, controller_settings_of
 from hil.nodes.drives.base import PROFILES
 from hil.nodes.drives.profile import DriveSettings, drive_settings
 from hil.core.tuning_table import with_tuned
@@ -243,9 +246,18 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
                    reference: str | None = None, duration_s: float | None = None,
                    timing: str | None = None, period_s: float | None = None,
                    bitrate_bps: int | None = None, drive: str | None = None,
-                   node_id: int | None = None) -> dict[str, Any]:
-    """A copy of scenario ``data`` with the command-line settings that are not None applied."""
+                   node_id: int | None = None, beam: BeamParams | None = None,
+                   settings: ControllerSettings | None = None) -> dict[str, Any]:
+    """A copy of scenario ``data`` with the command-line settings that are not None applied; ``beam`` (a beam
+    file's) becomes the ``[beam]`` table, refused when the scenario has one; ``settings`` (a settings file's, see
+    ``with_settings``) replace the tuned table."""
     data = json.loads(json.dumps(data))
+    if beam is not None:
+        if "beam" in data:
+            raise ValueError("--beam is not allowed with a scenario that has a [beam] table; use one of them")
+        data["beam"] = beam_table(beam)
+    if settings is not None:
+        data = with_settings(data, settings)
     top = {"controller": controller, "reference": reference, "duration_s": duration_s, "timing": timing,
            "bitrate_bps": bitrate_bps}
     data.update({k: v for k, v in top.items() if v is not None})
@@ -260,6 +272,29 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
             data["node_id"] = node_id
         else:
             data["drive"]["node_id"] = node_id
+    return data
+
+
+def with_settings(data: dict[str, Any], settings: ControllerSettings) -> dict[str, Any]:
+    """Scenario ``data`` run with a settings file (``hil.core.settings_file``): its beam as ``[beam]`` (refused when
+    the scenario has one), its torque limit as a ``[plant]`` default, and its controller (``with_controller``)."""
+    if "beam" in data:
+        raise ValueError("--settings is not allowed with a scenario that has a [beam] table; the settings file gives "
+                         "the beam")
+    data["beam"] = beam_table(settings.beam)
+    data.setdefault("plant", {}).setdefault("torque_limit_nm", settings.torque_limit_nm)
+    return with_controller(data, settings)
+
+
+def with_controller(data: dict[str, Any], settings: ControllerSettings) -> dict[str, Any]:
+    """Scenario ``data`` with the controller of ``settings`` instead of the tuned table: its gauges as a ``[plant]``
+    default, its ``ControllerConfig`` fields under the scenario's own ``[controller_settings]``, its weights unless
+    the scenario names some, and ``tuned = false``."""
+    data.setdefault("plant", {}).setdefault("gauge_xi", list(settings.gauge_xi))
+    data["controller_settings"] = settings.controller | data.get("controller_settings", {})
+    data["tuned"] = False
+    if settings.weights_path is not None:
+        data.setdefault("weights_path", settings.weights_path)
     return data
 
 
@@ -280,7 +315,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
                           [f for f in faults if isinstance(f[1], Fault)])
     controller_settings = check_table("scenario controller_settings", data.get("controller_settings", {}))
     check_types("scenario controller_settings", ControllerConfig, controller_settings)
-    controller_settings = dict(controller_settings)
+    controller_settings = controller_settings_of(controller_settings)
     tuned = data.get("tuned", True)
     if not isinstance(tuned, bool):
         raise ValueError(f"scenario tuned = {tuned!r} is not allowed; choose true or false")
@@ -370,16 +405,12 @@ def _drive(table: dict[str, Any]) -> DriveSettings:
 
 
 def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]]) -> PlantConfig:
-    beam_fields = {f.name for f in dataclasses.fields(BeamParams)}
     plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
-    _check_keys("beam", beam, beam_fields)
     _check_keys("plant", plant, plant_fields)
-    check_types("scenario beam", BeamParams, beam)
     check_types("scenario plant", PlantConfig, plant)
-    beam_values = {k: tuple(v) if isinstance(v, list) else v for k, v in beam.items()}
     plant_values = {k: tuple(v) if isinstance(v, list) else v for k, v in plant.items()}
     return PlantConfig(
-        beam=BeamParams(**beam_values),
+        beam=beam_from_table(beam, "scenario [beam]"),
         encoder_faults=tuple(f for target, f in faults if target == "encoder"),
         strain_faults=tuple(f for target, f in faults if target == "strain"),
         actuator_faults=tuple(f for target, f in faults if target == "actuator"),
@@ -506,12 +537,20 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
                         "arm's node id 0..7")
 
 
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides."""
-    overrides = {"length_m": args.length_m, "controller": args.controller, "reference": args.reference,
-                 "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
+def scenario_from_args(args: argparse.Namespace, beam: BeamParams | None = None,
+                       settings: ControllerSettings | None = None) -> Scenario:
+    """The scenario named by ``args.scenario`` (or the defaults) with the command-line overrides, ``beam``
+    (``--beam``'s) and ``settings`` (``--settings``'), both checked by the caller."""
+    return scenario_from_dict(scenario_data_from_args(args, beam, settings))
+
+
+def scenario_data_from_args(args: argparse.Namespace, beam: BeamParams | None = None,
+                            settings: ControllerSettings | None = None) -> dict[str, Any]:
+    """The plain-dict scenario of ``scenario_from_args``, before it is built and checked."""
+    overrides = {"beam": beam, "settings": settings, "length_m": args.length_m, "controller": args.controller,
+                 "reference": args.reference, "duration_s": args.duration_s, "timing": args.timing, "period_s": args.period_s,
                  "bitrate_bps": getattr(args, "bitrate", None), "drive": args.drive, "node_id": args.node_id}
     if args.scenario is None:
-        return scenario_from_dict(with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides))
+        return with_overrides({"name": "cli", "duration_s": DEFAULT_DURATION_S}, **overrides)
     path = Path(args.scenario)
-    return load_scenario(path if path.suffix else builtin_scenario(args.scenario), **overrides)
+    return with_overrides(read_scenario_file(path if path.suffix else builtin_scenario(args.scenario)), **overrides)

@@ -5,9 +5,10 @@ each a number, an integer range ``a-b`` (every integer from a to b: seeds, gauge
 (n evenly spaced values from a to b, ends included), or a word for the word-valued axes
 (``cost``, ``velocity_estimator``). A point is one value per axis; the grid is every combination,
 ``sample=N`` draws N of them at random (seeded). ``settings_of`` turns a point into the
-``SimSettings`` of its float closed loop — starting, as ``flexlink sim`` does, from the shipped tuned
-settings of the nearest length unless ``untuned`` — and ``columns_of`` into its row's settings,
-named as the ``flexlink sim`` options.
+``SimSettings`` of its float closed loop — starting from the shipped tuned settings of its length
+unless ``untuned`` (``hil.core.tuning_table.with_tuned``: a length without an entry within 1 mm is
+refused; the EI and tip-mass factors keep the length's settings, a robustness study of them) — and
+``columns_of`` into its row's settings, named as the ``flexlink sim`` options.
 """
 
 from __future__ import annotations
@@ -202,10 +203,13 @@ def points(spec: SweepSpec) -> Iterator[dict[str, Any]]:
 
 
 def settings_of(point: dict[str, Any], options: dict[str, Any]) -> SimSettings:
-    """The float closed loop of ``point`` with the shared ``options`` (``ValueError`` names a bad setting)."""
+    """The float closed loop of ``point`` with the shared ``options`` (``ValueError`` names a bad setting);
+    ``options["beam"]``, a ``BeamParams`` (``flexlink sweep --beam``), replaces the built-in beam and its
+    ``modes`` / ``hub_friction`` (the length and damping axes still apply when given)."""
     value = {name: point.get(name, axis.default) for name, axis in AXES.items()}
-    beam = BeamParams(length_m=value["length_m"], hub_friction_nms=options["hub_friction"],
-                      modal_damping=value["modal_damping"], n_modes=options["modes"])
+    base = options.get("beam") or BeamParams(hub_friction_nms=options["hub_friction"], n_modes=options["modes"])
+    beam = dataclasses.replace(base, length_m=point.get("length_m", base.length_m),
+                               modal_damping=point.get("modal_damping", base.modal_damping))
     beam = dataclasses.replace(beam, youngs_modulus_pa=beam.youngs_modulus_pa * value["ei_factor"],
                                tip_mass_kg=beam.tip_mass_kg * value["tip_mass_factor"])
     plant = PlantConfig(beam=beam, fidelity=options["fidelity"], integrator=options["integrator"],
