@@ -47,9 +47,11 @@ import gc
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -242,6 +244,29 @@ def run_config_of(scenario: Scenario) -> dict[str, Any]:
     }
 
 
+class _SigintFlag:
+    """Ctrl-C (SIGINT) as a flag the tap loop reads between frames, so that it never lands inside an
+    MCAP write: a ``KeyboardInterrupt`` raised in the middle of a record left half of it in the
+    chunk, and the file's later records could not be parsed (a garbage channel id). Only in the
+    main thread, where Python delivers signals; elsewhere SIGINT keeps its own handler."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _SigintFlag:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+
 def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
          on_progress: Callable[[LiveStatus], None] | None) -> dict[str, Any]:
     """Log every frame until the plant process ends (or Ctrl-C), handing each to the ``host``."""
@@ -251,32 +276,39 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
                                   else duration_s + REALTIME_SLACK_S)
     deadline = time.monotonic() + budget_s
     live = LiveStatus(duration_s, scenario.settings.plant.period_s, host.ids["PlantTruthAngles"])
-    next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
-    next_batch_s = time.monotonic() + STEPS_BATCH_S
-    interrupted = False
-    try:
-        while nodes.processes["plant"].poll() is None and time.monotonic() < deadline:
-            if nodes.processes["controller"].poll() is not None:
-                break
-            host.poll()
-            frame = bus.recv(timeout=0.05)
-            if frame is not None:
-                frames.add(frame, host.direction(frame))
-                host.on_frame(frame)
-                live.on_frame(frame)
-            frames.decode_pending(DECODE_SLICE_S)
-            frames.log_steps(STEP_SLICE_ROWS)
-            if time.monotonic() >= next_batch_s:
-                next_batch_s = time.monotonic() + STEPS_BATCH_S
-                frames.read_new_steps()
-            if on_progress is not None and time.monotonic() >= next_report_s:
-                next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
-                on_progress(live)
-        drain(frames, bus, host)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        frames.decode_all()
+    with _SigintFlag() as sigint:
+        try:
+            interrupted = _follow(frames, bus, host, nodes, on_progress, live, deadline, sigint)
+        finally:
+            frames.decode_all()
     return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
             "parameters": host.parameters(), "interrupted": interrupted, "recoveries": host.recoveries,
             "mode_commands": host.mode_commands(), "answered_states": frames.states.changes}
+
+
+def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
+            on_progress: Callable[[LiveStatus], None] | None, live: LiveStatus, deadline: float,
+            sigint: _SigintFlag) -> bool:
+    """The tap loop until the plant process ends, the wall budget runs out or Ctrl-C; True on Ctrl-C."""
+    next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
+    next_batch_s = time.monotonic() + STEPS_BATCH_S
+    while nodes.processes["plant"].poll() is None and time.monotonic() < deadline and not sigint.requested:
+        if nodes.processes["controller"].poll() is not None:
+            break
+        host.poll()
+        frame = bus.recv(timeout=0.05)
+        if frame is not None:
+            frames.add(frame, host.direction(frame))
+            host.on_frame(frame)
+            live.on_frame(frame)
+        frames.decode_pending(DECODE_SLICE_S)
+        frames.log_steps(STEP_SLICE_ROWS)
+        if time.monotonic() >= next_batch_s:
+            next_batch_s = time.monotonic() + STEPS_BATCH_S
+            frames.read_new_steps()
+        if on_progress is not None and time.monotonic() >= next_report_s:
+            next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
+            on_progress(live)
+    if not sigint.requested:
+        drain(frames, bus, host)
+    return sigint.requested

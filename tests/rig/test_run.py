@@ -329,3 +329,18 @@ def test_one_clock_for_all_topics_of_a_sample(tmp_path):
     timing = {m.data["sample"]: m.log_time_ns for m in run.messages["/timing"]}
     truth = {m.data["sample"]: m.log_time_ns for m in run.messages["/plant/truth"]}
     assert timing == truth
+
+
+def test_ctrl_c_in_the_tap_is_a_flag_read_between_frames_never_an_exception_inside_a_write():
+    """A KeyboardInterrupt raised inside an MCAP write left half a record in the chunk (the killed
+    file then held a garbage channel id); inside the tap, SIGINT only sets a flag."""
+    import os
+    import signal
+
+    from hil.rig.run import _SigintFlag
+
+    before = signal.getsignal(signal.SIGINT)
+    with _SigintFlag() as sigint:
+        os.kill(os.getpid(), signal.SIGINT)
+        assert sigint.requested
+    assert signal.getsignal(signal.SIGINT) is before
