@@ -8,6 +8,7 @@ import argparse
 import json
 import sys
 import tempfile
+from contextlib import ExitStack, closing
 from datetime import datetime
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from hil.logs.report import build_report, write_report
 from hil.rig.html_report import write_html
 from hil.rig.junit import write_junit
 from hil.rig.live import LiveStatus
+from hil.rig.live_server import DEFAULT_LIVE_ADDRESS, LiveServer, parse_live_address
 from hil.rig.rigs import AUTO, rig_channels
 from hil.rig.run import default_out_dir, run_hil
 from hil.rig.scenario import TIMING_MODES, add_scenario_arguments
@@ -58,6 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     run_parser.add_argument("--progress", action="store_true",
                             help="always show the live status line on stderr (default: on a terminal)")
+    run_parser.add_argument("--live", nargs="?", const=DEFAULT_LIVE_ADDRESS, metavar="HOST:PORT",
+                            help="serve the run live to Foxglove over its WebSocket protocol, same topics as the "
+                                 f"MCAP (default {DEFAULT_LIVE_ADDRESS}; port 0: any free port)")
     add_suite_arguments(actions.add_parser("suite", help=SUITE_HELP, description=SUITE_HELP, epilog=SUITE_EPILOG))
 
 
@@ -101,8 +106,15 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else default_out_dir(scenario.name)
     check_out_dir(out)
     key_file = key_file_from_args(args)
+    with validating():
+        live_address = None if args.live is None else parse_live_address(args.live)
     show = args.progress or sys.stderr.isatty()
-    result = run_hil(scenario, spec, out, _draw if show else None, key_file)
+    with ExitStack() as stack:
+        live = None if live_address is None else stack.enter_context(closing(LiveServer(*live_address)))
+        if live is not None:
+            print(f"flexlink hil: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
+                  file=sys.stderr)
+        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live)
     if show:
         print(file=sys.stderr)
     summary = result.summary

@@ -76,6 +76,7 @@ from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_p
 from hil.nodes.step_log import step_log_path
 from hil.rig.host import Host
 from hil.rig.live import PROGRESS_INTERVAL_S, LiveStatus
+from hil.rig.live_server import LiveRunLog, LiveServer
 from hil.rig.scenario import Scenario
 from hil.rig.summary import summarise
 from hil.rig.tap import TapLog, drain, enlarge_receive_buffer
@@ -103,12 +104,14 @@ class RunResult:
 
 
 def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | None = None,
-            on_progress: Callable[[LiveStatus], None] | None = None, key_file: Path | None = None) -> RunResult:
+            on_progress: Callable[[LiveStatus], None] | None = None, key_file: Path | None = None,
+            live: LiveServer | None = None) -> RunResult:
     """Run ``scenario`` as a HIL test on ``bus`` (a ``BusSpec`` or a channel name; see the module docstring).
 
     A bus option that names no usable bus is a ``ValueError``; a bus that does not open a ``BusError``.
     on_progress: called with the tap's ``LiveStatus`` about every ``PROGRESS_INTERVAL_S``.
     key_file: the deployment's SecOC key (``flexlink keygen``); None: a key of this run only (``ephemeral_key``).
+    live: also serve the log's topics on this Foxglove WebSocket server while the run goes on (closed with the log).
     """
     spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
     check_multi_process(spec, "hil run")
@@ -131,7 +134,8 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         stack.callback(host_bus.shutdown)
         scenario_path = out_dir / "scenario.json"
         scenario_path.write_text(json.dumps(scenario.data, indent=1))
-        log = stack.enter_context(RunLog(out_dir / "run.mcap"))
+        mcap_path = out_dir / "run.mcap"
+        log = stack.enter_context(RunLog(mcap_path) if live is None else LiveRunLog(mcap_path, live))
         stack.enter_context(sigterm_as_exit())
         log.add_metadata("run_config", run_config | {"transport": transport, "interface": spec.interface,
                                                      "channel": spec.channel, "bitrate": spec.bitrate})

@@ -41,3 +41,20 @@ def test_bus_errors_are_one_line(tmp_path, capsys):
         assert main(["hil", "run", "--interface", "socketcan", "--channel", "vcan0", "--out", str(tmp_path)]) == 1
         err = capsys.readouterr().err.strip()
         assert "SocketCAN is not available on this kernel" in err and "\n" not in err
+
+
+def test_a_bad_live_address_stops_before_anything_runs(tmp_path, capsys):
+    code = main(["hil", "run", "--live", "localhost", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and "--live 'localhost' is not allowed" in err and "\n" not in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_live_run_says_where_it_serves_and_still_writes_the_mcap(tmp_path, capsys):
+    code = main(["hil", "run", "--timing", "lockstep", "--duration-s", "1", "--live", "127.0.0.1:0",
+                 "--out", str(tmp_path / "run"), "--json"])
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert code == (0 if summary["passed"] else 1)
+    assert "flexlink hil: live view on ws://127.0.0.1:" in captured.err
+    assert read_run(summary["mcap"]).complete
