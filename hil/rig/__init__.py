@@ -6,4 +6,4 @@ Uses ``hil.can``, ``hil.core``, ``hil.nodes`` and ``hil.logs``.
 """
 
 __all__ = ["busload", "criteria", "deploy", "host", "html_report", "junit", "live", "live_server",
-           "preflight", "rigs", "rogue", "run", "scenario", "suite", "summary", "tap"]
+           "preflight", "pytest_plugin", "rigs", "rogue", "run", "scenario", "suite", "summary", "tap"]
