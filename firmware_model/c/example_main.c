@@ -103,6 +103,10 @@ static void send_torque_frame(const flexctl_command_t *cmd)
     frame.fault_code = status.fault_code;
     frame.learning_enabled = status.learning_enabled;
     frame.torque_saturated = 0u;
+    /* Protocol version 4 (docs/safety.md): the stop the drive executes on its own encoder when the
+       controller is not in RUN -- SS2, brake to standstill and hold -- instead of a coast at zero torque. */
+    frame.stop_request = (cmd->state == (uint8_t)FLEXCTL_STATE_RUN) ? FLEXLINK_CAN_TORQUE_COMMAND_STOP_REQUEST_NONE_CHOICE
+                                                                    : FLEXLINK_CAN_TORQUE_COMMAND_STOP_REQUEST_SS2_CHOICE;
     if (flexlink_can_torque_command_pack(data, &frame, sizeof data) == 8) {
         flexlink_e2e_protect((uint16_t)TORQUE_COMMAND_ID, data, tx_counter);
         (void)hal_can_send(TORQUE_COMMAND_ID, data);

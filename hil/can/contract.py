@@ -33,6 +33,9 @@ NodeState = IntEnum("NodeState", _choices("HeartbeatController", "node_state"))
 FaultCode = IntEnum("FaultCode", _choices("TorqueCommand", "fault_code"))
 """TorqueCommand/TelemetryStatus ``fault_code``: NONE, SENSOR_TIMEOUT, WEIGHT_CHECKSUM, NUMERIC, ENVELOPE."""
 
+StopRequest = IntEnum("StopRequest", _choices("TorqueCommand", "stop_request"))
+"""TorqueCommand ``stop_request``: NONE, STO, SS1, SS2 (the values of ``flexsim.stop_functions.StopFunction``)."""
+
 HEARTBEAT_PERIOD_S: float = message("HeartbeatController").cycle_time / 1e3
 """HeartbeatController and HeartbeatPlant period [s] (the DBC's GenMsgCycleTime, 100 ms)."""
 
@@ -48,4 +51,4 @@ PARAM_SCALE: float = message("ParamCommand").get_signal_by_name("param_value").s
 """Physical parameter value = raw ``param_value`` * PARAM_SCALE (the DBC's factor, 1e-6)."""
 
 __all__ = ["AckRequest", "AckResult", "FaultCode", "HEARTBEAT_PERIOD_S", "ModeCode", "NodeState", "PARAM_NAMES",
-           "PARAM_SCALE", "SYNC_COUNTER_MODULUS"]
+           "PARAM_SCALE", "SYNC_COUNTER_MODULUS", "StopRequest"]

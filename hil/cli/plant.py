@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             else:
                 lateness = run_realtime(node, bus, path, steps, stop)
             loop_end_s = time.monotonic()
+            node.finish_run()  # the end-of-run stop on the plant's encoder (its figures in the report)
         finally:
             node.log.close()
             if args.report is not None:

@@ -4,4 +4,4 @@ Each node is a pure core (frames in, frames out, time passed in) plus one I/O lo
 ``hil.can`` and ``hil.core`` only.
 """
 
-__all__ = ["controller_node", "drives", "fuzz", "plant_node", "realtime", "step_log", "timing"]
+__all__ = ["controller_node", "drives", "fuzz", "plant_node", "realtime", "safe_stop", "step_log", "timing"]

@@ -36,7 +36,10 @@ ignored: the controller never reads plant truth. ``now_s`` is on the clock of th
 
 Enable/disable also enable/disable the drive; a drive-reported fault in RUN disables the
 controller (``drive_faults``), and a controller FAULT (the sensor timeout, an untrusted sample)
-disables the drive. In a lock-step run the wall time between samples means nothing, so the node
+disables the drive. Every TorqueCommand carries the stop the drive is to execute (protocol version 4,
+``stop_request_of``: NONE in RUN, ``STOP_REQUEST`` = SS2 otherwise, ``docs/safety.md``); in the flexlink
+profile a disable or a fault sends one at once (``_stop_frames``). In a lock-step run the wall time
+between samples means nothing, so the node
 is built with ``LOCKSTEP_SENSOR_TIMEOUT_S`` (only a stalled plant trips it there).
 """
 
@@ -59,6 +62,7 @@ from hil.can.contract import (
     FaultCode,
     ModeCode,
     NodeState,
+    StopRequest,
 )
 from hil.can.fault_injection import SendPath
 from hil.can.protocol import (
@@ -87,9 +91,18 @@ LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
+STOP_REQUEST = StopRequest.SS2
+"""The stop the controller asks of the drive in every state but RUN (protocol version 4, ``docs/safety.md``):
+SS2, brake to standstill on the drive's encoder and hold; SS1's torque off after standstill lets the ringing,
+frictionless arm drift away."""
 TELEMETRY_DEFER_MAX_S = 0.0005
 TELEMETRY_MIN_PERIOD_S = 0.008
 """Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
+
+
+def stop_request_of(state: ControllerState) -> StopRequest:
+    """TorqueCommand ``stop_request`` for a controller in ``state``: NONE in RUN, ``STOP_REQUEST`` otherwise."""
+    return StopRequest.NONE if state == ControllerState.RUN else STOP_REQUEST
 
 
 def telemetry_decimation(period_s: float) -> int:
@@ -147,6 +160,7 @@ class ControllerNode:
         self.learning_enabled = bool(config.learning_enabled)
         self.setpoint_counts = 0
         self.last_encoder_counts: int | None = None
+        self._last_sample_counter = 0
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._pending_telemetry: tuple[int, int, float] | None = None
@@ -188,7 +202,16 @@ class ControllerNode:
             return []
         self.controller.on_sensor_timeout()
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
-        return self.drive.disable_frames(now_s)
+        return self._stop_frames(now_s)
+
+    def _stop_frames(self, now_s: float) -> list[can.Message]:
+        """The drive's disable frames and, where the TorqueCommand is the drive's command, one at once that carries
+        the stop request of the controller's state (``stop_request_of``) and answers the last sample again."""
+        frames = self.drive.disable_frames(now_s)
+        if self.drive.stops_by_torque_command:
+            state = ControllerState(int(self.controller.telemetry()["state"]))
+            frames.append(self._torque_frame(Command(0, state), self._last_sample_counter, now_s))
+        return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
         if self.drive.fault is None or self.state != ControllerState.RUN:
@@ -196,7 +219,7 @@ class ControllerNode:
         self.controller.disable()
         self.stats.drive_faults += 1
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
-        return self.drive.disable_frames(now_s)
+        return self._stop_frames(now_s)
 
     def _on_secured(self, frame: DecodedFrame, now_s: float) -> list[can.Message]:
         """A host command: it waits for its authenticator."""
@@ -228,7 +251,7 @@ class ControllerNode:
             drive_frames = self.drive.enable_frames(now_s)
         elif command == ModeCode.DISABLE:
             controller.disable()
-            drive_frames = self.drive.disable_frames(now_s)
+            drive_frames = self._stop_frames(now_s)
         elif command in (ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF):
             self.learning_enabled = command == ModeCode.LEARNING_ON
             controller.set_learning(self.learning_enabled)
@@ -305,6 +328,7 @@ class ControllerNode:
         command = self.controller.step(measurement)
         step_time_s = self._clock() - started
         self.last_encoder_counts = measurement.encoder_counts
+        self._last_sample_counter = sample_counter
         self.stats.steps += 1
         self._pending_telemetry = (self.stats.steps, sample_counter, step_time_s)
         self._set_state(command.state)
@@ -321,6 +345,7 @@ class ControllerNode:
             "fault_code": int(fault),
             "learning_enabled": int(self.learning_enabled),
             "torque_saturated": int(command.torque_q15 in (Q15_MAX, Q15_MIN)),
+            "stop_request": int(stop_request_of(command.state)),
         }, timestamp_s=now_s)
 
     # -- periodic path --------------------------------------------------------------------
@@ -344,7 +369,7 @@ class ControllerNode:
         self.controller.on_sensor_timeout()
         self.stats.sensor_timeouts += 1
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
-        return self.drive.disable_frames(now_s)
+        return self._stop_frames(now_s)
 
     def _telemetry_frames(self, now_s: float) -> list[can.Message]:
         if self._pending_telemetry is None:

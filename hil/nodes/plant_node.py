@@ -57,7 +57,8 @@ import can
 import numpy as np
 
 from firmware_model.interface import Command, ControllerState
-from hil.can.contract import HEARTBEAT_PERIOD_S, NodeState
+from flexsim.stop_functions import StopFunction, StopSettings
+from hil.can.contract import HEARTBEAT_PERIOD_S, NodeState, StopRequest
 from hil.can.e2e import COUNTER_MODULUS
 from hil.can.fault_injection import SendPath
 from hil.can.protocol import (
@@ -73,6 +74,7 @@ from hil.can.secoc import Key, SecOcSender, sensor_auth_every
 from hil.core.plant import Plant, SensorSample
 from hil.core.reference import Reference
 from hil.core.trajectory import setpoint_counts, torque_nm_of
+from hil.nodes.safe_stop import SafeStop, q15_of
 from hil.nodes.step_log import StepLog
 from hil.nodes.timing import SPIN_MARGIN_S, Distribution, LatenessStats, scaled_to_period, wait_until
 
@@ -84,6 +86,13 @@ LOCKSTEP_TORQUE_TIMEOUT_S = 0.5
 REALTIME_START_DELAY_S = 0.005
 SENSOR_BASE_IDS = (frame_id("SensorFrame"), frame_id("SensorStrain"))
 EPS_S = 1e-9
+PLANT_FAULT_STOP = StopFunction.SS2
+"""The stop the plant executes on its own encoder when its watchdog trips or a second sender drives TorqueCommand
+(``docs/safety.md``: SS2, the hold keeps the frictionless hub from drifting with the ringing beam)."""
+END_OF_RUN_STOP = StopFunction.SS2
+"""The stop at the end of a run (its steps done, SIGTERM, the orchestrator's Ctrl-C)."""
+END_OF_RUN_STOP_S = 3.0
+"""Plant time [s] the end-of-run stop is followed after the last step (``finish_run``)."""
 MODAL_MIN_PERIOD_S = 0.008
 """PlantTruthModal frames go out at most this often (every sample at 8 ms, every 8th at 1 ms)."""
 
@@ -94,10 +103,25 @@ def truth_decimation(period_s: float) -> int:
 
 
 class PlantNode:
-    """The pure core of the plant node (see the module docstring)."""
+    """The pure core of the plant node (see the module docstring).
+
+    ``fault_stop`` and ``end_of_run_stop`` are the stop functions of the plant's own fault reactions (watchdog,
+    second sender) and of the end of the run. A drive profile (subclass) states its own; one that states none
+    keeps STO, torque off, as before protocol version 4 (``__init_subclass__``).
+    """
+
+    fault_stop: StopFunction = PLANT_FAULT_STOP
+    end_of_run_stop: StopFunction = END_OF_RUN_STOP
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        for name in ("fault_stop", "end_of_run_stop"):
+            if name not in cls.__dict__:
+                setattr(cls, name, StopFunction.STO)
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0,
-                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, log: StepLog | None = None, *, key: Key) -> None:
+                 watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, log: StepLog | None = None, *, key: Key,
+                 stop_settings: StopSettings | None = None) -> None:
         if not plant.config.period_s <= watchdog_timeout_s <= 10.0:
             raise ValueError(f"watchdog_timeout_s = {watchdog_timeout_s!r} is out of range; "
                              f"allowed {plant.config.period_s} <= watchdog_timeout_s <= 10")
@@ -114,6 +138,8 @@ class PlantNode:
         self.sensor_fault_frames = 0
         self.modal_every = truth_decimation(plant.config.period_s)
         self.log = StepLog() if log is None else log
+        self.safe_stop = SafeStop(plant, stop_settings)
+        self._pending_stop: tuple[str, StopFunction] | None = None
         self.roundtrip_s = Distribution()
         self.command_q15 = 0
         self.command_nm = 0.0
@@ -199,10 +225,12 @@ class PlantNode:
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """Handle one received frame (the plant never answers a frame directly).
 
-        A TorqueCommand is applied only when its ``controller_state`` is RUN (any other state is zero
-        torque; a non-zero torque there is counted in ``torque_outside_run``). Two different frames
+        A TorqueCommand is applied only when its ``controller_state`` is RUN and it requests no stop. A
+        stop request (any state; ``stop_request`` NONE outside RUN is STO) starts that stop on the
+        plant's encoder with the sample (``docs/safety.md``); a non-zero torque outside RUN is counted in
+        ``torque_outside_run``; the controller's next RUN answer ends the stop. Two different frames
         for one sample (E2E ``conflicting``, or a second answer to the answered sample) are a second
-        sender: zero torque, latched like a watchdog trip (``conflicts``).
+        sender: the plant's own stop (``fault_stop``), latched like a watchdog trip (``conflicts``).
         """
         conflicting = self.decoder.counters.conflicting
         decoded = self.decoder.decode(frame, now_s)
@@ -217,6 +245,8 @@ class PlantNode:
             self._follow_recovery()
             return []
         counter = int(decoded.signals["sample_counter"])
+        if self._on_stop_request(decoded.signals, counter, decoded.data, now_s):
+            return []
         if self._applied is not None and counter == self._applied[0]:
             if decoded.data != self._applied[1]:
                 self._latch_conflict()
@@ -227,12 +257,39 @@ class PlantNode:
             self.stale_torque += 1
             return []
         q15 = int(decoded.signals["torque_q15"])
-        if decoded.signals["controller_state"] != NodeState.RUN:
-            self.torque_outside_run += q15 != 0
-            q15 = 0
         self._applied = (counter, decoded.data)
+        if self.safe_stop.active and not self.tripped:
+            self.safe_stop.end(self.time_s)  # the controller is in RUN again (the host's enable): its stop ends
         self.accept_answer(q15, torque_nm_of(Command(q15, ControllerState.RUN), self.plant.config.torque_limit_nm), now_s)
         return []
+
+    def _on_stop_request(self, signals: dict, counter: int, data: bytes, now_s: float) -> bool:
+        """A TorqueCommand with a stop request (protocol version 4): the stop starts with the sample; True when taken.
+
+        A controller not in RUN that requests nothing gets STO (zero torque, as version 3). The request answers the
+        current sample when it names it; any other is obeyed too and counted in ``stale_torque``.
+        """
+        request = int(signals["stop_request"])
+        state = int(signals["controller_state"])
+        if request == StopRequest.NONE and state == NodeState.RUN:
+            return False
+        if state != NodeState.RUN:
+            self.torque_outside_run += int(signals["torque_q15"]) != 0
+        function = StopFunction(request) if request != StopRequest.NONE else StopFunction.STO
+        cause = {NodeState.FAULT: "controller_fault", NodeState.RUN: "controller_request"}.get(state, "host_disable")
+        self.request_stop(cause, function)
+        if self._awaiting and counter == self.plant.periods % SAMPLE_COUNTER_MODULUS:
+            self._applied = (counter, data)
+            self.accept_answer(0, 0.0, now_s)
+        else:
+            self.stale_torque += 1  # obeyed all the same
+        return True
+
+    def request_stop(self, cause: str, function: StopFunction) -> None:
+        """Start ``function`` for ``cause`` (``hil.nodes.safe_stop.CAUSES``) with the current or next sample (the
+        hook a drive profile uses for its own stop reactions)."""
+        if self._pending_stop is None or function == StopFunction.STO:
+            self._pending_stop = (cause, function)
 
     def _latch_conflict(self) -> None:
         """A second sender on the torque id: zero torque now, latched as a watchdog trip, FAULT announced."""
@@ -244,6 +301,7 @@ class PlantNode:
             self._awaiting = False
             self._answer = None
             self._next_heartbeat_s = 0.0
+            self.request_stop("conflict", self.fault_stop)
 
     def accept_answer(self, torque_q15: int, torque_nm: float, now_s: float) -> None:
         """The torque answering the current sample: Q15 (logged) and N*m (applied at ``end_sample``)."""
@@ -259,6 +317,8 @@ class PlantNode:
             self._rearm_seen_stop = True
         elif self._rearm_seen_stop:
             self.tripped = self._rearm_seen_stop = False
+            self.safe_stop.end(self.time_s)
+            self._pending_stop = None
             self._last_valid_s = self.time_s
             self._next_heartbeat_s = 0.0  # announce RUN with the next sample: its uptime resyncs the controller
             self.rearms += 1
@@ -283,8 +343,10 @@ class PlantNode:
             late_s = self._late_sample_s
             self.harness_trips += late_s is not None and sample.time_s - late_s <= self.watchdog_timeout_s + EPS_S
             self.command_q15, self.command_nm = 0, 0.0
+            self.request_stop("watchdog", self.fault_stop)
             self.on_watchdog_trip()
             frames.extend(self.status_frames(self._sent_s))
+        self._execute_stop(sample)
         applied = self.plant.advance(self.command_nm)
         self._record(sample, applied, answered, self._lateness_s)
         self._awaiting = False
@@ -294,6 +356,29 @@ class PlantNode:
         if sample.time_s >= self._next_heartbeat_s - EPS_S:
             frames.extend(self.status_frames(now_s))
         return frames
+
+    def _execute_stop(self, sample: SensorSample) -> None:
+        """Start a pending stop with ``sample`` and, while a stop runs, replace the command by its torque."""
+        if self._pending_stop is not None:
+            self.safe_stop.start(*self._pending_stop, sample)
+            self._pending_stop = None
+        torque_nm = self.safe_stop.torque_nm(sample)
+        if torque_nm is not None:
+            self.command_nm = torque_nm
+            self.command_q15 = q15_of(torque_nm, self.plant.config.torque_limit_nm)
+
+    def finish_run(self, duration_s: float = END_OF_RUN_STOP_S) -> None:
+        """The end of the run: the drive executes ``end_of_run_stop`` (unless a stop already runs) for ``duration_s``
+        of plant time, on its own, sending nothing and logging no step (the run's record ends at its last
+        step; the stop's figures go to the summary)."""
+        if self.in_sample:
+            raise RuntimeError("finish_run called inside a sample")
+        for _ in range(round(duration_s / self.plant.config.period_s)):
+            sample = self.plant.sample()
+            if not self.safe_stop.active and self._pending_stop is None:
+                self.request_stop("end_of_run", self.end_of_run_stop)
+            self._execute_stop(sample)
+            self.plant.advance(self.command_nm)
 
     def _check_lateness(self, time_s: float, lateness_s: float | None) -> None:
         """Count a harness overrun when a sample starts more than the watchdog horizon late."""
@@ -394,7 +479,8 @@ class PlantNode:
                 "sensor_fault_frames": self.sensor_fault_frames,
                 "roundtrip_s": self.roundtrip_s.summary(), "steps": self.log.steps,
                 "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
-                "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s}
+                "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s,
+                **self.safe_stop.summary()}
 
 
 def modal_coordinates(state: np.ndarray) -> list[float]:

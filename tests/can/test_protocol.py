@@ -108,7 +108,8 @@ def test_sensor_and_torque_frames_equal_cantools_frames_both_directions(
     sensor = {"encoder_counts": encoder_counts, "strain_adc_0": strain, "encoder_fault": flags & 1,
               "strain_fault": flags >> 1 & 1, "actuator_saturated": flags >> 2}
     torque_values = {"torque_q15": torque, "sample_counter": sample, "controller_state": state,
-                     "fault_code": counter, "learning_enabled": counter & 1, "torque_saturated": flags & 1}
+                     "fault_code": counter, "learning_enabled": counter & 1, "torque_saturated": flags & 1,
+                     "stop_request": flags >> 1 & 3}
     for name, values in (("SensorFrame", sensor), ("TorqueCommand", torque_values)):
         msg = database().get_message_by_name(name)
         frame = Encoder(node_id=4).encode(name, values, counter=counter)

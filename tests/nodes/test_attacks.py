@@ -10,6 +10,7 @@ import math
 import pytest
 
 from firmware_model.interface import ControllerState
+from flexsim.stop_functions import StopSettings
 from hil.can.contract import AckRequest, ModeCode
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key, SecOcSender
@@ -92,7 +93,28 @@ def test_torque_spoof_with_valid_crc_and_next_counter_latches_the_plant_within_o
         applied_full += loop.plant.log.column("torque_q15").tolist()[-1] == 32767
     assert loop.plant.conflicts >= 1 and loop.plant.tripped
     assert applied_full <= 1  # the first forged answer may land before the genuine one exposes it
-    assert loop.plant.log.column("torque_q15").tolist()[-19:] == [0] * 19
+    limit_q15 = StopSettings().torque_limit_nm / loop.plant.plant.config.torque_limit_nm * 32768
+    assert all(abs(q15) <= limit_q15 for q15 in loop.plant.log.column("torque_q15").tolist()[-19:])
+
+
+def test_the_forged_torque_attack_ends_with_the_hub_stopped_and_held():
+    """Issue 21, measured on protocol version 3: the plant latched zero torque at once, with the hub at
+    -0.25 rad/s; the frictionless arm coasted on (tip -4.38 rad at 18 s). Now the latch is the plant's SS2
+    on its own encoder: the hub stops and stays."""
+    loop = _running_loop()
+    rogue = Encoder(0)
+    samples = round(4.0 / PERIOD_S)
+    for _ in range(samples):
+        k = loop.plant.plant.periods % 65536
+        counter = loop.controller.encoder._rolling["TorqueCommand"] % 16
+        loop.sample(after=[rogue.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": k,
+                                                          "controller_state": 2}, counter=counter)])
+    record = loop.plant.summary()["stop_records"][0]
+    assert loop.plant.tripped and record["cause"] == "conflict" and record["function"] == "SS2"
+    assert abs(record["hub_rate_at_fault_rad_s"]) > 0.05  # the hub was moving: a coast would keep it moving
+    assert record["settled_s"] is not None and record["settled_s"] < 1.5  # the 0.1-s mean |hub rate| < 0.01 rad/s
+    hub = loop.plant.log.column("hub_rad")[-round(1.0 / PERIOD_S):]
+    assert hub.max() - hub.min() < 0.003  # held over the last second (a coast at 0.05 rad/s: 0.05 rad)
 
 
 def test_forged_enable_param_and_reset_with_consecutive_counters_are_refused_and_counted():
@@ -204,7 +226,7 @@ def test_a_second_sender_on_the_sensor_id_faults_the_controller():
     loop.sample(after=[forged])
     assert loop.controller.state == ControllerState.FAULT and loop.controller.drive.stats.sensor_conflicts == 1
     loop.run(3)
-    assert loop.plant.log.column("torque_q15").tolist()[-3:] == [0, 0, 0]
+    assert [r["cause"] for r in loop.plant.summary()["stop_records"]] == ["controller_fault"]  # the SS2 it asked for
 
 
 def test_reset_and_enable_from_fault_need_the_key():

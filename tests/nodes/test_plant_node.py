@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from flexsim.faults import Fault
+from flexsim.stop_functions import StopSettings
 from hil.can.contract import NodeState
 from hil.can.protocol import Decoder, Encoder
 from hil.can.secoc import Key
@@ -77,7 +78,10 @@ def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
     silent_s = node.time_s - node.plant.config.period_s
     assert node.tripped and node.watchdog_trips == 1
     assert abs(silent_s - WATCHDOG_TIMEOUT_S) < node.plant.config.period_s + 1e-9
-    assert node.log.column("torque_q15").tolist()[-2] == 2000 and node.log.column("torque_q15").tolist()[-1] == 0
+    torque = node.log.column("torque_q15").tolist()
+    hub_rate = np.diff(node.log.column("hub_rad"))[-1]
+    assert torque[-2] == 2000 and torque[-1] < 0 < hub_rate  # no coast: the plant's SS2 brakes the hub
+    assert node.summary()["stop_records"][0]["cause"] == "watchdog"
     heartbeat = Decoder(0).decode(trip[0])
     assert heartbeat.name == "HeartbeatPlant" and heartbeat.signals["node_state"] == NodeState.FAULT
 
@@ -101,7 +105,7 @@ def test_a_torque_command_not_in_run_is_zero_torque_and_counted():
 
 
 @pytest.mark.parametrize("rogue_counter", [1, 2])  # the genuine frame's counter (E2E conflicting), the next one
-def test_a_second_different_answer_to_a_sample_latches_zero_torque(rogue_counter):
+def test_a_second_different_answer_to_a_sample_latches_the_plants_stop(rogue_counter):
     """On main a second sender's torque frame with a valid CRC and counter was obeyed (only ``repeated`` counted)."""
     node, controller, rogue = _node(), Encoder(0), Encoder(0)
     node.begin_sample(0.0)
@@ -118,7 +122,9 @@ def test_a_second_different_answer_to_a_sample_latches_zero_torque(rogue_counter
         node.begin_sample(0.0)
         node.on_frame(_torque(k, 1000, controller), 0.0)
         node.end_sample()
-    assert node.log.column("torque_q15").tolist()[-4:] == [0] * 4
+    limit_q15 = StopSettings().torque_limit_nm / node.plant.config.torque_limit_nm * 32768
+    assert all(q15 != 1000 and abs(q15) <= limit_q15 for q15 in node.log.column("torque_q15").tolist()[-4:])
+    assert [r["cause"] for r in node.summary()["stop_records"]] == ["conflict"]  # the plant's SS2, not the answers
 
 
 def test_one_modal_truth_frame_per_mode_with_the_plant_state():

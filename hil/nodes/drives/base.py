@@ -96,6 +96,9 @@ class DriveLink(ABC):
     """The flexlink messages of the sample path (the node's decoder accepts them)."""
     secured: tuple[str, ...] = ()
     """The secured messages whose SecOcAuth frames go to ``on_auth``."""
+    stops_by_torque_command: bool = False
+    """True when the node's TorqueCommand is the drive's command (flexlink): a disable or a fault then sends one at
+    once carrying the stop request (protocol version 4), without waiting for the next sample."""
     stats: LinkStats
 
     @abstractmethod

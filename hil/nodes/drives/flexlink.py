@@ -19,7 +19,10 @@ Every frame is E2E-checked (CRC, rolling counter) by the node's decoder.
 - The host's reset (``reset``) forgets the sample counter; the next HeartbeatPlant (its uptime is
   plant time, so ``uptime_ms / period`` is the sample it goes out with) seeds it (``resyncs``).
 
-The torque needs no frames of the link: the node's TorqueCommand is the drive's command.
+The torque needs no frames of the link: the node's TorqueCommand is the drive's command, and its
+``stop_request`` (protocol version 4) the drive's stop: on a disable or a fault the node sends one at
+once (``stops_by_torque_command``), so a controller that lost its sensor samples still asks the plant
+for SS2 instead of leaving it to the watchdog.
 """
 
 from __future__ import annotations
@@ -57,6 +60,7 @@ class FlexlinkLink(DriveLink):
     profile = "flexlink"
     messages = (SENSOR_MESSAGE, STRAIN_MESSAGE, HEARTBEAT_MESSAGE)
     secured = (SENSOR_MESSAGE,)
+    stops_by_torque_command = True
 
     def __init__(self) -> None:
         self.stats = LinkStats()
