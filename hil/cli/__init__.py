@@ -1,7 +1,10 @@
 """The ``flexlink`` command line: one module per verb in this package, dispatched by ``VERBS``.
 
 Each verb module defines ``HELP`` (one line), ``add_arguments(parser)`` and
-``run(args) -> int`` (the process exit code); ``VERBS`` maps the command-line name to it.
+``run(args) -> int`` (the process exit code); ``VERBS`` maps the command-line name to it. A verb's
+module is imported only when the parser needs it: a command line that names a verb builds that
+verb's parser alone, so ``flexlink plant`` (a HIL run's node process) does not import the plotting,
+tuning and study code of the other verbs; ``flexlink --help`` and an unknown verb build them all.
 
 A usage mistake is argparse's (``hil.cli._parser.Parser``): the usage of the (sub-)command, one
 line ``flexlink VERB ...: error: ...`` naming the closest valid option or verb, exit 2.
@@ -17,53 +20,44 @@ keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from hil.cli import (
-    accuracy,
-    analyze,
-    controller,
-    deploy,
-    export_c,
-    export_log,
-    hil,
-    keygen,
-    paper,
-    plant,
-    replay,
-    report,
-    sim,
-    sweep,
-    tune,
-)
 from hil.cli._parser import Parser
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
 from hil.logs.mcap_log import package_version
 
-VERBS: dict[str, ModuleType] = {
-    "analyze": analyze,
-    "sim": sim,
-    "paper": paper,
-    "accuracy": accuracy,
-    "tune": tune,
-    "sweep": sweep,
-    "plant": plant,
-    "controller": controller,
-    "hil": hil,
-    "deploy": deploy,
-    "report": report,
-    "replay": replay,
-    "export-c": export_c,
-    "export-log": export_log,
-    "keygen": keygen,
+VERBS: dict[str, str] = {
+    "analyze": "analyze",
+    "sim": "sim",
+    "paper": "paper",
+    "accuracy": "accuracy",
+    "tune": "tune",
+    "sweep": "sweep",
+    "plant": "plant",
+    "controller": "controller",
+    "hil": "hil",
+    "deploy": "deploy",
+    "report": "report",
+    "replay": "replay",
+    "export-c": "export_c",
+    "export-log": "export_log",
+    "keygen": "keygen",
 }
+"""Command-line name -> module name in this package."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser, one sub-command per entry of ``VERBS`` (every one a ``Parser``)."""
+def verb_module(name: str) -> ModuleType:
+    """The module of verb ``name`` (imported on first use)."""
+    return importlib.import_module(f"{__name__}.{VERBS[name]}")
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser, one sub-command per entry of ``VERBS`` (every one a ``Parser``); with ``argv``
+    whose first word is a verb, that verb's sub-command only (the same parse, fewer imports)."""
     parser = Parser(
         prog="flexlink",
         description="Flexible-link ANN controller: plant analysis, simulation, "
@@ -72,16 +66,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"flexlink {package_version()}")
     parser.add_argument("--debug", action="store_true", help="show the traceback of an error instead of one line")
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
-    for name, module in VERBS.items():
+    for name in _verbs_needed(argv):
+        module = verb_module(name)
         sub = verbs.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(sub)
         sub.set_defaults(_run=module.run)
     return parser
 
 
+def _verbs_needed(argv: Sequence[str] | None) -> list[str]:
+    """The verb ``argv`` names (after the global options), else every verb."""
+    words = [word for word in (sys.argv[1:] if argv is None else argv) if word != "--debug"]
+    return [words[0]] if words and words[0] in VERBS else list(VERBS)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexlink`` console script (see the module docstring)."""
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     try:
         code = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, inside the error path, not at interpreter exit

@@ -77,3 +77,21 @@ def test_close_matches_ignore_the_dashes_and_put_the_best_first() -> None:
 def test_valid_command_lines_parse(argv) -> None:
     args = build_parser().parse_args(argv)
     assert args.verb == argv[1 if argv[0] == "--debug" else 0]
+
+
+def test_a_node_verb_builds_its_own_parser_without_the_plotting_and_study_code():
+    """``flexlink plant`` / ``controller`` are the HIL run's node processes: their start-up is the run's."""
+    import subprocess
+    import sys
+
+    probe = ("import sys; from hil.cli import build_parser; parser = build_parser({argv!r}); "
+             "print(sorted(parser._subparsers._group_actions[0].choices), 'matplotlib' in sys.modules)")
+    for verb in ("plant", "controller"):
+        out = subprocess.run([sys.executable, "-c", probe.format(argv=[verb])], capture_output=True, text=True,
+                             check=True).stdout.split("] ")
+        assert out == [f"['{verb}'", "False\n"]
+    everything = subprocess.run([sys.executable, "-c", probe.format(argv=["--help-me"])], capture_output=True,
+                                text=True, check=True).stdout
+    from hil.cli import VERBS
+
+    assert everything.startswith(str(sorted(VERBS)))
