@@ -82,7 +82,7 @@ def _run(args: argparse.Namespace) -> int:
     stop = StopFlag()
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
-        summary = deploy_run(scenario, bus, out, limits, stop)
+        summary = deploy_run(scenario, bus, out, limits, stop, settings_file=args.settings)
     print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
     if stop.signum == signal.SIGINT:
         print("flexlink deploy: interrupted: drive stopped at zero torque, log of what ran written", file=sys.stderr)

@@ -134,7 +134,7 @@ class RunLog:
             "id": frame.arbitration_id, "extended": frame.is_extended_id, "dlc": frame.dlc,
             "data": base64.b64encode(bytes(frame.data)).decode("ascii"), "direction": direction,
             "timestamp_s": frame.timestamp,
-        }, _frame_time_ns(frame.timestamp))
+        }, frame_time_ns(frame.timestamp))
 
     def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
         """Log a decoded flexlink message on ``/can/<name>`` with physical signal values.
@@ -149,7 +149,7 @@ class RunLog:
         payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
         if frame.out_of_range:
             payload["out_of_range"] = list(frame.out_of_range)
-        self.log(topic, payload, _frame_time_ns(frame.timestamp_s))
+        self.log(topic, payload, frame_time_ns(frame.timestamp_s))
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
@@ -217,7 +217,8 @@ class _WriteThroughFile:
         self._raw.close()
 
 
-def _frame_time_ns(timestamp_s: float) -> int:
+def frame_time_ns(timestamp_s: float) -> int:
+    """The log time [ns] of a frame stamped ``timestamp_s`` [s since the epoch]; now when it has no stamp (0)."""
     return round(timestamp_s * 1e9) if timestamp_s > 0 else time.time_ns()
 
 

@@ -12,7 +12,11 @@ and numeric ``id`` / ``dlc``.
 - ``decoded_schema(name)``: ``/can/<Message>`` from the DBC (unit, value names of enums; a value outside
   its table or range is logged raw and named in ``out_of_range``, a float32 NaN/Inf as null);
 - ``PLANT_TRUTH_SCHEMA``, ``TIMING_SCHEMA``: ``/plant/truth`` and ``/timing`` (HIL: from the plant's
-  step log; sim: from the closed-loop trajectory).
+  step log; sim: from the closed-loop trajectory);
+- a deploy run's drive frames (``hil.logs.drive_log``): ``dbc_message_schema`` for ``/odrive/<Message>``
+  (ODrive's own DBC), ``pdo_schema`` for ``/cia402/TPDOn`` and ``/cia402/RPDOn`` (the mapped objects of the
+  EDS), ``CIA402_SCHEMAS`` for ``/cia402/SDO|EMCY|Heartbeat|SYNC|NMT``, and ``DRIVE_FEEDBACK_SCHEMA`` /
+  ``DRIVE_COMMAND_SCHEMA`` for the profile-free ``/drive/feedback`` and ``/drive/command``.
 """
 
 from __future__ import annotations
@@ -46,19 +50,42 @@ def can_frame_schema() -> dict[str, Any]:
 
 def decoded_schema(name: str) -> dict[str, Any]:
     """``/can/<name>``: the message's signals with the DBC's scaling, unit, range and value names."""
-    msg = message(name)
-    properties: dict[str, Any] = {
-        "direction": {"type": "string", "enum": list(DIRECTIONS)},
-        "timestamp_s": {"type": "number", "description": "bus timestamp [s since the epoch]"},
-    }
+    return dbc_message_schema(f"flexlink.{name}", message(name))
+
+
+def dbc_message_schema(title: str, msg: Any) -> dict[str, Any]:
+    """A topic of one DBC message (a cantools ``Message``): direction, bus timestamp and its signals."""
+    properties: dict[str, Any] = _frame_properties()
     for signal in msg.signals:
         properties[signal.name] = _signal_schema(signal)
     required = list(properties)
     properties["out_of_range"] = {"type": "array", "items": {"type": "string"},
                                   "description": "signals outside their value table or range, or not finite "
                                                  "(logged raw, or null for NaN/Inf); absent when none"}
-    return {"title": f"flexlink.{name}", "type": "object", "properties": properties,
+    return {"title": title, "type": "object", "properties": properties,
             "required": required, "additionalProperties": False}
+
+
+def _frame_properties() -> dict[str, Any]:
+    return {"direction": {"type": "string", "enum": list(DIRECTIONS), "description": "tx: sent by this process"},
+            "timestamp_s": {"type": "number", "description": "bus timestamp [s since the epoch]"}}
+
+
+def pdo_schema(title: str, variables: list[Any]) -> dict[str, Any]:
+    """``/cia402/<PDO>``: one integer per mapped object (canopen ``ODVariable`` s, raw values in the object's
+    unit), named ``snake_name(variable.name)``; objects mapped later are integers too."""
+    properties = _frame_properties()
+    for variable in variables:
+        unit = f" [{variable.unit}]" if variable.unit else ""
+        properties[snake_name(variable.name)] = {
+            "type": "integer", "description": f"0x{variable.index:04X}:{variable.subindex:02X} {variable.name}{unit}"}
+    return {"title": title, "type": "object", "properties": properties, "required": list(properties),
+            "additionalProperties": {"type": "integer"}}
+
+
+def snake_name(name: str) -> str:
+    """An object dictionary name as a field name: ``Position actual value`` -> ``position_actual_value``."""
+    return "_".join("".join(c if c.isalnum() else " " for c in name).lower().split())
 
 
 def _signal_schema(signal: Any) -> dict[str, Any]:
@@ -104,3 +131,61 @@ TIMING_SCHEMA: dict[str, Any] = {
     "required": ["sample", "lateness_s", "roundtrip_s", "answered"],
     "additionalProperties": False,
 }
+
+
+def _object(title: str, properties: dict[str, Any], optional: tuple[str, ...] = ()) -> dict[str, Any]:
+    properties = _frame_properties() | properties
+    return {"title": title, "type": "object", "properties": properties,
+            "required": [k for k in properties if k not in optional], "additionalProperties": False}
+
+
+_INDEX = {"type": "integer", "minimum": 0, "maximum": 0xFFFF, "description": "object index"}
+_SUBINDEX = {"type": "integer", "minimum": 0, "maximum": 0xFF, "description": "object subindex"}
+SDO_KINDS = ("download", "download_ack", "upload_request", "upload", "abort", "other")
+
+CIA402_SCHEMAS: dict[str, dict[str, Any]] = {
+    "SDO": _object("cia402.SDO", {
+        "kind": {"type": "string", "enum": list(SDO_KINDS),
+                 "description": "expedited download (write) / its ack, upload (read) request / its answer, abort"},
+        "index": _INDEX, "subindex": _SUBINDEX,
+        "value": {"type": ["integer", "null"], "description": "the value written or read (little-endian, raw)"},
+        "abort_code": {"type": ["integer", "null"], "description": "SDO abort code (CiA 301), null unless an abort"},
+    }),
+    "EMCY": _object("cia402.EMCY", {
+        "error_code": {"type": "integer", "description": "EMCY error code (0: error reset)"},
+        "error_register": {"type": "integer", "description": "error register 0x1001"},
+    }),
+    "Heartbeat": _object("cia402.Heartbeat", {
+        "node_id": {"type": "integer", "minimum": 1, "maximum": 127},
+        "nmt_state": {"type": "integer", "description": "0 boot-up, 4 stopped, 5 operational, 127 pre-operational"},
+    }),
+    "SYNC": _object("cia402.SYNC", {
+        "counter": {"type": ["integer", "null"], "description": "CiA 301 SYNC counter 1..240 (null: empty SYNC)"},
+    }),
+    "NMT": _object("cia402.NMT", {
+        "command": {"type": "integer", "description": "1 start, 2 stop, 128 pre-operational, 129/130 resets"},
+        "node_id": {"type": "integer", "description": "addressed node (0: all)"},
+    }),
+}
+"""``/cia402/<name>``: the CANopen frames of a deploy run other than the PDOs."""
+
+DRIVE_FEEDBACK_SCHEMA = _object("flexlink.DriveFeedback", {
+    "trigger": {"type": "integer", "description": "the feedback frame's trigger: CiA 402 SYNC counter, ODrive "
+                                                   "estimates frame number (from 0)"},
+    "hub_rad": {"type": "number", "description": "hub angle: drive position / gear ratio [rad]"},
+    "hub_velocity_rad_s": {"type": NULLABLE_NUMBER, "description": "hub velocity [rad/s]; null: not in the feedback"},
+    "torque_actual_nm": {"type": NULLABLE_NUMBER, "description": "drive's torque actual [N*m] (CiA 402 0x6077 when "
+                                                                 "mapped, rated torque known); null otherwise"},
+    "drive_state": {"type": "string", "description": "CiA 402 state of the statusword / ODrive Axis_State name "
+                                                     "of the last heartbeat ('' before one)"},
+    "drive_fault": {"type": "boolean", "description": "CiA 402 FAULT / ODrive Axis_Error != 0"},
+})
+"""``/drive/feedback``: one record per feedback sample of the drive (any profile)."""
+
+DRIVE_COMMAND_SCHEMA = _object("flexlink.DriveCommand", {
+    "torque_nm": {"type": NULLABLE_NUMBER, "description": "torque commanded to the drive [N*m] (at the motor); null: "
+                                                          "CiA 402 rated torque not read yet"},
+    "enabled": {"type": "boolean", "description": "the command lets the drive make torque (CiA 402 controlword "
+                                                  "enable operation 0x0F; ODrive: any Set_Input_Torque)"},
+})
+"""``/drive/command``: one record per torque command frame to the drive (any profile)."""

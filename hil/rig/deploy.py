@@ -4,7 +4,8 @@ The controller node (the same ``ControllerNode`` and safety state machine as in 
 the adapter, so single-process adapters (slcan, gs_usb) work. This process is also the host: it
 enables the controller (which enables the drive), sends the scenario's reference as Setpoint frames
 (on change and every 100 ms) and logs every frame to ``out_dir/run.mcap`` (``/can/frames``, rx and
-tx, decoded flexlink topics while the bus is quiet between samples) with ``run_config`` and ``summary`` metadata.
+tx, decoded flexlink and drive topics while the bus is quiet between samples, ``hil.logs.drive_log``) with
+``run_config`` (``hil.logs.deploy_config``) and ``summary`` metadata.
 
 Profiles ``odrive`` and ``cia402`` (``hil.nodes.drives.profile.controller_link``); with cia402 this
 process is the drive's CANopen master (SDO configuration, SYNC every period, its own heartbeat
@@ -31,10 +32,11 @@ import can
 
 from firmware_model.interface import ControllerState
 from hil.can.contract import ModeCode
-from hil.can.protocol import Decoder, Encoder
+from hil.can.protocol import Encoder
 from hil.can.secoc import Key, SecOcSender, generate_key
 from hil.core.settings import prepare
 from hil.core.trajectory import setpoint_counts
+from hil.logs.drive_log import start_deploy_log
 from hil.logs.mcap_log import RunLog
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.drives.profile import controller_link
@@ -83,12 +85,13 @@ class _Watch:
 
 def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limits,
                should_stop: Callable[[], bool], frame_max_age_s: float | None = None,
-               start_timeout_s: float = START_TIMEOUT_S) -> dict[str, Any]:
+               start_timeout_s: float = START_TIMEOUT_S, settings_file: Path | None = None) -> dict[str, Any]:
     """Run the controller against the drive on ``bus`` for the scenario's duration; the summary.
 
     frame_max_age_s: received frames older than this at their check are stale and dropped
         (default: one control period, as in a real-time HIL run).
     start_timeout_s: how long to wait for the drive's heartbeat before giving up [s].
+    settings_file: the ``--settings`` file the scenario was built with (its text and hash go into the log).
     """
     if scenario.drive.profile == "flexlink":
         raise ValueError("deploy run needs a drive profile (odrive, cia402); the flexlink profile's drive is the HIL plant")
@@ -102,9 +105,7 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
     watch = _Watch(config.encoder_counts_per_rev, config.period_s, limits)
     out_dir.mkdir(parents=True, exist_ok=True)
     with RunLog(out_dir / "run.mcap") as log:
-        log.add_metadata("run_config", {"scenario": scenario.name, "drive": asdict(scenario.drive),
-                                        "controller": scenario.settings.controller, "limits": asdict(limits)})
-        tap = TapLog(log, Decoder(scenario.node_id))
+        tap = TapLog(log, start_deploy_log(log, scenario, parts, limits, settings_file))  # run_config, drive topics
         session = _Session(node, bus, tap, host, SecOcSender(key, scenario.node_id))
         reason = None if session.wait_for_drive(should_stop, start_timeout_s) else "no drive heartbeat"
         start_s = time.time()

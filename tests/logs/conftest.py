@@ -23,3 +23,45 @@ def hil_mcap(tmp_path_factory):
 def hil_run():
     """The scenario data of ``hil_mcap``."""
     return dict(HIL_RUN)
+
+
+DEPLOY_NODE = 4
+"""The drive's node id in the deploy runs (odrive and cia402)."""
+
+
+def run_deploy(out, profile: str, duration_s: float = 2.0):
+    """``deploy run`` for ``duration_s`` against the profile's emulated drive (``flexlink plant --drive PROFILE`` in
+    its own process, UDS broker) as tests/rig/test_deploy.py runs it: (summary, the plant's per-sample records)."""
+    import json
+    import subprocess
+    import sys
+
+    from hil.can.transport import open_bus, start_broker
+    from hil.nodes.step_log import read_step_log, step_log_path
+    from hil.rig.deploy import Limits, deploy_run
+
+    drive_table = {"profile": profile, "node_id": DEPLOY_NODE}
+    # the mechanics under test, not the timing: a sensor timeout and frame age this loaded test machine meets
+    scenario = scenario_from_dict({"name": "deploy", "duration_s": duration_s, "drive": drive_table,
+                                   "reference": "square:0.05:1", "controller_settings": {"sensor_timeout_s": 0.5}})
+    (out / "drive.json").write_text(json.dumps({"name": "drive", "duration_s": 30.0, "drive": drive_table}))
+    report = out / "plant.json"
+    with start_broker(out / "bus.sock") as broker:
+        drive = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
+                                  str(out / "drive.json"), "--watchdog-timeout-s", "0.5", "--report", str(report)])
+        try:
+            with open_bus(broker.channel) as bus:
+                summary = deploy_run(scenario, bus, out / "run", Limits(), lambda: False, frame_max_age_s=0.5,
+                                     start_timeout_s=60.0)  # the drive process starts slowly on a loaded machine
+        finally:
+            drive.terminate()
+            drive.wait(30)
+    return summary, read_step_log(step_log_path(report))
+
+
+@pytest.fixture(scope="session", params=["odrive", "cia402"])
+def deploy_mcap(request, tmp_path_factory):
+    """A 2-s deploy run of each profile: (profile, MCAP path, summary, the plant's per-sample records)."""
+    out = tmp_path_factory.mktemp(f"deploy_{request.param}")
+    summary, steps = run_deploy(out, request.param)
+    return request.param, out / "run" / "run.mcap", summary, steps
