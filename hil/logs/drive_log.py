@@ -19,8 +19,9 @@ The flexlink DBC knows none of the drive's own frames (the tap counted them fore
 Both give the profile-free ``/drive/feedback`` (one record per feedback sample: hub angle
 [rad] = drive position / ``gear_ratio``, hub velocity [rad/s], torque actual [N*m] when the drive
 reports it, drive state and fault) and ``/drive/command`` (the torque commanded to the drive
-[N*m]). A CiA 402 feedback record is complete when every TPDO with a mapping has arrived after a
-SYNC (a cycle with one missing is written at the next SYNC with what came). Malformed frames are
+[N*m]). A CiA 402 feedback record is one SYNC cycle: the TPDOs from the first after a SYNC (its
+counter is the record's trigger) until every TPDO with a mapping has arrived (one arriving
+twice first closes the cycle with what came; a TPDO late past the next SYNC still joins its own). Malformed frames are
 counted (``malformed``) and dropped, never raised.
 
 ``DeployDecoder`` is what the deploy run's bus tap calls its decoder: flexlink frames through
@@ -123,7 +124,7 @@ class DriveTopics(ABC):
         """The records of one owned frame; a malformed one is counted and gives none."""
         try:
             records = self._decode(frame, frame.timestamp)
-        except (ValueError, KeyError, struct.error):
+        except (ValueError, KeyError, struct.error, cantools.database.DecodeError):
             self.malformed += 1
             return []
         self.decoded += 1
@@ -217,7 +218,7 @@ class CiA402Topics(DriveTopics):
         self.rated_torque_nm: float | None = None
         self._cycle: dict[str, dict[int, int]] = {}
         self._cycle_s = 0.0
-        self._sync_counter = 0
+        self._cycle_trigger = self._sync_counter = 0
 
     def _default_mapping(self, index: int) -> list[int]:
         record = self.od[index]
@@ -311,8 +312,10 @@ class CiA402Topics(DriveTopics):
         if pdo.startswith("RPDO"):
             return [(CIA402_PREFIX + pdo, _stamp("tx", timestamp_s, **named)), *self._command(values, timestamp_s)]
         records: list[Record] = [(CIA402_PREFIX + pdo, _stamp("rx", timestamp_s, **named))]
+        if pdo in self._cycle:  # a cycle that lacked a TPDO: written with what came
+            records += self._feedback()
         if not self._cycle:
-            self._cycle_s = timestamp_s
+            self._cycle_s, self._cycle_trigger = timestamp_s, self._sync_counter
         self._cycle[pdo] = values
         if all(self._cycle.get(p) is not None for p, mapped in self.mapping.items() if mapped and p.startswith("TPDO")):
             records += self._feedback()
@@ -326,10 +329,9 @@ class CiA402Topics(DriveTopics):
         return [(COMMAND_TOPIC, _stamp("tx", timestamp_s, torque_nm=torque, enabled=bool(enabled)))]
 
     def _on_sync(self, data: bytes, timestamp_s: float) -> list[Record]:
-        records = self._feedback()  # a cycle that lacked a TPDO, with what came
         counter = data[0] if data else None
         self._sync_counter = counter or 0
-        return [*records, (CIA402_PREFIX + "SYNC", _stamp("tx", timestamp_s, counter=counter))]
+        return [(CIA402_PREFIX + "SYNC", _stamp("tx", timestamp_s, counter=counter))]
 
     def _feedback(self) -> list[Record]:
         cycle, self._cycle = self._cycle, {}
@@ -342,7 +344,7 @@ class CiA402Topics(DriveTopics):
         velocity = merged.get(VELOCITY)
         state = "" if word is None else states.state_of(word) or f"statusword 0x{word:04X}"
         return [(FEEDBACK_TOPIC, _stamp(
-            "rx", self._cycle_s, trigger=self._sync_counter, hub_rad=geometry.hub_rad_of_counts(merged[POSITION]),
+            "rx", self._cycle_s, trigger=self._cycle_trigger, hub_rad=geometry.hub_rad_of_counts(merged[POSITION]),
             hub_velocity_rad_s=None if velocity is None else geometry.hub_rad_of_counts(velocity),
             torque_actual_nm=None if torque is None or self.rated_torque_nm is None
             else torque * self.rated_torque_nm / PERMILLE,

@@ -20,6 +20,14 @@ for a CAN capture in candump/ASC/BLF/TRC form with the configuration given from 
    ones by their place in the controller's ParamAck sequence (unwrapped from the E2E rolling
    counter, so an answer lost on the link does not shift the rest) and compares them the same way.
 
+A deploy run's MCAP (``flexlink deploy run``, ``run_config`` kind ``deploy``) replays the same way through a
+node of its drive profile (``drive_link_of``; the initial weights from the ``weights.npz`` attachment when the
+run had a weights file), with three differences that make it exact (``replayed_frames``, ``feed_deploy``):
+frames in file order (the one process's handling order), host messages received from the bus left out (the
+deploy process is the host), and the node polled at the moments the recorded node was (its own frames'
+timestamps) rather than at each frame's, so a cia402 master's SYNC schedule is the recorded one; its torque
+commands pair by their place in the sequence (a CiA 402 sample counter wraps at 240).
+
 Recorded torque and ack frames that fail the E2E check (corrupted on the link) are not
 compared; a replayed answer with no recorded one (dropped on the link, or past the end of a
 truncated file) is counted, not a mismatch; a recorded answer the replay did not give is a
@@ -33,7 +41,8 @@ the bus (all are fed).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable, Mapping, Sequence
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,6 +51,7 @@ import can
 
 from firmware_model.c_params import config_from_dict
 from firmware_model.config import ControllerConfig
+from firmware_model.weights import Weights
 from flexsim.faults import Fault
 from flexsim.params import BeamParams
 from hil.can.e2e import COUNTER_MODULUS
@@ -50,9 +60,21 @@ from hil.can.secoc import Key
 from hil.core.controllers import build_controller
 from hil.core.plant import Plant, PlantConfig
 from hil.logs.capture import read_capture
-from hil.logs.mcap_log import RunData, cut_note, logged_frames, read_run, starts_as_mcap
+from hil.logs.deploy_config import DEPLOY_KIND, WEIGHTS_ATTACHMENT
+from hil.logs.mcap_log import (
+    CAN_FRAMES_TOPIC,
+    RunData,
+    RunScan,
+    cut_note,
+    frame_of,
+    logged_frames,
+    read_run,
+    starts_as_mcap,
+)
 from hil.logs.report import metadata_values
-from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
+from hil.nodes.controller_node import HOST_MESSAGES, LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
+from hil.nodes.drives.base import DriveLink
+from hil.nodes.drives.profile import DriveSettings, controller_link
 
 FAULT_FIELDS = ("encoder_faults", "strain_faults", "actuator_faults")
 TORQUE, ACK = "TorqueCommand", "ParamAck"
@@ -60,7 +82,9 @@ TORQUE, ACK = "TorqueCommand", "ParamAck"
 
 @dataclass(frozen=True)
 class TorqueMismatch:
-    """The first sample whose replayed TorqueCommand differs from the recorded one."""
+    """The first sample whose replayed TorqueCommand differs from the recorded one (``sample``: the unwrapped sample
+    counter; a deploy run's: the command's place in the sequence, 0 = the first, as its drive's trigger counter
+    wraps sooner, e.g. a CiA 402 SYNC counter at 240)."""
 
     sample: int
     recorded_hex: str | None
@@ -124,11 +148,34 @@ def replay_run(path: str | Path, controller: str | None = None, settings: Mappin
     run_config = metadata_values(run, "run_config")
     if not run_config or "controller_config" not in run_config:
         raise ValueError(unconfigured(path, run))
-    frames = [frame for frame, _direction in logged_frames(run)]
+    frames, outputs = replayed_frames(path, run, run_config)
     wanted = frame_id(TORQUE, int(run_config.get("node_id", 0)))
     if not run.complete and not any(frame.arbitration_id == wanted for frame in frames):
         raise ValueError(f"{cut_note(path)} before its first TorqueCommand: nothing to compare")
-    return replay_frames(frames, run_config, str(path), run.complete, controller, settings, key)
+    return replay_frames(frames, run_config, str(path), run.complete, controller, settings, key, recorded_weights(run),
+                         outputs)
+
+
+def replayed_frames(path: str | Path, run: RunData, run_config: Mapping[str, Any]) -> tuple[list[can.Message],
+                                                                                          list[bool] | None]:
+    """The recorded frames a replay feeds, and (deploy runs) which of them the node itself sent.
+
+    A HIL run: every frame, in log-time (bus) order; None. A deploy run: in file order (the order its one
+    process handled them: a host Setpoint applied before a frame received earlier but taken from the queue
+    after it), without the host messages received from the bus (the deploy process is the host and sent every
+    authentic one itself, so a received one carries another key, such as the emulated drive's own Setpoint
+    frames, and the real node refused it; the replay trusts MACs and cannot tell them apart), and a flag per
+    frame: True for a frame of the node's own (what ``feed_deploy`` polls at).
+    """
+    if run_config.get("kind") != DEPLOY_KIND:
+        return [frame for frame, _direction in logged_frames(run)], None
+    node_id = int(run_config.get("node_id", 0))
+    host_ids = {frame_id(name, node_id) for name in HOST_MESSAGES}
+    logged = [(frame_of(data), data["direction"]) for topic, _t, data in RunScan(path) if topic == CAN_FRAMES_TOPIC]
+    kept = [(frame, direction) for frame, direction in logged
+            if direction == "tx" or frame.arbitration_id not in host_ids or frame.is_extended_id]
+    return [frame for frame, _ in kept], [direction == "tx" and frame.arbitration_id not in host_ids
+                                          for frame, direction in kept]
 
 
 def unconfigured(path: str | Path, run: RunData) -> str:
@@ -137,7 +184,7 @@ def unconfigured(path: str | Path, run: RunData) -> str:
         return f"{path}: not an MCAP file"
     if not run.complete:
         return f"{cut_note(path)} before its run_config record: nothing to replay"
-    return f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` MCAP"
+    return f"{path}: no run_config metadata with a controller_config; not a `flexlink hil run` or `deploy run` MCAP"
 
 
 def replay_capture(path: str | Path, run_config: Mapping[str, Any], controller: str | None = None,
@@ -150,27 +197,56 @@ def replay_capture(path: str | Path, run_config: Mapping[str, Any], controller: 
 
 def replay_frames(frames: Sequence[can.Message], run_config: Mapping[str, Any], source: str, complete: bool,
                   controller: str | None = None, settings: Mapping[str, Any] | None = None,
-                  key: Key | None = None) -> ReplayResult:
-    """Feed ``frames`` (bus order, bus timestamps [s]) through a fresh node and compare its answers with theirs."""
+                  key: Key | None = None, weights: Weights | None = None,
+                  outputs: Sequence[bool] | None = None) -> ReplayResult:
+    """Feed ``frames`` (bus order, bus timestamps [s]) through a fresh node and compare its answers with theirs
+    (``outputs``: which frames the recorded node sent, a deploy run's; ``feed_deploy``)."""
     kind = controller or run_config["controller"]
     settings = dict(settings or {})
-    node = replay_node(run_config, kind, settings, key)
-    replayed = feed(node, frames)
+    node = replay_node(run_config, kind, settings, key, weights)
+    if outputs is None:
+        replayed = feed(node, frames)
+    else:  # a fresh link's torque frames (of a copy: the node's own link keeps its state) give their ids
+        replayed = feed_deploy(node, frames, outputs, drive_link_of(run_config, node.controller.config).torque_frames(0.0, 0.0))
     node_id = int(run_config.get("node_id", 0))
-    torque = _compare_torque(_recorded(frames, node_id, TORQUE), replayed[TORQUE])
+    key = _by_sample if outputs is None else _by_place
+    torque = _compare_torque(_recorded(frames, node_id, TORQUE), replayed[TORQUE], key)
     acks = _compare_acks(_recorded(frames, node_id, ACK), replayed[ACK])
     return ReplayResult(mcap=source, complete_file=complete, controller=kind, settings=settings, **torque, **acks)
 
 
 def replay_node(run_config: Mapping[str, Any], kind: str, settings: Mapping[str, Any],
-                key: Key | None = None) -> ControllerNode:
-    """A fresh controller node as the run's ``flexlink controller`` built it (``settings`` override fields;
-    ``key`` None: MACs trusted, freshness checked)."""
+                key: Key | None = None, weights: Weights | None = None) -> ControllerNode:
+    """A fresh controller node as the run's ``flexlink controller`` (or ``deploy run``) built it: ``settings``
+    override fields; ``key`` None: MACs trusted, freshness checked; ``weights``: the run's initial weights (None:
+    drawn from ``weight_seed``); a deploy run's node speaks its drive profile (``drive_link_of``)."""
     config = dataclasses.replace(config_from_dict(run_config["controller_config"]), **settings)
     plant = Plant(plant_config_from_dict(run_config["plant_config"])) if kind == "baseline" else None
     lockstep = run_config.get("timing") == "lockstep"
-    return ControllerNode(build_controller(kind, config, plant), int(run_config.get("node_id", 0)), key=key,
-                          sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None)
+    return ControllerNode(build_controller(kind, config, plant, weights), int(run_config.get("node_id", 0)), key=key,
+                          sensor_timeout_s=LOCKSTEP_SENSOR_TIMEOUT_S if lockstep else None,
+                          drive=drive_link_of(run_config, config))
+
+
+def drive_link_of(run_config: Mapping[str, Any], config: ControllerConfig) -> DriveLink | None:
+    """The drive link of a deploy run's recorded ``drive`` profile (None: the flexlink profile of a HIL run)."""
+    drive = run_config.get("drive") or {}
+    if drive.get("profile", "flexlink") == "flexlink":
+        return None
+    return controller_link(DriveSettings(**drive), config.encoder_counts_per_rev, config.period_s,
+                           config.torque_limit_nm)
+
+
+def recorded_weights(run: RunData) -> Weights | None:
+    """The initial weights a run's MCAP carries as its ``weights.npz`` attachment (a deploy run with a weights
+    file), else None."""
+    data = run.attachments.get(WEIGHTS_ATTACHMENT)
+    if data is None:
+        return None
+    with tempfile.TemporaryDirectory() as directory:
+        path = Path(directory) / WEIGHTS_ATTACHMENT
+        path.write_bytes(data)
+        return Weights.load(path)
 
 
 def feed(node: ControllerNode, frames: Iterable[can.Message]) -> dict[str, list[bytes]]:
@@ -179,6 +255,33 @@ def feed(node: ControllerNode, frames: Iterable[can.Message]) -> dict[str, list[
     answers: dict[str, list[bytes]] = {name: [] for name in ids.values()}
     for frame in frames:
         node.poll(frame.timestamp)
+        for out in node.on_frame(frame, frame.timestamp):
+            if out.arbitration_id in ids:
+                answers[ids[out.arbitration_id]].append(bytes(out.data))
+    return answers
+
+
+def feed_deploy(node: ControllerNode, frames: Sequence[can.Message], outputs: Sequence[bool],
+                torque_frames: Sequence[can.Message]) -> dict[str, list[bytes]]:
+    """A deploy run's frames through ``node``; the payloads of its TorqueCommand and ParamAck answers.
+
+    The node's own recorded frames are not fed: the node is polled at their timestamps, and only there. Those
+    (SYNC, heartbeats, telemetry, disable frames) are the moments the recorded node was polled and did
+    something, and a poll that does nothing changes nothing, so the replayed node's periodic work (a cia402
+    master's SYNC schedule and counter, which the gauge pairing and the TorqueCommand's sample counter follow;
+    the sensor timeout) happens at the same moments. Polling at a received frame's bus timestamp instead
+    would run a SYNC earlier than the late loop of the recorded run did. The step answers (TorqueCommand, the
+    drive's torque frame, of the ids in ``torque_frames``) are not poll moments (the step ran at ``on_frame``):
+    skipped too.
+    """
+    ids = {frame_id(name, node.encoder.node_id): name for name in (TORQUE, ACK)}
+    step_ids = set(ids) | {frame.arbitration_id for frame in torque_frames}
+    answers: dict[str, list[bytes]] = {name: [] for name in ids.values()}
+    for frame, output in zip(frames, outputs, strict=True):
+        if output:
+            if frame.arbitration_id not in step_ids:
+                node.poll(frame.timestamp)
+            continue
         for out in node.on_frame(frame, frame.timestamp):
             if out.arbitration_id in ids:
                 answers[ids[out.arbitration_id]].append(bytes(out.data))
@@ -232,7 +335,7 @@ def _by_sample(payloads: Sequence[bytes]) -> dict[int, bytes]:
 
 
 def _by_place(payloads: Sequence[bytes]) -> dict[int, bytes]:
-    """Acks by their place in the sender's sequence: the E2E rolling counter (byte 1, low nibble; the
+    """Acks (and a deploy run's torque commands) by their place in the sender's sequence: the E2E rolling counter (byte 1, low nibble; the
     encoder's first is 0) unwrapped, so up to 15 acks lost in a row keep the rest in place."""
     places, place, counter = {}, -1, COUNTER_MODULUS - 1
     for data in payloads:
@@ -254,9 +357,10 @@ def _differing(want: Mapping[int, bytes], got: Mapping[int, bytes]) -> list[int]
     return sorted(key for key, data in want.items() if got.get(key) != data)
 
 
-def _compare_torque(recorded: tuple[list[bytes], int], replayed: list[bytes]) -> dict[str, Any]:
+def _compare_torque(recorded: tuple[list[bytes], int], replayed: list[bytes],
+                    key: Callable[[Sequence[bytes]], dict[int, bytes]]) -> dict[str, Any]:
     intact, corrupted = recorded
-    want, got = _by_sample(intact), _by_sample(replayed)
+    want, got = key(intact), key(replayed)
     differing = _differing(want, got)
     first = None
     if differing:

@@ -29,21 +29,40 @@ DEPLOY_NODE = 4
 """The drive's node id in the deploy runs (odrive and cia402)."""
 
 
-def run_deploy(out, profile: str, duration_s: float = 2.0):
+SETTINGS = {"learning_rate": 0.04, "sensor_timeout_s": 0.5}
+"""The odrive run's settings file's [controller] on top of the shipped tuned entry; the cia402 run keeps the tuned
+table."""
+SETTINGS_TORQUE_LIMIT_NM = 1.5
+
+
+def run_deploy(out, profile: str, duration_s: float = 2.0, settings: bool = False, learning: bool = True):
     """``deploy run`` for ``duration_s`` against the profile's emulated drive (``flexlink plant --drive PROFILE`` in
-    its own process, UDS broker) as tests/rig/test_deploy.py runs it: (summary, the plant's per-sample records)."""
+    its own process, UDS broker) as tests/rig/test_deploy.py runs it, with a settings file (``SETTINGS``,
+    ``SETTINGS_TORQUE_LIMIT_NM``) or without, learning on or off: (summary, the plant's per-sample records)."""
     import json
     import subprocess
     import sys
 
+    from flexsim.params import BeamParams
     from hil.can.transport import open_bus, start_broker
+    from hil.core.plant import PlantConfig
+    from hil.core.settings_file import ControllerSettings, dump_settings, load_settings
+    from hil.core.tuning_table import with_tuned
     from hil.nodes.step_log import read_step_log, step_log_path
     from hil.rig.deploy import Limits, deploy_run
+    from hil.rig.scenario import with_settings
 
     drive_table = {"profile": profile, "node_id": DEPLOY_NODE}
     # the mechanics under test, not the timing: a sensor timeout and frame age this loaded test machine meets
-    scenario = scenario_from_dict({"name": "deploy", "duration_s": duration_s, "drive": drive_table,
-                                   "reference": "square:0.05:1", "controller_settings": {"sensor_timeout_s": 0.5}})
+    data = {"name": "deploy", "duration_s": duration_s, "drive": drive_table, "reference": "square:0.05:1",
+            "controller_settings": {"sensor_timeout_s": 0.5, "learning_enabled": learning}}
+    settings_file = None
+    if settings:
+        plant, tuned, _ = with_tuned(PlantConfig(), SETTINGS)
+        settings_file = dump_settings(ControllerSettings(BeamParams(), tuned, plant.gauge_xi, SETTINGS_TORQUE_LIMIT_NM),
+                                      out / "settings.toml", comment="deploy test")
+        data = with_settings(data, load_settings(settings_file))
+    scenario = scenario_from_dict(data)
     (out / "drive.json").write_text(json.dumps({"name": "drive", "duration_s": 30.0, "drive": drive_table}))
     report = out / "plant.json"
     with start_broker(out / "bus.sock") as broker:
@@ -52,7 +71,7 @@ def run_deploy(out, profile: str, duration_s: float = 2.0):
         try:
             with open_bus(broker.channel) as bus:
                 summary = deploy_run(scenario, bus, out / "run", Limits(), lambda: False, frame_max_age_s=0.5,
-                                     start_timeout_s=60.0)  # the drive process starts slowly on a loaded machine
+                                     start_timeout_s=60.0, settings_file=settings_file)  # the drive starts slowly
         finally:
             drive.terminate()
             drive.wait(30)
@@ -61,7 +80,17 @@ def run_deploy(out, profile: str, duration_s: float = 2.0):
 
 @pytest.fixture(scope="session", params=["odrive", "cia402"])
 def deploy_mcap(request, tmp_path_factory):
-    """A 2-s deploy run of each profile: (profile, MCAP path, summary, the plant's per-sample records)."""
+    """A 2-s deploy run of each profile (odrive with a settings file, cia402 without): (profile, MCAP path, summary,
+    the plant's per-sample records)."""
     out = tmp_path_factory.mktemp(f"deploy_{request.param}")
-    summary, steps = run_deploy(out, request.param)
+    summary, steps = run_deploy(out, request.param, settings=request.param == "odrive")
     return request.param, out / "run" / "run.mcap", summary, steps
+
+
+@pytest.fixture(scope="session")
+def breach_mcap(tmp_path_factory):
+    """An odrive deploy run with learning off: the frozen initial network runs the hub past the angle limit (pi rad)
+    within a second: (MCAP path, summary)."""
+    out = tmp_path_factory.mktemp("deploy_breach")
+    summary, _ = run_deploy(out, "odrive", learning=False)
+    return out / "run" / "run.mcap", summary

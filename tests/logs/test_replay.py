@@ -167,3 +167,19 @@ def test_a_file_that_is_no_mcap_is_named_so(tmp_path):
     path.write_text("not a log\n")
     with pytest.raises(ValueError, match="notes.mcap: not an MCAP file"):
         replay_run(path)
+
+
+def test_replay_of_a_deploy_run_matches_every_torque_command(deploy_mcap):
+    """The controller node re-run on a deploy run's recorded drive and gauge stream (odrive estimates, or the
+    cia402 master's SDO/SYNC/TPDO exchange) gives the recorded TorqueCommand payloads, byte for byte."""
+    profile, mcap, summary, _ = deploy_mcap
+    result = replay_run(mcap)
+    assert result.complete_file and result.corrupted_recorded == 0
+    assert result.compared == result.recorded == summary["steps"] > 100
+    assert result.mismatches == 0 and result.not_recorded == 0 and result.matched, result.first_mismatch
+
+
+def test_replay_of_a_deploy_run_with_another_controller_mismatches(deploy_mcap):
+    _, mcap, _, _ = deploy_mcap
+    result = replay_run(mcap, controller="float")
+    assert not result.matched and result.mismatches >= 10  # float vs fixed: LSBs apart on many samples
