@@ -11,7 +11,7 @@ from hil.core.display import figure, seconds
 from hil.core.errors import ConfigError
 from hil.core.plant import PlantConfig
 
-HELP = "report of a HIL (or sim) run from its MCAP alone: metrics, plots, timing, frames, controller, config"
+HELP = "report of a HIL, deploy or sim run from its MCAP alone: verdict, metrics, plots, timing, frames, config"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,6 +45,9 @@ def _text(data: dict) -> str:
     metrics = data["metrics"]
     state = "complete" if data["complete"] else "TRUNCATED"
     lines = [f"{data['mcap']}: {data['kind']} run, {state}, {data['samples']} samples ({data['trajectory_source']})"]
+    if data.get("verdict") is not None:
+        failed = [c["name"] for c in data["verdict"]["criteria"] if not c["passed"]]
+        lines.append(f"  run: {'PASSED' if not failed else 'FAILED: ' + '; '.join(failed)}")
     if metrics is None:
         lines.append(f"  not scored: {data['metrics_note']}")
     else:
@@ -57,5 +60,5 @@ def _text(data: dict) -> str:
 
 def _period_s(run_config: dict) -> float:
     """The run's sample period [s] from its recorded configuration (HIL ``plant_config``, sim ``sim_settings``)."""
-    plant = run_config.get("plant_config") or (run_config.get("sim_settings") or {}).get("plant") or {}
+    plant = run_config.get("plant_config") or (run_config.get("sim_settings") or {}).get("plant") or {}  # deploy: its model
     return plant.get("period_s", PlantConfig.period_s)

@@ -14,13 +14,19 @@ needs tens of MB, not the GB that holding every message as a dict would:
   TelemetryTiming; the step times;
 - ``/sim/controller``: the controller's state changes of a simulation log.
 
-A log without ``/plant/truth`` (a deploy run, a file cut before its first batch) is read a second
+A deploy run's log (``run_config`` kind ``deploy``) also keeps, as columns: ``/drive/feedback`` (hub
+angle, velocity, fault flag, trigger), ``/drive/command`` (torque to the drive), the host's
+``/can/Setpoint`` and the gauge node's ``/can/GaugeFrame`` (``DEPLOY_COLUMNS``); its drive frames are
+counted (``drive_frames``) by the profile's ``hil.logs.drive_log.DriveTopics``, not as foreign.
+
+A HIL log without ``/plant/truth`` (a file cut before its first batch) is read a second
 time by ``frame_fallback``: the trajectory rebuilt from the CAN frames and the round trip on the
 tap's timestamps (see ``hil.logs.report``).
 """
 
 from __future__ import annotations
 
+import math
 from array import array
 from collections import Counter
 from collections.abc import Iterable, Mapping
@@ -33,6 +39,8 @@ import numpy as np
 from firmware_model.c_params import config_from_dict
 from hil.can.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTracker, SampleUnwrapper
 from hil.core.jsonvalue import json_or_text
+from hil.logs.deploy_config import DEPLOY_KIND
+from hil.logs.drive_log import COMMAND_TOPIC, FEEDBACK_TOPIC, DriveTopics, drive_topics
 from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunScan, frame_of
 
 TRUTH_TOPIC = "/plant/truth"
@@ -45,6 +53,15 @@ STATE_FIELDS = {"/can/HeartbeatController": "node_state", "/can/TorqueCommand": 
                 "/can/TelemetryStatus": "controller_state"}
 FAULT_TOPICS = ("/can/TorqueCommand", "/can/TelemetryStatus")
 MAX_TRUTH_GAP = 16
+DEPLOY_COLUMNS = {
+    FEEDBACK_TOPIC: ("t_ns", "trigger", "hub_rad", "hub_velocity_rad_s", "drive_fault"),
+    COMMAND_TOPIC: ("t_ns", "torque_nm"),
+    "/can/Setpoint": ("t_ns", "tip_setpoint_counts"),
+    "/can/GaugeFrame": ("t_ns", "sync_counter", "strain_adc_0", "strain_adc_1"),
+}
+"""The deploy run's columns by topic (``t_ns``: log time [ns]; null values as NaN, booleans as 0/1)."""
+DEPLOY_DIRECTIONS = {"/can/Setpoint": "tx"}
+"""Only the host's own Setpoint frames (the deploy process is the host; an emulated drive sends its own)."""
 """Largest plausible jump of PlantTruthAngles' sample counter between frames kept (lost frames)."""
 
 
@@ -97,6 +114,10 @@ class RunDigest:
     last_timing: dict[str, Any]
     step_time_s: np.ndarray
     sim_states: list[tuple[float, int]] = field(default_factory=list)
+    deploy: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    """``DEPLOY_COLUMNS`` of a deploy run (empty otherwise)."""
+    start_ns: int | None = None
+    """Log time of the first frame [ns]: the run's time origin."""
 
     @property
     def empty(self) -> bool:
@@ -105,8 +126,10 @@ class RunDigest:
 
     @property
     def kind(self) -> str:
-        """``sim`` for a simulation log, ``hil`` otherwise."""
-        return "sim" if SIM_STATE_TOPIC in self.topics else "hil"
+        """``sim`` for a simulation log, ``deploy`` for a deploy run's, ``hil`` otherwise."""
+        if SIM_STATE_TOPIC in self.topics:
+            return "sim"
+        return DEPLOY_KIND if (self.metadata.get("run_config") or {}).get("kind") == DEPLOY_KIND else "hil"
 
 
 class _Gatherer:
@@ -123,6 +146,9 @@ class _Gatherer:
         self.faults: Counter[int] = Counter()
         self.last: dict[str, dict[str, Any]] = {}
         self.step_time_s = array("d")
+        self.drive: DriveTopics | None = None
+        self.drive_frames = 0
+        self.deploy = {topic: Columns(names) for topic, names in DEPLOY_COLUMNS.items()}
 
     def add(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
         if topic == CAN_FRAMES_TOPIC:
@@ -137,12 +163,20 @@ class _Gatherer:
             self.sim_states.add(data["time_s"], int(data["controller_state"]))
         elif topic.startswith(DECODED_TOPIC_PREFIX):
             self._decoded(topic, log_time_ns, data)
+        if topic in self.deploy and data.get("direction", "tx") == DEPLOY_DIRECTIONS.get(topic, data.get("direction")):
+            self.deploy[topic].append({name: _number(log_time_ns if name == "t_ns" else data[name])
+                                       for name in DEPLOY_COLUMNS[topic]})
 
     def _frame(self, log_time_ns: int, data: dict[str, Any]) -> None:
         if self.decoder is None:
             self.start_ns = log_time_ns
             self.decoder = Decoder(node_id_of(self.scan.metadata))  # run_config precedes the first frame
-        self.decoder.decode(frame_of(data))
+            self.drive = drive_topics({k: json_or_text(v) for k, v in (self.scan.metadata.get("run_config") or {}).items()})
+        frame = frame_of(data)
+        if self.drive is not None and self.drive.owns(frame):
+            self.drive_frames += 1
+        else:
+            self.decoder.decode(frame)
 
     def _decoded(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
         self.per_message[topic.removeprefix(DECODED_TOPIC_PREFIX)] += 1
@@ -164,11 +198,19 @@ class _Gatherer:
             complete=scan.complete, truth=self.truth.arrays(),
             timing={k: np.array(v, dtype=float) for k, v in self.timing.items()} if TIMING_TOPIC in scan.topics else None,
             per_message=dict(sorted(self.per_message.items())),
-            tap_counters=(self.decoder or Decoder(node_id_of(scan.metadata))).counters.as_dict(),
+            tap_counters=(self.decoder or Decoder(node_id_of(scan.metadata))).counters.as_dict()
+            | ({"drive_frames": self.drive_frames} if self.drive is not None else {}),
             states=self.states.changes, faults=dict(sorted(self.faults.items())),
             last_status=self.last.get("/can/TelemetryStatus", {}), last_timing=self.last.get("/can/TelemetryTiming", {}),
             step_time_s=np.array(self.step_time_s, dtype=float), sim_states=self.sim_states.changes,
+            deploy={topic: columns.arrays() for topic, columns in self.deploy.items() if len(columns)},
+            start_ns=self.start_ns,
         )
+
+
+def _number(value: Any) -> float:
+    """A logged value as a float column entry (None: NaN; booleans 0/1)."""
+    return math.nan if value is None else float(value)
 
 
 def digest_run(path: str | Path) -> RunDigest:

@@ -45,6 +45,8 @@ from hil.core.jsonvalue import json_or_text, to_json_value  # noqa: E402
 from hil.core.metrics import VerdictBasis, run_metrics  # noqa: E402
 from hil.core.plots import plot_run  # noqa: E402
 from hil.core.trajectory import Trajectory  # noqa: E402
+from hil.logs.deploy_config import DEPLOY_KIND  # noqa: E402
+from hil.logs.deploy_report import deploy_trajectory, deploy_verdict  # noqa: E402
 from hil.logs.digest import TIMING_KEYS, TRUTH_COLUMNS, RunDigest, digest_run, frame_fallback  # noqa: E402
 from hil.logs.mcap_log import RunData  # noqa: E402
 from hil.nodes.timing import percentiles  # noqa: E402
@@ -52,6 +54,9 @@ from hil.nodes.timing import percentiles  # noqa: E402
 SOURCE_TRUTH = "plant truth (/plant/truth)"
 SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has no /plant/truth)"
 SOURCE_SIM = "simulation (/plant/truth, /sim/controller)"
+SOURCE_DEPLOY = ("drive feedback (/drive/feedback: hub), the host's Setpoint (reference), the torque commanded to "
+                 "the drive (/drive/command); tip estimated from hub + strain (GaugeFrame) as the controller does")
+SOURCE_DEPLOY_TIP = "the controller's tip estimate (hub + strain gauges): a real drive has no tip truth"
 TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"
 
 
@@ -72,6 +77,8 @@ class RunReport:
     controller: dict[str, Any] = field(default_factory=dict)
     run_config: dict[str, Any] = field(default_factory=dict)
     summary: dict[str, Any] | None = None
+    verdict: dict[str, Any] | None = None
+    """A deploy run's verdict (``hil.logs.deploy_report.deploy_verdict``); None for HIL and sim runs."""
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: everything but the raw samples (timing as percentiles and counts)."""
@@ -81,7 +88,7 @@ class RunReport:
             "metrics": self.metrics, "metrics_note": self.metrics_note,
             "timing": {key: {"count": len(values), **percentiles(values)} for key, values in self.timing.items()},
             "timing_source": self.timing_source, "frames": self.frames, "controller": self.controller,
-            "run_config": self.run_config, "summary": self.summary,
+            "run_config": self.run_config, "summary": self.summary, "verdict": self.verdict,
         })
 
 
@@ -95,7 +102,7 @@ def build_report(path: str | Path) -> RunReport:
     run = digest_run(path)
     if run.empty:
         raise ValueError(f"{path} holds no MCAP record (not an MCAP file, or cut before its first record)")
-    return _sim_report(run) if run.kind == "sim" else _hil_report(run)
+    return {"sim": _sim_report, DEPLOY_KIND: _deploy_report}.get(run.kind, _hil_report)(run)
 
 
 def metadata_values(run: RunData, name: str) -> dict[str, Any] | None:
@@ -175,6 +182,24 @@ def _transitions(events: Sequence[tuple[float, int]]) -> list[dict[str, Any]]:
     return changes
 
 
+# -- deploy runs -----------------------------------------------------------------------------
+def _deploy_report(run: RunDigest) -> RunReport:
+    run_config = run.metadata.get("run_config") or {}
+    summary = run.metadata.get("summary")
+    columns = deploy_trajectory(run, run_config)
+    trajectory = _trajectory(columns)
+    paired = np.isfinite(columns["tip_rad"])  # samples without their GaugeFrame had no step either
+    metrics, note = score(_trajectory({k: v[paired] for k, v in columns.items()}), run_config.get("verdict_basis"))
+    if metrics is not None:
+        metrics["output"] = SOURCE_DEPLOY_TIP
+    return RunReport(
+        mcap=run.path, kind=DEPLOY_KIND, complete=run.complete, trajectory=trajectory, trajectory_source=SOURCE_DEPLOY,
+        metrics=metrics, metrics_note=note, frames=_frame_counts(run, summary),
+        controller=_hil_controller(run, summary), run_config=run_config, summary=summary,
+        verdict=deploy_verdict(run, run_config, summary, columns),
+    )
+
+
 # -- simulation runs --------------------------------------------------------------------------
 def _sim_report(run: RunDigest) -> RunReport:
     trajectory = _trajectory(run.truth)
@@ -240,6 +265,10 @@ def _title(report: RunReport) -> str:
     config = report.run_config
     if report.kind == "sim":
         return f"sim: {(config.get('sim_settings') or {}).get('controller', '?')} controller ({report.mcap.name})"
+    if report.kind == DEPLOY_KIND:
+        drive = config.get("drive") or {}
+        return (f"deploy {drive.get('profile', '?')} node {drive.get('node_id', '?')}: {config.get('controller', '?')} "
+                f"controller, tip estimated ({report.mcap.name})")
     return (f"HIL {config.get('scenario', '?')}: {config.get('controller', '?')} controller, "
             f"{config.get('timing', '?')} ({report.mcap.name})")
 
@@ -256,6 +285,8 @@ def report_markdown(report: RunReport, images: Mapping[str, str]) -> str:
     sections = [_header(report), _metrics_section(report, images.get("loop"))]
     if report.kind == "hil":
         sections += [_timing_section(report, images.get("timing")), _frames_section(report.frames)]
+    if report.kind == DEPLOY_KIND:
+        sections += [_frames_section(report.frames)]
     sections += [_controller_section(report.controller), _config_section(report)]
     return "\n\n".join(sections) + "\n"
 
@@ -270,6 +301,10 @@ def _header(report: RunReport) -> str:
         lines.append(f"- run: {verdict}" + "".join(
             f"\n  - {'pass' if c['passed'] else '**FAIL**'} {c['name']}: {_fmt(c['measured'])} (limit {_fmt(c['limit'])})"
             for c in criteria))
+    if report.verdict is not None:
+        lines.append(f"- run: {'PASSED (every criterion held)' if report.verdict['passed'] else 'FAILED'}" + "".join(
+            f"\n  - {'pass' if c['passed'] else '**FAIL**'} {c['name']}: {_fmt(c['measured'])} (limit {_fmt(c['limit'])})"
+            for c in report.verdict["criteria"]))
     return "\n".join(lines)
 
 
