@@ -2,6 +2,10 @@
 
 The plant, gain and run options are those of ``flexlink sim`` (its ``add_arguments``, without
 ``--controller``, ``--out`` and ``--progress``, which mean something else here or nothing).
+
+``--capture RUN.mcap`` compares instead the two controllers on a run's recorded sensor stream (a HIL
+or deploy MCAP: ``hil.logs.sensor_stream``, ``hil.studies.accuracy_capture``); it takes only ``--out``
+and ``--json`` besides.
 """
 
 from __future__ import annotations
@@ -10,15 +14,17 @@ import argparse
 import json
 import shlex
 import sys
+from pathlib import Path
 from typing import Any
 
 from firmware_model.config import FixedFormats
 from flexsim.params import BeamParams
 from hil.cli import sim
-from hil.cli._args import add_out_argument, check_out_dir, validating
+from hil.cli._args import add_out_argument, check_in_file, check_out_dir, validating
 from hil.core.display import absent
 from hil.core.errors import ConfigError
 from hil.studies.accuracy import accuracy_report, check_sweep_duration
+from hil.studies.accuracy_capture import capture_comparison
 from hil.studies.accuracy_sweep import SWEEP_FIELDS, formats_with
 
 HELP = "fixed-point vs float accuracy report: table errors, per-step torque, closed-loop tip, word-length sweep"
@@ -67,6 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"length of each sweep run [s] (default {DEFAULT_SWEEP_DURATION_S:g}, at most --duration-s)")
     report.add_argument("--check-cases", default="", metavar="NAME[,NAME]",
                         help="also compare float and fixed on these `flexlink paper` cases (e.g. fig5,fig7,fig8)")
+    report.add_argument("--capture", type=Path, metavar="RUN.mcap",
+                        help="instead: fixed vs float on this HIL or deploy run's recorded sensor stream (with --out: "
+                             "accuracy_capture.md/.json, figures/accuracy_capture.png); only --out and --json apply")
 
 
 def parse_bits(text: str) -> list[int]:
@@ -155,10 +164,49 @@ def summary(data: dict[str, Any]) -> str:
     ))
 
 
+CAPTURE_OPTIONS = ("--capture", "--out", "--json")
+"""The options ``--capture`` takes."""
+
+
+def _capture(args: argparse.Namespace) -> int:
+    """Fixed vs float on the recorded sensor stream of ``--capture``: print, write with ``--out``."""
+    from hil.logs.sensor_stream import sensor_stream
+    from hil.studies.accuracy_capture_report import capture_json, capture_summary, write_capture_report
+
+    check_in_file(args.capture, "--capture")
+    check_out_dir(args.out)
+    extra = [option for option in _given_options(args) if option not in CAPTURE_OPTIONS]
+    if extra:
+        raise ConfigError(f"--capture takes only {', '.join(CAPTURE_OPTIONS[1:])} besides; given {', '.join(extra)}")
+    if args.capture.suffix != ".mcap":
+        raise ConfigError(f"--capture {args.capture}: not an MCAP (.mcap) run log; allowed a HIL or deploy run's MCAP")
+    with validating():
+        stream = sensor_stream(args.capture)
+        comparison = capture_comparison(stream.config, stream.weights, stream.calls)
+    about = {"source": stream.source, "kind": stream.kind, "controller": stream.controller,
+             "replay_matched": stream.replay.matched, "replay_compared": stream.replay.compared,
+             "replay_mismatches": stream.replay.mismatches}
+    data = capture_json(comparison, about)
+    print(json.dumps(data) if args.json else capture_summary(data))
+    if args.out is not None:
+        for path in write_capture_report(comparison, about, args.out, command_line(args)):
+            if not args.json:
+                print(f"wrote {path}")
+    return 0
+
+
+def _given_options(args: argparse.Namespace) -> list[str]:
+    """The options of ``args`` that differ from their defaults (``command_line``'s words that start with --)."""
+    return [word for word in shlex.split(command_line(args)) if word.startswith("--") and word not in ALWAYS_SHOWN]
+
+
 def run(args: argparse.Namespace) -> int:
-    """Validate, run the four comparisons, print (summary or JSON), write the report with ``--out``."""
+    """Validate, run the four comparisons, print (summary or JSON), write the report with ``--out``;
+    or, with ``--capture``, the comparison on a capture."""
     from hil.studies.accuracy_report import report_json, write_report  # matplotlib only here
 
+    if args.capture is not None:
+        return _capture(args)
     check_out_dir(args.out)
     bits = parse_bits(args.sweep_bits)
     fields = parse_fields(args.sweep_fields, bits)

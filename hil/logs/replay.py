@@ -137,12 +137,13 @@ class ReplayResult:
 
 
 def replay_run(path: str | Path, controller: str | None = None, settings: Mapping[str, Any] | None = None,
-               key: Key | None = None) -> ReplayResult:
+               key: Key | None = None, on_node: Callable[[ControllerNode], None] | None = None) -> ReplayResult:
     """Replay the run in ``path`` (see the module docstring); ``ValueError`` if it is not a HIL run, or is
     cut before its ``run_config`` record or its first TorqueCommand.
 
     key: the run's SecOC key when it still exists (``--key-file``); without it the node checks the
     recorded authenticators' freshness but trusts their MACs (the MCAP never holds the key).
+    on_node: called with the fresh node before any frame (``hil.logs.sensor_stream`` records its controller's calls).
     """
     run = read_run(path)
     run_config = metadata_values(run, "run_config")
@@ -153,7 +154,7 @@ def replay_run(path: str | Path, controller: str | None = None, settings: Mappin
     if not run.complete and not any(frame.arbitration_id == wanted for frame in frames):
         raise ValueError(f"{cut_note(path)} before its first TorqueCommand: nothing to compare")
     return replay_frames(frames, run_config, str(path), run.complete, controller, settings, key, recorded_weights(run),
-                         outputs)
+                         outputs, on_node)
 
 
 def replayed_frames(path: str | Path, run: RunData, run_config: Mapping[str, Any]) -> tuple[list[can.Message],
@@ -198,12 +199,15 @@ def replay_capture(path: str | Path, run_config: Mapping[str, Any], controller: 
 def replay_frames(frames: Sequence[can.Message], run_config: Mapping[str, Any], source: str, complete: bool,
                   controller: str | None = None, settings: Mapping[str, Any] | None = None,
                   key: Key | None = None, weights: Weights | None = None,
-                  outputs: Sequence[bool] | None = None) -> ReplayResult:
+                  outputs: Sequence[bool] | None = None,
+                  on_node: Callable[[ControllerNode], None] | None = None) -> ReplayResult:
     """Feed ``frames`` (bus order, bus timestamps [s]) through a fresh node and compare its answers with theirs
     (``outputs``: which frames the recorded node sent, a deploy run's; ``feed_deploy``)."""
     kind = controller or run_config["controller"]
     settings = dict(settings or {})
     node = replay_node(run_config, kind, settings, key, weights)
+    if on_node is not None:
+        on_node(node)
     if outputs is None:
         replayed = feed(node, frames)
     else:  # a fresh link's torque frames (of a copy: the node's own link keeps its state) give their ids
