@@ -124,7 +124,7 @@ class DriveTopics(ABC):
         """The records of one owned frame; a malformed one is counted and gives none."""
         try:
             records = self._decode(frame, frame.timestamp)
-        except (ValueError, KeyError, struct.error, cantools.database.DecodeError):
+        except (ValueError, KeyError, IndexError, struct.error, cantools.database.DecodeError):
             self.malformed += 1
             return []
         self.decoded += 1
@@ -173,17 +173,17 @@ class ODriveTopics(DriveTopics):
         if name == "Heartbeat":
             self.axis_error = int(values["Axis_Error"])
             state = int(values["Axis_State"])
-            self.axis_state = msg.get_signal_by_name("Axis_State").choices.get(state, str(state))
-            self.axis_state = str(self.axis_state)
+            self.axis_state = str(msg.get_signal_by_name("Axis_State").choices.get(state, state))
         elif name == "Get_Encoder_Estimates" and values["Pos_Estimate"] is not None:
-            velocity = values["Vel_Estimate"]
+            velocity, hub_rad_of_rev = values["Vel_Estimate"], self.geometry.hub_rad_of_rev
             records.append((FEEDBACK_TOPIC, _stamp(
-                direction, timestamp_s, trigger=self.estimates, hub_rad=self.geometry.hub_rad_of_rev(values["Pos_Estimate"]),
-                hub_velocity_rad_s=None if velocity is None else self.geometry.hub_rad_of_rev(velocity),
+                direction, timestamp_s, trigger=self.estimates, hub_rad=hub_rad_of_rev(values["Pos_Estimate"]),
+                hub_velocity_rad_s=None if velocity is None else hub_rad_of_rev(velocity),
                 torque_actual_nm=None, drive_state=self.axis_state, drive_fault=self.axis_error != 0)))
             self.estimates += 1
         elif name == "Set_Input_Torque":
-            records.append((COMMAND_TOPIC, _stamp(direction, timestamp_s, torque_nm=values["Input_Torque"], enabled=True)))
+            records.append((COMMAND_TOPIC, _stamp(direction, timestamp_s, torque_nm=values["Input_Torque"],
+                                                  enabled=True)))
         return records
 
     def schema(self, topic: str) -> dict[str, Any]:
@@ -396,7 +396,8 @@ class DeployDecoder:
         return None
 
 
-def start_deploy_log(log: RunLog, scenario: Any, parts: Any, limits: Any, settings_file: Path | None = None) -> DeployDecoder:
+def start_deploy_log(log: RunLog, scenario: Any, parts: Any, limits: Any,
+                     settings_file: Path | None = None) -> DeployDecoder:
     """Write a deploy run's ``run_config`` (and its settings and weights files as attachments) into ``log``;
     the tap's decoder. ``scenario``: ``hil.rig.scenario.Scenario``; ``parts``: its ``hil.core.settings.SimParts``;
     ``limits``: ``hil.rig.deploy.Limits`` (duck-typed: the logs room does not import the rig)."""

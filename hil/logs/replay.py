@@ -339,8 +339,8 @@ def _by_sample(payloads: Sequence[bytes]) -> dict[int, bytes]:
 
 
 def _by_place(payloads: Sequence[bytes]) -> dict[int, bytes]:
-    """Acks (and a deploy run's torque commands) by their place in the sender's sequence: the E2E rolling counter (byte 1, low nibble; the
-    encoder's first is 0) unwrapped, so up to 15 acks lost in a row keep the rest in place."""
+    """Acks (and a deploy run's torque commands) by their place in the sender's sequence: the E2E rolling
+    counter (byte 1, low nibble; the encoder's first is 0) unwrapped, so up to 15 acks lost in a row keep the rest in place."""
     places, place, counter = {}, -1, COUNTER_MODULUS - 1
     for data in payloads:
         rolling = data[1] & (COUNTER_MODULUS - 1)

@@ -3,6 +3,6 @@ the accuracy study and report, analysis plots. Uses only ``hil.core``; nothing e
 but the CLI.
 """
 
-__all__ = ["accuracy", "accuracy_capture", "accuracy_capture_report", "accuracy_compare", "accuracy_report", "accuracy_sweep", "analysis_plots", "batched",
-           "batched_metrics", "closed_loop", "fixed_point", "goal", "paper", "paper_cases", "paper_report",
-           "simulate", "sweep", "sweep_grid", "sweep_report", "tune"]
+__all__ = ["accuracy", "accuracy_capture", "accuracy_capture_report", "accuracy_compare", "accuracy_report",
+           "accuracy_sweep", "analysis_plots", "batched", "batched_metrics", "closed_loop", "fixed_point", "goal",
+           "paper", "paper_cases", "paper_report", "simulate", "sweep", "sweep_grid", "sweep_report", "tune"]
