@@ -1,7 +1,7 @@
-"""``flexlink replay``: a HIL run's recorded frames, or a CAN capture, into a fresh controller; torque commands
-bit for bit (hil.logs.replay).
+"""``flexlink replay``: a HIL or deploy run's recorded frames, or a CAN capture, into a fresh controller; torque
+commands bit for bit (hil.logs.replay).
 
-An MCAP carries its own configuration; a capture (candump ``.log``, ``.asc``, ``.blf``, ``.trc``, e.g. of
+An MCAP (of ``hil run`` or ``deploy run``) carries its own configuration and drive profile; a capture (candump ``.log``, ``.asc``, ``.blf``, ``.trc``, e.g. of
 the C firmware on a drive) is replayed with the configuration the scenario options give (``--scenario``,
 ``--length-m``, ``--controller``, ... as for ``hil run``: what the drive was exported with).
 """
@@ -19,14 +19,14 @@ from hil.core.errors import ConfigError
 from hil.logs.capture import READABLE_SUFFIXES
 from hil.rig.scenario import add_scenario_arguments, scenario_from_args
 
-HELP = ("replay a HIL run's frames (or a candump/ASC/BLF/TRC capture) into a fresh controller; exit 0 if its "
-        "torque commands match bit for bit, else 1")
+HELP = ("replay a HIL or deploy run's frames (or a candump/ASC/BLF/TRC capture) into a fresh controller; exit 0 if "
+        "its torque commands match bit for bit, else 1")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``flexlink replay``."""
     parser.add_argument("mcap", type=Path, metavar="RUN.mcap|CAPTURE",
-                        help="HIL run log (finalised or truncated), or a capture: " + ", ".join(READABLE_SUFFIXES))
+                        help="HIL or deploy run log (finalised or truncated), or a capture: " + ", ".join(READABLE_SUFFIXES))
     add_scenario_arguments(parser)
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE", dest="settings",
                         help="replace a recorded ControllerConfig field, e.g. learning_rate=0.1 (repeatable)")
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
             result = replay_run(args.mcap, args.controller, settings, key)
         else:
             result = replay_capture(args.mcap, run_config, args.controller, settings, key)
-    except ValueError as error:  # not a HIL run's MCAP, or not a capture
+    except ValueError as error:  # not a HIL or deploy run's MCAP, or not a capture
         raise ConfigError(str(error)) from error
     data = result.as_dict()
     print(json.dumps(data) if args.json else _text(data))

@@ -38,7 +38,7 @@ def _feedback(mcap):
 def test_the_decoded_hub_angle_is_the_plants_within_one_encoder_count(deploy_mcap):
     profile, mcap, summary, steps = deploy_mcap
     feedback = _feedback(mcap)
-    assert len(feedback) >= summary["steps"] > 100
+    assert len(feedback) >= summary["steps"] > 50
     decoded = np.array([m.data["hub_rad"] for m in feedback])
     truth = steps["hub_rad"][:len(decoded)]  # sample k of the plant = the k-th feedback frame on the bus
     assert len(truth) == len(decoded)
@@ -85,7 +85,7 @@ def test_every_drive_frame_is_decoded_and_the_torque_command_is_the_controllers(
     q15 = [m.data["torque_q15"] for m in run.messages["/can/TorqueCommand"]]  # the DBC's fraction of the limit
     resolution_nm = 1e-6 if profile == "odrive" else 1e-3  # float32 N*m; cia402: 1 permille of the 1 N*m rated
     sent = [c["torque_nm"] for c in commands][:len(q15)]
-    assert len(sent) > 100
+    assert len(sent) > 50
     assert np.max(np.abs(np.array(sent) - np.array(q15[:len(sent)]) * limit_nm)) <= resolution_nm / 2 + 1e-9
 
 

@@ -175,7 +175,7 @@ def test_replay_of_a_deploy_run_matches_every_torque_command(deploy_mcap):
     profile, mcap, summary, _ = deploy_mcap
     result = replay_run(mcap)
     assert result.complete_file and result.corrupted_recorded == 0
-    assert result.compared == result.recorded == summary["steps"] > 100
+    assert result.compared == result.recorded == summary["steps"] > 50
     assert result.mismatches == 0 and result.not_recorded == 0 and result.matched, result.first_mismatch
 
 

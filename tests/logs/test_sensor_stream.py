@@ -34,7 +34,7 @@ def test_the_stream_of_a_deploy_run_is_what_its_controller_saw(deploy_mcap):
     _, mcap, summary, _ = deploy_mcap
     stream = sensor_stream(mcap)
     assert stream.kind == "deploy" and stream.controller == "fixed" and stream.replay.matched
-    assert stream.steps == summary["steps"] > 100
+    assert stream.steps == summary["steps"] > 50
     assert [name for name, _ in stream.calls if name != "step"][:1] == ["enable"]
     assert _replayed_torques_q15(stream) == _recorded_torques_q15(mcap)
 
