@@ -11,7 +11,8 @@ nearest in time; NaN without one). A real drive has no tip truth: tracking figur
 
 ``deploy_verdict(run, run_config, summary, trajectory)``: what a deploy run passes on — it ran its
 duration (``stopped_by`` = duration), its log is complete, the controller never reported FAULT,
-the drive reported no fault (none in the summary, no faulted feedback sample), and the decoded
+the drive reported no fault (none in the summary, no faulted feedback sample, no EMCY with an error
+code, no ODrive heartbeat with an axis error), and the decoded
 hub angle and velocity stayed within the run's stop limits. ``{"passed", "criteria": [{name,
 passed, measured, limit}]}``.
 """
@@ -101,9 +102,10 @@ def deploy_verdict(run: RunDigest, run_config: Mapping[str, Any], summary: Mappi
         _criterion("ran its duration", summary.get("stopped_by") == "duration", summary.get("stopped_by"), "duration"),
         _criterion("log complete", run.complete, run.complete, True),
         _criterion("no controller FAULT", fault_states == 0, fault_states, 0),
-        _criterion("no drive fault", faults_seen == 0 and str(summary.get("drive_faults", "0")) == "0"
-                   and summary.get("drive_fault") in (None, "None"),
-                   {"faulted feedback samples": faults_seen, "summary": summary.get("drive_fault")}, 0),
+        _criterion("no drive fault", faults_seen == 0 and run.drive_fault_reports == 0
+                   and str(summary.get("drive_faults", "0")) == "0" and summary.get("drive_fault") in (None, "None"),
+                   {"faulted feedback samples": faults_seen, "fault reports": run.drive_fault_reports,
+                    "summary": summary.get("drive_fault")}, 0),
         _criterion("|hub angle| within the limit [rad]", _within(hub, limits.get("hub_angle_rad")),
                    _max(hub), limits.get("hub_angle_rad")),
         _criterion("|hub velocity| within the limit [rad/s]", _within(velocity, limits.get("hub_velocity_rad_s")),

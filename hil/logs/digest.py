@@ -11,7 +11,8 @@ needs tens of MB, not the GB that holding every message as a dict would:
 - ``/can/<Message>``: a count per message; the controller's state changes (HeartbeatController
   ``node_state``, TorqueCommand and TelemetryStatus ``controller_state``) in file order, which
   is the bus order the tap decoded them in; fault codes counted; the last TelemetryStatus and
-  TelemetryTiming; the step times;
+  TelemetryTiming; the step times; a deploy run's drive topics (``/cia402/*``, ``/odrive/*``,
+  ``/drive/*``) counted under their full name, and its drive's fault reports (EMCY, ODrive axis error);
 - ``/sim/controller``: the controller's state changes of a simulation log.
 
 A deploy run's log (``run_config`` kind ``deploy``) also keeps, as columns: ``/drive/feedback`` (hub
@@ -40,7 +41,7 @@ from firmware_model.c_params import config_from_dict
 from hil.can.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTracker, SampleUnwrapper
 from hil.core.jsonvalue import json_or_text
 from hil.logs.deploy_config import DEPLOY_KIND
-from hil.logs.drive_log import COMMAND_TOPIC, FEEDBACK_TOPIC, DriveTopics, drive_topics
+from hil.logs.drive_log import CIA402_PREFIX, COMMAND_TOPIC, FEEDBACK_TOPIC, ODRIVE_PREFIX, DriveTopics, drive_topics
 from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunScan, frame_of
 
 TRUTH_TOPIC = "/plant/truth"
@@ -60,6 +61,9 @@ DEPLOY_COLUMNS = {
     "/can/GaugeFrame": ("t_ns", "sync_counter", "strain_adc_0", "strain_adc_1"),
 }
 """The deploy run's columns by topic (``t_ns``: log time [ns]; null values as NaN, booleans as 0/1)."""
+DRIVE_TOPIC_PREFIXES = (CIA402_PREFIX, ODRIVE_PREFIX, "/drive/")
+DRIVE_FAULT_FIELDS = {CIA402_PREFIX + "EMCY": "error_code", ODRIVE_PREFIX + "Heartbeat": "Axis_Error"}
+"""The drive's own fault reports: an EMCY with an error code, an ODrive heartbeat with an axis error."""
 DEPLOY_DIRECTIONS = {"/can/Setpoint": "tx"}
 """Only the host's own Setpoint frames (the deploy process is the host; an emulated drive sends its own)."""
 """Largest plausible jump of PlantTruthAngles' sample counter between frames kept (lost frames)."""
@@ -118,6 +122,8 @@ class RunDigest:
     """``DEPLOY_COLUMNS`` of a deploy run (empty otherwise)."""
     start_ns: int | None = None
     """Log time of the first frame [ns]: the run's time origin."""
+    drive_fault_reports: int = 0
+    """A deploy run's drive fault reports (``DRIVE_FAULT_FIELDS``)."""
 
     @property
     def empty(self) -> bool:
@@ -148,6 +154,7 @@ class _Gatherer:
         self.step_time_s = array("d")
         self.drive: DriveTopics | None = None
         self.drive_frames = 0
+        self.drive_fault_reports = 0
         self.deploy = {topic: Columns(names) for topic, names in DEPLOY_COLUMNS.items()}
 
     def add(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
@@ -163,6 +170,10 @@ class _Gatherer:
             self.sim_states.add(data["time_s"], int(data["controller_state"]))
         elif topic.startswith(DECODED_TOPIC_PREFIX):
             self._decoded(topic, log_time_ns, data)
+        elif topic.startswith(DRIVE_TOPIC_PREFIXES):
+            self.per_message[topic] += 1  # a deploy run's drive topics, by their full name
+            fault_field = DRIVE_FAULT_FIELDS.get(topic)
+            self.drive_fault_reports += bool(fault_field and data.get(fault_field))
         if topic in self.deploy and data.get("direction", "tx") == DEPLOY_DIRECTIONS.get(topic, data.get("direction")):
             self.deploy[topic].append({name: _number(log_time_ns if name == "t_ns" else data[name])
                                        for name in DEPLOY_COLUMNS[topic]})
@@ -204,7 +215,7 @@ class _Gatherer:
             last_status=self.last.get("/can/TelemetryStatus", {}), last_timing=self.last.get("/can/TelemetryTiming", {}),
             step_time_s=np.array(self.step_time_s, dtype=float), sim_states=self.sim_states.changes,
             deploy={topic: columns.arrays() for topic, columns in self.deploy.items() if len(columns)},
-            start_ns=self.start_ns,
+            start_ns=self.start_ns, drive_fault_reports=self.drive_fault_reports,
         )
 
 

@@ -35,10 +35,12 @@ table."""
 SETTINGS_TORQUE_LIMIT_NM = 1.5
 
 
-def run_deploy(out, profile: str, duration_s: float = 2.0, settings: bool = False, learning: bool = True):
+def run_deploy(out, profile: str, duration_s: float = 2.0, settings: bool = False, learning: bool = True,
+               fault_at_s: float | None = None):
     """``deploy run`` for ``duration_s`` against the profile's emulated drive (``flexlink plant --drive PROFILE`` in
     its own process, UDS broker) as tests/rig/test_deploy.py runs it, with a settings file (``SETTINGS``,
-    ``SETTINGS_TORQUE_LIMIT_NM``) or without, learning on or off: (summary, the plant's per-sample records)."""
+    ``SETTINGS_TORQUE_LIMIT_NM``) or without, learning on or off, the drive faulting at ``fault_at_s`` [s of plant
+    time] or never: (summary, the plant's per-sample records)."""
     import json
     import subprocess
     import sys
@@ -52,7 +54,7 @@ def run_deploy(out, profile: str, duration_s: float = 2.0, settings: bool = Fals
     from hil.rig.deploy import Limits, deploy_run
     from hil.rig.scenario import with_settings
 
-    drive_table = {"profile": profile, "node_id": DEPLOY_NODE}
+    drive_table = {"profile": profile, "node_id": DEPLOY_NODE} | ({} if fault_at_s is None else {"fault_at_s": fault_at_s})
     # the mechanics under test, not the timing: a sensor timeout and frame age this loaded test machine meets
     data = {"name": "deploy", "duration_s": duration_s, "drive": drive_table, "reference": "square:0.05:1",
             "controller_settings": {"sensor_timeout_s": 0.5, "learning_enabled": learning}}
@@ -93,4 +95,12 @@ def breach_mcap(tmp_path_factory):
     within a second: (MCAP path, summary)."""
     out = tmp_path_factory.mktemp("deploy_breach")
     summary, _ = run_deploy(out, "odrive", learning=False)
+    return out / "run" / "run.mcap", summary
+
+
+@pytest.fixture(scope="session")
+def fault_mcap(tmp_path_factory):
+    """A cia402 deploy run whose emulated drive faults (EMCY over current, statusword FAULT) at 0.5 s: (MCAP, summary)."""
+    out = tmp_path_factory.mktemp("deploy_fault")
+    summary, _ = run_deploy(out, "cia402", fault_at_s=0.5)
     return out / "run" / "run.mcap", summary

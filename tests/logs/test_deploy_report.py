@@ -88,6 +88,17 @@ def test_a_limit_breach_fails_the_run_on_the_criteria_it_broke(breach_mcap, caps
     assert "run: FAILED: ran its duration; |hub angle| within the limit [rad]" in capsys.readouterr().out
 
 
+def test_a_drive_fault_fails_the_run_on_the_drive_fault(fault_mcap):
+    mcap, summary = fault_mcap
+    assert summary["stopped_by"].startswith("drive fault: EMCY"), summary
+    report = build_report(mcap)
+    failed = {c["name"] for c in report.verdict["criteria"] if not c["passed"]}
+    assert failed == {"ran its duration", "no drive fault"}
+    drive = next(c for c in report.verdict["criteria"] if c["name"] == "no drive fault")["measured"]
+    assert drive["summary"].startswith("EMCY") and drive["fault reports"] == 1  # the drive's one EMCY
+    assert report.frames["per_message"]["/cia402/EMCY"] >= 1
+
+
 def test_report_json_of_a_deploy_run(deploy_mcap, capsys, tmp_path):
     _, mcap, _, _ = deploy_mcap
     assert main(["report", str(mcap), "--json", "--out", str(tmp_path)]) == 0
