@@ -9,6 +9,9 @@ controller estimates it, hub + sum of ``tip_gain_rad_per_count`` x (ADC code - `
 of the sample's GaugeFrame (the one whose ``sync_counter`` is the sample's trigger mod 256, the
 nearest in time; NaN without one). A real drive has no tip truth: tracking figures are of this estimate.
 
+``deploy_roundtrips_s(run)``: drive feedback -> torque command to the drive [s], on the tap's
+timestamps (what the controller process added, between the frame's arrival and its answer).
+
 ``deploy_verdict(run, run_config, summary, trajectory)``: what a deploy run passes on — it ran its
 duration (``stopped_by`` = duration), its log is complete, the controller never reported FAULT,
 the drive reported no fault (none in the summary, no faulted feedback sample, no EMCY with an error
@@ -86,6 +89,20 @@ def _deflection_rad(run: RunDigest, feedback: Mapping[str, np.ndarray], config: 
         close = np.abs(times[pick] - feedback["t_ns"][samples]) <= window_ns
         deflection[samples[close]] = per_frame[frames[pick[close]]]
     return deflection
+
+
+def deploy_roundtrips_s(run: RunDigest) -> np.ndarray:
+    """Drive feedback -> the next torque command to the drive, on the tap's timestamps [s]: one value per feedback
+    sample answered before the next one arrived."""
+    feedback, command = run.deploy.get(FEEDBACK_TOPIC), run.deploy.get(COMMAND_TOPIC)
+    if feedback is None or command is None:
+        return np.zeros(0)
+    fed, sent = feedback["t_ns"], command["t_ns"]
+    index = np.searchsorted(sent, fed, side="left")
+    answered = index < len(sent)
+    following = np.append(fed[1:], np.inf)
+    answered[answered] &= sent[index[answered]] < following[answered]
+    return (sent[index[answered]] - fed[answered]) * 1e-9
 
 
 def deploy_verdict(run: RunDigest, run_config: Mapping[str, Any], summary: Mapping[str, Any] | None,

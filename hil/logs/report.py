@@ -46,7 +46,7 @@ from hil.core.metrics import VerdictBasis, run_metrics  # noqa: E402
 from hil.core.plots import plot_run  # noqa: E402
 from hil.core.trajectory import Trajectory  # noqa: E402
 from hil.logs.deploy_config import DEPLOY_KIND  # noqa: E402
-from hil.logs.deploy_report import deploy_trajectory, deploy_verdict  # noqa: E402
+from hil.logs.deploy_report import deploy_roundtrips_s, deploy_trajectory, deploy_verdict  # noqa: E402
 from hil.logs.digest import TIMING_KEYS, TRUTH_COLUMNS, RunDigest, digest_run, frame_fallback  # noqa: E402
 from hil.logs.mcap_log import RunData  # noqa: E402
 from hil.nodes.timing import percentiles  # noqa: E402
@@ -57,6 +57,7 @@ SOURCE_SIM = "simulation (/plant/truth, /sim/controller)"
 SOURCE_DEPLOY = ("drive feedback (/drive/feedback: hub), the host's Setpoint (reference), the torque commanded to "
                  "the drive (/drive/command); tip estimated from hub + strain (GaugeFrame) as the controller does")
 SOURCE_DEPLOY_TIP = "the controller's tip estimate (hub + strain gauges): a real drive has no tip truth"
+TIMING_DEPLOY = "tap timestamps: drive feedback (/drive/feedback) -> the next torque command to the drive (/drive/command)"
 TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"
 
 
@@ -194,7 +195,8 @@ def _deploy_report(run: RunDigest) -> RunReport:
         metrics["output"] = SOURCE_DEPLOY_TIP
     return RunReport(
         mcap=run.path, kind=DEPLOY_KIND, complete=run.complete, trajectory=trajectory, trajectory_source=SOURCE_DEPLOY,
-        metrics=metrics, metrics_note=note, frames=_frame_counts(run, summary),
+        metrics=metrics, metrics_note=note, timing={"roundtrip_s": deploy_roundtrips_s(run)},
+        timing_source=TIMING_DEPLOY, frames=_frame_counts(run, summary),
         controller=_hil_controller(run, summary), run_config=run_config, summary=summary,
         verdict=deploy_verdict(run, run_config, summary, columns),
     )
@@ -286,7 +288,7 @@ def report_markdown(report: RunReport, images: Mapping[str, str]) -> str:
     if report.kind == "hil":
         sections += [_timing_section(report, images.get("timing")), _frames_section(report.frames)]
     if report.kind == DEPLOY_KIND:
-        sections += [_frames_section(report.frames)]
+        sections += [_timing_section(report, images.get("timing")), _frames_section(report.frames)]
     sections += [_controller_section(report.controller), _config_section(report)]
     return "\n\n".join(sections) + "\n"
 

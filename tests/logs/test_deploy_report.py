@@ -105,3 +105,18 @@ def test_report_json_of_a_deploy_run(deploy_mcap, capsys, tmp_path):
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert data["kind"] == "deploy" and data["verdict"]["passed"] and "loop" in data["files"]
     assert data["run_config"]["drive"]["profile"] in ("odrive", "cia402")
+
+
+def test_the_round_trip_is_feedback_to_the_next_drive_command(deploy_mcap):
+    _, mcap, summary, _ = deploy_mcap
+    run = read_run(mcap)
+    feedback = [m.log_time_ns for m in run.messages["/drive/feedback"]]
+    commands = [m.log_time_ns for m in run.messages["/drive/command"]]
+    expected = []
+    for at_ns, next_ns in zip(feedback, [*feedback[1:], float("inf")]):
+        answer = next((t for t in commands if t >= at_ns), None)
+        if answer is not None and answer < next_ns:
+            expected.append((answer - at_ns) * 1e-9)
+    report = build_report(mcap)
+    assert report.timing["roundtrip_s"] == pytest.approx(expected, abs=1e-9)
+    assert len(expected) >= summary["steps"] * 0.9 and min(expected) >= 0
