@@ -12,13 +12,16 @@ needs tens of MB, not the GB that holding every message as a dict would:
   ``node_state``, TorqueCommand and TelemetryStatus ``controller_state``) in file order, which
   is the bus order the tap decoded them in; fault codes counted; the last TelemetryStatus and
   TelemetryTiming; the step times; a deploy run's drive topics (``/cia402/*``, ``/odrive/*``,
-  ``/drive/*``) counted under their full name, and its drive's fault reports (EMCY, ODrive axis error);
+  ``/drive/*``) counted under their full name;
 - ``/sim/controller``: the controller's state changes of a simulation log.
 
 A deploy run's log (``run_config`` kind ``deploy``) also keeps, as columns: ``/drive/feedback`` (hub
 angle, velocity, fault flag, trigger), ``/drive/command`` (torque to the drive), the host's
-``/can/Setpoint`` and the gauge node's ``/can/GaugeFrame`` (``DEPLOY_COLUMNS``); its drive frames are
-counted (``drive_frames``) by the profile's ``hil.logs.drive_log.DriveTopics``, not as foreign.
+``/can/Setpoint`` and the gauge node's ``/can/GaugeFrame`` (``DEPLOY_COLUMNS``), decoded from
+``/can/frames`` by the profile's ``hil.logs.drive_log.DriveTopics`` and the fresh ``Decoder`` (the
+same decoders as the run's tap: the logged topics lag the raw frames by the tap's decode backlog, so a
+killed run's file holds more raw frames than decoded ones); its drive frames are counted
+(``drive_frames``), not as foreign, and the drive's fault reports (EMCY, ODrive axis error) too.
 
 A HIL log without ``/plant/truth`` (a file cut before its first batch) is read a second
 time by ``frame_fallback``: the trajectory rebuilt from the CAN frames and the round trip on the
@@ -42,7 +45,7 @@ from hil.can.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTrack
 from hil.core.jsonvalue import json_or_text
 from hil.logs.deploy_config import DEPLOY_KIND
 from hil.logs.drive_log import CIA402_PREFIX, COMMAND_TOPIC, FEEDBACK_TOPIC, ODRIVE_PREFIX, DriveTopics, drive_topics
-from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunScan, frame_of
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunScan, frame_of, frame_time_ns
 
 TRUTH_TOPIC = "/plant/truth"
 TIMING_TOPIC = "/timing"
@@ -172,11 +175,6 @@ class _Gatherer:
             self._decoded(topic, log_time_ns, data)
         elif topic.startswith(DRIVE_TOPIC_PREFIXES):
             self.per_message[topic] += 1  # a deploy run's drive topics, by their full name
-            fault_field = DRIVE_FAULT_FIELDS.get(topic)
-            self.drive_fault_reports += bool(fault_field and data.get(fault_field))
-        if topic in self.deploy and data.get("direction", "tx") == DEPLOY_DIRECTIONS.get(topic, data.get("direction")):
-            self.deploy[topic].append({name: _number(log_time_ns if name == "t_ns" else data[name])
-                                       for name in DEPLOY_COLUMNS[topic]})
 
     def _frame(self, log_time_ns: int, data: dict[str, Any]) -> None:
         if self.decoder is None:
@@ -186,8 +184,22 @@ class _Gatherer:
         frame = frame_of(data)
         if self.drive is not None and self.drive.owns(frame):
             self.drive_frames += 1
-        else:
-            self.decoder.decode(frame)
+            for topic, payload in self.drive.decode(frame):
+                self._deploy_row(topic, frame_time_ns(payload["timestamp_s"]), payload)
+                fault_field = DRIVE_FAULT_FIELDS.get(topic)
+                self.drive_fault_reports += bool(fault_field and payload.get(fault_field))
+            return
+        decoded = self.decoder.decode(frame)
+        if self.drive is not None and decoded is not None:
+            self._deploy_row(DECODED_TOPIC_PREFIX + decoded.name, log_time_ns,
+                             {"direction": data["direction"], **decoded.physical()})
+
+    def _deploy_row(self, topic: str, log_time_ns: int, payload: Mapping[str, Any]) -> None:
+        """A deploy column row of ``topic`` (a topic of ``DEPLOY_COLUMNS``, in the direction wanted), else nothing."""
+        columns = self.deploy.get(topic)
+        if columns is not None and payload["direction"] == DEPLOY_DIRECTIONS.get(topic, payload["direction"]):
+            columns.append({name: _number(log_time_ns if name == "t_ns" else payload[name])
+                            for name in DEPLOY_COLUMNS[topic]})
 
     def _decoded(self, topic: str, log_time_ns: int, data: dict[str, Any]) -> None:
         self.per_message[topic.removeprefix(DECODED_TOPIC_PREFIX)] += 1

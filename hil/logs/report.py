@@ -54,8 +54,8 @@ from hil.nodes.timing import percentiles  # noqa: E402
 SOURCE_TRUTH = "plant truth (/plant/truth)"
 SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has no /plant/truth)"
 SOURCE_SIM = "simulation (/plant/truth, /sim/controller)"
-SOURCE_DEPLOY = ("drive feedback (/drive/feedback: hub), the host's Setpoint (reference), the torque commanded to "
-                 "the drive (/drive/command); tip estimated from hub + strain (GaugeFrame) as the controller does")
+SOURCE_DEPLOY = ("the drive's frames decoded as /drive/feedback (hub) and /drive/command (torque to the drive), the "
+                 "host's Setpoint (reference); tip estimated from hub + strain (GaugeFrame) as the controller does")
 SOURCE_DEPLOY_TIP = "the controller's tip estimate (hub + strain gauges): a real drive has no tip truth"
 TIMING_DEPLOY = "tap timestamps: drive feedback (/drive/feedback) -> the next torque command to the drive (/drive/command)"
 TIMING_FROM_FRAMES = "tap timestamps SensorFrame -> TorqueCommand (file has no /timing)"

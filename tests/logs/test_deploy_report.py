@@ -120,3 +120,18 @@ def test_the_round_trip_is_feedback_to_the_next_drive_command(deploy_mcap):
     report = build_report(mcap)
     assert report.timing["roundtrip_s"] == pytest.approx(expected, abs=1e-9)
     assert len(expected) >= summary["steps"] * 0.9 and min(expected) >= 0
+
+
+def test_a_killed_deploy_runs_file_is_reported_from_its_raw_frames(deploy_mcap, tmp_path):
+    """The tap decodes in the bus's quiet moments, so a file cut short holds raw frames whose decoded topics were
+    not written yet: the report decodes the raw frames itself."""
+    _, mcap, _, _ = deploy_mcap
+    data = mcap.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    report = build_report(cut)
+    raw_feedback = sum(1 for m in read_run(cut).messages["/can/frames"]
+                       if m.data["id"] in (0x184, 0x089) and m.data["direction"] == "rx")  # TPDO1 / estimates of node 4
+    assert not report.complete and report.kind == "deploy"
+    assert len(report.trajectory.time_s) == raw_feedback > 20
+    assert {c["name"] for c in report.verdict["criteria"] if not c["passed"]} >= {"log complete"}
