@@ -13,9 +13,10 @@ import json
 import zlib
 from pathlib import Path
 
-from firmware_model.config import ControllerConfig, FixedFormats
+from firmware_model.config import ControllerConfig, FixedFormats, FrictionCompensation
 from firmware_model.fixed import FixedGain
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams
+from firmware_model.friction_comp import FrictionParams
 from firmware_model.tables import TanhTable, TrigTable
 from firmware_model.weights import Weights
 
@@ -25,7 +26,7 @@ MAX_GAUGES = 4
 
 # -- configuration files --------------------------------------------------------------------
 def config_to_dict(config: ControllerConfig) -> dict[str, object]:
-    """A JSON-ready dict of every ``ControllerConfig`` field (formats nested)."""
+    """A JSON-ready dict of every ``ControllerConfig`` field (formats and friction_compensation nested)."""
     d = dataclasses.asdict(config)
     d["tip_gain_rad_per_count"] = list(config.tip_gain_rad_per_count)
     d["strain_offset_counts"] = list(config.strain_offset_counts)
@@ -41,6 +42,8 @@ def config_from_dict(d: dict[str, object]) -> ControllerConfig:
     d = dict(d)
     if "formats" in d:
         d["formats"] = FixedFormats(**d["formats"])
+    if "friction_compensation" in d:
+        d["friction_compensation"] = FrictionCompensation(**d["friction_compensation"])
     for name in ("tip_gain_rad_per_count", "strain_offset_counts"):
         if name in d:
             d[name] = tuple(d[name])
@@ -139,8 +142,20 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
     rows += [
         ("tanh", f"{{{tanh.frac_shift}, {tanh.frac_mask}, {tanh.limit}}}", "frac_shift, frac_mask, limit"),
         ("trig", f"{{{trig.counts_per_rev}, {_gain(trig.phase_gain)}}}", "counts_per_rev, phase_gain"),
+        friction_field(config),
     ]
     return rows
+
+
+def friction_field(config: ControllerConfig) -> tuple[str, str, str]:
+    """The ``friction`` member of ``flexctl_params_t`` (``flexctl_friction_params_t``, ``FrictionParams`` order)."""
+    f = FrictionParams.from_config(config)
+    fc = config.friction_compensation
+    values = (str(f.enabled), str(f.coulomb_q15), str(f.stribeck_q15), _gain(f.inv_stribeck), _i64(f.velocity_band_qs),
+              _gain(f.velocity_ramp), _i64(f.error_band_qs), _gain(f.error_ramp))
+    comment = (f"{'on' if fc.enabled else 'off'}: Tc {fc.coulomb_nm!r}, Ts {fc.static_nm!r} N*m, ws "
+               f"{fc.stribeck_velocity_rad_s!r} rad/s, dv {fc.velocity_deadband_rad_s!r} rad/s, de {fc.error_deadband_rad!r} rad")
+    return ("friction", "{" + ", ".join(values) + "}", comment)
 
 
 def params_crc32(config: ControllerConfig) -> int:

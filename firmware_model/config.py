@@ -92,6 +92,42 @@ class FixedFormats:
         check_range("FixedFormats", "preact_frac_bits", self.preact_frac_bits, 8, min(24, self.weight_frac_bits + 14))
 
 
+FRICTION_NM_MAX = 1e3
+"""Largest Coulomb / static friction a ``FrictionCompensation`` takes [N*m] (``flexsim.friction.HubFriction``'s)."""
+
+
+@dataclass(frozen=True)
+class FrictionCompensation:
+    """The hub-friction feed-forward (``firmware_model/friction_comp.py``, docs/controller.md "Friction
+    compensation"), from an identified Coulomb/Stribeck model; off by default (``enabled = False``).
+
+    coulomb_nm: Coulomb (sliding) friction Tc [N*m], 0 <= Tc <= static_nm.
+    static_nm: static (breakaway) friction Ts [N*m], Tc <= Ts <= the torque limit.
+    stribeck_velocity_rad_s: Stribeck velocity ws [rad/s]: magnitude Tc + (Ts - Tc) exp(-(v/ws)^2).
+    velocity_deadband_rad_s: dv [rad/s]: |v_hub| <= dv gives no velocity sign (the estimate's noise at
+        standstill), the sign ramps linearly to +-1 at 2 dv.
+    error_deadband_rad: de [rad]: below dv the reference's direction (sign of setpoint - hub angle) takes
+        over, 0 for |e_hub| <= de, ramping to +-1 at 2 de (no push once the hub is within de of it).
+    """
+
+    enabled: bool = False
+    coulomb_nm: float = 0.0
+    static_nm: float = 0.0
+    stribeck_velocity_rad_s: float = 0.05
+    velocity_deadband_rad_s: float = 0.02
+    error_deadband_rad: float = 0.02
+
+    def __post_init__(self) -> None:
+        owner = "FrictionCompensation"
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"{owner}.enabled = {self.enabled!r} must be true or false")
+        check_range(owner, "coulomb_nm", self.coulomb_nm, 0.0, FRICTION_NM_MAX)
+        check_range(owner, "static_nm", self.static_nm, self.coulomb_nm, FRICTION_NM_MAX)
+        check_range(owner, "stribeck_velocity_rad_s", self.stribeck_velocity_rad_s, 1e-3, 1e3)
+        check_range(owner, "velocity_deadband_rad_s", self.velocity_deadband_rad_s, 1e-4, 1e3)
+        check_range(owner, "error_deadband_rad", self.error_deadband_rad, 1e-4, 10.0)
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Configuration of the ANN tip controller (SI units; see ``docs/controller.md``).
@@ -132,6 +168,9 @@ class ControllerConfig:
       envelope_hub_velocity_rad_s: |estimated hub velocity| [rad/s] beyond this -> FAULT(ENVELOPE).
       envelope_strain_counts: |strain| [ADC counts, offset removed] of any gauge beyond this
         -> FAULT(ENVELOPE).
+    Friction
+      friction_compensation: the hub-friction feed-forward added to the learned torque
+        (``FrictionCompensation``; off by default).
     """
 
     period_s: float = 0.008
@@ -167,6 +206,7 @@ class ControllerConfig:
     envelope_hub_velocity_rad_s: float = 50.0
     envelope_strain_counts: int = ENVELOPE_STRAIN_MAX_COUNTS
     formats: FixedFormats = field(default_factory=FixedFormats)
+    friction_compensation: FrictionCompensation = field(default_factory=FrictionCompensation)
 
     def __post_init__(self) -> None:
         owner = "ControllerConfig"
@@ -208,6 +248,9 @@ class ControllerConfig:
         check_range(owner, "envelope_strain_counts", self.envelope_strain_counts, 1, ENVELOPE_STRAIN_MAX_COUNTS)
         if isinstance(self.envelope_strain_counts, float):
             raise ValueError(f"{owner}.envelope_strain_counts = {self.envelope_strain_counts!r} must be an int (ADC counts)")
+        if not isinstance(self.friction_compensation, FrictionCompensation):
+            raise ValueError(f"{owner}.friction_compensation = {self.friction_compensation!r} must be a FrictionCompensation")
+        check_range(owner, "friction_compensation.static_nm", self.friction_compensation.static_nm, 0.0, self.torque_limit_nm)
 
     @property
     def gauge_count(self) -> int:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from firmware_model.c_contract import telemetry
 from firmware_model.config import NETWORK_INPUTS, VELOCITY_ESTIMATORS, ControllerConfig
 from firmware_model.estimators import observer_gains
+from firmware_model.friction_comp import FrictionParams, add_feedforward_q15, feedforward_q15
 from firmware_model.fixed import (
     INT16_MAX,
     INT16_MIN,
@@ -217,6 +218,7 @@ class FixedController(SafetyCommands):
     def __init__(self, config: ControllerConfig, weights: Weights | None = None) -> None:
         self.config = config
         self.params = FixedParams.from_config(config)
+        self.friction = FrictionParams.from_config(config)
         h = config.hidden_units
         self.tanh = TanhTable(config.formats.preact_frac_bits)
         self.trig = TrigTable(config.encoder_counts_per_rev)
@@ -292,14 +294,15 @@ class FixedController(SafetyCommands):
         self._fill_inputs(measurement)
         self._forward()
         if run:
-            q15 = self.o_q15
-            if self.clamp.count:
+            learned_q15 = self.o_q15
+            q15, clipped = self._compensate_friction(measurement, learned_q15)
+            if self.clamp.count or clipped:
                 safety.count_clamp()
         else:
-            q15 = 0
+            learned_q15 = q15 = 0
         self.clamp.count = 0
-        self.torque_prev_q15 = q15
-        self.tau_prev_qs = sat32(mul_gain(q15, self.params.torque_nm), self.sat)
+        self.torque_prev_q15 = learned_q15
+        self.tau_prev_qs = sat32(mul_gain(learned_q15, self.params.torque_nm), self.sat)
         self.prev_ran = int(run)
         self.x_q15, self.x_prev_q15 = self.x_prev_q15, self.x_q15
         self.h_q15, self.h_prev_q15 = self.h_prev_q15, self.h_q15
@@ -399,6 +402,15 @@ class FixedController(SafetyCommands):
         else:
             self.e_cost_qs = self.e_tip_qs
             self.strain_rate_n_qs = 0
+
+    def _compensate_friction(self, m: Measurement, learned_q15: int) -> tuple[int, bool]:
+        """Step 7 with ``friction_compensation`` on: learned torque + the friction feed-forward at v_hub and
+        e_hub = setpoint - encoder (rad Q.S, clamped uncounted), saturated after the sum; else the learned torque."""
+        p = self.friction
+        if not p.enabled:
+            return learned_q15, False
+        e_hub = sat32(mul_gain(m.setpoint_counts - m.encoder_counts, self.params.rad_per_count), None)
+        return add_feedforward_q15(learned_q15, feedforward_q15(p, self.v_hub_qs, e_hub))
 
     def _outside_envelope(self, m: Measurement) -> bool:
         """|encoder| [counts], |v_hub| [Q.S] or any |strain| [counts] beyond the envelope."""

@@ -13,6 +13,7 @@ from pathlib import Path
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
 from firmware_model.estimators import SensorFrontEnd
 from firmware_model.fixed import Q15_ONE
+from firmware_model.friction_comp import feedforward_nm
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.network import (
     TanhNetwork,
@@ -66,8 +67,9 @@ class FloatController(SafetyCommands):
 
     Inspectable state after each ``step``:
       weights (``Weights``, updated in place), front_end (sensor values and the velocity
-      estimator in ``front_end.velocity``), torque_nm (unquantised torque of the last step,
-      0 outside RUN), tau_prev_nm (the torque actually commanded), cost_tip / cost_torque /
+      estimator in ``front_end.velocity``), torque_nm (unquantised learned torque of the last step,
+      0 outside RUN), tau_prev_nm (the learned torque as quantised: the command without the friction
+      feed-forward, ``firmware_model.friction_comp``), cost_tip / cost_torque /
       cost_velocity / cost_strain_rate (the cost terms; cost_tip weights e_blend when
       ``cost="extended"``), safety (state and counters), learning_enabled.
     """
@@ -126,11 +128,16 @@ class FloatController(SafetyCommands):
         self._fill_inputs()
         o = self._network.forward(self._x, self._h)
         if run:
-            q15, clamped = quantise_torque(o)
+            learned_q15, clamped = quantise_torque(o)
+            q15 = learned_q15
+            friction = config.friction_compensation
+            if friction.enabled:  # step 7: the feed-forward added, saturated after the sum
+                q15, clipped = quantise_torque(o + feedforward_nm(friction, v_hub, fe.e_hub_rad) / config.torque_limit_nm)
+                clamped = clamped or clipped
             if clamped:
                 safety.count_clamp()
             self.torque_nm = config.torque_limit_nm * o
-            self.tau_prev_nm = q15 / Q15_ONE * config.torque_limit_nm
+            self.tau_prev_nm = learned_q15 / Q15_ONE * config.torque_limit_nm
         else:
             q15 = 0
             self.torque_nm = self.tau_prev_nm = 0.0

@@ -340,6 +340,19 @@ static void forward(flexctl_t *ctl)
                        &ctl->clamp);
 }
 
+/* Step 7 with the friction feed-forward on: learned torque + feed-forward at v_hub and e_hub = setpoint -
+ * encoder (rad Q.S, clamped uncounted), saturated after the sum (*clipped); else the learned torque. */
+static int16_t compensate_friction(const flexctl_t *ctl, const flexctl_measurement_t *m, int16_t learned_q15, uint8_t *clipped)
+{
+    const flexctl_params_t *p = ctl->params;
+    int16_t q15 = learned_q15;
+    if (p->friction.enabled != 0u) {
+        const int32_t e_hub = flexctl_sat32(flexctl_mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), NULL);
+        q15 = flexctl_friction_add_q15(learned_q15, flexctl_friction_feedforward_q15(&p->friction, ctl->v_hub_qs, e_hub), clipped);
+    }
+    return q15;
+}
+
 int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_weights_t *weights)
 {
     uint32_t k;
@@ -403,6 +416,7 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     int32_t strain0;
     int32_t strain_diff;
     int16_t q15 = 0;
+    int16_t learned_q15 = 0;
     uint8_t run;
 
     if ((ctl->state != FLEXCTL_STATE_FAULT) && (checksum(ctl) != ctl->weight_crc32)) {
@@ -420,14 +434,16 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     fill_inputs(ctl, m, strain0, strain_diff);
     forward(ctl);
     if (run != 0u) {
-        q15 = ctl->o_q15;
-        if (ctl->clamp != 0u) {
+        uint8_t clipped = 0u;
+        learned_q15 = ctl->o_q15;
+        q15 = compensate_friction(ctl, m, learned_q15, &clipped);
+        if ((ctl->clamp != 0u) || (clipped != 0u)) {
             ctl->torque_clamps = bump(ctl->torque_clamps);
         }
     }
     ctl->clamp = 0u;
-    ctl->torque_prev_q15 = q15;
-    ctl->tau_prev_qs = flexctl_sat32(flexctl_mul_gain(q15, ctl->params->torque_nm), &ctl->sat);
+    ctl->torque_prev_q15 = learned_q15;
+    ctl->tau_prev_qs = flexctl_sat32(flexctl_mul_gain(learned_q15, ctl->params->torque_nm), &ctl->sat);
     ctl->prev_ran = run;
     if (ctl->sat != 0u) {
         ctl->saturations = (ctl->saturations > (COUNTER_MAX - ctl->sat)) ? COUNTER_MAX : (ctl->saturations + ctl->sat);

@@ -26,6 +26,7 @@
 
 #include "fixed.h"
 #include "flexctl_contract.h" /* flexctl_status_t, flexctl_gains_t (generated) */
+#include "flexctl_friction.h"  /* flexctl_friction_params_t: the friction feed-forward */
 #include "tables.h"
 
 #ifndef FLEXCTL_MAX_HIDDEN
@@ -131,6 +132,7 @@ typedef struct {
     fixed_gain_t learning_rate;   /* Q.S -> Q.M */
     tanh_table_t tanh;            /* tanh table geometry for P */
     trig_table_t trig;            /* encoder phase */
+    flexctl_friction_params_t friction; /* hub-friction feed-forward (flexctl_friction.h) */
 } flexctl_params_t;
 
 /* Master weights (the saved/restored state): hidden row-major [j * 10 + i], column 9 the

@@ -236,7 +236,7 @@ def test_bad_measurement_raises_naming_field() -> None:
 
 def state_values(c: FixedController) -> list[object]:
     """Every value of the controller's mutable state (lists flattened)."""
-    skip = {"config", "params", "tanh", "trig", "crc", "_crc_layout", "_crc_bytes", "safety", "sat", "clamp"}
+    skip = {"config", "params", "friction", "tanh", "trig", "crc", "_crc_layout", "_crc_bytes", "safety", "sat", "clamp"}
     values: list[object] = []
     for name, value in vars(c).items():
         if name in skip:

@@ -1,0 +1,55 @@
+/*
+ * flexctl_friction.c - the hub-friction feed-forward (friction_comp.py feedforward_q15 and
+ * add_feedforward_q15, in the same order with the same roundings).
+ */
+#include "flexctl_friction.h"
+
+#define Q15_ONE ((int64_t)1 << 15)
+
+/* ramp(x, d) in Q15, in [-32768, 32768]: 0 for |x| <= d, then (|x| - d) / d rounded, capped at 1.0, with the
+ * sign of x (friction_comp.py ramp_q15). |x| <= 2^31 and d >= 1, so the gain's input stays below 2^32. */
+static int64_t ramp_q15(int32_t x_qs, int64_t band_qs, fixed_gain_t ramp)
+{
+    const int64_t a = (x_qs < 0) ? -(int64_t)x_qs : (int64_t)x_qs;
+    int64_t r = 0;
+    if (a > band_qs) {
+        r = flexctl_mul_gain(a - band_qs, ramp);
+        if (r > Q15_ONE) {
+            r = Q15_ONE;
+        }
+    }
+    return (x_qs < 0) ? -r : r;
+}
+
+/* exp(-(v / ws)^2) in Q15 (0..32768): the table at u = |v| / ws (Q.12), interpolated; 0 from u = 4 on. */
+static int64_t stribeck_factor_q15(int32_t v_hub_qs, fixed_gain_t inv_stribeck)
+{
+    const int32_t *t = flexctl_stribeck_values_q15;
+    const int64_t a = (v_hub_qs < 0) ? -(int64_t)v_hub_qs : (int64_t)v_hub_qs;
+    const int64_t u = flexctl_mul_gain(a, inv_stribeck);
+    int64_t y = 0;
+    if (u < FLEXCTL_STRIBECK_U_LIMIT) {
+        const uint32_t i = (uint32_t)(u >> FLEXCTL_STRIBECK_FRAC_SHIFT);
+        const int64_t frac = u & (((int64_t)1 << FLEXCTL_STRIBECK_FRAC_SHIFT) - 1);
+        y = (int64_t)t[i] + flexctl_rshift_round(((int64_t)t[i + 1u] - t[i]) * frac, FLEXCTL_STRIBECK_FRAC_SHIFT);
+    }
+    return y;
+}
+
+int32_t flexctl_friction_feedforward_q15(const flexctl_friction_params_t *p, int32_t v_hub_qs, int32_t e_hub_qs)
+{
+    const int64_t s_v = ramp_q15(v_hub_qs, p->velocity_band_qs, p->velocity_ramp);
+    const int64_t s_e = ramp_q15(e_hub_qs, p->error_band_qs, p->error_ramp);
+    const int64_t sign = s_v + flexctl_rshift_round((Q15_ONE - ((s_v < 0) ? -s_v : s_v)) * s_e, 15u);
+    const int64_t magnitude =
+        (int64_t)p->coulomb_q15 + flexctl_rshift_round((int64_t)p->stribeck_q15 * stribeck_factor_q15(v_hub_qs, p->inv_stribeck), 15u);
+    return (int32_t)flexctl_rshift_round(magnitude * sign, 15u); /* |magnitude|, |sign| <= 2^15: |.| <= 2^15 */
+}
+
+int16_t flexctl_friction_add_q15(int16_t learned_q15, int32_t feedforward_q15, uint8_t *clipped)
+{
+    uint32_t clamp = 0u;
+    const int16_t q15 = flexctl_sat16((int64_t)learned_q15 + feedforward_q15, &clamp);
+    *clipped = (clamp != 0u) ? 1u : 0u;
+    return q15;
+}

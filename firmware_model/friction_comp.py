@@ -1,0 +1,148 @@
+"""Hub-friction compensation: a feed-forward from the identified Coulomb/Stribeck model, added to the learned torque.
+
+The law (docs/controller.md "Friction compensation"), with ``v`` the controller's hub-velocity estimate
+[rad/s] and ``e_hub = setpoint - hub angle`` [rad] (the reference's direction seen from the hub)::
+
+    ramp(x, d) = sign(x) * clip((|x| - d) / d, 0, 1)       # 0 inside the deadband d, +-1 from 2 d on
+    s_v = ramp(v, dv),  s_e = ramp(e_hub, de)
+    s   = s_v + (1 - |s_v|) * s_e                            # the velocity's sign; at standstill the reference's
+    tau_ff = s * (Tc + (Ts - Tc) * exp(-(v / ws)**2))        # the friction model's magnitude at v
+
+and the command is ``sat(tau_learned + tau_ff)``: the saturation comes after the sum (a clipped sum counts
+as a torque clamp). The learning never sees ``tau_ff``: its previous-torque input and the ``R tau`` term of
+dJ/dtau keep the network's own torque, so the learned law's fixed point is the one of the frictionless
+plant (the compensation cancels friction in the plant, it is not something the network learns to undo).
+
+Three implementations of the same law: ``feedforward_nm`` (float, ``FloatController``),
+``feedforward_q15`` on ``FrictionParams`` (integers, ``FixedController``) and ``flexctl_friction.c``
+(the C, bit-exact with ``feedforward_q15``). Fixed point: the signs and the Stribeck factor are Q15
+(1.0 = 32768, held in int32), the magnitudes Q15 of the torque limit; exp(-u**2) comes from a
+65-entry table on u in [0, 4) with linear interpolation (``STRIBECK_VALUES_Q15``, generated into the
+bundle's ``flexctl_tables.c``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_model.config import ControllerConfig, FrictionCompensation
+from firmware_model.fixed import INT16_MAX, INT16_MIN, Q15_ONE, FixedGain, make_gain, mul_gain, rshift_round, to_fixed
+
+STRIBECK_U_FRAC_BITS = 12
+"""Fractional bits of u = |v| / ws, the table's input."""
+STRIBECK_SEGMENT_LOG2 = 4
+"""Table segments are 2**-4 wide in u."""
+STRIBECK_SEGMENTS = 64
+"""Segments covering u in [0, 4); exp(-16) = 1.1e-7 is below a Q15 LSB, so u >= 4 gives 0."""
+STRIBECK_FRAC_SHIFT = STRIBECK_U_FRAC_BITS - STRIBECK_SEGMENT_LOG2
+STRIBECK_U_LIMIT = STRIBECK_SEGMENTS << STRIBECK_FRAC_SHIFT
+"""u (Q.12) at and beyond which the Stribeck factor is 0."""
+STRIBECK_VALUES_Q15 = tuple(
+    math.floor(math.exp(-((i / 2.0**STRIBECK_SEGMENT_LOG2) ** 2)) * Q15_ONE + 0.5) for i in range(STRIBECK_SEGMENTS + 1)
+)
+"""``round(exp(-(i/16)**2) * 2**15)``, i = 0..64 (C: ``flexctl_stribeck_values_q15``)."""
+BAND_LIMIT = 2**62
+"""Largest deadband in its Q.S format (an int64 in C)."""
+FEEDFORWARD_ERROR_LSB = 2.0
+"""|feedforward_q15 - feedforward_nm / limit * 2**15| is at most this many Q15 LSB (tests/firmware_model/
+test_friction_comp.py): the Q15 magnitudes (0.5 LSB each), the ramps' gains and roundings, the table's
+interpolation (max |d2/du2 exp(-u^2)| h^2 / 8 = 2.4e-4 of Ts - Tc) and three roundings of the products."""
+
+
+@dataclass(frozen=True)
+class FrictionParams:
+    """The integer constants of the compensation (C: ``flexctl_friction_params_t``), from a ``ControllerConfig``.
+
+    enabled: 1 adds the feed-forward. coulomb_q15: Tc / torque_limit_nm, Q15. stribeck_q15: (Ts - Tc) /
+    torque_limit_nm, Q15. inv_stribeck: rad/s Q.S -> u = |v| / ws, Q.12. velocity_band_qs: dv, rad/s Q.S.
+    velocity_ramp: 1 / dv, Q.S -> Q15. error_band_qs: de, rad Q.S. error_ramp: 1 / de, Q.S -> Q15.
+    """
+
+    enabled: int
+    coulomb_q15: int
+    stribeck_q15: int
+    inv_stribeck: FixedGain
+    velocity_band_qs: int
+    velocity_ramp: FixedGain
+    error_band_qs: int
+    error_ramp: FixedGain
+
+    @classmethod
+    def from_config(cls, config: ControllerConfig) -> FrictionParams:
+        """Quantise ``config.friction_compensation``; ``ValueError`` naming a constant that does not fit."""
+        fc = config.friction_compensation
+        s = config.formats.signal_frac_bits
+        limit = config.torque_limit_nm
+        coulomb_q15 = to_fixed(fc.coulomb_nm / limit, 15, 0, Q15_ONE, "friction_compensation.coulomb_nm / torque_limit_nm")
+        static_q15 = to_fixed(fc.static_nm / limit, 15, 0, Q15_ONE, "friction_compensation.static_nm / torque_limit_nm")
+        return cls(
+            enabled=int(fc.enabled),
+            coulomb_q15=coulomb_q15,
+            stribeck_q15=static_q15 - coulomb_q15,
+            inv_stribeck=make_gain(1.0 / fc.stribeck_velocity_rad_s, s, STRIBECK_U_FRAC_BITS, 2**31,
+                                   "1 / friction_compensation.stribeck_velocity_rad_s"),
+            velocity_band_qs=to_fixed(fc.velocity_deadband_rad_s, s, 1, BAND_LIMIT, "friction_compensation.velocity_deadband_rad_s"),
+            velocity_ramp=make_gain(1.0 / fc.velocity_deadband_rad_s, s, 15, 2**32, "1 / friction_compensation.velocity_deadband_rad_s"),
+            error_band_qs=to_fixed(fc.error_deadband_rad, s, 1, BAND_LIMIT, "friction_compensation.error_deadband_rad"),
+            error_ramp=make_gain(1.0 / fc.error_deadband_rad, s, 15, 2**32, "1 / friction_compensation.error_deadband_rad"),
+        )
+
+
+# -- integers (FixedController; flexctl_friction.c) ------------------------------------------
+def ramp_q15(x_qs: int, band_qs: int, ramp: FixedGain) -> int:
+    """``ramp(x, d)`` of an int32 Q.S signal in Q15, in [-32768, 32768]: 0 for |x| <= d, then
+    ``(|x| - d) / d`` rounded, capped at 1.0, with the sign of x."""
+    a = -x_qs if x_qs < 0 else x_qs
+    if a <= band_qs:
+        return 0
+    r = mul_gain(a - band_qs, ramp)
+    if r > Q15_ONE:
+        r = Q15_ONE
+    return -r if x_qs < 0 else r
+
+
+def stribeck_factor_q15(v_hub_qs: int, inv_stribeck: FixedGain) -> int:
+    """exp(-(v / ws)**2) in Q15 (0..32768): the table at u = |v| / ws (Q.12), interpolated; 0 from u = 4 on."""
+    a = -v_hub_qs if v_hub_qs < 0 else v_hub_qs
+    u = mul_gain(a, inv_stribeck)
+    if u >= STRIBECK_U_LIMIT:
+        return 0
+    t = STRIBECK_VALUES_Q15
+    i = u >> STRIBECK_FRAC_SHIFT
+    return t[i] + rshift_round((t[i + 1] - t[i]) * (u & ((1 << STRIBECK_FRAC_SHIFT) - 1)), STRIBECK_FRAC_SHIFT)
+
+
+def feedforward_q15(p: FrictionParams, v_hub_qs: int, e_hub_qs: int) -> int:
+    """The feed-forward in Q15 of the torque limit, |.| <= 32768, from v_hub (rad/s Q.S) and e_hub (rad Q.S)."""
+    s_v = ramp_q15(v_hub_qs, p.velocity_band_qs, p.velocity_ramp)
+    s_e = ramp_q15(e_hub_qs, p.error_band_qs, p.error_ramp)
+    sign = s_v + rshift_round((Q15_ONE - (-s_v if s_v < 0 else s_v)) * s_e, 15)
+    magnitude = p.coulomb_q15 + rshift_round(p.stribeck_q15 * stribeck_factor_q15(v_hub_qs, p.inv_stribeck), 15)
+    return rshift_round(magnitude * sign, 15)
+
+
+def add_feedforward_q15(torque_q15: int, feedforward_q15_: int) -> tuple[int, bool]:
+    """``sat16(torque + feed-forward)`` and whether it clipped (a torque clamp)."""
+    total = torque_q15 + feedforward_q15_
+    if total > INT16_MAX:
+        return INT16_MAX, True
+    if total < INT16_MIN:
+        return INT16_MIN, True
+    return total, False
+
+
+# -- float (FloatController) -----------------------------------------------------------------
+def ramp(x: float, band: float) -> float:
+    """sign(x) * clip((|x| - band) / band, 0, 1)."""
+    r = min(max((abs(x) - band) / band, 0.0), 1.0)
+    return -r if x < 0.0 else r
+
+
+def feedforward_nm(fc: FrictionCompensation, v_hub_rad_s: float, e_hub_rad: float) -> float:
+    """The feed-forward [N*m] of ``fc`` at hub-velocity estimate ``v_hub_rad_s`` and hub error ``e_hub_rad``."""
+    s_v = ramp(v_hub_rad_s, fc.velocity_deadband_rad_s)
+    s_e = ramp(e_hub_rad, fc.error_deadband_rad)
+    sign = s_v + (1.0 - abs(s_v)) * s_e
+    stribeck = math.exp(-((v_hub_rad_s / fc.stribeck_velocity_rad_s) ** 2))
+    return sign * (fc.coulomb_nm + (fc.static_nm - fc.coulomb_nm) * stribeck)
