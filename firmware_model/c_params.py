@@ -151,8 +151,8 @@ def friction_field(config: ControllerConfig) -> tuple[str, str, str]:
     """The ``friction`` member of ``flexctl_params_t`` (``flexctl_friction_params_t``, ``FrictionParams`` order)."""
     f = FrictionParams.from_config(config)
     fc = config.friction_compensation
-    values = (str(f.enabled), str(f.coulomb_q15), str(f.stribeck_q15), _gain(f.inv_stribeck), _i64(f.velocity_band_qs),
-              _gain(f.velocity_ramp), _i64(f.error_band_qs), _gain(f.error_ramp))
+    values = (str(f.enabled), str(f.coulomb_q15), str(f.stribeck_q15), _gain(f.inv_stribeck), _gain(f.velocity_ramp),
+              _gain(f.error_ramp))
     comment = (f"{'on' if fc.enabled else 'off'}: Tc {fc.coulomb_nm!r}, Ts {fc.static_nm!r} N*m, ws "
                f"{fc.stribeck_velocity_rad_s!r} rad/s, dv {fc.velocity_deadband_rad_s!r} rad/s, de {fc.error_deadband_rad!r} rad")
     return ("friction", "{" + ", ".join(values) + "}", comment)

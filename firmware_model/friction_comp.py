@@ -17,7 +17,7 @@ Three implementations of the same law: ``feedforward_nm`` (float, ``FloatControl
 ``feedforward_q15`` on ``FrictionParams`` (integers, ``FixedController``) and ``flexctl_friction.c``
 (the C, bit-exact with ``feedforward_q15``). Fixed point: the signs and the Stribeck factor are Q15
 (1.0 = 32768, held in int32), the magnitudes Q15 of the torque limit; exp(-u**2) comes from a
-65-entry table on u in [0, 4) with linear interpolation (``STRIBECK_VALUES_Q15``, generated into the
+257-entry table on u in [0, 4) with linear interpolation (``STRIBECK_VALUES_Q15``, generated into the
 bundle's ``flexctl_tables.c``).
 """
 
@@ -29,25 +29,30 @@ from dataclasses import dataclass
 from firmware_model.config import ControllerConfig, FrictionCompensation
 from firmware_model.fixed import INT16_MAX, INT16_MIN, Q15_ONE, FixedGain, make_gain, mul_gain, rshift_round, to_fixed
 
-STRIBECK_U_FRAC_BITS = 12
+STRIBECK_U_FRAC_BITS = 16
 """Fractional bits of u = |v| / ws, the table's input."""
-STRIBECK_SEGMENT_LOG2 = 4
-"""Table segments are 2**-4 wide in u."""
-STRIBECK_SEGMENTS = 64
+STRIBECK_SEGMENT_LOG2 = 6
+"""Table segments are 2**-6 wide in u."""
+STRIBECK_SEGMENTS = 256
 """Segments covering u in [0, 4); exp(-16) = 1.1e-7 is below a Q15 LSB, so u >= 4 gives 0."""
 STRIBECK_FRAC_SHIFT = STRIBECK_U_FRAC_BITS - STRIBECK_SEGMENT_LOG2
 STRIBECK_U_LIMIT = STRIBECK_SEGMENTS << STRIBECK_FRAC_SHIFT
-"""u (Q.12) at and beyond which the Stribeck factor is 0."""
+"""u (Q.16) at and beyond which the Stribeck factor is 0."""
 STRIBECK_VALUES_Q15 = tuple(
     math.floor(math.exp(-((i / 2.0**STRIBECK_SEGMENT_LOG2) ** 2)) * Q15_ONE + 0.5) for i in range(STRIBECK_SEGMENTS + 1)
 )
-"""``round(exp(-(i/16)**2) * 2**15)``, i = 0..64 (C: ``flexctl_stribeck_values_q15``)."""
-BAND_LIMIT = 2**62
-"""Largest deadband in its Q.S format (an int64 in C)."""
-FEEDFORWARD_ERROR_LSB = 2.0
-"""|feedforward_q15 - feedforward_nm / limit * 2**15| is at most this many Q15 LSB (tests/firmware_model/
-test_friction_comp.py): the Q15 magnitudes (0.5 LSB each), the ramps' gains and roundings, the table's
-interpolation (max |d2/du2 exp(-u^2)| h^2 / 8 = 2.4e-4 of Ts - Tc) and three roundings of the products."""
+"""``round(exp(-(i/64)**2) * 2**15)``, i = 0..256 (C: ``flexctl_stribeck_values_q15``)."""
+STRIBECK_INTERPOLATION_ERROR = 2.0 * 2.0 ** (-2 * STRIBECK_SEGMENT_LOG2) / 8.0
+"""Largest error of the interpolated table, max |d2/du2 exp(-u^2)| h^2 / 8 = 6.1e-5 (relative to 1)."""
+
+
+def feedforward_error_bound_lsb(p: FrictionParams) -> float:
+    """|feedforward_q15 - feedforward_nm / limit * 2**15| is at most this [Q15 LSB] (tests/firmware_model/
+    test_friction_comp.py): 2 for the Q15 magnitudes (0.5 each), the roundings of u, the ramps (each ``|x| / d - 1``
+    with one gain, so a deadband is not itself quantised), the blended sign and the two products, plus the table's
+    interpolation on Ts - Tc (``STRIBECK_INTERPOLATION_ERROR`` * stribeck_q15: 0.02 LSB for the bench preset, 2 LSB
+    at Ts - Tc = the torque limit)."""
+    return 2.0 + STRIBECK_INTERPOLATION_ERROR * p.stribeck_q15
 
 
 @dataclass(frozen=True)
@@ -55,17 +60,15 @@ class FrictionParams:
     """The integer constants of the compensation (C: ``flexctl_friction_params_t``), from a ``ControllerConfig``.
 
     enabled: 1 adds the feed-forward. coulomb_q15: Tc / torque_limit_nm, Q15. stribeck_q15: (Ts - Tc) /
-    torque_limit_nm, Q15. inv_stribeck: rad/s Q.S -> u = |v| / ws, Q.12. velocity_band_qs: dv, rad/s Q.S.
-    velocity_ramp: 1 / dv, Q.S -> Q15. error_band_qs: de, rad Q.S. error_ramp: 1 / de, Q.S -> Q15.
+    torque_limit_nm, Q15. inv_stribeck: rad/s Q.S -> u = |v| / ws, Q.16. velocity_ramp: 1 / dv, rad/s Q.S ->
+    Q15. error_ramp: 1 / de, rad Q.S -> Q15.
     """
 
     enabled: int
     coulomb_q15: int
     stribeck_q15: int
     inv_stribeck: FixedGain
-    velocity_band_qs: int
     velocity_ramp: FixedGain
-    error_band_qs: int
     error_ramp: FixedGain
 
     @classmethod
@@ -82,28 +85,25 @@ class FrictionParams:
             stribeck_q15=static_q15 - coulomb_q15,
             inv_stribeck=make_gain(1.0 / fc.stribeck_velocity_rad_s, s, STRIBECK_U_FRAC_BITS, 2**31,
                                    "1 / friction_compensation.stribeck_velocity_rad_s"),
-            velocity_band_qs=to_fixed(fc.velocity_deadband_rad_s, s, 1, BAND_LIMIT, "friction_compensation.velocity_deadband_rad_s"),
-            velocity_ramp=make_gain(1.0 / fc.velocity_deadband_rad_s, s, 15, 2**32, "1 / friction_compensation.velocity_deadband_rad_s"),
-            error_band_qs=to_fixed(fc.error_deadband_rad, s, 1, BAND_LIMIT, "friction_compensation.error_deadband_rad"),
-            error_ramp=make_gain(1.0 / fc.error_deadband_rad, s, 15, 2**32, "1 / friction_compensation.error_deadband_rad"),
+            velocity_ramp=make_gain(1.0 / fc.velocity_deadband_rad_s, s, 15, 2**31, "1 / friction_compensation.velocity_deadband_rad_s"),
+            error_ramp=make_gain(1.0 / fc.error_deadband_rad, s, 15, 2**31, "1 / friction_compensation.error_deadband_rad"),
         )
 
 
 # -- integers (FixedController; flexctl_friction.c) ------------------------------------------
-def ramp_q15(x_qs: int, band_qs: int, ramp: FixedGain) -> int:
-    """``ramp(x, d)`` of an int32 Q.S signal in Q15, in [-32768, 32768]: 0 for |x| <= d, then
-    ``(|x| - d) / d`` rounded, capped at 1.0, with the sign of x."""
-    a = -x_qs if x_qs < 0 else x_qs
-    if a <= band_qs:
+def ramp_q15(x_qs: int, ramp: FixedGain) -> int:
+    """``ramp(x, d)`` of an int32 Q.S signal in Q15, in [-32768, 32768]: ``|x| / d - 1`` (``ramp`` = 1 / d, one
+    rounding), 0 where that is not positive (the deadband), capped at 1.0, with the sign of x."""
+    r = mul_gain(-x_qs if x_qs < 0 else x_qs, ramp) - Q15_ONE
+    if r <= 0:
         return 0
-    r = mul_gain(a - band_qs, ramp)
     if r > Q15_ONE:
         r = Q15_ONE
     return -r if x_qs < 0 else r
 
 
 def stribeck_factor_q15(v_hub_qs: int, inv_stribeck: FixedGain) -> int:
-    """exp(-(v / ws)**2) in Q15 (0..32768): the table at u = |v| / ws (Q.12), interpolated; 0 from u = 4 on."""
+    """exp(-(v / ws)**2) in Q15 (0..32768): the table at u = |v| / ws (Q.16), interpolated; 0 from u = 4 on."""
     a = -v_hub_qs if v_hub_qs < 0 else v_hub_qs
     u = mul_gain(a, inv_stribeck)
     if u >= STRIBECK_U_LIMIT:
@@ -115,8 +115,8 @@ def stribeck_factor_q15(v_hub_qs: int, inv_stribeck: FixedGain) -> int:
 
 def feedforward_q15(p: FrictionParams, v_hub_qs: int, e_hub_qs: int) -> int:
     """The feed-forward in Q15 of the torque limit, |.| <= 32768, from v_hub (rad/s Q.S) and e_hub (rad Q.S)."""
-    s_v = ramp_q15(v_hub_qs, p.velocity_band_qs, p.velocity_ramp)
-    s_e = ramp_q15(e_hub_qs, p.error_band_qs, p.error_ramp)
+    s_v = ramp_q15(v_hub_qs, p.velocity_ramp)
+    s_e = ramp_q15(e_hub_qs, p.error_ramp)
     sign = s_v + rshift_round((Q15_ONE - (-s_v if s_v < 0 else s_v)) * s_e, 15)
     magnitude = p.coulomb_q15 + rshift_round(p.stribeck_q15 * stribeck_factor_q15(v_hub_qs, p.inv_stribeck), 15)
     return rshift_round(magnitude * sign, 15)

@@ -6,22 +6,22 @@
 
 #define Q15_ONE ((int64_t)1 << 15)
 
-/* ramp(x, d) in Q15, in [-32768, 32768]: 0 for |x| <= d, then (|x| - d) / d rounded, capped at 1.0, with the
- * sign of x (friction_comp.py ramp_q15). |x| <= 2^31 and d >= 1, so the gain's input stays below 2^32. */
-static int64_t ramp_q15(int32_t x_qs, int64_t band_qs, fixed_gain_t ramp)
+/* ramp(x, d) in Q15, in [-32768, 32768]: |x| / d - 1 (ramp = 1 / d, one rounding), 0 where that is not
+ * positive (the deadband), capped at 1.0, with the sign of x (friction_comp.py ramp_q15). */
+static int64_t ramp_q15(int32_t x_qs, fixed_gain_t ramp)
 {
-    const int64_t a = (x_qs < 0) ? -(int64_t)x_qs : (int64_t)x_qs;
-    int64_t r = 0;
-    if (a > band_qs) {
-        r = flexctl_mul_gain(a - band_qs, ramp);
-        if (r > Q15_ONE) {
-            r = Q15_ONE;
-        }
+    int64_t r = flexctl_mul_gain((x_qs < 0) ? -(int64_t)x_qs : (int64_t)x_qs, ramp) - Q15_ONE;
+    if (r <= 0) {
+        r = 0;
+    } else if (r > Q15_ONE) {
+        r = Q15_ONE;
+    } else {
+        /* inside the ramp */
     }
     return (x_qs < 0) ? -r : r;
 }
 
-/* exp(-(v / ws)^2) in Q15 (0..32768): the table at u = |v| / ws (Q.12), interpolated; 0 from u = 4 on. */
+/* exp(-(v / ws)^2) in Q15 (0..32768): the table at u = |v| / ws (Q.16), interpolated; 0 from u = 4 on. */
 static int64_t stribeck_factor_q15(int32_t v_hub_qs, fixed_gain_t inv_stribeck)
 {
     const int32_t *t = flexctl_stribeck_values_q15;
@@ -38,8 +38,8 @@ static int64_t stribeck_factor_q15(int32_t v_hub_qs, fixed_gain_t inv_stribeck)
 
 int32_t flexctl_friction_feedforward_q15(const flexctl_friction_params_t *p, int32_t v_hub_qs, int32_t e_hub_qs)
 {
-    const int64_t s_v = ramp_q15(v_hub_qs, p->velocity_band_qs, p->velocity_ramp);
-    const int64_t s_e = ramp_q15(e_hub_qs, p->error_band_qs, p->error_ramp);
+    const int64_t s_v = ramp_q15(v_hub_qs, p->velocity_ramp);
+    const int64_t s_e = ramp_q15(e_hub_qs, p->error_ramp);
     const int64_t sign = s_v + flexctl_rshift_round((Q15_ONE - ((s_v < 0) ? -s_v : s_v)) * s_e, 15u);
     const int64_t magnitude =
         (int64_t)p->coulomb_q15 + flexctl_rshift_round((int64_t)p->stribeck_q15 * stribeck_factor_q15(v_hub_qs, p->inv_stribeck), 15u);

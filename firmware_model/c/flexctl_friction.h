@@ -6,7 +6,7 @@
  * sum (docs/controller.md "Friction compensation"). Integers only, no allocation, no state.
  *
  * Formats: signs and the Stribeck factor Q15 (1.0 = 32768, in int32); magnitudes Q15 of the torque
- * limit; v_hub rad/s Q.S, e_hub rad Q.S; u = |v| / ws Q.12 indexes a 65-entry table of exp(-u^2) on
+ * limit; v_hub rad/s Q.S, e_hub rad Q.S; u = |v| / ws Q.16 indexes a 257-entry table of exp(-u^2) on
  * [0, 4) (generated into flexctl_tables.c from friction_comp.py STRIBECK_VALUES_Q15).
  */
 #ifndef FLEXCTL_FRICTION_H
@@ -16,22 +16,20 @@
 
 #include "fixed.h"
 
-#define FLEXCTL_STRIBECK_SEGMENTS 64        /* segments covering u in [0, 4) */
-#define FLEXCTL_STRIBECK_FRAC_SHIFT 8u      /* u LSBs (Q.12) per segment (2^-4), as a shift */
+#define FLEXCTL_STRIBECK_SEGMENTS 256       /* segments covering u in [0, 4) */
+#define FLEXCTL_STRIBECK_FRAC_SHIFT 10u     /* u LSBs (Q.16) per segment (2^-6), as a shift */
 #define FLEXCTL_STRIBECK_U_LIMIT ((int64_t)FLEXCTL_STRIBECK_SEGMENTS << FLEXCTL_STRIBECK_FRAC_SHIFT) /* u >= this: 0 */
 
-extern const int32_t flexctl_stribeck_values_q15[FLEXCTL_STRIBECK_SEGMENTS + 1]; /* round(exp(-(i/16)^2) 2^15) */
+extern const int32_t flexctl_stribeck_values_q15[FLEXCTL_STRIBECK_SEGMENTS + 1]; /* round(exp(-(i/64)^2) 2^15) */
 
 /* The constants (friction_comp.py FrictionParams), part of flexctl_params_t (flexctl_params.h). */
 typedef struct {
     uint8_t enabled;              /* 1: add the feed-forward in RUN */
     int32_t coulomb_q15;          /* Tc / torque limit, Q15 */
     int32_t stribeck_q15;         /* (Ts - Tc) / torque limit, Q15 */
-    fixed_gain_t inv_stribeck;    /* rad/s Q.S -> u = |v| / ws, Q.12 */
-    int64_t velocity_band_qs;     /* velocity deadband dv, rad/s Q.S */
-    fixed_gain_t velocity_ramp;   /* 1 / dv: Q.S -> Q15 */
-    int64_t error_band_qs;        /* reference-direction deadband de, rad Q.S */
-    fixed_gain_t error_ramp;      /* 1 / de: Q.S -> Q15 */
+    fixed_gain_t inv_stribeck;    /* rad/s Q.S -> u = |v| / ws, Q.16 */
+    fixed_gain_t velocity_ramp;   /* 1 / dv (velocity deadband): rad/s Q.S -> Q15 */
+    fixed_gain_t error_ramp;      /* 1 / de (reference-direction deadband): rad Q.S -> Q15 */
 } flexctl_friction_params_t;
 
 /* The feed-forward in Q15 of the torque limit (|.| <= 32768) at v_hub (rad/s Q.S) and e_hub (rad Q.S). */
