@@ -4,7 +4,7 @@ Each case is a configuration, a step count, a scenario seed and a scenario (``sc
 ``excursion_scenario`` or ``nyquist_scenario`` of ``firmware_model.c_golden``); the Python model
 (``FixedController``) runs it and its every output is stored in ``<name>.golden`` next to
 ``<name>.json`` (the configuration). ``golden_runner`` and ``tests/firmware_model/test_c_port.py`` replay them
-through the C. 150,000 steps in all, about two minutes of Python.
+through the C. 170,000 steps in all, about two minutes of Python.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from firmware_model.c_golden import excursion_scenario, nyquist_scenario, scenario, write_golden
 from firmware_model.c_params import config_to_dict
-from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats
+from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats, FrictionCompensation
 
 GOLDEN_DIR = Path(__file__).resolve().parent
 
@@ -117,6 +117,29 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
         20_000,
         15,
         nyquist_scenario,
+    ),
+    # The friction feed-forward on (firmware_model/friction_comp.py): the toy plant's hub velocities (~1 rad/s)
+    # and setpoints (+-0.16 rad) sweep both ramps and the Stribeck curve; the random and extreme segments
+    # saturate the sum of learned torque and feed-forward.
+    "friction_2gauge": (
+        ControllerConfig(
+            torque_limit_nm=0.5,
+            tip_gain_rad_per_count=(-2e-5, 5e-6),
+            strain_offset_counts=(100, -40),
+            learning_rate=0.01,
+            init_weight_scale=0.2,
+            tip_blend=0.5,
+            strain_rate_weight=0.5,
+            weight_seed=6,
+            friction_compensation=FrictionCompensation(
+                enabled=True, coulomb_nm=0.03, static_nm=0.045, stribeck_velocity_rad_s=0.5,
+                velocity_deadband_rad_s=0.1, error_deadband_rad=0.01,
+            ),
+            **ENVELOPE_OFF,
+        ),
+        20_000,
+        16,
+        scenario,
     ),
 }
 
