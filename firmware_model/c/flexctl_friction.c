@@ -4,7 +4,7 @@
  */
 #include "flexctl_friction.h"
 
-#define Q15_ONE ((int64_t)1 << 15)
+#define Q15_ONE ((int64_t)32768) /* 1.0 in Q15 */
 
 /* ramp(x, d) in Q15, in [-32768, 32768]: |x| / d - 1 (ramp = 1 / d, one rounding), 0 where that is not
  * positive (the deadband), capped at 1.0, with the sign of x (friction_comp.py ramp_q15). */
@@ -29,8 +29,9 @@ static int64_t stribeck_factor_q15(int32_t v_hub_qs, fixed_gain_t inv_stribeck)
     const int64_t u = flexctl_mul_gain(a, inv_stribeck);
     int64_t y = 0;
     if (u < FLEXCTL_STRIBECK_U_LIMIT) {
-        const uint32_t i = (uint32_t)(u >> FLEXCTL_STRIBECK_FRAC_SHIFT);
-        const int64_t frac = u & (((int64_t)1 << FLEXCTL_STRIBECK_FRAC_SHIFT) - 1);
+        /* 0 <= u < 2^18 here: the unsigned shift and the remainder are the Python model's >> and & */
+        const uint32_t i = (uint32_t)((uint64_t)u >> FLEXCTL_STRIBECK_FRAC_SHIFT);
+        const int64_t frac = u % FLEXCTL_STRIBECK_SEGMENT_U;
         y = (int64_t)t[i] + flexctl_rshift_round(((int64_t)t[i + 1u] - t[i]) * frac, FLEXCTL_STRIBECK_FRAC_SHIFT);
     }
     return y;

@@ -18,7 +18,8 @@
 
 #define FLEXCTL_STRIBECK_SEGMENTS 256       /* segments covering u in [0, 4) */
 #define FLEXCTL_STRIBECK_FRAC_SHIFT 10u     /* u LSBs (Q.16) per segment (2^-6), as a shift */
-#define FLEXCTL_STRIBECK_U_LIMIT ((int64_t)FLEXCTL_STRIBECK_SEGMENTS << FLEXCTL_STRIBECK_FRAC_SHIFT) /* u >= this: 0 */
+#define FLEXCTL_STRIBECK_SEGMENT_U ((int64_t)1024) /* 2^FLEXCTL_STRIBECK_FRAC_SHIFT: u LSBs per segment */
+#define FLEXCTL_STRIBECK_U_LIMIT ((int64_t)262144) /* SEGMENTS << FRAC_SHIFT: u >= this gives 0 */
 
 extern const int32_t flexctl_stribeck_values_q15[FLEXCTL_STRIBECK_SEGMENTS + 1]; /* round(exp(-(i/64)^2) 2^15) */
 
