@@ -13,6 +13,13 @@
     [beam]                       # the beam it was tuned for: a beam file's keys without gear_ratio
     length_m = 0.6
     n_modes = 4
+    [friction_compensation]      # optional: the hub-friction feed-forward (FrictionCompensation fields;
+    enabled = true               #   docs/controller.md "Friction compensation"), off without the table
+    coulomb_nm = 0.06
+    static_nm = 0.078
+    stribeck_velocity_rad_s = 0.05
+    velocity_deadband_rad_s = 0.02
+    error_deadband_rad = 0.02
     [margins]                    # the tuner's figures (settling time [s], worst |z|, ...): information only
 
 The same file means the same thing in every verb: the plant is ``plant_config()`` (the beam, the
@@ -31,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_model.config import ControllerConfig, FixedFormats
+from firmware_model.config import ControllerConfig, FixedFormats, FrictionCompensation
 from flexsim.beam_file import beam_from_table, beam_table, toml_lines
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
@@ -40,9 +47,14 @@ from hil.core.typecheck import check_types
 
 SETTINGS_NAME = "settings.toml"
 """The file ``flexlink tune --out DIR`` writes in DIR."""
-TOP_LEVEL_KEYS = ("torque_limit_nm", "gear_ratio", "gauge_xi", "weights", "controller", "beam", "margins")
-CONTROLLER_KEYS = tuple(f.name for f in dataclasses.fields(ControllerConfig) if f.name != "torque_limit_nm")
-"""``[controller]`` keys: every ``ControllerConfig`` field but ``torque_limit_nm`` (a top-level key)."""
+FRICTION_TABLE = "friction_compensation"
+"""The top-level table of the friction feed-forward (``ControllerConfig.friction_compensation``)."""
+TOP_LEVEL_KEYS = ("torque_limit_nm", "gear_ratio", "gauge_xi", "weights", "controller", "beam", FRICTION_TABLE, "margins")
+CONTROLLER_KEYS = tuple(f.name for f in dataclasses.fields(ControllerConfig) if f.name not in ("torque_limit_nm", FRICTION_TABLE))
+"""``[controller]`` keys: every ``ControllerConfig`` field but ``torque_limit_nm`` and ``friction_compensation``
+(top-level)."""
+FRICTION_KEYS = tuple(f.name for f in dataclasses.fields(FrictionCompensation))
+"""``[friction_compensation]`` keys: the ``FrictionCompensation`` fields."""
 MAX_GAUGES = 4
 TORQUE_LIMIT_RANGE_NM = (1e-4, 1e3)
 """Allowed ``torque_limit_nm`` [N*m] (``ControllerConfig.torque_limit_nm``'s range)."""
@@ -53,7 +65,7 @@ class ControllerSettings:
     """One settings file: beam, gauge positions, torque limit [N*m], ``ControllerConfig`` fields, weights.
 
     controller: ``ControllerConfig`` fields as plain values (``formats`` a table of ``FixedFormats``
-    fields). weights_path: initial weights (``.npz``), None: drawn from ``weight_seed``. margins: the
+    fields, ``friction_compensation`` one of ``FrictionCompensation`` fields: the file's ``[friction_compensation]``). weights_path: initial weights (``.npz``), None: drawn from ``weight_seed``. margins: the
     tuner's figures, informational (never read back into a run).
     """
 
@@ -86,10 +98,12 @@ class ControllerSettings:
 
 def controller_settings_of(table: dict[str, Any]) -> dict[str, Any]:
     """A table of ``ControllerConfig`` fields as keyword arguments: lists as tuples, a ``formats`` table as
-    ``FixedFormats``."""
+    ``FixedFormats``, a ``friction_compensation`` table as ``FrictionCompensation``."""
     values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
     if isinstance(values.get("formats"), dict):
         values["formats"] = FixedFormats(**values["formats"])
+    if isinstance(values.get(FRICTION_TABLE), dict):
+        values[FRICTION_TABLE] = FrictionCompensation(**values[FRICTION_TABLE])
     return values
 
 
@@ -115,12 +129,14 @@ def settings_from_table(data: dict[str, Any], where: str, directory: Path) -> Co
     """The settings of a parsed settings file (``weights`` relative to ``directory``); ``ValueError`` starting with
     ``where`` for a bad key or value."""
     _check_keys(where, data, TOP_LEVEL_KEYS)
-    for table in ("controller", "beam", "margins"):
+    for table in ("controller", "beam", FRICTION_TABLE, "margins"):
         if not isinstance(data.get(table, {}), dict):
             raise ValueError(f"{where}: {table} = {data[table]!r} must be a table ([{table}] in TOML)")
     controller = dict(data.get("controller", {}))
     _check_keys(f"{where} [controller]", controller, CONTROLLER_KEYS)
     check_types(f"{where} [controller]", ControllerConfig, controller)
+    if FRICTION_TABLE in data:
+        controller[FRICTION_TABLE] = _friction(f"{where} [{FRICTION_TABLE}]", dict(data[FRICTION_TABLE]))
     beam = dict(data.get("beam", {}))
     if "gear_ratio" in beam:
         raise ValueError(f"{where} [beam]: gear_ratio is a top-level key of a settings file, not a [beam] key")
@@ -138,6 +154,17 @@ def settings_from_table(data: dict[str, Any], where: str, directory: Path) -> Co
         torque_limit_nm=float(torque_limit_nm), weights_path=_weights(where, data.get("weights"), directory),
         margins=dict(data.get("margins", {})),
     )
+
+
+def _friction(where: str, table: dict[str, Any]) -> dict[str, Any]:
+    """The ``[friction_compensation]`` table, checked (keys, types, ranges: ``ValueError`` starting with ``where``)."""
+    _check_keys(where, table, FRICTION_KEYS)
+    check_types(where, FrictionCompensation, table)
+    try:
+        FrictionCompensation(**table)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from None
+    return table
 
 
 def _check_keys(where: str, table: dict[str, Any], known: tuple[str, ...]) -> None:
@@ -184,13 +211,17 @@ def dump_settings(settings: ControllerSettings, path: str | Path, comment: str =
                            "gauge_xi": list(settings.gauge_xi)}
     if settings.weights_path is not None:
         top["weights"] = str(Path(settings.weights_path).resolve().relative_to(path.parent.resolve()))
-    controller = {k: v for k, v in settings.controller.items() if k != "formats"}
+    controller = {k: v for k, v in settings.controller.items() if k not in ("formats", FRICTION_TABLE)}
     beam = {k: v for k, v in beam_table(settings.beam).items() if k != "gear_ratio"}
     lines = [f"# {line}" for line in comment.splitlines()] + toml_lines(top)
     lines += ["", "[controller]", *toml_lines(controller)]
     if "formats" in settings.controller:
         lines += ["", "[controller.formats]", *toml_lines(dict(settings.controller["formats"]))]
     lines += ["", "[beam]", *toml_lines(beam)]
+    if FRICTION_TABLE in settings.controller:
+        friction = settings.controller[FRICTION_TABLE]
+        table = dataclasses.asdict(friction) if isinstance(friction, FrictionCompensation) else dict(friction)
+        lines += ["", f"[{FRICTION_TABLE}]", *toml_lines(table)]
     if settings.margins:
         lines += ["", "[margins]", *toml_lines(settings.margins)]
     path.write_text("\n".join(lines) + "\n")

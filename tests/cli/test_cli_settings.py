@@ -15,7 +15,10 @@ SETTINGS = ControllerSettings(
     beam=BeamParams(length_m=0.6, n_modes=4, modal_damping=0.005, tip_mass_kg=0.07),
     controller={"cost": "extended", "q": 0.2, "r": 1.0, "s": 0.12, "strain_rate_weight": 0.01, "c3b": -1.0,
                 "tip_blend": 0.5, "velocity_weight": "s", "velocity_estimator": "observer",
-                "velocity_observer_hz": 20.0, "learning_rate": 0.05, "weight_seed": 0},
+                "velocity_observer_hz": 20.0, "learning_rate": 0.05, "weight_seed": 0,
+                "friction_compensation": {"enabled": True, "coulomb_nm": 0.045, "static_nm": 0.06,
+                                          "stribeck_velocity_rad_s": 0.05, "velocity_deadband_rad_s": 0.02,
+                                          "error_deadband_rad": 0.02}},
     gauge_xi=(0.05,), torque_limit_nm=1.5, margins={"settling_time_s": 1.18, "meets_margins": True},
 )
 SCENARIO_VERBS = [["hil", "run"], ["controller"], ["deploy", "run", "--drive", "odrive"],
@@ -41,6 +44,7 @@ def _sim_config(*argv):
 def test_every_verb_builds_the_same_configuration(path):
     expected = load_settings(path).controller_config()
     assert expected.torque_limit_nm == 1.5 and expected.q == 0.2 and expected.gauge_count == 1
+    assert expected.friction_compensation.enabled and expected.friction_compensation.coulomb_nm == 0.045
     configs = {"sim": _sim_config("sim", "--settings", path), "accuracy": _sim_config("accuracy", "--settings", path),
                "export-c": configuration(_args("export-c", "--settings", path, "--out", "x"))[0]}
     for verb in SCENARIO_VERBS:
@@ -58,6 +62,16 @@ def test_explicit_options_and_scenario_tables_override_the_file(path, tmp_path):
     settings = scenario_from_args(args, **plant_files_from_args(args)).settings
     assert settings.controller_settings["learning_rate"] == 0.2 and settings.controller_settings["q"] == 0.2
     assert settings.plant.beam == SETTINGS.beam
+
+
+def test_export_c_carries_the_friction_compensation_into_the_parameters(path, tmp_path, capsys):
+    from firmware_model.c_params import friction_field
+
+    out = tmp_path / "bundle"
+    assert main(["export-c", "--settings", path, "--out", str(out), "--golden-steps", "0"]) == 0
+    header = (out / "flexctl_params.h").read_text()
+    name, value, _ = friction_field(load_settings(path).controller_config())
+    assert ".friction" in header and f"= {value}," in header and value.startswith("{1, 983, 328,")  # on; Tc, Ts - Tc in Q15 of 1.5 N*m
 
 
 def test_sim_runs_with_the_settings(path, capsys):

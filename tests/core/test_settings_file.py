@@ -49,6 +49,16 @@ def test_weights_beside_the_file(tmp_path):
     ("gauge_xi = [1.5]", ["gauge_xi entry 1.5 is out of range", "0 < gauge_xi[i] < 1"]),
     ('weights = "none.npz"', ["weights = 'none.npz': no such file"]),
     ("q = ", ["not TOML"]),
+    ("[friction_compensation]\ncolomb_nm = 0.1", ["[friction_compensation]: unknown key(s) colomb_nm", "known: enabled"]),
+    ('[friction_compensation]\nenabled = "yes"', ["[friction_compensation].enabled = 'yes' has the wrong type"]),
+    ("[friction_compensation]\ncoulomb_nm = 0.06\nstatic_nm = 0.01",
+     ["[friction_compensation]: FrictionCompensation.static_nm = 0.01 is out of range", "0.06 <= static_nm <= 1000.0"]),
+    ("[friction_compensation]\nvelocity_deadband_rad_s = 0.0", ["velocity_deadband_rad_s = 0.0 is out of range",
+                                                               "0.0001 <= velocity_deadband_rad_s"]),
+    ("torque_limit_nm = 1.0\n[friction_compensation]\nstatic_nm = 1.5",
+     ["friction_compensation.static_nm = 1.5 is out of range", "0.0 <= friction_compensation.static_nm <= 1.0"]),
+    ("friction_compensation = 1", ["friction_compensation = 1 must be a table"]),
+    ("[controller.friction_compensation]\nenabled = true", ["[controller]: unknown key(s) friction_compensation"]),
 ])
 def test_bad_files_name_the_field_and_its_range(tmp_path, text, words):
     path = tmp_path / "bad.toml"
@@ -58,3 +68,20 @@ def test_bad_files_name_the_field_and_its_range(tmp_path, text, words):
     assert f"settings file {str(path)!r}" in str(err.value)
     for word in words:
         assert word in str(err.value)
+
+
+def test_friction_compensation_table(tmp_path):
+    """``[friction_compensation]`` reaches the ControllerConfig, survives a round trip, and is off without the table."""
+    from firmware_model.config import FrictionCompensation
+
+    table = {"enabled": True, "coulomb_nm": 0.06, "static_nm": 0.078, "stribeck_velocity_rad_s": 0.05,
+             "velocity_deadband_rad_s": 0.03, "error_deadband_rad": 0.01}
+    settings = ControllerSettings(beam=BeamParams(), controller={"q": 0.3, "friction_compensation": table})
+    path = dump_settings(settings, tmp_path / "settings.toml")
+    assert "[friction_compensation]\nenabled = true\ncoulomb_nm = 0.06" in path.read_text()
+    loaded = load_settings(path)
+    assert loaded == settings
+    assert loaded.controller_config().friction_compensation == FrictionCompensation(**table)
+    plain = dump_settings(ControllerSettings(beam=BeamParams(), controller={"q": 0.3}), tmp_path / "plain.toml")
+    assert "[friction_compensation]" not in plain.read_text()
+    assert load_settings(plain).controller_config().friction_compensation == FrictionCompensation()
