@@ -4,5 +4,5 @@ but the CLI.
 """
 
 __all__ = ["accuracy", "accuracy_compare", "accuracy_report", "accuracy_sweep", "analysis_plots", "batched",
-           "batched_metrics", "closed_loop", "fixed_point", "goal", "paper", "paper_cases", "paper_report",
+           "batched_metrics", "closed_loop", "fixed_point", "friction_study", "goal", "paper", "paper_cases", "paper_report",
            "simulate", "sweep", "sweep_grid", "sweep_report", "tune"]
