@@ -1,0 +1,36 @@
+"""The closed-loop claim, measured: on the bench's hub friction the learned loop sticks far from the reference
+without compensation (inside the dead zone of its learned law), and the compensation, at the true friction and
+20 % off, takes the offset down by a large factor without a limit cycle (0.4 m, fixed point, 100 s)."""
+
+import pytest
+
+from flexsim.bench import realistic_bench
+from hil.core.tuning_table import tuned_entry
+from hil.studies.friction_study import friction_run
+
+LENGTH_M = 0.4
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {scale: friction_run(LENGTH_M, scale, 100.0) for scale in (None, 0.8, 1.0, 1.2)}
+
+
+@pytest.mark.slow
+def test_without_compensation_the_hub_sticks_inside_the_learned_laws_dead_zone(runs):
+    """At rest tip = hub, so the learned law's fixed point gives tau = Kp e (Kp = q c2b / r): the hub stays stuck
+    while Kp |e| <= Ts, an offset of at most Ts / Kp."""
+    settings = tuned_entry(LENGTH_M).controller_settings
+    kp = settings["q"] * settings["c2b"] / settings["r"]
+    ts = realistic_bench().static_friction_nm
+    off = runs[None]
+    assert 0.5 * ts / kp < off.offset_rad <= ts / kp
+    assert not off.limit_cycle and off.hub_p2p_rad < 1e-9 and off.converged is False  # stuck: it does not move
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("scale", "factor"), [(1.0, 0.1), (0.8, 0.3), (1.2, 0.3)])
+def test_compensation_shrinks_the_offset_without_a_limit_cycle(runs, scale, factor):
+    run = runs[scale]
+    assert run.offset_rad < factor * runs[None].offset_rad
+    assert not run.limit_cycle
