@@ -96,6 +96,15 @@ class ControllerSettings:
         return controller_config_for(Plant(self.plant_config()), **self.controller_settings())
 
 
+def friction_compensation_of(beam: BeamParams) -> dict[str, Any] | None:
+    """The ``[friction_compensation]`` table that cancels ``beam``'s dry hub friction (its Coulomb, static and
+    Stribeck fields, on; the default deadbands), None for a beam without dry friction."""
+    if not beam.has_dry_friction:
+        return None
+    return {"enabled": True, "coulomb_nm": beam.coulomb_friction_nm, "static_nm": beam.static_friction_nm,
+            "stribeck_velocity_rad_s": beam.stribeck_velocity_rad_s}
+
+
 def controller_settings_of(table: dict[str, Any]) -> dict[str, Any]:
     """A table of ``ControllerConfig`` fields as keyword arguments: lists as tuples, a ``formats`` table as
     ``FixedFormats``, a ``friction_compensation`` table as ``FrictionCompensation``."""

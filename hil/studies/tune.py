@@ -42,7 +42,7 @@ from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
 from hil.core.settings import SimResult, SimSettings
-from hil.core.settings_file import ControllerSettings
+from hil.core.settings_file import FRICTION_TABLE, ControllerSettings, friction_compensation_of
 from hil.core.tuning_table import GAUGE_POSITIONS
 from hil.studies.batched import BatchedLoop, member_of
 from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step, settling_time
@@ -309,9 +309,11 @@ class TuneResult:
     def controller_settings(self) -> ControllerSettings:
         """The settings file of this result (``hil.core.settings_file``): the beam tuned on, its gauges, the goal
         plant's torque limit, the chosen ``ControllerConfig`` fields with the weight seed the verification runs
-        learned from, and ``margins``."""
+        learned from, the friction compensation of the beam's dry friction (if it has any), and ``margins``."""
         beam = self.beam or goal_beam(self.length_m)
-        return ControllerSettings(beam=beam, controller=self.settings | {"weight_seed": 0},
+        friction = friction_compensation_of(beam)
+        controller = self.settings | {"weight_seed": 0} | ({} if friction is None else {FRICTION_TABLE: friction})
+        return ControllerSettings(beam=beam, controller=controller,
                                   gauge_xi=GAUGE_POSITIONS[self.gauges], torque_limit_nm=PlantConfig.torque_limit_nm,
                                   margins=self.margins())
 

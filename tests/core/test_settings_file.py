@@ -85,3 +85,16 @@ def test_friction_compensation_table(tmp_path):
     plain = dump_settings(ControllerSettings(beam=BeamParams(), controller={"q": 0.3}), tmp_path / "plain.toml")
     assert "[friction_compensation]" not in plain.read_text()
     assert load_settings(plain).controller_config().friction_compensation == FrictionCompensation()
+
+
+def test_friction_compensation_of_a_beam():
+    from flexsim.bench import realistic_bench
+    from hil.core.settings_file import friction_compensation_of
+
+    assert friction_compensation_of(BeamParams()) is None
+    preset = realistic_bench()
+    table = friction_compensation_of(preset.beam(BeamParams()))
+    assert table == {"enabled": True, "coulomb_nm": 0.06, "static_nm": preset.static_friction_nm,
+                     "stribeck_velocity_rad_s": 0.05}
+    config = ControllerSettings(BeamParams(), {"friction_compensation": table}).controller_config()
+    assert config.friction_compensation.enabled and config.friction_compensation.coulomb_nm == 0.06
