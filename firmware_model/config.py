@@ -115,7 +115,7 @@ class FrictionCompensation:
     static_nm: float = 0.0
     stribeck_velocity_rad_s: float = 0.05
     velocity_deadband_rad_s: float = 0.02
-    error_deadband_rad: float = 0.02
+    error_deadband_rad: float = 0.01
 
     def __post_init__(self) -> None:
         owner = "FrictionCompensation"

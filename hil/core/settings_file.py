@@ -19,7 +19,7 @@
     static_nm = 0.078
     stribeck_velocity_rad_s = 0.05
     velocity_deadband_rad_s = 0.02
-    error_deadband_rad = 0.02
+    error_deadband_rad = 0.01
     [margins]                    # the tuner's figures (settling time [s], worst |z|, ...): information only
 
 The same file means the same thing in every verb: the plant is ``plant_config()`` (the beam, the
