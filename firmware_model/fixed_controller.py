@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from firmware_model.c_contract import telemetry
 from firmware_model.config import NETWORK_INPUTS, VELOCITY_ESTIMATORS, ControllerConfig
 from firmware_model.estimators import observer_gains
-from firmware_model.friction_comp import FrictionParams, add_feedforward_q15, feedforward_q15
 from firmware_model.fixed import (
     INT16_MAX,
     INT16_MIN,
@@ -43,6 +42,7 @@ from firmware_model.fixed import (
     to_float,
     wrap_signed,
 )
+from firmware_model.friction_comp import FrictionParams, add_feedforward_q15, feedforward_q15
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.tables import TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, dtanh_q15
