@@ -206,6 +206,10 @@ class CController:
         """Freeze (False) or resume (True) online learning."""
         self._lib.flexctl_set_learning(self._state, int(bool(enabled)))
 
+    def set_friction_compensation(self, enabled: bool) -> bool:
+        """Switch the friction feed-forward on or off (``flexctl_set_friction``); False outside INIT/READY."""
+        return self._lib.flexctl_set_friction(self._state, int(bool(enabled))) == 0
+
     def telemetry(self) -> dict[str, float | int]:
         """``FixedController.telemetry()``'s keys and values, read from the C status."""
         s = self._s

@@ -219,6 +219,7 @@ class FixedController(SafetyCommands):
         self.config = config
         self.params = FixedParams.from_config(config)
         self.friction = FrictionParams.from_config(config)
+        self.friction_enabled = self.friction.enabled
         h = config.hidden_units
         self.tanh = TanhTable(config.formats.preact_frac_bits)
         self.trig = TrigTable(config.encoder_counts_per_rev)
@@ -406,11 +407,10 @@ class FixedController(SafetyCommands):
     def _compensate_friction(self, m: Measurement, learned_q15: int) -> tuple[int, bool]:
         """Step 7 with ``friction_compensation`` on: learned torque + the friction feed-forward at v_hub and
         e_hub = setpoint - encoder (rad Q.S, clamped uncounted), saturated after the sum; else the learned torque."""
-        p = self.friction
-        if not p.enabled:
+        if not self.friction_enabled:
             return learned_q15, False
         e_hub = sat32(mul_gain(m.setpoint_counts - m.encoder_counts, self.params.rad_per_count), None)
-        return add_feedforward_q15(learned_q15, feedforward_q15(p, self.v_hub_qs, e_hub))
+        return add_feedforward_q15(learned_q15, feedforward_q15(self.friction, self.v_hub_qs, e_hub))
 
     def _outside_envelope(self, m: Measurement) -> bool:
         """|encoder| [counts], |v_hub| [Q.S] or any |strain| [counts] beyond the envelope."""
@@ -602,6 +602,14 @@ class FixedController(SafetyCommands):
         if not self.safety.parameters_writable:
             return False
         self.config, self.params = config, params
+        return True
+
+    def set_friction_compensation(self, enabled: bool) -> bool:
+        """Switch the friction feed-forward on or off (its constants stay the configuration's); only in INIT or
+        READY (False otherwise, nothing changed), so a running command never jumps by the friction."""
+        if not self.safety.parameters_writable:
+            return False
+        self.friction_enabled = int(bool(enabled))
         return True
 
     def reset_weights(self) -> bool:

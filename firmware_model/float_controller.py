@@ -79,6 +79,7 @@ class FloatController(SafetyCommands):
         self.safety = SafetyMonitor()
         self.front_end = SensorFrontEnd(config)
         self.learning_enabled = config.learning_enabled
+        self.friction_enabled = config.friction_compensation.enabled
         self._x = augmented_inputs()
         self._x_prev = augmented_inputs()
         self._h = augmented_hidden(config.hidden_units)
@@ -130,9 +131,9 @@ class FloatController(SafetyCommands):
         if run:
             learned_q15, clamped = quantise_torque(o)
             q15 = learned_q15
-            friction = config.friction_compensation
-            if friction.enabled:  # step 7: the feed-forward added, saturated after the sum
-                q15, clipped = quantise_torque(o + feedforward_nm(friction, v_hub, fe.e_hub_rad) / config.torque_limit_nm)
+            if self.friction_enabled:  # step 7: the feed-forward added, saturated after the sum
+                friction = feedforward_nm(config.friction_compensation, v_hub, fe.e_hub_rad)
+                q15, clipped = quantise_torque(o + friction / config.torque_limit_nm)
                 clamped = clamped or clipped
             if clamped:
                 safety.count_clamp()
@@ -221,6 +222,13 @@ class FloatController(SafetyCommands):
         if not self.safety.parameters_writable:
             return False
         self.config = config
+        return True
+
+    def set_friction_compensation(self, enabled: bool) -> bool:
+        """Switch the friction feed-forward on or off; only in INIT or READY (False otherwise, nothing changed)."""
+        if not self.safety.parameters_writable:
+            return False
+        self.friction_enabled = bool(enabled)
         return True
 
     def reset_weights(self) -> bool:

@@ -346,7 +346,7 @@ static int16_t compensate_friction(const flexctl_t *ctl, const flexctl_measureme
 {
     const flexctl_params_t *p = ctl->params;
     int16_t q15 = learned_q15;
-    if (p->friction.enabled != 0u) {
+    if (ctl->friction_enabled != 0u) {
         const int32_t e_hub = flexctl_sat32(flexctl_mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), NULL);
         q15 = flexctl_friction_add_q15(learned_q15, flexctl_friction_feedforward_q15(&p->friction, ctl->v_hub_qs, e_hub), clipped);
     }
@@ -388,6 +388,7 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     ctl->cost_velocity_qs = 0;
     ctl->cost_strain_rate_qs = 0;
     ctl->learning_enabled = (params->learning_enabled != 0u) ? 1u : 0u;
+    ctl->friction_enabled = (params->friction.enabled != 0u) ? 1u : 0u;
     ctl->state = FLEXCTL_STATE_INIT;
     ctl->fault_code = FLEXCTL_FAULT_NONE;
     ctl->learn_steps = 0u;
@@ -491,6 +492,16 @@ void flexctl_sensor_timeout(flexctl_t *ctl)
 void flexctl_set_learning(flexctl_t *ctl, int enabled)
 {
     ctl->learning_enabled = (enabled != 0) ? 1u : 0u;
+}
+
+int flexctl_set_friction(flexctl_t *ctl, int enabled)
+{
+    int rc = FLEXCTL_ERR_STATE;
+    if ((ctl->state == FLEXCTL_STATE_INIT) || (ctl->state == FLEXCTL_STATE_READY)) {
+        ctl->friction_enabled = (enabled != 0) ? 1u : 0u;
+        rc = FLEXCTL_OK;
+    }
+    return rc;
 }
 
 void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out)

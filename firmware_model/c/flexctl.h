@@ -188,6 +188,7 @@ typedef struct {
     uint8_t learning_enabled;
     uint8_t state;
     uint8_t fault_code;
+    uint8_t friction_enabled; /* the friction feed-forward on (params->friction.enabled at init) */
     uint32_t weight_crc32;
     uint32_t learn_steps;     /* wraps at 2^32 (Python: unbounded; 1 year at 125 Hz) */
     uint32_t torque_clamps;
@@ -212,6 +213,9 @@ void flexctl_disable(flexctl_t *ctl);        /* RUN -> READY */
 void flexctl_reset(flexctl_t *ctl);          /* -> READY, clear fault, estimators, history */
 void flexctl_sensor_timeout(flexctl_t *ctl); /* count it, latch FAULT(SENSOR_TIMEOUT) */
 void flexctl_set_learning(flexctl_t *ctl, int enabled);
+/* Switch the friction feed-forward on or off (constants: params->friction); only in INIT and READY
+ * (FLEXCTL_ERR_STATE otherwise, nothing changed), so a running command never jumps by the friction. */
+int flexctl_set_friction(flexctl_t *ctl, int enabled);
 
 /* Copy the master weights out (for saving to flash). */
 void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out);

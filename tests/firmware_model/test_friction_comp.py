@@ -167,3 +167,34 @@ def test_c_is_bit_exact_with_the_fixed_model(c_pair) -> None:
         with_ff += cmd_f.torque_q15 != f.torque_prev_q15
     assert with_ff > 10000
     assert c.telemetry() == f.telemetry()
+
+
+@pytest.mark.parametrize("kind", [FixedController, FloatController])
+def test_switched_at_run_time_outside_run_only(kind) -> None:
+    """``set_friction_compensation``: refused in RUN; switched off in READY the commands are the config-off ones."""
+    on, off = kind(with_friction(BENCH)), kind(with_friction(dataclasses.replace(BENCH, enabled=False)))
+    on.enable()
+    assert on.set_friction_compensation(False) is False
+    on.disable()
+    assert on.set_friction_compensation(False) is True
+    for pair in drive([on, off], 1000, 5):
+        assert pair[0] == pair[1]
+
+
+def test_c_switch_matches_the_model(c_pair) -> None:
+    c, f = c_pair
+    for model in (c, f):
+        model.disable()
+        assert model.set_friction_compensation(False) is True
+        model.enable()
+        assert model.set_friction_compensation(True) is False
+    for cmd_c, cmd_f in drive([c, f], 2000, 6, setpoint_span=3000):
+        assert cmd_c == cmd_f and cmd_f.torque_q15 == f.torque_prev_q15  # off: the learned torque
+    for model in (c, f):
+        model.disable()
+        assert model.set_friction_compensation(True) is True
+    differ = 0
+    for cmd_c, cmd_f in drive([c, f], 2000, 7, setpoint_span=3000):
+        assert cmd_c == cmd_f
+        differ += cmd_f.torque_q15 != f.torque_prev_q15
+    assert differ > 1000
