@@ -31,6 +31,10 @@ def test_ids_are_node_shifted_by_five_bits() -> None:
     (cansimple.set_controller_mode(NODE), "Set_Controller_Mode", {"Control_Mode": 1, "Input_Mode": 1}),
     (cansimple.set_input_torque(NODE, -0.75), "Set_Input_Torque", {"Input_Torque": -0.75}),
     (cansimple.clear_errors(NODE), "Clear_Errors", {"Identify": 0}),
+    (cansimple.heartbeat(NODE, 0, 1, procedure_result=cansimple.PROCEDURE_RESULT_INVALID_STATE), "Heartbeat",
+     {"Procedure_Result": 13}),
+    (cansimple.set_input_vel(NODE, -1.5, 0.25), "Set_Input_Vel", {"Input_Vel": -1.5, "Input_Torque_FF": 0.25}),
+    (cansimple.estop(NODE), "Estop", {}),
 ])
 def test_every_frame_decodes_with_odrives_dbc(frame, name, values) -> None:
     decoded_name, decoded = _decode(frame)

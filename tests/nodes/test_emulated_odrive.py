@@ -1,8 +1,12 @@
-"""The emulated ODrive and gauge node on their own, driven by CANSimple frames as any client would send them."""
+"""The emulated ODrive and gauge node on their own, driven by CANSimple frames as any client would send them:
+the axis state machine, errors and watchdog as the firmware has them, and its velocity control."""
 
 from __future__ import annotations
 
 import math
+
+import numpy as np
+import pytest
 
 from hil.can.protocol import Decoder
 from hil.can.secoc import Key
@@ -26,12 +30,110 @@ def _closed_loop(plant: EmulatedODrivePlant) -> None:
     plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
 
 
-def test_closed_loop_needs_torque_control_first() -> None:
+def _heartbeat(plant: EmulatedODrivePlant) -> tuple:
+    """(Axis_Error, Axis_State, Procedure_Result) of the ODrive's next Heartbeat."""
+    beats = [d for d in (cansimple.decode(ODRIVE, f) for f in plant.status_frames(0.0))
+             if d is not None and d.cmd == cansimple.CMD_HEARTBEAT]
+    return tuple(beats[-1].values[:3])
+
+
+def _hub_rate_rad_s(plant: EmulatedODrivePlant) -> float:
+    """The hub's angular rate from the plant's state (truth, not the encoder)."""
+    ss = plant.plant.model.ss
+    row = ss.c[ss.output_index("hub_angle_rad")]
+    n = len(row) // 2
+    return float(row[:n] @ plant.plant.state[n:])
+
+
+def _periods(plant: EmulatedODrivePlant, n: int, *frames_each) -> None:
+    for _ in range(n):
+        plant.begin_sample(0.0)
+        for frame in frames_each:
+            plant.on_frame(frame, 0.0)
+        plant.end_sample()
+
+
+@pytest.mark.parametrize("mode_first", [True, False])
+def test_closed_loop_in_any_order_of_mode_and_state(mode_first) -> None:
+    """A real ODrive enters closed loop in whatever control mode is set; its CAN example asks closed loop first."""
     plant = _plant()
-    plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
-    assert not plant.closed_loop and not plant.ready_to_sample
+    mode = cansimple.set_controller_mode(ODRIVE)
+    state = cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP)
+    for frame in (mode, state) if mode_first else (state, mode):
+        plant.on_frame(frame, 0.0)
+    assert plant.closed_loop and plant.ready_to_sample and plant.control_mode == cansimple.CONTROL_MODE_TORQUE
+    _periods(plant, 3, cansimple.set_input_torque(ODRIVE, 0.2))
+    assert plant.command_nm == float32(0.2)
+
+
+def test_a_state_the_axis_cannot_enter_is_invalid_state_and_idle() -> None:
+    plant = _plant()
     _closed_loop(plant)
-    assert plant.closed_loop and plant.ready_to_sample
+    plant.on_frame(cansimple.set_axis_state(ODRIVE, 4), 0.0)  # MOTOR_CALIBRATION: not emulated
+    assert _heartbeat(plant) == (0, cansimple.AXIS_STATE_IDLE, cansimple.PROCEDURE_RESULT_INVALID_STATE)
+    plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
+    assert plant.closed_loop and _heartbeat(plant)[2] == cansimple.PROCEDURE_RESULT_SUCCESS
+
+
+def test_estop_disarms_and_closed_loop_is_refused_until_clear_errors() -> None:
+    plant = _plant()
+    _closed_loop(plant)
+    plant.on_frame(cansimple.estop(ODRIVE), 0.0)
+    assert _heartbeat(plant) == (cansimple.AXIS_ERROR_ESTOP_REQUESTED, cansimple.AXIS_STATE_IDLE,
+                                 cansimple.PROCEDURE_RESULT_DISARMED)
+    plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
+    assert not plant.closed_loop
+    plant.on_frame(cansimple.clear_errors(ODRIVE), 0.0)
+    plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
+    assert plant.closed_loop and _heartbeat(plant) == (0, cansimple.AXIS_STATE_CLOSED_LOOP, 0)
+
+
+def test_a_control_mode_the_emulation_does_not_run_disarms_with_bad_config() -> None:
+    plant = _plant()
+    _closed_loop(plant)
+    plant.on_frame(cansimple.set_controller_mode(ODRIVE, cansimple.CONTROL_MODE_VOLTAGE), 0.0)
+    _periods(plant, 1)
+    assert _heartbeat(plant)[:2] == (cansimple.AXIS_ERROR_BAD_CONFIG, cansimple.AXIS_STATE_IDLE)
+    assert plant.command_nm == 0.0
+
+
+def test_any_frame_to_the_axis_feeds_the_watchdog() -> None:
+    plant = _plant()
+    _closed_loop(plant)
+    periods = math.ceil(plant.watchdog_timeout_s / plant.plant.config.period_s) + 2
+    _periods(plant, periods, cansimple.version_request(ODRIVE))  # an RTR, no input: still fed
+    assert not plant.tripped and plant.closed_loop
+
+
+def test_vel_ramp_moves_the_setpoint_at_the_ramp_rate() -> None:
+    plant = _plant()
+    _closed_loop(plant)
+    plant.on_frame(cansimple.set_controller_mode(ODRIVE, cansimple.CONTROL_MODE_VELOCITY, cansimple.INPUT_MODE_VEL_RAMP), 0.0)
+    plant.on_frame(cansimple.set_input_vel(ODRIVE, 0.05), 0.0)
+    period_s, rate = plant.plant.config.period_s, plant.config.vel_ramp_rate
+    _periods(plant, 3)
+    assert plant.vel_setpoint_rev_s == pytest.approx(3 * period_s * rate)
+    _periods(plant, 10)
+    assert plant.vel_setpoint_rev_s == pytest.approx(0.05)
+
+
+def test_velocity_control_to_zero_stops_the_rigid_body_motion() -> None:
+    """The graceful stop an ODrive offers: VELOCITY_CONTROL, Set_Input_Vel 0, on the drive's own encoder. The
+    hub's mean rate (plant truth) goes from 5.8 rad/s to nothing within 0.5 s; the undamped beam keeps ringing
+    through the hub (the 8 ms loop damps its first mode only slowly: see docs/safety.md)."""
+    plant = _plant()
+    _closed_loop(plant)
+    _periods(plant, 25, cansimple.set_input_torque(ODRIVE, 0.5))  # 0.2 s of +0.5 N*m
+    speed = _hub_rate_rad_s(plant)
+    assert speed > 5.0
+    plant.on_frame(cansimple.set_controller_mode(ODRIVE, cansimple.CONTROL_MODE_VELOCITY), 0.0)
+    rates = []
+    for _ in range(round(1.0 / plant.plant.config.period_s)):
+        _periods(plant, 1, cansimple.set_input_vel(ODRIVE, 0.0))
+        rates.append(_hub_rate_rad_s(plant))
+    assert abs(np.mean(rates[-62:])) < 0.01 * speed  # the mean over the last 0.5 s
+    assert max(abs(r) for r in rates[-62:]) < 0.2 * speed
+    assert plant.closed_loop and not plant.tripped
 
 
 def test_a_sample_is_the_estimates_and_the_gauge_frame_of_one_trigger() -> None:
@@ -52,16 +154,19 @@ def test_set_input_torque_is_applied_as_float32() -> None:
     assert plant.command_nm == float32(0.1) != 0.1
 
 
-def test_the_watchdog_expires_without_torque_idles_the_axis_and_latches() -> None:
+def test_the_watchdog_expires_without_frames_idles_the_axis_until_clear_errors() -> None:
     plant = _plant()
     _closed_loop(plant)
-    for _ in range(math.ceil(plant.watchdog_timeout_s / plant.plant.config.period_s) + 1):
-        plant.begin_sample(0.0)
-        plant.end_sample()
+    _periods(plant, math.ceil(plant.watchdog_timeout_s / plant.plant.config.period_s) + 1)
     assert plant.tripped and plant.axis_state == cansimple.AXIS_STATE_IDLE
     assert plant.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+    plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
+    assert not plant.closed_loop  # refused while the error is active
     plant.on_frame(cansimple.clear_errors(ODRIVE), 0.0)
-    assert plant.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED  # latched for the run
+    assert plant.axis_error == 0 and not plant.tripped
+    plant.on_frame(cansimple.set_axis_state(ODRIVE, cansimple.AXIS_STATE_CLOSED_LOOP), 0.0)
+    _periods(plant, 2, cansimple.set_input_torque(ODRIVE, 0.1))
+    assert plant.closed_loop and plant.command_nm == float32(0.1)
 
 
 def test_an_injected_drive_fault_idles_the_axis_with_a_heartbeat_at_once() -> None:

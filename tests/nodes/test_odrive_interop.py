@@ -1,6 +1,7 @@
 """odrive-can's own ODriveCAN client (third-party code, PyPI ``odrive-can``, CANSimple 0.6.10 DBC)
-drives the standalone emulated ODrive through closed-loop torque control over python-can's
-``virtual`` bus, reads its encoder estimates, and sees its watchdog trip when it stops sending."""
+drives the standalone emulated ODrive over python-can's ``virtual`` bus in the order of ODrive's own CAN
+example (closed loop first, then the control mode): torque control, then velocity to zero, reads its
+encoder estimates, and sees its watchdog trip when it stops sending."""
 
 from __future__ import annotations
 
@@ -40,13 +41,18 @@ async def _client(results):
     client.feedback_callback = lambda msg, _: positions.append(msg.data["Pos_Estimate"])
     await client.start()
     results["state_before"] = client.axis_state
+    await client.set_axis_state("CLOSED_LOOP_CONTROL")  # the ODrive CAN example's order: closed loop, then mode
     client.set_controller_mode("TORQUE_CONTROL", "PASSTHROUGH")
-    await client.set_axis_state("CLOSED_LOOP_CONTROL")
     results["state_running"] = client.axis_state
     for _ in range(40):  # 0.4 s of +0.5 N*m, fed faster than the watchdog
         client.set_input_torque(0.5)
         await asyncio.sleep(0.01)
     results["positions"] = list(positions)
+    client.set_controller_mode("VELOCITY_CONTROL", "VEL_RAMP")  # the graceful stop: velocity to zero
+    for _ in range(60):
+        client.set_input_vel(0.0)
+        await asyncio.sleep(0.01)
+    results["stopping"] = list(positions[-10:])
     await asyncio.sleep(WATCHDOG_S + 0.3)  # silence: the drive's watchdog must trip
     results["heartbeat"] = dict(client._last_heartbeat.data)
     try:
@@ -73,6 +79,8 @@ def test_odrive_can_client_drives_the_emulated_odrive() -> None:
     positions = results["positions"]
     assert len(positions) >= 10
     assert positions[-1] > positions[0]  # +0.5 N*m turns the hub the positive way
+    stopping = results["stopping"]  # 0.5 s after velocity 0 at 1 rev/s^2 from < 0.5 rev/s: hardly moving
+    assert abs(stopping[-1] - stopping[0]) < 0.1 * abs(positions[-1] - positions[0])
     assert results["heartbeat"]["Axis_State"] == "IDLE"
     assert "WATCHDOG_TIMER_EXPIRED" in str(results["heartbeat"]["Axis_Error"]) and results["error"]
     assert node.tripped and node.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED

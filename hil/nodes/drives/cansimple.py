@@ -8,11 +8,17 @@ here against that DBC, as shipped in the ``odrive-can`` package):
 |---|---|---|---|
 | 0x00 | Get_Version | ODrive -> (on an RTR request) | Protocol_Version u8 @0, Hw major/minor/variant u8 @8/16/24, Fw major/minor/revision/unreleased u8 @32/40/48/56 |
 | 0x01 | Heartbeat | ODrive -> | Axis_Error u32 @0, Axis_State u8 @32, Procedure_Result u8 @40, Trajectory_Done bit @48 |
+| 0x02 | Estop | -> ODrive | (no payload) |
 | 0x07 | Set_Axis_State | -> ODrive | Axis_Requested_State u32 @0 (1 IDLE, 8 CLOSED_LOOP_CONTROL) |
 | 0x09 | Get_Encoder_Estimates | ODrive -> (cyclic) | Pos_Estimate float32 @0 [rev], Vel_Estimate float32 @32 [rev/s] |
-| 0x0B | Set_Controller_Mode | -> ODrive | Control_Mode u32 @0 (1 TORQUE_CONTROL), Input_Mode u32 @32 (1 PASSTHROUGH) |
+| 0x0B | Set_Controller_Mode | -> ODrive | Control_Mode u32 @0 (1 TORQUE, 2 VELOCITY, 3 POSITION), Input_Mode u32 @32 (1 PASSTHROUGH, 2 VEL_RAMP, 6 TORQUE_RAMP) |
+| 0x0C | Set_Input_Pos | -> ODrive | Input_Pos float32 @0 [rev], Vel_FF i16 @32 [0.001 rev/s], Torque_FF i16 @48 [0.001 N*m] |
+| 0x0D | Set_Input_Vel | -> ODrive | Input_Vel float32 @0 [rev/s], Input_Torque_FF float32 @32 [N*m] |
 | 0x0E | Set_Input_Torque | -> ODrive | Input_Torque float32 @0 [N*m] |
+| 0x0F | Set_Limits | -> ODrive | Velocity_Limit float32 @0 [rev/s], Current_Limit float32 @32 [A] |
 | 0x18 | Clear_Errors | -> ODrive | Identify u8 @0 (1 byte) |
+| 0x19 | Set_Absolute_Position | -> ODrive | Position float32 @0 [rev] |
+| 0x1B | Set_Vel_Gains | -> ODrive | Vel_Gain float32 @0 [N*m/(rev/s)], Vel_Integrator_Gain float32 @32 [N*m/rev] |
 """
 
 from __future__ import annotations
@@ -24,19 +30,39 @@ import can
 
 CMD_GET_VERSION = 0x00
 CMD_HEARTBEAT = 0x01
+CMD_ESTOP = 0x02
 CMD_SET_AXIS_STATE = 0x07
 CMD_GET_ENCODER_ESTIMATES = 0x09
 CMD_SET_CONTROLLER_MODE = 0x0B
+CMD_SET_INPUT_POS = 0x0C
+CMD_SET_INPUT_VEL = 0x0D
 CMD_SET_INPUT_TORQUE = 0x0E
+CMD_SET_LIMITS = 0x0F
 CMD_CLEAR_ERRORS = 0x18
+CMD_SET_ABSOLUTE_POSITION = 0x19
+CMD_SET_VEL_GAINS = 0x1B
 
+AXIS_STATE_UNDEFINED = 0
 AXIS_STATE_IDLE = 1
 AXIS_STATE_CLOSED_LOOP = 8
+CONTROL_MODE_VOLTAGE = 0
 CONTROL_MODE_TORQUE = 1
+CONTROL_MODE_VELOCITY = 2
+CONTROL_MODE_POSITION = 3
+INPUT_MODE_INACTIVE = 0
 INPUT_MODE_PASSTHROUGH = 1
+INPUT_MODE_VEL_RAMP = 2
+INPUT_MODE_TORQUE_RAMP = 6
 AXIS_ERROR_NONE = 0
+AXIS_ERROR_BAD_CONFIG = 0x10
 AXIS_ERROR_DRV_FAULT = 0x20
+AXIS_ERROR_VELOCITY_LIMIT_VIOLATION = 0x8000
 AXIS_ERROR_WATCHDOG_TIMER_EXPIRED = 0x0100_0000
+AXIS_ERROR_ESTOP_REQUESTED = 0x0200_0000
+PROCEDURE_RESULT_SUCCESS = 0
+PROCEDURE_RESULT_DISARMED = 3
+PROCEDURE_RESULT_INVALID_STATE = 13
+"""Procedure_Result values of the 0.6.10 DBC: the axis was disarmed by an error; a requested state it cannot enter."""
 NODE_ID_MAX = 63
 NODE_ID_MASK = 0x7E0
 """The id bits that carry the node id (``node_id << 5``)."""
@@ -82,9 +108,11 @@ def version(node_id: int, firmware: tuple[int, int, int], hardware: tuple[int, i
     return frame(node_id, CMD_GET_VERSION, struct.pack("<8B", protocol, *hardware, *firmware, 0), timestamp_s)
 
 
-def heartbeat(node_id: int, axis_error: int, axis_state: int, timestamp_s: float = 0.0) -> can.Message:
-    """Heartbeat: axis error, axis state (procedure result 0, trajectory done 0)."""
-    return frame(node_id, CMD_HEARTBEAT, struct.pack("<IBBBx", axis_error, axis_state, 0, 0), timestamp_s)
+def heartbeat(node_id: int, axis_error: int, axis_state: int, timestamp_s: float = 0.0,
+              procedure_result: int = PROCEDURE_RESULT_SUCCESS) -> can.Message:
+    """Heartbeat: axis error, axis state, procedure result (trajectory done 0)."""
+    return frame(node_id, CMD_HEARTBEAT, struct.pack("<IBBBx", axis_error, axis_state, procedure_result, 0),
+                 timestamp_s)
 
 
 def encoder_estimates(node_id: int, pos_rev: float, vel_rev_s: float, timestamp_s: float = 0.0) -> can.Message:
@@ -113,6 +141,16 @@ def clear_errors(node_id: int, timestamp_s: float = 0.0) -> can.Message:
     return frame(node_id, CMD_CLEAR_ERRORS, bytes(1), timestamp_s)
 
 
+def set_input_vel(node_id: int, vel_rev_s: float, torque_ff_nm: float = 0.0, timestamp_s: float = 0.0) -> can.Message:
+    """Set_Input_Vel: velocity [rev/s] and torque feed-forward [N*m], float32."""
+    return frame(node_id, CMD_SET_INPUT_VEL, struct.pack("<ff", vel_rev_s, torque_ff_nm), timestamp_s)
+
+
+def estop(node_id: int, timestamp_s: float = 0.0) -> can.Message:
+    """Estop (no payload)."""
+    return frame(node_id, CMD_ESTOP, b"", timestamp_s)
+
+
 @dataclass(frozen=True)
 class Decoded:
     """A CANSimple frame of one node: its command and the values of its payload."""
@@ -129,6 +167,12 @@ _LAYOUTS = {
     CMD_SET_CONTROLLER_MODE: ("<II", 8),
     CMD_SET_INPUT_TORQUE: ("<f", 4),
     CMD_CLEAR_ERRORS: ("<B", 1),
+    CMD_ESTOP: ("<", 0),
+    CMD_SET_INPUT_POS: ("<fhh", 8),
+    CMD_SET_INPUT_VEL: ("<ff", 8),
+    CMD_SET_LIMITS: ("<ff", 8),
+    CMD_SET_ABSOLUTE_POSITION: ("<f", 4),
+    CMD_SET_VEL_GAINS: ("<ff", 8),
 }
 
 

@@ -1,25 +1,51 @@
-"""The ``odrive`` profile, plant side: the beam behind an emulated ODrive (CANSimple 0.6.x) and a
-separate emulated gauge node (strain amplifier with CAN output).
+"""The ``odrive`` profile, plant side: the beam behind an emulated ODrive (CANSimple, firmware 0.6.10
+layout) and a separate emulated gauge node (strain amplifier with CAN output).
 
 Per sample k the emulated ODrive sends Get_Encoder_Estimates (position = encoder counts /
-counts_per_rev [rev] and velocity = the counts' difference over one period [rev/s], both float32)
-and the gauge node, triggered by that frame, sends GaugeFrame (``sync_counter`` = the number of
-estimates frames sent before it, mod 256; gauges 0 and 1). The ODrive applies the float32
-Set_Input_Torque at once (here: for the rest of the period, as the flexlink plant does), only in
-CLOSED_LOOP_CONTROL after Set_Controller_Mode TORQUE_CONTROL; every Set_Input_Torque feeds its
-watchdog; the latest one wins (CANSimple carries no sample counter, so a late torque cannot be
-told from a fresh one). Watchdog expiry (no Set_Input_Torque for ``watchdog_timeout_s`` of plant time): zero
-torque, ``Axis_Error`` WATCHDOG_TIMER_EXPIRED, state IDLE, Heartbeat at once, latched for the run.
-``drive_fault_at_s`` injects a drive fault (DRV_FAULT, IDLE, zero torque) at that plant time.
-The Heartbeat (Axis_Error, Axis_State) goes out every 100 ms beside HeartbeatPlant; a Get_Version
-RTR is answered (firmware 0.6.10) with the next status frames. Samples start
-once the axis is in closed loop, whoever asked for it, so the node also serves as a standalone
-emulated ODrive for any CANSimple client (``flexlink plant --drive odrive``).
+counts_per_rev + the Set_Absolute_Position offset [rev] and velocity = the counts' difference over
+one period [rev/s], both float32) and the gauge node, triggered by that frame, sends GaugeFrame
+(``sync_counter`` = the number of estimates frames sent before it, mod 256; gauges 0 and 1).
+
+The axis follows the firmware (``Firmware/MotorControl/axis.cpp``, ``controller.cpp``,
+``communication/can/can_simple.cpp`` of ODrive's open firmware; error and result numbers of the
+0.6.10 DBC):
+
+* Set_Axis_State CLOSED_LOOP_CONTROL enters closed loop in whatever control mode is set, before or
+  after Set_Controller_Mode (ODrive's own CAN example requests closed loop first); with an active
+  error it stays IDLE (Procedure_Result DISARMED). IDLE disarms. Any other state (the calibration,
+  homing and lock-in procedures the emulation does not run, or no state at all) is answered as the
+  firmware answers a state it cannot enter: IDLE, Procedure_Result INVALID_STATE.
+* The controller runs once per plant period on the period's estimates: TORQUE_CONTROL,
+  VELOCITY_CONTROL (``vel_gain`` * velocity error + the integrator + torque feed-forward) and
+  POSITION_CONTROL (``pos_gain`` * position error added to the velocity setpoint); input modes
+  PASSTHROUGH, VEL_RAMP (``vel_ramp_rate``), TORQUE_RAMP (``torque_ramp_rate``), INACTIVE; the
+  velocity limit clamps the setpoint, and in torque control the torque (the firmware's
+  ``enable_torque_mode_vel_limit``); beyond 1.2 x the limit the axis disarms with
+  VELOCITY_LIMIT_VIOLATION. A mode the emulation does not run (VOLTAGE_CONTROL, POS_FILTER,
+  MIX_CHANNELS, TRAP_TRAJ, MIRROR, TUNING, or no mode at all) disarms the axis in closed loop with
+  BAD_CONFIG. The torque is clamped to ``torque_limit_nm``. In TORQUE_CONTROL + PASSTHROUGH the
+  latest Set_Input_Torque [float32 N*m] is applied for the rest of the period (CANSimple carries no
+  sample counter, so a late torque cannot be told from a fresh one).
+* The watchdog is fed by every frame addressed to the axis (as ``can_simple.cpp`` does) and runs in
+  closed loop: no frame for ``watchdog_timeout_s`` of plant time disarms the axis to IDLE with
+  WATCHDOG_TIMER_EXPIRED (zero torque: the motor coasts, an STO; the firmware has no braking
+  reaction). Estop: ESTOP_REQUESTED, IDLE. ``drive_fault_at_s`` injects DRV_FAULT (IDLE, zero
+  torque) at that plant time. Clear_Errors clears every error (the watchdog re-armed); closed loop
+  can then be requested again.
+
+The Heartbeat (Axis_Error, Axis_State, Procedure_Result) goes out every 100 ms beside
+HeartbeatPlant and at once when an error disarms the axis; a Get_Version RTR is answered
+(firmware 0.6.10) with the next status frames. Samples start once the axis is in closed loop,
+whoever asked for it (with ``stream_idle``: from power-up, as a real ODrive streams), so the node
+also serves as a standalone emulated ODrive for any CANSimple client (``flexlink plant --drive
+odrive``). In lock-step the plant waits for the input of the current control mode
+(Set_Input_Torque, Set_Input_Vel or Set_Input_Pos) of each sample.
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 
 import can
 
@@ -35,6 +61,16 @@ from hil.nodes.step_log import StepLog
 
 FIRMWARE_VERSION = (0, 6, 10)
 """The firmware the emulation answers Get_Version with (the CANSimple layout it speaks)."""
+OVERSPEED_TOLERANCE = 1.2
+"""The firmware's ``vel_limit_tolerance``: beyond this multiple of the velocity limit the axis disarms."""
+INTEGRATOR_DECAY = 0.99
+"""The firmware's decay of the velocity integrator while the torque is limited (per control period)."""
+_RUN_CONTROL_MODES = (cansimple.CONTROL_MODE_TORQUE, cansimple.CONTROL_MODE_VELOCITY, cansimple.CONTROL_MODE_POSITION)
+_RUN_INPUT_MODES = (cansimple.INPUT_MODE_INACTIVE, cansimple.INPUT_MODE_PASSTHROUGH, cansimple.INPUT_MODE_VEL_RAMP,
+                    cansimple.INPUT_MODE_TORQUE_RAMP)
+_INPUT_OF_MODE = {cansimple.CONTROL_MODE_TORQUE: cansimple.CMD_SET_INPUT_TORQUE,
+                  cansimple.CONTROL_MODE_VELOCITY: cansimple.CMD_SET_INPUT_VEL,
+                  cansimple.CONTROL_MODE_POSITION: cansimple.CMD_SET_INPUT_POS}
 
 
 def float32(value: float) -> float:
@@ -42,12 +78,32 @@ def float32(value: float) -> float:
     return struct.unpack("<f", struct.pack("<f", value))[0]
 
 
+@dataclass
+class ControllerConfig:
+    """The emulated axis' ``controller.config`` (ODrive units: turns of the motor, here the hub).
+
+    vel_gain [N*m/(rev/s)], vel_integrator_gain [N*m/rev], pos_gain [(rev/s)/rev], vel_limit [rev/s],
+    vel_ramp_rate [rev/s^2], torque_ramp_rate [N*m/s] (the last four the firmware's defaults; the gains tuned
+    for the default beam at the 8 ms control period of the emulation, which replaces the firmware's 8 kHz
+    loop: ``vel_gain`` * period / rigid inertia = 0.3 [rad]), enable_torque_mode_vel_limit (firmware default).
+    """
+
+    vel_gain: float = 4.5
+    vel_integrator_gain: float = 9.0
+    pos_gain: float = 20.0
+    vel_limit: float = 2.0
+    vel_ramp_rate: float = 1.0
+    torque_ramp_rate: float = 0.01
+    enable_torque_mode_vel_limit: bool = True
+
+
 class EmulatedODrivePlant(PlantNode):
     """The plant node in the ``odrive`` profile (see the module docstring)."""
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, odrive_node_id: int = 1,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
-                 stream_idle: bool = False, log: StepLog | None = None, *, key: Key) -> None:
+                 stream_idle: bool = False, log: StepLog | None = None, *, key: Key,
+                 controller: ControllerConfig | None = None) -> None:
         super().__init__(plant, reference, node_id, watchdog_timeout_s, log, key=key)
         cansimple.check_node_id(odrive_node_id)
         if len(plant.config.gauge_xi) > 2:
@@ -57,13 +113,22 @@ class EmulatedODrivePlant(PlantNode):
         self.odrive_node_id = odrive_node_id
         self.drive_fault_at_s = drive_fault_at_s
         self.stream_idle = stream_idle
+        self.config = ControllerConfig() if controller is None else controller
+        self.torque_limit_nm = plant.config.torque_limit_nm
         self.axis_state = cansimple.AXIS_STATE_IDLE
         self.axis_error = cansimple.AXIS_ERROR_NONE
-        self.control_mode: int | None = None
-        self.input_mode: int | None = None
+        self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
+        self.control_mode = cansimple.CONTROL_MODE_POSITION  # the firmware's default configuration
+        self.input_mode = cansimple.INPUT_MODE_PASSTHROUGH
+        self.input_pos_rev = self.input_vel_rev_s = self.input_torque_nm = 0.0
+        self.pos_setpoint_rev = self.vel_setpoint_rev_s = self.torque_setpoint_nm = 0.0
+        self.vel_integrator_nm = 0.0
+        self.pos_estimate_rev = self.vel_estimate_rev_s = 0.0
+        self.pos_offset_rev = 0.0
         self.estimates_sent = 0
         self.torque_ignored = 0
         self._last_counts: int | None = None
+        self._answer_s = self._now_s = 0.0
         self.pending: list[can.Message] = []
 
     @property
@@ -79,8 +144,8 @@ class EmulatedODrivePlant(PlantNode):
 
     @property
     def awaiting_torque(self) -> bool:
-        """Only an axis in closed loop takes a torque."""
-        return super().awaiting_torque and self.closed_loop
+        """Only an axis in closed loop takes an input, the one of its control mode."""
+        return super().awaiting_torque and self.closed_loop and self.control_mode in _INPUT_OF_MODE
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """HeartbeatController of the flexlink node id and every CANSimple id of this ODrive's axis."""
@@ -89,52 +154,162 @@ class EmulatedODrivePlant(PlantNode):
         return [*receive_filters(("HeartbeatController",), self.node_id), own]
 
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
-        """CANSimple commands to this ODrive; the flexlink frames to the base node."""
+        """CANSimple frames to this ODrive (each feeds the watchdog); the flexlink frames to the base node."""
+        self._now_s = now_s
         if cansimple.is_version_request(self.odrive_node_id, frame):
+            self._feed()
             self.pending.append(cansimple.version(self.odrive_node_id, FIRMWARE_VERSION, timestamp_s=now_s))
             return []
         decoded = cansimple.decode(self.odrive_node_id, frame)
         if decoded is None:
             return super().on_frame(frame, now_s)
-        if decoded.cmd == cansimple.CMD_SET_CONTROLLER_MODE:
-            self.control_mode, self.input_mode = int(decoded.values[0]), int(decoded.values[1])
-        elif decoded.cmd == cansimple.CMD_SET_AXIS_STATE:
-            self._request_state(int(decoded.values[0]))
-        elif decoded.cmd == cansimple.CMD_CLEAR_ERRORS and not self.tripped:
-            self.axis_error = cansimple.AXIS_ERROR_NONE
-        elif decoded.cmd == cansimple.CMD_SET_INPUT_TORQUE:
-            self._on_torque(float(decoded.values[0]), now_s)
+        self._feed()
+        handler = self._HANDLERS.get(decoded.cmd)
+        if handler is not None:
+            handler(self, decoded.values)
+        if decoded.cmd in (cansimple.CMD_SET_INPUT_TORQUE, cansimple.CMD_SET_INPUT_VEL, cansimple.CMD_SET_INPUT_POS):
+            self._on_input(decoded.cmd, now_s)
         return []
 
-    def _request_state(self, state: int) -> None:
-        if state == cansimple.AXIS_STATE_CLOSED_LOOP:
-            torque_mode = self.control_mode == cansimple.CONTROL_MODE_TORQUE
-            if torque_mode and self.axis_error == cansimple.AXIS_ERROR_NONE:
-                self.axis_state = state
-        elif state == cansimple.AXIS_STATE_IDLE:
-            self.axis_state = state
-            self.command_q15, self.command_nm = 0, 0.0
-
-    def _on_torque(self, torque_nm: float, now_s: float) -> None:
-        """The latest Set_Input_Torque wins (CANSimple has no sample counter); it feeds the watchdog."""
-        if not self.closed_loop or self.tripped:
-            self.torque_ignored += 1
-            return
-        limit = self.plant.config.torque_limit_nm
-        q15 = max(-Q15_ONE, min(Q15_ONE - 1, round(torque_nm / limit * Q15_ONE)))
-        if self.in_sample:
-            self.accept_answer(q15, float32(torque_nm), now_s)
-        else:  # between samples: applied from the next period on
-            self.command_q15, self.command_nm = q15, float32(torque_nm)
+    def _feed(self) -> None:
+        """Every frame addressed to the axis feeds its watchdog (``can_simple.cpp``: ``watchdog_feed()``)."""
+        if not self.tripped:
             self._last_valid_s = self.time_s
 
+    # -- the CANSimple commands -----------------------------------------------------------------
+    def _set_controller_mode(self, values: tuple) -> None:
+        self.control_mode, self.input_mode = int(values[0]), int(values[1])
+        if self.control_mode == cansimple.CONTROL_MODE_POSITION:  # the firmware's control_mode_updated()
+            self.pos_setpoint_rev = self.input_pos_rev = self.pos_estimate_rev
+
+    def _set_input_pos(self, values: tuple) -> None:
+        self.input_pos_rev = float(values[0])
+        self.input_vel_rev_s, self.input_torque_nm = values[1] * 0.001, values[2] * 0.001
+
+    def _set_input_vel(self, values: tuple) -> None:
+        self.input_vel_rev_s, self.input_torque_nm = float(values[0]), float(values[1])
+
+    def _set_input_torque(self, values: tuple) -> None:
+        self.input_torque_nm = float32(float(values[0]))
+
+    def _set_limits(self, values: tuple) -> None:
+        self.config.vel_limit = float(values[0])
+
+    def _set_vel_gains(self, values: tuple) -> None:
+        self.config.vel_gain, self.config.vel_integrator_gain = float(values[0]), float(values[1])
+
+    def _set_absolute_position(self, values: tuple) -> None:
+        self.pos_offset_rev += float(values[0]) - self.pos_estimate_rev
+        self.pos_estimate_rev = float(values[0])
+
+    def _clear_errors(self, values: tuple) -> None:
+        """Every error cleared, the watchdog re-armed (the firmware's ``odrv.clear_errors()``)."""
+        self.axis_error = cansimple.AXIS_ERROR_NONE
+        self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
+        if self.tripped:
+            self.tripped = False
+            self._last_valid_s = self.time_s
+
+    def _estop(self, values: tuple) -> None:
+        self._disarm(cansimple.AXIS_ERROR_ESTOP_REQUESTED)
+
+    def _set_axis_state(self, values: tuple) -> None:
+        state = int(values[0])
+        if state == cansimple.AXIS_STATE_CLOSED_LOOP:
+            if self.axis_error != cansimple.AXIS_ERROR_NONE or self.tripped:
+                self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
+            elif not self.closed_loop:
+                self.axis_state = state
+                self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
+                self.vel_setpoint_rev_s = self.torque_setpoint_nm = self.vel_integrator_nm = 0.0
+                self.pos_setpoint_rev = self.input_pos_rev = self.pos_estimate_rev
+                self._last_valid_s = self.time_s  # the firmware feeds the watchdog on entering closed loop
+        elif state == cansimple.AXIS_STATE_IDLE:
+            self._idle(cansimple.PROCEDURE_RESULT_SUCCESS)
+        else:
+            self._idle(cansimple.PROCEDURE_RESULT_INVALID_STATE)
+
+    _HANDLERS = {cansimple.CMD_SET_CONTROLLER_MODE: _set_controller_mode, cansimple.CMD_SET_INPUT_POS: _set_input_pos,
+                 cansimple.CMD_SET_INPUT_VEL: _set_input_vel, cansimple.CMD_SET_INPUT_TORQUE: _set_input_torque,
+                 cansimple.CMD_SET_LIMITS: _set_limits, cansimple.CMD_SET_VEL_GAINS: _set_vel_gains,
+                 cansimple.CMD_SET_ABSOLUTE_POSITION: _set_absolute_position, cansimple.CMD_CLEAR_ERRORS: _clear_errors,
+                 cansimple.CMD_ESTOP: _estop, cansimple.CMD_SET_AXIS_STATE: _set_axis_state}
+
+    def _idle(self, result: int) -> None:
+        self.axis_state = cansimple.AXIS_STATE_IDLE
+        self.procedure_result = result
+        self.command_q15, self.command_nm = 0, 0.0
+
+    def _disarm(self, error: int) -> None:
+        """An error: the axis disarms to IDLE (zero torque) and says so with a Heartbeat at once."""
+        was_armed = self.closed_loop
+        self.axis_error |= error
+        self._idle(cansimple.PROCEDURE_RESULT_DISARMED if was_armed else self.procedure_result)
+        self.pending.append(self._odrive_heartbeat(self._now_s))
+
+    def _on_input(self, cmd: int, now_s: float) -> None:
+        """An input of the axis' control mode answers the current sample (the torque is computed at its end)."""
+        if not self.closed_loop or self.tripped:
+            self.torque_ignored += cmd == cansimple.CMD_SET_INPUT_TORQUE
+            return
+        if self.in_sample and self.awaiting_torque and cmd == _INPUT_OF_MODE[self.control_mode]:
+            self._answer_s = now_s
+            self.accept_answer(0, 0.0, now_s)
+
+    # -- the controller (controller.cpp ``Controller::update``, once per plant period) ------------
+    def _control_torque_nm(self) -> float | None:
+        """The torque of this period [N*m]; None when the axis has to disarm (mode it does not run, overspeed)."""
+        c, period_s, limit = self.config, self.plant.config.period_s, self.torque_limit_nm
+        if self.control_mode not in _RUN_CONTROL_MODES or self.input_mode not in _RUN_INPUT_MODES:
+            self._disarm(cansimple.AXIS_ERROR_BAD_CONFIG)
+            return None
+        if self.input_mode == cansimple.INPUT_MODE_PASSTHROUGH:
+            self.pos_setpoint_rev, self.vel_setpoint_rev_s = self.input_pos_rev, self.input_vel_rev_s
+            self.torque_setpoint_nm = self.input_torque_nm
+        elif self.input_mode == cansimple.INPUT_MODE_VEL_RAMP:
+            step = _clamp(self.input_vel_rev_s - self.vel_setpoint_rev_s, period_s * c.vel_ramp_rate)
+            self.vel_setpoint_rev_s += step
+            self.torque_setpoint_nm = 0.0  # step / period * inertia, with the firmware's default inertia 0
+        elif self.input_mode == cansimple.INPUT_MODE_TORQUE_RAMP:
+            self.torque_setpoint_nm += _clamp(self.input_torque_nm - self.torque_setpoint_nm,
+                                              period_s * c.torque_ramp_rate)
+        self.vel_setpoint_rev_s = _clamp(self.vel_setpoint_rev_s, c.vel_limit)
+        self.torque_setpoint_nm = _clamp(self.torque_setpoint_nm, limit)
+        vel_des = self.vel_setpoint_rev_s
+        if self.control_mode == cansimple.CONTROL_MODE_POSITION:
+            vel_des += c.pos_gain * (self.pos_setpoint_rev - self.pos_estimate_rev)
+        vel_des = _clamp(vel_des, c.vel_limit)
+        vel = self.vel_estimate_rev_s
+        if abs(vel) > OVERSPEED_TOLERANCE * c.vel_limit:
+            self._disarm(cansimple.AXIS_ERROR_VELOCITY_LIMIT_VIOLATION)
+            return None
+        torque = self.torque_setpoint_nm
+        v_err = vel_des - vel
+        if self.control_mode != cansimple.CONTROL_MODE_TORQUE:
+            torque += c.vel_gain * v_err + self.vel_integrator_nm
+        elif c.enable_torque_mode_vel_limit:
+            torque = min(max(torque, (-c.vel_limit - vel) * c.vel_gain), (c.vel_limit - vel) * c.vel_gain)
+        limited = abs(torque) > limit
+        torque = _clamp(torque, limit)
+        if self.control_mode == cansimple.CONTROL_MODE_TORQUE:
+            self.vel_integrator_nm = 0.0
+        elif limited:
+            self.vel_integrator_nm *= INTEGRATOR_DECAY
+        else:
+            self.vel_integrator_nm += c.vel_integrator_gain * period_s * v_err
+        return torque
+
+    def _q15(self, torque_nm: float) -> int:
+        return max(-Q15_ONE, min(Q15_ONE - 1, round(torque_nm / self.plant.config.torque_limit_nm * Q15_ONE)))
+
+    # -- the sample --------------------------------------------------------------------------------
     def begin_sample(self, now_s: float, lateness_s: float | None = None) -> list[can.Message]:
         """A drive fault due at this plant time first, then the base node's sample."""
+        self._now_s = now_s
         frames = []
         if self.drive_fault_at_s is not None and self.time_s >= self.drive_fault_at_s - 1e-9 and self.closed_loop:
             self.axis_error |= cansimple.AXIS_ERROR_DRV_FAULT
-            self.axis_state = cansimple.AXIS_STATE_IDLE
-            self.command_q15, self.command_nm = 0, 0.0
+            self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
             frames.append(self._odrive_heartbeat(now_s))
         return frames + super().begin_sample(now_s, lateness_s)
 
@@ -147,8 +322,10 @@ class EmulatedODrivePlant(PlantNode):
         counts = sample.encoder_counts
         previous = counts if self._last_counts is None else self._last_counts
         self._last_counts = counts
-        velocity = (counts - previous) / cpr / self.plant.config.period_s
-        estimates = cansimple.encoder_estimates(self.odrive_node_id, counts / cpr, velocity, now_s)
+        self.vel_estimate_rev_s = float32((counts - previous) / cpr / self.plant.config.period_s)
+        self.pos_estimate_rev = float32(counts / cpr + self.pos_offset_rev)
+        estimates = cansimple.encoder_estimates(self.odrive_node_id, self.pos_estimate_rev, self.vel_estimate_rev_s,
+                                                now_s)
         strain = (*sample.strain_adc, 0)[:2]
         gauge = self.encoder.encode("GaugeFrame", {
             "sync_counter": self.estimates_sent % SYNC_COUNTER_MODULUS, "strain_adc_0": strain[0],
@@ -157,20 +334,35 @@ class EmulatedODrivePlant(PlantNode):
         return [estimates, gauge]
 
     def end_sample(self) -> list[can.Message]:
-        """As the base node; the watchdog runs only in closed loop (an idle ODrive needs no torque)."""
-        if not self.closed_loop and not self.tripped:
+        """The controller's torque of the period, then the base node's end; the watchdog runs only in closed loop
+        (an idle ODrive needs no input)."""
+        torque = self._control_torque_nm() if self.closed_loop and not self.tripped else None
+        if torque is not None:
+            if self.answered:
+                self.accept_answer(self._q15(torque), torque, self._answer_s)
+            else:
+                self.command_q15, self.command_nm = self._q15(torque), torque
+        elif not self.closed_loop and not self.tripped:
             self._last_valid_s = self.time_s
-        return super().end_sample()
+        return [*self._take_pending(), *super().end_sample()]
 
     def on_watchdog_trip(self) -> None:
-        """The ODrive's own reaction: WATCHDOG_TIMER_EXPIRED, IDLE."""
+        """The ODrive's own reaction: WATCHDOG_TIMER_EXPIRED, IDLE (the Heartbeat follows with the status frames)."""
         self.axis_error |= cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
-        self.axis_state = cansimple.AXIS_STATE_IDLE
+        self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
 
     def status_frames(self, now_s: float) -> list[can.Message]:
         """HeartbeatPlant, the ODrive's Heartbeat and any Get_Version answer due."""
-        answers, self.pending = self.pending, []
+        answers = self._take_pending()
         return [*super().status_frames(now_s), self._odrive_heartbeat(now_s), *answers]
 
+    def _take_pending(self) -> list[can.Message]:
+        answers, self.pending = self.pending, []
+        return answers
+
     def _odrive_heartbeat(self, now_s: float) -> can.Message:
-        return cansimple.heartbeat(self.odrive_node_id, self.axis_error, self.axis_state, now_s)
+        return cansimple.heartbeat(self.odrive_node_id, self.axis_error, self.axis_state, now_s, self.procedure_result)
+
+
+def _clamp(value: float, bound: float) -> float:
+    return max(-bound, min(bound, value))
