@@ -165,11 +165,13 @@ def test_drive_fault_emcy_disables_the_controller_and_a_re_enable_resets_the_fau
     plant, controller, link = _wired(parts, fault_at_s=0.5)
     bus = _Bus(plant, controller)
     bus.enable()
-    now_s = bus.until(lambda: plant.plant.periods >= 120, 10.0)
+    bus.until(lambda: plant.state == states.FAULT, 10.0)  # after the fault reaction (0x605E = 2)
+    at_fault = plant.log.steps
+    now_s = bus.until(lambda: plant.plant.periods >= at_fault + 20, 10.0)
     assert plant.state == states.FAULT and EMCY_OVER_CURRENT in plant.emcy_sent
     assert controller.stats.drive_faults == 1 and controller.state == ControllerState.READY
     assert link.fault.startswith("EMCY 0x2310")
-    assert all(q == 0 for q in plant.log.column("torque_q15").tolist()[63:])  # zero torque from the fault sample (0.504 s)
+    assert plant.log.column("torque_q15").tolist()[at_fault:] == [0] * (plant.log.steps - at_fault)  # FAULT: torque off
     assert _rpdos(bus.to_plant)[-1] == (states.CW_SHUTDOWN, 0)
     bus.enable(now_s)
     assert plant.state == states.OPERATION_ENABLED and link.fault is None and plant.emcy_sent[-1] == 0
@@ -185,9 +187,9 @@ def test_silent_controller_stops_the_drive_torque_within_its_sync_timeout() -> N
     silent_from_s = 40 * parts.config.period_s + 1e-4
     bus = _Bus(plant, controller, drop=lambda frame, now_s, to: now_s >= silent_from_s and to == "plant")
     bus.enable()
-    bus.until(lambda: plant.tripped, 2.0)
+    bus.until(lambda: plant.state == states.FAULT, 3.0)  # after the fault reaction (0x605E = 2) on the drive's clock
     assert plant.tripped and plant.state == states.FAULT and plant.emcy_sent[-1] == EMCY_COMMUNICATION
-    assert plant.command_nm == 0.0
+    assert plant.command_nm == 0.0 and plant.free_run_periods > 0
     assert plant._last_sync_s <= silent_from_s
     assert not all(q == 0 for q in plant.log.column("torque_q15").tolist()[:30])
 
@@ -198,12 +200,14 @@ def test_missing_rpdos_trip_the_drive_watchdog_in_plant_time() -> None:
     bus = _Bus(plant, controller, drop=lambda frame, now_s, to: plant.plant.periods >= 40
                and frame.arbitration_id == cia301.RPDO1_BASE + DRIVE)
     bus.enable()
-    bus.until(lambda: plant.tripped, 2.0)
+    bus.until(lambda: plant.state == states.FAULT, 3.0)
     timeout_samples = round(plant.watchdog_timeout_s / parts.config.period_s)
     first = plant.log.column("watchdog").tolist().index(True)
     assert 40 <= first <= 40 + timeout_samples
     assert plant.state == states.FAULT and plant.emcy_sent[-1] == EMCY_RPDO_TIMEOUT
-    assert all(q == 0 for q in plant.log.column("torque_q15").tolist()[first:])
+    at_fault = plant.log.steps  # the fault reaction (0x605E = 2) braked until here; from FAULT on: torque off
+    bus.until(lambda: plant.log.steps >= at_fault + 20, 5.0)
+    assert plant.log.column("torque_q15").tolist()[at_fault:] == [0] * (plant.log.steps - at_fault)
 
 
 def test_silent_gauge_node_faults_the_controller_and_shuts_the_drive_down() -> None:
@@ -249,12 +253,12 @@ def test_a_lost_master_heartbeat_faults_the_drive_within_its_consumer_time() -> 
     silent_from_s = 0.5
     bus = _Bus(plant, controller, drop=lambda frame, now_s, to: now_s >= silent_from_s and frame.arbitration_id == master)
     bus.enable()
-    end_s = bus.until(lambda: plant.state == states.FAULT, 2.0)
+    bus.until(lambda: plant.state == states.FAULT, 4.0)  # after the fault reaction (0x605E = 2)
     last_beat_s = max(f.timestamp for f in bus.to_plant if f.arbitration_id == master)
     assert plant.state == states.FAULT and plant.emcy_sent[-1] == EMCY_HEARTBEAT and plant.command_nm == 0.0
-    assert CONSUMER_HEARTBEAT_MS / 1000 < end_s - last_beat_s <= CONSUMER_HEARTBEAT_MS / 1000 + 2 * TICK_S
-    assert any(f.arbitration_id == cia301.EMCY_BASE + DRIVE and f.data[:2] == EMCY_HEARTBEAT.to_bytes(2, "little")
-               for f in bus.to_controller)
+    emcy_s = next(f.timestamp for f in bus.to_controller
+                  if f.arbitration_id == cia301.EMCY_BASE + DRIVE and f.data[:2] == EMCY_HEARTBEAT.to_bytes(2, "little"))
+    assert CONSUMER_HEARTBEAT_MS / 1000 < emcy_s - last_beat_s <= CONSUMER_HEARTBEAT_MS / 1000 + 2 * TICK_S
 
 
 @pytest.mark.parametrize("kwargs, field", [({"master_node_id": 0}, "master_node_id"),

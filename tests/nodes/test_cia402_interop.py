@@ -1,9 +1,14 @@
 """Interop with python ``canopen`` (third-party code) over python-can's ``virtual`` bus:
 
 * canopen's own ``BaseNode402`` (a RemoteNode) reads the standalone emulated drive's PDO
-  configuration by SDO, walks it through the CiA 402 state machine to OPERATION ENABLED, sets
-  cyclic synchronous torque, commands a torque by RPDO, reads the position from the TPDO after its
-  own SYNC, and sees the drive's watchdog fault (FAULT, EMCY 0x8250) when its RPDOs stop;
+  configuration by SDO, sets cyclic synchronous torque and reads it back (``op_mode``: 0x6061),
+  is refused an unsupported mode with the SDO abort a drive gives (0x06090030), walks the drive to
+  OPERATION ENABLED by SDO in PRE-OPERATIONAL and moves the hub with an SDO-written target torque
+  there (SYNC running, no PDOs), then in OPERATIONAL commands a torque by RPDO and reads the
+  position from the TPDO, quick-stops the drive (0x605A = 2: the quick stop ramp on the drive's own
+  encoder, then SWITCH ON DISABLED) with the hub at standstill by the plant's truth, and after a
+  re-enable sees the drive's watchdog fault (FAULT REACTION ACTIVE, then FAULT, EMCY 0x8250) when
+  its RPDOs stop;
 * the project's CiA 402 master configures a plain canopen ``LocalNode`` made from the shipped EDS,
   and canopen's own PDO reader parses the mapping the master wrote.
 """
@@ -19,6 +24,7 @@ import pytest
 
 from hil.can.fault_injection import SendPath
 from hil.core.settings import prepare
+from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.cia402 import CiA402Link
 from hil.nodes.drives.emulated_cia402 import EDS_PATH, EMCY_RPDO_TIMEOUT, EmulatedCiA402Plant, run_on_sync
 from hil.rig.scenario import scenario_from_dict
@@ -38,6 +44,21 @@ def _serve(node, channel, stop):
         bus.shutdown()
 
 
+def _hub_rate_rad_s(drive: EmulatedCiA402Plant) -> float:
+    """The hub's angular rate from the plant's state (truth, not the encoder)."""
+    ss = drive.plant.model.ss
+    row = ss.c[ss.output_index("hub_angle_rad")]
+    n = len(row) // 2
+    return float(row[:n] @ drive.plant.state[n:])
+
+
+def _wait(condition, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return condition()
+
+
 def test_canopen_base_node_402_drives_the_emulated_drive() -> None:
     channel = "flexlink-cia402-interop"
     parts = prepare(scenario_from_dict({"name": "interop", "drive": {"profile": "cia402", "node_id": NODE}}).settings)
@@ -47,6 +68,7 @@ def test_canopen_base_node_402_drives_the_emulated_drive() -> None:
     server.start()
     network = canopen.Network()
     network.connect(interface="virtual", channel=channel)
+    results = {}
     try:
         node = canopen.BaseNode402(NODE, EDS_PATH)
         network.add_node(node)
@@ -55,33 +77,51 @@ def test_canopen_base_node_402_drives_the_emulated_drive() -> None:
         assert node.sdo[0x1018][2].raw == 0x402 and node.sdo[0x1000].raw == 0x00020192
         node.setup_402_state_machine()
         node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
-        assert node.sdo[0x6060].raw == 10
+        assert node.sdo[0x6060].raw == 10 and node.op_mode == "CYCLIC SYNCHRONOUS TORQUE"  # read back from 0x6061
+        with pytest.raises(canopen.SdoAbortedError) as refused:
+            node.sdo[0x6060].raw = 9  # cyclic synchronous velocity: not a mode of this drive
+        results["mode_abort"] = refused.value.code
+        network.sync.start(0.01)  # SYNC in PRE-OPERATIONAL: the drive samples, sends no PDOs
+        for controlword in (0x06, 0x07, 0x0F):
+            node.sdo[0x6040].raw = controlword
+        results["pre_op_state"] = states.state_of(node.sdo[0x6041].raw)
+        node.sdo[0x6071].raw = 300  # 0.3 of the 1 N*m rated torque, by SDO
+        start = node.sdo[0x6064].raw
+        time.sleep(0.3)
+        results["pre_op_moved"] = node.sdo[0x6064].raw - start
+        results["pre_op_tpdos"] = node.tpdo[1].timestamp
         node.nmt.state = "OPERATIONAL"
-        network.sync.start(0.01)
-        time.sleep(0.05)
-        assert node.state == "SWITCH ON DISABLED"
-        node.rpdo[1]["Target torque"].raw = 0
-        node.state = "OPERATION ENABLED"
-        assert node.state == "OPERATION ENABLED" and drive.operation_enabled
-        node.rpdo[1]["Target torque"].raw = 300  # 0.3 of the 1 N*m rated torque
+        node.rpdo[1]["Controlword"].raw = states.CW_ENABLE_OPERATION
+        node.rpdo[1]["Target torque"].raw = -300
         node.rpdo[1].start(0.01)
         node.tpdo[1].wait_for_reception(1.0)
-        start = node.tpdo[1]["Position actual value"].raw
+        assert node.state == "OPERATION ENABLED" and drive.operation_enabled
         time.sleep(0.4)
-        moved = node.tpdo[1]["Position actual value"].raw - start
-        assert drive.command_nm == pytest.approx(0.3)
-        node.rpdo[1].stop()  # silence: the drive's watchdog must fault it
-        deadline = time.monotonic() + 2.0
-        while node.state != "FAULT" and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert node.state == "FAULT"
-        assert any(err.code == EMCY_RPDO_TIMEOUT for err in node.emcy.log)
+        results["op_command_nm"] = drive.command_nm
+        start = node.tpdo[1]["Position actual value"].raw
+        time.sleep(0.2)
+        results["op_moved"] = node.tpdo[1]["Position actual value"].raw - start
+        results["speed_at_quick_stop"] = _hub_rate_rad_s(drive)
+        node.state = "QUICK STOP ACTIVE"
+        results["stopped"] = _wait(lambda: drive.state == states.SWITCH_ON_DISABLED, 3.0)
+        results["rate_after_stop"] = _hub_rate_rad_s(drive)
+        node.rpdo[1]["Target torque"].raw = 0
+        node.state = "OPERATION ENABLED"
+        node.rpdo[1].stop()  # silence: the drive's watchdog must fault it, after its fault reaction
+        results["faulted"] = _wait(lambda: node.state == "FAULT", 5.0)
+        results["emcy"] = [err.code for err in node.emcy.log]
         network.sync.stop()
     finally:
         stop.set()
         server.join(5.0)
         network.disconnect()
-    assert moved > 0  # +0.3 N*m turns the hub the positive way, in increments
+    assert results["mode_abort"] == 0x0609_0030
+    assert results["pre_op_state"] == states.OPERATION_ENABLED and results["pre_op_moved"] > 0
+    assert results["pre_op_tpdos"] is None  # no TPDO in PRE-OPERATIONAL
+    assert results["op_command_nm"] == pytest.approx(-0.3) and results["op_moved"] < 0
+    assert results["speed_at_quick_stop"] < -0.1 and results["stopped"]
+    assert abs(results["rate_after_stop"]) < 0.05
+    assert results["faulted"] and EMCY_RPDO_TIMEOUT in results["emcy"]
     assert drive.tripped and drive.command_nm == 0.0
 
 

@@ -33,7 +33,9 @@ def _plant() -> EmulatedCiA402Plant:
     (states.OPERATION_ENABLED, states.CW_SHUTDOWN, states.READY_TO_SWITCH_ON),
     (states.OPERATION_ENABLED, states.CW_DISABLE_VOLTAGE, states.SWITCH_ON_DISABLED),
     (states.OPERATION_ENABLED, 0x0B, states.QUICK_STOP_ACTIVE),
-    (states.QUICK_STOP_ACTIVE, states.CW_ENABLE_OPERATION, states.OPERATION_ENABLED),
+    (states.QUICK_STOP_ACTIVE, states.CW_ENABLE_OPERATION, states.QUICK_STOP_ACTIVE),  # 0x605A = 2: no way back
+    (states.QUICK_STOP_ACTIVE, states.CW_QUICK_STOP, states.QUICK_STOP_ACTIVE),
+    (states.QUICK_STOP_ACTIVE, states.CW_DISABLE_VOLTAGE, states.SWITCH_ON_DISABLED),
     (states.SWITCHED_ON, states.CW_SHUTDOWN, states.READY_TO_SWITCH_ON),
     (states.SWITCH_ON_DISABLED, states.CW_ENABLE_OPERATION, states.SWITCH_ON_DISABLED),
     (states.FAULT, states.CW_ENABLE_OPERATION, states.FAULT),

@@ -40,6 +40,7 @@ cia402``): ``run_on_sync`` is its I/O loop.
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 from collections.abc import Callable
@@ -47,6 +48,9 @@ from importlib.resources import files
 
 import can
 import canopen
+from canopen import SdoAbortedError
+
+from flexsim.stop_functions import DriveStop, StopFunction, StopSettings
 
 from hil.can.contract import HEARTBEAT_PERIOD_S, SYNC_COUNTER_MODULUS
 from hil.can.fault_injection import SendPath
@@ -73,6 +77,22 @@ ERROR_REGISTER_GENERIC, ERROR_REGISTER_CURRENT, ERROR_REGISTER_COMMUNICATION = 0
 TPDO_CHANNELS = ((0x1800, 0x1A00), (0x1801, 0x1A01))
 RPDO_CHANNELS = ((0x1400, 0x1600),)
 RECV_TIMEOUT_S = 0.001
+ABORT_UNSUPPORTED_ACCESS = 0x0601_0000
+ABORT_MAPPING_LENGTH = 0x0604_0042
+ABORT_VALUE_RANGE = 0x0609_0030
+ABORT_DEVICE_STATE = 0x0800_0022
+QUICK_STOP_DISABLE, QUICK_STOP_RAMP, QUICK_STOP_RAMP_AND_STAY = 0, 2, 6
+"""0x605A values the drive runs: disable drive function (STO); quick stop ramp (0x6085), then SWITCH ON
+DISABLED (SS1); quick stop ramp and stay in QUICK STOP ACTIVE holding standstill (SS2)."""
+FAULT_REACTION_DISABLE, FAULT_REACTION_RAMP = 0, 2
+"""0x605E values the drive runs: disable drive function (STO); quick stop ramp (0x6085), then FAULT (SS1)."""
+DISABLE_OPERATION_DISABLE = 0
+"""0x605C: disable drive function (STO) is the only value the drive runs."""
+FREE_RUN_AFTER_PERIODS = 2
+"""Outside OPERATION ENABLED the drive's own clock advances the plant when no SYNC came for this many periods."""
+_PDO_COMMUNICATION = {0x1400: 0x1600, 0x1800: 0x1A00, 0x1801: 0x1A01}
+_PDO_MAPPING = {mapping: com for com, mapping in _PDO_COMMUNICATION.items()}
+_STOPPING = (states.QUICK_STOP_ACTIVE, states.FAULT_REACTION_ACTIVE)
 
 
 class _Outbox(canopen.Network):
@@ -142,6 +162,11 @@ class EmulatedCiA402Plant(PlantNode):
         self._next_drive_heartbeat_s: float | None = None
         self._next_idle_heartbeat_s: float | None = None
         self._now_s = 0.0
+        self._last_tick_s: float | None = None
+        self.stop = DriveStop(plant.config.period_s)
+        self.rpdo_rejected = 0
+        self.free_run_periods = 0
+        self._free_running = False
         self._put(0x6041, 0, "<H", states.statusword(self.state))
 
     # -- the object dictionary --------------------------------------------------------------
@@ -172,15 +197,57 @@ class EmulatedCiA402Plant(PlantNode):
         return super().awaiting_torque and self.operation_enabled
 
     def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
-        """Every write (SDO or RPDO): the controlword moves the state machine, the target torque applies."""
+        """Every write (SDO or RPDO), before it is stored: the controlword moves the state machine, the target
+        torque applies; a value the drive does not run raises the SDO abort a drive answers with."""
+        value = int.from_bytes(data, "little", signed=True) if len(data) <= 4 else 0
         if index == 0x6040:
             previous = self._get(0x6040, 0, "<H")
             self._set_state(states.next_state(self.state, struct.unpack("<H", data)[0], previous))
         elif index == 0x6071:
             self._on_torque(struct.unpack("<h", data)[0])
+        elif index in (0x6060, 0x605A, 0x605C, 0x605E, 0x6085):
+            self._check_drive_parameter(index, value)
+        elif index in _PDO_COMMUNICATION or index in _PDO_MAPPING:
+            self._check_pdo_parameter(index, subindex, int.from_bytes(data, "little"))
+
+    def _check_drive_parameter(self, index: int, value: int) -> None:
+        """0x6060 (mirrored into 0x6061), the option codes and 0x6085: values the drive does not run are out of
+        range (0x06090030); none changes while a stop reaction runs on it (0x08000022)."""
+        allowed = {0x6060: (states.MODE_CYCLIC_SYNCHRONOUS_TORQUE,),
+                   0x605A: (QUICK_STOP_DISABLE, QUICK_STOP_RAMP, QUICK_STOP_RAMP_AND_STAY),
+                   0x605C: (DISABLE_OPERATION_DISABLE,), 0x605E: (FAULT_REACTION_DISABLE, FAULT_REACTION_RAMP)}
+        if self.state in _STOPPING:
+            raise SdoAbortedError(ABORT_DEVICE_STATE)
+        if (value not in allowed[index]) if index in allowed else value <= 0:
+            raise SdoAbortedError(ABORT_VALUE_RANGE)
+        if index == 0x6060:
+            self._put(0x6061, 0, "<b", value)
+
+    def _check_pdo_parameter(self, index: int, subindex: int, value: int) -> None:
+        """The PDO rules of a CANopen stack (CANopenNode's): a mapping changes only while its PDO is invalid and
+        its sub 0 is 0 (else 0x06010000), at most 8 entries (0x06040042); a valid PDO keeps its COB-ID and
+        transmission types 241..253 do not exist (0x06090030)."""
+        if index in _PDO_MAPPING:
+            if not self._get(_PDO_MAPPING[index], 1, "<I") & cia301.PDO_INVALID:
+                raise SdoAbortedError(ABORT_UNSUPPORTED_ACCESS)
+            if subindex == 0 and value > 8:
+                raise SdoAbortedError(ABORT_MAPPING_LENGTH)
+            if subindex and self._get(index, 0, "<B"):
+                raise SdoAbortedError(ABORT_UNSUPPORTED_ACCESS)
+        elif subindex == 1:
+            cob = self._get(index, 1, "<I")
+            if not cob & cia301.PDO_INVALID and (value ^ cob) & 0x3FFF_FFFF:
+                raise SdoAbortedError(ABORT_VALUE_RANGE)
+        elif subindex == 2 and 241 <= value <= 253:
+            raise SdoAbortedError(ABORT_VALUE_RANGE)
 
     def _set_state(self, state: str) -> None:
+        """Move to ``state``; entering QUICK STOP ACTIVE starts the quick stop 0x605A asks for, and it decides
+        whether enable operation may end it (only while it holds standstill, option code 6)."""
         if state == self.state:
+            return
+        if self.state == states.QUICK_STOP_ACTIVE and state == states.OPERATION_ENABLED and (
+                self._get(0x605A, 0, "<h") != QUICK_STOP_RAMP_AND_STAY):
             return
         if self.state == states.FAULT:  # fault reset: clear, re-arm, tell the bus
             self._put(0x603F, 0, "<H", 0)
@@ -188,15 +255,46 @@ class EmulatedCiA402Plant(PlantNode):
             self.tripped = False
             self._last_valid_s = self.time_s
             self._emcy(0, 0)
+        if state == states.QUICK_STOP_ACTIVE:
+            code = self._get(0x605A, 0, "<h")
+            if code == QUICK_STOP_DISABLE:
+                state = states.SWITCH_ON_DISABLED
+            else:
+                self._start_stop(StopFunction.SS1 if code == QUICK_STOP_RAMP else StopFunction.SS2)
         if state == states.OPERATION_ENABLED and not self.tripped:
             self._last_valid_s = self.time_s
-        elif state != states.OPERATION_ENABLED:
+        if state not in _STOPPING:
+            self.stop.reset()
+        if state != states.OPERATION_ENABLED:
             self.command_q15, self.command_nm = 0, 0.0
         self.state = state
         self._put(0x6041, 0, "<H", states.statusword(state))
 
+    def _start_stop(self, function: StopFunction) -> None:
+        """Start ``function`` on the drive's encoder: the ramp at 0x6085 [increments/s^2], the torque within 0x6072."""
+        counts_per_rad = self.plant.encoder.counts_per_rev / (2 * math.pi)
+        max_torque_nm = torque_nm_of_permille(self._get(0x6072, 0, "<H"), self.rated_torque_nm)
+        self.stop.settings = StopSettings(deceleration_rad_s2=self._get(0x6085, 0, "<I") / counts_per_rad,
+                                          torque_limit_nm=max(max_torque_nm, 1e-6))
+        if self.stop.active and self.stop.function != function:
+            self.stop.reset()
+        self.stop.start(function, self._encoder_rad(), self.time_s)
+
+    def _encoder_rad(self) -> float:
+        """The drive's own encoder angle [rad] (the last sampled counts)."""
+        return self._last_counts / self.plant.encoder.counts_per_rev * 2 * math.pi
+
     def _fault(self, error_code: int, error_register: int) -> None:
-        self._set_state(states.FAULT)
+        """A fault: EMCY, then the fault reaction 0x605E: with torque on, the quick stop ramp in FAULT REACTION
+        ACTIVE (code 2) or at once FAULT with the torque off (code 0, or no torque on)."""
+        if self.state in (states.FAULT, states.FAULT_REACTION_ACTIVE):
+            return
+        torque_on = self.state in (states.OPERATION_ENABLED, states.QUICK_STOP_ACTIVE)
+        if torque_on and self._get(0x605E, 0, "<h") == FAULT_REACTION_RAMP:
+            self._start_stop(StopFunction.SS1)
+            self._set_state(states.FAULT_REACTION_ACTIVE)
+        else:
+            self._set_state(states.FAULT)
         self._put(0x603F, 0, "<H", error_code)
         self._put(0x1001, 0, "<B", error_register)
         self._emcy(error_code, error_register)
@@ -303,7 +401,10 @@ class EmulatedCiA402Plant(PlantNode):
             for index, subindex, size in self._mapping(mapping):
                 if offset + size > len(data):
                     return True
-                self.od.set_data(index, subindex, data[offset:offset + size])
+                try:
+                    self.od.set_data(index, subindex, data[offset:offset + size])
+                except SdoAbortedError:  # a value the drive does not take: counted, dropped (no SDO to answer)
+                    self.rpdo_rejected += 1
                 offset += size
             return True
         return False
@@ -317,22 +418,28 @@ class EmulatedCiA402Plant(PlantNode):
         return entries
 
     def _on_sync(self, counter: int | None, now_s: float) -> list[can.Message]:
+        """SYNC: the gauge node answers every one; the drive (not in STOPPED) ends the open sample and, once it
+        reached OPERATION ENABLED, samples the next, in PRE-OPERATIONAL as in OPERATIONAL (its TPDOs only in
+        OPERATIONAL)."""
         self.gauge_syncs += 1
         self.sync_counter = (self.gauge_syncs % SYNC_COUNTER_MODULUS) if counter is None else counter
-        if self.nmt_state != cia301.STATE_OPERATIONAL:
+        if self.nmt_state == cia301.STATE_STOPPED:
             return [self._gauge_frame(self._last_strain, now_s)]
         self._last_sync_s = now_s
         self.syncs += 1
         frames = self.end_sample() if self.in_sample else []
         self.sampling |= self.operation_enabled
         if self.sampling and (self.sample_limit is None or self.plant.periods < self.sample_limit):
+            self._last_tick_s = now_s
             return frames + self.begin_sample(now_s)
         idle_gauge = [] if self.sampling else [self._gauge_frame(self._last_strain, now_s)]  # none past sample_limit
         return frames + self._tpdos(now_s) + idle_gauge
 
     def _tpdos(self, now_s: float) -> list[can.Message]:
-        """The synchronous TPDOs due at this SYNC (transmission type n: every n-th SYNC)."""
+        """The synchronous TPDOs due at this SYNC (transmission type n: every n-th SYNC), only in OPERATIONAL."""
         frames = []
+        if self.nmt_state != cia301.STATE_OPERATIONAL:
+            return frames
         for com, mapping in TPDO_CHANNELS:
             cob, trans_type = self._get(com, 1, "<I"), self._get(com, 2, "<B")
             if cob & cia301.PDO_INVALID or not 1 <= trans_type <= 240 or self.syncs % trans_type:
@@ -351,13 +458,16 @@ class EmulatedCiA402Plant(PlantNode):
         return super().begin_sample(now_s, lateness_s)
 
     def _sensor_frames(self, sample: SensorSample, k: int, now_s: float) -> list[can.Message]:
-        counts = sample.encoder_counts
+        """The objects of sample k, then its TPDOs and GaugeFrame (none on the drive's own clock: no SYNC)."""
+        counts = self._last_counts if sample.encoder_counts is None else sample.encoder_counts
         velocity = round((counts - self._last_counts) / self.plant.config.period_s) if k else 0
         self._last_counts = counts
         self._put(0x6064, 0, "<i", counts)
         self._put(0x606C, 0, "<i", velocity)
         self._put(0x6077, 0, "<h", round(self.command_nm / self.rated_torque_nm * 1000))
-        self._last_strain = (*sample.strain_adc, 0)[:2]
+        self._last_strain = (*(code or 0 for code in sample.strain_adc), 0)[:2]
+        if self._free_running:
+            return []
         return [*self._tpdos(now_s), self._gauge_frame(self._last_strain, now_s)]
 
     def _gauge_frame(self, strain: tuple[int, int], now_s: float) -> can.Message:
@@ -367,8 +477,22 @@ class EmulatedCiA402Plant(PlantNode):
             "strain_fault": 0}, timestamp_s=now_s)
 
     def end_sample(self) -> list[can.Message]:
-        """As the base node; the watchdog runs only in OPERATION ENABLED."""
-        if not self.operation_enabled and not self.tripped:
+        """The drive's stop reaction on its own encoder first (its torque for the period; standstill ends it:
+        SWITCH ON DISABLED after a quick stop with code 2, FAULT after the fault reaction), then the base node's
+        end; the RPDO watchdog runs only in OPERATION ENABLED in NMT OPERATIONAL (where RPDOs come)."""
+        if self.stop.active:
+            torque_nm = self.stop.torque_nm(self._encoder_rad(), self.time_s)
+            self.command_nm = torque_nm
+            self.command_q15 = max(-Q15_ONE, min(Q15_ONE - 1, round(torque_nm / self.plant.config.torque_limit_nm
+                                                                     * Q15_ONE)))
+            if self.stop.torque_off:
+                self.command_q15, self.command_nm = 0, 0.0
+                self._set_state(states.FAULT if self.state == states.FAULT_REACTION_ACTIVE
+                                else states.SWITCH_ON_DISABLED)
+        else:
+            self.stop.observe(self._encoder_rad())
+        pdo_watchdog = self.operation_enabled and self.nmt_state == cia301.STATE_OPERATIONAL
+        if not pdo_watchdog and not self.tripped:
             self._last_valid_s = self.time_s
         return super().end_sample()
 
@@ -398,7 +522,29 @@ class EmulatedCiA402Plant(PlantNode):
             self.tripped = True
             self.watchdog_trips += 1
             self._fault(EMCY_COMMUNICATION, ERROR_REGISTER_GENERIC | ERROR_REGISTER_COMMUNICATION)
-        return self._take_pending(now_s)
+        return [*self._free_run(now_s), *self._take_pending(now_s)]
+
+    def _free_run(self, now_s: float) -> list[can.Message]:
+        """The motor does not wait for a master: outside OPERATION ENABLED (a stop reaction running, torque off)
+        with no SYNC for ``FREE_RUN_AFTER_PERIODS``, the drive's own clock advances the plant one period per
+        period of ``now_s`` [s] (no TPDOs, no GaugeFrame: those answer a SYNC; the truth frames go out)."""
+        period_s = self.plant.config.period_s
+        if not self.sampling or self.operation_enabled or self._last_tick_s is None:
+            return []
+        if now_s - self._last_tick_s < FREE_RUN_AFTER_PERIODS * period_s - 1e-9 and not self._free_running:
+            return []
+        frames: list[can.Message] = []
+        self._free_running = True
+        while now_s - self._last_tick_s >= period_s - 1e-9 and (
+                self.sample_limit is None or self.plant.periods < self.sample_limit):
+            self._last_tick_s += period_s
+            if self.in_sample:
+                frames += self.end_sample()
+            frames += self.begin_sample(now_s)
+            frames += self.end_sample()
+            self.free_run_periods += 1
+        self._free_running = False
+        return frames
 
 
 def run_on_sync(node: EmulatedCiA402Plant, bus: can.BusABC, path: SendPath, steps: int,
