@@ -10,32 +10,58 @@ machine (``cia402_states``; controlword by SDO or RPDO). Units: position actual 
 encoder counts [increments], 0x608F = ``counts_per_rev`` increments per 1 rev; velocity actual
 0x606C [increments/s] = the counts' difference over one period; target torque 0x6071 [‰ of the
 motor rated torque 0x6076, mN*m], clamped to max torque 0x6072 [‰], applied on reception (RPDO
-transmission type 255) and only in OPERATION ENABLED with modes of operation 0x6060 = 10.
+transmission type 255, or an SDO write) and only in OPERATION ENABLED with modes of operation
+0x6060 = 10, which 0x6061 (modes of operation display) reflects.
 
-SYNC c (NMT OPERATIONAL): the drive sends the synchronous TPDOs (type n: every n-th SYNC) and,
-once the drive reached OPERATION ENABLED, the plant samples: the TPDOs carry sample k and the
+What the drive does not run is answered as a drive answers it, by SDO abort: a mode other than 10,
+a quick stop option code other than 0/2/6, a fault reaction option code other than 0/2, a disable
+operation option code other than 0, a quick stop deceleration 0 (0x06090030 value range); any of
+these while QUICK STOP ACTIVE or FAULT REACTION ACTIVE runs (0x08000022 device state); the PDO
+rules of a CANopen stack (CANopenNode's): a mapping written while its PDO is valid or an entry
+while its sub 0 is non-zero (0x06010000), more than 8 entries (0x06040042), a valid PDO's COB-ID
+changed or transmission type 241..253 (0x06090030); an object that does not exist or is read-only
+(canopen's server: 0x06020000, 0x06010002). An RPDO carrying such a value is counted
+(``rpdo_rejected``) and dropped.
+
+SYNC c (any NMT state but STOPPED: the motor does not stop in PRE-OPERATIONAL, and SDO-written
+targets work there): once the drive reached OPERATION ENABLED, the plant samples: the synchronous
+TPDOs (type n: every n-th SYNC, only in OPERATIONAL, as CiA 301 has it) carry sample k and the
 gauge node sends GaugeFrame with ``sync_counter`` = c (the SYNC's counter byte, or the number of
-SYNCs mod 256 for an empty SYNC). The RPDO answering it ends the sample at once (the torque
-holds until the next RPDO); a sample still unanswered at the next SYNC is ended there. Before
-OPERATION ENABLED the TPDOs carry the last sampled position (0 before the first sample). The
-gauge node is a node of its own: it answers every SYNC, also while the drive is not OPERATIONAL
-or not yet sampling (then with the last sampled strain, 0 before the first sample), as a
-pre-flight check sees it; past ``sample_limit`` it is silent like the plant.
+SYNCs mod 256 for an empty SYNC). The RPDO answering it ends the sample at once (the torque holds
+until the next RPDO); a sample still unanswered at the next SYNC is ended there. Outside OPERATION
+ENABLED (a stop reaction running, or the torque off) the drive does not wait for a master: with no
+SYNC for ``FREE_RUN_AFTER_PERIODS`` periods its own clock (``poll``) advances the plant, without
+TPDOs or GaugeFrames (``free_run_periods``). Before OPERATION ENABLED the TPDOs carry the last
+sampled position (0 before the first sample). The gauge node is a node of its own: it answers
+every SYNC, also while the drive is not sampling (then with the last sampled strain, 0 before the
+first sample), as a pre-flight check sees it; past ``sample_limit`` it is silent like the plant.
 
-Faults: ``drive_fault_at_s`` (plant time [s], once): FAULT, EMCY 0x2310 (over-current), zero
-torque. Watchdog: no RPDO torque for ``watchdog_timeout_s`` of plant time in OPERATION ENABLED
-(EMCY 0x8250, RPDO timeout) or no SYNC for ``sync_timeout_s`` of wall time (EMCY 0x8100,
-communication): FAULT, zero torque. FAULT holds zero torque until a fault reset (controlword bit 7
-rising edge): SWITCH ON DISABLED, EMCY 0x0000 (error reset), the watchdog re-armed. The
-heartbeat (0x700 + n) goes out every 0x1017 ms of the ``poll`` clock, beside HeartbeatPlant.
+Stop reactions, executed on the drive's own encoder by ``flexsim.stop_functions.DriveStop`` (ramp
+0x6085 quick stop deceleration [increments/s^2], torque within 0x6072):
+
+* quick stop (controlword bit 2 clear in OPERATION ENABLED) -> QUICK STOP ACTIVE, by 0x605A
+  (default 2): 0 torque off at once, SWITCH ON DISABLED (STO); 2 the quick stop ramp, at standstill
+  SWITCH ON DISABLED with the torque off (SS1); 6 the ramp, then standstill held in QUICK STOP
+  ACTIVE (SS2), left by enable operation (transition 16) or disable voltage;
+* a fault in OPERATION ENABLED or QUICK STOP ACTIVE: EMCY, then by 0x605E (default 2): 2 FAULT
+  REACTION ACTIVE with the quick stop ramp, at standstill FAULT with the torque off (SS1); 0 FAULT at
+  once, torque off (STO). A fault with the torque off goes to FAULT at once;
+* disable operation, shutdown, disable voltage: torque off at once (0x605C = 0, STO).
+
+Faults: ``drive_fault_at_s`` (plant time [s], once): EMCY 0x2310 (over-current). Watchdog: no RPDO
+torque for ``watchdog_timeout_s`` of plant time in OPERATION ENABLED in NMT OPERATIONAL (EMCY
+0x8250, RPDO timeout) or no SYNC for ``sync_timeout_s`` of wall time in OPERATION ENABLED (EMCY
+0x8100, communication). FAULT holds zero torque until a fault reset (controlword bit 7 rising edge):
+SWITCH ON DISABLED, EMCY 0x0000 (error reset), the watchdog re-armed. The heartbeat (0x700 + n)
+goes out every 0x1017 ms of the ``poll`` clock, beside HeartbeatPlant.
 
 Consumer heartbeat 0x1016 (CiA 301; entry = producer node id << 16 | time [ms], 0 = unused; the
 EDS default watches the master, node 127, with ``CONSUMER_HEARTBEAT_MS``): an entry is monitored
 from the first heartbeat of its producer; no heartbeat of it for its time on the ``poll`` clock is
-the heartbeat event: FAULT (the fault reaction: zero torque), EMCY 0x8130 (heartbeat error); the
-entry is monitored again from the producer's next heartbeat. The
-node serves as a standalone emulated drive for any CANopen master (``flexlink plant --drive
-cia402``): ``run_on_sync`` is its I/O loop.
+the heartbeat event: a fault, EMCY 0x8130 (heartbeat error), with the fault reaction above; the
+entry is monitored again from the producer's next heartbeat. The node serves as a standalone
+emulated drive for any CANopen master (``flexlink plant --drive cia402``): ``run_on_sync`` is its
+I/O loop.
 """
 
 from __future__ import annotations
