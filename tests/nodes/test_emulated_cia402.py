@@ -201,7 +201,9 @@ def _spinning(quick_stop_code: int | None = None, fault_reaction_code: int | Non
 def test_quick_stop_code_0_is_torque_off_at_once() -> None:
     plant = _spinning(quick_stop_code=0)
     _write(plant, 0x6040, 0, "<H", states.CW_QUICK_STOP)
-    assert plant.state == states.SWITCH_ON_DISABLED and plant.command_nm == 0.0 and not plant.stop.active
+    assert plant.state == states.SWITCH_ON_DISABLED and plant.command_nm == 0.0 and plant.safe_stop.records == []
+    _syncs(plant, 1)
+    assert plant.safe_stop.records[-1].function == "STO" and plant.command_nm == 0.0
 
 
 def test_quick_stop_code_2_brakes_on_the_drive_encoder_then_switch_on_disabled() -> None:
@@ -209,7 +211,8 @@ def test_quick_stop_code_2_brakes_on_the_drive_encoder_then_switch_on_disabled()
     assert _read(plant, 0x605A, 0, "<h") == 2  # the EDS default
     speed = _hub_rate_rad_s(plant)
     _write(plant, 0x6040, 0, "<H", states.CW_QUICK_STOP)
-    assert plant.state == states.QUICK_STOP_ACTIVE and plant.stop.function == StopFunction.SS1
+    _syncs(plant, 1)  # the stop starts with the period the quick stop came in
+    assert plant.state == states.QUICK_STOP_ACTIVE and plant.safe_stop.drive.function == StopFunction.SS1
     assert _write(plant, 0x605A, 0, "<h", 6) == ABORT_DEVICE_STATE  # not while the reaction runs on it
     assert _write(plant, 0x6040, 0, "<H", states.CW_ENABLE_OPERATION) == 0 and plant.state == states.QUICK_STOP_ACTIVE
     rates = []
@@ -219,16 +222,16 @@ def test_quick_stop_code_2_brakes_on_the_drive_encoder_then_switch_on_disabled()
     assert plant.state == states.SWITCH_ON_DISABLED and plant.command_nm == 0.0
     assert len(rates) * plant.plant.config.period_s < 2.0 and abs(rates[-1]) < 0.05 * speed
     # the ramp: the stop's deceleration is 0x6085 [increments/s^2] in rad/s^2
-    assert plant.stop.settings.deceleration_rad_s2 == pytest.approx(20861 * 2 * 3.141592653589793 / 16384, rel=1e-9)
+    assert plant.safe_stop.drive.settings.deceleration_rad_s2 == pytest.approx(20861 * 2 * 3.141592653589793 / 16384, rel=1e-9)
 
 
 def test_quick_stop_code_6_holds_standstill_until_enable_operation() -> None:
     plant = _spinning(quick_stop_code=6)
     _write(plant, 0x6040, 0, "<H", states.CW_QUICK_STOP)
     _syncs(plant, 250)
-    assert plant.state == states.QUICK_STOP_ACTIVE and plant.stop.at_standstill and not plant.stop.torque_off
+    assert plant.state == states.QUICK_STOP_ACTIVE and plant.safe_stop.drive.at_standstill and not plant.safe_stop.drive.torque_off
     assert _write(plant, 0x6040, 0, "<H", states.CW_ENABLE_OPERATION) == 0
-    assert plant.state == states.OPERATION_ENABLED and not plant.stop.active
+    assert plant.state == states.OPERATION_ENABLED and not plant.safe_stop.active
 
 
 @pytest.mark.parametrize("code, state_at_once", [(0, states.FAULT), (2, states.FAULT_REACTION_ACTIVE)])

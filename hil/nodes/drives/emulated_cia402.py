@@ -36,7 +36,8 @@ sampled position (0 before the first sample). The gauge node is a node of its ow
 every SYNC, also while the drive is not sampling (then with the last sampled strain, 0 before the
 first sample), as a pre-flight check sees it; past ``sample_limit`` it is silent like the plant.
 
-Stop reactions, executed on the drive's own encoder by ``flexsim.stop_functions.DriveStop`` (ramp
+Stop reactions, executed on the drive's own encoder by the plant node's ``hil.nodes.safe_stop.SafeStop``
+(``flexsim.stop_functions.DriveStop``; cause "drive", or "watchdog" for the RPDO timeout; ramp
 0x6085 quick stop deceleration [increments/s^2], torque within 0x6072):
 
 * quick stop (controlword bit 2 clear in OPERATION ENABLED) -> QUICK STOP ACTIVE, by 0x605A
@@ -76,7 +77,7 @@ import can
 import canopen
 from canopen import SdoAbortedError
 
-from flexsim.stop_functions import DriveStop, StopFunction, StopSettings
+from flexsim.stop_functions import StopFunction, StopSettings
 
 from hil.can.contract import HEARTBEAT_PERIOD_S, SYNC_COUNTER_MODULUS
 from hil.can.fault_injection import SendPath
@@ -189,7 +190,6 @@ class EmulatedCiA402Plant(PlantNode):
         self._next_idle_heartbeat_s: float | None = None
         self._now_s = 0.0
         self._last_tick_s: float | None = None
-        self.stop = DriveStop(plant.config.period_s)
         self.rpdo_rejected = 0
         self.free_run_periods = 0
         self._free_running = False
@@ -284,31 +284,38 @@ class EmulatedCiA402Plant(PlantNode):
         if state == states.QUICK_STOP_ACTIVE:
             code = self._get(0x605A, 0, "<h")
             if code == QUICK_STOP_DISABLE:
+                self.request_stop("drive", StopFunction.STO)
                 state = states.SWITCH_ON_DISABLED
             else:
                 self._start_stop(StopFunction.SS1 if code == QUICK_STOP_RAMP else StopFunction.SS2)
-        if state == states.OPERATION_ENABLED and not self.tripped:
-            self._last_valid_s = self.time_s
-        if state not in _STOPPING:
-            self.stop.reset()
+        if state == states.OPERATION_ENABLED:
+            self.safe_stop.end(self.time_s)  # re-enabled: the stop of before (if any) ends
+            if not self.tripped:
+                self._last_valid_s = self.time_s
+        elif state not in _STOPPING and self.safe_stop.active and not self.safe_stop.drive.torque_off:
+            self.request_stop("drive", StopFunction.STO)  # disable voltage during a ramp: torque off at once
         if state != states.OPERATION_ENABLED:
             self.command_q15, self.command_nm = 0, 0.0
         self.state = state
         self._put(0x6041, 0, "<H", states.statusword(state))
 
+    @property
+    def fault_stop(self) -> StopFunction:
+        """The stop of the plant node's watchdog (the RPDO timeout): the fault reaction 0x605E with the torque on."""
+        ramp = self._get(0x605E, 0, "<h") == FAULT_REACTION_RAMP
+        return StopFunction.SS1 if ramp and self.state in (states.OPERATION_ENABLED, states.QUICK_STOP_ACTIVE) \
+            else StopFunction.STO
+
     def _start_stop(self, function: StopFunction) -> None:
-        """Start ``function`` on the drive's encoder: the ramp at 0x6085 [increments/s^2], the torque within 0x6072."""
+        """Request ``function`` on the drive's encoder: the ramp at 0x6085 [increments/s^2], the torque within 0x6072
+        (a running SS2 hold gives way to a fault reaction's SS1)."""
         counts_per_rad = self.plant.encoder.counts_per_rev / (2 * math.pi)
         max_torque_nm = torque_nm_of_permille(self._get(0x6072, 0, "<H"), self.rated_torque_nm)
-        self.stop.settings = StopSettings(deceleration_rad_s2=self._get(0x6085, 0, "<I") / counts_per_rad,
-                                          torque_limit_nm=max(max_torque_nm, 1e-6))
-        if self.stop.active and self.stop.function != function:
-            self.stop.reset()
-        self.stop.start(function, self._encoder_rad(), self.time_s)
-
-    def _encoder_rad(self) -> float:
-        """The drive's own encoder angle [rad] (the last sampled counts)."""
-        return self._last_counts / self.plant.encoder.counts_per_rev * 2 * math.pi
+        self.safe_stop.drive.settings = StopSettings(deceleration_rad_s2=self._get(0x6085, 0, "<I") / counts_per_rad,
+                                                     torque_limit_nm=max(max_torque_nm, 1e-6))
+        if self.safe_stop.active and self.safe_stop.drive.function not in (function, StopFunction.STO):
+            self.safe_stop.end(self.time_s)
+        self.request_stop("drive", function)
 
     def _fault(self, error_code: int, error_register: int) -> None:
         """A fault: EMCY, then the fault reaction 0x605E: with torque on, the quick stop ramp in FAULT REACTION
@@ -320,6 +327,8 @@ class EmulatedCiA402Plant(PlantNode):
             self._start_stop(StopFunction.SS1)
             self._set_state(states.FAULT_REACTION_ACTIVE)
         else:
+            if torque_on:
+                self.request_stop("drive", StopFunction.STO)
             self._set_state(states.FAULT)
         self._put(0x603F, 0, "<H", error_code)
         self._put(0x1001, 0, "<B", error_register)
@@ -503,20 +512,11 @@ class EmulatedCiA402Plant(PlantNode):
             "strain_fault": 0}, timestamp_s=now_s)
 
     def end_sample(self) -> list[can.Message]:
-        """The drive's stop reaction on its own encoder first (its torque for the period; standstill ends it:
-        SWITCH ON DISABLED after a quick stop with code 2, FAULT after the fault reaction), then the base node's
-        end; the RPDO watchdog runs only in OPERATION ENABLED in NMT OPERATIONAL (where RPDOs come)."""
-        if self.stop.active:
-            torque_nm = self.stop.torque_nm(self._encoder_rad(), self.time_s)
-            self.command_nm = torque_nm
-            self.command_q15 = max(-Q15_ONE, min(Q15_ONE - 1, round(torque_nm / self.plant.config.torque_limit_nm
-                                                                     * Q15_ONE)))
-            if self.stop.torque_off:
-                self.command_q15, self.command_nm = 0, 0.0
-                self._set_state(states.FAULT if self.state == states.FAULT_REACTION_ACTIVE
-                                else states.SWITCH_ON_DISABLED)
-        else:
-            self.stop.observe(self._encoder_rad())
+        """The end of a stop reaction first (its SS1 reached standstill with the torque off: SWITCH ON DISABLED after a
+        quick stop with code 2, FAULT after the fault reaction), then the base node's end, which runs the stop on
+        the drive's encoder; the RPDO watchdog runs only in OPERATION ENABLED in NMT OPERATIONAL (where RPDOs come)."""
+        if self.state in _STOPPING and self.safe_stop.active and self.safe_stop.drive.torque_off:
+            self._set_state(states.FAULT if self.state == states.FAULT_REACTION_ACTIVE else states.SWITCH_ON_DISABLED)
         pdo_watchdog = self.operation_enabled and self.nmt_state == cia301.STATE_OPERATIONAL
         if not pdo_watchdog and not self.tripped:
             self._last_valid_s = self.time_s

@@ -28,8 +28,9 @@ The axis follows the firmware (``Firmware/MotorControl/axis.cpp``, ``controller.
   sample counter, so a late torque cannot be told from a fresh one).
 * The watchdog is fed by every frame addressed to the axis (as ``can_simple.cpp`` does) and runs in
   closed loop: no frame for ``watchdog_timeout_s`` of plant time disarms the axis to IDLE with
-  WATCHDOG_TIMER_EXPIRED (zero torque: the motor coasts, an STO; the firmware has no braking
-  reaction). Estop: ESTOP_REQUESTED, IDLE. ``drive_fault_at_s`` injects DRV_FAULT (IDLE, zero
+  WATCHDOG_TIMER_EXPIRED (zero torque: the motor coasts, STO-like; the firmware has no braking
+  reaction; the plant node records it as an STO, ``fault_stop``, and so every disarm by an error:
+  cause "drive"). Estop: ESTOP_REQUESTED, IDLE. ``drive_fault_at_s`` injects DRV_FAULT (IDLE, zero
   torque) at that plant time. Clear_Errors clears every error (the watchdog re-armed); closed loop
   can then be requested again.
 
@@ -49,6 +50,7 @@ from dataclasses import dataclass
 
 import can
 
+from flexsim.stop_functions import StopFunction
 from hil.can.contract import SYNC_COUNTER_MODULUS
 from hil.can.protocol import receive_filters
 from hil.can.secoc import Key
@@ -99,6 +101,9 @@ class ControllerConfig:
 
 class EmulatedODrivePlant(PlantNode):
     """The plant node in the ``odrive`` profile (see the module docstring)."""
+
+    fault_stop = StopFunction.STO
+    """The firmware's watchdog reaction: IDLE, the motor coasts (no braking reaction in the firmware)."""
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, odrive_node_id: int = 1,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
@@ -219,6 +224,7 @@ class EmulatedODrivePlant(PlantNode):
             if self.axis_error != cansimple.AXIS_ERROR_NONE or self.tripped:
                 self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
             elif not self.closed_loop:
+                self.safe_stop.end(self.time_s)  # re-armed: the torque-off of a disarm (if any) ends
                 self.axis_state = state
                 self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
                 self.vel_setpoint_rev_s = self.torque_setpoint_nm = self.vel_integrator_nm = 0.0
@@ -245,6 +251,8 @@ class EmulatedODrivePlant(PlantNode):
         was_armed = self.closed_loop
         self.axis_error |= error
         self._idle(cansimple.PROCEDURE_RESULT_DISARMED if was_armed else self.procedure_result)
+        if was_armed:
+            self.request_stop("drive", StopFunction.STO)
         self.pending.append(self._odrive_heartbeat(self._now_s))
 
     def _on_input(self, cmd: int, now_s: float) -> None:
@@ -310,6 +318,7 @@ class EmulatedODrivePlant(PlantNode):
         if self.drive_fault_at_s is not None and self.time_s >= self.drive_fault_at_s - 1e-9 and self.closed_loop:
             self.axis_error |= cansimple.AXIS_ERROR_DRV_FAULT
             self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
+            self.request_stop("drive", StopFunction.STO)
             frames.append(self._odrive_heartbeat(now_s))
         return frames + super().begin_sample(now_s, lateness_s)
 
