@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
 
 from hil.can.protocol import Decoder
@@ -13,6 +12,7 @@ from hil.can.secoc import Key
 from hil.core.settings import prepare
 from hil.nodes.drives import cansimple
 from hil.nodes.drives.emulated_odrive import FIRMWARE_VERSION, EmulatedODrivePlant, float32
+from hil.nodes.safe_stop import StopRecord
 from hil.rig.scenario import scenario_from_dict, with_overrides
 
 KEY = Key(bytes(range(16)))
@@ -117,22 +117,25 @@ def test_vel_ramp_moves_the_setpoint_at_the_ramp_rate() -> None:
     assert plant.vel_setpoint_rev_s == pytest.approx(0.05)
 
 
-def test_velocity_control_to_zero_stops_the_rigid_body_motion() -> None:
-    """The graceful stop an ODrive offers: VELOCITY_CONTROL, Set_Input_Vel 0, on the drive's own encoder. The
-    hub's mean rate (plant truth) goes from 5.8 rad/s to nothing within 0.5 s; the undamped beam keeps ringing
-    through the hub (the 8 ms loop damps its first mode only slowly: see docs/safety.md)."""
+def test_velocity_control_to_zero_brings_the_hub_to_standstill() -> None:
+    """The graceful stop an ODrive offers: VELOCITY_CONTROL, Set_Input_Vel 0, on the drive's own encoder, from
+    2.9 rad/s; judged from the plant's truth by ``hil.nodes.safe_stop.StopRecord``: |hub rate| < 0.01 rad/s
+    for good within 2 s (measured 1.65 s; the undamped beam's first mode decays through the hub loop only)."""
     plant = _plant()
     _closed_loop(plant)
-    _periods(plant, 25, cansimple.set_input_torque(ODRIVE, 0.5))  # 0.2 s of +0.5 N*m
-    speed = _hub_rate_rad_s(plant)
-    assert speed > 5.0
+    _periods(plant, 19, cansimple.set_input_torque(ODRIVE, 0.3))
+    _periods(plant, 1, cansimple.set_input_torque(ODRIVE, 0.0))
+    sample = plant.plant.sample()
+    record = StopRecord("drive", "velocity 0", sample.time_s, _hub_rate_rad_s(plant), sample.hub_angle_rad,
+                        plant.plant.config.period_s)
+    assert record.hub_rate_at_fault_rad_s > 2.5
     plant.on_frame(cansimple.set_controller_mode(ODRIVE, cansimple.CONTROL_MODE_VELOCITY), 0.0)
-    rates = []
-    for _ in range(round(1.0 / plant.plant.config.period_s)):
+    for _ in range(round(3.0 / plant.plant.config.period_s)):
         _periods(plant, 1, cansimple.set_input_vel(ODRIVE, 0.0))
-        rates.append(_hub_rate_rad_s(plant))
-    assert abs(np.mean(rates[-62:])) < 0.01 * speed  # the mean over the last 0.5 s
-    assert max(abs(r) for r in rates[-62:]) < 0.2 * speed
+        sample = plant.plant.sample()
+        record.observe(sample.time_s, sample.hub_angle_rad, _hub_rate_rad_s(plant))
+    assert record.standstill_s is not None and record.standstill_s < 2.0
+    assert record.as_dict()["drift_rad"] < 0.005
     assert plant.closed_loop and not plant.tripped
 
 

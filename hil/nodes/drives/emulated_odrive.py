@@ -45,6 +45,7 @@ odrive``). In lock-step the plant waits for the input of the current control mod
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 
@@ -85,13 +86,15 @@ class ControllerConfig:
     """The emulated axis' ``controller.config`` (ODrive units: turns of the motor, here the hub).
 
     vel_gain [N*m/(rev/s)], vel_integrator_gain [N*m/rev], pos_gain [(rev/s)/rev], vel_limit [rev/s],
-    vel_ramp_rate [rev/s^2], torque_ramp_rate [N*m/s] (the last four the firmware's defaults; the gains tuned
-    for the default beam at the 8 ms control period of the emulation, which replaces the firmware's 8 kHz
-    loop: ``vel_gain`` * period / rigid inertia = 0.3 [rad]), enable_torque_mode_vel_limit (firmware default).
+    vel_ramp_rate [rev/s^2], torque_ramp_rate [N*m/s] (the last four the firmware's defaults),
+    enable_torque_mode_vel_limit (firmware default). The velocity gains are tuned for the default beam at the
+    8 ms control period of the emulation (which replaces the firmware's 8 kHz loop): the root-locus optimum of
+    ``flexsim.stop_functions`` (Kv 0.16 N*m*s/rad, Kp 0.6 N*m/rad: the fastest decay of the beam's first mode
+    through collocated hub feedback) in turns, x 2 pi.
     """
 
-    vel_gain: float = 4.5
-    vel_integrator_gain: float = 9.0
+    vel_gain: float = 2 * math.pi * 0.16
+    vel_integrator_gain: float = 2 * math.pi * 0.6
     pos_gain: float = 20.0
     vel_limit: float = 2.0
     vel_ramp_rate: float = 1.0
