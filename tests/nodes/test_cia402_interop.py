@@ -1,4 +1,5 @@
-"""Interop with python ``canopen`` (third-party code) over python-can's ``virtual`` bus:
+"""Interop with python ``canopen`` (third-party code) over python-can's ``virtual`` bus, the project's UDS
+broker and vcan0 (``bus_factory``, ``tests/nodes/conftest.py``):
 
 * canopen's own ``BaseNode402`` (a RemoteNode) reads the standalone emulated drive's PDO
   configuration by SDO, sets cyclic synchronous torque and reads it back (``op_mode``: 0x6061),
@@ -36,8 +37,7 @@ NODE = 6
 WATCHDOG_S = 0.3
 
 
-def _serve(node, channel, stop):
-    bus = can.Bus(interface="virtual", channel=channel)
+def _serve(node, bus, stop):
     try:
         run_on_sync(node, bus, SendPath(bus, (), seed=1), 100_000, stop.is_set, 20.0)
     finally:
@@ -59,15 +59,14 @@ def _wait(condition, timeout_s: float) -> bool:
     return condition()
 
 
-def test_canopen_base_node_402_drives_the_emulated_drive() -> None:
-    channel = "flexlink-cia402-interop"
+def test_canopen_base_node_402_drives_the_emulated_drive(bus_factory) -> None:
     parts = prepare(scenario_from_dict({"name": "interop", "drive": {"profile": "cia402", "node_id": NODE}}).settings)
     drive = EmulatedCiA402Plant(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=WATCHDOG_S, sync_timeout_s=1.0, key=KEY)
     stop = threading.Event()
-    server = threading.Thread(target=_serve, args=(drive, channel, stop), daemon=True)
+    server = threading.Thread(target=_serve, args=(drive, bus_factory(), stop), daemon=True)
     server.start()
-    network = canopen.Network()
-    network.connect(interface="virtual", channel=channel)
+    network = canopen.Network(bus_factory())
+    network.connect()
     results = {}
     try:
         node = canopen.BaseNode402(NODE, EDS_PATH)

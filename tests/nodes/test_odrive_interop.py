@@ -1,5 +1,5 @@
 """odrive-can's own ODriveCAN client (third-party code, PyPI ``odrive-can``, CANSimple 0.6.10 DBC)
-drives the standalone emulated ODrive over python-can's ``virtual`` bus in the order of ODrive's own CAN
+drives the standalone emulated ODrive (over python-can's ``virtual`` bus, the UDS broker and vcan0) in the order of ODrive's own CAN
 example (closed loop first, then the control mode): torque control, then velocity to zero, reads its
 encoder estimates, and sees its watchdog trip when it stops sending."""
 
@@ -8,7 +8,6 @@ from __future__ import annotations
 import asyncio
 import threading
 
-import can
 import pytest
 
 from hil.can.fault_injection import SendPath
@@ -21,12 +20,10 @@ from hil.rig.scenario import scenario_from_dict
 
 odrive = pytest.importorskip("odrive_can.odrive")
 NODE = 5
-CHANNEL = "flexlink-odrive-interop"
 WATCHDOG_S = 0.3  # longer than the 0.1 s heartbeat the client waits for before it sends a torque
 
 
-def _serve(node, stop):
-    bus = can.Bus(interface="virtual", channel=CHANNEL)
+def _serve(node, bus, stop):
     path = SendPath(bus, (), seed=1)
     try:
         if wait_for_controller(node, bus, path, 20.0):
@@ -35,8 +32,8 @@ def _serve(node, stop):
         bus.shutdown()
 
 
-async def _client(results):
-    client = odrive.ODriveCAN(axis_id=NODE, can_bus=can.Bus(interface="virtual", channel=CHANNEL))
+async def _client(results, bus):
+    client = odrive.ODriveCAN(axis_id=NODE, can_bus=bus)
     positions = []
     client.feedback_callback = lambda msg, _: positions.append(msg.data["Pos_Estimate"])
     await client.start()
@@ -63,18 +60,20 @@ async def _client(results):
     client._running = False
 
 
-def test_odrive_can_client_drives_the_emulated_odrive() -> None:
+def test_odrive_can_client_drives_the_emulated_odrive(bus_factory) -> None:
     parts = prepare(scenario_from_dict({"name": "interop", "drive": {"profile": "odrive", "node_id": NODE}}).settings)
     node = EmulatedODrivePlant(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=WATCHDOG_S, key=Key(bytes(16)))
     stop = threading.Event()
-    server = threading.Thread(target=_serve, args=(node, stop), daemon=True)
+    server = threading.Thread(target=_serve, args=(node, bus_factory(), stop), daemon=True)
     server.start()
     results = {}
+    client_bus = bus_factory()
     try:
-        asyncio.run(asyncio.wait_for(_client(results), 20.0))
+        asyncio.run(asyncio.wait_for(_client(results, client_bus), 20.0))
     finally:
         stop.set()
         server.join(5.0)
+        client_bus.shutdown()
     assert results["state_before"] == "IDLE" and results["state_running"] == "CLOSED_LOOP_CONTROL"
     positions = results["positions"]
     assert len(positions) >= 10
