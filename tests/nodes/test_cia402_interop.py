@@ -88,6 +88,7 @@ def test_canopen_base_node_402_drives_the_emulated_drive(bus_factory) -> None:
         start = node.sdo[0x6064].raw
         time.sleep(0.3)
         results["pre_op_moved"] = node.sdo[0x6064].raw - start
+        node.sdo[0x6071].raw = 0  # the hub coasts on
         results["pre_op_tpdos"] = node.tpdo[1].timestamp
         node.nmt.state = "OPERATIONAL"
         node.rpdo[1]["Controlword"].raw = states.CW_ENABLE_OPERATION
@@ -95,11 +96,13 @@ def test_canopen_base_node_402_drives_the_emulated_drive(bus_factory) -> None:
         node.rpdo[1].start(0.01)
         node.tpdo[1].wait_for_reception(1.0)
         assert node.state == "OPERATION ENABLED" and drive.operation_enabled
-        time.sleep(0.4)
+        time.sleep(0.1)
         results["op_command_nm"] = drive.command_nm
-        start = node.tpdo[1]["Position actual value"].raw
-        time.sleep(0.2)
-        results["op_moved"] = node.tpdo[1]["Position actual value"].raw - start
+        positions = []
+        for _ in range(3):  # mean velocities over two 0.3 s windows (the beam's 2.2 Hz mode rings the hub)
+            positions.append(node.tpdo[1]["Position actual value"].raw)
+            time.sleep(0.3)
+        results["op_accelerated"] = (positions[2] - positions[1]) - (positions[1] - positions[0])
         results["speed_at_quick_stop"] = _hub_rate_rad_s(drive)
         node.state = "QUICK STOP ACTIVE"
         results["stopped"] = _wait(lambda: drive.state == states.SWITCH_ON_DISABLED, 3.0)
@@ -117,8 +120,8 @@ def test_canopen_base_node_402_drives_the_emulated_drive(bus_factory) -> None:
     assert results["mode_abort"] == 0x0609_0030
     assert results["pre_op_state"] == states.OPERATION_ENABLED and results["pre_op_moved"] > 0
     assert results["pre_op_tpdos"] is None  # no TPDO in PRE-OPERATIONAL
-    assert results["op_command_nm"] == pytest.approx(-0.3) and results["op_moved"] < 0
-    assert results["speed_at_quick_stop"] < -0.1 and results["stopped"]
+    assert results["op_command_nm"] == pytest.approx(-0.3) and results["op_accelerated"] < 0
+    assert abs(results["speed_at_quick_stop"]) > 0.1 and results["stopped"]
     assert abs(results["rate_after_stop"]) < 0.05
     assert results["faulted"] and EMCY_RPDO_TIMEOUT in results["emcy"]
     assert drive.tripped and drive.command_nm == 0.0

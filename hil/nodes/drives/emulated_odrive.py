@@ -39,8 +39,8 @@ HeartbeatPlant and at once when an error disarms the axis; a Get_Version RTR is 
 (firmware 0.6.10) with the next status frames. Samples start once the axis is in closed loop,
 whoever asked for it (with ``stream_idle``: from power-up, as a real ODrive streams), so the node
 also serves as a standalone emulated ODrive for any CANSimple client (``flexlink plant --drive
-odrive``). In lock-step the plant waits for the input of the current control mode
-(Set_Input_Torque, Set_Input_Vel or Set_Input_Pos) of each sample.
+odrive``). In lock-step the plant waits for each sample's Set_Input_Torque in TORQUE_CONTROL only
+(in velocity or position control the drive's own loop needs no input per sample, so none is awaited).
 """
 
 from __future__ import annotations
@@ -71,9 +71,6 @@ INTEGRATOR_DECAY = 0.99
 _RUN_CONTROL_MODES = (cansimple.CONTROL_MODE_TORQUE, cansimple.CONTROL_MODE_VELOCITY, cansimple.CONTROL_MODE_POSITION)
 _RUN_INPUT_MODES = (cansimple.INPUT_MODE_INACTIVE, cansimple.INPUT_MODE_PASSTHROUGH, cansimple.INPUT_MODE_VEL_RAMP,
                     cansimple.INPUT_MODE_TORQUE_RAMP)
-_INPUT_OF_MODE = {cansimple.CONTROL_MODE_TORQUE: cansimple.CMD_SET_INPUT_TORQUE,
-                  cansimple.CONTROL_MODE_VELOCITY: cansimple.CMD_SET_INPUT_VEL,
-                  cansimple.CONTROL_MODE_POSITION: cansimple.CMD_SET_INPUT_POS}
 
 
 def float32(value: float) -> float:
@@ -152,8 +149,8 @@ class EmulatedODrivePlant(PlantNode):
 
     @property
     def awaiting_torque(self) -> bool:
-        """Only an axis in closed loop takes an input, the one of its control mode."""
-        return super().awaiting_torque and self.closed_loop and self.control_mode in _INPUT_OF_MODE
+        """Only an axis in closed loop torque control takes a torque per sample."""
+        return super().awaiting_torque and self.closed_loop and self.control_mode == cansimple.CONTROL_MODE_TORQUE
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """HeartbeatController of the flexlink node id and every CANSimple id of this ODrive's axis."""
@@ -175,8 +172,8 @@ class EmulatedODrivePlant(PlantNode):
         handler = self._HANDLERS.get(decoded.cmd)
         if handler is not None:
             handler(self, decoded.values)
-        if decoded.cmd in (cansimple.CMD_SET_INPUT_TORQUE, cansimple.CMD_SET_INPUT_VEL, cansimple.CMD_SET_INPUT_POS):
-            self._on_input(decoded.cmd, now_s)
+        if decoded.cmd == cansimple.CMD_SET_INPUT_TORQUE:
+            self._on_torque(now_s)
         return []
 
     def _feed(self) -> None:
@@ -258,12 +255,12 @@ class EmulatedODrivePlant(PlantNode):
             self.request_stop("drive", StopFunction.STO)
         self.pending.append(self._odrive_heartbeat(self._now_s))
 
-    def _on_input(self, cmd: int, now_s: float) -> None:
-        """An input of the axis' control mode answers the current sample (the torque is computed at its end)."""
+    def _on_torque(self, now_s: float) -> None:
+        """A Set_Input_Torque in torque control answers the current sample (the torque is computed at its end)."""
         if not self.closed_loop or self.tripped:
-            self.torque_ignored += cmd == cansimple.CMD_SET_INPUT_TORQUE
+            self.torque_ignored += 1
             return
-        if self.in_sample and self.awaiting_torque and cmd == _INPUT_OF_MODE[self.control_mode]:
+        if self.in_sample and self.awaiting_torque:
             self._answer_s = now_s
             self.accept_answer(0, 0.0, now_s)
 
