@@ -98,19 +98,20 @@ def test_canopen_base_node_402_drives_the_emulated_drive(bus_factory) -> None:
         assert node.state == "OPERATION ENABLED" and drive.operation_enabled
         time.sleep(0.1)
         results["op_command_nm"] = drive.command_nm
-        positions = []
-        for _ in range(3):  # mean velocities over two 0.3 s windows (the beam's 2.2 Hz mode rings the hub)
+        positions, first = [], drive.plant.periods
+        for window in range(3):  # mean velocities over two windows of 38 periods of plant time (the VM is slow; the
+            _wait(lambda: drive.plant.periods >= first + 38 * window, 5.0)  # beam's 2.2 Hz mode rings the hub)
+            node.tpdo[1].wait_for_reception(1.0)
             positions.append(node.tpdo[1]["Position actual value"].raw)
-            time.sleep(0.3)
         results["op_accelerated"] = (positions[2] - positions[1]) - (positions[1] - positions[0])
         results["speed_at_quick_stop"] = _hub_rate_rad_s(drive)
         node.state = "QUICK STOP ACTIVE"
-        results["stopped"] = _wait(lambda: drive.state == states.SWITCH_ON_DISABLED, 3.0)
+        results["stopped"] = _wait(lambda: drive.state == states.SWITCH_ON_DISABLED, 20.0)  # the VM: plant time is slow
         results["rate_after_stop"] = _hub_rate_rad_s(drive)
         node.rpdo[1]["Target torque"].raw = 0
         node.state = "OPERATION ENABLED"
         node.rpdo[1].stop()  # silence: the drive's watchdog must fault it, after its fault reaction
-        results["faulted"] = _wait(lambda: node.state == "FAULT", 5.0)
+        results["faulted"] = _wait(lambda: node.state == "FAULT", 20.0)
         results["emcy"] = [err.code for err in node.emcy.log]
         network.sync.stop()
     finally:
