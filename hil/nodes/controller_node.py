@@ -206,11 +206,12 @@ class ControllerNode:
 
     def _stop_frames(self, now_s: float) -> list[can.Message]:
         """The drive's disable frames and, where the TorqueCommand is the drive's command, one at once that carries
-        the stop request of the controller's state (``stop_request_of``) and answers the last sample again."""
+        the stop request of the controller's state (``stop_request_of``), naming the sample after the last one
+        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names)."""
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            frames.append(self._torque_frame(Command(0, state), self._last_sample_counter, now_s))
+            frames.append(self._torque_frame(Command(0, state), self._last_sample_counter + 1, now_s))
         return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
