@@ -65,7 +65,7 @@ class StopRecord:
         periods = max(1, round(MEAN_WINDOW_S / self.period_s))
         if len(self._window) > periods + 1:
             self._window.popleft()
-        if len(self._window) <= periods or abs(self._window[-1] - self._window[0]) >= STANDSTILL_RAD_S * MEAN_WINDOW_S:
+        if len(self._window) <= periods or abs(self._window[-1] - self._window[0]) >= STANDSTILL_RAD_S * periods * self.period_s:
             self._last_unsettled_s = time_s
             self._settled_angles.clear()
         else:

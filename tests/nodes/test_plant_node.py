@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from flexsim.faults import Fault
-from flexsim.stop_functions import StopSettings
-from hil.can.contract import NodeState
+from flexsim.stop_functions import StopFunction, StopSettings
+from hil.can.contract import NodeState, StopRequest
 from hil.can.protocol import Decoder, Encoder
 from hil.can.secoc import Key
 from hil.core.plant import Plant, PlantConfig
@@ -13,6 +13,9 @@ from hil.core.reference import parse_reference
 from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
 
 KEY = Key(bytes(range(16)))
+SETTLED_BOUND_S = 1.7
+"""The SS2 stops below settle (0.1-s mean |hub rate| < 0.01 rad/s) in 1.61 s at most (docs/safety.md; the goal
+of 1 s is not met on the undamped beam); a coast never settles."""
 
 
 def _node(**config):
@@ -188,3 +191,96 @@ def test_two_separate_stalls_count_twice():
     lateness = _stall(0.060) + _stall(0.080, before=0)
     _run_samples(node, lateness, lambda k: True, controller)
     assert node.harness_overruns == 2 and node.worst_lateness_s == 0.080
+
+
+def _command(k, encoder, state, stop_request, q15=0):
+    return encoder.encode("TorqueCommand", {"torque_q15": q15, "sample_counter": k, "controller_state": state,
+                                            "stop_request": stop_request})
+
+
+def _moving_node(samples=20, q15=4000):
+    """A plant whose hub was driven for ``samples`` by a RUN controller (the hub turning)."""
+    node, controller = _node(), Encoder(0)
+    for k in range(samples):
+        node.begin_sample(0.0)
+        node.on_frame(_torque(k, q15, controller), 0.0)
+        node.end_sample()
+    return node, controller
+
+
+@pytest.mark.parametrize(("state", "cause"), [(NodeState.FAULT, "controller_fault"), (NodeState.READY, "host_disable")])
+def test_a_stop_request_runs_ss2_on_the_plants_encoder_until_the_controller_runs_again(state, cause):
+    """Protocol version 3 had no stop request: a FAULT or READY TorqueCommand was zero torque, a coast."""
+    node, controller = _moving_node()
+    k = node.plant.periods
+    node.begin_sample(0.0)
+    node.on_frame(_command(k, controller, state, StopRequest.SS2), 0.0)
+    assert node.answered  # the request answers its sample: no wait for a torque
+    node.end_sample()
+    for k in range(k + 1, k + 250):  # 2 s of the controller's requests
+        node.begin_sample(0.0)
+        node.on_frame(_command(k, controller, state, StopRequest.SS2), 0.0)
+        node.end_sample()
+    record = node.summary()["stop_records"][0]
+    assert (record["cause"], record["function"]) == (cause, "SS2") and record["hub_rate_at_fault_rad_s"] > 0.1
+    assert record["settled_s"] is not None and record["settled_s"] < SETTLED_BOUND_S
+    assert node.safe_stop.active and not node.tripped  # a requested stop is no plant fault
+    node.begin_sample(0.0)
+    node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
+    node.end_sample()
+    assert not node.safe_stop.active and node.log.column("torque_q15").tolist()[-1] == 1000
+    assert node.summary()["stop_records"][0]["ended_at_s"] == pytest.approx(node.time_s - 0.008)
+
+
+def test_a_stop_request_between_samples_is_obeyed_and_counted_stale():
+    node, controller = _moving_node()
+    node.on_frame(_command(node.plant.periods + 3, controller, NodeState.READY, StopRequest.SS2), 0.0)
+    assert node.stale_torque == 1
+    node.begin_sample(0.0)
+    node.end_sample()
+    assert node.safe_stop.active and node.summary()["stop_records"][0]["cause"] == "host_disable"
+
+
+def test_sto_request_and_a_controller_outside_run_without_request_are_torque_off():
+    node, controller = _moving_node()
+    for request in (StopRequest.STO, StopRequest.NONE):
+        k = node.plant.periods
+        node.begin_sample(0.0)
+        node.on_frame(_command(k, controller, NodeState.READY, request, q15=500), 0.0)
+        node.end_sample()
+        assert node.log.column("torque_q15").tolist()[-1] == 0 and node.plant.applied_torque_nm == 0.0
+    assert node.torque_outside_run == 2 and node.summary()["stop_records"][0]["function"] == "STO"
+
+
+def test_the_end_of_run_stop_brakes_the_hub_and_logs_no_step():
+    node, _ = _moving_node(samples=30)
+    steps = node.log.steps
+    node.finish_run(3.0)
+    record = node.summary()["stop_records"][0]
+    assert (record["cause"], record["function"]) == ("end_of_run", "SS2") and node.log.steps == steps
+    assert record["settled_s"] is not None and record["settled_s"] < SETTLED_BOUND_S and record["drift_rad"] < 0.003
+
+
+def test_losing_the_encoder_during_a_stop_is_sto():
+    node, controller = _moving_node()
+    node.begin_sample(0.0)
+    node.on_frame(_command(node.plant.periods, controller, NodeState.FAULT, StopRequest.SS2), 0.0)
+    node.end_sample()
+    node.plant.encoder.read = lambda angle_rad, time_s: None  # the drive's own encoder is gone
+    for _ in range(3):
+        node.begin_sample(0.0)
+        node.end_sample()
+    assert node.safe_stop.drive.torque_off and node.log.column("torque_q15").tolist()[-3:] == [0, 0, 0]
+    assert node.summary()["stop_records"][0]["function"] == "SS2+STO"
+
+
+def test_a_drive_profile_without_its_own_fault_stop_keeps_sto():
+    class Profile(PlantNode):
+        pass
+
+    class Braking(PlantNode):
+        fault_stop = StopFunction.SS1
+
+    assert (PlantNode.fault_stop, PlantNode.end_of_run_stop) == (StopFunction.SS2, StopFunction.SS2)
+    assert (Profile.fault_stop, Profile.end_of_run_stop) == (StopFunction.STO, StopFunction.STO)
+    assert (Braking.fault_stop, Braking.end_of_run_stop) == (StopFunction.SS1, StopFunction.STO)
