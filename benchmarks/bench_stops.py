@@ -224,12 +224,12 @@ def _table(result: dict[str, object]) -> str:
 
     lines = [f"full speed {result['full_speed']['hub_rate_rad_s']:+.3f} rad/s at {result['full_speed']['at_s']:.3f} s",
              f"{'case':20} {'cause':18} {'stop':8} {'rate@fault':>10} {'standstill':>10} {'settled':>8} "
-             f"{'angle':>8} {'drift':>8} {'held':>6}"]
+             f"{'angle':>8} {'drift':>8} {'held':>6} {'travel':>8}"]
     for c in result["lockstep"]:
         lines.append(f"{c['case']:20} {str(c.get('cause', '-')):18} {str(c.get('function')):8} "
                      f"{fmt(c.get('hub_rate_at_fault_rad_s'), '+10.3f')} {fmt(c.get('standstill_s'), '10.3f')} "
                      f"{fmt(c.get('settled_s'), '8.3f')} {fmt(c.get('stopping_angle_rad'), '+8.4f')} "
-                     f"{fmt(c.get('drift_rad'), '8.5f')} {fmt(c.get('held_s'), '6.2f')}")
+                     f"{fmt(c.get('drift_rad'), '8.5f')} {fmt(c.get('held_s'), '6.2f')} {fmt(c.get('travel_rad'), '+8.3f')}")
     return "\n".join(lines)
 
 

@@ -13,7 +13,8 @@ Each stop's ``StopRecord`` is judged from the plant's truth (``SensorSample.stat
 drive): the hub speed at the fault, the time after which |hub rate| stayed below ``STANDSTILL_RAD_S``
 (below one encoder count per period, so it cannot be judged from the encoder; ``standstill_s``), the same
 for the hub rate averaged over ``MEAN_WINDOW_S`` (``settled_s``), the hub angle travelled from the fault to
-that settled standstill, and how far the hub moved after it (``drift_rad``) over how long (``held_s``).
+that settled standstill, how far the hub moved after it (``drift_rad``) over how long (``held_s``), and the
+hub angle travelled from the fault to the last sample watched (``travel_rad``, ``watched_s``: a coast's distance).
 """
 
 from __future__ import annotations
@@ -54,13 +55,14 @@ class StopRecord:
     _last_moving_s: float | None = None
     _last_unsettled_s: float | None = None
     _last_s: float = 0.0
+    _last_angle_rad: float = 0.0
     _still_angles: list[float] = field(default_factory=list)
     _window: deque[float] = field(default_factory=deque)
     _settled_angles: list[float] = field(default_factory=list)
 
     def observe(self, time_s: float, hub_angle_rad: float, hub_rate_rad_s: float) -> None:
         """The truth at one sample of the stop."""
-        self._last_s = time_s
+        self._last_s, self._last_angle_rad = time_s, hub_angle_rad
         self._window.append(hub_angle_rad)
         periods = max(1, round(MEAN_WINDOW_S / self.period_s))
         if len(self._window) > periods + 1:
@@ -103,6 +105,7 @@ class StopRecord:
             "stopping_angle_rad": None if not settled else settled[0] - self.hub_angle_at_fault_rad,
             "held_s": None if not settled else self._last_s - self.started_at_s - self.settled_s,
             "drift_rad": None if not settled else max(settled) - min(settled),
+            "travel_rad": self._last_angle_rad - self.hub_angle_at_fault_rad, "watched_s": self._last_s - self.started_at_s,
             "drive_standstill_s": self.drive_standstill_s, "ended_at_s": self.ended_at_s,
         }
 

@@ -2,12 +2,14 @@
 (and on vcan0 in the VM). On main the torque spoof ran the beam away and the run PASSED; two forged
 heartbeats with node_state = 57 made ``hil run`` exit 2 with no summary."""
 
+import json
 import threading
 import time
 
 import can
 import pytest
 
+from flexsim.stop_functions import StopSettings
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.transport import open_bus
 from hil.logs.mcap_log import read_run
@@ -31,7 +33,7 @@ class _Attacker(threading.Thread):
         rogue, torque_id = Encoder(0), frame_id("TorqueCommand")
         with open_bus(self.channel, can_filters=[{"can_id": torque_id, "can_mask": 0x7FF, "extended": False}]) as bus:
             for counter in (9, 10):
-                bus.send(rogue.encode("HeartbeatController", {"node_state": 57, "protocol_version": 3}, counter=counter))
+                bus.send(rogue.encode("HeartbeatController", {"node_state": 57, "protocol_version": 4}, counter=counter))
             decoder = Decoder(0, ("TorqueCommand",))
             while not self.stop.is_set():
                 try:
@@ -68,7 +70,13 @@ def _assert_detected(result, attacker):
     assert security["out_of_range"] >= 1  # the two heartbeats: decoded raw, counted, no crash
     assert build_report(result.mcap) is not None  # the report reads the attacked MCAP
     torques = [m.data["torque_q15"] for m in read_run(result.mcap).messages["/plant/truth"]]
-    assert sum(q == 32767 for q in torques) <= 1 and torques[-10:] == [0] * 10  # main: 1,965 of 2,500 at full torque
+    limit_q15 = StopSettings().torque_limit_nm / 2.0 * 32768  # the stop's torque limit, Q15 of the 2 N*m plant limit
+    assert sum(q == 32767 for q in torques) <= 1  # main: 1,965 of 2,500 at full torque
+    assert all(abs(q) <= limit_q15 for q in torques[-10:])  # the plant's own stop drives the hub, not the attacker
+    # issue 21: version 3 latched zero torque and the hub coasted; now the plant's SS2 stops it and holds it
+    record = json.loads((result.mcap.parent / "plant.json").read_text())["stop_records"][0]
+    assert (record["cause"], record["function"]) == ("conflict", "SS2")
+    assert record["settled_s"] is not None and record["drift_rad"] < 0.003
 
 
 def test_a_torque_spoofer_and_bad_heartbeats_on_the_uds_broker_fail_the_run(tmp_path):
