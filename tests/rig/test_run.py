@@ -12,6 +12,7 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
+from flexsim.stop_functions import StopSettings
 from hil.can.contract import AckRequest, AckResult, ModeCode
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key
@@ -142,7 +143,11 @@ def test_a_timed_write_pauses_the_controller_is_accepted_and_changes_the_torques
     start, end = (paused[0], paused[-1]) if paused else (command["sample"] + 1, command["sample"])
     assert start > due and paused == list(range(start, end + 1))
     assert all(states[k] == ControllerState.RUN for k in states if k < start or end < k < len(torques) - 1)
-    assert all(torques[k] == 0 for k in paused)
+    # the paused samples asked the plant for SS2 (protocol version 4): its torques, within the stop's limit, until RUN
+    assert all(abs(torques[k]) <= StopSettings().torque_limit_nm / 2.0 * 32768 for k in paused)
+    if paused:
+        first_stop = json.loads((result.mcap.parent / "plant.json").read_text())["stop_records"][0]
+        assert first_stop["cause"] == "host_disable" and first_stop["ended_at_s"] is not None  # ended by the enable
 
     unchanged = _in_process(scenario.settings)
     first_changed = next(k for k, (a, b) in enumerate(zip(torques, unchanged)) if a != b)
