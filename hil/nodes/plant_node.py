@@ -22,7 +22,8 @@ Per sample k:
    and the controller's heartbeat; everything else is counted by the ``Decoder``.
 3. ``end_sample()`` applies the torque through the actuator and advances one period. Without
    an answer the last valid command is held; the drive-style watchdog trips when no valid
-   torque command came for ``watchdog_timeout_s`` of plant time: zero torque from then on,
+   torque command came for ``watchdog_timeout_s`` of plant time: the plant's own stop
+   (``fault_stop``, SS2 on its encoder, ``docs/safety.md``) from then on,
    node state FAULT in HeartbeatPlant (sent at once), latched until the host re-enables the
    controller: its heartbeat reporting a state other than RUN after the trip (the host's reset)
    and then RUN again (the host's enable) re-arms the watchdog (``rearms``) and sends a heartbeat
@@ -31,6 +32,10 @@ Per sample k:
    and one PlantTruthModal per mode (``modal_coordinates``; every ``modal_every``-th sample,
    ``truth_decimation``; log only, the controller never reads them) and, when due,
    HeartbeatPlant.
+
+*Stops* (protocol version 4, ``hil.nodes.safe_stop``): a TorqueCommand's ``stop_request``, the
+watchdog, a second sender and ``finish_run`` (the end of the run) start a stop function that
+replaces the command from the sample it starts with; each stop's truth record is in the summary.
 
 ``receive_filters()`` are the ids the node consumes (TorqueCommand, HeartbeatController of
 its node id); the plant CLI opens its bus with them.
