@@ -56,9 +56,10 @@ class StopRecord:
     _last_unsettled_s: float | None = None
     _last_s: float = 0.0
     _last_angle_rad: float = 0.0
-    _still_angles: list[float] = field(default_factory=list)
+    _still: bool = False
     _window: deque[float] = field(default_factory=deque)
-    _settled_angles: list[float] = field(default_factory=list)
+    _settled: tuple[float, float, float] | None = None
+    """(first, lowest, highest) hub angle [rad] since the mean rate last exceeded the threshold."""
 
     def observe(self, time_s: float, hub_angle_rad: float, hub_rate_rad_s: float) -> None:
         """The truth at one sample of the stop."""
@@ -68,20 +69,20 @@ class StopRecord:
         if len(self._window) > periods + 1:
             self._window.popleft()
         if len(self._window) <= periods or abs(self._window[-1] - self._window[0]) >= STANDSTILL_RAD_S * periods * self.period_s:
-            self._last_unsettled_s = time_s
-            self._settled_angles.clear()
+            self._last_unsettled_s, self._settled = time_s, None
+        elif self._settled is None:
+            self._settled = (hub_angle_rad, hub_angle_rad, hub_angle_rad)
         else:
-            self._settled_angles.append(hub_angle_rad)
-        if abs(hub_rate_rad_s) >= STANDSTILL_RAD_S:
+            first, low, high = self._settled
+            self._settled = (first, min(low, hub_angle_rad), max(high, hub_angle_rad))
+        self._still = abs(hub_rate_rad_s) < STANDSTILL_RAD_S
+        if not self._still:
             self._last_moving_s = time_s
-            self._still_angles.clear()
-        else:
-            self._still_angles.append(hub_angle_rad)
 
     @property
     def standstill_s(self) -> float | None:
         """Time from the fault after which |hub rate| stayed below ``STANDSTILL_RAD_S`` (None: moving at the last sample)."""
-        if not self._still_angles:
+        if not self._still:
             return None
         if self._last_moving_s is None:
             return 0.0
@@ -97,14 +98,14 @@ class StopRecord:
 
     def as_dict(self) -> dict[str, object]:
         """The record for the plant summary."""
-        settled = self._settled_angles
+        settled = self._settled
         return {
             "cause": self.cause, "function": self.function, "started_at_s": self.started_at_s,
             "hub_rate_at_fault_rad_s": self.hub_rate_at_fault_rad_s, "standstill_s": self.standstill_s,
             "settled_s": self.settled_s,
             "stopping_angle_rad": None if not settled else settled[0] - self.hub_angle_at_fault_rad,
             "held_s": None if not settled else self._last_s - self.started_at_s - self.settled_s,
-            "drift_rad": None if not settled else max(settled) - min(settled),
+            "drift_rad": None if not settled else settled[2] - settled[1],
             "travel_rad": self._last_angle_rad - self.hub_angle_at_fault_rad, "watched_s": self._last_s - self.started_at_s,
             "drive_standstill_s": self.drive_standstill_s, "ended_at_s": self.ended_at_s,
         }

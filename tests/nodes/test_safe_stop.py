@@ -28,7 +28,7 @@ def test_standstill_is_the_period_after_the_last_moving_sample():
     assert 0.5 * PERIOD_S > STANDSTILL_RAD_S * window * PERIOD_S > 0.002 * window * PERIOD_S
     assert record.settled_s == pytest.approx((50 + window) * PERIOD_S)  # the first window after the motion
     figures = record.as_dict()
-    assert figures["drift_rad"] == pytest.approx(0.002 * PERIOD_S * (len(record._settled_angles) - 1))
+    assert figures["drift_rad"] == pytest.approx(0.002 * PERIOD_S * (250 - (50 + window) - 1))  # settled samples - 1
     assert figures["stopping_angle_rad"] > 50 * 0.5 * PERIOD_S - 1e-12
 
 
