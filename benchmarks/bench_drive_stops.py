@@ -108,12 +108,14 @@ def _cia402(fault: str, speed_rad_s: float) -> dict[str, object]:
         else:
             period(struct.pack("<Hh", states.CW_QUICK_STOP if fault == "quick stop" else 0, 0))
         _observe(node, record)
+    travelled = _travelled_rad(node, record)
     ours = node.safe_stop.records[-1] if node.safe_stop.records else None
     if ours is not None and ours.function != "STO":
         record = ours  # the drive's own record: from the reaction's start
     else:
         record.function = "STO (coast)"
-    return {"profile": "cia402", "fault": fault, "reaction": _cia402_reaction(fault, node), **_figures(record)}
+    return {"profile": "cia402", "fault": fault, "reaction": _cia402_reaction(fault, node), **_figures(record),
+            "travelled_rad": travelled}
 
 
 def _cia402_reaction(fault: str, node: EmulatedCiA402Plant) -> str:
@@ -150,7 +152,13 @@ def _odrive(fault: str, speed_rad_s: float) -> dict[str, object]:
     record.function = "velocity 0 (drive loop)" if fault == "quick stop" else "STO (coast)"
     reaction = {"watchdog": "WATCHDOG_TIMER_EXPIRED, IDLE", "quick stop": "VELOCITY_CONTROL, Set_Input_Vel 0",
                 "host disable": "Set_Axis_State IDLE"}[fault]
-    return {"profile": "odrive", "fault": fault, "reaction": reaction, **_figures(record)}
+    return {"profile": "odrive", "fault": fault, "reaction": reaction, **_figures(record),
+            "travelled_rad": _travelled_rad(node, record)}
+
+
+def _travelled_rad(node, record: StopRecord) -> float:
+    """The hub angle [rad] travelled from the fault to the end of ``FOLLOW_S`` (truth)."""
+    return node.plant.sample().hub_angle_rad - record.hub_angle_at_fault_rad
 
 
 def _figures(record: StopRecord) -> dict[str, object]:
@@ -177,12 +185,13 @@ def main() -> None:
         return "-" if value is None else f"{value:.3f}{unit}" if isinstance(value, float) else str(value)
 
     print("| profile | fault | reaction | stop | hub rate at fault | standstill (|rate| < 0.01) | settled (0.1 s mean) "
-          "| stopping angle | drift after |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| stopping angle | drift after | travelled in 4 s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['profile']} | {r['fault']} | {r['reaction']} | {r['function']} | "
               f"{fmt(r['hub_rate_at_fault_rad_s'], ' rad/s')} | {fmt(r['standstill_s'], ' s')} | "
-              f"{fmt(r['settled_s'], ' s')} | {fmt(r['stopping_angle_rad'], ' rad')} | {fmt(r['drift_rad'], ' rad')} |")
+              f"{fmt(r['settled_s'], ' s')} | {fmt(r['stopping_angle_rad'], ' rad')} | {fmt(r['drift_rad'], ' rad')} | "
+              f"{fmt(r['travelled_rad'], ' rad')} |")
 
 
 if __name__ == "__main__":
