@@ -35,6 +35,8 @@ def test_ids_are_node_shifted_by_five_bits() -> None:
      {"Procedure_Result": 13}),
     (cansimple.set_input_vel(NODE, -1.5, 0.25), "Set_Input_Vel", {"Input_Vel": -1.5, "Input_Torque_FF": 0.25}),
     (cansimple.estop(NODE), "Estop", {}),
+    (cansimple.get_error(NODE, 0x0100_0020, 0x20), "Get_Error", {"Active_Errors": 0x0100_0020, "Disarm_Reason": 0x20}),
+    (cansimple.torques(NODE, 0.5, -0.25), "Get_Torques", {"Torque_Target": 0.5, "Torque_Estimate": -0.25}),
 ])
 def test_every_frame_decodes_with_odrives_dbc(frame, name, values) -> None:
     decoded_name, decoded = _decode(frame)

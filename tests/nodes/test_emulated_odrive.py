@@ -183,6 +183,30 @@ def test_an_injected_drive_fault_idles_the_axis_with_a_heartbeat_at_once() -> No
     assert plant.axis_state == cansimple.AXIS_STATE_IDLE and plant.command_nm == 0.0
 
 
+def test_rtr_requests_are_answered_as_the_firmware_answers_them() -> None:
+    """Get_Error after a watchdog trip, Get_Torques and Get_Encoder_Estimates on their RTR requests."""
+    plant = _plant()
+    _closed_loop(plant)
+    _periods(plant, 3, cansimple.set_input_torque(ODRIVE, 0.25))
+    answers = {}
+    for cmd in (cansimple.CMD_GET_TORQUES, cansimple.CMD_GET_ENCODER_ESTIMATES):
+        request = cansimple.version_request(ODRIVE)
+        request.arbitration_id = cansimple.arbitration_id(ODRIVE, cmd)
+        plant.on_frame(request, 0.0)
+    for decoded in (cansimple.decode(ODRIVE, f) for f in plant.status_frames(0.0)):
+        if decoded is not None:
+            answers[decoded.cmd] = decoded.values
+    assert answers[cansimple.CMD_GET_TORQUES] == (float32(0.25), float32(0.25))
+    assert answers[cansimple.CMD_GET_ENCODER_ESTIMATES][0] == plant.pos_estimate_rev
+    _periods(plant, math.ceil(plant.watchdog_timeout_s / plant.plant.config.period_s) + 1)
+    request = cansimple.version_request(ODRIVE)
+    request.arbitration_id = cansimple.arbitration_id(ODRIVE, cansimple.CMD_GET_ERROR)
+    plant.on_frame(request, 0.0)
+    error, = [d.values for d in (cansimple.decode(ODRIVE, f) for f in plant.status_frames(0.0))
+              if d is not None and d.cmd == cansimple.CMD_GET_ERROR]
+    assert error == (cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED)
+
+
 def test_get_version_is_answered_with_the_next_status_frames() -> None:
     plant = _plant()
     plant.on_frame(cansimple.version_request(ODRIVE), 0.0)

@@ -45,6 +45,7 @@ async def _client(results, bus):
         client.set_input_torque(0.5)
         await asyncio.sleep(0.01)
     results["positions"] = list(positions)
+    results["requested"] = await client.get_encoder_estimates()  # an RTR request, answered as the firmware does
     client.set_controller_mode("VELOCITY_CONTROL", "VEL_RAMP")  # the graceful stop: velocity to zero
     for _ in range(60):
         client.set_input_vel(0.0)
@@ -78,6 +79,7 @@ def test_odrive_can_client_drives_the_emulated_odrive(bus_factory) -> None:
     positions = results["positions"]
     assert len(positions) >= 10
     assert positions[-1] > positions[0]  # +0.5 N*m turns the hub the positive way
+    assert results["requested"]["Pos_Estimate"] >= positions[0]
     stopping = results["stopping"]  # 0.5 s after velocity 0 at 1 rev/s^2 from < 0.5 rev/s: hardly moving
     assert abs(stopping[-1] - stopping[0]) < 0.1 * abs(positions[-1] - positions[0])
     assert results["heartbeat"]["Axis_State"] == "IDLE"

@@ -9,6 +9,7 @@ here against that DBC, as shipped in the ``odrive-can`` package):
 | 0x00 | Get_Version | ODrive -> (on an RTR request) | Protocol_Version u8 @0, Hw major/minor/variant u8 @8/16/24, Fw major/minor/revision/unreleased u8 @32/40/48/56 |
 | 0x01 | Heartbeat | ODrive -> | Axis_Error u32 @0, Axis_State u8 @32, Procedure_Result u8 @40, Trajectory_Done bit @48 |
 | 0x02 | Estop | -> ODrive | (no payload) |
+| 0x03 | Get_Error | ODrive -> (on an RTR request) | Active_Errors u32 @0, Disarm_Reason u32 @32 |
 | 0x07 | Set_Axis_State | -> ODrive | Axis_Requested_State u32 @0 (1 IDLE, 8 CLOSED_LOOP_CONTROL) |
 | 0x09 | Get_Encoder_Estimates | ODrive -> (cyclic) | Pos_Estimate float32 @0 [rev], Vel_Estimate float32 @32 [rev/s] |
 | 0x0B | Set_Controller_Mode | -> ODrive | Control_Mode u32 @0 (1 TORQUE, 2 VELOCITY, 3 POSITION), Input_Mode u32 @32 (1 PASSTHROUGH, 2 VEL_RAMP, 6 TORQUE_RAMP) |
@@ -19,6 +20,9 @@ here against that DBC, as shipped in the ``odrive-can`` package):
 | 0x18 | Clear_Errors | -> ODrive | Identify u8 @0 (1 byte) |
 | 0x19 | Set_Absolute_Position | -> ODrive | Position float32 @0 [rev] |
 | 0x1B | Set_Vel_Gains | -> ODrive | Vel_Gain float32 @0 [N*m/(rev/s)], Vel_Integrator_Gain float32 @32 [N*m/rev] |
+| 0x1C | Get_Torques | ODrive -> (on an RTR request) | Torque_Target float32 @0 [N*m], Torque_Estimate float32 @32 [N*m] |
+
+Get_Encoder_Estimates is also answered on its RTR request.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import can
 CMD_GET_VERSION = 0x00
 CMD_HEARTBEAT = 0x01
 CMD_ESTOP = 0x02
+CMD_GET_ERROR = 0x03
 CMD_SET_AXIS_STATE = 0x07
 CMD_GET_ENCODER_ESTIMATES = 0x09
 CMD_SET_CONTROLLER_MODE = 0x0B
@@ -41,6 +46,7 @@ CMD_SET_LIMITS = 0x0F
 CMD_CLEAR_ERRORS = 0x18
 CMD_SET_ABSOLUTE_POSITION = 0x19
 CMD_SET_VEL_GAINS = 0x1B
+CMD_GET_TORQUES = 0x1C
 
 AXIS_STATE_UNDEFINED = 0
 AXIS_STATE_IDLE = 1
@@ -98,8 +104,15 @@ def version_request(node_id: int, timestamp_s: float = 0.0) -> can.Message:
 
 def is_version_request(node_id: int, message: can.Message) -> bool:
     """True for the Get_Version RTR of ``node_id``."""
-    return (message.is_remote_frame and not message.is_extended_id
-            and message.arbitration_id == arbitration_id(node_id, CMD_GET_VERSION))
+    return requested(node_id, message) == CMD_GET_VERSION
+
+
+def requested(node_id: int, message: can.Message) -> int | None:
+    """The command an RTR request of ``node_id`` asks for (None: not such a request)."""
+    if not message.is_remote_frame or message.is_extended_id:
+        return None
+    node, cmd = split_id(message.arbitration_id)
+    return cmd if node == node_id else None
 
 
 def version(node_id: int, firmware: tuple[int, int, int], hardware: tuple[int, int, int] = (4, 4, 58),
@@ -113,6 +126,16 @@ def heartbeat(node_id: int, axis_error: int, axis_state: int, timestamp_s: float
     """Heartbeat: axis error, axis state, procedure result (trajectory done 0)."""
     return frame(node_id, CMD_HEARTBEAT, struct.pack("<IBBBx", axis_error, axis_state, procedure_result, 0),
                  timestamp_s)
+
+
+def get_error(node_id: int, active_errors: int, disarm_reason: int, timestamp_s: float = 0.0) -> can.Message:
+    """Get_Error: the active errors and the error that disarmed the axis last."""
+    return frame(node_id, CMD_GET_ERROR, struct.pack("<II", active_errors, disarm_reason), timestamp_s)
+
+
+def torques(node_id: int, target_nm: float, estimate_nm: float, timestamp_s: float = 0.0) -> can.Message:
+    """Get_Torques: torque target and estimate [N*m], float32."""
+    return frame(node_id, CMD_GET_TORQUES, struct.pack("<ff", target_nm, estimate_nm), timestamp_s)
 
 
 def encoder_estimates(node_id: int, pos_rev: float, vel_rev_s: float, timestamp_s: float = 0.0) -> can.Message:
@@ -168,6 +191,8 @@ _LAYOUTS = {
     CMD_SET_INPUT_TORQUE: ("<f", 4),
     CMD_CLEAR_ERRORS: ("<B", 1),
     CMD_ESTOP: ("<", 0),
+    CMD_GET_ERROR: ("<II", 8),
+    CMD_GET_TORQUES: ("<ff", 8),
     CMD_SET_INPUT_POS: ("<fhh", 8),
     CMD_SET_INPUT_VEL: ("<ff", 8),
     CMD_SET_LIMITS: ("<ff", 8),

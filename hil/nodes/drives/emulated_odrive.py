@@ -35,9 +35,9 @@ The axis follows the firmware (``Firmware/MotorControl/axis.cpp``, ``controller.
   can then be requested again.
 
 The Heartbeat (Axis_Error, Axis_State, Procedure_Result) goes out every 100 ms beside
-HeartbeatPlant and at once when an error disarms the axis; a Get_Version RTR is answered
-(firmware 0.6.10) with the next status frames. Samples start once the axis is in closed loop,
-whoever asked for it (with ``stream_idle``: from power-up, as a real ODrive streams), so the node
+HeartbeatPlant and at once when an error disarms the axis; RTR requests of Get_Version (firmware
+0.6.10), Get_Encoder_Estimates, Get_Error and Get_Torques are answered with the next status
+frames. Samples start once the axis is in closed loop, whoever asked for it (with ``stream_idle``: from power-up, as a real ODrive streams), so the node
 also serves as a standalone emulated ODrive for any CANSimple client (``flexlink plant --drive
 odrive``). In lock-step the plant waits for each sample's Set_Input_Torque in TORQUE_CONTROL only
 (in velocity or position control the drive's own loop needs no input per sample, so none is awaited).
@@ -123,6 +123,7 @@ class EmulatedODrivePlant(PlantNode):
         self.axis_state = cansimple.AXIS_STATE_IDLE
         self.axis_error = cansimple.AXIS_ERROR_NONE
         self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
+        self.disarm_reason = cansimple.AXIS_ERROR_NONE
         self.control_mode = cansimple.CONTROL_MODE_POSITION  # the firmware's default configuration
         self.input_mode = cansimple.INPUT_MODE_PASSTHROUGH
         self.input_pos_rev = self.input_vel_rev_s = self.input_torque_nm = 0.0
@@ -161,9 +162,10 @@ class EmulatedODrivePlant(PlantNode):
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
         """CANSimple frames to this ODrive (each feeds the watchdog); the flexlink frames to the base node."""
         self._now_s = now_s
-        if cansimple.is_version_request(self.odrive_node_id, frame):
+        request = cansimple.requested(self.odrive_node_id, frame)
+        if request is not None:
             self._feed()
-            self.pending.append(cansimple.version(self.odrive_node_id, FIRMWARE_VERSION, timestamp_s=now_s))
+            self._answer_request(request, now_s)
             return []
         decoded = cansimple.decode(self.odrive_node_id, frame)
         if decoded is None:
@@ -175,6 +177,23 @@ class EmulatedODrivePlant(PlantNode):
         if decoded.cmd == cansimple.CMD_SET_INPUT_TORQUE:
             self._on_torque(now_s)
         return []
+
+    def _answer_request(self, cmd: int, now_s: float) -> None:
+        """An RTR request, answered with the next status frames as the firmware answers it: Get_Version,
+        Get_Encoder_Estimates, Get_Error (active errors, the error that disarmed), Get_Torques (target = the
+        torque commanded, estimate = the actuator's). The electrical ones (Get_Iq, Get_Temperature,
+        Get_Bus_Voltage_Current) have no model here and stay unanswered."""
+        node = self.odrive_node_id
+        answers = {
+            cansimple.CMD_GET_VERSION: lambda: cansimple.version(node, FIRMWARE_VERSION, timestamp_s=now_s),
+            cansimple.CMD_GET_ENCODER_ESTIMATES: lambda: cansimple.encoder_estimates(
+                node, self.pos_estimate_rev, self.vel_estimate_rev_s, now_s),
+            cansimple.CMD_GET_ERROR: lambda: cansimple.get_error(node, self.axis_error, self.disarm_reason, now_s),
+            cansimple.CMD_GET_TORQUES: lambda: cansimple.torques(node, self.command_nm, self.plant.applied_torque_nm,
+                                                                 now_s),
+        }
+        if cmd in answers:
+            self.pending.append(answers[cmd]())
 
     def _feed(self) -> None:
         """Every frame addressed to the axis feeds its watchdog (``can_simple.cpp``: ``watchdog_feed()``)."""
@@ -209,7 +228,7 @@ class EmulatedODrivePlant(PlantNode):
 
     def _clear_errors(self, values: tuple) -> None:
         """Every error cleared, the watchdog re-armed (the firmware's ``odrv.clear_errors()``)."""
-        self.axis_error = cansimple.AXIS_ERROR_NONE
+        self.axis_error = self.disarm_reason = cansimple.AXIS_ERROR_NONE
         self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
         if self.tripped:
             self.tripped = False
@@ -250,6 +269,7 @@ class EmulatedODrivePlant(PlantNode):
         """An error: the axis disarms to IDLE (zero torque) and says so with a Heartbeat at once."""
         was_armed = self.closed_loop
         self.axis_error |= error
+        self.disarm_reason = error if was_armed else self.disarm_reason
         self._idle(cansimple.PROCEDURE_RESULT_DISARMED if was_armed else self.procedure_result)
         if was_armed:
             self.request_stop("drive", StopFunction.STO)
@@ -317,6 +337,7 @@ class EmulatedODrivePlant(PlantNode):
         frames = []
         if self.drive_fault_at_s is not None and self.time_s >= self.drive_fault_at_s - 1e-9 and self.closed_loop:
             self.axis_error |= cansimple.AXIS_ERROR_DRV_FAULT
+            self.disarm_reason = cansimple.AXIS_ERROR_DRV_FAULT
             self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
             self.request_stop("drive", StopFunction.STO)
             frames.append(self._odrive_heartbeat(now_s))
@@ -358,6 +379,7 @@ class EmulatedODrivePlant(PlantNode):
     def on_watchdog_trip(self) -> None:
         """The ODrive's own reaction: WATCHDOG_TIMER_EXPIRED, IDLE (the Heartbeat follows with the status frames)."""
         self.axis_error |= cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
+        self.disarm_reason = cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
         self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
 
     def status_frames(self, now_s: float) -> list[can.Message]:
