@@ -251,4 +251,7 @@ def test_without_sync_the_drive_clock_runs_the_stop_reaction() -> None:
     for tick in range(1, 2001):  # 2 s of a 1 ms I/O loop, no SYNC
         plant.poll(now_s + tick * 0.001)
     assert plant.free_run_periods >= 240 and plant.plant.periods == periods + 1 + plant.free_run_periods  # + the open one
+    drive = plant.summary()["drive"]
+    assert drive["state"] == states.FAULT and drive["emcy_sent"][-1] == EMCY_HEARTBEAT
+    assert drive["free_run_periods"] == plant.free_run_periods
     assert plant.state == states.FAULT and abs(_hub_rate_rad_s(plant)) < 0.1

@@ -205,6 +205,8 @@ def test_rtr_requests_are_answered_as_the_firmware_answers_them() -> None:
     error, = [d.values for d in (cansimple.decode(ODRIVE, f) for f in plant.status_frames(0.0))
               if d is not None and d.cmd == cansimple.CMD_GET_ERROR]
     assert error == (cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED)
+    drive = plant.summary()["drive"]
+    assert drive["axis_state"] == cansimple.AXIS_STATE_IDLE and drive["disarm_reason"] == error[1]
 
 
 def test_get_version_is_answered_with_the_next_status_frames() -> None:

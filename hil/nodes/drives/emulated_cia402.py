@@ -526,6 +526,13 @@ class EmulatedCiA402Plant(PlantNode):
         """No torque for the watchdog time: FAULT, EMCY RPDO timeout."""
         self._fault(EMCY_RPDO_TIMEOUT, ERROR_REGISTER_GENERIC | ERROR_REGISTER_COMMUNICATION)
 
+    def summary(self) -> dict[str, object]:
+        """The base node's summary and the drive's own state and counters (``drive``)."""
+        return {**super().summary(), "drive": {
+            "state": self.state, "nmt_state": cia301.NMT_STATE_NAMES.get(self.nmt_state, hex(self.nmt_state)),
+            "emcy_sent": list(self.emcy_sent), "rpdo_rejected": self.rpdo_rejected,
+            "free_run_periods": self.free_run_periods, "torque_ignored": self.torque_ignored}}
+
     def status_frames(self, now_s: float) -> list[can.Message]:
         """HeartbeatPlant and any EMCY due."""
         return [*super().status_frames(now_s), *self._take_pending(now_s)]

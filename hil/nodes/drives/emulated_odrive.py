@@ -382,8 +382,15 @@ class EmulatedODrivePlant(PlantNode):
         self.disarm_reason = cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
         self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
 
+    def summary(self) -> dict[str, object]:
+        """The base node's summary and the axis' own state and counters (``drive``)."""
+        return {**super().summary(), "drive": {
+            "axis_state": self.axis_state, "axis_error": self.axis_error, "disarm_reason": self.disarm_reason,
+            "procedure_result": self.procedure_result, "control_mode": self.control_mode,
+            "input_mode": self.input_mode, "torque_ignored": self.torque_ignored}}
+
     def status_frames(self, now_s: float) -> list[can.Message]:
-        """HeartbeatPlant, the ODrive's Heartbeat and any Get_Version answer due."""
+        """HeartbeatPlant, the ODrive's Heartbeat and any RTR answers due."""
         answers = self._take_pending()
         return [*super().status_frames(now_s), self._odrive_heartbeat(now_s), *answers]
 
