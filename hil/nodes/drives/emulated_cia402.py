@@ -586,7 +586,8 @@ def run_on_sync(node: EmulatedCiA402Plant, bus: can.BusABC, path: SendPath, step
     """The I/O loop of the SYNC-driven plant: answer frames as they come, ``poll`` in between.
 
     Returns False when no master enabled the drive within ``start_timeout_s``; otherwise runs
-    ``steps`` samples, until ``should_stop()``, or until no SYNC came for ``silence_s`` [s].
+    ``steps`` samples, until ``should_stop()``, or until no SYNC came for ``silence_s`` [s] and no stop reaction
+    of the drive runs (it runs on to its end on the drive's own clock).
     ``lateness`` (real time): each sample's SYNC arrival against ``first + k * period`` of
     ``time.monotonic()`` (the master's schedule as this node sees it).
     """
@@ -609,6 +610,7 @@ def run_on_sync(node: EmulatedCiA402Plant, bus: can.BusABC, path: SendPath, step
             break
         if not node.sampling and mono_s - start > start_timeout_s:
             return False
-        if node.sampling and node._last_sync_s is not None and now_s - node._last_sync_s > silence_s:
+        silent = node._last_sync_s is not None and now_s - node._last_sync_s > silence_s
+        if node.sampling and silent and node.state not in _STOPPING:  # a stop reaction runs to its end
             break
     return node.sampling
