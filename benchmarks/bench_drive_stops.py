@@ -2,6 +2,8 @@
 
     python benchmarks/bench_drive_stops.py [--speed-rad-s 2.0] [--json]
 
+``--json`` keeps the result in ``benchmarks/results/bench_drive_stops.json`` (``docs/measurements.md``).
+
 Each case spins the default beam's hub up to about ``--speed-rad-s`` through the drive's own
 interface, then injects the fault and follows the plant for ``FOLLOW_S`` of plant time:
 
@@ -24,7 +26,6 @@ exist for an ODrive (CANSimple has no heartbeat consumer; its watchdog covers a 
 from __future__ import annotations
 
 import argparse
-import json
 import struct
 
 from hil.can.secoc import Key
@@ -114,7 +115,7 @@ def _cia402(fault: str, speed_rad_s: float) -> dict[str, object]:
         record = ours  # the drive's own record: from the reaction's start
     else:
         record.function = "STO (coast)"
-    return {"profile": "cia402", "fault": fault, "reaction": _cia402_reaction(fault, node), **_figures(record),
+    return {"profile": "cia402", "case": fault, "reaction": _cia402_reaction(fault, node), **_figures(record),
             "travelled_rad": travelled}
 
 
@@ -152,7 +153,7 @@ def _odrive(fault: str, speed_rad_s: float) -> dict[str, object]:
     record.function = "velocity 0 (drive loop)" if fault == "quick stop" else "STO (coast)"
     reaction = {"watchdog": "WATCHDOG_TIMER_EXPIRED, IDLE", "quick stop": "VELOCITY_CONTROL, Set_Input_Vel 0",
                 "host disable": "Set_Axis_State IDLE"}[fault]
-    return {"profile": "odrive", "fault": fault, "reaction": reaction, **_figures(record),
+    return {"profile": "odrive", "case": fault, "reaction": reaction, **_figures(record),
             "travelled_rad": _travelled_rad(node, record)}
 
 
@@ -174,11 +175,13 @@ CASES = [("cia402", f) for f in ("consumer heartbeat loss", "watchdog", "quick s
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--speed-rad-s", type=float, default=2.0, help="hub speed at the fault (about) [rad/s]")
-    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON (and keep it in results/)")
     args = parser.parse_args()
     rows = [(_cia402 if profile == "cia402" else _odrive)(fault, args.speed_rad_s) for profile, fault in CASES]
     if args.json:
-        print(json.dumps(rows, indent=1))
+        from _results import publish
+
+        publish("bench_drive_stops", {"speed_rad_s": args.speed_rad_s, "follow_s": FOLLOW_S, "rows": rows})
         return
 
     def fmt(value: object, unit: str = "") -> str:
@@ -188,7 +191,7 @@ def main() -> None:
           "| stopping angle | drift after | travelled in 4 s |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['profile']} | {r['fault']} | {r['reaction']} | {r['function']} | "
+        print(f"| {r['profile']} | {r['case']} | {r['reaction']} | {r['function']} | "
               f"{fmt(r['hub_rate_at_fault_rad_s'], ' rad/s')} | {fmt(r['standstill_s'], ' s')} | "
               f"{fmt(r['settled_s'], ' s')} | {fmt(r['stopping_angle_rad'], ' rad')} | {fmt(r['drift_rad'], ' rad')} | "
               f"{fmt(r['travelled_rad'], ' rad')} |")
