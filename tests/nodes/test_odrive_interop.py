@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 
 import pytest
 
@@ -32,7 +33,7 @@ def _serve(node, bus, stop):
         bus.shutdown()
 
 
-async def _client(results, bus):
+async def _client(results, bus, node):
     client = odrive.ODriveCAN(axis_id=NODE, can_bus=bus)
     positions = []
     client.feedback_callback = lambda msg, _: positions.append(msg.data["Pos_Estimate"])
@@ -41,17 +42,22 @@ async def _client(results, bus):
     await client.set_axis_state("CLOSED_LOOP_CONTROL")  # the ODrive CAN example's order: closed loop, then mode
     client.set_controller_mode("TORQUE_CONTROL", "PASSTHROUGH")
     results["state_running"] = client.axis_state
-    for _ in range(40):  # 0.4 s of +0.5 N*m, fed faster than the watchdog
-        client.set_input_torque(0.5)
+    for _ in range(20):  # 0.2 s of +0.1 N*m, fed faster than the watchdog
+        client.set_input_torque(0.1)
         await asyncio.sleep(0.01)
     results["positions"] = list(positions)
     results["requested"] = await client.get_encoder_estimates()  # an RTR request, answered as the firmware does
     client.set_controller_mode("VELOCITY_CONTROL", "VEL_RAMP")  # the graceful stop: velocity to zero
-    for _ in range(60):
+    stop_from = node.plant.periods
+    while node.plant.periods < stop_from + 250:  # 2 s of plant time (a loaded machine runs it slower)
         client.set_input_vel(0.0)
         await asyncio.sleep(0.01)
-    results["stopping"] = list(positions[-10:])
-    await asyncio.sleep(WATCHDOG_S + 0.3)  # silence: the drive's watchdog must trip
+    results["stopping"] = node.log.column("hub_rad")[-30:].tolist()  # the plant's truth, the last 0.24 s
+    results["axis_after_stop"] = (node.axis_state, node.axis_error, node.control_mode, node.tripped)
+    deadline = time.monotonic() + 10.0  # silence: the drive's watchdog must trip (in plant time)
+    while not node.tripped and time.monotonic() < deadline:
+        await asyncio.sleep(0.02)
+    await client.wait_for_heartbeat()  # the next one after the trip
     results["heartbeat"] = dict(client._last_heartbeat.data)
     try:
         client.check_errors()
@@ -70,7 +76,7 @@ def test_odrive_can_client_drives_the_emulated_odrive(bus_factory) -> None:
     results = {}
     client_bus = bus_factory()
     try:
-        asyncio.run(asyncio.wait_for(_client(results, client_bus), 20.0))
+        asyncio.run(asyncio.wait_for(_client(results, client_bus, node), 20.0))
     finally:
         stop.set()
         server.join(5.0)
@@ -78,10 +84,11 @@ def test_odrive_can_client_drives_the_emulated_odrive(bus_factory) -> None:
     assert results["state_before"] == "IDLE" and results["state_running"] == "CLOSED_LOOP_CONTROL"
     positions = results["positions"]
     assert len(positions) >= 10
-    assert positions[-1] > positions[0]  # +0.5 N*m turns the hub the positive way
+    assert positions[-1] > positions[0]  # +0.1 N*m turns the hub the positive way
     assert results["requested"]["Pos_Estimate"] >= positions[0]
-    stopping = results["stopping"]  # 0.5 s after velocity 0 at 1 rev/s^2 from < 0.5 rev/s: hardly moving
-    assert abs(stopping[-1] - stopping[0]) < 0.1 * abs(positions[-1] - positions[0])
+    assert results["axis_after_stop"] == (cansimple.AXIS_STATE_CLOSED_LOOP, 0, cansimple.CONTROL_MODE_VELOCITY, False)
+    stopping = results["stopping"]  # 2 s after velocity 0 (standstill after 1.65 s from 2.9 rad/s): the hub still
+    assert max(stopping) - min(stopping) < 0.002
     assert results["heartbeat"]["Axis_State"] == "IDLE"
     assert "WATCHDOG_TIMER_EXPIRED" in str(results["heartbeat"]["Axis_Error"]) and results["error"]
     assert node.tripped and node.axis_error & cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED
