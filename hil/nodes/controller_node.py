@@ -38,7 +38,8 @@ Enable/disable also enable/disable the drive; a drive-reported fault in RUN disa
 controller (``drive_faults``), and a controller FAULT (the sensor timeout, an untrusted sample)
 disables the drive. Every TorqueCommand carries the stop the drive is to execute (protocol version 4,
 ``stop_request_of``: NONE in RUN, ``STOP_REQUEST`` = SS2 otherwise, ``docs/safety.md``); in the flexlink
-profile a disable or a fault sends one at once (``_stop_frames``). In a lock-step run the wall time
+profile a fault that leaves the controller without samples to answer (the sensor timeout, an untrusted
+sample) sends one at once (``_stop_frames``); after the host's disable the next answer carries it. In a lock-step run the wall time
 between samples means nothing, so the node
 is built with ``LOCKSTEP_SENSOR_TIMEOUT_S`` (only a stalled plant trips it there).
 """
@@ -252,7 +253,7 @@ class ControllerNode:
             drive_frames = self.drive.enable_frames(now_s)
         elif command == ModeCode.DISABLE:
             controller.disable()
-            drive_frames = self._stop_frames(now_s)
+            drive_frames = self.drive.disable_frames(now_s)  # the next answer carries the stop request
         elif command in (ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF):
             self.learning_enabled = command == ModeCode.LEARNING_ON
             controller.set_learning(self.learning_enabled)

@@ -342,25 +342,24 @@ def _torque_commands(frames):
     return [d.signals for d in map(decoder.decode, frames) if d is not None]
 
 
-def test_every_torque_command_carries_the_stop_request_of_its_state_and_a_disable_sends_one_at_once():
+def test_every_torque_command_carries_the_stop_request_of_its_state():
     """Protocol version 3 had no stop request: a disabled or faulted controller's zero torque was a coast."""
     node, _ = _node()
     host, plant = _Host(), Encoder(0)
     _enable(node, host)
     run = _torque_commands(node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 0}, counter=5), 0.001))
     assert [(c["controller_state"], c["stop_request"]) for c in run] == [(ControllerState.RUN, StopRequest.NONE)]
-    stop = _torque_commands(host.send(node, "ModeCommand", {"command": 2}, 0.002))  # the host's disable
-    assert [(c["controller_state"], c["stop_request"], c["torque_q15"], c["sample_counter"]) for c in stop] == [
-        (ControllerState.READY, StopRequest.SS2, 0, 6)]  # names the next sample, the first the READY state applies to
+    assert _torque_commands(host.send(node, "ModeCommand", {"command": 2}, 0.002)) == []  # the next answer asks
     ready = _torque_commands(node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 0}, counter=6), 0.003))
     assert [(c["controller_state"], c["stop_request"]) for c in ready] == [(ControllerState.READY, StopRequest.SS2)]
 
 
 def test_a_sensor_timeout_asks_the_plant_for_ss2_at_once():
+    """The controller has no sample to answer: the request goes out at once, naming the next sample."""
     node, _ = _node()
     host, plant = _Host(), Encoder(0)
     _enable(node, host)
     node.on_frame(plant.encode("SensorFrame", {"encoder_counts": 0}, counter=0), 0.0)
     frames = node.poll(0.0 + node.sensor_timeout_s + 0.001)
-    assert [(c["controller_state"], c["stop_request"], c["fault_code"]) for c in _torque_commands(frames)] == [
-        (ControllerState.FAULT, StopRequest.SS2, FaultCode.SENSOR_TIMEOUT)]
+    assert [(c["controller_state"], c["stop_request"], c["fault_code"], c["sample_counter"])
+            for c in _torque_commands(frames)] == [(ControllerState.FAULT, StopRequest.SS2, FaultCode.SENSOR_TIMEOUT, 1)]

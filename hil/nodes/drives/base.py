@@ -97,8 +97,8 @@ class DriveLink(ABC):
     secured: tuple[str, ...] = ()
     """The secured messages whose SecOcAuth frames go to ``on_auth``."""
     stops_by_torque_command: bool = False
-    """True when the node's TorqueCommand is the drive's command (flexlink): a disable or a fault then sends one at
-    once carrying the stop request (protocol version 4), without waiting for the next sample."""
+    """True when the node's TorqueCommand is the drive's command (flexlink): a fault then sends one at once carrying
+    the stop request (protocol version 4), without waiting for a sample to answer."""
     stats: LinkStats
 
     @abstractmethod

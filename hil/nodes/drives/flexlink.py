@@ -20,8 +20,8 @@ Every frame is E2E-checked (CRC, rolling counter) by the node's decoder.
   plant time, so ``uptime_ms / period`` is the sample it goes out with) seeds it (``resyncs``).
 
 The torque needs no frames of the link: the node's TorqueCommand is the drive's command, and its
-``stop_request`` (protocol version 4) the drive's stop: on a disable or a fault the node sends one at
-once (``stops_by_torque_command``), so a controller that lost its sensor samples still asks the plant
+``stop_request`` (protocol version 4) the drive's stop: on a fault the node sends one at once
+(``stops_by_torque_command``), so a controller that lost its sensor samples still asks the plant
 for SS2 instead of leaving it to the watchdog.
 """
 
