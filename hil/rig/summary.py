@@ -87,6 +87,7 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "security": security(plant, controller, tap),
         "resyncs": (controller or {}).get("resyncs", 0),
         "watchdog_rearms": (plant or {}).get("rearms", 0),
+        "stops": (plant or {}).get("stop_records", []),  # the plant's stop reactions, judged from truth (docs/safety.md)
     }
     reasons = {"metrics_reason": metrics_reason, "deadline_misses_reason": _no_deadlines(scenario, plant, lateness)}
     summary |= {key: reason for key, reason in reasons.items() if reason is not None}
