@@ -74,7 +74,8 @@ def _assert_detected(result, attacker):
     assert sum(q == 32767 for q in torques) <= 1  # main: 1,965 of 2,500 at full torque
     assert all(abs(q) <= limit_q15 for q in torques[-10:])  # the plant's own stop drives the hub, not the attacker
     # issue 21: version 3 latched zero torque and the hub coasted; now the plant's SS2 stops it and holds it
-    record = json.loads((result.mcap.parent / "plant.json").read_text())["stop_records"][0]
+    record = summary["stops"][0]
+    assert record == json.loads((result.mcap.parent / "plant.json").read_text())["stop_records"][0]
     assert (record["cause"], record["function"]) == ("conflict", "SS2")
     assert record["settled_s"] is not None and record["drift_rad"] < 0.003
 
