@@ -1,64 +1,46 @@
 """Issue 12's attacks over a real bus: a second process-like sender on the UDS broker of a ``hil run``
 (and on vcan0 in the VM). On main the torque spoof ran the beam away and the run PASSED; two forged
-heartbeats with node_state = 57 made ``hil run`` exit 2 with no summary."""
+heartbeats with node_state = 57 made ``hil run`` exit 2 with no summary. The rig is the pytest plugin's
+``flexlink_rig`` fixture; the attacker runs alongside the run on the rig's bus."""
 
 import json
-import threading
-import time
 
 import can
 import pytest
 
 from flexsim.stop_functions import StopSettings
 from hil.can.protocol import Decoder, Encoder, frame_id
-from hil.can.transport import open_bus
 from hil.logs.mcap_log import read_run
 from hil.logs.report import build_report
-from hil.rig.run import run_hil
-from hil.rig.scenario import scenario_from_dict, with_overrides
 
 
-class _Attacker(threading.Thread):
-    """Joins the bus once it exists; sends two out-of-range heartbeats, then answers every genuine torque
-    frame with a forged one for the same sample (its counter, full torque, RUN): a second sender."""
+ATTACKED = {"name": "attacked", "controller": "fixed", "duration_s": 3.0, "pass": {"require_converged": False}}
 
-    def __init__(self, channel, wait_for=None):
-        super().__init__(daemon=True)
-        self.channel, self.wait_for, self.sent, self.stop = channel, wait_for, 0, threading.Event()
 
-    def run(self):
-        deadline = time.monotonic() + 60
-        while self.wait_for is not None and not self.wait_for.exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
+class Attacker:
+    """Sends two out-of-range heartbeats, then answers every genuine torque frame with a forged one for
+    the same sample (its counter, full torque, RUN): a second sender, on the rig's bus while the run goes on."""
+
+    def __init__(self):
+        self.sent = 0
+
+    def __call__(self, bus, stop):
         rogue, torque_id = Encoder(0), frame_id("TorqueCommand")
-        with open_bus(self.channel, can_filters=[{"can_id": torque_id, "can_mask": 0x7FF, "extended": False}]) as bus:
-            for counter in (9, 10):
-                bus.send(rogue.encode("HeartbeatController", {"node_state": 57, "protocol_version": 4}, counter=counter))
-            decoder = Decoder(0, ("TorqueCommand",))
-            while not self.stop.is_set():
-                try:
-                    frame = bus.recv(0.05)
-                except can.CanError:  # the run ended and its broker went away
-                    return
-                if frame is None or (genuine := decoder.decode(frame)) is None:
-                    continue
-                bus.send(rogue.encode("TorqueCommand", {"torque_q15": 32767, "controller_state": 2,
-                                                        "sample_counter": genuine.signals["sample_counter"]},
-                                      counter=genuine.signals["counter"]))
-                self.sent += 1
-
-
-def _attacked_run(channel, out, wait_for=None):
-    scenario = scenario_from_dict(with_overrides({"name": "attacked", "controller": "fixed", "duration_s": 3.0,
-                                                  "pass": {"require_converged": False}}))
-    attacker = _Attacker(channel, wait_for)
-    attacker.start()
-    try:
-        result = run_hil(scenario, channel, out)
-    finally:
-        attacker.stop.set()
-        attacker.join(5)
-    return result, attacker
+        bus.set_filters([{"can_id": torque_id, "can_mask": 0x7FF, "extended": False}])
+        for counter in (9, 10):
+            bus.send(rogue.encode("HeartbeatController", {"node_state": 57, "protocol_version": 4}, counter=counter))
+        decoder = Decoder(0, ("TorqueCommand",))
+        while not stop.is_set():
+            try:
+                frame = bus.recv(0.05)
+            except can.CanError:  # the run ended and its broker went away
+                return
+            if frame is None or (genuine := decoder.decode(frame)) is None:
+                continue
+            bus.send(rogue.encode("TorqueCommand", {"torque_q15": 32767, "controller_state": 2,
+                                                    "sample_counter": genuine.signals["sample_counter"]},
+                                  counter=genuine.signals["counter"]))
+            self.sent += 1
 
 
 def _assert_detected(result, attacker):
@@ -80,17 +62,17 @@ def _assert_detected(result, attacker):
     assert record["settled_s"] is not None and record["drift_rad"] < 0.003
 
 
-def test_a_torque_spoofer_and_bad_heartbeats_on_the_uds_broker_fail_the_run(tmp_path):
-    # the attacker waits for the run's MCAP: the tap is listening by then (the broker's socket comes earlier)
-    result, attacker = _attacked_run(f"uds:{tmp_path / 'bus.sock'}", tmp_path / "run", wait_for=tmp_path / "run" / "run.mcap")
-    _assert_detected(result, attacker)
+@pytest.mark.flexlink(**ATTACKED)
+def test_a_torque_spoofer_and_bad_heartbeats_on_the_uds_broker_fail_the_run(flexlink_rig):
+    attacker = Attacker()
+    _assert_detected(flexlink_rig.run(alongside=attacker), attacker)
 
 
 @pytest.mark.vcan
-def test_a_torque_spoofer_on_vcan0_fails_the_run(tmp_path):
-    # vcan0 exists before the run: the attacker waits for the run's MCAP (the tap is listening by then)
-    result, attacker = _attacked_run("vcan0", tmp_path / "run", wait_for=tmp_path / "run" / "run.mcap")
-    _assert_detected(result, attacker)
+@pytest.mark.flexlink(channel="vcan0", **ATTACKED)
+def test_a_torque_spoofer_on_vcan0_fails_the_run(flexlink_rig):
+    attacker = Attacker()
+    _assert_detected(flexlink_rig.run(alongside=attacker), attacker)
 
 
 @pytest.mark.slow
