@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 
 from hil.studies.friction_study import SCALES, FrictionRun, friction_run
 
@@ -38,7 +37,10 @@ def main() -> None:
     args = parser.parse_args()
     rows = [friction_run(length, scale, args.duration_s) for length in args.lengths for scale in SCALES]
     if args.json:
-        print(json.dumps([dataclasses.asdict(r) | {"limit_cycle": r.limit_cycle} for r in rows]))
+        from _results import publish
+
+        publish("bench_friction_comp", {"duration_s": args.duration_s,
+                                        "rows": [dataclasses.asdict(r) | {"limit_cycle": r.limit_cycle} for r in rows]})
     else:
         print(markdown(rows))
 
