@@ -30,6 +30,9 @@ def test_ids_are_node_shifted_by_five_bits() -> None:
     (cansimple.set_axis_state(NODE, 8), "Set_Axis_State", {"Axis_Requested_State": 8}),
     (cansimple.set_controller_mode(NODE), "Set_Controller_Mode", {"Control_Mode": 1, "Input_Mode": 1}),
     (cansimple.set_input_torque(NODE, -0.75), "Set_Input_Torque", {"Input_Torque": -0.75}),
+    (cansimple.set_controller_mode(NODE, cansimple.CONTROL_MODE_VELOCITY), "Set_Controller_Mode",
+     {"Control_Mode": 2, "Input_Mode": 1}),
+    (cansimple.set_input_vel(NODE, -0.5, 0.25), "Set_Input_Vel", {"Input_Vel": -0.5, "Input_Torque_FF": 0.25}),
     (cansimple.clear_errors(NODE), "Clear_Errors", {"Identify": 0}),
 ])
 def test_every_frame_decodes_with_odrives_dbc(frame, name, values) -> None:

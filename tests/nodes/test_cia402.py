@@ -208,11 +208,17 @@ def test_missing_rpdos_trip_the_drive_watchdog_in_plant_time() -> None:
 
 def test_silent_gauge_node_faults_the_controller_and_shuts_the_drive_down() -> None:
     parts = _parts()
-    plant, controller, _ = _wired(parts, lockstep=False)
+    plant, controller, link = _wired(parts, lockstep=False)
     bus = _Bus(plant, controller, drop=lambda frame, now_s, to: plant.plant.periods > 30 and frame.arbitration_id == GAUGE_ID)
     bus.enable()
     bus.until(lambda: controller.state == ControllerState.FAULT, 2.0)
     assert controller.state == ControllerState.FAULT and controller.stats.sensor_timeouts == 1
+    # the emulated drive has no 0x605A: the master brakes on its velocity actual (no gauge frame needed), then shuts down
+    assert link.quick_stop_option is None and not link.stopped
+    brake = _rpdos(bus.to_plant)[-1]
+    assert brake[0] == states.CW_ENABLE_OPERATION
+    bus.until(lambda: link.stopped, 3.0)
+    assert link.stop_detail.startswith("brake: ")
     assert _rpdos(bus.to_plant)[-1] == (states.CW_SHUTDOWN, 0)
     assert plant.state == states.READY_TO_SWITCH_ON and plant.command_nm == 0.0
 

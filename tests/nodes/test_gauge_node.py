@@ -40,10 +40,11 @@ def _odrive(gauge_count: int = 2) -> ODriveLink:
 
 def test_a_drive_sample_and_its_gauge_frame_make_one_fresh_sample_of_the_controllers_gauges() -> None:
     link = _odrive(gauge_count=1)
-    gauge = Encoder(0).encode("GaugeFrame", {"sync_counter": 0, "strain_adc_0": -5, "strain_adc_1": 9})
-    assert link.owns(gauge) and link.on_frame(gauge, 0.0) == NOTHING
     estimates = cansimple.encoder_estimates(3, 0.5, 0.0)
-    event = link.on_frame(estimates, 0.0)
+    assert link.on_frame(estimates, 0.0) == NOTHING
+    gauge = Encoder(0).encode("GaugeFrame", {"sync_counter": 0, "strain_adc_0": -5, "strain_adc_1": 9})
+    assert link.owns(gauge)
+    event = link.on_frame(gauge, 0.0)
     assert event.sample == Sample(2048, (-5,), 0) and event.fresh and not event.untrusted
 
 

@@ -17,6 +17,7 @@ link's ``messages`` (flexlink messages of the sample path); SecOcAuth frames of 
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -26,6 +27,45 @@ from hil.can.protocol import DecodedFrame, Decoder
 from hil.can.secoc import SecOcReceiver
 
 PROFILES = ("flexlink", "odrive", "cia402")
+
+
+GEAR_RATIO_RANGE = (0.01, 1000.0)
+"""Allowed gear ratios [motor revolutions per hub revolution]."""
+
+
+@dataclass(frozen=True)
+class Gear:
+    """The gear between the drive's motor and the hub.
+
+    ratio: the real arm's motor revolutions per hub revolution N. model_ratio: the gear of the controller's
+    model N_m (its beam's ``gear_ratio``): the controller commands the drive torque u of that model, whose
+    hub receives N_m * u. On the real arm the drive's (motor) angles and torques convert as: hub angle =
+    motor angle / N, drive torque = N_m * u / N (so the hub gets the torque the model meant), a drive's own
+    torque limit D [N*m, motor side] is N * D at the hub.
+    """
+
+    ratio: float = 1.0
+    model_ratio: float = 1.0
+
+    def __post_init__(self) -> None:
+        low, high = GEAR_RATIO_RANGE
+        for name in ("ratio", "model_ratio"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and low <= value <= high):
+                raise ValueError(f"gear_ratio = {value!r} is out of range; allowed {low:g} <= gear_ratio <= {high:g} "
+                                 "(motor revolutions per hub revolution)")
+
+    def hub_of_motor(self, motor: float) -> float:
+        """A hub angle or rate [rad, rev, rad/s, ...] of the motor's, in the same unit."""
+        return motor / self.ratio
+
+    def drive_torque_nm(self, command_nm: float) -> float:
+        """The drive (motor) torque [N*m] for the controller's command ``command_nm`` [N*m]."""
+        return command_nm * self.model_ratio / self.ratio
+
+    def hub_torque_nm(self, drive_nm: float) -> float:
+        """The hub torque [N*m] of a drive (motor) torque ``drive_nm`` [N*m]."""
+        return drive_nm * self.ratio
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,7 +167,28 @@ class DriveLink(ABC):
 
     @abstractmethod
     def disable_frames(self, now_s: float) -> list[can.Message]:
-        """Zero torque and the drive's idle state."""
+        """Zero torque and the drive's idle state, or the first frames of a controlled stop that ends there
+        (``stopped`` turns True; the rest of the stop goes out through ``torque_frames`` and ``poll``)."""
+
+    @property
+    def stopped(self) -> bool:
+        """True unless a controlled stop that ``disable_frames`` began still runs (default: no such stop)."""
+        return True
+
+    @property
+    def stop_detail(self) -> str | None:
+        """How the last controlled stop ended, one line (None: none ended)."""
+        return None
+
+    def release_frames(self, now_s: float) -> list[can.Message]:
+        """The first frames that leave the drive ready for the next master before this one goes silent
+        (``released`` turns True once the exchange is done; default: nothing to do)."""
+        return []
+
+    @property
+    def released(self) -> bool:
+        """True once the exchange ``release_frames`` began is done (default True)."""
+        return True
 
     @abstractmethod
     def torque_frames(self, torque_nm: float, now_s: float) -> list[can.Message]:

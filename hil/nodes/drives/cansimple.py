@@ -10,7 +10,8 @@ here against that DBC, as shipped in the ``odrive-can`` package):
 | 0x01 | Heartbeat | ODrive -> | Axis_Error u32 @0, Axis_State u8 @32, Procedure_Result u8 @40, Trajectory_Done bit @48 |
 | 0x07 | Set_Axis_State | -> ODrive | Axis_Requested_State u32 @0 (1 IDLE, 8 CLOSED_LOOP_CONTROL) |
 | 0x09 | Get_Encoder_Estimates | ODrive -> (cyclic) | Pos_Estimate float32 @0 [rev], Vel_Estimate float32 @32 [rev/s] |
-| 0x0B | Set_Controller_Mode | -> ODrive | Control_Mode u32 @0 (1 TORQUE_CONTROL), Input_Mode u32 @32 (1 PASSTHROUGH) |
+| 0x0B | Set_Controller_Mode | -> ODrive | Control_Mode u32 @0 (1 TORQUE_CONTROL, 2 VELOCITY_CONTROL), Input_Mode u32 @32 (1 PASSTHROUGH) |
+| 0x0D | Set_Input_Vel | -> ODrive | Input_Vel float32 @0 [rev/s], Input_Torque_FF float32 @32 [N*m] |
 | 0x0E | Set_Input_Torque | -> ODrive | Input_Torque float32 @0 [N*m] |
 | 0x18 | Clear_Errors | -> ODrive | Identify u8 @0 (1 byte) |
 """
@@ -27,12 +28,14 @@ CMD_HEARTBEAT = 0x01
 CMD_SET_AXIS_STATE = 0x07
 CMD_GET_ENCODER_ESTIMATES = 0x09
 CMD_SET_CONTROLLER_MODE = 0x0B
+CMD_SET_INPUT_VEL = 0x0D
 CMD_SET_INPUT_TORQUE = 0x0E
 CMD_CLEAR_ERRORS = 0x18
 
 AXIS_STATE_IDLE = 1
 AXIS_STATE_CLOSED_LOOP = 8
 CONTROL_MODE_TORQUE = 1
+CONTROL_MODE_VELOCITY = 2
 INPUT_MODE_PASSTHROUGH = 1
 AXIS_ERROR_NONE = 0
 AXIS_ERROR_DRV_FAULT = 0x20
@@ -108,6 +111,11 @@ def set_input_torque(node_id: int, torque_nm: float, timestamp_s: float = 0.0) -
     return frame(node_id, CMD_SET_INPUT_TORQUE, struct.pack("<fxxxx", torque_nm), timestamp_s)
 
 
+def set_input_vel(node_id: int, vel_rev_s: float, torque_ff_nm: float = 0.0, timestamp_s: float = 0.0) -> can.Message:
+    """Set_Input_Vel: float32 velocity [rev/s] and float32 torque feed-forward [N*m]."""
+    return frame(node_id, CMD_SET_INPUT_VEL, struct.pack("<ff", vel_rev_s, torque_ff_nm), timestamp_s)
+
+
 def clear_errors(node_id: int, timestamp_s: float = 0.0) -> can.Message:
     """Clear_Errors (Identify 0)."""
     return frame(node_id, CMD_CLEAR_ERRORS, bytes(1), timestamp_s)
@@ -127,6 +135,7 @@ _LAYOUTS = {
     CMD_SET_AXIS_STATE: ("<I", 4),
     CMD_GET_ENCODER_ESTIMATES: ("<ff", 8),
     CMD_SET_CONTROLLER_MODE: ("<II", 8),
+    CMD_SET_INPUT_VEL: ("<ff", 8),
     CMD_SET_INPUT_TORQUE: ("<f", 4),
     CMD_CLEAR_ERRORS: ("<B", 1),
 }
