@@ -19,16 +19,19 @@ from hil.cli._args import (
 )
 from hil.cli._tuning import scenario_from_cli
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
-from hil.core.errors import EXIT_INTERRUPTED, ConfigError
+from hil.core.errors import EXIT_INTERRUPTED, EXIT_USAGE, ConfigError
 from hil.core.settings import prepare
+from hil.nodes.drives.base import GEAR_RATIO_RANGE
 from hil.nodes.timing import StopFlag
-from hil.rig.deploy import Limits, deploy_run
+from hil.rig.deploy import FIRST_MOTION, DeployDrive, Limits, deploy_run
 from hil.rig.preflight.checklist import CheckItem, format_checklist
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
 from hil.rig.preflight.odrive import listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
-from hil.rig.scenario import Scenario, add_scenario_arguments
+from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_dict
 
+TORQUE_LIMIT_RANGE_NM = (1e-4, 1e3)
+"""Allowed ``--torque-limit-nm`` [N*m at the hub]."""
 HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
         "'run' runs the controller against the drive, logged to MCAP")
 EXIT_FAILED = 1
@@ -42,9 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_scenario_arguments(check)
     add_beam_argument(check)
     add_settings_argument(check)
+    _add_arm_arguments(check)
     check.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
-                       help="odrive: the drive's configured torque limit [N*m] (CANSimple cannot read it back; "
-                       "cia402 reads 0x6072)")
+                       help="odrive: the drive's configured torque limit [N*m, motor side] (CANSimple cannot read it "
+                       "back; cia402 reads 0x6072)")
     check.add_argument("--drive-watchdog-s", type=float, metavar="S",
                        help="odrive: the drive's configured watchdog timeout [s] (cia402 reads 0x1016)")
     check.add_argument("--listen-s", type=float, default=1.0, help="how long to listen [s] (default 1, 0.3..30)")
@@ -57,12 +61,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_beam_argument(run_parser)
     add_settings_argument(run_parser)
     add_out_argument(run_parser, "run directory (default runs/<time>-deploy)")
+    _add_arm_arguments(run_parser)
+    run_parser.add_argument("--drive-torque-limit-nm", type=float, metavar="NM",
+                            help="odrive: the drive's configured torque limit [N*m, motor side]; a controller limit "
+                            "above it (at the hub) is refused (cia402 reads 0x6072 x 0x6076)")
+    run_parser.add_argument("--learning", choices=("on", "off"),
+                            help="learning during the run (default: the controller's configuration, printed)")
     run_parser.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
                             help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
     run_parser.add_argument("--hub-velocity-limit-rad-s", type=float, default=Limits.hub_velocity_rad_s,
                             help=f"stop beyond this |hub velocity| [rad/s] (default {Limits.hub_velocity_rad_s:g})")
     run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     run_parser.set_defaults(_action=_run)
+
+
+def _add_arm_arguments(parser: argparse.ArgumentParser) -> None:
+    low, high = GEAR_RATIO_RANGE
+    parser.add_argument("--torque-limit-nm", type=float, metavar="NM",
+                        help="the controller's torque limit at the hub [N*m] (default: the settings file's or the "
+                        "scenario's torque_limit_nm)")
+    parser.add_argument("--gear-ratio", type=float, metavar="N",
+                        help=f"motor revolutions per hub revolution ({low:g}..{high:g}; default: the settings file's "
+                        "gear_ratio, else 1): the drive's motor angles and torques are converted with it")
+
+
+def _deploy_scenario(args: argparse.Namespace, first_motion: bool = False) -> tuple[Scenario, float]:
+    """The scenario with the controller's command limit set from ``--torque-limit-nm`` (at the hub, over the
+    settings file's / scenario's ``torque_limit_nm``), and the arm's gear ratio (``--gear-ratio`` over the
+    model's); with ``first_motion`` (``deploy run``) no reference (flag or scenario file) means ``FIRST_MOTION``."""
+    if first_motion and args.reference is None and args.scenario is None:
+        args.reference = FIRST_MOTION
+    with validating():
+        scenario = scenario_from_cli(args)
+        plant = prepare(scenario.settings).plant.config
+    model_ratio = plant.beam.gear_ratio
+    gear_ratio = model_ratio if args.gear_ratio is None else args.gear_ratio
+    low, high = GEAR_RATIO_RANGE
+    if not low <= gear_ratio <= high:
+        raise ConfigError(f"gear_ratio = {gear_ratio!r} is out of range; allowed {low:g} <= gear_ratio <= {high:g}")
+    hub_limit_nm = plant.torque_limit_nm if args.torque_limit_nm is None else args.torque_limit_nm
+    low, high = TORQUE_LIMIT_RANGE_NM
+    if not low <= hub_limit_nm <= high:
+        raise ConfigError(f"torque_limit_nm = {hub_limit_nm!r} is out of range; allowed {low:g} <= torque_limit_nm "
+                          f"<= {high:g} [N*m at the hub]")
+    data = dict(scenario.data)
+    data["plant"] = dict(data.get("plant", {})) | {"torque_limit_nm": hub_limit_nm / model_ratio}
+    with validating():
+        return scenario_from_dict(data), gear_ratio
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,15 +120,24 @@ def _run(args: argparse.Namespace) -> int:
     ran written), else 1 unless it ran its duration (or was stopped by SIGTERM) without a fault."""
     with validating():
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
-        scenario = scenario_from_cli(args)
+    scenario, gear_ratio = _deploy_scenario(args, first_motion=True)
     _check_drive(scenario, "run")
+    if scenario.drive.profile == "cia402" and args.drive_torque_limit_nm is not None:
+        raise ConfigError("drive_torque_limit_nm is not allowed with --drive cia402; allowed with --drive odrive only "
+                          "(the cia402 master reads the drive's own 0x6072 and 0x6076)")
+    with validating():
+        drive = DeployDrive(gear_ratio, args.drive_torque_limit_nm)
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
     stop = StopFlag()
+    learning = None if args.learning is None else args.learning == "on"
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
-        summary = deploy_run(scenario, bus, out, limits, stop)
+        summary = deploy_run(scenario, bus, out, limits, stop, drive=drive, learning=learning)
     print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
+    if str(summary["stopped_by"]).startswith("refused: "):
+        print(f"flexlink deploy: {summary['stopped_by']}", file=sys.stderr)
+        return EXIT_USAGE
     if stop.signum == signal.SIGINT:
         print("flexlink deploy: interrupted: drive stopped at zero torque, log of what ran written", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -94,8 +148,7 @@ def _check(args: argparse.Namespace) -> int:
     """Listen, print one line per check, exit 1 when any failed."""
     if not 0.3 <= args.listen_s <= 30.0:
         raise ConfigError(f"listen_s = {args.listen_s!r} is out of range; allowed 0.3 <= listen_s <= 30")
-    with validating():
-        scenario = scenario_from_cli(args)
+    scenario, gear_ratio = _deploy_scenario(args)
     _check_drive(scenario, "check")
     profile = scenario.drive.profile
     if profile == "cia402":
@@ -104,16 +157,18 @@ def _check(args: argparse.Namespace) -> int:
                 raise ConfigError(f"{option} is not allowed with --drive cia402; allowed with --drive odrive only "
                                   "(the cia402 check reads the drive's own 0x6072 and 0x1016)")
     with validating():
-        config = prepare(scenario.settings).config
+        parts = prepare(scenario.settings)
+    config = parts.config
+    hub_limit_nm = config.torque_limit_nm * parts.plant.config.beam.gear_ratio
     node_id = scenario.drive.node_id
     with ExitStack() as stack:
         bus, spec = open_bus_from_args(args, stack)
         if profile == "odrive":
             items = odrive_checklist(listen_odrive(bus, node_id, scenario.node_id, args.listen_s), config.period_s,
-                                     config.torque_limit_nm, args.drive_torque_limit_nm, args.drive_watchdog_s)
+                                     hub_limit_nm, args.drive_torque_limit_nm, args.drive_watchdog_s, gear_ratio)
         else:
             items = cia402_checklist(listen_cia402(bus, node_id, scenario.node_id, config.period_s, args.listen_s),
-                                     node_id, config.torque_limit_nm, config.encoder_counts_per_rev)
+                                     node_id, hub_limit_nm, config.encoder_counts_per_rev, gear_ratio=gear_ratio)
     _print_checklist(items, f"pre-flight, {profile} node {node_id} on {spec.describe()}:", args.json)
     return 0 if all(i.passed for i in items) else EXIT_FAILED
 

@@ -28,6 +28,8 @@ LISTEN_S = 1.0
 _channels = itertools.count()
 PARTS = prepare(scenario_from_dict({"name": "pf402", "drive": {"profile": "cia402", "node_id": NODE}}).settings)
 CONFIG = PARTS.config
+LIMIT_NM = 1.0
+"""The controller's torque limit at the hub the check is given: the emulated drive's own (1000 ‰ of 1 N*m)."""
 
 
 class _NoGauge(EmulatedCiA402Plant):
@@ -42,9 +44,10 @@ class _GaugeOffByOne(EmulatedCiA402Plant):
         return super()._on_sync(cia301.next_sync_counter(counter), now_s)
 
 
-def _run_check(setup=lambda node: None, node_class=EmulatedCiA402Plant, drive=True, before=()):
+def _run_check(setup=lambda node: None, node_class=EmulatedCiA402Plant, drive=True, before=(), limit_nm=LIMIT_NM,
+               gear_ratio=1.0):
     """The check against a drive prepared by ``setup(node)``; (items, the drive, every frame on the bus).
-    ``before``: frames another node sends as the check starts."""
+    ``before``: frames another node sends as the check starts; ``limit_nm``, ``gear_ratio``: the controller's."""
     channel = f"pf402-{next(_channels)}"
     parts = prepare(scenario_from_dict({"name": "pf402", "drive": {"profile": "cia402", "node_id": NODE}}).settings)
     node = node_class(parts.plant, parts.reference, 0, NODE, watchdog_timeout_s=1.0, sync_timeout_s=1.0,
@@ -70,7 +73,7 @@ def _run_check(setup=lambda node: None, node_class=EmulatedCiA402Plant, drive=Tr
         bus.shutdown()
     frames = list(iter(lambda: watcher.recv(0), None))
     watcher.shutdown()
-    items = cia402_checklist(heard, NODE, CONFIG.torque_limit_nm, CONFIG.encoder_counts_per_rev)
+    items = cia402_checklist(heard, NODE, limit_nm, CONFIG.encoder_counts_per_rev, gear_ratio=gear_ratio)
     return items, node, frames
 
 
@@ -119,11 +122,9 @@ CASES = {
                                     "encoder resolution 0x608F", "gauge node present"}),
     "wrong device type": ({"setup": _put(0x1000, 0, "<I", 0x0002_0191)}, {"device type 0x1000 = 402"}),
     "mode 10 unsupported": ({"setup": _put(0x6502, 0, "<I", 0x0000_0100)}, {"cyclic synchronous torque (0x6502 bit 9)"}),
-    "max torque above the controller's": ({"setup": _put(0x6072, 0, "<H", 2500)}, {"max torque 0x6072"}),
+    "max torque below the controller's": ({"setup": _put(0x6072, 0, "<H", 999)}, {"max torque 0x6072"}),
     # no producer: only the boot-up is heard, so the NMT state line fails with it
     "no heartbeat producer": ({"setup": _put(0x1017, 0, "<H", 0)}, {"heartbeat producer 0x1017", "NMT state"}),
-    "no consumer heartbeat": ({"setup": _put(0x1016, 1, "<I", 0)}, {"consumer heartbeat 0x1016"}),
-    "consumer heartbeat for another node": ({"setup": _put(0x1016, 1, "<I", 0x0005_012C)}, {"consumer heartbeat 0x1016"}),
     "consumer heartbeat too long": ({"setup": _put(0x1016, 1, "<I", 0x007F_07D0)}, {"consumer heartbeat 0x1016"}),
     "wrong encoder resolution": ({"setup": _put(0x608F, 1, "<I", 4096)}, {"encoder resolution 0x608F"}),
     "TPDO1 not synchronous": ({"setup": _put(0x1800, 2, "<B", 255)}, {"TPDO1 feedback mapping"}),
@@ -139,6 +140,19 @@ def test_each_missing_item_fails_its_own_line(case) -> None:
     kwargs, expected = CASES[case]
     items, _, _ = _run_check(**kwargs)
     assert _failed(items) == expected, [i for i in items if not i.passed]
+
+
+@pytest.mark.parametrize("entry", [0, 0x0005_012C], ids=["disarmed", "another node's"])
+def test_no_entry_for_the_master_passes_as_the_master_arms_it_itself(entry) -> None:
+    items, _, _ = _run_check(setup=_put(0x1016, 1, "<I", entry))
+    assert _failed(items) == set()
+    assert "no entry (deploy run arms 0x1016:1 with 300 ms" in {i.name: i for i in items}["consumer heartbeat 0x1016"].detail
+
+
+def test_the_drive_limit_is_judged_at_the_hub_with_the_gear_ratio() -> None:
+    """0x6072 1000 ‰ x 0x6076 1 N*m = 1 N*m at the motor, x 4 = 4 N*m at the hub: a 3.9 N*m controller passes."""
+    assert _failed(_run_check(limit_nm=3.9, gear_ratio=4.0)[0]) == set()
+    assert _failed(_run_check(limit_nm=4.1, gear_ratio=4.0)[0]) == {"max torque 0x6072"}
 
 
 def test_an_operation_enabled_drive_fails_the_statusword_line() -> None:
@@ -166,7 +180,7 @@ def test_cli_passes_against_the_emulated_drive_and_prints_every_line(capsys) -> 
     server.start()
     try:
         code = main(["deploy", "check", "--drive", "cia402", "--node-id", str(NODE), "--interface", "virtual",
-                     "--channel", "pf402-cli", "--listen-s", "1"])
+                     "--channel", "pf402-cli", "--listen-s", "1", "--torque-limit-nm", "1"])
     finally:
         stop.set()
         server.join(5.0)

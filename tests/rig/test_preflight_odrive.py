@@ -58,35 +58,39 @@ def healthy():
 
 
 def test_a_healthy_drive_passes_every_line(healthy) -> None:
-    items = odrive_checklist(healthy, PERIOD_S, 2.0, 1.5, 0.05)
+    items = odrive_checklist(healthy, PERIOD_S, 1.5, 2.0, 0.05)
     assert all(i.passed for i in items), [i for i in items if not i.passed]
     assert [i.name for i in items] == [row.name for row in ROWS] and len(items) == 10
 
 
 def test_stated_limits_fail_when_missing_or_out_of_range(healthy) -> None:
     assert not _by_name(odrive_checklist(healthy, PERIOD_S, 2.0, None, 0.05))["torque limit"].passed
-    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 2.0, 2.5, 0.05))["torque limit"].passed
-    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 2.0, 1.5, None))["watchdog"].passed
-    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 2.0, 1.5, 0.01))["watchdog"].passed  # < 2 periods
+    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 2.0, 1.5, 0.05))["torque limit"].passed  # the drive gives less
+    # the stated limit is the motor's: x gear ratio 4 at the hub
+    assert _by_name(odrive_checklist(healthy, PERIOD_S, 2.0, 0.5, 0.05, gear_ratio=4.0))["torque limit"].passed
+    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 2.1, 0.5, 0.05, gear_ratio=4.0))["torque limit"].passed
+    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 1.5, 2.0, None))["watchdog"].passed
+    assert not _by_name(odrive_checklist(healthy, PERIOD_S, 1.5, 2.0, 0.01))["watchdog"].passed  # < 2 periods
 
 
 def test_feedback_at_another_period_fails(healthy) -> None:
-    assert not _by_name(odrive_checklist(healthy, 0.004, 2.0, 1.5, 0.05))["feedback at the period"].passed
+    assert not _by_name(odrive_checklist(healthy, 0.004, 1.5, 2.0, 0.05))["feedback at the period"].passed
 
 
 def test_missing_gauge_node_fails() -> None:
-    items = _by_name(odrive_checklist(_heard("pf-nogauge", _NoGauge), PERIOD_S, 2.0, 1.5, 0.05))
+    items = _by_name(odrive_checklist(_heard("pf-nogauge", _NoGauge), PERIOD_S, 1.5, 2.0, 0.05))
     assert not items["gauge node present"].passed and items["drive found"].passed
 
 
 def test_an_enabled_axis_fails_the_idle_line() -> None:
-    items = _by_name(odrive_checklist(_heard("pf-enabled", closed_loop=True), PERIOD_S, 2.0, 1.5, 0.05))
+    items = _by_name(odrive_checklist(_heard("pf-enabled", closed_loop=True), PERIOD_S, 1.5, 2.0, 0.05))
     assert not items["axis idle (torque off)"].passed and items["no axis error"].passed
 
 
 def test_cli_exits_1_when_no_drive_answers(capsys) -> None:
     code = main(["deploy", "check", "--drive", "odrive", "--node-id", "3", "--interface", "virtual",
-                 "--channel", "pf-empty", "--listen-s", "0.3", "--drive-torque-limit-nm", "1", "--drive-watchdog-s", "0.1"])
+                 "--channel", "pf-empty", "--listen-s", "0.3", "--drive-torque-limit-nm", "1", "--drive-watchdog-s", "0.1",
+                 "--torque-limit-nm", "1"])
     out = capsys.readouterr().out
     assert code == 1 and "[FAIL] drive found" in out and "[PASS] torque limit" in out
 
@@ -94,7 +98,7 @@ def test_cli_exits_1_when_no_drive_answers(capsys) -> None:
 def test_another_controller_on_the_arm_fails_the_ids_line(healthy) -> None:
     from dataclasses import replace
 
-    assert not _by_name(odrive_checklist(replace(healthy, foreign_flexlink=3), PERIOD_S, 2.0, 1.5, 0.05))[
+    assert not _by_name(odrive_checklist(replace(healthy, foreign_flexlink=3), PERIOD_S, 1.5, 2.0, 0.05))[
         "flexlink ids free"].passed
 
 

@@ -137,6 +137,9 @@ class DriveLink(ABC):
     secured: tuple[str, ...] = ()
     """The secured messages whose SecOcAuth frames go to ``on_auth``."""
     stats: LinkStats
+    refusal: str | None = None
+    """A configuration found on the bus that the master refuses to run with, one line (e.g. a drive limit
+    below the controller's); None: none."""
 
     @abstractmethod
     def attach(self, context: NodeContext) -> None:

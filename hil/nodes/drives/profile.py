@@ -18,7 +18,7 @@ from hil.can.secoc import Key
 from hil.core.plant import Plant
 from hil.core.reference import Reference
 from hil.nodes.drives import cansimple, cia301
-from hil.nodes.drives.base import PROFILES, DriveLink
+from hil.nodes.drives.base import PROFILES, DriveLink, Gear
 from hil.nodes.drives.cia402 import HEARTBEAT_TIMEOUT_S, LOCKSTEP_SYNC_TIMEOUT_S, CiA402Link
 from hil.nodes.drives.emulated_cia402 import EmulatedCiA402Plant
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant
@@ -70,16 +70,17 @@ def drive_settings(table: dict[str, Any]) -> DriveSettings:
 
 
 def controller_link(settings: DriveSettings, counts_per_rev: int, period_s: float, torque_limit_nm: float,
-                    lockstep: bool = False) -> DriveLink:
+                    lockstep: bool = False, *, gear: Gear = Gear(), keep_drive_limits: bool = False) -> DriveLink:
     """The controller's link to the drive of the profile (``FlexlinkLink``: the plant's own frames); ``period_s`` [s],
-    ``torque_limit_nm`` [N*m] and ``lockstep`` (SYNC pacing, a heartbeat timeout on the lock-step
-    scale) are used by cia402 only."""
+    ``torque_limit_nm`` [N*m], ``lockstep`` (SYNC pacing, a heartbeat timeout on the lock-step
+    scale) and ``keep_drive_limits`` (read the drive's 0x6072, never write it: a real drive) are used by cia402
+    only; ``gear`` converts the drive's motor-side angles and torques (odrive, cia402)."""
     if settings.profile == "odrive":
-        return ODriveLink(settings.node_id, counts_per_rev)
+        return ODriveLink(settings.node_id, counts_per_rev, gear)
     if settings.profile == "cia402":
         heartbeat_timeout_s = LOCKSTEP_HEARTBEAT_TIMEOUT_S if lockstep else HEARTBEAT_TIMEOUT_S
         return CiA402Link(settings.node_id, counts_per_rev, period_s, torque_limit_nm, lockstep=lockstep,
-                          heartbeat_timeout_s=heartbeat_timeout_s)
+                          heartbeat_timeout_s=heartbeat_timeout_s, gear=gear, keep_drive_limits=keep_drive_limits)
     return FlexlinkLink()
 
 

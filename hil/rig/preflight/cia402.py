@@ -15,12 +15,14 @@ reads exactly those, in row order, and a line whose object is not read back fail
    from there; boot-up only means no heartbeat producer, STOPPED answers no SDO);
 5. *statusword 0x6041*: neither FAULT nor OPERATION ENABLED (a deploy run enables it itself);
 6. *cyclic synchronous torque (0x6502 bit 9)*: supported drive modes include mode 10;
-7. *max torque 0x6072*: 0x6072 [‰] of the motor rated torque 0x6076 [mN*m] is at most the
-   controller's torque limit [N*m] (a deploy run writes the controller's limit itself);
+7. *max torque 0x6072*: 0x6072 [‰] of the motor rated torque 0x6076 [mN*m], times the gear ratio
+   (at the hub), is at least the controller's torque limit at the hub [N*m] (a deploy run never
+   raises the drive's limit; it refuses a controller limit above it);
 8. *heartbeat producer 0x1017*: 0 < 0x1017 <= 200 ms (the master's drive-fault latency);
-9. *consumer heartbeat 0x1016*: an entry for the master's node id
+9. *consumer heartbeat 0x1016*: readable, and every entry for the master's node id
    (``hil.can.id_plan.DEFAULT_MASTER_NODE_ID``) with a time in [2, 5] master heartbeat periods
-   (``MASTER_HEARTBEAT_PERIOD_S``): the drive's fault reaction when the master's heartbeat stops;
+   (``MASTER_HEARTBEAT_PERIOD_S``); none is fine: a deploy run arms 0x1016:1 for the master itself
+   (``hil.nodes.drives.cia402.CONSUMER_HEARTBEAT_MS``) and disarms it before it goes silent;
 10. *TPDO1 feedback mapping*: 0x1800:1 COB-ID 0x180 + n (valid), 0x1800:2 transmission type and
     0x1A00 mapping as the master configures them (``TPDO1_TRANSMISSION_TYPE``, ``TPDO1_MAPPING``):
     the check does not start the drive's PDOs, so the TPDO rate at the period cannot be measured;
@@ -44,6 +46,7 @@ from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
 from hil.nodes.drives.cia402 import (
+    CONSUMER_HEARTBEAT_MS,
     MASTER_HEARTBEAT_PERIOD_S,
     SDO_TIMEOUT_S,
     TPDO1_MAPPING,
@@ -123,7 +126,8 @@ class CiA402Heard(Heard):
 @dataclass(frozen=True)
 class Reading:
     """What one line is judged on: its objects and their values read back (in row order), everything
-    heard, and the controller's side: torque limit [N*m], counts/rev [increments/rev], the master's node id."""
+    heard, and the controller's side: torque limit at the hub [N*m], counts/rev [increments/rev], the master's
+    node id, the gear ratio (motor revolutions per hub revolution)."""
 
     objects: tuple[SdoObject, ...]
     values: tuple[int, ...]
@@ -132,6 +136,7 @@ class Reading:
     controller_torque_limit_nm: float
     counts_per_rev: int
     master_node_id: int
+    gear_ratio: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -201,10 +206,15 @@ def _max_torque_nm(r: Reading) -> float:
     return max_permille * rated_mnm / 1e6
 
 
+def _max_torque_ok(r: Reading) -> bool:
+    return r.values[1] > 0 and r.controller_torque_limit_nm <= r.gear_ratio * _max_torque_nm(r) * (1 + 1e-9)
+
+
 def _max_torque_detail(r: Reading) -> str:
     max_permille, rated_mnm = r.values
-    return (f"{max_permille} ‰ of {rated_mnm / 1e3:g} N*m rated ({r.objects[1].label}) = {_max_torque_nm(r):g} N*m; "
-            f"allowed <= the controller's {r.controller_torque_limit_nm:g} N*m")
+    return (f"{max_permille} ‰ of {rated_mnm / 1e3:g} N*m rated ({r.objects[1].label}) = {_max_torque_nm(r):g} N*m, "
+            f"x gear ratio {r.gear_ratio:g} = {r.gear_ratio * _max_torque_nm(r):g} N*m at the hub; allowed >= the "
+            f"controller's {r.controller_torque_limit_nm:g} N*m (the master never raises it)")
 
 
 def _consumer_times_ms(r: Reading) -> list[int]:
@@ -219,14 +229,18 @@ def _consumer_times_ms(r: Reading) -> list[int]:
 
 
 def _consumer_ok(r: Reading) -> bool:
-    return any(CONSUMER_MS_MIN <= t <= CONSUMER_MS_MAX for t in _consumer_times_ms(r))
+    return all(CONSUMER_MS_MIN <= t <= CONSUMER_MS_MAX for t in _consumer_times_ms(r) if t)
 
 
 def _consumer_detail(r: Reading) -> str:
-    found = ", ".join(f"{t} ms" for t in _consumer_times_ms(r)) or "no entry"
-    allowed = (f"allowed an entry for master node {r.master_node_id} with {CONSUMER_MS_MIN:.0f} <= time <= "
+    times_ms = [t for t in _consumer_times_ms(r) if t]
+    if not times_ms:
+        return (f"master node {r.master_node_id}: no entry (deploy run arms 0x1016:1 with {CONSUMER_HEARTBEAT_MS} ms "
+                "itself and disarms it at its end)")
+    allowed = (f"allowed entries for master node {r.master_node_id} with {CONSUMER_MS_MIN:.0f} <= time <= "
                f"{CONSUMER_MS_MAX:.0f} ms")
-    return f"master node {r.master_node_id}: {found}" + ("" if _consumer_ok(r) else f"; {allowed}")
+    return f"master node {r.master_node_id}: {', '.join(f'{t} ms' for t in times_ms)}" + (
+        "" if _consumer_ok(r) else f"; {allowed}")
 
 
 def _tpdo1_expected(r: Reading) -> tuple[int, ...]:
@@ -279,7 +293,7 @@ ROWS = (
         lambda r: f"0x{r.values[0]:08X}: mode {states.MODE_CYCLIC_SYNCHRONOUS_TORQUE} "
                   + ("supported" if _cst_supported(r) else "not supported")),
     Row("max torque {0}", _subs(0x6072, 0, "<H") + _subs(0x6076, 0, "<I"),
-        lambda r: r.values[1] > 0 and _max_torque_nm(r) <= r.controller_torque_limit_nm, _max_torque_detail),
+        _max_torque_ok, _max_torque_detail),
     Row("heartbeat producer {0}", _subs(0x1017, 0, "<H"), lambda r: 0 < r.values[0] <= HEARTBEAT_MAX_S * 1e3,
         lambda r: f"{r.values[0]} ms; allowed 0 < {r.objects[0].label} <= {HEARTBEAT_MAX_S * 1e3:.0f} ms"),
     Row("consumer heartbeat {0}", (SdoObject(0x1016, 0, "<B", entries="<I"),), _consumer_ok, _consumer_detail),
@@ -366,8 +380,11 @@ def listen_cia402(bus: can.BusABC, drive_node_id: int, arm_node_id: int, period_
 
 
 def cia402_checklist(heard: CiA402Heard, drive_node_id: int, controller_torque_limit_nm: float,
-                     counts_per_rev: int, master_node_id: int = DEFAULT_MASTER_NODE_ID) -> list[CheckItem]:
+                     counts_per_rev: int, master_node_id: int = DEFAULT_MASTER_NODE_ID,
+                     gear_ratio: float = 1.0) -> list[CheckItem]:
     """One line per row of ``ROWS`` from what was heard and read back (see the module docstring);
-    ``controller_torque_limit_nm`` [N*m] and ``counts_per_rev`` [increments/rev] are the controller's."""
-    reading = Reading((), (), heard, drive_node_id, controller_torque_limit_nm, counts_per_rev, master_node_id)
+    ``controller_torque_limit_nm`` [N*m, at the hub] and ``counts_per_rev`` [increments/rev] are the controller's,
+    ``gear_ratio`` the arm's (motor revolutions per hub revolution)."""
+    reading = Reading((), (), heard, drive_node_id, controller_torque_limit_nm, counts_per_rev, master_node_id,
+                      gear_ratio)
     return [row.item(reading) for row in ROWS]

@@ -10,7 +10,8 @@ judges; the listening records the frames of those commands and sends the request
 6. *gauge node present*: GaugeFrame of the arm with a valid E2E CRC/counter, and its ``sync_counter``
    advancing one per estimates frame (the pairing rule of ``hil.nodes.drives.gauge_node``);
 7. *torque limit*: the drive's torque limit, which CANSimple cannot read back, as stated with
-   ``--drive-torque-limit-nm``, must not exceed the controller's; not stated = fail;
+   ``--drive-torque-limit-nm`` [N*m, motor side], times the gear ratio (at the hub) must be at least the
+   controller's limit at the hub (a deploy run never asks for more than the drive gives); not stated = fail;
 8. *watchdog*: the drive's watchdog timeout as stated with ``--drive-watchdog-s`` must lie in
    (2 periods, 0.5 s]; not stated = fail;
 9. *flexlink ids free*: no frame on the ids the arm's controller sends (another controller on this arm).
@@ -64,6 +65,7 @@ class Reading:
     controller_torque_limit_nm: float
     drive_torque_limit_nm: float | None
     drive_watchdog_s: float | None
+    gear_ratio: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -109,7 +111,16 @@ def _ids(r: Reading) -> CheckItem:
 
 
 def _torque_limit_ok(r: Reading) -> bool:
-    return r.drive_torque_limit_nm is not None and 0 < r.drive_torque_limit_nm <= r.controller_torque_limit_nm
+    stated = r.drive_torque_limit_nm
+    return stated is not None and 0 < r.controller_torque_limit_nm <= stated * r.gear_ratio * (1 + 1e-9)
+
+
+def _torque_limit_detail(r: Reading) -> str:
+    if r.drive_torque_limit_nm is None:
+        return "not stated (--drive-torque-limit-nm; CANSimple cannot read it back)"
+    hub_nm = r.drive_torque_limit_nm * r.gear_ratio
+    return (f"drive {r.drive_torque_limit_nm:g} N*m x gear ratio {r.gear_ratio:g} = {hub_nm:g} N*m at the hub; "
+            f"allowed >= the controller's {r.controller_torque_limit_nm:g} N*m")
 
 
 def _watchdog_ok(r: Reading) -> bool:
@@ -134,9 +145,7 @@ ROWS = (
         lambda r: "fewer than 2 heartbeats" if len(r.times) < 2
         else f"median {_median_interval_s(r.times) * 1e3:.1f} ms"),
     Row(GAUGE_LINE, cansimple.CMD_GET_ENCODER_ESTIMATES, lambda r: _gauge(r).passed, lambda r: _gauge(r).detail),
-    Row("torque limit", None, _torque_limit_ok,
-        lambda r: "not stated (--drive-torque-limit-nm; CANSimple cannot read it back)"
-        if r.drive_torque_limit_nm is None else f"drive {r.drive_torque_limit_nm:g} N*m, controller {r.controller_torque_limit_nm:g} N*m"),
+    Row("torque limit", None, _torque_limit_ok, _torque_limit_detail),
     Row("watchdog", None, _watchdog_ok,
         lambda r: "not stated (--drive-watchdog-s)" if r.drive_watchdog_s is None
         else f"{r.drive_watchdog_s:g} s; allowed {2 * r.period_s:g} < watchdog <= {WATCHDOG_MAX_S:g} s"),
@@ -167,14 +176,15 @@ def listen_odrive(bus: can.BusABC, odrive_node_id: int, arm_node_id: int, listen
 
 
 def odrive_checklist(heard: ODriveHeard, period_s: float, controller_torque_limit_nm: float,
-                     drive_torque_limit_nm: float | None, drive_watchdog_s: float | None) -> list[CheckItem]:
+                     drive_torque_limit_nm: float | None, drive_watchdog_s: float | None,
+                     gear_ratio: float = 1.0) -> list[CheckItem]:
     """One line per row of ``ROWS`` from what was heard and what the user stated (see the module docstring):
-    ``period_s`` [s] and ``controller_torque_limit_nm`` [N*m] are the controller's, the drive's torque limit
-    [N*m] and watchdog timeout [s] as stated (None: not stated)."""
+    ``period_s`` [s] and ``controller_torque_limit_nm`` [N*m, at the hub] are the controller's, the drive's torque
+    limit [N*m, motor side] and watchdog timeout [s] as stated (None: not stated), ``gear_ratio`` the arm's."""
     items = []
     for row in ROWS:
         frames = heard.frames.get(row.cmd, []) if row.cmd is not None else []
         reading = Reading([t for t, _ in frames], frames[-1][1] if frames else None, heard, period_s,
-                          controller_torque_limit_nm, drive_torque_limit_nm, drive_watchdog_s)
+                          controller_torque_limit_nm, drive_torque_limit_nm, drive_watchdog_s, gear_ratio)
         items.append(CheckItem(row.name, row.check(reading), row.detail(reading)))
     return items
