@@ -220,6 +220,7 @@ class CiA402Link(GaugedDriveLink):
         self._still = 0
         self._stop_detail: str | None = None
         self._released = True
+        self._release_began = False
 
     # -- frames in ------------------------------------------------------------------------
     def owns_drive(self, frame: can.Message) -> bool:
@@ -312,7 +313,7 @@ class CiA402Link(GaugedDriveLink):
         """NMT pre-operational and the first SDO of the enable script (module docstring)."""
         self._enabled, self._running, self._reached_operation, self._sampling = True, False, False, False
         self._fault, self._state_steps, self._fault_resets, self.refusal = None, 0, 0, None
-        self._stop = None
+        self._stop, self._release_began = None, False
         self._last_heartbeat_s = now_s if self._last_heartbeat_s is None else self._last_heartbeat_s
         self._controlword = states.CW_SHUTDOWN
         self._script = self._configuration()
@@ -470,6 +471,7 @@ class CiA402Link(GaugedDriveLink):
     def release_frames(self, now_s: float) -> list[can.Message]:
         """SYNC off, the consumer heartbeat 0x1016:1 disarmed, then NMT pre-operational (module docstring)."""
         self._running = self._syncing = False
+        self._release_began = True
         if self.nmt_state is None:
             return []
         self._released = False
@@ -497,7 +499,7 @@ class CiA402Link(GaugedDriveLink):
     def torque_frames(self, torque_nm: float, now_s: float) -> list[can.Message]:
         """One RPDO1 (the current controlword; the torque only while enabled); ends the SYNC cycle."""
         self._cycle_done = True
-        if self._stop == "brake":
+        if self._stop == "brake" or self._release_began:  # the brake's RPDO1s go with TPDO2; released: none
             return []
         if not (self._enabled and self._running) or self.rated_torque_nm is None:
             return [self._rpdo1(0, now_s)]
