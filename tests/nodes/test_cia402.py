@@ -13,11 +13,12 @@ import pytest
 
 from firmware_model.interface import ControllerState
 from hil.can.contract import ModeCode
-from hil.can.protocol import Encoder, frame_id
+from hil.can.protocol import Encoder, codec, frame_id
 from hil.core.settings import prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
+from hil.nodes.drives.base import Gear
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID, canopen_master_ids, collisions, default_roles
 from hil.nodes.drives.cia402 import MASTER_HEARTBEAT_PERIOD_S, CiA402Link, drive_torque_nm
 from hil.nodes.drives.emulated_cia402 import (
@@ -36,6 +37,7 @@ KEY = Key(bytes(range(16)))
 
 DRIVE = 4
 GAUGE_ID = frame_id("GaugeFrame", 0)
+TPDO1_ID = cia301.TPDO1_BASE + DRIVE
 TICK_S = 0.001
 
 
@@ -46,12 +48,12 @@ def _parts(seed: int = 3, torque_limit_nm: float = 2.0):
     return prepare(scenario.settings)
 
 
-def _wired(parts, *, lockstep=True, fault_at_s=None, sync_timeout_s=0.05, steps=250):
-    plant = EmulatedCiA402Plant(parts.plant, parts.reference, 0, DRIVE, drive_fault_at_s=fault_at_s,
-                                sync_timeout_s=sync_timeout_s, key=KEY)
+def _wired(parts, *, lockstep=True, fault_at_s=None, sync_timeout_s=0.05, steps=250, plant_class=None, **link_options):
+    plant = (plant_class or EmulatedCiA402Plant)(parts.plant, parts.reference, 0, DRIVE, drive_fault_at_s=fault_at_s,
+                                                 sync_timeout_s=sync_timeout_s, key=KEY)
     plant.sample_limit = steps
     link = CiA402Link(DRIVE, parts.config.encoder_counts_per_rev, parts.config.period_s, parts.config.torque_limit_nm,
-                      lockstep=lockstep)
+                      lockstep=lockstep, **link_options)
     return plant, ControllerNode(parts.controller, 0, drive=link, key=KEY), link
 
 
@@ -278,3 +280,103 @@ def test_a_wrong_encoder_resolution_is_a_drive_fault_before_any_torque() -> None
     bus.enable()
     bus.until(lambda: controller.state != ControllerState.RUN, 0.1)
     assert "0x608F" in link.fault and controller.state == ControllerState.READY and not plant.sampling
+
+
+def _sdo_writes(frames, index, subindex=0):
+    return [bytes(f.data)[4:] for f in frames if f.arbitration_id == cia301.SDO_RX_BASE + DRIVE
+            and bytes(f.data)[0] in cia301.SDO_DOWNLOAD.values() and bytes(f.data)[1:4] == struct.pack("<HB", index, subindex)]
+
+
+def test_with_keep_drive_limits_0x6072_is_read_never_written_and_clamps() -> None:
+    """A real drive's own limit: 1000 ‰ of 1 N*m; a 0.5 N*m controller runs clamped to 500 ‰, 0x6072 untouched."""
+    plant, controller, link = _wired(_parts(torque_limit_nm=0.5), keep_drive_limits=True)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    bus.until(lambda: plant.plant.periods >= 20, 5.0)
+    assert link.fault is None and link.refusal is None and plant.state == states.OPERATION_ENABLED
+    assert link.drive_max_permille == 1000 and link.max_torque_permille == 500
+    assert _sdo_writes(bus.to_plant, 0x6072) == [] and plant._get(0x6072, 0, "<H") == 1000
+    assert all(abs(t) <= 500 for _, t in _rpdos(bus.to_plant))
+
+
+def test_with_keep_drive_limits_a_controller_limit_above_the_drives_is_refused_before_the_enable() -> None:
+    plant, controller, link = _wired(_parts(torque_limit_nm=2.0), keep_drive_limits=True)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    bus.until(lambda: link.fault is not None, 5.0)
+    assert link.refusal == link.fault and link.refusal.startswith(
+        "the controller's torque limit 2 N*m at the hub is above the drive's 1 N*m (max torque 0x6072 1000 ‰")
+    assert plant.state != states.OPERATION_ENABLED and _sdo_writes(bus.to_plant, 0x6072) == []
+
+
+def test_the_gear_converts_position_and_torque_closed_form() -> None:
+    """Gear 4 (model 1): the hub counts are the drive's position actual / 4 (rounded), the target torque the
+    controller's command / 4 in ‰ of the 1 N*m rated torque."""
+    plant, controller, link = _wired(_parts(), gear=Gear(4.0, 1.0))
+    bus = _Bus(plant, controller)
+    bus.enable()
+    bus.until(lambda: plant.plant.periods >= 60 and not plant.in_sample, 5.0)
+    positions = [struct.unpack_from("<i", bytes(f.data), 2)[0] for f in bus.to_controller if f.arbitration_id == TPDO1_ID]
+    assert controller.last_encoder_counts == round(positions[-1] / 4)
+    commands = [f for f in bus.to_plant if f.arbitration_id == frame_id("TorqueCommand", 0)]
+    q15 = [codec("TorqueCommand").decode(bytes(f.data))["torque_q15"] for f in commands]
+    expected = [round(q / 32768 * 2.0 / 4 * 1000) for q in q15]
+    sent = [t for cw, t in _rpdos(bus.to_plant) if cw == states.CW_ENABLE_OPERATION][:len(expected)]
+    assert sent == expected[:len(sent)] and any(sent)
+
+
+class _FaultStays(EmulatedCiA402Plant):
+    """A drive whose fault cause persists: the fault reset does not leave FAULT."""
+
+    def _set_state(self, state):
+        if self.state != states.FAULT:
+            super()._set_state(state)
+
+
+def test_a_fault_that_persists_through_the_resets_is_one_line_with_its_error_code() -> None:
+    plant, controller, link = _wired(_parts(), plant_class=_FaultStays)
+    plant._fault(EMCY_OVER_CURRENT, 0x03)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    bus.until(lambda: link.fault is not None, 5.0)
+    assert link.fault == ("drive FAULT persists after 2 fault resets (0x6040 bit 7): error code 0x603F 0x2310, EMCY "
+                          "0x2310: remove its cause (or power-cycle the drive)")
+    resets = [struct.unpack_from("<H", w)[0] for w in _sdo_writes(bus.to_plant, 0x6040)]
+    assert resets == [0x00, states.CW_FAULT_RESET] * 2
+
+
+def test_a_drive_fault_before_the_enable_is_reset_and_the_run_goes_on() -> None:
+    plant, controller, link = _wired(_parts())
+    plant._fault(EMCY_OVER_CURRENT, 0x03)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    bus.until(lambda: plant.plant.periods >= 10, 5.0)
+    assert link.fault is None and plant.state == states.OPERATION_ENABLED and controller.state == ControllerState.RUN
+
+
+def test_a_braking_quick_stop_option_makes_the_stop_the_drives_quick_stop() -> None:
+    """0x605A = 2 (the drive brakes on its quick stop ramp): controlword 0x02 until the stop ends, then 0x00."""
+    plant, controller, link = _wired(_parts(), lockstep=False)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    end_s = bus.until(lambda: plant.plant.periods >= 30, 5.0)
+    link.quick_stop_option = 2
+    disable = bus.host.encode("ModeCommand", {"command": int(ModeCode.DISABLE)})
+    bus.run([out for f in bus.secoc.secure("ModeCommand", disable) for out in controller.on_frame(f, end_s)], [], end_s)
+    assert _rpdos(bus.to_plant)[-1] == (0x02, 0) and plant.state == states.QUICK_STOP_ACTIVE and not link.stopped
+    bus.until(lambda: link.stopped, end_s + 3.0, end_s)
+    assert link.stop_detail.startswith("quick stop: ")
+    assert _rpdos(bus.to_plant)[-1] == (states.CW_DISABLE_VOLTAGE, 0) and plant.state == states.SWITCH_ON_DISABLED
+
+
+def test_release_disarms_the_consumer_heartbeat_then_sends_nmt_pre_operational() -> None:
+    plant, controller, link = _wired(_parts(), lockstep=False)
+    bus = _Bus(plant, controller)
+    bus.enable()
+    end_s = bus.until(lambda: plant.plant.periods >= 10, 5.0)
+    assert plant._get(0x1016, 1, "<I") == 127 << 16 | 300
+    bus.run(link.release_frames(end_s), [], end_s)
+    assert link.released and plant._get(0x1016, 1, "<I") == 0 and plant.nmt_state == cia301.STATE_PRE_OPERATIONAL
+    nmt = [i for i, f in enumerate(bus.to_plant) if f.arbitration_id == cia301.NMT_ID]
+    disarm = max(i for i, f in enumerate(bus.to_plant) if bytes(f.data)[1:4] == b"\x16\x10\x01")
+    assert nmt[-1] > disarm

@@ -57,3 +57,42 @@ def test_receive_filters_pass_the_gauge_frame_and_the_drives_ids() -> None:
     filters = _odrive().receive_filters()
     assert filters[0] == {"can_id": 0x6A0, "can_mask": 0x7FF, "extended": False}
     assert filters[1:] == ODriveLink(3, 4096).drive_filters()
+
+
+def _gauge(encoder: Encoder, counter: int) -> object:
+    return encoder.encode("GaugeFrame", {"sync_counter": counter % 256, "strain_adc_0": counter, "strain_adc_1": 0})
+
+
+@pytest.mark.parametrize("first_counter", [0, 137, 255], ids=["from 0", "from 137", "from 255"])
+def test_the_odrive_link_pairs_with_a_stream_that_began_before_it(first_counter) -> None:
+    """An ODrive that streams from power-up and its gauge node count from there: the link's first estimates frame
+    is trigger ``first_counter`` to the gauge node; every sample pairs, none is counted unpaired."""
+    link, encoder = _odrive(gauge_count=1), Encoder(0)
+    samples = []
+    for k in range(300):
+        assert link.on_frame(cansimple.encoder_estimates(3, k / 4096, 0.0), 0.0) == NOTHING
+        event = link.on_frame(_gauge(encoder, first_counter + k), 0.0)
+        samples.append(event.sample)
+    assert link.stats.unpaired_samples == 0
+    assert [s.encoder_counts for s in samples] == list(range(300))
+    assert [s.strain_adc[0] for s in samples] == [first_counter + k for k in range(300)]
+    assert [s.sample_counter % 256 for s in samples] == [(first_counter + k) % 256 for k in range(300)]
+
+
+def test_a_gauge_frame_waiting_before_the_first_estimates_frame_is_an_older_triggers() -> None:
+    link, encoder = _odrive(gauge_count=1), Encoder(0)
+    link.on_frame(_gauge(encoder, 40), 0.0)  # the gauge frame of the trigger before the link heard its estimates
+    link.on_frame(cansimple.encoder_estimates(3, 0.0, 0.0), 0.0)
+    assert link.on_frame(_gauge(encoder, 41), 0.0).sample.strain_adc == (41,)
+    assert link.stats.unpaired_samples == 0
+
+
+def test_after_alignment_a_lost_gauge_frame_is_counted_unpaired() -> None:
+    link, encoder = _odrive(gauge_count=1), Encoder(0)
+    for k in range(3):
+        link.on_frame(cansimple.encoder_estimates(3, 0.0, 0.0), 0.0)
+        link.on_frame(_gauge(encoder, 90 + k), 0.0)
+    link.on_frame(cansimple.encoder_estimates(3, 0.0, 0.0), 0.0)  # its gauge frame (93) lost
+    link.on_frame(cansimple.encoder_estimates(3, 0.0, 0.0), 0.0)
+    assert link.on_frame(_gauge(encoder, 94), 0.0).sample is not None
+    assert link.stats.unpaired_samples == 1

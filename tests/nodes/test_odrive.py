@@ -14,6 +14,7 @@ from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.drives import cansimple
+from hil.nodes.drives.base import Gear
 from hil.nodes.drives.emulated_odrive import EmulatedODrivePlant, float32
 from hil.nodes.drives.odrive import ODriveLink
 from hil.rig.scenario import scenario_from_dict, with_overrides
@@ -129,3 +130,64 @@ def test_silent_gauge_node_faults_the_controller_and_disables_the_drive() -> Non
             and d.cmd == cansimple.CMD_SET_AXIS_STATE and d.values[0] == cansimple.AXIS_STATE_IDLE]
     assert idle and idle[0].timestamp - 29 * parts.config.period_s <= parts.config.sensor_timeout_s + parts.config.period_s
     assert plant.axis_state == cansimple.AXIS_STATE_IDLE
+
+
+def test_the_gear_converts_motor_turns_rates_and_torque_closed_form() -> None:
+    """Gear 8, model gear 2: 3 motor rev -> 3/8 hub rev = 1536 of 4096 counts; 4 rev/s -> 4/8 * 2 pi rad/s at the
+    hub; the controller's 1 N*m (its model's drive torque, 2 N*m at its hub) -> 2/8 = 0.25 N*m at the motor."""
+    link = ODriveLink(ODRIVE_NODE, 4096, Gear(8.0, 2.0))
+    sample = link.on_drive_frame(cansimple.encoder_estimates(ODRIVE_NODE, 3.0, 4.0), 0.0)
+    assert sample.encoder_counts == 1536 and link.hub_rate_rad_s == pytest.approx(np.pi)
+    (torque,) = link.torque_frames(1.0, 0.0)
+    assert cansimple.decode(ODRIVE_NODE, torque).values[0] == 0.25
+    assert Gear(8.0, 2.0).hub_torque_nm(0.25) == 2.0
+
+
+@pytest.mark.parametrize("ratio", [0.0, -1.0, float("nan"), 1e4])
+def test_a_bad_gear_ratio_is_refused(ratio) -> None:
+    with pytest.raises(ValueError, match="gear_ratio = .* allowed 0.01 <= gear_ratio <= 1000"):
+        Gear(ratio)
+
+
+def _heartbeat(link, now_s, axis_error, state):
+    link.on_drive_frame(cansimple.heartbeat(ODRIVE_NODE, axis_error, state), now_s)
+
+
+def test_an_error_still_reported_after_clear_errors_is_a_one_line_fault() -> None:
+    link = ODriveLink(ODRIVE_NODE, 4096)
+    link.enable_frames(0.0)
+    for k in range(1, 6):  # a latched watchdog error, the axis idle: within 0.5 s it may be a heartbeat in flight
+        _heartbeat(link, 0.1 * k, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_STATE_IDLE)
+    assert link.fault is None
+    _heartbeat(link, 0.6, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_STATE_IDLE)
+    assert link.fault == ("axis_error 0x01000000 persists 0.5 s after Clear_Errors (the ODrive latched it: fix its "
+                          "cause or reboot the ODrive)")
+
+
+def test_a_stale_error_heartbeat_after_the_enable_is_no_fault() -> None:
+    link = ODriveLink(ODRIVE_NODE, 4096)
+    link.enable_frames(0.0)
+    _heartbeat(link, 0.02, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_STATE_IDLE)
+    _heartbeat(link, 0.1, cansimple.AXIS_ERROR_NONE, cansimple.AXIS_STATE_CLOSED_LOOP)
+    _heartbeat(link, 0.7, cansimple.AXIS_ERROR_NONE, cansimple.AXIS_STATE_CLOSED_LOOP)
+    assert link.fault is None
+    _heartbeat(link, 0.8, cansimple.AXIS_ERROR_DRV_FAULT, cansimple.AXIS_STATE_IDLE)
+    assert link.fault == "axis_error 0x00000020"
+
+
+def test_disable_in_closed_loop_is_velocity_zero_until_standstill_then_idle() -> None:
+    link = ODriveLink(ODRIVE_NODE, 4096)
+    link.enable_frames(0.0)
+    _heartbeat(link, 0.1, cansimple.AXIS_ERROR_NONE, cansimple.AXIS_STATE_CLOSED_LOOP)
+    cmds = [cansimple.decode(ODRIVE_NODE, f) for f in link.disable_frames(0.2)]
+    assert [(c.cmd, c.values) for c in cmds] == [
+        (cansimple.CMD_SET_INPUT_TORQUE, (0.0,)),
+        (cansimple.CMD_SET_CONTROLLER_MODE, (cansimple.CONTROL_MODE_VELOCITY, cansimple.INPUT_MODE_PASSTHROUGH)),
+        (cansimple.CMD_SET_INPUT_VEL, (0.0, 0.0))]
+    assert not link.stopped and link.disable_frames(0.21) == []
+    for k, vel_rev_s in enumerate((1.0, 0.5, 0.002, 0.001, 0.001)):  # 0.002 rev/s = 0.0126 rad/s: standstill
+        link.on_drive_frame(cansimple.encoder_estimates(ODRIVE_NODE, 0.0, vel_rev_s), 0.21 + 0.008 * k)
+        assert cansimple.decode(ODRIVE_NODE, link.torque_frames(0.3, 0.0)[0]).cmd == cansimple.CMD_SET_INPUT_VEL
+        polled = link.poll(0.21 + 0.008 * k)
+        assert polled == [] if k < 4 else [cansimple.decode(ODRIVE_NODE, f).values for f in polled] == [(1,)]
+    assert link.stopped and link.stop_detail.startswith("standstill (|hub rate| < 0.02 rad/s) after 0.042 s, then IDLE")
