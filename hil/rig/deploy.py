@@ -239,17 +239,17 @@ class _Session:
         """From the enable to the first step after it [s] (the drive's configuration and the pairing)."""
         self.trouble: str | None = None
         """The adapter's trouble (``bus_trouble``, a failed send or receive), once seen."""
+        self.send_failures = 0
         self._next_state_check_s = 0.0
 
     def send(self, frames: list[can.Message]) -> None:
         for frame in frames:
             self.tap.add(frame, "tx")
-            if self.trouble is not None and self.trouble.startswith("adapter cannot"):
-                continue
             try:
                 self.bus.send(frame)
             except can.CanError as err:  # no ACK, bus-off, a full transmit queue: the adapter's own error
-                self.trouble = f"adapter cannot send ({type(err).__name__}: {err})"
+                self.trouble = self.trouble or f"adapter cannot send ({type(err).__name__}: {err})"
+                self.send_failures += 1
 
     def receive(self, timeout_s: float) -> can.Message | None:
         """One frame (None: none in ``timeout_s``, or the adapter's trouble, which ``trouble`` then names)."""
@@ -333,6 +333,7 @@ class _Session:
         """Disable, run the link's controlled stop to its end, then its release; what happened, timed."""
         link = self.node.drive
         began_s = time.time()
+        failures_before = self.send_failures
         self.host_command(ModeCode.DISABLE, began_s)
         self.send(link.disable_frames(time.time()))  # the controlled stop's first frames (none when it runs already)
         deadline_s = began_s + STOP_PHASE_S
@@ -345,8 +346,9 @@ class _Session:
         while not link.released and time.time() < release_began_s + RELEASE_PHASE_S:
             self.exchange(0.002)
         detail = link.stop_detail if stopped else f"no end of the controlled stop within {STOP_PHASE_S:g} s"
-        if self.trouble is not None and self.trouble.startswith("adapter cannot"):
-            detail = (f"{self.trouble}: the stop frames may not have gone out; the drive's own reaction "
+        failures = self.send_failures - failures_before
+        if failures:
+            detail = (f"{failures} stop frames not sent ({self.trouble}); the drive's own reaction "
                       "(ODrive watchdog, CiA 402 consumer heartbeat) stops it")
         return {"stop": detail, "stop_s": stop_s, "released": link.released,
                 "release_s": time.time() - release_began_s, "bus_trouble": self.trouble}

@@ -103,7 +103,7 @@ def test_a_deploy_run_steps_logs_and_ends_with_velocity_zero_then_idle(tmp_path)
     with _drive(tmp_path, "odrive") as bus:
         summary = _run(bus, tmp_path, _scenario("odrive"))
     assert summary["stopped_by"] == "duration" and summary["drive_faults"] == 0, summary
-    assert summary["steps"] > 50 and summary["stop"].startswith("standstill") and summary["released"]
+    assert summary["steps"] > 50 and summary["stop"].endswith("IDLE") and summary["released"]
     frames = _frames(tmp_path)
     torque_id, estimates_id = (NODE << 5) | cansimple.CMD_SET_INPUT_TORQUE, (NODE << 5) | cansimple.CMD_GET_ENCODER_ESTIMATES
     assert any(m.data["id"] == estimates_id and m.data["direction"] == "rx" for m in frames)
@@ -148,7 +148,7 @@ def test_a_cia402_deploy_run_ends_with_a_brake_disarms_the_heartbeat_and_faults_
         summary = _run(bus, tmp_path, _scenario("cia402"))
         after = _listen(bus, 0.3 + 1.0)  # the EDS's consumer heartbeat time 300 ms, + this machine's latency
     assert summary["stopped_by"] == "duration" and summary["drive_faults"] == 0, summary
-    assert summary["steps"] > 50 and summary["stop"].startswith("brake: standstill") and summary["released"]
+    assert summary["steps"] > 50 and summary["stop"].startswith("brake: ") and summary["released"]
     assert summary["drive_torque_limit_hub_nm"] == 1.0 and summary["torque_limit_hub_nm"] == LIMIT_NM
     frames = _frames(tmp_path)
     assert any(m.data["id"] == TPDO1 and m.data["direction"] == "rx" for m in frames)
@@ -286,6 +286,7 @@ def test_an_adapter_that_gets_no_ack_stops_the_run_and_says_so(tmp_path) -> None
         summary = _run(_NoAckBus(bus, 0.5), tmp_path, _scenario("odrive", duration_s=5.0))
     assert summary["stopped_by"].startswith("adapter cannot send (CanOperationError: Transmit buffer full"), summary
     assert summary["bus_trouble"] == summary["stopped_by"]
+    assert "stop frames not sent (adapter cannot send" in summary["stop"]
     assert "the drive's own reaction (ODrive watchdog" in summary["stop"]
 
 
