@@ -334,6 +334,7 @@ class _Session:
         link = self.node.drive
         began_s = time.time()
         failures_before = self.send_failures
+        hub_rate_rad_s = getattr(link, "hub_rate_rad_s", None)
         self.host_command(ModeCode.DISABLE, began_s)
         self.send(link.disable_frames(time.time()))  # the controlled stop's first frames (none when it runs already)
         deadline_s = began_s + STOP_PHASE_S
@@ -350,7 +351,7 @@ class _Session:
         if failures:
             detail = (f"{failures} stop frames not sent ({self.trouble}); the drive's own reaction "
                       "(ODrive watchdog, CiA 402 consumer heartbeat) stops it")
-        return {"stop": detail, "stop_s": stop_s, "released": link.released,
+        return {"stop": detail, "stop_s": stop_s, "hub_rate_at_stop_rad_s": hub_rate_rad_s, "released": link.released,
                 "release_s": time.time() - release_began_s, "bus_trouble": self.trouble}
 
     def _setpoint(self, elapsed_s: float, reference, watch: _Watch, now_s: float) -> None:

@@ -19,7 +19,9 @@ from contextlib import contextmanager
 import can
 import pytest
 
+from hil.can.contract import ModeCode
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
+from hil.can.protocol import codec, frame_id
 from hil.can.transport import open_bus, start_broker
 from hil.cli import main
 from hil.core.errors import EXIT_INTERRUPTED
@@ -66,11 +68,11 @@ def _drive(tmp_path, profile, stream_idle=False, fault_at_s=None):
             drive.wait(30)
 
 
-def _run(bus, tmp_path, scenario, name="run", limits=Limits(), drive=None):
+def _run(bus, tmp_path, scenario, name="run", limits=Limits(), drive=None, learning=None):
     if drive is None:
         drive = DeployDrive(drive_torque_limit_nm=ODRIVE_LIMIT_NM if scenario.drive.profile == "odrive" else None)
     return deploy_run(scenario, bus, tmp_path / name, limits, lambda: False, frame_max_age_s=0.5,
-                      start_timeout_s=60.0, drive=drive)  # the drive process starts slowly on a loaded machine
+                      start_timeout_s=60.0, drive=drive, learning=learning)  # the drive process starts slowly here
 
 
 def _listen(bus, seconds):
@@ -101,9 +103,11 @@ def _ids(tmp_path, name="run"):
 
 def test_a_deploy_run_steps_logs_and_ends_with_velocity_zero_then_idle(tmp_path) -> None:
     with _drive(tmp_path, "odrive") as bus:
-        summary = _run(bus, tmp_path, _scenario("odrive"))
+        summary = _run(bus, tmp_path, _scenario("odrive"), learning=True)
     assert summary["stopped_by"] == "duration" and summary["drive_faults"] == 0, summary
     assert summary["steps"] > 50 and summary["stop"].endswith("IDLE") and summary["released"]
+    modes = [codec("ModeCommand").decode(d)["command"] for i, d in _ids(tmp_path) if i == frame_id("ModeCommand", 0)]
+    assert modes[:2] == [ModeCode.LEARNING_ON, ModeCode.ENABLE] and summary["learning"] == "on"
     frames = _frames(tmp_path)
     torque_id, estimates_id = (NODE << 5) | cansimple.CMD_SET_INPUT_TORQUE, (NODE << 5) | cansimple.CMD_GET_ENCODER_ESTIMATES
     assert any(m.data["id"] == estimates_id and m.data["direction"] == "rx" for m in frames)
@@ -117,6 +121,20 @@ def test_a_deploy_run_steps_logs_and_ends_with_velocity_zero_then_idle(tmp_path)
     assert sent[last_torque][1][:4] == bytes(4) and last_torque < velocity_mode  # 0 N*m, then velocity control
     assert all(d == struct.pack("<ff", 0.0, 0.0) for i, d in sent[velocity_mode:] if i == vel_id)
     assert ours[-1] == (state_id, struct.pack("<I4x", cansimple.AXIS_STATE_IDLE))  # IDLE last
+
+
+@pytest.mark.parametrize("profile", ["odrive", "cia402"])
+def test_learning_off_from_random_weights_runs_away_and_the_angle_limit_stops_it_under_control(tmp_path, profile):
+    """What the first motion needs learning for: the initial weights alone, holding 0 rad at 0.5 N*m, run the
+    hub beyond pi rad; the angle limit ends the run, the controlled stop brings it to rest, the drive is left ready."""
+    with _drive(tmp_path, profile) as bus:
+        summary = _run(bus, tmp_path, _scenario(profile, duration_s=6.0), learning=False)
+        items = _check(bus, profile) if profile == "cia402" else []
+    print(f"{profile} learning off: {summary['stopped_by']} after {summary['wall_s'] - summary['stop_s'] - summary['release_s']:.2f} s; "
+          f"stop from {summary['hub_rate_at_stop_rad_s']:.2f} rad/s in {summary['stop_s']:.3f} s ({summary['stop']})")
+    assert summary["stopped_by"].startswith("limit: hub angle"), summary
+    assert summary["learning"] == "off" and summary["released"]
+    assert all(i.passed for i in items), [i for i in items if not i.passed]
 
 
 def test_a_limit_breach_stops_the_run(tmp_path) -> None:

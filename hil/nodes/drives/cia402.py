@@ -79,9 +79,9 @@ STOP_TIMEOUT_S = 1.0
 STANDSTILL_RAD_S = 0.02
 """Hub rate [rad/s] below which the hub counts as standing still."""
 STANDSTILL_SAMPLES = 3
-BRAKE_FRACTION = 0.5
+BRAKE_FRACTION = 1.0
 """The master's brake torque as a fraction of the torque limit (no quick stop of the drive's own)."""
-BRAKE_RATE_RAD_S = 1.0
+BRAKE_RATE_RAD_S = 0.5
 """Hub rate [rad/s] from which the master brakes with the full ``BRAKE_FRACTION``."""
 CW_QUICK_STOP = 0x02
 """Controlword quick stop (enable voltage, quick stop bit 2 cleared)."""
