@@ -28,8 +28,9 @@ The axis follows the firmware (``Firmware/MotorControl/axis.cpp``, ``controller.
   sample counter, so a late torque cannot be told from a fresh one).
 * The watchdog is fed by every frame addressed to the axis (as ``can_simple.cpp`` does) and runs in
   closed loop: no frame for ``watchdog_timeout_s`` of plant time disarms the axis to IDLE with
-  WATCHDOG_TIMER_EXPIRED (zero torque: the motor coasts, an STO; the firmware has no braking
-  reaction). Estop: ESTOP_REQUESTED, IDLE. ``drive_fault_at_s`` injects DRV_FAULT (IDLE, zero
+  WATCHDOG_TIMER_EXPIRED (zero torque: the motor coasts, STO-like; the firmware has no braking
+  reaction; the plant node records it as an STO, ``fault_stop``, and so every disarm by an error:
+  cause "drive"). Estop: ESTOP_REQUESTED, IDLE. ``drive_fault_at_s`` injects DRV_FAULT (IDLE, zero
   torque) at that plant time. Clear_Errors clears every error (the watchdog re-armed); closed loop
   can then be requested again.
 
@@ -38,17 +39,19 @@ HeartbeatPlant and at once when an error disarms the axis; a Get_Version RTR is 
 (firmware 0.6.10) with the next status frames. Samples start once the axis is in closed loop,
 whoever asked for it (with ``stream_idle``: from power-up, as a real ODrive streams), so the node
 also serves as a standalone emulated ODrive for any CANSimple client (``flexlink plant --drive
-odrive``). In lock-step the plant waits for the input of the current control mode
-(Set_Input_Torque, Set_Input_Vel or Set_Input_Pos) of each sample.
+odrive``). In lock-step the plant waits for each sample's Set_Input_Torque in TORQUE_CONTROL only
+(in velocity or position control the drive's own loop needs no input per sample, so none is awaited).
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 
 import can
 
+from flexsim.stop_functions import StopFunction
 from hil.can.contract import SYNC_COUNTER_MODULUS
 from hil.can.protocol import receive_filters
 from hil.can.secoc import Key
@@ -68,9 +71,6 @@ INTEGRATOR_DECAY = 0.99
 _RUN_CONTROL_MODES = (cansimple.CONTROL_MODE_TORQUE, cansimple.CONTROL_MODE_VELOCITY, cansimple.CONTROL_MODE_POSITION)
 _RUN_INPUT_MODES = (cansimple.INPUT_MODE_INACTIVE, cansimple.INPUT_MODE_PASSTHROUGH, cansimple.INPUT_MODE_VEL_RAMP,
                     cansimple.INPUT_MODE_TORQUE_RAMP)
-_INPUT_OF_MODE = {cansimple.CONTROL_MODE_TORQUE: cansimple.CMD_SET_INPUT_TORQUE,
-                  cansimple.CONTROL_MODE_VELOCITY: cansimple.CMD_SET_INPUT_VEL,
-                  cansimple.CONTROL_MODE_POSITION: cansimple.CMD_SET_INPUT_POS}
 
 
 def float32(value: float) -> float:
@@ -83,13 +83,15 @@ class ControllerConfig:
     """The emulated axis' ``controller.config`` (ODrive units: turns of the motor, here the hub).
 
     vel_gain [N*m/(rev/s)], vel_integrator_gain [N*m/rev], pos_gain [(rev/s)/rev], vel_limit [rev/s],
-    vel_ramp_rate [rev/s^2], torque_ramp_rate [N*m/s] (the last four the firmware's defaults; the gains tuned
-    for the default beam at the 8 ms control period of the emulation, which replaces the firmware's 8 kHz
-    loop: ``vel_gain`` * period / rigid inertia = 0.3 [rad]), enable_torque_mode_vel_limit (firmware default).
+    vel_ramp_rate [rev/s^2], torque_ramp_rate [N*m/s] (the last four the firmware's defaults),
+    enable_torque_mode_vel_limit (firmware default). The velocity gains are tuned for the default beam at the
+    8 ms control period of the emulation (which replaces the firmware's 8 kHz loop): the root-locus optimum of
+    ``flexsim.stop_functions`` (Kv 0.16 N*m*s/rad, Kp 0.6 N*m/rad: the fastest decay of the beam's first mode
+    through collocated hub feedback) in turns, x 2 pi.
     """
 
-    vel_gain: float = 4.5
-    vel_integrator_gain: float = 9.0
+    vel_gain: float = 2 * math.pi * 0.16
+    vel_integrator_gain: float = 2 * math.pi * 0.6
     pos_gain: float = 20.0
     vel_limit: float = 2.0
     vel_ramp_rate: float = 1.0
@@ -99,6 +101,9 @@ class ControllerConfig:
 
 class EmulatedODrivePlant(PlantNode):
     """The plant node in the ``odrive`` profile (see the module docstring)."""
+
+    fault_stop = StopFunction.STO
+    """The firmware's watchdog reaction: IDLE, the motor coasts (no braking reaction in the firmware)."""
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0, odrive_node_id: int = 1,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, drive_fault_at_s: float | None = None,
@@ -144,8 +149,8 @@ class EmulatedODrivePlant(PlantNode):
 
     @property
     def awaiting_torque(self) -> bool:
-        """Only an axis in closed loop takes an input, the one of its control mode."""
-        return super().awaiting_torque and self.closed_loop and self.control_mode in _INPUT_OF_MODE
+        """Only an axis in closed loop torque control takes a torque per sample."""
+        return super().awaiting_torque and self.closed_loop and self.control_mode == cansimple.CONTROL_MODE_TORQUE
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """HeartbeatController of the flexlink node id and every CANSimple id of this ODrive's axis."""
@@ -167,8 +172,8 @@ class EmulatedODrivePlant(PlantNode):
         handler = self._HANDLERS.get(decoded.cmd)
         if handler is not None:
             handler(self, decoded.values)
-        if decoded.cmd in (cansimple.CMD_SET_INPUT_TORQUE, cansimple.CMD_SET_INPUT_VEL, cansimple.CMD_SET_INPUT_POS):
-            self._on_input(decoded.cmd, now_s)
+        if decoded.cmd == cansimple.CMD_SET_INPUT_TORQUE:
+            self._on_torque(now_s)
         return []
 
     def _feed(self) -> None:
@@ -219,6 +224,7 @@ class EmulatedODrivePlant(PlantNode):
             if self.axis_error != cansimple.AXIS_ERROR_NONE or self.tripped:
                 self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
             elif not self.closed_loop:
+                self.safe_stop.end(self.time_s)  # re-armed: the torque-off of a disarm (if any) ends
                 self.axis_state = state
                 self.procedure_result = cansimple.PROCEDURE_RESULT_SUCCESS
                 self.vel_setpoint_rev_s = self.torque_setpoint_nm = self.vel_integrator_nm = 0.0
@@ -245,14 +251,16 @@ class EmulatedODrivePlant(PlantNode):
         was_armed = self.closed_loop
         self.axis_error |= error
         self._idle(cansimple.PROCEDURE_RESULT_DISARMED if was_armed else self.procedure_result)
+        if was_armed:
+            self.request_stop("drive", StopFunction.STO)
         self.pending.append(self._odrive_heartbeat(self._now_s))
 
-    def _on_input(self, cmd: int, now_s: float) -> None:
-        """An input of the axis' control mode answers the current sample (the torque is computed at its end)."""
+    def _on_torque(self, now_s: float) -> None:
+        """A Set_Input_Torque in torque control answers the current sample (the torque is computed at its end)."""
         if not self.closed_loop or self.tripped:
-            self.torque_ignored += cmd == cansimple.CMD_SET_INPUT_TORQUE
+            self.torque_ignored += 1
             return
-        if self.in_sample and self.awaiting_torque and cmd == _INPUT_OF_MODE[self.control_mode]:
+        if self.in_sample and self.awaiting_torque:
             self._answer_s = now_s
             self.accept_answer(0, 0.0, now_s)
 
@@ -310,6 +318,7 @@ class EmulatedODrivePlant(PlantNode):
         if self.drive_fault_at_s is not None and self.time_s >= self.drive_fault_at_s - 1e-9 and self.closed_loop:
             self.axis_error |= cansimple.AXIS_ERROR_DRV_FAULT
             self._idle(cansimple.PROCEDURE_RESULT_DISARMED)
+            self.request_stop("drive", StopFunction.STO)
             frames.append(self._odrive_heartbeat(now_s))
         return frames + super().begin_sample(now_s, lateness_s)
 
