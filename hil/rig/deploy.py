@@ -59,9 +59,9 @@ SETPOINT_PERIOD_S = 0.1
 IDLE_DECODE_S = 0.0005
 """The longest the loop decodes logged frames at a time, and only on a quiet bus: RAM holds a few samples' frames."""
 START_TIMEOUT_S = 10.0
-STOP_PHASE_S = 1.5
+STOP_PHASE_S = 3.5
 """The longest the controlled stop may take before the run goes on to the release [s] (the links' own stop
-timeouts are 1 s)."""
+timeouts: 1 s, a CiA 402 drive's own quick stop 3 s)."""
 RELEASE_PHASE_S = 1.0
 """The longest the drive's release exchange may take [s]."""
 BUS_STATE_PERIOD_S = 0.1
@@ -194,10 +194,11 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
                 session.host_command(ModeCode.LEARNING_ON if learning else ModeCode.LEARNING_OFF, start_s)
             session.host_command(ModeCode.ENABLE, start_s)
             reason = session.loop(start_s, scenario, parts.reference, watch, should_stop)
+        unpaired = node.drive.stats.unpaired_samples  # until the stop (a stopping drive may sample on its own clock)
         stop = session.stop_and_release(reason)
         tap.decode_all()
         summary = {"stopped_by": reason, "steps": node.stats.steps, "drive_faults": node.stats.drive_faults,
-                   "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": node.drive.stats.unpaired_samples,
+                   "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": unpaired,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
                    "first_step_s": session.first_step_s, **stop,
                    "torque_limit_hub_nm": hub_limit_nm, "drive_torque_limit_hub_nm": _drive_limit_hub_nm(link, drive, gear),

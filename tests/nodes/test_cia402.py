@@ -219,14 +219,13 @@ def test_silent_gauge_node_faults_the_controller_and_shuts_the_drive_down() -> N
     bus.enable()
     bus.until(lambda: controller.state == ControllerState.FAULT, 2.0)
     assert controller.state == ControllerState.FAULT and controller.stats.sensor_timeouts == 1
-    # the emulated drive has no 0x605A: the master brakes on its velocity actual (no gauge frame needed), then shuts down
-    assert link.quick_stop_option is None and not link.stopped
-    brake = _rpdos(bus.to_plant)[-1]
-    assert brake[0] == states.CW_ENABLE_OPERATION
+    # the shipped EDS's 0x605A = 2: the drive's own quick stop (ramp 0x6085), then it is SWITCH ON DISABLED
+    assert link.quick_stop_option == 2 and not link.stopped
+    assert _rpdos(bus.to_plant)[-1] == (0x02, 0)
     bus.until(lambda: link.stopped, 3.0)
-    assert link.stop_detail.startswith("brake: ")
-    assert _rpdos(bus.to_plant)[-1] == (states.CW_SHUTDOWN, 0)
-    assert plant.state == states.READY_TO_SWITCH_ON and plant.command_nm == 0.0
+    assert link.stop_detail.startswith("quick stop: ")
+    assert _rpdos(bus.to_plant)[-1] == (states.CW_DISABLE_VOLTAGE, 0)
+    assert plant.state == states.SWITCH_ON_DISABLED and plant.command_nm == 0.0
 
 
 def test_lost_heartbeat_faults_the_link_and_disables_the_controller() -> None:
@@ -358,19 +357,33 @@ def test_a_drive_fault_before_the_enable_is_reset_and_the_run_goes_on() -> None:
     assert link.fault is None and plant.state == states.OPERATION_ENABLED and controller.state == ControllerState.RUN
 
 
-def test_a_braking_quick_stop_option_makes_the_stop_the_drives_quick_stop() -> None:
-    """0x605A = 2 (the drive brakes on its quick stop ramp): controlword 0x02 until the stop ends, then 0x00."""
+def test_a_drive_that_coasts_on_quick_stop_is_braked_by_the_master_on_its_velocity_actual() -> None:
+    """0x605A = 0 (disable drive function: it would coast): the master keeps OPERATION ENABLED and commands
+    -limit * clamp(rate / 0.5 rad/s) from each TPDO2 until standstill or 1 s, then shutdown 0x06."""
     plant, controller, link = _wired(_parts(), lockstep=False)
+    plant._put(0x605A, 0, "<h", 0)
     bus = _Bus(plant, controller)
     bus.enable()
-    end_s = bus.until(lambda: plant.plant.periods >= 30, 5.0)
-    link.quick_stop_option = 2
+    end_s = bus.until(lambda: plant.plant.periods >= 60, 5.0)
+    assert link.quick_stop_option == 0
+    sent, heard = len(bus.to_plant), len(bus.to_controller)
     disable = bus.host.encode("ModeCommand", {"command": int(ModeCode.DISABLE)})
     bus.run([out for f in bus.secoc.secure("ModeCommand", disable) for out in controller.on_frame(f, end_s)], [], end_s)
-    assert _rpdos(bus.to_plant)[-1] == (0x02, 0) and plant.state == states.QUICK_STOP_ACTIVE and not link.stopped
+    assert not link.stopped and plant.state == states.OPERATION_ENABLED
     bus.until(lambda: link.stopped, end_s + 3.0, end_s)
-    assert link.stop_detail.startswith("quick stop: ")
-    assert _rpdos(bus.to_plant)[-1] == (states.CW_DISABLE_VOLTAGE, 0) and plant.state == states.SWITCH_ON_DISABLED
+    assert link.stop_detail.startswith("brake: ")
+    tpdo2 = [struct.unpack_from("<i", bytes(f.data))[0] for f in bus.to_controller[heard:]
+             if f.arbitration_id == cia301.TPDO2_BASE + DRIVE]
+    brakes = [t for cw, t in _rpdos(bus.to_plant[sent:]) if cw == states.CW_ENABLE_OPERATION]
+    rate = [v / parts_counts() * 2 * np.pi for v in tpdo2]
+    # the 2 N*m limit at 1 N*m rated: 2000 ‰ at |rate| >= 0.5 rad/s; the first RPDO1 (the disable's) is 0 ‰
+    expected = [round(-2.0 * max(-1.0, min(1.0, w / 0.5)) * 1000) for w in rate]
+    assert brakes[0] == 0 and brakes[1:] == expected[:len(brakes) - 1] and len(brakes) > 3
+    assert _rpdos(bus.to_plant)[-1] == (states.CW_SHUTDOWN, 0)
+
+
+def parts_counts() -> int:
+    return _parts().config.encoder_counts_per_rev
 
 
 def test_release_disarms_the_consumer_heartbeat_then_sends_nmt_pre_operational() -> None:

@@ -1,7 +1,7 @@
 """``deploy run`` against the standalone emulated ODrive and CiA 402 drive (``flexlink plant --drive
 odrive|cia402`` as its own process, UDS broker): it runs, logs both directions to an MCAP that
 ``flexlink report`` reads, ends with a controlled stop (ODrive: velocity 0, then IDLE; CiA 402: the
-master's rate brake, the emulated drive having no 0x605A, then shutdown) and leaves the drive ready:
+drive's own quick stop, 0x605A = 2 in the shipped EDS, then disable voltage) and leaves the drive ready:
 two and three runs in a row against the same drive (CiA 402; ODrive streaming from power-up and not)
 all succeed, and ``deploy check`` passes after each. A controller torque limit above the drive's is
 refused, the drive's own limit never written."""
@@ -161,17 +161,18 @@ def _last_rpdo1(tmp_path, name="run"):
     return struct.unpack("<Hh", [d for i, d in _ids(tmp_path, name) if i == RPDO1][-1])
 
 
-def test_a_cia402_deploy_run_ends_with_a_brake_disarms_the_heartbeat_and_faults_nothing(tmp_path, capsys) -> None:
+def test_a_cia402_deploy_run_ends_with_a_quick_stop_disarms_the_heartbeat_and_faults_nothing(tmp_path, capsys) -> None:
     with _drive(tmp_path, "cia402") as bus:
         summary = _run(bus, tmp_path, _scenario("cia402"))
         after = _listen(bus, 0.3 + 1.0)  # the EDS's consumer heartbeat time 300 ms, + this machine's latency
     assert summary["stopped_by"] == "duration" and summary["drive_faults"] == 0, summary
-    assert summary["steps"] > 50 and summary["stop"].startswith("brake: ") and summary["released"]
+    assert summary["steps"] > 50 and summary["stop"].startswith("quick stop: ") and summary["released"]
     assert summary["drive_torque_limit_hub_nm"] == 1.0 and summary["torque_limit_hub_nm"] == LIMIT_NM
     frames = _frames(tmp_path)
     assert any(m.data["id"] == TPDO1 and m.data["direction"] == "rx" for m in frames)
     sent = _ids(tmp_path)
-    assert _last_rpdo1(tmp_path) == (states.CW_SHUTDOWN, 0)
+    controlwords = [struct.unpack_from("<H", d)[0] for i, d in sent if i == RPDO1]
+    assert controlwords[-1] == states.CW_DISABLE_VOLTAGE and 0x02 in controlwords
     # never written: the drive's max torque 0x6072; armed at the start and disarmed at the end: 0x1016:1
     downloads = [d for i, d in sent if i == SDO_RX and d[0] in cia301.SDO_DOWNLOAD.values()]
     assert not [d for d in downloads if d[1:3] == (0x6072).to_bytes(2, "little")]

@@ -20,8 +20,10 @@ is walked, so the first sample in OPERATION ENABLED is the controller's); then t
 (read 0x6041, write 0x6040: fault reset = 0x00 then 0x80, a rising edge of bit 7; shutdown 0x06,
 switch on 0x07, enable operation 0x0F) until OPERATION ENABLED. A FAULT (and EMCYs) before OPERATION
 ENABLED is what the fault reset is for; a FAULT that persists through ``FAULT_RESETS_MAX`` resets is
-a drive fault whose line gives the error code 0x603F. SDO aborts of required objects, a missing SDO
-answer within ``SDO_TIMEOUT_S`` or a wrong encoder resolution are drive faults.
+a drive fault whose line gives the error code 0x603F. A request aborted with 0x08000022 (the device
+state: e.g. the drive's own fault reaction still runs) is asked again every ``SDO_RETRY_S`` for up to
+2 s. SDO aborts of required objects, a missing SDO answer within ``SDO_TIMEOUT_S`` or a wrong encoder
+resolution are drive faults.
 
 Master heartbeat: from its first ``poll`` the link produces the master's own CANopen heartbeat
 (0x700 + ``master_node_id``, default ``hil.can.id_plan.DEFAULT_MASTER_NODE_ID`` = 127, NMT state
@@ -46,8 +48,10 @@ quick stop (RPDO1 controlword 0x02, target torque 0: the drive brakes on its enc
 its limits, QUICK STOP ACTIVE, then SWITCH ON DISABLED by itself for 1..4); without one (0, or not
 supported) the master brakes on the drive's velocity actual: hub torque
 ``-BRAKE_FRACTION * limit * clamp(rate / BRAKE_RATE_RAD_S, -1, 1)`` (collocated rate feedback:
-passive, whatever the beam). Either ends at standstill (|hub rate| < ``STANDSTILL_RAD_S`` for
-``STANDSTILL_SAMPLES`` SYNCs), at SWITCH ON DISABLED or after ``STOP_TIMEOUT_S``: RPDO1 disable
+passive, whatever the beam). The quick stop of 0x605A 1..4 ends when the drive is SWITCH ON
+DISABLED (it judges its standstill), of 5..8 at standstill (|hub rate| < ``STANDSTILL_RAD_S`` for
+``STANDSTILL_SAMPLES`` SYNCs), either after ``QUICK_STOP_TIMEOUT_S`` at the latest; the brake at
+standstill or after ``STOP_TIMEOUT_S``: RPDO1 disable
 voltage 0x00 after a quick stop, else shutdown 0x06, target torque 0 (``stopped``). Before OPERATION
 ENABLED disable is that last RPDO1 at once. ``release_frames`` leaves the drive ready for the next
 master before this one goes silent: SYNC stops, 0x1016:1 = 0 (the consumer heartbeat disarmed, so
@@ -67,7 +71,7 @@ import can
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.nodes.drives import cia301
 from hil.nodes.drives import cia402_states as states
-from hil.nodes.drives.base import Gear
+from hil.nodes.drives.base import FRESH, NOTHING, Gear, LinkEvent
 from hil.nodes.drives.gauge_node import DriveSample, GaugedDriveLink
 
 HEARTBEAT_PRODUCER_MS = 100
@@ -75,7 +79,9 @@ CONSUMER_HEARTBEAT_MS = 300
 """The consumer heartbeat time the master arms in the drive's 0x1016:1 for itself [ms] (3 of its periods)."""
 FAULT_RESETS_MAX = 2
 STOP_TIMEOUT_S = 1.0
-"""The longest controlled stop before the drive is disabled anyway [s]."""
+"""The longest controlled stop of the master's brake before the drive is disabled anyway [s]."""
+QUICK_STOP_TIMEOUT_S = 3.0
+"""The longest the drive's own quick stop may take before the master disables it anyway [s]."""
 STANDSTILL_RAD_S = 0.02
 """Hub rate [rad/s] below which the hub counts as standing still."""
 STANDSTILL_SAMPLES = 3
@@ -92,6 +98,11 @@ HEARTBEAT_TIMEOUT_S = 0.35
 MASTER_HEARTBEAT_PERIOD_S = 0.1
 """The master's own heartbeat producer period [s] (what the drive's 0x1016 entry watches)."""
 SDO_TIMEOUT_S = 0.5
+SDO_ABORT_DEVICE_STATE = 0x0800_0022
+"""SDO abort "data cannot be transferred because of the present device state" (e.g. a fault reaction runs)."""
+SDO_RETRY_S = 0.05
+SDO_RETRIES_MAX = 40
+"""A request aborted for the device state is sent again every ``SDO_RETRY_S``, up to this many times (2 s)."""
 LOCKSTEP_SYNC_TIMEOUT_S = 0.5
 STATE_STEPS_MAX = 8
 """SDO statusword reads while walking to OPERATION ENABLED before the enable counts as failed."""
@@ -214,6 +225,8 @@ class CiA402Link(GaugedDriveLink):
         self._syncing = False
         self._encoder_increments = 0
         self._fault_resets = 0
+        self._sdo_retries = 0
+        self._sdo_retry_s: float | None = None
         self._stop: str | None = None
         """The running controlled stop: "quick stop" (the drive's) or "brake" (the master's); None: none."""
         self._stop_start_s = 0.0
@@ -230,6 +243,21 @@ class CiA402Link(GaugedDriveLink):
     def drive_filters(self) -> list[dict[str, int | bool]]:
         """One exact filter per id ``owns_drive`` accepts."""
         return [{"can_id": can_id, "can_mask": 0x7FF, "extended": False} for can_id in sorted(self._ids)]
+
+    def on_frame(self, frame: can.Message, now_s: float) -> LinkEvent:
+        """As ``GaugedDriveLink``; a GaugeFrame before the samples start (SYNCs of the configuration, another
+        master's or a pre-flight check's) is checked by the node's decoder and dropped: no partner, not unpaired.
+        While the enable configures the drive (no torque yet), each of its frames is a sign of life (``FRESH``):
+        the controller's sensor timeout counts from the last one, so a drive that makes the master wait (a fault
+        reaction of its own, SDO retries) does not trip it."""
+        if self.owns_drive(frame):
+            event = super().on_frame(frame, now_s)
+            configuring = self._enabled and not self._sampling and self._fault is None
+            return FRESH if event == NOTHING and configuring else event
+        if self._sampling:
+            return super().on_frame(frame, now_s)
+        self._decoder.decode(frame, now_s)
+        return NOTHING
 
     def on_drive_frame(self, frame: can.Message, now_s: float) -> DriveSample | None:
         """TPDO1 -> a ``DriveSample`` once OPERATION ENABLED was reached; the rest updates state/faults."""
@@ -267,10 +295,7 @@ class CiA402Link(GaugedDriveLink):
                 self._set_fault(f"statusword 0x{word:04X}: FAULT")
             elif self._reached_operation and state != states.OPERATION_ENABLED:
                 self._set_fault(f"statusword 0x{word:04X}: left OPERATION ENABLED ({state})")
-        was_sampling = self._sampling
         self._sampling |= state == states.OPERATION_ENABLED and self._running
-        if not was_sampling:  # a GaugeFrame of a SYNC before the samples: no partner, not an unpaired sample
-            self.pairing.gauge = None
         if not self._sampling:
             self._cycle_done = True
             return None
@@ -288,6 +313,12 @@ class CiA402Link(GaugedDriveLink):
             return
         self._sdo_pending = None
         where = f"0x{pending.index:04X}:{pending.subindex:02X}"
+        if response.abort_code == SDO_ABORT_DEVICE_STATE and self._sdo_retries < SDO_RETRIES_MAX:
+            self._sdo_retries += 1  # the drive is busy (a stop reaction of its own): ask again shortly
+            self._script.insert(0, pending)
+            self._sdo_retry_s = now_s + SDO_RETRY_S
+            return
+        self._sdo_retries = 0
         if response.abort_code and not pending.optional:
             self._set_fault(f"SDO abort 0x{response.abort_code:08X} at {where}")
             return
@@ -455,11 +486,13 @@ class CiA402Link(GaugedDriveLink):
         """The end of the controlled stop when due: the last RPDO1 (disable voltage after a quick stop, else shutdown)."""
         elapsed_s = now_s - self._stop_start_s
         state = states.state_of(self.statusword or 0)
-        if self._still >= STANDSTILL_SAMPLES:
+        drive_decides = self._stop == "quick stop" and self.quick_stop_option in range(1, 5)  # it leaves by itself
+        timeout_s = QUICK_STOP_TIMEOUT_S if self._stop == "quick stop" else STOP_TIMEOUT_S
+        if self._still >= STANDSTILL_SAMPLES and not drive_decides:
             self._stop_detail = f"{self._stop}: standstill (|hub rate| < {STANDSTILL_RAD_S:g} rad/s) after {elapsed_s:.3f} s"
         elif self._stop == "quick stop" and state == states.SWITCH_ON_DISABLED:
             self._stop_detail = f"quick stop: the drive ended it (SWITCH ON DISABLED) after {elapsed_s:.3f} s"
-        elif state == states.FAULT or elapsed_s >= STOP_TIMEOUT_S:
+        elif state == states.FAULT or elapsed_s >= timeout_s:
             self._stop_detail = (f"{self._stop}: no standstill within {elapsed_s:.3f} s (hub rate "
                                  f"{self.hub_rate_rad_s:.3f} rad/s, {state}), disabled")
         else:
@@ -519,6 +552,9 @@ class CiA402Link(GaugedDriveLink):
         if (self._enabled and self._last_heartbeat_s is not None
                 and now_s - self._last_heartbeat_s > self.heartbeat_timeout_s):
             self._set_fault(f"heartbeat lost (none for {self.heartbeat_timeout_s} s)")
+        if self._sdo_retry_s is not None and now_s >= self._sdo_retry_s:
+            self._sdo_retry_s = None
+            self._next_sdo(now_s)
         frames = self._take_outbox(now_s)
         if self._stop is not None:
             frames += self._stop_end(now_s)
