@@ -133,7 +133,8 @@ def _run(args: argparse.Namespace) -> int:
     learning = None if args.learning is None else args.learning == "on"
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
-        summary = deploy_run(scenario, bus, out, limits, stop, drive=drive, learning=learning)
+        summary = deploy_run(scenario, bus, out, limits, stop, settings_file=args.settings, drive=drive,
+                             learning=learning)
     print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
     if str(summary["stopped_by"]).startswith("refused: "):
         print(f"flexlink deploy: {summary['stopped_by']}", file=sys.stderr)
