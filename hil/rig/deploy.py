@@ -196,10 +196,10 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
                 session.host_command(ModeCode.LEARNING_ON if learning else ModeCode.LEARNING_OFF, start_s)
             session.host_command(ModeCode.ENABLE, start_s)
             reason = session.loop(start_s, scenario, parts.reference, watch, should_stop)
-        unpaired = node.drive.stats.unpaired_samples  # until the stop (a stopping drive may sample on its own clock)
+        run_steps, unpaired = node.stats.steps, node.drive.stats.unpaired_samples  # the run's, until its stop
         stop = session.stop_and_release(reason)
         tap.decode_all()
-        summary = {"stopped_by": reason, "steps": node.stats.steps, "drive_faults": node.stats.drive_faults,
+        summary = {"stopped_by": reason, "steps": node.stats.steps, "run_steps": run_steps, "drive_faults": node.stats.drive_faults,
                    "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": unpaired,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
                    "first_step_s": session.first_step_s, **stop,

@@ -59,6 +59,8 @@ def run_deploy(out, profile: str, duration_s: float = 2.0, settings: bool = Fals
     data = {"name": "deploy", "duration_s": duration_s, "drive": drive_table, "reference": "square:0.05:1",
             "controller_settings": {"sensor_timeout_s": 0.5, "learning_enabled": learning}}
     settings_file = None
+    if not settings:  # at most the emulated CiA 402 drive's own 1 N*m (0x6072 x 0x6076): deploy run refuses more
+        data["plant"] = {"torque_limit_nm": 1.0}
     if settings:
         plant, tuned, _ = with_tuned(PlantConfig(), SETTINGS)
         settings_file = dump_settings(ControllerSettings(BeamParams(), tuned, plant.gauge_xi, SETTINGS_TORQUE_LIMIT_NM),

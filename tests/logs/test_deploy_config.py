@@ -29,7 +29,7 @@ def test_a_settings_file_is_recorded_with_its_hash_and_text(deploy_mcap):
     config = metadata_values(run, "run_config")
     if profile != "odrive":  # the cia402 run has no settings file: the tuned table's defaults
         assert config["settings_file"] is None and "settings.toml" not in run.attachments
-        assert config["torque_limit_nm"] == 2.0
+        assert config["torque_limit_nm"] == 1.0  # the emulated drive's own limit, which deploy run never exceeds
         return
     text = (mcap.parent.parent / "settings.toml").read_bytes()
     assert run.attachments["settings.toml"] == text

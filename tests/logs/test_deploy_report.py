@@ -83,7 +83,8 @@ def test_a_limit_breach_fails_the_run_on_the_criteria_it_broke(breach_mcap, caps
     assert not report.verdict["passed"]
     assert failed == {"ran its duration", "|hub angle| within the limit [rad]"}
     peak = next(c for c in report.verdict["criteria"] if c["name"].startswith("|hub angle|"))["measured"]
-    assert peak == pytest.approx(float(summary["stopped_by"].split()[3].lstrip("-")), abs=1e-3)
+    # the peak is the breach's angle plus what the controlled stop after it took to bring the hub to rest
+    assert peak >= float(summary["stopped_by"].split()[3].lstrip("-")) - 1e-3
     assert main(["report", str(mcap), "--out", str(mcap.parent / "report")]) == 0
     assert "run: FAILED: ran its duration; |hub angle| within the limit [rad]" in capsys.readouterr().out
 
@@ -119,7 +120,8 @@ def test_the_round_trip_is_feedback_to_the_next_drive_command(deploy_mcap):
             expected.append((answer - at_ns) * 1e-9)
     report = build_report(mcap)
     assert report.timing["roundtrip_s"] == pytest.approx(expected, abs=1e-9)
-    assert len(expected) >= summary["steps"] * 0.9 and min(expected) >= 0
+    # the steps of the run proper: during its controlled stop an ODrive is answered with Set_Input_Vel 0
+    assert len(expected) >= summary["run_steps"] * 0.9 and min(expected) >= 0
 
 
 def test_a_killed_deploy_runs_file_is_reported_from_its_raw_frames(deploy_mcap, tmp_path):

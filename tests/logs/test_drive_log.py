@@ -39,12 +39,16 @@ def test_the_decoded_hub_angle_is_the_plants_within_one_encoder_count(deploy_mca
     profile, mcap, summary, steps = deploy_mcap
     feedback = _feedback(mcap)
     assert len(feedback) >= summary["steps"] > 50
+    running = "CLOSED_LOOP_CONTROL" if profile == "odrive" else "OPERATION ENABLED"
+    if profile == "cia402":  # the master's SYNC runs from NMT start: TPDO1s before OPERATION ENABLED sample nothing,
+        first = next(k for k, m in enumerate(feedback) if m.data["drive_state"] == running)  # and from its quick
+        last = max(k for k, m in enumerate(feedback) if m.data["drive_state"] == running)  # stop the drive keeps
+        feedback = feedback[first:last + 1]  # its own clock
     decoded = np.array([m.data["hub_rad"] for m in feedback])
     truth = steps["hub_rad"][:len(decoded)]  # sample k of the plant = the k-th feedback frame on the bus
     assert len(truth) == len(decoded)
     assert np.ptp(truth) > 50 * ONE_COUNT_RAD  # the hub moved: the comparison means something
     assert np.max(np.abs(decoded - truth)) < ONE_COUNT_RAD
-    running = "CLOSED_LOOP_CONTROL" if profile == "odrive" else "OPERATION ENABLED"
     states = [m.data["drive_state"] for m in feedback]  # an ODrive's state is its heartbeat's (every 100 ms)
     assert set(states) <= {"", running, "IDLE"} and states.count(running) > 0.8 * len(states)
     assert not any(m.data["drive_fault"] for m in feedback)
