@@ -203,7 +203,8 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
                    "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": unpaired,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
                    "first_step_s": session.first_step_s, **stop,
-                   "torque_limit_hub_nm": hub_limit_nm, "drive_torque_limit_hub_nm": _drive_limit_hub_nm(link, drive, gear),
+                   "torque_limit_hub_nm": hub_limit_nm,
+                   "drive_torque_limit_hub_nm": _drive_limit_hub_nm(link, drive, gear),
                    "gear_ratio": gear.ratio, "learning": "on" if learning_on else "off",
                    "mcap": str(log.path)}
         log.add_metadata("summary", {k: str(v) for k, v in summary.items()})
@@ -217,8 +218,9 @@ def _refuse_above_stated(profile: str, drive: DeployDrive, gear: Gear, hub_limit
     hub_drive_nm = gear.hub_torque_nm(drive.drive_torque_limit_nm)
     if hub_limit_nm > hub_drive_nm * (1 + 1e-9):
         raise DeployRefused(f"torque_limit_nm = {hub_limit_nm:g} N*m at the hub is above the drive's "
-                            f"{hub_drive_nm:g} N*m (--drive-torque-limit-nm {drive.drive_torque_limit_nm:g} x gear ratio "
-                            f"{gear.ratio:g}); allowed torque_limit_nm <= {hub_drive_nm:g} (the drive's limit is never raised)")
+                            f"{hub_drive_nm:g} N*m (--drive-torque-limit-nm {drive.drive_torque_limit_nm:g} x gear "
+                            f"ratio {gear.ratio:g}); allowed torque_limit_nm <= {hub_drive_nm:g} (the drive's limit is "
+                            "never raised)")
 
 
 def _drive_limit_hub_nm(link: DriveLink, drive: DeployDrive, gear: Gear) -> float | None:

@@ -34,9 +34,10 @@ the highest CANopen node id: no drive at its default id (1) and no flexlink or g
 
 Running: the link sends SYNC with the CiA 301 counter (1..240) every ``period_s`` of ``now_s``
 (``lockstep``: as soon as the torque answering the previous SYNC is out, or
-``LOCKSTEP_SYNC_TIMEOUT_S`` after it when none came). The TPDO1 after SYNC c is one feedback
-sample (hub encoder counts = round(position actual / N), trigger count = c); TPDO2 gives the hub
-rate; the gauge node answers the same SYNC with GaugeFrame ``sync_counter`` = c. The answer is one
+``LOCKSTEP_SYNC_TIMEOUT_S`` after it when none came). The TPDO1 answering SYNC c (the oldest SYNC
+not yet answered: an answer may come after the next SYNC went out) is one feedback sample (hub
+encoder counts = round(position actual / N), trigger count = c); TPDO2 gives the hub rate; the
+gauge node answers the same SYNC with GaugeFrame ``sync_counter`` = c. The answer is one
 RPDO1: controlword 0x0F and target torque ``round(drive torque / rated * 1000)`` ‰ (clamped).
 
 Faults (while enabled): an EMCY with a non-zero error code, a statusword reporting FAULT, the
@@ -63,6 +64,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -104,6 +106,8 @@ SDO_RETRY_S = 0.05
 SDO_RETRIES_MAX = 40
 """A request aborted for the device state is sent again every ``SDO_RETRY_S``, up to this many times (2 s)."""
 LOCKSTEP_SYNC_TIMEOUT_S = 0.5
+OUTSTANDING_SYNCS_MAX = 4
+"""SYNCs whose TPDO1 has not come yet beyond which the oldest are taken as lost (their TPDO1 never comes)."""
 STATE_STEPS_MAX = 8
 """SDO statusword reads while walking to OPERATION ENABLED before the enable counts as failed."""
 PERMILLE = 1000
@@ -217,6 +221,8 @@ class CiA402Link(GaugedDriveLink):
         self._state_steps = 0
         self._outbox: list[can.Message] = []
         self._sync_counter = 0
+        self._outstanding: deque[int] = deque()
+        """The counters of the SYNCs sent whose TPDO1 has not arrived, oldest first."""
         self._next_sync_s: float | None = None
         self._cycle_done = True
         self._last_heartbeat_s: float | None = None
@@ -288,6 +294,9 @@ class CiA402Link(GaugedDriveLink):
             self._outbox.append(self._rpdo1(self._brake_permille(), 0.0))
 
     def _on_tpdo1(self, word: int, position: int, now_s: float) -> DriveSample | None:
+        # the TPDO1 answers the oldest SYNC not yet answered (one per SYNC, in order), which is not always the last
+        # one sent: a late answer arrives after the next SYNC went out
+        trigger = self._outstanding.popleft() if self._outstanding else self._sync_counter
         self.statusword = word
         state = states.state_of(word)
         if self._running and self._enabled:
@@ -299,7 +308,7 @@ class CiA402Link(GaugedDriveLink):
         if not self._sampling:
             self._cycle_done = True
             return None
-        return DriveSample(round(self.gear.hub_of_motor(position)), self._sync_counter)
+        return DriveSample(round(self.gear.hub_of_motor(position)), trigger)
 
     def _on_heartbeat(self, state: int, now_s: float) -> None:
         self.nmt_state, self._last_heartbeat_s = state, now_s
@@ -345,6 +354,7 @@ class CiA402Link(GaugedDriveLink):
         self._enabled, self._running, self._reached_operation, self._sampling = True, False, False, False
         self._fault, self._state_steps, self._fault_resets, self.refusal = None, 0, 0, None
         self._stop, self._release_began = None, False
+        self._outstanding.clear()
         self._last_heartbeat_s = now_s if self._last_heartbeat_s is None else self._last_heartbeat_s
         self._controlword = states.CW_SHUTDOWN
         self._script = self._configuration()
@@ -420,7 +430,7 @@ class CiA402Link(GaugedDriveLink):
                             f"{revolutions} rev; the controller needs {self.counts_per_rev} increments/rev")
 
     def _on_statusword(self, data: bytes) -> None:
-        self._syncing = False  # paused while the state machine is walked: the first sample in OPERATION ENABLED is the controller's
+        self._syncing = False  # paused during the walk: the first sample in OPERATION ENABLED is the controller's
         word = int.from_bytes(data, "little")
         self.statusword = word
         state = states.state_of(word)
@@ -471,7 +481,8 @@ class CiA402Link(GaugedDriveLink):
             self._controlword = states.CW_SHUTDOWN
             return [self._rpdo1(0, now_s)]
         quick = self.quick_stop_option in QUICK_STOP_BRAKING
-        self._stop, self._stop_start_s, self._still, self._stop_detail = ("quick stop" if quick else "brake"), now_s, 0, None
+        self._stop = "quick stop" if quick else "brake"
+        self._stop_start_s, self._still, self._stop_detail = now_s, 0, None
         if quick:
             self._controlword = CW_QUICK_STOP
         return [self._rpdo1(0, now_s)]
@@ -483,13 +494,14 @@ class CiA402Link(GaugedDriveLink):
         return torque_permille(hub_nm / self.gear.ratio, self.rated_torque_nm, self.max_torque_permille)
 
     def _stop_end(self, now_s: float) -> list[can.Message]:
-        """The end of the controlled stop when due: the last RPDO1 (disable voltage after a quick stop, else shutdown)."""
+        """The end of the controlled stop when due: the last RPDO1 (after a quick stop disable voltage, else shutdown)."""
         elapsed_s = now_s - self._stop_start_s
         state = states.state_of(self.statusword or 0)
         drive_decides = self._stop == "quick stop" and self.quick_stop_option in range(1, 5)  # it leaves by itself
         timeout_s = QUICK_STOP_TIMEOUT_S if self._stop == "quick stop" else STOP_TIMEOUT_S
         if self._still >= STANDSTILL_SAMPLES and not drive_decides:
-            self._stop_detail = f"{self._stop}: standstill (|hub rate| < {STANDSTILL_RAD_S:g} rad/s) after {elapsed_s:.3f} s"
+            self._stop_detail = (f"{self._stop}: standstill (|hub rate| < {STANDSTILL_RAD_S:g} rad/s) after "
+                                 f"{elapsed_s:.3f} s")
         elif self._stop == "quick stop" and state == states.SWITCH_ON_DISABLED:
             self._stop_detail = f"quick stop: the drive ended it (SWITCH ON DISABLED) after {elapsed_s:.3f} s"
         elif state == states.FAULT or elapsed_s >= timeout_s:
@@ -505,6 +517,7 @@ class CiA402Link(GaugedDriveLink):
         """SYNC off, the consumer heartbeat 0x1016:1 disarmed, then NMT pre-operational (module docstring)."""
         self._running = self._syncing = False
         self._release_began = True
+        self._outstanding.clear()
         if self.nmt_state is None:
             return []
         self._released = False
@@ -566,6 +579,9 @@ class CiA402Link(GaugedDriveLink):
             self.syncs_sent += 1
             self._cycle_done = False
             frames.append(cia301.sync(self._sync_counter, now_s))
+            self._outstanding.append(self._sync_counter)
+            while len(self._outstanding) > OUTSTANDING_SYNCS_MAX:
+                self._outstanding.popleft()
         return frames
 
     def _sync_due(self, now_s: float) -> bool:

@@ -1,9 +1,9 @@
 """The ``odrive`` profile, controller side: an ODrive (CANSimple 0.6.x) as the drive.
 
 Enable: Clear_Errors, Set_Controller_Mode (TORQUE_CONTROL, PASSTHROUGH), then Set_Axis_State
-CLOSED_LOOP_CONTROL. An axis error still reported by a Heartbeat more than ``ENABLE_TIMEOUT_S`` after
-the Clear_Errors, or an axis not in closed loop by then, is a drive fault whose one line says which (the error persists: the
-ODrive latched it, e.g. a watchdog expiry, and wants a reboot or its cause fixed).
+CLOSED_LOOP_CONTROL. An axis error still reported by a Heartbeat more than ``ENABLE_TIMEOUT_S``
+after the Clear_Errors, or an axis not in closed loop by then, is a drive fault whose one line says
+which (an error that persists: the ODrive latched it and wants its cause fixed or a reboot).
 
 Each Get_Encoder_Estimates frame the ODrive streams (every ``encoder_msg_rate_ms``, set to the
 control period) is one feedback sample: position [motor rev, float32] -> hub encoder counts
@@ -195,7 +195,8 @@ class ODriveLink(GaugedDriveLink):
             return []
         elapsed_s = now_s - self._stop_start_s
         if self._still >= STANDSTILL_SAMPLES:
-            self._stop_detail = f"standstill (|hub rate| < {STANDSTILL_RAD_S:g} rad/s) after {elapsed_s:.3f} s, then IDLE"
+            self._stop_detail = (f"standstill (|hub rate| < {STANDSTILL_RAD_S:g} rad/s) after {elapsed_s:.3f} s, "
+                                 "then IDLE")
         elif elapsed_s >= STOP_TIMEOUT_S or self._fault is not None or self.axis_error != cansimple.AXIS_ERROR_NONE:
             self._stop_detail = (f"no standstill within {elapsed_s:.3f} s (hub rate {self.hub_rate_rad_s:.3f} rad/s, "
                                  f"axis_error 0x{self.axis_error:08X}), IDLE")
