@@ -98,12 +98,19 @@ class DeployDrive:
             raise ValueError(f"drive_torque_limit_nm = {limit!r} is not allowed; allowed a torque > 0 [N*m]")
 
 
-def bus_trouble(frame: can.Message | None, state: can.BusState | None) -> str | None:
-    """The adapter's trouble, one line, from an error frame or its error state (None: none)."""
-    if state == can.BusState.ERROR:
-        return "adapter bus-off (python-can BusState.ERROR)"
-    if state == can.BusState.PASSIVE:
-        return "adapter error-passive (python-can BusState.PASSIVE)"
+def bus_trouble(frame: can.Message | None, state: can.BusState | None,
+                initial_state: can.BusState = can.BusState.ACTIVE) -> str | None:
+    """The adapter's trouble, one line, from an error frame or a change of its error state (None: none).
+
+    ``state``: python-can ``BusABC.state`` now (None: not read), ``initial_state``: at the run's start. The
+    interfaces differ (PASSIVE is listen-only on pcan/ixxat/systec, error-passive on etas; ERROR is bus-off on
+    ixxat), so only a change during the run counts: to ERROR as bus-off, to PASSIVE as error-passive.
+    """
+    if state is not None and state != initial_state:
+        if state == can.BusState.ERROR:
+            return "adapter bus-off (python-can BusState.ERROR)"
+        if state == can.BusState.PASSIVE:
+            return "adapter error-passive (python-can BusState.PASSIVE)"
     if frame is None or not frame.is_error_frame:
         return None
     error_class = frame.arbitration_id & 0x1FFF_FFFF
@@ -246,6 +253,7 @@ class _Session:
         """The adapter's trouble (``bus_trouble``, a failed send or receive), once seen."""
         self.send_failures = 0
         self._next_state_check_s = 0.0
+        self._initial_state: can.BusState | None = None
 
     def send(self, frames: list[can.Message]) -> None:
         for frame in frames:
@@ -268,7 +276,8 @@ class _Session:
         if now_s >= self._next_state_check_s:
             self._next_state_check_s = now_s + BUS_STATE_PERIOD_S
             state = self.bus.state
-        trouble = bus_trouble(frame, state)
+            self._initial_state = state if self._initial_state is None else self._initial_state
+        trouble = bus_trouble(frame, state, self._initial_state or can.BusState.ACTIVE)
         if trouble is not None and self.trouble is None:
             self.trouble = trouble
         if frame is not None and frame.is_error_frame:

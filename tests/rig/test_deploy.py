@@ -266,6 +266,9 @@ def test_bus_trouble_names_bus_off_error_passive_and_no_ack() -> None:
     assert bus_trouble(None, can.BusState.ERROR).startswith("adapter bus-off")
     assert bus_trouble(None, can.BusState.PASSIVE).startswith("adapter error-passive")
     assert bus_trouble(None, can.BusState.ACTIVE) is None
+    # a state the adapter had from the start (pcan's listen-only is PASSIVE) is no trouble; a change from it is
+    assert bus_trouble(None, can.BusState.PASSIVE, can.BusState.PASSIVE) is None
+    assert bus_trouble(None, can.BusState.ERROR, can.BusState.PASSIVE).startswith("adapter bus-off")
     error = lambda can_id, data=bytes(8): can.Message(arbitration_id=can_id, data=data, is_error_frame=True)
     assert bus_trouble(error(0x40), None).startswith("adapter bus-off")
     assert bus_trouble(error(0x20), None).startswith("adapter no ACK")
