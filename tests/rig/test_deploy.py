@@ -29,7 +29,7 @@ from hil.core.settings import prepare
 from hil.logs.mcap_log import frame_data, read_run
 from hil.nodes.drives import cansimple, cia301
 from hil.nodes.drives import cia402_states as states
-from hil.nodes.drives.emulated_cia402 import EMCY_HEARTBEAT, EMCY_OVER_CURRENT
+from hil.nodes.drives.emulated_cia402 import EMCY_OVER_CURRENT
 from hil.rig.deploy import FIRST_MOTION, DeployDrive, DeployRefused, Limits, bus_trouble, deploy_run
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
 from hil.rig.preflight.odrive import listen_odrive, odrive_checklist
