@@ -160,8 +160,8 @@ def test_an_error_still_reported_after_clear_errors_is_a_one_line_fault() -> Non
         _heartbeat(link, 0.1 * k, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_STATE_IDLE)
     assert link.fault is None
     _heartbeat(link, 0.6, cansimple.AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, cansimple.AXIS_STATE_IDLE)
-    assert link.fault == ("axis_error 0x01000000 persists 0.5 s after Clear_Errors (the ODrive latched it: fix its "
-                          "cause or reboot the ODrive)")
+    assert link.fault == ("axis_error 0x01000000 (WATCHDOG_TIMER_EXPIRED) persists 0.5 s after Clear_Errors (the "
+                          "ODrive latched it: fix its cause or reboot the ODrive)")
 
 
 def test_a_stale_error_heartbeat_after_the_enable_is_no_fault() -> None:

@@ -42,6 +42,15 @@ STOP_TIMEOUT_S = 1.0
 STANDSTILL_RAD_S = 0.02
 """Hub rate [rad/s] below which the hub counts as standing still."""
 STANDSTILL_SAMPLES = 3
+AXIS_ERROR_NAMES = {name.removeprefix("AXIS_ERROR_"): getattr(cansimple, name) for name in dir(cansimple)
+                    if name.startswith("AXIS_ERROR_") and name != "AXIS_ERROR_NONE"}
+"""The Axis_Error bits the profile knows by name (ODrive 0.6's ``ODriveError``)."""
+
+
+def axis_error_text(axis_error: int) -> str:
+    """``0x01000000 (WATCHDOG_TIMER_EXPIRED)``: the code and the names of its known bits."""
+    names = [name for name, bit in sorted(AXIS_ERROR_NAMES.items(), key=lambda kv: kv[1]) if axis_error & bit]
+    return f"0x{axis_error:08X}" + (f" ({', '.join(names)})" if names else "")
 
 
 class AligningPairing(GaugePairing):
@@ -150,8 +159,8 @@ class ODriveLink(GaugedDriveLink):
         if self._enable_s is None or now_s - self._enable_s <= ENABLE_TIMEOUT_S:
             return
         if self.axis_error != cansimple.AXIS_ERROR_NONE:
-            self._fault = (f"axis_error 0x{self.axis_error:08X} persists {ENABLE_TIMEOUT_S:g} s after Clear_Errors "
-                           "(the ODrive latched it: fix its cause or reboot the ODrive)")
+            self._fault = (f"axis_error {axis_error_text(self.axis_error)} persists {ENABLE_TIMEOUT_S:g} s after "
+                           "Clear_Errors (the ODrive latched it: fix its cause or reboot the ODrive)")
         else:
             self._fault = (f"axis not in closed loop {ENABLE_TIMEOUT_S:g} s after the request (state "
                            f"{self.axis_state}; check the ODrive's calibration and configuration)")
