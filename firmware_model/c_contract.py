@@ -53,6 +53,10 @@ STATUS_FIELDS: tuple[Field, ...] = (
     Field("v_hub_qs", "int32_t", "hub velocity estimate [rad/s], Q.S"),
     Field("dj_dtau_qs", "int32_t", "dJ/dtau of the last update, Q.S"),
     Field("tau_prev_qs", "int32_t", "last torque [N*m], Q.S"),
+    Field("cost_filtered_qs", "int32_t", "supervisor: filtered cost J_f, Q.S"),
+    Field("supervisor_freezes", "uint32_t", "supervisor trips (learning frozen)"),
+    Field("supervisor_fallbacks", "uint32_t", "supervisor fallbacks to the good snapshot"),
+    Field("supervisor_crc_mismatches", "uint32_t", "snapshot CRC mismatches (fallback to the initial weights)"),
     Field("torque_q15", "int16_t", "last torque command, Q15 of the torque limit"),
 )
 """``flexctl_status_t`` in member order (``flexctl_get_status``); the counters saturate."""
@@ -129,6 +133,7 @@ def telemetry(status: Mapping[str, int], weight_norm: float) -> dict[str, float 
         "e_tip_rad": to_float(status["e_tip_qs"], q),
         "v_hub_rad_s": to_float(status["v_hub_qs"], q),
         "torque_nm": to_float(status["tau_prev_qs"], q),
+        "cost_filtered": to_float(status["cost_filtered_qs"], q),
         "weight_norm": weight_norm,
     }
     return floats | {f.name: status[f.name] for f in STATUS_FIELDS if f.name != "tau_prev_qs"}

@@ -144,6 +144,10 @@ class CController:
         """Test hook: flip bit 0 of master hidden weight 0 (the next step faults; again repairs)."""
         self._lib.flexctl_host_corrupt_weight(self._state)
 
+    def corrupt_snapshot(self) -> None:
+        """Test hook: flip bit 0 of the supervisor's snapshot of master hidden weight 0 (its CRC mismatches)."""
+        self._lib.flexctl_host_corrupt_snapshot(self._state)
+
     @property
     def weights(self) -> Weights:
         """The master weights as float ``Weights``."""

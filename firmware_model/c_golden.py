@@ -13,8 +13,9 @@ File layout (``*.golden``, little-endian):
            truth (int32), strain ADC (int16 x gauges); expected torque_q15 (int16), state
            (uint8), weight CRC-32 (uint32).
   checkpoint after every ``interval``-th step and after the last: fault code, learning
-           flag, the five counters, the six Q.S telemetry integers (uint32/int32) and
-           every master weight (int64).
+           flag, the five counters, the six Q.S telemetry integers (uint32/int32), the
+           supervisor's filtered cost (int32 Q.S) and its three counters (uint32), and
+           every master weight (int64). (Version 1 had no supervisor fields.)
 """
 
 from __future__ import annotations
@@ -34,9 +35,9 @@ from firmware_model.interface import Measurement
 from firmware_model.weights import Weights
 
 GOLDEN_MAGIC = b"FLXG"
-GOLDEN_VERSION = 1
+GOLDEN_VERSION = 2
 GOLDEN_HEADER = struct.Struct("<4sIIIIII")
-GOLDEN_CHECKPOINT_WORDS = "<BBIIIIIiiiiii"
+GOLDEN_CHECKPOINT_WORDS = "<BBIIIIIiiiiiiiIII"
 
 
 class GoldenOp(IntEnum):
@@ -52,6 +53,7 @@ class GoldenOp(IntEnum):
     LEARNING_OFF = 7
     CORRUPT = 8  # flip bit 0 of master hidden weight 0 (a second flip repairs it)
     RESTORE_WEIGHTS = 9  # load the weights the controller was built with
+    CORRUPT_SNAPSHOT = 10  # flip bit 0 of the supervisor's snapshot of master hidden weight 0
 
 
 class GoldenStep(NamedTuple):
@@ -95,6 +97,10 @@ def checkpoint_values(model) -> tuple[int, ...]:
         t["e_tip_qs"],
         t["v_hub_qs"],
         t["dj_dtau_qs"],
+        t["cost_filtered_qs"],
+        t["supervisor_freezes"],
+        t["supervisor_fallbacks"],
+        t["supervisor_crc_mismatches"],
         *hidden,
         *output,
     )
@@ -120,6 +126,8 @@ def apply_op(model, op: int) -> None:
         model.corrupt_weight()
     elif op == GoldenOp.RESTORE_WEIGHTS:
         model.restore_initial_weights()
+    elif op == GoldenOp.CORRUPT_SNAPSHOT:
+        model.corrupt_snapshot()
 
 
 class _PythonModel:
@@ -140,6 +148,9 @@ class _PythonModel:
 
     def restore_initial_weights(self) -> None:
         self.model.set_weights(self.initial)
+
+    def corrupt_snapshot(self) -> None:
+        self.model.supervisor.snapshot_hidden_qm[0] ^= 1
 
 
 def scenario(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[int, Measurement]]:
@@ -301,6 +312,26 @@ def nyquist_scenario(config: ControllerConfig, steps: int, seed: int) -> Iterato
         return Measurement(2**31 - 1 if hi else -(2**31), adc, m.setpoint_counts, m.tip_truth_counts)
 
     return _overlay(config, steps, seed, excursion, (200, 1000))
+
+
+def supervisor_scenario(config: ControllerConfig, steps: int, seed: int) -> Iterator[tuple[int, Measurement]]:
+    """``scenario`` with the learning supervisor exercised: learning switched on again every 100..400
+    steps (a trip freezes it) and the supervisor's snapshot corrupted every 800..2000 steps (the next
+    trip falls back to the initial weights and counts a CRC mismatch). The extra ops replace NONE ops
+    of the inner scenario, so none of its own is lost."""
+    inner = scenario(config, steps, seed)
+    rng = np.random.default_rng(seed + 2_000_003)
+    next_on, next_corrupt = int(rng.integers(100, 400)), int(rng.integers(800, 2000))
+    item = next(inner)
+    for k in range(steps):
+        op, m = item
+        if op == GoldenOp.NONE and k >= next_corrupt:
+            op, next_corrupt = int(GoldenOp.CORRUPT_SNAPSHOT), k + int(rng.integers(800, 2000))
+        elif op == GoldenOp.NONE and k >= next_on:
+            op, next_on = int(GoldenOp.LEARNING_ON), k + int(rng.integers(100, 400))
+        torque = yield op, m
+        if k + 1 < steps:
+            item = inner.send(torque)
 
 
 def steady_scenario(learning: bool):

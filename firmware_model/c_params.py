@@ -16,6 +16,7 @@ from pathlib import Path
 from firmware_model.config import ControllerConfig, FixedFormats
 from firmware_model.fixed import FixedGain
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams
+from firmware_model.supervisor import SupervisorParams
 from firmware_model.tables import TanhTable, TrigTable
 from firmware_model.weights import Weights
 
@@ -139,8 +140,19 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
     rows += [
         ("tanh", f"{{{tanh.frac_shift}, {tanh.frac_mask}, {tanh.limit}}}", "frac_shift, frac_mask, limit"),
         ("trig", f"{{{trig.counts_per_rev}, {_gain(trig.phase_gain)}}}", "counts_per_rev, phase_gain"),
+        _supervisor_row(config),
     ]
     return rows
+
+
+def _supervisor_row(config: ControllerConfig) -> tuple[str, str, str]:
+    """The ``supervisor`` member (``flexctl_supervisor_params_t``, ``SupervisorParams`` order)."""
+    sp = SupervisorParams.from_config(config)
+    value = (f"{{{sp.enabled}, {sp.norm_shift}, {_i64(sp.norm_sq_limit)}, {_gain(sp.cost_alpha)}, "
+             f"{_i64(sp.cost_rise_limit_qs)}, {sp.snapshot_steps}u}}")
+    text = (f"norm <= {config.supervisor_weight_norm_max!r}, rise <= {config.supervisor_cost_rise_max!r}, "
+            f"tau {config.supervisor_cost_tau_s!r} s, snapshot {config.supervisor_snapshot_s!r} s")
+    return "supervisor", value, text
 
 
 def params_crc32(config: ControllerConfig) -> int:

@@ -46,6 +46,18 @@ ENVELOPE_OFF = {
 random inputs, recordings that must not stop themselves)."""
 
 
+SUPERVISOR_NORM_DEFAULT = 30.0
+"""Default ``supervisor_weight_norm_max``: see docs/controller.md "Learning supervisor" (measured margins)."""
+SUPERVISOR_NORM_MAX = 1e4
+"""Largest ``supervisor_weight_norm_max``: beyond the norm of any forward weights (all 353 of H = 32 at
++-128: 2,405), so the largest value switches the norm check off."""
+SUPERVISOR_COST_RISE_DEFAULT = 5.0
+"""Default ``supervisor_cost_rise_max`` [units of J]: see docs/controller.md "Learning supervisor"."""
+SUPERVISOR_COST_RISE_MAX = 1e8
+"""Largest ``supervisor_cost_rise_max`` [units of J]: beyond any difference of two Q.S costs
+(< 2**(32 - S) <= 2**24 at S = 8), so the largest value switches the cost check off."""
+
+
 def check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
     """Raise ``ValueError`` unless ``low <= value <= high`` (and finite)."""
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
@@ -132,6 +144,15 @@ class ControllerConfig:
       envelope_hub_velocity_rad_s: |estimated hub velocity| [rad/s] beyond this -> FAULT(ENVELOPE).
       envelope_strain_counts: |strain| [ADC counts, offset removed] of any gauge beyond this
         -> FAULT(ENVELOPE).
+    Learning supervisor (``firmware_model/supervisor.py``, docs/controller.md "Learning supervisor")
+      supervisor_enabled: watch every learning step; on a trip freeze learning and fall back to the
+        last good weights.
+      supervisor_weight_norm_max: trip when the Euclidean norm of all forward weights and biases
+        (dimensionless) exceeds this.
+      supervisor_cost_rise_max: trip when the filtered cost J_f exceeds its value at the last good
+        snapshot by more than this (units of the cost J).
+      supervisor_cost_tau_s: time constant [s] of the first-order cost filter (per learning step).
+      supervisor_snapshot_s: learning time [s] between good-weight snapshots.
     """
 
     period_s: float = 0.008
@@ -166,6 +187,11 @@ class ControllerConfig:
     envelope_hub_angle_rad: float = 4.0 * math.pi
     envelope_hub_velocity_rad_s: float = 50.0
     envelope_strain_counts: int = ENVELOPE_STRAIN_MAX_COUNTS
+    supervisor_enabled: bool = True
+    supervisor_weight_norm_max: float = SUPERVISOR_NORM_DEFAULT
+    supervisor_cost_rise_max: float = SUPERVISOR_COST_RISE_DEFAULT
+    supervisor_cost_tau_s: float = 1.0
+    supervisor_snapshot_s: float = 2.0
     formats: FixedFormats = field(default_factory=FixedFormats)
 
     def __post_init__(self) -> None:
@@ -208,6 +234,12 @@ class ControllerConfig:
         check_range(owner, "envelope_strain_counts", self.envelope_strain_counts, 1, ENVELOPE_STRAIN_MAX_COUNTS)
         if isinstance(self.envelope_strain_counts, float):
             raise ValueError(f"{owner}.envelope_strain_counts = {self.envelope_strain_counts!r} must be an int (ADC counts)")
+        if not isinstance(self.supervisor_enabled, bool):
+            raise ValueError(f"{owner}.supervisor_enabled = {self.supervisor_enabled!r} is not allowed; allowed true or false")
+        check_range(owner, "supervisor_weight_norm_max", self.supervisor_weight_norm_max, 1e-3, SUPERVISOR_NORM_MAX)
+        check_range(owner, "supervisor_cost_rise_max", self.supervisor_cost_rise_max, 1e-6, SUPERVISOR_COST_RISE_MAX)
+        check_range(owner, "supervisor_cost_tau_s", self.supervisor_cost_tau_s, self.period_s, 1e3)
+        check_range(owner, "supervisor_snapshot_s", self.supervisor_snapshot_s, self.period_s, 1e4)
 
     @property
     def gauge_count(self) -> int:

@@ -44,6 +44,7 @@ from firmware_model.fixed import (
 )
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
+from firmware_model.supervisor import FixedSupervisor
 from firmware_model.tables import TABLE_FRAC_BITS, Crc32, TanhTable, TrigTable, dtanh_q15
 from firmware_model.weights import Weights, initial_weights
 
@@ -244,29 +245,33 @@ class FixedController(SafetyCommands):
         self.cost_tip_qs = self.cost_torque_qs = self.cost_velocity_qs = self.cost_strain_rate_qs = 0
         self._clear_estimators()
         self._clear_history()
+        self.supervisor = FixedSupervisor(config)
         self.set_weights(initial_weights(config) if weights is None else weights)
-        self._initial_hidden_qm = list(self.m_hidden_qm)  # the reset_weights target
-        self._initial_output_qm = list(self.m_output_qm)
+        self.initial_masters = (list(self.m_hidden_qm), list(self.m_output_qm))  # the reset_weights target
 
     # -- weights (outside step) ----------------------------------------------------------
     def set_weights(self, weights: Weights) -> None:
-        """Quantise float ``weights`` into the master (round half up) and forward weights."""
+        """Quantise float ``weights`` into the master (round half up) and load them (``restore_masters``)."""
         p = self.params
         if weights.hidden_units != p.hidden_units:
             raise ValueError(f"weights have {weights.hidden_units} hidden units; config.hidden_units = {p.hidden_units}")
         lim = p.master_limit_qm
-        for j in range(p.hidden_units):
-            for i in range(COLUMNS):
-                self.m_hidden_qm[j * COLUMNS + i] = to_fixed(
-                    float(weights.hidden[j, i]), p.master_frac_bits, -lim, lim, f"Weights.hidden[{j},{i}]"
-                )
-        for j in range(p.hidden_units + 1):
-            self.m_output_qm[j] = to_fixed(float(weights.output[j]), p.master_frac_bits, -lim, lim, f"Weights.output[{j}]")
-        for k in range(len(self.m_hidden_qm)):
-            self.w_hidden_qw[k] = rshift_round(self.m_hidden_qm[k], p.master_shift)
-        for k in range(len(self.m_output_qm)):
-            self.w_output_qw[k] = rshift_round(self.m_output_qm[k], p.master_shift)
+        hidden = [to_fixed(float(weights.hidden[j, i]), p.master_frac_bits, -lim, lim, f"Weights.hidden[{j},{i}]")
+                  for j in range(p.hidden_units) for i in range(COLUMNS)]
+        output = [to_fixed(float(weights.output[j]), p.master_frac_bits, -lim, lim, f"Weights.output[{j}]")
+                  for j in range(p.hidden_units + 1)]
+        self.restore_masters(hidden, output)
+
+    def restore_masters(self, hidden_qm: list[int], output_qm: list[int]) -> None:
+        """Load master weights (Q.M, within the forward range), re-derive the forward weights, store
+        the CRC; the supervisor takes them as its good snapshot (C ``flexctl_restore_weights``)."""
+        shift = self.params.master_shift
+        self.m_hidden_qm[:] = hidden_qm
+        self.m_output_qm[:] = output_qm
+        self.w_hidden_qw[:] = [rshift_round(m, shift) for m in self.m_hidden_qm]
+        self.w_output_qw[:] = [rshift_round(m, shift) for m in self.m_output_qm]
         self.weight_crc32 = self._checksum()
+        self.supervisor.snapshot(self)
 
     @property
     def weights(self) -> Weights:
@@ -289,6 +294,7 @@ class FixedController(SafetyCommands):
         run = safety.state == ControllerState.RUN
         if run and self.prev_ran and self.learning_enabled:
             self._learn()
+            self.supervisor.after_learn(self)
         self._fill_inputs(measurement)
         self._forward()
         if run:
@@ -336,6 +342,7 @@ class FixedController(SafetyCommands):
             "dj_dtau_qs": self.dj_dtau_qs,
             "tau_prev_qs": self.tau_prev_qs,
             "torque_q15": self.torque_prev_q15,
+            **self.supervisor.status(),
         }
 
     def telemetry(self) -> dict[str, float | int]:
@@ -596,13 +603,7 @@ class FixedController(SafetyCommands):
         """Back to the weights of construction (masters, forward re-derived, CRC re-stored); False in RUN."""
         if not self.safety.weights_resettable:
             return False
-        hidden, output = self._initial_hidden_qm, self._initial_output_qm
-        shift = self.params.master_shift
-        self.m_hidden_qm[:] = hidden
-        self.m_output_qm[:] = output
-        self.w_hidden_qw[:] = [rshift_round(m, shift) for m in hidden]
-        self.w_output_qw[:] = [rshift_round(m, shift) for m in output]
-        self.weight_crc32 = self._checksum()
+        self.restore_masters(*self.initial_masters)
         return True
 
 

@@ -26,6 +26,7 @@ from firmware_model.network import (
     weight_norm,
 )
 from firmware_model.safety import SafetyCommands, SafetyMonitor
+from firmware_model.supervisor import FloatSupervisor
 from firmware_model.weights import Weights, initial_weights
 
 
@@ -83,6 +84,7 @@ class FloatController(SafetyCommands):
         self._h_prev = augmented_hidden(config.hidden_units)
         weights = initial_weights(config) if weights is None else weights
         self._initial_weights = weights.copy()
+        self.supervisor = FloatSupervisor(config)
         self._install(weights)
         self._clear_history()
         self.cost_tip = self.cost_torque = self.cost_velocity = self.cost_strain_rate = 0.0
@@ -96,9 +98,15 @@ class FloatController(SafetyCommands):
         self.weights = weights
         self._network = TanhNetwork(weights)
         self._checksum = weight_checksum(weights)
+        self.supervisor.snapshot(self)
+
+    @property
+    def initial_weights(self) -> Weights:
+        """A copy of the weights of construction (the ``reset_weights`` target)."""
+        return self._initial_weights.copy()
 
     def set_weights(self, weights: Weights) -> None:
-        """Use ``weights`` from now on (kept by reference) and store their checksum."""
+        """Use ``weights`` from now on (kept by reference), store their checksum; the supervisor's good snapshot."""
         self._install(weights)
 
     def save_weights(self, path: str | Path) -> None:
@@ -123,6 +131,7 @@ class FloatController(SafetyCommands):
         run = safety.torque_allowed
         if run and self._prev_ran and self.learning_enabled:
             self._learn(cost_derivative(config, e, tau_prev, v_hub, strain_rate_n))
+            self.supervisor.after_learn(self)
         self._fill_inputs()
         o = self._network.forward(self._x, self._h)
         if run:
@@ -166,6 +175,7 @@ class FloatController(SafetyCommands):
             "weight_crc32": self._checksum,
             "learning_enabled": int(self.learning_enabled),
             **self.safety.counters(),
+            **self.supervisor.status(),
         }
 
     # -- internals -----------------------------------------------------------------------
@@ -220,5 +230,5 @@ class FloatController(SafetyCommands):
         """Back to (a copy of) the weights of construction, checksum re-stored; False in RUN."""
         if not self.safety.weights_resettable:
             return False
-        self._install(self._initial_weights.copy())
+        self._install(self.initial_weights)
         return True

@@ -19,7 +19,7 @@ WARN = -std=c99 -Wall -Wextra -Werror -pedantic -Wshadow -Wconversion -Wno-sign-
 CFLAGS_COMMON = $(WARN) -O2 -DFLEXCTL_MAX_HIDDEN=$(MAX_HIDDEN)
 EXTRA_CFLAGS ?=
 
-CORE_SRC = flexctl.c flexctl_crc.c fixed.c tables.c flexctl_tables.c
+CORE_SRC = flexctl.c flexctl_supervisor.c flexctl_crc.c fixed.c tables.c flexctl_tables.c
 CAN_SRC = $(wildcard flexlink_can.c) flexlink_e2e.c flexlink_secoc.c
 HOST_SRC = $(CORE_SRC) $(CAN_SRC) flexctl_host.c
 
@@ -67,7 +67,7 @@ $(eval $(call ARM_TARGET,cortex-m0plus))
 
 # The emulator image (firmware_model/cortex_m): the controller and SecOC code with emu_harness.c,
 # linked bare-metal by emu.ld (no libc: the harness has memcpy/memset; libgcc for the helpers).
-EMU_SRC = flexctl.c flexctl_crc.c fixed.c tables.c flexctl_tables.c flexlink_secoc.c emu_harness.c
+EMU_SRC = flexctl.c flexctl_supervisor.c flexctl_crc.c fixed.c tables.c flexctl_tables.c flexlink_secoc.c emu_harness.c
 EMU_FLAGS = $(CFLAGS_COMMON) -mthumb -mfloat-abi=soft -ffreestanding -ffunction-sections -fdata-sections \
 	$(EXTRA_CFLAGS)
 define EMU_TARGET

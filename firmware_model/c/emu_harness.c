@@ -72,6 +72,7 @@ void flexctl_emu_op(int32_t op)
     case 7: flexctl_set_learning(&flexctl_emu_ctl, 0); break;
     case 8: flexctl_emu_ctl.master.hidden_qm[0] ^= 1; break;
     case 9: flexctl_emu_result = flexctl_restore_weights(&flexctl_emu_ctl, &flexctl_emu_initial_weights); break;
+    case 10: flexctl_emu_ctl.supervisor.snapshot.hidden_qm[0] ^= 1; break;
     default: break;
     }
 }

@@ -9,6 +9,7 @@
  */
 #include "flexctl.h"
 #include "flexctl_crc.h"
+#include "flexctl_supervisor.h"
 
 #define Q15_SHIFT 15u
 #define COUNTER_MAX UINT32_MAX
@@ -395,6 +396,7 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     }
     clear_estimators(ctl);
     clear_history(ctl);
+    flexctl_supervisor_clear(ctl);
     return flexctl_restore_weights(ctl, weights);
 }
 
@@ -416,6 +418,7 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     run = (uint8_t)(ctl->state == FLEXCTL_STATE_RUN); /* not "? 1u : 0u": GCC's code differs (docs/misra.md) */
     if ((run != 0u) && (ctl->prev_ran != 0u) && (ctl->learning_enabled != 0u)) {
         learn(ctl);
+        flexctl_supervisor_after_learn(ctl);
     }
     fill_inputs(ctl, m, strain0, strain_diff);
     forward(ctl);
@@ -509,6 +512,7 @@ int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
         ctl->w_output_qw[k] = (int32_t)flexctl_rshift_round(weights->output_qm[k], p->master_shift);
     }
     ctl->weight_crc32 = checksum(ctl);
+    flexctl_supervisor_snapshot(ctl);
     return FLEXCTL_OK;
 }
 
@@ -533,6 +537,10 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
     out->dj_dtau_qs = ctl->dj_dtau_qs;
     out->tau_prev_qs = ctl->tau_prev_qs;
     out->torque_q15 = ctl->torque_prev_q15;
+    out->cost_filtered_qs = ctl->supervisor.cost_filtered_qs;
+    out->supervisor_freezes = ctl->supervisor.freezes;
+    out->supervisor_fallbacks = ctl->supervisor.fallbacks;
+    out->supervisor_crc_mismatches = ctl->supervisor.crc_mismatches;
 }
 
 static int gain_valid(fixed_gain_t g)

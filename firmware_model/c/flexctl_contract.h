@@ -13,25 +13,29 @@
 
 /* Status and telemetry (flexctl_get_status; fixed_controller.py telemetry() integers). Counters saturate. */
 typedef struct {
-    uint8_t state;               /* FLEXCTL_STATE_* (interface.py ControllerState) */
-    uint8_t fault_code;          /* FLEXCTL_FAULT_* (interface.py FaultCode) */
-    uint8_t learning_enabled;    /* 1: online learning on */
-    uint8_t signal_frac_bits;    /* S of every _qs field below */
-    uint32_t weight_crc32;       /* stored CRC-32 of the weight image */
-    uint32_t torque_clamps;      /* steps whose torque was clamped to the limit */
-    uint32_t saturations;        /* saturated narrowing stores */
-    uint32_t sensor_timeouts;    /* flexctl_sensor_timeout calls */
-    uint32_t faults;             /* FAULT latches */
-    uint32_t learn_steps;        /* weight updates (wraps at 2^32) */
-    int32_t cost_tip_qs;         /* cost term of the tip error, Q.S */
-    int32_t cost_torque_qs;      /* cost term of the torque, Q.S */
-    int32_t cost_velocity_qs;    /* cost term of the hub velocity, Q.S */
-    int32_t cost_strain_rate_qs; /* cost term of the strain rate, Q.S ("extended" cost) */
-    int32_t e_tip_qs;            /* tip error [rad], Q.S */
-    int32_t v_hub_qs;            /* hub velocity estimate [rad/s], Q.S */
-    int32_t dj_dtau_qs;          /* dJ/dtau of the last update, Q.S */
-    int32_t tau_prev_qs;         /* last torque [N*m], Q.S */
-    int16_t torque_q15;          /* last torque command, Q15 of the torque limit */
+    uint8_t state;                      /* FLEXCTL_STATE_* (interface.py ControllerState) */
+    uint8_t fault_code;                 /* FLEXCTL_FAULT_* (interface.py FaultCode) */
+    uint8_t learning_enabled;           /* 1: online learning on */
+    uint8_t signal_frac_bits;           /* S of every _qs field below */
+    uint32_t weight_crc32;              /* stored CRC-32 of the weight image */
+    uint32_t torque_clamps;             /* steps whose torque was clamped to the limit */
+    uint32_t saturations;               /* saturated narrowing stores */
+    uint32_t sensor_timeouts;           /* flexctl_sensor_timeout calls */
+    uint32_t faults;                    /* FAULT latches */
+    uint32_t learn_steps;               /* weight updates (wraps at 2^32) */
+    int32_t cost_tip_qs;                /* cost term of the tip error, Q.S */
+    int32_t cost_torque_qs;             /* cost term of the torque, Q.S */
+    int32_t cost_velocity_qs;           /* cost term of the hub velocity, Q.S */
+    int32_t cost_strain_rate_qs;        /* cost term of the strain rate, Q.S ("extended" cost) */
+    int32_t e_tip_qs;                   /* tip error [rad], Q.S */
+    int32_t v_hub_qs;                   /* hub velocity estimate [rad/s], Q.S */
+    int32_t dj_dtau_qs;                 /* dJ/dtau of the last update, Q.S */
+    int32_t tau_prev_qs;                /* last torque [N*m], Q.S */
+    int32_t cost_filtered_qs;           /* supervisor: filtered cost J_f, Q.S */
+    uint32_t supervisor_freezes;        /* supervisor trips (learning frozen) */
+    uint32_t supervisor_fallbacks;      /* supervisor fallbacks to the good snapshot */
+    uint32_t supervisor_crc_mismatches; /* snapshot CRC mismatches (fallback to the initial weights) */
+    int16_t torque_q15;                 /* last torque command, Q15 of the torque limit */
 } flexctl_status_t;
 
 /*

@@ -52,3 +52,8 @@ void flexctl_host_corrupt_weight(flexctl_t *ctl)
 {
     ctl->master.hidden_qm[0] ^= 1;
 }
+
+void flexctl_host_corrupt_snapshot(flexctl_t *ctl)
+{
+    ctl->supervisor.snapshot.hidden_qm[0] ^= 1;
+}

@@ -33,4 +33,7 @@ int flexctl_host_init_weights(flexctl_t *ctl, const flexctl_weights_t *weights);
 /* Test hook: flip bit 0 of master hidden weight 0 (a weight corruption; a second call repairs). */
 void flexctl_host_corrupt_weight(flexctl_t *ctl);
 
+/* Test hook: flip bit 0 of the supervisor's snapshot of master hidden weight 0 (its CRC then mismatches). */
+void flexctl_host_corrupt_snapshot(flexctl_t *ctl);
+
 #endif /* FLEXCTL_HOST_H */

@@ -16,7 +16,7 @@
 #include "flexctl_host.h"
 
 enum { OP_NONE, OP_ARM, OP_ENABLE, OP_DISABLE, OP_RESET, OP_SENSOR_TIMEOUT, OP_LEARNING_ON, OP_LEARNING_OFF, OP_CORRUPT,
-       OP_RESTORE_WEIGHTS };
+       OP_RESTORE_WEIGHTS, OP_CORRUPT_SNAPSHOT };
 
 typedef struct {
     const unsigned char *p;
@@ -71,6 +71,7 @@ static void apply(flexctl_t *ctl, unsigned op)
     case OP_LEARNING_OFF: flexctl_set_learning(ctl, 0); break;
     case OP_CORRUPT: flexctl_host_corrupt_weight(ctl); break;
     case OP_RESTORE_WEIGHTS: (void)flexctl_restore_weights(ctl, &flexctl_host_weights); break;
+    case OP_CORRUPT_SNAPSHOT: flexctl_host_corrupt_snapshot(ctl); break;
     default: break;
     }
 }
@@ -80,7 +81,7 @@ static int check_checkpoint(reader_t *r, const flexctl_t *ctl, uint32_t step, ui
     flexctl_status_t s;
     flexctl_weights_t w;
     uint32_t k;
-    const size_t size = 2u + 5u * 4u + 6u * 4u + 8u * (hidden * FLEXCTL_COLUMNS + hidden + 1u);
+    const size_t size = 2u + 5u * 4u + 6u * 4u + 4u * 4u + 8u * (hidden * FLEXCTL_COLUMNS + hidden + 1u);
     if (!need(r, size)) {
         return 0;
     }
@@ -99,6 +100,10 @@ static int check_checkpoint(reader_t *r, const flexctl_t *ctl, uint32_t step, ui
     expect("e_tip_qs", step, s.e_tip_qs, get_signed(r, 4));
     expect("v_hub_qs", step, s.v_hub_qs, get_signed(r, 4));
     expect("dj_dtau_qs", step, s.dj_dtau_qs, get_signed(r, 4));
+    expect("cost_filtered_qs", step, s.cost_filtered_qs, get_signed(r, 4));
+    expect("supervisor_freezes", step, s.supervisor_freezes, (int64_t)get_le(r, 4));
+    expect("supervisor_fallbacks", step, s.supervisor_fallbacks, (int64_t)get_le(r, 4));
+    expect("supervisor_crc_mismatches", step, s.supervisor_crc_mismatches, (int64_t)get_le(r, 4));
     for (k = 0; k < hidden * FLEXCTL_COLUMNS; ++k) {
         expect("hidden_qm", step, w.hidden_qm[k], get_signed(r, 8));
     }
@@ -131,7 +136,7 @@ static int run_file(const char *path)
         return 0;
     }
     r.p += 4;
-    if (get_le(&r, 4) != 1u) {
+    if (get_le(&r, 4) != 2u) {
         fprintf(stderr, "%s: unsupported version\n", path);
         return 0;
     }

@@ -109,6 +109,10 @@ class CortexMController:
         """Test hook: flip bit 0 of master hidden weight 0."""
         self._op(GoldenOp.CORRUPT)
 
+    def corrupt_snapshot(self) -> None:
+        """Test hook: flip bit 0 of the supervisor's snapshot of master hidden weight 0."""
+        self._op(GoldenOp.CORRUPT_SNAPSHOT)
+
     def restore_initial_weights(self) -> None:
         """Load the weights the image was built with (``flexctl_restore_weights``)."""
         self._op(GoldenOp.RESTORE_WEIGHTS)

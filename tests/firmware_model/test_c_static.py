@@ -29,7 +29,7 @@ CPPCHECK_VERSION = "Cppcheck 2.10"
 """The version the deviation list was made with (Debian bookworm); another one reports differently."""
 
 MCU_SOURCES = (
-    "flexctl.c", "flexctl_crc.c", "fixed.c", "tables.c", "flexctl_tables.c",
+    "flexctl.c", "flexctl_supervisor.c", "flexctl_crc.c", "fixed.c", "tables.c", "flexctl_tables.c",
     "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "example_main.c", "emu_harness.c",
 )
 """The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, example_main.c) and the emulator image's harness

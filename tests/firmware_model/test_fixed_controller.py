@@ -236,11 +236,14 @@ def test_bad_measurement_raises_naming_field() -> None:
 
 def state_values(c: FixedController) -> list[object]:
     """Every value of the controller's mutable state (lists flattened)."""
-    skip = {"config", "params", "tanh", "trig", "crc", "_crc_layout", "_crc_bytes", "safety", "sat", "clamp"}
+    skip = {"config", "params", "tanh", "trig", "crc", "_crc_layout", "_crc_bytes", "safety", "sat", "clamp", "supervisor"}
     values: list[object] = []
-    for name, value in vars(c).items():
+    supervisor = {k: v for k, v in vars(c.supervisor).items() if k not in ("params", "crc")}
+    for name, value in [*vars(c).items(), *supervisor.items()]:
         if name in skip:
             continue
+        if name == "initial_masters":
+            value = [*value[0], *value[1]]
         values.extend(value if isinstance(value, list) else [value])
     values += [c.sat.count, c.clamp.count, *c.safety.counters().values()]
     return values
@@ -262,13 +265,15 @@ def test_step_is_allocation_free() -> None:
     """No net growth over 10,000 steps under tracemalloc after a 200-step warm-up (traced from
     before the warm-up, so freed warm-up objects count), and no new numpy memory. The slack is
     for int objects whose digit count changes (a weight crossing 2**30 grows by 4 bytes; about
-    200 int slots) and for the returned Command kept alive by the caller's last reference."""
+    200 int slots) and for the returned Command kept alive by the caller's last reference. The warm-up
+    is longer than the supervisor's snapshot interval (250 learning steps): from the first snapshot on,
+    it holds its own copy of the master ints (one more bounded set, taken before ``before``)."""
     c = FixedController(CONFIG)
     c.enable()
     ms = random_measurements(1000, seed=5)
     tracemalloc.start()
     try:
-        for m in ms[:200]:
+        for m in ms[:300]:
             c.step(m)
         gc.collect()
         before = tracemalloc.take_snapshot()

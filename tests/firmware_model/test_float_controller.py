@@ -18,6 +18,7 @@ CONFIG = ControllerConfig(
     tip_gain_rad_per_count=(2e-4,), strain_offset_counts=(30,), init_weight_scale=0.5, learning_rate=0.3,
     q=0.8, r=1.1, s=0.3, c1b=0.9, c2b=1.2, velocity_estimator="tustin",  # the hand computation is Eq. 5
     **ENVELOPE_OFF,  # random drives far beyond a physical motion
+    supervisor_enabled=False,  # ... whose cost trips the learning supervisor (tests/firmware_model/test_supervisor.py)
 )
 
 

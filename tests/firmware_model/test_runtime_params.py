@@ -16,8 +16,9 @@ from firmware_model.float_controller import FloatController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
 from firmware_model.weights import Weights, initial_weights
 
-CONFIG = ControllerConfig(tip_gain_rad_per_count=(2e-4,), tip_blend=0.8, strain_rate_weight=0.3, **ENVELOPE_OFF)
-# tip != hub: tip_blend matters; W > 0: c3b matters; envelope off: random drives
+CONFIG = ControllerConfig(tip_gain_rad_per_count=(2e-4,), tip_blend=0.8, strain_rate_weight=0.3, **ENVELOPE_OFF,
+                          supervisor_enabled=False)
+# tip != hub: tip_blend matters; W > 0: c3b matters; envelope and supervisor off: random drives
 CHANGES = {"q": 2.5, "r": 0.25, "s": 0.6, "learning_rate": 0.4, "c1b": -0.5, "c2b": 1.5,
            "tip_blend": 0.4, "strain_rate_weight": 1.5, "c3b": -0.7}
 

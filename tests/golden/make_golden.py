@@ -1,10 +1,10 @@
 """Golden vectors of the C port: regenerate with ``python tests/golden/make_golden.py``.
 
 Each case is a configuration, a step count, a scenario seed and a scenario (``scenario``,
-``excursion_scenario`` or ``nyquist_scenario`` of ``firmware_model.c_golden``); the Python model
+``excursion_scenario``, ``nyquist_scenario`` or ``supervisor_scenario`` of ``firmware_model.c_golden``); the Python model
 (``FixedController``) runs it and its every output is stored in ``<name>.golden`` next to
 ``<name>.json`` (the configuration). ``golden_runner`` and ``tests/firmware_model/test_c_port.py`` replay them
-through the C. 150,000 steps in all, about two minutes of Python.
+through the C. 170,000 steps in all, about two minutes of Python.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from firmware_model.c_golden import excursion_scenario, nyquist_scenario, scenario, write_golden
+from firmware_model.c_golden import excursion_scenario, nyquist_scenario, scenario, supervisor_scenario, write_golden
 from firmware_model.c_params import config_to_dict
 from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats
 
@@ -117,6 +117,25 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
         20_000,
         15,
         nyquist_scenario,
+    ),
+    "supervisor_2gauge": (  # tight supervisor bounds: it trips, falls back, meets corrupted snapshots
+        ControllerConfig(
+            tip_gain_rad_per_count=(-2e-5, 6e-6),
+            strain_offset_counts=(40, -60),
+            learning_rate=0.05,
+            init_weight_scale=0.2,
+            weight_seed=6,
+            tip_blend=0.7,
+            strain_rate_weight=0.2,
+            supervisor_weight_norm_max=1.6,
+            supervisor_cost_rise_max=0.02,
+            supervisor_cost_tau_s=0.1,
+            supervisor_snapshot_s=0.4,
+            **ENVELOPE_OFF,
+        ),
+        20_000,
+        16,
+        supervisor_scenario,
     ),
 }
 

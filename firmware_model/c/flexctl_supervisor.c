@@ -1,0 +1,117 @@
+/*
+ * flexctl_supervisor.c - the learning supervisor (flexctl_supervisor.h), the C twin of
+ * firmware_model/supervisor.py FixedSupervisor: same order, same roundings, bit-identical.
+ */
+#include "flexctl_supervisor.h"
+
+#include "flexctl_crc.h"
+
+#define COLUMNS ((uint32_t)FLEXCTL_INPUTS + 1u)
+
+static uint32_t count(uint32_t counter)
+{
+    return (counter == UINT32_MAX) ? counter : (counter + 1u);
+}
+
+/* CRC-32 of the snapshot masters in use (int64 LE, low word first; hidden then output). */
+static uint32_t snapshot_crc(const flexctl_t *ctl)
+{
+    const uint32_t h = ctl->params->hidden_units;
+    uint32_t c = flexctl_hal_crc32(CRC32_INIT, (const uint32_t *)ctl->supervisor.snapshot.hidden_qm, 2u * h * COLUMNS);
+    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->supervisor.snapshot.output_qm, 2u * (h + 1u));
+    return c ^ CRC32_INIT;
+}
+
+/* Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n) (saturating, uncounted). */
+static int64_t norm_sq(const flexctl_t *ctl)
+{
+    const uint32_t n_hidden = ctl->params->hidden_units * COLUMNS;
+    const uint32_t n_output = ctl->params->hidden_units + 1u;
+    const unsigned shift = ctl->params->supervisor.norm_shift;
+    int64_t total = 0;
+    uint32_t k;
+    for (k = 0u; k < n_hidden; ++k) {
+        const int64_t r = flexctl_rshift_round(ctl->w_hidden_qw[k], shift);
+        total = flexctl_add64_sat(total, r * r, NULL);
+    }
+    for (k = 0u; k < n_output; ++k) {
+        const int64_t r = flexctl_rshift_round(ctl->w_output_qw[k], shift);
+        total = flexctl_add64_sat(total, r * r, NULL);
+    }
+    return total;
+}
+
+/* Freeze learning and fall back: to the snapshot if its CRC matches, else to the initial weights. */
+static void trip(flexctl_t *ctl)
+{
+    flexctl_supervisor_t *s = &ctl->supervisor;
+    const uint32_t crc = snapshot_crc(ctl);
+    ctl->learning_enabled = 0u;
+    s->freezes = count(s->freezes);
+    s->since_snapshot = 0u;
+    s->cost_filtered_qs = s->cost_snapshot_qs;
+    if (crc == s->snapshot_crc32) {
+        s->fallbacks = count(s->fallbacks);
+        (void)flexctl_restore_weights(ctl, &s->snapshot);
+    } else {
+        s->crc_mismatches = count(s->crc_mismatches);
+        (void)flexctl_restore_weights(ctl, ctl->initial_weights);
+    }
+}
+
+void flexctl_supervisor_clear(flexctl_t *ctl)
+{
+    flexctl_supervisor_t *s = &ctl->supervisor;
+    uint32_t k;
+    for (k = 0u; k < ((uint32_t)FLEXCTL_MAX_HIDDEN * COLUMNS); ++k) {
+        s->snapshot.hidden_qm[k] = 0;
+    }
+    for (k = 0u; k < ((uint32_t)FLEXCTL_MAX_HIDDEN + 1u); ++k) {
+        s->snapshot.output_qm[k] = 0;
+    }
+    s->snapshot_crc32 = 0u;
+    s->since_snapshot = 0u;
+    s->cost_filtered_qs = 0;
+    s->cost_snapshot_qs = 0;
+    s->freezes = 0u;
+    s->fallbacks = 0u;
+    s->crc_mismatches = 0u;
+}
+
+void flexctl_supervisor_snapshot(flexctl_t *ctl)
+{
+    flexctl_supervisor_t *s = &ctl->supervisor;
+    const uint32_t n_hidden = ctl->params->hidden_units * COLUMNS;
+    const uint32_t n_output = ctl->params->hidden_units + 1u;
+    uint32_t k;
+    for (k = 0u; k < n_hidden; ++k) {
+        s->snapshot.hidden_qm[k] = ctl->master.hidden_qm[k];
+    }
+    for (k = 0u; k < n_output; ++k) {
+        s->snapshot.output_qm[k] = ctl->master.output_qm[k];
+    }
+    s->snapshot_crc32 = snapshot_crc(ctl);
+    s->cost_snapshot_qs = s->cost_filtered_qs;
+    s->since_snapshot = 0u;
+}
+
+void flexctl_supervisor_after_learn(flexctl_t *ctl)
+{
+    const flexctl_supervisor_params_t *p = &ctl->params->supervisor;
+    flexctl_supervisor_t *s = &ctl->supervisor;
+    if (p->enabled != 0u) {
+        const int64_t j = (int64_t)ctl->cost_tip_qs + ctl->cost_torque_qs + ctl->cost_velocity_qs + ctl->cost_strain_rate_qs;
+        const int32_t jf = flexctl_sat32((int64_t)s->cost_filtered_qs +
+                                             flexctl_mul_gain((int64_t)flexctl_sat32(j, NULL) - s->cost_filtered_qs, p->cost_alpha),
+                                         NULL);
+        s->cost_filtered_qs = jf;
+        if ((norm_sq(ctl) > p->norm_sq_limit) || (((int64_t)jf - s->cost_snapshot_qs) > p->cost_rise_limit_qs)) {
+            trip(ctl);
+        } else {
+            s->since_snapshot += 1u;
+            if (s->since_snapshot >= p->snapshot_steps) {
+                flexctl_supervisor_snapshot(ctl);
+            }
+        }
+    }
+}
