@@ -31,6 +31,7 @@ with learning off.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import shutil
@@ -88,6 +89,21 @@ def emulated(config: ControllerConfig, golden: dict[str, bytes], build_root: Pat
                 out[f"{key}_cycles_{label}_p1"] = round(cyc - refills, 1)
                 out[f"{key}_cycles_{label}_p3"] = round(cyc + refills, 1)
             out[f"{key}_profile_{label}"] = profile
+    return out
+
+
+def supervisor_cost(config: ControllerConfig, steps: int, build_root: Path) -> dict[str, float]:
+    """Cortex-M4 cycles per learning ``flexctl_step`` with the learning supervisor (``config``) and without
+    (``supervisor_enabled=False``), each on its own golden of the same steady learning inputs; the mean
+    (snapshots every ``snapshot_steps`` included) and the maximum."""
+    from firmware_model.cortex_m import profile_golden
+
+    out: dict[str, float] = {}
+    for label, cfg in (("with", config), ("without", dataclasses.replace(config, supervisor_enabled=False))):
+        data = golden_bytes(cfg, None, steps, 5, source=steady_scenario(True))
+        profile, _ = profile_golden(cfg, "cortex-m4", data, build_root)
+        out[f"m4_cycles_learning_{label}_supervisor"] = round(profile.per_call()[1], 1)
+        out[f"m4_max_cycles_learning_{label}_supervisor"] = max(profile.per_call_cycles)
     return out
 
 
@@ -191,6 +207,8 @@ def main() -> int:
             golden = {label: golden_bytes(config, None, args.emu_steps, 5, source=steady_scenario(learning))
                       for label, learning in (("learning", True), ("frozen", False))}
             emu = emulated(config, golden, tmp / "emu", args.cflags)
+            sup = supervisor_cost(config, args.emu_steps, tmp / "emu")
+            result.update(sup)
             result["cflags_extra"] = args.cflags
             text.append(f"Cortex-M, arm-none-eabi-gcc -O2 -mthumb, emulated (unicorn), executed instructions and "
                         f"TRM cycles per flexctl_step ({args.emu_steps - 3} steps after arming, zero wait states):")
@@ -204,6 +222,11 @@ def main() -> int:
                         line += (f" = {cyc / M4_HZ * 1e6:6.1f} us at 170 MHz = {cyc / budget * 100:5.1f} % of the "
                                  f"1 % budget ({budget:.0f} cycles)")
                     text.append(line)
+            text.append(f"  Cortex-M4 learning step with / without the learning supervisor: "
+                        f"{sup['m4_cycles_learning_with_supervisor']:.1f} / {sup['m4_cycles_learning_without_supervisor']:.1f} "
+                        f"cycles (max {sup['m4_max_cycles_learning_with_supervisor']} / "
+                        f"{sup['m4_max_cycles_learning_without_supervisor']}; a snapshot every "
+                        f"{round(config.supervisor_snapshot_s / config.period_s)} learning steps)")
             if args.profile:
                 from firmware_model.cortex_m import timing_table
 

@@ -24,8 +24,9 @@ outside learning nothing can diverge, and nothing is spent.
 Fixed point (``FixedSupervisor``, the C ``flexctl_supervisor.c`` bit for bit): ``J`` and ``J_f``
 are int32 Q.S (``sat32``; ``a`` a ``FixedGain``, deadband ``0.5 / a`` LSB), the trend an int64
 difference compared with ``cost_rise_limit_qs``; the squared norm is the int64 sum of the forward
-weights rounded to Q.n, n = ``min(NORM_FRAC_BITS, W)``, squared (``add64_sat``), compared with
-``floor(norm_max**2 * 2**(2 n))``. None of the supervisor's arithmetic counts as a saturation (it
+weights rounded to Q.n, n = ``min(NORM_FRAC_BITS, W - 5)``, squared, compared with
+``floor(norm_max**2 * 2**(2 n))`` (|w| < 2**(31 - W) so a rounded weight is below 2**26, its
+square below 2**52 and the sum of at most 353 below 2**61: a plain sum, no saturation). None of the supervisor's arithmetic counts as a saturation (it
 watches the controller, it is not part of its signal path). ``FloatSupervisor`` is the float64 twin
 (a trip exactly at a bound may differ by the rounding).
 """
@@ -37,7 +38,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
-from firmware_model.fixed import FixedGain, add64_sat, make_gain, mul_gain, rshift_round, sat32
+from firmware_model.fixed import FixedGain, make_gain, mul_gain, rshift_round, sat32
 from firmware_model.network import weight_checksum, weight_norm
 from firmware_model.tables import CRC32_INIT, Crc32
 from firmware_model.weights import Weights
@@ -47,8 +48,8 @@ if TYPE_CHECKING:
     from firmware_model.float_controller import FloatController
 
 NORM_FRAC_BITS = 12
-"""Fractional bits of the weights the fixed-point norm squares (Q.12: |w| < 2**19 at W >= 12, so a square
-is below 2**38 and 353 of them below 2**47)."""
+"""Fractional bits of the weights the fixed-point norm squares (at most; ``W - 5`` for W < 17, so that the
+sum of the squares fits int64 for every format: module docstring)."""
 COST_RISE_LIMIT_QS_MAX = 2**33
 """``cost_rise_limit_qs`` is clamped here: beyond any difference of two int32 (the check is then off)."""
 COUNTER_MAX = 2**32 - 1
@@ -69,7 +70,7 @@ class SupervisorParams:
     """The supervisor's integer constants (C ``flexctl_supervisor_params_t``), from a ``ControllerConfig``."""
 
     enabled: int              # 1: supervise every learning step
-    norm_shift: int           # Q.W forward weight -> Q.n (n = min(NORM_FRAC_BITS, W)): W - n
+    norm_shift: int           # Q.W forward weight -> Q.n (n = min(NORM_FRAC_BITS, W - 5)): W - n >= 5
     norm_sq_limit: int        # floor(supervisor_weight_norm_max**2 * 2**(2 n)), int64
     cost_alpha: FixedGain     # a = 1 - exp(-T / tau): Q.S -> Q.S (|x| <= 2**32)
     cost_rise_limit_qs: int   # min(round(supervisor_cost_rise_max * 2**S), 2**33), int64
@@ -79,7 +80,7 @@ class SupervisorParams:
     def from_config(cls, config: ControllerConfig) -> SupervisorParams:
         """Quantise the ``supervisor_*`` fields of ``config``."""
         s, w = config.formats.signal_frac_bits, config.formats.weight_frac_bits
-        n = min(NORM_FRAC_BITS, w)
+        n = min(NORM_FRAC_BITS, w - 5)
         return cls(
             enabled=int(config.supervisor_enabled),
             norm_shift=w - n,
@@ -162,13 +163,9 @@ class FixedSupervisor(_Counters):
             self.snapshot(ctl)
 
     def norm_sq(self, ctl: FixedController) -> int:
-        """Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n) (int64, saturating)."""
+        """Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n) (int64; cannot overflow)."""
         shift = self.params.norm_shift
-        total = 0
-        for w in ctl.w_hidden_qw + ctl.w_output_qw:
-            r = rshift_round(w, shift)
-            total = add64_sat(total, r * r, None)
-        return total
+        return sum(rshift_round(w, shift) ** 2 for w in ctl.w_hidden_qw + ctl.w_output_qw)
 
     def status(self) -> dict[str, int]:
         """The status integers: the counters and ``cost_filtered_qs``."""

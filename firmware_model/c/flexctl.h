@@ -78,7 +78,7 @@ enum {
 /* The learning supervisor's constants (supervisor.py SupervisorParams; flexctl_supervisor.h). */
 typedef struct {
     uint8_t enabled;              /* 1: supervise every learning step */
-    uint8_t norm_shift;           /* Q.W forward weight -> Q.n of the norm: W - min(12, W) */
+    uint8_t norm_shift;           /* Q.W forward weight -> Q.n of the norm: W - min(12, W - 5), 5..23 */
     int64_t norm_sq_limit;        /* floor(supervisor_weight_norm_max^2 * 2^(2 n)) */
     fixed_gain_t cost_alpha;      /* 1 - exp(-T / supervisor_cost_tau_s), Q.S -> Q.S */
     int64_t cost_rise_limit_qs;   /* supervisor_cost_rise_max, Q.S (clamped to 2^33: off) */

@@ -22,7 +22,15 @@ static uint32_t snapshot_crc(const flexctl_t *ctl)
     return c ^ CRC32_INIT;
 }
 
-/* Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n) (saturating, uncounted). */
+/* Round-half-up shift of an int32 by 1..31 in 32 bits (flexctl_rshift_round's value; no overflow). */
+static int32_t round_shift(int32_t w, unsigned shift)
+{
+    const int32_t y = w >> (shift - 1u);
+    return (y >> 1) + (y & 1);
+}
+
+/* Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n): |r| < 2^26, r^2 < 2^52, at most
+ * 353 terms < 2^61, so a plain int64 sum (supervisor.py FixedSupervisor.norm_sq). */
 static int64_t norm_sq(const flexctl_t *ctl)
 {
     const uint32_t n_hidden = ctl->params->hidden_units * COLUMNS;
@@ -31,12 +39,12 @@ static int64_t norm_sq(const flexctl_t *ctl)
     int64_t total = 0;
     uint32_t k;
     for (k = 0u; k < n_hidden; ++k) {
-        const int64_t r = flexctl_rshift_round(ctl->w_hidden_qw[k], shift);
-        total = flexctl_add64_sat(total, r * r, NULL);
+        const int32_t r = round_shift(ctl->w_hidden_qw[k], shift);
+        total += (int64_t)r * r;
     }
     for (k = 0u; k < n_output; ++k) {
-        const int64_t r = flexctl_rshift_round(ctl->w_output_qw[k], shift);
-        total = flexctl_add64_sat(total, r * r, NULL);
+        const int32_t r = round_shift(ctl->w_output_qw[k], shift);
+        total += (int64_t)r * r;
     }
     return total;
 }

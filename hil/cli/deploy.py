@@ -7,6 +7,7 @@ import json
 import signal
 import sys
 from contextlib import ExitStack
+from pathlib import Path
 
 from hil.cli._args import (
     add_beam_argument,
@@ -61,6 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
     run_parser.add_argument("--hub-velocity-limit-rad-s", type=float, default=Limits.hub_velocity_rad_s,
                             help=f"stop beyond this |hub velocity| [rad/s] (default {Limits.hub_velocity_rad_s:g})")
+    run_parser.add_argument("--save-weights", type=Path, metavar="FILE.npz",
+                            help="after the run, save the learned weights there (load them again with a settings "
+                            "file's weights or sim --weights)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     run_parser.set_defaults(_action=_run)
 
@@ -77,12 +81,13 @@ def _run(args: argparse.Namespace) -> int:
         limits = Limits(args.hub_angle_limit_rad, args.hub_velocity_limit_rad_s)
         scenario = scenario_from_cli(args)
     _check_drive(scenario, "run")
+    _check_save_weights(args.save_weights, scenario)
     out = args.out if args.out is not None else default_out_dir("deploy")
     check_out_dir(out)
     stop = StopFlag()
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
-        summary = deploy_run(scenario, bus, out, limits, stop)
+        summary = deploy_run(scenario, bus, out, limits, stop, save_weights=args.save_weights)
     print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
     if stop.signum == signal.SIGINT:
         print("flexlink deploy: interrupted: drive stopped at zero torque, log of what ran written", file=sys.stderr)
@@ -116,6 +121,19 @@ def _check(args: argparse.Namespace) -> int:
                                      node_id, config.torque_limit_nm, config.encoder_counts_per_rev)
     _print_checklist(items, f"pre-flight, {profile} node {node_id} on {spec.describe()}:", args.json)
     return 0 if all(i.passed for i in items) else EXIT_FAILED
+
+
+def _check_save_weights(path: Path | None, scenario: Scenario) -> None:
+    """``--save-weights``: an ``.npz`` in an existing directory, and a controller that has weights."""
+    if path is None:
+        return
+    if path.suffix != ".npz":
+        raise ConfigError(f"save_weights = {str(path)!r} is not allowed; allowed a file name ending in .npz")
+    if not path.parent.is_dir():
+        raise ConfigError(f"save_weights = {str(path)!r}: directory {str(path.parent)!r} does not exist")
+    if scenario.settings.controller not in ("fixed", "float", "c"):
+        raise ConfigError(f"save_weights is not allowed with controller = {scenario.settings.controller!r}; "
+                          "allowed fixed, float, c (the ANN controllers)")
 
 
 def _check_drive(scenario: Scenario, action: str) -> None:

@@ -83,9 +83,11 @@ class _Watch:
 
 def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limits,
                should_stop: Callable[[], bool], frame_max_age_s: float | None = None,
-               start_timeout_s: float = START_TIMEOUT_S) -> dict[str, Any]:
+               start_timeout_s: float = START_TIMEOUT_S, save_weights: Path | None = None) -> dict[str, Any]:
     """Run the controller against the drive on ``bus`` for the scenario's duration; the summary.
 
+    save_weights: after the run, write the controller's weights there (``Weights.save``, ``.npz``: what it
+        learned, loadable as initial weights, ``weights_path``).
     frame_max_age_s: received frames older than this at their check are stale and dropped
         (default: one control period, as in a real-time HIL run).
     start_timeout_s: how long to wait for the drive's heartbeat before giving up [s].
@@ -114,10 +116,12 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
         session.host_command(ModeCode.DISABLE, time.time())
         session.send(link.disable_frames(time.time()))
         tap.decode_all()
+        if save_weights is not None:
+            parts.controller.weights.save(save_weights)
         summary = {"stopped_by": reason, "steps": node.stats.steps, "drive_faults": node.stats.drive_faults,
                    "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": node.drive.stats.unpaired_samples,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
-                   "mcap": str(log.path)}
+                   "mcap": str(log.path), "saved_weights": None if save_weights is None else str(save_weights)}
         log.add_metadata("summary", {k: str(v) for k, v in summary.items()})
     return summary
 

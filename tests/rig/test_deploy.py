@@ -13,7 +13,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+
+from firmware_model.weights import Weights, initial_weights
+from hil.core.settings import SimSettings, prepare
 
 from hil.can.transport import open_bus, start_broker
 from hil.core.errors import EXIT_INTERRUPTED
@@ -29,7 +33,8 @@ from hil.rig.scenario import scenario_from_dict
 NODE = 4
 
 
-def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5, profile="odrive", listen_after_s=0.0):
+def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5, profile="odrive", listen_after_s=0.0,
+            save_weights=None):
     """The summary, and the frames (with their receive time [s]) heard for ``listen_after_s`` after the run."""
     drive_table = {"profile": profile, "node_id": NODE} | ({} if fault_at_s is None else {"fault_at_s": fault_at_s})
     # the mechanics under test, not the timing: a sensor timeout and frame age this loaded test machine meets
@@ -43,7 +48,8 @@ def _deploy(tmp_path, limits=Limits(), fault_at_s=None, duration_s=1.5, profile=
         try:
             with open_bus(broker.channel) as bus:
                 summary = deploy_run(scenario, bus, tmp_path / "run", limits, lambda: False, frame_max_age_s=0.5,
-                                     start_timeout_s=60.0)  # the drive process starts slowly on a loaded machine
+                                     start_timeout_s=60.0,  # the drive process starts slowly on a loaded machine
+                                     save_weights=save_weights)
                 end_s = time.time() + listen_after_s
                 while (left := end_s - time.time()) > 0:
                     if (frame := bus.recv(timeout=left)) is not None:
@@ -70,6 +76,29 @@ def test_a_deploy_run_steps_logs_and_ends_at_zero_torque(tmp_path) -> None:
     assert frame_data(last_torque.data)[:4] == bytes(4)  # the last command is 0 N*m
     idle = [m for m in frames if m.data["id"] == (NODE << 5) | cansimple.CMD_SET_AXIS_STATE][-1]
     assert frame_data(idle.data)[0] == cansimple.AXIS_STATE_IDLE and idle.log_time_ns >= last_torque.log_time_ns
+
+
+def test_save_weights_keeps_what_was_learned_loadable_as_initial_weights(tmp_path) -> None:
+    path = tmp_path / "learned.npz"
+    summary, _ = _deploy(tmp_path, save_weights=path)
+    assert summary["stopped_by"] == "duration" and summary["saved_weights"] == str(path)
+    learned = Weights.load(path)
+    start = initial_weights(prepare(SimSettings()).config)
+    assert learned.hidden.shape == start.hidden.shape
+    assert not np.array_equal(learned.hidden, start.hidden)  # the run learned (default: learning on)
+    controller = prepare(SimSettings(weights_path=str(path))).controller  # the initial-weights path
+    assert np.array_equal(controller.weights.hidden, learned.hidden)  # Q.M masters: exact both ways
+
+
+@pytest.mark.parametrize("name,message", [("w.txt", "ending in .npz"), ("missing/w.npz", "does not exist")])
+def test_bad_save_weights_is_a_one_line_error_before_anything_runs(tmp_path, capsys, name, message) -> None:
+    (tmp_path / "deploy.json").write_text(json.dumps({"name": "deploy", "duration_s": 1.0,
+                                                      "drive": {"profile": "odrive", "node_id": NODE}}))
+    code = main(["deploy", "run", "--channel", "vcan-none", "--scenario", str(tmp_path / "deploy.json"),
+                 "--out", str(tmp_path / "run"), "--save-weights", str(tmp_path / name)])
+    err = capsys.readouterr().err
+    assert code == 2 and "save_weights" in err and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
 
 
 def test_a_limit_breach_stops_the_run(tmp_path) -> None:
