@@ -451,9 +451,14 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
         path.release(clock_s())
 
 
+SUPERVISOR_COUNTERS = ("freezes", "fallbacks", "crc_mismatches")
+"""The learning supervisor's counters in the report (``supervisor_<name>`` telemetry; 0 for the baseline)."""
+
+
 def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]:
     """What the orchestrator needs from the controller process: counters, the node's and its drive link's
-    stats (a ``Distribution`` as its summary), the final state and fault code."""
+    stats (a ``Distribution`` as its summary), the final state and fault code, the learning supervisor's
+    counters."""
     telemetry = node.controller.telemetry()
     return {
         "counters": node.counters(),
@@ -464,6 +469,7 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "drive": node.drive.profile,
         "state": NodeState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,
+        "supervisor": {name: int(telemetry.get(f"supervisor_{name}", 0)) for name in SUPERVISOR_COUNTERS},
     }
 
 

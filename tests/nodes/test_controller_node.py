@@ -334,3 +334,19 @@ def test_telemetry_sent_with_the_next_answer_reports_the_step_it_names():
     assert wire(after_first) != wire(after_second)  # else the test could not tell the two steps apart
     sent = {s: v for s, v in decoded["TelemetryCost"].items() if s in COST_SIGNALS}  # raw: 1e-4 per count
     assert sent == wire(after_first)
+
+
+@pytest.mark.parametrize("kind", ["fixed", "baseline"])
+def test_the_report_carries_the_learning_supervisor_counters(kind) -> None:
+    from unittest.mock import MagicMock
+
+    from hil.nodes.controller_node import SUPERVISOR_COUNTERS, controller_report
+
+    node, _ = _node(kind)
+    telemetry = node.controller.telemetry()
+    path = MagicMock()
+    path.stats.return_value = {}
+    report = controller_report(node, path)
+    assert set(report["supervisor"]) == set(SUPERVISOR_COUNTERS)
+    expected = {n: telemetry.get(f"supervisor_{n}", 0) for n in SUPERVISOR_COUNTERS}
+    assert report["supervisor"] == expected and ("supervisor_freezes" in telemetry) == (kind == "fixed")
