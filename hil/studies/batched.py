@@ -17,12 +17,15 @@ worker that runs it, and equal to its one-run loop (``tests/studies/test_batched
 Layouts: what the matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
 state (N, n, 1)); the element-wise work on the network's vectors is batch-last (inputs (10, N),
 hidden activations (H + 1, N), gradients (H, 10, N): one contiguous row per entry, so each numpy
-call is a few long loops rather than N short ones). Every stage writes into arrays allocated once.
+call is a few long loops rather than N short ones). Every stage writes into arrays allocated once
+(but the learning supervisor's few element-wise operations, which allocate their results).
 
 Supported: the float controller (paper and extended cost, the Tustin, filtered and observer
 velocity estimators, gauge or true tip, learning on or off, the motion envelope), RK4 or exact ZOH,
 ideal or realistic strain gauges (noise drawn from each gauge's own stream,
-``StrainGauge.draw_noise_v``). Not supported (``ValueError``): sensor or actuator faults, an actuator
+``StrainGauge.draw_noise_v``), the learning supervisor (``FloatSupervisor``: cost filter, weight norm,
+freeze and fallback to the last good snapshot; ``supervisor_freezes`` per member — nothing corrupts
+a snapshot here, so its CRC is not modelled either). Not supported (``ValueError``): sensor or actuator faults, an actuator
 with lag, resolution or delay, other controllers. The weight CRC-32 guard of ``FloatController`` is
 not modelled: nothing but the learning rule writes the weights here.
 
@@ -44,6 +47,8 @@ import numpy as np
 
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
 from firmware_model.fixed import Q15_ONE
+from firmware_model.network import weight_norm
+from firmware_model.supervisor import cost_alpha, snapshot_steps
 from firmware_model.weights import Weights, initial_weights
 from flexsim.sensors import StrainGauge
 from hil.core.configure import controller_config_for
@@ -256,6 +261,22 @@ class BatchedLoop:
         self._any_truth_tip = bool(self.truth_tip.any())
         self._build_network_buffers(n, h)
         self._build_work(n)
+        self._build_supervisor(cs)
+
+    def _build_supervisor(self, cs: list[ControllerConfig]) -> None:
+        """``FloatSupervisor`` per member: the cost terms' factors, the filter, the bounds, the snapshot."""
+        n = len(cs)
+        self.sup_enabled = np.array([c.supervisor_enabled for c in cs])
+        self.half_q, self.half_r = _stack([0.5 * c.q for c in cs]), _stack([0.5 * c.r for c in cs])
+        self.half_s, self.half_w = _stack([0.5 * c.s for c in cs]), _stack([0.5 * c.strain_rate_weight for c in cs])
+        self.sup_alpha = _stack([cost_alpha(c) for c in cs])
+        self.sup_norm_max = _stack([c.supervisor_weight_norm_max for c in cs])
+        self.sup_rise_max = _stack([c.supervisor_cost_rise_max for c in cs])
+        self.sup_steps = np.array([snapshot_steps(c) for c in cs])
+        self.sup_since = np.zeros(n, dtype=np.int64)
+        self.cost_filtered, self.cost_snapshot = np.zeros(n), np.zeros(n)
+        self.snap_hidden, self.snap_output = self.w_hidden.copy(), self.w_output.copy()
+        self.supervisor_freezes = np.zeros(n, dtype=np.int64)
 
     def _build_network_buffers(self, n: int, h: int) -> None:
         """The network's vectors in two layouts: member-major for the matrix products (``x_in`` (N, 10),
@@ -354,7 +375,9 @@ class BatchedLoop:
         learn = np.logical_and(run, self.prev_ran, out=self._learn_mask)
         learn &= self.learning_enabled
         if learn.any():
-            self._learn(learn, e_tip, np.subtract(desired, hub_c, out=self._e_hub), v_hub, strain_rate)
+            e_hub = np.subtract(desired, hub_c, out=self._e_hub)
+            self._learn(learn, e_tip, e_hub, v_hub, strain_rate)
+            self._supervise(learn, e_tip, e_hub, v_hub, strain_rate)
         self._fill_inputs(hub_c, v_hub, strains[:, 0], strain_rate, e_tip)
         q15 = self._forward(run)
         applied = self._torque(q15)
@@ -512,15 +535,59 @@ class BatchedLoop:
         grad_output *= self.learning_rate
         self._w_output_t -= grad_output
 
+    def _cost_error(self, e_tip: np.ndarray, e_hub: np.ndarray) -> np.ndarray:
+        """The error the cost weights [rad] (N,): ``e_tip`` or ``e_blend`` (``network.cost_error_rad``)."""
+        if self._extended_mode == "none":
+            return e_tip
+        blended = np.multiply(self.blend, e_tip, out=self._error)
+        blended += np.multiply(self.one_minus_blend, e_hub, out=self._tmp)
+        return blended if self._extended_mode == "all" else np.where(self.extended, blended, e_tip)
+
+    def _supervise(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
+                   strain_rate: np.ndarray) -> None:
+        """``FloatSupervisor.after_learn`` for the members ``learn`` with the supervisor on: the same float64
+        operations in the same order (J as ``FloatController``'s four cost terms, ``J_f += a (J - J_f)``)."""
+        watch = learn & self.sup_enabled
+        if not watch.any():
+            return
+        e = self._cost_error(e_tip, e_hub)
+        j = self.half_q * e * e + self.half_r * self.tau_prev_nm * self.tau_prev_nm + self.half_s * v_hub * v_hub
+        rate_n = strain_rate / self._scale_columns[2]
+        j = j + np.where(self.extended, self.half_w * rate_n * rate_n, 0.0)
+        jf = np.where(watch, self.cost_filtered + self.sup_alpha * (j - self.cost_filtered), self.cost_filtered)
+        self.cost_filtered = jf
+        trip = watch & ((jf - self.cost_snapshot) > self.sup_rise_max)
+        trip |= watch & self._norm_beyond(watch)
+        if trip.any():
+            self.learning_enabled[trip] = False
+            self.supervisor_freezes[trip] += 1
+            self.cost_filtered[trip] = self.cost_snapshot[trip]
+            self.w_hidden[trip] = self.snap_hidden[trip]
+            self.w_output[trip] = self.snap_output[trip]
+            self.sup_since[trip] = 0
+        keep = watch & ~trip
+        self.sup_since[keep] += 1
+        due = keep & (self.sup_since >= self.sup_steps)
+        if due.any():
+            self.snap_hidden[due] = self.w_hidden[due]
+            self.snap_output[due] = self.w_output[due]
+            self.cost_snapshot[due] = self.cost_filtered[due]
+            self.sup_since[due] = 0
+
+    def _norm_beyond(self, watch: np.ndarray) -> np.ndarray:
+        """Members whose weight norm exceeds ``supervisor_weight_norm_max``: decided as ``weight_norm`` decides
+        (a vectorised norm, then ``weight_norm`` itself for a member within 1e-9 of its bound)."""
+        squares = np.einsum("nij,nij->n", self.w_hidden, self.w_hidden) + np.einsum("ni,ni->n", self.w_output, self.w_output)
+        norm = np.sqrt(squares)
+        beyond = norm > self.sup_norm_max
+        for i in np.flatnonzero(watch & (np.abs(norm - self.sup_norm_max) <= 1e-9 * self.sup_norm_max)):
+            beyond[i] = weight_norm(Weights(self.w_hidden[i], self.w_output[i])) > self.sup_norm_max[i]
+        return beyond
+
     def _output_delta(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
                       strain_rate: np.ndarray) -> np.ndarray:
         """``d_o = dJ/dtau * limit * (1 - o^2)`` (N,) of the previous output, 0 where not ``learn``."""
-        if self._extended_mode == "none":
-            e = e_tip
-        else:
-            blended = np.multiply(self.blend, e_tip, out=self._error)
-            blended += np.multiply(self.one_minus_blend, e_hub, out=self._tmp)
-            e = blended if self._extended_mode == "all" else np.where(self.extended, blended, e_tip)
+        e = self._cost_error(e_tip, e_hub)
         dj = np.multiply(self.q_c2b, e, out=self._dj)
         dj += np.multiply(self.r, self.tau_prev_nm, out=self._tmp)
         dj += np.multiply(self.s_c1b, v_hub, out=self._tmp)

@@ -56,6 +56,12 @@ def test_each_member_equals_its_one_run_loop_bit_for_bit(batched, one_run, index
     assert metrics[index].as_dict() == one_run[index].metrics.as_dict()
 
 
+def test_the_diverging_member_trips_the_learning_supervisor_like_its_one_run_loop(batched, one_run):
+    loop, _ = batched
+    freezes = [r.controller.telemetry()["supervisor_freezes"] for r in one_run]
+    assert freezes[3] >= 1 and list(loop.supervisor_freezes) == freezes
+
+
 def test_the_mix_holds_converging_and_diverging_members(batched):
     _, metrics = batched
     verdicts = [m.verdict for m in metrics]
