@@ -17,6 +17,7 @@ from firmware_model.float_controller import quantise_torque
 from firmware_model.interface import Command, Measurement
 from firmware_model.network import cost_terms
 from firmware_model.safety import SafetyCommands, SafetyMonitor
+from firmware_model.supervisor import fixed_gain_torque
 
 GAIN_LIMIT = 1e6
 COST_PARAMETERS = ("q", "r", "s")
@@ -68,10 +69,8 @@ class BaselineController(SafetyCommands):
         if not self.safety.torque_allowed:
             self.torque_nm = self._tau_prev_nm = 0.0
             return Command(0, self.safety.state)
-        tau = gains.kp_nm_per_rad * fe.e_tip_rad - gains.kd_nm_s_per_rad * fe.v_hub_rad_s
-        tau -= gains.ks_nm_s_per_count * fe.strain_rate_counts_s
-        clamped = abs(tau) > limit
-        tau = max(-limit, min(limit, tau))
+        tau, clamped = fixed_gain_torque(gains.kp_nm_per_rad, gains.kd_nm_s_per_rad, gains.ks_nm_s_per_count, limit,
+                                         fe.e_tip_rad, fe.v_hub_rad_s, fe.strain_rate_counts_s)
         q15, clipped = quantise_torque(tau / limit)
         if clamped or clipped:
             self.safety.count_clamp()

@@ -38,6 +38,7 @@ STATUS_FIELDS: tuple[Field, ...] = (
     Field("state", "uint8_t", "FLEXCTL_STATE_* (interface.py ControllerState)"),
     Field("fault_code", "uint8_t", "FLEXCTL_FAULT_* (interface.py FaultCode)"),
     Field("learning_enabled", "uint8_t", "1: online learning on"),
+    Field("supervisor_law_active", "uint8_t", "1: the supervisor's fixed-gain fallback commands the torque"),
     Field("signal_frac_bits", "uint8_t", "S of every _qs field below"),
     Field("weight_crc32", "uint32_t", "stored CRC-32 of the weight image"),
     Field("torque_clamps", "uint32_t", "steps whose torque was clamped to the limit"),

@@ -14,7 +14,8 @@ File layout (``*.golden``, little-endian):
            (uint8), weight CRC-32 (uint32).
   checkpoint after every ``interval``-th step and after the last: fault code, learning
            flag, the five counters, the six Q.S telemetry integers (uint32/int32), the
-           supervisor's filtered cost (int32 Q.S) and its three counters (uint32), and
+           supervisor's filtered cost (int32 Q.S), its three counters (uint32) and its
+           fixed-gain flag (uint8), and
            every master weight (int64). (Version 1 had no supervisor fields.)
 """
 
@@ -37,7 +38,7 @@ from firmware_model.weights import Weights
 GOLDEN_MAGIC = b"FLXG"
 GOLDEN_VERSION = 2
 GOLDEN_HEADER = struct.Struct("<4sIIIIII")
-GOLDEN_CHECKPOINT_WORDS = "<BBIIIIIiiiiiiiIII"
+GOLDEN_CHECKPOINT_WORDS = "<BBIIIIIiiiiiiiIIIB"
 
 
 class GoldenOp(IntEnum):
@@ -101,6 +102,7 @@ def checkpoint_values(model) -> tuple[int, ...]:
         t["supervisor_freezes"],
         t["supervisor_fallbacks"],
         t["supervisor_crc_mismatches"],
+        t["supervisor_law_active"],
         *hidden,
         *output,
     )

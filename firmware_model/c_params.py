@@ -149,9 +149,11 @@ def _supervisor_row(config: ControllerConfig) -> tuple[str, str, str]:
     """The ``supervisor`` member (``flexctl_supervisor_params_t``, ``SupervisorParams`` order)."""
     sp = SupervisorParams.from_config(config)
     value = (f"{{{sp.enabled}, {sp.norm_shift}, {_i64(sp.norm_sq_limit)}, {_gain(sp.cost_alpha)}, "
-             f"{_i64(sp.cost_rise_limit_qs)}, {sp.snapshot_steps}u}}")
+             f"{_i64(sp.cost_rise_limit_qs)}, {sp.snapshot_steps}u, {sp.fixed_gain}, {_gain(sp.law_kp)}, "
+             f"{_gain(sp.law_kd)}, {_gain(sp.law_ks)}}}")
     text = (f"norm <= {config.supervisor_weight_norm_max!r}, rise <= {config.supervisor_cost_rise_max!r}, "
-            f"tau {config.supervisor_cost_tau_s!r} s, snapshot {config.supervisor_snapshot_s!r} s")
+            f"tau {config.supervisor_cost_tau_s!r} s, snapshot {config.supervisor_snapshot_s!r} s, "
+            f"fallback {config.supervisor_fallback}")
     return "supervisor", value, text
 
 

@@ -21,6 +21,8 @@ VELOCITY_ESTIMATORS = ("tustin", "filtered", "observer")
 TipSource = Literal["gauge", "truth"]
 Cost = Literal["paper", "extended"]
 COSTS = ("paper", "extended")
+SupervisorFallback = Literal["weights", "fixed_gain"]
+SUPERVISOR_FALLBACKS = ("weights", "fixed_gain")
 
 RUNTIME_PARAMETERS = ("q", "r", "s", "learning_rate", "c1b", "c2b", "tip_blend", "strain_rate_weight", "c3b")
 """The ``ControllerConfig`` fields a host may change while the controller runs (``with_parameter``)."""
@@ -153,6 +155,12 @@ class ControllerConfig:
         snapshot by more than this (units of the cost J).
       supervisor_cost_tau_s: time constant [s] of the first-order cost filter (per learning step).
       supervisor_snapshot_s: learning time [s] between good-weight snapshots.
+      supervisor_fallback: "weights" (after a trip the network runs on the restored good weights) or
+        "fixed_gain" (the weights are restored too, but the fixed-gain law
+        ``tau = kp e_tip - kd v_hub - ks sdot`` commands the torque until learning is switched on again).
+      fallback_kp_nm_per_rad, fallback_kd_nm_s_per_rad, fallback_ks_nm_s_per_count: its gains (the
+        ``BaselineGains`` of ``firmware_model/baseline.py``: tip error [rad], hub velocity [rad/s], strain
+        rate of gauge 0 [counts/s] to N*m).
     """
 
     period_s: float = 0.008
@@ -192,6 +200,10 @@ class ControllerConfig:
     supervisor_cost_rise_max: float = SUPERVISOR_COST_RISE_DEFAULT
     supervisor_cost_tau_s: float = 1.0
     supervisor_snapshot_s: float = 2.0
+    supervisor_fallback: SupervisorFallback = "weights"
+    fallback_kp_nm_per_rad: float = 0.0
+    fallback_kd_nm_s_per_rad: float = 0.0
+    fallback_ks_nm_s_per_count: float = 0.0
     formats: FixedFormats = field(default_factory=FixedFormats)
 
     def __post_init__(self) -> None:
@@ -240,6 +252,13 @@ class ControllerConfig:
         check_range(owner, "supervisor_cost_rise_max", self.supervisor_cost_rise_max, 1e-6, SUPERVISOR_COST_RISE_MAX)
         check_range(owner, "supervisor_cost_tau_s", self.supervisor_cost_tau_s, self.period_s, 1e3)
         check_range(owner, "supervisor_snapshot_s", self.supervisor_snapshot_s, self.period_s, 1e4)
+        check_choice(owner, "supervisor_fallback", self.supervisor_fallback, SUPERVISOR_FALLBACKS)
+        check_range(owner, "fallback_kp_nm_per_rad", self.fallback_kp_nm_per_rad, 0.0, 1e6)
+        check_range(owner, "fallback_kd_nm_s_per_rad", self.fallback_kd_nm_s_per_rad, 0.0, 1e6)
+        check_range(owner, "fallback_ks_nm_s_per_count", self.fallback_ks_nm_s_per_count, -1e6, 1e6)
+        if self.supervisor_fallback == "fixed_gain" and self.fallback_kp_nm_per_rad <= 0.0:
+            raise ValueError(f"{owner}.fallback_kp_nm_per_rad = {self.fallback_kp_nm_per_rad!r} is not allowed with "
+                             "supervisor_fallback = 'fixed_gain'; allowed 0 < fallback_kp_nm_per_rad <= 1000000.0")
 
     @property
     def gauge_count(self) -> int:

@@ -298,7 +298,7 @@ class FixedController(SafetyCommands):
         self._fill_inputs(measurement)
         self._forward()
         if run:
-            q15 = self.o_q15
+            q15 = self.supervisor.law_q15(self) if self.supervisor.law_active else self.o_q15
             if self.clamp.count:
                 safety.count_clamp()
         else:
@@ -322,8 +322,10 @@ class FixedController(SafetyCommands):
         self._clear_history()
 
     def set_learning(self, enabled: bool) -> None:
-        """Freeze (False) or resume (True) online learning."""
+        """Freeze (False) or resume (True) online learning (resuming ends a supervisor's fixed-gain fallback)."""
         self.learning_enabled = int(bool(enabled))
+        if enabled:
+            self.supervisor.resume()
 
     def status(self) -> dict[str, int]:
         """The integers of ``flexctl_status_t`` (``c_contract.STATUS_FIELDS``), by field name."""

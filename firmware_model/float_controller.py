@@ -135,10 +135,15 @@ class FloatController(SafetyCommands):
         self._fill_inputs()
         o = self._network.forward(self._x, self._h)
         if run:
-            q15, clamped = quantise_torque(o)
+            if self.supervisor.law_active:
+                self.torque_nm, law_clamped = self.supervisor.law_torque(self)
+                q15, clamped = quantise_torque(self.torque_nm / config.torque_limit_nm)
+                clamped = clamped or law_clamped
+            else:
+                q15, clamped = quantise_torque(o)
+                self.torque_nm = config.torque_limit_nm * o
             if clamped:
                 safety.count_clamp()
-            self.torque_nm = config.torque_limit_nm * o
             self.tau_prev_nm = q15 / Q15_ONE * config.torque_limit_nm
         else:
             q15 = 0
@@ -156,8 +161,10 @@ class FloatController(SafetyCommands):
         self._clear_history()
 
     def set_learning(self, enabled: bool) -> None:
-        """Freeze (False) or resume (True) online learning."""
+        """Freeze (False) or resume (True) online learning (resuming ends a supervisor's fixed-gain fallback)."""
         self.learning_enabled = bool(enabled)
+        if enabled:
+            self.supervisor.resume()
 
     def telemetry(self) -> dict[str, float | int]:
         """Cost J and its terms, e_tip, v_hub, torque, weight norm and CRC-32, state and counters."""

@@ -15,6 +15,10 @@ outside learning nothing can diverge, and nothing is spent.
   if its CRC-32 (kept with it in RAM) still matches (``fallbacks``), else to the weights the
   controller was built with (flash; ``crc_mismatches``); ``J_f`` restarts from ``J_snap``. The
   fallback takes effect in the same step: its torque comes from the restored weights.
+- **Fixed-gain fallback** (``supervisor_fallback = "fixed_gain"``): on a trip the weights are restored
+  as above, and from that step on the torque comes from the fixed-gain law of ``baseline.py``,
+  ``tau = kp e_tip - kd v_hub - ks sdot`` (``fallback_*`` gains), until learning is switched on
+  again (``set_learning(True)``: the network, on the restored weights, commands again).
 - **Good snapshot.** After ``snapshot_steps = max(1, round(supervisor_snapshot_s / T))`` learning
   steps without a trip, the weights then in use are good: their masters are copied with their CRC
   and ``J_snap <- J_f``. Every weight load (construction, ``set_weights``, ``reset_weights``, a
@@ -38,7 +42,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
-from firmware_model.fixed import FixedGain, make_gain, mul_gain, rshift_round, sat32
+from firmware_model.fixed import FixedGain, add64_sat, make_gain, mul_gain, rshift_round, sat16, sat32
 from firmware_model.network import weight_checksum, weight_norm
 from firmware_model.tables import CRC32_INIT, Crc32
 from firmware_model.weights import Weights
@@ -53,6 +57,16 @@ sum of the squares fits int64 for every format: module docstring)."""
 COST_RISE_LIMIT_QS_MAX = 2**33
 """``cost_rise_limit_qs`` is clamped here: beyond any difference of two int32 (the check is then off)."""
 COUNTER_MAX = 2**32 - 1
+
+
+def fixed_gain_torque(kp_nm_per_rad: float, kd_nm_s_per_rad: float, ks_nm_s_per_count: float, limit_nm: float,
+                      e_tip_rad: float, v_hub_rad_s: float, strain_rate_counts_s: float) -> tuple[float, bool]:
+    """The fixed law ``kp e - kd v - ks sdot`` [N*m] clamped to +-``limit_nm``, and whether it was clamped
+    (the ``BaselineController``'s law, and the float supervisor's fixed-gain fallback)."""
+    tau = kp_nm_per_rad * e_tip_rad - kd_nm_s_per_rad * v_hub_rad_s
+    tau -= ks_nm_s_per_count * strain_rate_counts_s
+    clamped = abs(tau) > limit_nm
+    return max(-limit_nm, min(limit_nm, tau)), clamped
 
 
 def cost_alpha(config: ControllerConfig) -> float:
@@ -75,12 +89,17 @@ class SupervisorParams:
     cost_alpha: FixedGain     # a = 1 - exp(-T / tau): Q.S -> Q.S (|x| <= 2**32)
     cost_rise_limit_qs: int   # min(round(supervisor_cost_rise_max * 2**S), 2**33), int64
     snapshot_steps: int       # learning steps between good snapshots (uint32)
+    fixed_gain: int           # 1: supervisor_fallback = "fixed_gain"
+    law_kp: FixedGain         # kp / limit: tip error rad Q.S -> Q15 torque fraction
+    law_kd: FixedGain         # -kd / limit: hub velocity rad/s Q.S -> Q15
+    law_ks: FixedGain         # -ks / (T limit): strain difference counts (|x| <= 2**17) -> Q15
 
     @classmethod
     def from_config(cls, config: ControllerConfig) -> SupervisorParams:
         """Quantise the ``supervisor_*`` fields of ``config``."""
         s, w = config.formats.signal_frac_bits, config.formats.weight_frac_bits
         n = min(NORM_FRAC_BITS, w - 5)
+        limit = config.torque_limit_nm
         return cls(
             enabled=int(config.supervisor_enabled),
             norm_shift=w - n,
@@ -88,6 +107,12 @@ class SupervisorParams:
             cost_alpha=make_gain(cost_alpha(config), s, s, 2**32, "1 - exp(-period_s / supervisor_cost_tau_s)"),
             cost_rise_limit_qs=min(math.floor(config.supervisor_cost_rise_max * 2.0**s + 0.5), COST_RISE_LIMIT_QS_MAX),
             snapshot_steps=snapshot_steps(config),
+            fixed_gain=int(config.supervisor_fallback == "fixed_gain"),
+            law_kp=make_gain(config.fallback_kp_nm_per_rad / limit, s, 15, 2**31, "fallback_kp_nm_per_rad / torque_limit_nm"),
+            law_kd=make_gain(-config.fallback_kd_nm_s_per_rad / limit, s, 15, 2**31,
+                             "fallback_kd_nm_s_per_rad / torque_limit_nm"),
+            law_ks=make_gain(-config.fallback_ks_nm_s_per_count / (config.period_s * limit), 0, 15, 2**17,
+                             "fallback_ks_nm_s_per_count / (period_s * torque_limit_nm)"),
         )
 
 
@@ -95,15 +120,22 @@ class _Counters:
     """``freezes`` (trips), ``fallbacks`` (to the good snapshot), ``crc_mismatches`` (snapshot failed its
     CRC: fallback to the initial weights); uint32, saturating."""
 
-    def __init__(self) -> None:
+    def __init__(self, fixed_gain: int) -> None:
         self.freezes = self.fallbacks = self.crc_mismatches = 0
         self.since_snapshot = 0
+        self.fixed_gain = fixed_gain
+        self.law_active = 0
 
     def counters(self) -> dict[str, int]:
-        return {"supervisor_freezes": self.freezes, "supervisor_fallbacks": self.fallbacks,
-                "supervisor_crc_mismatches": self.crc_mismatches}
+        return {"supervisor_law_active": self.law_active, "supervisor_freezes": self.freezes,
+                "supervisor_fallbacks": self.fallbacks, "supervisor_crc_mismatches": self.crc_mismatches}
+
+    def resume(self) -> None:
+        """Learning switched on (``set_learning(True)``): the network commands again."""
+        self.law_active = 0
 
     def _trip(self, snapshot_ok: bool) -> None:
+        self.law_active = int(self.fixed_gain)
         self.freezes = min(self.freezes + 1, COUNTER_MAX)
         if snapshot_ok:
             self.fallbacks = min(self.fallbacks + 1, COUNTER_MAX)
@@ -124,8 +156,8 @@ class FixedSupervisor(_Counters):
     """
 
     def __init__(self, config: ControllerConfig) -> None:
-        super().__init__()
         self.params = SupervisorParams.from_config(config)
+        super().__init__(self.params.fixed_gain)
         h = config.hidden_units
         self.crc = Crc32()
         self.cost_filtered_qs = self.cost_snapshot_qs = 0
@@ -167,6 +199,16 @@ class FixedSupervisor(_Counters):
         shift = self.params.norm_shift
         return sum(rshift_round(w, shift) ** 2 for w in ctl.w_hidden_qw + ctl.w_output_qw)
 
+    def law_q15(self, ctl: FixedController) -> int:
+        """The fixed-gain law's command (Q15 of the torque limit): ``kp e_tip - kd v_hub - ks sdot`` from the
+        step's Q.S tip error and hub velocity and gauge 0's count difference, summed with ``add64_sat`` (counted
+        in ``ctl.sat``), ``sat16`` into ``ctl.clamp`` (a torque clamp; the network's own clamp is dropped)."""
+        p = self.params
+        acc = add64_sat(mul_gain(ctl.e_tip_qs, p.law_kp), mul_gain(ctl.v_hub_qs, p.law_kd), ctl.sat)
+        acc = add64_sat(acc, mul_gain(ctl.strain_diff, p.law_ks), ctl.sat)
+        ctl.clamp.count = 0
+        return sat16(acc, ctl.clamp)
+
     def status(self) -> dict[str, int]:
         """The status integers: the counters and ``cost_filtered_qs``."""
         return {**self.counters(), "cost_filtered_qs": self.cost_filtered_qs}
@@ -181,7 +223,7 @@ class FloatSupervisor(_Counters):
     """The float64 twin for ``FloatController`` (same rules; the snapshot's CRC is ``weight_checksum``)."""
 
     def __init__(self, config: ControllerConfig) -> None:
-        super().__init__()
+        super().__init__(int(config.supervisor_fallback == "fixed_gain"))
         self.config = config
         self.alpha = cost_alpha(config)
         self.steps = snapshot_steps(config)
@@ -212,6 +254,12 @@ class FloatSupervisor(_Counters):
             ctl.set_weights(self.snapshot_weights.copy() if ok else ctl.initial_weights)
         elif self._snapshot_due(self.steps):
             self.snapshot(ctl)
+
+    def law_torque(self, ctl: FloatController) -> tuple[float, bool]:
+        """The fixed-gain law's torque [N*m] (clamped to the limit) and whether it was clamped."""
+        c, fe = self.config, ctl.front_end
+        return fixed_gain_torque(c.fallback_kp_nm_per_rad, c.fallback_kd_nm_s_per_rad, c.fallback_ks_nm_s_per_count,
+                                 c.torque_limit_nm, fe.e_tip_rad, fe.v_hub_rad_s, fe.strain_rate_counts_s)
 
     def status(self) -> dict[str, float | int]:
         """The counters and ``cost_filtered`` (units of J)."""

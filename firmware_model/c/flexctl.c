@@ -423,7 +423,7 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     fill_inputs(ctl, m, strain0, strain_diff);
     forward(ctl);
     if (run != 0u) {
-        q15 = ctl->o_q15;
+        q15 = (ctl->supervisor.law_active != 0u) ? flexctl_supervisor_law_q15(ctl, strain_diff) : ctl->o_q15;
         if (ctl->clamp != 0u) {
             ctl->torque_clamps = bump(ctl->torque_clamps);
         }
@@ -478,6 +478,9 @@ void flexctl_sensor_timeout(flexctl_t *ctl)
 void flexctl_set_learning(flexctl_t *ctl, int enabled)
 {
     ctl->learning_enabled = (enabled != 0) ? 1u : 0u;
+    if (enabled != 0) {
+        flexctl_supervisor_resume(ctl);
+    }
 }
 
 void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out)
@@ -521,6 +524,7 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
     out->state = ctl->state;
     out->fault_code = ctl->fault_code;
     out->learning_enabled = ctl->learning_enabled;
+    out->supervisor_law_active = ctl->supervisor.law_active;
     out->signal_frac_bits = ctl->params->signal_frac_bits;
     out->weight_crc32 = ctl->weight_crc32;
     out->torque_clamps = ctl->torque_clamps;

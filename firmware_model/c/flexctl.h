@@ -83,6 +83,10 @@ typedef struct {
     fixed_gain_t cost_alpha;      /* 1 - exp(-T / supervisor_cost_tau_s), Q.S -> Q.S */
     int64_t cost_rise_limit_qs;   /* supervisor_cost_rise_max, Q.S (clamped to 2^33: off) */
     uint32_t snapshot_steps;      /* learning steps between good snapshots */
+    uint8_t fixed_gain;           /* 1: after a trip the fixed-gain law commands (supervisor_fallback) */
+    fixed_gain_t law_kp;          /* kp / limit: rad Q.S -> Q15 */
+    fixed_gain_t law_kd;          /* -kd / limit: rad/s Q.S -> Q15 */
+    fixed_gain_t law_ks;          /* -ks / (T limit): strain count difference -> Q15 */
 } flexctl_supervisor_params_t;
 
 /*
@@ -161,6 +165,7 @@ typedef struct {
     uint32_t freezes;           /* trips: learning frozen */
     uint32_t fallbacks;         /* ... weights back to the snapshot */
     uint32_t crc_mismatches;    /* ... snapshot failed its CRC: initial weights instead */
+    uint8_t law_active;         /* 1: the fixed-gain law commands until learning is switched on */
 } flexctl_supervisor_t;
 
 /* One sensor sample in raw integer units (interface.py Measurement). */
@@ -233,7 +238,7 @@ void flexctl_enable(flexctl_t *ctl);         /* INIT/READY -> RUN; a FAULT stays
 void flexctl_disable(flexctl_t *ctl);        /* RUN -> READY */
 void flexctl_reset(flexctl_t *ctl);          /* -> READY, clear fault, estimators, history */
 void flexctl_sensor_timeout(flexctl_t *ctl); /* count it, latch FAULT(SENSOR_TIMEOUT) */
-void flexctl_set_learning(flexctl_t *ctl, int enabled);
+void flexctl_set_learning(flexctl_t *ctl, int enabled); /* on: also ends a fixed-gain fallback */
 
 /* Copy the master weights out (for saving to flash). */
 void flexctl_save_weights(const flexctl_t *ctl, flexctl_weights_t *out);

@@ -16,6 +16,7 @@ typedef struct {
     uint8_t state;                      /* FLEXCTL_STATE_* (interface.py ControllerState) */
     uint8_t fault_code;                 /* FLEXCTL_FAULT_* (interface.py FaultCode) */
     uint8_t learning_enabled;           /* 1: online learning on */
+    uint8_t supervisor_law_active;      /* 1: the supervisor's fixed-gain fallback commands the torque */
     uint8_t signal_frac_bits;           /* S of every _qs field below */
     uint32_t weight_crc32;              /* stored CRC-32 of the weight image */
     uint32_t torque_clamps;             /* steps whose torque was clamped to the limit */

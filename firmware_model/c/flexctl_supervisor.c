@@ -54,6 +54,7 @@ static void trip(flexctl_t *ctl)
 {
     flexctl_supervisor_t *s = &ctl->supervisor;
     const uint32_t crc = snapshot_crc(ctl);
+    s->law_active = ctl->params->supervisor.fixed_gain;
     ctl->learning_enabled = 0u;
     s->freezes = count(s->freezes);
     s->since_snapshot = 0u;
@@ -84,6 +85,22 @@ void flexctl_supervisor_clear(flexctl_t *ctl)
     s->freezes = 0u;
     s->fallbacks = 0u;
     s->crc_mismatches = 0u;
+    s->law_active = 0u;
+}
+
+void flexctl_supervisor_resume(flexctl_t *ctl)
+{
+    ctl->supervisor.law_active = 0u;
+}
+
+int16_t flexctl_supervisor_law_q15(flexctl_t *ctl, int32_t strain_diff)
+{
+    const flexctl_supervisor_params_t *p = &ctl->params->supervisor;
+    int64_t acc = flexctl_add64_sat(flexctl_mul_gain(ctl->e_tip_qs, p->law_kp), flexctl_mul_gain(ctl->v_hub_qs, p->law_kd),
+                                    &ctl->sat);
+    acc = flexctl_add64_sat(acc, flexctl_mul_gain(strain_diff, p->law_ks), &ctl->sat);
+    ctl->clamp = 0u;
+    return flexctl_sat16(acc, &ctl->clamp);
 }
 
 void flexctl_supervisor_snapshot(flexctl_t *ctl)

@@ -81,7 +81,7 @@ static int check_checkpoint(reader_t *r, const flexctl_t *ctl, uint32_t step, ui
     flexctl_status_t s;
     flexctl_weights_t w;
     uint32_t k;
-    const size_t size = 2u + 5u * 4u + 6u * 4u + 4u * 4u + 8u * (hidden * FLEXCTL_COLUMNS + hidden + 1u);
+    const size_t size = 2u + 5u * 4u + 6u * 4u + 4u * 4u + 1u + 8u * (hidden * FLEXCTL_COLUMNS + hidden + 1u);
     if (!need(r, size)) {
         return 0;
     }
@@ -104,6 +104,7 @@ static int check_checkpoint(reader_t *r, const flexctl_t *ctl, uint32_t step, ui
     expect("supervisor_freezes", step, s.supervisor_freezes, (int64_t)get_le(r, 4));
     expect("supervisor_fallbacks", step, s.supervisor_fallbacks, (int64_t)get_le(r, 4));
     expect("supervisor_crc_mismatches", step, s.supervisor_crc_mismatches, (int64_t)get_le(r, 4));
+    expect("supervisor_law_active", step, s.supervisor_law_active, (int64_t)get_le(r, 1));
     for (k = 0; k < hidden * FLEXCTL_COLUMNS; ++k) {
         expect("hidden_qm", step, w.hidden_qm[k], get_signed(r, 8));
     }

@@ -362,7 +362,7 @@ class ControllerNode:
             encode("TelemetryCost", {k: round(v * 1e4) for k, v in cost.items()}, timestamp_s=now_s),
             encode("TelemetryStatus", {
                 "controller_state": int(t["state"]), "fault_code": int(t["fault_code"]),
-                "learning_enabled": int(self.learning_enabled),
+                "learning_enabled": int(t.get("learning_enabled", self.learning_enabled)),  # a supervisor freeze shows
                 "weight_checksum": int(t.get("weight_crc32", 0)) & 0xFFFFFFFF,
                 "torque_saturation_count": int(t["torque_clamps"]) % 256,
             }, timestamp_s=now_s),

@@ -25,7 +25,7 @@ velocity estimators, gauge or true tip, learning on or off, the motion envelope)
 ideal or realistic strain gauges (noise drawn from each gauge's own stream,
 ``StrainGauge.draw_noise_v``), the learning supervisor (``FloatSupervisor``: cost filter, weight norm,
 freeze and fallback to the last good snapshot; ``supervisor_freezes`` per member — nothing corrupts
-a snapshot here, so its CRC is not modelled either). Not supported (``ValueError``): sensor or actuator faults, an actuator
+a snapshot here, so its CRC is not modelled either; not its fixed-gain fallback: ``ValueError``). Not supported (``ValueError``): sensor or actuator faults, an actuator
 with lag, resolution or delay, other controllers. The weight CRC-32 guard of ``FloatController`` is
 not modelled: nothing but the learning rule writes the weights here.
 
@@ -266,6 +266,9 @@ class BatchedLoop:
     def _build_supervisor(self, cs: list[ControllerConfig]) -> None:
         """``FloatSupervisor`` per member: the cost terms' factors, the filter, the bounds, the snapshot."""
         n = len(cs)
+        if any(c.supervisor_enabled and c.supervisor_fallback == "fixed_gain" for c in cs):
+            raise ValueError("ControllerConfig.supervisor_fallback = 'fixed_gain' is not supported by the batched "
+                             "loop; allowed 'weights' (or supervisor_enabled = false)")
         self.sup_enabled = np.array([c.supervisor_enabled for c in cs])
         self.half_q, self.half_r = _stack([0.5 * c.q for c in cs]), _stack([0.5 * c.r for c in cs])
         self.half_s, self.half_w = _stack([0.5 * c.s for c in cs]), _stack([0.5 * c.strain_rate_weight for c in cs])

@@ -157,14 +157,20 @@ def test_corrupted_snapshot_falls_back_to_the_initial_weights(kind) -> None:
     assert c.telemetry()["supervisor_fallbacks"] == 1
 
 
-def test_c_matches_python_through_trips_fallbacks_and_corrupted_snapshots() -> None:
+LAW = dict(supervisor_fallback="fixed_gain", fallback_kp_nm_per_rad=1.5, fallback_kd_nm_s_per_rad=0.2,
+           fallback_ks_nm_s_per_count=-3e-6)
+
+
+@pytest.mark.parametrize("fallback", [{}, LAW], ids=["weights", "fixed_gain"])
+def test_c_matches_python_through_trips_fallbacks_and_corrupted_snapshots(fallback) -> None:
     config = ControllerConfig(tip_gain_rad_per_count=(2e-4,), learning_rate=0.5, supervisor_weight_norm_max=3.0,
                               supervisor_cost_rise_max=0.05, supervisor_cost_tau_s=0.1, supervisor_snapshot_s=0.2,
-                              **ENVELOPE_OFF)
+                              **ENVELOPE_OFF, **fallback)
     py, c = FixedController(config), CController(config)
     for x in (py, c):
         x.enable()
     rng = random.Random(1)
+    law_steps = 0
     for k in range(4000):
         if k % 300 == 0:
             for x in (py, c):
@@ -175,8 +181,43 @@ def test_c_matches_python_through_trips_fallbacks_and_corrupted_snapshots() -> N
         m = Measurement(rng.randint(-3000, 3000), (rng.randint(-2000, 2000),), rng.randint(-3000, 3000))
         assert py.step(m) == c.step(m), f"step {k}"
         assert py.telemetry() == c.telemetry(), f"step {k}"
+        law_steps += py.telemetry()["supervisor_law_active"]
     t = py.telemetry()
     assert t["supervisor_fallbacks"] >= 5 and t["supervisor_crc_mismatches"] >= 2
+    assert (law_steps > 1000) == bool(fallback)
+
+
+@pytest.mark.parametrize("kind", [FloatController, FixedController])
+def test_fixed_gain_fallback_commands_the_fixed_law_until_learning_resumes(kind) -> None:
+    """After a trip with supervisor_fallback = "fixed_gain" the command is the law's: constant tip error e,
+    hub at rest, no strain: tau = kp e (Q15 of the limit, within one LSB of the closed form)."""
+    config = cost_config(**LAW)
+    c = kind(config)
+    assert run_until_freeze(c, 200) is not None
+    t = c.telemetry()
+    assert t["supervisor_law_active"] == 1 and t["learning_enabled"] == 0
+    e = SETPOINT * 2 * math.pi / COUNTS
+    expected = 1.5 * e / config.torque_limit_nm * 32768
+    for _ in range(5):
+        assert abs(c.step(constant_error()).torque_q15 - expected) <= 1
+    torque = c.step(constant_error()).torque_q15
+    assert torque != network_output_q15(c)  # the law, not the network
+    c.set_learning(True)  # the network commands again
+    assert c.telemetry()["supervisor_law_active"] == 0
+    assert c.step(constant_error()).torque_q15 == network_output_q15(c)
+
+
+def network_output_q15(c) -> int:
+    """The network's output of the last step as a Q15 command (what it would have commanded)."""
+    if isinstance(c, FixedController):
+        return c.o_q15
+    return math.floor(c._o_prev * 32768 + 0.5)
+
+
+def test_fixed_gain_fallback_needs_a_gain() -> None:
+    with pytest.raises(ValueError, match="fallback_kp_nm_per_rad") as err:
+        ControllerConfig(supervisor_fallback="fixed_gain")
+    assert "\n" not in str(err.value)
 
 
 @pytest.mark.parametrize("controller", ["fixed", "float"])

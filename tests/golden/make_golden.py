@@ -4,7 +4,7 @@ Each case is a configuration, a step count, a scenario seed and a scenario (``sc
 ``excursion_scenario``, ``nyquist_scenario`` or ``supervisor_scenario`` of ``firmware_model.c_golden``); the Python model
 (``FixedController``) runs it and its every output is stored in ``<name>.golden`` next to
 ``<name>.json`` (the configuration). ``golden_runner`` and ``tests/firmware_model/test_c_port.py`` replay them
-through the C. 170,000 steps in all, about two minutes of Python.
+through the C. 182,000 steps in all, about two minutes of Python.
 """
 
 from __future__ import annotations
@@ -135,6 +135,27 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
         ),
         20_000,
         16,
+        supervisor_scenario,
+    ),
+    "supervisor_law": (  # the same, with the fixed-gain law commanding after each trip
+        ControllerConfig(
+            tip_gain_rad_per_count=(-2e-5,),
+            strain_offset_counts=(-30,),
+            learning_rate=0.05,
+            init_weight_scale=0.2,
+            weight_seed=8,
+            supervisor_weight_norm_max=1.6,
+            supervisor_cost_rise_max=0.02,
+            supervisor_cost_tau_s=0.1,
+            supervisor_snapshot_s=0.4,
+            supervisor_fallback="fixed_gain",
+            fallback_kp_nm_per_rad=1.2,
+            fallback_kd_nm_s_per_rad=0.15,
+            fallback_ks_nm_s_per_count=-2e-6,
+            **ENVELOPE_OFF,
+        ),
+        12_000,
+        17,
         supervisor_scenario,
     ),
 }
