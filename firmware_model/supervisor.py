@@ -30,9 +30,10 @@ are int32 Q.S (``sat32``; ``a`` a ``FixedGain``, deadband ``0.5 / a`` LSB), the 
 difference compared with ``cost_rise_limit_qs``; the squared norm is the int64 sum of the forward
 weights rounded to Q.n, n = ``min(NORM_FRAC_BITS, W - 5)``, squared, compared with
 ``floor(norm_max**2 * 2**(2 n))`` (|w| < 2**(31 - W) so a rounded weight is below 2**26, its
-square below 2**52 and the sum of at most 353 below 2**61: a plain sum, no saturation). None of the supervisor's arithmetic counts as a saturation (it
-watches the controller, it is not part of its signal path). ``FloatSupervisor`` is the float64 twin
-(a trip exactly at a bound may differ by the rounding).
+square below 2**52 and the sum of at most 353 below 2**61: a plain sum, no saturation). None of
+the watching arithmetic counts as a saturation (it is not part of the signal path; the fixed-gain
+law's is). ``FloatSupervisor`` is the float64 twin (a trip exactly at a bound may differ by the
+rounding).
 """
 
 from __future__ import annotations
