@@ -121,7 +121,8 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
         summary = {"stopped_by": reason, "steps": node.stats.steps, "drive_faults": node.stats.drive_faults,
                    "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": node.drive.stats.unpaired_samples,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
-                   "mcap": str(log.path), "saved_weights": None if save_weights is None else str(save_weights)}
+                   "mcap": str(log.path), "saved_weights": None if save_weights is None else str(save_weights),
+                   "supervisor_freezes": int(parts.controller.telemetry().get("supervisor_freezes", 0))}
         log.add_metadata("summary", {k: str(v) for k, v in summary.items()})
     return summary
 

@@ -82,6 +82,7 @@ def test_save_weights_keeps_what_was_learned_loadable_as_initial_weights(tmp_pat
     path = tmp_path / "learned.npz"
     summary, _ = _deploy(tmp_path, save_weights=path)
     assert summary["stopped_by"] == "duration" and summary["saved_weights"] == str(path)
+    assert summary["supervisor_freezes"] == 0  # the learning supervisor's default bounds: a nominal run
     learned = Weights.load(path)
     start = initial_weights(prepare(SimSettings()).config)
     assert learned.hidden.shape == start.hidden.shape
