@@ -17,6 +17,7 @@ from firmware_model.config import ControllerConfig, FixedFormats, FrictionCompen
 from firmware_model.fixed import FixedGain
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams
 from firmware_model.friction_comp import FrictionParams
+from firmware_model.supervisor import SupervisorParams
 from firmware_model.tables import TanhTable, TrigTable
 from firmware_model.weights import Weights
 
@@ -143,6 +144,7 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
         ("tanh", f"{{{tanh.frac_shift}, {tanh.frac_mask}, {tanh.limit}}}", "frac_shift, frac_mask, limit"),
         ("trig", f"{{{trig.counts_per_rev}, {_gain(trig.phase_gain)}}}", "counts_per_rev, phase_gain"),
         friction_field(config),
+        _supervisor_row(config),
     ]
     return rows
 
@@ -156,6 +158,16 @@ def friction_field(config: ControllerConfig) -> tuple[str, str, str]:
     comment = (f"{'on' if fc.enabled else 'off'}: Tc {fc.coulomb_nm!r}, Ts {fc.static_nm!r} N*m, ws "
                f"{fc.stribeck_velocity_rad_s!r} rad/s, dv {fc.velocity_deadband_rad_s!r} rad/s, de {fc.error_deadband_rad!r} rad")
     return ("friction", "{" + ", ".join(values) + "}", comment)
+def _supervisor_row(config: ControllerConfig) -> tuple[str, str, str]:
+    """The ``supervisor`` member (``flexctl_supervisor_params_t``, ``SupervisorParams`` order)."""
+    sp = SupervisorParams.from_config(config)
+    value = (f"{{{sp.enabled}, {sp.norm_shift}, {_i64(sp.norm_sq_limit)}, {_gain(sp.cost_alpha)}, "
+             f"{_i64(sp.cost_rise_limit_qs)}, {sp.snapshot_steps}u, {sp.fixed_gain}, {_gain(sp.law_kp)}, "
+             f"{_gain(sp.law_kd)}, {_gain(sp.law_ks)}}}")
+    text = (f"norm <= {config.supervisor_weight_norm_max!r}, rise <= {config.supervisor_cost_rise_max!r}, "
+            f"tau {config.supervisor_cost_tau_s!r} s, snapshot {config.supervisor_snapshot_s!r} s, "
+            f"fallback {config.supervisor_fallback}")
+    return "supervisor", value, text
 
 
 def params_crc32(config: ControllerConfig) -> int:

@@ -21,6 +21,8 @@ VELOCITY_ESTIMATORS = ("tustin", "filtered", "observer")
 TipSource = Literal["gauge", "truth"]
 Cost = Literal["paper", "extended"]
 COSTS = ("paper", "extended")
+SupervisorFallback = Literal["weights", "fixed_gain"]
+SUPERVISOR_FALLBACKS = ("weights", "fixed_gain")
 
 RUNTIME_PARAMETERS = ("q", "r", "s", "learning_rate", "c1b", "c2b", "tip_blend", "strain_rate_weight", "c3b")
 """The ``ControllerConfig`` fields a host may change while the controller runs (``with_parameter``)."""
@@ -44,6 +46,18 @@ ENVELOPE_OFF = {
 }
 """``ControllerConfig`` settings that switch the motion envelope off (test drives with unphysical
 random inputs, recordings that must not stop themselves)."""
+
+
+SUPERVISOR_NORM_DEFAULT = 30.0
+"""Default ``supervisor_weight_norm_max``: see docs/controller.md "Learning supervisor" (measured margins)."""
+SUPERVISOR_NORM_MAX = 1e4
+"""Largest ``supervisor_weight_norm_max``: beyond the norm of any forward weights (all 353 of H = 32 at
++-128: 2,405), so the largest value switches the norm check off."""
+SUPERVISOR_COST_RISE_DEFAULT = 5.0
+"""Default ``supervisor_cost_rise_max`` [units of J]: see docs/controller.md "Learning supervisor"."""
+SUPERVISOR_COST_RISE_MAX = 1e8
+"""Largest ``supervisor_cost_rise_max`` [units of J]: beyond any difference of two Q.S costs
+(< 2**(32 - S) <= 2**24 at S = 8), so the largest value switches the cost check off."""
 
 
 def check_range(owner: str, name: str, value: float, low: float, high: float) -> None:
@@ -171,6 +185,21 @@ class ControllerConfig:
     Friction
       friction_compensation: the hub-friction feed-forward added to the learned torque
         (``FrictionCompensation``; off by default).
+    Learning supervisor (``firmware_model/supervisor.py``, docs/controller.md "Learning supervisor")
+      supervisor_enabled: watch every learning step; on a trip freeze learning and fall back to the
+        last good weights.
+      supervisor_weight_norm_max: trip when the Euclidean norm of all forward weights and biases
+        (dimensionless) exceeds this.
+      supervisor_cost_rise_max: trip when the filtered cost J_f exceeds its value at the last good
+        snapshot by more than this (units of the cost J).
+      supervisor_cost_tau_s: time constant [s] of the first-order cost filter (per learning step).
+      supervisor_snapshot_s: learning time [s] between good-weight snapshots.
+      supervisor_fallback: "weights" (after a trip the network runs on the restored good weights) or
+        "fixed_gain" (the weights are restored too, but the fixed-gain law
+        ``tau = kp e_tip - kd v_hub - ks sdot`` commands the torque until learning is switched on again).
+      fallback_kp_nm_per_rad, fallback_kd_nm_s_per_rad, fallback_ks_nm_s_per_count: its gains (the
+        ``BaselineGains`` of ``firmware_model/baseline.py``: tip error [rad], hub velocity [rad/s], strain
+        rate of gauge 0 [counts/s] to N*m).
     """
 
     period_s: float = 0.008
@@ -205,6 +234,15 @@ class ControllerConfig:
     envelope_hub_angle_rad: float = 4.0 * math.pi
     envelope_hub_velocity_rad_s: float = 50.0
     envelope_strain_counts: int = ENVELOPE_STRAIN_MAX_COUNTS
+    supervisor_enabled: bool = True
+    supervisor_weight_norm_max: float = SUPERVISOR_NORM_DEFAULT
+    supervisor_cost_rise_max: float = SUPERVISOR_COST_RISE_DEFAULT
+    supervisor_cost_tau_s: float = 1.0
+    supervisor_snapshot_s: float = 2.0
+    supervisor_fallback: SupervisorFallback = "weights"
+    fallback_kp_nm_per_rad: float = 0.0
+    fallback_kd_nm_s_per_rad: float = 0.0
+    fallback_ks_nm_s_per_count: float = 0.0
     formats: FixedFormats = field(default_factory=FixedFormats)
     friction_compensation: FrictionCompensation = field(default_factory=FrictionCompensation)
 
@@ -251,6 +289,19 @@ class ControllerConfig:
         if not isinstance(self.friction_compensation, FrictionCompensation):
             raise ValueError(f"{owner}.friction_compensation = {self.friction_compensation!r} must be a FrictionCompensation")
         check_range(owner, "friction_compensation.static_nm", self.friction_compensation.static_nm, 0.0, self.torque_limit_nm)
+        if not isinstance(self.supervisor_enabled, bool):
+            raise ValueError(f"{owner}.supervisor_enabled = {self.supervisor_enabled!r} is not allowed; allowed true or false")
+        check_range(owner, "supervisor_weight_norm_max", self.supervisor_weight_norm_max, 1e-3, SUPERVISOR_NORM_MAX)
+        check_range(owner, "supervisor_cost_rise_max", self.supervisor_cost_rise_max, 1e-6, SUPERVISOR_COST_RISE_MAX)
+        check_range(owner, "supervisor_cost_tau_s", self.supervisor_cost_tau_s, self.period_s, 1e3)
+        check_range(owner, "supervisor_snapshot_s", self.supervisor_snapshot_s, self.period_s, 1e4)
+        check_choice(owner, "supervisor_fallback", self.supervisor_fallback, SUPERVISOR_FALLBACKS)
+        check_range(owner, "fallback_kp_nm_per_rad", self.fallback_kp_nm_per_rad, 0.0, 1e6)
+        check_range(owner, "fallback_kd_nm_s_per_rad", self.fallback_kd_nm_s_per_rad, 0.0, 1e6)
+        check_range(owner, "fallback_ks_nm_s_per_count", self.fallback_ks_nm_s_per_count, -1e6, 1e6)
+        if self.supervisor_fallback == "fixed_gain" and self.fallback_kp_nm_per_rad <= 0.0:
+            raise ValueError(f"{owner}.fallback_kp_nm_per_rad = {self.fallback_kp_nm_per_rad!r} is not allowed with "
+                             "supervisor_fallback = 'fixed_gain'; allowed 0 < fallback_kp_nm_per_rad <= 1000000.0")
 
     @property
     def gauge_count(self) -> int:

@@ -27,6 +27,7 @@ from firmware_model.network import (
     weight_norm,
 )
 from firmware_model.safety import SafetyCommands, SafetyMonitor
+from firmware_model.supervisor import FloatSupervisor
 from firmware_model.weights import Weights, initial_weights
 
 
@@ -86,6 +87,7 @@ class FloatController(SafetyCommands):
         self._h_prev = augmented_hidden(config.hidden_units)
         weights = initial_weights(config) if weights is None else weights
         self._initial_weights = weights.copy()
+        self.supervisor = FloatSupervisor(config)
         self._install(weights)
         self._clear_history()
         self.cost_tip = self.cost_torque = self.cost_velocity = self.cost_strain_rate = 0.0
@@ -99,9 +101,15 @@ class FloatController(SafetyCommands):
         self.weights = weights
         self._network = TanhNetwork(weights)
         self._checksum = weight_checksum(weights)
+        self.supervisor.snapshot(self)
+
+    @property
+    def initial_weights(self) -> Weights:
+        """A copy of the weights of construction (the ``reset_weights`` target)."""
+        return self._initial_weights.copy()
 
     def set_weights(self, weights: Weights) -> None:
-        """Use ``weights`` from now on (kept by reference) and store their checksum."""
+        """Use ``weights`` from now on (kept by reference), store their checksum; the supervisor's good snapshot."""
         self._install(weights)
 
     def save_weights(self, path: str | Path) -> None:
@@ -126,18 +134,26 @@ class FloatController(SafetyCommands):
         run = safety.torque_allowed
         if run and self._prev_ran and self.learning_enabled:
             self._learn(cost_derivative(config, e, tau_prev, v_hub, strain_rate_n))
+            self.supervisor.after_learn(self)
         self._fill_inputs()
         o = self._network.forward(self._x, self._h)
         if run:
-            learned_q15, clamped = quantise_torque(o)
+            if self.supervisor.law_active:
+                self.torque_nm, law_clamped = self.supervisor.law_torque(self)
+                learned = self.torque_nm / config.torque_limit_nm
+            else:
+                law_clamped = False
+                learned = o
+                self.torque_nm = config.torque_limit_nm * o
+            learned_q15, clamped = quantise_torque(learned)
             q15 = learned_q15
+            clamped = clamped or law_clamped
             if self.friction_enabled:  # step 7: the feed-forward added, saturated after the sum
                 friction = feedforward_nm(config.friction_compensation, v_hub, fe.e_hub_rad)
-                q15, clipped = quantise_torque(o + friction / config.torque_limit_nm)
+                q15, clipped = quantise_torque(learned + friction / config.torque_limit_nm)
                 clamped = clamped or clipped
             if clamped:
                 safety.count_clamp()
-            self.torque_nm = config.torque_limit_nm * o
             self.tau_prev_nm = learned_q15 / Q15_ONE * config.torque_limit_nm
         else:
             q15 = 0
@@ -155,8 +171,10 @@ class FloatController(SafetyCommands):
         self._clear_history()
 
     def set_learning(self, enabled: bool) -> None:
-        """Freeze (False) or resume (True) online learning."""
+        """Freeze (False) or resume (True) online learning (resuming ends a supervisor's fixed-gain fallback)."""
         self.learning_enabled = bool(enabled)
+        if enabled:
+            self.supervisor.resume()
 
     def telemetry(self) -> dict[str, float | int]:
         """Cost J and its terms, e_tip, v_hub, torque, weight norm and CRC-32, state and counters."""
@@ -174,6 +192,7 @@ class FloatController(SafetyCommands):
             "weight_crc32": self._checksum,
             "learning_enabled": int(self.learning_enabled),
             **self.safety.counters(),
+            **self.supervisor.status(),
         }
 
     # -- internals -----------------------------------------------------------------------
@@ -235,5 +254,5 @@ class FloatController(SafetyCommands):
         """Back to (a copy of) the weights of construction, checksum re-stored; False in RUN."""
         if not self.safety.weights_resettable:
             return False
-        self._install(self._initial_weights.copy())
+        self._install(self.initial_weights)
         return True

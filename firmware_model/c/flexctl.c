@@ -9,6 +9,7 @@
  */
 #include "flexctl.h"
 #include "flexctl_crc.h"
+#include "flexctl_supervisor.h"
 
 #define Q15_SHIFT 15u
 #define COUNTER_MAX UINT32_MAX
@@ -409,6 +410,7 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     }
     clear_estimators(ctl);
     clear_history(ctl);
+    flexctl_supervisor_clear(ctl);
     return flexctl_restore_weights(ctl, weights);
 }
 
@@ -431,12 +433,13 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     run = (uint8_t)(ctl->state == FLEXCTL_STATE_RUN); /* not "? 1u : 0u": GCC's code differs (docs/misra.md) */
     if ((run != 0u) && (ctl->prev_ran != 0u) && (ctl->learning_enabled != 0u)) {
         learn(ctl);
+        flexctl_supervisor_after_learn(ctl);
     }
     fill_inputs(ctl, m, strain0, strain_diff);
     forward(ctl);
     if (run != 0u) {
         uint8_t clipped = 0u;
-        learned_q15 = ctl->o_q15;
+        learned_q15 = (ctl->supervisor.law_active != 0u) ? flexctl_supervisor_law_q15(ctl, strain_diff) : ctl->o_q15;
         q15 = compensate_friction(ctl, m, learned_q15, &clipped);
         if ((ctl->clamp != 0u) || (clipped != 0u)) {
             ctl->torque_clamps = bump(ctl->torque_clamps);
@@ -492,6 +495,9 @@ void flexctl_sensor_timeout(flexctl_t *ctl)
 void flexctl_set_learning(flexctl_t *ctl, int enabled)
 {
     ctl->learning_enabled = (enabled != 0) ? 1u : 0u;
+    if (enabled != 0) {
+        flexctl_supervisor_resume(ctl);
+    }
 }
 
 int flexctl_set_friction(flexctl_t *ctl, int enabled)
@@ -536,6 +542,7 @@ int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
         ctl->w_output_qw[k] = (int32_t)flexctl_rshift_round(weights->output_qm[k], p->master_shift);
     }
     ctl->weight_crc32 = checksum(ctl);
+    flexctl_supervisor_snapshot(ctl);
     return FLEXCTL_OK;
 }
 
@@ -544,6 +551,7 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
     out->state = ctl->state;
     out->fault_code = ctl->fault_code;
     out->learning_enabled = ctl->learning_enabled;
+    out->supervisor_law_active = ctl->supervisor.law_active;
     out->signal_frac_bits = ctl->params->signal_frac_bits;
     out->weight_crc32 = ctl->weight_crc32;
     out->torque_clamps = ctl->torque_clamps;
@@ -560,6 +568,10 @@ void flexctl_get_status(const flexctl_t *ctl, flexctl_status_t *out)
     out->dj_dtau_qs = ctl->dj_dtau_qs;
     out->tau_prev_qs = ctl->tau_prev_qs;
     out->torque_q15 = ctl->torque_prev_q15;
+    out->cost_filtered_qs = ctl->supervisor.cost_filtered_qs;
+    out->supervisor_freezes = ctl->supervisor.freezes;
+    out->supervisor_fallbacks = ctl->supervisor.fallbacks;
+    out->supervisor_crc_mismatches = ctl->supervisor.crc_mismatches;
 }
 
 static int gain_valid(fixed_gain_t g)

@@ -7,6 +7,7 @@ import json
 import signal
 import sys
 from contextlib import ExitStack
+from pathlib import Path
 
 from hil.cli._args import (
     add_beam_argument,
@@ -71,6 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f"stop beyond this |hub angle| [rad] (default {Limits.hub_angle_rad:.4g})")
     run_parser.add_argument("--hub-velocity-limit-rad-s", type=float, default=Limits.hub_velocity_rad_s,
                             help=f"stop beyond this |hub velocity| [rad/s] (default {Limits.hub_velocity_rad_s:g})")
+    run_parser.add_argument("--save-weights", type=Path, metavar="FILE.npz",
+                            help="after the run, save the learned weights there (load them again with a settings "
+                            "file's weights or sim --weights)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     run_parser.set_defaults(_action=_run)
 
@@ -125,6 +129,7 @@ def _run(args: argparse.Namespace) -> int:
     if scenario.drive.profile == "cia402" and args.drive_torque_limit_nm is not None:
         raise ConfigError("drive_torque_limit_nm is not allowed with --drive cia402; allowed with --drive odrive only "
                           "(the cia402 master reads the drive's own 0x6072 and 0x6076)")
+    _check_save_weights(args.save_weights, scenario)
     with validating():
         drive = DeployDrive(gear_ratio, args.drive_torque_limit_nm)
     out = args.out if args.out is not None else default_out_dir("deploy")
@@ -134,7 +139,7 @@ def _run(args: argparse.Namespace) -> int:
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
         summary = deploy_run(scenario, bus, out, limits, stop, settings_file=args.settings, drive=drive,
-                             learning=learning)
+                             learning=learning, save_weights=args.save_weights)
     print(json.dumps(summary) if args.json else "\n".join(f"  {k}: {v}" for k, v in summary.items()))
     if str(summary["stopped_by"]).startswith("refused: "):
         print(f"flexlink deploy: {summary['stopped_by']}", file=sys.stderr)
@@ -172,6 +177,19 @@ def _check(args: argparse.Namespace) -> int:
                                      node_id, hub_limit_nm, config.encoder_counts_per_rev, gear_ratio=gear_ratio)
     _print_checklist(items, f"pre-flight, {profile} node {node_id} on {spec.describe()}:", args.json)
     return 0 if all(i.passed for i in items) else EXIT_FAILED
+
+
+def _check_save_weights(path: Path | None, scenario: Scenario) -> None:
+    """``--save-weights``: an ``.npz`` in an existing directory, and a controller that has weights."""
+    if path is None:
+        return
+    if path.suffix != ".npz":
+        raise ConfigError(f"save_weights = {str(path)!r} is not allowed; allowed a file name ending in .npz")
+    if not path.parent.is_dir():
+        raise ConfigError(f"save_weights = {str(path)!r}: directory {str(path.parent)!r} does not exist")
+    if scenario.settings.controller not in ("fixed", "float", "c"):
+        raise ConfigError(f"save_weights is not allowed with controller = {scenario.settings.controller!r}; "
+                          "allowed fixed, float, c (the ANN controllers)")
 
 
 def _check_drive(scenario: Scenario, action: str) -> None:

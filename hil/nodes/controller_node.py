@@ -389,7 +389,7 @@ class ControllerNode:
             encode("TelemetryCost", {k: round(v * 1e4) for k, v in cost.items()}, timestamp_s=now_s),
             encode("TelemetryStatus", {
                 "controller_state": int(t["state"]), "fault_code": int(t["fault_code"]),
-                "learning_enabled": int(self.learning_enabled),
+                "learning_enabled": int(t.get("learning_enabled", self.learning_enabled)),  # a supervisor freeze shows
                 "weight_checksum": int(t.get("weight_crc32", 0)) & 0xFFFFFFFF,
                 "torque_saturation_count": int(t["torque_clamps"]) % 256,
             }, timestamp_s=now_s),
@@ -478,9 +478,14 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
         path.release(clock_s())
 
 
+SUPERVISOR_COUNTERS = ("freezes", "fallbacks", "crc_mismatches")
+"""The learning supervisor's counters in the report (``supervisor_<name>`` telemetry; 0 for the baseline)."""
+
+
 def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]:
     """What the orchestrator needs from the controller process: counters, the node's and its drive link's
-    stats (a ``Distribution`` as its summary), the final state and fault code."""
+    stats (a ``Distribution`` as its summary), the final state and fault code, the learning supervisor's
+    counters."""
     telemetry = node.controller.telemetry()
     return {
         "counters": node.counters(),
@@ -491,6 +496,7 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         "drive": node.drive.profile,
         "state": NodeState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,
+        "supervisor": {name: int(telemetry.get(f"supervisor_{name}", 0)) for name in SUPERVISOR_COUNTERS},
     }
 
 

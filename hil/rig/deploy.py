@@ -162,9 +162,12 @@ class _Watch:
 def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limits,
                should_stop: Callable[[], bool], frame_max_age_s: float | None = None,
                start_timeout_s: float = START_TIMEOUT_S, settings_file: Path | None = None,
-               drive: DeployDrive = DeployDrive(), learning: bool | None = None) -> dict[str, Any]:
+               drive: DeployDrive = DeployDrive(), learning: bool | None = None,
+               save_weights: Path | None = None) -> dict[str, Any]:
     """Run the controller against the drive on ``bus`` for the scenario's duration; the summary.
 
+    save_weights: after the run, write the controller's weights there (``Weights.save``, ``.npz``: what it
+        learned, loadable as initial weights, ``weights_path``).
     frame_max_age_s: received frames older than this at their check are stale and dropped
         (default: one control period, as in a real-time HIL run).
     start_timeout_s: how long to wait for the drive's heartbeat before giving up [s].
@@ -206,6 +209,8 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
         run_steps, unpaired = node.stats.steps, node.drive.stats.unpaired_samples  # the run's, until its stop
         stop = session.stop_and_release(reason)
         tap.decode_all()
+        if save_weights is not None:
+            parts.controller.weights.save(save_weights)
         summary = {"stopped_by": reason, "steps": node.stats.steps, "run_steps": run_steps, "drive_faults": node.stats.drive_faults,
                    "sensor_timeouts": node.stats.sensor_timeouts, "unpaired_samples": unpaired,
                    "controller_state": node.state.name, "drive_fault": link.fault, "wall_s": time.time() - start_s,
@@ -213,7 +218,8 @@ def deploy_run(scenario: Scenario, bus: can.BusABC, out_dir: Path, limits: Limit
                    "torque_limit_hub_nm": hub_limit_nm,
                    "drive_torque_limit_hub_nm": _drive_limit_hub_nm(link, drive, gear),
                    "gear_ratio": gear.ratio, "learning": "on" if learning_on else "off",
-                   "mcap": str(log.path)}
+                   "mcap": str(log.path), "saved_weights": None if save_weights is None else str(save_weights),
+                   "supervisor_freezes": int(parts.controller.telemetry().get("supervisor_freezes", 0))}
         log.add_metadata("summary", {k: str(v) for k, v in summary.items()})
     return summary
 

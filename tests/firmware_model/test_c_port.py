@@ -166,6 +166,9 @@ class _Python:
     def corrupt_weight(self) -> None:
         self.model.m_hidden_qm[0] ^= 1
 
+    def corrupt_snapshot(self) -> None:
+        self.model.supervisor.snapshot_hidden_qm[0] ^= 1
+
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.lists(st.tuples(_op, _measurement), min_size=1, max_size=150))

@@ -363,3 +363,17 @@ def test_a_sensor_timeout_asks_the_plant_for_ss2_at_once():
     frames = node.poll(0.0 + node.sensor_timeout_s + 0.001)
     assert [(c["controller_state"], c["stop_request"], c["fault_code"], c["sample_counter"])
             for c in _torque_commands(frames)] == [(ControllerState.FAULT, StopRequest.SS2, FaultCode.SENSOR_TIMEOUT, 1)]
+@pytest.mark.parametrize("kind", ["fixed", "baseline"])
+def test_the_report_carries_the_learning_supervisor_counters(kind) -> None:
+    from unittest.mock import MagicMock
+
+    from hil.nodes.controller_node import SUPERVISOR_COUNTERS, controller_report
+
+    node, _ = _node(kind)
+    telemetry = node.controller.telemetry()
+    path = MagicMock()
+    path.stats.return_value = {}
+    report = controller_report(node, path)
+    assert set(report["supervisor"]) == set(SUPERVISOR_COUNTERS)
+    expected = {n: telemetry.get(f"supervisor_{n}", 0) for n in SUPERVISOR_COUNTERS}
+    assert report["supervisor"] == expected and ("supervisor_freezes" in telemetry) == (kind == "fixed")

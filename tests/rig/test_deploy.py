@@ -17,15 +17,17 @@ import time
 from contextlib import contextmanager
 
 import can
+import numpy as np
 import pytest
 
+from firmware_model.weights import Weights, initial_weights
 from hil.can.contract import ModeCode
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.can.protocol import codec, frame_id
 from hil.can.transport import open_bus, start_broker
 from hil.cli import main
 from hil.core.errors import EXIT_INTERRUPTED
-from hil.core.settings import prepare
+from hil.core.settings import SimSettings, prepare
 from hil.logs.mcap_log import frame_data, read_run
 from hil.nodes.drives import cansimple, cia301
 from hil.nodes.drives import cia402_states as states
@@ -68,11 +70,12 @@ def _drive(tmp_path, profile, stream_idle=False, fault_at_s=None):
             drive.wait(30)
 
 
-def _run(bus, tmp_path, scenario, name="run", limits=Limits(), drive=None, learning=None):
+def _run(bus, tmp_path, scenario, name="run", limits=Limits(), drive=None, learning=None, save_weights=None):
     if drive is None:
         drive = DeployDrive(drive_torque_limit_nm=ODRIVE_LIMIT_NM if scenario.drive.profile == "odrive" else None)
     return deploy_run(scenario, bus, tmp_path / name, limits, lambda: False, frame_max_age_s=0.5,
-                      start_timeout_s=60.0, drive=drive, learning=learning)  # the drive process starts slowly here
+                      start_timeout_s=60.0, drive=drive, learning=learning,  # the drive process starts slowly here
+                      save_weights=save_weights)
 
 
 def _listen(bus, seconds):
@@ -121,6 +124,32 @@ def test_a_deploy_run_steps_logs_and_ends_with_velocity_zero_then_idle(tmp_path)
     assert sent[last_torque][1][:4] == bytes(4) and last_torque < velocity_mode  # 0 N*m, then velocity control
     assert all(d == struct.pack("<ff", 0.0, 0.0) for i, d in sent[velocity_mode:] if i == vel_id)
     assert ours[-1] == (state_id, struct.pack("<I4x", cansimple.AXIS_STATE_IDLE))  # IDLE last
+
+
+def test_save_weights_keeps_what_was_learned_loadable_as_initial_weights(tmp_path) -> None:
+    path = tmp_path / "learned.npz"
+    with _drive(tmp_path, "odrive") as bus:
+        summary = _run(bus, tmp_path, _scenario("odrive"), save_weights=path)
+    assert summary["stopped_by"] == "duration" and summary["saved_weights"] == str(path)
+    assert summary["supervisor_freezes"] == 0  # the learning supervisor's default bounds: a nominal run
+    learned = Weights.load(path)
+    start = initial_weights(prepare(SimSettings()).config)
+    assert learned.hidden.shape == start.hidden.shape
+    assert not np.array_equal(learned.hidden, start.hidden)  # the run learned (default: learning on)
+    controller = prepare(SimSettings(weights_path=str(path))).controller  # the initial-weights path
+    assert np.array_equal(controller.weights.hidden, learned.hidden)  # Q.M masters: exact both ways
+
+
+@pytest.mark.parametrize("name,message", [("w.txt", "ending in .npz"), ("missing/w.npz", "does not exist")])
+def test_bad_save_weights_is_a_one_line_error_before_anything_runs(tmp_path, capsys, name, message) -> None:
+    (tmp_path / "deploy.json").write_text(json.dumps({"name": "deploy", "duration_s": 1.0,
+                                                      "drive": {"profile": "odrive", "node_id": NODE}}))
+    code = main(["deploy", "run", "--channel", "vcan-none", "--scenario", str(tmp_path / "deploy.json"),
+                 "--out", str(tmp_path / "run"), "--save-weights", str(tmp_path / name),
+                 "--drive-torque-limit-nm", str(ODRIVE_LIMIT_NM)])
+    err = capsys.readouterr().err
+    assert code == 2 and "save_weights" in err and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize("profile", ["odrive", "cia402"])
