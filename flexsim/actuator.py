@@ -25,7 +25,8 @@ from flexsim.faults import ActuatorFaults, Fault
 from flexsim.validate import check_range
 
 TORQUE_CONSTANT_SCALE_RANGE = (0.5, 2.0)
-"""Allowed ``torque_constant_scale`` (delivered / commanded torque) [-]."""
+"""Allowed ``|torque_constant_scale|`` (delivered / commanded torque) [-]; negative: a reversed torque sign (motor
+phases or the drive's direction swapped)."""
 
 
 class Actuator:
@@ -34,7 +35,8 @@ class Actuator:
     torque_limit_nm: |torque| limit [N*m]. lag_s: current-loop time constant [s] (0: none).
     resolution_nm: command step [N*m] (0: continuous). delay_periods: whole periods of
     transport delay. period_s: control period [s]. faults: "saturation" faults.
-    torque_constant_scale: delivered / commanded torque [-] (1.0: the exact torque constant).
+    torque_constant_scale: delivered / commanded torque [-] (1.0: the exact torque constant; negative: the
+    torque sign reversed).
     """
 
     def __init__(
@@ -53,7 +55,11 @@ class Actuator:
         check_range("Actuator", "resolution_nm", resolution_nm, 0.0, torque_limit_nm)
         if isinstance(delay_periods, bool) or not isinstance(delay_periods, int) or not 0 <= delay_periods <= 1000:
             raise ValueError(f"Actuator.delay_periods = {delay_periods!r} is not allowed; allowed an integer 0 <= delay_periods <= 1000")
-        check_range("Actuator", "torque_constant_scale", torque_constant_scale, *TORQUE_CONSTANT_SCALE_RANGE)
+        low, high = TORQUE_CONSTANT_SCALE_RANGE
+        check_range("Actuator", "torque_constant_scale", torque_constant_scale, -high, high)
+        if abs(torque_constant_scale) < low:
+            raise ValueError(f"Actuator.torque_constant_scale = {torque_constant_scale!r} is out of range; allowed "
+                             f"{low} <= |torque_constant_scale| <= {high} (negative: a reversed torque sign)")
         self.torque_limit_nm = float(torque_limit_nm)
         self.torque_constant_scale = float(torque_constant_scale)
         self.lag_s = float(lag_s)

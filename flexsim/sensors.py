@@ -31,7 +31,7 @@ from flexsim.faults import Fault, SensorFaults
 from flexsim.validate import check_integer, check_range
 
 GAIN_SCALE_RANGE = (0.5, 2.0)
-"""Allowed ``StrainGauge.gain_scale`` (real / nominal slope) [-]."""
+"""Allowed ``|StrainGauge.gain_scale|`` (real / nominal slope) [-]; negative: the bridge wired with reversed polarity."""
 
 MAX_OFFSET_DRIFT_COUNTS_S = 1e3
 """Largest |offset drift| [counts/s] accepted."""
@@ -81,7 +81,7 @@ class StrainGauge:
     and saturating at ``-2**(bits-1)`` and ``2**(bits-1) - 1``.
 
     gain_scale: the real slope over the nominal one [-] (``counts_per_strain`` stays nominal, as a
-    datasheet would give it). offset_drift_counts_s: drift of the zero-strain reading [counts/s]
+    datasheet would give it; negative: a bridge wired with reversed polarity). offset_drift_counts_s: drift of the zero-strain reading [counts/s]
     from ``time_s = 0`` on (``offset_counts`` is the reading at t = 0).
     """
 
@@ -108,7 +108,10 @@ class StrainGauge:
         check_range(owner, "noise_std_v", noise_std_v, 0.0, 1.0)
         check_integer(owner, "adc_bits", adc_bits, 8, 24)
         check_integer(owner, "seed", seed, 0, 2**63 - 1)
-        check_range(owner, "gain_scale", gain_scale, *GAIN_SCALE_RANGE)
+        check_range(owner, "gain_scale", gain_scale, -GAIN_SCALE_RANGE[1], GAIN_SCALE_RANGE[1])
+        if abs(gain_scale) < GAIN_SCALE_RANGE[0]:
+            raise ValueError(f"{owner}.gain_scale = {gain_scale!r} is out of range; allowed {GAIN_SCALE_RANGE[0]} <= "
+                             f"|gain_scale| <= {GAIN_SCALE_RANGE[1]} (negative: reversed polarity)")
         check_range(owner, "offset_drift_counts_s", offset_drift_counts_s, -MAX_OFFSET_DRIFT_COUNTS_S, MAX_OFFSET_DRIFT_COUNTS_S)
         self.gauge_factor = float(gauge_factor)
         self.excitation_v = float(excitation_v)

@@ -14,6 +14,17 @@
     length_m = 0.6
     n_modes = 4
     [margins]                    # the tuner's figures (settling time [s], worst |z|, ...): information only
+    [calibration]                # optional: what ``flexlink deploy calibrate`` measured on the rig
+    gauge_offset_counts = [655]  #   per gauge: the tare [ADC counts] -> the controller's strain_offset_counts
+    gauge_gain = [1.01]          #   per gauge: real / nominal strain-chain slope (0.5..2)
+    gauge_polarity = [1]         #   per gauge: +1, or -1 for a bridge wired the other way round
+    encoder_zero_counts = 0      #   the encoder count at the calibration's rest position
+    torque_sign = 1              #   the hub moved the commanded way (a reversed sign is refused, never stored)
+    torque_constant_scale = 0.95 #   delivered / commanded torque (0.5..2): information only
+
+With ``[calibration]`` the controller's ``strain_offset_counts`` is the tare and its
+``tip_gain_rad_per_count`` the model's gain per count divided by ``polarity * gauge_gain`` (instead of
+the simulated gauge's own offset and the nominal slope); ``[controller]`` may then not name either.
 
 The same file means the same thing in every verb: the plant is ``plant_config()`` (the beam, the
 gauges, the torque limit) and the controller's configuration ``controller_config_for(plant,
@@ -40,12 +51,48 @@ from hil.core.typecheck import check_types
 
 SETTINGS_NAME = "settings.toml"
 """The file ``flexlink tune --out DIR`` writes in DIR."""
-TOP_LEVEL_KEYS = ("torque_limit_nm", "gear_ratio", "gauge_xi", "weights", "controller", "beam", "margins")
+TOP_LEVEL_KEYS = ("torque_limit_nm", "gear_ratio", "gauge_xi", "weights", "controller", "beam", "margins",
+                  "calibration")
 CONTROLLER_KEYS = tuple(f.name for f in dataclasses.fields(ControllerConfig) if f.name != "torque_limit_nm")
 """``[controller]`` keys: every ``ControllerConfig`` field but ``torque_limit_nm`` (a top-level key)."""
 MAX_GAUGES = 4
 TORQUE_LIMIT_RANGE_NM = (1e-4, 1e3)
 """Allowed ``torque_limit_nm`` [N*m] (``ControllerConfig.torque_limit_nm``'s range)."""
+CALIBRATED_FIELDS = ("strain_offset_counts", "tip_gain_rad_per_count")
+"""The ``ControllerConfig`` fields a ``[calibration]`` table sets (``[controller]`` may not name them then)."""
+GAUGE_GAIN_RANGE = (0.5, 2.0)
+"""Allowed ``[calibration] gauge_gain`` entries: real / nominal slope [-] (``flexsim.sensors.GAIN_SCALE_RANGE``)."""
+OFFSET_RANGE_COUNTS = (-32768, 32767)
+"""Allowed ``[calibration] gauge_offset_counts`` entries [ADC counts] (int16)."""
+ENCODER_ZERO_RANGE_COUNTS = (-(2**31), 2**31 - 1)
+"""Allowed ``[calibration] encoder_zero_counts`` (int32, as on the wire)."""
+TORQUE_SCALE_RANGE = (0.5, 2.0)
+"""Allowed ``[calibration] torque_constant_scale`` [-] (``flexsim.actuator.TORQUE_CONSTANT_SCALE_RANGE``)."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A rig's calibration (``flexlink deploy calibrate``): per gauge the tare [ADC counts], the real / nominal slope
+    and the polarity (+1 / -1); the encoder count at rest; the torque sign (+1: the only one stored) and the
+    delivered / commanded torque [-] (information only)."""
+
+    gauge_offset_counts: tuple[int, ...]
+    gauge_gain: tuple[float, ...]
+    gauge_polarity: tuple[int, ...]
+    encoder_zero_counts: int = 0
+    torque_sign: int = 1
+    torque_constant_scale: float = 1.0
+
+    def table(self) -> dict[str, Any]:
+        """The ``[calibration]`` table (lists for tuples)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    def controller_fields(self, model_gains_rad_per_count: tuple[float, ...]) -> dict[str, Any]:
+        """The ``ControllerConfig`` fields of this calibration (as a settings file's lists), given the model's nominal
+        tip gains per count [rad/count]."""
+        return {"strain_offset_counts": list(self.gauge_offset_counts),
+                "tip_gain_rad_per_count": [g / (p * k) for g, p, k in
+                                           zip(model_gains_rad_per_count, self.gauge_polarity, self.gauge_gain)]}
 
 
 @dataclass(frozen=True)
@@ -63,6 +110,7 @@ class ControllerSettings:
     torque_limit_nm: float = PlantConfig.torque_limit_nm
     weights_path: str | None = None
     margins: dict[str, Any] = field(default_factory=dict)
+    calibration: Calibration | None = None
 
     @property
     def gear_ratio(self) -> float:
@@ -75,9 +123,16 @@ class ControllerSettings:
         own = {"beam": self.beam, "gauge_xi": self.gauge_xi, "torque_limit_nm": self.torque_limit_nm}
         return PlantConfig(**(own | fields))
 
+    def calibrated_controller(self) -> dict[str, Any]:
+        """``controller`` with the ``[calibration]``'s tare and gains (``Calibration.controller_fields``), if any."""
+        if self.calibration is None:
+            return self.controller
+        nominal = controller_config_for(Plant(self.plant_config())).tip_gain_rad_per_count
+        return self.controller | self.calibration.controller_fields(nominal)
+
     def controller_settings(self) -> dict[str, Any]:
-        """``controller`` as ``ControllerConfig`` keyword arguments (lists as tuples, ``formats`` built)."""
-        return controller_settings_of(self.controller)
+        """The calibrated ``controller`` as ``ControllerConfig`` keyword arguments (lists as tuples, ``formats`` built)."""
+        return controller_settings_of(self.calibrated_controller())
 
     def controller_config(self) -> ControllerConfig:
         """The ``ControllerConfig`` every verb builds from these settings (on ``plant_config()``)."""
@@ -133,11 +188,62 @@ def settings_from_table(data: dict[str, Any], where: str, directory: Path) -> Co
     if gains is not None and len(gains) != len(gauge_xi):
         raise ValueError(f"{where}: [controller] tip_gain_rad_per_count has {len(gains)} entries; must equal the "
                          f"number of gauges in gauge_xi ({len(gauge_xi)})")
+    calibration = None
+    if "calibration" in data:
+        calibration = calibration_from_table(data["calibration"], f"{where} [calibration]", len(gauge_xi))
+        named = sorted(set(CALIBRATED_FIELDS) & set(controller))
+        if named:
+            raise ValueError(f"{where}: [controller] {', '.join(named)} is not allowed with a [calibration] table, "
+                             "which sets it; remove one of them")
     return ControllerSettings(
         beam=beam_from_table(beam, f"{where} [beam]"), controller=controller, gauge_xi=gauge_xi,
         torque_limit_nm=float(torque_limit_nm), weights_path=_weights(where, data.get("weights"), directory),
-        margins=dict(data.get("margins", {})),
+        margins=dict(data.get("margins", {})), calibration=calibration,
     )
+
+
+def calibration_from_table(table: Any, where: str, gauges: int) -> Calibration:
+    """The ``Calibration`` of a ``[calibration]`` table for ``gauges`` gauges; ``ValueError`` starting with ``where``
+    naming the field and its allowed range."""
+    if not isinstance(table, dict):
+        raise ValueError(f"{where} = {table!r} must be a table ([calibration] in TOML)")
+    known = tuple(f.name for f in dataclasses.fields(Calibration))
+    _check_keys(where, table, known)
+    missing = [k for k in ("gauge_offset_counts", "gauge_gain", "gauge_polarity") if k not in table]
+    if missing:
+        raise ValueError(f"{where}: missing key(s) {', '.join(missing)}; each a list of one entry per gauge ({gauges})")
+    offsets = _per_gauge(where, "gauge_offset_counts", table["gauge_offset_counts"], gauges)
+    gains = _per_gauge(where, "gauge_gain", table["gauge_gain"], gauges)
+    polarity = _per_gauge(where, "gauge_polarity", table["gauge_polarity"], gauges)
+    for value in offsets:
+        _check_integer(where, "gauge_offset_counts[i]", value, *OFFSET_RANGE_COUNTS)
+    for value in gains:
+        _check_number(where, "gauge_gain[i]", value, *GAUGE_GAIN_RANGE)
+    for value in polarity:
+        if isinstance(value, bool) or value not in (1, -1):
+            raise ValueError(f"{where}: gauge_polarity[i] = {value!r} is not allowed; allowed 1 or -1")
+    zero = table.get("encoder_zero_counts", 0)
+    _check_integer(where, "encoder_zero_counts", zero, *ENCODER_ZERO_RANGE_COUNTS)
+    sign = table.get("torque_sign", 1)
+    if isinstance(sign, bool) or sign != 1:
+        raise ValueError(f"{where}: torque_sign = {sign!r} is not allowed; allowed 1 (a reversed torque sign is fixed "
+                         "at the motor or the drive, not in the settings: swap two motor phases or the drive's "
+                         "direction, then calibrate again)")
+    scale = table.get("torque_constant_scale", 1.0)
+    _check_number(where, "torque_constant_scale", scale, *TORQUE_SCALE_RANGE)
+    return Calibration(tuple(int(v) for v in offsets), tuple(float(v) for v in gains), tuple(int(v) for v in polarity),
+                       int(zero), 1, float(scale))
+
+
+def _per_gauge(where: str, name: str, value: Any, gauges: int) -> list[Any]:
+    if not isinstance(value, list) or len(value) != gauges:
+        raise ValueError(f"{where}: {name} = {value!r} must be a list of {gauges} entries (one per gauge in gauge_xi)")
+    return value
+
+
+def _check_integer(where: str, name: str, value: Any, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{where}: {name} = {value!r} is not allowed; allowed an integer {low} <= {name} <= {high}")
 
 
 def _check_keys(where: str, table: dict[str, Any], known: tuple[str, ...]) -> None:
@@ -193,5 +299,7 @@ def dump_settings(settings: ControllerSettings, path: str | Path, comment: str =
     lines += ["", "[beam]", *toml_lines(beam)]
     if settings.margins:
         lines += ["", "[margins]", *toml_lines(settings.margins)]
+    if settings.calibration is not None:
+        lines += ["", "[calibration]", *toml_lines(settings.calibration.table())]
     path.write_text("\n".join(lines) + "\n")
     return path

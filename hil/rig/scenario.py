@@ -291,7 +291,7 @@ def with_controller(data: dict[str, Any], settings: ControllerSettings) -> dict[
     default, its ``ControllerConfig`` fields under the scenario's own ``[controller_settings]``, its weights unless
     the scenario names some, and ``tuned = false``."""
     data.setdefault("plant", {}).setdefault("gauge_xi", list(settings.gauge_xi))
-    data["controller_settings"] = settings.controller | data.get("controller_settings", {})
+    data["controller_settings"] = settings.calibrated_controller() | data.get("controller_settings", {})
     data["tuned"] = False
     if settings.weights_path is not None:
         data.setdefault("weights_path", settings.weights_path)
