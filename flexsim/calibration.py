@@ -3,7 +3,8 @@
 The experiment (``doublet_torques``): ``rest_s`` of zero torque, then ``+pulse_nm`` for ``pulse_s``,
 ``-pulse_nm`` for ``pulse_s`` (the hub ends near rest, its travel bounded), then ``settle_s`` of zero
 torque. One row per control period: the encoder counts and strain ADC codes sampled at the start of
-the period and the torque commanded for it (``CalibrationRecord``).
+the period and the torque commanded for it (``CalibrationRecord``; on a real-time rig with the period each
+row was sampled in, so that a dropped or late sample does not shift the model against the measurement).
 
 What ``estimate_calibration`` takes from it (SI units, ADC counts):
 
@@ -82,7 +83,9 @@ class CalibrationRecord:
 
     torque_nm: the torque commanded for the period [N*m], shape (n,). encoder_counts: hub encoder
     counts at the period's start, (n,). strain_adc: ADC codes, (n, gauges). rest_periods: the rows
-    of the rest phase. period_s: the control period [s].
+    of the rest phase. period_s: the control period [s]. period_index: the period each row was sampled in
+    (ascending; None: row n in period n) — a real-time rig drops or delays a sample now and then, and the
+    torque commanded last then holds until the next command (``held_torques``).
     """
 
     torque_nm: np.ndarray
@@ -90,6 +93,19 @@ class CalibrationRecord:
     strain_adc: np.ndarray
     rest_periods: int
     period_s: float
+    period_index: np.ndarray | None = None
+
+    def rows(self) -> np.ndarray:
+        """The period of every row."""
+        return np.arange(len(self.torque_nm)) if self.period_index is None else np.asarray(self.period_index)
+
+    def held_torques(self) -> np.ndarray:
+        """The torque [N*m] held over every period from 0 to the last row's: each row's command until the next."""
+        rows = self.rows()
+        held = np.zeros(int(rows[-1]) + 1)
+        for row, torque_nm in zip(rows, self.torque_nm):
+            held[row:] = torque_nm
+        return held
 
 
 @dataclass(frozen=True)
@@ -179,10 +195,11 @@ def estimate_calibration(record: CalibrationRecord, response: ModelResponse, cou
         raise ValueError(f"the torque pulse moved the hub {travel} counts; at least {MIN_TRAVEL_COUNTS} are needed to "
                          "tell the torque sign (a larger pulse_nm, or friction holds the hub)")
     hub_rad = (encoder - zero) * (2.0 * math.pi / counts_per_rev)
-    fits = [_fit_torque(hub_rad, _delayed(record.torque_nm, d), response, rest) for d in range(MAX_DELAY_PERIODS + 1)]
+    rows, held = record.rows(), record.held_torques()
+    fits = [_fit_torque(hub_rad, _delayed(held, d), response, rest, rows) for d in range(MAX_DELAY_PERIODS + 1)]
     delay = min(range(len(fits)), key=lambda d: fits[d][2])
     k, k_err, _ = fits[delay]
-    _, model_strain = response.outputs(k * _delayed(record.torque_nm, delay))
+    model_strain = response.outputs(k * _delayed(held, delay))[1][rows]
     gains = [_ratio(strain[:, i] - tare[i], model_strain[:, i] * counts_per_strain)[:2] for i in range(strain.shape[1])]
     return CalibrationEstimate(
         gauge_offset_counts=tuple(float(v) for v in tare),
@@ -199,21 +216,21 @@ def estimate_calibration(record: CalibrationRecord, response: ModelResponse, cou
     )
 
 
-def _fit_torque(hub_rad: np.ndarray, torques_nm: np.ndarray, response: ModelResponse,
-                rest: int) -> tuple[float, float, float]:
+def _fit_torque(hub_rad: np.ndarray, torques_nm: np.ndarray, response: ModelResponse, rest: int,
+                rows: np.ndarray) -> tuple[float, float, float]:
     """(k, its standard error, the residual sum of squares [rad^2]) of ``hub ~ model hub(k * torques) + b`` after the
     rest phase. ``b`` takes the encoder's quantisation bias once the hub moves: at rest the reading is the zero
     exactly, in motion ``floor`` reads on average half a count low plus the unknown fraction of a count the rest
     position had above its line."""
     moving = slice(rest, None)
-    unit_hub, _ = response.outputs(torques_nm)
+    unit_hub = response.outputs(torques_nm)[0][rows]
     k, k_err, rss = _ratio(hub_rad[moving], unit_hub[moving], intercept=True)
     if response.linear:
         return k, k_err, rss
     sign = 1.0 if k >= 0 else -1.0
 
     def model_hub(scale: float) -> np.ndarray:
-        return response.outputs(sign * scale * torques_nm)[0][moving]
+        return response.outputs(sign * scale * torques_nm)[0][rows][moving]
 
     def residual(scale: float) -> float:
         error = hub_rad[moving] - model_hub(scale)

@@ -1,12 +1,15 @@
-"""``flexlink deploy check`` (pre-flight checklist, never enables torque) and ``flexlink deploy run`` (the controller against the drive)."""
+"""``flexlink deploy check`` (pre-flight checklist, never enables torque), ``flexlink deploy run`` (the controller against
+the drive) and ``flexlink deploy calibrate`` (gauge tare, gain, polarity, encoder zero, torque sign into a settings file)."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
 from contextlib import ExitStack
+from pathlib import Path
 
 from hil.cli._args import (
     add_beam_argument,
@@ -15,19 +18,23 @@ from hil.cli._args import (
     add_settings_argument,
     check_out_dir,
     open_bus_from_args,
+    plant_files_from_args,
     validating,
 )
 from hil.cli._tuning import scenario_from_cli
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
 from hil.core.errors import EXIT_INTERRUPTED, ConfigError
+from hil.core.jsonvalue import to_json_value
+from hil.core.settings_file import ControllerSettings, dump_settings
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
+from hil.rig.calibrate import calibration_of, estimate, plan_for, record_over_bus, with_calibration
 from hil.rig.deploy import Limits, deploy_run
 from hil.rig.preflight.checklist import CheckItem, format_checklist
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
 from hil.rig.preflight.odrive import listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
-from hil.rig.scenario import Scenario, add_scenario_arguments
+from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_data_from_args, scenario_from_dict
 
 HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
         "'run' runs the controller against the drive, logged to MCAP")
@@ -63,6 +70,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f"stop beyond this |hub velocity| [rad/s] (default {Limits.hub_velocity_rad_s:g})")
     run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     run_parser.set_defaults(_action=_run)
+    _add_calibrate(actions)
+
+
+def _add_calibrate(actions: argparse._SubParsersAction) -> None:
+    calibrate = actions.add_parser("calibrate", description=HELP, help="gauge tare, gain and polarity, encoder zero "
+                                   "and torque sign from a small torque doublet, into the settings file's [calibration]")
+    add_bus_arguments(calibrate)
+    add_scenario_arguments(calibrate)
+    add_beam_argument(calibrate)
+    add_settings_argument(calibrate)
+    calibrate.add_argument("--write", type=Path, metavar="FILE.toml",
+                           help="the settings file to write (default: the --settings file, its [calibration] replaced)")
+    calibrate.add_argument("--pulse-nm", type=float, metavar="NM",
+                           help="the doublet's torque [N*m] (default 10 %% of the torque limit)")
+    calibrate.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
+                           help=f"stop beyond this |hub travel| [rad] (default {Limits.hub_angle_rad:.4g})")
+    calibrate.add_argument("--json", action="store_true", help="print the estimate as JSON")
+    calibrate.set_defaults(_action=_calibrate)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -133,3 +158,35 @@ def _print_checklist(items: list[CheckItem], header: str, as_json: bool) -> None
         print(json.dumps([{"check": i.name, "passed": i.passed, "detail": i.detail} for i in items]))
     else:
         print("\n".join([header, *format_checklist(items)]))
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    """The doublet against the drive, the estimate against the settings' (or --beam's) model, the [calibration]
+    written; exit 1 (nothing written) on a reversed torque sign or a failed run."""
+    with validating():
+        files = plant_files_from_args(args)
+        if args.write is None and files["settings"] is None:
+            raise ConfigError("write = None is not allowed without --settings; give --settings FILE (its "
+                              "[calibration] replaced) or --write FILE.toml")
+        data = scenario_data_from_args(args, **files)
+        data["tuned"] = False  # the doublet needs the model, not a tuned controller
+        scenario = scenario_from_dict(data)
+        plant_config = scenario.settings.plant
+        plan = plan_for(plant_config, args.hub_angle_limit_rad, args.pulse_nm)
+    _check_drive(scenario, "calibrate")
+    settings = files["settings"] or ControllerSettings(beam=plant_config.beam, controller={},
+                                                       gauge_xi=plant_config.gauge_xi,
+                                                       torque_limit_nm=plant_config.torque_limit_nm)
+    stop = StopFlag()
+    with ExitStack() as stack:
+        bus, _ = open_bus_from_args(args, stack)
+        record = record_over_bus(plant_config, scenario.drive, scenario.node_id, bus, plan, args.hub_angle_limit_rad,
+                                 stop)
+    found = estimate(record, plant_config)
+    print(json.dumps(to_json_value(dataclasses.asdict(found))) if args.json
+          else "\n".join(f"  {k}: {v}" for k, v in dataclasses.asdict(found).items()))
+    calibration = calibration_of(found, plan.pulse_nm)
+    path = dump_settings(with_calibration(settings, calibration), args.write or args.settings,
+                         comment="settings with the [calibration] of flexlink deploy calibrate")
+    print(f"wrote [calibration] into {path}", file=sys.stderr)
+    return 0

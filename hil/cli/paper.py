@@ -12,7 +12,7 @@ from hil.core.errors import ConfigError
 from hil.core.jsonvalue import to_json_value
 from hil.core.progress import ProgressBar
 from hil.studies.paper import CaseResult, build_report, run_case, run_paper_suite, tune_learning_rate
-from hil.studies.paper_cases import PAPER_CASES, case_by_name
+from hil.studies.paper_cases import PAPER_CASES, SENSINGS, case_by_name
 from hil.studies.paper_report import render_markdown, write_figures
 
 HELP = "reproduce the paper's Figs. 5-8 and longer beams: table, figures, docs/paper-reproduction.md"
@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--fidelity", choices=FIDELITIES, default="exact", help="plant model fidelity (default exact)")
     parser.add_argument("--controller", choices=("float", "fixed"), default="float", help="ANN twin (default float)")
+    parser.add_argument("--sensing", choices=(*SENSINGS, "both"), default="both",
+                        help="paper: the paper's ideal measurements (unquantised encoder, noise-free gauge); realistic: "
+                        "the 14-bit encoder through the Tustin estimator; both (default): each case both ways")
     parser.add_argument("--case", metavar="NAME", help=f"run one case only ({', '.join(c.name for c in PAPER_CASES)})")
     parser.add_argument("--duration-s", type=float, metavar="S",
                         help="learning run length [s] of each case (default: the case's, 100 s)")
@@ -58,13 +61,19 @@ def _check(args: argparse.Namespace) -> None:
             raise ConfigError("--out regenerates the whole report; it cannot be combined with --case")
     if args.long_horizon_s is not None and args.out is None:
         raise ConfigError("--long-horizon-s adds a column to the report: give --out DIR (or use --case/--duration-s)")
+    if args.out is not None and args.sensing != "both":
+        raise ConfigError(f"--sensing {args.sensing} is not allowed with --out; the report shows both sensings "
+                          "(allowed: --sensing both)")
+    if args.controller == "fixed" and args.sensing != "realistic":
+        raise ConfigError(f"--sensing {args.sensing} is not allowed with --controller fixed; the paper's sensing is "
+                          "the paper's float ANN (allowed with fixed: --sensing realistic)")
     if args.out is not None and args.duration_s is not None:
         raise ConfigError("--out runs every case for its own 100 s; use --long-horizon-s for a longer rerun")
 
 
 def _row(r: CaseResult) -> str:
     m = r.sim.metrics
-    return (f"{r.case.name:14s} L={r.case.length_m:g} m  Q={r.case.q:g} R={r.case.r:g} S={r.case.s:g}  "
+    return (f"{r.case.name:14s} {r.sensing + ' sensing':18s} L={r.case.length_m:g} m  Q={r.case.q:g} R={r.case.r:g} S={r.case.s:g}  "
             f"lr={r.case.learning_rate:g}  {r.sim.settings.reference}, {r.sim.settings.duration_s:g} s  "
             f"{m.verdict} (paper: {'converges' if r.case.paper_converges else 'fails'})  "
             f"overshoot={m.overshoot_pct:.0f}%  tail RMS={r.tail_rms_rad:.4f} rad\n"
@@ -80,17 +89,21 @@ def run(args: argparse.Namespace) -> int:
     def progress(label: str) -> ProgressBar:
         return ProgressBar(label, force=args.progress, delay_s=0.0)
 
+    sensings = SENSINGS if args.sensing == "both" else (args.sensing,)
     if args.case is not None:
         results = [run_case(case_by_name(args.case), args.fidelity, args.controller, duration_s=args.duration_s,
-                            on_step=progress(args.case))]
+                            on_step=progress(f"{args.case} ({sensing} sensing)"), sensing=sensing)
+                   for sensing in sensings]
     elif args.out is not None:
         report = build_report(args.fidelity, args.controller, args.long_horizon_s, progress)
-        results = report.results
+        results = report.paper_sensing + report.results
         args.out.mkdir(parents=True, exist_ok=True)
         write_figures(results + report.long_horizon, args.out / FIGURE_DIR)
         (args.out / REPORT_NAME).write_text(render_markdown(report, FIGURE_DIR))
     else:
-        results = run_paper_suite(args.fidelity, args.controller, duration_s=args.duration_s, progress=progress)
+        results = [r for sensing in sensings for r in run_paper_suite(args.fidelity, args.controller,
+                                                                      duration_s=args.duration_s, progress=progress,
+                                                                      sensing=sensing)]
     if args.json:
         print(json.dumps([to_json_value(r.as_dict()) for r in results]))
     else:

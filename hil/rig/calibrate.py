@@ -76,7 +76,8 @@ def plan_for(plant_config: PlantConfig, hub_angle_limit_rad: float, pulse_nm: fl
 class DoubletController(SafetyCommands):
     """A ``Controller`` that commands the doublet and records what it saw (nothing learnt, no feedback).
 
-    ``rows``: (commanded torque [N*m] as sent (Q15), encoder counts, strain codes) per step in RUN. Past
+    ``rows``: (commanded torque [N*m] as sent (Q15), encoder counts, strain codes) per step in RUN, ``times_s`` the
+    monotonic time [s] of each (the sample's arrival: its period is the time since the first over the period). Past
     ``torques_nm`` or after a hub breach (|counts - first counts| > ``hub_limit_counts``) it commands zero.
     """
 
@@ -86,6 +87,7 @@ class DoubletController(SafetyCommands):
         self.torques_nm = torques_nm
         self.hub_limit_counts = hub_limit_counts
         self.rows: list[tuple[float, int, tuple[int, ...]]] = []
+        self.times_s: list[float] = []
         self.breach: str | None = None
 
     @property
@@ -105,14 +107,20 @@ class DoubletController(SafetyCommands):
         limit = self.config.torque_limit_nm
         q15 = max(-Q15_ONE, min(Q15_ONE - 1, round(self.torques_nm[len(self.rows)] / limit * Q15_ONE)))
         self.rows.append((q15 / Q15_ONE * limit, counts, tuple(measurement.strain_adc)))
+        self.times_s.append(time.monotonic())
         return Command(q15, self.safety.state)
 
     def record(self, rest_periods: int) -> CalibrationRecord:
-        """What it commanded and saw, as the estimator's record."""
+        """What it commanded and saw, as the estimator's record; each row's period from its arrival time (a repeated
+        period, two samples in one period's time, moves on to the next)."""
         torque, encoder, strain = zip(*self.rows) if self.rows else ((), (), ())
+        index, last = [], -1
+        for t_s in self.times_s:
+            last = max(last + 1, round((t_s - self.times_s[0]) / self.config.period_s))
+            index.append(last)
         return CalibrationRecord(np.array(torque, dtype=float), np.array(encoder, dtype=np.int64),
                                  np.array(strain, dtype=float).reshape(len(self.rows), -1), rest_periods,
-                                 self.config.period_s)
+                                 self.config.period_s, np.array(index, dtype=np.int64))
 
     def reset(self) -> None:
         """Clear a FAULT; back to READY."""

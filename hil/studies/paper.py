@@ -43,6 +43,7 @@ class CaseResult:
     controller: str
     velocity_weight: str
     sim: SimResult
+    sensing: str = "realistic"
 
     @property
     def tail_rms_rad(self) -> float:
@@ -66,6 +67,8 @@ class CaseResult:
             "fidelity": self.fidelity,
             "controller": self.controller,
             "velocity_weight": self.velocity_weight,
+            "sensing": self.sensing,
+            "encoder_counts_per_rev": self.sim.settings.plant.encoder_counts_per_rev,
             "paper_converges": self.case.paper_converges,
             "tail_rms_rad": self.tail_rms_rad,
             **metrics,
@@ -80,10 +83,11 @@ def run_case(
     learning_rate: float | None = None,
     duration_s: float | None = None,
     on_step: Callable[[int, int], None] | None = None,
+    sensing: str = "realistic",
 ) -> CaseResult:
     """Simulate one case (see ``PaperCase.sim_settings`` for the arguments); ``on_step`` as in ``simulate``."""
-    settings = case.sim_settings(fidelity, controller, velocity_weight, learning_rate, duration_s)
-    return CaseResult(case, fidelity, controller, velocity_weight, simulate(settings, on_step))
+    settings = case.sim_settings(fidelity, controller, velocity_weight, learning_rate, duration_s, sensing)
+    return CaseResult(case, fidelity, controller, velocity_weight, simulate(settings, on_step), sensing)
 
 
 def run_paper_suite(
@@ -93,10 +97,13 @@ def run_paper_suite(
     cases: tuple[PaperCase, ...] = PAPER_CASES,
     duration_s: float | None = None,
     progress: Progress | None = None,
+    sensing: str = "realistic",
 ) -> list[CaseResult]:
-    """Run every case in ``cases`` (one process, one after the other), each for ``duration_s`` (None: the case's)."""
+    """Run every case in ``cases`` (one process, one after the other), each for ``duration_s`` (None: the case's),
+    measured with ``sensing`` (``hil.studies.paper_cases.SENSINGS``)."""
     return [run_case(case, fidelity, controller, velocity_weight, duration_s=duration_s,
-                     on_step=_on_step(progress, f"{case.name} ({fidelity}, {controller})"))
+                     on_step=_on_step(progress, f"{case.name} ({fidelity}, {controller}, {sensing} sensing)"),
+                     sensing=sensing)
             for case in cases]
 
 
@@ -136,7 +143,9 @@ def damping_study(
 class PaperReport:
     """Everything ``docs/paper-reproduction.md`` shows (see ``build_report``).
 
-    results: the suite on ``fidelity`` with ``controller``. other_fidelity: the same cases on the
+    results: the suite on ``fidelity`` with ``controller`` and realistic sensing. paper_sensing: the same
+    suite with the paper's sensing (ideal measurements, ``paper_cases.SENSINGS``; the float ANN, the paper's).
+    other_fidelity: the same cases on the
     other model fidelity. other_controller: verdicts of the other ANN twin (float/fixed).
     damping: ``damping_study`` per fidelity. eq9: the Fig. 6 case with ``velocity_weight="2s/T"``.
     long_horizon: ``results`` rerun for ``long_horizon_s`` (empty when not asked for).
@@ -151,6 +160,7 @@ class PaperReport:
     eq9: CaseResult
     long_horizon: list[CaseResult]
     long_horizon_s: float | None
+    paper_sensing: list[CaseResult]
 
 
 def other_fidelity(fidelity: str) -> str:
@@ -175,4 +185,5 @@ def build_report(fidelity: str = "exact", controller: str = "float", long_horizo
                      on_step=_on_step(progress, "fig6 (2s/T)")),
         long_horizon=long_horizon,
         long_horizon_s=long_horizon_s,
+        paper_sensing=run_paper_suite(fidelity, "float", progress=progress, sensing="paper"),
     )

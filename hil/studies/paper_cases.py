@@ -29,6 +29,17 @@ COMMON_CONTROLLER_SETTINGS = {
 """Controller settings shared by every case (the paper: C1B = C2B = 1, plant unknown, Eq. 5
 velocity, Eq. 4 cost)."""
 
+SENSINGS = ("paper", "realistic")
+"""How a case's plant is measured. "paper": the paper's assumption of ideal measurements — a hub encoder of
+``PAPER_ENCODER_COUNTS_PER_REV`` (0.37 urad a count: unquantised for the Tustin estimator) and the noise-free
+gauge; "realistic": this project's 14-bit hub encoder (``REALISTIC_ENCODER_COUNTS_PER_REV``, 0.38 mrad a count),
+whose quantisation the Tustin estimator (pole at z = -1) turns into Nyquist-rate velocity noise. Both use the
+paper's estimator (Tustin, Eq. 5) and cost (Eq. 4)."""
+PAPER_ENCODER_COUNTS_PER_REV = 2**24
+"""The "paper" sensing's encoder [counts per revolution]: the finest ``HubEncoder`` and ``ControllerConfig`` take."""
+REALISTIC_ENCODER_COUNTS_PER_REV = 16384
+"""The "realistic" sensing's 14-bit encoder [counts per revolution] (``PlantConfig``'s default)."""
+
 LEARNING_RATE_GRID = (0.02, 0.05, 0.1, 0.2)
 """The bounded learning-rate sweep of ``tune_learning_rate``."""
 
@@ -71,12 +82,17 @@ class PaperCase:
         velocity_weight: str = "s",
         learning_rate: float | None = None,
         duration_s: float | None = None,
+        sensing: str = "realistic",
     ) -> SimSettings:
-        """The ``SimSettings`` of this case (optionally another learning rate / duration)."""
+        """The ``SimSettings`` of this case (optionally another learning rate / duration), measured with ``sensing``
+        (``SENSINGS``)."""
+        if sensing not in SENSINGS:
+            raise ValueError(f"sensing = {sensing!r} is not allowed; choose one of {', '.join(SENSINGS)}")
         beam = BeamParams(
             length_m=self.length_m, modal_damping=self.modal_damping, hub_friction_nms=self.hub_friction_nms
         )
-        plant = PlantConfig(beam=beam, fidelity=fidelity, torque_limit_nm=TORQUE_LIMIT_NM)
+        counts = PAPER_ENCODER_COUNTS_PER_REV if sensing == "paper" else REALISTIC_ENCODER_COUNTS_PER_REV
+        plant = PlantConfig(beam=beam, fidelity=fidelity, torque_limit_nm=TORQUE_LIMIT_NM, encoder_counts_per_rev=counts)
         settings = COMMON_CONTROLLER_SETTINGS | {
             "q": self.q,
             "r": self.r,

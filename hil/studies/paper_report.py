@@ -16,6 +16,8 @@ from hil.studies.paper_cases import (
     FIG5_HUB_FRICTION_NMS,
     FIG5_MODAL_DAMPING,
     LEARNING_RATE_GRID,
+    PAPER_ENCODER_COUNTS_PER_REV,
+    REALISTIC_ENCODER_COUNTS_PER_REV,
     case_by_name,
 )
 
@@ -58,21 +60,27 @@ def results_table(report: PaperReport) -> str:
     long = _long_by_name(report)
     long_head = f" | converged at {report.long_horizon_s:g} s" if long else ""
     head = (
-        f"| case | L [m] | ζ | b [N·m·s] | Q | R | S | lr | reference | paper | converged ({report.fidelity}, "
-        f"{report.controller}, 100 s){long_head} | {report.other_controller[0].controller} "
+        f"| case | L [m] | ζ | b [N·m·s] | Q | R | S | lr | reference | paper | paper sensing: converged "
+        "| paper sensing: dwell p-p [mrad] | paper sensing: dwell HF torque RMS [N·m] "
+        f"| realistic sensing: converged ({report.fidelity}, {report.controller}, 100 s){long_head} "
+        f"| {report.other_controller[0].controller} "
         f"| {other_fidelity(report.fidelity)} model | overshoot [%] | settling [s] | dwell p-p [mrad] "
         "| dwell HF torque RMS [N·m] | tail RMS [rad] | peak τ [N·m] | PD fixed point max|z| |\n"
-        + "|---" * (20 + bool(long)) + "|\n"
+        + "|---" * (23 + bool(long)) + "|\n"
     )
     rows = []
+    ideal = _by_name(report.paper_sensing)
     for result, other_f, other_c in zip(report.results, report.other_fidelity, report.other_controller):
         case, m = result.case, result.sim.metrics
         last = m.steps[-1]
+        p_last = ideal[case.name].sim.metrics.steps[-1]
         long_cell = f" | **{_verdict(long[case.name].sim.metrics.converged)}**" if long else ""
         rows.append(
             f"| {case.figure or case.name} | {case.length_m:g} | {case.modal_damping:g} | {case.hub_friction_nms:g} "
             f"| {case.q:g} | {case.r:g} | {case.s:g} | {case.learning_rate:g} | `{result.sim.settings.reference}` "
-            f"| {_verdict(case.paper_converges)} | **{_verdict(m.converged)}**{long_cell} "
+            f"| {_verdict(case.paper_converges)} | **{_verdict(ideal[case.name].sim.metrics.converged)}** "
+            f"| {_optional(_milli(p_last.dwell_peak_to_peak_rad), '.1f')} "
+            f"| {_optional(p_last.dwell_torque_hf_rms_nm, '.3f')} | **{_verdict(m.converged)}**{long_cell} "
             f"| {_verdict(other_c.sim.metrics.converged)} | {_verdict(other_f.sim.metrics.converged)} "
             f"| {m.overshoot_pct:.0f} | {_optional(m.settling_time_s, '.2f')} "
             f"| {_optional(_milli(last.dwell_peak_to_peak_rad), '.1f')} | {_optional(last.dwell_torque_hf_rms_nm, '.3f')} "
@@ -86,7 +94,11 @@ def _milli(value: float | None) -> float | None:
 
 
 def _long_by_name(report: PaperReport) -> dict[str, CaseResult]:
-    return {r.case.name: r for r in report.long_horizon}
+    return _by_name(report.long_horizon)
+
+
+def _by_name(results: list[CaseResult]) -> dict[str, CaseResult]:
+    return {r.case.name: r for r in results}
 
 
 def damping_table(report: PaperReport) -> str:
@@ -171,8 +183,10 @@ def _claim_line(report: PaperReport, result: CaseResult, other: CaseResult) -> s
     """One claim: the paper's words, whether it holds at 100 s (and over the long horizon), and the physics."""
     case = result.case
     long = _long_by_name(report).get(case.name)
-    line = (f"- **{case.figure or case.name}** ({case.paper_claim}): **{_claim(result)}** at 100 s on the "
-            f"{report.fidelity} model — {_summary(result)}")
+    ideal = _by_name(report.paper_sensing)[case.name]
+    line = (f"- **{case.figure or case.name}** ({case.paper_claim}): with the paper's sensing **{_claim(ideal)}** "
+            f"at 100 s on the {report.fidelity} model — {_summary(ideal)}; with realistic sensing **{_claim(result)}** "
+            f"— {_summary(result)}")
     if long is not None:
         line += f". At {report.long_horizon_s:g} s: **{_claim(long)}** — {long.sim.metrics.horizon}"
     line += f". On the {other_fidelity(report.fidelity)} model (100 s): {_verdict(other.sim.metrics.converged)}."
@@ -193,6 +207,7 @@ def render_markdown(report: PaperReport, figure_dir: str = "figures") -> str:
     zeta6 = kd6 / (2.0 * np.sqrt(kp6 * rigid_inertia))
     f, of = report.fidelity, other_fidelity(report.fidelity)
     claims = "\n".join(_claim_line(report, r, other[r.case.name]) for r in report.results)
+    ideal_failed = _failed(report.paper_sensing)
     figures = "\n".join(
         f"![{r.case.figure or r.case.name}, {r.sim.settings.duration_s:g} s]({figure_dir}/{figure_name(r)})"
         for r in report.results + report.long_horizon
@@ -216,6 +231,15 @@ velocity (Eq. 5, `velocity_estimator = "tustin"`) and Eq. 4 (`cost = "paper"`, `
 not the controller's defaults (the tracking observer and the extended cost, `docs/controller.md`). Shared
 settings: {settings}. The learning rate per case is the best of the sweep {LEARNING_RATE_GRID}
 (`flexlink paper --tune`: converged first, then the smallest RMS tip error over the last 20 s).{long_note}
+
+Each claim is judged twice (`flexlink paper --sensing paper|realistic|both`). **Paper sensing** is the
+paper's assumption of ideal measurements: a hub encoder of {PAPER_ENCODER_COUNTS_PER_REV:,} counts per
+revolution ({2e6 * np.pi / PAPER_ENCODER_COUNTS_PER_REV:.2f} µrad a count, unquantised for the Tustin estimator) and
+the noise-free gauge, with the float ANN. **Realistic sensing** is this project's 14-bit encoder
+({REALISTIC_ENCODER_COUNTS_PER_REV} counts, {2e3 * np.pi / REALISTIC_ENCODER_COUNTS_PER_REV:.2f} mrad a count), whose
+quantisation the Tustin estimator's pole at z = −1 turns into Nyquist-rate velocity noise and torque
+chatter. Both use the same plant, estimator, cost, learning rates and random weights; the
+long-horizon, fixed-point and other-model columns are realistic sensing.
 
 "converged" is `hil.core.metrics`' verdict (`docs/verdict.md`): each of the last 3 steps stays inside
 the {SETTLING_BAND * 100:g} % band over a dwell of max(3 s, 1.5 first-mode periods) at its end, with a tip
@@ -279,7 +303,8 @@ unknown") does not undo the 2/T. `ControllerConfig.velocity_weight` keeps both.
 
 ## What does not reproduce, and why
 
-- Claims that do not hold on the {f} model at 100 s: {_failed(report.results)}{long_failed}; on the
+- Claims that do not hold under the paper's own sensing (ideal measurements) at 100 s: {ideal_failed}.
+- Claims that do not hold with realistic sensing on the {f} model at 100 s: {_failed(report.results)}{long_failed}; on the
   {of} model: {_failed(report.other_fidelity)}. Each claim above says why, from the fixed-point
   eigenvalues (`hil.studies.fixed_point.fixed_point_eigenvalues`) and the dwell figures of its last steps.
 - The failure beyond 1.2 m holds at 100 s as a tip error that grows with length (Fig. 8 gains);
@@ -294,7 +319,8 @@ unknown") does not undo the 2/T. `ControllerConfig.velocity_weight` keeps both.
 ## Regenerate
 
 ```sh
-flexlink paper --out docs --long-horizon-s 1000   # this page and docs/figures/paper_*.png (exact model)
+flexlink paper --out docs --long-horizon-s 1000   # this page and docs/figures/paper_*.png (exact model, both sensings)
+flexlink paper --sensing paper                    # the suite with the paper's ideal measurements only
 flexlink paper --case fig7 --duration-s 1000      # one case, any horizon, with its verdict line
 flexlink paper --fidelity paper --json    # the suite on the paper's Eq. 3 model, as JSON
 flexlink paper --tune                     # the learning-rate sweep behind the lr column

@@ -10,19 +10,20 @@ from hil.studies.paper_cases import case_by_name
 
 
 def test_one_case_prints_its_verdict_horizon(capsys):
-    assert main(["paper", "--case", "fig5", "--duration-s", "40"]) == 0
+    assert main(["paper", "--case", "fig5", "--duration-s", "40", "--sensing", "realistic"]) == 0
     out = capsys.readouterr().out
     expected = run_case(case_by_name("fig5"), duration_s=40.0).sim.metrics
-    assert out.startswith("fig5 ") and "square:0.5:20, 40 s" in out
+    assert out.startswith("fig5           realistic sensing ") and "square:0.5:20, 40 s" in out
     assert expected.horizon in out and expected.horizon.startswith("verdict over steps 2..4 of 4, t = 10..39.992 s")
 
 
-def test_one_case_as_json_with_progress(capsys):
+def test_one_case_as_json_with_progress_is_judged_with_both_sensings_by_default(capsys):
     assert main(["paper", "--case", "fig5_undamped", "--duration-s", "20", "--json", "--progress"]) == 0
     captured = capsys.readouterr()
-    [row] = json.loads(captured.out)
-    assert row["case"] == "fig5_undamped" and row["verdict"] == "too short" and row["converged"] is None
-    assert "fig5_undamped [" in captured.err and "100%" in captured.err
+    rows = json.loads(captured.out)
+    assert [(r["sensing"], r["encoder_counts_per_rev"]) for r in rows] == [("paper", 2**24), ("realistic", 16384)]
+    assert all(r["case"] == "fig5_undamped" and r["verdict"] == "too short" and r["converged"] is None for r in rows)
+    assert "fig5_undamped (paper sensing) [" in captured.err and "100%" in captured.err
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -30,6 +31,8 @@ def test_one_case_as_json_with_progress(capsys):
     (["--case", "fig5", "--out", "x"], "cannot be combined with --case"),
     (["--long-horizon-s", "1000"], "give --out DIR"),
     (["--out", "x", "--duration-s", "50"], "use --long-horizon-s"),
+    (["--out", "x", "--sensing", "paper"], "the report shows both sensings"),
+    (["--controller", "fixed"], "--sensing both is not allowed with --controller fixed"),
 ])
 def test_bad_option_combinations_stop_before_anything_runs(argv, message, capsys, tmp_path):
     assert main(["paper", *argv]) == 2

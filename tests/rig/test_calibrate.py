@@ -4,7 +4,10 @@ encoder quantisation; a reversed torque sign is refused with one line saying wha
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -12,7 +15,12 @@ import pytest
 
 from flexsim.bench import realistic_bench
 from flexsim.calibration import ModelResponse, doublet_torques
+from flexsim.params import BeamParams
+from hil.can.transport import start_broker
+from hil.cli import main
+from hil.core.configure import controller_config_for
 from hil.core.plant import Plant, PlantConfig, with_bench
+from hil.core.settings_file import Calibration, ControllerSettings, dump_settings, load_settings
 from hil.rig.calibrate import TorqueSignReversed, calibration_of, estimate, plan_for, record_in_process
 
 HUB_LIMIT_RAD = math.pi
@@ -99,3 +107,113 @@ def test_a_hub_held_by_friction_is_told_not_guessed() -> None:
     plan = replace(plan_for(config, HUB_LIMIT_RAD), pulse_nm=0.5 * config.beam.static_friction_nm)
     with pytest.raises(ValueError, match=r"moved the hub [01] counts; at least 8"):
         estimate(record_in_process(Plant(config), plan), config)
+
+
+NODE = 4
+
+
+def _emulated_drive(tmp_path, profile: str, plant: dict):
+    """``flexlink plant --drive PROFILE`` (the emulated drive and gauge node of a rig with the ``plant`` errors) as a
+    process on a UDS broker; yields the broker's channel."""
+    drive = {"profile": profile, "node_id": NODE}
+    (tmp_path / "rig.json").write_text(json.dumps({"name": "rig", "duration_s": 60.0, "drive": drive, "plant": plant}))
+    return drive
+
+
+@pytest.mark.parametrize("profile", ["odrive", "cia402"])
+def test_deploy_calibrate_over_the_bus_writes_the_calibration_the_controller_then_uses(tmp_path, profile, capsys) -> None:
+    truth = {"realistic_sensors": True, "gauge_gain_scale": -1.1, "torque_constant_scale": 0.9}
+    _emulated_drive(tmp_path, profile, truth)
+    settings_path = tmp_path / "settings.toml"
+    dump_settings(ControllerSettings(beam=BeamParams(), controller={"q": 0.5}), settings_path)
+    with start_broker(tmp_path / "bus.sock") as broker:
+        rig = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
+                                str(tmp_path / "rig.json"), "--watchdog-timeout-s", "0.5"])
+        try:
+            code = main(["deploy", "calibrate", "--channel", broker.channel, "--drive", profile, "--node-id", str(NODE),
+                         "--settings", str(settings_path), "--json"])
+        finally:
+            rig.terminate()
+            rig.wait(30)
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert f"wrote [calibration] into {settings_path}" in captured.err
+    settings = load_settings(settings_path)
+    calibration = settings.calibration
+    truth_offset = Plant(PlantConfig(realistic_sensors=True)).gauges[0].offset_counts
+    # real time on a loaded machine: a late command shifts the doublet by a period now and then, so the bus run is
+    # held to 3 % (the in-process tests above hold the estimator to its noise and quantisation)
+    assert abs(calibration.gauge_offset_counts[0] - truth_offset) <= 5
+    assert calibration.gauge_polarity == (-1,)
+    assert calibration.gauge_gain[0] == pytest.approx(1.1, rel=0.03)
+    assert calibration.torque_constant_scale == pytest.approx(0.9, rel=0.03)
+    assert settings.controller == {"q": 0.5}  # the rest of the file kept
+    config = settings.controller_config()
+    nominal = controller_config_for(Plant(settings.plant_config())).tip_gain_rad_per_count[0]
+    assert config.strain_offset_counts == calibration.gauge_offset_counts
+    assert config.tip_gain_rad_per_count[0] == pytest.approx(-nominal / calibration.gauge_gain[0])
+
+
+def test_deploy_calibrate_of_a_reversed_torque_sign_says_what_to_swap_and_writes_nothing(tmp_path, capsys) -> None:
+    _emulated_drive(tmp_path, "odrive", {"torque_constant_scale": -1.0})
+    out = tmp_path / "calibrated.toml"
+    (tmp_path / "beam.toml").write_text("length_m = 0.4\n")
+    with start_broker(tmp_path / "bus.sock") as broker:
+        rig = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
+                                str(tmp_path / "rig.json"), "--watchdog-timeout-s", "0.5"])
+        try:
+            code = main(["deploy", "calibrate", "--channel", broker.channel, "--drive", "odrive", "--node-id",
+                         str(NODE), "--beam", str(tmp_path / "beam.toml"), "--write", str(out)])
+        finally:
+            rig.terminate()
+            rig.wait(30)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1
+    assert err[-1].startswith("flexlink deploy: error: torque sign reversed: ") and "swap two motor phases" in err[-1]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--drive", "odrive"], "give --settings FILE"),
+    (["--drive", "flexlink", "--write", "x.toml"], "drive = 'flexlink' is not allowed in deploy calibrate"),
+    (["--drive", "odrive", "--write", "x.toml", "--pulse-nm", "5"], "pulse_nm = 5.0 is out of range"),
+])
+def test_deploy_calibrate_refuses_bad_arguments_before_the_bus(argv, message, capsys) -> None:
+    assert main(["deploy", "calibrate", "--channel", "uds:/nonexistent/bus.sock", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_the_calibration_round_trips_through_the_settings_file(tmp_path) -> None:
+    calibration = Calibration((655, -12), (1.01, 0.97), (1, -1), 1234, 1, 0.95)
+    settings = ControllerSettings(beam=BeamParams(), controller={"q": 0.2}, gauge_xi=(0.05, 0.3),
+                                  calibration=calibration)
+    assert load_settings(dump_settings(settings, tmp_path / "s.toml")) == settings
+
+
+@pytest.mark.parametrize("table, message", [
+    ("gauge_offset_counts = [40000]\ngauge_gain = [1.0]\ngauge_polarity = [1]",
+     "gauge_offset_counts[i] = 40000 is not allowed; allowed an integer -32768 <= gauge_offset_counts[i] <= 32767"),
+    ("gauge_offset_counts = [0]\ngauge_gain = [3.0]\ngauge_polarity = [1]",
+     "gauge_gain[i] = 3.0 is out of range; allowed 0.5 <= gauge_gain[i] <= 2"),
+    ("gauge_offset_counts = [0]\ngauge_gain = [1.0]\ngauge_polarity = [0]", "gauge_polarity[i] = 0 is not allowed"),
+    ("gauge_offset_counts = [0, 1]\ngauge_gain = [1.0]\ngauge_polarity = [1]", "must be a list of 1 entries"),
+    ("gauge_offset_counts = [0]\ngauge_gain = [1.0]\ngauge_polarity = [1]\ntorque_sign = -1",
+     "torque_sign = -1 is not allowed; allowed 1"),
+    ("gauge_offset_counts = [0]\ngauge_gain = [1.0]", "missing key(s) gauge_polarity"),
+    ("gauge_offset_counts = [0]\ngauge_gain = [1.0]\ngauge_polarity = [1]\ngain = 2", "unknown key(s) gain"),
+])
+def test_a_bad_calibration_table_is_one_line_naming_the_field_and_range(tmp_path, table, message) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(f"[calibration]\n{table}\n")
+    with pytest.raises(ValueError) as refused:
+        load_settings(path)
+    assert message in str(refused.value) and "\n" not in str(refused.value) and "[calibration]" in str(refused.value)
+
+
+def test_a_calibration_and_a_controller_offset_in_one_file_is_refused(tmp_path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text("[controller]\nstrain_offset_counts = [3]\n[calibration]\ngauge_offset_counts = [0]\n"
+                    "gauge_gain = [1.0]\ngauge_polarity = [1]\n")
+    with pytest.raises(ValueError, match=r"\[controller\] strain_offset_counts is not allowed with a \[calibration\]"):
+        load_settings(path)

@@ -5,7 +5,8 @@ import pytest
 
 from hil.studies.fixed_point import fixed_point_gains
 from hil.studies.paper import half_period_rms_rad, run_case
-from hil.studies.paper_cases import PAPER_CASES, case_by_name
+from hil.core.plant import Plant
+from hil.studies.paper_cases import PAPER_CASES, PAPER_ENCODER_COUNTS_PER_REV, case_by_name
 
 # Paper section 3 and the captions of Figs. 5-8: (length [m], Q, R, S, damped plant).
 CAPTIONS = {
@@ -71,3 +72,39 @@ def test_undamped_s0_case_does_not_converge_in_the_same_budget():
     damped = run_case(case_by_name("fig5"), duration_s=40.0)
     assert damped.sim.metrics.converged is True
 
+
+
+def test_the_sensing_switch_changes_the_measurement_path_and_nothing_else():
+    """Paper sensing: an encoder 1024 times finer, so the hub reading of the same angle differs by less than a
+    paper count from the angle, while the 14-bit reading is off by up to one 14-bit count."""
+    case = case_by_name("fig7")
+    paper, realistic = case.sim_settings(sensing="paper"), case.sim_settings(sensing="realistic")
+    assert (paper.plant.encoder_counts_per_rev, realistic.plant.encoder_counts_per_rev) == (PAPER_ENCODER_COUNTS_PER_REV,
+                                                                                            16384)
+    assert paper.controller_settings == realistic.controller_settings and paper.plant.beam == realistic.plant.beam
+    angles = np.linspace(0.001, 0.5, 997)
+    for settings in (paper, realistic):
+        encoder = Plant(settings.plant).encoder
+        error = angles - np.array([encoder.read(a, 0.0) for a in angles]) * encoder.rad_per_count
+        assert 0.0 <= error.min() and error.max() < encoder.rad_per_count  # floor: 0..1 count
+        assert error.max() > 0.9 * encoder.rad_per_count  # and it is that coarse
+    with pytest.raises(ValueError, match="sensing = 'ideal' is not allowed; choose one of paper, realistic"):
+        case.sim_settings(sensing="ideal")
+
+
+def test_with_the_papers_sensing_the_tustin_torque_does_not_chatter():
+    """Fig. 7: realistic sensing chatters (the Tustin estimator turns 14-bit quantisation into Nyquist-rate noise);
+    with the paper's ideal measurements the dwell's high-frequency torque is far below the chatter limit."""
+    case = case_by_name("fig7")
+    realistic = run_case(case, duration_s=60.0).sim.metrics
+    paper = run_case(case, duration_s=60.0, sensing="paper").sim.metrics
+    worst = max(s.dwell_torque_hf_rms_nm for s in realistic.steps[-3:])
+    ideal = max(s.dwell_torque_hf_rms_nm for s in paper.steps[-3:])
+    assert worst > realistic.chatter_limit_nm
+    assert ideal < 0.5 * realistic.chatter_limit_nm and ideal < 0.1 * worst
+
+
+@pytest.mark.parametrize("name", ["fig5", "fig5_undamped"])
+def test_the_paper_column_holds_where_the_claim_holds_under_its_assumptions(name):
+    result = run_case(case_by_name(name), sensing="paper")
+    assert result.sim.metrics.converged is case_by_name(name).paper_converges
