@@ -289,7 +289,8 @@ class ControllerNode:
 
     def _step(self, sample: Sample, now_s: float) -> list[can.Message]:
         """Step on a complete sample at once: the drive's torque frames, then the TorqueCommand answering it."""
-        measurement = Measurement(encoder_counts=sample.encoder_counts, strain_adc=sample.strain_adc,
+        measurement = Measurement(encoder_counts=sample.encoder_counts - self.drive.encoder_zero_counts,
+                                  strain_adc=sample.strain_adc,
                                   setpoint_counts=self.setpoint_counts)
         command, unsent = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)

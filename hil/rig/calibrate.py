@@ -164,7 +164,9 @@ def record_over_bus(plant_config: PlantConfig, drive: DriveSettings, node_id: in
     config = controller_config_for(Plant(plant_config))
     controller = DoubletController(config, doublet_torques(plan, config.period_s),
                                    math.ceil(hub_angle_limit_rad / (2 * math.pi) * config.encoder_counts_per_rev))
-    link = controller_link(drive, config.encoder_counts_per_rev, config.period_s, config.torque_limit_nm)
+    # the drive's own counts: an earlier calibration's zero must not shift the new one
+    link = controller_link(replace(drive, encoder_zero_counts=0), config.encoder_counts_per_rev, config.period_s,
+                           config.torque_limit_nm)
     key = Key(generate_key())  # host and controller share this process: the key never leaves it
     node = ControllerNode(controller, node_id, key=key, max_age_s=config.period_s if frame_max_age_s is None
                           else frame_max_age_s, drive=link)

@@ -277,12 +277,15 @@ def with_overrides(data: dict[str, Any], *, length_m: float | None = None, contr
 
 def with_settings(data: dict[str, Any], settings: ControllerSettings) -> dict[str, Any]:
     """Scenario ``data`` run with a settings file (``hil.core.settings_file``): its beam as ``[beam]`` (refused when
-    the scenario has one), its torque limit as a ``[plant]`` default, and its controller (``with_controller``)."""
+    the scenario has one), its torque limit as a ``[plant]`` default, its calibration's encoder zero as a ``[drive]``
+    default, and its controller (``with_controller``)."""
     if "beam" in data:
         raise ValueError("--settings is not allowed with a scenario that has a [beam] table; the settings file gives "
                          "the beam")
     data["beam"] = beam_table(settings.beam)
     data.setdefault("plant", {}).setdefault("torque_limit_nm", settings.torque_limit_nm)
+    if settings.calibration is not None:
+        data.setdefault("drive", {}).setdefault("encoder_zero_counts", settings.calibration.encoder_zero_counts)
     return with_controller(data, settings)
 
 

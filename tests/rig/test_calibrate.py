@@ -16,12 +16,24 @@ import pytest
 from flexsim.bench import realistic_bench
 from flexsim.calibration import ModelResponse, doublet_torques
 from flexsim.params import BeamParams
+from hil.can.protocol import Encoder
+from hil.can.secoc import Key, SecOcSender
 from hil.can.transport import start_broker
 from hil.cli import main
 from hil.core.configure import controller_config_for
 from hil.core.plant import Plant, PlantConfig, with_bench
 from hil.core.settings_file import Calibration, ControllerSettings, dump_settings, load_settings
-from hil.rig.calibrate import TorqueSignReversed, calibration_of, estimate, plan_for, record_in_process
+from hil.nodes.controller_node import ControllerNode
+from hil.nodes.drives.profile import controller_link
+from hil.rig.calibrate import (
+    DoubletController,
+    TorqueSignReversed,
+    calibration_of,
+    estimate,
+    plan_for,
+    record_in_process,
+)
+from hil.rig.scenario import scenario_from_dict, with_settings
 
 HUB_LIMIT_RAD = math.pi
 GAUGE_NOISE_COUNTS = 1e-6 * 1000.0 / (5.0 / 2**16)
@@ -217,3 +229,22 @@ def test_a_calibration_and_a_controller_offset_in_one_file_is_refused(tmp_path) 
                     "gauge_gain = [1.0]\ngauge_polarity = [1]\n")
     with pytest.raises(ValueError, match=r"\[controller\] strain_offset_counts is not allowed with a \[calibration\]"):
         load_settings(path)
+
+
+def test_the_controller_node_counts_the_hub_from_the_calibrations_encoder_zero() -> None:
+    """A settings file's [calibration] zero reaches the scenario's [drive], the drive link and the controller's
+    measurement (the node steps on counts - zero); the tare and the gains reach its configuration."""
+    calibration = Calibration((700,), (1.25,), (1,), 1000, 1, 0.95)
+    settings = ControllerSettings(beam=BeamParams(), controller={}, calibration=calibration)
+    scenario = scenario_from_dict(with_settings({"name": "z", "duration_s": 1.0}, settings))
+    assert scenario.drive.encoder_zero_counts == 1000
+    assert tuple(scenario.settings.controller_settings["strain_offset_counts"]) == (700,)
+    config = controller_config_for(Plant(scenario.settings.plant), **scenario.settings.controller_settings)
+    link = controller_link(scenario.drive, config.encoder_counts_per_rev, config.period_s, config.torque_limit_nm)
+    controller = DoubletController(config, np.zeros(10), 10**6)
+    key = Key(bytes(range(16)))
+    node = ControllerNode(controller, key=key, drive=link)
+    for frame in SecOcSender(key).secure("ModeCommand", Encoder(0).encode("ModeCommand", {"command": 1})):
+        node.on_frame(frame, 0.0)
+    node.on_frame(Encoder(0).encode("SensorFrame", {"encoder_counts": 1234, "strain_adc_0": 700}, counter=1), 0.001)
+    assert [row[1] for row in controller.rows] == [234]

@@ -97,6 +97,9 @@ class DriveLink(ABC):
     secured: tuple[str, ...] = ()
     """The secured messages whose SecOcAuth frames go to ``on_auth``."""
     stats: LinkStats
+    encoder_zero_counts: int = 0
+    """The encoder count the controller takes as zero hub angle (a rig's calibration); the node steps on
+    ``Sample.encoder_counts - encoder_zero_counts``."""
 
     @abstractmethod
     def attach(self, context: NodeContext) -> None:

@@ -4,7 +4,9 @@
 (the drive's own node id: ODrive 0..63, default ``hil.can.id_plan.DEFAULT_ODRIVE_NODE_ID``; CiA 402
 1..127, default ``DEFAULT_CIA402_NODE_ID``; not used by flexlink, whose arm is the scenario's
 top-level ``node_id``), ``fault_at_s`` (plant time [s] at
-which the emulated drive reports a fault of its own; default none).
+which the emulated drive reports a fault of its own; default none), ``encoder_zero_counts`` (the encoder count
+the controller takes as zero hub angle, a rig's calibration: ``hil.core.settings_file``'s ``[calibration]``;
+default 0, the drive's own zero).
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from hil.nodes.drives.odrive import ODriveLink
 from hil.nodes.plant_node import PlantNode
 from hil.nodes.step_log import StepLog
 
-DRIVE_KEYS = {"profile", "node_id", "fault_at_s"}
+DRIVE_KEYS = {"profile", "node_id", "fault_at_s", "encoder_zero_counts"}
 LOCKSTEP_HEARTBEAT_TIMEOUT_S = 2.0
 """cia402 heartbeat consumer time [s] in lock-step runs, of the master and of the emulated drive (0x1016)
 (the heartbeat is on the wall clock there too)."""
@@ -35,11 +37,13 @@ LOCKSTEP_HEARTBEAT_TIMEOUT_S = 2.0
 
 @dataclass(frozen=True)
 class DriveSettings:
-    """Profile, the drive's node id (None for flexlink) and an injected drive fault time [s]."""
+    """Profile, the drive's node id (None for flexlink), an injected drive fault time [s] and the encoder count the
+    controller takes as zero hub angle."""
 
     profile: str = "flexlink"
     node_id: int | None = None
     fault_at_s: float | None = None
+    encoder_zero_counts: int = 0
 
 
 def drive_settings(table: dict[str, Any]) -> DriveSettings:
@@ -66,7 +70,11 @@ def drive_settings(table: dict[str, Any]) -> DriveSettings:
                                    or not math.isfinite(fault_at_s) or fault_at_s <= 0):
         raise ValueError(f"scenario drive.fault_at_s = {fault_at_s!r} is not allowed; allowed a plant time > 0 [s] "
                          "in a drive profile (odrive, cia402)")
-    return DriveSettings(profile, node_id, None if fault_at_s is None else float(fault_at_s))
+    zero = table.get("encoder_zero_counts", 0)
+    if isinstance(zero, bool) or not isinstance(zero, int) or not -(2**31) <= zero < 2**31:
+        raise ValueError(f"scenario drive.encoder_zero_counts = {zero!r} is not allowed; allowed an integer "
+                         f"{-(2**31)} <= encoder_zero_counts <= {2**31 - 1}")
+    return DriveSettings(profile, node_id, None if fault_at_s is None else float(fault_at_s), zero)
 
 
 def controller_link(settings: DriveSettings, counts_per_rev: int, period_s: float, torque_limit_nm: float,
@@ -74,13 +82,17 @@ def controller_link(settings: DriveSettings, counts_per_rev: int, period_s: floa
     """The controller's link to the drive of the profile (``FlexlinkLink``: the plant's own frames); ``period_s`` [s],
     ``torque_limit_nm`` [N*m] and ``lockstep`` (SYNC pacing, a heartbeat timeout on the lock-step
     scale) are used by cia402 only."""
+    link: DriveLink
     if settings.profile == "odrive":
-        return ODriveLink(settings.node_id, counts_per_rev)
-    if settings.profile == "cia402":
+        link = ODriveLink(settings.node_id, counts_per_rev)
+    elif settings.profile == "cia402":
         heartbeat_timeout_s = LOCKSTEP_HEARTBEAT_TIMEOUT_S if lockstep else HEARTBEAT_TIMEOUT_S
-        return CiA402Link(settings.node_id, counts_per_rev, period_s, torque_limit_nm, lockstep=lockstep,
+        link = CiA402Link(settings.node_id, counts_per_rev, period_s, torque_limit_nm, lockstep=lockstep,
                           heartbeat_timeout_s=heartbeat_timeout_s)
-    return FlexlinkLink()
+    else:
+        link = FlexlinkLink()
+    link.encoder_zero_counts = settings.encoder_zero_counts
+    return link
 
 
 def plant_node(settings: DriveSettings, plant: Plant, reference: Reference, node_id: int,
