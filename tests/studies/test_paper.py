@@ -104,7 +104,7 @@ def test_with_the_papers_sensing_the_tustin_torque_does_not_chatter():
     assert ideal < 0.5 * realistic.chatter_limit_nm and ideal < 0.1 * worst
 
 
-@pytest.mark.parametrize("name", ["fig5", "fig5_undamped"])
+@pytest.mark.parametrize("name", ["fig5", "fig5_undamped", "long_2.0"])
 def test_the_paper_column_holds_where_the_claim_holds_under_its_assumptions(name):
     result = run_case(case_by_name(name), sensing="paper")
     assert result.sim.metrics.converged is case_by_name(name).paper_converges
