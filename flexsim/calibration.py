@@ -116,6 +116,8 @@ class CalibrationEstimate:
     per gauge. encoder_zero_counts: the count at rest. torque_sign: +1 (the hub moved the
     commanded way) or -1. torque_constant_scale: |delivered / commanded torque|. delay_periods:
     the command-to-hub delay the fit chose. hub_travel_counts: the largest |hub - zero| seen.
+    hub_residual_rms_counts: the RMS of the hub fit's residual after the rest phase [counts] (about 0.3 for an
+    encoder's own quantisation; much more: the hub did not follow the model, or the record's timing is off).
     """
 
     gauge_offset_counts: tuple[float, ...]
@@ -129,6 +131,7 @@ class CalibrationEstimate:
     torque_constant_stderr: float
     delay_periods: int
     hub_travel_counts: int
+    hub_residual_rms_counts: float
 
 
 class ModelResponse:
@@ -213,6 +216,7 @@ def estimate_calibration(record: CalibrationRecord, response: ModelResponse, cou
         torque_constant_stderr=k_err,
         delay_periods=delay,
         hub_travel_counts=travel,
+        hub_residual_rms_counts=math.sqrt(fits[delay][2] / (len(rows) - rest)) * counts_per_rev / (2.0 * math.pi),
     )
 
 

@@ -50,10 +50,19 @@ PULSE_FRACTION_OF_LIMIT = 0.1
 """The doublet's amplitude as a fraction of the torque limit [-]."""
 START_TIMEOUT_S = 10.0
 """How long to wait for the drive's heartbeat before giving up [s]."""
+MAX_GAP_PERIODS = 2.5
+"""The longest gap between two samples [periods] a bus record may have: a longer one means this host stalled
+while the drive held the last torque, so the torque the hub got is not the one recorded (``LateSamples``)."""
+MAX_HUB_RESIDUAL_COUNTS = 3.0
+"""The largest RMS hub residual [encoder counts] of an estimate that is written (``calibration_of``)."""
 
 
 class TorqueSignReversed(RunFailed):
     """The hub moved against the commanded torque (exit 1; nothing is written)."""
+
+
+class LateSamples(RunFailed):
+    """The samples of a bus run had a gap longer than ``MAX_GAP_PERIODS`` (the experiment may be repeated)."""
 
 
 def plan_for(plant_config: PlantConfig, hub_angle_limit_rad: float, pulse_nm: float | None = None) -> DoubletPlan:
@@ -157,11 +166,14 @@ def record_in_process(plant: Plant, plan: DoubletPlan) -> CalibrationRecord:
 
 def record_over_bus(plant_config: PlantConfig, drive: DriveSettings, node_id: int, bus: can.BusABC, plan: DoubletPlan,
                     hub_angle_limit_rad: float, should_stop: Callable[[], bool], frame_max_age_s: float | None = None,
-                    start_timeout_s: float = START_TIMEOUT_S) -> CalibrationRecord:
+                    start_timeout_s: float = START_TIMEOUT_S, sensor_timeout_s: float | None = None) -> CalibrationRecord:
     """The doublet against the drive on ``bus`` (profile ``drive``): wait for its heartbeat, enable, command the
     doublet, disable (the drive's disable frames: zero torque). ``RunFailed`` when no heartbeat came, a fault or a
-    stop signal ended it early, or the hub passed ``hub_angle_limit_rad``."""
+    stop signal ended it early, or the hub passed ``hub_angle_limit_rad``; ``LateSamples`` for a gap in the samples.
+    ``sensor_timeout_s``: the controller's (default ``ControllerConfig``'s) [s]."""
     config = controller_config_for(Plant(plant_config))
+    if sensor_timeout_s is not None:
+        config = replace(config, sensor_timeout_s=sensor_timeout_s)
     controller = DoubletController(config, doublet_torques(plan, config.period_s),
                                    math.ceil(hub_angle_limit_rad / (2 * math.pi) * config.encoder_counts_per_rev))
     # the drive's own counts: an earlier calibration's zero must not shift the new one
@@ -190,6 +202,10 @@ def record_over_bus(plant_config: PlantConfig, drive: DriveSettings, node_id: in
     send(link.disable_frames(time.time()))
     if reason is not None:
         raise RunFailed(f"calibration stopped: {reason}; the drive was sent its disable frames (zero torque)")
+    gap_s = float(np.max(np.diff(controller.times_s))) if len(controller.times_s) > 1 else 0.0
+    if gap_s > MAX_GAP_PERIODS * config.period_s:
+        raise LateSamples(f"calibration: a {gap_s * 1e3:.0f} ms gap between two samples (> {MAX_GAP_PERIODS:g} periods): "
+                          "this host stalled while the drive held the torque; run it again on a quieter host")
     return controller.record(plan.rest_periods(config.period_s))
 
 
@@ -232,7 +248,8 @@ def estimate(record: CalibrationRecord, plant_config: PlantConfig) -> Calibratio
 
 def calibration_of(found: CalibrationEstimate, pulse_nm: float) -> Calibration:
     """The settings file's ``[calibration]`` of ``found``; ``TorqueSignReversed`` (one line: what to swap) when the hub
-    turned against the ``pulse_nm`` [N*m] commanded, ``RunFailed`` for an estimate outside the allowed ranges."""
+    turned against the ``pulse_nm`` [N*m] commanded, ``RunFailed`` for an estimate outside the allowed ranges or a hub
+    that did not follow the model (residual beyond ``MAX_HUB_RESIDUAL_COUNTS``)."""
     if found.torque_sign < 0:
         raise TorqueSignReversed(
             f"torque sign reversed: +{pulse_nm:g} N*m turned the hub the negative way (delivered/commanded = "
@@ -244,6 +261,10 @@ def calibration_of(found: CalibrationEstimate, pulse_nm: float) -> Calibration:
 
 
 def _check_ranges(found: CalibrationEstimate) -> None:
+    if found.hub_residual_rms_counts > MAX_HUB_RESIDUAL_COUNTS:
+        raise RunFailed(f"the hub did not follow the model: residual {found.hub_residual_rms_counts:.1f} counts rms > "
+                        f"{MAX_HUB_RESIDUAL_COUNTS:g} (a beam that does not match this rig, or samples late on the bus); "
+                        "nothing was written")
     for i, gain in enumerate(found.gauge_gain):
         if not GAUGE_GAIN_RANGE[0] <= gain <= GAUGE_GAIN_RANGE[1]:
             raise RunFailed(f"gauge {i}: measured gain {gain:.3f} (real / nominal slope) is outside "

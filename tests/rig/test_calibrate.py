@@ -25,7 +25,9 @@ from hil.core.plant import Plant, PlantConfig, with_bench
 from hil.core.settings_file import Calibration, ControllerSettings, dump_settings, load_settings
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.drives.profile import controller_link
+from hil.core.errors import RunFailed
 from hil.rig.calibrate import (
+    MAX_HUB_RESIDUAL_COUNTS,
     DoubletController,
     TorqueSignReversed,
     calibration_of,
@@ -72,6 +74,7 @@ def test_calibration_recovers_the_rigs_errors(errors) -> None:
     plant.state[0] = start_rad  # the arm at rest away from the power-up zero: a rigid rotation, no strain
     assert plant.sample().hub_angle_rad == pytest.approx(start_rad)
     found = estimate(record_in_process(plant, plan), config)
+    assert found.hub_residual_rms_counts < 0.5  # the encoder's own quantisation: 1 / sqrt(12) = 0.29 counts
     truth_gain, truth_scale = config.gauge_gain_scale, config.torque_constant_scale
     tol = _tolerances(config, plan.rest_periods(config.period_s), found.hub_travel_counts, truth_scale)
     assert found.encoder_zero_counts == math.floor(start_rad / (2 * math.pi / config.encoder_counts_per_rev))
@@ -107,6 +110,17 @@ def test_a_reversed_torque_sign_is_refused_with_what_to_swap() -> None:
     assert "\n" not in message and "swap two motor phases" in message and "nothing was written" in message
 
 
+def test_a_rig_that_does_not_match_the_model_is_not_written() -> None:
+    """The rig's tip mass is three times the model's: the hub cannot follow the model, and the estimate is refused."""
+    model = _rig()
+    rig = replace(model, beam=replace(model.beam, tip_mass_kg=3 * model.beam.tip_mass_kg))
+    plan = plan_for(model, HUB_LIMIT_RAD)
+    found = estimate(record_in_process(Plant(rig), plan), model)
+    assert found.hub_residual_rms_counts > MAX_HUB_RESIDUAL_COUNTS
+    with pytest.raises(RunFailed, match="the hub did not follow the model: residual .* counts rms > 3"):
+        calibration_of(found, plan.pulse_nm)
+
+
 def test_a_pulse_that_would_travel_too_far_is_refused_before_anything_moves() -> None:
     with pytest.raises(ValueError, match="predicts .* rad of hub travel"):
         plan_for(PlantConfig(), hub_angle_limit_rad=0.01)
@@ -137,7 +151,8 @@ def test_deploy_calibrate_over_the_bus_writes_the_calibration_the_controller_the
     truth = {"realistic_sensors": True, "gauge_gain_scale": -1.1, "torque_constant_scale": 0.9}
     _emulated_drive(tmp_path, profile, truth)
     settings_path = tmp_path / "settings.toml"
-    dump_settings(ControllerSettings(beam=BeamParams(), controller={"q": 0.5}), settings_path)
+    # the sensor timeout a loaded test machine meets (the settings' own applies to the calibration too)
+    dump_settings(ControllerSettings(beam=BeamParams(), controller={"q": 0.5, "sensor_timeout_s": 0.5}), settings_path)
     with start_broker(tmp_path / "bus.sock") as broker:
         rig = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
                                 str(tmp_path / "rig.json"), "--watchdog-timeout-s", "0.5"])
@@ -159,7 +174,7 @@ def test_deploy_calibrate_over_the_bus_writes_the_calibration_the_controller_the
     assert calibration.gauge_polarity == (-1,)
     assert calibration.gauge_gain[0] == pytest.approx(1.1, rel=0.03)
     assert calibration.torque_constant_scale == pytest.approx(0.9, rel=0.03)
-    assert settings.controller == {"q": 0.5}  # the rest of the file kept
+    assert settings.controller == {"q": 0.5, "sensor_timeout_s": 0.5}  # the rest of the file kept
     config = settings.controller_config()
     nominal = controller_config_for(Plant(settings.plant_config())).tip_gain_rad_per_count[0]
     assert config.strain_offset_counts == calibration.gauge_offset_counts
@@ -170,12 +185,14 @@ def test_deploy_calibrate_of_a_reversed_torque_sign_says_what_to_swap_and_writes
     _emulated_drive(tmp_path, "odrive", {"torque_constant_scale": -1.0})
     out = tmp_path / "calibrated.toml"
     (tmp_path / "beam.toml").write_text("length_m = 0.4\n")
+    (tmp_path / "cal.json").write_text(json.dumps({"name": "cal", "controller_settings": {"sensor_timeout_s": 0.5}}))
     with start_broker(tmp_path / "bus.sock") as broker:
         rig = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
                                 str(tmp_path / "rig.json"), "--watchdog-timeout-s", "0.5"])
         try:
             code = main(["deploy", "calibrate", "--channel", broker.channel, "--drive", "odrive", "--node-id",
-                         str(NODE), "--beam", str(tmp_path / "beam.toml"), "--write", str(out)])
+                         str(NODE), "--beam", str(tmp_path / "beam.toml"), "--write", str(out),
+                         "--scenario", str(tmp_path / "cal.json")])
         finally:
             rig.terminate()
             rig.wait(30)
