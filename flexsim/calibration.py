@@ -84,8 +84,9 @@ class CalibrationRecord:
     torque_nm: the torque commanded for the period [N*m], shape (n,). encoder_counts: hub encoder
     counts at the period's start, (n,). strain_adc: ADC codes, (n, gauges). rest_periods: the rows
     of the rest phase. period_s: the control period [s]. period_index: the period each row was sampled in
-    (ascending; None: row n in period n) — a real-time rig drops or delays a sample now and then, and the
-    torque commanded last then holds until the next command (``held_torques``).
+    (ascending; None: row n in period n). command_period_index: the first period each row's command was held
+    in (>= its sample's period; None: the sample's period) — a real-time rig drops a sample now and then, or
+    answers one too late for its period, and the torque commanded last then holds (``held_torques``).
     """
 
     torque_nm: np.ndarray
@@ -94,6 +95,7 @@ class CalibrationRecord:
     rest_periods: int
     period_s: float
     period_index: np.ndarray | None = None
+    command_period_index: np.ndarray | None = None
 
     def rows(self) -> np.ndarray:
         """The period of every row."""
@@ -102,9 +104,10 @@ class CalibrationRecord:
     def held_torques(self) -> np.ndarray:
         """The torque [N*m] held over every period from 0 to the last row's: each row's command until the next."""
         rows = self.rows()
+        starts = rows if self.command_period_index is None else np.asarray(self.command_period_index)
         held = np.zeros(int(rows[-1]) + 1)
-        for row, torque_nm in zip(rows, self.torque_nm):
-            held[row:] = torque_nm
+        for start, torque_nm in zip(starts, self.torque_nm):
+            held[start:] = torque_nm
         return held
 
 

@@ -28,7 +28,7 @@ from hil.core.jsonvalue import to_json_value
 from hil.core.settings_file import ControllerSettings, dump_settings
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
-from hil.rig.calibrate import LateSamples, calibration_of, estimate, plan_for, record_over_bus, with_calibration
+from hil.rig.calibrate import calibration_of, estimate, plan_for, record_over_bus, with_calibration
 from hil.rig.deploy import Limits, deploy_run
 from hil.rig.preflight.checklist import CheckItem, format_checklist
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
@@ -39,8 +39,6 @@ from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_data_fro
 HELP = ("deploy to a real drive: 'check' runs the pre-flight checklist (listens, never enables torque); "
         "'run' runs the controller against the drive, logged to MCAP")
 EXIT_FAILED = 1
-CALIBRATION_ATTEMPTS = 3
-"""How often ``deploy calibrate`` runs the doublet when a run's samples had a gap (``LateSamples``)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -194,16 +192,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace, scenario: Scenario, plan, bus, stop: StopFlag):
-    """The doublet's record; a run with a gap in its samples (``LateSamples``) is repeated up to
-    ``CALIBRATION_ATTEMPTS`` times, each retry said in one line."""
-    attempt = 1
-    while True:
-        try:
-            return record_over_bus(scenario.settings.plant, scenario.drive, scenario.node_id, bus, plan,
-                                   args.hub_angle_limit_rad, stop,
-                                   sensor_timeout_s=scenario.settings.controller_settings.get("sensor_timeout_s"))
-        except LateSamples as late:
-            if attempt == CALIBRATION_ATTEMPTS or stop.signum is not None:
-                raise
-            print(f"flexlink deploy: {late} (attempt {attempt} of {CALIBRATION_ATTEMPTS}; again)", file=sys.stderr)
-            attempt += 1
+    """The doublet's record, in real time (the settings' sensor timeout applies)."""
+    return record_over_bus(scenario.settings.plant, scenario.drive, scenario.node_id, bus, plan,
+                           args.hub_angle_limit_rad, stop,
+                           sensor_timeout_s=scenario.settings.controller_settings.get("sensor_timeout_s"))

@@ -50,11 +50,13 @@ PULSE_FRACTION_OF_LIMIT = 0.1
 """The doublet's amplitude as a fraction of the torque limit [-]."""
 START_TIMEOUT_S = 10.0
 """How long to wait for the drive's heartbeat before giving up [s]."""
-MAX_GAP_PERIODS = 2.5
-"""The longest gap between two samples [periods] a bus record may have: a longer one means this host stalled
-while the drive held the last torque, so the torque the hub got is not the one recorded (``LateSamples``)."""
-MAX_HUB_RESIDUAL_COUNTS = 3.0
-"""The largest RMS hub residual [encoder counts] of an estimate that is written (``calibration_of``)."""
+MAX_GAP_PERIODS = 4.5
+"""The longest gap between two samples [periods] a bus record may have (``LateSamples``): shorter gaps (samples
+dropped as stale after a stall of this host) are modelled — the drive held the last command — but a longer one
+leaves too much of the doublet unseen."""
+MAX_HUB_RESIDUAL_FRACTION = 0.04
+"""The largest RMS hub residual of an estimate that is written, as a fraction of the hub's travel (``calibration_of``):
+a 30 % tip-mass error in the model gives 3.4 %, a real-time bus run on a loaded host about 2 %."""
 
 
 class TorqueSignReversed(RunFailed):
@@ -85,8 +87,8 @@ def plan_for(plant_config: PlantConfig, hub_angle_limit_rad: float, pulse_nm: fl
 class DoubletController(SafetyCommands):
     """A ``Controller`` that commands the doublet and records what it saw (nothing learnt, no feedback).
 
-    ``rows``: (commanded torque [N*m] as sent (Q15), encoder counts, strain codes) per step in RUN, ``times_s`` the
-    monotonic time [s] of each (the sample's arrival: its period is the time since the first over the period). Past
+    ``rows``: (commanded torque [N*m] as sent (Q15), encoder counts, strain codes) per step in RUN; ``times_s``
+    (sample sent, command sent) [s] per row, from ``stamp``. Past
     ``torques_nm`` or after a hub breach (|counts - first counts| > ``hub_limit_counts``) it commands zero.
     """
 
@@ -96,7 +98,7 @@ class DoubletController(SafetyCommands):
         self.torques_nm = torques_nm
         self.hub_limit_counts = hub_limit_counts
         self.rows: list[tuple[float, int, tuple[int, ...]]] = []
-        self.times_s: list[float] = []
+        self.times_s: list[tuple[float, float]] = []
         self.breach: str | None = None
 
     @property
@@ -116,20 +118,29 @@ class DoubletController(SafetyCommands):
         limit = self.config.torque_limit_nm
         q15 = max(-Q15_ONE, min(Q15_ONE - 1, round(self.torques_nm[len(self.rows)] / limit * Q15_ONE)))
         self.rows.append((q15 / Q15_ONE * limit, counts, tuple(measurement.strain_adc)))
-        self.times_s.append(time.monotonic())
         return Command(q15, self.safety.state)
 
+    def stamp(self, sampled_s: float, answered_s: float) -> None:
+        """The time the last row's sample was sent (its frame's timestamp) and the time its command went out [s,
+        one clock]."""
+        self.times_s.append((sampled_s, answered_s))
+
     def record(self, rest_periods: int) -> CalibrationRecord:
-        """What it commanded and saw, as the estimator's record; each row's period from its arrival time (a repeated
-        period, two samples in one period's time, moves on to the next)."""
+        """What it commanded and saw, as the estimator's record. A row's period is its sample's send time since the
+        first over the period (strictly ascending); its command holds from the period in which it went out — the
+        drive applies the latest command at the end of each period, so one sent after its sample's period ended
+        takes effect a period (or more) later."""
         torque, encoder, strain = zip(*self.rows) if self.rows else ((), (), ())
-        index, last = [], -1
-        for t_s in self.times_s:
-            last = max(last + 1, round((t_s - self.times_s[0]) / self.config.period_s))
-            index.append(last)
+        period_s = self.config.period_s
+        first_s = self.times_s[0][0] if self.times_s else 0.0
+        samples, commands, last = [], [], -1
+        for sampled_s, answered_s in self.times_s:
+            last = max(last + 1, round((sampled_s - first_s) / period_s))
+            samples.append(last)
+            commands.append(max(last, math.floor((answered_s - first_s) / period_s)))
         return CalibrationRecord(np.array(torque, dtype=float), np.array(encoder, dtype=np.int64),
-                                 np.array(strain, dtype=float).reshape(len(self.rows), -1), rest_periods,
-                                 self.config.period_s, np.array(index, dtype=np.int64))
+                                 np.array(strain, dtype=float).reshape(len(self.rows), -1), rest_periods, period_s,
+                                 np.array(samples, dtype=np.int64), np.array(commands, dtype=np.int64))
 
     def reset(self) -> None:
         """Clear a FAULT; back to READY."""
@@ -202,10 +213,11 @@ def record_over_bus(plant_config: PlantConfig, drive: DriveSettings, node_id: in
     send(link.disable_frames(time.time()))
     if reason is not None:
         raise RunFailed(f"calibration stopped: {reason}; the drive was sent its disable frames (zero torque)")
-    gap_s = float(np.max(np.diff(controller.times_s))) if len(controller.times_s) > 1 else 0.0
+    sampled_s = [sampled for sampled, _ in controller.times_s]
+    gap_s = float(np.max(np.diff(sampled_s))) if len(sampled_s) > 1 else 0.0
     if gap_s > MAX_GAP_PERIODS * config.period_s:
         raise LateSamples(f"calibration: a {gap_s * 1e3:.0f} ms gap between two samples (> {MAX_GAP_PERIODS:g} periods): "
-                          "this host stalled while the drive held the torque; run it again on a quieter host")
+                          "this host stalled and too much of the doublet went unseen; run it again on a quieter host")
     return controller.record(plan.rest_periods(config.period_s))
 
 
@@ -230,7 +242,10 @@ def _doublet_loop(node: ControllerNode, controller: DoubletController, bus: can.
             return "stop signal"
         frame = bus.recv(timeout=0.002)
         if frame is not None:
+            rows = len(controller.rows)
             send(node.on_frame(frame, time.time()))
+            if len(controller.rows) > rows:  # the frame completed a sample: stamp it (its own time, the answer's)
+                controller.stamp(frame.timestamp, time.time())
         send(node.poll(time.time()))
         if node.stats.drive_faults:
             return f"drive fault: {node.drive.fault}"
@@ -249,7 +264,7 @@ def estimate(record: CalibrationRecord, plant_config: PlantConfig) -> Calibratio
 def calibration_of(found: CalibrationEstimate, pulse_nm: float) -> Calibration:
     """The settings file's ``[calibration]`` of ``found``; ``TorqueSignReversed`` (one line: what to swap) when the hub
     turned against the ``pulse_nm`` [N*m] commanded, ``RunFailed`` for an estimate outside the allowed ranges or a hub
-    that did not follow the model (residual beyond ``MAX_HUB_RESIDUAL_COUNTS``)."""
+    that did not follow the model (residual beyond ``MAX_HUB_RESIDUAL_FRACTION`` of the travel)."""
     if found.torque_sign < 0:
         raise TorqueSignReversed(
             f"torque sign reversed: +{pulse_nm:g} N*m turned the hub the negative way (delivered/commanded = "
@@ -261,10 +276,11 @@ def calibration_of(found: CalibrationEstimate, pulse_nm: float) -> Calibration:
 
 
 def _check_ranges(found: CalibrationEstimate) -> None:
-    if found.hub_residual_rms_counts > MAX_HUB_RESIDUAL_COUNTS:
+    allowed = MAX_HUB_RESIDUAL_FRACTION * found.hub_travel_counts
+    if found.hub_residual_rms_counts > allowed:
         raise RunFailed(f"the hub did not follow the model: residual {found.hub_residual_rms_counts:.1f} counts rms > "
-                        f"{MAX_HUB_RESIDUAL_COUNTS:g} (a beam that does not match this rig, or samples late on the bus); "
-                        "nothing was written")
+                        f"{allowed:.1f} ({MAX_HUB_RESIDUAL_FRACTION:.0%} of its {found.hub_travel_counts}-count travel: a "
+                        "beam that does not match this rig, or samples late on the bus); nothing was written")
     for i, gain in enumerate(found.gauge_gain):
         if not GAUGE_GAIN_RANGE[0] <= gain <= GAUGE_GAIN_RANGE[1]:
             raise RunFailed(f"gauge {i}: measured gain {gain:.3f} (real / nominal slope) is outside "
