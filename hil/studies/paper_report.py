@@ -65,7 +65,7 @@ def results_table(report: PaperReport) -> str:
         f"| realistic sensing: converged ({report.fidelity}, {report.controller}, 100 s){long_head} "
         f"| {report.other_controller[0].controller} "
         f"| {other_fidelity(report.fidelity)} model | overshoot [%] | settling [s] | dwell p-p [mrad] "
-        "| dwell HF torque RMS [N·m] | tail RMS [rad] | peak τ [N·m] | PD fixed point max|z| |\n"
+        "| dwell HF torque RMS [N·m] | tail RMS [rad] | peak τ [N·m] | PD fixed point max\\|z\\| |\n"
         + "|---" * (23 + bool(long)) + "|\n"
     )
     rows = []
