@@ -23,12 +23,12 @@ from hil.cli._args import (
 )
 from hil.cli._tuning import scenario_from_cli
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
-from hil.core.errors import EXIT_INTERRUPTED, ConfigError
+from hil.core.errors import EXIT_INTERRUPTED, ConfigError, RunFailed
 from hil.core.jsonvalue import to_json_value
 from hil.core.settings_file import ControllerSettings, dump_settings
 from hil.core.settings import prepare
 from hil.nodes.timing import StopFlag
-from hil.rig.calibrate import calibration_of, estimate, plan_for, record_over_bus, with_calibration
+from hil.rig.calibrate import START_TIMEOUT_S, calibration_of, estimate, plan_for, record_over_bus, with_calibration
 from hil.rig.deploy import Limits, deploy_run
 from hil.rig.preflight.checklist import CheckItem, format_checklist
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
@@ -86,6 +86,8 @@ def _add_calibrate(actions: argparse._SubParsersAction) -> None:
                            help="the doublet's torque [N*m] (default 10 %% of the torque limit)")
     calibrate.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
                            help=f"stop beyond this |hub travel| [rad] (default {Limits.hub_angle_rad:.4g})")
+    calibrate.add_argument("--start-timeout-s", type=float, default=START_TIMEOUT_S, metavar="S",
+                           help=f"wait this long for the drive's heartbeat [s] (default {START_TIMEOUT_S:g}, 0.1..600)")
     calibrate.add_argument("--json", action="store_true", help="print the estimate as JSON")
     calibrate.set_defaults(_action=_calibrate)
 
@@ -163,6 +165,9 @@ def _print_checklist(items: list[CheckItem], header: str, as_json: bool) -> None
 def _calibrate(args: argparse.Namespace) -> int:
     """The doublet against the drive, the estimate against the settings' (or --beam's) model, the [calibration]
     written; exit 1 (nothing written) on a reversed torque sign or a failed run."""
+    if not 0.1 <= args.start_timeout_s <= 600.0:
+        raise ConfigError(f"start_timeout_s = {args.start_timeout_s!r} is out of range; allowed 0.1 <= start_timeout_s "
+                          "<= 600")
     with validating():
         files = plant_files_from_args(args)
         if args.write is None and files["settings"] is None:
@@ -181,7 +186,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     with ExitStack() as stack:
         bus, _ = open_bus_from_args(args, stack)
         record = _record(args, scenario, plan, bus, stop)
-    found = estimate(record, plant_config)
+    try:
+        found = estimate(record, plant_config)
+    except ValueError as err:  # the hub did not move: a run's outcome, not an argument
+        raise RunFailed(f"calibration: {err}; nothing was written") from None
     print(json.dumps(to_json_value(dataclasses.asdict(found))) if args.json
           else "\n".join(f"  {k}: {v}" for k, v in dataclasses.asdict(found).items()))
     calibration = calibration_of(found, plan.pulse_nm)
@@ -194,5 +202,5 @@ def _calibrate(args: argparse.Namespace) -> int:
 def _record(args: argparse.Namespace, scenario: Scenario, plan, bus, stop: StopFlag):
     """The doublet's record, in real time (the settings' sensor timeout applies)."""
     return record_over_bus(scenario.settings.plant, scenario.drive, scenario.node_id, bus, plan,
-                           args.hub_angle_limit_rad, stop,
+                           args.hub_angle_limit_rad, stop, start_timeout_s=args.start_timeout_s,
                            sensor_timeout_s=scenario.settings.controller_settings.get("sensor_timeout_s"))

@@ -162,7 +162,7 @@ def _calibrate_on_a_rig(tmp_path, capsys, argv: list[str]) -> tuple[int, str, st
             rig = subprocess.Popen([sys.executable, "-m", "hil", "plant", "--channel", broker.channel, "--scenario",
                                     str(tmp_path / "rig.json"), "--watchdog-timeout-s", "0.5"])
             try:
-                code = main(["deploy", "calibrate", "--channel", broker.channel, *argv])
+                code = main(["deploy", "calibrate", "--channel", broker.channel, "--start-timeout-s", "60", *argv])
             finally:
                 rig.terminate()
                 rig.wait(30)
@@ -221,6 +221,7 @@ def test_deploy_calibrate_of_a_reversed_torque_sign_says_what_to_swap_and_writes
     (["--drive", "odrive"], "give --settings FILE"),
     (["--drive", "flexlink", "--write", "x.toml"], "drive = 'flexlink' is not allowed in deploy calibrate"),
     (["--drive", "odrive", "--write", "x.toml", "--pulse-nm", "5"], "pulse_nm = 5.0 is out of range"),
+    (["--drive", "odrive", "--write", "x.toml", "--start-timeout-s", "0"], "start_timeout_s = 0.0 is out of range"),
 ])
 def test_deploy_calibrate_refuses_bad_arguments_before_the_bus(argv, message, capsys) -> None:
     assert main(["deploy", "calibrate", "--channel", "uds:/nonexistent/bus.sock", *argv]) == 2
@@ -280,3 +281,17 @@ def test_the_controller_node_counts_the_hub_from_the_calibrations_encoder_zero()
         node.on_frame(frame, 0.0)
     node.on_frame(Encoder(0).encode("SensorFrame", {"encoder_counts": 1234, "strain_adc_0": 700}, counter=1), 0.001)
     assert [row[1] for row in controller.rows] == [234]
+
+
+def test_deploy_calibrate_of_a_hub_friction_holds_is_a_failed_run_not_a_traceback(tmp_path, capsys) -> None:
+    beam = {"coulomb_friction_nm": 0.06, "static_friction_nm": 0.078}
+    (tmp_path / "rig.json").write_text(json.dumps({"name": "rig", "duration_s": 60.0, "beam": beam, "tuned": False,
+                                                   "drive": {"profile": "odrive", "node_id": NODE}}))
+    settings_path = tmp_path / "settings.toml"
+    dump_settings(ControllerSettings(beam=BeamParams(**beam), controller={"sensor_timeout_s": 0.5}), settings_path)
+    before = settings_path.read_text()
+    code, _, err = _calibrate_on_a_rig(tmp_path, capsys, ["--drive", "odrive", "--node-id", str(NODE), "--settings",
+                                                          str(settings_path), "--pulse-nm", "0.02"])
+    assert code == 1 and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("flexlink deploy: error: calibration: the torque pulse moved the hub")
+    assert settings_path.read_text() == before
