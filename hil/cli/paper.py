@@ -41,11 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tune", action="store_true", help="sweep the learning rate per case and print the best")
 
 
-def _tune(fidelity: str) -> int:
-    for case in PAPER_CASES:
-        best, rows = tune_learning_rate(case, fidelity)
-        cells = ", ".join(f"{rate:g}: {'conv' if ok else 'no'} {rms:.4f}" for rate, ok, rms in rows)
-        print(f"{case.name:14s} best lr {best:g} (table {case.learning_rate:g})  [{cells}]")
+def _tune(fidelity: str, sensings: tuple[str, ...]) -> int:
+    for sensing in sensings:
+        for case in PAPER_CASES:
+            best, rows = tune_learning_rate(case, fidelity, sensing=sensing)
+            cells = ", ".join(f"{rate:g}: {'conv' if ok else 'no'} {rms:.4f}" for rate, ok, rms in rows)
+            print(f"{case.name:14s} {sensing + ' sensing':18s} best lr {best:g} (table "
+                  f"{case.learning_rate_for(sensing):g})  [{cells}]")
     return 0
 
 
@@ -74,7 +76,7 @@ def _check(args: argparse.Namespace) -> None:
 def _row(r: CaseResult) -> str:
     m = r.sim.metrics
     return (f"{r.case.name:14s} {r.sensing + ' sensing':18s} L={r.case.length_m:g} m  Q={r.case.q:g} R={r.case.r:g} S={r.case.s:g}  "
-            f"lr={r.case.learning_rate:g}  {r.sim.settings.reference}, {r.sim.settings.duration_s:g} s  "
+            f"lr={r.sim.controller_config.learning_rate:g}  {r.sim.settings.reference}, {r.sim.settings.duration_s:g} s  "
             f"{m.verdict} (paper: {'converges' if r.case.paper_converges else 'fails'})  "
             f"overshoot={m.overshoot_pct:.0f}%  tail RMS={r.tail_rms_rad:.4f} rad\n"
             f"{'':14s} {m.horizon}; last step: {m.steps[-1].reason}")
@@ -83,13 +85,13 @@ def _row(r: CaseResult) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run the suite (or one case); print a table or JSON; with ``--out`` write the report and figures."""
     _check(args)
+    sensings = SENSINGS if args.sensing == "both" else (args.sensing,)
     if args.tune:
-        return _tune(args.fidelity)
+        return _tune(args.fidelity, sensings)
 
     def progress(label: str) -> ProgressBar:
         return ProgressBar(label, force=args.progress, delay_s=0.0)
 
-    sensings = SENSINGS if args.sensing == "both" else (args.sensing,)
     if args.case is not None:
         results = [run_case(case_by_name(args.case), args.fidelity, args.controller, duration_s=args.duration_s,
                             on_step=progress(f"{args.case} ({sensing} sensing)"), sensing=sensing)

@@ -120,13 +120,15 @@ def half_period_rms_rad(sim: SimResult) -> np.ndarray:
 
 
 def tune_learning_rate(
-    case: PaperCase, fidelity: str = "exact", grid: tuple[float, ...] = LEARNING_RATE_GRID
+    case: PaperCase, fidelity: str = "exact", grid: tuple[float, ...] = LEARNING_RATE_GRID, sensing: str = "realistic"
 ) -> tuple[float, list[tuple[float, bool, float]]]:
-    """The tuner's learning-rate sweep (``hil.studies.tune.sweep_learning_rate``) on one case. Returns (best, rows).
+    """The tuner's learning-rate sweep (``hil.studies.tune.sweep_learning_rate``) on one case with ``sensing``.
+    Returns (best, rows).
 
     rows: (learning rate, converged (None: too short), RMS tip error over the last ``TUNING_TAIL_S`` [rad]) per grid point.
     """
-    return sweep_learning_rate(lambda rate: run_case(case, fidelity, learning_rate=rate).sim, grid, TUNING_TAIL_S)
+    return sweep_learning_rate(lambda rate: run_case(case, fidelity, learning_rate=rate, sensing=sensing).sim, grid,
+                               TUNING_TAIL_S)
 
 
 def damping_study(

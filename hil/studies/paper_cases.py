@@ -54,7 +54,9 @@ class PaperCase:
     name: short id (``fig6``). figure: the paper's figure ("Fig. 6", or "" when none).
     length_m: beam length. modal_damping: damping ratio of every flexible mode [-].
     hub_friction_nms: viscous hub friction [N*m*s/rad]. q, r, s: cost weights of Eq. 4.
-    learning_rate: tuned here (``tune_learning_rate``, recorded by hand in ``PAPER_CASES``).
+    learning_rate: tuned here (``tune_learning_rate``, recorded by hand in ``PAPER_CASES``), with realistic sensing.
+    paper_sensing_learning_rate: the same sweep with the paper's sensing (None: ``learning_rate``) — the paper
+    gives no learning rate, so each sensing gets the best of the same grid.
     paper_converges: what the paper reports. paper_claim: its words, briefly.
     reference: reference spec; None: ``hil.core.reference.default_reference`` for the length
     (10-s steps up to 1.4 m, 20-s beyond: the paper gives no period, a step must be long
@@ -74,6 +76,13 @@ class PaperCase:
     paper_claim: str
     reference: str | None = None
     duration_s: float = 100.0
+    paper_sensing_learning_rate: float | None = None
+
+    def learning_rate_for(self, sensing: str) -> float:
+        """The tuned learning rate of this case with ``sensing``."""
+        if sensing == "paper" and self.paper_sensing_learning_rate is not None:
+            return self.paper_sensing_learning_rate
+        return self.learning_rate
 
     def sim_settings(
         self,
@@ -98,7 +107,7 @@ class PaperCase:
             "r": self.r,
             "s": self.s,
             "velocity_weight": velocity_weight,
-            "learning_rate": self.learning_rate if learning_rate is None else learning_rate,
+            "learning_rate": self.learning_rate_for(sensing) if learning_rate is None else learning_rate,
         }
         return SimSettings(
             plant=plant,
@@ -117,21 +126,21 @@ FIG5_HUB_FRICTION_NMS = 0.3
 
 PAPER_CASES: tuple[PaperCase, ...] = (
     PaperCase("fig5", "Fig. 5", 0.4, FIG5_MODAL_DAMPING, FIG5_HUB_FRICTION_NMS, 1.0, 1.0, 0.0, 0.02, True,
-              "with plant damping, S = 0 (the method of [7]) converges"),
+              "with plant damping, S = 0 (the method of [7]) converges", paper_sensing_learning_rate=0.05),
     PaperCase("fig5_undamped", "", 0.4, 0.0, 0.0, 1.0, 1.0, 0.0, 0.1, False,
-              "no damping and S = 0: no Q, R, learning rate found that converges"),
+              "no damping and S = 0: no Q, R, learning rate found that converges", paper_sensing_learning_rate=0.02),
     PaperCase("fig6", "Fig. 6", 0.4, 0.0, 0.0, 1.0, 1.0, 0.2, 0.1, True,
-              "no damping, S = 0.2: the modified cost converges"),
+              "no damping, S = 0.2: the modified cost converges", paper_sensing_learning_rate=0.1),
     PaperCase("fig7", "Fig. 7", 0.8, 0.0, 0.0, 0.25, 1.0, 0.175, 0.05, True,
-              "0.8 m, no damping: works relatively well"),
+              "0.8 m, no damping: works relatively well", paper_sensing_learning_rate=0.02),
     PaperCase("fig8", "Fig. 8", 1.2, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.1, paper_converges=True,
-              paper_claim="1.2 m, no damping: works relatively well (up to about 1.2 m)"),
+              paper_claim="1.2 m, no damping: works relatively well (up to about 1.2 m)", paper_sensing_learning_rate=0.05),
     PaperCase("long_1.4", "", 1.4, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.02, paper_converges=False,
-              paper_claim="beyond about 1.2 m ANN control fails"),
+              paper_claim="beyond about 1.2 m ANN control fails", paper_sensing_learning_rate=0.05),
     PaperCase("long_1.6", "", 1.6, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.1, paper_converges=False,
-              paper_claim="beyond about 1.2 m ANN control fails"),
+              paper_claim="beyond about 1.2 m ANN control fails", paper_sensing_learning_rate=0.05),
     PaperCase("long_2.0", "", 2.0, 0.0, 0.0, **FIG8_GAINS, learning_rate=0.1, paper_converges=False,
-              paper_claim="beyond about 1.2 m ANN control fails"),
+              paper_claim="beyond about 1.2 m ANN control fails", paper_sensing_learning_rate=0.02),
 )
 
 

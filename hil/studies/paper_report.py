@@ -60,13 +60,13 @@ def results_table(report: PaperReport) -> str:
     long = _long_by_name(report)
     long_head = f" | converged at {report.long_horizon_s:g} s" if long else ""
     head = (
-        f"| case | L [m] | ζ | b [N·m·s] | Q | R | S | lr | reference | paper | paper sensing: converged "
+        f"| case | L [m] | ζ | b [N·m·s] | Q | R | S | lr | reference | paper | paper sensing: lr | paper sensing: converged "
         "| paper sensing: dwell p-p [mrad] | paper sensing: dwell HF torque RMS [N·m] "
         f"| realistic sensing: converged ({report.fidelity}, {report.controller}, 100 s){long_head} "
         f"| {report.other_controller[0].controller} "
         f"| {other_fidelity(report.fidelity)} model | overshoot [%] | settling [s] | dwell p-p [mrad] "
         "| dwell HF torque RMS [N·m] | tail RMS [rad] | peak τ [N·m] | PD fixed point max\\|z\\| |\n"
-        + "|---" * (23 + bool(long)) + "|\n"
+        + "|---" * (24 + bool(long)) + "|\n"
     )
     rows = []
     ideal = _by_name(report.paper_sensing)
@@ -78,7 +78,8 @@ def results_table(report: PaperReport) -> str:
         rows.append(
             f"| {case.figure or case.name} | {case.length_m:g} | {case.modal_damping:g} | {case.hub_friction_nms:g} "
             f"| {case.q:g} | {case.r:g} | {case.s:g} | {case.learning_rate:g} | `{result.sim.settings.reference}` "
-            f"| {_verdict(case.paper_converges)} | **{_verdict(ideal[case.name].sim.metrics.converged)}** "
+            f"| {_verdict(case.paper_converges)} | {case.learning_rate_for('paper'):g} "
+            f"| **{_verdict(ideal[case.name].sim.metrics.converged)}** "
             f"| {_optional(_milli(p_last.dwell_peak_to_peak_rad), '.1f')} "
             f"| {_optional(p_last.dwell_torque_hf_rms_nm, '.3f')} | **{_verdict(m.converged)}**{long_cell} "
             f"| {_verdict(other_c.sim.metrics.converged)} | {_verdict(other_f.sim.metrics.converged)} "
@@ -229,8 +230,9 @@ period — 100 s of online learning from random weights, RK4 plant with 0.25 ms 
 control, the tip from one strain gauge at ξ = 0.05, the paper's own estimator and cost — Tustin hub
 velocity (Eq. 5, `velocity_estimator = "tustin"`) and Eq. 4 (`cost = "paper"`, `velocity_weight = "s"`) —
 not the controller's defaults (the tracking observer and the extended cost, `docs/controller.md`). Shared
-settings: {settings}. The learning rate per case is the best of the sweep {LEARNING_RATE_GRID}
-(`flexlink paper --tune`: converged first, then the smallest RMS tip error over the last 20 s).{long_note}
+settings: {settings}. The learning rate per case and sensing is the best of the sweep {LEARNING_RATE_GRID}
+(`flexlink paper --tune [--sensing paper|realistic]`: converged first, then the smallest RMS tip error over the
+last 20 s; the paper gives none).{long_note}
 
 Each claim is judged twice (`flexlink paper --sensing paper|realistic|both`). **Paper sensing** is the
 paper's assumption of ideal measurements: a hub encoder of {PAPER_ENCODER_COUNTS_PER_REV:,} counts per
@@ -238,8 +240,8 @@ revolution ({2e6 * np.pi / PAPER_ENCODER_COUNTS_PER_REV:.2f} µrad a count, unqu
 the noise-free gauge, with the float ANN. **Realistic sensing** is this project's 14-bit encoder
 ({REALISTIC_ENCODER_COUNTS_PER_REV} counts, {2e3 * np.pi / REALISTIC_ENCODER_COUNTS_PER_REV:.2f} mrad a count), whose
 quantisation the Tustin estimator's pole at z = −1 turns into Nyquist-rate velocity noise and torque
-chatter. Both use the same plant, estimator, cost, learning rates and random weights; the
-long-horizon, fixed-point and other-model columns are realistic sensing.
+chatter. Both use the same plant, estimator, cost and random weights, each its own tuned learning rate;
+the long-horizon, fixed-point and other-model columns are realistic sensing.
 
 "converged" is `hil.core.metrics`' verdict (`docs/verdict.md`): each of the last 3 steps stays inside
 the {SETTLING_BAND * 100:g} % band over a dwell of max(3 s, 1.5 first-mode periods) at its end, with a tip
@@ -323,6 +325,6 @@ flexlink paper --out docs --long-horizon-s 1000   # this page and docs/figures/p
 flexlink paper --sensing paper                    # the suite with the paper's ideal measurements only
 flexlink paper --case fig7 --duration-s 1000      # one case, any horizon, with its verdict line
 flexlink paper --fidelity paper --json    # the suite on the paper's Eq. 3 model, as JSON
-flexlink paper --tune                     # the learning-rate sweep behind the lr column
+flexlink paper --tune                     # the learning-rate sweeps behind the two lr columns
 ```
 """

@@ -81,7 +81,9 @@ def test_the_sensing_switch_changes_the_measurement_path_and_nothing_else():
     paper, realistic = case.sim_settings(sensing="paper"), case.sim_settings(sensing="realistic")
     assert (paper.plant.encoder_counts_per_rev, realistic.plant.encoder_counts_per_rev) == (PAPER_ENCODER_COUNTS_PER_REV,
                                                                                             16384)
-    assert paper.controller_settings == realistic.controller_settings and paper.plant.beam == realistic.plant.beam
+    assert paper.plant.beam == realistic.plant.beam
+    assert case.sim_settings(sensing="paper", learning_rate=0.1).controller_settings == case.sim_settings(
+        learning_rate=0.1).controller_settings
     angles = np.linspace(0.001, 0.5, 997)
     for settings in (paper, realistic):
         encoder = Plant(settings.plant).encoder
@@ -104,7 +106,17 @@ def test_with_the_papers_sensing_the_tustin_torque_does_not_chatter():
     assert ideal < 0.5 * realistic.chatter_limit_nm and ideal < 0.1 * worst
 
 
-@pytest.mark.parametrize("name", ["fig5", "fig5_undamped", "long_2.0"])
+@pytest.mark.parametrize("name", ["fig5", "fig5_undamped", "fig8", "long_2.0"])
 def test_the_paper_column_holds_where_the_claim_holds_under_its_assumptions(name):
-    result = run_case(case_by_name(name), sensing="paper")
-    assert result.sim.metrics.converged is case_by_name(name).paper_converges
+    """Fig. 8 fails with realistic sensing (torque chatter) and holds with the paper's ideal measurements."""
+    case = case_by_name(name)
+    result = run_case(case, sensing="paper")
+    assert result.sim.controller_config.learning_rate == case.learning_rate_for("paper")
+    assert result.sim.metrics.converged is case.paper_converges
+
+
+def test_each_sensing_runs_with_its_own_tuned_learning_rate():
+    case = case_by_name("fig8")
+    assert (case.learning_rate_for("paper"), case.learning_rate_for("realistic")) == (0.05, 0.1)
+    assert case.sim_settings(sensing="paper").controller_settings["learning_rate"] == 0.05
+    assert case.sim_settings(sensing="paper", learning_rate=0.2).controller_settings["learning_rate"] == 0.2

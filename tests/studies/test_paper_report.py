@@ -21,5 +21,6 @@ def test_the_table_has_the_paper_and_the_realistic_sensing_columns():
     assert by_column["paper sensing: dwell p-p [mrad]"] == f"{1e3 * p_last.dwell_peak_to_peak_rad:.1f}"
     assert by_column["paper sensing: dwell HF torque RMS [N·m]"] == f"{p_last.dwell_torque_hf_rms_nm:.3f}"
     assert by_column["dwell HF torque RMS [N·m]"] == f"{r_last.dwell_torque_hf_rms_nm:.3f}"
+    assert by_column["paper sensing: lr"] == f"{case.learning_rate_for('paper'):g}"
     assert by_column["paper sensing: converged"] == "**too short**" == by_column[
         "realistic sensing: converged (exact, float, 100 s)"]
