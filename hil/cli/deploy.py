@@ -169,6 +169,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         raise ConfigError(f"start_timeout_s = {args.start_timeout_s!r} is out of range; allowed 0.1 <= start_timeout_s "
                           "<= 600")
     with validating():
+        Limits(hub_angle_rad=args.hub_angle_limit_rad)  # a finite limit > 0
         files = plant_files_from_args(args)
         if args.write is None and files["settings"] is None:
             raise ConfigError("write = None is not allowed without --settings; give --settings FILE (its "

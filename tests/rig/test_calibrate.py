@@ -222,6 +222,7 @@ def test_deploy_calibrate_of_a_reversed_torque_sign_says_what_to_swap_and_writes
     (["--drive", "flexlink", "--write", "x.toml"], "drive = 'flexlink' is not allowed in deploy calibrate"),
     (["--drive", "odrive", "--write", "x.toml", "--pulse-nm", "5"], "pulse_nm = 5.0 is out of range"),
     (["--drive", "odrive", "--write", "x.toml", "--start-timeout-s", "0"], "start_timeout_s = 0.0 is out of range"),
+    (["--drive", "odrive", "--write", "x.toml", "--hub-angle-limit-rad", "nan"], "Limits.hub_angle_rad = nan"),
 ])
 def test_deploy_calibrate_refuses_bad_arguments_before_the_bus(argv, message, capsys) -> None:
     assert main(["deploy", "calibrate", "--channel", "uds:/nonexistent/bus.sock", *argv]) == 2
