@@ -24,7 +24,9 @@
 
 With ``[calibration]`` the controller's ``strain_offset_counts`` is the tare and its
 ``tip_gain_rad_per_count`` the model's gain per count divided by ``polarity * gauge_gain`` (instead of
-the simulated gauge's own offset and the nominal slope); ``[controller]`` may then not name either.
+the simulated gauge's own offset and the nominal slope); ``[controller]`` may then not name either. A
+calibration belongs to the rig it was measured on: in ``sim`` or ``hil run`` it is right for an emulated rig
+that was itself calibrated (``flexlink plant --drive ...`` and ``deploy calibrate``), not for another one.
 
 The same file means the same thing in every verb: the plant is ``plant_config()`` (the beam, the
 gauges, the torque limit) and the controller's configuration ``controller_config_for(plant,
