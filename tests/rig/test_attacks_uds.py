@@ -3,9 +3,12 @@
 heartbeats with node_state = 57 made ``hil run`` exit 2 with no summary. The rig is the pytest plugin's
 ``flexlink_rig`` fixture; the attacker runs alongside the run on the rig's bus."""
 
+import json
+
 import can
 import pytest
 
+from flexsim.stop_functions import StopSettings
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.logs.mcap_log import read_run
 from hil.logs.report import build_report
@@ -25,7 +28,7 @@ class Attacker:
         rogue, torque_id = Encoder(0), frame_id("TorqueCommand")
         bus.set_filters([{"can_id": torque_id, "can_mask": 0x7FF, "extended": False}])
         for counter in (9, 10):
-            bus.send(rogue.encode("HeartbeatController", {"node_state": 57, "protocol_version": 3}, counter=counter))
+            bus.send(rogue.encode("HeartbeatController", {"node_state": 57, "protocol_version": 4}, counter=counter))
         decoder = Decoder(0, ("TorqueCommand",))
         while not stop.is_set():
             try:
@@ -49,7 +52,14 @@ def _assert_detected(result, attacker):
     assert security["out_of_range"] >= 1  # the two heartbeats: decoded raw, counted, no crash
     assert build_report(result.mcap) is not None  # the report reads the attacked MCAP
     torques = [m.data["torque_q15"] for m in read_run(result.mcap).messages["/plant/truth"]]
-    assert sum(q == 32767 for q in torques) <= 1 and torques[-10:] == [0] * 10  # main: 1,965 of 2,500 at full torque
+    limit_q15 = StopSettings().torque_limit_nm / 2.0 * 32768  # the stop's torque limit, Q15 of the 2 N*m plant limit
+    assert sum(q == 32767 for q in torques) <= 1  # main: 1,965 of 2,500 at full torque
+    assert all(abs(q) <= limit_q15 for q in torques[-10:])  # the plant's own stop drives the hub, not the attacker
+    # issue 21: version 3 latched zero torque and the hub coasted; now the plant's SS2 stops it and holds it
+    record = summary["stops"][0]
+    assert record == json.loads((result.mcap.parent / "plant.json").read_text())["stop_records"][0]
+    assert (record["cause"], record["function"]) == ("conflict", "SS2")
+    assert record["settled_s"] is not None and record["drift_rad"] < 0.003
 
 
 @pytest.mark.flexlink(**ATTACKED)
