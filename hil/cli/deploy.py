@@ -1,8 +1,10 @@
-"""``flexlink deploy check`` (pre-flight checklist, never enables torque) and ``flexlink deploy run`` (the controller against the drive)."""
+"""``flexlink deploy check`` (pre-flight checklist, never enables torque), ``flexlink deploy run`` (the controller against
+the drive) and ``flexlink deploy calibrate`` (gauge tare, gain, polarity, encoder zero, torque sign into a settings file)."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
@@ -16,20 +18,24 @@ from hil.cli._args import (
     add_settings_argument,
     check_out_dir,
     open_bus_from_args,
+    plant_files_from_args,
     validating,
 )
 from hil.cli._tuning import scenario_from_cli
 from hil.can.id_plan import DEFAULT_MASTER_NODE_ID
-from hil.core.errors import EXIT_INTERRUPTED, EXIT_USAGE, ConfigError
+from hil.core.errors import EXIT_INTERRUPTED, EXIT_USAGE, ConfigError, RunFailed
+from hil.core.jsonvalue import to_json_value
+from hil.core.settings_file import ControllerSettings, dump_settings
 from hil.core.settings import prepare
 from hil.nodes.drives.base import GEAR_RATIO_RANGE
 from hil.nodes.timing import StopFlag
+from hil.rig.calibrate import START_TIMEOUT_S, calibration_of, estimate, plan_for, record_over_bus, with_calibration
 from hil.rig.deploy import FIRST_MOTION, DeployDrive, Limits, deploy_run
 from hil.rig.preflight.checklist import CheckItem, format_checklist
 from hil.rig.preflight.cia402 import cia402_checklist, listen_cia402
 from hil.rig.preflight.odrive import listen_odrive, odrive_checklist
 from hil.rig.run import default_out_dir
-from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_from_dict
+from hil.rig.scenario import Scenario, add_scenario_arguments, scenario_data_from_args, scenario_from_dict
 
 TORQUE_LIMIT_RANGE_NM = (1e-4, 1e3)
 """Allowed ``--torque-limit-nm`` [N*m at the hub]."""
@@ -77,6 +83,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             "file's weights or sim --weights)")
     run_parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     run_parser.set_defaults(_action=_run)
+    _add_calibrate(actions)
+
+
+def _add_calibrate(actions: argparse._SubParsersAction) -> None:
+    calibrate = actions.add_parser("calibrate", description=HELP, help="gauge tare, gain and polarity, encoder zero "
+                                   "and torque sign from a small torque doublet, into the settings file's [calibration]")
+    add_bus_arguments(calibrate)
+    add_scenario_arguments(calibrate)
+    add_beam_argument(calibrate)
+    add_settings_argument(calibrate)
+    calibrate.add_argument("--write", type=Path, metavar="FILE.toml",
+                           help="the settings file to write (default: the --settings file, its [calibration] replaced)")
+    calibrate.add_argument("--pulse-nm", type=float, metavar="NM",
+                           help="the doublet's torque [N*m] (default 10 %% of the torque limit)")
+    calibrate.add_argument("--hub-angle-limit-rad", type=float, default=Limits.hub_angle_rad,
+                           help=f"stop beyond this |hub travel| [rad] (default {Limits.hub_angle_rad:.4g})")
+    calibrate.add_argument("--start-timeout-s", type=float, default=START_TIMEOUT_S, metavar="S",
+                           help=f"wait this long for the drive's heartbeat [s] (default {START_TIMEOUT_S:g}, 0.1..600)")
+    calibrate.add_argument("--json", action="store_true", help="print the estimate as JSON")
+    calibrate.set_defaults(_action=_calibrate)
 
 
 def _add_arm_arguments(parser: argparse.ArgumentParser) -> None:
@@ -207,3 +233,48 @@ def _print_checklist(items: list[CheckItem], header: str, as_json: bool) -> None
         print(json.dumps([{"check": i.name, "passed": i.passed, "detail": i.detail} for i in items]))
     else:
         print("\n".join([header, *format_checklist(items)]))
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    """The doublet against the drive, the estimate against the settings' (or --beam's) model, the [calibration]
+    written; exit 1 (nothing written) on a reversed torque sign or a failed run."""
+    if not 0.1 <= args.start_timeout_s <= 600.0:
+        raise ConfigError(f"start_timeout_s = {args.start_timeout_s!r} is out of range; allowed 0.1 <= start_timeout_s "
+                          "<= 600")
+    with validating():
+        Limits(hub_angle_rad=args.hub_angle_limit_rad)  # a finite limit > 0
+        files = plant_files_from_args(args)
+        if args.write is None and files["settings"] is None:
+            raise ConfigError("write = None is not allowed without --settings; give --settings FILE (its "
+                              "[calibration] replaced) or --write FILE.toml")
+        data = scenario_data_from_args(args, **files)
+        data["tuned"] = False  # the doublet needs the model, not a tuned controller
+        scenario = scenario_from_dict(data)
+        plant_config = scenario.settings.plant
+        plan = plan_for(plant_config, args.hub_angle_limit_rad, args.pulse_nm)
+    _check_drive(scenario, "calibrate")
+    settings = files["settings"] or ControllerSettings(beam=plant_config.beam, controller={},
+                                                       gauge_xi=plant_config.gauge_xi,
+                                                       torque_limit_nm=plant_config.torque_limit_nm)
+    stop = StopFlag()
+    with ExitStack() as stack:
+        bus, _ = open_bus_from_args(args, stack)
+        record = _record(args, scenario, plan, bus, stop)
+    try:
+        found = estimate(record, plant_config)
+    except ValueError as err:  # the hub did not move: a run's outcome, not an argument
+        raise RunFailed(f"calibration: {err}; nothing was written") from None
+    print(json.dumps(to_json_value(dataclasses.asdict(found))) if args.json
+          else "\n".join(f"  {k}: {v}" for k, v in dataclasses.asdict(found).items()))
+    calibration = calibration_of(found, plan.pulse_nm)
+    path = dump_settings(with_calibration(settings, calibration), args.write or args.settings,
+                         comment="settings with the [calibration] of flexlink deploy calibrate")
+    print(f"wrote [calibration] into {path}", file=sys.stderr)
+    return 0
+
+
+def _record(args: argparse.Namespace, scenario: Scenario, plan, bus, stop: StopFlag):
+    """The doublet's record, in real time (the settings' sensor timeout applies)."""
+    return record_over_bus(scenario.settings.plant, scenario.drive, scenario.node_id, bus, plan,
+                           args.hub_angle_limit_rad, stop, start_timeout_s=args.start_timeout_s,
+                           sensor_timeout_s=scenario.settings.controller_settings.get("sensor_timeout_s"))

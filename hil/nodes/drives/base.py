@@ -143,6 +143,9 @@ class DriveLink(ABC):
     refusal: str | None = None
     """A configuration found on the bus that the master refuses to run with, one line (e.g. a drive limit
     below the controller's); None: none."""
+    encoder_zero_counts: int = 0
+    """The encoder count the controller takes as zero hub angle (a rig's calibration); the node steps on
+    ``Sample.encoder_counts - encoder_zero_counts``."""
 
     @abstractmethod
     def attach(self, context: NodeContext) -> None:
