@@ -94,6 +94,8 @@ EPS_S = 1e-9
 PLANT_FAULT_STOP = StopFunction.SS2
 """The stop the plant executes on its own encoder when its watchdog trips or a second sender drives TorqueCommand
 (``docs/safety.md``: SS2, the hold keeps the frictionless hub from drifting with the ringing beam)."""
+LATCHED_CAUSES = ("watchdog", "conflict")
+"""Stops of the plant's own latch: they last while ``tripped``."""
 END_OF_RUN_STOP = StopFunction.SS2
 """The stop at the end of a run (its steps done, SIGTERM, the orchestrator's Ctrl-C)."""
 END_OF_RUN_STOP_S = 3.0
@@ -363,7 +365,12 @@ class PlantNode:
         return frames
 
     def _execute_stop(self, sample: SensorSample) -> None:
-        """Start a pending stop with ``sample`` and, while a stop runs, replace the command by its torque."""
+        """Start a pending stop with ``sample`` and, while a stop runs, replace the command by its torque.
+
+        A stop of the plant's own latch (watchdog, second sender) ends when the latch is cleared, however a drive
+        profile clears it (its fault reset sets ``tripped`` False)."""
+        if self.safe_stop.cause in LATCHED_CAUSES and not self.tripped:
+            self.safe_stop.end(sample.time_s)
         if self._pending_stop is not None:
             self.safe_stop.start(*self._pending_stop, sample)
             self._pending_stop = None

@@ -284,3 +284,17 @@ def test_a_drive_profile_without_its_own_fault_stop_keeps_sto():
     assert (PlantNode.fault_stop, PlantNode.end_of_run_stop) == (StopFunction.SS2, StopFunction.SS2)
     assert (Profile.fault_stop, Profile.end_of_run_stop) == (StopFunction.STO, StopFunction.STO)
     assert (Braking.fault_stop, Braking.end_of_run_stop) == (StopFunction.SS1, StopFunction.STO)
+
+
+def test_the_latched_stop_ends_when_a_drive_profile_clears_its_latch():
+    """An emulated drive's fault reset clears ``tripped`` itself: its torque must flow again."""
+    node, controller = _node(), Encoder(0)
+    for _ in range(10):  # silent controller: the watchdog trips
+        node.begin_sample(0.0)
+        node.end_sample()
+    assert node.tripped and node.safe_stop.active
+    node.tripped = False  # what EmulatedCiA402Plant._set_state does on a fault reset
+    node.begin_sample(0.0)
+    node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
+    node.end_sample()
+    assert not node.safe_stop.active and node.log.column("torque_q15").tolist()[-1] == 1000
