@@ -274,7 +274,9 @@ class PlantNode:
         """A TorqueCommand with a stop request (protocol version 4): the stop starts with the sample; True when taken.
 
         A controller not in RUN that requests nothing gets STO (zero torque, as version 3). The request answers the
-        current sample when it names it; any other is obeyed too and counted in ``stale_torque``.
+        current sample when it names it; any other is obeyed too and counted in ``stale_torque``. A request for a
+        sample a different frame already answered is a second sender as well (a forged RUN answer ahead of it must
+        not end the stop): the plant's own latch.
         """
         request = int(signals["stop_request"])
         state = int(signals["controller_state"])
@@ -282,6 +284,8 @@ class PlantNode:
             return False
         if state != NodeState.RUN:
             self.torque_outside_run += int(signals["torque_q15"]) != 0
+        if self._applied is not None and counter == self._applied[0] and data != self._applied[1]:
+            self._latch_conflict()  # a different answer to the answered sample came first: a second sender
         function = StopFunction(request) if request != StopRequest.NONE else StopFunction.STO
         cause = {NodeState.FAULT: "controller_fault", NodeState.RUN: "controller_request"}.get(state, "host_disable")
         self.request_stop(cause, function)

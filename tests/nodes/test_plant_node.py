@@ -298,3 +298,20 @@ def test_the_latched_stop_ends_when_a_drive_profile_clears_its_latch():
     node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
     node.end_sample()
     assert not node.safe_stop.active and node.log.column("torque_q15").tolist()[-1] == 1000
+
+
+def test_a_forged_run_answer_ahead_of_the_controllers_stop_request_latches_the_plants_stop():
+    """Without the check a forged RUN frame answering first would end the stop the controller asked for."""
+    node, controller = _moving_node()
+    rogue = Encoder(0)
+    k = node.plant.periods
+    node.begin_sample(0.0)
+    # the forged frame takes the genuine one's next E2E counter; the genuine one comes with the counter after it
+    # (as after a frame of its own lost on the link), so E2E passes both and only the sample tells them apart
+    node.on_frame(rogue.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": k, "controller_state": 2},
+                               counter=k % 16), 0.0)
+    node.on_frame(controller.encode("TorqueCommand", {"torque_q15": 0, "sample_counter": k, "controller_state": 3,
+                                                      "stop_request": StopRequest.SS2}, counter=(k + 1) % 16), 0.0)
+    node.end_sample()
+    assert node.tripped and node.conflicts == 1
+    assert node.log.column("torque_q15").tolist()[-1] != 32767
