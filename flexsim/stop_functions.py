@@ -35,8 +35,10 @@ through the loop's delay). The stop time from full speed is set by that decay, n
 - ``deceleration_rad_s2 = 8``: from 2 rad/s (about the fastest the default loop turns the hub) the
   ramp lasts 0.25 s and needs 0.15 N*m on the rigid arm.
 - ``shaper_hz = 2.2``: the ramp is shaped by a zero-vibration shaper (two half steps, half a
-  period of the beam's free first mode apart), as a drive's vibration-suppression filter does;
-  measured on the default beam it shortens the stop from 2 rad/s from 1.73 s to 1.46 s.
+  period of the beam's free first mode apart), as a drive's vibration-suppression filter does.
+  Measured (|hub rate| < 0.01 rad/s from truth): from a rigid 2 rad/s motion it costs time (1.49 s
+  against 1.23 s unshaped), but from the default closed loop's full speed, the beam deflected by the
+  2 N*m step (``benchmarks/bench_stops.py``), the worst stop is 1.61 s shaped against 1.89 s unshaped.
 - ``velocity_gain_nm_s_per_rad = 0.16``, ``position_gain_nm_per_rad = 0.6``: the root-locus optimum
   above; one count of velocity quantisation is 0.008 N*m of torque dither at standstill.
 - ``torque_limit_nm = 1.0``: half the actuator limit; a stop from 2 rad/s peaks at 0.14 N*m.
