@@ -94,6 +94,8 @@ EPS_S = 1e-9
 PLANT_FAULT_STOP = StopFunction.SS2
 """The stop the plant executes on its own encoder when its watchdog trips or a second sender drives TorqueCommand
 (``docs/safety.md``: SS2, the hold keeps the frictionless hub from drifting with the ringing beam)."""
+LATCHED_CAUSES = ("watchdog", "conflict")
+"""Stops of the plant's own latch: they last while ``tripped``."""
 END_OF_RUN_STOP = StopFunction.SS2
 """The stop at the end of a run (its steps done, SIGTERM, the orchestrator's Ctrl-C)."""
 END_OF_RUN_STOP_S = 3.0
@@ -272,7 +274,9 @@ class PlantNode:
         """A TorqueCommand with a stop request (protocol version 4): the stop starts with the sample; True when taken.
 
         A controller not in RUN that requests nothing gets STO (zero torque, as version 3). The request answers the
-        current sample when it names it; any other is obeyed too and counted in ``stale_torque``.
+        current sample when it names it; any other is obeyed too and counted in ``stale_torque``. A request for a
+        sample a different frame already answered is a second sender as well (a forged RUN answer ahead of it must
+        not end the stop): the plant's own latch.
         """
         request = int(signals["stop_request"])
         state = int(signals["controller_state"])
@@ -280,6 +284,8 @@ class PlantNode:
             return False
         if state != NodeState.RUN:
             self.torque_outside_run += int(signals["torque_q15"]) != 0
+        if self._applied is not None and counter == self._applied[0] and data != self._applied[1]:
+            self._latch_conflict()  # a different answer to the answered sample came first: a second sender
         function = StopFunction(request) if request != StopRequest.NONE else StopFunction.STO
         cause = {NodeState.FAULT: "controller_fault", NodeState.RUN: "controller_request"}.get(state, "host_disable")
         self.request_stop(cause, function)
@@ -363,7 +369,12 @@ class PlantNode:
         return frames
 
     def _execute_stop(self, sample: SensorSample) -> None:
-        """Start a pending stop with ``sample`` and, while a stop runs, replace the command by its torque."""
+        """Start a pending stop with ``sample`` and, while a stop runs, replace the command by its torque.
+
+        A stop of the plant's own latch (watchdog, second sender) ends when the latch is cleared, however a drive
+        profile clears it (its fault reset sets ``tripped`` False)."""
+        if self.safe_stop.cause in LATCHED_CAUSES and not self.tripped:
+            self.safe_stop.end(sample.time_s)
         if self._pending_stop is not None:
             self.safe_stop.start(*self._pending_stop, sample)
             self._pending_stop = None
