@@ -110,8 +110,9 @@ class RunLog:
         if topic in self._channels:
             raise ValueError(f"topic {topic!r} is already registered")
         title = str(schema.get("title", topic))
-        schema_id = self._writer.register_schema(title, "jsonschema", json.dumps(schema).encode())
-        self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
+        with _Records.writing():
+            schema_id = self._writer.register_schema(title, "jsonschema", json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(topic, "json", schema_id)
 
     def log(self, topic: str, payload: Mapping[str, Any], log_time_ns: int | None = None) -> None:
         """Write one JSON message; an unknown ``topic`` is registered with an inferred schema."""
@@ -120,9 +121,10 @@ class RunLog:
         if topic not in self._channels:
             self.register_topic(topic, infer_schema(topic, payload))
         now_ns = time.time_ns() if log_time_ns is None else log_time_ns
-        self._writer.add_message(self._channels[topic], log_time=now_ns, publish_time=now_ns,
-                                 data=json.dumps(payload, separators=(",", ":")).encode())
-        self._maybe_flush()
+        data = json.dumps(payload, separators=(",", ":")).encode()
+        with _Records.writing():
+            self._writer.add_message(self._channels[topic], log_time=now_ns, publish_time=now_ns, data=data)
+            self._maybe_flush()
 
     def log_can(self, frame: can.Message, direction: Direction) -> None:
         """Log a CAN frame on ``/can/frames``; log time is the frame timestamp (or now if 0)."""
@@ -153,16 +155,20 @@ class RunLog:
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
-        self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()})
+        with _Records.writing():
+            self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()})
 
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         """An attachment (a file's bytes) stamped with the current time."""
         now_ns = time.time_ns()
-        self._writer.add_attachment(create_time=now_ns, log_time=now_ns, name=name, media_type=media_type, data=data)
+        with _Records.writing():
+            self._writer.add_attachment(create_time=now_ns, log_time=now_ns, name=name, media_type=media_type,
+                                        data=data)
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything written so far to the kernel."""
-        self._writer.flush()
+        with _Records.writing():
+            self._writer.flush()
         self._last_flush_s = time.monotonic()
 
     def close(self) -> None:
@@ -171,7 +177,8 @@ class RunLog:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            with _Records.writing():
+                self._writer.finish()
         finally:
             self._file.close()
 
@@ -226,22 +233,60 @@ class _Terminated(SystemExit):
     """Raised by the SIGTERM handler of ``sigterm_as_exit``."""
 
 
+class _Records:
+    """Signals raise between two records, never inside one: a ``SystemExit`` or ``KeyboardInterrupt``
+    raised in the middle of the mcap ``Writer``'s bookkeeping counted a message in the summary's
+    statistics that no chunk held (the file then read back one message short of its own count)."""
+
+    depth = 0
+    deferred: BaseException | None = None
+
+    @classmethod
+    @contextmanager
+    def writing(cls) -> Iterator[None]:
+        """Around one writer call; a signal that came meanwhile raises at its end."""
+        cls.depth += 1
+        try:
+            yield
+        finally:
+            cls.depth -= 1
+        if cls.depth == 0 and cls.deferred is not None:
+            error, cls.deferred = cls.deferred, None
+            raise error
+
+    @classmethod
+    def raise_between(cls, error: BaseException) -> None:
+        """Raise ``error`` now, or after the record being written."""
+        if cls.depth:
+            cls.deferred = error
+        else:
+            raise error
+
+
 @contextmanager
 def sigterm_as_exit() -> Iterator[None]:
-    """Within the block, SIGTERM raises ``SystemExit(143)`` so ``with RunLog(...)`` closes the file.
-
-    Ctrl-C (SIGINT) already raises ``KeyboardInterrupt``. Use from the main thread:
-    ``with RunLog(path) as log, sigterm_as_exit(): ...``. The previous handler is restored.
+    """Within the block, SIGTERM raises ``SystemExit(143)`` so ``with RunLog(...)`` closes the file, and
+    Ctrl-C (SIGINT, when Python's default handler has it) raises ``KeyboardInterrupt``; both between two
+    records a ``RunLog`` writes, never inside one. Use from the main thread:
+    ``with RunLog(path) as log, sigterm_as_exit(): ...``. The previous handlers are restored.
     """
 
-    def handler(signum: int, _frame: object) -> None:
-        raise _Terminated(128 + signum)
+    def on_term(signum: int, _frame: object) -> None:
+        _Records.raise_between(_Terminated(128 + signum))
 
-    previous = signal.signal(signal.SIGTERM, handler)
+    def on_int(_signum: int, _frame: object) -> None:
+        _Records.raise_between(KeyboardInterrupt())
+
+    previous_term = signal.signal(signal.SIGTERM, on_term)
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, on_int)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous_term)
+        if previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
 
 
 class LoggedMessage(NamedTuple):

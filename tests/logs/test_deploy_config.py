@@ -13,7 +13,8 @@ def test_the_run_config_is_the_runs_whole_configuration(deploy_mcap):
     profile, mcap, _, _ = deploy_mcap
     run = read_run(mcap)
     config = metadata_values(run, "run_config")
-    assert config["kind"] == "deploy" and config["drive"] == {"profile": profile, "node_id": 4, "fault_at_s": None}
+    assert config["kind"] == "deploy" and config["drive"] == {"profile": profile, "node_id": 4, "fault_at_s": None,
+                                                       "encoder_zero_counts": 0}
     assert config["node_id"] == 0 and config["controller"] == "fixed" and config["reference"] == "square:0.05:1"
     assert config["gear_ratio"] == 1.0 and config["learning_enabled"] is True and config["timing"] == "realtime"
     assert config["limits"] == {"hub_angle_rad": 3.141592653589793, "hub_velocity_rad_s": 20.0}

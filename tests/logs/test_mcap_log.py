@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -16,7 +17,7 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
 from hil.can.protocol import DBC_PATH, PROTOCOL_VERSION, Decoder, Encoder
-from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run, sigterm_as_exit
 
 WRITER = """
 import sys, time
@@ -104,6 +105,31 @@ def test_sigterm_and_ctrl_c_finalise_the_file(tmp_path: Path, signum: int) -> No
     assert_counter_prefix([m.data["k"] for m in run.messages["/counter"]])
     with open(path, "rb") as f:
         assert make_reader(f).get_summary().statistics.message_count == len(run.messages["/counter"])
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_inside_a_record_is_raised_after_it(tmp_path: Path, signum: int) -> None:
+    """The signal lands inside the writer's call (as it did mid-bookkeeping: the summary then counted a
+    message no chunk held); it is raised once the record is written, and the file holds what it counts."""
+    path = tmp_path / "run.mcap"
+    with pytest.raises((SystemExit, KeyboardInterrupt)):
+        with RunLog(path) as log, sigterm_as_exit():
+            log.log("/counter", {"k": 0})
+            write = log._writer.add_message
+
+            def interrupted_write(*args, **kwargs):
+                os.kill(os.getpid(), signum)
+                time.sleep(0.01)  # the handler runs here, inside the record
+                write(*args, **kwargs)
+
+            log._writer.add_message = interrupted_write
+            log.log("/counter", {"k": 1})
+            log._writer.add_message = write
+            log.log("/counter", {"k": 2})  # not reached: the signal was raised after record 1
+    run = read_run(path)
+    assert run.complete and [m.data["k"] for m in run.messages["/counter"]] == [0, 1]
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == 2
 
 
 def test_sigkill_leaves_a_readable_prefix(tmp_path: Path) -> None:
