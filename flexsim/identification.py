@@ -1,0 +1,485 @@
+"""Grey-box identification of the assumed-modes model from one excitation capture.
+
+The capture (``Capture``) holds what a drive and a gauge amplifier deliver per sample: the hub
+encoder angle and the strain ADC codes of every gauge, under the closed-loop experiment of
+``flexsim.excitation``. The fit simulates that same closed loop (the commander's known law on the
+*simulated* hub angle; a weak collocated PD, so a model error cannot make the simulation drift
+away as an open-loop rigid mode would) and adjusts, with ``scipy.optimize.least_squares``
+(trust-region reflective, bounds):
+
+- ``youngs_modulus_pa`` (EI with the measured cross-section), ``hub_inertia_kgm2``, ``tip_mass_kg``
+  (unless weighed), ``modal_damping`` per mode, ``hub_friction_nms`` and ``coulomb_friction_nm``,
+  the torque-constant scale (delivered / commanded torque), and per gauge the gain (real / nominal
+  slope) and offset [counts].
+
+Held fixed: ``length_m``, ``width_m``, ``height_m``, ``density_kgm3`` (what a ruler and a scale
+give), the gear ratio and rotor inertia (the reflected rotor is not told apart from the hub), the
+static-over-Coulomb ratio and Stribeck velocity of the guess (the experiment's slow moves see
+breakaway only at a handful of stops), the gauge positions. Torque -> angle/strain has one
+unobservable overall scale: multiplying every inertia, EI, the friction and the torque constant by
+the same factor gives the same response, so without the fixed beam mass the fit has no unique
+answer (``docs/identify.md``).
+
+The friction of the fit model is a per-period time-stepping law: the hub friction torque held over
+a period is the one that brings the hub rate at the period's end to zero, capped at the sliding
+friction at the period's starting rate (Stribeck curve, so the static friction from rest). It is
+the exact stick-slip integrator's answer whenever the hub does not reverse inside a period.
+
+Residuals: hub angle and every gauge's codes, each divided by its standard deviation over the fit
+window. Intervals: 95 % from the Jacobian, ``1.96 sqrt(diag(s^2 tau (J^T J)^-1))``, with ``s^2`` the
+residual variance and ``tau`` the residuals' integrated autocorrelation time in samples (the
+residuals of a simulation error are coloured; ``tau`` turns the sample count into independent
+ones). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
+simulated on from t = 0 with the fitted parameters; NRMSE = RMS error / RMS of the measurement about
+its mean, per channel.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import least_squares
+from scipy.signal import csd, welch
+
+from flexsim.excitation import MULTISINE_PERIOD_S, ExcitationPlan, commanded_torque_nm
+from flexsim.model import build_model
+from flexsim.params import BeamParams
+
+VALIDATION_NRMSE_LIMIT = {"hub": 0.2, "strain": 0.3}
+"""The largest validation NRMSE of the hub angle and of any gauge for a model to be accepted [-]."""
+Z95 = 1.959964
+"""Two-sided 95 % quantile of the normal distribution."""
+_MAX_CORRELATION_LAG = 2000
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One experiment as the sensors saw it (SI; codes as the ADC gives them).
+
+    plan: the experiment. hub_angle_rad: encoder angle per sample (counts times the resolution, half
+    a count added: the encoder floors). strain_counts: shape (samples, gauges). torque_nm: the
+    commanded torque per sample (as logged). samples: samples before the envelope tripped (all of
+    them when it did not). counts_per_strain: the gauges' nominal slope. gauge_xi: gauge positions.
+    torque_limit_nm: the drive's limit.
+    """
+
+    plan: ExcitationPlan
+    hub_angle_rad: np.ndarray
+    strain_counts: np.ndarray
+    torque_nm: np.ndarray
+    samples: int
+    counts_per_strain: float
+    gauge_xi: tuple[float, ...]
+
+    @property
+    def gauges(self) -> int:
+        """Number of gauges."""
+        return self.strain_counts.shape[1]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One fitted value and its 95 % interval half-width (same unit); ``fixed`` when held, not fitted."""
+
+    value: float
+    half_width: float
+    fixed: bool = False
+
+    def covers(self, truth: float) -> bool:
+        """True when ``truth`` lies inside the interval."""
+        return abs(truth - self.value) <= self.half_width
+
+
+@dataclass
+class FitResult:
+    """What the fit found and how well it predicts the held-out data.
+
+    beam: the identified beam. estimates: name -> Estimate (BeamParams field names, ``modal_damping_i``,
+    ``torque_constant_scale``, ``gauge_gain_i``, ``gauge_offset_counts_i``). frequencies: f1..fn [Hz]
+    with intervals. nrmse_fit / nrmse_validation: {"hub": x, "strain_i": y}. passed / reason: the
+    validation verdict. fit_time_s: wall time of the optimisation [s]. predicted_hub_rad and
+    predicted_strain_counts: the fitted model's outputs over the capture.
+    """
+
+    beam: BeamParams
+    estimates: dict[str, Estimate]
+    frequencies: list[Estimate]
+    nrmse_fit: dict[str, float]
+    nrmse_validation: dict[str, float]
+    passed: bool
+    reason: str
+    fit_time_s: float
+    evaluations: int
+    correlation_time_samples: float
+    predicted_hub_rad: np.ndarray = field(repr=False)
+    predicted_strain_counts: np.ndarray = field(repr=False)
+
+    @property
+    def torque_constant_scale(self) -> float:
+        """Delivered / commanded torque [-]."""
+        return self.estimates["torque_constant_scale"].value
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The dynamic parameter vector: names, which are log-scaled, bounds (internal units)."""
+
+    names: tuple[str, ...]
+    log: tuple[bool, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+
+def _layout(guess: BeamParams, fit_tip_mass: bool) -> _Layout:
+    rows = [("youngs_modulus_pa", True, math.log(1e6), math.log(1e12)),
+            ("hub_inertia_kgm2", True, math.log(1e-6), math.log(1e3))]
+    if fit_tip_mass:
+        rows.append(("tip_mass_kg", False, 0.0, 10.0))
+    rows += [(f"modal_damping_{i + 1}", False, 0.0, 0.3) for i in range(guess.n_modes)]
+    rows += [("hub_friction_nms", False, 0.0, 10.0), ("coulomb_friction_nm", False, 0.0, 100.0),
+             ("torque_constant_scale", False, 0.5, 2.0)]
+    names, log, lower, upper = zip(*rows)
+    return _Layout(names, log, lower, upper)
+
+
+def _natural(layout: _Layout, p: np.ndarray) -> dict[str, float]:
+    return {name: float(math.exp(v) if lg else v) for name, lg, v in zip(layout.names, layout.log, p)}
+
+
+def _beam_of(guess: BeamParams, values: dict[str, float]) -> BeamParams:
+    """``guess`` with the dynamic values; static friction keeps the guess's ratio to Coulomb."""
+    ratio = guess.static_friction_nm / guess.coulomb_friction_nm if guess.coulomb_friction_nm > 0 else 1.0
+    damping = tuple(values[f"modal_damping_{i + 1}"] for i in range(guess.n_modes))
+    coulomb = values["coulomb_friction_nm"]
+    return replace(guess, youngs_modulus_pa=values["youngs_modulus_pa"], hub_inertia_kgm2=values["hub_inertia_kgm2"],
+                   tip_mass_kg=values.get("tip_mass_kg", guess.tip_mass_kg), modal_damping=damping,
+                   hub_friction_nms=values["hub_friction_nms"], coulomb_friction_nm=coulomb,
+                   static_friction_nm=coulomb * ratio)
+
+
+def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: ExcitationPlan,
+                     gauge_xi: tuple[float, ...], samples: int) -> tuple[np.ndarray, np.ndarray]:
+    """The experiment's closed loop on each beam at once: hub angle [rad] (P, samples), strain [-] (P, samples, G).
+
+    torque_scales: delivered / commanded torque per beam. Friction: the time-stepping law of the
+    module docstring; the Stribeck curve of each beam's own fields.
+    """
+    count = len(beams)
+    mats = [_discrete(b, gauge_xi, plan.period_s) for b in beams]
+    phi = np.array([m[0] for m in mats])
+    gamma_u = np.array([m[1] for m in mats]) * torque_scales[:, None]
+    gamma_f = np.array([m[2] for m in mats])
+    hub_c = np.array([m[3] for m in mats])
+    rate_c = np.array([m[4] for m in mats])
+    strain_c = np.array([m[5] for m in mats])
+    authority = np.einsum("pi,pi->p", rate_c, gamma_f)
+    coulomb = np.array([b.coulomb_friction_nm for b in beams])
+    extra = np.array([b.static_friction_nm - b.coulomb_friction_nm for b in beams])
+    stribeck = np.array([b.stribeck_velocity_rad_s for b in beams])
+    schedule = plan.schedule()
+    h = plan.period_s
+    n = phi.shape[1]
+    phi_t = np.ascontiguousarray(np.transpose(phi, (0, 2, 1)))
+    x = np.zeros((count, 1, n))
+    gamma_u, gamma_f = gamma_u[:, None, :], gamma_f[:, None, :]
+    hub_c, rate_c = hub_c[:, :, None], rate_c[:, :, None]
+    inv_authority = 1.0 / authority
+    previous = np.zeros(count)
+    hub = np.empty((count, samples))
+    states = np.empty((count, samples, n))
+    start_rate = np.zeros(count)
+    for k in range(samples):
+        angle = (x @ hub_c)[:, 0, 0]
+        hub[:, k] = angle
+        states[:, k] = x[:, 0]
+        rate = (angle - previous) / h if k else 0.0 * angle
+        previous = angle
+        torque = commanded_torque_nm(plan, k, angle, rate, schedule)
+        free = x @ phi_t + gamma_u * torque[:, None, None]
+        end_rate = (free @ rate_c)[:, 0, 0]
+        cap = coulomb + extra * np.exp(-((start_rate / stribeck) ** 2))
+        friction = -np.clip(end_rate * inv_authority, -cap, cap)
+        x = free + gamma_f * friction[:, None, None]
+        start_rate = end_rate + friction / inv_authority
+    strain = np.einsum("pgi,pki->pkg", strain_c, states)
+    return hub, strain
+
+
+def _discrete(beam: BeamParams, gauge_xi: tuple[float, ...], period_s: float):
+    """(Phi, Gamma per drive N*m, Gamma per hub N*m of friction, hub-angle row, hub-rate row, strain rows)."""
+    model = build_model(beam, gauge_xi=gauge_xi)
+    ss = model.ss
+    n = ss.n_states
+    size = n // 2
+    friction_column = np.concatenate((np.zeros(size), np.linalg.solve(model.mass_matrix, model.input_vector)))
+    block = np.zeros((n + 2, n + 2))
+    block[:n, :n] = ss.a
+    block[:n, n] = ss.b[:, 0]
+    block[:n, n + 1] = friction_column
+    m = expm(block * period_s)
+    hub_c = ss.c[ss.output_index("hub_angle_rad")]
+    rate_c = np.concatenate((np.zeros(size), model.hub_row))
+    strain_c = ss.c[[ss.output_index(f"strain_{i}") for i in range(len(gauge_xi))]]
+    return m[:n, :n], m[:n, n], m[:n, n + 1], hub_c, rate_c, strain_c
+
+
+def _nrmse(measured: np.ndarray, predicted: np.ndarray) -> float:
+    spread = float(np.sqrt(np.mean((measured - np.mean(measured)) ** 2)))
+    return float(np.sqrt(np.mean((measured - predicted) ** 2)) / max(spread, 1e-300))
+
+
+def _correlation_time(residuals: np.ndarray) -> float:
+    """Integrated autocorrelation time [samples] of one residual series (sum up to the first lag below 0.05)."""
+    r = residuals - residuals.mean()
+    n = len(r)
+    spectrum = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[: min(n, _MAX_CORRELATION_LAG)]
+    acf /= acf[0]
+    below = np.nonzero(acf < 0.05)[0]
+    stop = int(below[0]) if len(below) else len(acf)
+    return float(max(1.0, 1.0 + 2.0 * np.sum(acf[1:stop])))
+
+
+def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max_evaluations: int = 60) -> FitResult:
+    """Fit the model to ``capture`` starting from ``guess`` (module docstring); never raises on a poor fit,
+    the verdict is ``FitResult.passed`` / ``reason``."""
+    started = time.perf_counter()
+    plan = capture.plan
+    layout = _layout(guess, fit_tip_mass)
+    gauges = capture.gauges
+    fit_end = min(plan.validation_start, capture.samples)
+    measured_hub = capture.hub_angle_rad[:fit_end]
+    measured_strain = capture.strain_counts[:fit_end].astype(float)
+    hub_scale = float(np.std(measured_hub)) or 1.0
+    strain_scale = np.maximum(np.std(measured_strain, axis=0), 1.0)
+    cps = capture.counts_per_strain
+
+    def beams_of(vectors: np.ndarray) -> tuple[list[BeamParams], np.ndarray]:
+        values = [_natural(layout, v) for v in vectors]
+        return [_beam_of(guess, v) for v in values], np.array([v["torque_constant_scale"] for v in values])
+
+    def run(vectors: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray]:
+        beams, scales = beams_of(vectors)
+        return simulate_capture(beams, scales, plan, capture.gauge_xi, samples)
+
+    def gauge_ls(strain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Gain and offset of each gauge by linear least squares on the simulated strain."""
+        gains, offsets = np.ones(gauges), np.zeros(gauges)
+        for g in range(gauges):
+            design = np.column_stack((cps * strain[:, g], np.ones(fit_end)))
+            (gains[g], offsets[g]), *_ = np.linalg.lstsq(design, measured_strain[:, g], rcond=None)
+        return gains, offsets
+
+    def residual(hub: np.ndarray, strain: np.ndarray, gains: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        parts = [(measured_hub - hub) / hub_scale]
+        parts += [(measured_strain[:, g] - gains[g] * cps * strain[:, g] - offsets[g]) / strain_scale[g]
+                  for g in range(gauges)]
+        return np.concatenate(parts)
+
+    p0 = np.array([math.log(guess.youngs_modulus_pa), math.log(guess.hub_inertia_kgm2)]
+                  + ([guess.tip_mass_kg] if fit_tip_mass else []) + list(guess.damping_ratios)
+                  + [guess.hub_friction_nms, guess.coulomb_friction_nm, 1.0])
+    lower, upper = np.array(layout.lower), np.array(layout.upper)
+    p0 = np.clip(p0, lower + 1e-9, upper - 1e-9)
+    p0 = _frequency_domain_start(capture, guess, layout, p0)
+    hub0, strain0 = run(p0[None, :], fit_end)
+    g0, o0 = gauge_ls(strain0[0])
+    dyn = len(p0)
+    x0 = np.concatenate((p0, g0, o0))
+    steps = np.array([1e-3 if lg else max(1e-3 * abs(v), floor) for lg, v, floor in
+                      zip(layout.log, p0, _step_floors(layout))])
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return x[:dyn], x[dyn:dyn + gauges], x[dyn + gauges:]
+
+    def simulated(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = p.tobytes()
+        if key not in cache:
+            cache.clear()
+            hub, strain = run(p[None, :], fit_end)
+            cache[key] = (hub[0], strain[0])
+        return cache[key]
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        p, gains, offsets = split(x)
+        hub, strain = simulated(p)
+        return residual(hub, strain, gains, offsets)
+
+    def jac(x: np.ndarray) -> np.ndarray:
+        p, gains, offsets = split(x)
+        hub, strain = simulated(p)
+        base = residual(hub, strain, gains, offsets)
+        h = np.where(p + steps <= upper, steps, -steps)
+        shifted = p[None, :] + np.diag(h)
+        hubs, strains = run(shifted, fit_end)
+        columns = [(residual(hubs[i], strains[i], gains, offsets) - base) / h[i] for i in range(dyn)]
+        for g in range(gauges):
+            column = np.zeros_like(base)
+            column[fit_end * (1 + g):fit_end * (2 + g)] = -cps * strain[:, g] / strain_scale[g]
+            columns.append(column)
+        for g in range(gauges):
+            column = np.zeros_like(base)
+            column[fit_end * (1 + g):fit_end * (2 + g)] = -1.0 / strain_scale[g]
+            columns.append(column)
+        return np.column_stack(columns)
+
+    bounds_lower = np.concatenate((lower, np.full(gauges, 0.3), np.full(gauges, -np.inf)))
+    bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(gauges, np.inf)))
+    x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], 0.31, 2.99)
+    solution = least_squares(fun, x0, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
+                             max_nfev=max_evaluations, xtol=1e-10, ftol=1e-10)
+    x = solution.x
+    p, gains, offsets = split(x)
+    base = fun(x)
+    jacobian = jac(x)
+    tau = max(_correlation_time(base[i * fit_end:(i + 1) * fit_end]) for i in range(1 + gauges))
+    dof = max(len(base) - len(x), 1)
+    variance = float(base @ base) / dof
+    covariance = np.linalg.pinv(jacobian.T @ jacobian) * variance * tau
+    sigma = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    values = _natural(layout, p)
+    estimates: dict[str, Estimate] = {}
+    for i, (name, lg) in enumerate(zip(layout.names, layout.log)):
+        estimates[name] = Estimate(values[name], Z95 * sigma[i] * (values[name] if lg else 1.0))
+    for g in range(gauges):
+        estimates[f"gauge_gain_{g}"] = Estimate(float(gains[g]), Z95 * float(sigma[dyn + g]))
+        estimates[f"gauge_offset_counts_{g}"] = Estimate(float(offsets[g]), Z95 * float(sigma[dyn + gauges + g]))
+    if not fit_tip_mass:
+        estimates["tip_mass_kg"] = Estimate(guess.tip_mass_kg, 0.0, fixed=True)
+    beam = _beam_of(guess, values)
+    frequencies = _frequency_estimates(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi)
+
+    hub_all, strain_all = run(p[None, :], capture.samples)
+    predicted_strain = gains[None, :] * cps * strain_all[0] + offsets[None, :]
+    fit_nrmse = _channel_nrmse(capture, hub_all[0], predicted_strain, 0, fit_end)
+    validation_nrmse, passed, reason = _validate(capture, hub_all[0], predicted_strain)
+    return FitResult(beam, estimates, frequencies, fit_nrmse, validation_nrmse, passed, reason,
+                     time.perf_counter() - started, int(solution.nfev), tau, hub_all[0], predicted_strain)
+
+
+def measured_frf(capture: Capture) -> tuple[np.ndarray, np.ndarray]:
+    """H1 estimates at the multisine lines of the fit part: (frequencies [Hz], FRF shape (1 + gauges, lines))
+    from commanded torque [N*m] to hub angle [rad] and to every gauge's codes [counts]."""
+    plan = capture.plan
+    start, end = plan.multisine_fit_span
+    end = min(end, capture.samples)
+    segment = int(round(MULTISINE_PERIOD_S / plan.period_s))
+    if end - start < segment:
+        return np.array(plan.frequencies_hz), np.full((1 + capture.gauges, len(plan.frequencies_hz)), np.nan + 0j)
+    u = capture.torque_nm[start:end]
+    outputs = [capture.hub_angle_rad[start:end]] + [capture.strain_counts[start:end, g].astype(float)
+                                                   for g in range(capture.gauges)]
+    freqs, puu = welch(u, fs=1.0 / plan.period_s, window="hann", nperseg=segment, detrend="constant")
+    bins = np.array([int(np.argmin(np.abs(freqs - f))) for f in plan.frequencies_hz])
+    frf = []
+    for y in outputs:
+        _, puy = csd(u, y, fs=1.0 / plan.period_s, window="hann", nperseg=segment, detrend="constant")
+        frf.append(puy[bins] / puu[bins])
+    return freqs[bins], np.array(frf)
+
+
+def model_frf(beam: BeamParams, gauge_xi: tuple[float, ...], period_s: float, frequencies_hz: np.ndarray) -> np.ndarray:
+    """The sampled model's FRF from drive torque to hub angle [rad/N*m] and to strain [1/N*m], (1 + gauges, lines)."""
+    phi, gamma, _, hub_c, _, strain_c = _discrete(beam, gauge_xi, period_s)
+    rows = np.vstack((hub_c, strain_c))
+    z = np.exp(2j * np.pi * np.asarray(frequencies_hz) * period_s)
+    n = phi.shape[0]
+    return np.array([rows @ np.linalg.solve(zk * np.eye(n) - phi, gamma) for zk in z]).T
+
+
+def _frf_misfit(measured: np.ndarray, model: np.ndarray) -> np.ndarray:
+    """Complex-log misfit per channel with each channel's best real gain removed (the torque constant, the
+    gauge gains); the hub channel's gain is shared with the strain ones as one torque constant would be."""
+    ratio = np.log(measured / model)
+    ok = np.isfinite(ratio)
+    ratio = np.where(ok, ratio, 0.0)
+    ratio = ratio - np.array([np.mean(r.real[m]) if m.any() else 0.0 for r, m in zip(ratio, ok)])[:, None]
+    ratio.imag = np.angle(np.exp(1j * ratio.imag))
+    return np.concatenate((ratio.real.ravel(), ratio.imag.ravel()))
+
+
+def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout, p0: np.ndarray) -> np.ndarray:
+    """A start for the time-domain fit from the measured FRF: the best of a grid over EI, hub inertia and tip
+    mass (the time-domain cost of a lightly damped mode has a local minimum every line spacing), then a local
+    least-squares fit of the three on the FRF. The damping stays at the guess: friction damps the measured FRF
+    at the hub, which would read as modal damping."""
+    freqs, measured = measured_frf(capture)
+    if not np.all(np.isfinite(measured)):
+        return p0
+    names = list(layout.names)
+    free = [names.index(n) for n in ("youngs_modulus_pa", "hub_inertia_kgm2", "tip_mass_kg") if n in names]
+
+    def misfit(values: np.ndarray) -> np.ndarray:
+        p = p0.copy()
+        p[free] = values
+        beam = _beam_of(guess, _natural(layout, p))
+        return _frf_misfit(measured, model_frf(beam, capture.gauge_xi, capture.plan.period_s, freqs))
+
+    best, best_cost = p0[free], np.inf
+    tip_grid = ([0.0, 0.25, 0.5, 1.0, 2.0, 3.0] if "tip_mass_kg" in names else [None])
+    for e_factor in np.geomspace(0.5, 2.0, 13):
+        for j_factor in (0.4, 0.7, 1.0, 1.4, 2.0):
+            for tip in tip_grid:
+                trial = p0[free].copy()
+                trial[0] += math.log(e_factor)
+                trial[1] += math.log(j_factor)
+                if tip is not None:
+                    trial[2] = tip * max(guess.tip_mass_kg, 0.01)
+                cost = float(np.sum(misfit(trial) ** 2))
+                if cost < best_cost:
+                    best, best_cost = trial, cost
+    lower, upper = np.array(layout.lower)[free], np.array(layout.upper)[free]
+    refined = least_squares(misfit, np.clip(best, lower, upper), bounds=(lower, upper), x_scale="jac", max_nfev=200)
+    p = p0.copy()
+    p[free] = refined.x
+    return p
+
+
+def _step_floors(layout: _Layout) -> list[float]:
+    """Finite-difference step floors of the linear parameters (their natural units)."""
+    floors = {"tip_mass_kg": 2e-4, "hub_friction_nms": 1e-4, "coulomb_friction_nm": 5e-4, "torque_constant_scale": 1e-3}
+    return [floors.get(name, 2e-4) for name in layout.names]
+
+
+def _channel_nrmse(capture: Capture, hub: np.ndarray, strain: np.ndarray, start: int, end: int) -> dict[str, float]:
+    out = {"hub": _nrmse(capture.hub_angle_rad[start:end], hub[start:end])}
+    for g in range(capture.gauges):
+        out[f"strain_{g}"] = _nrmse(capture.strain_counts[start:end, g].astype(float), strain[start:end, g])
+    return out
+
+
+def _validate(capture: Capture, hub: np.ndarray, strain: np.ndarray) -> tuple[dict[str, float], bool, str]:
+    """NRMSE on the held-out part and the verdict (``VALIDATION_NRMSE_LIMIT``)."""
+    start = capture.plan.validation_start
+    if capture.samples < start + round(5.0 / capture.plan.period_s):
+        tripped_s = capture.samples * capture.plan.period_s
+        return {}, False, (f"the envelope stopped the experiment at {tripped_s:.2f} s, before the held-out part "
+                           f"({start * capture.plan.period_s:.2f} s on) had 5 s of data")
+    nrmse = _channel_nrmse(capture, hub, strain, start, capture.samples)
+    for name, value in nrmse.items():
+        limit = VALIDATION_NRMSE_LIMIT["hub" if name == "hub" else "strain"]
+        if not value <= limit:
+            return nrmse, False, f"validation NRMSE of {name} is {value:.3f}, above {limit:g} on the held-out part"
+    return nrmse, True, "validated on the held-out part"
+
+
+def _frequency_estimates(guess: BeamParams, layout: _Layout, p: np.ndarray, covariance: np.ndarray,
+                         gauge_xi: tuple[float, ...]) -> list[Estimate]:
+    """f1..fn [Hz] of the fitted beam with 95 % intervals by the delta method (finite-difference gradient)."""
+    def frequencies(vector: np.ndarray) -> np.ndarray:
+        return build_model(_beam_of(guess, _natural(layout, vector)), gauge_xi=gauge_xi).natural_frequencies_hz
+
+    base = frequencies(p)
+    gradient = np.empty((len(base), len(p)))
+    for i in range(len(p)):
+        h = 1e-6 if layout.log[i] else max(1e-6 * abs(p[i]), 1e-7)
+        shifted = p.copy()
+        shifted[i] += h
+        gradient[:, i] = (frequencies(shifted) - base) / h
+    sigma = np.sqrt(np.clip(np.einsum("fi,ij,fj->f", gradient, covariance, gradient), 0.0, None))
+    return [Estimate(float(f), Z95 * float(s)) for f, s in zip(base, sigma)]
