@@ -5,5 +5,5 @@ the planned bus load (``busload``), a rogue sender for load tests (``rogue``), a
 Uses ``hil.can``, ``hil.core``, ``hil.nodes`` and ``hil.logs``.
 """
 
-__all__ = ["busload", "criteria", "deploy", "host", "html_report", "junit", "live", "preflight", "rigs",
+__all__ = ["busload", "criteria", "deploy", "host", "html_report", "identify", "identify_report", "junit", "live", "preflight", "rigs",
            "rogue", "run", "scenario", "suite", "summary", "tap"]
