@@ -1,0 +1,128 @@
+"""Identification on emulated rigs whose beam is drawn at random: parameter and frequency errors, interval
+coverage, validation NRMSE and fit time per seed (``flexlink identify``'s experiment and fit, in process).
+
+Per seed (``draw_rig``): EI x U(0.7, 1.3), hub inertia x U(0.5, 1.5), tip mass U(0, 3) x 0.05 kg, modal
+damping U(0.2 %, 2 %) per mode, Coulomb friction U(0, 5 %) of the 2 N*m limit (static 1.3 x, Stribeck 0.05
+rad/s: the realistic bench's), gauge gain U(0.8, 1.2), gauge offset U(-1000, 1000) counts, torque constant
+0.95, the realistic sensors (noise, amplifier offset, offset drift 0.05 counts/s). The guess is the
+built-in beam with the realistic bench's friction, tip mass fitted.
+
+Goals (issue 22): f1, f2 within 2 %; hub inertia within 10 %; tip mass within 10 % or 5 g; Coulomb within
+10 % or 0.2 % of the torque limit, on every seed; fit <= 60 s for a 60-s capture.
+
+    python benchmarks/bench_identify.py --seeds 20 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from flexsim.bench import realistic_bench
+from flexsim.excitation import design_excitation
+from flexsim.faults import Fault
+from flexsim.identification import Capture, identify
+from flexsim.model import build_model
+from flexsim.params import BeamParams
+from hil.core.plant import PlantConfig, plant_gauges
+from hil.rig.identify import run_in_process
+
+TORQUE_LIMIT_NM = 2.0
+TORQUE_CONSTANT_SCALE = 0.95
+
+
+def draw_rig(seed: int) -> tuple[PlantConfig, dict[str, float]]:
+    """The emulated rig of ``seed`` and its true values by estimate name (module docstring)."""
+    rng = np.random.default_rng(seed)
+    base = BeamParams()
+    coulomb = rng.uniform(0.0, 0.05) * TORQUE_LIMIT_NM
+    beam = replace(base, youngs_modulus_pa=base.youngs_modulus_pa * rng.uniform(0.7, 1.3),
+                   hub_inertia_kgm2=base.hub_inertia_kgm2 * rng.uniform(0.5, 1.5),
+                   tip_mass_kg=base.tip_mass_kg * rng.uniform(0.0, 3.0),
+                   modal_damping=tuple(float(z) for z in rng.uniform(0.002, 0.02, base.n_modes)),
+                   coulomb_friction_nm=coulomb, static_friction_nm=1.3 * coulomb, stribeck_velocity_rad_s=0.05)
+    gain, offset = rng.uniform(0.8, 1.2), rng.uniform(-1000.0, 1000.0)
+    config = PlantConfig(beam=beam, realistic_sensors=True, torque_limit_nm=TORQUE_LIMIT_NM, seed=seed,
+                         torque_constant_scale=TORQUE_CONSTANT_SCALE, gauge_gain_scale=gain,
+                         gauge_offset_drift_counts_s=0.05, strain_faults=(Fault("bias", 0.0, 1e9, offset),))
+    truth = {"youngs_modulus_pa": beam.youngs_modulus_pa, "hub_inertia_kgm2": beam.hub_inertia_kgm2,
+             "tip_mass_kg": beam.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": coulomb,
+             "torque_constant_scale": TORQUE_CONSTANT_SCALE, "gauge_gain_0": gain,
+             "gauge_offset_counts_0": plant_gauges(config)[0].offset_counts + round(offset)}
+    truth |= {f"modal_damping_{i + 1}": z for i, z in enumerate(beam.modal_damping)}
+    return config, truth
+
+
+def guess_beam() -> BeamParams:
+    """The starting guess: the built-in beam with the realistic bench's friction, 0.5 % damping."""
+    bench = realistic_bench(TORQUE_LIMIT_NM)
+    return replace(bench.beam(BeamParams()), modal_damping=0.005)
+
+
+def run_seed(seed: int, duration_s: float) -> dict[str, object]:
+    """One seed: experiment, fit, errors against the truth."""
+    config, truth = draw_rig(seed)
+    guess = guess_beam()
+    plan = design_excitation(guess, duration_s, torque_limit_nm=TORQUE_LIMIT_NM)
+    controller = run_in_process(config, plan)
+    counts = np.array([r[0] for r in controller.records])
+    capture = Capture(plan, (counts + 0.5) * 2 * np.pi / config.encoder_counts_per_rev,
+                      np.array([r[1] for r in controller.records], dtype=float),
+                      np.array([r[2] for r in controller.records]),
+                      controller.commander.guard.tripped_at or len(counts),
+                      plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
+    result = identify(capture, guess)
+    true_f = build_model(config.beam).natural_frequencies_hz
+    errors = {name: (e.value - truth[name]) / truth[name] if truth[name] else e.value - truth[name]
+              for name, e in result.estimates.items()}
+    covered = {name: e.covers(truth[name]) for name, e in result.estimates.items()}
+    f_err = [(f.value - t) / t for f, t in zip(result.frequencies, true_f)]
+    covered |= {f"f{i + 1}": f.covers(t) for i, (f, t) in enumerate(zip(result.frequencies, true_f))}
+    tip_ok = abs(errors["tip_mass_kg"]) <= 0.10 or abs(result.estimates["tip_mass_kg"].value - truth["tip_mass_kg"]) <= 0.005
+    coulomb_abs = abs(result.estimates["coulomb_friction_nm"].value - truth["coulomb_friction_nm"])
+    coulomb_ok = (truth["coulomb_friction_nm"] > 0 and abs(errors["coulomb_friction_nm"]) <= 0.10) or \
+        coulomb_abs <= 0.002 * TORQUE_LIMIT_NM
+    goals = {"f1_f2": all(abs(e) <= 0.02 for e in f_err[:2]), "hub_inertia": abs(errors["hub_inertia_kgm2"]) <= 0.10,
+             "tip_mass": bool(tip_ok), "coulomb": bool(coulomb_ok), "fit_time": result.fit_time_s <= 60.0 * duration_s / 60.0}
+    return {"seed": seed, "errors": errors, "frequency_errors": f_err, "covered": covered,
+            "coverage": float(np.mean(list(covered.values()))), "nrmse_validation": result.nrmse_validation,
+            "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "goals": goals}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--first-seed", type=int, default=0)
+    parser.add_argument("--duration-s", type=float, default=60.0)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    rows = []
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        started = time.perf_counter()
+        row = run_seed(seed, args.duration_s)
+        row["wall_s"] = time.perf_counter() - started
+        rows.append(row)
+        if not args.json:
+            e, g = row["errors"], row["goals"]
+            print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
+                  f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
+                  f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
+                  f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s goals {g}", flush=True)
+    goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
+    summary = {"seeds": len(rows), "goals_met": goals,
+               "coverage": float(np.mean([r["coverage"] for r in rows])),
+               "fit_time_s_max": max(r["fit_time_s"] for r in rows), "rows": rows}
+    if args.json:
+        from _results import publish
+
+        publish("bench_identify", summary)
+    else:
+        print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
+
+
+if __name__ == "__main__":
+    main()
