@@ -87,10 +87,11 @@ def run_seed(seed: int, duration_s: float) -> dict[str, object]:
     coulomb_ok = (truth["coulomb_friction_nm"] > 0 and abs(errors["coulomb_friction_nm"]) <= 0.10) or \
         coulomb_abs <= 0.002 * TORQUE_LIMIT_NM
     goals = {"f1_f2": all(abs(e) <= 0.02 for e in f_err[:2]), "hub_inertia": abs(errors["hub_inertia_kgm2"]) <= 0.10,
-             "tip_mass": bool(tip_ok), "coulomb": bool(coulomb_ok), "fit_time": result.fit_time_s <= 60.0 * duration_s / 60.0}
+             "tip_mass": bool(tip_ok), "coulomb": bool(coulomb_ok), "fit_time": result.fit_cpu_s <= 60.0 * duration_s / 60.0}
     return {"seed": seed, "errors": errors, "frequency_errors": f_err, "covered": covered,
             "coverage": float(np.mean(list(covered.values()))), "nrmse_validation": result.nrmse_validation,
-            "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "goals": goals}
+            "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s,
+            "goals": goals}
 
 
 def main() -> None:
@@ -111,11 +112,13 @@ def main() -> None:
             print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
                   f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
                   f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
-                  f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s goals {g}", flush=True)
+                  f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
+                  f"not covered {[k for k, v in row['covered'].items() if not v]}", flush=True)
     goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),
-               "fit_time_s_max": max(r["fit_time_s"] for r in rows), "rows": rows}
+               "fit_time_s_max": max(r["fit_time_s"] for r in rows), "fit_cpu_s_max": max(r["fit_cpu_s"] for r in rows),
+               "rows": rows}
     if args.json:
         from _results import publish
 

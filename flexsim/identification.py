@@ -26,10 +26,10 @@ friction at the period's starting rate (Stribeck curve, so the static friction f
 the exact stick-slip integrator's answer whenever the hub does not reverse inside a period.
 
 Residuals: hub angle and every gauge's codes, each divided by its standard deviation over the fit
-window. Intervals: 95 % from the Jacobian, ``1.96 sqrt(diag(s^2 tau (J^T J)^-1))``, with ``s^2`` the
-residual variance and ``tau`` the residuals' integrated autocorrelation time in samples (the
-residuals of a simulation error are coloured; ``tau`` turns the sample count into independent
-ones). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
+window. Intervals: 95 %, ``1.96 sigma`` from the Jacobian's block sandwich covariance
+``(J^T J)^-1 (sum_b g_b g_b^T) (J^T J)^-1``, ``g_b = J_b^T r_b`` over time blocks of
+``SANDWICH_BLOCK_S`` (at least the residuals' integrated autocorrelation time): the residuals of a
+simulation error are coloured, and the sandwich counts each block once instead of each sample. Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
 simulated on from t = 0 with the fitted parameters; NRMSE = RMS error / RMS of the measurement about
 its mean, per channel.
 """
@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm
@@ -54,6 +55,8 @@ VALIDATION_NRMSE_LIMIT = {"hub": 0.2, "strain": 0.3}
 Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
+SANDWICH_BLOCK_S = 2.0
+"""Time block of the sandwich covariance [s]."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +104,8 @@ class FitResult:
     beam: the identified beam. estimates: name -> Estimate (BeamParams field names, ``modal_damping_i``,
     ``torque_constant_scale``, ``gauge_gain_i``, ``gauge_offset_counts_i``). frequencies: f1..fn [Hz]
     with intervals. nrmse_fit / nrmse_validation: {"hub": x, "strain_i": y}. passed / reason: the
-    validation verdict. fit_time_s: wall time of the optimisation [s]. predicted_hub_rad and
+    validation verdict. fit_time_s / fit_cpu_s: wall / CPU time of the fit [s] (the CPU time is the one a
+    loaded host does not inflate). predicted_hub_rad and
     predicted_strain_counts: the fitted model's outputs over the capture.
     """
 
@@ -113,6 +117,7 @@ class FitResult:
     passed: bool
     reason: str
     fit_time_s: float
+    fit_cpu_s: float
     evaluations: int
     correlation_time_samples: float
     predicted_hub_rad: np.ndarray = field(repr=False)
@@ -169,7 +174,10 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
     module docstring; the Stribeck curve of each beam's own fields.
     """
     count = len(beams)
-    mats = [_discrete(b, gauge_xi, plan.period_s) for b in beams]
+    mats = [_discrete_cached(b.youngs_modulus_pa, b.hub_inertia_kgm2, b.tip_mass_kg, b.damping_ratios,
+                             b.hub_friction_nms, replace(b, youngs_modulus_pa=1e9, hub_inertia_kgm2=1e-3, tip_mass_kg=0.0,
+                                                         modal_damping=0.0, hub_friction_nms=0.0, coulomb_friction_nm=0.0,
+                                                         static_friction_nm=0.0), gauge_xi, plan.period_s) for b in beams]
     phi = np.array([m[0] for m in mats])
     gamma_u = np.array([m[1] for m in mats]) * torque_scales[:, None]
     gamma_f = np.array([m[2] for m in mats])
@@ -209,6 +217,16 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
     return hub, strain
 
 
+@lru_cache(maxsize=64)
+def _discrete_cached(youngs_modulus_pa: float, hub_inertia_kgm2: float, tip_mass_kg: float, damping: tuple[float, ...],
+                     hub_friction_nms: float, rest: BeamParams, gauge_xi: tuple[float, ...], period_s: float):
+    """``_discrete`` of ``rest`` with the fitted linear fields (a Jacobian column of the friction or the torque
+    constant reuses the base model)."""
+    beam = replace(rest, youngs_modulus_pa=youngs_modulus_pa, hub_inertia_kgm2=hub_inertia_kgm2, tip_mass_kg=tip_mass_kg,
+                   modal_damping=damping, hub_friction_nms=hub_friction_nms)
+    return _discrete(beam, gauge_xi, period_s)
+
+
 def _discrete(beam: BeamParams, gauge_xi: tuple[float, ...], period_s: float):
     """(Phi, Gamma per drive N*m, Gamma per hub N*m of friction, hub-angle row, hub-rate row, strain rows)."""
     model = build_model(beam, gauge_xi=gauge_xi)
@@ -232,6 +250,22 @@ def _nrmse(measured: np.ndarray, predicted: np.ndarray) -> float:
     return float(np.sqrt(np.mean((measured - predicted) ** 2)) / max(spread, 1e-300))
 
 
+def _block_sandwich(jacobian: np.ndarray, residual: np.ndarray, samples: int, channels: int, block: int) -> np.ndarray:
+    """Parameter covariance robust to correlated residuals: ``B^-1 (sum_b g_b g_b^T) B^-1`` with ``B = J^T J`` and
+    ``g_b = J_b^T r_b`` over time blocks of ``block`` samples (every channel of a block together), scaled by
+    blocks / (blocks - parameters) for the parameters the fit used up."""
+    bread = np.linalg.pinv(jacobian.T @ jacobian)
+    scores = []
+    for start in range(0, samples, block):
+        rows = np.concatenate([np.arange(c * samples + start, c * samples + min(start + block, samples))
+                               for c in range(channels)])
+        scores.append(jacobian[rows].T @ residual[rows])
+    scores = np.array(scores)
+    blocks = len(scores)
+    meat = scores.T @ scores * blocks / max(blocks - jacobian.shape[1], 1)
+    return bread @ meat @ bread
+
+
 def _correlation_time(residuals: np.ndarray) -> float:
     """Integrated autocorrelation time [samples] of one residual series (sum up to the first lag below 0.05)."""
     r = residuals - residuals.mean()
@@ -248,6 +282,7 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     """Fit the model to ``capture`` starting from ``guess`` (module docstring); never raises on a poor fit,
     the verdict is ``FitResult.passed`` / ``reason``."""
     started = time.perf_counter()
+    cpu_started = time.process_time()
     plan = capture.plan
     layout = _layout(guess, fit_tip_mass)
     gauges = capture.gauges
@@ -332,15 +367,14 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(gauges, np.inf)))
     x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], 0.31, 2.99)
     solution = least_squares(fun, x0, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
-                             max_nfev=max_evaluations, xtol=1e-10, ftol=1e-10)
+                             max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
     x = solution.x
     p, gains, offsets = split(x)
     base = fun(x)
     jacobian = jac(x)
     tau = max(_correlation_time(base[i * fit_end:(i + 1) * fit_end]) for i in range(1 + gauges))
-    dof = max(len(base) - len(x), 1)
-    variance = float(base @ base) / dof
-    covariance = np.linalg.pinv(jacobian.T @ jacobian) * variance * tau
+    covariance = _block_sandwich(jacobian, base, fit_end, 1 + gauges, max(int(round(SANDWICH_BLOCK_S / plan.period_s)),
+                                                                          int(math.ceil(tau))))
     sigma = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     values = _natural(layout, p)
     estimates: dict[str, Estimate] = {}
@@ -359,7 +393,8 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     fit_nrmse = _channel_nrmse(capture, hub_all[0], predicted_strain, 0, fit_end)
     validation_nrmse, passed, reason = _validate(capture, hub_all[0], predicted_strain)
     return FitResult(beam, estimates, frequencies, fit_nrmse, validation_nrmse, passed, reason,
-                     time.perf_counter() - started, int(solution.nfev), tau, hub_all[0], predicted_strain)
+                     time.perf_counter() - started, time.process_time() - cpu_started, int(solution.nfev), tau,
+                     hub_all[0], predicted_strain)
 
 
 def measured_frf(capture: Capture) -> tuple[np.ndarray, np.ndarray]:

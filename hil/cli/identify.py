@@ -43,7 +43,7 @@ from hil.rig.identify_report import report_markdown, write_figures
 
 HELP = "identify the beam (EI, hub inertia, tip mass, damping, friction, gauge gain/offset, torque constant) from a capture"
 MEASURED_FIELDS = ("length_m", "width_m", "height_m", "density_kgm3", "gear_ratio", "rotor_inertia_kgm2",
-                   "static_friction_nm", "stribeck_velocity_rad_s")
+                   "stribeck_velocity_rad_s")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -118,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     capture, _ = read_capture(mcap)
     result = identify(capture, guess, fit_tip_mass=not weighed)
     fixed = {name: float(getattr(guess, name)) for name in MEASURED_FIELDS}
+    if guess.coulomb_friction_nm > 0:
+        fixed["static / Coulomb friction"] = guess.static_friction_nm / guess.coulomb_friction_nm
     if weighed:
         fixed["tip_mass_kg"] = guess.tip_mass_kg
     context = {"beam file": str(args.beam), "transport": "in process" if spec is None else f"{args.drive} over {spec.describe()}",
@@ -150,4 +152,4 @@ def _summary(result: FitResult) -> dict[str, object]:
     return {"estimates": {k: asdict(v) for k, v in result.estimates.items()},
             "frequencies_hz": [asdict(f) for f in result.frequencies], "nrmse_fit": result.nrmse_fit,
             "nrmse_validation": result.nrmse_validation, "passed": result.passed, "reason": result.reason,
-            "fit_time_s": result.fit_time_s, "evaluations": result.evaluations}
+            "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s, "evaluations": result.evaluations}

@@ -89,7 +89,7 @@ def report_markdown(result: FitResult, capture: Capture, fixed: dict[str, float]
     lines += ["", "One overall scale is not identifiable from torque to angle and strain: scaling every inertia, EI, "
               "the friction and the torque constant together gives the same response. The fixed beam mass "
               "(length, cross-section, density) and a weighed tip mass set it.", "",
-              "## Estimates (95 % intervals from the Jacobian, residual correlation time "
+              "## Estimates (95 % intervals: Jacobian block-sandwich covariance, residual correlation time "
               f"{result.correlation_time_samples:.0f} samples)", "", "| parameter | value | ± 95 % | unit |", "|---|---|---|---|"]
     for name, e in result.estimates.items():
         note = " (held)" if e.fixed else ""
@@ -102,7 +102,8 @@ def report_markdown(result: FitResult, capture: Capture, fixed: dict[str, float]
         held = result.nrmse_validation.get(name)
         lines.append(f"| {name} | {value:.4f} | {'-' if held is None else f'{held:.4f}'} |")
     verdict = "PASSED" if result.passed else "FAILED"
-    lines += ["", f"**{verdict}**: {result.reason}. Fit {result.fit_time_s:.1f} s, {result.evaluations} evaluations.", "",
+    lines += ["", f"**{verdict}**: {result.reason}. Fit {result.fit_time_s:.1f} s ({result.fit_cpu_s:.1f} s CPU), "
+              f"{result.evaluations} evaluations.", "",
               "## Figures", ""]
     lines += [f"![{name}]({name})" for name in FIGURES]
     return "\n".join(lines) + "\n"
