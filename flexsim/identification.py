@@ -55,6 +55,9 @@ VALIDATION_NRMSE_LIMIT = {"hub": 0.2, "strain": 0.3}
 Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
+FRICTION_SUBSTEPS = 4
+"""Friction decisions per sample period in the fit model: the hub rate carries the modes' slope at the root, so
+it reverses within a period whenever the mean rate is small (2 ms resolves 25 Hz)."""
 SANDWICH_BLOCK_S = 2.0
 """Time block of the sandwich covariance [s]."""
 
@@ -167,17 +170,19 @@ def _beam_of(guess: BeamParams, values: dict[str, float]) -> BeamParams:
 
 
 def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: ExcitationPlan,
-                     gauge_xi: tuple[float, ...], samples: int) -> tuple[np.ndarray, np.ndarray]:
+                     gauge_xi: tuple[float, ...], samples: int,
+                     substeps: int = FRICTION_SUBSTEPS) -> tuple[np.ndarray, np.ndarray]:
     """The experiment's closed loop on each beam at once: hub angle [rad] (P, samples), strain [-] (P, samples, G).
 
     torque_scales: delivered / commanded torque per beam. Friction: the time-stepping law of the
-    module docstring; the Stribeck curve of each beam's own fields.
+    module docstring, decided ``substeps`` times per period; the Stribeck curve of each beam's own fields.
     """
     count = len(beams)
     mats = [_discrete_cached(b.youngs_modulus_pa, b.hub_inertia_kgm2, b.tip_mass_kg, b.damping_ratios,
                              b.hub_friction_nms, replace(b, youngs_modulus_pa=1e9, hub_inertia_kgm2=1e-3, tip_mass_kg=0.0,
                                                          modal_damping=0.0, hub_friction_nms=0.0, coulomb_friction_nm=0.0,
-                                                         static_friction_nm=0.0), gauge_xi, plan.period_s) for b in beams]
+                                                         static_friction_nm=0.0), gauge_xi, plan.period_s / substeps)
+            for b in beams]
     phi = np.array([m[0] for m in mats])
     gamma_u = np.array([m[1] for m in mats]) * torque_scales[:, None]
     gamma_f = np.array([m[2] for m in mats])
@@ -206,13 +211,14 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
         states[:, k] = x[:, 0]
         rate = (angle - previous) / h if k else 0.0 * angle
         previous = angle
-        torque = commanded_torque_nm(plan, k, angle, rate, schedule)
-        free = x @ phi_t + gamma_u * torque[:, None, None]
-        end_rate = (free @ rate_c)[:, 0, 0]
-        cap = coulomb + extra * np.exp(-((start_rate / stribeck) ** 2))
-        friction = -np.clip(end_rate * inv_authority, -cap, cap)
-        x = free + gamma_f * friction[:, None, None]
-        start_rate = end_rate + friction / inv_authority
+        drive = gamma_u * commanded_torque_nm(plan, k, angle, rate, schedule)[:, None, None]
+        for _ in range(substeps):
+            free = x @ phi_t + drive
+            end_rate = (free @ rate_c)[:, 0, 0]
+            cap = coulomb + extra * np.exp(-((start_rate / stribeck) ** 2))
+            friction = -np.clip(end_rate * inv_authority, -cap, cap)
+            x = free + gamma_f * friction[:, None, None]
+            start_rate = end_rate + friction / inv_authority
     strain = np.einsum("pgi,pki->pkg", strain_c, states)
     return hub, strain
 
