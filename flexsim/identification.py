@@ -55,6 +55,11 @@ VALIDATION_NRMSE_LIMIT = {"hub": 0.2, "strain": 0.3}
 Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
+HUB_SCALED = ("hub_inertia_kgm2", "torque_constant_scale", "coulomb_friction_nm", "hub_friction_nms")
+"""Fitted values that trade against each other at the hub (what the torque sees there: inertia, gain, friction)."""
+HUB_SCALE_FACTORS = (0.6, 0.75, 0.85, 0.93, 0.97, 1.03, 1.07, 1.15, 1.3, 1.6)
+HUB_SCALE_RESTARTS = 4
+"""Times the local fit is restarted from a better point of the hub-scale scan at most."""
 FRICTION_SUBSTEPS = 4
 """Friction decisions per sample period in the fit model: the hub rate carries the modes' slope at the root, so
 it reverses within a period whenever the mean rate is small (2 ms resolves 25 Hz)."""
@@ -372,9 +377,33 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     bounds_lower = np.concatenate((lower, np.full(gauges, 0.3), np.full(gauges, -np.inf)))
     bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(gauges, np.inf)))
     x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], 0.31, 2.99)
-    solution = least_squares(fun, x0, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
-                             max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
-    x = solution.x
+    hub_scaled = [layout.names.index(n) for n in HUB_SCALED]
+
+    def scan(x: np.ndarray) -> np.ndarray:
+        """``x`` with the hub inertia, torque constant and friction scaled together by the best of
+        ``HUB_SCALE_FACTORS`` (one batched simulation): the time-domain cost has local minima along that line."""
+        p, gains, offsets = split(x)
+        trials = np.repeat(p[None, :], len(HUB_SCALE_FACTORS), axis=0)
+        for row, factor in zip(trials, HUB_SCALE_FACTORS):
+            for i in hub_scaled:
+                row[i] = row[i] + math.log(factor) if layout.log[i] else row[i] * factor
+        trials = np.clip(trials, lower, upper)
+        hubs, strains = run(trials, fit_end)
+        costs = [float(np.sum(residual(h, st, gains, offsets) ** 2)) for h, st in zip(hubs, strains)]
+        best = int(np.argmin(costs))
+        if costs[best] >= 0.99 * float(np.sum(fun(x) ** 2)):
+            return x
+        return np.concatenate((trials[best], gains, offsets))
+
+    evaluations = 0
+    x = scan(x0)
+    for _ in range(HUB_SCALE_RESTARTS + 1):
+        solution = least_squares(fun, x, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
+                                 max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
+        evaluations += int(solution.nfev)
+        x = scan(solution.x)
+        if x is solution.x:
+            break
     p, gains, offsets = split(x)
     base = fun(x)
     jacobian = jac(x)
@@ -399,7 +428,7 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     fit_nrmse = _channel_nrmse(capture, hub_all[0], predicted_strain, 0, fit_end)
     validation_nrmse, passed, reason = _validate(capture, hub_all[0], predicted_strain)
     return FitResult(beam, estimates, frequencies, fit_nrmse, validation_nrmse, passed, reason,
-                     time.perf_counter() - started, time.process_time() - cpu_started, int(solution.nfev), tau,
+                     time.perf_counter() - started, time.process_time() - cpu_started, evaluations, tau,
                      hub_all[0], predicted_strain)
 
 
@@ -448,7 +477,8 @@ def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout
     """A start for the time-domain fit from the measured FRF: the best of a grid over EI, hub inertia and tip
     mass (the time-domain cost of a lightly damped mode has a local minimum every line spacing), then a local
     least-squares fit of the three on the FRF. The damping stays at the guess: friction damps the measured FRF
-    at the hub, which would read as modal damping."""
+    at the hub, which would read as modal damping. The friction: the torque that holds the constant-rate moves
+    (``_friction_from_moves``), at the starting torque constant."""
     freqs, measured = measured_frf(capture)
     if not np.all(np.isfinite(measured)):
         return p0
@@ -478,7 +508,36 @@ def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout
     refined = least_squares(misfit, np.clip(best, lower, upper), bounds=(lower, upper), x_scale="jac", max_nfev=200)
     p = p0.copy()
     p[free] = refined.x
+    k = names.index("torque_constant_scale")
+    viscous, coulomb = _friction_from_moves(capture)
+    scale = p[k] * guess.gear_ratio
+    for name, value in (("hub_friction_nms", viscous * scale), ("coulomb_friction_nm", coulomb * scale)):
+        i = names.index(name)
+        p[i] = float(np.clip(value, layout.lower[i], layout.upper[i]))
     return p
+
+
+def _friction_from_moves(capture: Capture) -> tuple[float, float]:
+    """(viscous [N*m*s/rad], Coulomb [N*m]) per unit delivered torque from the friction moves: at a constant hub
+    rate w the commanded torque holds ``b w + Tc sign(w)`` (least squares over the samples at least 1 s into a
+    constant-rate leg, the hub rate from a 10-sample difference); (0, 0) without such samples."""
+    plan = capture.plan
+    _, rate, _ = plan.schedule()
+    end = min(int(round(0.25 * plan.samples)), capture.samples)
+    settle = int(round(1.0 / plan.period_s))
+    steady = np.zeros(end, dtype=bool)
+    run = 0
+    for i in range(end):
+        run = run + 1 if i and rate[i] != 0.0 and rate[i] == rate[i - 1] else 0
+        steady[i] = run >= settle
+    span = 10
+    rows = np.nonzero(steady[span:end - span])[0] + span
+    if len(rows) < 20:
+        return 0.0, 0.0
+    w = (capture.hub_angle_rad[rows + span] - capture.hub_angle_rad[rows - span]) / (2 * span * plan.period_s)
+    design = np.column_stack((w, np.sign(w)))
+    (viscous, coulomb), *_ = np.linalg.lstsq(design, capture.torque_nm[rows], rcond=None)
+    return max(float(viscous), 0.0), max(float(coulomb), 0.0)
 
 
 def _step_floors(layout: _Layout) -> list[float]:
