@@ -20,10 +20,15 @@ unobservable overall scale: multiplying every inertia, EI, the friction and the 
 the same factor gives the same response, so without the fixed beam mass the fit has no unique
 answer (``docs/identify.md``).
 
-The friction of the fit model is a per-period time-stepping law: the hub friction torque held over
-a period is the one that brings the hub rate at the period's end to zero, capped at the sliding
-friction at the period's starting rate (Stribeck curve, so the static friction from rest). It is
-the exact stick-slip integrator's answer whenever the hub does not reverse inside a period.
+Search: a start from the measured FRF (``_frequency_domain_start``), then trust-region fits alternated
+with a scan along the line where hub inertia, torque constant and friction grow together (``HUB_SCALED``;
+the torque at the hub sees only their combination well, so the time-domain cost has local minima along
+it), restarted from the scan's best point while it improves the cost.
+
+The friction of the fit model is a time-stepping law, decided ``FRICTION_SUBSTEPS`` times per
+period: the hub friction torque held over a sub-step is the one that brings the hub rate at its end to zero, capped at the sliding
+friction at the sub-step's starting rate (Stribeck curve, so the static friction from rest). It is
+the exact stick-slip integrator's answer whenever the hub does not reverse inside a sub-step.
 
 Residuals: hub angle and every gauge's codes, each divided by its standard deviation over the fit
 window. Intervals: 95 %, ``1.96 sigma`` from the Jacobian's block sandwich covariance
