@@ -11,8 +11,8 @@ duration D):
 - ``[0, 0.25 D)``   slow hub moves at two constant rates (the reference ramps ``+-A``): the torque
   that keeps the hub moving at rate w is ``b w + Tc sign(w)``, so two rates separate viscous from
   Coulomb friction, and the stops between them show the breakaway;
-- ``[0.25 D, 0.75 D)`` a Schroeder-phased multisine from half the PD bandwidth to 1.4 f2 (1.4 f1..3 f1
-  with one mode, at most 0.4 of the sample rate), flat amplitude;
+- ``[0.25 D, 0.75 D)`` a Schroeder-phased multisine from half the PD bandwidth to 2 f2 of the guess (3 f1
+  with one mode; at most 0.4 of the sample rate), 4x the amplitude from f2/2 up;
 - ``[0.75 D, D)``   held out for validation: a shorter pair of moves, then a multisine over the same
   band with other (seeded random) phases.
 
@@ -45,6 +45,9 @@ MULTISINE_PERIOD_S = 10.0
 """Period of the multisine [s]: its frequencies lie on a 0.1 Hz grid (the fit reads its FRF there)."""
 MULTISINE_LINES = 40
 """Frequency lines of the multisine (log-spaced, fewer where the grid merges them)."""
+BAND_TOP_OF_F2 = 2.0
+"""Top of the multisine band over the guessed f2 (at most 0.4 of the sample rate): a lighter tip than guessed
+raises f2 well above the guess (no tip: +50 % on the built-in beam)."""
 SECOND_MODE_WEIGHT = 4.0
 """Amplitude of the lines from half the guessed f2 up, relative to the lower ones: the second mode's strain is
 small, and its frequency (with the first) is what fixes the hub-inertia and tip-mass ratios [-]."""
@@ -237,7 +240,7 @@ def design_excitation(
     omega_c = 2 * math.pi * PD_BANDWIDTH_OF_F1 * float(f_hz[0])
     kp = inertia * omega_c**2 / guess.gear_ratio
     kd = 2 * PD_DAMPING * inertia * omega_c / guess.gear_ratio
-    top_hz = 1.4 * float(f_hz[1]) if len(f_hz) > 1 else 3.0 * float(f_hz[0])
+    top_hz = BAND_TOP_OF_F2 * float(f_hz[1]) if len(f_hz) > 1 else 3.0 * float(f_hz[0])
     top_hz = min(top_hz, 0.4 / period_s)
     low_hz = max(0.5 * omega_c / (2 * math.pi), 2.0 / MULTISINE_PERIOD_S)
     grid = np.unique(np.round(np.geomspace(low_hz, top_hz, MULTISINE_LINES) * MULTISINE_PERIOD_S)) / MULTISINE_PERIOD_S
