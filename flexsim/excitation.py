@@ -28,8 +28,9 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.linalg import expm
 
-from flexsim.model import build_model
+from flexsim.model import FlexibleLinkModel, build_model
 from flexsim.params import BeamParams
 from flexsim.validate import check_range
 
@@ -249,9 +250,12 @@ def design_excitation(
     weights = tuple(SECOND_MODE_WEIGHT if f >= split_hz else 1.0 for f in frequencies)
     rng = np.random.default_rng(seed)
     validation = tuple(float(p) for p in rng.uniform(0.0, 2 * math.pi, len(frequencies)))
-    amplitude = move = angle_limit_rad * MOVE_AMPLITUDE_OF_ENVELOPE
+    move = angle_limit_rad * MOVE_AMPLITUDE_OF_ENVELOPE
     move_time_s = FRICTION_FRACTION * duration_s - 4 * HOLD_S
     slow = (3 * move + 1.5 * move) / move_time_s  # 3A at the slow rate, 3A at twice it
+    if 2 * slow > ENVELOPE_USE * rate_limit_rad_s:  # the fast moves within half the rate envelope: shorter moves
+        slow = ENVELOPE_USE * rate_limit_rad_s / 2
+        move = slow * move_time_s / 4.5
     plan = ExcitationPlan(period_s, duration_s, torque_limit_nm, kp, kd, angle_limit_rad, rate_limit_rad_s, move,
                           (slow, 2 * slow), frequencies, 1.0, weights, _schroeder(len(frequencies)), validation)
     damped = replace(guess, modal_damping=tuple(max(z, DESIGN_DAMPING_FLOOR) for z in guess.damping_ratios))
@@ -262,11 +266,9 @@ def design_excitation(
                           (slow, 2 * slow), frequencies, float(amplitude), weights, plan.phases_fit_rad, validation)
 
 
-def _linear_peaks(plan: ExcitationPlan, model) -> tuple[float, float, float, float]:
+def _linear_peaks(plan: ExcitationPlan, model: FlexibleLinkModel) -> tuple[float, float, float, float]:
     """Peak |hub angle|, |hub rate|, |strain|, |torque| of the guessed linear closed loop per N*m of line amplitude
     (multisine parts only, no moves)."""
-    from scipy.linalg import expm
-
     ss = model.ss
     n = ss.n_states
     block = np.zeros((n + 1, n + 1))

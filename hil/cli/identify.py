@@ -103,8 +103,7 @@ def run(args: argparse.Namespace) -> int:
     key_file = key_file_from_args(args)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    for stale in ("beam.toml",):
-        (out / stale).unlink(missing_ok=True)
+    (out / "beam.toml").unlink(missing_ok=True)  # a failed fit must not leave an earlier model behind
     mcap = out / "identify.mcap"
     with RunLog(mcap) as log:
         if spec is None:

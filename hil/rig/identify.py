@@ -85,30 +85,37 @@ class ExcitationController:
         return Command(q15, self.state)
 
     def enable(self) -> None:
+        """READY/INIT -> RUN."""
         if self.state in (ControllerState.INIT, ControllerState.READY):
             self.state = ControllerState.RUN
 
     def disable(self) -> None:
+        """RUN -> READY (torque zero)."""
         if self.state == ControllerState.RUN:
             self.state = ControllerState.READY
 
     def reset(self) -> None:
+        """Back to READY, the fault cleared."""
         self.state, self.fault = ControllerState.READY, FaultCode.NONE
 
     def on_sensor_timeout(self) -> None:
+        """No sensor sample in time: FAULT, torque zero."""
         self.state, self.fault = ControllerState.FAULT, FaultCode.SENSOR_TIMEOUT
 
     def set_learning(self, enabled: bool) -> None:
         """Nothing to learn."""
 
     def telemetry(self) -> dict[str, float | int]:
+        """State and fault code (the other telemetry fields zero)."""
         return {"state": int(self.state), "fault_code": int(self.fault), "torque_clamps": 0, "saturations": 0,
                 "cost_tip": 0.0, "cost_torque": 0.0, "cost_velocity": 0.0}
 
     def set_parameter(self, name: str, value: float) -> bool:
+        """No run-time parameters: always False."""
         return False
 
     def reset_weights(self) -> bool:
+        """No weights: always False."""
         return False
 
     @property

@@ -34,3 +34,9 @@ def test_guard_latches_the_first_crossing_and_the_commander_then_sends_zero():
     commander = ExcitationCommander(design_excitation(BeamParams(), 40.0))
     commander.step(0.0)
     assert commander.step(5.0) == 0.0 and commander.step(0.0) == 0.0
+
+
+def test_moves_stay_within_half_the_rate_envelope():
+    plan = design_excitation(BeamParams(), 40.0, rate_limit_rad_s=0.1)
+    _, rate, _ = plan.schedule()
+    assert 0 < np.max(np.abs(rate)) <= 0.5 * 0.1 + 1e-12
