@@ -50,7 +50,7 @@ BAND_TOP_OF_F2 = 2.0
 """Top of the multisine band over the guessed f2 (at most 0.4 of the sample rate): a lighter tip than guessed
 raises f2 well above the guess (no tip: +50 % on the built-in beam)."""
 SECOND_MODE_WEIGHT = 4.0
-"""Amplitude of the lines from half the guessed f2 up, relative to the lower ones: the second mode's strain is
+"""Amplitude of the lines from half the guessed f2 to 1.4 f2 (half that above), relative to the lower ones: the second mode's strain is
 small, and its frequency (with the first) is what fixes the hub-inertia and tip-mass ratios [-]."""
 DESIGN_DAMPING_FLOOR = 0.02
 """The amplitude is sized on the guess with at least this modal damping: the lines are 12 % apart, so a lightly
@@ -247,18 +247,22 @@ def design_excitation(
     grid = np.unique(np.round(np.geomspace(low_hz, top_hz, MULTISINE_LINES) * MULTISINE_PERIOD_S)) / MULTISINE_PERIOD_S
     frequencies = tuple(float(f) for f in grid)
     split_hz = 0.5 * float(f_hz[1]) if len(f_hz) > 1 else 1.5 * float(f_hz[0])
-    weights = tuple(SECOND_MODE_WEIGHT if f >= split_hz else 1.0 for f in frequencies)
+    guess_f2_hz = float(f_hz[1]) if len(f_hz) > 1 else top_hz
+    weights = tuple(1.0 if f < split_hz else SECOND_MODE_WEIGHT if f <= 1.4 * guess_f2_hz else SECOND_MODE_WEIGHT / 2
+                    for f in frequencies)
     rng = np.random.default_rng(seed)
     validation = tuple(float(p) for p in rng.uniform(0.0, 2 * math.pi, len(frequencies)))
     move = angle_limit_rad * MOVE_AMPLITUDE_OF_ENVELOPE
     move_time_s = FRICTION_FRACTION * duration_s - 4 * HOLD_S
     slow = (3 * move + 1.5 * move) / move_time_s  # 3A at the slow rate, 3A at twice it
-    if 2 * slow > ENVELOPE_USE * rate_limit_rad_s:  # the fast moves within half the rate envelope: shorter moves
-        slow = ENVELOPE_USE * rate_limit_rad_s / 2
-        move = slow * move_time_s / 4.5
     plan = ExcitationPlan(period_s, duration_s, torque_limit_nm, kp, kd, angle_limit_rad, rate_limit_rad_s, move,
                           (slow, 2 * slow), frequencies, 1.0, weights, _schroeder(len(frequencies)), validation)
     damped = replace(guess, modal_damping=tuple(max(z, DESIGN_DAMPING_FLOOR) for z in guess.damping_ratios))
+    fastest = float(np.max(np.abs(plan.schedule()[1])))
+    if fastest > ENVELOPE_USE * rate_limit_rad_s:  # every move within half the rate envelope: shorter moves
+        shrink = ENVELOPE_USE * rate_limit_rad_s / fastest
+        move, slow = move * shrink, slow * shrink
+        plan = replace(plan, move_amplitude_rad=move, move_rates_rad_s=(slow, 2 * slow))
     peaks = _linear_peaks(plan, build_model(damped, gauge_xi=gauge_xi))
     amplitude = min(ENVELOPE_USE * angle_limit_rad / peaks[0], ENVELOPE_USE * rate_limit_rad_s / peaks[1],
                     ENVELOPE_USE * strain_limit / peaks[2], 0.8 * torque_limit_nm / peaks[3])

@@ -21,9 +21,9 @@ the same factor gives the same response, so without the fixed beam mass the fit 
 answer (``docs/identify.md``).
 
 Search: a start from the measured FRF (``_frequency_domain_start``), then trust-region fits alternated
-with a scan along the line where hub inertia, torque constant and friction grow together (``HUB_SCALED``;
-the torque at the hub sees only their combination well, so the time-domain cost has local minima along
-it), restarted from the scan's best point while it improves the cost.
+with a scan over a grid of hub inertia and, together, torque constant and friction (``HUB_SCALED``; the
+torque at the hub sees mostly their combination, so the time-domain cost has local minima in that
+plane), restarted from the scan's best point while it improves the cost.
 
 The friction of the fit model is a time-stepping law, decided ``FRICTION_SUBSTEPS`` times per
 period: the hub friction torque held over a sub-step is the one that brings the hub rate at its end to zero, capped at the sliding
@@ -61,8 +61,9 @@ Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
 HUB_SCALED = ("hub_inertia_kgm2", "torque_constant_scale", "coulomb_friction_nm", "hub_friction_nms")
-"""Fitted values that trade against each other at the hub (what the torque sees there: inertia, gain, friction)."""
-HUB_SCALE_FACTORS = (0.6, 0.75, 0.85, 0.93, 0.97, 1.03, 1.07, 1.15, 1.3, 1.6)
+"""Fitted values that trade against each other at the hub (what the torque sees there: inertia, gain, friction);
+the scan moves the inertia and the other three (together) on a grid."""
+HUB_SCALE_FACTORS = (0.6, 0.75, 0.88, 1.0, 1.14, 1.33, 1.6)
 HUB_SCALE_RESTARTS = 4
 """Times the local fit is restarted from a better point of the hub-scale scan at most."""
 FRICTION_SUBSTEPS = 4
@@ -382,17 +383,24 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     bounds_lower = np.concatenate((lower, np.full(gauges, 0.3), np.full(gauges, -np.inf)))
     bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(gauges, np.inf)))
     x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], 0.31, 2.99)
-    hub_scaled = [layout.names.index(n) for n in HUB_SCALED]
+    inertia = layout.names.index("hub_inertia_kgm2")
+    drive_side = [layout.names.index(n) for n in HUB_SCALED if n != "hub_inertia_kgm2"]
 
     def scan(x: np.ndarray) -> np.ndarray:
-        """``x`` with the hub inertia, torque constant and friction scaled together by the best of
-        ``HUB_SCALE_FACTORS`` (one batched simulation): the time-domain cost has local minima along that line."""
+        """``x`` moved to the best point of a grid over the hub inertia and, together, the torque constant and
+        friction (``HUB_SCALE_FACTORS`` each; one batched simulation), when that lowers the cost by 1 %: the
+        time-domain cost has local minima along these directions."""
         p, gains, offsets = split(x)
-        trials = np.repeat(p[None, :], len(HUB_SCALE_FACTORS), axis=0)
-        for row, factor in zip(trials, HUB_SCALE_FACTORS):
-            for i in hub_scaled:
-                row[i] = row[i] + math.log(factor) if layout.log[i] else row[i] * factor
-        trials = np.clip(trials, lower, upper)
+        trials = []
+        for inertia_factor in HUB_SCALE_FACTORS:
+            for drive_factor in HUB_SCALE_FACTORS:
+                if inertia_factor == drive_factor == 1.0:
+                    continue
+                row = p.copy()
+                row[inertia] += math.log(inertia_factor)
+                row[drive_side] *= drive_factor
+                trials.append(row)
+        trials = np.clip(np.array(trials), lower, upper)
         hubs, strains = run(trials, fit_end)
         costs = [float(np.sum(residual(h, st, gains, offsets) ** 2)) for h, st in zip(hubs, strains)]
         best = int(np.argmin(costs))
@@ -401,14 +409,21 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
         return np.concatenate((trials[best], gains, offsets))
 
     evaluations = 0
-    x = scan(x0)
-    for _ in range(HUB_SCALE_RESTARTS + 1):
-        solution = least_squares(fun, x, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
-                                 max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
-        evaluations += int(solution.nfev)
-        x = scan(solution.x)
-        if x is solution.x:
-            break
+
+    def descend(x: np.ndarray) -> np.ndarray:
+        """Scan, local fit, and again while the scan finds a better point."""
+        nonlocal evaluations
+        x = scan(x)
+        for _ in range(HUB_SCALE_RESTARTS + 1):
+            solution = least_squares(fun, x, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
+                                     max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
+            evaluations += int(solution.nfev)
+            x = scan(solution.x)
+            if x is solution.x:
+                break
+        return x
+
+    x = descend(x0)
     p, gains, offsets = split(x)
     base = fun(x)
     jacobian = jac(x)
