@@ -55,8 +55,9 @@ from flexsim.excitation import MULTISINE_PERIOD_S, ExcitationPlan, commanded_tor
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 
-VALIDATION_NRMSE_LIMIT = {"hub": 0.2, "strain": 0.3}
-"""The largest validation NRMSE of the hub angle and of any gauge for a model to be accepted [-]."""
+VALIDATION_NRMSE_LIMIT = {"hub": 0.05, "strain": 0.1}
+"""The largest validation NRMSE of the hub angle and of any gauge for a model to be accepted [-]. Fits that found
+the rig on the benchmark stay below 0.013 / 0.04; the local minima it met were at 0.11 / 0.27 and 0.009 / 0.14."""
 Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
