@@ -106,4 +106,7 @@ def report_markdown(result: FitResult, capture: Capture, fixed: dict[str, float]
               f"{result.evaluations} evaluations.", "",
               "## Figures", ""]
     lines += [f"![{name}]({name})" for name in FIGURES]
+    lines += ["", "`fit_frf.png`: the model's curve is its linear part (no dry friction); below f1 the measured hub "
+              "response is lowered by the Coulomb friction the time-domain fit models, and the lightly damped peaks "
+              "fall between the multisine lines."]
     return "\n".join(lines) + "\n"
