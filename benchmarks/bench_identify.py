@@ -7,6 +7,8 @@ rad/s: the realistic bench's), gauge gain U(0.8, 1.2), gauge offset U(-1000, 100
 0.95, the realistic sensors (noise, amplifier offset, offset drift 0.05 counts/s). The guess is the
 built-in beam with the realistic bench's friction, tip mass fitted.
 
+``--tune``: then ``tuned_converges_on_truth`` (tune on the identified beam, learn on the true one).
+
 Goals (issue 22): f1, f2 within 2 %; hub inertia within 10 %; tip mass within 10 % or 5 g; Coulomb within
 10 % or 0.2 % of the torque limit, on every seed; fit <= 60 s for a 60-s capture.
 
@@ -63,7 +65,24 @@ def guess_beam() -> BeamParams:
     return replace(bench.beam(BeamParams()), modal_damping=0.005)
 
 
-def run_seed(seed: int, duration_s: float) -> dict[str, object]:
+def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams) -> bool | None:
+    """Tune on the identified beam (the law, ``verify=False``), then the goal learning run of that law on the TRUE
+    beam (its friction included, realistic sensors), the controller configured from the identified model (its tip
+    gains and input scales, not the true model's): the verdict's ``converged``."""
+    from hil.core.configure import controller_config_for
+    from hil.core.plant import Plant
+    from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
+
+    tuned = tune_beam(identified, verify=False)
+    length_m = identified.length_m
+    model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, identified, realistic_sensors=True)))
+    from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_scale_counts",
+                                                                 "strain_rate_scale_counts_s")}
+    run = learning_run(length_m, tuned.gauges, tuned.settings | from_model, VERIFY_DURATION_S, beam=true_beam)
+    return run.metrics.converged
+
+
+def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, object]:
     """One seed: experiment, fit, errors against the truth."""
     config, truth = draw_rig(seed)
     guess = guess_beam()
@@ -88,7 +107,8 @@ def run_seed(seed: int, duration_s: float) -> dict[str, object]:
         coulomb_abs <= 0.002 * TORQUE_LIMIT_NM
     goals = {"f1_f2": all(abs(e) <= 0.02 for e in f_err[:2]), "hub_inertia": abs(errors["hub_inertia_kgm2"]) <= 0.10,
              "tip_mass": bool(tip_ok), "coulomb": bool(coulomb_ok), "fit_time": result.fit_cpu_s <= 60.0 * duration_s / 60.0}
-    return {"seed": seed, "errors": errors, "frequency_errors": f_err, "covered": covered,
+    converged = tuned_converges_on_truth(result.beam, config.beam) if tune and result.passed else None
+    return {"seed": seed, "tuned_converged_on_truth": converged, "errors": errors, "frequency_errors": f_err, "covered": covered,
             "coverage": float(np.mean(list(covered.values()))), "nrmse_validation": result.nrmse_validation,
             "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s,
             "goals": goals}
@@ -100,11 +120,12 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=0)
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--tune", action="store_true", help="also tune on the identified beam and run it on the true one")
     args = parser.parse_args()
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         started = time.perf_counter()
-        row = run_seed(seed, args.duration_s)
+        row = run_seed(seed, args.duration_s, args.tune)
         row["wall_s"] = time.perf_counter() - started
         rows.append(row)
         if not args.json:
@@ -113,7 +134,8 @@ def main() -> None:
                   f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
                   f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
                   f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
-                  f"not covered {[k for k, v in row['covered'].items() if not v]}", flush=True)
+                  f"not covered {[k for k, v in row['covered'].items() if not v]} tuned converged on truth "
+                  f"{row['tuned_converged_on_truth']}", flush=True)
     goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),
