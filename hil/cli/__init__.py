@@ -37,6 +37,7 @@ VERBS: dict[str, str] = {
     "accuracy": "accuracy",
     "tune": "tune",
     "sweep": "sweep",
+    "identify": "identify",
     "plant": "plant",
     "controller": "controller",
     "hil": "hil",
