@@ -107,8 +107,16 @@ def test_sigterm_and_ctrl_c_finalise_the_file(tmp_path: Path, signum: int) -> No
         assert make_reader(f).get_summary().statistics.message_count == len(run.messages["/counter"])
 
 
+@pytest.fixture
+def python_ctrl_c():
+    """SIGINT with Python's own handler for the test (a node's ``StopFlag`` run in this process keeps its own)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_inside_a_record_is_raised_after_it(tmp_path: Path, signum: int) -> None:
+def test_a_signal_inside_a_record_is_raised_after_it(tmp_path: Path, signum: int, python_ctrl_c) -> None:
     """The signal lands inside the writer's call (as it did mid-bookkeeping: the summary then counted a
     message no chunk held); it is raised once the record is written, and the file holds what it counts."""
     path = tmp_path / "run.mcap"
