@@ -35,7 +35,8 @@ import can
 import numpy as np
 
 from firmware_model.config import ControllerConfig
-from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
+from firmware_model.interface import Command, Measurement
+from firmware_model.safety import SafetyCommands, SafetyMonitor
 from flexsim.beam_file import beam_table
 from flexsim.excitation import ExcitationCommander, ExcitationPlan
 from flexsim.identification import Capture
@@ -61,8 +62,9 @@ START_TIMEOUT_S = 30.0
 WALL_PER_SIM = 10.0
 
 
-class ExcitationController:
-    """The commander behind the controller interface: torque only in RUN, every RUN step recorded.
+class ExcitationController(SafetyCommands):
+    """The commander behind the controller interface: torque only in RUN, every RUN step recorded; the mode
+    commands are the controllers' own (``SafetyCommands`` on a ``SafetyMonitor``).
 
     config: the controller configuration of the rig (encoder resolution, gauges, period, torque limit).
     """
@@ -70,45 +72,30 @@ class ExcitationController:
     def __init__(self, config: ControllerConfig, plan: ExcitationPlan) -> None:
         self.config = config
         self.commander = ExcitationCommander(plan)
-        self.state = ControllerState.INIT
-        self.fault = FaultCode.NONE
+        self.safety = SafetyMonitor()
         self.records: list[tuple[int, tuple[int, ...], float]] = []
 
     def step(self, measurement: Measurement) -> Command:
         """One sample: the excitation torque as Q15 of the limit (zero outside RUN or after the plan's end)."""
-        if self.state != ControllerState.RUN or self.commander.k >= self.commander.plan.samples:
-            return Command(0, self.state)
+        state = self.safety.state
+        if not self.safety.torque_allowed or self.commander.k >= self.commander.plan.samples:
+            return Command(0, state)
         angle_rad = (measurement.encoder_counts + 0.5) * 2.0 * math.pi / self.config.encoder_counts_per_rev
         torque_nm = self.commander.step(angle_rad)
         q15 = max(-Q15_FULL - 1, min(Q15_FULL, round(torque_nm / self.config.torque_limit_nm * Q15_FULL)))
         self.records.append((measurement.encoder_counts, tuple(measurement.strain_adc), q15 / Q15_FULL * self.config.torque_limit_nm))
-        return Command(q15, self.state)
-
-    def enable(self) -> None:
-        """READY/INIT -> RUN."""
-        if self.state in (ControllerState.INIT, ControllerState.READY):
-            self.state = ControllerState.RUN
-
-    def disable(self) -> None:
-        """RUN -> READY (torque zero)."""
-        if self.state == ControllerState.RUN:
-            self.state = ControllerState.READY
+        return Command(q15, state)
 
     def reset(self) -> None:
         """Back to READY, the fault cleared."""
-        self.state, self.fault = ControllerState.READY, FaultCode.NONE
-
-    def on_sensor_timeout(self) -> None:
-        """No sensor sample in time: FAULT, torque zero."""
-        self.state, self.fault = ControllerState.FAULT, FaultCode.SENSOR_TIMEOUT
+        self.safety.reset()
 
     def set_learning(self, enabled: bool) -> None:
         """Nothing to learn."""
 
     def telemetry(self) -> dict[str, float | int]:
-        """State and fault code (the other telemetry fields zero)."""
-        return {"state": int(self.state), "fault_code": int(self.fault), "torque_clamps": 0, "saturations": 0,
-                "cost_tip": 0.0, "cost_torque": 0.0, "cost_velocity": 0.0}
+        """State, fault code and the safety counters (the cost terms zero)."""
+        return self.safety.counters() | {"cost_tip": 0.0, "cost_torque": 0.0, "cost_velocity": 0.0}
 
     def set_parameter(self, name: str, value: float) -> bool:
         """No run-time parameters: always False."""
