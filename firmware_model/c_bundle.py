@@ -27,6 +27,8 @@ from firmware_model.weights import Weights
 C_DIR = Path(__file__).resolve().parent / "c"
 """The hand-written C sources (copied into every bundle)."""
 
+BOARD_DIR = "board"
+"""The board layers of the application image (``board/``: startup, linker script, HIL/on-drive/host boards)."""
 CAN_NODE = "Controller"
 CAN_BASENAME = "flexlink_can"
 
@@ -123,6 +125,11 @@ def write_generated(out: Path, config: ControllerConfig, weights: Weights | None
         if src.suffix in (".c", ".h", ".ld", ".md") or src.name == "Makefile":
             shutil.copy2(src, out / src.name)
             written.append(out / src.name)
+    (out / BOARD_DIR).mkdir(exist_ok=True)
+    for src in sorted((C_DIR / BOARD_DIR).iterdir()):
+        if src.suffix in (".c", ".h", ".ld"):
+            shutil.copy2(src, out / BOARD_DIR / src.name)
+            written.append(out / BOARD_DIR / src.name)
     files = {
         "flexctl_params.h": params_header(config, weights),
         "flexctl_tables.c": tables_source(),

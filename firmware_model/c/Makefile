@@ -6,6 +6,10 @@
 #   make cortex-m0plus  the same for Cortex-M0+
 #   make emu-cortex-m4  the bare-metal image the emulator runs (emu_harness.c, emu.ld);
 #   make emu-cortex-m0plus                            also for Cortex-M0+
+#   make image          the flexlink application for the emulated flexlink-M4 board, HIL board layer:
+#                       build/flexlink-m4.elf + build/flexlink-m4.map (board/flexlink-m4.ld, startup_m4.c)
+#   make image BOARD=drive   the same with the on-drive board layer: build/flexlink-m4-drive.elf (+ .map)
+#   make app-host       build/libflexlink_app.so: the application on the host-test board (board_host.c)
 #
 # Needs the generated files of `flexlink export-c`: flexctl_params.h, flexctl_tables.c,
 # config.mk (and flexlink_can.[ch] for the CAN code).
@@ -27,9 +31,9 @@ ARM_PREFIX ?= arm-none-eabi-
 ARM_CC = $(ARM_PREFIX)gcc
 ARM_FLAGS = $(CFLAGS_COMMON) -mthumb -mfloat-abi=soft -ffreestanding -ffunction-sections -fdata-sections \
 	-fstack-usage -fcallgraph-info=su
-ARM_SRC = $(CORE_SRC) $(CAN_SRC) example_main.c
+ARM_SRC = $(CORE_SRC) $(CAN_SRC) flexlink_app.c
 
-.PHONY: host check cortex-m4 cortex-m0plus emu-cortex-m4 emu-cortex-m0plus clean
+.PHONY: host check cortex-m4 cortex-m0plus emu-cortex-m4 emu-cortex-m0plus image app-host clean
 
 host: $(BUILD)/libflexctl.so $(BUILD)/golden_runner
 
@@ -88,6 +92,45 @@ $(BUILD)/emu-$(1):
 endef
 $(eval $(call EMU_TARGET,cortex-m4))
 $(eval $(call EMU_TARGET,cortex-m0plus))
+
+# The application image (board/flexlink-m4.ld): Cortex-M4, soft-float ABI (no FPU use), no C library
+# (-nostdlib: no heap, no malloc; startup_m4.c has the memcpy/memset the compiler may call), libgcc for
+# the compiler's helpers (64-bit division in the plant-heartbeat resync).
+BOARD ?= hil
+ifeq ($(BOARD),hil)
+IMAGE = flexlink-m4
+else
+IMAGE = flexlink-m4-$(BOARD)
+endif
+IMAGE_DIR = $(BUILD)/image-$(BOARD)
+APP_SRC = $(CORE_SRC) $(CAN_SRC) flexlink_app.c
+IMAGE_SRC = $(APP_SRC) board/startup_m4.c board/board_emu.c board/board_$(BOARD).c
+IMAGE_CPU = -mcpu=cortex-m4 -mthumb -mfloat-abi=soft
+IMAGE_FLAGS = $(CFLAGS_COMMON) $(IMAGE_CPU) -ffreestanding -ffunction-sections -fdata-sections -I. -Iboard \
+	$(EXTRA_CFLAGS)
+IMAGE_OBJ = $(addprefix $(IMAGE_DIR)/,$(IMAGE_SRC:.c=.o))
+
+$(IMAGE_DIR)/%.o: %.c *.h board/*.h
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(IMAGE_FLAGS) -c -o $@ $<
+
+# memcpy / memset must not be turned into calls to themselves
+$(IMAGE_DIR)/board/startup_m4.o: board/startup_m4.c *.h board/*.h
+	@mkdir -p $(dir $@)
+	$(ARM_CC) $(IMAGE_FLAGS) -fno-tree-loop-distribute-patterns -c -o $@ $<
+
+$(BUILD)/$(IMAGE).elf: $(IMAGE_OBJ) board/flexlink-m4.ld
+	$(ARM_CC) $(IMAGE_CPU) -nostdlib -nostartfiles -T board/flexlink-m4.ld -Wl,--gc-sections \
+		-Wl,-Map=$(BUILD)/$(IMAGE).map -o $@ $(IMAGE_OBJ) -lgcc
+	$(ARM_PREFIX)size $@
+
+image: $(BUILD)/$(IMAGE).elf
+
+# The application on the host-test board (tests/firmware_model/test_flexlink_app.py, firmware_model/app_host.py)
+$(BUILD)/libflexlink_app.so: $(APP_SRC) board/board_host.c *.h board/*.h | $(BUILD)
+	$(CC) $(CFLAGS_COMMON) $(EXTRA_CFLAGS) -I. -fPIC -shared -o $@ $(APP_SRC) board/board_host.c
+
+app-host: $(BUILD)/libflexlink_app.so
 
 $(BUILD):
 	mkdir -p $@

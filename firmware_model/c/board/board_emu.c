@@ -1,0 +1,86 @@
+/*
+ * board_emu.c - the hal.h functions both emulated boards share: EMUCAN (classic CAN, RX FIFO of 32, 3 TX
+ * mailboxes), the TIMEBASE microsecond counter, the key page, wfi. A vendor HAL replaces exactly these
+ * (PORTING.md): e.g. STM32G4 FDCAN in classic mode, TIM2 at 1 MHz, a flash page outside the image.
+ */
+#include <stdint.h>
+
+#include "board_emu.h"
+#include "flexlink_app.h"
+#include "hal.h"
+
+uint32_t hal_now_us(void)
+{
+    return EMU_REG(EMU_TIMEBASE_BASE, EMU_TIMEBASE_NOW_US);
+}
+
+int hal_can_receive(uint32_t *id, uint8_t *dlc, uint8_t data[HAL_CAN_MAX_DLC])
+{
+    uint32_t lo;
+    uint32_t hi;
+    uint32_t n;
+    uint32_t i;
+    if (EMU_REG(EMU_CAN_BASE, EMU_CAN_RX_COUNT) == 0u) {
+        return 0;
+    }
+    *id = EMU_REG(EMU_CAN_BASE, EMU_CAN_RX_ID);
+    n = EMU_REG(EMU_CAN_BASE, EMU_CAN_RX_DLC);
+    lo = EMU_REG(EMU_CAN_BASE, EMU_CAN_RX_DATA0);
+    hi = EMU_REG(EMU_CAN_BASE, EMU_CAN_RX_DATA1);
+    EMU_REG(EMU_CAN_BASE, EMU_CAN_RX_POP) = 1u;
+    *dlc = (uint8_t)((n > HAL_CAN_MAX_DLC) ? HAL_CAN_MAX_DLC : n);
+    for (i = 0u; i < 4u; ++i) {
+        data[i] = (uint8_t)(lo >> (8u * i));
+        data[i + 4u] = (uint8_t)(hi >> (8u * i));
+    }
+    return 1;
+}
+
+int hal_can_send(uint32_t id, const uint8_t data[HAL_CAN_MAX_DLC])
+{
+    uint32_t lo = 0u;
+    uint32_t hi = 0u;
+    uint32_t i;
+    if (EMU_REG(EMU_CAN_BASE, EMU_CAN_TX_FREE) == 0u) {
+        return 0;
+    }
+    for (i = 0u; i < 4u; ++i) {
+        lo |= (uint32_t)data[i] << (8u * i);
+        hi |= (uint32_t)data[i + 4u] << (8u * i);
+    }
+    EMU_REG(EMU_CAN_BASE, EMU_CAN_TX_ID) = id;
+    EMU_REG(EMU_CAN_BASE, EMU_CAN_TX_DLC) = HAL_CAN_MAX_DLC;
+    EMU_REG(EMU_CAN_BASE, EMU_CAN_TX_DATA0) = lo;
+    EMU_REG(EMU_CAN_BASE, EMU_CAN_TX_DATA1) = hi;
+    EMU_REG(EMU_CAN_BASE, EMU_CAN_TX_SEND) = 1u;
+    return 1;
+}
+
+int hal_secoc_key(uint8_t key[16])
+{
+    const volatile uint8_t *page = (const volatile uint8_t *)EMU_KEY_PAGE;
+    uint32_t i;
+    int provisioned = 0;
+    for (i = 0u; i < EMU_KEY_SIZE; ++i) {
+        key[i] = page[i];
+        if (key[i] != 0xFFu) {
+            provisioned = 1;
+        }
+    }
+    return provisioned;
+}
+
+void hal_wait_for_interrupt(void)
+{
+    __asm volatile("wfi");
+}
+
+void hal_emu_receive_all(uint32_t now_us)
+{
+    uint32_t id;
+    uint8_t dlc;
+    uint8_t data[HAL_CAN_MAX_DLC];
+    while (hal_can_receive(&id, &dlc, data) != 0) {
+        flexlink_app_on_frame(id, dlc, data, now_us);
+    }
+}
