@@ -28,11 +28,21 @@
 #define EMU_RAM_SIZE 0x00020000u /* 128 KiB */
 #define EMU_CLOCK_HZ 170000000u
 #define EMU_STACK_PAINT 0xA5A5A5A5u
+/* fwapp additions: board/flexlink-m4.ld's MEMORY splits the flash into FLASH 0x08000000 (0x7F000),
+ * KEYPAGE 0x0807F000 (0x800) and NVM 0x0807F800 (0x800), non-overlapping: map every region it names.
+ * Symbols a runner may use: _stack_bottom, _stack_top (the painted stack, 2 KiB at the top of RAM),
+ * flexlink_app_config (RAM, .data: {uint32_t sensor_timeout_us}; write 2000000 after boot for a lock-step
+ * run, as LOCKSTEP_SENSOR_TIMEOUT_S), flexlink_app_stats (flexlink_app.h: the node's counters). */
 
 /* ---- interrupts (vector slot = EMU_IRQ_VECTOR_BASE + irq) ---- */
 #define EMU_IRQ_VECTOR_BASE 16u
 #define EMU_IRQ_CAN_RX 0u        /* CAN_RX_IRQHandler: the runner has put >= 1 frame into the RX FIFO */
 #define EMU_IRQ_CONTROL_TIMER 1u /* CONTROL_TIMER_IRQHandler: the on-drive board's 8 ms control timer */
+/* fwapp addition (image side, nothing changes for the drive board): on the HIL board irq 1 is the idle tick
+ * that runs the periodic work (telemetry, sensor timeout, heartbeat) when no frame comes -- the role of the
+ * Python I/O loop's 2 ms receive timeout. The HIL board also runs that work at the end of CAN_RX_IRQHandler
+ * once the FIFO is drained and the answered sample's SecOcAuth has been read; a runner that never raises
+ * irq 1 gets no sensor timeout from a silent plant. Raise it e.g. every 2 ms of runner time. */
 #define EMU_VECTOR_SYSTICK 15u   /* SysTick: unused */
 #define EMU_CONTROL_PERIOD_US 8000u
 
