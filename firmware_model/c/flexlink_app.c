@@ -649,7 +649,8 @@ static void apply_mode(const uint8_t *data, uint32_t now_us)
     send_ack(FLEXLINK_CAN_PARAM_ACK_REQUEST_MODE_COMMAND_CHOICE, command, (int32_t)node.state, result);
 }
 
-/* ControllerConfig's range of run-time parameter param_id (1..9) in raw 1e-6 units: 1 when raw is in it. */
+/* ControllerConfig's range of run-time parameter param_id (1..9) in raw 1e-6 units (config.py
+ * __post_init__): 1 when raw is in it; 0 for an unknown id. */
 static int param_in_range(uint8_t param_id, int32_t raw)
 {
     int ok;
@@ -657,11 +658,13 @@ static int param_in_range(uint8_t param_id, int32_t raw)
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_Q_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_R_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_S_CHOICE:
+    case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_STRAIN_RATE_WEIGHT_CHOICE:
+        ok = (raw >= 0) ? 1 : 0; /* 0 .. 1e6 */
+        break;
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_C1B_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_C2B_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_C3B_CHOICE:
-    case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_STRAIN_RATE_WEIGHT_CHOICE:
-        ok = (raw >= 0) ? 1 : 0;
+        ok = 1; /* -1e6 .. 1e6: every raw int32 */
         break;
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_TIP_BLEND_CHOICE:
         ok = ((raw >= 0) && (raw <= 1000000)) ? 1 : 0;
