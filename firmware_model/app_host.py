@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from firmware_model.build_cache import build_once, inputs_digest
-from firmware_model.c_bundle import BOARD_DIR, C_DIR, write_generated
+from firmware_model.c_bundle import C_DIR, write_generated
 from firmware_model.config import ControllerConfig
 
 LIBRARY = "build/libflexlink_app.so"
@@ -42,18 +42,10 @@ class _Stats(ctypes.Structure):
                 ("key_provisioned", ctypes.c_uint8), ("state", ctypes.c_uint8)]
 
 
-def _board_digest() -> str:
-    """SHA-256 over the board layers (``inputs_digest`` reads only the top level of the C directory)."""
-    key = hashlib.sha256()
-    for src in sorted((C_DIR / BOARD_DIR).iterdir()):
-        key.update(src.name.encode() + src.read_bytes())
-    return key.hexdigest()
-
-
 def build_app_host(config: ControllerConfig, build_root: str | Path, dbc_path: str | Path, cc: str = "gcc") -> Path:
     """``libflexlink_app.so`` of ``config`` (built now unless cached under ``build_root``)."""
     dbc = Path(dbc_path)
-    extra = (_board_digest(), hashlib.sha256(dbc.read_bytes()).hexdigest(), cc)
+    extra = (hashlib.sha256(dbc.read_bytes()).hexdigest(), cc)
     out = Path(build_root) / f"app-host-{inputs_digest(C_DIR, config, extra)}"
 
     def build(tmp: Path) -> None:

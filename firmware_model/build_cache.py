@@ -17,12 +17,12 @@ from firmware_model.config import ControllerConfig
 
 
 def inputs_digest(sources: Path, config: ControllerConfig, extra: Iterable[str]) -> str:
-    """16 hex digits of SHA-256 over every file in ``sources`` (name and bytes), the configuration
-    and the ``extra`` strings (flags, tool versions)."""
+    """16 hex digits of SHA-256 over every file under ``sources`` (path relative to it, and bytes; the
+    board layers in ``board/`` too), the configuration and the ``extra`` strings (flags, tool versions)."""
     key = hashlib.sha256()
-    for src in sorted(sources.iterdir()):
-        if src.is_file():
-            key.update(src.name.encode() + src.read_bytes())
+    for src in sorted(sources.rglob("*")):
+        if src.is_file() and "__pycache__" not in src.parts:
+            key.update(src.relative_to(sources).as_posix().encode() + src.read_bytes())
     key.update(json.dumps(config_to_dict(config), sort_keys=True).encode())
     key.update("".join(extra).encode())
     return key.hexdigest()[:16]

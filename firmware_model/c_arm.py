@@ -18,7 +18,7 @@ class ArmReport(NamedTuple):
     core_text: int        # controller objects (CORE_OBJECTS): code + const tables
     core_data: int
     core_bss: int
-    all_text: int         # with the CAN code and example_main (the relocatable link)
+    all_text: int         # with the CAN code and flexlink_app (the relocatable link)
     all_data: int
     all_bss: int
     step_stack_bytes: int # deepest call chain below flexctl_step (GCC -fcallgraph-info=su)

@@ -65,14 +65,31 @@
 #define GAUGES ((uint32_t)FLEXCTL_PARAMS_GAUGE_COUNT)
 #define COST_FULL_SCALE 65535u /* round(6.5535 * 1e4) */
 
-/* SecOcAuth secured_message codes (the DBC's value table) and the streams of this node. */
-enum { STREAM_MODE = 0, STREAM_PARAM = 1, STREAM_SETPOINT = 2, STREAM_SENSOR = 3, STREAMS = 4 };
+/* The secured streams of this node (SecOcAuth secured_message code - 1, the DBC's value table). */
+#define STREAM_MODE 0u
+#define STREAM_PARAM 1u
+#define STREAM_SETPOINT 2u
+#define STREAM_SENSOR 3u
+#define STREAMS 4u
 
 /* E2E streams the decoder checks. */
-enum { E2E_MODE = 0, E2E_SETPOINT, E2E_PARAM, E2E_AUTH, E2E_SENSOR, E2E_STRAIN, E2E_PLANT_HEARTBEAT, E2E_STREAMS };
+#define E2E_MODE 0u
+#define E2E_SETPOINT 1u
+#define E2E_PARAM 2u
+#define E2E_AUTH 3u
+#define E2E_SENSOR 4u
+#define E2E_STRAIN 5u
+#define E2E_PLANT_HEARTBEAT 6u
+#define E2E_STREAMS 7u
 
 /* TX rolling counters, one per sent message. */
-enum { TX_TORQUE = 0, TX_COST, TX_STATUS, TX_TIMING, TX_ACK, TX_HEARTBEAT, TX_STREAMS };
+#define TX_TORQUE 0u
+#define TX_COST 1u
+#define TX_STATUS 2u
+#define TX_TIMING 3u
+#define TX_ACK 4u
+#define TX_HEARTBEAT 5u
+#define TX_STREAMS 6u
 
 typedef struct {
     uint8_t n_frames;
@@ -117,8 +134,6 @@ typedef struct {
 flexlink_app_config_t flexlink_app_config = {FLEXLINK_APP_SENSOR_TIMEOUT_US};
 flexlink_app_stats_t flexlink_app_stats;
 
-static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;             /* flash */
-static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT;  /* flash */
 static flexctl_t ctl;
 static node_t node;
 static flexlink_secoc_key_t secoc_key; /* expanded from hal_secoc_key() at start-up */
@@ -189,7 +204,7 @@ static int security_init(void)
     for (i = 0u; i < FLEXLINK_SECOC_KEY_BYTES; ++i) {
         wipe[i] = 0u; /* the raw key does not stay on the stack */
     }
-    for (i = 0u; i < (uint32_t)STREAMS; ++i) {
+    for (i = 0u; i < STREAMS; ++i) {
         node.streams[i].freshness.have_last = 0u;
         node.streams[i].freshness.last_fv = 0u;
     }
@@ -322,14 +337,14 @@ static uint16_t cost_units(int32_t cost_qs, uint32_t frac_bits)
     uint64_t scaled;
     uint64_t q;
     uint64_t rem;
-    uint64_t half;
+    uint64_t half = 1u;
     if (cost_qs <= 0) {
         return 0u;
     }
     scaled = (uint64_t)(uint32_t)cost_qs * 10000u;
     q = scaled >> frac_bits;
     rem = scaled - (q << frac_bits);
-    half = (uint64_t)1u << (frac_bits - 1u);
+    half <<= (frac_bits - 1u);
     if ((rem > half) || ((rem == half) && ((q & 1u) != 0u))) {
         q++;
     }
@@ -348,6 +363,7 @@ static uint32_t build_telemetry(uint8_t out[3][FRAME_BYTES])
         return 0u;
     }
     node.telemetry_pending = 0u;
+    /* cppcheck-suppress moduloofone ; 1 at the paper's 8 ms, more at shorter periods */
     if (((node.telemetry_step - 1u) % TELEMETRY_EVERY) != 0u) {
         return 0u;
     }
@@ -462,7 +478,8 @@ static uint32_t track_sample(uint8_t counter)
     return node.sample_counter;
 }
 
-/* FlexlinkLink._sample: the complete sample (SensorFrame in node.sensor, strain gauges 1.. in strain). */
+/* FlexlinkLink._sample: the complete sample (SensorFrame in node.sensor; with more than one gauge the
+ * SensorStrain frame strain_frame and its readings, gauges 1.., in extra_strain). */
 static void complete_sample(const uint8_t *strain_frame, const int16_t *extra_strain)
 {
     struct flexlink_can_sensor_frame_t s;
@@ -472,11 +489,12 @@ static void complete_sample(const uint8_t *strain_frame, const int16_t *extra_st
     node.have_sensor = 0u;
     (void)flexlink_can_sensor_frame_unpack(&s, node.sensor, FRAME_BYTES);
     sample_counter = track_sample(s.counter);
+    /* cppcheck-suppress moduloofone ; 1 at the paper's 8 ms, more at shorter periods */
     if ((sample_counter % AUTH_EVERY) == 0u) {
         uint8_t frames[FLEXLINK_SECOC_MAX_FRAMES * FRAME_BYTES];
         uint32_t n = 1u;
         copy_bytes(frames, node.sensor, FRAME_BYTES);
-        if (strain_frame != (const uint8_t *)0) {
+        if (GAUGES > 1u) {
             copy_bytes(&frames[FRAME_BYTES], strain_frame, FRAME_BYTES);
             n = 2u;
         }
@@ -503,11 +521,13 @@ static void on_sensor(const uint8_t *data)
         /* FlexlinkLink._flagged_sample: not stepped; its authenticator is still checked */
         flexlink_app_stats.sensor_faults++;
         node.have_sensor = 0u;
+        /* cppcheck-suppress moduloofone */
         if ((track_sample(s.counter) % AUTH_EVERY) == 0u) {
             offer(STREAM_SENSOR, data, 1u);
         }
     } else if (GAUGES == 1u) {
-        complete_sample((const uint8_t *)0, (const int16_t *)0);
+        static const int16_t no_strain[FLEXCTL_MAX_GAUGES - 1u] = {0, 0, 0};
+        complete_sample(data, no_strain);
     } else {
         /* waits for its SensorStrain */
     }
@@ -574,7 +594,7 @@ static void on_sensor_auth(const struct flexlink_can_sec_oc_auth_t *auth, uint32
 static void resync(void)
 {
     uint32_t i;
-    for (i = 0u; i < (uint32_t)E2E_STREAMS; ++i) {
+    for (i = 0u; i < E2E_STREAMS; ++i) {
         node.e2e[i].have_last = 0u;
         node.e2e[i].candidate_run = 0u;
     }
@@ -588,10 +608,14 @@ static int mode_expected(uint8_t command, uint8_t state)
 {
     int expected = 1;
     if (command == FLEXLINK_CAN_MODE_COMMAND_COMMAND_ENABLE_CHOICE) {
-        expected = (state == (uint8_t)FLEXCTL_STATE_RUN) ? 1 : 0;
+        if (state != (uint8_t)FLEXCTL_STATE_RUN) {
+            expected = 0;
+        }
     } else if ((command == FLEXLINK_CAN_MODE_COMMAND_COMMAND_DISABLE_CHOICE)
                || (command == FLEXLINK_CAN_MODE_COMMAND_COMMAND_RESET_CHOICE)) {
-        expected = ((state == (uint8_t)FLEXCTL_STATE_INIT) || (state == (uint8_t)FLEXCTL_STATE_READY)) ? 1 : 0;
+        if ((state != (uint8_t)FLEXCTL_STATE_INIT) && (state != (uint8_t)FLEXCTL_STATE_READY)) {
+            expected = 0;
+        }
     } else {
         /* any state */
     }
@@ -653,13 +677,15 @@ static void apply_mode(const uint8_t *data, uint32_t now_us)
  * __post_init__): 1 when raw is in it; 0 for an unknown id. */
 static int param_in_range(uint8_t param_id, int32_t raw)
 {
-    int ok;
+    int ok = 0;
     switch (param_id) {
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_Q_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_R_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_S_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_STRAIN_RATE_WEIGHT_CHOICE:
-        ok = (raw >= 0) ? 1 : 0; /* 0 .. 1e6 */
+        if (raw >= 0) { /* 0 .. 1e6 */
+            ok = 1;
+        }
         break;
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_C1B_CHOICE:
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_C2B_CHOICE:
@@ -667,13 +693,16 @@ static int param_in_range(uint8_t param_id, int32_t raw)
         ok = 1; /* -1e6 .. 1e6: every raw int32 */
         break;
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_TIP_BLEND_CHOICE:
-        ok = ((raw >= 0) && (raw <= 1000000)) ? 1 : 0;
+        if ((raw >= 0) && (raw <= 1000000)) { /* 0 .. 1 */
+            ok = 1;
+        }
         break;
     case FLEXLINK_CAN_PARAM_COMMAND_PARAM_ID_LEARNING_RATE_CHOICE:
-        ok = ((raw >= 1) && (raw <= 100000000)) ? 1 : 0;
+        if ((raw >= 1) && (raw <= 100000000)) { /* 1e-9 .. 100 */
+            ok = 1;
+        }
         break;
     default:
-        ok = 0;
         break;
     }
     return ok;
@@ -717,14 +746,14 @@ static void on_auth(const uint8_t *data, uint32_t now_us)
     case 4u: stream = STREAM_SENSOR; data_id = SENSOR_ID; break;
     default: stream = STREAMS; data_id = 0u; break;
     }
-    if (stream == (uint32_t)STREAMS) {
+    if (stream == STREAMS) {
         flexlink_app_stats.unauthenticated++; /* names no secured message */
-    } else if (stream == (uint32_t)STREAM_SENSOR) {
+    } else if (stream == STREAM_SENSOR) {
         on_sensor_auth(&auth, now_us);
     } else if (verify(stream, data_id, &auth, &frames, &rejected) != 0) {
-        if (stream == (uint32_t)STREAM_MODE) {
+        if (stream == STREAM_MODE) {
             apply_mode(frames.data, now_us);
-        } else if (stream == (uint32_t)STREAM_PARAM) {
+        } else if (stream == STREAM_PARAM) {
             apply_param(frames.data);
         } else {
             apply_setpoint(frames.data);
@@ -765,7 +794,7 @@ static int decode(uint32_t id, uint8_t dlc, const uint8_t *data, uint32_t *strea
         return 0;
     }
     *stream = e2e_stream_of(id);
-    if (*stream == (uint32_t)E2E_STREAMS) {
+    if (*stream == E2E_STREAMS) {
         flexlink_app_stats.ignored++;
         return 0;
     }
@@ -800,8 +829,12 @@ static void init_checker(uint32_t stream, uint32_t id, uint8_t sequence)
 
 int flexlink_app_init(void)
 {
-    static const node_t fresh_node;                 /* all zero */
-    static const flexlink_app_stats_t fresh_stats; /* all zero */
+    static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;            /* flash */
+    static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
+    /* cppcheck-suppress unassignedVariable ; zero-initialised (static storage): the state after reset */
+    static const node_t fresh_node;
+    /* cppcheck-suppress unassignedVariable */
+    static const flexlink_app_stats_t fresh_stats;
     int result;
     node = fresh_node;
     flexlink_app_stats = fresh_stats;
@@ -832,7 +865,7 @@ void flexlink_app_on_frame(uint32_t id, uint8_t dlc, const uint8_t *data, uint32
     if (decode(id, dlc, data, &stream) == 0) {
         /* FlexlinkLink.on_frame: a second sender on the sensor ids is UNTRUSTED */
         if ((flexlink_app_stats.conflicting != conflicting)
-            && ((stream == (uint32_t)E2E_SENSOR) || (stream == (uint32_t)E2E_STRAIN))) {
+            && ((stream == E2E_SENSOR) || (stream == E2E_STRAIN))) {
             flexlink_app_stats.sensor_conflicts++;
             node.have_sensor = 0u;
             sensor_fault();
@@ -884,7 +917,7 @@ void flexlink_app_poll(uint32_t now_us)
         set_state(controller_state());
         send_stop();
     }
-    if ((int32_t)(now_us - node.next_heartbeat_us) >= 0) {
+    if ((now_us - node.next_heartbeat_us) < 0x80000000u) { /* now >= next on the wrapping clock */
         send_heartbeat(now_us);
     }
 }

@@ -105,7 +105,8 @@ def test_cli_export_c_bundle_builds_and_checks(tmp_path: Path) -> None:
     out = tmp_path / "bundle"
     assert main(["export-c", "--settings", str(config_path), "--weights", str(weights_path), "--out", str(out), "--golden-steps", "600"]) == 0
     for name in ("flexctl.h", "flexctl.c", "fixed.h", "fixed.c", "flexctl_params.h", "flexctl_tables.c",
-                 "flexlink_can.h", "flexlink_can.c", "Makefile", "README.md", "hal.h", "example_main.c", "golden.bin"):
+                 "flexlink_can.h", "flexlink_can.c", "Makefile", "README.md", "hal.h", "flexlink_app.c", "board/startup_m4.c",
+                 "board/flexlink-m4.ld", "golden.bin"):
         assert (out / name).is_file(), name
     header, items = read_golden((out / "golden.bin").read_bytes())
     assert header[2] == 600 and header[6] == FixedController(CONFIG, Weights.load(weights_path)).weight_crc32
@@ -132,7 +133,7 @@ def test_two_exports_of_the_same_config_are_byte_identical(tmp_path: Path) -> No
     for name in ("a", "b"):
         out = tmp_path / name
         export_bundle(out, CONFIG, None, DBC_PATH, golden_steps=50)
-        bundles.append({p.name: p.read_bytes() for p in sorted(out.iterdir())})
+        bundles.append({str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()})
     assert bundles[0] == bundles[1]
     for name in ("flexlink_can.h", "flexlink_can.c"):
         text = bundles[0][name]

@@ -30,10 +30,12 @@ CPPCHECK_VERSION = "Cppcheck 2.10"
 
 MCU_SOURCES = (
     "flexctl.c", "flexctl_supervisor.c", "flexctl_crc.c", "flexctl_friction.c", "fixed.c", "tables.c", "flexctl_tables.c",
-    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "example_main.c", "emu_harness.c",
+    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "flexlink_app.c", "emu_harness.c",
+    "board/startup_m4.c", "board/board_emu.c", "board/board_hil.c", "board/board_drive.c",
 )
-"""The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, example_main.c) and the emulator image's harness
-(EMU_SRC adds emu_harness.c); the headers come in through them."""
+"""The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, flexlink_app.c), the emulator image's harness (EMU_SRC adds
+emu_harness.c) and the application image's board layers (IMAGE_SRC, both boards); the headers come in
+through them (``-I.``: the board files include the bundle's headers)."""
 
 
 def cppcheck_command(hidden_units: int) -> list[str]:
@@ -44,7 +46,7 @@ def cppcheck_command(hidden_units: int) -> list[str]:
         f"-DFLEXCTL_MAX_HIDDEN={hidden_units}", "-D__GNUC__=12", "-D__ARM_ARCH_7EM__=1",
         "-D__BYTE_ORDER__=1234", "-D__ORDER_LITTLE_ENDIAN__=1234",
         "-U__ARM_ARCH_6M__", "-UFLEXCTL_HAL_CRC32_EXTERNAL",
-        "--template={file}:{line}:{severity}:{id}:{message}", "-q",
+        "--template={file}:{line}:{severity}:{id}:{message}", "-q", "-I.",
         *MCU_SOURCES,
     ]
 

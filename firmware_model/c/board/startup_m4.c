@@ -43,6 +43,7 @@ typedef union {
 } flexlink_vector_t;
 
 #define VECTORS (EMU_IRQ_VECTOR_BASE + 2u)
+extern const flexlink_vector_t flexlink_vector_table[VECTORS];
 #define H(f) {.handler = (f)}
 #define RESERVED {.handler = (flexlink_handler_t)0}
 
@@ -74,18 +75,24 @@ void flexlink_default_handler(void)
 void Reset_Handler(void)
 {
     const uint32_t *src = &_sidata;
-    uint32_t *dst;
-    uint32_t *sp;
-    for (dst = &_sdata; dst < &_edata; ++dst) {
+    uint32_t *dst = &_sdata;
+    const uint32_t *sp;
+    /* the linker's section bounds: one region each, compared as addresses */
+    while (dst < &_edata) { /* cppcheck-suppress comparePointers */
         *dst = *src;
+        ++dst;
         ++src;
     }
-    for (dst = &_sbss; dst < &_ebss; ++dst) {
+    dst = &_sbss;
+    while (dst < &_ebss) { /* cppcheck-suppress comparePointers */
         *dst = 0u;
+        ++dst;
     }
     __asm volatile("mov %0, sp" : "=r"(sp));
-    for (dst = &_stack_bottom; dst < sp; ++dst) {
+    dst = &_stack_bottom;
+    while (dst < sp) { /* the unused stack below this frame */
         *(volatile uint32_t *)dst = EMU_STACK_PAINT;
+        ++dst;
     }
     (void)main();
     for (;;) {
