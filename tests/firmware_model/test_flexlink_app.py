@@ -34,6 +34,10 @@ from hil.nodes.controller_node import ControllerNode
 from hil.can.secoc import Key, SecOcSender
 
 RAW_KEY = bytes(range(16))
+FLEXLINK_APP_SENSOR_TIMEOUT_US = 50_000
+"""flexlink_app.h's default sensor timeout (ControllerConfig.sensor_timeout_s, 50 ms)."""
+STACK_BYTES = 0x800
+"""board/flexlink-m4.ld FLEXLINK_STACK_BYTES."""
 PERIOD_US = 8000
 SENSOR_TIMEOUT_US = 50_000
 CONFIGS = {
@@ -326,3 +330,120 @@ def test_make_image_links_both_boards_within_the_goals(tmp_path: Path) -> None:
         assert undefined.strip() == ""
         symbols = subprocess.run(["arm-none-eabi-nm", str(elf)], capture_output=True, text=True).stdout
         assert not re.search(r"\b(malloc|free|__aeabi_[fd]\w*)\b", symbols)
+
+
+# -- the image in the emulator: boots, and answers as the host build does --------------------------------------
+
+class EmuCan:
+    """EMUCAN of board/emu_board.h: an RX FIFO the test fills, TX frames collected; and the TIMEBASE."""
+
+    name, base, size, wait_function = "emucan", 0x40006400, 0x400, "emucan"
+
+    def __init__(self) -> None:
+        self.rx: list[tuple[int, bytes]] = []
+        self.tx: list[tuple[int, bytes]] = []
+        self._tx = {0x20: 0, 0x24: 0, 0x28: 0, 0x2C: 0}
+
+    def read(self, offset: int, size: int) -> int:
+        head = self.rx[0] if self.rx else (0, bytes(8))
+        return {0x00: len(self.rx), 0x04: head[0], 0x08: len(head[1]),
+                0x0C: int.from_bytes(head[1][:4].ljust(4, b"\0"), "little"),
+                0x10: int.from_bytes(head[1][4:8].ljust(4, b"\0"), "little"), 0x18: 0, 0x34: 3}.get(offset, 0)
+
+    def write(self, offset: int, size: int, value: int) -> None:
+        if offset == 0x14 and self.rx:
+            self.rx.pop(0)
+        elif offset in self._tx:
+            self._tx[offset] = value
+        elif offset == 0x30:
+            data = (self._tx[0x28].to_bytes(4, "little") + self._tx[0x2C].to_bytes(4, "little"))[: self._tx[0x24]]
+            self.tx.append((self._tx[0x20], data))
+
+    def take_wait_cycles(self) -> int:
+        return 0
+
+
+class TimeBase:
+    name, base, size, wait_function = "timebase", 0x40000000, 0x400, "timebase"
+
+    def __init__(self) -> None:
+        self.now_us = 0
+
+    def read(self, offset: int, size: int) -> int:
+        return self.now_us & 0xFFFFFFFF
+
+    def write(self, offset: int, size: int, value: int) -> None:
+        pass
+
+    def take_wait_cycles(self) -> int:
+        return 0
+
+
+def load_by_physical_address(core, elf: Path) -> None:
+    """Write every PT_LOAD segment at its physical (load) address, as a flash programmer does: ``CortexM`` writes
+    sections at their run addresses, so .data's initial values would be missing from flash, where
+    Reset_Handler copies them from."""
+    from elftools.elf.elffile import ELFFile
+
+    with open(elf, "rb") as f:
+        for segment in ELFFile(f).iter_segments():
+            if segment["p_type"] == "PT_LOAD" and segment["p_filesz"]:
+                core.write(segment["p_paddr"], segment.data()[: segment["p_filesz"]])
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc not installed")
+def test_image_boots_and_answers_like_the_host_build(tmp_path: Path, tmp_path_factory) -> None:
+    """The HIL image in unicorn (the existing cortex_m emulator, the peripherals of emu_board.h as MMIO): boots
+    to the wfi with .data copied and the stack painted, and every CAN_RX_IRQHandler answers with the frames of
+    the host build fed the same bursts (enable, 40 samples with learning, mode commands)."""
+    from firmware_model.cortex_m.emulator import CortexM
+    from firmware_model.cortex_m.memory_map import MemoryMap, memory_regions
+
+    config = ControllerConfig()
+    write_generated(tmp_path, config, None, DBC_PATH)
+    run = subprocess.run(["nice", "make", "-C", str(tmp_path), "-s", "image"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    can_bus, clock = EmuCan(), TimeBase()
+    regions = memory_regions(tmp_path / "board" / "flexlink-m4.ld")
+    core = CortexM(tmp_path / "build" / "flexlink-m4.elf", "cortex-m4", MemoryMap(regions, [can_bus, clock]),
+                   halt="hal_wait_for_interrupt")
+    load_by_physical_address(core, tmp_path / "build" / "flexlink-m4.elf")
+    core.write(0x0807F000, RAW_KEY)
+    core.call("Reset_Handler")  # returns when the PC reaches the wfi of hal_wait_for_interrupt
+    top = 0x20020000  # _stack_top: the top of RAM (linker symbols without a type are not in core.symbols)
+    bottom = top - STACK_BYTES
+    assert core.read(bottom, 4) == b"\xa5" * 4
+    assert core.i32("flexlink_app_config") == FLEXLINK_APP_SENSOR_TIMEOUT_US
+    host = AppHost(build_app_host(config, tmp_path_factory.mktemp("app-host"), DBC_PATH), RAW_KEY, 50_000)
+    core.write(core.address("flexlink_app_config"), (50_000).to_bytes(4, "little"))
+
+    def burst(frames, now_us: int) -> None:
+        expected = [out for f in frames for out in host.frame(f.arbitration_id, bytes(f.data), now_us)]
+        if host.poll_due():
+            expected += host.poll(now_us)
+        can_bus.rx = [(f.arbitration_id, bytes(f.data)) for f in frames]
+        clock.now_us = now_us
+        core.profiled_call("CAN_RX_IRQHandler")
+        assert can_bus.tx == expected, f"at {now_us} us"
+        can_bus.tx = []
+
+    pair = Pair(config, Path(host._lib._name))  # its encoders and SecOC senders build the frames
+    clock.now_us = 0
+    core.call("CONTROL_TIMER_IRQHandler")
+    assert of(can_bus.tx, "HeartbeatController") and can_bus.tx == host.poll(0)
+    can_bus.tx = []
+    mode = pair.host.encode("ModeCommand", {"command": int(ModeCode.ENABLE)})
+    burst(pair.host_secoc.secure("ModeCommand", mode), 500)
+    for k in range(40):
+        t = 1000 + k * PERIOD_US
+        frames = pair.sample_frames(k, t)
+        if k % 10 == 0:
+            setpoint = pair.plant.encode("Setpoint", {"tip_setpoint_counts": 300 * (k // 10)})
+            frames = pair.plant_secoc.secure("Setpoint", setpoint) + frames
+        burst(frames, t)
+        if k == 20:
+            mode = pair.host.encode("ModeCommand", {"command": int(ModeCode.LEARNING_OFF)})
+            burst(pair.host_secoc.secure("ModeCommand", mode), t + 300)
+    assert host.stats()["steps"] == 40
+    stack_used = top - next(a for a in range(bottom, top, 4) if core.read(a, 4) != b"\xa5" * 4)
+    assert 0 < stack_used <= 1024, stack_used  # the stack goal of issue 23

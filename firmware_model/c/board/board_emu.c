@@ -6,6 +6,7 @@
 #include <stdint.h>
 
 #include "board_emu.h"
+#include "flexctl_crc.h"
 #include "flexlink_app.h"
 #include "hal.h"
 
@@ -69,6 +70,29 @@ int hal_secoc_key(uint8_t key[16])
     }
     return provisioned;
 }
+
+#ifdef FLEXCTL_HAL_CRC32_EXTERNAL
+/* The weight CRC on the CRC unit (flexctl_crc.h; the CRC-unit build): words loaded into DR, unrolled by four
+ * so the unit's 4 cycles per word set the pace (as emu_harness.c's, which the cycle figures of the step use). */
+uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
+{
+    uint32_t i = 0u;
+    EMU_REG(EMU_CRC_BASE, EMU_CRC_INIT) = crc;
+    EMU_REG(EMU_CRC_BASE, EMU_CRC_CR) = 1u;
+    while ((i + 4u) <= words) {
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i + 1u];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i + 2u];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i + 3u];
+        i += 4u;
+    }
+    while (i < words) {
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i];
+        ++i;
+    }
+    return EMU_REG(EMU_CRC_BASE, EMU_CRC_DR);
+}
+#endif
 
 void hal_wait_for_interrupt(void)
 {

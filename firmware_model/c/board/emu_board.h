@@ -32,7 +32,10 @@
  * KEYPAGE 0x0807F000 (0x800) and NVM 0x0807F800 (0x800), non-overlapping: map every region it names.
  * Symbols a runner may use: _stack_bottom, _stack_top (the painted stack, 2 KiB at the top of RAM),
  * flexlink_app_config (RAM, .data: {uint32_t sensor_timeout_us}; write 2000000 after boot for a lock-step
- * run, as LOCKSTEP_SENSOR_TIMEOUT_S), flexlink_app_stats (flexlink_app.h: the node's counters). */
+ * run, as LOCKSTEP_SENSOR_TIMEOUT_S), flexlink_app_stats (flexlink_app.h: the node's counters).
+ * Load the ELF by its program headers (PT_LOAD at p_paddr, as a flash programmer does): .data's initial
+ * values live in flash after .text (LMA) and Reset_Handler copies them to RAM; writing sections at their
+ * run addresses (what cortex_m.emulator.CortexM does) leaves them out of flash and .data boots as zeros. */
 
 /* ---- interrupts (vector slot = EMU_IRQ_VECTOR_BASE + irq) ---- */
 #define EMU_IRQ_VECTOR_BASE 16u
@@ -89,6 +92,15 @@
 #define EMU_ADC_CHANNELS 4u
 #define EMU_ADC_READY 0x10u       /* R: 1 when this period's conversion completed (fresh), 0 when stale */
 #define EMU_ADC_TORQUE_Q15 0x20u  /* W: the current loop's torque setpoint (signed Q15 of the torque limit) */
+
+/* ---- fwapp addition: the CRC unit of the CRC-unit build (firmware_model/cortex_m/crc_unit.py) ---- */
+/* STM32 layout, zlib-compatible configuration: DR (+0x00) takes a word and reads the reflected CRC register,
+ * CR (+0x08) bit 0 RESET loads INIT (+0x10). Used only by images built with
+ * EXTRA_CFLAGS=-DFLEXCTL_HAL_CRC32_EXTERNAL (the runner then maps cortex_m.crc_unit.CrcUnit there). */
+#define EMU_CRC_BASE 0x40023000u
+#define EMU_CRC_DR 0x00u
+#define EMU_CRC_CR 0x08u
+#define EMU_CRC_INIT 0x10u
 
 /* ---- key provisioning ---- */
 #define EMU_KEY_PAGE 0x0807F000u /* the 16-byte SecOC key (written by the runner before boot) */
