@@ -447,3 +447,74 @@ def test_image_boots_and_answers_like_the_host_build(tmp_path: Path, tmp_path_fa
     assert host.stats()["steps"] == 40
     stack_used = top - next(a for a in range(bottom, top, 4) if core.read(a, 4) != b"\xa5" * 4)
     assert 0 < stack_used <= 1024, stack_used  # the stack goal of issue 23
+
+
+class DriveSensors:
+    """The on-drive board's ENCODER (CNT) and ADC (DATA[0..3], READY, TORQUE_Q15) of emu_board.h, one device per base."""
+
+    wait_function = "sensors"
+    size = 0x400
+
+    def __init__(self, name: str, base: int) -> None:
+        self.name, self.base = name, base
+        self.registers: dict[int, int] = {}
+        self.written: dict[int, int] = {}
+
+    def read(self, offset: int, size: int) -> int:
+        return self.registers.get(offset, 0) & 0xFFFFFFFF
+
+    def write(self, offset: int, size: int, value: int) -> None:
+        self.written[offset] = value
+
+    def take_wait_cycles(self) -> int:
+        return 0
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="arm-none-eabi-gcc not installed")
+def test_drive_image_steps_on_the_control_timer(tmp_path: Path, tmp_path_factory) -> None:
+    """The on-drive image in unicorn: every CONTROL_TIMER_IRQHandler reads CNT and the ADC, writes TORQUE_Q15 and
+    sends the frames of the host build's on-drive path; a stale conversion (READY 0) is not stepped."""
+    from firmware_model.cortex_m.emulator import CortexM
+    from firmware_model.cortex_m.memory_map import MemoryMap, memory_regions
+
+    config = CONFIGS["two gauges"]
+    write_generated(tmp_path, config, None, DBC_PATH)
+    run = subprocess.run(["nice", "make", "-C", str(tmp_path), "-s", "image", "BOARD=drive"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    elf = tmp_path / "build" / "flexlink-m4-drive.elf"
+    can_bus, clock = EmuCan(), TimeBase()
+    encoder, adc = DriveSensors("encoder", 0x40012C00), DriveSensors("adc", 0x50000000)
+    core = CortexM(elf, "cortex-m4", MemoryMap(memory_regions(tmp_path / "board" / "flexlink-m4.ld"),
+                                               [can_bus, clock, encoder, adc]), halt="hal_wait_for_interrupt")
+    load_by_physical_address(core, elf)
+    core.write(0x0807F000, RAW_KEY)
+    core.call("Reset_Handler")
+    host = AppHost(build_app_host(config, tmp_path_factory.mktemp("app-host"), DBC_PATH), RAW_KEY, SENSOR_TIMEOUT_US)
+    sender, secoc = Encoder(0), SecOcSender(Key(RAW_KEY))
+    mode = sender.encode("ModeCommand", {"command": int(ModeCode.ENABLE)})
+    frames = secoc.secure("ModeCommand", mode)
+    expected = [out for f in frames for out in host.frame(f.arbitration_id, bytes(f.data), 100)]
+    can_bus.rx, clock.now_us = [(f.arbitration_id, bytes(f.data)) for f in frames], 100
+    core.call("CAN_RX_IRQHandler")
+    assert can_bus.tx == expected and of(expected, "ParamAck")[0]["result"] == AckResult.ACCEPTED
+    can_bus.tx = []
+    torques = []
+    for k in range(60):
+        t = (k + 1) * PERIOD_US
+        counts = round(500 * math.sin(0.04 * k)) - 300  # mostly negative: CNT is a signed 32-bit count
+        strain = [round(800 * math.cos(0.06 * k + g)) for g in range(4)]
+        fresh = k != 30
+        encoder.registers[0x00] = counts
+        for g in range(4):
+            adc.registers[4 * g] = strain[g]  # sign-extended 16-bit reading
+        adc.registers[0x10] = int(fresh)
+        clock.now_us = t
+        core.call("CONTROL_TIMER_IRQHandler")
+        expected = host.local_sample(counts, strain, fresh, t) + host.poll(t)
+        assert can_bus.tx == expected, f"period {k}"
+        can_bus.tx = []
+        if fresh:
+            torque = int.from_bytes(adc.written[0x20].to_bytes(4, "little")[:2], "little", signed=True)
+            assert torque == host.torque_q15
+            torques.append(torque)
+    assert len(set(torques)) > 10 and host.stats()["sensor_faults"] == 1
