@@ -77,20 +77,20 @@ int hal_secoc_key(uint8_t key[16])
 uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
 {
     uint32_t i = 0u;
-    EMU_REG(EMU_CRC_BASE, EMU_CRC_INIT) = crc;
-    EMU_REG(EMU_CRC_BASE, EMU_CRC_CR) = 1u;
+    EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_INIT) = crc;
+    EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_CR) = 1u;
     while ((i + 4u) <= words) {
-        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i];
-        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i + 1u];
-        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i + 2u];
-        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i + 3u];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_DR) = data[i];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_DR) = data[i + 1u];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_DR) = data[i + 2u];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_DR) = data[i + 3u];
         i += 4u;
     }
     while (i < words) {
-        EMU_REG(EMU_CRC_BASE, EMU_CRC_DR) = data[i];
+        EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_DR) = data[i];
         ++i;
     }
-    return EMU_REG(EMU_CRC_BASE, EMU_CRC_DR);
+    return EMU_REG(EMU_CRC_BASE, EMU_CRC_REG_DR);
 }
 #endif
 

@@ -98,9 +98,9 @@
  * CR (+0x08) bit 0 RESET loads INIT (+0x10). Used only by images built with
  * EXTRA_CFLAGS=-DFLEXCTL_HAL_CRC32_EXTERNAL (the runner then maps cortex_m.crc_unit.CrcUnit there). */
 #define EMU_CRC_BASE 0x40023000u
-#define EMU_CRC_DR 0x00u
-#define EMU_CRC_CR 0x08u
-#define EMU_CRC_INIT 0x10u
+#define EMU_CRC_REG_DR 0x00u
+#define EMU_CRC_REG_CR 0x08u
+#define EMU_CRC_REG_INIT 0x10u
 
 /* ---- key provisioning ---- */
 #define EMU_KEY_PAGE 0x0807F000u /* the 16-byte SecOC key (written by the runner before boot) */
