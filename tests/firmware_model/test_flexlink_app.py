@@ -48,18 +48,39 @@ CONFIGS = {
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="no host gcc")
 
 
-class Pair:
-    """The Python node core and the C node, fed the same frames; every call checks their answers are equal."""
+class Senders:
+    """The frames the plant (sensor samples, setpoints) and the host (commands) send, with their SecOC senders."""
 
-    def __init__(self, config: ControllerConfig, library: Path, key: bytes | None = RAW_KEY) -> None:
-        self.py = ControllerNode(FixedController(config), key=Key(RAW_KEY), sensor_timeout_s=SENSOR_TIMEOUT_US / 1e6,
-                                 clock=lambda: 0.0)
-        self.c = AppHost(library, key, SENSOR_TIMEOUT_US)
+    def __init__(self, config: ControllerConfig) -> None:
         self.gauges = config.gauge_count
         self.plant = Encoder(0)
         self.plant_secoc = SecOcSender(Key(RAW_KEY))
         self.host = Encoder(0)
         self.host_secoc = SecOcSender(Key(RAW_KEY))
+
+    def sample_frames(self, k: int, now_us: int, *, flags: int = 0, auth_key: Key | None = None) -> list:
+        """SensorFrame (+ SensorStrain) of sample k and its SecOcAuth (FV k), as the plant node sends them."""
+        encoder_counts = round(400 * math.sin(0.05 * k)) + 3 * k
+        strain = [round(900 * math.cos(0.07 * k + g)) for g in range(self.gauges)]
+        frames = [self.plant.encode("SensorFrame", {
+            "encoder_counts": encoder_counts, "strain_adc_0": strain[0],
+            "encoder_fault": flags & 1, "strain_fault": (flags >> 1) & 1}, counter=k % 16, timestamp_s=now_us / 1e6)]
+        if self.gauges > 1 and not flags:
+            frames.append(self.plant.encode("SensorStrain", {f"strain_adc_{g}": strain[g] for g in range(1, self.gauges)},
+                                            counter=k % 16, timestamp_s=now_us / 1e6))
+        sender = self.plant_secoc if auth_key is None else SecOcSender(auth_key)
+        frames.append(sender.authenticate("SensorFrame", frames, fv=k, timestamp_s=now_us / 1e6))
+        return frames
+
+
+class Pair(Senders):
+    """The Python node core and the C node, fed the same frames; every call checks their answers are equal."""
+
+    def __init__(self, config: ControllerConfig, library: Path, key: bytes | None = RAW_KEY) -> None:
+        super().__init__(config)
+        self.py = ControllerNode(FixedController(config), key=Key(RAW_KEY), sensor_timeout_s=SENSOR_TIMEOUT_US / 1e6,
+                                 clock=lambda: 0.0)
+        self.c = AppHost(library, key, SENSOR_TIMEOUT_US)
         self.sent: list[tuple[int, bytes]] = []
 
     def frame(self, frame, now_us: int) -> list[tuple[int, bytes]]:
@@ -79,20 +100,7 @@ class Pair:
         self.sent += c
         return c
 
-    # -- what the plant and the host send -----------------------------------------------------------------
-    def sample_frames(self, k: int, now_us: int, *, flags: int = 0, auth_key: Key | None = None) -> list:
-        encoder_counts = round(400 * math.sin(0.05 * k)) + 3 * k
-        strain = [round(900 * math.cos(0.07 * k + g)) for g in range(self.gauges)]
-        frames = [self.plant.encode("SensorFrame", {
-            "encoder_counts": encoder_counts, "strain_adc_0": strain[0],
-            "encoder_fault": flags & 1, "strain_fault": (flags >> 1) & 1}, counter=k % 16, timestamp_s=now_us / 1e6)]
-        if self.gauges > 1 and not flags:
-            frames.append(self.plant.encode("SensorStrain", {f"strain_adc_{g}": strain[g] for g in range(1, self.gauges)},
-                                            counter=k % 16, timestamp_s=now_us / 1e6))
-        sender = self.plant_secoc if auth_key is None else SecOcSender(auth_key)
-        frames.append(sender.authenticate("SensorFrame", frames, fv=k, timestamp_s=now_us / 1e6))
-        return frames
-
+    # -- scripted traffic, fed to both -----------------------------------------------------------------
     def sample(self, k: int, now_us: int, **kwargs) -> list[tuple[int, bytes]]:
         """One sample k at now_us (a Setpoint every 10th), then the periodic work 600 us later."""
         out = []
@@ -427,7 +435,7 @@ def test_image_boots_and_answers_like_the_host_build(tmp_path: Path, tmp_path_fa
         assert can_bus.tx == expected, f"at {now_us} us"
         can_bus.tx = []
 
-    pair = Pair(config, Path(host._lib._name))  # its encoders and SecOC senders build the frames
+    pair = Senders(config)
     clock.now_us = 0
     core.call("CONTROL_TIMER_IRQHandler")
     assert of(can_bus.tx, "HeartbeatController") and can_bus.tx == host.poll(0)
