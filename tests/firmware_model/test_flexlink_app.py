@@ -526,3 +526,58 @@ def test_drive_image_steps_on_the_control_timer(tmp_path: Path, tmp_path_factory
             assert torque == host.torque_q15
             torques.append(torque)
     assert len(set(torques)) > 10 and host.stats()["sensor_faults"] == 1
+
+
+def test_mutated_traffic_gives_identical_frames(case) -> None:
+    """Seeded random traffic: valid samples and commands, some dropped, repeated, reordered, bit-flipped, truncated,
+    or sent under another node id; the C node answers every frame and poll as the Python node does (no crash)."""
+    import random
+
+    config, library = case
+    rng = random.Random(23)
+    pair = Pair(config, library)
+    pair.poll(0)
+    pair.mode(ModeCode.ENABLE, 100)
+    recent: list = []
+    stalled_us = 0
+    for k in range(300):
+        t = 1000 + k * PERIOD_US + stalled_us
+        frames = pair.sample_frames(k, t)
+        if rng.random() < 0.05:
+            command = rng.choice([ModeCode.ENABLE, ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF, ModeCode.RESET,
+                                  ModeCode.RESET_WEIGHTS, ModeCode.DISABLE])
+            mode = pair.host.encode("ModeCommand", {"command": int(command)})
+            frames = pair.host_secoc.secure("ModeCommand", mode) + frames
+        mutated = []
+        for f in frames:
+            roll = rng.random()
+            if roll < 0.03:
+                continue  # lost
+            f = can.Message(arbitration_id=f.arbitration_id, data=bytes(f.data), is_extended_id=False)
+            if roll < 0.06:
+                data = bytearray(f.data)
+                data[rng.randrange(8)] ^= 1 << rng.randrange(8)
+                f.data = data
+            elif roll < 0.08:
+                f.data = bytes(f.data)[: rng.randrange(8)]
+            elif roll < 0.10:
+                f.arbitration_id = (f.arbitration_id & 0x7F8) | rng.randrange(1, 8)
+            elif roll < 0.13 and recent:
+                mutated.append(rng.choice(recent))  # an old frame again (replay)
+            mutated.append(f)
+        if rng.random() < 0.05:
+            rng.shuffle(mutated)
+        recent = (recent + mutated)[-20:]
+        pair.frames(mutated, t)
+        pair.poll(t + 600)
+        if k % 25 == 24 and pair.c.stats()["state"] == 3:  # the host recovers a FAULT: reset, enable
+            pair.mode(ModeCode.RESET, t + 700)
+            pair.frame(pair.plant.encode("HeartbeatPlant", {"node_state": 2, "protocol_version": 4,
+                                                            "uptime_ms": (k + 1) * 8}), t + 750)
+            pair.mode(ModeCode.ENABLE, t + 800)
+        if rng.random() < 0.03:  # the plant stalls long enough for the sensor timeout
+            stalled_us += 8 * PERIOD_US
+            pair.poll(t + 600 + 7 * PERIOD_US)
+    pair.compare_counters()
+    stats = pair.c.stats()
+    assert stats["steps"] > 100 and stats["bad_crc"] > 0 and stats["wrong_length"] > 0 and stats["foreign"] > 0
