@@ -228,6 +228,7 @@ class FixedController(SafetyCommands):
         weight_count = h * COLUMNS + h + 1
         self._crc_layout = struct.Struct(f"<{weight_count}i{weight_count}q")
         self._crc_bytes = bytearray(self._crc_layout.size)
+        self._crc_split = 4 * weight_count  # bytes of the forward weights, then the masters
         self.safety = SafetyMonitor()
         self.sat = SatCounter()
         self.clamp = SatCounter()
@@ -244,6 +245,7 @@ class FixedController(SafetyCommands):
         self.learning_enabled = int(config.learning_enabled)
         self.learn_steps = 0
         self.weight_crc32 = 0
+        self.forward_crc32 = self.master_crc32 = 0  # the image's two parts (``_weights_intact``)
         self.e_tip_qs = self.e_cost_qs = self.strain_rate_n_qs = self.dj_dtau_qs = 0
         self.cost_tip_qs = self.cost_torque_qs = self.cost_velocity_qs = self.cost_strain_rate_qs = 0
         self._clear_estimators()
@@ -273,7 +275,7 @@ class FixedController(SafetyCommands):
         self.m_output_qm[:] = output_qm
         self.w_hidden_qw[:] = [rshift_round(m, shift) for m in self.m_hidden_qm]
         self.w_output_qw[:] = [rshift_round(m, shift) for m in self.m_output_qm]
-        self.weight_crc32 = self._checksum()
+        self._seal()
         self.supervisor.snapshot(self)
 
     @property
@@ -288,8 +290,10 @@ class FixedController(SafetyCommands):
     def step(self, measurement: Measurement) -> Command:
         """One control period (docs/controller.md steps 1-8), integers only."""
         safety = self.safety
-        if safety.state != ControllerState.FAULT and self._checksum() != self.weight_crc32:
-            safety.fault(FaultCode.WEIGHT_CHECKSUM)
+        if safety.state != ControllerState.FAULT:
+            learns = safety.state == ControllerState.RUN and self.prev_ran and self.learning_enabled
+            if not self._weights_intact(bool(learns)):
+                safety.fault(FaultCode.WEIGHT_CHECKSUM)
         self._front_end(measurement)
         if self._outside_envelope(measurement):
             safety.fault(FaultCode.ENVELOPE)
@@ -369,6 +373,29 @@ class FixedController(SafetyCommands):
         self._crc_layout.pack_into(self._crc_bytes, 0, *self.w_hidden_qw, *self.w_output_qw,
                                    *self.m_hidden_qm, *self.m_output_qm)
         return zlib.crc32(self._crc_bytes)
+
+    def _part_crcs(self) -> tuple[int, int]:
+        """CRC-32 of the forward part and of the master part of the image (C: their two CRC registers)."""
+        self._checksum()
+        view = memoryview(self._crc_bytes)
+        return zlib.crc32(view[:self._crc_split]), zlib.crc32(view[self._crc_split:])
+
+    def _seal(self) -> None:
+        """Store the image CRC and its two parts for the weights as they are (after a restore or a learning step)."""
+        self.forward_crc32, self.master_crc32 = self._part_crcs()
+        self.weight_crc32 = zlib.crc32(memoryview(self._crc_bytes)[self._crc_split:], self.forward_crc32)
+
+    def _weights_intact(self, learns: bool) -> bool:
+        """The check before a weight is used (C ``weights_intact``, docs/firmware-cost.md "Weight integrity"):
+        a learning step uses the masters and the output forward weights and re-derives every forward
+        weight, so it checks the masters' CRC and that each output weight is its master rounded; any
+        other step uses only the forward weights and checks their CRC."""
+        forward_crc, master_crc = self._part_crcs()
+        if not learns:
+            return forward_crc == self.forward_crc32
+        shift = self.params.master_shift
+        derived = all(w == rshift_round(m, shift) for w, m in zip(self.w_output_qw, self.m_output_qm))
+        return master_crc == self.master_crc32 and derived
 
     def _front_end(self, m: Measurement) -> None:
         """Steps 1-3: tip error and cost error (Q.S), hub velocity (Q.S), strain of gauge 0, its
@@ -511,7 +538,7 @@ class FixedController(SafetyCommands):
         for j, d in enumerate(d_hidden):
             step_h = sat_abs(mul_gain(d, p.learning_rate), p.update_limit_qm, sat)
             self._descend(self.m_hidden_qm, self.w_hidden_qw, j * COLUMNS, step_h, x_prev)
-        self.weight_crc32 = self._checksum()
+        self._seal()
         self.learn_steps += 1
 
     def _descend(self, master: list[int], forward: list[int], start: int, step_qm: int, inputs: list[int]) -> None:

@@ -17,10 +17,14 @@
 
 /* The weight update (descend: one call per neuron, 89 weights per learning step at H = 8) is
  * inlined into learn even at -O2, where GCC would call it (GCC and Clang; else static inline). */
+/* The weight check runs once per step at its start: kept out of line so its frame is not added to
+ * the step's deepest one (learn's). */
 #if defined(__GNUC__)
 #define FLEXCTL_HOT_INLINE static inline __attribute__((always_inline))
+#define FLEXCTL_OUT_OF_LINE static __attribute__((noinline))
 #else
 #define FLEXCTL_HOT_INLINE static inline
+#define FLEXCTL_OUT_OF_LINE static
 #endif
 
 static uint32_t bump(uint32_t counter)
@@ -38,16 +42,67 @@ static void fault(flexctl_t *ctl, uint8_t code)
     }
 }
 
-/* CRC-32 of the forward weights (int32 LE, hidden then output) and the masters (int64 LE, low
- * word first): the image as it lies in memory, through the HAL hook (flexctl_crc.h). */
-static uint32_t checksum(const flexctl_t *ctl)
+/* The weight image is the forward weights (int32 LE, hidden then output) then the masters (int64 LE,
+ * low word first), as they lie in memory; its CRC-32 runs through the HAL hook (flexctl_crc.h) in two
+ * registers: the forward weights' (from CRC32_INIT) and the masters' (zero-started). */
+static uint32_t forward_reg(const flexctl_t *ctl)
 {
     const uint32_t h = ctl->params->hidden_units;
-    uint32_t c = flexctl_hal_crc32(CRC32_INIT, (const uint32_t *)ctl->w_hidden_qw, h * COLUMNS);
-    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->w_output_qw, h + 1u);
-    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.hidden_qm, 2u * h * COLUMNS);
-    c = flexctl_hal_crc32(c, (const uint32_t *)ctl->master.output_qm, 2u * (h + 1u));
-    return c ^ CRC32_INIT;
+    const uint32_t c = flexctl_hal_crc32(CRC32_INIT, (const uint32_t *)ctl->w_hidden_qw, h * COLUMNS);
+    return flexctl_hal_crc32(c, (const uint32_t *)ctl->w_output_qw, h + 1u);
+}
+
+static uint32_t master_reg(const flexctl_t *ctl)
+{
+    const uint32_t h = ctl->params->hidden_units;
+    const uint32_t c = flexctl_hal_crc32(0u, (const uint32_t *)ctl->master.hidden_qm, 2u * h * COLUMNS);
+    return flexctl_hal_crc32(c, (const uint32_t *)ctl->master.output_qm, 2u * (h + 1u));
+}
+
+/* The image CRC from the two registers: T^(master words)(forward) ^ masters, finished. */
+static uint32_t image_crc(const flexctl_t *ctl)
+{
+    return flexctl_crc32_shift(&ctl->master_shift, ctl->forward_crc_reg) ^ ctl->master_crc_reg ^ CRC32_INIT;
+}
+
+/* Both registers and the image CRC of the weights as they are (after a restore). */
+static void seal_weights(flexctl_t *ctl)
+{
+    ctl->forward_crc_reg = forward_reg(ctl);
+    ctl->master_crc_reg = master_reg(ctl);
+    ctl->weight_crc32 = image_crc(ctl);
+}
+
+/* The forward weight a master rounds to: flexctl_rshift_round(m, M - W) written as in descend. */
+static inline int32_t forward_of(int64_t m, unsigned shift, uint32_t half, uint32_t up)
+{
+    const uint64_t v = (uint64_t)m + half;
+    return (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
+}
+
+/* Before a weight is used (docs/firmware-cost.md "Weight integrity"): a learning step uses the
+ * masters and the output forward weights (backprop), and re-derives every forward weight from the
+ * masters, so it checks the masters' register and that each output weight is its master rounded; any
+ * other step uses only the forward weights and checks their register. Nonzero when intact. */
+FLEXCTL_OUT_OF_LINE uint8_t weights_intact(const flexctl_t *ctl, uint8_t learns)
+{
+    uint8_t ok;
+    if (learns != 0u) {
+        const flexctl_params_t *p = ctl->params;
+        const unsigned shift = p->master_shift;
+        const uint32_t half = ((uint32_t)1 << shift) >> 1;
+        const uint32_t up = (uint32_t)((uint64_t)1 << (32u - shift));
+        uint32_t j;
+        ok = (master_reg(ctl) == ctl->master_crc_reg) ? 1u : 0u;
+        for (j = 0u; j <= p->hidden_units; ++j) {
+            if (ctl->w_output_qw[j] != forward_of(ctl->master.output_qm[j], shift, half, up)) {
+                ok = 0u;
+            }
+        }
+    } else {
+        ok = (forward_reg(ctl) == ctl->forward_crc_reg) ? 1u : 0u;
+    }
+    return ok;
 }
 
 static void clear_estimators(flexctl_t *ctl)
@@ -227,7 +282,6 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
     int64_t *mp = master;
     int32_t *wp = forward;
     int64_t m;
-    uint64_t v;
 
     while (x != x_end) {
         int32_t m_hi;
@@ -237,16 +291,14 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
             m = clamp_master(ctl, m);
         }
         *mp = m;
-        v = (uint64_t)m + half;
-        *wp = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
+        *wp = forward_of(m, shift, half, up);
         ++mp;
         ++wp;
         ++x;
     }
     m = clamp_master(ctl, *mp - step_qm);
     *mp = m;
-    v = (uint64_t)m + half;
-    *wp = (int32_t)(((uint32_t)v >> shift) | ((uint32_t)(v >> 32) * up));
+    *wp = forward_of(m, shift, half, up);
 }
 
 /* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
@@ -281,7 +333,7 @@ static void learn(flexctl_t *ctl)
         const uint32_t row = j * COLUMNS;
         descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h);
     }
-    ctl->weight_crc32 = checksum(ctl);
+    seal_weights(ctl);
     ctl->learn_steps += 1u;
 }
 
@@ -400,6 +452,9 @@ int flexctl_init(flexctl_t *ctl, const flexctl_params_t *params, const flexctl_w
     ctl->sat = 0u;
     ctl->clamp = 0u;
     ctl->weight_crc32 = 0u;
+    ctl->forward_crc_reg = 0u;
+    ctl->master_crc_reg = CRC32_INIT; /* neither register matches the zero weights until a restore seals them */
+    flexctl_crc32_shift_init(&ctl->master_shift, 2u * ((params->hidden_units * COLUMNS) + params->hidden_units + 1u));
     for (k = 0u; k < ((uint32_t)FLEXCTL_MAX_HIDDEN * COLUMNS); ++k) {
         ctl->w_hidden_qw[k] = 0;
         ctl->master.hidden_qm[k] = 0;
@@ -422,8 +477,11 @@ void flexctl_step(flexctl_t *ctl, const flexctl_measurement_t *m, flexctl_comman
     int16_t learned_q15 = 0;
     uint8_t run;
 
-    if ((ctl->state != FLEXCTL_STATE_FAULT) && (checksum(ctl) != ctl->weight_crc32)) {
-        fault(ctl, FLEXCTL_FAULT_WEIGHT_CHECKSUM);
+    if (ctl->state != FLEXCTL_STATE_FAULT) {
+        const uint8_t learns = ((ctl->state == FLEXCTL_STATE_RUN) && (ctl->prev_ran != 0u) && (ctl->learning_enabled != 0u)) ? 1u : 0u;
+        if (weights_intact(ctl, learns) == 0u) {
+            fault(ctl, FLEXCTL_FAULT_WEIGHT_CHECKSUM);
+        }
     }
     front_end(ctl, m, &strain0, &strain_diff);
     if (outside_envelope(ctl, m) != 0) {
@@ -541,7 +599,7 @@ int flexctl_restore_weights(flexctl_t *ctl, const flexctl_weights_t *weights)
         ctl->master.output_qm[k] = weights->output_qm[k];
         ctl->w_output_qw[k] = (int32_t)flexctl_rshift_round(weights->output_qm[k], p->master_shift);
     }
-    ctl->weight_crc32 = checksum(ctl);
+    seal_weights(ctl);
     flexctl_supervisor_snapshot(ctl);
     return FLEXCTL_OK;
 }

@@ -24,6 +24,8 @@
 
 #include <stdint.h>
 
+#include "flexctl_crc.h"
+
 #include "fixed.h"
 #include "flexctl_contract.h" /* flexctl_status_t, flexctl_gains_t (generated) */
 #include "flexctl_friction.h"  /* flexctl_friction_params_t: the friction feed-forward */
@@ -217,7 +219,10 @@ typedef struct {
     uint8_t state;
     uint8_t fault_code;
     uint8_t friction_enabled; /* the friction feed-forward on (params->friction.enabled at init) */
-    uint32_t weight_crc32;
+    uint32_t weight_crc32;      /* CRC-32 of the weight image (forward then masters): telemetry */
+    uint32_t forward_crc_reg;   /* CRC register of the forward weights from CRC32_INIT (flexctl_crc.h) */
+    uint32_t master_crc_reg;    /* zero-started CRC register of the masters */
+    flexctl_crc32_shift_t master_shift; /* T^(master words) of this configuration (flexctl_crc.h) */
     uint32_t learn_steps;     /* wraps at 2^32 (Python: unbounded; 1 year at 125 Hz) */
     uint32_t torque_clamps;
     uint32_t saturations;

@@ -26,4 +26,21 @@
  * the words/4 little-endian 32-bit words at data (4-byte aligned). Returns the new register. */
 uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words);
 
+/*
+ * The CRC register is linear (zlib's crc32_combine): over n words D, R(a, D) = T^n(a) ^ R(0, D),
+ * where T advances the register through one zero word. flexctl_step keeps the register of the
+ * forward weights (from CRC32_INIT) and the zero-started register of the masters apart, and the
+ * image CRC is T^n(forward) ^ masters ^ CRC32_INIT with n the master words (docs/firmware-cost.md
+ * "Weight integrity").
+ *
+ * flexctl_crc32_shift_init(table, words) fills the nibble table of T^words once per configuration;
+ * flexctl_crc32_shift(table, reg) is T^words(reg): eight lookups, one per nibble of reg.
+ */
+typedef struct {
+    uint32_t nibble[8][16]; /* nibble[k][v] = T^words(v << 4k) */
+} flexctl_crc32_shift_t;
+
+void flexctl_crc32_shift_init(flexctl_crc32_shift_t *table, uint32_t words);
+uint32_t flexctl_crc32_shift(const flexctl_crc32_shift_t *table, uint32_t reg);
+
 #endif /* FLEXCTL_CRC_H */

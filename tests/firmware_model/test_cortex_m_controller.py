@@ -75,8 +75,9 @@ def test_m0plus_emulation_matches_golden(name: str, emu_root: Path) -> None:
 
 
 def test_learning_profile(emu_root: Path) -> None:
-    """A learning step costs more than a frozen one: the update (descend, inlined into flexctl_step) and the
-    second CRC pass (the new image's); both run the step's callees."""
+    """A learning step costs more than a frozen one: the update (descend, inlined into flexctl_step) and its
+    CRC work (docs/firmware-cost.md "Weight integrity": check the masters, 178 words, and store both
+    registers, 267, against the frozen step's 89-word check of the forward weights); both run the step's callees."""
     config = ControllerConfig()
     learning, _ = profile_golden(config, "cortex-m4", golden_bytes(config, None, 12, 5, source=steady_scenario(True)),
                                      emu_root)
@@ -86,7 +87,8 @@ def test_learning_profile(emu_root: Path) -> None:
     assert learning.per_call()[1] > frozen.per_call()[1]
     assert "descend" not in learning.functions  # always inlined (flexctl.c FLEXCTL_HOT_INLINE)
     assert learning.functions["flexctl_step"] > 2 * frozen.functions["flexctl_step"]
-    assert learning.functions["flexctl_hal_crc32"] == 2 * frozen.functions["flexctl_hal_crc32"]  # verify + new image
+    words = 2 * (8 * 10 + 8 + 1) + (3 * (8 * 10 + 8 + 1))  # check the masters, then store both parts (H = 8)
+    assert learning.functions["flexctl_hal_crc32"] / frozen.functions["flexctl_hal_crc32"] == pytest.approx(words / 89, rel=0.03)
     assert {"flexctl_step", "flexctl_tanh_q15"} <= set(frozen.functions)
     assert max(learning.per_call_cycles) - min(learning.per_call_cycles) < 0.05 * learning.per_call()[1]
     print(learning.report())

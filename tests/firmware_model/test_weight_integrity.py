@@ -1,12 +1,15 @@
 """Weight integrity: the CRC-32 of the weight image detects corruption before a weight is used.
 
-Scheme (docs/firmware-cost.md "Weight integrity"): every step verifies the CRC-32 of the whole
-image (forward int32 + master int64 weights, 1,068 bytes for H = 8) before the front end, and
-a learning step stores the CRC of the updated image, through ``flexctl_hal_crc32`` (software
-default or a CRC peripheral); the Python model computes the same CRC with zlib. Guarantee:
-every 1-, 2- and 3-bit error and every burst of up to 32 bits in the image latches
-FAULT(WEIGHT_CHECKSUM) in the first step after it (torque 0 from that step on, no learning
-from it); any other pattern escapes with probability 2^-32.
+Scheme (docs/firmware-cost.md "Weight integrity"): the image is the forward weights (int32) then the
+masters (int64), 1,068 bytes for H = 8; its CRC-32 (telemetry) is kept as two CRC registers, the
+forward part's and the masters'. Before a weight is used, every step checks what it uses: a
+learning step the masters' CRC and that each output forward weight is its master rounded (it
+re-derives every forward weight from the masters), any other step the forward part's CRC; through
+``flexctl_hal_crc32`` (software default or a CRC peripheral); the Python model checks the same
+parts with zlib. Guarantee: every 1-, 2- and 3-bit error and every burst of up to 32 bits in a part
+a step uses latches FAULT(WEIGHT_CHECKSUM) in that step, before the use (torque 0 from that step
+on, no learning from it); a corrupted hidden forward weight that a learning step overwrites from
+its master is never used; any other pattern escapes with probability 2^-32.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from firmware_model.c_bundle import build_host
 from firmware_model.c_golden import GoldenStep, apply_op, read_golden
 from firmware_model.c_params import load_config_json
 from firmware_model.config import ENVELOPE_OFF, ControllerConfig
+from firmware_model.fixed import rshift_round
 from firmware_model.fixed_controller import COLUMNS, FixedController
 from firmware_model.interface import ControllerState, FaultCode, Measurement
 
@@ -127,27 +131,65 @@ def _flip_python(model: FixedController, bit: int) -> None:
     arr[k] = v - (1 << width) if v >= 1 << (width - 1) else v
 
 
-def test_python_model_faults_on_the_first_step_for_every_word() -> None:
+N_FORWARD = H * COLUMNS + H + 1  # int32 forward words, then 2 x N_FORWARD master words
+
+
+def used_by_the_step(word: int, learns: bool) -> bool:
+    """Whether a step reads image word ``word`` before overwriting it: a learning step the masters
+    and the output forward weights, any other step the forward weights."""
+    if learns:
+        return word >= H * COLUMNS
+    return word < N_FORWARD
+
+
+def learns_next(model: FixedController) -> bool:
+    """Whether the model's next step learns (RUN after a RUN step, learning on: the supervisor may
+    have frozen it)."""
+    return model.safety.state == ControllerState.RUN and bool(model.prev_ran) and bool(model.learning_enabled)
+
+
+@pytest.mark.parametrize("learning", [True, False], ids=["learning", "frozen"])
+def test_python_model_faults_before_a_corrupted_word_is_used(learning: bool) -> None:
     model = FixedController(CONFIG)
+    model.set_learning(learning)
     model.enable()
     _drive(model, 3, 1)
+    kinds = set()
     for word in range(IMAGE_WORDS):
+        learning = learns_next(model)
         bits = [32 * word + (7 * word) % 32]
         if word % 5 == 0:
             bits.append(32 * word + (7 * word + 9) % 32)  # a double flip in the same word
         for bit in bits:
             _flip_python(model, bit)
         learn_steps = model.learn_steps
-        cmd = model.step(Measurement(100, (10,), 50))
-        assert cmd.state == ControllerState.FAULT and cmd.torque_q15 == 0, word
-        assert model.safety.fault_code == FaultCode.WEIGHT_CHECKSUM
-        assert model.learn_steps == learn_steps  # nothing learnt from a corrupt image
-        for bit in bits:
-            _flip_python(model, bit)
+        m = Measurement(100, (10,), 50)
+        cmd = model.step(m)
+        if used_by_the_step(word, learning):
+            assert cmd.state == ControllerState.FAULT and cmd.torque_q15 == 0, word
+            assert model.safety.fault_code == FaultCode.WEIGHT_CHECKSUM
+            assert model.learn_steps == learn_steps  # nothing learnt from a corrupt image
+            for bit in bits:
+                _flip_python(model, bit)
+        elif learning:  # a hidden forward weight, re-derived from its intact master: healed, never used
+            shift = model.params.master_shift
+            assert cmd.state == ControllerState.RUN and model.learn_steps == learn_steps + 1, word
+            assert model.w_hidden_qw == [rshift_round(v, shift) for v in model.m_hidden_qm], word
+            assert model.weight_crc32 == model._checksum(), word  # the stored CRC is the image's again
+        else:  # a master a frozen step does not read: caught by the first learning step, before its use
+            assert cmd.state == ControllerState.RUN, word
+            model.set_learning(True)
+            assert model.step(m).state == ControllerState.FAULT, word
+            assert model.learn_steps == learn_steps
+            model.set_learning(False)  # as before this word (the supervisor's freeze, or the parameter)
+            for bit in bits:
+                _flip_python(model, bit)
+        kinds.add((learning, used_by_the_step(word, learning)))
         model.reset()
         model.enable()
         _drive(model, 2, word)
         assert model.safety.state == ControllerState.RUN
+    assert len(kinds) >= 2  # both outcomes were exercised
 
 
 from firmware_model.cortex_m import CortexMController, arm_gcc_available  # noqa: E402
@@ -191,9 +233,13 @@ def test_firmware_faults_like_the_model_for_every_word(tmp_path_factory, hw_crc:
             c.flip_bit(c_offset(bit // 8), bit % 8)
             _flip_python(py, bit)
         m = Measurement(100 + word, (10,), 50)
+        learns = learns_next(py)
         assert c.step(m) == py.step(m), word
-        assert py.safety.fault_code == FaultCode.WEIGHT_CHECKSUM and py.safety.state == ControllerState.FAULT
-        assert c.telemetry()["fault_code"] == FaultCode.WEIGHT_CHECKSUM
+        used = used_by_the_step(word, learns)
+        assert (py.safety.state == ControllerState.FAULT) == used, word
+        assert c.telemetry()["fault_code"] == (FaultCode.WEIGHT_CHECKSUM if used else FaultCode.NONE), word
+        if not used:  # healed by the learning step: nothing left to repair
+            bits = []
         for bit in bits:
             c.flip_bit(c_offset(bit // 8), bit % 8)
             _flip_python(py, bit)
