@@ -106,7 +106,7 @@ def test_reset_weights_restores_the_weights_given_at_construction(kind):
 def test_reset_weights_in_fault_repairs_a_checksum_fault():
     c = FixedController(CONFIG)
     c.enable()
-    c.m_hidden_qm[0] ^= 1
+    c.w_hidden_qw[0] ^= 1  # a forward weight: the first step (not a learning one) reads it
     assert c.step(Measurement(0, (0,), 0)).state == ControllerState.FAULT
     assert c.telemetry()["fault_code"] == FaultCode.WEIGHT_CHECKSUM
     assert c.reset_weights() is True
