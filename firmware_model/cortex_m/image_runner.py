@@ -1,0 +1,339 @@
+"""The linked firmware image (``make image``) running on the emulated flexlink-M4 board, interrupt by interrupt.
+
+``ImageRunner`` loads the ELF into a ``CortexM`` (unicorn) whose memory map is the image's linker
+script plus the board's peripherals (``board``; the CRC unit with ``hw_crc``), writes the 16-byte
+SecOC key into the key page and the persisted NVM page into flash (a commissioning step before power
+on), then:
+
+- ``boot()`` runs from ``Reset_Handler`` (vector word 1, SP = vector word 0) until the PC reaches the
+  ``wfi`` inside ``hal_wait_for_interrupt``: the image waits for interrupts;
+- ``irq(n)`` raises interrupt ``n`` without NVIC emulation: the hardware's 8-word exception frame is
+  stacked below the waiting MSP, the handler in vector slot 16 + n runs with LR = the ``wfi``
+  address (a sentinel: the handlers are plain AAPCS functions) until it returns there. It returns an
+  ``IsrRecord``: executed instructions, modelled cycles (``timing`` tables, zero wait states, CRC-unit
+  waits, plus ``EXCEPTION_ENTRY_CYCLES`` + ``EXCEPTION_RETURN_CYCLES``), host time, and the frames the
+  image sent (``board.CanFrame``).
+
+Cycles are counted with a basic-block hook (``profile="block"``): each translated block is decoded
+once with capstone and costed with the core's ``Timing`` (``CortexM._block``: pipelined loads,
+address stalls, IT blocks), so an executed block costs one dictionary lookup; a taken branch is
+read from the next block's address. ``profile="insn"`` counts with a per-instruction hook instead
+(the slow reference), ``profile="off"`` runs with no hook (instructions and cycles 0).
+
+``stack_bytes()`` is the high-water mark of the painted stack (``_stack_bottom`` .. ``_stack_top``,
+``EMU_STACK_PAINT``); ``image_sizes`` reads flash and RAM use from the linker map.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from firmware_model.cortex_m.board import KEY_BYTES, KEY_PAGE, Board, CanFrame, make_board
+from firmware_model.cortex_m.crc_unit import CrcUnit
+from firmware_model.cortex_m.emulator import CortexM
+from firmware_model.cortex_m.memory_map import MemoryMap, Region, memory_regions
+
+CLOCK_HZ = 170_000_000
+"""The modelled core clock (STM32G474-class) [Hz]."""
+STACK_PAINT = 0xA5A5_A5A5
+EXCEPTION_FRAME_BYTES = 32
+"""r0-r3, r12, lr, pc, xPSR: what the core stacks on exception entry (no FPU context)."""
+EXCEPTION_ENTRY_CYCLES = 12
+EXCEPTION_RETURN_CYCLES = 10
+"""Cortex-M4 interrupt latency and exception return, zero wait states (ARM DDI 0439 section 5.5)."""
+VECTOR_IRQ_BASE = 16
+IRQ_CAN_RX = 0
+IRQ_CONTROL_TIMER = 1
+IRQ_TICK = 2
+MAX_BLOCKS_PER_CALL = 5_000_000
+"""A handler that runs this many blocks without returning is stopped (a hung image)."""
+PROFILES = ("block", "insn", "off")
+_WFI = b"\x30\xbf"
+
+
+@dataclass(frozen=True)
+class IsrRecord:
+    """One interrupt: ``irq`` number, executed ``instructions``, modelled ``cycles`` (exception entry and
+    return included), ``host_s`` [s] the emulation took, and the CAN frames ``sent`` in order."""
+
+    irq: int
+    instructions: int
+    cycles: int
+    host_s: float
+    sent: tuple[CanFrame, ...]
+
+
+@dataclass
+class _BlockCost:
+    instructions: int
+    cycles: int        # all instructions falling through
+    taken_extra: int   # added when control leaves through the last instruction (a taken branch)
+
+
+@dataclass(frozen=True)
+class ImageSizes:
+    """Flash and RAM use [bytes] from the linker map: ``flash_bytes`` every loaded section in FLASH
+    (code, tables, the .data initialisers), ``ram_bytes`` every section in RAM plus the stack region
+    when no section holds it, ``stack_reserved_bytes`` the painted stack region."""
+
+    flash_bytes: int
+    ram_bytes: int
+    stack_reserved_bytes: int
+
+
+_MAP_SECTION = re.compile(r"^(\.[\w.]+)\s+0x([0-9a-fA-F]+)\s+0x([0-9a-fA-F]+)(?:\s+load address 0x([0-9a-fA-F]+))?", re.M)
+
+
+_NO_INIT = (".bss", ".noinit", ".stack", ".heap")
+"""RAM output sections without initialisers in flash (the map gives them a load address all the same)."""
+
+
+def image_sizes(map_path: Path, regions: tuple[Region, ...], stack: tuple[int, int]) -> ImageSizes:
+    """Flash and RAM use from GNU ld's ``-Map`` file (output sections, one line or name-then-address
+    lines); ``stack``: the painted stack region (bottom, top) [addresses]."""
+    text = re.sub(r"^(\.[\w.]+)\n\s+", r"\1 ", map_path.read_text(), flags=re.M)
+    start = text.find("Linker script and memory map")
+    flash = next(r for r in regions if r.name.upper().startswith("FLASH"))
+    ram = next(r for r in regions if r.name.upper().startswith("RAM"))
+    flash_bytes = ram_bytes = 0
+    ram_spans = []
+    for m in _MAP_SECTION.finditer(text, max(start, 0)):
+        addr, size = int(m.group(2), 16), int(m.group(3), 16)
+        load = int(m.group(4), 16) if m.group(4) else addr
+        if not size:
+            continue
+        if ram.base <= addr < ram.base + ram.size:
+            ram_bytes += size
+            ram_spans.append((addr, addr + size))
+            initialised = not m.group(1).startswith(_NO_INIT)
+            if initialised and m.group(4) and flash.base <= load < flash.base + flash.size:
+                flash_bytes += size  # .data: its initialisers are in flash
+        elif flash.base <= addr < flash.base + flash.size:
+            flash_bytes += size
+    bottom, top = stack
+    if not any(lo <= bottom and top <= hi for lo, hi in ram_spans):
+        ram_bytes += top - bottom
+    return ImageSizes(flash_bytes, ram_bytes, top - bottom)
+
+
+def _load_image(elf: Path) -> list[tuple[int, bytes]]:
+    """(physical address, bytes) of every PT_LOAD segment: the flash contents, .data's initial values
+    at their load address (``CortexM`` loads sections at their run address)."""
+    from elftools.elf.elffile import ELFFile
+
+    with open(elf, "rb") as f:
+        return [(seg["p_paddr"], seg.data()) for seg in ELFFile(f).iter_segments()
+                if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]]
+
+
+def _linker_symbols(elf: Path, names: tuple[str, ...]) -> dict[str, int]:
+    """The values of the ELF symbols ``names`` (linker-script symbols have no type); KeyError names a missing one."""
+    from elftools.elf.elffile import ELFFile
+
+    with open(elf, "rb") as f:
+        table = ELFFile(f).get_section_by_name(".symtab")
+        found = {sym.name: sym["st_value"] for sym in table.iter_symbols() if sym.name in names}
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise KeyError(f"{elf}: no symbol {', '.join(missing)} (the board contract's painted stack)")
+    return found
+
+
+@dataclass
+class RunnerStats:
+    """Every interrupt the runner raised: per-ISR instructions, cycles and host time [s]."""
+
+    records: list[IsrRecord] = field(default_factory=list)
+    boot_instructions: int = 0
+    boot_cycles: int = 0
+
+
+class ImageRunner:
+    """The image ``elf`` on ``board`` ("hil" or "drive"), see the module docstring.
+
+    ``linker_script``: the image's script (its ``MEMORY`` block is mapped); ``key``: the 16-byte SecOC key
+    written to the key page (None: the page stays erased, unprovisioned); ``nvm_file``: the persisted NVM
+    page (loaded if it exists; ``save_nvm`` writes it); ``hw_crc``: map the CRC unit; ``profile``: one of
+    ``PROFILES``.
+    """
+
+    def __init__(self, elf: str | Path, linker_script: str | Path, board: str = "hil", *, key: bytes | None = None,
+                 nvm_file: str | Path | None = None, hw_crc: bool = False, profile: str = "block") -> None:
+        if profile not in PROFILES:
+            raise ValueError(f"profile = {profile!r} is not allowed; choose one of {', '.join(PROFILES)}")
+        if key is not None and len(key) != KEY_BYTES:
+            raise ValueError(f"key is {len(key)} bytes; the key page holds {KEY_BYTES}")
+        self.board: Board = make_board(board)
+        self.regions = memory_regions(Path(linker_script))
+        peripherals = self.board.peripherals() + ([CrcUnit()] if hw_crc else [])
+        self.machine = CortexM(elf, "cortex-m4", MemoryMap(self.regions, peripherals), halt="hal_wait_for_interrupt")
+        m = self.machine
+        self._uc = m.uc
+        self._arm = m._uc_mod.arm_const
+        flash = next(r for r in self.regions if r.name.upper().startswith("FLASH"))
+        m.write(flash.base, b"\xff" * flash.size)  # erased flash
+        for paddr, data in _load_image(Path(elf)):
+            m.write(paddr, data)  # what a flash programmer writes: .data's initialisers at their load address
+        self.board.nvm.attach(m.read, m.write)
+        self.nvm_file = Path(nvm_file) if nvm_file is not None else None
+        if self.nvm_file is not None:
+            self.board.nvm.load(self.nvm_file)
+        if key is not None:
+            m.write(KEY_PAGE, key)
+        self.wfi_address = self._find_wfi()
+        linker_symbols = _linker_symbols(Path(elf), ("_stack_bottom", "_stack_top"))
+        self.stack_region = (linker_symbols["_stack_bottom"], linker_symbols["_stack_top"])
+        self.profile = profile
+        self.stats = RunnerStats()
+        self._costs: dict[tuple[int, int], _BlockCost] = {}
+        self._insn_costs: dict[int, tuple[int, int]] = {}
+        self._trace: list[tuple[int, int]] = []
+        self._msp: int | None = None
+        self._peripherals = peripherals
+        if profile == "block":
+            self._uc.hook_add(m._uc_mod.UC_HOOK_BLOCK, self._on_block)
+        elif profile == "insn":
+            self._insn_state = [0, 0, 0, 0]  # instructions, cycles, previous address, its taken extra
+            self._uc.hook_add(m._uc_mod.UC_HOOK_CODE, self._on_insn)
+
+    # -- image facts ----------------------------------------------------------------------
+    def _find_wfi(self) -> int:
+        addr, size = self.machine.symbols["hal_wait_for_interrupt"]
+        code = self.machine.read(addr, max(size, 2))
+        for off in range(0, len(code) - 1, 2):
+            if code[off:off + 2] == _WFI:
+                return addr + off
+        raise RuntimeError("hal_wait_for_interrupt holds no wfi instruction")
+
+    def vector(self, slot: int) -> int:
+        """Word ``slot`` of the vector table at the flash base (Thumb bit kept)."""
+        return struct.unpack("<I", self.machine.read(self.regions[0].base + 4 * slot, 4))[0]
+
+    def stack_bytes(self) -> int:
+        """High-water mark of the painted stack [bytes]: from ``_stack_top`` down to the lowest overwritten word."""
+        bottom, top = self.stack_region
+        words = struct.unpack(f"<{(top - bottom) // 4}I", self.machine.read(bottom, top - bottom))
+        for k, word in enumerate(words):
+            if word != STACK_PAINT:
+                return top - (bottom + 4 * k)
+        return 0
+
+    def sizes(self, map_path: str | Path) -> ImageSizes:
+        """Flash and RAM use from the image's linker map (``image_sizes``)."""
+        return image_sizes(Path(map_path), self.regions, self.stack_region)
+
+    def save_nvm(self) -> None:
+        """Persist the NVM page to ``nvm_file``."""
+        if self.nvm_file is None:
+            raise ValueError("the runner was made without an nvm_file")
+        self.board.nvm.save(self.nvm_file)
+
+    # -- running --------------------------------------------------------------------------
+    def boot(self) -> tuple[CanFrame, ...]:
+        """Reset: run ``Reset_Handler`` until the image waits in ``wfi``; the frames it sent."""
+        a = self._arm
+        self._uc.reg_write(a.UC_ARM_REG_SP, self.vector(0))
+        instructions, cycles, _ = self._run(self.vector(1), self.vector(0))
+        self._msp = self._uc.reg_read(a.UC_ARM_REG_SP)
+        self.stats.boot_instructions, self.stats.boot_cycles = instructions, cycles
+        return tuple(self.board.can.take_tx())
+
+    def has_handler(self, irq: int) -> bool:
+        """True when vector slot 16 + ``irq`` holds a handler (not 0)."""
+        return self.vector(VECTOR_IRQ_BASE + irq) != 0
+
+    def irq(self, irq: int) -> IsrRecord:
+        """Raise interrupt ``irq`` (see module docstring) and return its record."""
+        if self._msp is None:
+            raise RuntimeError("boot() the image before raising interrupts")
+        handler = self.vector(VECTOR_IRQ_BASE + irq)
+        if handler == 0:
+            raise ValueError(f"irq {irq}: vector slot {VECTOR_IRQ_BASE + irq} holds no handler")
+        sp = (self._msp - EXCEPTION_FRAME_BYTES) & ~7
+        pc = self._uc.reg_read(self._arm.UC_ARM_REG_PC)
+        self.machine.write(sp, struct.pack("<8I", 0, 0, 0, 0, 0, self.wfi_address | 1, pc | 1, 0x0100_0000))
+        self._uc.reg_write(self._arm.UC_ARM_REG_SP, sp)
+        started = time.perf_counter()
+        instructions, cycles, _ = self._run(handler, sp)
+        host_s = time.perf_counter() - started
+        if self.profile != "off":
+            cycles += EXCEPTION_ENTRY_CYCLES + EXCEPTION_RETURN_CYCLES
+        record = IsrRecord(irq, instructions, cycles, host_s, tuple(self.board.can.take_tx()))
+        self.stats.records.append(record)
+        return record
+
+    def _run(self, start: int, sp: int) -> tuple[int, int, int]:
+        """Run from ``start`` with SP = ``sp`` and LR = the sentinel until the PC reaches ``wfi_address``;
+        (instructions, cycles, blocks)."""
+        a, uc = self._arm, self._uc
+        uc.reg_write(a.UC_ARM_REG_SP, sp)
+        uc.reg_write(a.UC_ARM_REG_LR, self.wfi_address | 1)
+        for device in self._peripherals:
+            device.take_wait_cycles()
+        self._trace = []
+        if self.profile == "insn":
+            self._insn_state = [0, 0, 0, 0]
+        uc.emu_start(start | 1, self.wfi_address)
+        pc = uc.reg_read(a.UC_ARM_REG_PC)
+        if pc != self.wfi_address:
+            raise RuntimeError(f"the handler at 0x{start:08X} did not return (pc 0x{pc:08X})")
+        stall = sum(device.take_wait_cycles() for device in self._peripherals)
+        if self.profile == "block":
+            instructions, cycles = self._cost(self._trace)
+            return instructions, cycles + stall, len(self._trace)
+        if self.profile == "insn":
+            n, cycles, prev, extra = self._insn_state
+            return n, cycles + stall + (extra if prev and prev != self.wfi_address else 0), 0
+        return 0, 0, 0
+
+    def _on_block(self, uc, address: int, size: int, user_data) -> None:
+        trace = self._trace
+        trace.append((address, size))
+        if len(trace) > MAX_BLOCKS_PER_CALL:
+            uc.emu_stop()
+
+    def _block_cost(self, key: tuple[int, int]) -> _BlockCost:
+        insns = self.machine._block(*key)
+        last = insns[-1]
+        extra = last.taken_cycles - last.cycles if last.taken_cycles else 0
+        cost = _BlockCost(len(insns), sum(i.cycles for i in insns), extra)
+        self._costs[key] = cost
+        return cost
+
+    def _cost(self, trace: list[tuple[int, int]]) -> tuple[int, int]:
+        """(instructions, cycles) of an executed block trace; a block left other than to its
+        fall-through address ended in a taken branch (the trace's end: the sentinel)."""
+        costs = self._costs
+        instructions = cycles = 0
+        nexts = [k[0] for k in trace[1:]] + [self.wfi_address]
+        for key, nxt in zip(trace, nexts):
+            cost = costs.get(key) or self._block_cost(key)
+            instructions += cost.instructions
+            cycles += cost.cycles
+            if nxt != key[0] + key[1]:
+                cycles += cost.taken_extra
+        return instructions, cycles
+
+    def _on_insn(self, uc, address: int, size: int, user_data) -> None:
+        state = self._insn_state
+        if state[2] and address != state[2]:
+            state[1] += state[3]  # the previous instruction branched
+        cost = self._insn_costs.get(address)
+        if cost is None:
+            cost = self._decode_insn(address, size)
+        state[0] += 1
+        state[1] += cost[0]
+        state[2] = address + size
+        state[3] = cost[1]
+
+    def _decode_insn(self, address: int, size: int) -> tuple[int, int]:
+        """(cycles, taken extra) of the instruction at ``address``, from its own one-instruction block
+        (no pipelining / address-stall context: the per-instruction reference is an upper bound on those)."""
+        insn = self.machine._block(address, size)[0]
+        cost = (insn.cycles, insn.taken_cycles - insn.cycles if insn.taken_cycles else 0)
+        self._insn_costs[address] = cost
+        return cost
