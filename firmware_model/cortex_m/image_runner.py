@@ -28,9 +28,17 @@ from __future__ import annotations
 
 import re
 import struct
+import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from firmware_model.build_cache import build_once, inputs_digest
+from firmware_model.c_bundle import C_DIR, write_generated
+from firmware_model.config import ControllerConfig
+from firmware_model.cortex_m.image import ARM_GCC, default_build_root
+from firmware_model.cortex_m.crc_unit import HW_CRC_FLAGS
+from firmware_model.weights import Weights
 
 from firmware_model.cortex_m.board import KEY_BYTES, KEY_PAGE, Board, CanFrame, make_board
 from firmware_model.cortex_m.crc_unit import CrcUnit
@@ -53,6 +61,47 @@ MAX_BLOCKS_PER_CALL = 5_000_000
 """A handler that runs this many blocks without returning is stopped (a hung image)."""
 PROFILES = ("block", "insn", "off")
 _WFI = b"\x30\xbf"
+
+
+@dataclass(frozen=True)
+class ImageFiles:
+    """A built image: the ELF, its linker map and the linker script it was linked with."""
+
+    elf: Path
+    map: Path
+    linker_script: Path
+
+
+def _weights_key(weights: Weights | None) -> str:
+    """The weights as a cache-key string (``none``: drawn from the configuration's seed)."""
+    if weights is None:
+        return "none"
+    return weights.hidden.tobytes().hex() + weights.output.tobytes().hex()
+
+
+def build_image(config: ControllerConfig, dbc_path: Path, board: str = "hil", weights: Weights | None = None,
+                hw_crc: bool = True, build_root: str | Path | None = None) -> ImageFiles:
+    """``make image BOARD=<board>`` of the bundle written for ``config`` and ``weights`` (the CAN code from
+    ``dbc_path``), cached per inputs under ``build_root`` (default ``<tmp>/flexlink-emu``); ``hw_crc``: the
+    CRC-unit build (``crc_unit.HW_CRC_FLAGS``), else the software CRC."""
+    flags = " ".join(HW_CRC_FLAGS if hw_crc else ())
+    version = subprocess.run([ARM_GCC, "--version"], capture_output=True, text=True, check=True).stdout
+    board_dir = C_DIR / "board"
+    extra = (board, flags, version, dbc_path.read_text(), _weights_key(weights),
+             *(p.name + p.read_text() for p in sorted(board_dir.iterdir()) if p.is_file()))
+    root = Path(build_root) if build_root is not None else default_build_root()
+    out = root / f"image-{board}-{inputs_digest(C_DIR, config, extra)}"
+    stem = "flexlink-m4" if board == "hil" else f"flexlink-m4-{board}"
+
+    def build(tmp: Path) -> None:
+        write_generated(tmp, config, weights, dbc_path)
+        result = subprocess.run(["make", "-C", str(tmp), "-s", "image", f"BOARD={board}", f"EXTRA_CFLAGS={flags}"],
+                                capture_output=True, text=True)
+        if result.returncode != 0:
+            raise RuntimeError(f"make image BOARD={board} failed in {tmp}:\n{result.stdout}\n{result.stderr}")
+
+    elf = build_once(out, f"build/{stem}.elf", build)
+    return ImageFiles(elf, elf.with_suffix(".map"), out / "board" / "flexlink-m4.ld")
 
 
 @dataclass(frozen=True)

@@ -119,6 +119,12 @@ def write_key_file(path: str | Path, raw: bytes | None = None) -> Path:
 
 def load_key(path: str | Path) -> Key:
     """The key in ``path``; ``KeyFileError`` naming what is wrong (permissions looser than 0600, owner, format)."""
+    return Key(load_raw_key(path))
+
+
+def load_raw_key(path: str | Path) -> bytes:
+    """The 16 key bytes in ``path``, checked as ``load_key`` checks them: for provisioning a device's key
+    page (``flexlink controller --controller pil`` writes them into the image's flash)."""
     path = Path(path)
     try:
         info = path.stat()
@@ -139,7 +145,7 @@ def load_key(path: str | Path) -> Key:
         raw = b""
     if len(raw) != KEY_BYTES:
         raise KeyFileError(f"key file {str(path)!r} must hold {2 * KEY_BYTES} hex digits (flexlink keygen makes one)")
-    return Key(raw)
+    return raw
 
 
 def authenticated_data(frames: Sequence[can.Message], fv: int) -> bytes:

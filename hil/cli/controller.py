@@ -9,6 +9,8 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
+from firmware_model.weights import Weights
+from hil.can.secoc import load_raw_key
 from hil.can.fault_injection import SendPath
 from hil.cli._args import (
     add_beam_argument,
@@ -16,14 +18,18 @@ from hil.cli._args import (
     add_key_argument,
     add_settings_argument,
     check_out_file,
+    key_file_from_args,
     key_from_args,
     open_bus_from_args,
     validating,
 )
 from hil.cli._tuning import scenario_from_cli
-from hil.core.settings import prepare
+from hil.core.controllers import PIL_KIND
+from hil.core.errors import ConfigError
+from hil.core.settings import SimParts, prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.drives.profile import controller_link
+from hil.nodes.pil_node import PilNode, build_pil_node
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag, scaled_to_period
 from hil.rig.scenario import Scenario, add_scenario_arguments
@@ -40,6 +46,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_key_argument(parser, "required (the node refuses to run without a key)")
     add_realtime_arguments(parser)
+    pil = parser.add_argument_group("pil (scenario controller = \"pil\": the firmware image in the emulator)")
+    pil.add_argument("--nvm-file", type=Path, metavar="FILE",
+                     help="the board's NVM page, loaded at boot and written back at exit (default: an erased page)")
+    pil.add_argument("--pil-crc", choices=("unit", "software"), default="unit",
+                     help="the image's weight CRC: the CRC unit (default) or the software table CRC")
 
 
 def _sensor_timeout_s(scenario: Scenario, config: ControllerConfig) -> float:
@@ -58,11 +69,15 @@ def run(args: argparse.Namespace) -> int:
     with validating():
         scenario = scenario_from_cli(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
-    node = ControllerNode(parts.controller, scenario.node_id, key=key, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
-                          max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
-                          drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev,
-                                                parts.config.period_s, parts.config.torque_limit_nm,
-                                                lockstep=scenario.timing == "lockstep"))
+    if scenario.settings.controller == PIL_KIND:
+        node = _pil_node(args, scenario, parts)
+    else:
+        node = ControllerNode(parts.controller, scenario.node_id, key=key,
+                              sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
+                              max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
+                              drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev,
+                                                    parts.config.period_s, parts.config.torque_limit_nm,
+                                                    lockstep=scenario.timing == "lockstep"))
     stop = StopFlag()
     with ExitStack() as stack:
         # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
@@ -73,6 +88,20 @@ def run(args: argparse.Namespace) -> int:
         try:
             run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
         finally:
+            if isinstance(node, PilNode) and args.nvm_file is not None:
+                node.runner.save_nvm()
             if args.report is not None:
-                args.report.write_text(json.dumps(controller_report(node, path) | {"realtime": realtime.as_dict()}))
+                report = node.report() | {"send_path": path.stats()} if isinstance(node, PilNode) else controller_report(node, path)
+                args.report.write_text(json.dumps(report | {"realtime": realtime.as_dict()}))
     return 0
+
+
+def _pil_node(args: argparse.Namespace, scenario: Scenario, parts: SimParts) -> PilNode:
+    """The firmware image for the scenario's configuration and weights on the HIL board (the flexlink profile only)."""
+    if scenario.drive != "flexlink":
+        raise ConfigError(f"scenario drive = {scenario.drive!r}: --controller pil runs the flexlink profile only")
+    weights = None if scenario.settings.weights_path is None else Weights.load(scenario.settings.weights_path)
+    return build_pil_node(parts.config, load_raw_key(key_file_from_args(args)), scenario.node_id,
+                          lockstep=scenario.timing == "lockstep",
+                          sensor_timeout_s=_sensor_timeout_s(scenario, parts.config), weights=weights,
+                          nvm_file=args.nvm_file, hw_crc=args.pil_crc == "unit")

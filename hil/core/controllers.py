@@ -1,4 +1,5 @@
-"""Build a controller by name: the ANN in float or fixed point, its compiled C, the baseline, or the LQR.
+"""Build a controller by name: the ANN in float or fixed point, its compiled C, the baseline, or the LQR
+("pil", the firmware image in the emulator, is a node of its own: here its Python twin).
 
 "lqr" is the in-process yardstick only (``hil.core.lqr``): it reads the plant's true state, so no
 HIL node or replay can run it (``NODE_CONTROLLER_KINDS``).
@@ -22,6 +23,12 @@ from hil.core.plant import Plant
 NODE_CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
 """Controllers that run on sensor frames alone (HIL nodes, replay)."""
 CONTROLLER_KINDS = NODE_CONTROLLER_KINDS + ("lqr",)
+PIL_KIND = "pil"
+"""The linked firmware image in the emulator as the controller node (``hil.nodes.pil_node``): HIL runs only. A
+process that needs the controller object of a pil run (the plant's commissioning, the run configuration) gets
+the image's bit-exact Python twin, ``fixed``."""
+HIL_CONTROLLER_KINDS = NODE_CONTROLLER_KINDS + (PIL_KIND,)
+"""Controllers a HIL run's controller node can be (``SimSettings.controller`` of a scenario)."""
 
 
 def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights: Weights | None = None) -> Controller:
@@ -32,7 +39,7 @@ def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights:
     """
     if kind == "float":
         return FloatController(config, weights)
-    if kind == "fixed":
+    if kind in ("fixed", PIL_KIND):
         return FixedController(config, weights)
     if kind == "c":
         return CController(config, weights)
@@ -43,7 +50,7 @@ def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights:
         return BaselineController(config, gains)
     if kind == "lqr":
         return build_lqr(config, plant)
-    raise ValueError(f"controller = {kind!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}")
+    raise ValueError(f"controller = {kind!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS + (PIL_KIND,))}")
 
 
 def build_lqr(config: ControllerConfig, plant: Plant) -> LqrController:

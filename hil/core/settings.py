@@ -21,7 +21,7 @@ from firmware_model.config import ControllerConfig
 from firmware_model.interface import Controller
 from firmware_model.weights import Weights
 from hil.core.configure import controller_config_for
-from hil.core.controllers import CONTROLLER_KINDS, build_controller
+from hil.core.controllers import CONTROLLER_KINDS, PIL_KIND, build_controller
 from hil.core.jsonvalue import to_json_value
 from hil.core.metrics import RunMetrics, VerdictBasis
 from hil.core.plant import Plant, PlantConfig
@@ -37,7 +37,8 @@ class SimSettings:
 
     plant: the plant (beam, fidelity, integrator, sensors, seed).
     controller: "fixed" (firmware twin), "float" (reference ANN), "c" (compiled firmware), "baseline"
-        (fixed gains) or "lqr" (full-state yardstick, in process only).
+        (fixed gains), "lqr" (full-state yardstick, in process only) or "pil" (the firmware image in the
+        emulator, HIL runs only; in process its twin "fixed").
     controller_settings: ``ControllerConfig`` fields other than the plant-derived ones
         (e.g. ``q``, ``r``, ``s``, ``learning_rate``, ``velocity_weight``); unset fields keep
         the ``ControllerConfig`` defaults.
@@ -59,10 +60,9 @@ class SimSettings:
     def __post_init__(self) -> None:
         if self.reference is None:
             object.__setattr__(self, "reference", default_reference(self.plant.beam.length_m))
-        if self.controller not in CONTROLLER_KINDS:
-            raise ValueError(
-                f"SimSettings.controller = {self.controller!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}"
-            )
+        if self.controller not in CONTROLLER_KINDS + (PIL_KIND,):
+            raise ValueError(f"SimSettings.controller = {self.controller!r} is not allowed; choose one of "
+                             f"{', '.join(CONTROLLER_KINDS + (PIL_KIND,))}")
         low = 2 * self.plant.period_s
         d = self.duration_s
         if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or not low <= d <= MAX_DURATION_S:

@@ -50,6 +50,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields
+from typing import Protocol
 
 import can
 
@@ -177,6 +178,15 @@ class ControllerNode:
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """python-can ``can_filters`` of the ids this node consumes: the host's messages and the drive link's."""
         return receive_filters(HOST_MESSAGES, self.node_id) + self.drive.receive_filters()
+
+    @property
+    def period_s(self) -> float:
+        """The control period [s]."""
+        return self.controller.config.period_s
+
+    def poll_due_s(self) -> float | None:
+        """When the drive link's next periodic frame is due (``time.time()`` clock [s]), None if it has none."""
+        return self.drive.poll_due_s()
 
     # -- receive path ---------------------------------------------------------------------
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
@@ -435,12 +445,26 @@ class ControllerNode:
                 **asdict(self.secoc.stats)}
 
 
+class LoopNode(Protocol):
+    """What ``run_controller`` needs of a node (``ControllerNode``, ``hil.nodes.pil_node.PilNode``)."""
+
+    period_s: float
+
+    def poll_due_s(self) -> float | None: ...
+
+    def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]: ...
+
+    def poll(self, now_s: float) -> list[can.Message]: ...
+
+    def note_gap(self, gap_s: float) -> None: ...
+
+
 def telemetry_defer_s(period_s: float) -> float:
     """How long the loop waits after a torque answer before the periodic work: ``min(0.5 ms, period / 4)``."""
     return min(TELEMETRY_DEFER_MAX_S, period_s / 4)
 
 
-def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
+def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
                    clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
 
@@ -451,12 +475,12 @@ def run_controller(node: ControllerNode, bus: can.BusABC, path: SendPath, should
     before the telemetry is built. Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
-    defer_s = telemetry_defer_s(node.controller.config.period_s)
+    defer_s = telemetry_defer_s(node.period_s)
     deferring = False
     last_s = time.monotonic()
     while not should_stop():
         timeout_s = defer_s if deferring else idle_timeout_s
-        due_s = node.drive.poll_due_s()
+        due_s = node.poll_due_s()
         if due_s is not None:  # wake for the drive link's next periodic frame (a master's SYNC)
             timeout_s = min(timeout_s, max(0.0, due_s - time.time()))
         frame = bus.recv(timeout=timeout_s)

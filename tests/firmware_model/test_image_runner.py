@@ -20,7 +20,7 @@ pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[
 pytest.importorskip("capstone", reason="capstone not installed (pip install -e '.[test]')")
 pytest.importorskip("elftools", reason="pyelftools not installed (pip install -e '.[test]')")
 
-from firmware_model.cortex_m.image import ARM_GCC, arm_gcc_available  # noqa: E402
+from firmware_model.cortex_m.image import arm_gcc_available  # noqa: E402
 
 pytestmark = pytest.mark.skipif(
     not arm_gcc_available(),
@@ -42,25 +42,16 @@ from firmware_model.cortex_m.image_runner import (  # noqa: E402
 )
 from firmware_model.cortex_m.profile import Profile  # noqa: E402
 
-ECHO_DIR = Path(__file__).parent / "echo_image"
 KEY = bytes(range(0x10, 0x20))
 
 
-@pytest.fixture(scope="module")
-def echo(tmp_path_factory) -> dict[str, Path]:
-    """The echo image built with a linker map and GCC's per-function stack usage."""
-    out = tmp_path_factory.mktemp("echo")
-    elf, map_path = out / "echo.elf", out / "echo.map"
-    subprocess.run([ARM_GCC, "-mcpu=cortex-m4", "-mthumb", "-O2", "-ffreestanding", "-nostdlib", "-fstack-usage",
-                    "-T", str(ECHO_DIR / "echo.ld"), f"-Wl,-Map={map_path}", "-o", str(elf), str(ECHO_DIR / "echo.c")],
-                   check=True, cwd=out, capture_output=True)
-    su = next(out.glob("*.su"))
-    return {"elf": elf, "map": map_path, "su": su, "dir": out}
+@pytest.fixture
+def echo(echo_image) -> dict[str, Path]:
+    return echo_image
 
 
 def _runner(echo: dict[str, Path], board: str = "hil", **kwargs) -> ImageRunner:
-    runner = ImageRunner(echo["elf"], ECHO_DIR / "echo.ld", board, **kwargs)
-    return runner
+    return ImageRunner(echo["elf"], echo["ld"], board, **kwargs)
 
 
 def _frame_usage(su: Path, function: str) -> int:
