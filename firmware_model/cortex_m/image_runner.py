@@ -27,6 +27,7 @@ read from the next block's address. ``profile="insn"`` counts with a per-instruc
 from __future__ import annotations
 
 import re
+import shutil
 import struct
 import subprocess
 import time
@@ -70,6 +71,14 @@ class ImageFiles:
     elf: Path
     map: Path
     linker_script: Path
+
+
+def image_target_available() -> bool:
+    """True when the bundle's Makefile has the ``image`` target and its linker script exists (and the cross
+    compiler is installed): ``build_image`` can run."""
+    makefile = (C_DIR / "Makefile").read_text()
+    return (re.search(r"^image\s*:", makefile, re.M) is not None and (C_DIR / "board" / "flexlink-m4.ld").exists()
+            and shutil.which(ARM_GCC) is not None)
 
 
 def _weights_key(weights: Weights | None) -> str:

@@ -212,6 +212,15 @@ def _tip(s: dict) -> str:
             f"overshoot {figure(m['overshoot_pct'], '.3g', '%', overshoot_why)}, rms error {m['rms_error_rad']:.4g} rad")
 
 
+def _pil_line(b: dict) -> str:
+    """The firmware image's budgets (``hil.nodes.pil_node.PilBudgets``) in one line."""
+    def n(key: str) -> str:
+        return absent("no sample") if b.get(key) is None else f"{b[key]:,.0f}"
+    return (f"  image (pil, {b['clock_hz'] / 1e6:g} MHz): per sample {n('isr_cycles_max')} cycles max, "
+            f"{n('isr_cycles_p99')} p99, {n('isr_instructions_max')} instructions max; stack {n('stack_bytes')} B, "
+            f"RAM {n('ram_bytes')} B, flash {n('flash_bytes')} B; host {n('host_us_per_isr_p99')} us per interrupt p99")
+
+
 def _text(s: dict) -> str:
     m = s["metrics"] or {}
     frames = s["frames"]
@@ -232,6 +241,7 @@ def _text(s: dict) -> str:
         f"  harness overruns {s['harness']['overruns']} (worst plant lateness {_ms_value(s['harness']['worst_lateness_s'])}, "
         f"worst controller loop gap {_ms_value(s['harness']['worst_controller_gap_s'])}, "
         f"watchdog trips they caused {s['harness']['watchdog_trips']})",
+        *([_pil_line(s["pil"])] if "pil" in s else []),
         "  criteria:",
         *(f"    {'pass' if c['passed'] else 'FAIL'}  {c['name']}: {_measured(c['measured'])} (limit {c['limit']})"
           for c in s["criteria"]),

@@ -17,7 +17,9 @@ everything the image ran from one SensorFrame interrupt to the next (the sample'
 TorqueCommand, its telemetry and heartbeat ticks): ``isr_cycles_*`` and ``isr_instructions_max`` are per
 sample, over samples the image answered with a TorqueCommand; ``control_isr_cycles_max`` is the one
 interrupt that sent the TorqueCommand. The node decodes what the image sends (``Decoder``) for its
-report: state and fault code of the last TorqueCommand, sensor timeouts.
+report: state and fault code of the last TorqueCommand, sensor timeouts; what the image receives is also
+checked by the protocol ``Decoder`` (E2E, length), so the report's frame counters mean what the Python
+node's mean.
 """
 
 from __future__ import annotations
@@ -176,6 +178,9 @@ class PilNode:
         self._sensor_id = frame_id(SENSOR_MESSAGE, node_id)
         self._torque_id = frame_id(TORQUE_MESSAGE, node_id)
         self._decoder = Decoder(node_id, IMAGE_MESSAGES)
+        self._bus_checks = Decoder(node_id, HOST_MESSAGES + FlexlinkLink.messages)
+        """The protocol checks (E2E, length) on what the image receives, counted as the Python node counts
+        them: the image's own counters live in its RAM, not on the bus."""
         self.state = NodeState.INIT
         self.fault_code = FaultCode.NONE
         self._tick = runner.has_handler(IRQ_TICK)
@@ -201,6 +206,7 @@ class PilNode:
         if frame.is_remote_frame or frame.is_error_frame or len(frame.data) > 8:
             self.stats.dropped_in += 1
             return []
+        self._bus_checks.decode(frame, now_s)
         starts_sample = frame.arbitration_id == self._sensor_id and not frame.is_extended_id
         self._set_now(starts_sample)
         if not self.runner.board.can.push(CanFrame(frame.arbitration_id, frame.is_extended_id, bytes(frame.data))):
@@ -255,8 +261,9 @@ class PilNode:
         """The controller process's report: the bridge's counters, the image's last state, the budgets."""
         nvm = self.runner.board.nvm
         return {
-            "counters": {"received": self.stats.frames_in, "sent": self.stats.frames_out,
-                         "dropped": self.stats.dropped_in, "rx_overrun": self.runner.board.can.rx_overrun},
+            "counters": self._bus_checks.counters.as_dict() | {"sent": self.stats.frames_out},
+            "bridge": {"delivered": self.stats.frames_in, "dropped": self.stats.dropped_in,
+                       "rx_overrun": self.runner.board.can.rx_overrun},
             "steps": self.stats.steps,
             "sensor_timeouts": self.stats.sensor_timeouts,
             "harness_overruns": self.stats.harness_overruns,

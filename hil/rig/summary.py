@@ -89,6 +89,8 @@ def summarise(scenario: Scenario, transport: str, nodes: NodeReports, tap: dict[
         "watchdog_rearms": (plant or {}).get("rearms", 0),
         "stops": (plant or {}).get("stop_records", []),  # the plant's stop reactions, judged from truth (docs/safety.md)
     }
+    if controller is not None and "pil" in controller:
+        summary["pil"] = controller["pil"]  # the firmware image's budgets (hil.nodes.pil_node)
     reasons = {"metrics_reason": metrics_reason, "deadline_misses_reason": _no_deadlines(scenario, plant, lateness)}
     summary |= {key: reason for key, reason in reasons.items() if reason is not None}
     summary["invalid"] = summary["harness"]["overruns"] > 0

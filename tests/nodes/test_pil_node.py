@@ -111,4 +111,4 @@ def test_the_node_reports_its_image_budgets(echo_image) -> None:
     assert [r.irq for r in records] == [0, 0, IRQ_TICK]
     assert pil["isr_cycles_max"] == sum(r.cycles for r in records)
     assert pil["flash_bytes"] > 0 and pil["ram_bytes"] >= 1024 and pil["stack_bytes"] > 0
-    assert report["counters"]["received"] == 2
+    assert report["bridge"]["delivered"] == 2 and report["counters"]["sent"] == node.stats.frames_out
