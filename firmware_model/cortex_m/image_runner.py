@@ -247,16 +247,15 @@ class ImageRunner:
         self.stack_region = (linker_symbols["_stack_bottom"], linker_symbols["_stack_top"])
         self.profile = profile
         self.stats = RunnerStats()
-        self._costs: dict[tuple[int, int], _BlockCost] = {}
-        self._insn_costs: dict[int, tuple[int, int]] = {}
+        self.block_cycles = BlockCycles(m)
+        self.insn_cycles = InsnCycles(m)
         self._trace: list[tuple[int, int]] = []
         self._msp: int | None = None
         self._peripherals = peripherals
         if profile == "block":
             self._uc.hook_add(m._uc_mod.UC_HOOK_BLOCK, self._on_block)
         elif profile == "insn":
-            self._insn_state = [0, 0, 0, 0]  # instructions, cycles, previous address, its taken extra
-            self._uc.hook_add(m._uc_mod.UC_HOOK_CODE, self._on_insn)
+            self._uc.hook_add(m._uc_mod.UC_HOOK_CODE, self.insn_cycles.on_insn)
 
     # -- image facts ----------------------------------------------------------------------
     def _find_wfi(self) -> int:
@@ -333,19 +332,18 @@ class ImageRunner:
         for device in self._peripherals:
             device.take_wait_cycles()
         self._trace = []
-        if self.profile == "insn":
-            self._insn_state = [0, 0, 0, 0]
+        self.insn_cycles.reset()
         uc.emu_start(start | 1, self.wfi_address)
         pc = uc.reg_read(a.UC_ARM_REG_PC)
         if pc != self.wfi_address:
             raise RuntimeError(f"the handler at 0x{start:08X} did not return (pc 0x{pc:08X})")
         stall = sum(device.take_wait_cycles() for device in self._peripherals)
         if self.profile == "block":
-            instructions, cycles = self._cost(self._trace)
+            instructions, cycles = self.block_cycles.cost(self._trace, self.wfi_address)
             return instructions, cycles + stall, len(self._trace)
         if self.profile == "insn":
-            n, cycles, prev, extra = self._insn_state
-            return n, cycles + stall + (extra if prev and prev != self.wfi_address else 0), 0
+            instructions, cycles = self.insn_cycles.total(self.wfi_address)
+            return instructions, cycles + stall, 0
         return 0, 0, 0
 
     def _on_block(self, uc, address: int, size: int, user_data) -> None:
@@ -353,6 +351,15 @@ class ImageRunner:
         trace.append((address, size))
         if len(trace) > MAX_BLOCKS_PER_CALL:
             uc.emu_stop()
+
+
+class BlockCycles:
+    """Instructions and modelled cycles of executed block traces on ``machine``: each (address, size) block
+    decoded and costed once (``CortexM._block``), so an executed block costs one dictionary lookup."""
+
+    def __init__(self, machine: CortexM) -> None:
+        self.machine = machine
+        self._costs: dict[tuple[int, int], _BlockCost] = {}
 
     def _block_cost(self, key: tuple[int, int]) -> _BlockCost:
         insns = self.machine._block(*key)
@@ -362,12 +369,12 @@ class ImageRunner:
         self._costs[key] = cost
         return cost
 
-    def _cost(self, trace: list[tuple[int, int]]) -> tuple[int, int]:
-        """(instructions, cycles) of an executed block trace; a block left other than to its
-        fall-through address ended in a taken branch (the trace's end: the sentinel)."""
+    def cost(self, trace: list[tuple[int, int]], end: int) -> tuple[int, int]:
+        """(instructions, cycles) of ``trace`` ((address, size) per executed block) ending at address ``end``:
+        a block left other than to its fall-through address ended in a taken branch."""
         costs = self._costs
         instructions = cycles = 0
-        nexts = [k[0] for k in trace[1:]] + [self.wfi_address]
+        nexts = [k[0] for k in trace[1:]] + [end]
         for key, nxt in zip(trace, nexts):
             cost = costs.get(key) or self._block_cost(key)
             instructions += cost.instructions
@@ -376,22 +383,35 @@ class ImageRunner:
                 cycles += cost.taken_extra
         return instructions, cycles
 
-    def _on_insn(self, uc, address: int, size: int, user_data) -> None:
-        state = self._insn_state
-        if state[2] and address != state[2]:
-            state[1] += state[3]  # the previous instruction branched
-        cost = self._insn_costs.get(address)
-        if cost is None:
-            cost = self._decode_insn(address, size)
-        state[0] += 1
-        state[1] += cost[0]
-        state[2] = address + size
-        state[3] = cost[1]
 
-    def _decode_insn(self, address: int, size: int) -> tuple[int, int]:
-        """(cycles, taken extra) of the instruction at ``address``, from its own one-instruction block
-        (no pipelining / address-stall context: the per-instruction reference is an upper bound on those)."""
-        insn = self.machine._block(address, size)[0]
-        cost = (insn.cycles, insn.taken_cycles - insn.cycles if insn.taken_cycles else 0)
-        self._insn_costs[address] = cost
-        return cost
+class InsnCycles:
+    """The per-instruction-hook reference (``on_insn`` as a unicorn ``UC_HOOK_CODE`` callback): instructions and
+    cycles, each instruction costed on its own (no pipelining or address-stall context, so its cycles are not
+    the block model's; its instruction count is exact but for failed IT conditions, which unicorn skips)."""
+
+    def __init__(self, machine: CortexM) -> None:
+        self.machine = machine
+        self._costs: dict[int, tuple[int, int]] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new count."""
+        self.instructions = self.cycles = self._next = self._taken_extra = 0
+
+    def on_insn(self, uc, address: int, size: int, user_data) -> None:
+        """The hook: one executed instruction at ``address``."""
+        if self._next and address != self._next:
+            self.cycles += self._taken_extra  # the previous instruction branched
+        cost = self._costs.get(address)
+        if cost is None:
+            insn = self.machine._block(address, size)[0]
+            cost = (insn.cycles, insn.taken_cycles - insn.cycles if insn.taken_cycles else 0)
+            self._costs[address] = cost
+        self.instructions += 1
+        self.cycles += cost[0]
+        self._next = address + size
+        self._taken_extra = cost[1]
+
+    def total(self, end: int) -> tuple[int, int]:
+        """(instructions, cycles) of the count, control having left to ``end``."""
+        return self.instructions, self.cycles + (self._taken_extra if self._next and self._next != end else 0)
