@@ -57,7 +57,7 @@ EXCEPTION_RETURN_CYCLES = 10
 VECTOR_IRQ_BASE = 16
 IRQ_CAN_RX = 0
 IRQ_CONTROL_TIMER = 1
-IRQ_TICK = 2
+"""The on-drive board's 8 ms control timer; on the HIL board the idle tick (the periodic work when no frame comes)."""
 MAX_BLOCKS_PER_CALL = 5_000_000
 """A handler that runs this many blocks without returning is stopped (a hung image)."""
 PROFILES = ("block", "insn", "off")
@@ -79,6 +79,11 @@ def image_target_available() -> bool:
     makefile = (C_DIR / "Makefile").read_text()
     return (re.search(r"^image\s*:", makefile, re.M) is not None and (C_DIR / "board" / "flexlink-m4.ld").exists()
             and shutil.which(ARM_GCC) is not None)
+
+
+def board_has_crc_unit() -> bool:
+    """True when a board layer provides ``flexctl_hal_crc32`` (the CRC-unit build, ``crc_unit.HW_CRC_FLAGS``)."""
+    return any("flexctl_hal_crc32" in p.read_text() for p in (C_DIR / "board").glob("*.c"))
 
 
 def _weights_key(weights: Weights | None) -> str:
@@ -232,8 +237,9 @@ class ImageRunner:
         m = self.machine
         self._uc = m.uc
         self._arm = m._uc_mod.arm_const
-        flash = next(r for r in self.regions if r.name.upper().startswith("FLASH"))
-        m.write(flash.base, b"\xff" * flash.size)  # erased flash
+        for region in self.regions:
+            if not region.name.upper().startswith("RAM"):
+                m.write(region.base, b"\xff" * region.size)  # erased flash (FLASH, KEYPAGE, NVM, ...)
         for paddr, data in _load_image(Path(elf)):
             m.write(paddr, data)  # what a flash programmer writes: .data's initialisers at their load address
         self.board.nvm.attach(m.read, m.write)
@@ -282,6 +288,19 @@ class ImageRunner:
     def sizes(self, map_path: str | Path) -> ImageSizes:
         """Flash and RAM use from the image's linker map (``image_sizes``)."""
         return image_sizes(Path(map_path), self.regions, self.stack_region)
+
+    def has_symbol(self, name: str) -> bool:
+        """True when the image defines the function or object ``name``."""
+        return name in self.machine.symbols
+
+    def read_symbol(self, name: str) -> bytes:
+        """The bytes of the object ``name`` (its ELF size)."""
+        addr, size = self.machine.symbols[name]
+        return self.machine.read(addr, size)
+
+    def write_u32(self, name: str, value: int, offset: int = 0) -> None:
+        """Store the 32-bit ``value`` at byte ``offset`` of the object ``name`` (a run-time setting in RAM)."""
+        self.machine.write(self.machine.symbols[name][0] + offset, struct.pack("<I", value & 0xFFFF_FFFF))
 
     def save_nvm(self) -> None:
         """Persist the NVM page to ``nvm_file``."""

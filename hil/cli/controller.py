@@ -9,6 +9,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
+from firmware_model.cortex_m.image_runner import board_has_crc_unit
 from firmware_model.weights import Weights
 from hil.can.secoc import load_raw_key
 from hil.can.fault_injection import SendPath
@@ -49,8 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     pil = parser.add_argument_group("pil (scenario controller = \"pil\": the firmware image in the emulator)")
     pil.add_argument("--nvm-file", type=Path, metavar="FILE",
                      help="the board's NVM page, loaded at boot and written back at exit (default: an erased page)")
-    pil.add_argument("--pil-crc", choices=("unit", "software"), default="unit",
-                     help="the image's weight CRC: the CRC unit (default) or the software table CRC")
+    pil.add_argument("--pil-crc", choices=("auto", "unit", "software"), default="auto",
+                     help="the image's weight CRC: the CRC unit, the software table CRC, or auto (default: the CRC "
+                          "unit when the board layer drives one)")
 
 
 def _sensor_timeout_s(scenario: Scenario, config: ControllerConfig) -> float:
@@ -104,4 +106,5 @@ def _pil_node(args: argparse.Namespace, scenario: Scenario, parts: SimParts) -> 
     return build_pil_node(parts.config, load_raw_key(key_file_from_args(args)), scenario.node_id,
                           lockstep=scenario.timing == "lockstep",
                           sensor_timeout_s=_sensor_timeout_s(scenario, parts.config), weights=weights,
-                          nvm_file=args.nvm_file, hw_crc=args.pil_crc == "unit")
+                          nvm_file=args.nvm_file,
+                          hw_crc=args.pil_crc == "unit" or (args.pil_crc == "auto" and board_has_crc_unit()))

@@ -6,8 +6,9 @@ does everything the Python node does, the node only bridges the bus to the board
 
 - ``on_frame``: a frame the receive filters passed goes into the EMUCAN RX FIFO and raises IRQ 0
   (``CAN_RX_IRQHandler``); the frames the image sends in that interrupt go to the bus at once, in order;
-- ``poll``: raises the image's TICK interrupt (IRQ 2, the periodic work: sensor timeout, deferred
-  telemetry, heartbeat) when its vector holds a handler;
+- ``poll``: raises the HIL board's idle tick (IRQ 1, the periodic work: sensor timeout, deferred
+  telemetry, heartbeat) when its vector holds a handler; after boot the node writes its sensor timeout
+  into the image's ``flexlink_app_config`` (lock-step: ``LOCKSTEP_SENSOR_TIMEOUT_S``, as the Python node);
 - NOW_US: in real time the host's monotonic clock since the node started; in lock-step the plant's
   simulated time as ``SampleClock`` keeps it (one period per SensorFrame, plus stalls beyond
   ``LOCKSTEP_SENSOR_TIMEOUT_S``), so a lock-step run is deterministic.
@@ -24,6 +25,7 @@ node's mean.
 
 from __future__ import annotations
 
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,12 +34,13 @@ from pathlib import Path
 import can
 import numpy as np
 
+from firmware_model.app_host import STATS_FIELDS
 from firmware_model.config import ControllerConfig
 from firmware_model.cortex_m.board import CanFrame
 from firmware_model.cortex_m.image_runner import (
     CLOCK_HZ,
     IRQ_CAN_RX,
-    IRQ_TICK,
+    IRQ_CONTROL_TIMER,
     ImageRunner,
     ImageSizes,
     IsrRecord,
@@ -49,6 +52,8 @@ from hil.can.protocol import DBC_PATH, Decoder, frame_id, messages_between, rece
 from hil.nodes.controller_node import HOST_MESSAGES, LOCKSTEP_SENSOR_TIMEOUT_S
 from hil.nodes.drives.flexlink import FlexlinkLink
 
+IRQ_IDLE_TICK = IRQ_CONTROL_TIMER
+"""The HIL board's idle tick (``emu_board.h``: irq 1 runs the periodic work when no frame comes)."""
 SENSOR_MESSAGE = "SensorFrame"
 TORQUE_MESSAGE = "TorqueCommand"
 IMAGE_MESSAGES = tuple(dict.fromkeys(messages_between("Controller", "Host") + messages_between("Controller", "Plant")))
@@ -163,6 +168,9 @@ class PilNodeStats:
 class PilNode:
     """The image as the controller node (see module docstring); ``runner`` not yet booted."""
 
+    CONFIG_SYMBOL = "flexlink_app_config"
+    STATS_SYMBOL = "flexlink_app_stats"
+
     def __init__(self, runner: ImageRunner, period_s: float, node_id: int = 0, *, lockstep: bool,
                  sensor_timeout_s: float, sizes: ImageSizes | None = None,
                  wall_s: Callable[[], float] = time.monotonic) -> None:
@@ -183,8 +191,10 @@ class PilNode:
         them: the image's own counters live in its RAM, not on the bus."""
         self.state = NodeState.INIT
         self.fault_code = FaultCode.NONE
-        self._tick = runner.has_handler(IRQ_TICK)
+        self._tick = runner.has_handler(IRQ_IDLE_TICK)
         self._unsent = self._to_bus(runner.boot(), 0.0)
+        if runner.has_symbol(self.CONFIG_SYMBOL):
+            runner.write_u32(self.CONFIG_SYMBOL, round(sensor_timeout_s * 1e6))  # sensor_timeout_us
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """The host's messages and the flexlink sensor frames (the image reads what the Python node reads)."""
@@ -220,7 +230,7 @@ class PilNode:
         frames, self._unsent = self._unsent, []
         if self._tick:
             self._set_now(False)
-            frames += self._raise(IRQ_TICK, False, now_s)
+            frames += self._raise(IRQ_IDLE_TICK, False, now_s)
         return frames
 
     def _raise(self, irq: int, starts_sample: bool, now_s: float) -> list[can.Message]:
@@ -257,15 +267,34 @@ class PilNode:
         if gap_s > self.sensor_timeout_s:
             self.stats.harness_overruns += 1
 
+    def image_stats(self) -> dict[str, int]:
+        """The image's own counters (``flexlink_app_stats``, ``app_host.STATS_FIELDS`` then key_provisioned and
+        state), empty when the image has none."""
+        if not self.runner.has_symbol(self.STATS_SYMBOL):
+            return {}
+        words = len(STATS_FIELDS)
+        values = struct.unpack_from(f"<{words}I2B", self.runner.read_symbol(self.STATS_SYMBOL))
+        return dict(zip((*STATS_FIELDS, "key_provisioned", "state"), values))
+
     def report(self) -> dict[str, object]:
-        """The controller process's report: the bridge's counters, the image's last state, the budgets."""
+        """The controller process's report: the image's counters (those it does not keep: the bridge's protocol
+        checks), the image's last state, the budgets."""
         nvm = self.runner.board.nvm
+        image = self.image_stats()
+        counters = self._bus_checks.counters.as_dict() | {"sent": self.stats.frames_out}
+        counters |= {k: image[k] for k in counters if k in image}
+        stats = {k: image[k] for k in ("param_accepted", "param_refused", "mode_accepted", "mode_refused", "refused",
+                                       "sensor_auth_failures", "sensor_faults", "resyncs", "sensor_timeouts")
+                 if k in image}
+        secoc = {k: image[k] for k in ("authenticated", "unauthenticated", "orphaned", "unanswered") if k in image}
         return {
-            "counters": self._bus_checks.counters.as_dict() | {"sent": self.stats.frames_out},
+            **stats,
+            "image_stats": image,
+            "counters": counters | secoc,
             "bridge": {"delivered": self.stats.frames_in, "dropped": self.stats.dropped_in,
                        "rx_overrun": self.runner.board.can.rx_overrun},
             "steps": self.stats.steps,
-            "sensor_timeouts": self.stats.sensor_timeouts,
+            "sensor_timeouts": image.get("sensor_timeouts", self.stats.sensor_timeouts),
             "harness_overruns": self.stats.harness_overruns,
             "worst_gap_s": self.stats.worst_gap_s,
             "state": self.state.name,

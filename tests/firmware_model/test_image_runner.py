@@ -135,7 +135,7 @@ def test_tick_reads_now_us(echo) -> None:
     runner = _runner(echo)
     runner.boot()
     runner.board.timebase.now_us = 2**32 + 12345  # the 32-bit counter wraps
-    (frame,) = runner.irq(2).sent
+    (frame,) = runner.irq(1).sent
     assert int.from_bytes(frame.data[:4], "little") == 12345
 
 
@@ -145,7 +145,7 @@ def test_drive_board_encoder_and_adc_registers(echo) -> None:
     runner.board.encoder.count = -5
     runner.board.adc.strain_adc = [-300, 1, 2, 3]
     runner.board.adc.ready = True
-    (frame,) = runner.irq(1).sent
+    (frame,) = runner.irq(2).sent
     assert int.from_bytes(frame.data[:4], "little", signed=True) == -5
     assert int.from_bytes(frame.data[4:6], "little", signed=True) == -300 and frame.data[6] == 1
     assert runner.board.adc.torque_q15 == -300

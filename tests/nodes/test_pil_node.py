@@ -12,9 +12,9 @@ import pytest
 
 pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[test]')")
 
-from firmware_model.cortex_m.image_runner import IRQ_TICK, ImageRunner, IsrRecord  # noqa: E402
+from firmware_model.cortex_m.image_runner import ImageRunner, IsrRecord  # noqa: E402
 from hil.can.protocol import frame_id  # noqa: E402
-from hil.nodes.pil_node import PilBudgets, PilNode, SampleClock  # noqa: E402
+from hil.nodes.pil_node import IRQ_IDLE_TICK, PilBudgets, PilNode, SampleClock  # noqa: E402
 
 PERIOD_S = 0.008
 
@@ -108,7 +108,7 @@ def test_the_node_reports_its_image_budgets(echo_image) -> None:
     report = node.report()
     pil = report["pil"]
     records = node.runner.stats.records[1:]  # after the first TICK: sensor, "torque", TICK
-    assert [r.irq for r in records] == [0, 0, IRQ_TICK]
+    assert [r.irq for r in records] == [0, 0, IRQ_IDLE_TICK]
     assert pil["isr_cycles_max"] == sum(r.cycles for r in records)
     assert pil["flash_bytes"] > 0 and pil["ram_bytes"] >= 1024 and pil["stack_bytes"] > 0
     assert report["bridge"]["delivered"] == 2 and report["counters"]["sent"] == node.stats.frames_out

@@ -2,8 +2,9 @@
  * CAN_RX: every frame is sent back with id + 1 and its bytes inverted; a frame with id 0x7F0 also
  * programs its 8 bytes into the NVM page at offset 8 * data[0] (erasing first when data[1] == 1);
  * id 0x7F1 is answered with the key page's first 8 bytes; id 0x7F2 recurses data[0] levels deep
- * (stack high-water mark). TICK: sends id 0x100 with NOW_US. CONTROL_TIMER: sends id 0x200 with
- * the encoder count and ADC channel 0, and writes TORQUE_Q15 = ADC0. */
+ * (stack high-water mark). irq 1 (the HIL board's idle tick): sends id 0x100 with NOW_US. irq 2 (this
+ * test image only, on the drive board): sends id 0x200 with the encoder count and ADC channel 0, and
+ * writes TORQUE_Q15 = ADC0. */
 #include <stdint.h>
 #include "../../../firmware_model/c/board/emu_board.h"
 
@@ -12,14 +13,14 @@
 extern uint32_t _etext, _sdata, _edata, _sbss, _ebss, _stack_bottom, _stack_top;
 void Reset_Handler(void);
 void CAN_RX_IRQHandler(void);
-void CONTROL_TIMER_IRQHandler(void);
 void TICK_IRQHandler(void);
+void DRIVE_IRQHandler(void);
 void hal_wait_for_interrupt(void);
 int main(void);
 
 __attribute__((section(".isr_vector"), used)) static void (*const vectors[16 + 8])(void) = {
     (void (*)(void))&_stack_top, Reset_Handler,
-    [16 + 0] = CAN_RX_IRQHandler, [16 + 1] = CONTROL_TIMER_IRQHandler, [16 + 2] = TICK_IRQHandler,
+    [16 + 0] = CAN_RX_IRQHandler, [16 + 1] = TICK_IRQHandler, [16 + 2] = DRIVE_IRQHandler,
 };
 
 static uint32_t frames_seen = 7u; /* .data: copied by Reset_Handler */
@@ -80,7 +81,7 @@ void TICK_IRQHandler(void)
     send(0x100u, 8u, REG(EMU_TIMEBASE_BASE, EMU_TIMEBASE_NOW_US), ticks);
 }
 
-void CONTROL_TIMER_IRQHandler(void)
+void DRIVE_IRQHandler(void)
 {
     uint32_t adc0 = REG(EMU_ADC_BASE, EMU_ADC_DATA0);
     REG(EMU_ADC_BASE, EMU_ADC_TORQUE_Q15) = adc0;
