@@ -100,8 +100,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _pil_node(args: argparse.Namespace, scenario: Scenario, parts: SimParts) -> PilNode:
     """The firmware image for the scenario's configuration and weights on the HIL board (the flexlink profile only)."""
-    if scenario.drive != "flexlink":
-        raise ConfigError(f"scenario drive = {scenario.drive!r}: --controller pil runs the flexlink profile only")
+    if scenario.drive.profile != "flexlink":
+        raise ConfigError(f"scenario drive.profile = {scenario.drive.profile!r}: --controller pil runs the flexlink "
+                          "profile only")
     weights = None if scenario.settings.weights_path is None else Weights.load(scenario.settings.weights_path)
     return build_pil_node(parts.config, load_raw_key(key_file_from_args(args)), scenario.node_id,
                           lockstep=scenario.timing == "lockstep",
