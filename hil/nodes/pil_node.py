@@ -13,10 +13,13 @@ does everything the Python node does, the node only bridges the bus to the board
   simulated time as ``SampleClock`` keeps it (one period per SensorFrame, plus stalls beyond
   ``LOCKSTEP_SENSOR_TIMEOUT_S``), so a lock-step run is deterministic.
 
-``PilBudgets`` collects every interrupt's instructions, modelled cycles and host time. A *sample* is
-everything the image ran from one SensorFrame interrupt to the next (the sample's frames, the step, the
-TorqueCommand, its telemetry and heartbeat ticks): ``isr_cycles_*`` and ``isr_instructions_max`` are per
-sample, over samples the image answered with a TorqueCommand; ``control_isr_cycles_max`` is the one
+``PilBudgets`` collects every interrupt's instructions, modelled cycles and host time. A *sample* is the
+image's work for one plant sample, from its SensorFrame interrupt to the next one: the interrupts of the
+sample's frames (SensorFrame, SensorStrain, their SecOcAuth: receive, checks, SecOC verify, step, TorqueCommand)
+and every interrupt that sent frames (telemetry, heartbeat); host commands and idle ticks that sent nothing
+are left out, so in lock-step the figure does not depend on when the host's frames or the wall-clock polls
+fell. ``isr_cycles_*`` and ``isr_instructions_max`` are per sample, over samples the image answered with a
+TorqueCommand; ``control_isr_cycles_max`` is the one
 interrupt that sent the TorqueCommand. The node decodes what the image sends (``Decoder``) for its
 report: state and fault code of the last TorqueCommand, sensor timeouts; what the image receives is also
 checked by the protocol ``Decoder`` (E2E, length), so the report's frame counters mean what the Python
@@ -48,13 +51,14 @@ from firmware_model.cortex_m.image_runner import (
 )
 from firmware_model.weights import Weights
 from hil.can.contract import FaultCode, NodeState
-from hil.can.protocol import DBC_PATH, Decoder, frame_id, messages_between, receive_filters
+from hil.can.protocol import DBC_PATH, DecodedFrame, Decoder, frame_id, messages_between, receive_filters
+from hil.can.secoc import AUTH_MESSAGE, SECURED_NAMES
 from hil.nodes.controller_node import HOST_MESSAGES, LOCKSTEP_SENSOR_TIMEOUT_S
-from hil.nodes.drives.flexlink import FlexlinkLink
+from hil.nodes.drives.flexlink import SENSOR_MESSAGE, STRAIN_MESSAGE, FlexlinkLink
 
 IRQ_IDLE_TICK = IRQ_CONTROL_TIMER
 """The HIL board's idle tick (``emu_board.h``: irq 1 runs the periodic work when no frame comes)."""
-SENSOR_MESSAGE = "SensorFrame"
+SAMPLE_MESSAGES = (SENSOR_MESSAGE, STRAIN_MESSAGE)
 TORQUE_MESSAGE = "TorqueCommand"
 IMAGE_MESSAGES = tuple(dict.fromkeys(messages_between("Controller", "Host") + messages_between("Controller", "Plant")))
 """What the image sends (decoded for the node's report)."""
@@ -104,11 +108,14 @@ class PilBudgets:
     _open: list[IsrRecord] = field(default_factory=list)
     _answered: bool = False
 
-    def add(self, record: IsrRecord, starts_sample: bool, answers: bool) -> None:
-        """One interrupt; ``starts_sample``: raised for a SensorFrame; ``answers``: it sent a TorqueCommand."""
+    def add(self, record: IsrRecord, starts_sample: bool, answers: bool, sample_work: bool = True) -> None:
+        """One interrupt; ``starts_sample``: raised for a SensorFrame; ``answers``: it sent a TorqueCommand;
+        ``sample_work``: it handled one of the sample's frames or sent frames (else, e.g. an idle tick that sent
+        nothing or a host command, it counts per interrupt only)."""
         if starts_sample:
             self.close_sample()
-        self._open.append(record)
+        if sample_work or answers:
+            self._open.append(record)
         self.isr_host_s.append(record.host_s)
         self.isr_cycles_all_max = max(self.isr_cycles_all_max, record.cycles)
         if answers:
@@ -133,6 +140,7 @@ class PilBudgets:
         def top(values: list[int]) -> int | None:
             return max(values) if values else None
 
+        host_p50 = float(np.percentile(self.isr_host_s, 50)) if self.isr_host_s else None
         host_p99 = p99(self.isr_host_s)
         sample_host_p99 = p99(self.sample_host_s)
         return {
@@ -147,6 +155,7 @@ class PilBudgets:
             "stack_bytes": stack_bytes,
             "ram_bytes": None if self.sizes is None else self.sizes.ram_bytes,
             "flash_bytes": None if self.sizes is None else self.sizes.flash_bytes,
+            "host_us_per_isr_p50": None if host_p50 is None else host_p50 * 1e6,
             "host_us_per_isr_p99": None if host_p99 is None else host_p99 * 1e6,
             "host_us_per_sample_p99": None if sample_host_p99 is None else sample_host_p99 * 1e6,
         }
@@ -216,14 +225,14 @@ class PilNode:
         if frame.is_remote_frame or frame.is_error_frame or len(frame.data) > 8:
             self.stats.dropped_in += 1
             return []
-        self._bus_checks.decode(frame, now_s)
+        sample_frame = self._is_sample_frame(self._bus_checks.decode(frame, now_s))
         starts_sample = frame.arbitration_id == self._sensor_id and not frame.is_extended_id
         self._set_now(starts_sample)
         if not self.runner.board.can.push(CanFrame(frame.arbitration_id, frame.is_extended_id, bytes(frame.data))):
             self.stats.dropped_in += 1
             return []
         self.stats.frames_in += 1
-        return self._raise(IRQ_CAN_RX, starts_sample, now_s)
+        return self._raise(IRQ_CAN_RX, starts_sample, now_s, sample_frame)
 
     def poll(self, now_s: float) -> list[can.Message]:
         """The image's periodic work (TICK), and the frames it sent at boot the first time."""
@@ -233,12 +242,20 @@ class PilNode:
             frames += self._raise(IRQ_IDLE_TICK, False, now_s)
         return frames
 
-    def _raise(self, irq: int, starts_sample: bool, now_s: float) -> list[can.Message]:
+    def _raise(self, irq: int, starts_sample: bool, now_s: float, sample_frame: bool = False) -> list[can.Message]:
         record = self.runner.irq(irq)
         out = self._to_bus(record.sent, now_s)
         answers = any(m.arbitration_id == self._torque_id for m in out)
-        self.budgets.add(record, starts_sample, answers)
+        self.budgets.add(record, starts_sample, answers, sample_frame or bool(out))
         return out
+
+    def _is_sample_frame(self, decoded: DecodedFrame | None) -> bool:
+        """A sensor frame of the sample or its authenticator (not a host command's, not the plant's heartbeat)."""
+        if decoded is None:
+            return False
+        if decoded.name == AUTH_MESSAGE:
+            return SECURED_NAMES.get(int(decoded.signals["secured_message"])) in SAMPLE_MESSAGES
+        return decoded.name in SAMPLE_MESSAGES
 
     def _to_bus(self, frames: tuple[CanFrame, ...], now_s: float) -> list[can.Message]:
         out = []
