@@ -9,7 +9,6 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from firmware_model.config import ControllerConfig
-from firmware_model.cortex_m.image_runner import board_has_crc_unit
 from firmware_model.weights import Weights
 from hil.can.secoc import load_raw_key
 from hil.can.fault_injection import SendPath
@@ -108,4 +107,4 @@ def _pil_node(args: argparse.Namespace, scenario: Scenario, parts: SimParts) -> 
                           lockstep=scenario.timing == "lockstep",
                           sensor_timeout_s=_sensor_timeout_s(scenario, parts.config), weights=weights,
                           nvm_file=args.nvm_file,
-                          hw_crc=args.pil_crc == "unit" or (args.pil_crc == "auto" and board_has_crc_unit()))
+                          hw_crc=None if args.pil_crc == "auto" else args.pil_crc == "unit")

@@ -47,6 +47,7 @@ from firmware_model.cortex_m.image_runner import (
     ImageRunner,
     ImageSizes,
     IsrRecord,
+    board_has_crc_unit,
     build_image,
 )
 from firmware_model.weights import Weights
@@ -198,12 +199,19 @@ class PilNode:
         self._bus_checks = Decoder(node_id, HOST_MESSAGES + FlexlinkLink.messages)
         """The protocol checks (E2E, length) on what the image receives, counted as the Python node counts
         them: the image's own counters live in its RAM, not on the bus."""
-        self.state = NodeState.INIT
+        self.accepts = HOST_MESSAGES + FlexlinkLink.messages
+        self._answered_state = NodeState.INIT
         self.fault_code = FaultCode.NONE
         self._tick = runner.has_handler(IRQ_IDLE_TICK)
         self._unsent = self._to_bus(runner.boot(), 0.0)
         if runner.has_symbol(self.CONFIG_SYMBOL):
             runner.write_u32(self.CONFIG_SYMBOL, round(sensor_timeout_s * 1e6))  # sensor_timeout_us
+
+    @property
+    def state(self) -> NodeState:
+        """The image's controller state (``flexlink_app_stats.state``; else that of its last TorqueCommand)."""
+        image = self.image_stats()
+        return NodeState(image["state"]) if "state" in image else self._answered_state
 
     def receive_filters(self) -> list[dict[str, int | bool]]:
         """The host's messages and the flexlink sensor frames (the image reads what the Python node reads)."""
@@ -276,7 +284,7 @@ class PilNode:
         fault = FaultCode(int(decoded.signals["fault_code"]))
         if state == NodeState.FAULT and fault == FaultCode.SENSOR_TIMEOUT and self.fault_code != fault:
             self.stats.sensor_timeouts += 1
-        self.state, self.fault_code = state, fault
+        self._answered_state, self.fault_code = state, fault
 
     def note_gap(self, gap_s: float) -> None:
         """The I/O loop did not run for ``gap_s`` [s] (``ControllerNode.note_gap``)."""
@@ -314,7 +322,7 @@ class PilNode:
             "sensor_timeouts": image.get("sensor_timeouts", self.stats.sensor_timeouts),
             "harness_overruns": self.stats.harness_overruns,
             "worst_gap_s": self.stats.worst_gap_s,
-            "state": self.state.name,
+            "state": NodeState(self.state).name,
             "fault_code": self.fault_code.name,
             "drive": "flexlink",
             "nvm": {"erases": nvm.erases, "programs": nvm.programs, "refused": nvm.refused},
@@ -323,12 +331,16 @@ class PilNode:
 
 
 def build_pil_node(config: ControllerConfig, raw_key: bytes, node_id: int = 0, *, lockstep: bool, sensor_timeout_s: float,
-                   weights: Weights | None = None, nvm_file: Path | None = None, hw_crc: bool = True,
-                   build_root: Path | None = None) -> PilNode:
+                   weights: Weights | None = None, nvm_file: Path | None = None, hw_crc: bool | None = None,
+                   build_root: Path | None = None, profile: str = "block",
+                   wall_s: Callable[[], float] = time.monotonic) -> PilNode:
     """The HIL-board image for ``config`` and ``weights`` (built or reused, ``image_runner.build_image``), the
     key ``raw_key`` provisioned and the NVM page of ``nvm_file`` loaded, as a ``PilNode``; ``hw_crc``: the
-    CRC-unit build, else the software CRC."""
+    CRC-unit build, else the software CRC (None: the CRC unit when the board layer drives one); ``profile``: the runner's cycle counting (``image_runner.PROFILES``);
+    ``wall_s``: the host clock [s]."""
+    hw_crc = board_has_crc_unit() if hw_crc is None else hw_crc
     files = build_image(config, DBC_PATH, "hil", weights, hw_crc=hw_crc, build_root=build_root)
-    runner = ImageRunner(files.elf, files.linker_script, "hil", key=raw_key, nvm_file=nvm_file, hw_crc=True)
+    runner = ImageRunner(files.elf, files.linker_script, "hil", key=raw_key, nvm_file=nvm_file, hw_crc=True,
+                         profile=profile)
     return PilNode(runner, config.period_s, node_id, lockstep=lockstep, sensor_timeout_s=sensor_timeout_s,
-                   sizes=runner.sizes(files.map))
+                   sizes=runner.sizes(files.map), wall_s=wall_s)

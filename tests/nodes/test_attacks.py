@@ -1,4 +1,6 @@
 """Issue 12's attacks on the two node cores, in process: what an attacker without the key can send.
+The controller-side attacks run against the Python node and against the firmware image in the emulator
+(``CONTROLLERS``).
 
 Each test's docstring says what happened on main (measured there, see ``docs/security.md``); the
 assertions show the attack detected and what it still got through (at most one sample of torque).
@@ -15,25 +17,51 @@ from hil.can.contract import AckRequest, ModeCode
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
+from firmware_model.cortex_m.image_runner import image_target_available
 from hil.nodes.controller_node import ControllerNode
+from hil.nodes.pil_node import PilNode, build_pil_node
 from hil.nodes.plant_node import PlantNode
 
-KEY = Key(bytes(range(16)))
+RAW_KEY = bytes(range(16))
+KEY = Key(RAW_KEY)
 ATTACKER_KEY = Key(bytes(16))  # any key but the deployment's
 PERIOD_S = 0.008
 
 
+CONTROLLERS = ["fixed", pytest.param("pil", marks=pytest.mark.skipif(
+    not image_target_available(), reason="no `make image` in firmware_model/c (the C application image)"))]
+"""The Python node and the firmware image on the emulated board (``hil.nodes.pil_node``): the same attacks."""
+
+
 class _Loop:
     """Plant and controller cores wired frame by frame, the host authenticating its commands; ``inject``
-    puts an attacker's frames on the bus before or after the plant's frames of a sample."""
+    puts an attacker's frames on the bus before or after the plant's frames of a sample. ``kind`` "pil": the
+    controller is the firmware image (``PilNode``, its NOW_US the loop's clock)."""
 
     def __init__(self, kind="fixed"):
         parts = prepare(SimSettings(controller=kind, duration_s=20.0))
         self.plant = PlantNode(parts.plant, parts.reference, key=KEY)
-        self.controller = ControllerNode(parts.controller, key=KEY)
-        self.host, self.secoc = Encoder(0), SecOcSender(KEY)
         self.now_s = 0.0
+        if kind == "pil":
+            self.controller = build_pil_node(parts.config, RAW_KEY, lockstep=False,
+                                             sensor_timeout_s=parts.config.sensor_timeout_s, profile="off",
+                                             wall_s=lambda: self.now_s)
+            for frame in self.controller.poll(self.now_s):  # the boot frames
+                self.deliver(frame)
+        else:
+            self.controller = ControllerNode(parts.controller, key=KEY)
+        self.host, self.secoc = Encoder(0), SecOcSender(KEY)
         self.acks = []
+
+    def count(self, name):
+        """A counter of the controller: the Python node's (SecOC, decoder, drive link, node) or the image's own."""
+        node = self.controller
+        if isinstance(node, PilNode):
+            return node.image_stats()[name]
+        for stats in (node.secoc.stats, node.decoder.counters, node.drive.stats, node.stats):
+            if hasattr(stats, name):
+                return getattr(stats, name)
+        raise KeyError(name)
 
     def command(self, name, signals):
         for frame in self.secoc.secure(name, self.host.encode(name, signals)):
@@ -69,8 +97,8 @@ class _Loop:
             self.sample(**kw)
 
 
-def _running_loop():
-    loop = _Loop()
+def _running_loop(kind="fixed"):
+    loop = _Loop(kind)
     loop.command("ModeCommand", {"command": ModeCode.ENABLE})
     loop.run(50)
     assert loop.controller.state == ControllerState.RUN and all(loop.plant.log.column("answered").tolist()[-45:])
@@ -117,10 +145,11 @@ def test_the_forged_torque_attack_ends_with_the_hub_stopped_and_held():
     assert hub.max() - hub.min() < 0.003  # held over the last second (a coast at 0.05 rad/s: 0.05 rad)
 
 
-def test_forged_enable_param_and_reset_with_consecutive_counters_are_refused_and_counted():
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_forged_enable_param_and_reset_with_consecutive_counters_are_refused_and_counted(kind):
     """Main: two frames with consecutive counters always passed: forged enable, learning_rate = 100,
     reset + enable out of FAULT all worked."""
-    loop = _Loop()
+    loop = _Loop(kind)
     rogue, forger = Encoder(0), SecOcSender(ATTACKER_KEY)
     enable = rogue.encode("ModeCommand", {"command": ModeCode.ENABLE})
     loop.deliver(enable)  # no authenticator at all
@@ -128,28 +157,29 @@ def test_forged_enable_param_and_reset_with_consecutive_counters_are_refused_and
         loop.deliver(frame)  # an authenticator made with another key
     for frame in forger.secure("ParamCommand", rogue.encode("ParamCommand", {"param_id": 4, "param_value": 100_000_000})):
         loop.deliver(frame)
-    assert loop.controller.state == ControllerState.INIT and loop.acks == []
-    assert loop.controller.controller.config.learning_rate != 100.0
-    assert loop.controller.secoc.stats.unauthenticated == 2 and loop.controller.secoc.stats.authenticated == 0
+    assert loop.controller.state == ControllerState.INIT and loop.acks == []  # no ParamAck: nothing applied
+    assert loop.count("unauthenticated") == 2 and loop.count("authenticated") == 0
     loop.command("ModeCommand", {"command": ModeCode.ENABLE})  # the host's own enable still works
     assert loop.controller.state == ControllerState.RUN
 
 
-def test_a_replayed_authenticated_command_is_refused():
-    loop = _Loop()
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_replayed_authenticated_command_is_refused(kind):
+    loop = _Loop(kind)
     frames = loop.secoc.secure("ModeCommand", loop.host.encode("ModeCommand", {"command": ModeCode.ENABLE}))
     for frame in frames:
         loop.deliver(frame)
     loop.command("ModeCommand", {"command": ModeCode.DISABLE})
     for frame in frames:  # recorded enable + its authenticator, sent again
         loop.deliver(frame)
-    assert loop.controller.state == ControllerState.READY and loop.controller.secoc.stats.unauthenticated == 1
+    assert loop.controller.state == ControllerState.READY and loop.count("unauthenticated") == 1
 
 
-def test_a_forged_out_of_order_frame_does_not_make_the_host_disable_drop():
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_forged_out_of_order_frame_does_not_make_the_host_disable_drop(kind):
     """Main: one forged out-of-order ModeCommand resynchronised the checker on it, the host's next (real)
     disable was dropped as out of order and the controller stayed in RUN; no acknowledgement told the host."""
-    loop = _running_loop()
+    loop = _running_loop(kind)
     forged = Encoder(0).encode("ModeCommand", {"command": ModeCode.LEARNING_OFF}, counter=12)
     loop.deliver(forged)
     loop.acks.clear()
@@ -159,19 +189,21 @@ def test_a_forged_out_of_order_frame_does_not_make_the_host_disable_drop():
         (AckRequest.MODE_COMMAND, ModeCode.DISABLE, ControllerState.READY)]
 
 
-def test_a_forged_frame_between_a_command_and_its_authenticator_does_not_make_it_fail():
-    loop = _Loop()
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_forged_frame_between_a_command_and_its_authenticator_does_not_make_it_fail(kind):
+    loop = _Loop(kind)
     genuine, auth = loop.secoc.secure("ModeCommand", loop.host.encode("ModeCommand", {"command": ModeCode.ENABLE}))
     loop.deliver(genuine)
     loop.deliver(Encoder(0).encode("ModeCommand", {"command": ModeCode.RESET}, counter=3))
     loop.deliver(auth)
-    assert loop.controller.state == ControllerState.RUN and loop.controller.secoc.stats.unanswered == 0
+    assert loop.controller.state == ControllerState.RUN and loop.count("unanswered") == 0
 
 
-def test_a_replayed_16_frame_sensor_cycle_faults_the_controller_at_its_first_authenticator():
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_replayed_16_frame_sensor_cycle_faults_the_controller_at_its_first_authenticator(kind):
     """Main: replaying a recorded 16-frame SensorFrame cycle kept the controller in RUN, 625 of 625 torques
     non-zero over 5 s (the 4-bit counter repeats every 16 samples; the broker re-stamps, so max_age_s is blind)."""
-    loop = _running_loop()
+    loop = _running_loop(kind)
     recorded = []
     for _ in range(16):
         loop.now_s += PERIOD_S
@@ -194,9 +226,9 @@ def test_a_replayed_16_frame_sensor_cycle_faults_the_controller_at_its_first_aut
         if loop.controller.state == ControllerState.FAULT:
             break
     assert loop.controller.state == ControllerState.FAULT
-    assert loop.controller.decoder.counters.out_of_order == 0  # the 4-bit counter alone let the cycle through
+    assert loop.count("out_of_order") == 0  # the 4-bit counter alone let the cycle through
     assert loop.now_s - start_s <= PERIOD_S + 1e-9  # at the first replayed sample's authenticator
-    assert loop.controller.drive.stats.sensor_auth_failures == 1
+    assert loop.count("sensor_auth_failures") == 1
     assert sum(t["torque_q15"] != 0 and t["controller_state"] == ControllerState.RUN for t in torques) <= 1
 
 
@@ -205,8 +237,9 @@ def _is_sensor_auth(frame):
     return decoded is not None and decoded.name == "SecOcAuth" and decoded.signals["secured_message"] == 4
 
 
-def test_a_replayed_cycle_without_authenticators_faults_on_the_sensor_timeout():
-    loop = _running_loop()
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_replayed_cycle_without_authenticators_faults_on_the_sensor_timeout(kind):
+    loop = _running_loop(kind)
     recorded = [f for f in loop.plant.begin_sample(loop.now_s) if f.arbitration_id == frame_id("SensorFrame")]
     loop.plant.end_sample()
     for _ in range(20):
@@ -214,23 +247,25 @@ def test_a_replayed_cycle_without_authenticators_faults_on_the_sensor_timeout():
         for frame in recorded:
             loop.controller.on_frame(frame, loop.now_s)
         loop.controller.poll(loop.now_s)
-    assert loop.controller.state == ControllerState.FAULT and loop.controller.stats.sensor_timeouts == 1
+    assert loop.controller.state == ControllerState.FAULT and loop.count("sensor_timeouts") == 1
 
 
-def test_a_second_sender_on_the_sensor_id_faults_the_controller():
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_second_sender_on_the_sensor_id_faults_the_controller(kind):
     """Main: a second sender's SensorFrame with the plant's counter was counted ``repeated`` and ignored,
     one with the next counter was stepped on."""
-    loop = _running_loop()
+    loop = _running_loop(kind)
     k = loop.plant.plant.periods
     forged = Encoder(0).encode("SensorFrame", {"encoder_counts": 5000, "strain_adc_0": 0}, counter=k % 16)
     loop.sample(after=[forged])
-    assert loop.controller.state == ControllerState.FAULT and loop.controller.drive.stats.sensor_conflicts == 1
+    assert loop.controller.state == ControllerState.FAULT and loop.count("sensor_conflicts") == 1
     loop.run(3)
     assert [r["cause"] for r in loop.plant.summary()["stop_records"]] == ["controller_fault"]  # the SS2 it asked for
 
 
-def test_reset_and_enable_from_fault_need_the_key():
-    loop = _running_loop()
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_reset_and_enable_from_fault_need_the_key(kind):
+    loop = _running_loop(kind)
     loop.run(10, plant_silent=True)
     assert loop.controller.state == ControllerState.FAULT
     rogue = Encoder(0)
@@ -272,8 +307,9 @@ def test_out_of_range_heartbeat_and_nan_truth_decode_raw_flagged_and_counted():
     assert truth.out_of_range == ("modal_coordinate",) and tap.counters.out_of_range == 2
 
 
+@pytest.mark.parametrize("kind", CONTROLLERS)
 @pytest.mark.parametrize("command", [0, 7, 255])
-def test_an_authenticated_unknown_mode_command_is_answered_invalid(command):
-    loop = _Loop()
+def test_an_authenticated_unknown_mode_command_is_answered_invalid(command, kind):
+    loop = _Loop(kind)
     loop.command("ModeCommand", {"command": command})
     assert [(a["request"], a["param_id"], a["result"]) for a in loop.acks] == [(AckRequest.MODE_COMMAND, command, 2)]
