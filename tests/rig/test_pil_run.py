@@ -92,3 +92,15 @@ def test_silent_plant_trips_the_sensor_timeout(controller, tmp_path):
     assert result.passed, result.summary["failures"]
     assert result.summary["faults_detected"]["controller_sensor_timeouts"] >= 1
     assert result.summary["controller_fault"] == "SENSOR_TIMEOUT"
+
+
+@pytest.mark.vcan
+def test_lockstep_pil_over_vcan0_equals_fixed(tmp_path):
+    """The same comparison over SocketCAN (in the vcan VM): 250 samples."""
+    overrides = {"duration_s": 2.0, "plant": {"seed": 3}, "pass": {"require_converged": False}}
+    runs = [run_hil(scenario_from_dict(with_overrides({"name": f"vcan-{kind}", "timing": "lockstep", "controller": kind}
+                                                      | overrides)), "vcan0", tmp_path / kind)
+            for kind in ("fixed", "pil")]
+    expected, measured = (_streams(run) for run in runs)
+    assert len(measured["TorqueCommand"]) >= 250 and measured == expected
+    assert runs[1].summary["transport"] == "socketcan" and runs[1].summary["pil"]["samples"] >= 249

@@ -11,6 +11,7 @@ import time
 import can
 import pytest
 
+from firmware_model.cortex_m.image_runner import image_target_available
 from firmware_model.interface import ControllerState
 from flexsim.stop_functions import StopSettings
 from hil.can.contract import AckRequest, AckResult, ModeCode
@@ -292,13 +293,16 @@ def test_a_sigstop_of_a_node_tells_harness_from_controller(node, tmp_path):
         assert process.returncode == 3 and summary["invalid"] and not summary["passed"]
 
 
+@pytest.mark.parametrize("controller", ["fixed", pytest.param("pil", marks=[pytest.mark.slow, pytest.mark.skipif(
+    not image_target_available(), reason="no `make image` in firmware_model/c (the C application image)")])])
 @pytest.mark.parametrize("node", ["plant", "controller"])
-def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, tmp_path):
+def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, controller, tmp_path):
     """SIGSTOP 0.3 s (about 37 samples, more than 16: the rolling counter alone cannot resync), SIGCONT.
     With ``recover = true`` the host answers the FAULT with reset + enable, the controller resyncs its sample
-    counter from the plant's heartbeat, the plant re-arms its watchdog, and the last 2 s are answered again."""
+    counter from the plant's heartbeat, the plant re-arms its watchdog, and the last 2 s are answered again
+    (the Python node, and the firmware image in the emulator: ``controller = "pil"``)."""
     scenario = tmp_path / "recover.toml"
-    scenario.write_text('name = "recover"\ncontroller = "fixed"\nduration_s = 8.0\nrecover = true\n')
+    scenario.write_text(f'name = "recover"\ncontroller = "{controller}"\nduration_s = 8.0\nrecover = true\n')
     out = tmp_path / "run"
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--scenario", str(scenario), "--json",
                                 "--out", str(out), "--channel", f"uds:{tmp_path / 'bus.sock'}"],
