@@ -14,8 +14,9 @@
    lock-step ``hil run --controller pil`` of ``--duration-s`` on the UDS broker, learning on (the summary's
    ``pil``: ``isr_cycles_max``, ``isr_cycles_p99``, ``isr_instructions_max`` per sample, ``stack_bytes``,
    ``ram_bytes``, ``flash_bytes``, ``host_us_per_isr_p99``, ``clock_hz``), then the run's controller-bound
-   frames replayed into the software-CRC build (``sw_crc_*``) and into the CRC-unit build without hooks
-   (``host_us_per_isr_p99_nohook``).
+   frames replayed into the software-CRC build (``sw_crc_*``), the CRC-unit build (``hw_crc_*``, when the
+   board layer drives the CRC unit; ``crc`` says which build the run's keys are) and the run's build without
+   hooks (``host_us_per_isr_p99_nohook``).
 
 Goals (CRC-unit build, 170 MHz): whole control work of a sample <= 20,000 cycles, stack <= 1 KB, RAM <= 8 KB,
 flash <= 64 KB, host time per interrupt <= 1 ms p99. Cycles and instructions do not depend on the host's load;
@@ -43,6 +44,7 @@ from firmware_model.cortex_m.image_runner import (
     BlockCycles,
     ImageRunner,
     InsnCycles,
+    board_has_crc_unit,
     build_image,
     image_target_available,
 )
@@ -242,12 +244,16 @@ def image_budgets(duration_s: float, build_root: Path, tmp: Path) -> dict[str, o
     config = prepare(scenario.settings).config
     frames = _controller_frames(result.mcap, scenario.node_id)
     raw_key = load_raw_key(key_file)
-    unit = replay(frames, config, raw_key, True, "block", build_root)
-    software = replay(frames, config, raw_key, False, "block", build_root)
-    nohook = replay(frames, config, raw_key, True, "off", build_root)
-    out["replay_reproduces_run"] = unit["torques"] == software["torques"] == nohook["torques"]
-    for key in ("isr_cycles_max", "isr_cycles_p99", "isr_instructions_max", "control_isr_cycles_max"):
-        out[f"sw_crc_{key}"] = software["budgets"][key]
+    unit_available = board_has_crc_unit()
+    out["crc"] = "unit" if unit_available else "software (the board layer drives no CRC unit in this revision)"
+    builds = {"sw_crc": replay(frames, config, raw_key, False, "block", build_root)}
+    if unit_available:
+        builds["hw_crc"] = replay(frames, config, raw_key, True, "block", build_root)
+    nohook = replay(frames, config, raw_key, unit_available, "off", build_root)
+    out["replay_reproduces_run"] = all(b["torques"] == nohook["torques"] for b in builds.values())
+    for name, build in builds.items():
+        for key in ("isr_cycles_max", "isr_cycles_p99", "isr_instructions_max", "control_isr_cycles_max"):
+            out[f"{name}_{key}"] = build["budgets"][key]
     out["host_us_per_isr_p99_nohook"] = nohook["budgets"]["host_us_per_isr_p99"]
     out["host_us_per_sample_p99_nohook"] = nohook["budgets"]["host_us_per_sample_p99"]
     out["goals"] = {k: {"goal": goal, "measured": out.get(k), "met": out.get(k) is not None and out[k] <= goal}
