@@ -57,7 +57,10 @@ def _assert_same_answers(tmp_path, duration_s: float, length_m: float) -> None:
     assert pil.summary["exit_codes"]["controller"] == 0, pil.summary
     expected, measured = _streams(fixed), _streams(pil)
     samples = round(duration_s / pil.summary["period_s"])
-    assert len(expected["TorqueCommand"]) >= samples
+    for run in (fixed, pil):  # every answer on the log: the tap kept up with the bus
+        summary = run.summary
+        assert summary["unanswered_samples"] == 0 and not summary["failures"], summary["failures"]
+    assert len(expected["TorqueCommand"]) >= samples, {k: fixed.summary[k] for k in ("tap_frames", "frames", "duration_s")}
     for name in expected:
         assert len(measured[name]) == len(expected[name]), name
         first = next((k for k, (a, b) in enumerate(zip(expected[name], measured[name])) if a != b), None)
