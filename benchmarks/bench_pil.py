@@ -4,11 +4,12 @@
 
 1. **Emulator speed** (always; the step is most of a control interrupt): the bundle's emulator harness
    (``make emu-cortex-m4``, CRC unit) runs ``--steps`` learning ``flexctl_step`` s of a golden record in
-   unicorn four ways, host time per step p50/p99 [µs]: (a) a per-instruction hook costing each
+   unicorn five ways, host time per step p50/p99 [µs]: (a) a per-instruction hook costing each
    instruction (``image_runner.InsnCycles``), (b) a basic-block hook with per-block precomputed cycle costs
-   (``image_runner.BlockCycles``, what the runner uses), (b') the cost profiler of ``bench_c_step``
+   (``image_runner.BlockCycles``) in Python, (b-native) the same with the hook in C
+   (``image_runner.NativeBlockTrace``, what the runner uses), (b') the cost profiler of ``bench_c_step``
    (block hook, then every instruction accounted in Python per call), (c) no hook. Cycles of (b) and (b')
-   must agree (the same model). QEMU (``qemu-system-arm -M netduinoplus2 -icount shift=0``, a Cortex-M4
+   must agree (the same model), and (b-native) too. QEMU (``qemu-system-arm -M netduinoplus2 -icount shift=0``, a Cortex-M4
    board) runs a counted loop image for its instructions per second beside unicorn's on the same image.
 2. **Budgets of the image** (when ``make image`` exists, ``image_runner.image_target_available``): a
    lock-step ``hil run --controller pil`` of ``--duration-s`` on the UDS broker, learning on (the summary's
@@ -44,6 +45,7 @@ from firmware_model.cortex_m.image_runner import (
     BlockCycles,
     ImageRunner,
     InsnCycles,
+    NativeBlockTrace,
     board_has_crc_unit,
     build_image,
     image_target_available,
@@ -78,7 +80,8 @@ SECTIONS { .isr_vector : { KEEP(*(.isr_vector)) } > FLASH  .text : { *(.text*) *
 
 
 def _us(values: list[float]) -> dict[str, float]:
-    return {"p50": round(float(np.percentile(values, 50)) * 1e6, 1), "p99": round(float(np.percentile(values, 99)) * 1e6, 1)}
+    return {"min": round(float(np.min(values)) * 1e6, 1), "p50": round(float(np.percentile(values, 50)) * 1e6, 1),
+            "p99": round(float(np.percentile(values, 99)) * 1e6, 1)}
 
 
 def emulator_speed(config: ControllerConfig, steps: int, build_root: Path) -> dict[str, object]:
@@ -91,10 +94,11 @@ def emulator_speed(config: ControllerConfig, steps: int, build_root: Path) -> di
     golden = [i for i in items if isinstance(i, GoldenStep)]
     out: dict[str, object] = {}
     cycles: dict[str, list[int]] = {}
-    for mode in ("nohook", "block", "insn", "profiler"):
+    for mode in ("nohook", "native", "block", "insn", "profiler"):
         ctl = CortexMController(config, "cortex-m4", build_root=build_root, hw_crc=True)
         machine, trace = ctl.machine, []
         block, insn = BlockCycles(machine), InsnCycles(machine)
+        native = NativeBlockTrace(machine.uc, NativeBlockTrace.available()) if mode == "native" else None
         if mode == "block":
             machine.uc.hook_add(unicorn.UC_HOOK_BLOCK, lambda uc, a, s, _: trace.append((a, s)))
         elif mode == "insn":
@@ -109,10 +113,14 @@ def emulator_speed(config: ControllerConfig, steps: int, build_root: Path) -> di
                 device.take_wait_cycles()
             trace.clear()
             insn.reset()
+            if native is not None:
+                native.reset()
             started = time.perf_counter()
             cmd = ctl.step(Measurement(item.encoder_counts, item.strain_adc, item.setpoint_counts))
             stall = sum(device.take_wait_cycles() for device in machine.memory_map.peripherals) if mode != "profiler" else 0
-            if mode == "block":
+            if mode == "native":
+                per_step.append(block.cost_array(native.blocks(), machine._halt)[1] + stall)
+            elif mode == "block":
                 per_step.append(block.cost(trace, machine._halt)[1] + stall)
             elif mode == "insn":
                 per_step.append(insn.total(machine._halt)[1] + stall)
@@ -126,7 +134,7 @@ def emulator_speed(config: ControllerConfig, steps: int, build_root: Path) -> di
             per_step = profile.per_call_cycles
         out[f"host_us_per_step_{mode}"] = _us(host_s)
         cycles[mode] = per_step[3:]
-    if cycles["block"] != cycles["profiler"]:
+    if not cycles["native"] == cycles["block"] == cycles["profiler"]:
         raise RuntimeError("block-cost cycles differ from the profiler's on the same steps")
     out["step_cycles_mean"] = round(float(np.mean(cycles["block"])), 1)
     out["step_cycles_insn_hook_mean"] = round(float(np.mean(cycles["insn"])), 1)
@@ -152,13 +160,15 @@ def _spin(runner: ImageRunner, iterations: int) -> tuple[float, int]:
     sp = 0x2001_FF00
     uc.mem_write(sp, struct.pack("<I", 0))
     runner._trace = []
+    if runner._native is not None:
+        runner._native.reset()
     uc.reg_write(a.UC_ARM_REG_R0, iterations)
     uc.reg_write(a.UC_ARM_REG_SP, sp)
     uc.reg_write(a.UC_ARM_REG_LR, runner.wfi_address | 1)
     started = time.perf_counter()
     uc.emu_start(runner.machine.address("spin") | 1, runner.wfi_address)
     elapsed = time.perf_counter() - started
-    instructions = runner.block_cycles.cost(runner._trace, runner.wfi_address)[0] if runner.profile == "block" else 0
+    instructions = runner.block_cycles.cost(runner.last_trace(), runner.wfi_address)[0] if runner.profile == "block" else 0
     return elapsed, instructions
 
 
@@ -177,14 +187,17 @@ def qemu_speed(build_root: Path) -> dict[str, object]:
         return {"qemu": "qemu-system-arm not installed"}
     small, big = 1000, QEMU_LOOP_ITERATIONS
     elf, ld = _loop_elf(build_root, big)
-    counted = ImageRunner(elf, ld, "hil", profile="block")
+    counted = ImageRunner(elf, ld, "hil", profile="block", native_trace=False)
     i1, i2 = _spin(counted, small)[1], _spin(counted, 2 * small)[1]
     instructions = i1 + (i2 - i1) * (big - small) // small  # the loop body is the same every iteration
     unicorn_s = _spin(ImageRunner(elf, ld, "hil", profile="off"), big)[0]
     block_s = _spin(counted, big // 20)[0] * 20
+    native = ImageRunner(elf, ld, "hil", profile="block")
+    native_s = _spin(native, big // 20)[0] * 20 if native._native is not None else None
     qemu_s = _qemu_s(elf) - _qemu_s(_loop_elf(build_root, small)[0])
     return {"loop_instructions": instructions, "unicorn_nohook_mips": round(instructions / unicorn_s / 1e6, 1),
             "unicorn_block_hook_mips": round(instructions / block_s / 1e6, 1),
+            "unicorn_native_block_hook_mips": None if native_s is None else round(instructions / native_s / 1e6, 1),
             "qemu_icount_mips": round(instructions / qemu_s / 1e6, 1)}
 
 

@@ -14,10 +14,11 @@ on), then:
   waits, plus ``EXCEPTION_ENTRY_CYCLES`` + ``EXCEPTION_RETURN_CYCLES``), host time, and the frames the
   image sent (``board.CanFrame``).
 
-Cycles are counted with a basic-block hook (``profile="block"``): each translated block is decoded
-once with capstone and costed with the core's ``Timing`` (``CortexM._block``: pipelined loads,
-address stalls, IT blocks), so an executed block costs one dictionary lookup; a taken branch is
-read from the next block's address. ``profile="insn"`` counts with a per-instruction hook instead
+Cycles are counted with a basic-block hook (``profile="block"``): a hook in C (``NativeBlockTrace``,
+built once with the host compiler) records (address, size) of every executed block into a buffer, no
+Python call per block; each distinct block is decoded once with capstone and costed with the core's
+``Timing`` (``CortexM._block``: pipelined loads, address stalls, IT blocks, ``BlockCycles``), and the
+trace is costed with numpy; a taken branch is read from the next block's address. ``profile="insn"`` counts with a per-instruction hook instead
 (the slow reference), ``profile="off"`` runs with no hook (instructions and cycles 0).
 
 ``stack_bytes()`` is the high-water mark of the painted stack (``_stack_bottom`` .. ``_stack_top``,
@@ -221,11 +222,13 @@ class ImageRunner:
     ``linker_script``: the image's script (its ``MEMORY`` block is mapped); ``key``: the 16-byte SecOC key
     written to the key page (None: the page stays erased, unprovisioned); ``nvm_file``: the persisted NVM
     page (loaded if it exists; ``save_nvm`` writes it); ``hw_crc``: map the CRC unit; ``profile``: one of
-    ``PROFILES``.
+    ``PROFILES``; ``native_trace``: record the blocks with the C hook (``NativeBlockTrace``) when a host C
+    compiler can build it, else (or False) with a Python callback per block.
     """
 
     def __init__(self, elf: str | Path, linker_script: str | Path, board: str = "hil", *, key: bytes | None = None,
-                 nvm_file: str | Path | None = None, hw_crc: bool = False, profile: str = "block") -> None:
+                 nvm_file: str | Path | None = None, hw_crc: bool = False, profile: str = "block",
+                 native_trace: bool = True) -> None:
         if profile not in PROFILES:
             raise ValueError(f"profile = {profile!r} is not allowed; choose one of {', '.join(PROFILES)}")
         if key is not None and len(key) != KEY_BYTES:
@@ -258,8 +261,13 @@ class ImageRunner:
         self._trace: list[tuple[int, int]] = []
         self._msp: int | None = None
         self._peripherals = peripherals
+        self._native: NativeBlockTrace | None = None
         if profile == "block":
-            self._uc.hook_add(m._uc_mod.UC_HOOK_BLOCK, self._on_block)
+            library = NativeBlockTrace.available() if native_trace else None
+            if library is not None:
+                self._native = NativeBlockTrace(self._uc, library)
+            else:
+                self._uc.hook_add(m._uc_mod.UC_HOOK_BLOCK, self._on_block)
         elif profile == "insn":
             self._uc.hook_add(m._uc_mod.UC_HOOK_CODE, self.insn_cycles.on_insn)
 
@@ -351,12 +359,18 @@ class ImageRunner:
         for device in self._peripherals:
             device.take_wait_cycles()
         self._trace = []
+        if self._native is not None:
+            self._native.reset()
         self.insn_cycles.reset()
         uc.emu_start(start | 1, self.wfi_address)
         pc = uc.reg_read(a.UC_ARM_REG_PC)
         if pc != self.wfi_address:
             raise RuntimeError(f"the handler at 0x{start:08X} did not return (pc 0x{pc:08X})")
         stall = sum(device.take_wait_cycles() for device in self._peripherals)
+        if self._native is not None:
+            blocks = self._native.blocks()
+            instructions, cycles = self.block_cycles.cost_array(blocks, self.wfi_address)
+            return instructions, cycles + stall, len(blocks)
         if self.profile == "block":
             instructions, cycles = self.block_cycles.cost(self._trace, self.wfi_address)
             return instructions, cycles + stall, len(self._trace)
@@ -364,6 +378,12 @@ class ImageRunner:
             instructions, cycles = self.insn_cycles.total(self.wfi_address)
             return instructions, cycles + stall, 0
         return 0, 0, 0
+
+    def last_trace(self) -> list[tuple[int, int]]:
+        """(address, size) of every block the last ``boot`` / ``irq`` executed (``profile="block"``)."""
+        if self._native is not None:
+            return [(int(a), int(n)) for a, n in self._native.blocks()]
+        return list(self._trace)
 
     def _on_block(self, uc, address: int, size: int, user_data) -> None:
         trace = self._trace
@@ -377,8 +397,12 @@ class BlockCycles:
     decoded and costed once (``CortexM._block``), so an executed block costs one dictionary lookup."""
 
     def __init__(self, machine: CortexM) -> None:
+        import numpy as np
+
         self.machine = machine
         self._costs: dict[tuple[int, int], _BlockCost] = {}
+        self._sorted_keys = np.zeros(0, dtype=np.uint64)  # address << 16 | size, sorted
+        self._sorted_rows = np.zeros((0, 3), dtype=np.int64)  # instructions, cycles, taken extra
 
     def _block_cost(self, key: tuple[int, int]) -> _BlockCost:
         insns = self.machine._block(*key)
@@ -387,6 +411,42 @@ class BlockCycles:
         cost = _BlockCost(len(insns), sum(i.cycles for i in insns), extra)
         self._costs[key] = cost
         return cost
+
+    def cost_array(self, blocks, end: int) -> tuple[int, int]:
+        """``cost`` of an (n, 2) array of (address, size), vectorised: each distinct block looked up once."""
+        import numpy as np
+
+        if len(blocks) == 0:
+            return 0, 0
+        keys = blocks[:, 0].astype(np.uint64) << np.uint64(16) | blocks[:, 1].astype(np.uint64)
+        idx = self._lookup(keys)
+        if idx is None:  # blocks not costed yet: cost them once, then look up again
+            known = set(self._sorted_keys.tolist())
+            new = [int(k) for k in np.unique(keys) if int(k) not in known]
+            rows = [self._as_row((k >> 16, k & 0xFFFF)) for k in new]
+            all_keys = np.concatenate([self._sorted_keys, np.array(new, dtype=np.uint64)])
+            all_rows = np.concatenate([self._sorted_rows, np.array(rows, dtype=np.int64).reshape(-1, 3)])
+            order = np.argsort(all_keys)
+            self._sorted_keys, self._sorted_rows = all_keys[order], all_rows[order]
+            idx = self._lookup(keys)
+        rows = self._sorted_rows[idx]
+        nexts = np.append(blocks[1:, 0], np.uint32(end))
+        taken = nexts != blocks[:, 0] + blocks[:, 1]
+        return int(rows[:, 0].sum()), int(rows[:, 1].sum() + rows[taken, 2].sum())
+
+    def _lookup(self, keys):
+        """Indices of ``keys`` in the sorted table of costed blocks, None when one is missing."""
+        import numpy as np
+
+        idx = np.searchsorted(self._sorted_keys, keys)
+        if len(self._sorted_keys) == 0 or idx.max() >= len(self._sorted_keys) or \
+                not np.array_equal(self._sorted_keys[idx], keys):
+            return None
+        return idx
+
+    def _as_row(self, key: tuple[int, int]) -> tuple[int, int, int]:
+        cost = self._costs.get(key) or self._block_cost(key)
+        return cost.instructions, cost.cycles, cost.taken_extra
 
     def cost(self, trace: list[tuple[int, int]], end: int) -> tuple[int, int]:
         """(instructions, cycles) of ``trace`` ((address, size) per executed block) ending at address ``end``:
@@ -434,3 +494,85 @@ class InsnCycles:
     def total(self, end: int) -> tuple[int, int]:
         """(instructions, cycles) of the count, control having left to ``end``."""
         return self.instructions, self.cycles + (self._taken_extra if self._next and self._next != end else 0)
+
+
+_TRACE_C = r"""
+#include <stdint.h>
+typedef struct { uint32_t *buf; uint32_t cap; uint32_t n; } flexlink_trace_t;
+/* unicorn UC_HOOK_BLOCK callback: (address, size) of every executed block into buf, counted in n */
+void flexlink_trace_block(void *uc, uint64_t address, uint32_t size, void *user)
+{
+    flexlink_trace_t *t = (flexlink_trace_t *)user;
+    (void)uc;
+    if (t->n < t->cap) {
+        t->buf[2u * t->n] = (uint32_t)address;
+        t->buf[2u * t->n + 1u] = size;
+    }
+    t->n++;
+}
+"""
+TRACE_CAPACITY_BLOCKS = 1 << 21
+"""Blocks one interrupt may execute before the native trace overflows (an error, never a wrong count)."""
+
+
+def _trace_library() -> Path | None:
+    """The native block-trace hook (``_TRACE_C``) built with the host C compiler, cached; None without one."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return None
+    import hashlib
+
+    out = default_build_root() / f"block-trace-{hashlib.sha256(_TRACE_C.encode()).hexdigest()[:12]}"
+
+    def build(tmp: Path) -> None:
+        tmp.mkdir(parents=True, exist_ok=True)
+        (tmp / "trace.c").write_text(_TRACE_C)
+        subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(tmp / "libtrace.so"), str(tmp / "trace.c")],
+                       check=True, capture_output=True)
+
+    try:
+        return build_once(out, "libtrace.so", build)
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+class NativeBlockTrace:
+    """A UC_HOOK_BLOCK hook in C (``_TRACE_C``) that records the executed blocks into a numpy buffer: no Python
+    call per block. ``available()`` is False without a host C compiler (the runner then hooks in Python)."""
+
+    def __init__(self, uc, library: Path) -> None:
+        import ctypes
+
+        import numpy as np
+        from unicorn.unicorn_py3.unicorn import uc_hook_h, uclib
+
+        class _Trace(ctypes.Structure):
+            _fields_ = [("buf", ctypes.POINTER(ctypes.c_uint32)), ("cap", ctypes.c_uint32), ("n", ctypes.c_uint32)]
+
+        self._np = np
+        self._lib = ctypes.CDLL(str(library))
+        self.buffer = np.zeros(2 * TRACE_CAPACITY_BLOCKS, dtype=np.uint32)
+        self._trace = _Trace(self.buffer.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32)), TRACE_CAPACITY_BLOCKS, 0)
+        handle = uc_hook_h()
+        status = uclib.uc_hook_add(uc._uch, ctypes.byref(handle), 1 << 3,  # UC_HOOK_BLOCK
+                                   ctypes.cast(self._lib.flexlink_trace_block, ctypes.c_void_p),
+                                   ctypes.cast(ctypes.byref(self._trace), ctypes.c_void_p),
+                                   ctypes.c_uint64(1), ctypes.c_uint64(0))
+        if status != 0:
+            raise RuntimeError(f"uc_hook_add of the native block trace failed ({status})")
+
+    @staticmethod
+    def available() -> Path | None:
+        """The hook's library, or None when it cannot be built here."""
+        return _trace_library()
+
+    def reset(self) -> None:
+        """Start a new trace."""
+        self._trace.n = 0
+
+    def blocks(self):
+        """The trace since ``reset``: an (n, 2) uint32 array of (address, size)."""
+        n = self._trace.n
+        if n > TRACE_CAPACITY_BLOCKS:
+            raise RuntimeError(f"an interrupt executed {n} blocks, beyond the trace's {TRACE_CAPACITY_BLOCKS}")
+        return self.buffer[:2 * n].reshape(n, 2)

@@ -172,21 +172,23 @@ def test_stack_high_water_mark_matches_gcc_frame_sizes(echo) -> None:
 
 def test_block_costs_equal_the_profilers_per_instruction_accounting(echo) -> None:
     """The per-block precomputed cost equals ``CortexM._account`` (instruction by instruction) on the same
-    trace, and the instruction count equals a per-instruction hook's (``profile="insn"``)."""
+    trace, the native (C) trace hook gives what the Python hook gives, and the instruction count equals a
+    per-instruction hook's (``profile="insn"``)."""
     counts = {}
-    for profile in ("block", "insn"):
-        runner = _runner(echo, profile=profile)
+    for profile, native in (("block", True), ("block", False), ("insn", False)):
+        runner = _runner(echo, profile=profile, native_trace=native)
         runner.boot()
         runner.board.can.push(CanFrame(0x7F2, False, bytes([6])))
         runner.board.can.push(CanFrame(0x55, False, b"\x01"))
         record = runner.irq(0)
-        counts[profile] = record.instructions
+        counts[profile, native] = record.instructions, record.cycles
         if profile == "block":
             reference = Profile("cortex-m4")
-            runner.machine._account(reference, runner._trace, runner.wfi_address)
+            runner.machine._account(reference, runner.last_trace(), runner.wfi_address)
             assert record.instructions == reference.instructions
             assert record.cycles == reference.cycles + EXCEPTION_ENTRY_CYCLES + EXCEPTION_RETURN_CYCLES
-    assert counts["block"] == counts["insn"] > 100
+    assert counts["block", True] == counts["block", False]
+    assert counts["block", True][0] == counts["insn", False][0] > 100
 
 
 def test_image_sizes_agree_with_arm_none_eabi_size(echo) -> None:
