@@ -24,6 +24,20 @@ RESULTS_DIR = HERE / "results"
 PAGE = HERE.parent / "docs" / "measurements.md"
 
 HEADLINES: dict[str, list[tuple]] = {
+    "bench_pil": [
+        ("isr_cycles_max", "cycles of the image's whole work for one sample, worst (170 MHz, build in `crc`)"),
+        ("isr_cycles_p99", "cycles per sample, p99"),
+        ("control_isr_cycles_max", "cycles of the one interrupt that steps and sends the TorqueCommand, worst"),
+        ("sw_crc_isr_cycles_max", "cycles per sample, worst, software-CRC build"),
+        ("isr_instructions_max", "instructions per sample, worst"),
+        ("stack_bytes", "stack high-water mark [B] (painted stack)"),
+        ("ram_bytes", "RAM [B] (linker map, stack reservation included)"),
+        ("flash_bytes", "flash [B] (linker map)"),
+        ("host_us_per_isr_p99", "host time per emulated interrupt, p99 [µs] (block hook; load-dependent)"),
+        ("emulator.host_us_per_step_native.min", "host µs per learning step, native block hook, min"),
+        ("emulator.host_us_per_step_nohook.min", "host µs per learning step, no hook, min"),
+        ("emulator.qemu_icount_mips", "QEMU -icount MIPS on the loop image"),
+    ],
     "bench_c_step": [
         ("m4_hwcrc_cycles_learning", "Cortex-M4 cycles per learning step, CRC unit behind `flexctl_hal_crc32`"),
         ("m4_hwcrc_cycles_frozen", "Cortex-M4 cycles per frozen step, CRC unit"),
@@ -117,6 +131,8 @@ NOTES = {
                             "single-CPU host.",
     "bench_hil": "Real-time figures need the CPUs: compare them only at a similar load. Times in seconds.",
     "bench_c_step": "Emulated cycles and callgrind instructions are repeatable to the cycle: the load does not change them.",
+    "bench_pil": "Cycles, instructions, stack and sizes do not depend on the load; host times do (measured at a load "
+                 "average of 11-20 on 2 CPUs: upper bounds).",
     "bench_goal": "`--quick`: 200-s runs, one weight seed, no robustness runs; the full table (`--seeds 5`, 1,000-s runs) "
                   "is in `docs/beyond-paper.md`.",
 }
