@@ -23,6 +23,9 @@ from firmware_model.cortex_m.profile import Profile
 from firmware_model.cortex_m.timing import TIMINGS
 
 MAX_INSTRUCTIONS_PER_CALL = 50_000_000
+TCG_BUFFER_BYTES = 64 << 20
+"""unicorn's translated-code buffer: its 1 GiB default cannot be allocated where memory is scarce (the
+user-mode-Linux vcan VM: "Could not allocate dynamic translator buffer"); the images here need a few MiB."""
 STACK_REGION = "RAM"
 """The region whose top (minus 16 bytes) is the stack pointer of every call."""
 
@@ -66,6 +69,7 @@ class CortexM:
         self._cs_arm = cs_arm
         segments, self.symbols, self._functions = _elf_contents(self.elf_path)
         uc = unicorn.Uc(unicorn.UC_ARCH_ARM, unicorn.UC_MODE_THUMB | unicorn.UC_MODE_MCLASS)
+        uc.ctl_set_tcg_buffer_size(TCG_BUFFER_BYTES)
         uc.ctl_set_cpu_model(unicorn.arm_const.UC_CPU_ARM_CORTEX_M0 if cpu == "cortex-m0plus"
                              else unicorn.arm_const.UC_CPU_ARM_CORTEX_M4)
         for region in self.memory_map.regions:

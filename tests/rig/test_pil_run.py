@@ -104,6 +104,8 @@ def test_lockstep_pil_over_vcan0_equals_fixed(tmp_path):
     runs = [run_hil(scenario_from_dict(with_overrides({"name": f"vcan-{kind}", "timing": "lockstep", "controller": kind}
                                                       | overrides)), "vcan0", tmp_path / kind)
             for kind in ("fixed", "pil")]
+    log = (tmp_path / "pil" / "controller.log").read_text()
+    assert runs[1].summary["exit_codes"]["controller"] == 0 and not runs[1].summary["failures"], log
     expected, measured = (_streams(run) for run in runs)
     assert len(measured["TorqueCommand"]) >= 250 and measured == expected
     assert runs[1].summary["transport"] == "socketcan" and runs[1].summary["pil"]["samples"] >= 249
