@@ -48,18 +48,39 @@ CONFIGS = {
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="no host gcc")
 
 
-class Pair:
-    """The Python node core and the C node, fed the same frames; every call checks their answers are equal."""
+class Senders:
+    """The frames the plant (sensor samples, setpoints) and the host (commands) send, with their SecOC senders."""
 
-    def __init__(self, config: ControllerConfig, library: Path, key: bytes | None = RAW_KEY) -> None:
-        self.py = ControllerNode(FixedController(config), key=Key(RAW_KEY), sensor_timeout_s=SENSOR_TIMEOUT_US / 1e6,
-                                 clock=lambda: 0.0)
-        self.c = AppHost(library, key, SENSOR_TIMEOUT_US)
+    def __init__(self, config: ControllerConfig) -> None:
         self.gauges = config.gauge_count
         self.plant = Encoder(0)
         self.plant_secoc = SecOcSender(Key(RAW_KEY))
         self.host = Encoder(0)
         self.host_secoc = SecOcSender(Key(RAW_KEY))
+
+    def sample_frames(self, k: int, now_us: int, *, flags: int = 0, auth_key: Key | None = None) -> list:
+        """SensorFrame (+ SensorStrain) of sample k and its SecOcAuth (FV k), as the plant node sends them."""
+        encoder_counts = round(400 * math.sin(0.05 * k)) + 3 * k
+        strain = [round(900 * math.cos(0.07 * k + g)) for g in range(self.gauges)]
+        frames = [self.plant.encode("SensorFrame", {
+            "encoder_counts": encoder_counts, "strain_adc_0": strain[0],
+            "encoder_fault": flags & 1, "strain_fault": (flags >> 1) & 1}, counter=k % 16, timestamp_s=now_us / 1e6)]
+        if self.gauges > 1 and not flags:
+            frames.append(self.plant.encode("SensorStrain", {f"strain_adc_{g}": strain[g] for g in range(1, self.gauges)},
+                                            counter=k % 16, timestamp_s=now_us / 1e6))
+        sender = self.plant_secoc if auth_key is None else SecOcSender(auth_key)
+        frames.append(sender.authenticate("SensorFrame", frames, fv=k, timestamp_s=now_us / 1e6))
+        return frames
+
+
+class Pair(Senders):
+    """The Python node core and the C node, fed the same frames; every call checks their answers are equal."""
+
+    def __init__(self, config: ControllerConfig, library: Path, key: bytes | None = RAW_KEY) -> None:
+        super().__init__(config)
+        self.py = ControllerNode(FixedController(config), key=Key(RAW_KEY), sensor_timeout_s=SENSOR_TIMEOUT_US / 1e6,
+                                 clock=lambda: 0.0)
+        self.c = AppHost(library, key, SENSOR_TIMEOUT_US)
         self.sent: list[tuple[int, bytes]] = []
 
     def frame(self, frame, now_us: int) -> list[tuple[int, bytes]]:
@@ -79,20 +100,7 @@ class Pair:
         self.sent += c
         return c
 
-    # -- what the plant and the host send -----------------------------------------------------------------
-    def sample_frames(self, k: int, now_us: int, *, flags: int = 0, auth_key: Key | None = None) -> list:
-        encoder_counts = round(400 * math.sin(0.05 * k)) + 3 * k
-        strain = [round(900 * math.cos(0.07 * k + g)) for g in range(self.gauges)]
-        frames = [self.plant.encode("SensorFrame", {
-            "encoder_counts": encoder_counts, "strain_adc_0": strain[0],
-            "encoder_fault": flags & 1, "strain_fault": (flags >> 1) & 1}, counter=k % 16, timestamp_s=now_us / 1e6)]
-        if self.gauges > 1 and not flags:
-            frames.append(self.plant.encode("SensorStrain", {f"strain_adc_{g}": strain[g] for g in range(1, self.gauges)},
-                                            counter=k % 16, timestamp_s=now_us / 1e6))
-        sender = self.plant_secoc if auth_key is None else SecOcSender(auth_key)
-        frames.append(sender.authenticate("SensorFrame", frames, fv=k, timestamp_s=now_us / 1e6))
-        return frames
-
+    # -- scripted traffic, fed to both -----------------------------------------------------------------
     def sample(self, k: int, now_us: int, **kwargs) -> list[tuple[int, bytes]]:
         """One sample k at now_us (a Setpoint every 10th), then the periodic work 600 us later."""
         out = []
@@ -427,7 +435,7 @@ def test_image_boots_and_answers_like_the_host_build(tmp_path: Path, tmp_path_fa
         assert can_bus.tx == expected, f"at {now_us} us"
         can_bus.tx = []
 
-    pair = Pair(config, Path(host._lib._name))  # its encoders and SecOC senders build the frames
+    pair = Senders(config)
     clock.now_us = 0
     core.call("CONTROL_TIMER_IRQHandler")
     assert of(can_bus.tx, "HeartbeatController") and can_bus.tx == host.poll(0)
@@ -518,3 +526,58 @@ def test_drive_image_steps_on_the_control_timer(tmp_path: Path, tmp_path_factory
             assert torque == host.torque_q15
             torques.append(torque)
     assert len(set(torques)) > 10 and host.stats()["sensor_faults"] == 1
+
+
+def test_mutated_traffic_gives_identical_frames(case) -> None:
+    """Seeded random traffic: valid samples and commands, some dropped, repeated, reordered, bit-flipped, truncated,
+    or sent under another node id; the C node answers every frame and poll as the Python node does (no crash)."""
+    import random
+
+    config, library = case
+    rng = random.Random(23)
+    pair = Pair(config, library)
+    pair.poll(0)
+    pair.mode(ModeCode.ENABLE, 100)
+    recent: list = []
+    stalled_us = 0
+    for k in range(300):
+        t = 1000 + k * PERIOD_US + stalled_us
+        frames = pair.sample_frames(k, t)
+        if rng.random() < 0.05:
+            command = rng.choice([ModeCode.ENABLE, ModeCode.LEARNING_ON, ModeCode.LEARNING_OFF, ModeCode.RESET,
+                                  ModeCode.RESET_WEIGHTS, ModeCode.DISABLE])
+            mode = pair.host.encode("ModeCommand", {"command": int(command)})
+            frames = pair.host_secoc.secure("ModeCommand", mode) + frames
+        mutated = []
+        for f in frames:
+            roll = rng.random()
+            if roll < 0.03:
+                continue  # lost
+            f = can.Message(arbitration_id=f.arbitration_id, data=bytes(f.data), is_extended_id=False)
+            if roll < 0.06:
+                data = bytearray(f.data)
+                data[rng.randrange(8)] ^= 1 << rng.randrange(8)
+                f.data = data
+            elif roll < 0.08:
+                f.data = bytes(f.data)[: rng.randrange(8)]
+            elif roll < 0.10:
+                f.arbitration_id = (f.arbitration_id & 0x7F8) | rng.randrange(1, 8)
+            elif roll < 0.13 and recent:
+                mutated.append(rng.choice(recent))  # an old frame again (replay)
+            mutated.append(f)
+        if rng.random() < 0.05:
+            rng.shuffle(mutated)
+        recent = (recent + mutated)[-20:]
+        pair.frames(mutated, t)
+        pair.poll(t + 600)
+        if k % 25 == 24 and pair.c.stats()["state"] == 3:  # the host recovers a FAULT: reset, enable
+            pair.mode(ModeCode.RESET, t + 700)
+            pair.frame(pair.plant.encode("HeartbeatPlant", {"node_state": 2, "protocol_version": 4,
+                                                            "uptime_ms": (k + 1) * 8}), t + 750)
+            pair.mode(ModeCode.ENABLE, t + 800)
+        if rng.random() < 0.03:  # the plant stalls long enough for the sensor timeout
+            stalled_us += 8 * PERIOD_US
+            pair.poll(t + 600 + 7 * PERIOD_US)
+    pair.compare_counters()
+    stats = pair.c.stats()
+    assert stats["steps"] > 100 and stats["bad_crc"] > 0 and stats["wrong_length"] > 0 and stats["foreign"] > 0
