@@ -137,6 +137,15 @@ class StrainGauge:
             gain_scale=gain_scale, offset_drift_counts_s=offset_drift_counts_s,
         )
 
+    def set_gain_scale(self, gain_scale: float) -> None:
+        """A new real / nominal slope [-] from now on (a plant change: ``flexsim.plant_change``); range as in ``__init__``."""
+        check_range("StrainGauge", "gain_scale", gain_scale, -GAIN_SCALE_RANGE[1], GAIN_SCALE_RANGE[1])
+        if abs(gain_scale) < GAIN_SCALE_RANGE[0]:
+            raise ValueError(f"StrainGauge.gain_scale = {gain_scale!r} is out of range; allowed {GAIN_SCALE_RANGE[0]} "
+                             f"<= |gain_scale| <= {GAIN_SCALE_RANGE[1]} (negative: reversed polarity)")
+        self.gain_scale = float(gain_scale)
+        self._real_gain = self.amplifier_gain * self.gain_scale
+
     @property
     def lsb_v(self) -> float:
         """ADC step [V]: ``2 * adc_full_scale_v / 2**adc_bits``."""

@@ -31,6 +31,7 @@ from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
 from hil.core.settings import SimResult, SimSettings
 from hil.core.settings_file import ControllerSettings
 from hil.core.tuning_table import GAUGE_POSITIONS, with_tuned
+from hil.rig.scenario import plant_changes_of, read_scenario_file
 from hil.studies.simulate import simulate
 
 HELP = ("closed-loop simulation of the link under the ANN (fixed or float), the baseline or the full-state LQR; "
@@ -84,6 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--reference", help="step:A, square:A:P or file:CSV (default square:0.5:20 up to 1.4 m, "
                      "square:0.5:40 beyond)")
     run.add_argument("--duration-s", type=float, default=100.0, help="simulated time [s] (default 100)")
+    run.add_argument("--scenario", type=Path, metavar="FILE",
+                     help="a scenario file whose [[plant_change]] entries change the plant during the run "
+                          "(docs/learning-value.md); its other tables are hil run's")
     run.add_argument("--json", action="store_true", help="print one JSON object (metrics and settings)")
     add_out_argument(run, "write metrics.json, run.png and run.mcap into DIR")
     run.add_argument("--progress", action="store_true", help="always show the progress bar (default: on a TTY, after 2 s)")
@@ -194,11 +198,19 @@ def write_outputs(result: SimResult, data: dict[str, Any], out: Path) -> list[Pa
     return [metrics_path, plot_run(result.trajectory, out / "run.png", title(result)), write_sim_log(result, out / "run.mcap")]
 
 
+def with_plant_changes(settings: SimSettings, scenario: Path | None) -> SimSettings:
+    """``settings`` with the ``[[plant_change]]`` entries of the scenario file ``scenario`` (None: unchanged)."""
+    if scenario is None:
+        return settings
+    changes = plant_changes_of(read_scenario_file(scenario).get("plant_change", []), settings.duration_s)
+    return dataclasses.replace(settings, plant=dataclasses.replace(settings.plant, plant_changes=changes))
+
+
 def run(args: argparse.Namespace) -> int:
     """Validate, simulate, print; write the run directory when ``--out`` is given."""
     check_out_dir(args.out)
     with validating():
-        settings = settings_from(args)
+        settings = with_plant_changes(settings_from(args), args.scenario)
     progress = ProgressBar("sim", force=args.progress, delay_s=0.0 if args.progress else DEFAULT_DELAY_S)
     result = simulate(settings, progress)
     data = report(result)

@@ -10,6 +10,12 @@ A beam with Coulomb or static hub friction (``BeamParams.has_dry_friction``) is 
 ``flexsim.friction.StickSlipIntegrator`` (RK4 sub-steps, stick-slip located inside them);
 ``Plant.integrator`` stays the linear integrator of the same model, the one a controller is
 designed on. ``with_bench`` applies a ``flexsim.bench.BenchPreset`` to a configuration.
+
+``PlantConfig.plant_changes`` (``flexsim.plant_change.PlantChange``) change the plant during the run: at the first
+period boundary at or after each ``PlantEvent`` of the timeline, ``sample`` rebuilds the model and the propagator
+of the changed beam (the state carried across by ``flexsim.plant_change.map_state``), or sets the actuator's
+torque constant or the gauges' gain, and appends the event to ``Plant.changes_applied``. ``model`` and
+``integrator`` stay the configuration's (the design model); ``current_model`` is the one the state moves on.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from flexsim.friction import StickSlipIntegrator
 from flexsim.integrate import Integrator, IntegratorName, make_integrator
 from flexsim.model import FlexibleLinkModel, build_model
 from flexsim.params import BeamParams
+from flexsim.plant_change import CHANGE_FIELDS, PlantChange, PlantEvent, map_state, plant_events
 from flexsim.sensors import HubEncoder, StrainGauge
 
 
@@ -66,6 +73,7 @@ class PlantConfig:
     torque_constant_scale: float = 1.0
     gauge_gain_scale: float = 1.0
     gauge_offset_drift_counts_s: float = 0.0
+    plant_changes: tuple[PlantChange, ...] = ()
 
     def __post_init__(self) -> None:
         if self.integrator not in ("rk4", "zoh"):
@@ -93,6 +101,26 @@ class PlantConfig:
         return self.encoder_counts_per_rev
 
 
+def change_initial_values(config: PlantConfig) -> dict[str, float]:
+    """The value of every ``CHANGE_FIELDS`` field in ``config`` before any plant change."""
+    values = {name: float(getattr(config.beam, name)) for name, (where, _, _) in CHANGE_FIELDS.items()
+              if where == "beam" and name != "modal_damping"}
+    damping = config.beam.modal_damping
+    values["modal_damping"] = float(damping if not isinstance(damping, tuple) else damping[0])
+    return values | {"torque_constant_scale": config.torque_constant_scale, "gauge_gain_scale": config.gauge_gain_scale}
+
+
+def changed_beam(beam: BeamParams, event: PlantEvent) -> BeamParams:
+    """``beam`` with the beam fields of ``event`` (``ValueError`` naming the field when the result is invalid)."""
+    values = {name: value for name, value in event.values if CHANGE_FIELDS[name][0] == "beam"}
+    if not values:
+        return beam
+    try:
+        return replace(beam, **values)
+    except ValueError as err:
+        raise ValueError(f"PlantConfig.plant_changes: at {event.time_s:g} s: {err}") from None
+
+
 def with_bench(config: PlantConfig, preset: BenchPreset) -> PlantConfig:
     """``config`` with the bench non-idealities of ``preset`` (``flexsim.bench.realistic_bench()``)."""
     return replace(
@@ -102,6 +130,22 @@ def with_bench(config: PlantConfig, preset: BenchPreset) -> PlantConfig:
         gauge_gain_scale=preset.gauge_gain_scale,
         gauge_offset_drift_counts_s=preset.gauge_offset_drift_counts_s,
     )
+
+
+@dataclass(frozen=True)
+class AppliedChange:
+    """A plant-change event as the plant applied it: at plant time ``time_s`` [s] (a period boundary), the
+    ``event`` (``flexsim.plant_change.PlantEvent``) and the first flexible mode of the model from then on [Hz]."""
+
+    time_s: float
+    event: PlantEvent
+    first_mode_hz: float
+
+    def record(self) -> dict[str, float | int | bool]:
+        """The ``/plant/change`` record (``hil.logs.schemas.PLANT_CHANGE_SCHEMA``): time, change index, whether it
+        completes the change, first mode, and every field's new value."""
+        return {"time_s": self.time_s, "change": self.event.change, "final": self.event.final,
+                "first_mode_hz": self.first_mode_hz, **dict(self.event.values)}
 
 
 @dataclass(slots=True)
@@ -170,6 +214,39 @@ class Plant:
         self.state = np.zeros(ss.n_states)
         self.periods = 0
         self.applied_torque_nm = 0.0
+        self.current_model = self.model
+        self.changes_applied: list[AppliedChange] = []
+        self._events = list(plant_events(config.plant_changes, change_initial_values(config)))
+
+    def _apply_due_changes(self) -> None:
+        """Apply every plant-change event due at the current period boundary (module docstring)."""
+        while self._events and self._events[0].time_s <= self.time_s + 1e-9:
+            event = self._events.pop(0)
+            beam = changed_beam(self.current_model.params, event)
+            if beam is not self.current_model.params:
+                self._rebuild(beam)
+            for name, value in event.values:
+                if name == "torque_constant_scale":
+                    self.actuator.torque_constant_scale = value
+                elif name == "gauge_gain_scale":
+                    for gauge in self.gauges:
+                        gauge.set_gain_scale(value)
+            first_mode_hz = float(self.current_model.natural_frequencies_hz[0])
+            self.changes_applied.append(AppliedChange(self.time_s, event, first_mode_hz))
+
+    def _rebuild(self, beam: BeamParams) -> None:
+        """The model and propagator of ``beam``; the state carried across (``flexsim.plant_change.map_state``)."""
+        config, old = self.config, self.current_model
+        new = build_model(beam, config.fidelity, config.basis, config.gauge_xi)
+        self.state = map_state(old, new, self.state)
+        integrator = make_integrator(config.integrator, new.ss, config.period_s, config.substep_s)
+        self.propagator = (StickSlipIntegrator.for_model(new, config.period_s, config.substep_s)
+                           if beam.has_dry_friction else integrator)
+        ss = new.ss
+        self._hub_row = ss.c[ss.output_index("hub_angle_rad")]
+        self._tip_row = ss.c[ss.output_index("tip_angle_rad")]
+        self._strain_rows = ss.c[[ss.output_index(f"strain_{i}") for i in range(len(config.gauge_xi))]]
+        self.current_model = new
 
     @property
     def time_s(self) -> float:
@@ -177,7 +254,9 @@ class Plant:
         return self.periods * self.config.period_s
 
     def sample(self) -> SensorSample:
-        """Sensor readings and truth at the current time (the start of the period)."""
+        """Sensor readings and truth at the current time (the start of the period), after the plant changes due."""
+        if self._events:
+            self._apply_due_changes()
         hub = float(self._hub_row @ self.state)
         tip = float(self._tip_row @ self.state)
         strain = tuple(float(v) for v in self._strain_rows @ self.state)

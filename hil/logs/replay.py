@@ -54,6 +54,7 @@ from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from flexsim.faults import Fault
 from flexsim.params import BeamParams
+from flexsim.plant_change import PlantChange
 from hil.can.e2e import COUNTER_MODULUS
 from hil.can.protocol import Decoder, SampleUnwrapper, frame_id, message
 from hil.can.secoc import Key
@@ -299,6 +300,8 @@ def plant_config_from_dict(values: Mapping[str, Any]) -> PlantConfig:
     values["gauge_xi"] = tuple(values["gauge_xi"])
     for name in FAULT_FIELDS:
         values[name] = tuple(Fault(**f) for f in values.get(name, ()))
+    values["plant_changes"] = tuple(PlantChange(c["at_s"], tuple((n, v) for n, v in c["values"]), c["ramp_s"])
+                                    for c in values.get("plant_changes", ()))
     return PlantConfig(**values)
 
 

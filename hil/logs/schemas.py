@@ -13,6 +13,8 @@ and numeric ``id`` / ``dlc``.
   its table or range is logged raw and named in ``out_of_range``, a float32 NaN/Inf as null);
 - ``PLANT_TRUTH_SCHEMA``, ``TIMING_SCHEMA``: ``/plant/truth`` and ``/timing`` (HIL: from the plant's
   step log; sim: from the closed-loop trajectory);
+- ``PLANT_CHANGE_SCHEMA``: ``/plant/change``, one record per plant-change event the plant applied (sim: from
+  ``Plant.changes_applied``; HIL: from the plant node's report);
 - a deploy run's drive frames (``hil.logs.drive_log``): ``dbc_message_schema`` for ``/odrive/<Message>``
   (ODrive's own DBC), ``pdo_schema`` for ``/cia402/TPDOn`` and ``/cia402/RPDOn`` (the mapped objects of the
   EDS), ``CIA402_SCHEMAS`` for ``/cia402/SDO|EMCY|Heartbeat|SYNC|NMT``, and ``DRIVE_FEEDBACK_SCHEMA`` /
@@ -23,10 +25,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from flexsim.plant_change import CHANGE_FIELDS
 from hil.can.protocol import message
 
 PLANT_TRUTH_TOPIC = "/plant/truth"
 TIMING_TOPIC = "/timing"
+PLANT_CHANGE_TOPIC = "/plant/change"
 DIRECTIONS = ("rx", "tx")
 NULLABLE_NUMBER = ["number", "null"]
 
@@ -189,3 +193,20 @@ DRIVE_COMMAND_SCHEMA = _object("flexlink.DriveCommand", {
                                                   "enable operation 0x0F; ODrive: any Set_Input_Torque)"},
 })
 """``/drive/command``: one record per torque command frame to the drive (any profile)."""
+
+PLANT_CHANGE_UNITS = {"tip_mass_kg": "kg", "youngs_modulus_pa": "Pa", "hub_friction_nms": "N*m*s/rad",
+                      "coulomb_friction_nm": "N*m", "static_friction_nm": "N*m", "modal_damping": "-",
+                      "torque_constant_scale": "delivered / commanded torque", "gauge_gain_scale": "real / nominal slope"}
+
+PLANT_CHANGE_SCHEMA: dict[str, Any] = {
+    "title": "flexlink.PlantChange", "type": "object",
+    "properties": {
+        "time_s": {"type": "number", "description": "plant time the change took effect [s] (a period boundary)"},
+        "change": {"type": "integer", "minimum": 0, "description": "index of the scenario's [[plant_change]] entry"},
+        "final": {"type": "boolean", "description": "the last step of that change (a step, or a ramp's end)"},
+        "first_mode_hz": {"type": "number", "description": "first flexible natural frequency from then on [Hz]"},
+        **{name: {"type": "number", "description": f"new value [{PLANT_CHANGE_UNITS[name]}]"} for name in CHANGE_FIELDS},
+    },
+    "required": ["time_s", "change", "final", "first_mode_hz"],
+    "additionalProperties": False,
+}

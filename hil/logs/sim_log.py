@@ -10,6 +10,7 @@ simulated ``time_s``:
 ``/sim/state``      the model state by name (the HIL log has only the modal truth frames)
 ``/sim/sensors``    encoder counts and strain ADC codes per gauge (``null`` on a dropout)
 ``/sim/controller`` the controller's state (0 INIT, 1 READY, 2 RUN, 3 FAULT) and ``telemetry()``
+``/plant/change``   one record per plant-change event the plant applied (``log_plant_changes``; as in the HIL log)
 
 Metadata records: ``sim_settings`` (``SimSettings``), ``controller_config``
 (``ControllerConfig``), ``metrics`` (``RunMetrics``), beside ``RunLog``'s own ``flexlink``
@@ -27,7 +28,14 @@ from typing import Any
 from hil.core.jsonvalue import to_json_value
 from hil.core.settings import SimResult
 from hil.logs.mcap_log import RunLog
-from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
+from hil.logs.schemas import (
+    PLANT_CHANGE_SCHEMA,
+    PLANT_CHANGE_TOPIC,
+    PLANT_TRUTH_SCHEMA,
+    PLANT_TRUTH_TOPIC,
+    TIMING_SCHEMA,
+    TIMING_TOPIC,
+)
 
 STATE_TOPIC = "/sim/state"
 SENSORS_TOPIC = "/sim/sensors"
@@ -66,6 +74,19 @@ def controller_schema(example: Mapping[str, Any]) -> dict[str, Any]:
     })
 
 
+def log_plant_changes(log: RunLog, records: Sequence[Mapping[str, Any]], start_ns: int) -> None:
+    """``/plant/change``: each record (``hil.core.plant.AppliedChange.record``) at ``start_ns`` + its plant time, or
+    at its ``wall_s`` [s since the epoch] when it has one (a HIL plant's); the topic only when there are records."""
+    if not records:
+        return
+    log.register_topic(PLANT_CHANGE_TOPIC, PLANT_CHANGE_SCHEMA)
+    for record in records:
+        values = dict(record)
+        wall_s = values.pop("wall_s", None)
+        stamp_ns = start_ns + round(values["time_s"] * 1e9) if wall_s is None else round(wall_s * 1e9)
+        log.log(PLANT_CHANGE_TOPIC, values, stamp_ns)
+
+
 def write_sim_log(result: SimResult, path: str | Path) -> Path:
     """Write ``result`` to the MCAP file ``path`` (see the module docstring); returns the path."""
     trajectory = result.trajectory
@@ -79,6 +100,7 @@ def write_sim_log(result: SimResult, path: str | Path) -> Path:
         log.register_topic(CONTROLLER_TOPIC, controller_schema(trajectory.telemetry[0] if trajectory.telemetry else {}))
         for k, time_s in enumerate(trajectory.time_s):
             _log_period(log, result, k, start_ns + round(time_s * 1e9), state_names)
+        log_plant_changes(log, [change.record() for change in result.plant.changes_applied], start_ns)
         log.add_metadata("sim_settings", result.settings.as_dict())
         log.add_metadata("controller_config", to_json_value(dataclasses.asdict(result.controller_config)))
         log.add_metadata("metrics", to_json_value(result.metrics.as_dict()))

@@ -173,6 +173,7 @@ class PlantNode:
         self._setpoint: int | None = None
         self._setpoint_sent_s = 0.0
         self._next_heartbeat_s = 0.0
+        self.plant_changes: list[dict[str, float | int | bool]] = []  # AppliedChange records + the sample's wall_s
 
     @property
     def time_s(self) -> float:
@@ -213,7 +214,9 @@ class PlantNode:
         """
         if self.in_sample:
             raise RuntimeError("begin_sample called twice without end_sample")
+        applied = len(self.plant.changes_applied)
         sample = self._sample = self.plant.sample()
+        self.plant_changes.extend(change.record() | {"wall_s": now_s} for change in self.plant.changes_applied[applied:])
         t, k = sample.time_s, self.plant.periods
         self._sample_reference_rad = self.reference.angle_rad(t)
         self._answer = self._roundtrip_s = None
@@ -496,7 +499,7 @@ class PlantNode:
                 "roundtrip_s": self.roundtrip_s.summary(), "steps": self.log.steps,
                 "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,
                 "worst_lateness_s": self.worst_lateness_s, "watchdog_timeout_s": self.watchdog_timeout_s,
-                **self.safe_stop.summary()}
+                "plant_changes": self.plant_changes, **self.safe_stop.summary()}
 
 
 def modal_coordinates(state: np.ndarray) -> list[float]:

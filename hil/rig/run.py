@@ -72,6 +72,7 @@ from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
+from hil.logs.sim_log import log_plant_changes
 from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_process, resolve_priority
 from hil.nodes.step_log import step_log_path
 from hil.rig.host import Host
@@ -147,6 +148,7 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
         nodes.stop()
         frames.decode_all()  # the plant's last samples
+        log_plant_changes(log, (nodes.report("plant") or {}).get("plant_changes", []), 0)
         summary = summarise(scenario, transport, nodes, tap_stats)
         summary["key"] = key_source
         summary["mcap"] = str(log.path)

@@ -29,6 +29,12 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     name = "learning_rate"  value = 0.05  at = "before_enable"    # a RUNTIME_PARAMETERS field
     name = "q"  value = 2.0  at_s = 10.0                          # timed: disable, write, ParamAck, enable
     name = "reset_weights"  at_s = 15.0                           # ModeCommand reset_weights (no value)
+    [[plant_change]]                  # the plant changes during the run (flexsim.plant_change), any number:
+    at_s = 60.0  tip_mass_kg = 0.1                                # a step at 60 s
+    at_s = 0.0  ramp_s = 120.0  youngs_modulus_pa = 56.8e9        # a ramp over 120 s (steps of <= 0.25 s)
+                                      #   fields: tip_mass_kg, youngs_modulus_pa, hub_friction_nms,
+                                      #   coulomb_friction_nm, static_friction_nm, modal_damping,
+                                      #   torque_constant_scale, gauge_gain_scale
     [suite]                           # the cases `flexlink hil suite` makes of this file (SuiteGrid)
     length_m = [0.4, 0.8]             #   beam lengths [m] (BeamParams' range), each once
     seed = [1, 2]                     #   plant sensor-noise seeds, 0 <= seed < 2**32, each once
@@ -73,6 +79,7 @@ from firmware_model.config import RUNTIME_PARAMETERS, ControllerConfig
 from flexsim.faults import ACTUATOR_FAULT_KINDS, SENSOR_FAULT_KINDS, Fault
 from flexsim.beam_file import beam_from_table, beam_table
 from flexsim.params import BeamParams
+from flexsim.plant_change import CHANGE_FIELDS, PlantChange
 from hil.can.contract import PARAM_NAMES, PARAM_SCALE
 from hil.can.fault_injection import LINK_FAULT_KINDS, LinkFault
 from hil.can.protocol import check_node_id, message
@@ -92,13 +99,13 @@ EXPECTED_FAULTS = ("none", "controller_sensor_timeout", "plant_watchdog", "any")
 SENSORS = ("encoder", "strain")
 TOP_LEVEL_KEYS = {"name", "description", "controller", "reference", "duration_s", "timing", "node_id", "recover",
                   "weights_path", "tuned", "drive", "beam", "plant", "controller_settings", "pass", "fault",
-                  "parameters", "bitrate_bps", "suite"}
+                  "parameters", "bitrate_bps", "suite", "plant_change"}
 RESET_WEIGHTS = "reset_weights"
 BEFORE_ENABLE = "before_enable"
 PARAM_IDS = {name: param_id for param_id, name in PARAM_NAMES.items()}
 PARAM_RAW_RANGE = (round(message("ParamCommand").get_signal_by_name("param_value").minimum / PARAM_SCALE),
                    round(message("ParamCommand").get_signal_by_name("param_value").maximum / PARAM_SCALE))
-PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults"}
+PLANT_FIELDS_NOT_IN_FILE = {"beam", "encoder_faults", "strain_faults", "actuator_faults", "plant_changes"}
 SEED_LIMIT = 2**32
 """``[suite] seed`` values are integers 0 <= seed < SEED_LIMIT (numpy's legacy seed range)."""
 
@@ -314,8 +321,9 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
     check_node_id(node_id)
     faults = [_fault(i, entry) for i, entry in enumerate(check_tables("scenario fault", data.get("fault", [])))]
     plant_table = check_table("scenario plant", data.get("plant", {}))
+    changes = plant_changes_of(data.get("plant_change", []), data.get("duration_s", DEFAULT_DURATION_S))
     plant = _plant_config(check_table("scenario beam", data.get("beam", {})), plant_table,
-                          [f for f in faults if isinstance(f[1], Fault)])
+                          [f for f in faults if isinstance(f[1], Fault)], changes)
     controller_settings = check_table("scenario controller_settings", data.get("controller_settings", {}))
     check_types("scenario controller_settings", ControllerConfig, controller_settings)
     controller_settings = controller_settings_of(controller_settings)
@@ -407,7 +415,40 @@ def _drive(table: dict[str, Any]) -> DriveSettings:
     return drive_settings(table)
 
 
-def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]]) -> PlantConfig:
+def plant_changes_of(entries: Any, duration_s: float) -> tuple[PlantChange, ...]:
+    """The checked ``[[plant_change]]`` entries of a run of ``duration_s`` [s] (``ValueError`` naming the entry, the
+    field and its allowed range): ``at_s`` (0 <= at_s < duration_s), optional ``ramp_s`` (>= 0) and at least one
+    ``flexsim.plant_change.CHANGE_FIELDS`` field."""
+    changes = []
+    for index, entry in enumerate(check_tables("scenario plant_change", entries)):
+        where = f"scenario plant_change[{index}]"
+        _check_keys(where, entry, {"at_s", "ramp_s", *CHANGE_FIELDS})
+        if "at_s" not in entry:
+            raise ValueError(f"{where}.at_s is missing; allowed 0 <= at_s < duration_s ({duration_s:g})")
+        _change_number(where, "at_s", entry["at_s"], 0.0, duration_s, below_high=True)
+        _change_number(where, "ramp_s", entry.get("ramp_s", 0.0), 0.0, 1e5)
+        values = {k: v for k, v in entry.items() if k not in ("at_s", "ramp_s")}
+        if not values:
+            raise ValueError(f"{where} sets no field; allowed: {', '.join(CHANGE_FIELDS)}")
+        for name, value in values.items():
+            _change_number(where, name, value, *CHANGE_FIELDS[name][1:])
+        changes.append(PlantChange.of(float(entry["at_s"]), {k: float(v) for k, v in values.items()},
+                                      float(entry.get("ramp_s", 0.0))))
+    return tuple(changes)
+
+
+def _change_number(where: str, name: str, value: Any, low: float, high: float, below_high: bool = False) -> None:
+    """``ValueError`` unless ``value`` is a finite number in ``[low, high]`` (``[low, high)`` with ``below_high``)."""
+    upper = "<" if below_high else "<="
+    allowed = f"allowed {low:g} <= {name} {upper} {high:g}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{where}.{name} = {value!r} is not a finite number; {allowed}")
+    if not low <= value <= high or (below_high and value >= high):
+        raise ValueError(f"{where}.{name} = {value!r} is out of range; {allowed}")
+
+
+def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tuple[str, Fault]],
+                  changes: tuple[PlantChange, ...] = ()) -> PlantConfig:
     plant_fields = {f.name for f in dataclasses.fields(PlantConfig)} - PLANT_FIELDS_NOT_IN_FILE
     _check_keys("plant", plant, plant_fields)
     check_types("scenario plant", PlantConfig, plant)
@@ -417,6 +458,7 @@ def _plant_config(beam: dict[str, Any], plant: dict[str, Any], faults: list[tupl
         encoder_faults=tuple(f for target, f in faults if target == "encoder"),
         strain_faults=tuple(f for target, f in faults if target == "strain"),
         actuator_faults=tuple(f for target, f in faults if target == "actuator"),
+        plant_changes=changes,
         **plant_values,
     )
 
