@@ -23,7 +23,7 @@ from hil.cli._args import (
 )
 from hil.cli._tuning import tuned_on_the_spot
 from hil.core.errors import ConfigError
-from hil.core.controllers import CONTROLLER_KINDS
+from hil.core.controllers import CONTROLLER_KINDS, MODEL_CONTROLLER_KINDS
 from hil.core.display import figure, seconds
 from hil.core.metrics import absent_reasons, reported_step
 from hil.core.plant import PlantConfig
@@ -159,7 +159,7 @@ def report(result: SimResult) -> dict[str, Any]:
 def title(result: SimResult) -> str:
     """One-line description of the run (summary header and plot title)."""
     s, c = result.settings, result.controller_config
-    gains = "" if s.controller in ("baseline", "lqr") else f", q={c.q:g} r={c.r:g} s={c.s:g} lr={c.learning_rate:g}"
+    gains = "" if s.controller in MODEL_CONTROLLER_KINDS else f", q={c.q:g} r={c.r:g} s={c.s:g} lr={c.learning_rate:g}"
     return (f"{s.controller} controller, L = {s.plant.beam.length_m:g} m ({s.plant.fidelity}, {s.plant.integrator}), "
             f"{s.reference}, {s.duration_s:g} s{gains}")
 

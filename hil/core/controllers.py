@@ -1,12 +1,15 @@
 """Build a controller by name: the ANN in float or fixed point, its compiled C, the baseline, or the LQR.
 
 "lqr" is the in-process yardstick only (``hil.core.lqr``): it reads the plant's true state, so no
-HIL node or replay can run it (``NODE_CONTROLLER_KINDS``).
+HIL node or replay can run it (``NODE_CONTROLLER_KINDS``). "observer-lqr" is the same gain on a Kalman estimate
+from the encoder and the gauges (``hil.core.observer_lqr``), in process too: its design needs the plant model.
 """
 
 from __future__ import annotations
 
 import dataclasses
+
+import numpy as np
 
 from firmware_model.baseline import BaselineController
 from firmware_model.c_controller import CController
@@ -17,11 +20,14 @@ from firmware_model.interface import Controller
 from firmware_model.weights import Weights
 from hil.core.baseline_design import design_baseline_gains
 from hil.core.lqr import LqrController, best_lqr_weight, lqr_gain
+from hil.core.observer_lqr import ObserverLqrController, observer_design
 from hil.core.plant import Plant
 
 NODE_CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
 """Controllers that run on sensor frames alone (HIL nodes, replay)."""
-CONTROLLER_KINDS = NODE_CONTROLLER_KINDS + ("lqr",)
+CONTROLLER_KINDS = NODE_CONTROLLER_KINDS + ("lqr", "observer-lqr")
+MODEL_CONTROLLER_KINDS = ("baseline", "lqr", "observer-lqr")
+"""Controllers without network weights."""
 
 
 def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights: Weights | None = None) -> Controller:
@@ -43,13 +49,21 @@ def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights:
         return BaselineController(config, gains)
     if kind == "lqr":
         return build_lqr(config, plant)
+    if kind == "observer-lqr":
+        design = observer_design(plant, lqr_design_gain(config, plant))
+        return ObserverLqrController(config, design, tuple(g.counts_per_strain for g in plant.gauges))
     raise ValueError(f"controller = {kind!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}")
 
 
-def build_lqr(config: ControllerConfig, plant: Plant) -> LqrController:
-    """The saturating full-state LQR for ``plant`` (best tip weight on a 0.5 rad step), reading ``plant.state``."""
+def lqr_design_gain(config: ControllerConfig, plant: Plant) -> np.ndarray:
+    """The LQR gain ``K`` of ``plant``'s design model with the best tip weight on a 0.5 rad step."""
     ss, phi, gamma = plant.model.ss, plant.integrator.phi, plant.integrator.gamma
     tip = ss.c[ss.output_index("tip_angle_rad")]
     duration_s = 40.0 if plant.config.beam.length_m > 1.4 else 20.0
     best = best_lqr_weight(phi, gamma, tip, config.torque_limit_nm, config.period_s, duration_s=duration_s)
-    return LqrController(config, lqr_gain(phi, gamma, tip, best.tip_weight), lambda: plant.state)
+    return lqr_gain(phi, gamma, tip, best.tip_weight)
+
+
+def build_lqr(config: ControllerConfig, plant: Plant) -> LqrController:
+    """The saturating full-state LQR for ``plant`` (best tip weight on a 0.5 rad step), reading ``plant.state``."""
+    return LqrController(config, lqr_design_gain(config, plant), lambda: plant.state)

@@ -21,7 +21,7 @@ from firmware_model.config import ControllerConfig
 from firmware_model.interface import Controller
 from firmware_model.weights import Weights
 from hil.core.configure import controller_config_for
-from hil.core.controllers import CONTROLLER_KINDS, build_controller
+from hil.core.controllers import CONTROLLER_KINDS, MODEL_CONTROLLER_KINDS, build_controller
 from hil.core.jsonvalue import to_json_value
 from hil.core.metrics import RunMetrics, VerdictBasis
 from hil.core.plant import Plant, PlantConfig
@@ -37,7 +37,8 @@ class SimSettings:
 
     plant: the plant (beam, fidelity, integrator, sensors, seed).
     controller: "fixed" (firmware twin), "float" (reference ANN), "c" (compiled firmware), "baseline"
-        (fixed gains) or "lqr" (full-state yardstick, in process only).
+        (fixed gains), "lqr" (full-state yardstick, in process only) or "observer-lqr" (the LQR on a Kalman
+        estimate from the encoder and gauges, in process only).
     controller_settings: ``ControllerConfig`` fields other than the plant-derived ones
         (e.g. ``q``, ``r``, ``s``, ``learning_rate``, ``velocity_weight``); unset fields keep
         the ``ControllerConfig`` defaults.
@@ -77,7 +78,7 @@ class SimSettings:
             raise ValueError(f"SimSettings.controller_settings: unknown ControllerConfig field(s) {', '.join(unknown)}")
         dataclasses.replace(ControllerConfig(), **self.controller_settings)  # each field's own range check
         if self.weights_path is not None:
-            if self.controller in ("baseline", "lqr"):
+            if self.controller in MODEL_CONTROLLER_KINDS:
                 raise ValueError(f"SimSettings.weights_path is set but controller = {self.controller!r} has no network weights")
             if not Path(self.weights_path).is_file():
                 raise ValueError(f"SimSettings.weights_path = {self.weights_path!r} does not exist")

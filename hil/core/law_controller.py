@@ -1,0 +1,78 @@
+"""The learning rule's fixed-point law run directly, as a fixed-gain controller (a yardstick for the bench).
+
+``tau = kp (r - (alpha tip + (1 - alpha) hub)) - kd v - kw sdot_n`` [N*m], clamped to the torque limit, on the ANN's
+own front end (``firmware_model.estimators.SensorFrontEnd``: the gauge tip estimate, the configured hub-velocity
+estimator, the strain rate of gauge 0 over ``strain_rate_scale_counts_s``). The gains are the law the learning is
+driven to (``hil.studies.fixed_point.fixed_point_law``, ``docs/beyond-paper.md`` section 1); a study computes them
+and hands them over, so this room needs nothing of ``studies``. The law is applied at sample k over period k, as
+the fixed-point analysis assumes (the network can only approximate that; this controller runs it exactly).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from firmware_model.config import ControllerConfig
+from firmware_model.estimators import SensorFrontEnd
+from firmware_model.fixed import Q15_ONE
+from firmware_model.float_controller import quantise_torque
+from firmware_model.interface import Command, Measurement
+from firmware_model.safety import SafetyCommands, SafetyMonitor
+
+
+@dataclass(frozen=True)
+class LawGains:
+    """kp [N*m/rad], kd [N*m*s/rad], kw [N*m per unit normalised strain rate], alpha [-] (tip/hub error blend)."""
+
+    kp: float
+    kd: float
+    kw: float
+    alpha: float
+
+
+class FixedLawController(SafetyCommands):
+    """``LawGains`` behind the ``Controller`` protocol (nothing to learn; Q15 command, safety states)."""
+
+    def __init__(self, config: ControllerConfig, gains: LawGains) -> None:
+        self.config = config
+        self.gains = gains
+        self.safety = SafetyMonitor()
+        self.front_end = SensorFrontEnd(config)
+        self.torque_nm = 0.0
+
+    def step(self, measurement: Measurement) -> Command:
+        """Convert, estimate, apply the law; zero torque outside RUN."""
+        fe, g, limit = self.front_end, self.gains, self.config.torque_limit_nm
+        fe.update(measurement)
+        if not self.safety.torque_allowed:
+            self.torque_nm = 0.0
+            return Command(0, self.safety.state)
+        error = g.alpha * fe.e_tip_rad + (1.0 - g.alpha) * fe.e_hub_rad
+        rate_n = fe.strain_rate_counts_s / self.config.strain_rate_scale_counts_s
+        demand = g.kp * error - g.kd * fe.v_hub_rad_s - g.kw * rate_n
+        tau = max(-limit, min(limit, demand))
+        q15, clipped = quantise_torque(tau / limit)
+        if clipped or tau != demand:
+            self.safety.count_clamp()
+        self.torque_nm = q15 / Q15_ONE * limit
+        return Command(q15, self.safety.state)
+
+    def reset(self) -> None:
+        """Clear a FAULT and the estimators; back to READY."""
+        self.safety.reset()
+        self.front_end.reset()
+
+    def set_learning(self, enabled: bool) -> None:
+        """Part of the ``Controller`` protocol; a fixed law has nothing to learn."""
+
+    def telemetry(self) -> dict[str, float | int]:
+        """Commanded torque, state and counters."""
+        return {"torque_nm": self.torque_nm, **self.safety.counters()}
+
+    def set_parameter(self, name: str, value: float) -> bool:
+        """No run-time parameters: ``ValueError``."""
+        raise ValueError(f"FixedLawController has no run-time parameter {name!r}")
+
+    def reset_weights(self) -> bool:
+        """No weights: always refused (False)."""
+        return False
