@@ -4,8 +4,9 @@ A ``PlantChange`` sets one or more plant fields (``CHANGE_FIELDS``: beam fields 
 modulus (EI) and the hub friction; the actuator's ``torque_constant_scale``; the gauges' ``gauge_gain_scale``) to
 new values at plant time ``at_s`` [s], as a step (``ramp_s = 0``) or as a linear ramp over ``ramp_s`` [s] from the
 value in force at ``at_s``. ``plant_events`` turns a run's changes into the timeline the plant applies: one
-``PlantEvent`` per step, a ramp as steps of at most ``RAMP_STEP_S`` (0.25 s), each holding the full new value of
-every field it moves. Two changes of one field must not overlap in time.
+``PlantEvent`` per step, a ramp as ``ceil(ramp_s / RAMP_STEP_S)`` equal steps (0.25 s each) but at most
+``MAX_RAMP_STEPS`` (100: a longer ramp takes longer steps, e.g. 1.6 s over 160 s), each holding the full new value
+of every field it moves (a model rebuild costs ~10 ms). Two changes of one field must not overlap in time.
 
 When the beam changes, the modal model is rebuilt (``flexsim.model.build_model`` with the new ``BeamParams``) and
 the state is carried across with ``map_state``: the arm's displacement field ``y(xi) = L xi theta + sum_n
@@ -41,7 +42,10 @@ CHANGE_FIELDS: dict[str, tuple[str, float, float]] = {
 """The fields a plant change may set: where each lives (beam, actuator, gauge) and its allowed range."""
 
 RAMP_STEP_S = 0.25
-"""Longest time [s] between two steps of a ramp: the model is rebuilt at most every 0.25 s."""
+"""Time [s] between two steps of a ramp (unless that makes more than ``MAX_RAMP_STEPS``)."""
+
+MAX_RAMP_STEPS = 100
+"""Most steps of one ramp (each rebuilds the model when it moves a beam field)."""
 
 MAX_TIME_S = 1e5
 """Largest ``at_s`` and ``ramp_s`` [s] (the longest run)."""
@@ -110,7 +114,7 @@ def plant_events(changes: tuple[PlantChange, ...], initial: Mapping[str, float])
     """The timeline of ``changes`` (sorted by time) from the ``initial`` values of every ``CHANGE_FIELDS`` key.
 
     A ramp starts from the value its fields hold at its ``at_s`` and moves linearly in
-    ``ceil(ramp_s / RAMP_STEP_S)`` equal steps, the first one step after ``at_s``. ``ValueError`` when two
+    ``min(ceil(ramp_s / RAMP_STEP_S), MAX_RAMP_STEPS)`` equal steps, the first one step after ``at_s``. ``ValueError`` when two
     changes of one field overlap (``at_s`` of the later one before the ``end_s`` of the earlier one).
     """
     missing = sorted(set(CHANGE_FIELDS) - set(initial))
@@ -130,7 +134,7 @@ def plant_events(changes: tuple[PlantChange, ...], initial: Mapping[str, float])
     for i in order:
         change = changes[i]
         start = {name: float(current[name]) for name, _ in change.values}
-        steps = max(1, math.ceil(change.ramp_s / RAMP_STEP_S - 1e-9)) if change.ramp_s > 0.0 else 1
+        steps = min(max(1, math.ceil(change.ramp_s / RAMP_STEP_S - 1e-9)), MAX_RAMP_STEPS) if change.ramp_s > 0.0 else 1
         for k in range(1, steps + 1):
             fraction = k / steps
             values = tuple((name, target if k == steps else start[name] + fraction * (target - start[name]))

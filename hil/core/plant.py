@@ -92,6 +92,19 @@ class PlantConfig:
                     f"PlantConfig.encoder_on_motor: gear_ratio {self.beam.gear_ratio!r} x encoder_counts_per_rev "
                     f"{self.encoder_counts_per_rev!r} = {hub_counts!r} counts per hub revolution; allowed a whole number"
                 )
+        self._check_changes()
+
+    def _check_changes(self) -> None:
+        """``ValueError`` when a plant change is malformed or leads through an invalid beam or integrator."""
+        for change in self.plant_changes:
+            if not isinstance(change, PlantChange):
+                raise ValueError(f"PlantConfig.plant_changes holds {change!r}; allowed PlantChange entries")
+        beam = self.beam
+        for event in plant_events(self.plant_changes, change_initial_values(self)):
+            beam = changed_beam(beam, event)
+            if self.integrator == "zoh" and beam.has_dry_friction:
+                raise ValueError(f"PlantConfig.plant_changes: the change at {event.time_s:g} s adds Coulomb/static "
+                                 "hub friction to a zoh plant; allowed: integrator = 'rk4'")
 
     @property
     def hub_counts_per_rev(self) -> int:

@@ -31,7 +31,7 @@ A scenario file (``hil/rig/scenarios/*.toml``; JSON with the same structure is a
     name = "reset_weights"  at_s = 15.0                           # ModeCommand reset_weights (no value)
     [[plant_change]]                  # the plant changes during the run (flexsim.plant_change), any number:
     at_s = 60.0  tip_mass_kg = 0.1                                # a step at 60 s
-    at_s = 0.0  ramp_s = 120.0  youngs_modulus_pa = 56.8e9        # a ramp over 120 s (steps of <= 0.25 s)
+    at_s = 0.0  ramp_s = 120.0  youngs_modulus_pa = 56.8e9        # a ramp over 120 s (<= 100 steps of >= 0.25 s)
                                       #   fields: tip_mass_kg, youngs_modulus_pa, hub_friction_nms,
                                       #   coulomb_friction_nm, static_friction_nm, modal_damping,
                                       #   torque_constant_scale, gauge_gain_scale

@@ -119,3 +119,18 @@ def test_lqr_runs_in_process_and_settles_a_step(capsys):
     assert code == 0
     data = json.loads(out.out)
     assert data["settling_time_s"] is not None and data["settling_time_s"] < 1.0
+
+
+def test_a_scenarios_plant_change_runs_in_sim_and_a_bad_one_exits_2(capsys, tmp_path):
+    scenario = tmp_path / "payload.toml"
+    scenario.write_text("[[plant_change]]\nat_s = 1.0\ntip_mass_kg = 0.1\n")
+    code, out = main(["sim", *SHORT, "--scenario", str(scenario), "--json"]), capsys.readouterr()
+    assert code == 0
+    changes = json.loads(out.out)["settings"]["plant"]["plant_changes"]
+    assert changes == [{"at_s": 1.0, "values": [["tip_mass_kg", 0.1]], "ramp_s": 0.0}]
+    scenario.write_text("[[plant_change]]\nat_s = 1.0\ntip_mass_kg = -1.0\n")
+    code = main(["sim", *SHORT, "--scenario", str(scenario), "--out", str(tmp_path / "never")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("flexlink sim: error: scenario plant_change[0].tip_mass_kg = -1.0 is out of range")
+    assert not (tmp_path / "never").exists()

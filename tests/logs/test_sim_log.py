@@ -101,3 +101,30 @@ def test_metadata_holds_settings_controller_config_metrics_and_version(logged):
     assert config["velocity_weight"] == "s"  # strings are stored as they are
     assert json.loads(metadata["metrics"]["rms_error_rad"]) == result.metrics.rms_error_rad
     assert metadata["flexlink"]["package_version"]
+
+
+def test_a_plant_change_is_logged_with_its_time_new_values_and_first_mode(tmp_path):
+    from flexsim.plant_change import PlantChange
+    from hil.logs.schemas import PLANT_CHANGE_SCHEMA, PLANT_CHANGE_TOPIC
+
+    changes = (PlantChange.of(0.4, {"tip_mass_kg": 0.1}), PlantChange.of(0.2, {"gauge_gain_scale": 0.9}, ramp_s=0.3))
+    settings = SimSettings(plant=PlantConfig(plant_changes=changes), controller="float", reference="square:0.5:1",
+                           duration_s=0.8)
+    result = simulate(settings)
+    path = write_sim_log(result, tmp_path / "run.mcap")
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        logged = [(message.log_time, json.loads(message.data)) for _, channel, message in reader.iter_messages()
+                  if channel.topic == PLANT_CHANGE_TOPIC]
+        start_ns = next(m.log_time for _, c, m in make_reader(open(path, "rb")).iter_messages()
+                        if c.topic == PLANT_TRUTH_TOPIC)
+    records = [data for _, data in logged]
+    for record in records:
+        jsonschema.validate(record, PLANT_CHANGE_SCHEMA)
+    # the 0.3-s ramp in ceil(0.3 / 0.25) = 2 steps (due at 0.35 and 0.5 s), each applied at the next 8-ms boundary
+    assert [(r["time_s"], r["change"], r["final"]) for r in records] == [
+        (pytest.approx(0.352), 1, False), (pytest.approx(0.4), 0, True), (pytest.approx(0.504), 1, True)]
+    assert records[0]["gauge_gain_scale"] == pytest.approx(0.95) and records[-1]["gauge_gain_scale"] == 0.9
+    assert records[1]["tip_mass_kg"] == 0.1
+    assert records[1]["first_mode_hz"] == pytest.approx(float(result.plant.current_model.natural_frequencies_hz[0]))
+    assert [stamp - start_ns for stamp, _ in logged] == [round(r["time_s"] * 1e9) for r in records]

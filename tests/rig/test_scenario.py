@@ -122,3 +122,47 @@ def test_parameter_commands_must_be_a_list_and_suit_the_controller():
                                            "parameters": [{"name": "reset_weights", "at_s": 1.0}]}))
     baseline = scenario_from_dict(with_overrides({"controller": "baseline", "parameters": [{"name": "r", "value": 2}]}))
     assert baseline.parameters[0].raw_value == 2_000_000
+
+
+def _with_changes(tmp_path, body, duration_s=4.0):
+    path = tmp_path / "change.toml"
+    path.write_text(f"duration_s = {duration_s}\n" + body)
+    return load_scenario(path)
+
+
+def test_plant_change_tables_reach_the_plant_config(tmp_path):
+    scenario = _with_changes(tmp_path, "[[plant_change]]\nat_s = 2.0\ntip_mass_kg = 0.1\n"
+                                       "[[plant_change]]\nat_s = 0.5\nramp_s = 1.0\nyoungs_modulus_pa = 60e9\n"
+                                       "gauge_gain_scale = 0.9\n")
+    changes = scenario.settings.plant.plant_changes
+    assert [c.as_dict() for c in changes] == [
+        {"at_s": 2.0, "ramp_s": 0.0, "tip_mass_kg": 0.1},
+        {"at_s": 0.5, "ramp_s": 1.0, "youngs_modulus_pa": 60e9, "gauge_gain_scale": 0.9}]
+    assert scenario_from_dict(scenario.data).settings.plant.plant_changes == changes  # the nodes rebuild the same
+
+
+@pytest.mark.parametrize("body, message", [
+    ("at_s = 2.0\ntip_mass_kg = 20.0\n", "scenario plant_change[0].tip_mass_kg = 20.0 is out of range; "
+                                          "allowed 0 <= tip_mass_kg <= 10"),
+    ("at_s = 2.0\ntip_mass = 0.1\n", "scenario plant_change[0]: unknown key(s) tip_mass"),
+    ("at_s = 2.0\ntip_mass_kg = \"heavy\"\n", "scenario plant_change[0].tip_mass_kg = 'heavy' is not a finite number"),
+    ("tip_mass_kg = 0.1\n", "scenario plant_change[0].at_s is missing; allowed 0 <= at_s < duration_s (4)"),
+    ("at_s = 4.0\ntip_mass_kg = 0.1\n", "scenario plant_change[0].at_s = 4.0 is out of range; allowed 0 <= at_s < 4"),
+    ("at_s = 1.0\nramp_s = -1.0\ntip_mass_kg = 0.1\n", "scenario plant_change[0].ramp_s = -1.0 is out of range"),
+    ("at_s = 1.0\n", "scenario plant_change[0] sets no field"),
+    ("at_s = 1.0\ntorque_constant_scale = 0.2\n", "allowed 0.5 <= torque_constant_scale <= 2"),
+])
+def test_a_bad_plant_change_is_one_line_naming_the_field_and_its_range(tmp_path, body, message):
+    with pytest.raises(ValueError) as error:
+        _with_changes(tmp_path, "[[plant_change]]\n" + body)
+    assert message in str(error.value) and "\n" not in str(error.value)
+
+
+def test_a_plant_change_that_leaves_the_beams_range_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"at 1 s: BeamParams.static_friction_nm"):
+        _with_changes(tmp_path, "[beam]\ncoulomb_friction_nm = 0.01\nstatic_friction_nm = 0.012\n"
+                                "[[plant_change]]\nat_s = 1.0\ncoulomb_friction_nm = 0.02\n")
+    with pytest.raises(ValueError, match=r"plant_change = 3 must be a list of tables \(\[\[plant_change\]\] in TOML\)"):
+        _with_changes(tmp_path, "plant_change = 3\n")
+    with pytest.raises(ValueError, match="plant: unknown key"):
+        _with_changes(tmp_path, "[plant]\nplant_changes = []\n")
