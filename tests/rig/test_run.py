@@ -349,3 +349,16 @@ def test_ctrl_c_in_the_tap_is_a_flag_read_between_frames_never_an_exception_insi
         os.kill(os.getpid(), signal.SIGINT)
         assert sigint.requested
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_the_plant_node_applies_a_plant_change_logs_it_and_matches_the_in_process_loop(tmp_path):
+    scenario = scenario_from_dict(with_overrides({
+        "name": "payload", "controller": "fixed", "duration_s": 2.0, "timing": "lockstep", "plant": {"seed": 3},
+        "pass": {"require_converged": False}, "plant_change": [{"at_s": 1.0, "tip_mass_kg": 0.1}]}))
+    result, run, torques = _run(scenario, tmp_path)
+    assert result.passed, result.summary["failures"]
+    [change] = [m.data for m in run.messages["/plant/change"]]
+    assert (change["time_s"], change["tip_mass_kg"], change["change"], change["final"]) == (1.0, 0.1, 0, True)
+    assert torques == _in_process(scenario.settings)  # the change, bit for bit as in process
+    unchanged = dataclasses.replace(scenario.settings, plant=dataclasses.replace(scenario.settings.plant, plant_changes=()))
+    assert torques[:125] == _in_process(unchanged)[:125] and torques[126:] != _in_process(unchanged)[126:]

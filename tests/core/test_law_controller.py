@@ -1,0 +1,45 @@
+"""hil.core.law_controller: the learning rule's fixed-point law run directly equals the sampled-loop analysis."""
+
+import numpy as np
+import pytest
+
+from firmware_model.interface import ControllerState
+from flexsim.params import BeamParams
+from hil.core.configure import controller_config_for
+from hil.core.law_controller import FixedLawController, LawGains
+from hil.core.plant import Plant, PlantConfig
+from hil.core.reference import parse_reference
+from hil.core.tuning_table import tuned_entry
+from hil.studies.closed_loop import ClosedLoop
+from hil.studies.fixed_point import fixed_point_law, fixed_point_step, settling_time
+
+
+def _plant(gauge_xi):
+    beam = BeamParams(length_m=0.4, n_modes=4, modal_damping=0.005)
+    return Plant(PlantConfig(beam=beam, gauge_xi=gauge_xi, integrator="zoh", encoder_counts_per_rev=2**24))
+
+
+def test_the_tuned_extended_law_in_closed_loop_follows_its_linear_step_response():
+    entry = tuned_entry(0.4)
+    plant = _plant(entry.gauge_xi)
+    config = controller_config_for(plant, **entry.controller_settings)
+    law = fixed_point_law(config)
+    assert law.alpha < 1.0 and law.kw != 0.0  # the blend and the strain-rate term are exercised
+    linear = fixed_point_step(plant, config, 0.5, 10.0)
+    controller = FixedLawController(config, LawGains(law.kp, law.kd, law.kw, law.alpha))
+    trajectory = ClosedLoop(_plant(entry.gauge_xi), controller, parse_reference("step:0.5"), record_telemetry=False).run(10.0)
+    tip = trajectory.array("tip_rad")
+    assert linear.settling_time_s is not None
+    assert settling_time(trajectory.array("time_s"), tip, 0.5) == pytest.approx(linear.settling_time_s, abs=3 * 0.008)
+    assert np.max(np.abs(tip - linear.tip_rad)) < 0.005 * 0.5
+
+
+def test_no_torque_outside_run_and_no_parameters():
+    plant = _plant((0.05,))
+    controller = FixedLawController(controller_config_for(plant), LawGains(1.0, 0.1, 0.0, 1.0))
+    loop = ClosedLoop(plant, controller, parse_reference("step:0.5"))
+    loop.step()  # INIT: never enabled
+    assert loop.trajectory.torque_q15 == [0] and controller.safety.state == ControllerState.INIT
+    with pytest.raises(ValueError, match="no run-time parameter 'q'"):
+        controller.set_parameter("q", 1.0)
+    assert controller.reset_weights() is False
