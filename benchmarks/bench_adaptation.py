@@ -18,6 +18,7 @@ pre-training 10 reference periods; about 5 minutes on 2 idle cores.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -58,16 +59,22 @@ def _cost(case: Case) -> float:
 
 def run_bench(lengths: list[float], scenarios: list[str], controllers: list[str], steps: int, pretrain_periods: float,
               workers: int) -> dict[str, Any]:
-    """Every (length, scenario, controller) case, with the tuned weights pre-trained once per length."""
+    """Every (length, scenario, controller) case, with the tuned weights pre-trained once per length; ``workers`` 1
+    runs them in this process."""
     start = time.perf_counter()
     needs_weights = any(c in ("ann_learning_tuned", "ann_frozen") for c in controllers)
-    with tempfile.TemporaryDirectory() as tmp, Pool(workers) as pool:
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        pool = stack.enter_context(Pool(workers)) if workers > 1 else None
+
+        def mapped(function, jobs):
+            return pool.map(function, jobs, chunksize=1) if pool is not None else [function(job) for job in jobs]
+
         weights: dict[float, str] = {}
         if needs_weights:
             jobs = [(L, pretrain_periods * step_period_s(L), str(Path(tmp) / f"tuned_{L:g}.npz")) for L in lengths]
-            weights = dict(pool.map(_pretrain, jobs))
+            weights = dict(mapped(_pretrain, jobs))
         cases = [Case(L, s, c, steps, weights.get(L)) for L in lengths for s in scenarios for c in controllers]
-        rows = pool.map(_run, sorted(cases, key=_cost, reverse=True), chunksize=1)
+        rows = mapped(_run, sorted(cases, key=_cost, reverse=True))
     order = {(c.length_m, c.scenario, c.controller): i for i, c in enumerate(cases)}
     rows.sort(key=lambda r: order[(r["length_m"], r["scenario"], r["controller"])])
     return {"lengths_m": lengths, "scenarios": scenarios, "controllers": controllers, "steps": steps,
