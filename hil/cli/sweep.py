@@ -12,6 +12,7 @@ from typing import Any
 from hil.cli._args import add_beam_argument, add_out_argument, beam_from_args, check_in_file, check_out_dir, validating
 from hil.core.errors import ConfigError
 from hil.core.progress import DEFAULT_DELAY_S, ProgressBar
+from hil.rig.scenario import plant_changes_of, read_scenario_file
 from hil.studies.simulate import simulate
 from hil.studies.sweep_grid import AXES, DEFAULT_BATCH_SIZE, OPTIONS, SweepSpec, load_toml, parse_values
 
@@ -45,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     shared.add_argument("--hub-friction", type=float, metavar="NMS", help="viscous hub friction [N*m*s/rad] (default 0)")
     shared.add_argument("--torque-limit-nm", type=float, help=f"default {OPTIONS['torque_limit_nm']:g}")
     shared.add_argument("--realistic-sensors", action="store_true", default=None, help="strain noise and offset")
+    shared.add_argument("--scenario", type=Path, metavar="FILE",
+                        help="a scenario file whose [[plant_change]] entries change every run's plant (tip mass, EI, "
+                             "viscous friction, modal damping; absolute values, at the same times)")
     shared.add_argument("--untuned", action="store_true", default=None,
                         help="ControllerConfig defaults instead of the shipped tuned settings of each length (a length "
                              "without a shipped entry is refused unless --untuned)")
@@ -89,6 +93,9 @@ def spec_from(args: argparse.Namespace) -> SweepSpec:
             raise ConfigError("--beam needs --untuned here: the shipped tuned settings are the built-in beam's (a sweep "
                               "of a beam file runs the ControllerConfig defaults and the gain axes)")
         options["beam"] = beam
+    if args.scenario is not None:
+        entries = read_scenario_file(args.scenario).get("plant_change", [])
+        options["plant_changes"] = plant_changes_of(entries, options["duration_s"])
     sample = args.sample if args.sample is not None else spec.sample
     seed = args.sample_seed if args.sample_seed is not None else spec.sample_seed
     return SweepSpec(axes, options, sample, seed)
@@ -129,6 +136,7 @@ def verify_fixed(jobs: list, best: list[dict[str, Any]]) -> list[dict[str, Any]]
 def run(args: argparse.Namespace) -> int:
     """Check everything, run the sweep, print the summary, write the run directory."""
     try:  # pyarrow and dask are the `sweep` extra: every other verb works without them
+        from hil.studies.batched import member_of
         from hil.studies.sweep import jobs_of, run_sweep
         from hil.studies.sweep_report import markdown, plot_maps, read_rows
     except ModuleNotFoundError as err:
@@ -137,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
     with validating():
         spec = spec_from(args)
         jobs = jobs_of(spec)
+        if spec.options.get("plant_changes"):
+            member_of(jobs[0].settings)  # the batched loop's refusal of a change it does not model, before the run
     progress = ProgressBar("sweep", force=args.progress, delay_s=0.0 if args.progress else DEFAULT_DELAY_S)
     summary = run_sweep(jobs, args.out, workers=args.workers, scheduler=args.scheduler, batch_size=args.batch_size,
                         keep_best=max(args.verify_fixed, 10 if args.out is not None else 0), on_progress=progress)

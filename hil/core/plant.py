@@ -134,6 +134,15 @@ def changed_beam(beam: BeamParams, event: PlantEvent) -> BeamParams:
         raise ValueError(f"PlantConfig.plant_changes: at {event.time_s:g} s: {err}") from None
 
 
+def rebuilt(config: PlantConfig, model: FlexibleLinkModel, beam: BeamParams,
+            state: np.ndarray) -> tuple[FlexibleLinkModel, Integrator, np.ndarray]:
+    """After a beam change: the model of ``beam`` (``config``'s fidelity, basis, gauges), its linear integrator and
+    ``state`` of ``model`` carried across (``flexsim.plant_change.map_state``)."""
+    new = build_model(beam, config.fidelity, config.basis, config.gauge_xi)
+    integrator = make_integrator(config.integrator, new.ss, config.period_s, config.substep_s)
+    return new, integrator, map_state(model, new, state)
+
+
 def with_bench(config: PlantConfig, preset: BenchPreset) -> PlantConfig:
     """``config`` with the bench non-idealities of ``preset`` (``flexsim.bench.realistic_bench()``)."""
     return replace(
@@ -249,10 +258,8 @@ class Plant:
 
     def _rebuild(self, beam: BeamParams) -> None:
         """The model and propagator of ``beam``; the state carried across (``flexsim.plant_change.map_state``)."""
-        config, old = self.config, self.current_model
-        new = build_model(beam, config.fidelity, config.basis, config.gauge_xi)
-        self.state = map_state(old, new, self.state)
-        integrator = make_integrator(config.integrator, new.ss, config.period_s, config.substep_s)
+        config = self.config
+        new, integrator, self.state = rebuilt(config, self.current_model, beam, self.state)
         self.propagator = (StickSlipIntegrator.for_model(new, config.period_s, config.substep_s)
                            if beam.has_dry_friction else integrator)
         ss = new.ss

@@ -25,7 +25,9 @@ velocity estimators, gauge or true tip, learning on or off, the motion envelope)
 ideal or realistic strain gauges (noise drawn from each gauge's own stream,
 ``StrainGauge.draw_noise_v``), the learning supervisor (``FloatSupervisor``: cost filter, weight norm,
 freeze and fallback to the last good snapshot; ``supervisor_freezes`` per member — nothing corrupts
-a snapshot here, so its CRC is not modelled either; not its fixed-gain fallback: ``ValueError``). Not supported (``ValueError``): sensor or actuator faults, an actuator
+a snapshot here, so its CRC is not modelled either; not its fixed-gain fallback: ``ValueError``), plant changes
+of the beam's linear fields (``PlantConfig.plant_changes``: tip mass, EI, viscous friction, modal damping; the
+member's matrices rebuilt and its state carried across as ``Plant`` does, ``hil.core.plant.rebuilt``). Not supported (``ValueError``): sensor or actuator faults, an actuator
 with lag, resolution or delay, other controllers. The weight CRC-32 guard of ``FloatController`` is
 not modelled: nothing but the learning rule writes the weights here.
 
@@ -52,7 +54,8 @@ from firmware_model.supervisor import cost_alpha, snapshot_steps
 from firmware_model.weights import Weights, initial_weights
 from flexsim.sensors import StrainGauge
 from hil.core.configure import controller_config_for
-from hil.core.plant import Plant, PlantConfig, plant_gauges
+from flexsim.plant_change import PlantEvent, plant_events
+from hil.core.plant import Plant, PlantConfig, change_initial_values, changed_beam, plant_gauges, rebuilt
 from hil.core.reference import Reference, parse_reference
 from hil.core.metrics import RunMetrics
 from hil.core.settings import SimSettings, verdict_basis
@@ -99,6 +102,7 @@ def member_of(settings: SimSettings) -> BatchMember:
         if getattr(plant_config, name) != 0:
             raise ValueError(f"PlantConfig.{name} = {getattr(plant_config, name)!r}: the batched loop models an ideal actuator (0)")
     _refuse_bench_physics(plant_config)
+    _refuse_nonlinear_changes(plant_config)
     plant = _template_plant(dataclasses.replace(plant_config, seed=0))
     config = controller_config_for(plant, **settings.controller_settings)
     weights = initial_weights(config) if settings.weights_path is None else Weights.load(settings.weights_path)
@@ -125,6 +129,19 @@ def _refuse_bench_physics(plant_config: PlantConfig) -> None:
         if getattr(plant_config, name) != exact:
             raise ValueError(f"PlantConfig.{name} = {getattr(plant_config, name)!r}: the batched loop models "
                              f"only {exact!r}")
+
+
+LINEAR_CHANGE_FIELDS = ("tip_mass_kg", "youngs_modulus_pa", "hub_friction_nms", "modal_damping")
+"""The plant-change fields the batched loop models (they live in the model matrices)."""
+
+
+def _refuse_nonlinear_changes(plant_config: PlantConfig) -> None:
+    """``ValueError`` naming the field of a plant change the batched loop does not model."""
+    for change in plant_config.plant_changes:
+        for name, _ in change.values:
+            if name not in LINEAR_CHANGE_FIELDS:
+                raise ValueError(f"PlantConfig.plant_changes sets {name}: the batched loop models changes of "
+                                 f"{', '.join(LINEAR_CHANGE_FIELDS)} only")
 
 
 @dataclass
@@ -209,6 +226,25 @@ class BatchedLoop:
         self.code_min = np.array([[float(gg.code_min) for gg in row] for row in g])
         self.code_max = np.array([[float(gg.code_max) for gg in row] for row in g])
         self.noisy = any(gg.noise_std_v > 0.0 for row in g for gg in row)
+        self._events: list[list[PlantEvent]] = [list(plant_events(m.plant.config.plant_changes,
+                                                                  change_initial_values(m.plant.config))) for m in ms]
+        self._models = [m.plant.model for m in ms]
+        self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
+
+    def _apply_changes(self, time_s: float) -> None:
+        """Each member's plant-change events due at ``time_s`` (``Plant.sample`` does the same for one plant)."""
+        for i, events in enumerate(self._events):
+            while events and events[0].time_s <= time_s + 1e-9:
+                event = events.pop(0)
+                beam = changed_beam(self._models[i].params, event)
+                model, integrator, self.x[i] = rebuilt(self.members[i].plant.config, self._models[i], beam, self.x[i])
+                ss = model.ss
+                self.phi[i], self.gamma[i] = integrator.phi, integrator.gamma
+                self.hub_row[i, 0] = ss.c[ss.output_index("hub_angle_rad")]
+                self.tip_row[i, 0] = ss.c[ss.output_index("tip_angle_rad")]
+                self.strain_rows[i] = ss.c[[ss.output_index(f"strain_{g}") for g in range(self.gauge_count)]]
+                self._models[i] = model
+        self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
 
     def _build_controller(self) -> None:
         cs = [m.config for m in self.members]
@@ -369,6 +405,8 @@ class BatchedLoop:
 
     def _step(self, k: int, time_s: float, reference_rad: float, noise_v: np.ndarray | None) -> None:
         """One control period for every member (``ClosedLoop.step`` with ``FloatController.step``)."""
+        if time_s >= self._next_event_s - 1e-9:
+            self._apply_changes(time_s)
         hub, tip, strain = self._sample(time_s)
         encoder, adc = self._quantise(hub, strain, noise_v)
         hub_c, strains, desired, e_tip = self._front_end(encoder, adc, tip, reference_rad)

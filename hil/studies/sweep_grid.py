@@ -205,7 +205,8 @@ def points(spec: SweepSpec) -> Iterator[dict[str, Any]]:
 def settings_of(point: dict[str, Any], options: dict[str, Any]) -> SimSettings:
     """The float closed loop of ``point`` with the shared ``options`` (``ValueError`` names a bad setting);
     ``options["beam"]``, a ``BeamParams`` (``flexlink sweep --beam``), replaces the built-in beam and its
-    ``modes`` / ``hub_friction`` (the length and damping axes still apply when given)."""
+    ``modes`` / ``hub_friction`` (the length and damping axes still apply when given); ``options["plant_changes"]``
+    (``flexlink sweep --scenario``'s ``[[plant_change]]`` entries) change every point's plant."""
     value = {name: point.get(name, axis.default) for name, axis in AXES.items()}
     base = options.get("beam") or BeamParams(hub_friction_nms=options["hub_friction"], n_modes=options["modes"])
     beam = dataclasses.replace(base, length_m=point.get("length_m", base.length_m),
@@ -214,7 +215,7 @@ def settings_of(point: dict[str, Any], options: dict[str, Any]) -> SimSettings:
                                tip_mass_kg=beam.tip_mass_kg * value["tip_mass_factor"])
     plant = PlantConfig(beam=beam, fidelity=options["fidelity"], integrator=options["integrator"],
                         torque_limit_nm=options["torque_limit_nm"], realistic_sensors=options["realistic_sensors"],
-                        seed=value["seed"])
+                        seed=value["seed"], plant_changes=options.get("plant_changes", ()))
     gains = {name: value[name] for name in CONTROLLER_AXES if value[name] is not None}
     if not options["untuned"]:
         plant, gains, _ = with_tuned(plant, gains, value["gauges"])

@@ -74,3 +74,15 @@ def test_without_the_sweep_extra_every_other_verb_works_and_sweep_says_what_to_i
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert done.returncode == 2, done.stderr
     assert "flexlink sweep needs pyarrow: pip install 'flexlink[sweep]'" in done.stderr
+
+
+def test_a_scenarios_plant_change_reaches_every_run_and_an_unmodelled_one_exits_2(capsys, tmp_path):
+    scenario = tmp_path / "payload.toml"
+    scenario.write_text("[[plant_change]]\nat_s = 1.0\ntip_mass_kg = 0.1\n")
+    code = main(["sweep", *SHORT, "--length-m", "0.4", "--q", "0.5,1", "--scenario", str(scenario), "--json"])
+    assert code == 0 and json.loads(capsys.readouterr().out)["configurations"] == 2
+    scenario.write_text("[[plant_change]]\nat_s = 1.0\ngauge_gain_scale = 0.85\n")
+    code = main(["sweep", *SHORT, "--length-m", "0.4", "--scenario", str(scenario)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "plant_changes sets gauge_gain_scale: the batched loop models changes of" in err

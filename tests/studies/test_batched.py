@@ -141,3 +141,30 @@ def test_members_of_a_batch_of_1000_equal_their_one_run_loops_bit_for_bit():
                                       np.array(single.trajectory.strain_adc, dtype=float))
         np.testing.assert_array_equal(loop.w_hidden[index], single.controller.weights.hidden)
         assert metrics[index].as_dict() == single.metrics.as_dict()
+
+
+def test_members_with_plant_changes_equal_their_one_run_loops_bit_for_bit():
+    from flexsim.plant_change import PlantChange
+
+    payload = PlantChange.of(10.0, {"tip_mass_kg": 0.1})
+    stiffness = PlantChange.of(2.0, {"youngs_modulus_pa": 60e9, "modal_damping": 0.01}, ramp_s=6.0)
+    settings = [dataclasses.replace(s, duration_s=16.0, plant=dataclasses.replace(s.plant, plant_changes=changes))
+                for s, changes in ((MIXED[0], (payload,)), (MIXED[1], (stiffness, payload)), (MIXED[4], ()))]
+    loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    metrics = loop.run(16.0)
+    for index, s in enumerate(settings):
+        single = simulate(s)
+        assert len(single.plant.changes_applied) == (1, 25, 0)[index]
+        np.testing.assert_array_equal(loop.trajectory.tip_rad[:, index], single.trajectory.array("tip_rad"))
+        np.testing.assert_array_equal(loop.trajectory.strain_adc[:, index], np.array(single.trajectory.strain_adc, dtype=float))
+        assert metrics[index].as_dict() == single.metrics.as_dict()
+
+
+@pytest.mark.parametrize("field", ["torque_constant_scale", "gauge_gain_scale", "coulomb_friction_nm"])
+def test_plant_changes_the_batched_loop_does_not_model_are_refused_by_name(field):
+    from flexsim.plant_change import PlantChange
+
+    change = PlantChange.of(1.0, {field: 0.9 if field != "coulomb_friction_nm" else 0.0})
+    settings = SimSettings(controller="float", duration_s=2.0, plant=PlantConfig(plant_changes=(change,)))
+    with pytest.raises(ValueError, match=f"plant_changes sets {field}: the batched loop"):
+        member_of(settings)
