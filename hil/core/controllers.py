@@ -20,7 +20,7 @@ from firmware_model.interface import Controller
 from firmware_model.weights import Weights
 from hil.core.baseline_design import design_baseline_gains
 from hil.core.lqr import LqrController, best_lqr_weight, lqr_gain
-from hil.core.observer_lqr import ObserverLqrController, observer_design
+from hil.core.observer_lqr import observer_lqr_for
 from hil.core.plant import Plant
 
 NODE_CONTROLLER_KINDS = ("fixed", "float", "baseline", "c")
@@ -50,8 +50,7 @@ def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights:
     if kind == "lqr":
         return build_lqr(config, plant)
     if kind == "observer-lqr":
-        design = observer_design(plant, lqr_design_gain(config, plant))
-        return ObserverLqrController(config, design, tuple(g.counts_per_strain for g in plant.gauges))
+        return observer_lqr_for(config, plant, lqr_design_gain(config, plant))
     raise ValueError(f"controller = {kind!r} is not allowed; choose one of {', '.join(CONTROLLER_KINDS)}")
 
 

@@ -44,7 +44,7 @@ from flexsim.plant_change import PlantChange
 from hil.core.configure import controller_config_for
 from hil.core.controllers import lqr_design_gain
 from hil.core.lqr import LqrController
-from hil.core.observer_lqr import ObserverLqrController, observer_design
+from hil.core.observer_lqr import observer_lqr_for
 from hil.core.law_controller import FixedLawController, LawGains
 from hil.core.metrics import RunMetrics, StepMetrics, run_metrics
 from hil.core.plant import Plant, PlantConfig
@@ -141,8 +141,7 @@ def build(case: Case, plant: Plant) -> Controller:
     if case.controller == "lqr":
         return LqrController(config, lqr_gain_of(case.length_m), lambda: plant.state)
     if case.controller == "observer_lqr":
-        design = observer_design(plant, lqr_gain_of(case.length_m))
-        return ObserverLqrController(config, design, tuple(g.counts_per_strain for g in plant.gauges))
+        return observer_lqr_for(config, plant, lqr_gain_of(case.length_m))
     raise ValueError(f"controller = {case.controller!r} is not allowed; choose one of {', '.join(CONTROLLERS)}")
 
 

@@ -45,7 +45,8 @@ def test_the_closed_loop_eigenvalues_are_the_regulators_and_the_estimators(desig
 def test_the_estimate_converges_to_the_true_state_on_the_nominal_plant(design):
     plant = _plant()
     config = controller_config_for(plant)
-    controller = ObserverLqrController(config, design, tuple(g.counts_per_strain for g in plant.gauges))
+    controller = ObserverLqrController(config, design, tuple(g.counts_per_strain for g in plant.gauges),
+                                       tuple((g.code_min, g.code_max) for g in plant.gauges))
     controller.prior[0] = 0.1  # start 0.1 rad off, and with a deflection that is not there
     controller.prior[1] = 0.002
     loop = ClosedLoop(plant, controller, parse_reference("step:0.5"), record_telemetry=False)
@@ -69,3 +70,19 @@ def test_sim_builds_it_by_name_and_it_settles_a_step():
     trajectory = ClosedLoop(plant, controller, parse_reference("step:0.5"), record_telemetry=False).run(4.0)
     tip = trajectory.array("tip_rad")
     assert np.all(np.abs(tip[-125:] - 0.5) < 0.02 * 0.5)
+
+
+def test_a_gauge_at_its_adc_rail_is_left_out_and_the_encoder_alone_corrects(design):
+    plant = _plant()
+    gauge = plant.gauges[0]
+    controller = ObserverLqrController(controller_config_for(plant), design, (gauge.counts_per_strain,),
+                                       ((gauge.code_min, gauge.code_max),))
+    from firmware_model.interface import Measurement
+
+    prior = controller.prior.copy()
+    railed = Measurement(encoder_counts=10, strain_adc=(gauge.code_max,), setpoint_counts=0)
+    controller.step(railed)
+    y = controller.measurement_vector(railed)
+    np.testing.assert_array_equal(controller.estimate, design.correct(prior, y, gauges=False))
+    assert controller.rail_samples == 1 and not np.allclose(controller.estimate, design.correct(prior, y))
+    assert np.max(np.abs(design.estimator_poles(gauges=False))) < 1.0  # the encoder alone observes every mode
