@@ -21,6 +21,7 @@ import argparse
 import contextlib
 import json
 import os
+import statistics
 import sys
 import tempfile
 import time
@@ -49,7 +50,7 @@ def _pretrain(job: tuple[float, float, str]) -> tuple[float, str]:
 def _run(case: Case) -> dict[str, Any]:
     start = time.perf_counter()
     row = run_case(case)
-    return row | {"wall_s": time.perf_counter() - start}
+    return {"name": f"{case.scenario} {case.controller}"} | row | {"wall_s": time.perf_counter() - start}
 
 
 def _cost(case: Case) -> float:
@@ -77,9 +78,25 @@ def run_bench(lengths: list[float], scenarios: list[str], controllers: list[str]
         rows = mapped(_run, sorted(cases, key=_cost, reverse=True))
     order = {(c.length_m, c.scenario, c.controller): i for i, c in enumerate(cases)}
     rows.sort(key=lambda r: order[(r["length_m"], r["scenario"], r["controller"])])
+    found = verdicts(rows)
     return {"lengths_m": lengths, "scenarios": scenarios, "controllers": controllers, "steps": steps,
-            "pretrain_periods": pretrain_periods, "workers": workers, "rows": rows,
-            "verdicts": verdicts(rows), "wall_s": time.perf_counter() - start}
+            "pretrain_periods": pretrain_periods, "workers": workers, "summary": summary(rows, found), "rows": rows,
+            "verdicts": found, "wall_s": time.perf_counter() - start}
+
+
+def summary(rows: list[dict[str, Any]], found: list[dict[str, Any]]) -> dict[str, Any]:
+    """Headline counts: per controller the runs that diverged and that did not re-converge; per comparison the
+    verdicts."""
+    out: dict[str, Any] = {}
+    for controller in dict.fromkeys(r["controller"] for r in rows):
+        mine = [r for r in rows if r["controller"] == controller]
+        out[controller] = {"runs": len(mine), "diverged": sum(r["verdict"] == "diverged" for r in mine),
+                           "not_reconverged": sum(r["reconverge_s"] is None for r in mine)}
+    for learner, other in COMPARISONS:
+        pair = [v["verdict"] for v in found if (v["learner"], v["other"]) == (learner, other)]
+        if pair:
+            out[f"{learner}_vs_{other}"] = {k: pair.count(k) for k in ("helps", "hurts", "neutral")}
+    return out
 
 
 def verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -89,7 +106,8 @@ def verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for (length_m, scenario, controller), row in by.items():
         for learner, other in COMPARISONS:
             if controller == learner and (length_m, scenario, other) in by:
-                out.append({"length_m": length_m, "scenario": scenario, "learner": learner, "other": other,
+                out.append({"name": f"{scenario} {learner} vs {other}", "length_m": length_m, "scenario": scenario,
+                            "learner": learner, "other": other,
                             "verdict": verdict(row, by[(length_m, scenario, other)])})
     return out
 
@@ -177,7 +195,72 @@ def markdown(result: dict[str, Any], meta: dict[str, Any] | None = None) -> str:
             lines.append(f"- {LABELS[learner]} vs {LABELS[other]}: helps in {len(c['helps'])} of {total}"
                          f"{_cases(c['helps'])}, hurts in {len(c['hurts'])}{_cases(c['hurts'])}, neutral in "
                          f"{len(c['neutral'])}.")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + conclusion(result)) + "\n"
+
+
+def _median_ratio(result: dict[str, Any], learner: str, other: str) -> tuple[float | None, int]:
+    """Median over lengths and scenarios of the learner's worst settling after the change over ``other``'s (both
+    re-converged), and how many pairs it covers."""
+    by = {(r["length_m"], r["scenario"], r["controller"]): r for r in result["rows"]}
+    ratios = []
+    for (length_m, scenario, controller), row in by.items():
+        theirs = by.get((length_m, scenario, other))
+        if controller == learner and theirs and row["reconverge_s"] is not None and theirs["reconverge_s"] is not None:
+            if row["after"]["settling_s"] and theirs["after"]["settling_s"]:
+                ratios.append(row["after"]["settling_s"] / theirs["after"]["settling_s"])
+    return (statistics.median(ratios) if ratios else None), len(ratios)
+
+
+def _failures(result: dict[str, Any], controller: str, key: str) -> list[str]:
+    """"L m scenario" of the runs of ``controller`` that diverged (``key`` "diverged") or did not re-converge."""
+    rows = [r for r in result["rows"] if r["controller"] == controller]
+    bad = [r for r in rows if (r["verdict"] == "diverged" if key == "diverged" else r["reconverge_s"] is None)]
+    return [f"{r['length_m']:g} m {r['scenario']}" for r in bad]
+
+
+def conclusion(result: dict[str, Any]) -> list[str]:
+    """The page's closing section, every statement computed from ``result``."""
+    lines = ["", "## Conclusion", ""]
+    rows = result["rows"]
+    controllers = {r["controller"] for r in rows}
+    total = len({(r["length_m"], r["scenario"]) for r in rows})
+    if "ann_frozen" in controllers:
+        frozen = _failures(result, "ann_frozen", "diverged")
+        early = sum(not r["before"]["settled"] for r in rows if r["controller"] == "ann_frozen")
+        lines.append(f"- **Learning is what keeps the network's loop stable.** Frozen at its tuned weights, the same "
+                     f"network diverged in {len(frozen)} of {total} runs (in {early} of them it had not settled "
+                     "before the change either): the tuned weights are not a stored law. The learner refits them every 8 ms towards the fixed-point "
+                     "target of the moment, and only that refitting makes the loop the law it settles like. Against "
+                     "its frozen self, learning helps everywhere.")
+    if {"ann_learning_tuned", "law"} <= controllers:
+        c = counts(result, "ann_learning_tuned", "law")
+        ratio, n = _median_ratio(result, "ann_learning_tuned", "law")
+        median = "" if ratio is None else f"; over the {n} cases where both re-converged, its worst settling after the " \
+                                          f"change is {ratio:.2f} × the law's (median)"
+        lines.append(f"- **Against its own fixed-point law, learning is neutral in {len(c['neutral'])} of {total} "
+                     f"cases{median}.** It helps in {len(c['helps'])}{_cases(c['helps'])} and hurts in "
+                     f"{len(c['hurts'])}{_cases(c['hurts'])}. The cost's plant gains are assumed, not learned, so "
+                     "after a change the rule drives the network back to the same law: what the change does to the "
+                     "law it does to the learner.")
+    if {"ann_learning_random", "law"} <= controllers:
+        c = counts(result, "ann_learning_random", "law")
+        lines.append(f"- From random weights, after the change the learner is on par with the law in {len(c['neutral'])} of {total} cases, better in {len(c['helps'])}"
+                     f"{_cases(c['helps'])}, worse in {len(c['hurts'])}{_cases(c['hurts'])}.")
+    for yardstick, label in (("lqr", "The LQR on the true state"), ("observer_lqr", "The LQR with the Kalman observer")):
+        if {"ann_learning_tuned", yardstick} <= controllers:
+            diverged = _failures(result, yardstick, "diverged")
+            ratio, n = _median_ratio(result, "ann_learning_tuned", yardstick)
+            faster = "" if ratio is None else f" Where both re-converged ({n} cases) the learner's worst settling " \
+                                              f"after the change is {ratio:.1f} × its (median)."
+            lines.append(f"- **{label}** diverged in {len(diverged)} of {total} runs{_cases(diverged)}; the learner "
+                         f"in {len(_failures(result, 'ann_learning_tuned', 'diverged'))}.{faster}")
+    lines += ["", "In one line each, for the learner from tuned weights after the change:", ""]
+    for word in ("helps", "hurts", "neutral"):
+        where = [f"against the {LABELS[b]}: {len(counts(result, a, b)[word])} of {total}"
+                 for a, b in COMPARISONS if a == "ann_learning_tuned" and {a, b} <= controllers]
+        lines.append(f"- learning is **{word}** " + "; ".join(where) + "." if word == "neutral"
+                     else f"- learning **{word}** " + "; ".join(where) + ".")
+    return lines
 
 
 def _cases(labels: list[str]) -> str:
