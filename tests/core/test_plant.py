@@ -1,4 +1,5 @@
-"""hil.core.plant with the bench physics: defaults untouched, friction, gear, motor encoder, gauge errors wired."""
+"""hil.core.plant with the bench physics (defaults untouched, friction, gear, motor encoder, gauge errors wired) and
+the plant changes of a run."""
 
 from __future__ import annotations
 
@@ -9,8 +10,10 @@ import numpy as np
 import pytest
 
 from flexsim.bench import realistic_bench
+from flexsim.fem import build_fem, natural_frequencies_hz
 from flexsim.friction import StickSlipIntegrator
 from flexsim.params import BeamParams
+from flexsim.plant_change import PlantChange
 from hil.core.configure import controller_config_for
 from hil.core.plant import Plant, PlantConfig, with_bench
 
@@ -84,9 +87,6 @@ def test_encoder_on_the_motor_counts_gear_times_per_hub_revolution() -> None:
 
 
 # --- plant changes during a run (flexsim.plant_change) ---------------------------------------------------------------
-
-from flexsim.fem import build_fem, natural_frequencies_hz  # noqa: E402
-from flexsim.plant_change import PlantChange  # noqa: E402
 
 
 def _dominant_hz(signal: np.ndarray, period_s: float) -> float:
