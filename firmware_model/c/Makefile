@@ -20,7 +20,7 @@ CFLAGS_COMMON = $(WARN) -O2 -DFLEXCTL_MAX_HIDDEN=$(MAX_HIDDEN)
 EXTRA_CFLAGS ?=
 
 CORE_SRC = flexctl.c flexctl_supervisor.c flexctl_crc.c flexctl_friction.c fixed.c tables.c flexctl_tables.c
-CAN_SRC = $(wildcard flexlink_can.c) flexlink_e2e.c flexlink_secoc.c
+CAN_SRC = $(wildcard flexlink_can.c) flexlink_e2e.c flexlink_secoc.c flexlink_nvm.c
 HOST_SRC = $(CORE_SRC) $(CAN_SRC) flexctl_host.c
 
 ARM_PREFIX ?= arm-none-eabi-

@@ -356,3 +356,33 @@ int flexlink_secoc_verify(const flexlink_secoc_key_t *key, flexlink_secoc_freshn
     freshness->last_fv = fv;
     return 1;
 }
+
+uint64_t flexlink_secoc_trip_fv(uint32_t trip, uint32_t count)
+{
+    return ((uint64_t)trip << FLEXLINK_SECOC_TRIP_SHIFT) | (uint64_t)count;
+}
+
+void flexlink_secoc_freshness_start(flexlink_secoc_freshness_t *freshness, uint32_t trip)
+{
+    /* trip 0: nothing authenticated (any FV >= 0); else "the last" is the FV just below the trip's first. */
+    freshness->have_last = (uint8_t)((trip == 0u) ? 0u : 1u);
+    freshness->last_fv = (trip == 0u) ? 0u : (flexlink_secoc_trip_fv(trip, 0u) - 1u);
+}
+
+int flexlink_secoc_verify_in_trip(const flexlink_secoc_key_t *key, flexlink_secoc_freshness_t *freshness,
+                                  uint32_t trip, uint16_t data_id, const uint8_t *frames, uint32_t n_frames,
+                                  uint16_t lsb, uint32_t mac)
+{
+    const uint64_t fv = flexlink_secoc_reconstruct(freshness, lsb);
+    int ok = 0;
+    if ((uint32_t)(fv >> FLEXLINK_SECOC_TRIP_SHIFT) == trip) {
+        ok = flexlink_secoc_verify(key, freshness, data_id, frames, n_frames, lsb, mac);
+    }
+    return ok;
+}
+
+uint32_t flexlink_secoc_sync_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t heartbeat[8],
+                                 uint32_t trip)
+{
+    return flexlink_secoc_mac(key, data_id, heartbeat, 1u, flexlink_secoc_trip_fv(trip, 0u));
+}

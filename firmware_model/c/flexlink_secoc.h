@@ -65,4 +65,24 @@ uint64_t flexlink_secoc_reconstruct(const flexlink_secoc_freshness_t *freshness,
 int flexlink_secoc_verify(const flexlink_secoc_key_t *key, flexlink_secoc_freshness_t *freshness, uint16_t data_id,
                           const uint8_t *frames, uint32_t n_frames, uint16_t lsb, uint32_t mac);
 
+/* Protocol version 5: freshness that survives a reset (flexlink_nvm.h keeps the trip counter). Every FV is
+ * trip << 32 | count; a receiver authenticates only FVs of its trip (hil/can/freshness.py reconstruct_in_trip). */
+#define FLEXLINK_SECOC_TRIP_SHIFT 32u
+
+/* The FV of message count in trip. */
+uint64_t flexlink_secoc_trip_fv(uint32_t trip, uint32_t count);
+
+/* Start a receiver's stream afresh in trip (nothing authenticated in it yet: any FV of the trip). */
+void flexlink_secoc_freshness_start(flexlink_secoc_freshness_t *freshness, uint32_t trip);
+
+/* flexlink_secoc_verify, and 0 when the FV rebuilt from lsb lies outside trip. */
+int flexlink_secoc_verify_in_trip(const flexlink_secoc_key_t *key, flexlink_secoc_freshness_t *freshness,
+                                  uint32_t trip, uint16_t data_id, const uint8_t *frames, uint32_t n_frames,
+                                  uint16_t lsb, uint32_t mac);
+
+/* The MAC of the trip sync: the controller's HeartbeatController frame (8 bytes) under data_id with FV = trip << 32
+ * (its SecOcAuth carries secured_message 6 and freshness = trip). */
+uint32_t flexlink_secoc_sync_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t heartbeat[8],
+                                 uint32_t trip);
+
 #endif /* FLEXLINK_SECOC_H */

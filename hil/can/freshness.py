@@ -15,6 +15,10 @@ WIRE_BITS = 16
 """Bits of the FV on the wire (SecOcAuth ``freshness``)."""
 FV_BITS = 64
 FV_MAX = (1 << FV_BITS) - 1
+TRIP_SHIFT = 32
+"""An FV is ``trip << TRIP_SHIFT | count``: the freshness master's trip counter above a 32-bit message count
+(``hil.can.freshness_store``; trip 0: a controller without a trip counter, the FVs of protocol version 3)."""
+COUNT_MASK = (1 << TRIP_SHIFT) - 1
 
 
 def check_fv(value: int, name: str = "freshness value") -> int:
@@ -40,6 +44,25 @@ def reconstruct(last: int | None, lsb: int, bits: int = WIRE_BITS) -> int:
     if candidate <= last:
         candidate += modulus
     return candidate
+
+
+def trip_fv(trip: int, count: int) -> int:
+    """The FV of message ``count`` (0..2**32 - 1) in trip ``trip``."""
+    if not 0 <= count <= COUNT_MASK:
+        raise ValueError(f"count = {count!r} is out of range; allowed 0 <= count <= 2**32 - 1")
+    return check_fv((trip << TRIP_SHIFT) | count, "trip")
+
+
+def trip_of(fv: int) -> int:
+    """The trip counter an FV was made in."""
+    return fv >> TRIP_SHIFT
+
+
+def reconstruct_in_trip(last: int | None, lsb: int, trip: int, bits: int = WIRE_BITS) -> int | None:
+    """``reconstruct`` with nothing authenticated yet meaning "any FV of trip ``trip``"; None when the FV
+    rebuilt falls outside that trip (an FV of another trip never authenticates)."""
+    fv = reconstruct(last, lsb, bits) if last is not None else trip_fv(trip, 0) | lsb
+    return fv if trip_of(fv) == trip else None
 
 
 class FreshnessCounter:

@@ -41,11 +41,13 @@ from cantools.database.can import Database, Message
 from hil.can.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
 
 DBC_PATH = Path(__file__).with_name("flexlink.dbc")
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 """2: ids moved to 0x680..0x6FF (node ids 0..7), GaugeFrame added. 3: SecOcAuth (authenticated host
 commands and sensor samples), ParamAck answers every ModeCommand (request 3), fault code 4 ENVELOPE,
 param ids 7..9 (tip_blend, strain_rate_weight, c3b), the E2E ``conflicting`` status. 4: TorqueCommand
-``stop_request`` (NONE, STO, SS1, SS2: the stop function the drive executes, ``docs/safety.md``)."""
+``stop_request`` (NONE, STO, SS1, SS2: the stop function the drive executes, ``docs/safety.md``). 5: SecOcAuth of TorqueCommand (secured_message 5;
+the plant stops on a missing or bad one) and the trip sync (HeartbeatController, secured_message 6): the
+controller's trip counter in NVM, every freshness value ``trip << 32 | count`` (``docs/security.md``)."""
 SECURED_BY_FRESHNESS = ("ModeCommand", "ParamCommand", "Setpoint", "SecOcAuth")
 """Streams whose order is the SecOC freshness value, not the 4-bit counter: E2E checks length and CRC only."""
 NODE_ID_MAX = 7

@@ -9,6 +9,14 @@ sample with its SensorStrain) is followed by one SecOcAuth frame (``flexlink.dbc
                            || freshness value (8 bytes, big-endian)
     mac = AES-128-CMAC(key, data to authenticate)[:4]  (SecOcAuth ``mac``: the 4 bytes big-endian)
 
+Protocol version 5 adds two secured messages the controller sends: TorqueCommand (one in
+``torque_auth_every(period)``, the plant stops on a missing or bad one) and HeartbeatController, the *trip
+sync*: its SecOcAuth carries the controller's whole trip counter in ``freshness`` and the FV is
+``trip << 32`` (``hil.can.freshness_store``). Every FV lies in the trip of the controller
+(``trip << 32 | count``): ``SecOcSender.set_trip`` and ``SecOcReceiver.set_trip`` move a stream to a new
+trip, and a receiver never authenticates an FV of another trip (trip 0: a controller without a trip
+counter, FVs as in version 3).
+
 ``SecOcSender`` builds the SecOcAuth frames; ``SecOcReceiver`` keeps the last few secured frames
 of each message that have not been authenticated yet (``PENDING_FRAMES``), checks each SecOcAuth
 against them, newest first, and hands on the one it authenticates: a forged frame slipped in
@@ -39,7 +47,14 @@ import can
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
-from hil.can.freshness import FreshnessCounter, check_fv, reconstruct, truncate
+from hil.can.freshness import (
+    FreshnessCounter,
+    check_fv,
+    reconstruct_in_trip,
+    trip_fv,
+    trip_of,
+    truncate,
+)
 from hil.can.protocol import DecodedFrame, Encoder, message
 
 KEY_BYTES = 16
@@ -49,6 +64,11 @@ PENDING_FRAMES = 4
 """Secured frames of one message kept waiting for their authenticator (the rest are ``unanswered``)."""
 SENSOR_AUTH_MIN_PERIOD_S = 0.002
 """The plant authenticates one sample per this much time at least: every sample at 8 ms, every 2nd at 1 ms."""
+TORQUE_AUTH_MIN_PERIOD_S = 0.004
+"""The controller authenticates one TorqueCommand per this much time at least: every one at 8 ms (and down to
+4 ms), every 4th at 1 ms (the bus-load limit, ``docs/security.md``)."""
+SYNC_MESSAGE = "HeartbeatController"
+"""The secured message that carries the controller's trip counter (the trip sync)."""
 KEY_FILE_MODE = 0o600
 KEY_FILE_ENV = "FLEXLINK_KEY_FILE"
 """Environment variable naming the key file when ``--key-file`` is not given."""
@@ -96,6 +116,14 @@ def sensor_auth_every(period_s: float) -> int:
     The sample whose number k has ``k % n == 0`` carries a SecOcAuth (every sample at 8 ms).
     """
     return max(1, math.ceil(SENSOR_AUTH_MIN_PERIOD_S / period_s - 1e-9))
+
+
+def torque_auth_every(period_s: float) -> int:
+    """Samples per authenticated TorqueCommand: the smallest n with ``n * period_s >= TORQUE_AUTH_MIN_PERIOD_S``.
+
+    The answer to sample k (``sample_counter``) with ``k % n == 0`` is followed by its SecOcAuth.
+    """
+    return max(1, math.ceil(TORQUE_AUTH_MIN_PERIOD_S / period_s - 1e-9))
 
 
 def generate_key() -> bytes:
@@ -149,21 +177,39 @@ def authenticated_data(frames: Sequence[can.Message], fv: int) -> bytes:
 
 
 class SecOcSender:
-    """The SecOcAuth frames of one sender: one FV counter per secured message (or an explicit FV)."""
+    """The SecOcAuth frames of one sender: one FV counter per secured message (or an explicit FV), in ``trip``."""
 
-    def __init__(self, key: Key, node_id: int = 0) -> None:
+    def __init__(self, key: Key, node_id: int = 0, trip: int = 0) -> None:
         self.key = key
         self.encoder = Encoder(node_id)
-        self._fv = {name: FreshnessCounter() for name in SECURED}
+        self.trip = -1
+        self.set_trip(trip)
+
+    def set_trip(self, trip: int) -> bool:
+        """Build FVs in ``trip`` from now on (every counter starts again at ``trip << 32``); True when it changed."""
+        if trip == self.trip:
+            return False
+        self.trip = trip
+        self._fv = {name: FreshnessCounter(trip_fv(trip, 0)) for name in SECURED}
+        return True
+
+    def trip_fv(self, count: int) -> int:
+        """The FV of an explicitly counted stream (the sensor samples: count = sample number) in this trip."""
+        return trip_fv(self.trip, count)
 
     def authenticate(self, name: str, frames: Sequence[can.Message], *, fv: int | None = None,
                      timestamp_s: float = 0.0) -> can.Message:
         """The SecOcAuth frame of ``frames`` (the secured message ``name`` and what it carries along)."""
         if name not in SECURED:
             raise ValueError(f"{name!r} is not a secured message; secured: {', '.join(SECURED)}")
-        fv = self._fv[name].next() if fv is None else check_fv(fv)
+        if name == SYNC_MESSAGE:
+            fv = trip_fv(self.trip, 0)
+        elif fv is None:
+            fv = self._fv[name].next()
+        else:
+            fv = check_fv(fv)
         return self.encoder.encode(AUTH_MESSAGE, {
-            "secured_message": SECURED[name], "freshness": truncate(fv),
+            "secured_message": SECURED[name], "freshness": self.trip if name == SYNC_MESSAGE else truncate(fv),
             "mac": self.key.mac(authenticated_data(frames, fv)),
         }, timestamp_s=timestamp_s)
 
@@ -189,11 +235,15 @@ class SecOcReceiver:
     """Checks SecOcAuth frames against the secured frames waiting for them (see the module docstring).
 
     key: the deployment key; None trusts every MAC and checks only the freshness — for an offline
-    replay of a recording whose key is gone, never on a bus.
+    replay of a recording whose key is gone, never on a bus. trip: the trip every FV must lie in
+    (``set_trip``). A trip sync (``SYNC_MESSAGE``) authenticates with FV = its trip << 32 and only when
+    that trip is not below ``trip`` (an older sync is a replay); ``synced_trip`` is the last one authenticated.
     """
 
-    def __init__(self, key: Key | None) -> None:
+    def __init__(self, key: Key | None, trip: int = 0) -> None:
         self.key = key
+        self.trip = trip
+        self.synced_trip: int | None = None
         self.stats = SecOcStats()
         self.last_fv: dict[str, int | None] = {name: None for name in SECURED}
         self._pending: dict[str, deque[tuple[can.Message, ...]]] = {name: deque() for name in SECURED}
@@ -223,19 +273,35 @@ class SecOcReceiver:
         if not queue:
             self.stats.orphaned += 1
             return None
-        fv = reconstruct(self.last_fv[name], int(auth.signals["freshness"]))
+        lsb = int(auth.signals["freshness"])
+        if name == SYNC_MESSAGE:
+            fv = trip_fv(lsb, 0) if lsb >= self.trip else None
+        else:
+            fv = reconstruct_in_trip(self.last_fv[name], lsb, self.trip)
         mac = int(auth.signals["mac"])
-        for i in range(len(queue) - 1, -1, -1):
+        for i in range(len(queue) - 1, -1, -1) if fv is not None else ():
             frames = queue[i]
             if self.key is None or self.key.mac(authenticated_data(frames, fv)) == mac:
                 del queue[i]
                 self.last_fv[name] = fv
+                if name == SYNC_MESSAGE:
+                    self.synced_trip = trip_of(fv)
                 self.stats.authenticated += 1
                 return name, frames
         self.rejected = True
         self.stats.unauthenticated += 1
         self.unauthenticated_by[name] += 1
         return None
+
+    def set_trip(self, trip: int) -> bool:
+        """Accept FVs of ``trip`` only from now on: every stream starts afresh in it; True when it changed."""
+        if trip == self.trip:
+            return False
+        self.trip = trip
+        for name in SECURED:
+            if name != SYNC_MESSAGE:
+                self.forget(name)
+        return True
 
     def forget(self, name: str) -> None:
         """Start stream ``name`` afresh (after an authenticated reset): its FV and pending frames."""

@@ -76,7 +76,8 @@ from hil.can.protocol import (
     messages_between,
     receive_filters,
 )
-from hil.can.secoc import AUTH_MESSAGE, SECURED, Key, SecOcReceiver
+from hil.can.freshness_store import NvmCounter
+from hil.can.secoc import AUTH_MESSAGE, SECURED, SYNC_MESSAGE, Key, SecOcReceiver, SecOcSender, torque_auth_every
 from hil.core.trajectory import torque_nm_of
 from hil.nodes.drives.base import DriveLink, LinkEvent, NodeContext, Sample
 from hil.nodes.drives.flexlink import FlexlinkLink
@@ -99,6 +100,9 @@ frictionless arm drift away."""
 TELEMETRY_DEFER_MAX_S = 0.0005
 TELEMETRY_MIN_PERIOD_S = 0.008
 """Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
+SYNC_EVERY_HEARTBEATS = 10
+"""The first two heartbeats (an E2E receiver takes a restarted sender's counter from its second frame) and every
+this-many-th one carry the trip sync's SecOcAuth (once a second; protocol version 5)."""
 
 
 def stop_request_of(state: ControllerState) -> StopRequest:
@@ -141,10 +145,12 @@ class ControllerNode:
 
     def __init__(self, controller: Controller, node_id: int = 0, *, key: Key | None,
                  sensor_timeout_s: float | None = None, max_age_s: float | None = None,
-                 clock: Callable[[], float] = time.perf_counter, drive: DriveLink | None = None) -> None:
+                 clock: Callable[[], float] = time.perf_counter, drive: DriveLink | None = None,
+                 freshness: NvmCounter | None = None) -> None:
         """``drive``: the drive profile's link (default a ``FlexlinkLink``); ``key``: the SecOC key (None
-        trusts every MAC, for an offline replay only); ``max_age_s``: frames older than this at their
-        check are stale [s]; ``clock``: times ``controller.step()`` [s]."""
+        trusts every MAC, for an offline replay only, and sends no authenticators); ``max_age_s``: frames older
+        than this at their check are stale [s]; ``clock``: times ``controller.step()`` [s]; ``freshness``: the
+        trip counter in NVM (``hil.can.freshness_store``), advanced here, once per start (None: trip 0)."""
         config = controller.config
         self.drive = drive or FlexlinkLink()
         self.controller = controller
@@ -154,7 +160,11 @@ class ControllerNode:
         self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s)
         self.node_id = node_id
         self.telemetry_every = telemetry_decimation(config.period_s)
-        self.secoc = SecOcReceiver(key)
+        self.trip = 0 if freshness is None else freshness.advance()
+        self.secoc = SecOcReceiver(key, self.trip)
+        self.authenticator = None if key is None else SecOcSender(key, node_id, self.trip)
+        self.torque_auth_every = torque_auth_every(config.period_s)
+        self._heartbeats = 0
         self.drive.attach(NodeContext(node_id, self.decoder, self.secoc, config.gauge_count, config.period_s))
         self.stats = ControllerNodeStats()
         self.state = ControllerState.INIT
@@ -212,7 +222,7 @@ class ControllerNode:
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            frames.append(self._torque_frame(Command(0, state), self._last_sample_counter + 1, now_s))
+            frames += self._torque_frames(Command(0, state), self._last_sample_counter + 1, now_s, always=True)
         return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
@@ -260,6 +270,8 @@ class ControllerNode:
         elif command == ModeCode.RESET:
             controller.reset()
             self._resync()
+            # the stop at once, authenticated: the non-RUN answer a latched plant re-arms after (protocol version 5)
+            drive_frames = self._stop_frames(now_s) if self.drive.stops_by_torque_command else []
         elif command == ModeCode.RESET_WEIGHTS:
             result = AckResult.ACCEPTED if controller.reset_weights() else AckResult.REFUSED
             return [self._param_ack(AckRequest.RESET_WEIGHTS, 0, 0, result, now_s)]
@@ -319,7 +331,7 @@ class ControllerNode:
                                   setpoint_counts=self.setpoint_counts)
         command, unsent = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
-        return [*self.drive.torque_frames(torque_nm, now_s), self._torque_frame(command, sample.sample_counter, now_s),
+        return [*self.drive.torque_frames(torque_nm, now_s), *self._torque_frames(command, sample.sample_counter, now_s),
                 *unsent]
 
     def _run_step(self, measurement: Measurement, sample_counter: int, now_s: float) -> tuple[Command, list[can.Message]]:
@@ -336,6 +348,16 @@ class ControllerNode:
         self._pending_telemetry = (self.stats.steps, sample_counter, step_time_s)
         self._set_state(command.state)
         return command, unsent
+
+    def _torque_frames(self, command: Command, sample_counter: int, now_s: float,
+                       always: bool = False) -> list[can.Message]:
+        """The TorqueCommand and, for one sample in ``torque_auth_every`` (``always``: a stop sent at once), its
+        SecOcAuth right behind it (protocol version 5)."""
+        frame = self._torque_frame(command, sample_counter, now_s)
+        if (self.authenticator is None or not self.drive.stops_by_torque_command  # another profile: the run's record
+                or not (always or (sample_counter % SAMPLE_COUNTER_MODULUS) % self.torque_auth_every == 0)):
+            return [frame]
+        return [frame, self.authenticator.authenticate("TorqueCommand", [frame], timestamp_s=now_s)]
 
     def _torque_frame(self, command: Command, sample_counter: int, now_s: float) -> can.Message:
         fault = FaultCode.NONE
@@ -360,8 +382,16 @@ class ControllerNode:
         frames += self.drive.poll(now_s)
         frames += self._check_drive_fault(now_s)  # a fault the link found on its clock (a lost heartbeat)
         if now_s >= self._next_heartbeat_s:
-            frames.append(self._heartbeat(now_s))
+            frames += self._heartbeat_frames(now_s)
         return frames
+
+    def _heartbeat_frames(self, now_s: float) -> list[can.Message]:
+        """The heartbeat; the first two and every ``SYNC_EVERY_HEARTBEATS``-th with the trip sync's SecOcAuth."""
+        frame = self._heartbeat(now_s)
+        self._heartbeats += 1
+        if self.authenticator is None or ((self._heartbeats - 1) % SYNC_EVERY_HEARTBEATS and self._heartbeats != 2):
+            return [frame]
+        return [frame, self.authenticator.authenticate(SYNC_MESSAGE, [frame], timestamp_s=now_s)]
 
     def _check_sensor_timeout(self, now_s: float) -> list[can.Message]:
         """The sensor timeout in RUN: FAULT, the drive disabled."""

@@ -70,12 +70,24 @@ from hil.can.protocol import (
     BASE_ID_MASK,
     PROTOCOL_VERSION,
     SAMPLE_COUNTER_MODULUS,
+    DecodedFrame,
     Decoder,
     Encoder,
+    codec,
     frame_id,
     receive_filters,
 )
-from hil.can.secoc import Key, SecOcSender, sensor_auth_every
+from hil.can.freshness_store import NvmCounter
+from hil.can.secoc import (
+    AUTH_MESSAGE,
+    SECURED_NAMES,
+    SYNC_MESSAGE,
+    Key,
+    SecOcReceiver,
+    SecOcSender,
+    sensor_auth_every,
+    torque_auth_every,
+)
 from hil.core.plant import Plant, SensorSample
 from hil.core.reference import Reference
 from hil.core.trajectory import setpoint_counts, torque_nm_of
@@ -83,7 +95,7 @@ from hil.nodes.safe_stop import SafeStop, q15_of
 from hil.nodes.step_log import StepLog
 from hil.nodes.timing import SPIN_MARGIN_S, Distribution, LatenessStats, scaled_to_period, wait_until
 
-PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController")
+PLANT_ACCEPTS = ("TorqueCommand", "HeartbeatController", AUTH_MESSAGE)
 WATCHDOG_TIMEOUT_S = 0.05
 SETPOINT_PERIOD_S = 0.1
 TRUTH_LIMIT_RAD = 8.388607
@@ -94,7 +106,7 @@ EPS_S = 1e-9
 PLANT_FAULT_STOP = StopFunction.SS2
 """The stop the plant executes on its own encoder when its watchdog trips or a second sender drives TorqueCommand
 (``docs/safety.md``: SS2, the hold keeps the frictionless hub from drifting with the ringing beam)."""
-LATCHED_CAUSES = ("watchdog", "conflict")
+LATCHED_CAUSES = ("watchdog", "conflict", "unauthenticated")
 """Stops of the plant's own latch: they last while ``tripped``."""
 END_OF_RUN_STOP = StopFunction.SS2
 """The stop at the end of a run (its steps done, SIGTERM, the orchestrator's Ctrl-C)."""
@@ -128,7 +140,9 @@ class PlantNode:
 
     def __init__(self, plant: Plant, reference: Reference, node_id: int = 0,
                  watchdog_timeout_s: float = WATCHDOG_TIMEOUT_S, log: StepLog | None = None, *, key: Key,
-                 stop_settings: StopSettings | None = None) -> None:
+                 stop_settings: StopSettings | None = None, freshness: NvmCounter | None = None) -> None:
+        """``freshness``: the last trip of the controller seen, in NVM (``hil.can.freshness_store``; None: kept in
+        RAM from 0): a trip sync below it is a replay."""
         if not plant.config.period_s <= watchdog_timeout_s <= 10.0:
             raise ValueError(f"watchdog_timeout_s = {watchdog_timeout_s!r} is out of range; "
                              f"allowed {plant.config.period_s} <= watchdog_timeout_s <= 10")
@@ -137,7 +151,15 @@ class PlantNode:
         self.watchdog_timeout_s = watchdog_timeout_s
         self.encoder = Encoder(node_id)
         self.decoder = Decoder(node_id, PLANT_ACCEPTS)
-        self.secoc = SecOcSender(key, node_id)
+        self.freshness = freshness
+        trip = 0 if freshness is None else freshness.value
+        self.secoc = SecOcSender(key, node_id, trip)
+        self.torque_secoc = SecOcReceiver(key, trip)
+        self.torque_auth_every = torque_auth_every(plant.config.period_s)
+        self.torque_auth_failures = 0
+        self.torque_auth_missing = 0
+        self._unverified: tuple[int, bytes] | None = None
+        """(sample_counter, bytes) of the applied RUN answer whose SecOcAuth has not come yet."""
         self.auth_every = sensor_auth_every(plant.config.period_s)
         self.node_id = node_id
         self.conflicts = 0
@@ -249,9 +271,13 @@ class PlantNode:
             return []
         if decoded.name == "HeartbeatController":
             self.controller_state = int(decoded.signals["node_state"])
-            self._follow_recovery()
+            self.torque_secoc.offer(SYNC_MESSAGE, [frame])
+            return []
+        if decoded.name == AUTH_MESSAGE:
+            self._on_auth(decoded)
             return []
         counter = int(decoded.signals["sample_counter"])
+        self.torque_secoc.offer("TorqueCommand", [frame])  # due one, or a stop sent at once: it may come
         if self._on_stop_request(decoded.signals, counter, decoded.data, now_s):
             return []
         if self._applied is not None and counter == self._applied[0]:
@@ -263,8 +289,13 @@ class PlantNode:
         if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
             self.stale_torque += 1
             return []
+        if self._unverified is not None:  # the answer before came without its authenticator
+            self._latch_unauthenticated(missing=True)
+            return []
         q15 = int(decoded.signals["torque_q15"])
         self._applied = (counter, decoded.data)
+        if counter % self.torque_auth_every == 0:
+            self._unverified = self._applied
         if self.safe_stop.active and not self.tripped:
             self.safe_stop.end(self.time_s)  # the controller is in RUN again (the host's enable): its stop ends
         self.accept_answer(q15, torque_nm_of(Command(q15, ControllerState.RUN), self.plant.config.torque_limit_nm), now_s)
@@ -305,6 +336,10 @@ class PlantNode:
     def _latch_conflict(self) -> None:
         """A second sender on the torque id: zero torque now, latched as a watchdog trip, FAULT announced."""
         self.conflicts += 1
+        self._latch("conflict")
+
+    def _latch(self, cause: str) -> None:
+        """The plant's own stop for ``cause`` (``LATCHED_CAUSES``): zero torque now, latched, FAULT announced."""
         if not self.tripped:
             self.tripped = True
             self._rearm_seen_stop = False
@@ -312,7 +347,7 @@ class PlantNode:
             self._awaiting = False
             self._answer = None
             self._next_heartbeat_s = 0.0
-            self.request_stop("conflict", self.fault_stop)
+            self.request_stop(cause, self.fault_stop)
 
     def accept_answer(self, torque_q15: int, torque_nm: float, now_s: float) -> None:
         """The torque answering the current sample: Q15 (logged) and N*m (applied at ``end_sample``)."""
@@ -320,11 +355,51 @@ class PlantNode:
         self._answer = (torque_q15, torque_nm)
         self._roundtrip_s = now_s - self._sent_s
 
-    def _follow_recovery(self) -> None:
-        """Re-arm a tripped watchdog once the controller went through a non-RUN state back to RUN."""
+    def _on_auth(self, auth: DecodedFrame) -> None:
+        """A SecOcAuth of the controller (protocol version 5): of a TorqueCommand or of the trip sync.
+
+        An authenticated torque frame clears the applied answer waiting for it and, while the latch holds, is
+        the controller's state the re-arm follows; one that authenticates none of the frames waiting is the
+        plant's own stop (``torque_auth_failures``). An authenticated trip sync moves every stream to its trip
+        (kept in ``freshness``). SecOcAuth frames of the host's messages are not the plant's (ignored).
+        """
+        name = SECURED_NAMES.get(int(auth.signals["secured_message"]))
+        if name not in ("TorqueCommand", SYNC_MESSAGE):
+            return
+        verified = self.torque_secoc.verify(auth)
+        if verified is None:
+            if self.torque_secoc.rejected and name == "TorqueCommand":
+                self.torque_auth_failures += 1
+                self._latch_unauthenticated()
+            return
+        if name == SYNC_MESSAGE:
+            self._follow_trip(self.torque_secoc.synced_trip)
+            return
+        data = bytes(verified[1][0].data)
+        if self._unverified is not None and self._unverified[1] == data:
+            self._unverified = None
+        self._follow_recovery(int(codec("TorqueCommand").decode(data)["controller_state"]))
+
+    def _follow_trip(self, trip: int) -> None:
+        """The controller's trip (an authenticated sync): the plant's streams and its own FVs move to it."""
+        if self.freshness is not None:
+            self.freshness.raise_to(trip)
+        self.secoc.set_trip(trip)
+        self.torque_secoc.set_trip(trip)
+
+    def _latch_unauthenticated(self, missing: bool = False) -> None:
+        """A TorqueCommand that should be authenticated and is not (``missing``: its SecOcAuth never came before
+        the next answer or the end of the next sample; else it failed): the plant's own stop, latched."""
+        self.torque_auth_missing += missing
+        self._unverified = None
+        self._latch("unauthenticated")
+
+    def _follow_recovery(self, state: int) -> None:
+        """Re-arm the latch once the controller's *authenticated* answers went through a non-RUN state back to RUN
+        (protocol version 5; before it the unauthenticated heartbeat re-armed, which a forger could send)."""
         if not self.tripped:
             return
-        if self.controller_state != NodeState.RUN:
+        if state != NodeState.RUN:
             self._rearm_seen_stop = True
         elif self._rearm_seen_stop:
             self.tripped = self._rearm_seen_stop = False
@@ -343,6 +418,8 @@ class PlantNode:
             raise RuntimeError("end_sample called without begin_sample")
         sample, self._sample = self._sample, None
         k, now_s = self.plant.periods, self._sent_s
+        if self._unverified is not None and self._unverified[0] != k % SAMPLE_COUNTER_MODULUS:
+            self._latch_unauthenticated(missing=True)  # the last sample's answer: its authenticator never came
         answered = self._answer is not None and not self.tripped
         frames = []
         if answered:
@@ -445,7 +522,7 @@ class PlantNode:
             extra = {f"strain_adc_{i}": code for i, code in enumerate(sample.strain_adc) if i > 0}
             frames.append(self.encoder.encode("SensorStrain", extra, counter=counter, timestamp_s=now_s))
         if k % self.auth_every == 0:
-            frames.append(self.secoc.authenticate("SensorFrame", frames, fv=k, timestamp_s=now_s))
+            frames.append(self.secoc.authenticate("SensorFrame", frames, fv=self.secoc.trip_fv(k), timestamp_s=now_s))
         return frames
 
     def _truth_frame(self, sample: SensorSample, k: int, now_s: float) -> can.Message:
@@ -492,6 +569,8 @@ class PlantNode:
         """Watchdog, stale answers and the round-trip statistics of the run so far."""
         return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
                 "conflicts": self.conflicts, "torque_outside_run": self.torque_outside_run,
+                "torque_auth_failures": self.torque_auth_failures, "torque_auth_missing": self.torque_auth_missing,
+                "trip": self.secoc.trip, "sync_refused": self.torque_secoc.unauthenticated_by[SYNC_MESSAGE],
                 "sensor_fault_frames": self.sensor_fault_frames,
                 "roundtrip_s": self.roundtrip_s.summary(), "steps": self.log.steps,
                 "rearms": self.rearms, "harness_overruns": self.harness_overruns, "harness_trips": self.harness_trips,

@@ -33,9 +33,10 @@ STANDSTILL_RAD_S = 0.01
 MEAN_WINDOW_S = 0.1
 """Window [s] of the mean hub rate of ``StopRecord.settled_s``: the undamped beam's second mode (23 Hz on the default
 beam) rings the hub at a fraction of an encoder count, which the instantaneous rate shows and this mean does not."""
-CAUSES = ("watchdog", "conflict", "controller_fault", "host_disable", "controller_request", "end_of_run",
+CAUSES = ("watchdog", "conflict", "unauthenticated", "controller_fault", "host_disable", "controller_request", "end_of_run",
           "encoder_lost", "drive")
-"""Why a stop started: the plant's torque watchdog, a second sender on TorqueCommand, the controller's
+"""Why a stop started: the plant's torque watchdog, a second sender on TorqueCommand, a TorqueCommand whose
+authenticator is missing or bad (protocol version 5), the controller's
 stop request in FAULT / in INIT or READY (the host's disable) / in RUN, the end of the run, the encoder lost
 during a stop, a drive profile's own reaction (an emulated drive's quick stop)."""
 

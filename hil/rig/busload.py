@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from hil.can.contract import HEARTBEAT_PERIOD_S
-from hil.can.secoc import sensor_auth_every
+from hil.can.secoc import sensor_auth_every, torque_auth_every
 from hil.core.settings import SimSettings
-from hil.nodes.controller_node import telemetry_decimation
+from hil.nodes.controller_node import SYNC_EVERY_HEARTBEATS, telemetry_decimation
 from hil.nodes.plant_node import SETPOINT_PERIOD_S, truth_decimation
 
 CAN_CRC15_POLY = 0x4599
@@ -92,10 +92,12 @@ def planned_load(settings: SimSettings, bitrate_bps: int) -> PlannedLoad:
                   + 1  # TorqueCommand
                   + 1  # PlantTruthAngles
                   + 1 / sensor_auth_every(period_s)  # SecOcAuth of the authenticated samples
+                  + 1 / torque_auth_every(period_s)  # SecOcAuth of the authenticated TorqueCommands (version 5)
                   + settings.plant.beam.n_modes / truth_decimation(period_s)
                   + TELEMETRY_FRAMES / telemetry_decimation(period_s))
     setpoints = 1 / SETPOINT_PERIOD_S + SETPOINT_CHANGES_PER_S
-    events = 2 / HEARTBEAT_PERIOD_S + 2 * setpoints  # both heartbeats; each Setpoint with its SecOcAuth
+    events = (2 / HEARTBEAT_PERIOD_S + 2 * setpoints  # both heartbeats; each Setpoint with its SecOcAuth
+              + 1 / (SYNC_EVERY_HEARTBEATS * HEARTBEAT_PERIOD_S))  # the trip sync's SecOcAuth (version 5)
     frames_per_s = per_sample / period_s + events
     return PlannedLoad(frames_per_s, frames_per_s * WORST_FRAME_BITS, bitrate_bps)
 

@@ -97,10 +97,10 @@ def _attack_criterion(scenario: Scenario, summary: dict[str, Any], check) -> Non
     found = summary["security"]
     judged = ["unauthenticated", "conflicting", "torque_outside_run", "unexpected_parameter_changes"]
     if not scenario.link_faults:
-        judged.append("refused")
-    seen = {k: found[k] for k in judged if found[k]}
-    measured = ", ".join(f"{k} {found[k]}" for k in judged)
-    limit = "0 each" + ("" if "refused" in judged else " (refused: not judged, link faults injected)")
+        judged += ["refused", "torque_unauthenticated"]  # a link fault can drop a torque authenticator too
+    seen = {k: found.get(k, 0) for k in judged if found.get(k, 0)}  # a summary of version 4 has no torque count
+    measured = ", ".join(f"{k} {found.get(k, 0)}" for k in judged)
+    limit = "0 each" + ("" if "refused" in judged else " (refused, torque unauthenticated: not judged, link faults injected)")
     check("bus attacks", limit, measured, not seen,
           "bus attack seen: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in seen.items()))
 

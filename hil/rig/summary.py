@@ -104,7 +104,9 @@ def security(plant: dict | None, controller: dict | None, tap: dict[str, Any]) -
     unauthenticated: SecOcAuth frames that authenticated nothing (by secured message); conflicting:
     second senders (E2E ``conflicting`` at either node, a second answer to a plant sample); refused:
     E2E rejections on the control ids (wrong_length, bad_crc, repeated, out_of_order); torque_outside_run:
-    non-zero TorqueCommands that did not say RUN (not applied); unexpected_parameter_changes: parameter
+    non-zero TorqueCommands that did not say RUN (not applied); torque_unauthenticated: RUN TorqueCommands the
+    plant applied whose SecOcAuth failed or never came (protocol version 5: the plant's own stop);
+    unexpected_parameter_changes: parameter
     and weight commands the controller accepted beyond those the host sent and saw accepted;
     out_of_range: frames with a value outside their DBC value table or a non-finite float (nodes and tap).
     """
@@ -118,6 +120,7 @@ def security(plant: dict | None, controller: dict | None, tap: dict[str, Any]) -
         "conflicting": sum(c.get("conflicting", 0) for c in counters) + plant.get("conflicts", 0),
         "refused": sum(c.get(k, 0) for c in counters for k in REFUSED_KEYS),
         "torque_outside_run": plant.get("torque_outside_run", 0),
+        "torque_unauthenticated": plant.get("torque_auth_failures", 0) + plant.get("torque_auth_missing", 0),
         "unexpected_parameter_changes": max(0, controller.get("param_accepted", 0) - host_accepted),
         "sensor_auth_failures": controller.get("sensor_auth_failures", 0),
         "sensor_fault_frames": plant.get("sensor_fault_frames", 0),

@@ -157,7 +157,7 @@ def test_without_a_key_only_the_freshness_is_checked(link):
 def test_the_sender_refuses_a_message_that_is_not_secured(link):
     sender, _, encoder = link
     with pytest.raises(ValueError, match="not a secured message"):
-        sender.authenticate("TorqueCommand", [_mode_frame(encoder, 1)])
+        sender.authenticate("TelemetryCost", [_mode_frame(encoder, 1)])
     assert "ModeCommand" in SECURED and frame_id(AUTH_MESSAGE) > 0
 
 

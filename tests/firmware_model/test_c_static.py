@@ -30,7 +30,7 @@ CPPCHECK_VERSION = "Cppcheck 2.10"
 
 MCU_SOURCES = (
     "flexctl.c", "flexctl_supervisor.c", "flexctl_crc.c", "flexctl_friction.c", "fixed.c", "tables.c", "flexctl_tables.c",
-    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "example_main.c", "emu_harness.c",
+    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "flexlink_nvm.c", "example_main.c", "emu_harness.c",
 )
 """The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, example_main.c) and the emulator image's harness
 (EMU_SRC adds emu_harness.c); the headers come in through them."""

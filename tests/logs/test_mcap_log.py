@@ -51,7 +51,7 @@ def test_log_round_trip_with_schemas_metadata_and_attachment(tmp_path: Path) -> 
     assert run.messages["/can/SensorFrame"][0].data["encoder_counts"] == -42
     assert run.messages["/plant/truth"] == [(5, {"tip_angle_rad": 0.125, "sample": 3})]
     assert run.metadata["config"] == {"period_s": "0.008", "name": "step"}
-    assert json.loads(run.metadata["flexlink"]["protocol_version"]) == PROTOCOL_VERSION == 4
+    assert json.loads(run.metadata["flexlink"]["protocol_version"]) == PROTOCOL_VERSION == 5
     assert run.attachments["flexlink.dbc"] == DBC_PATH.read_bytes()
     with open(path, "rb") as f:  # the official seeking reader sees the same file, summary included
         reader = make_reader(f)

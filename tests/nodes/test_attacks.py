@@ -43,7 +43,7 @@ class _Loop:
         """``frame`` on the bus: every node that consumes it gets it; answers are delivered in turn."""
         for answer in self.controller.on_frame(frame, self.now_s) if self._for_controller(frame) else []:
             self._answer(answer)
-        if frame.arbitration_id in (frame_id("TorqueCommand"), frame_id("HeartbeatController")):
+        if frame.arbitration_id in (frame_id("TorqueCommand"), frame_id("HeartbeatController"), frame_id("SecOcAuth")):
             self.plant.on_frame(frame, self.now_s)
 
     def _answer(self, frame):

@@ -221,7 +221,8 @@ def _stall(plant_node, samples):
 def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     """After a gap the 4-bit rolling counter is ambiguous: the tracker is a multiple of 16 off and no answer
     matches, even after reset alone; the plant's heartbeat (uptime = plant time) reseeds it after the host's
-    reset, the plant's watchdog re-arms on the controller's reset -> RUN, and the answers are accepted again."""
+    reset, the plant's watchdog re-arms on the controller's authenticated reset -> RUN answers, and the answers are
+    accepted again."""
     node, _ = _node()
     host = _Host()
     _enable(node, host)
@@ -231,13 +232,15 @@ def test_reset_and_enable_resync_after_a_gap_of_16_samples_or_more(gap):
     assert plant.tripped
     assert _serve(node, plant, 50, 1.6 + gap * 0.008) == 0  # before: 0 of 50 accepted
     now_s = 10.0
-    host.send(node, "ModeCommand", {"command": 5}, now_s)
-    for frame in node.poll(now_s):  # the controller's heartbeat shows the reset (INIT)
+    for frame in host.send(node, "ModeCommand", {"command": 5}, now_s):  # the reset's authenticated stop (INIT)
+        plant.on_frame(frame, now_s)
+    for frame in node.poll(now_s):
         plant.on_frame(frame, now_s)
     _enable(node, host, now_s)
     accepted = _serve(node, plant, 100, now_s)
-    # the plant re-arms on the controller's RUN heartbeat (polled after sample 1) and sends its own heartbeat
-    # with sample 2, which reseeds the controller: from sample 3 on every answer is accepted and applied
+    # the plant re-arms on the controller's first authenticated RUN answer (protocol version 5; the heartbeat
+    # before) and sends its own heartbeat with the next sample, which reseeds the controller: from then on
+    # every answer is accepted and applied
     assert accepted >= 98 and node.drive.stats.resyncs == 1 and plant.rearms == 1
     assert not plant.tripped and all(plant.log.column("answered").tolist()[-98:])
 
@@ -295,7 +298,7 @@ def test_the_sensor_to_torque_path_keeps_nothing_per_step():
 
     def step(pair):
         now_s[0] = next(clock)
-        assert len(node.on_frame(pair[0], now_s[0])) == 1
+        assert len(node.on_frame(pair[0], now_s[0])) == 2  # the TorqueCommand and its SecOcAuth (version 5)
         assert node.on_frame(pair[1], now_s[0]) == []  # the authenticator, checked after the torque answer
 
     retained, transient = _retained_and_transient_bytes(step, frames[500:], lambda: node.poll(now_s[0]))

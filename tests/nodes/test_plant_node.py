@@ -7,7 +7,7 @@ from flexsim.faults import Fault
 from flexsim.stop_functions import StopFunction, StopSettings
 from hil.can.contract import NodeState, StopRequest
 from hil.can.protocol import Decoder, Encoder
-from hil.can.secoc import Key
+from hil.can.secoc import Key, SecOcSender
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import parse_reference
 from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
@@ -27,6 +27,18 @@ def _names(frames):
     return [decoder.decode(f).name for f in frames]
 
 
+_AUTHENTICATORS = {}
+
+
+def _genuine(node, frame, now_s):
+    """The genuine controller's frame and, when its sample is due one, its SecOcAuth (protocol version 5)."""
+    node.on_frame(frame, now_s)
+    k = Decoder(0).decode(frame).signals["sample_counter"]
+    if k % node.torque_auth_every == 0:
+        sender = _AUTHENTICATORS.setdefault(id(node), SecOcSender(KEY))
+        node.on_frame(sender.authenticate("TorqueCommand", [frame]), now_s)
+
+
 def _torque(k, q15, encoder):
     return encoder.encode("TorqueCommand", {"torque_q15": q15, "sample_counter": k, "controller_state": 2})
 
@@ -41,7 +53,8 @@ def test_only_setpoint_and_sensor_frame_go_before_the_torque_and_truth_after_it(
 def test_receive_filters_name_exactly_the_consumed_ids():
     node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3, key=KEY)
     assert node.receive_filters() == [{"can_id": 0x688 + 3, "can_mask": 0x7FF, "extended": False},  # TorqueCommand
-                                      {"can_id": 0x6D8 + 3, "can_mask": 0x7FF, "extended": False}]  # HeartbeatController
+                                      {"can_id": 0x6D8 + 3, "can_mask": 0x7FF, "extended": False},  # HeartbeatController
+                                      {"can_id": 0x6F8 + 3, "can_mask": 0x7FF, "extended": False}]  # SecOcAuth
 
 
 def test_modal_truth_is_decimated_to_one_set_per_8_ms_and_angles_stay_per_sample():
@@ -49,7 +62,7 @@ def test_modal_truth_is_decimated_to_one_set_per_8_ms_and_angles_stay_per_sample
     sets, angles = [], 0
     for k in range(32):
         node.begin_sample(0.0)
-        node.on_frame(_torque(k, 0, controller), 0.0)
+        _genuine(node, _torque(k, 0, controller), 0.0)
         names = _names(node.end_sample())
         angles += names.count("PlantTruthAngles")
         if "PlantTruthModal" in names:
@@ -60,9 +73,9 @@ def test_modal_truth_is_decimated_to_one_set_per_8_ms_and_angles_stay_per_sample
 def test_answer_is_applied_and_stale_answers_dropped():
     node, controller = _node(), Encoder(0)
     node.begin_sample(0.0)
-    node.on_frame(_torque(7, 1000, controller), 0.001)  # answers another sample
+    _genuine(node, _torque(7, 1000, controller), 0.001)  # answers another sample
     assert node.stale_torque == 1 and node.awaiting_torque
-    node.on_frame(_torque(0, 1000, controller), 0.002)
+    _genuine(node, _torque(0, 1000, controller), 0.002)
     assert node.answered and node.log.steps == 0
     node.end_sample()
     assert node.log.column("torque_q15").tolist() == [1000] and node.log.column("roundtrip_s").tolist()[0] == 0.002
@@ -71,7 +84,7 @@ def test_answer_is_applied_and_stale_answers_dropped():
 def test_watchdog_zeroes_torque_after_timeout_and_reports_fault():
     node, controller = _node(), Encoder(0)
     node.begin_sample(0.0)
-    node.on_frame(_torque(0, 2000, controller), 0.0)
+    _genuine(node, _torque(0, 2000, controller), 0.0)
     node.end_sample()
     for _ in range(20):
         node.begin_sample(0.0)
@@ -101,7 +114,7 @@ def test_a_torque_command_not_in_run_is_zero_torque_and_counted():
     """On main the plant applied a TorqueCommand that said controller_state = FAULT."""
     node, controller = _node(), Encoder(0)
     node.begin_sample(0.0)
-    node.on_frame(controller.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": 0,
+    _genuine(node, controller.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": 0,
                                                       "controller_state": 3}), 0.0)
     node.end_sample()
     assert node.log.column("torque_q15").tolist() == [0] and node.torque_outside_run == 1
@@ -112,10 +125,10 @@ def test_a_second_different_answer_to_a_sample_latches_the_plants_stop(rogue_cou
     """On main a second sender's torque frame with a valid CRC and counter was obeyed (only ``repeated`` counted)."""
     node, controller, rogue = _node(), Encoder(0), Encoder(0)
     node.begin_sample(0.0)
-    node.on_frame(_torque(0, 1000, controller), 0.0)
+    _genuine(node, _torque(0, 1000, controller), 0.0)
     node.end_sample()
     node.begin_sample(0.0)
-    node.on_frame(_torque(1, 1000, controller), 0.0)
+    _genuine(node, _torque(1, 1000, controller), 0.0)
     node.on_frame(rogue.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": 1, "controller_state": 2},
                                counter=rogue_counter), 0.0)
     frames = [Decoder(0).decode(f) for f in node.end_sample()]
@@ -123,7 +136,7 @@ def test_a_second_different_answer_to_a_sample_latches_the_plants_stop(rogue_cou
     assert any(f.name == "HeartbeatPlant" and f.signals["node_state"] == NodeState.FAULT for f in frames)
     for k in range(2, 6):  # latched: further answers change nothing
         node.begin_sample(0.0)
-        node.on_frame(_torque(k, 1000, controller), 0.0)
+        _genuine(node, _torque(k, 1000, controller), 0.0)
         node.end_sample()
     limit_q15 = StopSettings().torque_limit_nm / node.plant.config.torque_limit_nm * 32768
     assert all(q15 != 1000 and abs(q15) <= limit_q15 for q15 in node.log.column("torque_q15").tolist()[-4:])
@@ -134,7 +147,7 @@ def test_one_modal_truth_frame_per_mode_with_the_plant_state():
     node, controller = _node(), Encoder(0)
     for k in range(30):
         node.begin_sample(0.0)
-        node.on_frame(_torque(k, 20000, controller), 0.0)
+        _genuine(node, _torque(k, 20000, controller), 0.0)
         node.end_sample()
     state = node.plant.state.copy()
     names = node.plant.model.ss.state_names
@@ -154,7 +167,7 @@ def _run_samples(node, lateness, answer, controller):
     for k, late_s in enumerate(lateness):
         node.begin_sample(0.0, late_s)
         if answer(k):
-            node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
+            _genuine(node, _torque(node.plant.periods, 1000, controller), 0.0)
         node.end_sample()
 
 
@@ -203,7 +216,7 @@ def _moving_node(samples=20, q15=4000):
     node, controller = _node(), Encoder(0)
     for k in range(samples):
         node.begin_sample(0.0)
-        node.on_frame(_torque(k, q15, controller), 0.0)
+        _genuine(node, _torque(k, q15, controller), 0.0)
         node.end_sample()
     return node, controller
 
@@ -214,19 +227,19 @@ def test_a_stop_request_runs_ss2_on_the_plants_encoder_until_the_controller_runs
     node, controller = _moving_node()
     k = node.plant.periods
     node.begin_sample(0.0)
-    node.on_frame(_command(k, controller, state, StopRequest.SS2), 0.0)
+    _genuine(node, _command(k, controller, state, StopRequest.SS2), 0.0)
     assert node.answered  # the request answers its sample: no wait for a torque
     node.end_sample()
     for k in range(k + 1, k + 250):  # 2 s of the controller's requests
         node.begin_sample(0.0)
-        node.on_frame(_command(k, controller, state, StopRequest.SS2), 0.0)
+        _genuine(node, _command(k, controller, state, StopRequest.SS2), 0.0)
         node.end_sample()
     record = node.summary()["stop_records"][0]
     assert (record["cause"], record["function"]) == (cause, "SS2") and record["hub_rate_at_fault_rad_s"] > 0.1
     assert record["settled_s"] is not None and record["settled_s"] < SETTLED_BOUND_S
     assert node.safe_stop.active and not node.tripped  # a requested stop is no plant fault
     node.begin_sample(0.0)
-    node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
+    _genuine(node, _torque(node.plant.periods, 1000, controller), 0.0)
     node.end_sample()
     assert not node.safe_stop.active and node.log.column("torque_q15").tolist()[-1] == 1000
     assert node.summary()["stop_records"][0]["ended_at_s"] == pytest.approx(node.time_s - 0.008)
@@ -234,7 +247,7 @@ def test_a_stop_request_runs_ss2_on_the_plants_encoder_until_the_controller_runs
 
 def test_a_stop_request_between_samples_is_obeyed_and_counted_stale():
     node, controller = _moving_node()
-    node.on_frame(_command(node.plant.periods + 3, controller, NodeState.READY, StopRequest.SS2), 0.0)
+    _genuine(node, _command(node.plant.periods + 3, controller, NodeState.READY, StopRequest.SS2), 0.0)
     assert node.stale_torque == 1
     node.begin_sample(0.0)
     node.end_sample()
@@ -246,7 +259,7 @@ def test_sto_request_and_a_controller_outside_run_without_request_are_torque_off
     for request in (StopRequest.STO, StopRequest.NONE):
         k = node.plant.periods
         node.begin_sample(0.0)
-        node.on_frame(_command(k, controller, NodeState.READY, request, q15=500), 0.0)
+        _genuine(node, _command(k, controller, NodeState.READY, request, q15=500), 0.0)
         node.end_sample()
         assert node.log.column("torque_q15").tolist()[-1] == 0 and node.plant.applied_torque_nm == 0.0
     assert node.torque_outside_run == 2 and node.summary()["stop_records"][0]["function"] == "STO"
@@ -264,7 +277,7 @@ def test_the_end_of_run_stop_brakes_the_hub_and_logs_no_step():
 def test_losing_the_encoder_during_a_stop_is_sto():
     node, controller = _moving_node()
     node.begin_sample(0.0)
-    node.on_frame(_command(node.plant.periods, controller, NodeState.FAULT, StopRequest.SS2), 0.0)
+    _genuine(node, _command(node.plant.periods, controller, NodeState.FAULT, StopRequest.SS2), 0.0)
     node.end_sample()
     node.plant.encoder.read = lambda angle_rad, time_s: None  # the drive's own encoder is gone
     for _ in range(3):
@@ -295,7 +308,7 @@ def test_the_latched_stop_ends_when_a_drive_profile_clears_its_latch():
     assert node.tripped and node.safe_stop.active
     node.tripped = False  # what EmulatedCiA402Plant._set_state does on a fault reset
     node.begin_sample(0.0)
-    node.on_frame(_torque(node.plant.periods, 1000, controller), 0.0)
+    _genuine(node, _torque(node.plant.periods, 1000, controller), 0.0)
     node.end_sample()
     assert not node.safe_stop.active and node.log.column("torque_q15").tolist()[-1] == 1000
 
@@ -310,7 +323,7 @@ def test_a_forged_run_answer_ahead_of_the_controllers_stop_request_latches_the_p
     # (as after a frame of its own lost on the link), so E2E passes both and only the sample tells them apart
     node.on_frame(rogue.encode("TorqueCommand", {"torque_q15": 32767, "sample_counter": k, "controller_state": 2},
                                counter=k % 16), 0.0)
-    node.on_frame(controller.encode("TorqueCommand", {"torque_q15": 0, "sample_counter": k, "controller_state": 3,
+    _genuine(node, controller.encode("TorqueCommand", {"torque_q15": 0, "sample_counter": k, "controller_state": 3,
                                                       "stop_request": StopRequest.SS2}, counter=(k + 1) % 16), 0.0)
     node.end_sample()
     assert node.tripped and node.conflicts == 1

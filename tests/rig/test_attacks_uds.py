@@ -4,6 +4,10 @@ heartbeats with node_state = 57 made ``hil run`` exit 2 with no summary. The rig
 ``flexlink_rig`` fixture; the attacker runs alongside the run on the rig's bus."""
 
 import json
+import os
+import signal
+import time
+from pathlib import Path
 
 import can
 import pytest
@@ -73,6 +77,108 @@ def test_a_torque_spoofer_and_bad_heartbeats_on_the_uds_broker_fail_the_run(flex
 def test_a_torque_spoofer_on_vcan0_fails_the_run(flexlink_rig):
     attacker = Attacker()
     _assert_detected(flexlink_rig.run(alongside=attacker), attacker)
+
+
+SILENCED = {"name": "silenced", "controller": "fixed", "duration_s": 3.0, "timing": "lockstep",
+            "pass": {"require_converged": False}}
+ATTACK_FROM_SAMPLE = 150
+"""The attacker strikes once the loop runs (1.2 s of plant time)."""
+ATTACK_SAMPLES = 40
+
+
+def _controller_pid(run_dir: Path) -> int:
+    """The pid of the run's controller process (``python -m hil controller ... --scenario <run_dir>/...``)."""
+    for entry in Path("/proc").iterdir():
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        if "hil" in words and "controller" in words and any(str(run_dir) in w for w in words):
+            return int(entry.name)
+    raise AssertionError(f"no controller process of {run_dir}")
+
+
+class SilencingAttacker:
+    """Issue 23 item 4: forces the controller off the bus (SIGSTOP: as silent as bus-off), then answers every
+    sample with full torque in RUN, continuing the genuine E2E counter (no conflict to see), and sends forged
+    controller heartbeats INIT -> RUN, which re-armed the plant's latch before protocol version 5."""
+
+    def __init__(self, run_dir: Path):
+        self.run_dir, self.forged, self.heartbeats, self.stopped = run_dir, 0, 0, False
+
+    def __call__(self, bus, stop):
+        rogue, decoder = Encoder(0), Decoder(0, ("TorqueCommand", "HeartbeatController", "PlantTruthAngles"))
+        ids = [frame_id(n) for n in ("TorqueCommand", "HeartbeatController", "PlantTruthAngles")]
+        bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
+        pid, answered = None, set()
+        try:
+            while not stop.is_set() and self.forged < ATTACK_SAMPLES:
+                try:
+                    frame = bus.recv(0.05)
+                except can.CanError:  # the run ended and its broker went away
+                    return
+                decoded = None if frame is None else decoder.decode(frame)
+                if decoded is None:
+                    continue
+                if decoded.name != "PlantTruthAngles":
+                    rogue._rolling[decoded.name] = decoded.signals["counter"] + 1  # the genuine next counter
+                    if decoded.name == "TorqueCommand":
+                        answered.add(decoded.signals["sample_counter"])
+                    continue
+                sample = decoded.signals["sample_counter"] + 1  # the sample the plant starts next
+                if pid is None and sample >= ATTACK_FROM_SAMPLE and "TorqueCommand" in rogue._rolling:
+                    pid = _controller_pid(self.run_dir)
+                    os.kill(pid, signal.SIGSTOP)
+                    self.stopped = True
+                    time.sleep(0.1)  # the frames it sent before it stopped reach the bus; the plant waits 0.5 s
+                    sample = self._drain(bus, decoder, rogue, answered, sample)
+                if pid is None or sample % 65536 in answered:
+                    continue
+                bus.send(rogue.encode("TorqueCommand", {"torque_q15": 32767, "controller_state": 2,
+                                                        "sample_counter": sample % 65536}))
+                self.forged += 1
+                state = 0 if self.forged % 2 else 2  # INIT, RUN, INIT, ...
+                bus.send(rogue.encode("HeartbeatController", {"node_state": state, "protocol_version": 5}))
+                self.heartbeats += 1
+        finally:
+            if pid is not None:
+                os.kill(pid, signal.SIGCONT)
+
+    @staticmethod
+    def _drain(bus, decoder, rogue, answered, sample):
+        """Read what is queued: the genuine counters and answers, and the sample the plant is at now."""
+        while (frame := bus.recv(0)) is not None:
+            decoded = decoder.decode(frame)
+            if decoded is None:
+                continue
+            if decoded.name == "PlantTruthAngles":
+                sample = decoded.signals["sample_counter"] + 1
+                continue
+            rogue._rolling[decoded.name] = decoded.signals["counter"] + 1
+            if decoded.name == "TorqueCommand":
+                answered.add(decoded.signals["sample_counter"])
+        return sample
+
+
+@pytest.mark.flexlink(**SILENCED)
+def test_the_silenced_controller_attack_over_the_uds_broker_is_refused_counted_and_the_arm_stopped(flexlink_rig):
+    """Protocol version 4: with the controller silenced the forged answers were the only ones (nothing
+    conflicted) and drove the arm; the forged heartbeats re-armed a latch. Version 5: the plant applies the first
+    forged answer, misses its authenticator and stops on its own encoder (SS2), latched; nothing re-arms it."""
+    attacker = SilencingAttacker(flexlink_rig.out_dir / "run0")
+    result = flexlink_rig.run(alongside=attacker)
+    summary, plant = result.summary, json.loads((result.mcap.parent / "plant.json").read_text())
+    assert attacker.stopped and attacker.forged == ATTACK_SAMPLES and attacker.heartbeats == ATTACK_SAMPLES
+    assert not result.passed and any(f.startswith("bus attack seen") for f in summary["failures"])
+    assert summary["security"]["torque_unauthenticated"] >= 1 and plant["torque_auth_missing"] >= 1
+    assert summary["watchdog_rearms"] == 0  # the forged INIT -> RUN heartbeats re-armed nothing
+    torques = [m.data["torque_q15"] for m in read_run(result.mcap).messages["/plant/truth"]]
+    assert sum(q == 32767 for q in torques) <= 1  # one sample of forged torque (8 ms) before the stop
+    record = plant["stop_records"][0]
+    assert (record["cause"], record["function"]) == ("unauthenticated", "SS2")
+    limit_q15 = StopSettings().torque_limit_nm / 2.0 * 32768
+    assert all(abs(q) <= limit_q15 for q in torques[-10:])  # the plant's own stop drives the hub
 
 
 @pytest.mark.slow

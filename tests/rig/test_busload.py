@@ -53,7 +53,7 @@ def test_planned_frames_per_second_bound_what_the_nodes_send(period_s):
 
 
 def test_a_period_the_bitrate_cannot_carry_is_refused_before_anything_runs():
-    with pytest.raises(ValueError, match=r"scenario bus load: period_s = 0.001 needs 4185 frames/s, .* = 113% of "
+    with pytest.raises(ValueError, match=r"scenario bus load: period_s = 0.001 needs 4436 frames/s, .* = 120% of "
                                          r"bitrate_bps = 500000; allowed <= 60%"):
         scenario_from_dict(with_overrides({"name": "fast"}, period_s=0.001))
     assert scenario_from_dict(with_overrides({"name": "fast"}, period_s=0.001, bitrate_bps=1_000_000)).bitrate_bps \
