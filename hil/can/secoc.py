@@ -39,7 +39,7 @@ import os
 import secrets
 import stat
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +55,7 @@ from hil.can.freshness import (
     trip_of,
     truncate,
 )
-from hil.can.protocol import DecodedFrame, Encoder, message
+from hil.can.protocol import DecodedFrame, Decoder, Encoder, message
 
 KEY_BYTES = 16
 MAC_BYTES = 4
@@ -308,3 +308,44 @@ class SecOcReceiver:
         self.last_fv[name] = None
         self.stats.unanswered += len(self._pending[name])
         self._pending[name].clear()
+
+
+class TripFollower:
+    """A sender that follows the controller's trip sync (the host; ``PlantNode`` has its own): ``on_frame`` with
+    the arm's HeartbeatController and SecOcAuth frames; an authenticated sync moves ``sender`` to its trip.
+
+    ``last_trip``: the last trip seen (e.g. ``NvmCounter.value`` of the follower's own page): a sync below it
+    is a replay, refused (counted in ``refused``); ``on_trip(trip)`` is called with each new trip (to store it).
+    """
+
+    def __init__(self, key: Key, sender: SecOcSender, node_id: int = 0, last_trip: int = 0,
+                 on_trip: Callable[[int], object] | None = None) -> None:
+        self.sender = sender
+        self.receiver = SecOcReceiver(key, last_trip)
+        self.decoder = Decoder(node_id, (SYNC_MESSAGE, AUTH_MESSAGE))
+        self.on_trip = on_trip
+        self.sender.set_trip(max(self.sender.trip, last_trip))
+
+    @property
+    def refused(self) -> int:
+        """Trip syncs that authenticated nothing (an older trip, a forgery)."""
+        return self.receiver.unauthenticated_by[SYNC_MESSAGE]
+
+    def on_frame(self, frame: can.Message) -> bool:
+        """Take one frame; True when it moved the sender to a new trip."""
+        decoded = self.decoder.decode(frame)
+        if decoded is None:
+            return False
+        if decoded.name == SYNC_MESSAGE:
+            self.receiver.offer(SYNC_MESSAGE, [frame])
+            return False
+        if SECURED_NAMES.get(int(decoded.signals["secured_message"])) != SYNC_MESSAGE \
+                or self.receiver.verify(decoded) is None:
+            return False
+        trip = self.receiver.synced_trip
+        self.receiver.trip = trip  # from now on a sync below it is refused
+        if not self.sender.set_trip(trip):
+            return False
+        if self.on_trip is not None:
+            self.on_trip(trip)
+        return True

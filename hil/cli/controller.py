@@ -10,6 +10,7 @@ from pathlib import Path
 
 from firmware_model.config import ControllerConfig
 from hil.can.fault_injection import SendPath
+from hil.can.freshness_store import NvmCounter
 from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
@@ -39,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_settings_argument(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_key_argument(parser, "required (the node refuses to run without a key)")
+    parser.add_argument("--nvm-file", type=Path, metavar="FILE",
+                        help="the trip counter's NVM page (2 KiB, created and commissioned at first use): freshness "
+                             "that survives a restart (protocol version 5, docs/security.md); default none (trip 0)")
     add_realtime_arguments(parser)
 
 
@@ -58,11 +62,13 @@ def run(args: argparse.Namespace) -> int:
     with validating():
         scenario = scenario_from_cli(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
+        freshness = None if args.nvm_file is None else NvmCounter.open(args.nvm_file)
     node = ControllerNode(parts.controller, scenario.node_id, key=key, sensor_timeout_s=_sensor_timeout_s(scenario, parts.config),
                           max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
                           drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev,
                                                 parts.config.period_s, parts.config.torque_limit_nm,
-                                                lockstep=scenario.timing == "lockstep"))
+                                                lockstep=scenario.timing == "lockstep"),
+                          freshness=freshness)
     stop = StopFlag()
     with ExitStack() as stack:
         # the bus opens before the scheduler changes: a bus that fails leaves the process as it was

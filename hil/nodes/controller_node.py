@@ -524,6 +524,7 @@ def controller_report(node: ControllerNode, path: SendPath) -> dict[str, object]
         **_stats_dict(node.stats),
         **_stats_dict(node.drive.stats),
         "unauthenticated_by_message": dict(node.secoc.unauthenticated_by),
+        "trip": node.trip,
         "drive": node.drive.profile,
         "state": NodeState(int(telemetry["state"])).name,
         "fault_code": FaultCode(int(telemetry["fault_code"])).name,

@@ -28,7 +28,7 @@ import can
 
 from hil.can.contract import AckRequest, AckResult, ModeCode
 from hil.can.protocol import Decoder, Encoder, SampleUnwrapper, frame_id
-from hil.can.secoc import Key, SecOcSender
+from hil.can.secoc import Key, SecOcSender, TripFollower
 from hil.rig.scenario import RESET_WEIGHTS, HostCommand, Scenario
 
 STATE_INIT, STATE_READY, STATE_FAULT = 0, 1, 3
@@ -79,6 +79,7 @@ class Host:
     reset_at: float = 0.0
     recoveries: int = 0
     secoc: SecOcSender | None = None
+    trip: TripFollower | None = None
     mode_outstanding: tuple[int, float, int] | None = None
     mode_counts: dict[str, int] = dataclasses.field(default_factory=lambda: {
         "sent": 0, "accepted": 0, "refused": 0, "invalid": 0, "retries": 0, "superseded": 0, "unanswered": 0})
@@ -88,11 +89,12 @@ class Host:
     def for_scenario(cls, scenario: Scenario, bus: can.BusABC, key: Key) -> Host:
         """The host of ``scenario``'s node id, sending on ``bus``, authenticating with ``key``."""
         node_id = scenario.node_id
-        names = ("HeartbeatController", "HeartbeatPlant", "PlantTruthAngles", "ParamAck")
+        names = ("HeartbeatController", "HeartbeatPlant", "PlantTruthAngles", "ParamAck", "SecOcAuth")
         settings = scenario.settings
+        secoc = SecOcSender(key, node_id)
         return cls(scenario, bus, Encoder(node_id), {name: frame_id(name, node_id) for name in names},
                    deque(scenario.parameters), round(settings.duration_s / settings.plant.period_s) - 1,
-                   Decoder(node_id, ("ParamAck",)), secoc=SecOcSender(key, node_id))
+                   Decoder(node_id, ("ParamAck",)), secoc=secoc, trip=TripFollower(key, secoc, node_id))
 
     # -- what the tap hands over ----------------------------------------------------------------
     def direction(self, frame: can.Message) -> str:
@@ -103,8 +105,11 @@ class Host:
         return "rx"
 
     def on_frame(self, frame: can.Message) -> None:
-        """Follow the heartbeats, the plant's samples and the ParamAck answers; act on them."""
+        """Follow the heartbeats, the plant's samples and the ParamAck answers; act on them (and the controller's
+        trip sync: the host's FVs lie in the controller's trip, protocol version 5)."""
         frame_id_, ids = frame.arbitration_id, self.ids
+        if self.trip is not None and frame_id_ in (ids["HeartbeatController"], ids["SecOcAuth"]):
+            self.trip.on_frame(frame)
         if frame_id_ == ids["HeartbeatPlant"]:
             self.plant_alive = True
             self._recover_from(frame)

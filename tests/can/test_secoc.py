@@ -181,3 +181,24 @@ def test_load_key_refuses_a_readable_or_malformed_file(tmp_path):
         load_key(bad)
     with pytest.raises(KeyFileError, match="No such file"):
         load_key(tmp_path / "missing.key")
+
+
+def test_a_trip_follower_moves_its_sender_to_an_authenticated_sync_and_refuses_an_older_or_forged_one():
+    """Protocol version 5: the host builds its FVs in the controller's trip, announced by the trip sync."""
+    from hil.can.secoc import SYNC_MESSAGE, TripFollower
+
+    key = Key(RFC4493_KEY)
+    host = SecOcSender(key)
+    seen = []
+    follower = TripFollower(key, host, on_trip=seen.append)
+    controller = Encoder(0)
+
+    def sync(trip, sync_key=key):
+        heartbeat = controller.encode("HeartbeatController", {"node_state": 0, "protocol_version": 5})
+        return [heartbeat, SecOcSender(sync_key, trip=trip).authenticate(SYNC_MESSAGE, [heartbeat])]
+
+    assert [follower.on_frame(f) for f in sync(3)] == [False, True] and host.trip == 3 and seen == [3]
+    for frames in (sync(2), sync(9, Key(bytes(16)))):  # an older trip's (replayed), a forged one
+        assert not any(follower.on_frame(f) for f in frames)
+    assert host.trip == 3 and follower.refused == 2
+    assert Decoder(0).decode(host.authenticate("ModeCommand", [_mode_frame(controller, 1)])).signals["freshness"] == 1

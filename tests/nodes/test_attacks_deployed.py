@@ -13,8 +13,8 @@ from firmware_model.interface import ControllerState
 from flexsim.stop_functions import StopSettings
 from hil.can.contract import ModeCode, NodeState
 from hil.can.freshness_store import NvmCounter
-from hil.can.protocol import Decoder, Encoder, frame_id
-from hil.can.secoc import SYNC_MESSAGE, Key, SecOcReceiver, SecOcSender
+from hil.can.protocol import Encoder, frame_id
+from hil.can.secoc import Key, SecOcSender, TripFollower
 from hil.core.settings import SimSettings, prepare
 from hil.nodes.controller_node import ControllerNode
 from hil.nodes.plant_node import PlantNode
@@ -30,16 +30,10 @@ class _Host:
 
     def __init__(self):
         self.encoder, self.secoc = Encoder(0), SecOcSender(KEY)
-        self.sync, self.decoder = SecOcReceiver(KEY), Decoder(0, ("HeartbeatController", "SecOcAuth"))
+        self.follower = TripFollower(KEY, self.secoc)
 
     def hear(self, frame):
-        decoded = self.decoder.decode(frame)
-        if decoded is None:
-            return
-        if decoded.name == "HeartbeatController":
-            self.sync.offer(SYNC_MESSAGE, [frame])
-        elif self.sync.verify(decoded) is not None:
-            self.secoc.set_trip(self.sync.synced_trip)
+        self.follower.on_frame(frame)
 
     def command(self, name, signals):
         return self.secoc.secure(name, self.encoder.encode(name, signals))
