@@ -459,9 +459,10 @@ class ControllerNode:
             self.stats.harness_overruns += 1
 
     def counters(self) -> dict[str, int]:
-        """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoder,
-        and the SecOC outcomes (authenticated, unauthenticated, unanswered)."""
-        return {**self.decoder.counters.as_dict(), "sent": self.encoder.counters.sent,
+        """Frame counters of both directions: received/dropped/... from the decoder, sent from the encoders (the
+        node's SecOcAuth frames included), and the SecOC outcomes (authenticated, unauthenticated, unanswered)."""
+        sent = self.encoder.counters.sent + (0 if self.authenticator is None else self.authenticator.encoder.counters.sent)
+        return {**self.decoder.counters.as_dict(), "sent": sent,
                 **asdict(self.secoc.stats)}
 
 
