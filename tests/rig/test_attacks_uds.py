@@ -1,7 +1,8 @@
 """Issue 12's attacks over a real bus: a second process-like sender on the UDS broker of a ``hil run``
 (and on vcan0 in the VM). On main the torque spoof ran the beam away and the run PASSED; two forged
 heartbeats with node_state = 57 made ``hil run`` exit 2 with no summary. The rig is the pytest plugin's
-``flexlink_rig`` fixture; the attacker runs alongside the run on the rig's bus."""
+``flexlink_rig`` fixture; the attacker runs alongside the run on the rig's bus. Issue 23 (protocol version 5): the
+silenced-controller attack in lock-step, the controller process SIGSTOPped."""
 
 import json
 import os
@@ -161,11 +162,7 @@ class SilencingAttacker:
         return sample
 
 
-@pytest.mark.flexlink(**SILENCED)
-def test_the_silenced_controller_attack_over_the_uds_broker_is_refused_counted_and_the_arm_stopped(flexlink_rig):
-    """Protocol version 4: with the controller silenced the forged answers were the only ones (nothing
-    conflicted) and drove the arm; the forged heartbeats re-armed a latch. Version 5: the plant applies the first
-    forged answer, misses its authenticator and stops on its own encoder (SS2), latched; nothing re-arms it."""
+def _assert_silenced_refused(flexlink_rig):
     attacker = SilencingAttacker(flexlink_rig.out_dir / "run0")
     result = flexlink_rig.run(alongside=attacker)
     summary, plant = result.summary, json.loads((result.mcap.parent / "plant.json").read_text())
@@ -179,6 +176,20 @@ def test_the_silenced_controller_attack_over_the_uds_broker_is_refused_counted_a
     assert (record["cause"], record["function"]) == ("unauthenticated", "SS2")
     limit_q15 = StopSettings().torque_limit_nm / 2.0 * 32768
     assert all(abs(q) <= limit_q15 for q in torques[-10:])  # the plant's own stop drives the hub
+
+
+@pytest.mark.flexlink(**SILENCED)
+def test_the_silenced_controller_attack_over_the_uds_broker_is_refused_counted_and_the_arm_stopped(flexlink_rig):
+    """Protocol version 4: with the controller silenced the forged answers were the only ones (nothing
+    conflicted) and drove the arm; the forged heartbeats re-armed a latch. Version 5: the plant applies the first
+    forged answer, misses its authenticator and stops on its own encoder (SS2), latched; nothing re-arms it."""
+    _assert_silenced_refused(flexlink_rig)
+
+
+@pytest.mark.vcan
+@pytest.mark.flexlink(channel="vcan0", **SILENCED)
+def test_the_silenced_controller_attack_on_vcan0_is_refused(flexlink_rig):
+    _assert_silenced_refused(flexlink_rig)
 
 
 @pytest.mark.slow
