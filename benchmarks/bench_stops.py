@@ -100,7 +100,7 @@ class Loop:
         if to_controller and not (self.sensor_loss and frame.arbitration_id in self._sensor_ids):
             for answer in self.controller.on_frame(frame, self.now_s):
                 self.deliver(answer, from_controller=True)
-        if frame.arbitration_id in (frame_id("TorqueCommand"), frame_id("HeartbeatController")):
+        if frame.arbitration_id in (frame_id("TorqueCommand"), frame_id("HeartbeatController"), frame_id("SecOcAuth")):
             self.plant.on_frame(frame, self.now_s)
 
     def sample(self) -> None:
