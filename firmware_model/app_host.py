@@ -32,14 +32,16 @@ STATS_FIELDS = (
     "incomplete_samples", "sensor_faults", "sensor_conflicts", "sensor_auth_failures", "resyncs",
     "param_not_derivable",
 )
-"""The uint32 fields of ``flexlink_app_stats_t`` (flexlink_app.h), in order; two uint8 follow."""
+"""The uint32 fields of ``flexlink_app_stats_t`` (flexlink_app.h), in order; three uint8 and the trip follow."""
+NVM_PAGE_BYTES = 2048
 
 Frame = tuple[int, bytes]
 
 
 class _Stats(ctypes.Structure):
     _fields_ = [*((name, ctypes.c_uint32) for name in STATS_FIELDS),
-                ("key_provisioned", ctypes.c_uint8), ("state", ctypes.c_uint8)]
+                ("key_provisioned", ctypes.c_uint8), ("state", ctypes.c_uint8), ("nvm_status", ctypes.c_uint8),
+                ("trip", ctypes.c_uint32)]
 
 
 def build_app_host(config: ControllerConfig, build_root: str | Path, dbc_path: str | Path, cc: str = "gcc") -> Path:
@@ -61,10 +63,12 @@ class AppHost:
     """The C node of one host library: ``frame`` / ``poll`` / ``local_sample`` return the frames it sent.
 
     key: the 16-byte SecOC key, or None for a blank key page (the node refuses to arm);
-    sensor_timeout_us: the node's sensor timeout [us].
+    sensor_timeout_us: the node's sensor timeout [us]; nvm_page: the 2 KiB image of the board's NVM page with
+    the trip counter (``hil.can.freshness_store`` writes the same format), or None for a board without one
+    (trip 0); ``nvm_image()`` reads it back.
     """
 
-    def __init__(self, library: Path, key: bytes | None, sensor_timeout_us: int) -> None:
+    def __init__(self, library: Path, key: bytes | None, sensor_timeout_us: int, nvm_page: bytes | None = None) -> None:
         lib = ctypes.CDLL(str(library))
         lib.flexlink_host_set_key.argtypes = [ctypes.c_char_p, ctypes.c_int]
         lib.flexlink_host_init.argtypes = [ctypes.c_uint32]
@@ -79,6 +83,11 @@ class AppHost:
         if key is not None and len(key) != KEY_BYTES:
             raise ValueError(f"key has {len(key)} bytes; a SecOC key is {KEY_BYTES}")
         lib.flexlink_host_set_key(key if key is not None else b"\xff" * KEY_BYTES, int(key is not None))
+        lib.flexlink_host_set_nvm.argtypes = [ctypes.c_void_p]
+        if nvm_page is not None and len(nvm_page) != NVM_PAGE_BYTES:
+            raise ValueError(f"nvm_page has {len(nvm_page)} bytes; the page is {NVM_PAGE_BYTES}")
+        self._nvm = None if nvm_page is None else ctypes.create_string_buffer(bytes(nvm_page), NVM_PAGE_BYTES)
+        lib.flexlink_host_set_nvm(None if self._nvm is None else ctypes.addressof(self._nvm))
         self._lib = lib
         self.init_result = lib.flexlink_host_init(sensor_timeout_us)
 
@@ -115,6 +124,10 @@ class AppHost:
     def torque_q15(self) -> int:
         """The last torque the node gave the current loop (Q15)."""
         return int(self._lib.flexlink_host_torque_q15())
+
+    def nvm_image(self) -> bytes | None:
+        """The NVM page as the node left it (None: no page)."""
+        return None if self._nvm is None else self._nvm.raw
 
     def stats(self) -> dict[str, int]:
         """``flexlink_app_stats`` by field name."""

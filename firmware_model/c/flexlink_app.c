@@ -24,6 +24,7 @@
  *  - No reception-age (stale) check: the node is built with max_age_s None, as the CLI's default.
  *  - TelemetryTiming.step_time_us is the board's microsecond clock around flexctl_step.
  */
+#include <stddef.h>
 #include <stdint.h>
 
 #include "flexctl.h"
@@ -31,6 +32,7 @@
 #include "flexlink_app.h"
 #include "flexlink_can.h"
 #include "flexlink_e2e.h"
+#include "flexlink_nvm.h"
 #include "flexlink_secoc.h"
 #include "hal.h"
 
@@ -62,6 +64,9 @@
 #define PERIOD_US ((uint32_t)FLEXCTL_PARAMS_PERIOD_US)
 #define TELEMETRY_EVERY ((TELEMETRY_MIN_PERIOD_US + PERIOD_US - 1u) / PERIOD_US)
 #define AUTH_EVERY ((SENSOR_AUTH_MIN_PERIOD_US + PERIOD_US - 1u) / PERIOD_US)
+#define TORQUE_AUTH_MIN_PERIOD_US 4000u /* secoc.py TORQUE_AUTH_MIN_PERIOD_S (protocol version 5) */
+#define TORQUE_AUTH_EVERY ((TORQUE_AUTH_MIN_PERIOD_US + PERIOD_US - 1u) / PERIOD_US)
+#define SYNC_EVERY_HEARTBEATS 10u /* controller_node.py SYNC_EVERY_HEARTBEATS: the trip sync */
 #define GAUGES ((uint32_t)FLEXCTL_PARAMS_GAUGE_COUNT)
 #define COST_FULL_SCALE 65535u /* round(6.5535 * 1e4) */
 
@@ -89,7 +94,8 @@
 #define TX_TIMING 3u
 #define TX_ACK 4u
 #define TX_HEARTBEAT 5u
-#define TX_STREAMS 6u
+#define TX_AUTH 6u /* the node's own SecOcAuth frames (protocol version 5) */
+#define TX_STREAMS 7u
 
 typedef struct {
     uint8_t n_frames;
@@ -118,6 +124,11 @@ typedef struct {
     uint32_t start_us;
     uint32_t next_heartbeat_us;
     uint8_t auth_due; /* the answered sample's SecOcAuth has not come yet */
+    /* freshness that survives a reset (protocol version 5) */
+    uint32_t trip;      /* the trip counter (flexlink_nvm.h; 0: no NVM page) */
+    uint64_t torque_fv; /* the FV of the last authenticated TorqueCommand */
+    uint32_t heartbeats;
+    uint8_t freshness_ok; /* 0: the NVM page failed (a write, the counter exhausted): the node refuses to arm */
     /* flexlink drive link */
     uint8_t have_samples; /* SampleCounterTracker.value is not None */
     uint32_t sample_counter;
@@ -193,7 +204,31 @@ static void send_protected(uint32_t tx, uint32_t id, uint8_t data[FRAME_BYTES])
 
 /* ---- security call sites ---------------------------------------------------------------------- */
 
-/* Start-up: the provisioned key, every stream's freshness state empty. Returns nonzero when provisioned. */
+/* Start-up, before anything is accepted: the trip counter advanced in the board's NVM page (ControllerNode's
+ * freshness). No page (hal_nvm_driver NULL) or a blank one (never commissioned): trip 0, the freshness of
+ * protocol version 4; a page that cannot be written or a counter at its maximum: the node refuses to arm. */
+static void security_trip(void)
+{
+    const flexlink_nvm_driver_t *driver = hal_nvm_driver();
+    flexlink_nvm_counter_t counter;
+    int status = FLEXLINK_NVM_BLANK;
+    node.trip = 0u;
+    if (driver != NULL) {
+        status = flexlink_nvm_open(&counter, driver);
+        if (status == FLEXLINK_NVM_OK) {
+            status = flexlink_nvm_advance(&counter);
+        }
+        if (status == FLEXLINK_NVM_OK) {
+            node.trip = counter.value;
+        }
+    }
+    node.freshness_ok = (uint8_t)(((status == FLEXLINK_NVM_OK) || (status == FLEXLINK_NVM_BLANK)) ? 1u : 0u);
+    flexlink_app_stats.nvm_status = (uint8_t)status;
+    flexlink_app_stats.trip = node.trip;
+}
+
+/* Start-up: the provisioned key, every stream's freshness state empty in the trip. Returns nonzero when
+ * provisioned. */
 static int security_init(void)
 {
     uint8_t raw[FLEXLINK_SECOC_KEY_BYTES];
@@ -204,10 +239,11 @@ static int security_init(void)
     for (i = 0u; i < FLEXLINK_SECOC_KEY_BYTES; ++i) {
         wipe[i] = 0u; /* the raw key does not stay on the stack */
     }
+    security_trip();
     for (i = 0u; i < STREAMS; ++i) {
-        node.streams[i].freshness.have_last = 0u;
-        node.streams[i].freshness.last_fv = 0u;
+        flexlink_secoc_freshness_start(&node.streams[i].freshness, node.trip);
     }
+    node.torque_fv = flexlink_secoc_trip_fv(node.trip, 0u);
     return provisioned;
 }
 
@@ -215,8 +251,8 @@ static int security_init(void)
 static int security_verify(uint32_t stream, uint32_t data_id, const secured_t *secured, uint16_t freshness,
                            uint32_t mac)
 {
-    return flexlink_secoc_verify(&secoc_key, &node.streams[stream].freshness, (uint16_t)data_id, secured->data,
-                                 secured->n_frames, freshness, mac);
+    return flexlink_secoc_verify_in_trip(&secoc_key, &node.streams[stream].freshness, node.trip, (uint16_t)data_id,
+                                         secured->data, secured->n_frames, freshness, mac);
 }
 
 /* SecOcReceiver.forget: start a stream afresh (the host's authenticated reset). */
@@ -225,8 +261,7 @@ static void security_resync(uint32_t stream)
     stream_t *s = &node.streams[stream];
     flexlink_app_stats.unanswered += s->count;
     s->count = 0u;
-    s->freshness.have_last = 0u;
-    s->freshness.last_fv = 0u;
+    flexlink_secoc_freshness_start(&s->freshness, node.trip);
 }
 
 /* SecOcReceiver.offer: a secured message waits for its authenticator (the oldest is dropped when full). */
@@ -279,7 +314,23 @@ static int verify(uint32_t stream, uint32_t data_id, const struct flexlink_can_s
 
 /* ---- frames the node sends -------------------------------------------------------------------- */
 
-static void send_torque(int16_t torque_q15, uint8_t state, uint32_t sample_counter)
+/* One SecOcAuth of this node (protocol version 5): the secured message's code, the FV's low 16 bits, the MAC. */
+static void send_auth(uint8_t code, uint16_t freshness, uint32_t mac)
+{
+    struct flexlink_can_sec_oc_auth_t f;
+    uint8_t data[FRAME_BYTES];
+    f.crc = 0u;
+    f.counter = 0u;
+    f.secured_message = code;
+    f.freshness = freshness;
+    f.mac = mac;
+    (void)flexlink_can_sec_oc_auth_pack(data, &f, sizeof data);
+    send_protected(TX_AUTH, AUTH_ID, data);
+}
+
+/* ControllerNode._torque_frames: the TorqueCommand, and its SecOcAuth right behind it for one sample in
+ * TORQUE_AUTH_EVERY or when always (a stop sent at once). */
+static void send_torque(int16_t torque_q15, uint8_t state, uint32_t sample_counter, int always)
 {
     struct flexlink_can_torque_command_t f;
     uint8_t data[FRAME_BYTES];
@@ -301,7 +352,14 @@ static void send_torque(int16_t torque_q15, uint8_t state, uint32_t sample_count
                                                                      : FLEXLINK_CAN_TORQUE_COMMAND_STOP_REQUEST_SS2_CHOICE);
     (void)flexlink_can_torque_command_pack(data, &f, sizeof data);
     hal_set_torque_q15(torque_q15);
-    send_protected(TX_TORQUE, TORQUE_ID, data);
+    send_protected(TX_TORQUE, TORQUE_ID, data); /* data now carries its CRC and counter: what is authenticated */
+    const uint32_t counter16 = sample_counter & 0xFFFFu; /* the sample_counter on the wire */
+    /* cppcheck-suppress moduloofone ; 1 down to 4 ms, more at shorter periods */
+    if ((always != 0) || ((counter16 % TORQUE_AUTH_EVERY) == 0u)) {
+        node.torque_fv++;
+        send_auth(FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_TORQUE_COMMAND_CHOICE, (uint16_t)(node.torque_fv & 0xFFFFu),
+                  flexlink_secoc_mac(&secoc_key, (uint16_t)TORQUE_ID, data, 1u, node.torque_fv));
+    }
 }
 
 static void send_ack(uint8_t request, uint8_t param_id, int32_t value, uint8_t result)
@@ -412,13 +470,18 @@ static void send_heartbeat(uint32_t now_us)
     f.uptime_ms = ((now_us - node.start_us) + 500u) / 1000u;
     (void)flexlink_can_heartbeat_controller_pack(data, &f, sizeof data);
     send_protected(TX_HEARTBEAT, HEARTBEAT_ID, data);
+    node.heartbeats++; /* the first two and every SYNC_EVERY_HEARTBEATS-th carry the trip sync */
+    if ((node.heartbeats == 2u) || (((node.heartbeats - 1u) % SYNC_EVERY_HEARTBEATS) == 0u)) {
+        send_auth(FLEXLINK_CAN_SEC_OC_AUTH_SECURED_MESSAGE_HEARTBEAT_CONTROLLER_CHOICE, (uint16_t)(node.trip & 0xFFFFu),
+                  flexlink_secoc_sync_mac(&secoc_key, (uint16_t)HEARTBEAT_ID, data, node.trip));
+    }
 }
 
 /* ControllerNode._stop_frames: one TorqueCommand at once carrying the stop of the controller's state,
  * naming the sample after the last one answered. */
 static void send_stop(void)
 {
-    send_torque(0, controller_state(), node.last_sample_counter + 1u);
+    send_torque(0, controller_state(), node.last_sample_counter + 1u, 1);
 }
 
 /* ---- the control step ------------------------------------------------------------------------- */
@@ -448,7 +511,7 @@ static void step(int32_t encoder_counts, const int16_t *strain_adc, uint32_t sam
     node.telemetry_step = flexlink_app_stats.steps;
     node.telemetry_sample_counter = sample_counter;
     set_state(cmd.state);
-    send_torque(cmd.torque_q15, cmd.state, sample_counter);
+    send_torque(cmd.torque_q15, cmd.state, sample_counter, 0);
     send_telemetry(unsent, n_unsent);
 }
 
@@ -632,7 +695,7 @@ static void apply_mode(const uint8_t *data, uint32_t now_us)
     command = f.command;
     switch (command) {
     case FLEXLINK_CAN_MODE_COMMAND_COMMAND_ENABLE_CHOICE:
-        if (flexlink_app_stats.key_provisioned != 0u) { /* an unprovisioned node refuses to arm */
+        if ((flexlink_app_stats.key_provisioned != 0u) && (node.freshness_ok != 0u)) { /* else it refuses to arm */
             flexctl_enable(&ctl);
         }
         node.have_last_sensor = 1u;
@@ -649,6 +712,7 @@ static void apply_mode(const uint8_t *data, uint32_t now_us)
     case FLEXLINK_CAN_MODE_COMMAND_COMMAND_RESET_CHOICE:
         flexctl_reset(&ctl);
         resync();
+        send_stop(); /* at once, authenticated: the non-RUN answer a latched plant re-arms after (version 5) */
         break;
     case FLEXLINK_CAN_MODE_COMMAND_COMMAND_RESET_WEIGHTS_CHOICE:
         result = (uint8_t)((flexctl_reset_weights(&ctl) == FLEXCTL_OK) ? FLEXLINK_CAN_PARAM_ACK_RESULT_ACCEPTED_CHOICE
@@ -744,9 +808,13 @@ static void on_auth(const uint8_t *data, uint32_t now_us)
     case 2u: stream = STREAM_PARAM; data_id = PARAM_ID; break;
     case 3u: stream = STREAM_SETPOINT; data_id = SETPOINT_ID; break;
     case 4u: stream = STREAM_SENSOR; data_id = SENSOR_ID; break;
+    case 5u: /* TorqueCommand and the trip sync: this node's own (nothing waits for them here) */
+    case 6u: stream = STREAMS + 1u; data_id = 0u; break;
     default: stream = STREAMS; data_id = 0u; break;
     }
-    if (stream == STREAMS) {
+    if (stream == (STREAMS + 1u)) {
+        flexlink_app_stats.orphaned++;
+    } else if (stream == STREAMS) {
         flexlink_app_stats.unauthenticated++; /* names no secured message */
     } else if (stream == STREAM_SENSOR) {
         on_sensor_auth(&auth, now_us);

@@ -24,7 +24,7 @@
 #ifndef FLEXLINK_APP_SENSOR_TIMEOUT_US
 #define FLEXLINK_APP_SENSOR_TIMEOUT_US 50000u /* ControllerConfig.sensor_timeout_s default, 50 ms */
 #endif
-#define FLEXLINK_APP_PROTOCOL_VERSION 4u     /* hil/can/protocol.py PROTOCOL_VERSION */
+#define FLEXLINK_APP_PROTOCOL_VERSION 5u     /* hil/can/protocol.py PROTOCOL_VERSION */
 #define FLEXLINK_APP_HEARTBEAT_PERIOD_US 100000u /* the DBC's HeartbeatController cycle time */
 #define FLEXLINK_APP_PENDING_FRAMES 4u       /* hil/can/secoc.py PENDING_FRAMES */
 
@@ -71,6 +71,8 @@ typedef struct {
     uint32_t param_not_derivable; /* ParamCommands refused because the MCU does not re-derive gains */
     uint8_t key_provisioned;      /* 0: blank key page, the node refuses to arm */
     uint8_t state;                /* the node's controller state (FLEXCTL_STATE_*) */
+    uint8_t nvm_status;           /* FLEXLINK_NVM_* of the trip counter at start-up (BLANK: no page, trip 0) */
+    uint32_t trip;                /* the trip counter (protocol version 5, docs/security.md) */
 } flexlink_app_stats_t;
 
 extern flexlink_app_config_t flexlink_app_config;

@@ -19,6 +19,8 @@
 
 #include <stdint.h>
 
+#include "flexlink_nvm.h"
+
 #define HAL_CAN_ID_EXTENDED 0x80000000u /* bit 31 of a CAN id: a 29-bit (extended) id */
 #define HAL_CAN_MAX_DLC 8u
 
@@ -49,6 +51,10 @@ void hal_set_torque_q15(int16_t torque_q15);
  * provisioned, zero when the page is blank (all 0xFF): the application then refuses to arm. Never
  * compiled into the bundle, so every export is byte-identical and one image fits every arm. */
 int hal_secoc_key(uint8_t key[16]);
+
+/* The flash driver of the board's NVM page that keeps the trip counter (flexlink_nvm.h; the emulated board:
+ * flexlink_nvm_emu_driver()), or NULL when the board keeps none (trip 0: the freshness of protocol version 4). */
+const flexlink_nvm_driver_t *hal_nvm_driver(void);
 
 /* Sleep until the next interrupt (WFI). */
 void hal_wait_for_interrupt(void);

@@ -12,6 +12,7 @@ from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
 from hil.can.secoc import load_raw_key
 from hil.can.fault_injection import SendPath
+from hil.can.freshness_store import NvmCounter
 from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
@@ -45,10 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_settings_argument(parser)
     parser.add_argument("--report", type=Path, metavar="FILE", help="write counters and final state (JSON) here")
     add_key_argument(parser, "required (the node refuses to run without a key)")
+    parser.add_argument("--nvm-file", type=Path, metavar="FILE",
+                        help="the trip counter's NVM page (2 KiB, created and commissioned at first use): freshness "
+                             "that survives a restart (protocol version 5, docs/security.md); with controller = pil the "
+                             "board's NVM page, loaded at boot and written back at exit; default none (trip 0)")
     add_realtime_arguments(parser)
     pil = parser.add_argument_group("pil (scenario controller = \"pil\": the firmware image in the emulator)")
-    pil.add_argument("--nvm-file", type=Path, metavar="FILE",
-                     help="the board's NVM page, loaded at boot and written back at exit (default: an erased page)")
     pil.add_argument("--pil-crc", choices=("auto", "unit", "software"), default="auto",
                      help="the image's weight CRC: the CRC unit, the software table CRC, or auto (default: the CRC "
                           "unit when the board layer drives one)")
@@ -70,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
     with validating():
         scenario = scenario_from_cli(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
-    if scenario.settings.controller == PIL_KIND:
+        pil = scenario.settings.controller == PIL_KIND
+        freshness = None if args.nvm_file is None or pil else NvmCounter.open(args.nvm_file)
+    if pil:
         node = _pil_node(args, scenario, parts)
     else:
         node = ControllerNode(parts.controller, scenario.node_id, key=key,
@@ -78,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
                               max_age_s=None if scenario.timing == "lockstep" else parts.config.period_s,
                               drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev,
                                                     parts.config.period_s, parts.config.torque_limit_nm,
-                                                    lockstep=scenario.timing == "lockstep"))
+                                                    lockstep=scenario.timing == "lockstep"),
+                              freshness=freshness)
     stop = StopFlag()
     with ExitStack() as stack:
         # the bus opens before the scheduler changes: a bus that fails leaves the process as it was

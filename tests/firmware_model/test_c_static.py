@@ -30,7 +30,7 @@ CPPCHECK_VERSION = "Cppcheck 2.10"
 
 MCU_SOURCES = (
     "flexctl.c", "flexctl_supervisor.c", "flexctl_crc.c", "flexctl_friction.c", "fixed.c", "tables.c", "flexctl_tables.c",
-    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "flexlink_app.c", "emu_harness.c",
+    "flexlink_can.c", "flexlink_e2e.c", "flexlink_secoc.c", "flexlink_nvm.c", "flexlink_app.c", "emu_harness.c",
     "board/startup_m4.c", "board/board_emu.c", "board/board_hil.c", "board/board_drive.c",
 )
 """The Makefile's ARM_SRC (CORE_SRC, CAN_SRC, flexlink_app.c), the emulator image's harness (EMU_SRC adds

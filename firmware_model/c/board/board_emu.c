@@ -57,6 +57,11 @@ int hal_can_send(uint32_t id, const uint8_t data[HAL_CAN_MAX_DLC])
     return 1;
 }
 
+const flexlink_nvm_driver_t *hal_nvm_driver(void)
+{
+    return flexlink_nvm_emu_driver(); /* the page at 0x0807F800 through the NVM controller (EMU_BOARD.md) */
+}
+
 int hal_secoc_key(uint8_t key[16])
 {
     const volatile uint8_t *page = (const volatile uint8_t *)EMU_KEY_PAGE;

@@ -19,8 +19,13 @@ static uint32_t host_tx_dropped;
 static uint32_t host_tx_id[HOST_TX_FRAMES];
 static uint8_t host_tx_data[HOST_TX_FRAMES][HAL_CAN_MAX_DLC];
 static int16_t host_torque_q15;
+static uint8_t *host_nvm_page; /* the caller's 2 KiB RAM page (NULL: no NVM, trip 0) */
+static flexlink_nvm_driver_t host_nvm;
+static uint32_t host_nvm_erases;
 
 void flexlink_host_set_key(const uint8_t key[16], int provisioned);
+void flexlink_host_set_nvm(uint8_t *page);
+uint32_t flexlink_host_nvm_erases(void);
 int flexlink_host_init(uint32_t sensor_timeout_us);
 void flexlink_host_frame(uint32_t id, uint8_t dlc, const uint8_t *data, uint32_t now_us);
 void flexlink_host_local_sample(int32_t encoder_counts, const int16_t *strain_adc, int fresh, uint32_t now_us);
@@ -75,6 +80,53 @@ int hal_secoc_key(uint8_t key[16])
         key[i] = host_key[i];
     }
     return host_key_provisioned;
+}
+
+/* The RAM page with the flash rules (erase to 0xFF, program only an erased double-word). */
+static int host_nvm_erase(void *ctx)
+{
+    uint32_t i;
+    (void)ctx;
+    for (i = 0u; i < FLEXLINK_NVM_PAGE_BYTES; ++i) {
+        host_nvm_page[i] = 0xFFu;
+    }
+    host_nvm_erases++;
+    return 0;
+}
+
+static int host_nvm_program(void *ctx, uint32_t offset, uint32_t lo, uint32_t hi)
+{
+    uint32_t i;
+    (void)ctx;
+    for (i = 0u; i < FLEXLINK_NVM_DOUBLE_WORD_BYTES; ++i) {
+        if (host_nvm_page[offset + i] != 0xFFu) {
+            return 1;
+        }
+    }
+    for (i = 0u; i < 4u; ++i) {
+        host_nvm_page[offset + i] = (uint8_t)(lo >> (8u * i));
+        host_nvm_page[offset + 4u + i] = (uint8_t)(hi >> (8u * i));
+    }
+    return 0;
+}
+
+const flexlink_nvm_driver_t *hal_nvm_driver(void)
+{
+    return (host_nvm_page == (uint8_t *)0) ? (const flexlink_nvm_driver_t *)0 : &host_nvm;
+}
+
+void flexlink_host_set_nvm(uint8_t *page)
+{
+    host_nvm_page = page;
+    host_nvm.erase = host_nvm_erase;
+    host_nvm.program = host_nvm_program;
+    host_nvm.page = page;
+    host_nvm.ctx = (void *)0;
+}
+
+uint32_t flexlink_host_nvm_erases(void)
+{
+    return host_nvm_erases;
 }
 
 void flexlink_host_set_key(const uint8_t key[16], int provisioned)
