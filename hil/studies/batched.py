@@ -65,6 +65,11 @@ STRAIN_RANGE = 1.0
 NOISE_BLOCK_PERIODS = 512
 """Sensor noise is drawn this many periods ahead, per gauge, from the gauge's own stream."""
 ESTIMATOR_CODES = {"tustin": 0, "filtered": 1, "observer": 2}
+NORM_SLACK = 1e-12
+"""Relative slack of the weight-norm bound: covers the float rounding of the bound's own arithmetic and of the
+norms it starts from (each a few times 1e-16 of the value)."""
+NORM_DECIDED = 1e-9
+"""A norm this far (relative) from its bound is decided by the vectorised norm; closer, by ``weight_norm`` itself."""
 
 
 @dataclass(frozen=True)
@@ -278,8 +283,12 @@ class BatchedLoop:
         self.sup_steps = np.array([snapshot_steps(c) for c in cs])
         self.sup_since = np.zeros(n, dtype=np.int64)
         self.cost_filtered, self.cost_snapshot = np.zeros(n), np.zeros(n)
-        self.snap_hidden, self.snap_output = self.w_hidden.copy(), self.w_output.copy()
+        self._snap_hidden_t, self._snap_output_t = self._w_hidden_t.copy(), self._w_output_t.copy()
         self.supervisor_freezes = np.zeros(n, dtype=np.int64)
+        self._norm_sure_below = self.sup_norm_max * (1.0 - NORM_DECIDED)
+        self._norm_bound = self._weight_norms() * (1.0 + NORM_SLACK)
+        self._snap_norm_bound = self._norm_bound.copy()
+        self._not_beyond = np.zeros(n, dtype=bool)
 
     def _build_network_buffers(self, n: int, h: int) -> None:
         """The network's vectors in two layouts: member-major for the matrix products (``x_in`` (N, 10),
@@ -291,8 +300,8 @@ class BatchedLoop:
         self.hidden_t, self.hidden_prev_t = np.ones((h + 1, n)), np.zeros((h + 1, n))
         self.inputs_prev_t[NETWORK_INPUTS] = self.hidden_prev_t[h] = 1.0
         self._w_output_row = self.w_output[:, None, :]
-        self._w_hidden_t = self.w_hidden.transpose(1, 2, 0)
-        self._w_output_t = self.w_output.T
+        self._w_hidden_t = np.ascontiguousarray(self.w_hidden.transpose(1, 2, 0))
+        self._w_output_t = np.ascontiguousarray(self.w_output.T)
         self._grad_hidden_t = np.empty((h, NETWORK_INPUTS + 1, n))
         self._grad_output_t = np.empty((h + 1, n))
         self._delta_t = np.empty((h, n))
@@ -311,10 +320,10 @@ class BatchedLoop:
         self._neg_plant_limit_nm = -self.plant_limit_nm
         self._env_strain_column = self.env_strain[:, None].copy()
         for name in ("_abs", "_encoder", "_hub_c", "_tip_c", "_e_tip", "_e_hub", "_v_mixed", "_strain_rate_out",
-                     "_tmp", "_tmp2", "_error", "_dj", "_d_o", "_q15", "_applied", "_tip_truth", "_tustin_out",
+                     "_tmp", "_tmp2", "_tmp3", "_error", "_cost_j", "_dj", "_d_o", "_q15", "_applied", "_tip_truth", "_tustin_out",
                      "_filter_raw", "_observer_error", "_observer_step"):
             setattr(self, name, np.empty(n))
-        for name in ("_outside", "_outside2", "_run", "_learn_mask"):
+        for name in ("_outside", "_outside2", "_run", "_learn_mask", "_watch", "_trip", "_due", "_unsure"):
             setattr(self, name, np.empty(n, dtype=bool))
         self._bridge_v = np.empty((n, g))
         self._adc = np.empty((n, g))
@@ -366,6 +375,7 @@ class BatchedLoop:
                       self.filt_velocity, self.strain_previous):
             array[bad] = 0.0
         self.inputs_prev_t[:, bad] = self.hidden_prev_t[:, bad] = 0.0
+        self._w_hidden_t[:, :, bad] = self._w_output_t[:, bad] = self._norm_bound[bad] = 0.0
 
     def _step(self, k: int, time_s: float, reference_rad: float, noise_v: np.ndarray | None) -> None:
         """One control period for every member (``ClosedLoop.step`` with ``FloatController.step``)."""
@@ -378,9 +388,10 @@ class BatchedLoop:
         learn = np.logical_and(run, self.prev_ran, out=self._learn_mask)
         learn &= self.learning_enabled
         if learn.any():
-            e_hub = np.subtract(desired, hub_c, out=self._e_hub)
-            self._learn(learn, e_tip, e_hub, v_hub, strain_rate)
-            self._supervise(learn, e_tip, e_hub, v_hub, strain_rate)
+            e = self._cost_error(e_tip, np.subtract(desired, hub_c, out=self._e_hub))
+            self._learn(learn, e, v_hub, strain_rate)
+            self._supervise(learn, e, v_hub, strain_rate)
+            self._publish_weights()
         self._fill_inputs(hub_c, v_hub, strains[:, 0], strain_rate, e_tip)
         q15 = self._forward(run)
         applied = self._torque(q15)
@@ -521,10 +532,10 @@ class BatchedLoop:
         self.obs_velocity += np.multiply(self.obs_g2_over_t, e, out=self._tmp2)
         return self.obs_velocity
 
-    def _learn(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
-               strain_rate: np.ndarray) -> None:
-        """Eq. 9 and one backprop step on the previous period's inputs, for the members ``learn`` (N,) bool."""
-        d_o = self._output_delta(learn, e_tip, e_hub, v_hub, strain_rate)
+    def _learn(self, learn: np.ndarray, e: np.ndarray, v_hub: np.ndarray, strain_rate: np.ndarray) -> None:
+        """Eq. 9 and one backprop step on the previous period's inputs, for the members ``learn`` (N,) bool
+        (``e``: the cost's error [rad], ``_cost_error``)."""
+        d_o = self._output_delta(learn, e, v_hub, strain_rate)
         h = self.hidden_units
         hidden = self.hidden_prev_t[:h]
         delta = np.multiply(hidden, hidden, out=self._delta_t)
@@ -537,6 +548,26 @@ class BatchedLoop:
         self._w_hidden_t -= grad_hidden
         grad_output *= self.learning_rate
         self._w_output_t -= grad_output
+        self._grow_norm_bound(d_o)
+
+    def _grow_norm_bound(self, d_o: np.ndarray) -> None:
+        """Keep ``_norm_bound`` >= each member's weight norm through this update (the supervisor needs the norm
+        only near its bound): the update's norm is ``lr |d_o| (|W2| |x| + |h|)`` at most (the gradients are
+        outer products; |x| <= sqrt(10) and |h| <= sqrt(H + 1): clipped inputs, tanh, bias 1; |W2| <= the
+        bound), the triangle inequality adds it, ``NORM_SLACK`` covers the rounding of both."""
+        step = np.multiply(self.learning_rate, d_o, out=self._tmp3)
+        np.abs(step, out=step)
+        reach = np.multiply(self._norm_bound, math.sqrt(NETWORK_INPUTS + 1), out=self._tmp2)
+        reach += math.sqrt(self.hidden_units + 1)
+        step *= reach
+        self._norm_bound += step
+        self._norm_bound *= 1.0 + NORM_SLACK
+
+    def _publish_weights(self) -> None:
+        """Copy the weights the learning rule updates (batch-last: hidden (H, 10, N), output (H + 1, N)) into the
+        member-major ``w_hidden`` (N, H, 10) and ``w_output`` (N, H + 1) the forward pass's products read."""
+        np.copyto(self.w_hidden, self._w_hidden_t.transpose(2, 0, 1))
+        np.copyto(self.w_output, self._w_output_t.T)
 
     def _cost_error(self, e_tip: np.ndarray, e_hub: np.ndarray) -> np.ndarray:
         """The error the cost weights [rad] (N,): ``e_tip`` or ``e_blend`` (``network.cost_error_rad``)."""
@@ -546,51 +577,76 @@ class BatchedLoop:
         blended += np.multiply(self.one_minus_blend, e_hub, out=self._tmp)
         return blended if self._extended_mode == "all" else np.where(self.extended, blended, e_tip)
 
-    def _supervise(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
-                   strain_rate: np.ndarray) -> None:
+    def _supervise(self, learn: np.ndarray, e: np.ndarray, v_hub: np.ndarray, strain_rate: np.ndarray) -> None:
         """``FloatSupervisor.after_learn`` for the members ``learn`` with the supervisor on: the same float64
         operations in the same order (J as ``FloatController``'s four cost terms, ``J_f += a (J - J_f)``)."""
-        watch = learn & self.sup_enabled
+        watch = np.logical_and(learn, self.sup_enabled, out=self._watch)
         if not watch.any():
             return
-        e = self._cost_error(e_tip, e_hub)
-        j = self.half_q * e * e + self.half_r * self.tau_prev_nm * self.tau_prev_nm + self.half_s * v_hub * v_hub
-        rate_n = strain_rate / self._scale_columns[2]
-        j = j + np.where(self.extended, self.half_w * rate_n * rate_n, 0.0)
-        jf = np.where(watch, self.cost_filtered + self.sup_alpha * (j - self.cost_filtered), self.cost_filtered)
-        self.cost_filtered = jf
-        trip = watch & ((jf - self.cost_snapshot) > self.sup_rise_max)
-        trip |= watch & self._norm_beyond(watch)
+        jf = self.cost_filtered
+        change = np.subtract(self._cost(e, v_hub, strain_rate), jf, out=self._tmp)
+        change *= self.sup_alpha
+        np.add(jf, change, out=jf, where=watch)
+        trip = np.greater(np.subtract(jf, self.cost_snapshot, out=self._tmp), self.sup_rise_max, out=self._trip)
+        trip |= self._norm_beyond(watch)
+        trip &= watch
         if trip.any():
             self.learning_enabled[trip] = False
             self.supervisor_freezes[trip] += 1
             self.cost_filtered[trip] = self.cost_snapshot[trip]
-            self.w_hidden[trip] = self.snap_hidden[trip]
-            self.w_output[trip] = self.snap_output[trip]
+            np.copyto(self._w_hidden_t, self._snap_hidden_t, where=trip)
+            np.copyto(self._w_output_t, self._snap_output_t, where=trip)
+            np.copyto(self._norm_bound, self._snap_norm_bound, where=trip)
             self.sup_since[trip] = 0
-        keep = watch & ~trip
-        self.sup_since[keep] += 1
-        due = keep & (self.sup_since >= self.sup_steps)
+        keep = np.logical_and(watch, np.logical_not(trip, out=trip), out=watch)
+        np.add(self.sup_since, 1, out=self.sup_since, where=keep)
+        due = np.logical_and(keep, np.greater_equal(self.sup_since, self.sup_steps, out=self._due), out=keep)
         if due.any():
-            self.snap_hidden[due] = self.w_hidden[due]
-            self.snap_output[due] = self.w_output[due]
+            np.copyto(self._snap_hidden_t, self._w_hidden_t, where=due)
+            np.copyto(self._snap_output_t, self._w_output_t, where=due)
+            np.copyto(self._snap_norm_bound, self._norm_bound, where=due)
             self.cost_snapshot[due] = self.cost_filtered[due]
             self.sup_since[due] = 0
 
+    def _cost(self, e: np.ndarray, v_hub: np.ndarray, strain_rate: np.ndarray) -> np.ndarray:
+        """J [cost units] (N,): ``FloatController``'s four cost terms, each ``(0.5 k) x x``, summed in order."""
+        j = np.multiply(self.half_q, e, out=self._cost_j)
+        j *= e
+        for half, value in ((self.half_r, self.tau_prev_nm), (self.half_s, v_hub)):
+            term = np.multiply(half, value, out=self._tmp2)
+            term *= value
+            j += term
+        if self._extended_mode != "none":
+            rate_n = np.divide(strain_rate, self._scale_columns[2], out=self._tmp3)
+            term = np.multiply(self.half_w, rate_n, out=self._tmp2)
+            term *= rate_n
+            np.add(j, term, out=j, where=self.extended)
+        return j
+
     def _norm_beyond(self, watch: np.ndarray) -> np.ndarray:
-        """Members whose weight norm exceeds ``supervisor_weight_norm_max``: decided as ``weight_norm`` decides
-        (a vectorised norm, then ``weight_norm`` itself for a member within 1e-9 of its bound)."""
-        squares = np.einsum("nij,nij->n", self.w_hidden, self.w_hidden) + np.einsum("ni,ni->n", self.w_output, self.w_output)
-        norm = np.sqrt(squares)
+        """Members whose weight norm exceeds ``supervisor_weight_norm_max``: decided as ``weight_norm`` decides.
+        None while every watched member's ``_norm_bound`` is ``NORM_DECIDED`` below its limit; else the norms
+        (which renew the bounds), then ``weight_norm`` itself for a member within ``NORM_DECIDED`` of its limit."""
+        unsure = np.less(self._norm_bound, self._norm_sure_below, out=self._unsure)  # sure for now
+        np.logical_not(unsure, out=unsure)  # a NaN bound is unsure
+        unsure &= watch
+        if not unsure.any():
+            return self._not_beyond
+        norm = self._weight_norms()
+        np.multiply(norm, 1.0 + NORM_SLACK, out=self._norm_bound)
         beyond = norm > self.sup_norm_max
-        for i in np.flatnonzero(watch & (np.abs(norm - self.sup_norm_max) <= 1e-9 * self.sup_norm_max)):
-            beyond[i] = weight_norm(Weights(self.w_hidden[i], self.w_output[i])) > self.sup_norm_max[i]
+        for i in np.flatnonzero(watch & (np.abs(norm - self.sup_norm_max) <= NORM_DECIDED * self.sup_norm_max)):
+            weights = Weights(np.ascontiguousarray(self._w_hidden_t[:, :, i]), np.ascontiguousarray(self._w_output_t[:, i]))
+            beyond[i] = weight_norm(weights) > self.sup_norm_max[i]
         return beyond
 
-    def _output_delta(self, learn: np.ndarray, e_tip: np.ndarray, e_hub: np.ndarray, v_hub: np.ndarray,
-                      strain_rate: np.ndarray) -> np.ndarray:
+    def _weight_norms(self) -> np.ndarray:
+        """(N,) each member's weight norm, vectorised (within a few 1e-16 of ``weight_norm``)."""
+        w_hidden, w_output = self._w_hidden_t, self._w_output_t
+        return np.sqrt(np.einsum("ijn,ijn->n", w_hidden, w_hidden) + np.einsum("in,in->n", w_output, w_output))
+
+    def _output_delta(self, learn: np.ndarray, e: np.ndarray, v_hub: np.ndarray, strain_rate: np.ndarray) -> np.ndarray:
         """``d_o = dJ/dtau * limit * (1 - o^2)`` (N,) of the previous output, 0 where not ``learn``."""
-        e = self._cost_error(e_tip, e_hub)
         dj = np.multiply(self.q_c2b, e, out=self._dj)
         dj += np.multiply(self.r, self.tau_prev_nm, out=self._tmp)
         dj += np.multiply(self.s_c1b, v_hub, out=self._tmp)
