@@ -305,7 +305,6 @@ class BatchedLoop:
         self._grad_hidden_t = np.empty((h, NETWORK_INPUTS + 1, n))
         self._grad_output_t = np.empty((h + 1, n))
         self._delta_t = np.empty((h, n))
-        self._pre_out = np.empty((n, h, 1))
         self._dot_out = np.empty((n, 1, 1))
 
     def _build_work(self, n: int) -> None:
@@ -586,7 +585,7 @@ class BatchedLoop:
         jf = self.cost_filtered
         change = np.subtract(self._cost(e, v_hub, strain_rate), jf, out=self._tmp)
         change *= self.sup_alpha
-        np.add(jf, change, out=jf, where=watch)
+        np.putmask(jf, watch, np.add(jf, change, out=change))
         trip = np.greater(np.subtract(jf, self.cost_snapshot, out=self._tmp), self.sup_rise_max, out=self._trip)
         trip |= self._norm_beyond(watch)
         trip &= watch
@@ -599,7 +598,7 @@ class BatchedLoop:
             np.copyto(self._norm_bound, self._snap_norm_bound, where=trip)
             self.sup_since[trip] = 0
         keep = np.logical_and(watch, np.logical_not(trip, out=trip), out=watch)
-        np.add(self.sup_since, 1, out=self.sup_since, where=keep)
+        np.add(self.sup_since, keep, out=self.sup_since)
         due = np.logical_and(keep, np.greater_equal(self.sup_since, self.sup_steps, out=self._due), out=keep)
         if due.any():
             np.copyto(self._snap_hidden_t, self._w_hidden_t, where=due)
@@ -620,8 +619,15 @@ class BatchedLoop:
             rate_n = np.divide(strain_rate, self._scale_columns[2], out=self._tmp3)
             term = np.multiply(self.half_w, rate_n, out=self._tmp2)
             term *= rate_n
-            np.add(j, term, out=j, where=self.extended)
+            self._add_where_extended(j, term)
         return j
+
+    def _add_where_extended(self, total: np.ndarray, term: np.ndarray) -> None:
+        """``total += term`` (N,) for the members with the extended cost (``term`` is overwritten)."""
+        if self._extended_mode == "all":
+            total += term
+        else:
+            np.putmask(total, self.extended, np.add(total, term, out=term))
 
     def _norm_beyond(self, watch: np.ndarray) -> np.ndarray:
         """Members whose weight norm exceeds ``supervisor_weight_norm_max``: decided as ``weight_norm`` decides.
@@ -653,7 +659,7 @@ class BatchedLoop:
         if self._extended_mode != "none":
             rate_term = np.divide(strain_rate, self._scale_columns[2], out=self._tmp)
             rate_term *= self.w_c3b
-            np.add(dj, rate_term, out=dj, where=self.extended)
+            self._add_where_extended(dj, rate_term)
         d_o = np.multiply(dj, self.limit_nm, out=self._d_o)
         one_minus = np.multiply(self.o_prev, self.o_prev, out=self._tmp)
         np.subtract(1.0, one_minus, out=one_minus)
@@ -684,10 +690,9 @@ class BatchedLoop:
         """The forward pass and step 6: Q15 torque (N,), integers as float64 (0 outside RUN); keeps ``o`` and
         ``tau_prev_nm`` for the next period."""
         h = self.hidden_units
-        pre = np.matmul(self.w_hidden, self.x_in[:, :, None], out=self._pre_out)[:, :, 0]
-        np.tanh(pre, out=pre)
-        self.h_aug[:, :h] = pre
-        self.hidden_t[:h] = pre.T
+        np.matmul(self.w_hidden, self.x_in[:, :, None], out=self.h_aug[:, :h, None])
+        hidden = np.tanh(self.h_aug[:, :h], out=self.h_aug[:, :h])
+        self.hidden_t[:h] = hidden.T
         dot = np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
         o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
         q15 = np.multiply(o, Q15_ONE, out=self._q15)

@@ -220,19 +220,19 @@ class StreamingMetrics:
         z /= g.after - g.before
         if self._below10:  # the dip window ends with the 10 % crossing, that sample included
             dip_open = np.less(self._reach10, 0, out=self._mask)
-            np.minimum(self._dip, z, out=self._dip, where=dip_open)
+            np.putmask(self._dip, dip_open, np.minimum(self._dip, z, out=self._scratch))
             dip_open &= np.greater_equal(z, 0.1, out=self._mask2)
-            np.copyto(self._reach10, j, where=dip_open)
-            self._below10 = bool((self._reach10 < 0).any())
+            np.putmask(self._reach10, dip_open, j)
+            self._below10 = bool(np.less(self._reach10, 0, out=self._mask).any())
         if self._below90:
             below = np.less(self._reach90, 0, out=self._mask)
             below &= np.greater_equal(z, 0.9, out=self._mask2)
-            np.copyto(self._reach90, j, where=below)
-            self._below90 = bool((self._reach90 < 0).any())
+            np.putmask(self._reach90, below, j)
+            self._below90 = bool(np.less(self._reach90, 0, out=self._mask).any())
         np.maximum(self._zmax, z, out=self._zmax)
         distance = np.subtract(z, 1.0, out=self._scratch)
         np.abs(distance, out=distance)
-        np.copyto(self._last_out, j, where=np.greater(distance, SETTLING_BAND, out=self._mask))
+        np.putmask(self._last_out, np.greater(distance, SETTLING_BAND, out=self._mask), j)
         b = j - plan.buffer_start
         if b >= 0:
             self._tip_buf[b] = output
@@ -252,30 +252,30 @@ class StreamingMetrics:
         steady = np.mean(tip[:, plan.tail_start - b0:], axis=1)
         dwells = {first: _dwell_columns((tip[:, first - b0:] - g.before) / step, self._high_pass(plan, first), step)
                   for first, _ in plan.dwell_first.values() if first is not None}
-        t0 = float(t[0])
-        for m in range(self.n):
-            r10, r90, last = int(self._reach10[m]), int(self._reach90[m]), int(self._last_out[m])
-            first, reason = plan.dwell_first[self.bases[m].dwell_s]
+        t0, t_list = float(t[0]), t.tolist()
+        columns = zip(self._reach10.tolist(), self._reach90.tolist(), self._last_out.tolist(), self._zmax.tolist(),
+                      self._dip.tolist(), steady.tolist(), self.bases)
+        for m, (r10, r90, last, zmax, dip, steady_m, basis) in enumerate(columns):
+            first, reason = plan.dwell_first[basis.dwell_s]
             if first is None:
                 p2p, hf_rms, settled = None, None, False
             else:
-                p2p, hf_rms, settled, reason = _dwell_verdict(*(column[m] for column in dwells[first]), step,
-                                                              self.bases[m])
+                p2p, hf_rms, settled, reason = _dwell_verdict(*(column[m] for column in dwells[first]), step, basis)
             if last < 0:
                 settling: float | None = 0.0
             elif last == length - 1:
                 settling = None
             else:
-                settling = float(t[last + 1] - t0)
+                settling = t_list[last + 1] - t0
             self._steps[m].append(StepMetrics(
                 start_s=t0,
-                end_s=float(t[-1]),
+                end_s=t_list[-1],
                 step_rad=float(step),
-                rise_time_s=None if r10 < 0 or r90 < 0 else float(t[r90] - t[r10]),
-                overshoot_pct=float(max(0.0, self._zmax[m] - 1.0) * 100.0),
-                undershoot_pct=float(max(0.0, -self._dip[m]) * 100.0),
+                rise_time_s=None if r10 < 0 or r90 < 0 else t_list[r90] - t_list[r10],
+                overshoot_pct=max(0.0, zmax - 1.0) * 100.0,
+                undershoot_pct=max(0.0, -dip) * 100.0,
                 settling_time_s=settling,
-                steady_state_error_rad=float(g.after - steady[m]),
+                steady_state_error_rad=g.after - steady_m,
                 dwell_peak_to_peak_rad=p2p,
                 dwell_torque_hf_rms_nm=hf_rms,
                 complete=g.complete,
