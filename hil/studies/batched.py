@@ -65,6 +65,9 @@ STRAIN_RANGE = 1.0
 NOISE_BLOCK_PERIODS = 512
 """Sensor noise is drawn this many periods ahead, per gauge, from the gauge's own stream."""
 ESTIMATOR_CODES = {"tustin": 0, "filtered": 1, "observer": 2}
+TABLE_REACH_COUNTS = 1 << 16
+"""The hub's sine and cosine are looked up for encoder counts within +-this (and the envelope's angle), computed
+beyond (``_hub_sin_cos``)."""
 NORM_SLACK = 1e-12
 """Relative slack of the weight-norm bound: covers the float rounding of the bound's own arithmetic and of the
 norms it starts from (each a few times 1e-16 of the value)."""
@@ -154,6 +157,16 @@ def _stack(values: Sequence[float]) -> np.ndarray:
     return np.array(values, dtype=np.float64)
 
 
+@functools.lru_cache(maxsize=16)
+def sin_cos_table(rad_per_count: float, reach_counts: int) -> np.ndarray:
+    """(2, 2 reach + 1): ``math.sin`` and ``math.cos`` of ``c * rad_per_count`` [rad] for the encoder counts
+    c = -reach .. reach — the values ``FloatController`` computes for a hub angle of c counts (read-only)."""
+    angles = [c * rad_per_count for c in range(-reach_counts, reach_counts + 1)]
+    table = np.array([[math.sin(a) for a in angles], [math.cos(a) for a in angles]])
+    table.setflags(write=False)
+    return table
+
+
 class BatchedLoop:
     """N float-ANN closed loops against one reference (``run`` for a duration; see the module docstring).
 
@@ -239,6 +252,7 @@ class BatchedLoop:
         self.env_velocity = _stack([c.envelope_hub_velocity_rad_s for c in cs])
         self.env_strain = _stack([float(c.envelope_strain_counts) for c in cs])
         self.estimator = np.array([ESTIMATOR_CODES[c.velocity_estimator] for c in cs])
+        self._build_hub_table(cs)
         r = [math.exp(-2.0 * math.pi * c.velocity_observer_hz * c.period_s) for c in cs]
         self.obs_g1 = _stack([2.0 * (1.0 - ri) for ri in r])
         self.obs_g2_over_t = _stack([(1.0 - ri) ** 2 / c.period_s for ri, c in zip(r, cs)])
@@ -267,6 +281,17 @@ class BatchedLoop:
         self._build_network_buffers(n, h)
         self._build_work(n)
         self._build_supervisor(cs)
+
+    def _build_hub_table(self, cs: list[ControllerConfig]) -> None:
+        """The hub's sine and cosine by encoder count: one ``sin_cos_table`` per resolution, side by side
+        (2, tables x (2 reach + 1)); each member's column offset, as float64 (``_hub_sin_cos``)."""
+        self._table_reach = min(TABLE_REACH_COUNTS,
+                                max(math.ceil(c.envelope_hub_angle_rad / c.rad_per_count) for c in cs))
+        resolutions = sorted({c.rad_per_count for c in cs})
+        width = 2 * self._table_reach + 1
+        self._hub_table = np.concatenate([sin_cos_table(r, self._table_reach) for r in resolutions], axis=1)
+        self._table_offset = _stack([resolutions.index(c.rad_per_count) * width + self._table_reach for c in cs])
+        self._table_index = np.empty(len(cs), dtype=np.intp)
 
     def _build_supervisor(self, cs: list[ControllerConfig]) -> None:
         """``FloatSupervisor`` per member: the cost terms' factors, the filter, the bounds, the snapshot."""
@@ -673,8 +698,7 @@ class BatchedLoop:
         """Step 5: the nine inputs of this period, each clipped to [-1, 1], into ``inputs_t`` and ``x_in``."""
         raw = self.inputs_t
         raw[0:2] = self._desired_of[2]
-        np.sin(hub_c, out=raw[2])
-        np.cos(hub_c, out=raw[3])
+        self._hub_sin_cos(hub_c, raw[2], raw[3])
         scales = self._scale_columns
         np.divide(v_hub, scales[0], out=raw[4])
         np.divide(strain0, scales[1], out=raw[5])
@@ -685,6 +709,18 @@ class BatchedLoop:
         np.maximum(inputs, -1.0, out=inputs)
         np.minimum(inputs, 1.0, out=inputs)
         self.x_in[:, :NETWORK_INPUTS] = inputs.T
+
+    def _hub_sin_cos(self, hub_c: np.ndarray, sin_out: np.ndarray, cos_out: np.ndarray) -> None:
+        """``math.sin`` and ``math.cos`` of the hub angle [rad] (N,): looked up by encoder count, computed for a
+        member beyond the table."""
+        counts = self._encoder
+        index = np.add(counts, self._table_offset, out=self._tmp)
+        np.copyto(self._table_index, index, casting="unsafe")
+        np.take(self._hub_table[0], self._table_index, out=sin_out, mode="clip")
+        np.take(self._hub_table[1], self._table_index, out=cos_out, mode="clip")
+        if np.abs(counts, out=self._tmp).max() > self._table_reach:
+            for i in np.flatnonzero(~(np.abs(counts) <= self._table_reach)):
+                sin_out[i], cos_out[i] = math.sin(hub_c[i]), math.cos(hub_c[i])
 
     def _forward(self, run: np.ndarray) -> np.ndarray:
         """The forward pass and step 6: Q15 torque (N,), integers as float64 (0 outside RUN); keeps ``o`` and
