@@ -8,18 +8,21 @@
   BLAS is pinned to one thread per worker: the nanny's pre-spawn environment sets
   ``OPENBLAS_NUM_THREADS=MKL_NUM_THREADS=OMP_NUM_THREADS=1`` (the workers report it, ``worker_blas``),
   and this process sets the same before numpy loads.
-- ``sweep_10000_x_100s_wall_s``: 10,000 configurations x 100 s on 2 workers — measured over
-  ``--long-duration-s`` of simulated time and scaled to 100 s (``--long-duration-s 100`` measures it).
-- ``sweep_10k_100s_wall_s`` (with ``--full`` only): the wall time of that sweep measured whole —
-  10,000 configurations of 100 s each on a warmed-up 2-worker ``LocalCluster``, batches of 1,000 —
-  a few minutes on two quiet cores; ``sweep_10k_100s_configs_per_s`` beside it, and
-  ``sweep_10k_100s_worker_cpu_s``: the CPU time of the busier worker process over the sweep (on a host
-  shared with other work the wall time grows with the load; this does much less).
+- ``sweep_10000_measured_wall_s``: 10,000 configurations x ``--long-duration-s`` (5 s) on 2 workers, measured
+  (short runs: the per-configuration set-up is a large part of it, so it does not scale to 100 s).
+- ``sweep_10k_100s_wall_s`` (with ``--full`` only): the wall time of the sweep of 10,000 configurations of
+  100 s each, measured whole, on a warmed-up 2-worker ``LocalCluster``, batches of 1,000 (``run_sweep``'s
+  ``wall_s``: batches out, rows back); ``sweep_10k_100s_jobs_s`` the time to build and check the 10,000
+  jobs before it (``jobs_of``); ``sweep_10k_100s_configs_per_s``; ``sweep_10k_100s_worker_cpu_s``: the CPU
+  time of the busier worker process over the sweep (on a host shared with other work the wall time grows
+  with the load; this does much less). ``--full-configs 2000`` measures 2,000 x 100 s instead (keys
+  ``sweep_2000_100s_*``); ``--full-only`` runs nothing else (and prints, never publishes).
 - ``batch_state_mb_10000``: peak traced memory (``tracemalloc``: numpy's arrays included) of one
   batch of 10,000 while it runs, construction of the batch included.
 - ``load_average``: the host's 1-minute load average at the end (the figures are only comparable on a quiet host).
 
-    python benchmarks/bench_sweep.py [--json] [--full] [--batch 1000] [--duration-s 4] [--dask-configs 2000]
+    python benchmarks/bench_sweep.py [--json] [--full [--full-configs 10000] [--full-only]] [--batch 1000]
+                                     [--duration-s 4] [--dask-configs 2000]
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ for _name in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
     os.environ[_name] = "1"
 
 import argparse  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
@@ -65,20 +69,41 @@ def batched_rate(n: int, duration_s: float) -> float:
     return n / (time.perf_counter() - start)
 
 
-def dask_wall_s(workers: int, configs: int, duration_s: float, batch_size: int) -> tuple[float, dict, float]:
-    """Wall time [s] of a ``configs`` sweep on a warmed-up LocalCluster of ``workers``, a worker's BLAS variables
-    and the CPU time [s] of the busiest worker process during the sweep (what the wall time would be on idle cores)."""
+@dataclass
+class DaskRun:
+    """One timed sweep on a LocalCluster: wall time [s] of ``run_sweep``, a worker's BLAS variables, the CPU time [s]
+    of the busiest worker process during it (what the wall time would be on idle cores), the time [s] ``jobs_of``
+    took to build its jobs."""
+
+    wall_s: float
+    environment: dict
+    worker_cpu_s: float
+    jobs_s: float
+
+
+def dask_run(workers: int, configs: int, duration_s: float, batch_size: int) -> DaskRun:
+    """A ``configs`` x ``duration_s`` sweep on a warmed-up LocalCluster of ``workers``."""
     from distributed import Client, LocalCluster
 
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         environment = next(iter(client.run(worker_environment).values()))
         run_sweep(jobs_of(spec(2 * workers, 0.5)), scheduler=cluster.scheduler_address, workers=workers, batch_size=1)
+        start = time.perf_counter()
         jobs = jobs_of(spec(configs, duration_s))
+        jobs_s = time.perf_counter() - start
         cpu_before = client.run(time.process_time)
         summary = run_sweep(jobs, scheduler=cluster.scheduler_address, workers=workers, batch_size=batch_size)
         cpu_after = client.run(time.process_time)
-    return summary.wall_s, environment, max(cpu_after[w] - cpu_before[w] for w in cpu_after)
+    return DaskRun(summary.wall_s, environment, max(cpu_after[w] - cpu_before[w] for w in cpu_after), jobs_s)
+
+
+def full_sweep(configs: int) -> dict:
+    """The ``--full`` keys: ``configs`` x 100 s on 2 workers, measured whole (``sweep_10k_100s_*`` for 10,000)."""
+    run = dask_run(2, configs, 100.0, 1000)
+    name = "sweep_10k_100s" if configs == 10_000 else f"sweep_{configs}_100s"
+    return {f"{name}_wall_s": run.wall_s, f"{name}_jobs_s": run.jobs_s, f"{name}_configs_per_s": configs / run.wall_s,
+            f"{name}_worker_cpu_s": run.worker_cpu_s, f"{name}_load_average": os.getloadavg()[0]}
 
 
 def batch_memory_mb(n: int) -> float:
@@ -103,12 +128,19 @@ def main() -> None:
     parser.add_argument("--full", action="store_true",
                         help="also run the whole sweep of 10,000 configurations x 100 s on 2 workers and report its "
                              "wall time (sweep_10k_100s_wall_s; minutes)")
+    parser.add_argument("--full-configs", type=int, default=10_000, help="configurations of the --full sweep")
+    parser.add_argument("--full-only", action="store_true", help="run only the --full sweep; print, do not publish")
     args = parser.parse_args()
+    if args.full_only:
+        for key, value in full_sweep(args.full_configs).items():
+            print(f"{key:34s} {value:.4g}")
+        return
     single = one_run_rate(args.duration_s)
     batched = batched_rate(args.batch, args.duration_s)
-    one, _, _ = dask_wall_s(1, args.dask_configs, args.dask_duration_s, 500)
-    two, environment, _ = dask_wall_s(2, args.dask_configs, args.dask_duration_s, 500)
-    long_wall, _, _ = dask_wall_s(2, 10_000, args.long_duration_s, 1000)
+    one = dask_run(1, args.dask_configs, args.dask_duration_s, 500).wall_s
+    two_workers = dask_run(2, args.dask_configs, args.dask_duration_s, 500)
+    two, environment = two_workers.wall_s, two_workers.environment
+    long_wall = dask_run(2, 10_000, args.long_duration_s, 1000).wall_s
     result = {
         "one_run_configs_per_s": single,
         "batched_configs_per_s": batched,
@@ -123,13 +155,10 @@ def main() -> None:
         "worker_blas": environment,
         "sweep_10000_measured_wall_s": long_wall,
         "sweep_10000_measured_duration_s": args.long_duration_s,
-        "sweep_10000_x_100s_wall_s": long_wall * 100.0 / args.long_duration_s,
         "batch_state_mb_10000": batch_memory_mb(10_000),
     }
     if args.full:
-        full_wall, _, full_cpu = dask_wall_s(2, 10_000, 100.0, 1000)
-        result |= {"sweep_10k_100s_wall_s": full_wall, "sweep_10k_100s_configs_per_s": 10_000 / full_wall,
-                   "sweep_10k_100s_worker_cpu_s": full_cpu}
+        result |= full_sweep(args.full_configs)
     result["load_average"] = os.getloadavg()[0]
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_sweep.json
