@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -12,7 +13,9 @@ from flexsim.params import BeamParams
 from hil.core.plant import PlantConfig
 from hil.core.settings import SimSettings
 from hil.core.tuning_table import with_tuned
-from hil.studies.batched import BatchedLoop, member_of
+from firmware_model.network import weight_norm
+from firmware_model.weights import Weights
+from hil.studies.batched import TABLE_REACH_COUNTS, BatchedLoop, member_of, sin_cos_table
 from hil.studies.simulate import simulate
 
 REFERENCE = "square:0.5:10"
@@ -141,3 +144,72 @@ def test_members_of_a_batch_of_1000_equal_their_one_run_loops_bit_for_bit():
                                       np.array(single.trajectory.strain_adc, dtype=float))
         np.testing.assert_array_equal(loop.w_hidden[index], single.controller.weights.hidden)
         assert metrics[index].as_dict() == single.metrics.as_dict()
+
+
+def _assert_equal_to_one_run(loop: BatchedLoop, metrics: list, settings: list[SimSettings], index: int) -> None:
+    single = simulate(settings[index])
+    for name in ("tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "encoder_counts"):
+        np.testing.assert_array_equal(getattr(loop.trajectory, name)[:, index], single.trajectory.array(name),
+                                      err_msg=f"member {index}: {name}")
+    np.testing.assert_array_equal(loop.w_hidden[index], single.controller.weights.hidden)
+    np.testing.assert_array_equal(loop.w_output[index], single.controller.weights.output)
+    assert metrics[index].as_dict() == single.metrics.as_dict()
+    assert loop.supervisor_freezes[index] == single.controller.telemetry()["supervisor_freezes"]
+
+
+CONTROLLER_KINDS = [
+    {"cost": "paper", "velocity_estimator": "tustin"},
+    {"cost": "paper", "velocity_estimator": "filtered", "tip_source": "truth"},
+    {"cost": "extended", "velocity_estimator": "observer", "tip_source": "truth"},
+    {"cost": "extended", "velocity_estimator": "tustin", "velocity_weight": "2s/T", "s": 0.0005},
+    {"cost": "extended", "learning_enabled": False},
+    {"cost": "paper", "supervisor_enabled": False},
+    {"cost": "extended", "supervisor_enabled": False, "learning_rate": 5.0},  # diverges unwatched: the envelope
+]
+
+
+def test_every_controller_kind_in_one_batch_equals_its_one_run_loop():
+    settings = [_settings(0.4, weight_seed=i, **kind) for i, kind in enumerate(CONTROLLER_KINDS)]
+    settings = [dataclasses.replace(s, duration_s=12.0) for s in settings]
+    loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    metrics = loop.run(12.0)
+    assert {m.verdict for m in metrics} == {"too short", "diverged"}  # 12 s: two complete steps, not three
+    for index in range(len(settings)):
+        _assert_equal_to_one_run(loop, metrics, settings, index)
+
+
+def test_the_hub_sine_by_table_and_beyond_it_equals_the_one_run_loop():
+    """Three encoder resolutions in one batch (three tables side by side); at 2**22 counts per revolution the
+    table reaches 2**16 counts (0.1 rad) and the 0.5-rad steps leave it: those values are computed."""
+    settings = [dataclasses.replace(s, plant=dataclasses.replace(s.plant, encoder_counts_per_rev=cpr), duration_s=12.0)
+                for s, cpr in ((_settings(0.4), 16384), (_settings(0.4, weight_seed=1), 4096),
+                               (_settings(0.4, weight_seed=2), 2**22))]
+    loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    metrics = loop.run(12.0)
+    assert np.abs(loop.trajectory.encoder_counts[:, 2]).max() > TABLE_REACH_COUNTS
+    assert np.abs(loop.trajectory.encoder_counts[:, :2]).max() < TABLE_REACH_COUNTS
+    for index in range(len(settings)):
+        _assert_equal_to_one_run(loop, metrics, settings, index)
+
+
+def test_the_sin_cos_table_holds_math_sin_and_cos_of_each_count():
+    table = sin_cos_table(2.0 * np.pi / 4096, 50)
+    counts = range(-50, 51)
+    assert table[0].tolist() == [math.sin(c * (2.0 * np.pi / 4096)) for c in counts]
+    assert table[1].tolist() == [math.cos(c * (2.0 * np.pi / 4096)) for c in counts]
+
+
+def test_a_weight_norm_trip_is_decided_as_the_one_run_supervisor_decides():
+    """Norm limits just above the initial norm (the bound of the norm reaches them at once: the norm is computed),
+    and far above it (the bound decides alone); the bound stays above the norm throughout."""
+    initial = weight_norm(member_of(_settings(0.4)).weights)
+    limits = (initial * 1.0005, initial * 1.01, initial * 1.05, 30.0)
+    settings = [dataclasses.replace(_settings(0.4, supervisor_weight_norm_max=limit, supervisor_cost_rise_max=1e6,
+                                              learning_rate=0.5), duration_s=12.0) for limit in limits]
+    loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    metrics = loop.run(12.0)
+    assert loop.supervisor_freezes[0] >= 1 and loop.supervisor_freezes[3] == 0
+    norms = [weight_norm(Weights(loop.w_hidden[i], loop.w_output[i])) for i in range(len(limits))]
+    assert np.all(loop._norm_bound >= norms)
+    for index in range(len(settings)):
+        _assert_equal_to_one_run(loop, metrics, settings, index)
