@@ -14,6 +14,7 @@ the full trajectory bit for bit (``tests/studies/test_batched_metrics.py``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -98,24 +99,33 @@ class PairwiseSum:
         return left + self._combine(start + n2, n - n2, leaf_ids)
 
 
-def _dwell_columns(tip: np.ndarray, torque_hf_nm: np.ndarray, step: float) -> tuple[list, list, list, list]:
-    """``dwell_figures``' figures of N dwells at once: tip (N, L) normalised response, torque_hf_nm (N, L) [N*m].
+def _dwell_columns(tip_rad: np.ndarray, before: float, step: float,
+                   torque_hf_nm: np.ndarray) -> tuple[list, list, list, list]:
+    """``dwell_figures``' figures of N dwells at once: tip_rad (N, L) the tip [rad], normalised here as
+    ``step_metrics`` does (``(tip - before) / step``); torque_hf_nm (N, L) [N*m], squared in place.
 
     Per run (lists of N): peak-to-peak [rad], HF torque RMS [N*m], whether every tip sample is finite,
-    and the largest |tip - 1| — each the same arithmetic as ``dwell_figures`` on the run's row (maxima and
-    minima are exact; the mean of a contiguous row is summed pairwise as ``np.mean`` of the row).
+    and the largest |tip - 1| — each the same value as ``dwell_figures`` on the run's normalised row: the
+    normalisation and ``x - 1`` are monotonic in each sample (IEEE rounding is), so the extreme normalised
+    samples are the normalised extremes and only the row's max and min need normalising; a non-finite sample
+    makes the max or the min non-finite; the mean of a contiguous row is summed pairwise as ``np.mean`` of the row.
     """
-    p2p = (np.max(tip, axis=1) - np.min(tip, axis=1)) * abs(step)
-    hf_rms = np.sqrt(np.mean(torque_hf_nm ** 2, axis=1))
-    worst = np.max(np.abs(tip - 1.0), axis=1)
-    return p2p.tolist(), hf_rms.tolist(), np.all(np.isfinite(tip), axis=1).tolist(), worst.tolist()
+    high, low = np.max(tip_rad, axis=1), np.min(tip_rad, axis=1)
+    if step < 0:
+        high, low = low, high
+    z_max, z_min = (high - before) / step, (low - before) / step
+    p2p = (z_max - z_min) * abs(step)
+    hf_rms = np.sqrt(np.mean(np.square(torque_hf_nm, out=torque_hf_nm), axis=1))
+    worst = np.maximum(z_max - 1.0, 1.0 - z_min)
+    finite = np.isfinite(z_max) & np.isfinite(z_min)
+    return p2p.tolist(), hf_rms.tolist(), finite.tolist(), worst.tolist()
 
 
 def _dwell_verdict(p2p: float, hf_rms: float, finite: bool, worst: float, step: float,
                    basis: VerdictBasis) -> tuple[float, float, bool, str]:
     """``dwell_figures``' (peak-to-peak [rad], HF torque RMS [N*m], settled, reason) from one run's
     ``_dwell_columns`` figures: the same tests in the same order, the same reasons."""
-    if not finite or not np.isfinite(hf_rms):
+    if not finite or not math.isfinite(hf_rms):
         return p2p, hf_rms, False, "non-finite samples in the dwell"
     if worst > SETTLING_BAND:
         return p2p, hf_rms, False, f"left the 2 % band in the dwell (by up to {worst * 100:.1f} % of the step)"
@@ -169,6 +179,7 @@ class StreamingMetrics:
         self._scratch = np.empty(self.n)
         self._mask = np.empty(self.n, dtype=bool)
         self._mask2 = np.empty(self.n, dtype=bool)
+        self._work_arrays: dict[str, np.ndarray] = {}
         self._samples = 0
 
     def _plan(self, g: Segment) -> _StepPlan:
@@ -191,10 +202,18 @@ class StreamingMetrics:
         self._last_out = np.full(n, -1)
         self._below10 = self._below90 = True  # some run has not reached 10 % / 90 % yet
         self._cum = np.zeros(n)
-        self._tip_buf = np.empty((size, n))
-        self._torque_buf = np.empty((size, n))
-        self._cum_buf = np.empty((size + 1, n))
+        self._tip_buf = self._work("tip", size, n)
+        self._torque_buf = self._work("torque", size, n)
+        self._cum_buf = self._work("cum", size + 1, n)
         self._z = np.empty(n)
+
+    def _work(self, name: str, rows: int, columns: int) -> np.ndarray:
+        """A (rows, columns) work array kept from step to step under ``name`` (grown when a step needs more):
+        large fresh arrays would cost their page faults at every step."""
+        array = self._work_arrays.get(name)
+        if array is None or array.size < rows * columns:
+            array = self._work_arrays[name] = np.empty(rows * columns)
+        return array[:rows * columns].reshape(rows, columns)
 
     def add(self, k: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
         """Sample ``k`` (0, 1, 2, ... in order) of every run: ``output`` [rad] and ``torque_nm`` [N*m], shape (N,)."""
@@ -248,9 +267,10 @@ class StreamingMetrics:
         g, t, b0 = plan.segment, plan.time_s, plan.buffer_start
         step = g.after - g.before
         length = g.end - g.start
-        tip = np.ascontiguousarray(self._tip_buf.T)  # (N, buffered): each run's samples contiguous, as step_metrics sees them
+        tip = self._work("tip_rows", *self._tip_buf.shape[::-1])
+        np.copyto(tip, self._tip_buf.T)  # (N, buffered): each run's samples contiguous, as step_metrics sees them
         steady = np.mean(tip[:, plan.tail_start - b0:], axis=1)
-        dwells = {first: _dwell_columns((tip[:, first - b0:] - g.before) / step, self._high_pass(plan, first), step)
+        dwells = {first: _dwell_columns(tip[:, first - b0:], g.before, step, self._high_pass(plan, first))
                   for first, _ in plan.dwell_first.values() if first is not None}
         t0, t_list = float(t[0]), t.tolist()
         columns = zip(self._reach10.tolist(), self._reach90.tolist(), self._last_out.tolist(), self._zmax.tolist(),
@@ -284,15 +304,21 @@ class StreamingMetrics:
             ))
 
     def _high_pass(self, plan: _StepPlan, first: int) -> np.ndarray:
-        """(N, dwell) ``torque_high_pass`` of every run's step over the dwell starting at sample ``first``."""
+        """(N, dwell) ``torque_high_pass`` of every run's step over the dwell starting at sample ``first``
+        (a work array: the caller may overwrite it)."""
         length = plan.segment.end - plan.segment.start
         index = np.arange(first, length)
         low = np.maximum(index - plan.half, 0)
         high = np.minimum(index + plan.half + 1, length)
         b0 = plan.buffer_start
         cum = self._cum_buf
-        high_pass = self._torque_buf[index - b0] - (cum[high - b0] - cum[low - b0]) / (high - low)[:, None]
-        return np.ascontiguousarray(high_pass.T)
+        window = np.take(cum, high - b0, axis=0, out=self._work("window", len(index), self.n))
+        window -= np.take(cum, low - b0, axis=0, out=self._work("window_low", len(index), self.n))
+        window /= (high - low)[:, None]
+        np.subtract(self._torque_buf[first - b0:], window, out=window)
+        rows = self._work("high_pass", self.n, len(index))
+        np.copyto(rows, window.T)
+        return rows
 
     def results(self) -> list[RunMetrics]:
         """Each run's ``RunMetrics`` (as ``run_metrics`` on its full trajectory), once every sample is in."""

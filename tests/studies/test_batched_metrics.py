@@ -83,22 +83,25 @@ def test_pairwise_sum_follows_numpy_summation_order(length):
     np.testing.assert_array_equal(total.total(), np.sum(values, axis=1))
 
 
-def test_dwell_verdicts_of_a_batch_equal_dwell_figures_run_by_run():
+@pytest.mark.parametrize(("before", "step"), [(0.5, -0.5), (-0.25, 0.75)])
+def test_dwell_verdicts_of_a_batch_equal_dwell_figures_run_by_run(before, step):
     """The batched twin of ``dwell_figures``: every branch (settled, band, peak-to-peak, chatter, non-finite)."""
     rng = np.random.default_rng(7)
-    length, basis, step = 375, VerdictBasis(2.2, 2.0), -0.5
-    tip = 1.0 + 1e-3 * rng.normal(size=(6, length))
-    hf = 1e-3 * rng.normal(size=(6, length))
+    length, basis = 375, VerdictBasis(2.2, 2.0)
+    tip = 1.0 + 1e-3 * rng.normal(size=(7, length))
+    hf = 1e-3 * rng.normal(size=(7, length))
     tip[1, 100] = 1.05  # leaves the 2 % band
     tip[2] = 1.0 + 0.009 * np.sin(np.linspace(0.0, 20.0, length))  # in the band, peak-to-peak over 1 %
     hf[3] *= 1e3  # chatter
     tip[4, 7] = np.nan
     hf[5, 9] = np.inf
-    columns = _dwell_columns(tip, hf, step)
+    tip[6, 11] = -np.inf
+    tip_rad = before + tip * step  # what the buffers hold; normalised again as step_metrics does
+    expected = [dwell_figures((tip_rad[m] - before) / step, hf[m], step, basis) for m in range(tip.shape[0])]
+    columns = _dwell_columns(tip_rad, before, step, hf.copy())
     reasons = set()
     for m in range(tip.shape[0]):
-        expected = dwell_figures(tip[m], hf[m], step, basis)
         got = _dwell_verdict(*(column[m] for column in columns), step, basis)
-        assert repr(got) == repr(expected)
-        reasons.add(expected[3].split(" ")[0])
+        assert repr(got) == repr(expected[m])
+        reasons.add(expected[m][3].split(" ")[0])
     assert reasons == {"settled", "left", "peak-to-peak", "torque", "non-finite"}
