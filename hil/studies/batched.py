@@ -465,9 +465,8 @@ class BatchedLoop:
         """Steps 1 and 3: hub [rad], offset-free strains [counts] (N, gauges), desired tip and tip error [rad]."""
         hub_c = np.multiply(encoder, self.rad_per_count, out=self._hub_c)
         strains = np.subtract(adc, self.offsets, out=self._strains)
-        tip_c = self._tip_c
-        np.copyto(tip_c, hub_c)
-        for i, gain in enumerate(self._tip_gain_columns):
+        tip_c = np.add(hub_c, np.multiply(self._tip_gain_columns[0], strains[:, 0], out=self._tmp), out=self._tip_c)
+        for i, gain in enumerate(self._tip_gain_columns[1:], 1):
             tip_c += np.multiply(gain, strains[:, i], out=self._tmp)
         if self._any_truth_tip:
             truth = np.multiply(tip, self.cpr, out=self._tip_truth)

@@ -33,6 +33,9 @@ from hil.core.metrics import (
     run_verdict,
 )
 
+FLAG_CHECK_SAMPLES = 16
+"""Whether some run has yet to reach 10 % / 90 % of a step is checked every this many samples (the running
+figures of a run that has are left as they are either way: the check only skips work)."""
 PAIRWISE_BLOCK = 128
 """numpy's pairwise summation sums blocks of at most this many elements with 8 accumulators."""
 
@@ -49,7 +52,7 @@ class PairwiseSum:
     def __init__(self, streams: int, length: int) -> None:
         self._leaves = self._split(0, length)
         self._leaf_sums = np.zeros((streams, len(self._leaves)))
-        self._acc = np.zeros((streams, 8))
+        self._acc = np.zeros((8, streams))  # accumulator r of every stream in row r
         self._res = np.zeros(streams)
         self._leaf = 0
         self._i = 0
@@ -70,14 +73,14 @@ class PairwiseSum:
         if m < 8:
             self._res = (np.full_like(values, -0.0) if i == 0 else self._res) + values
         elif i < 8:
-            self._acc[:, i] = values
+            self._acc[i] = values
         elif i < m - m % 8:
-            self._acc[:, i % 8] += values
+            self._acc[i % 8] += values
         else:
-            self._res = self._res + values
+            self._res += values
         if m >= 8 and i == m - m % 8 - 1:
             r = self._acc
-            self._res = ((r[:, 0] + r[:, 1]) + (r[:, 2] + r[:, 3])) + ((r[:, 4] + r[:, 5]) + (r[:, 6] + r[:, 7]))
+            self._res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
         self._i += 1
         if self._i == m:
             self._leaf_sums[:, self._leaf] = self._res
@@ -242,12 +245,14 @@ class StreamingMetrics:
             np.putmask(self._dip, dip_open, np.minimum(self._dip, z, out=self._scratch))
             dip_open &= np.greater_equal(z, 0.1, out=self._mask2)
             np.putmask(self._reach10, dip_open, j)
-            self._below10 = bool(np.less(self._reach10, 0, out=self._mask).any())
+            if j % FLAG_CHECK_SAMPLES == 0:
+                self._below10 = bool(np.less(self._reach10, 0, out=self._mask).any())
         if self._below90:
             below = np.less(self._reach90, 0, out=self._mask)
             below &= np.greater_equal(z, 0.9, out=self._mask2)
             np.putmask(self._reach90, below, j)
-            self._below90 = bool(np.less(self._reach90, 0, out=self._mask).any())
+            if j % FLAG_CHECK_SAMPLES == 0:
+                self._below90 = bool(np.less(self._reach90, 0, out=self._mask).any())
         np.maximum(self._zmax, z, out=self._zmax)
         distance = np.subtract(z, 1.0, out=self._scratch)
         np.abs(distance, out=distance)
