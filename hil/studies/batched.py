@@ -17,8 +17,11 @@ worker that runs it, and equal to its one-run loop (``tests/studies/test_batched
 Layouts: what the matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
 state (N, n, 1)); the element-wise work on the network's vectors is batch-last (inputs (10, N),
 hidden activations (H + 1, N), gradients (H, 10, N): one contiguous row per entry, so each numpy
-call is a few long loops rather than N short ones). Every stage writes into arrays allocated once
-(but the learning supervisor's few element-wise operations, which allocate their results).
+call is a few long loops rather than N short ones). The weights are updated batch-last and copied
+member-major once a period (``_publish_weights``). Every stage writes into arrays allocated once.
+The hub's sine and cosine are looked up by encoder count (``sin_cos_table``: the very ``math.sin`` /
+``math.cos`` values of the one-run loop); the supervisor's weight norm is computed only when an upper
+bound of it, grown at each update, nears the limit (``_grow_norm_bound``).
 
 Supported: the float controller (paper and extended cost, the Tustin, filtered and observer
 velocity estimators, gauge or true tip, learning on or off, the motion envelope), RK4 or exact ZOH,
