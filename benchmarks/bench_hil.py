@@ -9,7 +9,16 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
 - ``--repeat`` real-time runs of ``--duration-s`` at the paper's 8 ms (500 kbit/s) for each
   rate of a rogue sender (``hil.rig.rogue``: foreign ids, random payloads; 0 = none);
 - ``--repeat`` real-time runs at ``--fast-period-s`` (default 1 ms, 1 Mbit/s; 0 skips them);
-- one lock-step run of ``--lockstep-s`` at 8 ms.
+- one lock-step ``flexlink hil run --timing lockstep --duration-s <--lockstep-s>`` at 8 ms from the shell
+  (a child process, as a user types it): ``lockstep_cli_speedup`` is simulated time over the wall clock
+  until the command returns (start-up, run, teardown, report and plots), ``lockstep_run_speedup``
+  simulated time over the plant's loop alone (summary ``wall_s``), ``inprocess_speedup`` the same
+  scenario's in-process closed loop (``hil.studies.closed_loop``, the ceiling: no processes, no bus),
+  and ``lockstep_profile`` the seconds of each stage of that command (``stage_profile``).
+
+``--cprofile DIR`` also runs every process of the lock-step command (orchestrator, broker, both nodes)
+under ``cProfile`` (a ``sitecustomize`` on ``PYTHONPATH``): ``DIR/<process>-<pid>.prof`` for
+``python -m pstats`` (the profiler slows every process: the speedups of that run are not the figures).
 
 Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a sample started
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
@@ -17,14 +26,18 @@ bus load (every frame of the run from the MCAP, exact bit stuffing, against the 
 bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start. With ``--repeat`` > 1 each
 figure is the median over the runs (and the runs are listed). Goals: at 8 ms <= 1
 miss, lateness p99 <= 0.2 ms, round trip p99 <= 1 ms (<= 1.5 ms with the 2,000 frames/s
-rogue); lock-step >= 20x (UDS) / 10x (VM); at 1 kHz misses <= 1 %, round trip p99 <= 0.8 ms.
+rogue; issue 24: <= 0.3 ms over UDS); lock-step run >= 50x, command >= 30x (UDS); at 1 kHz misses
+<= 1 %, round trip p99 <= 0.8 ms.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -34,14 +47,27 @@ from hil.rig.busload import frame_bits
 from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
+from hil.can.protocol import frame_id
+from hil.core.settings import prepare
 from hil.rig.run import raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.studies.closed_loop import ClosedLoop
 
 PAPER_PERIOD_S = 0.008
 PAPER_BITRATE_BPS = 500_000
 FAST_BITRATE_BPS = 1_000_000
 ROGUE_START_S = 0.5
 UDS_SOCKET = "bus.sock"
+SITECUSTOMIZE = """import atexit, cProfile, os, sys
+_profile = cProfile.Profile()
+_profile.enable()
+def _dump():
+    _profile.disable()
+    name = "-".join(a.rsplit("/", 1)[-1] for a in sys.argv[1:2]) or "python"
+    _profile.dump_stats(os.path.join(os.environ["FLEXLINK_CPROFILE_DIR"], f"{name}-{os.getpid()}.prof"))
+atexit.register(_dump)
+"""
+"""Profiles every Python process started with it on ``PYTHONPATH`` (``--cprofile``)."""
 
 
 def bus_load(mcap: Path, duration_s: float, bitrate_bps: int) -> tuple[float, float]:
@@ -65,6 +91,109 @@ def _channel(channel: str, tmp: Path) -> str:
         return "vcan0"
     except Exception:  # noqa: BLE001 - no SocketCAN here: the UDS broker
         return f"uds:{tmp / UDS_SOCKET}"
+
+
+def lockstep_command(args: argparse.Namespace, channel: str, out: Path) -> dict:
+    """A lock-step ``flexlink hil run`` from the shell: its wall clock until it returned and its JSON summary."""
+    command = [sys.executable, "-m", "hil", "hil", "run", "--timing", "lockstep", "--duration-s", f"{args.lockstep_s:g}",
+               "--controller", args.controller, "--channel", channel, "--out", str(out), "--json"]
+    env = dict(os.environ)
+    if args.cprofile is not None:
+        args.cprofile.mkdir(parents=True, exist_ok=True)
+        hook = out.parent / "cprofile-hook"
+        hook.mkdir(exist_ok=True)
+        (hook / "sitecustomize.py").write_text(SITECUSTOMIZE)
+        env |= {"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), env.get("PYTHONPATH")])),
+                "FLEXLINK_CPROFILE_DIR": str(args.cprofile.resolve())}
+    load_average = os.getloadavg()[0]
+    started_s = time.time()
+    done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
+    returned_s = time.time()
+    if done.returncode not in (0, 1):
+        raise RuntimeError(f"{' '.join(command)} exited {done.returncode}: {done.stderr.strip()}")
+    summary = json.loads(done.stdout)
+    return {"summary": summary, "load_average": load_average, "started_s": started_s, "returned_s": returned_s}
+
+
+def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | None]:
+    """Seconds per stage of one lock-step command (``lockstep_command``), from what the run leaves behind.
+
+    The clocks: the command's start and return (this process), the broker's receive stamps of the frames
+    in ``/can/frames`` (every node's first frame, the first SensorFrame, the last PlantTruthAngles), and the
+    modification times of the run directory's files (``scenario.json`` is written just before the nodes
+    start, ``run.mcap`` finalised after the summary, then ``run.loop.png``, ``run.timing.png``,
+    ``run.report.md``). Stages: ``orchestrator_start_s`` (interpreter, the CLI's imports, scenario, key,
+    broker, tap), ``controller_start_s`` / ``plant_start_s`` (spawn to the node's first heartbeat:
+    interpreter, imports, set-up, bus), ``handshake_s`` (both up to the first sample: enable),
+    ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised MCAP: drain, nodes
+    stopped, summary), ``report_read_and_loop_plot_s``, ``timing_plot_s``, ``report_markdown_s``,
+    ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s`` and
+    ``plots_s`` split the report again in this process (``build_report`` and ``write_report`` re-run).
+    """
+    from hil.logs.report import build_report, write_report  # noqa: PLC0415 - only this stage needs matplotlib
+
+    def mtime(name: str) -> float | None:
+        path = out / name
+        return path.stat().st_mtime if path.exists() else None
+
+    frames = read_run(out / "run.mcap").messages["/can/frames"]
+    first: dict[int, float] = {}
+    last_truth = None
+    truth_id = frame_id("PlantTruthAngles", node_id)
+    for m in frames:
+        first.setdefault(m.data["id"], m.data["timestamp_s"])
+        if m.data["id"] == truth_id:
+            last_truth = m.data["timestamp_s"]
+    spawned = mtime("scenario.json")
+    first_sample = first.get(frame_id("SensorFrame", node_id))
+    heartbeats = {node: first.get(frame_id(f"Heartbeat{node.title()}", node_id)) for node in ("controller", "plant")}
+    marks = [run["started_s"], spawned, first_sample, last_truth, mtime("run.mcap"), mtime("run.loop.png"),
+             mtime("run.timing.png"), mtime("run.report.md"), run["returned_s"]]
+    names = ["orchestrator_start_s", "nodes_start_and_handshake_s", "loop_s", "teardown_s",
+             "report_read_and_loop_plot_s", "timing_plot_s", "report_markdown_s", "exit_s"]
+    stages = {name: None if a is None or b is None else b - a for name, a, b in zip(names, marks, marks[1:])}
+    for node, heard in heartbeats.items():
+        stages[f"{node}_start_s"] = None if heard is None or spawned is None else heard - spawned
+    up = max((t for t in heartbeats.values() if t is not None), default=None)
+    stages["handshake_s"] = None if up is None or first_sample is None else first_sample - up
+    started = time.perf_counter()
+    report = build_report(out / "run.mcap")
+    read_s = time.perf_counter() - started
+    with tempfile.TemporaryDirectory() as again:
+        started = time.perf_counter()
+        write_report(report, again)
+        plots_s = time.perf_counter() - started
+    stages |= {"report_read_s": read_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"]}
+    return stages
+
+
+def inprocess_wall_s(args: argparse.Namespace) -> float:
+    """Wall time [s] of the lock-step scenario's loop in process (``ClosedLoop``: the same arithmetic, no bus)."""
+    scenario = scenario_from_dict(with_overrides({"name": "bench-inprocess", "controller": args.controller},
+                                                 duration_s=args.lockstep_s, timing="lockstep",
+                                                 period_s=PAPER_PERIOD_S, bitrate_bps=PAPER_BITRATE_BPS))
+    parts = prepare(scenario.settings)
+    started = time.perf_counter()
+    ClosedLoop(parts.plant, parts.controller, parts.reference, record_telemetry=False).run(scenario.settings.duration_s)
+    return time.perf_counter() - started
+
+
+def _lockstep(args: argparse.Namespace, channel: str, tmp: Path) -> dict:
+    """The lock-step figures: the command's and the run's speed, the in-process ceiling, the stage profile."""
+    out = tmp / "lockstep"
+    run = lockstep_command(args, channel, out)
+    summary = run["summary"]
+    inprocess_s = inprocess_wall_s(args)
+    duration_s = summary["duration_s"]
+    return {
+        "lockstep_cli_speedup": duration_s / (run["returned_s"] - run["started_s"]),
+        "lockstep_run_speedup": duration_s / summary["wall_s"] if summary["wall_s"] else None,
+        "inprocess_speedup": duration_s / inprocess_s,
+        "lockstep_profile": stage_profile(run, out) | {"inprocess_loop_s": inprocess_s},
+        "lockstep_passed": summary["passed"], "lockstep_duration_s": duration_s,
+        "lockstep_roundtrip_s": summary["roundtrip_s"], "lockstep_load_average": run["load_average"],
+        "lockstep_transport": summary["transport"],
+    }
 
 
 def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: float, bitrate_bps: int,
@@ -130,12 +259,14 @@ def _case(args, channel, tmp, name, **kw) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0, help="real-time run length [s] (default 60)")
-    parser.add_argument("--lockstep-s", type=float, default=20.0, help="lock-step run length [s] (default 20)")
+    parser.add_argument("--lockstep-s", type=float, default=60.0, help="lock-step run length [s] (default 60)")
     parser.add_argument("--repeat", type=int, default=3, help="real-time runs per case, medians reported (default 3)")
     parser.add_argument("--rogue-hz", default="0,1000,2000", help="rogue sender rates [frames/s] (default 0,1000,2000)")
     parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
     parser.add_argument("--controller", default="fixed", help="controller kind (default fixed)")
     parser.add_argument("--channel", default="auto", help="vcan0, uds:PATH or auto (default)")
+    parser.add_argument("--cprofile", type=Path, metavar="DIR",
+                        help="profile every process of the lock-step command into DIR (slows it: not the figures)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     rates = [float(r) for r in args.rogue_hz.split(",") if r.strip()]
@@ -149,13 +280,10 @@ def main() -> int:
         if args.fast_period_s > 0:
             cases["realtime_fast"] = _case(args, channel, tmp, "fast", period_s=args.fast_period_s,
                                            bitrate_bps=FAST_BITRATE_BPS, rogue_hz=0.0, **common)
-        lockstep = _run_once(args, channel, tmp / "ls", period_s=PAPER_PERIOD_S, bitrate_bps=PAPER_BITRATE_BPS,
-                             rogue_hz=0.0, timing="lockstep", duration_s=args.lockstep_s)
-    transport = next(iter(cases.values()))["runs"][0]["transport"] if cases else lockstep["transport"]
+        lockstep = _lockstep(args, channel, tmp)
+    transport = next(iter(cases.values()))["runs"][0]["transport"] if cases else lockstep["lockstep_transport"]
     result = {"transport": transport, "controller": args.controller, "duration_s": args.duration_s,
-              "cpu": _cpu(), **cases,
-              "lockstep_speed": lockstep["duration_s"] / lockstep["wall_s"] if lockstep["wall_s"] else None,
-              "lockstep_roundtrip_s": lockstep["roundtrip_s"], "lockstep_load_average": lockstep["load_average"]}
+              "cpu": _cpu(), **cases, **lockstep}
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_hil.json
         publish("bench_hil", result)
@@ -183,8 +311,11 @@ def _text(result: dict) -> str:
                      f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")
         lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])}; bus load {case['bus_load'] * 100:.1f} % "
                      f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
-    lines.append(f"  lock-step speed {result['lockstep_speed']:.1f}x real time "
+    lines.append(f"  lock-step {result['lockstep_duration_s']:g} s: command {result['lockstep_cli_speedup']:.1f}x real time, "
+                 f"run {result['lockstep_run_speedup']:.1f}x, in process {result['inprocess_speedup']:.1f}x "
                  f"(load average {result['lockstep_load_average']:.1f})")
+    lines.append("    stages [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.3f}" for k, v in result["lockstep_profile"].items()
+                                               if v is not None))
     return "\n".join(lines)
 
 

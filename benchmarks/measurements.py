@@ -53,7 +53,9 @@ HEADLINES: dict[str, list[tuple]] = {
         ("realtime_8ms_rogue_2000.roundtrip_s.p99", "8 ms, rogue 2,000 frames/s: round trip p99 [ms]", 1e3),
         ("realtime_fast.miss_fraction", "1 kHz: fraction of samples missed"),
         ("realtime_fast.roundtrip_s.p99", "1 kHz: round trip p99 [ms]", 1e3),
-        ("lockstep_speed", "lock-step speed [× real time]"),
+        ("lockstep_run_speedup", "lock-step run alone (plant loop) [× real time]"),
+        ("lockstep_cli_speedup", "lock-step `flexlink hil run` from the shell, until it returns [× real time]"),
+        ("inprocess_speedup", "the same 60 s in process (`ClosedLoop`, the ceiling) [× real time]"),
     ],
     "bench_drive_profiles": [
         *((f"[profile={p}].{key}", f"{p}: {label}") for p in ("flexlink", "odrive", "cia402") for key, label in (
