@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -106,13 +107,17 @@ def lockstep_command(args: argparse.Namespace, channel: str, out: Path) -> dict:
         env |= {"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), env.get("PYTHONPATH")])),
                 "FLEXLINK_CPROFILE_DIR": str(args.cprofile.resolve())}
     load_average = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started_s = time.time()
     done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
     returned_s = time.time()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the command and the processes it waited for
+    cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
     if done.returncode not in (0, 1):
         raise RuntimeError(f"{' '.join(command)} exited {done.returncode}: {done.stderr.strip()}")
     summary = json.loads(done.stdout)
-    return {"summary": summary, "load_average": load_average, "started_s": started_s, "returned_s": returned_s}
+    return {"summary": summary, "load_average": load_average, "started_s": started_s, "returned_s": returned_s,
+            "cpu_s": cpu_s}
 
 
 def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | None]:
@@ -128,7 +133,9 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised MCAP: drain, nodes
     stopped, summary), ``report_read_and_loop_plot_s``, ``timing_plot_s``, ``report_markdown_s``,
     ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s`` and
-    ``plots_s`` split the report again in this process (``build_report`` and ``write_report`` re-run).
+    ``plots_s`` split the report again in this process (``build_report`` and ``write_report`` re-run);
+    ``cpu_s`` is the CPU time (user + system) of the command and every process it started: on a loaded
+    host the one figure that does not grow with the other processes' load.
     """
     from hil.logs.report import build_report, write_report  # noqa: PLC0415 - only this stage needs matplotlib
 
@@ -163,7 +170,8 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
         started = time.perf_counter()
         write_report(report, again)
         plots_s = time.perf_counter() - started
-    stages |= {"report_read_s": read_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"]}
+    stages |= {"report_read_s": read_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"],
+               "cpu_s": run["cpu_s"]}
     return stages
 
 

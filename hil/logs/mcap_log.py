@@ -29,7 +29,7 @@ import platform
 import signal
 import struct
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -39,7 +39,7 @@ from typing import Any, NamedTuple
 
 import can
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, Footer, Message, Metadata
+from mcap.records import Attachment, Channel, Footer, Message, MessageIndex, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -93,6 +93,9 @@ class RunLog:
         self._channels: dict[str, int] = {}
         self._last_flush_s = time.monotonic()
         self._closed = False
+        self._add_message = _message_appender(self._writer)
+        self._plain = type(self).log is RunLog.log
+        """A subclass that overrides ``log`` (``hil.rig.live_server.LiveRunLog``) sees every payload as a dict."""
         self.add_metadata("flexlink", {
             "package_version": package_version(), "protocol_version": PROTOCOL_VERSION,
             "python": platform.python_version(),
@@ -121,10 +124,14 @@ class RunLog:
         if topic not in self._channels:
             self.register_topic(topic, infer_schema(topic, payload))
         now_ns = time.time_ns() if log_time_ns is None else log_time_ns
-        data = json.dumps(payload, separators=(",", ":")).encode()
-        with _Records.writing():
-            self._writer.add_message(self._channels[topic], log_time=now_ns, publish_time=now_ns, data=data)
-            self._maybe_flush()
+        self._write(self._channels[topic], json.dumps(payload, separators=(",", ":")).encode(), now_ns)
+
+    def _write(self, channel_id: int, data: bytes, log_time_ns: int) -> None:
+        """One message record (log and publish time ``log_time_ns``), between two signals (``_Records``)."""
+        with _WRITING:
+            self._add_message(channel_id, log_time_ns, data)
+            if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
+                self.flush()
 
     def log_can(self, frame: can.Message, direction: Direction) -> None:
         """Log a CAN frame on ``/can/frames``; log time is the frame timestamp (or now if 0)."""
@@ -132,11 +139,18 @@ class RunLog:
             raise ValueError(f"direction = {direction!r}; allowed {DIRECTIONS}")
         if CAN_FRAMES_TOPIC not in self._channels:
             self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
+        timestamp_s = frame.timestamp
+        data = base64.b64encode(bytes(frame.data)).decode("ascii")
+        if self._plain and not self._closed and type(timestamp_s) is float and math.isfinite(timestamp_s):
+            # the JSON json.dumps gives for this dict (its keys in this order; a finite float is its repr)
+            text = (f'{{"id":{int(frame.arbitration_id)},"extended":{"true" if frame.is_extended_id else "false"},'
+                    f'"dlc":{int(frame.dlc)},"data":"{data}","direction":"{direction}","timestamp_s":{timestamp_s!r}}}')
+            self._write(self._channels[CAN_FRAMES_TOPIC], text.encode(), frame_time_ns(timestamp_s))
+            return
         self.log(CAN_FRAMES_TOPIC, {
             "id": frame.arbitration_id, "extended": frame.is_extended_id, "dlc": frame.dlc,
-            "data": base64.b64encode(bytes(frame.data)).decode("ascii"), "direction": direction,
-            "timestamp_s": frame.timestamp,
-        }, frame_time_ns(frame.timestamp))
+            "data": data, "direction": direction, "timestamp_s": timestamp_s,
+        }, frame_time_ns(timestamp_s))
 
     def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
         """Log a decoded flexlink message on ``/can/<name>`` with physical signal values.
@@ -188,10 +202,6 @@ class RunLog:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _maybe_flush(self) -> None:
-        if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
-            self.flush()
-
 
 class _WriteThroughFile:
     """A file that hands every write to the kernel at once, so a SIGKILL loses no written record.
@@ -242,17 +252,9 @@ class _Records:
     deferred: BaseException | None = None
 
     @classmethod
-    @contextmanager
-    def writing(cls) -> Iterator[None]:
+    def writing(cls) -> _Writing:
         """Around one writer call; a signal that came meanwhile raises at its end."""
-        cls.depth += 1
-        try:
-            yield
-        finally:
-            cls.depth -= 1
-        if cls.depth == 0 and cls.deferred is not None:
-            error, cls.deferred = cls.deferred, None
-            raise error
+        return _WRITING
 
     @classmethod
     def raise_between(cls, error: BaseException) -> None:
@@ -261,6 +263,70 @@ class _Records:
             cls.deferred = error
         else:
             raise error
+
+
+class _Writing:
+    """``_Records.writing()``: a plain context manager object (a generator-based one cost more than the record)."""
+
+    def __enter__(self) -> None:
+        _Records.depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        _Records.depth -= 1
+        if _Records.depth == 0 and _Records.deferred is not None:
+            error, _Records.deferred = _Records.deferred, None
+            raise error
+
+
+_WRITING = _Writing()
+
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
+"""An MCAP Message record's opcode, length, channel id, sequence, log time and publish time (the data follows)."""
+_MESSAGE_OPCODE = 0x05
+_MESSAGE_FIELDS_BYTES = 22
+
+
+def _message_appender(writer: Writer) -> Callable[[int, int, bytes], None]:
+    """``add(channel_id, log_time_ns, data)``: what ``writer.add_message`` does to a chunked writer (statistics,
+    the chunk's message index and time range, the record in the chunk, a full chunk finished), without the
+    ``Message`` object and the field-by-field record building that cost most of it; the same bytes.
+    A writer of another mcap version than this was written against (1.x: its private chunk builder and
+    statistics) gets its own ``add_message``."""
+    statistics = getattr(writer, "_Writer__statistics", None)
+    chunk = getattr(writer, "_Writer__chunk_builder", None)
+    finish_full = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    if None in (statistics, chunk, finish_full) or not hasattr(getattr(chunk, "record_writer", None), "_buffer") \
+            or not hasattr(chunk, "message_indices"):
+        return lambda channel_id, t_ns, data: writer.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns)
+    counts = statistics.channel_message_counts
+    pack = _MESSAGE_RECORD.pack
+
+    def add(channel_id: int, t_ns: int, data: bytes) -> None:
+        if statistics.message_count == 0:
+            statistics.message_start_time = t_ns
+        elif t_ns < statistics.message_start_time:
+            statistics.message_start_time = t_ns
+        if t_ns > statistics.message_end_time:
+            statistics.message_end_time = t_ns
+        counts[channel_id] += 1
+        statistics.message_count += 1
+        if chunk.num_messages == 0:
+            chunk.message_start_time = t_ns
+        elif t_ns < chunk.message_start_time:
+            chunk.message_start_time = t_ns
+        if t_ns > chunk.message_end_time:
+            chunk.message_end_time = t_ns
+        buffer = chunk.record_writer._buffer
+        index = chunk.message_indices.get(channel_id)
+        if not index:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((t_ns, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
+        buffer.write(data)
+        finish_full()
+
+    return add
 
 
 @contextmanager

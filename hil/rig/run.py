@@ -91,6 +91,10 @@ STEP_SLICE_ROWS = 8
 """Plant samples the tap logs at a time between frames (about 1 ms of JSON)."""
 DECODE_SLICE_S = 0.002
 """The longest the tap decodes at a time between frames: the host reacts to the bus within about this."""
+RECEIVE_BURST_FRAMES = 64
+"""Frames the tap takes off the bus at most before it decodes (each is logged and handed to the host at once)."""
+PROCESS_CHECK_S = 0.005
+"""The tap looks whether a node process ended this often (not per frame: each look is a system call)."""
 
 
 @dataclasses.dataclass
@@ -296,15 +300,23 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     """The tap loop until the plant process ends, the wall budget runs out or Ctrl-C; True on Ctrl-C."""
     next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
     next_batch_s = time.monotonic() + STEPS_BATCH_S
-    while nodes.processes["plant"].poll() is None and time.monotonic() < deadline and not sigint.requested:
-        if nodes.processes["controller"].poll() is not None:
-            break
+    next_check_s = 0.0
+    while not sigint.requested:
+        now_s = time.monotonic()
+        if now_s >= next_check_s:  # a waitpid per node: not once per frame
+            next_check_s = now_s + PROCESS_CHECK_S
+            if nodes.processes["plant"].poll() is not None or nodes.processes["controller"].poll() is not None \
+                    or now_s >= deadline:
+                break
         host.poll()
         frame = bus.recv(timeout=0.05)
-        if frame is not None:
+        received = 0
+        while frame is not None:  # every frame already waiting, each handed to the host as it comes
             frames.add(frame, host.direction(frame))
             host.on_frame(frame)
             live.on_frame(frame)
+            received += 1
+            frame = bus.recv(timeout=0.0) if received < RECEIVE_BURST_FRAMES else None
         frames.decode_pending(DECODE_SLICE_S)
         frames.log_steps(STEP_SLICE_ROWS)
         if time.monotonic() >= next_batch_s:

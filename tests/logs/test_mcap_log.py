@@ -15,6 +15,8 @@ import can
 import pytest
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import MessageIndex
+from mcap.stream_reader import StreamReader
 
 from hil.can.protocol import DBC_PATH, PROTOCOL_VERSION, Decoder, Encoder
 from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run, sigterm_as_exit
@@ -123,16 +125,16 @@ def test_a_signal_inside_a_record_is_raised_after_it(tmp_path: Path, signum: int
     with pytest.raises((SystemExit, KeyboardInterrupt)):
         with RunLog(path) as log, sigterm_as_exit():
             log.log("/counter", {"k": 0})
-            write = log._writer.add_message
+            write = log._add_message  # the one call that puts a message record into the writer
 
             def interrupted_write(*args, **kwargs):
                 os.kill(os.getpid(), signum)
                 time.sleep(0.01)  # the handler runs here, inside the record
                 write(*args, **kwargs)
 
-            log._writer.add_message = interrupted_write
+            log._add_message = interrupted_write
             log.log("/counter", {"k": 1})
-            log._writer.add_message = write
+            log._add_message = write
             log.log("/counter", {"k": 2})  # not reached: the signal was raised after record 1
     run = read_run(path)
     assert run.complete and [m.data["k"] for m in run.messages["/counter"]] == [0, 1]
@@ -157,3 +159,50 @@ def test_sigkill_leaves_a_readable_prefix(tmp_path: Path) -> None:
         except McapError:
             pass
     assert streamed == values
+
+
+def _frames_and_messages(log: RunLog) -> None:
+    """The same records for both writers: CAN frames (the hand-formatted JSON), dicts, out-of-order log times."""
+    enc = Encoder()
+    for k in range(600):
+        frame = enc.encode("SensorFrame", {"encoder_counts": k - 300}, timestamp_s=1000.0 + k * 0.008 + 1e-7 * k)
+        log.log_can(frame, "tx" if k % 7 == 0 else "rx")
+        log.log("/counter", {"k": k, "x": k / 3, "none": None, "flag": k % 2 == 0}, log_time_ns=10**12 - k)
+    log.log_can(can.Message(arbitration_id=0x1ABCDEF0, is_extended_id=True, data=b"", timestamp=1001.0), "rx")
+
+
+def _summary_and_messages(path: Path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        chunks = [(c.message_start_time, c.message_end_time, c.uncompressed_size, c.chunk_length,
+                   sorted((channel, offset - c.chunk_start_offset) for channel, offset in c.message_index_offsets.items()))
+                  for c in summary.chunk_indexes]
+        messages = [(ch.topic, m.log_time, m.publish_time, m.sequence, m.data)
+                    for _, ch, m in reader.iter_messages(log_time_order=False)]
+    with open(path, "rb") as f:
+        indexes = [(r.channel_id, r.records) for r in StreamReader(f).records if isinstance(r, MessageIndex)]
+    return summary.statistics, chunks, messages + indexes
+
+
+def test_the_fast_message_path_writes_what_mcaps_add_message_writes(tmp_path: Path, monkeypatch) -> None:
+    """``RunLog`` puts its messages into the chunk itself (``_message_appender``); a log written through mcap's
+    own ``Writer.add_message`` and ``json.dumps`` (every frame as a dict) holds the same records, statistics
+    and chunk indexes."""
+    fast, public = tmp_path / "fast.mcap", tmp_path / "public.mcap"
+    with RunLog(fast, chunk_size_bytes=4096) as log:
+        _frames_and_messages(log)
+    monkeypatch.setattr("hil.logs.mcap_log._message_appender", lambda writer: lambda channel_id, t_ns, data:
+                        writer.add_message(channel_id, log_time=t_ns, data=data, publish_time=t_ns))
+    with RunLog(public, chunk_size_bytes=4096) as log:
+        log._plain = False  # every CAN frame through log() and json.dumps
+        _frames_and_messages(log)
+    fast_stats, fast_chunks, fast_messages = _summary_and_messages(fast)
+    public_stats, public_chunks, public_messages = _summary_and_messages(public)
+    assert len(fast_chunks) > 3 and len(fast_messages) == 1201 + 2 * len(fast_chunks)
+    assert fast_messages == public_messages
+    assert fast_chunks == public_chunks
+    assert (fast_stats.message_count, fast_stats.message_start_time, fast_stats.message_end_time,
+            fast_stats.channel_message_counts, fast_stats.chunk_count) == \
+           (public_stats.message_count, public_stats.message_start_time, public_stats.message_end_time,
+            public_stats.channel_message_counts, public_stats.chunk_count)

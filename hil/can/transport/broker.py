@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import os
+import select
 import selectors
 import signal
 import socket
@@ -41,8 +42,8 @@ from hil.can.transport.wire import (
     RECORD_SIZE,
     REFUSED_FULL,
     id_and_extended,
-    unpack,
     unpack_filters,
+    well_formed,
     with_timestamp,
 )
 
@@ -58,6 +59,8 @@ class _Client:
     sock: socket.socket
     backlog: collections.deque[bytes] = field(default_factory=collections.deque)
     filter: FrameFilter = field(default_factory=lambda: PASS_ALL)
+    writing: bool = False
+    """Registered for EVENT_WRITE too (a backlog waits): the selector is modified only when this changes."""
 
 
 @dataclass
@@ -86,6 +89,9 @@ class Broker:
         self._listener.listen(64)
         self._listener.setblocking(False)
         self._selector.register(self._listener, selectors.EVENT_READ)
+        self._pending = select.poll()
+        """The listener alone: readable while a connection waits (one poll per frame, no failed accept)."""
+        self._pending.register(self._listener, select.POLLIN)
 
     def serve_forever(self) -> None:
         """Forward frames until ``stop`` is called (from a signal handler); then clean up."""
@@ -193,10 +199,11 @@ class Broker:
             if len(record) != RECORD_SIZE:
                 self._control(client, record)
                 continue
-            if unpack(record) is None:
+            if not well_formed(record):
                 self.stats.malformed += 1
                 continue
-            self._accept()  # a client that connected before this frame was sent must receive it
+            if self._pending.poll(0):  # a client that connected before this frame was sent must receive it
+                self._accept()
             self._fan_out(client, with_timestamp(record, time.time()))
 
     def _control(self, client: _Client, record: bytes) -> None:
@@ -222,17 +229,19 @@ class Broker:
             self._flush(client)
 
     def _flush(self, client: _Client) -> None:
+        backlog = client.backlog
         try:
-            while client.backlog:
-                client.sock.send(client.backlog[0])
-                client.backlog.popleft()
+            while backlog:
+                client.sock.send(backlog[0])
+                backlog.popleft()
         except BlockingIOError:
             pass
         except OSError:
             self._drop(client)
             return
-        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if client.backlog else 0)
-        self._selector.modify(client.sock, events)
+        if client.writing != bool(backlog):
+            client.writing = bool(backlog)
+            self._selector.modify(client.sock, selectors.EVENT_READ | (selectors.EVENT_WRITE if backlog else 0))
 
     def _drop(self, client: _Client) -> None:
         if self._clients.pop(client.sock.fileno(), None) is None:

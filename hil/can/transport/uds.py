@@ -74,7 +74,8 @@ class UdsBus(can.BusABC):
             record = pack(msg)
         except ValueError as err:
             raise can.CanOperationError(str(err)) from err
-        self._sock.settimeout(timeout)
+        if self._sock.gettimeout() != timeout:  # settimeout costs two fcntl calls: only on a change
+            self._sock.settimeout(timeout)
         try:
             self._sock.send(record)
         except TimeoutError as err:
@@ -121,11 +122,20 @@ class UdsBus(can.BusABC):
             return self._own.popleft(), False  # own frames never went through the broker's filter
         if self._early:
             return self._early.popleft(), True
-        readable, _, _ = select.select([self._sock], [], [], timeout)
-        if not readable:
-            return None, True
+        if self._sock.gettimeout() is not None:  # a socket timeout would make recv poll before it reads
+            self._sock.settimeout(None)
         try:
-            record = self._sock.recv(RECORD_SIZE + 1)
+            record = self._sock.recv(RECORD_SIZE + 1, socket.MSG_DONTWAIT)  # a frame waiting: one system call
+        except BlockingIOError:
+            readable, _, _ = select.select([self._sock], [], [], timeout)
+            if not readable:
+                return None, True
+            try:
+                record = self._sock.recv(RECORD_SIZE + 1, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None, True
+            except OSError as err:
+                raise can.CanOperationError(f"broker connection failed: {err}") from err
         except OSError as err:
             raise can.CanOperationError(f"broker connection failed: {err}") from err
         if not record:

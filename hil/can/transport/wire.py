@@ -37,6 +37,8 @@ MAX_CLIENTS = 32
 """Connections one broker serves (a run uses 4: plant, controller, tap, host; a CAN bus rarely has 30 nodes)."""
 CONTROL_MAX_BYTES = FILTER_HEADER.size + FILTER_MAX * FILTER_ENTRY.size
 ID_AND_FLAGS = struct.Struct("<IB")
+DLC_OFFSET = 13
+"""The DLC's byte in a frame record (after the timestamp, the id and the flags)."""
 
 
 def pack(msg: can.Message) -> bytes:
@@ -67,6 +69,11 @@ def unpack(record: bytes, channel: str | None = None) -> can.Message | None:
         is_remote_frame=bool(flags & FLAG_REMOTE), is_error_frame=bool(flags & FLAG_ERROR),
         dlc=dlc, data=b"" if flags & FLAG_REMOTE else data[:dlc], channel=channel, is_rx=True,
     )
+
+
+def well_formed(record: bytes) -> bool:
+    """True when ``unpack`` would make a frame of ``record`` (its size and DLC), without building the message."""
+    return len(record) == RECORD_SIZE and record[DLC_OFFSET] <= CLASSIC_MAX_DLC
 
 
 def pack_filters(triples: list[tuple[int, int, int]]) -> bytes:
