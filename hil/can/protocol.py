@@ -29,7 +29,8 @@ to cantools, errors included; ``tests/can/test_protocol.py`` compares the two on
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+import struct
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from pathlib import Path
@@ -144,6 +145,10 @@ class FastCodec:
         specs = [_field_spec(s) for s in msg.signals] if plain else [None]
         self.fast = None not in specs
         self.fields: tuple[FieldSpec, ...] = tuple(specs) if self.fast else ()
+        physical = [_physical_spec(s) for s in msg.signals] if plain else [None]
+        self.physical: tuple[PhysicalSpec, ...] | None = None if None in physical else tuple(physical)
+        """Physical values (``scaling=True``) and float32 signals: set when every signal is an integer field
+        or a float32 of scale 1 and offset 0 (PlantTruthAngles, PlantTruthModal)."""
 
     def encode(self, values: Mapping[str, int | float], scaling: bool) -> bytes:
         """The payload of ``values`` (every signal present); as ``msg.encode(values, scaling=scaling)``."""
@@ -155,6 +160,10 @@ class FastCodec:
                     break
                 word |= (v & f.mask) << f.start
             else:
+                return word.to_bytes(FRAME_LENGTH, "little")
+        elif self.physical is not None:
+            word = _physical_word(self.physical, values, scaling)
+            if word is not None:
                 return word.to_bytes(FRAME_LENGTH, "little")
         return self.msg.encode(values, scaling=scaling)
 
@@ -183,6 +192,67 @@ def _field_spec(signal) -> FieldSpec | None:
     if signal.maximum is not None:
         high = min(high, math.floor((signal.maximum + tolerance - offset) / scale))
     return FieldSpec(signal.name, signal.start, signal.length, sign_bit, low, high)
+
+
+@dataclass(frozen=True, slots=True)
+class PhysicalSpec:
+    """One signal of the physical-value encoder: its integer field (``field``; None for a float32), the DBC
+    range of its physical value and cantools' own physical-to-raw conversion (its rounding)."""
+
+    name: str
+    start: int
+    field: FieldSpec | None
+    minimum: float
+    maximum: float
+    to_raw: Callable[[float], int | float]
+
+
+FLOAT32 = struct.Struct("<f")
+
+
+def _physical_spec(signal) -> PhysicalSpec | None:
+    """The ``PhysicalSpec`` of a cantools signal (a DBC range is required), or None when it is not covered."""
+    if signal.byte_order != "little_endian" or signal.minimum is None or signal.maximum is None:
+        return None
+    if signal.is_float:
+        if signal.length != 32 or signal.scale != 1 or signal.offset != 0:
+            return None
+        return PhysicalSpec(signal.name, signal.start, None, signal.minimum, signal.maximum, signal.conversion.numeric_scaled_to_raw)
+    spec = _field_spec(signal)
+    if spec is None:
+        return None
+    return PhysicalSpec(signal.name, signal.start, spec, signal.minimum, signal.maximum, signal.conversion.numeric_scaled_to_raw)
+
+
+def _physical_word(specs: tuple[PhysicalSpec, ...], values: Mapping[str, int | float], scaling: bool) -> int | None:
+    """The payload word of ``values`` as cantools encodes them, or None for a value it would have to judge.
+
+    Taken here: finite ints and floats inside the signal's DBC range (physical with ``scaling``, which cantools'
+    range check accepts whatever its tolerance) whose raw value (cantools' conversion: its rounding) lies inside
+    the field; a float32 signal carries the value's IEEE single bits. Anything else goes to cantools."""
+    word = 0
+    for spec in specs:
+        v = values[spec.name]
+        kind = type(v)
+        field_ = spec.field
+        if field_ is not None and not scaling:
+            if kind is not int or not field_.low <= v <= field_.high:
+                return None
+            word |= (v & field_.mask) << spec.start
+            continue
+        if (kind is not int and kind is not float) or not spec.minimum <= v <= spec.maximum:
+            return None  # NaN fails the range too
+        if field_ is None:
+            try:
+                word |= int.from_bytes(FLOAT32.pack(v), "little") << spec.start
+            except OverflowError:
+                return None
+            continue
+        raw = spec.to_raw(v)
+        if type(raw) is not int or not field_.low <= raw <= field_.high:
+            return None
+        word |= (raw & field_.mask) << spec.start
+    return word
 
 
 @cache

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import struct
 
 import can
@@ -81,6 +82,51 @@ def test_fast_codec_agrees_with_cantools_on_random_values(name: str, data: st.Da
     assert fast.encode(values, scaling=False) == fast.msg.encode(values, scaling=False)
     payload = data.draw(st.binary(min_size=8, max_size=8), label="payload")
     assert fast.decode(payload) == fast.msg.decode(payload, decode_choices=False, scaling=False)
+
+
+PHYSICAL_MESSAGES = [m.name for m in database().messages if codec(m.name).physical is not None]
+
+
+def _physical_value(spec, data: st.DataObject, scaling: bool):
+    """A value cantools encodes: the DBC range's edges or inside it (physical with ``scaling``), raw ints without."""
+    if spec.field is not None and not scaling:
+        return data.draw(st.integers(spec.field.low, spec.field.high), label=spec.name)
+    edges = st.sampled_from([spec.minimum, spec.maximum, 0.0, -0.0])
+    inside = st.floats(spec.minimum, spec.maximum, allow_nan=False)
+    return data.draw(st.one_of(edges, inside, st.integers(math.ceil(spec.minimum), math.floor(spec.maximum))),
+                     label=spec.name)
+
+
+def test_the_physical_encoder_covers_the_truth_frames() -> None:
+    assert {"PlantTruthAngles", "PlantTruthModal", "SensorFrame"} <= set(PHYSICAL_MESSAGES)
+
+
+@pytest.mark.parametrize("name", PHYSICAL_MESSAGES)
+@given(data=st.data(), scaling=st.booleans())
+def test_the_physical_encoder_gives_cantools_bytes_or_hands_over(name: str, data: st.DataObject, scaling: bool) -> None:
+    """Physical values (``scaling``) and float32 signals: the fast encoder's bytes are cantools' bytes (its rounding,
+    its float32), and what cantools refuses (beyond the range, NaN, a string) is refused alike."""
+    fast = codec(name)
+    values = {spec.name: _physical_value(spec, data, scaling) for spec in fast.physical}
+    try:
+        expected = fast.msg.encode(values, scaling=scaling)
+    except EncodeError:
+        with pytest.raises(EncodeError):
+            fast.encode(values, scaling)
+        return
+    assert fast.encode(values, scaling) == expected
+    spec = data.draw(st.sampled_from(fast.physical), label="spoiled")
+    beyond = spec.field.high + 1 if spec.field is not None and not scaling else spec.maximum + abs(spec.maximum) + 1
+    for bad in (beyond, float("nan"), float("inf")):  # same bytes (cantools takes a NaN float32) or the same error
+        assert _outcome(lambda: fast.encode(values | {spec.name: bad}, scaling)) == \
+               _outcome(lambda: fast.msg.encode(values | {spec.name: bad}, scaling=scaling))
+
+
+def _outcome(encode):
+    try:
+        return encode()
+    except Exception as error:  # noqa: BLE001 - the type is the outcome compared
+        return type(error)
 
 
 @pytest.mark.parametrize("name", FAST_MESSAGES)
