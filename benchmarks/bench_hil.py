@@ -40,6 +40,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -109,15 +110,71 @@ def lockstep_command(args: argparse.Namespace, channel: str, out: Path) -> dict:
     load_average = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started_s = time.time()
-    done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
-    returned_s = time.time()
+    with tempfile.TemporaryFile("w+") as stderr:
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=stderr, text=True, env=env)
+        reader = threading.Thread(target=lambda: output.append(process.stdout.read()))
+        output: list[str] = []
+        reader.start()
+        cpu_by_process = _follow_cpu(process)
+        reader.join()
+        returned_s = time.time()
+        stderr.seek(0)
+        errors = stderr.read()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the command and the processes it waited for
     cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
-    if done.returncode not in (0, 1):
-        raise RuntimeError(f"{' '.join(command)} exited {done.returncode}: {done.stderr.strip()}")
-    summary = json.loads(done.stdout)
+    if process.returncode not in (0, 1):
+        raise RuntimeError(f"{' '.join(command)} exited {process.returncode}: {errors.strip()}")
+    summary = json.loads(output[0])
     return {"summary": summary, "load_average": load_average, "started_s": started_s, "returned_s": returned_s,
-            "cpu_s": cpu_s}
+            "cpu_s": cpu_s, "cpu_s_by_process": cpu_by_process}
+
+
+CPU_SAMPLE_S = 0.25
+
+
+def _follow_cpu(process: subprocess.Popen) -> dict[str, float]:
+    """Until ``process`` ends: the CPU seconds (user + system) of it and of each process it started, by role
+    (orchestrator, broker, plant, controller), from ``/proc/<pid>/stat`` every ``CPU_SAMPLE_S`` (a process's
+    last tenth of a second before it ends is missed)."""
+    seen: dict[int, tuple[str, float]] = {}
+    tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+    while process.poll() is None:
+        for pid, role in _tree(process.pid).items():
+            try:
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            seen[pid] = (role, (int(fields[11]) + int(fields[12])) * tick_s)
+        time.sleep(CPU_SAMPLE_S)
+    by_role: dict[str, float] = {}
+    for role, cpu_s in seen.values():
+        by_role[role] = by_role.get(role, 0.0) + cpu_s
+    return by_role
+
+
+def _tree(root: int) -> dict[int, str]:
+    """``root`` and its descendants, each with its role (from its command line)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    roles, todo = {}, [root]
+    while todo:
+        pid = todo.pop()
+        try:
+            argv = (Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"))
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        roles[pid] = "orchestrator" if pid == root else next(
+            (role for role in ("plant", "controller") if role in words[2:4]),
+            "broker" if "hil.can.transport" in words else "other")
+        todo += children.get(pid, [])
+    return roles
 
 
 def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | None]:
@@ -134,8 +191,9 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     stopped, summary), ``report_read_and_loop_plot_s``, ``timing_plot_s``, ``report_markdown_s``,
     ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s`` and
     ``plots_s`` split the report again in this process (``build_report`` and ``write_report`` re-run);
-    ``cpu_s`` is the CPU time (user + system) of the command and every process it started: on a loaded
-    host the one figure that does not grow with the other processes' load.
+    ``cpu_s`` is the CPU time (user + system) of the command and every process it started, ``cpu_s_<role>``
+    that of each (orchestrator, broker, plant, controller; ``_follow_cpu``): on a loaded host the figures
+    that grow least with the other processes' load.
     """
     from hil.logs.report import build_report, write_report  # noqa: PLC0415 - only this stage needs matplotlib
 
@@ -171,7 +229,7 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
         write_report(report, again)
         plots_s = time.perf_counter() - started
     stages |= {"report_read_s": read_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"],
-               "cpu_s": run["cpu_s"]}
+               "cpu_s": run["cpu_s"], **{f"cpu_s_{role}": cpu_s for role, cpu_s in sorted(run["cpu_s_by_process"].items())}}
     return stages
 
 

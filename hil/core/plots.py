@@ -7,16 +7,28 @@ panel: the applied torque. ``plot_runs`` overlays several runs (e.g. float vs fi
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import cache
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
-import matplotlib
+from hil.core.trajectory import Trajectory
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
-from hil.core.trajectory import Trajectory  # noqa: E402
+
+@cache
+def pyplot() -> ModuleType:
+    """``matplotlib.pyplot`` on the Agg backend, imported on first use: what imports this module without
+    drawing (a HIL node, the orchestrator until its run is done) does not pay matplotlib's import."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415  (the backend must be chosen first)
+
+    return plt
 
 
 def plot_run(trajectory: Trajectory, path: str | Path, title: str) -> Path:
@@ -29,7 +41,7 @@ def plot_runs(trajectories: Mapping[str, Trajectory], path: str | Path, title: s
     fig = run_figure(trajectories, title)
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
@@ -37,7 +49,7 @@ def run_figure(trajectories: Mapping[str, Trajectory], title: str) -> Figure:
     """The figure of ``plot_runs``: axes[0] angles [rad], axes[1] torque [N*m], vs time [s]."""
     if not trajectories:
         raise ValueError("plot_runs: trajectories is empty; give at least one labelled trajectory")
-    fig, (angles, torque) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), height_ratios=(2, 1))
+    fig, (angles, torque) = pyplot().subplots(2, 1, sharex=True, figsize=(8, 6), height_ratios=(2, 1))
     first = next(iter(trajectories.values()))
     angles.plot(first.time_s, first.reference_rad, color="k", lw=1.0, label="reference")
     for index, (label, trajectory) in enumerate(trajectories.items()):

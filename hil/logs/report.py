@@ -34,22 +34,18 @@ from enum import IntEnum
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
-
-from firmware_model.interface import ControllerState, FaultCode  # noqa: E402
-from hil.core.jsonvalue import json_or_text, to_json_value  # noqa: E402
-from hil.core.metrics import VerdictBasis, run_metrics  # noqa: E402
-from hil.core.plots import plot_run  # noqa: E402
-from hil.core.trajectory import Trajectory  # noqa: E402
-from hil.logs.deploy_config import DEPLOY_KIND  # noqa: E402
-from hil.logs.deploy_report import deploy_roundtrips_s, deploy_trajectory, deploy_verdict  # noqa: E402
-from hil.logs.digest import TIMING_KEYS, TRUTH_COLUMNS, RunDigest, digest_run, frame_fallback  # noqa: E402
-from hil.logs.mcap_log import RunData  # noqa: E402
-from hil.nodes.timing import percentiles  # noqa: E402
+from firmware_model.interface import ControllerState, FaultCode
+from hil.core.jsonvalue import json_or_text, to_json_value
+from hil.core.metrics import VerdictBasis, run_metrics
+from hil.core.plots import plot_run, pyplot
+from hil.core.trajectory import Trajectory
+from hil.logs.deploy_config import DEPLOY_KIND
+from hil.logs.deploy_report import deploy_roundtrips_s, deploy_trajectory, deploy_verdict
+from hil.logs.digest import TIMING_KEYS, TRUTH_COLUMNS, RunDigest, digest_run, frame_fallback
+from hil.logs.mcap_log import RunData
+from hil.nodes.timing import percentiles
 
 SOURCE_TRUTH = "plant truth (/plant/truth)"
 SOURCE_FRAMES = "CAN frames (PlantTruthAngles, Setpoint, TorqueCommand; file has no /plant/truth)"
@@ -249,6 +245,7 @@ def write_report(report: RunReport, out_dir: str | Path) -> dict[str, Path]:
 def plot_timing(timing: Mapping[str, Sequence[float]], path: str | Path, title: str) -> Path:
     """Histograms [ms] of each non-empty timing series (lateness, round trip); writes ``path``."""
     series = {key: values for key, values in timing.items() if len(values)}
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(series), figsize=(4.5 * len(series), 3.5), squeeze=False)
     for ax, (key, values) in zip(axes[0], series.items()):
         ax.hist(np.asarray(values) * 1e3, bins=50)

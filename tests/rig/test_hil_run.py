@@ -11,12 +11,12 @@ import pytest
 
 from firmware_model.interface import Command, ControllerState
 from hil.can.contract import PARAM_SCALE, AckRequest, AckResult
-from hil.can.protocol import Decoder, Encoder
+from hil.can.protocol import Decoder, Encoder, database
 from hil.can.secoc import SecOcSender, load_key, write_key_file
 from hil.can.transport import open_bus
 from hil.core.settings import prepare
 from hil.core.trajectory import torque_nm_of
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import frame_data, read_run
 from hil.nodes.plant_node import modal_coordinates
 from hil.rig.run import run_hil
 from hil.rig.scenario import builtin_scenario, load_scenario, scenario_from_dict, with_overrides
@@ -50,6 +50,36 @@ def _valid_realtime_run(scenario, channel, tmp_path):
 def _plant_torques(result):
     run = read_run(result.mcap)
     return [m.data["torque_q15"] for m in run.messages["/plant/truth"]], run
+
+
+TRUTH_LIMIT_RAD = 8.388607
+
+
+def test_every_logged_number_of_a_lockstep_run_is_the_in_process_loops(tmp_path):
+    """Bit for bit against ``ClosedLoop`` (the same arithmetic without processes or bus): every ``/plant/truth``
+    column, the torque of every TorqueCommand frame, and each PlantTruthAngles frame's bytes as cantools
+    encodes the loop's own angles. Guards the fast paths of the tap, the MCAP writer and the frame codec."""
+    scenario = scenario_from_dict(with_overrides({"name": "exact", "controller": "fixed", "duration_s": 3.0,
+                                                  "timing": "lockstep", "plant": {"seed": 5}} | MECHANICS))
+    result = run_hil(scenario, _channel("uds", tmp_path), tmp_path / "run")
+    parts = prepare(scenario.settings)
+    loop = ClosedLoop(parts.plant, parts.controller, parts.reference).run(3.0)
+    run = read_run(result.mcap)
+    truth = run.messages["/plant/truth"]
+    assert result.passed, result.summary["failures"]
+    assert len(truth) == len(loop.time_s) == 375
+    for column in ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm"):
+        assert [m.data[column] for m in truth] == list(getattr(loop, column)), column
+    torque = database().get_message_by_name("TorqueCommand")
+    answered = [torque.decode(frame_data(m.data), scaling=False)["torque_q15"] for m in run.messages["/can/frames"]
+                if m.data["id"] == torque.frame_id]
+    assert answered == loop.torque_q15
+    angles = database().get_message_by_name("PlantTruthAngles")
+    clamp = lambda angle: max(-TRUTH_LIMIT_RAD, min(TRUTH_LIMIT_RAD, angle))  # noqa: E731
+    expected = [angles.encode({"sample_counter": k, "tip_angle_rad": clamp(tip), "hub_angle_rad": clamp(hub)})
+                for k, (tip, hub) in enumerate(zip(loop.tip_rad, loop.hub_rad))]
+    logged = [frame_data(m.data) for m in run.messages["/can/frames"] if m.data["id"] == angles.frame_id]
+    assert logged == expected
 
 
 @pytest.mark.parametrize("channel", CHANNELS)
