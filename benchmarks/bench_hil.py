@@ -45,11 +45,13 @@ import time
 from pathlib import Path
 
 from hil.logs.mcap_log import frame_data, read_run
+from hil.nodes.step_log import read_step_log
+from hil.nodes.timing import percentiles
 from hil.rig.busload import frame_bits
 from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
-from hil.can.protocol import frame_id
+from hil.can.protocol import SampleUnwrapper, codec, frame_id
 from hil.core.settings import prepare
 from hil.rig.run import raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
@@ -290,7 +292,55 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
         "roundtrip_s": summary["roundtrip_s"], "duration_s": summary["duration_s"], "wall_s": summary["wall_s"],
         **_loads(summary, bitrate_bps),
         "foreign_frames": summary["foreign_frames"], "passed": summary["passed"], "transport": summary["transport"],
+        "roundtrip_hops_s": roundtrip_hops(Path(summary["mcap"]), out / "plant.steps", scenario.node_id),
     }
+
+
+HOPS = ("plant_to_broker", "broker_to_broker", "controller_step", "controller_rest", "broker_to_plant")
+
+
+def roundtrip_hops(mcap: Path, steps_path: Path, node_id: int = 0) -> dict[str, dict[str, float | None]] | None:
+    """The sensor -> torque round trip of every answered sample split into its hops [s] (p50/p99/max each).
+
+    Clocks (all ``time.time()`` of this host): the plant's record of the sample (``wall_s``: when it began
+    building the sample's frames; ``roundtrip_s``: until it took the torque frame), the broker's receive
+    stamps of that sample's SensorFrame and of the TorqueCommand answering it (``/can/frames``), and the
+    controller's own ``step_time_us`` (TelemetryTiming). ``plant_to_broker``: sampling, encoding, SecOC, send,
+    the broker's wake-up; ``broker_to_broker``: the fan-out to the controller, its wake-up, decode, step,
+    encode and send, the broker's wake-up (of which ``controller_step`` is the step and ``controller_rest``
+    the rest); ``broker_to_plant``: the fan-out to the plant, its wake-up and decode. None when the log
+    has not one SensorFrame per sample.
+    """
+    steps = read_step_log(steps_path)
+    frames = read_run(mcap).messages["/can/frames"]
+    ids = {name: frame_id(name, node_id) for name in ("SensorFrame", "TorqueCommand", "TelemetryTiming")}
+    sensor_s, torque_s, step_s = [], {}, {}
+    torque_samples, timing_samples = SampleUnwrapper(), SampleUnwrapper()
+    for m in frames:
+        frame_id_ = m.data["id"]
+        if frame_id_ == ids["SensorFrame"]:
+            sensor_s.append(m.data["timestamp_s"])
+        elif frame_id_ == ids["TorqueCommand"]:
+            sample = torque_samples.update(codec("TorqueCommand").decode(frame_data(m.data))["sample_counter"])
+            torque_s.setdefault(sample, m.data["timestamp_s"])
+        elif frame_id_ == ids["TelemetryTiming"]:
+            signals = codec("TelemetryTiming").decode(frame_data(m.data))
+            step_s[timing_samples.update(signals["sample_counter"])] = signals["step_time_us"] * 1e-6
+    if len(sensor_s) != len(steps):
+        return None
+    hops: dict[str, list[float]] = {hop: [] for hop in HOPS}
+    for row in steps[steps["answered"]]:
+        k = int(row["sample"])
+        if k not in torque_s:
+            continue
+        first, middle = sensor_s[k] - row["wall_s"], torque_s[k] - sensor_s[k]
+        hops["plant_to_broker"].append(first)
+        hops["broker_to_broker"].append(middle)
+        hops["broker_to_plant"].append(row["roundtrip_s"] - first - middle)
+        if k in step_s:
+            hops["controller_step"].append(step_s[k])
+            hops["controller_rest"].append(middle - step_s[k])
+    return {hop: percentiles(values) for hop, values in hops.items()}
 
 
 def _loads(summary: dict, bitrate_bps: int) -> dict:
@@ -311,6 +361,9 @@ def _median(runs: list[dict]) -> dict:
     result = {k: med([r[k] for r in runs]) for k in keys}
     for key in ("lateness_s", "roundtrip_s"):
         result[key] = {q: med([r[key][q] for r in runs]) for q in ("p50", "p99", "max")}
+    hops = [r["roundtrip_hops_s"] for r in runs if r["roundtrip_hops_s"] is not None]
+    result["roundtrip_hops_s"] = {hop: {q: med([h[hop][q] for h in hops]) for q in ("p50", "p99", "max")}
+                                  for hop in HOPS} if hops else None
     result["passed_runs"] = sum(bool(r["passed"]) for r in runs)
     result["runs"] = runs
     return result
@@ -377,6 +430,8 @@ def _text(result: dict) -> str:
                      f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")
         lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])}; bus load {case['bus_load'] * 100:.1f} % "
                      f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
+        for hop, stats in (case["roundtrip_hops_s"] or {}).items():
+            lines.append(f"      {hop} p50/p99/max [ms] {_ms(stats)}")
     lines.append(f"  lock-step {result['lockstep_duration_s']:g} s: command {result['lockstep_cli_speedup']:.1f}x real time, "
                  f"run {result['lockstep_run_speedup']:.1f}x, in process {result['inprocess_speedup']:.1f}x "
                  f"(load average {result['lockstep_load_average']:.1f})")

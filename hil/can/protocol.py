@@ -145,6 +145,8 @@ class FastCodec:
         specs = [_field_spec(s) for s in msg.signals] if plain else [None]
         self.fast = None not in specs
         self.fields: tuple[FieldSpec, ...] = tuple(specs) if self.fast else ()
+        self._packing = tuple((f.name, f.start, f.mask, f.low, f.high) for f in self.fields)
+        self._to_physical = tuple((s.name, s.conversion.raw_to_scaled) for s in msg.signals)
         physical = [_physical_spec(s) for s in msg.signals] if plain else [None]
         self.physical: tuple[PhysicalSpec, ...] | None = None if None in physical else tuple(physical)
         """Physical values (``scaling=True``) and float32 signals: set when every signal is an integer field
@@ -152,20 +154,26 @@ class FastCodec:
 
     def encode(self, values: Mapping[str, int | float], scaling: bool) -> bytes:
         """The payload of ``values`` (every signal present); as ``msg.encode(values, scaling=scaling)``."""
+        data = self.encode_given(values, scaling)
+        return self.msg.encode(values, scaling=scaling) if data is None else data
+
+    def encode_given(self, values: Mapping[str, int | float], scaling: bool) -> bytes | None:
+        """The payload of ``values``, a signal not given being 0, when this codec can prove it equal to cantools'
+        (see the class docstring); None when only cantools can judge the values."""
         if self.fast and not scaling:
             word = 0
-            for f in self.fields:
-                v = values[f.name]
-                if type(v) is not int or not f.low <= v <= f.high:
-                    break
-                word |= (v & f.mask) << f.start
-            else:
-                return word.to_bytes(FRAME_LENGTH, "little")
-        elif self.physical is not None:
+            get = values.get
+            for name, start, mask, low, high in self._packing:
+                v = get(name, 0)
+                if type(v) is not int or not low <= v <= high:
+                    return None
+                word |= (v & mask) << start
+            return word.to_bytes(FRAME_LENGTH, "little")
+        if self.physical is not None:
             word = _physical_word(self.physical, values, scaling)
             if word is not None:
                 return word.to_bytes(FRAME_LENGTH, "little")
-        return self.msg.encode(values, scaling=scaling)
+        return None
 
     def decode(self, data: bytes) -> Signals:
         """Raw signal values of ``data``; as ``msg.decode(data, decode_choices=False, scaling=False)``."""
@@ -177,6 +185,12 @@ class FastCodec:
             v = (word >> f.start) & f.mask
             signals[f.name] = v - (f.sign_bit << 1) if v & f.sign_bit else v
         return signals
+
+
+    def physical_values(self, raw: Mapping[str, int | float]) -> Signals:
+        """The physical values of the raw ``raw`` (what ``decode`` gives): each signal's own cantools conversion,
+        in the message's signal order; as ``msg.decode(data, decode_choices=False, scaling=True)``."""
+        return {name: to_physical(raw[name], False) for name, to_physical in self._to_physical}
 
 
 def _field_spec(signal) -> FieldSpec | None:
@@ -232,7 +246,7 @@ def _physical_word(specs: tuple[PhysicalSpec, ...], values: Mapping[str, int | f
     the field; a float32 signal carries the value's IEEE single bits. Anything else goes to cantools."""
     word = 0
     for spec in specs:
-        v = values[spec.name]
+        v = values.get(spec.name, 0)
         kind = type(v)
         field_ = spec.field
         if field_ is not None and not scaling:
@@ -333,9 +347,9 @@ class DecodedFrame:
                            timestamp=self.timestamp_s)
 
     def physical(self) -> Signals:
-        """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction)."""
-        base = self.arbitration_id & BASE_ID_MASK
-        return dict(database().decode_message(base, self.data, decode_choices=False, scaling=True))
+        """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction): cantools' conversions
+        of the raw ``signals`` (the decoder's, cantools' own bits)."""
+        return codec(self.name).physical_values(self.signals)
 
 
 @dataclass
@@ -358,26 +372,28 @@ class Encoder:
         counter (or the explicit ``counter``) and the CRC are filled in.
         """
         fields = codec(name)
-        values = self._complete(fields, signals)
+        self._check(fields, signals)
         arbitration_id = fields.msg.frame_id + self.node_id
+        rolling = (self._next_counter(name) if counter is None else counter) if fields.protected else 0
+        data = fields.encode_given(signals, scaling)  # counter and crc not given: 0, as protect needs them
+        if data is None:
+            values = {signal: signals.get(signal, 0) for signal in fields.names}
+            data = fields.msg.encode(values, scaling=scaling)
         if fields.protected:
-            rolling = self._next_counter(name) if counter is None else counter
-            values["counter"] = values["crc"] = 0
-            data = protect(arbitration_id, fields.encode(values, scaling), rolling)
-        else:
-            data = fields.encode(values, scaling)
+            data = protect(arbitration_id, data, rolling)
         self.counters.sent += 1
         return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
                            timestamp=timestamp_s)
 
-    def _complete(self, fields: FastCodec, signals: Mapping[str, int | float]) -> dict[str, int | float]:
+    @staticmethod
+    def _check(fields: FastCodec, signals: Mapping[str, int | float]) -> None:
+        """``ValueError`` for a signal the message lacks, or a crc or counter given for an E2E message."""
         names = fields.names
         if not names.issuperset(signals):
             unknown = set(signals) - names
             raise ValueError(f"{fields.msg.name} has no signal(s) {sorted(unknown)}; it has {sorted(names)}")
         if fields.protected and ("crc" in signals or "counter" in signals):
             raise ValueError(f"{fields.msg.name}: crc and counter are filled in by the encoder")
-        return {name: signals.get(name, 0) for name in names}
 
     def _next_counter(self, name: str) -> int:
         value = self._rolling.get(name, 0)

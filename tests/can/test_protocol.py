@@ -166,6 +166,24 @@ def test_sensor_and_torque_frames_equal_cantools_frames_both_directions(
         assert decoded.signals == msg.decode(reference, decode_choices=False, scaling=False)
 
 
+@pytest.mark.parametrize("name", [m.name for m in database().messages])
+@given(payload=st.binary(min_size=8, max_size=8))
+def test_physical_values_are_cantools_values_in_its_order(name: str, payload: bytes) -> None:
+    """``DecodedFrame.physical`` (cantools' conversions of the decoder's raw values) equals cantools' scaled decode,
+    key order included (the decoded topics' JSON is built from it)."""
+    msg = database().get_message_by_name(name)
+    fast = codec(name)
+    expected = msg.decode(payload, decode_choices=False, scaling=True)
+    ours = fast.physical_values(fast.decode(payload))
+    assert list(ours.items()) == list(expected.items()) or _both_nan(ours, expected)
+
+
+def _both_nan(ours: dict, expected: dict) -> bool:
+    """Equal but for float NaNs in the same places (a NaN float32 is not equal to itself)."""
+    same = lambda a, b: a == b or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))  # noqa: E731
+    return list(ours) == list(expected) and all(same(ours[k], expected[k]) for k in ours)
+
+
 def test_physical_applies_dbc_scaling() -> None:
     frame = Encoder().encode("PlantTruthAngles", {"tip_angle_rad": 0.5, "hub_angle_rad": -0.25}, scaling=True)
     decoded = Decoder().decode(frame)
