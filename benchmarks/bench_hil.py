@@ -146,7 +146,8 @@ def _follow_cpu(process: subprocess.Popen) -> dict[str, float]:
                 fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
             except OSError:
                 continue
-            seen[pid] = (role, (int(fields[11]) + int(fields[12])) * tick_s)
+            known = seen.get(pid, (role,))[0]  # an ending process (a zombie) has no command line left
+            seen[pid] = (known if known != "other" else role, (int(fields[11]) + int(fields[12])) * tick_s)
         time.sleep(CPU_SAMPLE_S)
     by_role: dict[str, float] = {}
     for role, cpu_s in seen.values():

@@ -23,6 +23,7 @@ creation time) and the DBC as an attachment. ``RunLog`` is a context manager; to
 from __future__ import annotations
 
 import base64
+import io
 import json
 import math
 import platform
@@ -38,8 +39,11 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import can
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Attachment, Channel, Footer, Message, MessageIndex, Metadata
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, MessageIndex, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -391,13 +395,13 @@ class RunScan:
         channels: dict[int, str] = {}
         with open(self.path, "rb") as stream:
             try:
-                for record in StreamReader(stream).records:
-                    if isinstance(record, Message):
+                for record in StreamReader(stream, emit_chunks=True).records:
+                    if isinstance(record, Chunk):
+                        yield from self._chunk_messages(record, channels)
+                    elif isinstance(record, Message):
                         yield channels[record.channel_id], record.log_time, json.loads(record.data)
                     elif isinstance(record, Channel):
-                        channels[record.id] = record.topic
-                        if record.topic not in self.topics:
-                            self.topics.append(record.topic)
+                        self._channel(record, channels)
                     elif isinstance(record, Metadata):
                         self.metadata[record.name] = dict(record.metadata)
                     elif isinstance(record, Attachment):
@@ -406,6 +410,41 @@ class RunScan:
                         self.complete = True
             except (McapError, struct.error):  # a record cut short: EndOfFile, or struct.error in mcap's readers
                 self.complete = False
+
+    def _channel(self, record: Channel, channels: dict[int, str]) -> None:
+        channels[record.id] = record.topic
+        if record.topic not in self.topics:
+            self.topics.append(record.topic)
+
+    def _chunk_messages(self, chunk: Chunk, channels: dict[int, str]) -> Iterator[tuple[str, int, dict[str, Any]]]:
+        """The messages of one chunk in order, its channels registered on the way: the records read in place
+        from the decompressed bytes (what mcap's ``breakup_chunk`` yields, without a record object per message)."""
+        data = _chunk_bytes(chunk)
+        offset, end = 0, len(data)
+        while offset < end:
+            opcode, length = _RECORD_HEAD.unpack_from(data, offset)
+            body = offset + _RECORD_HEAD.size
+            offset = body + length
+            if opcode == _MESSAGE_OPCODE:
+                channel_id, _, log_time = _MESSAGE_HEAD.unpack_from(data, body)
+                yield channels[channel_id], log_time, json.loads(data[body + _MESSAGE_FIELDS_BYTES:offset])
+            elif opcode == Opcode.CHANNEL:
+                self._channel(Channel.read(ReadDataStream(io.BytesIO(data[body:offset]))), channels)
+
+
+_RECORD_HEAD = struct.Struct("<BQ")
+"""Every MCAP record's opcode and length."""
+_MESSAGE_HEAD = struct.Struct("<HIQ")
+"""A Message record's channel id, sequence and log time."""
+
+
+def _chunk_bytes(chunk: Chunk) -> bytes:
+    """A chunk's records, decompressed as mcap's reader does it."""
+    if chunk.compression == "zstd":
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression:  # RunLog writes zstd; lz4 is not installed
+        raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    return bytes(chunk.data)
 
 
 def read_run(path: str | Path) -> RunData:
