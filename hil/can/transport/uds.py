@@ -124,18 +124,14 @@ class UdsBus(can.BusABC):
             return self._early.popleft(), True
         if self._sock.gettimeout() is not None:  # a socket timeout would make recv poll before it reads
             self._sock.settimeout(None)
-        try:
-            record = self._sock.recv(RECORD_SIZE + 1, socket.MSG_DONTWAIT)  # a frame waiting: one system call
-        except BlockingIOError:
+        if timeout != 0.0:  # wait for a frame (a poll, timeout 0, reads at once: one system call, no select)
             readable, _, _ = select.select([self._sock], [], [], timeout)
             if not readable:
                 return None, True
-            try:
-                record = self._sock.recv(RECORD_SIZE + 1, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return None, True
-            except OSError as err:
-                raise can.CanOperationError(f"broker connection failed: {err}") from err
+        try:
+            record = self._sock.recv(RECORD_SIZE + 1, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return None, True
         except OSError as err:
             raise can.CanOperationError(f"broker connection failed: {err}") from err
         if not record:
