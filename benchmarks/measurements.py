@@ -53,9 +53,13 @@ HEADLINES: dict[str, list[tuple]] = {
         ("realtime_8ms_rogue_2000.roundtrip_s.p99", "8 ms, rogue 2,000 frames/s: round trip p99 [ms]", 1e3),
         ("realtime_fast.miss_fraction", "1 kHz: fraction of samples missed"),
         ("realtime_fast.roundtrip_s.p99", "1 kHz: round trip p99 [ms]", 1e3),
+        *((f"realtime_8ms_rogue_0.roundtrip_hops_s.{hop}.p99", f"8 ms, no rogue: round trip hop {label} p99 [ms]", 1e3)
+          for hop, label in (("plant_to_broker", "plant → broker"), ("broker_to_broker", "broker → controller → broker"),
+                             ("controller_step", "controller step"), ("broker_to_plant", "broker → plant"))),
         ("lockstep_run_speedup", "lock-step run alone (plant loop) [× real time]"),
         ("lockstep_cli_speedup", "lock-step `flexlink hil run` from the shell, until it returns [× real time]"),
         ("inprocess_speedup", "the same 60 s in process (`ClosedLoop`, the ceiling) [× real time]"),
+        ("lockstep_profile.cpu_s", "lock-step command: CPU of all its processes [s]"),
     ],
     "bench_drive_profiles": [
         *((f"[profile={p}].{key}", f"{p}: {label}") for p in ("flexlink", "odrive", "cia402") for key, label in (
@@ -117,7 +121,13 @@ NOTES = {
                             "sensor-timeout FAULT after the last sample is the host's end-of-run disable arriving after "
                             "the 50 ms sensor timeout, which happens when the tap trails the bus on a loaded or "
                             "single-CPU host.",
-    "bench_hil": "Real-time figures need the CPUs: compare them only at a similar load. Times in seconds.",
+    "bench_hil": "Real-time figures need the CPUs: compare them only at a similar load. Times in seconds. "
+                 "The lock-step figures come from one `flexlink hil run --timing lockstep --duration-s 60` started as a "
+                 "child process; `lockstep_profile` is its seconds per stage (start-up of the orchestrator and of each "
+                 "node, handshake, loop, teardown, report and plots; `stage_profile` in the script says which clock "
+                 "marks each) and the CPU seconds of each of its processes, the figure a loaded host distorts least. "
+                 "The round trip per hop uses the plant's step log, the broker's receive stamps on `/can/frames` and "
+                 "the controller's step time (`roundtrip_hops` in the script).",
     "bench_c_step": "Emulated cycles and callgrind instructions are repeatable to the cycle: the load does not change them.",
     "bench_goal": "`--quick`: 200-s runs, one weight seed, no robustness runs; the full table (`--seeds 5`, 1,000-s runs) "
                   "is in `docs/beyond-paper.md`.",
