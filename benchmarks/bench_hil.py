@@ -288,7 +288,7 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
     steps = round(summary["duration_s"] / period_s) or 1
     return {
         "load_average": load_average, "lateness_s": summary["lateness_s"],
-        "deadline_misses": summary["deadline_misses"],
+        "deadline_misses": summary["deadline_misses"], "unanswered_samples": summary["unanswered_samples"],
         "miss_fraction": None if summary["deadline_misses"] is None else summary["deadline_misses"] / steps,
         "roundtrip_s": summary["roundtrip_s"], "duration_s": summary["duration_s"], "wall_s": summary["wall_s"],
         **_loads(summary, bitrate_bps),
@@ -358,7 +358,7 @@ def _median(runs: list[dict]) -> dict:
         return statistics.median(values) if values else None
 
     keys = ("load_average", "deadline_misses", "miss_fraction", "bus_load", "bus_load_with_rogue", "foreign_frames",
-            "wall_s")
+            "wall_s", "unanswered_samples")
     result = {k: med([r[k] for r in runs]) for k in keys}
     for key in ("lateness_s", "roundtrip_s"):
         result[key] = {q: med([r[key][q] for r in runs]) for q in ("p50", "p99", "max")}

@@ -127,7 +127,8 @@ NOTES = {
                  "node, handshake, loop, teardown, report and plots; `stage_profile` in the script says which clock "
                  "marks each) and the CPU seconds of each of its processes, the figure a loaded host distorts least. "
                  "The round trip per hop uses the plant's step log, the broker's receive stamps on `/can/frames` and "
-                 "the controller's step time (`roundtrip_hops` in the script).",
+                 "the controller's step time (`roundtrip_hops` in the script); a run whose controller faulted "
+                 "(`unanswered_samples` in later results) has round-trip figures of the few samples it answered.",
     "bench_c_step": "Emulated cycles and callgrind instructions are repeatable to the cycle: the load does not change them.",
     "bench_goal": "`--quick`: 200-s runs, one weight seed, no robustness runs; the full table (`--seeds 5`, 1,000-s runs) "
                   "is in `docs/beyond-paper.md`.",
