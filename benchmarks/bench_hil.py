@@ -192,8 +192,9 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     interpreter, imports, set-up, bus), ``handshake_s`` (both up to the first sample: enable),
     ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised MCAP: drain, nodes
     stopped, summary), ``report_read_and_loop_plot_s``, ``timing_plot_s``, ``report_markdown_s``,
-    ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s`` and
-    ``plots_s`` split the report again in this process (``build_report`` and ``write_report`` re-run);
+    ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s``,
+    ``matplotlib_import_s`` and ``plots_s`` split the report again in this process (``build_report``,
+    matplotlib's import if this process had not made it yet, ``write_report``);
     ``cpu_s`` is the CPU time (user + system) of the command and every process it started, ``cpu_s_<role>``
     that of each (orchestrator, broker, plant, controller; ``_follow_cpu``): on a loaded host the figures
     that grow least with the other processes' load.
@@ -227,11 +228,18 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     started = time.perf_counter()
     report = build_report(out / "run.mcap")
     read_s = time.perf_counter() - started
+    started = time.perf_counter()
+    import matplotlib  # noqa: PLC0415 - timed apart: the command imports it once, for its first figure
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: PLC0415, F401
+
+    matplotlib_import_s = time.perf_counter() - started
     with tempfile.TemporaryDirectory() as again:
         started = time.perf_counter()
         write_report(report, again)
         plots_s = time.perf_counter() - started
-    stages |= {"report_read_s": read_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"],
+    stages |= {"report_read_s": read_s, "matplotlib_import_s": matplotlib_import_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"],
                "cpu_s": run["cpu_s"], **{f"cpu_s_{role}": cpu_s for role, cpu_s in sorted(run["cpu_s_by_process"].items())}}
     return stages
 
