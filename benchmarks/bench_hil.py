@@ -9,7 +9,16 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
 - ``--repeat`` real-time runs of ``--duration-s`` at the paper's 8 ms (500 kbit/s) for each
   rate of a rogue sender (``hil.rig.rogue``: foreign ids, random payloads; 0 = none);
 - ``--repeat`` real-time runs at ``--fast-period-s`` (default 1 ms, 1 Mbit/s; 0 skips them);
-- one lock-step run of ``--lockstep-s`` at 8 ms.
+- one lock-step ``flexlink hil run --timing lockstep --duration-s <--lockstep-s>`` at 8 ms from the shell
+  (a child process, as a user types it): ``lockstep_cli_speedup`` is simulated time over the wall clock
+  until the command returns (start-up, run, teardown, report and plots), ``lockstep_run_speedup``
+  simulated time over the plant's loop alone (summary ``wall_s``), ``inprocess_speedup`` the same
+  scenario's in-process closed loop (``hil.studies.closed_loop``, the ceiling: no processes, no bus),
+  and ``lockstep_profile`` the seconds of each stage of that command (``stage_profile``).
+
+``--cprofile DIR`` also runs every process of the lock-step command (orchestrator, broker, both nodes)
+under ``cProfile`` (a ``sitecustomize`` on ``PYTHONPATH``): ``DIR/<process>-<pid>.prof`` for
+``python -m pstats`` (the profiler slows every process: the speedups of that run are not the figures).
 
 Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a sample started
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
@@ -17,31 +26,52 @@ bus load (every frame of the run from the MCAP, exact bit stuffing, against the 
 bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start. With ``--repeat`` > 1 each
 figure is the median over the runs (and the runs are listed). Goals: at 8 ms <= 1
 miss, lateness p99 <= 0.2 ms, round trip p99 <= 1 ms (<= 1.5 ms with the 2,000 frames/s
-rogue); lock-step >= 20x (UDS) / 10x (VM); at 1 kHz misses <= 1 %, round trip p99 <= 0.8 ms.
+rogue; issue 24: <= 0.3 ms over UDS); lock-step run >= 50x, command >= 30x (UDS); at 1 kHz misses
+<= 1 %, round trip p99 <= 0.8 ms.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
 import statistics
+import subprocess
+import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
 from hil.logs.mcap_log import frame_data, read_run
+from hil.nodes.step_log import read_step_log
+from hil.nodes.timing import percentiles
 from hil.rig.busload import frame_bits
 from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
+from hil.can.protocol import SampleUnwrapper, codec, frame_id
+from hil.core.settings import prepare
 from hil.rig.run import raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.studies.closed_loop import ClosedLoop
 
 PAPER_PERIOD_S = 0.008
 PAPER_BITRATE_BPS = 500_000
 FAST_BITRATE_BPS = 1_000_000
 ROGUE_START_S = 0.5
 UDS_SOCKET = "bus.sock"
+SITECUSTOMIZE = """import atexit, cProfile, os, sys
+_profile = cProfile.Profile()
+_profile.enable()
+def _dump():
+    _profile.disable()
+    name = "-".join(a.rsplit("/", 1)[-1] for a in sys.argv[1:2]) or "python"
+    _profile.dump_stats(os.path.join(os.environ["FLEXLINK_CPROFILE_DIR"], f"{name}-{os.getpid()}.prof"))
+atexit.register(_dump)
+"""
+"""Profiles every Python process started with it on ``PYTHONPATH`` (``--cprofile``)."""
 
 
 def bus_load(mcap: Path, duration_s: float, bitrate_bps: int) -> tuple[float, float]:
@@ -67,6 +97,182 @@ def _channel(channel: str, tmp: Path) -> str:
         return f"uds:{tmp / UDS_SOCKET}"
 
 
+def lockstep_command(args: argparse.Namespace, channel: str, out: Path) -> dict:
+    """A lock-step ``flexlink hil run`` from the shell: its wall clock until it returned and its JSON summary."""
+    command = [sys.executable, "-m", "hil", "hil", "run", "--timing", "lockstep", "--duration-s", f"{args.lockstep_s:g}",
+               "--controller", args.controller, "--channel", channel, "--out", str(out), "--json"]
+    env = dict(os.environ)
+    if args.cprofile is not None:
+        args.cprofile.mkdir(parents=True, exist_ok=True)
+        hook = out.parent / "cprofile-hook"
+        hook.mkdir(exist_ok=True)
+        (hook / "sitecustomize.py").write_text(SITECUSTOMIZE)
+        env |= {"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), env.get("PYTHONPATH")])),
+                "FLEXLINK_CPROFILE_DIR": str(args.cprofile.resolve())}
+    load_average = os.getloadavg()[0]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started_s = time.time()
+    with tempfile.TemporaryFile("w+") as stderr:
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=stderr, text=True, env=env)
+        reader = threading.Thread(target=lambda: output.append(process.stdout.read()))
+        output: list[str] = []
+        reader.start()
+        cpu_by_process = _follow_cpu(process)
+        reader.join()
+        returned_s = time.time()
+        stderr.seek(0)
+        errors = stderr.read()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the command and the processes it waited for
+    cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    if process.returncode not in (0, 1):
+        raise RuntimeError(f"{' '.join(command)} exited {process.returncode}: {errors.strip()}")
+    summary = json.loads(output[0])
+    return {"summary": summary, "load_average": load_average, "started_s": started_s, "returned_s": returned_s,
+            "cpu_s": cpu_s, "cpu_s_by_process": cpu_by_process}
+
+
+CPU_SAMPLE_S = 0.25
+
+
+def _follow_cpu(process: subprocess.Popen) -> dict[str, float]:
+    """Until ``process`` ends: the CPU seconds (user + system) of it and of each process it started, by role
+    (orchestrator, broker, plant, controller), from ``/proc/<pid>/stat`` every ``CPU_SAMPLE_S`` (a process's
+    last tenth of a second before it ends is missed)."""
+    seen: dict[int, tuple[str, float]] = {}
+    tick_s = 1.0 / os.sysconf("SC_CLK_TCK")
+    while process.poll() is None:
+        for pid, role in _tree(process.pid).items():
+            try:
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            known = seen.get(pid, (role,))[0]  # an ending process (a zombie) has no command line left
+            seen[pid] = (known if known != "other" else role, (int(fields[11]) + int(fields[12])) * tick_s)
+        time.sleep(CPU_SAMPLE_S)
+    by_role: dict[str, float] = {}
+    for role, cpu_s in seen.values():
+        by_role[role] = by_role.get(role, 0.0) + cpu_s
+    return by_role
+
+
+def _tree(root: int) -> dict[int, str]:
+    """``root`` and its descendants, each with its role (from its command line)."""
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    roles, todo = {}, [root]
+    while todo:
+        pid = todo.pop()
+        try:
+            argv = (Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"))
+        except OSError:
+            continue
+        words = [a.decode(errors="replace") for a in argv]
+        roles[pid] = "orchestrator" if pid == root else next(
+            (role for role in ("plant", "controller") if role in words[2:4]),
+            "broker" if "hil.can.transport" in words else "other")
+        todo += children.get(pid, [])
+    return roles
+
+
+def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | None]:
+    """Seconds per stage of one lock-step command (``lockstep_command``), from what the run leaves behind.
+
+    The clocks: the command's start and return (this process), the broker's receive stamps of the frames
+    in ``/can/frames`` (every node's first frame, the first SensorFrame, the last PlantTruthAngles), and the
+    modification times of the run directory's files (``scenario.json`` is written just before the nodes
+    start, ``run.mcap`` finalised after the summary, then ``run.loop.png``, ``run.timing.png``,
+    ``run.report.md``). Stages: ``orchestrator_start_s`` (interpreter, the CLI's imports, scenario, key,
+    broker, tap), ``controller_start_s`` / ``plant_start_s`` (spawn to the node's first heartbeat:
+    interpreter, imports, set-up, bus), ``handshake_s`` (both up to the first sample: enable),
+    ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised MCAP: drain, nodes
+    stopped, summary), ``report_read_and_loop_plot_s``, ``timing_plot_s``, ``report_markdown_s``,
+    ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s``,
+    ``matplotlib_import_s`` and ``plots_s`` split the report again in this process (``build_report``,
+    matplotlib's import if this process had not made it yet, ``write_report``);
+    ``cpu_s`` is the CPU time (user + system) of the command and every process it started, ``cpu_s_<role>``
+    that of each (orchestrator, broker, plant, controller; ``_follow_cpu``): on a loaded host the figures
+    that grow least with the other processes' load.
+    """
+    from hil.logs.report import build_report, write_report  # noqa: PLC0415 - only this stage needs matplotlib
+
+    def mtime(name: str) -> float | None:
+        path = out / name
+        return path.stat().st_mtime if path.exists() else None
+
+    frames = read_run(out / "run.mcap").messages["/can/frames"]
+    first: dict[int, float] = {}
+    last_truth = None
+    truth_id = frame_id("PlantTruthAngles", node_id)
+    for m in frames:
+        first.setdefault(m.data["id"], m.data["timestamp_s"])
+        if m.data["id"] == truth_id:
+            last_truth = m.data["timestamp_s"]
+    spawned = mtime("scenario.json")
+    first_sample = first.get(frame_id("SensorFrame", node_id))
+    heartbeats = {node: first.get(frame_id(f"Heartbeat{node.title()}", node_id)) for node in ("controller", "plant")}
+    marks = [run["started_s"], spawned, first_sample, last_truth, mtime("run.mcap"), mtime("run.loop.png"),
+             mtime("run.timing.png"), mtime("run.report.md"), run["returned_s"]]
+    names = ["orchestrator_start_s", "nodes_start_and_handshake_s", "loop_s", "teardown_s",
+             "report_read_and_loop_plot_s", "timing_plot_s", "report_markdown_s", "exit_s"]
+    stages = {name: None if a is None or b is None else b - a for name, a, b in zip(names, marks, marks[1:])}
+    for node, heard in heartbeats.items():
+        stages[f"{node}_start_s"] = None if heard is None or spawned is None else heard - spawned
+    up = max((t for t in heartbeats.values() if t is not None), default=None)
+    stages["handshake_s"] = None if up is None or first_sample is None else first_sample - up
+    started = time.perf_counter()
+    report = build_report(out / "run.mcap")
+    read_s = time.perf_counter() - started
+    started = time.perf_counter()
+    import matplotlib  # noqa: PLC0415 - timed apart: the command imports it once, for its first figure
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: PLC0415, F401
+
+    matplotlib_import_s = time.perf_counter() - started
+    with tempfile.TemporaryDirectory() as again:
+        started = time.perf_counter()
+        write_report(report, again)
+        plots_s = time.perf_counter() - started
+    stages |= {"report_read_s": read_s, "matplotlib_import_s": matplotlib_import_s, "plots_s": plots_s, "total_s": run["returned_s"] - run["started_s"],
+               "cpu_s": run["cpu_s"], **{f"cpu_s_{role}": cpu_s for role, cpu_s in sorted(run["cpu_s_by_process"].items())}}
+    return stages
+
+
+def inprocess_wall_s(args: argparse.Namespace) -> float:
+    """Wall time [s] of the lock-step scenario's loop in process (``ClosedLoop``: the same arithmetic, no bus)."""
+    scenario = scenario_from_dict(with_overrides({"name": "bench-inprocess", "controller": args.controller},
+                                                 duration_s=args.lockstep_s, timing="lockstep",
+                                                 period_s=PAPER_PERIOD_S, bitrate_bps=PAPER_BITRATE_BPS))
+    parts = prepare(scenario.settings)
+    started = time.perf_counter()
+    ClosedLoop(parts.plant, parts.controller, parts.reference, record_telemetry=False).run(scenario.settings.duration_s)
+    return time.perf_counter() - started
+
+
+def _lockstep(args: argparse.Namespace, channel: str, tmp: Path) -> dict:
+    """The lock-step figures: the command's and the run's speed, the in-process ceiling, the stage profile."""
+    out = tmp / "lockstep"
+    run = lockstep_command(args, channel, out)
+    summary = run["summary"]
+    inprocess_s = inprocess_wall_s(args)
+    duration_s = summary["duration_s"]
+    return {
+        "lockstep_cli_speedup": duration_s / (run["returned_s"] - run["started_s"]),
+        "lockstep_run_speedup": duration_s / summary["wall_s"] if summary["wall_s"] else None,
+        "inprocess_speedup": duration_s / inprocess_s,
+        "lockstep_profile": stage_profile(run, out) | {"inprocess_loop_s": inprocess_s},
+        "lockstep_passed": summary["passed"], "lockstep_duration_s": duration_s,
+        "lockstep_roundtrip_s": summary["roundtrip_s"], "lockstep_load_average": run["load_average"],
+        "lockstep_transport": summary["transport"],
+    }
+
+
 def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: float, bitrate_bps: int,
               rogue_hz: float, timing: str, duration_s: float) -> dict:
     scenario = scenario_from_dict(with_overrides({"name": f"bench-{timing}", "controller": args.controller},
@@ -90,12 +296,60 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
     steps = round(summary["duration_s"] / period_s) or 1
     return {
         "load_average": load_average, "lateness_s": summary["lateness_s"],
-        "deadline_misses": summary["deadline_misses"],
+        "deadline_misses": summary["deadline_misses"], "unanswered_samples": summary["unanswered_samples"],
         "miss_fraction": None if summary["deadline_misses"] is None else summary["deadline_misses"] / steps,
         "roundtrip_s": summary["roundtrip_s"], "duration_s": summary["duration_s"], "wall_s": summary["wall_s"],
         **_loads(summary, bitrate_bps),
         "foreign_frames": summary["foreign_frames"], "passed": summary["passed"], "transport": summary["transport"],
+        "roundtrip_hops_s": roundtrip_hops(Path(summary["mcap"]), out / "plant.steps", scenario.node_id),
     }
+
+
+HOPS = ("plant_to_broker", "broker_to_broker", "controller_step", "controller_rest", "broker_to_plant")
+
+
+def roundtrip_hops(mcap: Path, steps_path: Path, node_id: int = 0) -> dict[str, dict[str, float | None]] | None:
+    """The sensor -> torque round trip of every answered sample split into its hops [s] (p50/p99/max each).
+
+    Clocks (all ``time.time()`` of this host): the plant's record of the sample (``wall_s``: when it began
+    building the sample's frames; ``roundtrip_s``: until it took the torque frame), the broker's receive
+    stamps of that sample's SensorFrame and of the TorqueCommand answering it (``/can/frames``), and the
+    controller's own ``step_time_us`` (TelemetryTiming). ``plant_to_broker``: sampling, encoding, SecOC, send,
+    the broker's wake-up; ``broker_to_broker``: the fan-out to the controller, its wake-up, decode, step,
+    encode and send, the broker's wake-up (of which ``controller_step`` is the step and ``controller_rest``
+    the rest); ``broker_to_plant``: the fan-out to the plant, its wake-up and decode. None when the log
+    has not one SensorFrame per sample.
+    """
+    steps = read_step_log(steps_path)
+    frames = read_run(mcap).messages["/can/frames"]
+    ids = {name: frame_id(name, node_id) for name in ("SensorFrame", "TorqueCommand", "TelemetryTiming")}
+    sensor_s, torque_s, step_s = [], {}, {}
+    torque_samples, timing_samples = SampleUnwrapper(), SampleUnwrapper()
+    for m in frames:
+        frame_id_ = m.data["id"]
+        if frame_id_ == ids["SensorFrame"]:
+            sensor_s.append(m.data["timestamp_s"])
+        elif frame_id_ == ids["TorqueCommand"]:
+            sample = torque_samples.update(codec("TorqueCommand").decode(frame_data(m.data))["sample_counter"])
+            torque_s.setdefault(sample, m.data["timestamp_s"])
+        elif frame_id_ == ids["TelemetryTiming"]:
+            signals = codec("TelemetryTiming").decode(frame_data(m.data))
+            step_s[timing_samples.update(signals["sample_counter"])] = signals["step_time_us"] * 1e-6
+    if len(sensor_s) != len(steps):
+        return None
+    hops: dict[str, list[float]] = {hop: [] for hop in HOPS}
+    for row in steps[steps["answered"]]:
+        k = int(row["sample"])
+        if k not in torque_s:
+            continue
+        first, middle = sensor_s[k] - row["wall_s"], torque_s[k] - sensor_s[k]
+        hops["plant_to_broker"].append(first)
+        hops["broker_to_broker"].append(middle)
+        hops["broker_to_plant"].append(row["roundtrip_s"] - first - middle)
+        if k in step_s:
+            hops["controller_step"].append(step_s[k])
+            hops["controller_rest"].append(middle - step_s[k])
+    return {hop: percentiles(values) for hop, values in hops.items()}
 
 
 def _loads(summary: dict, bitrate_bps: int) -> dict:
@@ -112,10 +366,13 @@ def _median(runs: list[dict]) -> dict:
         return statistics.median(values) if values else None
 
     keys = ("load_average", "deadline_misses", "miss_fraction", "bus_load", "bus_load_with_rogue", "foreign_frames",
-            "wall_s")
+            "wall_s", "unanswered_samples")
     result = {k: med([r[k] for r in runs]) for k in keys}
     for key in ("lateness_s", "roundtrip_s"):
         result[key] = {q: med([r[key][q] for r in runs]) for q in ("p50", "p99", "max")}
+    hops = [r["roundtrip_hops_s"] for r in runs if r["roundtrip_hops_s"] is not None]
+    result["roundtrip_hops_s"] = {hop: {q: med([h[hop][q] for h in hops]) for q in ("p50", "p99", "max")}
+                                  for hop in HOPS} if hops else None
     result["passed_runs"] = sum(bool(r["passed"]) for r in runs)
     result["runs"] = runs
     return result
@@ -130,12 +387,14 @@ def _case(args, channel, tmp, name, **kw) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0, help="real-time run length [s] (default 60)")
-    parser.add_argument("--lockstep-s", type=float, default=20.0, help="lock-step run length [s] (default 20)")
+    parser.add_argument("--lockstep-s", type=float, default=60.0, help="lock-step run length [s] (default 60)")
     parser.add_argument("--repeat", type=int, default=3, help="real-time runs per case, medians reported (default 3)")
     parser.add_argument("--rogue-hz", default="0,1000,2000", help="rogue sender rates [frames/s] (default 0,1000,2000)")
     parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
     parser.add_argument("--controller", default="fixed", help="controller kind (default fixed)")
     parser.add_argument("--channel", default="auto", help="vcan0, uds:PATH or auto (default)")
+    parser.add_argument("--cprofile", type=Path, metavar="DIR",
+                        help="profile every process of the lock-step command into DIR (slows it: not the figures)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     rates = [float(r) for r in args.rogue_hz.split(",") if r.strip()]
@@ -149,13 +408,10 @@ def main() -> int:
         if args.fast_period_s > 0:
             cases["realtime_fast"] = _case(args, channel, tmp, "fast", period_s=args.fast_period_s,
                                            bitrate_bps=FAST_BITRATE_BPS, rogue_hz=0.0, **common)
-        lockstep = _run_once(args, channel, tmp / "ls", period_s=PAPER_PERIOD_S, bitrate_bps=PAPER_BITRATE_BPS,
-                             rogue_hz=0.0, timing="lockstep", duration_s=args.lockstep_s)
-    transport = next(iter(cases.values()))["runs"][0]["transport"] if cases else lockstep["transport"]
+        lockstep = _lockstep(args, channel, tmp)
+    transport = next(iter(cases.values()))["runs"][0]["transport"] if cases else lockstep["lockstep_transport"]
     result = {"transport": transport, "controller": args.controller, "duration_s": args.duration_s,
-              "cpu": _cpu(), **cases,
-              "lockstep_speed": lockstep["duration_s"] / lockstep["wall_s"] if lockstep["wall_s"] else None,
-              "lockstep_roundtrip_s": lockstep["roundtrip_s"], "lockstep_load_average": lockstep["load_average"]}
+              "cpu": _cpu(), **cases, **lockstep}
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_hil.json
         publish("bench_hil", result)
@@ -183,8 +439,13 @@ def _text(result: dict) -> str:
                      f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")
         lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])}; bus load {case['bus_load'] * 100:.1f} % "
                      f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
-    lines.append(f"  lock-step speed {result['lockstep_speed']:.1f}x real time "
+        for hop, stats in (case["roundtrip_hops_s"] or {}).items():
+            lines.append(f"      {hop} p50/p99/max [ms] {_ms(stats)}")
+    lines.append(f"  lock-step {result['lockstep_duration_s']:g} s: command {result['lockstep_cli_speedup']:.1f}x real time, "
+                 f"run {result['lockstep_run_speedup']:.1f}x, in process {result['inprocess_speedup']:.1f}x "
                  f"(load average {result['lockstep_load_average']:.1f})")
+    lines.append("    stages [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.3f}" for k, v in result["lockstep_profile"].items()
+                                               if v is not None))
     return "\n".join(lines)
 
 

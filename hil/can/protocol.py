@@ -29,7 +29,8 @@ to cantools, errors included; ``tests/can/test_protocol.py`` compares the two on
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+import struct
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from functools import cache
 from pathlib import Path
@@ -146,19 +147,35 @@ class FastCodec:
         specs = [_field_spec(s) for s in msg.signals] if plain else [None]
         self.fast = None not in specs
         self.fields: tuple[FieldSpec, ...] = tuple(specs) if self.fast else ()
+        self._packing = tuple((f.name, f.start, f.mask, f.low, f.high) for f in self.fields)
+        self._to_physical = tuple((s.name, s.conversion.raw_to_scaled) for s in msg.signals)
+        physical = [_physical_spec(s) for s in msg.signals] if plain else [None]
+        self.physical: tuple[PhysicalSpec, ...] | None = None if None in physical else tuple(physical)
+        """Physical values (``scaling=True``) and float32 signals: set when every signal is an integer field
+        or a float32 of scale 1 and offset 0 (PlantTruthAngles, PlantTruthModal)."""
 
     def encode(self, values: Mapping[str, int | float], scaling: bool) -> bytes:
         """The payload of ``values`` (every signal present); as ``msg.encode(values, scaling=scaling)``."""
+        data = self.encode_given(values, scaling)
+        return self.msg.encode(values, scaling=scaling) if data is None else data
+
+    def encode_given(self, values: Mapping[str, int | float], scaling: bool) -> bytes | None:
+        """The payload of ``values``, a signal not given being 0, when this codec can prove it equal to cantools'
+        (see the class docstring); None when only cantools can judge the values."""
         if self.fast and not scaling:
             word = 0
-            for f in self.fields:
-                v = values[f.name]
-                if type(v) is not int or not f.low <= v <= f.high:
-                    break
-                word |= (v & f.mask) << f.start
-            else:
+            get = values.get
+            for name, start, mask, low, high in self._packing:
+                v = get(name, 0)
+                if type(v) is not int or not low <= v <= high:
+                    return None
+                word |= (v & mask) << start
+            return word.to_bytes(FRAME_LENGTH, "little")
+        if self.physical is not None:
+            word = _physical_word(self.physical, values, scaling)
+            if word is not None:
                 return word.to_bytes(FRAME_LENGTH, "little")
-        return self.msg.encode(values, scaling=scaling)
+        return None
 
     def decode(self, data: bytes) -> Signals:
         """Raw signal values of ``data``; as ``msg.decode(data, decode_choices=False, scaling=False)``."""
@@ -170,6 +187,12 @@ class FastCodec:
             v = (word >> f.start) & f.mask
             signals[f.name] = v - (f.sign_bit << 1) if v & f.sign_bit else v
         return signals
+
+
+    def physical_values(self, raw: Mapping[str, int | float]) -> Signals:
+        """The physical values of the raw ``raw`` (what ``decode`` gives): each signal's own cantools conversion,
+        in the message's signal order; as ``msg.decode(data, decode_choices=False, scaling=True)``."""
+        return {name: to_physical(raw[name], False) for name, to_physical in self._to_physical}
 
 
 def _field_spec(signal) -> FieldSpec | None:
@@ -185,6 +208,67 @@ def _field_spec(signal) -> FieldSpec | None:
     if signal.maximum is not None:
         high = min(high, math.floor((signal.maximum + tolerance - offset) / scale))
     return FieldSpec(signal.name, signal.start, signal.length, sign_bit, low, high)
+
+
+@dataclass(frozen=True, slots=True)
+class PhysicalSpec:
+    """One signal of the physical-value encoder: its integer field (``field``; None for a float32), the DBC
+    range of its physical value and cantools' own physical-to-raw conversion (its rounding)."""
+
+    name: str
+    start: int
+    field: FieldSpec | None
+    minimum: float
+    maximum: float
+    to_raw: Callable[[float], int | float]
+
+
+FLOAT32 = struct.Struct("<f")
+
+
+def _physical_spec(signal) -> PhysicalSpec | None:
+    """The ``PhysicalSpec`` of a cantools signal (a DBC range is required), or None when it is not covered."""
+    if signal.byte_order != "little_endian" or signal.minimum is None or signal.maximum is None:
+        return None
+    if signal.is_float:
+        if signal.length != 32 or signal.scale != 1 or signal.offset != 0:
+            return None
+        return PhysicalSpec(signal.name, signal.start, None, signal.minimum, signal.maximum, signal.conversion.numeric_scaled_to_raw)
+    spec = _field_spec(signal)
+    if spec is None:
+        return None
+    return PhysicalSpec(signal.name, signal.start, spec, signal.minimum, signal.maximum, signal.conversion.numeric_scaled_to_raw)
+
+
+def _physical_word(specs: tuple[PhysicalSpec, ...], values: Mapping[str, int | float], scaling: bool) -> int | None:
+    """The payload word of ``values`` as cantools encodes them, or None for a value it would have to judge.
+
+    Taken here: finite ints and floats inside the signal's DBC range (physical with ``scaling``, which cantools'
+    range check accepts whatever its tolerance) whose raw value (cantools' conversion: its rounding) lies inside
+    the field; a float32 signal carries the value's IEEE single bits. Anything else goes to cantools."""
+    word = 0
+    for spec in specs:
+        v = values.get(spec.name, 0)
+        kind = type(v)
+        field_ = spec.field
+        if field_ is not None and not scaling:
+            if kind is not int or not field_.low <= v <= field_.high:
+                return None
+            word |= (v & field_.mask) << spec.start
+            continue
+        if (kind is not int and kind is not float) or not spec.minimum <= v <= spec.maximum:
+            return None  # NaN fails the range too
+        if field_ is None:
+            try:
+                word |= int.from_bytes(FLOAT32.pack(v), "little") << spec.start
+            except OverflowError:
+                return None
+            continue
+        raw = spec.to_raw(v)
+        if type(raw) is not int or not field_.low <= raw <= field_.high:
+            return None
+        word |= (raw & field_.mask) << spec.start
+    return word
 
 
 @cache
@@ -265,9 +349,9 @@ class DecodedFrame:
                            timestamp=self.timestamp_s)
 
     def physical(self) -> Signals:
-        """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction)."""
-        base = self.arbitration_id & BASE_ID_MASK
-        return dict(database().decode_message(base, self.data, decode_choices=False, scaling=True))
+        """Signal values with the DBC scaling applied (e.g. ``torque_q15`` as a fraction): cantools' conversions
+        of the raw ``signals`` (the decoder's, cantools' own bits)."""
+        return codec(self.name).physical_values(self.signals)
 
 
 @dataclass
@@ -290,26 +374,28 @@ class Encoder:
         counter (or the explicit ``counter``) and the CRC are filled in.
         """
         fields = codec(name)
-        values = self._complete(fields, signals)
+        self._check(fields, signals)
         arbitration_id = fields.msg.frame_id + self.node_id
+        rolling = (self._next_counter(name) if counter is None else counter) if fields.protected else 0
+        data = fields.encode_given(signals, scaling)  # counter and crc not given: 0, as protect needs them
+        if data is None:
+            values = {signal: signals.get(signal, 0) for signal in fields.names}
+            data = fields.msg.encode(values, scaling=scaling)
         if fields.protected:
-            rolling = self._next_counter(name) if counter is None else counter
-            values["counter"] = values["crc"] = 0
-            data = protect(arbitration_id, fields.encode(values, scaling), rolling)
-        else:
-            data = fields.encode(values, scaling)
+            data = protect(arbitration_id, data, rolling)
         self.counters.sent += 1
         return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False,
                            timestamp=timestamp_s)
 
-    def _complete(self, fields: FastCodec, signals: Mapping[str, int | float]) -> dict[str, int | float]:
+    @staticmethod
+    def _check(fields: FastCodec, signals: Mapping[str, int | float]) -> None:
+        """``ValueError`` for a signal the message lacks, or a crc or counter given for an E2E message."""
         names = fields.names
         if not names.issuperset(signals):
             unknown = set(signals) - names
             raise ValueError(f"{fields.msg.name} has no signal(s) {sorted(unknown)}; it has {sorted(names)}")
         if fields.protected and ("crc" in signals or "counter" in signals):
             raise ValueError(f"{fields.msg.name}: crc and counter are filled in by the encoder")
-        return {name: signals.get(name, 0) for name in names}
 
     def _next_counter(self, name: str) -> int:
         value = self._rolling.get(name, 0)
