@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import random
-import sys
 import tempfile
 from pathlib import Path
 
@@ -85,8 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     result = {**emulated(), "bus": bus(), "clock_hz": CLOCK_HZ}
     if args.json:
-        json.dump(result, sys.stdout, indent=1)
-        print()
+        from _results import publish  # also writes benchmarks/results/bench_torque_auth.json
+        publish("bench_torque_auth", result, indent=1)
         return 0
     print(f"M4 TorqueCommand MAC {result['m4_cycles_torque_mac']} cycles "
           f"({result['m4_cycles_torque_mac'] / CLOCK_HZ * 1e6:.1f} us at 170 MHz), verify {result['m4_cycles_torque_verify']}")
