@@ -45,9 +45,12 @@ def config_from_dict(d: dict[str, object]) -> ControllerConfig:
         d["formats"] = FixedFormats(**d["formats"])
     if "friction_compensation" in d:
         d["friction_compensation"] = FrictionCompensation(**d["friction_compensation"])
-    for name in ("tip_gain_rad_per_count", "strain_offset_counts"):
+    for name in ("tip_gain_rad_per_count", "strain_offset_counts", "state_observer_b", "state_weights", "state_scales"):
         if name in d:
             d[name] = tuple(d[name])
+    for name in ("state_observer_a", "state_observer_c", "state_observer_l"):
+        if name in d:
+            d[name] = tuple(tuple(row) for row in d[name])
     return ControllerConfig(**d)
 
 

@@ -19,8 +19,11 @@ VelocityWeight = Literal["s", "2s/T"]
 VelocityEstimator = Literal["tustin", "filtered", "observer"]
 VELOCITY_ESTIMATORS = ("tustin", "filtered", "observer")
 TipSource = Literal["gauge", "truth"]
-Cost = Literal["paper", "extended"]
-COSTS = ("paper", "extended")
+Cost = Literal["paper", "extended", "full-state"]
+COSTS = ("paper", "extended", "full-state")
+FULL_STATE_MAX_STATES = 8
+"""Most observer states of ``cost="full-state"`` (rigid angle and rate and up to three flexible modes):
+they take the network's first inputs (docs/controller.md "Full-state cost")."""
 SupervisorFallback = Literal["weights", "fixed_gain"]
 SUPERVISOR_FALLBACKS = ("weights", "fixed_gain")
 
@@ -163,6 +166,17 @@ class ControllerConfig:
       tip_blend: alpha in [0, 1], e_blend = alpha e_tip + (1 - alpha) e_hub [rad] ("extended").
       strain_rate_weight: W >= 0 on the normalised strain rate sdot_n^2 ("extended").
       c3b: plant gain torque -> normalised strain rate in dJ/dtau ("extended"; 1: unknown plant).
+    Full-state cost (``cost="full-state"``: J = 0.5 (R tau_prev^2 + sum_i W_i z_i^2), docs/controller.md
+      "Full-state cost"; n = len(state_weights) states, 2 <= n <= FULL_STATE_MAX_STATES, m = 1 + gauges
+      measurements y = [hub - desired [rad], strain_i [ADC counts, offset removed]])
+      state_observer_a: n x n, the assumed plant's discrete transition over one period (state 0 is
+        the rigid angle [rad]: column 0 is e_0 and the rigid angle is the hub's, C e_0 = [1, 0, ...]).
+      state_observer_b: n, its torque column [state unit per N*m]: the plant gains dz_i/dtau in dJ/dtau.
+      state_observer_c: m x n, the measurement rows (hub [rad], strain_i [counts] per state unit).
+      state_observer_l: n x m, the current-estimate observer gain:
+        z_k = (I - L C)(A z_{k-1} + B tau_{k-1}) + L y_k.
+      state_weights: W_i [N*m^2 ... per state unit^2; any sign] on z_i^2; dJ/dtau = R tau_prev + sum W_i b_i z_i.
+      state_scales: network input i = z_i / state_scales[i] (clipped to [-1, 1]).
     Estimators
       velocity_estimator: "observer" (2nd-order tracking observer, critically damped at
         velocity_observer_hz; the default), "tustin" (Eq. 5, pole at z = -1, the paper's) or
@@ -243,6 +257,12 @@ class ControllerConfig:
     fallback_kp_nm_per_rad: float = 0.0
     fallback_kd_nm_s_per_rad: float = 0.0
     fallback_ks_nm_s_per_count: float = 0.0
+    state_observer_a: tuple[tuple[float, ...], ...] = ()
+    state_observer_b: tuple[float, ...] = ()
+    state_observer_c: tuple[tuple[float, ...], ...] = ()
+    state_observer_l: tuple[tuple[float, ...], ...] = ()
+    state_weights: tuple[float, ...] = ()
+    state_scales: tuple[float, ...] = ()
     formats: FixedFormats = field(default_factory=FixedFormats)
     friction_compensation: FrictionCompensation = field(default_factory=FrictionCompensation)
 
@@ -303,6 +323,39 @@ class ControllerConfig:
             raise ValueError(f"{owner}.fallback_kp_nm_per_rad = {self.fallback_kp_nm_per_rad!r} is not allowed with "
                              "supervisor_fallback = 'fixed_gain'; allowed 0 < fallback_kp_nm_per_rad <= 1000000.0")
 
+        if self.cost == "full-state":
+            self._check_full_state()
+
+    def _check_full_state(self) -> None:
+        """Shapes and ranges of the full-state cost's observer and weights (``ValueError`` naming the field)."""
+        owner = "ControllerConfig"
+        n, m = len(self.state_weights), 1 + self.gauge_count
+        if not 2 <= n <= FULL_STATE_MAX_STATES:
+            raise ValueError(f"{owner}.state_weights has {n} states; allowed 2..{FULL_STATE_MAX_STATES} with cost = 'full-state'")
+        shapes = {
+            "state_observer_a": (self.state_observer_a, n, n),
+            "state_observer_c": (self.state_observer_c, m, n),
+            "state_observer_l": (self.state_observer_l, n, m),
+        }
+        for name, (matrix, rows, cols) in shapes.items():
+            if len(matrix) != rows or any(len(row) != cols for row in matrix):
+                raise ValueError(f"{owner}.{name} must be {rows} x {cols} (states n = {n}, measurements 1 + gauges = {m})")
+            for row in matrix:
+                for value in row:
+                    check_range(owner, f"{name}[i][j]", value, -1e9, 1e9)
+        for name in ("state_observer_b", "state_weights", "state_scales"):
+            values = getattr(self, name)
+            if len(values) != n:
+                raise ValueError(f"{owner}.{name} has {len(values)} entries; must equal the number of states ({n})")
+            for value in values:
+                check_range(owner, f"{name}[i]", value, -1e9, 1e9)
+        for value in self.state_scales:
+            check_range(owner, "state_scales[i]", value, 1e-9, 1e9)
+        rigid_column = [row[0] for row in self.state_observer_a]
+        if rigid_column != [1.0] + [0.0] * (n - 1) or [row[0] for row in self.state_observer_c] != [1.0] + [0.0] * (m - 1):
+            raise ValueError(f"{owner}.state_observer_a / state_observer_c: state 0 must be the rigid angle "
+                             "(column 0 of A = e_0, column 0 of C = [1, 0, ...])")
+
     @property
     def gauge_count(self) -> int:
         """Number of strain gauges the controller reads."""
@@ -317,6 +370,16 @@ class ControllerConfig:
     def extended_cost(self) -> bool:
         """True for ``cost="extended"`` (tip blend and strain-rate term), False for the paper's Eq. 4."""
         return self.cost == "extended"
+
+    @property
+    def full_state_cost(self) -> bool:
+        """True for ``cost="full-state"`` (observer states as inputs and in the cost)."""
+        return self.cost == "full-state"
+
+    @property
+    def state_count(self) -> int:
+        """Observer states of the full-state cost (0 for the other costs)."""
+        return len(self.state_weights) if self.full_state_cost else 0
 
     @property
     def velocity_gain(self) -> float:

@@ -43,6 +43,7 @@ from firmware_model.fixed import (
     wrap_signed,
 )
 from firmware_model.friction_comp import FrictionParams, add_feedforward_q15, feedforward_q15
+from firmware_model.observer import FixedObserverParams, FixedStateObserver
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.supervisor import FixedSupervisor
@@ -246,6 +247,8 @@ class FixedController(SafetyCommands):
         self.weight_crc32 = 0
         self.e_tip_qs = self.e_cost_qs = self.strain_rate_n_qs = self.dj_dtau_qs = 0
         self.cost_tip_qs = self.cost_torque_qs = self.cost_velocity_qs = self.cost_strain_rate_qs = 0
+        full_state = FixedObserverParams.from_config(config) if config.full_state_cost else None
+        self.observer = FixedStateObserver(full_state) if full_state is not None else None
         self._clear_estimators()
         self._clear_history()
         self.supervisor = FixedSupervisor(config)
@@ -405,13 +408,27 @@ class FixedController(SafetyCommands):
         else:
             self.v_hub_qs = self._observer(m.encoder_counts)
         self.encoder_prev = m.encoder_counts
-        if p.extended_cost:
+        if self.observer is not None:
+            self._observe(m)
+        elif p.extended_cost:
             e_hub = sat32(mul_gain(m.setpoint_counts - m.encoder_counts, p.rad_per_count), sat)
             self.e_cost_qs = sat32(mul_gain(self.e_tip_qs, p.blend_tip) + mul_gain(e_hub, p.blend_hub), sat)
             self.strain_rate_n_qs = sat32(mul_gain(self.strain_diff, p.strain_rate_norm), sat)
         else:
             self.e_cost_qs = self.e_tip_qs
             self.strain_rate_n_qs = 0
+
+    def _observe(self, m: Measurement) -> None:
+        """Full-state cost: the observer step (``firmware_model.observer``) on y = [hub - desired (rad Q.S),
+        offset-removed strains (counts)] and the previous learned torque (N*m Q.S)."""
+        p = self.params
+        sat = self.sat
+        observer = self.observer
+        delta_qs = sat32(mul_gain(observer.desired_delta(m.setpoint_counts), p.rad_per_count), sat)
+        hub_error_qs = sat32(mul_gain(m.encoder_counts - m.setpoint_counts, p.rad_per_count), sat)
+        offsets = self.config.strain_offset_counts
+        strains = [m.strain_adc[i] - offsets[i] for i in range(p.gauge_count)]
+        observer.update(delta_qs, hub_error_qs, strains, self.tau_prev_qs, sat)
 
     def _compensate_friction(self, m: Measurement, learned_q15: int) -> tuple[int, bool]:
         """Step 7 with ``friction_compensation`` on: learned torque + the friction feed-forward at v_hub and
@@ -482,20 +499,48 @@ class FixedController(SafetyCommands):
         p = self.params
         sat = self.sat
         s = p.signal_frac_bits
+        if self.observer is not None:
+            self._full_state_cost_terms()
+            return
         self.cost_tip_qs = weighted_square_qs(self.e_cost_qs, p.half_q, s, sat)
         self.cost_torque_qs = weighted_square_qs(self.tau_prev_qs, p.half_r, s, sat)
         self.cost_velocity_qs = weighted_square_qs(self.v_hub_qs, p.half_s, s, sat)
         self.cost_strain_rate_qs = weighted_square_qs(self.strain_rate_n_qs, p.half_w, s, sat) if p.extended_cost else 0
 
-    def _learn(self) -> None:
-        """Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived."""
+    def _full_state_cost_terms(self) -> None:
+        """Full-state cost: the state terms ``sum 0.5 W_i z_i^2`` (saturating sum; reported as cost_tip_qs)
+        and 0.5 R tau_prev^2, in Q.S; the velocity and strain-rate terms are 0."""
         p = self.params
         sat = self.sat
+        s = p.signal_frac_bits
+        total = 0
+        for z, half_w in zip(self.observer.z_qs, self.observer.params.half_w):
+            total = sat32(total + weighted_square_qs(z, half_w, s, sat), sat)
+        self.cost_tip_qs = total
+        self.cost_torque_qs = weighted_square_qs(self.tau_prev_qs, p.half_r, s, sat)
+        self.cost_velocity_qs = self.cost_strain_rate_qs = 0
+
+    def _cost_derivative_qs(self) -> int:
+        """dJ/dtau in Q.S: Eq. 9 (``-Q C2B e + R tau + kappa S C1B v`` [+ W C3B sdot_n]) or, full-state,
+        ``R tau + sum_i (W_i b_i) z_i``; saturating int64 sum in that order, then int32."""
+        p = self.params
+        sat = self.sat
+        if self.observer is not None:
+            dj = mul_gain(self.tau_prev_qs, p.grad_tau)
+            for z, grad in zip(self.observer.z_qs, self.observer.params.grad):
+                dj = add64_sat(dj, mul_gain(z, grad), sat)
+            return sat32(dj, sat)
         dj = add64_sat(mul_gain(self.e_cost_qs, p.grad_e), mul_gain(self.tau_prev_qs, p.grad_tau), sat)
         dj = add64_sat(dj, mul_gain(self.v_hub_qs, p.grad_v), sat)
         if p.extended_cost:
             dj = add64_sat(dj, mul_gain(self.strain_rate_n_qs, p.grad_w), sat)
-        dj = sat32(dj, sat)
+        return sat32(dj, sat)
+
+    def _learn(self) -> None:
+        """Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived."""
+        p = self.params
+        sat = self.sat
+        dj = self._cost_derivative_qs()
         self.dj_dtau_qs = dj
         scaled = sat32(mul_gain(dj, p.delta_limit), sat)
         d_o = sat32(rshift_round(scaled * dtanh_q15(self.o_prev_q15), Q15_SHIFT), sat)
@@ -541,19 +586,28 @@ class FixedController(SafetyCommands):
         forward[k] = (m + half) >> shift
 
     def _fill_inputs(self, m: Measurement) -> None:
-        """Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations."""
+        """Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations. With the
+        full-state cost the observer's n states take inputs 0..n-1 (those signals are not formed)."""
         p = self.params
         sat = self.sat
         trig = self.trig
         x = self.x_q15
-        x[0] = trig.sin_q15(m.setpoint_counts)
-        x[1] = trig.cos_q15(m.setpoint_counts)
-        x[2] = trig.sin_q15(m.encoder_counts)
-        x[3] = trig.cos_q15(m.encoder_counts)
-        x[4] = sat16(mul_gain(self.v_hub_qs, p.in_velocity), sat)
-        x[5] = sat16(mul_gain(self.strain0_counts, p.in_strain), sat)
-        x[6] = sat16(mul_gain(self.strain_diff, p.in_strain_rate), sat)
-        x[7] = sat16(mul_gain(self.e_tip_qs, p.in_error), sat)
+        n = 0
+        if self.observer is not None:
+            for n, (z, gain) in enumerate(zip(self.observer.z_qs, self.observer.params.inputs), start=1):
+                x[n - 1] = sat16(mul_gain(z, gain), sat)
+        if n < 4:
+            sines = (trig.sin_q15(m.setpoint_counts), trig.cos_q15(m.setpoint_counts),
+                     trig.sin_q15(m.encoder_counts), trig.cos_q15(m.encoder_counts))
+            x[n:4] = sines[n:]
+        if n < 5:
+            x[4] = sat16(mul_gain(self.v_hub_qs, p.in_velocity), sat)
+        if n < 6:
+            x[5] = sat16(mul_gain(self.strain0_counts, p.in_strain), sat)
+        if n < 7:
+            x[6] = sat16(mul_gain(self.strain_diff, p.in_strain_rate), sat)
+        if n < 8:
+            x[7] = sat16(mul_gain(self.e_tip_qs, p.in_error), sat)
         x[8] = self.torque_prev_q15
 
     def _forward(self) -> None:
@@ -588,6 +642,8 @@ class FixedController(SafetyCommands):
         self.v_hub_qs = 0
         self.encoder_prev = 0
         self.strain0_counts = self.strain_diff = 0
+        if self.observer is not None:
+            self.observer.reset()
 
     def _clear_history(self) -> None:
         self.prev_ran = 0

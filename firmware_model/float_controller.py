@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+
 from firmware_model.config import NETWORK_INPUTS, ControllerConfig
 from firmware_model.estimators import SensorFrontEnd
 from firmware_model.fixed import Q15_ONE
@@ -26,6 +28,7 @@ from firmware_model.network import (
     weight_checksum,
     weight_norm,
 )
+from firmware_model.observer import StateObserver, full_state_cost, full_state_derivative
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.supervisor import FloatSupervisor
 from firmware_model.weights import Weights, initial_weights
@@ -72,7 +75,8 @@ class FloatController(SafetyCommands):
       0 outside RUN), tau_prev_nm (the learned torque as quantised: the command without the friction
       feed-forward, ``firmware_model.friction_comp``), cost_tip / cost_torque /
       cost_velocity / cost_strain_rate (the cost terms; cost_tip weights e_blend when
-      ``cost="extended"``), safety (state and counters), learning_enabled.
+      ``cost="extended"``, and is the state terms for ``"full-state"``), safety (state and counters),
+      learning_enabled, observer (the full-state cost's ``StateObserver``, else None).
     """
 
     def __init__(self, config: ControllerConfig, weights: Weights | None = None) -> None:
@@ -88,6 +92,7 @@ class FloatController(SafetyCommands):
         weights = initial_weights(config) if weights is None else weights
         self._initial_weights = weights.copy()
         self.supervisor = FloatSupervisor(config)
+        self.observer = StateObserver(config) if config.full_state_cost else None
         self._install(weights)
         self._clear_history()
         self.cost_tip = self.cost_torque = self.cost_velocity = self.cost_strain_rate = 0.0
@@ -128,12 +133,16 @@ class FloatController(SafetyCommands):
         if outside_envelope(config, fe):
             safety.fault(FaultCode.ENVELOPE)
         e, v_hub, tau_prev = cost_error_rad(config, fe.e_tip_rad, fe.e_hub_rad), fe.v_hub_rad_s, self.tau_prev_nm
-        strain_rate_n = fe.strain_rate_counts_s / config.strain_rate_scale_counts_s
-        self.cost_tip, self.cost_torque, self.cost_velocity = cost_terms(config, e, tau_prev, v_hub)
-        self.cost_strain_rate = strain_rate_cost(config, strain_rate_n)
+        if self.observer is not None:
+            dj_dtau = self._full_state_cost()
+        else:
+            strain_rate_n = fe.strain_rate_counts_s / config.strain_rate_scale_counts_s
+            self.cost_tip, self.cost_torque, self.cost_velocity = cost_terms(config, e, tau_prev, v_hub)
+            self.cost_strain_rate = strain_rate_cost(config, strain_rate_n)
+            dj_dtau = cost_derivative(config, e, tau_prev, v_hub, strain_rate_n)
         run = safety.torque_allowed
         if run and self._prev_ran and self.learning_enabled:
-            self._learn(cost_derivative(config, e, tau_prev, v_hub, strain_rate_n))
+            self._learn(dj_dtau)
             self.supervisor.after_learn(self)
         self._fill_inputs()
         o = self._network.forward(self._x, self._h)
@@ -168,6 +177,8 @@ class FloatController(SafetyCommands):
         """Clear a FAULT, the estimators and the previous-step memory; back to READY. Weights kept."""
         self.safety.reset()
         self.front_end.reset()
+        if self.observer is not None:
+            self.observer.reset()
         self._clear_history()
 
     def set_learning(self, enabled: bool) -> None:
@@ -201,6 +212,17 @@ class FloatController(SafetyCommands):
         self._o_prev = 0.0
         self.torque_nm = self.tau_prev_nm = 0.0
 
+    def _full_state_cost(self) -> float:
+        """The full-state cost (docs/controller.md "Full-state cost"): observer update, its terms (the
+        state terms reported as ``cost_tip``), and dJ/dtau."""
+        config, fe = self.config, self.front_end
+        measured = np.array([fe.hub_rad - fe.desired_rad, *fe.strain_counts])
+        z = self.observer.update(fe.desired_rad, measured, self.tau_prev_nm)
+        self.cost_tip = full_state_cost(config, z)
+        self.cost_torque = 0.5 * config.r * self.tau_prev_nm * self.tau_prev_nm
+        self.cost_velocity = self.cost_strain_rate = 0.0
+        return full_state_derivative(config, z, self.tau_prev_nm)
+
     def _learn(self, dj_dtau: float) -> None:
         network = self._network
         network.gradient(self._x_prev, self._h_prev, self._o_prev, dj_dtau, self.config.torque_limit_nm)
@@ -222,6 +244,9 @@ class FloatController(SafetyCommands):
             fe.e_tip_rad / config.error_scale_rad,
             self.tau_prev_nm / config.torque_limit_nm,
         )
+        if self.observer is not None:  # full-state cost: the observer's states take the first inputs
+            n = config.state_count
+            raw = tuple(self.observer.z / np.array(config.state_scales)) + raw[n:]
         clipped = [clip_unit(value) for value in raw]
         self._x[:NETWORK_INPUTS] = [value for value, _ in clipped]
         clips = sum(flag for _, flag in clipped)

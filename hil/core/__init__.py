@@ -7,6 +7,6 @@ conversions, step metrics and the verdict (``metrics``), plots, progress and JSO
 Imports no other room of ``hil``.
 """
 
-__all__ = ["baseline_design", "configure", "controllers", "display", "errors", "jsonvalue", "lqr", "metrics",
+__all__ = ["baseline_design", "configure", "controllers", "display", "errors", "full_state", "jsonvalue", "lqr", "metrics",
            "plant", "plots", "progress", "reference", "settings", "settings_file", "trajectory",
            "tuning_table", "typecheck"]

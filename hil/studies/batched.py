@@ -92,6 +92,8 @@ def member_of(settings: SimSettings) -> BatchMember:
     plant_config = settings.plant
     if settings.controller != "float":
         raise ValueError(f"SimSettings.controller = {settings.controller!r}: the batched loop runs the float ANN only")
+    if dict(settings.controller_settings).get("cost") == "full-state":
+        raise ValueError("ControllerConfig.cost = 'full-state': the batched loop models the paper and extended costs only")
     for name in ("encoder_faults", "strain_faults", "actuator_faults"):
         if getattr(plant_config, name):
             raise ValueError(f"PlantConfig.{name} is set: the batched loop models no faults")

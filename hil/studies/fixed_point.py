@@ -4,7 +4,10 @@ The learning rule's fixed point dJ/dtau = 0 is a linear law (``docs/beyond-paper
 
 - paper cost (Eq. 4): ``tau = Kp e_tip - Kd v`` with ``Kp = Q C2B / R``, ``Kd = kappa S C1B / R``;
 - extended cost: ``tau = Kp e_blend - Kd v - Kw sdot_n`` with ``e_blend = alpha e_tip + (1 - alpha) e_hub``
-  and ``Kw = W C3B / R`` on the normalised strain rate ``sdot_n`` of gauge 0.
+  and ``Kw = W C3B / R`` on the normalised strain rate ``sdot_n`` of gauge 0;
+- full-state cost: ``tau = -K z`` on the controller's observer estimate ``z`` with
+  ``K = g A / (R + g B)``, ``g_i = W_i b_i`` (``full_state_gain``; the observer's one-period prediction
+  makes the look-ahead of the regression target exact, ``hil.core.full_state``).
 
 ``analyse_fixed_point`` builds that law's sampled closed loop with the plant (ZOH at the control
 period, the controller's tip estimate from its gauges, its hub-velocity estimator and the
@@ -22,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.config import ControllerConfig
+from firmware_model.observer import observer_matrices
 from flexsim.gauge import tip_gains
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
@@ -86,12 +90,27 @@ class FixedPointLaw:
     kd: float
     kw: float
     alpha: float
+    state_gain: tuple[float, ...] = ()
+
+
+def full_state_gain(config: ControllerConfig) -> np.ndarray:
+    """K of the full-state cost's fixed point ``tau = -K z`` [N*m per state unit]: ``g A / (R + g B)``, ``g_i = W_i b_i``,
+    A, B the configuration's assumed plant (``ValueError`` when R + g B = 0: no fixed point)."""
+    a, b = np.array(config.state_observer_a), np.array(config.state_observer_b)
+    g = np.array(config.state_weights) * b
+    denominator = config.r + float(g @ b)
+    if denominator == 0.0:
+        raise ValueError("ControllerConfig.state_weights: R + sum W_i b_i^2 = 0, the full-state cost has no fixed point")
+    return g @ a / denominator
 
 
 def fixed_point_law(config: ControllerConfig) -> FixedPointLaw:
     """The law at dJ/dtau = 0 for ``config``'s cost (``ValueError`` when R = 0: no fixed point)."""
     if config.r <= 0.0:
         raise ValueError(f"ControllerConfig.r = {config.r!r}: the fixed-point law needs R > 0")
+    if config.full_state_cost:
+        gain = full_state_gain(config)
+        return FixedPointLaw(0.0, 0.0, 0.0, 1.0, tuple(float(v) for v in gain))
     kp = config.q * config.c2b / config.r
     kd = config.velocity_gain * config.s * config.c1b / config.r
     if config.cost == "paper":
@@ -140,6 +159,8 @@ def sampled_loop(plant: Plant, config: ControllerConfig) -> SampledLoop:
     Torque computed from sample k is held over period k (``docs/controller.md``: the command of
     step k is what the plant applies next). State ``z = [x, estimator state, strain_0 of k-1]``.
     """
+    if config.full_state_cost:
+        return _full_state_loop(plant, config)
     ss, phi, gamma = plant.model.ss, plant.integrator.phi, plant.integrator.gamma
     law = fixed_point_law(config)
     n, t = ss.n_states, config.period_s
@@ -169,6 +190,28 @@ def sampled_loop(plant: Plant, config: ControllerConfig) -> SampledLoop:
     tip_row = np.zeros(size)
     tip_row[:n] = true_tip
     return SampledLoop(a, b_tau, k, law.kp, tip_row, n, config.velocity_estimator == "tustin")
+
+
+def _full_state_loop(plant: Plant, config: ControllerConfig) -> SampledLoop:
+    """The full-state fixed point on ``plant``: state ``[x, x_hat]`` (plant, the observer's absolute estimate
+    ``x_hat = z + r e_0``), ``x_hat' = F x_hat + G tau + L y'`` with the plant's own measurement rows
+    (hub [rad], strain_i [counts]); ``tau = -K (x_hat - r e_0)``."""
+    ss, phi, gamma = plant.model.ss, plant.integrator.phi, plant.integrator.gamma
+    f, g, gain = observer_matrices(config)
+    k_law = full_state_gain(config)
+    n, m = ss.n_states, f.shape[0]
+    counts = [gauge.counts_per_strain for gauge in plant.gauges]
+    rows = [ss.c[ss.output_index("hub_angle_rad")]]
+    rows += [c * ss.c[ss.output_index(f"strain_{i}")] for i, c in enumerate(counts[: config.gauge_count])]
+    measure = gain @ np.array(rows)
+    a = np.zeros((n + m, n + m))
+    a[:n, :n] = phi
+    a[n:, :n] = measure @ phi
+    a[n:, n:] = f
+    b_tau = np.concatenate((gamma, g + measure @ gamma))
+    k = np.concatenate((np.zeros(n), -k_law))
+    tip_row = np.concatenate((ss.c[ss.output_index("tip_angle_rad")], np.zeros(m)))
+    return SampledLoop(a, b_tau, k, float(k_law[0]), tip_row, n, False)
 
 
 @dataclass(frozen=True)
