@@ -86,3 +86,67 @@ def test_no_fixed_point_without_torque_weight():
     plant = _plant(0.4)
     with pytest.raises(ValueError, match="needs R > 0"):
         fixed_point_law(controller_config_for(plant, r=0.0))
+
+
+# -- the full-state cost -----------------------------------------------------------------------
+def _full_state_plant(length_m: float, n_modes: int, realistic: bool = False) -> tuple[PlantConfig, Plant]:
+    import dataclasses
+
+    from hil.studies.tune import goal_beam
+
+    beam = dataclasses.replace(goal_beam(length_m), n_modes=n_modes)
+    config = PlantConfig(beam=beam, gauge_xi=(0.05,), integrator="zoh", realistic_sensors=realistic)
+    return config, Plant(config)
+
+
+def test_full_state_fixed_point_is_the_gain_it_was_built_from():
+    from hil.core.full_state import design_gain, full_state_settings, reduced_model
+
+    _, plant = _full_state_plant(1.2, 4)
+    config = controller_config_for(plant, **full_state_settings(plant, 3, 30.0))
+    assert fixed_point_law(config).state_gain == pytest.approx(tuple(design_gain(reduced_model(plant, 3), 30.0)), rel=1e-9)
+
+
+def test_full_state_loop_on_the_assumed_plant_obeys_the_separation_principle():
+    """Plant = the observer's model: closed-loop eigenvalues = eig(A - B K) and eig((I - L C) A)."""
+    from firmware_model.observer import observer_matrices
+    from hil.core.full_state import design_gain, full_state_settings, reduced_model
+
+    _, plant = _full_state_plant(0.8, 2)
+    config = controller_config_for(plant, **full_state_settings(plant, 2, 100.0))
+    analysis = analyse_loop(plant, config)
+    model = reduced_model(plant, 2)
+    gain = design_gain(model, 100.0)
+    f, _, _ = observer_matrices(config)
+    expected = np.concatenate((np.linalg.eigvals(model.a - np.outer(model.b, gain)), np.linalg.eigvals(f)))
+    assert np.sort_complex(np.array(analysis.eigenvalues)) == pytest.approx(np.sort_complex(expected), abs=1e-9)
+    step = fixed_point_step(plant, config, 0.5, 10.0)
+    assert step.settling_time_s is not None and step.tip_rad[-1] == pytest.approx(0.5, abs=1e-3)
+
+
+def test_full_state_learning_converges_to_the_design_gain():
+    """A 600-s learning run from random weights (float, realistic sensors) on the assumed plant: the learned
+    law (least squares of the learned torque on the observer's states over the last 100 s, unsaturated
+    samples) produces within 20 % (RMS over those samples) of the design gain's torque."""
+    from hil.core.full_state import full_state_settings
+    from hil.core.settings import SimSettings, prepare
+    from hil.studies.tune import goal_reference
+
+    plant_config, plant = _full_state_plant(0.8, 2, realistic=True)
+    settings = full_state_settings(plant, 2, 10.0, 1e-3) | {"learning_rate": 0.05}
+    parts = prepare(SimSettings(plant=plant_config, controller="float", controller_settings=settings,
+                                reference=goal_reference(0.8), duration_s=600.0))
+    states, torques = [], []
+
+    def record(k: int, total: int) -> None:
+        states.append(parts.controller.observer.z.copy())
+        torques.append(parts.controller.torque_nm)
+
+    ClosedLoop(parts.plant, parts.controller, parts.reference, record_telemetry=False).run(600.0, record)
+    design = np.array(fixed_point_law(parts.config).state_gain)
+    z, tau = np.array(states)[-12500:], np.array(torques)[-12500:]
+    unsaturated = np.abs(z @ design) < 0.5 * parts.config.torque_limit_nm
+    learned = -np.linalg.lstsq(z[unsaturated], tau[unsaturated], rcond=None)[0]
+    difference = np.sqrt(np.mean((z[unsaturated] @ (learned - design)) ** 2))
+    assert difference <= 0.2 * np.sqrt(np.mean((z[unsaturated] @ design) ** 2))
+    assert unsaturated.mean() > 0.9

@@ -1,0 +1,75 @@
+"""The full-state cost's design: reduced model, weights solved from a gain, learning fixed point."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hil.core.full_state import (
+    design_gain,
+    full_state_settings,
+    learned_gain,
+    observer_gain,
+    reduced_model,
+    weights_for_gain,
+)
+from hil.core.lqr import lqr_gain
+from hil.core.plant import Plant, PlantConfig
+from hil.studies.tune import goal_beam
+
+
+def _plant(length_m: float, n_modes: int = 4) -> Plant:
+    beam = dataclasses.replace(goal_beam(length_m), n_modes=n_modes)
+    return Plant(PlantConfig(beam=beam, gauge_xi=(0.05,), integrator="zoh"))
+
+
+def test_reduced_model_with_every_mode_is_the_plant_model():
+    """Kept modes = the model's: same eigenvalues, same torque -> tip and torque -> hub ZOH step responses."""
+    plant = _plant(0.8, n_modes=2)
+    model = reduced_model(plant, 2)
+    assert np.sort_complex(np.linalg.eigvals(model.a)) == pytest.approx(
+        np.sort_complex(np.linalg.eigvals(plant.integrator.phi)), abs=1e-9)
+    ss = plant.model.ss
+    x, z = np.zeros(ss.n_states), np.zeros(model.a.shape[0])
+    for _ in range(50):  # unit torque for 50 periods
+        x = plant.integrator.phi @ x + plant.integrator.gamma
+        z = model.a @ z + model.b
+        assert model.tip @ z == pytest.approx(ss.c[ss.output_index("tip_angle_rad")] @ x, rel=1e-9, abs=1e-15)
+        assert model.c[0] @ z == pytest.approx(ss.c[ss.output_index("hub_angle_rad")] @ x, rel=1e-9, abs=1e-15)
+    assert model.frequencies_hz == pytest.approx(tuple(plant.model.natural_frequencies_hz), rel=1e-9)
+
+
+@pytest.mark.parametrize(("length_m", "modes"), [(0.4, 1), (0.8, 2), (2.0, 3)])
+def test_weights_make_the_learning_fixed_point_the_chosen_gain(length_m, modes):
+    model = reduced_model(_plant(length_m), modes)
+    gain = lqr_gain(model.a, model.b, model.tip, 30.0)
+    weights = weights_for_gain(model, gain, r=2.0)
+    # independent: the fixed point of dJ/dtau = R tau + sum W_i b_i (A z + B tau) = 0 solved for tau
+    g = weights * model.b
+    rng = np.random.default_rng(0)
+    for z in rng.normal(size=(5, model.a.shape[0])):
+        tau = -(g @ model.a @ z) / (2.0 + g @ model.b)
+        assert tau == pytest.approx(-gain @ z, rel=1e-9)
+    assert learned_gain(model.a, model.b, weights, 2.0) == pytest.approx(gain, rel=1e-9)
+
+
+def test_observer_gain_is_the_kalman_filter_with_a_stable_error_loop():
+    plant = _plant(0.8)
+    model = reduced_model(plant, 2)
+    gain = observer_gain(model, 2 * np.pi / 16384)
+    error = (np.eye(model.a.shape[0]) - gain @ model.c) @ model.a
+    assert np.max(np.abs(np.linalg.eigvals(error))) < 1.0
+    with pytest.raises(ValueError, match="torque_noise_nm"):
+        observer_gain(model, 1e-3, 0.0)
+
+
+def test_settings_carry_a_valid_controller_config():
+    from hil.core.configure import controller_config_for
+
+    plant = _plant(0.8)
+    config = controller_config_for(plant, **full_state_settings(plant, 2, 10.0))
+    assert config.state_count == 6
+    assert np.array(config.state_observer_a)[:, 0] == pytest.approx(np.eye(6)[:, 0], abs=0.0)
+    assert design_gain(reduced_model(plant, 2), 10.0).shape == (6,)
+    with pytest.raises(ValueError, match="flexible_modes"):
+        reduced_model(plant, 4)
