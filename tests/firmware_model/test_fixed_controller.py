@@ -237,8 +237,10 @@ def test_bad_measurement_raises_naming_field() -> None:
 def state_values(c: FixedController) -> list[object]:
     """Every value of the controller's mutable state (lists flattened)."""
     skip = {"config", "params", "friction", "tanh", "trig", "crc", "_crc_layout", "_crc_bytes", "safety", "sat", "clamp",
-            "supervisor"}
+            "supervisor", "observer"}
     values: list[object] = []
+    if c.observer is not None:  # the full-state cost's observer: its integer state
+        values += [*c.observer.z_qs, c.observer.desired_prev_counts, c.observer.first]
     supervisor = {k: v for k, v in vars(c.supervisor).items() if k not in ("params", "crc")}
     for name, value in [*vars(c).items(), *supervisor.items()]:
         if name in skip:
