@@ -24,9 +24,9 @@ from hil.core.jsonvalue import to_json_value
 from hil.studies.goal import GOAL_LENGTHS_M, GoalRow, goal_row, plot_goal, row_from_dict
 
 
-def _row(job: tuple[float, float, int, bool]) -> GoalRow:
-    length, duration, seeds, robustness = job
-    return goal_row(length, duration, seeds, robustness)
+def _row(job: tuple[float, float, int, bool, str]) -> GoalRow:
+    length, duration, seeds, robustness, cost = job
+    return goal_row(length, duration, seeds, robustness, cost=cost)
 
 
 def _cell(score) -> str:
@@ -41,7 +41,10 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
     lines = [head, "|" + "---|" * 13]
     for r in rows:
         s = r.settings
-        gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
+        if r.cost == "full-state":
+            gains = f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)"
+        else:
+            gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
         conv = f"{sum(x.converged for x in r.seeds)}/{len(r.seeds)} / {sum(x.converged_tail for x in r.seeds)}/{len(r.seeds)}"
         settle = "not settled" if r.worst_settling_s is None else f"{r.worst_settling_s:.2f}"
         law = "—" if r.law_settling_s is None else f"{r.law_settling_s:.2f}"
@@ -62,6 +65,8 @@ def main() -> int:
     parser.add_argument("--no-robustness", action="store_true", help="skip the EI / tip-mass / undamped / float runs")
     parser.add_argument("--lengths", type=float, nargs="+", default=list(GOAL_LENGTHS_M), help="beam lengths [m]")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1: the machine is shared)")
+    parser.add_argument("--cost", choices=("extended", "full-state"), default="extended",
+                        help="extended: the shipped tuned settings (default); full-state: the full-state cost tuned on the spot")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
                         help="no runs: render the table (and --plot) from earlier --json outputs")
@@ -69,7 +74,7 @@ def main() -> int:
     args = parser.parse_args()
     duration = args.duration_s or (200.0 if args.quick else 1000.0)
     seeds = args.seeds or (1 if args.quick else 5)
-    jobs = [(length, duration, seeds, not (args.quick or args.no_robustness)) for length in args.lengths]
+    jobs = [(length, duration, seeds, not (args.quick or args.no_robustness), args.cost) for length in args.lengths]
     start = time.perf_counter()
     if args.from_json:
         loaded = [json.loads(path.read_text()) for path in args.from_json]
@@ -85,7 +90,8 @@ def main() -> int:
         plot_goal(rows, args.plot)
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_goal.json
-        publish("bench_goal", to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall,
+        name = "bench_goal" if args.cost == "extended" else "bench_goal_full_state"
+        publish(name, to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall, "cost": args.cost,
                                               "rows": [r.as_dict() for r in rows]}))
     else:
         print(markdown(rows, duration))

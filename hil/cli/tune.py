@@ -11,7 +11,7 @@ from hil.core.errors import ConfigError, RunFailed
 from hil.core.jsonvalue import to_json_value
 from hil.core.settings_file import SETTINGS_NAME, dump_settings
 from hil.core.tuning_table import GAUGE_POSITIONS, TUNED_PATH, write_entry
-from hil.studies.tune import LENGTH_RANGE_M, MAX_RADIUS, MIN_DAMPING, TuneResult, tune_beam
+from hil.studies.tune import LENGTH_RANGE_M, MAX_RADIUS, MIN_DAMPING, TUNED_COSTS, TuneResult, tune_beam
 
 HELP = "tune the cost weights (fixed-point law margins) and the learning rate (learning runs) for one beam"
 
@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_beam_argument(parser)
     parser.add_argument("--gauges", type=int, choices=sorted(GAUGE_POSITIONS),
                         help="strain gauges (default: try 1 and 2, keep 2 only if it settles >= 10 %% faster)")
+    parser.add_argument("--cost", choices=TUNED_COSTS, default="extended",
+                        help="the cost to place: extended (default; Kp, Kd, Kw, alpha) or full-state (observer states "
+                             "in the network and the cost, fixed point the observer-based LQR; docs/beyond-paper.md)")
     parser.add_argument("--no-verify", action="store_true", help="skip the learning-rate verification runs")
     parser.add_argument("--json", action="store_true", help="print the tuned entry as one JSON object")
     add_out_argument(parser, f"write DIR/{SETTINGS_NAME}: the settings file every verb takes as --settings")
@@ -44,6 +47,10 @@ def summary(result: TuneResult) -> str:
         f"  LQR (full state, saturating): settling {result.lqr_settling_s:.3f} s (tip weight {result.lqr_tip_weight:.4g}); "
         f"ratio {(b.settling_time_s or float('inf')) / result.lqr_settling_s:.2f}",
     ]
+    if b.law is not None:
+        lines.insert(1, f"  full-state cost: observer of the rigid angle and {b.law['full_state_modes']} mode(s), LQR tip weight "
+                        f"{b.law['lqr_tip_weight']:.4g}, observer torque noise {b.law['torque_noise_nm']:g} N*m "
+                        "(Kp, Kd above: its gains on the rigid angle and rate)")
     if result.learning_rows:
         cells = ", ".join(f"{lr:g}: {'conv' if ok else 'no'} {rms:.4f} rad" for lr, ok, rms in result.learning_rows)
         lines.append(f"  learning rate {result.learning_rate:g}  [batched float runs: {cells}]; fixed point at that "
@@ -68,16 +75,19 @@ def command(args: argparse.Namespace) -> str:
     """What was tuned, for the settings file's header: the beam file or the length, and the gauges."""
     beam = f"--beam {args.beam}" if args.beam is not None else f"--length-m {args.length_m:g}"
     gauges = "" if args.gauges is None else f" --gauges {args.gauges}"
-    return f"{beam}{gauges}{' --no-verify' if args.no_verify else ''}"
+    cost = "" if args.cost == "extended" else f" --cost {args.cost}"
+    return f"{beam}{gauges}{cost}{' --no-verify' if args.no_verify else ''}"
 
 
 def run(args: argparse.Namespace) -> int:
     """Tune, print, optionally write the settings file (and the shipped entry); exit 1 when the tune failed
     (margins not met, or the fixed-point verification did not converge), 2 for a length outside the tuner's range."""
     check_out_dir(args.out)
+    if args.ship and args.cost != "extended":
+        raise ConfigError("--ship writes the shipped table of the default cost; a full-state tune goes to --out DIR or --json")
     beam = beam_of(args)
     with validating():
-        result = tune_beam(beam, args.gauges, verify=not args.no_verify)
+        result = tune_beam(beam, args.gauges, verify=not args.no_verify, cost=args.cost)
     entry = to_json_value(result.entry())
     print(json.dumps(entry) if args.json else summary(result))
     if not result.succeeded:

@@ -88,11 +88,15 @@ class GoalRow:
     undamped: RunScore | None = None
     float_fixed_rms_pct: float | None = None
     tail: dict[str, list[float]] = field(default_factory=dict)
+    cost: str = "extended"
 
     @property
     def settling_bound_s(self) -> float:
-        """2 x LQR, or 1.2 x the tuned law's settling where that law cannot reach 2 x LQR."""
+        """2 x LQR, or 1.2 x the tuned law's settling where that law cannot reach 2 x LQR; for the full-state
+        cost both: 1.2 x its law's (the observer-based LQR's) and 2 x the true-state LQR's."""
         lqr_bound = LQR_FACTOR * self.lqr_settling_s
+        if self.cost == "full-state":
+            return min(lqr_bound, LAW_FACTOR * self.law_settling_s) if self.law_settling_s is not None else lqr_bound
         if self.law_settling_s is None or self.law_settling_s <= lqr_bound:
             return lqr_bound
         return LAW_FACTOR * self.law_settling_s
@@ -149,15 +153,25 @@ def float_fixed_rms_pct(fixed: SimResult, float_run: SimResult) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)) / STEP_RAD * 100.0)
 
 
+def full_state_entry(length_m: float) -> TunedEntry:
+    """The full-state cost tuned now for ``length_m`` (``tune_length(..., cost="full-state")``, verified; one gauge)."""
+    from hil.studies.tune import tune_length
+
+    entry = tune_length(length_m, gauges=1, cost="full-state").entry()
+    return TunedEntry(entry["length_m"], entry["gauges"], entry["controller_settings"], analysis=entry["analysis"])
+
+
 def goal_row(length_m: float, duration_s: float, seeds: int = 5, robustness: bool = True,
-             entry: TunedEntry | None = None) -> GoalRow:
-    """Run the goal for one length with the shipped tuned entry (``ValueError`` when none is shipped)."""
-    entry = entry or tuned_entry(length_m)
+             entry: TunedEntry | None = None, cost: str = "extended") -> GoalRow:
+    """Run the goal for one length with the shipped tuned entry (``ValueError`` when none is shipped), or with
+    ``cost="full-state"`` the full-state cost tuned on the spot (``full_state_entry``)."""
+    if entry is None:
+        entry = full_state_entry(length_m) if cost == "full-state" else tuned_entry(length_m)
     if entry is None:
         raise ValueError(f"no tuned settings shipped for length_m = {length_m!r}; run flexlink tune --ship")
     analysis = entry.analysis
     row = GoalRow(length_m, entry.gauges, entry.controller_settings, analysis.get("settling_time_s"),
-                  float(analysis["lqr_settling_s"]))
+                  float(analysis["lqr_settling_s"]), cost=cost)
 
     def run(seed: int = 0, controller: str = "fixed", beam=None) -> SimResult:
         return learning_run(length_m, entry.gauges, entry.controller_settings, duration_s, seed, controller, beam)
@@ -222,5 +236,5 @@ def row_from_dict(data: dict[str, Any]) -> GoalRow:
         seeds=[run_score(s) for s in data["seeds"]],
         variants={k: run_score(v) for k, v in data["variants"].items()},
         undamped=run_score(data.get("undamped")), float_fixed_rms_pct=data.get("float_fixed_rms_pct"),
-        tail=data.get("tail", {}),
+        tail=data.get("tail", {}), cost=data.get("cost", "extended"),
     )

@@ -38,6 +38,7 @@ from scipy.optimize import minimize
 from firmware_model.config import ControllerConfig
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
+from hil.core.full_state import full_state_settings
 from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
@@ -45,7 +46,7 @@ from hil.core.settings import SimResult, SimSettings
 from hil.core.settings_file import FRICTION_TABLE, ControllerSettings, friction_compensation_of
 from hil.core.tuning_table import GAUGE_POSITIONS
 from hil.studies.batched import BatchedLoop, member_of
-from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_step, settling_time
+from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_law, fixed_point_step, settling_time
 
 MAX_RADIUS = 0.995
 """Largest allowed |z| of a closed-loop pole below Nyquist."""
@@ -128,7 +129,9 @@ def law_settings(kp: float, kd: float, kw: float, alpha: float) -> dict[str, Any
 @dataclass(frozen=True)
 class Candidate:
     """One law's score: gains, nominal step (settling [s], overshoot [%], peak unsaturated demand [N*m]),
-    worst |z| and dominant damping over the plant variants, the nominal analysis, the torque limit [N*m]."""
+    worst |z| and dominant damping over the plant variants, the nominal analysis, the torque limit [N*m].
+    ``law``: the cost settings when they are not ``law_settings(kp, kd, kw, alpha)`` (the full-state cost: kp, kd
+    are then its gains on the rigid angle and rate, kw = 0, alpha = 1)."""
 
     kp: float
     kd: float
@@ -143,6 +146,7 @@ class Candidate:
     torque_limit_nm: float
     fine_settling_time_s: float | None = None
     fine_limit_s: float = math.inf
+    law: dict[str, Any] | None = None
 
     @property
     def meets_margins(self) -> bool:
@@ -169,7 +173,20 @@ class LawEvaluator:
 
     def evaluate(self, kp: float, kd: float, kw: float, alpha: float, with_step: bool = True) -> Candidate:
         """Margins on every plant and (``with_step``) the nominal saturated step response."""
-        config = self.config(kp, kd, kw, alpha)
+        return self.score(self.config(kp, kd, kw, alpha), (kp, kd, kw, alpha), None, with_step)
+
+    def evaluate_full_state(self, flexible_modes: int, tip_weight: float, torque_noise_nm: float) -> Candidate:
+        """The full-state cost built from the observer-based LQR (``hil.core.full_state``), scored like a PD law."""
+        law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm)
+        config = controller_config_for(self.nominal, **(self.base_settings | FULL_STATE_ESTIMATOR | law))
+        gain = fixed_point_law(config).state_gain
+        design = {"full_state_modes": flexible_modes, "lqr_tip_weight": tip_weight, "torque_noise_nm": torque_noise_nm}
+        return self.score(config, (gain[0], gain[len(gain) // 2], 0.0, 1.0), FULL_STATE_ESTIMATOR | law | design)
+
+    def score(self, config: ControllerConfig, gains: tuple[float, float, float, float], law: dict[str, Any] | None,
+              with_step: bool = True) -> Candidate:
+        """Margins of ``config``'s fixed point on every plant and (``with_step``) the nominal saturated step."""
+        kp, kd, kw, alpha = gains
         nominal = analyse_loop(self.nominal, config)
         analyses = [nominal] + [analyse_loop(p, config) for p in self.variants]
         radius = max(a.radius for a in analyses)
@@ -183,7 +200,7 @@ class LawEvaluator:
             overshoot_pct=math.inf if step is None else step.overshoot_pct,
             peak_demand_nm=math.inf if step is None else step.peak_demand_nm,
             worst_radius=radius, worst_damping=damping, nominal=nominal,
-            torque_limit_nm=config.torque_limit_nm,
+            torque_limit_nm=config.torque_limit_nm, law=law,
         )
 
 
@@ -222,6 +239,24 @@ def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = N
             best = candidate
     assert best is not None
     return best
+
+
+FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 300.0, 11)), (1e-3, 1e-2))
+"""The full-state cost's design grid: (flexible modes the observer keeps, LQR tip weight, observer torque noise [N*m])."""
+FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
+"""The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
+
+
+def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> Candidate:
+    """The best full-state cost for ``plant_config``: every ``FULL_STATE_GRID`` design (modes up to the
+    model's and below Nyquist) scored on the same margins; least penalised settling wins."""
+    evaluator = LawEvaluator(plant_config, base_settings)
+    nyquist_hz = 0.5 / evaluator.nominal.config.period_s
+    below = sum(1 for f in evaluator.nominal.model.natural_frequencies_hz if f < nyquist_hz)
+    modes = [m for m in FULL_STATE_GRID[0] if m <= max(1, below)]
+    candidates = [evaluator.evaluate_full_state(m, w, noise)
+                  for m, w, noise in itertools.product(modes, FULL_STATE_GRID[1], FULL_STATE_GRID[2])]
+    return min(candidates, key=penalised_settling)
 
 
 LEARNING_RATE_GRID = (0.05, 0.1, 0.2)
@@ -348,6 +383,8 @@ class TuneResult:
                 "lqr_settling_s": self.lqr_settling_s, "lqr_tip_weight": self.lqr_tip_weight,
                 "learning_rows": [list(r) for r in self.learning_rows],
                 "fixed_confirmed": self.fixed_confirmed,
+                **({} if b.law is None else {"full_state_design": {k: b.law[k] for k in (
+                    "full_state_modes", "lqr_tip_weight", "torque_noise_nm")}}),
             },
         }
 
@@ -361,32 +398,50 @@ def lqr_yardstick(length_m: float, beam: BeamParams | None = None) -> tuple[floa
     return float(best.settling_time_s), best.tip_weight
 
 
+TUNED_COSTS = ("extended", "full-state")
+"""The costs ``tune_beam`` places: the extended cost's (Kp, Kd, Kw, alpha) or the full-state cost's design."""
+
+
 def tune_length(length_m: float, gauges: int | None = None, verify: bool = True,
-                learning_rates: tuple[float, ...] = LEARNING_RATE_GRID) -> TuneResult:
+                learning_rates: tuple[float, ...] = LEARNING_RATE_GRID, cost: str = "extended") -> TuneResult:
     """Tune one length of the built-in beam (``tune_beam`` of ``BeamParams(length_m=length_m)``)."""
-    return tune_beam(BeamParams(length_m=length_m), gauges, verify, learning_rates)
+    return tune_beam(BeamParams(length_m=length_m), gauges, verify, learning_rates, cost)
 
 
 def tune_beam(beam: BeamParams, gauges: int | None = None, verify: bool = True,
-              learning_rates: tuple[float, ...] = LEARNING_RATE_GRID) -> TuneResult:
+              learning_rates: tuple[float, ...] = LEARNING_RATE_GRID, cost: str = "extended") -> TuneResult:
     """Tune one beam (on ``tuning_beam(beam)``): the law per gauge count (1 and 2 unless ``gauges``), then the
-    learning rate; ``ValueError`` for a length outside ``LENGTH_RANGE_M``."""
+    learning rate; ``ValueError`` for a length outside ``LENGTH_RANGE_M`` or a cost not in ``TUNED_COSTS``.
+    The full-state cost's learning rates are verified with the one-run float loop (the batched loop has no
+    observer)."""
     check_tunable(beam.length_m)
+    if cost not in TUNED_COSTS:
+        raise ValueError(f"cost = {cost!r} is not allowed; choose one of {', '.join(TUNED_COSTS)}")
     beam = tuning_beam(beam)
     length_m = beam.length_m
     counts = (gauges,) if gauges is not None else tuple(GAUGE_POSITIONS)
-    per_gauges = {n: tune_law(goal_plant_config(length_m, n, beam)) for n in counts}
+    search = tune_law if cost == "extended" else tune_full_state
+    per_gauges = {n: search(goal_plant_config(length_m, n, beam)) for n in counts}
     chosen = min(per_gauges, key=lambda n: penalised_settling(per_gauges[n]) / (1.0 if n == min(counts) else TWO_GAUGE_GAIN))
     best = per_gauges[chosen]
-    settings = law_settings(best.kp, best.kd, best.kw, best.alpha)
+    settings = law_settings(best.kp, best.kd, best.kw, best.alpha) if best.law is None else _shippable(best.law)
     rate, rows, confirmed = LEARNING_RATE_GRID[1], [], None
-    if verify:
+    if verify and best.law is not None:
+        rate, rows = sweep_learning_rate(
+            lambda lr: learning_run(length_m, chosen, settings | {"learning_rate": lr}, VERIFY_DURATION_S, controller="float",
+                                    beam=beam), learning_rates, step_period_s(length_m))
+    elif verify:
         rate, rows = batched_rate_sweep(length_m, chosen, settings, learning_rates, VERIFY_DURATION_S, beam)
         fixed = learning_run(length_m, chosen, settings | {"learning_rate": rate}, VERIFY_DURATION_S, beam=beam)
         confirmed = bool(fixed.metrics.converged)
     lqr_settling, lqr_weight = lqr_yardstick(length_m, beam)
     return TuneResult(length_m, chosen, best, per_gauges, lqr_settling, lqr_weight, rate, rows,
                       settings | {"learning_rate": rate}, confirmed, beam)
+
+
+def _shippable(law: dict[str, Any]) -> dict[str, Any]:
+    """The ``ControllerConfig`` fields of a full-state design (its design figures dropped)."""
+    return {k: v for k, v in law.items() if k not in ("full_state_modes", "lqr_tip_weight", "torque_noise_nm")}
 
 
 def batched_rate_sweep(length_m: float, gauges: int, settings: dict[str, Any], rates: tuple[float, ...],

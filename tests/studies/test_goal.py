@@ -43,3 +43,11 @@ def test_a_row_survives_its_json_form():
                   variants={"EI x0.8": RunScore(True, True, 1.0, 0.8)}, undamped=None, float_fixed_rms_pct=0.3)
     back = row_from_dict(json.loads(json.dumps(row.as_dict())))
     assert back == row and back.goal_met == row.goal_met
+
+
+def test_full_state_settling_bound_is_both_lqr_bounds():
+    """1.2 x its own law (the observer-based LQR) and 2 x the true-state LQR, whichever is tighter."""
+    row = GoalRow(0.8, 1, {}, law_settling_s=1.0, lqr_settling_s=0.7, cost="full-state")
+    assert row.settling_bound_s == pytest.approx(1.2)
+    assert GoalRow(0.8, 1, {}, 2.0, 0.7, cost="full-state").settling_bound_s == pytest.approx(1.4)
+    assert GoalRow(0.8, 1, {}, 2.0, 0.7).settling_bound_s == pytest.approx(2.4)  # extended: 1.2 x law beyond 2 x LQR

@@ -4,6 +4,7 @@ import math
 
 import pytest
 
+from hil.core.configure import controller_config_for
 from hil.core.tuning_table import load_table, tuned_entry
 from hil.studies.goal import GOAL_LENGTHS_M, score
 from hil.studies.tune import (
@@ -90,3 +91,20 @@ def test_the_batched_rate_sweep_gives_the_one_run_loops_rows_and_choice():
         assert (rate, converged) == (rate1, converged1)
         assert rms == pytest.approx(rms1, rel=1e-12) or rms == rms1 == math.inf
     assert rows[-1][1] is not True  # the diverging rate is told apart
+
+
+def test_full_state_tune_scores_the_observer_lqr_on_the_same_margins():
+    from hil.studies.fixed_point import fixed_point_law
+    from hil.studies.tune import FULL_STATE_GRID, LawEvaluator, goal_plant_config, tune_full_state
+
+    plant_config = goal_plant_config(0.2, 1)
+    best = tune_full_state(plant_config)
+    assert best.law is not None and best.law["cost"] == "full-state"
+    assert best.law["full_state_modes"] == 1  # only the first mode of 0.2 m is below Nyquist (5 Hz; 92 Hz is not)
+    evaluator = LawEvaluator(plant_config)
+    again = evaluator.evaluate_full_state(1, best.law["lqr_tip_weight"], best.law["torque_noise_nm"])
+    assert again.settling_time_s == best.settling_time_s and again.worst_radius == best.worst_radius
+    design = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm")
+    config = controller_config_for(evaluator.nominal, **{k: v for k, v in best.law.items() if k not in design})
+    assert fixed_point_law(config).state_gain[0] == pytest.approx(best.kp)
+    assert best.law["lqr_tip_weight"] in FULL_STATE_GRID[1]
