@@ -13,10 +13,11 @@ import json
 import zlib
 from pathlib import Path
 
-from firmware_model.config import ControllerConfig, FixedFormats, FrictionCompensation
+from firmware_model.config import FULL_STATE_MAX_STATES, ControllerConfig, FixedFormats, FrictionCompensation
 from firmware_model.fixed import FixedGain
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams
 from firmware_model.friction_comp import FrictionParams
+from firmware_model.observer import FixedObserverParams
 from firmware_model.supervisor import SupervisorParams
 from firmware_model.tables import TanhTable, TrigTable
 from firmware_model.weights import Weights
@@ -149,7 +150,28 @@ def params_fields(config: ControllerConfig) -> list[tuple[str, str, str]]:
         friction_field(config),
         _supervisor_row(config),
     ]
+    if config.full_state_cost:  # other costs leave the member zero (count 0): their headers are unchanged
+        rows.append(full_state_field(config))
     return rows
+
+
+def full_state_field(config: ControllerConfig) -> tuple[str, str, str]:
+    """The ``full_state`` member of ``flexctl_params_t`` (``flexctl_state_params_t``, ``FixedObserverParams``
+    padded to ``FLEXCTL_MAX_STATES`` states and ``FLEXCTL_MAX_GAUGES`` gauges)."""
+    o = FixedObserverParams.from_config(config)
+    n = len(o.g)
+
+    def vector(gains: tuple[FixedGain, ...], size: int) -> str:
+        return "{" + ", ".join([_gain(g) for g in gains] + ["{0, 0}"] * (size - len(gains))) + "}"
+
+    def matrix(rows: tuple[tuple[FixedGain, ...], ...], size: int) -> str:
+        padded = [vector(row, size) for row in rows] + [vector((), size)] * (FULL_STATE_MAX_STATES - len(rows))
+        return "{" + ", ".join(padded) + "}"
+
+    m = FULL_STATE_MAX_STATES
+    value = ("{" + ", ".join((str(n), matrix(o.f, m), vector(o.g, m), vector(o.l_hub, m), matrix(o.l_strain, MAX_GAUGES),
+                              vector(o.inputs, m), vector(o.half_w, m), vector(o.grad, m))) + "}")
+    return "full_state", value, f"cost = full-state, {n} observer states"
 
 
 def friction_field(config: ControllerConfig) -> tuple[str, str, str]:

@@ -50,6 +50,8 @@ static uint32_t checksum(const flexctl_t *ctl)
     return c ^ CRC32_INIT;
 }
 
+static void full_state_clear(flexctl_t *ctl); /* the full-state cost's block below */
+
 static void clear_estimators(flexctl_t *ctl)
 {
     ctl->first_sample = 1u;
@@ -59,6 +61,7 @@ static void clear_estimators(flexctl_t *ctl)
     ctl->v_hub_qs = 0;
     ctl->encoder_prev = 0;
     ctl->strain0_prev = 0;
+    full_state_clear(ctl);
 }
 
 static void clear_history(flexctl_t *ctl)
@@ -110,6 +113,98 @@ static int32_t observer(flexctl_t *ctl, int32_t y_counts)
     return flexctl_sat32(flexctl_mul_gain(v_qv, p->rad_per_count_v), sat);
 }
 
+/* ---- The full-state cost (observer.py; fixed_controller.py _observe, _full_state_cost_terms,
+ * _cost_derivative_qs, _fill_inputs): active when params->full_state.count != 0. ---- */
+
+static int32_t weighted_square_qs(int32_t x_qs, fixed_gain_t c, unsigned frac_bits, uint32_t *sat);
+
+static void full_state_clear(flexctl_t *ctl)
+{
+    uint32_t i;
+    for (i = 0u; i < FLEXCTL_MAX_STATES; ++i) {
+        ctl->state_z_qs[i] = 0;
+    }
+    ctl->state_desired_prev = 0;
+    ctl->state_first = 1u;
+}
+
+/* The observer step on y = [hub - desired (rad Q.S), offset-removed strains (counts)] and tau_prev (N*m Q.S). */
+static void full_state_observe(flexctl_t *ctl, const flexctl_measurement_t *m)
+{
+    const flexctl_params_t *p = ctl->params;
+    const flexctl_state_params_t *fs = &p->full_state;
+    uint32_t *sat = &ctl->sat;
+    int32_t next[FLEXCTL_MAX_STATES];
+    int32_t strains[FLEXCTL_MAX_GAUGES];
+    const int64_t delta = (ctl->state_first != 0u) ? 0 : ((int64_t)m->setpoint_counts - ctl->state_desired_prev);
+    const int32_t delta_qs = flexctl_sat32(flexctl_mul_gain(delta, p->rad_per_count), sat);
+    const int32_t hub_error_qs = flexctl_sat32(flexctl_mul_gain((int64_t)m->encoder_counts - m->setpoint_counts, p->rad_per_count), sat);
+    uint32_t i;
+    uint32_t j;
+    ctl->state_desired_prev = m->setpoint_counts;
+    ctl->state_first = 0u;
+    for (i = 0u; i < p->gauge_count; ++i) {
+        strains[i] = (int32_t)m->strain_adc[i] - p->strain_offset_counts[i];
+    }
+    ctl->state_z_qs[0] = flexctl_sat32((int64_t)ctl->state_z_qs[0] - delta_qs, sat);
+    for (i = 0u; i < fs->count; ++i) {
+        int64_t acc = 0;
+        for (j = 0u; j < fs->count; ++j) {
+            acc = flexctl_add64_sat(acc, flexctl_mul_gain(ctl->state_z_qs[j], fs->f[i][j]), sat);
+        }
+        acc = flexctl_add64_sat(acc, flexctl_mul_gain(ctl->tau_prev_qs, fs->g[i]), sat);
+        acc = flexctl_add64_sat(acc, flexctl_mul_gain(hub_error_qs, fs->l_hub[i]), sat);
+        for (j = 0u; j < p->gauge_count; ++j) {
+            acc = flexctl_add64_sat(acc, flexctl_mul_gain(strains[j], fs->l_strain[i][j]), sat);
+        }
+        next[i] = flexctl_sat32(acc, sat);
+    }
+    for (i = 0u; i < fs->count; ++i) {
+        ctl->state_z_qs[i] = next[i];
+    }
+}
+
+/* The state terms sum 0.5 W_i z_i^2 (saturating sum; in cost_tip_qs) and 0.5 R tau_prev^2, Q.S. */
+static void full_state_cost_terms(flexctl_t *ctl)
+{
+    const flexctl_params_t *p = ctl->params;
+    const flexctl_state_params_t *fs = &p->full_state;
+    int32_t total = 0;
+    uint32_t i;
+    for (i = 0u; i < fs->count; ++i) {
+        total = flexctl_sat32((int64_t)total + weighted_square_qs(ctl->state_z_qs[i], fs->half_w[i], p->signal_frac_bits, &ctl->sat),
+                              &ctl->sat);
+    }
+    ctl->cost_tip_qs = total;
+    ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, ctl->gains.half_r, p->signal_frac_bits, &ctl->sat);
+    ctl->cost_velocity_qs = 0;
+    ctl->cost_strain_rate_qs = 0;
+}
+
+/* dJ/dtau = R tau_prev + sum_i (W_i b_i) z_i, Q.S (saturating int64 sum in that order, then int32). */
+static int32_t full_state_dj(flexctl_t *ctl)
+{
+    const flexctl_state_params_t *fs = &ctl->params->full_state;
+    int64_t dj = flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau);
+    uint32_t i;
+    for (i = 0u; i < fs->count; ++i) {
+        dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->state_z_qs[i], fs->grad[i]), &ctl->sat);
+    }
+    return flexctl_sat32(dj, &ctl->sat);
+}
+
+/* The states as inputs 0..n-1 (Q15, saturated and counted); returns n. */
+static uint32_t full_state_inputs(flexctl_t *ctl)
+{
+    const flexctl_state_params_t *fs = &ctl->params->full_state;
+    uint32_t i;
+    for (i = 0u; i < fs->count; ++i) {
+        ctl->x_q15[i] = flexctl_sat16(flexctl_mul_gain(ctl->state_z_qs[i], fs->inputs[i]), &ctl->sat);
+    }
+    return fs->count;
+}
+/* ---- end of the full-state cost ---- */
+
 /* Steps 1-3: tip error, cost error and hub velocity (Q.S); strain of gauge 0 and its difference
  * [counts]; with the extended cost the normalised strain rate (Q.S). */
 static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *strain0, int32_t *strain_diff)
@@ -150,7 +245,9 @@ static void front_end(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t *s
         ctl->v_hub_qs = observer(ctl, m->encoder_counts);
     }
     ctl->encoder_prev = m->encoder_counts;
-    if (p->extended_cost != 0u) {
+    if (p->full_state.count != 0u) {
+        full_state_observe(ctl, m);
+    } else if (p->extended_cost != 0u) {
         const int32_t e_hub = flexctl_sat32(flexctl_mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), &ctl->sat);
         ctl->e_cost_qs = flexctl_sat32(flexctl_mul_gain(ctl->e_tip_qs, ctl->gains.blend_tip) + flexctl_mul_gain(e_hub, ctl->gains.blend_hub), &ctl->sat);
         ctl->strain_rate_n_qs = flexctl_sat32(flexctl_mul_gain(*strain_diff, p->strain_rate_norm), &ctl->sat);
@@ -190,6 +287,10 @@ static int32_t weighted_square_qs(int32_t x_qs, fixed_gain_t c, unsigned frac_bi
 static void cost_terms(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
+    if (p->full_state.count != 0u) {
+        full_state_cost_terms(ctl);
+        return;
+    }
     ctl->cost_tip_qs = weighted_square_qs(ctl->e_cost_qs, ctl->gains.half_q, p->signal_frac_bits, &ctl->sat);
     ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, ctl->gains.half_r, p->signal_frac_bits, &ctl->sat);
     ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, ctl->gains.half_s, p->signal_frac_bits, &ctl->sat);
@@ -262,12 +363,16 @@ static void learn(flexctl_t *ctl)
     int64_t step_o;
     uint32_t j;
 
-    dj = flexctl_add64_sat(flexctl_mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
-    dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
-    if (p->extended_cost != 0u) {
-        dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
+    if (p->full_state.count != 0u) {
+        ctl->dj_dtau_qs = full_state_dj(ctl);
+    } else {
+        dj = flexctl_add64_sat(flexctl_mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
+        dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
+        if (p->extended_cost != 0u) {
+            dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
+        }
+        ctl->dj_dtau_qs = flexctl_sat32(dj, sat);
     }
-    ctl->dj_dtau_qs = flexctl_sat32(dj, sat);
     scaled = flexctl_sat32(flexctl_mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
     d_o = flexctl_sat32(flexctl_rshift_round((int64_t)scaled * flexctl_dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
     for (j = 0u; j < h; ++j) {
@@ -285,20 +390,38 @@ static void learn(flexctl_t *ctl)
     ctl->learn_steps += 1u;
 }
 
-/* Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations. */
+/* Step 5: the nine Q15 inputs; clips of the scaled signals count as saturations. With the full-state
+ * cost the observer's n states take inputs 0..n-1 (those signals are not formed). */
 static void fill_inputs(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t strain0, int32_t strain_diff)
 {
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
     int16_t *x = ctl->x_q15;
-    x[0] = flexctl_sin_q15(&p->trig, m->setpoint_counts);
-    x[1] = flexctl_cos_q15(&p->trig, m->setpoint_counts);
-    x[2] = flexctl_sin_q15(&p->trig, m->encoder_counts);
-    x[3] = flexctl_cos_q15(&p->trig, m->encoder_counts);
-    x[4] = flexctl_sat16(flexctl_mul_gain(ctl->v_hub_qs, p->in_velocity), sat);
-    x[5] = flexctl_sat16(flexctl_mul_gain(strain0, p->in_strain), sat);
-    x[6] = flexctl_sat16(flexctl_mul_gain(strain_diff, p->in_strain_rate), sat);
-    x[7] = flexctl_sat16(flexctl_mul_gain(ctl->e_tip_qs, p->in_error), sat);
+    const uint32_t n = full_state_inputs(ctl);
+    if (n < 1u) {
+        x[0] = flexctl_sin_q15(&p->trig, m->setpoint_counts);
+    }
+    if (n < 2u) {
+        x[1] = flexctl_cos_q15(&p->trig, m->setpoint_counts);
+    }
+    if (n < 3u) {
+        x[2] = flexctl_sin_q15(&p->trig, m->encoder_counts);
+    }
+    if (n < 4u) {
+        x[3] = flexctl_cos_q15(&p->trig, m->encoder_counts);
+    }
+    if (n < 5u) {
+        x[4] = flexctl_sat16(flexctl_mul_gain(ctl->v_hub_qs, p->in_velocity), sat);
+    }
+    if (n < 6u) {
+        x[5] = flexctl_sat16(flexctl_mul_gain(strain0, p->in_strain), sat);
+    }
+    if (n < 7u) {
+        x[6] = flexctl_sat16(flexctl_mul_gain(strain_diff, p->in_strain_rate), sat);
+    }
+    if (n < 8u) {
+        x[7] = flexctl_sat16(flexctl_mul_gain(ctl->e_tip_qs, p->in_error), sat);
+    }
     x[8] = ctl->torque_prev_q15;
 }
 

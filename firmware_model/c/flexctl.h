@@ -43,6 +43,8 @@
 #define FLEXCTL_OBSERVER_POSITION_FRAC_BITS 16 /* observer position in counts */
 #define FLEXCTL_OBSERVER_POSITION_BITS 48      /* ... wrapped like an int32 count: 32 + 16 bits */
 
+#define FLEXCTL_MAX_STATES 8u                  /* observer states of the full-state cost (config.FULL_STATE_MAX_STATES) */
+
 /* Hub-velocity estimators (flexctl_params_t.velocity_estimator; config.VELOCITY_ESTIMATORS order). */
 enum {
     FLEXCTL_VELOCITY_TUSTIN = 0,   /* paper Eq. 5 */
@@ -89,6 +91,20 @@ typedef struct {
     fixed_gain_t law_kd;          /* -kd / limit: rad/s Q.S -> Q15 */
     fixed_gain_t law_ks;          /* -ks / (T limit): strain count difference -> Q15 */
 } flexctl_supervisor_params_t;
+
+/* The full-state cost (observer.py FixedObserverParams; docs/controller.md "Full-state cost"): observer
+ * z <- z - dr e_0; z_i <- sum_j F_ij z_j + G_i tau_prev + L_i0 (hub - desired) + sum_k L_ik strain_k, the
+ * states taking inputs 0..n-1, dJ/dtau = R tau_prev + sum_i grad_i z_i. count = 0: another cost. */
+typedef struct {
+    uint8_t count;                                        /* n states, 2..FLEXCTL_MAX_STATES; 0: off */
+    fixed_gain_t f[FLEXCTL_MAX_STATES][FLEXCTL_MAX_STATES]; /* (I - L C) A: Q.S -> Q.S */
+    fixed_gain_t g[FLEXCTL_MAX_STATES];                   /* (I - L C) B: torque N*m Q.S -> Q.S */
+    fixed_gain_t l_hub[FLEXCTL_MAX_STATES];               /* L column 0: (hub - desired) rad Q.S -> Q.S */
+    fixed_gain_t l_strain[FLEXCTL_MAX_STATES][FLEXCTL_MAX_GAUGES]; /* L columns 1..: strain counts -> Q.S */
+    fixed_gain_t inputs[FLEXCTL_MAX_STATES];              /* 1 / state_scales: Q.S -> Q15 */
+    fixed_gain_t half_w[FLEXCTL_MAX_STATES];              /* 0.5 W_i: Q.S -> Q.S */
+    fixed_gain_t grad[FLEXCTL_MAX_STATES];                /* W_i b_i: Q.S -> Q.S */
+} flexctl_state_params_t;
 
 /*
  * Every integer constant step() needs (fixed_controller.py FixedParams, plus the gauge
@@ -148,6 +164,7 @@ typedef struct {
     trig_table_t trig;            /* encoder phase */
     flexctl_friction_params_t friction; /* hub-friction feed-forward (flexctl_friction.h) */
     flexctl_supervisor_params_t supervisor; /* learning supervisor */
+    flexctl_state_params_t full_state;      /* the full-state cost's observer (count 0: off) */
 } flexctl_params_t;
 
 /* Master weights (the saved/restored state): hidden row-major [j * 10 + i], column 9 the
@@ -226,6 +243,9 @@ typedef struct {
     uint32_t sat;             /* saturations within the current step */
     uint32_t clamp;           /* output clamp within the current step */
     flexctl_supervisor_t supervisor; /* learning supervisor (flexctl_supervisor.c) */
+    int32_t state_z_qs[FLEXCTL_MAX_STATES]; /* full-state observer estimate, Q.S of each state's unit */
+    int32_t state_desired_prev;             /* setpoint counts of the last step */
+    uint8_t state_first;                    /* 1: the next step is the observer's first sample */
 } flexctl_t;
 
 /* Initialise ctl: state INIT, estimators cleared, gains copied, weights loaded (forward derived,

@@ -4,7 +4,7 @@ Each case is a configuration, a step count, a scenario seed and a scenario (``sc
 ``excursion_scenario``, ``nyquist_scenario`` or ``supervisor_scenario`` of ``firmware_model.c_golden``); the Python model
 (``FixedController``) runs it and its every output is stored in ``<name>.golden`` next to
 ``<name>.json`` (the configuration). ``golden_runner`` and ``tests/firmware_model/test_c_port.py`` replay them
-through the C. 202,000 steps in all, about two minutes of Python.
+through the C. 222,000 steps in all, about two minutes of Python.
 """
 
 from __future__ import annotations
@@ -18,6 +18,18 @@ from firmware_model.c_params import config_to_dict
 from firmware_model.config import ENVELOPE_OFF, ControllerConfig, FixedFormats, FrictionCompensation
 
 GOLDEN_DIR = Path(__file__).resolve().parent
+
+
+def _full_state_config() -> ControllerConfig:
+    """The full-state golden case's configuration (hil's design; the test side may import hil)."""
+    from hil.core.configure import controller_config_for
+    from hil.core.full_state import full_state_settings
+    from hil.core.plant import Plant
+    from hil.studies.tune import goal_plant_config
+
+    plant = Plant(goal_plant_config(0.8, 2))
+    return controller_config_for(plant, **(full_state_settings(plant, 3, 10.0) | ENVELOPE_OFF),
+                                 learning_rate=0.05, weight_seed=9, init_weight_scale=0.2)
 
 # Every field that differs from a default is pinned, so changing a default does not change a case.
 # The first two cases predate the observer, the extended cost and the envelope: they pin the
@@ -181,6 +193,10 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
         17,
         supervisor_scenario,
     ),
+    # The full-state cost (firmware_model/observer.py): the observer-based design of hil.core.full_state for the
+    # 0.8-m goal beam with two gauges and three flexible modes (8 states, every input slot it can take), on the
+    # toy plant's random and extreme segments.
+    "full_state_2gauge": (_full_state_config(), 20_000, 18, scenario),
 }
 
 
