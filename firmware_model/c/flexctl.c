@@ -289,13 +289,13 @@ static void cost_terms(flexctl_t *ctl)
     const flexctl_params_t *p = ctl->params;
     if (p->full_state.count != 0u) {
         full_state_cost_terms(ctl);
-        return;
+    } else {
+        ctl->cost_tip_qs = weighted_square_qs(ctl->e_cost_qs, ctl->gains.half_q, p->signal_frac_bits, &ctl->sat);
+        ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, ctl->gains.half_r, p->signal_frac_bits, &ctl->sat);
+        ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, ctl->gains.half_s, p->signal_frac_bits, &ctl->sat);
+        ctl->cost_strain_rate_qs =
+            p->extended_cost ? weighted_square_qs(ctl->strain_rate_n_qs, ctl->gains.half_w, p->signal_frac_bits, &ctl->sat) : 0;
     }
-    ctl->cost_tip_qs = weighted_square_qs(ctl->e_cost_qs, ctl->gains.half_q, p->signal_frac_bits, &ctl->sat);
-    ctl->cost_torque_qs = weighted_square_qs(ctl->tau_prev_qs, ctl->gains.half_r, p->signal_frac_bits, &ctl->sat);
-    ctl->cost_velocity_qs = weighted_square_qs(ctl->v_hub_qs, ctl->gains.half_s, p->signal_frac_bits, &ctl->sat);
-    ctl->cost_strain_rate_qs =
-        p->extended_cost ? weighted_square_qs(ctl->strain_rate_n_qs, ctl->gains.half_w, p->signal_frac_bits, &ctl->sat) : 0;
 }
 
 /* The clamp of descend: master m to +-master_limit_qm (counted), off the hot loop. */
@@ -357,7 +357,6 @@ static void learn(flexctl_t *ctl)
     uint32_t *sat = &ctl->sat;
     const uint32_t h = p->hidden_units;
     int32_t d_hidden_qs[FLEXCTL_MAX_HIDDEN];
-    int64_t dj;
     int32_t scaled;
     int32_t d_o;
     int64_t step_o;
@@ -366,7 +365,7 @@ static void learn(flexctl_t *ctl)
     if (p->full_state.count != 0u) {
         ctl->dj_dtau_qs = full_state_dj(ctl);
     } else {
-        dj = flexctl_add64_sat(flexctl_mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
+        int64_t dj = flexctl_add64_sat(flexctl_mul_gain(ctl->e_cost_qs, ctl->gains.grad_e), flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau), sat);
         dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->v_hub_qs, ctl->gains.grad_v), sat);
         if (p->extended_cost != 0u) {
             dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->strain_rate_n_qs, ctl->gains.grad_w), sat);
