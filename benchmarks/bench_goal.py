@@ -7,6 +7,8 @@ fixed RMS tip difference, and the undamped idealisation. Never part of the test 
 
     .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot PNG]
 
+``--cost full-state [--no-verify]``: the full-state cost tuned on the spot per length (one gauge; bound:
+2 x LQR and 1.2 x its own law, the observer-based LQR), results in ``bench_goal_full_state.json``.
 ``--quick``: 200 s, one seed, no robustness runs. Full: ~11 runs x 1,000 s per length (about 15 s each
 with the fixed-point controller), so ~20 min on one core.
 """
@@ -24,9 +26,9 @@ from hil.core.jsonvalue import to_json_value
 from hil.studies.goal import GOAL_LENGTHS_M, GoalRow, goal_row, plot_goal, row_from_dict
 
 
-def _row(job: tuple[float, float, int, bool, str]) -> GoalRow:
-    length, duration, seeds, robustness, cost = job
-    return goal_row(length, duration, seeds, robustness, cost=cost)
+def _row(job: tuple[float, float, int, bool, str, bool]) -> GoalRow:
+    length, duration, seeds, robustness, cost, verify = job
+    return goal_row(length, duration, seeds, robustness, cost=cost, verify=verify)
 
 
 def _cell(score) -> str:
@@ -67,6 +69,8 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1: the machine is shared)")
     parser.add_argument("--cost", choices=("extended", "full-state"), default="extended",
                         help="extended: the shipped tuned settings (default); full-state: the full-state cost tuned on the spot")
+    parser.add_argument("--no-verify", action="store_true",
+                        help="full-state: skip the tuner's learning-rate runs (its default rate, 0.1)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--from-json", type=Path, nargs="+", metavar="FILE",
                         help="no runs: render the table (and --plot) from earlier --json outputs")
@@ -74,7 +78,8 @@ def main() -> int:
     args = parser.parse_args()
     duration = args.duration_s or (200.0 if args.quick else 1000.0)
     seeds = args.seeds or (1 if args.quick else 5)
-    jobs = [(length, duration, seeds, not (args.quick or args.no_robustness), args.cost) for length in args.lengths]
+    jobs = [(length, duration, seeds, not (args.quick or args.no_robustness), args.cost,
+             not args.no_verify) for length in args.lengths]
     start = time.perf_counter()
     if args.from_json:
         loaded = [json.loads(path.read_text()) for path in args.from_json]

@@ -153,20 +153,21 @@ def float_fixed_rms_pct(fixed: SimResult, float_run: SimResult) -> float:
     return float(np.sqrt(np.mean((a - b) ** 2)) / STEP_RAD * 100.0)
 
 
-def full_state_entry(length_m: float) -> TunedEntry:
-    """The full-state cost tuned now for ``length_m`` (``tune_length(..., cost="full-state")``, verified; one gauge)."""
+def full_state_entry(length_m: float, verify: bool = True) -> TunedEntry:
+    """The full-state cost tuned now for ``length_m`` (``tune_length(..., cost="full-state")``, one gauge; ``verify``:
+    with the learning-rate sweep, else the tuner's default rate)."""
     from hil.studies.tune import tune_length
 
-    entry = tune_length(length_m, gauges=1, cost="full-state").entry()
+    entry = tune_length(length_m, gauges=1, verify=verify, cost="full-state").entry()
     return TunedEntry(entry["length_m"], entry["gauges"], entry["controller_settings"], analysis=entry["analysis"])
 
 
 def goal_row(length_m: float, duration_s: float, seeds: int = 5, robustness: bool = True,
-             entry: TunedEntry | None = None, cost: str = "extended") -> GoalRow:
+             entry: TunedEntry | None = None, cost: str = "extended", verify: bool = True) -> GoalRow:
     """Run the goal for one length with the shipped tuned entry (``ValueError`` when none is shipped), or with
     ``cost="full-state"`` the full-state cost tuned on the spot (``full_state_entry``)."""
     if entry is None:
-        entry = full_state_entry(length_m) if cost == "full-state" else tuned_entry(length_m)
+        entry = full_state_entry(length_m, verify) if cost == "full-state" else tuned_entry(length_m)
     if entry is None:
         raise ValueError(f"no tuned settings shipped for length_m = {length_m!r}; run flexlink tune --ship")
     analysis = entry.analysis
