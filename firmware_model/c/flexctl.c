@@ -17,8 +17,9 @@
 
 /* The weight update (descend: one call per neuron, 89 weights per learning step at H = 8) is
  * inlined into learn even at -O2, where GCC would call it (GCC and Clang; else static inline). */
-/* The weight check runs once per step at its start: kept out of line so its frame is not added to
- * the step's deepest one (learn's). */
+/* The weight check and the full-state cost's functions run once per step outside learn: kept out of
+ * line so their frames are not added to the step's deepest one (learn's; the M0+ step stack stays
+ * within 512 bytes). */
 #if defined(__GNUC__)
 #define FLEXCTL_HOT_INLINE static inline __attribute__((always_inline))
 #define FLEXCTL_OUT_OF_LINE static __attribute__((noinline))
@@ -184,7 +185,7 @@ static void full_state_clear(flexctl_t *ctl)
 }
 
 /* The observer step on y = [hub - desired (rad Q.S), offset-removed strains (counts)] and tau_prev (N*m Q.S). */
-static void full_state_observe(flexctl_t *ctl, const flexctl_measurement_t *m)
+FLEXCTL_OUT_OF_LINE void full_state_observe(flexctl_t *ctl, const flexctl_measurement_t *m)
 {
     const flexctl_params_t *p = ctl->params;
     const flexctl_state_params_t *fs = &p->full_state;
@@ -220,7 +221,7 @@ static void full_state_observe(flexctl_t *ctl, const flexctl_measurement_t *m)
 }
 
 /* The state terms sum 0.5 W_i z_i^2 (saturating sum; in cost_tip_qs) and 0.5 R tau_prev^2, Q.S. */
-static void full_state_cost_terms(flexctl_t *ctl)
+FLEXCTL_OUT_OF_LINE void full_state_cost_terms(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
     const flexctl_state_params_t *fs = &p->full_state;
@@ -237,7 +238,7 @@ static void full_state_cost_terms(flexctl_t *ctl)
 }
 
 /* dJ/dtau = R tau_prev + sum_i (W_i b_i) z_i, Q.S (saturating int64 sum in that order, then int32). */
-static int32_t full_state_dj(flexctl_t *ctl)
+FLEXCTL_OUT_OF_LINE int32_t full_state_dj(flexctl_t *ctl)
 {
     const flexctl_state_params_t *fs = &ctl->params->full_state;
     int64_t dj = flexctl_mul_gain(ctl->tau_prev_qs, ctl->gains.grad_tau);
@@ -249,7 +250,7 @@ static int32_t full_state_dj(flexctl_t *ctl)
 }
 
 /* The states as inputs 0..n-1 (Q15, saturated and counted); returns n. */
-static uint32_t full_state_inputs(flexctl_t *ctl)
+FLEXCTL_OUT_OF_LINE uint32_t full_state_inputs(flexctl_t *ctl)
 {
     const flexctl_state_params_t *fs = &ctl->params->full_state;
     uint32_t i;
