@@ -184,8 +184,14 @@ def master_weights_qm(config: ControllerConfig, weights: Weights | None) -> tupl
     return list(model.m_hidden_qm), list(model.m_output_qm)
 
 
-def params_header(config: ControllerConfig, weights: Weights | None = None) -> str:
-    """``flexctl_params.h``: ``FLEXCTL_PARAMS_INIT`` and ``FLEXCTL_WEIGHTS_INIT`` for ``config``."""
+def params_header(config: ControllerConfig, weights: Weights | None = None, encoder_zero_counts: int = 0) -> str:
+    """``flexctl_params.h``: ``FLEXCTL_PARAMS_INIT`` and ``FLEXCTL_WEIGHTS_INIT`` for ``config``, and
+    ``FLEXCTL_PARAMS_ENCODER_ZERO_COUNTS``: the calibration's encoder zero (a settings file's ``[calibration]``), which
+    the firmware subtracts from the encoder's counts before the controller steps (``example_main.c``; not a
+    controller constant, so outside ``FLEXCTL_PARAMS_INIT`` and its CRC)."""
+    if isinstance(encoder_zero_counts, bool) or not -(2**31) <= encoder_zero_counts <= 2**31 - 1:
+        raise ValueError(f"encoder_zero_counts = {encoder_zero_counts!r} is not allowed; allowed an integer "
+                         f"{-(2**31)} <= encoder_zero_counts <= {2**31 - 1}")
     h = config.hidden_units
     hidden, output = master_weights_qm(config, weights)
     crc = FixedController(config, weights).weight_crc32
@@ -220,6 +226,7 @@ def params_header(config: ControllerConfig, weights: Weights | None = None) -> s
 #define FLEXCTL_PARAMS_WEIGHT_CRC32 0x{crc:08X}u
 #define FLEXCTL_PARAMS_CRC32 0x{params_crc32(config):08X}u /* CRC-32 of the FLEXCTL_PARAMS_INIT fields (c_params.params_crc32) */
 #define FLEXCTL_PARAMS_PERIOD_US {round(config.period_s * 1e6)}u
+#define FLEXCTL_PARAMS_ENCODER_ZERO_COUNTS ({_i64(encoder_zero_counts)}) /* the calibration's encoder zero [counts] */
 
 #if FLEXCTL_MAX_HIDDEN < FLEXCTL_PARAMS_HIDDEN_UNITS
 #error "FLEXCTL_MAX_HIDDEN is smaller than the configured hidden units"

@@ -26,6 +26,7 @@ static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;      /* flash */
 static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
 static flexctl_t ctl;                                             /* RAM */
 static uint16_t sample_counter;
+static uint32_t zero_clamps; /* encoder counts that the calibration's zero took beyond int32 (clamped) */
 #define SECOC_AUTH_ID ((uint32_t)FLEXLINK_CAN_SEC_OC_AUTH_FRAME_ID + FLEXLINK_NODE_ID)
 static flexlink_secoc_key_t secoc_key;                 /* RAM, expanded from hal_secoc_key() at start-up */
 
@@ -125,7 +126,8 @@ void flexlink_control_isr(void)
     if (hal_sensor_fresh() == 0) {
         flexctl_sensor_timeout(&ctl); /* latches FAULT; this step commands zero torque */
     }
-    m.encoder_counts = hal_encoder_counts();
+    /* counted from the calibration's encoder zero (flexlink deploy calibrate, [calibration] encoder_zero_counts) */
+    m.encoder_counts = flexctl_sat32((int64_t)hal_encoder_counts() - (int64_t)FLEXCTL_PARAMS_ENCODER_ZERO_COUNTS, &zero_clamps);
     m.setpoint_counts = 0; /* from the Setpoint frame (FLEXLINK_CAN_SETPOINT_FRAME_ID) in a real drive */
     m.tip_truth_counts = 0;
     for (i = 0u; i < FLEXCTL_MAX_GAUGES; ++i) {

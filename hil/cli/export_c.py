@@ -58,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
     if weights is not None and weights.hidden_units != config.hidden_units:
         raise ConfigError(f"--weights {str(weights_path)!r} has {weights.hidden_units} hidden units; "
                           f"the configuration has hidden_units = {config.hidden_units}")
-    written = export_bundle(args.out, config, weights, DBC_PATH, golden_steps=args.golden_steps)
+    settings = settings_from_args(args, args.length_m)
+    zero = 0 if settings is None or settings.calibration is None else settings.calibration.encoder_zero_counts
+    written = export_bundle(args.out, config, weights, DBC_PATH, golden_steps=args.golden_steps, encoder_zero_counts=zero)
     for path in written:
         print(f"wrote {path}")
     print(f"next: make -C {args.out} check  (host), make -C {args.out} cortex-m4")

@@ -129,7 +129,8 @@ def settings_from(args: argparse.Namespace) -> SimSettings:
         plant = dataclasses.replace(settings.plant_config(**plant_fields), beam=beam_of(args, settings))
         return SimSettings(plant=plant, controller=args.controller, controller_settings=settings.controller_settings()
                            | gains, reference=args.reference, duration_s=args.duration_s,
-                           weights_path=args.weights or settings.weights_path)
+                           weights_path=args.weights or settings.weights_path,
+                           encoder_zero_counts=0 if settings.calibration is None else settings.calibration.encoder_zero_counts)
     plant = PlantConfig(beam=beam_of(args), **plant_fields)
     on_the_spot = None if args.untuned else tuned_on_the_spot(plant.beam, given_beam(args), args.gauges)
     if on_the_spot is not None:

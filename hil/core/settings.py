@@ -47,6 +47,8 @@ class SimSettings:
     duration_s: simulated time [s], at least two control periods, at most 1e5 s.
     weights_path: initial weights (``.npz``, ``Weights.save``) for the ANN controllers;
         ``None`` draws them from ``ControllerConfig.weight_seed``.
+    encoder_zero_counts: the calibration's encoder zero (a settings file's ``[calibration]``): the controller
+        steps on the plant's encoder counts minus it, as the HIL controller node does (int32).
     """
 
     plant: PlantConfig = field(default_factory=PlantConfig)
@@ -55,6 +57,7 @@ class SimSettings:
     reference: str | None = None
     duration_s: float = 100.0
     weights_path: str | None = None
+    encoder_zero_counts: int = 0
 
     def __post_init__(self) -> None:
         if self.reference is None:
@@ -69,6 +72,10 @@ class SimSettings:
             raise ValueError(
                 f"SimSettings.duration_s = {d!r} is out of range; allowed {low:g} <= duration_s <= {MAX_DURATION_S:g}"
             )
+        zero = self.encoder_zero_counts
+        if isinstance(zero, bool) or not isinstance(zero, int) or not -(2**31) <= zero <= 2**31 - 1:
+            raise ValueError(f"SimSettings.encoder_zero_counts = {zero!r} is not allowed; allowed an integer "
+                             f"{-(2**31)} <= encoder_zero_counts <= {2**31 - 1}")
         if parse_reference(self.reference).step_amplitude_rad == 0.0:
             raise ValueError(f"SimSettings.reference = {self.reference!r} has no step; metrics need one")
         known = {f.name for f in dataclasses.fields(ControllerConfig)}

@@ -21,11 +21,14 @@ class ClosedLoop:
     """Plant + controller + reference; ``run`` steps it for a duration, ``step`` one period."""
 
     def __init__(self, plant: Plant, controller: Controller, reference: Reference, record_telemetry: bool = True,
-                 drive_torque_nm: Callable[[float], float] | None = None) -> None:
+                 drive_torque_nm: Callable[[float], float] | None = None, encoder_zero_counts: int = 0) -> None:
         """``drive_torque_nm``: what the drive makes of a commanded torque [N*m] before the actuator
-        (e.g. the float32 of an ODrive's Set_Input_Torque); default: exactly the command."""
+        (e.g. the float32 of an ODrive's Set_Input_Torque); default: exactly the command.
+        ``encoder_zero_counts``: the calibration's encoder zero; the controller sees the encoder counts minus it
+        (the HIL controller node's ``Measurement``)."""
         self.plant = plant
         self.drive_torque_nm = drive_torque_nm
+        self.encoder_zero_counts = encoder_zero_counts
         self.controller = controller
         self.reference = reference
         self.record_telemetry = record_telemetry
@@ -67,7 +70,7 @@ class ClosedLoop:
     def _measurement(self, sample: SensorSample, reference_rad: float) -> Measurement:
         counts_per_rev = self.plant.encoder.counts_per_rev
         return Measurement(
-            encoder_counts=sample.encoder_counts,
+            encoder_counts=sample.encoder_counts - self.encoder_zero_counts,
             strain_adc=sample.strain_adc,
             setpoint_counts=setpoint_counts(reference_rad, counts_per_rev),
             tip_truth_counts=setpoint_counts(sample.tip_angle_rad, counts_per_rev),

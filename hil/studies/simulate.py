@@ -20,7 +20,7 @@ from hil.studies.closed_loop import ClosedLoop
 def simulate(settings: SimSettings, on_step: Callable[[int, int], None] | None = None) -> SimResult:
     """Run ``settings`` to the end; ``on_step(k, total)`` is called after each period."""
     parts = prepare(settings)
-    loop = ClosedLoop(parts.plant, parts.controller, parts.reference)
+    loop = ClosedLoop(parts.plant, parts.controller, parts.reference, encoder_zero_counts=settings.encoder_zero_counts)
     states = [parts.plant.state.copy()]
 
     def record(k: int, total: int) -> None:

@@ -122,3 +122,19 @@ def test_tune_out_writes_the_settings_every_verb_takes(tmp_path, capsys):
     assert settings.margins["meets_margins"] is True and settings.torque_limit_nm == 2.0
     assert configuration(_args("export-c", "--settings", str(tmp_path / "settings.toml"), "--out", "x"))[0] == \
         settings.controller_config()
+
+
+def test_the_calibrations_encoder_zero_reaches_sim_and_the_c_firmware(tmp_path, capsys):
+    from dataclasses import replace
+
+    from hil.core.settings_file import Calibration
+
+    calibration = Calibration((700,), (1.25,), (1,), -1234, 1, 0.95)
+    path = str(dump_settings(replace(SETTINGS, calibration=calibration), tmp_path / "calibrated.toml"))
+    assert settings_from(_args("sim", "--settings", path)).encoder_zero_counts == -1234
+    assert settings_from(_args("sim", "--settings", str(dump_settings(SETTINGS, tmp_path / "s.toml")))).encoder_zero_counts == 0
+    out = tmp_path / "bundle"
+    assert main(["export-c", "--settings", path, "--out", str(out), "--golden-steps", "0"]) == 0
+    assert "#define FLEXCTL_PARAMS_ENCODER_ZERO_COUNTS (INT64_C(-1234))" in (out / "flexctl_params.h").read_text()
+    main_c = (out / "example_main.c").read_text()
+    assert "hal_encoder_counts() - (int64_t)FLEXCTL_PARAMS_ENCODER_ZERO_COUNTS" in main_c

@@ -54,3 +54,22 @@ def test_sensor_dropout_longer_than_timeout_faults_the_controller_and_zeroes_tor
 def test_setpoint_counts_round_to_nearest():
     assert setpoint_counts(0.5, 16384) == round(0.5 * 16384 / (2 * np.pi))
     assert setpoint_counts(-0.5, 16384) == -setpoint_counts(0.5, 16384)
+
+
+def test_the_controller_steps_on_the_encoder_counts_minus_the_calibrations_zero():
+    """The arm at rest away from the power-up zero (a rigid rotation), the calibration's zero = its count there: the
+    controller sees 0 counts at rest, as the HIL controller node's measurement (counts - zero) is."""
+    plant = Plant(PlantConfig())
+    start_rad = 0.3
+    plant.state[0] = start_rad
+    zero = int(np.floor(start_rad / (2 * np.pi / plant.encoder.counts_per_rev)))
+    seen = []
+
+    class Recording(FloatController):
+        def step(self, measurement):
+            seen.append(measurement.encoder_counts)
+            return super().step(measurement)
+
+    config = controller_config_for(plant, learning_rate=0.03)
+    ClosedLoop(plant, Recording(config), parse_reference("square:0.5:4"), encoder_zero_counts=zero).run(0.008)
+    assert zero > 700 and seen == [0]
