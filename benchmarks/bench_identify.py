@@ -12,14 +12,16 @@ built-in beam with the realistic bench's friction, tip mass fitted.
 Goals (issue 22): f1, f2 within 2 %; hub inertia within 10 %; tip mass within 10 % or 5 g; Coulomb within
 10 % or 0.2 % of the torque limit, on every seed; fit <= 60 s for a 60-s capture.
 
-    python benchmarks/bench_identify.py --seeds 20 --json
+    python benchmarks/bench_identify.py --seeds 20 --json [--tune] [--jobs 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -54,7 +56,8 @@ def draw_rig(seed: int) -> tuple[PlantConfig, dict[str, float]]:
     truth = {"youngs_modulus_pa": beam.youngs_modulus_pa, "hub_inertia_kgm2": beam.hub_inertia_kgm2,
              "tip_mass_kg": beam.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": coulomb,
              "torque_constant_scale": TORQUE_CONSTANT_SCALE, "gauge_gain_0": gain,
-             "gauge_offset_counts_0": plant_gauges(config)[0].offset_counts + round(offset)}
+             "gauge_offset_counts_0": plant_gauges(config)[0].offset_counts + round(offset),
+             "gauge_offset_drift_counts_s_0": config.gauge_offset_drift_counts_s}
     truth |= {f"modal_damping_{i + 1}": z for i, z in enumerate(beam.modal_damping)}
     return config, truth
 
@@ -65,10 +68,13 @@ def guess_beam() -> BeamParams:
     return replace(bench.beam(BeamParams()), modal_damping=0.005)
 
 
-def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams) -> bool | None:
+def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torque_constant_scale: float) -> bool | None:
     """Tune on the identified beam (the law, ``verify=False``), then the goal learning run of that law on the TRUE
     beam (its friction included, realistic sensors), the controller configured from the identified model (its tip
-    gains and input scales, not the true model's): the verdict's ``converged``."""
+    gains and input scales, not the true model's) with the friction compensation of the identified friction (in
+    commanded torque: the hub's friction over the identified torque-constant scale and gear ratio): the verdict's
+    ``converged``."""
+    from firmware_model.config import FrictionCompensation
     from hil.core.configure import controller_config_for
     from hil.core.plant import Plant
     from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
@@ -78,7 +84,12 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams) -> b
     model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, identified, realistic_sensors=True)))
     from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_scale_counts",
                                                                  "strain_rate_scale_counts_s")}
-    run = learning_run(length_m, tuned.gauges, tuned.settings | from_model, VERIFY_DURATION_S, beam=true_beam)
+    per_command = 1.0 / (torque_constant_scale * identified.gear_ratio)
+    compensation = FrictionCompensation(enabled=True, coulomb_nm=identified.coulomb_friction_nm * per_command,
+                                        static_nm=identified.static_friction_nm * per_command,
+                                        stribeck_velocity_rad_s=identified.stribeck_velocity_rad_s)
+    settings = tuned.settings | from_model | {"friction_compensation": compensation}
+    run = learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam)
     return run.metrics.converged
 
 
@@ -107,11 +118,29 @@ def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, obje
         coulomb_abs <= 0.002 * TORQUE_LIMIT_NM
     goals = {"f1_f2": all(abs(e) <= 0.02 for e in f_err[:2]), "hub_inertia": abs(errors["hub_inertia_kgm2"]) <= 0.10,
              "tip_mass": bool(tip_ok), "coulomb": bool(coulomb_ok), "fit_time": result.fit_cpu_s <= 60.0 * duration_s / 60.0}
-    converged = tuned_converges_on_truth(result.beam, config.beam) if tune and result.passed else None
+    converged = (tuned_converges_on_truth(result.beam, config.beam, result.torque_constant_scale)
+                 if tune and result.passed else None)
     return {"seed": seed, "tuned_converged_on_truth": converged, "errors": errors, "frequency_errors": f_err, "covered": covered,
             "coverage": float(np.mean(list(covered.values()))), "nrmse_validation": result.nrmse_validation,
             "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s,
             "goals": goals}
+
+
+def timed_seed(seed: int, duration_s: float, tune: bool) -> dict[str, object]:
+    """``run_seed`` with its wall time (``wall_s``)."""
+    started = time.perf_counter()
+    return run_seed(seed, duration_s, tune) | {"wall_s": time.perf_counter() - started}
+
+
+def _print_row(row: dict[str, object], quiet: bool) -> None:
+    """One seed's line on stderr when ``quiet`` (``--json``: stdout holds only the JSON), else on stdout."""
+    e, g, seed = row["errors"], row["goals"], row["seed"]
+    print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
+          f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
+          f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
+          f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
+          f"not covered {[k for k, v in row['covered'].items() if not v]} tuned converged on truth "
+          f"{row['tuned_converged_on_truth']}", file=sys.stderr if quiet else sys.stdout, flush=True)
 
 
 def main() -> None:
@@ -121,21 +150,15 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--tune", action="store_true", help="also tune on the identified beam and run it on the true one")
+    parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes (fit CPU time is per process)")
     args = parser.parse_args()
     rows = []
-    for seed in range(args.first_seed, args.first_seed + args.seeds):
-        started = time.perf_counter()
-        row = run_seed(seed, args.duration_s, args.tune)
-        row["wall_s"] = time.perf_counter() - started
-        rows.append(row)
-        if not args.json:
-            e, g = row["errors"], row["goals"]
-            print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
-                  f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
-                  f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
-                  f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
-                  f"not covered {[k for k, v in row['covered'].items() if not v]} tuned converged on truth "
-                  f"{row['tuned_converged_on_truth']}", flush=True)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        done = pool.map(timed_seed, seeds, [args.duration_s] * len(seeds), [args.tune] * len(seeds))
+        for row in done:
+            rows.append(row)
+            _print_row(row, args.json)
     goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),

@@ -21,9 +21,10 @@ the same factor gives the same response, so without the fixed beam mass the fit 
 answer (``docs/identify.md``).
 
 Search: a start from the measured FRF (``_frequency_domain_start``), then trust-region fits alternated
-with a scan over a grid of hub inertia and, together, torque constant and friction (``HUB_SCALED``; the
-torque at the hub sees mostly their combination, so the time-domain cost has local minima in that
-plane), restarted from the scan's best point while it improves the cost.
+with a scan over two grids, the hub plane (hub inertia against, together, torque constant and friction:
+``HUB_SCALED``; the torque at the hub sees mostly their combination) and the mode plane (EI against the tip
+mass: f2 against f1, a lightly damped mode between two multisine lines), where the time-domain cost has local
+minima; restarted from the scan's best point while it improves the cost.
 
 The friction of the fit model is a time-stepping law, decided ``FRICTION_SUBSTEPS`` times per
 period: the hub friction torque held over a sub-step is the one that brings the hub rate at its end to zero, capped at the sliding
@@ -31,10 +32,12 @@ friction at the sub-step's starting rate (Stribeck curve, so the static friction
 the exact stick-slip integrator's answer whenever the hub does not reverse inside a sub-step.
 
 Residuals: hub angle and every gauge's codes, each divided by its standard deviation over the fit
-window. Intervals: 95 %, ``1.96 sigma`` from the Jacobian's block sandwich covariance
-``(J^T J)^-1 (sum_b g_b g_b^T) (J^T J)^-1``, ``g_b = J_b^T r_b`` over time blocks of
-``SANDWICH_BLOCK_S`` (at least the residuals' integrated autocorrelation time): the residuals of a
-simulation error are coloured, and the sandwich counts each block once instead of each sample. Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
+window; per gauge the gain, the offset at t = 0 and its linear drift are fitted. Search at ``FRICTION_SUBSTEPS``,
+then a polish at ``POLISH_SUBSTEPS``. Intervals: 95 %, ``1.96 sigma`` from the HAC sandwich covariance
+``(J^T J)^-1 Omega (J^T J)^-1`` (``_hac_sandwich``: Bartlett kernel over the per-sample scores, bandwidth
+``HAC_BANDWIDTH_OF_TAU`` residual correlation times; the residuals of a simulation error are coloured), plus the
+fit model's own error, ``MODEL_ERROR_OF_POLISH_SHIFT`` times the polish's shift (a Richardson estimate of the
+friction law's error left at ``POLISH_SUBSTEPS``). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
 simulated on from t = 0 with the fitted parameters; NRMSE = RMS error / RMS of the measurement about
 its mean, per channel.
 """
@@ -65,13 +68,27 @@ HUB_SCALED = ("hub_inertia_kgm2", "torque_constant_scale", "coulomb_friction_nm"
 """Fitted values that trade against each other at the hub (what the torque sees there: inertia, gain, friction);
 the scan moves the inertia and the other three (together) on a grid."""
 HUB_SCALE_FACTORS = (0.6, 0.75, 0.88, 1.0, 1.14, 1.33, 1.6)
+MODE_SCALE_FACTORS = (0.9, 0.95, 1.0, 1.05, 1.1)
+"""EI and tip-mass factors of the mode-plane scan (a 5 % step in EI moves f2 by about 2.5 %)."""
+MODE_SCAN_TIP_FLOOR_KG = 0.002
+"""The tip mass the mode-plane scan scales from when the fit's is lighter [kg]."""
 HUB_SCALE_RESTARTS = 4
 """Times the local fit is restarted from a better point of the hub-scale scan at most."""
 FRICTION_SUBSTEPS = 4
 """Friction decisions per sample period in the fit model: the hub rate carries the modes' slope at the root, so
 it reverses within a period whenever the mean rate is small (2 ms resolves 25 Hz)."""
-SANDWICH_BLOCK_S = 2.0
-"""Time block of the sandwich covariance [s]."""
+POLISH_SUBSTEPS = 16
+"""Friction decisions per period of the final local fit (the search runs at ``FRICTION_SUBSTEPS``)."""
+POLISH_EVALUATIONS = 4
+"""Evaluations of the final local fit at ``POLISH_SUBSTEPS``."""
+MODEL_ERROR_OF_POLISH_SHIFT = 1.0 / (4.0**0.7 - 1.0)
+"""The fit model's own error left after the polish, per unit of the polish's shift (Richardson): the friction law's
+error falls as ``substeps**-0.7`` (strain NRMSE at the true values 10 / 5.8 / 3.7 / 2.2 % at 1 / 2 / 4 / 8 decisions
+per period), so at 16 = 4 x 4 decisions what is left is the 4-to-16 shift / (4**0.7 - 1) = 0.61 of it. Added to the
+noise half-width (a bias, not a random term)."""
+HAC_BANDWIDTH_OF_TAU = 5.0
+"""Bartlett bandwidth of the HAC covariance in residual correlation times: the kernel's relative bias on an AR(1)-like
+score is about tau / (2 bandwidth), 10 % here."""
 
 
 @dataclass(frozen=True)
@@ -268,19 +285,23 @@ def _nrmse(measured: np.ndarray, predicted: np.ndarray) -> float:
     return float(np.sqrt(np.mean((measured - predicted) ** 2)) / max(spread, 1e-300))
 
 
-def _block_sandwich(jacobian: np.ndarray, residual: np.ndarray, samples: int, channels: int, block: int) -> np.ndarray:
-    """Parameter covariance robust to correlated residuals: ``B^-1 (sum_b g_b g_b^T) B^-1`` with ``B = J^T J`` and
-    ``g_b = J_b^T r_b`` over time blocks of ``block`` samples (every channel of a block together), scaled by
-    blocks / (blocks - parameters) for the parameters the fit used up."""
+def _hac_sandwich(jacobian: np.ndarray, residual: np.ndarray, samples: int, channels: int, bandwidth: int) -> np.ndarray:
+    """Parameter covariance robust to correlated residuals (heteroscedasticity and autocorrelation consistent):
+    ``B^-1 Omega B^-1`` with ``B = J^T J`` and ``Omega`` the Bartlett-kernel (Newey-West) long-run covariance of the
+    per-sample scores ``s_t = sum_channels J_t^T r_t``, lags up to ``bandwidth`` samples, computed as overlapping
+    batch means: ``Omega = sum_t b_t b_t^T / (bandwidth + 1)`` over every window sum ``b_t`` of ``bandwidth + 1``
+    consecutive scores (positive semi-definite by construction; unlike disjoint blocks it stays full rank when the
+    window is long against the capture)."""
+    k = jacobian.shape[1]
+    scores = np.zeros((samples, k))
+    for c in range(channels):
+        rows = slice(c * samples, (c + 1) * samples)
+        scores += jacobian[rows] * residual[rows, None]
+    width = int(min(max(bandwidth, 0), samples - 1)) + 1
+    cumulative = np.vstack((np.zeros((1, k)), np.cumsum(scores, axis=0)))
+    windows = cumulative[width:] - cumulative[:-width]
+    meat = windows.T @ windows / width * samples / len(windows)
     bread = np.linalg.pinv(jacobian.T @ jacobian)
-    scores = []
-    for start in range(0, samples, block):
-        rows = np.concatenate([np.arange(c * samples + start, c * samples + min(start + block, samples))
-                               for c in range(channels)])
-        scores.append(jacobian[rows].T @ residual[rows])
-    scores = np.array(scores)
-    blocks = len(scores)
-    meat = scores.T @ scores * blocks / max(blocks - jacobian.shape[1], 1)
     return bread @ meat @ bread
 
 
@@ -315,22 +336,27 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
         values = [_natural(layout, v) for v in vectors]
         return [_beam_of(guess, v) for v in values], np.array([v["torque_constant_scale"] for v in values])
 
+    level = {"substeps": FRICTION_SUBSTEPS}
+
     def run(vectors: np.ndarray, samples: int) -> tuple[np.ndarray, np.ndarray]:
         beams, scales = beams_of(vectors)
-        return simulate_capture(beams, scales, plan, capture.gauge_xi, samples)
+        return simulate_capture(beams, scales, plan, capture.gauge_xi, samples, level["substeps"])
 
-    def gauge_ls(strain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Gain and offset of each gauge by linear least squares on the simulated strain."""
-        gains, offsets = np.ones(gauges), np.zeros(gauges)
+    time_s = np.arange(fit_end) * plan.period_s
+
+    def gauge_ls(strain: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gain, offset at t = 0 and offset drift of each gauge by linear least squares on the simulated strain."""
+        gains, offsets, drifts = np.ones(gauges), np.zeros(gauges), np.zeros(gauges)
         for g in range(gauges):
-            design = np.column_stack((cps * strain[:, g], np.ones(fit_end)))
-            (gains[g], offsets[g]), *_ = np.linalg.lstsq(design, measured_strain[:, g], rcond=None)
-        return gains, offsets
+            design = np.column_stack((cps * strain[:, g], np.ones(fit_end), time_s))
+            (gains[g], offsets[g], drifts[g]), *_ = np.linalg.lstsq(design, measured_strain[:, g], rcond=None)
+        return gains, offsets, drifts
 
-    def residual(hub: np.ndarray, strain: np.ndarray, gains: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    def residual(hub: np.ndarray, strain: np.ndarray, gains: np.ndarray, offsets: np.ndarray,
+                 drifts: np.ndarray) -> np.ndarray:
         parts = [(measured_hub - hub) / hub_scale]
-        parts += [(measured_strain[:, g] - gains[g] * cps * strain[:, g] - offsets[g]) / strain_scale[g]
-                  for g in range(gauges)]
+        parts += [(measured_strain[:, g] - gains[g] * cps * strain[:, g] - offsets[g] - drifts[g] * time_s)
+                  / strain_scale[g] for g in range(gauges)]
         return np.concatenate(parts)
 
     p0 = np.array([math.log(guess.youngs_modulus_pa), math.log(guess.hub_inertia_kgm2)]
@@ -340,15 +366,15 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     p0 = np.clip(p0, lower + 1e-9, upper - 1e-9)
     p0 = _frequency_domain_start(capture, guess, layout, p0)
     hub0, strain0 = run(p0[None, :], fit_end)
-    g0, o0 = gauge_ls(strain0[0])
+    g0, o0, d0 = gauge_ls(strain0[0])
     dyn = len(p0)
-    x0 = np.concatenate((p0, g0, o0))
+    x0 = np.concatenate((p0, g0, o0, d0))
     steps = np.array([1e-3 if lg else max(1e-3 * abs(v), floor) for lg, v, floor in
                       zip(layout.log, p0, _step_floors(layout))])
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
-    def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return x[:dyn], x[dyn:dyn + gauges], x[dyn + gauges:]
+    def split(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return x[:dyn], x[dyn:dyn + gauges], x[dyn + gauges:dyn + 2 * gauges], x[dyn + 2 * gauges:]
 
     def simulated(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = p.tobytes()
@@ -359,18 +385,18 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
         return cache[key]
 
     def fun(x: np.ndarray) -> np.ndarray:
-        p, gains, offsets = split(x)
+        p, gains, offsets, drifts = split(x)
         hub, strain = simulated(p)
-        return residual(hub, strain, gains, offsets)
+        return residual(hub, strain, gains, offsets, drifts)
 
     def jac(x: np.ndarray) -> np.ndarray:
-        p, gains, offsets = split(x)
+        p, gains, offsets, drifts = split(x)
         hub, strain = simulated(p)
-        base = residual(hub, strain, gains, offsets)
+        base = residual(hub, strain, gains, offsets, drifts)
         h = np.where(p + steps <= upper, steps, -steps)
         shifted = p[None, :] + np.diag(h)
         hubs, strains = run(shifted, fit_end)
-        columns = [(residual(hubs[i], strains[i], gains, offsets) - base) / h[i] for i in range(dyn)]
+        columns = [(residual(hubs[i], strains[i], gains, offsets, drifts) - base) / h[i] for i in range(dyn)]
         for g in range(gauges):
             column = np.zeros_like(base)
             column[fit_end * (1 + g):fit_end * (2 + g)] = -cps * strain[:, g] / strain_scale[g]
@@ -379,19 +405,26 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
             column = np.zeros_like(base)
             column[fit_end * (1 + g):fit_end * (2 + g)] = -1.0 / strain_scale[g]
             columns.append(column)
+        for g in range(gauges):
+            column = np.zeros_like(base)
+            column[fit_end * (1 + g):fit_end * (2 + g)] = -time_s / strain_scale[g]
+            columns.append(column)
         return np.column_stack(columns)
 
-    bounds_lower = np.concatenate((lower, np.full(gauges, 0.3), np.full(gauges, -np.inf)))
-    bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(gauges, np.inf)))
+    bounds_lower = np.concatenate((lower, np.full(gauges, 0.3), np.full(2 * gauges, -np.inf)))
+    bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(2 * gauges, np.inf)))
     x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], 0.31, 2.99)
-    inertia = layout.names.index("hub_inertia_kgm2")
+    inertia, ei = layout.names.index("hub_inertia_kgm2"), layout.names.index("youngs_modulus_pa")
+    tip = layout.names.index("tip_mass_kg") if fit_tip_mass else None
     drive_side = [layout.names.index(n) for n in HUB_SCALED if n != "hub_inertia_kgm2"]
 
     def scan(x: np.ndarray) -> np.ndarray:
-        """``x`` moved to the best point of a grid over the hub inertia and, together, the torque constant and
-        friction (``HUB_SCALE_FACTORS`` each; one batched simulation), when that lowers the cost by 1 %: the
-        time-domain cost has local minima along these directions."""
-        p, gains, offsets = split(x)
+        """``x`` moved to the best point of two grids, when that lowers the cost by 1 %: the hub plane (the hub inertia
+        against, together, the torque constant and friction; ``HUB_SCALE_FACTORS`` each) and the mode plane (EI
+        against the tip mass, ``MODE_SCALE_FACTORS``: they move f2 against f1). One batched simulation; each trial
+        with its own least-squares gauge gains, offsets and drifts. The time-domain cost has local minima along these
+        directions (the torque sees mostly the hub's combination; a lightly damped mode between two multisine lines)."""
+        p, *sensors = split(x)
         trials = []
         for inertia_factor in HUB_SCALE_FACTORS:
             for drive_factor in HUB_SCALE_FACTORS:
@@ -401,13 +434,25 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
                 row[inertia] += math.log(inertia_factor)
                 row[drive_side] *= drive_factor
                 trials.append(row)
+        if tip is not None:
+            for ei_factor in MODE_SCALE_FACTORS:
+                for tip_factor in MODE_SCALE_FACTORS:
+                    if ei_factor == tip_factor == 1.0:
+                        continue
+                    row = p.copy()
+                    row[ei] += math.log(ei_factor)
+                    row[tip] = max(row[tip], MODE_SCAN_TIP_FLOOR_KG) * tip_factor
+                    trials.append(row)
+        if not trials:
+            return x
         trials = np.clip(np.array(trials), lower, upper)
         hubs, strains = run(trials, fit_end)
-        costs = [float(np.sum(residual(h, st, gains, offsets) ** 2)) for h, st in zip(hubs, strains)]
+        fitted = [gauge_ls(st) for st in strains]
+        costs = [float(np.sum(residual(h, st, *f) ** 2)) for h, st, f in zip(hubs, strains, fitted)]
         best = int(np.argmin(costs))
         if costs[best] >= 0.99 * float(np.sum(fun(x) ** 2)):
             return x
-        return np.concatenate((trials[best], gains, offsets))
+        return np.concatenate((trials[best], *fitted[best]))
 
     evaluations = 0
 
@@ -425,27 +470,38 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
         return x
 
     x = descend(x0)
-    p, gains, offsets = split(x)
+    coarse = x
+    level["substeps"] = POLISH_SUBSTEPS
+    cache.clear()
+    polished = least_squares(fun, x, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
+                             max_nfev=POLISH_EVALUATIONS, xtol=1e-8, ftol=1e-8)
+    evaluations += int(polished.nfev)
+    x = polished.x
+    p, gains, offsets, drifts = split(x)
     base = fun(x)
     jacobian = jac(x)
     tau = max(_correlation_time(base[i * fit_end:(i + 1) * fit_end]) for i in range(1 + gauges))
-    covariance = _block_sandwich(jacobian, base, fit_end, 1 + gauges, max(int(round(SANDWICH_BLOCK_S / plan.period_s)),
-                                                                          int(math.ceil(tau))))
+    covariance = _hac_sandwich(jacobian, base, fit_end, 1 + gauges,
+                               min(int(math.ceil(HAC_BANDWIDTH_OF_TAU * tau)), fit_end // 4))
     sigma = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+    model_error = MODEL_ERROR_OF_POLISH_SHIFT * np.abs(x - coarse)
     values = _natural(layout, p)
     estimates: dict[str, Estimate] = {}
     for i, (name, lg) in enumerate(zip(layout.names, layout.log)):
-        estimates[name] = Estimate(values[name], Z95 * sigma[i] * (values[name] if lg else 1.0))
-    for g in range(gauges):
-        estimates[f"gauge_gain_{g}"] = Estimate(float(gains[g]), Z95 * float(sigma[dyn + g]))
-        estimates[f"gauge_offset_counts_{g}"] = Estimate(float(offsets[g]), Z95 * float(sigma[dyn + gauges + g]))
+        estimates[name] = Estimate(values[name], (Z95 * sigma[i] + model_error[i]) * (values[name] if lg else 1.0))
+    sensor_names = ("gauge_gain", "gauge_offset_counts", "gauge_offset_drift_counts_s")
+    for j, (prefix, series) in enumerate(zip(sensor_names, (gains, offsets, drifts))):
+        for g in range(gauges):
+            i = dyn + j * gauges + g
+            estimates[f"{prefix}_{g}"] = Estimate(float(series[g]), Z95 * float(sigma[i]) + float(model_error[i]))
     if not fit_tip_mass:
         estimates["tip_mass_kg"] = Estimate(guess.tip_mass_kg, 0.0, fixed=True)
     beam = _beam_of(guess, values)
-    frequencies = _frequency_estimates(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi)
+    frequencies = _frequency_estimates(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi, split(coarse)[0])
 
     hub_all, strain_all = run(p[None, :], capture.samples)
-    predicted_strain = gains[None, :] * cps * strain_all[0] + offsets[None, :]
+    all_time_s = np.arange(capture.samples)[:, None] * plan.period_s
+    predicted_strain = gains[None, :] * cps * strain_all[0] + offsets[None, :] + drifts[None, :] * all_time_s
     fit_nrmse = _channel_nrmse(capture, hub_all[0], predicted_strain, 0, fit_end)
     validation_nrmse, passed, reason = _validate(capture, hub_all[0], predicted_strain)
     return FitResult(beam, estimates, frequencies, fit_nrmse, validation_nrmse, passed, reason,
@@ -590,8 +646,10 @@ def _validate(capture: Capture, hub: np.ndarray, strain: np.ndarray) -> tuple[di
 
 
 def _frequency_estimates(guess: BeamParams, layout: _Layout, p: np.ndarray, covariance: np.ndarray,
-                         gauge_xi: tuple[float, ...]) -> list[Estimate]:
-    """f1..fn [Hz] of the fitted beam with 95 % intervals by the delta method (finite-difference gradient)."""
+                         gauge_xi: tuple[float, ...], p_coarse: np.ndarray) -> list[Estimate]:
+    """f1..fn [Hz] of the fitted beam with 95 % intervals: the delta method (finite-difference gradient) on
+    ``covariance``, plus ``MODEL_ERROR_OF_POLISH_SHIFT`` times the frequencies' shift from the search's fit
+    (``p_coarse``) to the polished one."""
     def frequencies(vector: np.ndarray) -> np.ndarray:
         return build_model(_beam_of(guess, _natural(layout, vector)), gauge_xi=gauge_xi).natural_frequencies_hz
 
@@ -603,4 +661,5 @@ def _frequency_estimates(guess: BeamParams, layout: _Layout, p: np.ndarray, cova
         shifted[i] += h
         gradient[:, i] = (frequencies(shifted) - base) / h
     sigma = np.sqrt(np.clip(np.einsum("fi,ij,fj->f", gradient, covariance, gradient), 0.0, None))
-    return [Estimate(float(f), Z95 * float(s)) for f, s in zip(base, sigma)]
+    model_error = MODEL_ERROR_OF_POLISH_SHIFT * np.abs(base - frequencies(p_coarse))
+    return [Estimate(float(f), Z95 * float(s) + float(m)) for f, s, m in zip(base, sigma, model_error)]

@@ -129,7 +129,9 @@ def run(args: argparse.Namespace) -> int:
     if not result.passed:
         raise RunFailed(f"the identified model is not written: {result.reason} (see {out / 'report.md'})")
     sensors = ", ".join(f"gauge {g}: gain {result.estimates[f'gauge_gain_{g}'].value:.4f}, offset "
-                        f"{result.estimates[f'gauge_offset_counts_{g}'].value:.1f} counts" for g in range(capture.gauges))
+                        f"{result.estimates[f'gauge_offset_counts_{g}'].value:.1f} counts at t = 0, drift "
+                        f"{result.estimates[f'gauge_offset_drift_counts_s_{g}'].value:+.3f} counts/s"
+                        for g in range(capture.gauges))
     dump_beam(result.beam, out / "beam.toml",
               f"identified by flexlink identify from {mcap.name}\ntorque constant scale "
               f"{result.torque_constant_scale:.4f}; {sensors}")

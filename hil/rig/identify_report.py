@@ -26,6 +26,8 @@ UNITS = {"youngs_modulus_pa": "Pa", "hub_inertia_kgm2": "kg m^2", "tip_mass_kg":
 def _unit(name: str) -> str:
     if name.startswith("modal_damping") or name.startswith("gauge_gain"):
         return "-"
+    if name.startswith("gauge_offset_drift"):
+        return "counts/s"
     if name.startswith("gauge_offset"):
         return "counts"
     return UNITS.get(name, "")

@@ -35,3 +35,29 @@ def test_random_rig_frequencies_within_2_percent(seed):
     row = bench.run_seed(seed, 40.0)
     assert row["passed_validation"]
     assert all(abs(e) <= 0.02 for e in row["frequency_errors"]), row["frequency_errors"]
+
+
+def test_hac_covariance_of_a_mean_under_ar1_noise_matches_the_long_run_variance():
+    """The mean of an AR(1) series (coefficient rho, innovation sigma) as a one-parameter least-squares fit: its
+    variance is sigma^2 / ((1 - rho)^2 n) for large n (the long-run variance), where the white-noise formula
+    sigma^2 / ((1 - rho^2) n) is (1 + rho) / (1 - rho) = 19 times too small at rho = 0.9."""
+    import numpy as np
+
+    from flexsim.identification import HAC_BANDWIDTH_OF_TAU, _correlation_time, _hac_sandwich
+
+    rng = np.random.default_rng(5)
+    n, rho, sigma = 40000, 0.9, 1.0
+    e = rng.normal(0.0, sigma, n)
+    r = np.empty(n)
+    r[0] = e[0] / np.sqrt(1 - rho**2)
+    for k in range(1, n):
+        r[k] = rho * r[k - 1] + e[k]
+    residual = r - r.mean()
+    jacobian = np.ones((n, 1))
+    tau = _correlation_time(residual)
+    assert tau == pytest.approx((1 + rho) / (1 - rho), rel=0.25)
+    variance = _hac_sandwich(jacobian, residual, n, 1, int(np.ceil(HAC_BANDWIDTH_OF_TAU * tau)))[0, 0]
+    long_run = sigma**2 / ((1 - rho) ** 2 * n)
+    assert variance == pytest.approx(long_run, rel=0.25)
+    white = np.var(residual) / n
+    assert variance > 10 * white
