@@ -21,7 +21,7 @@ import argparse
 import json
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 
 import numpy as np
@@ -72,9 +72,10 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torq
     """Tune on the identified beam (the law, ``verify=False``), then the goal learning run of that law on the TRUE
     beam (its friction included, realistic sensors), the controller configured from the identified model (its tip
     gains and input scales, not the true model's) with the friction compensation of the identified friction (in
-    commanded torque: the hub's friction over the identified torque-constant scale and gear ratio): the verdict's
+    commanded torque: the hub's friction over the identified torque-constant scale and gear ratio;
+    ``friction_comp.compensation_for``): the verdict's
     ``converged``."""
-    from firmware_model.config import FrictionCompensation
+    from firmware_model.friction_comp import compensation_for
     from hil.core.configure import controller_config_for
     from hil.core.plant import Plant
     from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
@@ -85,9 +86,8 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torq
     from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_scale_counts",
                                                                  "strain_rate_scale_counts_s")}
     per_command = 1.0 / (torque_constant_scale * identified.gear_ratio)
-    compensation = FrictionCompensation(enabled=True, coulomb_nm=identified.coulomb_friction_nm * per_command,
-                                        static_nm=identified.static_friction_nm * per_command,
-                                        stribeck_velocity_rad_s=identified.stribeck_velocity_rad_s)
+    compensation = compensation_for(identified.coulomb_friction_nm * per_command, identified.static_friction_nm * per_command,
+                                    identified.stribeck_velocity_rad_s, model_config.encoder_counts_per_rev)
     settings = tuned.settings | from_model | {"friction_compensation": compensation}
     run = learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam)
     return run.metrics.converged
@@ -151,14 +151,15 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--tune", action="store_true", help="also tune on the identified beam and run it on the true one")
     parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes (fit CPU time is per process)")
+    parser.add_argument("--only", type=int, nargs="+", help="these seeds instead of --first-seed/--seeds")
     args = parser.parse_args()
     rows = []
-    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    seeds = args.only or range(args.first_seed, args.first_seed + args.seeds)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        done = pool.map(timed_seed, seeds, [args.duration_s] * len(seeds), [args.tune] * len(seeds))
-        for row in done:
-            rows.append(row)
-            _print_row(row, args.json)
+        for done in as_completed([pool.submit(timed_seed, seed, args.duration_s, args.tune) for seed in seeds]):
+            rows.append(done.result())
+            _print_row(rows[-1], args.json)
+    rows.sort(key=lambda r: r["seed"])
     goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),

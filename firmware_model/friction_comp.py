@@ -46,6 +46,27 @@ STRIBECK_INTERPOLATION_ERROR = 2.0 * 2.0 ** (-2 * STRIBECK_SEGMENT_LOG2) / 8.0
 """Largest error of the interpolated table, max |d2/du2 exp(-u^2)| h^2 / 8 = 6.1e-5 (relative to 1)."""
 
 
+ERROR_DEADBAND_COUNTS = 8
+"""Error deadband for an identified friction model, in encoder counts (``error_deadband_for``): 3.1 mrad at 14 bits.
+Inside ``de`` nothing pushes, so the hub sticks up to about ``de`` short of the reference: the default 0.01 rad is
+the whole 2 % band of a 0.5-rad step, and the learned loop stuck 2.2-5.3 % of the step away (never converged);
+8 counts keeps the stuck offset below the band's half and the sign clear of the encoder's one-count flicker."""
+
+
+def error_deadband_for(counts_per_rev: int) -> float:
+    """``ERROR_DEADBAND_COUNTS`` encoder counts as a hub angle [rad] (the ``error_deadband_rad`` to configure)."""
+    return ERROR_DEADBAND_COUNTS * 2.0 * math.pi / counts_per_rev
+
+
+def compensation_for(coulomb_nm: float, static_nm: float, stribeck_velocity_rad_s: float,
+                     counts_per_rev: int) -> FrictionCompensation:
+    """The compensation of an identified hub friction (in commanded torque [N*m]), on, with
+    ``error_deadband_for(counts_per_rev)`` and the default velocity deadband."""
+    return FrictionCompensation(enabled=True, coulomb_nm=coulomb_nm, static_nm=static_nm,
+                                stribeck_velocity_rad_s=stribeck_velocity_rad_s,
+                                error_deadband_rad=error_deadband_for(counts_per_rev))
+
+
 def feedforward_error_bound_lsb(p: FrictionParams) -> float:
     """|feedforward_q15 - feedforward_nm / limit * 2**15| is at most this [Q15 LSB] (tests/firmware_model/
     test_friction_comp.py): 2 for the Q15 magnitudes (0.5 each), the roundings of u, the ramps (each ``|x| / d - 1``

@@ -4,7 +4,8 @@ One run: the shipped tuned settings of a length on a plant whose hub has the rea
 (``flexsim.bench.realistic_bench``: Coulomb 3 % of the torque limit, static 1.3 x that, Stribeck velocity
 0.05 rad/s), the fixed-point controller from its tuned initial weights, the default square reference; the
 compensation off, or on with the bench's friction times ``scale`` (1: the true friction; 0.8 / 1.2: the
-model 20 % low / high) and the default deadbands. Per step the settled half of the dwell (the last half
+model 20 % low / high), the error deadband of ``friction_comp.compensation_for`` (8 encoder counts) and the
+default velocity deadband; the beam has ``MODAL_DAMPING`` per mode. Per step the settled half of the dwell (the last half
 of each half period of the square) is scored:
 
 - ``offset_rad``: mean tip error there (a hub that sticks short of the reference);
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_model.config import FrictionCompensation
+from firmware_model.friction_comp import compensation_for
 from flexsim.bench import realistic_bench
 from hil.core.plant import PlantConfig
 from hil.core.reference import parse_reference
@@ -36,6 +37,9 @@ LAST_STEPS = 3
 LIMIT_CYCLE_HUB_P2P = 0.005
 """Hub peak-to-peak in the settled half of the dwell, as a fraction of the step, above which the hub is hunting
 (0.5 %: 2.5 mrad, 6.5 counts of the 14-bit encoder, on a 0.5-rad step)."""
+MODAL_DAMPING = 0.005
+"""Modal damping of the study's beam per mode [-] (the identification's guess; a real beam has some: on an undamped
+one the ringing left on a stuck hub never decays, and the dwell's peak-to-peak fails whatever the hub does)."""
 SCALES = (None, 0.8, 1.0, 1.2)
 """The cases of the study: compensation off (None), and on with the bench's friction times 0.8, 1.0, 1.2."""
 
@@ -64,22 +68,26 @@ class FrictionRun:
         return self.hub_p2p_rad > LIMIT_CYCLE_HUB_P2P * self.step_rad
 
 
-def bench_settings(length_m: float, scale: float | None, duration_s: float, controller: str = "fixed") -> SimSettings:
-    """The run of the study: tuned settings of ``length_m`` on the bench's hub friction, compensation off
-    (``scale`` None) or at ``scale`` times the true friction."""
+def bench_settings(length_m: float, scale: float | None, duration_s: float, controller: str = "fixed",
+                   modal_damping: float = MODAL_DAMPING) -> SimSettings:
+    """The run of the study: tuned settings of ``length_m`` on the bench's hub friction and a beam of ``modal_damping``
+    per mode, compensation off (``scale`` None) or at ``scale`` times the true friction with the error deadband of
+    ``friction_comp.compensation_for`` (8 encoder counts)."""
     preset = realistic_bench(PlantConfig.torque_limit_nm)
-    plant = PlantConfig(beam=preset.beam(dataclasses.replace(PlantConfig().beam, length_m=length_m)))
+    beam = dataclasses.replace(PlantConfig().beam, length_m=length_m, modal_damping=modal_damping)
+    plant = PlantConfig(beam=preset.beam(beam))
     plant, gains, _ = with_tuned(plant, {})
     if scale is not None:
-        gains = gains | {"friction_compensation": FrictionCompensation(
-            enabled=True, coulomb_nm=scale * preset.coulomb_friction_nm, static_nm=scale * preset.static_friction_nm,
-            stribeck_velocity_rad_s=preset.stribeck_velocity_rad_s)}
+        gains = gains | {"friction_compensation": compensation_for(
+            scale * preset.coulomb_friction_nm, scale * preset.static_friction_nm, preset.stribeck_velocity_rad_s,
+            plant.encoder_counts_per_rev)}
     return SimSettings(plant=plant, controller=controller, controller_settings=gains, duration_s=duration_s)
 
 
-def friction_run(length_m: float, scale: float | None, duration_s: float, controller: str = "fixed") -> FrictionRun:
+def friction_run(length_m: float, scale: float | None, duration_s: float, controller: str = "fixed",
+                 modal_damping: float = MODAL_DAMPING) -> FrictionRun:
     """Simulate ``bench_settings`` and score its last steps."""
-    settings = bench_settings(length_m, scale, duration_s, controller)
+    settings = bench_settings(length_m, scale, duration_s, controller, modal_damping)
     result = simulate(settings)
     reference = parse_reference(settings.reference)
     tr = result.trajectory
