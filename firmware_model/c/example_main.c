@@ -26,7 +26,6 @@ static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;      /* flash */
 static const flexctl_weights_t initial_weights = FLEXCTL_WEIGHTS_INIT; /* flash */
 static flexctl_t ctl;                                             /* RAM */
 static uint16_t sample_counter;
-static uint32_t zero_clamps; /* encoder counts that the calibration's zero took beyond int32 (clamped) */
 #define SECOC_AUTH_ID ((uint32_t)FLEXLINK_CAN_SEC_OC_AUTH_FRAME_ID + FLEXLINK_NODE_ID)
 static flexlink_secoc_key_t secoc_key;                 /* RAM, expanded from hal_secoc_key() at start-up */
 
@@ -121,6 +120,7 @@ void flexlink_control_isr(void)
     flexctl_measurement_t m;
     flexctl_command_t cmd;
     uint32_t i;
+    uint32_t zero_clamps = 0u; /* 1 when the calibration's zero took the counts beyond int32 (clamped) */
 
     receive_host_frames();
     if (hal_sensor_fresh() == 0) {

@@ -34,3 +34,11 @@ def test_compensation_shrinks_the_offset_without_a_limit_cycle(runs, scale, fact
     run = runs[scale]
     assert run.offset_rad < factor * runs[None].offset_rad
     assert not run.limit_cycle
+
+
+@pytest.mark.slow
+def test_at_the_true_friction_the_compensated_loop_converges_by_the_verdict(runs):
+    """Error deadband 8 encoder counts (friction_comp.compensation_for), a beam with 0.5 % modal damping: the hub
+    no longer sticks outside the 2 % band (the 0.01-rad default deadband is the whole band)."""
+    assert runs[1.0].converged is True
+    assert runs[1.0].offset_rad < 0.02 * runs[1.0].step_rad
