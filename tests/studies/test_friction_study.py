@@ -1,6 +1,7 @@
 """The closed-loop claim, measured: on the bench's hub friction the learned loop sticks far from the reference
-without compensation (inside the dead zone of its learned law), and the compensation, at the true friction and
-20 % off, takes the offset down by a large factor without a limit cycle (0.4 m, fixed point, 100 s)."""
+without compensation (inside the dead zone of its learned law); the compensation (8-count error deadband) at the
+true friction converges by the verdict, 20 % low it shrinks the offset without a limit cycle, 20 % high it hunts
+(0.4 m, 0.5 % modal damping, fixed point, 100 s)."""
 
 import pytest
 
@@ -29,11 +30,18 @@ def test_without_compensation_the_hub_sticks_inside_the_learned_laws_dead_zone(r
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("scale", "factor"), [(1.0, 0.1), (0.8, 0.3), (1.2, 0.3)])
+@pytest.mark.parametrize(("scale", "factor"), [(1.0, 0.1), (0.8, 0.3)])
 def test_compensation_shrinks_the_offset_without_a_limit_cycle(runs, scale, factor):
     run = runs[scale]
     assert run.offset_rad < factor * runs[None].offset_rad
     assert not run.limit_cycle
+
+
+@pytest.mark.slow
+def test_a_model_20_percent_high_limit_cycles_with_the_8_count_deadband(runs):
+    """The price of the small error deadband: 0.2 Tc of negative friction hunts (measured hub p2p 68 mrad), so the
+    compensation is set at or below the identified friction (docs/controller.md)."""
+    assert runs[1.2].limit_cycle and runs[1.2].offset_rad < 0.1 * runs[None].offset_rad
 
 
 @pytest.mark.slow
