@@ -289,8 +289,8 @@ def _hac_sandwich(jacobian: np.ndarray, residual: np.ndarray, samples: int, chan
     """Parameter covariance robust to correlated residuals (heteroscedasticity and autocorrelation consistent):
     ``B^-1 Omega B^-1`` with ``B = J^T J`` and ``Omega`` the Bartlett-kernel (Newey-West) long-run covariance of the
     per-sample scores ``s_t = sum_channels J_t^T r_t``, lags up to ``bandwidth`` samples, computed as overlapping
-    batch means: ``Omega = sum_t b_t b_t^T / (bandwidth + 1)`` over every window sum ``b_t`` of ``bandwidth + 1``
-    consecutive scores (positive semi-definite by construction; unlike disjoint blocks it stays full rank when the
+    batch means: ``Omega = n / W sum_t b_t b_t^T / (bandwidth + 1)`` over the W window sums ``b_t`` of
+    ``bandwidth + 1`` consecutive scores, n samples (positive semi-definite by construction; unlike disjoint blocks it stays full rank when the
     window is long against the capture)."""
     k = jacobian.shape[1]
     scores = np.zeros((samples, k))
