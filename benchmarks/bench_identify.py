@@ -32,6 +32,7 @@ from flexsim.faults import Fault
 from flexsim.identification import Capture, identify
 from flexsim.model import build_model
 from flexsim.params import BeamParams
+from flexsim.sensors import StrainGauge
 from hil.core.plant import PlantConfig, plant_gauges
 from hil.rig.identify import run_in_process
 
@@ -56,10 +57,16 @@ def draw_rig(seed: int) -> tuple[PlantConfig, dict[str, float]]:
     truth = {"youngs_modulus_pa": beam.youngs_modulus_pa, "hub_inertia_kgm2": beam.hub_inertia_kgm2,
              "tip_mass_kg": beam.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": coulomb,
              "torque_constant_scale": TORQUE_CONSTANT_SCALE, "gauge_gain_0": gain,
-             "gauge_offset_counts_0": plant_gauges(config)[0].offset_counts + round(offset),
+             "gauge_offset_counts_0": _analog_offset_counts(plant_gauges(config)[0]) + round(offset),
              "gauge_offset_drift_counts_s_0": config.gauge_offset_drift_counts_s}
     truth |= {f"modal_damping_{i + 1}": z for i, z in enumerate(beam.modal_damping)}
     return config, truth
+
+
+def _analog_offset_counts(gauge: StrainGauge) -> float:
+    """The gauge's zero-strain output in counts before the ADC rounds it (what a fit of the dithered codes
+    estimates; ``offset_counts`` is its nearest code, up to 0.5 count away)."""
+    return gauge.amplifier_offset_v / gauge.lsb_v
 
 
 def guess_beam() -> BeamParams:
