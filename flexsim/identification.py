@@ -77,6 +77,8 @@ HUB_SCALE_RESTARTS = 4
 FRICTION_SUBSTEPS = 4
 """Friction decisions per sample period in the fit model: the hub rate carries the modes' slope at the root, so
 it reverses within a period whenever the mean rate is small (2 ms resolves 25 Hz)."""
+GAUGE_GAIN_BOUNDS = (0.3, 3.0)
+"""Bounds of a fitted gauge gain (real / nominal slope) [-]; a start or a scan's least-squares gain is clipped inside."""
 POLISH_SUBSTEPS = 16
 """Friction decisions per period of the final local fit (the search runs at ``FRICTION_SUBSTEPS``)."""
 POLISH_EVALUATIONS = 4
@@ -411,9 +413,9 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
             columns.append(column)
         return np.column_stack(columns)
 
-    bounds_lower = np.concatenate((lower, np.full(gauges, 0.3), np.full(2 * gauges, -np.inf)))
-    bounds_upper = np.concatenate((upper, np.full(gauges, 3.0), np.full(2 * gauges, np.inf)))
-    x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], 0.31, 2.99)
+    bounds_lower = np.concatenate((lower, np.full(gauges, GAUGE_GAIN_BOUNDS[0]), np.full(2 * gauges, -np.inf)))
+    bounds_upper = np.concatenate((upper, np.full(gauges, GAUGE_GAIN_BOUNDS[1]), np.full(2 * gauges, np.inf)))
+    x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], GAUGE_GAIN_BOUNDS[0] + 0.01, GAUGE_GAIN_BOUNDS[1] - 0.01)
     inertia, ei = layout.names.index("hub_inertia_kgm2"), layout.names.index("youngs_modulus_pa")
     tip = layout.names.index("tip_mass_kg") if fit_tip_mass else None
     drive_side = [layout.names.index(n) for n in HUB_SCALED if n != "hub_inertia_kgm2"]
@@ -452,7 +454,9 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
         best = int(np.argmin(costs))
         if costs[best] >= 0.99 * float(np.sum(fun(x) ** 2)):
             return x
-        return np.concatenate((trials[best], *fitted[best]))
+        gains, offsets, drifts = fitted[best]
+        return np.concatenate((trials[best], np.clip(gains, GAUGE_GAIN_BOUNDS[0] + 0.01, GAUGE_GAIN_BOUNDS[1] - 0.01),
+                               offsets, drifts))
 
     evaluations = 0
 
