@@ -90,7 +90,7 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torq
     tuned = tune_beam(identified, verify=False)
     length_m = identified.length_m
     model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, identified, realistic_sensors=True)))
-    from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_scale_counts",
+    from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_offset_counts", "strain_scale_counts",
                                                                  "strain_rate_scale_counts_s")}
     per_command = 1.0 / (torque_constant_scale * identified.gear_ratio)
     compensation = compensation_for(identified.coulomb_friction_nm * per_command, identified.static_friction_nm * per_command,
