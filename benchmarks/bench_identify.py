@@ -12,14 +12,16 @@ built-in beam with the realistic bench's friction, tip mass fitted.
 Goals (issue 22): f1, f2 within 2 %; hub inertia within 10 %; tip mass within 10 % or 5 g; Coulomb within
 10 % or 0.2 % of the torque limit, on every seed; fit <= 60 s for a 60-s capture.
 
-    python benchmarks/bench_identify.py --seeds 20 --json
+    python benchmarks/bench_identify.py --seeds 20 --json [--tune] [--jobs 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 
 import numpy as np
@@ -30,6 +32,7 @@ from flexsim.faults import Fault
 from flexsim.identification import Capture, identify
 from flexsim.model import build_model
 from flexsim.params import BeamParams
+from flexsim.sensors import StrainGauge
 from hil.core.plant import PlantConfig, plant_gauges
 from hil.rig.identify import run_in_process
 
@@ -54,9 +57,16 @@ def draw_rig(seed: int) -> tuple[PlantConfig, dict[str, float]]:
     truth = {"youngs_modulus_pa": beam.youngs_modulus_pa, "hub_inertia_kgm2": beam.hub_inertia_kgm2,
              "tip_mass_kg": beam.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": coulomb,
              "torque_constant_scale": TORQUE_CONSTANT_SCALE, "gauge_gain_0": gain,
-             "gauge_offset_counts_0": plant_gauges(config)[0].offset_counts + round(offset)}
+             "gauge_offset_counts_0": _analog_offset_counts(plant_gauges(config)[0]) + round(offset),
+             "gauge_offset_drift_counts_s_0": config.gauge_offset_drift_counts_s}
     truth |= {f"modal_damping_{i + 1}": z for i, z in enumerate(beam.modal_damping)}
     return config, truth
+
+
+def _analog_offset_counts(gauge: StrainGauge) -> float:
+    """The gauge's zero-strain output in counts before the ADC rounds it (what a fit of the dithered codes
+    estimates; ``offset_counts`` is its nearest code, up to 0.5 count away)."""
+    return gauge.amplifier_offset_v / gauge.lsb_v
 
 
 def guess_beam() -> BeamParams:
@@ -65,10 +75,14 @@ def guess_beam() -> BeamParams:
     return replace(bench.beam(BeamParams()), modal_damping=0.005)
 
 
-def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams) -> bool | None:
+def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torque_constant_scale: float) -> bool | None:
     """Tune on the identified beam (the law, ``verify=False``), then the goal learning run of that law on the TRUE
     beam (its friction included, realistic sensors), the controller configured from the identified model (its tip
-    gains and input scales, not the true model's): the verdict's ``converged``."""
+    gains and input scales, not the true model's) with the friction compensation of the identified friction (in
+    commanded torque: the hub's friction over the identified torque-constant scale and gear ratio;
+    ``friction_comp.compensation_for``): the verdict's
+    ``converged``."""
+    from firmware_model.friction_comp import compensation_for
     from hil.core.configure import controller_config_for
     from hil.core.plant import Plant
     from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
@@ -76,9 +90,13 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams) -> b
     tuned = tune_beam(identified, verify=False)
     length_m = identified.length_m
     model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, identified, realistic_sensors=True)))
-    from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_scale_counts",
+    from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_offset_counts", "strain_scale_counts",
                                                                  "strain_rate_scale_counts_s")}
-    run = learning_run(length_m, tuned.gauges, tuned.settings | from_model, VERIFY_DURATION_S, beam=true_beam)
+    per_command = 1.0 / (torque_constant_scale * identified.gear_ratio)
+    compensation = compensation_for(identified.coulomb_friction_nm * per_command, identified.static_friction_nm * per_command,
+                                    identified.stribeck_velocity_rad_s, model_config.encoder_counts_per_rev)
+    settings = tuned.settings | from_model | {"friction_compensation": compensation}
+    run = learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam)
     return run.metrics.converged
 
 
@@ -107,11 +125,29 @@ def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, obje
         coulomb_abs <= 0.002 * TORQUE_LIMIT_NM
     goals = {"f1_f2": all(abs(e) <= 0.02 for e in f_err[:2]), "hub_inertia": abs(errors["hub_inertia_kgm2"]) <= 0.10,
              "tip_mass": bool(tip_ok), "coulomb": bool(coulomb_ok), "fit_time": result.fit_cpu_s <= 60.0 * duration_s / 60.0}
-    converged = tuned_converges_on_truth(result.beam, config.beam) if tune and result.passed else None
+    converged = (tuned_converges_on_truth(result.beam, config.beam, result.torque_constant_scale)
+                 if tune and result.passed else None)
     return {"seed": seed, "tuned_converged_on_truth": converged, "errors": errors, "frequency_errors": f_err, "covered": covered,
             "coverage": float(np.mean(list(covered.values()))), "nrmse_validation": result.nrmse_validation,
             "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s,
             "goals": goals}
+
+
+def timed_seed(seed: int, duration_s: float, tune: bool) -> dict[str, object]:
+    """``run_seed`` with its wall time (``wall_s``)."""
+    started = time.perf_counter()
+    return run_seed(seed, duration_s, tune) | {"wall_s": time.perf_counter() - started}
+
+
+def _print_row(row: dict[str, object], quiet: bool) -> None:
+    """One seed's line on stderr when ``quiet`` (``--json``: stdout holds only the JSON), else on stdout."""
+    e, g, seed = row["errors"], row["goals"], row["seed"]
+    print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
+          f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
+          f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
+          f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
+          f"not covered {[k for k, v in row['covered'].items() if not v]} tuned converged on truth "
+          f"{row['tuned_converged_on_truth']}", file=sys.stderr if quiet else sys.stdout, flush=True)
 
 
 def main() -> None:
@@ -121,21 +157,16 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--tune", action="store_true", help="also tune on the identified beam and run it on the true one")
+    parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes (fit CPU time is per process)")
+    parser.add_argument("--only", type=int, nargs="+", help="these seeds instead of --first-seed/--seeds")
     args = parser.parse_args()
     rows = []
-    for seed in range(args.first_seed, args.first_seed + args.seeds):
-        started = time.perf_counter()
-        row = run_seed(seed, args.duration_s, args.tune)
-        row["wall_s"] = time.perf_counter() - started
-        rows.append(row)
-        if not args.json:
-            e, g = row["errors"], row["goals"]
-            print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
-                  f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
-                  f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
-                  f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
-                  f"not covered {[k for k, v in row['covered'].items() if not v]} tuned converged on truth "
-                  f"{row['tuned_converged_on_truth']}", flush=True)
+    seeds = args.only or range(args.first_seed, args.first_seed + args.seeds)
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        for done in as_completed([pool.submit(timed_seed, seed, args.duration_s, args.tune) for seed in seeds]):
+            rows.append(done.result())
+            _print_row(rows[-1], args.json)
+    rows.sort(key=lambda r: r["seed"])
     goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),

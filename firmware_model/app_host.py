@@ -44,14 +44,16 @@ class _Stats(ctypes.Structure):
                 ("trip", ctypes.c_uint32)]
 
 
-def build_app_host(config: ControllerConfig, build_root: str | Path, dbc_path: str | Path, cc: str = "gcc") -> Path:
-    """``libflexlink_app.so`` of ``config`` (built now unless cached under ``build_root``)."""
+def build_app_host(config: ControllerConfig, build_root: str | Path, dbc_path: str | Path, cc: str = "gcc",
+                   encoder_zero_counts: int = 0) -> Path:
+    """``libflexlink_app.so`` of ``config`` (built now unless cached under ``build_root``; ``encoder_zero_counts``: the
+    calibration's encoder zero, ``flexctl_params.h``)."""
     dbc = Path(dbc_path)
-    extra = (hashlib.sha256(dbc.read_bytes()).hexdigest(), cc)
+    extra = (hashlib.sha256(dbc.read_bytes()).hexdigest(), cc, str(encoder_zero_counts))
     out = Path(build_root) / f"app-host-{inputs_digest(C_DIR, config, extra)}"
 
     def build(tmp: Path) -> None:
-        write_generated(tmp, config, None, dbc)
+        write_generated(tmp, config, None, dbc, encoder_zero_counts)
         result = subprocess.run(["make", "-C", str(tmp), "-s", "app-host", f"CC={cc}"], capture_output=True, text=True)
         if result.returncode != 0:
             raise RuntimeError(f"make app-host failed in {tmp}:\n{result.stdout}\n{result.stderr}")

@@ -2,7 +2,7 @@
  * flexctl.h - the public API of the flexlink ANN tip controller (9-H-1 tanh network with
  * online learning), the C twin of firmware_model/fixed_controller.py, bit-exact with it.
  *
- * Usage (see example_main.c):
+ * Usage (see flexlink_app.c, the firmware application):
  *     static const flexctl_params_t params = FLEXCTL_PARAMS_INIT;    // flexctl_params.h
  *     static const flexctl_weights_t weights = FLEXCTL_WEIGHTS_INIT;
  *     static flexctl_t ctl;

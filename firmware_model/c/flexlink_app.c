@@ -495,8 +495,11 @@ static void step(int32_t encoder_counts, const int16_t *strain_adc, uint32_t sam
     flexctl_measurement_t m;
     flexctl_command_t cmd;
     uint32_t started_us;
+    uint32_t zero_clamps = 0u; /* 1 when the encoder zero took the counts beyond int32 (clamped) */
     uint32_t i;
-    m.encoder_counts = encoder_counts;
+    /* counted from the calibration's encoder zero (flexlink deploy calibrate, [calibration] encoder_zero_counts;
+     * the Python node's DriveLink.encoder_zero_counts) */
+    m.encoder_counts = flexctl_sat32((int64_t)encoder_counts - (int64_t)FLEXCTL_PARAMS_ENCODER_ZERO_COUNTS, &zero_clamps);
     m.setpoint_counts = node.setpoint_counts;
     m.tip_truth_counts = 0;
     for (i = 0u; i < FLEXCTL_MAX_GAUGES; ++i) {

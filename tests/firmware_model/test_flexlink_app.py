@@ -286,6 +286,18 @@ def test_blank_key_page_refuses_to_arm(case) -> None:
 def test_on_drive_samples_step_the_fixed_controller(case) -> None:
     """flexlink_app_on_local_sample (the on-drive board's path) gives the FixedController's torque, sample by sample."""
     config, library = case
+    _on_drive_equals_fixed_controller(config, library, encoder_zero_counts=0)
+
+
+def test_the_calibrations_encoder_zero_is_subtracted_before_the_step(tmp_path_factory) -> None:
+    """A bundle exported with a calibration's encoder zero (flexctl_params.h) steps on counts - zero, as the
+    Python node does (DriveLink.encoder_zero_counts)."""
+    config = CONFIGS[next(iter(CONFIGS))]
+    library = build_app_host(config, tmp_path_factory.mktemp("app-host-zero"), DBC_PATH, encoder_zero_counts=-1234)
+    _on_drive_equals_fixed_controller(config, library, encoder_zero_counts=-1234)
+
+
+def _on_drive_equals_fixed_controller(config, library, encoder_zero_counts: int) -> None:
     node = AppHost(library, RAW_KEY, SENSOR_TIMEOUT_US)
     reference = FixedController(config)
     host, secoc = Encoder(0), SecOcSender(Key(RAW_KEY))
@@ -297,7 +309,8 @@ def test_on_drive_samples_step_the_fixed_controller(case) -> None:
         encoder = round(600 * math.sin(0.03 * k))
         strain = [round(700 * math.cos(0.05 * k + g)) for g in range(config.gauge_count)]
         out = node.local_sample(encoder, strain + [0] * (4 - len(strain)), fresh=True, now_us=(k + 1) * PERIOD_US)
-        command = reference.step(Measurement(encoder_counts=encoder, strain_adc=tuple(strain), setpoint_counts=0))
+        command = reference.step(Measurement(encoder_counts=encoder - encoder_zero_counts, strain_adc=tuple(strain),
+                                             setpoint_counts=0))
         sent = of(out, "TorqueCommand")[0]
         assert (sent["torque_q15"], sent["sample_counter"], node.torque_q15) == (command.torque_q15, k, command.torque_q15)
     out = node.local_sample(0, [0] * 4, fresh=False, now_us=201 * PERIOD_US)
