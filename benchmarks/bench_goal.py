@@ -95,9 +95,12 @@ def main() -> int:
         plot_goal(rows, args.plot)
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_goal.json
-        name = "bench_goal" if args.cost == "extended" else "bench_goal_full_state"
-        publish(name, to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall, "cost": args.cost,
-                                              "rows": [r.as_dict() for r in rows]}))
+        result = to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall, "cost": args.cost,
+                                "rows": [r.as_dict() for r in rows]})
+        if args.cost == "extended":
+            publish("bench_goal", result)
+        else:  # its own results file: the full-state cost's goal table
+            publish("bench_goal_full_state", result)
     else:
         print(markdown(rows, duration))
         print(f"\n{len(rows)} lengths, {duration:g} s runs, {seeds} seed(s), wall {wall:.0f} s", file=sys.stderr)
