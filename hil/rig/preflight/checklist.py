@@ -39,8 +39,9 @@ class Heard:
 
 
 def controller_ids(arm_node_id: int) -> frozenset[int]:
-    """The ids the flexlink controller of arm ``arm_node_id`` sends (DBC sender Controller)."""
-    return frozenset(frame_id(m.name, arm_node_id) for m in database().messages if "Controller" in m.senders)
+    """The ids only the flexlink controller of arm ``arm_node_id`` sends (DBC sender Controller alone: SecOcAuth,
+    which the host and the plant send too since protocol version 5, tells no sender apart)."""
+    return frozenset(frame_id(m.name, arm_node_id) for m in database().messages if set(m.senders) == {"Controller"})
 
 
 class Bystanders:
