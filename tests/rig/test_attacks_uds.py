@@ -192,6 +192,13 @@ def test_the_silenced_controller_attack_on_vcan0_is_refused(flexlink_rig):
     _assert_silenced_refused(flexlink_rig)
 
 
+@pytest.mark.flexlink(**(SILENCED | {"name": "silenced-pil", "controller": "pil"}))
+def test_the_silenced_controller_attack_against_the_firmware_image_is_refused(flexlink_rig):
+    """The same attack with the controller node the linked image in the emulator (``--controller pil``): the image
+    authenticates its torque stream as the Python node does, so the plant stops on the first forged answer."""
+    _assert_silenced_refused(flexlink_rig)
+
+
 @pytest.mark.slow
 def test_fuzz_over_the_broker_at_full_bus_load() -> None:
     """benchmarks/bench_fuzz.py --broker, 2,000 frames: a fuzzer client process at 500 kbit/s full load
