@@ -52,8 +52,10 @@ def spec(configs: int, duration_s: float) -> SweepSpec:
 
 
 def one_run_rate(duration_s: float, runs: int = 3) -> float:
-    """Configurations per second of ``simulate()`` for runs of ``duration_s``."""
+    """Configurations per second of ``simulate()`` for runs of ``duration_s``, after one untimed run (first-call
+    costs: lazy imports, caches; the batched rate excludes its construction likewise)."""
     jobs = jobs_of(spec(runs, duration_s))
+    simulate(jobs[0].settings)
     start = time.perf_counter()
     for job in jobs:
         simulate(job.settings)
