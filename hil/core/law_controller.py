@@ -14,10 +14,9 @@ from dataclasses import dataclass
 
 from firmware_model.config import ControllerConfig
 from firmware_model.estimators import SensorFrontEnd
-from firmware_model.fixed import Q15_ONE
-from firmware_model.float_controller import quantise_torque
 from firmware_model.interface import Command, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
+from hil.core.lqr import saturated_q15
 
 
 @dataclass(frozen=True)
@@ -49,12 +48,7 @@ class FixedLawController(SafetyCommands):
             return Command(0, self.safety.state)
         error = g.alpha * fe.e_tip_rad + (1.0 - g.alpha) * fe.e_hub_rad
         rate_n = fe.strain_rate_counts_s / self.config.strain_rate_scale_counts_s
-        demand = g.kp * error - g.kd * fe.v_hub_rad_s - g.kw * rate_n
-        tau = max(-limit, min(limit, demand))
-        q15, clipped = quantise_torque(tau / limit)
-        if clipped or tau != demand:
-            self.safety.count_clamp()
-        self.torque_nm = q15 / Q15_ONE * limit
+        q15, self.torque_nm = saturated_q15(g.kp * error - g.kd * fe.v_hub_rad_s - g.kw * rate_n, limit, self.safety)
         return Command(q15, self.safety.state)
 
     def reset(self) -> None:

@@ -89,6 +89,16 @@ def best_lqr_weight(
     return min(settled, key=lambda s: s.settling_time_s)
 
 
+def saturated_q15(demand_nm: float, limit_nm: float, safety: SafetyMonitor) -> tuple[int, float]:
+    """A model controller's torque command: ``demand_nm`` clamped to +-``limit_nm``, quantised to Q15 (a clamp counted
+    on ``safety``); returns (q15, the commanded torque [N*m])."""
+    tau = max(-limit_nm, min(limit_nm, demand_nm))
+    q15, clipped = quantise_torque(tau / limit_nm)
+    if clipped or tau != demand_nm:
+        safety.count_clamp()
+    return q15, q15 / Q15_ONE * limit_nm
+
+
 class LqrController(SafetyCommands):
     """The saturating LQR behind the ``Controller`` protocol (Q15 command, safety states; learns nothing).
 
@@ -110,12 +120,7 @@ class LqrController(SafetyCommands):
             return Command(0, self.safety.state)
         limit = self.config.torque_limit_nm
         target = rest_state(len(self.gain), measurement.setpoint_counts * self.config.rad_per_count)
-        demand = float(-self.gain @ (self.state_of() - target))
-        tau = max(-limit, min(limit, demand))
-        q15, clipped = quantise_torque(tau / limit)
-        if clipped or tau != demand:
-            self.safety.count_clamp()
-        self.torque_nm = q15 / Q15_ONE * limit
+        q15, self.torque_nm = saturated_q15(float(-self.gain @ (self.state_of() - target)), limit, self.safety)
         return Command(q15, self.safety.state)
 
     def reset(self) -> None:
