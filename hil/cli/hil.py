@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     if show:
         print(file=sys.stderr)
     summary = result.summary
-    report = write_report(build_report(result.mcap), result.mcap.parent)["report"]
+    report = write_report(build_report(result.mcap, result.digest), result.mcap.parent)["report"]
     summary["report"] = str(report)
     print(json.dumps(summary) if args.json else _text(summary))
     if result.interrupted:

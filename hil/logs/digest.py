@@ -45,7 +45,7 @@ from hil.can.protocol import SAMPLE_COUNTER_MODULUS, Decoder, SampleCounterTrack
 from hil.core.jsonvalue import json_or_text
 from hil.logs.deploy_config import DEPLOY_KIND
 from hil.logs.drive_log import CIA402_PREFIX, COMMAND_TOPIC, FEEDBACK_TOPIC, ODRIVE_PREFIX, DriveTopics, drive_topics
-from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunScan, frame_of, frame_time_ns
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, DECODED_TOPIC_PREFIX, RunLog, RunScan, frame_of, frame_time_ns
 
 TRUTH_TOPIC = "/plant/truth"
 TIMING_TOPIC = "/timing"
@@ -243,6 +243,43 @@ def digest_run(path: str | Path) -> RunDigest:
     for topic, log_time_ns, data in scan:
         gatherer.add(topic, log_time_ns, data)
     return gatherer.digest()
+
+
+class LiveDigest(_Gatherer):
+    """The ``digest_run`` of a log gathered while it is written: a HIL run's report without reading its MCAP back.
+
+    Set as the ``RunLog``'s ``observer``, it sees every message in file order; ``decoder`` is the decoder that
+    checks every logged frame in that order (the bus tap's, ``hil.rig.tap.TapLog``), whose counters are those
+    a fresh one recomputes from ``/can/frames``. ``digest()`` (once the log is closed) equals
+    ``digest_run(log.path)`` (tested); None for a log it cannot stand in for (a drive profile's frames,
+    decoded by the file's reader only, or a log not closed).
+    """
+
+    def __init__(self, log: RunLog, decoder: Decoder) -> None:
+        super().__init__(RunScan(log.path))
+        self._log = log
+        self._tap_decoder = decoder
+        self._supported = True
+
+    def message(self, topic: str, log_time_ns: int, payload: Mapping[str, Any]) -> None:
+        """A message as ``RunLog.log`` wrote it."""
+        self.add(topic, log_time_ns, payload)
+
+    def frame(self, log_time_ns: int) -> None:
+        """A frame as ``RunLog.log_can`` wrote it (the tap's decoder checks it)."""
+        if self.decoder is None:
+            self.start_ns = log_time_ns
+            self.decoder = self._tap_decoder
+            self._supported = drive_topics({k: json_or_text(v) for k, v in
+                                            (self._log.metadata.get("run_config") or {}).items()}) is None
+
+    def digest(self) -> RunDigest | None:  # type: ignore[override]
+        """What ``digest_run`` reads from the closed log; None when it cannot say (see the class docstring)."""
+        if not self._supported or not self._log.closed:
+            return None
+        scan = self.scan
+        scan.topics, scan.metadata, scan.complete = list(self._log.topics), dict(self._log.metadata), True
+        return super().digest()
 
 
 def node_id_of(metadata: Mapping[str, Mapping[str, str]]) -> int:

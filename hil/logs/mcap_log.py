@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import can
 import zstandard
@@ -81,6 +81,16 @@ def infer_schema(title: str, payload: Mapping[str, Any]) -> dict[str, Any]:
     return {"title": title, "type": "object", "properties": properties}
 
 
+class LogObserver(Protocol):
+    """What sees a ``RunLog``'s messages as they are written, in file order."""
+
+    def message(self, topic: str, log_time_ns: int, payload: Mapping[str, Any]) -> None:
+        """A message on any topic but ``/can/frames`` (the payload as given: its JSON reads back equal)."""
+
+    def frame(self, log_time_ns: int) -> None:
+        """A message on ``/can/frames``."""
+
+
 class RunLog:
     """The MCAP writer of one run (see the module docstring)."""
 
@@ -100,12 +110,21 @@ class RunLog:
         self._add_message = _message_appender(self._writer)
         self._plain = type(self).log is RunLog.log
         """A subclass that overrides ``log`` (``hil.rig.live_server.LiveRunLog``) sees every payload as a dict."""
+        self.metadata: dict[str, dict[str, str]] = {}
+        """Every metadata record written, as the file holds it (values as JSON text)."""
+        self.observer: LogObserver | None = None
+        """Sees every message as it is written (``hil.logs.digest.LiveDigest``: the report without reading the file back)."""
         self.add_metadata("flexlink", {
             "package_version": package_version(), "protocol_version": PROTOCOL_VERSION,
             "python": platform.python_version(),
             "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         })
         self.add_attachment(DBC_PATH.name, DBC_PATH.read_bytes(), media_type="text/plain")
+
+    @property
+    def closed(self) -> bool:
+        """True once ``close`` wrote the summary and footer."""
+        return self._closed
 
     @property
     def topics(self) -> tuple[str, ...]:
@@ -129,6 +148,8 @@ class RunLog:
             self.register_topic(topic, infer_schema(topic, payload))
         now_ns = time.time_ns() if log_time_ns is None else log_time_ns
         self._write(self._channels[topic], json.dumps(payload, separators=(",", ":")).encode(), now_ns)
+        if self.observer is not None and topic != CAN_FRAMES_TOPIC:  # a frame: log_can tells it
+            self.observer.message(topic, now_ns, payload)
 
     def _write(self, channel_id: int, data: bytes, log_time_ns: int) -> None:
         """One message record (log and publish time ``log_time_ns``), between two signals (``_Records``)."""
@@ -145,16 +166,19 @@ class RunLog:
             self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
         timestamp_s = frame.timestamp
         data = base64.b64encode(bytes(frame.data)).decode("ascii")
+        t_ns = frame_time_ns(timestamp_s)
         if self._plain and not self._closed and type(timestamp_s) is float and math.isfinite(timestamp_s):
             # the JSON json.dumps gives for this dict (its keys in this order; a finite float is its repr)
             text = (f'{{"id":{int(frame.arbitration_id)},"extended":{"true" if frame.is_extended_id else "false"},'
                     f'"dlc":{int(frame.dlc)},"data":"{data}","direction":"{direction}","timestamp_s":{timestamp_s!r}}}')
-            self._write(self._channels[CAN_FRAMES_TOPIC], text.encode(), frame_time_ns(timestamp_s))
-            return
-        self.log(CAN_FRAMES_TOPIC, {
-            "id": frame.arbitration_id, "extended": frame.is_extended_id, "dlc": frame.dlc,
-            "data": data, "direction": direction, "timestamp_s": timestamp_s,
-        }, frame_time_ns(timestamp_s))
+            self._write(self._channels[CAN_FRAMES_TOPIC], text.encode(), t_ns)
+        else:
+            self.log(CAN_FRAMES_TOPIC, {
+                "id": frame.arbitration_id, "extended": frame.is_extended_id, "dlc": frame.dlc,
+                "data": data, "direction": direction, "timestamp_s": timestamp_s,
+            }, t_ns)
+        if self.observer is not None:
+            self.observer.frame(t_ns)
 
     def log_decoded(self, frame: DecodedFrame, direction: Direction) -> None:
         """Log a decoded flexlink message on ``/can/<name>`` with physical signal values.
@@ -173,8 +197,10 @@ class RunLog:
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
+        record = {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()}
         with _Records.writing():
-            self._writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in values.items()})
+            self._writer.add_metadata(name, record)
+        self.metadata[name] = record
 
     def add_attachment(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         """An attachment (a file's bytes) stamped with the current time."""

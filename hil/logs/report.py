@@ -89,14 +89,16 @@ class RunReport:
         })
 
 
-def build_report(path: str | Path) -> RunReport:
+def build_report(path: str | Path, digest: RunDigest | None = None) -> RunReport:
     """Read ``path`` (HIL or sim MCAP, finalised or truncated) into a ``RunReport``, streaming it
     (``hil.logs.digest``: no message is kept, an hour's log is read in tens of MB).
 
+    digest: the file's digest gathered while it was written (``hil.logs.digest.LiveDigest``, equal to what the
+    pass over the file gathers): the file is not read again (``hil run``'s report at the end of its run).
     ``ValueError`` when the file holds no record at all (not an MCAP file, or cut inside its header).
     """
     path = Path(path)
-    run = digest_run(path)
+    run = digest_run(path) if digest is None else digest
     if run.empty:
         raise ValueError(f"{path} holds no MCAP record (not an MCAP file, or cut before its first record)")
     return {"sim": _sim_report, DEPLOY_KIND: _deploy_report}.get(run.kind, _hil_report)(run)

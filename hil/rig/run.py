@@ -71,6 +71,7 @@ from hil.core.errors import BusError
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
+from hil.logs.digest import LiveDigest, RunDigest
 from hil.logs.mcap_log import RunLog, sigterm_as_exit
 from hil.logs.sim_log import log_plant_changes
 from hil.nodes.realtime import AUTO, RT_PRIORITY_ENV, parse_rt_priority, raise_process, resolve_priority
@@ -106,6 +107,8 @@ class RunResult:
     passed: bool
     mcap: Path
     interrupted: bool = False
+    digest: RunDigest | None = None
+    """What a report needs of the MCAP, gathered while it was written (``hil.logs.digest.LiveDigest``; None: read it)."""
 
 
 def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | None = None,
@@ -141,12 +144,14 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         scenario_path.write_text(json.dumps(scenario.data, indent=1))
         mcap_path = out_dir / "run.mcap"
         log = stack.enter_context(RunLog(mcap_path) if live is None else LiveRunLog(mcap_path, live))
+        decoder = Decoder(scenario.node_id)
+        log.observer = digest = LiveDigest(log, decoder)
         stack.enter_context(sigterm_as_exit())
         log.add_metadata("run_config", run_config | {"transport": transport, "interface": spec.interface,
                                                      "channel": spec.channel, "bitrate": spec.bitrate})
         nodes = _Nodes(spec, scenario_path, out_dir, key_file)
         stack.callback(nodes.stop)
-        frames = TapLog(log, Decoder(scenario.node_id), step_log_path(nodes.reports["plant"]))
+        frames = TapLog(log, decoder, step_log_path(nodes.reports["plant"]))
         gc.collect()
         gc.freeze()  # what is set up stays out of the collector's full passes: one took 40 ms mid-run, beyond a host reaction
         tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
@@ -157,7 +162,7 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         summary["key"] = key_source
         summary["mcap"] = str(log.path)
         log.add_metadata("summary", {k: v for k, v in summary.items() if k != "mcap"})
-    return RunResult(summary, bool(summary["passed"]), out_dir / "run.mcap", tap_stats["interrupted"])
+    return RunResult(summary, bool(summary["passed"]), out_dir / "run.mcap", tap_stats["interrupted"], digest.digest())
 
 
 def default_out_dir(name: str) -> Path:

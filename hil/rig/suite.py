@@ -218,7 +218,7 @@ def run_case(case: SuiteCase, channel: str, out_dir: Path, key_file: Path | None
     start_s = time.monotonic()
     try:
         result = run_hil(scenario_from_dict(case.data), channel, out_dir, key_file=key_file)
-        files = write_report(build_report(result.mcap), out_dir)
+        files = write_report(build_report(result.mcap, result.digest), out_dir)
     except Exception as err:  # noqa: BLE001  (a case that raises is reported, the suite goes on)
         return CaseResult(case, ERROR, time.monotonic() - start_s, out_dir, channel,
                           error=(type(err).__name__, str(err), traceback.format_exc()))

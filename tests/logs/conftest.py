@@ -11,12 +11,18 @@ HIL_RUN = {"name": "replay", "controller": "fixed", "duration_s": 2.0, "timing":
 
 
 @pytest.fixture(scope="session")
-def hil_mcap(tmp_path_factory):
+def hil_result(tmp_path_factory):
     """The run in 4 kB chunks (many, as an hour-long run has), so a cut of the file falls inside its frames."""
     out = tmp_path_factory.mktemp("hil")
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(RunLog.__init__, "__kwdefaults__", {"chunk_size_bytes": 4096, "flush_interval_s": 1.0})
-        return run_hil(scenario_from_dict(with_overrides(HIL_RUN)), f"uds:{out / 'bus.sock'}", out / "run").mcap
+        return run_hil(scenario_from_dict(with_overrides(HIL_RUN)), f"uds:{out / 'bus.sock'}", out / "run")
+
+
+@pytest.fixture(scope="session")
+def hil_mcap(hil_result):
+    """The MCAP of ``hil_result``."""
+    return hil_result.mcap
 
 
 @pytest.fixture(scope="session")
