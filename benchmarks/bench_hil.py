@@ -17,8 +17,9 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
   and ``lockstep_profile`` the seconds of each stage of that command (``stage_profile``).
 
 ``--cprofile DIR`` also runs every process of the lock-step command (orchestrator, broker, both nodes)
-under ``cProfile`` (a ``sitecustomize`` on ``PYTHONPATH``): ``DIR/<process>-<pid>.prof`` for
-``python -m pstats`` (the profiler slows every process: the speedups of that run are not the figures).
+under ``cProfile`` (a ``sitecustomize`` on ``PYTHONPATH``; the nodes then fresh interpreters,
+``$FLEXLINK_SPAWN_NODES``, not forked): ``DIR/<process>-<pid>.prof`` for ``python -m pstats`` (the
+profiler slows every process, and the nodes start as before forking: the speedups of that run are not the figures).
 
 Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a sample started
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
@@ -53,7 +54,7 @@ from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.can.protocol import SampleUnwrapper, codec, frame_id
 from hil.core.settings import prepare
-from hil.rig.run import raise_broker, run_hil
+from hil.rig.run import SPAWN_NODES_ENV, node_role, raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.studies.closed_loop import ClosedLoop
 
@@ -108,7 +109,7 @@ def lockstep_command(args: argparse.Namespace, channel: str, out: Path) -> dict:
         hook.mkdir(exist_ok=True)
         (hook / "sitecustomize.py").write_text(SITECUSTOMIZE)
         env |= {"PYTHONPATH": os.pathsep.join(filter(None, [str(hook), env.get("PYTHONPATH")])),
-                "FLEXLINK_CPROFILE_DIR": str(args.cprofile.resolve())}
+                "FLEXLINK_CPROFILE_DIR": str(args.cprofile.resolve()), SPAWN_NODES_ENV: "1"}  # a profile per node
     load_average = os.getloadavg()[0]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started_s = time.time()
@@ -173,8 +174,7 @@ def _tree(root: int) -> dict[int, str]:
         except OSError:
             continue
         words = [a.decode(errors="replace") for a in argv]
-        roles[pid] = "orchestrator" if pid == root else next(
-            (role for role in ("plant", "controller") if role in words[2:4]),
+        roles[pid] = "orchestrator" if pid == root else node_role(pid) or (
             "broker" if "hil.can.transport" in words else "other")
         todo += children.get(pid, [])
     return roles

@@ -27,8 +27,10 @@ from typing import Any
 import numpy as np
 
 from hil.logs.mcap_log import RunScan
+from hil.rig.run import node_role
 
-ROLES = {"hil.can.transport": "broker", "controller": "controller", "plant": "plant"}
+ROLES = {"hil.can.transport": "broker"}
+"""Spawned helpers by the module they run (the nodes: ``hil.rig.run.node_role``)."""
 
 
 def rss_mb(pid: int, field: str = "VmRSS") -> float | None:
@@ -54,7 +56,7 @@ def processes(orchestrator: int) -> dict[str, int]:
             argv = Path(f"/proc/{pid}/cmdline").read_text().split("\0")
         except FileNotFoundError:
             continue
-        role = ROLES.get(argv[2] if len(argv) > 2 else "") or ROLES.get(argv[3] if len(argv) > 3 else "")
+        role = node_role(pid) or ROLES.get(argv[2] if len(argv) > 2 else "")
         if role:
             found[role] = pid
     return found

@@ -46,6 +46,7 @@ import dataclasses
 import gc
 import json
 import os
+import runpy
 import shutil
 import signal
 import subprocess
@@ -53,11 +54,12 @@ import sys
 import tempfile
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import can
 
@@ -65,7 +67,7 @@ from hil.can.protocol import Decoder, receive_filters
 from hil.can.secoc import load_key, write_key_file
 from hil.can.transport import BusSpec, open_bus, resolve_auto, resolve_bus_spec, transport_name
 from hil.can.transport.bus_spec import check_multi_process
-from hil.can.transport.lifeline import spawn
+from hil.can.transport.lifeline import spawn, tie_to_parent
 from hil.core.configure import controller_config_for
 from hil.core.errors import BusError
 from hil.core.jsonvalue import to_json_value
@@ -200,19 +202,18 @@ def ephemeral_key() -> Iterator[Path]:
 
 
 class _Nodes:
-    """The plant and controller processes of one run."""
+    """The plant and controller processes of one run (forked or spawned: ``start_node``)."""
 
     def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path, key_file: Path) -> None:
         self.reports = {name: out_dir / f"{name}.json" for name in ("plant", "controller")}
-        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self.processes: dict[str, subprocess.Popen[bytes] | ForkedNode] = {}
         step_log_path(self.reports["plant"]).unlink(missing_ok=True)  # the tap must not read an earlier run's
         for name in ("controller", "plant"):
             self.reports[name].unlink(missing_ok=True)
             with open(out_dir / f"{name}.log", "wb") as output:
-                self.processes[name] = spawn(
-                    [sys.executable, "-m", "hil", name, *spec.cli_args(), "--scenario", str(scenario_path),
-                     "--report", str(self.reports[name]), "--key-file", str(key_file)],
-                    stdout=output, stderr=subprocess.STDOUT, env=os.environ | {"PYTHONUNBUFFERED": "1"})
+                self.processes[name] = start_node([name, *spec.cli_args(), "--scenario", str(scenario_path),
+                                                   "--report", str(self.reports[name]), "--key-file", str(key_file)],
+                                                  output)
 
     def stop(self) -> None:
         """SIGTERM every node still running (the plant first), SIGKILL after ``STOP_TIMEOUT_S``."""
@@ -237,6 +238,122 @@ class _Nodes:
             return json.loads(path.read_text())
         except (OSError, json.JSONDecodeError):
             return None
+
+
+SPAWN_NODES_ENV = "FLEXLINK_SPAWN_NODES"
+"""Set (to anything but empty or 0): every node a fresh ``python -m hil NODE`` (e.g. to profile each with cProfile)."""
+HIL_MAIN = Path(__file__).parents[1] / "__main__.py"
+"""The ``python -m hil`` script a forked node runs."""
+NODE_NAME_SUFFIX = "-node"
+"""A forked node's process name (``/proc/PID/comm``): ``plant-node``, ``controller-node``."""
+
+
+def start_node(argv: list[str], output: BinaryIO) -> subprocess.Popen[bytes] | ForkedNode:
+    """``flexlink ARGV`` (``argv[0]`` the node's verb) as a process of its own with a lifeline, stdout and stderr
+    to ``output``, unbuffered.
+
+    Forked from this process (``ForkedNode``) when it runs one thread: the interpreter, numpy, scipy, cantools and
+    the DBC are already loaded, so the node is up in a fraction of the second a fresh interpreter takes to import
+    them; else (threads, ``$FLEXLINK_SPAWN_NODES``) a fresh interpreter, ``python -m hil ARGV``. The node runs the
+    same verb either way.
+    """
+    if hasattr(os, "fork") and threading.active_count() == 1 and os.environ.get(SPAWN_NODES_ENV, "") in ("", "0"):
+        return ForkedNode(argv, output)
+    return spawn([sys.executable, "-m", "hil", *argv], stdout=output, stderr=subprocess.STDOUT,
+                 env=os.environ | {"PYTHONUNBUFFERED": "1"})
+
+
+class ForkedNode:
+    """A node forked from the orchestrator, running ``hil.cli.main(argv)`` and exiting with its status; what the
+    orchestrator uses of ``subprocess.Popen`` (``pid``, ``poll``, ``wait``, ``terminate``, ``kill``).
+
+    The child starts as a fresh interpreter would run the verb: a session of its own with the lifeline
+    (``hil.can.transport.lifeline.tie_to_parent``; process name ``<verb>-node``), the default SIGINT/SIGTERM
+    handlers, no profiler, stdout and stderr on ``output`` written through; it never returns into the
+    orchestrator's code (``os._exit``).
+    """
+
+    def __init__(self, argv: list[str], output: BinaryIO) -> None:
+        parent_pid = os.getpid()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the child
+            code = 70  # EX_SOFTWARE: the verb did not return
+            try:
+                code = _node_main(argv, output, parent_pid)
+            finally:
+                os._exit(code)
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        """The exit status (negative: the signal that ended it), or None while it runs."""
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid == self.pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        """Wait for the end (``subprocess.TimeoutExpired`` after ``timeout`` s)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(f"node {self.pid}", timeout)
+            time.sleep(0.005)
+        return self.returncode
+
+    def terminate(self) -> None:
+        """SIGTERM (nothing once it ended)."""
+        self._signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        """SIGKILL (nothing once it ended)."""
+        self._signal(signal.SIGKILL)
+
+    def _signal(self, signum: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, signum)
+
+
+def node_role(pid: int) -> str | None:
+    """``plant`` or ``controller`` when process ``pid`` is a run's node (forked: its process name; spawned: its
+    command line ``python -m hil NODE ...``), else None (also for a process gone; Linux ``/proc``)."""
+    try:
+        name = Path(f"/proc/{pid}/comm").read_text().strip()
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace").split("\0")
+    except OSError:
+        return None
+    for role in ("plant", "controller"):
+        if name == role + NODE_NAME_SUFFIX or argv[1:4] == ["-m", "hil", role]:
+            return role
+    return None
+
+
+def _node_main(argv: list[str], output: BinaryIO, parent_pid: int) -> int:
+    """The forked child's life (see ``ForkedNode``): the verb's exit status."""
+    tie_to_parent(parent_pid, argv[0] + NODE_NAME_SUFFIX)
+    sys.setprofile(None)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for fd in (1, 2):
+        os.dup2(output.fileno(), fd)
+    os.environ["PYTHONUNBUFFERED"] = "1"
+    for stream in (sys.stdout, sys.stderr):
+        stream.reconfigure(write_through=True)
+    sys.argv = [sys.argv[0], *argv]
+    try:
+        runpy.run_path(str(HIL_MAIN), run_name="__main__")  # what ``python -m hil ARGV`` runs
+        return 0
+    except SystemExit as done:  # hil/__main__.py ends with sys.exit(main())
+        return done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
+    except BaseException:  # noqa: BLE001 - the child's traceback goes to its log, as a fresh interpreter's would
+        traceback.print_exc()
+        return 1
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
 
 
 def run_config_of(scenario: Scenario) -> dict[str, Any]:

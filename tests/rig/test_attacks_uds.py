@@ -17,6 +17,7 @@ from flexsim.stop_functions import StopSettings
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.logs.mcap_log import read_run
 from hil.logs.report import build_report
+from hil.rig.run import node_role
 
 
 ATTACKED = {"name": "attacked", "controller": "fixed", "duration_s": 3.0, "pass": {"require_converged": False}}
@@ -88,14 +89,16 @@ ATTACK_SAMPLES = 40
 
 
 def _controller_pid(run_dir: Path) -> int:
-    """The pid of the run's controller process (``python -m hil controller ... --scenario <run_dir>/...``)."""
+    """The pid of the run's controller process (``hil.rig.run.node_role``, forked or spawned: its stdout is
+    ``<run_dir>/controller.log``)."""
     for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or node_role(int(entry.name)) != "controller":
+            continue
         try:
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            stdout = os.readlink(entry / "fd" / "1")
         except OSError:
             continue
-        words = [a.decode(errors="replace") for a in argv]
-        if "hil" in words and "controller" in words and any(str(run_dir) in w for w in words):
+        if Path(stdout) == (run_dir / "controller.log").resolve():
             return int(entry.name)
     raise AssertionError(f"no controller process of {run_dir}")
 

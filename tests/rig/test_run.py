@@ -24,7 +24,7 @@ from hil.logs.report import SOURCE_TRUTH, build_report
 from hil.rig import host as hil_host
 from hil.rig.criteria import parameter_failures
 from hil.rig.host import Host
-from hil.rig.run import run_hil
+from hil.rig.run import node_role, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.studies.closed_loop import ClosedLoop
 
@@ -255,8 +255,7 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
 
 def _node_pid(orchestrator_pid, name):
     for pid in _children(orchestrator_pid):
-        argv = open(f"/proc/{pid}/cmdline").read().split("\0")
-        if argv[2:4] == ["hil", name]:
+        if node_role(pid) == name:
             return pid
     raise AssertionError(f"no {name} node under {orchestrator_pid}")
 

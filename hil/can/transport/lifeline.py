@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 PR_SET_PDEATHSIG = 1
+PR_SET_NAME = 15
 
 
 def _prctl() -> Callable[..., int] | None:
@@ -46,6 +47,16 @@ def _lifeline(parent_pid: int) -> Callable[[], None]:
             os._exit(1)
 
     return in_child
+
+
+def tie_to_parent(parent_pid: int, name: str) -> None:
+    """In a child forked without exec (``hil.rig.run``'s nodes): ``spawn``'s lifeline to ``parent_pid`` and a session
+    of its own; ``name`` becomes the process name (``/proc/PID/comm``, at most 15 bytes), which tells it apart from
+    its parent, whose command line it keeps."""
+    os.setsid()
+    _lifeline(parent_pid)()
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_NAME, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0)
 
 
 def spawn(argv: Sequence[str], **popen_kwargs: Any) -> subprocess.Popen[bytes]:
