@@ -7,6 +7,6 @@ conversions, step metrics and the verdict (``metrics``), plots, progress and JSO
 Imports no other room of ``hil``.
 """
 
-__all__ = ["baseline_design", "configure", "controllers", "display", "errors", "full_state", "jsonvalue",
+__all__ = ["baseline_design", "configure", "controllers", "display", "errors", "forked", "full_state", "jsonvalue",
            "law_controller", "lqr", "metrics", "observer_lqr", "plant", "plots", "progress", "reference",
            "settings", "settings_file", "trajectory", "tuning_table", "typecheck"]

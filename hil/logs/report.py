@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.interface import ControllerState, FaultCode
+from hil.core.forked import Forked, can_fork
 from hil.core.jsonvalue import json_or_text, to_json_value
 from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.plots import plot_run, pyplot
@@ -230,15 +231,28 @@ def score(trajectory: Trajectory, basis: Mapping[str, Any] | None) -> tuple[dict
 
 
 def write_report(report: RunReport, out_dir: str | Path) -> dict[str, Path]:
-    """Write the Markdown report and its PNGs into ``out_dir``; returns the paths by role."""
+    """Write the Markdown report and its PNGs into ``out_dir``; returns the paths by role.
+
+    The timing figure is drawn in a forked child (``hil.core.forked``) while this process draws the loop figure,
+    on two cores in half the time (in this process after the loop figure where forking is not safe, or when the
+    child failed: the same file either way)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stem = report.mcap.stem
     files: dict[str, Path] = {}
-    if len(report.trajectory.time_s) >= 1:
+    timing = out_dir / f"{stem}.timing.png" if any(len(values) for values in report.timing.values()) else None
+    loop = len(report.trajectory.time_s) >= 1
+    def draw_timing() -> int:
+        plot_timing(report.timing, timing, _title(report))
+        return 0
+
+    drawing = Forked(draw_timing) if timing is not None and loop and can_fork() else None
+    if loop:
         files["loop"] = plot_run(report.trajectory, out_dir / f"{stem}.loop.png", _title(report))
-    if any(len(values) for values in report.timing.values()):
-        files["timing"] = plot_timing(report.timing, out_dir / f"{stem}.timing.png", _title(report))
+    if timing is not None:
+        if drawing is None or drawing.wait() != 0:
+            draw_timing()
+        files["timing"] = timing
     markdown = out_dir / f"{stem}.report.md"
     markdown.write_text(report_markdown(report, {role: p.name for role, p in files.items()}))
     return {"report": markdown, **files}

@@ -43,6 +43,7 @@ A channel that cannot be opened is a ``BusError`` before any node starts.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import gc
 import json
 import os
@@ -54,7 +55,6 @@ import sys
 import tempfile
 import threading
 import time
-import traceback
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 from datetime import datetime
@@ -70,6 +70,7 @@ from hil.can.transport.bus_spec import check_multi_process
 from hil.can.transport.lifeline import spawn, tie_to_parent
 from hil.core.configure import controller_config_for
 from hil.core.errors import BusError
+from hil.core.forked import Forked, can_fork
 from hil.core.jsonvalue import to_json_value
 from hil.core.plant import Plant
 from hil.core.settings import verdict_basis
@@ -206,7 +207,7 @@ class _Nodes:
 
     def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path, key_file: Path) -> None:
         self.reports = {name: out_dir / f"{name}.json" for name in ("plant", "controller")}
-        self.processes: dict[str, subprocess.Popen[bytes] | ForkedNode] = {}
+        self.processes: dict[str, subprocess.Popen[bytes] | Forked] = {}
         step_log_path(self.reports["plant"]).unlink(missing_ok=True)  # the tap must not read an earlier run's
         for name in ("controller", "plant"):
             self.reports[name].unlink(missing_ok=True)
@@ -248,73 +249,21 @@ NODE_NAME_SUFFIX = "-node"
 """A forked node's process name (``/proc/PID/comm``): ``plant-node``, ``controller-node``."""
 
 
-def start_node(argv: list[str], output: BinaryIO) -> subprocess.Popen[bytes] | ForkedNode:
+def start_node(argv: list[str], output: BinaryIO) -> subprocess.Popen[bytes] | Forked:
     """``flexlink ARGV`` (``argv[0]`` the node's verb) as a process of its own with a lifeline, stdout and stderr
     to ``output``, unbuffered.
 
-    Forked from this process (``ForkedNode``) when it runs one thread: the interpreter, numpy, scipy, cantools and
-    the DBC are already loaded, so the node is up in a fraction of the second a fresh interpreter takes to import
-    them; else (threads, ``$FLEXLINK_SPAWN_NODES``) a fresh interpreter, ``python -m hil ARGV``. The node runs the
-    same verb either way.
+    Forked from this process (``hil.core.forked``) when it runs one thread: the interpreter, numpy, scipy,
+    cantools and the DBC are already loaded, so the node is up in a fraction of the second a fresh interpreter
+    takes to import them; else (threads, ``$FLEXLINK_SPAWN_NODES``) a fresh interpreter, ``python -m hil ARGV``.
+    The node runs the same verb either way. The forked child starts as a fresh interpreter would run it: a
+    session of its own with the lifeline (``hil.can.transport.lifeline.tie_to_parent``; process name
+    ``<verb>-node``), the default SIGINT and SIGTERM handlers, no profiler, stdout and stderr written through.
     """
-    if hasattr(os, "fork") and threading.active_count() == 1 and os.environ.get(SPAWN_NODES_ENV, "") in ("", "0"):
-        return ForkedNode(argv, output)
+    if can_fork() and os.environ.get(SPAWN_NODES_ENV, "") in ("", "0"):
+        return Forked(functools.partial(_node_main, argv, output, os.getpid()))
     return spawn([sys.executable, "-m", "hil", *argv], stdout=output, stderr=subprocess.STDOUT,
                  env=os.environ | {"PYTHONUNBUFFERED": "1"})
-
-
-class ForkedNode:
-    """A node forked from the orchestrator, running ``hil.cli.main(argv)`` and exiting with its status; what the
-    orchestrator uses of ``subprocess.Popen`` (``pid``, ``poll``, ``wait``, ``terminate``, ``kill``).
-
-    The child starts as a fresh interpreter would run the verb: a session of its own with the lifeline
-    (``hil.can.transport.lifeline.tie_to_parent``; process name ``<verb>-node``), the default SIGINT/SIGTERM
-    handlers, no profiler, stdout and stderr on ``output`` written through; it never returns into the
-    orchestrator's code (``os._exit``).
-    """
-
-    def __init__(self, argv: list[str], output: BinaryIO) -> None:
-        parent_pid = os.getpid()
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:  # the child
-            code = 70  # EX_SOFTWARE: the verb did not return
-            try:
-                code = _node_main(argv, output, parent_pid)
-            finally:
-                os._exit(code)
-        self.pid = pid
-        self.returncode: int | None = None
-
-    def poll(self) -> int | None:
-        """The exit status (negative: the signal that ended it), or None while it runs."""
-        if self.returncode is None:
-            pid, status = os.waitpid(self.pid, os.WNOHANG)
-            if pid == self.pid:
-                self.returncode = os.waitstatus_to_exitcode(status)
-        return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        """Wait for the end (``subprocess.TimeoutExpired`` after ``timeout`` s)."""
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while self.poll() is None:
-            if deadline is not None and time.monotonic() >= deadline:
-                raise subprocess.TimeoutExpired(f"node {self.pid}", timeout)
-            time.sleep(0.005)
-        return self.returncode
-
-    def terminate(self) -> None:
-        """SIGTERM (nothing once it ended)."""
-        self._signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        """SIGKILL (nothing once it ended)."""
-        self._signal(signal.SIGKILL)
-
-    def _signal(self, signum: int) -> None:
-        if self.poll() is None:
-            os.kill(self.pid, signum)
 
 
 def node_role(pid: int) -> str | None:
@@ -332,7 +281,8 @@ def node_role(pid: int) -> str | None:
 
 
 def _node_main(argv: list[str], output: BinaryIO, parent_pid: int) -> int:
-    """The forked child's life (see ``ForkedNode``): the verb's exit status."""
+    """The forked node's life (see ``start_node``): ``python -m hil ARGV``'s script; its ``sys.exit`` status ends
+    the child (``hil.core.forked``)."""
     tie_to_parent(parent_pid, argv[0] + NODE_NAME_SUFFIX)
     sys.setprofile(None)
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -343,17 +293,8 @@ def _node_main(argv: list[str], output: BinaryIO, parent_pid: int) -> int:
     for stream in (sys.stdout, sys.stderr):
         stream.reconfigure(write_through=True)
     sys.argv = [sys.argv[0], *argv]
-    try:
-        runpy.run_path(str(HIL_MAIN), run_name="__main__")  # what ``python -m hil ARGV`` runs
-        return 0
-    except SystemExit as done:  # hil/__main__.py ends with sys.exit(main())
-        return done.code if isinstance(done.code, int) else (0 if done.code is None else 1)
-    except BaseException:  # noqa: BLE001 - the child's traceback goes to its log, as a fresh interpreter's would
-        traceback.print_exc()
-        return 1
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
+    runpy.run_path(str(HIL_MAIN), run_name="__main__")  # what ``python -m hil ARGV`` runs: it ends in sys.exit
+    return 0
 
 
 def run_config_of(scenario: Scenario) -> dict[str, Any]:

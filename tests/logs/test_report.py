@@ -10,6 +10,7 @@ from hil.core.jsonvalue import to_json_value
 from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.settings import SimSettings
 from hil.logs.mcap_log import read_run
+from hil.logs import report as report_module
 from hil.logs.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
 from hil.logs.sim_log import write_sim_log
 from hil.studies.simulate import simulate
@@ -95,3 +96,16 @@ def test_a_sim_mcap_is_reported_with_the_simulation_metrics(tmp_path):
     files = write_report(report, tmp_path / "out")
     assert set(files) == {"report", "loop"}
     assert f"{report.metrics['rms_error_rad']:.4g}" in files["report"].read_text()
+
+
+def test_the_timing_figure_drawn_in_a_forked_child_is_the_one_drawn_here(hil_mcap, tmp_path, monkeypatch):
+    """``write_report`` draws the timing figure in a child beside the loop figure: the same bytes as drawn in
+    this process (where forking is not safe), the same Markdown."""
+    report = build_report(hil_mcap)
+    forked = write_report(report, tmp_path / "forked")
+    monkeypatch.setattr(report_module, "can_fork", lambda: False)
+    here = write_report(report, tmp_path / "here")
+    assert set(forked) == set(here) == {"report", "loop", "timing"}
+    for role in forked:
+        assert forked[role].read_bytes() == here[role].read_bytes(), role
+    assert forked["timing"].stat().st_size > 1000
