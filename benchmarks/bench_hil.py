@@ -186,15 +186,15 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     The clocks: the command's start and return (this process), the broker's receive stamps of the frames
     in ``/can/frames`` (every node's first frame, the first SensorFrame, the last PlantTruthAngles), and the
     modification times of the run directory's files (``scenario.json`` is written just before the nodes
-    start, ``run.mcap`` finalised after the summary, then ``run.loop.png``, ``run.timing.png``,
-    ``run.report.md``). Stages: ``orchestrator_start_s`` (interpreter, the CLI's imports, scenario, key,
-    broker, tap), ``controller_start_s`` / ``plant_start_s`` (spawn to the node's first heartbeat:
-    interpreter, imports, set-up, bus), ``handshake_s`` (both up to the first sample: enable),
-    ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised MCAP: drain, nodes
-    stopped, summary), ``report_read_and_loop_plot_s``, ``timing_plot_s``, ``report_markdown_s``,
-    ``exit_s`` (printing the summary, interpreter exit), ``total_s``. ``report_read_s``,
-    ``matplotlib_import_s`` and ``plots_s`` split the report again in this process (``build_report``,
-    matplotlib's import if this process had not made it yet, ``write_report``);
+    start, ``run.mcap`` finalised after the summary, then ``run.loop.png`` and ``run.timing.png`` (drawn side
+    by side), ``run.report.md``). Stages: ``orchestrator_start_s`` (interpreter, the CLI's imports, scenario,
+    key, broker, tap), ``controller_start_s`` / ``plant_start_s`` (fork or spawn to the node's first
+    heartbeat: set-up, bus; a spawned node's interpreter and imports too), ``handshake_s`` (both up to the
+    first sample: enable), ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised
+    MCAP: drain, nodes stopped, summary), ``report_and_plots_s`` (the report from the run's digest, the two
+    figures), ``report_markdown_s``, ``exit_s`` (printing the summary, interpreter exit), ``total_s``.
+    ``report_read_s`` (``build_report`` reading the MCAP: the pass the command no longer makes),
+    ``matplotlib_import_s`` and ``plots_s`` (``write_report``) split the report again in this process;
     ``cpu_s`` is the CPU time (user + system) of the command and every process it started, ``cpu_s_<role>``
     that of each (orchestrator, broker, plant, controller; ``_follow_cpu``): on a loaded host the figures
     that grow least with the other processes' load.
@@ -216,10 +216,11 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     spawned = mtime("scenario.json")
     first_sample = first.get(frame_id("SensorFrame", node_id))
     heartbeats = {node: first.get(frame_id(f"Heartbeat{node.title()}", node_id)) for node in ("controller", "plant")}
-    marks = [run["started_s"], spawned, first_sample, last_truth, mtime("run.mcap"), mtime("run.loop.png"),
-             mtime("run.timing.png"), mtime("run.report.md"), run["returned_s"]]
-    names = ["orchestrator_start_s", "nodes_start_and_handshake_s", "loop_s", "teardown_s",
-             "report_read_and_loop_plot_s", "timing_plot_s", "report_markdown_s", "exit_s"]
+    figures = [t for t in (mtime("run.loop.png"), mtime("run.timing.png")) if t is not None]
+    marks = [run["started_s"], spawned, first_sample, last_truth, mtime("run.mcap"), max(figures, default=None),
+             mtime("run.report.md"), run["returned_s"]]
+    names = ["orchestrator_start_s", "nodes_start_and_handshake_s", "loop_s", "teardown_s", "report_and_plots_s",
+             "report_markdown_s", "exit_s"]
     stages = {name: None if a is None or b is None else b - a for name, a, b in zip(names, marks, marks[1:])}
     for node, heard in heartbeats.items():
         stages[f"{node}_start_s"] = None if heard is None or spawned is None else heard - spawned

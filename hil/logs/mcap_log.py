@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from functools import cache
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -64,6 +65,7 @@ _JSON_TYPES: tuple[tuple[type, str], ...] = (
 )
 
 
+@cache
 def package_version() -> str:
     """The installed flexlink version, or ``"unknown"`` when it is not installed."""
     try:

@@ -152,11 +152,13 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         stack.enter_context(sigterm_as_exit())
         log.add_metadata("run_config", run_config | {"transport": transport, "interface": spec.interface,
                                                      "channel": spec.channel, "bitrate": spec.bitrate})
+        # what is set up stays out of the collector's full passes (one took 40 ms mid-run, beyond a host reaction), here
+        # and in the nodes forked with it; frozen without a collection first: a full pass over it costs 0.1-0.3 s
+        gc.freeze()
         nodes = _Nodes(spec, scenario_path, out_dir, key_file)
         stack.callback(nodes.stop)
         frames = TapLog(log, decoder, step_log_path(nodes.reports["plant"]))
-        gc.collect()
-        gc.freeze()  # what is set up stays out of the collector's full passes: one took 40 ms mid-run, beyond a host reaction
+        gc.freeze()
         tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
         nodes.stop()
         frames.decode_all()  # the plant's last samples
