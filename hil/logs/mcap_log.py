@@ -59,6 +59,8 @@ CHUNK_SIZE_BYTES = 1 << 20
 FLUSH_INTERVAL_S = 1.0
 Direction = str  # "rx" or "tx"
 
+_compact_json = json.JSONEncoder(separators=(",", ":")).encode
+"""``json.dumps(payload, separators=(",", ":"))`` without building an encoder per message (the same text)."""
 _JSON_TYPES: tuple[tuple[type, str], ...] = (
     (bool, "boolean"), (int, "integer"), (float, "number"), (str, "string"),
     (list, "array"), (tuple, "array"), (dict, "object"),
@@ -149,7 +151,7 @@ class RunLog:
         if topic not in self._channels:
             self.register_topic(topic, infer_schema(topic, payload))
         now_ns = time.time_ns() if log_time_ns is None else log_time_ns
-        self._write(self._channels[topic], json.dumps(payload, separators=(",", ":")).encode(), now_ns)
+        self._write(self._channels[topic], _compact_json(payload).encode(), now_ns)
         if self.observer is not None and topic != CAN_FRAMES_TOPIC:  # a frame: log_can tells it
             self.observer.message(topic, now_ns, payload)
 
