@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import gc
+import io
 import json
 import os
 import runpy
@@ -292,8 +293,10 @@ def _node_main(argv: list[str], output: BinaryIO, parent_pid: int) -> int:
     for fd in (1, 2):
         os.dup2(output.fileno(), fd)
     os.environ["PYTHONUNBUFFERED"] = "1"
-    for stream in (sys.stdout, sys.stderr):
-        stream.reconfigure(write_through=True)
+    # stdout and stderr on the log as a fresh interpreter's (not whatever object the parent had there: a test
+    # runner's capture), unbuffered
+    sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
+    sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True, errors="backslashreplace")
     sys.argv = [sys.argv[0], *argv]
     runpy.run_path(str(HIL_MAIN), run_name="__main__")  # what ``python -m hil ARGV`` runs: it ends in sys.exit
     return 0

@@ -18,13 +18,14 @@ from hil.can.contract import AckRequest, AckResult, ModeCode
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key
 from hil.cli import main
+from hil.core.forked import Forked
 from hil.core.settings import prepare
 from hil.logs.mcap_log import read_run
 from hil.logs.report import SOURCE_TRUTH, build_report
 from hil.rig import host as hil_host
 from hil.rig.criteria import parameter_failures
 from hil.rig.host import Host
-from hil.rig.run import node_role, run_hil
+from hil.rig.run import SPAWN_NODES_ENV, node_role, run_hil, start_node
 from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.studies.closed_loop import ClosedLoop
 
@@ -365,3 +366,19 @@ def test_the_plant_node_applies_a_plant_change_logs_it_and_matches_the_in_proces
     assert torques == _in_process(scenario.settings)  # the change, bit for bit as in process
     unchanged = dataclasses.replace(scenario.settings, plant=dataclasses.replace(scenario.settings.plant, plant_changes=()))
     assert torques[:125] == _in_process(unchanged)[:125] and torques[126:] != _in_process(unchanged)[126:]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no os.fork here")
+@pytest.mark.parametrize("spawned", [False, True])
+def test_a_node_started_by_the_run_writes_to_its_log_and_ends_with_its_verbs_status(spawned, tmp_path, monkeypatch):
+    """Forked (the default here: one thread) or spawned (``$FLEXLINK_SPAWN_NODES``): the verb's error line on the
+    log (not on this test's captured stderr) and its exit status 2 (``node_role`` of a running forked node: the
+    SIGSTOP tests)."""
+    if spawned:
+        monkeypatch.setenv(SPAWN_NODES_ENV, "1")
+    log = tmp_path / "node.log"
+    with open(log, "wb") as output:
+        node = start_node(["report", str(tmp_path / "missing.mcap")], output)
+    assert isinstance(node, Forked) is not spawned
+    assert node.wait(60) == 2
+    assert "flexlink report: error:" in log.read_text()
