@@ -27,7 +27,9 @@ of the MCU's CAN receive interrupt feeding its control task:
 
 The sensor -> step -> torque path keeps to what the answer needs: handler tables built once
 (no name formatting per frame), nothing appended per step (the step time waits in one slot
-for the deferred telemetry, which records it), no telemetry read. ``receive_filters`` are the
+for the deferred telemetry, which records it), no telemetry read; the TorqueCommand's SecOcAuth is built
+after the torque frame is sent (``answer`` then ``follow_up``: the plant checks it after applying the torque,
+``docs/security.md``). ``receive_filters`` are the
 ids the node consumes; the I/O loop opens its bus with them, so nothing else wakes it.
 
 The decoder accepts only the host's messages and the drive profile's, so PlantTruth* frames are
@@ -176,6 +178,10 @@ class ControllerNode:
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._pending_telemetry: tuple[int, int, float] | None = None
+        self._unsent_auth: can.Message | None = None
+        """The TorqueCommand of the last answer whose SecOcAuth ``follow_up`` builds."""
+        self._follow_up: list[can.Message] = []
+        """The previous step's telemetry the last answer left for ``follow_up``."""
         """(step number from 1, sample counter, step time [s]) of the step whose telemetry is not sent yet."""
         self._next_heartbeat_s: float | None = None
         self._start_s: float | None = None
@@ -200,7 +206,17 @@ class ControllerNode:
 
     # -- receive path ---------------------------------------------------------------------
     def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]:
-        """Handle one received frame; returns the frames to send at once (a torque command or nothing)."""
+        """Handle one received frame; returns the frames to send at once (a torque command and its authenticator,
+        or nothing): ``answer`` then ``follow_up``."""
+        return self.answer(frame, now_s) + self.follow_up(now_s)
+
+    def answer(self, frame: can.Message, now_s: float) -> list[can.Message]:
+        """Handle one received frame; the frames its answer needs at once (the torque command of a sample).
+
+        What the answer does not need waits for ``follow_up``, which the caller sends right behind them (the I/O
+        loop after the send, ``on_frame`` in one list): the TorqueCommand's SecOcAuth and the telemetry of the
+        previous step when no poll came in between.
+        """
         self._start(now_s)
         if self.drive.owns(frame):
             event = self.drive.on_frame(frame, now_s)
@@ -232,7 +248,7 @@ class ControllerNode:
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            frames += self._torque_frames(Command(0, state), self._last_sample_counter + 1, now_s, always=True)
+            frames += self._stop_torque_frames(Command(0, state), self._last_sample_counter + 1, now_s)
         return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
@@ -339,10 +355,21 @@ class ControllerNode:
         measurement = Measurement(encoder_counts=sample.encoder_counts - self.drive.encoder_zero_counts,
                                   strain_adc=sample.strain_adc,
                                   setpoint_counts=self.setpoint_counts)
-        command, unsent = self._run_step(measurement, sample.sample_counter, now_s)
+        command, self._follow_up = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
-        return [*self.drive.torque_frames(torque_nm, now_s), *self._torque_frames(command, sample.sample_counter, now_s),
-                *unsent]
+        frame = self._torque_frame(command, sample.sample_counter, now_s)
+        if self._torque_auth_due(sample.sample_counter):
+            self._unsent_auth = frame
+        return [*self.drive.torque_frames(torque_nm, now_s), frame]
+
+    def follow_up(self, now_s: float) -> list[can.Message]:
+        """What the last ``answer`` left to send behind it: its TorqueCommand's SecOcAuth (protocol version 5), then
+        the previous step's telemetry when no poll came in between (``_run_step``); [] when nothing waits."""
+        frames, self._follow_up = self._follow_up, []
+        if self._unsent_auth is not None:
+            frames.insert(0, self.authenticator.authenticate("TorqueCommand", [self._unsent_auth], timestamp_s=now_s))
+            self._unsent_auth = None
+        return frames
 
     def _run_step(self, measurement: Measurement, sample_counter: int, now_s: float) -> tuple[Command, list[can.Message]]:
         """One controller step, timed; its command and the previous step's telemetry when no poll came
@@ -359,15 +386,18 @@ class ControllerNode:
         self._set_state(command.state)
         return command, unsent
 
-    def _torque_frames(self, command: Command, sample_counter: int, now_s: float,
-                       always: bool = False) -> list[can.Message]:
-        """The TorqueCommand and, for one sample in ``torque_auth_every`` (``always``: a stop sent at once), its
-        SecOcAuth right behind it (protocol version 5)."""
+    def _stop_torque_frames(self, command: Command, sample_counter: int, now_s: float) -> list[can.Message]:
+        """A stop sent at once: the TorqueCommand and its SecOcAuth right behind it (protocol version 5)."""
         frame = self._torque_frame(command, sample_counter, now_s)
-        if (self.authenticator is None or not self.drive.stops_by_torque_command  # another profile: the run's record
-                or not (always or (sample_counter % SAMPLE_COUNTER_MODULUS) % self.torque_auth_every == 0)):
+        if self.authenticator is None:
             return [frame]
         return [frame, self.authenticator.authenticate("TorqueCommand", [frame], timestamp_s=now_s)]
+
+    def _torque_auth_due(self, sample_counter: int) -> bool:
+        """True when the answer to ``sample_counter`` carries a SecOcAuth: one in ``torque_auth_every``, with a key,
+        in the flexlink profile (in the others the TorqueCommand is the run's record, not the drive's command)."""
+        return (self.authenticator is not None and self.drive.stops_by_torque_command
+                and (sample_counter % SAMPLE_COUNTER_MODULUS) % self.torque_auth_every == 0)
 
     def _torque_frame(self, command: Command, sample_counter: int, now_s: float) -> can.Message:
         fault = FaultCode.NONE
@@ -483,7 +513,9 @@ class LoopNode(Protocol):
 
     def poll_due_s(self) -> float | None: ...
 
-    def on_frame(self, frame: can.Message, now_s: float) -> list[can.Message]: ...
+    def answer(self, frame: can.Message, now_s: float) -> list[can.Message]: ...
+
+    def follow_up(self, now_s: float) -> list[can.Message]: ...
 
     def poll(self, now_s: float) -> list[can.Message]: ...
 
@@ -497,7 +529,8 @@ def telemetry_defer_s(period_s: float) -> float:
 
 def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
                    clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
-    """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answers.
+    """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answer, then what the
+    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first.
 
     The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
@@ -520,9 +553,11 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         now_s = time.time()
         answered = False
         if frame is not None:
-            for answer in node.on_frame(frame, now_s):
+            for answer in node.answer(frame, now_s):
                 path.send(answer, clock_s())
                 answered = True
+            for out in node.follow_up(now_s):
+                path.send(out, clock_s())
         if frame is not None and deferring and not answered:
             pass  # a frame of the burst after the answer (e.g. the sample's SecOcAuth): keep waiting
         elif answered and not deferring:

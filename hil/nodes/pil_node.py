@@ -242,6 +242,13 @@ class PilNode:
         self.stats.frames_in += 1
         return self._raise(IRQ_CAN_RX, starts_sample, now_s, sample_frame)
 
+    answer = on_frame
+    """The I/O loop's name for ``on_frame`` (``controller_node.LoopNode``): the image sends what it sends at once."""
+
+    def follow_up(self, now_s: float) -> list[can.Message]:
+        """Nothing: every frame the image sent on a frame went out with ``answer``."""
+        return []
+
     def poll(self, now_s: float) -> list[can.Message]:
         """The image's periodic work (TICK), and the frames it sent at boot the first time."""
         frames, self._unsent = self._unsent, []

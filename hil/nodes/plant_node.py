@@ -101,6 +101,8 @@ SETPOINT_PERIOD_S = 0.1
 TRUTH_LIMIT_RAD = 8.388607
 LOCKSTEP_TORQUE_TIMEOUT_S = 0.5
 REALTIME_START_DELAY_S = 0.005
+"""The first sample's deadline after the controller reports RUN, at 8 ms (scaled to the period: the controller's
+sensor timeout, counted from its enable, is too: 6.25 ms at 1 ms)."""
 SENSOR_BASE_IDS = (frame_id("SensorFrame"), frame_id("SensorStrain"))
 EPS_S = 1e-9
 PLANT_FAULT_STOP = StopFunction.SS2
@@ -642,7 +644,7 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         if node.in_sample and node.answered:
             _end(node, path)
 
-    start_s = time.monotonic() + REALTIME_START_DELAY_S
+    start_s = time.monotonic() + scaled_to_period(REALTIME_START_DELAY_S, period_s)  # inside the sensor timeout at 1 ms
     for k in range(steps + 1):
         deadline_s = start_s + k * period_s
         now = wait_until(deadline_s, idle, spin_margin_s)

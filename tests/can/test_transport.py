@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import select
 import socket
+import threading
 import time
 from collections.abc import Iterator
 from contextlib import ExitStack
@@ -14,7 +15,8 @@ import can.util
 import pytest
 
 from hil.can.transport import BrokerHandle, UdsBus, open_bus, start_broker
-from hil.can.transport.wire import MAX_CLIENTS, RECORD_SIZE, pack, unpack
+from hil.can.transport.broker import Broker
+from hil.can.transport.wire import CONTROL_MAX_BYTES, FILTER_ACK, MAX_CLIENTS, RECORD_SIZE, pack, unpack
 
 BURST_FRAMES = 1000
 
@@ -168,3 +170,57 @@ def test_the_broker_refuses_a_client_beyond_its_limit_and_serves_the_rest(tmp_pa
         with open_bus(handle.channel) as late:
             buses[0].send(frame(0x43, b"\x08"))
             assert late.recv(2.0).arbitration_id == 0x43
+
+
+def test_the_broker_fans_a_frame_out_to_the_filtered_clients_before_the_pass_all_ones(tmp_path: Path) -> None:
+    """A node waiting for a frame (it set receive filters) gets it before the bus tap (it hears everything)."""
+    broker = Broker(tmp_path / "bus.sock")
+    thread = threading.Thread(target=broker.serve_forever)
+    thread.start()
+    try:
+        with open_bus(f"uds:{broker.path}") as tap, \
+                open_bus(f"uds:{broker.path}", can_filters=[{"can_id": 0x42, "can_mask": 0x7FF}]) as node:
+            tap.send(frame(0x41, b"\x01"))  # the broker has registered both once the node's filters are acknowledged
+            order = [client.filter.passes_all for client in broker._fan_order]
+            assert order == [False, True]
+            tap.send(frame(0x42, b"\x02"))
+            assert bytes(node.recv(2.0).data) == b"\x02"
+    finally:
+        broker.stop()
+        thread.join(5.0)
+
+
+def test_a_send_the_socket_cannot_take_fails_after_its_timeout(tmp_path: Path) -> None:
+    """A broker that stops reading: the sender's frames fill the socket, then ``send`` says it timed out (timeout 0:
+    at once), without a socket timeout left on the connection (the next recv still blocks as asked)."""
+    path = tmp_path / "stalled.sock"
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    listener.bind(str(path))
+    listener.listen(1)
+    accepted: list[socket.socket] = []
+
+    def serve_filter_ack_then_stall() -> None:
+        conn, _ = listener.accept()
+        accepted.append(conn)
+        conn.recv(CONTROL_MAX_BYTES)
+        conn.send(FILTER_ACK)
+
+    thread = threading.Thread(target=serve_filter_ack_then_stall)
+    thread.start()
+    try:
+        with UdsBus(f"uds:{path}") as bus:
+            thread.join(5.0)
+            sent = 0
+            with pytest.raises(can.CanOperationError, match="timed out after 0 s"):
+                while sent < 1_000_000:
+                    bus.send(frame(0x10, sent.to_bytes(4, "little")), timeout=0)
+                    sent += 1
+            with pytest.raises(can.CanOperationError, match="timed out after 0.05 s"):
+                bus.send(frame(0x10, b"late"), timeout=0.05)
+            first = accepted[0].recv(RECORD_SIZE + 1)
+            assert bytes(unpack(first).data) == (0).to_bytes(4, "little") and sent > 0
+            assert bus._sock.gettimeout() is None
+    finally:
+        for conn in accepted:
+            conn.close()
+        listener.close()

@@ -317,6 +317,29 @@ def test_a_step_time_kept_on_the_path_would_be_seen():
     assert statistics.median(retained) >= 24
 
 
+def test_the_answer_is_the_torque_frame_alone_and_its_authenticator_follows_it():
+    """``answer`` gives the TorqueCommand; ``follow_up`` its SecOcAuth, which the plant's receiver verifies for
+    exactly that frame; ``on_frame`` is the two in one list; nothing is left to follow a frame without an answer."""
+    from hil.can.secoc import SecOcReceiver
+
+    node, _ = _node("fixed")
+    host, plant = _Host(), Encoder(0)
+    _enable(node, host)
+    assert node.follow_up(0.0) == []
+    sensor = plant.encode("SensorFrame", {"encoder_counts": 120, "strain_adc_0": 30}, counter=4)
+    answer = node.answer(sensor, 0.008)
+    assert [f.arbitration_id for f in answer] == [frame_id("TorqueCommand")]
+    follow = node.follow_up(0.008)
+    assert [f.arbitration_id for f in follow] == [frame_id("SecOcAuth")] and node.follow_up(0.008) == []
+    receiver, decoder = SecOcReceiver(KEY), Decoder(0, ["SecOcAuth"])
+    receiver.offer("TorqueCommand", answer)
+    assert receiver.verify(decoder.decode(follow[0])) == ("TorqueCommand", tuple(answer))
+    twin, _ = _node("fixed")  # the same frames through on_frame: the same bytes, in that order
+    _enable(twin, _Host())
+    together = twin.on_frame(sensor, 0.008)
+    assert [bytes(f.data) for f in together] == [bytes(f.data) for f in answer + follow]
+
+
 def test_telemetry_sent_with_the_next_answer_reports_the_step_it_names():
     """Two samples with no poll between them (lock-step): the telemetry that rides on the second
     answer is the first step's (its sample counter, cost and state), not the second's."""

@@ -7,7 +7,8 @@ queued to every *other* connected client whose receive filters it passes, like a
 ``CAN_RAW_FILTER`` on each socket (``hil.can.transport.filters``; a client sets its filters with
 a filter record, ``hil.can.transport.wire.pack_filters``, and until then hears everything).
 Frames leave the broker in the order they reached it, for every client, so the one client
-without filters (the run's bus tap) sees the whole bus in one order. A client that does not read keeps a
+without filters (the run's bus tap) sees the whole bus in one order. Each frame goes to the clients
+with filters first (the nodes, one of them waiting for it) and to those that hear everything last. A client that does not read keeps a
 backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
 counted. Malformed records are counted and dropped. At most ``MAX_CLIENTS`` connections are
 served (every client costs a send per frame it passes): one more is answered ``REFUSED_FULL``,
@@ -81,6 +82,9 @@ class Broker:
         self.stats = BrokerStats()
         self._selector = selectors.DefaultSelector()
         self._clients: dict[int, _Client] = {}
+        self._fan_order: tuple[_Client, ...] = ()
+        """The clients in the order a frame is sent to them: those with receive filters (the nodes, waiting for it)
+        first, those that hear everything (a bus tap, a logger) last; each client's own order is unaffected."""
         self._refused: dict[int, tuple[socket.socket, float]] = {}
         self._running = False
         self.path.unlink(missing_ok=True)
@@ -147,6 +151,7 @@ class Broker:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SOCKET_BUFFER_BYTES)
             self._clients[sock.fileno()] = _Client(sock)
             self._selector.register(sock, selectors.EVENT_READ)
+            self._order_fan_out()
 
     def _refuse(self, sock: socket.socket) -> None:
         """Tell a connection beyond ``MAX_CLIENTS`` why; it is closed once the client hangs up (or after
@@ -213,13 +218,20 @@ class Broker:
             self.stats.malformed += 1
             return
         client.filter = FrameFilter(triples)
+        self._order_fan_out()
         client.backlog.append(FILTER_ACK)
         self._flush(client)
+
+    def _order_fan_out(self) -> None:
+        """Filtered clients first, pass-all ones last, each group in connection order (``_fan_order``)."""
+        clients = list(self._clients.values())
+        self._fan_order = tuple(c for c in clients if not c.filter.passes_all) + tuple(
+            c for c in clients if c.filter.passes_all)
 
     def _fan_out(self, sender: _Client, record: bytes) -> None:
         self.stats.frames += 1
         arbitration_id, extended = id_and_extended(record)
-        for client in list(self._clients.values()):
+        for client in self._fan_order:
             if client is sender or not client.filter.matches(arbitration_id, extended):
                 continue
             if len(client.backlog) >= BACKLOG_MAX_FRAMES:
@@ -246,6 +258,7 @@ class Broker:
     def _drop(self, client: _Client) -> None:
         if self._clients.pop(client.sock.fileno(), None) is None:
             return
+        self._order_fan_out()
         self._selector.unregister(client.sock)
         client.sock.close()
 

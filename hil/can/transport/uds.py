@@ -74,12 +74,8 @@ class UdsBus(can.BusABC):
             record = pack(msg)
         except ValueError as err:
             raise can.CanOperationError(str(err)) from err
-        if self._sock.gettimeout() != timeout:  # settimeout costs two fcntl calls: only on a change
-            self._sock.settimeout(timeout)
         try:
-            self._sock.send(record)
-        except TimeoutError as err:
-            raise can.CanOperationError(f"send timed out after {timeout} s") from err
+            self._send(record, timeout)
         except OSError as err:
             raise can.CanOperationError(f"broker connection failed: {err}") from err
         if self._receive_own:
@@ -88,6 +84,22 @@ class UdsBus(can.BusABC):
                               is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
                               channel=self._channel, is_rx=False)
             self._own.append(own)
+
+    def _send(self, record: bytes, timeout: float | None) -> None:
+        """Send ``record`` at once when the socket takes it (one system call: no timeout on the socket, so no poll
+        before the send and no fcntl to switch modes), else wait up to ``timeout`` s (None: for ever) for room."""
+        if self._sock.gettimeout() is not None:  # only after the filter handshake's timeout
+            self._sock.settimeout(None)
+        deadline_s = None if timeout is None else time.monotonic() + timeout
+        while True:
+            try:
+                self._sock.send(record, socket.MSG_DONTWAIT)
+                return
+            except BlockingIOError:
+                left_s = None if deadline_s is None else deadline_s - time.monotonic()
+                if left_s is not None and left_s <= 0:
+                    raise can.CanOperationError(f"send timed out after {timeout} s") from None
+                select.select([], [self._sock], [], left_s)
 
     def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         """Send the filters to the broker and wait for its acknowledgement (frames before it: checked here)."""
