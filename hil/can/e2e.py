@@ -81,8 +81,11 @@ def frame_crc(data_id: int, data: bytes | bytearray) -> int:
     """The E2E CRC of an 8-byte frame: CRC-8 over data id (LE, 2 bytes) + ``data[1:]``."""
     if not 0 <= data_id <= 0xFFFF:
         raise ValueError(f"data_id = {data_id!r} must be in 0..0xFFFF")
-    header = bytes((data_id & 0xFF, data_id >> 8))
-    return crc8_j1850(bytes(header) + bytes(data[CRC_BYTE + 1 :]))
+    table = _CRC8_TABLE
+    crc = table[table[CRC8_INIT ^ (data_id & 0xFF)] ^ (data_id >> 8)]  # the data id's two bytes, no copy of the frame
+    for byte in data[CRC_BYTE + 1 :]:
+        crc = table[crc ^ byte]
+    return crc ^ CRC8_XOROUT
 
 
 def protect(data_id: int, data: bytes | bytearray, counter: int) -> bytes:

@@ -148,6 +148,7 @@ class FastCodec:
         self.fast = None not in specs
         self.fields: tuple[FieldSpec, ...] = tuple(specs) if self.fast else ()
         self._packing = tuple((f.name, f.start, f.mask, f.low, f.high) for f in self.fields)
+        self._unpacking = tuple((f.name, f.start, f.mask, f.sign_bit, f.sign_bit << 1) for f in self.fields)
         self._to_physical = tuple((s.name, s.conversion.raw_to_scaled) for s in msg.signals)
         physical = [_physical_spec(s) for s in msg.signals] if plain else [None]
         self.physical: tuple[PhysicalSpec, ...] | None = None if None in physical else tuple(physical)
@@ -183,9 +184,9 @@ class FastCodec:
             return dict(self.msg.decode(data, decode_choices=False, scaling=False))
         word = int.from_bytes(data, "little")
         signals: Signals = {}
-        for f in self.fields:
-            v = (word >> f.start) & f.mask
-            signals[f.name] = v - (f.sign_bit << 1) if v & f.sign_bit else v
+        for name, start, mask, sign_bit, wrap in self._unpacking:
+            v = (word >> start) & mask
+            signals[name] = v - wrap if v & sign_bit else v
         return signals
 
 

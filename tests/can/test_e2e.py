@@ -52,6 +52,11 @@ def test_frame_crc_covers_data_id_then_bytes_1_to_7() -> None:
     assert frame_crc(0x112, data) != frame_crc(0x113, data)
 
 
+@given(st.integers(0, 0xFFFF), st.binary(min_size=8, max_size=8))
+def test_frame_crc_equals_the_bitwise_crc_of_the_data_id_and_bytes_1_to_7(data_id: int, data: bytes) -> None:
+    assert frame_crc(data_id, data) == bitwise_crc8(data_id.to_bytes(2, "little") + data[1:])
+
+
 def test_protect_sets_counter_keeps_high_nibble_and_crc() -> None:
     frame = protect(0x100, bytes([0, 0xA0, 9, 9, 9, 9, 9, 9]), 7)
     assert frame[1] == 0xA7
