@@ -1,5 +1,7 @@
 """The controller node core: frames in, frames out, never crashing on bad input."""
 
+import time
+
 import can
 import pytest
 
@@ -338,6 +340,58 @@ def test_the_answer_is_the_torque_frame_alone_and_its_authenticator_follows_it()
     _enable(twin, _Host())
     together = twin.on_frame(sensor, 0.008)
     assert [bytes(f.data) for f in together] == [bytes(f.data) for f in answer + follow]
+
+
+class _ScriptedBus(can.BusABC):
+    """A bus for ``run_controller``: ``recv`` hands out the scripted frames (None: a receive that times out; after
+    the script: nothing), ``send`` records the frames in order, each with how many script entries were taken."""
+
+    def __init__(self, frames):
+        self.script, self.taken, self.sent = list(frames), 0, []
+        super().__init__(channel="scripted")
+
+    def _recv_internal(self, timeout):
+        frame = None
+        if self.taken < len(self.script):
+            self.taken += 1
+            frame = self.script[self.taken - 1]
+        if frame is None and timeout:
+            time.sleep(timeout)  # the receive times out (python-can's recv asks again until its timeout is over)
+        return frame, True
+
+    def send(self, msg, timeout=None):
+        self.sent.append((self.taken, msg))
+
+
+def test_the_io_loop_sends_the_torque_frame_then_its_authenticator_before_the_next_frame_is_read():
+    """``run_controller``: the answer to a sample leaves first, its MAC is computed after that send and its SecOcAuth
+    goes right behind it, before the loop reads the sample's own authenticator; the telemetry only after that."""
+    from hil.can.fault_injection import SendPath
+    from hil.nodes.controller_node import run_controller
+
+    node, _ = _node("fixed")
+    host, plant, secoc = _Host(), Encoder(0), SecOcSender(KEY)
+    sensor = plant.encode("SensorFrame", {"encoder_counts": 40, "strain_adc_0": 11}, counter=0)
+    enable = host.secoc.secure("ModeCommand", host.encoder.encode("ModeCommand", {"command": 1}))
+    bus = _ScriptedBus([*enable, None, sensor, secoc.authenticate("SensorFrame", [sensor], fv=0)])
+    authenticate = node.authenticator.authenticate
+
+    def noted(name, frames, **kwargs):  # the MAC's computation, in the order of the sends
+        bus.sent.append((bus.taken, f"MAC of {name}"))
+        return authenticate(name, frames, **kwargs)
+
+    node.authenticator.authenticate = noted
+    loops = iter(range(50))
+    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0)
+    names = {frame_id(n): n for n in ("TorqueCommand", "SecOcAuth", "TelemetryTiming", "ParamAck",
+                                      "HeartbeatController")}
+    after_sensor = [(taken, m if isinstance(m, str) else names.get(m.arbitration_id)) for taken, m in bus.sent
+                    if taken >= 4]
+    assert after_sensor[:3] == [(4, "TorqueCommand"), (4, "MAC of TorqueCommand"), (4, "SecOcAuth")]
+    telemetry = [taken for taken, name in after_sensor if name == "TelemetryTiming"]
+    assert telemetry and min(telemetry) >= 5  # after the sample's authenticator was read
+    assert node.secoc.stats.authenticated == 2  # the enable and the sample
+    bus.shutdown()
 
 
 def test_telemetry_sent_with_the_next_answer_reports_the_step_it_names():
