@@ -437,7 +437,8 @@ def _text(result: dict) -> str:
                      f"{case['rogue_hz']:g} frames/s, median of {case['repeat']} (load average {case['load_average']:.1f})")
         lines.append(f"    lateness p50/p99/max [ms] {_ms(case['lateness_s'])}; deadline misses {case['deadline_misses']} "
                      f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")
-        lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])}; bus load {case['bus_load'] * 100:.1f} % "
+        lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])} (unanswered samples, runs: "
+                     f"{[r['unanswered_samples'] for r in case['runs']]}); bus load {case['bus_load'] * 100:.1f} % "
                      f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
         for hop, stats in (case["roundtrip_hops_s"] or {}).items():
             lines.append(f"      {hop} p50/p99/max [ms] {_ms(stats)}")
