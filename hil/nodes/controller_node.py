@@ -178,11 +178,11 @@ class ControllerNode:
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._pending_telemetry: tuple[int, int, float] | None = None
+        """(step number from 1, sample counter, step time [s]) of the step whose telemetry is not sent yet."""
         self._unsent_auth: can.Message | None = None
         """The TorqueCommand of the last answer whose SecOcAuth ``follow_up`` builds."""
         self._follow_up: list[can.Message] = []
         """The previous step's telemetry the last answer left for ``follow_up``."""
-        """(step number from 1, sample counter, step time [s]) of the step whose telemetry is not sent yet."""
         self._next_heartbeat_s: float | None = None
         self._start_s: float | None = None
         self._handlers = {name: self._on_secured for name in HOST_MESSAGES if name in SECURED}

@@ -16,7 +16,14 @@ import pytest
 
 from hil.can.transport import BrokerHandle, UdsBus, open_bus, start_broker
 from hil.can.transport.broker import Broker
-from hil.can.transport.wire import CONTROL_MAX_BYTES, FILTER_ACK, MAX_CLIENTS, RECORD_SIZE, pack, unpack
+from hil.can.transport.wire import (
+    CONTROL_MAX_BYTES,
+    FILTER_ACK,
+    MAX_CLIENTS,
+    RECORD_SIZE,
+    pack,
+    unpack,
+)
 
 BURST_FRAMES = 1000
 

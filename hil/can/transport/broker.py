@@ -8,7 +8,8 @@ queued to every *other* connected client whose receive filters it passes, like a
 a filter record, ``hil.can.transport.wire.pack_filters``, and until then hears everything).
 Frames leave the broker in the order they reached it, for every client, so the one client
 without filters (the run's bus tap) sees the whole bus in one order. Each frame goes to the clients
-with filters first (the nodes, one of them waiting for it) and to those that hear everything last. A client that does not read keeps a
+with filters first (the nodes, one of them waiting for it) and to those that hear everything last.
+A client that does not read keeps a
 backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
 counted. Malformed records are counted and dropped. At most ``MAX_CLIENTS`` connections are
 served (every client costs a send per frame it passes): one more is answered ``REFUSED_FULL``,
