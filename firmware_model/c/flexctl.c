@@ -486,6 +486,7 @@ static int64_t dot_q15(const int32_t *w, const int16_t *x, uint32_t n, int32_t b
     const int16_t *xp = x;
     const int32_t *const w_end = &w[n];
     int64_t acc = (int64_t)bias * ((int64_t)1 << Q15_SHIFT);
+    FLEXCTL_UNROLL
     while (wp != w_end) {
         acc += (int64_t)*wp * *xp;
         ++wp;

@@ -38,10 +38,12 @@ static int64_t norm_sq(const flexctl_t *ctl)
     const unsigned shift = ctl->params->supervisor.norm_shift;
     int64_t total = 0;
     uint32_t k;
+    FLEXCTL_UNROLL
     for (k = 0u; k < n_hidden; ++k) {
         const int32_t r = round_shift(ctl->w_hidden_qw[k], shift);
         total += (int64_t)r * r;
     }
+    FLEXCTL_UNROLL
     for (k = 0u; k < n_output; ++k) {
         const int32_t r = round_shift(ctl->w_output_qw[k], shift);
         total += (int64_t)r * r;
