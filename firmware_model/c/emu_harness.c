@@ -99,15 +99,27 @@ void flexctl_emu_read(void)
 uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
 {
     const uint32_t *end = data + words;
-    const uint32_t *quads_end = data + (words & ~3u);
+    const uint32_t *octets_end = data + (words & ~7u);
     EMU_CRC_INIT = crc;
     EMU_CRC_CR = 1u;
-    while (data != quads_end) { /* unrolled: the unit's 4 cycles per word, not the loop, set the pace */
-        EMU_CRC_DR = data[0];
-        EMU_CRC_DR = data[1];
-        EMU_CRC_DR = data[2];
-        EMU_CRC_DR = data[3];
-        data += 4;
+    while (data != octets_end) { /* eight words loaded first (one LDM), then fed: the unit's 4 cycles per word set the pace */
+        const uint32_t w0 = data[0];
+        const uint32_t w1 = data[1];
+        const uint32_t w2 = data[2];
+        const uint32_t w3 = data[3];
+        const uint32_t w4 = data[4];
+        const uint32_t w5 = data[5];
+        const uint32_t w6 = data[6];
+        const uint32_t w7 = data[7];
+        EMU_CRC_DR = w0;
+        EMU_CRC_DR = w1;
+        EMU_CRC_DR = w2;
+        EMU_CRC_DR = w3;
+        EMU_CRC_DR = w4;
+        EMU_CRC_DR = w5;
+        EMU_CRC_DR = w6;
+        EMU_CRC_DR = w7;
+        data += 8;
     }
     while (data != end) {
         EMU_CRC_DR = *data++;

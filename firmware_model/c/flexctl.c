@@ -360,6 +360,11 @@ static int64_t clamp_master(flexctl_t *ctl, int64_t m)
     return flexctl_sat_abs(m, ctl->params->master_limit_qm, &ctl->sat);
 }
 
+#define STEP_SPLIT ((int64_t)1 << 16)
+#define STEP_LOW_HALF ((int64_t)1 << 15)
+#define STEP_A_LIMIT ((int64_t)1 << 30)
+#define STEP_ROUND ((int32_t)1 << (Q15_SHIFT - 1u))
+
 /* One neuron (fixed_controller.py _descend): master[k] -= flexctl_rshift_round(step * inputs[k], 15) for
  * k < n, then the bias master[n] -= step (its input is exactly 1.0); each clamped to
  * +-master_limit (counted) and forward[k] = flexctl_rshift_round(master[k], M - W).
@@ -372,35 +377,150 @@ static int64_t clamp_master(flexctl_t *ctl, int64_t m)
  * - The clamp keeps the forward weight inside int32 (no second saturation), and M - W is
  *   0..31 (config.py), so it is the low word of the shift: lo >> s | hi << (32 - s), the
  *   second shift written as a multiply by 2^(32 - s) mod 2^32 (0 for s = 0: no shift by 32). */
-FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm)
-{
-    const flexctl_params_t *p = ctl->params;
-    const unsigned shift = p->master_shift;
-    const uint32_t half = ((uint32_t)1 << shift) >> 1;
-    const uint32_t up = (uint32_t)((uint64_t)1 << (32u - shift));
-    const int32_t quick = (int32_t)(p->master_limit_qm >> 32) - 1;
-    const int16_t *x = inputs;
-    const int16_t *const x_end = &inputs[n];
-    int64_t *mp = master;
-    int32_t *wp = forward;
-    int64_t m;
+/* The constants of descend, set once per learning step (descend_constants); a2 and b per neuron. The first seven are
+ * descend_run's, in this order (one LDM). */
+typedef struct {
+    int32_t a2;        /* -2 a, step = a 2^16 + b (descend_run) */
+    int32_t b;         /* b in [-2^15, 2^15) */
+    uint32_t half;     /* 2^(M - W) / 2 (0 for M = W) */
+    uint32_t shift;    /* M - W, 0..31 */
+    uint32_t up_shift; /* 32 - (M - W): LSL by a register of 32 gives 0 */
+    int32_t quick;     /* (master_limit_qm >> 32) - 1: the clamp's high-word test */
+    int32_t round;     /* 2^14 */
+    uint32_t up;       /* 2^(32 - (M - W)) mod 2^32 */
+} descend_k_t;
 
-    while (x != x_end) {
-        int32_t m_hi;
-        m = *mp - ((step_qm * *x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
-        m_hi = (int32_t)(m >> 32);
-        if (((m_hi < 0) ? ~m_hi : m_hi) >= quick) {
-            m = clamp_master(ctl, m);
-        }
-        *mp = m;
-        *wp = forward_of(m, shift, half, up);
-        ++mp;
-        ++wp;
-        ++x;
+static void descend_constants(const flexctl_params_t *p, descend_k_t *k)
+{
+    const unsigned shift = p->master_shift;
+    k->a2 = 0;
+    k->b = 0;
+    k->half = ((uint32_t)1 << shift) >> 1;
+    k->shift = shift;
+    k->up_shift = 32u - shift;
+    k->quick = (int32_t)(p->master_limit_qm >> 32) - 1;
+    k->round = STEP_ROUND;
+    k->up = (uint32_t)((uint64_t)1 << (32u - shift));
+}
+
+/* One master of descend, the reference: m -= rshift_round(step x, 15), clamped (counted), its forward weight. */
+static void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, int32_t x, int64_t step_qm, const descend_k_t *k)
+{
+    int64_t m = *mp - ((step_qm * x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
+    const int32_t m_hi = (int32_t)(m >> 32);
+    if (((m_hi < 0) ? ~m_hi : m_hi) >= k->quick) {
+        m = clamp_master(ctl, m);
     }
-    m = clamp_master(ctl, *mp - step_qm);
     *mp = m;
-    *wp = forward_of(m, shift, half, up);
+    *wp = forward_of(m, k->shift, k->half, k->up);
+}
+
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXCTL_REFERENCE)
+#define FLEXCTL_DESCEND_DSP 1
+/* descend on ARMv7E-M: masters m[0..n) with inputs x[0..n), then the bias m[n] (input 1.0), stopping before the
+ * first master that needs the exact clamp; returns how many were updated (n + 1: all). Per master, with
+ * step = a 2^16 + b (k->a2 = -2 a, k->b = b):
+ *   m += a2 x (SMLAL); m -= (b x + 2^14) >> 15 (SMLABB, then a 64-bit subtract of the sign-extended value),
+ * which is m - rshift_round(step x, 15) exactly (2^16 a x is a multiple of 2^15; |b x| <= 2^30); the bias is
+ * m + a2 2^15 - b = m - step. Then the clamp's high-word test (descend_one's), m stored, and the forward weight
+ * (m + half) >> shift as a low word stored: 24 cycles a master on the M4 against 31 for GCC's code of the
+ * reference loop (descend_one), which the host, the M0+ and -DFLEXCTL_REFERENCE builds run.
+ * AAPCS: r0 m, r1 forward, r2 x, r3 k, [sp] n. */
+#define ASM_ARG __attribute__((unused)) /* read by the assembly only */
+__attribute__((naked, noinline)) static uint32_t descend_run(ASM_ARG int64_t *m, ASM_ARG int32_t *forward, ASM_ARG const int16_t *x,
+                                                              ASM_ARG const descend_k_t *k, ASM_ARG uint32_t n)
+{
+    __asm__ volatile(
+        "push {r4-r11, lr}\n\t"
+        "ldr r12, [sp, #36]\n\t"          /* n */
+        "ldm r3, {r4-r9, lr}\n\t"         /* a2, b, half, shift, up_shift, quick, round */
+        "add r12, r2, r12, lsl #1\n\t"    /* x end */
+        "cmp r2, r12\n\t"
+        "beq 5f\n\t"
+        "1:\n\t"
+        "ldrsh r3, [r2], #2\n\t"
+        "ldr r10, [r0]\n\t"
+        "ldr r11, [r0, #4]\n\t"
+        "smlal r10, r11, r4, r3\n\t"
+        "smlabb r3, r5, r3, lr\n\t"
+        "subs r10, r10, r3, asr #15\n\t"
+        "sbc r11, r11, r3, asr #31\n\t"
+        "eor r3, r11, r11, asr #31\n\t"
+        "cmp r3, r9\n\t"
+        "bge 2f\n\t"
+        "str r11, [r0, #4]\n\t"
+        "str r10, [r0], #8\n\t"
+        "adds r10, r10, r6\n\t"
+        "adc r11, r11, #0\n\t"
+        "lsr r10, r10, r7\n\t"
+        "lsl r11, r11, r8\n\t"
+        "orr r10, r10, r11\n\t"
+        "str r10, [r1], #4\n\t"
+        "cmp r2, r12\n\t"
+        "bne 1b\n\t"
+        "5:\n\t"                           /* the bias */
+        "mov r3, #32768\n\t"
+        "ldr r10, [r0]\n\t"
+        "ldr r11, [r0, #4]\n\t"
+        "smlal r10, r11, r4, r3\n\t"
+        "subs r10, r10, r5\n\t"
+        "sbc r11, r11, r5, asr #31\n\t"
+        "eor r3, r11, r11, asr #31\n\t"
+        "cmp r3, r9\n\t"
+        "bge 3f\n\t"
+        "str r10, [r0]\n\t"
+        "str r11, [r0, #4]\n\t"
+        "adds r10, r10, r6\n\t"
+        "adc r11, r11, #0\n\t"
+        "lsr r10, r10, r7\n\t"
+        "lsl r11, r11, r8\n\t"
+        "orr r10, r10, r11\n\t"
+        "str r10, [r1]\n\t"
+        "ldr r0, [sp, #36]\n\t"
+        "add r0, r0, #1\n\t"
+        "pop {r4-r11, pc}\n\t"
+        "2:\n\t"
+        "sub r2, r2, #2\n\t"              /* back to the master that needs the clamp */
+        "3:\n\t"
+        "sub r3, r12, r2\n\t"             /* bytes of x left */
+        "ldr r0, [sp, #36]\n\t"
+        "sub r0, r0, r3, lsr #1\n\t"
+        "pop {r4-r11, pc}\n\t");
+}
+#endif
+
+/* One neuron (see the comment above): masters[0..n) and the bias masters[n], forward likewise. */
+FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm,
+                                descend_k_t *k)
+{
+    uint32_t done = 0u;
+#ifdef FLEXCTL_DESCEND_DSP
+    const int64_t a = (step_qm + STEP_LOW_HALF) >> 16;
+    if ((a > -STEP_A_LIMIT) && (a <= STEP_A_LIMIT)) { /* -2 a fits int32 (|step| < 2^46); else the reference */
+        k->a2 = (int32_t)(-2 * a);
+        k->b = (int32_t)(step_qm - (a * STEP_SPLIT));
+        while (done <= n) {
+            done += descend_run(&master[done], &forward[done], &inputs[done], k, n - done);
+            if (done < n) { /* near the limit: the reference for this one, then on */
+                descend_one(ctl, &master[done], &forward[done], inputs[done], step_qm, k);
+                ++done;
+            } else if (done == n) {
+                break;
+            } else {
+                return;
+            }
+        }
+    }
+#endif
+    while (done < n) {
+        descend_one(ctl, &master[done], &forward[done], inputs[done], step_qm, k);
+        ++done;
+    }
+    {
+        const int64_t m = clamp_master(ctl, master[n] - step_qm);
+        master[n] = m;
+        forward[n] = forward_of(m, k->shift, k->half, k->up);
+    }
 }
 
 /* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
@@ -413,6 +533,7 @@ static void learn(flexctl_t *ctl)
     int32_t scaled;
     int32_t d_o;
     int64_t step_o;
+    descend_k_t k;
     uint32_t j;
 
     if (p->full_state.count != 0u) {
@@ -432,11 +553,12 @@ static void learn(flexctl_t *ctl)
         d_hidden_qs[j] = flexctl_sat32(flexctl_rshift_round((int64_t)back * flexctl_dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
     step_o = flexctl_sat_abs(flexctl_mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
-    descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o);
+    descend_constants(p, &k);
+    descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o, &k);
     for (j = 0u; j < h; ++j) {
         const int64_t step_h = flexctl_sat_abs(flexctl_mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
         const uint32_t row = j * COLUMNS;
-        descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h);
+        descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h, &k);
     }
     seal_weights(ctl);
     ctl->learn_steps += 1u;
