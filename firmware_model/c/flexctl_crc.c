@@ -137,16 +137,20 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
     }
     return crc;
 #elif defined(__ARM_ARCH_7EM__) && defined(__GNUC__)
-    /* Cortex-M4/M7: the scheduled word step (crc32_word_next), four per iteration; the last word
+    /* Cortex-M4/M7: the scheduled word step (crc32_word_next), eight per iteration; the last word
      * has no next one to load (crc32_word, the reference path). */
     uint32_t c = crc;
     if (words != 0u) {
         const crc32_tables_t t = {flexctl_crc32_table[0], flexctl_crc32_table[1], flexctl_crc32_table[2], flexctl_crc32_table[3]};
         const uint32_t *next = &data[1];
         const uint32_t *const end = &data[words];
-        const uint32_t *const quads_end = &next[(words - 1u) & ~3u];
+        const uint32_t *const octets_end = &next[(words - 1u) & ~7u];
         uint32_t w = data[0];
-        while (next != quads_end) {
+        while (next != octets_end) {
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
