@@ -423,41 +423,55 @@ static void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, int32_t x, int
  *   m += a2 x (SMLAL); m -= (b x + 2^14) >> 15 (SMLABB, then a 64-bit subtract of the sign-extended value),
  * which is m - rshift_round(step x, 15) exactly (2^16 a x is a multiple of 2^15; |b x| <= 2^30); the bias is
  * m + a2 2^15 - b = m - step. Then the clamp's high-word test (descend_one's), m stored, and the forward weight
- * (m + half) >> shift as a low word stored: 24 cycles a master on the M4 against 31 for GCC's code of the
- * reference loop (descend_one), which the host, the M0+ and -DFLEXCTL_REFERENCE builds run.
- * AAPCS: r0 m, r1 forward, r2 x, r3 k, [sp] n. */
+ * (m + half) >> shift as a low word stored: 21 cycles a master on the M4 (four per iteration) against 31 for GCC's code of
+ * the reference loop (descend_one), which the host, the M0+ and -DFLEXCTL_REFERENCE builds run.
+ * AAPCS: r0 m, r1 forward, r2 x, r3 k, [sp] n (n mod 4 single steps, then four per iteration). */
 #define ASM_ARG __attribute__((unused)) /* read by the assembly only */
+/* One master: x, m loaded; m updated; the quick clamp test (to 2f: stop); m and its forward weight stored. */
+#define DESCEND_RUN_STEP \
+    "ldrsh r3, [r2], #2\n\t" \
+    "ldr r10, [r0]\n\t" \
+    "ldr r11, [r0, #4]\n\t" \
+    "smlal r10, r11, r4, r3\n\t" \
+    "smlabb r3, r5, r3, lr\n\t" \
+    "subs r10, r10, r3, asr #15\n\t" \
+    "sbc r11, r11, r3, asr #31\n\t" \
+    "eor r3, r11, r11, asr #31\n\t" \
+    "cmp r3, r9\n\t" \
+    "bge 2f\n\t" \
+    "str r11, [r0, #4]\n\t" \
+    "str r10, [r0], #8\n\t" \
+    "adds r10, r10, r6\n\t" \
+    "adc r11, r11, #0\n\t" \
+    "lsr r10, r10, r7\n\t" \
+    "lsl r11, r11, r8\n\t" \
+    "orr r10, r10, r11\n\t" \
+    "str r10, [r1], #4\n\t"
 __attribute__((naked, noinline)) static uint32_t descend_run(ASM_ARG int64_t *m, ASM_ARG int32_t *forward, ASM_ARG const int16_t *x,
                                                               ASM_ARG const descend_k_t *k, ASM_ARG uint32_t n)
 {
     __asm__ volatile(
-        "push {r4-r11, lr}\n\t"
-        "ldr r12, [sp, #36]\n\t"          /* n */
+        "push {r3-r11, lr}\n\t"           /* [sp]: the end of the single steps */
+        "ldr r12, [sp, #40]\n\t"          /* n */
         "ldm r3, {r4-r9, lr}\n\t"         /* a2, b, half, shift, up_shift, quick, round */
+        "and r10, r12, #3\n\t"
         "add r12, r2, r12, lsl #1\n\t"    /* x end */
+        "add r10, r2, r10, lsl #1\n\t"    /* n mod 4 single steps first, then four per iteration */
+        "str r10, [sp]\n\t"
+        "cmp r2, r10\n\t"
+        "beq 4f\n\t"
+        "1:\n\t"
+        DESCEND_RUN_STEP
+        "ldr r10, [sp]\n\t"
+        "cmp r2, r10\n\t"
+        "bne 1b\n\t"
+        "4:\n\t"
         "cmp r2, r12\n\t"
         "beq 5f\n\t"
-        "1:\n\t"
-        "ldrsh r3, [r2], #2\n\t"
-        "ldr r10, [r0]\n\t"
-        "ldr r11, [r0, #4]\n\t"
-        "smlal r10, r11, r4, r3\n\t"
-        "smlabb r3, r5, r3, lr\n\t"
-        "subs r10, r10, r3, asr #15\n\t"
-        "sbc r11, r11, r3, asr #31\n\t"
-        "eor r3, r11, r11, asr #31\n\t"
-        "cmp r3, r9\n\t"
-        "bge 2f\n\t"
-        "str r11, [r0, #4]\n\t"
-        "str r10, [r0], #8\n\t"
-        "adds r10, r10, r6\n\t"
-        "adc r11, r11, #0\n\t"
-        "lsr r10, r10, r7\n\t"
-        "lsl r11, r11, r8\n\t"
-        "orr r10, r10, r11\n\t"
-        "str r10, [r1], #4\n\t"
+        "6:\n\t"
+        DESCEND_RUN_STEP DESCEND_RUN_STEP DESCEND_RUN_STEP DESCEND_RUN_STEP
         "cmp r2, r12\n\t"
-        "bne 1b\n\t"
+        "bne 6b\n\t"
         "5:\n\t"                           /* the bias */
         "mov r3, #32768\n\t"
         "ldr r10, [r0]\n\t"
@@ -476,16 +490,16 @@ __attribute__((naked, noinline)) static uint32_t descend_run(ASM_ARG int64_t *m,
         "lsl r11, r11, r8\n\t"
         "orr r10, r10, r11\n\t"
         "str r10, [r1]\n\t"
-        "ldr r0, [sp, #36]\n\t"
+        "ldr r0, [sp, #40]\n\t"
         "add r0, r0, #1\n\t"
-        "pop {r4-r11, pc}\n\t"
+        "pop {r3-r11, pc}\n\t"
         "2:\n\t"
         "sub r2, r2, #2\n\t"              /* back to the master that needs the clamp */
         "3:\n\t"
         "sub r3, r12, r2\n\t"             /* bytes of x left */
-        "ldr r0, [sp, #36]\n\t"
+        "ldr r0, [sp, #40]\n\t"
         "sub r0, r0, r3, lsr #1\n\t"
-        "pop {r4-r11, pc}\n\t");
+        "pop {r3-r11, pc}\n\t");
 }
 #endif
 
