@@ -503,37 +503,48 @@ __attribute__((naked, noinline)) static uint32_t descend_run(ASM_ARG int64_t *m,
 }
 #endif
 
+/* descend from master `done` on (off the hot path): the reference (descend_one) for each master, or with `fast` (k's
+ * a2 and b set) for the master descend_run stopped before (near the limit) and descend_run again for the rest; then
+ * the bias unless descend_run did it. */
+FLEXCTL_OUT_OF_LINE void descend_rest(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n,
+                                      int64_t step_qm, const descend_k_t *k, uint32_t done, uint8_t fast)
+{
+    uint32_t i = done;
+    while (i < n) {
+        descend_one(ctl, &master[i], &forward[i], inputs[i], step_qm, k);
+        ++i;
+#ifdef FLEXCTL_DESCEND_DSP
+        if (fast != 0u) {
+            i += descend_run(&master[i], &forward[i], &inputs[i], k, n - i);
+        }
+#else
+        (void)fast;
+#endif
+    }
+    if (i == n) { /* the bias */
+        const int64_t m = clamp_master(ctl, master[n] - step_qm);
+        master[n] = m;
+        forward[n] = forward_of(m, k->shift, k->half, k->up);
+    }
+}
+
 /* One neuron (see the comment above): masters[0..n) and the bias masters[n], forward likewise. */
 FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm,
                                 descend_k_t *k)
 {
     uint32_t done = 0u;
+    uint8_t fast = 0u;
 #ifdef FLEXCTL_DESCEND_DSP
     const int64_t a = (step_qm + STEP_LOW_HALF) >> 16;
     if ((a > -STEP_A_LIMIT) && (a <= STEP_A_LIMIT)) { /* -2 a fits int32 (|step| < 2^46); else the reference */
         k->a2 = (int32_t)(-2 * a);
         k->b = (int32_t)(step_qm - (a * STEP_SPLIT));
-        while (done <= n) {
-            done += descend_run(&master[done], &forward[done], &inputs[done], k, n - done);
-            if (done < n) { /* near the limit: the reference for this one, then on */
-                descend_one(ctl, &master[done], &forward[done], inputs[done], step_qm, k);
-                ++done;
-            } else if (done == n) {
-                break;
-            } else {
-                return;
-            }
-        }
+        done = descend_run(master, forward, inputs, k, n);
+        fast = 1u;
     }
 #endif
-    while (done < n) {
-        descend_one(ctl, &master[done], &forward[done], inputs[done], step_qm, k);
-        ++done;
-    }
-    {
-        const int64_t m = clamp_master(ctl, master[n] - step_qm);
-        master[n] = m;
-        forward[n] = forward_of(m, k->shift, k->half, k->up);
+    if (done <= n) {
+        descend_rest(ctl, master, forward, inputs, n, step_qm, k, done, fast);
     }
 }
 

@@ -11,10 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from firmware_model.c_golden import (GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden,
+import numpy as np
+
+from firmware_model.c_golden import (GoldenOp, GoldenStep, apply_op, checkpoint_values, golden_bytes, read_golden,
                                      steady_scenario)
 from firmware_model.c_params import load_config_json
-from firmware_model.config import ControllerConfig
+from firmware_model.config import ControllerConfig, FixedFormats
+from firmware_model.fixed_controller import FixedController
 from firmware_model.interface import Measurement
 
 pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[test]')")
@@ -86,12 +89,46 @@ def test_learning_profile(emu_root: Path) -> None:
     assert learning.calls == frozen.calls == 9
     assert learning.per_call()[1] > frozen.per_call()[1]
     assert "descend" not in learning.functions  # always inlined (flexctl.c FLEXCTL_HOT_INLINE)
-    assert learning.functions["flexctl_step"] > 2 * frozen.functions["flexctl_step"]
+    assert "descend_run" in learning.functions and "descend_run" not in frozen.functions  # the M4 update kernel
+    assert learning.functions["flexctl_step"] + learning.functions["descend_run"] > 2 * frozen.functions["flexctl_step"]
     words = 2 * (8 * 10 + 8 + 1) + (3 * (8 * 10 + 8 + 1))  # check the masters, then store both parts (H = 8)
     assert learning.functions["flexctl_hal_crc32"] / frozen.functions["flexctl_hal_crc32"] == pytest.approx(words / 89, rel=0.03)
     assert {"flexctl_step", "flexctl_tanh_q15"} <= set(frozen.functions)
     assert max(learning.per_call_cycles) - min(learning.per_call_cycles) < 0.05 * learning.per_call()[1]
     print(learning.report())
+
+
+def _wide_setpoint(config: ControllerConfig, steps: int, seed: int):
+    """``steady_scenario(True)`` with the setpoint spread over +-30,000 counts: large tip errors, large updates."""
+    rng = np.random.default_rng(seed)
+    ops = [GoldenOp.ARM, GoldenOp.ENABLE, GoldenOp.LEARNING_ON]
+    for _ in range(steps):
+        m = Measurement(int(rng.integers(-40, 40)), (int(rng.integers(-500, 500)),), int(rng.integers(-30_000, 30_000)))
+        yield (int(ops.pop(0)) if ops else GoldenOp.NONE), m
+
+
+@pytest.mark.parametrize(("master_frac_bits", "learning_rate", "path"), [(50, 1.0, "large step"), (40, 100.0, "near the limit")])
+def test_m4_weight_update_paths(master_frac_bits: int, learning_rate: float, path: str, emu_root: Path,
+                                monkeypatch: pytest.MonkeyPatch) -> None:
+    """The M4 update kernel (flexctl.c descend_run) hands two cases to the C reference (descend_one), both against the
+    Python model here: an update step |step| >= 2^46 (its split would not fit int32; W = 28, M = 50) and masters
+    within 2^32 of the clamp limit (W = 28: +-8, M = 40, learning rate 100: masters clamped on most steps)."""
+    config = ControllerConfig(learning_rate=learning_rate, supervisor_enabled=False, init_weight_scale=4.0,
+                              formats=FixedFormats(weight_frac_bits=28, master_frac_bits=master_frac_bits))
+    seen = {"large step": 0, "near the limit": 0}
+    descend = FixedController._descend
+
+    def counting(self, master, forward, start, step_qm, inputs):
+        descend(self, master, forward, start, step_qm, inputs)
+        quick = ((self.params.master_limit_qm >> 32) - 1) << 32
+        seen["large step"] += abs(step_qm) >= 2**46
+        seen["near the limit"] += abs(step_qm) < 2**46 and any(abs(m) >= quick for m in master[start:start + len(inputs) + 1])
+
+    monkeypatch.setattr(FixedController, "_descend", counting)
+    data = golden_bytes(config, None, 60, 5, source=_wide_setpoint)
+    assert seen[path] > 50, seen
+    profile, _ = profile_golden(config, "cortex-m4", data, emu_root)  # raises on any step that differs
+    assert profile.calls == 57
 
 
 def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
