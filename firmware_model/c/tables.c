@@ -30,11 +30,7 @@ int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x)
     return flexctl_sat16(flexctl_rshift_round(flexctl_tanh_q30(table, x), TABLE_FRAC_BITS - 15u), 0);
 }
 
-/* tanh' from the output: 1 - y^2 rounded to Q1.15, in [0, 32768] (int32: 1.0 fits). */
-int32_t flexctl_dtanh_q15(int16_t y_q15)
-{
-    return (int32_t)flexctl_rshift_round(((int64_t)1 << 30) - (int64_t)y_q15 * y_q15, 15);
-}
+extern int32_t flexctl_dtanh_q15(int16_t y_q15); /* the external definition of the inline in tables.h */
 
 /* Unsigned 32-bit phase (Q32 revolutions) of an encoder position in counts. */
 uint32_t flexctl_trig_phase(const trig_table_t *table, int32_t counts)

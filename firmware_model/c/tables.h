@@ -46,7 +46,12 @@ typedef struct {
 
 int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x);
 int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x);
-int32_t flexctl_dtanh_q15(int16_t y_q15);
+/* tanh' from the output: 1 - y^2 rounded to Q1.15, in [0, 32768] (int32: 1.0 fits). A C99 inline (the backprop
+ * calls it nine times a learning step); tables.c has its external definition. */
+inline int32_t flexctl_dtanh_q15(int16_t y_q15)
+{
+    return (int32_t)flexctl_rshift_round(((int64_t)1 << 30) - (int64_t)y_q15 * y_q15, 15);
+}
 
 uint32_t flexctl_trig_phase(const trig_table_t *table, int32_t counts);
 int32_t flexctl_sin_phase_q30(uint32_t phase);
