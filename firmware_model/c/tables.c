@@ -4,33 +4,10 @@
  */
 #include "tables.h"
 
-/* tanh of the int32 pre-activation x (Q.P) in Q1.30, in [-tanh(8), tanh(8)] * 2^30. */
-int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x)
-{
-    const int32_t *t = flexctl_tanh_values_q30;
-    int32_t ax;
-    int32_t i;
-    int32_t y;
-
-    if (x >= table->limit) {
-        return t[TANH_SEGMENTS];
-    }
-    if (x <= -table->limit) {
-        return -t[TANH_SEGMENTS];
-    }
-    ax = (x < 0) ? -x : x; /* |x| < limit <= 2^30: no INT32_MIN negation */
-    i = ax >> table->frac_shift;
-    y = t[i] + (int32_t)flexctl_rshift_round((int64_t)(t[i + 1] - t[i]) * (ax & table->frac_mask), table->frac_shift);
-    return (x < 0) ? -y : y;
-}
-
-/* tanh of x (Q.P) in Q15: floor(flexctl_tanh_q30 / 2^15 + 0.5), +1.0 clamped to 32767 (not counted). */
-int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x)
-{
-    return flexctl_sat16(flexctl_rshift_round(flexctl_tanh_q30(table, x), TABLE_FRAC_BITS - 15u), 0);
-}
-
-extern int32_t flexctl_dtanh_q15(int16_t y_q15); /* the external definition of the inline in tables.h */
+/* The external definitions of the inlines in tables.h. */
+extern int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x);
+extern int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x);
+extern int32_t flexctl_dtanh_q15(int16_t y_q15);
 
 /* Unsigned 32-bit phase (Q32 revolutions) of an encoder position in counts. */
 uint32_t flexctl_trig_phase(const trig_table_t *table, int32_t counts)

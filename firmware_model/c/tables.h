@@ -44,10 +44,35 @@ typedef struct {
     fixed_gain_t phase_gain;  /* counts mod N -> Q32 phase, round(2^32 / N) */
 } trig_table_t;
 
-int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x);
-int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x);
-/* tanh' from the output: 1 - y^2 rounded to Q1.15, in [0, 32768] (int32: 1.0 fits). A C99 inline (the backprop
- * calls it nine times a learning step); tables.c has its external definition. */
+/* The tanh and tanh' lookups are C99 inlines (the forward pass and the backprop call them nine times a step);
+ * tables.c has their external definitions. */
+/* tanh of the int32 pre-activation x (Q.P) in Q1.30, in [-tanh(8), tanh(8)] * 2^30. */
+inline int32_t flexctl_tanh_q30(const tanh_table_t *table, int32_t x)
+{
+    const int32_t *t = flexctl_tanh_values_q30;
+    int32_t ax;
+    int32_t i;
+    int32_t y;
+
+    if (x >= table->limit) {
+        return t[TANH_SEGMENTS];
+    }
+    if (x <= -table->limit) {
+        return -t[TANH_SEGMENTS];
+    }
+    ax = (x < 0) ? -x : x; /* |x| < limit <= 2^30: no INT32_MIN negation */
+    i = ax >> table->frac_shift;
+    y = t[i] + (int32_t)flexctl_rshift_round((int64_t)(t[i + 1] - t[i]) * (ax & table->frac_mask), table->frac_shift);
+    return (x < 0) ? -y : y;
+}
+
+/* tanh of x (Q.P) in Q15: floor(flexctl_tanh_q30 / 2^15 + 0.5), +1.0 clamped to 32767 (not counted). */
+inline int16_t flexctl_tanh_q15(const tanh_table_t *table, int32_t x)
+{
+    return flexctl_sat16(flexctl_rshift_round(flexctl_tanh_q30(table, x), TABLE_FRAC_BITS - 15u), 0);
+}
+
+/* tanh' from the output: 1 - y^2 rounded to Q1.15, in [0, 32768] (int32: 1.0 fits). */
 inline int32_t flexctl_dtanh_q15(int16_t y_q15)
 {
     return (int32_t)flexctl_rshift_round(((int64_t)1 << 30) - (int64_t)y_q15 * y_q15, 15);
