@@ -13,5 +13,6 @@ extern int64_t flexctl_sat_abs(int64_t x, int64_t limit, uint32_t *sat);
 extern int64_t flexctl_add64_sat(int64_t a, int64_t b, uint32_t *sat);
 extern int64_t flexctl_rshift_round(int64_t x, unsigned shift);
 extern int64_t flexctl_mul_gain(int64_t x, fixed_gain_t gain);
+extern int64_t flexctl_rshift_round_var(int64_t x, unsigned shift);
 extern int64_t flexctl_wrap_signed(int64_t x, unsigned bits);
 extern int32_t flexctl_mod_floor(int32_t a, int32_t n);

@@ -126,6 +126,38 @@ inline int64_t flexctl_rshift_round(int64_t x, unsigned shift)
     return (y >> 1) + (y & 1);
 }
 
+/* flexctl_rshift_round for a shift only known at run time, at the step's hot call sites (the same value). On
+ * ARMv7E-M a shift 1..32: y = x >> (shift - 1) as lo >> k | hi << (32 - k) (a register LSL by 32 gives 0) and
+ * hi >> k, then (y >> 1) + (y & 1) as ASRS/RRXS (the carry is y & 1) and ADCS/ADC: 9 instructions against 16 for
+ * GCC's code of the C. Always inlined (the assembly would count as a long body to GCC's inliner). */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+inline int64_t flexctl_rshift_round_var(int64_t x, unsigned shift)
+{
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXCTL_REFERENCE)
+    if ((shift - 1u) < 32u) {
+        uint32_t lo = (uint32_t)(uint64_t)x;
+        uint32_t hi = (uint32_t)((uint64_t)x >> 32);
+        uint32_t t;
+        __asm__("lsr %[lo], %[lo], %[k]\n\t"
+                "rsb %[t], %[k], #32\n\t"
+                "lsl %[t], %[hi], %[t]\n\t"
+                "orr %[lo], %[lo], %[t]\n\t"
+                "asr %[hi], %[hi], %[k]\n\t"
+                "asrs %[hi], %[hi], #1\n\t"
+                "rrxs %[lo], %[lo]\n\t"
+                "adcs %[lo], %[lo], #0\n\t"
+                "adc %[hi], %[hi], #0"
+                : [lo] "+&r"(lo), [hi] "+&r"(hi), [t] "=&r"(t)
+                : [k] "r"(shift - 1u)
+                : "cc");
+        return (int64_t)(((uint64_t)hi << 32) | lo);
+    }
+#endif
+    return flexctl_rshift_round(x, shift);
+}
+
 /* x times a build-time constant, rounded half up; int64 result (saturate before storing).
  * The caller keeps |x| within the bound the gain was built for, so x * mant fits int64. */
 inline int64_t flexctl_mul_gain(int64_t x, fixed_gain_t gain)

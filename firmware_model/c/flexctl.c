@@ -574,7 +574,7 @@ static void learn(flexctl_t *ctl)
     scaled = flexctl_sat32(flexctl_mul_gain(ctl->dj_dtau_qs, p->delta_limit), sat);
     d_o = flexctl_sat32(flexctl_rshift_round((int64_t)scaled * flexctl_dtanh_q15(ctl->o_q15), Q15_SHIFT), sat);
     for (j = 0u; j < h; ++j) {
-        const int32_t back = flexctl_sat32(flexctl_rshift_round((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
+        const int32_t back = flexctl_sat32(flexctl_rshift_round_var((int64_t)d_o * ctl->w_output_qw[j], p->weight_frac_bits), sat);
         d_hidden_qs[j] = flexctl_sat32(flexctl_rshift_round((int64_t)back * flexctl_dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
     step_o = flexctl_sat_abs(flexctl_mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
@@ -655,7 +655,7 @@ static void forward(flexctl_t *ctl)
 
     for (j = 0u; j < h; ++j) {
         acc = dot_q15(w, ctl->x_q15, FLEXCTL_INPUTS, w[FLEXCTL_INPUTS]);
-        ctl->h_q15[j] = flexctl_tanh_q15(&p->tanh, flexctl_sat32(flexctl_rshift_round(acc, p->preact_shift), sat));
+        ctl->h_q15[j] = flexctl_tanh_q15(&p->tanh, flexctl_sat32(flexctl_rshift_round_var(acc, p->preact_shift), sat));
         w = &w[FLEXCTL_COLUMNS];
     }
     acc = dot_q15(wo, ctl->h_q15, h, wo[h]);

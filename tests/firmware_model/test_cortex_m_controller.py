@@ -131,6 +131,24 @@ def test_m4_weight_update_paths(master_frac_bits: int, learning_rate: float, pat
     assert profile.calls == 57
 
 
+def test_m4_rshift_round_var_matches_fixed_py(emu_root: Path) -> None:
+    """fixed.h flexctl_rshift_round_var (the ARMv7E-M assembly for shifts 1..32, the C for the rest) equals fixed.py
+    rshift_round for every shift 0..62 on int64 extremes, small values and random ones (called in the M4 image)."""
+    import random
+
+    from firmware_model.fixed import rshift_round
+
+    machine = CortexMController(ControllerConfig(), "cortex-m4", build_root=emu_root).machine
+    rng = random.Random(7)
+    values = [0, 1, -1, 2**62, -(2**62), 2**63 - 1, -(2**63), 12345, -12345, *(rng.randrange(-(2**63), 2**63) for _ in range(8))]
+    r1 = machine._uc_mod.arm_const.UC_ARM_REG_R1
+    for shift in range(63):
+        for x in values:
+            machine.call("flexctl_rshift_round_var", x & 0xFFFFFFFF, (x >> 32) & 0xFFFFFFFF, shift)
+            got = machine.r0() | machine.uc.reg_read(r1) << 32
+            assert got - (1 << 64 if got >> 63 else 0) == rshift_round(x, shift), (x, shift)
+
+
 def test_bench_reports_the_emulated_keys(emu_root: Path) -> None:
     """benchmarks/bench_c_step.py --json: the emulated figures it prints (tiny runs here)."""
     bench = _bench()
