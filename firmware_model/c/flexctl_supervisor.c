@@ -22,6 +22,16 @@ static uint32_t snapshot_crc(const flexctl_t *ctl)
     return c ^ CRC32_INIT;
 }
 
+/* snapshot_crc of the controller's masters from the masters' register the step (or the weight load) just sealed,
+ * without a pass over them: the register is zero-started, so by CRC linearity (flexctl_crc.h) the CRC-32 from
+ * CRC32_INIT is T^(master words)(CRC32_INIT) ^ register ^ CRC32_INIT (eight nibble lookups). Every caller runs
+ * right after seal_weights: a master corrupted since then gives the copy a CRC it does not match (the fallback
+ * then takes the initial weights), never a CRC of corrupted values. */
+static uint32_t sealed_master_crc(const flexctl_t *ctl)
+{
+    return flexctl_crc32_shift(&ctl->master_shift, CRC32_INIT) ^ ctl->master_crc_reg ^ CRC32_INIT;
+}
+
 /* Round-half-up shift of an int32 by 1..31 in 32 bits (flexctl_rshift_round's value; no overflow). */
 static int32_t round_shift(int32_t w, unsigned shift)
 {
@@ -117,7 +127,7 @@ void flexctl_supervisor_snapshot(flexctl_t *ctl)
     for (k = 0u; k < n_output; ++k) {
         s->snapshot.output_qm[k] = ctl->master.output_qm[k];
     }
-    s->snapshot_crc32 = snapshot_crc(ctl);
+    s->snapshot_crc32 = sealed_master_crc(ctl);
     s->cost_snapshot_qs = s->cost_filtered_qs;
     s->since_snapshot = 0u;
 }

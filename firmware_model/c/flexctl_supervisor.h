@@ -17,7 +17,8 @@
 
 /* Zero the filtered costs, the counters and the snapshot (flexctl_init, before the first weight load). */
 void flexctl_supervisor_clear(flexctl_t *ctl);
-/* The controller's masters become the good snapshot (CRC-32 stored), J_snap = J_f (every weight load). */
+/* The controller's masters become the good snapshot (CRC-32 stored), J_snap = J_f (every weight load). Called right
+ * after the masters' CRC register was sealed (flexctl.c seal_weights): the stored CRC comes from that register. */
 void flexctl_supervisor_snapshot(flexctl_t *ctl);
 /* After a learning step: filter the cost, check the bounds; trip (freeze, fall back) or count towards a snapshot. */
 void flexctl_supervisor_after_learn(flexctl_t *ctl);
