@@ -404,7 +404,7 @@ static void descend_constants(const flexctl_params_t *p, descend_k_t *k)
 }
 
 /* One master of descend, the reference: m -= rshift_round(step x, 15), clamped (counted), its forward weight. */
-static void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, int32_t x, int64_t step_qm, const descend_k_t *k)
+FLEXCTL_HOT_INLINE void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, int32_t x, int64_t step_qm, const descend_k_t *k)
 {
     int64_t m = *mp - ((step_qm * x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
     const int32_t m_hi = (int32_t)(m >> 32);
@@ -503,6 +503,7 @@ __attribute__((naked, noinline)) static uint32_t descend_run(ASM_ARG int64_t *m,
 }
 #endif
 
+#ifdef FLEXCTL_DESCEND_DSP
 /* descend from master `done` on (off the hot path): the reference (descend_one) for each master, or with `fast` (k's
  * a2 and b set) for the master descend_run stopped before (near the limit) and descend_run again for the rest; then
  * the bias unless descend_run did it. */
@@ -513,13 +514,9 @@ FLEXCTL_OUT_OF_LINE void descend_rest(flexctl_t *ctl, int64_t *master, int32_t *
     while (i < n) {
         descend_one(ctl, &master[i], &forward[i], inputs[i], step_qm, k);
         ++i;
-#ifdef FLEXCTL_DESCEND_DSP
         if (fast != 0u) {
             i += descend_run(&master[i], &forward[i], &inputs[i], k, n - i);
         }
-#else
-        (void)fast;
-#endif
     }
     if (i == n) { /* the bias */
         const int64_t m = clamp_master(ctl, master[n] - step_qm);
@@ -527,25 +524,43 @@ FLEXCTL_OUT_OF_LINE void descend_rest(flexctl_t *ctl, int64_t *master, int32_t *
         forward[n] = forward_of(m, k->shift, k->half, k->up);
     }
 }
+#endif
 
-/* One neuron (see the comment above): masters[0..n) and the bias masters[n], forward likewise. */
+/* One neuron (see the comment above): masters[0..n) and the bias masters[n], forward likewise. ARMv7E-M: descend_run,
+ * with descend_rest after it when it stopped early or for |step| >= 2^46; elsewhere the reference loop. */
 FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forward, const int16_t *inputs, uint32_t n, int64_t step_qm,
                                 descend_k_t *k)
 {
+#ifdef FLEXCTL_DESCEND_DSP
     uint32_t done = 0u;
     uint8_t fast = 0u;
-#ifdef FLEXCTL_DESCEND_DSP
     const int64_t a = (step_qm + STEP_LOW_HALF) >> 16;
-    if ((a > -STEP_A_LIMIT) && (a <= STEP_A_LIMIT)) { /* -2 a fits int32 (|step| < 2^46); else the reference */
+    if ((a > -STEP_A_LIMIT) && (a <= STEP_A_LIMIT)) { /* -2 a fits int32 (|step| < 2^46) */
         k->a2 = (int32_t)(-2 * a);
         k->b = (int32_t)(step_qm - (a * STEP_SPLIT));
         done = descend_run(master, forward, inputs, k, n);
         fast = 1u;
     }
-#endif
     if (done <= n) {
         descend_rest(ctl, master, forward, inputs, n, step_qm, k, done, fast);
     }
+#else
+    const descend_k_t kk = *k; /* a local copy: the stores to the weights cannot alias it (kept in registers) */
+    const int16_t *x = inputs;
+    const int16_t *const x_end = &inputs[n];
+    int64_t *mp = master;
+    int32_t *wp = forward;
+    int64_t m;
+    while (x != x_end) {
+        descend_one(ctl, mp, wp, *x, step_qm, &kk);
+        ++mp;
+        ++wp;
+        ++x;
+    }
+    m = clamp_master(ctl, *mp - step_qm);
+    *mp = m;
+    *wp = forward_of(m, kk.shift, kk.half, kk.up);
+#endif
 }
 
 /* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
