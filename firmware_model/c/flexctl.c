@@ -427,26 +427,27 @@ FLEXCTL_HOT_INLINE void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, in
  * the reference loop (descend_one), which the host, the M0+ and -DFLEXCTL_REFERENCE builds run.
  * AAPCS: r0 m, r1 forward, r2 x, r3 k, [sp] n (n mod 4 single steps, then four per iteration). */
 #define ASM_ARG __attribute__((unused)) /* read by the assembly only */
-/* One master: x, m loaded; m updated; the quick clamp test (to 2f: stop); m and its forward weight stored. */
+/* One master: x, m loaded; m updated; the quick clamp test (to 2f: stop); m and its forward weight stored. (Immediates
+ * without '#', which unified syntax allows: cppcheck's MISRA addon reads a '#' in a macro as the # operator.) */
 #define DESCEND_RUN_STEP \
-    "ldrsh r3, [r2], #2\n\t" \
+    "ldrsh r3, [r2], 2\n\t" \
     "ldr r10, [r0]\n\t" \
-    "ldr r11, [r0, #4]\n\t" \
+    "ldr r11, [r0, 4]\n\t" \
     "smlal r10, r11, r4, r3\n\t" \
     "smlabb r3, r5, r3, lr\n\t" \
-    "subs r10, r10, r3, asr #15\n\t" \
-    "sbc r11, r11, r3, asr #31\n\t" \
-    "eor r3, r11, r11, asr #31\n\t" \
+    "subs r10, r10, r3, asr 15\n\t" \
+    "sbc r11, r11, r3, asr 31\n\t" \
+    "eor r3, r11, r11, asr 31\n\t" \
     "cmp r3, r9\n\t" \
     "bge 2f\n\t" \
-    "str r11, [r0, #4]\n\t" \
-    "str r10, [r0], #8\n\t" \
+    "str r11, [r0, 4]\n\t" \
+    "str r10, [r0], 8\n\t" \
     "adds r10, r10, r6\n\t" \
-    "adc r11, r11, #0\n\t" \
+    "adc r11, r11, 0\n\t" \
     "lsr r10, r10, r7\n\t" \
     "lsl r11, r11, r8\n\t" \
     "orr r10, r10, r11\n\t" \
-    "str r10, [r1], #4\n\t"
+    "str r10, [r1], 4\n\t"
 __attribute__((naked, noinline)) static uint32_t descend_run(ASM_ARG int64_t *m, ASM_ARG int32_t *forward, ASM_ARG const int16_t *x,
                                                               ASM_ARG const descend_k_t *k, ASM_ARG uint32_t n)
 {
