@@ -613,17 +613,19 @@ static void fill_inputs(flexctl_t *ctl, const flexctl_measurement_t *m, int32_t 
     uint32_t *sat = &ctl->sat;
     int16_t *x = ctl->x_q15;
     const uint32_t n = full_state_inputs(ctl);
-    if (n < 1u) {
-        x[0] = flexctl_sin_q15(&p->trig, m->setpoint_counts);
-    }
-    if (n < 2u) {
-        x[1] = flexctl_cos_q15(&p->trig, m->setpoint_counts);
-    }
-    if (n < 3u) {
-        x[2] = flexctl_sin_q15(&p->trig, m->encoder_counts);
+    if (n < 2u) { /* sin and cos of one phase (flexctl_sin_q15, flexctl_cos_q15 without the second phase) */
+        const uint32_t phase = flexctl_trig_phase(&p->trig, m->setpoint_counts);
+        if (n < 1u) {
+            x[0] = flexctl_sin_phase_q15(phase);
+        }
+        x[1] = flexctl_sin_phase_q15(phase + TRIG_QUARTER_TURN);
     }
     if (n < 4u) {
-        x[3] = flexctl_cos_q15(&p->trig, m->encoder_counts);
+        const uint32_t phase = flexctl_trig_phase(&p->trig, m->encoder_counts);
+        if (n < 3u) {
+            x[2] = flexctl_sin_phase_q15(phase);
+        }
+        x[3] = flexctl_sin_phase_q15(phase + TRIG_QUARTER_TURN);
     }
     if (n < 5u) {
         x[4] = flexctl_sat16(flexctl_mul_gain(ctl->v_hub_qs, p->in_velocity), sat);

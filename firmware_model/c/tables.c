@@ -25,17 +25,22 @@ int32_t flexctl_sin_phase_q30(uint32_t phase)
     return t[i] + (int32_t)flexctl_rshift_round((int64_t)(t[i + 1u] - t[i]) * frac, frac_shift);
 }
 
+/* sin(2 pi phase / 2^32) in Q15 (+1.0 clamped to 32767). */
+int16_t flexctl_sin_phase_q15(uint32_t phase)
+{
+    return flexctl_sat16(flexctl_rshift_round(flexctl_sin_phase_q30(phase), TABLE_FRAC_BITS - 15u), 0);
+}
+
 /* sin of the encoder angle in Q15 (+1.0 clamped to 32767). */
 int16_t flexctl_sin_q15(const trig_table_t *table, int32_t counts)
 {
-    return flexctl_sat16(flexctl_rshift_round(flexctl_sin_phase_q30(flexctl_trig_phase(table, counts)), TABLE_FRAC_BITS - 15u), 0);
+    return flexctl_sin_phase_q15(flexctl_trig_phase(table, counts));
 }
 
 /* cos of the encoder angle in Q15 (+1.0 clamped to 32767): sine a quarter turn ahead. */
 int16_t flexctl_cos_q15(const trig_table_t *table, int32_t counts)
 {
-    const uint32_t phase = flexctl_trig_phase(table, counts) + ((uint32_t)1 << (PHASE_BITS - 2u)); /* wraps mod 2^32 */
-    return flexctl_sat16(flexctl_rshift_round(flexctl_sin_phase_q30(phase), TABLE_FRAC_BITS - 15u), 0);
+    return flexctl_sin_phase_q15(flexctl_trig_phase(table, counts) + TRIG_QUARTER_TURN); /* wraps mod 2^32 */
 }
 
 /* The CRC-32 over the weight image is flexctl_hal_crc32 (flexctl_crc.c), on flexctl_crc32_table. */

@@ -25,6 +25,7 @@
 #define TANH_SEGMENTS 1024      /* segments covering [0, 8) */
 #define SINE_SEGMENTS_LOG2 10u  /* 2^10 sine segments per revolution */
 #define PHASE_BITS 32u          /* phase: unsigned Q32 fraction of a revolution */
+#define TRIG_QUARTER_TURN ((uint32_t)1 << (PHASE_BITS - 2u)) /* cos(a) = sin(a + a quarter turn), phases wrap mod 2^32 */
 #define CRC32_INIT 0xFFFFFFFFu  /* start value; the finished CRC is crc ^ CRC32_INIT */
 
 extern const int32_t flexctl_tanh_values_q30[TANH_SEGMENTS + 1];            /* round(tanh(i/128) 2^30) */
@@ -80,6 +81,8 @@ inline int32_t flexctl_dtanh_q15(int16_t y_q15)
 
 uint32_t flexctl_trig_phase(const trig_table_t *table, int32_t counts);
 int32_t flexctl_sin_phase_q30(uint32_t phase);
+/* sin of a phase in Q15; flexctl_sin_q15 / flexctl_cos_q15 of an angle are it at the phase (+ TRIG_QUARTER_TURN). */
+int16_t flexctl_sin_phase_q15(uint32_t phase);
 int16_t flexctl_sin_q15(const trig_table_t *table, int32_t counts);
 int16_t flexctl_cos_q15(const trig_table_t *table, int32_t counts);
 

@@ -93,7 +93,7 @@ def test_learning_profile(emu_root: Path) -> None:
     assert learning.functions["flexctl_step"] + learning.functions["descend_run"] > 2 * frozen.functions["flexctl_step"]
     words = 2 * (8 * 10 + 8 + 1) + (3 * (8 * 10 + 8 + 1))  # check the masters, then store both parts (H = 8)
     assert learning.functions["flexctl_hal_crc32"] / frozen.functions["flexctl_hal_crc32"] == pytest.approx(words / 89, rel=0.03)
-    assert {"flexctl_step", "flexctl_sin_q15"} <= set(frozen.functions)  # tanh is inlined (tables.h)
+    assert {"flexctl_step", "flexctl_sin_phase_q15"} <= set(frozen.functions)  # tanh is inlined (tables.h)
     assert max(learning.per_call_cycles) - min(learning.per_call_cycles) < 0.05 * learning.per_call()[1]
     print(learning.report())
 
