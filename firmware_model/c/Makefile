@@ -24,9 +24,11 @@ CFLAGS_COMMON = $(WARN) -O2 -DFLEXCTL_MAX_HIDDEN=$(MAX_HIDDEN)
 EXTRA_CFLAGS ?=
 
 CORE_SRC = flexctl.c flexctl_supervisor.c flexctl_crc.c flexctl_friction.c fixed.c tables.c flexctl_tables.c
-# The controller's objects on Cortex-M: loops unrolled (the short fixed-count loops of the step: -1.3 % M4 cycles a
-# learning step, docs/firmware-cost.md); the same values (the flag changes no arithmetic).
-CORE_ARM_FLAGS = -funroll-loops
+# The controller's objects on the Cortex-M4: loops unrolled (the short fixed-count loops of the step: -1.3 % cycles a
+# learning step, docs/firmware-cost.md; the same values: the flag changes no arithmetic). Not on the M0+, where it
+# costs stack (the 512-byte budget) and flash for no gain.
+CORE_FLAGS_cortex-m4 = -funroll-loops
+CORE_FLAGS_cortex-m0plus =
 CAN_SRC = $(wildcard flexlink_can.c) flexlink_e2e.c flexlink_secoc.c flexlink_nvm.c
 HOST_SRC = $(CORE_SRC) $(CAN_SRC) flexctl_host.c
 
@@ -53,7 +55,7 @@ check: host
 # sizes per object and in total, the stack usage per function and the undefined symbols.
 define ARM_TARGET
 $(BUILD)/$(1)/%.o: %.c *.h | $(BUILD)/$(1)
-	$(ARM_CC) $(ARM_FLAGS) -mcpu=$(1) $$(if $$(filter $$<,$(CORE_SRC)),$(CORE_ARM_FLAGS)) -c -o $$@ $$<
+	$(ARM_CC) $(ARM_FLAGS) -mcpu=$(1) $$(if $$(filter $$<,$(CORE_SRC)),$(CORE_FLAGS_$(1))) -c -o $$@ $$<
 
 $(BUILD)/$(1)/flexctl_all.o: $(addprefix $(BUILD)/$(1)/,$(ARM_SRC:.c=.o))
 	$(ARM_PREFIX)ld -r -o $$@ $$^
@@ -79,7 +81,7 @@ EMU_FLAGS = $(CFLAGS_COMMON) -mthumb -mfloat-abi=soft -ffreestanding -ffunction-
 	$(EXTRA_CFLAGS)
 define EMU_TARGET
 $(BUILD)/emu-$(1)/%.o: %.c *.h | $(BUILD)/emu-$(1)
-	$(ARM_CC) $(EMU_FLAGS) -mcpu=$(1) $$(if $$(filter $$<,$(CORE_SRC)),$(CORE_ARM_FLAGS)) -c -o $$@ $$<
+	$(ARM_CC) $(EMU_FLAGS) -mcpu=$(1) $$(if $$(filter $$<,$(CORE_SRC)),$(CORE_FLAGS_$(1))) -c -o $$@ $$<
 
 $(BUILD)/emu-$(1)/emu_harness.o: emu_harness.c *.h | $(BUILD)/emu-$(1)
 	$(ARM_CC) $(EMU_FLAGS) -mcpu=$(1) -fno-tree-loop-distribute-patterns -c -o $$@ $$<
@@ -115,7 +117,7 @@ IMAGE_OBJ = $(addprefix $(IMAGE_DIR)/,$(IMAGE_SRC:.c=.o))
 
 $(IMAGE_DIR)/%.o: %.c *.h board/*.h
 	@mkdir -p $(dir $@)
-	$(ARM_CC) $(IMAGE_FLAGS) $(if $(filter $<,$(CORE_SRC)),$(CORE_ARM_FLAGS)) -c -o $@ $<
+	$(ARM_CC) $(IMAGE_FLAGS) $(if $(filter $<,$(CORE_SRC)),$(CORE_FLAGS_cortex-m4)) -c -o $@ $<
 
 # memcpy / memset must not be turned into calls to themselves
 $(IMAGE_DIR)/board/startup_m4.o: board/startup_m4.c *.h board/*.h

@@ -36,8 +36,9 @@ typedef char FIXED_ASR_CHECK_INT64[((int64_t)-5 >> 1) == (int64_t)-3 ? 1 : -1];
 typedef char FIXED_WRAP_CHECK_INT32[(int32_t)(uint32_t)0xFFFFFFFEu == (int32_t)-2 ? 1 : -1];
 
 /* Unroll the loop that follows up to 10 times (GCC: the nine inputs and the bias of a hidden row unroll
- * completely; a no-op elsewhere): the loop overhead of a short multiply-accumulate loop is half its cost. */
-#if defined(__GNUC__)
+ * completely; a no-op elsewhere and on ARMv6-M, where the unrolled code spills and costs stack): the loop overhead of
+ * a short multiply-accumulate loop is half its cost. */
+#if defined(__GNUC__) && !defined(__ARM_ARCH_6M__)
 #define FLEXCTL_UNROLL _Pragma("GCC unroll 10")
 #else
 #define FLEXCTL_UNROLL

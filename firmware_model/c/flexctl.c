@@ -377,6 +377,11 @@ static int64_t clamp_master(flexctl_t *ctl, int64_t m)
  * - The clamp keeps the forward weight inside int32 (no second saturation), and M - W is
  *   0..31 (config.py), so it is the low word of the shift: lo >> s | hi << (32 - s), the
  *   second shift written as a multiply by 2^(32 - s) mod 2^32 (0 for s = 0: no shift by 32). */
+/* The weight update's assembly kernel (descend_run) on ARMv7E-M with GCC; -DFLEXCTL_REFERENCE: the C reference only. */
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXCTL_REFERENCE)
+#define FLEXCTL_DESCEND_DSP 1
+#endif
+
 /* The constants of descend, set once per learning step (descend_constants); a2 and b per neuron. The first seven are
  * descend_run's, in this order (one LDM). */
 typedef struct {
@@ -390,6 +395,7 @@ typedef struct {
     uint32_t up;       /* 2^(32 - (M - W)) mod 2^32 */
 } descend_k_t;
 
+#ifdef FLEXCTL_DESCEND_DSP
 static void descend_constants(const flexctl_params_t *p, descend_k_t *k)
 {
     const unsigned shift = p->master_shift;
@@ -402,21 +408,22 @@ static void descend_constants(const flexctl_params_t *p, descend_k_t *k)
     k->round = STEP_ROUND;
     k->up = (uint32_t)((uint64_t)1 << (32u - shift));
 }
+#endif
 
 /* One master of descend, the reference: m -= rshift_round(step x, 15), clamped (counted), its forward weight. */
-FLEXCTL_HOT_INLINE void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, int32_t x, int64_t step_qm, const descend_k_t *k)
+FLEXCTL_HOT_INLINE void descend_one(flexctl_t *ctl, int64_t *mp, int32_t *wp, int32_t x, int64_t step_qm, int32_t quick,
+                                    unsigned shift, uint32_t half, uint32_t up)
 {
     int64_t m = *mp - ((step_qm * x + ((int64_t)1 << (Q15_SHIFT - 1u))) >> Q15_SHIFT);
     const int32_t m_hi = (int32_t)(m >> 32);
-    if (((m_hi < 0) ? ~m_hi : m_hi) >= k->quick) {
+    if (((m_hi < 0) ? ~m_hi : m_hi) >= quick) {
         m = clamp_master(ctl, m);
     }
     *mp = m;
-    *wp = forward_of(m, k->shift, k->half, k->up);
+    *wp = forward_of(m, shift, half, up);
 }
 
-#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXCTL_REFERENCE)
-#define FLEXCTL_DESCEND_DSP 1
+#ifdef FLEXCTL_DESCEND_DSP
 /* descend on ARMv7E-M: masters m[0..n) with inputs x[0..n), then the bias m[n] (input 1.0), stopping before the
  * first master that needs the exact clamp; returns how many were updated (n + 1: all). Per master, with
  * step = a 2^16 + b (k->a2 = -2 a, k->b = b):
@@ -513,7 +520,7 @@ FLEXCTL_OUT_OF_LINE void descend_rest(flexctl_t *ctl, int64_t *master, int32_t *
 {
     uint32_t i = done;
     while (i < n) {
-        descend_one(ctl, &master[i], &forward[i], inputs[i], step_qm, k);
+        descend_one(ctl, &master[i], &forward[i], inputs[i], step_qm, k->quick, k->shift, k->half, k->up);
         ++i;
         if (fast != 0u) {
             i += descend_run(&master[i], &forward[i], &inputs[i], k, n - i);
@@ -546,26 +553,32 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
         descend_rest(ctl, master, forward, inputs, n, step_qm, k, done, fast);
     }
 #else
-    const descend_k_t kk = *k; /* a local copy: the stores to the weights cannot alias it (kept in registers) */
+    const flexctl_params_t *p = ctl->params; /* the constants from the parameters: no descend_k_t on the stack (M0+) */
+    const unsigned shift = p->master_shift;
+    const uint32_t half = ((uint32_t)1 << shift) >> 1;
+    const uint32_t up = (uint32_t)((uint64_t)1 << (32u - shift));
+    const int32_t quick = (int32_t)(p->master_limit_qm >> 32) - 1;
     const int16_t *x = inputs;
     const int16_t *const x_end = &inputs[n];
     int64_t *mp = master;
     int32_t *wp = forward;
     int64_t m;
+    (void)k;
     while (x != x_end) {
-        descend_one(ctl, mp, wp, *x, step_qm, &kk);
+        descend_one(ctl, mp, wp, *x, step_qm, quick, shift, half, up);
         ++mp;
         ++wp;
         ++x;
     }
     m = clamp_master(ctl, *mp - step_qm);
     *mp = m;
-    *wp = forward_of(m, kk.shift, kk.half, kk.up);
+    *wp = forward_of(m, shift, half, up);
 #endif
 }
 
-/* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. */
-static void learn(flexctl_t *ctl)
+/* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. Out of line (as forward): its
+ * frame is not added to the supervisor's fallback chain below flexctl_step (the M0+ stack budget). */
+FLEXCTL_OUT_OF_LINE void learn(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
@@ -574,7 +587,12 @@ static void learn(flexctl_t *ctl)
     int32_t scaled;
     int32_t d_o;
     int64_t step_o;
-    descend_k_t k;
+#ifdef FLEXCTL_DESCEND_DSP
+    descend_k_t k_constants;
+    descend_k_t *const k = &k_constants;
+#else
+    descend_k_t *const k = NULL; /* the reference loop takes its constants from the parameters */
+#endif
     uint32_t j;
 
     if (p->full_state.count != 0u) {
@@ -594,12 +612,14 @@ static void learn(flexctl_t *ctl)
         d_hidden_qs[j] = flexctl_sat32(flexctl_rshift_round((int64_t)back * flexctl_dtanh_q15(ctl->h_q15[j]), Q15_SHIFT), sat);
     }
     step_o = flexctl_sat_abs(flexctl_mul_gain(d_o, ctl->gains.learning_rate), p->update_limit_qm, sat);
-    descend_constants(p, &k);
-    descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o, &k);
+#ifdef FLEXCTL_DESCEND_DSP
+    descend_constants(p, k);
+#endif
+    descend(ctl, ctl->master.output_qm, ctl->w_output_qw, ctl->h_q15, h, step_o, k);
     for (j = 0u; j < h; ++j) {
         const int64_t step_h = flexctl_sat_abs(flexctl_mul_gain(d_hidden_qs[j], ctl->gains.learning_rate), p->update_limit_qm, sat);
         const uint32_t row = j * COLUMNS;
-        descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h, &k);
+        descend(ctl, &ctl->master.hidden_qm[row], &ctl->w_hidden_qw[row], ctl->x_q15, FLEXCTL_INPUTS, step_h, k);
     }
     seal_weights(ctl);
     ctl->learn_steps += 1u;
@@ -660,8 +680,8 @@ static int64_t dot_q15(const int32_t *w, const int16_t *x, uint32_t n, int32_t b
     return acc;
 }
 
-/* Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table. */
-static void forward(flexctl_t *ctl)
+/* Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table. Out of line: see learn. */
+FLEXCTL_OUT_OF_LINE void forward(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
