@@ -23,9 +23,15 @@
 #if defined(__GNUC__)
 #define FLEXCTL_HOT_INLINE static inline __attribute__((always_inline))
 #define FLEXCTL_OUT_OF_LINE static __attribute__((noinline))
+#if defined(__ARM_ARCH_6M__)
+#define FLEXCTL_OUT_OF_LINE_ON_M0 static __attribute__((noinline))
+#endif
 #else
 #define FLEXCTL_HOT_INLINE static inline
 #define FLEXCTL_OUT_OF_LINE static
+#endif
+#ifndef FLEXCTL_OUT_OF_LINE_ON_M0
+#define FLEXCTL_OUT_OF_LINE_ON_M0 static
 #endif
 
 static uint32_t bump(uint32_t counter)
@@ -576,9 +582,9 @@ FLEXCTL_HOT_INLINE void descend(flexctl_t *ctl, int64_t *master, int32_t *forwar
 #endif
 }
 
-/* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. Out of line (as forward): its
- * frame is not added to the supervisor's fallback chain below flexctl_step (the M0+ stack budget). */
-FLEXCTL_OUT_OF_LINE void learn(flexctl_t *ctl)
+/* Step 4: Eq. 9 output error, deltas with the old W2, master updates, forward re-derived. Out of line on the M0+ (as
+ * forward): its frame is then not added to the supervisor's fallback chain below flexctl_step (the 512-byte stack). */
+FLEXCTL_OUT_OF_LINE_ON_M0 void learn(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
@@ -680,8 +686,8 @@ static int64_t dot_q15(const int32_t *w, const int16_t *x, uint32_t n, int32_t b
     return acc;
 }
 
-/* Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table. Out of line: see learn. */
-FLEXCTL_OUT_OF_LINE void forward(flexctl_t *ctl)
+/* Step 6: int32 Q.W weights x Q15 activations -> int64 Q(W+15) -> Q.P -> tanh table. Out of line on the M0+: see learn. */
+FLEXCTL_OUT_OF_LINE_ON_M0 void forward(flexctl_t *ctl)
 {
     const flexctl_params_t *p = ctl->params;
     uint32_t *sat = &ctl->sat;
