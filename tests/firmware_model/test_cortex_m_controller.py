@@ -131,6 +131,18 @@ def test_m4_weight_update_paths(master_frac_bits: int, learning_rate: float, pat
     assert profile.calls == 57
 
 
+def test_m4_reference_build_agrees_with_the_kernels(emu_root: Path) -> None:
+    """-DFLEXCTL_REFERENCE (the C reference paths only: no descend_run, the C rounding shift) and the default M4 build
+    both reproduce the same learning golden step by step (CMSIS-DSP style: the optimised and the plain path agree),
+    and the kernels are what make the default build cheaper."""
+    config = ControllerConfig()
+    data = golden_bytes(config, None, 40, 5, source=steady_scenario(True))
+    fast, _ = profile_golden(config, "cortex-m4", data, emu_root)
+    reference, _ = profile_golden(config, "cortex-m4", data, emu_root, extra_cflags=["-DFLEXCTL_REFERENCE"])
+    assert "descend_run" in fast.functions and "descend_run" not in reference.functions
+    assert fast.per_call()[1] < reference.per_call()[1] - 500
+
+
 def test_m4_rshift_round_var_matches_fixed_py(emu_root: Path) -> None:
     """fixed.h flexctl_rshift_round_var (the ARMv7E-M assembly for shifts 1..32, the C for the rest) equals fixed.py
     rshift_round for every shift 0..62 on int64 extremes, small values and random ones (called in the M4 image)."""
