@@ -33,9 +33,9 @@ from hil.core.metrics import (
     run_verdict,
 )
 
-FLAG_CHECK_SAMPLES = 16
-"""Whether some run has yet to reach 10 % / 90 % of a step is checked every this many samples (the running
-figures of a run that has are left as they are either way: the check only skips work)."""
+BLOCK_SAMPLES = 32
+"""Samples are buffered and taken into the running figures this many at a time (fewer at a step's start, end and
+buffer start): one numpy call per figure and block rather than per sample."""
 PAIRWISE_BLOCK = 128
 """numpy's pairwise summation sums blocks of at most this many elements with 8 accumulators."""
 
@@ -83,9 +83,37 @@ class PairwiseSum:
             self._res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
         self._i += 1
         if self._i == m:
-            self._leaf_sums[:, self._leaf] = self._res
-            self._leaf += 1
-            self._i = 0
+            self._end_leaf()
+
+    def _end_leaf(self) -> None:
+        self._leaf_sums[:, self._leaf] = self._res
+        self._leaf += 1
+        self._i = 0
+
+    def add_rows(self, rows: np.ndarray) -> None:
+        """The next ``len(rows)`` values of each stream, (rows, N): as many ``add`` calls, with the whole groups of
+        8 that fall on a block's 8 accumulators added as one (8, N) operation each."""
+        r = 0
+        while r < len(rows):
+            _, m = self._leaves[self._leaf]
+            i, main_end = self._i, m - m % 8
+            groups = min(main_end - i, len(rows) - r) // 8 if m >= 8 and i % 8 == 0 else 0
+            if groups == 0:
+                self.add(rows[r])
+                r += 1
+                continue
+            for group in rows[r:r + 8 * groups].reshape(groups, 8, -1):
+                if self._i == 0:
+                    np.copyto(self._acc, group)
+                else:
+                    self._acc += group
+                self._i += 8
+            r += 8 * groups
+            if self._i == main_end:
+                acc = self._acc
+                self._res = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+            if self._i == m:
+                self._end_leaf()
 
     def total(self) -> np.ndarray:
         """(N,) the sums, once ``length`` values were added."""
@@ -178,12 +206,33 @@ class StreamingMetrics:
         self._squares = PairwiseSum(self.n, len(self.time_s))
         self._peak_torque = np.zeros(self.n)
         self._peak_output = np.zeros(self.n)
-        self._error = np.empty(self.n)
-        self._scratch = np.empty(self.n)
+        self._flush_after = self._block_ends()
+        block = (BLOCK_SAMPLES, self.n)
+        self._output_block, self._torque_block = np.empty(block), np.empty(block)
+        self._error_block, self._z_block = np.empty(block), np.empty(block)
+        self._mask_block = np.empty(block, dtype=bool)
+        self._cum_block = np.empty((BLOCK_SAMPLES + 1, self.n))
+        self._row_index = np.arange(BLOCK_SAMPLES)
         self._mask = np.empty(self.n, dtype=bool)
-        self._mask2 = np.empty(self.n, dtype=bool)
+        self._block_start = 0
         self._work_arrays: dict[str, np.ndarray] = {}
         self._samples = 0
+
+    def _block_ends(self) -> np.ndarray:
+        """(samples,) bool: the samples after which the buffered block is taken in — every ``BLOCK_SAMPLES``, the
+        last of a step (and of the samples between steps), the one before a step's buffer starts, the last one."""
+        count = len(self.time_s)
+        ends = np.zeros(count, dtype=bool)
+        ends[-1] = True
+        ends[:-1] = self._segment_of[1:] != self._segment_of[:-1]
+        for plan in self._plans:
+            if plan.buffer_start > 0:
+                ends[plan.segment.start + plan.buffer_start - 1] = True
+        start = 0
+        for k in range(count):
+            if ends[k] or k - start + 1 == BLOCK_SAMPLES:
+                ends[k], start = True, k + 1
+        return ends
 
     def _plan(self, g: Segment) -> _StepPlan:
         t = self.time_s[g.start:g.end]
@@ -203,12 +252,10 @@ class StreamingMetrics:
         self._zmax = np.full(n, -np.inf)
         self._dip = np.full(n, np.inf)
         self._last_out = np.full(n, -1)
-        self._below10 = self._below90 = True  # some run has not reached 10 % / 90 % yet
         self._cum = np.zeros(n)
         self._tip_buf = self._work("tip", size, n)
         self._torque_buf = self._work("torque", size, n)
         self._cum_buf = self._work("cum", size + 1, n)
-        self._z = np.empty(n)
 
     def _work(self, name: str, rows: int, columns: int) -> np.ndarray:
         """A (rows, columns) work array kept from step to step under ``name`` (grown when a step needs more):
@@ -219,53 +266,76 @@ class StreamingMetrics:
         return array[:rows * columns].reshape(rows, columns)
 
     def add(self, k: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
-        """Sample ``k`` (0, 1, 2, ... in order) of every run: ``output`` [rad] and ``torque_nm`` [N*m], shape (N,)."""
+        """Sample ``k`` (0, 1, 2, ... in order) of every run: ``output`` [rad] and ``torque_nm`` [N*m], shape (N,)
+        (copied: the caller may reuse its arrays)."""
         if k != self._samples:
             raise ValueError(f"StreamingMetrics.add: sample {k} given, {self._samples} expected")
         self._samples += 1
-        error = np.subtract(self.reference_rad[k], output, out=self._error)
-        self._squares.add(np.multiply(error, error, out=error))
-        # the running peaks propagate NaN and inf: they tell at the end whether every sample was finite
-        np.maximum(self._peak_output, np.abs(output, out=self._scratch), out=self._peak_output)
-        np.maximum(self._peak_torque, np.abs(torque_nm, out=self._scratch), out=self._peak_torque)
-        s = int(self._segment_of[k])
-        if s >= 0:
-            self._add_to_step(self._plans[s], k, output, torque_nm)
+        row = k - self._block_start
+        np.copyto(self._output_block[row], output)
+        np.copyto(self._torque_block[row], torque_nm)
+        if self._flush_after[k]:
+            self._flush(k + 1)
 
-    def _add_to_step(self, plan: _StepPlan, k: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
-        """Sample ``k`` into the running figures and buffers of its step; the step's metrics at its last sample."""
+    def _flush(self, end: int) -> None:
+        """The buffered samples ``_block_start`` .. ``end - 1`` (one step, or none, and one side of its buffer
+        start) into the running figures, as ``end - _block_start`` samples fed one by one would leave them."""
+        start, rows = self._block_start, end - self._block_start
+        output, torque = self._output_block[:rows], self._torque_block[:rows]
+        error = np.subtract(self.reference_rad[start:end, None], output, out=self._error_block[:rows])
+        self._squares.add_rows(np.multiply(error, error, out=error))
+        # the running peaks propagate NaN and inf: they tell at the end whether every sample was finite
+        np.maximum(self._peak_output, np.abs(output, out=self._error_block[:rows]).max(axis=0), out=self._peak_output)
+        np.maximum(self._peak_torque, np.abs(torque, out=self._error_block[:rows]).max(axis=0), out=self._peak_torque)
+        s = int(self._segment_of[start])
+        if s >= 0:
+            self._add_to_step(self._plans[s], start - self._plans[s].segment.start, output, torque)
+        self._block_start = end
+
+    def _add_to_step(self, plan: _StepPlan, j0: int, output: np.ndarray, torque_nm: np.ndarray) -> None:
+        """Samples ``j0`` .. ``j0 + rows - 1`` of a step ((rows, N) each) into its running figures and buffers; the
+        step's metrics after its last sample."""
         g = plan.segment
-        j = k - g.start
-        if j == 0:
+        rows = len(output)
+        if j0 == 0:
             self._open(plan)
-        z = np.subtract(output, g.before, out=self._z)
+        z = np.subtract(output, g.before, out=self._z_block[:rows])
         z /= g.after - g.before
-        if self._below10:  # the dip window ends with the 10 % crossing, that sample included
-            dip_open = np.less(self._reach10, 0, out=self._mask)
-            np.putmask(self._dip, dip_open, np.minimum(self._dip, z, out=self._scratch))
-            dip_open &= np.greater_equal(z, 0.1, out=self._mask2)
-            np.putmask(self._reach10, dip_open, j)
-            if j % FLAG_CHECK_SAMPLES == 0:
-                self._below10 = bool(np.less(self._reach10, 0, out=self._mask).any())
-        if self._below90:
-            below = np.less(self._reach90, 0, out=self._mask)
-            below &= np.greater_equal(z, 0.9, out=self._mask2)
-            np.putmask(self._reach90, below, j)
-            if j % FLAG_CHECK_SAMPLES == 0:
-                self._below90 = bool(np.less(self._reach90, 0, out=self._mask).any())
-        np.maximum(self._zmax, z, out=self._zmax)
-        distance = np.subtract(z, 1.0, out=self._scratch)
+        self._first_crossing(z, j0, 0.1, self._reach10, self._dip)  # the dip window ends with it, that sample included
+        self._first_crossing(z, j0, 0.9, self._reach90, None)
+        np.maximum(self._zmax, z.max(axis=0), out=self._zmax)
+        distance = np.subtract(z, 1.0, out=self._error_block[:rows])
         np.abs(distance, out=distance)
-        np.putmask(self._last_out, np.greater(distance, SETTLING_BAND, out=self._mask), j)
-        b = j - plan.buffer_start
+        outside = np.greater(distance, SETTLING_BAND, out=self._mask_block[:rows])
+        last = rows - 1 - outside[::-1].argmax(axis=0)
+        np.putmask(self._last_out, outside.any(axis=0), last + j0)
+        b = j0 - plan.buffer_start
         if b >= 0:
-            self._tip_buf[b] = output
-            self._torque_buf[b] = torque_nm
-            self._cum_buf[b] = self._cum
-        self._cum += torque_nm
-        if k == g.end - 1:
-            self._cum_buf[-1] = self._cum
+            self._tip_buf[b:b + rows] = output
+            self._torque_buf[b:b + rows] = torque_nm
+            cum = self._cum_buf[b:b + rows + 1]  # row r: the running sum before sample r, summed one by one
+        else:
+            cum = self._cum_block[:rows + 1]
+        cum[0] = self._cum
+        cum[1:] = torque_nm
+        np.add.accumulate(cum, axis=0, out=cum)
+        np.copyto(self._cum, cum[rows])
+        if j0 + rows == g.end - g.start:
             self._close(plan)
+
+    def _first_crossing(self, z: np.ndarray, j0: int, level: float, reach: np.ndarray, dip: np.ndarray | None) -> None:
+        """``reach`` (N,): the first sample index where ``z`` (rows, N) >= ``level`` (rows ``j0``, ...), for the runs
+        without one yet (-1); ``dip``: the least ``z`` of those runs up to their crossing, that sample included."""
+        open_runs = np.less(reach, 0, out=self._mask)
+        if not open_runs.any():
+            return
+        crossed = np.greater_equal(z, level, out=self._mask_block[:len(z)])
+        hit, first = crossed.any(axis=0), crossed.argmax(axis=0)
+        if dip is not None:
+            last_row = np.where(hit, first, len(z) - 1)
+            window = np.where(self._row_index[:len(z), None] <= last_row, z, np.inf)
+            np.putmask(dip, open_runs, np.minimum(dip, window.min(axis=0)))
+        np.putmask(reach, open_runs & hit, first + j0)
 
     def _close(self, plan: _StepPlan) -> None:
         """The ``StepMetrics`` of every run for the step that just ended."""

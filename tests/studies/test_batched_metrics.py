@@ -105,3 +105,17 @@ def test_dwell_verdicts_of_a_batch_equal_dwell_figures_run_by_run(before, step):
         assert repr(got) == repr(expected[m])
         reasons.add(expected[m][3].split(" ")[0])
     assert reasons == {"settled", "left", "peak-to-peak", "torque", "non-finite"}
+
+
+@pytest.mark.parametrize("length", [5, 8, 13, 128, 129, 1000, 1250, 12500])
+def test_pairwise_sum_of_rows_in_chunks_equals_numpy_sum(length):
+    """``add_rows`` in chunks of every alignment (the groups of 8 it adds at once and the single rows between)."""
+    rng = np.random.default_rng(length)
+    values = rng.normal(size=(length, 3)) * 10.0 ** np.arange(3)
+    total = PairwiseSum(3, length)
+    start = 0
+    while start < length:
+        end = min(length, start + int(rng.integers(1, 40)))
+        total.add_rows(values[start:end])
+        start = end
+    np.testing.assert_array_equal(total.total(), [np.sum(values[:, i].copy()) for i in range(3)])
