@@ -189,6 +189,30 @@ def sin_cos_table(rad_per_count: float, reach_counts: int) -> np.ndarray:
     return table
 
 
+SEQUENTIAL_DOT_PROBES = 256
+"""Random dot products ``sequential_dot_is_blas`` compares (any other summation order or a fused multiply-add
+differs in a quarter of them or more)."""
+
+
+@functools.lru_cache(maxsize=8)
+def sequential_dot_is_blas(length: int) -> bool:
+    """Whether ``row @ x`` of two float64 vectors of ``length`` (what ``Plant.sample`` computes: numpy's dot, BLAS
+    ``ddot``) is ``0.0 + row[0] x[0] + row[1] x[1] + ...`` added in that order, each product rounded, on this
+    machine's BLAS — as OpenBLAS's x86-64 ``ddot`` sums fewer than 16 elements. Checked on
+    ``SEQUENTIAL_DOT_PROBES`` random pairs of widely spread magnitudes, the sum batch-last as
+    ``BatchedLoop._sequential_sample`` forms it; when False the batch calls ``np.matmul`` per member instead."""
+    rng = np.random.default_rng(length)
+    shape = (length, SEQUENTIAL_DOT_PROBES)
+    rows, x = (rng.standard_normal(shape) * np.exp(rng.uniform(-20.0, 20.0, shape)) for _ in range(2))
+    total = np.multiply(rows[0], x[0])
+    total += 0.0
+    for i in range(1, length):
+        total += rows[i] * x[i]
+    blas = [float(np.ascontiguousarray(rows[:, j]) @ np.ascontiguousarray(x[:, j]))
+            for j in range(SEQUENTIAL_DOT_PROBES)]
+    return total.tolist() == blas
+
+
 class BatchedLoop:
     """N float-ANN closed loops against one reference (``run`` for a duration; see the module docstring).
 
@@ -227,16 +251,17 @@ class BatchedLoop:
     def _build_plant(self) -> None:
         ms = self.members
         n = len(ms)
-        ss_rows = []
-        for m in ms:
-            ss = m.plant.model.ss
-            ss_rows.append((ss.c[ss.output_index("hub_angle_rad")], ss.c[ss.output_index("tip_angle_rad")],
-                            ss.c[[ss.output_index(f"strain_{i}") for i in range(self.gauge_count)]]))
         self.phi = np.array([m.plant.integrator.phi for m in ms])
         self.gamma = np.array([m.plant.integrator.gamma for m in ms])
-        self.hub_row = np.array([r[0] for r in ss_rows])[:, None, :].copy()
-        self.tip_row = np.array([r[1] for r in ss_rows])[:, None, :].copy()
-        self.strain_rows = np.array([r[2] for r in ss_rows])
+        self._build_output_rows(n)
+        self._sequential_outputs = (self._c_contiguous and self.gauge_count == 1
+                                    and sequential_dot_is_blas(self.n_states))
+        if self._sequential_outputs:
+            self._output_rows_t = np.ascontiguousarray(
+                np.concatenate([self.hub_row, self.tip_row, self.strain_rows], axis=1).transpose(2, 1, 0))
+            self._outputs_t = np.empty((3, n))
+            self._product_t = np.empty((3, n))
+            self._x_t = np.empty((self.n_states, n))
         self._x_buffers = (np.zeros((n, self.n_states, 1)), np.zeros((n, self.n_states, 1)))
         self.x = self._x_buffers[0][:, :, 0]
         self.encoder_rad_per_count = _stack([2.0 * math.pi / m.plant.config.encoder_counts_per_rev for m in ms])
@@ -254,6 +279,28 @@ class BatchedLoop:
         self._models = [m.plant.model for m in ms]
         self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
 
+    def _build_output_rows(self, n: int) -> None:
+        """Each member's output matrix C in the memory layout of its plant's (``Plant.sample``'s hub and tip rows
+        are views of it: contiguous when C is C-ordered (one gauge), strided when F-ordered (more gauges), and BLAS
+        sums a strided dot in another order), the hub and tip rows (N, 1, states) as views of the stack; the
+        strain rows (N, gauges, states) contiguous, as ``Plant`` takes them."""
+        ms = self.members
+        self._c_contiguous = bool(ms[0].plant.model.ss.c.flags.c_contiguous)
+        for i, m in enumerate(ms):
+            if bool(m.plant.model.ss.c.flags.c_contiguous) != self._c_contiguous:
+                raise ValueError(f"BatchedLoop: member {i}'s output matrix has another memory layout than member 0's")
+        ss = ms[0].plant.model.ss
+        outputs = ss.c.shape[0]
+        self._c_stack = (np.empty((n, outputs, self.n_states)) if self._c_contiguous
+                         else np.empty((n, self.n_states, outputs)).transpose(0, 2, 1))
+        for i, m in enumerate(ms):
+            self._c_stack[i] = m.plant.model.ss.c
+        hub, tip = ss.output_index("hub_angle_rad"), ss.output_index("tip_angle_rad")
+        self._strain_index = [ss.output_index(f"strain_{i}") for i in range(self.gauge_count)]
+        self.hub_row = self._c_stack[:, hub:hub + 1]
+        self.tip_row = self._c_stack[:, tip:tip + 1]
+        self.strain_rows = np.ascontiguousarray(self._c_stack[:, self._strain_index])
+
     def _apply_changes(self, time_s: float) -> None:
         """Each member's plant-change events due at ``time_s`` (``Plant.sample`` does the same for one plant)."""
         for i, events in enumerate(self._events):
@@ -263,9 +310,11 @@ class BatchedLoop:
                 model, integrator, self.x[i] = rebuilt(self.members[i].plant.config, self._models[i], beam, self.x[i])
                 ss = model.ss
                 self.phi[i], self.gamma[i] = integrator.phi, integrator.gamma
-                self.hub_row[i, 0] = ss.c[ss.output_index("hub_angle_rad")]
-                self.tip_row[i, 0] = ss.c[ss.output_index("tip_angle_rad")]
-                self.strain_rows[i] = ss.c[[ss.output_index(f"strain_{g}") for g in range(self.gauge_count)]]
+                self._c_stack[i] = ss.c
+                self.strain_rows[i] = ss.c[self._strain_index]
+                if self._sequential_outputs:
+                    self._output_rows_t[:, :, i] = np.concatenate([self.hub_row[i], self.tip_row[i],
+                                                                   self.strain_rows[i]]).T
                 self._models[i] = model
         self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
 
@@ -475,16 +524,31 @@ class BatchedLoop:
 
     def _sample(self, time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``plant.sample()``'s truth: hub and tip [rad] (N,), strain (N, gauges); out-of-range members frozen."""
-        x3 = self.x[:, :, None]
-        hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
-        tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
-        strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
+        if self._sequential_outputs:
+            hub, tip, strain = self._sequential_sample()
+        else:
+            x3 = self.x[:, :, None]
+            hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
+            tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
+            strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
         if not (np.abs(hub, out=self._abs).max() <= HUB_RANGE_RAD
                 and np.abs(strain, out=self._abs_strains).max() <= STRAIN_RANGE):
             bad = ~(np.abs(hub) <= HUB_RANGE_RAD) | ~np.all(np.abs(strain) <= STRAIN_RANGE, axis=1)
             self._freeze(bad, time_s)
             hub[bad] = tip[bad] = strain[bad] = 0.0
         return hub, tip, strain
+
+    def _sequential_sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hub, tip and the one gauge's strain as three batch-last dot products summed in ``np.dot``'s order
+        (``0.0 + p0 + p1 + ...``, ``sequential_dot_is_blas``): (N,), (N,), (N, 1) views."""
+        x_t = self._x_t
+        np.copyto(x_t, self.x.T)
+        rows, total, product = self._output_rows_t, self._outputs_t, self._product_t
+        np.multiply(rows[0], x_t[0], out=total)
+        total += 0.0
+        for i in range(1, self.n_states):
+            total += np.multiply(rows[i], x_t[i], out=product)
+        return total[0], total[1], total[2:3].T
 
     def _quantise(self, hub: np.ndarray, strain: np.ndarray, noise_v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Encoder counts (N,) and ADC codes (N, gauges), integers as float64 (``HubEncoder`` / ``StrainGauge.read``)."""

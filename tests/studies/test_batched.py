@@ -15,7 +15,7 @@ from hil.core.settings import SimSettings
 from hil.core.tuning_table import with_tuned
 from firmware_model.network import weight_norm
 from firmware_model.weights import Weights
-from hil.studies.batched import TABLE_REACH_COUNTS, BatchedLoop, member_of, sin_cos_table
+from hil.studies.batched import TABLE_REACH_COUNTS, BatchedLoop, member_of, sequential_dot_is_blas, sin_cos_table
 from hil.studies.simulate import simulate
 
 REFERENCE = "square:0.5:10"
@@ -240,3 +240,35 @@ def test_a_weight_norm_trip_is_decided_as_the_one_run_supervisor_decides():
     assert np.all(loop._norm_bound >= norms)
     for index in range(len(settings)):
         _assert_equal_to_one_run(loop, metrics, settings, index)
+
+
+def test_two_gauges_and_the_per_member_products_equal_the_one_run_loop(monkeypatch):
+    """Two gauges (the strain rows are a matrix product: per member) and, with the batch-last dot products
+    refused (as on a BLAS whose ``ddot`` sums in another order), the per-member products for one gauge."""
+    two = [dataclasses.replace(s, plant=dataclasses.replace(s.plant, gauge_xi=(0.05, 0.55)), duration_s=12.0)
+           for s in (_settings(0.4), _settings(0.8, realistic=True, seed=2, weight_seed=3))]
+    one = [dataclasses.replace(MIXED[i], duration_s=12.0) for i in (0, 1, 4)]
+    for settings, sequential in ((two, True), (one, False)):
+        monkeypatch.setattr("hil.studies.batched.sequential_dot_is_blas", lambda length: sequential)
+        loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+        assert loop._sequential_outputs is False
+        metrics = loop.run(12.0)
+        for index in range(len(settings)):
+            _assert_equal_to_one_run(loop, metrics, settings, index)
+
+
+@pytest.mark.parametrize("length", [6, 16])
+def test_the_sequential_dot_check_agrees_with_numpy_dot_on_other_vectors(length):
+    """``sequential_dot_is_blas`` against a Python loop's sum on fresh random pairs (6: the plant's states, summed
+    one by one by OpenBLAS's x86-64 ddot; 16: its vector kernel's length); a one-gauge batch uses the check."""
+    rng = np.random.default_rng(100 + length)
+    pairs = rng.normal(size=(64, 2, length)) * np.exp(rng.uniform(-10.0, 10.0, (64, 2, length)))
+    sums = []
+    for row, x in pairs:
+        total = 0.0
+        for r, v in zip(row.tolist(), x.tolist()):
+            total += r * v
+        sums.append(total)
+    assert sequential_dot_is_blas(length) == all(float(row @ x) == total for (row, x), total in zip(pairs, sums))
+    loop = BatchedLoop([member_of(s) for s in MIXED[:2]], REFERENCE)
+    assert loop._sequential_outputs == sequential_dot_is_blas(loop.n_states)
