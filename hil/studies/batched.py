@@ -421,6 +421,8 @@ class BatchedLoop:
         self._grad_output_t = np.empty((h + 1, n))
         self._delta_t = np.empty((h, n))
         self._dot_out = np.empty((n, 1, 1))
+        self._sequential_output_dot = sequential_dot_is_blas(h + 1)
+        self._product = np.empty(n)
 
     def _build_work(self, n: int) -> None:
         """Work arrays of one period (allocated once; every stage writes into them with ``out=``)."""
@@ -472,6 +474,7 @@ class BatchedLoop:
                        noise[:, :, k % NOISE_BLOCK_PERIODS] if self.noisy else None)
             if on_step is not None:
                 on_step(k + 1, total)
+        np.copyto(self.w_output, self._w_output_t.T)
         return self.metrics.results()
 
     def _draw_noise(self, count: int) -> np.ndarray:
@@ -695,9 +698,11 @@ class BatchedLoop:
 
     def _publish_weights(self) -> None:
         """Copy the weights the learning rule updates (batch-last: hidden (H, 10, N), output (H + 1, N)) into the
-        member-major ``w_hidden`` (N, H, 10) and ``w_output`` (N, H + 1) the forward pass's products read."""
+        member-major ``w_hidden`` (N, H, 10) the forward pass's products read, and ``w_output`` (N, H + 1) when
+        its dot products are per member (else ``run`` copies it at the end: ``_output_dot`` reads it batch-last)."""
         np.copyto(self.w_hidden, self._w_hidden_t.transpose(2, 0, 1))
-        np.copyto(self.w_output, self._w_output_t.T)
+        if not self._sequential_output_dot:
+            np.copyto(self.w_output, self._w_output_t.T)
 
     def _cost_error(self, e_tip: np.ndarray, e_hub: np.ndarray) -> np.ndarray:
         """The error the cost weights [rad] (N,): ``e_tip`` or ``e_blend`` (``network.cost_error_rad``)."""
@@ -835,7 +840,7 @@ class BatchedLoop:
         np.matmul(self.w_hidden, self.x_in[:, :, None], out=self.h_aug[:, :h, None])
         hidden = np.tanh(self.h_aug[:, :h], out=self.h_aug[:, :h])
         self.hidden_t[:h] = hidden.T
-        dot = np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
+        dot = self._output_dot()
         o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
         q15 = np.multiply(o, Q15_ONE, out=self._q15)
         q15 += 0.5
@@ -846,6 +851,19 @@ class BatchedLoop:
             q15[~run] = 0.0
         self.o_prev = o
         return q15
+
+    def _output_dot(self) -> np.ndarray:
+        """The output neuron's input ``W2 . h_aug`` (N,): batch-last, summed as ``np.dot`` sums it where
+        ``sequential_dot_is_blas``, else one ``np.matmul`` per member on the published ``w_output``."""
+        if not self._sequential_output_dot:
+            return np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
+        w, hidden = self._w_output_t, self.hidden_t
+        total, product = self._dot_out[:, 0, 0], self._product
+        np.multiply(w[0], hidden[0], out=total)
+        total += 0.0
+        for i in range(1, self.hidden_units + 1):
+            total += np.multiply(w[i], hidden[i], out=product)
+        return total
 
     def _torque(self, q15: np.ndarray) -> np.ndarray:
         """The commanded torque kept as ``tau_prev_nm`` and the actuator's applied torque [N*m] (N,)."""
