@@ -63,6 +63,7 @@ from hil.core.reference import Reference, parse_reference
 from hil.core.metrics import RunMetrics
 from hil.core.settings import SimSettings, verdict_basis
 from hil.studies.batched_metrics import StreamingMetrics
+from hil.studies.libm_tanh import tanh_into
 
 HUB_RANGE_RAD = 1e6
 """|hub angle| beyond which the encoder model raises (``HubEncoder.read``): the member is frozen."""
@@ -841,7 +842,7 @@ class BatchedLoop:
         hidden = np.tanh(self.h_aug[:, :h], out=self.h_aug[:, :h])
         self.hidden_t[:h] = hidden.T
         dot = self._output_dot()
-        o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
+        o = tanh_into(dot, self.o_prev)  # math.tanh's bits, as FloatController
         q15 = np.multiply(o, Q15_ONE, out=self._q15)
         q15 += 0.5
         np.floor(q15, out=q15)
@@ -849,7 +850,6 @@ class BatchedLoop:
         np.minimum(q15, Q15_ONE - 1.0, out=q15)
         if not run.all():
             q15[~run] = 0.0
-        self.o_prev = o
         return q15
 
     def _output_dot(self) -> np.ndarray:
