@@ -214,6 +214,36 @@ def sequential_dot_is_blas(length: int) -> bool:
     return total.tolist() == blas
 
 
+MAX_SHARED_PLANTS = 32
+"""A batch of at most this many distinct plant matrices advances with one matrix product per state and plant
+(``shared_matrix_gemv_is_per_member``); more: one per member."""
+SHARED_GEMV_PROBES = 8
+"""Random plant matrices ``shared_matrix_gemv_is_per_member`` tries at each probe size."""
+
+
+@functools.lru_cache(maxsize=64)
+def shared_matrix_gemv_is_per_member(n_states: int, rows: int) -> bool:
+    """Whether ``X @ phi[j]`` (X (rows, n_states), rows >= 2: the states of the members sharing ``phi``; one BLAS
+    ``dgemv`` for all of them) is each member's ``(phi @ x)[j]`` (``Integrator.step``: one ``dgemv`` per member)
+    bit for bit. OpenBLAS's ``dgemv_t`` forms every output from the same lanes of products and one fused
+    multiply-add whichever side holds the matrix (products commute, and so do a fused multiply-add's factors).
+    Checked on random matrices and states at ``rows`` and at 7 and 261 rows (the kernels of 4, 2 and 1 outputs);
+    when False the batch calls ``np.matmul`` per member."""
+    rng = np.random.default_rng(n_states)
+
+    def spread(shape: tuple[int, int]) -> np.ndarray:
+        return rng.standard_normal(shape) * np.exp(rng.uniform(-8.0, 8.0, shape))
+
+    probes = ((rows, -(-SHARED_GEMV_PROBES * 32 // rows)), (7, SHARED_GEMV_PROBES), (261, SHARED_GEMV_PROBES))
+    for size, tries in probes:
+        for _ in range(tries):
+            phi, x = spread((n_states, n_states)), spread((size, n_states))
+            shared = np.array([x @ phi[j] for j in range(n_states)]).T
+            if shared.tobytes() != np.array([phi @ row for row in x]).tobytes():
+                return False
+    return True
+
+
 class BatchedLoop:
     """N float-ANN closed loops against one reference (``run`` for a duration; see the module docstring).
 
@@ -264,6 +294,8 @@ class BatchedLoop:
             self._product_t = np.empty((3, n))
             self._x_t = np.empty((self.n_states, n))
         self._x_buffers = (np.zeros((n, self.n_states, 1)), np.zeros((n, self.n_states, 1)))
+        self._y_t = np.empty((self.n_states, n))
+        self._group_plants()
         self.x = self._x_buffers[0][:, :, 0]
         self.encoder_rad_per_count = _stack([2.0 * math.pi / m.plant.config.encoder_counts_per_rev for m in ms])
         self.plant_limit_nm = _stack([float(m.plant.config.torque_limit_nm) for m in ms])
@@ -302,6 +334,20 @@ class BatchedLoop:
         self.tip_row = self._c_stack[:, tip:tip + 1]
         self.strain_rows = np.ascontiguousarray(self._c_stack[:, self._strain_index])
 
+    def _group_plants(self) -> None:
+        """``_plant_groups``: (the members, None for all, and their ``phi``) per distinct plant matrix, for
+        ``_advance``; None (one product per member) beyond ``MAX_SHARED_PLANTS`` or where the shared product is
+        not the per-member one (``shared_matrix_gemv_is_per_member``)."""
+        groups: dict[bytes, list[int]] = {}
+        for i, phi in enumerate(self.phi):
+            groups.setdefault(phi.tobytes(), []).append(i)
+        if len(groups) > MAX_SHARED_PLANTS or not all(shared_matrix_gemv_is_per_member(self.n_states, len(m))
+                                                      for m in groups.values() if len(m) > 1):
+            self._plant_groups = None
+            return
+        n = len(self.phi)
+        self._plant_groups = [(None if len(m) == n > 1 else np.array(m), self.phi[m[0]].copy()) for m in groups.values()]
+
     def _apply_changes(self, time_s: float) -> None:
         """Each member's plant-change events due at ``time_s`` (``Plant.sample`` does the same for one plant)."""
         for i, events in enumerate(self._events):
@@ -317,6 +363,7 @@ class BatchedLoop:
                     self._output_rows_t[:, :, i] = np.concatenate([self.hub_row[i], self.tip_row[i],
                                                                    self.strain_rows[i]]).T
                 self._models[i] = model
+        self._group_plants()
         self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
 
     def _build_controller(self) -> None:
@@ -876,8 +923,24 @@ class BatchedLoop:
 
     def _advance(self, applied: np.ndarray) -> None:
         """The integrator's ``x <- phi x + gamma u`` for every member (``u``: ``applied`` [N*m])."""
-        x3 = self.x[:, :, None]
-        self._x_buffers = self._x_buffers[::-1]
-        x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
-        x_next += np.multiply(self.gamma, applied[:, None], out=self._state_term)
+        term = np.multiply(self.gamma, applied[:, None], out=self._state_term)
+        if self._plant_groups is None:
+            x3 = self.x[:, :, None]
+            self._x_buffers = self._x_buffers[::-1]
+            x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
+            x_next += term
+        else:
+            y_t = self._y_t
+            for members, phi in self._plant_groups:
+                if members is None:
+                    for j in range(self.n_states):
+                        np.matmul(self.x, phi[j], out=y_t[j])
+                elif len(members) == 1:  # a (1, n) @ (n,) product would be a dot product, not dgemv's sum
+                    y_t[:, members[0]] = phi @ self.x[members[0]]
+                else:
+                    states = self.x[members]
+                    for j in range(self.n_states):
+                        y_t[j, members] = states @ phi[j]
+            self._x_buffers = self._x_buffers[::-1]
+            x_next = np.add(y_t.T, term, out=self._x_buffers[0][:, :, 0])
         self.x = x_next

@@ -15,7 +15,8 @@ from hil.core.settings import SimSettings
 from hil.core.tuning_table import with_tuned
 from firmware_model.network import weight_norm
 from firmware_model.weights import Weights
-from hil.studies.batched import TABLE_REACH_COUNTS, BatchedLoop, member_of, sequential_dot_is_blas, sin_cos_table
+from hil.studies.batched import (TABLE_REACH_COUNTS, BatchedLoop, member_of, sequential_dot_is_blas,
+                                  shared_matrix_gemv_is_per_member, sin_cos_table)
 from hil.studies.simulate import simulate
 
 REFERENCE = "square:0.5:10"
@@ -243,15 +244,16 @@ def test_a_weight_norm_trip_is_decided_as_the_one_run_supervisor_decides():
 
 
 def test_two_gauges_and_the_per_member_products_equal_the_one_run_loop(monkeypatch):
-    """Two gauges (the strain rows are a matrix product: per member) and, with the batch-last dot products
-    refused (as on a BLAS whose ``ddot`` sums in another order), the per-member products for one gauge."""
+    """Two gauges (the strain rows are a matrix product: per member) and, with the batch-last dot products and
+    the shared plant products refused (as on a BLAS that sums in another order), the per-member products."""
     two = [dataclasses.replace(s, plant=dataclasses.replace(s.plant, gauge_xi=(0.05, 0.55)), duration_s=12.0)
            for s in (_settings(0.4), _settings(0.8, realistic=True, seed=2, weight_seed=3))]
     one = [dataclasses.replace(MIXED[i], duration_s=12.0) for i in (0, 1, 4)]
     for settings, sequential in ((two, True), (one, False)):
         monkeypatch.setattr("hil.studies.batched.sequential_dot_is_blas", lambda length: sequential)
+        monkeypatch.setattr("hil.studies.batched.shared_matrix_gemv_is_per_member", lambda states, rows: sequential)
         loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
-        assert loop._sequential_outputs is False
+        assert loop._sequential_outputs is False and (loop._plant_groups is None) is not sequential
         metrics = loop.run(12.0)
         for index in range(len(settings)):
             _assert_equal_to_one_run(loop, metrics, settings, index)
@@ -272,3 +274,21 @@ def test_the_sequential_dot_check_agrees_with_numpy_dot_on_other_vectors(length)
     assert sequential_dot_is_blas(length) == all(float(row @ x) == total for (row, x), total in zip(pairs, sums))
     loop = BatchedLoop([member_of(s) for s in MIXED[:2]], REFERENCE)
     assert loop._sequential_outputs == sequential_dot_is_blas(loop.n_states)
+
+
+def test_members_sharing_a_plant_advance_together_and_equal_their_one_run_loops():
+    """Two plants shared by two members each and one alone (three groups); and the shared product checked
+    against one product per member at this machine's BLAS."""
+    settings = [dataclasses.replace(s, duration_s=6.0) for s in
+                (_settings(0.4), _settings(0.8, weight_seed=1), _settings(0.4, weight_seed=2, cost="paper"),
+                 _settings(1.2, weight_seed=3), _settings(0.8, realistic=True, seed=4))]
+    loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
+    if loop._plant_groups is not None:
+        assert sorted(len(m) for m, _ in loop._plant_groups) == [1, 2, 2]
+    metrics = loop.run(6.0)
+    for index in range(len(settings)):
+        _assert_equal_to_one_run(loop, metrics, settings, index)
+    rng = np.random.default_rng(9)
+    phi, x = rng.normal(size=(6, 6)), rng.normal(size=(301, 6))
+    shared = np.array([x @ phi[j] for j in range(6)]).T
+    assert shared_matrix_gemv_is_per_member(6, 301) == (shared.tobytes() == np.array([phi @ r for r in x]).tobytes())
