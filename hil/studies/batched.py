@@ -195,20 +195,25 @@ SEQUENTIAL_DOT_PROBES = 256
 differs in a quarter of them or more)."""
 
 
+def _ordered_sum(products: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``0.0 + products[0] + products[1] + ...`` added in that order into ``out`` (products: (length, ...))."""
+    np.add(products[0], 0.0, out=out)
+    for row in products[1:]:
+        out += row
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def sequential_dot_is_blas(length: int) -> bool:
     """Whether ``row @ x`` of two float64 vectors of ``length`` (what ``Plant.sample`` computes: numpy's dot, BLAS
     ``ddot``) is ``0.0 + row[0] x[0] + row[1] x[1] + ...`` added in that order, each product rounded, on this
     machine's BLAS — as OpenBLAS's x86-64 ``ddot`` sums fewer than 16 elements. Checked on
-    ``SEQUENTIAL_DOT_PROBES`` random pairs of widely spread magnitudes, the sum batch-last as
-    ``BatchedLoop._sequential_sample`` forms it; when False the batch calls ``np.matmul`` per member instead."""
+    ``SEQUENTIAL_DOT_PROBES`` random pairs of widely spread magnitudes, summed batch-last by ``_ordered_sum`` as the
+    batch sums them; when False the batch calls ``np.matmul`` per member instead."""
     rng = np.random.default_rng(length)
     shape = (length, SEQUENTIAL_DOT_PROBES)
     rows, x = (rng.standard_normal(shape) * np.exp(rng.uniform(-20.0, 20.0, shape)) for _ in range(2))
-    total = np.multiply(rows[0], x[0])
-    total += 0.0
-    for i in range(1, length):
-        total += rows[i] * x[i]
+    total = _ordered_sum(rows * x, np.empty(SEQUENTIAL_DOT_PROBES))
     blas = [float(np.ascontiguousarray(rows[:, j]) @ np.ascontiguousarray(x[:, j]))
             for j in range(SEQUENTIAL_DOT_PROBES)]
     return total.tolist() == blas
@@ -291,7 +296,7 @@ class BatchedLoop:
             self._output_rows_t = np.ascontiguousarray(
                 np.concatenate([self.hub_row, self.tip_row, self.strain_rows], axis=1).transpose(2, 1, 0))
             self._outputs_t = np.empty((3, n))
-            self._product_t = np.empty((3, n))
+            self._products_t = np.empty((self.n_states, 3, n))
             self._x_t = np.empty((self.n_states, n))
         self._x_buffers = (np.zeros((n, self.n_states, 1)), np.zeros((n, self.n_states, 1)))
         self._y_t = np.empty((self.n_states, n))
@@ -470,7 +475,7 @@ class BatchedLoop:
         self._delta_t = np.empty((h, n))
         self._dot_out = np.empty((n, 1, 1))
         self._sequential_output_dot = sequential_dot_is_blas(h + 1)
-        self._product = np.empty(n)
+        self._output_products_t = np.empty((h + 1, n))
 
     def _build_work(self, n: int) -> None:
         """Work arrays of one period (allocated once; every stage writes into them with ``out=``)."""
@@ -594,11 +599,8 @@ class BatchedLoop:
         (``0.0 + p0 + p1 + ...``, ``sequential_dot_is_blas``): (N,), (N,), (N, 1) views."""
         x_t = self._x_t
         np.copyto(x_t, self.x.T)
-        rows, total, product = self._output_rows_t, self._outputs_t, self._product_t
-        np.multiply(rows[0], x_t[0], out=total)
-        total += 0.0
-        for i in range(1, self.n_states):
-            total += np.multiply(rows[i], x_t[i], out=product)
+        products = np.multiply(self._output_rows_t, x_t[:, None, :], out=self._products_t)
+        total = _ordered_sum(products, self._outputs_t)
         return total[0], total[1], total[2:3].T
 
     def _quantise(self, hub: np.ndarray, strain: np.ndarray, noise_v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -782,7 +784,7 @@ class BatchedLoop:
             np.copyto(self._norm_bound, self._snap_norm_bound, where=trip)
             self.sup_since[trip] = 0
         keep = np.logical_and(watch, np.logical_not(trip, out=trip), out=watch)
-        np.add(self.sup_since, keep, out=self.sup_since)
+        np.add(self.sup_since, 1, out=self.sup_since, where=keep)
         due = np.logical_and(keep, np.greater_equal(self.sup_since, self.sup_steps, out=self._due), out=keep)
         if due.any():
             np.copyto(self._snap_hidden_t, self._w_hidden_t, where=due)
@@ -904,13 +906,8 @@ class BatchedLoop:
         ``sequential_dot_is_blas``, else one ``np.matmul`` per member on the published ``w_output``."""
         if not self._sequential_output_dot:
             return np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
-        w, hidden = self._w_output_t, self.hidden_t
-        total, product = self._dot_out[:, 0, 0], self._product
-        np.multiply(w[0], hidden[0], out=total)
-        total += 0.0
-        for i in range(1, self.hidden_units + 1):
-            total += np.multiply(w[i], hidden[i], out=product)
-        return total
+        products = np.multiply(self._w_output_t, self.hidden_t, out=self._output_products_t)
+        return _ordered_sum(products, self._dot_out[:, 0, 0])
 
     def _torque(self, q15: np.ndarray) -> np.ndarray:
         """The commanded torque kept as ``tau_prev_nm`` and the actuator's applied torque [N*m] (N,)."""
