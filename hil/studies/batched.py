@@ -8,17 +8,23 @@ envelope, dJ/dtau, backprop and the weight update, the 9-H-1 forward pass, Q15 q
 actuator's torque limit and the integrator's ``phi x + gamma u`` — with per-member coefficients.
 
 Each member keeps exactly the operation order of the one-run loop (``ClosedLoop`` with a
-``FloatController``): products and sums in the same order, matrix-vector products through
-``np.matmul`` on stacked per-member matrices (one BLAS call per member, the same call
-``phi @ x`` makes), the hidden ``tanh`` with ``np.tanh`` and the output's with ``math.tanh``. Nothing
-reduces across the batch, so a member's trajectory is bit-identical whatever the batch size or the
-worker that runs it, and equal to its one-run loop (``tests/studies/test_batched.py``).
+``FloatController``): products and sums in the same order, the hidden layer's matrix-vector product through
+``np.matmul`` on the stacked per-member weights (one BLAS ``dgemv`` per member, the call ``np.dot`` makes), the
+hidden ``tanh`` with ``np.tanh`` and the output's with libm's ``tanh``, the function ``math.tanh`` calls
+(``hil.studies.libm_tanh``). The other products are formed as BLAS forms them, each checked once per process
+against the one-run loop's call (else one ``np.matmul`` per member): the dot products of the plant's outputs
+and of the output neuron batch-last in ``ddot``'s order (``sequential_dot_is_blas``), the integrator's
+``phi x`` as one ``dgemv`` per state row for the members sharing a plant matrix
+(``shared_matrix_gemv_is_per_member``). Nothing reduces across the batch, so a member's trajectory is
+bit-identical whatever the batch size or the worker that runs it, and equal to its one-run loop
+(``tests/studies/test_batched.py``).
 
-Layouts: what the matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
-state (N, n, 1)); the element-wise work on the network's vectors is batch-last (inputs (10, N),
+Layouts: what the per-member matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
+state (N, n, 1)), the output matrix C stacked in the memory layout of the plant's own (its strided rows are
+summed in another order); the element-wise work on the network's vectors is batch-last (inputs (10, N),
 hidden activations (H + 1, N), gradients (H, 10, N): one contiguous row per entry, so each numpy
-call is a few long loops rather than N short ones). The weights are updated batch-last and copied
-member-major once a period (``_publish_weights``). Every stage writes into arrays allocated once.
+call is a few long loops rather than N short ones). The weights are updated batch-last and the hidden ones
+copied member-major once a period (``_publish_weights``). Every stage writes into arrays allocated once.
 The hub's sine and cosine are looked up by encoder count (``sin_cos_table``: the very ``math.sin`` /
 ``math.cos`` values of the one-run loop); the supervisor's weight norm is computed only when an upper
 bound of it, grown at each update, nears the limit (``_grow_norm_bound``).
