@@ -21,8 +21,11 @@
   batch of 10,000 while it runs, construction of the batch included.
 - ``load_average``: the host's 1-minute load average at the end (the figures are only comparable on a quiet host).
 
+``--rate-only`` measures only the first three keys (seconds, not minutes), ``--repeat K`` times in turn, and
+prints them (never publishes).
+
     python benchmarks/bench_sweep.py [--json] [--full [--full-configs 10000] [--full-only]] [--batch 1000]
-                                     [--duration-s 4] [--dask-configs 2000]
+                                     [--duration-s 4] [--dask-configs 2000] [--rate-only [--repeat K]]
 """
 
 from __future__ import annotations
@@ -132,7 +135,16 @@ def main() -> None:
                              "wall time (sweep_10k_100s_wall_s; minutes)")
     parser.add_argument("--full-configs", type=int, default=10_000, help="configurations of the --full sweep")
     parser.add_argument("--full-only", action="store_true", help="run only the --full sweep; print, do not publish")
+    parser.add_argument("--rate-only", action="store_true",
+                        help="measure only the one-run and batched rates and their ratio; print, do not publish")
+    parser.add_argument("--repeat", type=int, default=1, help="--rate-only: measurements in turn")
     args = parser.parse_args()
+    if args.rate_only:
+        for _ in range(args.repeat):
+            single, batched = one_run_rate(args.duration_s), batched_rate(args.batch, args.duration_s)
+            print(f"one_run_configs_per_s {single:.4g}  batched_configs_per_s {batched:.4g}  "
+                  f"batched_speedup {batched / single:.4g}  load_average {os.getloadavg()[0]:.2f}", flush=True)
+        return
     if args.full_only:
         for key, value in full_sweep(args.full_configs).items():
             print(f"{key:34s} {value:.4g}")
