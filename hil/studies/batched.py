@@ -357,7 +357,8 @@ class BatchedLoop:
             self._plant_groups = None
             return
         n = len(self.phi)
-        self._plant_groups = [(None if len(m) == n > 1 else np.array(m), self.phi[m[0]].copy()) for m in groups.values()]
+        self._plant_groups = [(None if len(m) == n > 1 else np.array(m), self.phi[m[0]].copy())
+                              for m in groups.values()]
 
     def _apply_changes(self, time_s: float) -> None:
         """Each member's plant-change events due at ``time_s`` (``Plant.sample`` does the same for one plant)."""

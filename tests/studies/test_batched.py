@@ -250,8 +250,9 @@ def test_two_gauges_and_the_per_member_products_equal_the_one_run_loop(monkeypat
            for s in (_settings(0.4), _settings(0.8, realistic=True, seed=2, weight_seed=3))]
     one = [dataclasses.replace(MIXED[i], duration_s=12.0) for i in (0, 1, 4)]
     for settings, sequential in ((two, True), (one, False)):
-        monkeypatch.setattr("hil.studies.batched.sequential_dot_is_blas", lambda length: sequential)
-        monkeypatch.setattr("hil.studies.batched.shared_matrix_gemv_is_per_member", lambda states, rows: sequential)
+        monkeypatch.setattr("hil.studies.batched.sequential_dot_is_blas", lambda length, answer=sequential: answer)
+        monkeypatch.setattr("hil.studies.batched.shared_matrix_gemv_is_per_member",
+                            lambda states, rows, answer=sequential: answer)
         loop = BatchedLoop([member_of(s) for s in settings], REFERENCE, record=True)
         assert loop._sequential_outputs is False and (loop._plant_groups is None) is not sequential
         metrics = loop.run(12.0)
