@@ -66,7 +66,10 @@ def compiled_tanh(cc: str = "gcc") -> Callable[[int, int, int], None] | None:
         path = out / LIBRARY  # another process may have built it meanwhile
         if not path.exists():
             return None
-    function = ctypes.CDLL(str(path)).flexlink_tanh_array
+    try:
+        function = ctypes.CDLL(str(path)).flexlink_tanh_array
+    except (OSError, AttributeError):  # not loadable here (another machine's build in a shared cache)
+        return None
     function.restype = None
     function.argtypes = (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t)
     probes = _probe_inputs()
