@@ -8,17 +8,23 @@ envelope, dJ/dtau, backprop and the weight update, the 9-H-1 forward pass, Q15 q
 actuator's torque limit and the integrator's ``phi x + gamma u`` — with per-member coefficients.
 
 Each member keeps exactly the operation order of the one-run loop (``ClosedLoop`` with a
-``FloatController``): products and sums in the same order, matrix-vector products through
-``np.matmul`` on stacked per-member matrices (one BLAS call per member, the same call
-``phi @ x`` makes), the hidden ``tanh`` with ``np.tanh`` and the output's with ``math.tanh``. Nothing
-reduces across the batch, so a member's trajectory is bit-identical whatever the batch size or the
-worker that runs it, and equal to its one-run loop (``tests/studies/test_batched.py``).
+``FloatController``): products and sums in the same order, the hidden layer's matrix-vector product through
+``np.matmul`` on the stacked per-member weights (one BLAS ``dgemv`` per member, the call ``np.dot`` makes), the
+hidden ``tanh`` with ``np.tanh`` and the output's with libm's ``tanh``, the function ``math.tanh`` calls
+(``hil.studies.libm_tanh``). The other products are formed as BLAS forms them, each checked once per process
+against the one-run loop's call (else one ``np.matmul`` per member): the dot products of the plant's outputs
+and of the output neuron batch-last in ``ddot``'s order (``sequential_dot_is_blas``), the integrator's
+``phi x`` as one ``dgemv`` per state row for the members sharing a plant matrix
+(``shared_matrix_gemv_is_per_member``). Nothing reduces across the batch, so a member's trajectory is
+bit-identical whatever the batch size or the worker that runs it, and equal to its one-run loop
+(``tests/studies/test_batched.py``).
 
-Layouts: what the matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
-state (N, n, 1)); the element-wise work on the network's vectors is batch-last (inputs (10, N),
+Layouts: what the per-member matrix products read is member-major (weights (N, H, 10), ``x_in`` (N, 10), the
+state (N, n, 1)), the output matrix C stacked in the memory layout of the plant's own (its strided rows are
+summed in another order); the element-wise work on the network's vectors is batch-last (inputs (10, N),
 hidden activations (H + 1, N), gradients (H, 10, N): one contiguous row per entry, so each numpy
-call is a few long loops rather than N short ones). The weights are updated batch-last and copied
-member-major once a period (``_publish_weights``). Every stage writes into arrays allocated once.
+call is a few long loops rather than N short ones). The weights are updated batch-last and the hidden ones
+copied member-major once a period (``_publish_weights``). Every stage writes into arrays allocated once.
 The hub's sine and cosine are looked up by encoder count (``sin_cos_table``: the very ``math.sin`` /
 ``math.cos`` values of the one-run loop); the supervisor's weight norm is computed only when an upper
 bound of it, grown at each update, nears the limit (``_grow_norm_bound``).
@@ -63,6 +69,7 @@ from hil.core.reference import Reference, parse_reference
 from hil.core.metrics import RunMetrics
 from hil.core.settings import SimSettings, verdict_basis
 from hil.studies.batched_metrics import StreamingMetrics
+from hil.studies.libm_tanh import tanh_into
 
 HUB_RANGE_RAD = 1e6
 """|hub angle| beyond which the encoder model raises (``HubEncoder.read``): the member is frozen."""
@@ -189,6 +196,65 @@ def sin_cos_table(rad_per_count: float, reach_counts: int) -> np.ndarray:
     return table
 
 
+SEQUENTIAL_DOT_PROBES = 256
+"""Random dot products ``sequential_dot_is_blas`` compares (any other summation order or a fused multiply-add
+differs in a quarter of them or more)."""
+
+
+def _ordered_sum(products: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``0.0 + products[0] + products[1] + ...`` added in that order into ``out`` (products: (length, ...))."""
+    np.add(products[0], 0.0, out=out)
+    for row in products[1:]:
+        out += row
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def sequential_dot_is_blas(length: int) -> bool:
+    """Whether ``row @ x`` of two float64 vectors of ``length`` (what ``Plant.sample`` computes: numpy's dot, BLAS
+    ``ddot``) is ``0.0 + row[0] x[0] + row[1] x[1] + ...`` added in that order, each product rounded, on this
+    machine's BLAS — as OpenBLAS's x86-64 ``ddot`` sums fewer than 16 elements. Checked on
+    ``SEQUENTIAL_DOT_PROBES`` random pairs of widely spread magnitudes, summed batch-last by ``_ordered_sum`` as the
+    batch sums them; when False the batch calls ``np.matmul`` per member instead."""
+    rng = np.random.default_rng(length)
+    shape = (length, SEQUENTIAL_DOT_PROBES)
+    rows, x = (rng.standard_normal(shape) * np.exp(rng.uniform(-20.0, 20.0, shape)) for _ in range(2))
+    total = _ordered_sum(rows * x, np.empty(SEQUENTIAL_DOT_PROBES))
+    blas = [float(np.ascontiguousarray(rows[:, j]) @ np.ascontiguousarray(x[:, j]))
+            for j in range(SEQUENTIAL_DOT_PROBES)]
+    return total.tolist() == blas
+
+
+MAX_SHARED_PLANTS = 32
+"""A batch of at most this many distinct plant matrices advances with one matrix product per state and plant
+(``shared_matrix_gemv_is_per_member``); more: one per member."""
+SHARED_GEMV_PROBES = 8
+"""Random plant matrices ``shared_matrix_gemv_is_per_member`` tries at each probe size."""
+
+
+@functools.lru_cache(maxsize=64)
+def shared_matrix_gemv_is_per_member(n_states: int, rows: int) -> bool:
+    """Whether ``X @ phi[j]`` (X (rows, n_states), rows >= 2: the states of the members sharing ``phi``; one BLAS
+    ``dgemv`` for all of them) is each member's ``(phi @ x)[j]`` (``Integrator.step``: one ``dgemv`` per member)
+    bit for bit. OpenBLAS's ``dgemv_t`` forms every output from the same lanes of products and one fused
+    multiply-add whichever side holds the matrix (products commute, and so do a fused multiply-add's factors).
+    Checked on random matrices and states at ``rows`` and at 7 and 261 rows (the kernels of 4, 2 and 1 outputs);
+    when False the batch calls ``np.matmul`` per member."""
+    rng = np.random.default_rng(n_states)
+
+    def spread(shape: tuple[int, int]) -> np.ndarray:
+        return rng.standard_normal(shape) * np.exp(rng.uniform(-8.0, 8.0, shape))
+
+    probes = ((rows, -(-SHARED_GEMV_PROBES * 32 // rows)), (7, SHARED_GEMV_PROBES), (261, SHARED_GEMV_PROBES))
+    for size, tries in probes:
+        for _ in range(tries):
+            phi, x = spread((n_states, n_states)), spread((size, n_states))
+            shared = np.array([x @ phi[j] for j in range(n_states)]).T
+            if shared.tobytes() != np.array([phi @ row for row in x]).tobytes():
+                return False
+    return True
+
+
 class BatchedLoop:
     """N float-ANN closed loops against one reference (``run`` for a duration; see the module docstring).
 
@@ -227,17 +293,20 @@ class BatchedLoop:
     def _build_plant(self) -> None:
         ms = self.members
         n = len(ms)
-        ss_rows = []
-        for m in ms:
-            ss = m.plant.model.ss
-            ss_rows.append((ss.c[ss.output_index("hub_angle_rad")], ss.c[ss.output_index("tip_angle_rad")],
-                            ss.c[[ss.output_index(f"strain_{i}") for i in range(self.gauge_count)]]))
         self.phi = np.array([m.plant.integrator.phi for m in ms])
         self.gamma = np.array([m.plant.integrator.gamma for m in ms])
-        self.hub_row = np.array([r[0] for r in ss_rows])[:, None, :].copy()
-        self.tip_row = np.array([r[1] for r in ss_rows])[:, None, :].copy()
-        self.strain_rows = np.array([r[2] for r in ss_rows])
+        self._build_output_rows(n)
+        self._sequential_outputs = (self._c_contiguous and self.gauge_count == 1
+                                    and sequential_dot_is_blas(self.n_states))
+        if self._sequential_outputs:
+            self._output_rows_t = np.ascontiguousarray(
+                np.concatenate([self.hub_row, self.tip_row, self.strain_rows], axis=1).transpose(2, 1, 0))
+            self._outputs_t = np.empty((3, n))
+            self._products_t = np.empty((self.n_states, 3, n))
+            self._x_t = np.empty((self.n_states, n))
         self._x_buffers = (np.zeros((n, self.n_states, 1)), np.zeros((n, self.n_states, 1)))
+        self._y_t = np.empty((self.n_states, n))
+        self._group_plants()
         self.x = self._x_buffers[0][:, :, 0]
         self.encoder_rad_per_count = _stack([2.0 * math.pi / m.plant.config.encoder_counts_per_rev for m in ms])
         self.plant_limit_nm = _stack([float(m.plant.config.torque_limit_nm) for m in ms])
@@ -254,6 +323,43 @@ class BatchedLoop:
         self._models = [m.plant.model for m in ms]
         self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
 
+    def _build_output_rows(self, n: int) -> None:
+        """Each member's output matrix C in the memory layout of its plant's (``Plant.sample``'s hub and tip rows
+        are views of it: contiguous when C is C-ordered (one gauge), strided when F-ordered (more gauges), and BLAS
+        sums a strided dot in another order), the hub and tip rows (N, 1, states) as views of the stack; the
+        strain rows (N, gauges, states) contiguous, as ``Plant`` takes them."""
+        ms = self.members
+        self._c_contiguous = bool(ms[0].plant.model.ss.c.flags.c_contiguous)
+        for i, m in enumerate(ms):
+            if bool(m.plant.model.ss.c.flags.c_contiguous) != self._c_contiguous:
+                raise ValueError(f"BatchedLoop: member {i}'s output matrix has another memory layout than member 0's")
+        ss = ms[0].plant.model.ss
+        outputs = ss.c.shape[0]
+        self._c_stack = (np.empty((n, outputs, self.n_states)) if self._c_contiguous
+                         else np.empty((n, self.n_states, outputs)).transpose(0, 2, 1))
+        for i, m in enumerate(ms):
+            self._c_stack[i] = m.plant.model.ss.c
+        hub, tip = ss.output_index("hub_angle_rad"), ss.output_index("tip_angle_rad")
+        self._strain_index = [ss.output_index(f"strain_{i}") for i in range(self.gauge_count)]
+        self.hub_row = self._c_stack[:, hub:hub + 1]
+        self.tip_row = self._c_stack[:, tip:tip + 1]
+        self.strain_rows = np.ascontiguousarray(self._c_stack[:, self._strain_index])
+
+    def _group_plants(self) -> None:
+        """``_plant_groups``: (the members, None for all, and their ``phi``) per distinct plant matrix, for
+        ``_advance``; None (one product per member) beyond ``MAX_SHARED_PLANTS`` or where the shared product is
+        not the per-member one (``shared_matrix_gemv_is_per_member``)."""
+        groups: dict[bytes, list[int]] = {}
+        for i, phi in enumerate(self.phi):
+            groups.setdefault(phi.tobytes(), []).append(i)
+        if len(groups) > MAX_SHARED_PLANTS or not all(shared_matrix_gemv_is_per_member(self.n_states, len(m))
+                                                      for m in groups.values() if len(m) > 1):
+            self._plant_groups = None
+            return
+        n = len(self.phi)
+        self._plant_groups = [(None if len(m) == n > 1 else np.array(m), self.phi[m[0]].copy())
+                              for m in groups.values()]
+
     def _apply_changes(self, time_s: float) -> None:
         """Each member's plant-change events due at ``time_s`` (``Plant.sample`` does the same for one plant)."""
         for i, events in enumerate(self._events):
@@ -263,10 +369,13 @@ class BatchedLoop:
                 model, integrator, self.x[i] = rebuilt(self.members[i].plant.config, self._models[i], beam, self.x[i])
                 ss = model.ss
                 self.phi[i], self.gamma[i] = integrator.phi, integrator.gamma
-                self.hub_row[i, 0] = ss.c[ss.output_index("hub_angle_rad")]
-                self.tip_row[i, 0] = ss.c[ss.output_index("tip_angle_rad")]
-                self.strain_rows[i] = ss.c[[ss.output_index(f"strain_{g}") for g in range(self.gauge_count)]]
+                self._c_stack[i] = ss.c
+                self.strain_rows[i] = ss.c[self._strain_index]
+                if self._sequential_outputs:
+                    self._output_rows_t[:, :, i] = np.concatenate([self.hub_row[i], self.tip_row[i],
+                                                                   self.strain_rows[i]]).T
                 self._models[i] = model
+        self._group_plants()
         self._next_event_s = min((e[0].time_s for e in self._events if e), default=math.inf)
 
     def _build_controller(self) -> None:
@@ -372,6 +481,8 @@ class BatchedLoop:
         self._grad_output_t = np.empty((h + 1, n))
         self._delta_t = np.empty((h, n))
         self._dot_out = np.empty((n, 1, 1))
+        self._sequential_output_dot = sequential_dot_is_blas(h + 1)
+        self._output_products_t = np.empty((h + 1, n))
 
     def _build_work(self, n: int) -> None:
         """Work arrays of one period (allocated once; every stage writes into them with ``out=``)."""
@@ -423,6 +534,7 @@ class BatchedLoop:
                        noise[:, :, k % NOISE_BLOCK_PERIODS] if self.noisy else None)
             if on_step is not None:
                 on_step(k + 1, total)
+        np.copyto(self.w_output, self._w_output_t.T)
         return self.metrics.results()
 
     def _draw_noise(self, count: int) -> np.ndarray:
@@ -475,16 +587,28 @@ class BatchedLoop:
 
     def _sample(self, time_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``plant.sample()``'s truth: hub and tip [rad] (N,), strain (N, gauges); out-of-range members frozen."""
-        x3 = self.x[:, :, None]
-        hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
-        tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
-        strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
+        if self._sequential_outputs:
+            hub, tip, strain = self._sequential_sample()
+        else:
+            x3 = self.x[:, :, None]
+            hub = np.matmul(self.hub_row, x3, out=self._hub_out)[:, 0, 0]
+            tip = np.matmul(self.tip_row, x3, out=self._tip_out)[:, 0, 0]
+            strain = np.matmul(self.strain_rows, x3, out=self._strain_out)[:, :, 0]
         if not (np.abs(hub, out=self._abs).max() <= HUB_RANGE_RAD
                 and np.abs(strain, out=self._abs_strains).max() <= STRAIN_RANGE):
             bad = ~(np.abs(hub) <= HUB_RANGE_RAD) | ~np.all(np.abs(strain) <= STRAIN_RANGE, axis=1)
             self._freeze(bad, time_s)
             hub[bad] = tip[bad] = strain[bad] = 0.0
         return hub, tip, strain
+
+    def _sequential_sample(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hub, tip and the one gauge's strain as three batch-last dot products summed in ``np.dot``'s order
+        (``0.0 + p0 + p1 + ...``, ``sequential_dot_is_blas``): (N,), (N,), (N, 1) views."""
+        x_t = self._x_t
+        np.copyto(x_t, self.x.T)
+        products = np.multiply(self._output_rows_t, x_t[:, None, :], out=self._products_t)
+        total = _ordered_sum(products, self._outputs_t)
+        return total[0], total[1], total[2:3].T
 
     def _quantise(self, hub: np.ndarray, strain: np.ndarray, noise_v: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Encoder counts (N,) and ADC codes (N, gauges), integers as float64 (``HubEncoder`` / ``StrainGauge.read``)."""
@@ -631,9 +755,11 @@ class BatchedLoop:
 
     def _publish_weights(self) -> None:
         """Copy the weights the learning rule updates (batch-last: hidden (H, 10, N), output (H + 1, N)) into the
-        member-major ``w_hidden`` (N, H, 10) and ``w_output`` (N, H + 1) the forward pass's products read."""
+        member-major ``w_hidden`` (N, H, 10) the forward pass's products read, and ``w_output`` (N, H + 1) when
+        its dot products are per member (else ``run`` copies it at the end: ``_output_dot`` reads it batch-last)."""
         np.copyto(self.w_hidden, self._w_hidden_t.transpose(2, 0, 1))
-        np.copyto(self.w_output, self._w_output_t.T)
+        if not self._sequential_output_dot:
+            np.copyto(self.w_output, self._w_output_t.T)
 
     def _cost_error(self, e_tip: np.ndarray, e_hub: np.ndarray) -> np.ndarray:
         """The error the cost weights [rad] (N,): ``e_tip`` or ``e_blend`` (``network.cost_error_rad``)."""
@@ -665,7 +791,7 @@ class BatchedLoop:
             np.copyto(self._norm_bound, self._snap_norm_bound, where=trip)
             self.sup_since[trip] = 0
         keep = np.logical_and(watch, np.logical_not(trip, out=trip), out=watch)
-        np.add(self.sup_since, keep, out=self.sup_since)
+        np.add(self.sup_since, 1, out=self.sup_since, where=keep)
         due = np.logical_and(keep, np.greater_equal(self.sup_since, self.sup_steps, out=self._due), out=keep)
         if due.any():
             np.copyto(self._snap_hidden_t, self._w_hidden_t, where=due)
@@ -771,8 +897,8 @@ class BatchedLoop:
         np.matmul(self.w_hidden, self.x_in[:, :, None], out=self.h_aug[:, :h, None])
         hidden = np.tanh(self.h_aug[:, :h], out=self.h_aug[:, :h])
         self.hidden_t[:h] = hidden.T
-        dot = np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
-        o = np.fromiter(map(math.tanh, dot.tolist()), float, count=len(dot))  # math.tanh, as FloatController
+        dot = self._output_dot()
+        o = tanh_into(dot, self.o_prev)  # math.tanh's bits, as FloatController
         q15 = np.multiply(o, Q15_ONE, out=self._q15)
         q15 += 0.5
         np.floor(q15, out=q15)
@@ -780,8 +906,15 @@ class BatchedLoop:
         np.minimum(q15, Q15_ONE - 1.0, out=q15)
         if not run.all():
             q15[~run] = 0.0
-        self.o_prev = o
         return q15
+
+    def _output_dot(self) -> np.ndarray:
+        """The output neuron's input ``W2 . h_aug`` (N,): batch-last, summed as ``np.dot`` sums it where
+        ``sequential_dot_is_blas``, else one ``np.matmul`` per member on the published ``w_output``."""
+        if not self._sequential_output_dot:
+            return np.matmul(self._w_output_row, self.h_aug[:, :, None], out=self._dot_out)[:, 0, 0]
+        products = np.multiply(self._w_output_t, self.hidden_t, out=self._output_products_t)
+        return _ordered_sum(products, self._dot_out[:, 0, 0])
 
     def _torque(self, q15: np.ndarray) -> np.ndarray:
         """The commanded torque kept as ``tau_prev_nm`` and the actuator's applied torque [N*m] (N,)."""
@@ -794,8 +927,24 @@ class BatchedLoop:
 
     def _advance(self, applied: np.ndarray) -> None:
         """The integrator's ``x <- phi x + gamma u`` for every member (``u``: ``applied`` [N*m])."""
-        x3 = self.x[:, :, None]
-        self._x_buffers = self._x_buffers[::-1]
-        x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
-        x_next += np.multiply(self.gamma, applied[:, None], out=self._state_term)
+        term = np.multiply(self.gamma, applied[:, None], out=self._state_term)
+        if self._plant_groups is None:
+            x3 = self.x[:, :, None]
+            self._x_buffers = self._x_buffers[::-1]
+            x_next = np.matmul(self.phi, x3, out=self._x_buffers[0])[:, :, 0]
+            x_next += term
+        else:
+            y_t = self._y_t
+            for members, phi in self._plant_groups:
+                if members is None:
+                    for j in range(self.n_states):
+                        np.matmul(self.x, phi[j], out=y_t[j])
+                elif len(members) == 1:  # a (1, n) @ (n,) product would be a dot product, not dgemv's sum
+                    y_t[:, members[0]] = phi @ self.x[members[0]]
+                else:
+                    states = self.x[members]
+                    for j in range(self.n_states):
+                        y_t[j, members] = states @ phi[j]
+            self._x_buffers = self._x_buffers[::-1]
+            x_next = np.add(y_t.T, term, out=self._x_buffers[0][:, :, 0])
         self.x = x_next
