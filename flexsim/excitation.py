@@ -130,6 +130,11 @@ class ExcitationPlan:
                 excitation[inside] = self._multisine(local, end_s - start_s, phases)
         return reference, rate, excitation
 
+    def feedforward_nm(self) -> np.ndarray:
+        """Per sample, the law's part known in advance: ``kp r + kd r' + excitation`` [N*m] (``commanded_torque_nm``)."""
+        reference, rate, excitation = self.schedule()
+        return self.kp_nm_rad * reference + self.kd_nms_rad * rate + excitation
+
     def _moves(self, t: np.ndarray, length_s: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
         """Reference of the friction moves 0 -> +A -> -A (slow rate), -A -> +A -> 0 (fast rate), holds between."""
         a = self.move_amplitude_rad
@@ -156,15 +161,15 @@ class ExcitationPlan:
         return wave * fade
 
 
-def commanded_torque_nm(plan: ExcitationPlan, k: int, hub_angle_rad: np.ndarray, hub_rate_rad_s: np.ndarray,
-                        schedule: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-    """The commander's law at sample ``k`` (arrays broadcast: one value per simulated model).
+def commanded_torque_nm(plan: ExcitationPlan, feedforward_nm: float, hub_angle_rad: np.ndarray,
+                        hub_rate_rad_s: np.ndarray) -> np.ndarray:
+    """The commander's law at one sample (arrays broadcast: one value per simulated model).
 
-    ``kp (r - angle) + kd (r' - rate) + excitation``, clipped to the torque limit [N*m].
+    ``kp (r - angle) + kd (r' - rate) + excitation`` as ``feedforward - kp angle - kd rate`` (the sample's
+    ``ExcitationPlan.feedforward_nm``), clipped to the torque limit [N*m].
     """
-    reference, rate, excitation = schedule
-    torque = plan.kp_nm_rad * (reference[k] - hub_angle_rad) + plan.kd_nms_rad * (rate[k] - hub_rate_rad_s) + excitation[k]
-    return np.clip(torque, -plan.torque_limit_nm, plan.torque_limit_nm)
+    torque = feedforward_nm - plan.kp_nm_rad * hub_angle_rad - plan.kd_nms_rad * hub_rate_rad_s
+    return np.minimum(np.maximum(torque, -plan.torque_limit_nm), plan.torque_limit_nm)
 
 
 @dataclass
@@ -195,7 +200,7 @@ class ExcitationCommander:
 
     def __init__(self, plan: ExcitationPlan) -> None:
         self.plan = plan
-        self.schedule = plan.schedule()
+        self.feedforward_nm = plan.feedforward_nm()
         self.guard = EnvelopeGuard(plan.angle_limit_rad, plan.rate_limit_rad_s)
         self._previous_rad: float | None = None
         self.k = 0
@@ -208,7 +213,7 @@ class ExcitationCommander:
         self._previous_rad = hub_angle_rad
         if k >= self.plan.samples or not self.guard.check(k, hub_angle_rad, rate):
             return 0.0
-        return float(commanded_torque_nm(self.plan, k, np.array(hub_angle_rad), np.array(rate), self.schedule))
+        return float(commanded_torque_nm(self.plan, float(self.feedforward_nm[k]), np.array(hub_angle_rad), np.array(rate)))
 
 
 def _schroeder(count: int) -> tuple[float, ...]:

@@ -22,7 +22,7 @@ answer (``docs/identify.md``).
 
 Search: a start from the measured FRF (``_frequency_domain_start``), then trust-region fits alternated
 with a scan over two grids, the hub plane (hub inertia against, together, torque constant and friction:
-``HUB_SCALED``; the torque at the hub sees mostly their combination) and the mode plane (EI against the tip
+the torque at the hub sees mostly their combination) and the mode plane (EI against the tip
 mass: f2 against f1, a lightly damped mode between two multisine lines), where the time-domain cost has local
 minima; restarted from the scan's best point while it improves the cost.
 
@@ -64,9 +64,6 @@ the rig on the benchmark stay below 0.013 / 0.04; the local minima it met were a
 Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
-HUB_SCALED = ("hub_inertia_kgm2", "torque_constant_scale", "coulomb_friction_nm", "hub_friction_nms")
-"""Fitted values that trade against each other at the hub (what the torque sees there: inertia, gain, friction);
-the scan moves the inertia and the other three (together) on a grid."""
 HUB_SCALE_FACTORS = (0.6, 0.75, 0.88, 1.0, 1.14, 1.33, 1.6)
 MODE_SCALE_FACTORS = (0.9, 0.95, 1.0, 1.05, 1.1)
 """EI and tip-mass factors of the mode-plane scan (a 5 % step in EI moves f2 by about 2.5 %)."""
@@ -163,9 +160,16 @@ class FitResult:
         return self.estimates["torque_constant_scale"].value
 
 
+PER_TORQUE_CONSTANT = ("hub_inertia_kgm2", "hub_friction_nms", "coulomb_friction_nm")
+"""Fitted values carried per unit torque-constant scale (what the commanded torque sees at the hub: its inertia,
+viscous and Coulomb friction); the fit's own coordinate for them is the value over the scale, and the scale's is its
+logarithm, so the flat valley of the hub plane (all four scaled together) is one coordinate, not a diagonal."""
+
+
 @dataclass(frozen=True)
 class _Layout:
-    """The dynamic parameter vector: names, which are log-scaled, bounds (internal units)."""
+    """The dynamic parameter vector: names, which are log-scaled, bounds (internal units: a ``PER_TORQUE_CONSTANT``
+    value over the torque-constant scale, that scale as its logarithm)."""
 
     names: tuple[str, ...]
     log: tuple[bool, ...]
@@ -180,13 +184,35 @@ def _layout(guess: BeamParams, fit_tip_mass: bool) -> _Layout:
         rows.append(("tip_mass_kg", False, 0.0, 10.0))
     rows += [(f"modal_damping_{i + 1}", False, 0.0, 0.3) for i in range(guess.n_modes)]
     rows += [("hub_friction_nms", False, 0.0, 10.0), ("coulomb_friction_nm", False, 0.0, 100.0),
-             ("torque_constant_scale", False, 0.5, 2.0)]
+             ("torque_constant_scale", True, math.log(0.5), math.log(2.0))]
     names, log, lower, upper = zip(*rows)
     return _Layout(names, log, lower, upper)
 
 
 def _natural(layout: _Layout, p: np.ndarray) -> dict[str, float]:
-    return {name: float(math.exp(v) if lg else v) for name, lg, v in zip(layout.names, layout.log, p)}
+    """The fit's internal vector ``p`` as values by name (SI; ``_Layout``)."""
+    values = {name: float(math.exp(v) if lg else v) for name, lg, v in zip(layout.names, layout.log, p)}
+    scale = values["torque_constant_scale"]
+    return values | {name: values[name] * scale for name in PER_TORQUE_CONSTANT}
+
+
+def _internal(layout: _Layout, values: dict[str, float]) -> np.ndarray:
+    """The inverse of ``_natural``: the internal vector of values by name."""
+    scale = values["torque_constant_scale"]
+    per = {name: values[name] / scale if name in PER_TORQUE_CONSTANT else values[name] for name in layout.names}
+    return np.array([math.log(per[name]) if lg else per[name] for name, lg in zip(layout.names, layout.log)])
+
+
+def _natural_gradient(layout: _Layout, p: np.ndarray) -> np.ndarray:
+    """d natural value / d internal coordinate, shape (names, names) (rows in ``layout.names`` order)."""
+    values = _natural(layout, p)
+    gradient = np.zeros((len(p), len(p)))
+    k = layout.names.index("torque_constant_scale")
+    for i, (name, lg) in enumerate(zip(layout.names, layout.log)):
+        gradient[i, i] = values[name] if lg else (values["torque_constant_scale"] if name in PER_TORQUE_CONSTANT else 1.0)
+        if name in PER_TORQUE_CONSTANT:
+            gradient[i, k] = values[name]
+    return gradient
 
 
 def _beam_of(guess: BeamParams, values: dict[str, float]) -> BeamParams:
@@ -220,18 +246,20 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
     hub_c = np.array([m[3] for m in mats])
     rate_c = np.array([m[4] for m in mats])
     strain_c = np.array([m[5] for m in mats])
+    n = phi.shape[1]
+    # One product per sub-step gives the free state and its hub rate: [Phi^T | Phi^T c^T], the drive likewise.
+    step_map = np.concatenate((np.transpose(phi, (0, 2, 1)), np.einsum("pj,pji->pi", rate_c, phi)[:, :, None]), axis=2)
+    drive_map = np.concatenate((gamma_u, np.einsum("pi,pi->p", rate_c, gamma_u)[:, None]), axis=1)[:, None, :]
     authority = np.einsum("pi,pi->p", rate_c, gamma_f)
+    neg_inv_authority = -1.0 / authority
+    gamma_f = gamma_f[:, None, :]
     coulomb = np.array([b.coulomb_friction_nm for b in beams])
     extra = np.array([b.static_friction_nm - b.coulomb_friction_nm for b in beams])
-    stribeck = np.array([b.stribeck_velocity_rad_s for b in beams])
-    schedule = plan.schedule()
+    neg_inv_stribeck2 = np.array([-1.0 / b.stribeck_velocity_rad_s**2 for b in beams])
+    feedforward = plan.feedforward_nm()
     h = plan.period_s
-    n = phi.shape[1]
-    phi_t = np.ascontiguousarray(np.transpose(phi, (0, 2, 1)))
+    hub_c = hub_c[:, :, None]
     x = np.zeros((count, 1, n))
-    gamma_u, gamma_f = gamma_u[:, None, :], gamma_f[:, None, :]
-    hub_c, rate_c = hub_c[:, :, None], rate_c[:, :, None]
-    inv_authority = 1.0 / authority
     previous = np.zeros(count)
     hub = np.empty((count, samples))
     states = np.empty((count, samples, n))
@@ -242,19 +270,19 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
         states[:, k] = x[:, 0]
         rate = (angle - previous) / h if k else 0.0 * angle
         previous = angle
-        drive = gamma_u * commanded_torque_nm(plan, k, angle, rate, schedule)[:, None, None]
+        drive = drive_map * commanded_torque_nm(plan, feedforward[k], angle, rate)[:, None, None]
         for _ in range(substeps):
-            free = x @ phi_t + drive
-            end_rate = (free @ rate_c)[:, 0, 0]
-            cap = coulomb + extra * np.exp(-((start_rate / stribeck) ** 2))
-            friction = -np.clip(end_rate * inv_authority, -cap, cap)
-            x = free + gamma_f * friction[:, None, None]
-            start_rate = end_rate + friction / inv_authority
+            free = x @ step_map + drive
+            end_rate = free[:, 0, n]
+            cap = coulomb + extra * np.exp(neg_inv_stribeck2 * start_rate * start_rate)
+            friction = np.maximum(np.minimum(end_rate * neg_inv_authority, cap), -cap)
+            x = free[:, :, :n] + gamma_f * friction[:, None, None]
+            start_rate = end_rate - friction / neg_inv_authority
     strain = np.einsum("pgi,pki->pkg", strain_c, states)
     return hub, strain
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=256)
 def _discrete_cached(youngs_modulus_pa: float, hub_inertia_kgm2: float, tip_mass_kg: float, damping: tuple[float, ...],
                      hub_friction_nms: float, rest: BeamParams, gauge_xi: tuple[float, ...], period_s: float):
     """``_discrete`` of ``rest`` with the fitted linear fields (a Jacobian column of the friction or the torque
@@ -361,9 +389,10 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
                   / strain_scale[g] for g in range(gauges)]
         return np.concatenate(parts)
 
-    p0 = np.array([math.log(guess.youngs_modulus_pa), math.log(guess.hub_inertia_kgm2)]
-                  + ([guess.tip_mass_kg] if fit_tip_mass else []) + list(guess.damping_ratios)
-                  + [guess.hub_friction_nms, guess.coulomb_friction_nm, 1.0])
+    start = {"youngs_modulus_pa": guess.youngs_modulus_pa, "hub_inertia_kgm2": guess.hub_inertia_kgm2,
+             "tip_mass_kg": guess.tip_mass_kg, "hub_friction_nms": guess.hub_friction_nms,
+             "coulomb_friction_nm": guess.coulomb_friction_nm, "torque_constant_scale": 1.0}
+    p0 = _internal(layout, start | {f"modal_damping_{i + 1}": z for i, z in enumerate(guess.damping_ratios)})
     lower, upper = np.array(layout.lower), np.array(layout.upper)
     p0 = np.clip(p0, lower + 1e-9, upper - 1e-9)
     p0 = _frequency_domain_start(capture, guess, layout, p0)
@@ -418,7 +447,7 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], GAUGE_GAIN_BOUNDS[0] + 0.01, GAUGE_GAIN_BOUNDS[1] - 0.01)
     inertia, ei = layout.names.index("hub_inertia_kgm2"), layout.names.index("youngs_modulus_pa")
     tip = layout.names.index("tip_mass_kg") if fit_tip_mass else None
-    drive_side = [layout.names.index(n) for n in HUB_SCALED if n != "hub_inertia_kgm2"]
+    torque_constant = layout.names.index("torque_constant_scale")
 
     def scan(x: np.ndarray) -> np.ndarray:
         """``x`` moved to the best point of two grids, when that lowers the cost by 1 %: the hub plane (the hub inertia
@@ -433,8 +462,8 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
                 if inertia_factor == drive_factor == 1.0:
                     continue
                 row = p.copy()
-                row[inertia] += math.log(inertia_factor)
-                row[drive_side] *= drive_factor
+                row[inertia] += math.log(inertia_factor / drive_factor)  # the per-scale coordinates (_Layout)
+                row[torque_constant] += math.log(drive_factor)
                 trials.append(row)
         if tip is not None:
             for ei_factor in MODE_SCALE_FACTORS:
@@ -490,9 +519,13 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     sigma = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
     model_error = MODEL_ERROR_OF_POLISH_SHIFT * np.abs(x - coarse)
     values = _natural(layout, p)
+    coarse_values = _natural(layout, split(coarse)[0])
+    gradient = _natural_gradient(layout, p)
+    natural_sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", gradient, covariance[:dyn, :dyn], gradient), 0.0, None))
     estimates: dict[str, Estimate] = {}
-    for i, (name, lg) in enumerate(zip(layout.names, layout.log)):
-        estimates[name] = Estimate(values[name], (Z95 * sigma[i] + model_error[i]) * (values[name] if lg else 1.0))
+    for i, name in enumerate(layout.names):
+        shift = MODEL_ERROR_OF_POLISH_SHIFT * abs(values[name] - coarse_values[name])
+        estimates[name] = Estimate(values[name], Z95 * float(natural_sigma[i]) + shift)
     sensor_names = ("gauge_gain", "gauge_offset_counts", "gauge_offset_drift_counts_s")
     for j, (prefix, series) in enumerate(zip(sensor_names, (gains, offsets, drifts))):
         for g in range(gauges):
@@ -559,7 +592,7 @@ def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout
     mass (the time-domain cost of a lightly damped mode has a local minimum every line spacing), then a local
     least-squares fit of the three on the FRF. The damping stays at the guess: friction damps the measured FRF
     at the hub, which would read as modal damping. The friction: the torque that holds the constant-rate moves
-    (``_friction_from_moves``), at the starting torque constant."""
+    (``_friction_from_moves``), per unit torque-constant scale (the coordinates of ``_Layout``)."""
     freqs, measured = measured_frf(capture)
     if not np.all(np.isfinite(measured)):
         return p0
@@ -589,10 +622,8 @@ def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout
     refined = least_squares(misfit, np.clip(best, lower, upper), bounds=(lower, upper), x_scale="jac", max_nfev=200)
     p = p0.copy()
     p[free] = refined.x
-    k = names.index("torque_constant_scale")
     viscous, coulomb = _friction_from_moves(capture)
-    scale = p[k] * guess.gear_ratio
-    for name, value in (("hub_friction_nms", viscous * scale), ("coulomb_friction_nm", coulomb * scale)):
+    for name, value in (("hub_friction_nms", viscous * guess.gear_ratio), ("coulomb_friction_nm", coulomb * guess.gear_ratio)):
         i = names.index(name)
         p[i] = float(np.clip(value, layout.lower[i], layout.upper[i]))
     return p

@@ -61,3 +61,34 @@ def test_hac_covariance_of_a_mean_under_ar1_noise_matches_the_long_run_variance(
     assert variance == pytest.approx(long_run, rel=0.25)
     white = np.var(residual) / n
     assert variance > 10 * white
+
+
+def test_per_torque_constant_coordinates_round_trip_and_their_gradient_matches_differences():
+    """The fit's coordinates (hub inertia and friction over the torque-constant scale, that scale as a log) map back
+    to the values by name, and ``_natural_gradient`` (the delta method's matrix) equals central differences."""
+    import numpy as np
+
+    from flexsim.identification import PER_TORQUE_CONSTANT, _internal, _layout, _natural, _natural_gradient
+
+    guess = bench.guess_beam()
+    layout = _layout(guess, True)
+    values = {"youngs_modulus_pa": 6.1e10, "hub_inertia_kgm2": 0.013, "tip_mass_kg": 0.07, "modal_damping_1": 0.01,
+              "modal_damping_2": 0.004, "hub_friction_nms": 0.002, "coulomb_friction_nm": 0.08, "torque_constant_scale": 0.93}
+    p = _internal(layout, values)
+    assert p[layout.names.index("hub_inertia_kgm2")] == pytest.approx(np.log(0.013 / 0.93))
+    assert p[layout.names.index("coulomb_friction_nm")] == pytest.approx(0.08 / 0.93)
+    back = _natural(layout, p)
+    assert all(back[name] == pytest.approx(values[name], rel=1e-12) for name in layout.names)
+    # the valley of the hub plane is one coordinate: the scale's alone moves every PER_TORQUE_CONSTANT value with it
+    moved = p.copy()
+    moved[layout.names.index("torque_constant_scale")] += np.log(1.1)
+    shifted = _natural(layout, moved)
+    assert all(shifted[name] == pytest.approx(1.1 * values[name]) for name in PER_TORQUE_CONSTANT + ("torque_constant_scale",))
+    gradient = _natural_gradient(layout, p)
+    for j in range(len(p)):
+        h = 1e-6 * max(1.0, abs(p[j]))
+        up, down = p.copy(), p.copy()
+        up[j] += h
+        down[j] -= h
+        column = [(_natural(layout, up)[n] - _natural(layout, down)[n]) / (2 * h) for n in layout.names]
+        assert np.allclose(gradient[:, j], column, rtol=1e-5, atol=1e-12)
