@@ -7,6 +7,10 @@ rad/s: the realistic bench's), gauge gain U(0.8, 1.2), gauge offset U(-1000, 100
 0.95, the realistic sensors (noise, amplifier offset, offset drift 0.05 counts/s). The guess is the
 built-in beam with the realistic bench's friction, tip mass fitted.
 
+Per seed also each interval's half-width over its estimate (``relative_half_widths``; the frequencies too), and
+over the seeds the coverage per parameter and the median relative half-width (an interval that covers by being
+wide shows there).
+
 ``--tune``: then ``tuned_converges_on_truth`` (tune on the identified beam, learn on the true one).
 
 Goals (issue 22): f1, f2 within 2 %; hub inertia within 10 %; tip mass within 10 % or 5 g; Coulomb within
@@ -119,6 +123,9 @@ def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, obje
     covered = {name: e.covers(truth[name]) for name, e in result.estimates.items()}
     f_err = [(f.value - t) / t for f, t in zip(result.frequencies, true_f)]
     covered |= {f"f{i + 1}": f.covers(t) for i, (f, t) in enumerate(zip(result.frequencies, true_f))}
+    half_widths = {name: e.half_width / abs(e.value) if e.value else e.half_width for name, e in result.estimates.items()
+                   if not e.fixed}
+    half_widths |= {f"f{i + 1}": f.half_width / f.value for i, f in enumerate(result.frequencies)}
     tip_ok = abs(errors["tip_mass_kg"]) <= 0.10 or abs(result.estimates["tip_mass_kg"].value - truth["tip_mass_kg"]) <= 0.005
     coulomb_abs = abs(result.estimates["coulomb_friction_nm"].value - truth["coulomb_friction_nm"])
     coulomb_ok = (truth["coulomb_friction_nm"] > 0 and abs(errors["coulomb_friction_nm"]) <= 0.10) or \
@@ -128,7 +135,8 @@ def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, obje
     converged = (tuned_converges_on_truth(result.beam, config.beam, result.torque_constant_scale)
                  if tune and result.passed else None)
     return {"seed": seed, "tuned_converged_on_truth": converged, "errors": errors, "frequency_errors": f_err, "covered": covered,
-            "coverage": float(np.mean(list(covered.values()))), "nrmse_validation": result.nrmse_validation,
+            "coverage": float(np.mean(list(covered.values()))), "relative_half_widths": half_widths,
+            "nrmse_validation": result.nrmse_validation,
             "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s,
             "goals": goals}
 
@@ -170,6 +178,9 @@ def main() -> None:
     goals = {name: sum(r["goals"][name] for r in rows) for name in rows[0]["goals"]}
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),
+               "coverage_by_parameter": {name: float(np.mean([r["covered"][name] for r in rows])) for name in rows[0]["covered"]},
+               "median_relative_half_width": {name: float(np.median([r["relative_half_widths"][name] for r in rows]))
+                                              for name in rows[0]["relative_half_widths"]},
                "fit_time_s_max": max(r["fit_time_s"] for r in rows), "fit_cpu_s_max": max(r["fit_cpu_s"] for r in rows),
                "rows": rows}
     if args.json:

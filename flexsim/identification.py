@@ -12,6 +12,13 @@ away as an open-loop rigid mode would) and adjusts, with ``scipy.optimize.least_
   the torque-constant scale (delivered / commanded torque), and per gauge the gain (real / nominal
   slope) and offset [counts].
 
+The fit's own coordinates for the hub are ``PER_TORQUE_CONSTANT``: the hub inertia, viscous and Coulomb friction
+over the torque-constant scale (what the commanded torque sees), and the scale as its logarithm. What the torque
+sees at the hub is mostly those ratios, and the hub inertia alone is fixed only weakly (its ratio to the beam's own
+inertia in the mode pattern): in the named values that is a narrow diagonal valley, where the trust-region steps
+crawled and stopped (benchmark seed 10: hub inertia +12 % at 4x the truth's cost); here it is the scale's
+coordinate alone.
+
 Held fixed: ``length_m``, ``width_m``, ``height_m``, ``density_kgm3`` (what a ruler and a scale
 give), the gear ratio and rotor inertia (the reflected rotor is not told apart from the hub), the
 static-over-Coulomb ratio and Stribeck velocity of the guess (the experiment's slow moves see
@@ -35,7 +42,8 @@ Residuals: hub angle and every gauge's codes, each divided by its standard devia
 window; per gauge the gain, the offset at t = 0 and its linear drift are fitted. Search at ``FRICTION_SUBSTEPS``,
 then a polish at ``POLISH_SUBSTEPS``. Intervals: 95 %, ``1.96 sigma`` from the HAC sandwich covariance
 ``(J^T J)^-1 Omega (J^T J)^-1`` (``_hac_sandwich``: Bartlett kernel over the per-sample scores, bandwidth
-``HAC_BANDWIDTH_OF_TAU`` residual correlation times; the residuals of a simulation error are coloured), plus the
+``HAC_BANDWIDTH_OF_TAU`` residual correlation times; the residuals of a simulation error are coloured; carried to
+the named values by the delta method, ``_natural_gradient``), plus the
 fit model's own error, ``MODEL_ERROR_OF_POLISH_SHIFT`` times the polish's shift (a Richardson estimate of the
 friction law's error left at ``POLISH_SUBSTEPS``). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
 simulated on from t = 0 with the fitted parameters; NRMSE = RMS error / RMS of the measurement about
