@@ -66,9 +66,10 @@ from flexsim.excitation import MULTISINE_PERIOD_S, ExcitationPlan, commanded_tor
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 
-VALIDATION_NRMSE_LIMIT = {"hub": 0.05, "strain": 0.1}
+VALIDATION_NRMSE_LIMIT = {"hub": 0.05, "strain": 0.05}
 """The largest validation NRMSE of the hub angle and of any gauge for a model to be accepted [-]. Fits that found
-the rig on the benchmark stay below 0.013 / 0.04; the local minima it met were at 0.11 / 0.27 and 0.009 / 0.14."""
+the rig on the benchmark stay below 0.007 / 0.025; the local minima it met were at 0.11 / 0.27, 0.009 / 0.14 and
+0.003 / 0.073 (seed 13: f2 -15 %, tip mass -33 %)."""
 Z95 = 1.959964
 """Two-sided 95 % quantile of the normal distribution."""
 _MAX_CORRELATION_LAG = 2000
@@ -133,7 +134,7 @@ class Estimate:
 
     def covers(self, truth: float) -> bool:
         """True when ``truth`` lies inside the interval."""
-        return abs(truth - self.value) <= self.half_width
+        return bool(abs(truth - self.value) <= self.half_width)
 
 
 @dataclass
