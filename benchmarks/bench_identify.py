@@ -23,9 +23,11 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
+from flexsim.beam_file import dump_beam, load_beam
 from flexsim.bench import realistic_bench
 from flexsim.excitation import design_excitation
 from flexsim.faults import Fault
@@ -33,7 +35,9 @@ from flexsim.identification import Capture, identify
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 from flexsim.sensors import StrainGauge
+from hil.core.metrics import verdict_reason
 from hil.core.plant import PlantConfig, plant_gauges
+from hil.core.settings import SimResult
 from hil.rig.identify import run_in_process
 
 TORQUE_LIMIT_NM = 2.0
@@ -77,31 +81,64 @@ def guess_beam() -> BeamParams:
 
 def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torque_constant_scale: float) -> bool | None:
     """Tune on the identified beam (the law, ``verify=False``), then the goal learning run of that law on the TRUE
-    beam (its friction included, realistic sensors), the controller configured from the identified model (its tip
-    gains and input scales, not the true model's) with the friction compensation of the identified friction (in
-    commanded torque: the hub's friction over the identified torque-constant scale and gear ratio;
-    ``friction_comp.compensation_for``): the verdict's
-    ``converged``."""
+    rig (its beam, friction included, its torque constant ``TORQUE_CONSTANT_SCALE``, realistic sensors), the
+    controller configured from the identified model (its tip gains and input scales, not the true model's) with the
+    friction compensation of the identified friction in commanded torque (the hub's friction over the identified
+    ``torque_constant_scale`` and gear ratio; ``friction_comp.compensation_for``): the verdict's ``converged``."""
+    return converge_run(identified, true_beam, torque_constant_scale).metrics.converged
+
+
+def converge_run(design: BeamParams, true_beam: BeamParams, torque_constant_scale: float) -> SimResult:
+    """``tuned_converges_on_truth``'s learning run (``design``: the beam tuned on and the controller configured
+    from; ``torque_constant_scale``: the delivered / commanded torque the compensation assumes)."""
     from firmware_model.friction_comp import compensation_for
     from hil.core.configure import controller_config_for
     from hil.core.plant import Plant
     from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
 
-    tuned = tune_beam(identified, verify=False)
-    length_m = identified.length_m
-    model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, identified, realistic_sensors=True)))
+    tuned = tune_beam(design, verify=False)
+    length_m = design.length_m
+    model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, design, realistic_sensors=True)))
     from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_offset_counts", "strain_scale_counts",
                                                                  "strain_rate_scale_counts_s")}
-    per_command = 1.0 / (torque_constant_scale * identified.gear_ratio)
-    compensation = compensation_for(identified.coulomb_friction_nm * per_command, identified.static_friction_nm * per_command,
-                                    identified.stribeck_velocity_rad_s, model_config.encoder_counts_per_rev)
+    per_command = 1.0 / (torque_constant_scale * design.gear_ratio)
+    compensation = compensation_for(design.coulomb_friction_nm * per_command, design.static_friction_nm * per_command,
+                                    design.stribeck_velocity_rad_s, model_config.encoder_counts_per_rev)
     settings = tuned.settings | from_model | {"friction_compensation": compensation}
-    run = learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam)
-    return run.metrics.converged
+    return learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam,
+                        torque_constant_scale=TORQUE_CONSTANT_SCALE)
 
 
-def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, object]:
-    """One seed: experiment, fit, errors against the truth."""
+def save_fit(fits_dir: str, seed: int, beam: BeamParams, torque_constant_scale: float) -> None:
+    """The identified beam and torque-constant scale of ``seed`` as ``fits_dir/seed<N>.toml`` (``--converge-only``)."""
+    dump_beam(beam, Path(fits_dir) / f"seed{seed}.toml", f"torque_constant_scale = {torque_constant_scale!r}")
+
+
+def load_fit(fits_dir: str, seed: int) -> tuple[BeamParams, float]:
+    """What ``save_fit`` wrote for ``seed``: (identified beam, torque-constant scale)."""
+    path = Path(fits_dir) / f"seed{seed}.toml"
+    header = path.read_text().splitlines()[0]
+    if not header.startswith("# torque_constant_scale = "):
+        raise ValueError(f"{path}: first line {header!r} is not '# torque_constant_scale = X' (written by --save-fits)")
+    return load_beam(path), float(header.split("=", 1)[1])
+
+
+def converge_seed(seed: int, fits_dir: str) -> dict[str, object]:
+    """``--converge-only``: the tune-and-converge of ``seed`` from its saved fit, and the same tuned on the TRUE beam
+    (its own torque constant: the controller's side of the failure, identification left out)."""
+    config, _ = draw_rig(seed)
+    identified, scale = load_fit(fits_dir, seed)
+    rows = {}
+    for name, design, assumed in (("tuned_converged_on_truth", identified, scale),
+                                  ("tuned_on_true_beam_converged", config.beam, TORQUE_CONSTANT_SCALE)):
+        run = converge_run(design, config.beam, assumed)
+        rows[name] = run.metrics.converged
+        rows[name.replace("converged", "why")] = verdict_reason(run.metrics)
+    return {"seed": seed, "coulomb_pct_of_limit": 100.0 * config.beam.coulomb_friction_nm / TORQUE_LIMIT_NM} | rows
+
+
+def run_seed(seed: int, duration_s: float, tune: bool = False, fits_dir: str | None = None) -> dict[str, object]:
+    """One seed: experiment, fit (saved into ``fits_dir`` when given: ``save_fit``), errors against the truth."""
     config, truth = draw_rig(seed)
     guess = guess_beam()
     plan = design_excitation(guess, duration_s, torque_limit_nm=TORQUE_LIMIT_NM)
@@ -113,6 +150,8 @@ def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, obje
                       controller.commander.guard.tripped_at or len(counts),
                       plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
     result = identify(capture, guess)
+    if fits_dir is not None:
+        save_fit(fits_dir, seed, result.beam, result.torque_constant_scale)
     true_f = build_model(config.beam).natural_frequencies_hz
     errors = {name: (e.value - truth[name]) / truth[name] if truth[name] else e.value - truth[name]
               for name, e in result.estimates.items()}
@@ -133,10 +172,10 @@ def run_seed(seed: int, duration_s: float, tune: bool = False) -> dict[str, obje
             "goals": goals}
 
 
-def timed_seed(seed: int, duration_s: float, tune: bool) -> dict[str, object]:
+def timed_seed(seed: int, duration_s: float, tune: bool, fits_dir: str | None = None) -> dict[str, object]:
     """``run_seed`` with its wall time (``wall_s``)."""
     started = time.perf_counter()
-    return run_seed(seed, duration_s, tune) | {"wall_s": time.perf_counter() - started}
+    return run_seed(seed, duration_s, tune, fits_dir) | {"wall_s": time.perf_counter() - started}
 
 
 def _print_row(row: dict[str, object], quiet: bool) -> None:
@@ -150,6 +189,22 @@ def _print_row(row: dict[str, object], quiet: bool) -> None:
           f"{row['tuned_converged_on_truth']}", file=sys.stderr if quiet else sys.stdout, flush=True)
 
 
+def converge_main(seeds: range | list[int], fits_dir: str, jobs: int) -> None:
+    """``--converge-only``: one line per seed (stderr), then the counts and rows as JSON on stdout."""
+    rows = []
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for done in as_completed([pool.submit(converge_seed, seed, fits_dir) for seed in seeds]):
+            row = done.result()
+            rows.append(row)
+            print(f"seed {row['seed']:2d}: Tc {row['coulomb_pct_of_limit']:.2f} % of the limit; tuned on the fit: "
+                  f"{row['tuned_converged_on_truth']} ({row['tuned_why_on_truth']}); tuned on the true beam: "
+                  f"{row['tuned_on_true_beam_converged']} ({row['tuned_on_true_beam_why']})", file=sys.stderr, flush=True)
+    rows.sort(key=lambda r: r["seed"])
+    print(json.dumps({"seeds": len(rows), "tuned_converged_on_truth": sum(r["tuned_converged_on_truth"] is True for r in rows),
+                      "tuned_on_true_beam_converged": sum(r["tuned_on_true_beam_converged"] is True for r in rows),
+                      "rows": rows}))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
@@ -159,11 +214,17 @@ def main() -> None:
     parser.add_argument("--tune", action="store_true", help="also tune on the identified beam and run it on the true one")
     parser.add_argument("--jobs", type=int, default=1, help="seeds run in parallel processes (fit CPU time is per process)")
     parser.add_argument("--only", type=int, nargs="+", help="these seeds instead of --first-seed/--seeds")
+    parser.add_argument("--save-fits", metavar="DIR", help="write each seed's identified beam to DIR/seed<N>.toml")
+    parser.add_argument("--converge-only", metavar="DIR",
+                        help="no experiment or fit: tune and converge from the fits --save-fits wrote into DIR")
     args = parser.parse_args()
     rows = []
     seeds = args.only or range(args.first_seed, args.first_seed + args.seeds)
+    if args.converge_only:
+        converge_main(seeds, args.converge_only, args.jobs)
+        return
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for done in as_completed([pool.submit(timed_seed, seed, args.duration_s, args.tune) for seed in seeds]):
+        for done in as_completed([pool.submit(timed_seed, seed, args.duration_s, args.tune, args.save_fits) for seed in seeds]):
             rows.append(done.result())
             _print_row(rows[-1], args.json)
     rows.sort(key=lambda r: r["seed"])

@@ -304,11 +304,12 @@ def sweep_learning_rate(
 
 
 def learning_run(length_m: float, gauges: int, settings: dict[str, Any], duration_s: float, weight_seed: int = 0,
-                 controller: str = "fixed", beam: BeamParams | None = None) -> SimResult:
-    """A goal run: realistic plant (``beam``, default ``goal_beam``) and sensors, learning from random weights."""
+                 controller: str = "fixed", beam: BeamParams | None = None, **plant_overrides: Any) -> SimResult:
+    """A goal run: realistic plant (``beam``, default ``goal_beam``) and sensors, learning from random weights;
+    ``plant_overrides`` set other ``PlantConfig`` fields (e.g. a rig's ``torque_constant_scale``)."""
     from hil.studies.simulate import simulate  # imported here: simulate is the heavier module
 
-    plant = goal_plant_config(length_m, gauges, beam, realistic_sensors=True)
+    plant = goal_plant_config(length_m, gauges, beam, realistic_sensors=True, **plant_overrides)
     return simulate(SimSettings(plant=plant, controller=controller, controller_settings=settings | {"weight_seed": weight_seed},
                                 reference=goal_reference(length_m), duration_s=duration_s))
 

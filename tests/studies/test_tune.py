@@ -77,6 +77,20 @@ def test_a_learning_run_with_an_untuned_law_does_not_converge():
     assert not score(result, tail_s=40.0).converged
 
 
+def test_a_learning_runs_plant_takes_a_rigs_torque_constant():
+    """``learning_run``'s plant overrides reach the plant: with torque constant 0.9 the applied torque is 0.9 times
+    the commanded one (Q15 of the limit) wherever it is not saturated."""
+    entry = TABLE[0.4]
+    result = learning_run(0.4, entry.gauges, entry.controller_settings, 1.0, torque_constant_scale=0.9)
+    tr = result.trajectory
+    commanded = tr.array("torque_q15") / 32768.0 * result.plant.config.torque_limit_nm
+    applied = tr.array("applied_torque_nm")
+    moving = (abs(commanded) > 1e-3) & (abs(commanded) < 0.5 * result.plant.config.torque_limit_nm)
+    assert result.plant.config.torque_constant_scale == 0.9
+    assert moving.sum() > 10
+    assert applied[moving] == pytest.approx(0.9 * commanded[moving], rel=1e-6, abs=1e-9)
+
+
 def test_the_batched_rate_sweep_gives_the_one_run_loops_rows_and_choice():
     """The tuner's verification runs all rates in one batched float run: same verdicts, same tail RMS
     (up to the order of the mean's summation) and the same choice as one float run per rate."""
