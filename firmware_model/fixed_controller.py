@@ -549,14 +549,16 @@ class FixedController(SafetyCommands):
 
     def _cost_derivative_qs(self) -> int:
         """dJ/dtau in Q.S: Eq. 9 (``-Q C2B e + R tau + kappa S C1B v`` [+ W C3B sdot_n]) or, full-state,
-        ``R tau + sum_i (W_i b_i) z_i``; saturating int64 sum in that order, then int32."""
+        ``R tau + sum_i (W_i b_i) z_i + (W_0 b_0) shift`` (``firmware_model.observer``); saturating int64 sum in that
+        order, then int32."""
         p = self.params
         sat = self.sat
-        if self.observer is not None:
+        observer = self.observer
+        if observer is not None:
             dj = mul_gain(self.tau_prev_qs, p.grad_tau)
-            for z, grad in zip(self.observer.z_qs, self.observer.params.grad):
+            for z, grad in zip(observer.z_qs, observer.params.grad):
                 dj = add64_sat(dj, mul_gain(z, grad), sat)
-            return sat32(dj, sat)
+            return sat32(add64_sat(dj, mul_gain(observer.shift_qs, observer.params.grad[0]), sat), sat)
         dj = add64_sat(mul_gain(self.e_cost_qs, p.grad_e), mul_gain(self.tau_prev_qs, p.grad_tau), sat)
         dj = add64_sat(dj, mul_gain(self.v_hub_qs, p.grad_v), sat)
         if p.extended_cost:

@@ -221,7 +221,7 @@ class FloatController(SafetyCommands):
         self.cost_tip = full_state_cost(config, z)
         self.cost_torque = 0.5 * config.r * self.tau_prev_nm * self.tau_prev_nm
         self.cost_velocity = self.cost_strain_rate = 0.0
-        return full_state_derivative(config, z, self.tau_prev_nm)
+        return full_state_derivative(config, z, self.tau_prev_nm, self.observer.shift_rad)
 
     def _learn(self, dj_dtau: float) -> None:
         network = self._network

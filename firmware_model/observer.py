@@ -13,8 +13,11 @@ of the previous step ``tau_prev`` [N*m]:
 sample after a reset starts from ``z = 0`` (no change of r). ``F`` and ``G`` are formed once from the
 configuration in float64 (``observer_matrices``): the fixed-point constants are quantised from them.
 
-The cost is ``J = 0.5 (R tau_prev^2 + sum_i W_i z_i^2)``: ``dJ/dtau = R tau_prev + sum_i W_i b_i z_i``
-with the assumed plant gains ``b_i = dz_i/dtau`` (``state_observer_b``).
+The cost is ``J = 0.5 (R tau_prev^2 + sum_i W_i z_i^2)``: ``dJ/dtau = R tau_prev + sum_i W_i b_i z'_i``
+with the assumed plant gains ``b_i = dz_i/dtau`` (``state_observer_b``), where ``z' = z + dr e_0`` is the
+estimate relative to the reference ``tau_prev`` was computed for (the previous step's): a change of the
+reference is no consequence of the torque, so the learning signal of the sample at a reference step does not
+carry the jump (``W_0 b_0 dr``, which would otherwise kick the network once per step).
 """
 
 from __future__ import annotations
@@ -49,19 +52,24 @@ def full_state_cost(config: ControllerConfig, z: np.ndarray) -> float:
     return 0.5 * float(np.dot(np.array(config.state_weights), z * z))
 
 
-def full_state_derivative(config: ControllerConfig, z: np.ndarray, tau_prev_nm: float) -> float:
-    """dJ/dtau_{k-1} of the full-state cost: ``R tau_prev + sum_i W_i b_i z_i``."""
-    return config.r * tau_prev_nm + float(np.dot(state_gradient_gains(config), z))
+def full_state_derivative(config: ControllerConfig, z: np.ndarray, tau_prev_nm: float, shift_rad: float = 0.0) -> float:
+    """dJ/dtau_{k-1} of the full-state cost: ``R tau_prev + sum_i W_i b_i z_i + W_0 b_0 shift``, ``shift_rad``
+    the reference change [rad] of this step (``StateObserver.shift_rad``: the estimate against the previous
+    reference)."""
+    gains = state_gradient_gains(config)
+    return config.r * tau_prev_nm + float(np.dot(gains, z)) + float(gains[0]) * shift_rad
 
 
 class StateObserver:
-    """Float64 observer of the full-state cost. ``z`` (n,): the estimate after the last ``update``."""
+    """Float64 observer of the full-state cost. ``z`` (n,): the estimate after the last ``update``;
+    ``shift_rad``: the reference change [rad] that update applied (0 on a first sample)."""
 
-    __slots__ = ("f", "g", "l", "z", "_desired_prev", "_first")
+    __slots__ = ("f", "g", "l", "z", "shift_rad", "_desired_prev", "_first")
 
     def __init__(self, config: ControllerConfig) -> None:
         self.f, self.g, self.l = observer_matrices(config)
         self.z = np.zeros(self.f.shape[0])
+        self.shift_rad = 0.0
         self._desired_prev = 0.0
         self._first = True
 
@@ -69,7 +77,8 @@ class StateObserver:
         """One step on ``measured = [hub - desired, strains...]`` ([rad], [counts]); returns ``z``."""
         if self._first:
             self._desired_prev, self._first = desired_rad, False
-        self.z[0] -= desired_rad - self._desired_prev
+        self.shift_rad = desired_rad - self._desired_prev
+        self.z[0] -= self.shift_rad
         self._desired_prev = desired_rad
         self.z = self.f @ self.z + self.g * tau_prev_nm + self.l @ measured
         return self.z
@@ -77,6 +86,7 @@ class StateObserver:
     def reset(self) -> None:
         """Back to z = 0; the next update is a first sample."""
         self.z[:] = 0.0
+        self.shift_rad = 0.0
         self._first = True
 
 
@@ -124,12 +134,14 @@ class FixedObserverParams:
 
 
 class FixedStateObserver:
-    """The observer in integers (C: ``flexctl_state_*`` in flexctl.c). ``z_qs``: int32 Q.S per state."""
+    """The observer in integers (C: ``flexctl_state_*`` in flexctl.c). ``z_qs``: int32 Q.S per state;
+    ``shift_qs``: the reference change [rad Q.S] the last ``update`` applied."""
 
     def __init__(self, params: FixedObserverParams) -> None:
         self.params = params
         n = len(params.g)
         self.z_qs = [0] * n
+        self.shift_qs = 0
         self._next = [0] * n
         self.desired_prev_counts = 0
         self.first = 1
@@ -146,6 +158,7 @@ class FixedStateObserver:
         every product rounded on its own, summed in saturating int64 in that order."""
         p = self.params
         z = self.z_qs
+        self.shift_qs = desired_delta_qs
         z[0] = sat32(z[0] - desired_delta_qs, sat)
         nxt = self._next
         for i, row in enumerate(p.f):
@@ -162,4 +175,5 @@ class FixedStateObserver:
     def reset(self) -> None:
         """Back to z = 0; the next update is a first sample."""
         self.z_qs[:] = [0] * len(self.z_qs)
+        self.shift_qs = 0
         self.first = 1

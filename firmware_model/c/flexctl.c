@@ -180,6 +180,7 @@ static void full_state_clear(flexctl_t *ctl)
     for (i = 0u; i < FLEXCTL_MAX_STATES; ++i) {
         ctl->state_z_qs[i] = 0;
     }
+    ctl->state_shift_qs = 0;
     ctl->state_desired_prev = 0;
     ctl->state_first = 1u;
 }
@@ -202,6 +203,7 @@ FLEXCTL_OUT_OF_LINE void full_state_observe(flexctl_t *ctl, const flexctl_measur
     for (i = 0u; i < p->gauge_count; ++i) {
         strains[i] = (int32_t)m->strain_adc[i] - p->strain_offset_counts[i];
     }
+    ctl->state_shift_qs = delta_qs;
     ctl->state_z_qs[0] = flexctl_sat32((int64_t)ctl->state_z_qs[0] - delta_qs, sat);
     for (i = 0u; i < fs->count; ++i) {
         int64_t acc = 0;
@@ -237,7 +239,8 @@ FLEXCTL_OUT_OF_LINE void full_state_cost_terms(flexctl_t *ctl)
     ctl->cost_strain_rate_qs = 0;
 }
 
-/* dJ/dtau = R tau_prev + sum_i (W_i b_i) z_i, Q.S (saturating int64 sum in that order, then int32). */
+/* dJ/dtau = R tau_prev + sum_i (W_i b_i) z_i + (W_0 b_0) shift, Q.S (saturating int64 sum in that order, then
+ * int32): the estimate against the reference tau_prev was computed for (observer.py). */
 FLEXCTL_OUT_OF_LINE int32_t full_state_dj(flexctl_t *ctl)
 {
     const flexctl_state_params_t *fs = &ctl->params->full_state;
@@ -246,6 +249,7 @@ FLEXCTL_OUT_OF_LINE int32_t full_state_dj(flexctl_t *ctl)
     for (i = 0u; i < fs->count; ++i) {
         dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->state_z_qs[i], fs->grad[i]), &ctl->sat);
     }
+    dj = flexctl_add64_sat(dj, flexctl_mul_gain(ctl->state_shift_qs, fs->grad[0]), &ctl->sat);
     return flexctl_sat32(dj, &ctl->sat);
 }
 

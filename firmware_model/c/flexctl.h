@@ -249,6 +249,7 @@ typedef struct {
     uint32_t clamp;           /* output clamp within the current step */
     flexctl_supervisor_t supervisor; /* learning supervisor (flexctl_supervisor.c) */
     int32_t state_z_qs[FLEXCTL_MAX_STATES]; /* full-state observer estimate, Q.S of each state's unit */
+    int32_t state_shift_qs;                 /* the reference change of the last observer step, rad Q.S */
     int32_t state_desired_prev;             /* setpoint counts of the last step */
     uint8_t state_first;                    /* 1: the next step is the observer's first sample */
 } flexctl_t;

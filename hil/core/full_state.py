@@ -13,7 +13,13 @@ handed over in ``ControllerConfig`` (``full_state_settings``):
   form, process noise ``torque_noise_nm`` on the torque input, measurement noise the encoder's
   quantisation and ``GAUGE_NOISE_COUNTS`` per gauge.
 - **State feedback** (``design_gain``): the discrete LQR of the reduced model (``hil.core.lqr.lqr_gain``,
-  tip weight ``tip_weight``) on the observer's estimate: the observer-based LQR.
+  tip weight ``tip_weight``, weight ``rate_weight`` on each flexible mode's rate) on the observer's estimate:
+  the observer-based LQR. The tip weight alone leaves the modes the tip barely sees at their open-loop
+  damping; the rate weight damps them (their transients would carry over into the next step).
+- **Network input scales** (``input_scales``): each state's largest magnitude in the design law's saturated
+  ``STEP_RAD`` step on the reduced model, times ``SCALE_MARGIN``, so that every state input spans most of
+  [-1, 1] without clipping (fixed scales clip the first mode of a long beam and leave the rigid rate and the
+  higher modes near zero, where learning their weights is slow).
 - **Cost weights** (``weights_for_gain``): the network that produced ``tau_{k-1}`` from the estimate
   ``z_{k-1}`` learns towards ``dJ/dtau = R tau_{k-1} + sum_i W_i b_i z_k,i = 0``. With the observer's
   one-period prediction ``E[z_k] = A z_{k-1} + B tau_{k-1}`` that fixed point is
@@ -39,12 +45,12 @@ TORQUE_NOISE_NM = 0.05
 """Default process noise [N*m rms per period] on the torque input of the observer's model."""
 STATE_REGULARISATION = 1e-9
 """Process noise added on every state (its unit squared), so the Kalman filter's DARE is well posed."""
-DEFLECTION_SCALE_RAD = 0.05
-"""Modal tip deflection [rad] that maps to a modal input's full scale."""
-ANGLE_SCALE_RAD = 1.0
-"""Rigid-angle error [rad] at the network input's full scale (the tip-error input's default scale)."""
-VELOCITY_SCALE_RAD_S = 5.0
-"""Rigid rate [rad/s] at the input's full scale (the hub-velocity input's default scale)."""
+STEP_RAD = 0.5
+"""The reference step [rad] the input scales are taken from (the goal's and the tuner's step)."""
+SCALE_MARGIN = 1.5
+"""Full scale of a state input over the state's largest magnitude in the design step (room for plant variants)."""
+STEP_PERIODS = 1250
+"""Periods of the design step the input scales look at (10 s at 8 ms: one step of the goal reference)."""
 
 
 @dataclass(frozen=True)
@@ -52,7 +58,7 @@ class ReducedModel:
     """The assumed plant: ``z' = a z + b tau``, measurements ``c z``, true-tip row ``tip`` (n states).
 
     a (n, n), b (n,), c (1 + gauges, n): hub [rad] then strain_i [counts]; tip (n,) [rad];
-    frequencies_hz: the kept flexible modes' natural frequencies; scales (n,): the network input scales.
+    frequencies_hz: the kept flexible modes' natural frequencies.
     """
 
     a: np.ndarray
@@ -60,7 +66,6 @@ class ReducedModel:
     c: np.ndarray
     tip: np.ndarray
     frequencies_hz: tuple[float, ...]
-    scales: np.ndarray
 
 
 def reduced_model(plant: Plant, flexible_modes: int) -> ReducedModel:
@@ -101,9 +106,7 @@ def reduced_model(plant: Plant, flexible_modes: int) -> ReducedModel:
     c[0, 0], c[1:, 0] = 1.0, 0.0
     tip = np.concatenate((model.tip_row @ keep, np.zeros(size)))
     omega = np.sqrt(np.maximum(np.diag(k_r)[1:] / np.diag(m_r)[1:], 0.0))
-    scales = np.concatenate(([ANGLE_SCALE_RAD], [DEFLECTION_SCALE_RAD] * flexible_modes,
-                             [VELOCITY_SCALE_RAD_S], DEFLECTION_SCALE_RAD * omega))
-    return ReducedModel(a, b, c, tip, tuple(float(w / (2.0 * np.pi)) for w in omega), scales)
+    return ReducedModel(a, b, c, tip, tuple(float(w / (2.0 * np.pi)) for w in omega))
 
 
 def observer_gain(model: ReducedModel, rad_per_count: float, torque_noise_nm: float = TORQUE_NOISE_NM) -> np.ndarray:
@@ -118,9 +121,30 @@ def observer_gain(model: ReducedModel, rad_per_count: float, torque_noise_nm: fl
     return prior @ model.c.T @ np.linalg.inv(model.c @ prior @ model.c.T + measurement)
 
 
-def design_gain(model: ReducedModel, tip_weight: float) -> np.ndarray:
-    """The LQR gain K (``tau = -K z``) of the reduced model, weight ``tip_weight`` on the tip error squared."""
-    return lqr_gain(model.a, model.b, model.tip, tip_weight)
+def design_gain(model: ReducedModel, tip_weight: float, rate_weight: float = 0.0) -> np.ndarray:
+    """The LQR gain K (``tau = -K z``) of the reduced model: weight ``tip_weight`` on the tip error squared,
+    ``rate_weight`` on each flexible mode's rate squared [(rad/s at the tip)^-2, per N*m^2 of torque]."""
+    if not rate_weight >= 0.0:
+        raise ValueError(f"rate_weight = {rate_weight!r} is out of range; allowed rate_weight >= 0")
+    size = model.a.shape[0] // 2
+    rates = np.zeros(2 * size)
+    rates[size + 1:] = rate_weight
+    return lqr_gain(model.a, model.b, model.tip, tip_weight, rates)
+
+
+def input_scales(model: ReducedModel, gain: np.ndarray, torque_limit_nm: float) -> np.ndarray:
+    """Network input scale per state: ``SCALE_MARGIN`` x its largest |z_i| over ``STEP_PERIODS`` of the saturated
+    ``STEP_RAD`` step of ``tau = -gain z`` on the reduced model (from ``z = -STEP_RAD e_0``), in each state's unit."""
+    z = np.zeros(model.a.shape[0])
+    z[0] = -STEP_RAD
+    peak = np.abs(z)
+    for _ in range(STEP_PERIODS):
+        tau = min(max(float(-gain @ z), -torque_limit_nm), torque_limit_nm)
+        z = model.a @ z + model.b * tau
+        peak = np.maximum(peak, np.abs(z))
+    if not np.all(peak > 0.0):
+        raise ValueError("input_scales: a state never moves in the design step; its input has no scale")
+    return SCALE_MARGIN * peak
 
 
 def weights_for_gain(model: ReducedModel, gain: np.ndarray, r: float = 1.0) -> np.ndarray:
@@ -137,13 +161,15 @@ def learned_gain(a: np.ndarray, b: np.ndarray, weights: np.ndarray, r: float) ->
 
 
 def full_state_settings(plant: Plant, flexible_modes: int, tip_weight: float,
-                        torque_noise_nm: float = TORQUE_NOISE_NM) -> dict[str, Any]:
-    """``ControllerConfig`` settings of ``cost="full-state"`` for ``plant``: the observer-based LQR's gain as the
-    learning fixed point (R = 1). The supervisor's cost-rise check is switched off: the state terms (W up to
-    ~1e5 on the rigid angle) exceed the Q.S range of the cost, the weight-norm check stays."""
+                        torque_noise_nm: float = TORQUE_NOISE_NM, rate_weight: float = 0.0) -> dict[str, Any]:
+    """``ControllerConfig`` settings of ``cost="full-state"`` for ``plant``: the observer-based LQR's gain
+    (``design_gain``) as the learning fixed point (R = 1), the input scales from its step (``input_scales``).
+    The supervisor's cost-rise check is switched off: the state terms (W up to ~1e5 on the rigid angle) exceed
+    the Q.S range of the cost, the weight-norm check stays."""
     model = reduced_model(plant, flexible_modes)
     rad_per_count = 2.0 * np.pi / plant.encoder.counts_per_rev
     gain = observer_gain(model, rad_per_count, torque_noise_nm)
+    feedback = design_gain(model, tip_weight, rate_weight)
 
     def rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
         return tuple(tuple(float(v) for v in row) for row in matrix)
@@ -152,6 +178,6 @@ def full_state_settings(plant: Plant, flexible_modes: int, tip_weight: float,
         "cost": "full-state", "r": 1.0, "supervisor_cost_rise_max": SUPERVISOR_COST_RISE_MAX,
         "state_observer_a": rows(model.a), "state_observer_b": tuple(float(v) for v in model.b),
         "state_observer_c": rows(model.c), "state_observer_l": rows(gain),
-        "state_weights": tuple(float(v) for v in weights_for_gain(model, design_gain(model, tip_weight))),
-        "state_scales": tuple(float(v) for v in model.scales),
+        "state_weights": tuple(float(v) for v in weights_for_gain(model, feedback)),
+        "state_scales": tuple(float(v) for v in input_scales(model, feedback, plant.config.torque_limit_nm)),
     }

@@ -30,12 +30,16 @@ TIP_WEIGHT_GRID = tuple(float(w) for w in np.geomspace(1.0, 1e5, 31))
 """The tip-error weights [1/rad^2, per N*m^2 of torque] that ``best_lqr_weight`` tries."""
 
 
-def lqr_gain(phi: np.ndarray, gamma: np.ndarray, tip_row: np.ndarray, tip_weight: float) -> np.ndarray:
-    """Discrete LQR gain ``K`` (``tau = -K x``) for ``x' = phi x + gamma tau`` and weight ``tip_weight``."""
+def lqr_gain(phi: np.ndarray, gamma: np.ndarray, tip_row: np.ndarray, tip_weight: float,
+             state_weights: np.ndarray | None = None) -> np.ndarray:
+    """Discrete LQR gain ``K`` (``tau = -K x``) for ``x' = phi x + gamma tau`` and weight ``tip_weight``;
+    ``state_weights`` (n,): extra diagonal weights, each state in its own unit squared (default none)."""
     if not tip_weight > 0.0:
         raise ValueError(f"tip_weight = {tip_weight!r} is out of range; allowed tip_weight > 0")
     n = phi.shape[0]
     q = tip_weight * np.outer(tip_row, tip_row) + REGULARISATION * np.eye(n)
+    if state_weights is not None:
+        q += np.diag(state_weights)
     b = gamma.reshape(n, 1)
     p = solve_discrete_are(phi, b, q, np.eye(1))
     return np.linalg.solve(np.eye(1) + b.T @ p @ b, b.T @ p @ phi).ravel()

@@ -175,12 +175,14 @@ class LawEvaluator:
         """Margins on every plant and (``with_step``) the nominal saturated step response."""
         return self.score(self.config(kp, kd, kw, alpha), (kp, kd, kw, alpha), None, with_step)
 
-    def evaluate_full_state(self, flexible_modes: int, tip_weight: float, torque_noise_nm: float) -> Candidate:
+    def evaluate_full_state(self, flexible_modes: int, tip_weight: float, torque_noise_nm: float,
+                            rate_weight: float = 0.0) -> Candidate:
         """The full-state cost built from the observer-based LQR (``hil.core.full_state``), scored like a PD law."""
-        law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm)
+        law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm, rate_weight)
         config = controller_config_for(self.nominal, **(self.base_settings | FULL_STATE_ESTIMATOR | law))
         gain = fixed_point_law(config).state_gain
-        design = {"full_state_modes": flexible_modes, "lqr_tip_weight": tip_weight, "torque_noise_nm": torque_noise_nm}
+        design = {"full_state_modes": flexible_modes, "lqr_tip_weight": tip_weight, "torque_noise_nm": torque_noise_nm,
+                  "lqr_rate_weight": rate_weight}
         return self.score(config, (gain[0], gain[len(gain) // 2], 0.0, 1.0), FULL_STATE_ESTIMATOR | law | design)
 
     def score(self, config: ControllerConfig, gains: tuple[float, float, float, float], law: dict[str, Any] | None,
@@ -241,10 +243,13 @@ def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = N
     return best
 
 
-FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 300.0, 11)), (1e-3, 1e-2))
-"""The full-state cost's design grid: (flexible modes the observer keeps, LQR tip weight, observer torque noise [N*m])."""
+FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 300.0, 11)), (1e-3, 1e-2), (0.0, 0.03, 0.1, 0.3, 1.0))
+"""The full-state cost's design grid: (flexible modes the observer keeps, LQR tip weight, observer torque noise [N*m],
+LQR weight on each flexible mode's rate)."""
 FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
 """The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
+FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight")
+"""The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields."""
 
 
 def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> Candidate:
@@ -254,8 +259,8 @@ def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | N
     nyquist_hz = 0.5 / evaluator.nominal.config.period_s
     below = sum(1 for f in evaluator.nominal.model.natural_frequencies_hz if f < nyquist_hz)
     modes = [m for m in FULL_STATE_GRID[0] if m <= max(1, below)]
-    candidates = [evaluator.evaluate_full_state(m, w, noise)
-                  for m, w, noise in itertools.product(modes, FULL_STATE_GRID[1], FULL_STATE_GRID[2])]
+    candidates = [evaluator.evaluate_full_state(m, w, noise, rate)
+                  for m, w, noise, rate in itertools.product(modes, *FULL_STATE_GRID[1:])]
     return min(candidates, key=penalised_settling)
 
 
@@ -383,8 +388,7 @@ class TuneResult:
                 "lqr_settling_s": self.lqr_settling_s, "lqr_tip_weight": self.lqr_tip_weight,
                 "learning_rows": [list(r) for r in self.learning_rows],
                 "fixed_confirmed": self.fixed_confirmed,
-                **({} if b.law is None else {"full_state_design": {k: b.law[k] for k in (
-                    "full_state_modes", "lqr_tip_weight", "torque_noise_nm")}}),
+                **({} if b.law is None else {"full_state_design": {k: b.law[k] for k in FULL_STATE_DESIGN_KEYS}}),
             },
         }
 
@@ -441,7 +445,7 @@ def tune_beam(beam: BeamParams, gauges: int | None = None, verify: bool = True,
 
 def _shippable(law: dict[str, Any]) -> dict[str, Any]:
     """The ``ControllerConfig`` fields of a full-state design (its design figures dropped)."""
-    return {k: v for k, v in law.items() if k not in ("full_state_modes", "lqr_tip_weight", "torque_noise_nm")}
+    return {k: v for k, v in law.items() if k not in FULL_STATE_DESIGN_KEYS}
 
 
 def batched_rate_sweep(length_m: float, gauges: int, settings: dict[str, Any], rates: tuple[float, ...],

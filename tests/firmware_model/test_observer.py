@@ -47,6 +47,29 @@ def test_observer_is_the_current_estimate_recursion_on_the_reference_relative_st
     assert f == pytest.approx((np.eye(4) - gain @ c) @ a) and g == pytest.approx((np.eye(4) - gain @ c) @ b)
 
 
+def test_learning_signal_at_a_reference_step_is_taken_against_the_previous_reference():
+    """The sample where r jumps: dJ/dtau is that of the absolute estimate minus the old r (the torque of the
+    step before was computed for it), so the jump W_0 b_0 dr is not in it; elsewhere the shift is 0."""
+    config = _config()
+    a, b = np.array(config.state_observer_a), np.array(config.state_observer_b)
+    c, gain = np.array(config.state_observer_c), np.array(config.state_observer_l)
+    observer = StateObserver(config)
+    x_hat = np.zeros(4)
+    weights_b = np.array(config.state_weights) * b
+    rng = np.random.default_rng(2)
+    previous = 0.0
+    for k in range(20):
+        desired = 0.5 if k >= 10 else 0.0
+        y_abs = rng.normal(size=2) * (0.1, 20.0) + (desired, 0.0)
+        prior = a @ x_hat + b * 0.2
+        x_hat = prior + gain @ (y_abs - c @ prior)
+        z = observer.update(desired, y_abs - (desired, 0.0), 0.2)
+        expected = config.r * 0.2 + weights_b @ (x_hat - previous * np.eye(4)[0])
+        assert observer.shift_rad == (0.5 if k == 10 else 0.0)
+        assert full_state_derivative(config, z, 0.2, observer.shift_rad) == pytest.approx(expected, rel=1e-12)
+        previous = desired
+
+
 @pytest.mark.parametrize(("field", "value", "match"), [
     ("state_weights", (1.0,), "2..8"),
     ("state_observer_a", ((1.0, 0.0), (0.0, 1.0)), "state_observer_a must be 4 x 4"),
@@ -85,5 +108,6 @@ def test_fixed_point_controller_follows_the_float_one():
     a, b = np.array(_drive(float_c)), np.array(_drive(fixed_c))
     assert np.max(np.abs(a - b)) <= 0.01 * 32768
     assert np.max(np.abs(fixed_c.observer.z_qs[0] / 2**20 - float_c.observer.z[0])) < 1e-4
+    assert fixed_c.observer.shift_qs == 0 and float_c.observer.shift_rad == 0.0  # the last step kept r
     assert np.std(a) > 100  # the drive moves the command (the comparison is not between two zeros)
 
