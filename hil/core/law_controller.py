@@ -6,15 +6,23 @@ estimator, the strain rate of gauge 0 over ``strain_rate_scale_counts_s``). The 
 driven to (``hil.studies.fixed_point.fixed_point_law``, ``docs/beyond-paper.md`` section 1); a study computes them
 and hands them over, so this room needs nothing of ``studies``. The law is applied at sample k over period k, as
 the fixed-point analysis assumes (the network can only approximate that; this controller runs it exactly).
+
+``FullStateLawController`` is the same for ``cost="full-state"``: ``tau = -K z`` on the cost's own float observer
+(``firmware_model.observer.StateObserver``, fed the torque it commanded), ``K`` the fixed point
+(``hil.studies.fixed_point.full_state_gain``): the observer-based LQR the full-state cost is built from, run as a
+drive would run it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from firmware_model.config import ControllerConfig
 from firmware_model.estimators import SensorFrontEnd
 from firmware_model.interface import Command, Measurement
+from firmware_model.observer import StateObserver
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from hil.core.lqr import saturated_q15
 
@@ -70,3 +78,33 @@ class FixedLawController(SafetyCommands):
     def reset_weights(self) -> bool:
         """No weights: always refused (False)."""
         return False
+
+
+class FullStateLawController(FixedLawController):
+    """``tau = -gain z`` on the full-state cost's observer estimate ``z`` (``config.full_state_cost``), clamped to
+    the torque limit, Q15 command; gain (n,) [N*m per state unit]. ``observer``: its ``StateObserver``."""
+
+    def __init__(self, config: ControllerConfig, gain: tuple[float, ...]) -> None:
+        if not config.full_state_cost or len(gain) != config.state_count:
+            raise ValueError(f"FullStateLawController: gain has {len(gain)} entries; the configuration's full-state "
+                             f"cost has {config.state_count} states")
+        super().__init__(config, LawGains(0.0, 0.0, 0.0, 1.0))
+        self.gain = np.array(gain, dtype=float)
+        self.observer = StateObserver(config)
+
+    def step(self, measurement: Measurement) -> Command:
+        """Convert, observe (with the torque commanded last), apply the law; zero torque outside RUN."""
+        fe = self.front_end
+        fe.update(measurement)
+        z = self.observer.update(fe.desired_rad, np.array([fe.hub_rad - fe.desired_rad, *fe.strain_counts]),
+                                 self.torque_nm)
+        if not self.safety.torque_allowed:
+            self.torque_nm = 0.0
+            return Command(0, self.safety.state)
+        q15, self.torque_nm = saturated_q15(float(-self.gain @ z), self.config.torque_limit_nm, self.safety)
+        return Command(q15, self.safety.state)
+
+    def reset(self) -> None:
+        """Clear a FAULT, the estimators and the observer; back to READY."""
+        super().reset()
+        self.observer.reset()

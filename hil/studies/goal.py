@@ -8,7 +8,9 @@ tuned number of gauges, realistic sensor noise, 10-s steps (20-s beyond 1.4 m):
   converged over the last ``TAIL_S`` seconds; overshoot and settling time = the worst of the
   last three steps;
 - the settling bound: 2 x the saturating LQR's, or, where the tuned fixed-point law itself
-  cannot reach that (its linear settling > 2 x LQR), 1.2 x that law's settling time;
+  cannot reach that (its linear settling > 2 x LQR), 1.2 x that law's settling time; for
+  ``cost="full-state"`` both, 2 x the LQR and 1.2 x the observer-based LQR's, that law run directly on the
+  same plant and sensors for the same time (``hil.studies.tune.law_run``, ``GoalRow.law_run``);
 - robustness: seed 0 with EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the same tuned settings);
 - float vs fixed: RMS tip difference of seed 0 as a fraction of the step;
 - the paper's undamped idealisation (zeta = 0), seed 0.
@@ -26,7 +28,7 @@ import numpy as np
 from hil.core.metrics import run_metrics
 from hil.core.settings import SimResult, verdict_basis
 from hil.core.tuning_table import TunedEntry, tuned_entry
-from hil.studies.tune import STEP_RAD, goal_beam, learning_run
+from hil.studies.tune import STEP_RAD, goal_beam, law_run, learning_run
 
 GOAL_LENGTHS_M = (0.2, 0.4, 0.8, 1.2, 1.4, 1.6, 2.0)
 TAIL_S = 100.0
@@ -89,14 +91,17 @@ class GoalRow:
     float_fixed_rms_pct: float | None = None
     tail: dict[str, list[float]] = field(default_factory=dict)
     cost: str = "extended"
+    law_run: RunScore | None = None
 
     @property
     def settling_bound_s(self) -> float:
         """2 x LQR, or 1.2 x the tuned law's settling where that law cannot reach 2 x LQR; for the full-state
-        cost both: 1.2 x its law's (the observer-based LQR's) and 2 x the true-state LQR's."""
+        cost both: 1.2 x its law's (the observer-based LQR's: its run's settling, else the linear analysis's) and
+        2 x the true-state LQR's."""
         lqr_bound = LQR_FACTOR * self.lqr_settling_s
         if self.cost == "full-state":
-            return min(lqr_bound, LAW_FACTOR * self.law_settling_s) if self.law_settling_s is not None else lqr_bound
+            law = self.law_settling_s if self.law_run is None else self.law_run.settling_time_s
+            return min(lqr_bound, LAW_FACTOR * law) if law is not None else lqr_bound
         if self.law_settling_s is None or self.law_settling_s <= lqr_bound:
             return lqr_bound
         return LAW_FACTOR * self.law_settling_s
@@ -179,6 +184,8 @@ def goal_row(length_m: float, duration_s: float, seeds: int = 5, robustness: boo
 
     first = run(0)
     row.tail = trajectory_tail(first, PLOT_TAIL_PERIODS)
+    if cost == "full-state":
+        row.law_run = score(law_run(length_m, entry.gauges, entry.controller_settings, duration_s))
     row.seeds = [score(first)] + [score(run(seed)) for seed in range(1, seeds)]
     if robustness:
         nominal = goal_beam(length_m)
@@ -237,5 +244,5 @@ def row_from_dict(data: dict[str, Any]) -> GoalRow:
         seeds=[run_score(s) for s in data["seeds"]],
         variants={k: run_score(v) for k, v in data["variants"].items()},
         undamped=run_score(data.get("undamped")), float_fixed_rms_pct=data.get("float_fixed_rms_pct"),
-        tail=data.get("tail", {}), cost=data.get("cost", "extended"),
+        tail=data.get("tail", {}), cost=data.get("cost", "extended"), law_run=run_score(data.get("law_run")),
     )

@@ -39,6 +39,7 @@ from firmware_model.config import ControllerConfig
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
 from hil.core.full_state import full_state_settings
+from hil.core.law_controller import FullStateLawController
 from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
@@ -243,25 +244,68 @@ def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = N
     return best
 
 
-FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 300.0, 11)), (1e-3, 1e-2), (0.0, 0.03, 0.1, 0.3, 1.0))
+FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 300.0, 11)), (1e-3,), (0.0, 0.03, 0.1, 0.3, 1.0))
 """The full-state cost's design grid: (flexible modes the observer keeps, LQR tip weight, observer torque noise [N*m],
 LQR weight on each flexible mode's rate)."""
 FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
 """The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
 FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight")
 """The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields."""
+FULL_STATE_SIMULATED = 6
+"""The full-state candidates (best linear score first) whose law the tuner runs on the realistic plant."""
+FULL_STATE_OVERSHOOT_PCT = 5.0
+"""Overshoot [%] beyond which a full-state law is penalised (half of the goal's 10 %: room for the learned law)."""
+LAW_PERIODS = 3
+"""Reference periods of each law run of the full-state search (the last three steps are scored)."""
+
+
+def linear_full_state_score(c: Candidate) -> float:
+    """The full-state search's first ranking [s]: the linear step's settling with the torque-limit and fine-band
+    penalties of ``penalised_settling``, 0.1 s per % of overshoot beyond ``FULL_STATE_OVERSHOOT_PCT``, and 100 s
+    when any plant variant is unstable (the radius and damping margins are left to the law runs: with the
+    unmodelled modes at their open-loop damping no full-state design meets them)."""
+    settling = UNSETTLED_PENALTY_S if c.settling_time_s is None else c.settling_time_s
+    fine = UNSETTLED_PENALTY_S if c.fine_settling_time_s is None else c.fine_settling_time_s
+    penalty = 10.0 * max(0.0, fine - c.fine_limit_s) + 0.1 * max(0.0, c.overshoot_pct - FULL_STATE_OVERSHOOT_PCT)
+    if math.isfinite(c.peak_demand_nm):
+        penalty += 10.0 * max(0.0, c.peak_demand_nm - c.torque_limit_nm)
+    return settling + penalty + (UNSETTLED_PENALTY_S if c.worst_radius >= 1.0 else 0.0)
+
+
+def law_run_score(runs: list[SimResult]) -> float:
+    """The full-state search's final ranking [s] of a law's runs (nominal first, then the goal's plant variants):
+    the nominal worst settling of the last three steps (100 s if one never settled), 0.1 s per % of overshoot
+    beyond ``FULL_STATE_OVERSHOOT_PCT``, 100 s per run whose verdict is not converged."""
+    steps = [s for s in runs[0].metrics.steps if s.complete][-3:]
+    settling = [s.settling_time_s for s in steps]
+    nominal = UNSETTLED_PENALTY_S if not steps or None in settling else max(settling)
+    overshoot = max((s.overshoot_pct for s in steps), default=math.inf)
+    failed = sum(r.metrics.converged is not True for r in runs)
+    return nominal + 0.1 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT) + UNSETTLED_PENALTY_S * failed
 
 
 def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> Candidate:
     """The best full-state cost for ``plant_config``: every ``FULL_STATE_GRID`` design (modes up to the
-    model's and below Nyquist) scored on the same margins; least penalised settling wins."""
+    model's and below Nyquist) ranked by ``linear_full_state_score``; the ``FULL_STATE_SIMULATED`` best laws run
+    directly (``law_run``: realistic sensors, ``LAW_PERIODS`` reference periods) on the plant and on EI x 0.8 / 1.2,
+    tip mass x 0.5 / 1.5; least ``law_run_score`` wins."""
     evaluator = LawEvaluator(plant_config, base_settings)
     nyquist_hz = 0.5 / evaluator.nominal.config.period_s
     below = sum(1 for f in evaluator.nominal.model.natural_frequencies_hz if f < nyquist_hz)
     modes = [m for m in FULL_STATE_GRID[0] if m <= max(1, below)]
-    candidates = [evaluator.evaluate_full_state(m, w, noise, rate)
-                  for m, w, noise, rate in itertools.product(modes, *FULL_STATE_GRID[1:])]
-    return min(candidates, key=penalised_settling)
+    candidates = sorted((evaluator.evaluate_full_state(m, w, noise, rate)
+                         for m, w, noise, rate in itertools.product(modes, *FULL_STATE_GRID[1:])), key=linear_full_state_score)
+    beam, length_m = plant_config.beam, plant_config.beam.length_m
+    gauges = len(plant_config.gauge_xi)
+    duration_s = LAW_PERIODS * step_period_s(length_m)
+    plants = [beam] + [dataclasses.replace(beam, youngs_modulus_pa=beam.youngs_modulus_pa * e, tip_mass_kg=beam.tip_mass_kg * m)
+                       for e, m in [(f, 1.0) for f in EI_FACTORS] + [(1.0, f) for f in TIP_MASS_FACTORS]]
+
+    def ranked(c: Candidate) -> float:
+        settings = _shippable(c.law)
+        return law_run_score([law_run(length_m, gauges, settings, duration_s, b) for b in plants])
+
+    return min(candidates[:FULL_STATE_SIMULATED], key=ranked)
 
 
 LEARNING_RATE_GRID = (0.05, 0.1, 0.2)
@@ -316,6 +360,18 @@ def learning_run(length_m: float, gauges: int, settings: dict[str, Any], duratio
     plant = goal_plant_config(length_m, gauges, beam, realistic_sensors=True)
     return simulate(SimSettings(plant=plant, controller=controller, controller_settings=settings | {"weight_seed": weight_seed},
                                 reference=goal_reference(length_m), duration_s=duration_s))
+
+
+def law_run(length_m: float, gauges: int, settings: dict[str, Any], duration_s: float,
+            beam: BeamParams | None = None) -> SimResult:
+    """The full-state cost's fixed-point law run directly (``hil.core.law_controller.FullStateLawController``) on the
+    goal plant of ``beam`` (default ``goal_beam``) with realistic sensors, the goal reference."""
+    from hil.studies.simulate import simulate  # imported here: simulate is the heavier module
+
+    plant = goal_plant_config(length_m, gauges, beam, realistic_sensors=True)
+    return simulate(SimSettings(plant=plant, controller="float", controller_settings=settings,
+                                reference=goal_reference(length_m), duration_s=duration_s),
+                    controller_of=lambda config: FullStateLawController(config, fixed_point_law(config).state_gain))
 
 
 @dataclass(frozen=True)
