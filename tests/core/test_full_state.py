@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from hil.core.full_state import (
+    SCALE_MARGIN,
     design_gain,
     full_state_settings,
+    input_scales,
     learned_gain,
     observer_gain,
     reduced_model,
@@ -73,3 +75,36 @@ def test_settings_carry_a_valid_controller_config():
     assert design_gain(reduced_model(plant, 2), 10.0).shape == (6,)
     with pytest.raises(ValueError, match="flexible_modes"):
         reduced_model(plant, 4)
+
+
+def _damping(eigenvalues: np.ndarray, period_s: float) -> np.ndarray:
+    s_plane = np.log(eigenvalues.astype(complex)) / period_s
+    return -s_plane.real / np.abs(s_plane)
+
+
+def test_the_rate_weight_damps_the_flexible_modes_and_zero_is_the_tip_only_lqr():
+    model = reduced_model(_plant(1.2), 3)
+    assert design_gain(model, 10.0, 0.0) == pytest.approx(lqr_gain(model.a, model.b, model.tip, 10.0), rel=1e-12)
+    damping = {}
+    for rate in (0.0, 1.0):
+        poles = np.linalg.eigvals(model.a - np.outer(model.b, design_gain(model, 10.0, rate)))
+        damping[rate] = np.min(_damping(poles[np.abs(poles.imag) > 1e-9], 0.008))  # the oscillatory poles
+    assert damping[1.0] > 1.5 * damping[0.0]
+    with pytest.raises(ValueError, match="rate_weight"):
+        design_gain(model, 10.0, -1.0)
+
+
+def test_input_scales_keep_the_design_step_inside_the_margin():
+    """Independent: the saturated step of tau = -K z on the reduced model; every state's peak is 1 / SCALE_MARGIN
+    of its scale, so no state input clips in the step it was taken from."""
+    plant = _plant(1.2)
+    model = reduced_model(plant, 3)
+    gain = design_gain(model, 3.0, 0.1)
+    scales = input_scales(model, gain, 2.0)
+    z, peak = -0.5 * np.eye(6 + 2)[0], np.zeros(8)
+    for _ in range(1250):
+        peak = np.maximum(peak, np.abs(z))
+        z = model.a @ z + model.b * np.clip(-gain @ z, -2.0, 2.0)
+    assert peak / scales == pytest.approx(np.full(8, 1.0 / SCALE_MARGIN), rel=1e-6)
+    settings = full_state_settings(plant, 3, 3.0, 1e-3, 0.1)
+    assert settings["state_scales"] == pytest.approx(tuple(scales), rel=1e-12)

@@ -43,3 +43,26 @@ def test_no_torque_outside_run_and_no_parameters():
     with pytest.raises(ValueError, match="no run-time parameter 'q'"):
         controller.set_parameter("q", 1.0)
     assert controller.reset_weights() is False
+
+
+def test_the_full_state_law_in_closed_loop_follows_its_linear_step_response():
+    """``FullStateLawController`` on a plant whose sensors are ideal: the sampled-loop analysis's step (tau = -K
+    x_hat on the observer) to within a few periods and half a percent of the step."""
+    from hil.core.full_state import full_state_settings
+    from hil.core.law_controller import FullStateLawController
+
+    beam = BeamParams(length_m=0.8, n_modes=4, modal_damping=0.005)
+    config_of_plant = PlantConfig(beam=beam, gauge_xi=(0.05,), integrator="zoh", encoder_counts_per_rev=2**24)
+    plant = Plant(config_of_plant)
+    config = controller_config_for(plant, **full_state_settings(plant, 2, 3.0, 1e-3, 0.1))
+    linear = fixed_point_step(plant, config, 0.5, 8.0)
+    controller = FullStateLawController(config, fixed_point_law(config).state_gain)
+    loop = ClosedLoop(Plant(config_of_plant), controller, parse_reference("square:0.5:16"), record_telemetry=False)
+    trajectory = loop.run(16.0)  # the step at 8 s starts from rest at 0.5 rad with the observer settled
+    tip = trajectory.array("tip_rad")[1000:]
+    down = 0.5 - tip  # the step down, as a step up from 0
+    assert linear.settling_time_s is not None
+    assert settling_time(np.arange(len(down)) * 0.008, down, 0.5) == pytest.approx(linear.settling_time_s, abs=3 * 0.008)
+    assert np.max(np.abs(down - linear.tip_rad)) < 0.005 * 0.5
+    with pytest.raises(ValueError, match="6 states"):
+        FullStateLawController(config, (1.0, 2.0))

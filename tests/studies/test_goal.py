@@ -51,3 +51,12 @@ def test_full_state_settling_bound_is_both_lqr_bounds():
     assert row.settling_bound_s == pytest.approx(1.2)
     assert GoalRow(0.8, 1, {}, 2.0, 0.7, cost="full-state").settling_bound_s == pytest.approx(1.4)
     assert GoalRow(0.8, 1, {}, 2.0, 0.7).settling_bound_s == pytest.approx(2.4)  # extended: 1.2 x law beyond 2 x LQR
+
+
+def test_full_state_bound_takes_the_law_run_over_the_analysis():
+    """The observer-based LQR run directly (``law_run``) sets the 1.2 x bound when it is there."""
+    run = RunScore(True, True, 4.0, 0.9)
+    row = GoalRow(0.8, 1, {}, law_settling_s=2.0, lqr_settling_s=0.7, seeds=[run], cost="full-state", law_run=run)
+    assert row.settling_bound_s == pytest.approx(1.08)
+    back = row_from_dict(json.loads(json.dumps(row.as_dict())))
+    assert back == row

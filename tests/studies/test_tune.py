@@ -93,18 +93,30 @@ def test_the_batched_rate_sweep_gives_the_one_run_loops_rows_and_choice():
     assert rows[-1][1] is not True  # the diverging rate is told apart
 
 
-def test_full_state_tune_scores_the_observer_lqr_on_the_same_margins():
+def test_full_state_tune_picks_among_the_best_linear_designs_by_their_law_runs():
     from hil.studies.fixed_point import fixed_point_law
-    from hil.studies.tune import FULL_STATE_GRID, LawEvaluator, goal_plant_config, tune_full_state
+    from hil.studies.tune import (
+        FULL_STATE_DESIGN_KEYS,
+        FULL_STATE_GRID,
+        FULL_STATE_SIMULATED,
+        LawEvaluator,
+        goal_plant_config,
+        linear_full_state_score,
+        tune_full_state,
+    )
 
     plant_config = goal_plant_config(0.2, 1)
     best = tune_full_state(plant_config)
     assert best.law is not None and best.law["cost"] == "full-state"
     assert best.law["full_state_modes"] == 1  # only the first mode of 0.2 m is below Nyquist (5 Hz; 92 Hz is not)
     evaluator = LawEvaluator(plant_config)
-    again = evaluator.evaluate_full_state(1, best.law["lqr_tip_weight"], best.law["torque_noise_nm"])
+    design = [best.law[k] for k in FULL_STATE_DESIGN_KEYS]
+    again = evaluator.evaluate_full_state(*design)
     assert again.settling_time_s == best.settling_time_s and again.worst_radius == best.worst_radius
-    design = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm")
-    config = controller_config_for(evaluator.nominal, **{k: v for k, v in best.law.items() if k not in design})
+    config = controller_config_for(evaluator.nominal, **{k: v for k, v in best.law.items() if k not in FULL_STATE_DESIGN_KEYS})
     assert fixed_point_law(config).state_gain[0] == pytest.approx(best.kp)
-    assert best.law["lqr_tip_weight"] in FULL_STATE_GRID[1]
+    assert best.law["lqr_tip_weight"] in FULL_STATE_GRID[1] and best.law["lqr_rate_weight"] in FULL_STATE_GRID[3]
+    # the winner is one of the FULL_STATE_SIMULATED best of the linear ranking
+    scores = sorted(linear_full_state_score(evaluator.evaluate_full_state(1, w, n, r))
+                    for w in FULL_STATE_GRID[1] for n in FULL_STATE_GRID[2] for r in FULL_STATE_GRID[3])
+    assert linear_full_state_score(best) <= scores[FULL_STATE_SIMULATED - 1]
