@@ -8,7 +8,8 @@ fixed RMS tip difference, and the undamped idealisation. Never part of the test 
     .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot PNG]
 
 ``--cost full-state [--no-verify]``: the full-state cost tuned on the spot per length (one gauge; bound:
-2 x LQR and 1.2 x its own law, the observer-based LQR), results in ``bench_goal_full_state.json``.
+2 x LQR and 1.2 x its own law, the observer-based LQR run directly on the same plant for the same time: the
+"law [s]" column, its overshoot beside it), results in ``bench_goal_full_state.json``.
 ``--quick``: 200 s, one seed, no robustness runs. Full: ~11 runs x 1,000 s per length (about 15 s each
 with the fixed-point controller), so ~20 min on one core.
 """
@@ -31,6 +32,20 @@ def _row(job: tuple[float, float, int, bool, str, bool]) -> GoalRow:
     return goal_row(length, duration, seeds, robustness, cost=cost, verify=verify)
 
 
+class _Serial:
+    """``Pool``'s ``imap_unordered`` in this process (``--jobs 1``)."""
+
+    def __enter__(self) -> _Serial:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    @staticmethod
+    def imap_unordered(function, items):
+        return map(function, items)
+
+
 def _cell(score) -> str:
     return "—" if score is None else ("yes" if score.holds else "**no**")
 
@@ -50,6 +65,9 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
         conv = f"{sum(x.converged for x in r.seeds)}/{len(r.seeds)} / {sum(x.converged_tail for x in r.seeds)}/{len(r.seeds)}"
         settle = "not settled" if r.worst_settling_s is None else f"{r.worst_settling_s:.2f}"
         law = "—" if r.law_settling_s is None else f"{r.law_settling_s:.2f}"
+        if r.law_run is not None:  # the full-state cost: its law run directly (settling, overshoot)
+            settled = "not settled" if r.law_run.settling_time_s is None else f"{r.law_run.settling_time_s:.2f}"
+            law = f"{settled} ({r.law_run.overshoot_pct:.1f} %)"
         variants = " ".join(_cell(v) for v in r.variants.values()) or "—"
         ff = "—" if r.float_fixed_rms_pct is None else f"{r.float_fixed_rms_pct:.2f}"
         lines.append(
@@ -85,11 +103,13 @@ def main() -> int:
         loaded = [json.loads(path.read_text()) for path in args.from_json]
         duration = loaded[0]["duration_s"]
         rows = sorted((row_from_dict(r) for data in loaded for r in data["rows"]), key=lambda r: r.length_m)
-    elif args.jobs > 1:
-        with Pool(args.jobs) as pool:
-            rows = pool.map(_row, jobs)
     else:
-        rows = [_row(job) for job in jobs]
+        rows = []
+        with Pool(args.jobs) if args.jobs > 1 else _Serial() as pool:
+            for row in pool.imap_unordered(_row, jobs):  # each row on stderr as it is done (runs take minutes)
+                rows.append(row)
+                print(markdown([row], duration).splitlines()[-1], file=sys.stderr, flush=True)
+        rows.sort(key=lambda r: r.length_m)
     wall = time.perf_counter() - start
     if args.plot is not None:
         plot_goal(rows, args.plot)
