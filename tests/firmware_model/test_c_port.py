@@ -254,6 +254,10 @@ def arm_bundle(tmp_path_factory) -> Path:
     return out
 
 
+CORE_TEXT_LIMIT_BYTES = {"cortex-m4": 40 * 1024, "cortex-m0plus": 32 * 1024}
+"""The controller core's code size bound per core [B] (M4 35,644 B and M0+ 31,852 B measured)."""
+
+
 @pytest.mark.parametrize("cpu", ["cortex-m4", "cortex-m0plus"])
 def test_cortex_m_build(arm_bundle: Path, cpu: str) -> None:
     """Cross-compiles warning-free; no float or allocation symbol linked; static RAM and stack bounded."""
@@ -264,5 +268,7 @@ def test_cortex_m_build(arm_bundle: Path, cpu: str) -> None:
     assert {"malloc", "free", "calloc", "realloc"}.isdisjoint(report.undefined)
     assert report.core_data == 0 and report.core_bss == 0  # the controller owns no RAM; flexctl_t is the caller's
     assert 0 < report.step_stack_bytes <= 512
-    assert report.core_text < 32 * 1024
+    # the M4 build unrolls the forward pass and the update (docs/firmware-cost.md: about +9 KB for -2,200 cycles a
+    # learning step); the whole image's flash goal (64 KB) is checked on the image (test_flexlink_app.py)
+    assert report.core_text < CORE_TEXT_LIMIT_BYTES[cpu]
     assert set(report.stack_unknown) <= {"__aeabi_lmul", "__aeabi_idivmod"}
