@@ -179,9 +179,12 @@ def friction_field(config: ControllerConfig) -> tuple[str, str, str]:
     f = FrictionParams.from_config(config)
     fc = config.friction_compensation
     values = (str(f.enabled), str(f.coulomb_q15), str(f.stribeck_q15), _gain(f.inv_stribeck), _gain(f.velocity_ramp),
-              _gain(f.error_ramp))
+              _gain(f.error_ramp), str(f.beam_direction), _gain(f.beam_gain), _gain(f.torque_ramp))
     comment = (f"{'on' if fc.enabled else 'off'}: Tc {fc.coulomb_nm!r}, Ts {fc.static_nm!r} N*m, ws "
                f"{fc.stribeck_velocity_rad_s!r} rad/s, dv {fc.velocity_deadband_rad_s!r} rad/s, de {fc.error_deadband_rad!r} rad")
+    if f.beam_direction:
+        comment += (f", standstill from the beam: k_beam {fc.beam_stiffness_nm_per_rad!r} N*m/rad, "
+                    f"dtau {fc.torque_deadband_nm!r} N*m")
     return ("friction", "{" + ", ".join(values) + "}", comment)
 def _supervisor_row(config: ControllerConfig) -> tuple[str, str, str]:
     """The ``supervisor`` member (``flexctl_supervisor_params_t``, ``SupervisorParams`` order)."""

@@ -112,6 +112,9 @@ class FixedFormats:
 FRICTION_NM_MAX = 1e3
 """Largest Coulomb / static friction a ``FrictionCompensation`` takes [N*m] (``flexsim.friction.HubFriction``'s)."""
 
+STANDSTILL_DIRECTIONS = ("reference", "beam")
+"""``FrictionCompensation.standstill_direction`` values: the sign at hub standstill from the reference or the beam."""
+
 
 @dataclass(frozen=True)
 class FrictionCompensation:
@@ -123,8 +126,16 @@ class FrictionCompensation:
     stribeck_velocity_rad_s: Stribeck velocity ws [rad/s]: magnitude Tc + (Ts - Tc) exp(-(v/ws)^2).
     velocity_deadband_rad_s: dv [rad/s]: |v_hub| <= dv gives no velocity sign (the estimate's noise at
         standstill), the sign ramps linearly to +-1 at 2 dv.
-    error_deadband_rad: de [rad]: below dv the reference's direction (sign of setpoint - hub angle) takes
-        over, 0 for |e_hub| <= de, ramping to +-1 at 2 de (no push once the hub is within de of it).
+    error_deadband_rad: de [rad]: with ``standstill_direction = "reference"``, below dv the reference's
+        direction (sign of setpoint - hub angle) takes over, 0 for |e_hub| <= de, ramping to +-1 at 2 de (no
+        push once the hub is within de of it).
+    standstill_direction: where the sign comes from below dv: "reference" (setpoint - hub angle, the
+        default of the dataclass) or "beam" (the direction the hub would move without friction: d = learned
+        torque + k_beam (tip - hub angle), deadband dtau; ``friction_comp.compensation_for`` with a beam).
+    beam_stiffness_nm_per_rad: k_beam [N*m/rad], the beam's static pull on the hub per rad of tip-minus-hub
+        angle (3 EI / L for a clamped-free beam), 0 <= k_beam <= 1e6 ("beam" mode only).
+    torque_deadband_nm: dtau [N*m], "beam" mode: 0 for |d| <= dtau, ramping to +-1 at 2 dtau (the tuned
+        value: 0.1 static_nm), 1e-6 <= dtau <= 1e3.
     """
 
     enabled: bool = False
@@ -133,6 +144,9 @@ class FrictionCompensation:
     stribeck_velocity_rad_s: float = 0.05
     velocity_deadband_rad_s: float = 0.02
     error_deadband_rad: float = 0.01
+    standstill_direction: str = "reference"
+    beam_stiffness_nm_per_rad: float = 0.0
+    torque_deadband_nm: float = 1e-3
 
     def __post_init__(self) -> None:
         owner = "FrictionCompensation"
@@ -143,6 +157,9 @@ class FrictionCompensation:
         check_range(owner, "stribeck_velocity_rad_s", self.stribeck_velocity_rad_s, 1e-3, 1e3)
         check_range(owner, "velocity_deadband_rad_s", self.velocity_deadband_rad_s, 1e-4, 1e3)
         check_range(owner, "error_deadband_rad", self.error_deadband_rad, 1e-4, 10.0)
+        check_choice(owner, "standstill_direction", self.standstill_direction, STANDSTILL_DIRECTIONS)
+        check_range(owner, "beam_stiffness_nm_per_rad", self.beam_stiffness_nm_per_rad, 0.0, 1e6)
+        check_range(owner, "torque_deadband_nm", self.torque_deadband_nm, 1e-6, FRICTION_NM_MAX)
 
 
 @dataclass(frozen=True)

@@ -458,12 +458,14 @@ class FixedController(SafetyCommands):
         observer.update(delta_qs, hub_error_qs, strains, self.tau_prev_qs, sat)
 
     def _compensate_friction(self, m: Measurement, learned_q15: int) -> tuple[int, bool]:
-        """Step 7 with ``friction_compensation`` on: learned torque + the friction feed-forward at v_hub and
-        e_hub = setpoint - encoder (rad Q.S, clamped uncounted), saturated after the sum; else the learned torque."""
+        """Step 7 with ``friction_compensation`` on: learned torque + the friction feed-forward at v_hub,
+        e_hub = setpoint - encoder and tip - hub = e_hub - e_tip (rad Q.S, clamped uncounted), saturated after the
+        sum; else the learned torque."""
         if not self.friction_enabled:
             return learned_q15, False
         e_hub = sat32(mul_gain(m.setpoint_counts - m.encoder_counts, self.params.rad_per_count), None)
-        return add_feedforward_q15(learned_q15, feedforward_q15(self.friction, self.v_hub_qs, e_hub))
+        deflection = sat32(e_hub - self.e_tip_qs, None)
+        return add_feedforward_q15(learned_q15, feedforward_q15(self.friction, self.v_hub_qs, e_hub, learned_q15, deflection))
 
     def _outside_envelope(self, m: Measurement) -> bool:
         """|encoder| [counts], |v_hub| [Q.S] or any |strain| [counts] beyond the envelope."""

@@ -158,7 +158,8 @@ class FloatController(SafetyCommands):
             q15 = learned_q15
             clamped = clamped or law_clamped
             if self.friction_enabled:  # step 7: the feed-forward added, saturated after the sum
-                friction = feedforward_nm(config.friction_compensation, v_hub, fe.e_hub_rad)
+                friction = feedforward_nm(config.friction_compensation, v_hub, fe.e_hub_rad, self.torque_nm,
+                                          fe.tip_rad - fe.hub_rad)
                 q15, clipped = quantise_torque(learned + friction / config.torque_limit_nm)
                 clamped = clamped or clipped
             if clamped:

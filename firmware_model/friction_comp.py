@@ -4,9 +4,16 @@ The law (docs/controller.md "Friction compensation"), with ``v`` the controller'
 [rad/s] and ``e_hub = setpoint - hub angle`` [rad] (the reference's direction seen from the hub)::
 
     ramp(x, d) = sign(x) * clip((|x| - d) / d, 0, 1)       # 0 inside the deadband d, +-1 from 2 d on
-    s_v = ramp(v, dv),  s_e = ramp(e_hub, de)
-    s   = s_v + (1 - |s_v|) * s_e                            # the velocity's sign; at standstill the reference's
+    s_v = ramp(v, dv)
+    s_e = ramp(e_hub, de)                                    # standstill_direction = "reference"
+    s_e = ramp(tau_learned + k_beam * (tip - hub), dtau)     # standstill_direction = "beam"
+    s   = s_v + (1 - |s_v|) * s_e                            # the velocity's sign; at standstill s_e's
     tau_ff = s * (Tc + (Ts - Tc) * exp(-(v / ws)**2))        # the friction model's magnitude at v
+
+"beam": at standstill the direction is the one the hub would move without friction, the learned torque
+plus the beam's static pull on the hub (k_beam = 3 EI / L per rad of tip-minus-hub angle). "reference"
+stops pushing within de of the setpoint, so a hub that overshoots and turns back there sticks while the
+tip rings (bench_identify: 3 of 10 rigs converged); "beam" pushes it the way the learned loop wants.
 
 and the command is ``sat(tau_learned + tau_ff)``: the saturation comes after the sum (a clipped sum counts
 as a torque clamp). The learning never sees ``tau_ff``: its previous-torque input and the ``R tau`` term of
@@ -18,7 +25,8 @@ Three implementations of the same law: ``feedforward_nm`` (float, ``FloatControl
 (the C, bit-exact with ``feedforward_q15``). Fixed point: the signs and the Stribeck factor are Q15
 (1.0 = 32768, held in int32), the magnitudes Q15 of the torque limit; exp(-u**2) comes from a
 257-entry table on u in [0, 4) with linear interpolation (``STRIBECK_VALUES_Q15``, generated into the
-bundle's ``flexctl_tables.c``).
+bundle's ``flexctl_tables.c``). "beam": d is Q15 of the torque limit (learned_q15 + (tip - hub) rad Q.S times
+k_beam / limit, rounded once, held in int32: the clamp is uncounted, as the ramp is +-1 from 2 dtau <= 2**16 on).
 """
 
 from __future__ import annotations
@@ -27,7 +35,8 @@ import math
 from dataclasses import dataclass
 
 from firmware_model.config import ControllerConfig, FrictionCompensation
-from firmware_model.fixed import INT16_MAX, INT16_MIN, Q15_ONE, FixedGain, make_gain, mul_gain, rshift_round, to_fixed
+from firmware_model.fixed import (INT16_MAX, INT16_MIN, Q15_ONE, FixedGain, make_gain, mul_gain, rshift_round, sat32,
+                                  to_fixed)
 
 STRIBECK_U_FRAC_BITS = 16
 """Fractional bits of u = |v| / ws, the table's input."""
@@ -58,13 +67,29 @@ def error_deadband_for(counts_per_rev: int) -> float:
     return ERROR_DEADBAND_COUNTS * 2.0 * math.pi / counts_per_rev
 
 
+TORQUE_DEADBAND_STATIC_FRACTION = 0.1
+"""dtau of the "beam" standstill direction as a fraction of the static friction: with it all ten rigs of
+benchmarks/bench_identify.py (seeds 0-9, tuned on the true beam) converged (docs/identify.md)."""
+
+
+def beam_stiffness_for(ei_nm2: float, length_m: float) -> float:
+    """k_beam = 3 EI / L [N*m/rad]: a clamped-free beam's static torque on the hub per rad of tip-minus-hub
+    angle (tip deflection w = F L^3 / (3 EI), torque F L, tip angle w / L), from EI [N*m^2] and length [m]."""
+    return 3.0 * ei_nm2 / length_m
+
+
 def compensation_for(coulomb_nm: float, static_nm: float, stribeck_velocity_rad_s: float,
-                     counts_per_rev: int) -> FrictionCompensation:
+                     counts_per_rev: int, beam_stiffness_nm_per_rad: float | None = None) -> FrictionCompensation:
     """The compensation of an identified hub friction (in commanded torque [N*m]), on, with
-    ``error_deadband_for(counts_per_rev)`` and the default velocity deadband."""
+    ``error_deadband_for(counts_per_rev)`` and the default velocity deadband; with a beam
+    (``beam_stiffness_for``) the "beam" standstill direction, dtau = ``TORQUE_DEADBAND_STATIC_FRACTION`` Ts."""
+    beam = {}
+    if beam_stiffness_nm_per_rad is not None and static_nm > 0.0:
+        beam = {"standstill_direction": "beam", "beam_stiffness_nm_per_rad": beam_stiffness_nm_per_rad,
+                "torque_deadband_nm": TORQUE_DEADBAND_STATIC_FRACTION * static_nm}
     return FrictionCompensation(enabled=True, coulomb_nm=coulomb_nm, static_nm=static_nm,
                                 stribeck_velocity_rad_s=stribeck_velocity_rad_s,
-                                error_deadband_rad=error_deadband_for(counts_per_rev))
+                                error_deadband_rad=error_deadband_for(counts_per_rev), **beam)
 
 
 def feedforward_error_bound_lsb(p: FrictionParams) -> float:
@@ -72,8 +97,13 @@ def feedforward_error_bound_lsb(p: FrictionParams) -> float:
     test_friction_comp.py): 2 for the Q15 magnitudes (0.5 each), the roundings of u, the ramps (each ``|x| / d - 1``
     with one gain, so a deadband is not itself quantised), the blended sign and the two products, plus the table's
     interpolation on Ts - Tc (``STRIBECK_INTERPOLATION_ERROR`` * stribeck_q15: 0.02 LSB for the bench preset, 2 LSB
-    at Ts - Tc = the torque limit)."""
-    return 2.0 + STRIBECK_INTERPOLATION_ERROR * p.stribeck_q15
+    at Ts - Tc = the torque limit). "beam", with the float given the same learned torque and deflection: d's one
+    rounding (<= 1 Q15 LSB of the limit with the gain's mantissa error) moves the ramp by 1 / dtau, the
+    feed-forward by up to Ts / dtau LSB (``torque_deadband_q15``: dtau in Q15 of the limit)."""
+    bound = 2.0 + STRIBECK_INTERPOLATION_ERROR * p.stribeck_q15
+    if p.beam_direction:
+        bound += (p.coulomb_q15 + p.stribeck_q15) / p.torque_deadband_q15
+    return bound
 
 
 @dataclass(frozen=True)
@@ -82,7 +112,9 @@ class FrictionParams:
 
     enabled: 1 adds the feed-forward. coulomb_q15: Tc / torque_limit_nm, Q15. stribeck_q15: (Ts - Tc) /
     torque_limit_nm, Q15. inv_stribeck: rad/s Q.S -> u = |v| / ws, Q.16. velocity_ramp: 1 / dv, rad/s Q.S ->
-    Q15. error_ramp: 1 / de, rad Q.S -> Q15.
+    Q15. error_ramp: 1 / de, rad Q.S -> Q15. beam_direction: 1 for standstill_direction "beam" (else 0 and
+    the two gains after it 0). beam_gain: k_beam / torque_limit_nm, rad Q.S -> Q15. torque_ramp: torque_limit_nm /
+    dtau, Q15 -> Q15 (1 / dtau on d in Q15 of the limit).
     """
 
     enabled: int
@@ -91,6 +123,11 @@ class FrictionParams:
     inv_stribeck: FixedGain
     velocity_ramp: FixedGain
     error_ramp: FixedGain
+    beam_direction: int
+    beam_gain: FixedGain
+    torque_ramp: FixedGain
+    torque_deadband_q15: float
+    """dtau / torque_limit_nm * 2**15 (unquantised; only ``feedforward_error_bound_lsb`` reads it, not in the C)."""
 
     @classmethod
     def from_config(cls, config: ControllerConfig) -> FrictionParams:
@@ -108,7 +145,24 @@ class FrictionParams:
                                    "1 / friction_compensation.stribeck_velocity_rad_s"),
             velocity_ramp=make_gain(1.0 / fc.velocity_deadband_rad_s, s, 15, 2**31, "1 / friction_compensation.velocity_deadband_rad_s"),
             error_ramp=make_gain(1.0 / fc.error_deadband_rad, s, 15, 2**31, "1 / friction_compensation.error_deadband_rad"),
+            **_beam_direction(fc, s, limit),
         )
+
+
+def _beam_direction(fc: FrictionCompensation, signal_frac_bits: int, limit_nm: float) -> dict:
+    """The "beam" standstill fields of ``FrictionParams`` (zeros for "reference")."""
+    deadband_q15 = fc.torque_deadband_nm / limit_nm * Q15_ONE
+    if fc.standstill_direction != "beam":
+        return {"beam_direction": 0, "beam_gain": FixedGain(0, 0), "torque_ramp": FixedGain(0, 0),
+                "torque_deadband_q15": deadband_q15}
+    return {
+        "beam_direction": 1,
+        "beam_gain": make_gain(fc.beam_stiffness_nm_per_rad / limit_nm, signal_frac_bits, 15, 2**31,
+                               "friction_compensation.beam_stiffness_nm_per_rad / torque_limit_nm"),
+        "torque_ramp": make_gain(limit_nm / fc.torque_deadband_nm, 15, 15, 2**31,
+                                 "torque_limit_nm / friction_compensation.torque_deadband_nm"),
+        "torque_deadband_q15": deadband_q15,
+    }
 
 
 # -- integers (FixedController; flexctl_friction.c) ------------------------------------------
@@ -134,10 +188,20 @@ def stribeck_factor_q15(v_hub_qs: int, inv_stribeck: FixedGain) -> int:
     return t[i] + rshift_round((t[i + 1] - t[i]) * (u & ((1 << STRIBECK_FRAC_SHIFT) - 1)), STRIBECK_FRAC_SHIFT)
 
 
-def feedforward_q15(p: FrictionParams, v_hub_qs: int, e_hub_qs: int) -> int:
-    """The feed-forward in Q15 of the torque limit, |.| <= 32768, from v_hub (rad/s Q.S) and e_hub (rad Q.S)."""
+def standstill_sign_q15(p: FrictionParams, e_hub_qs: int, learned_q15: int, deflection_qs: int) -> int:
+    """The sign below dv, Q15 in [-32768, 32768]: ramp(e_hub, de) ("reference") or ramp(d, dtau) with d =
+    learned_q15 + deflection_qs * k_beam / limit (Q15 of the limit, int32, clamp uncounted; "beam")."""
+    if not p.beam_direction:
+        return ramp_q15(e_hub_qs, p.error_ramp)
+    d_q15 = sat32(learned_q15 + mul_gain(deflection_qs, p.beam_gain), None)
+    return ramp_q15(d_q15, p.torque_ramp)
+
+
+def feedforward_q15(p: FrictionParams, v_hub_qs: int, e_hub_qs: int, learned_q15: int = 0, deflection_qs: int = 0) -> int:
+    """The feed-forward in Q15 of the torque limit, |.| <= 32768, from v_hub (rad/s Q.S), e_hub (rad Q.S), and for
+    "beam" the learned torque (Q15 of the limit) and the tip-minus-hub angle ``deflection_qs`` (rad Q.S)."""
     s_v = ramp_q15(v_hub_qs, p.velocity_ramp)
-    s_e = ramp_q15(e_hub_qs, p.error_ramp)
+    s_e = standstill_sign_q15(p, e_hub_qs, learned_q15, deflection_qs)
     sign = s_v + rshift_round((Q15_ONE - (-s_v if s_v < 0 else s_v)) * s_e, 15)
     magnitude = p.coulomb_q15 + rshift_round(p.stribeck_q15 * stribeck_factor_q15(v_hub_qs, p.inv_stribeck), 15)
     return rshift_round(magnitude * sign, 15)
@@ -160,10 +224,19 @@ def ramp(x: float, band: float) -> float:
     return -r if x < 0.0 else r
 
 
-def feedforward_nm(fc: FrictionCompensation, v_hub_rad_s: float, e_hub_rad: float) -> float:
-    """The feed-forward [N*m] of ``fc`` at hub-velocity estimate ``v_hub_rad_s`` and hub error ``e_hub_rad``."""
+def standstill_sign(fc: FrictionCompensation, e_hub_rad: float, learned_nm: float, deflection_rad: float) -> float:
+    """The sign below dv: ramp(e_hub, de) ("reference") or ramp(learned + k_beam * deflection, dtau) ("beam")."""
+    if fc.standstill_direction != "beam":
+        return ramp(e_hub_rad, fc.error_deadband_rad)
+    return ramp(learned_nm + fc.beam_stiffness_nm_per_rad * deflection_rad, fc.torque_deadband_nm)
+
+
+def feedforward_nm(fc: FrictionCompensation, v_hub_rad_s: float, e_hub_rad: float, learned_nm: float = 0.0,
+                   deflection_rad: float = 0.0) -> float:
+    """The feed-forward [N*m] of ``fc`` at hub-velocity estimate ``v_hub_rad_s``, hub error ``e_hub_rad`` and, for
+    "beam", the learned torque ``learned_nm`` and the tip-minus-hub angle ``deflection_rad``."""
     s_v = ramp(v_hub_rad_s, fc.velocity_deadband_rad_s)
-    s_e = ramp(e_hub_rad, fc.error_deadband_rad)
+    s_e = standstill_sign(fc, e_hub_rad, learned_nm, deflection_rad)
     sign = s_v + (1.0 - abs(s_v)) * s_e
     stribeck = math.exp(-((v_hub_rad_s / fc.stribeck_velocity_rad_s) ** 2))
     return sign * (fc.coulomb_nm + (fc.static_nm - fc.coulomb_nm) * stribeck)

@@ -712,15 +712,19 @@ FLEXCTL_OUT_OF_LINE_ON_M0 void forward(flexctl_t *ctl)
                        &ctl->clamp);
 }
 
-/* Step 7 with the friction feed-forward on: learned torque + feed-forward at v_hub and e_hub = setpoint -
- * encoder (rad Q.S, clamped uncounted), saturated after the sum (*clipped); else the learned torque. */
+/* Step 7 with the friction feed-forward on: learned torque + feed-forward at v_hub, e_hub = setpoint -
+ * encoder and tip - hub = e_hub - e_tip (rad Q.S, clamped uncounted), saturated after the sum (*clipped);
+ * else the learned torque. */
 static int16_t compensate_friction(const flexctl_t *ctl, const flexctl_measurement_t *m, int16_t learned_q15, uint8_t *clipped)
 {
     const flexctl_params_t *p = ctl->params;
     int16_t q15 = learned_q15;
     if (ctl->friction_enabled != 0u) {
         const int32_t e_hub = flexctl_sat32(flexctl_mul_gain((int64_t)m->setpoint_counts - m->encoder_counts, p->rad_per_count), NULL);
-        q15 = flexctl_friction_add_q15(learned_q15, flexctl_friction_feedforward_q15(&p->friction, ctl->v_hub_qs, e_hub), clipped);
+        const int32_t deflection = flexctl_sat32((int64_t)e_hub - ctl->e_tip_qs, NULL);
+        q15 = flexctl_friction_add_q15(learned_q15,
+                                       flexctl_friction_feedforward_q15(&p->friction, ctl->v_hub_qs, e_hub, learned_q15, deflection),
+                                       clipped);
     }
     return q15;
 }

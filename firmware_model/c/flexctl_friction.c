@@ -37,10 +37,25 @@ static int64_t stribeck_factor_q15(int32_t v_hub_qs, fixed_gain_t inv_stribeck)
     return y;
 }
 
-int32_t flexctl_friction_feedforward_q15(const flexctl_friction_params_t *p, int32_t v_hub_qs, int32_t e_hub_qs)
+/* The sign below dv, Q15: ramp(e_hub, de), or with beam_direction ramp(d, dtau), d = learned + deflection *
+ * k_beam / limit in Q15 of the limit, int32 (friction_comp.py standstill_sign_q15). */
+static int64_t standstill_sign_q15(const flexctl_friction_params_t *p, int32_t e_hub_qs, int16_t learned_q15, int32_t deflection_qs)
+{
+    int64_t s;
+    if (p->beam_direction != 0u) {
+        const int32_t d_q15 = flexctl_sat32((int64_t)learned_q15 + flexctl_mul_gain(deflection_qs, p->beam_gain), NULL);
+        s = ramp_q15(d_q15, p->torque_ramp);
+    } else {
+        s = ramp_q15(e_hub_qs, p->error_ramp);
+    }
+    return s;
+}
+
+int32_t flexctl_friction_feedforward_q15(const flexctl_friction_params_t *p, int32_t v_hub_qs, int32_t e_hub_qs,
+                                         int16_t learned_q15, int32_t deflection_qs)
 {
     const int64_t s_v = ramp_q15(v_hub_qs, p->velocity_ramp);
-    const int64_t s_e = ramp_q15(e_hub_qs, p->error_ramp);
+    const int64_t s_e = standstill_sign_q15(p, e_hub_qs, learned_q15, deflection_qs);
     const int64_t sign = s_v + flexctl_rshift_round((Q15_ONE - ((s_v < 0) ? -s_v : s_v)) * s_e, 15u);
     const int64_t magnitude =
         (int64_t)p->coulomb_q15 + flexctl_rshift_round((int64_t)p->stribeck_q15 * stribeck_factor_q15(v_hub_qs, p->inv_stribeck), 15u);

@@ -153,6 +153,29 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
         16,
         scenario,
     ),
+    # The "beam" standstill direction (friction_comp.standstill_sign_q15): the same plant and friction, the sign
+    # below dv from learned torque + k_beam (tip - hub), dtau = 0.1 Ts; the toy plant's deflections sweep the ramp.
+    "friction_beam_2gauge": (
+        ControllerConfig(
+            torque_limit_nm=0.5,
+            tip_gain_rad_per_count=(-2e-5, 5e-6),
+            strain_offset_counts=(100, -40),
+            learning_rate=0.01,
+            init_weight_scale=0.2,
+            tip_blend=0.5,
+            strain_rate_weight=0.5,
+            weight_seed=7,
+            friction_compensation=FrictionCompensation(
+                enabled=True, coulomb_nm=0.03, static_nm=0.045, stribeck_velocity_rad_s=0.5,
+                velocity_deadband_rad_s=0.1, error_deadband_rad=0.01, standstill_direction="beam",
+                beam_stiffness_nm_per_rad=0.35, torque_deadband_nm=0.0045,
+            ),
+            **ENVELOPE_OFF,
+        ),
+        20_000,
+        17,
+        scenario,
+    ),
     "supervisor_2gauge": (  # tight supervisor bounds: it trips, falls back, meets corrupted snapshots
         ControllerConfig(
             tip_gain_rad_per_count=(-2e-5, 6e-6),
