@@ -18,6 +18,8 @@ from firmware_model.float_controller import FloatController
 from firmware_model.friction_comp import (
     STRIBECK_VALUES_Q15,
     FrictionParams,
+    beam_stiffness_for,
+    compensation_for,
     feedforward_error_bound_lsb,
     feedforward_nm,
     feedforward_q15,
@@ -49,10 +51,70 @@ def test_float_law_closed_form(v: float, e: float, expected: float) -> None:
     assert feedforward_nm(BENCH, v, e) == pytest.approx(expected, abs=1e-12)
 
 
+BEAM = dataclasses.replace(BENCH, standstill_direction="beam", beam_stiffness_nm_per_rad=0.5, torque_deadband_nm=0.0078)
+"""BENCH with the standstill sign from the beam: k_beam 0.5 N*m/rad, dtau = 0.1 Ts."""
+
+
+@pytest.mark.parametrize(("v", "e", "learned", "deflection", "expected"), [
+    (0.0, 0.0, 0.0, 0.0, 0.0),                     # nothing pulls: nothing (no chatter)
+    (0.0, 0.5, 0.0, 0.0, 0.0),                     # the reference far away no longer decides ...
+    (0.0, 0.5, -0.02, 0.0, -0.078),                # ... the learned torque does (d = -0.02 beyond 2 dtau)
+    (0.0, 0.5, 0.0117, 0.0, 0.5 * 0.078),          # d = 1.5 dtau: half way up the ramp
+    (0.0, -0.5, 0.01, -0.06, -0.078),              # the beam's pull 0.5 * -0.06 = -0.03 outweighs the torque
+    (0.0, -0.5, 0.01, -0.04, -(0.01 - 0.0078) / 0.0078 * 0.078),  # d = -0.01, on the ramp
+    (0.0, 0.0, 0.02, -0.04, 0.0),                  # torque and pull cancel: the hub would not move
+    (0.03, 1.0, -1.0, 0.0, 0.0),                   # half way up the velocity ramp, the other half from d < 0
+    (-0.1, 1.0, 1.0, 1.0, -(0.06 + 0.018 * math.exp(-4.0))),  # moving: the velocity's sign, as "reference"
+])
+def test_float_beam_direction_closed_form(v: float, e: float, learned: float, deflection: float, expected: float) -> None:
+    """ "beam": below dv the sign is ramp(learned + k_beam * (tip - hub), dtau), whatever the reference says."""
+    assert feedforward_nm(BEAM, v, e, learned, deflection) == pytest.approx(expected, abs=1e-12)
+
+
+def test_beam_stiffness_is_the_cantilever_tip_load_stiffness() -> None:
+    """3 EI / L: a tip force F bends the clamped-free beam by w = F L^3 / (3 EI), a tip angle w / L from the hub's
+    line, while the hub feels F L: torque / angle = F L / (F L^2 / (3 EI)); the compensation_for default dtau."""
+    ei, length = 0.117, 0.8
+    force = 0.01
+    deflection_rad = force * length**3 / (3 * ei) / length
+    assert beam_stiffness_for(ei, length) == pytest.approx(force * length / deflection_rad, rel=1e-12)
+    fc = compensation_for(0.06, 0.078, 0.05, 2**14, beam_stiffness_for(ei, length))
+    assert (fc.standstill_direction, fc.torque_deadband_nm) == ("beam", pytest.approx(0.0078))
+    assert compensation_for(0.06, 0.078, 0.05, 2**14).standstill_direction == "reference"
+
+
 def test_stribeck_table_is_exp_minus_u_squared() -> None:
     assert len(STRIBECK_VALUES_Q15) == 257
     for i, value in enumerate(STRIBECK_VALUES_Q15):
         assert abs(value - math.exp(-((i / 64) ** 2)) * Q15_ONE) <= 0.5
+
+
+@pytest.mark.parametrize("fc", [
+    BENCH,
+    FrictionCompensation(True, 0.3, 1.2, 0.5, 0.1, 0.001),
+    FrictionCompensation(True, 0.05, 0.05, 0.001, 0.0001, 5.0),
+    FrictionCompensation(True, 0.0, 2.0, 10.0, 3.0, 0.0001),
+])
+@pytest.mark.parametrize("signal_frac_bits", [16, 20, 24])
+def test_fixed_within_the_stated_bound_of_float_beam_direction(fc: FrictionCompensation, signal_frac_bits: int) -> None:
+    """ "beam": the float given the fixed model's learned torque and deflection; d's rounding within Ts / dtau LSB."""
+    fc = dataclasses.replace(fc, standstill_direction="beam", beam_stiffness_nm_per_rad=0.7,
+                             torque_deadband_nm=max(0.1 * fc.static_nm, 1e-4))
+    config = dataclasses.replace(with_friction(fc), formats=dataclasses.replace(BASE.formats, signal_frac_bits=signal_frac_bits))
+    p = FrictionParams.from_config(config)
+    rng = random.Random(signal_frac_bits)
+    scale = 2.0**signal_frac_bits
+    dtau_q15 = fc.torque_deadband_nm / LIMIT_NM * Q15_ONE
+    worst = 0.0
+    for _ in range(4000):
+        v_qs = round(rng.uniform(-4, 4) * rng.choice((fc.velocity_deadband_rad_s, fc.stribeck_velocity_rad_s)) * scale)
+        learned_q15 = round(rng.uniform(-3, 3) * dtau_q15)
+        deflection_qs = round(rng.uniform(-3, 3) * fc.torque_deadband_nm / 0.7 * scale)
+        got = feedforward_q15(p, v_qs, 0, learned_q15, deflection_qs)
+        exact = feedforward_nm(fc, v_qs / scale, 0.0, learned_q15 / Q15_ONE * LIMIT_NM, deflection_qs / scale) / LIMIT_NM * Q15_ONE
+        worst = max(worst, abs(got - exact))
+    assert 0.0 < worst <= feedforward_error_bound_lsb(p)
+    assert feedforward_q15(p, 0, 2**31 - 1, 0, 0) == 0  # the reference's direction is not used
 
 
 @pytest.mark.parametrize("fc", [
@@ -151,6 +213,12 @@ def test_bad_values_name_the_field_and_range() -> None:
         FrictionCompensation(True, velocity_deadband_rad_s=0.0)
     with pytest.raises(ValueError, match=r"friction_compensation.static_nm = 3.0 is out of range; allowed 0.0 <= .* <= 2.0"):
         with_friction(FrictionCompensation(True, 1.0, 3.0))
+    with pytest.raises(ValueError, match=r"^FrictionCompensation.standstill_direction = 'hub' is not allowed; choose one of reference, beam$"):
+        FrictionCompensation(True, standstill_direction="hub")
+    with pytest.raises(ValueError, match=r"^FrictionCompensation.beam_stiffness_nm_per_rad = -1.0 is out of range; allowed 0.0 <= "):
+        FrictionCompensation(True, beam_stiffness_nm_per_rad=-1.0)
+    with pytest.raises(ValueError, match=r"^FrictionCompensation.torque_deadband_nm = 0.0 is out of range; allowed 1e-06 <= "):
+        FrictionCompensation(True, torque_deadband_nm=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -166,6 +234,20 @@ def test_c_is_bit_exact_with_the_fixed_model(c_pair) -> None:
         assert cmd_c == cmd_f
         with_ff += cmd_f.torque_q15 != f.torque_prev_q15
     assert with_ff > 10000
+    assert c.telemetry() == f.telemetry()
+
+
+def test_c_is_bit_exact_with_the_fixed_model_beam_direction() -> None:
+    """ "beam" through ctypes: the same commands, the standstill sign taken from learned torque + beam pull."""
+    fc = FrictionCompensation(True, 0.05, 0.08, 0.5, 0.1, 0.01, "beam", 0.4, 0.008)
+    config = with_friction(fc, dataclasses.replace(BASE, torque_limit_nm=0.5))
+    c, f = CController(config), FixedController(config)
+    reference = FixedController(with_friction(dataclasses.replace(fc, standstill_direction="reference"), config))
+    differs = 0
+    for cmd_c, cmd_f, cmd_r in drive([c, f, reference], 20000, 8, setpoint_span=3000):
+        assert cmd_c == cmd_f
+        differs += cmd_f != cmd_r
+    assert differs > 100  # the mode changed the commands (247 steps: the walk is mostly above dv)
     assert c.telemetry() == f.telemetry()
 
 
