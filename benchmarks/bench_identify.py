@@ -89,14 +89,16 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torq
     controller configured from the identified model (its tip gains and input scales, not the true model's) with the
     friction compensation of the identified friction in commanded torque (the hub's friction over the identified
     ``torque_constant_scale`` and gear ratio; ``friction_comp.compensation_for`` with the "beam" standstill direction:
-    k_beam = 3 EI / L of the identified beam, dtau = 0.1 of the identified static friction): the verdict's ``converged``."""
+    k = ``deflection_gain_for`` the identified EI and length, dtau = 0.1 of the identified static friction): the verdict's ``converged``."""
     return converge_run(identified, true_beam, torque_constant_scale).metrics.converged
 
 
-def converge_run(design: BeamParams, true_beam: BeamParams, torque_constant_scale: float) -> SimResult:
+def converge_run(design: BeamParams, true_beam: BeamParams, torque_constant_scale: float,
+                 standstill_direction: str = "beam") -> SimResult:
     """``tuned_converges_on_truth``'s learning run (``design``: the beam tuned on and the controller configured
-    from; ``torque_constant_scale``: the delivered / commanded torque the compensation assumes)."""
-    from firmware_model.friction_comp import beam_stiffness_for, compensation_for
+    from; ``torque_constant_scale``: the delivered / commanded torque the compensation assumes;
+    ``standstill_direction``: the compensation's sign at hub standstill, "beam" or the earlier "reference")."""
+    from firmware_model.friction_comp import compensation_for, deflection_gain_for
     from hil.core.configure import controller_config_for
     from hil.core.plant import Plant
     from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
@@ -109,7 +111,8 @@ def converge_run(design: BeamParams, true_beam: BeamParams, torque_constant_scal
     per_command = 1.0 / (torque_constant_scale * design.gear_ratio)
     compensation = compensation_for(design.coulomb_friction_nm * per_command, design.static_friction_nm * per_command,
                                     design.stribeck_velocity_rad_s, model_config.encoder_counts_per_rev,
-                                    beam_stiffness_for(design.flexural_rigidity_nm2, length_m) * per_command)
+                                    deflection_gain_for(design.flexural_rigidity_nm2, length_m) * per_command
+                                    if standstill_direction == "beam" else None)
     settings = tuned.settings | from_model | {"friction_compensation": compensation}
     return learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam,
                         torque_constant_scale=TORQUE_CONSTANT_SCALE)

@@ -183,7 +183,7 @@ def friction_field(config: ControllerConfig) -> tuple[str, str, str]:
     comment = (f"{'on' if fc.enabled else 'off'}: Tc {fc.coulomb_nm!r}, Ts {fc.static_nm!r} N*m, ws "
                f"{fc.stribeck_velocity_rad_s!r} rad/s, dv {fc.velocity_deadband_rad_s!r} rad/s, de {fc.error_deadband_rad!r} rad")
     if f.beam_direction:
-        comment += (f", standstill from the beam: k_beam {fc.beam_stiffness_nm_per_rad!r} N*m/rad, "
+        comment += (f", standstill from the beam: k {fc.deflection_gain_nm_per_rad!r} N*m/rad, "
                     f"dtau {fc.torque_deadband_nm!r} N*m")
     return ("friction", "{" + ", ".join(values) + "}", comment)
 def _supervisor_row(config: ControllerConfig) -> tuple[str, str, str]:

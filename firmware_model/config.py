@@ -130,10 +130,10 @@ class FrictionCompensation:
         direction (sign of setpoint - hub angle) takes over, 0 for |e_hub| <= de, ramping to +-1 at 2 de (no
         push once the hub is within de of it).
     standstill_direction: where the sign comes from below dv: "reference" (setpoint - hub angle, the
-        default of the dataclass) or "beam" (the direction the hub would move without friction: d = learned
-        torque + k_beam (tip - hub angle), deadband dtau; ``friction_comp.compensation_for`` with a beam).
-    beam_stiffness_nm_per_rad: k_beam [N*m/rad], the beam's static pull on the hub per rad of tip-minus-hub
-        angle (3 EI / L for a clamped-free beam), 0 <= k_beam <= 1e6 ("beam" mode only).
+        default of the dataclass) or "beam" (from the learned torque and the beam's deflection: d = learned
+        torque + k (tip - hub angle), deadband dtau; ``friction_comp.compensation_for`` with a beam).
+    deflection_gain_nm_per_rad: k [N*m/rad], d's weight on the tip-minus-hub angle, 0 <= k <= 1e6 ("beam"
+        mode only; ``friction_comp.deflection_gain_for``: 400 x the beam's pull 3 EI / L).
     torque_deadband_nm: dtau [N*m], "beam" mode: 0 for |d| <= dtau, ramping to +-1 at 2 dtau (the tuned
         value: 0.1 static_nm), 1e-6 <= dtau <= 1e3.
     """
@@ -145,7 +145,7 @@ class FrictionCompensation:
     velocity_deadband_rad_s: float = 0.02
     error_deadband_rad: float = 0.01
     standstill_direction: str = "reference"
-    beam_stiffness_nm_per_rad: float = 0.0
+    deflection_gain_nm_per_rad: float = 0.0
     torque_deadband_nm: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -158,7 +158,7 @@ class FrictionCompensation:
         check_range(owner, "velocity_deadband_rad_s", self.velocity_deadband_rad_s, 1e-4, 1e3)
         check_range(owner, "error_deadband_rad", self.error_deadband_rad, 1e-4, 10.0)
         check_choice(owner, "standstill_direction", self.standstill_direction, STANDSTILL_DIRECTIONS)
-        check_range(owner, "beam_stiffness_nm_per_rad", self.beam_stiffness_nm_per_rad, 0.0, 1e6)
+        check_range(owner, "deflection_gain_nm_per_rad", self.deflection_gain_nm_per_rad, 0.0, 1e6)
         check_range(owner, "torque_deadband_nm", self.torque_deadband_nm, 1e-6, FRICTION_NM_MAX)
 
 

@@ -6,14 +6,17 @@ The law (docs/controller.md "Friction compensation"), with ``v`` the controller'
     ramp(x, d) = sign(x) * clip((|x| - d) / d, 0, 1)       # 0 inside the deadband d, +-1 from 2 d on
     s_v = ramp(v, dv)
     s_e = ramp(e_hub, de)                                    # standstill_direction = "reference"
-    s_e = ramp(tau_learned + k_beam * (tip - hub), dtau)     # standstill_direction = "beam"
+    s_e = ramp(tau_learned + k * (tip - hub), dtau)          # standstill_direction = "beam"
     s   = s_v + (1 - |s_v|) * s_e                            # the velocity's sign; at standstill s_e's
     tau_ff = s * (Tc + (Ts - Tc) * exp(-(v / ws)**2))        # the friction model's magnitude at v
 
-"beam": at standstill the direction is the one the hub would move without friction, the learned torque
-plus the beam's static pull on the hub (k_beam = 3 EI / L per rad of tip-minus-hub angle). "reference"
-stops pushing within de of the setpoint, so a hub that overshoots and turns back there sticks while the
-tip rings (bench_identify: 3 of 10 rigs converged); "beam" pushes it the way the learned loop wants.
+"beam": at standstill the direction comes from the learned torque and the beam's deflection (the pull of the
+bent beam on the hub is 3 EI / L per rad of tip-minus-hub angle, ``beam_stiffness_for``). "reference" stops
+pushing within de of the setpoint, so a hub that overshoots and turns back there sticks while the tip rings.
+The deflection gain k that makes the learned loop converge is not the beam's pull: with k = 3 EI / L the
+learned torque decides the sign and 2 of bench_identify's 10 rigs converge (fixed point, tuned on the true
+beam; "reference": 5); with k = ``DEFLECTION_GAIN_PER_BEAM_STIFFNESS`` (400) x 3 EI / L the deflection decides
+it (the hub is let go towards the tip while the beam rings) and all ten converge (docs/controller.md).
 
 and the command is ``sat(tau_learned + tau_ff)``: the saturation comes after the sum (a clipped sum counts
 as a torque clamp). The learning never sees ``tau_ff``: its previous-torque input and the ``R tau`` term of
@@ -26,7 +29,7 @@ Three implementations of the same law: ``feedforward_nm`` (float, ``FloatControl
 (1.0 = 32768, held in int32), the magnitudes Q15 of the torque limit; exp(-u**2) comes from a
 257-entry table on u in [0, 4) with linear interpolation (``STRIBECK_VALUES_Q15``, generated into the
 bundle's ``flexctl_tables.c``). "beam": d is Q15 of the torque limit (learned_q15 + (tip - hub) rad Q.S times
-k_beam / limit, rounded once, held in int32: the clamp is uncounted, as the ramp is +-1 from 2 dtau <= 2**16 on).
+k / limit, rounded once, held in int32: the clamp is uncounted, as the ramp is +-1 from 2 dtau <= 2**16 on).
 """
 
 from __future__ import annotations
@@ -72,20 +75,33 @@ TORQUE_DEADBAND_STATIC_FRACTION = 0.1
 benchmarks/bench_identify.py (seeds 0-9, tuned on the true beam) converged (docs/identify.md)."""
 
 
+DEFLECTION_GAIN_PER_BEAM_STIFFNESS = 400.0
+"""The "beam" deflection gain k as a multiple of ``beam_stiffness_for`` (``deflection_gain_for``): empirical. The
+float prototype (tuneid) took EI from the out-of-plane second moment w h^3 / 12, (h / w)^2 = 400 times the
+in-plane one for the 1 x 20 mm section; that k converged 10 of 10 rigs, the physical 3 EI / L 2 of 10."""
+
+
 def beam_stiffness_for(ei_nm2: float, length_m: float) -> float:
-    """k_beam = 3 EI / L [N*m/rad]: a clamped-free beam's static torque on the hub per rad of tip-minus-hub
-    angle (tip deflection w = F L^3 / (3 EI), torque F L, tip angle w / L), from EI [N*m^2] and length [m]."""
+    """3 EI / L [N*m/rad]: a clamped-free beam's static torque on the hub per rad of tip-minus-hub angle (tip
+    deflection w = F L^3 / (3 EI), torque F L, tip angle w / L), from EI [N*m^2] and length [m]."""
     return 3.0 * ei_nm2 / length_m
 
 
+def deflection_gain_for(ei_nm2: float, length_m: float) -> float:
+    """The "beam" mode's deflection gain k [N*m/rad] for a beam of EI [N*m^2] and length [m]:
+    ``DEFLECTION_GAIN_PER_BEAM_STIFFNESS`` x ``beam_stiffness_for``."""
+    return DEFLECTION_GAIN_PER_BEAM_STIFFNESS * beam_stiffness_for(ei_nm2, length_m)
+
+
 def compensation_for(coulomb_nm: float, static_nm: float, stribeck_velocity_rad_s: float,
-                     counts_per_rev: int, beam_stiffness_nm_per_rad: float | None = None) -> FrictionCompensation:
+                     counts_per_rev: int, deflection_gain_nm_per_rad: float | None = None) -> FrictionCompensation:
     """The compensation of an identified hub friction (in commanded torque [N*m]), on, with
     ``error_deadband_for(counts_per_rev)`` and the default velocity deadband; with a beam
-    (``beam_stiffness_for``) the "beam" standstill direction, dtau = ``TORQUE_DEADBAND_STATIC_FRACTION`` Ts."""
+    (``deflection_gain_for``, in commanded torque) the "beam" standstill direction, dtau =
+    ``TORQUE_DEADBAND_STATIC_FRACTION`` Ts."""
     beam = {}
-    if beam_stiffness_nm_per_rad is not None and static_nm > 0.0:
-        beam = {"standstill_direction": "beam", "beam_stiffness_nm_per_rad": beam_stiffness_nm_per_rad,
+    if deflection_gain_nm_per_rad is not None and static_nm > 0.0:
+        beam = {"standstill_direction": "beam", "deflection_gain_nm_per_rad": deflection_gain_nm_per_rad,
                 "torque_deadband_nm": TORQUE_DEADBAND_STATIC_FRACTION * static_nm}
     return FrictionCompensation(enabled=True, coulomb_nm=coulomb_nm, static_nm=static_nm,
                                 stribeck_velocity_rad_s=stribeck_velocity_rad_s,
@@ -113,7 +129,7 @@ class FrictionParams:
     enabled: 1 adds the feed-forward. coulomb_q15: Tc / torque_limit_nm, Q15. stribeck_q15: (Ts - Tc) /
     torque_limit_nm, Q15. inv_stribeck: rad/s Q.S -> u = |v| / ws, Q.16. velocity_ramp: 1 / dv, rad/s Q.S ->
     Q15. error_ramp: 1 / de, rad Q.S -> Q15. beam_direction: 1 for standstill_direction "beam" (else 0 and
-    the two gains after it 0). beam_gain: k_beam / torque_limit_nm, rad Q.S -> Q15. torque_ramp: torque_limit_nm /
+    the two gains after it 0). beam_gain: k / torque_limit_nm, rad Q.S -> Q15. torque_ramp: torque_limit_nm /
     dtau, Q15 -> Q15 (1 / dtau on d in Q15 of the limit).
     """
 
@@ -157,8 +173,8 @@ def _beam_direction(fc: FrictionCompensation, signal_frac_bits: int, limit_nm: f
                 "torque_deadband_q15": deadband_q15}
     return {
         "beam_direction": 1,
-        "beam_gain": make_gain(fc.beam_stiffness_nm_per_rad / limit_nm, signal_frac_bits, 15, 2**31,
-                               "friction_compensation.beam_stiffness_nm_per_rad / torque_limit_nm"),
+        "beam_gain": make_gain(fc.deflection_gain_nm_per_rad / limit_nm, signal_frac_bits, 15, 2**31,
+                               "friction_compensation.deflection_gain_nm_per_rad / torque_limit_nm"),
         "torque_ramp": make_gain(limit_nm / fc.torque_deadband_nm, 15, 15, 2**31,
                                  "torque_limit_nm / friction_compensation.torque_deadband_nm"),
         "torque_deadband_q15": deadband_q15,
@@ -190,7 +206,7 @@ def stribeck_factor_q15(v_hub_qs: int, inv_stribeck: FixedGain) -> int:
 
 def standstill_sign_q15(p: FrictionParams, e_hub_qs: int, learned_q15: int, deflection_qs: int) -> int:
     """The sign below dv, Q15 in [-32768, 32768]: ramp(e_hub, de) ("reference") or ramp(d, dtau) with d =
-    learned_q15 + deflection_qs * k_beam / limit (Q15 of the limit, int32, clamp uncounted; "beam")."""
+    learned_q15 + deflection_qs * k / limit (Q15 of the limit, int32, clamp uncounted; "beam")."""
     if not p.beam_direction:
         return ramp_q15(e_hub_qs, p.error_ramp)
     d_q15 = sat32(learned_q15 + mul_gain(deflection_qs, p.beam_gain), None)
@@ -225,10 +241,10 @@ def ramp(x: float, band: float) -> float:
 
 
 def standstill_sign(fc: FrictionCompensation, e_hub_rad: float, learned_nm: float, deflection_rad: float) -> float:
-    """The sign below dv: ramp(e_hub, de) ("reference") or ramp(learned + k_beam * deflection, dtau) ("beam")."""
+    """The sign below dv: ramp(e_hub, de) ("reference") or ramp(learned + k * deflection, dtau) ("beam")."""
     if fc.standstill_direction != "beam":
         return ramp(e_hub_rad, fc.error_deadband_rad)
-    return ramp(learned_nm + fc.beam_stiffness_nm_per_rad * deflection_rad, fc.torque_deadband_nm)
+    return ramp(learned_nm + fc.deflection_gain_nm_per_rad * deflection_rad, fc.torque_deadband_nm)
 
 
 def feedforward_nm(fc: FrictionCompensation, v_hub_rad_s: float, e_hub_rad: float, learned_nm: float = 0.0,

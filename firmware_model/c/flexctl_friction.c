@@ -38,7 +38,7 @@ static int64_t stribeck_factor_q15(int32_t v_hub_qs, fixed_gain_t inv_stribeck)
 }
 
 /* The sign below dv, Q15: ramp(e_hub, de), or with beam_direction ramp(d, dtau), d = learned + deflection *
- * k_beam / limit in Q15 of the limit, int32 (friction_comp.py standstill_sign_q15). */
+ * k / limit in Q15 of the limit, int32 (friction_comp.py standstill_sign_q15). */
 static int64_t standstill_sign_q15(const flexctl_friction_params_t *p, int32_t e_hub_qs, int16_t learned_q15, int32_t deflection_qs)
 {
     int64_t s;

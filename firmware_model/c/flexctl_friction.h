@@ -3,7 +3,7 @@
  * bit-exact with its feedforward_q15): the identified Coulomb/Stribeck model at the hub-velocity
  * estimate, signed by the velocity (deadbanded ramp) and at standstill by the reference's direction
  * (setpoint - hub angle, deadbanded ramp) or, with beam_direction, by the direction the hub would move
- * without friction (d = learned torque + k_beam (tip - hub angle), deadbanded ramp), added to the learned
+ * by d = learned torque + k (tip - hub angle) (deadbanded ramp), added to the learned
  * torque with the saturation after the sum (docs/controller.md "Friction compensation"). Integers only,
  * no allocation, no state.
  *
@@ -34,8 +34,8 @@ typedef struct {
     fixed_gain_t inv_stribeck;    /* rad/s Q.S -> u = |v| / ws, Q.16 */
     fixed_gain_t velocity_ramp;   /* 1 / dv (velocity deadband): rad/s Q.S -> Q15 */
     fixed_gain_t error_ramp;      /* 1 / de (reference-direction deadband): rad Q.S -> Q15 */
-    uint8_t beam_direction;       /* 1: standstill sign from d = learned + k_beam (tip - hub), else from e_hub */
-    fixed_gain_t beam_gain;       /* k_beam / torque limit: rad Q.S -> Q15 */
+    uint8_t beam_direction;       /* 1: standstill sign from d = learned + k (tip - hub), else from e_hub */
+    fixed_gain_t beam_gain;       /* k (deflection gain) / torque limit: rad Q.S -> Q15 */
     fixed_gain_t torque_ramp;     /* torque limit / dtau (beam-direction deadband): Q15 -> Q15 */
 } flexctl_friction_params_t;
 

@@ -20,6 +20,7 @@ from firmware_model.friction_comp import (
     FrictionParams,
     beam_stiffness_for,
     compensation_for,
+    deflection_gain_for,
     feedforward_error_bound_lsb,
     feedforward_nm,
     feedforward_q15,
@@ -51,8 +52,8 @@ def test_float_law_closed_form(v: float, e: float, expected: float) -> None:
     assert feedforward_nm(BENCH, v, e) == pytest.approx(expected, abs=1e-12)
 
 
-BEAM = dataclasses.replace(BENCH, standstill_direction="beam", beam_stiffness_nm_per_rad=0.5, torque_deadband_nm=0.0078)
-"""BENCH with the standstill sign from the beam: k_beam 0.5 N*m/rad, dtau = 0.1 Ts."""
+BEAM = dataclasses.replace(BENCH, standstill_direction="beam", deflection_gain_nm_per_rad=0.5, torque_deadband_nm=0.0078)
+"""BENCH with the standstill sign from the beam: deflection gain k 0.5 N*m/rad, dtau = 0.1 Ts."""
 
 
 @pytest.mark.parametrize(("v", "e", "learned", "deflection", "expected"), [
@@ -67,7 +68,7 @@ BEAM = dataclasses.replace(BENCH, standstill_direction="beam", beam_stiffness_nm
     (-0.1, 1.0, 1.0, 1.0, -(0.06 + 0.018 * math.exp(-4.0))),  # moving: the velocity's sign, as "reference"
 ])
 def test_float_beam_direction_closed_form(v: float, e: float, learned: float, deflection: float, expected: float) -> None:
-    """ "beam": below dv the sign is ramp(learned + k_beam * (tip - hub), dtau), whatever the reference says."""
+    """ "beam": below dv the sign is ramp(learned + k * (tip - hub), dtau), whatever the reference says."""
     assert feedforward_nm(BEAM, v, e, learned, deflection) == pytest.approx(expected, abs=1e-12)
 
 
@@ -78,8 +79,10 @@ def test_beam_stiffness_is_the_cantilever_tip_load_stiffness() -> None:
     force = 0.01
     deflection_rad = force * length**3 / (3 * ei) / length
     assert beam_stiffness_for(ei, length) == pytest.approx(force * length / deflection_rad, rel=1e-12)
-    fc = compensation_for(0.06, 0.078, 0.05, 2**14, beam_stiffness_for(ei, length))
+    assert deflection_gain_for(ei, length) == pytest.approx(400 * 3 * ei / length)
+    fc = compensation_for(0.06, 0.078, 0.05, 2**14, deflection_gain_for(ei, length))
     assert (fc.standstill_direction, fc.torque_deadband_nm) == ("beam", pytest.approx(0.0078))
+    assert fc.deflection_gain_nm_per_rad == deflection_gain_for(ei, length)
     assert compensation_for(0.06, 0.078, 0.05, 2**14).standstill_direction == "reference"
 
 
@@ -96,9 +99,11 @@ def test_stribeck_table_is_exp_minus_u_squared() -> None:
     FrictionCompensation(True, 0.0, 2.0, 10.0, 3.0, 0.0001),
 ])
 @pytest.mark.parametrize("signal_frac_bits", [16, 20, 24])
-def test_fixed_within_the_stated_bound_of_float_beam_direction(fc: FrictionCompensation, signal_frac_bits: int) -> None:
+@pytest.mark.parametrize("gain", [0.7, 300.0])  # about the beam's pull 3 EI / L; deflection_gain_for's 400 x it
+def test_fixed_within_the_stated_bound_of_float_beam_direction(fc: FrictionCompensation, signal_frac_bits: int,
+                                                               gain: float) -> None:
     """ "beam": the float given the fixed model's learned torque and deflection; d's rounding within Ts / dtau LSB."""
-    fc = dataclasses.replace(fc, standstill_direction="beam", beam_stiffness_nm_per_rad=0.7,
+    fc = dataclasses.replace(fc, standstill_direction="beam", deflection_gain_nm_per_rad=gain,
                              torque_deadband_nm=max(0.1 * fc.static_nm, 1e-4))
     config = dataclasses.replace(with_friction(fc), formats=dataclasses.replace(BASE.formats, signal_frac_bits=signal_frac_bits))
     p = FrictionParams.from_config(config)
@@ -109,7 +114,7 @@ def test_fixed_within_the_stated_bound_of_float_beam_direction(fc: FrictionCompe
     for _ in range(4000):
         v_qs = round(rng.uniform(-4, 4) * rng.choice((fc.velocity_deadband_rad_s, fc.stribeck_velocity_rad_s)) * scale)
         learned_q15 = round(rng.uniform(-3, 3) * dtau_q15)
-        deflection_qs = round(rng.uniform(-3, 3) * fc.torque_deadband_nm / 0.7 * scale)
+        deflection_qs = round(rng.uniform(-3, 3) * fc.torque_deadband_nm / gain * scale)
         got = feedforward_q15(p, v_qs, 0, learned_q15, deflection_qs)
         exact = feedforward_nm(fc, v_qs / scale, 0.0, learned_q15 / Q15_ONE * LIMIT_NM, deflection_qs / scale) / LIMIT_NM * Q15_ONE
         worst = max(worst, abs(got - exact))
@@ -215,8 +220,8 @@ def test_bad_values_name_the_field_and_range() -> None:
         with_friction(FrictionCompensation(True, 1.0, 3.0))
     with pytest.raises(ValueError, match=r"^FrictionCompensation.standstill_direction = 'hub' is not allowed; choose one of reference, beam$"):
         FrictionCompensation(True, standstill_direction="hub")
-    with pytest.raises(ValueError, match=r"^FrictionCompensation.beam_stiffness_nm_per_rad = -1.0 is out of range; allowed 0.0 <= "):
-        FrictionCompensation(True, beam_stiffness_nm_per_rad=-1.0)
+    with pytest.raises(ValueError, match=r"^FrictionCompensation.deflection_gain_nm_per_rad = -1.0 is out of range; allowed 0.0 <= "):
+        FrictionCompensation(True, deflection_gain_nm_per_rad=-1.0)
     with pytest.raises(ValueError, match=r"^FrictionCompensation.torque_deadband_nm = 0.0 is out of range; allowed 1e-06 <= "):
         FrictionCompensation(True, torque_deadband_nm=0.0)
 

@@ -154,7 +154,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
         scenario,
     ),
     # The "beam" standstill direction (friction_comp.standstill_sign_q15): the same plant and friction, the sign
-    # below dv from learned torque + k_beam (tip - hub), dtau = 0.1 Ts; the toy plant's deflections sweep the ramp.
+    # below dv from learned torque + k (tip - hub), dtau = 0.1 Ts; the toy plant's deflections sweep the ramp.
     "friction_beam_2gauge": (
         ControllerConfig(
             torque_limit_nm=0.5,
@@ -168,7 +168,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
             friction_compensation=FrictionCompensation(
                 enabled=True, coulomb_nm=0.03, static_nm=0.045, stribeck_velocity_rad_s=0.5,
                 velocity_deadband_rad_s=0.1, error_deadband_rad=0.01, standstill_direction="beam",
-                beam_stiffness_nm_per_rad=0.35, torque_deadband_nm=0.0045,
+                deflection_gain_nm_per_rad=0.35, torque_deadband_nm=0.0045,
             ),
             **ENVELOPE_OFF,
         ),
