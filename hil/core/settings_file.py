@@ -52,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_model.config import ControllerConfig, FixedFormats, FrictionCompensation
+from firmware_model.friction_comp import TORQUE_DEADBAND_STATIC_FRACTION, deflection_gain_for
 from flexsim.beam_file import beam_from_table, beam_table, toml_lines
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
@@ -155,11 +156,17 @@ class ControllerSettings:
 
 def friction_compensation_of(beam: BeamParams) -> dict[str, Any] | None:
     """The ``[friction_compensation]`` table that cancels ``beam``'s dry hub friction (its Coulomb, static and
-    Stribeck fields, on; the default deadbands), None for a beam without dry friction."""
+    Stribeck fields, on; the default deadbands; the standstill sign from the beam: ``friction_comp.deflection_gain_for``
+    its EI and length, dtau = ``TORQUE_DEADBAND_STATIC_FRACTION`` Ts), None for a beam without dry friction."""
     if not beam.has_dry_friction:
         return None
-    return {"enabled": True, "coulomb_nm": beam.coulomb_friction_nm, "static_nm": beam.static_friction_nm,
-            "stribeck_velocity_rad_s": beam.stribeck_velocity_rad_s}
+    table = {"enabled": True, "coulomb_nm": beam.coulomb_friction_nm, "static_nm": beam.static_friction_nm,
+             "stribeck_velocity_rad_s": beam.stribeck_velocity_rad_s}
+    if beam.static_friction_nm > 0.0:
+        table |= {"standstill_direction": "beam",
+                  "deflection_gain_nm_per_rad": deflection_gain_for(beam.flexural_rigidity_nm2, beam.length_m),
+                  "torque_deadband_nm": TORQUE_DEADBAND_STATIC_FRACTION * beam.static_friction_nm}
+    return table
 
 
 def controller_settings_of(table: dict[str, Any]) -> dict[str, Any]:

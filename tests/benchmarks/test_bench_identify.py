@@ -53,3 +53,20 @@ def test_a_saved_fit_reads_back_for_converge_only(tmp_path):
     (tmp_path / "seed4.toml").write_text("length_m = 0.4\n")
     with pytest.raises(ValueError, match="seed4.toml"):
         bench.load_fit(str(tmp_path), 4)
+
+
+@pytest.mark.slow
+def test_beam_standstill_direction_converges_where_the_reference_sticks():
+    """Seed 3 (Coulomb 0.4 % of the limit, modal damping 0.37 %), tuned on its TRUE beam, fixed point: with the
+    compensation's standstill sign from the reference the hub sticks at a turn inside the deadbands while the tip
+    rings (the dwell's peak-to-peak fails, 4.7-5.9 mrad measured); from the beam (``converge_run``'s default) it
+    converges by the verdict (dwell peak-to-peak 0.1-1.0 mrad measured)."""
+    bench = _bench()
+    config, _ = bench.draw_rig(3)
+    old = bench.converge_run(config.beam, config.beam, bench.TORQUE_CONSTANT_SCALE, "reference").metrics
+    new = bench.converge_run(config.beam, config.beam, bench.TORQUE_CONSTANT_SCALE).metrics
+    assert not old.converged
+    assert any("peak-to-peak" in s.reason for s in old.steps if s.complete and not s.settled)
+    assert new.converged
+    last_old, last_new = ([s.dwell_peak_to_peak_rad for s in m.steps if s.complete][-3:] for m in (old, new))
+    assert max(last_new) < 0.5 * min(last_old)

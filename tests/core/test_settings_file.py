@@ -94,7 +94,25 @@ def test_friction_compensation_of_a_beam():
     assert friction_compensation_of(BeamParams()) is None
     preset = realistic_bench()
     table = friction_compensation_of(preset.beam(BeamParams()))
+    beam = BeamParams()
     assert table == {"enabled": True, "coulomb_nm": 0.06, "static_nm": preset.static_friction_nm,
-                     "stribeck_velocity_rad_s": 0.05}
+                     "stribeck_velocity_rad_s": 0.05, "standstill_direction": "beam",
+                     "deflection_gain_nm_per_rad": pytest.approx(400 * 3 * beam.flexural_rigidity_nm2 / beam.length_m),
+                     "torque_deadband_nm": pytest.approx(0.1 * preset.static_friction_nm)}
     config = ControllerSettings(BeamParams(), {"friction_compensation": table}).controller_config()
     assert config.friction_compensation.enabled and config.friction_compensation.coulomb_nm == 0.06
+    assert config.friction_compensation.standstill_direction == "beam"
+
+
+def test_friction_standstill_direction_in_a_settings_file(tmp_path):
+    """The new keys round-trip through a settings file; a bad direction is one line naming the field."""
+    base = tmp_path / "s.toml"
+    settings = ControllerSettings(BeamParams(), {"friction_compensation": {
+        "enabled": True, "coulomb_nm": 0.01, "static_nm": 0.02, "standstill_direction": "beam",
+        "deflection_gain_nm_per_rad": 300.0, "torque_deadband_nm": 0.002}})
+    dump_settings(settings, base)
+    fc = load_settings(base).controller_config().friction_compensation
+    assert (fc.standstill_direction, fc.deflection_gain_nm_per_rad, fc.torque_deadband_nm) == ("beam", 300.0, 0.002)
+    base.write_text(base.read_text().replace('"beam"', '"tip"'))
+    with pytest.raises(ValueError, match=r"standstill_direction = 'tip' is not allowed; choose one of reference, beam"):
+        load_settings(base)
