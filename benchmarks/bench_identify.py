@@ -132,15 +132,16 @@ def load_fit(fits_dir: str, seed: int) -> tuple[BeamParams, float]:
     return load_beam(path), float(header.split("=", 1)[1])
 
 
-def converge_seed(seed: int, fits_dir: str) -> dict[str, object]:
+def converge_seed(seed: int, fits_dir: str, standstill_direction: str = "beam") -> dict[str, object]:
     """``--converge-only``: the tune-and-converge of ``seed`` from its saved fit, and the same tuned on the TRUE beam
-    (its own torque constant: the controller's side of the failure, identification left out)."""
+    (its own torque constant: the controller's side of the failure, identification left out), the compensation's
+    standstill sign ``standstill_direction`` ("beam" or "reference")."""
     config, _ = draw_rig(seed)
     identified, scale = load_fit(fits_dir, seed)
     rows = {}
     for name, design, assumed in (("tuned_converged_on_truth", identified, scale),
                                   ("tuned_on_true_beam_converged", config.beam, TORQUE_CONSTANT_SCALE)):
-        run = converge_run(design, config.beam, assumed)
+        run = converge_run(design, config.beam, assumed, standstill_direction)
         rows[name] = run.metrics.converged
         rows[name.replace("converged", "why")] = verdict_reason(run.metrics)
     return {"seed": seed, "coulomb_pct_of_limit": 100.0 * config.beam.coulomb_friction_nm / TORQUE_LIMIT_NM} | rows
@@ -202,11 +203,11 @@ def _print_row(row: dict[str, object], quiet: bool) -> None:
           f"{row['tuned_converged_on_truth']}", file=sys.stderr if quiet else sys.stdout, flush=True)
 
 
-def converge_main(seeds: range | list[int], fits_dir: str, jobs: int) -> None:
+def converge_main(seeds: range | list[int], fits_dir: str, jobs: int, standstill_direction: str = "beam") -> None:
     """``--converge-only``: one line per seed (stderr), then the counts and rows as JSON on stdout."""
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for done in as_completed([pool.submit(converge_seed, seed, fits_dir) for seed in seeds]):
+        for done in as_completed([pool.submit(converge_seed, seed, fits_dir, standstill_direction) for seed in seeds]):
             row = done.result()
             rows.append(row)
             print(f"seed {row['seed']:2d}: Tc {row['coulomb_pct_of_limit']:.2f} % of the limit; tuned on the fit: "
@@ -230,11 +231,13 @@ def main() -> None:
     parser.add_argument("--save-fits", metavar="DIR", help="write each seed's identified beam to DIR/seed<N>.toml")
     parser.add_argument("--converge-only", metavar="DIR",
                         help="no experiment or fit: tune and converge from the fits --save-fits wrote into DIR")
+    parser.add_argument("--standstill-direction", choices=("beam", "reference"), default="beam",
+                        help="the friction compensation's sign at hub standstill in the tune-and-converge runs")
     args = parser.parse_args()
     rows = []
     seeds = args.only or range(args.first_seed, args.first_seed + args.seeds)
     if args.converge_only:
-        converge_main(seeds, args.converge_only, args.jobs)
+        converge_main(seeds, args.converge_only, args.jobs, args.standstill_direction)
         return
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for done in as_completed([pool.submit(timed_seed, seed, args.duration_s, args.tune, args.save_fits) for seed in seeds]):
