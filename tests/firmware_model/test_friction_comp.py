@@ -86,18 +86,22 @@ def test_beam_stiffness_is_the_cantilever_tip_load_stiffness() -> None:
     assert compensation_for(0.06, 0.078, 0.05, 2**14).standstill_direction == "reference"
 
 
+COMPENSATIONS = [
+    BENCH,
+    FrictionCompensation(True, 0.3, 1.2, 0.5, 0.1, 0.001),
+    FrictionCompensation(True, 0.05, 0.05, 0.001, 0.0001, 5.0),
+    FrictionCompensation(True, 0.0, 2.0, 10.0, 3.0, 0.0001),
+]
+"""Compensations across the ranges: the bench's, static far above Coulomb, a tiny Stribeck velocity, no Coulomb."""
+
+
 def test_stribeck_table_is_exp_minus_u_squared() -> None:
     assert len(STRIBECK_VALUES_Q15) == 257
     for i, value in enumerate(STRIBECK_VALUES_Q15):
         assert abs(value - math.exp(-((i / 64) ** 2)) * Q15_ONE) <= 0.5
 
 
-@pytest.mark.parametrize("fc", [
-    BENCH,
-    FrictionCompensation(True, 0.3, 1.2, 0.5, 0.1, 0.001),
-    FrictionCompensation(True, 0.05, 0.05, 0.001, 0.0001, 5.0),
-    FrictionCompensation(True, 0.0, 2.0, 10.0, 3.0, 0.0001),
-])
+@pytest.mark.parametrize("fc", COMPENSATIONS)
 @pytest.mark.parametrize("signal_frac_bits", [16, 20, 24])
 @pytest.mark.parametrize("gain", [0.7, 300.0])  # about the beam's pull 3 EI / L; deflection_gain_for's 400 x it
 def test_fixed_within_the_stated_bound_of_float_beam_direction(fc: FrictionCompensation, signal_frac_bits: int,
@@ -122,12 +126,7 @@ def test_fixed_within_the_stated_bound_of_float_beam_direction(fc: FrictionCompe
     assert feedforward_q15(p, 0, 2**31 - 1, 0, 0) == 0  # the reference's direction is not used
 
 
-@pytest.mark.parametrize("fc", [
-    BENCH,
-    FrictionCompensation(True, 0.3, 1.2, 0.5, 0.1, 0.001),
-    FrictionCompensation(True, 0.05, 0.05, 0.001, 0.0001, 5.0),
-    FrictionCompensation(True, 0.0, 2.0, 10.0, 3.0, 0.0001),
-])
+@pytest.mark.parametrize("fc", COMPENSATIONS)
 @pytest.mark.parametrize("signal_frac_bits", [16, 20, 24])
 def test_fixed_within_the_stated_bound_of_float(fc: FrictionCompensation, signal_frac_bits: int) -> None:
     config = dataclasses.replace(with_friction(fc), formats=dataclasses.replace(BASE.formats, signal_frac_bits=signal_frac_bits))

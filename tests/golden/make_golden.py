@@ -9,6 +9,7 @@ through the C. 222,000 steps in all, about two minutes of Python.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -30,6 +31,24 @@ def _full_state_config() -> ControllerConfig:
     plant = Plant(goal_plant_config(0.8, 2))
     return controller_config_for(plant, **(full_state_settings(plant, 3, 10.0) | ENVELOPE_OFF),
                                  learning_rate=0.05, weight_seed=9, init_weight_scale=0.2)
+
+
+FRICTION_2GAUGE = ControllerConfig(
+    torque_limit_nm=0.5,
+    tip_gain_rad_per_count=(-2e-5, 5e-6),
+    strain_offset_counts=(100, -40),
+    learning_rate=0.01,
+    init_weight_scale=0.2,
+    tip_blend=0.5,
+    strain_rate_weight=0.5,
+    weight_seed=6,
+    friction_compensation=FrictionCompensation(
+        enabled=True, coulomb_nm=0.03, static_nm=0.045, stribeck_velocity_rad_s=0.5,
+        velocity_deadband_rad_s=0.1, error_deadband_rad=0.01,
+    ),
+    **ENVELOPE_OFF,
+)
+"""The friction cases' controller (friction_2gauge; friction_beam_2gauge with the beam's standstill direction)."""
 
 # Every field that differs from a default is pinned, so changing a default does not change a case.
 # The first two cases predate the observer, the extended cost and the envelope: they pin the
@@ -134,21 +153,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
     # and setpoints (+-0.16 rad) sweep both ramps and the Stribeck curve; the random and extreme segments
     # saturate the sum of learned torque and feed-forward.
     "friction_2gauge": (
-        ControllerConfig(
-            torque_limit_nm=0.5,
-            tip_gain_rad_per_count=(-2e-5, 5e-6),
-            strain_offset_counts=(100, -40),
-            learning_rate=0.01,
-            init_weight_scale=0.2,
-            tip_blend=0.5,
-            strain_rate_weight=0.5,
-            weight_seed=6,
-            friction_compensation=FrictionCompensation(
-                enabled=True, coulomb_nm=0.03, static_nm=0.045, stribeck_velocity_rad_s=0.5,
-                velocity_deadband_rad_s=0.1, error_deadband_rad=0.01,
-            ),
-            **ENVELOPE_OFF,
-        ),
+        FRICTION_2GAUGE,
         20_000,
         16,
         scenario,
@@ -156,22 +161,9 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
     # The "beam" standstill direction (friction_comp.standstill_sign_q15): the same plant and friction, the sign
     # below dv from learned torque + k (tip - hub), dtau = 0.1 Ts; the toy plant's deflections sweep the ramp.
     "friction_beam_2gauge": (
-        ControllerConfig(
-            torque_limit_nm=0.5,
-            tip_gain_rad_per_count=(-2e-5, 5e-6),
-            strain_offset_counts=(100, -40),
-            learning_rate=0.01,
-            init_weight_scale=0.2,
-            tip_blend=0.5,
-            strain_rate_weight=0.5,
-            weight_seed=7,
-            friction_compensation=FrictionCompensation(
-                enabled=True, coulomb_nm=0.03, static_nm=0.045, stribeck_velocity_rad_s=0.5,
-                velocity_deadband_rad_s=0.1, error_deadband_rad=0.01, standstill_direction="beam",
-                deflection_gain_nm_per_rad=0.35, torque_deadband_nm=0.0045,
-            ),
-            **ENVELOPE_OFF,
-        ),
+        dataclasses.replace(FRICTION_2GAUGE, weight_seed=7, friction_compensation=dataclasses.replace(
+            FRICTION_2GAUGE.friction_compensation, standstill_direction="beam", deflection_gain_nm_per_rad=0.35,
+            torque_deadband_nm=0.0045)),
         20_000,
         17,
         scenario,
