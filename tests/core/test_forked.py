@@ -49,7 +49,12 @@ def test_the_child_never_returns_into_the_parents_code(tmp_path):
 
 
 def test_wait_times_out_and_terminate_ends_the_child():
-    child = Forked(lambda: time.sleep(60) or 0)
+    # a fork inherits the parent's handlers: an in-process node test earlier in the run may have left StopFlag's
+    previous = signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        child = Forked(lambda: time.sleep(60) or 0)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     with pytest.raises(subprocess.TimeoutExpired):
         child.wait(0.05)
     assert child.poll() is None
