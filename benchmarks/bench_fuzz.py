@@ -8,8 +8,8 @@ sample per ``--per-sample`` fuzz frames) and every fuzz frame goes to both: rand
 flexlink id with DLC 0..8, DBC messages with valid and flipped CRCs and random counters, SecOcAuth
 frames made with a wrong key, replays of earlier frames, in random order. Reported: frames per
 second, crashes (any exception: the run stops and says where), torque taken outside RUN (a
-non-zero plant torque from a frame that did not say RUN: must be 0), and the accounting check
-(every frame in exactly one decoder counter) with the counters of both cores.
+non-zero plant torque from a frame that did not say RUN, ``hil.nodes.fuzz.plant_takes``: must be 0), and the
+accounting check (every frame in exactly one decoder counter) with the counters of both cores.
 
 ``--broker`` (``run_broker``): a real UDS broker process (``hil.can.transport``), the two node
 cores each behind their own ``UdsBus`` with the node's receive filters, the host's authenticated
@@ -49,7 +49,7 @@ from hil.can.protocol import Encoder
 from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
 from hil.nodes.controller_node import ControllerNode
-from hil.nodes.fuzz import check_accounting, random_frames
+from hil.nodes.fuzz import check_accounting, plant_takes, random_frames
 from hil.nodes.plant_node import PlantNode
 
 KEY = Key(bytes(range(16)))
@@ -87,10 +87,7 @@ def run(frames: int, seed: int, per_sample: int) -> dict:
                     for answer in controller.on_frame(genuine, now):
                         plant.on_frame(answer, now)
                 controller.poll(now)
-            outside = plant.torque_outside_run
-            plant.on_frame(frame, now)
-            if plant.torque_outside_run != outside and plant._answer is not None and plant._answer[0] != 0:
-                torque_outside_run += 1
+            torque_outside_run += plant_takes(plant, frame, now)[1]
             for answer in controller.on_frame(frame, now):
                 plant.on_frame(answer, now)
     except Exception as error:  # a crash is the finding: report it, do not hide it
@@ -255,10 +252,9 @@ def _realtime_loop(plant: _Node, controller: _Node, host: _Host, fuzzer: subproc
 
     def plant_frame(frame: can.Message, now_s: float) -> None:
         nonlocal torque_outside_run_applied
-        outside = p.torque_outside_run
-        plant.send(p.on_frame(frame, now_s))
-        if p.torque_outside_run != outside and p._answer is not None and p._answer[0] != 0:
-            torque_outside_run_applied += 1
+        answers, taken = plant_takes(p, frame, now_s)
+        plant.send(answers)
+        torque_outside_run_applied += taken
 
     def controller_frame(frame: can.Message, now_s: float) -> None:
         controller.send(c.on_frame(frame, now_s))

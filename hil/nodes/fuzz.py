@@ -5,7 +5,8 @@ and reordered — and the accounting the cores must keep (``docs/security.md``, 
 (any DLC), a DBC message with random in-range signals and a valid CRC, the same with one byte flipped,
 a SecOcAuth made with the deployment key or another one, and a replay of an earlier frame.
 ``check_accounting(counters)`` is the invariant: every received frame is in exactly one decoder
-counter (accepted, foreign, ignored or one rejection).
+counter (accepted, foreign, ignored or one rejection). ``plant_takes`` hands one frame to the plant core and
+says whether the plant took a non-zero torque from a frame that does not say RUN (must never happen).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import can
 
 from hil.can.protocol import Encoder, database
 from hil.can.secoc import SECURED, Key, SecOcSender
+from hil.nodes.plant_node import PlantNode
 
 REJECTIONS = ("foreign", "ignored", "wrong_length", "bad_crc", "repeated", "conflicting", "out_of_order", "stale",
               "undecodable")
@@ -70,3 +72,18 @@ def check_accounting(counters: Mapping[str, int]) -> None:
     total = counters["accepted"] + sum(counters[k] for k in REJECTIONS)
     if counters["received"] != total:
         raise AssertionError(f"received {counters['received']} != accepted + rejections {total}: {dict(counters)}")
+
+
+def plant_takes(plant: PlantNode, frame: can.Message, now_s: float) -> tuple[list[can.Message], bool]:
+    """Hand ``frame`` to ``plant`` (``PlantNode.on_frame`` at ``now_s`` [s]); its frames, and True when the plant took a
+    non-zero torque from it while it does not say RUN.
+
+    Taken: the frame is counted in ``torque_outside_run`` *and* it set the sample's answer (a new answer, not the one
+    already taken) to a non-zero torque. The answer the plant already holds for the sample (the genuine RUN one) is
+    not the frame's: a non-RUN frame after it is refused, leaves it in place and starts a stop, whose torque replaces
+    it at ``end_sample``.
+    """
+    outside, answer = plant.torque_outside_run, plant._answer
+    out = plant.on_frame(frame, now_s)
+    taken = plant._answer is not answer and plant._answer is not None and plant._answer[0] != 0
+    return out, taken and plant.torque_outside_run != outside

@@ -13,7 +13,7 @@ from hil.can.protocol import Encoder
 from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
 from hil.nodes.controller_node import ControllerNode
-from hil.nodes.fuzz import check_accounting, random_frames
+from hil.nodes.fuzz import check_accounting, plant_takes, random_frames
 from hil.nodes.plant_node import PlantNode
 
 KEY = Key(bytes(range(16)))
@@ -36,9 +36,7 @@ def test_random_frames_never_crash_the_cores_and_are_counted_once(seed, per_samp
         frames = plant.begin_sample(now) + [next(fuzz) for _ in range(per_sample)]
         rng.shuffle(frames)
         for frame in frames:
-            outside = plant.torque_outside_run
-            plant.on_frame(frame, now)
-            assert plant.torque_outside_run == outside or plant._answer is None or plant._answer[0] == 0
+            assert not plant_takes(plant, frame, now)[1]
             for answer in controller.on_frame(frame, now):
                 plant.on_frame(answer, now)
         for frame in controller.poll(now):
