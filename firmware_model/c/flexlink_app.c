@@ -688,12 +688,17 @@ static int mode_expected(uint8_t command, uint8_t state)
     return expected;
 }
 
-/* ControllerNode._apply_mode: an authenticated ModeCommand, carried out and answered. */
+/* ControllerNode._apply_mode: an authenticated ModeCommand, carried out and answered; the last step's telemetry
+ * first, if not sent yet (it reports the state that step left, whenever the command comes). */
 static void apply_mode(const uint8_t *data, uint32_t now_us)
 {
     struct flexlink_can_mode_command_t f;
+    uint8_t telemetry[3][FRAME_BYTES];
+    uint32_t n;
     uint8_t command;
     uint8_t result;
+    n = build_telemetry(telemetry);
+    send_telemetry(telemetry, n);
     (void)flexlink_can_mode_command_unpack(&f, data, FRAME_BYTES);
     command = f.command;
     switch (command) {

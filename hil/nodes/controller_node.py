@@ -22,7 +22,8 @@ of the MCU's CAN receive interrupt feeding its control task:
 - ``poll(now_s)`` does the periodic work: the sensor timeout (no fresh sample for
   ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``), the telemetry of
   the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first; sent
-  for every ``telemetry_every``-th step, ``telemetry_decimation``), the drive's periodic frames
+  for every ``telemetry_every``-th step, ``telemetry_decimation``; a host ModeCommand arriving before the poll
+  sends it first, so it reports the step's state), the drive's periodic frames
   and the heartbeat every ``HEARTBEAT_PERIOD_S`` (at once after a state change).
 
 The sensor -> step -> torque path keeps to what the answer needs: handler tables built once
@@ -279,7 +280,12 @@ class ControllerNode:
         return []
 
     def _apply_mode(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
-        """An authenticated ModeCommand: carried out and answered with a ParamAck (request 3, or 2 for reset_weights)."""
+        """An authenticated ModeCommand: the last step's telemetry first, if not sent yet (it reports the state that
+        step left, whenever the command comes: the image's ``apply_mode`` does the same), then ``_carry_out_mode``."""
+        return self._telemetry_frames(now_s) + self._carry_out_mode(frames, now_s)
+
+    def _carry_out_mode(self, frames: tuple[can.Message, ...], now_s: float) -> list[can.Message]:
+        """A ModeCommand carried out and answered with a ParamAck (request 3, or 2 for reset_weights)."""
         command = int(codec("ModeCommand").decode(bytes(frames[0].data))["command"])
         controller = self.controller
         drive_frames: list[can.Message] = []

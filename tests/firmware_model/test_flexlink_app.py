@@ -272,6 +272,22 @@ def test_telemetry_waits_for_the_samples_authenticator(case) -> None:
     assert of(pair.poll(1600), "TelemetryStatus")[0]["controller_state"] == 2
 
 
+def test_a_mode_command_before_the_poll_gets_the_steps_telemetry_first(case) -> None:
+    """The host's disable handled before the periodic work (the end of a lock-step run: the host disables on the plant's
+    last sample while the node's I/O loop still defers its poll; on main the Python node's telemetry of that step then
+    said READY, the image's RUN): the step's telemetry goes out first and reports the state the step left."""
+    config, library = case
+    pair = Pair(config, library)
+    pair.poll(0)
+    pair.mode(ModeCode.ENABLE, 100)
+    assert of(pair.frames(pair.sample_frames(0, 1000), 1000), "TelemetryStatus") == []  # it waits for the poll
+    out = pair.mode(ModeCode.DISABLE, 1200)[1]
+    names = ("TelemetryCost", "TelemetryStatus", "TelemetryTiming", "ParamAck")
+    assert [i for i, _ in out] == [frame_id(n) for n in names]
+    assert of(out, "TelemetryStatus")[0]["controller_state"] == 2 and of(out, "ParamAck")[0]["param_value"] == 1  # RUN, READY
+    assert of(pair.poll(1600), "TelemetryStatus") == []  # sent once
+
+
 def test_blank_key_page_refuses_to_arm(case) -> None:
     config, library = case
     node = AppHost(library, None, SENSOR_TIMEOUT_US)

@@ -89,7 +89,9 @@ def test_sensor_timeout_latches_fault_in_run_only():
 
 
 def _ack(frames):
-    (frame,) = frames
+    """The one ParamAck, the last frame (a ModeCommand after a step not polled yet sends that step's telemetry first)."""
+    (frame,) = [f for f in frames if f.arbitration_id == frame_id("ParamAck")]
+    assert frame is frames[-1]
     decoded = Decoder(0, ["ParamAck"]).decode(frame)
     return decoded.signals
 
