@@ -205,7 +205,9 @@ def test_the_silenced_controller_attack_against_the_firmware_image_is_refused(fl
 @pytest.mark.slow
 def test_fuzz_over_the_broker_at_full_bus_load() -> None:
     """benchmarks/bench_fuzz.py --broker, 2,000 frames: a fuzzer client process at 500 kbit/s full load
-    (3,703.7 worst-case frames/s) against both cores on real UDS connections in a real-time run."""
+    (3,703.7 worst-case frames/s) against both cores on real UDS connections in a real-time run. The frames are
+    seeded; where they fall among the genuine ones is not. Torque applied outside RUN: a frame not saying RUN that
+    set the plant's answer to a non-zero torque (``hil.nodes.fuzz.plant_takes``, ``tests/nodes/test_fuzz.py``)."""
     import importlib.util
     from pathlib import Path
 

@@ -3,8 +3,10 @@
 Lock-step, the image answers bit for bit as the Python fixed-point node does: every TorqueCommand payload
 and the telemetry (every TelemetryCost and TelemetryStatus payload, every TelemetryTiming signal but
 ``step_time_us``, which is the Python node's host step time) over the whole run, learning on, for two
-beams. The fault scenarios the Python node passes (sensor timeout, recovery after a stall) pass with the
-image too (``CONTROLLERS``: the same test, parametrized); the run's summary carries the image's budgets.
+beams; the last sample's telemetry too, though the host's end-of-run disable may reach the controller before its
+deferred poll (a ModeCommand sends the step's pending telemetry first, in both nodes). The fault scenarios the
+Python node passes (sensor timeout, recovery after a stall) pass with the image too (``CONTROLLERS``: the same
+test, parametrized); the run's summary carries the image's budgets.
 Skipped until the bundle's Makefile has ``make image`` (``image_runner.image_target_available``).
 """
 
@@ -13,6 +15,7 @@ import pytest
 pytest.importorskip("unicorn", reason="unicorn not installed (pip install -e '.[test]')")
 
 from firmware_model.cortex_m.image_runner import CLOCK_HZ, image_target_available  # noqa: E402
+from hil.can.contract import NodeState  # noqa: E402
 from hil.can.protocol import codec, frame_id  # noqa: E402
 from hil.logs.mcap_log import logged_frames, read_run  # noqa: E402
 from hil.rig.run import run_hil  # noqa: E402
@@ -65,6 +68,8 @@ def _assert_same_answers(tmp_path, duration_s: float, length_m: float) -> None:
         assert len(measured[name]) == len(expected[name]), name
         first = next((k for k, (a, b) in enumerate(zip(expected[name], measured[name])) if a != b), None)
         assert first is None, f"{name} #{first}: fixed {expected[name][first]!r}, pil {measured[name][first]!r}"
+    last = [codec("TelemetryStatus").decode(run["TelemetryStatus"][-1])["controller_state"] for run in (expected, measured)]
+    assert last == [NodeState.RUN] * 2  # the last step's state, though the host's end-of-run disable may come first
     assert pil.summary["metrics"] == fixed.summary["metrics"]
     budgets = pil.summary["pil"]
     assert set(BUDGET_KEYS) <= set(budgets) and budgets["clock_hz"] == CLOCK_HZ
