@@ -137,26 +137,37 @@ uint32_t flexctl_hal_crc32(uint32_t crc, const uint32_t *data, uint32_t words)
     }
     return crc;
 #elif defined(__ARM_ARCH_7EM__) && defined(__GNUC__)
-    /* Cortex-M4/M7: the scheduled word step (crc32_word_next), eight per iteration; the last word
-     * has no next one to load (crc32_word, the reference path). */
+    /* Cortex-M4/M7: the scheduled word step (crc32_word_next), eight per iteration, the (words - 1) mod 8
+     * before them in runs of 4, 2 and 1 (each word at the loop's cost: a one-word loop costs 5 cycles a word
+     * more); the last word has no next one to load (crc32_word, the reference path). */
     uint32_t c = crc;
     if (words != 0u) {
         const crc32_tables_t t = {flexctl_crc32_table[0], flexctl_crc32_table[1], flexctl_crc32_table[2], flexctl_crc32_table[3]};
         const uint32_t *next = &data[1];
         const uint32_t *const end = &data[words];
-        const uint32_t *const octets_end = &next[(words - 1u) & ~7u];
+        const uint32_t rest = (words - 1u) & 7u;
         uint32_t w = data[0];
-        while (next != octets_end) {
-            c = crc32_word_next(&t, c, &w, &next);
-            c = crc32_word_next(&t, c, &w, &next);
-            c = crc32_word_next(&t, c, &w, &next);
-            c = crc32_word_next(&t, c, &w, &next);
+        if ((rest & 4u) != 0u) {
             c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
         }
+        if ((rest & 2u) != 0u) {
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+        }
+        if ((rest & 1u) != 0u) {
+            c = crc32_word_next(&t, c, &w, &next);
+        }
         while (next != end) {
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
+            c = crc32_word_next(&t, c, &w, &next);
             c = crc32_word_next(&t, c, &w, &next);
         }
         c = crc32_word(&t, c, w);

@@ -32,33 +32,80 @@ static uint32_t sealed_master_crc(const flexctl_t *ctl)
     return flexctl_crc32_shift(&ctl->master_shift, CRC32_INIT) ^ ctl->master_crc_reg ^ CRC32_INIT;
 }
 
-/* Round-half-up shift of an int32 by 1..31 in 32 bits (flexctl_rshift_round's value; no overflow). */
-static int32_t round_shift(int32_t w, unsigned shift)
+/* Round-half-up shift of an int32 by 1..31 in 32 bits (flexctl_rshift_round's value; no overflow): the C
+ * reference, which every build without the ARMv7-M path below runs. */
+static inline int32_t round_shift_reference(int32_t w, unsigned shift)
 {
     const int32_t y = w >> (shift - 1u);
     return (y >> 1) + (y & 1);
 }
 
+/* total + the squares of round_shift_reference(w[k], shift), k < n: |r| < 2^26, r^2 < 2^52 (norm_sq). */
+static int64_t add_rounded_squares_reference(int64_t total, const int32_t *w, uint32_t n, unsigned shift)
+{
+    int64_t sum = total;
+    uint32_t k;
+    FLEXCTL_UNROLL
+    for (k = 0u; k < n; ++k) {
+        const int32_t r = round_shift_reference(w[k], shift);
+        sum += (int64_t)r * r;
+    }
+    return sum;
+}
+
+#if (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)) && defined(__GNUC__) && !defined(FLEXCTL_REFERENCE)
+/* ARMv7-M: the same sum, four weights per step: their four loads back to back (pipelined: 5 cycles), then per
+ * weight ASRS by the shift register, which leaves the last bit shifted out (bit shift - 1 of w, the reference's
+ * y & 1) in the carry, ADC to add it to w >> shift (the reference's y >> 1), and one SMLAL: 4.25 cycles a weight
+ * against 5.7 for GCC's code of the reference; the n mod 4 last ones by the reference (the pointer steps
+ * in the last load's write-back: no address stall). Equal to the reference for
+ * every int32 and shift 1..31 (asrs/adc is (y >> 1) + (y & 1) of y = w >> (shift - 1)); run through every
+ * supervisor golden on the emulated M4 (tests/firmware_model/test_cortex_m_controller.py). */
+static inline int64_t add_rounded_squares(int64_t total, const int32_t *w, uint32_t n, unsigned shift)
+{
+    uint32_t lo = (uint32_t)(uint64_t)total;
+    uint32_t hi = (uint32_t)((uint64_t)total >> 32);
+    const int32_t *p = w;
+    const int32_t *const quads_end = &w[n & ~3u];
+    while (p != quads_end) {
+        int32_t a;
+        int32_t b;
+        int32_t c;
+        int32_t d;
+        __asm__("ldr %[b], [%[p], #4]\n\t"
+                "ldr %[c], [%[p], #8]\n\t"
+                "ldr %[d], [%[p], #12]\n\t"
+                "ldr %[a], [%[p]], #16\n\t"
+                "asrs %[a], %[a], %[s]\n\t"
+                "adc %[a], %[a], #0\n\t"
+                "smlal %[lo], %[hi], %[a], %[a]\n\t"
+                "asrs %[b], %[b], %[s]\n\t"
+                "adc %[b], %[b], #0\n\t"
+                "smlal %[lo], %[hi], %[b], %[b]\n\t"
+                "asrs %[c], %[c], %[s]\n\t"
+                "adc %[c], %[c], #0\n\t"
+                "smlal %[lo], %[hi], %[c], %[c]\n\t"
+                "asrs %[d], %[d], %[s]\n\t"
+                "adc %[d], %[d], #0\n\t"
+                "smlal %[lo], %[hi], %[d], %[d]"
+                : [lo] "+r"(lo), [hi] "+r"(hi), [p] "+r"(p), [a] "=&r"(a), [b] "=&r"(b), [c] "=&r"(c), [d] "=&r"(d)
+                : [s] "r"(shift)
+                : "cc", "memory");
+    }
+    return add_rounded_squares_reference((int64_t)(((uint64_t)hi << 32) | lo), p, n & 3u, shift);
+}
+#else
+#define add_rounded_squares add_rounded_squares_reference
+#endif
+
 /* Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n): |r| < 2^26, r^2 < 2^52, at most
  * 353 terms < 2^61, so a plain int64 sum (supervisor.py FixedSupervisor.norm_sq). */
 static int64_t norm_sq(const flexctl_t *ctl)
 {
-    const uint32_t n_hidden = ctl->params->hidden_units * COLUMNS;
-    const uint32_t n_output = ctl->params->hidden_units + 1u;
+    const uint32_t h = ctl->params->hidden_units;
     const unsigned shift = ctl->params->supervisor.norm_shift;
-    int64_t total = 0;
-    uint32_t k;
-    FLEXCTL_UNROLL
-    for (k = 0u; k < n_hidden; ++k) {
-        const int32_t r = round_shift(ctl->w_hidden_qw[k], shift);
-        total += (int64_t)r * r;
-    }
-    FLEXCTL_UNROLL
-    for (k = 0u; k < n_output; ++k) {
-        const int32_t r = round_shift(ctl->w_output_qw[k], shift);
-        total += (int64_t)r * r;
-    }
-    return total;
+    const int64_t hidden = add_rounded_squares(0, ctl->w_hidden_qw, h * COLUMNS, shift);
+    return add_rounded_squares(hidden, ctl->w_output_qw, h + 1u, shift);
 }
 
 /* Freeze learning and fall back: to the snapshot if its CRC matches, else to the initial weights. */

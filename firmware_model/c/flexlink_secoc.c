@@ -123,6 +123,43 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     }
 }
 #else
+/* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
+ * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four (the C path's
+ * T_ROUND_COLUMN below and the ARMv7E-M rounds). */
+static const uint32_t TE0[256] = {
+    0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
+    0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
+    0x45caca8fu, 0x9d82821fu, 0x40c9c989u, 0x877d7dfau, 0x15fafaefu, 0xeb5959b2u, 0xc947478eu, 0x0bf0f0fbu,
+    0xecadad41u, 0x67d4d4b3u, 0xfda2a25fu, 0xeaafaf45u, 0xbf9c9c23u, 0xf7a4a453u, 0x967272e4u, 0x5bc0c09bu,
+    0xc2b7b775u, 0x1cfdfde1u, 0xae93933du, 0x6a26264cu, 0x5a36366cu, 0x413f3f7eu, 0x02f7f7f5u, 0x4fcccc83u,
+    0x5c343468u, 0xf4a5a551u, 0x34e5e5d1u, 0x08f1f1f9u, 0x937171e2u, 0x73d8d8abu, 0x53313162u, 0x3f15152au,
+    0x0c040408u, 0x52c7c795u, 0x65232346u, 0x5ec3c39du, 0x28181830u, 0xa1969637u, 0x0f05050au, 0xb59a9a2fu,
+    0x0907070eu, 0x36121224u, 0x9b80801bu, 0x3de2e2dfu, 0x26ebebcdu, 0x6927274eu, 0xcdb2b27fu, 0x9f7575eau,
+    0x1b090912u, 0x9e83831du, 0x742c2c58u, 0x2e1a1a34u, 0x2d1b1b36u, 0xb26e6edcu, 0xee5a5ab4u, 0xfba0a05bu,
+    0xf65252a4u, 0x4d3b3b76u, 0x61d6d6b7u, 0xceb3b37du, 0x7b292952u, 0x3ee3e3ddu, 0x712f2f5eu, 0x97848413u,
+    0xf55353a6u, 0x68d1d1b9u, 0x00000000u, 0x2cededc1u, 0x60202040u, 0x1ffcfce3u, 0xc8b1b179u, 0xed5b5bb6u,
+    0xbe6a6ad4u, 0x46cbcb8du, 0xd9bebe67u, 0x4b393972u, 0xde4a4a94u, 0xd44c4c98u, 0xe85858b0u, 0x4acfcf85u,
+    0x6bd0d0bbu, 0x2aefefc5u, 0xe5aaaa4fu, 0x16fbfbedu, 0xc5434386u, 0xd74d4d9au, 0x55333366u, 0x94858511u,
+    0xcf45458au, 0x10f9f9e9u, 0x06020204u, 0x817f7ffeu, 0xf05050a0u, 0x443c3c78u, 0xba9f9f25u, 0xe3a8a84bu,
+    0xf35151a2u, 0xfea3a35du, 0xc0404080u, 0x8a8f8f05u, 0xad92923fu, 0xbc9d9d21u, 0x48383870u, 0x04f5f5f1u,
+    0xdfbcbc63u, 0xc1b6b677u, 0x75dadaafu, 0x63212142u, 0x30101020u, 0x1affffe5u, 0x0ef3f3fdu, 0x6dd2d2bfu,
+    0x4ccdcd81u, 0x140c0c18u, 0x35131326u, 0x2fececc3u, 0xe15f5fbeu, 0xa2979735u, 0xcc444488u, 0x3917172eu,
+    0x57c4c493u, 0xf2a7a755u, 0x827e7efcu, 0x473d3d7au, 0xac6464c8u, 0xe75d5dbau, 0x2b191932u, 0x957373e6u,
+    0xa06060c0u, 0x98818119u, 0xd14f4f9eu, 0x7fdcdca3u, 0x66222244u, 0x7e2a2a54u, 0xab90903bu, 0x8388880bu,
+    0xca46468cu, 0x29eeeec7u, 0xd3b8b86bu, 0x3c141428u, 0x79dedea7u, 0xe25e5ebcu, 0x1d0b0b16u, 0x76dbdbadu,
+    0x3be0e0dbu, 0x56323264u, 0x4e3a3a74u, 0x1e0a0a14u, 0xdb494992u, 0x0a06060cu, 0x6c242448u, 0xe45c5cb8u,
+    0x5dc2c29fu, 0x6ed3d3bdu, 0xefacac43u, 0xa66262c4u, 0xa8919139u, 0xa4959531u, 0x37e4e4d3u, 0x8b7979f2u,
+    0x32e7e7d5u, 0x43c8c88bu, 0x5937376eu, 0xb76d6ddau, 0x8c8d8d01u, 0x64d5d5b1u, 0xd24e4e9cu, 0xe0a9a949u,
+    0xb46c6cd8u, 0xfa5656acu, 0x07f4f4f3u, 0x25eaeacfu, 0xaf6565cau, 0x8e7a7af4u, 0xe9aeae47u, 0x18080810u,
+    0xd5baba6fu, 0x887878f0u, 0x6f25254au, 0x722e2e5cu, 0x241c1c38u, 0xf1a6a657u, 0xc7b4b473u, 0x51c6c697u,
+    0x23e8e8cbu, 0x7cdddda1u, 0x9c7474e8u, 0x211f1f3eu, 0xdd4b4b96u, 0xdcbdbd61u, 0x868b8b0du, 0x858a8a0fu,
+    0x907070e0u, 0x423e3e7cu, 0xc4b5b571u, 0xaa6666ccu, 0xd8484890u, 0x05030306u, 0x01f6f6f7u, 0x120e0e1cu,
+    0xa36161c2u, 0x5f35356au, 0xf95757aeu, 0xd0b9b969u, 0x91868617u, 0x58c1c199u, 0x271d1d3au, 0xb99e9e27u,
+    0x38e1e1d9u, 0x13f8f8ebu, 0xb398982bu, 0x33111122u, 0xbb6969d2u, 0x70d9d9a9u, 0x898e8e07u, 0xa7949433u,
+    0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
+    0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
+    0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
+
 /* One full round's output column c: rows r = 0..3 of input columns c + r (ShiftRows), SubBytes and
  * MixColumns by TE0 lookups, AddRoundKey. */
 #define T_ROUND_COLUMN(a, b, c, d, k)                                                                      \
@@ -135,45 +172,97 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
       | ((uint32_t)SBOX[COLUMN_BYTE(c, 2u)] << 16) | ((uint32_t)SBOX[COLUMN_BYTE(d, 3u)] << 24)) \
      ^ (k))
 
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXLINK_SECOC_AES_C)
+/* AES-128 on ARMv7E-M in assembly: the C T-table path below (the #else branch, which every other build and
+ * -DFLEXLINK_SECOC_AES_C run) with its rounds unrolled and scheduled as the core runs them fastest. The state
+ * in r4..r7 and r8..r11 by turns (no moves), TE0 in r2, the round keys at r0 (immediate offsets), r1, r3, r12
+ * and lr the four lookups of one output column: its four byte extractions, then its round-key word and the
+ * four TE0 loads back to back (2 + 1 + 1 + 1 + 1 cycles: consecutive independent loads pipeline), then four
+ * EORs, the rotations in their shifted operands: 14 cycles a column, 56 a round, against 69 for GCC's code of
+ * the C (docs/pil.md "Budgets on the image"). The last round likewise with S-box bytes. MACs equal Python's
+ * (tests/firmware_model/test_cortex_m_secoc.py), and the same as the C path's on the host and the M0+.
+ * AAPCS: r0 round keys, r1 state w (in place), r2 TE0, r3 S-box. (Immediates without '#', which unified
+ * syntax allows: cppcheck's MISRA addon reads a '#' in a macro as the # operator.) */
+#define ASM_ARG __attribute__((unused)) /* read by the assembly only */
+__attribute__((naked, noinline)) static void encrypt_columns_dsp(ASM_ARG const uint32_t *rk, ASM_ARG uint32_t *w,
+                                                                  ASM_ARG const uint32_t *te0, ASM_ARG const uint8_t *sbox)
+{
+    __asm__(".macro flexlink_aes_col out, a, b, c, d, off\n\t"
+            "uxtb r1, \\a\n\t"
+            "ubfx r3, \\b, 8, 8\n\t"
+            "ubfx r12, \\c, 16, 8\n\t"
+            "lsr lr, \\d, 24\n\t"
+            "ldr \\out, [r0, \\off]\n\t"
+            "ldr r1, [r2, r1, lsl 2]\n\t"
+            "ldr r3, [r2, r3, lsl 2]\n\t"
+            "ldr r12, [r2, r12, lsl 2]\n\t"
+            "ldr lr, [r2, lr, lsl 2]\n\t"
+            "eor \\out, \\out, r1\n\t"
+            "eor \\out, \\out, r3, ror 24\n\t"
+            "eor \\out, \\out, r12, ror 16\n\t"
+            "eor \\out, \\out, lr, ror 8\n\t"
+            ".endm\n\t"
+            ".macro flexlink_aes_last out, a, b, c, d, off\n\t"
+            "uxtb r1, \\a\n\t"
+            "ubfx r3, \\b, 8, 8\n\t"
+            "ubfx r12, \\c, 16, 8\n\t"
+            "lsr lr, \\d, 24\n\t"
+            "ldr \\out, [r0, \\off]\n\t"
+            "ldrb r1, [r2, r1]\n\t"
+            "ldrb r3, [r2, r3]\n\t"
+            "ldrb r12, [r2, r12]\n\t"
+            "ldrb lr, [r2, lr]\n\t"
+            "eor \\out, \\out, r1\n\t"
+            "eor \\out, \\out, r3, lsl 8\n\t"
+            "eor \\out, \\out, r12, lsl 16\n\t"
+            "eor \\out, \\out, lr, lsl 24\n\t"
+            ".endm\n\t"
+            ".macro flexlink_aes_round a0, a1, a2, a3, b0, b1, b2, b3, off\n\t"
+            "flexlink_aes_col \\b0, \\a0, \\a1, \\a2, \\a3, \\off\n\t"
+            "flexlink_aes_col \\b1, \\a1, \\a2, \\a3, \\a0, (\\off + 4)\n\t"
+            "flexlink_aes_col \\b2, \\a2, \\a3, \\a0, \\a1, (\\off + 8)\n\t"
+            "flexlink_aes_col \\b3, \\a3, \\a0, \\a1, \\a2, (\\off + 12)\n\t"
+            ".endm\n\t"
+            "push {r1, r3, r4, r5, r6, r7, r8, r9, r10, r11, lr}\n\t"
+            "ldr r4, [r1]\n\t"
+            "ldr r5, [r1, 4]\n\t"
+            "ldr r6, [r1, 8]\n\t"
+            "ldr r7, [r1, 12]\n\t"
+            "ldr r8, [r0]\n\t"
+            "ldr r9, [r0, 4]\n\t"
+            "ldr r10, [r0, 8]\n\t"
+            "ldr r11, [r0, 12]\n\t"
+            "eor r4, r4, r8\n\t"
+            "eor r5, r5, r9\n\t"
+            "eor r6, r6, r10\n\t"
+            "eor r7, r7, r11\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 16\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 32\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 48\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 64\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 80\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 96\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 112\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 128\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 144\n\t"
+            "ldr r2, [sp, 4]\n\t"
+            "flexlink_aes_last r4, r8, r9, r10, r11, 160\n\t"
+            "flexlink_aes_last r5, r9, r10, r11, r8, 164\n\t"
+            "flexlink_aes_last r6, r10, r11, r8, r9, 168\n\t"
+            "flexlink_aes_last r7, r11, r8, r9, r10, 172\n\t"
+            "ldr r1, [sp]\n\t"
+            "stm r1, {r4, r5, r6, r7}\n\t"
+            "pop {r1, r3, r4, r5, r6, r7, r8, r9, r10, r11, pc}");
+}
+
+static inline void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
+{
+    encrypt_columns_dsp(key->round_keys, w, TE0, SBOX);
+}
+#else
 /* AES-128 on state columns w (in place) with one T-table (the same result as the reference path). */
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
-    /* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
-     * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four. Block
-     * scope (MISRA C:2012 8.9): only this function reads it, through T_ROUND_COLUMN above. */
-    static const uint32_t TE0[256] = {
-        0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
-        0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
-        0x45caca8fu, 0x9d82821fu, 0x40c9c989u, 0x877d7dfau, 0x15fafaefu, 0xeb5959b2u, 0xc947478eu, 0x0bf0f0fbu,
-        0xecadad41u, 0x67d4d4b3u, 0xfda2a25fu, 0xeaafaf45u, 0xbf9c9c23u, 0xf7a4a453u, 0x967272e4u, 0x5bc0c09bu,
-        0xc2b7b775u, 0x1cfdfde1u, 0xae93933du, 0x6a26264cu, 0x5a36366cu, 0x413f3f7eu, 0x02f7f7f5u, 0x4fcccc83u,
-        0x5c343468u, 0xf4a5a551u, 0x34e5e5d1u, 0x08f1f1f9u, 0x937171e2u, 0x73d8d8abu, 0x53313162u, 0x3f15152au,
-        0x0c040408u, 0x52c7c795u, 0x65232346u, 0x5ec3c39du, 0x28181830u, 0xa1969637u, 0x0f05050au, 0xb59a9a2fu,
-        0x0907070eu, 0x36121224u, 0x9b80801bu, 0x3de2e2dfu, 0x26ebebcdu, 0x6927274eu, 0xcdb2b27fu, 0x9f7575eau,
-        0x1b090912u, 0x9e83831du, 0x742c2c58u, 0x2e1a1a34u, 0x2d1b1b36u, 0xb26e6edcu, 0xee5a5ab4u, 0xfba0a05bu,
-        0xf65252a4u, 0x4d3b3b76u, 0x61d6d6b7u, 0xceb3b37du, 0x7b292952u, 0x3ee3e3ddu, 0x712f2f5eu, 0x97848413u,
-        0xf55353a6u, 0x68d1d1b9u, 0x00000000u, 0x2cededc1u, 0x60202040u, 0x1ffcfce3u, 0xc8b1b179u, 0xed5b5bb6u,
-        0xbe6a6ad4u, 0x46cbcb8du, 0xd9bebe67u, 0x4b393972u, 0xde4a4a94u, 0xd44c4c98u, 0xe85858b0u, 0x4acfcf85u,
-        0x6bd0d0bbu, 0x2aefefc5u, 0xe5aaaa4fu, 0x16fbfbedu, 0xc5434386u, 0xd74d4d9au, 0x55333366u, 0x94858511u,
-        0xcf45458au, 0x10f9f9e9u, 0x06020204u, 0x817f7ffeu, 0xf05050a0u, 0x443c3c78u, 0xba9f9f25u, 0xe3a8a84bu,
-        0xf35151a2u, 0xfea3a35du, 0xc0404080u, 0x8a8f8f05u, 0xad92923fu, 0xbc9d9d21u, 0x48383870u, 0x04f5f5f1u,
-        0xdfbcbc63u, 0xc1b6b677u, 0x75dadaafu, 0x63212142u, 0x30101020u, 0x1affffe5u, 0x0ef3f3fdu, 0x6dd2d2bfu,
-        0x4ccdcd81u, 0x140c0c18u, 0x35131326u, 0x2fececc3u, 0xe15f5fbeu, 0xa2979735u, 0xcc444488u, 0x3917172eu,
-        0x57c4c493u, 0xf2a7a755u, 0x827e7efcu, 0x473d3d7au, 0xac6464c8u, 0xe75d5dbau, 0x2b191932u, 0x957373e6u,
-        0xa06060c0u, 0x98818119u, 0xd14f4f9eu, 0x7fdcdca3u, 0x66222244u, 0x7e2a2a54u, 0xab90903bu, 0x8388880bu,
-        0xca46468cu, 0x29eeeec7u, 0xd3b8b86bu, 0x3c141428u, 0x79dedea7u, 0xe25e5ebcu, 0x1d0b0b16u, 0x76dbdbadu,
-        0x3be0e0dbu, 0x56323264u, 0x4e3a3a74u, 0x1e0a0a14u, 0xdb494992u, 0x0a06060cu, 0x6c242448u, 0xe45c5cb8u,
-        0x5dc2c29fu, 0x6ed3d3bdu, 0xefacac43u, 0xa66262c4u, 0xa8919139u, 0xa4959531u, 0x37e4e4d3u, 0x8b7979f2u,
-        0x32e7e7d5u, 0x43c8c88bu, 0x5937376eu, 0xb76d6ddau, 0x8c8d8d01u, 0x64d5d5b1u, 0xd24e4e9cu, 0xe0a9a949u,
-        0xb46c6cd8u, 0xfa5656acu, 0x07f4f4f3u, 0x25eaeacfu, 0xaf6565cau, 0x8e7a7af4u, 0xe9aeae47u, 0x18080810u,
-        0xd5baba6fu, 0x887878f0u, 0x6f25254au, 0x722e2e5cu, 0x241c1c38u, 0xf1a6a657u, 0xc7b4b473u, 0x51c6c697u,
-        0x23e8e8cbu, 0x7cdddda1u, 0x9c7474e8u, 0x211f1f3eu, 0xdd4b4b96u, 0xdcbdbd61u, 0x868b8b0du, 0x858a8a0fu,
-        0x907070e0u, 0x423e3e7cu, 0xc4b5b571u, 0xaa6666ccu, 0xd8484890u, 0x05030306u, 0x01f6f6f7u, 0x120e0e1cu,
-        0xa36161c2u, 0x5f35356au, 0xf95757aeu, 0xd0b9b969u, 0x91868617u, 0x58c1c199u, 0x271d1d3au, 0xb99e9e27u,
-        0x38e1e1d9u, 0x13f8f8ebu, 0xb398982bu, 0x33111122u, 0xbb6969d2u, 0x70d9d9a9u, 0x898e8e07u, 0xa7949433u,
-        0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
-        0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
-        0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
     const uint32_t *rk = key->round_keys;
     uint32_t t0 = w[0] ^ rk[0];
     uint32_t t1 = w[1] ^ rk[1];
@@ -201,6 +290,7 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     w[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
     w[3] = LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]);
 }
+#endif
 #endif
 
 void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],

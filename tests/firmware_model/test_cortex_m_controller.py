@@ -35,6 +35,8 @@ from firmware_model.cortex_m.controller import CortexMController, profile_golden
 
 GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
 CASES = ("default", "filtered_2gauge", "truth_4gauge")
+SUPERVISOR_CASES = ("supervisor_2gauge", "supervisor_law")
+"""The learning supervisor's trips and fallbacks (its weight norm has an ARMv7-M assembly path)."""
 
 
 def _measurement(config: ControllerConfig, item: GoldenStep) -> Measurement:
@@ -60,9 +62,9 @@ def replay(ctl, config: ControllerConfig, data: bytes, max_steps: int | None = N
     return steps
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name", CASES + SUPERVISOR_CASES)
 def test_m4_emulation_matches_golden(name: str, emu_root: Path) -> None:
-    """Cortex-M4 -O2 build: all 100,000 golden steps (faults, corruption, modes) bit-exact."""
+    """Cortex-M4 -O2 build: every golden step (faults, corruption, modes, supervisor trips) bit-exact."""
     config = load_config_json(GOLDEN_DIR / f"{name}.json")
     data = (GOLDEN_DIR / f"{name}.golden").read_bytes()
     header, _ = read_golden(data)

@@ -41,7 +41,8 @@ def test_secoc_in_the_emulator_equals_python_and_is_costed(emu_root: Path) -> No
     for cpu in ("m4", "m0plus"):
         assert 0 < out[f"{cpu}_cycles_secoc_verify"] < out[f"{cpu}_cycles_secoc_verify_reference"]
         assert out[f"{cpu}_profile_secoc_verify"].calls == 4
-        assert "encrypt_columns" in out[f"{cpu}_profile_secoc_verify"].functions  # the AES rounds
+        functions = out[f"{cpu}_profile_secoc_verify"].functions  # the AES rounds (M4: the assembly path)
+        assert ("encrypt_columns_dsp" if cpu == "m4" else "encrypt_columns") in functions
     assert out["m4_cycles_secoc_verify"] < out["m0plus_cycles_secoc_verify"]
     assert out["m4_cycles_secoc_mac_mode_command"] > 0
 
