@@ -67,6 +67,7 @@ static inline int64_t add_rounded_squares(int64_t total, const int32_t *w, uint3
     uint32_t hi = (uint32_t)((uint64_t)total >> 32);
     const int32_t *p = w;
     const int32_t *const quads_end = &w[n & ~3u];
+    uint64_t sum;
     while (p != quads_end) {
         int32_t a;
         int32_t b;
@@ -92,10 +93,14 @@ static inline int64_t add_rounded_squares(int64_t total, const int32_t *w, uint3
                 : [s] "r"(shift)
                 : "cc", "memory");
     }
-    return add_rounded_squares_reference((int64_t)(((uint64_t)hi << 32) | lo), p, n & 3u, shift);
+    sum = ((uint64_t)hi << 32) | lo;
+    return add_rounded_squares_reference((int64_t)sum, p, n & 3u, shift);
 }
 #else
-#define add_rounded_squares add_rounded_squares_reference
+static inline int64_t add_rounded_squares(int64_t total, const int32_t *w, uint32_t n, unsigned shift)
+{
+    return add_rounded_squares_reference(total, w, n, shift);
+}
 #endif
 
 /* Sum of the squares of the forward weights rounded to Q.n, in Q.(2 n): |r| < 2^26, r^2 < 2^52, at most
@@ -162,18 +167,48 @@ int16_t flexctl_supervisor_law_q15(flexctl_t *ctl, int32_t strain_diff)
     return flexctl_sat16(acc, &ctl->clamp);
 }
 
+/* dst[0..n) = src[0..n) (masters), the C reference. */
+static void copy_masters_reference(int64_t *dst, const int64_t *src, uint32_t n)
+{
+    uint32_t k;
+    for (k = 0u; k < n; ++k) {
+        dst[k] = src[k];
+    }
+}
+
+#if (defined(__ARM_ARCH_7EM__) || defined(__ARM_ARCH_7M__)) && defined(__GNUC__) && !defined(FLEXCTL_REFERENCE)
+/* ARMv7-M: four masters (eight words) per LDM/STM pair, 18 cycles against 24 for GCC's LDRD/STRD pairs; the n mod 4
+ * last ones by the reference. The snapshot step (every snapshot_steps learning steps) is the control interrupt's
+ * worst case (docs/pil.md); its copy is 178 words for H = 8. */
+static void copy_masters(int64_t *dst, const int64_t *src, uint32_t n)
+{
+    int64_t *d = dst;
+    const int64_t *p = src;
+    const int64_t *const quads_end = &src[n & ~3u];
+    FLEXCTL_UNROLL
+    while (p != quads_end) {
+        __asm__("ldmia %[p]!, {r4, r5, r6, r7, r8, r9, r10, r11}\n\t"
+                "stmia %[d]!, {r4, r5, r6, r7, r8, r9, r10, r11}"
+                : [p] "+r"(p), [d] "+r"(d)
+                :
+                : "r4", "r5", "r6", "r7", "r8", "r9", "r10", "r11", "memory");
+    }
+    copy_masters_reference(d, p, n & 3u);
+}
+#else
+static void copy_masters(int64_t *dst, const int64_t *src, uint32_t n)
+{
+    copy_masters_reference(dst, src, n);
+}
+#endif
+
 void flexctl_supervisor_snapshot(flexctl_t *ctl)
 {
     flexctl_supervisor_t *s = &ctl->supervisor;
     const uint32_t n_hidden = ctl->params->hidden_units * COLUMNS;
     const uint32_t n_output = ctl->params->hidden_units + 1u;
-    uint32_t k;
-    for (k = 0u; k < n_hidden; ++k) {
-        s->snapshot.hidden_qm[k] = ctl->master.hidden_qm[k];
-    }
-    for (k = 0u; k < n_output; ++k) {
-        s->snapshot.output_qm[k] = ctl->master.output_qm[k];
-    }
+    copy_masters(s->snapshot.hidden_qm, ctl->master.hidden_qm, n_hidden);
+    copy_masters(s->snapshot.output_qm, ctl->master.output_qm, n_output);
     s->snapshot_crc32 = sealed_master_crc(ctl);
     s->cost_snapshot_qs = s->cost_filtered_qs;
     s->since_snapshot = 0u;

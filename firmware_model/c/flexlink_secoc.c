@@ -123,55 +123,6 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     }
 }
 #else
-/* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
- * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four (the C path's
- * T_ROUND_COLUMN below and the ARMv7E-M rounds). */
-static const uint32_t TE0[256] = {
-    0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
-    0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
-    0x45caca8fu, 0x9d82821fu, 0x40c9c989u, 0x877d7dfau, 0x15fafaefu, 0xeb5959b2u, 0xc947478eu, 0x0bf0f0fbu,
-    0xecadad41u, 0x67d4d4b3u, 0xfda2a25fu, 0xeaafaf45u, 0xbf9c9c23u, 0xf7a4a453u, 0x967272e4u, 0x5bc0c09bu,
-    0xc2b7b775u, 0x1cfdfde1u, 0xae93933du, 0x6a26264cu, 0x5a36366cu, 0x413f3f7eu, 0x02f7f7f5u, 0x4fcccc83u,
-    0x5c343468u, 0xf4a5a551u, 0x34e5e5d1u, 0x08f1f1f9u, 0x937171e2u, 0x73d8d8abu, 0x53313162u, 0x3f15152au,
-    0x0c040408u, 0x52c7c795u, 0x65232346u, 0x5ec3c39du, 0x28181830u, 0xa1969637u, 0x0f05050au, 0xb59a9a2fu,
-    0x0907070eu, 0x36121224u, 0x9b80801bu, 0x3de2e2dfu, 0x26ebebcdu, 0x6927274eu, 0xcdb2b27fu, 0x9f7575eau,
-    0x1b090912u, 0x9e83831du, 0x742c2c58u, 0x2e1a1a34u, 0x2d1b1b36u, 0xb26e6edcu, 0xee5a5ab4u, 0xfba0a05bu,
-    0xf65252a4u, 0x4d3b3b76u, 0x61d6d6b7u, 0xceb3b37du, 0x7b292952u, 0x3ee3e3ddu, 0x712f2f5eu, 0x97848413u,
-    0xf55353a6u, 0x68d1d1b9u, 0x00000000u, 0x2cededc1u, 0x60202040u, 0x1ffcfce3u, 0xc8b1b179u, 0xed5b5bb6u,
-    0xbe6a6ad4u, 0x46cbcb8du, 0xd9bebe67u, 0x4b393972u, 0xde4a4a94u, 0xd44c4c98u, 0xe85858b0u, 0x4acfcf85u,
-    0x6bd0d0bbu, 0x2aefefc5u, 0xe5aaaa4fu, 0x16fbfbedu, 0xc5434386u, 0xd74d4d9au, 0x55333366u, 0x94858511u,
-    0xcf45458au, 0x10f9f9e9u, 0x06020204u, 0x817f7ffeu, 0xf05050a0u, 0x443c3c78u, 0xba9f9f25u, 0xe3a8a84bu,
-    0xf35151a2u, 0xfea3a35du, 0xc0404080u, 0x8a8f8f05u, 0xad92923fu, 0xbc9d9d21u, 0x48383870u, 0x04f5f5f1u,
-    0xdfbcbc63u, 0xc1b6b677u, 0x75dadaafu, 0x63212142u, 0x30101020u, 0x1affffe5u, 0x0ef3f3fdu, 0x6dd2d2bfu,
-    0x4ccdcd81u, 0x140c0c18u, 0x35131326u, 0x2fececc3u, 0xe15f5fbeu, 0xa2979735u, 0xcc444488u, 0x3917172eu,
-    0x57c4c493u, 0xf2a7a755u, 0x827e7efcu, 0x473d3d7au, 0xac6464c8u, 0xe75d5dbau, 0x2b191932u, 0x957373e6u,
-    0xa06060c0u, 0x98818119u, 0xd14f4f9eu, 0x7fdcdca3u, 0x66222244u, 0x7e2a2a54u, 0xab90903bu, 0x8388880bu,
-    0xca46468cu, 0x29eeeec7u, 0xd3b8b86bu, 0x3c141428u, 0x79dedea7u, 0xe25e5ebcu, 0x1d0b0b16u, 0x76dbdbadu,
-    0x3be0e0dbu, 0x56323264u, 0x4e3a3a74u, 0x1e0a0a14u, 0xdb494992u, 0x0a06060cu, 0x6c242448u, 0xe45c5cb8u,
-    0x5dc2c29fu, 0x6ed3d3bdu, 0xefacac43u, 0xa66262c4u, 0xa8919139u, 0xa4959531u, 0x37e4e4d3u, 0x8b7979f2u,
-    0x32e7e7d5u, 0x43c8c88bu, 0x5937376eu, 0xb76d6ddau, 0x8c8d8d01u, 0x64d5d5b1u, 0xd24e4e9cu, 0xe0a9a949u,
-    0xb46c6cd8u, 0xfa5656acu, 0x07f4f4f3u, 0x25eaeacfu, 0xaf6565cau, 0x8e7a7af4u, 0xe9aeae47u, 0x18080810u,
-    0xd5baba6fu, 0x887878f0u, 0x6f25254au, 0x722e2e5cu, 0x241c1c38u, 0xf1a6a657u, 0xc7b4b473u, 0x51c6c697u,
-    0x23e8e8cbu, 0x7cdddda1u, 0x9c7474e8u, 0x211f1f3eu, 0xdd4b4b96u, 0xdcbdbd61u, 0x868b8b0du, 0x858a8a0fu,
-    0x907070e0u, 0x423e3e7cu, 0xc4b5b571u, 0xaa6666ccu, 0xd8484890u, 0x05030306u, 0x01f6f6f7u, 0x120e0e1cu,
-    0xa36161c2u, 0x5f35356au, 0xf95757aeu, 0xd0b9b969u, 0x91868617u, 0x58c1c199u, 0x271d1d3au, 0xb99e9e27u,
-    0x38e1e1d9u, 0x13f8f8ebu, 0xb398982bu, 0x33111122u, 0xbb6969d2u, 0x70d9d9a9u, 0x898e8e07u, 0xa7949433u,
-    0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
-    0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
-    0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
-
-/* One full round's output column c: rows r = 0..3 of input columns c + r (ShiftRows), SubBytes and
- * MixColumns by TE0 lookups, AddRoundKey. */
-#define T_ROUND_COLUMN(a, b, c, d, k)                                                                      \
-    (TE0[COLUMN_BYTE(a, 0u)] ^ ror32(TE0[COLUMN_BYTE(b, 1u)], 24u) ^ ror32(TE0[COLUMN_BYTE(c, 2u)], 16u) \
-     ^ ror32(TE0[COLUMN_BYTE(d, 3u)], 8u) ^ (k))
-
-/* The last round's column: SubBytes and ShiftRows only. */
-#define LAST_ROUND_COLUMN(a, b, c, d, k)                                                            \
-    (((uint32_t)SBOX[COLUMN_BYTE(a, 0u)] | ((uint32_t)SBOX[COLUMN_BYTE(b, 1u)] << 8)             \
-      | ((uint32_t)SBOX[COLUMN_BYTE(c, 2u)] << 16) | ((uint32_t)SBOX[COLUMN_BYTE(d, 3u)] << 24)) \
-     ^ (k))
-
 #if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXLINK_SECOC_AES_C)
 /* AES-128 on ARMv7E-M in assembly: the C T-table path below (the #else branch, which every other build and
  * -DFLEXLINK_SECOC_AES_C run) with its rounds unrolled and scheduled as the core runs them fastest. The state
@@ -254,15 +205,63 @@ __attribute__((naked, noinline)) static void encrypt_columns_dsp(ASM_ARG const u
             "stm r1, {r4, r5, r6, r7}\n\t"
             "pop {r1, r3, r4, r5, r6, r7, r8, r9, r10, r11, pc}");
 }
-
-static inline void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
-{
-    encrypt_columns_dsp(key->round_keys, w, TE0, SBOX);
-}
 #else
-/* AES-128 on state columns w (in place) with one T-table (the same result as the reference path). */
+/* One full round's output column c: rows r = 0..3 of input columns c + r (ShiftRows), SubBytes and
+ * MixColumns by TE0 lookups, AddRoundKey. */
+#define T_ROUND_COLUMN(a, b, c, d, k)                                                                      \
+    (TE0[COLUMN_BYTE(a, 0u)] ^ ror32(TE0[COLUMN_BYTE(b, 1u)], 24u) ^ ror32(TE0[COLUMN_BYTE(c, 2u)], 16u) \
+     ^ ror32(TE0[COLUMN_BYTE(d, 3u)], 8u) ^ (k))
+
+/* The last round's column: SubBytes and ShiftRows only. */
+#define LAST_ROUND_COLUMN(a, b, c, d, k)                                                            \
+    (((uint32_t)SBOX[COLUMN_BYTE(a, 0u)] | ((uint32_t)SBOX[COLUMN_BYTE(b, 1u)] << 8)             \
+      | ((uint32_t)SBOX[COLUMN_BYTE(c, 2u)] << 16) | ((uint32_t)SBOX[COLUMN_BYTE(d, 3u)] << 24)) \
+     ^ (k))
+#endif
+
+/* AES-128 on state columns w (in place) with one T-table (the same result as the reference path): the C rounds,
+ * or on ARMv7E-M their scheduled assembly (encrypt_columns_dsp). */
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
+    /* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
+     * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four (the C rounds'
+     * T_ROUND_COLUMN and the ARMv7E-M rounds). Block scope (MISRA C:2012 8.9): only this function reads it. */
+    static const uint32_t TE0[256] = {
+        0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
+        0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
+        0x45caca8fu, 0x9d82821fu, 0x40c9c989u, 0x877d7dfau, 0x15fafaefu, 0xeb5959b2u, 0xc947478eu, 0x0bf0f0fbu,
+        0xecadad41u, 0x67d4d4b3u, 0xfda2a25fu, 0xeaafaf45u, 0xbf9c9c23u, 0xf7a4a453u, 0x967272e4u, 0x5bc0c09bu,
+        0xc2b7b775u, 0x1cfdfde1u, 0xae93933du, 0x6a26264cu, 0x5a36366cu, 0x413f3f7eu, 0x02f7f7f5u, 0x4fcccc83u,
+        0x5c343468u, 0xf4a5a551u, 0x34e5e5d1u, 0x08f1f1f9u, 0x937171e2u, 0x73d8d8abu, 0x53313162u, 0x3f15152au,
+        0x0c040408u, 0x52c7c795u, 0x65232346u, 0x5ec3c39du, 0x28181830u, 0xa1969637u, 0x0f05050au, 0xb59a9a2fu,
+        0x0907070eu, 0x36121224u, 0x9b80801bu, 0x3de2e2dfu, 0x26ebebcdu, 0x6927274eu, 0xcdb2b27fu, 0x9f7575eau,
+        0x1b090912u, 0x9e83831du, 0x742c2c58u, 0x2e1a1a34u, 0x2d1b1b36u, 0xb26e6edcu, 0xee5a5ab4u, 0xfba0a05bu,
+        0xf65252a4u, 0x4d3b3b76u, 0x61d6d6b7u, 0xceb3b37du, 0x7b292952u, 0x3ee3e3ddu, 0x712f2f5eu, 0x97848413u,
+        0xf55353a6u, 0x68d1d1b9u, 0x00000000u, 0x2cededc1u, 0x60202040u, 0x1ffcfce3u, 0xc8b1b179u, 0xed5b5bb6u,
+        0xbe6a6ad4u, 0x46cbcb8du, 0xd9bebe67u, 0x4b393972u, 0xde4a4a94u, 0xd44c4c98u, 0xe85858b0u, 0x4acfcf85u,
+        0x6bd0d0bbu, 0x2aefefc5u, 0xe5aaaa4fu, 0x16fbfbedu, 0xc5434386u, 0xd74d4d9au, 0x55333366u, 0x94858511u,
+        0xcf45458au, 0x10f9f9e9u, 0x06020204u, 0x817f7ffeu, 0xf05050a0u, 0x443c3c78u, 0xba9f9f25u, 0xe3a8a84bu,
+        0xf35151a2u, 0xfea3a35du, 0xc0404080u, 0x8a8f8f05u, 0xad92923fu, 0xbc9d9d21u, 0x48383870u, 0x04f5f5f1u,
+        0xdfbcbc63u, 0xc1b6b677u, 0x75dadaafu, 0x63212142u, 0x30101020u, 0x1affffe5u, 0x0ef3f3fdu, 0x6dd2d2bfu,
+        0x4ccdcd81u, 0x140c0c18u, 0x35131326u, 0x2fececc3u, 0xe15f5fbeu, 0xa2979735u, 0xcc444488u, 0x3917172eu,
+        0x57c4c493u, 0xf2a7a755u, 0x827e7efcu, 0x473d3d7au, 0xac6464c8u, 0xe75d5dbau, 0x2b191932u, 0x957373e6u,
+        0xa06060c0u, 0x98818119u, 0xd14f4f9eu, 0x7fdcdca3u, 0x66222244u, 0x7e2a2a54u, 0xab90903bu, 0x8388880bu,
+        0xca46468cu, 0x29eeeec7u, 0xd3b8b86bu, 0x3c141428u, 0x79dedea7u, 0xe25e5ebcu, 0x1d0b0b16u, 0x76dbdbadu,
+        0x3be0e0dbu, 0x56323264u, 0x4e3a3a74u, 0x1e0a0a14u, 0xdb494992u, 0x0a06060cu, 0x6c242448u, 0xe45c5cb8u,
+        0x5dc2c29fu, 0x6ed3d3bdu, 0xefacac43u, 0xa66262c4u, 0xa8919139u, 0xa4959531u, 0x37e4e4d3u, 0x8b7979f2u,
+        0x32e7e7d5u, 0x43c8c88bu, 0x5937376eu, 0xb76d6ddau, 0x8c8d8d01u, 0x64d5d5b1u, 0xd24e4e9cu, 0xe0a9a949u,
+        0xb46c6cd8u, 0xfa5656acu, 0x07f4f4f3u, 0x25eaeacfu, 0xaf6565cau, 0x8e7a7af4u, 0xe9aeae47u, 0x18080810u,
+        0xd5baba6fu, 0x887878f0u, 0x6f25254au, 0x722e2e5cu, 0x241c1c38u, 0xf1a6a657u, 0xc7b4b473u, 0x51c6c697u,
+        0x23e8e8cbu, 0x7cdddda1u, 0x9c7474e8u, 0x211f1f3eu, 0xdd4b4b96u, 0xdcbdbd61u, 0x868b8b0du, 0x858a8a0fu,
+        0x907070e0u, 0x423e3e7cu, 0xc4b5b571u, 0xaa6666ccu, 0xd8484890u, 0x05030306u, 0x01f6f6f7u, 0x120e0e1cu,
+        0xa36161c2u, 0x5f35356au, 0xf95757aeu, 0xd0b9b969u, 0x91868617u, 0x58c1c199u, 0x271d1d3au, 0xb99e9e27u,
+        0x38e1e1d9u, 0x13f8f8ebu, 0xb398982bu, 0x33111122u, 0xbb6969d2u, 0x70d9d9a9u, 0x898e8e07u, 0xa7949433u,
+        0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
+        0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
+        0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXLINK_SECOC_AES_C)
+    encrypt_columns_dsp(key->round_keys, w, TE0, SBOX);
+#else
     const uint32_t *rk = key->round_keys;
     uint32_t t0 = w[0] ^ rk[0];
     uint32_t t1 = w[1] ^ rk[1];
@@ -289,8 +288,8 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     w[1] = LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
     w[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
     w[3] = LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]);
-}
 #endif
+}
 #endif
 
 void flexlink_aes128_encrypt(const flexlink_secoc_key_t *key, const uint8_t in[FLEXLINK_SECOC_BLOCK_BYTES],
@@ -335,14 +334,37 @@ void flexlink_secoc_init(flexlink_secoc_key_t *key, const uint8_t raw[FLEXLINK_S
     }
 }
 
+/* The CMAC chain (RFC 4493 2.4 steps 5-6) on state columns x: the blocks before the last (16 bytes each at m),
+ * then the last block (already padded when incomplete) ^ subkey (k1 when complete, else k2). */
+static void cmac_chain(const flexlink_secoc_key_t *key, const uint8_t *m, uint32_t before, const uint8_t last[16],
+                       const uint32_t subkey[4], uint32_t x[4])
+{
+    uint32_t b;
+    x[0] = 0u;
+    x[1] = 0u;
+    x[2] = 0u;
+    x[3] = 0u;
+    for (b = 0u; b < before; ++b) {
+        const uint8_t *block = &m[16u * b];
+        x[0] ^= LOAD_COLUMN(block, 0u);
+        x[1] ^= LOAD_COLUMN(block, 1u);
+        x[2] ^= LOAD_COLUMN(block, 2u);
+        x[3] ^= LOAD_COLUMN(block, 3u);
+        encrypt_columns(key, x);
+    }
+    x[0] ^= LOAD_COLUMN(last, 0u) ^ subkey[0];
+    x[1] ^= LOAD_COLUMN(last, 1u) ^ subkey[1];
+    x[2] ^= LOAD_COLUMN(last, 2u) ^ subkey[2];
+    x[3] ^= LOAD_COLUMN(last, 3u) ^ subkey[3];
+    encrypt_columns(key, x);
+}
+
 void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint32_t len,
                        uint8_t tag[FLEXLINK_SECOC_BLOCK_BYTES])
 {
-    uint32_t x[4] = {0u, 0u, 0u, 0u}; /* the chaining value X, as state columns */
+    uint32_t x[4]; /* the chaining value X, as state columns */
     uint8_t last[16];
-    const uint32_t *subkey;
     uint32_t blocks = (len + 15u) / 16u;
-    uint32_t b;
     uint32_t i;
     uint32_t rest;
     int complete = 0;
@@ -352,14 +374,6 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
         complete = 1;
     } else {
         /* a partial last block: complete stays 0 */
-    }
-    for (b = 0u; (b + 1u) < blocks; ++b) {
-        const uint8_t *m = &msg[16u * b];
-        x[0] ^= LOAD_COLUMN(m, 0u);
-        x[1] ^= LOAD_COLUMN(m, 1u);
-        x[2] ^= LOAD_COLUMN(m, 2u);
-        x[3] ^= LOAD_COLUMN(m, 3u);
-        encrypt_columns(key, x);
     }
     rest = len - (16u * (blocks - 1u)); /* bytes in the last block: 16 when complete, else 0..15 */
     for (i = 0u; i < rest; ++i) {
@@ -371,25 +385,28 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
             last[i] = 0x00u;
         }
     }
-    subkey = complete ? key->k1 : key->k2;
-    x[0] ^= LOAD_COLUMN(last, 0u) ^ subkey[0];
-    x[1] ^= LOAD_COLUMN(last, 1u) ^ subkey[1];
-    x[2] ^= LOAD_COLUMN(last, 2u) ^ subkey[2];
-    x[3] ^= LOAD_COLUMN(last, 3u) ^ subkey[3];
-    encrypt_columns(key, x);
+    cmac_chain(key, msg, blocks - 1u, last, complete ? key->k1 : key->k2, x);
     store_column(&tag[0], x[0]);
     store_column(&tag[4], x[1]);
     store_column(&tag[8], x[2]);
     store_column(&tag[12], x[3]);
 }
 
+/* The longest authenticated data (data id, the frames, FV) and its padding byte fit flexlink_secoc_mac's two blocks. */
+typedef char FLEXLINK_SECOC_MAC_FITS[((2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u) < (2u * FLEXLINK_SECOC_BLOCK_BYTES)) ? 1 : -1];
+
 uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t *frames,
                             uint32_t n_frames, uint64_t fv)
 {
-    uint8_t data[2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u];
-    uint8_t tag[16];
+    /* The authenticated data laid out already CMAC-padded (0x80 then zeros up to the block: at most 26 bytes in
+     * two blocks), so the chain reads it in place: no copy of the last block, no padding loop (flexlink_aes_cmac's
+     * general path); the same MAC (tests/firmware_model/test_c_secoc.py, the emulator against Python). */
+    uint8_t data[2u * FLEXLINK_SECOC_BLOCK_BYTES] = {0};
+    uint32_t x[4];
     uint32_t len;
+    uint32_t blocks;
     uint32_t i;
+    uint32_t x0;
     const uint32_t fv_high = (uint32_t)(fv >> 32);
     const uint32_t fv_low = (uint32_t)fv;
     if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)) {
@@ -415,9 +432,12 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
         data[len + i] = (uint8_t)(fv_high >> (24u - (8u * i)));
         data[(len + 4u) + i] = (uint8_t)(fv_low >> (24u - (8u * i)));
     }
-    len += 8u;
-    flexlink_aes_cmac(key, data, len, tag);
-    return ((uint32_t)tag[0] << 24) | ((uint32_t)tag[1] << 16) | ((uint32_t)tag[2] << 8) | (uint32_t)tag[3];
+    len += 8u; /* 18 or 26: never a whole number of blocks */
+    data[len] = 0x80u;
+    blocks = (len + 15u) / 16u;
+    cmac_chain(key, data, blocks - 1u, &data[16u * (blocks - 1u)], key->k2, x);
+    x0 = x[0]; /* the tag's first four bytes, big-endian: column 0's bytes 0..3 */
+    return ((x0 & 0xFFu) << 24) | ((x0 & 0xFF00u) << 8) | ((x0 >> 8) & 0xFF00u) | (x0 >> 24);
 }
 
 uint64_t flexlink_secoc_reconstruct(const flexlink_secoc_freshness_t *freshness, uint16_t lsb)

@@ -56,3 +56,19 @@ def test_secoc_verify_refuses_a_wrong_mac_in_the_emulator(emu_root: Path) -> Non
     assert secoc.verify(v.data_id, v.frames, v.fv, v.mac)
     assert not secoc.verify(v.data_id, v.frames, v.fv, v.mac)  # replayed: the FV is not above the last
     assert secoc.mac(v.data_id, v.frames, v.fv) == v.mac
+
+
+def test_m4_assembly_aes_agrees_with_the_c_t_table_path(emu_root: Path) -> None:
+    """CMSIS-DSP style: the M4's scheduled assembly rounds (default) and the C T-table path (-DFLEXLINK_SECOC_AES_C)
+    both give Python's MAC on every vector (profile_secoc raises otherwise), and the assembly is the cheaper one."""
+    from firmware_model.cortex_m import profile_secoc
+
+    raw, sensor, mode = _bench().secoc_vectors(6)
+    builds = {}
+    for name, flags in (("asm", ()), ("c", ("-DFLEXLINK_SECOC_AES_C",))):
+        verify, _, _ = profile_secoc(ControllerConfig(), "cortex-m4", raw, sensor, emu_root, flags)  # 26 B: 2 blocks
+        _, mac, _ = profile_secoc(ControllerConfig(), "cortex-m4", raw, mode, emu_root, flags)  # 18 B: padded
+        builds[name] = (verify, mac)
+    assert "encrypt_columns_dsp" in builds["asm"][0].functions and "encrypt_columns_dsp" not in builds["c"][0].functions
+    assert builds["asm"][0].per_call()[1] < builds["c"][0].per_call()[1] - 300  # two blocks, >= 150 cycles a block less
+    assert builds["asm"][1].per_call()[1] < builds["c"][1].per_call()[1] - 300
