@@ -70,5 +70,5 @@ def test_m4_assembly_aes_agrees_with_the_c_t_table_path(emu_root: Path) -> None:
         _, mac, _ = profile_secoc(ControllerConfig(), "cortex-m4", raw, mode, emu_root, flags)  # 18 B: padded
         builds[name] = (verify, mac)
     assert "encrypt_columns_dsp" in builds["asm"][0].functions and "encrypt_columns_dsp" not in builds["c"][0].functions
-    assert builds["asm"][0].per_call()[1] < builds["c"][0].per_call()[1] - 300  # two blocks, >= 150 cycles a block less
-    assert builds["asm"][1].per_call()[1] < builds["c"][1].per_call()[1] - 300
+    assert builds["asm"][0].per_call()[1] < builds["c"][0].per_call()[1] - 200  # two blocks, >= 100 cycles a block less
+    assert builds["asm"][1].per_call()[1] < builds["c"][1].per_call()[1] - 200

@@ -202,6 +202,21 @@ def _emulator(tmp_path_factory, hw_crc: bool, config: ControllerConfig = CONFIG)
     return CortexMController(config, "cortex-m4", build_root=tmp_path_factory.mktemp("crc-emu"), hw_crc=hw_crc)
 
 
+def test_m4_software_crc_equals_zlib_for_every_run_length(tmp_path_factory) -> None:
+    """The Cortex-M4 build's scheduled word loop (eight words per iteration, the (n - 1) mod 8 before them in runs of
+    4, 2 and 1, the last word by the C step) equals zlib for every n = 0..17 (each combination of the runs, with and
+    without a whole octet) and the image's part sizes (18, 89, 178, 267), called in the emulator."""
+    c = _emulator(tmp_path_factory, False)
+    m = c.machine
+    buffer = m.address("flexctl_emu_weights")  # a harness buffer (int64 weights, >= 267 words)
+    rng = np.random.default_rng(24)
+    for n in (*range(18), 89, 178, 267):
+        data = rng.integers(0, 256, 4 * n, dtype=np.uint8).tobytes()
+        m.write(buffer, data)
+        m.call("flexctl_hal_crc32", 0xFFFFFFFF, buffer, n)
+        assert m.r0() ^ 0xFFFFFFFF == zlib.crc32(data), f"{n} words"
+
+
 @pytest.mark.parametrize("hw_crc", [False, True], ids=["software", "crc-unit"])
 def test_firmware_faults_like_the_model_for_every_word(tmp_path_factory, hw_crc: bool) -> None:
     """The Cortex-M4 build (emulated): a flip in any word, a double flip, a 32-bit burst."""
