@@ -123,6 +123,89 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     }
 }
 #else
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXLINK_SECOC_AES_C)
+/* AES-128 on ARMv7E-M in assembly: the C T-table path below (the #else branch, which every other build and
+ * -DFLEXLINK_SECOC_AES_C run) with its rounds unrolled and scheduled as the core runs them fastest. The state
+ * in r4..r7 and r8..r11 by turns (no moves), TE0 in r2, the round keys at r0 (immediate offsets), r1, r3, r12
+ * and lr the four lookups of one output column: its four byte extractions, then its round-key word and the
+ * four TE0 loads back to back (2 + 1 + 1 + 1 + 1 cycles: consecutive independent loads pipeline), then four
+ * EORs, the rotations in their shifted operands: 14 cycles a column, 56 a round, against 69 for GCC's code of
+ * the C (docs/pil.md "Budgets on the image"). The last round likewise with S-box bytes. MACs equal Python's
+ * (tests/firmware_model/test_cortex_m_secoc.py), and the same as the C path's on the host and the M0+.
+ * AAPCS: r0 round keys, r1 state w (in place), r2 TE0, r3 S-box. (Immediates without '#', which unified
+ * syntax allows: cppcheck's MISRA addon reads a '#' in a macro as the # operator.) */
+#define ASM_ARG __attribute__((unused)) /* read by the assembly only */
+__attribute__((naked, noinline)) static void encrypt_columns_dsp(ASM_ARG const uint32_t *rk, ASM_ARG uint32_t *w,
+                                                                  ASM_ARG const uint32_t *te0, ASM_ARG const uint8_t *sbox)
+{
+    __asm__(".macro flexlink_aes_col out, a, b, c, d, off\n\t"
+            "uxtb r1, \\a\n\t"
+            "ubfx r3, \\b, 8, 8\n\t"
+            "ubfx r12, \\c, 16, 8\n\t"
+            "lsr lr, \\d, 24\n\t"
+            "ldr \\out, [r0, \\off]\n\t"
+            "ldr r1, [r2, r1, lsl 2]\n\t"
+            "ldr r3, [r2, r3, lsl 2]\n\t"
+            "ldr r12, [r2, r12, lsl 2]\n\t"
+            "ldr lr, [r2, lr, lsl 2]\n\t"
+            "eor \\out, \\out, r1\n\t"
+            "eor \\out, \\out, r3, ror 24\n\t"
+            "eor \\out, \\out, r12, ror 16\n\t"
+            "eor \\out, \\out, lr, ror 8\n\t"
+            ".endm\n\t"
+            ".macro flexlink_aes_last out, a, b, c, d, off\n\t"
+            "uxtb r1, \\a\n\t"
+            "ubfx r3, \\b, 8, 8\n\t"
+            "ubfx r12, \\c, 16, 8\n\t"
+            "lsr lr, \\d, 24\n\t"
+            "ldr \\out, [r0, \\off]\n\t"
+            "ldrb r1, [r2, r1]\n\t"
+            "ldrb r3, [r2, r3]\n\t"
+            "ldrb r12, [r2, r12]\n\t"
+            "ldrb lr, [r2, lr]\n\t"
+            "eor \\out, \\out, r1\n\t"
+            "eor \\out, \\out, r3, lsl 8\n\t"
+            "eor \\out, \\out, r12, lsl 16\n\t"
+            "eor \\out, \\out, lr, lsl 24\n\t"
+            ".endm\n\t"
+            ".macro flexlink_aes_round a0, a1, a2, a3, b0, b1, b2, b3, off\n\t"
+            "flexlink_aes_col \\b0, \\a0, \\a1, \\a2, \\a3, \\off\n\t"
+            "flexlink_aes_col \\b1, \\a1, \\a2, \\a3, \\a0, (\\off + 4)\n\t"
+            "flexlink_aes_col \\b2, \\a2, \\a3, \\a0, \\a1, (\\off + 8)\n\t"
+            "flexlink_aes_col \\b3, \\a3, \\a0, \\a1, \\a2, (\\off + 12)\n\t"
+            ".endm\n\t"
+            "push {r1, r3, r4, r5, r6, r7, r8, r9, r10, r11, lr}\n\t"
+            "ldr r4, [r1]\n\t"
+            "ldr r5, [r1, 4]\n\t"
+            "ldr r6, [r1, 8]\n\t"
+            "ldr r7, [r1, 12]\n\t"
+            "ldr r8, [r0]\n\t"
+            "ldr r9, [r0, 4]\n\t"
+            "ldr r10, [r0, 8]\n\t"
+            "ldr r11, [r0, 12]\n\t"
+            "eor r4, r4, r8\n\t"
+            "eor r5, r5, r9\n\t"
+            "eor r6, r6, r10\n\t"
+            "eor r7, r7, r11\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 16\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 32\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 48\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 64\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 80\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 96\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 112\n\t"
+            "flexlink_aes_round r8, r9, r10, r11, r4, r5, r6, r7, 128\n\t"
+            "flexlink_aes_round r4, r5, r6, r7, r8, r9, r10, r11, 144\n\t"
+            "ldr r2, [sp, 4]\n\t"
+            "flexlink_aes_last r4, r8, r9, r10, r11, 160\n\t"
+            "flexlink_aes_last r5, r9, r10, r11, r8, 164\n\t"
+            "flexlink_aes_last r6, r10, r11, r8, r9, 168\n\t"
+            "flexlink_aes_last r7, r11, r8, r9, r10, 172\n\t"
+            "ldr r1, [sp]\n\t"
+            "stm r1, {r4, r5, r6, r7}\n\t"
+            "pop {r1, r3, r4, r5, r6, r7, r8, r9, r10, r11, pc}");
+}
+#else
 /* One full round's output column c: rows r = 0..3 of input columns c + r (ShiftRows), SubBytes and
  * MixColumns by TE0 lookups, AddRoundKey. */
 #define T_ROUND_COLUMN(a, b, c, d, k)                                                                      \
@@ -134,13 +217,15 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     (((uint32_t)SBOX[COLUMN_BYTE(a, 0u)] | ((uint32_t)SBOX[COLUMN_BYTE(b, 1u)] << 8)             \
       | ((uint32_t)SBOX[COLUMN_BYTE(c, 2u)] << 16) | ((uint32_t)SBOX[COLUMN_BYTE(d, 3u)] << 24)) \
      ^ (k))
+#endif
 
-/* AES-128 on state columns w (in place) with one T-table (the same result as the reference path). */
+/* AES-128 on state columns w (in place) with one T-table (the same result as the reference path): the C rounds,
+ * or on ARMv7E-M their scheduled assembly (encrypt_columns_dsp). */
 static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
 {
     /* TE0[x] = the MixColumns column of S[x] in row 0: (2 S[x], S[x], S[x], 3 S[x]), row r at bits 8r. Row r's
-     * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four. Block
-     * scope (MISRA C:2012 8.9): only this function reads it, through T_ROUND_COLUMN above. */
+     * contribution is TE0 rotated left by 8r bits, so one 1 KB table (const: flash) serves all four (the C rounds'
+     * T_ROUND_COLUMN and the ARMv7E-M rounds). Block scope (MISRA C:2012 8.9): only this function reads it. */
     static const uint32_t TE0[256] = {
         0xa56363c6u, 0x847c7cf8u, 0x997777eeu, 0x8d7b7bf6u, 0x0df2f2ffu, 0xbd6b6bd6u, 0xb16f6fdeu, 0x54c5c591u,
         0x50303060u, 0x03010102u, 0xa96767ceu, 0x7d2b2b56u, 0x19fefee7u, 0x62d7d7b5u, 0xe6abab4du, 0x9a7676ecu,
@@ -174,6 +259,9 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
         0xb69b9b2du, 0x221e1e3cu, 0x92878715u, 0x20e9e9c9u, 0x49cece87u, 0xff5555aau, 0x78282850u, 0x7adfdfa5u,
         0x8f8c8c03u, 0xf8a1a159u, 0x80898909u, 0x170d0d1au, 0xdabfbf65u, 0x31e6e6d7u, 0xc6424284u, 0xb86868d0u,
         0xc3414182u, 0xb0999929u, 0x772d2d5au, 0x110f0f1eu, 0xcbb0b07bu, 0xfc5454a8u, 0xd6bbbb6du, 0x3a16162cu};
+#if defined(__ARM_ARCH_7EM__) && defined(__GNUC__) && !defined(FLEXLINK_SECOC_AES_C)
+    encrypt_columns_dsp(key->round_keys, w, TE0, SBOX);
+#else
     const uint32_t *rk = key->round_keys;
     uint32_t t0 = w[0] ^ rk[0];
     uint32_t t1 = w[1] ^ rk[1];
@@ -200,6 +288,7 @@ static void encrypt_columns(const flexlink_secoc_key_t *key, uint32_t w[4])
     w[1] = LAST_ROUND_COLUMN(t1, t2, t3, t0, rk[1]);
     w[2] = LAST_ROUND_COLUMN(t2, t3, t0, t1, rk[2]);
     w[3] = LAST_ROUND_COLUMN(t3, t0, t1, t2, rk[3]);
+#endif
 }
 #endif
 
@@ -245,14 +334,37 @@ void flexlink_secoc_init(flexlink_secoc_key_t *key, const uint8_t raw[FLEXLINK_S
     }
 }
 
+/* The CMAC chain (RFC 4493 2.4 steps 5-6) on state columns x: the blocks before the last (16 bytes each at m),
+ * then the last block (already padded when incomplete) ^ subkey (k1 when complete, else k2). */
+static void cmac_chain(const flexlink_secoc_key_t *key, const uint8_t *m, uint32_t before, const uint8_t last[16],
+                       const uint32_t subkey[4], uint32_t x[4])
+{
+    uint32_t b;
+    x[0] = 0u;
+    x[1] = 0u;
+    x[2] = 0u;
+    x[3] = 0u;
+    for (b = 0u; b < before; ++b) {
+        const uint8_t *block = &m[16u * b];
+        x[0] ^= LOAD_COLUMN(block, 0u);
+        x[1] ^= LOAD_COLUMN(block, 1u);
+        x[2] ^= LOAD_COLUMN(block, 2u);
+        x[3] ^= LOAD_COLUMN(block, 3u);
+        encrypt_columns(key, x);
+    }
+    x[0] ^= LOAD_COLUMN(last, 0u) ^ subkey[0];
+    x[1] ^= LOAD_COLUMN(last, 1u) ^ subkey[1];
+    x[2] ^= LOAD_COLUMN(last, 2u) ^ subkey[2];
+    x[3] ^= LOAD_COLUMN(last, 3u) ^ subkey[3];
+    encrypt_columns(key, x);
+}
+
 void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint32_t len,
                        uint8_t tag[FLEXLINK_SECOC_BLOCK_BYTES])
 {
-    uint32_t x[4] = {0u, 0u, 0u, 0u}; /* the chaining value X, as state columns */
+    uint32_t x[4]; /* the chaining value X, as state columns */
     uint8_t last[16];
-    const uint32_t *subkey;
     uint32_t blocks = (len + 15u) / 16u;
-    uint32_t b;
     uint32_t i;
     uint32_t rest;
     int complete = 0;
@@ -262,14 +374,6 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
         complete = 1;
     } else {
         /* a partial last block: complete stays 0 */
-    }
-    for (b = 0u; (b + 1u) < blocks; ++b) {
-        const uint8_t *m = &msg[16u * b];
-        x[0] ^= LOAD_COLUMN(m, 0u);
-        x[1] ^= LOAD_COLUMN(m, 1u);
-        x[2] ^= LOAD_COLUMN(m, 2u);
-        x[3] ^= LOAD_COLUMN(m, 3u);
-        encrypt_columns(key, x);
     }
     rest = len - (16u * (blocks - 1u)); /* bytes in the last block: 16 when complete, else 0..15 */
     for (i = 0u; i < rest; ++i) {
@@ -281,25 +385,28 @@ void flexlink_aes_cmac(const flexlink_secoc_key_t *key, const uint8_t *msg, uint
             last[i] = 0x00u;
         }
     }
-    subkey = complete ? key->k1 : key->k2;
-    x[0] ^= LOAD_COLUMN(last, 0u) ^ subkey[0];
-    x[1] ^= LOAD_COLUMN(last, 1u) ^ subkey[1];
-    x[2] ^= LOAD_COLUMN(last, 2u) ^ subkey[2];
-    x[3] ^= LOAD_COLUMN(last, 3u) ^ subkey[3];
-    encrypt_columns(key, x);
+    cmac_chain(key, msg, blocks - 1u, last, complete ? key->k1 : key->k2, x);
     store_column(&tag[0], x[0]);
     store_column(&tag[4], x[1]);
     store_column(&tag[8], x[2]);
     store_column(&tag[12], x[3]);
 }
 
+/* The longest authenticated data (data id, the frames, FV) and its padding byte fit flexlink_secoc_mac's two blocks. */
+typedef char FLEXLINK_SECOC_MAC_FITS[((2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u) < (2u * FLEXLINK_SECOC_BLOCK_BYTES)) ? 1 : -1];
+
 uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, const uint8_t *frames,
                             uint32_t n_frames, uint64_t fv)
 {
-    uint8_t data[2u + (8u * FLEXLINK_SECOC_MAX_FRAMES) + 8u];
-    uint8_t tag[16];
+    /* The authenticated data laid out already CMAC-padded (0x80 then zeros up to the block: at most 26 bytes in
+     * two blocks), so the chain reads it in place: no copy of the last block, no padding loop (flexlink_aes_cmac's
+     * general path); the same MAC (tests/firmware_model/test_c_secoc.py, the emulator against Python). */
+    uint8_t data[2u * FLEXLINK_SECOC_BLOCK_BYTES] = {0};
+    uint32_t x[4];
     uint32_t len;
+    uint32_t blocks;
     uint32_t i;
+    uint32_t x0;
     const uint32_t fv_high = (uint32_t)(fv >> 32);
     const uint32_t fv_low = (uint32_t)fv;
     if ((n_frames < 1u) || (n_frames > FLEXLINK_SECOC_MAX_FRAMES)) {
@@ -325,9 +432,12 @@ uint32_t flexlink_secoc_mac(const flexlink_secoc_key_t *key, uint16_t data_id, c
         data[len + i] = (uint8_t)(fv_high >> (24u - (8u * i)));
         data[(len + 4u) + i] = (uint8_t)(fv_low >> (24u - (8u * i)));
     }
-    len += 8u;
-    flexlink_aes_cmac(key, data, len, tag);
-    return ((uint32_t)tag[0] << 24) | ((uint32_t)tag[1] << 16) | ((uint32_t)tag[2] << 8) | (uint32_t)tag[3];
+    len += 8u; /* 18 or 26: never a whole number of blocks */
+    data[len] = 0x80u;
+    blocks = (len + 15u) / 16u;
+    cmac_chain(key, data, blocks - 1u, &data[16u * (blocks - 1u)], key->k2, x);
+    x0 = x[0]; /* the tag's first four bytes, big-endian: column 0's bytes 0..3 */
+    return ((x0 & 0xFFu) << 24) | ((x0 & 0xFF00u) << 8) | ((x0 >> 8) & 0xFF00u) | (x0 >> 24);
 }
 
 uint64_t flexlink_secoc_reconstruct(const flexlink_secoc_freshness_t *freshness, uint16_t lsb)

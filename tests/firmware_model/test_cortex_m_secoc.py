@@ -41,7 +41,8 @@ def test_secoc_in_the_emulator_equals_python_and_is_costed(emu_root: Path) -> No
     for cpu in ("m4", "m0plus"):
         assert 0 < out[f"{cpu}_cycles_secoc_verify"] < out[f"{cpu}_cycles_secoc_verify_reference"]
         assert out[f"{cpu}_profile_secoc_verify"].calls == 4
-        assert "encrypt_columns" in out[f"{cpu}_profile_secoc_verify"].functions  # the AES rounds
+        functions = out[f"{cpu}_profile_secoc_verify"].functions  # the AES rounds (M4: the assembly path)
+        assert ("encrypt_columns_dsp" if cpu == "m4" else "encrypt_columns") in functions
     assert out["m4_cycles_secoc_verify"] < out["m0plus_cycles_secoc_verify"]
     assert out["m4_cycles_secoc_mac_mode_command"] > 0
 
@@ -55,3 +56,19 @@ def test_secoc_verify_refuses_a_wrong_mac_in_the_emulator(emu_root: Path) -> Non
     assert secoc.verify(v.data_id, v.frames, v.fv, v.mac)
     assert not secoc.verify(v.data_id, v.frames, v.fv, v.mac)  # replayed: the FV is not above the last
     assert secoc.mac(v.data_id, v.frames, v.fv) == v.mac
+
+
+def test_m4_assembly_aes_agrees_with_the_c_t_table_path(emu_root: Path) -> None:
+    """CMSIS-DSP style: the M4's scheduled assembly rounds (default) and the C T-table path (-DFLEXLINK_SECOC_AES_C)
+    both give Python's MAC on every vector (profile_secoc raises otherwise), and the assembly is the cheaper one."""
+    from firmware_model.cortex_m import profile_secoc
+
+    raw, sensor, mode = _bench().secoc_vectors(6)
+    builds = {}
+    for name, flags in (("asm", ()), ("c", ("-DFLEXLINK_SECOC_AES_C",))):
+        verify, _, _ = profile_secoc(ControllerConfig(), "cortex-m4", raw, sensor, emu_root, flags)  # 26 B: 2 blocks
+        _, mac, _ = profile_secoc(ControllerConfig(), "cortex-m4", raw, mode, emu_root, flags)  # 18 B: padded
+        builds[name] = (verify, mac)
+    assert "encrypt_columns_dsp" in builds["asm"][0].functions and "encrypt_columns_dsp" not in builds["c"][0].functions
+    assert builds["asm"][0].per_call()[1] < builds["c"][0].per_call()[1] - 200  # two blocks, >= 100 cycles a block less
+    assert builds["asm"][1].per_call()[1] < builds["c"][1].per_call()[1] - 200
