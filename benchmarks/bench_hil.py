@@ -8,6 +8,9 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
 
 - ``--repeat`` real-time runs of ``--duration-s`` at the paper's 8 ms (500 kbit/s) for each
   rate of a rogue sender (``hil.rig.rogue``: foreign ids, random payloads; 0 = none);
+- ``--repeat`` such runs without the rogue with ``--step-controller`` (default ``c``: the compiled C step a
+  drive runs, bit-exact with the Python ``fixed`` model): ``realtime_8ms_rogue_0_c``, the round trip and its
+  hops with the controller step a drive would have;
 - ``--repeat`` real-time runs at ``--fast-period-s`` (default 1 ms, 1 Mbit/s; 0 skips them);
 - one lock-step ``flexlink hil run --timing lockstep --duration-s <--lockstep-s>`` at 8 ms from the shell
   (a child process, as a user types it): ``lockstep_cli_speedup`` is simulated time over the wall clock
@@ -275,8 +278,9 @@ def _lockstep(args: argparse.Namespace, channel: str, tmp: Path) -> dict:
 
 
 def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: float, bitrate_bps: int,
-              rogue_hz: float, timing: str, duration_s: float) -> dict:
-    scenario = scenario_from_dict(with_overrides({"name": f"bench-{timing}", "controller": args.controller},
+              rogue_hz: float, timing: str, duration_s: float, controller: str | None = None) -> dict:
+    kind = controller or args.controller
+    scenario = scenario_from_dict(with_overrides({"name": f"bench-{timing}", "controller": kind},
                                                  duration_s=duration_s, timing=timing, period_s=period_s,
                                                  bitrate_bps=bitrate_bps))
     load_average = os.getloadavg()[0]
@@ -382,7 +386,7 @@ def _median(runs: list[dict]) -> dict:
 def _case(args, channel, tmp, name, **kw) -> dict:
     runs = [_run_once(args, channel, tmp / f"{name}-{i}", **kw) for i in range(args.repeat)]
     return {"period_s": kw["period_s"], "bitrate_bps": kw["bitrate_bps"], "rogue_hz": kw["rogue_hz"],
-            "repeat": args.repeat, **_median(runs)}
+            "controller": kw.get("controller") or args.controller, "repeat": args.repeat, **_median(runs)}
 
 
 def main() -> int:
@@ -393,6 +397,9 @@ def main() -> int:
     parser.add_argument("--rogue-hz", default="0,1000,2000", help="rogue sender rates [frames/s] (default 0,1000,2000)")
     parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
     parser.add_argument("--controller", default="fixed", help="controller kind (default fixed)")
+    parser.add_argument("--step-controller", default="c",
+                        help="also run the 8 ms no-rogue case with this controller kind, as realtime_8ms_rogue_0_<kind> "
+                             "(default c: the compiled C step a drive runs, bit-exact with fixed; '' skips it)")
     parser.add_argument("--channel", default="auto", help="vcan0, uds:PATH or auto (default)")
     parser.add_argument("--cprofile", type=Path, metavar="DIR",
                         help="profile every process of the lock-step command into DIR (slows it: not the figures)")
@@ -406,6 +413,10 @@ def main() -> int:
         cases = {f"realtime_8ms_rogue_{int(r)}": _case(args, channel, tmp, f"rt-{int(r)}", period_s=PAPER_PERIOD_S,
                                                         bitrate_bps=PAPER_BITRATE_BPS, rogue_hz=r, **common)
                  for r in rates}
+        if args.step_controller and args.step_controller != args.controller:  # the round trip with the C step
+            cases[f"realtime_8ms_rogue_0_{args.step_controller}"] = _case(
+                args, channel, tmp, f"rt-0-{args.step_controller}", period_s=PAPER_PERIOD_S, bitrate_bps=PAPER_BITRATE_BPS,
+                rogue_hz=0.0, controller=args.step_controller, **common)
         if args.fast_period_s > 0:
             cases["realtime_fast"] = _case(args, channel, tmp, "fast", period_s=args.fast_period_s,
                                            bitrate_bps=FAST_BITRATE_BPS, rogue_hz=0.0, **common)
@@ -434,7 +445,8 @@ def _text(result: dict) -> str:
     for name, case in result.items():
         if not isinstance(case, dict) or "runs" not in case:
             continue
-        lines.append(f"  {name}: period {case['period_s'] * 1e3:g} ms, {case['bitrate_bps'] // 1000} kbit/s, rogue "
+        lines.append(f"  {name}: {case['controller']} controller, period {case['period_s'] * 1e3:g} ms, "
+                     f"{case['bitrate_bps'] // 1000} kbit/s, rogue "
                      f"{case['rogue_hz']:g} frames/s, median of {case['repeat']} (load average {case['load_average']:.1f})")
         lines.append(f"    lateness p50/p99/max [ms] {_ms(case['lateness_s'])}; deadline misses {case['deadline_misses']} "
                      f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")

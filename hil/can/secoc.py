@@ -176,8 +176,9 @@ def load_raw_key(path: str | Path) -> bytes:
     return raw
 
 
-def authenticated_data(frames: Sequence[can.Message], fv: int) -> bytes:
-    """The data to authenticate: first frame's id (2 bytes LE), every frame's 8 bytes, FV (8 bytes BE)."""
+def authenticated_data(frames: Sequence[can.Message | DecodedFrame], fv: int) -> bytes:
+    """The data to authenticate: first frame's id (2 bytes LE), every frame's 8 bytes, FV (8 bytes BE) (a frame:
+    a ``can.Message`` or the ``DecodedFrame`` a receiver made of it, which carries the same id and bytes)."""
     head = frames[0].arbitration_id.to_bytes(2, "little")
     return head + b"".join(bytes(f.data) for f in frames) + check_fv(fv).to_bytes(8, "big")
 
@@ -256,7 +257,7 @@ class SecOcReceiver:
         self.unauthenticated_by: dict[str, int] = {name: 0 for name in SECURED}
         self.rejected = False
 
-    def offer(self, name: str, frames: Sequence[can.Message]) -> None:
+    def offer(self, name: str, frames: Sequence[can.Message | DecodedFrame]) -> None:
         """A secured message ``name`` (its frames) arrived; it waits for its authenticator."""
         queue = self._pending[name]
         if len(queue) >= PENDING_FRAMES:
@@ -264,7 +265,7 @@ class SecOcReceiver:
             self.stats.unanswered += 1
         queue.append(tuple(frames))
 
-    def verify(self, auth: DecodedFrame) -> tuple[str, tuple[can.Message, ...]] | None:
+    def verify(self, auth: DecodedFrame) -> tuple[str, tuple[can.Message | DecodedFrame, ...]] | None:
         """The secured message (name, frames) ``auth`` authenticates, or None (counted) when it authenticates none.
 
         ``rejected`` tells the two Nones apart: True when frames were waiting and none matched (an attack).

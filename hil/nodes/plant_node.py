@@ -163,6 +163,11 @@ class PlantNode:
         self._unverified: tuple[int, bytes] | None = None
         """(sample_counter, bytes) of the applied RUN answer whose SecOcAuth has not come yet."""
         self.auth_every = sensor_auth_every(plant.config.period_s)
+        self.auth_after_send = False
+        """True (the real-time loop): ``begin_sample`` keeps an authenticated sample's SecOcAuth back for
+        ``sample_auth``, so the sensor frames leave before their MAC is computed (the controller checks it after
+        its torque answer, ``docs/security.md``); the frames on the bus and their order stay the same."""
+        self._held_auth: tuple[list[can.Message], int, float] | None = None
         self.node_id = node_id
         self.conflicts = 0
         self.torque_outside_run = 0
@@ -527,8 +532,19 @@ class PlantNode:
             extra = {f"strain_adc_{i}": code for i, code in enumerate(sample.strain_adc) if i > 0}
             frames.append(self.encoder.encode("SensorStrain", extra, counter=counter, timestamp_s=now_s))
         if k % self.auth_every == 0:
-            frames.append(self.secoc.authenticate("SensorFrame", frames, fv=self.secoc.trip_fv(k), timestamp_s=now_s))
+            self._held_auth = (list(frames), k, now_s)
+            if not self.auth_after_send:
+                frames += self.sample_auth()
         return frames
+
+    def sample_auth(self) -> list[can.Message]:
+        """The SecOcAuth of the sample ``begin_sample`` began (FV = k), built now; [] when it has none or it was
+        sent (with ``auth_after_send`` False ``begin_sample`` returns it behind the sensor frames)."""
+        held, self._held_auth = self._held_auth, None
+        if held is None:
+            return []
+        frames, k, now_s = held
+        return [self.secoc.authenticate("SensorFrame", frames, fv=self.secoc.trip_fv(k), timestamp_s=now_s)]
 
     def _truth_frame(self, sample: SensorSample, k: int, now_s: float) -> can.Message:
         def clamp(angle: float) -> float:
@@ -632,12 +648,14 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
 
     Between deadlines the loop receives (spinning for the last ``SPIN_MARGIN_S`` scaled to the
     period); the answer to sample k advances the plant at once and sends its deferred truth
-    frames, so at the next deadline only sampling and sending the sensor frame remain. A sample still unanswered at the
+    frames, so at the next deadline only sampling and sending the sensor frame remain, and the sample's
+    SecOcAuth is built after the sensor frames left (``auth_after_send``). A sample still unanswered at the
     next deadline is ended there (hold or watchdog).
     """
     period_s = node.plant.config.period_s
     spin_margin_s = scaled_to_period(SPIN_MARGIN_S, period_s)
     stats = LatenessStats(period_s)
+    node.auth_after_send = True
 
     def idle(timeout_s: float) -> None:
         receive(node, bus, timeout_s)
@@ -654,6 +672,7 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
             break
         stats.record(now - deadline_s)
         send_sample(node, path, node.begin_sample(time.time(), now - deadline_s))
+        send_sample(node, path, node.sample_auth())
     return stats
 
 

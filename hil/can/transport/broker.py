@@ -235,11 +235,24 @@ class Broker:
         for client in self._fan_order:
             if client is sender or not client.filter.matches(arbitration_id, extended):
                 continue
+            if not client.backlog and self._send_now(client, record):
+                continue
             if len(client.backlog) >= BACKLOG_MAX_FRAMES:
                 self.stats.overflow_dropped += 1
                 continue
             client.backlog.append(record)
             self._flush(client)
+
+    def _send_now(self, client: _Client, record: bytes) -> bool:
+        """Send ``record`` straight to a client with nothing queued (one system call, no queue); False when its
+        socket is full (the record then waits in its backlog). A failed connection drops the client (True: done)."""
+        try:
+            client.sock.send(record)
+        except BlockingIOError:
+            return False
+        except OSError:
+            self._drop(client)
+        return True
 
     def _flush(self, client: _Client) -> None:
         backlog = client.backlog

@@ -132,12 +132,12 @@ class FlexlinkLink(DriveLink):
 
     def _sample(self, extra_strain: tuple[int, ...], frames: tuple[DecodedFrame, ...]) -> LinkEvent:
         """The complete sample; it waits for its authenticator when it is due one (one in ``auth_every``),
-        which comes after the torque answer (``docs/security.md``)."""
+        which comes after the torque answer (``docs/security.md``): its decoded frames wait, as received."""
         sensor, self._sensor = self._sensor, None
         signals = sensor.signals
         sample_counter = self._samples.update(int(signals["counter"]))
         if sample_counter % self.auth_every == 0:
-            self._secoc.offer(SENSOR_MESSAGE, [f.raw() for f in frames])
+            self._secoc.offer(SENSOR_MESSAGE, frames)  # id and bytes, what the MAC covers: no can.Message built
         return LinkEvent(Sample(int(signals["encoder_counts"]), (int(signals["strain_adc_0"]), *extra_strain),
                                 sample_counter))
 
