@@ -231,3 +231,16 @@ def test_a_send_the_socket_cannot_take_fails_after_its_timeout(tmp_path: Path) -
         for conn in accepted:
             conn.close()
         listener.close()
+
+
+def test_a_reader_that_falls_behind_gets_every_frame_in_order(broker: BrokerHandle) -> None:
+    """The broker sends straight to a client with nothing queued and queues behind a full socket: a reader that
+    reads nothing while 6,000 frames pass (more than its socket holds) still gets them all, in order."""
+    frames = 6000
+    with open_bus(broker.channel) as writer, open_bus(broker.channel) as reader:
+        for i in range(frames):
+            writer.send(frame(0x100, i.to_bytes(4, "little")), timeout=5.0)
+        got = []
+        while (g := reader.recv(1.0)) is not None:
+            got.append(int.from_bytes(g.data, "little"))
+    assert got == list(range(frames))

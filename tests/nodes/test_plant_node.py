@@ -50,6 +50,30 @@ def test_only_setpoint_and_sensor_frame_go_before_the_torque_and_truth_after_it(
     assert after[0] == "PlantTruthAngles" and "PlantTruthModal" in after and "SensorFrame" not in after
 
 
+@pytest.mark.parametrize("gauges", [1, 2])
+def test_the_samples_authenticator_built_after_the_send_is_the_frame_sent_before(gauges):
+    """``auth_after_send`` (the real-time loop): ``begin_sample`` without the sample's SecOcAuth, ``sample_auth``
+    gives it: the same frames, bytes and order as ``begin_sample`` alone gives, and the controller's receiver
+    authenticates the sensor frames with it."""
+    from hil.can.secoc import SecOcReceiver
+
+    together, split = _node(gauge_xi=(0.05, 0.5)[:gauges]), _node(gauge_xi=(0.05, 0.5)[:gauges])
+    split.auth_after_send = True
+    receiver, decoder = SecOcReceiver(KEY), Decoder(0, ["SecOcAuth"])
+    for k in range(4):
+        expected = together.begin_sample(0.008 * k)
+        before = split.begin_sample(0.008 * k)
+        after = split.sample_auth()
+        assert [(f.arbitration_id, bytes(f.data)) for f in before + after] == \
+            [(f.arbitration_id, bytes(f.data)) for f in expected]
+        assert _names(before)[-1] in ("SensorFrame", "SensorStrain") and _names(after) == ["SecOcAuth"]
+        assert split.sample_auth() == []  # once
+        receiver.offer("SensorFrame", [f for f in before if _names([f])[0] in ("SensorFrame", "SensorStrain")])
+        assert receiver.verify(decoder.decode(after[0]))[0] == "SensorFrame"
+        together.end_sample()
+        split.end_sample()
+
+
 def test_receive_filters_name_exactly_the_consumed_ids():
     node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3, key=KEY)
     assert node.receive_filters() == [{"can_id": 0x688 + 3, "can_mask": 0x7FF, "extended": False},  # TorqueCommand
