@@ -70,6 +70,9 @@ HEADLINES: dict[str, list[tuple]] = {
         *((f"realtime_8ms_rogue_0.roundtrip_hops_s.{hop}.p99", f"8 ms, no rogue: round trip hop {label} p99 [ms]", 1e3)
           for hop, label in (("plant_to_broker", "plant → broker"), ("broker_to_broker", "broker → controller → broker"),
                              ("controller_step", "controller step"), ("broker_to_plant", "broker → plant"))),
+        ("realtime_8ms_rogue_0_c.roundtrip_s.p50", "8 ms, no rogue, the C step: round trip p50 [ms]", 1e3),
+        ("realtime_8ms_rogue_0_c.roundtrip_s.p99", "8 ms, no rogue, the C step: round trip p99 [ms]", 1e3),
+        ("realtime_8ms_rogue_0_c.roundtrip_hops_s.controller_step.p99", "8 ms, the C step: controller step p99 [ms]", 1e3),
         ("lockstep_run_speedup", "lock-step run alone (plant loop) [× real time]"),
         ("lockstep_cli_speedup", "lock-step `flexlink hil run` from the shell, until it returns [× real time]"),
         ("inprocess_speedup", "the same 60 s in process (`ClosedLoop`, the ceiling) [× real time]"),

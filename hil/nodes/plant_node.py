@@ -671,8 +671,9 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         if k == steps or should_stop():
             break
         stats.record(now - deadline_s)
-        send_sample(node, path, node.begin_sample(time.time(), now - deadline_s))
-        send_sample(node, path, node.sample_auth())
+        for frame in node.begin_sample(time.time(), now - deadline_s):
+            path.send(frame, node.time_s)
+        send_sample(node, path, node.sample_auth())  # its MAC, then the delayed frames due (one release, as before)
     return stats
 
 
