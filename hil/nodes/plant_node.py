@@ -7,14 +7,17 @@ Per sample k:
 
 1. ``begin_sample(now_s)`` samples the sensors and returns the frames the controller needs
    for sample k, in order: Setpoint (when the reference's encoder-count value changes and every
-   ``SETPOINT_PERIOD_S``) and SensorFrame (+ SensorStrain with more than one gauge; rolling
-   counter = k mod 16). A sensor dropout sends no sensor frame (as a drive would see a
+   ``SETPOINT_PERIOD_S``; only the first sample's: every later one is sent a period ahead, at the end of
+   sample k - 1, so it is off the sensor -> torque path) and SensorFrame (+ SensorStrain with more than
+   one gauge; rolling counter = k mod 16). A sensor dropout sends no sensor frame (as a drive would see a
    missing sample). Nothing else goes out before the torque answer.
 
    *Why the plant sends the setpoint:* the reference is a function of simulated time and only
    the plant knows it (in lock-step it is the only clock). Sending Setpoint k ahead of
    SensorFrame k on the same ordered bus gives the controller exactly the measurement
-   ``ClosedLoop`` builds, so a lock-step run reproduces the in-process loop bit for bit.
+   ``ClosedLoop`` builds, so a lock-step run reproduces the in-process loop bit for bit. Setpoint k is
+   known when sample k - 1 ends (plant time), so it goes out with that sample's deferred frames, still
+   ahead of SensorFrame k.
    The frames use the Host's message (id 0x6A8 + node id), the plant acting as the host's
    setpoint generator.
 2. ``on_frame(frame, now_s)`` takes the TorqueCommand answering sample k (its
@@ -31,7 +34,7 @@ Per sample k:
    It returns the deferred frames of sample k: the debug frames PlantTruthAngles (every sample)
    and one PlantTruthModal per mode (``modal_coordinates``; every ``modal_every``-th sample,
    ``truth_decimation``; log only, the controller never reads them) and, when due,
-   HeartbeatPlant.
+   HeartbeatPlant, then the next sample's Setpoint when due (1.).
 
 *Stops* (protocol version 4, ``hil.nodes.safe_stop``): a TorqueCommand's ``stop_request``, the
 watchdog, a second sender and ``finish_run`` (the end of the run) start a stop function that
@@ -252,7 +255,7 @@ class PlantNode:
         self._sent_s = now_s
         self._lateness_s = lateness_s
         self._check_lateness(t, lateness_s)
-        frames = self._setpoint_frames(t, now_s)
+        frames = self._setpoint_frames(self._sample_reference_rad, t, now_s)
         self._awaiting = sample.complete and not self.tripped
         frames.extend(self._sensor_frames(sample, k, now_s))
         return frames
@@ -453,6 +456,8 @@ class PlantNode:
             frames.extend(self._modal_frames(sample, k, now_s))
         if sample.time_s >= self._next_heartbeat_s - EPS_S:
             frames.extend(self.status_frames(now_s))
+        t = self.plant.time_s  # the next sample's: its Setpoint goes now, off its sensor -> torque path
+        frames.extend(self._setpoint_frames(self.reference.angle_rad(t), t, now_s))
         return frames
 
     def _execute_stop(self, sample: SensorSample) -> None:
@@ -505,8 +510,9 @@ class PlantNode:
                         hub_rad=sample.hub_angle_rad, torque_q15=self.command_q15, applied_torque_nm=applied_nm,
                         answered=answered, roundtrip_s=roundtrip_s, lateness_s=lateness_s, watchdog=self.tripped)
 
-    def _setpoint_frames(self, t: float, now_s: float) -> list[can.Message]:
-        value = setpoint_counts(self._sample_reference_rad, self.plant.encoder.counts_per_rev)
+    def _setpoint_frames(self, reference_rad: float, t: float, now_s: float) -> list[can.Message]:
+        """Setpoint + its SecOcAuth for plant time ``t`` when its value changed or ``SETPOINT_PERIOD_S`` passed."""
+        value = setpoint_counts(reference_rad, self.plant.encoder.counts_per_rev)
         if value == self._setpoint and t - self._setpoint_sent_s < SETPOINT_PERIOD_S - EPS_S:
             return []
         self._setpoint, self._setpoint_sent_s = value, t

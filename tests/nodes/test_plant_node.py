@@ -74,6 +74,27 @@ def test_the_samples_authenticator_built_after_the_send_is_the_frame_sent_before
         split.end_sample()
 
 
+def test_every_setpoint_after_the_first_goes_a_period_ahead_with_the_previous_samples_deferred_frames():
+    """Setpoint k (due every 100 ms: samples 0, 13, 26 at 8 ms) leaves with sample k - 1's deferred frames, off
+    sample k's sensor -> torque path, with its SecOcAuth right behind it, carrying the reference at sample k's time;
+    only sample 0's goes with its sensor frame."""
+    from hil.core.trajectory import setpoint_counts
+
+    node, decoder = _node(), Decoder(0)
+    sent = {}
+    for k in range(30):
+        for when, frames in (("begin", node.begin_sample(0.008 * k)), ("end", node.end_sample())):
+            names = _names(frames)
+            for i, name in enumerate(names):
+                if name == "Setpoint":
+                    assert names[i + 1] == "SecOcAuth"
+                    sent[k + (when == "end")] = (when, decoder.decode(frames[i]).signals["tip_setpoint_counts"])
+    assert sorted(sent) == [0, 13, 26]
+    assert [when for _, (when, _) in sorted(sent.items())] == ["begin", "end", "end"]
+    counts = node.plant.encoder.counts_per_rev
+    assert all(value == setpoint_counts(node.reference.angle_rad(0.008 * k), counts) for k, (_, value) in sent.items())
+
+
 def test_receive_filters_name_exactly_the_consumed_ids():
     node = PlantNode(Plant(PlantConfig()), parse_reference("step:0.5"), node_id=3, key=KEY)
     assert node.receive_filters() == [{"can_id": 0x688 + 3, "can_mask": 0x7FF, "extended": False},  # TorqueCommand
