@@ -319,8 +319,9 @@ def roundtrip_hops(mcap: Path, steps_path: Path, node_id: int = 0) -> dict[str, 
     Clocks (all ``time.time()`` of this host): the plant's record of the sample (``wall_s``: when it began
     building the sample's frames; ``roundtrip_s``: until it took the torque frame), the broker's receive
     stamps of that sample's SensorFrame and of the TorqueCommand answering it (``/can/frames``), and the
-    controller's own ``step_time_us`` (TelemetryTiming). ``plant_to_broker``: sampling, encoding, SecOC, send,
-    the broker's wake-up; ``broker_to_broker``: the fan-out to the controller, its wake-up, decode, step,
+    controller's own ``step_time_us`` (TelemetryTiming). ``plant_to_broker``: sampling, encoding, send
+    (the first sample's Setpoint with its SecOC in front; every sample's own SecOcAuth is built after the send), the
+    broker's wake-up; ``broker_to_broker``: the fan-out to the controller, its wake-up, decode, step,
     encode and send, the broker's wake-up (of which ``controller_step`` is the step and ``controller_rest``
     the rest); ``broker_to_plant``: the fan-out to the plant, its wake-up and decode. None when the log
     has not one SensorFrame per sample.
