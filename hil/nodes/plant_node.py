@@ -7,14 +7,17 @@ Per sample k:
 
 1. ``begin_sample(now_s)`` samples the sensors and returns the frames the controller needs
    for sample k, in order: Setpoint (when the reference's encoder-count value changes and every
-   ``SETPOINT_PERIOD_S``) and SensorFrame (+ SensorStrain with more than one gauge; rolling
-   counter = k mod 16). A sensor dropout sends no sensor frame (as a drive would see a
+   ``SETPOINT_PERIOD_S``; only the first sample's: every later one is sent a period ahead, at the end of
+   sample k - 1, so it is off the sensor -> torque path) and SensorFrame (+ SensorStrain with more than
+   one gauge; rolling counter = k mod 16). A sensor dropout sends no sensor frame (as a drive would see a
    missing sample). Nothing else goes out before the torque answer.
 
    *Why the plant sends the setpoint:* the reference is a function of simulated time and only
    the plant knows it (in lock-step it is the only clock). Sending Setpoint k ahead of
    SensorFrame k on the same ordered bus gives the controller exactly the measurement
-   ``ClosedLoop`` builds, so a lock-step run reproduces the in-process loop bit for bit.
+   ``ClosedLoop`` builds, so a lock-step run reproduces the in-process loop bit for bit. Setpoint k is
+   known when sample k - 1 ends (plant time), so it goes out with that sample's deferred frames, still
+   ahead of SensorFrame k.
    The frames use the Host's message (id 0x6A8 + node id), the plant acting as the host's
    setpoint generator.
 2. ``on_frame(frame, now_s)`` takes the TorqueCommand answering sample k (its
@@ -31,7 +34,7 @@ Per sample k:
    It returns the deferred frames of sample k: the debug frames PlantTruthAngles (every sample)
    and one PlantTruthModal per mode (``modal_coordinates``; every ``modal_every``-th sample,
    ``truth_decimation``; log only, the controller never reads them) and, when due,
-   HeartbeatPlant.
+   HeartbeatPlant, then the next sample's Setpoint when due (1.).
 
 *Stops* (protocol version 4, ``hil.nodes.safe_stop``): a TorqueCommand's ``stop_request``, the
 watchdog, a second sender and ``finish_run`` (the end of the run) start a stop function that
@@ -163,6 +166,11 @@ class PlantNode:
         self._unverified: tuple[int, bytes] | None = None
         """(sample_counter, bytes) of the applied RUN answer whose SecOcAuth has not come yet."""
         self.auth_every = sensor_auth_every(plant.config.period_s)
+        self.auth_after_send = False
+        """True (the real-time loop): ``begin_sample`` keeps an authenticated sample's SecOcAuth back for
+        ``sample_auth``, so the sensor frames leave before their MAC is computed (the controller checks it after
+        its torque answer, ``docs/security.md``); the frames on the bus and their order stay the same."""
+        self._held_auth: tuple[list[can.Message], int, float] | None = None
         self.node_id = node_id
         self.conflicts = 0
         self.torque_outside_run = 0
@@ -247,7 +255,7 @@ class PlantNode:
         self._sent_s = now_s
         self._lateness_s = lateness_s
         self._check_lateness(t, lateness_s)
-        frames = self._setpoint_frames(t, now_s)
+        frames = self._setpoint_frames(self._sample_reference_rad, t, now_s)
         self._awaiting = sample.complete and not self.tripped
         frames.extend(self._sensor_frames(sample, k, now_s))
         return frames
@@ -448,6 +456,8 @@ class PlantNode:
             frames.extend(self._modal_frames(sample, k, now_s))
         if sample.time_s >= self._next_heartbeat_s - EPS_S:
             frames.extend(self.status_frames(now_s))
+        t = self.plant.time_s  # the next sample's: its Setpoint goes now, off its sensor -> torque path
+        frames.extend(self._setpoint_frames(self.reference.angle_rad(t), t, now_s))
         return frames
 
     def _execute_stop(self, sample: SensorSample) -> None:
@@ -500,8 +510,9 @@ class PlantNode:
                         hub_rad=sample.hub_angle_rad, torque_q15=self.command_q15, applied_torque_nm=applied_nm,
                         answered=answered, roundtrip_s=roundtrip_s, lateness_s=lateness_s, watchdog=self.tripped)
 
-    def _setpoint_frames(self, t: float, now_s: float) -> list[can.Message]:
-        value = setpoint_counts(self._sample_reference_rad, self.plant.encoder.counts_per_rev)
+    def _setpoint_frames(self, reference_rad: float, t: float, now_s: float) -> list[can.Message]:
+        """Setpoint + its SecOcAuth for plant time ``t`` when its value changed or ``SETPOINT_PERIOD_S`` passed."""
+        value = setpoint_counts(reference_rad, self.plant.encoder.counts_per_rev)
         if value == self._setpoint and t - self._setpoint_sent_s < SETPOINT_PERIOD_S - EPS_S:
             return []
         self._setpoint, self._setpoint_sent_s = value, t
@@ -527,8 +538,19 @@ class PlantNode:
             extra = {f"strain_adc_{i}": code for i, code in enumerate(sample.strain_adc) if i > 0}
             frames.append(self.encoder.encode("SensorStrain", extra, counter=counter, timestamp_s=now_s))
         if k % self.auth_every == 0:
-            frames.append(self.secoc.authenticate("SensorFrame", frames, fv=self.secoc.trip_fv(k), timestamp_s=now_s))
+            self._held_auth = (list(frames), k, now_s)
+            if not self.auth_after_send:
+                frames += self.sample_auth()
         return frames
+
+    def sample_auth(self) -> list[can.Message]:
+        """The SecOcAuth of the sample ``begin_sample`` began (FV = k), built now; [] when it has none or it was
+        sent (with ``auth_after_send`` False ``begin_sample`` returns it behind the sensor frames)."""
+        held, self._held_auth = self._held_auth, None
+        if held is None:
+            return []
+        frames, k, now_s = held
+        return [self.secoc.authenticate("SensorFrame", frames, fv=self.secoc.trip_fv(k), timestamp_s=now_s)]
 
     def _truth_frame(self, sample: SensorSample, k: int, now_s: float) -> can.Message:
         def clamp(angle: float) -> float:
@@ -632,12 +654,14 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
 
     Between deadlines the loop receives (spinning for the last ``SPIN_MARGIN_S`` scaled to the
     period); the answer to sample k advances the plant at once and sends its deferred truth
-    frames, so at the next deadline only sampling and sending the sensor frame remain. A sample still unanswered at the
+    frames, so at the next deadline only sampling and sending the sensor frame remain, and the sample's
+    SecOcAuth is built after the sensor frames left (``auth_after_send``). A sample still unanswered at the
     next deadline is ended there (hold or watchdog).
     """
     period_s = node.plant.config.period_s
     spin_margin_s = scaled_to_period(SPIN_MARGIN_S, period_s)
     stats = LatenessStats(period_s)
+    node.auth_after_send = True
 
     def idle(timeout_s: float) -> None:
         receive(node, bus, timeout_s)
@@ -653,7 +677,9 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         if k == steps or should_stop():
             break
         stats.record(now - deadline_s)
-        send_sample(node, path, node.begin_sample(time.time(), now - deadline_s))
+        for frame in node.begin_sample(time.time(), now - deadline_s):
+            path.send(frame, node.time_s)
+        send_sample(node, path, node.sample_auth())  # its MAC, then the delayed frames due (one release, as before)
     return stats
 
 
