@@ -14,6 +14,7 @@ import can
 import pytest
 
 from flexsim.stop_functions import StopSettings
+from hil.can.e2e import COUNTER_MODULUS
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.logs.mcap_log import read_run
 from hil.logs.report import build_report
@@ -126,7 +127,7 @@ class SilencingAttacker:
                 if decoded is None:
                     continue
                 if decoded.name != "PlantTruthAngles":
-                    rogue._rolling[decoded.name] = decoded.signals["counter"] + 1  # the genuine next counter
+                    rogue._rolling[decoded.name] = (decoded.signals["counter"] + 1) % COUNTER_MODULUS  # the genuine next counter
                     if decoded.name == "TorqueCommand":
                         answered.add(decoded.signals["sample_counter"])
                     continue
@@ -159,7 +160,7 @@ class SilencingAttacker:
             if decoded.name == "PlantTruthAngles":
                 sample = decoded.signals["sample_counter"] + 1
                 continue
-            rogue._rolling[decoded.name] = decoded.signals["counter"] + 1
+            rogue._rolling[decoded.name] = (decoded.signals["counter"] + 1) % COUNTER_MODULUS
             if decoded.name == "TorqueCommand":
                 answered.add(decoded.signals["sample_counter"])
         return sample
