@@ -40,6 +40,8 @@ from __future__ import annotations
 from collections import Counter
 from enum import Enum
 
+import numpy as np
+
 CRC8_POLY = 0x1D
 CRC8_INIT = 0xFF
 CRC8_XOROUT = 0xFF
@@ -63,6 +65,7 @@ def _build_crc8_table(poly: int) -> tuple[int, ...]:
 
 
 _CRC8_TABLE = _build_crc8_table(CRC8_POLY)
+_CRC8_ARRAY = np.array(_CRC8_TABLE, dtype=np.uint8)
 
 
 def crc8_j1850(data: bytes | bytearray | memoryview, crc: int = CRC8_INIT) -> int:
@@ -165,6 +168,31 @@ class E2EChecker:
             return E2EStatus.STALE
         self.lost += delta - 1 if delta <= self.max_delta else 0
         return E2EStatus.OK
+
+    def accept_block(self, frames: np.ndarray) -> bool:
+        """Check the frames ``frames`` (n x 8 uint8, in order, checked without an age: ``now_s`` None) at once:
+        when every one would be ``ok``, count and follow them as ``check`` of each would and return True;
+        else change nothing and return False (check them one by one)."""
+        if self.length != FRAME_LENGTH or not len(frames):
+            return self.length == FRAME_LENGTH
+        table = _CRC8_ARRAY
+        crc = np.full(len(frames), table[table[CRC8_INIT ^ (self.data_id & 0xFF)] ^ (self.data_id >> 8)], np.uint8)
+        for byte in range(CRC_BYTE + 1, FRAME_LENGTH):
+            crc = table[crc ^ frames[:, byte]]
+        if not np.array_equal(crc ^ CRC8_XOROUT, frames[:, CRC_BYTE]):
+            return False
+        if self.sequence:
+            counters = (frames[:, COUNTER_BYTE] & 0x0F).astype(np.int64)
+            previous = np.concatenate(([counters[0] - 1 if self.last_counter is None else self.last_counter],
+                                       counters[:-1]))
+            delta = (counters - previous) % COUNTER_MODULUS
+            if not ((delta >= 1) & (delta <= self.max_delta)).all():
+                return False
+            self._candidate = None
+            self.last_counter, self.last_data = int(counters[-1]), frames[-1].tobytes()
+            self.lost += int((delta - 1).sum())
+        self.counts[E2EStatus.OK] += len(frames)
+        return True
 
     def _age(self, timestamp_s: float, now_s: float | None) -> E2EStatus:
         if self.max_age_s is not None and now_s is not None and now_s - timestamp_s > self.max_age_s:

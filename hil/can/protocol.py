@@ -24,6 +24,13 @@ Per-sample frames are the HIL's hot path, so integer messages with raw values go
 (start bit, length, signedness, raw range). It handles exactly the inputs it can prove equal
 to cantools (ints inside each signal's DBC range, 8-byte payloads) and hands everything else
 to cantools, errors included; ``tests/can/test_protocol.py`` compares the two on random frames.
+
+A bus tap checks and decodes frames a block at a time (``Decoder.decode_block``): frame records
+(``FRAME_RECORD_DTYPE``, the UDS wire layout) grouped by id, each stream's E2E check, bit fields and
+DBC value checks as array operations (``FastCodec.decode_words``, ``FastCodec.physical_columns``); a
+stream whose frames are not all in sequence, and every frame that is not a plain 8-byte data frame,
+goes through ``decode`` frame by frame, so the counters and the values are the frame-by-frame ones
+(tested on random and damaged blocks).
 """
 
 from __future__ import annotations
@@ -37,6 +44,7 @@ from pathlib import Path
 
 import can
 import cantools
+import numpy as np
 from cantools.database.can import Database, Message
 
 from hil.can.e2e import COUNTER_MODULUS, FRAME_LENGTH, E2EChecker, E2EStatus, protect
@@ -56,6 +64,11 @@ NODE_ID_MASK = 0x007
 BASE_ID_MASK = 0x7F8
 STANDARD_ID_MASK = 0x7FF
 SAMPLE_COUNTER_MODULUS = 1 << 16
+FRAME_RECORD_DTYPE = np.dtype([("timestamp_s", "<f8"), ("arbitration_id", "<u4"), ("flags", "u1"), ("dlc", "u1"),
+                               ("data", "u1", (FRAME_LENGTH,))])
+"""One frame as a block decoder takes it: the UDS wire record's layout (``hil.can.transport.wire``, 22 bytes):
+timestamp [s], id, flags (bit 0 extended, 1 remote, 2 error frame), DLC, data zero padded to 8 bytes."""
+RECORD_EXTENDED, RECORD_REMOTE, RECORD_ERROR = 0x01, 0x02, 0x04
 
 Signals = dict[str, int | float]
 
@@ -154,6 +167,9 @@ class FastCodec:
         self.physical: tuple[PhysicalSpec, ...] | None = None if None in physical else tuple(physical)
         """Physical values (``scaling=True``) and float32 signals: set when every signal is an integer field
         or a float32 of scale 1 and offset 0 (PlantTruthAngles, PlantTruthModal)."""
+        self.columns: tuple[ColumnSpec, ...] | None = None if self.physical is None else tuple(
+            _column_spec(s, p) for s, p in zip(msg.signals, self.physical))
+        """The array decoder's signals (``decode_words``): set with ``physical``."""
 
     def encode(self, values: Mapping[str, int | float], scaling: bool) -> bytes:
         """The payload of ``values`` (every signal present); as ``msg.encode(values, scaling=scaling)``."""
@@ -190,6 +206,34 @@ class FastCodec:
         return signals
 
 
+    def decode_words(self, words: np.ndarray) -> dict[str, np.ndarray]:
+        """Raw signal columns of the little-endian payload words ``words`` (uint64), as ``decode`` of each
+        payload gives them: int64 for the integer fields, float64 for the float32 signals (``columns`` set)."""
+        raw = {}
+        for spec in self.columns:
+            bits = (words >> np.uint64(spec.start)) & np.uint64(spec.mask)
+            if spec.float32:
+                with np.errstate(invalid="ignore"):  # a signalling NaN's bits
+                    raw[spec.name] = bits.astype(np.uint32).view(np.float32).astype(np.float64)
+            else:
+                value = bits.astype(np.int64)
+                raw[spec.name] = value - (value & spec.sign_bit) * 2 if spec.sign_bit else value
+        return raw
+
+    def physical_columns(self, raw: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The physical columns of ``decode_words``' raw columns, in the message's signal order: each value
+        what the signal's cantools conversion gives (``physical_values``; int64 where it gives ints)."""
+        physical = {}
+        for spec in self.columns:
+            column = raw[spec.name]
+            if spec.identity:
+                physical[spec.name] = column
+            elif spec.integer:
+                physical[spec.name] = column * spec.scale + spec.offset
+            else:
+                physical[spec.name] = column.astype(np.float64) * spec.scale + spec.offset
+        return physical
+
     def physical_values(self, raw: Mapping[str, int | float]) -> Signals:
         """The physical values of the raw ``raw`` (what ``decode`` gives): each signal's own cantools conversion,
         in the message's signal order; as ``msg.decode(data, decode_choices=False, scaling=True)``."""
@@ -225,6 +269,36 @@ class PhysicalSpec:
 
 
 FLOAT32 = struct.Struct("<f")
+
+
+@dataclass(frozen=True, slots=True)
+class ColumnSpec:
+    """One signal of the array decoder: its bits (``start``, ``mask``, ``sign_bit`` as in ``FieldSpec``; a float32
+    when ``float32``) and its cantools conversion ``raw * scale + offset`` (``identity``: the raw value itself;
+    ``integer``: an int result)."""
+
+    name: str
+    start: int
+    mask: int
+    sign_bit: int
+    float32: bool
+    identity: bool
+    integer: bool
+    scale: int | float
+    offset: int | float
+
+
+def _column_spec(signal, physical: PhysicalSpec) -> ColumnSpec:
+    """The ``ColumnSpec`` of a signal the physical-value encoder covers (``physical``)."""
+    conversion = signal.conversion
+    conversion = getattr(conversion, "_conversion", conversion)  # a value table's numeric conversion
+    identity = type(conversion).__name__ == "IdentityConversion"
+    integer = not signal.is_float and type(conversion.raw_to_scaled(1, False)) is int
+    field_ = physical.field
+    if field_ is None:
+        return ColumnSpec(signal.name, signal.start, 0xFFFFFFFF, 0, True, identity, False, signal.scale, signal.offset)
+    return ColumnSpec(signal.name, signal.start, field_.mask, field_.sign_bit, False, identity, integer,
+                      conversion.scale, conversion.offset)
 
 
 def _physical_spec(signal) -> PhysicalSpec | None:
@@ -449,6 +523,77 @@ class Decoder:
         self.counters.out_of_range += bool(bad)
         return DecodedFrame(msg.name, frame.arbitration_id, frame.timestamp, data, signals, bad)
 
+    def decode_block(self, records: np.ndarray) -> tuple[list[DecodedColumns], list[tuple[int, DecodedFrame]]]:
+        """Check and decode the frame records ``records`` (``FRAME_RECORD_DTYPE``, in bus order) as ``decode``
+        of each in turn would, with the same counters: ``(columns, frames)``, the accepted frames as columns per
+        message and, for the ones decoded frame by frame (and the accepted ones out of range), as
+        ``(position in records, DecodedFrame)``. Positions are increasing within each."""
+        ids, data = records["arbitration_id"], records["data"]
+        plain = (records["flags"] == 0) & (records["dlc"] == FRAME_LENGTH) & (ids & NODE_ID_MASK == self.node_id)
+        columns: list[DecodedColumns] = []
+        frames = [(int(i), d) for i in np.flatnonzero(~plain) if (d := self.decode(record_message(records[i])))]
+        plain_ids = ids[plain]
+        for frame_id in np.unique(plain_ids).tolist():
+            index = np.flatnonzero(plain)[plain_ids == frame_id]
+            msg = self._lookup_id(frame_id)
+            fields = None if msg is None or msg.name not in self.accept else codec(msg.name)
+            if fields is None:
+                self.counters.received += len(index)
+                setattr(self.counters, "foreign" if msg is None else "ignored",
+                        getattr(self.counters, "foreign" if msg is None else "ignored") + len(index))
+                continue
+            checker = self._checkers.get(msg.name)
+            if fields.columns is None or (checker is not None and not self._accepts(checker, data[index])):
+                frames += [(int(i), d) for i in index if (d := self.decode(record_message(records[i])))]
+                continue
+            self.counters.received += len(index)
+            self.counters.accepted += len(index)
+            decoded = self._columns_of(msg.name, frame_id, index, records, fields, frames)
+            if decoded is not None:
+                columns.append(decoded)
+        frames.sort(key=lambda item: item[0])
+        return columns, frames
+
+    def _accepts(self, checker: E2EChecker, data: np.ndarray) -> bool:
+        """The stream's E2E check of its frames ``data`` (n x 8 bytes) as one block (``E2EChecker.accept_block``),
+        its lost frames counted; False (nothing changed) when a frame would not be ok."""
+        lost_before = checker.lost
+        if not checker.accept_block(data):
+            return False
+        self.counters.lost += checker.lost - lost_before
+        return True
+
+    def _columns_of(self, name: str, frame_id: int, index: np.ndarray, records: np.ndarray, fields: FastCodec,
+                    frames: list[tuple[int, DecodedFrame]]) -> DecodedColumns | None:
+        """The accepted frames ``index`` of message ``name`` as columns; those out of range go to ``frames``."""
+        words = records["data"][index].copy().view("<u8").reshape(-1)
+        raw = fields.decode_words(words)
+        tables, floats = _value_checks(name)
+        bad = np.zeros(len(index), dtype=bool)
+        for signal, allowed in tables:
+            bad |= ~np.isin(raw[signal], np.fromiter(allowed, dtype=np.int64))
+        for signal in floats:
+            bad |= ~np.isfinite(raw[signal])
+        if bad.any():
+            self.counters.out_of_range += int(bad.sum())
+            for k in np.flatnonzero(bad).tolist():
+                signals = {signal: column[k].item() for signal, column in raw.items()}
+                record = records[index[k]]
+                frames.append((int(index[k]), DecodedFrame(name, frame_id, float(record["timestamp_s"]),
+                                                           record["data"].tobytes(), signals,
+                                                           out_of_range(name, signals))))
+            keep = ~bad
+            index, raw = index[keep], {signal: column[keep] for signal, column in raw.items()}
+        if not len(index):
+            return None
+        return DecodedColumns(name, index, records["timestamp_s"][index], raw)
+
+    def _lookup_id(self, frame_id: int) -> Message | None:
+        try:
+            return database().get_message_by_frame_id(frame_id & BASE_ID_MASK)
+        except KeyError:
+            return None
+
     def forget_counters(self) -> None:
         """Forget every E2E stream's last rolling counter: the next frame of each starts it afresh."""
         for checker in self._checkers.values():
@@ -478,6 +623,44 @@ class Decoder:
             return True
         setattr(self.counters, status.value, getattr(self.counters, status.value) + 1)
         return False
+
+
+@dataclass(frozen=True)
+class DecodedColumns:
+    """Accepted frames of one message from a block (``Decoder.decode_block``), in bus order: their positions in the
+    block (``index``), reception times [s] and raw signal columns (``FastCodec.decode_words``); none out of range."""
+
+    name: str
+    index: np.ndarray
+    timestamp_s: np.ndarray
+    raw: dict[str, np.ndarray]
+
+    def physical(self) -> dict[str, np.ndarray]:
+        """The physical columns (``DecodedFrame.physical`` of each frame)."""
+        return codec(self.name).physical_columns(self.raw)
+
+
+def record_message(record: np.void) -> can.Message:
+    """The ``can.Message`` of one frame record (``FRAME_RECORD_DTYPE``), as the UDS transport builds it."""
+    flags, dlc = int(record["flags"]), int(record["dlc"])
+    return can.Message(timestamp=float(record["timestamp_s"]), arbitration_id=int(record["arbitration_id"]),
+                       is_extended_id=bool(flags & RECORD_EXTENDED), is_remote_frame=bool(flags & RECORD_REMOTE),
+                       is_error_frame=bool(flags & RECORD_ERROR), dlc=dlc,
+                       data=b"" if flags & RECORD_REMOTE else record["data"].tobytes()[:dlc], is_rx=True)
+
+
+def frame_records(frames: Iterable[can.Message]) -> np.ndarray | None:
+    """The frame records (``FRAME_RECORD_DTYPE``) of ``frames``, or None when one is not a classic frame a
+    record holds (CAN FD, more than 8 bytes, data not as long as its DLC says)."""
+    rows = []
+    for frame in frames:
+        data = bytes(frame.data)
+        if frame.is_fd or frame.dlc > FRAME_LENGTH or len(data) != (0 if frame.is_remote_frame else frame.dlc):
+            return None
+        flags = (RECORD_EXTENDED * frame.is_extended_id) | (RECORD_REMOTE * frame.is_remote_frame) \
+            | (RECORD_ERROR * frame.is_error_frame)
+        rows.append((frame.timestamp, frame.arbitration_id, flags, frame.dlc, tuple(data.ljust(FRAME_LENGTH, b"\0"))))
+    return np.array(rows, dtype=FRAME_RECORD_DTYPE)
 
 
 class SampleCounterTracker:

@@ -4,5 +4,5 @@ Uses ``hil.can``, ``hil.core`` and ``hil.nodes`` (replay re-runs recorded frames
 controller node's core).
 """
 
-__all__ = ["capture", "deploy_config", "deploy_report", "digest", "drive_log", "mcap_log", "replay", "report",
+__all__ = ["block_log", "capture", "deploy_config", "deploy_report", "digest", "drive_log", "mcap_log", "replay", "report",
            "schemas", "sensor_stream", "sim_log"]

@@ -30,7 +30,7 @@ import platform
 import signal
 import struct
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -162,12 +162,16 @@ class RunLog:
             if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
                 self.flush()
 
+    def register_frames(self) -> None:
+        """Register ``/can/frames`` unless it is."""
+        if CAN_FRAMES_TOPIC not in self._channels:
+            self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
+
     def log_can(self, frame: can.Message, direction: Direction) -> None:
         """Log a CAN frame on ``/can/frames``; log time is the frame timestamp (or now if 0)."""
         if direction not in DIRECTIONS:
             raise ValueError(f"direction = {direction!r}; allowed {DIRECTIONS}")
-        if CAN_FRAMES_TOPIC not in self._channels:
-            self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
+        self.register_frames()
         timestamp_s = frame.timestamp
         data = base64.b64encode(bytes(frame.data)).decode("ascii")
         t_ns = frame_time_ns(timestamp_s)
@@ -190,14 +194,40 @@ class RunLog:
         A NaN or infinite float is logged as null (JSON has no such number), and the names of the
         signals outside their value table or not finite are listed in ``out_of_range``.
         """
-        topic = DECODED_TOPIC_PREFIX + frame.name
+        topic = self.decoded_topic(frame.name)
+        self.log(topic, decoded_payload(frame, direction), frame_time_ns(frame.timestamp_s))
+
+    def decoded_topic(self, name: str) -> str:
+        """``/can/<name>``, registered with its DBC schema if it is not yet."""
+        topic = DECODED_TOPIC_PREFIX + name
         if topic not in self._channels:
-            self.register_topic(topic, decoded_schema(frame.name))
-        values = {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in frame.physical().items()}
-        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
-        if frame.out_of_range:
-            payload["out_of_range"] = list(frame.out_of_range)
-        self.log(topic, payload, frame_time_ns(frame.timestamp_s))
+            self.register_topic(topic, decoded_schema(name))
+        return topic
+
+    @property
+    def plain(self) -> bool:
+        """True when ``log`` is this class's own (``write_block`` writes what it would; a ``LiveRunLog`` is not)."""
+        return self._plain
+
+    def write_block(self, messages: Iterable[tuple[str, int, bytes, Mapping[str, Any] | None]]) -> None:
+        """Write prepared messages in order, as ``log`` or ``log_can`` of each in turn would (one flush check at the
+        end): ``(topic, log_time_ns, data, payload)`` each, the topic registered, ``data`` the compact JSON of
+        ``payload`` that ``log`` writes (the ``_compact_json`` text); ``payload`` None for a ``/can/frames`` record
+        (``data`` what ``log_can`` writes). A signal meanwhile raises after the block (``_Records``)."""
+        if self._closed:
+            raise ValueError(f"RunLog {self.path} is closed")
+        channels, add, observer = self._channels, self._add_message, self.observer
+        with _WRITING:
+            for topic, log_time_ns, data, payload in messages:
+                add(channels[topic], log_time_ns, data)
+                if observer is None:
+                    continue
+                if payload is None:
+                    observer.frame(log_time_ns)
+                else:
+                    observer.message(topic, log_time_ns, payload)
+            if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
+                self.flush()
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
@@ -266,6 +296,20 @@ class _WriteThroughFile:
 
     def close(self) -> None:
         self._raw.close()
+
+
+def decoded_payload(frame: DecodedFrame, direction: Direction) -> dict[str, Any]:
+    """The ``/can/<Message>`` payload of ``frame`` (``RunLog.log_decoded``)."""
+    values = {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in frame.physical().items()}
+    payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
+    if frame.out_of_range:
+        payload["out_of_range"] = list(frame.out_of_range)
+    return payload
+
+
+def compact_json(payload: Mapping[str, Any]) -> bytes:
+    """The JSON bytes ``RunLog.log`` writes of ``payload``."""
+    return _compact_json(payload).encode()
 
 
 def frame_time_ns(timestamp_s: float) -> int:

@@ -158,7 +158,7 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         gc.freeze()
         nodes = _Nodes(spec, scenario_path, out_dir, key_file)
         stack.callback(nodes.stop)
-        frames = TapLog(log, decoder, step_log_path(nodes.reports["plant"]))
+        frames = TapLog(log, decoder, step_log_path(nodes.reports["plant"]), blocks=True)
         gc.freeze()
         tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
         nodes.stop()
@@ -388,7 +388,7 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
             received += 1
             frame = bus.recv(timeout=0.0) if received < RECEIVE_BURST_FRAMES else None
         frames.decode_pending(DECODE_SLICE_S)
-        frames.log_steps(STEP_SLICE_ROWS)
+        frames.log_steps(None if frames.blocks else STEP_SLICE_ROWS)
         if time.monotonic() >= next_batch_s:
             next_batch_s = time.monotonic() + STEPS_BATCH_S
             frames.read_new_steps()

@@ -1,5 +1,6 @@
-"""The bus tap of a HIL run: every frame on the bus, raw as it arrives, decoded in short slices between
-frames, and the plant's per-sample records (``/plant/truth``, ``/timing``) from its step log once a second."""
+"""The bus tap of a HIL run: every frame on the bus, raw and decoded, and the plant's per-sample records
+(``/plant/truth``, ``/timing``) from its step log once a second: frame by frame (raw as it arrives, decoded in
+short slices between frames) or, for a HIL run's own log, a block of frames at a time (``hil.logs.block_log``)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.can.protocol import Decoder, SampleUnwrapper
+from hil.can.protocol import Decoder, SampleUnwrapper, frame_records
+from hil.logs.block_log import log_frame_block, log_step_block, loggable
 from hil.logs.mcap_log import RunLog
 from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
 from hil.nodes.step_log import FIELDS, STEP_DTYPE, StepLogTail
@@ -21,6 +23,10 @@ from hil.rig.host import Host
 TRUTH_FIELDS = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
 
 TAP_RECEIVE_BUFFER_BYTES = 16 << 20
+BLOCK_FRAMES = 512
+"""Frames a block tap logs at a time at most (a few ms of work: the host follows the bus between blocks)."""
+BLOCK_S = 0.1
+"""The longest a block tap keeps a frame before it logs it [s]."""
 
 
 def enlarge_receive_buffer(bus: can.BusABC) -> None:
@@ -70,32 +76,64 @@ class TapLog:
     last second or two. ``states`` follows the controller state of every TorqueCommand decoded.
     """
 
-    def __init__(self, log: RunLog, decoder: Decoder, step_log: Path | None = None) -> None:
+    def __init__(self, log: RunLog, decoder: Decoder, step_log: Path | None = None, *, blocks: bool = False) -> None:
         self.log = log
         self.decoder = decoder
         self.states = AnsweredStates()
         self._pending: deque[tuple[can.Message, str]] = deque()
         self._steps = None if step_log is None else StepLogTail(step_log)
         self._step_rows = np.zeros(0, STEP_DTYPE)
+        self.blocks = blocks and log.plain and type(decoder) is Decoder
+        """Log a block of frames at a time (``blocks`` asked, a plain ``RunLog``, a flexlink ``Decoder``): the
+        same messages; a frame waits up to ``BLOCK_S`` or ``BLOCK_FRAMES`` frames before it is logged at all."""
+        self._block_since_s = 0.0
 
     def add(self, frame: can.Message, direction: str) -> None:
-        """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now; keep it for ``decode_pending``."""
+        """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now and keep it for ``decode_pending`` (a block tap: keep
+        it for both)."""
+        if self.blocks:
+            if not self._pending:
+                self._block_since_s = time.monotonic()
+            self._pending.append((frame, direction))
+            return
         self.log.log_can(frame, direction)
         self._pending.append((frame, direction))
 
     def decode_pending(self, budget_s: float | None = None) -> None:
         """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time):
-        all of them, or (``budget_s``) at least one and then as many as fit in ``budget_s`` [s]."""
+        all of them, or (``budget_s``) at least one and then as many as fit in ``budget_s`` [s]. A block tap logs
+        its frames when ``budget_s`` is None, ``BLOCK_FRAMES`` wait or the first has waited ``BLOCK_S``."""
+        if self.blocks:
+            if self._pending and (budget_s is None or len(self._pending) >= BLOCK_FRAMES
+                                  or time.monotonic() - self._block_since_s >= BLOCK_S):
+                self._log_block()
+            return
         end_s = None if budget_s is None else time.monotonic() + budget_s
         while self._pending:
             frame, direction = self._pending.popleft()
-            decoded = self.decoder.decode(frame)
-            if decoded is not None:
-                self.log.log_decoded(decoded, direction)
-                if decoded.name == "TorqueCommand":
-                    self.states.add(decoded.signals)
+            self._decode(frame, direction)
             if end_s is not None and time.monotonic() >= end_s:
                 return
+
+    def _log_block(self) -> None:
+        """Log every frame kept, raw and decoded (``hil.logs.block_log``); frame by frame when a frame is not one
+        a block holds (CAN FD, no timestamp)."""
+        frames = list(self._pending)
+        self._pending.clear()
+        records = frame_records(frame for frame, _ in frames)
+        if records is None or not loggable(records):
+            for frame, direction in frames:
+                self.log.log_can(frame, direction)
+                self._decode(frame, direction)
+            return
+        log_frame_block(self.log, self.decoder, records, [direction for _, direction in frames], self.states.add)
+
+    def _decode(self, frame: can.Message, direction: str) -> None:
+        decoded = self.decoder.decode(frame)
+        if decoded is not None:
+            self.log.log_decoded(decoded, direction)
+            if decoded.name == "TorqueCommand":
+                self.states.add(decoded.signals)
 
     def read_new_steps(self) -> None:
         """Read the plant's samples recorded since the last call (nothing without a step log)."""
@@ -118,7 +156,11 @@ class TapLog:
 def log_plant_steps(log: RunLog, steps: np.ndarray) -> None:
     """``/plant/truth`` and ``/timing`` per sample, stamped with the wall time the plant sent the sample's
     frames: the clock of the CAN frames' timestamps, so one sample's topics line up in a viewer.
-    The topics are registered with their first sample (no empty channel)."""
+    The topics are registered with their first sample (no empty channel). A plain ``RunLog`` takes them as one
+    block (``hil.logs.block_log.log_step_block``: the same messages)."""
+    if log.plain:
+        log_step_block(log, steps)
+        return
     if len(steps) and PLANT_TRUTH_TOPIC not in log.topics:
         log.register_topic(PLANT_TRUTH_TOPIC, PLANT_TRUTH_SCHEMA)
         log.register_topic(TIMING_TOPIC, TIMING_SCHEMA)

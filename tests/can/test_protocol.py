@@ -6,6 +6,7 @@ import math
 import struct
 
 import can
+import numpy as np
 import pytest
 from cantools.database.errors import EncodeError
 from hypothesis import given
@@ -21,7 +22,9 @@ from hil.can.protocol import (
     codec,
     database,
     frame_id,
+    frame_records,
     is_protected,
+    record_message,
 )
 
 CONTROLLER_ACCEPTS = ("SensorFrame", "SensorStrain", "Setpoint", "ModeCommand", "ParamCommand")
@@ -259,3 +262,99 @@ def test_sample_counter_tracker_extends_and_wraps() -> None:
 
 def test_frame_counters_start_at_zero() -> None:
     assert set(FrameCounters().as_dict().values()) == {0}
+
+
+def _same(a, b) -> bool:
+    """Equal values of one type (repr: -0.0 is not 0.0), a NaN equal to a NaN."""
+    return type(a) is type(b) and (repr(a) == repr(b) or (isinstance(a, float) and math.isnan(a) and math.isnan(b)))
+
+
+@pytest.mark.parametrize("name", [m.name for m in database().messages])
+@given(payloads=st.lists(st.binary(min_size=8, max_size=8), min_size=1, max_size=40))
+def test_array_decoder_gives_cantools_raw_and_physical_values(name: str, payloads: list[bytes]) -> None:
+    """``decode_words`` and ``physical_columns`` on many payloads at once: per payload, cantools' raw and scaled
+    values of the same Python type (the decoded topics' JSON is built from them)."""
+    msg = database().get_message_by_name(name)
+    fast = codec(name)
+    assert fast.columns is not None  # every flexlink message
+    raw = fast.decode_words(np.frombuffer(b"".join(payloads), "<u8"))
+    physical = fast.physical_columns(raw)
+    assert list(physical) == [s.name for s in msg.signals]
+    for k, payload in enumerate(payloads):
+        expected_raw = msg.decode(payload, decode_choices=False, scaling=False)
+        expected = msg.decode(payload, decode_choices=False, scaling=True)
+        assert all(_same(raw[s][k].item(), expected_raw[s]) for s in expected_raw)
+        assert all(_same(physical[s][k].item(), expected[s]) for s in expected)
+
+
+def _stream(seed: int, n: int) -> list[can.Message]:
+    """Frames of every message (random values in range, their own counters), with lost, repeated, corrupted,
+    short, foreign, extended and remote frames among them."""
+    rng = np.random.default_rng(seed)
+    encoder = Encoder(0)
+    names = [m.name for m in database().messages]
+    frames = []
+    for k in range(n):
+        name = names[int(rng.integers(len(names)))]
+        fields = codec(name).fields or ()
+        values = {f.name: int(rng.integers(f.low, f.high + 1)) for f in fields if f.name not in ("crc", "counter")}
+        frame = encoder.encode(name, values, timestamp_s=1.7e9 + 1e-3 * k)
+        damage = rng.random()
+        if damage < 0.03:
+            frame.data = bytearray(rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
+        elif damage < 0.05:
+            frame.data, frame.dlc = frame.data[:5], 5
+        elif damage < 0.07:
+            continue  # lost
+        elif damage < 0.09:
+            frames.append(frame)  # repeated
+        elif damage < 0.1:
+            frame.arbitration_id ^= 1  # another node id: foreign
+        elif damage < 0.11:
+            frame.is_extended_id = True
+        elif damage < 0.12:
+            frame = can.Message(arbitration_id=frame.arbitration_id, is_remote_frame=True, dlc=8,
+                                is_extended_id=False, timestamp=frame.timestamp)
+        frames.append(frame)
+    return frames
+
+
+def _as_tuple(name, signals, physical, timestamp_s, bad):
+    return name, [(k, repr(v)) for k, v in signals.items()], [(k, repr(v)) for k, v in physical.items()], \
+        repr(timestamp_s), bad
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_block_decoder_equals_the_frame_by_frame_decoder(seed: int) -> None:
+    """``decode_block`` over blocks of a damaged stream: the frames ``decode`` accepts, their values, times and
+    out-of-range flags, and every counter, as decoding frame by frame (blocks of 1 to 300 frames)."""
+    frames = _stream(seed, 3000)
+    one, block = Decoder(0), Decoder(0)
+    expected = [(k, _as_tuple(d.name, d.signals, d.physical(), d.timestamp_s, d.out_of_range))
+                for k, f in enumerate(frames) if (d := one.decode(f)) is not None]
+    got, start, sizes = [], 0, [1, 2, 7, 300, 64]
+    while start < len(frames):
+        records = frame_records(frames[start:start + sizes[len(got) % len(sizes)]])
+        columns, singles = block.decode_block(records)
+        for group in columns:
+            physical = group.physical()
+            got += [(start + int(i), _as_tuple(group.name, {s: c[k].item() for s, c in group.raw.items()},
+                                               {s: c[k].item() for s, c in physical.items()},
+                                               group.timestamp_s[k].item(), ()))
+                    for k, i in enumerate(group.index)]
+        got += [(start + i, _as_tuple(d.name, d.signals, d.physical(), d.timestamp_s, d.out_of_range))
+                for i, d in singles]
+        start += len(records)
+    assert sorted(got) == expected
+    assert block.counters == one.counters
+    assert one.counters.bad_crc and one.counters.repeated and one.counters.foreign and one.counters.wrong_length
+
+
+def test_frame_records_round_trip_to_the_same_frames() -> None:
+    """A frame record and back (``record_message``): id, flags, DLC, data and timestamp kept; CAN FD has no record."""
+    frames = [can.Message(arbitration_id=0x123, data=b"\x01\x02\x03", is_extended_id=False, timestamp=1.5),
+              can.Message(arbitration_id=0x1ABCDEF, data=bytes(range(8)), is_extended_id=True, timestamp=2.0),
+              can.Message(arbitration_id=0x690, is_remote_frame=True, dlc=8, is_extended_id=False, timestamp=3.0)]
+    again = [record_message(r) for r in frame_records(frames)]
+    assert all(a.equals(b, timestamp_delta=0) for a, b in zip(again, frames))
+    assert frame_records([can.Message(arbitration_id=1, data=bytes(12), is_fd=True)]) is None
