@@ -112,6 +112,7 @@ class RunLog:
         self._last_flush_s = time.monotonic()
         self._closed = False
         self._add_message = _message_appender(self._writer)
+        self._add_messages = _block_appender(self._writer, self._add_message)
         self._plain = type(self).log is RunLog.log
         """A subclass that overrides ``log`` (``hil.rig.live_server.LiveRunLog``) sees every payload as a dict."""
         self.metadata: dict[str, dict[str, str]] = {}
@@ -216,16 +217,16 @@ class RunLog:
         (``data`` what ``log_can`` writes). A signal meanwhile raises after the block (``_Records``)."""
         if self._closed:
             raise ValueError(f"RunLog {self.path} is closed")
-        channels, add, observer = self._channels, self._add_message, self.observer
+        messages = list(messages)
+        channels, observer = self._channels, self.observer
         with _WRITING:
-            for topic, log_time_ns, data, payload in messages:
-                add(channels[topic], log_time_ns, data)
-                if observer is None:
-                    continue
-                if payload is None:
-                    observer.frame(log_time_ns)
-                else:
-                    observer.message(topic, log_time_ns, payload)
+            self._add_messages([(channels[topic], log_time_ns, data) for topic, log_time_ns, data, _ in messages])
+            if observer is not None:
+                for topic, log_time_ns, _, payload in messages:
+                    if payload is None:
+                        observer.frame(log_time_ns)
+                    else:
+                        observer.message(topic, log_time_ns, payload)
             if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
                 self.flush()
 
@@ -402,6 +403,50 @@ def _message_appender(writer: Writer) -> Callable[[int, int, bytes], None]:
         chunk.num_messages += 1
         buffer.write(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
         buffer.write(data)
+        finish_full()
+
+    return add
+
+
+def _block_appender(writer: Writer, add_one: Callable[[int, int, bytes], None]) \
+        -> Callable[[list[tuple[int, int, bytes]]], None]:
+    """``add([(channel_id, log_time_ns, data), ...])``: ``_message_appender``'s ``add`` of each in turn, the chunk
+    written in one piece and the statistics counted once: the same records, message indexes and statistics, except
+    that a chunk that filled is finished after the block (chunks may exceed ``chunk_size`` by a block)."""
+    statistics = getattr(writer, "_Writer__statistics", None)
+    chunk = getattr(writer, "_Writer__chunk_builder", None)
+    finish_full = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    if None in (statistics, chunk, finish_full) or not hasattr(getattr(chunk, "record_writer", None), "_buffer") \
+            or not hasattr(chunk, "message_indices"):
+        return lambda messages: [add_one(*message) for message in messages] and None
+    counts = statistics.channel_message_counts
+    pack = _MESSAGE_RECORD.pack
+
+    def add(messages: list[tuple[int, int, bytes]]) -> None:
+        if not messages:
+            return
+        times = [t_ns for _, t_ns, _ in messages]
+        low, high = min(times), max(times)
+        if statistics.message_count == 0 or low < statistics.message_start_time:
+            statistics.message_start_time = low
+        statistics.message_end_time = max(statistics.message_end_time, high)
+        statistics.message_count += len(messages)
+        if chunk.num_messages == 0 or low < chunk.message_start_time:
+            chunk.message_start_time = low
+        chunk.message_end_time = max(chunk.message_end_time, high)
+        chunk.num_messages += len(messages)
+        buffer, indices = chunk.record_writer._buffer, chunk.message_indices
+        offset, parts = buffer.tell(), []
+        for channel_id, t_ns, data in messages:
+            counts[channel_id] += 1
+            index = indices.get(channel_id)
+            if not index:
+                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((t_ns, offset))
+            parts.append(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
+            parts.append(data)
+            offset += _MESSAGE_RECORD.size + len(data)
+        buffer.write(b"".join(parts))
         finish_full()
 
     return add

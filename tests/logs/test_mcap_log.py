@@ -19,7 +19,7 @@ from mcap.records import MessageIndex
 from mcap.stream_reader import StreamReader
 
 from hil.can.protocol import DBC_PATH, PROTOCOL_VERSION, Decoder, Encoder
-from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, infer_schema, read_run, sigterm_as_exit
+from hil.logs.mcap_log import CAN_FRAMES_TOPIC, RunLog, compact_json, infer_schema, read_run, sigterm_as_exit
 
 WRITER = """
 import sys, time
@@ -206,3 +206,28 @@ def test_the_fast_message_path_writes_what_mcaps_add_message_writes(tmp_path: Pa
             fast_stats.channel_message_counts, fast_stats.chunk_count) == \
            (public_stats.message_count, public_stats.message_start_time, public_stats.message_end_time,
             public_stats.channel_message_counts, public_stats.chunk_count)
+
+
+def test_a_block_holds_the_records_and_statistics_of_one_message_at_a_time(tmp_path: Path) -> None:
+    """``write_block`` (``_block_appender``: a block's records in one write) against ``log`` of each message: the
+    same messages by the file's message indexes and in file order, the same statistics; chunks finish after a block."""
+    payloads = [("/a" if k % 3 else "/b", 10**12 + 1000 * k - (k % 5), {"k": k, "x": k / 7}) for k in range(1500)]
+    with RunLog(tmp_path / "one.mcap", chunk_size_bytes=4096) as log:
+        for topic, t_ns, payload in payloads:
+            log.log(topic, payload, t_ns)
+    with RunLog(tmp_path / "block.mcap", chunk_size_bytes=4096) as log:
+        for topic in ("/b", "/a"):
+            log.register_topic(topic, infer_schema(topic, payloads[0][2]))
+        for start in range(0, len(payloads), 97):
+            log.write_block([(topic, t_ns, compact_json(payload), payload)
+                             for topic, t_ns, payload in payloads[start:start + 97]])
+    summaries = []
+    for name in ("one.mcap", "block.mcap"):
+        with open(tmp_path / name, "rb") as f:
+            reader = make_reader(f)
+            stats = reader.get_summary().statistics
+            by_index = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages(log_time_order=True)]
+            in_order = [(ch.topic, m.log_time, m.data) for _, ch, m in reader.iter_messages(log_time_order=False)]
+            summaries.append((by_index, in_order, stats.message_count, stats.message_start_time,
+                              stats.message_end_time, sorted(stats.channel_message_counts.values()), stats.chunk_count > 3))
+    assert summaries[0] == summaries[1] and summaries[0][-1]
