@@ -14,7 +14,9 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
   until the command returns (start-up, run, teardown, report and plots), ``lockstep_run_speedup``
   simulated time over the plant's loop alone (summary ``wall_s``), ``inprocess_speedup`` the same
   scenario's in-process closed loop (``hil.studies.closed_loop``, the ceiling: no processes, no bus),
-  and ``lockstep_profile`` the seconds of each stage of that command (``stage_profile``).
+  and ``lockstep_profile`` the seconds of each stage of that command (``stage_profile``);
+  ``lockstep_tap_cpu_s`` the CPU of the tap's logging of that run's frames read back, frame by frame
+  and in blocks as ``hil run`` logs them (``tap_cpu_s``: a ratio in one process, less hostage to the load).
 
 ``--cprofile DIR`` also runs every process of the lock-step command (orchestrator, broker, both nodes)
 under ``cProfile`` (a ``sitecustomize`` on ``PYTHONPATH``; the nodes then fresh interpreters,
@@ -45,17 +47,19 @@ import threading
 import time
 from pathlib import Path
 
-from hil.logs.mcap_log import frame_data, read_run
+from hil.logs.digest import LiveDigest
+from hil.logs.mcap_log import RunLog, frame_data, logged_frames, read_run
 from hil.nodes.step_log import read_step_log
 from hil.nodes.timing import percentiles
 from hil.rig.busload import frame_bits
 from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
-from hil.can.protocol import SampleUnwrapper, codec, frame_id
+from hil.can.protocol import Decoder, SampleUnwrapper, codec, frame_id
 from hil.core.settings import prepare
 from hil.rig.run import SPAWN_NODES_ENV, node_role, raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
+from hil.rig.tap import TapLog
 from hil.studies.closed_loop import ClosedLoop
 
 PAPER_PERIOD_S = 0.008
@@ -256,6 +260,27 @@ def inprocess_wall_s(args: argparse.Namespace) -> float:
     return time.perf_counter() - started
 
 
+def tap_cpu_s(mcap: Path) -> dict[str, float | int]:
+    """CPU seconds of the tap's logging of a run's frames (read back from ``mcap``), frame by frame (every frame
+    decoded and logged on its own) and in blocks (``hil.logs.block_log``: what ``hil run`` does), each into a
+    fresh MCAP with the run's digest as observer; the receive itself is not in it."""
+    frames = logged_frames(read_run(mcap))
+    cpu: dict[str, float | int] = {"frames": len(frames)}
+    for name, blocks in (("frame_by_frame", False), ("blocks", True), ("frame_by_frame_again", False), ("blocks_again", True)):
+        with tempfile.TemporaryDirectory(prefix="bench-tap-") as out:
+            decoder = Decoder(0)
+            started = time.process_time()
+            with RunLog(Path(out) / "tap.mcap") as log:
+                log.observer = LiveDigest(log, decoder)
+                tap = TapLog(log, decoder, blocks=blocks)
+                for frame, direction in frames:
+                    tap.add(frame, direction)
+                    tap.decode_pending(0.002)
+                tap.decode_all()
+            cpu[name] = time.process_time() - started
+    return cpu
+
+
 def _lockstep(args: argparse.Namespace, channel: str, tmp: Path) -> dict:
     """The lock-step figures: the command's and the run's speed, the in-process ceiling, the stage profile."""
     out = tmp / "lockstep"
@@ -270,7 +295,7 @@ def _lockstep(args: argparse.Namespace, channel: str, tmp: Path) -> dict:
         "lockstep_profile": stage_profile(run, out) | {"inprocess_loop_s": inprocess_s},
         "lockstep_passed": summary["passed"], "lockstep_duration_s": duration_s,
         "lockstep_roundtrip_s": summary["roundtrip_s"], "lockstep_load_average": run["load_average"],
-        "lockstep_transport": summary["transport"],
+        "lockstep_transport": summary["transport"], "lockstep_tap_cpu_s": tap_cpu_s(out / "run.mcap"),
     }
 
 
@@ -446,6 +471,9 @@ def _text(result: dict) -> str:
     lines.append(f"  lock-step {result['lockstep_duration_s']:g} s: command {result['lockstep_cli_speedup']:.1f}x real time, "
                  f"run {result['lockstep_run_speedup']:.1f}x, in process {result['inprocess_speedup']:.1f}x "
                  f"(load average {result['lockstep_load_average']:.1f})")
+    tap = result["lockstep_tap_cpu_s"]
+    lines.append(f"    tap logging of its {tap['frames']} frames [s CPU]: frame by frame {tap['frame_by_frame']:.3f} / "
+                 f"{tap['frame_by_frame_again']:.3f}, blocks {tap['blocks']:.3f} / {tap['blocks_again']:.3f}")
     lines.append("    stages [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.3f}" for k, v in result["lockstep_profile"].items()
                                                if v is not None))
     return "\n".join(lines)

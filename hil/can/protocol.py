@@ -649,18 +649,27 @@ def record_message(record: np.void) -> can.Message:
                        data=b"" if flags & RECORD_REMOTE else record["data"].tobytes()[:dlc], is_rx=True)
 
 
+_RECORD = struct.Struct("<dIBB8s")
+"""``FRAME_RECORD_DTYPE`` as a struct."""
+
+
+def frame_record(frame: can.Message) -> bytes | None:
+    """The frame record (``FRAME_RECORD_DTYPE``) of ``frame`` as bytes, or None when it has none (``frame_records``)."""
+    data = bytes(frame.data)
+    if frame.is_fd or frame.dlc > FRAME_LENGTH or len(data) != (0 if frame.is_remote_frame else frame.dlc):
+        return None
+    flags = (RECORD_EXTENDED * frame.is_extended_id) | (RECORD_REMOTE * frame.is_remote_frame) \
+        | (RECORD_ERROR * frame.is_error_frame)
+    return _RECORD.pack(frame.timestamp, frame.arbitration_id, flags, frame.dlc, data)
+
+
 def frame_records(frames: Iterable[can.Message]) -> np.ndarray | None:
     """The frame records (``FRAME_RECORD_DTYPE``) of ``frames``, or None when one is not a classic frame a
     record holds (CAN FD, more than 8 bytes, data not as long as its DLC says)."""
-    rows = []
-    for frame in frames:
-        data = bytes(frame.data)
-        if frame.is_fd or frame.dlc > FRAME_LENGTH or len(data) != (0 if frame.is_remote_frame else frame.dlc):
-            return None
-        flags = (RECORD_EXTENDED * frame.is_extended_id) | (RECORD_REMOTE * frame.is_remote_frame) \
-            | (RECORD_ERROR * frame.is_error_frame)
-        rows.append((frame.timestamp, frame.arbitration_id, flags, frame.dlc, tuple(data.ljust(FRAME_LENGTH, b"\0"))))
-    return np.array(rows, dtype=FRAME_RECORD_DTYPE)
+    records = [frame_record(frame) for frame in frames]
+    if None in records:
+        return None
+    return np.frombuffer(b"".join(records), dtype=FRAME_RECORD_DTYPE)
 
 
 class SampleCounterTracker:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import base64
 import io
+import itertools
 import json
 import math
 import platform
@@ -365,6 +366,19 @@ _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIELDS_BYTES = 22
 
 
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
+"""A MessageIndex record's opcode, length, channel id and the length of its (log time, offset) pairs."""
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's ``MessageIndex``, written with one pack of its pairs instead of a call per number (the same bytes)."""
+
+    def write(self, stream: Any) -> None:
+        pairs = len(self.records)
+        stream.write(_MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * pairs, self.channel_id, 16 * pairs))
+        stream.write(struct.pack(f"<{2 * pairs}Q", *itertools.chain.from_iterable(self.records)))
+
+
 def _message_appender(writer: Writer) -> Callable[[int, int, bytes], None]:
     """``add(channel_id, log_time_ns, data)``: what ``writer.add_message`` does to a chunked writer (statistics,
     the chunk's message index and time range, the record in the chunk, a full chunk finished), without the
@@ -398,7 +412,7 @@ def _message_appender(writer: Writer) -> Callable[[int, int, bytes], None]:
         buffer = chunk.record_writer._buffer
         index = chunk.message_indices.get(channel_id)
         if not index:
-            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = chunk.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
         index.records.append((t_ns, buffer.tell()))
         chunk.num_messages += 1
         buffer.write(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
@@ -441,7 +455,7 @@ def _block_appender(writer: Writer, add_one: Callable[[int, int, bytes], None]) 
             counts[channel_id] += 1
             index = indices.get(channel_id)
             if not index:
-                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
             index.records.append((t_ns, offset))
             parts.append(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
             parts.append(data)

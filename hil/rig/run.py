@@ -16,10 +16,12 @@
    frames the orchestrator sends are ``tx``: the host sends on a bus connection of its own
    (filtered to the ModeCommand id, so only another host's frames could wake it) and the tap,
    the one connection without receive filters, logs them when they come back, at their place
-   in the bus order, which is the order the controller received them in), decodes them onto
-   ``/can/<Message>`` in slices of at most ``DECODE_SLICE_S`` between frames (``hil.rig.tap.TapLog``;
-   the tap runs on the normal scheduler below the real-time nodes, and the host following the bus
-   through it reacts within a few ms), and every ``STEPS_BATCH_S`` the plant's per-sample truth on
+   in the bus order, which is the order the controller received them in), and decodes them onto
+   ``/can/<Message>``, a block of frames at a time (``hil.rig.tap.TapLog``, ``hil.logs.block_log``: at
+   most ``BLOCK_FRAMES`` or ``BLOCK_S``; on the UDS bus the wire records as received, ``_RecordTap``;
+   frame by frame in slices of at most ``DECODE_SLICE_S`` for a ``--live`` log; the tap runs on the
+   normal scheduler below the real-time nodes, and the host following the bus through it reacts within
+   a few ms), and every ``STEPS_BATCH_S`` the plant's per-sample truth on
    ``/plant/truth`` and timing on ``/timing``, read from the step log the plant streams beside its
    report (``hil.nodes.step_log``); a killed orchestrator leaves all but its last batch. When the
    plant process ends, it SIGTERMs the controller, logs the plant's last samples and reads both
@@ -51,6 +53,7 @@ import os
 import runpy
 import shutil
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -69,6 +72,7 @@ from hil.can.secoc import load_key, write_key_file
 from hil.can.transport import BusSpec, open_bus, resolve_auto, resolve_bus_spec, transport_name
 from hil.can.transport.bus_spec import check_multi_process
 from hil.can.transport.lifeline import spawn, tie_to_parent
+from hil.can.transport.wire import unpack
 from hil.core.configure import controller_config_for
 from hil.core.errors import BusError
 from hil.core.forked import Forked, can_fork
@@ -99,6 +103,8 @@ DECODE_SLICE_S = 0.002
 """The longest the tap decodes at a time between frames: the host reacts to the bus within about this."""
 RECEIVE_BURST_FRAMES = 64
 """Frames the tap takes off the bus at most before it decodes (each is logged and handed to the host at once)."""
+RECORD_ID = struct.Struct("<I")
+"""A wire record's arbitration id (at byte 8)."""
 PROCESS_CHECK_S = 0.005
 """The tap looks whether a node process ended this often (not per frame: each look is a system call)."""
 
@@ -371,6 +377,7 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
     next_batch_s = time.monotonic() + STEPS_BATCH_S
     next_check_s = 0.0
+    records = _RecordTap(frames, bus, host, live) if frames.blocks and hasattr(bus, "recv_record") else None
     while not sigint.requested:
         now_s = time.monotonic()
         if now_s >= next_check_s:  # a waitpid per node: not once per frame
@@ -379,14 +386,17 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
                     or now_s >= deadline:
                 break
         host.poll()
-        frame = bus.recv(timeout=0.05)
-        received = 0
-        while frame is not None:  # every frame already waiting, each handed to the host as it comes
-            frames.add(frame, host.direction(frame))
-            host.on_frame(frame)
-            live.on_frame(frame)
-            received += 1
-            frame = bus.recv(timeout=0.0) if received < RECEIVE_BURST_FRAMES else None
+        if records is None:
+            frame = bus.recv(timeout=0.05)
+            received = 0
+            while frame is not None:  # every frame already waiting, each handed to the host as it comes
+                frames.add(frame, host.direction(frame))
+                host.on_frame(frame)
+                live.on_frame(frame)
+                received += 1
+                frame = bus.recv(timeout=0.0) if received < RECEIVE_BURST_FRAMES else None
+        else:
+            records.receive(0.05)
         frames.decode_pending(DECODE_SLICE_S)
         frames.log_steps(None if frames.blocks else STEP_SLICE_ROWS)
         if time.monotonic() >= next_batch_s:
@@ -398,3 +408,30 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     if not sigint.requested:
         drain(frames, bus, host)
     return sigint.requested
+
+
+class _RecordTap:
+    """The tap loop's receive on a bus that hands out wire records (the UDS bus): each record kept as it came
+    (``TapLog.add_record``), a ``can.Message`` built only of the frames the host or the progress line follow
+    (their ids; any frame while a frame the host sent is on its way back: its ``tx`` direction)."""
+
+    def __init__(self, frames: TapLog, bus: can.BusABC, host: Host, live: LiveStatus) -> None:
+        self.frames, self.bus, self.host, self.live = frames, bus, host, live
+        self.followed = frozenset(host.ids.values()) | {live.truth_id}
+
+    def receive(self, timeout_s: float) -> None:
+        """Every record waiting (at most ``RECEIVE_BURST_FRAMES``), the first within ``timeout_s``."""
+        frames, host, live, followed, recv_record = self.frames, self.host, self.live, self.followed, self.bus.recv_record
+        record = recv_record(timeout_s)
+        received = 0
+        while record is not None:
+            if host.in_flight or RECORD_ID.unpack_from(record, 8)[0] in followed:
+                frame = unpack(record)
+                frames.add_record(record, host.direction(frame))
+                host.on_frame(frame)
+                live.on_frame(frame)
+            else:
+                frames.add_record(record, "rx")
+                live.frames += 1
+            received += 1
+            record = recv_record(0.0) if received < RECEIVE_BURST_FRAMES else None

@@ -13,7 +13,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.can.protocol import Decoder, SampleUnwrapper, frame_records
+from hil.can.protocol import FRAME_RECORD_DTYPE, Decoder, SampleUnwrapper, frame_record, record_message
 from hil.logs.block_log import log_frame_block, log_step_block, loggable
 from hil.logs.mcap_log import RunLog
 from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
@@ -87,24 +87,37 @@ class TapLog:
         """Log a block of frames at a time (``blocks`` asked, a plain ``RunLog``, a flexlink ``Decoder``): the
         same messages; a frame waits up to ``BLOCK_S`` or ``BLOCK_FRAMES`` frames before it is logged at all."""
         self._block_since_s = 0.0
+        self._records: list[bytes] = []
+        self._directions: list[str] = []
 
     def add(self, frame: can.Message, direction: str) -> None:
         """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now and keep it for ``decode_pending`` (a block tap: keep
-        it for both)."""
+        it for both; a frame no record holds, CAN FD, is logged at once after the frames before it)."""
         if self.blocks:
-            if not self._pending:
-                self._block_since_s = time.monotonic()
-            self._pending.append((frame, direction))
+            record = frame_record(frame)
+            if record is not None:
+                self.add_record(record, direction)
+                return
+            self._log_block()
+            self.log.log_can(frame, direction)
+            self._decode(frame, direction)
             return
         self.log.log_can(frame, direction)
         self._pending.append((frame, direction))
+
+    def add_record(self, record: bytes, direction: str) -> None:
+        """A block tap's ``add`` of one frame record (``hil.can.protocol.FRAME_RECORD_DTYPE``: the UDS wire record)."""
+        if not self._records:
+            self._block_since_s = time.monotonic()
+        self._records.append(record)
+        self._directions.append(direction)
 
     def decode_pending(self, budget_s: float | None = None) -> None:
         """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time):
         all of them, or (``budget_s``) at least one and then as many as fit in ``budget_s`` [s]. A block tap logs
         its frames when ``budget_s`` is None, ``BLOCK_FRAMES`` wait or the first has waited ``BLOCK_S``."""
         if self.blocks:
-            if self._pending and (budget_s is None or len(self._pending) >= BLOCK_FRAMES
+            if self._records and (budget_s is None or len(self._records) >= BLOCK_FRAMES
                                   or time.monotonic() - self._block_since_s >= BLOCK_S):
                 self._log_block()
             return
@@ -116,17 +129,19 @@ class TapLog:
                 return
 
     def _log_block(self) -> None:
-        """Log every frame kept, raw and decoded (``hil.logs.block_log``); frame by frame when a frame is not one
-        a block holds (CAN FD, no timestamp)."""
-        frames = list(self._pending)
-        self._pending.clear()
-        records = frame_records(frame for frame, _ in frames)
-        if records is None or not loggable(records):
-            for frame, direction in frames:
+        """Log every frame record kept, raw and decoded (``hil.logs.block_log``); frame by frame when a record has no
+        timestamp (``log_can`` stamps it with the time now)."""
+        if not self._records:
+            return
+        records = np.frombuffer(b"".join(self._records), dtype=FRAME_RECORD_DTYPE)
+        directions, self._records, self._directions = self._directions, [], []
+        if not loggable(records):
+            for record, direction in zip(records, directions):
+                frame = record_message(record)
                 self.log.log_can(frame, direction)
                 self._decode(frame, direction)
             return
-        log_frame_block(self.log, self.decoder, records, [direction for _, direction in frames], self.states.add)
+        log_frame_block(self.log, self.decoder, records, directions, self.states.add)
 
     def _decode(self, frame: can.Message, direction: str) -> None:
         decoded = self.decoder.decode(frame)

@@ -111,6 +111,19 @@ def test_receive_own_messages_and_filters(broker: BrokerHandle) -> None:
         assert b.recv(0.05) is None
 
 
+def test_recv_record_hands_out_the_wire_record_recv_makes_a_message_of(broker: BrokerHandle) -> None:
+    """``UdsBus.recv_record`` (the HIL tap's receive): the record as ``pack`` wrote it (``unpack`` gives the frame
+    back), None after its timeout; an own frame too."""
+    with open_bus(broker.channel, receive_own_messages=True) as a, open_bus(broker.channel) as b:
+        sent = [frame(0x55, b"\x01\x02", timestamp=12.5), can.Message(arbitration_id=0x1ABCDE, data=bytes(range(8)), is_extended_id=True)]
+        for message in sent:
+            a.send(message)
+        records = [b.recv_record(2.0) for _ in sent]
+        assert [unpack(r).equals(m, timestamp_delta=None) for r, m in zip(records, sent)] == [True, True]
+        assert records[0][8:] == pack(sent[0])[8:] and b.recv_record(0.05) is None
+        assert unpack(a.recv_record(1.0)).arbitration_id == 0x55
+
+
 def test_broker_drops_malformed_records_and_keeps_going(broker: BrokerHandle) -> None:
     with open_bus(broker.channel) as b, socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as raw:
         raw.connect(str(broker.path))

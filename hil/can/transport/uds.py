@@ -30,6 +30,7 @@ from hil.can.transport.wire import (
     pack,
     pack_filters,
     unpack,
+    well_formed,
 )
 
 CHANNEL_PREFIX = "uds:"
@@ -129,7 +130,7 @@ class UdsBus(can.BusABC):
             raise can.CanInitializationError(f"CAN channel {self._channel}: the flexlink UDS broker refused "
                                              f"the connection: it already serves {MAX_CLIENTS} clients")
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+    def _recv_internal(self, timeout: float | None, raw: bool = False) -> tuple[Any, bool]:
         if self._own:
             return self._own.popleft(), False  # own frames never went through the broker's filter
         if self._early:
@@ -148,10 +149,24 @@ class UdsBus(can.BusABC):
             raise can.CanOperationError(f"broker connection failed: {err}") from err
         if not record:
             raise can.CanOperationError("the flexlink UDS broker closed the connection")
+        if raw:
+            if well_formed(record):
+                return record, True
+            self.malformed += 1
+            return None, True
         msg = unpack(record, channel=self._channel)
         if msg is None:
             self.malformed += 1
         return msg, True
+
+    def recv_record(self, timeout: float | None) -> bytes | None:
+        """The next frame as its wire record (``hil.can.transport.wire``), not a ``can.Message``: for a reader that
+        takes records in blocks (the HIL tap, ``hil.rig.tap``); None when none came within ``timeout`` [s] (0: a
+        poll) or the record was malformed (counted). No software filter is applied (the tap's bus has none)."""
+        if self._own or self._early:
+            return pack(self._own.popleft() if self._own else self._early.popleft())
+        msg_or_record, _ = self._recv_internal(timeout, raw=True)
+        return msg_or_record
 
     def fileno(self) -> int:
         """The socket's file descriptor (readable when a frame is waiting)."""
