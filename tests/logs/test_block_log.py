@@ -3,15 +3,15 @@ topic), observer calls and decoder counters; the plant's step rows as ``log_plan
 
 import math
 
+import can
 import numpy as np
 from mcap.reader import make_reader
 
 from hil.can.protocol import Decoder
 from hil.logs.digest import LiveDigest
-from hil.logs.mcap_log import RunLog
+from hil.logs.mcap_log import RunLog, logged_frames, read_run
 from hil.nodes.step_log import STEP_DTYPE
 from hil.rig.tap import TapLog, log_plant_steps
-from tests.can.test_protocol import _stream
 
 
 def _messages(path):
@@ -42,14 +42,42 @@ def _tap_file(path, frames, blocks):
     return _messages(path), digest.digest(), decoder.counters, tap.states.changes
 
 
-def test_a_block_tap_writes_the_frame_by_frame_tap_s_messages(tmp_path):
-    frames = _stream(7, 4000)
+def _damaged(frames, seed):
+    """A HIL run's frames with corrupted, short, lost, repeated, foreign, extended and remote ones."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for frame in frames:
+        frame = can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data), timestamp=frame.timestamp,
+                            is_extended_id=False)
+        damage = rng.random()
+        if damage < 0.01:
+            frame.data = bytearray(rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
+        elif damage < 0.015:
+            frame.data, frame.dlc = frame.data[:5], 5
+        elif damage < 0.02:
+            continue
+        elif damage < 0.025:
+            out.append(frame)
+        elif damage < 0.03:
+            frame.arbitration_id ^= 1
+        elif damage < 0.032:
+            frame.is_extended_id = True
+        elif damage < 0.034:
+            frame = can.Message(arbitration_id=frame.arbitration_id, is_remote_frame=True, dlc=8, is_extended_id=False,
+                                timestamp=frame.timestamp)
+        out.append(frame)
+    return out
+
+
+def test_a_block_tap_writes_the_frame_by_frame_tap_s_messages(tmp_path, hil_mcap):
+    frames = _damaged([frame for frame, _ in logged_frames(read_run(hil_mcap))], 7)
     one = _tap_file(tmp_path / "one.mcap", frames, blocks=False)
     block = _tap_file(tmp_path / "block.mcap", frames, blocks=True)
     assert block[0] == one[0]
     assert len(one[0]["/can/frames"]) == len(frames) and len(one[0]) > 10
     assert _digest_fields(block[1]) == _digest_fields(one[1])
     assert block[2] == one[2] and block[3] == one[3]
+    assert one[2].bad_crc and one[2].wrong_length and one[2].foreign and one[2].repeated and one[3]
 
 
 def _steps(n):
