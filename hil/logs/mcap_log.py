@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import base64
 import io
+import itertools
 import json
 import math
 import platform
 import signal
 import struct
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -112,6 +113,7 @@ class RunLog:
         self._last_flush_s = time.monotonic()
         self._closed = False
         self._add_message = _message_appender(self._writer)
+        self._add_messages = _block_appender(self._writer, self._add_message)
         self._plain = type(self).log is RunLog.log
         """A subclass that overrides ``log`` (``hil.rig.live_server.LiveRunLog``) sees every payload as a dict."""
         self.metadata: dict[str, dict[str, str]] = {}
@@ -162,12 +164,16 @@ class RunLog:
             if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
                 self.flush()
 
+    def register_frames(self) -> None:
+        """Register ``/can/frames`` unless it is."""
+        if CAN_FRAMES_TOPIC not in self._channels:
+            self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
+
     def log_can(self, frame: can.Message, direction: Direction) -> None:
         """Log a CAN frame on ``/can/frames``; log time is the frame timestamp (or now if 0)."""
         if direction not in DIRECTIONS:
             raise ValueError(f"direction = {direction!r}; allowed {DIRECTIONS}")
-        if CAN_FRAMES_TOPIC not in self._channels:
-            self.register_topic(CAN_FRAMES_TOPIC, can_frame_schema())
+        self.register_frames()
         timestamp_s = frame.timestamp
         data = base64.b64encode(bytes(frame.data)).decode("ascii")
         t_ns = frame_time_ns(timestamp_s)
@@ -190,14 +196,40 @@ class RunLog:
         A NaN or infinite float is logged as null (JSON has no such number), and the names of the
         signals outside their value table or not finite are listed in ``out_of_range``.
         """
-        topic = DECODED_TOPIC_PREFIX + frame.name
+        topic = self.decoded_topic(frame.name)
+        self.log(topic, decoded_payload(frame, direction), frame_time_ns(frame.timestamp_s))
+
+    def decoded_topic(self, name: str) -> str:
+        """``/can/<name>``, registered with its DBC schema if it is not yet."""
+        topic = DECODED_TOPIC_PREFIX + name
         if topic not in self._channels:
-            self.register_topic(topic, decoded_schema(frame.name))
-        values = {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in frame.physical().items()}
-        payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
-        if frame.out_of_range:
-            payload["out_of_range"] = list(frame.out_of_range)
-        self.log(topic, payload, frame_time_ns(frame.timestamp_s))
+            self.register_topic(topic, decoded_schema(name))
+        return topic
+
+    @property
+    def plain(self) -> bool:
+        """True when ``log`` is this class's own (``write_block`` writes what it would; a ``LiveRunLog`` is not)."""
+        return self._plain
+
+    def write_block(self, messages: Iterable[tuple[str, int, bytes, Mapping[str, Any] | None]]) -> None:
+        """Write prepared messages in order, as ``log`` or ``log_can`` of each in turn would (one flush check at the
+        end): ``(topic, log_time_ns, data, payload)`` each, the topic registered, ``data`` the compact JSON of
+        ``payload`` that ``log`` writes (the ``_compact_json`` text); ``payload`` None for a ``/can/frames`` record
+        (``data`` what ``log_can`` writes). A signal meanwhile raises after the block (``_Records``)."""
+        if self._closed:
+            raise ValueError(f"RunLog {self.path} is closed")
+        messages = list(messages)
+        channels, observer = self._channels, self.observer
+        with _WRITING:
+            self._add_messages([(channels[topic], log_time_ns, data) for topic, log_time_ns, data, _ in messages])
+            if observer is not None:
+                for topic, log_time_ns, _, payload in messages:
+                    if payload is None:
+                        observer.frame(log_time_ns)
+                    else:
+                        observer.message(topic, log_time_ns, payload)
+            if time.monotonic() - self._last_flush_s >= self.flush_interval_s:
+                self.flush()
 
     def add_metadata(self, name: str, values: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
@@ -268,6 +300,20 @@ class _WriteThroughFile:
         self._raw.close()
 
 
+def decoded_payload(frame: DecodedFrame, direction: Direction) -> dict[str, Any]:
+    """The ``/can/<Message>`` payload of ``frame`` (``RunLog.log_decoded``)."""
+    values = {k: v if not isinstance(v, float) or math.isfinite(v) else None for k, v in frame.physical().items()}
+    payload = {"direction": direction, "timestamp_s": frame.timestamp_s, **values}
+    if frame.out_of_range:
+        payload["out_of_range"] = list(frame.out_of_range)
+    return payload
+
+
+def compact_json(payload: Mapping[str, Any]) -> bytes:
+    """The JSON bytes ``RunLog.log`` writes of ``payload``."""
+    return _compact_json(payload).encode()
+
+
 def frame_time_ns(timestamp_s: float) -> int:
     """The log time [ns] of a frame stamped ``timestamp_s`` [s since the epoch]; now when it has no stamp (0)."""
     return round(timestamp_s * 1e9) if timestamp_s > 0 else time.time_ns()
@@ -320,6 +366,19 @@ _MESSAGE_OPCODE = 0x05
 _MESSAGE_FIELDS_BYTES = 22
 
 
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
+"""A MessageIndex record's opcode, length, channel id and the length of its (log time, offset) pairs."""
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's ``MessageIndex``, written with one pack of its pairs instead of a call per number (the same bytes)."""
+
+    def write(self, stream: Any) -> None:
+        pairs = len(self.records)
+        stream.write(_MESSAGE_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * pairs, self.channel_id, 16 * pairs))
+        stream.write(struct.pack(f"<{2 * pairs}Q", *itertools.chain.from_iterable(self.records)))
+
+
 def _message_appender(writer: Writer) -> Callable[[int, int, bytes], None]:
     """``add(channel_id, log_time_ns, data)``: what ``writer.add_message`` does to a chunked writer (statistics,
     the chunk's message index and time range, the record in the chunk, a full chunk finished), without the
@@ -353,11 +412,55 @@ def _message_appender(writer: Writer) -> Callable[[int, int, bytes], None]:
         buffer = chunk.record_writer._buffer
         index = chunk.message_indices.get(channel_id)
         if not index:
-            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = chunk.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
         index.records.append((t_ns, buffer.tell()))
         chunk.num_messages += 1
         buffer.write(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
         buffer.write(data)
+        finish_full()
+
+    return add
+
+
+def _block_appender(writer: Writer, add_one: Callable[[int, int, bytes], None]) \
+        -> Callable[[list[tuple[int, int, bytes]]], None]:
+    """``add([(channel_id, log_time_ns, data), ...])``: ``_message_appender``'s ``add`` of each in turn, the chunk
+    written in one piece and the statistics counted once: the same records, message indexes and statistics, except
+    that a chunk that filled is finished after the block (chunks may exceed ``chunk_size`` by a block)."""
+    statistics = getattr(writer, "_Writer__statistics", None)
+    chunk = getattr(writer, "_Writer__chunk_builder", None)
+    finish_full = getattr(writer, "_Writer__maybe_finalize_chunk", None)
+    if None in (statistics, chunk, finish_full) or not hasattr(getattr(chunk, "record_writer", None), "_buffer") \
+            or not hasattr(chunk, "message_indices"):
+        return lambda messages: [add_one(*message) for message in messages] and None
+    counts = statistics.channel_message_counts
+    pack = _MESSAGE_RECORD.pack
+
+    def add(messages: list[tuple[int, int, bytes]]) -> None:
+        if not messages:
+            return
+        times = [t_ns for _, t_ns, _ in messages]
+        low, high = min(times), max(times)
+        if statistics.message_count == 0 or low < statistics.message_start_time:
+            statistics.message_start_time = low
+        statistics.message_end_time = max(statistics.message_end_time, high)
+        statistics.message_count += len(messages)
+        if chunk.num_messages == 0 or low < chunk.message_start_time:
+            chunk.message_start_time = low
+        chunk.message_end_time = max(chunk.message_end_time, high)
+        chunk.num_messages += len(messages)
+        buffer, indices = chunk.record_writer._buffer, chunk.message_indices
+        offset, parts = buffer.tell(), []
+        for channel_id, t_ns, data in messages:
+            counts[channel_id] += 1
+            index = indices.get(channel_id)
+            if not index:
+                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((t_ns, offset))
+            parts.append(pack(_MESSAGE_OPCODE, _MESSAGE_FIELDS_BYTES + len(data), channel_id, 0, t_ns, t_ns))
+            parts.append(data)
+            offset += _MESSAGE_RECORD.size + len(data)
+        buffer.write(b"".join(parts))
         finish_full()
 
     return add
