@@ -411,18 +411,20 @@ class Decoder:
     accept: names of the messages this node consumes (default: all); others are ignored —
         the controller passes its own list, which never contains PlantTruth*.
     max_delta, max_age_s: E2E checker settings (see ``hil.can.e2e.E2EChecker``).
+    ageless: messages checked without ``max_age_s`` (the controller's SecOcAuth: it is checked after the step on
+        the sample it follows, so its age is the step's time, not the data's; its freshness value guards replay).
     """
 
     def __init__(self, node_id: int = 0, accept: Iterable[str] | None = None, *, max_delta: int = 3,
-                 max_age_s: float | None = None) -> None:
+                 max_age_s: float | None = None, ageless: Iterable[str] = ()) -> None:
         check_node_id(node_id)
         self.node_id = node_id
         names = [m.name for m in database().messages] if accept is None else list(accept)
         self.accept = {name: message(name) for name in names}
         self.counters = FrameCounters()
         self._checkers = {
-            name: E2EChecker(msg.frame_id + node_id, max_delta=max_delta, max_age_s=max_age_s,
-                             sequence=name not in SECURED_BY_FRESHNESS)
+            name: E2EChecker(msg.frame_id + node_id, max_delta=max_delta,
+                             max_age_s=None if name in ageless else max_age_s, sequence=name not in SECURED_BY_FRESHNESS)
             for name, msg in self.accept.items() if is_protected(msg)
         }
 

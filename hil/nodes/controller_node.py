@@ -20,7 +20,8 @@ of the MCU's CAN receive interrupt feeding its control task:
   change nothing and are counted in ``param_refused`` (and ``refused``), accepted ones in
   ``param_accepted``.
 - ``poll(now_s)`` does the periodic work: the sensor timeout (no fresh sample for
-  ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``), the telemetry of
+  ``sensor_timeout_s`` while in RUN -> ``controller.on_sensor_timeout()``; from an enable until the first fresh
+  sample at least ``STARTUP_SENSOR_TIMEOUT_S``, the start-up grace), the telemetry of
   the last step (TelemetryCost/Status/Timing, deferred so the torque frame leaves first; sent
   for every ``telemetry_every``-th step, ``telemetry_decimation``), the drive's periodic frames
   and the heartbeat every ``HEARTBEAT_PERIOD_S`` (at once after a state change).
@@ -93,6 +94,13 @@ MODE_EXPECTED = {ModeCode.ENABLE: (ControllerState.RUN,), ModeCode.DISABLE: (Con
 """The states a ModeCommand must leave the controller in to be answered *accepted* (others: any state)."""
 LOCKSTEP_SENSOR_TIMEOUT_S = 2.0
 """Sensor timeout on the wall clock in lock-step runs, where wall time between samples is arbitrary."""
+STARTUP_SENSOR_TIMEOUT_S = 0.05
+"""The start-up grace [s]: from an enable until the first fresh (authenticated) sample the sensor timeout is at least
+this, the paper's 50 ms, whatever the period. The plant starts sampling only once the controller's RUN heartbeat
+reached it (``hil.nodes.plant_node.wait_for_controller``) and the first sample's authenticator is checked after the
+first step: at 1 ms that start-up alone can take most of the scaled 6.25 ms timeout on a loaded host. A plant that
+never starts still faults the controller within this time of the enable; once a fresh sample came, a sensor loss
+faults it within ``sensor_timeout_s``."""
 COST_FULL_SCALE = 6.5535
 COST_SIGNALS = {"cost_tip_error": "cost_tip", "cost_torque": "cost_torque", "cost_velocity": "cost_velocity"}
 Q15_MAX, Q15_MIN = 32767, -32768
@@ -152,7 +160,8 @@ class ControllerNode:
                  freshness: NvmCounter | None = None) -> None:
         """``drive``: the drive profile's link (default a ``FlexlinkLink``); ``key``: the SecOC key (None
         trusts every MAC, for an offline replay only, and sends no authenticators); ``max_age_s``: frames older
-        than this at their check are stale [s]; ``clock``: times ``controller.step()`` [s]; ``freshness``: the
+        than this at their check are stale [s] (SecOcAuth excepted: it is checked after the step on the sample it
+        follows, and a stale sample leaves it nothing to authenticate); ``clock``: times ``controller.step()`` [s]; ``freshness``: the
         trip counter in NVM (``hil.can.freshness_store``), advanced here, once per start (None: trip 0)."""
         config = controller.config
         self.drive = drive or FlexlinkLink()
@@ -160,7 +169,7 @@ class ControllerNode:
         self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
         self.encoder = Encoder(node_id)
         self.accepts = HOST_MESSAGES + self.drive.messages
-        self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s)
+        self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s, ageless=(AUTH_MESSAGE,))
         self.node_id = node_id
         self.telemetry_every = telemetry_decimation(config.period_s)
         self.trip = 0 if freshness is None else freshness.advance()
@@ -177,6 +186,8 @@ class ControllerNode:
         self._last_sample_counter = 0
         self._clock = clock
         self._last_sensor_s: float | None = None
+        self._fresh_since_enable = False
+        """True once a fresh sample came after the last enable (the start-up grace is over)."""
         self._pending_telemetry: tuple[int, int, float] | None = None
         """(step number from 1, sample counter, step time [s]) of the step whose telemetry is not sent yet."""
         self._unsent_auth: can.Message | None = None
@@ -230,6 +241,7 @@ class ControllerNode:
             return self._sensor_fault(now_s)
         if event.fresh:
             self._last_sensor_s = now_s
+            self._fresh_since_enable = True
         return [] if event.sample is None else self._step(event.sample, now_s)
 
     def _sensor_fault(self, now_s: float) -> list[can.Message]:
@@ -285,7 +297,7 @@ class ControllerNode:
         drive_frames: list[can.Message] = []
         if command == ModeCode.ENABLE:
             controller.enable()
-            self._last_sensor_s = now_s
+            self._last_sensor_s, self._fresh_since_enable = now_s, False
             drive_frames = self.drive.enable_frames(now_s)
         elif command == ModeCode.DISABLE:
             controller.disable()
@@ -434,15 +446,23 @@ class ControllerNode:
         return [frame, self.authenticator.authenticate(SYNC_MESSAGE, [frame], timestamp_s=now_s)]
 
     def _check_sensor_timeout(self, now_s: float) -> list[can.Message]:
-        """The sensor timeout in RUN: FAULT, the drive disabled."""
+        """The sensor timeout in RUN (the start-up grace until the first fresh sample): FAULT, the drive disabled."""
         if self.state != ControllerState.RUN or self._last_sensor_s is None:
             return []
-        if now_s - self._last_sensor_s < self.sensor_timeout_s:
+        if now_s - self._last_sensor_s < self.sensor_timeout_now_s:
             return []
         self.controller.on_sensor_timeout()
         self.stats.sensor_timeouts += 1
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
         return self._stop_frames(now_s)
+
+    @property
+    def sensor_timeout_now_s(self) -> float:
+        """The sensor timeout in force [s]: ``sensor_timeout_s``, or the start-up grace until the first fresh sample
+        after an enable (``STARTUP_SENSOR_TIMEOUT_S`` when longer)."""
+        if self._fresh_since_enable:
+            return self.sensor_timeout_s
+        return max(self.sensor_timeout_s, STARTUP_SENSOR_TIMEOUT_S)
 
     def _telemetry_frames(self, now_s: float) -> list[can.Message]:
         if self._pending_telemetry is None:

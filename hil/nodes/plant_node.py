@@ -114,6 +114,9 @@ END_OF_RUN_STOP = StopFunction.SS2
 """The stop at the end of a run (its steps done, SIGTERM, the orchestrator's Ctrl-C)."""
 END_OF_RUN_STOP_S = 3.0
 """Plant time [s] the end-of-run stop is followed after the last step (``finish_run``)."""
+DRAIN_MAX_FRAMES = 64
+"""At most this many waiting frames are taken at a deadline before the sample ends (``drain``): a flood cannot hold
+the loop."""
 MODAL_MIN_PERIOD_S = 0.008
 """PlantTruthModal frames go out at most this often (every sample at 8 ms, every 8th at 1 ms)."""
 
@@ -603,11 +606,19 @@ def send_sample(node: PlantNode, path: SendPath, frames: list[can.Message]) -> b
     return intact
 
 
-def receive(node: PlantNode, bus: can.BusABC, timeout_s: float) -> None:
-    """Feed at most one received frame (waiting up to ``timeout_s``) to the core."""
+def receive(node: PlantNode, bus: can.BusABC, timeout_s: float) -> bool:
+    """Feed at most one received frame (waiting up to ``timeout_s``) to the core; True when one came."""
     frame = bus.recv(timeout=max(0.0, timeout_s))
     if frame is not None:
         node.on_frame(frame, time.time())
+    return frame is not None
+
+
+def drain(node: PlantNode, bus: can.BusABC, max_frames: int = DRAIN_MAX_FRAMES) -> None:
+    """Feed the frames already waiting (at most ``max_frames``) to the core, without waiting for more."""
+    for _ in range(max_frames):
+        if not receive(node, bus, 0.0):
+            return
 
 
 def wait_for_controller(node: PlantNode, bus: can.BusABC, path: SendPath, timeout_s: float) -> bool:
@@ -633,7 +644,10 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
     Between deadlines the loop receives (spinning for the last ``SPIN_MARGIN_S`` scaled to the
     period); the answer to sample k advances the plant at once and sends its deferred truth
     frames, so at the next deadline only sampling and sending the sensor frame remain. A sample still unanswered at the
-    next deadline is ended there (hold or watchdog).
+    next deadline is ended there (hold or watchdog), after the frames already waiting are taken (``drain``, as a
+    drive's receive interrupt runs before its control task): when the plant itself ran late, an answer or the
+    SecOcAuth of the last answer that came in the meantime counts (the lateness is recorded), instead of a missing
+    authenticator latching the plant's stop.
     """
     period_s = node.plant.config.period_s
     spin_margin_s = scaled_to_period(SPIN_MARGIN_S, period_s)
@@ -649,6 +663,7 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         deadline_s = start_s + k * period_s
         now = wait_until(deadline_s, idle, spin_margin_s)
         if node.in_sample:
+            drain(node, bus)
             _end(node, path)
         if k == steps or should_stop():
             break

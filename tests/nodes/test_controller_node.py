@@ -88,6 +88,81 @@ def test_sensor_timeout_latches_fault_in_run_only():
     assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
 
 
+def _node_1khz():
+    """A controller node at 1 ms with the CLI's real-time settings: the sensor timeout scaled (6.25 ms), frames older
+    than a period stale."""
+    from hil.core.plant import PlantConfig
+    from hil.nodes.timing import scaled_to_period
+
+    parts = prepare(SimSettings(controller="fixed", duration_s=1.0, plant=PlantConfig(period_s=0.001)))
+    timeout_s = scaled_to_period(parts.config.sensor_timeout_s, 0.001)
+    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=0.001)
+
+
+def _enable_fresh(node, now_s):
+    """The host's enable stamped ``now_s`` (a node with a max age drops older frames)."""
+    encoder, secoc = Encoder(0), SecOcSender(KEY)
+    for frame in secoc.secure("ModeCommand", encoder.encode("ModeCommand", {"command": 1}, timestamp_s=now_s),
+                              timestamp_s=now_s):
+        node.on_frame(frame, now_s)
+    assert node.state == ControllerState.RUN
+
+
+def _authenticated_sample(node, k, now_s, plant, secoc, check_s=None):
+    """Sensor sample k at ``now_s`` and its SecOcAuth, checked at ``check_s`` (default ``now_s``), as the node's loop
+    feeds them (the authenticator after the answer)."""
+    sensor = plant.encode("SensorFrame", {"encoder_counts": k}, counter=k % 16, timestamp_s=now_s)
+    auth = secoc.authenticate("SensorFrame", [sensor], fv=k, timestamp_s=now_s)
+    out = node.on_frame(sensor, now_s)
+    node.on_frame(auth, now_s if check_s is None else check_s)
+    return out
+
+
+def test_at_1khz_the_start_up_grace_covers_the_first_sample_and_a_sensor_loss_then_faults_in_6_25_ms():
+    """From the enable to the first fresh sample the timeout is the paper's 50 ms (the plant starts on the RUN
+    heartbeat); after it a plant that stops sending faults the controller within the scaled 6.25 ms, not later."""
+    from hil.nodes.controller_node import STARTUP_SENSOR_TIMEOUT_S
+
+    node, plant, secoc = _node_1khz(), Encoder(0), SecOcSender(KEY)
+    assert node.sensor_timeout_s == pytest.approx(0.05 * 0.001 / 0.008)
+    _enable_fresh(node, 10.0)
+    node.poll(10.0 + 0.02)  # 20 ms without a sample: beyond 6.25 ms, inside the grace
+    assert node.state == ControllerState.RUN and node.sensor_timeout_now_s == STARTUP_SENSOR_TIMEOUT_S
+    for k in range(4):
+        t = 10.021 + k * 0.001
+        _authenticated_sample(node, 2 * k, t, plant, secoc)
+        node.poll(t)
+    last_s = 10.021 + 3 * 0.001
+    assert node.state == ControllerState.RUN and node.sensor_timeout_now_s == node.sensor_timeout_s
+    node.poll(last_s + node.sensor_timeout_s - 1e-4)
+    assert node.state == ControllerState.RUN
+    node.poll(last_s + node.sensor_timeout_s + 1e-9)  # within the bound (1e-9: the float sum)
+    assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
+
+
+def test_a_plant_that_never_starts_faults_the_controller_at_the_end_of_the_grace():
+    from hil.nodes.controller_node import STARTUP_SENSOR_TIMEOUT_S
+
+    node = _node_1khz()
+    _enable_fresh(node, 10.0)
+    node.poll(10.0 + STARTUP_SENSOR_TIMEOUT_S - 1e-4)
+    assert node.state == ControllerState.RUN
+    node.poll(10.0 + STARTUP_SENSOR_TIMEOUT_S)
+    assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
+
+
+def test_a_sample_authenticator_checked_after_a_step_longer_than_the_max_age_still_counts():
+    """At 1 kHz frames older than 1 ms are stale; the sample's SecOcAuth is checked only after the step on it (here
+    1.5 ms later: a slow first step), yet it authenticates the sample (its age is the step's, not the data's), while a
+    sensor frame that waited that long is dropped."""
+    node, plant, secoc = _node_1khz(), Encoder(0), SecOcSender(KEY)
+    _enable_fresh(node, 10.0)
+    assert _torque_commands(_authenticated_sample(node, 0, 10.001, plant, secoc, check_s=10.0025))
+    assert node.secoc.stats.authenticated == 2 and node.sensor_timeout_now_s == node.sensor_timeout_s  # sample fresh
+    late = plant.encode("SensorFrame", {"encoder_counts": 1}, counter=1, timestamp_s=10.003)
+    assert node.on_frame(late, 10.0045) == [] and node.counters()["stale"] == 1
+
+
 def _ack(frames):
     (frame,) = frames
     decoded = Decoder(0, ["ParamAck"]).decode(frame)

@@ -1,5 +1,6 @@
 """The plant node core: sample frames, torque answers, the watchdog."""
 
+import can
 import numpy as np
 import pytest
 
@@ -10,7 +11,7 @@ from hil.can.protocol import Decoder, Encoder
 from hil.can.secoc import Key, SecOcSender
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import parse_reference
-from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode
+from hil.nodes.plant_node import WATCHDOG_TIMEOUT_S, PlantNode, drain
 
 KEY = Key(bytes(range(16)))
 SETTLED_BOUND_S = 1.7
@@ -328,3 +329,45 @@ def test_a_forged_run_answer_ahead_of_the_controllers_stop_request_latches_the_p
     node.end_sample()
     assert node.tripped and node.conflicts == 1
     assert node.log.column("torque_q15").tolist()[-1] != 32767
+
+
+class _Waiting(can.BusABC):
+    """A bus whose receive queue holds ``frames`` already (what came while the plant ran late)."""
+
+    def __init__(self, frames):
+        self._frames = list(frames)
+        super().__init__(channel="waiting")
+
+    def _recv_internal(self, timeout):
+        return (self._frames.pop(0) if self._frames else None), True
+
+    def send(self, msg, timeout=None):
+        raise AssertionError("the plant sends nothing here")
+
+
+@pytest.mark.parametrize("drained", [True, False])
+def test_frames_waiting_at_a_deadline_are_taken_before_the_sample_ends(drained):
+    """The plant took the answer to sample 0 (due a SecOcAuth at 1 kHz: one in 4), then ran late: sample 1 starts
+    after its own end's deadline. The authenticator, waiting in the queue, is taken first (``drain``); ending the
+    sample without it would count it missing and latch the plant's stop on the plant's own lateness."""
+    node, encoder, sender = _node(period_s=0.001), Encoder(0), SecOcSender(KEY)
+    assert node.torque_auth_every == 4
+    node.begin_sample(0.0)
+    answer = _torque(0, 1000, encoder)
+    node.on_frame(answer, 0.0005)
+    node.end_sample()
+    node.begin_sample(0.0025, lateness_s=0.0015)
+    bus = _Waiting([sender.authenticate("TorqueCommand", [answer])])
+    if drained:
+        drain(node, bus)
+    node.end_sample()
+    assert node.tripped is not drained and node.torque_auth_missing == int(not drained)
+    assert node.decoder.counters.accepted == 1 + drained
+
+
+def test_drain_takes_at_most_its_limit_of_waiting_frames():
+    node, encoder = _node(), Encoder(0)
+    heartbeats = [encoder.encode("HeartbeatController", {"node_state": 2, "protocol_version": 5}) for _ in range(10)]
+    bus = _Waiting(heartbeats)
+    drain(node, bus, max_frames=4)
+    assert node.decoder.counters.received == 4 and len(bus._frames) == 6
