@@ -33,6 +33,7 @@ from hil.nodes.drives.profile import controller_link
 from hil.nodes.pil_node import PilNode, build_pil_node
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag, scaled_to_period
+from hil.nodes.warm_up import rehearse
 from hil.rig.scenario import Scenario, add_scenario_arguments
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
@@ -85,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
                                                     parts.config.period_s, parts.config.torque_limit_nm,
                                                     lockstep=scenario.timing == "lockstep"),
                               freshness=freshness)
+    if scenario.timing == "realtime" and not pil:
+        rehearse(prepare(scenario.settings), scenario.node_id)  # first calls before the first sample (hil.nodes.warm_up)
     stop = StopFlag()
     with ExitStack() as stack:
         # the bus opens before the scheduler changes: a bus that fails leaves the process as it was

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from contextlib import ExitStack
@@ -25,6 +26,7 @@ from hil.cli._tuning import scenario_from_cli
 from hil.core.errors import ConfigError
 from hil.core.plant import Plant
 from hil.core.reference import parse_reference
+from hil.core.settings import prepare
 from hil.nodes.drives.emulated_cia402 import EmulatedCiA402Plant, run_on_sync
 from hil.nodes.drives.profile import plant_node
 from hil.nodes.plant_node import (
@@ -37,6 +39,7 @@ from hil.nodes.plant_node import (
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.step_log import StepLog, step_log_path
 from hil.nodes.timing import LatenessStats, StopFlag, scaled_to_period
+from hil.nodes.warm_up import rehearse
 from hil.rig.scenario import add_scenario_arguments
 
 HELP = "HIL plant node: simulate the beam, send sensor frames, apply torque frames (see hil.nodes.plant_node)"
@@ -90,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
                       watchdog_s, stream_idle=args.stream_idle, log=log, lockstep=scenario.timing == "lockstep",
                       key=key)
     steps = round(scenario.settings.duration_s / plant.config.period_s)
+    if scenario.timing == "realtime":  # first calls before the first sample (hil.nodes.warm_up; a float controller
+        rehearse(prepare(dataclasses.replace(scenario.settings, controller="float")), scenario.node_id)  # answers it)
     stop = StopFlag()
     with ExitStack() as stack:
         # the bus opens before the scheduler changes: a bus that fails leaves the process as it was
