@@ -8,7 +8,8 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
 
 - ``--repeat`` real-time runs of ``--duration-s`` at the paper's 8 ms (500 kbit/s) for each
   rate of a rogue sender (``hil.rig.rogue``: foreign ids, random payloads; 0 = none);
-- ``--repeat`` real-time runs at ``--fast-period-s`` (default 1 ms, 1 Mbit/s; 0 skips them);
+- ``--repeat`` real-time runs at ``--fast-period-s`` (default 1 ms, 1 Mbit/s; 0 skips them; the 1 kHz case alone:
+  ``--rogue-hz '' --lockstep-s 0``, printed, not written to ``benchmarks/results``);
 - one lock-step ``flexlink hil run --timing lockstep --duration-s <--lockstep-s>`` at 8 ms from the shell
   (a child process, as a user types it): ``lockstep_cli_speedup`` is simulated time over the wall clock
   until the command returns (start-up, run, teardown, report and plots), ``lockstep_run_speedup``
@@ -388,7 +389,8 @@ def _case(args, channel, tmp, name, **kw) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration-s", type=float, default=60.0, help="real-time run length [s] (default 60)")
-    parser.add_argument("--lockstep-s", type=float, default=60.0, help="lock-step run length [s] (default 60)")
+    parser.add_argument("--lockstep-s", type=float, default=60.0,
+                        help="lock-step run length [s] (default 60; 0: skip it, the figures then printed, not kept)")
     parser.add_argument("--repeat", type=int, default=3, help="real-time runs per case, medians reported (default 3)")
     parser.add_argument("--rogue-hz", default="0,1000,2000", help="rogue sender rates [frames/s] (default 0,1000,2000)")
     parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
@@ -409,11 +411,13 @@ def main() -> int:
         if args.fast_period_s > 0:
             cases["realtime_fast"] = _case(args, channel, tmp, "fast", period_s=args.fast_period_s,
                                            bitrate_bps=FAST_BITRATE_BPS, rogue_hz=0.0, **common)
-        lockstep = _lockstep(args, channel, tmp)
+        lockstep = _lockstep(args, channel, tmp) if args.lockstep_s > 0 else {}
     transport = next(iter(cases.values()))["runs"][0]["transport"] if cases else lockstep["lockstep_transport"]
     result = {"transport": transport, "controller": args.controller, "duration_s": args.duration_s,
               "cpu": _cpu(), **cases, **lockstep}
-    if args.json:
+    if args.json and not lockstep:  # a partial run (e.g. only 1 kHz: --rogue-hz '' --lockstep-s 0) is not the record
+        print(json.dumps(result))
+    elif args.json:
         from _results import publish  # also writes benchmarks/results/bench_hil.json
         publish("bench_hil", result)
     else:
@@ -443,6 +447,8 @@ def _text(result: dict) -> str:
                      f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
         for hop, stats in (case["roundtrip_hops_s"] or {}).items():
             lines.append(f"      {hop} p50/p99/max [ms] {_ms(stats)}")
+    if "lockstep_duration_s" not in result:
+        return "\n".join(lines)
     lines.append(f"  lock-step {result['lockstep_duration_s']:g} s: command {result['lockstep_cli_speedup']:.1f}x real time, "
                  f"run {result['lockstep_run_speedup']:.1f}x, in process {result['inprocess_speedup']:.1f}x "
                  f"(load average {result['lockstep_load_average']:.1f})")
