@@ -585,10 +585,10 @@ def model_frf(beam: BeamParams, gauge_xi: tuple[float, ...], period_s: float, fr
     return np.array([rows @ np.linalg.solve(zk * np.eye(n) - phi, gamma) for zk in z]).T
 
 
-def _frf_misfit(measured: np.ndarray, model: np.ndarray) -> np.ndarray:
-    """Complex-log misfit per channel with each channel's best real gain removed (the torque constant, the
-    gauge gains); the hub channel's gain is shared with the strain ones as one torque constant would be."""
-    ratio = np.log(measured / model)
+def _transmissibility_misfit(measured: np.ndarray, model: np.ndarray) -> np.ndarray:
+    """Complex-log misfit of the transmissibilities hub angle -> each gauge (``measured`` and ``model``: FRFs of
+    shape (1 + gauges, lines), hub first), each gauge's best real gain removed (its gain, the strain slope)."""
+    ratio = np.log((measured[1:] / measured[0]) / (model[1:] / model[0]))
     ok = np.isfinite(ratio)
     ratio = np.where(ok, ratio, 0.0)
     ratio = ratio - np.array([np.mean(r.real[m]) if m.any() else 0.0 for r, m in zip(ratio, ok)])[:, None]
@@ -596,41 +596,57 @@ def _frf_misfit(measured: np.ndarray, model: np.ndarray) -> np.ndarray:
     return np.concatenate((ratio.real.ravel(), ratio.imag.ravel()))
 
 
+TRANSMISSIBILITY_GRID = {"youngs_modulus_factors": tuple(float(f) for f in np.geomspace(0.5, 2.0, 25)),
+                         "tip_mass_kg": tuple(float(m) for m in np.linspace(0.0, 0.15, 13)), "damping": 0.01}
+"""The start's grid on the transmissibility: EI factors of the guess, tip masses [kg] (3x the built-in beam's
+0.05 kg at most), every mode's damping ratio [-]; the best three grid points are refined by least squares."""
+TRANSMISSIBILITY_REFINED = 3
+
+
 def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout, p0: np.ndarray) -> np.ndarray:
-    """A start for the time-domain fit from the measured FRF: the best of a grid over EI, hub inertia and tip
-    mass (the time-domain cost of a lightly damped mode has a local minimum every line spacing), then a local
-    least-squares fit of the three on the FRF. The damping stays at the guess: friction damps the measured FRF
-    at the hub, which would read as modal damping. The friction: the torque that holds the constant-rate moves
-    (``_friction_from_moves``), per unit torque-constant scale (the coordinates of ``_Layout``)."""
+    """A start for the time-domain fit from the measured **transmissibility** hub angle -> strain (the ratio of the
+    H1 FRFs from commanded torque to each, at the multisine lines): everything applied at the hub — drive torque,
+    friction, the hub inertia's own reaction, the torque constant — drops out of it exactly, so it sees the beam
+    alone (EI, tip mass, modal damping; its poles are the clamped-hub modes) and the hub friction cannot bias it.
+    (The torque -> hub angle FRF does not: on benchmark seed 13, Coulomb 4.3 % of the limit, the friction halves its
+    level at 20-50 Hz and reads as a hub inertia 1.9x the truth, f2 -0.7 %, and the time-domain search from there
+    killed the second mode, zeta2 at its bound, f2 -15 %.) A grid (``TRANSMISSIBILITY_GRID``; the time-domain cost
+    of a lightly damped mode has a local minimum every line spacing, the log misfit too), then least squares from
+    its best points. The hub inertia stays at the guess (the search's hub-plane scan moves it), the friction is the
+    torque that holds the constant-rate moves (``_friction_from_moves``), per unit torque-constant scale (the
+    coordinates of ``_Layout``)."""
     freqs, measured = measured_frf(capture)
     if not np.all(np.isfinite(measured)):
         return p0
     names = list(layout.names)
-    free = [names.index(n) for n in ("youngs_modulus_pa", "hub_inertia_kgm2", "tip_mass_kg") if n in names]
+    free = [names.index(n) for n in names if n in ("youngs_modulus_pa", "tip_mass_kg") or n.startswith("modal_damping_")]
+    ei, tip = names.index("youngs_modulus_pa"), names.index("tip_mass_kg") if "tip_mass_kg" in names else None
 
     def misfit(values: np.ndarray) -> np.ndarray:
         p = p0.copy()
         p[free] = values
         beam = _beam_of(guess, _natural(layout, p))
-        return _frf_misfit(measured, model_frf(beam, capture.gauge_xi, capture.plan.period_s, freqs))
+        return _transmissibility_misfit(measured, model_frf(beam, capture.gauge_xi, capture.plan.period_s, freqs))
 
-    best, best_cost = p0[free], np.inf
-    tip_grid = ([0.0, 0.25, 0.5, 1.0, 2.0, 3.0] if "tip_mass_kg" in names else [None])
-    for e_factor in np.geomspace(0.5, 2.0, 13):
-        for j_factor in (0.4, 0.7, 1.0, 1.4, 2.0):
-            for tip in tip_grid:
-                trial = p0[free].copy()
-                trial[0] += math.log(e_factor)
-                trial[1] += math.log(j_factor)
-                if tip is not None:
-                    trial[2] = tip * max(guess.tip_mass_kg, 0.01)
-                cost = float(np.sum(misfit(trial) ** 2))
-                if cost < best_cost:
-                    best, best_cost = trial, cost
+    grid = []
+    for e_factor in TRANSMISSIBILITY_GRID["youngs_modulus_factors"]:
+        for tip_mass_kg in (TRANSMISSIBILITY_GRID["tip_mass_kg"] if tip is not None else (None,)):
+            trial = p0.copy()
+            trial[ei] += math.log(e_factor)
+            if tip is not None:
+                trial[tip] = tip_mass_kg
+            for i in free:
+                if names[i].startswith("modal_damping_"):
+                    trial[i] = TRANSMISSIBILITY_GRID["damping"]
+            trial = trial[free]
+            grid.append((float(np.sum(misfit(trial) ** 2)), trial))
+    grid.sort(key=lambda row: row[0])
     lower, upper = np.array(layout.lower)[free], np.array(layout.upper)[free]
-    refined = least_squares(misfit, np.clip(best, lower, upper), bounds=(lower, upper), x_scale="jac", max_nfev=200)
+    refined = [least_squares(misfit, np.clip(trial, lower, upper), bounds=(lower, upper), x_scale="jac", max_nfev=200)
+               for _, trial in grid[:TRANSMISSIBILITY_REFINED]]
+    best = min(refined, key=lambda solution: solution.cost)
     p = p0.copy()
-    p[free] = refined.x
+    p[free] = best.x
     viscous, coulomb = _friction_from_moves(capture)
     for name, value in (("hub_friction_nms", viscous * guess.gear_ratio), ("coulomb_friction_nm", coulomb * guess.gear_ratio)):
         i = names.index(name)
