@@ -92,3 +92,56 @@ def test_per_torque_constant_coordinates_round_trip_and_their_gradient_matches_d
         down[j] -= h
         column = [(_natural(layout, up)[n] - _natural(layout, down)[n]) / (2 * h) for n in layout.names]
         assert np.allclose(gradient[:, j], column, rtol=1e-5, atol=1e-12)
+
+
+def test_transmissibility_misfit_sees_the_beam_and_not_the_hub():
+    """Hub angle -> strain: what acts at the hub (its inertia, viscous friction, a gain on the torque) drops out
+    (the assumed-modes truncation leaves a trace), while a 2 % EI or 5 % tip-mass change stands out by 4-6 orders."""
+    import numpy as np
+    from dataclasses import replace
+
+    from flexsim.identification import _transmissibility_misfit, model_frf
+    from flexsim.params import BeamParams
+
+    beam = BeamParams()
+    lines_hz = np.geomspace(0.4, 50.0, 40)
+    measured = 0.7 * model_frf(beam, (0.05,), 0.008, lines_hz)
+    misfit = {name: float(np.sum(_transmissibility_misfit(measured, model_frf(b, (0.05,), 0.008, lines_hz)) ** 2))
+              for name, b in (("hub", replace(beam, hub_inertia_kgm2=2 * beam.hub_inertia_kgm2, hub_friction_nms=0.05)),
+                              ("ei", replace(beam, youngs_modulus_pa=1.02 * beam.youngs_modulus_pa)),
+                              ("tip", replace(beam, tip_mass_kg=1.05 * beam.tip_mass_kg)))}
+    hub_frf_change = np.abs(np.log(model_frf(replace(beam, hub_inertia_kgm2=2 * beam.hub_inertia_kgm2), (0.05,), 0.008,
+                                             lines_hz)[0] / measured[0] * 0.7))
+    assert hub_frf_change.max() > 1.0  # the torque -> hub FRF itself changes by e^1 and more
+    assert misfit["hub"] < 1e-4
+    assert misfit["ei"] > 1e4 * misfit["hub"] and misfit["tip"] > 1e4 * misfit["hub"]
+
+
+def test_start_from_the_transmissibility_finds_the_beam_under_heavy_friction():
+    """Benchmark seed 13 (Coulomb 4.3 % of the limit, tip mass 0.78x the guess's): the start's EI and tip mass within
+    2 % (the torque -> hub FRF start had EI -4 %, tip mass -36 %, hub inertia +93 %)."""
+    import math
+
+    import numpy as np
+
+    from flexsim.excitation import design_excitation
+    from flexsim.identification import Capture, _frequency_domain_start, _internal, _layout, _natural
+    from hil.core.plant import plant_gauges
+    from hil.rig.identify import run_in_process
+
+    config, truth = bench.draw_rig(13)
+    guess = bench.guess_beam()
+    plan = design_excitation(guess, 60.0, torque_limit_nm=bench.TORQUE_LIMIT_NM)
+    controller = run_in_process(config, plan)
+    counts = np.array([r[0] for r in controller.records])
+    capture = Capture(plan, (counts + 0.5) * 2 * np.pi / config.encoder_counts_per_rev,
+                      np.array([r[1] for r in controller.records], dtype=float), np.array([r[2] for r in controller.records]),
+                      len(counts), plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
+    layout = _layout(guess, True)
+    start = {"youngs_modulus_pa": guess.youngs_modulus_pa, "hub_inertia_kgm2": guess.hub_inertia_kgm2,
+             "tip_mass_kg": guess.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": guess.coulomb_friction_nm,
+             "torque_constant_scale": 1.0, "modal_damping_1": 0.005, "modal_damping_2": 0.005}
+    values = _natural(layout, _frequency_domain_start(capture, guess, layout, _internal(layout, start)))
+    assert values["youngs_modulus_pa"] == pytest.approx(truth["youngs_modulus_pa"], rel=0.02)
+    assert values["tip_mass_kg"] == pytest.approx(truth["tip_mass_kg"], rel=0.02)
+    assert math.isclose(values["hub_inertia_kgm2"], guess.hub_inertia_kgm2)  # left to the time-domain hub-plane scan
