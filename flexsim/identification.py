@@ -31,7 +31,10 @@ Search: a start from the measured FRF (``_frequency_domain_start``), then trust-
 with a scan over two grids, the hub plane (hub inertia against, together, torque constant and friction:
 the torque at the hub sees mostly their combination) and the mode plane (EI against the tip
 mass: f2 against f1, a lightly damped mode between two multisine lines), where the time-domain cost has local
-minima; restarted from the scan's best point while it improves the cost.
+minima; restarted from the scan's best point while it improves the cost. When that search ends degenerate (a mode's
+damping at its bound: the fit switched the mode off; or a fit-window NRMSE above the validation limit), it is run again
+from a second start, the measured transmissibility hub angle -> strain (``_transmissibility_start``: the hub's inertia,
+friction and torque constant drop out of it), and the lower cost of the two is kept.
 
 The friction of the fit model is a time-stepping law, decided ``FRICTION_SUBSTEPS`` times per
 period: the hub friction torque held over a sub-step is the one that brings the hub rate at its end to zero, capped at the sliding
@@ -78,7 +81,12 @@ MODE_SCALE_FACTORS = (0.9, 0.95, 1.0, 1.05, 1.1)
 """EI and tip-mass factors of the mode-plane scan (a 5 % step in EI moves f2 by about 2.5 %)."""
 MODE_SCAN_TIP_FLOOR_KG = 0.002
 """The tip mass the mode-plane scan scales from when the fit's is lighter [kg]."""
+HUB_START_FACTORS = (0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5)
+"""Hub-inertia factors of the guess's tried by the start (``_hub_inertia_from_frf``; the benchmark's rigs span
+0.5-1.5x the guess)."""
 HUB_SCALE_RESTARTS = 4
+DAMPING_AT_BOUND = 0.99
+"""A fitted damping ratio at this fraction of its upper bound or above marks a degenerate fit (the mode switched off)."""
 """Times the local fit is restarted from a better point of the hub-scale scan at most."""
 FRICTION_SUBSTEPS = 4
 """Friction decisions per sample period in the fit model: the hub rate carries the modes' slope at the root, so
@@ -404,11 +412,9 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     p0 = _internal(layout, start | {f"modal_damping_{i + 1}": z for i, z in enumerate(guess.damping_ratios)})
     lower, upper = np.array(layout.lower), np.array(layout.upper)
     p0 = np.clip(p0, lower + 1e-9, upper - 1e-9)
+    guess_p = p0
     p0 = _frequency_domain_start(capture, guess, layout, p0)
-    hub0, strain0 = run(p0[None, :], fit_end)
-    g0, o0, d0 = gauge_ls(strain0[0])
     dyn = len(p0)
-    x0 = np.concatenate((p0, g0, o0, d0))
     steps = np.array([1e-3 if lg else max(1e-3 * abs(v), floor) for lg, v, floor in
                       zip(layout.log, p0, _step_floors(layout))])
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
@@ -453,7 +459,12 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
 
     bounds_lower = np.concatenate((lower, np.full(gauges, GAUGE_GAIN_BOUNDS[0]), np.full(2 * gauges, -np.inf)))
     bounds_upper = np.concatenate((upper, np.full(gauges, GAUGE_GAIN_BOUNDS[1]), np.full(2 * gauges, np.inf)))
-    x0[dyn:dyn + gauges] = np.clip(x0[dyn:dyn + gauges], GAUGE_GAIN_BOUNDS[0] + 0.01, GAUGE_GAIN_BOUNDS[1] - 0.01)
+
+    def with_gauges(p: np.ndarray) -> np.ndarray:
+        """The full vector of the dynamic ``p`` with its least-squares gauge gains (inside their bounds), offsets, drifts."""
+        gains, offsets, drifts = gauge_ls(run(p[None, :], fit_end)[1][0])
+        return np.concatenate((p, np.clip(gains, GAUGE_GAIN_BOUNDS[0] + 0.01, GAUGE_GAIN_BOUNDS[1] - 0.01), offsets, drifts))
+
     inertia, ei = layout.names.index("hub_inertia_kgm2"), layout.names.index("youngs_modulus_pa")
     tip = layout.names.index("tip_mass_kg") if fit_tip_mass else None
     torque_constant = layout.names.index("torque_constant_scale")
@@ -498,20 +509,37 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
 
     evaluations = 0
 
+    damping = [i for i, name in enumerate(layout.names) if name.startswith("modal_damping_")]
+
+    def degenerate(x: np.ndarray) -> bool:
+        """True when a mode's damping sits at its bound (the fit switched the mode off) or the fit window's NRMSE of
+        a channel is above its validation limit (``VALIDATION_NRMSE_LIMIT``): a local minimum, not the rig."""
+        if np.any(x[damping] >= DAMPING_AT_BOUND * upper[damping]):
+            return True
+        r = fun(x)
+        nrmse = [float(np.sqrt(np.mean(r[c * fit_end:(c + 1) * fit_end] ** 2))) for c in range(1 + gauges)]
+        return nrmse[0] > VALIDATION_NRMSE_LIMIT["hub"] or max(nrmse[1:]) > VALIDATION_NRMSE_LIMIT["strain"]
+
     def descend(x: np.ndarray) -> np.ndarray:
-        """Scan, local fit, and again while the scan finds a better point."""
+        """Scan, local fit, and again while the scan finds a better point; stops at a local fit whose damping sits at
+        its bound (``degenerate``)."""
         nonlocal evaluations
         x = scan(x)
         for _ in range(HUB_SCALE_RESTARTS + 1):
             solution = least_squares(fun, x, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
                                      max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
             evaluations += int(solution.nfev)
+            if np.any(solution.x[damping] >= DAMPING_AT_BOUND * upper[damping]):
+                return solution.x
             x = scan(solution.x)
             if x is solution.x:
                 break
         return x
 
-    x = descend(x0)
+    x = descend(with_gauges(p0))
+    if degenerate(x):
+        second = descend(with_gauges(_transmissibility_start(capture, guess, layout, guess_p)))
+        x = min((x, second), key=lambda v: float(np.sum(fun(v) ** 2)))
     coarse = x
     level["substeps"] = POLISH_SUBSTEPS
     cache.clear()
@@ -603,8 +631,8 @@ TRANSMISSIBILITY_GRID = {"youngs_modulus_factors": tuple(float(f) for f in np.ge
 TRANSMISSIBILITY_REFINED = 3
 
 
-def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout, p0: np.ndarray) -> np.ndarray:
-    """A start for the time-domain fit from the measured **transmissibility** hub angle -> strain (the ratio of the
+def _transmissibility_start(capture: Capture, guess: BeamParams, layout: _Layout, p0: np.ndarray) -> np.ndarray:
+    """The second start of the time-domain fit (``identify``), from the measured **transmissibility** hub angle -> strain (the ratio of the
     H1 FRFs from commanded torque to each, at the multisine lines): everything applied at the hub — drive torque,
     friction, the hub inertia's own reaction, the torque constant — drops out of it exactly, so it sees the beam
     alone (EI, tip mass, modal damping; its poles are the clamped-hub modes) and the hub friction cannot bias it.
@@ -647,6 +675,85 @@ def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout
     best = min(refined, key=lambda solution: solution.cost)
     p = p0.copy()
     p[free] = best.x
+    for i in free:
+        if names[i].startswith("modal_damping_"):
+            p[i] = p0[i]  # the damping fitted with EI and the tip mass, then left at the guess (see the docstring)
+    p = _hub_inertia_from_frf(capture, guess, layout, p, freqs, measured)
+    viscous, coulomb = _friction_from_moves(capture)
+    for name, value in (("hub_friction_nms", viscous * guess.gear_ratio), ("coulomb_friction_nm", coulomb * guess.gear_ratio)):
+        i = names.index(name)
+        p[i] = float(np.clip(value, layout.lower[i], layout.upper[i]))
+    return p
+
+
+def _frf_misfit(measured: np.ndarray, model: np.ndarray) -> np.ndarray:
+    """Complex-log misfit of the FRFs from commanded torque (hub angle, each gauge) with each channel's best real
+    gain removed (the torque constant, the gauge gains)."""
+    ratio = np.log(measured / model)
+    ok = np.isfinite(ratio)
+    ratio = np.where(ok, ratio, 0.0)
+    ratio = ratio - np.array([np.mean(r.real[m]) if m.any() else 0.0 for r, m in zip(ratio, ok)])[:, None]
+    ratio.imag = np.angle(np.exp(1j * ratio.imag))
+    return np.concatenate((ratio.real.ravel(), ratio.imag.ravel()))
+
+
+def _hub_inertia_from_frf(capture: Capture, guess: BeamParams, layout: _Layout, p: np.ndarray, freqs: np.ndarray,
+                          measured: np.ndarray) -> np.ndarray:
+    """``p`` with the hub inertia that best fits the FRFs from commanded torque (``_frf_misfit``) with the beam of
+    ``p`` held: the best of ``HUB_START_FACTORS`` times its value, then a one-parameter least-squares fit. The hub
+    friction biases these FRFs (it reads as damping and mass at the hub), so this is only a start; the search's
+    hub-plane scan and local fits move it."""
+    i = layout.names.index("hub_inertia_kgm2")
+
+    def misfit(value: np.ndarray) -> np.ndarray:
+        trial = p.copy()
+        trial[i] = value[0]
+        beam = _beam_of(guess, _natural(layout, trial))
+        return _frf_misfit(measured, model_frf(beam, capture.gauge_xi, capture.plan.period_s, freqs))
+
+    starts = [p[i] + math.log(f) for f in HUB_START_FACTORS]
+    best = min(starts, key=lambda v: float(np.sum(misfit(np.array([v])) ** 2)))
+    solution = least_squares(misfit, [best], bounds=([best - math.log(2.0)], [best + math.log(2.0)]), max_nfev=30)
+    out = p.copy()
+    out[i] = float(solution.x[0])
+    return out
+
+
+def _frequency_domain_start(capture: Capture, guess: BeamParams, layout: _Layout, p0: np.ndarray) -> np.ndarray:
+    """A start for the time-domain fit from the measured FRF: the best of a grid over EI, hub inertia and tip
+    mass (the time-domain cost of a lightly damped mode has a local minimum every line spacing), then a local
+    least-squares fit of the three on the FRF. The damping stays at the guess: friction damps the measured FRF
+    at the hub, which would read as modal damping. The friction: the torque that holds the constant-rate moves
+    (``_friction_from_moves``), per unit torque-constant scale (the coordinates of ``_Layout``)."""
+    freqs, measured = measured_frf(capture)
+    if not np.all(np.isfinite(measured)):
+        return p0
+    names = list(layout.names)
+    free = [names.index(n) for n in ("youngs_modulus_pa", "hub_inertia_kgm2", "tip_mass_kg") if n in names]
+
+    def misfit(values: np.ndarray) -> np.ndarray:
+        p = p0.copy()
+        p[free] = values
+        beam = _beam_of(guess, _natural(layout, p))
+        return _frf_misfit(measured, model_frf(beam, capture.gauge_xi, capture.plan.period_s, freqs))
+
+    best, best_cost = p0[free], np.inf
+    tip_grid = ([0.0, 0.25, 0.5, 1.0, 2.0, 3.0] if "tip_mass_kg" in names else [None])
+    for e_factor in np.geomspace(0.5, 2.0, 13):
+        for j_factor in (0.4, 0.7, 1.0, 1.4, 2.0):
+            for tip in tip_grid:
+                trial = p0[free].copy()
+                trial[0] += math.log(e_factor)
+                trial[1] += math.log(j_factor)
+                if tip is not None:
+                    trial[2] = tip * max(guess.tip_mass_kg, 0.01)
+                cost = float(np.sum(misfit(trial) ** 2))
+                if cost < best_cost:
+                    best, best_cost = trial, cost
+    lower, upper = np.array(layout.lower)[free], np.array(layout.upper)[free]
+    refined = least_squares(misfit, np.clip(best, lower, upper), bounds=(lower, upper), x_scale="jac", max_nfev=200)
+    p = p0.copy()
+    p[free] = refined.x
     viscous, coulomb = _friction_from_moves(capture)
     for name, value in (("hub_friction_nms", viscous * guess.gear_ratio), ("coulomb_friction_nm", coulomb * guess.gear_ratio)):
         i = names.index(name)

@@ -118,14 +118,15 @@ def test_transmissibility_misfit_sees_the_beam_and_not_the_hub():
 
 
 def test_start_from_the_transmissibility_finds_the_beam_under_heavy_friction():
-    """Benchmark seed 13 (Coulomb 4.3 % of the limit, tip mass 0.78x the guess's): the start's EI and tip mass within
-    2 % (the torque -> hub FRF start had EI -4 %, tip mass -36 %, hub inertia +93 %)."""
+    """Benchmark seed 13 (Coulomb 4.3 % of the limit, tip mass 0.78x the guess's): the second start's EI and tip mass
+    within 2 % (the torque -> hub FRF start, the first, has EI -4 %, tip mass -36 %, hub inertia +93 %), its damping
+    the guess's."""
     import math
 
     import numpy as np
 
     from flexsim.excitation import design_excitation
-    from flexsim.identification import Capture, _frequency_domain_start, _internal, _layout, _natural
+    from flexsim.identification import Capture, _internal, _layout, _natural, _transmissibility_start
     from hil.core.plant import plant_gauges
     from hil.rig.identify import run_in_process
 
@@ -141,7 +142,7 @@ def test_start_from_the_transmissibility_finds_the_beam_under_heavy_friction():
     start = {"youngs_modulus_pa": guess.youngs_modulus_pa, "hub_inertia_kgm2": guess.hub_inertia_kgm2,
              "tip_mass_kg": guess.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": guess.coulomb_friction_nm,
              "torque_constant_scale": 1.0, "modal_damping_1": 0.005, "modal_damping_2": 0.005}
-    values = _natural(layout, _frequency_domain_start(capture, guess, layout, _internal(layout, start)))
+    values = _natural(layout, _transmissibility_start(capture, guess, layout, _internal(layout, start)))
     assert values["youngs_modulus_pa"] == pytest.approx(truth["youngs_modulus_pa"], rel=0.02)
     assert values["tip_mass_kg"] == pytest.approx(truth["tip_mass_kg"], rel=0.02)
-    assert math.isclose(values["hub_inertia_kgm2"], guess.hub_inertia_kgm2)  # left to the time-domain hub-plane scan
+    assert math.isclose(values["modal_damping_2"], 0.005)
