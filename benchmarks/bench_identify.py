@@ -39,7 +39,7 @@ from flexsim.identification import Capture, identify
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 from flexsim.sensors import StrainGauge
-from hil.core.metrics import verdict_reason
+from hil.core.metrics import RunMetrics, verdict_reason
 from hil.core.plant import PlantConfig, plant_gauges
 from hil.core.settings import SimResult
 from hil.rig.identify import run_in_process
@@ -93,29 +93,48 @@ def tuned_converges_on_truth(identified: BeamParams, true_beam: BeamParams, torq
     return converge_run(identified, true_beam, torque_constant_scale).metrics.converged
 
 
+COMPENSATIONS = ("beam", "reference", "off")
+"""``converge_run``'s friction compensation: the standstill sign from the beam or the reference, or none at all
+(the must-fail case: the hub's dry friction left to the learned loop)."""
+
+
 def converge_run(design: BeamParams, true_beam: BeamParams, torque_constant_scale: float,
                  standstill_direction: str = "beam") -> SimResult:
     """``tuned_converges_on_truth``'s learning run (``design``: the beam tuned on and the controller configured
     from; ``torque_constant_scale``: the delivered / commanded torque the compensation assumes;
-    ``standstill_direction``: the compensation's sign at hub standstill, "beam" or the earlier "reference")."""
+    ``standstill_direction``: one of ``COMPENSATIONS``, the compensation's sign at hub standstill, "beam" or the
+    earlier "reference", or "off": no compensation)."""
     from firmware_model.friction_comp import compensation_for, deflection_gain_for
     from hil.core.configure import controller_config_for
     from hil.core.plant import Plant
     from hil.studies.tune import VERIFY_DURATION_S, goal_plant_config, learning_run, tune_beam
 
+    if standstill_direction not in COMPENSATIONS:
+        raise ValueError(f"standstill_direction = {standstill_direction!r}; allowed: {', '.join(COMPENSATIONS)}")
     tuned = tune_beam(design, verify=False)
     length_m = design.length_m
     model_config = controller_config_for(Plant(goal_plant_config(length_m, tuned.gauges, design, realistic_sensors=True)))
     from_model = {name: getattr(model_config, name) for name in ("tip_gain_rad_per_count", "strain_offset_counts", "strain_scale_counts",
                                                                  "strain_rate_scale_counts_s")}
     per_command = 1.0 / (torque_constant_scale * design.gear_ratio)
-    compensation = compensation_for(design.coulomb_friction_nm * per_command, design.static_friction_nm * per_command,
-                                    design.stribeck_velocity_rad_s, model_config.encoder_counts_per_rev,
-                                    deflection_gain_for(design.flexural_rigidity_nm2, length_m) * per_command
-                                    if standstill_direction == "beam" else None)
-    settings = tuned.settings | from_model | {"friction_compensation": compensation}
+    settings = tuned.settings | from_model
+    if standstill_direction != "off":
+        settings |= {"friction_compensation": compensation_for(
+            design.coulomb_friction_nm * per_command, design.static_friction_nm * per_command, design.stribeck_velocity_rad_s,
+            model_config.encoder_counts_per_rev,
+            deflection_gain_for(design.flexural_rigidity_nm2, length_m) * per_command if standstill_direction == "beam" else None)}
     return learning_run(length_m, tuned.gauges, settings, VERIFY_DURATION_S, beam=true_beam,
                         torque_constant_scale=TORQUE_CONSTANT_SCALE)
+
+
+def tail_figures(metrics: RunMetrics) -> dict[str, object]:
+    """The tail the verdict judged (the last three complete steps): each dwell's tip peak-to-peak [mrad] and
+    high-frequency torque RMS [N*m] (a step that left the band says by how much in ``verdict_reason``)."""
+    steps = [s for s in metrics.steps if s.complete][-3:]
+    return {"dwell_p2p_mrad": [None if s.dwell_peak_to_peak_rad is None else round(1e3 * s.dwell_peak_to_peak_rad, 3)
+                               for s in steps],
+            "dwell_torque_hf_rms_nm": [None if s.dwell_torque_hf_rms_nm is None else round(s.dwell_torque_hf_rms_nm, 4)
+                                       for s in steps]}
 
 
 def save_fit(fits_dir: str, seed: int, beam: BeamParams, torque_constant_scale: float) -> None:
@@ -132,19 +151,26 @@ def load_fit(fits_dir: str, seed: int) -> tuple[BeamParams, float]:
     return load_beam(path), float(header.split("=", 1)[1])
 
 
-def converge_seed(seed: int, fits_dir: str, standstill_direction: str = "beam") -> dict[str, object]:
-    """``--converge-only``: the tune-and-converge of ``seed`` from its saved fit, and the same tuned on the TRUE beam
-    (its own torque constant: the controller's side of the failure, identification left out), the compensation's
-    standstill sign ``standstill_direction`` ("beam" or "reference")."""
+DESIGNS = {"fit": "tuned_converged_on_truth", "truth": "tuned_on_true_beam_converged"}
+"""``converge_seed``'s designs and their row key: tuned on the saved fit (the goal), tuned on the TRUE beam (the
+controller's side)."""
+
+
+def converge_seed(seed: int, fits_dir: str, standstill_direction: str = "beam",
+                  designs: tuple[str, ...] = tuple(DESIGNS)) -> dict[str, object]:
+    """``--converge-only``: the tune-and-converge of ``seed`` from its saved fit ("fit"), and the same tuned on the
+    TRUE beam ("truth": its own torque constant: the controller's side of the failure, identification left out), the
+    compensation ``standstill_direction`` (``COMPENSATIONS``). Per design ``<design>_converged``, ``<design>_why``
+    (``verdict_reason``) and ``<design>_<tail_figures key>``; ``DESIGNS`` names the converged keys too."""
     config, _ = draw_rig(seed)
-    identified, scale = load_fit(fits_dir, seed)
-    rows = {}
-    for name, design, assumed in (("tuned_converged_on_truth", identified, scale),
-                                  ("tuned_on_true_beam_converged", config.beam, TORQUE_CONSTANT_SCALE)):
-        run = converge_run(design, config.beam, assumed, standstill_direction)
-        rows[name] = run.metrics.converged
-        rows[name.replace("converged", "why")] = verdict_reason(run.metrics)
-    return {"seed": seed, "coulomb_pct_of_limit": 100.0 * config.beam.coulomb_friction_nm / TORQUE_LIMIT_NM} | rows
+    rows: dict[str, object] = {}
+    for name in designs:
+        design, assumed = load_fit(fits_dir, seed) if name == "fit" else (config.beam, TORQUE_CONSTANT_SCALE)
+        metrics = converge_run(design, config.beam, assumed, standstill_direction).metrics
+        rows |= {DESIGNS[name]: metrics.converged, f"{name}_converged": metrics.converged, f"{name}_why": verdict_reason(metrics)}
+        rows |= {f"{name}_{k}": v for k, v in tail_figures(metrics).items()}
+    return {"seed": seed, "coulomb_pct_of_limit": 100.0 * config.beam.coulomb_friction_nm / TORQUE_LIMIT_NM,
+            "modal_damping_1_pct": 100.0 * config.beam.modal_damping[0]} | rows
 
 
 def run_seed(seed: int, duration_s: float, tune: bool = False, fits_dir: str | None = None) -> dict[str, object]:
@@ -203,20 +229,21 @@ def _print_row(row: dict[str, object], quiet: bool) -> None:
           f"{row['tuned_converged_on_truth']}", file=sys.stderr if quiet else sys.stdout, flush=True)
 
 
-def converge_main(seeds: range | list[int], fits_dir: str, jobs: int, standstill_direction: str = "beam") -> None:
+def converge_main(seeds: range | list[int], fits_dir: str, jobs: int, standstill_direction: str = "beam",
+                  designs: tuple[str, ...] = tuple(DESIGNS)) -> None:
     """``--converge-only``: one line per seed (stderr), then the counts and rows as JSON on stdout."""
     rows = []
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for done in as_completed([pool.submit(converge_seed, seed, fits_dir, standstill_direction) for seed in seeds]):
+        for done in as_completed([pool.submit(converge_seed, seed, fits_dir, standstill_direction, designs) for seed in seeds]):
             row = done.result()
             rows.append(row)
-            print(f"seed {row['seed']:2d}: Tc {row['coulomb_pct_of_limit']:.2f} % of the limit; tuned on the fit: "
-                  f"{row['tuned_converged_on_truth']} ({row['tuned_why_on_truth']}); tuned on the true beam: "
-                  f"{row['tuned_on_true_beam_converged']} ({row['tuned_on_true_beam_why']})", file=sys.stderr, flush=True)
+            parts = [f"tuned on the {'fit' if name == 'fit' else 'true beam'}: {row[f'{name}_converged']} ({row[f'{name}_why']}; "
+                     f"dwell p2p {row.get(f'{name}_dwell_p2p_mrad')} mrad)" for name in designs]
+            print(f"seed {row['seed']:2d}: Tc {row['coulomb_pct_of_limit']:.2f} % of the limit, zeta1 {row['modal_damping_1_pct']:.2f} %; "
+                  + "; ".join(parts), file=sys.stderr, flush=True)
     rows.sort(key=lambda r: r["seed"])
-    print(json.dumps({"seeds": len(rows), "tuned_converged_on_truth": sum(r["tuned_converged_on_truth"] is True for r in rows),
-                      "tuned_on_true_beam_converged": sum(r["tuned_on_true_beam_converged"] is True for r in rows),
-                      "rows": rows}))
+    print(json.dumps({"seeds": len(rows), "compensation": standstill_direction,
+                      **{DESIGNS[name]: sum(r[DESIGNS[name]] is True for r in rows) for name in designs}, "rows": rows}))
 
 
 def main() -> None:
@@ -231,13 +258,16 @@ def main() -> None:
     parser.add_argument("--save-fits", metavar="DIR", help="write each seed's identified beam to DIR/seed<N>.toml")
     parser.add_argument("--converge-only", metavar="DIR",
                         help="no experiment or fit: tune and converge from the fits --save-fits wrote into DIR")
-    parser.add_argument("--standstill-direction", choices=("beam", "reference"), default="beam",
-                        help="the friction compensation's sign at hub standstill in the tune-and-converge runs")
+    parser.add_argument("--standstill-direction", choices=COMPENSATIONS, default="beam",
+                        help="the friction compensation's sign at hub standstill in the tune-and-converge runs (off: none)")
+    parser.add_argument("--design", choices=(*DESIGNS, "both"), default="both",
+                        help="--converge-only: tune on the saved fit, on the true beam, or both")
     args = parser.parse_args()
     rows = []
     seeds = args.only or range(args.first_seed, args.first_seed + args.seeds)
     if args.converge_only:
-        converge_main(seeds, args.converge_only, args.jobs, args.standstill_direction)
+        converge_main(seeds, args.converge_only, args.jobs, args.standstill_direction,
+                      tuple(DESIGNS) if args.design == "both" else (args.design,))
         return
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         for done in as_completed([pool.submit(timed_seed, seed, args.duration_s, args.tune, args.save_fits) for seed in seeds]):

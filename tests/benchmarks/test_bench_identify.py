@@ -70,3 +70,24 @@ def test_beam_standstill_direction_converges_where_the_reference_sticks():
     assert new.converged
     last_old, last_new = ([s.dwell_peak_to_peak_rad for s in m.steps if s.complete][-3:] for m in (old, new))
     assert max(last_new) < 0.5 * min(last_old)
+
+
+@pytest.mark.slow
+def test_without_compensation_the_tuned_rig_is_judged_not_converged():
+    """The must-fail case: seed 10 (Coulomb 4.8 % of the limit, static 1.3 x), tuned on its TRUE beam, compensation
+    off (``converge_run``'s "off"): the learned law's torque at rest, Kp e, stays below the static friction up to
+    |e| = Ts / Kp, far outside the 2 % band, so the hub sticks off the target and the verdict says not converged."""
+    bench = _bench()
+    config, _ = bench.draw_rig(10)
+    metrics = bench.converge_run(config.beam, config.beam, bench.TORQUE_CONSTANT_SCALE, "off").metrics
+    assert metrics.converged is False
+    judged = [s for s in metrics.steps if s.complete][-3:]
+    assert any("2 % band" in s.reason for s in judged if not s.settled), [s.reason for s in judged]
+
+
+def test_converge_run_refuses_an_unknown_compensation():
+    """``converge_run``'s compensation is one of ``COMPENSATIONS``: anything else stops before any tuning."""
+    bench = _bench()
+    config, _ = bench.draw_rig(0)
+    with pytest.raises(ValueError, match="standstill_direction = 'wrong'"):
+        bench.converge_run(config.beam, config.beam, bench.TORQUE_CONSTANT_SCALE, "wrong")
