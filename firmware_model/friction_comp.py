@@ -81,8 +81,9 @@ float prototype (tuneid) took EI from the out-of-plane second moment w h^3 / 12,
 in-plane one for the 1 x 20 mm section; that k converged 10 of 10 rigs, the physical 3 EI / L 2 of 10. What it
 does (docs/controller.md "What the 400 x does"): the ramp on d is full from a deflection 2 dtau / k of 7-85 urad
 on bench_identify's rigs, below the measured deflection's gauge noise (~110 urad), so at rest the sign follows the
-noise: a +-Ts dither of RMS 0.73-0.98 Ts that unsticks the hub, and that the verdict counts as high-frequency
-torque (its chatter limit is the margin at Coulomb friction near 5 % of the torque limit)."""
+noise: a +-Ts dither of RMS 0.73-0.98 Ts, which the verdict counts as high-frequency torque (its chatter limit is
+the margin at Coulomb friction near 5 % of the torque limit) and which the convergence does not need (seeds 3 and 9
+converge without gauge noise: the sign from the ringing beam keeps the hub moving until tip and hub arrive)."""
 
 
 def beam_stiffness_for(ei_nm2: float, length_m: float) -> float:
