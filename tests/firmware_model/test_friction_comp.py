@@ -223,6 +223,11 @@ def test_bad_values_name_the_field_and_range() -> None:
         FrictionCompensation(True, deflection_gain_nm_per_rad=-1.0)
     with pytest.raises(ValueError, match=r"^FrictionCompensation.torque_deadband_nm = 0.0 is out of range; allowed 1e-06 <= "):
         FrictionCompensation(True, torque_deadband_nm=0.0)
+    # a wrong-signed compensation (pushing with the motion's friction reversed) cannot be configured
+    with pytest.raises(ValueError, match=r"^FrictionCompensation.coulomb_nm = -0.06 is out of range; allowed 0.0 <= coulomb_nm"):
+        FrictionCompensation(True, -0.06, 0.078)
+    with pytest.raises(ValueError, match=r"^FrictionCompensation.static_nm = -0.078 is out of range; allowed 0.0 <= static_nm"):
+        FrictionCompensation(True, 0.0, -0.078)
 
 
 @pytest.fixture(scope="module")
