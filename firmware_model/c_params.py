@@ -46,7 +46,8 @@ def config_from_dict(d: dict[str, object]) -> ControllerConfig:
         d["formats"] = FixedFormats(**d["formats"])
     if "friction_compensation" in d:
         d["friction_compensation"] = FrictionCompensation(**d["friction_compensation"])
-    for name in ("tip_gain_rad_per_count", "strain_offset_counts", "state_observer_b", "state_weights", "state_scales"):
+    for name in ("tip_gain_rad_per_count", "strain_offset_counts", "state_observer_b", "state_observer_l_encoder", "state_weights",
+                 "state_scales"):
         if name in d:
             d[name] = tuple(d[name])
     for name in ("state_observer_a", "state_observer_c", "state_observer_l"):
@@ -170,7 +171,8 @@ def full_state_field(config: ControllerConfig) -> tuple[str, str, str]:
 
     m = FULL_STATE_MAX_STATES
     value = ("{" + ", ".join((str(n), matrix(o.f, m), vector(o.g, m), vector(o.l_hub, m), matrix(o.l_strain, MAX_GAUGES),
-                              vector(o.inputs, m), vector(o.half_w, m), vector(o.grad, m))) + "}")
+                              vector(o.inputs, m), vector(o.half_w, m), vector(o.grad, m), matrix(o.f_enc, m),
+                              vector(o.g_enc, m), vector(o.l_enc, m))) + "}")
     return "full_state", value, f"cost = full-state, {n} observer states"
 
 

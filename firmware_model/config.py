@@ -192,6 +192,8 @@ class ControllerConfig:
       state_observer_c: m x n, the measurement rows (hub [rad], strain_i [counts] per state unit).
       state_observer_l: n x m, the current-estimate observer gain:
         z_k = (I - L C)(A z_{k-1} + B tau_{k-1}) + L y_k.
+      state_observer_l_encoder: n, the encoder-only observer gain, used on a sample where a gauge reads at
+        its ADC rail (int16 -32768 or 32767): z_k = (I - l_e c_0)(A z_{k-1} + B tau_{k-1}) + l_e y_hub.
       state_weights: W_i [N*m^2 ... per state unit^2; any sign] on z_i^2; dJ/dtau = R tau_prev + sum W_i b_i z_i.
       state_scales: network input i = z_i / state_scales[i] (clipped to [-1, 1]).
     Estimators
@@ -278,6 +280,7 @@ class ControllerConfig:
     state_observer_b: tuple[float, ...] = ()
     state_observer_c: tuple[tuple[float, ...], ...] = ()
     state_observer_l: tuple[tuple[float, ...], ...] = ()
+    state_observer_l_encoder: tuple[float, ...] = ()
     state_weights: tuple[float, ...] = ()
     state_scales: tuple[float, ...] = ()
     formats: FixedFormats = field(default_factory=FixedFormats)
@@ -360,7 +363,7 @@ class ControllerConfig:
             for row in matrix:
                 for value in row:
                     check_range(owner, f"{name}[i][j]", value, -1e9, 1e9)
-        for name in ("state_observer_b", "state_weights", "state_scales"):
+        for name in ("state_observer_b", "state_observer_l_encoder", "state_weights", "state_scales"):
             values = getattr(self, name)
             if len(values) != n:
                 raise ValueError(f"{owner}.{name} has {len(values)} entries; must equal the number of states ({n})")

@@ -43,7 +43,7 @@ from firmware_model.fixed import (
     wrap_signed,
 )
 from firmware_model.friction_comp import FrictionParams, add_feedforward_q15, feedforward_q15
-from firmware_model.observer import FixedObserverParams, FixedStateObserver
+from firmware_model.observer import FixedObserverParams, FixedStateObserver, strain_at_rail
 from firmware_model.interface import Command, ControllerState, FaultCode, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.supervisor import FixedSupervisor
@@ -447,7 +447,8 @@ class FixedController(SafetyCommands):
 
     def _observe(self, m: Measurement) -> None:
         """Full-state cost: the observer step (``firmware_model.observer``) on y = [hub - desired (rad Q.S),
-        offset-removed strains (counts)] and the previous learned torque (N*m Q.S)."""
+        offset-removed strains (counts)] and the previous learned torque (N*m Q.S); a gauge at its ADC rail: the
+        encoder-only correction."""
         p = self.params
         sat = self.sat
         observer = self.observer
@@ -455,7 +456,7 @@ class FixedController(SafetyCommands):
         hub_error_qs = sat32(mul_gain(m.encoder_counts - m.setpoint_counts, p.rad_per_count), sat)
         offsets = self.config.strain_offset_counts
         strains = [m.strain_adc[i] - offsets[i] for i in range(p.gauge_count)]
-        observer.update(delta_qs, hub_error_qs, strains, self.tau_prev_qs, sat)
+        observer.update(delta_qs, hub_error_qs, strains, self.tau_prev_qs, sat, strain_at_rail(m.strain_adc))
 
     def _compensate_friction(self, m: Measurement, learned_q15: int) -> tuple[int, bool]:
         """Step 7 with ``friction_compensation`` on: learned torque + the friction feed-forward at v_hub,

@@ -28,7 +28,7 @@ from firmware_model.network import (
     weight_checksum,
     weight_norm,
 )
-from firmware_model.observer import StateObserver, full_state_cost, full_state_derivative
+from firmware_model.observer import StateObserver, full_state_cost, full_state_derivative, strain_at_rail
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from firmware_model.supervisor import FloatSupervisor
 from firmware_model.weights import Weights, initial_weights
@@ -134,7 +134,7 @@ class FloatController(SafetyCommands):
             safety.fault(FaultCode.ENVELOPE)
         e, v_hub, tau_prev = cost_error_rad(config, fe.e_tip_rad, fe.e_hub_rad), fe.v_hub_rad_s, self.tau_prev_nm
         if self.observer is not None:
-            dj_dtau = self._full_state_cost()
+            dj_dtau = self._full_state_cost(measurement)
         else:
             strain_rate_n = fe.strain_rate_counts_s / config.strain_rate_scale_counts_s
             self.cost_tip, self.cost_torque, self.cost_velocity = cost_terms(config, e, tau_prev, v_hub)
@@ -213,12 +213,12 @@ class FloatController(SafetyCommands):
         self._o_prev = 0.0
         self.torque_nm = self.tau_prev_nm = 0.0
 
-    def _full_state_cost(self) -> float:
-        """The full-state cost (docs/controller.md "Full-state cost"): observer update, its terms (the
-        state terms reported as ``cost_tip``), and dJ/dtau."""
+    def _full_state_cost(self, measurement: Measurement) -> float:
+        """The full-state cost (docs/controller.md "Full-state cost"): observer update (encoder-only when a gauge of
+        ``measurement`` is at its ADC rail), its terms (the state terms reported as ``cost_tip``), and dJ/dtau."""
         config, fe = self.config, self.front_end
         measured = np.array([fe.hub_rad - fe.desired_rad, *fe.strain_counts])
-        z = self.observer.update(fe.desired_rad, measured, self.tau_prev_nm)
+        z = self.observer.update(fe.desired_rad, measured, self.tau_prev_nm, strain_at_rail(measurement.strain_adc))
         self.cost_tip = full_state_cost(config, z)
         self.cost_torque = 0.5 * config.r * self.tau_prev_nm * self.tau_prev_nm
         self.cost_velocity = self.cost_strain_rate = 0.0

@@ -10,8 +10,13 @@ of the previous step ``tau_prev`` [N*m]:
     z <- z - dr e_0;   z <- F z + G tau_prev + L y,   F = (I - L C) A,  G = (I - L C) B
 
 (the current-estimate observer ``z_k = (I - L C)(A z_{k-1} + B tau_{k-1}) + L y_k``). The first
-sample after a reset starts from ``z = 0`` (no change of r). ``F`` and ``G`` are formed once from the
-configuration in float64 (``observer_matrices``): the fixed-point constants are quantised from them.
+sample after a reset starts from ``z = 0`` (no change of r). A sample on which any gauge reads at an end
+of its ADC's range (``strain_at_rail``: the int16 code -32768 or 32767, the bridge beyond full scale) is
+no measurement of the strain: it is corrected with the encoder alone, ``F_e = (I - l_e c_0) A``,
+``G_e = (I - l_e c_0) B`` and ``l_e`` (``state_observer_l_encoder``, the encoder-only filter's gain;
+``c_0`` the hub row of C) in place of F, G and L, the strains left out (``encoder_observer_matrices``).
+``F``, ``G``, ``F_e`` and ``G_e`` are formed once from the configuration in float64
+(``observer_matrices``): the fixed-point constants are quantised from them.
 
 The cost is ``J = 0.5 (R tau_prev^2 + sum_i W_i z_i^2)``: ``dJ/dtau = R tau_prev + sum_i W_i b_i z'_i``
 with the assumed plant gains ``b_i = dz_i/dtau`` (``state_observer_b``), where ``z' = z + dr e_0`` is the
@@ -27,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.config import ControllerConfig
-from firmware_model.fixed import FixedGain, SatCounter, add64_sat, make_gain, mul_gain, sat32
+from firmware_model.fixed import INT16_MAX, INT16_MIN, FixedGain, SatCounter, add64_sat, make_gain, mul_gain, sat32
 
 Q15_SHIFT = 15
 
@@ -40,6 +45,22 @@ def observer_matrices(config: ControllerConfig) -> tuple[np.ndarray, np.ndarray,
     gain = np.array(config.state_observer_l, dtype=float)
     correction = np.eye(a.shape[0]) - gain @ c
     return correction @ a, correction @ b, gain
+
+
+def encoder_observer_matrices(config: ControllerConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F_e, G_e, l_e) of the encoder-only correction (a gauge at its rail) in float64: F_e (n, n), G_e (n,),
+    l_e (n,)."""
+    a = np.array(config.state_observer_a, dtype=float)
+    b = np.array(config.state_observer_b, dtype=float)
+    hub_row = np.array(config.state_observer_c[0], dtype=float)
+    gain = np.array(config.state_observer_l_encoder, dtype=float)
+    correction = np.eye(a.shape[0]) - np.outer(gain, hub_row)
+    return correction @ a, correction @ b, gain
+
+
+def strain_at_rail(strain_adc: tuple[int, ...] | list[int]) -> bool:
+    """True when any gauge's raw ADC code is at an end of the int16 range (no measurement of the strain)."""
+    return any(code <= INT16_MIN or code >= INT16_MAX for code in strain_adc)
 
 
 def state_gradient_gains(config: ControllerConfig) -> np.ndarray:
@@ -64,23 +85,28 @@ class StateObserver:
     """Float64 observer of the full-state cost. ``z`` (n,): the estimate after the last ``update``;
     ``shift_rad``: the reference change [rad] that update applied (0 on a first sample)."""
 
-    __slots__ = ("f", "g", "l", "z", "shift_rad", "_desired_prev", "_first")
+    __slots__ = ("f", "g", "l", "f_enc", "g_enc", "l_enc", "z", "shift_rad", "_desired_prev", "_first")
 
     def __init__(self, config: ControllerConfig) -> None:
         self.f, self.g, self.l = observer_matrices(config)
+        self.f_enc, self.g_enc, self.l_enc = encoder_observer_matrices(config)
         self.z = np.zeros(self.f.shape[0])
         self.shift_rad = 0.0
         self._desired_prev = 0.0
         self._first = True
 
-    def update(self, desired_rad: float, measured: np.ndarray, tau_prev_nm: float) -> np.ndarray:
-        """One step on ``measured = [hub - desired, strains...]`` ([rad], [counts]); returns ``z``."""
+    def update(self, desired_rad: float, measured: np.ndarray, tau_prev_nm: float, rail: bool = False) -> np.ndarray:
+        """One step on ``measured = [hub - desired, strains...]`` ([rad], [counts]); ``rail``: a gauge read at its
+        rail (``strain_at_rail``), the encoder-only correction; returns ``z``."""
         if self._first:
             self._desired_prev, self._first = desired_rad, False
         self.shift_rad = desired_rad - self._desired_prev
         self.z[0] -= self.shift_rad
         self._desired_prev = desired_rad
-        self.z = self.f @ self.z + self.g * tau_prev_nm + self.l @ measured
+        if rail:
+            self.z = self.f_enc @ self.z + self.g_enc * tau_prev_nm + self.l_enc * measured[0]
+        else:
+            self.z = self.f @ self.z + self.g * tau_prev_nm + self.l @ measured
         return self.z
 
     def reset(self) -> None:
@@ -100,7 +126,8 @@ class FixedObserverParams:
 
     f[i][j]: Q.S -> Q.S; g[i]: torque N*m Q.S -> Q.S; l_hub[i]: rad Q.S -> Q.S; l_strain[i][k]: counts
     -> Q.S; inputs[i]: Q.S -> Q15 (1 / state_scales[i]); half_w[i]: Q.S -> Q.S (0.5 W_i);
-    grad[i]: Q.S -> Q.S (W_i b_i). State i in Q.S of its own unit.
+    grad[i]: Q.S -> Q.S (W_i b_i); f_enc, g_enc, l_enc: F_e, G_e, l_e of the encoder-only correction (as f, g,
+    l_hub). State i in Q.S of its own unit.
     """
 
     f: tuple[tuple[FixedGain, ...], ...]
@@ -110,12 +137,16 @@ class FixedObserverParams:
     inputs: tuple[FixedGain, ...]
     half_w: tuple[FixedGain, ...]
     grad: tuple[FixedGain, ...]
+    f_enc: tuple[tuple[FixedGain, ...], ...]
+    g_enc: tuple[FixedGain, ...]
+    l_enc: tuple[FixedGain, ...]
 
     @classmethod
     def from_config(cls, config: ControllerConfig) -> FixedObserverParams:
         """Quantise ``observer_matrices`` and the weights; ``ValueError`` naming a constant that does not fit."""
         s = config.formats.signal_frac_bits
         f, g, gain = observer_matrices(config)
+        f_enc, g_enc, l_enc = encoder_observer_matrices(config)
         n = f.shape[0]
         big = 2**31
         return cls(
@@ -130,6 +161,10 @@ class FixedObserverParams:
             half_w=tuple(make_gain(0.5 * w, s, s, big, f"0.5 state_weights[{i}]") for i, w in enumerate(config.state_weights)),
             grad=tuple(make_gain(float(v), s, s, big, f"state_weights[{i}] * state_observer_b[{i}]")
                        for i, v in enumerate(state_gradient_gains(config))),
+            f_enc=tuple(tuple(make_gain(float(f_enc[i, j]), s, s, big, f"encoder-only observer F[{i}][{j}]") for j in range(n))
+                        for i in range(n)),
+            g_enc=tuple(make_gain(float(g_enc[i]), s, s, big, f"encoder-only observer G[{i}]") for i in range(n)),
+            l_enc=tuple(make_gain(float(l_enc[i]), s, s, big, f"state_observer_l_encoder[{i}]") for i in range(n)),
         )
 
 
@@ -153,22 +188,26 @@ class FixedStateObserver:
         self.first = 0
         return delta
 
-    def update(self, desired_delta_qs: int, hub_error_qs: int, strains: list[int], tau_prev_qs: int, sat: SatCounter) -> None:
+    def update(self, desired_delta_qs: int, hub_error_qs: int, strains: list[int], tau_prev_qs: int, sat: SatCounter,
+               rail: bool = False) -> None:
         """``z_0 -= dr`` (saturated), then ``z_i = sat32(sum_j F_ij z_j + G_i tau + L_i0 y_hub + sum_k L_ik s_k)``,
-        every product rounded on its own, summed in saturating int64 in that order."""
+        every product rounded on its own, summed in saturating int64 in that order; ``rail``: a gauge at its rail,
+        ``F_e``, ``G_e``, ``l_e`` and no strain terms."""
         p = self.params
         z = self.z_qs
         self.shift_qs = desired_delta_qs
         z[0] = sat32(z[0] - desired_delta_qs, sat)
         nxt = self._next
-        for i, row in enumerate(p.f):
+        f, g, l_hub = (p.f_enc, p.g_enc, p.l_enc) if rail else (p.f, p.g, p.l_hub)
+        for i, row in enumerate(f):
             acc = 0
             for j, gain in enumerate(row):
                 acc = add64_sat(acc, mul_gain(z[j], gain), sat)
-            acc = add64_sat(acc, mul_gain(tau_prev_qs, p.g[i]), sat)
-            acc = add64_sat(acc, mul_gain(hub_error_qs, p.l_hub[i]), sat)
-            for k, gain in enumerate(p.l_strain[i]):
-                acc = add64_sat(acc, mul_gain(strains[k], gain), sat)
+            acc = add64_sat(acc, mul_gain(tau_prev_qs, g[i]), sat)
+            acc = add64_sat(acc, mul_gain(hub_error_qs, l_hub[i]), sat)
+            if not rail:
+                for k, gain in enumerate(p.l_strain[i]):
+                    acc = add64_sat(acc, mul_gain(strains[k], gain), sat)
             nxt[i] = sat32(acc, sat)
         z[:] = nxt
 

@@ -191,7 +191,8 @@ static void full_state_clear(flexctl_t *ctl)
     ctl->state_first = 1u;
 }
 
-/* The observer step on y = [hub - desired (rad Q.S), offset-removed strains (counts)] and tau_prev (N*m Q.S). */
+/* The observer step on y = [hub - desired (rad Q.S), offset-removed strains (counts)] and tau_prev (N*m Q.S); a
+ * gauge at its ADC rail (int16 -32768 or 32767: no measurement) selects the encoder-only correction. */
 FLEXCTL_OUT_OF_LINE void full_state_observe(flexctl_t *ctl, const flexctl_measurement_t *m)
 {
     const flexctl_params_t *p = ctl->params;
@@ -204,21 +205,33 @@ FLEXCTL_OUT_OF_LINE void full_state_observe(flexctl_t *ctl, const flexctl_measur
     const int32_t hub_error_qs = flexctl_sat32(flexctl_mul_gain((int64_t)m->encoder_counts - m->setpoint_counts, p->rad_per_count), sat);
     uint32_t i;
     uint32_t j;
+    uint32_t gauges = p->gauge_count;
+    const fixed_gain_t (*f)[FLEXCTL_MAX_STATES] = fs->f;
+    const fixed_gain_t *g = fs->g;
+    const fixed_gain_t *l_hub = fs->l_hub;
     ctl->state_desired_prev = m->setpoint_counts;
     ctl->state_first = 0u;
     for (i = 0u; i < p->gauge_count; ++i) {
         strains[i] = (int32_t)m->strain_adc[i] - p->strain_offset_counts[i];
+        if (m->strain_adc[i] == INT16_MIN || m->strain_adc[i] == INT16_MAX) {
+            gauges = 0u;
+        }
+    }
+    if (gauges == 0u) {
+        f = fs->f_enc;
+        g = fs->g_enc;
+        l_hub = fs->l_enc;
     }
     ctl->state_shift_qs = delta_qs;
     ctl->state_z_qs[0] = flexctl_sat32((int64_t)ctl->state_z_qs[0] - delta_qs, sat);
     for (i = 0u; i < fs->count; ++i) {
         int64_t acc = 0;
         for (j = 0u; j < fs->count; ++j) {
-            acc = flexctl_add64_sat(acc, flexctl_mul_gain(ctl->state_z_qs[j], fs->f[i][j]), sat);
+            acc = flexctl_add64_sat(acc, flexctl_mul_gain(ctl->state_z_qs[j], f[i][j]), sat);
         }
-        acc = flexctl_add64_sat(acc, flexctl_mul_gain(ctl->tau_prev_qs, fs->g[i]), sat);
-        acc = flexctl_add64_sat(acc, flexctl_mul_gain(hub_error_qs, fs->l_hub[i]), sat);
-        for (j = 0u; j < p->gauge_count; ++j) {
+        acc = flexctl_add64_sat(acc, flexctl_mul_gain(ctl->tau_prev_qs, g[i]), sat);
+        acc = flexctl_add64_sat(acc, flexctl_mul_gain(hub_error_qs, l_hub[i]), sat);
+        for (j = 0u; j < gauges; ++j) {
             acc = flexctl_add64_sat(acc, flexctl_mul_gain(strains[j], fs->l_strain[i][j]), sat);
         }
         next[i] = flexctl_sat32(acc, sat);

@@ -95,7 +95,8 @@ typedef struct {
 } flexctl_supervisor_params_t;
 
 /* The full-state cost (observer.py FixedObserverParams; docs/controller.md "Full-state cost"): observer
- * z <- z - dr e_0; z_i <- sum_j F_ij z_j + G_i tau_prev + L_i0 (hub - desired) + sum_k L_ik strain_k, the
+ * z <- z - dr e_0; z_i <- sum_j F_ij z_j + G_i tau_prev + L_i0 (hub - desired) + sum_k L_ik strain_k (a gauge at
+ * its rail: f_enc, g_enc, l_enc and no strain terms), the
  * states taking inputs 0..n-1, dJ/dtau = R tau_prev + sum_i grad_i z_i. count = 0: another cost. */
 typedef struct {
     uint8_t count;                                        /* n states, 2..FLEXCTL_MAX_STATES; 0: off */
@@ -106,6 +107,10 @@ typedef struct {
     fixed_gain_t inputs[FLEXCTL_MAX_STATES];              /* 1 / state_scales: Q.S -> Q15 */
     fixed_gain_t half_w[FLEXCTL_MAX_STATES];              /* 0.5 W_i: Q.S -> Q.S */
     fixed_gain_t grad[FLEXCTL_MAX_STATES];                /* W_i b_i: Q.S -> Q.S */
+    /* A gauge at its ADC rail (int16 -32768 or 32767): the encoder-only correction, no strain terms. */
+    fixed_gain_t f_enc[FLEXCTL_MAX_STATES][FLEXCTL_MAX_STATES]; /* (I - l_e c_0) A: Q.S -> Q.S */
+    fixed_gain_t g_enc[FLEXCTL_MAX_STATES];               /* (I - l_e c_0) B: torque N*m Q.S -> Q.S */
+    fixed_gain_t l_enc[FLEXCTL_MAX_STATES];               /* l_e: (hub - desired) rad Q.S -> Q.S */
 } flexctl_state_params_t;
 
 /*

@@ -11,7 +11,10 @@ handed over in ``ControllerConfig`` (``full_state_settings``):
   strain_i [ADC counts]]``.
 - **Observer** (``observer_gain``): the steady-state Kalman filter of that model in current-estimate
   form, process noise ``torque_noise_nm`` on the torque input, measurement noise the encoder's
-  quantisation and ``GAUGE_NOISE_COUNTS`` per gauge.
+  quantisation and ``GAUGE_NOISE_COUNTS`` per gauge; and the encoder-only filter of the same model
+  (``encoder_observer_gain``), which the controller switches to on a sample where a gauge reads at its ADC
+  rail (a fast law bends a long beam past the bridge's full scale: a clipped strain read as a measurement
+  misleads the estimate, and the loop then settles in 3.6 s where its analysis says 1.5 s at 1.6 m).
 - **State feedback** (``design_gain``): the discrete LQR of the reduced model (``hil.core.lqr.lqr_gain``,
   tip weight ``tip_weight``, weight ``rate_weight`` on each flexible mode's rate) on the observer's estimate:
   the observer-based LQR. The tip weight alone leaves the modes the tip barely sees at their open-loop
@@ -121,6 +124,13 @@ def observer_gain(model: ReducedModel, rad_per_count: float, torque_noise_nm: fl
     return prior @ model.c.T @ np.linalg.inv(model.c @ prior @ model.c.T + measurement)
 
 
+def encoder_observer_gain(model: ReducedModel, rad_per_count: float, torque_noise_nm: float = TORQUE_NOISE_NM) -> np.ndarray:
+    """The steady-state Kalman gain l_e (n,) of the same observer with the encoder alone (``observer_gain`` of the
+    hub row of C)."""
+    hub = ReducedModel(model.a, model.b, model.c[:1], model.tip, model.frequencies_hz)
+    return observer_gain(hub, rad_per_count, torque_noise_nm)[:, 0]
+
+
 def design_gain(model: ReducedModel, tip_weight: float, rate_weight: float = 0.0) -> np.ndarray:
     """The LQR gain K (``tau = -K z``) of the reduced model: weight ``tip_weight`` on the tip error squared,
     ``rate_weight`` on each flexible mode's rate squared [(rad/s at the tip)^-2, per N*m^2 of torque]."""
@@ -178,6 +188,7 @@ def full_state_settings(plant: Plant, flexible_modes: int, tip_weight: float,
         "cost": "full-state", "r": 1.0, "supervisor_cost_rise_max": SUPERVISOR_COST_RISE_MAX,
         "state_observer_a": rows(model.a), "state_observer_b": tuple(float(v) for v in model.b),
         "state_observer_c": rows(model.c), "state_observer_l": rows(gain),
+        "state_observer_l_encoder": tuple(float(v) for v in encoder_observer_gain(model, rad_per_count, torque_noise_nm)),
         "state_weights": tuple(float(v) for v in weights_for_gain(model, feedback)),
         "state_scales": tuple(float(v) for v in input_scales(model, feedback, plant.config.torque_limit_nm)),
     }

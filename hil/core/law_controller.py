@@ -8,7 +8,8 @@ and hands them over, so this room needs nothing of ``studies``. The law is appli
 the fixed-point analysis assumes (the network can only approximate that; this controller runs it exactly).
 
 ``FullStateLawController`` is the same for ``cost="full-state"``: ``tau = -K z`` on the cost's own float observer
-(``firmware_model.observer.StateObserver``, fed the torque it commanded), ``K`` the fixed point
+(``firmware_model.observer.StateObserver``, fed the torque it commanded, encoder-only on a sample where a gauge is
+at its ADC rail), ``K`` the fixed point
 (``hil.studies.fixed_point.full_state_gain``): the observer-based LQR the full-state cost is built from, run as a
 drive would run it.
 """
@@ -22,7 +23,7 @@ import numpy as np
 from firmware_model.config import ControllerConfig
 from firmware_model.estimators import SensorFrontEnd
 from firmware_model.interface import Command, Measurement
-from firmware_model.observer import StateObserver
+from firmware_model.observer import StateObserver, strain_at_rail
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from hil.core.lqr import saturated_q15
 
@@ -97,7 +98,7 @@ class FullStateLawController(FixedLawController):
         fe = self.front_end
         fe.update(measurement)
         z = self.observer.update(fe.desired_rad, np.array([fe.hub_rad - fe.desired_rad, *fe.strain_counts]),
-                                 self.torque_nm)
+                                 self.torque_nm, strain_at_rail(measurement.strain_adc))
         if not self.safety.torque_allowed:
             self.torque_nm = 0.0
             return Command(0, self.safety.state)

@@ -8,7 +8,15 @@ from firmware_model.config import ENVELOPE_OFF, ControllerConfig
 from firmware_model.fixed_controller import FixedController
 from firmware_model.float_controller import FloatController
 from firmware_model.interface import Measurement
-from firmware_model.observer import StateObserver, full_state_derivative, observer_matrices
+from firmware_model.observer import (
+    FixedObserverParams,
+    FixedStateObserver,
+    StateObserver,
+    encoder_observer_matrices,
+    full_state_derivative,
+    observer_matrices,
+    strain_at_rail,
+)
 
 
 def _config(**overrides) -> ControllerConfig:
@@ -20,6 +28,7 @@ def _config(**overrides) -> ControllerConfig:
         state_observer_a=a, state_observer_b=(3e-5, -3e-5, 8e-3, -8e-3),
         state_observer_c=((1.0, 0.1, 0.0, 0.0), (0.0, 400.0, 0.0, 0.0)),
         state_observer_l=((0.3, 1e-5), (0.01, 1e-3), (5.0, 1e-4), (-1.0, 0.05)),
+        state_observer_l_encoder=(0.35, 0.02, 6.0, -1.5),
         state_weights=(2e4, 1e3, 50.0, -10.0), state_scales=(1.0, 0.05, 5.0, 0.5),
     )
     return ControllerConfig(**(settings | overrides))
@@ -75,10 +84,38 @@ def test_learning_signal_at_a_reference_step_is_taken_against_the_previous_refer
     ("state_observer_a", ((1.0, 0.0), (0.0, 1.0)), "state_observer_a must be 4 x 4"),
     ("state_scales", (1.0, 0.0, 1.0, 1.0), "state_scales"),
     ("state_observer_c", ((0.5, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0)), "rigid angle"),
+    ("state_observer_l_encoder", (0.3, 0.0), "state_observer_l_encoder has 2 entries"),
 ])
 def test_bad_full_state_configuration_names_the_field(field, value, match):
     with pytest.raises(ValueError, match=match):
         _config(**{field: value})
+
+
+def test_a_gauge_at_its_rail_is_corrected_with_the_encoder_alone():
+    """On a rail sample the update is the encoder-only filter's recursion (independent: hub row and l_e), whatever
+    the strain reads; otherwise the full one. Fixed point follows the float on both kinds of sample."""
+    config = _config()
+    a, b = np.array(config.state_observer_a), np.array(config.state_observer_b)
+    c, gain = np.array(config.state_observer_c), np.array(config.state_observer_l)
+    l_e = np.array(config.state_observer_l_encoder)
+    observer = StateObserver(config)
+    fixed = FixedStateObserver(FixedObserverParams.from_config(config))
+    s = config.formats.signal_frac_bits
+    x_hat = np.zeros(4)
+    rng = np.random.default_rng(3)
+    for k in range(60):
+        rail = k % 3 == 1
+        y = np.array([round(rng.normal() * 0.05 * 2**s) / 2**s, round(rng.normal() * 20.0)])  # exact in fixed point
+        tau = round(rng.normal() * 0.5 * 2**s) / 2**s
+        prior = a @ x_hat + b * tau
+        x_hat = prior + (l_e * (y[0] - c[0] @ prior) if rail else gain @ (y - c @ prior))
+        z = observer.update(0.0, y, tau, rail)
+        assert z == pytest.approx(x_hat, abs=1e-12)
+        fixed.update(0, round(y[0] * 2**s), [round(y[1])], round(tau * 2**s), None, rail)
+        assert np.max(np.abs(np.array(fixed.z_qs) / 2**s - z)) <= 1e-4  # each product rounded: ~1e-5 here
+    f_e, g_e, _ = encoder_observer_matrices(config)
+    assert f_e == pytest.approx((np.eye(4) - np.outer(l_e, c[0])) @ a) and g_e == pytest.approx((np.eye(4) - np.outer(l_e, c[0])) @ b)
+    assert strain_at_rail((-32768,)) and strain_at_rail((5, 32767)) and not strain_at_rail((-32767, 32766))
 
 
 def test_config_round_trips_through_its_dict():
