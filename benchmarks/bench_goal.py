@@ -59,7 +59,9 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
     for r in rows:
         s = r.settings
         if r.cost == "full-state":
-            gains = f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)"
+            d = r.design
+            gains = (f"full-state, {d['full_state_modes']} mode(s), w {d['lqr_tip_weight']:.3g}, q {d['lqr_rate_weight']:.3g}"
+                     if d else f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)")
         else:
             gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
         conv = f"{sum(x.converged for x in r.seeds)}/{len(r.seeds)} / {sum(x.converged_tail for x in r.seeds)}/{len(r.seeds)}"
@@ -115,8 +117,9 @@ def main() -> int:
         plot_goal(rows, args.plot)
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_goal.json
+        # the rows without their run tails (the figure's traces: megabytes; --plot draws them from a live run)
         result = to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall, "cost": args.cost,
-                                "rows": [r.as_dict() for r in rows]})
+                                "rows": [r.as_dict() | {"tail": {}} for r in rows]})
         if args.cost == "extended":
             publish("bench_goal", result)
         else:  # its own results file: the full-state cost's goal table

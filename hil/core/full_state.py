@@ -10,7 +10,7 @@ handed over in ``ControllerConfig`` (``full_state_settings``):
   positions then rates, ZOH at the control period. Measurements ``y = [hub - desired [rad],
   strain_i [ADC counts]]``.
 - **Observer** (``observer_gain``): the steady-state Kalman filter of that model in current-estimate
-  form, process noise ``torque_noise_nm`` on the torque input, measurement noise the encoder's
+  form, process noise ``torque_noise_nm`` on the torque input and ``STATE_NOISE`` on every state, measurement noise the encoder's
   quantisation and ``GAUGE_NOISE_COUNTS`` per gauge; and the encoder-only filter of the same model
   (``encoder_observer_gain``), which the controller switches to on a sample where a gauge reads at its ADC
   rail (a fast law bends a long beam past the bridge's full scale: a clipped strain read as a measurement
@@ -46,8 +46,10 @@ GAUGE_NOISE_COUNTS = 1.0
 """Standard deviation [ADC counts] of each gauge reading the observer assumes."""
 TORQUE_NOISE_NM = 0.05
 """Default process noise [N*m rms per period] on the torque input of the observer's model."""
-STATE_REGULARISATION = 1e-9
-"""Process noise added on every state (its unit squared), so the Kalman filter's DARE is well posed."""
+STATE_NOISE = 1e-7
+"""Process noise [state unit^2 per period] on every state: the assumed plant's own error (EI, tip mass), which keeps
+the filter listening to the measurements (1e-9, a mere regulariser, left the loop settling 30-40 % later on EI
++-20 % and tip mass x0.5 at 1.2-1.6 m in the linear analysis of the tuned designs); also makes the DARE well posed."""
 STEP_RAD = 0.5
 """The reference step [rad] the input scales are taken from (the goal's and the tuner's step)."""
 SCALE_MARGIN = 1.5
@@ -118,7 +120,7 @@ def observer_gain(model: ReducedModel, rad_per_count: float, torque_noise_nm: fl
     if not torque_noise_nm > 0.0:
         raise ValueError(f"torque_noise_nm = {torque_noise_nm!r} is out of range; allowed torque_noise_nm > 0")
     n, m = model.a.shape[0], model.c.shape[0]
-    process = torque_noise_nm**2 * np.outer(model.b, model.b) + STATE_REGULARISATION * np.eye(n)
+    process = torque_noise_nm**2 * np.outer(model.b, model.b) + STATE_NOISE * np.eye(n)
     measurement = np.diag([rad_per_count**2 / 12.0] + [GAUGE_NOISE_COUNTS**2] * (m - 1))
     prior = solve_discrete_are(model.a.T, model.c.T, process, measurement)
     return prior @ model.c.T @ np.linalg.inv(model.c @ prior @ model.c.T + measurement)

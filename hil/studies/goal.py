@@ -92,6 +92,8 @@ class GoalRow:
     tail: dict[str, list[float]] = field(default_factory=dict)
     cost: str = "extended"
     law_run: RunScore | None = None
+    design: dict[str, Any] = field(default_factory=dict)
+    """The full-state design the tuner chose (``hil.studies.tune.FULL_STATE_DESIGN_KEYS``; empty for the other costs)."""
 
     @property
     def settling_bound_s(self) -> float:
@@ -177,7 +179,7 @@ def goal_row(length_m: float, duration_s: float, seeds: int = 5, robustness: boo
         raise ValueError(f"no tuned settings shipped for length_m = {length_m!r}; run flexlink tune --ship")
     analysis = entry.analysis
     row = GoalRow(length_m, entry.gauges, entry.controller_settings, analysis.get("settling_time_s"),
-                  float(analysis["lqr_settling_s"]), cost=cost)
+                  float(analysis["lqr_settling_s"]), cost=cost, design=dict(analysis.get("full_state_design", {})))
 
     def run(seed: int = 0, controller: str = "fixed", beam=None) -> SimResult:
         return learning_run(length_m, entry.gauges, entry.controller_settings, duration_s, seed, controller, beam)
@@ -245,4 +247,5 @@ def row_from_dict(data: dict[str, Any]) -> GoalRow:
         variants={k: run_score(v) for k, v in data["variants"].items()},
         undamped=run_score(data.get("undamped")), float_fixed_rms_pct=data.get("float_fixed_rms_pct"),
         tail=data.get("tail", {}), cost=data.get("cost", "extended"), law_run=run_score(data.get("law_run")),
+        design=data.get("design", {}),
     )

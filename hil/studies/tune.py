@@ -244,14 +244,14 @@ def tune_law(plant_config: PlantConfig, base_settings: dict[str, Any] | None = N
     return best
 
 
-FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 300.0, 11)), (1e-3,), (0.0, 0.03, 0.1, 0.3, 1.0))
+FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 1000.0, 13)), (1e-3,), (0.0, 0.03, 0.1, 0.3, 1.0))
 """The full-state cost's design grid: (flexible modes the observer keeps, LQR tip weight, observer torque noise [N*m],
 LQR weight on each flexible mode's rate)."""
 FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
 """The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
 FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight")
 """The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields."""
-FULL_STATE_SIMULATED = 6
+FULL_STATE_SIMULATED = 8
 """The full-state candidates (best linear score first) whose law the tuner runs on the realistic plant."""
 FULL_STATE_OVERSHOOT_PCT = 5.0
 """Overshoot [%] beyond which a full-state law is penalised (half of the goal's 10 %: room for the learned law)."""
@@ -272,23 +272,31 @@ def linear_full_state_score(c: Candidate) -> float:
     return settling + penalty + (UNSETTLED_PENALTY_S if c.worst_radius >= 1.0 else 0.0)
 
 
-def law_run_score(runs: list[SimResult]) -> float:
+def _worst_settling_s(run: SimResult) -> float:
+    """The worst settling [s] of a run's last three complete steps (``UNSETTLED_PENALTY_S`` if one never settled)."""
+    settling = [s.settling_time_s for s in run.metrics.steps if s.complete][-3:]
+    return UNSETTLED_PENALTY_S if not settling or None in settling else max(settling)
+
+
+def law_run_score(runs: list[SimResult], variant_limit_s: float = math.inf) -> float:
     """The full-state search's final ranking [s] of a law's runs (nominal first, then the goal's plant variants):
     the nominal worst settling of the last three steps (100 s if one never settled), 0.1 s per % of overshoot
-    beyond ``FULL_STATE_OVERSHOOT_PCT``, 100 s per run whose verdict is not converged."""
+    beyond ``FULL_STATE_OVERSHOOT_PCT``, 100 s per run whose verdict is not converged, and the worst variant's
+    settling beyond ``variant_limit_s`` (a variant that settles late is one disturbance from not converging:
+    the goal's robustness by construction)."""
     steps = [s for s in runs[0].metrics.steps if s.complete][-3:]
-    settling = [s.settling_time_s for s in steps]
-    nominal = UNSETTLED_PENALTY_S if not steps or None in settling else max(settling)
     overshoot = max((s.overshoot_pct for s in steps), default=math.inf)
     failed = sum(r.metrics.converged is not True for r in runs)
-    return nominal + 0.1 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT) + UNSETTLED_PENALTY_S * failed
+    late = max((_worst_settling_s(r) for r in runs[1:]), default=0.0) - variant_limit_s
+    return (_worst_settling_s(runs[0]) + 0.1 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT) + UNSETTLED_PENALTY_S * failed
+            + max(0.0, late))
 
 
 def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> Candidate:
     """The best full-state cost for ``plant_config``: every ``FULL_STATE_GRID`` design (modes up to the
     model's and below Nyquist) ranked by ``linear_full_state_score``; the ``FULL_STATE_SIMULATED`` best laws run
     directly (``law_run``: realistic sensors, ``LAW_PERIODS`` reference periods) on the plant and on EI x 0.8 / 1.2,
-    tip mass x 0.5 / 1.5; least ``law_run_score`` wins."""
+    tip mass x 0.5 / 1.5; least ``law_run_score`` wins (variants settled within ``FINE_FRACTION`` of a step)."""
     evaluator = LawEvaluator(plant_config, base_settings)
     nyquist_hz = 0.5 / evaluator.nominal.config.period_s
     below = sum(1 for f in evaluator.nominal.model.natural_frequencies_hz if f < nyquist_hz)
@@ -303,7 +311,7 @@ def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | N
 
     def ranked(c: Candidate) -> float:
         settings = _shippable(c.law)
-        return law_run_score([law_run(length_m, gauges, settings, duration_s, b) for b in plants])
+        return law_run_score([law_run(length_m, gauges, settings, duration_s, b) for b in plants], FINE_FRACTION * evaluator.step_s)
 
     return min(candidates[:FULL_STATE_SIMULATED], key=ranked)
 

@@ -8,6 +8,7 @@ import pytest
 from hil.core.full_state import (
     SCALE_MARGIN,
     design_gain,
+    encoder_observer_gain,
     full_state_settings,
     input_scales,
     learned_gain,
@@ -63,6 +64,33 @@ def test_observer_gain_is_the_kalman_filter_with_a_stable_error_loop():
     assert np.max(np.abs(np.linalg.eigvals(error))) < 1.0
     with pytest.raises(ValueError, match="torque_noise_nm"):
         observer_gain(model, 1e-3, 0.0)
+
+
+def test_encoder_only_gain_is_the_filter_of_the_hub_row_alone():
+    """Independent: the steady-state Kalman filter of (A, c_0) from its own Riccati equation (a fixed-point
+    iteration of the prior covariance), and its error loop (I - l_e c_0) A stable."""
+    from hil.core.full_state import STATE_NOISE, TORQUE_NOISE_NM
+
+    plant = _plant(1.2)
+    model = reduced_model(plant, 2)
+    rad_per_count = 2 * np.pi / 16384
+    gain = encoder_observer_gain(model, rad_per_count)
+    a, c0 = model.a, model.c[:1]
+    q = TORQUE_NOISE_NM**2 * np.outer(model.b, model.b) + STATE_NOISE * np.eye(a.shape[0])
+    r = rad_per_count**2 / 12.0
+    prior = np.eye(a.shape[0])
+    for _ in range(200_000):
+        post = prior - prior @ c0.T @ c0 @ prior / (c0 @ prior @ c0.T + r)
+        prior_next = a @ post @ a.T + q
+        if np.max(np.abs(prior_next - prior)) <= 1e-15 * np.max(np.abs(prior)):
+            break
+        prior = prior_next
+    expected = (prior @ c0.T / (c0 @ prior @ c0.T + r))[:, 0]
+    assert gain == pytest.approx(expected, rel=1e-5, abs=1e-9)
+    error = (np.eye(a.shape[0]) - np.outer(gain, c0[0])) @ a
+    assert np.max(np.abs(np.linalg.eigvals(error))) < 1.0
+    settings = full_state_settings(plant, 2, 10.0)
+    assert settings["state_observer_l_encoder"] == pytest.approx(tuple(gain), abs=0.0)
 
 
 def test_settings_carry_a_valid_controller_config():

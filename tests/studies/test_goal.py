@@ -40,7 +40,8 @@ def test_goal_at_0_4_m_over_1000_s():
 
 def test_a_row_survives_its_json_form():
     row = GoalRow(0.4, 1, {"q": 0.3}, 0.9, 0.5, seeds=[RunScore(True, False, 2.0, None)],
-                  variants={"EI x0.8": RunScore(True, True, 1.0, 0.8)}, undamped=None, float_fixed_rms_pct=0.3)
+                  variants={"EI x0.8": RunScore(True, True, 1.0, 0.8)}, undamped=None, float_fixed_rms_pct=0.3,
+                  design={"full_state_modes": 3, "lqr_tip_weight": 17.8})
     back = row_from_dict(json.loads(json.dumps(row.as_dict())))
     assert back == row and back.goal_met == row.goal_met
 

@@ -134,3 +134,21 @@ def test_full_state_tune_picks_among_the_best_linear_designs_by_their_law_runs()
     scores = sorted(linear_full_state_score(evaluator.evaluate_full_state(1, w, n, r))
                     for w in FULL_STATE_GRID[1] for n in FULL_STATE_GRID[2] for r in FULL_STATE_GRID[3])
     assert linear_full_state_score(best) <= scores[FULL_STATE_SIMULATED - 1]
+
+def test_full_state_law_run_score_adds_the_late_variants_and_the_failed_runs():
+    """Nominal worst settling of the last three steps + 0.1 s per % overshoot beyond 5 % + 100 s per run not converged
+    + the worst variant's settling beyond the limit (hand-computed)."""
+    from types import SimpleNamespace
+
+    from hil.studies.tune import law_run_score
+
+    def run(settling: list[float | None], overshoot: float = 2.0, converged: bool = True):
+        steps = [SimpleNamespace(complete=True, settling_time_s=t, overshoot_pct=overshoot) for t in [9.0] + settling]
+        return SimpleNamespace(metrics=SimpleNamespace(steps=steps, converged=converged))
+
+    nominal = run([1.0, 1.5, 1.2], overshoot=8.0)
+    assert law_run_score([nominal]) == pytest.approx(1.5 + 0.3)
+    variants = [run([2.0, 4.0, 3.0]), run([6.5, 6.0, 5.0]), run([1.0, 1.0, 1.0], converged=False)]
+    assert law_run_score([nominal, *variants], variant_limit_s=5.0) == pytest.approx(1.5 + 0.3 + 100.0 + 1.5)
+    assert law_run_score([nominal, *variants]) == pytest.approx(1.5 + 0.3 + 100.0)
+    assert law_run_score([nominal, run([1.0, None, 1.0])], variant_limit_s=5.0) == pytest.approx(1.8 + 95.0)
