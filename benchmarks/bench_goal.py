@@ -50,6 +50,12 @@ def _cell(score) -> str:
     return "—" if score is None else ("yes" if score.holds else "**no**")
 
 
+def _variant_cell(score) -> str:
+    """A robustness run: holds or not, its settling [s] and overshoot [%]."""
+    settled = "not settled" if score.settling_time_s is None else f"{score.settling_time_s:.2f} s"
+    return f"{_cell(score)} ({settled}, {score.overshoot_pct:.0f} %)"
+
+
 def markdown(rows: list[GoalRow], duration_s: float) -> str:
     """The goal table as markdown."""
     head = ("| L [m] | gauges | Kp, Kd, Kw, α | converged (seeds) after "
@@ -70,7 +76,7 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
         if r.law_run is not None:  # the full-state cost: its law run directly (settling, overshoot)
             settled = "not settled" if r.law_run.settling_time_s is None else f"{r.law_run.settling_time_s:.2f}"
             law = f"{settled} ({r.law_run.overshoot_pct:.1f} %)"
-        variants = " ".join(_cell(v) for v in r.variants.values()) or "—"
+        variants = " ".join(_variant_cell(v) for v in r.variants.values()) or "—"
         ff = "—" if r.float_fixed_rms_pct is None else f"{r.float_fixed_rms_pct:.2f}"
         lines.append(
             f"| {r.length_m:g} | {r.gauges} | {gains} | {conv} | {r.worst_overshoot_pct:.1f} | {settle} | "
@@ -103,6 +109,7 @@ def main() -> int:
     start = time.perf_counter()
     if args.from_json:
         loaded = [json.loads(path.read_text()) for path in args.from_json]
+        loaded = [data.get("result", data) for data in loaded]  # a published file wraps the result with its meta
         duration = loaded[0]["duration_s"]
         rows = sorted((row_from_dict(r) for data in loaded for r in data["rows"]), key=lambda r: r.length_m)
     else:
