@@ -66,3 +66,25 @@ def test_the_full_state_law_in_closed_loop_follows_its_linear_step_response():
     assert np.max(np.abs(down - linear.tip_rad)) < 0.005 * 0.5
     with pytest.raises(ValueError, match="6 states"):
         FullStateLawController(config, (1.0, 2.0))
+
+
+def test_the_full_state_law_follows_its_analysis_when_the_gauge_clips():
+    """1.6 m, the tuned 3-mode law (w = 17.8, q = 0.3): its steps bend the beam past the gauge's ADC range, and
+    with the encoder-only correction on those samples the loop still settles as the (rail-free) analysis says
+    (the clipped strain read as a measurement had it settle in 3.4 s against 1.5 s)."""
+    from hil.core.full_state import full_state_settings
+    from hil.core.law_controller import FullStateLawController
+
+    beam = BeamParams(length_m=1.6, n_modes=4, modal_damping=0.005)
+    config_of_plant = PlantConfig(beam=beam, gauge_xi=(0.05,), integrator="zoh", encoder_counts_per_rev=2**24)
+    plant = Plant(config_of_plant)
+    config = controller_config_for(plant, **full_state_settings(plant, 3, 10**1.25, 1e-3, 0.3))
+    linear = fixed_point_step(plant, config, 0.5, 20.0)
+    controller = FullStateLawController(config, fixed_point_law(config).state_gain)
+    loop = ClosedLoop(Plant(config_of_plant), controller, parse_reference("square:0.5:40"), record_telemetry=False)
+    trajectory = loop.run(40.0)  # the step at 20 s starts from rest at 0.5 rad
+    strain = np.array(trajectory.array("strain_adc"))[2500:]
+    assert np.sum(np.abs(strain) >= 32767) > 50  # the gauge is at its rail for a good part of the transient
+    down = 0.5 - trajectory.array("tip_rad")[2500:]
+    assert linear.settling_time_s is not None and linear.settling_time_s < 1.6
+    assert settling_time(np.arange(len(down)) * 0.008, down, 0.5) == pytest.approx(linear.settling_time_s, abs=0.1)
