@@ -50,6 +50,12 @@ def _cell(score) -> str:
     return "—" if score is None else ("yes" if score.holds else "**no**")
 
 
+def _variant_cell(score) -> str:
+    """A robustness run: holds or not, its settling [s] and overshoot [%]."""
+    settled = "not settled" if score.settling_time_s is None else f"{score.settling_time_s:.2f} s"
+    return f"{_cell(score)} ({settled}, {score.overshoot_pct:.0f} %)"
+
+
 def markdown(rows: list[GoalRow], duration_s: float) -> str:
     """The goal table as markdown."""
     head = ("| L [m] | gauges | Kp, Kd, Kw, α | converged (seeds) after "
@@ -59,7 +65,9 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
     for r in rows:
         s = r.settings
         if r.cost == "full-state":
-            gains = f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)"
+            d = r.design
+            gains = (f"full-state, {d['full_state_modes']} mode(s), w {d['lqr_tip_weight']:.3g}, q {d['lqr_rate_weight']:.3g}"
+                     if d else f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)")
         else:
             gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
         conv = f"{sum(x.converged for x in r.seeds)}/{len(r.seeds)} / {sum(x.converged_tail for x in r.seeds)}/{len(r.seeds)}"
@@ -68,7 +76,7 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
         if r.law_run is not None:  # the full-state cost: its law run directly (settling, overshoot)
             settled = "not settled" if r.law_run.settling_time_s is None else f"{r.law_run.settling_time_s:.2f}"
             law = f"{settled} ({r.law_run.overshoot_pct:.1f} %)"
-        variants = " ".join(_cell(v) for v in r.variants.values()) or "—"
+        variants = " ".join(_variant_cell(v) for v in r.variants.values()) or "—"
         ff = "—" if r.float_fixed_rms_pct is None else f"{r.float_fixed_rms_pct:.2f}"
         lines.append(
             f"| {r.length_m:g} | {r.gauges} | {gains} | {conv} | {r.worst_overshoot_pct:.1f} | {settle} | "
@@ -101,6 +109,7 @@ def main() -> int:
     start = time.perf_counter()
     if args.from_json:
         loaded = [json.loads(path.read_text()) for path in args.from_json]
+        loaded = [data.get("result", data) for data in loaded]  # a published file wraps the result with its meta
         duration = loaded[0]["duration_s"]
         rows = sorted((row_from_dict(r) for data in loaded for r in data["rows"]), key=lambda r: r.length_m)
     else:
@@ -115,8 +124,9 @@ def main() -> int:
         plot_goal(rows, args.plot)
     if args.json:
         from _results import publish  # also writes benchmarks/results/bench_goal.json
+        # the rows without their run tails (the figure's traces: megabytes; --plot draws them from a live run)
         result = to_json_value({"duration_s": duration, "seeds": seeds, "wall_s": wall, "cost": args.cost,
-                                "rows": [r.as_dict() for r in rows]})
+                                "rows": [r.as_dict() | {"tail": {}} for r in rows]})
         if args.cost == "extended":
             publish("bench_goal", result)
         else:  # its own results file: the full-state cost's goal table
