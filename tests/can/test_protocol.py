@@ -287,7 +287,7 @@ def test_array_decoder_gives_cantools_raw_and_physical_values(name: str, payload
         assert all(_same(physical[s][k].item(), expected[s]) for s in expected)
 
 
-def _stream(seed: int, n: int) -> list[can.Message]:
+def _stream(seed: int, n: int, damage_frames) -> list[can.Message]:
     """Frames of every message (random values in range, their own counters), with lost, repeated, corrupted,
     short, foreign, extended and remote frames among them."""
     rng = np.random.default_rng(seed)
@@ -298,25 +298,9 @@ def _stream(seed: int, n: int) -> list[can.Message]:
         name = names[int(rng.integers(len(names)))]
         fields = codec(name).fields or ()
         values = {f.name: int(rng.integers(f.low, f.high + 1)) for f in fields if f.name not in ("crc", "counter")}
-        frame = encoder.encode(name, values, timestamp_s=1.7e9 + 1e-3 * k)
-        damage = rng.random()
-        if damage < 0.03:
-            frame.data = bytearray(rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
-        elif damage < 0.05:
-            frame.data, frame.dlc = frame.data[:5], 5
-        elif damage < 0.07:
-            continue  # lost
-        elif damage < 0.09:
-            frames.append(frame)  # repeated
-        elif damage < 0.1:
-            frame.arbitration_id ^= 1  # another node id: foreign
-        elif damage < 0.11:
-            frame.is_extended_id = True
-        elif damage < 0.12:
-            frame = can.Message(arbitration_id=frame.arbitration_id, is_remote_frame=True, dlc=8,
-                                is_extended_id=False, timestamp=frame.timestamp)
-        frames.append(frame)
-    return frames
+        frames.append(encoder.encode(name, values, timestamp_s=1.7e9 + 1e-3 * k))
+    return damage_frames(frames, rng, {"corrupted": 0.03, "short": 0.02, "lost": 0.02, "repeated": 0.02,
+                                       "foreign": 0.01, "extended": 0.01, "remote": 0.01})
 
 
 def _as_tuple(name, signals, physical, timestamp_s, bad):
@@ -325,10 +309,10 @@ def _as_tuple(name, signals, physical, timestamp_s, bad):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_block_decoder_equals_the_frame_by_frame_decoder(seed: int) -> None:
+def test_block_decoder_equals_the_frame_by_frame_decoder(seed: int, damage_frames) -> None:
     """``decode_block`` over blocks of a damaged stream: the frames ``decode`` accepts, their values, times and
     out-of-range flags, and every counter, as decoding frame by frame (blocks of 1 to 300 frames)."""
-    frames = _stream(seed, 3000)
+    frames = _stream(seed, 3000, damage_frames)
     one, block = Decoder(0), Decoder(0)
     expected = [(k, _as_tuple(d.name, d.signals, d.physical(), d.timestamp_s, d.out_of_range))
                 for k, f in enumerate(frames) if (d := one.decode(f)) is not None]

@@ -3,7 +3,6 @@ topic), observer calls and decoder counters; the plant's step rows as ``log_plan
 
 import math
 
-import can
 import numpy as np
 from mcap.reader import make_reader
 
@@ -42,35 +41,10 @@ def _tap_file(path, frames, blocks):
     return _messages(path), digest.digest(), decoder.counters, tap.states.changes
 
 
-def _damaged(frames, seed):
-    """A HIL run's frames with corrupted, short, lost, repeated, foreign, extended and remote ones."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for frame in frames:
-        frame = can.Message(arbitration_id=frame.arbitration_id, data=bytes(frame.data), timestamp=frame.timestamp,
-                            is_extended_id=False)
-        damage = rng.random()
-        if damage < 0.01:
-            frame.data = bytearray(rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
-        elif damage < 0.015:
-            frame.data, frame.dlc = frame.data[:5], 5
-        elif damage < 0.02:
-            continue
-        elif damage < 0.025:
-            out.append(frame)
-        elif damage < 0.03:
-            frame.arbitration_id ^= 1
-        elif damage < 0.032:
-            frame.is_extended_id = True
-        elif damage < 0.034:
-            frame = can.Message(arbitration_id=frame.arbitration_id, is_remote_frame=True, dlc=8, is_extended_id=False,
-                                timestamp=frame.timestamp)
-        out.append(frame)
-    return out
-
-
-def test_a_block_tap_writes_the_frame_by_frame_tap_s_messages(tmp_path, hil_mcap):
-    frames = _damaged([frame for frame, _ in logged_frames(read_run(hil_mcap))], 7)
+def test_a_block_tap_writes_the_frame_by_frame_tap_s_messages(tmp_path, hil_mcap, damage_frames):
+    frames = damage_frames([frame for frame, _ in logged_frames(read_run(hil_mcap))], np.random.default_rng(7),
+                           {"corrupted": 0.01, "short": 0.005, "lost": 0.005, "repeated": 0.005, "foreign": 0.005,
+                            "extended": 0.002, "remote": 0.002})
     one = _tap_file(tmp_path / "one.mcap", frames, blocks=False)
     block = _tap_file(tmp_path / "block.mcap", frames, blocks=True)
     assert block[0] == one[0]
