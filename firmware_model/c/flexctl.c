@@ -213,7 +213,7 @@ FLEXCTL_OUT_OF_LINE void full_state_observe(flexctl_t *ctl, const flexctl_measur
     ctl->state_first = 0u;
     for (i = 0u; i < p->gauge_count; ++i) {
         strains[i] = (int32_t)m->strain_adc[i] - p->strain_offset_counts[i];
-        if (m->strain_adc[i] == INT16_MIN || m->strain_adc[i] == INT16_MAX) {
+        if ((m->strain_adc[i] == INT16_MIN) || (m->strain_adc[i] == INT16_MAX)) {
             gauges = 0u;
         }
     }
