@@ -33,12 +33,17 @@ def _full_state_config() -> ControllerConfig:
                                  learning_rate=0.05, weight_seed=9, init_weight_scale=0.2)
 
 
-FRICTION_2GAUGE = ControllerConfig(
+# The two-gauge learning cases' shared fields (the envelope and friction cases).
+TWO_GAUGE_LEARNING = dict(
     torque_limit_nm=0.5,
     tip_gain_rad_per_count=(-2e-5, 5e-6),
     strain_offset_counts=(100, -40),
     learning_rate=0.01,
     init_weight_scale=0.2,
+)
+
+FRICTION_2GAUGE = ControllerConfig(
+    **TWO_GAUGE_LEARNING,
     tip_blend=0.5,
     strain_rate_weight=0.5,
     weight_seed=6,
@@ -119,11 +124,7 @@ CASES: dict[str, tuple[ControllerConfig, int, int, object]] = {
     ),
     "envelope_2gauge": (
         ControllerConfig(
-            torque_limit_nm=0.5,
-            tip_gain_rad_per_count=(-2e-5, 5e-6),
-            strain_offset_counts=(100, -40),
-            learning_rate=0.01,
-            init_weight_scale=0.2,
+            **TWO_GAUGE_LEARNING,
             tip_blend=0.3,
             strain_rate_weight=2.0,
             c3b=0.6,
