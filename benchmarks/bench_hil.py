@@ -60,6 +60,7 @@ from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.can.protocol import Decoder, SampleUnwrapper, codec, frame_id
+from hil.core.controllers import HIL_CONTROLLER_KINDS
 from hil.core.settings import prepare
 from hil.rig.run import SPAWN_NODES_ENV, node_role, raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
@@ -424,8 +425,9 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="real-time runs per case, medians reported (default 3)")
     parser.add_argument("--rogue-hz", default="0,1000,2000", help="rogue sender rates [frames/s] (default 0,1000,2000)")
     parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
-    parser.add_argument("--controller", default="fixed", help="controller kind (default fixed)")
-    parser.add_argument("--step-controller", default="c",
+    parser.add_argument("--controller", default="fixed", choices=HIL_CONTROLLER_KINDS,
+                        help="controller kind (default fixed)")
+    parser.add_argument("--step-controller", default="c", choices=("", *HIL_CONTROLLER_KINDS),
                         help="also run the 8 ms no-rogue case with this controller kind, as realtime_8ms_rogue_0_<kind> "
                              "(default c: the compiled C step a drive runs, bit-exact with fixed; '' skips it)")
     parser.add_argument("--channel", default="auto", help="vcan0, uds:PATH or auto (default)")

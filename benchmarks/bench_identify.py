@@ -266,6 +266,10 @@ def main() -> None:
     rows = []
     seeds = args.only or range(args.first_seed, args.first_seed + args.seeds)
     if args.converge_only:
+        missing = [seed for seed in seeds if not (Path(args.converge_only) / f"seed{seed}.toml").is_file()]
+        if missing:
+            parser.error(f"--converge-only {args.converge_only}: no saved fit seed<N>.toml for seeds {missing} "
+                         "(write them with --save-fits DIR)")
         converge_main(seeds, args.converge_only, args.jobs, args.standstill_direction,
                       tuple(DESIGNS) if args.design == "both" else (args.design,))
         return
