@@ -42,7 +42,7 @@ from flexsim.sensors import StrainGauge
 from hil.core.metrics import RunMetrics, verdict_reason
 from hil.core.plant import PlantConfig, plant_gauges
 from hil.core.settings import SimResult
-from hil.rig.identify import run_in_process
+from hil.rig.identify import replica_of, run_in_process
 
 TORQUE_LIMIT_NM = 2.0
 TORQUE_CONSTANT_SCALE = 0.95
@@ -185,7 +185,7 @@ def run_seed(seed: int, duration_s: float, tune: bool = False, fits_dir: str | N
                       np.array([r[2] for r in controller.records]),
                       controller.commander.guard.tripped_at or len(counts),
                       plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
-    result = identify(capture, guess)
+    result = identify(capture, guess, replica=replica_of(config))
     if fits_dir is not None:
         save_fit(fits_dir, seed, result.beam, result.torque_constant_scale)
     true_f = build_model(config.beam).natural_frequencies_hz

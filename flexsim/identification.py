@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -332,6 +333,35 @@ def _nrmse(measured: np.ndarray, predicted: np.ndarray) -> float:
     return float(np.sqrt(np.mean((measured - predicted) ** 2)) / max(spread, 1e-300))
 
 
+Replica = Callable[[BeamParams, float, ExcitationPlan, int], Capture]
+"""``identify``'s twin experiment: ``replica(beam, torque_constant_scale, plan, samples)`` runs the first ``samples``
+periods of ``plan`` on the rig's own simulator (its exact stick-slip integrator, encoder, drive quantisation and
+actuator) with the fitted beam and torque-constant scale, and returns the capture its sensors give with **ideal
+gauges**: unit gain, zero offset and drift, no noise (the ADC's rounding kept); ``_twin_difference`` applies the
+fitted gauge gains, offsets and drifts. ``hil.rig.identify.replica_of`` builds one from a ``PlantConfig``."""
+
+
+def _twin_difference(capture: Capture, twin: Capture, fit_end: int, gains: np.ndarray, offsets: np.ndarray,
+                     drifts: np.ndarray, hub_scale: float, strain_scale: np.ndarray) -> np.ndarray:
+    """(twin data - measured data) over the fit window, stacked and scaled like ``identify``'s residuals (hub angle,
+    then each gauge; the twin's ideal-gauge codes [counts] taken through the fitted gain, offset at t = 0 and drift):
+    added to the residuals at the fitted point it gives the residuals of the same model against the twin."""
+    time_s = np.arange(fit_end) * capture.plan.period_s
+    parts = [(twin.hub_angle_rad[:fit_end] - capture.hub_angle_rad[:fit_end]) / hub_scale]
+    for g in range(capture.gauges):
+        twin_counts = gains[g] * twin.strain_counts[:fit_end, g] + offsets[g] + drifts[g] * time_s
+        parts.append((twin_counts - capture.strain_counts[:fit_end, g]) / strain_scale[g])
+    return np.concatenate(parts)
+
+
+def _pseudo_true_shift(jacobian: np.ndarray, twin_residual: np.ndarray) -> np.ndarray:
+    """The fit model's own error at the fitted point ``x``, as a shift of the fit's vector: the Gauss-Newton step
+    ``-(J^T J)^-1 J^T r*`` of the fit to the twin capture (``r*``: the fit model's residuals at ``x`` against the twin,
+    whose true values are ``x``), i.e. where the fit model's least squares puts a rig whose truth is ``x``: estimate
+    minus truth to first order. (``J``: the residuals' Jacobian at ``x``, d residual / d vector.)"""
+    return -np.linalg.lstsq(jacobian, twin_residual, rcond=None)[0]
+
+
 def _hac_sandwich(jacobian: np.ndarray, residual: np.ndarray, samples: int, channels: int, bandwidth: int) -> np.ndarray:
     """Parameter covariance robust to correlated residuals (heteroscedasticity and autocorrelation consistent):
     ``B^-1 Omega B^-1`` with ``B = J^T J`` and ``Omega`` the Bartlett-kernel (Newey-West) long-run covariance of the
@@ -364,9 +394,13 @@ def _correlation_time(residuals: np.ndarray) -> float:
     return float(max(1.0, 1.0 + 2.0 * np.sum(acf[1:stop])))
 
 
-def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max_evaluations: int = 60) -> FitResult:
+def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max_evaluations: int = 60,
+             replica: Replica | None = None) -> FitResult:
     """Fit the model to ``capture`` starting from ``guess`` (module docstring); never raises on a poor fit,
-    the verdict is ``FitResult.passed`` / ``reason``."""
+    the verdict is ``FitResult.passed`` / ``reason``. ``replica``: the rig's own simulator (``Replica``), whose twin
+    capture at the fitted values measures the fit model's error for the intervals (``_pseudo_true_shift``); without
+    it (or when the twin stops before the fit window's end) the model error is the polish-shift estimate. The point
+    estimates do not depend on it."""
     started = time.perf_counter()
     cpu_started = time.process_time()
     plan = capture.plan
@@ -554,14 +588,22 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     covariance = _hac_sandwich(jacobian, base, fit_end, 1 + gauges,
                                min(int(math.ceil(HAC_BANDWIDTH_OF_TAU * tau)), fit_end // 4))
     sigma = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    model_error = MODEL_ERROR_OF_POLISH_SHIFT * np.abs(x - coarse)
+    biased, error_factor = coarse, MODEL_ERROR_OF_POLISH_SHIFT
+    if replica is not None:
+        twin = replica(_beam_of(guess, _natural(layout, p)), _natural(layout, p)["torque_constant_scale"], plan, fit_end)
+        if twin.samples >= fit_end:
+            twin_residual = base + _twin_difference(capture, twin, fit_end, gains, offsets, drifts, hub_scale, strain_scale)
+            # the bounded fit stops at a bound: so does the pseudo-true point (e.g. a viscous friction at 0)
+            biased = np.clip(x + _pseudo_true_shift(jacobian, twin_residual), bounds_lower, bounds_upper)
+            error_factor = 1.0
+    model_error = error_factor * np.abs(x - biased)
     values = _natural(layout, p)
-    coarse_values = _natural(layout, split(coarse)[0])
+    biased_values = _natural(layout, split(biased)[0])
     gradient = _natural_gradient(layout, p)
     natural_sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", gradient, covariance[:dyn, :dyn], gradient), 0.0, None))
     estimates: dict[str, Estimate] = {}
     for i, name in enumerate(layout.names):
-        shift = MODEL_ERROR_OF_POLISH_SHIFT * abs(values[name] - coarse_values[name])
+        shift = error_factor * abs(values[name] - biased_values[name])
         estimates[name] = Estimate(values[name], Z95 * float(natural_sigma[i]) + shift)
     sensor_names = ("gauge_gain", "gauge_offset_counts", "gauge_offset_drift_counts_s")
     for j, (prefix, series) in enumerate(zip(sensor_names, (gains, offsets, drifts))):
@@ -571,7 +613,8 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     if not fit_tip_mass:
         estimates["tip_mass_kg"] = Estimate(guess.tip_mass_kg, 0.0, fixed=True)
     beam = _beam_of(guess, values)
-    frequencies = _frequency_estimates(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi, split(coarse)[0])
+    frequencies = _frequency_estimates(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi, split(biased)[0],
+                                       error_factor)
 
     hub_all, strain_all = run(p[None, :], capture.samples)
     all_time_s = np.arange(capture.samples)[:, None] * plan.period_s
@@ -813,10 +856,11 @@ def _validate(capture: Capture, hub: np.ndarray, strain: np.ndarray) -> tuple[di
 
 
 def _frequency_estimates(guess: BeamParams, layout: _Layout, p: np.ndarray, covariance: np.ndarray,
-                         gauge_xi: tuple[float, ...], p_coarse: np.ndarray) -> list[Estimate]:
+                         gauge_xi: tuple[float, ...], p_biased: np.ndarray, error_factor: float) -> list[Estimate]:
     """f1..fn [Hz] of the fitted beam with 95 % intervals: the delta method (finite-difference gradient) on
-    ``covariance``, plus ``MODEL_ERROR_OF_POLISH_SHIFT`` times the frequencies' shift from the search's fit
-    (``p_coarse``) to the polished one."""
+    ``covariance``, plus the fit model's own error, ``error_factor`` times the frequencies' shift from ``p`` to
+    ``p_biased`` (``identify``: the pseudo-true point of the twin, factor 1; without a replica the search's fit,
+    factor ``MODEL_ERROR_OF_POLISH_SHIFT``)."""
     def frequencies(vector: np.ndarray) -> np.ndarray:
         return build_model(_beam_of(guess, _natural(layout, vector)), gauge_xi=gauge_xi).natural_frequencies_hz
 
@@ -828,5 +872,5 @@ def _frequency_estimates(guess: BeamParams, layout: _Layout, p: np.ndarray, cova
         shifted[i] += h
         gradient[:, i] = (frequencies(shifted) - base) / h
     sigma = np.sqrt(np.clip(np.einsum("fi,ij,fj->f", gradient, covariance, gradient), 0.0, None))
-    model_error = MODEL_ERROR_OF_POLISH_SHIFT * np.abs(base - frequencies(p_coarse))
+    model_error = error_factor * np.abs(base - frequencies(p_biased))
     return [Estimate(float(f), Z95 * float(s) + float(m)) for f, s, m in zip(base, sigma, model_error)]

@@ -38,7 +38,7 @@ from hil.core.errors import ConfigError, RunFailed
 from hil.core.plant import PlantConfig, plant_gauges
 from hil.logs.mcap_log import RunLog
 from hil.nodes.drives.base import PROFILES
-from hil.rig.identify import read_capture, run_in_process, run_over_bus, write_capture
+from hil.rig.identify import read_capture, replica_of, run_in_process, run_over_bus, write_capture
 from hil.rig.identify_report import report_markdown, write_figures
 
 HELP = "identify the beam (EI, hub inertia, tip mass, damping, friction, gauge gain/offset, torque constant) from a capture"
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         write_capture(log, controller, counts_per_strain, config.gauge_xi,
                       {"drive": args.drive, "in_process": spec is None})
     capture, _ = read_capture(mcap)
-    result = identify(capture, guess, fit_tip_mass=not weighed)
+    result = identify(capture, guess, fit_tip_mass=not weighed, replica=replica_of(config))
     fixed = {name: float(getattr(guess, name)) for name in MEASURED_FIELDS}
     if guess.coulomb_friction_nm > 0:
         fixed["static / Coulomb friction"] = guess.static_friction_nm / guess.coulomb_friction_nm

@@ -39,7 +39,8 @@ from firmware_model.interface import Command, Measurement
 from firmware_model.safety import SafetyCommands, SafetyMonitor
 from flexsim.beam_file import beam_table
 from flexsim.excitation import ExcitationCommander, ExcitationPlan
-from flexsim.identification import Capture
+from flexsim.identification import Capture, Replica
+from flexsim.params import BeamParams
 from hil.can.contract import ModeCode
 from hil.can.fault_injection import SendPath
 from hil.can.protocol import Encoder
@@ -48,7 +49,7 @@ from hil.can.transport import BusSpec, open_bus, resolve_auto
 from hil.can.transport.lifeline import spawn
 from hil.core.configure import controller_config_for
 from hil.core.errors import BusError, RunFailed
-from hil.core.plant import Plant, PlantConfig
+from hil.core.plant import Plant, PlantConfig, plant_gauges
 from hil.core.trajectory import torque_nm_of
 from hil.logs.mcap_log import RunLog, read_run
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode
@@ -116,16 +117,36 @@ def rig_controller(config: PlantConfig, plan: ExcitationPlan) -> ExcitationContr
     return ExcitationController(controller_config_for(Plant(config)), plan)
 
 
-def run_in_process(config: PlantConfig, plan: ExcitationPlan) -> ExcitationController:
-    """The experiment on ``Plant(config)`` without a bus; the controller holds the records."""
+def run_in_process(config: PlantConfig, plan: ExcitationPlan, samples: int | None = None) -> ExcitationController:
+    """The experiment on ``Plant(config)`` without a bus (its first ``samples`` periods; default all of them); the
+    controller holds the records."""
     plant = Plant(config)
     controller = ExcitationController(controller_config_for(plant), plan)
     controller.enable()
-    for _ in range(plan.samples):
+    for _ in range(plan.samples if samples is None else samples):
         sample = plant.sample()
         command = controller.step(Measurement(sample.encoder_counts, sample.strain_adc, 0))
         plant.advance(torque_nm_of(command, config.torque_limit_nm))
     return controller
+
+
+def replica_of(config: PlantConfig) -> Replica:
+    """``flexsim.identification.identify``'s twin experiment on the rig ``config`` describes (``Replica``): the same
+    plant (integrator, encoder, actuator, torque limit, period, gauge positions) with the fitted beam and
+    torque-constant scale, ideal gauges (``realistic_sensors`` off: no noise, no offset; unit gain, no drift, no
+    faults), run in process."""
+    def replica(beam: BeamParams, torque_constant_scale: float, plan: ExcitationPlan, samples: int) -> Capture:
+        twin = dataclasses.replace(config, beam=beam, torque_constant_scale=torque_constant_scale, realistic_sensors=False,
+                                   gauge_gain_scale=1.0, gauge_offset_drift_counts_s=0.0, encoder_faults=(),
+                                   strain_faults=(), actuator_faults=(), plant_changes=())
+        controller = run_in_process(twin, plan, samples)
+        counts = np.array([r[0] for r in controller.records])
+        return Capture(plan, (counts + 0.5) * 2.0 * math.pi / controller.config.encoder_counts_per_rev,
+                       np.array([r[1] for r in controller.records], dtype=float),
+                       np.array([r[2] for r in controller.records]), controller.commander.guard.tripped_at or len(counts),
+                       plant_gauges(twin)[0].counts_per_strain, twin.gauge_xi)
+
+    return replica
 
 
 def plant_scenario(config: PlantConfig, plan: ExcitationPlan, drive: str, node_id: int,

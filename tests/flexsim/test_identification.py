@@ -63,6 +63,48 @@ def test_hac_covariance_of_a_mean_under_ar1_noise_matches_the_long_run_variance(
     assert variance > 10 * white
 
 
+def test_pseudo_true_shift_of_a_misspecified_line_is_the_projection_of_the_missing_term():
+    """A straight line a + b t fitted to a rig that also has c t^2 (t uniform on [0, 1]): least squares converges on
+    the projection of c t^2 on {1, t}, a - c / 6 and b + c (closed form), so the shift from the true (a, b) is
+    (-c / 6, c). ``_pseudo_true_shift`` gets it from the Jacobian and the residuals against the twin at the truth."""
+    import numpy as np
+
+    from flexsim.identification import _pseudo_true_shift
+
+    t = (np.arange(200000) + 0.5) / 200000
+    a, b, c = 0.3, -1.2, 0.8
+    jacobian = -np.column_stack((np.ones_like(t), t))  # residual = data - (a + b t)
+    twin_residual = (a + b * t + c * t**2) - (a + b * t)
+    assert np.allclose(_pseudo_true_shift(jacobian, twin_residual), [-c / 6, c], rtol=1e-6)
+
+
+def test_the_twin_leaves_every_estimate_bit_for_bit_and_its_term_is_what_widens_the_intervals():
+    """``identify`` with the rig's twin (``replica_of``) and without: the same estimates to the last bit (the twin
+    enters after the fit); the intervals differ (the model-error term: with the twin the shift to its pseudo-true
+    point, without it the polish-shift estimate)."""
+    import numpy as np
+
+    from flexsim.identification import Capture, identify
+    from hil.core.plant import plant_gauges
+    from hil.rig.identify import replica_of, run_in_process
+
+    config, _ = bench.draw_rig(4)
+    guess = bench.guess_beam()
+    plan = design_excitation(guess, 30.0, torque_limit_nm=bench.TORQUE_LIMIT_NM)
+    controller = run_in_process(config, plan)
+    counts = np.array([r[0] for r in controller.records])
+    capture = Capture(plan, (counts + 0.5) * 2 * np.pi / config.encoder_counts_per_rev,
+                      np.array([r[1] for r in controller.records], dtype=float), np.array([r[2] for r in controller.records]),
+                      len(counts), plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
+    plain = identify(capture, guess, max_evaluations=15)
+    twin = identify(capture, guess, max_evaluations=15, replica=replica_of(config))
+    assert [e.value for e in plain.estimates.values()] == [e.value for e in twin.estimates.values()]
+    assert [f.value for f in plain.frequencies] == [f.value for f in twin.frequencies]
+    assert plain.beam == twin.beam and np.array_equal(plain.predicted_strain_counts, twin.predicted_strain_counts)
+    widths = {name: (plain.estimates[name].half_width, twin.estimates[name].half_width) for name in plain.estimates}
+    assert sum(a != b for a, b in widths.values()) >= len(widths) - 1  # the model-error term is the twin's
+
+
 def test_per_torque_constant_coordinates_round_trip_and_their_gradient_matches_differences():
     """The fit's coordinates (hub inertia and friction over the torque-constant scale, that scale as a log) map back
     to the values by name, and ``_natural_gradient`` (the delta method's matrix) equals central differences."""
