@@ -51,7 +51,7 @@ def test_the_twin_at_the_rigs_true_values_is_the_rig_without_the_gauge_errors():
     from hil.rig.identify import replica_of
 
     config = replace(CONFIG, torque_constant_scale=0.95, gauge_gain_scale=1.1, gauge_offset_drift_counts_s=0.05)
-    plan = design_excitation(BeamParams(), 20.0)
+    plan = design_excitation(BeamParams(), 30.0)
     rig = run_in_process(config, plan)
     twin = replica_of(config)(config.beam, 0.95, plan, 1500)
     counts = np.array([r[0] for r in rig.records[:1500]])
