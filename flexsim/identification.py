@@ -47,8 +47,10 @@ then a polish at ``POLISH_SUBSTEPS``. Intervals: 95 %, ``1.96 sigma`` from the H
 ``(J^T J)^-1 Omega (J^T J)^-1`` (``_hac_sandwich``: Bartlett kernel over the per-sample scores, bandwidth
 ``HAC_BANDWIDTH_OF_TAU`` residual correlation times; the residuals of a simulation error are coloured; carried to
 the named values by the delta method, ``_natural_gradient``), plus the
-fit model's own error, ``MODEL_ERROR_OF_POLISH_SHIFT`` times the polish's shift (a Richardson estimate of the
-friction law's error left at ``POLISH_SUBSTEPS``). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
+fit model's own error: with a ``replica`` (the rig's own simulator), the shift to the pseudo-true point of a twin
+experiment run on it at the fitted values (``_pseudo_true_shift``: where the fit model's least squares puts a plant
+whose truth is the fit); without one, ``MODEL_ERROR_OF_POLISH_SHIFT`` times the polish's shift (a Richardson estimate
+of the friction law's error left at ``POLISH_SUBSTEPS``). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
 simulated on from t = 0 with the fitted parameters; NRMSE = RMS error / RMS of the measurement about
 its mean, per channel.
 """
