@@ -8,8 +8,9 @@ rad/s: the realistic bench's), gauge gain U(0.8, 1.2), gauge offset U(-1000, 100
 built-in beam with the realistic bench's friction, tip mass fitted.
 
 Per seed also each interval's half-width over its estimate (``relative_half_widths``; the frequencies too), and
-over the seeds the coverage per parameter and the median relative half-width (an interval that covers by being
-wide shows there).
+over the seeds the coverage per parameter and the median and mean relative half-width (an interval that covers by
+being wide shows there). The intervals' model-error term comes from a twin of each seed's experiment on its rig's
+plant at the fitted values (``hil.rig.identify.replica_of``; its CPU time is in the fit's).
 
 ``--tune``: then ``tuned_converges_on_truth`` (tune on the identified beam, learn on the true one).
 
@@ -284,6 +285,8 @@ def main() -> None:
                "coverage_by_parameter": {name: float(np.mean([r["covered"][name] for r in rows])) for name in rows[0]["covered"]},
                "median_relative_half_width": {name: float(np.median([r["relative_half_widths"][name] for r in rows]))
                                               for name in rows[0]["relative_half_widths"]},
+               "mean_relative_half_width": {name: float(np.mean([r["relative_half_widths"][name] for r in rows]))
+                                            for name in rows[0]["relative_half_widths"]},
                "fit_time_s_max": max(r["fit_time_s"] for r in rows), "fit_cpu_s_max": max(r["fit_cpu_s"] for r in rows),
                "rows": rows}
     if args.json:
