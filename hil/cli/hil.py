@@ -28,7 +28,8 @@ from hil.cli._args import (
 from hil.cli._tuning import scenario_from_cli
 from hil.core.display import absent, figure, seconds
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
-from hil.logs.report import build_report, write_report
+from hil.logs.digest import RunDigest
+from hil.logs.report import FigureWorker, ReportFigures, build_report, write_report
 from hil.rig.html_report import write_html
 from hil.rig.junit import write_junit
 from hil.rig.live import LiveStatus
@@ -110,15 +111,21 @@ def run(args: argparse.Namespace) -> int:
         live_address = None if args.live is None else parse_live_address(args.live)
     show = args.progress or sys.stderr.isatty()
     with ExitStack() as stack:
+        figures = stack.enter_context(FigureWorker())  # matplotlib imported beside the run, not after it
         live = None if live_address is None else stack.enter_context(closing(LiveServer(*live_address)))
         if live is not None:
             print(f"flexlink hil: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
                   file=sys.stderr)
-        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live)
-    if show:
-        print(file=sys.stderr)
-    summary = result.summary
-    report = write_report(build_report(result.mcap, result.digest), result.mcap.parent)["report"]
+
+        def draw_figures(so_far: RunDigest) -> None:  # while the nodes stop and the summary is made
+            if len(so_far.truth["time_s"]) and so_far.timing is not None:
+                figures.draw(ReportFigures.of(build_report(so_far.path, so_far), so_far.path.parent))
+
+        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live, draw_figures)
+        if show:
+            print(file=sys.stderr)
+        summary = result.summary
+        report = write_report(build_report(result.mcap, result.digest), result.mcap.parent, figures)["report"]
     summary["report"] = str(report)
     print(json.dumps(summary) if args.json else _text(summary))
     if result.interrupted:

@@ -3,7 +3,8 @@
 ``Forked(target)`` forks; the child runs ``target()`` and ends with its return value as exit status
 (1 and the traceback on stderr when it raises, SystemExit's code when it exits), never returning into
 the parent's code (``os._exit``: no ``finally``, ``atexit`` or buffered output of the parent runs twice).
-The parent gets what it uses of ``subprocess.Popen``: ``pid``, ``poll``, ``wait``, ``terminate``, ``kill``.
+The parent gets what it uses of ``subprocess.Popen``: ``pid``, ``poll``, ``wait``, ``terminate``, ``kill``;
+``wait`` blocks on the child's end (``waitpid``, or its pidfd with a timeout), it does not poll.
 
 ``can_fork()``: only where ``os.fork`` exists and this process runs one thread (a thread holding a lock
 at the fork would leave it held in the child).
@@ -12,6 +13,7 @@ at the fork would leave it held in the child).
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -21,7 +23,7 @@ import traceback
 from collections.abc import Callable
 
 WAIT_POLL_S = 0.005
-"""How often ``wait`` looks whether the child ended [s]."""
+"""How often ``wait`` with a timeout looks whether the child ended where there is no pidfd (not Linux >= 5.3) [s]."""
 EX_SOFTWARE = 70
 """The child's exit status when ``target`` neither returned nor raised (e.g. a ``BaseException`` in the handler)."""
 
@@ -56,13 +58,29 @@ class Forked:
         return self.returncode
 
     def wait(self, timeout: float | None = None) -> int:
-        """The exit status once it ended; ``subprocess.TimeoutExpired`` after ``timeout`` [s]."""
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while (code := self.poll()) is None:
-            if deadline is not None and time.monotonic() >= deadline:
+        """The exit status once it ended; ``subprocess.TimeoutExpired`` after ``timeout`` [s]. Returns as the child
+        ends (a blocking ``waitpid``; with a timeout, the child's pidfd becoming readable), not at a polling tick."""
+        if self.returncode is None and timeout is None:
+            _, status = os.waitpid(self.pid, 0)
+            self.returncode = os.waitstatus_to_exitcode(status)
+        elif self.poll() is None:
+            self._wait_until(time.monotonic() + timeout)
+            if self.poll() is None:
                 raise subprocess.TimeoutExpired(f"forked child {self.pid}", timeout)
-            time.sleep(WAIT_POLL_S)
-        return code
+        return self.returncode
+
+    def _wait_until(self, deadline: float) -> None:
+        """Block until the child ended or ``deadline`` (``time.monotonic``) passed."""
+        try:
+            pidfd = os.pidfd_open(self.pid)
+        except (AttributeError, OSError):  # no pidfd here: look every WAIT_POLL_S
+            while self.poll() is None and time.monotonic() < deadline:
+                time.sleep(WAIT_POLL_S)
+            return
+        try:
+            select.select([pidfd], [], [], max(0.0, deadline - time.monotonic()))
+        finally:
+            os.close(pidfd)
 
     def terminate(self) -> None:
         """SIGTERM (nothing once it ended)."""

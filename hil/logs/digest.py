@@ -275,10 +275,17 @@ class LiveDigest(_Gatherer):
 
     def digest(self) -> RunDigest | None:  # type: ignore[override]
         """What ``digest_run`` reads from the closed log; None when it cannot say (see the class docstring)."""
-        if not self._supported or not self._log.closed:
+        if not self._log.closed:
+            return None
+        return self.so_far()
+
+    def so_far(self) -> RunDigest | None:
+        """What the log holds so far (``complete`` only once it is closed): e.g. a HIL run's trajectory and timing
+        samples once the plant's last sample is logged, before the run's summary is; None where ``digest`` is."""
+        if not self._supported:
             return None
         scan = self.scan
-        scan.topics, scan.metadata, scan.complete = list(self._log.topics), dict(self._log.metadata), True
+        scan.topics, scan.metadata, scan.complete = list(self._log.topics), dict(self._log.metadata), self._log.closed
         return super().digest()
 
 

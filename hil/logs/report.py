@@ -27,7 +27,14 @@ torque) and, for HIL runs with timing samples, ``<stem>.timing.png``.
 
 from __future__ import annotations
 
+import fcntl
+import functools
+import io
 import json
+import os
+import pickle
+import struct
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -37,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from firmware_model.interface import ControllerState, FaultCode
+from hil.can.transport.lifeline import tie_to_parent
 from hil.core.forked import Forked, can_fork
 from hil.core.jsonvalue import json_or_text, to_json_value
 from hil.core.metrics import VerdictBasis, run_metrics
@@ -230,32 +238,169 @@ def score(trajectory: Trajectory, basis: Mapping[str, Any] | None) -> tuple[dict
     return to_json_value(result.as_dict()), None
 
 
-def write_report(report: RunReport, out_dir: str | Path) -> dict[str, Path]:
+def write_report(report: RunReport, out_dir: str | Path, worker: FigureWorker | None = None) -> dict[str, Path]:
     """Write the Markdown report and its PNGs into ``out_dir``; returns the paths by role.
 
-    The timing figure is drawn in a forked child (``hil.core.forked``) while this process draws the loop figure,
-    on two cores in half the time (in this process after the loop figure where forking is not safe, or when the
-    child failed: the same file either way)."""
+    The figures (``ReportFigures``): drawn by ``worker`` (handed them here unless it was earlier) while this writes
+    the Markdown, when what it drew is this report's (the same title, paths and samples: compared here); else
+    drawn here (``ReportFigures.draw``: the timing figure in a forked child beside the loop figure)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stem = report.mcap.stem
-    files: dict[str, Path] = {}
-    timing = out_dir / f"{stem}.timing.png" if any(len(values) for values in report.timing.values()) else None
-    loop = len(report.trajectory.time_s) >= 1
-    def draw_timing() -> int:
-        plot_timing(report.timing, timing, _title(report))
-        return 0
-
-    drawing = Forked(draw_timing) if timing is not None and loop and can_fork() else None
-    if loop:
-        files["loop"] = plot_run(report.trajectory, out_dir / f"{stem}.loop.png", _title(report))
-    if timing is not None:
-        if drawing is None or drawing.wait() != 0:
-            draw_timing()
-        files["timing"] = timing
-    markdown = out_dir / f"{stem}.report.md"
+    figures = ReportFigures.of(report, out_dir)
+    if worker is not None:
+        worker.draw(figures)  # nothing when it was handed them (or others) already
+    files = figures.files()
+    markdown = out_dir / f"{report.mcap.stem}.report.md"
     markdown.write_text(report_markdown(report, {role: p.name for role, p in files.items()}))
+    if worker is None or not worker.drew(figures):
+        figures.draw()
     return {"report": markdown, **files}
+
+
+@dataclass(eq=False)
+class ReportFigures:
+    """A report's figures, what they show and where they go: ``<stem>.loop.png`` (the trajectory: tip, hub, torque;
+    None without a sample) and ``<stem>.timing.png`` (histograms of the timing samples; None without one)."""
+
+    title: str
+    trajectory: Trajectory
+    timing: dict[str, np.ndarray]
+    loop_path: Path | None
+    timing_path: Path | None
+
+    @classmethod
+    def of(cls, report: RunReport, out_dir: str | Path) -> ReportFigures:
+        """The figures of ``report`` in ``out_dir``."""
+        out_dir, stem = Path(out_dir), report.mcap.stem
+        has_timing = any(len(values) for values in report.timing.values())
+        return cls(_title(report), report.trajectory, dict(report.timing),
+                   out_dir / f"{stem}.loop.png" if len(report.trajectory.time_s) >= 1 else None,
+                   out_dir / f"{stem}.timing.png" if has_timing else None)
+
+    def files(self) -> dict[str, Path]:
+        """The figures' paths by role (``loop``, ``timing``), those drawn."""
+        return {role: path for role, path in (("loop", self.loop_path), ("timing", self.timing_path)) if path is not None}
+
+    def draw(self) -> None:
+        """Draw both: the timing figure in a forked child (``hil.core.forked``) while this process draws the loop
+        figure, on two cores in half the time (in this process after the loop figure where forking is not safe, or
+        when the child failed: the same file either way)."""
+        def draw_timing() -> int:
+            plot_timing(self.timing, self.timing_path, self.title)
+            return 0
+
+        drawing = Forked(draw_timing) if self.timing_path is not None and self.loop_path is not None and can_fork() \
+            else None
+        if self.loop_path is not None:
+            plot_run(self.trajectory, self.loop_path, self.title)
+        if self.timing_path is not None and (drawing is None or drawing.wait() != 0):
+            draw_timing()
+
+    def same_as(self, other: ReportFigures) -> bool:
+        """True when ``other`` draws the same figures (title, paths, every sample: NaN equal to NaN)."""
+        def same(a: Any, b: Any) -> bool:
+            return np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float), equal_nan=True)
+
+        return ((self.title, self.loop_path, self.timing_path) == (other.title, other.loop_path, other.timing_path)
+                and self.timing.keys() == other.timing.keys()
+                and all(same(self.timing[key], other.timing[key]) for key in self.timing)
+                and all(same(getattr(self.trajectory, name), getattr(other.trajectory, name)) for name in PLOTTED))
+
+
+PLOTTED = ("time_s", "reference_rad", "tip_rad", "hub_rad", "applied_torque_nm")
+"""The trajectory columns the loop figure draws (``hil.core.plots.run_figure``)."""
+FIGURE_LENGTH = struct.Struct("<Q")
+"""The length of the pickled ``ReportFigures`` a ``FigureWorker`` reads first [bytes]."""
+FIGURE_PIPE_MAX_BYTES = 1 << 20
+"""The pipe to a ``FigureWorker`` is grown to hold its figures up to this (Linux's default ``pipe-max-size``)."""
+FIGURE_WORKER_NICE = 10
+"""The niceness a ``FigureWorker`` imports matplotlib at (beside a run's nodes); it draws at its parent's."""
+FIGURE_WORKER_NAME = "report-figures"
+"""A ``FigureWorker``'s process name (``/proc/PID/comm``)."""
+
+
+class FigureWorker:
+    """A child forked ahead of a report (``hil.core.forked``) to draw its figures: while the parent goes on (a HIL
+    run) it imports matplotlib and renders a figure once (fonts loaded), then draws the ``ReportFigures`` it is handed
+    (``draw``) beside what the parent does next (``hil run``: stopping the nodes, the summary, closing the MCAP).
+
+    The child has a lifeline (``hil.can.transport.lifeline.tie_to_parent``: it dies with the parent) and a session
+    of its own (a Ctrl-C at the terminal does not reach it). Where forking is not safe (``hil.core.forked.can_fork``)
+    there is no child: ``drew`` is False and ``write_report`` draws the figures itself. ``close`` ends a child that
+    was handed nothing (or not waited for)."""
+
+    def __init__(self) -> None:
+        self._sent: ReportFigures | None = None
+        self._child: Forked | None = None
+        self._pipe: int | None = None
+        if can_fork():
+            read_fd, self._pipe = os.pipe()
+            self._child = Forked(functools.partial(_serve_figures, read_fd, os.getpid()))
+            os.close(read_fd)
+
+    def draw(self, figures: ReportFigures) -> None:
+        """Hand ``figures`` to the child to draw now (the first figures handed only; nothing without a child)."""
+        if self._pipe is None or self._sent is not None:
+            return
+        payload = pickle.dumps(figures, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            # room for the whole payload where the pipe can grow to it: not waiting until the child reads (it may still
+            # be importing matplotlib)
+            fcntl.fcntl(self._pipe, fcntl.F_SETPIPE_SZ, min(FIGURE_PIPE_MAX_BYTES, FIGURE_LENGTH.size + len(payload)))
+        except (AttributeError, OSError):
+            pass
+        try:
+            with open(self._pipe, "wb", closefd=False) as pipe:
+                pipe.write(FIGURE_LENGTH.pack(len(payload)) + payload)
+            self._sent = figures
+        except OSError:  # the child is gone: the report draws them itself
+            pass
+
+    def drew(self, figures: ReportFigures) -> bool:
+        """Whether the child drew exactly ``figures`` (``ReportFigures.same_as``) and ended well: waits until it ended."""
+        if self._sent is None or self._child is None:
+            return False
+        return self._child.wait() == 0 and self._sent.same_as(figures)
+
+    def close(self) -> None:
+        """End the child if it still runs and close the pipe to it (after ``drew``: nothing left to do)."""
+        if self._child is not None and self._child.poll() is None:
+            self._child.kill()
+            self._child.wait()
+        if self._pipe is not None:
+            os.close(self._pipe)
+            self._pipe = None
+
+    def __enter__(self) -> FigureWorker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _serve_figures(read_fd: int, parent_pid: int) -> int:
+    """A ``FigureWorker``'s child: matplotlib imported and warmed up at ``FIGURE_WORKER_NICE``, then the
+    ``ReportFigures`` read from ``read_fd`` drawn at the parent's niceness (none before the pipe ends: nothing)."""
+    tie_to_parent(parent_pid, FIGURE_WORKER_NAME)
+    sys.setprofile(None)
+    niceness = os.nice(0)
+    os.nice(FIGURE_WORKER_NICE)
+    plt = pyplot()
+    warm_up, _ = plt.subplots(figsize=(2, 1))
+    warm_up.suptitle("fonts")
+    warm_up.savefig(io.BytesIO(), format="png", dpi=50)
+    plt.close(warm_up)
+    with open(read_fd, "rb") as pipe:
+        header = pipe.read(FIGURE_LENGTH.size)
+        if len(header) < FIGURE_LENGTH.size:
+            return 0
+        figures = pickle.loads(pipe.read(FIGURE_LENGTH.unpack(header)[0]))
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, niceness)
+    except OSError:  # lowering the niceness again needs the privilege: drawn at the worker's
+        pass
+    figures.draw()
+    return 0
 
 
 def plot_timing(timing: Mapping[str, Sequence[float]], path: str | Path, title: str) -> Path:

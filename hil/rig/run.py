@@ -70,6 +70,7 @@ import can
 from hil.can.protocol import Decoder, receive_filters
 from hil.can.secoc import load_key, write_key_file
 from hil.can.transport import BusSpec, open_bus, resolve_auto, resolve_bus_spec, transport_name
+from hil.can.transport.broker import main as broker_main
 from hil.can.transport.bus_spec import check_multi_process
 from hil.can.transport.lifeline import spawn, tie_to_parent
 from hil.can.transport.wire import unpack
@@ -123,13 +124,16 @@ class RunResult:
 
 def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | None = None,
             on_progress: Callable[[LiveStatus], None] | None = None, key_file: Path | None = None,
-            live: LiveServer | None = None) -> RunResult:
+            live: LiveServer | None = None, on_plant_end: Callable[[RunDigest], None] | None = None) -> RunResult:
     """Run ``scenario`` as a HIL test on ``bus`` (a ``BusSpec`` or a channel name; see the module docstring).
 
     A bus option that names no usable bus is a ``ValueError``; a bus that does not open a ``BusError``.
     on_progress: called with the tap's ``LiveStatus`` about every ``PROGRESS_INTERVAL_S``.
     key_file: the deployment's SecOC key (``flexlink keygen``); None: a key of this run only (``ephemeral_key``).
     live: also serve the log's topics on this Foxglove WebSocket server while the run goes on (closed with the log).
+    on_plant_end: called once the plant process ended by itself (not on Ctrl-C or a controller that ended first)
+        with the log's digest so far (``LiveDigest.so_far``: every plant sample logged, the frames still being
+        drained, no summary yet), before the nodes are stopped: ``hil run`` hands its figures to be drawn then.
     """
     spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
     check_multi_process(spec, "hil run")
@@ -141,7 +145,8 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         key_file = key_file if key_file is not None else stack.enter_context(ephemeral_key())
         key = load_key(key_file)
         try:
-            spec = resolve_auto(spec, stack, on_broker=lambda broker: raise_broker(broker.process.pid, scenario.timing))
+            spec = resolve_auto(spec, stack, on_broker=lambda broker: raise_broker(broker.process.pid, scenario.timing),
+                                launch_broker=fork_broker if _forking() else None)
         except can.CanError as err:
             raise BusError(str(err)) from err
         transport = transport_name(spec)
@@ -166,7 +171,13 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         stack.callback(nodes.stop)
         frames = TapLog(log, decoder, step_log_path(nodes.reports["plant"]), blocks=True)
         gc.freeze()
-        tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress)
+
+        def plant_ended() -> None:
+            frames.decode_all()  # the plant's last samples (its step log is complete: the process ended)
+            if on_plant_end is not None and (so_far := digest.so_far()) is not None:
+                on_plant_end(so_far)
+
+        tap_stats = _tap(frames, tap, Host.for_scenario(scenario, host_bus, key), nodes, on_progress, plant_ended)
         nodes.stop()
         frames.decode_all()  # the plant's last samples
         log_plant_changes(log, (nodes.report("plant") or {}).get("plant_changes", []), 0)
@@ -256,6 +267,8 @@ HIL_MAIN = Path(__file__).parents[1] / "__main__.py"
 """The ``python -m hil`` script a forked node runs."""
 NODE_NAME_SUFFIX = "-node"
 """A forked node's process name (``/proc/PID/comm``): ``plant-node``, ``controller-node``."""
+BROKER_NAME = "uds-broker"
+"""A forked UDS broker's process name (``/proc/PID/comm``)."""
 
 
 def start_node(argv: list[str], output: BinaryIO) -> subprocess.Popen[bytes] | Forked:
@@ -269,10 +282,28 @@ def start_node(argv: list[str], output: BinaryIO) -> subprocess.Popen[bytes] | F
     session of its own with the lifeline (``hil.can.transport.lifeline.tie_to_parent``; process name
     ``<verb>-node``), the default SIGINT and SIGTERM handlers, no profiler, stdout and stderr written through.
     """
-    if can_fork() and os.environ.get(SPAWN_NODES_ENV, "") in ("", "0"):
+    if _forking():
         return Forked(functools.partial(_node_main, argv, output, os.getpid()))
     return spawn([sys.executable, "-m", "hil", *argv], stdout=output, stderr=subprocess.STDOUT,
                  env=os.environ | {"PYTHONUNBUFFERED": "1"})
+
+
+def _forking() -> bool:
+    """Whether this run forks its processes: it runs one thread (``hil.core.forked.can_fork``), no ``$FLEXLINK_SPAWN_NODES``."""
+    return can_fork() and os.environ.get(SPAWN_NODES_ENV, "") in ("", "0")
+
+
+def fork_broker(path: Path) -> Forked:
+    """The UDS broker on ``path`` forked from this process (``hil.can.transport.broker.main``, no interpreter to start
+    and nothing to import: what ``python -m hil.can.transport PATH`` runs), with the lifeline and the process name
+    ``BROKER_NAME``; the heap is frozen first (``gc.freeze``: the broker's collections skip what it inherited)."""
+    gc.freeze()
+    return Forked(functools.partial(_broker_main, path, os.getpid()))
+
+
+def _broker_main(path: Path, parent_pid: int) -> int:
+    _as_fresh_process(parent_pid, BROKER_NAME)
+    return broker_main([str(path)])
 
 
 def node_role(pid: int) -> str | None:
@@ -292,20 +323,26 @@ def node_role(pid: int) -> str | None:
 def _node_main(argv: list[str], output: BinaryIO, parent_pid: int) -> int:
     """The forked node's life (see ``start_node``): ``python -m hil ARGV``'s script; its ``sys.exit`` status ends
     the child (``hil.core.forked``)."""
-    tie_to_parent(parent_pid, argv[0] + NODE_NAME_SUFFIX)
-    sys.setprofile(None)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     for fd in (1, 2):
         os.dup2(output.fileno(), fd)
     os.environ["PYTHONUNBUFFERED"] = "1"
-    # stdout and stderr on the log as a fresh interpreter's (not whatever object the parent had there: a test
-    # runner's capture), unbuffered
-    sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
-    sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True, errors="backslashreplace")
+    _as_fresh_process(parent_pid, argv[0] + NODE_NAME_SUFFIX)
     sys.argv = [sys.argv[0], *argv]
     runpy.run_path(str(HIL_MAIN), run_name="__main__")  # what ``python -m hil ARGV`` runs: it ends in sys.exit
     return 0
+
+
+def _as_fresh_process(parent_pid: int, name: str) -> None:
+    """A forked child set up as a fresh interpreter would start: the lifeline to ``parent_pid`` and a session of its own
+    (``tie_to_parent``; process name ``name``), no profiler, the default SIGINT and SIGTERM handlers, stdout and
+    stderr on file descriptors 1 and 2 written through (not whatever object the parent had there: a test runner's
+    capture)."""
+    tie_to_parent(parent_pid, name)
+    sys.setprofile(None)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
+    sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True, errors="backslashreplace")
 
 
 def run_config_of(scenario: Scenario) -> dict[str, Any]:
@@ -352,8 +389,9 @@ class _SigintFlag:
 
 
 def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
-         on_progress: Callable[[LiveStatus], None] | None) -> dict[str, Any]:
-    """Log every frame until the plant process ends (or Ctrl-C), handing each to the ``host``."""
+         on_progress: Callable[[LiveStatus], None] | None, plant_ended: Callable[[], None]) -> dict[str, Any]:
+    """Log every frame until the plant process ends (or Ctrl-C), handing each to the ``host``; ``plant_ended`` is
+    called when the plant process ended by itself, before the frames still coming are drained."""
     scenario = host.scenario
     duration_s = scenario.settings.duration_s
     budget_s = START_TIMEOUT_S + (duration_s * LOCKSTEP_WALL_PER_SIM if scenario.timing == "lockstep"
@@ -362,7 +400,7 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     live = LiveStatus(duration_s, scenario.settings.plant.period_s, host.ids["PlantTruthAngles"])
     with _SigintFlag() as sigint:
         try:
-            interrupted = _follow(frames, bus, host, nodes, on_progress, live, deadline, sigint)
+            interrupted = _follow(frames, bus, host, nodes, on_progress, live, deadline, sigint, plant_ended)
         finally:
             frames.decode_all()
     return {"counters": frames.decoder.counters.as_dict(), "timed_out": time.monotonic() >= deadline,
@@ -372,8 +410,9 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
 
 def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
             on_progress: Callable[[LiveStatus], None] | None, live: LiveStatus, deadline: float,
-            sigint: _SigintFlag) -> bool:
-    """The tap loop until the plant process ends, the wall budget runs out or Ctrl-C; True on Ctrl-C."""
+            sigint: _SigintFlag, plant_ended: Callable[[], None]) -> bool:
+    """The tap loop until the plant process ends (then ``plant_ended`` if it did), the wall budget runs out or
+    Ctrl-C; True on Ctrl-C."""
     next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
     next_batch_s = time.monotonic() + STEPS_BATCH_S
     next_check_s = 0.0
@@ -406,6 +445,8 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
             next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
             on_progress(live)
     if not sigint.requested:
+        if nodes.processes["plant"].poll() is not None:
+            plant_ended()
         drain(frames, bus, host)
     return sigint.requested
 

@@ -105,7 +105,11 @@ def test_a_live_digest_follows_every_write_in_file_order(tmp_path):
         assert decoder.decode(foreign) is None  # as the tap does: every logged frame through its decoder
         log.add_metadata("run_config", {"node_id": 0, "scenario": "second"})
         assert live.digest() is None  # not closed yet
+        so_far = live.so_far()  # what it holds already: every truth row, not complete
+        assert not so_far.complete and so_far.metadata["run_config"]["scenario"] == "second"
     read = digest_run(path)
+    for name in TRUTH_COLUMNS:
+        assert np.array_equal(so_far.truth[name], read.truth[name]), name
     assert read.tap_counters["foreign"] == 1 and read.tap_counters["conflicting"] == 3, read.tap_counters
     assert read.per_message == {"PlantTruthModal": 6, "SensorFrame": 3}
     assert read_run(path).messages["/can/PlantTruthModal"][3].data["modal_coordinate"] is None

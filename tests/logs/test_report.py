@@ -1,5 +1,8 @@
 """``hil.logs.report``: metrics, counters and timing against independent computations from the MCAP; truncated and sim files."""
 
+import dataclasses
+import os
+
 import numpy as np
 import pytest
 
@@ -11,7 +14,16 @@ from hil.core.metrics import VerdictBasis, run_metrics
 from hil.core.settings import SimSettings
 from hil.logs.mcap_log import read_run
 from hil.logs import report as report_module
-from hil.logs.report import SOURCE_FRAMES, SOURCE_SIM, SOURCE_TRUTH, build_report, metadata_values, write_report
+from hil.logs.report import (
+    SOURCE_FRAMES,
+    SOURCE_SIM,
+    SOURCE_TRUTH,
+    FigureWorker,
+    ReportFigures,
+    build_report,
+    metadata_values,
+    write_report,
+)
 from hil.logs.sim_log import write_sim_log
 from hil.studies.simulate import simulate
 
@@ -109,3 +121,38 @@ def test_the_timing_figure_drawn_in_a_forked_child_is_the_one_drawn_here(hil_mca
     for role in forked:
         assert forked[role].read_bytes() == here[role].read_bytes(), role
     assert forked["timing"].stat().st_size > 1000
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no os.fork here")
+def test_a_figure_worker_draws_the_bytes_drawn_here_and_figures_not_the_reports_are_drawn_again(hil_mcap, tmp_path):
+    """``hil run``'s figures drawn by a child forked before the run (matplotlib imported and warmed up there): the
+    same PNG bytes as drawn in this process; when the child was handed figures that are not the report's (one
+    sample differs), the report draws its own over them."""
+    report = build_report(hil_mcap)
+    here = write_report(report, tmp_path / "here")
+    with FigureWorker() as worker:
+        drawn = write_report(report, tmp_path / "worker", worker)
+        assert worker.drew(ReportFigures.of(report, tmp_path / "worker"))
+    assert set(drawn) == set(here) == {"report", "loop", "timing"}
+    for role in here:
+        assert drawn[role].read_bytes() == here[role].read_bytes(), role
+    other = ReportFigures.of(report, tmp_path / "other")
+    tip_rad = np.array(other.trajectory.tip_rad, dtype=float)
+    tip_rad[-1] += 0.5
+    other.trajectory = dataclasses.replace(other.trajectory, tip_rad=tip_rad)
+    assert not other.same_as(ReportFigures.of(report, tmp_path / "other"))
+    with FigureWorker() as worker:
+        worker.draw(other)
+        files = write_report(report, tmp_path / "other", worker)
+        assert not worker.drew(ReportFigures.of(report, tmp_path / "other"))
+    assert files["loop"].read_bytes() == here["loop"].read_bytes()
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no os.fork here")
+def test_a_figure_worker_handed_nothing_ends_when_closed():
+    worker = FigureWorker()
+    child = worker._child
+    assert child is not None and child.poll() is None
+    worker.close()
+    assert child.poll() is not None
+    assert not worker.drew(None)

@@ -219,6 +219,10 @@ def _children(pid):
         return []
 
 
+def _process_name(pid):
+    return open(f"/proc/{pid}/comm").read().strip()
+
+
 def _alive(pid):
     try:
         return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
@@ -228,7 +232,7 @@ def _alive(pid):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux only")
 def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
-    """Broker, controller and plant are gone a few seconds after a ``kill -9`` of ``hil run``."""
+    """Broker, controller, plant and the figure worker are gone a few seconds after a ``kill -9`` of ``hil run``."""
     out = tmp_path / "run"
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -236,7 +240,9 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 4000:  # several decode batches (≈ 9 frames per sample)
         time.sleep(0.2)
     children = _children(process.pid)
-    assert len(children) == 3  # the auto channel's UDS broker, controller, plant
+    # the auto channel's UDS broker, controller, plant (all three forked) and the report's figure worker
+    assert sorted(node_role(pid) or _process_name(pid) for pid in children) == \
+        ["controller", "plant", "report-figures", "uds-broker"]
     process.send_signal(signal.SIGKILL)
     process.wait(10)
     deadline = time.monotonic() + 10

@@ -58,10 +58,12 @@ def open_bus(bus: str | BusSpec, *, receive_buffer_bytes: int | None = None, **k
 
 
 def resolve_auto(spec: BusSpec, stack: ExitStack, broker_path: Path | None = None,
-                 on_broker: Callable[[BrokerHandle], None] | None = None) -> BusSpec:
+                 on_broker: Callable[[BrokerHandle], None] | None = None,
+                 launch_broker: Callable[[Path], Any] | None = None) -> BusSpec:
     """A bus others can join: ``auto`` -> ``vcan0`` when it opens, else a UDS broker at ``broker_path``
-    (None: in a fresh temp dir); a ``uds:`` channel nobody serves gets a broker, which is passed to
-    ``on_broker`` (e.g. to raise its priority). Brokers and temp dirs live until ``stack`` closes."""
+    (None: in a fresh temp dir); a ``uds:`` channel nobody serves gets a broker (``start_broker``, started by
+    ``launch_broker``), which is passed to ``on_broker`` (e.g. to raise its priority). Brokers and temp dirs live
+    until ``stack`` closes."""
     if spec.interface == AUTO:
         if socketcan_available():
             candidate = BusSpec("socketcan", AUTO_SOCKETCAN_CHANNEL, spec.bitrate, "auto")
@@ -78,7 +80,7 @@ def resolve_auto(spec: BusSpec, stack: ExitStack, broker_path: Path | None = Non
         try:
             open_spec(spec).shutdown()
         except can.CanError:
-            broker = stack.enter_context(start_broker(socket_path(spec.channel)))
+            broker = stack.enter_context(start_broker(socket_path(spec.channel), launch=launch_broker))
             if on_broker is not None:
                 on_broker(broker)
     return spec

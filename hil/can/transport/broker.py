@@ -30,6 +30,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -307,9 +308,13 @@ class BrokerHandle:
         self.stop()
 
 
-def start_broker(path: str | Path, timeout_s: float = START_TIMEOUT_S) -> BrokerHandle:
+def start_broker(path: str | Path, timeout_s: float = START_TIMEOUT_S,
+                 launch: Callable[[Path], subprocess.Popen[bytes]] | None = None) -> BrokerHandle:
     """Start a broker process on socket ``path`` and wait until it accepts connections.
 
+    launch: starts the process running ``main([path])`` and returns it (something with ``subprocess.Popen``'s
+    ``pid``, ``poll``, ``wait``, ``terminate``, ``kill``; e.g. forked from an orchestrator that has this module
+    loaded); None: a fresh interpreter, ``python -m hil.can.transport PATH``, with a lifeline.
     ``can.CanInitializationError`` (one line) when the socket's directory is missing or not
     writable, or the broker does not come up.
     """
@@ -319,7 +324,7 @@ def start_broker(path: str | Path, timeout_s: float = START_TIMEOUT_S) -> Broker
         raise can.CanInitializationError(f"UDS broker {path}: directory {str(directory)!r} does not exist")
     if not os.access(directory, os.W_OK | os.X_OK):
         raise can.CanInitializationError(f"UDS broker {path}: directory {str(directory)!r} is not writable")
-    process = spawn([sys.executable, "-m", "hil.can.transport", str(path)])
+    process = spawn([sys.executable, "-m", "hil.can.transport", str(path)]) if launch is None else launch(path)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if process.poll() is not None:
