@@ -7,6 +7,7 @@ import json
 import time
 from contextlib import ExitStack
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from firmware_model.config import ControllerConfig
 from firmware_model.weights import Weights
@@ -30,11 +31,13 @@ from hil.core.errors import ConfigError
 from hil.core.settings import SimParts, prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
 from hil.nodes.drives.profile import controller_link
-from hil.nodes.pil_node import PilNode, build_pil_node
 from hil.nodes.realtime import add_realtime_arguments, realtime_from_args
 from hil.nodes.timing import StopFlag, scaled_to_period
 from hil.nodes.warm_up import rehearse
 from hil.rig.scenario import Scenario, add_scenario_arguments
+
+if TYPE_CHECKING:
+    from hil.nodes.pil_node import PilNode
 
 HELP = "HIL controller node: the firmware model behind the CAN layer, until SIGTERM (see hil.nodes.controller_node)"
 
@@ -98,16 +101,19 @@ def run(args: argparse.Namespace) -> int:
         try:
             run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
         finally:
-            if isinstance(node, PilNode) and args.nvm_file is not None:
+            if pil and args.nvm_file is not None:
                 node.runner.save_nvm()
             if args.report is not None:
-                report = node.report() | {"send_path": path.stats()} if isinstance(node, PilNode) else controller_report(node, path)
+                report = node.report() | {"send_path": path.stats()} if pil else controller_report(node, path)
                 args.report.write_text(json.dumps(report | {"realtime": realtime.as_dict()}))
     return 0
 
 
 def _pil_node(args: argparse.Namespace, scenario: Scenario, parts: SimParts) -> PilNode:
-    """The firmware image for the scenario's configuration and weights on the HIL board (the flexlink profile only)."""
+    """The firmware image for the scenario's configuration and weights on the HIL board (the flexlink profile only;
+    the emulator's modules imported only here: a Python controller node starts without them)."""
+    from hil.nodes.pil_node import build_pil_node  # noqa: PLC0415
+
     if scenario.drive.profile != "flexlink":
         raise ConfigError(f"scenario drive.profile = {scenario.drive.profile!r}: --controller pil runs the flexlink "
                           "profile only")

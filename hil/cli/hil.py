@@ -11,6 +11,7 @@ import tempfile
 from contextlib import ExitStack, closing
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hil.can.transport.bus_spec import check_multi_process
 from hil.cli._args import (
@@ -30,14 +31,14 @@ from hil.core.display import absent, figure, seconds
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
 from hil.logs.digest import RunDigest
 from hil.logs.report import FigureWorker, ReportFigures, build_report, write_report
-from hil.rig.html_report import write_html
-from hil.rig.junit import write_junit
 from hil.rig.live import LiveStatus
 from hil.rig.live_server import DEFAULT_LIVE_ADDRESS, LiveServer, parse_live_address
 from hil.rig.rigs import AUTO, rig_channels
 from hil.rig.run import default_out_dir, run_hil
 from hil.rig.scenario import TIMING_MODES, add_scenario_arguments
-from hil.rig.suite import CaseResult, SuiteResult, check_parallel, collect, run_suite
+
+if TYPE_CHECKING:
+    from hil.rig.suite import CaseResult, SuiteResult
 
 HELP = ("hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario; "
         "'suite' runs scenario files as test cases (JUnit XML, HTML report)")
@@ -140,6 +141,11 @@ def run(args: argparse.Namespace) -> int:
 
 def suite(args: argparse.Namespace) -> int:
     """Run the suite (``hil.rig.suite``); every argument and every case is checked before anything runs."""
+    # imported here: ``hil run`` does without them
+    from hil.rig.html_report import write_html  # noqa: PLC0415
+    from hil.rig.junit import write_junit  # noqa: PLC0415
+    from hil.rig.suite import check_parallel, collect, run_suite  # noqa: PLC0415
+
     with validating():
         check_parallel(args.parallel, args.timing, args.allow_shared_cpu)
         cases = collect(args.paths, args.keyword, timing=args.timing, duration_s=args.duration_s)

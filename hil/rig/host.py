@@ -84,6 +84,8 @@ class Host:
     mode_counts: dict[str, int] = dataclasses.field(default_factory=lambda: {
         "sent": 0, "accepted": 0, "refused": 0, "invalid": 0, "retries": 0, "superseded": 0, "unanswered": 0})
     mode_failures: list[str] = dataclasses.field(default_factory=list)
+    frames_sent: int = 0
+    """Frames this host put on the bus (each comes back to the tap as ``tx``)."""
 
     @classmethod
     def for_scenario(cls, scenario: Scenario, bus: can.BusABC, key: Key) -> Host:
@@ -227,6 +229,7 @@ class Host:
     def _send(self, frame: can.Message) -> None:
         self.in_flight.append((frame.arbitration_id, bytes(frame.data)))
         self.bus.send(frame)
+        self.frames_sent += 1
 
     # -- answers -------------------------------------------------------------------------------
     def _on_ack(self, signals: dict[str, int]) -> None:

@@ -70,7 +70,7 @@ import can
 from hil.can.protocol import Decoder, receive_filters
 from hil.can.secoc import load_key, write_key_file
 from hil.can.transport import BusSpec, open_bus, resolve_auto, resolve_bus_spec, transport_name
-from hil.can.transport.broker import main as broker_main
+from hil.can.transport.broker import Broker
 from hil.can.transport.bus_spec import check_multi_process
 from hil.can.transport.lifeline import spawn, tie_to_parent
 from hil.can.transport.wire import unpack
@@ -90,7 +90,7 @@ from hil.rig.live import PROGRESS_INTERVAL_S, LiveStatus
 from hil.rig.live_server import LiveRunLog, LiveServer
 from hil.rig.scenario import Scenario
 from hil.rig.summary import summarise
-from hil.rig.tap import TapLog, drain, enlarge_receive_buffer
+from hil.rig.tap import TapLog, enlarge_receive_buffer
 
 START_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 10.0
@@ -108,6 +108,10 @@ RECORD_ID = struct.Struct("<I")
 """A wire record's arbitration id (at byte 8)."""
 PROCESS_CHECK_S = 0.005
 """The tap looks whether a node process ended this often (not per frame: each look is a system call)."""
+WIND_DOWN_QUIET_S = 0.1
+"""After both nodes ended, a wind-down whose frame count does not add up ends once the bus was quiet this long [s]."""
+WIND_DOWN_MAX_S = 1.5
+"""The longest the run's wind-down follows the bus after the plant's last sample [s]."""
 
 
 @dataclasses.dataclass
@@ -236,6 +240,20 @@ class _Nodes:
                                                    "--report", str(self.reports[name]), "--key-file", str(key_file)],
                                                   output)
 
+    def terminate(self) -> None:
+        """SIGTERM every node still running (the plant first), without waiting."""
+        for name in ("plant", "controller"):
+            self.processes[name].terminate()
+
+    def ended(self) -> bool:
+        """True once both node processes ended."""
+        return all(process.poll() is not None for process in self.processes.values())
+
+    def frames_sent(self) -> int | None:
+        """The frames both nodes sent (their reports' ``send_path``), None while a report lacks the count."""
+        counts = [((self.report(name) or {}).get("send_path") or {}).get("sent") for name in self.processes]
+        return None if None in counts else sum(counts)
+
     def stop(self) -> None:
         """SIGTERM every node still running (the plant first), SIGKILL after ``STOP_TIMEOUT_S``."""
         for name in ("plant", "controller"):
@@ -294,16 +312,26 @@ def _forking() -> bool:
 
 
 def fork_broker(path: Path) -> Forked:
-    """The UDS broker on ``path`` forked from this process (``hil.can.transport.broker.main``, no interpreter to start
-    and nothing to import: what ``python -m hil.can.transport PATH`` runs), with the lifeline and the process name
-    ``BROKER_NAME``; the heap is frozen first (``gc.freeze``: the broker's collections skip what it inherited)."""
+    """The UDS broker on ``path`` forked from this process (``hil.can.transport.broker.Broker``: no interpreter to
+    start, nothing to import), with the lifeline and the process name ``BROKER_NAME``; the heap is frozen first
+    (``gc.freeze``: the broker's collections skip what it inherited). SIGTERM and SIGINT end it at once (out of its
+    wait for the next frame, which otherwise sees the stop only at its next timeout), its sockets closed and its
+    socket file removed."""
     gc.freeze()
     return Forked(functools.partial(_broker_main, path, os.getpid()))
 
 
 def _broker_main(path: Path, parent_pid: int) -> int:
     _as_fresh_process(parent_pid, BROKER_NAME)
-    return broker_main([str(path)])
+    broker = Broker(path)
+
+    def stop(signum: int, frame: Any) -> None:
+        raise SystemExit(0)  # serve_forever's ``finally`` closes the broker
+
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, stop)
+    broker.serve_forever()
+    return 0
 
 
 def node_role(pid: int) -> str | None:
@@ -447,8 +475,38 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
     if not sigint.requested:
         if nodes.processes["plant"].poll() is not None:
             plant_ended()
-        drain(frames, bus, host)
+        _wind_down(frames, bus, host, nodes)
     return sigint.requested
+
+
+def _wind_down(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes) -> None:
+    """The end of a run (the plant ended, or the controller, or the wall budget): the frames still coming logged and
+    followed by the host, the nodes stopped.
+
+    Once the host's last ModeCommand is answered (or given up on: ``Host.poll`` resends it) the nodes still running
+    get SIGTERM; once both ended, the wind-down is over when the tap holds every frame the nodes and the host sent
+    (the counts of their reports and of the host: nothing of theirs is left in flight), else (another sender on the
+    bus, a report without the count) once the bus was quiet for ``WIND_DOWN_QUIET_S``; at most ``WIND_DOWN_MAX_S``.
+    """
+    end_s = time.monotonic() + WIND_DOWN_MAX_S
+    stopping = False
+    ended_s = sent = None
+    last_frame_s = time.monotonic()
+    while (now_s := time.monotonic()) < end_s:
+        host.poll()
+        if not stopping and not host.awaiting_mode_ack:
+            nodes.terminate()
+            stopping = True
+        if stopping and ended_s is None and nodes.ended():
+            ended_s, sent = now_s, nodes.frames_sent()
+        if ended_s is not None and ((sent is not None and frames.own_frames == sent + host.frames_sent)
+                                    or now_s - max(ended_s, last_frame_s) >= WIND_DOWN_QUIET_S):
+            return
+        frame = bus.recv(timeout=PROCESS_CHECK_S)
+        if frame is not None:
+            last_frame_s = time.monotonic()
+            frames.add(frame, host.direction(frame))
+            host.on_frame(frame)
 
 
 class _RecordTap:

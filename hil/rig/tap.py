@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import socket
+import struct
 import time
 from collections import deque
 from pathlib import Path
@@ -13,12 +14,11 @@ from pathlib import Path
 import can
 import numpy as np
 
-from hil.can.protocol import FRAME_RECORD_DTYPE, Decoder, SampleUnwrapper, frame_record, record_message
+from hil.can.protocol import FRAME_RECORD_DTYPE, Decoder, SampleUnwrapper, database, frame_record, record_message
 from hil.logs.block_log import log_frame_block, log_step_block, loggable
 from hil.logs.mcap_log import RunLog
 from hil.logs.schemas import PLANT_TRUTH_SCHEMA, PLANT_TRUTH_TOPIC, TIMING_SCHEMA, TIMING_TOPIC
 from hil.nodes.step_log import FIELDS, STEP_DTYPE, StepLogTail
-from hil.rig.host import Host
 
 TRUTH_FIELDS = ("time_s", "reference_rad", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "watchdog")
 
@@ -27,6 +27,8 @@ BLOCK_FRAMES = 512
 """Frames a block tap logs at a time at most (a few ms of work: the host follows the bus between blocks)."""
 BLOCK_S = 0.1
 """The longest a block tap keeps a frame before it logs it [s]."""
+RECORD_ID = struct.Struct("<I")
+"""A wire record's arbitration id (at byte 8, ``hil.can.protocol.FRAME_RECORD_DTYPE``)."""
 
 
 def enlarge_receive_buffer(bus: can.BusABC) -> None:
@@ -89,6 +91,10 @@ class TapLog:
         self._block_since_s = 0.0
         self._records: list[bytes] = []
         self._directions: list[str] = []
+        self._own_ids = frozenset(m.frame_id + decoder.node_id for m in database().messages)
+        self.own_frames = 0
+        """Frames taken with an id of a flexlink message of the decoder's node id (the nodes' and hosts' frames; a
+        foreign sender's too if it uses those ids)."""
 
     def add(self, frame: can.Message, direction: str) -> None:
         """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now and keep it for ``decode_pending`` (a block tap: keep
@@ -101,9 +107,10 @@ class TapLog:
             self._log_block()
             self.log.log_can(frame, direction)
             self._decode(frame, direction)
-            return
-        self.log.log_can(frame, direction)
-        self._pending.append((frame, direction))
+        else:
+            self.log.log_can(frame, direction)
+            self._pending.append((frame, direction))
+        self.own_frames += frame.arbitration_id in self._own_ids
 
     def add_record(self, record: bytes, direction: str) -> None:
         """A block tap's ``add`` of one frame record (``hil.can.protocol.FRAME_RECORD_DTYPE``: the UDS wire record)."""
@@ -111,6 +118,7 @@ class TapLog:
             self._block_since_s = time.monotonic()
         self._records.append(record)
         self._directions.append(direction)
+        self.own_frames += RECORD_ID.unpack_from(record, 8)[0] in self._own_ids
 
     def decode_pending(self, budget_s: float | None = None) -> None:
         """Decode the frames kept so far, in order, onto ``/can/<Message>`` (log time = frame time):
@@ -191,22 +199,3 @@ def _json_scalar(value: np.generic) -> int | float | bool | None:
     """A step-log field as JSON: NaN (no value) -> None."""
     item = value.item()
     return None if isinstance(item, float) and math.isnan(item) else item
-
-
-def drain(frames: TapLog, bus: can.BusABC, host: Host, quiet_s: float = 0.1, max_s: float = 1.5) -> None:
-    """Log the frames still arriving, until the bus is quiet for ``quiet_s`` (and the host's last
-    ModeCommand is answered or given up on) or ``max_s`` passed.
-
-    The host still follows them: a lock-step plant may finish before the tap caught up, and an
-    answer to the host's last command may be among them (the host resends it when it is not).
-    """
-    end = time.monotonic() + max_s
-    while time.monotonic() < end:
-        host.poll()
-        frame = bus.recv(timeout=quiet_s)
-        if frame is None:
-            if not host.awaiting_mode_ack:
-                return
-            continue
-        frames.add(frame, host.direction(frame))
-        host.on_frame(frame)
