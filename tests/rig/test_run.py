@@ -388,3 +388,20 @@ def test_a_node_started_by_the_run_writes_to_its_log_and_ends_with_its_verbs_sta
     assert isinstance(node, Forked) is not spawned
     assert node.wait(60) == 2
     assert "flexlink report: error:" in log.read_text()
+
+
+def test_the_log_holds_every_frame_the_nodes_and_the_host_sent_and_the_broker_was_forked(tmp_path, monkeypatch):
+    """The wind-down ends when the tap holds what the nodes (their reports' send counts) and the host sent, and not
+    before: the MCAP's raw frames are exactly that many, the host's coming back as ``tx``. The broker of the run is
+    forked from the orchestrator (its process name), as the nodes are."""
+    from hil.rig import run as run_module
+
+    forked, fork_broker = [], run_module.fork_broker
+    monkeypatch.setattr(run_module, "fork_broker", lambda path: forked.append(path) or fork_broker(path))
+    result, run, _ = _run(_lockstep([]), tmp_path)
+    frames = run.messages["/can/frames"]
+    sent = sum(json.loads((tmp_path / "run" / f"{name}.json").read_text())["send_path"]["sent"]
+               for name in ("plant", "controller"))
+    tx = sum(m.data["direction"] == "tx" for m in frames)
+    assert tx >= 4 and len(frames) == sent + tx  # enable and disable, each with its SecOcAuth
+    assert result.summary["frames"]["dropped"] == 0 and forked == [tmp_path / "bus.sock"]
