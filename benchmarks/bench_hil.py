@@ -62,7 +62,8 @@ from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.can.protocol import Decoder, SampleUnwrapper, codec, frame_id
 from hil.core.controllers import HIL_CONTROLLER_KINDS
 from hil.core.settings import prepare
-from hil.rig.run import SPAWN_NODES_ENV, node_role, raise_broker, run_hil
+from hil.logs.report import FIGURE_WORKER_NAME
+from hil.rig.run import BROKER_NAME, SPAWN_NODES_ENV, node_role, raise_broker, run_hil
 from hil.rig.scenario import scenario_from_dict, with_overrides
 from hil.rig.tap import TapLog
 from hil.studies.closed_loop import ClosedLoop
@@ -165,6 +166,17 @@ def _follow_cpu(process: subprocess.Popen) -> dict[str, float]:
     return by_role
 
 
+FORKED_ROLES = {BROKER_NAME: "broker", FIGURE_WORKER_NAME: "figures"}
+"""The roles of the processes ``hil run`` forks besides the nodes, by process name (their command line is its own)."""
+
+
+def _process_name(pid: int) -> str | None:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return None
+
+
 def _tree(root: int) -> dict[int, str]:
     """``root`` and its descendants, each with its role (from its command line)."""
     children: dict[int, list[int]] = {}
@@ -183,7 +195,7 @@ def _tree(root: int) -> dict[int, str]:
         except OSError:
             continue
         words = [a.decode(errors="replace") for a in argv]
-        roles[pid] = "orchestrator" if pid == root else node_role(pid) or (
+        roles[pid] = "orchestrator" if pid == root else node_role(pid) or FORKED_ROLES.get(_process_name(pid)) or (
             "broker" if "hil.can.transport" in words else "other")
         todo += children.get(pid, [])
     return roles
@@ -195,17 +207,19 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     The clocks: the command's start and return (this process), the broker's receive stamps of the frames
     in ``/can/frames`` (every node's first frame, the first SensorFrame, the last PlantTruthAngles), and the
     modification times of the run directory's files (``scenario.json`` is written just before the nodes
-    start, ``run.mcap`` finalised after the summary, then ``run.loop.png`` and ``run.timing.png`` (drawn side
-    by side), ``run.report.md``). Stages: ``orchestrator_start_s`` (interpreter, the CLI's imports, scenario,
-    key, broker, tap), ``controller_start_s`` / ``plant_start_s`` (fork or spawn to the node's first
-    heartbeat: set-up, bus; a spawned node's interpreter and imports too), ``handshake_s`` (both up to the
-    first sample: enable), ``loop_s`` (first to last sample), ``teardown_s`` (last sample to the finalised
-    MCAP: drain, nodes stopped, summary), ``report_and_plots_s`` (the report from the run's digest, the two
-    figures), ``report_markdown_s``, ``exit_s`` (printing the summary, interpreter exit), ``total_s``.
+    start, ``run.mcap`` finalised after the summary, ``run.loop.png`` and ``run.timing.png`` drawn by the figure
+    worker from the plant's end on, beside the teardown, ``run.report.md`` written while they are drawn). Stages:
+    ``orchestrator_start_s`` (interpreter, the CLI's imports, scenario, key, broker, tap), ``controller_start_s`` /
+    ``plant_start_s`` (fork or spawn to the node's first heartbeat: set-up, bus; a spawned node's interpreter and
+    imports too), ``handshake_s`` (both up to the first sample: enable), ``loop_s`` (first to last sample),
+    ``teardown_s`` (last sample to the finalised MCAP: the wind-down, nodes stopped, summary), ``figures_s`` (last
+    sample to the last figure written: drawn beside the teardown), ``report_and_plots_s`` (the finalised MCAP to the
+    last of the report and figures: what the command still waits for after its teardown), ``exit_s`` (printing the
+    summary, interpreter exit), ``total_s``.
     ``report_read_s`` (``build_report`` reading the MCAP: the pass the command no longer makes),
     ``matplotlib_import_s`` and ``plots_s`` (``write_report``) split the report again in this process;
     ``cpu_s`` is the CPU time (user + system) of the command and every process it started, ``cpu_s_<role>``
-    that of each (orchestrator, broker, plant, controller; ``_follow_cpu``): on a loaded host the figures
+    that of each (orchestrator, broker, plant, controller, figures; ``_follow_cpu``): on a loaded host the figures
     that grow least with the other processes' load.
     """
     from hil.logs.report import build_report, write_report  # noqa: PLC0415 - only this stage needs matplotlib
@@ -225,12 +239,14 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     spawned = mtime("scenario.json")
     first_sample = first.get(frame_id("SensorFrame", node_id))
     heartbeats = {node: first.get(frame_id(f"Heartbeat{node.title()}", node_id)) for node in ("controller", "plant")}
-    figures = [t for t in (mtime("run.loop.png"), mtime("run.timing.png")) if t is not None]
-    marks = [run["started_s"], spawned, first_sample, last_truth, mtime("run.mcap"), max(figures, default=None),
-             mtime("run.report.md"), run["returned_s"]]
+    figures = max((t for t in (mtime("run.loop.png"), mtime("run.timing.png")) if t is not None), default=None)
+    finalised, report_md = mtime("run.mcap"), mtime("run.report.md")
+    reported = max((t for t in (figures, report_md) if t is not None), default=None)
+    marks = [run["started_s"], spawned, first_sample, last_truth, finalised, reported, run["returned_s"]]
     names = ["orchestrator_start_s", "nodes_start_and_handshake_s", "loop_s", "teardown_s", "report_and_plots_s",
-             "report_markdown_s", "exit_s"]
+             "exit_s"]
     stages = {name: None if a is None or b is None else b - a for name, a, b in zip(names, marks, marks[1:])}
+    stages["figures_s"] = None if figures is None or last_truth is None else figures - last_truth
     for node, heard in heartbeats.items():
         stages[f"{node}_start_s"] = None if heard is None or spawned is None else heard - spawned
     up = max((t for t in heartbeats.values() if t is not None), default=None)

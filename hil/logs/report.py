@@ -342,6 +342,10 @@ class FigureWorker:
         """Hand ``figures`` to the child to draw now (the first figures handed only; nothing without a child)."""
         if self._pipe is None or self._sent is not None:
             return
+        try:  # a child still importing matplotlib goes on at this process's niceness (where that is allowed)
+            os.setpriority(os.PRIO_PROCESS, self._child.pid, os.getpriority(os.PRIO_PROCESS, 0))
+        except OSError:
+            pass
         payload = pickle.dumps(figures, protocol=pickle.HIGHEST_PROTOCOL)
         try:
             # room for the whole payload where the pipe can grow to it: not waiting until the child reads (it may still
