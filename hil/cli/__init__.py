@@ -20,6 +20,7 @@ keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import sys
@@ -28,7 +29,6 @@ from types import ModuleType
 
 from hil.cli._parser import Parser
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
-from hil.logs.mcap_log import package_version
 
 VERBS: dict[str, str] = {
     "analyze": "analyze",
@@ -59,6 +59,8 @@ def verb_module(name: str) -> ModuleType:
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser, one sub-command per entry of ``VERBS`` (every one a ``Parser``); with ``argv``
     whose first word is a verb, that verb's sub-command only (the same parse, fewer imports)."""
+    from hil.logs.mcap_log import package_version  # noqa: PLC0415 - with the verb's imports (``main``: no collection)
+
     parser = Parser(
         prog="flexlink",
         description="Flexible-link ANN controller: plant analysis, simulation, "
@@ -83,7 +85,14 @@ def _verbs_needed(argv: Sequence[str] | None) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexlink`` console script (see the module docstring)."""
-    args = build_parser(argv).parse_args(argv)
+    collecting = gc.isenabled()
+    gc.disable()  # the verb's imports (numpy, scipy, cantools, ...) build no garbage: 10-20 % of their CPU were collections
+    try:
+        parser = build_parser(argv)
+    finally:
+        if collecting:
+            gc.enable()
+    args = parser.parse_args(argv)
     try:
         code = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, inside the error path, not at interpreter exit
