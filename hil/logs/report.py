@@ -313,7 +313,7 @@ FIGURE_LENGTH = struct.Struct("<Q")
 """The length of the pickled ``ReportFigures`` a ``FigureWorker`` reads first [bytes]."""
 FIGURE_PIPE_MAX_BYTES = 1 << 20
 """The pipe to a ``FigureWorker`` is grown to hold its figures up to this (Linux's default ``pipe-max-size``)."""
-FIGURE_WORKER_NICE = 10
+FIGURE_WORKER_NICE = 5
 """The niceness a ``FigureWorker`` imports matplotlib at (beside a run's nodes); it draws at its parent's."""
 FIGURE_WORKER_NAME = "report-figures"
 """A ``FigureWorker``'s process name (``/proc/PID/comm``)."""
