@@ -20,10 +20,12 @@ keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import atexit
 import gc
 import importlib
 import os
 import sys
+import threading
 from collections.abc import Sequence
 from types import ModuleType
 
@@ -93,6 +95,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         if collecting:
             gc.enable()
     args = parser.parse_args(argv)
+    code = _run(args)
+    if argv is None and getattr(args, "exit_at_once", False):
+        _exit_at_once(code)
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The verb's exit status, through the one error path (see the module docstring)."""
     try:
         code = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, inside the error path, not at interpreter exit
@@ -110,6 +120,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"flexlink {getattr(args, 'error_prefix', args.verb)}: error: {describe(error)}", file=sys.stderr)
         return error.exit_code if isinstance(error, FlexlinkError) else EXIT_FAILED
+
+
+def _exit_at_once(code: int) -> None:
+    """End the process with ``code`` now, without the interpreter's teardown of its modules (numpy, scipy, the
+    run's data: 0.1 s on a quiet host, 0.6-0.7 s on a loaded one): for a verb that closed every file and waited for
+    every child it started (``hil run``: its MCAP finalised, its report written, its processes ended), in a process
+    that runs no other thread. The ``atexit`` handlers run first (a profiler's dump, say) and stdout and stderr are
+    flushed; with a thread still running, the interpreter's own exit."""
+    if threading.active_count() > 1:
+        return
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (``_silence_stdout``), a closed stream
+            pass
+    os._exit(code)
 
 
 def describe(error: BaseException) -> str:

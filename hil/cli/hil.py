@@ -65,6 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser.add_argument("--live", nargs="?", const=DEFAULT_LIVE_ADDRESS, metavar="HOST:PORT",
                             help="serve the run live to Foxglove over its WebSocket protocol, same topics as the "
                                  f"MCAP (default {DEFAULT_LIVE_ADDRESS}; port 0: any free port)")
+    run_parser.set_defaults(exit_at_once=True)  # every file closed and every child ended (hil.cli._exit_at_once)
     add_suite_arguments(actions.add_parser("suite", help=SUITE_HELP, description=SUITE_HELP, epilog=SUITE_EPILOG))
 
 

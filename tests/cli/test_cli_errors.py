@@ -241,3 +241,21 @@ def test_keygen_writes_a_0600_file_and_never_overwrites(tmp_path, capsys):
     before = path.read_text()
     code, err = _run(["keygen", "--out", str(path)], capsys)
     assert code == 2 and "never overwritten" in err and path.read_text() == before
+
+
+def test_exit_at_once_runs_the_atexit_handlers_flushes_and_keeps_the_status_but_not_with_a_thread_running():
+    """``hil run`` ends with ``os._exit`` (no module teardown): the ``atexit`` handlers still run (a profiler's dump),
+    the buffered output still arrives and the status is the verb's; a process with a thread still running is left to
+    the interpreter's own exit."""
+    script = ("import atexit, sys, threading\n"
+              "from hil.cli import _exit_at_once\n"
+              "atexit.register(lambda: print('atexit ran'))\n"
+              "if sys.argv[1] == 'thread':\n"
+              "    threading.Thread(target=threading.Event().wait, args=(0.5,)).start()\n"
+              "print('buffered', end=' ')\n"
+              "_exit_at_once(7)\n"
+              "print('after')\n")
+    done = subprocess.run([sys.executable, "-c", script, "alone"], capture_output=True, text=True, timeout=60)
+    assert (done.returncode, done.stdout) == (7, "buffered atexit ran\n"), done.stderr
+    with_thread = subprocess.run([sys.executable, "-c", script, "thread"], capture_output=True, text=True, timeout=60)
+    assert (with_thread.returncode, with_thread.stdout) == (0, "buffered after\natexit ran\n"), with_thread.stderr
