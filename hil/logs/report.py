@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import fcntl
 import functools
-import io
 import json
 import os
 import pickle
 import struct
 import sys
+import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -321,7 +321,7 @@ FIGURE_WORKER_NAME = "report-figures"
 
 class FigureWorker:
     """A child forked ahead of a report (``hil.core.forked``) to draw its figures: while the parent goes on (a HIL
-    run) it imports matplotlib and renders a figure once (fonts loaded), then draws the ``ReportFigures`` it is handed
+    run) it imports matplotlib and draws a small figure of each kind once (``_warm_up``), then draws the ``ReportFigures`` it is handed
     (``draw``) beside what the parent does next (``hil run``: stopping the nodes, the summary, closing the MCAP).
 
     The child has a lifeline (``hil.can.transport.lifeline.tie_to_parent``: it dies with the parent) and a session
@@ -383,17 +383,13 @@ class FigureWorker:
 
 
 def _serve_figures(read_fd: int, parent_pid: int) -> int:
-    """A ``FigureWorker``'s child: matplotlib imported and warmed up at ``FIGURE_WORKER_NICE``, then the
+    """A ``FigureWorker``'s child: matplotlib imported and warmed up (``_warm_up``) at ``FIGURE_WORKER_NICE``, then the
     ``ReportFigures`` read from ``read_fd`` drawn at the parent's niceness (none before the pipe ends: nothing)."""
     tie_to_parent(parent_pid, FIGURE_WORKER_NAME)
     sys.setprofile(None)
     niceness = os.nice(0)
     os.nice(FIGURE_WORKER_NICE)
-    plt = pyplot()
-    warm_up, _ = plt.subplots(figsize=(2, 1))
-    warm_up.suptitle("fonts")
-    warm_up.savefig(io.BytesIO(), format="png", dpi=50)
-    plt.close(warm_up)
+    _warm_up()
     with open(read_fd, "rb") as pipe:
         header = pipe.read(FIGURE_LENGTH.size)
         if len(header) < FIGURE_LENGTH.size:
@@ -405,6 +401,15 @@ def _serve_figures(read_fd: int, parent_pid: int) -> int:
         pass
     figures.draw()
     return 0
+
+
+def _warm_up() -> None:
+    """A small loop figure and a timing figure drawn and thrown away: matplotlib imported, the fonts, mathtext's
+    parser (the log axis) and the text layout caches ready before a report's figures (the same bytes after: tested)."""
+    samples = np.linspace(0.0, 1.0, 16)
+    with tempfile.TemporaryDirectory(prefix="flexlink-figures-") as scratch:
+        plot_run(Trajectory(**{name: samples for name in PLOTTED}), Path(scratch) / "loop.png", "warm-up")
+        plot_timing({"roundtrip_s": samples + 1e-3}, Path(scratch) / "timing.png", "warm-up")
 
 
 def plot_timing(timing: Mapping[str, Sequence[float]], path: str | Path, title: str) -> Path:
