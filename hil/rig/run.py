@@ -135,9 +135,10 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
     on_progress: called with the tap's ``LiveStatus`` about every ``PROGRESS_INTERVAL_S``.
     key_file: the deployment's SecOC key (``flexlink keygen``); None: a key of this run only (``ephemeral_key``).
     live: also serve the log's topics on this Foxglove WebSocket server while the run goes on (closed with the log).
-    on_plant_end: called once the plant process ended by itself (not on Ctrl-C or a controller that ended first)
-        with the log's digest so far (``LiveDigest.so_far``: every plant sample logged, the frames still being
-        drained, no summary yet), before the nodes are stopped: ``hil run`` hands its figures to be drawn then.
+    on_plant_end: called once the plant process ended by itself (not on Ctrl-C) and the host's end-of-run
+        ModeCommand is answered, with the log's digest so far (``LiveDigest.so_far``: every plant sample logged, the
+        last frames still coming, no summary yet), before the controller is stopped: ``hil run`` hands its figures
+        to be drawn then.
     """
     spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
     check_multi_process(spec, "hil run")
@@ -419,7 +420,7 @@ class _SigintFlag:
 def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
          on_progress: Callable[[LiveStatus], None] | None, plant_ended: Callable[[], None]) -> dict[str, Any]:
     """Log every frame until the plant process ends (or Ctrl-C), handing each to the ``host``; ``plant_ended`` is
-    called when the plant process ended by itself, before the frames still coming are drained."""
+    called in the wind-down when the plant process ended by itself (``_wind_down``)."""
     scenario = host.scenario
     duration_s = scenario.settings.duration_s
     budget_s = START_TIMEOUT_S + (duration_s * LOCKSTEP_WALL_PER_SIM if scenario.timing == "lockstep"
@@ -439,8 +440,8 @@ def _tap(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
 def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
             on_progress: Callable[[LiveStatus], None] | None, live: LiveStatus, deadline: float,
             sigint: _SigintFlag, plant_ended: Callable[[], None]) -> bool:
-    """The tap loop until the plant process ends (then ``plant_ended`` if it did), the wall budget runs out or
-    Ctrl-C; True on Ctrl-C."""
+    """The tap loop until the plant process ends, the wall budget runs out or Ctrl-C (True), then the wind-down
+    (``_wind_down``, with ``plant_ended``) unless Ctrl-C."""
     next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
     next_batch_s = time.monotonic() + STEPS_BATCH_S
     next_check_s = 0.0
@@ -473,20 +474,21 @@ def _follow(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes,
             next_report_s = time.monotonic() + PROGRESS_INTERVAL_S
             on_progress(live)
     if not sigint.requested:
-        if nodes.processes["plant"].poll() is not None:
-            plant_ended()
-        _wind_down(frames, bus, host, nodes)
+        _wind_down(frames, bus, host, nodes, plant_ended)
     return sigint.requested
 
 
-def _wind_down(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes) -> None:
+def _wind_down(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes, plant_ended: Callable[[], None]) -> None:
     """The end of a run (the plant ended, or the controller, or the wall budget): the frames still coming logged and
     followed by the host, the nodes stopped.
 
-    Once the host's last ModeCommand is answered (or given up on: ``Host.poll`` resends it) the nodes still running
-    get SIGTERM; once both ended, the wind-down is over when the tap holds every frame the nodes and the host sent
-    (the counts of their reports and of the host: nothing of theirs is left in flight), else (another sender on the
-    bus, a report without the count) once the bus was quiet for ``WIND_DOWN_QUIET_S``; at most ``WIND_DOWN_MAX_S``.
+    Once the host has disabled the controller after the plant's last sample (``Host.stopped``) and that ModeCommand
+    is answered — or, without that (a ModeCommand sent again, a run that did not reach its last sample), once no
+    ModeCommand awaits its answer (``Host.poll`` resends it) and the bus was quiet for ``WIND_DOWN_QUIET_S`` —
+    ``plant_ended`` is called if the plant process ended, and the nodes still running get SIGTERM. Once both ended, the
+    wind-down is over when the tap holds every frame the nodes and the host sent (the counts of their reports and of
+    the host: nothing of theirs is left in flight), else (another sender on the bus, a report without the count) once
+    the bus was quiet for ``WIND_DOWN_QUIET_S``; at most ``WIND_DOWN_MAX_S``.
     """
     end_s = time.monotonic() + WIND_DOWN_MAX_S
     stopping = False
@@ -494,7 +496,10 @@ def _wind_down(frames: TapLog, bus: can.BusABC, host: Host, nodes: _Nodes) -> No
     last_frame_s = time.monotonic()
     while (now_s := time.monotonic()) < end_s:
         host.poll()
-        if not stopping and not host.awaiting_mode_ack:
+        if not stopping and not host.awaiting_mode_ack and (
+                (host.stopped and not host.mode_counts["retries"]) or now_s - last_frame_s >= WIND_DOWN_QUIET_S):
+            if nodes.processes["plant"].poll() is not None:
+                plant_ended()
             nodes.terminate()
             stopping = True
         if stopping and ended_s is None and nodes.ended():

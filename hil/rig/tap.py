@@ -91,10 +91,11 @@ class TapLog:
         self._block_since_s = 0.0
         self._records: list[bytes] = []
         self._directions: list[str] = []
-        self._own_ids = frozenset(m.frame_id + decoder.node_id for m in database().messages)
+        node_id = getattr(decoder, "node_id", None)  # a drive profile's decoder has none: nothing is counted
+        self._own_ids = frozenset() if node_id is None else frozenset(m.frame_id + node_id for m in database().messages)
         self.own_frames = 0
         """Frames taken with an id of a flexlink message of the decoder's node id (the nodes' and hosts' frames; a
-        foreign sender's too if it uses those ids)."""
+        foreign sender's too if it uses those ids); 0 for a decoder without a node id."""
 
     def add(self, frame: can.Message, direction: str) -> None:
         """Log ``frame`` (``rx``/``tx``) on ``/can/frames`` now and keep it for ``decode_pending`` (a block tap: keep
