@@ -109,6 +109,9 @@ STOP_REQUEST = StopRequest.SS2
 """The stop the controller asks of the drive in every state but RUN (protocol version 4, ``docs/safety.md``):
 SS2, brake to standstill on the drive's encoder and hold; SS1's torque off after standstill lets the ringing,
 frictionless arm drift away."""
+POLL_DRAIN_MAX_FRAMES = 64
+"""At most this many waiting frames are taken before the periodic work (``_take_waiting``): a flood cannot hold the
+loop."""
 TELEMETRY_DEFER_MAX_S = 0.0005
 TELEMETRY_MIN_PERIOD_S = 0.008
 """Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
@@ -562,7 +565,8 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
     no frame came for ``telemetry_defer_s`` (frames without an answer, such as the sample's SecOcAuth,
     extend the wait) or the next answer is out, so the plant gets the torque frame, and the CPU,
-    before the telemetry is built. Frames go out through ``path`` (fault
+    before the telemetry is built. Before the periodic work the frames already waiting are taken (``_take_waiting``:
+    the sensor timeout is judged on every frame that came). Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
     defer_s = telemetry_defer_s(node.period_s)
@@ -590,9 +594,28 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
             deferring = True  # the torque answer is out: the periodic work waits
         else:
             deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
-            for out in node.poll(now_s):
+            if frame is not None:  # frames may wait behind it (after a stall): take them before judging a timeout
+                _take_waiting(node, bus, path, clock_s)
+            for out in node.poll(time.time()):
                 path.send(out, clock_s())
         path.release(clock_s())
+
+
+def _take_waiting(node: LoopNode, bus: can.BusABC, path: SendPath, clock_s: Callable[[], float],
+                  max_frames: int = POLL_DRAIN_MAX_FRAMES) -> None:
+    """Feed the frames already waiting (at most ``max_frames``, without waiting for more) to the core and send what it
+    answers, so the periodic work (the sensor timeout) judges every frame that came, as a drive's receive interrupt
+    runs before its control task: after a host stall the fresh samples and authenticators queued behind the stale
+    ones keep the controller in RUN, a sensor that really went silent still times out."""
+    for _ in range(max_frames):
+        frame = bus.recv(timeout=0.0)
+        if frame is None:
+            return
+        now_s = time.time()
+        for out in node.answer(frame, now_s):
+            path.send(out, clock_s())
+        for out in node.follow_up(now_s):  # the answer's authenticator built after its send, as in the loop
+            path.send(out, clock_s())
 
 
 SUPERVISOR_COUNTERS = ("freezes", "fallbacks", "crc_mismatches")

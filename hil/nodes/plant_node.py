@@ -21,11 +21,16 @@ Per sample k:
    The frames use the Host's message (id 0x6A8 + node id), the plant acting as the host's
    setpoint generator.
 2. ``on_frame(frame, now_s)`` takes the TorqueCommand answering sample k (its
-   ``sample_counter`` must equal k mod 65536; older answers are ``stale_torque`` and dropped)
-   and the controller's heartbeat; everything else is counted by the ``Decoder``.
+   ``sample_counter`` must equal k mod 65536) and the controller's heartbeat; everything else is
+   counted by the ``Decoder``. A RUN answer to an earlier sample that ended without it (the controller
+   alive but late: a host stall), newer than every answer taken and within the watchdog horizon, is
+   *late* (``late_torque``): its sample stays unanswered, but it is the command held from then on and
+   feeds the watchdog, as a drive applies the newest command it receives; any other older answer is
+   ``stale_torque`` and dropped.
 3. ``end_sample()`` applies the torque through the actuator and advances one period. Without
-   an answer the last valid command is held; the drive-style watchdog trips when no valid
-   torque command came for ``watchdog_timeout_s`` of plant time: the plant's own stop
+   an answer the newest valid command is held; the drive-style watchdog trips when no valid
+   torque command came for ``watchdog_timeout_s`` of plant time (a late answer counts from the
+   time of the sample it answers): the plant's own stop
    (``fault_stop``, SS2 on its encoder, ``docs/safety.md``) from then on,
    node state FAULT in HeartbeatPlant (sent at once), latched until the host re-enables the
    controller: its heartbeat reporting a state other than RUN after the trip (the host's reset)
@@ -166,8 +171,9 @@ class PlantNode:
         self.torque_auth_every = torque_auth_every(plant.config.period_s)
         self.torque_auth_failures = 0
         self.torque_auth_missing = 0
-        self._unverified: tuple[int, bytes] | None = None
-        """(sample_counter, bytes) of the applied RUN answer whose SecOcAuth has not come yet."""
+        self._unverified: tuple[int, bytes, int] | None = None
+        """(sample_counter, bytes, the sample it was taken in) of the RUN answer taken whose SecOcAuth has not come
+        yet: it must come before the end of the sample after the one it was taken in."""
         self.auth_every = sensor_auth_every(plant.config.period_s)
         self.auth_after_send = False
         """True (the real-time loop): ``begin_sample`` keeps an authenticated sample's SecOcAuth back for
@@ -188,6 +194,9 @@ class PlantNode:
         self.tripped = False
         self.watchdog_trips = 0
         self.stale_torque = 0
+        self.late_torque = 0
+        self._late: tuple[int, float, float] | None = None
+        """(Q15, N*m, plant time of the sample it answers [s]) of the newest late answer taken in this sample."""
         self.controller_state: int | None = None
         self.rearms = 0
         self._rearm_seen_stop = False
@@ -302,20 +311,44 @@ class PlantNode:
             else:
                 self.stale_torque += 1
             return []
-        if not self._awaiting or counter != self.plant.periods % SAMPLE_COUNTER_MODULUS:
+        in_time = self._awaiting and counter == self.plant.periods % SAMPLE_COUNTER_MODULUS
+        if not in_time and not self._is_late_answer(counter):
             self.stale_torque += 1
             return []
         if self._unverified is not None:  # the answer before came without its authenticator
             self._latch_unauthenticated(missing=True)
             return []
         q15 = int(decoded.signals["torque_q15"])
+        torque_nm = torque_nm_of(Command(q15, ControllerState.RUN), self.plant.config.torque_limit_nm)
         self._applied = (counter, decoded.data)
         if counter % self.torque_auth_every == 0:
-            self._unverified = self._applied
+            self._unverified = (counter, decoded.data, self.plant.periods)
+        if not in_time:
+            self._take_late(counter, q15, torque_nm)
+            return []
         if self.safe_stop.active and not self.tripped:
             self.safe_stop.end(self.time_s)  # the controller is in RUN again (the host's enable): its stop ends
-        self.accept_answer(q15, torque_nm_of(Command(q15, ControllerState.RUN), self.plant.config.torque_limit_nm), now_s)
+        self.accept_answer(q15, torque_nm, now_s)
         return []
+
+    def _is_late_answer(self, counter: int) -> bool:
+        """True for a RUN answer to a sample that already ended, newer than every answer taken and not older than
+        the watchdog horizon: the controller is alive, only late (``_take_late``)."""
+        if self.tripped:
+            return False
+        periods, modulus = self.plant.periods, SAMPLE_COUNTER_MODULUS
+        age = (periods - counter) % modulus
+        newer = self._applied is None or 0 < (counter - self._applied[0]) % modulus < (periods - self._applied[0]) % modulus
+        return newer and 0 < age * self.plant.config.period_s <= self.watchdog_timeout_s + EPS_S
+
+    def _take_late(self, counter: int, q15: int, torque_nm: float) -> None:
+        """A late answer (``_is_late_answer``): the sample it answers stays unanswered, but, as a drive applies the
+        newest command it received, it is the command held from the current sample on (unless the sample's own
+        answer comes) and it feeds the watchdog with the time of the sample it answers (``late_torque``). A stop in
+        progress is not ended by it."""
+        self.late_torque += 1
+        age = (self.plant.periods - counter) % SAMPLE_COUNTER_MODULUS
+        self._late = (q15, torque_nm, self.plant.time_s - age * self.plant.config.period_s)
 
     def _on_stop_request(self, signals: dict, counter: int, data: bytes, now_s: float) -> bool:
         """A TorqueCommand with a stop request (protocol version 4): the stop starts with the sample; True when taken.
@@ -434,14 +467,17 @@ class PlantNode:
             raise RuntimeError("end_sample called without begin_sample")
         sample, self._sample = self._sample, None
         k, now_s = self.plant.periods, self._sent_s
-        if self._unverified is not None and self._unverified[0] != k % SAMPLE_COUNTER_MODULUS:
-            self._latch_unauthenticated(missing=True)  # the last sample's answer: its authenticator never came
+        if self._unverified is not None and self._unverified[2] != k:
+            self._latch_unauthenticated(missing=True)  # an answer taken before this sample: its authenticator never came
         answered = self._answer is not None and not self.tripped
+        late, self._late = self._late, None
         frames = []
         if answered:
             self.command_q15, self.command_nm = self._answer
             self._last_valid_s = sample.time_s
-        elif not self.tripped and sample.time_s - self._last_valid_s >= self.watchdog_timeout_s - EPS_S:
+        elif late is not None and not self.tripped:  # the newest command is held; the watchdog counts from its sample
+            self.command_q15, self.command_nm, self._last_valid_s = late
+        if not self.tripped and sample.time_s - self._last_valid_s >= self.watchdog_timeout_s - EPS_S:
             self.tripped = True
             self.watchdog_trips += 1
             late_s = self._late_sample_s
@@ -597,7 +633,7 @@ class PlantNode:
 
     def summary(self) -> dict[str, object]:
         """Watchdog, stale answers and the round-trip statistics of the run so far."""
-        return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque,
+        return {"watchdog_trips": self.watchdog_trips, "stale_torque": self.stale_torque, "late_torque": self.late_torque,
                 "conflicts": self.conflicts, "torque_outside_run": self.torque_outside_run,
                 "torque_auth_failures": self.torque_auth_failures, "torque_auth_missing": self.torque_auth_missing,
                 "trip": self.secoc.trip, "sync_refused": self.torque_secoc.unauthenticated_by[SYNC_MESSAGE],

@@ -88,15 +88,15 @@ def test_sensor_timeout_latches_fault_in_run_only():
     assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
 
 
-def _node_1khz():
+def _node_1khz(max_age_s=0.001):
     """A controller node at 1 ms with the CLI's real-time settings: the sensor timeout scaled (6.25 ms), frames older
-    than a period stale."""
+    than a period stale (``max_age_s``)."""
     from hil.core.plant import PlantConfig
     from hil.nodes.timing import scaled_to_period
 
     parts = prepare(SimSettings(controller="fixed", duration_s=1.0, plant=PlantConfig(period_s=0.001)))
     timeout_s = scaled_to_period(parts.config.sensor_timeout_s, 0.001)
-    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=0.001)
+    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=max_age_s)
 
 
 def _enable_fresh(node, now_s):
@@ -534,3 +534,34 @@ def test_the_report_carries_the_learning_supervisor_counters(kind) -> None:
     assert set(report["supervisor"]) == set(SUPERVISOR_COUNTERS)
     expected = {n: telemetry.get(f"supervisor_{n}", 0) for n in SUPERVISOR_COUNTERS}
     assert report["supervisor"] == expected and ("supervisor_freezes" in telemetry) == (kind == "fixed")
+
+
+@pytest.mark.parametrize("authenticated", [True, False])
+def test_after_a_host_stall_the_sensor_timeout_is_judged_on_the_frames_waiting_behind(authenticated):
+    """Run b-3 of the 1 kHz benchmark, scripted: the last fresh (authenticated) sample is older than the 6.25-ms
+    timeout (both nodes stalled ~4 ms and the stale authenticated sample in between was dropped), and the samples the
+    plant caught up with wait in the socket, the authenticated one's SecOcAuth last. Before, the loop ran its periodic
+    work right after answering the second of them, with that authenticator unread: a sensor timeout, the controller
+    latched in FAULT and every later sample of the run answered with a stop. The frames already waiting are taken
+    first now; without the authenticator (a sensor that is not trustworthy) the timeout still trips."""
+    from hil.can.fault_injection import SendPath
+    from hil.nodes.controller_node import run_controller
+
+    node, plant, secoc = _node_1khz(max_age_s=None), Encoder(0), SecOcSender(KEY)  # script frames: no arrival time
+    now_s = time.time()
+    _enable_fresh(node, now_s)
+    _authenticated_sample(node, 0, now_s, plant, secoc)
+    node._last_sensor_s = now_s - 2 * node.sensor_timeout_s  # the stall: that fresh sample is past the timeout now
+    waiting = [plant.encode("SensorFrame", {"encoder_counts": k}, counter=k) for k in (1, 2)]
+    auth = [secoc.authenticate("SensorFrame", [waiting[1]], fv=2)] if authenticated else []
+    bus = _ScriptedBus([*waiting, *auth])
+    loops = iter(range(2))  # two turns: the samples; what the second turn's periodic work sees decides
+    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0)
+    answered = [Decoder(0).decode(f).signals for _, f in bus.sent if f.arbitration_id == frame_id("TorqueCommand")]
+    assert [a["sample_counter"] for a in answered][:2] == [1, 2]
+    assert all(a["controller_state"] == ControllerState.RUN for a in answered[:2])
+    if authenticated:
+        assert node.state == ControllerState.RUN and node.stats.sensor_timeouts == 0
+    else:
+        assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
+    bus.shutdown()

@@ -416,3 +416,63 @@ def test_drain_takes_at_most_its_limit_of_waiting_frames():
     bus = _Waiting(heartbeats)
     drain(node, bus, max_frames=4)
     assert node.decoder.counters.received == 4 and len(bus._frames) == 6
+
+
+def _khz_node():
+    """A plant node at 1 ms with the real-time watchdog scaled to the period (6.25 ms)."""
+    return PlantNode(Plant(PlantConfig(period_s=0.001)), parse_reference("step:0.5"), key=KEY,
+                     watchdog_timeout_s=WATCHDOG_TIMEOUT_S * 0.001 / 0.008)
+
+
+def _late_run(node, lag, late=range(10, 20), samples=40, authenticate=True):
+    """``samples`` samples at 1 kHz answered in time, except that the answer to each sample in ``late`` arrives
+    ``lag`` samples late (during sample k + lag, before that sample's own answer); the q15 of the answer to k is
+    100 + k. Returns the q15 logged per sample."""
+    controller = Encoder(0)
+    for k in range(samples):
+        node.begin_sample(0.0)
+        if k - lag in late:
+            frame = _torque(k - lag, 100 + k - lag, controller)
+            _genuine(node, frame, 0.0) if authenticate else node.on_frame(frame, 0.0)
+        if k not in late:
+            _genuine(node, _torque(k, 100 + k, controller), 0.0)
+        node.end_sample()
+    return node.log.column("torque_q15").tolist()
+
+
+def test_at_1khz_a_controller_answering_late_for_ten_samples_keeps_the_run_answered_after_it():
+    """Run a-3 of the 1 kHz benchmark, scripted: a host stall made the controller answer each sample about a period
+    late for a stretch (each answer reached the plant after its sample ended). Before, no answer was taken, the
+    6.25-ms watchdog tripped after six samples and latched the plant's SS2, so every later answer was stale: 9,826 of
+    10,000 samples unanswered. A late answer is the newest command now (held from the sample it arrives in) and feeds
+    the watchdog: only the late samples are unanswered, no trip, the answers after the stretch are applied."""
+    node = _khz_node()
+    torque = _late_run(node, lag=1)
+    answered = node.log.column("answered").tolist()
+    assert node.watchdog_trips == 0 and not node.tripped and node.safe_stop.summary()["stops"] == 0
+    assert [k for k, a in enumerate(answered) if not a] == list(range(10, 20))
+    assert node.late_torque == 10 and node.stale_torque == 0 and node.summary()["late_torque"] == 10
+    assert torque[10] == 109 and torque[11:20] == [100 + k - 1 for k in range(11, 20)]  # held: the newest command
+    assert torque[20:] == [100 + k for k in range(20, 40)]
+
+
+def test_at_1khz_answers_later_than_the_watchdog_horizon_or_none_still_trip_it_within_6_25_ms():
+    """The bound is kept: answers that arrive more than the 6.25-ms horizon after their sample are not taken (the
+    watchdog counts from the sample an answer answers), and a silent controller trips it, both within 6.25 ms of the
+    last sample answered."""
+    for lag in (7, None):
+        node = _khz_node()
+        _late_run(node, lag=lag if lag is not None else 10**6)
+        watchdog = node.log.column("watchdog").tolist()
+        assert node.watchdog_trips == 1 and node.late_torque == 0
+        assert watchdog.index(True) - 9 == 7  # the last answer: sample 9; 7 ms later 6.25 ms had passed
+        assert node.summary()["stop_records"][0]["cause"] == "watchdog"
+
+
+def test_a_late_answer_whose_authenticator_never_comes_latches_the_plants_stop():
+    """A late answer due a SecOcAuth (one in 4 at 1 ms) is held to the same rule as one in time: without its
+    authenticator by the end of the sample after the one it was taken in, the plant's own stop."""
+    node = _khz_node()
+    _late_run(node, lag=1, late=range(12, 13), samples=16, authenticate=False)  # 12: an authenticated sample
+    assert node.tripped and node.torque_auth_missing == 1
+    assert [r["cause"] for r in node.summary()["stop_records"]] == ["unauthenticated"]
