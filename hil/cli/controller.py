@@ -85,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
                               drive=controller_link(scenario.drive, parts.config.encoder_counts_per_rev,
                                                     parts.config.period_s, parts.config.torque_limit_nm,
                                                     lockstep=scenario.timing == "lockstep"),
-                              freshness=freshness)
+                              freshness=freshness,
+                              last_sample=round(scenario.settings.duration_s / parts.config.period_s) - 1)
     if scenario.timing == "realtime" and not pil:
         rehearse(prepare(scenario.settings), scenario.node_id)  # first calls before the first sample (hil.nodes.warm_up)
     stop = StopFlag()

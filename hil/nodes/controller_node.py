@@ -135,6 +135,7 @@ class ControllerNodeStats:
     """What the node saw besides the frame counters and its drive link's ``LinkStats``.
 
     steps: controller steps. sensor_timeouts: sensor timeouts in RUN.
+    run_ends: sensor timeouts after the run's last sample was answered (``last_sample``): the end of the run, READY.
     refused: host commands not carried out (unknown ModeCommand codes and ``param_refused``).
     param_accepted / param_refused: ParamCommand and reset_weights commands applied / not.
     mode_accepted / mode_refused: other ModeCommands that left the controller in the state asked for / not.
@@ -144,6 +145,7 @@ class ControllerNodeStats:
 
     steps: int = 0
     sensor_timeouts: int = 0
+    run_ends: int = 0
     refused: int = 0
     param_accepted: int = 0
     param_refused: int = 0
@@ -161,16 +163,19 @@ class ControllerNode:
     def __init__(self, controller: Controller, node_id: int = 0, *, key: Key | None,
                  sensor_timeout_s: float | None = None, max_age_s: float | None = None,
                  clock: Callable[[], float] = time.perf_counter, drive: DriveLink | None = None,
-                 freshness: NvmCounter | None = None) -> None:
+                 freshness: NvmCounter | None = None, last_sample: int | None = None) -> None:
         """``drive``: the drive profile's link (default a ``FlexlinkLink``); ``key``: the SecOC key (None
         trusts every MAC, for an offline replay only, and sends no authenticators); ``max_age_s``: frames older
         than this at their check are stale [s] (SecOcAuth excepted: it is checked after the step on the sample it
         follows, and a stale sample leaves it nothing to authenticate); ``clock``: times ``controller.step()`` [s]; ``freshness``: the
-        trip counter in NVM (``hil.can.freshness_store``), advanced here, once per start (None: trip 0)."""
+        trip counter in NVM (``hil.can.freshness_store``), advanced here, once per start (None: trip 0);
+        ``last_sample``: the run's last sample number (None: no end): once it was answered the sensor timeout ends
+        the run instead of faulting (``_check_sensor_timeout``)."""
         config = controller.config
         self.drive = drive or FlexlinkLink()
         self.controller = controller
         self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
+        self.last_sample = last_sample
         self.encoder = Encoder(node_id)
         self.accepts = HOST_MESSAGES + self.drive.messages
         self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s, ageless=(AUTH_MESSAGE,))
@@ -188,6 +193,8 @@ class ControllerNode:
         self.setpoint_counts = 0
         self.last_encoder_counts: int | None = None
         self._last_sample_counter = 0
+        self._stop_named: int | None = None
+        """The sample the last stop sent at once named (``_stop_frames``)."""
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._fresh_since_enable = False
@@ -260,11 +267,14 @@ class ControllerNode:
     def _stop_frames(self, now_s: float) -> list[can.Message]:
         """The drive's disable frames and, where the TorqueCommand is the drive's command, one at once that carries
         the stop request of the controller's state (``stop_request_of``), naming the sample after the last one
-        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names)."""
+        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names). That sample,
+        when it comes (after a stall: it was on its way), gets no second, different TorqueCommand while the controller
+        is still out of RUN (``_step``): two frames for one sample are the plant's "second sender" latch."""
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            frames += self._stop_torque_frames(Command(0, state), self._last_sample_counter + 1, now_s)
+            self._stop_named = self._last_sample_counter + 1
+            frames += self._stop_torque_frames(Command(0, state), self._stop_named, now_s)
         return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
@@ -378,6 +388,8 @@ class ControllerNode:
                                   setpoint_counts=self.setpoint_counts)
         command, self._follow_up = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
+        if sample.sample_counter == self._stop_named and command.state != ControllerState.RUN:
+            return self.drive.torque_frames(torque_nm, now_s)  # the stop sent at once already answered it
         frame = self._torque_frame(command, sample.sample_counter, now_s)
         if self._torque_auth_due(sample.sample_counter):
             self._unsent_auth = frame
@@ -455,11 +467,20 @@ class ControllerNode:
         return [frame, self.authenticator.authenticate(SYNC_MESSAGE, [frame], timestamp_s=now_s)]
 
     def _check_sensor_timeout(self, now_s: float) -> list[can.Message]:
-        """The sensor timeout in RUN (the start-up grace until the first fresh sample): FAULT, the drive disabled."""
+        """The sensor timeout in RUN (the start-up grace until the first fresh sample): FAULT, the drive disabled.
+
+        After the run's last sample (``last_sample`` answered) the samples end because the run did: the same stop,
+        at the same time, but as the host's disable would do it (READY, ``run_ends``), not a sensor fault; the host's
+        own disable, when it comes later, finds the controller READY. A loss before that sample still faults."""
         if self.state != ControllerState.RUN or self._last_sensor_s is None:
             return []
         if now_s - self._last_sensor_s < self.sensor_timeout_now_s:
             return []
+        if self.last_sample is not None and self._last_sample_counter == self.last_sample:
+            self.controller.disable()
+            self.stats.run_ends += 1
+            self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+            return self._stop_frames(now_s)
         self.controller.on_sensor_timeout()
         self.stats.sensor_timeouts += 1
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))

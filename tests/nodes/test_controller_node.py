@@ -6,7 +6,7 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil.can.contract import FaultCode, StopRequest
+from hil.can.contract import AckResult, FaultCode, StopRequest
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
@@ -88,7 +88,7 @@ def test_sensor_timeout_latches_fault_in_run_only():
     assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
 
 
-def _node_1khz(max_age_s=0.001):
+def _node_1khz(max_age_s=0.001, last_sample=None):
     """A controller node at 1 ms with the CLI's real-time settings: the sensor timeout scaled (6.25 ms), frames older
     than a period stale (``max_age_s``)."""
     from hil.core.plant import PlantConfig
@@ -96,7 +96,8 @@ def _node_1khz(max_age_s=0.001):
 
     parts = prepare(SimSettings(controller="fixed", duration_s=1.0, plant=PlantConfig(period_s=0.001)))
     timeout_s = scaled_to_period(parts.config.sensor_timeout_s, 0.001)
-    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=max_age_s)
+    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=max_age_s,
+                          last_sample=last_sample)
 
 
 def _enable_fresh(node, now_s):
@@ -565,3 +566,55 @@ def test_after_a_host_stall_the_sensor_timeout_is_judged_on_the_frames_waiting_b
     else:
         assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
     bus.shutdown()
+
+
+@pytest.mark.parametrize("last_sample", [7, 8])
+def test_the_sensor_timeout_after_the_runs_last_sample_ends_the_run_and_before_it_faults(last_sample):
+    """The plant stops sampling after the run's last sample and the host's disable follows the tap, which trails
+    the bus at 1 kHz: every run ended with a sensor timeout after its last sample (FAULT, the verdict's "unexpected
+    FAULT"). Once the run's last sample (7) was answered the same timeout, at the same time, stops the drive as the
+    host's disable would (READY, the stop request SS2 at once), and the host's late disable is accepted; a plant that
+    goes silent one sample before the end (the run's last sample 8) still faults the controller within 6.25 ms."""
+    node, plant, secoc = _node_1khz(last_sample=last_sample), Encoder(0), SecOcSender(KEY)
+    host = SecOcSender(KEY)
+
+    def mode(command, now_s):
+        frame = Encoder(0).encode("ModeCommand", {"command": command}, timestamp_s=now_s)
+        return [out for f in host.secure("ModeCommand", frame, timestamp_s=now_s) for out in node.on_frame(f, now_s)]
+
+    mode(1, 10.0)
+    for k in range(8):  # one sample in two authenticated at 1 ms: the last fresh one is 6
+        now_s = 10.001 + k * 0.001
+        sensor = plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s)
+        assert _torque_commands(node.on_frame(sensor, now_s))
+        if k % 2 == 0:
+            node.on_frame(secoc.authenticate("SensorFrame", [sensor], fv=k, timestamp_s=now_s), now_s)
+    fresh_s = 10.001 + 6 * 0.001
+    node.poll(fresh_s + node.sensor_timeout_s - 1e-4)
+    assert node.state == ControllerState.RUN
+    stop = _torque_commands(node.poll(fresh_s + node.sensor_timeout_s + 1e-9))
+    assert [s["stop_request"] for s in stop] == [StopRequest.SS2]
+    if last_sample == 7:
+        assert node.state == ControllerState.READY and node.stats.run_ends == 1 and node.stats.sensor_timeouts == 0
+        assert _ack(mode(2, fresh_s + 1.0))["result"] == AckResult.ACCEPTED
+    else:
+        assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1 and node.stats.run_ends == 0
+
+
+def test_the_sample_a_timeouts_stop_named_gets_no_second_torque_command():
+    """Run g-1 of the 1 kHz benchmark: after a stall the sensor timeout sent its stop at once, naming the sample after
+    the last answered (1177), and that sample, already on its way, was then answered with a FAULT TorqueCommand of its
+    own: two different frames for one sample, which the plant latches as a second sender (``conflicts``, a "bus attack"
+    in the verdict). The stop is that sample's answer now; the samples after it are answered (FAULT, SS2) as before."""
+    node, plant, secoc = _node_1khz(), Encoder(0), SecOcSender(KEY)
+    _enable_fresh(node, 10.0)
+    for k in range(4):
+        _authenticated_sample(node, 2 * k, 10.001 + k * 0.001, plant, secoc)
+    stop = _torque_commands(node.poll(10.004 + node.sensor_timeout_s + 1e-9))
+    assert node.state == ControllerState.FAULT and [s["sample_counter"] for s in stop] == [7]
+    answers = {}
+    for k in (7, 8):
+        now_s = 10.011 + k * 0.0001
+        sensor = plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s)
+        answers[k] = _torque_commands(node.on_frame(sensor, now_s))
+    assert answers[7] == [] and [(a["sample_counter"], a["stop_request"]) for a in answers[8]] == [(8, StopRequest.SS2)]
