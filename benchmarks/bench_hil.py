@@ -31,7 +31,8 @@ Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a samp
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
 bus load (every frame of the run from the MCAP, exact bit stuffing, against the case's
 bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start. With ``--repeat`` > 1 each
-figure is the median over the runs (and the runs are listed). Goals: at 8 ms <= 1
+figure is the median over the runs (and the runs are listed, each with the controller's final state, the
+faults detected and whether the harness stalled; ``unanswered_samples_max``: the worst run, the one a median hides). Goals: at 8 ms <= 1
 miss, lateness p99 <= 0.2 ms, round trip p99 <= 1 ms (<= 1.5 ms with the 2,000 frames/s
 rogue; issue 24: <= 0.3 ms over UDS); lock-step run >= 50x, command >= 30x (UDS); at 1 kHz misses
 <= 1 %, round trip p99 <= 0.8 ms.
@@ -333,6 +334,8 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
         "roundtrip_s": summary["roundtrip_s"], "duration_s": summary["duration_s"], "wall_s": summary["wall_s"],
         **_loads(summary, bitrate_bps),
         "foreign_frames": summary["foreign_frames"], "passed": summary["passed"], "transport": summary["transport"],
+        "controller_state": summary["controller_state"], "invalid": summary["invalid"],
+        "faults_detected": summary["faults_detected"],
         "roundtrip_hops_s": roundtrip_hops(Path(summary["mcap"]), out / "plant.steps", scenario.node_id),
     }
 
@@ -407,6 +410,7 @@ def _median(runs: list[dict]) -> dict:
     result["roundtrip_hops_s"] = {hop: {q: med([h[hop][q] for h in hops]) for q in ("p50", "p99", "max")}
                                   for hop in HOPS} if hops else None
     result["passed_runs"] = sum(bool(r["passed"]) for r in runs)
+    result["unanswered_samples_max"] = max((r["unanswered_samples"] or 0 for r in runs), default=None)
     result["runs"] = runs
     return result
 
@@ -485,6 +489,8 @@ def _text(result: dict) -> str:
         lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])} (unanswered samples, runs: "
                      f"{[r['unanswered_samples'] for r in case['runs']]}); bus load {case['bus_load'] * 100:.1f} % "
                      f"({case['bus_load_with_rogue'] * 100:.1f} % with the rogue); foreign frames {case['foreign_frames']}")
+        lines.append("    runs: controller at the end " + ", ".join(
+            f"{r['controller_state']}{' (harness stall: invalid)' if r['invalid'] else ''}" for r in case["runs"]))
         for hop, stats in (case["roundtrip_hops_s"] or {}).items():
             lines.append(f"      {hop} p50/p99/max [ms] {_ms(stats)}")
     if "lockstep_duration_s" not in result:
