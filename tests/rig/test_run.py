@@ -308,8 +308,13 @@ def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, con
                                 "--out", str(out), "--channel", f"uds:{tmp_path / 'bus.sock'}"],
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     summary = _stall_a_node(process, out, node)
-    assert summary["faults_detected"]["plant_watchdog_trips"] >= 1  # the stall did fault the loop
-    assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1 and summary["watchdog_rearms"] >= 1
+    detected = summary["faults_detected"]
+    assert detected["plant_watchdog_trips"] + detected["controller_sensor_timeouts"] >= 1  # the stall did fault the loop
+    assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1
+    # a stopped controller trips the plant's watchdog; after a stopped plant the controller's answers to the samples it
+    # caught up with are late answers, which feed the watchdog: then only the controller's sensor timeout faulted
+    assert detected["plant_watchdog_trips"] >= (node == "controller")
+    assert summary["watchdog_rearms"] >= min(1, detected["plant_watchdog_trips"])
     answered = [m.data["answered"] for m in read_run(out / "run.mcap").messages["/timing"]]
     tail = answered[-250:]  # the last 2 s
     assert len(answered) >= 900 and sum(tail) >= 0.95 * len(tail)
