@@ -17,11 +17,18 @@ import pytest
 from hil.can.transport import BrokerHandle, UdsBus, open_bus, start_broker
 from hil.can.transport.broker import Broker
 from hil.can.transport.wire import (
+    BURST_MAX_FRAMES,
     CONTROL_MAX_BYTES,
+    DATAGRAM_MAX_BYTES,
     FILTER_ACK,
     MAX_CLIENTS,
     RECORD_SIZE,
+    burst_records,
+    frames_in,
+    is_burst,
     pack,
+    pack_burst,
+    pack_filters,
     unpack,
 )
 
@@ -257,3 +264,157 @@ def test_a_reader_that_falls_behind_gets_every_frame_in_order(broker: BrokerHand
         while (g := reader.recv(1.0)) is not None:
             got.append(int.from_bytes(g.data, "little"))
     assert got == list(range(frames))
+
+
+# -- burst records: several frames in one datagram (UDS transport only) ----------------------------------------------
+
+def raw_client(path: Path, triples: list[tuple[int, int, int]] | None = None) -> socket.socket:
+    """A bare SEQPACKET connection to the broker (sees datagrams as they come), with filters set when given."""
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    sock.connect(str(path))
+    sock.settimeout(2.0)
+    if triples is not None:
+        sock.send(pack_filters(triples))
+        assert sock.recv(DATAGRAM_MAX_BYTES) == FILTER_ACK
+    return sock
+
+
+def datagram_frames(datagram: bytes) -> list[tuple[int, bytes]]:
+    """(id, data) of every frame of one datagram: a burst's or a single record's."""
+    records = burst_records(datagram) if is_burst(datagram) else [datagram]
+    return [(m.arbitration_id, bytes(m.data)) for m in map(unpack, records)]
+
+
+@pytest.fixture()
+def own_broker(tmp_path: Path) -> Iterator[Broker]:
+    """A broker in a thread of this process, so a test can read its ``stats``."""
+    broker = Broker(tmp_path / "bus.sock")
+    thread = threading.Thread(target=broker.serve_forever)
+    thread.start()
+    yield broker
+    broker.stop()
+    thread.join(5.0)
+
+
+def test_a_burst_record_round_trips_and_malformed_ones_are_refused() -> None:
+    """The burst layout of ``wire``: 8 + 22 n bytes, the records back to back in order, restamped on request; wrong
+    magic, count, size or a DLC above 8 anywhere make the whole burst malformed."""
+    sent = [frame(0x100 + i, bytes([i]) * (i % 9), timestamp=float(i)) for i in range(5)]
+    records = [pack(m) for m in sent]
+    burst = pack_burst(records)
+    assert len(burst) == 8 + 5 * RECORD_SIZE and burst[:4] == b"BRST" and is_burst(burst)
+    assert burst_records(burst) == records and frames_in(burst) == 5 and frames_in(records[0]) == 1
+    assert [unpack(r).timestamp for r in burst_records(burst, 42.0)] == [42.0] * 5
+    assert [r[8:] for r in burst_records(burst, 42.0)] == [r[8:] for r in records]
+    bad_dlc = bytearray(burst)
+    bad_dlc[8 + 3 * RECORD_SIZE + 13] = 9  # the fourth frame's DLC
+    wrong_count = bytearray(burst)
+    wrong_count[4] = 4
+    for malformed in (burst[:-1], bytes(bad_dlc), bytes(wrong_count), b"BRST\x00\x00\x00\x00", b"BRS"):
+        assert burst_records(malformed) is None
+    assert frames_in(FILTER_ACK) == 0
+    with pytest.raises(ValueError, match="allowed 1 to"):
+        pack_burst([])
+    with pytest.raises(ValueError, match="allowed 1 to"):
+        pack_burst(records[:1] * (BURST_MAX_FRAMES + 1))
+
+
+def test_the_broker_forwards_a_burst_as_one_datagram_per_client_with_the_frames_its_filters_pass(
+        own_broker: Broker) -> None:
+    """One burst in; each client gets ONE datagram holding exactly the frames that pass its filters, in the burst's
+    order (a plain record when one passes, nothing when none does); the sender gets none; all stamped alike."""
+    ids = [0x10, 0x20, 0x11, 0x30, 0x21, 0x12]
+    sent = [frame(i, bytes([n])) for n, i in enumerate(ids)]
+    with ExitStack() as stack:
+        tens = stack.enter_context(raw_client(own_broker.path, [(0x10, 0x7F0, -1)]))
+        twenties = stack.enter_context(raw_client(own_broker.path, [(0x20, 0x7F0, 0)]))
+        one = stack.enter_context(raw_client(own_broker.path, [(0x30, 0x7FF, -1)]))
+        none = stack.enter_context(raw_client(own_broker.path, [(0x40, 0x7FF, -1)]))
+        everything = stack.enter_context(raw_client(own_broker.path))
+        sender = stack.enter_context(open_bus(f"uds:{own_broker.path}"))
+        before = time.time()
+        sender.send_many(sent)
+        expected = {tens: [0x10, 0x11, 0x12], twenties: [0x20, 0x21], everything: ids}
+        for client, want in expected.items():
+            datagram = client.recv(DATAGRAM_MAX_BYTES + 1)
+            assert is_burst(datagram) and datagram_frames(datagram) == [(i, bytes([ids.index(i)])) for i in want]
+            stamps = {unpack(r).timestamp for r in burst_records(datagram)}
+            assert len(stamps) == 1 and before <= stamps.pop() <= time.time()
+        single = one.recv(DATAGRAM_MAX_BYTES + 1)
+        assert len(single) == RECORD_SIZE and datagram_frames(single) == [(0x30, bytes([3]))]
+        assert select.select([tens, twenties, one, none, everything], [], [], 0.05)[0] == []
+        assert sender.recv(0.05) is None
+    assert (own_broker.stats.frames, own_broker.stats.bursts, own_broker.stats.malformed) == (6, 1, 0)
+
+
+def test_a_malformed_burst_is_counted_and_dropped_and_the_broker_keeps_serving(own_broker: Broker) -> None:
+    good = [pack(frame(0x51, b"a")), pack(frame(0x52, b"b"))]
+    bad_dlc = bytearray(pack_burst(good))
+    bad_dlc[8 + RECORD_SIZE + 13] = 15
+    malformed = [pack_burst(good)[:-3], bytes(bad_dlc), b"BRST\x03\x00\x00\x00" + b"".join(good),
+                 b"BRST" + bytes(DATAGRAM_MAX_BYTES)]
+    with open_bus(f"uds:{own_broker.path}") as reader, raw_client(own_broker.path) as writer:
+        for datagram in malformed:
+            writer.send(datagram)
+        writer.send(pack_burst(good))
+        assert [(m.arbitration_id, bytes(m.data)) for m in (reader.recv(2.0), reader.recv(2.0))] == [
+            (0x51, b"a"), (0x52, b"b")]
+        assert reader.recv(0.05) is None
+    assert own_broker.stats.malformed == len(malformed) and own_broker.stats.frames == 2
+
+
+def test_single_records_and_bursts_mix_in_order(broker: BrokerHandle) -> None:
+    """One sender's singles and bursts keep its order; another sender's burst, once received, is ordered among them
+    as it reached the broker; ``recv`` and ``recv_record`` hand a burst out a frame at a time; a list longer than
+    ``BURST_MAX_FRAMES`` goes as several bursts; a frame that cannot be packed fails ``send_many`` before anything."""
+    with open_bus(broker.channel) as a, open_bus(broker.channel) as b, open_bus(broker.channel) as reader:
+        a.send(frame(0x1, b"\x00"))
+        a.send_many([frame(0x2, b"\x01"), frame(0x3, b"\x02")])
+        a.send(frame(0x4, b"\x03"))
+        assert [reader.recv(2.0).arbitration_id for _ in range(4)] == [1, 2, 3, 4]
+        b.send_many([frame(0x5, b"\x04"), frame(0x6, b"\x05"), frame(0x7, b"\x06")])
+        assert unpack(reader.recv_record(2.0)).arbitration_id == 5
+        a.send_many([frame(0x8, b"\x07")])
+        assert [unpack(reader.recv_record(2.0)).arbitration_id for _ in range(2)] + [
+            reader.recv(2.0).arbitration_id] == [6, 7, 8]
+        many = [frame(0x100 + i % 16, i.to_bytes(2, "little")) for i in range(BURST_MAX_FRAMES * 2 + 3)]
+        a.send_many(many)
+        got = [int.from_bytes(reader.recv(2.0).data, "little") for _ in many]
+        assert got == list(range(len(many))) and reader.recv(0.05) is None
+        with pytest.raises(can.CanOperationError, match="out of range"):
+            a.send_many([frame(0x9, b""), frame(0x800, b"")])
+        assert reader.recv(0.05) is None
+
+
+def test_send_many_keeps_own_frames_for_receive_own_messages(broker: BrokerHandle) -> None:
+    with open_bus(broker.channel, receive_own_messages=True) as a, open_bus(broker.channel) as b:
+        a.send_many([frame(0x21, b"\x01"), frame(0x22, b"\x02")])
+        assert [a.recv(1.0).arbitration_id for _ in range(2)] == [0x21, 0x22]
+        assert [b.recv(1.0).arbitration_id for _ in range(2)] == [0x21, 0x22]
+
+
+def test_a_burst_reaches_every_client_of_a_full_broker(tmp_path: Path) -> None:
+    """At ``MAX_CLIENTS`` connections a burst reaches the other 31, each its filtered share in order, in one
+    datagram; the connection beyond the limit is still refused."""
+    with start_broker(tmp_path / "bus.sock") as handle, ExitStack() as stack:
+        sender = stack.enter_context(open_bus(handle.channel))
+        clients = [stack.enter_context(raw_client(handle.path, [(i % 4, 0x7FF, -1)] if i % 2 else None))
+                   for i in range(MAX_CLIENTS - 1)]
+        with pytest.raises(can.CanInitializationError, match="refused the connection"):
+            open_bus(handle.channel)
+        sender.send_many([frame(n % 4, bytes([n])) for n in range(8)])
+        for i, client in enumerate(clients):
+            want = [(n % 4, bytes([n])) for n in range(8) if not i % 2 or n % 4 == i % 4]
+            assert datagram_frames(client.recv(DATAGRAM_MAX_BYTES + 1)) == want
+
+
+def test_a_reader_that_falls_behind_gets_every_burst_in_order(broker: BrokerHandle) -> None:
+    """Bursts queue behind a full socket like single frames (the backlog counts their frames)."""
+    bursts, size = 300, 20
+    with open_bus(broker.channel) as writer, open_bus(broker.channel) as reader:
+        for b in range(bursts):
+            writer.send_many([frame(0x100, (b * size + i).to_bytes(4, "little")) for i in range(size)], timeout=5.0)
+        got = []
+        while (g := reader.recv(1.0)) is not None:
+            got.append(int.from_bytes(g.data, "little"))
+    assert got == list(range(bursts * size))

@@ -9,9 +9,14 @@ a filter record, ``hil.can.transport.wire.pack_filters``, and until then hears e
 Frames leave the broker in the order they reached it, for every client, so the one client
 without filters (the run's bus tap) sees the whole bus in one order. Each frame goes to the clients
 with filters first (the nodes, one of them waiting for it) and to those that hear everything last.
-A client that does not read keeps a
-backlog of up to ``BACKLOG_MAX_FRAMES``; frames beyond that are dropped for that client and
-counted. Malformed records are counted and dropped. At most ``MAX_CLIENTS`` connections are
+A *burst record* (several frames in one datagram, ``hil.can.transport.wire.pack_burst``) is
+stamped once and forwarded to each client as ONE datagram holding exactly the frames of the burst
+that pass that client's filters, in their order (a plain frame record when only one passes,
+nothing when none does): a node sending a sample's frames in one burst costs one receive here and
+one send and one wake-up per receiver. Single records and bursts mix freely; the order of the
+frames on the bus is the order in which their datagrams reached the broker. A client that does not
+read keeps a backlog of up to ``BACKLOG_MAX_FRAMES`` frames; a datagram beyond that is dropped for
+that client and its frames counted. Malformed records (a burst as a whole) are counted and dropped. At most ``MAX_CLIENTS`` connections are
 served (every client costs a send per frame it passes): one more is answered ``REFUSED_FULL``,
 closed and counted, and its ``UdsBus`` fails to open with that reason.
 
@@ -39,11 +44,16 @@ from hil.can.transport.filters import FrameFilter
 from hil.can.transport.lifeline import spawn
 from hil.can.transport.wire import (
     CONTROL_MAX_BYTES,
+    DATAGRAM_MAX_BYTES,
     FILTER_ACK,
     MAX_CLIENTS,
     RECORD_SIZE,
     REFUSED_FULL,
+    burst_records,
+    frames_in,
     id_and_extended,
+    is_burst,
+    pack_burst,
     unpack_filters,
     well_formed,
     with_timestamp,
@@ -60,6 +70,8 @@ PASS_ALL = FrameFilter(())
 class _Client:
     sock: socket.socket
     backlog: collections.deque[bytes] = field(default_factory=collections.deque)
+    queued_frames: int = 0
+    """Frames in ``backlog`` (a burst counts its frames, the filter acknowledgement none)."""
     filter: FrameFilter = field(default_factory=lambda: PASS_ALL)
     writing: bool = False
     """Registered for EVENT_WRITE too (a backlog waits): the selector is modified only when this changes."""
@@ -67,9 +79,11 @@ class _Client:
 
 @dataclass
 class BrokerStats:
-    """Counts of one broker's life: frames forwarded, malformed, dropped for full backlogs."""
+    """Counts of one broker's life: frames forwarded (bursts: those of them), malformed records, frames dropped for
+    full backlogs, refused clients."""
 
     frames: int = 0
+    bursts: int = 0
     malformed: int = 0
     overflow_dropped: int = 0
     refused_clients: int = 0
@@ -194,7 +208,7 @@ class Broker:
     def _read(self, client: _Client) -> None:
         while True:
             try:
-                record = client.sock.recv(CONTROL_MAX_BYTES)
+                record = client.sock.recv(DATAGRAM_MAX_BYTES + 1)
             except BlockingIOError:
                 return
             except OSError:
@@ -203,7 +217,10 @@ class Broker:
                 self._drop(client)
                 return
             if len(record) != RECORD_SIZE:
-                self._control(client, record)
+                if is_burst(record):
+                    self._burst(client, record)
+                else:
+                    self._control(client, record)
                 continue
             if not well_formed(record):
                 self.stats.malformed += 1
@@ -211,6 +228,25 @@ class Broker:
             if self._pending.poll(0):  # a client that connected before this frame was sent must receive it
                 self._accept()
             self._fan_out(client, with_timestamp(record, time.time()))
+
+    def _burst(self, sender: _Client, datagram: bytes) -> None:
+        """A burst record: its frames stamped once, each client sent one datagram with those that pass its filters."""
+        records = burst_records(datagram, time.time())
+        if records is None:
+            self.stats.malformed += 1
+            return
+        if self._pending.poll(0):
+            self._accept()
+        self.stats.frames += len(records)
+        self.stats.bursts += 1
+        keys = [id_and_extended(record) for record in records]
+        for client in self._fan_order:
+            if client is sender:
+                continue
+            matches = client.filter.matches
+            passing = [record for record, (arbitration_id, extended) in zip(records, keys) if matches(arbitration_id, extended)]
+            if passing:
+                self._deliver(client, passing[0] if len(passing) == 1 else pack_burst(passing), len(passing))
 
     def _control(self, client: _Client, record: bytes) -> None:
         """A filter record: the client's new filters, acknowledged behind the frames already queued to it."""
@@ -235,13 +271,19 @@ class Broker:
         for client in self._fan_order:
             if client is sender or not client.filter.matches(arbitration_id, extended):
                 continue
-            if not client.backlog and self._send_now(client, record):
-                continue
-            if len(client.backlog) >= BACKLOG_MAX_FRAMES:
-                self.stats.overflow_dropped += 1
-                continue
-            client.backlog.append(record)
-            self._flush(client)
+            self._deliver(client, record, 1)
+
+    def _deliver(self, client: _Client, datagram: bytes, frames: int) -> None:
+        """Send ``datagram`` (``frames`` frames) to ``client`` at once, or queue it behind its backlog (dropped and
+        counted when the backlog holds ``BACKLOG_MAX_FRAMES`` frames)."""
+        if not client.backlog and self._send_now(client, datagram):
+            return
+        if client.queued_frames + frames > BACKLOG_MAX_FRAMES:
+            self.stats.overflow_dropped += frames
+            return
+        client.backlog.append(datagram)
+        client.queued_frames += frames
+        self._flush(client)
 
     def _send_now(self, client: _Client, record: bytes) -> bool:
         """Send ``record`` straight to a client with nothing queued (one system call, no queue); False when its
@@ -259,7 +301,7 @@ class Broker:
         try:
             while backlog:
                 client.sock.send(backlog[0])
-                backlog.popleft()
+                client.queued_frames -= frames_in(backlog.popleft())
         except BlockingIOError:
             pass
         except OSError:

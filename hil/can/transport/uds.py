@@ -8,6 +8,10 @@ reached the broker. ``receive_own_messages=True`` also returns this bus's own fr
 ``can_filters`` (python-can's rule, ``set_filters`` too) go to the broker, which applies them
 before fan-out, so frames that do not pass never reach this process. ``set_filters`` waits for
 the broker's acknowledgement; frames that arrive before it are filtered here.
+
+``send_many`` sends several frames as one burst record (``hil.can.transport.wire``: one datagram, one
+system call, one wake-up of each receiver); a burst received is handed out a frame at a time by
+``recv`` / ``recv_record``, the frames after the first without another system call.
 """
 
 from __future__ import annotations
@@ -22,12 +26,16 @@ import can
 
 from hil.can.transport.filters import check_filters
 from hil.can.transport.wire import (
-    CONTROL_MAX_BYTES,
+    BURST_MAX_FRAMES,
+    DATAGRAM_MAX_BYTES,
     FILTER_ACK,
     MAX_CLIENTS,
     RECORD_SIZE,
     REFUSED_FULL,
+    burst_records,
+    is_burst,
     pack,
+    pack_burst,
     pack_filters,
     unpack,
     well_formed,
@@ -48,7 +56,7 @@ def socket_path(channel: str) -> str:
 class UdsBus(can.BusABC):
     """A CAN bus whose frames travel through a ``hil.can.transport.broker`` Unix socket.
 
-    ``malformed`` counts records from the broker that could not be decoded (dropped).
+    ``malformed`` counts records from the broker that could not be decoded (dropped; a malformed burst counts once).
     """
 
     def __init__(self, channel: str, can_filters: can.typechecking.CanFilters | None = None,
@@ -66,6 +74,8 @@ class UdsBus(can.BusABC):
         self._receive_own = receive_own_messages
         self._own: collections.deque[can.Message] = collections.deque()
         self._early: collections.deque[can.Message] = collections.deque()
+        self._burst: collections.deque[bytes] = collections.deque()
+        """The frame records of the last burst received that ``recv`` has not handed out yet."""
         self.malformed = 0
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
 
@@ -80,11 +90,31 @@ class UdsBus(can.BusABC):
         except OSError as err:
             raise can.CanOperationError(f"broker connection failed: {err}") from err
         if self._receive_own:
-            own = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
-                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                              is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
-                              channel=self._channel, is_rx=False)
-            self._own.append(own)
+            self._keep_own(msg)
+
+    def send_many(self, msgs: list[can.Message], timeout: float | None = None) -> None:
+        """Send ``msgs`` in order as one burst record (one datagram; ``BURST_MAX_FRAMES`` a datagram, a longer list in
+        several; a single frame as its plain record). ``can.CanOperationError`` like ``send``; a frame that cannot be
+        packed fails the whole call before anything goes out."""
+        try:
+            records = [pack(msg) for msg in msgs]
+        except ValueError as err:
+            raise can.CanOperationError(str(err)) from err
+        try:
+            for start in range(0, len(records), BURST_MAX_FRAMES):
+                chunk = records[start:start + BURST_MAX_FRAMES]
+                self._send(chunk[0] if len(chunk) == 1 else pack_burst(chunk), timeout)
+        except OSError as err:
+            raise can.CanOperationError(f"broker connection failed: {err}") from err
+        if self._receive_own:
+            for msg in msgs:
+                self._keep_own(msg)
+
+    def _keep_own(self, msg: can.Message) -> None:
+        self._own.append(can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+                                     is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                                     is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
+                                     channel=self._channel, is_rx=False))
 
     def _send(self, record: bytes, timeout: float | None) -> None:
         """Send ``record`` at once when the socket takes it (one system call: no timeout on the socket, so no poll
@@ -110,15 +140,16 @@ class UdsBus(can.BusABC):
             try:
                 self._sock.send(pack_filters(triples))
             except OSError:
-                self._check_refused(self._sock.recv(CONTROL_MAX_BYTES, socket.MSG_DONTWAIT))
+                self._check_refused(self._sock.recv(DATAGRAM_MAX_BYTES, socket.MSG_DONTWAIT))
                 raise
-            while (record := self._sock.recv(CONTROL_MAX_BYTES)) != FILTER_ACK:
+            while (record := self._sock.recv(DATAGRAM_MAX_BYTES + 1)) != FILTER_ACK:
                 self._check_refused(record)
                 if not record:
                     raise can.CanOperationError("the flexlink UDS broker closed the connection")
-                msg = unpack(record, channel=self._channel)
-                if msg is not None and self._matches_filters(msg):
-                    self._early.append(msg)
+                for frame_record in (burst_records(record) or []) if is_burst(record) else [record]:
+                    msg = unpack(frame_record, channel=self._channel)
+                    if msg is not None and self._matches_filters(msg):
+                        self._early.append(msg)
         except TimeoutError as err:
             raise can.CanOperationError(f"no filter acknowledgement within {FILTER_ACK_TIMEOUT_S} s") from err
         except OSError as err:
@@ -135,20 +166,9 @@ class UdsBus(can.BusABC):
             return self._own.popleft(), False  # own frames never went through the broker's filter
         if self._early:
             return self._early.popleft(), True
-        if self._sock.gettimeout() is not None:  # a socket timeout would make recv poll before it reads
-            self._sock.settimeout(None)
-        if timeout != 0.0:  # wait for a frame (a poll, timeout 0, reads at once: one system call, no select)
-            readable, _, _ = select.select([self._sock], [], [], timeout)
-            if not readable:
-                return None, True
-        try:
-            record = self._sock.recv(RECORD_SIZE + 1, socket.MSG_DONTWAIT)
-        except BlockingIOError:
+        record = self._burst.popleft() if self._burst else self._receive(timeout)
+        if record is None:
             return None, True
-        except OSError as err:
-            raise can.CanOperationError(f"broker connection failed: {err}") from err
-        if not record:
-            raise can.CanOperationError("the flexlink UDS broker closed the connection")
         if raw:
             if well_formed(record):
                 return record, True
@@ -158,6 +178,37 @@ class UdsBus(can.BusABC):
         if msg is None:
             self.malformed += 1
         return msg, True
+
+    def _receive(self, timeout: float | None) -> bytes | None:
+        """The next frame record from the socket within ``timeout`` [s] (0: a poll); a burst's first, its others kept
+        for the next calls; a malformed burst is counted and None returned."""
+        if self._sock.gettimeout() is not None:  # a socket timeout would make recv poll before it reads
+            self._sock.settimeout(None)
+        if timeout != 0.0:  # wait for a frame (a poll, timeout 0, reads at once: one system call, no select)
+            readable, _, _ = select.select([self._sock], [], [], timeout)
+            if not readable:
+                return None
+        try:
+            record = self._sock.recv(DATAGRAM_MAX_BYTES + 1, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return None
+        except OSError as err:
+            raise can.CanOperationError(f"broker connection failed: {err}") from err
+        if not record:
+            raise can.CanOperationError("the flexlink UDS broker closed the connection")
+        if len(record) == RECORD_SIZE or not is_burst(record):
+            return record
+        records = burst_records(record)
+        if records is None:
+            self.malformed += 1
+            return None
+        self._burst.extend(records[1:])
+        return records[0]
+
+    @property
+    def pending(self) -> bool:
+        """True when frames of a received burst wait here (the socket's readability does not show them)."""
+        return bool(self._own or self._early or self._burst)
 
     def recv_record(self, timeout: float | None) -> bytes | None:
         """The next frame as its wire record (``hil.can.transport.wire``), not a ``can.Message``: for a reader that
@@ -169,7 +220,8 @@ class UdsBus(can.BusABC):
         return msg_or_record
 
     def fileno(self) -> int:
-        """The socket's file descriptor (readable when a frame is waiting)."""
+        """The socket's file descriptor (readable when a datagram is waiting; frames of a burst already received wait
+        in ``pending``)."""
         return self._sock.fileno()
 
     def shutdown(self) -> None:

@@ -11,6 +11,17 @@ frame record. The broker answers with ``FILTER_ACK`` queued behind the frames al
 their way to that client, so every frame after the ack has passed the new filters. A broker
 that already serves its ``MAX_CLIENTS`` answers a new connection with ``REFUSED_FULL`` (8 bytes)
 and closes it.
+
+A *burst record* (``pack_burst``) carries several frames in one datagram, so a node sends a sample's
+frames with one system call and the broker wakes each receiver once: magic ``BRST``, uint16 count
+n (1 <= n <= ``BURST_MAX_FRAMES``), 2 reserved bytes, then n frame records as above, back to back —
+8 + 22 n bytes (never 22; told from a filter record by its magic). The frames are in bus order. A
+burst whose size does not match its count, or with one frame record a single datagram would not
+carry (DLC above 8), is malformed as a whole (``burst_records`` returns None). A single frame
+record stays valid: a sender with one frame sends that. The broker forwards a burst to each
+client as one datagram holding the frames that pass the client's filters, in order (a single
+record when only one passes). A burst is a transport optimisation of the UDS broker only: a CAN
+bus (SocketCAN, an adapter) carries one frame per write.
 """
 
 from __future__ import annotations
@@ -39,6 +50,13 @@ CONTROL_MAX_BYTES = FILTER_HEADER.size + FILTER_MAX * FILTER_ENTRY.size
 ID_AND_FLAGS = struct.Struct("<IB")
 DLC_OFFSET = 13
 """The DLC's byte in a frame record (after the timestamp, the id and the flags)."""
+BURST_MAGIC = b"BRST"
+BURST_HEADER = struct.Struct("<4sHxx")
+BURST_MAX_FRAMES = 256
+"""Frames one burst record carries at most (5,640 bytes: far inside a Unix socket's send buffer)."""
+DATAGRAM_MAX_BYTES = max(CONTROL_MAX_BYTES, BURST_HEADER.size + BURST_MAX_FRAMES * RECORD_SIZE)
+"""The largest datagram either side sends (a full burst): a receive buffer one byte larger tells a longer one."""
+TIMESTAMP = struct.Struct("<d")
 
 
 def pack(msg: can.Message) -> bytes:
@@ -54,7 +72,44 @@ def pack(msg: can.Message) -> bytes:
 
 def with_timestamp(record: bytes, timestamp_s: float) -> bytes:
     """``record`` with its timestamp replaced."""
-    return struct.pack("<d", timestamp_s) + record[8:]
+    return TIMESTAMP.pack(timestamp_s) + record[8:]
+
+
+def pack_burst(records: list[bytes]) -> bytes:
+    """The burst record of frame records ``records`` (``ValueError`` for none or more than ``BURST_MAX_FRAMES``)."""
+    if not 1 <= len(records) <= BURST_MAX_FRAMES:
+        raise ValueError(f"a burst of {len(records)} frames; allowed 1 to {BURST_MAX_FRAMES}")
+    return BURST_HEADER.pack(BURST_MAGIC, len(records)) + b"".join(records)
+
+
+def is_burst(datagram: bytes) -> bool:
+    """True when ``datagram`` claims to be a burst record (its magic; ``burst_records`` checks the rest)."""
+    return datagram[:4] == BURST_MAGIC
+
+
+def burst_records(datagram: bytes, timestamp_s: float | None = None) -> list[bytes] | None:
+    """The frame records of a burst record, in order (each restamped with ``timestamp_s`` unless None), or None when
+    ``datagram`` is not a well-formed burst (magic, count 1..``BURST_MAX_FRAMES``, size, every DLC <= 8)."""
+    header = BURST_HEADER.size
+    if len(datagram) < header or datagram[:4] != BURST_MAGIC:
+        return None
+    count = BURST_HEADER.unpack_from(datagram)[1]
+    if not 1 <= count <= BURST_MAX_FRAMES or len(datagram) != header + count * RECORD_SIZE:
+        return None
+    ends = range(header + RECORD_SIZE, len(datagram) + 1, RECORD_SIZE)
+    if any(datagram[end - RECORD_SIZE + DLC_OFFSET] > CLASSIC_MAX_DLC for end in ends):
+        return None
+    if timestamp_s is None:
+        return [datagram[end - RECORD_SIZE:end] for end in ends]
+    stamp = TIMESTAMP.pack(timestamp_s)
+    return [stamp + datagram[end - RECORD_SIZE + 8:end] for end in ends]
+
+
+def frames_in(datagram: bytes) -> int:
+    """Frames a datagram the broker queues carries: 1 for a frame record, n for a burst, 0 for a control record."""
+    if len(datagram) == RECORD_SIZE:
+        return 1
+    return (len(datagram) - BURST_HEADER.size) // RECORD_SIZE if datagram[:4] == BURST_MAGIC else 0
 
 
 def unpack(record: bytes, channel: str | None = None) -> can.Message | None:
