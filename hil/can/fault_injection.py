@@ -12,6 +12,8 @@ seconds since it started — equal to the plant's time within a few ms in real-t
   watchdog must act.
 
 ``SendPath`` wraps a bus: ``send(frame, clock_s)`` applies the active faults and sends,
+``send_many(frames, clock_s)`` does the same for a node's frames of one moment and sends those that go out
+now together (one burst record on the UDS transport, ``bus.send_many``; frame by frame on any other bus),
 ``release(clock_s)`` sends delayed frames that are due. Decisions come from one seeded
 generator, so a run repeats exactly. ``injected`` counts each injected fault by kind; send
 errors of the bus (e.g. a full transmit queue) are counted, never raised.
@@ -87,22 +89,48 @@ class SendPath:
 
     def send(self, frame: can.Message, clock_s: float) -> bool:
         """Send ``frame`` at node time ``clock_s`` through the active faults; True if it left intact now."""
+        if not self.faults:
+            return self._transmit(frame)
+        out, intact = self._route(frame, clock_s)
+        return out is not None and self._transmit(out) and intact
+
+    def send_many(self, frames: list[can.Message], clock_s: float) -> list[bool]:
+        """``send`` for each of ``frames`` in order (the same fault decisions), the frames that go out now sent in one
+        ``bus.send_many`` where the bus has one (the UDS transport's burst); per frame, True if it left intact now."""
+        send_many = getattr(self.bus, "send_many", None)
+        if send_many is None or len(frames) < 2:
+            return [self.send(frame, clock_s) for frame in frames]
+        if self.faults:
+            routed = [self._route(frame, clock_s) for frame in frames]
+            out = [frame for frame, _ in routed if frame is not None]
+            intact = [frame is not None and ok for frame, ok in routed]
+        else:
+            out, intact = frames, [True] * len(frames)
+        try:
+            send_many(out, timeout=0.01)
+        except can.CanError:
+            self.send_errors += len(out)
+            return [False] * len(frames)
+        self.sent += len(out)
+        return intact
+
+    def _route(self, frame: can.Message, clock_s: float) -> tuple[can.Message | None, bool]:
+        """The active faults' decision on ``frame``: the frame to transmit now (None: none) and whether it is intact."""
         active = [f for f in self.faults if f.active(clock_s)]
         if any(f.kind == "silent" for f in active):
             self.injected["silent"] += 1
-            return False
+            return None, False
         for fault in active:
             if self._rng.random() >= fault.fraction:
                 continue
             self.injected[fault.kind] += 1
             if fault.kind == "drop":
-                return False
+                return None, False
             if fault.kind == "delay":
                 self._delayed.append((clock_s + fault.delay_s, frame))
-                return False
-            self._transmit(flip_bit(frame, self._rng.randrange(8 * len(frame.data))))
-            return False
-        return self._transmit(frame)
+                return None, False
+            return flip_bit(frame, self._rng.randrange(8 * len(frame.data))), False
+        return frame, True
 
     def release(self, clock_s: float) -> None:
         """Send the delayed frames whose time has come (in the order they were delayed)."""

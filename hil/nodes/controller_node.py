@@ -556,7 +556,10 @@ def telemetry_defer_s(period_s: float) -> float:
 def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
                    clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answer, then what the
-    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first.
+    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first. On a bus with
+    ``send_many`` (the UDS transport) what one frame or wake-up makes — the torque, its SecOcAuth, the telemetry, the
+    periodic frames — goes out as one burst record (one datagram, one wake-up of the plant), the MAC computed
+    before it; on a CAN bus (one frame per write) the torque frame is sent before its SecOcAuth is computed.
 
     The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
@@ -566,6 +569,7 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
     defer_s = telemetry_defer_s(node.period_s)
+    bursts = callable(getattr(bus, "send_many", None))
     deferring = False
     last_s = time.monotonic()
     while not should_stop():
@@ -577,21 +581,23 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         node.note_gap(time.monotonic() - last_s)
         last_s = time.monotonic()
         now_s = time.time()
-        answered = False
-        if frame is not None:
-            for answer in node.answer(frame, now_s):
+        out = [] if frame is None else node.answer(frame, now_s)
+        answered = bool(out)
+        if out and not bursts:  # a CAN bus: the torque frame leaves before its SecOcAuth is computed
+            for answer in out:
                 path.send(answer, clock_s())
-                answered = True
-            for out in node.follow_up(now_s):
-                path.send(out, clock_s())
+            out = []
+        if frame is not None:
+            out = out + node.follow_up(now_s)
         if frame is not None and deferring and not answered:
             pass  # a frame of the burst after the answer (e.g. the sample's SecOcAuth): keep waiting
         elif answered and not deferring:
             deferring = True  # the torque answer is out: the periodic work waits
         else:
             deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
-            for out in node.poll(now_s):
-                path.send(out, clock_s())
+            out = out + node.poll(now_s)
+        if out:
+            path.send_many(out, clock_s())  # one burst record on the UDS transport
         path.release(clock_s())
 
 

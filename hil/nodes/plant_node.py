@@ -619,13 +619,11 @@ def is_sensor_frame(frame: can.Message) -> bool:
 
 
 def send_sample(node: PlantNode, path: SendPath, frames: list[can.Message]) -> bool:
-    """Send ``frames`` through the fault-injecting ``path``; True when every sensor frame left intact."""
-    intact = True
-    for frame in frames:
-        delivered = path.send(frame, node.time_s)
-        intact &= delivered or not is_sensor_frame(frame)
+    """Send ``frames`` through the fault-injecting ``path`` in one ``send_many`` (one burst record on the UDS
+    transport, frame by frame on a CAN bus), then the delayed frames due; True when every sensor frame left intact."""
+    delivered = path.send_many(frames, node.time_s)
     path.release(node.time_s)
-    return intact
+    return all(ok or not is_sensor_frame(frame) for frame, ok in zip(frames, delivered))
 
 
 def receive(node: PlantNode, bus: can.BusABC, timeout_s: float) -> bool:
@@ -692,15 +690,12 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         if k == steps or should_stop():
             break
         stats.record(now - deadline_s)
-        for frame in node.begin_sample(time.time(), now - deadline_s):
-            path.send(frame, node.time_s)
-        send_sample(node, path, node.sample_auth())  # its MAC, then the delayed frames due (one release, as before)
+        send_sample(node, path, node.begin_sample(time.time(), now - deadline_s) + node.sample_auth())
     return stats
 
 
 def _end(node: PlantNode, path: SendPath) -> None:
-    for frame in node.end_sample():
-        path.send(frame, node.time_s)
+    path.send_many(node.end_sample(), node.time_s)
 
 
 def run_lockstep(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int, should_stop: Callable[[], bool],
@@ -710,15 +705,19 @@ def run_lockstep(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int, s
     Waits at most ``torque_timeout_s`` of wall time per sample, and not at all when no answer
     can come (sensor dropout, a sensor frame the fault injector dropped or corrupted, or a
     tripped watchdog). Plant time, not wall time, drives the watchdog, so the run is reproducible.
+    A sample's deferred frames (``end_sample``) go out with the next sample's in one write (one burst record on
+    the UDS transport: one datagram a sample), in the order they would go one by one; the last sample's at the end.
     """
+    deferred: list[can.Message] = []
     for _ in range(steps):
         if should_stop():
-            return
-        answerable = send_sample(node, path, node.begin_sample(time.time()))
+            break
+        answerable = send_sample(node, path, deferred + node.begin_sample(time.time()))
         deadline_s = time.monotonic() + torque_timeout_s
         while answerable and node.awaiting_torque and (remaining := deadline_s - time.monotonic()) > 0:
             receive(node, bus, remaining)
-        _end(node, path)
+        deferred = node.end_sample()
+    send_sample(node, path, deferred)
 
 
 def plant_report(node: PlantNode, path: SendPath, lateness: LatenessStats | None) -> dict[str, object]:

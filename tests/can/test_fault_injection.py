@@ -75,3 +75,39 @@ def test_silent_sends_nothing(buses):
 def test_invalid_link_faults(kwargs):
     with pytest.raises(ValueError):
         LinkFault(**kwargs)
+
+
+class _BurstBus(can.BusABC):
+    """A bus with ``send_many`` that records every write (a burst: one entry)."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="burst")
+        self.writes: list[list[can.Message]] = []
+
+    def send(self, msg, timeout=None):
+        self.writes.append([msg])
+
+    def send_many(self, msgs, timeout=None):
+        self.writes.append(list(msgs))
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
+def test_send_many_makes_the_decisions_of_send_and_writes_what_goes_out_now_at_once(buses):
+    """Same seed, same faults: ``send_many`` drops, delays and corrupts the frames ``send`` one by one would, and
+    the frames that go out now leave in one write, in order; without ``send_many`` on the bus they go one by one."""
+    faults = [LinkFault("drop", "plant", 0.0, 9.0, fraction=0.3), LinkFault("corrupt", "plant", 0.0, 9.0, fraction=0.3),
+              LinkFault("delay", "plant", 0.0, 9.0, fraction=0.3, delay_s=0.5)]
+    frames = _frames(40)
+    one_by_one_bus, burst_bus = _BurstBus(), _BurstBus()
+    one_by_one, burst = SendPath(one_by_one_bus, faults, seed=7), SendPath(burst_bus, faults, seed=7)
+    flags = [one_by_one.send(f, 1.0) for f in frames]
+    assert burst.send_many(frames, 1.0) == flags and 0 < sum(flags) < len(frames)
+    assert len(burst_bus.writes) == 1 and burst.injected == one_by_one.injected and burst.sent == one_by_one.sent
+    assert [bytes(m.data) for m in burst_bus.writes[0]] == [bytes(w[0].data) for w in one_by_one_bus.writes]
+    clean = SendPath(burst_bus)
+    assert clean.send_many(frames[:3], 0.0) == [True] * 3 and burst_bus.writes[-1] == frames[:3]
+    tx, rx = buses
+    assert SendPath(tx).send_many(frames[:3], 0.0) == [True] * 3
+    assert [bytes(f.data) for f in _received(rx)] == [bytes(f.data) for f in frames[:3]]

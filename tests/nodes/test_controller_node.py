@@ -471,6 +471,42 @@ def test_the_io_loop_sends_the_torque_frame_then_its_authenticator_before_the_ne
     bus.shutdown()
 
 
+class _ScriptedBurstBus(_ScriptedBus):
+    """``_ScriptedBus`` with the UDS transport's ``send_many``: each write recorded as one list."""
+
+    def send_many(self, msgs, timeout=None):
+        self.sent.append((self.taken, [self.names.get(m.arbitration_id) for m in msgs]))
+
+
+def test_on_a_burst_bus_the_io_loop_writes_torque_and_authenticator_once_before_the_next_frame_is_read():
+    """``run_controller`` over a bus with ``send_many`` (the UDS transport): the torque frame and its SecOcAuth leave
+    in ONE write, torque first, before the loop reads the sample's own authenticator; the next sample's answer,
+    its SecOcAuth, the first step's telemetry (no poll between the two samples: lock-step) and the poll that
+    follows the second answer (the second step's telemetry) in one write too, in that order."""
+    from hil.can.fault_injection import SendPath
+    from hil.nodes.controller_node import run_controller
+
+    node, _ = _node("fixed")
+    host, plant, secoc = _Host(), Encoder(0), SecOcSender(KEY)
+    sensors = [plant.encode("SensorFrame", {"encoder_counts": 40 + k, "strain_adc_0": 11}, counter=k) for k in (0, 1)]
+    enable = host.secoc.secure("ModeCommand", host.encoder.encode("ModeCommand", {"command": 1}))
+    script = [*enable, None]
+    for k, sensor in enumerate(sensors):
+        script += [sensor, secoc.authenticate("SensorFrame", [sensor], fv=k)]
+    bus = _ScriptedBurstBus(script)
+    bus.names = {frame_id(n): n for n in ("TorqueCommand", "SecOcAuth", "TelemetryCost", "TelemetryStatus",
+                                          "TelemetryTiming", "ParamAck", "HeartbeatController")}
+    node.torque_auth_every = 1
+    loops = iter(range(50))
+    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0)
+    writes = [(taken, names) for taken, names in bus.sent if taken >= 4 and isinstance(names, list)]
+    assert writes[0] == (4, ["TorqueCommand", "SecOcAuth"])
+    telemetry = ["TelemetryCost", "TelemetryStatus", "TelemetryTiming"]
+    assert writes[1] == (6, ["TorqueCommand", "SecOcAuth", *telemetry, *telemetry])
+    assert node.secoc.stats.authenticated == 3  # the enable and both samples
+    bus.shutdown()
+
+
 def test_telemetry_sent_with_the_next_answer_reports_the_step_it_names():
     """Two samples with no poll between them (lock-step): the telemetry that rides on the second
     answer is the first step's (its sample counter, cost and state), not the second's."""
