@@ -416,3 +416,59 @@ def test_drain_takes_at_most_its_limit_of_waiting_frames():
     bus = _Waiting(heartbeats)
     drain(node, bus, max_frames=4)
     assert node.decoder.counters.received == 4 and len(bus._frames) == 6
+
+
+class _AnsweringBus(can.BusABC):
+    """A bus for ``run_lockstep`` that answers every SensorFrame written to it with the genuine controller's
+    TorqueCommand (and its SecOcAuth when due) and records each write (``send``: one frame)."""
+
+    def __init__(self):
+        super().__init__(channel="answering")
+        self.writes, self._answers, self._sensors = [], [], 0
+        self._encoder, self._decoder, self._sender = Encoder(0), Decoder(0), SecOcSender(KEY)
+
+    def send(self, msg, timeout=None):
+        self._write([msg])
+
+    def _write(self, msgs):
+        self.writes.append([(m.arbitration_id, bytes(m.data)) for m in msgs])
+        for msg in msgs:
+            decoded = self._decoder.decode(msg)
+            if decoded is not None and decoded.name == "SensorFrame":  # sample k = the k-th SensorFrame
+                k = self._sensors
+                self._sensors += 1
+                torque = _torque(k, 1000 + 7 * k, self._encoder)
+                self._answers += [torque, self._sender.authenticate("TorqueCommand", [torque])]
+
+    def _recv_internal(self, timeout):
+        return (self._answers.pop(0) if self._answers else None), True
+
+
+class _AnsweringBurstBus(_AnsweringBus):
+    def send_many(self, msgs, timeout=None):
+        self._write(list(msgs))
+
+
+def test_the_lockstep_loop_writes_each_sample_once_on_a_burst_bus_and_the_same_frames_as_one_by_one():
+    """``run_lockstep`` over a bus with ``send_many``: one write a sample (the last sample's deferred frames, the
+    Setpoint when due, the sensor frames, the sample's SecOcAuth), one more for the last sample's deferred
+    frames; the frames, their bytes and order are those the loop sends one by one on a CAN bus, and the plant's
+    record (every logged number) is the same."""
+    from hil.can.fault_injection import SendPath
+    from hil.nodes.plant_node import run_lockstep
+
+    steps, records, streams = 40, [], []
+    for bus in (_AnsweringBus(), _AnsweringBurstBus()):
+        node = _node()
+        run_lockstep(node, bus, SendPath(bus), steps, lambda: False)
+        streams.append([frame for write in bus.writes for frame in write])
+        records.append(node.log.records())
+        bus.shutdown()
+        assert node.log.steps == steps and node.watchdog_trips == 0
+    assert len(bus.writes) == steps + 1 and all(len(write) >= 2 for write in bus.writes)
+    sensor_id = Encoder(0).encode("SensorFrame", {"encoder_counts": 0}).arbitration_id
+    assert [sum(frame[0] == sensor_id for frame in write) for write in bus.writes] == [1] * steps + [0]
+    assert streams[0] == streams[1] and len(streams[0]) > 4 * steps
+    for name in ("time_s", "tip_rad", "hub_rad", "torque_q15", "applied_torque_nm", "answered"):
+        assert np.array_equal(records[0][name], records[1][name])
+    assert set(records[1]["torque_q15"][1:]) != {0}
