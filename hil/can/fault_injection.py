@@ -94,11 +94,15 @@ class SendPath:
         out, intact = self._route(frame, clock_s)
         return out is not None and self._transmit(out) and intact
 
+    @property
+    def bursts(self) -> bool:
+        """True when the bus writes several frames at once (``send_many``: the UDS transport's burst record)."""
+        return callable(getattr(self.bus, "send_many", None))
+
     def send_many(self, frames: list[can.Message], clock_s: float) -> list[bool]:
         """``send`` for each of ``frames`` in order (the same fault decisions), the frames that go out now sent in one
         ``bus.send_many`` where the bus has one (the UDS transport's burst); per frame, True if it left intact now."""
-        send_many = getattr(self.bus, "send_many", None)
-        if send_many is None or len(frames) < 2:
+        if not self.bursts or len(frames) < 2:
             return [self.send(frame, clock_s) for frame in frames]
         if self.faults:
             routed = [self._route(frame, clock_s) for frame in frames]
@@ -107,7 +111,7 @@ class SendPath:
         else:
             out, intact = frames, [True] * len(frames)
         try:
-            send_many(out, timeout=0.01)
+            self.bus.send_many(out, timeout=0.01)
         except can.CanError:
             self.send_errors += len(out)
             return [False] * len(frames)

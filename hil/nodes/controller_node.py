@@ -569,7 +569,6 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
     defer_s = telemetry_defer_s(node.period_s)
-    bursts = callable(getattr(bus, "send_many", None))
     deferring = False
     last_s = time.monotonic()
     while not should_stop():
@@ -583,7 +582,7 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         now_s = time.time()
         out = [] if frame is None else node.answer(frame, now_s)
         answered = bool(out)
-        if out and not bursts:  # a CAN bus: the torque frame leaves before its SecOcAuth is computed
+        if out and not path.bursts:  # a CAN bus: the torque frame leaves before its SecOcAuth is computed
             for answer in out:
                 path.send(answer, clock_s())
             out = []
