@@ -96,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
         path = SendPath(bus, scenario.faults_of("controller"), seed=scenario.settings.plant.seed + 1)
         start_s = time.monotonic()
         try:
-            run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s)
+            run_controller(node, bus, path, stop, lambda: time.monotonic() - start_s,
+                           torque_first=scenario.timing != "lockstep")
         finally:
             if isinstance(node, PilNode) and args.nvm_file is not None:
                 node.runner.save_nvm()

@@ -554,12 +554,16 @@ def telemetry_defer_s(period_s: float) -> float:
 
 
 def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
-                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
+                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002, *, torque_first: bool = True) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answer, then what the
-    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first. On a bus with
-    ``send_many`` (the UDS transport) what one frame or wake-up makes — the torque, its SecOcAuth, the telemetry, the
-    periodic frames — goes out as one burst record (one datagram, one wake-up of the plant), the MAC computed
-    before it; on a CAN bus (one frame per write) the torque frame is sent before its SecOcAuth is computed.
+    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first. What one frame
+    or wake-up leaves to send after the answer — the SecOcAuth, the telemetry, the periodic frames — goes out in one
+    ``send_many`` (one burst record on the UDS transport, frame by frame on a CAN bus).
+
+    ``torque_first`` (real time; always on a CAN bus): the torque frame is sent alone, before its SecOcAuth's MAC is
+    computed — on the round trip's path. False (lock-step over the UDS transport): the answer and what follows it
+    leave in ONE burst — one datagram and one wake-up of the plant a sample, which a lock-step run waits for; there
+    the MAC computed first costs less than the second datagram's send and wake-ups (``docs/protocol.md``).
 
     The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
@@ -582,9 +586,8 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         now_s = time.time()
         out = [] if frame is None else node.answer(frame, now_s)
         answered = bool(out)
-        if out and not path.bursts:  # a CAN bus: the torque frame leaves before its SecOcAuth is computed
-            for answer in out:
-                path.send(answer, clock_s())
+        if out and (torque_first or not path.bursts):  # the torque frame leaves before its SecOcAuth is computed
+            path.send_many(out, clock_s())
             out = []
         if frame is not None:
             out = out + node.follow_up(now_s)

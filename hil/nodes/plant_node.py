@@ -171,9 +171,8 @@ class PlantNode:
         self.auth_every = sensor_auth_every(plant.config.period_s)
         self.auth_after_send = False
         """True (the real-time loop): ``begin_sample`` keeps an authenticated sample's SecOcAuth back for
-        ``sample_auth``, so on a CAN bus the sensor frames leave before their MAC is computed (the controller checks
-        it after its torque answer, ``docs/security.md``; on the UDS transport the loop sends both in one burst); the
-        frames on the bus and their order stay the same."""
+        ``sample_auth``, so the sensor frames leave before their MAC is computed (the controller checks it after its
+        torque answer, ``docs/security.md``); the frames on the bus and their order stay the same."""
         self._held_auth: tuple[list[can.Message], int, float] | None = None
         self.node_id = node_id
         self.conflicts = 0
@@ -664,9 +663,8 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
 
     Between deadlines the loop receives (spinning for the last ``SPIN_MARGIN_S`` scaled to the
     period); the answer to sample k advances the plant at once and sends its deferred truth
-    frames, so at the next deadline only sampling and sending the sensor frame remain; on a CAN bus the sample's
-    SecOcAuth is built after the sensor frames left (``auth_after_send``), on the UDS transport it goes with them in
-    one burst record (one datagram: one wake-up of the broker and of the controller instead of two). A sample still unanswered at the
+    frames, so at the next deadline only sampling and sending the sensor frames remain (one burst record on the UDS
+    transport), and the sample's SecOcAuth is built after they left (``auth_after_send``) and sent behind them. A sample still unanswered at the
     next deadline is ended there (hold or watchdog), after the frames already waiting are taken (``drain``, as a
     drive's receive interrupt runs before its control task): when the plant itself ran late, an answer or the
     SecOcAuth of the last answer that came in the meantime counts (the lateness is recorded), instead of a missing
@@ -692,14 +690,8 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         if k == steps or should_stop():
             break
         stats.record(now - deadline_s)
-        frames = node.begin_sample(time.time(), now - deadline_s)
-        if path.bursts:  # the UDS transport: the sensor frames and their SecOcAuth in one datagram
-            frames += node.sample_auth()
-        else:  # a CAN bus, a frame a write: the sensor frames leave before their MAC is computed
-            for frame in frames:
-                path.send(frame, node.time_s)
-            frames = node.sample_auth()
-        send_sample(node, path, frames)  # then the delayed frames due (one release, as before)
+        path.send_many(node.begin_sample(time.time(), now - deadline_s), node.time_s)  # one burst on the UDS transport
+        send_sample(node, path, node.sample_auth())  # its MAC after the send, then the delayed frames due
     return stats
 
 

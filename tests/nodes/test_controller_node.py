@@ -472,17 +472,23 @@ def test_the_io_loop_sends_the_torque_frame_then_its_authenticator_before_the_ne
 
 
 class _ScriptedBurstBus(_ScriptedBus):
-    """``_ScriptedBus`` with the UDS transport's ``send_many``: each write recorded as one list."""
+    """``_ScriptedBus`` with the UDS transport's ``send_many``: each write (a single frame's too) recorded as the list
+    of its frames' names."""
+
+    def send(self, msg, timeout=None):
+        self.send_many([msg])
 
     def send_many(self, msgs, timeout=None):
         self.sent.append((self.taken, [self.names.get(m.arbitration_id) for m in msgs]))
 
 
-def test_on_a_burst_bus_the_io_loop_writes_torque_and_authenticator_once_before_the_next_frame_is_read():
-    """``run_controller`` over a bus with ``send_many`` (the UDS transport): the torque frame and its SecOcAuth leave
-    in ONE write, torque first, before the loop reads the sample's own authenticator; the next sample's answer,
-    its SecOcAuth, the first step's telemetry (no poll between the two samples: lock-step) and the poll that
-    follows the second answer (the second step's telemetry) in one write too, in that order."""
+@pytest.mark.parametrize("torque_first", [False, True])
+def test_on_a_burst_bus_the_io_loop_writes_what_a_frame_leaves_to_send_at_once(torque_first):
+    """``run_controller`` over a bus with ``send_many`` (the UDS transport). Lock-step (``torque_first`` False): the
+    torque frame and its SecOcAuth leave in ONE write, torque first, before the loop reads the sample's own
+    authenticator; the next sample's answer, its SecOcAuth, the first step's telemetry (no poll between the two
+    samples) and the poll that follows the second answer (the second step's telemetry) in one write too, in that
+    order. Real time (``torque_first``): the torque frame alone first, the rest in one write behind it."""
     from hil.can.fault_injection import SendPath
     from hil.nodes.controller_node import run_controller
 
@@ -498,11 +504,16 @@ def test_on_a_burst_bus_the_io_loop_writes_torque_and_authenticator_once_before_
                                           "TelemetryTiming", "ParamAck", "HeartbeatController")}
     node.torque_auth_every = 1
     loops = iter(range(50))
-    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0)
-    writes = [(taken, names) for taken, names in bus.sent if taken >= 4 and isinstance(names, list)]
-    assert writes[0] == (4, ["TorqueCommand", "SecOcAuth"])
+    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0,
+                   torque_first=torque_first)
+    writes = [(taken, names) for taken, names in bus.sent if taken >= 4]
     telemetry = ["TelemetryCost", "TelemetryStatus", "TelemetryTiming"]
-    assert writes[1] == (6, ["TorqueCommand", "SecOcAuth", *telemetry, *telemetry])
+    if torque_first:
+        assert writes[:4] == [(4, ["TorqueCommand"]), (4, ["SecOcAuth"]), (6, ["TorqueCommand"]),
+                              (6, ["SecOcAuth", *telemetry, *telemetry])]
+    else:
+        assert writes[:2] == [(4, ["TorqueCommand", "SecOcAuth"]),
+                              (6, ["TorqueCommand", "SecOcAuth", *telemetry, *telemetry])]
     assert node.secoc.stats.authenticated == 3  # the enable and both samples
     bus.shutdown()
 
