@@ -205,11 +205,6 @@ class UdsBus(can.BusABC):
         self._burst.extend(records[1:])
         return records[0]
 
-    @property
-    def pending(self) -> bool:
-        """True when frames of a received burst wait here (the socket's readability does not show them)."""
-        return bool(self._own or self._early or self._burst)
-
     def recv_record(self, timeout: float | None) -> bytes | None:
         """The next frame as its wire record (``hil.can.transport.wire``), not a ``can.Message``: for a reader that
         takes records in blocks (the HIL tap, ``hil.rig.tap``); None when none came within ``timeout`` [s] (0: a
@@ -220,8 +215,8 @@ class UdsBus(can.BusABC):
         return msg_or_record
 
     def fileno(self) -> int:
-        """The socket's file descriptor (readable when a datagram is waiting; frames of a burst already received wait
-        in ``pending``)."""
+        """The socket's file descriptor (readable when a datagram is waiting; the frames after the first of a burst
+        already received wait in the bus, not in the socket)."""
         return self._sock.fileno()
 
     def shutdown(self) -> None:
