@@ -588,9 +588,16 @@ def telemetry_defer_s(period_s: float) -> float:
 
 
 def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
-                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
+                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002, *, torque_first: bool = True) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answer, then what the
-    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first.
+    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first. What one frame
+    or wake-up leaves to send after the answer — the SecOcAuth, the telemetry, the periodic frames — goes out in one
+    ``send_many`` (one burst record on the UDS transport, frame by frame on a CAN bus).
+
+    ``torque_first`` (real time; always on a CAN bus): the torque frame is sent alone, before its SecOcAuth's MAC is
+    computed — on the round trip's path. False (lock-step over the UDS transport): the answer and what follows it
+    leave in ONE burst — one datagram and one wake-up of the plant a sample, which a lock-step run waits for; there
+    the MAC computed first costs less than the second datagram's send and wake-ups (``docs/protocol.md``).
 
     The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
@@ -612,13 +619,13 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         node.note_gap(time.monotonic() - last_s)
         last_s = time.monotonic()
         now_s = time.time()
-        answered = False
+        out = [] if frame is None else node.answer(frame, now_s)
+        answered = bool(out)
+        if out and (torque_first or not path.bursts):  # the torque frame leaves before its SecOcAuth is computed
+            path.send_many(out, clock_s())
+            out = []
         if frame is not None:
-            for answer in node.answer(frame, now_s):
-                path.send(answer, clock_s())
-                answered = True
-            for out in node.follow_up(now_s):
-                path.send(out, clock_s())
+            out = out + node.follow_up(now_s)
         if frame is not None and deferring and not answered:
             pass  # a frame of the burst after the answer (e.g. the sample's SecOcAuth): keep waiting
         elif answered and not deferring:
@@ -626,9 +633,14 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         else:
             deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
             if frame is not None:  # frames may wait behind it (after a stall): take them before judging a timeout
+                if out:
+                    path.send_many(out, clock_s())
+                    out = []
                 _take_waiting(node, bus, path, clock_s)
-            for out in node.poll(time.time()):
-                path.send(out, clock_s())
+                now_s = time.time()
+            out = out + node.poll(now_s)
+        if out:
+            path.send_many(out, clock_s())  # one burst record on the UDS transport
         path.release(clock_s())
 
 

@@ -177,8 +177,8 @@ class PlantNode:
         self.auth_every = sensor_auth_every(plant.config.period_s)
         self.auth_after_send = False
         """True (the real-time loop): ``begin_sample`` keeps an authenticated sample's SecOcAuth back for
-        ``sample_auth``, so the sensor frames leave before their MAC is computed (the controller checks it after
-        its torque answer, ``docs/security.md``); the frames on the bus and their order stay the same."""
+        ``sample_auth``, so the sensor frames leave before their MAC is computed (the controller checks it after its
+        torque answer, ``docs/security.md``); the frames on the bus and their order stay the same."""
         self._held_auth: tuple[list[can.Message], int, float] | None = None
         self.node_id = node_id
         self.conflicts = 0
@@ -655,13 +655,11 @@ def is_sensor_frame(frame: can.Message) -> bool:
 
 
 def send_sample(node: PlantNode, path: SendPath, frames: list[can.Message]) -> bool:
-    """Send ``frames`` through the fault-injecting ``path``; True when every sensor frame left intact."""
-    intact = True
-    for frame in frames:
-        delivered = path.send(frame, node.time_s)
-        intact &= delivered or not is_sensor_frame(frame)
+    """Send ``frames`` through the fault-injecting ``path`` in one ``send_many`` (one burst record on the UDS
+    transport, frame by frame on a CAN bus), then the delayed frames due; True when every sensor frame left intact."""
+    delivered = path.send_many(frames, node.time_s)
     path.release(node.time_s)
-    return intact
+    return all(ok or not is_sensor_frame(frame) for frame, ok in zip(frames, delivered))
 
 
 def receive(node: PlantNode, bus: can.BusABC, timeout_s: float) -> bool:
@@ -701,8 +699,8 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
 
     Between deadlines the loop receives (spinning for the last ``SPIN_MARGIN_S`` scaled to the
     period); the answer to sample k advances the plant at once and sends its deferred truth
-    frames, so at the next deadline only sampling and sending the sensor frame remain, and the sample's
-    SecOcAuth is built after the sensor frames left (``auth_after_send``). A sample still unanswered at the
+    frames, so at the next deadline only sampling and sending the sensor frames remain (one burst record on the UDS
+    transport), and the sample's SecOcAuth is built after they left (``auth_after_send``) and sent behind them. A sample still unanswered at the
     next deadline is ended there (hold or watchdog), after the frames already waiting are taken (``drain``, as a
     drive's receive interrupt runs before its control task): when the plant itself ran late, an answer or the
     SecOcAuth of the last answer that came in the meantime counts (the lateness is recorded), instead of a missing
@@ -728,15 +726,13 @@ def run_realtime(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int,
         if k == steps or should_stop():
             break
         stats.record(now - deadline_s)
-        for frame in node.begin_sample(time.time(), now - deadline_s):
-            path.send(frame, node.time_s)
-        send_sample(node, path, node.sample_auth())  # its MAC, then the delayed frames due (one release, as before)
+        path.send_many(node.begin_sample(time.time(), now - deadline_s), node.time_s)  # one burst on the UDS transport
+        send_sample(node, path, node.sample_auth())  # its MAC after the send, then the delayed frames due
     return stats
 
 
 def _end(node: PlantNode, path: SendPath) -> None:
-    for frame in node.end_sample():
-        path.send(frame, node.time_s)
+    path.send_many(node.end_sample(), node.time_s)
 
 
 def run_lockstep(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int, should_stop: Callable[[], bool],
@@ -746,15 +742,19 @@ def run_lockstep(node: PlantNode, bus: can.BusABC, path: SendPath, steps: int, s
     Waits at most ``torque_timeout_s`` of wall time per sample, and not at all when no answer
     can come (sensor dropout, a sensor frame the fault injector dropped or corrupted, or a
     tripped watchdog). Plant time, not wall time, drives the watchdog, so the run is reproducible.
+    A sample's deferred frames (``end_sample``) go out with the next sample's in one write (one burst record on
+    the UDS transport: one datagram a sample), in the order they would go one by one; the last sample's at the end.
     """
+    deferred: list[can.Message] = []
     for _ in range(steps):
         if should_stop():
-            return
-        answerable = send_sample(node, path, node.begin_sample(time.time()))
+            break
+        answerable = send_sample(node, path, deferred + node.begin_sample(time.time()))
         deadline_s = time.monotonic() + torque_timeout_s
         while answerable and node.awaiting_torque and (remaining := deadline_s - time.monotonic()) > 0:
             receive(node, bus, remaining)
-        _end(node, path)
+        deferred = node.end_sample()
+    send_sample(node, path, deferred)
 
 
 def plant_report(node: PlantNode, path: SendPath, lateness: LatenessStats | None) -> dict[str, object]:
