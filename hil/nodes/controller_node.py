@@ -633,10 +633,10 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         else:
             deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
             if frame is not None:  # frames may wait behind it (after a stall): take them before judging a timeout
-                if out:
+                if answered:  # an answer never waits behind the frames queued after it
                     path.send_many(out, clock_s())
                     out = []
-                _take_waiting(node, bus, path, clock_s)
+                out = out + _take_waiting(node, bus)
                 now_s = time.time()
             out = out + node.poll(now_s)
         if out:
@@ -644,21 +644,22 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         path.release(clock_s())
 
 
-def _take_waiting(node: LoopNode, bus: can.BusABC, path: SendPath, clock_s: Callable[[], float],
-                  max_frames: int = POLL_DRAIN_MAX_FRAMES) -> None:
-    """Feed the frames already waiting (at most ``max_frames``, without waiting for more) to the core and send what it
-    answers, so the periodic work (the sensor timeout) judges every frame that came, as a drive's receive interrupt
-    runs before its control task: after a host stall the fresh samples and authenticators queued behind the stale
-    ones keep the controller in RUN, a sensor that really went silent still times out."""
+def _take_waiting(node: LoopNode, bus: can.BusABC, max_frames: int = POLL_DRAIN_MAX_FRAMES) -> list[can.Message]:
+    """Feed the frames already waiting (at most ``max_frames``, without waiting for more) to the core and return what
+    it answers (each answer followed by its authenticator), so the periodic work (the sensor timeout) judges every
+    frame that came, as a drive's receive interrupt runs before its control task: after a host stall the fresh
+    samples and authenticators queued behind the stale ones keep the controller in RUN, a sensor that really went
+    silent still times out. The caller sends the answers with the periodic work's frames (one burst on the UDS
+    transport)."""
+    out: list[can.Message] = []
     for _ in range(max_frames):
         frame = bus.recv(timeout=0.0)
         if frame is None:
-            return
+            return out
         now_s = time.time()
-        for out in node.answer(frame, now_s):
-            path.send(out, clock_s())
-        for out in node.follow_up(now_s):  # the answer's authenticator built after its send, as in the loop
-            path.send(out, clock_s())
+        out += node.answer(frame, now_s)
+        out += node.follow_up(now_s)
+    return out
 
 
 SUPERVISOR_COUNTERS = ("freezes", "fallbacks", "crc_mismatches")
