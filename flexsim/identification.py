@@ -61,11 +61,12 @@ from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 from scipy.optimize import least_squares
 from scipy.signal import csd, welch
 
-from flexsim.excitation import MULTISINE_PERIOD_S, ExcitationPlan, commanded_torque_nm
+from flexsim.excitation import MULTISINE_PERIOD_S, ExcitationPlan
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 
@@ -85,9 +86,9 @@ HUB_START_FACTORS = (0.4, 0.5, 0.63, 0.8, 1.0, 1.25, 1.6, 2.0, 2.5)
 """Hub-inertia factors of the guess's tried by the start (``_hub_inertia_from_frf``; the benchmark's rigs span
 0.5-1.5x the guess)."""
 HUB_SCALE_RESTARTS = 4
+"""Times the local fit is restarted from a better point of the hub-scale scan at most."""
 DAMPING_AT_BOUND = 0.99
 """A fitted damping ratio at this fraction of its upper bound or above marks a degenerate fit (the mode switched off)."""
-"""Times the local fit is restarted from a better point of the hub-scale scan at most."""
 FRICTION_SUBSTEPS = 4
 """Friction decisions per sample period in the fit model: the hub rate carries the modes' slope at the root, so
 it reverses within a period whenever the mean rate is small (2 ms resolves 25 Hz)."""
@@ -251,7 +252,6 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
     torque_scales: delivered / commanded torque per beam. Friction: the time-stepping law of the
     module docstring, decided ``substeps`` times per period; the Stribeck curve of each beam's own fields.
     """
-    count = len(beams)
     mats = [_discrete_cached(b.youngs_modulus_pa, b.hub_inertia_kgm2, b.tip_mass_kg, b.damping_ratios,
                              b.hub_friction_nms, replace(b, youngs_modulus_pa=1e9, hub_inertia_kgm2=1e-3, tip_mass_kg=0.0,
                                                          modal_damping=0.0, hub_friction_nms=0.0, coulomb_friction_nm=0.0,
@@ -263,40 +263,62 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
     hub_c = np.array([m[3] for m in mats])
     rate_c = np.array([m[4] for m in mats])
     strain_c = np.array([m[5] for m in mats])
-    n = phi.shape[1]
     # One product per sub-step gives the free state and its hub rate: [Phi^T | Phi^T c^T], the drive likewise.
     step_map = np.concatenate((np.transpose(phi, (0, 2, 1)), np.einsum("pj,pji->pi", rate_c, phi)[:, :, None]), axis=2)
-    drive_map = np.concatenate((gamma_u, np.einsum("pi,pi->p", rate_c, gamma_u)[:, None]), axis=1)[:, None, :]
+    drive_map = np.concatenate((gamma_u, np.einsum("pi,pi->p", rate_c, gamma_u)[:, None]), axis=1)
     authority = np.einsum("pi,pi->p", rate_c, gamma_f)
-    neg_inv_authority = -1.0 / authority
-    gamma_f = gamma_f[:, None, :]
     coulomb = np.array([b.coulomb_friction_nm for b in beams])
     extra = np.array([b.static_friction_nm - b.coulomb_friction_nm for b in beams])
     neg_inv_stribeck2 = np.array([-1.0 / b.stribeck_velocity_rad_s**2 for b in beams])
-    feedforward = plan.feedforward_nm()
-    h = plan.period_s
-    hub_c = hub_c[:, :, None]
-    x = np.zeros((count, 1, n))
-    previous = np.zeros(count)
-    hub = np.empty((count, samples))
-    states = np.empty((count, samples, n))
-    start_rate = np.zeros(count)
-    for k in range(samples):
-        angle = (x @ hub_c)[:, 0, 0]
-        hub[:, k] = angle
-        states[:, k] = x[:, 0]
-        rate = (angle - previous) / h if k else 0.0 * angle
-        previous = angle
-        drive = drive_map * commanded_torque_nm(plan, feedforward[k], angle, rate)[:, None, None]
-        for _ in range(substeps):
-            free = x @ step_map + drive
-            end_rate = free[:, 0, n]
-            cap = coulomb + extra * np.exp(neg_inv_stribeck2 * start_rate * start_rate)
-            friction = np.maximum(np.minimum(end_rate * neg_inv_authority, cap), -cap)
-            x = free[:, :, :n] + gamma_f * friction[:, None, None]
-            start_rate = end_rate - friction / neg_inv_authority
+    hub, states = _closed_loop(np.ascontiguousarray(step_map), np.ascontiguousarray(drive_map), np.ascontiguousarray(gamma_f),
+                               np.ascontiguousarray(hub_c), -1.0 / authority, coulomb, extra, neg_inv_stribeck2,
+                               plan.feedforward_nm(), plan.kp_nm_rad, plan.kd_nms_rad, plan.torque_limit_nm, plan.period_s,
+                               samples, substeps)
     strain = np.einsum("pgi,pki->pkg", strain_c, states)
     return hub, strain
+
+
+@njit(cache=True)
+def _closed_loop(step_map: np.ndarray, drive_map: np.ndarray, gamma_f: np.ndarray, hub_c: np.ndarray,
+                 neg_inv_authority: np.ndarray, coulomb: np.ndarray, extra: np.ndarray, neg_inv_stribeck2: np.ndarray,
+                 feedforward: np.ndarray, kp: float, kd: float, torque_limit_nm: float, period_s: float, samples: int,
+                 substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``simulate_capture``'s time loop, compiled (numba): per beam p the state (P, samples, n) at each sample's start
+    and the hub angle (P, samples). step_map (P, n, n + 1): ``[Phi^T | Phi^T c_rate^T]`` of one sub-step; drive_map
+    (P, n + 1): the drive column and its hub rate per commanded N*m; gamma_f (P, n): the friction column per N*m;
+    hub_c (P, n): the hub-angle row. The commander's law is ``excitation.commanded_torque_nm`` (feedforward - kp
+    angle - kd rate, clipped to the limit; the rate a one-sample difference of the simulated angle, 0 at the first)."""
+    count, n = gamma_f.shape
+    hub = np.empty((count, samples))
+    states = np.empty((count, samples, n))
+    x = np.empty(n)
+    free = np.empty(n + 1)
+    for p in range(count):
+        x[:] = 0.0
+        previous = 0.0
+        start_rate = 0.0
+        for k in range(samples):
+            angle = 0.0
+            for i in range(n):
+                angle += x[i] * hub_c[p, i]
+                states[p, k, i] = x[i]
+            hub[p, k] = angle
+            rate = (angle - previous) / period_s if k else 0.0 * angle
+            previous = angle
+            torque = min(max(feedforward[k] - kp * angle - kd * rate, -torque_limit_nm), torque_limit_nm)
+            for _ in range(substeps):
+                for j in range(n + 1):
+                    total = 0.0
+                    for i in range(n):
+                        total += x[i] * step_map[p, i, j]
+                    free[j] = total + drive_map[p, j] * torque
+                end_rate = free[n]
+                cap = coulomb[p] + extra[p] * math.exp(neg_inv_stribeck2[p] * start_rate * start_rate)
+                friction = max(min(end_rate * neg_inv_authority[p], cap), -cap)
+                for i in range(n):
+                    x[i] = free[i] + gamma_f[p, i] * friction
+                start_rate = end_rate - friction / neg_inv_authority[p]
+    return hub, states
 
 
 @lru_cache(maxsize=256)
@@ -514,22 +536,31 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     def degenerate(x: np.ndarray) -> bool:
         """True when a mode's damping sits at its bound (the fit switched the mode off) or the fit window's NRMSE of
         a channel is above its validation limit (``VALIDATION_NRMSE_LIMIT``): a local minimum, not the rig."""
-        if np.any(x[damping] >= DAMPING_AT_BOUND * upper[damping]):
+        if at_damping_bound(x):
             return True
         r = fun(x)
         nrmse = [float(np.sqrt(np.mean(r[c * fit_end:(c + 1) * fit_end] ** 2))) for c in range(1 + gauges)]
         return nrmse[0] > VALIDATION_NRMSE_LIMIT["hub"] or max(nrmse[1:]) > VALIDATION_NRMSE_LIMIT["strain"]
 
+    def at_damping_bound(x: np.ndarray) -> bool:
+        return bool(np.any(x[damping] >= DAMPING_AT_BOUND * upper[damping]))
+
+    def stop_at_damping_bound(x: np.ndarray) -> None:
+        """``least_squares`` callback on each accepted step: a local fit that has switched a mode off ends there (the
+        search goes on from the second start, ``degenerate``), instead of crawling on along the scale valley."""
+        if at_damping_bound(x):
+            raise StopIteration
+
     def descend(x: np.ndarray) -> np.ndarray:
-        """Scan, local fit, and again while the scan finds a better point; stops at a local fit whose damping sits at
-        its bound (``degenerate``)."""
+        """Scan, local fit, and again while the scan finds a better point; stops at the first step of a local fit that
+        puts a damping at its bound (``degenerate``)."""
         nonlocal evaluations
         x = scan(x)
         for _ in range(HUB_SCALE_RESTARTS + 1):
             solution = least_squares(fun, x, jac=jac, bounds=(bounds_lower, bounds_upper), x_scale="jac",
-                                     max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8)
+                                     max_nfev=max_evaluations, xtol=1e-8, ftol=1e-8, callback=stop_at_damping_bound)
             evaluations += int(solution.nfev)
-            if np.any(solution.x[damping] >= DAMPING_AT_BOUND * upper[damping]):
+            if at_damping_bound(solution.x):
                 return solution.x
             x = scan(solution.x)
             if x is solution.x:

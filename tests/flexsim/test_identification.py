@@ -146,3 +146,62 @@ def test_start_from_the_transmissibility_finds_the_beam_under_heavy_friction():
     assert values["youngs_modulus_pa"] == pytest.approx(truth["youngs_modulus_pa"], rel=0.02)
     assert values["tip_mass_kg"] == pytest.approx(truth["tip_mass_kg"], rel=0.02)
     assert math.isclose(values["modal_damping_2"], 0.005)
+
+
+def _reference_closed_loop(beams, torque_scales, plan, gauge_xi, samples, substeps):
+    """The fit model's closed loop written with numpy array operations, all beams at once (the form
+    ``simulate_capture`` had before its time loop was compiled): the commander's law through
+    ``excitation.commanded_torque_nm``, the friction sub-steps of the module docstring."""
+    import numpy as np
+
+    from flexsim.excitation import commanded_torque_nm
+    from flexsim.identification import _discrete
+
+    mats = [_discrete(b, gauge_xi, plan.period_s / substeps) for b in beams]
+    phi, gamma_f = np.array([m[0] for m in mats]), np.array([m[2] for m in mats])
+    gamma_u = np.array([m[1] for m in mats]) * torque_scales[:, None]
+    hub_c, rate_c, strain_c = (np.array([m[i] for m in mats]) for i in (3, 4, 5))
+    authority = np.einsum("pi,pi->p", rate_c, gamma_f)
+    coulomb = np.array([b.coulomb_friction_nm for b in beams])
+    static = np.array([b.static_friction_nm for b in beams])
+    stribeck = np.array([b.stribeck_velocity_rad_s for b in beams])
+    x = np.zeros((len(beams), phi.shape[1]))
+    previous, start_rate = np.zeros(len(beams)), np.zeros(len(beams))
+    hub, states = np.empty((len(beams), samples)), np.empty((len(beams), samples, phi.shape[1]))
+    feedforward = plan.feedforward_nm()
+    for k in range(samples):
+        angle = np.einsum("pi,pi->p", hub_c, x)
+        hub[:, k], states[:, k] = angle, x
+        rate = (angle - previous) / plan.period_s if k else np.zeros_like(angle)
+        previous = angle
+        torque = commanded_torque_nm(plan, feedforward[k], angle, rate)
+        for _ in range(substeps):
+            free = np.einsum("pij,pj->pi", phi, x) + gamma_u * torque[:, None]
+            end_rate = np.einsum("pi,pi->p", rate_c, free)
+            cap = coulomb + (static - coulomb) * np.exp(-(start_rate / stribeck) ** 2)
+            friction = np.clip(-end_rate / authority, -cap, cap)
+            x = free + gamma_f * friction[:, None]
+            start_rate = end_rate + authority * friction
+    return hub, np.einsum("pgi,pki->pkg", strain_c, states)
+
+
+def test_compiled_closed_loop_equals_the_array_form():
+    """``simulate_capture`` (its time loop compiled) against the same closed loop in numpy array operations, for three
+    beams at once (heavy friction, none, a light tip) at 4 and 16 friction decisions per period: equal to rounding."""
+    import numpy as np
+    from dataclasses import replace
+
+    from flexsim.identification import simulate_capture
+
+    config, _ = bench.draw_rig(13)
+    plan = design_excitation(bench.guess_beam(), 30.0, torque_limit_nm=bench.TORQUE_LIMIT_NM)
+    beams = [config.beam, replace(config.beam, coulomb_friction_nm=0.0, static_friction_nm=0.0),
+             replace(config.beam, tip_mass_kg=0.01, youngs_modulus_pa=0.8 * config.beam.youngs_modulus_pa)]
+    scales = np.array([0.95, 1.0, 1.1])
+    samples = plan.samples * 2 // 3  # the friction moves and part of the multisine
+    for substeps in (4, 16):
+        hub, strain = simulate_capture(beams, scales, plan, config.gauge_xi, samples, substeps)
+        ref_hub, ref_strain = _reference_closed_loop(beams, scales, plan, config.gauge_xi, samples, substeps)
+        assert np.ptp(ref_hub[0]) > 0.1 and np.ptp(ref_strain[0]) > 1e-5  # the loop moved
+        assert np.allclose(hub, ref_hub, rtol=0.0, atol=1e-9 * np.abs(ref_hub).max())
+        assert np.allclose(strain, ref_strain, rtol=0.0, atol=1e-9 * np.abs(ref_strain).max())
