@@ -31,15 +31,18 @@ Search: a start from the measured FRF (``_frequency_domain_start``), then trust-
 with a scan over two grids, the hub plane (hub inertia against, together, torque constant and friction:
 the torque at the hub sees mostly their combination) and the mode plane (EI against the tip
 mass: f2 against f1, a lightly damped mode between two multisine lines), where the time-domain cost has local
-minima; restarted from the scan's best point while it improves the cost. When that search ends degenerate (a mode's
-damping at its bound: the fit switched the mode off; or a fit-window NRMSE above the validation limit), it is run again
+minima; restarted from the scan's best point while it improves the cost. A local fit ends at its first accepted step
+that puts a mode's damping at its bound (the fit switched the mode off; benchmark seed 13 crawled on for 13 more
+evaluations). When that search ends degenerate (so, or a fit-window NRMSE above the validation limit), it is run again
 from a second start, the measured transmissibility hub angle -> strain (``_transmissibility_start``: the hub's inertia,
 friction and torque constant drop out of it), and the lower cost of the two is kept.
 
 The friction of the fit model is a time-stepping law, decided ``FRICTION_SUBSTEPS`` times per
 period: the hub friction torque held over a sub-step is the one that brings the hub rate at its end to zero, capped at the sliding
 friction at the sub-step's starting rate (Stribeck curve, so the static friction from rest). It is
-the exact stick-slip integrator's answer whenever the hub does not reverse inside a sub-step.
+the exact stick-slip integrator's answer whenever the hub does not reverse inside a sub-step. The time loop is
+compiled (``_closed_loop``, numba): it is what the fit spends its time on (one 45-s simulation of one model 0.24 s
+in numpy array operations, their per-call cost on a 6-state model, 9 ms compiled; 12 models at once 0.39 / 0.02 s).
 
 Residuals: hub angle and every gauge's codes, each divided by its standard deviation over the fit
 window; per gauge the gain, the offset at t = 0 and its linear drift are fitted. Search at ``FRICTION_SUBSTEPS``,

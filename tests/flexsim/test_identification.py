@@ -205,3 +205,29 @@ def test_compiled_closed_loop_equals_the_array_form():
         assert np.ptp(ref_hub[0]) > 0.1 and np.ptp(ref_strain[0]) > 1e-5  # the loop moved
         assert np.allclose(hub, ref_hub, rtol=0.0, atol=1e-9 * np.abs(ref_hub).max())
         assert np.allclose(strain, ref_strain, rtol=0.0, atol=1e-9 * np.abs(ref_strain).max())
+
+
+@pytest.mark.slow
+def test_a_local_fit_that_switches_a_mode_off_ends_there_and_the_second_start_finds_the_rig(monkeypatch):
+    """Benchmark seed 13 (Coulomb 4.3 % of the limit): the search from the torque-FRF start drives zeta2 to its bound;
+    that local fit is stopped at the step that puts it there (status -2, the callback), and the search from the
+    transmissibility start meets every accuracy goal of issue 22 against the rig's true values."""
+    import flexsim.identification as ident
+
+    layout = ident._layout(bench.guess_beam(), True)
+    damping = [i for i, name in enumerate(layout.names) if name.startswith("modal_damping_")]
+    ends = []
+    real = ident.least_squares
+
+    def recording(fun, x0, **kwargs):
+        solution = real(fun, x0, **kwargs)
+        if kwargs.get("callback") is not None:
+            ends.append((solution.status, solution.x[damping]))
+        return solution
+
+    monkeypatch.setattr(ident, "least_squares", recording)
+    row = bench.run_seed(13, 60.0)
+    stopped = [zetas for status, zetas in ends if status == -2]
+    assert len(stopped) == 1 and max(stopped[0]) >= ident.DAMPING_AT_BOUND * layout.upper[damping[0]]
+    assert row["passed_validation"]
+    assert all(row["goals"][goal] for goal in ("f1_f2", "hub_inertia", "tip_mass", "coulomb")), row["goals"]
