@@ -273,10 +273,9 @@ def simulate_capture(beams: list[BeamParams], torque_scales: np.ndarray, plan: E
     coulomb = np.array([b.coulomb_friction_nm for b in beams])
     extra = np.array([b.static_friction_nm - b.coulomb_friction_nm for b in beams])
     neg_inv_stribeck2 = np.array([-1.0 / b.stribeck_velocity_rad_s**2 for b in beams])
-    hub, states = _closed_loop(np.ascontiguousarray(step_map), np.ascontiguousarray(drive_map), np.ascontiguousarray(gamma_f),
-                               np.ascontiguousarray(hub_c), -1.0 / authority, coulomb, extra, neg_inv_stribeck2,
-                               plan.feedforward_nm(), plan.kp_nm_rad, plan.kd_nms_rad, plan.torque_limit_nm, plan.period_s,
-                               samples, substeps)
+    contiguous = [np.ascontiguousarray(a) for a in (step_map, drive_map, gamma_f, hub_c)]
+    hub, states = _closed_loop(*contiguous, -1.0 / authority, coulomb, extra, neg_inv_stribeck2, plan.feedforward_nm(),
+                               plan.kp_nm_rad, plan.kd_nms_rad, plan.torque_limit_nm, plan.period_s, samples, substeps)
     strain = np.einsum("pgi,pki->pkg", strain_c, states)
     return hub, strain
 
