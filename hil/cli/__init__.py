@@ -20,15 +20,17 @@ keeps its traceback.
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import importlib
 import os
 import sys
+import threading
 from collections.abc import Sequence
 from types import ModuleType
 
 from hil.cli._parser import Parser
 from hil.core.errors import EXIT_FAILED, EXIT_INTERRUPTED, FlexlinkError
-from hil.logs.mcap_log import package_version
 
 VERBS: dict[str, str] = {
     "analyze": "analyze",
@@ -59,6 +61,8 @@ def verb_module(name: str) -> ModuleType:
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The argument parser, one sub-command per entry of ``VERBS`` (every one a ``Parser``); with ``argv``
     whose first word is a verb, that verb's sub-command only (the same parse, fewer imports)."""
+    from hil.logs.mcap_log import package_version  # noqa: PLC0415 - with the verb's imports (``main``: no collection)
+
     parser = Parser(
         prog="flexlink",
         description="Flexible-link ANN controller: plant analysis, simulation, "
@@ -83,7 +87,22 @@ def _verbs_needed(argv: Sequence[str] | None) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``flexlink`` console script (see the module docstring)."""
-    args = build_parser(argv).parse_args(argv)
+    collecting = gc.isenabled()
+    gc.disable()  # the verb's imports (numpy, scipy, cantools, ...) build no garbage: 10-20 % of their CPU were collections
+    try:
+        parser = build_parser(argv)
+    finally:
+        if collecting:
+            gc.enable()
+    args = parser.parse_args(argv)
+    code = _run(args)
+    if argv is None and getattr(args, "exit_at_once", False):
+        _exit_at_once(code)
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The verb's exit status, through the one error path (see the module docstring)."""
     try:
         code = int(args._run(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, inside the error path, not at interpreter exit
@@ -101,6 +120,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"flexlink {getattr(args, 'error_prefix', args.verb)}: error: {describe(error)}", file=sys.stderr)
         return error.exit_code if isinstance(error, FlexlinkError) else EXIT_FAILED
+
+
+def _exit_at_once(code: int) -> None:
+    """End the process with ``code`` now, without the interpreter's teardown of its modules (numpy, scipy, the
+    run's data: 0.1 s on a quiet host, 0.6-0.7 s on a loaded one): for a verb that closed every file and waited for
+    every child it started (``hil run``: its MCAP finalised, its report written, its processes ended), in a process
+    that runs no other thread. The ``atexit`` handlers run first (a profiler's dump, say) and stdout and stderr are
+    flushed; with a thread still running, the interpreter's own exit."""
+    if threading.active_count() > 1:
+        return
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (``_silence_stdout``), a closed stream
+            pass
+    os._exit(code)
 
 
 def describe(error: BaseException) -> str:

@@ -11,6 +11,7 @@ import tempfile
 from contextlib import ExitStack, closing
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hil.can.transport.bus_spec import check_multi_process
 from hil.cli._args import (
@@ -28,15 +29,16 @@ from hil.cli._args import (
 from hil.cli._tuning import scenario_from_cli
 from hil.core.display import absent, figure, seconds
 from hil.core.errors import EXIT_INTERRUPTED, RunFailed, RunInvalid
-from hil.logs.report import build_report, write_report
-from hil.rig.html_report import write_html
-from hil.rig.junit import write_junit
+from hil.logs.digest import RunDigest
+from hil.logs.report import FigureWorker, ReportFigures, build_report, write_report
 from hil.rig.live import LiveStatus
 from hil.rig.live_server import DEFAULT_LIVE_ADDRESS, LiveServer, parse_live_address
 from hil.rig.rigs import AUTO, rig_channels
 from hil.rig.run import default_out_dir, run_hil
 from hil.rig.scenario import TIMING_MODES, add_scenario_arguments
-from hil.rig.suite import CaseResult, SuiteResult, check_parallel, collect, run_suite
+
+if TYPE_CHECKING:
+    from hil.rig.suite import CaseResult, SuiteResult
 
 HELP = ("hardware-in-the-loop over CAN: 'run' starts plant and controller nodes, logs to MCAP, checks the scenario; "
         "'suite' runs scenario files as test cases (JUnit XML, HTML report)")
@@ -63,6 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser.add_argument("--live", nargs="?", const=DEFAULT_LIVE_ADDRESS, metavar="HOST:PORT",
                             help="serve the run live to Foxglove over its WebSocket protocol, same topics as the "
                                  f"MCAP (default {DEFAULT_LIVE_ADDRESS}; port 0: any free port)")
+    run_parser.set_defaults(exit_at_once=True)  # every file closed and every child ended (hil.cli._exit_at_once)
     add_suite_arguments(actions.add_parser("suite", help=SUITE_HELP, description=SUITE_HELP, epilog=SUITE_EPILOG))
 
 
@@ -110,15 +113,21 @@ def run(args: argparse.Namespace) -> int:
         live_address = None if args.live is None else parse_live_address(args.live)
     show = args.progress or sys.stderr.isatty()
     with ExitStack() as stack:
+        figures = stack.enter_context(FigureWorker())  # matplotlib imported beside the run, not after it
         live = None if live_address is None else stack.enter_context(closing(LiveServer(*live_address)))
         if live is not None:
             print(f"flexlink hil: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
                   file=sys.stderr)
-        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live)
-    if show:
-        print(file=sys.stderr)
-    summary = result.summary
-    report = write_report(build_report(result.mcap, result.digest), result.mcap.parent)["report"]
+
+        def draw_figures(so_far: RunDigest) -> None:  # while the nodes stop and the summary is made
+            if len(so_far.truth["time_s"]) and so_far.timing is not None:
+                figures.draw(ReportFigures.of(build_report(so_far.path, so_far), so_far.path.parent))
+
+        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live, draw_figures)
+        if show:
+            print(file=sys.stderr)
+        summary = result.summary
+        report = write_report(build_report(result.mcap, result.digest), result.mcap.parent, figures)["report"]
     summary["report"] = str(report)
     print(json.dumps(summary) if args.json else _text(summary))
     if result.interrupted:
@@ -133,6 +142,11 @@ def run(args: argparse.Namespace) -> int:
 
 def suite(args: argparse.Namespace) -> int:
     """Run the suite (``hil.rig.suite``); every argument and every case is checked before anything runs."""
+    # imported here: ``hil run`` does without them
+    from hil.rig.html_report import write_html  # noqa: PLC0415
+    from hil.rig.junit import write_junit  # noqa: PLC0415
+    from hil.rig.suite import check_parallel, collect, run_suite  # noqa: PLC0415
+
     with validating():
         check_parallel(args.parallel, args.timing, args.allow_shared_cpu)
         cases = collect(args.paths, args.keyword, timing=args.timing, duration_s=args.duration_s)

@@ -109,6 +109,9 @@ STOP_REQUEST = StopRequest.SS2
 """The stop the controller asks of the drive in every state but RUN (protocol version 4, ``docs/safety.md``):
 SS2, brake to standstill on the drive's encoder and hold; SS1's torque off after standstill lets the ringing,
 frictionless arm drift away."""
+POLL_DRAIN_MAX_FRAMES = 64
+"""At most this many waiting frames are taken before the periodic work (``_take_waiting``): a flood cannot hold the
+loop."""
 TELEMETRY_DEFER_MAX_S = 0.0005
 TELEMETRY_MIN_PERIOD_S = 0.008
 """Telemetry goes out at most this often (every step at the paper's 8 ms, every 8th at 1 ms)."""
@@ -132,6 +135,7 @@ class ControllerNodeStats:
     """What the node saw besides the frame counters and its drive link's ``LinkStats``.
 
     steps: controller steps. sensor_timeouts: sensor timeouts in RUN.
+    run_ends: sensor timeouts after the run's last sample was answered (``last_sample``): the end of the run, READY.
     refused: host commands not carried out (unknown ModeCommand codes and ``param_refused``).
     param_accepted / param_refused: ParamCommand and reset_weights commands applied / not.
     mode_accepted / mode_refused: other ModeCommands that left the controller in the state asked for / not.
@@ -141,6 +145,7 @@ class ControllerNodeStats:
 
     steps: int = 0
     sensor_timeouts: int = 0
+    run_ends: int = 0
     refused: int = 0
     param_accepted: int = 0
     param_refused: int = 0
@@ -158,16 +163,19 @@ class ControllerNode:
     def __init__(self, controller: Controller, node_id: int = 0, *, key: Key | None,
                  sensor_timeout_s: float | None = None, max_age_s: float | None = None,
                  clock: Callable[[], float] = time.perf_counter, drive: DriveLink | None = None,
-                 freshness: NvmCounter | None = None) -> None:
+                 freshness: NvmCounter | None = None, last_sample: int | None = None) -> None:
         """``drive``: the drive profile's link (default a ``FlexlinkLink``); ``key``: the SecOC key (None
         trusts every MAC, for an offline replay only, and sends no authenticators); ``max_age_s``: frames older
         than this at their check are stale [s] (SecOcAuth excepted: it is checked after the step on the sample it
         follows, and a stale sample leaves it nothing to authenticate); ``clock``: times ``controller.step()`` [s]; ``freshness``: the
-        trip counter in NVM (``hil.can.freshness_store``), advanced here, once per start (None: trip 0)."""
+        trip counter in NVM (``hil.can.freshness_store``), advanced here, once per start (None: trip 0);
+        ``last_sample``: the run's last sample number (None: no end): once it was answered the sensor timeout ends
+        the run instead of faulting (``_check_sensor_timeout``)."""
         config = controller.config
         self.drive = drive or FlexlinkLink()
         self.controller = controller
         self.sensor_timeout_s = config.sensor_timeout_s if sensor_timeout_s is None else sensor_timeout_s
+        self.last_sample = last_sample
         self.encoder = Encoder(node_id)
         self.accepts = HOST_MESSAGES + self.drive.messages
         self.decoder = Decoder(node_id, self.accepts, max_age_s=max_age_s, ageless=(AUTH_MESSAGE,))
@@ -185,6 +193,8 @@ class ControllerNode:
         self.setpoint_counts = 0
         self.last_encoder_counts: int | None = None
         self._last_sample_counter = 0
+        self._stops_named: set[int] = set()
+        """The samples the stops sent at once named and no answer has passed yet (``_stop_frames``)."""
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._fresh_since_enable = False
@@ -257,11 +267,18 @@ class ControllerNode:
     def _stop_frames(self, now_s: float) -> list[can.Message]:
         """The drive's disable frames and, where the TorqueCommand is the drive's command, one at once that carries
         the stop request of the controller's state (``stop_request_of``), naming the sample after the last one
-        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names)."""
+        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names), or, when
+        a stop already named that one (a timeout, then the host's reset), the next sample no stop named. Such a sample,
+        when it comes (after a stall: it was on its way), gets no TorqueCommand of its own (``_step``): two different
+        frames for one sample are the plant's "second sender" latch."""
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            frames += self._stop_torque_frames(Command(0, state), self._last_sample_counter + 1, now_s)
+            named = self._last_sample_counter + 1
+            while named in self._stops_named:  # a second stop (the host's reset after a timeout): a sample of its own
+                named += 1
+            self._stops_named.add(named)
+            frames += self._stop_torque_frames(Command(0, state), named, now_s)
         return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
@@ -375,10 +392,18 @@ class ControllerNode:
                                   setpoint_counts=self.setpoint_counts)
         command, self._follow_up = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
+        if self._stops_named and self._answered_by_a_stop(sample.sample_counter):
+            return self.drive.torque_frames(torque_nm, now_s)  # the stop sent at once already answered it
         frame = self._torque_frame(command, sample.sample_counter, now_s)
         if self._torque_auth_due(sample.sample_counter):
             self._unsent_auth = frame
         return [*self.drive.torque_frames(torque_nm, now_s), frame]
+
+    def _answered_by_a_stop(self, sample_counter: int) -> bool:
+        """True when a stop sent at once named ``sample_counter``; the names it passed are forgotten."""
+        named = sample_counter in self._stops_named
+        self._stops_named = {n for n in self._stops_named if n > sample_counter}
+        return named
 
     def follow_up(self, now_s: float) -> list[can.Message]:
         """What the last ``answer`` left to send behind it: its TorqueCommand's SecOcAuth (protocol version 5), then
@@ -452,11 +477,20 @@ class ControllerNode:
         return [frame, self.authenticator.authenticate(SYNC_MESSAGE, [frame], timestamp_s=now_s)]
 
     def _check_sensor_timeout(self, now_s: float) -> list[can.Message]:
-        """The sensor timeout in RUN (the start-up grace until the first fresh sample): FAULT, the drive disabled."""
+        """The sensor timeout in RUN (the start-up grace until the first fresh sample): FAULT, the drive disabled.
+
+        After the run's last sample (``last_sample`` answered) the samples end because the run did: the same stop,
+        at the same time, but as the host's disable would do it (READY, ``run_ends``), not a sensor fault; the host's
+        own disable, when it comes later, finds the controller READY. A loss before that sample still faults."""
         if self.state != ControllerState.RUN or self._last_sensor_s is None:
             return []
         if now_s - self._last_sensor_s < self.sensor_timeout_now_s:
             return []
+        if self.last_sample is not None and self._last_sample_counter == self.last_sample:
+            self.controller.disable()
+            self.stats.run_ends += 1
+            self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
+            return self._stop_frames(now_s)
         self.controller.on_sensor_timeout()
         self.stats.sensor_timeouts += 1
         self._set_state(ControllerState(int(self.controller.telemetry()["state"])))
@@ -554,15 +588,23 @@ def telemetry_defer_s(period_s: float) -> float:
 
 
 def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop: Callable[[], bool],
-                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002) -> None:
+                   clock_s: Callable[[], float], idle_timeout_s: float = 0.002, *, torque_first: bool = True) -> None:
     """The I/O loop: receive (blocking up to ``idle_timeout_s``), feed the core, send its answer, then what the
-    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first.
+    answer left behind it (``follow_up``: the torque's SecOcAuth), so the torque frame leaves first. What one frame
+    or wake-up leaves to send after the answer — the SecOcAuth, the telemetry, the periodic frames — goes out in one
+    ``send_many`` (one burst record on the UDS transport, frame by frame on a CAN bus).
+
+    ``torque_first`` (real time; always on a CAN bus): the torque frame is sent alone, before its SecOcAuth's MAC is
+    computed — on the round trip's path. False (lock-step over the UDS transport): the answer and what follows it
+    leave in ONE burst — one datagram and one wake-up of the plant a sample, which a lock-step run waits for; there
+    the MAC computed first costs less than the second datagram's send and wake-ups (``docs/protocol.md``).
 
     The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
     no frame came for ``telemetry_defer_s`` (frames without an answer, such as the sample's SecOcAuth,
     extend the wait) or the next answer is out, so the plant gets the torque frame, and the CPU,
-    before the telemetry is built. Frames go out through ``path`` (fault
+    before the telemetry is built. Before the periodic work the frames already waiting are taken (``_take_waiting``:
+    the sensor timeout is judged on every frame that came). Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
     defer_s = telemetry_defer_s(node.period_s)
@@ -577,22 +619,47 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
         node.note_gap(time.monotonic() - last_s)
         last_s = time.monotonic()
         now_s = time.time()
-        answered = False
+        out = [] if frame is None else node.answer(frame, now_s)
+        answered = bool(out)
+        if out and (torque_first or not path.bursts):  # the torque frame leaves before its SecOcAuth is computed
+            path.send_many(out, clock_s())
+            out = []
         if frame is not None:
-            for answer in node.answer(frame, now_s):
-                path.send(answer, clock_s())
-                answered = True
-            for out in node.follow_up(now_s):
-                path.send(out, clock_s())
+            out = out + node.follow_up(now_s)
         if frame is not None and deferring and not answered:
             pass  # a frame of the burst after the answer (e.g. the sample's SecOcAuth): keep waiting
         elif answered and not deferring:
             deferring = True  # the torque answer is out: the periodic work waits
         else:
             deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
-            for out in node.poll(now_s):
-                path.send(out, clock_s())
+            if frame is not None:  # frames may wait behind it (after a stall): take them before judging a timeout
+                if answered:  # an answer never waits behind the frames queued after it
+                    path.send_many(out, clock_s())
+                    out = []
+                out = out + _take_waiting(node, bus)
+                now_s = time.time()
+            out = out + node.poll(now_s)
+        if out:
+            path.send_many(out, clock_s())  # one burst record on the UDS transport
         path.release(clock_s())
+
+
+def _take_waiting(node: LoopNode, bus: can.BusABC, max_frames: int = POLL_DRAIN_MAX_FRAMES) -> list[can.Message]:
+    """Feed the frames already waiting (at most ``max_frames``, without waiting for more) to the core and return what
+    it answers (each answer followed by its authenticator), so the periodic work (the sensor timeout) judges every
+    frame that came, as a drive's receive interrupt runs before its control task: after a host stall the fresh
+    samples and authenticators queued behind the stale ones keep the controller in RUN, a sensor that really went
+    silent still times out. The caller sends the answers with the periodic work's frames (one burst on the UDS
+    transport)."""
+    out: list[can.Message] = []
+    for _ in range(max_frames):
+        frame = bus.recv(timeout=0.0)
+        if frame is None:
+            return out
+        now_s = time.time()
+        out += node.answer(frame, now_s)
+        out += node.follow_up(now_s)
+    return out
 
 
 SUPERVISOR_COUNTERS = ("freezes", "fallbacks", "crc_mismatches")

@@ -6,7 +6,7 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil.can.contract import FaultCode, StopRequest
+from hil.can.contract import AckResult, FaultCode, ModeCode, StopRequest
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
@@ -88,15 +88,16 @@ def test_sensor_timeout_latches_fault_in_run_only():
     assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
 
 
-def _node_1khz():
+def _node_1khz(max_age_s=0.001, last_sample=None):
     """A controller node at 1 ms with the CLI's real-time settings: the sensor timeout scaled (6.25 ms), frames older
-    than a period stale."""
+    than a period stale (``max_age_s``)."""
     from hil.core.plant import PlantConfig
     from hil.nodes.timing import scaled_to_period
 
     parts = prepare(SimSettings(controller="fixed", duration_s=1.0, plant=PlantConfig(period_s=0.001)))
     timeout_s = scaled_to_period(parts.config.sensor_timeout_s, 0.001)
-    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=0.001)
+    return ControllerNode(parts.controller, key=KEY, sensor_timeout_s=timeout_s, max_age_s=max_age_s,
+                          last_sample=last_sample)
 
 
 def _enable_fresh(node, now_s):
@@ -471,6 +472,56 @@ def test_the_io_loop_sends_the_torque_frame_then_its_authenticator_before_the_ne
     bus.shutdown()
 
 
+class _ScriptedBurstBus(_ScriptedBus):
+    """``_ScriptedBus`` with the UDS transport's ``send_many``: each write (a single frame's too) recorded as the list
+    of its frames' names."""
+
+    def send(self, msg, timeout=None):
+        self.send_many([msg])
+
+    def send_many(self, msgs, timeout=None):
+        self.sent.append((self.taken, [self.names.get(m.arbitration_id) for m in msgs]))
+
+
+@pytest.mark.parametrize("torque_first", [False, True])
+def test_on_a_burst_bus_the_io_loop_writes_what_a_frame_leaves_to_send_at_once(torque_first):
+    """``run_controller`` over a bus with ``send_many`` (the UDS transport). Lock-step (``torque_first`` False): the
+    torque frame and its SecOcAuth leave in ONE write, torque first, before the loop reads the sample's own
+    authenticator; the next sample's answer, its SecOcAuth and the first step's telemetry (no poll between the two
+    samples) in one write too, in that order; then the frames already waiting are taken (the sample's own
+    authenticator: ``_take_waiting``, before the sensor timeout is judged) and the poll's frames (the second step's
+    telemetry) leave in a write of their own — an answer never waits behind the frames queued after it. Real time
+    (``torque_first``): the torque frame alone first, the rest of the answer in one write behind it, the poll's after
+    the waiting frames."""
+    from hil.can.fault_injection import SendPath
+    from hil.nodes.controller_node import run_controller
+
+    node, _ = _node("fixed")
+    host, plant, secoc = _Host(), Encoder(0), SecOcSender(KEY)
+    sensors = [plant.encode("SensorFrame", {"encoder_counts": 40 + k, "strain_adc_0": 11}, counter=k) for k in (0, 1)]
+    enable = host.secoc.secure("ModeCommand", host.encoder.encode("ModeCommand", {"command": 1}))
+    script = [*enable, None]
+    for k, sensor in enumerate(sensors):
+        script += [sensor, secoc.authenticate("SensorFrame", [sensor], fv=k)]
+    bus = _ScriptedBurstBus(script)
+    bus.names = {frame_id(n): n for n in ("TorqueCommand", "SecOcAuth", "TelemetryCost", "TelemetryStatus",
+                                          "TelemetryTiming", "ParamAck", "HeartbeatController")}
+    node.torque_auth_every = 1
+    loops = iter(range(50))
+    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0,
+                   torque_first=torque_first)
+    writes = [(taken, names) for taken, names in bus.sent if taken >= 4]
+    telemetry = ["TelemetryCost", "TelemetryStatus", "TelemetryTiming"]
+    if torque_first:
+        assert writes[:5] == [(4, ["TorqueCommand"]), (4, ["SecOcAuth"]), (6, ["TorqueCommand"]),
+                              (6, ["SecOcAuth", *telemetry]), (7, telemetry)]
+    else:
+        assert writes[:3] == [(4, ["TorqueCommand", "SecOcAuth"]),
+                              (6, ["TorqueCommand", "SecOcAuth", *telemetry]), (7, telemetry)]
+    assert node.secoc.stats.authenticated == 3  # the enable and both samples
+    bus.shutdown()
+
+
 def test_telemetry_sent_with_the_next_answer_reports_the_step_it_names():
     """Two samples with no poll between them (lock-step): the telemetry that rides on the second
     answer is the first step's (its sample counter, cost and state), not the second's."""
@@ -534,3 +585,115 @@ def test_the_report_carries_the_learning_supervisor_counters(kind) -> None:
     assert set(report["supervisor"]) == set(SUPERVISOR_COUNTERS)
     expected = {n: telemetry.get(f"supervisor_{n}", 0) for n in SUPERVISOR_COUNTERS}
     assert report["supervisor"] == expected and ("supervisor_freezes" in telemetry) == (kind == "fixed")
+
+
+@pytest.mark.parametrize("authenticated", [True, False])
+def test_after_a_host_stall_the_sensor_timeout_is_judged_on_the_frames_waiting_behind(authenticated):
+    """Run b-3 of the 1 kHz benchmark, scripted: the last fresh (authenticated) sample is older than the 6.25-ms
+    timeout (both nodes stalled ~4 ms and the stale authenticated sample in between was dropped), and the samples the
+    plant caught up with wait in the socket, the authenticated one's SecOcAuth last. Before, the loop ran its periodic
+    work right after answering the second of them, with that authenticator unread: a sensor timeout, the controller
+    latched in FAULT and every later sample of the run answered with a stop. The frames already waiting are taken
+    first now; without the authenticator (a sensor that is not trustworthy) the timeout still trips."""
+    from hil.can.fault_injection import SendPath
+    from hil.nodes.controller_node import run_controller
+
+    node, plant, secoc = _node_1khz(max_age_s=None), Encoder(0), SecOcSender(KEY)  # script frames: no arrival time
+    now_s = time.time()
+    _enable_fresh(node, now_s)
+    _authenticated_sample(node, 0, now_s, plant, secoc)
+    node._last_sensor_s = now_s - 2 * node.sensor_timeout_s  # the stall: that fresh sample is past the timeout now
+    waiting = [plant.encode("SensorFrame", {"encoder_counts": k}, counter=k) for k in (1, 2)]
+    auth = [secoc.authenticate("SensorFrame", [waiting[1]], fv=2)] if authenticated else []
+    bus = _ScriptedBus([*waiting, *auth])
+    loops = iter(range(2))  # two turns: the samples; what the second turn's periodic work sees decides
+    run_controller(node, bus, SendPath(bus), lambda: next(loops, None) is None, lambda: 0.0, idle_timeout_s=0.0)
+    answered = [Decoder(0).decode(f).signals for _, f in bus.sent if f.arbitration_id == frame_id("TorqueCommand")]
+    assert [a["sample_counter"] for a in answered][:2] == [1, 2]
+    assert all(a["controller_state"] == ControllerState.RUN for a in answered[:2])
+    if authenticated:
+        assert node.state == ControllerState.RUN and node.stats.sensor_timeouts == 0
+    else:
+        assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1
+    bus.shutdown()
+
+
+@pytest.mark.parametrize("last_sample", [7, 8])
+def test_the_sensor_timeout_after_the_runs_last_sample_ends_the_run_and_before_it_faults(last_sample):
+    """The plant stops sampling after the run's last sample and the host's disable follows the tap, which trails
+    the bus at 1 kHz: every run ended with a sensor timeout after its last sample (FAULT, the verdict's "unexpected
+    FAULT"). Once the run's last sample (7) was answered the same timeout, at the same time, stops the drive as the
+    host's disable would (READY, the stop request SS2 at once), and the host's late disable is accepted; a plant that
+    goes silent one sample before the end (the run's last sample 8) still faults the controller within 6.25 ms."""
+    node, plant, secoc = _node_1khz(last_sample=last_sample), Encoder(0), SecOcSender(KEY)
+    host = SecOcSender(KEY)
+
+    def mode(command, now_s):
+        frame = Encoder(0).encode("ModeCommand", {"command": command}, timestamp_s=now_s)
+        return [out for f in host.secure("ModeCommand", frame, timestamp_s=now_s) for out in node.on_frame(f, now_s)]
+
+    mode(1, 10.0)
+    for k in range(8):  # one sample in two authenticated at 1 ms: the last fresh one is 6
+        now_s = 10.001 + k * 0.001
+        sensor = plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s)
+        assert _torque_commands(node.on_frame(sensor, now_s))
+        if k % 2 == 0:
+            node.on_frame(secoc.authenticate("SensorFrame", [sensor], fv=k, timestamp_s=now_s), now_s)
+    fresh_s = 10.001 + 6 * 0.001
+    node.poll(fresh_s + node.sensor_timeout_s - 1e-4)
+    assert node.state == ControllerState.RUN
+    stop = _torque_commands(node.poll(fresh_s + node.sensor_timeout_s + 1e-9))
+    assert [s["stop_request"] for s in stop] == [StopRequest.SS2]
+    if last_sample == 7:
+        assert node.state == ControllerState.READY and node.stats.run_ends == 1 and node.stats.sensor_timeouts == 0
+        assert _ack(mode(2, fresh_s + 1.0))["result"] == AckResult.ACCEPTED
+    else:
+        assert node.state == ControllerState.FAULT and node.stats.sensor_timeouts == 1 and node.stats.run_ends == 0
+
+
+def test_the_sample_a_timeouts_stop_named_gets_no_second_torque_command():
+    """Run g-1 of the 1 kHz benchmark: after a stall the sensor timeout sent its stop at once, naming the sample after
+    the last answered (1177), and that sample, already on its way, was then answered with a FAULT TorqueCommand of its
+    own: two different frames for one sample, which the plant latches as a second sender (``conflicts``, a "bus attack"
+    in the verdict). The stop is that sample's answer now; the samples after it are answered (FAULT, SS2) as before."""
+    node, plant, secoc = _node_1khz(), Encoder(0), SecOcSender(KEY)
+    _enable_fresh(node, 10.0)
+    for k in range(4):
+        _authenticated_sample(node, 2 * k, 10.001 + k * 0.001, plant, secoc)
+    stop = _torque_commands(node.poll(10.004 + node.sensor_timeout_s + 1e-9))
+    assert node.state == ControllerState.FAULT and [s["sample_counter"] for s in stop] == [7]
+    answers = {}
+    for k in (7, 8):
+        now_s = 10.011 + k * 0.0001
+        sensor = plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s)
+        answers[k] = _torque_commands(node.on_frame(sensor, now_s))
+    assert answers[7] == [] and [(a["sample_counter"], a["stop_request"]) for a in answers[8]] == [(8, StopRequest.SS2)]
+
+
+def test_a_timeout_then_the_hosts_reset_and_enable_never_answer_one_sample_twice():
+    """The recovery path (``recover = true``): the sensor timeout's stop names the sample after the last answered,
+    the host's reset sends a stop of its own, then the enable; the samples that were on their way come after. Before,
+    the reset's stop named the same sample as the timeout's and the enabled controller answered it once more: three
+    different frames for one sample, the plant's second-sender latch (``conflicts`` 6–9 in a recovered run). Each
+    stop names a sample of its own now and a sample a stop named gets no TorqueCommand of its own."""
+    node, plant, secoc = _node_1khz(), Encoder(0), SecOcSender(KEY)
+    host = SecOcSender(KEY)
+
+    def mode(command, now_s):
+        frame = Encoder(0).encode("ModeCommand", {"command": command}, timestamp_s=now_s)
+        return [out for f in host.secure("ModeCommand", frame, timestamp_s=now_s) for out in node.on_frame(f, now_s)]
+
+    sent = []
+    mode(1, 10.0)
+    for k in range(4):
+        sent += _authenticated_sample(node, 2 * k, 10.001 + k * 0.001, plant, secoc)
+    sent += node.poll(10.004 + node.sensor_timeout_s + 1e-9)  # the timeout's stop: sample 7
+    sent += mode(ModeCode.RESET, 10.02) + mode(ModeCode.ENABLE, 10.021)  # reset (its stop: sample 8), enable
+    for k in range(7, 11):
+        now_s = 10.022 + k * 0.0001
+        sent += node.on_frame(plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s), now_s)
+    answers = [(t["sample_counter"], t["controller_state"], t["stop_request"]) for t in _torque_commands(sent)]
+    numbers = [k for k, _, _ in answers]
+    assert len(numbers) == len(set(numbers))  # one TorqueCommand per sample
+    assert answers[-2:] == [(9, ControllerState.RUN, StopRequest.NONE), (10, ControllerState.RUN, StopRequest.NONE)]
+    assert {(k, s) for k, s, _ in answers if k in (7, 8)} == {(7, ControllerState.FAULT), (8, ControllerState.READY)}

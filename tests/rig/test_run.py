@@ -219,6 +219,10 @@ def _children(pid):
         return []
 
 
+def _process_name(pid):
+    return open(f"/proc/{pid}/comm").read().strip()
+
+
 def _alive(pid):
     try:
         return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
@@ -228,7 +232,7 @@ def _alive(pid):
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux only")
 def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
-    """Broker, controller and plant are gone a few seconds after a ``kill -9`` of ``hil run``."""
+    """Broker, controller, plant and the figure worker are gone a few seconds after a ``kill -9`` of ``hil run``."""
     out = tmp_path / "run"
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -236,7 +240,9 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 4000:  # several decode batches (≈ 9 frames per sample)
         time.sleep(0.2)
     children = _children(process.pid)
-    assert len(children) == 3  # the auto channel's UDS broker, controller, plant
+    # the auto channel's UDS broker, controller, plant (all three forked) and the report's figure worker
+    assert sorted(node_role(pid) or _process_name(pid) for pid in children) == \
+        ["controller", "plant", "report-figures", "uds-broker"]
     process.send_signal(signal.SIGKILL)
     process.wait(10)
     deadline = time.monotonic() + 10
@@ -308,8 +314,13 @@ def test_with_recover_the_run_continues_after_a_sigstop_of_either_node(node, con
                                 "--out", str(out), "--channel", f"uds:{tmp_path / 'bus.sock'}"],
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     summary = _stall_a_node(process, out, node)
-    assert summary["faults_detected"]["plant_watchdog_trips"] >= 1  # the stall did fault the loop
-    assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1 and summary["watchdog_rearms"] >= 1
+    detected = summary["faults_detected"]
+    assert detected["plant_watchdog_trips"] + detected["controller_sensor_timeouts"] >= 1  # the stall did fault the loop
+    assert summary["recoveries"] >= 1 and summary["resyncs"] >= 1
+    # a stopped controller trips the plant's watchdog; after a stopped plant the controller's answers to the samples it
+    # caught up with are late answers, which feed the watchdog: then only the controller's sensor timeout faulted
+    assert detected["plant_watchdog_trips"] >= (node == "controller")
+    assert summary["watchdog_rearms"] >= min(1, detected["plant_watchdog_trips"])
     answered = [m.data["answered"] for m in read_run(out / "run.mcap").messages["/timing"]]
     tail = answered[-250:]  # the last 2 s
     assert len(answered) >= 900 and sum(tail) >= 0.95 * len(tail)
@@ -382,3 +393,20 @@ def test_a_node_started_by_the_run_writes_to_its_log_and_ends_with_its_verbs_sta
     assert isinstance(node, Forked) is not spawned
     assert node.wait(60) == 2
     assert "flexlink report: error:" in log.read_text()
+
+
+def test_the_log_holds_every_frame_the_nodes_and_the_host_sent_and_the_broker_was_forked(tmp_path, monkeypatch):
+    """The wind-down ends when the tap holds what the nodes (their reports' send counts) and the host sent, and not
+    before: the MCAP's raw frames are exactly that many, the host's coming back as ``tx``. The broker of the run is
+    forked from the orchestrator (its process name), as the nodes are."""
+    from hil.rig import run as run_module
+
+    forked, fork_broker = [], run_module.fork_broker
+    monkeypatch.setattr(run_module, "fork_broker", lambda path: forked.append(path) or fork_broker(path))
+    result, run, _ = _run(_lockstep([]), tmp_path)
+    frames = run.messages["/can/frames"]
+    sent = sum(json.loads((tmp_path / "run" / f"{name}.json").read_text())["send_path"]["sent"]
+               for name in ("plant", "controller"))
+    tx = sum(m.data["direction"] == "tx" for m in frames)
+    assert tx >= 4 and len(frames) == sent + tx  # enable and disable, each with its SecOcAuth
+    assert result.summary["frames"]["dropped"] == 0 and forked == [tmp_path / "bus.sock"]
