@@ -173,15 +173,23 @@ def learned_gain(a: np.ndarray, b: np.ndarray, weights: np.ndarray, r: float) ->
 
 
 def full_state_settings(plant: Plant, flexible_modes: int, tip_weight: float,
-                        torque_noise_nm: float = TORQUE_NOISE_NM, rate_weight: float = 0.0) -> dict[str, Any]:
+                        torque_noise_nm: float = TORQUE_NOISE_NM, rate_weight: float = 0.0,
+                        feedback_gain: np.ndarray | None = None) -> dict[str, Any]:
     """``ControllerConfig`` settings of ``cost="full-state"`` for ``plant``: the observer-based LQR's gain
-    (``design_gain``) as the learning fixed point (R = 1), the input scales from its step (``input_scales``).
-    The supervisor's cost-rise check is switched off: the state terms (W up to ~1e5 on the rigid angle) exceed
-    the Q.S range of the cost, the weight-norm check stays."""
+    (``design_gain``; or ``feedback_gain``, K [N*m per state unit] of the reduced model's states, when given: the
+    tuner's gain refined for the plant variants) as the learning fixed point (R = 1), the input scales from its
+    step (``input_scales``). The supervisor's cost-rise check is switched off: the state terms (W up to ~1e5 on
+    the rigid angle) exceed the Q.S range of the cost, the weight-norm check stays."""
     model = reduced_model(plant, flexible_modes)
     rad_per_count = 2.0 * np.pi / plant.encoder.counts_per_rev
     gain = observer_gain(model, rad_per_count, torque_noise_nm)
-    feedback = design_gain(model, tip_weight, rate_weight)
+    if feedback_gain is None:
+        feedback = design_gain(model, tip_weight, rate_weight)
+    else:
+        feedback = np.asarray(feedback_gain, dtype=float)
+        if feedback.shape != model.b.shape or not np.all(np.isfinite(feedback)):
+            raise ValueError(f"feedback_gain must be {model.b.size} finite values (one per state of the reduced model); "
+                             f"got shape {feedback.shape}")
 
     def rows(matrix: np.ndarray) -> tuple[tuple[float, ...], ...]:
         return tuple(tuple(float(v) for v in row) for row in matrix)

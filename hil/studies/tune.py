@@ -38,7 +38,7 @@ from scipy.optimize import minimize
 from firmware_model.config import ControllerConfig
 from flexsim.params import BeamParams
 from hil.core.configure import controller_config_for
-from hil.core.full_state import full_state_settings
+from hil.core.full_state import full_state_settings, reduced_model, weights_for_gain
 from hil.core.law_controller import FullStateLawController
 from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
@@ -47,7 +47,14 @@ from hil.core.settings import SimResult, SimSettings
 from hil.core.settings_file import FRICTION_TABLE, ControllerSettings, friction_compensation_of
 from hil.core.tuning_table import GAUGE_POSITIONS
 from hil.studies.batched import BatchedLoop, member_of
-from hil.studies.fixed_point import LoopAnalysis, analyse_loop, fixed_point_law, fixed_point_step, settling_time
+from hil.studies.fixed_point import (
+    LoopAnalysis,
+    analyse_loop,
+    fixed_point_law,
+    fixed_point_step,
+    sampled_loop,
+    settling_time,
+)
 
 MAX_RADIUS = 0.995
 """Largest allowed |z| of a closed-loop pole below Nyquist."""
@@ -177,13 +184,16 @@ class LawEvaluator:
         return self.score(self.config(kp, kd, kw, alpha), (kp, kd, kw, alpha), None, with_step)
 
     def evaluate_full_state(self, flexible_modes: int, tip_weight: float, torque_noise_nm: float,
-                            rate_weight: float = 0.0) -> Candidate:
-        """The full-state cost built from the observer-based LQR (``hil.core.full_state``), scored like a PD law."""
-        law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm, rate_weight)
+                            rate_weight: float = 0.0, robust_gain: tuple[float, ...] | None = None) -> Candidate:
+        """The full-state cost built from the observer-based LQR (``hil.core.full_state``), scored like a PD law;
+        ``robust_gain``: that design's gain refined for the plant variants (``refine_full_state``) instead."""
+        law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm, rate_weight,
+                                  None if robust_gain is None else np.array(robust_gain))
         config = controller_config_for(self.nominal, **(self.base_settings | FULL_STATE_ESTIMATOR | law))
         gain = fixed_point_law(config).state_gain
         design = {"full_state_modes": flexible_modes, "lqr_tip_weight": tip_weight, "torque_noise_nm": torque_noise_nm,
-                  "lqr_rate_weight": rate_weight}
+                  "lqr_rate_weight": rate_weight,
+                  "robust_gain": None if robust_gain is None else tuple(float(v) for v in robust_gain)}
         return self.score(config, (gain[0], gain[len(gain) // 2], 0.0, 1.0), FULL_STATE_ESTIMATOR | law | design)
 
     def score(self, config: ControllerConfig, gains: tuple[float, float, float, float], law: dict[str, Any] | None,
@@ -249,7 +259,7 @@ FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 1000.0, 
 LQR weight on each flexible mode's rate)."""
 FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
 """The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
-FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight")
+FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight", "robust_gain")
 """The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields."""
 FULL_STATE_SIMULATED = 8
 """The full-state candidates (best linear score first) whose law the tuner runs on the realistic plant."""
@@ -257,6 +267,16 @@ FULL_STATE_OVERSHOOT_PCT = 5.0
 """Overshoot [%] beyond which a full-state law is penalised (half of the goal's 10 %: room for the learned law)."""
 LAW_PERIODS = 3
 """Reference periods of each law run of the full-state search (the last three steps are scored)."""
+ROBUST_REFINED = 2
+"""The full-state laws (best law-run score first) whose gain the tuner refines for the plant variants when no law
+run holds on every variant within ``FINE_FRACTION`` of a step (``refine_full_state``)."""
+ROBUST_NOMINAL_LQR = 1.5
+"""A refined gain's nominal 2 % settling target, x the true-state LQR's (the goal's bound is 2 x; room for the
+realistic sensors and the learned law)."""
+ROBUST_EVALUATIONS = 300
+"""Nelder-Mead's evaluations of a gain refinement (each: the linear step on the nominal plant and 4 variants)."""
+ROBUST_SIMPLEX = 0.3
+"""The refinement's first step in the log of each gain entry."""
 
 
 def linear_full_state_score(c: Candidate) -> float:
@@ -292,11 +312,63 @@ def law_run_score(runs: list[SimResult], variant_limit_s: float = math.inf) -> f
             + max(0.0, late))
 
 
+def holds_every_variant(runs: list[SimResult], variant_limit_s: float) -> bool:
+    """Every run of a law (nominal first, then the plant variants) converged and every variant's worst settling of
+    the last three steps is within ``variant_limit_s``."""
+    return (all(r.metrics.converged is True for r in runs)
+            and max((_worst_settling_s(r) for r in runs[1:]), default=0.0) <= variant_limit_s)
+
+
+def _linear_step_figures(plant: Plant, config: ControllerConfig, duration_s: float) -> tuple[float, float, float]:
+    """(2 % settling [s], ``FINE_BAND`` settling [s], overshoot [%]) of ``config``'s saturated linear step on ``plant``;
+    ``UNSETTLED_PENALTY_S`` for a settling that does not happen within ``duration_s`` or an unstable loop."""
+    loop = sampled_loop(plant, config)
+    if np.max(np.abs(np.linalg.eigvals(loop.a + np.outer(loop.b_tau, loop.k)))) >= 1.0:
+        return UNSETTLED_PENALTY_S, UNSETTLED_PENALTY_S, math.inf
+    step = fixed_point_step(plant, config, STEP_RAD, duration_s)
+    fine = settling_time(step.time_s, step.tip_rad, STEP_RAD, FINE_BAND)
+    coarse = step.settling_time_s
+    return (UNSETTLED_PENALTY_S if coarse is None else coarse, UNSETTLED_PENALTY_S if fine is None else fine,
+            step.overshoot_pct)
+
+
+def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_target_s: float) -> Candidate:
+    """``candidate``'s design with its gain K refined for the goal's plant variants (a multi-model design on the
+    same observer): Nelder-Mead over the log of each entry of K from the LQR's, minimising the worst ``FINE_BAND``
+    settling of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the verdict's dwell
+    peak-to-peak of 1 % needs the fine band), plus 5 x the nominal 2 % settling beyond ``nominal_target_s`` and
+    0.2 s per % of nominal overshoot beyond ``FULL_STATE_OVERSHOOT_PCT``. The weights are then solved from the
+    refined K as from the LQR's (``hil.core.full_state.weights_for_gain``): the fixed point is the refined K."""
+    law = candidate.law
+    assert law is not None
+    config = controller_config_for(evaluator.nominal, **(evaluator.base_settings | _shippable(law)))
+    model = reduced_model(evaluator.nominal, law["full_state_modes"])
+    start = np.asarray(fixed_point_law(config).state_gain)
+    plants = [evaluator.nominal] + evaluator.variants[:len(EI_FACTORS) + len(TIP_MASS_FACTORS)]
+
+    def objective(log_scale: np.ndarray) -> float:
+        weights = weights_for_gain(model, start * np.exp(log_scale))
+        trial = dataclasses.replace(config, state_weights=tuple(float(w) for w in weights))
+        figures = [_linear_step_figures(p, trial, evaluator.step_s) for p in plants]
+        nominal_s, _, overshoot = figures[0]
+        return (max(fine for _, fine, _ in figures[1:]) + 5.0 * max(0.0, nominal_s - nominal_target_s)
+                + 0.2 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT))
+
+    zero = np.zeros(start.size)
+    found = minimize(objective, zero, method="Nelder-Mead",
+                     options={"maxfev": ROBUST_EVALUATIONS, "initial_simplex": np.vstack([zero, ROBUST_SIMPLEX * np.eye(start.size)])})
+    design = [law[k] for k in FULL_STATE_DESIGN_KEYS[:-1]]
+    return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in start * np.exp(found.x)))
+
+
 def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> Candidate:
     """The best full-state cost for ``plant_config``: every ``FULL_STATE_GRID`` design (modes up to the
     model's and below Nyquist) ranked by ``linear_full_state_score``; the ``FULL_STATE_SIMULATED`` best laws run
     directly (``law_run``: realistic sensors, ``LAW_PERIODS`` reference periods) on the plant and on EI x 0.8 / 1.2,
-    tip mass x 0.5 / 1.5; least ``law_run_score`` wins (variants settled within ``FINE_FRACTION`` of a step)."""
+    tip mass x 0.5 / 1.5; least ``law_run_score`` wins (variants settled within ``FINE_FRACTION`` of a step).
+    When none of them holds on every variant (``holds_every_variant``), the ``ROBUST_REFINED`` best have their gain
+    refined for the variants (``refine_full_state``, nominal target ``ROBUST_NOMINAL_LQR`` x the true-state LQR's)
+    and run the same way; least score of all wins."""
     evaluator = LawEvaluator(plant_config, base_settings)
     nyquist_hz = 0.5 / evaluator.nominal.config.period_s
     below = sum(1 for f in evaluator.nominal.model.natural_frequencies_hz if f < nyquist_hz)
@@ -308,12 +380,20 @@ def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | N
     duration_s = LAW_PERIODS * step_period_s(length_m)
     plants = [beam] + [dataclasses.replace(beam, youngs_modulus_pa=beam.youngs_modulus_pa * e, tip_mass_kg=beam.tip_mass_kg * m)
                        for e, m in [(f, 1.0) for f in EI_FACTORS] + [(1.0, f) for f in TIP_MASS_FACTORS]]
+    limit_s = FINE_FRACTION * evaluator.step_s
 
-    def ranked(c: Candidate) -> float:
-        settings = _shippable(c.law)
-        return law_run_score([law_run(length_m, gauges, settings, duration_s, b) for b in plants], FINE_FRACTION * evaluator.step_s)
+    def runs(c: Candidate) -> list[SimResult]:
+        return [law_run(length_m, gauges, _shippable(c.law), duration_s, b) for b in plants]
 
-    return min(candidates[:FULL_STATE_SIMULATED], key=ranked)
+    scored = sorted(((law_run_score(r, limit_s), holds_every_variant(r, limit_s), c)
+                     for c, r in ((c, runs(c)) for c in candidates[:FULL_STATE_SIMULATED])), key=lambda s: s[0])
+    if not any(holds for _, holds, _ in scored):
+        target_s = ROBUST_NOMINAL_LQR * lqr_yardstick(length_m, beam)[0]
+        for _, _, c in scored[:ROBUST_REFINED]:
+            refined = refine_full_state(evaluator, c, target_s)
+            refined_runs = runs(refined)
+            scored.append((law_run_score(refined_runs, limit_s), holds_every_variant(refined_runs, limit_s), refined))
+    return min(scored, key=lambda s: s[0])[2]
 
 
 LEARNING_RATE_GRID = (0.05, 0.1, 0.2)
