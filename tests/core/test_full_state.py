@@ -105,6 +105,25 @@ def test_settings_carry_a_valid_controller_config():
         reduced_model(plant, 4)
 
 
+def test_a_given_feedback_gain_is_the_fixed_point_and_its_weights_solve_for_it():
+    """``feedback_gain`` replaces the LQR's: the analysed fixed point is that gain (1e-9), the weights are
+    ``weights_for_gain`` of it, the input scales come from its own step; a wrong length is refused."""
+    from hil.core.configure import controller_config_for
+    from hil.studies.fixed_point import fixed_point_law
+
+    plant = _plant(1.2)
+    model = reduced_model(plant, 2)
+    gain = design_gain(model, 10.0, 0.1) * np.array([1.2, 0.7, 1.1, 0.9, 1.3, 0.8])
+    settings = full_state_settings(plant, 2, 10.0, 1e-3, 0.1, feedback_gain=gain)
+    config = controller_config_for(plant, **settings)
+    assert np.array(fixed_point_law(config).state_gain) == pytest.approx(gain, rel=1e-9)
+    assert settings["state_weights"] == pytest.approx(tuple(weights_for_gain(model, gain)), rel=1e-12)
+    assert settings["state_scales"] == pytest.approx(tuple(input_scales(model, gain, plant.config.torque_limit_nm)), rel=1e-12)
+    assert settings["state_weights"] != full_state_settings(plant, 2, 10.0, 1e-3, 0.1)["state_weights"]
+    with pytest.raises(ValueError, match="feedback_gain"):
+        full_state_settings(plant, 2, 10.0, feedback_gain=gain[:-1])
+
+
 def _damping(eigenvalues: np.ndarray, period_s: float) -> np.ndarray:
     s_plane = np.log(eigenvalues.astype(complex)) / period_s
     return -s_plane.real / np.abs(s_plane)

@@ -152,3 +152,50 @@ def test_full_state_law_run_score_adds_the_late_variants_and_the_failed_runs():
     assert law_run_score([nominal, *variants], variant_limit_s=5.0) == pytest.approx(1.5 + 0.3 + 100.0 + 1.5)
     assert law_run_score([nominal, *variants]) == pytest.approx(1.5 + 0.3 + 100.0)
     assert law_run_score([nominal, run([1.0, None, 1.0])], variant_limit_s=5.0) == pytest.approx(1.8 + 95.0)
+
+
+def test_full_state_holds_every_variant_needs_every_run_converged_and_the_variants_in_time():
+    """Hand-built runs: a run not converged, or a variant's worst settling of the last three steps beyond the limit,
+    fails; the nominal run's settling does not count against the limit."""
+    from types import SimpleNamespace
+
+    from hil.studies.tune import holds_every_variant
+
+    def run(settling: list[float | None], converged: bool = True):
+        steps = [SimpleNamespace(complete=True, settling_time_s=t, overshoot_pct=1.0) for t in [9.0] + settling]
+        return SimpleNamespace(metrics=SimpleNamespace(steps=steps, converged=converged))
+
+    nominal = run([6.0, 6.0, 6.0])
+    assert holds_every_variant([nominal, run([4.0, 5.0, 3.0])], 5.0)
+    assert not holds_every_variant([nominal, run([4.0, 5.1, 3.0])], 5.0)
+    assert not holds_every_variant([nominal, run([1.0, None, 1.0])], 5.0)
+    assert not holds_every_variant([nominal, run([1.0, 1.0, 1.0], converged=False)], 5.0)
+    assert not holds_every_variant([run([1.0, 1.0, 1.0], converged=False)], 5.0)
+
+
+def test_full_state_refined_gain_is_the_fixed_point_and_settles_the_variants_no_later(monkeypatch):
+    """1.4 m, 3 modes, w = 17.8, q = 0.3 (the round-3 design that fails tip mass x 0.5): the refined candidate's
+    fixed point is its stored gain, and the worst fine-band settling of the linear step over the four plant variants,
+    recomputed here from each variant's own ``fixed_point_step``, is shorter than the LQR gain's."""
+    import hil.studies.tune as tune
+    from hil.studies.fixed_point import fixed_point_law, fixed_point_step, settling_time
+
+    monkeypatch.setattr(tune, "ROBUST_EVALUATIONS", 40)
+    evaluator = LawEvaluator(goal_plant_config(1.4, 1))
+    start = evaluator.evaluate_full_state(3, 10**1.25, 1e-3, 0.3)
+    refined = tune.refine_full_state(evaluator, start, 1.8)
+    assert refined.law is not None and refined.law["robust_gain"] is not None
+
+    def worst_fine_s(candidate) -> float:
+        config = controller_config_for(evaluator.nominal, **tune._shippable(candidate.law))
+        worst = 0.0
+        for plant in evaluator.variants[:4]:
+            step = fixed_point_step(plant, config, tune.STEP_RAD, evaluator.step_s)
+            fine = settling_time(step.time_s, step.tip_rad, tune.STEP_RAD, tune.FINE_BAND)
+            worst = max(worst, math.inf if fine is None else fine)
+        return worst, config
+
+    before, _ = worst_fine_s(start)
+    after, config = worst_fine_s(refined)
+    assert fixed_point_law(config).state_gain == pytest.approx(refined.law["robust_gain"], rel=1e-9)
+    assert after < before - 0.5
