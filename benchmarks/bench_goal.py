@@ -7,7 +7,8 @@ fixed RMS tip difference, and the undamped idealisation. Never part of the test 
 
     .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot PNG]
 
-``--cost full-state [--no-verify]``: the full-state cost tuned on the spot per length (one gauge; bound:
+``--cost full-state [--no-verify]``: the full-state cost tuned on the spot per length (one gauge; where no LQR
+design of the grid holds on every plant variant its gain is refined for them, "K refined"; bound:
 2 x LQR and 1.2 x its own law, the observer-based LQR run directly on the same plant for the same time: the
 "law [s]" column, its overshoot beside it), results in ``bench_goal_full_state.json``.
 ``--quick``: 200 s, one seed, no robustness runs. Full: ~11 runs x 1,000 s per length (about 15 s each
@@ -67,6 +68,7 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
         if r.cost == "full-state":
             d = r.design
             gains = (f"full-state, {d['full_state_modes']} mode(s), w {d['lqr_tip_weight']:.3g}, q {d['lqr_rate_weight']:.3g}"
+                     + (", K refined for the variants" if d.get("robust_gain") else "")
                      if d else f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)")
         else:
             gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
