@@ -177,7 +177,7 @@ def test_full_state_refined_gain_is_the_fixed_point_and_settles_the_variants_no_
     """1.4 m, 3 modes, w = 17.8, q = 0.3 (the round-3 design that fails tip mass x 0.5): the refined candidate's
     fixed point is its stored gain, and the worst fine-band settling of the linear step over the four plant variants,
     recomputed here from each variant's own ``fixed_point_step``, is shorter than the LQR gain's."""
-    import hil.studies.tune as tune
+    from hil.studies import tune
     from hil.studies.fixed_point import fixed_point_law, fixed_point_step, settling_time
 
     monkeypatch.setattr(tune, "ROBUST_EVALUATIONS", 40)
