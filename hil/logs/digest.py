@@ -300,8 +300,8 @@ def frame_fallback(path: str | Path, run_config: Mapping[str, Any]) -> tuple[dic
 
     Trajectory: tip/hub from PlantTruthAngles (truth frames whose sample counter does not advance
     by 1..``MAX_TRUTH_GAP`` are skipped: they carry no E2E), reference from the last Setpoint
-    before it (encoder counts), the commanded torque of the sample's TorqueCommand held over samples
-    without one. Round trip: SensorFrame -> TorqueCommand of the same sample, on the tap's timestamps.
+    before it in the log's order (encoder counts; the bus order, not the timestamps: the frames of one UDS burst
+    share one), the commanded torque of the sample's TorqueCommand held over samples without one. Round trip: SensorFrame -> TorqueCommand of the same sample, on the tap's timestamps.
     Empty without a ``controller_config`` in ``run_config``.
     """
     trajectory = Columns(TRUTH_COLUMNS)
@@ -310,29 +310,27 @@ def frame_fallback(path: str | Path, run_config: Mapping[str, Any]) -> tuple[dic
     if config is None:
         return trajectory.arrays(), np.zeros(0)
     config = config_from_dict(config)
-    truths, setpoints = Columns(("t_ns", "counter", "hub", "tip")), Columns(("t_ns", "counts"))
+    truths = Columns(("counter", "hub", "tip", "setpoint_counts"))
+    setpoint_counts = 0
     torque_by_sample: dict[int, float] = {}
     unwrap, tracker = SampleUnwrapper(), SampleCounterTracker()
     sensor_s: dict[int, float] = {}
-    for topic, log_time_ns, data in RunScan(path):
+    for topic, _, data in RunScan(path):
         if topic == "/can/PlantTruthAngles":
-            truths.append({"t_ns": log_time_ns, "counter": data["sample_counter"], "hub": data["hub_angle_rad"],
-                           "tip": data["tip_angle_rad"]})
+            truths.append({"counter": data["sample_counter"], "hub": data["hub_angle_rad"],
+                           "tip": data["tip_angle_rad"], "setpoint_counts": setpoint_counts})
         elif topic == "/can/Setpoint":
-            setpoints.append({"t_ns": log_time_ns, "counts": data["tip_setpoint_counts"]})
+            setpoint_counts = data["tip_setpoint_counts"]
         elif topic == "/can/TorqueCommand":
             torque_by_sample[unwrap.update(int(data["sample_counter"]))] = float(data["torque_q15"])
             if (sent_s := sensor_s.pop(int(data["sample_counter"]), None)) is not None:
                 roundtrips.append(data["timestamp_s"] - sent_s)
         elif topic == "/can/SensorFrame":
             sensor_s[tracker.update(int(data["counter"]))] = data["timestamp_s"]
-    truth, setpoint = truths.arrays(), setpoints.arrays()
-    next_setpoint, sample = 0, -1
-    reference_rad = torque = 0.0
-    for t_ns, counter, hub_rad, tip_rad in zip(truth["t_ns"], truth["counter"], truth["hub"], truth["tip"]):
-        while next_setpoint < len(setpoint["t_ns"]) and setpoint["t_ns"][next_setpoint] <= t_ns:
-            reference_rad = setpoint["counts"][next_setpoint] * config.rad_per_count
-            next_setpoint += 1
+    truth = truths.arrays()
+    sample, torque = -1, 0.0
+    for counter, hub_rad, tip_rad, counts in zip(truth["counter"], truth["hub"], truth["tip"], truth["setpoint_counts"]):
+        reference_rad = counts * config.rad_per_count
         step = (int(counter) - sample) % SAMPLE_COUNTER_MODULUS
         if not 1 <= step <= MAX_TRUTH_GAP:
             continue
