@@ -603,8 +603,9 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
     no frame came for ``telemetry_defer_s`` (frames without an answer, such as the sample's SecOcAuth,
     extend the wait) or the next answer is out, so the plant gets the torque frame, and the CPU,
-    before the telemetry is built. Before the periodic work the frames already waiting are taken (``_take_waiting``:
-    the sensor timeout is judged on every frame that came). Frames go out through ``path`` (fault
+    before the telemetry is built. In real time, before the periodic work, the frames already waiting are taken
+    (``_take_waiting``: the sensor timeout is judged on every frame that came; a lock-step sample's frames come in
+    one burst after its answer, and its wall-clock timeout is seconds). Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
     defer_s = telemetry_defer_s(node.period_s)
@@ -632,7 +633,7 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
             deferring = True  # the torque answer is out: the periodic work waits
         else:
             deferring = answered  # quiet for defer_s, or the next answer is out: the periodic work now
-            if frame is not None:  # frames may wait behind it (after a stall): take them before judging a timeout
+            if frame is not None and torque_first:  # real time: frames may wait behind it (a stall): take them first
                 if answered:  # an answer never waits behind the frames queued after it
                     path.send_many(out, clock_s())
                     out = []

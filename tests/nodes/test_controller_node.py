@@ -487,12 +487,12 @@ class _ScriptedBurstBus(_ScriptedBus):
 def test_on_a_burst_bus_the_io_loop_writes_what_a_frame_leaves_to_send_at_once(torque_first):
     """``run_controller`` over a bus with ``send_many`` (the UDS transport). Lock-step (``torque_first`` False): the
     torque frame and its SecOcAuth leave in ONE write, torque first, before the loop reads the sample's own
-    authenticator; the next sample's answer, its SecOcAuth and the first step's telemetry (no poll between the two
-    samples) in one write too, in that order; then the frames already waiting are taken (the sample's own
-    authenticator: ``_take_waiting``, before the sensor timeout is judged) and the poll's frames (the second step's
-    telemetry) leave in a write of their own — an answer never waits behind the frames queued after it. Real time
-    (``torque_first``): the torque frame alone first, the rest of the answer in one write behind it, the poll's after
-    the waiting frames."""
+    authenticator; the next sample's answer, its SecOcAuth, the first step's telemetry (no poll between the two
+    samples) and the poll that follows the second answer (the second step's telemetry) in one write too, in that
+    order. Real time (``torque_first``): the torque frame alone first, the rest of the answer in one write behind it;
+    then the frames already waiting are taken (the sample's own authenticator: ``_take_waiting``, before the sensor
+    timeout is judged) and the poll's frames leave after them — an answer never waits behind the frames queued after
+    it."""
     from hil.can.fault_injection import SendPath
     from hil.nodes.controller_node import run_controller
 
@@ -516,8 +516,8 @@ def test_on_a_burst_bus_the_io_loop_writes_what_a_frame_leaves_to_send_at_once(t
         assert writes[:5] == [(4, ["TorqueCommand"]), (4, ["SecOcAuth"]), (6, ["TorqueCommand"]),
                               (6, ["SecOcAuth", *telemetry]), (7, telemetry)]
     else:
-        assert writes[:3] == [(4, ["TorqueCommand", "SecOcAuth"]),
-                              (6, ["TorqueCommand", "SecOcAuth", *telemetry]), (7, telemetry)]
+        assert writes[:2] == [(4, ["TorqueCommand", "SecOcAuth"]),
+                              (6, ["TorqueCommand", "SecOcAuth", *telemetry, *telemetry])]
     assert node.secoc.stats.authenticated == 3  # the enable and both samples
     bus.shutdown()
 
