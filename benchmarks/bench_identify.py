@@ -36,14 +36,14 @@ from flexsim.beam_file import dump_beam, load_beam
 from flexsim.bench import realistic_bench
 from flexsim.excitation import design_excitation
 from flexsim.faults import Fault
-from flexsim.identification import Capture, identify
+from flexsim.identification import identify
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 from flexsim.sensors import StrainGauge
 from hil.core.metrics import RunMetrics, verdict_reason
 from hil.core.plant import PlantConfig, plant_gauges
 from hil.core.settings import SimResult
-from hil.rig.identify import replica_of, run_in_process
+from hil.rig.identify import capture_in_process, replica_of
 
 TORQUE_LIMIT_NM = 2.0
 TORQUE_CONSTANT_SCALE = 0.95
@@ -179,13 +179,7 @@ def run_seed(seed: int, duration_s: float, tune: bool = False, fits_dir: str | N
     config, truth = draw_rig(seed)
     guess = guess_beam()
     plan = design_excitation(guess, duration_s, torque_limit_nm=TORQUE_LIMIT_NM)
-    controller = run_in_process(config, plan)
-    counts = np.array([r[0] for r in controller.records])
-    capture = Capture(plan, (counts + 0.5) * 2 * np.pi / config.encoder_counts_per_rev,
-                      np.array([r[1] for r in controller.records], dtype=float),
-                      np.array([r[2] for r in controller.records]),
-                      controller.commander.guard.tripped_at or len(counts),
-                      plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
+    capture = capture_in_process(config, plan)
     result = identify(capture, guess, replica=replica_of(config))
     if fits_dir is not None:
         save_fit(fits_dir, seed, result.beam, result.torque_constant_scale)

@@ -139,14 +139,20 @@ def replica_of(config: PlantConfig) -> Replica:
         twin = dataclasses.replace(config, beam=beam, torque_constant_scale=torque_constant_scale, realistic_sensors=False,
                                    gauge_gain_scale=1.0, gauge_offset_drift_counts_s=0.0, encoder_faults=(),
                                    strain_faults=(), actuator_faults=(), plant_changes=())
-        controller = run_in_process(twin, plan, samples)
-        counts = np.array([r[0] for r in controller.records])
-        return Capture(plan, (counts + 0.5) * 2.0 * math.pi / controller.config.encoder_counts_per_rev,
-                       np.array([r[1] for r in controller.records], dtype=float),
-                       np.array([r[2] for r in controller.records]), controller.commander.guard.tripped_at or len(counts),
-                       plant_gauges(twin)[0].counts_per_strain, twin.gauge_xi)
+        return capture_in_process(twin, plan, samples)
 
     return replica
+
+
+def capture_in_process(config: PlantConfig, plan: ExcitationPlan, samples: int | None = None) -> Capture:
+    """The ``Capture`` of ``run_in_process``: hub angle [rad] from the encoder counts (mid-count), the gauge codes,
+    the commanded torque [N*m], valid up to the guard's trip, with the rig's counts per strain and gauge positions."""
+    controller = run_in_process(config, plan, samples)
+    counts = np.array([r[0] for r in controller.records])
+    return Capture(plan, (counts + 0.5) * 2.0 * math.pi / controller.config.encoder_counts_per_rev,
+                   np.array([r[1] for r in controller.records], dtype=float),
+                   np.array([r[2] for r in controller.records]), controller.commander.guard.tripped_at or len(counts),
+                   plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
 
 
 def plant_scenario(config: PlantConfig, plan: ExcitationPlan, drive: str, node_id: int,

@@ -7,7 +7,6 @@ import pytest
 
 from flexsim.excitation import design_excitation
 from flexsim.identification import simulate_capture, _nrmse
-from flexsim.model import build_model
 
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("bench_identify", ROOT / "benchmarks" / "bench_identify.py")
@@ -84,18 +83,13 @@ def test_the_twin_leaves_every_estimate_bit_for_bit_and_its_term_is_what_widens_
     point, without it the polish-shift estimate)."""
     import numpy as np
 
-    from flexsim.identification import Capture, identify
-    from hil.core.plant import plant_gauges
-    from hil.rig.identify import replica_of, run_in_process
+    from flexsim.identification import identify
+    from hil.rig.identify import capture_in_process, replica_of
 
     config, _ = bench.draw_rig(4)
     guess = bench.guess_beam()
     plan = design_excitation(guess, 30.0, torque_limit_nm=bench.TORQUE_LIMIT_NM)
-    controller = run_in_process(config, plan)
-    counts = np.array([r[0] for r in controller.records])
-    capture = Capture(plan, (counts + 0.5) * 2 * np.pi / config.encoder_counts_per_rev,
-                      np.array([r[1] for r in controller.records], dtype=float), np.array([r[2] for r in controller.records]),
-                      len(counts), plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
+    capture = capture_in_process(config, plan)
     plain = identify(capture, guess, max_evaluations=15)
     twin = identify(capture, guess, max_evaluations=15, replica=replica_of(config))
     assert [e.value for e in plain.estimates.values()] == [e.value for e in twin.estimates.values()]
@@ -165,21 +159,15 @@ def test_start_from_the_transmissibility_finds_the_beam_under_heavy_friction():
     the guess's."""
     import math
 
-    import numpy as np
 
     from flexsim.excitation import design_excitation
-    from flexsim.identification import Capture, _internal, _layout, _natural, _transmissibility_start
-    from hil.core.plant import plant_gauges
-    from hil.rig.identify import run_in_process
+    from flexsim.identification import _internal, _layout, _natural, _transmissibility_start
+    from hil.rig.identify import capture_in_process
 
     config, truth = bench.draw_rig(13)
     guess = bench.guess_beam()
     plan = design_excitation(guess, 60.0, torque_limit_nm=bench.TORQUE_LIMIT_NM)
-    controller = run_in_process(config, plan)
-    counts = np.array([r[0] for r in controller.records])
-    capture = Capture(plan, (counts + 0.5) * 2 * np.pi / config.encoder_counts_per_rev,
-                      np.array([r[1] for r in controller.records], dtype=float), np.array([r[2] for r in controller.records]),
-                      len(counts), plant_gauges(config)[0].counts_per_strain, config.gauge_xi)
+    capture = capture_in_process(config, plan)
     layout = _layout(guess, True)
     start = {"youngs_modulus_pa": guess.youngs_modulus_pa, "hub_inertia_kgm2": guess.hub_inertia_kgm2,
              "tip_mass_kg": guess.tip_mass_kg, "hub_friction_nms": 0.0, "coulomb_friction_nm": guess.coulomb_friction_nm,
