@@ -159,7 +159,6 @@ def test_start_from_the_transmissibility_finds_the_beam_under_heavy_friction():
     the guess's."""
     import math
 
-
     from flexsim.excitation import design_excitation
     from flexsim.identification import _internal, _layout, _natural, _transmissibility_start
     from hil.rig.identify import capture_in_process
