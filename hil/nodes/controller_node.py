@@ -193,8 +193,8 @@ class ControllerNode:
         self.setpoint_counts = 0
         self.last_encoder_counts: int | None = None
         self._last_sample_counter = 0
-        self._stops_named: set[int] = set()
-        """The samples the stops sent at once named and no answer has passed yet (``_stop_frames``)."""
+        self._stop_named: int | None = None
+        """The sample the last stop sent at once named (``_stop_frames``)."""
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._fresh_since_enable = False
@@ -267,18 +267,14 @@ class ControllerNode:
     def _stop_frames(self, now_s: float) -> list[can.Message]:
         """The drive's disable frames and, where the TorqueCommand is the drive's command, one at once that carries
         the stop request of the controller's state (``stop_request_of``), naming the sample after the last one
-        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names), or, when
-        a stop already named that one (a timeout, then the host's reset), the next sample no stop named. Such a sample,
-        when it comes (after a stall: it was on its way), gets no TorqueCommand of its own (``_step``): two different
-        frames for one sample are the plant's "second sender" latch."""
+        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names). That sample,
+        when it comes (after a stall: it was on its way), gets no second, different TorqueCommand while the controller
+        is still out of RUN (``_step``): two frames for one sample are the plant's "second sender" latch."""
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            named = self._last_sample_counter + 1
-            while named in self._stops_named:  # a second stop (the host's reset after a timeout): a sample of its own
-                named += 1
-            self._stops_named.add(named)
-            frames += self._stop_torque_frames(Command(0, state), named, now_s)
+            self._stop_named = self._last_sample_counter + 1
+            frames += self._stop_torque_frames(Command(0, state), self._stop_named, now_s)
         return frames
 
     def _check_drive_fault(self, now_s: float) -> list[can.Message]:
@@ -392,18 +388,12 @@ class ControllerNode:
                                   setpoint_counts=self.setpoint_counts)
         command, self._follow_up = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
-        if self._stops_named and self._answered_by_a_stop(sample.sample_counter):
+        if sample.sample_counter == self._stop_named and command.state != ControllerState.RUN:
             return self.drive.torque_frames(torque_nm, now_s)  # the stop sent at once already answered it
         frame = self._torque_frame(command, sample.sample_counter, now_s)
         if self._torque_auth_due(sample.sample_counter):
             self._unsent_auth = frame
         return [*self.drive.torque_frames(torque_nm, now_s), frame]
-
-    def _answered_by_a_stop(self, sample_counter: int) -> bool:
-        """True when a stop sent at once named ``sample_counter``; the names it passed are forgotten."""
-        named = sample_counter in self._stops_named
-        self._stops_named = {n for n in self._stops_named if n > sample_counter}
-        return named
 
     def follow_up(self, now_s: float) -> list[can.Message]:
         """What the last ``answer`` left to send behind it: its TorqueCommand's SecOcAuth (protocol version 5), then

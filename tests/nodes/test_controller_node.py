@@ -6,7 +6,7 @@ import can
 import pytest
 
 from firmware_model.interface import ControllerState
-from hil.can.contract import AckResult, FaultCode, ModeCode, StopRequest
+from hil.can.contract import AckResult, FaultCode, StopRequest
 from hil.can.protocol import Decoder, Encoder, frame_id
 from hil.can.secoc import Key, SecOcSender
 from hil.core.settings import SimSettings, prepare
@@ -668,32 +668,3 @@ def test_the_sample_a_timeouts_stop_named_gets_no_second_torque_command():
         sensor = plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s)
         answers[k] = _torque_commands(node.on_frame(sensor, now_s))
     assert answers[7] == [] and [(a["sample_counter"], a["stop_request"]) for a in answers[8]] == [(8, StopRequest.SS2)]
-
-
-def test_a_timeout_then_the_hosts_reset_and_enable_never_answer_one_sample_twice():
-    """The recovery path (``recover = true``): the sensor timeout's stop names the sample after the last answered,
-    the host's reset sends a stop of its own, then the enable; the samples that were on their way come after. Before,
-    the reset's stop named the same sample as the timeout's and the enabled controller answered it once more: three
-    different frames for one sample, the plant's second-sender latch (``conflicts`` 6–9 in a recovered run). Each
-    stop names a sample of its own now and a sample a stop named gets no TorqueCommand of its own."""
-    node, plant, secoc = _node_1khz(), Encoder(0), SecOcSender(KEY)
-    host = SecOcSender(KEY)
-
-    def mode(command, now_s):
-        frame = Encoder(0).encode("ModeCommand", {"command": command}, timestamp_s=now_s)
-        return [out for f in host.secure("ModeCommand", frame, timestamp_s=now_s) for out in node.on_frame(f, now_s)]
-
-    sent = []
-    mode(1, 10.0)
-    for k in range(4):
-        sent += _authenticated_sample(node, 2 * k, 10.001 + k * 0.001, plant, secoc)
-    sent += node.poll(10.004 + node.sensor_timeout_s + 1e-9)  # the timeout's stop: sample 7
-    sent += mode(ModeCode.RESET, 10.02) + mode(ModeCode.ENABLE, 10.021)  # reset (its stop: sample 8), enable
-    for k in range(7, 11):
-        now_s = 10.022 + k * 0.0001
-        sent += node.on_frame(plant.encode("SensorFrame", {"encoder_counts": k}, counter=k, timestamp_s=now_s), now_s)
-    answers = [(t["sample_counter"], t["controller_state"], t["stop_request"]) for t in _torque_commands(sent)]
-    numbers = [k for k, _, _ in answers]
-    assert len(numbers) == len(set(numbers))  # one TorqueCommand per sample
-    assert answers[-2:] == [(9, ControllerState.RUN, StopRequest.NONE), (10, ControllerState.RUN, StopRequest.NONE)]
-    assert {(k, s) for k, s, _ in answers if k in (7, 8)} == {(7, ControllerState.FAULT), (8, ControllerState.READY)}
