@@ -113,14 +113,16 @@ def run(args: argparse.Namespace) -> int:
         live_address = None if args.live is None else parse_live_address(args.live)
     show = args.progress or sys.stderr.isatty()
     with ExitStack() as stack:
-        figures = stack.enter_context(FigureWorker())  # matplotlib imported beside the run, not after it
+        # lock-step: matplotlib imported beside the run, not after it; real time: after it (on 2 cores the import
+        # beside the nodes made the plant late: 2-9 deadline misses in a 40-s run)
+        figures = stack.enter_context(FigureWorker()) if scenario.timing == "lockstep" else None
         live = None if live_address is None else stack.enter_context(closing(LiveServer(*live_address)))
         if live is not None:
             print(f"flexlink hil: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)",
                   file=sys.stderr)
 
         def draw_figures(so_far: RunDigest) -> None:  # while the nodes stop and the summary is made
-            if len(so_far.truth["time_s"]) and so_far.timing is not None:
+            if figures is not None and len(so_far.truth["time_s"]) and so_far.timing is not None:
                 figures.draw(ReportFigures.of(build_report(so_far.path, so_far), so_far.path.parent))
 
         result = run_hil(scenario, spec, out, _draw if show else None, key_file, live, draw_figures)
