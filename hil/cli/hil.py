@@ -122,10 +122,11 @@ def run(args: argparse.Namespace) -> int:
                   file=sys.stderr)
 
         def draw_figures(so_far: RunDigest) -> None:  # while the nodes stop and the summary is made
-            if figures is not None and len(so_far.truth["time_s"]) and so_far.timing is not None:
+            if len(so_far.truth["time_s"]) and so_far.timing is not None:
                 figures.draw(ReportFigures.of(build_report(so_far.path, so_far), so_far.path.parent))
 
-        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live, draw_figures)
+        result = run_hil(scenario, spec, out, _draw if show else None, key_file, live,
+                         draw_figures if figures is not None else None)
         if show:
             print(file=sys.stderr)
         summary = result.summary
