@@ -231,18 +231,24 @@ def _alive(pid):
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux only")
-def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
-    """Broker, controller, plant and the figure worker are gone a few seconds after a ``kill -9`` of ``hil run``."""
+@pytest.mark.parametrize("timing, duration_s, processes, truth_lag", [
+    ("realtime", 60, ["controller", "plant", "uds-broker"], 300),
+    # lock-step draws its figures beside the run (matplotlib imported in a worker); 600 s so it is still running;
+    # the truth tap's second holds up to 15x as many samples (a flush of 125 and one tap second at <= 15x real time)
+    ("lockstep", 600, ["controller", "plant", "report-figures", "uds-broker"], 125 + 15 * 125),
+])
+def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path, timing, duration_s, processes, truth_lag):
+    """Broker, controller, plant (and in lock-step the figure worker) are gone a few seconds after a ``kill -9``."""
     out = tmp_path / "run"
-    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", "60", "--out", str(out)],
+    process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", str(duration_s),
+                                "--timing", timing, "--out", str(out)],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and _live_frames(out / "run.mcap") <= 4000:  # several decode batches (≈ 9 frames per sample)
         time.sleep(0.2)
     children = _children(process.pid)
-    # the auto channel's UDS broker, controller, plant (all three forked) and the report's figure worker
-    assert sorted(node_role(pid) or _process_name(pid) for pid in children) == \
-        ["controller", "plant", "report-figures", "uds-broker"]
+    # the auto channel's UDS broker, controller, plant (all three forked), in lock-step the report's figure worker
+    assert sorted(node_role(pid) or _process_name(pid) for pid in children) == processes
     process.send_signal(signal.SIGKILL)
     process.wait(10)
     deadline = time.monotonic() + 10
@@ -256,7 +262,7 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path):
     raw_torque = sum(m.data["id"] == frame_id("TorqueCommand") for m in run.messages["/can/frames"])
     assert raw_torque > 300 and len(run.messages.get("/can/TorqueCommand", [])) >= raw_torque - 150  # one batch: 125
     # the plant's truth too: its step log flushes every 125 samples, the tap logs what is there every second
-    assert len(run.messages.get("/plant/truth", [])) >= raw_torque - 300
+    assert len(run.messages.get("/plant/truth", [])) >= raw_torque - truth_lag
     assert build_report(out / "run.mcap").trajectory_source == SOURCE_TRUTH
 
 
