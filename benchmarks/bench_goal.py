@@ -57,6 +57,17 @@ def _variant_cell(score) -> str:
     return f"{_cell(score)} ({settled}, {score.overshoot_pct:.0f} %)"
 
 
+def _refinement_note(design: dict) -> str:
+    """The gain's origin in the design cell: refined for the variants, or the LQR kept because the refined gain
+    failed its linear check (``hil.studies.tune.check_refined``: what failed)."""
+    refinement = design.get("refinement")
+    if design.get("robust_gain"):
+        return ", K refined for the variants"
+    if refinement and not refinement["adopted"]:
+        return f", LQR kept ({refinement['reason']})"
+    return ""
+
+
 def markdown(rows: list[GoalRow], duration_s: float) -> str:
     """The goal table as markdown."""
     head = ("| L [m] | gauges | Kp, Kd, Kw, α | converged (seeds) after "
@@ -68,8 +79,7 @@ def markdown(rows: list[GoalRow], duration_s: float) -> str:
         if r.cost == "full-state":
             d = r.design
             gains = (f"full-state, {d['full_state_modes']} mode(s), w {d['lqr_tip_weight']:.3g}, q {d['lqr_rate_weight']:.3g}"
-                     + (", K refined for the variants" if d.get("robust_gain") else "")
-                     if d else f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)")
+                     + _refinement_note(d) if d else f"full-state, {len(s['state_weights']) // 2 - 1} mode(s)")
         else:
             gains = f"{s['q']:.3g}, {s['s']:.3g}, {s['strain_rate_weight'] * s['c3b']:.3g}, {s['tip_blend']:.2f}"
         conv = f"{sum(x.converged for x in r.seeds)}/{len(r.seeds)} / {sum(x.converged_tail for x in r.seeds)}/{len(r.seeds)}"

@@ -28,15 +28,22 @@ import numpy as np
 from hil.core.metrics import run_metrics
 from hil.core.settings import SimResult, verdict_basis
 from hil.core.tuning_table import TunedEntry, tuned_entry
-from hil.studies.tune import STEP_RAD, goal_beam, law_run, learning_run
+from hil.studies.tune import (
+    NOMINAL_LAW_FACTOR,
+    NOMINAL_LQR_FACTOR,
+    STEP_RAD,
+    goal_beam,
+    law_run,
+    learning_run,
+)
 
 GOAL_LENGTHS_M = (0.2, 0.4, 0.8, 1.2, 1.4, 1.6, 2.0)
 TAIL_S = 100.0
 """The "still converged" window at the end of a run [s]."""
 LAST_STEPS = 3
 MAX_OVERSHOOT_PCT = 10.0
-LQR_FACTOR = 2.0
-LAW_FACTOR = 1.2
+LQR_FACTOR = NOMINAL_LQR_FACTOR
+LAW_FACTOR = NOMINAL_LAW_FACTOR
 MAX_FLOAT_FIXED_PCT = 1.0
 PLOT_TAIL_PERIODS = 2
 """Reference periods of seed 0 kept for the goal figure."""

@@ -43,7 +43,7 @@ from hil.core.law_controller import FullStateLawController
 from hil.core.lqr import best_lqr_weight
 from hil.core.plant import Plant, PlantConfig
 from hil.core.reference import default_reference, parse_reference
-from hil.core.settings import SimResult, SimSettings
+from hil.core.settings import SimResult, SimSettings, verdict_basis
 from hil.core.settings_file import FRICTION_TABLE, ControllerSettings, friction_compensation_of
 from hil.core.tuning_table import GAUGE_POSITIONS
 from hil.studies.batched import BatchedLoop, member_of
@@ -184,16 +184,19 @@ class LawEvaluator:
         return self.score(self.config(kp, kd, kw, alpha), (kp, kd, kw, alpha), None, with_step)
 
     def evaluate_full_state(self, flexible_modes: int, tip_weight: float, torque_noise_nm: float,
-                            rate_weight: float = 0.0, robust_gain: tuple[float, ...] | None = None) -> Candidate:
+                            rate_weight: float = 0.0, robust_gain: tuple[float, ...] | None = None,
+                            refinement: dict[str, Any] | None = None) -> Candidate:
         """The full-state cost built from the observer-based LQR (``hil.core.full_state``), scored like a PD law;
-        ``robust_gain``: that design's gain refined for the plant variants (``refine_full_state``) instead."""
+        ``robust_gain``: that design's gain refined for the plant variants (``refine_full_state``) instead;
+        ``refinement``: the record of that refinement's check (``check_refined``), kept in the design result."""
         law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm, rate_weight,
                                   None if robust_gain is None else np.array(robust_gain))
         config = controller_config_for(self.nominal, **(self.base_settings | FULL_STATE_ESTIMATOR | law))
         gain = fixed_point_law(config).state_gain
         design = {"full_state_modes": flexible_modes, "lqr_tip_weight": tip_weight, "torque_noise_nm": torque_noise_nm,
                   "lqr_rate_weight": rate_weight,
-                  "robust_gain": None if robust_gain is None else tuple(float(v) for v in robust_gain)}
+                  "robust_gain": None if robust_gain is None else tuple(float(v) for v in robust_gain),
+                  "refinement": refinement}
         return self.score(config, (gain[0], gain[len(gain) // 2], 0.0, 1.0), FULL_STATE_ESTIMATOR | law | design)
 
     def score(self, config: ControllerConfig, gains: tuple[float, float, float, float], law: dict[str, Any] | None,
@@ -259,8 +262,10 @@ FULL_STATE_GRID = ((1, 2, 3), tuple(float(w) for w in np.geomspace(1.0, 1000.0, 
 LQR weight on each flexible mode's rate)."""
 FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
 """The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
-FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight", "robust_gain")
-"""The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields."""
+FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight", "robust_gain",
+                          "refinement")
+"""The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields (``refinement``:
+``check_refined``'s record when the tuner refined the gain, adopted or not; None when it did not try)."""
 FULL_STATE_SIMULATED = 8
 """The full-state candidates (best linear score first) whose law the tuner runs on the realistic plant."""
 FULL_STATE_OVERSHOOT_PCT = 5.0
@@ -270,9 +275,20 @@ LAW_PERIODS = 3
 ROBUST_REFINED = 2
 """The full-state laws (best law-run score first) whose gain the tuner refines for the plant variants when no law
 run holds on every variant within ``FINE_FRACTION`` of a step (``refine_full_state``)."""
-ROBUST_NOMINAL_LQR = 1.5
-"""A refined gain's nominal 2 % settling target, x the true-state LQR's (the goal's bound is 2 x; room for the
-realistic sensors and the learned law)."""
+NOMINAL_LAW_FACTOR = 1.2
+"""The goal's nominal settling bound: at most this x the design's own law run directly (``hil.studies.goal``)."""
+NOMINAL_LQR_FACTOR = 2.0
+"""The goal's nominal settling bound: at most this x the true-state LQR's."""
+ROBUST_NOMINAL_MARGIN = 0.9
+"""A refined gain's nominal step must be inside its bound with this margin: ``nominal_bound_s``."""
+ROBUST_NOMINAL_BAND = 0.015
+"""A refined gain's nominal step must be inside +-1.5 % (not only the goal's 2 %) by its bound, and by
+``NOMINAL_LAW_FACTOR`` x its own entry into +-``ROBUST_OUTER_BAND``: a learned law a little off the fixed point then
+settles inside both halves of the goal's bound (2 x LQR and 1.2 x its law's). An overshoot at the 2 % band edge
+moved the 2 % settling of the round-10 1.4 m refined law from 1.5 to 1.95 s between seeds (its 1.5 % settling:
+2.33 s)."""
+ROBUST_OUTER_BAND = 0.025
+"""The outer band of that check (``ROBUST_NOMINAL_BAND``)."""
 ROBUST_EVALUATIONS = 300
 """Nelder-Mead's evaluations of a gain refinement (each: the linear step on the nominal plant and 4 variants)."""
 ROBUST_SIMPLEX = 0.3
@@ -319,46 +335,111 @@ def holds_every_variant(runs: list[SimResult], variant_limit_s: float) -> bool:
             and max((_worst_settling_s(r) for r in runs[1:]), default=0.0) <= variant_limit_s)
 
 
-def _linear_step_figures(plant: Plant, config: ControllerConfig, duration_s: float) -> tuple[float, float, float]:
-    """(2 % settling [s], ``FINE_BAND`` settling [s], overshoot [%]) of ``config``'s saturated linear step on ``plant``;
-    ``UNSETTLED_PENALTY_S`` for a settling that does not happen within ``duration_s`` or an unstable loop."""
+def _linear_step_figures(plant: Plant, config: ControllerConfig, duration_s: float,
+                         bands: tuple[float, ...] = (0.02, FINE_BAND)) -> tuple[tuple[float, ...], float]:
+    """(settling [s] into each of ``bands`` (fractions of the step), overshoot [%]) of ``config``'s saturated linear
+    step on ``plant``; ``UNSETTLED_PENALTY_S`` for a settling that does not happen within ``duration_s`` or an
+    unstable loop (overshoot then inf)."""
     loop = sampled_loop(plant, config)
     if np.max(np.abs(np.linalg.eigvals(loop.a + np.outer(loop.b_tau, loop.k)))) >= 1.0:
-        return UNSETTLED_PENALTY_S, UNSETTLED_PENALTY_S, math.inf
+        return tuple(UNSETTLED_PENALTY_S for _ in bands), math.inf
     step = fixed_point_step(plant, config, STEP_RAD, duration_s)
-    fine = settling_time(step.time_s, step.tip_rad, STEP_RAD, FINE_BAND)
-    coarse = step.settling_time_s
-    return (UNSETTLED_PENALTY_S if coarse is None else coarse, UNSETTLED_PENALTY_S if fine is None else fine,
-            step.overshoot_pct)
+    settled = (settling_time(step.time_s, step.tip_rad, STEP_RAD, band) for band in bands)
+    return tuple(UNSETTLED_PENALTY_S if s is None else s for s in settled), step.overshoot_pct
 
 
-def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_target_s: float) -> Candidate:
+NOMINAL_BANDS = (0.02, ROBUST_NOMINAL_BAND, ROBUST_OUTER_BAND)
+"""The nominal step's bands the refinement and its check look at (the goal's, the inner and the outer margin band)."""
+
+
+def nominal_bound_s(lqr_settling_s: float) -> float:
+    """The nominal settling bound [s] a refined gain must keep: ``ROBUST_NOMINAL_MARGIN`` x ``NOMINAL_LQR_FACTOR`` x
+    the true-state LQR's ``lqr_settling_s`` [s]. The goal's other half, 1.2 x the shipped law's own settling, is kept by
+    ``_nominal_excess_s``' second term. The observer-based LQR before refinement sets no bound: at 1.4 m its 1.2 x
+    (1.49 s) leaves no refined gain found that holds tip mass x 0.5 (docs/beyond-paper.md); its settling is kept in
+    the refinement record (``observer_lqr_settling_s``)."""
+    return ROBUST_NOMINAL_MARGIN * NOMINAL_LQR_FACTOR * lqr_settling_s
+
+
+def _nominal_excess_s(settling: tuple[float, ...], bound_s: float) -> float:
+    """How far [s] a nominal step (settling into ``NOMINAL_BANDS``) is outside the refinement's nominal constraint:
+    inside +-``ROBUST_NOMINAL_BAND`` by ``bound_s`` and by ``NOMINAL_LAW_FACTOR`` x its entry into the outer band."""
+    _, inner, outer = settling
+    return max(0.0, inner - bound_s) + max(0.0, inner - NOMINAL_LAW_FACTOR * outer)
+
+
+def _refinement_plants(evaluator: LawEvaluator) -> list[Plant]:
+    """The nominal plant, then EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the goal's robustness runs)."""
+    return [evaluator.nominal] + evaluator.variants[:len(EI_FACTORS) + len(TIP_MASS_FACTORS)]
+
+
+VARIANT_NAMES = ("EI x0.8", "EI x1.2", "tip mass x0.5", "tip mass x1.5")
+"""The goal's plant variants, in ``_refinement_plants`` order after the nominal plant."""
+
+
+def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_bound: float) -> Candidate:
     """``candidate``'s design with its gain K refined for the goal's plant variants (a multi-model design on the
     same observer): Nelder-Mead over the log of each entry of K from the LQR's, minimising the worst ``FINE_BAND``
     settling of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the verdict's dwell
-    peak-to-peak of 1 % needs the fine band), plus 5 x the nominal 2 % settling beyond ``nominal_target_s`` and
+    peak-to-peak of 1 % needs the fine band), plus 10 x the nominal step's excess over its constraint
+    (``_nominal_excess_s``: inside +-1.5 % by ``nominal_bound`` [s] and by 1.2 x its entry into +-2.5 %) and
     0.2 s per % of nominal overshoot beyond ``FULL_STATE_OVERSHOOT_PCT``. The weights are then solved from the
-    refined K as from the LQR's (``hil.core.full_state.weights_for_gain``): the fixed point is the refined K."""
+    refined K as from the LQR's (``hil.core.full_state.weights_for_gain``): the fixed point is the refined K.
+    Whether the result is adopted is ``check_refined``'s call."""
     law = candidate.law
     assert law is not None
     config = controller_config_for(evaluator.nominal, **(evaluator.base_settings | _shippable(law)))
     model = reduced_model(evaluator.nominal, law["full_state_modes"])
     start = np.asarray(fixed_point_law(config).state_gain)
-    plants = [evaluator.nominal] + evaluator.variants[:len(EI_FACTORS) + len(TIP_MASS_FACTORS)]
+    plants = _refinement_plants(evaluator)
 
     def objective(log_scale: np.ndarray) -> float:
         weights = weights_for_gain(model, start * np.exp(log_scale))
         trial = dataclasses.replace(config, state_weights=tuple(float(w) for w in weights))
-        figures = [_linear_step_figures(p, trial, evaluator.step_s) for p in plants]
-        nominal_s, _, overshoot = figures[0]
-        return (max(fine for _, fine, _ in figures[1:]) + 5.0 * max(0.0, nominal_s - nominal_target_s)
+        nominal, overshoot = _linear_step_figures(plants[0], trial, evaluator.step_s, NOMINAL_BANDS)
+        fine = max(_linear_step_figures(p, trial, evaluator.step_s, (FINE_BAND,))[0][0] for p in plants[1:])
+        return (fine + 10.0 * _nominal_excess_s(nominal, nominal_bound)
                 + 0.2 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT))
 
     zero = np.zeros(start.size)
     found = minimize(objective, zero, method="Nelder-Mead",
                      options={"maxfev": ROBUST_EVALUATIONS, "initial_simplex": np.vstack([zero, ROBUST_SIMPLEX * np.eye(start.size)])})
-    design = [law[k] for k in FULL_STATE_DESIGN_KEYS[:-1]]
+    design = [law[k] for k in FULL_STATE_DESIGN_KEYS[:4]]
     return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in start * np.exp(found.x)))
+
+
+def variant_limit_s(evaluator: LawEvaluator, plant: Plant) -> float:
+    """The latest [s] a variant's linear step may enter +-``FINE_BAND`` for the goal's verdict to see it settled: the
+    step's length less the verdict's dwell on that plant (``hil.core.metrics``: inside 2 % and at most 1 % peak to
+    peak over the dwell, which +-0.5 % guarantees)."""
+    return evaluator.step_s - verdict_basis(plant).dwell_s
+
+
+def check_refined(evaluator: LawEvaluator, refined: Candidate, nominal_bound: float) -> dict[str, Any]:
+    """The linear check a refined gain must pass to be adopted: on every goal variant (``VARIANT_NAMES``) the
+    saturated linear step stable and inside +-``FINE_BAND`` by ``variant_limit_s`` (so that the goal's verdict sees it
+    settled), and the nominal step inside its constraint (``_nominal_excess_s`` = 0: inside +-1.5 % by
+    ``nominal_bound`` [s] and by 1.2 x its entry into +-2.5 %). Returns the design result's ``refinement`` record:
+    ``adopted``, the figures [s] and, when not adopted, ``reason`` (one line naming what failed)."""
+    assert refined.law is not None
+    config = controller_config_for(evaluator.nominal, **(evaluator.base_settings | _shippable(refined.law)))
+    plants = _refinement_plants(evaluator)
+    nominal, _ = _linear_step_figures(plants[0], config, evaluator.step_s, NOMINAL_BANDS)
+    variants = {name: (_linear_step_figures(p, config, evaluator.step_s, (FINE_BAND,))[0][0],
+                       variant_limit_s(evaluator, p)) for name, p in zip(VARIANT_NAMES, plants[1:])}
+    failures = [f"{name} inside 0.5 % at {s:.2f} s > {limit:.2f} s" for name, (s, limit) in variants.items() if s > limit]
+    if _nominal_excess_s(nominal, nominal_bound) > 0.0:
+        failures.append(f"nominal inside 1.5 % at {nominal[1]:.2f} s, bound {nominal_bound:.2f} s and "
+                        f"{NOMINAL_LAW_FACTOR:g} x {nominal[2]:.2f} s")
+    record: dict[str, Any] = {
+        "adopted": not failures, "nominal_bound_s": nominal_bound,
+        "nominal_settling_s": nominal[0], "nominal_inner_settling_s": nominal[1], "nominal_outer_settling_s": nominal[2],
+        "variant_fine_settling_s": {name: s for name, (s, _) in variants.items()},
+        "variant_limit_s": {name: limit for name, (_, limit) in variants.items()}, "gain": refined.law["robust_gain"],
+    }
+    if failures:
+        record["reason"] = "refined gain not adopted (linear check): " + "; ".join(failures)
+    return record
 
 
 def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | None = None) -> Candidate:
@@ -367,8 +448,9 @@ def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | N
     directly (``law_run``: realistic sensors, ``LAW_PERIODS`` reference periods) on the plant and on EI x 0.8 / 1.2,
     tip mass x 0.5 / 1.5; least ``law_run_score`` wins (variants settled within ``FINE_FRACTION`` of a step).
     When none of them holds on every variant (``holds_every_variant``), the ``ROBUST_REFINED`` best have their gain
-    refined for the variants (``refine_full_state``, nominal target ``ROBUST_NOMINAL_LQR`` x the true-state LQR's)
-    and run the same way; least score of all wins."""
+    refined for the variants (``refine_full_state``, nominal bound ``nominal_bound_s``); a refined gain that passes
+    ``check_refined`` is run the same way and competes; one that fails it is dropped and the LQR design it came from
+    keeps its gain, its ``refinement`` record saying why. Least score of all wins."""
     evaluator = LawEvaluator(plant_config, base_settings)
     nyquist_hz = 0.5 / evaluator.nominal.config.period_s
     below = sum(1 for f in evaluator.nominal.model.natural_frequencies_hz if f < nyquist_hz)
@@ -388,12 +470,29 @@ def tune_full_state(plant_config: PlantConfig, base_settings: dict[str, Any] | N
     scored = sorted(((law_run_score(r, limit_s), holds_every_variant(r, limit_s), c)
                      for c, r in ((c, runs(c)) for c in candidates[:FULL_STATE_SIMULATED])), key=lambda s: s[0])
     if not any(holds for _, holds, _ in scored):
-        target_s = ROBUST_NOMINAL_LQR * lqr_yardstick(length_m, beam)[0]
-        for _, _, c in scored[:ROBUST_REFINED]:
-            refined = refine_full_state(evaluator, c, target_s)
-            refined_runs = runs(refined)
-            scored.append((law_run_score(refined_runs, limit_s), holds_every_variant(refined_runs, limit_s), refined))
+        lqr_s = lqr_yardstick(length_m, beam)[0]
+        for i, (score_s, holds, c) in enumerate(scored[:ROBUST_REFINED]):
+            chosen = adopt_refined(evaluator, c, lqr_s)
+            if chosen.law["refinement"]["adopted"]:
+                refined_runs = runs(chosen)
+                scored.append((law_run_score(refined_runs, limit_s), holds_every_variant(refined_runs, limit_s), chosen))
+            else:
+                scored[i] = (score_s, holds, chosen)
     return min(scored, key=lambda s: s[0])[2]
+
+
+def adopt_refined(evaluator: LawEvaluator, candidate: Candidate, lqr_settling_s: float) -> Candidate:
+    """``candidate``'s gain refined for the variants (``refine_full_state``, bound ``nominal_bound_s`` of
+    ``lqr_settling_s`` [s], the true-state LQR's) if the refined gain passes ``check_refined``; else ``candidate``
+    itself, the LQR's gain kept. Either way the design result's ``refinement`` says what the check found (and, when
+    the LQR is kept, why)."""
+    assert candidate.law is not None
+    bound = nominal_bound_s(lqr_settling_s)
+    refined = refine_full_state(evaluator, candidate, bound)
+    record = check_refined(evaluator, refined, bound) | {"observer_lqr_settling_s": candidate.settling_time_s}
+    kept = refined if record["adopted"] else candidate
+    assert kept.law is not None
+    return dataclasses.replace(kept, law=kept.law | {"refinement": record})
 
 
 LEARNING_RATE_GRID = (0.05, 0.1, 0.2)
