@@ -199,3 +199,90 @@ def test_full_state_refined_gain_is_the_fixed_point_and_settles_the_variants_no_
     after, config = worst_fine_s(refined)
     assert fixed_point_law(config).state_gain == pytest.approx(refined.law["robust_gain"], rel=1e-9)
     assert after < before - 0.5
+
+
+def _fine_settling_s(plant, config, duration_s: float) -> float:
+    """Entry into +-0.5 % of the saturated linear step of ``config`` on ``plant`` [s], recomputed here."""
+    from hil.studies import tune
+    from hil.studies.fixed_point import fixed_point_step, settling_time
+
+    step = fixed_point_step(plant, config, tune.STEP_RAD, duration_s)
+    fine = settling_time(step.time_s, step.tip_rad, tune.STEP_RAD, tune.FINE_BAND)
+    return math.inf if fine is None else fine
+
+
+def test_full_state_nominal_excess_is_the_inner_band_beyond_the_bound_and_beyond_1_2_x_the_outer_entry():
+    """Hand-computed: settling (2 %, 1.5 %, 2.5 %) = (1.5, 2.3, 1.5) s against a 1.8 s bound: 0.5 + (2.3 - 1.8)."""
+    from hil.studies.tune import _nominal_excess_s, nominal_bound_s
+
+    assert _nominal_excess_s((1.5, 2.3, 1.5), 1.8) == pytest.approx(0.5 + 0.5)
+    assert _nominal_excess_s((1.5, 1.6, 1.4), 1.8) == 0.0
+    assert _nominal_excess_s((1.5, 1.7, 1.4), 1.8) == pytest.approx(1.7 - 1.2 * 1.4)
+    assert nominal_bound_s(1.0) == pytest.approx(0.9 * 2.0)
+
+
+ROUND_10_GAIN_2_0_M = (3.589502395287124, -4.4077326541265895, 5.877898862294962, -5.092687708635324,
+                       3.855605016949699, 0.04789761183421861, 0.17223406382917678, -0.41506722645270505)
+"""The gain round 10's refinement shipped at 2.0 m (3 modes, w = 17.8, q = 0.3): its goal run on tip mass x 0.5 did
+not converge (benchmarks/results/bench_goal_full_state.json of that round: 17.47 s)."""
+
+
+def test_full_state_refinement_that_fails_its_linear_check_keeps_the_lqr_and_says_why(monkeypatch):
+    """2.0 m, the round-10 design with the refined gain it shipped (``refine_full_state`` stubbed to return it): the
+    refined gain is not adopted. The candidate keeps the LQR's weights, and its refinement record names tip mass x 0.5
+    with the entry into +-0.5 % recomputed here from the refined gain's own step, beyond the step (20 s) less the
+    verdict's dwell on that plant (max(3 s, 1.5 / f1))."""
+    from hil.core.metrics import DWELL_MIN_S, DWELL_MODE_PERIODS
+    from hil.studies import tune
+    from hil.studies.fixed_point import fixed_point_law
+
+    evaluator = LawEvaluator(goal_plant_config(2.0, 1))
+    lqr = evaluator.evaluate_full_state(3, 10**1.25, 1e-3, 0.3)
+    refined = evaluator.evaluate_full_state(3, 10**1.25, 1e-3, 0.3, robust_gain=ROUND_10_GAIN_2_0_M)
+    monkeypatch.setattr(tune, "refine_full_state", lambda ev, candidate, bound: refined)
+    kept = tune.adopt_refined(evaluator, lqr, 1.512)
+    record = kept.law["refinement"]
+    assert record["adopted"] is False and kept.law["robust_gain"] is None
+    assert kept.law["state_weights"] == lqr.law["state_weights"]
+    assert record["observer_lqr_settling_s"] == lqr.settling_time_s
+    assert "tip mass x0.5" in record["reason"] and "refined gain not adopted" in record["reason"]
+    light = evaluator.variants[2]
+    assert light.config.beam.tip_mass_kg == pytest.approx(0.5 * evaluator.nominal.config.beam.tip_mass_kg)
+    limit = 20.0 - max(DWELL_MIN_S, DWELL_MODE_PERIODS / light.model.natural_frequencies_hz[0])
+    assert record["variant_limit_s"]["tip mass x0.5"] == pytest.approx(limit)
+    config = controller_config_for(evaluator.nominal, **tune._shippable(refined.law))
+    assert fixed_point_law(config).state_gain == pytest.approx(ROUND_10_GAIN_2_0_M, rel=1e-9)  # the fixed point is K
+    assert record["variant_fine_settling_s"]["tip mass x0.5"] == pytest.approx(_fine_settling_s(light, config, 20.0))
+    assert _fine_settling_s(light, config, 20.0) > limit
+    # the same check on a gain that holds adopts it (the record's gain then ships)
+    monkeypatch.setattr(tune, "check_refined", lambda ev, c, bound: {"adopted": True, "gain": c.law["robust_gain"]})
+    adopted = tune.adopt_refined(evaluator, lqr, 1.512)
+    assert adopted.law["robust_gain"] == pytest.approx(ROUND_10_GAIN_2_0_M)
+    assert adopted.law["state_weights"] == refined.law["state_weights"] != lqr.law["state_weights"]
+
+
+ROBUST_GAIN_1_4_M = (3.5923170411405314, -3.3391038813328975, 7.210686806431786, -2.8211058822290918,
+                     2.346958444349279, 0.23088095130046102, 0.35334555983081284, -0.28239277657640977)
+"""A gain the refinement found at 1.4 m (3 modes, w = 17.8, q = 0.3; 300 evaluations, nominal bound 1.84 s)."""
+
+
+def test_full_state_refined_gain_that_holds_every_variant_passes_the_check_and_is_its_fixed_point():
+    """1.4 m: ``ROBUST_GAIN_1_4_M`` passes ``check_refined``: each variant's entry into +-0.5 %, recomputed here, within
+    the 10-s step less the 3-s dwell; the nominal step inside 1.5 % by 0.9 x 2 x the true-state LQR's 1.024 s; and
+    the weights solved from it have it as their fixed point."""
+    from hil.studies import tune
+    from hil.studies.fixed_point import fixed_point_law, fixed_point_step, settling_time
+
+    evaluator = LawEvaluator(goal_plant_config(1.4, 1))
+    refined = evaluator.evaluate_full_state(3, 10**1.25, 1e-3, 0.3, robust_gain=ROBUST_GAIN_1_4_M)
+    bound = tune.nominal_bound_s(1.024)
+    record = tune.check_refined(evaluator, refined, bound)
+    assert record["adopted"] is True and "reason" not in record
+    config = controller_config_for(evaluator.nominal, **tune._shippable(refined.law))
+    assert fixed_point_law(config).state_gain == pytest.approx(ROBUST_GAIN_1_4_M, rel=1e-9)
+    for name, plant in zip(tune.VARIANT_NAMES, evaluator.variants[:4]):
+        assert record["variant_fine_settling_s"][name] == pytest.approx(_fine_settling_s(plant, config, 10.0))
+        assert _fine_settling_s(plant, config, 10.0) <= 10.0 - 3.0
+    step = fixed_point_step(evaluator.nominal, config, tune.STEP_RAD, 10.0)
+    inner = settling_time(step.time_s, step.tip_rad, tune.STEP_RAD, 0.015)
+    assert inner == pytest.approx(record["nominal_inner_settling_s"]) and inner <= bound
