@@ -401,11 +401,15 @@ def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_bou
         return (fine + 10.0 * _nominal_excess_s(nominal, nominal_bound)
                 + 0.2 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT))
 
-    zero = np.zeros(start.size)
-    found = minimize(objective, zero, method="Nelder-Mead",
-                     options={"maxfev": ROBUST_EVALUATIONS, "initial_simplex": np.vstack([zero, ROBUST_SIMPLEX * np.eye(start.size)])})
+    best, spent = np.zeros(start.size), 0
+    while spent < ROBUST_EVALUATIONS:  # restarts: on the stepwise objective a simplex can collapse on a plateau
+        found = minimize(objective, best, method="Nelder-Mead",
+                         options={"maxfev": ROBUST_EVALUATIONS - spent,
+                                  "initial_simplex": np.vstack([best, best + ROBUST_SIMPLEX * np.eye(start.size)])})
+        spent += max(int(found.nfev), 1)
+        best = found.x
     design = [law[k] for k in FULL_STATE_DESIGN_KEYS[:4]]
-    return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in start * np.exp(found.x)))
+    return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in start * np.exp(best)))
 
 
 def variant_limit_s(evaluator: LawEvaluator, plant: Plant) -> float:
