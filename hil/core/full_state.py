@@ -174,15 +174,24 @@ def learned_gain(a: np.ndarray, b: np.ndarray, weights: np.ndarray, r: float) ->
 
 def full_state_settings(plant: Plant, flexible_modes: int, tip_weight: float,
                         torque_noise_nm: float = TORQUE_NOISE_NM, rate_weight: float = 0.0,
-                        feedback_gain: np.ndarray | None = None) -> dict[str, Any]:
+                        feedback_gain: np.ndarray | None = None,
+                        filter_gain: np.ndarray | None = None) -> dict[str, Any]:
     """``ControllerConfig`` settings of ``cost="full-state"`` for ``plant``: the observer-based LQR's gain
     (``design_gain``; or ``feedback_gain``, K [N*m per state unit] of the reduced model's states, when given: the
     tuner's gain refined for the plant variants) as the learning fixed point (R = 1), the input scales from its
-    step (``input_scales``). The supervisor's cost-rise check is switched off: the state terms (W up to ~1e5 on
-    the rigid angle) exceed the Q.S range of the cost, the weight-norm check stays."""
+    step (``input_scales``); the observer's gain ``observer_gain`` (or ``filter_gain``, L (n, 1 + gauges), when
+    given: the tuner's observer gain refined for the variants; the fixed point does not depend on L). The
+    supervisor's cost-rise check is switched off: the state terms (W up to ~1e5 on the rigid angle) exceed the Q.S
+    range of the cost, the weight-norm check stays."""
     model = reduced_model(plant, flexible_modes)
     rad_per_count = 2.0 * np.pi / plant.encoder.counts_per_rev
     gain = observer_gain(model, rad_per_count, torque_noise_nm)
+    if filter_gain is not None:
+        refined = np.asarray(filter_gain, dtype=float)
+        if refined.shape != gain.shape or not np.all(np.isfinite(refined)):
+            raise ValueError(f"filter_gain must be {gain.shape[0]} x {gain.shape[1]} finite values (states x "
+                             f"measurements of the reduced model); got shape {refined.shape}")
+        gain = refined
     if feedback_gain is None:
         feedback = design_gain(model, tip_weight, rate_weight)
     else:

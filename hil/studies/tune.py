@@ -185,17 +185,21 @@ class LawEvaluator:
 
     def evaluate_full_state(self, flexible_modes: int, tip_weight: float, torque_noise_nm: float,
                             rate_weight: float = 0.0, robust_gain: tuple[float, ...] | None = None,
+                            robust_observer_gain: tuple[tuple[float, ...], ...] | None = None,
                             refinement: dict[str, Any] | None = None) -> Candidate:
         """The full-state cost built from the observer-based LQR (``hil.core.full_state``), scored like a PD law;
-        ``robust_gain``: that design's gain refined for the plant variants (``refine_full_state``) instead;
-        ``refinement``: the record of that refinement's check (``check_refined``), kept in the design result."""
+        ``robust_gain`` / ``robust_observer_gain``: that design's state-feedback gain K / observer gain L refined
+        for the plant variants (``refine_full_state``) instead; ``refinement``: the record of that refinement's check
+        (``check_refined``), kept in the design result."""
         law = full_state_settings(self.nominal, flexible_modes, tip_weight, torque_noise_nm, rate_weight,
-                                  None if robust_gain is None else np.array(robust_gain))
+                                  None if robust_gain is None else np.array(robust_gain),
+                                  None if robust_observer_gain is None else np.array(robust_observer_gain))
         config = controller_config_for(self.nominal, **(self.base_settings | FULL_STATE_ESTIMATOR | law))
         gain = fixed_point_law(config).state_gain
         design = {"full_state_modes": flexible_modes, "lqr_tip_weight": tip_weight, "torque_noise_nm": torque_noise_nm,
                   "lqr_rate_weight": rate_weight,
                   "robust_gain": None if robust_gain is None else tuple(float(v) for v in robust_gain),
+                  "robust_observer_gain": None if robust_observer_gain is None else law["state_observer_l"],
                   "refinement": refinement}
         return self.score(config, (gain[0], gain[len(gain) // 2], 0.0, 1.0), FULL_STATE_ESTIMATOR | law | design)
 
@@ -263,7 +267,7 @@ LQR weight on each flexible mode's rate)."""
 FULL_STATE_ESTIMATOR = {"velocity_estimator": "observer", "velocity_observer_hz": OBSERVER_HZ}
 """The hub-velocity estimator the full-state settings keep (for the envelope, the fallback law and friction)."""
 FULL_STATE_DESIGN_KEYS = ("full_state_modes", "lqr_tip_weight", "torque_noise_nm", "lqr_rate_weight", "robust_gain",
-                          "refinement")
+                          "robust_observer_gain", "refinement")
 """The design figures a full-state candidate's ``law`` carries beside its ``ControllerConfig`` fields (``refinement``:
 ``check_refined``'s record when the tuner refined the gain, adopted or not; None when it did not try)."""
 FULL_STATE_SIMULATED = 8
@@ -289,7 +293,7 @@ moved the 2 % settling of the round-10 1.4 m refined law from 1.5 to 1.95 s betw
 2.33 s)."""
 ROBUST_OUTER_BAND = 0.025
 """The outer band of that check (``ROBUST_NOMINAL_BAND``)."""
-ROBUST_EVALUATIONS = 300
+ROBUST_EVALUATIONS = 600
 """Nelder-Mead's evaluations of a gain refinement (each: the linear step on the nominal plant and 4 variants)."""
 ROBUST_SIMPLEX = 0.3
 """The refinement's first step in the log of each gain entry."""
@@ -378,38 +382,48 @@ VARIANT_NAMES = ("EI x0.8", "EI x1.2", "tip mass x0.5", "tip mass x1.5")
 
 
 def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_bound: float) -> Candidate:
-    """``candidate``'s design with its gain K refined for the goal's plant variants (a multi-model design on the
-    same observer): Nelder-Mead over the log of each entry of K from the LQR's, minimising the worst ``FINE_BAND``
-    settling of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the verdict's dwell
-    peak-to-peak of 1 % needs the fine band), plus 10 x the nominal step's excess over its constraint
-    (``_nominal_excess_s``: inside +-1.5 % by ``nominal_bound`` [s] and by 1.2 x its entry into +-2.5 %) and
-    0.2 s per % of nominal overshoot beyond ``FULL_STATE_OVERSHOOT_PCT``. The weights are then solved from the
-    refined K as from the LQR's (``hil.core.full_state.weights_for_gain``): the fixed point is the refined K.
-    Whether the result is adopted is ``check_refined``'s call."""
+    """``candidate``'s design with its state-feedback gain K and its observer gain L refined for the goal's plant
+    variants (a multi-model design): Nelder-Mead (restarted from its best point until ``ROBUST_EVALUATIONS`` are
+    spent) over the log of each entry of K and of L from the design's, minimising the worst ``FINE_BAND`` settling
+    of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the verdict's dwell peak-to-peak of
+    1 % needs the fine band), plus 10 x the nominal step's excess over its constraint (``_nominal_excess_s``: inside
+    +-1.5 % by ``nominal_bound`` [s] and by 1.2 x its entry into +-2.5 %) and 0.2 s per % of nominal overshoot
+    beyond ``FULL_STATE_OVERSHOOT_PCT``. L matters as much as K: the Kalman gain of the nominal model leaves the
+    estimate of a lighter tip ringing (docs/beyond-paper.md, round 5). The weights are then solved from the refined
+    K as from the LQR's (``hil.core.full_state.weights_for_gain``, which L does not enter): the fixed point is the
+    refined K. Whether the result is adopted is ``check_refined``'s call."""
     law = candidate.law
     assert law is not None
     config = controller_config_for(evaluator.nominal, **(evaluator.base_settings | _shippable(law)))
     model = reduced_model(evaluator.nominal, law["full_state_modes"])
     start = np.asarray(fixed_point_law(config).state_gain)
+    filter_start = np.array(config.state_observer_l, dtype=float)
     plants = _refinement_plants(evaluator)
 
+    def gains(log_scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return start * np.exp(log_scale[:start.size]), filter_start * np.exp(log_scale[start.size:]).reshape(filter_start.shape)
+
     def objective(log_scale: np.ndarray) -> float:
-        weights = weights_for_gain(model, start * np.exp(log_scale))
-        trial = dataclasses.replace(config, state_weights=tuple(float(w) for w in weights))
+        gain, filter_gain = gains(log_scale)
+        trial = dataclasses.replace(config, state_weights=tuple(float(w) for w in weights_for_gain(model, gain)),
+                                    state_observer_l=tuple(tuple(float(v) for v in row) for row in filter_gain))
         nominal, overshoot = _linear_step_figures(plants[0], trial, evaluator.step_s, NOMINAL_BANDS)
         fine = max(_linear_step_figures(p, trial, evaluator.step_s, (FINE_BAND,))[0][0] for p in plants[1:])
         return (fine + 10.0 * _nominal_excess_s(nominal, nominal_bound)
                 + 0.2 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT))
 
-    best, spent = np.zeros(start.size), 0
+    size = start.size + filter_start.size
+    best, spent = np.zeros(size), 0
     while spent < ROBUST_EVALUATIONS:  # restarts: on the stepwise objective a simplex can collapse on a plateau
         found = minimize(objective, best, method="Nelder-Mead",
                          options={"maxfev": ROBUST_EVALUATIONS - spent,
-                                  "initial_simplex": np.vstack([best, best + ROBUST_SIMPLEX * np.eye(start.size)])})
+                                  "initial_simplex": np.vstack([best, best + ROBUST_SIMPLEX * np.eye(size)])})
         spent += max(int(found.nfev), 1)
         best = found.x
+    gain, filter_gain = gains(best)
     design = [law[k] for k in FULL_STATE_DESIGN_KEYS[:4]]
-    return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in start * np.exp(best)))
+    return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in gain),
+                                         robust_observer_gain=tuple(tuple(float(v) for v in row) for row in filter_gain))
 
 
 def variant_limit_s(evaluator: LawEvaluator, plant: Plant) -> float:
@@ -440,6 +454,7 @@ def check_refined(evaluator: LawEvaluator, refined: Candidate, nominal_bound: fl
         "nominal_settling_s": nominal[0], "nominal_inner_settling_s": nominal[1], "nominal_outer_settling_s": nominal[2],
         "variant_fine_settling_s": {name: s for name, (s, _) in variants.items()},
         "variant_limit_s": {name: limit for name, (_, limit) in variants.items()}, "gain": refined.law["robust_gain"],
+        "observer_gain": refined.law["robust_observer_gain"],
     }
     if failures:
         record["reason"] = "refined gain not adopted (linear check): " + "; ".join(failures)

@@ -124,6 +124,32 @@ def test_a_given_feedback_gain_is_the_fixed_point_and_its_weights_solve_for_it()
         full_state_settings(plant, 2, 10.0, feedback_gain=gain[:-1])
 
 
+def test_a_given_filter_gain_is_the_observers_and_leaves_the_fixed_point_and_weights_alone():
+    """``filter_gain`` replaces the Kalman gain L in the settings (and so the observer's F = (I - L C) A of
+    ``firmware_model.observer``, recomputed here); the weights, the fixed point and the encoder-only gain are those of
+    the same design without it (W is solved from K, A and B alone); a wrong shape is refused."""
+    from firmware_model.observer import observer_matrices
+    from hil.core.configure import controller_config_for
+    from hil.studies.fixed_point import fixed_point_law
+
+    plant = _plant(1.2)
+    model = reduced_model(plant, 2)
+    rad_per_count = 2.0 * np.pi / plant.encoder.counts_per_rev
+    scaled = observer_gain(model, rad_per_count, 1e-3) * np.linspace(0.6, 1.4, model.a.shape[0])[:, None]
+    plain = full_state_settings(plant, 2, 10.0, 1e-3, 0.1)
+    settings = full_state_settings(plant, 2, 10.0, 1e-3, 0.1, filter_gain=scaled)
+    assert np.array(settings["state_observer_l"]) == pytest.approx(scaled, rel=1e-15)
+    assert settings["state_weights"] == plain["state_weights"]
+    assert settings["state_observer_l_encoder"] == plain["state_observer_l_encoder"]
+    config = controller_config_for(plant, **settings)
+    f, _, _ = observer_matrices(config)
+    assert f == pytest.approx((np.eye(model.a.shape[0]) - scaled @ model.c) @ model.a, rel=1e-12, abs=1e-15)
+    assert fixed_point_law(config).state_gain == pytest.approx(
+        fixed_point_law(controller_config_for(plant, **plain)).state_gain, rel=1e-12)
+    with pytest.raises(ValueError, match="filter_gain"):
+        full_state_settings(plant, 2, 10.0, filter_gain=scaled[:, :1])
+
+
 def _damping(eigenvalues: np.ndarray, period_s: float) -> np.ndarray:
     s_plane = np.log(eigenvalues.astype(complex)) / period_s
     return -s_plane.real / np.abs(s_plane)

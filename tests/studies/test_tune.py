@@ -198,6 +198,7 @@ def test_full_state_refined_gain_is_the_fixed_point_and_settles_the_variants_no_
     before, _ = worst_fine_s(start)
     after, config = worst_fine_s(refined)
     assert fixed_point_law(config).state_gain == pytest.approx(refined.law["robust_gain"], rel=1e-9)
+    assert config.state_observer_l == refined.law["robust_observer_gain"]  # the refined observer gain ships
     assert after < before - 0.5
 
 
