@@ -293,8 +293,11 @@ moved the 2 % settling of the round-10 1.4 m refined law from 1.5 to 1.95 s betw
 2.33 s)."""
 ROBUST_OUTER_BAND = 0.025
 """The outer band of that check (``ROBUST_NOMINAL_BAND``)."""
+ROBUST_EVALUATIONS_K = 300
+"""Nelder-Mead's evaluations of a refinement's first stage, K alone (each: the linear step on the nominal plant and 4
+variants)."""
 ROBUST_EVALUATIONS = 600
-"""Nelder-Mead's evaluations of a gain refinement (each: the linear step on the nominal plant and 4 variants)."""
+"""Nelder-Mead's evaluations of a refinement's second stage, K and the observer gain L together, from the first's."""
 ROBUST_SIMPLEX = 0.3
 """The refinement's first step in the log of each gain entry."""
 
@@ -383,10 +386,10 @@ VARIANT_NAMES = ("EI x0.8", "EI x1.2", "tip mass x0.5", "tip mass x1.5")
 
 def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_bound: float) -> Candidate:
     """``candidate``'s design with its state-feedback gain K and its observer gain L refined for the goal's plant
-    variants (a multi-model design): Nelder-Mead (restarted from its best point until ``ROBUST_EVALUATIONS`` are
-    spent) over the log of each entry of K and of L from the design's, minimising the worst ``FINE_BAND`` settling
-    of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5 / 1.5 (the verdict's dwell peak-to-peak of
-    1 % needs the fine band), plus 10 x the nominal step's excess over its constraint (``_nominal_excess_s``: inside
+    variants (a multi-model design): Nelder-Mead (``_restarted_nelder_mead``) over the log of each entry of K from
+    the design's (``ROBUST_EVALUATIONS_K``), then of K and L together from there (``ROBUST_EVALUATIONS``),
+    minimising the worst ``FINE_BAND`` settling of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5
+    / 1.5 (the verdict's dwell peak-to-peak of 1 % needs the fine band), plus 10 x the nominal step's excess over its constraint (``_nominal_excess_s``: inside
     +-1.5 % by ``nominal_bound`` [s] and by 1.2 x its entry into +-2.5 %) and 0.2 s per % of nominal overshoot
     beyond ``FULL_STATE_OVERSHOOT_PCT``. L matters as much as K: the Kalman gain of the nominal model leaves the
     estimate of a lighter tip ringing (docs/beyond-paper.md, round 5). The weights are then solved from the refined
@@ -412,18 +415,28 @@ def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_bou
         return (fine + 10.0 * _nominal_excess_s(nominal, nominal_bound)
                 + 0.2 * max(0.0, overshoot - FULL_STATE_OVERSHOOT_PCT))
 
-    size = start.size + filter_start.size
-    best, spent = np.zeros(size), 0
-    while spent < ROBUST_EVALUATIONS:  # restarts: on the stepwise objective a simplex can collapse on a plateau
-        found = minimize(objective, best, method="Nelder-Mead",
-                         options={"maxfev": ROBUST_EVALUATIONS - spent,
-                                  "initial_simplex": np.vstack([best, best + ROBUST_SIMPLEX * np.eye(size)])})
-        spent += max(int(found.nfev), 1)
-        best = found.x
+    unchanged_filter = np.zeros(filter_start.size)
+    first = _restarted_nelder_mead(lambda v: objective(np.concatenate((v, unchanged_filter))), np.zeros(start.size),
+                                   ROBUST_EVALUATIONS_K)
+    best = _restarted_nelder_mead(objective, np.concatenate((first, unchanged_filter)), ROBUST_EVALUATIONS)
     gain, filter_gain = gains(best)
     design = [law[k] for k in FULL_STATE_DESIGN_KEYS[:4]]
     return evaluator.evaluate_full_state(*design, robust_gain=tuple(float(v) for v in gain),
                                          robust_observer_gain=tuple(tuple(float(v) for v in row) for row in filter_gain))
+
+
+def _restarted_nelder_mead(objective: Callable[[np.ndarray], float], start: np.ndarray, evaluations: int) -> np.ndarray:
+    """The best point of Nelder-Mead from ``start`` (first steps ``ROBUST_SIMPLEX``), restarted from its best point
+    until ``evaluations`` are spent: on a stepwise objective (settling in whole periods) a simplex can collapse on a
+    plateau long before its budget (60-150 of 300 evaluations in the 1.4 m refinement)."""
+    best, spent = start, 0
+    while spent < evaluations:
+        found = minimize(objective, best, method="Nelder-Mead",
+                         options={"maxfev": evaluations - spent,
+                                  "initial_simplex": np.vstack([best, best + ROBUST_SIMPLEX * np.eye(best.size)])})
+        spent += max(int(found.nfev), 1)
+        best = found.x
+    return best
 
 
 def variant_limit_s(evaluator: LawEvaluator, plant: Plant) -> float:

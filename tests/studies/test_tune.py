@@ -180,7 +180,8 @@ def test_full_state_refined_gain_is_the_fixed_point_and_settles_the_variants_no_
     from hil.studies import tune
     from hil.studies.fixed_point import fixed_point_law, fixed_point_step, settling_time
 
-    monkeypatch.setattr(tune, "ROBUST_EVALUATIONS", 40)
+    monkeypatch.setattr(tune, "ROBUST_EVALUATIONS_K", 40)
+    monkeypatch.setattr(tune, "ROBUST_EVALUATIONS", 20)
     evaluator = LawEvaluator(goal_plant_config(1.4, 1))
     start = evaluator.evaluate_full_state(3, 10**1.25, 1e-3, 0.3)
     refined = tune.refine_full_state(evaluator, start, 1.8)
