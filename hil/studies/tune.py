@@ -391,8 +391,9 @@ def refine_full_state(evaluator: LawEvaluator, candidate: Candidate, nominal_bou
     minimising the worst ``FINE_BAND`` settling of the saturated linear step over EI x 0.8 / 1.2 and tip mass x 0.5
     / 1.5 (the verdict's dwell peak-to-peak of 1 % needs the fine band), plus 10 x the nominal step's excess over
     its constraint (``_nominal_excess_s``: inside +-1.5 % by ``nominal_bound`` [s] and by 1.2 x its entry into
-    +-2.5 %) and 0.2 s per % of nominal overshoot beyond ``FULL_STATE_OVERSHOOT_PCT``. L matters as much as K: the Kalman gain of the nominal model leaves the
-    estimate of a lighter tip ringing (docs/beyond-paper.md, round 5). The weights are then solved from the refined
+    +-2.5 %) and 0.2 s per % of nominal overshoot beyond ``FULL_STATE_OVERSHOOT_PCT``. L matters as much as K:
+    the Kalman gain of the nominal model leaves the estimate of a lighter tip ringing (docs/beyond-paper.md,
+    round 5). The weights are then solved from the refined
     K as from the LQR's (``hil.core.full_state.weights_for_gain``, which L does not enter): the fixed point is the
     refined K. Whether the result is adopted is ``check_refined``'s call."""
     law = candidate.law
