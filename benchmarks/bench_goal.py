@@ -8,8 +8,8 @@ fixed RMS tip difference, and the undamped idealisation. Never part of the test 
     .venv/bin/python benchmarks/bench_goal.py [--quick] [--json] [--lengths 0.4 0.8] [--jobs 1] [--plot PNG]
 
 ``--cost full-state [--no-verify]``: the full-state cost tuned on the spot per length (one gauge; where no LQR
-design of the grid holds on every plant variant its gain is refined for them, "K refined", if the refined gain
-passes its linear check on every variant, else "LQR kept" and what failed; bound:
+design of the grid holds on every plant variant its gains are refined for them, "K and L refined", if the refined gains
+pass their linear check on every variant, else "LQR kept" and what failed; bound:
 2 x LQR and 1.2 x its own law, the observer-based LQR run directly on the same plant for the same time: the
 "law [s]" column, its overshoot beside it), results in ``bench_goal_full_state.json``.
 ``--quick``: 200 s, one seed, no robustness runs. Full: ~11 runs x 1,000 s per length (about 15 s each
@@ -63,7 +63,7 @@ def _refinement_note(design: dict) -> str:
     failed its linear check (``hil.studies.tune.check_refined``: what failed)."""
     refinement = design.get("refinement")
     if design.get("robust_gain"):
-        return ", K refined for the variants"
+        return ", K and L refined for the variants" if design.get("robust_observer_gain") else ", K refined for the variants"
     if refinement and not refinement["adopted"]:
         return f", LQR kept ({refinement['reason']})"
     return ""
