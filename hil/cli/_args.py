@@ -21,6 +21,7 @@ from flexsim.beam_file import load_beam
 from flexsim.params import BeamParams
 from hil.can.secoc import KEY_FILE_ENV, Key, load_key
 from hil.can.transport import STANDALONE_BROKER_PATH, BusSpec, open_bus, resolve_auto, resolve_bus_spec
+from hil.core.controllers import FIXED_STEPS
 from hil.core.errors import BusError, ConfigError
 from hil.core.settings_file import ControllerSettings, load_settings
 
@@ -187,6 +188,14 @@ def open_bus_from_args(args: argparse.Namespace, stack: ExitStack,
             raise BusError(str(err)) from err
     stack.callback(bus.shutdown)
     return bus, spec
+
+
+def add_fixed_step_argument(parser: argparse.ArgumentParser) -> None:
+    """``--fixed-step auto|c|python``: which step runs the ``fixed`` controller (``hil.core.controllers.FIXED_STEPS``)."""
+    parser.add_argument("--fixed-step", choices=FIXED_STEPS, default="auto",
+                        help="the fixed-point controller's step: c, the compiled C firmware step (bit-exact with the "
+                             "Python model, about 7x faster); python, the Python model; auto (default), the C in "
+                             "lock-step when a C compiler builds it, else (and in real time) the Python model")
 
 
 def add_key_argument(parser: argparse.ArgumentParser, default: str) -> None:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import sys
 import time
 from contextlib import ExitStack
 from pathlib import Path
@@ -17,6 +19,7 @@ from hil.can.freshness_store import NvmCounter
 from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
+    add_fixed_step_argument,
     add_key_argument,
     add_settings_argument,
     check_out_file,
@@ -26,7 +29,7 @@ from hil.cli._args import (
     validating,
 )
 from hil.cli._tuning import scenario_from_cli
-from hil.core.controllers import PIL_KIND
+from hil.core.controllers import PIL_KIND, build_controller, fixed_step_kind
 from hil.core.errors import ConfigError
 from hil.core.settings import SimParts, prepare
 from hil.nodes.controller_node import LOCKSTEP_SENSOR_TIMEOUT_S, ControllerNode, controller_report, run_controller
@@ -54,6 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the trip counter's NVM page (2 KiB, created and commissioned at first use): freshness "
                              "that survives a restart (protocol version 5, docs/security.md); with controller = pil the "
                              "board's NVM page, loaded at boot and written back at exit; default none (trip 0)")
+    add_fixed_step_argument(parser)
     add_realtime_arguments(parser)
     pil = parser.add_argument_group("pil (scenario controller = \"pil\": the firmware image in the emulator)")
     pil.add_argument("--pil-crc", choices=("auto", "unit", "software"), default="auto",
@@ -78,6 +82,10 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario_from_cli(args)
         parts = prepare(scenario.settings)  # commissioning: the configuration is filled from the plant model
         pil = scenario.settings.controller == PIL_KIND
+        kind, notice = fixed_step_kind(scenario.settings.controller, scenario.timing, args.fixed_step, parts.config)
+        if kind != scenario.settings.controller:  # the same controller, its step compiled: the same numbers
+            weights = None if scenario.settings.weights_path is None else Weights.load(scenario.settings.weights_path)
+            parts = dataclasses.replace(parts, controller=build_controller(kind, parts.config, parts.plant, weights))
         freshness = None if args.nvm_file is None or pil else NvmCounter.open(args.nvm_file)
     if pil:
         node = _pil_node(args, scenario, parts)
@@ -90,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
                                                     lockstep=scenario.timing == "lockstep"),
                               freshness=freshness,
                               last_sample=round(scenario.settings.duration_s / parts.config.period_s) - 1)
+    if notice is not None:
+        print(f"flexlink controller: note: {notice}", file=sys.stderr)
     if scenario.timing == "realtime" and not pil:
         rehearse(prepare(scenario.settings), scenario.node_id)  # first calls before the first sample (hil.nodes.warm_up)
     stop = StopFlag()
@@ -107,8 +117,14 @@ def run(args: argparse.Namespace) -> int:
                 node.runner.save_nvm()
             if args.report is not None:
                 report = node.report() | {"send_path": path.stats()} if pil else controller_report(node, path)
+                report["step"] = "pil" if pil else step_name(kind)
                 args.report.write_text(json.dumps(report | {"realtime": realtime.as_dict()}))
     return 0
+
+
+def step_name(kind: str) -> str:
+    """What ran a ``kind`` controller's step: ``c`` (the compiled C) or ``python`` (a Python model)."""
+    return "c" if kind == "c" else "python"
 
 
 def _pil_node(args: argparse.Namespace, scenario: Scenario, parts: SimParts) -> PilNode:

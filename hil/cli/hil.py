@@ -17,6 +17,7 @@ from hil.can.transport.bus_spec import check_multi_process
 from hil.cli._args import (
     add_beam_argument,
     add_bus_arguments,
+    add_fixed_step_argument,
     add_key_argument,
     add_out_argument,
     add_settings_argument,
@@ -59,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_out_argument(run_parser, "run directory (default runs/<time>-<scenario>)")
     add_key_argument(run_parser, "without either the run makes a key of its own (0600 file in a 0700 temp dir, "
                                  "removed afterwards)")
+    add_fixed_step_argument(run_parser)
     run_parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     run_parser.add_argument("--progress", action="store_true",
                             help="always show the live status line on stderr (default: on a terminal)")
@@ -126,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 figures.draw(ReportFigures.of(build_report(so_far.path, so_far), so_far.path.parent))
 
         result = run_hil(scenario, spec, out, _draw if show else None, key_file, live,
-                         draw_figures if figures is not None else None)
+                         draw_figures if figures is not None else None, args.fixed_step)
         if show:
             print(file=sys.stderr)
         summary = result.summary
@@ -238,12 +240,18 @@ def _pil_line(b: dict) -> str:
             f"RAM {n('ram_bytes')} B, flash {n('flash_bytes')} B; host {n('host_us_per_isr_p99')} us per interrupt p99")
 
 
+def _step(step: str | None) -> str:
+    """Which step ran the controller, as the summary's first line names it."""
+    return {"c": " (compiled C step)", "python": " (Python step)", "pil": " (firmware image)"}.get(step or "", "")
+
+
 def _text(s: dict) -> str:
     m = s["metrics"] or {}
     frames = s["frames"]
     no_deadlines = s.get("deadline_misses_reason")
     lines = [
-        f"HIL {s['scenario']}: {s['controller']} controller, {s['timing']} over {s['transport']}, "
+        f"HIL {s['scenario']}: {s['controller']} controller{_step(s.get('controller_step'))}, {s['timing']} over "
+        f"{s['transport']}, "
         f"{s['duration_s']:g} s simulated",
         f"  {_tip(s)}",
         f"  {m.get('horizon', 'verdict: not scored')}",

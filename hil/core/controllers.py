@@ -9,17 +9,19 @@ from the encoder and the gauges (``hil.core.observer_lqr``), in process too: its
 from __future__ import annotations
 
 import dataclasses
+import shutil
 
 import numpy as np
 
 from firmware_model.baseline import BaselineController
-from firmware_model.c_controller import CController
+from firmware_model.c_controller import CController, host_library
 from firmware_model.config import ControllerConfig
 from firmware_model.fixed_controller import FixedController
 from firmware_model.float_controller import FloatController
 from firmware_model.interface import Controller
 from firmware_model.weights import Weights
 from hil.core.baseline_design import design_baseline_gains
+from hil.core.errors import ConfigError
 from hil.core.lqr import LqrController, best_lqr_weight, lqr_gain
 from hil.core.observer_lqr import observer_lqr_for
 from hil.core.plant import Plant
@@ -35,6 +37,38 @@ process that needs the controller object of a pil run (the plant's commissioning
 the image's bit-exact Python twin, ``fixed``."""
 HIL_CONTROLLER_KINDS = NODE_CONTROLLER_KINDS + (PIL_KIND,)
 """Controllers a HIL run's controller node can be (``SimSettings.controller`` of a scenario)."""
+
+FIXED_STEPS = ("auto", "c", "python")
+"""How a node runs the ``fixed`` controller's step: ``c`` the compiled C (``CController``: the MCU's own code,
+bit-exact with the Python model), ``python`` the Python model (``FixedController``), ``auto`` the C in a lock-step
+run when a C compiler builds it (the Python model otherwise, and in real time)."""
+C_BUILD_TOOLS = ("gcc", "make")
+"""What ``firmware_model.c_bundle.build_host`` runs to build the C step for the host."""
+
+
+def fixed_step_kind(kind: str, timing: str, step: str, config: ControllerConfig) -> tuple[str, str | None]:
+    """The controller kind a node builds for a ``kind`` controller in a ``timing`` run with ``--fixed-step step``
+    (``FIXED_STEPS``), and the one-line notice of an ``auto`` that fell back to the Python step (None: no notice).
+
+    Only ``fixed`` has two steps; any other kind is returned as it is. The C step is built now for ``config``
+    (``firmware_model.c_controller.host_library``: cached, a few ms once built); a forced ``c`` that cannot be
+    built is a ``ConfigError``. Every logged number is the same with either step (the C is bit-exact).
+    """
+    if step not in FIXED_STEPS:
+        raise ConfigError(f"--fixed-step {step!r} is not allowed; choose one of {', '.join(FIXED_STEPS)}")
+    if kind != "fixed" or step == "python" or (step == "auto" and timing != "lockstep"):
+        return kind, None
+    missing = [tool for tool in C_BUILD_TOOLS if shutil.which(tool) is None]
+    try:
+        if missing:
+            raise RuntimeError(f"{' and '.join(missing)} not found")
+        host_library(config)
+    except (OSError, RuntimeError) as err:
+        reason = str(err).splitlines()[0]
+        if step == "c":
+            raise ConfigError(f"--fixed-step c: the C step cannot be built: {reason}") from err
+        return kind, f"the C step cannot be built ({reason}): the Python fixed-point step runs (same numbers, slower)"
+    return "c", None
 
 
 def build_controller(kind: str, config: ControllerConfig, plant: Plant, weights: Weights | None = None) -> Controller:

@@ -75,6 +75,7 @@ from hil.can.transport.bus_spec import check_multi_process
 from hil.can.transport.lifeline import spawn, tie_to_parent
 from hil.can.transport.wire import unpack
 from hil.core.configure import controller_config_for
+from hil.core.controllers import fixed_step_kind
 from hil.core.errors import BusError
 from hil.core.forked import Forked, can_fork
 from hil.core.jsonvalue import to_json_value
@@ -128,7 +129,8 @@ class RunResult:
 
 def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | None = None,
             on_progress: Callable[[LiveStatus], None] | None = None, key_file: Path | None = None,
-            live: LiveServer | None = None, on_plant_end: Callable[[RunDigest], None] | None = None) -> RunResult:
+            live: LiveServer | None = None, on_plant_end: Callable[[RunDigest], None] | None = None,
+            fixed_step: str = "auto") -> RunResult:
     """Run ``scenario`` as a HIL test on ``bus`` (a ``BusSpec`` or a channel name; see the module docstring).
 
     A bus option that names no usable bus is a ``ValueError``; a bus that does not open a ``BusError``.
@@ -139,11 +141,15 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         ModeCommand is answered, with the log's digest so far (``LiveDigest.so_far``: every plant sample logged, the
         last frames still coming, no summary yet), before the controller is stopped: ``hil run`` hands its figures
         to be drawn then.
+    fixed_step: how the controller node runs a ``fixed`` controller's step (``hil.core.controllers.FIXED_STEPS``;
+        ``auto``: the compiled C in lock-step when it builds, else the Python model with a one-line notice on
+        stderr); the summary's ``controller_step`` says which ran (``c``, ``python``, ``pil``).
     """
     spec = resolve_bus_spec(channel=bus) if isinstance(bus, str) else bus
     check_multi_process(spec, "hil run")
     out_dir = Path(out_dir) if out_dir is not None else default_out_dir(scenario.name)
     run_config = run_config_of(scenario)
+    step = controller_step(scenario, fixed_step)
     out_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         key_source = "file" if key_file is not None else "ephemeral"
@@ -172,7 +178,7 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         # what is set up stays out of the collector's full passes (one took 40 ms mid-run, beyond a host reaction), here
         # and in the nodes forked with it; frozen without a collection first: a full pass over it costs 0.1-0.3 s
         gc.freeze()
-        nodes = _Nodes(spec, scenario_path, out_dir, key_file)
+        nodes = _Nodes(spec, scenario_path, out_dir, key_file, step)
         stack.callback(nodes.stop)
         frames = TapLog(log, decoder, step_log_path(nodes.reports["plant"]), blocks=True)
         gc.freeze()
@@ -188,6 +194,7 @@ def run_hil(scenario: Scenario, bus: str | BusSpec = "auto", out_dir: Path | Non
         log_plant_changes(log, (nodes.report("plant") or {}).get("plant_changes", []), 0)
         summary = summarise(scenario, transport, nodes, tap_stats)
         summary["key"] = key_source
+        summary["controller_step"] = (nodes.report("controller") or {}).get("step")
         summary["mcap"] = str(log.path)
         log.add_metadata("summary", {k: v for k, v in summary.items() if k != "mcap"})
     return RunResult(summary, bool(summary["passed"]), out_dir / "run.mcap", tap_stats["interrupted"], digest.digest())
@@ -227,19 +234,32 @@ def ephemeral_key() -> Iterator[Path]:
         shutil.rmtree(directory, ignore_errors=True)
 
 
-class _Nodes:
-    """The plant and controller processes of one run (forked or spawned: ``start_node``)."""
+def controller_step(scenario: Scenario, fixed_step: str) -> str:
+    """The controller node's ``--fixed-step`` (``c`` or ``python``) for ``fixed_step`` (``auto`` resolved here, once:
+    ``hil.core.controllers.fixed_step_kind``, which builds the C step; a fall-back is one line on stderr)."""
+    settings = scenario.settings
+    config = controller_config_for(Plant(settings.plant), **settings.controller_settings)
+    kind, notice = fixed_step_kind(settings.controller, scenario.timing, fixed_step, config)
+    if notice is not None:
+        print(f"flexlink: note: {notice}", file=sys.stderr)
+    return "c" if kind == "c" else "python"
 
-    def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path, key_file: Path) -> None:
+
+class _Nodes:
+    """The plant and controller processes of one run (forked or spawned: ``start_node``); ``fixed_step``: the
+    controller's ``--fixed-step``."""
+
+    def __init__(self, spec: BusSpec, scenario_path: Path, out_dir: Path, key_file: Path, fixed_step: str) -> None:
         self.reports = {name: out_dir / f"{name}.json" for name in ("plant", "controller")}
         self.processes: dict[str, subprocess.Popen[bytes] | Forked] = {}
         step_log_path(self.reports["plant"]).unlink(missing_ok=True)  # the tap must not read an earlier run's
         for name in ("controller", "plant"):
             self.reports[name].unlink(missing_ok=True)
             with open(out_dir / f"{name}.log", "wb") as output:
+                step = ["--fixed-step", fixed_step] if name == "controller" else []
                 self.processes[name] = start_node([name, *spec.cli_args(), "--scenario", str(scenario_path),
-                                                   "--report", str(self.reports[name]), "--key-file", str(key_file)],
-                                                  output)
+                                                   "--report", str(self.reports[name]), "--key-file", str(key_file),
+                                                   *step], output)
 
     def terminate(self) -> None:
         """SIGTERM every node still running (the plant first), without waiting."""

@@ -15,12 +15,12 @@ from firmware_model.cortex_m.image_runner import image_target_available
 from firmware_model.interface import ControllerState
 from flexsim.stop_functions import StopSettings
 from hil.can.contract import AckRequest, AckResult, ModeCode
-from hil.can.protocol import Decoder, Encoder, frame_id
-from hil.can.secoc import Key
+from hil.can.protocol import Decoder, Encoder, database, frame_id
+from hil.can.secoc import Key, write_key_file
 from hil.cli import main
 from hil.core.forked import Forked
 from hil.core.settings import prepare
-from hil.logs.mcap_log import read_run
+from hil.logs.mcap_log import frame_data, read_run
 from hil.logs.report import SOURCE_TRUTH, build_report
 from hil.rig import host as hil_host
 from hil.rig.criteria import parameter_failures
@@ -416,3 +416,47 @@ def test_the_log_holds_every_frame_the_nodes_and_the_host_sent_and_the_broker_wa
     tx = sum(m.data["direction"] == "tx" for m in frames)
     assert tx >= 4 and len(frames) == sent + tx  # enable and disable, each with its SecOcAuth
     assert result.summary["frames"]["dropped"] == 0 and forked == [tmp_path / "bus.sock"]
+
+
+WALL_CLOCK_FIELDS = {"TelemetryTiming": ("crc", "step_time_us")}
+"""What the controller measures on the wall clock, per message (the C step takes less of it); the controller's
+heartbeats (``uptime_ms``, sent per 100 ms of wall time) and their SecOcAuth are wall-clock records too."""
+
+
+def _bus_record(run):
+    """Per message name, the rx frames in bus order: raw bytes, or the decoded signals less the wall-clock fields."""
+    db, by_name = database(), {}
+    for m in run.messages["/can/frames"]:
+        if m.data["direction"] != "rx":
+            continue
+        message, data = db.get_message_by_frame_id(m.data["id"]), frame_data(m.data)
+        if message.name == "HeartbeatController" or (message.name == "SecOcAuth"
+                                                      and message.decode(data)["secured_message"] == "HeartbeatController"):
+            continue
+        if message.name in WALL_CLOCK_FIELDS:
+            signals = message.decode(data, scaling=False)
+            data = tuple(v for k, v in sorted(signals.items()) if k not in WALL_CLOCK_FIELDS[message.name])
+        by_name.setdefault(message.name, []).append(data)
+    return by_name
+
+
+def test_a_lockstep_run_logs_the_same_frames_with_the_compiled_c_step_and_the_python_step(tmp_path):
+    """``--fixed-step`` (``auto``: the C in lock-step) changes which code runs the fixed-point step, not one bit of
+    the run: with one key, every frame the nodes sent (bytes, MACs included; the wall-clock records aside:
+    ``WALL_CLOCK_FIELDS``) and every truth record are the same with the compiled C step and with the Python model,
+    and the summary names the step that ran."""
+    key_file = write_key_file(tmp_path / "secoc.key")
+    scenario = _lockstep([{"name": "learning_rate", "value": 0.02, "at": "before_enable"}], seed=6)
+    runs = {}
+    for step in ("c", "python"):
+        result = run_hil(scenario, f"uds:{tmp_path / step}.sock", tmp_path / step, key_file=key_file, fixed_step=step)
+        assert result.passed, result.summary["failures"]
+        assert result.summary["controller_step"] == step
+        run = read_run(result.mcap)
+        runs[step] = _bus_record(run), [m.data for m in run.messages["/plant/truth"]]
+    (c_frames, c_truth), (python_frames, python_truth) = runs["c"], runs["python"]
+    assert len(c_truth) == 250 and c_truth == python_truth
+    assert {len(c_frames[name]) for name in ("TorqueCommand", "SensorFrame", "TelemetryTiming", "TelemetryCost")} == {250}
+    assert c_frames.keys() == python_frames.keys() and len(c_frames) >= 10
+    for name, frames in c_frames.items():
+        assert frames == python_frames[name], name
