@@ -13,13 +13,16 @@ import ctypes
 import math
 import os
 import tempfile
+from itertools import repeat
 from pathlib import Path
+
+import numpy as np
 
 from firmware_model.config import ControllerConfig
 from firmware_model.c_bundle import HOST_LIBRARY, build_host
 from firmware_model.c_contract import RUNTIME_GAINS, STATUS_FIELDS, FixedGainC, gains_ctypes, status_ctypes, telemetry
 from firmware_model.c_params import master_weights_qm, params_crc32
-from firmware_model.fixed import FixedGain, rshift_round, to_float
+from firmware_model.fixed import FixedGain, to_float
 from firmware_model.fixed_controller import COLUMNS, FixedController, FixedParams, check_int
 from firmware_model.interface import Command, ControllerState, Measurement
 from firmware_model.weights import Weights
@@ -101,6 +104,7 @@ class CController:
         self._m = _Measurement()
         self._c = _Command()
         self._s = _Status()
+        self._saved = self._weights_t()  # what telemetry() reads the weights into
         if lib.flexctl_host_init(self._state) != 0:
             raise RuntimeError(f"flexctl_init failed in {self.library_path}")
         reference = FixedController(config).weight_crc32
@@ -218,11 +222,21 @@ class CController:
         """``FixedController.telemetry()``'s keys and values, read from the C status."""
         s = self._s
         self._lib.flexctl_get_status(self._state, ctypes.byref(s))
-        w = self.params.weight_frac_bits
-        shift = self.params.master_shift
-        hidden, output = self.master_weights()
-        norm = math.sqrt(sum(to_float(rshift_round(v, shift), w) ** 2 for v in hidden + output))
-        return telemetry({f.name: getattr(s, f.name) for f in STATUS_FIELDS}, norm)
+        return telemetry({f.name: getattr(s, f.name) for f in STATUS_FIELDS}, self._weight_norm())
+
+    def _weight_norm(self) -> float:
+        """The Euclidean norm of the forward weights (the masters rounded by ``master_shift``, Q.W as floats): the
+        ``FixedController`` figure, the same floats squared and summed in the same order; the rounding and the
+        conversions as array operations (exact: int64 shifts, int32-range values to float64)."""
+        w, p = self._saved, self.params
+        self._lib.flexctl_save_weights(self._state, ctypes.byref(w))
+        h = p.hidden_units
+        masters = np.concatenate((np.frombuffer(w.hidden_qm, np.int64, h * COLUMNS),
+                                  np.frombuffer(w.output_qm, np.int64, h + 1)))
+        shift = p.master_shift
+        forward = masters if shift == 0 else (masters >> shift) + ((masters >> (shift - 1)) & 1)  # fixed.rshift_round
+        values = (forward / 2.0**p.weight_frac_bits).tolist()  # fixed.to_float
+        return math.sqrt(sum(map(pow, values, repeat(2))))
 
     # -- run-time parameters and weight reset ------------------------------------------------
     def set_parameter(self, name: str, value: float) -> bool:
