@@ -22,10 +22,17 @@ On ``--channel`` (``auto``: vcan0 where it exists — e.g. inside ``../shared/vc
   ``lockstep_tap_cpu_s`` the CPU of the tap's logging of that run's frames read back, frame by frame
   and in blocks as ``hil run`` logs them (``tap_cpu_s``: a ratio in one process, less hostage to the load).
 
+The lock-step command runs the ``fixed`` controller with ``--fixed-step`` (default ``auto``: the compiled C step,
+bit-exact, where a C compiler builds it; ``python``: the Python model); ``lockstep_controller_step`` says which ran.
+
 ``--cprofile DIR`` also runs every process of the lock-step command (orchestrator, broker, both nodes)
 under ``cProfile`` (a ``sitecustomize`` on ``PYTHONPATH``; the nodes then fresh interpreters,
 ``$FLEXLINK_SPAWN_NODES``, not forked): ``DIR/<process>-<pid>.prof`` for ``python -m pstats`` (the
-profiler slows every process, and the nodes start as before forking: the speedups of that run are not the figures).
+profiler slows every process, and the nodes start as before forking: the speedups of that run are not the figures),
+and ``lockstep_node_profile``: per process, the seconds of each stage of the per-sample path (``node_stages``:
+decode, E2E check and protect, SecOC MAC, encode, step, telemetry, the plant's advance and sample, the step log,
+the send and receive system calls; inclusive CPU seconds under the profiler, so a stage's callees are in it too and
+the stages overlap: encode holds the E2E protect, decode the E2E check).
 
 Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a sample started
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
@@ -61,7 +68,7 @@ from hil.rig.rogue import foreign_ids, start_rogue, stop_rogue
 from hil.can.transport import open_bus, start_broker
 from hil.can.transport.uds import CHANNEL_PREFIX, socket_path
 from hil.can.protocol import Decoder, SampleUnwrapper, codec, frame_id
-from hil.core.controllers import HIL_CONTROLLER_KINDS
+from hil.core.controllers import FIXED_STEPS, HIL_CONTROLLER_KINDS
 from hil.core.settings import prepare
 from hil.logs.report import FIGURE_WORKER_NAME
 from hil.rig.run import BROKER_NAME, SPAWN_NODES_ENV, node_role, raise_broker, run_hil
@@ -74,8 +81,8 @@ PAPER_BITRATE_BPS = 500_000
 FAST_BITRATE_BPS = 1_000_000
 ROGUE_START_S = 0.5
 UDS_SOCKET = "bus.sock"
-SITECUSTOMIZE = """import atexit, cProfile, os, sys
-_profile = cProfile.Profile()
+SITECUSTOMIZE = """import atexit, cProfile, os, sys, time
+_profile = cProfile.Profile(time.process_time)
 _profile.enable()
 def _dump():
     _profile.disable()
@@ -83,7 +90,8 @@ def _dump():
     _profile.dump_stats(os.path.join(os.environ["FLEXLINK_CPROFILE_DIR"], f"{name}-{os.getpid()}.prof"))
 atexit.register(_dump)
 """
-"""Profiles every Python process started with it on ``PYTHONPATH`` (``--cprofile``)."""
+"""Profiles every Python process started with it on ``PYTHONPATH`` (``--cprofile``), in CPU time (``process_time``:
+a process waiting or preempted on a loaded host counts nothing)."""
 
 
 def bus_load(mcap: Path, duration_s: float, bitrate_bps: int) -> tuple[float, float]:
@@ -112,7 +120,8 @@ def _channel(channel: str, tmp: Path) -> str:
 def lockstep_command(args: argparse.Namespace, channel: str, out: Path) -> dict:
     """A lock-step ``flexlink hil run`` from the shell: its wall clock until it returned and its JSON summary."""
     command = [sys.executable, "-m", "hil", "hil", "run", "--timing", "lockstep", "--duration-s", f"{args.lockstep_s:g}",
-               "--controller", args.controller, "--channel", channel, "--out", str(out), "--json"]
+               "--controller", args.controller, "--fixed-step", args.fixed_step, "--channel", channel, "--out", str(out),
+               "--json"]
     env = dict(os.environ)
     if args.cprofile is not None:
         args.cprofile.mkdir(parents=True, exist_ok=True)
@@ -271,6 +280,45 @@ def stage_profile(run: dict, out: Path, node_id: int = 0) -> dict[str, float | N
     return stages
 
 
+def _stage_functions() -> dict[str, tuple[tuple[str, int, str], ...]]:
+    """The per-sample stages ``node_stages`` reports, each the ``pstats`` keys (file, first line, name) of the
+    functions whose inclusive time it is (none nested in another of its stage)."""
+    from firmware_model.c_controller import CController  # noqa: PLC0415
+    from firmware_model.fixed_controller import FixedController  # noqa: PLC0415
+    from hil.can.e2e import E2EChecker, protect  # noqa: PLC0415
+    from hil.can.protocol import Decoder, Encoder  # noqa: PLC0415
+    from hil.can.secoc import Key  # noqa: PLC0415
+    from hil.core.plant import Plant  # noqa: PLC0415
+    from hil.nodes.step_log import StepLog  # noqa: PLC0415
+
+    def keys(*functions) -> tuple[tuple[str, int, str], ...]:
+        return tuple((f.__code__.co_filename, f.__code__.co_firstlineno, f.__code__.co_name) for f in functions)
+
+    def builtin(*names: str) -> tuple[tuple[str, int, str], ...]:
+        return tuple(("~", 0, name) for name in names)
+
+    return {
+        "decode": keys(Decoder.decode), "e2e_check": keys(E2EChecker.check), "e2e_protect": keys(protect),
+        "secoc_mac": keys(Key.mac), "encode": keys(Encoder.encode),
+        "controller_step": keys(CController.step, FixedController.step),
+        "telemetry": keys(CController.telemetry, FixedController.telemetry),
+        "plant_advance": keys(Plant.advance), "plant_sample": keys(Plant.sample), "step_log": keys(StepLog.append),
+        "send_syscall": builtin("<method 'send' of '_socket.socket' objects>"),
+        "recv_syscall": builtin("<method 'recv' of '_socket.socket' objects>",
+                                "<method 'recv_into' of '_socket.socket' objects>"),
+    }
+
+
+def node_stages(prof: Path) -> dict[str, float]:
+    """CPU seconds per stage (``_stage_functions``, inclusive) of one process's cProfile dump, and its ``total_s``."""
+    import pstats  # noqa: PLC0415 - only --cprofile needs it
+
+    stats = pstats.Stats(str(prof)).stats
+    stages = {stage: sum(stats[key][3] for key in keys if key in stats) for stage, keys in _stage_functions().items()}
+    stages["total_s"] = max(entry[3] for entry in stats.values())
+    return {name: round(value, 3) for name, value in stages.items()}
+
+
 def inprocess_wall_s(args: argparse.Namespace) -> float:
     """Wall time [s] of the lock-step scenario's loop in process (``ClosedLoop``: the same arithmetic, no bus)."""
     scenario = scenario_from_dict(with_overrides({"name": "bench-inprocess", "controller": args.controller},
@@ -318,6 +366,9 @@ def _lockstep(args: argparse.Namespace, channel: str, tmp: Path) -> dict:
         "lockstep_passed": summary["passed"], "lockstep_duration_s": duration_s,
         "lockstep_roundtrip_s": summary["roundtrip_s"], "lockstep_load_average": run["load_average"],
         "lockstep_transport": summary["transport"], "lockstep_tap_cpu_s": tap_cpu_s(out / "run.mcap"),
+        "lockstep_controller_step": summary.get("controller_step"),
+        **({} if args.cprofile is None else {"lockstep_node_profile": {
+            prof.stem.rsplit("-", 1)[0]: node_stages(prof) for prof in sorted(args.cprofile.glob("*.prof"))}}),
     }
 
 
@@ -447,6 +498,8 @@ def main() -> int:
     parser.add_argument("--fast-period-s", type=float, default=0.001, help="fast-mode period [s] (default 0.001; 0: skip)")
     parser.add_argument("--controller", default="fixed", choices=HIL_CONTROLLER_KINDS,
                         help="controller kind (default fixed)")
+    parser.add_argument("--fixed-step", default="auto", choices=FIXED_STEPS,
+                        help="the lock-step command's --fixed-step (default auto: the compiled C step where it builds)")
     parser.add_argument("--step-controller", default="c", choices=("", *HIL_CONTROLLER_KINDS),
                         help="also run the 8 ms no-rogue case with this controller kind, as realtime_8ms_rogue_0_<kind> "
                              "(default c: the compiled C step a drive runs, bit-exact with fixed; '' skips it)")
@@ -511,7 +564,8 @@ def _text(result: dict) -> str:
             lines.append(f"      {hop} p50/p99/max [ms] {_ms(stats)}")
     if "lockstep_duration_s" not in result:
         return "\n".join(lines)
-    lines.append(f"  lock-step {result['lockstep_duration_s']:g} s: command {result['lockstep_cli_speedup']:.1f}x real time, "
+    lines.append(f"  lock-step {result['lockstep_duration_s']:g} s ({result.get('lockstep_controller_step')} step): "
+                 f"command {result['lockstep_cli_speedup']:.1f}x real time, "
                  f"run {result['lockstep_run_speedup']:.1f}x, in process {result['inprocess_speedup']:.1f}x "
                  f"(load average {result['lockstep_load_average']:.1f})")
     tap = result["lockstep_tap_cpu_s"]
@@ -519,6 +573,8 @@ def _text(result: dict) -> str:
                  f"{tap['frame_by_frame_again']:.3f}, blocks {tap['blocks']:.3f} / {tap['blocks_again']:.3f}")
     lines.append("    stages [s]: " + ", ".join(f"{k.removesuffix('_s')} {v:.3f}" for k, v in result["lockstep_profile"].items()
                                                if v is not None))
+    for process, stages in result.get("lockstep_node_profile", {}).items():
+        lines.append(f"    {process} under cProfile [s]: " + ", ".join(f"{k} {v:.3f}" for k, v in stages.items() if v))
     return "\n".join(lines)
 
 

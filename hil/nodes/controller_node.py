@@ -591,14 +591,15 @@ def run_controller(node: LoopNode, bus: can.BusABC, path: SendPath, should_stop:
 
     The receive wakes in time for the drive link's next periodic frame (``poll_due_s``: the cia402
     master's SYNC). After a frame that was answered (a torque command) the periodic work waits until
-    no frame came for ``telemetry_defer_s`` (frames without an answer, such as the sample's SecOcAuth,
+    no frame came for ``telemetry_defer_s`` (lock-step: ``idle_timeout_s``, so that a plant slower than that
+    deferral does not cost a datagram more a sample; frames without an answer, such as the sample's SecOcAuth,
     extend the wait) or the next answer is out, so the plant gets the torque frame, and the CPU,
     before the telemetry is built. In real time, before the periodic work, the frames already waiting are taken
     (``_take_waiting``: the sensor timeout is judged on every frame that came; a lock-step sample's frames come in
     one burst after its answer, and its wall-clock timeout is seconds). Frames go out through ``path`` (fault
     injection on the node clock ``clock_s()``); the loop returns when ``should_stop()`` is true.
     """
-    defer_s = telemetry_defer_s(node.period_s)
+    defer_s = telemetry_defer_s(node.period_s) if torque_first else idle_timeout_s
     deferring = False
     last_s = time.monotonic()
     while not should_stop():
