@@ -419,8 +419,10 @@ def test_the_log_holds_every_frame_the_nodes_and_the_host_sent_and_the_broker_wa
 
 
 WALL_CLOCK_FIELDS = {"TelemetryTiming": ("crc", "step_time_us")}
-"""What the controller measures on the wall clock, per message (the C step takes less of it); the controller's
-heartbeats (``uptime_ms``, sent per 100 ms of wall time) and their SecOcAuth are wall-clock records too."""
+"""What the controller measures on the wall clock, per message (the C step takes less of it); both nodes'
+heartbeats (``uptime_ms``, sent per 100 ms of wall time) and the controller's trip sync SecOcAuth on them are
+wall-clock records too (``HEARTBEATS``)."""
+HEARTBEATS = ("HeartbeatController", "HeartbeatPlant")
 
 
 def _bus_record(run):
@@ -430,8 +432,8 @@ def _bus_record(run):
         if m.data["direction"] != "rx":
             continue
         message, data = db.get_message_by_frame_id(m.data["id"]), frame_data(m.data)
-        if message.name == "HeartbeatController" or (message.name == "SecOcAuth"
-                                                      and message.decode(data)["secured_message"] == "HeartbeatController"):
+        if message.name in HEARTBEATS or (message.name == "SecOcAuth"
+                                           and message.decode(data)["secured_message"] in HEARTBEATS):
             continue
         if message.name in WALL_CLOCK_FIELDS:
             signals = message.decode(data, scaling=False)
