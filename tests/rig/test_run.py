@@ -462,3 +462,18 @@ def test_a_lockstep_run_logs_the_same_frames_with_the_compiled_c_step_and_the_py
     assert c_frames.keys() == python_frames.keys() and len(c_frames) >= 10
     for name, frames in c_frames.items():
         assert frames == python_frames[name], name
+
+
+def test_without_a_compiler_the_run_takes_the_python_step_and_says_so_in_one_line(monkeypatch, capsys):
+    from hil.core import controllers
+    from hil.rig.run import controller_step
+
+    scenario = _lockstep([])
+    assert controller_step(scenario, "auto") == "c" and capsys.readouterr().err == ""
+    assert controller_step(scenario, "python") == "python"
+    monkeypatch.setattr(controllers.shutil, "which", lambda tool: None)
+    assert controller_step(scenario, "auto") == "python"
+    [line] = capsys.readouterr().err.splitlines()
+    assert line.startswith("flexlink: note: the C step cannot be built (gcc and make not found)") and "Python" in line
+    realtime = scenario_from_dict(with_overrides({"name": "rt", "controller": "fixed", "timing": "realtime"}))
+    assert controller_step(realtime, "auto") == "python" and capsys.readouterr().err == ""  # real time: no C by default
