@@ -9,8 +9,10 @@ built-in beam with the realistic bench's friction, tip mass fitted.
 
 Per seed also each interval's half-width over its estimate (``relative_half_widths``; the frequencies too), and
 over the seeds the coverage per parameter and the median and mean relative half-width (an interval that covers by
-being wide shows there). The intervals' model-error term comes from a twin of each seed's experiment on its rig's
-plant at the fitted values (``hil.rig.identify.replica_of``; its CPU time is in the fit's).
+being wide shows there). The intervals' model-error term comes from an ensemble of twins of each seed's experiment on
+its rig's plant (``hil.rig.identify.replica_of``; ``flexsim.identification._twin_ensemble_errors``; their CPU time
+is in the fit's); the same keys with ``_single_twin`` give the previous round's intervals from the same fit
+(``1.96 sigma`` plus the first twin's shift alone), so before and after come from one run.
 
 ``--tune``: then ``tuned_converges_on_truth`` (tune on the identified beam, learn on the true one).
 
@@ -36,7 +38,7 @@ from flexsim.beam_file import dump_beam, load_beam
 from flexsim.bench import realistic_bench
 from flexsim.excitation import design_excitation
 from flexsim.faults import Fault
-from flexsim.identification import identify
+from flexsim.identification import Z95, Estimate, FitResult, identify
 from flexsim.model import build_model
 from flexsim.params import BeamParams
 from flexsim.sensors import StrainGauge
@@ -189,9 +191,10 @@ def run_seed(seed: int, duration_s: float, tune: bool = False, fits_dir: str | N
     covered = {name: e.covers(truth[name]) for name, e in result.estimates.items()}
     f_err = [(f.value - t) / t for f, t in zip(result.frequencies, true_f)]
     covered |= {f"f{i + 1}": f.covers(t) for i, (f, t) in enumerate(zip(result.frequencies, true_f))}
-    half_widths = {name: e.half_width / abs(e.value) if e.value else e.half_width for name, e in result.estimates.items()
-                   if not e.fixed}
-    half_widths |= {f"f{i + 1}": f.half_width / f.value for i, f in enumerate(result.frequencies)}
+    half_widths = relative_half_widths(fitted_intervals(result))
+    single = single_twin_intervals(result)
+    true_values = truth | {f"f{i + 1}": float(t) for i, t in enumerate(true_f)}
+    covered_single = {name: e.covers(true_values[name]) for name, e in single.items()}
     tip_ok = abs(errors["tip_mass_kg"]) <= 0.10 or abs(result.estimates["tip_mass_kg"].value - truth["tip_mass_kg"]) <= 0.005
     coulomb_abs = abs(result.estimates["coulomb_friction_nm"].value - truth["coulomb_friction_nm"])
     coulomb_ok = (truth["coulomb_friction_nm"] > 0 and abs(errors["coulomb_friction_nm"]) <= 0.10) or \
@@ -202,9 +205,30 @@ def run_seed(seed: int, duration_s: float, tune: bool = False, fits_dir: str | N
                  if tune and result.passed else None)
     return {"seed": seed, "tuned_converged_on_truth": converged, "errors": errors, "frequency_errors": f_err, "covered": covered,
             "coverage": float(np.mean(list(covered.values()))), "relative_half_widths": half_widths,
+            "twins": len(next(iter(result.model_error_samples.values()), ())), "covered_single_twin": covered_single,
+            "coverage_single_twin": float(np.mean(list(covered_single.values()))),
+            "relative_half_widths_single_twin": relative_half_widths(single),
             "nrmse_validation": result.nrmse_validation,
             "passed_validation": result.passed, "fit_time_s": result.fit_time_s, "fit_cpu_s": result.fit_cpu_s,
             "goals": goals}
+
+
+def fitted_intervals(result: FitResult) -> dict[str, Estimate]:
+    """The fitted (not held) estimates and f1..fn by name."""
+    return ({name: e for name, e in result.estimates.items() if not e.fixed}
+            | {f"f{i + 1}": f for i, f in enumerate(result.frequencies)})
+
+
+def relative_half_widths(intervals: dict[str, Estimate]) -> dict[str, float]:
+    """Each interval's half-width over its estimate (absolute where the estimate is 0)."""
+    return {name: e.half_width / abs(e.value) if e.value else e.half_width for name, e in intervals.items()}
+
+
+def single_twin_intervals(result: FitResult) -> dict[str, Estimate]:
+    """The previous round's intervals of the same fit (``fitted_intervals``' names): ``1.96 sigma`` (HAC) plus the
+    first twin's shift (the twin at the fit) alone, added (no shift when no twin reached the fit window's end)."""
+    return {name: Estimate(e.value, Z95 * result.noise_sigma[name] + abs((*result.model_error_samples[name], 0.0)[0]))
+            for name, e in fitted_intervals(result).items()}
 
 
 def timed_seed(seed: int, duration_s: float, tune: bool, fits_dir: str | None = None) -> dict[str, object]:
@@ -219,6 +243,7 @@ def _print_row(row: dict[str, object], quiet: bool) -> None:
     print(f"seed {seed:2d}: f1 {100 * row['frequency_errors'][0]:+6.2f} % f2 {100 * row['frequency_errors'][1]:+6.2f} % "
           f"J0 {100 * e['hub_inertia_kgm2']:+6.1f} % tip {100 * e['tip_mass_kg']:+6.1f} % "
           f"Tc {100 * e['coulomb_friction_nm']:+6.1f} % cover {row['coverage']:.2f} "
+          f"({row['twins']} twins; single twin {row['coverage_single_twin']:.2f}) "
           f"NRMSE {row['nrmse_validation']} fit {row['fit_time_s']:.1f} s ({row['fit_cpu_s']:.1f} s CPU) goals {g} "
           f"not covered {[k for k, v in row['covered'].items() if not v]} tuned converged on truth "
           f"{row['tuned_converged_on_truth']}", file=sys.stderr if quiet else sys.stdout, flush=True)
@@ -277,6 +302,13 @@ def main() -> None:
     summary = {"seeds": len(rows), "goals_met": goals,
                "coverage": float(np.mean([r["coverage"] for r in rows])),
                "coverage_by_parameter": {name: float(np.mean([r["covered"][name] for r in rows])) for name in rows[0]["covered"]},
+               "coverage_single_twin": float(np.mean([r["coverage_single_twin"] for r in rows])),
+               "coverage_by_parameter_single_twin": {name: float(np.mean([r["covered_single_twin"][name] for r in rows]))
+                                                     for name in rows[0]["covered_single_twin"]},
+               "median_relative_half_width_single_twin": {
+                   name: float(np.median([r["relative_half_widths_single_twin"][name] for r in rows]))
+                   for name in rows[0]["relative_half_widths_single_twin"]},
+               "twins_min": min(r["twins"] for r in rows), "twins_max": max(r["twins"] for r in rows),
                "median_relative_half_width": {name: float(np.median([r["relative_half_widths"][name] for r in rows]))
                                               for name in rows[0]["relative_half_widths"]},
                "mean_relative_half_width": {name: float(np.mean([r["relative_half_widths"][name] for r in rows]))

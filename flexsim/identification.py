@@ -49,11 +49,13 @@ window; per gauge the gain, the offset at t = 0 and its linear drift are fitted.
 then a polish at ``POLISH_SUBSTEPS``. Intervals: 95 %, ``1.96 sigma`` from the HAC sandwich covariance
 ``(J^T J)^-1 Omega (J^T J)^-1`` (``_hac_sandwich``: Bartlett kernel over the per-sample scores, bandwidth
 ``HAC_BANDWIDTH_OF_TAU`` residual correlation times; the residuals of a simulation error are coloured; carried to
-the named values by the delta method, ``_natural_gradient``), plus the
-fit model's own error: with a ``replica`` (the rig's own simulator), the shift to the pseudo-true point of a twin
-experiment run on it at the fitted values (``_pseudo_true_shift``: where the fit model's least squares puts a plant
-whose truth is the fit); without one, ``MODEL_ERROR_OF_POLISH_SHIFT`` times the polish's shift (a Richardson estimate
-of the friction law's error left at ``POLISH_SUBSTEPS``). Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
+the named values by the delta method, ``_natural_gradient``) and the
+fit model's own error: with a ``replica`` (the rig's own simulator), an ensemble of twin experiments run on it
+(``_twin_ensemble_errors``: the first at the fitted values, the others at truths drawn around them; per twin the
+estimate minus truth of the fit model's least squares, to first order ``_pseudo_true_shift``), whose mean square adds
+to the noise variance, with the Student quantile of its Welch-Satterthwaite degrees of freedom
+(``_ensemble_half_widths``); without one, ``MODEL_ERROR_OF_POLISH_SHIFT`` times the polish's shift (a Richardson
+estimate of the friction law's error left at ``POLISH_SUBSTEPS``) added to ``1.96 sigma``. Validation: the held-out last part of the capture (``ExcitationPlan.validation_start``),
 simulated on from t = 0 with the fitted parameters; NRMSE = RMS error / RMS of the measurement about
 its mean, per channel.
 """
@@ -71,6 +73,7 @@ from numba import njit
 from scipy.linalg import expm
 from scipy.optimize import least_squares
 from scipy.signal import csd, welch
+from scipy.stats import t as student_t
 
 from flexsim.excitation import MULTISINE_PERIOD_S, ExcitationPlan
 from flexsim.model import build_model
@@ -109,6 +112,14 @@ MODEL_ERROR_OF_POLISH_SHIFT = 1.0 / (4.0**0.7 - 1.0)
 error falls as ``substeps**-0.7`` (strain NRMSE at the true values 10 / 5.8 / 3.7 / 2.2 % at 1 / 2 / 4 / 8 decisions
 per period), so at 16 = 4 x 4 decisions what is left is the 4-to-16 shift / (4**0.7 - 1) = 0.61 of it. Added to the
 noise half-width (a bias, not a random term)."""
+TWINS = 6
+"""Twin experiments of the intervals' model-error ensemble at most (``_twin_ensemble_errors``: the first at the fit,
+the others drawn around it)."""
+TWIN_CPU_BUDGET_S = 50.0
+"""The fit's CPU time [s], twins included, past which no further twin is started (one more would pass it, the last
+twin's cost taken as its estimate): the fit's goal is 60 s for a 60-s capture."""
+TWIN_DRAW_SEED = 0
+"""Seed of the ensemble's draws of the twins' truths."""
 HAC_BANDWIDTH_OF_TAU = 5.0
 """Bartlett bandwidth of the HAC covariance in residual correlation times: the kernel's relative bias on an AR(1)-like
 score is about tau / (2 bandwidth), 10 % here."""
@@ -161,7 +172,9 @@ class FitResult:
     with intervals. nrmse_fit / nrmse_validation: {"hub": x, "strain_i": y}. passed / reason: the
     validation verdict. fit_time_s / fit_cpu_s: wall / CPU time of the fit [s] (the CPU time is the one a
     loaded host does not inflate). predicted_hub_rad and
-    predicted_strain_counts: the fitted model's outputs over the capture.
+    predicted_strain_counts: the fitted model's outputs over the capture. noise_sigma / model_error_samples: the
+    intervals' two terms by name (``estimates``' and f1..fn): the HAC standard deviation, and the twins' estimate minus
+    truth (one entry per twin run; none without a replica).
     """
 
     beam: BeamParams
@@ -177,6 +190,8 @@ class FitResult:
     correlation_time_samples: float
     predicted_hub_rad: np.ndarray = field(repr=False)
     predicted_strain_counts: np.ndarray = field(repr=False)
+    noise_sigma: dict[str, float] = field(default_factory=dict, repr=False)
+    model_error_samples: dict[str, tuple[float, ...]] = field(default_factory=dict, repr=False)
 
     @property
     def torque_constant_scale(self) -> float:
@@ -388,6 +403,61 @@ def _pseudo_true_shift(jacobian: np.ndarray, twin_residual: np.ndarray) -> np.nd
     return -np.linalg.lstsq(jacobian, twin_residual, rcond=None)[0]
 
 
+def _twin_ensemble_errors(jacobian: np.ndarray, x: np.ndarray, covariance: np.ndarray,
+                          twin_residual: Callable[[np.ndarray], np.ndarray | None],
+                          named: Callable[[np.ndarray], np.ndarray], bounds: tuple[np.ndarray, np.ndarray], twins: int,
+                          cpu_s: Callable[[], float]) -> np.ndarray:
+    """The fit model's error on an ensemble of twin experiments: per twin the estimate minus the twin's truth, in the
+    quantities of ``named``, shape (twins run, quantities).
+
+    The first twin's truth is the fit ``x``; the others' dynamic part (the first ``len(covariance)`` coordinates) is
+    drawn from N(x, covariance + e0 e0^T), the noise covariance plus the first twin's shift e0 (where the truth
+    plausibly lies; the model error is not a smooth function of it: the stick-slip events move with the values), the
+    gauges' terms at ``x``'s. A twin's estimate is ``x`` plus the Gauss-Newton step to it (``_pseudo_true_shift`` on
+    ``twin_residual(truth)``, the fit model's residuals at ``x`` against it), clipped to ``bounds`` (the bounded fit
+    stops at a bound: a viscous friction at 0). Up to ``twins`` twins, each started only while ``cpu_s()`` (the fit's CPU
+    so far [s]) plus the last twin's cost stays within ``TWIN_CPU_BUDGET_S``; a twin the envelope stopped (None) is left
+    out. Draws from ``TWIN_DRAW_SEED``: the same fit gives the same intervals."""
+    dyn = len(covariance)
+    lower, upper = bounds
+    rng = np.random.default_rng(TWIN_DRAW_SEED)
+    spread = covariance
+    errors, cost = [], 0.0
+    for k in range(twins):
+        if k and cpu_s() + cost > TWIN_CPU_BUDGET_S:
+            break
+        started = cpu_s()
+        truth = x.copy()
+        if k:
+            eigenvalues, vectors = np.linalg.eigh(0.5 * (spread + spread.T))
+            draw = vectors @ (np.sqrt(np.clip(eigenvalues, 0.0, None)) * rng.standard_normal(dyn))
+            truth[:dyn] = np.clip(x[:dyn] + draw, lower[:dyn], upper[:dyn])
+        residual = twin_residual(truth[:dyn])
+        cost = cpu_s() - started
+        if residual is None:
+            continue
+        estimate = np.clip(x + _pseudo_true_shift(jacobian, residual), lower, upper)
+        errors.append(named(estimate) - named(truth))
+        if not k:
+            shift = estimate[:dyn] - x[:dyn]
+            spread = covariance + np.outer(shift, shift)
+    return np.array(errors).reshape(len(errors), -1)
+
+
+def _ensemble_half_widths(noise_sigma: np.ndarray, errors: np.ndarray) -> np.ndarray:
+    """95 % half-widths of quantities with noise standard deviation ``noise_sigma`` and model-error samples ``errors``
+    (K rows, ``_twin_ensemble_errors``): ``t(0.975, nu) sqrt(sigma^2 + m)``, ``m`` the samples' mean square (the model
+    error's second moment about zero: its bias and its spread; independent of the noise, so the variances add) and
+    ``nu`` the Welch-Satterthwaite degrees of freedom of that sum (sigma^2 known, m a mean of K squares:
+    ``nu = (sigma^2 + m)^2 K / m^2``), the Student quantile that a variance estimated from K samples calls for."""
+    mean_square = np.mean(errors**2, axis=0)
+    variance = noise_sigma**2 + mean_square
+    dof = np.full(variance.shape, np.inf)
+    estimated = mean_square > 0.0
+    dof[estimated] = variance[estimated] ** 2 * len(errors) / mean_square[estimated] ** 2
+    return student_t.ppf(0.975, dof) * np.sqrt(variance)
+
+
 def _hac_sandwich(jacobian: np.ndarray, residual: np.ndarray, samples: int, channels: int, bandwidth: int) -> np.ndarray:
     """Parameter covariance robust to correlated residuals (heteroscedasticity and autocorrelation consistent):
     ``B^-1 Omega B^-1`` with ``B = J^T J`` and ``Omega`` the Bartlett-kernel (Newey-West) long-run covariance of the
@@ -421,12 +491,12 @@ def _correlation_time(residuals: np.ndarray) -> float:
 
 
 def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max_evaluations: int = 60,
-             replica: Replica | None = None) -> FitResult:
+             replica: Replica | None = None, twins: int = TWINS) -> FitResult:
     """Fit the model to ``capture`` starting from ``guess`` (module docstring); never raises on a poor fit,
     the verdict is ``FitResult.passed`` / ``reason``. ``replica``: the rig's own simulator (``Replica``), whose twin
-    capture at the fitted values measures the fit model's error for the intervals (``_pseudo_true_shift``); without
-    it (or when the twin stops before the fit window's end) the model error is the polish-shift estimate. The point
-    estimates do not depend on it."""
+    captures (up to ``twins``, ``_twin_ensemble_errors``) measure the fit model's error for the intervals
+    (``_ensemble_half_widths``); without it (or when no twin reaches the fit window's end) the model error is the
+    polish-shift estimate, added to ``1.96 sigma``. The point estimates do not depend on either."""
     started = time.perf_counter()
     cpu_started = time.process_time()
     plan = capture.plan
@@ -623,33 +693,44 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     covariance = _hac_sandwich(jacobian, base, fit_end, 1 + gauges,
                                min(int(math.ceil(HAC_BANDWIDTH_OF_TAU * tau)), fit_end // 4))
     sigma = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
-    biased, error_factor = coarse, MODEL_ERROR_OF_POLISH_SHIFT
-    if replica is not None:
-        twin = replica(_beam_of(guess, _natural(layout, p)), _natural(layout, p)["torque_constant_scale"], plan, fit_end)
-        if twin.samples >= fit_end:
-            twin_residual = base + _twin_difference(capture, twin, fit_end, gains, offsets, drifts, hub_scale, strain_scale)
-            # the bounded fit stops at a bound: so does the pseudo-true point (e.g. a viscous friction at 0)
-            biased = np.clip(x + _pseudo_true_shift(jacobian, twin_residual), bounds_lower, bounds_upper)
-            error_factor = 1.0
-    model_error = error_factor * np.abs(x - biased)
     values = _natural(layout, p)
-    biased_values = _natural(layout, split(biased)[0])
     gradient = _natural_gradient(layout, p)
     natural_sigma = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", gradient, covariance[:dyn, :dyn], gradient), 0.0, None))
-    estimates: dict[str, Estimate] = {}
-    for i, name in enumerate(layout.names):
-        shift = error_factor * abs(values[name] - biased_values[name])
-        estimates[name] = Estimate(values[name], Z95 * float(natural_sigma[i]) + shift)
+    frequency_sigma = _frequency_sigma(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi)
     sensor_names = ("gauge_gain", "gauge_offset_counts", "gauge_offset_drift_counts_s")
-    for j, (prefix, series) in enumerate(zip(sensor_names, (gains, offsets, drifts))):
-        for g in range(gauges):
-            i = dyn + j * gauges + g
-            estimates[f"{prefix}_{g}"] = Estimate(float(series[g]), Z95 * float(sigma[i]) + float(model_error[i]))
+    names = list(layout.names) + [f"{prefix}_{g}" for prefix in sensor_names for g in range(gauges)]
+    names += [f"f{i + 1}" for i in range(len(frequency_sigma))]
+    noise = np.concatenate((natural_sigma, sigma[dyn:], frequency_sigma))
+
+    def named(vector: np.ndarray) -> np.ndarray:
+        """The full vector as the interval's quantities: the values by name, the gauges' terms, f1..fn [Hz]."""
+        natural = _natural(layout, vector[:dyn])
+        return np.concatenate(([natural[name] for name in layout.names], vector[dyn:],
+                               _frequencies(guess, layout, vector[:dyn], capture.gauge_xi)))
+
+    def twin_residual(truth: np.ndarray) -> np.ndarray | None:
+        """The fit model's residuals at ``x`` against the twin whose dynamic truth is ``truth`` (the gauges at the
+        fit's); None when the twin's envelope stopped it before the fit window's end."""
+        twin = replica(_beam_of(guess, _natural(layout, truth)), _natural(layout, truth)["torque_constant_scale"], plan,
+                       fit_end)
+        if twin.samples < fit_end:
+            return None
+        return base + _twin_difference(capture, twin, fit_end, gains, offsets, drifts, hub_scale, strain_scale)
+
+    errors = (_twin_ensemble_errors(jacobian, x, covariance[:dyn, :dyn], twin_residual, named,
+                                    (bounds_lower, bounds_upper), twins, lambda: time.process_time() - cpu_started)
+              if replica is not None and twins > 0 else np.zeros((0, len(names))))
+    if len(errors):
+        half_widths = _ensemble_half_widths(noise, errors)
+    else:
+        half_widths = Z95 * noise + MODEL_ERROR_OF_POLISH_SHIFT * np.abs(named(x) - named(coarse))
+    intervals = [Estimate(float(v), float(h)) for v, h in zip(named(x), half_widths)]
+    split_at = len(names) - len(frequency_sigma)
+    estimates = dict(zip(names[:split_at], intervals[:split_at]))
+    frequencies = intervals[split_at:]
     if not fit_tip_mass:
         estimates["tip_mass_kg"] = Estimate(guess.tip_mass_kg, 0.0, fixed=True)
     beam = _beam_of(guess, values)
-    frequencies = _frequency_estimates(guess, layout, p, covariance[:dyn, :dyn], capture.gauge_xi, split(biased)[0],
-                                       error_factor)
 
     hub_all, strain_all = run(p[None, :], capture.samples)
     all_time_s = np.arange(capture.samples)[:, None] * plan.period_s
@@ -658,7 +739,8 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
     validation_nrmse, passed, reason = _validate(capture, hub_all[0], predicted_strain)
     return FitResult(beam, estimates, frequencies, fit_nrmse, validation_nrmse, passed, reason,
                      time.perf_counter() - started, time.process_time() - cpu_started, evaluations, tau,
-                     hub_all[0], predicted_strain)
+                     hub_all[0], predicted_strain, dict(zip(names, noise.tolist())),
+                     {name: tuple(column.tolist()) for name, column in zip(names, errors.T)})
 
 
 def measured_frf(capture: Capture) -> tuple[np.ndarray, np.ndarray]:
@@ -890,22 +972,20 @@ def _validate(capture: Capture, hub: np.ndarray, strain: np.ndarray) -> tuple[di
     return nrmse, True, "validated on the held-out part"
 
 
-def _frequency_estimates(guess: BeamParams, layout: _Layout, p: np.ndarray, covariance: np.ndarray,
-                         gauge_xi: tuple[float, ...], p_biased: np.ndarray, error_factor: float) -> list[Estimate]:
-    """f1..fn [Hz] of the fitted beam with 95 % intervals: the delta method (finite-difference gradient) on
-    ``covariance``, plus the fit model's own error, ``error_factor`` times the frequencies' shift from ``p`` to
-    ``p_biased`` (``identify``: the pseudo-true point of the twin, factor 1; without a replica the search's fit,
-    factor ``MODEL_ERROR_OF_POLISH_SHIFT``)."""
-    def frequencies(vector: np.ndarray) -> np.ndarray:
-        return build_model(_beam_of(guess, _natural(layout, vector)), gauge_xi=gauge_xi).natural_frequencies_hz
+def _frequencies(guess: BeamParams, layout: _Layout, p: np.ndarray, gauge_xi: tuple[float, ...]) -> np.ndarray:
+    """f1..fn [Hz] of the beam of the internal vector ``p``."""
+    return build_model(_beam_of(guess, _natural(layout, p)), gauge_xi=gauge_xi).natural_frequencies_hz
 
-    base = frequencies(p)
+
+def _frequency_sigma(guess: BeamParams, layout: _Layout, p: np.ndarray, covariance: np.ndarray,
+                     gauge_xi: tuple[float, ...]) -> np.ndarray:
+    """Standard deviations of f1..fn [Hz] by the delta method (finite-difference gradient) on ``covariance`` (of the
+    internal vector ``p``)."""
+    base = _frequencies(guess, layout, p, gauge_xi)
     gradient = np.empty((len(base), len(p)))
     for i in range(len(p)):
         h = 1e-6 if layout.log[i] else max(1e-6 * abs(p[i]), 1e-7)
         shifted = p.copy()
         shifted[i] += h
-        gradient[:, i] = (frequencies(shifted) - base) / h
-    sigma = np.sqrt(np.clip(np.einsum("fi,ij,fj->f", gradient, covariance, gradient), 0.0, None))
-    model_error = error_factor * np.abs(base - frequencies(p_biased))
-    return [Estimate(float(f), Z95 * float(s) + float(m)) for f, s, m in zip(base, sigma, model_error)]
+        gradient[:, i] = (_frequencies(guess, layout, shifted, gauge_xi) - base) / h
+    return np.sqrt(np.clip(np.einsum("fi,ij,fj->f", gradient, covariance, gradient), 0.0, None))

@@ -78,12 +78,12 @@ def test_pseudo_true_shift_of_a_misspecified_line_is_the_projection_of_the_missi
 
 
 def test_the_twin_leaves_every_estimate_bit_for_bit_and_its_term_is_what_widens_the_intervals():
-    """``identify`` with the rig's twin (``replica_of``) and without: the same estimates to the last bit (the twin
-    enters after the fit); the intervals differ (the model-error term: with the twin the shift to its pseudo-true
-    point, without it the polish-shift estimate)."""
+    """``identify`` with the rig's twin ensemble (``replica_of``, ``TWINS`` twins) and without: the same estimates to
+    the last bit (the twins enter after the fit); the intervals differ (the model-error term: with the twins the
+    ensemble's, without them the polish-shift estimate)."""
     import numpy as np
 
-    from flexsim.identification import identify
+    from flexsim.identification import TWINS, identify
     from hil.rig.identify import capture_in_process, replica_of
 
     config, _ = bench.draw_rig(4)
@@ -96,7 +96,9 @@ def test_the_twin_leaves_every_estimate_bit_for_bit_and_its_term_is_what_widens_
     assert [f.value for f in plain.frequencies] == [f.value for f in twin.frequencies]
     assert plain.beam == twin.beam and np.array_equal(plain.predicted_strain_counts, twin.predicted_strain_counts)
     widths = {name: (plain.estimates[name].half_width, twin.estimates[name].half_width) for name in plain.estimates}
-    assert sum(a != b for a, b in widths.values()) >= len(widths) - 1  # the model-error term is the twin's
+    assert sum(a != b for a, b in widths.values()) >= len(widths) - 1  # the model-error term is the twins'
+    assert all(len(samples) == TWINS for samples in twin.model_error_samples.values())  # within the CPU budget
+    assert plain.model_error_samples == {name: () for name in plain.noise_sigma}
 
 
 def test_per_torque_constant_coordinates_round_trip_and_their_gradient_matches_differences():
@@ -260,3 +262,100 @@ def test_a_local_fit_that_switches_a_mode_off_ends_there_and_the_second_start_fi
     assert len(stopped) == 1 and max(stopped[0]) >= ident.DAMPING_AT_BOUND * layout.upper[damping[0]]
     assert row["passed_validation"]
     assert all(row["goals"][goal] for goal in ("f1_f2", "hub_inertia", "tip_mass", "coulomb")), row["goals"]
+
+
+def _misspecified_line(rng, truth, noise_std, bias_std, t, cell_width):
+    """Data of a rig ``truth[0] + truth[1] t + b(truth) t^2 + noise``: the straight line's model misses the term
+    ``b t^2``, with ``b(theta)`` a rough function of the truth,
+    N(0, bias_std^2) drawn afresh in every cell of width ``cell_width`` of theta[0] (the model error changes with the
+    values, as the stick-slip events do)."""
+    import numpy as np
+
+    def bias(theta):
+        cell = int(np.floor(theta[0] / cell_width)) % 2**32
+        return bias_std * np.random.default_rng(cell).standard_normal()
+
+    def data(theta, noise=True):
+        clean = theta[0] + theta[1] * t + bias(theta) * t**2
+        return clean + (rng.normal(0.0, noise_std, len(t)) if noise else 0.0)
+
+    return data(truth), lambda theta: data(theta, noise=False), bias
+
+
+def test_twin_ensemble_errors_of_a_misspecified_line_are_the_projection_of_each_twins_missing_term():
+    """On a linear model the Gauss-Newton step is the fit itself, so each twin's estimate minus truth is the
+    projection of the twin's missing term on the model: ``b(theta_k) t^2`` on {1, t}, t uniform on [0, 1], is
+    ``b(theta_k) (-1/6, 1)`` (closed form). The first twin's truth is the fit; the others' are drawn with the
+    covariance plus the first twin's shift (their sample covariance over 3000 twins)."""
+    import numpy as np
+
+    from flexsim.identification import _twin_ensemble_errors
+
+    rng = np.random.default_rng(3)
+    t = (np.arange(4000) + 0.5) / 4000
+    design = np.column_stack((np.ones_like(t), t))
+    measured, twin_data, bias = _misspecified_line(rng, np.array([0.4, -0.7]), 0.05, 0.2, t, 1e-3)
+    x = np.linalg.lstsq(design, measured, rcond=None)[0]
+    covariance = np.array([[4e-4, -1e-4], [-1e-4, 9e-4]])
+    truths = []
+
+    def twin_residual(truth):
+        truths.append(truth.copy())
+        return twin_data(truth) - design @ x
+
+    bounds = (np.full(2, -np.inf), np.full(2, np.inf))
+    errors = _twin_ensemble_errors(-design, x, covariance, twin_residual, lambda v: v, bounds, 3000, lambda: 0.0)
+    expected = np.array([np.array([-1 / 6, 1.0]) * bias(truth) for truth in truths])
+    assert np.allclose(errors, expected, rtol=1e-6, atol=1e-9)
+    assert np.array_equal(truths[0], x)
+    shift = errors[0]  # the first twin's estimate minus x
+    drawn = np.cov(np.array(truths[1:]).T)
+    assert np.allclose(drawn, covariance + np.outer(shift, shift), rtol=0.08, atol=1e-5)
+
+
+def test_ensemble_intervals_of_a_misspecified_line_cover_95_percent_and_noise_alone_does_not():
+    """Coverage over 400 rigs of the line with the rough missing term (noise and model error of the same size): the
+    ensemble interval (noise sigma from the white-noise covariance, 6 twins, Student quantile) covers each
+    coefficient in 95 % +- 3 % of the draws; the noise interval alone in far fewer (the model error is a bias it
+    cannot see), and with the normal quantile instead of the Student one fewer than 95 %."""
+    import numpy as np
+    from scipy.stats import norm
+
+    from flexsim.identification import _ensemble_half_widths, _twin_ensemble_errors
+
+    rng = np.random.default_rng(11)
+    t = (np.arange(2000) + 0.5) / 2000
+    design = np.column_stack((np.ones_like(t), t))
+    noise_std = 0.05
+    covariance = noise_std**2 * np.linalg.inv(design.T @ design)
+    noise_sigma = np.sqrt(np.diag(covariance))
+    bias_std = float(noise_sigma[1])  # the missing term moves the slope by b: as much as the noise
+    bounds = (np.full(2, -np.inf), np.full(2, np.inf))
+    covered = {"ensemble": 0, "noise": 0, "normal": 0}
+    draws = 400
+    for _ in range(draws):
+        truth = rng.normal([0.4, -0.7], 0.1)
+        measured, twin_data, _ = _misspecified_line(rng, truth, noise_std, bias_std, t, 1e-4)
+        x = np.linalg.lstsq(design, measured, rcond=None)[0]
+        errors = _twin_ensemble_errors(-design, x, covariance, lambda th: twin_data(th) - design @ x, lambda v: v,
+                                       bounds, 6, lambda: 0.0)
+        miss = np.abs(x - truth)
+        covered["ensemble"] += np.sum(miss <= _ensemble_half_widths(noise_sigma, errors))
+        covered["noise"] += np.sum(miss <= norm.ppf(0.975) * noise_sigma)
+        covered["normal"] += np.sum(miss <= norm.ppf(0.975) * np.sqrt(noise_sigma**2 + np.mean(errors**2, axis=0)))
+    share = {k: v / (2 * draws) for k, v in covered.items()}
+    assert 0.92 <= share["ensemble"] <= 0.98, share
+    assert share["noise"] < 0.90 and share["normal"] < share["ensemble"], share
+
+
+def test_ensemble_half_widths_reduce_to_the_normal_and_the_student_interval():
+    """No model error: ``1.96 sigma``; no noise: the Student interval of K samples, ``t(0.975, K) rms(e)``."""
+    import numpy as np
+    from scipy.stats import t as student_t
+
+    from flexsim.identification import Z95, _ensemble_half_widths
+
+    errors = np.array([[0.0, 1.0], [0.0, -2.0], [0.0, 0.5], [0.0, 1.5]])
+    widths = _ensemble_half_widths(np.array([0.3, 0.0]), errors)
+    assert widths[0] == pytest.approx(Z95 * 0.3, rel=1e-6)
+    assert widths[1] == pytest.approx(student_t.ppf(0.975, 4) * np.sqrt(np.mean(errors[:, 1] ** 2)), rel=1e-12)
