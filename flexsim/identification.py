@@ -406,7 +406,7 @@ def _pseudo_true_shift(jacobian: np.ndarray, twin_residual: np.ndarray) -> np.nd
 def _twin_ensemble_errors(jacobian: np.ndarray, x: np.ndarray, covariance: np.ndarray,
                           twin_residual: Callable[[np.ndarray], np.ndarray | None],
                           named: Callable[[np.ndarray], np.ndarray], bounds: tuple[np.ndarray, np.ndarray], twins: int,
-                          cpu_s: Callable[[], float]) -> np.ndarray:
+                          cpu_s: Callable[[], float], budget_s: float = TWIN_CPU_BUDGET_S) -> np.ndarray:
     """The fit model's error on an ensemble of twin experiments: per twin the estimate minus the twin's truth, in the
     quantities of ``named``, shape (twins run, quantities).
 
@@ -416,7 +416,7 @@ def _twin_ensemble_errors(jacobian: np.ndarray, x: np.ndarray, covariance: np.nd
     gauges' terms at ``x``'s. A twin's estimate is ``x`` plus the Gauss-Newton step to it (``_pseudo_true_shift`` on
     ``twin_residual(truth)``, the fit model's residuals at ``x`` against it), clipped to ``bounds`` (the bounded fit
     stops at a bound: a viscous friction at 0). Up to ``twins`` twins, each started only while ``cpu_s()`` (the fit's CPU
-    so far [s]) plus the last twin's cost stays within ``TWIN_CPU_BUDGET_S``; a twin the envelope stopped (None) is left
+    so far [s]) plus the last twin's cost stays within ``budget_s``; a twin the envelope stopped (None) is left
     out. Draws from ``TWIN_DRAW_SEED``: the same fit gives the same intervals."""
     dyn = len(covariance)
     lower, upper = bounds
@@ -424,7 +424,7 @@ def _twin_ensemble_errors(jacobian: np.ndarray, x: np.ndarray, covariance: np.nd
     spread = covariance
     errors, cost = [], 0.0
     for k in range(twins):
-        if k and cpu_s() + cost > TWIN_CPU_BUDGET_S:
+        if k and cpu_s() + cost > budget_s:
             break
         started = cpu_s()
         truth = x.copy()
@@ -491,10 +491,12 @@ def _correlation_time(residuals: np.ndarray) -> float:
 
 
 def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max_evaluations: int = 60,
-             replica: Replica | None = None, twins: int = TWINS) -> FitResult:
+             replica: Replica | None = None, twins: int = TWINS,
+             twin_cpu_budget_s: float = TWIN_CPU_BUDGET_S) -> FitResult:
     """Fit the model to ``capture`` starting from ``guess`` (module docstring); never raises on a poor fit,
     the verdict is ``FitResult.passed`` / ``reason``. ``replica``: the rig's own simulator (``Replica``), whose twin
-    captures (up to ``twins``, ``_twin_ensemble_errors``) measure the fit model's error for the intervals
+    captures (up to ``twins``, started while the fit's CPU time stays within ``twin_cpu_budget_s`` [s],
+    ``_twin_ensemble_errors``) measure the fit model's error for the intervals
     (``_ensemble_half_widths``); without it (or when no twin reaches the fit window's end) the model error is the
     polish-shift estimate, added to ``1.96 sigma``. The point estimates do not depend on either."""
     started = time.perf_counter()
@@ -718,7 +720,8 @@ def identify(capture: Capture, guess: BeamParams, fit_tip_mass: bool = True, max
         return base + _twin_difference(capture, twin, fit_end, gains, offsets, drifts, hub_scale, strain_scale)
 
     errors = (_twin_ensemble_errors(jacobian, x, covariance[:dyn, :dyn], twin_residual, named,
-                                    (bounds_lower, bounds_upper), twins, lambda: time.process_time() - cpu_started)
+                                    (bounds_lower, bounds_upper), twins, lambda: time.process_time() - cpu_started,
+                                    twin_cpu_budget_s)
               if replica is not None and twins > 0 else np.zeros((0, len(names))))
     if len(errors):
         half_widths = _ensemble_half_widths(noise, errors)

@@ -359,3 +359,25 @@ def test_ensemble_half_widths_reduce_to_the_normal_and_the_student_interval():
     widths = _ensemble_half_widths(np.array([0.3, 0.0]), errors)
     assert widths[0] == pytest.approx(Z95 * 0.3, rel=1e-6)
     assert widths[1] == pytest.approx(student_t.ppf(0.975, 4) * np.sqrt(np.mean(errors[:, 1] ** 2)), rel=1e-12)
+
+
+def test_twin_ensemble_stops_before_a_twin_would_pass_the_cpu_budget():
+    """Each twin costs 10 s of the (fake) CPU clock: with 35 s left the third twin ends at 30 s and a fourth would end
+    at 40 s, so three run; a twin the envelope stopped (None) is left out of the errors but its cost counts."""
+    import numpy as np
+
+    from flexsim.identification import _twin_ensemble_errors
+
+    clock = {"s": 0.0}
+    calls = []
+
+    def twin_residual(truth):
+        clock["s"] += 10.0
+        calls.append(truth)
+        return None if len(calls) == 2 else np.array([1.0, 0.0, -1.0])
+
+    jacobian = -np.ones((3, 1))
+    bounds = (np.full(1, -np.inf), np.full(1, np.inf))
+    errors = _twin_ensemble_errors(jacobian, np.zeros(1), np.eye(1), twin_residual, lambda v: v, bounds, 6,
+                                   lambda: clock["s"], 35.0)
+    assert len(calls) == 3 and errors.shape == (2, 1)
