@@ -131,9 +131,9 @@ def run_in_process(config: PlantConfig, plan: ExcitationPlan, samples: int | Non
 
 
 def replica_of(config: PlantConfig) -> Replica:
-    """``flexsim.identification.identify``'s twin experiment on the rig ``config`` describes (``Replica``): the same
-    plant (integrator, encoder, actuator, torque limit, period, gauge positions) with the fitted beam and
-    torque-constant scale, ideal gauges (``realistic_sensors`` off: no noise, no offset; unit gain, no drift, no
+    """``flexsim.identification.identify``'s twin experiments on the rig ``config`` describes (``Replica``; one per
+    member of the intervals' ensemble): the same plant (integrator, encoder, actuator, torque limit, period, gauge
+    positions) with the beam and torque-constant scale it is given (the fit's, or a truth drawn around it), ideal gauges (``realistic_sensors`` off: no noise, no offset; unit gain, no drift, no
     faults), run in process."""
     def replica(beam: BeamParams, torque_constant_scale: float, plan: ExcitationPlan, samples: int) -> Capture:
         twin = dataclasses.replace(config, beam=beam, torque_constant_scale=torque_constant_scale, realistic_sensors=False,
