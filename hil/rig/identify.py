@@ -133,8 +133,8 @@ def run_in_process(config: PlantConfig, plan: ExcitationPlan, samples: int | Non
 def replica_of(config: PlantConfig) -> Replica:
     """``flexsim.identification.identify``'s twin experiments on the rig ``config`` describes (``Replica``; one per
     member of the intervals' ensemble): the same plant (integrator, encoder, actuator, torque limit, period, gauge
-    positions) with the beam and torque-constant scale it is given (the fit's, or a truth drawn around it), ideal gauges (``realistic_sensors`` off: no noise, no offset; unit gain, no drift, no
-    faults), run in process."""
+    positions) with the beam and torque-constant scale it is given (the fit's, or a truth drawn around it), ideal
+    gauges (``realistic_sensors`` off: no noise, no offset; unit gain, no drift, no faults), run in process."""
     def replica(beam: BeamParams, torque_constant_scale: float, plan: ExcitationPlan, samples: int) -> Capture:
         twin = dataclasses.replace(config, beam=beam, torque_constant_scale=torque_constant_scale, realistic_sensors=False,
                                    gauge_gain_scale=1.0, gauge_offset_drift_counts_s=0.0, encoder_faults=(),
