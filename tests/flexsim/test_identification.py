@@ -314,7 +314,7 @@ def test_twin_ensemble_errors_of_a_misspecified_line_are_the_projection_of_each_
 
 
 def test_ensemble_intervals_of_a_misspecified_line_cover_95_percent_and_noise_alone_does_not():
-    """Coverage over 400 rigs of the line with the rough missing term (noise and model error of the same size): the
+    """Coverage over 400 rigs of the line with the rough missing term (its slope error twice the noise's): the
     ensemble interval (noise sigma from the white-noise covariance, 6 twins, Student quantile) covers each
     coefficient in 95 % +- 3 % of the draws; the noise interval alone in far fewer (the model error is a bias it
     cannot see), and with the normal quantile instead of the Student one fewer than 95 %."""
@@ -329,7 +329,7 @@ def test_ensemble_intervals_of_a_misspecified_line_cover_95_percent_and_noise_al
     noise_std = 0.05
     covariance = noise_std**2 * np.linalg.inv(design.T @ design)
     noise_sigma = np.sqrt(np.diag(covariance))
-    bias_std = float(noise_sigma[1])  # the missing term moves the slope by b: as much as the noise
+    bias_std = 2.0 * float(noise_sigma[1])  # the missing term moves the slope by b: twice the noise's sigma
     bounds = (np.full(2, -np.inf), np.full(2, np.inf))
     covered = {"ensemble": 0, "noise": 0, "normal": 0}
     draws = 400
@@ -345,7 +345,7 @@ def test_ensemble_intervals_of_a_misspecified_line_cover_95_percent_and_noise_al
         covered["normal"] += np.sum(miss <= norm.ppf(0.975) * np.sqrt(noise_sigma**2 + np.mean(errors**2, axis=0)))
     share = {k: v / (2 * draws) for k, v in covered.items()}
     assert 0.92 <= share["ensemble"] <= 0.98, share
-    assert share["noise"] < 0.90 and share["normal"] < share["ensemble"], share
+    assert share["noise"] < 0.85 and share["normal"] < share["ensemble"], share
 
 
 def test_ensemble_half_widths_reduce_to_the_normal_and_the_student_interval():
