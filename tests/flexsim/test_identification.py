@@ -337,8 +337,8 @@ def test_ensemble_intervals_of_a_misspecified_line_cover_95_percent_and_noise_al
         truth = rng.normal([0.4, -0.7], 0.1)
         measured, twin_data, _ = _misspecified_line(rng, truth, noise_std, bias_std, t, 1e-4)
         x = np.linalg.lstsq(design, measured, rcond=None)[0]
-        errors = _twin_ensemble_errors(-design, x, covariance, lambda th: twin_data(th) - design @ x, lambda v: v,
-                                       bounds, 6, lambda: 0.0)
+        errors = _twin_ensemble_errors(-design, x, covariance, lambda th, twin=twin_data, fit=x: twin(th) - design @ fit,
+                                       lambda v: v, bounds, 6, lambda: 0.0)
         miss = np.abs(x - truth)
         covered["ensemble"] += np.sum(miss <= _ensemble_half_widths(noise_sigma, errors))
         covered["noise"] += np.sum(miss <= norm.ppf(0.975) * noise_sigma)
