@@ -125,7 +125,7 @@ typedef struct {
     uint32_t next_heartbeat_us;
     uint8_t auth_due; /* the answered sample's SecOcAuth has not come yet */
     uint8_t have_stop_named;
-    uint32_t stop_named; /* the sample the last stop sent at once named (ControllerNode._stop_named) */
+    uint32_t stop_named; /* the sample the last stop sent at once named, until the next step (ControllerNode._stop_named) */
     /* freshness that survives a reset (protocol version 5) */
     uint32_t trip;      /* the trip counter (flexlink_nvm.h; 0: no NVM page) */
     uint64_t torque_fv; /* the FV of the last authenticated TorqueCommand */
@@ -480,12 +480,14 @@ static void send_heartbeat(uint32_t now_us)
 }
 
 /* ControllerNode._stop_frames: one TorqueCommand at once carrying the stop of the controller's state,
- * naming the sample after the last one answered; that sample, when it comes out of RUN, gets no second,
- * different TorqueCommand (step: two frames for one sample are the plant's "second sender" latch). */
+ * naming the sample after the last one answered (stops with no sample in between name the same one: the plant
+ * takes a stop after a stop as the next state); that sample, when it is the next one stepped, gets no
+ * TorqueCommand of its own in any state (step: the plant may have taken the stop as its answer, and a different
+ * RUN answer to it is the plant's "second sender" latch). */
 static void send_stop(void)
 {
     node.have_stop_named = 1u;
-    node.stop_named = node.last_sample_counter + 1u;
+    node.stop_named = (node.last_sample_counter + 1u) & 0xFFFFu;
     send_torque(0, controller_state(), node.stop_named, 1);
 }
 
@@ -519,10 +521,10 @@ static void step(int32_t encoder_counts, const int16_t *strain_adc, uint32_t sam
     node.telemetry_step = flexlink_app_stats.steps;
     node.telemetry_sample_counter = sample_counter;
     set_state(cmd.state);
-    if ((node.have_stop_named == 0u) || (sample_counter != node.stop_named)
-        || (cmd.state == (uint8_t)FLEXCTL_STATE_RUN)) {
+    if ((node.have_stop_named == 0u) || (sample_counter != node.stop_named)) {
         send_torque(cmd.torque_q15, cmd.state, sample_counter, 0); /* else the stop sent at once answered it */
     }
+    node.have_stop_named = 0u;
     send_telemetry(unsent, n_unsent);
 }
 

@@ -194,7 +194,7 @@ class ControllerNode:
         self.last_encoder_counts: int | None = None
         self._last_sample_counter = 0
         self._stop_named: int | None = None
-        """The sample the last stop sent at once named (``_stop_frames``)."""
+        """The sample the last stop sent at once named (``_stop_frames``), until the next step."""
         self._clock = clock
         self._last_sensor_s: float | None = None
         self._fresh_since_enable = False
@@ -267,13 +267,16 @@ class ControllerNode:
     def _stop_frames(self, now_s: float) -> list[can.Message]:
         """The drive's disable frames and, where the TorqueCommand is the drive's command, one at once that carries
         the stop request of the controller's state (``stop_request_of``), naming the sample after the last one
-        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names). That sample,
-        when it comes (after a stall: it was on its way), gets no second, different TorqueCommand while the controller
-        is still out of RUN (``_step``): two frames for one sample are the plant's "second sender" latch."""
+        answered (the first the new state applies to; the plant obeys a stop request whatever sample it names). Stops
+        with no sample in between (the sensor timeout's, then the host's reset's while the plant stalls) name the same
+        sample: the plant takes a stop after a stop as the controller's next state. That sample, when it is the next
+        one stepped (after a stall: it was on its way, or the stalled plant sends it late), gets no TorqueCommand of its
+        own in any state (``_step``): the plant may have taken the stop as its answer, and a different RUN answer to it
+        would be the plant's "second sender" latch."""
         frames = self.drive.disable_frames(now_s)
         if self.drive.stops_by_torque_command:
             state = ControllerState(int(self.controller.telemetry()["state"]))
-            self._stop_named = self._last_sample_counter + 1
+            self._stop_named = (self._last_sample_counter + 1) % SAMPLE_COUNTER_MODULUS
             frames += self._stop_torque_frames(Command(0, state), self._stop_named, now_s)
         return frames
 
@@ -388,8 +391,9 @@ class ControllerNode:
                                   setpoint_counts=self.setpoint_counts)
         command, self._follow_up = self._run_step(measurement, sample.sample_counter, now_s)
         torque_nm = torque_nm_of(command, self.controller.config.torque_limit_nm)
-        if sample.sample_counter == self._stop_named and command.state != ControllerState.RUN:
-            return self.drive.torque_frames(torque_nm, now_s)  # the stop sent at once already answered it
+        named, self._stop_named = self._stop_named, None
+        if sample.sample_counter == named:
+            return self.drive.torque_frames(torque_nm, now_s)  # the stop sent at once answered it
         frame = self._torque_frame(command, sample.sample_counter, now_s)
         if self._torque_auth_due(sample.sample_counter):
             self._unsent_auth = frame

@@ -134,6 +134,12 @@ def truth_decimation(period_s: float) -> int:
     return max(1, math.ceil(MODAL_MIN_PERIOD_S / period_s - 1e-9))
 
 
+def _requests_stop(data: bytes) -> bool:
+    """True when the TorqueCommand payload ``data`` is a stop (a stop request, or a controller out of RUN)."""
+    signals = codec("TorqueCommand").decode(data)
+    return int(signals["stop_request"]) != StopRequest.NONE or int(signals["controller_state"]) != NodeState.RUN
+
+
 class PlantNode:
     """The pure core of the plant node (see the module docstring).
 
@@ -355,8 +361,11 @@ class PlantNode:
 
         A controller not in RUN that requests nothing gets STO (zero torque, as version 3). The request answers the
         current sample when it names it; any other is obeyed too and counted in ``stale_torque``. A request for a
-        sample a different frame already answered is a second sender as well (a forged RUN answer ahead of it must
-        not end the stop): the plant's own latch.
+        sample a different RUN frame already answered is a second sender as well (a forged RUN answer ahead of it must
+        not end the stop): the plant's own latch. A request for a sample a stop already answered is the controller's
+        next state (its sensor timeout's stop, then the host's reset's, both naming the sample after the last one
+        answered while the plant stalled): obeyed, counted in ``stale_torque``, no latch; a stop gains a second
+        sender nothing, as one naming any other sample is obeyed too.
         """
         request = int(signals["stop_request"])
         state = int(signals["controller_state"])
@@ -364,8 +373,9 @@ class PlantNode:
             return False
         if state != NodeState.RUN:
             self.torque_outside_run += int(signals["torque_q15"]) != 0
-        if self._applied is not None and counter == self._applied[0] and data != self._applied[1]:
-            self._latch_conflict()  # a different answer to the answered sample came first: a second sender
+        if self._applied is not None and counter == self._applied[0] and data != self._applied[1] \
+                and not _requests_stop(self._applied[1]):
+            self._latch_conflict()  # a different RUN answer to the answered sample came first: a second sender
         function = StopFunction(request) if request != StopRequest.NONE else StopFunction.STO
         cause = {NodeState.FAULT: "controller_fault", NodeState.RUN: "controller_request"}.get(state, "host_disable")
         self.request_stop(cause, function)

@@ -288,6 +288,32 @@ def test_a_mode_command_before_the_poll_gets_the_steps_telemetry_first(case) -> 
     assert of(pair.poll(1600), "TelemetryStatus") == []  # sent once
 
 
+def test_a_stalled_plants_recovery_answers_the_stop_named_sample_with_the_stop(case) -> None:
+    """The plant stalls after sample 4: the sensor timeout's stop and the host's reset's both name sample 5 (no sample
+    came in between), the enable follows, the plant's heartbeat resyncs, then sample 5 comes late: both nodes send it
+    no TorqueCommand in RUN either (the plant may have taken a stop as its answer: a RUN answer would be a second
+    sender there), and sample 6 gets its RUN answer."""
+    config, library = case
+    pair = Pair(config, library)
+    pair.poll(0)
+    pair.mode(ModeCode.ENABLE, 100)
+    for k in range(5):
+        pair.sample(k, 1000 + k * PERIOD_US)
+    stops = []
+    for i in range(1, 10):
+        stops += of(pair.poll(1000 + 4 * PERIOD_US + 600 + i * PERIOD_US), "TorqueCommand")
+    t = 1000 + 14 * PERIOD_US
+    stops += of(pair.mode(ModeCode.RESET, t)[1], "TorqueCommand")
+    pair.mode(ModeCode.ENABLE, t + 100)
+    assert [(f["sample_counter"], f["controller_state"], f["stop_request"]) for f in stops] == [(5, 3, 3), (5, 1, 3)]
+    heartbeat = pair.plant.encode("HeartbeatPlant", {"node_state": 2, "protocol_version": 4, "uptime_ms": 5 * 8})
+    pair.frame(heartbeat, t + 200)
+    assert of(pair.sample(5, t + 300), "TorqueCommand") == []
+    answer = of(pair.sample(6, t + 300 + PERIOD_US), "TorqueCommand")
+    assert [(f["sample_counter"], f["controller_state"]) for f in answer] == [(6, 2)]
+    pair.compare_counters()
+
+
 def test_blank_key_page_refuses_to_arm(case) -> None:
     config, library = case
     node = AppHost(library, None, SENSOR_TIMEOUT_US)

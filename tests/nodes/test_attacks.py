@@ -313,3 +313,45 @@ def test_an_authenticated_unknown_mode_command_is_answered_invalid(command, kind
     loop = _Loop(kind)
     loop.command("ModeCommand", {"command": command})
     assert [(a["request"], a["param_id"], a["result"]) for a in loop.acks] == [(AckRequest.MODE_COMMAND, command, 2)]
+
+
+@pytest.mark.parametrize("kind", CONTROLLERS)
+def test_a_stalled_plants_recovery_is_no_second_sender(kind):
+    """Not an attack: the recovery path (``recover = true``) must not look like one. The plant stalls (SIGSTOP in
+    tests/rig/test_run.py), the controller's sensor timeout sends its stop, the host answers the FAULT with reset +
+    enable, three times over; every stop names the sample after the last answered, which the stalled plant never
+    sent. When it resumes, it reads one stop before its next sample, the rest after: main took the second as the
+    sample's answer and latched each later, different stop as a second sender (``conflicts`` 6 here; 6–9 in a
+    recovered run), and the controller's RUN answer to that sample once its counter is resynced would be another.
+    Now a stop after a stop for one sample is the controller's next state, obeyed, and a sample a stop named gets no
+    TorqueCommand of the controller in any state: no conflict, and the sample after it is answered in RUN."""
+    loop = _running_loop(kind)
+    named = loop.plant.plant.periods  # the sample after the last answered: the stops name it
+    queued = []
+    plant_on_frame, loop.plant.on_frame = loop.plant.on_frame, lambda frame, now_s: queued.append(frame) or []
+    for _ in range(3):  # the plant stalls: timeout, the host's reset on the FAULT heartbeat, its enable on READY
+        for _ in range(8):
+            loop.now_s += PERIOD_S
+            for frame in loop.controller.poll(loop.now_s):
+                loop.deliver(frame)
+        assert loop.controller.state == ControllerState.FAULT
+        loop.command("ModeCommand", {"command": ModeCode.RESET})
+        loop.command("ModeCommand", {"command": ModeCode.ENABLE})
+    loop.plant.on_frame = plant_on_frame
+    heartbeat = [f for f in loop.plant.status_frames(loop.now_s) if f.arbitration_id == frame_id("HeartbeatPlant")]
+    loop.deliver(heartbeat[0])  # the resync the plant's heartbeat gives (its uptime: the sample it is at)
+    stops = [f for f in queued if f.arbitration_id == frame_id("TorqueCommand")]
+    assert len(stops) == 6
+    loop.now_s += PERIOD_S
+    loop.plant.on_frame(queued[0], loop.now_s)  # the frame it was receiving when it stopped
+    frames = loop.plant.begin_sample(loop.now_s)
+    for frame in queued[1:]:
+        loop.plant.on_frame(frame, loop.now_s)
+    for frame in frames:
+        loop.deliver(frame)
+    loop.plant.end_sample()
+    loop.run(10)
+    assert loop.plant.conflicts == 0 and not loop.plant.tripped
+    answered = loop.plant.log.column("answered").tolist()[-11:]
+    assert answered == [True] * 11 and loop.plant.log.column("sample").tolist()[-11] == named
+    assert loop.controller.state == ControllerState.RUN

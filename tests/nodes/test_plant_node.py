@@ -376,6 +376,21 @@ def test_a_forged_run_answer_ahead_of_the_controllers_stop_request_latches_the_p
     assert node.log.column("torque_q15").tolist()[-1] != 32767
 
 
+
+def test_a_stop_after_a_stop_for_one_sample_is_the_next_state_and_a_run_answer_after_it_a_second_sender():
+    """The controller's sensor timeout (FAULT) and the host's reset (READY) both name the sample after the last one
+    answered while the plant stalled: the second stop is obeyed and counted stale, no latch (main latched it as a
+    second sender, ``conflicts`` 6-9 in a recovered run). A RUN answer to the sample a stop answered still latches."""
+    node, controller = _moving_node()
+    k = node.plant.periods
+    node.begin_sample(0.0)
+    _genuine(node, _command(k, controller, NodeState.FAULT, StopRequest.SS2), 0.0)
+    _genuine(node, _command(k, controller, NodeState.READY, StopRequest.SS2), 0.0)
+    assert node.conflicts == 0 and not node.tripped and node.stale_torque == 1
+    _genuine(node, _torque(k, 1000, controller), 0.0)
+    node.end_sample()
+    assert node.conflicts == 1 and node.tripped and node.safe_stop.active
+
 class _Waiting(can.BusABC):
     """A bus whose receive queue holds ``frames`` already (what came while the plant ran late)."""
 
