@@ -6,6 +6,16 @@ cantools database, the controller's tables; ~105k objects) moves to the permanen
 and gen-2 collections are switched off, so a full collection over that heap cannot land inside
 a sample. Gen-0/1 collections of the short-lived frames stay on.
 
+A real-time node also holds the kernel's CPU-latency request at 0 µs (``hold_cpu_latency``: PM QoS through
+``/dev/cpu_dma_latency``, held as long as the process lives), so no CPU enters an idle state slower to leave than a
+busy poll. On a virtual machine whose idle CPU halts (the 2-core development host is a Firecracker guest with the
+``haltpoll`` cpuidle driver and ``guest_halt_poll_ns=0``: every idle is a VM exit, and the CPU runs again only when
+the hypervisor schedules it back in) a node's timer or frame then finds its CPU polling. It is the one difference
+found between the host quiet and loaded: the README's main job missed 2-9 deadlines (the plant 2.6-6.9 ms late) on
+the quiet host, and none in 40-s runs beside three other sessions' work (load 9-12), where no CPU idles; an A/B on
+the quiet host is still to be made (``docs/protocol.md``, "Third round"). An idle CPU then polls in the kernel for the run; a process that may not open the
+device (not root) runs without it, as before (``RealtimeState.cpu_latency_reason``).
+
 A ``SCHED_FIFO`` node preempts every ordinary process the moment its frame or timer arrives;
 under ``SCHED_OTHER`` a wake-up waits behind whatever else runs on that CPU. Only the main
 thread is raised (numpy's BLAS threads stay ordinary: spinning FIFO worker threads can starve
@@ -28,6 +38,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import struct
 import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -43,19 +54,26 @@ frame between them passes through it, and it only forwards."""
 PRIORITY_RANGE = (1, 99)
 GEN2_OFF_THRESHOLD = 2**31 - 1
 """A gen-2 threshold no run reaches: full collections never start on their own."""
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+"""The PM QoS CPU-latency device: a 32-bit latency bound [µs] written to it holds while the file stays open."""
+_cpu_latency_fd: list[int] = []
+"""The open ``CPU_LATENCY_DEVICE`` of this process (``hold_cpu_latency``; closed by the kernel at exit)."""
 
 
 @dataclass(frozen=True)
 class RealtimeState:
     """What ``enter_realtime`` achieved: policy name, FIFO priority (0 under SCHED_OTHER), objects frozen.
 
-    ``reason`` says why real-time scheduling is off (``None`` when it is on or was not asked for).
+    ``reason`` says why real-time scheduling is off (``None`` when it is on or was not asked for);
+    ``cpu_latency_us`` the CPU-latency bound held [µs] (None: none), ``cpu_latency_reason`` why not.
     """
 
     policy: str
     priority: int
     gc_frozen: int
     reason: str | None = None
+    cpu_latency_us: int | None = None
+    cpu_latency_reason: str | None = None
 
     def as_dict(self) -> dict[str, object]:
         """The state as a JSON-ready dict (for the node reports)."""
@@ -99,19 +117,42 @@ def resolve_priority(option: int | str, node: str, timing: str) -> int | None:
 
 
 def enter_realtime(priority: int | None, warn: Callable[[str], None] | None = None) -> RealtimeState:
-    """SCHED_FIFO at ``priority`` for the calling thread (None: leave the policy), then freeze the GC.
+    """SCHED_FIFO at ``priority`` for the calling thread and the CPU-latency bound of 0 µs (``hold_cpu_latency``;
+    priority None: neither), then freeze the GC.
 
     Never raises for missing privileges: ``warn`` (default: one line on stderr) is called once
-    with the reason and the process keeps its policy.
+    with the reason and the process keeps its policy; a CPU-latency bound refused is only reported.
     """
-    reason = None
+    reason = latency_reason = None
+    latency_us = None
     if priority is not None:
         reason = _set_fifo(priority)
         if reason is not None:
             (warn or _warn_stderr)(f"real-time scheduling off ({reason}); running under the normal scheduler")
+        latency_reason = hold_cpu_latency(0)
+        latency_us = None if latency_reason is not None else 0
     frozen = freeze_gc()
     policy, current = _current_policy()
-    return RealtimeState(policy, current, frozen, reason)
+    return RealtimeState(policy, current, frozen, reason, latency_us, latency_reason)
+
+
+def hold_cpu_latency(latency_us: int, device: str = CPU_LATENCY_DEVICE) -> str | None:
+    """Ask the kernel to keep every CPU's wake-up latency within ``latency_us`` [µs] for as long as this process
+    lives (PM QoS: ``device`` opened, the bound written as a native 32-bit integer, the file kept open); the reason it
+    failed, or None. A second call replaces the bound."""
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as err:
+        return f"{device}: {err.strerror}"
+    try:
+        os.write(fd, struct.pack("=i", latency_us))
+    except OSError as err:
+        os.close(fd)
+        return f"{device}: {err.strerror}"
+    while _cpu_latency_fd:
+        os.close(_cpu_latency_fd.pop())
+    _cpu_latency_fd.append(fd)
+    return None
 
 
 def freeze_gc() -> int:

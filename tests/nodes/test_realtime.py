@@ -81,3 +81,33 @@ def test_fifo_is_set_when_permitted():
     assert is_fifo and priority == 12
     assert child_normal  # SCHED_RESET_ON_FORK: what a node starts does not inherit its real-time policy
     assert reported["policy"] == "SCHED_FIFO" and reported["priority"] == 12
+
+
+def test_the_cpu_latency_bound_is_written_as_a_32_bit_integer_and_held_open(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    assert realtime.hold_cpu_latency(0, str(device)) is None
+    held = realtime._cpu_latency_fd[0]
+    assert device.read_bytes() == (0).to_bytes(4, sys.byteorder) and os.fstat(held).st_ino == device.stat().st_ino
+    assert realtime.hold_cpu_latency(5, str(device)) is None  # a second bound replaces the first: one file held
+    assert realtime._cpu_latency_fd != [held] and len(realtime._cpu_latency_fd) == 1
+    os.close(realtime._cpu_latency_fd.pop())
+    missing = realtime.hold_cpu_latency(0, str(tmp_path / "none"))
+    assert missing is not None and "No such file" in missing and not realtime._cpu_latency_fd
+
+
+@pytest.mark.skipif(not os.access(realtime.CPU_LATENCY_DEVICE, os.W_OK), reason="no writable /dev/cpu_dma_latency")
+def test_a_realtime_node_holds_the_kernels_cpu_latency_at_zero_while_it_lives():
+    """The kernel's own aggregate (the device read back) is 0 µs while the node lives."""
+    state = _in_child("import json, struct; from hil.nodes.realtime import enter_realtime, CPU_LATENCY_DEVICE\n"
+                      "s = enter_realtime(12)\n"
+                      "held = struct.unpack('=i', open(CPU_LATENCY_DEVICE, 'rb').read(4))[0]\n"
+                      "print(json.dumps([s.as_dict(), held]))")
+    reported, held = state
+    assert reported["cpu_latency_us"] == 0 and reported["cpu_latency_reason"] is None and held == 0
+
+
+def test_no_priority_asks_for_no_cpu_latency_bound():
+    state = _in_child("import json; from hil.nodes.realtime import enter_realtime\n"
+                      "print(json.dumps(enter_realtime(None).as_dict()))")
+    assert state["cpu_latency_us"] is None and state["cpu_latency_reason"] is None
