@@ -13,8 +13,9 @@ busy poll. On a virtual machine whose idle CPU halts (the 2-core development hos
 the hypervisor schedules it back in) a node's timer or frame then finds its CPU polling. It is the one difference
 found between the host quiet and loaded: the README's main job missed 2-9 deadlines (the plant 2.6-6.9 ms late) on
 the quiet host, and none in 40-s runs beside three other sessions' work (load 9-12), where no CPU idles; an A/B on
-the quiet host is still to be made (``docs/protocol.md``, "Third round"). An idle CPU then polls in the kernel for the run; a process that may not open the
-device (not root) runs without it, as before (``RealtimeState.cpu_latency_reason``).
+the quiet host is still to be made (``docs/protocol.md``, "Third round"). An idle CPU then polls in the kernel for
+the run; a process that may not open the device (not root) runs without it, as before
+(``RealtimeState.cpu_latency_reason``).
 
 A ``SCHED_FIFO`` node preempts every ordinary process the moment its frame or timer arrives;
 under ``SCHED_OTHER`` a wake-up waits behind whatever else runs on that CPU. Only the main
