@@ -30,7 +30,10 @@ profiler slows every process, and the nodes start as before forking: the speedup
 Per case: lateness p50/p99/max and deadline misses (plant node; a miss is a sample started
 more than 1/8 period late), sensor -> torque round trip p50/p99/max (plant node, wall clock),
 bus load (every frame of the run from the MCAP, exact bit stuffing, against the case's
-bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start. With ``--repeat`` > 1 each
+bitrate; the nodes' frames over the run's duration, and all frames incl. the rogue's over the log's span), foreign frames the tap saw, the load average at the start,
+``host_idle_fraction`` (the CPUs' idle time over the run, ``/proc/stat``: near 0 on a loaded host, where no CPU
+halts; the quiet host's idle CPUs are where the nodes' CPU-latency bound acts, ``hil.nodes.realtime``) and
+``node_realtime`` (each node's scheduling policy, priority and CPU-latency bound as it reported them). With ``--repeat`` > 1 each
 figure is the median over the runs (and the runs are listed, each with the controller's final state, the
 faults detected and whether the harness stalled; ``unanswered_samples_max``: the worst run, the one a median hides). Goals: at 8 ms <= 1
 miss, lateness p99 <= 0.2 ms, round trip p99 <= 1 ms (<= 1.5 ms with the 2,000 frames/s
@@ -328,6 +331,7 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
                                                  duration_s=duration_s, timing=timing, period_s=period_s,
                                                  bitrate_bps=bitrate_bps))
     load_average = os.getloadavg()[0]
+    idle_before = _cpu_times()
     rogue = broker = None
     if rogue_hz > 0:
         if channel.startswith(CHANNEL_PREFIX):  # the rogue needs the broker before the run: start it as run_hil would
@@ -343,6 +347,7 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
         if broker is not None:
             broker.stop()
     steps = round(summary["duration_s"] / period_s) or 1
+    idle_after = _cpu_times()
     return {
         "load_average": load_average, "lateness_s": summary["lateness_s"],
         "deadline_misses": summary["deadline_misses"], "unanswered_samples": summary["unanswered_samples"],
@@ -353,7 +358,35 @@ def _run_once(args: argparse.Namespace, channel: str, out: Path, *, period_s: fl
         "controller_state": summary["controller_state"], "invalid": summary["invalid"],
         "faults_detected": summary["faults_detected"],
         "roundtrip_hops_s": roundtrip_hops(Path(summary["mcap"]), out / "plant.steps", scenario.node_id),
+        "host_idle_fraction": _idle_fraction(idle_before, idle_after), "node_realtime": _node_realtime(out),
     }
+
+
+def _cpu_times() -> tuple[int, int] | None:
+    """(idle, total) jiffies of all CPUs from ``/proc/stat`` (idle and iowait as idle); None where there is none."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+    except (OSError, ValueError):
+        return None
+    return fields[3] + fields[4], sum(fields)
+
+
+def _idle_fraction(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """The CPUs' idle share of the time between two ``_cpu_times`` readings (None without both)."""
+    if before is None or after is None or after[1] == before[1]:
+        return None
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
+def _node_realtime(out: Path) -> dict[str, dict | None]:
+    """Each node's ``realtime`` report (policy, priority, CPU-latency bound: ``hil.nodes.realtime``)."""
+    states = {}
+    for node in ("plant", "controller"):
+        try:
+            states[node] = json.loads((out / f"{node}.json").read_text()).get("realtime")
+        except (OSError, ValueError):
+            states[node] = None
+    return states
 
 
 HOPS = ("plant_to_broker", "broker_to_broker", "controller_step", "controller_rest", "broker_to_plant")
@@ -418,7 +451,7 @@ def _median(runs: list[dict]) -> dict:
         return statistics.median(values) if values else None
 
     keys = ("load_average", "deadline_misses", "miss_fraction", "bus_load", "bus_load_with_rogue", "foreign_frames",
-            "wall_s", "unanswered_samples")
+            "wall_s", "unanswered_samples", "host_idle_fraction")
     result = {k: med([r[k] for r in runs]) for k in keys}
     for key in ("lateness_s", "roundtrip_s"):
         result[key] = {q: med([r[key][q] for r in runs]) for q in ("p50", "p99", "max")}
@@ -492,6 +525,10 @@ def _ms(stats: dict) -> str:
     return " / ".join("n/a" if stats[q] is None else f"{stats[q] * 1e3:.3f}" for q in ("p50", "p99", "max"))
 
 
+def _percent(fraction: float | None) -> str:
+    return "n/a" if fraction is None else f"{fraction * 100:.1f} %"
+
+
 def _text(result: dict) -> str:
     lines = [f"HIL bench, {result['controller']} controller over {result['transport']} ({result['cpu']})"]
     for name, case in result.items():
@@ -499,7 +536,8 @@ def _text(result: dict) -> str:
             continue
         lines.append(f"  {name}: {case['controller']} controller, period {case['period_s'] * 1e3:g} ms, "
                      f"{case['bitrate_bps'] // 1000} kbit/s, rogue "
-                     f"{case['rogue_hz']:g} frames/s, median of {case['repeat']} (load average {case['load_average']:.1f})")
+                     f"{case['rogue_hz']:g} frames/s, median of {case['repeat']} (load average {case['load_average']:.1f}, "
+                     f"CPUs idle {_percent(case['host_idle_fraction'])})")
         lines.append(f"    lateness p50/p99/max [ms] {_ms(case['lateness_s'])}; deadline misses {case['deadline_misses']} "
                      f"({case['miss_fraction'] * 100:.2f} %; runs: {[r['deadline_misses'] for r in case['runs']]})")
         lines.append(f"    round trip p50/p99/max [ms] {_ms(case['roundtrip_s'])} (unanswered samples, runs: "
