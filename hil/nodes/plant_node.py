@@ -289,8 +289,9 @@ class PlantNode:
         stop request (any state; ``stop_request`` NONE outside RUN is STO) starts that stop on the
         plant's encoder with the sample (``docs/safety.md``); a non-zero torque outside RUN is counted in
         ``torque_outside_run``; the controller's next RUN answer ends the stop. Two different frames
-        for one sample (E2E ``conflicting``, or a second answer to the answered sample) are a second
-        sender: the plant's own stop (``fault_stop``), latched like a watchdog trip (``conflicts``).
+        for one sample (E2E ``conflicting``, or a second answer to the answered sample, a stop after a stop
+        excepted: ``_on_stop_request``) are a second sender: the plant's own stop (``fault_stop``), latched like a
+        watchdog trip (``conflicts``).
         """
         conflicting = self.decoder.counters.conflicting
         decoded = self.decoder.decode(frame, now_s)
