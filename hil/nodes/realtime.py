@@ -10,12 +10,11 @@ A real-time node also holds the kernel's CPU-latency request at 0 µs (``hold_cp
 ``/dev/cpu_dma_latency``, held as long as the process lives), so no CPU enters an idle state slower to leave than a
 busy poll. On a virtual machine whose idle CPU halts (the 2-core development host is a Firecracker guest with the
 ``haltpoll`` cpuidle driver and ``guest_halt_poll_ns=0``: every idle is a VM exit, and the CPU runs again only when
-the hypervisor schedules it back in) a node's timer or frame then finds its CPU polling. It is the one difference
-found between the host quiet and loaded: the README's main job missed 2-9 deadlines (the plant 2.6-6.9 ms late) on
-the quiet host, and none in 40-s runs beside three other sessions' work (load 9-12), where no CPU idles; an A/B on
-the quiet host is still to be made (``docs/protocol.md``, "Third round"). An idle CPU then polls in the kernel for
-the run; a process that may not open the device (not root) runs without it, as before
-(``RealtimeState.cpu_latency_reason``).
+the hypervisor schedules it back in) a node's timer or frame then finds its CPU polling: with idle time on the host
+a SCHED_FIFO sleeper's wake-up took half as long with the bound (p99 60-92 against 157-220 µs) and the main job's
+round trip p50 0.62 against 0.77 ms; a loaded host has no idle CPU and gains nothing (``docs/protocol.md``, "Third
+round"). An idle CPU then polls in the kernel for the run; a process that may not open the device (not root) runs
+without it, as before (``RealtimeState.cpu_latency_reason``).
 
 A ``SCHED_FIFO`` node preempts every ordinary process the moment its frame or timer arrives;
 under ``SCHED_OTHER`` a wake-up waits behind whatever else runs on that CPU. Only the main
