@@ -234,10 +234,11 @@ def _alive(pid):
 @pytest.mark.parametrize("timing, duration_s, processes, truth_lag", [
     ("realtime", 60, ["controller", "plant", "uds-broker"], 300),
     # lock-step draws its figures beside the run (matplotlib imported in a worker); 600 s so it is still running;
-    # the truth tap's second holds up to 15x as many samples (a flush of 125 and one tap second at <= 15x real time)
-    ("lockstep", 600, ["controller", "plant", "report-figures", "uds-broker"], 125 + 15 * 125),
+    # it logs 4000 frames in ~0.3 s, before the truth tap's first second: the truth is checked in real time only
+    ("lockstep", 600, ["controller", "plant", "report-figures", "uds-broker"], None),
 ])
-def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path, timing, duration_s, processes, truth_lag):
+def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path, timing, duration_s, processes,
+                                                             truth_lag: int | None):
     """Broker, controller, plant (and in lock-step the figure worker) are gone a few seconds after a ``kill -9``."""
     out = tmp_path / "run"
     process = subprocess.Popen([sys.executable, "-m", "hil", "hil", "run", "--duration-s", str(duration_s),
@@ -261,9 +262,9 @@ def test_sigkill_of_the_orchestrator_leaves_no_process_behind(tmp_path, timing, 
     run = read_run(out / "run.mcap")  # the killed run's decoded topics: all but the last batch
     raw_torque = sum(m.data["id"] == frame_id("TorqueCommand") for m in run.messages["/can/frames"])
     assert raw_torque > 300 and len(run.messages.get("/can/TorqueCommand", [])) >= raw_torque - 150  # one batch: 125
-    # the plant's truth too: its step log flushes every 125 samples, the tap logs what is there every second
-    assert len(run.messages.get("/plant/truth", [])) >= raw_torque - truth_lag
-    assert build_report(out / "run.mcap").trajectory_source == SOURCE_TRUTH
+    if truth_lag is not None:  # the plant's truth too: its step log flushes every 125 samples, the tap every second
+        assert len(run.messages.get("/plant/truth", [])) >= raw_torque - truth_lag
+        assert build_report(out / "run.mcap").trajectory_source == SOURCE_TRUTH
 
 
 def _node_pid(orchestrator_pid, name):
